@@ -68,7 +68,7 @@ def bench_stage(runs: Path) -> None:
 
 
 def _arx22(n: int, seed: int = 0):
-    from flexid.arx import ArxModel, regressors, simulate
+    from flexid.ident.arx import ArxModel, regressors, simulate
 
     rng = np.random.default_rng(seed)
     true = ArxModel([-1.5, 0.7], [1.0, 0.5], 1.0)
@@ -81,7 +81,7 @@ def _arx22(n: int, seed: int = 0):
 def _compare(phi, target, lam: float, delta: float, label: str, repeat_ours: int = 5, repeat_ref: int = 2) -> None:
     from sysidentpy.parameter_estimation.estimators import RecursiveLeastSquares
 
-    from flexid.arx import rls
+    from flexid.ident.arx import rls
 
     # sysidentpy's loop starts at row 2 (it reserves the first rows for lags): feed both the same rows
     ours_t, ref_t = [], []
@@ -113,8 +113,8 @@ def bench_rls(runs: Path) -> None:
     _compare(phi, target, 0.999, 1e-6, "RLS with forgetting, same data", repeat_ref=1)
 
     # the paper's data: 20 µs FD samples, normalised, first half (what the stage estimates on)
-    from flexid.arx import regressors
-    from flexid.mcapio import McapSource, read_blocks
+    from flexid.ident.arx import regressors
+    from flexid.store.mcap import McapSource, read_blocks
 
     sig = read_blocks(McapSource(runs / "paper" / "simulate" / "signals.mcap"), "/signals/blocks")
     u = sig["torque"] / np.max(np.abs(sig["torque"]))

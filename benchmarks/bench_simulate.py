@@ -38,7 +38,8 @@ def end_to_end(repeats: int = 3) -> list[float]:
 def core_vs_loop() -> None:
     import numpy as np
 
-    from flexid.beam import bang_bang_torque, build_fd_model
+    from flexid.plant.excitation import bang_bang_torque
+    from flexid.plant.beam import build_fd_model
     from flexid.settings import load_config
 
     cfg = load_config(CONFIG)[0].simulate
@@ -78,8 +79,9 @@ def phases() -> None:
     t0 = time.perf_counter()
     import numpy as np
 
-    from flexid.beam import bang_bang_torque, build_fd_model
-    from flexid.mcapio import McapArtifact, write_signals
+    from flexid.plant.excitation import bang_bang_torque
+    from flexid.plant.beam import build_fd_model
+    from flexid.store.mcap import McapArtifact, write_signals
     from flexid.settings import load_config
 
     t1 = time.perf_counter()

@@ -31,9 +31,9 @@ from scipy.signal import cont2discrete
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from flexid.ga import minimize_ga  # noqa: E402
-from flexid.pid import StepCost, step_cost_lfilter  # noqa: E402
-from flexid.pso import minimize_pso  # noqa: E402
+from flexid.optim.ga import minimize_ga  # noqa: E402
+from flexid.control.cost import StepCost, step_cost_lfilter  # noqa: E402
+from flexid.optim.pso import minimize_pso  # noqa: E402
 
 
 def best_of(fn, repeat: int) -> float:
@@ -57,7 +57,7 @@ def evaluations_per_second() -> None:
 
     def lfilter_only():
         from scipy.signal import lfilter
-        from flexid.pid import closed_loop_polynomials
+        from flexid.control.loops import closed_loop_polynomials
 
         r = np.ones(K)
         for kp, ki, kd in G:
@@ -103,7 +103,7 @@ def tune_end_to_end(config: Path) -> None:
 
 def check_against_simulation(res: dict) -> None:
     """The tuned costs against a per-sample simulation of the same loops (flexid.pid.step_response, Schur form)."""
-    from flexid.pid import step_response
+    from flexid.control.loops import step_response
 
     a, b, Ts, K = np.array(res["a"]), np.array(res["b"]), res["sample_time"], res["samples"]
     for alg in ("ga", "pso"):

@@ -41,7 +41,7 @@ QuietOpt = typer.Option(False, "--quiet", "-q", help="no progress bars or tables
 
 
 def _context(config_path: Path, runs_dir: Path, quiet: bool):
-    from flexid.artifacts import RunFolder
+    from flexid.store.artifacts import RunFolder
     from flexid.settings import load_config
     from flexid.stages import StageContext
 

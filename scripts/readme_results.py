@@ -22,8 +22,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from flexid.report import fmt, metric_cell  # noqa: E402
-from flexid.arx import lightly_damped_modes  # noqa: E402
+from flexid.stages.report import fmt, metric_cell  # noqa: E402
+from flexid.ident.arx import lightly_damped_modes  # noqa: E402
 
 START, END = "<!-- results:start -->", "<!-- results:end -->"
 CONFIGS = ("paper", "recommended")

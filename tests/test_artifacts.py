@@ -6,13 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from flexid.artifacts import (
-    RunFolder,
-    atomic_write_bytes,
-    sha256_file,
-    stage_output,
-    to_json_bytes,
-)
+from flexid.store.artifacts import RunFolder, atomic_write_bytes, sha256_file, stage_output, to_json_bytes
 from flexid.errors import UpstreamError
 from flexid.settings import validate_config
 

@@ -9,7 +9,7 @@ import control
 import numpy as np
 import pytest
 
-from flexid.arx import ArxModel, least_squares, modal_frequencies, predict_one_step, regressors, rls, simulate
+from flexid.ident.arx import ArxModel, least_squares, modal_frequencies, predict_one_step, regressors, rls, simulate
 
 
 def random_arx(order: int, rng: np.random.Generator, radius=(0.3, 0.95)) -> ArxModel:
@@ -262,7 +262,7 @@ def test_modal_frequencies_of_known_continuous_modes():
 
 
 def test_lightly_damped_modes_drop_rigid_body_and_noise_pairs():
-    from flexid.arx import lightly_damped_modes
+    from flexid.ident.arx import lightly_damped_modes
 
     # the recommended model's kind of list: split rigid-body pair, two modes, a ζ = 0.11 pair, a mode
     freqs = [0.0092, 13.25, 34.82, 59.3, 63.52]

@@ -19,16 +19,9 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from flexid.beam import (
-    LAMBDA_SQUARED_LIMIT,
-    OUTPUTS,
-    BeamProperties,
-    UnstableTimeStepError,
-    bang_bang_torque,
-    build_fd_model,
-    lambda_squared,
-    max_stable_time_step,
-)
+from flexid.plant.beam import LAMBDA_SQUARED_LIMIT, BeamProperties, UnstableTimeStepError, build_fd_model, lambda_squared, max_stable_time_step
+from flexid.plant.base import OUTPUTS
+from flexid.plant.excitation import bang_bang_torque
 from flexid.errors import ConfigError
 
 # the lab beam of configs/paper.yaml: 900 x 19.008 x 3.2004 mm aluminium

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from flexid.metrics import repeating_sequence
+from flexid.plant.excitation import repeating_sequence
 
 
 def test_sawtooth_simulink_default():

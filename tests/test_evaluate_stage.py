@@ -16,9 +16,9 @@ import control
 import numpy as np
 import pytest
 
-from flexid.artifacts import RunFolder
+from flexid.store.artifacts import RunFolder
 from flexid.errors import UpstreamError
-from flexid.mcapio import McapSource, read_blocks
+from flexid.store.mcap import McapSource, read_blocks
 from flexid.settings import load_config
 from flexid.stages import StageContext
 from flexid.stages import evaluate as evaluate_stage

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from flexid.ga import crossover, minimize_ga, mutate, roulette_probabilities, roulette_select
+from flexid.optim.ga import crossover, minimize_ga, mutate, roulette_probabilities, roulette_select
 from tests.optim_functions import random_search, rastrigin, rosenbrock, sphere
 
 

@@ -7,7 +7,7 @@ import pytest
 from typer.testing import CliRunner
 
 from flexid.cli import app
-from flexid.mcapio import McapSource, read_blocks, read_samples
+from flexid.store.mcap import McapSource, read_blocks, read_samples
 
 # 10 FD sections at 0.1 ms (λ² ≈ 0.003) for 3 s: 30 000 samples in about a second. Decimated
 # by 30 to 3 ms (Nyquist 167 Hz), the first three modes (≈ 13, 34, 60 Hz) are resolved.
@@ -194,9 +194,9 @@ def test_too_few_samples_and_constant_input_are_refused(run, tmp_path):
 def test_a_diverging_model_is_reported_with_inf_not_a_crash():
     import dataclasses
 
-    from flexid.arx import ArxModel, simulate
-    from flexid.artifacts import to_json_bytes
-    from flexid.identification import fit_order, prepare, select_best, validate, Sweep
+    from flexid.ident.arx import ArxModel, simulate
+    from flexid.store.artifacts import to_json_bytes
+    from flexid.ident.workflow import fit_order, prepare, select_best, validate, Sweep
     from flexid.settings import IdentifyConfig
     from flexid.stages.identify import model_dict, sweep_table
 

@@ -8,17 +8,7 @@ import pytest
 from mcap.reader import make_reader
 
 from flexid.errors import UpstreamError
-from flexid.mcapio import (
-    McapArtifact,
-    McapSource,
-    read_attachment,
-    read_blocks,
-    read_metadata,
-    read_samples,
-    sample_model,
-    sample_time_ns,
-    write_signals,
-)
+from flexid.store.mcap import McapArtifact, McapSource, read_attachment, read_blocks, read_metadata, read_samples, sample_model, sample_time_ns, write_signals
 
 CONFIG = "name: demo\nseed: 1\n"
 
@@ -128,7 +118,7 @@ def test_batched_writer_is_byte_identical_to_add_message(tmp_path):
 def test_encode_rows_matches_orjson_dicts():
     import orjson
 
-    from flexid.mcapio import encode_rows
+    from flexid.store.mcap import encode_rows
 
     cols = [np.array([0.0, 1e-300, -2.5, np.inf]), np.array([1 / 3, 7.0, np.nan, 1e22])]
     expected = [

@@ -10,7 +10,7 @@ import control
 import numpy as np
 import pytest
 
-from flexid.metrics import deviation, effort, residual_vibration, stability_margins, step_info
+from flexid.control.metrics import deviation, effort, residual_vibration, stability_margins, step_info
 
 
 def _step(sys, t):

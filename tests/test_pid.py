@@ -15,17 +15,9 @@ from scipy.signal import cont2discrete
 control = pytest.importorskip("control")
 
 from flexid.errors import ConfigError, UserError  # noqa: E402
-from flexid.pid import (  # noqa: E402
-    StepCost,
-    check_filter_coefficient,
-    closed_loop_poles,
-    pid_transfer_function,
-    plant_delta,
-    simulate_closed_loop,
-    spectral_radius,
-    step_cost,
-    step_cost_lfilter,
-)
+from flexid.control.cost import StepCost, step_cost, step_cost_lfilter  # noqa: E402
+from flexid.control.pid import check_filter_coefficient, pid_transfer_function  # noqa: E402
+from flexid.control.loops import closed_loop_poles, plant_delta, simulate_closed_loop, spectral_radius  # noqa: E402
 
 
 def arx_plant(Ts: float, w: float = 2 * np.pi, zeta: float = 0.3, lag: float | None = None):
@@ -259,7 +251,7 @@ def test_step_response_at_chosen_samples_equals_literal_loop(Ts, K):
     a, b = arx_plant(Ts, lag=0.1)
     step = K // 300
     idx = np.arange(300) * step
-    from flexid.pid import step_response_at
+    from flexid.control.loops import step_response_at
 
     for g in [(2.0, 1.0, 0.1), (1.0, 0.0, 0.2)]:
         y, u, _ = literal_loop(a, b, *g, 100.0, Ts, np.full(K, 0.5), dtype=np.longdouble)

@@ -7,9 +7,9 @@ import pytest
 from scipy.optimize import differential_evolution, minimize
 from scipy.signal import cont2discrete
 
-from flexid.ga import minimize_ga
-from flexid.pid import StepCost
-from flexid.pso import minimize_pso
+from flexid.optim.ga import minimize_ga
+from flexid.control.cost import StepCost
+from flexid.optim.pso import minimize_pso
 
 
 @pytest.fixture(scope="module")

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from flexid.artifacts import STAGE_FILES, RunFolder, sha256_file
+from flexid.store.artifacts import STAGE_FILES, RunFolder, sha256_file
 from flexid.settings import STAGES, load_config
 from tests.small_config import small_config
 

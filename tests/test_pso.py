@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from flexid.pso import inertia_schedule, minimize_pso
+from flexid.optim.pso import inertia_schedule, minimize_pso
 from tests.optim_functions import random_search, rastrigin, rosenbrock, sphere
 
 

@@ -11,7 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 from flexid.cli import app
-from flexid.mcapio import McapSource, read_attachment, read_blocks, read_metadata, read_samples
+from flexid.store.mcap import McapSource, read_attachment, read_blocks, read_metadata, read_samples
 
 SMALL = """\
 name: small

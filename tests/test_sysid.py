@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from flexid import sysid
-from flexid.arx import ArxModel, simulate
+from flexid.ident import validation as sysid
+from flexid.ident.arx import ArxModel, simulate
 from flexid.errors import DataError
-from flexid.identification import prepare, sweep, validate
+from flexid.ident.workflow import prepare, sweep, validate
 
 
 # --------------------------------------------------------------------------- fit %, AIC, FPE

@@ -9,7 +9,7 @@ from pydantic import Field, ValidationInfo, field_validator, model_validator
 from flexid.settings.base import Section
 
 if TYPE_CHECKING:
-    from flexid.beam import BeamProperties
+    from flexid.plant.beam import BeamProperties
 
 #: Tokhi's explicit central-difference scheme is stable for λ² = EIΔt²/(ρAΔx⁴) ≤ 1/4.
 LAMBDA_SQUARED_LIMIT = 0.25
@@ -90,7 +90,7 @@ class SimulateConfig(Section):
         For ordinary beams this is the λ² bound; the spectral bound is smaller only when the hub
         row is stiffer than the interior (I_h below about ρAΔx³/8).
         """
-        from flexid.beam import max_stable_time_step
+        from flexid.plant.beam import max_stable_time_step
 
         return min(self.lambda_squared_time_step, max_stable_time_step(self.beam_properties(), self.sections))
 
@@ -111,7 +111,7 @@ class SimulateConfig(Section):
         # the hub row can out-stiffen the interior only for a light hub (docs/beam_fd.md); skip the
         # eigensolver (and its scipy import, paid by every command) when the hub is far heavier
         if d["hub_inertia"] < beam.mass_per_length * dx**3:
-            from flexid.beam import max_omega
+            from flexid.plant.beam import max_omega
 
             w_max = max_omega(_beam_properties(beam, d["hub_inertia"], d["payload_mass"]), sections)
             if dt * w_max >= 2.0:
@@ -146,7 +146,7 @@ def _lambda_time_step(beam: BeamConfig, sections: int) -> float:
 
 
 def _beam_properties(beam: BeamConfig, hub_inertia: float, payload_mass: float) -> "BeamProperties":
-    from flexid.beam import BeamProperties
+    from flexid.plant.beam import BeamProperties
 
     return BeamProperties(
         length=beam.length,
@@ -158,7 +158,7 @@ def _beam_properties(beam: BeamConfig, hub_inertia: float, payload_mass: float) 
 
 
 def _max_stable(beam: BeamConfig, sections: int, d: dict) -> float:
-    from flexid.beam import max_stable_time_step
+    from flexid.plant.beam import max_stable_time_step
 
     props = _beam_properties(beam, d["hub_inertia"], d["payload_mass"])
     return min(_lambda_time_step(beam, sections), max_stable_time_step(props, sections))

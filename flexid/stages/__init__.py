@@ -15,10 +15,10 @@ from pathlib import Path
 from typing import IO, Iterator
 
 from flexid.errors import UpstreamError
-from flexid.artifacts import RunFolder, StageOutput, sha256_bytes, stage_output
-from flexid.mcapio import McapArtifact, McapSource
 from flexid.progress import Progress, progress
 from flexid.settings import Config
+from flexid.store.artifacts import RunFolder, StageOutput, sha256_bytes, stage_output
+from flexid.store.mcap import McapArtifact, McapSource
 
 
 def run_stage(ctx: "StageContext", stage: str) -> None:

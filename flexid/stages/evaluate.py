@@ -15,26 +15,31 @@ disturbance (Fig. 14) over the tuning horizon and writes
 
 from __future__ import annotations
 
-
 import numpy as np
 
-from flexid.artifacts import from_json_float
-from flexid.beam import BeamProperties, build_fd_model
-from flexid.errors import DataError, UpstreamError
-from flexid.fdloop import build_arx_loop, build_fd_loop, simulate_fd_loop, state_space_frequency_response, zoh_discretise
-from flexid.mcapio import write_signals
-from flexid.metrics import (
+from flexid.control.cost import loop_cost
+from flexid.control.loops import (
+    build_arx_loop,
+    build_fd_loop,
+    closed_loop_poles,
+    simulate_fd_loop,
+)
+from flexid.control.lti import state_space_frequency_response, zoh_discretise
+from flexid.control.metrics import (
     closed_loop_dc_gain,
     deviation,
     effort,
-    loop_cost,
-    repeating_sequence,
     residual_vibration,
     stability_margins,
     step_info,
 )
-from flexid.pid import closed_loop_poles, pid_transfer_function
+from flexid.control.pid import pid_transfer_function
+from flexid.errors import DataError, UpstreamError
+from flexid.plant.beam import BeamProperties, build_fd_model
+from flexid.plant.excitation import repeating_sequence
 from flexid.stages import StageContext
+from flexid.store.artifacts import from_json_float
+from flexid.store.mcap import write_signals
 
 STAGE = "evaluate"
 OPTIMIZERS = ("ga", "pso")
@@ -257,8 +262,8 @@ def run(ctx: StageContext) -> None:
         },
     }
 
-    from flexid import report as report_md
     from flexid.plots import evaluate as plots
+    from flexid.stages import report as report_md
 
     with ctx.output(STAGE, inputs) as out:
         stride = _thin(K, cfg.response_samples)

@@ -22,12 +22,12 @@ import sys
 import numpy as np
 from pydantic import BaseModel
 
-from flexid import sysid
-from flexid.arx import MODE_DAMPING_MAX, lightly_damped_modes
 from flexid.errors import DataError
-from flexid.identification import OrderFit, Sweep, prepare, sweep
-from flexid.mcapio import read_blocks, sample_time_ns, write_signals
+from flexid.ident import validation as sysid
+from flexid.ident.arx import MODE_DAMPING_MAX, lightly_damped_modes
+from flexid.ident.workflow import OrderFit, Sweep, prepare, sweep
 from flexid.stages import StageContext
+from flexid.store.mcap import read_blocks, sample_time_ns, write_signals
 
 STAGE = "identify"
 PARAMETER_SNAPSHOTS = 1000

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import time
 
-from flexid.artifacts import UPSTREAM
 from flexid.settings import STAGES
 from flexid.stages import StageContext, run_stage
+from flexid.store.artifacts import UPSTREAM
 
 
 def plan(ctx: StageContext, force: bool = False) -> list[tuple[str, str | None]]:

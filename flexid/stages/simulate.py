@@ -14,9 +14,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexid.beam import amplitude_spectrum, bang_bang_torque, build_fd_model, max_stable_time_step
-from flexid.mcapio import write_signals
+from flexid.plant.beam import build_fd_model, max_stable_time_step
+from flexid.plant.excitation import amplitude_spectrum, bang_bang_torque
 from flexid.stages import StageContext
+from flexid.store.mcap import write_signals
 
 STAGE = "simulate"
 SPECTRUM_MODES = 6  # natural frequencies drawn on the spectrum plot

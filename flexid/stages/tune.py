@@ -25,12 +25,14 @@ from typing import Optional
 import numpy as np
 from pydantic import BaseModel
 
-from flexid.artifacts import from_json_float
+from flexid.control.cost import StepCost
+from flexid.control.loops import closed_loop_poles, step_response_at
+from flexid.control.pid import check_filter_coefficient
 from flexid.errors import ConfigError, DataError, UpstreamError
-from flexid.ga import OptimResult, minimize_ga
-from flexid.pid import StepCost, check_filter_coefficient, closed_loop_poles, step_response_at
-from flexid.pso import minimize_pso
+from flexid.optim.ga import OptimResult, minimize_ga
+from flexid.optim.pso import minimize_pso
 from flexid.stages import StageContext
+from flexid.store.artifacts import from_json_float
 
 #: spawn key of each optimiser's random stream: np.random.SeedSequence(seed, spawn_key=(k,))
 STREAMS = {"ga": 1, "pso": 2}

@@ -17,7 +17,7 @@ from typing import Any, Iterable
 
 import numpy as np
 
-from flexid.arx import MODE_DAMPING_MAX, lightly_damped_modes
+from flexid.ident.arx import MODE_DAMPING_MAX, lightly_damped_modes
 
 #: Table 1 of the paper: one-step-ahead MSE on the validation half, per model order
 PAPER_TABLE1 = {2: 2.8546e-8, 4: 3.8546e-8, 6: 4.0289e-7, 8: 6.1127e-7}

@@ -17,7 +17,7 @@ from typing import Callable
 
 import numpy as np
 
-from flexid.ga import OptimResult, Objective, _History, _bounds, _evaluate
+from flexid.optim.ga import Objective, OptimResult, _bounds, _evaluate, _History
 
 __all__ = ["inertia_schedule", "minimize_pso"]
 

@@ -40,12 +40,10 @@ import scipy.linalg
 from scipy.linalg.lapack import dtbtrs
 
 from flexid.errors import ConfigError
+from flexid.plant.base import DiscreteStateSpace
 
 #: Tokhi's explicit scheme is stable for λ² = EIΔt²/(ρAΔx⁴) ≤ 1/4 (interior rows).
 LAMBDA_SQUARED_LIMIT = 0.25
-
-#: names of the outputs of :meth:`FDModel.simulate` and rows of :attr:`DiscreteStateSpace.C`
-OUTPUTS = ("hub_angle", "tip_displacement", "tip_deflection")
 
 
 class UnstableTimeStepError(ConfigError):
@@ -199,25 +197,6 @@ class BeamResponse:
     hub_angle: np.ndarray
     tip_displacement: np.ndarray
     tip_deflection: np.ndarray
-
-
-@dataclass(frozen=True)
-class DiscreteStateSpace:
-    """The FD scheme as a discrete LTI system at Δt: ``x_{j+1} = A x_j + B τ_j``, ``outputs_j = C x_j``.
-
-    State ordering of :meth:`FDModel.state_space` ``("physical")``, length 2(n+1): ``x_j = [q_j, q_j − q_{j−1}]`` with ``q = [θ, y_1, ..., y_n]``
-    (rad, m, ..., m), i.e. ``x[0] = θ_j``, ``x[i] = y_i`` at step j (i = 1..n, y_i at x = iΔx),
-    ``x[n+1] = θ_j − θ_{j−1}``, ``x[n+1+i] = y_i(j) − y_i(j−1)``; the second half divided by Δt is the
-    backward-difference velocity. Rest is ``x = 0``. Rows of C are :attr:`outputs`; the input is the
-    hub torque τ_j, N m, held over step j. A zero-order hold over k FD steps is
-    ``x_{j+k} = A^k x_j + (Σ_{i<k} A^i) B τ``.
-    """
-
-    A: np.ndarray
-    B: np.ndarray
-    C: np.ndarray
-    dt: float
-    outputs: tuple[str, ...] = OUTPUTS
 
 
 @dataclass(frozen=True, eq=False)
@@ -510,58 +489,3 @@ def build_fd_model(props: BeamProperties, sections: int, time_step: float, dampi
         lambda_squared=lam2, mass=mass, stiffness=K, force=force, omega=omega, modes=modes,
     )
 
-
-def bang_bang_torque(n_samples: int, time_step: float, amplitude: float, start: float, width: float) -> np.ndarray:
-    """Symmetric bang-bang hub torque, N m: +amplitude for ``width`` from ``start``, then −amplitude for ``width``.
-
-    Edges are placed on whole samples, ``s = round(start/Δt)`` and ``m = round(width/Δt)``:
-    ``τ[s:s+m] = +A``, ``τ[s+m:s+2m] = −A``, zero elsewhere (cut at ``n_samples``), so both halves
-    carry exactly the same impulse ``A·mΔt``.
-
-    Parameters
-    ----------
-    n_samples : int
-        Length N of the sequence.
-    time_step : float
-        Δt, s.
-    amplitude : float
-        τ₀, N m.
-    start : float
-        Start of the positive pulse, s (≥ 0).
-    width : float
-        Duration of each half, s (> 0).
-    """
-    if n_samples < 0:
-        raise ValueError(f"n_samples must be ≥ 0, got {n_samples}")
-    if not time_step > 0 or not width > 0 or not start >= 0:
-        raise ValueError(f"need time_step > 0, width > 0, start ≥ 0; got {time_step}, {width}, {start}")
-    s = int(round(start / time_step))
-    m = max(1, int(round(width / time_step)))
-    tau = np.zeros(int(n_samples))
-    tau[s : s + m] = amplitude
-    tau[s + m : s + 2 * m] = -amplitude
-    return tau
-
-
-def amplitude_spectrum(signal: np.ndarray, time_step: float) -> tuple[np.ndarray, np.ndarray]:
-    """One-sided amplitude spectrum of a real signal with a Hann window (mean removed).
-
-    Parameters
-    ----------
-    signal : ndarray, shape (N,)
-        Samples at spacing ``time_step`` (any unit u).
-    time_step : float
-        Δt, s.
-
-    Returns
-    -------
-    freq : ndarray
-        Frequencies, Hz (resolution 1/(NΔt)).
-    amplitude : ndarray
-        Amplitude of a sinusoid at each bin, u (the window's coherent gain is divided out).
-    """
-    x = np.asarray(signal, dtype=float)
-    x = x - x.mean()
-    win = np.hanning(len(x))
-    amp = np.abs(np.fft.rfft(x * win)) * 2.0 / win.sum()
-    return np.fft.rfftfreq(len(x), time_step), amp

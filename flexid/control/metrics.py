@@ -15,23 +15,10 @@ Pure numerical core: numpy/scipy only, no file I/O, no config objects.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Callable, Sequence
+from typing import Callable
 
 import numpy as np
 from scipy.optimize import brentq
-
-__all__ = [
-    "StepInfo",
-    "step_info",
-    "repeating_sequence",
-    "Margins",
-    "stability_margins",
-    "effort",
-    "residual_vibration",
-    "deviation",
-    "loop_cost",
-    "closed_loop_dc_gain",
-]
 
 
 @dataclass(frozen=True)
@@ -204,58 +191,6 @@ def step_info(
     )
 
 
-def repeating_sequence(
-    t: np.ndarray, times: Sequence[float], values: Sequence[float], *, start: float = 0.0, gain: float = 1.0
-) -> np.ndarray:
-    """Simulink's *Repeating Sequence*: a periodic piecewise-linear signal.
-
-    One period is the polyline through ``(times[i], values[i])``; the period is
-    ``times[-1]``. The signal is 0 before ``start`` and, from ``start`` on,
-    ``gain * f((t - start) mod period)``.
-
-    Parameters
-    ----------
-    t : array_like
-        Times, s.
-    times : sequence of float
-        Breakpoint times of one period, s, non-decreasing, ``times[0] == 0``,
-        ``times[-1] > 0``. A repeated time is a jump; at the jump the later value applies.
-    values : sequence of float
-        Values at the breakpoints (control units).
-    start : float
-        Switch-on time, s.
-    gain : float
-        Scale applied to the values.
-
-    Returns
-    -------
-    ndarray
-        The signal at ``t`` (same shape).
-
-    Examples
-    --------
-    Simulink's default, a sawtooth from 0 to 2 every 2 s: ``repeating_sequence(t, [0, 2], [0, 2])``.
-    """
-    t = np.asarray(t, dtype=float)
-    tp = np.asarray(times, dtype=float)
-    vp = np.asarray(values, dtype=float)
-    if tp.ndim != 1 or tp.shape != vp.shape or tp.size < 2:
-        raise ValueError("times and values must be 1-D sequences of the same length >= 2")
-    if tp[0] != 0 or np.any(np.diff(tp) < 0) or tp[-1] <= 0:
-        raise ValueError(f"times must start at 0, be non-decreasing and end > 0, got {list(tp)}")
-    period = tp[-1]
-    tau = np.mod(t - start, period)
-    # segment k spans [tp[k], tp[k+1]); side='right' makes a jump take its later value
-    k = np.clip(np.searchsorted(tp, tau, side="right") - 1, 0, tp.size - 2)
-    t0, t1 = tp[k], tp[k + 1]
-    v0, v1 = vp[k], vp[k + 1]
-    width = t1 - t0
-    with np.errstate(invalid="ignore", divide="ignore"):
-        frac = np.where(width > 0, (tau - t0) / np.where(width > 0, width, 1.0), 1.0)
-    out = gain * (v0 + frac * (v1 - v0))
-    return np.where(t >= start, out, 0.0)
-
-
 @dataclass(frozen=True)
 class Margins:
     """Classical margins of a loop ``L`` under unity negative feedback.
@@ -415,29 +350,6 @@ def deviation(y_disturbed: np.ndarray, y_nominal: np.ndarray) -> dict:
     return {"peak": float(np.max(np.abs(d))), "rms": float(np.sqrt(np.mean(d * d)))}
 
 
-def loop_cost(e: np.ndarray, sample_time: float, kind: str = "mse") -> float:
-    """Cost of an error record ``e_k``, ``k = 0 … K−1`` (eq. 25 and the tune stage's options).
-
-    ``mse = (1/K) Σ e_k²`` (eq. 25), ``ise = Ts Σ e_k²``, ``iae = Ts Σ |e_k|``,
-    ``itae = Ts Σ t_k |e_k|`` with ``t_k = k Ts``. A non-finite record costs ``+inf``.
-    """
-    e = np.asarray(e, dtype=float)
-    if not np.isfinite(e).all():
-        return float("inf")
-    if kind == "mse":
-        v = np.mean(e * e)
-    elif kind == "ise":
-        v = sample_time * np.sum(e * e)
-    elif kind == "iae":
-        v = sample_time * np.sum(np.abs(e))
-    elif kind == "itae":
-        v = sample_time * np.sum(np.arange(e.size) * sample_time * np.abs(e))
-    else:
-        raise ValueError(f"unknown cost {kind!r}; allowed: mse, ise, iae, itae")
-    v = float(v)
-    return v if np.isfinite(v) else float("inf")
-
-
 def closed_loop_dc_gain(kp: float, ki: float, plant_dc: float) -> float:
     """Steady-state ``y/r`` of the unity-feedback PID loop of eq. 24 (meaningful for a stable loop).
 
@@ -456,3 +368,4 @@ def closed_loop_dc_gain(kp: float, ki: float, plant_dc: float) -> float:
         return 1.0
     L1 = kp * plant_dc
     return float(L1 / (1.0 + L1)) if L1 != -1.0 else float("inf")
+

@@ -12,9 +12,17 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from flexid import sysid
-from flexid.arx import ArxModel, RlsResult, modal_frequencies, predict_one_step, regressors, rls, simulate
 from flexid.errors import DataError
+from flexid.ident import validation as sysid
+from flexid.ident.arx import (
+    ArxModel,
+    RlsResult,
+    modal_frequencies,
+    predict_one_step,
+    regressors,
+    rls,
+    simulate,
+)
 
 CRITERIA = ("mse_one_step", "mse_simulation", "aic", "fpe")
 

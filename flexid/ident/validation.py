@@ -17,7 +17,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import chdtrc  # χ² survival function (what scipy.stats.chi2.sf evaluates)
+from scipy.special import (
+    chdtrc,  # χ² survival function (what scipy.stats.chi2.sf evaluates)
+)
 
 # scipy.signal and scipy.stats are not imported at module level: importing them costs ~0.6 s
 # per process, and the identify stage needs only the Welch estimates below (numpy) and, for

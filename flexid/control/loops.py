@@ -1,0 +1,659 @@
+"""Closed loops of the discrete PID: around an ARX model (delta-operator realisation, poles,
+step responses) and around a state-space plant such as the FD beam (ZOH at the controller
+rate, physical units). Unity negative feedback, ``e = r − y``; the disturbance enters at the
+plant input. See ``docs/tuning.md``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from fractions import Fraction
+from math import comb
+
+import numpy as np
+from scipy.linalg import matrix_balance, schur
+
+from flexid.control.lti import power_minus_identity, simulate_lti, zoh_discretise
+from flexid.control.pid import gain_arrays, pid_state_space, pid_transfer_function
+
+
+def plant_polynomials(a, b, nk: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """ARX ``A(z⁻¹) = [1, a1…a_na]`` and ``B(z⁻¹) = [0]*nk + [b1…b_nb]`` from the coefficient lists."""
+    a = np.atleast_1d(np.asarray(a, dtype=float))
+    b = np.atleast_1d(np.asarray(b, dtype=float))
+    if nk < 1:
+        raise ValueError(f"nk must be ≥ 1 (the loop needs a strictly causal plant), got {nk}")
+    return np.concatenate([[1.0], a]), np.concatenate([np.zeros(nk), b])
+
+
+def closed_loop_polynomials(a, b, kp: float, ki: float, kd: float, N: float, Ts: float, nk: int = 1) -> dict[str, np.ndarray]:
+    """Closed-loop transfer functions in ``z⁻¹`` (for references and coarse sample times only).
+
+    With ``Q = Dc·A + Nc·B``: ``y = (Nc B r + Dc B d)/Q``, ``u = Nc (A r − B d)/Q``,
+    ``e = Dc (A r − B d)/Q``. Forming ``Q`` loses all significant digits when the poles are
+    within ~1e-4 of z = 1 (20 µs sampling); the functions of this module do not use it.
+    """
+    A, B = plant_polynomials(a, b, nk)
+    Nc, Dc = pid_transfer_function(kp, ki, kd, N, Ts)
+    DA, NB = np.convolve(Dc, A), np.convolve(Nc, B)
+    L = max(DA.size, NB.size)
+    Q = np.pad(DA, (0, L - DA.size)) + np.pad(NB, (0, L - NB.size))
+    return {"Q": Q, "Nc": Nc, "Dc": Dc, "A": A, "B": B}
+
+
+@dataclass(frozen=True)
+class DeltaPlant:
+    """The ARX plant in delta-operator state space: ``δx = A x + B v``, ``y = C x``, ``δ = (z − 1)/Ts``.
+
+    ``x_{k+1} = x_k + Ts (A x_k + B v_k)`` reproduces the ARX difference equation exactly
+    (same transfer function); ``A`` is diagonally balanced (powers of two, no rounding).
+    """
+
+    A: np.ndarray  # (n, n), 1/s
+    B: np.ndarray  # (n,)
+    C: np.ndarray  # (n,)
+    Ts: float
+
+    @property
+    def order(self) -> int:
+        return self.A.shape[0]
+
+
+def plant_delta(a, b, Ts: float, nk: int = 1) -> DeltaPlant:
+    """Convert the ARX plant to the delta operator exactly, then realise and balance it.
+
+    Parameters
+    ----------
+    a, b : array_like
+        ARX coefficients ``a1…a_na``, ``b1…b_nb``.
+    Ts : float
+        Sample time, s.
+    nk : int
+        Input delay in samples (≥ 1).
+
+    Notes
+    -----
+    With ``n = max(na, nb + nk − 1)`` the plant is ``Bz(z)/Az(z)`` with ``Az(z) = zⁿ A(z⁻¹)``.
+    Substituting ``z = 1 + Ts δ`` (``zᵐ = Σ_i C(m, i) Tsⁱ δⁱ``) gives the monic
+    ``D(δ) = δⁿ + Σ_{i<n} d_i δⁱ``, ``d_i = Σ_j A_j C(n − j, i) / Ts^{n−i}``, and the same for
+    the numerator. The sums are done in exact rational arithmetic (``fractions.Fraction``
+    of the binary floats), so the delta coefficients are the correctly rounded values of
+    the given model; in floating point they would cancel to noise at 20 µs.
+    """
+    A, B = plant_polynomials(a, b, nk)
+    if not (np.isfinite(A).all() and np.isfinite(B).all()):
+        raise ValueError("ARX coefficients must be finite")
+    n = max(A.size, B.size) - 1
+    A = np.pad(A, (0, n + 1 - A.size))
+    B = np.pad(B, (0, n + 1 - B.size))
+    ts = Fraction(float(Ts))
+    Af = [Fraction(float(x)) for x in A]
+    Bf = [Fraction(float(x)) for x in B]
+    d = np.empty(n)
+    beta = np.empty(n)
+    for i in range(n):
+        scale = ts ** (n - i)
+        d[i] = float(sum(Af[j] * comb(n - j, i) for j in range(n - i + 1)) / scale)
+        beta[i] = float(sum(Bf[j] * comb(n - j, i) for j in range(n - i + 1)) / scale)
+    # controllable canonical form in δ, state [ξ^(n-1), …, ξ]
+    Am = np.zeros((n, n))
+    Am[0, :] = -d[::-1]
+    if n > 1:
+        Am[np.arange(1, n), np.arange(n - 1)] = 1.0
+    Bv = np.zeros(n)
+    Bv[0] = 1.0
+    Cv = beta[::-1].copy()
+    Ab, (scale, _perm) = matrix_balance(Am, permute=False, separate=True)
+    return DeltaPlant(A=Ab, B=Bv / scale, C=Cv * scale, Ts=float(Ts))
+
+
+def _loop_delta(plant: DeltaPlant, kp, ki, kd, N: float, with_reference_state: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Closed loop in δ: state ``X = [x_p, x_I, f]`` (+ ``r`` as a constant state).
+
+    ``e = r − C x_p``; ``u = (Kp + Kd N) e + x_I − Kd N f``; ``δx_p = A x_p + B (u + d)``;
+    ``δx_I = Ki e`` (forward-Euler integrator, ``x_I`` is the integral term of ``u``);
+    ``δf = N (e − f)`` (forward-Euler filter; ``Kd N (e − f)`` is the derivative term).
+
+    Returns
+    -------
+    Acl : (P, M, M), Br : (P, M) input matrix of r, Bd : (M,) input matrix of d
+        (with ``with_reference_state`` the last state is r, ``δr = 0``, and Br is its column).
+    """
+    kp, ki, kd = gain_arrays(kp, ki, kd)
+    n = plant.order
+    P = kp.size
+    M = n + 2 + (1 if with_reference_state else 0)
+    Ap, Bp, Cp = plant.A, plant.B, plant.C
+    kpd = kp + kd * N
+    kdn = kd * N
+    Acl = np.zeros((P, M, M))
+    Acl[:, :n, :n] = Ap[None] - kpd[:, None, None] * np.outer(Bp, Cp)[None]
+    Acl[:, :n, n] = Bp[None, :]
+    Acl[:, :n, n + 1] = -kdn[:, None] * Bp[None, :]
+    Acl[:, n, :n] = -ki[:, None] * Cp[None, :]
+    Acl[:, n + 1, :n] = -N * Cp[None, :]
+    Acl[:, n + 1, n + 1] = -N
+    Br = np.zeros((P, M))
+    Br[:, :n] = kpd[:, None] * Bp[None, :]
+    Br[:, n] = ki
+    Br[:, n + 1] = N
+    Bd = np.zeros(M)
+    Bd[:n] = Bp
+    if with_reference_state:
+        Acl[:, :, M - 1] = Br
+        Br = Br.copy()
+    return Acl, Br, Bd
+
+
+def loop_templates(plant: DeltaPlant, N: float) -> np.ndarray:
+    """The δ-loop with the reference state (:func:`_loop_delta`) as ``T0 + (Kp + Kd N) T1 + Kd N T2 + Ki T3``.
+
+    Returns ``[T0, T1, T2, T3]``, shape (4, M, M), ``M = n + 3``.
+    """
+    n = plant.order
+    M = n + 3
+    Ap, Bp, Cp = plant.A, plant.B, plant.C
+    T = np.zeros((4, M, M))
+    T[0, :n, :n] = Ap
+    T[0, :n, n] = Bp
+    T[0, n + 1, :n] = -N * Cp
+    T[0, n + 1, n + 1] = -N
+    T[0, n + 1, M - 1] = N
+    T[1, :n, :n] = -np.outer(Bp, Cp)
+    T[1, :n, M - 1] = Bp
+    T[2, :n, n + 1] = -Bp
+    T[3, n, :n] = -Cp
+    T[3, n, M - 1] = 1.0
+    return T
+
+
+def closed_loop_poles(a, b, kp, ki, kd, N: float, Ts: float, nk: int = 1) -> np.ndarray:
+    """Poles (in z) of the loop of eq. 24 around the ARX plant.
+
+    Computed as ``z = 1 + Ts λ`` from the eigenvalues ``λ`` of the delta-operator loop (accurate
+    at any sample time). For ``Ki = 0`` the integrator pole z = 1 is cancelled (unreachable
+    from r and d, invisible in y) and left out. Scalar gains give shape (n + 2,) or (n + 1,)
+    for Ki = 0; arrays give (P, n + 2) with nan padding in Ki = 0 rows.
+    """
+    scalar = np.ndim(kp) == 0 and np.ndim(ki) == 0 and np.ndim(kd) == 0
+    lam = _loop_eigenvalues(plant_delta(a, b, Ts, nk), kp, ki, kd, N)
+    z = 1.0 + Ts * lam
+    if scalar:
+        row = z[0]
+        return row[~np.isnan(row)]
+    return z
+
+
+def _loop_eigenvalues(plant: DeltaPlant, kp, ki, kd, N: float) -> np.ndarray:
+    kp, ki, kd = gain_arrays(kp, ki, kd)
+    Acl, _, _ = _loop_delta(plant, kp, ki, kd, N, with_reference_state=False)
+    n = plant.order
+    P, M, _ = Acl.shape
+    lam = np.full((P, M), np.nan + 0j)
+    integ = ki != 0
+    if integ.any():
+        lam[integ] = np.linalg.eigvals(Acl[integ])
+    if (~integ).any():
+        keep = np.r_[np.arange(n), n + 1]
+        lam[~integ, : M - 1] = np.linalg.eigvals(Acl[~integ][:, keep][:, :, keep])
+    return lam
+
+
+def spectral_radius(a, b, kp, ki, kd, N: float, Ts: float, nk: int = 1) -> np.ndarray:
+    """Largest closed-loop pole modulus, shape (P,) (≥ 1: unstable or marginal).
+
+    ``|1 + Ts λ|² = 1 + Ts (2 Re λ + Ts |λ|²)`` is evaluated without forming ``1 + Ts λ``.
+    """
+    lam = _loop_eigenvalues(plant_delta(a, b, Ts, nk), kp, ki, kd, N)
+    with np.errstate(invalid="ignore"):
+        g = Ts * (2.0 * lam.real + Ts * np.abs(lam) ** 2)
+        return np.sqrt(1.0 + np.nanmax(g, axis=1))
+
+
+@dataclass(frozen=True)
+class ClosedLoopResponse:
+    """Signals of the loop at samples ``k = 0 … K−1``.
+
+    Attributes
+    ----------
+    y : ndarray
+        Plant output (the ARX model's output units).
+    u : ndarray
+        Controller output, before the disturbance is added.
+    e : ndarray
+        Error ``r − y``.
+    """
+
+    y: np.ndarray
+    u: np.ndarray
+    e: np.ndarray
+
+
+def _simulate_delta(Acl: np.ndarray, Bw: np.ndarray, Ts: float, w: np.ndarray) -> np.ndarray:
+    """States of ``X_{k+1} = X_k + Ts (Acl X_k + Bw w_k)``, ``X_0 = 0``, shape (K, M).
+
+    Complex Schur form ``D⁻¹ Acl D = U T Uᴴ`` of the balanced matrix (``D`` diagonal, powers of
+    two; ``U`` unitary, so well conditioned even for a nearly defective loop, unlike an
+    eigenvector basis): the triangular recursion is solved from the
+    last state up, each one a first-order recursion with pole ``1 + Ts T_ii`` filtered exactly
+    by :func:`scipy.signal.lfilter`, its input the drive plus the already computed states.
+    """
+    from scipy.signal import lfilter
+
+    K = w.shape[0]
+    M = Acl.shape[0]
+    # balance first (exact diagonal scaling by powers of two): at 20 µs the δ-loop mixes modes
+    # near λ = −1 with modes near λ = −1e5, and an unbalanced Schur form moves the slow
+    # eigenvalues by ~1e-5 relative (measured on the paper's order-4 model)
+    Ab, (scale, _perm) = matrix_balance(Acl, permute=False, separate=True)
+    T, U = schur(Ab.astype(complex), output="complex")
+    drive = Ts * (w @ (U.conj().T @ (Bw / scale[:, None]).astype(complex)).T)  # (K, M)
+    xi = np.empty((K, M), dtype=complex)
+    for i in range(M - 1, -1, -1):
+        s = drive[:, i]
+        if i < M - 1:
+            s = s + Ts * (xi[:, i + 1 :] @ T[i, i + 1 :])
+        xi[:, i] = lfilter([0.0, 1.0], [1.0, -(1.0 + Ts * T[i, i])], s)
+    return (xi @ U.T).real * scale[None, :]
+
+
+def simulate_closed_loop(
+    a, b, kp: float, ki: float, kd: float, N: float, Ts: float,
+    reference: np.ndarray, disturbance: np.ndarray | None = None, nk: int = 1,
+) -> ClosedLoopResponse:
+    """Simulate the unity-feedback loop of eq. 24 around the ARX plant from rest.
+
+    Parameters
+    ----------
+    a, b : array_like
+        ARX coefficients ``a1…a_na`` and ``b1…b_nb`` (plant ``B/A`` with ``nk`` samples of delay).
+    kp, ki, kd : float
+        PID gains (eq. 24): 1, 1/s, s.
+    N : float
+        Derivative filter coefficient, 1/s (``0 < N·Ts < 2`` for a stable filter).
+    Ts : float
+        Sample time, s.
+    reference : ndarray, shape (K,)
+        Reference ``r_k``.
+    disturbance : ndarray, shape (K,), optional
+        Added to the controller output at the plant input: plant input ``= u + d``.
+
+    Returns
+    -------
+    ClosedLoopResponse
+        ``y``, ``u`` (controller output, before ``d``) and ``e = r − y``; sample ``k`` of each
+        equals the per-sample difference equations of plant and controller.
+    """
+    r = np.asarray(reference, dtype=float)
+    K = r.size
+    d = np.zeros(K) if disturbance is None else np.asarray(disturbance, dtype=float)
+    if d.shape != r.shape:
+        raise ValueError(f"disturbance has shape {d.shape}, reference {r.shape}")
+    plant = plant_delta(a, b, Ts, nk)
+    n = plant.order
+    Acl, Br, Bd = _loop_delta(plant, kp, ki, kd, N, with_reference_state=False)
+    Acl, Br = Acl[0], Br[0]
+    keep = np.arange(n + 2) if ki != 0 else np.r_[np.arange(n), n + 1]  # Ki = 0: x_I ≡ 0
+    A_ = Acl[np.ix_(keep, keep)]
+    Bw = np.stack([Br[keep], Bd[keep]], axis=1)
+    with np.errstate(over="ignore", invalid="ignore"):
+        Xk = _simulate_delta(A_, Bw, Ts, np.stack([r, d], axis=1))
+        X = np.zeros((K, n + 2))
+        X[:, keep] = Xk
+        y = X[:, :n] @ plant.C
+        e = r - y
+        u = (kp + kd * N) * e + X[:, n] - kd * N * X[:, n + 1]
+    return ClosedLoopResponse(y=y, u=u, e=e)
+
+
+def step_response(a, b, kp, ki, kd, N: float, Ts: float, samples: int, reference: float = 1.0, nk: int = 1) -> ClosedLoopResponse:
+    """Closed-loop response to a step of height ``reference`` at ``k = 0``, ``samples`` long."""
+    return simulate_closed_loop(a, b, kp, ki, kd, N, Ts, np.full(int(samples), float(reference)), nk=nk)
+
+
+def step_response_at(a, b, kp, ki, kd, N: float, Ts: float, step: int, count: int, reference: float = 1.0, nk: int = 1) -> ClosedLoopResponse:
+    """Step response at the evenly spaced samples ``k = 0, step, 2·step, …`` (``count`` of them), without stepping.
+
+    With the reference as a constant state the loop is ``X_{k+1} = F X_k``; ``Fˢ − I`` is formed
+    once by binary powers and ``X_{(j+1)s} = X_{js} + (Fˢ − I) X_{js}``, so a 500 000-sample
+    horizon costs ``count`` small matrix-vector products. Exact up to rounding.
+    """
+    step, count = int(step), int(count)
+    plant = plant_delta(a, b, Ts, nk)
+    n = plant.order
+    Acl, _, _ = _loop_delta(plant, kp, ki, kd, N, with_reference_state=True)
+    Es = power_minus_identity(Ts * Acl[0], step)
+    M = Es.shape[0]
+    X = np.zeros((count, M))
+    x = np.zeros(M)
+    x[M - 1] = float(reference)
+    with np.errstate(over="ignore", invalid="ignore"):
+        for j in range(count):
+            X[j] = x
+            x = x + Es @ x
+        y = X[:, :n] @ plant.C
+        e = X[:, M - 1] - y
+        u = (kp + kd * N) * e + X[:, n] - kd * N * X[:, n + 1]
+    return ClosedLoopResponse(y=y, u=u, e=e)
+
+
+def regressor_loop(a, b, nk: int, N: float, Ts: float, G: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The loop of eq. 24 around the ARX model in regressor coordinates, for a population.
+
+    State ``[y(t−1) … y(t−na), v(t−1) … v(t−nb'), ξ, η]`` (``v`` the plant input, ``nb' = nb + nk − 1``
+    with the delay as leading zero coefficients), so one step *is* the ARX difference equation and
+    the PID recursion of eq. 24 (``ξ⁺ = ξ + Ki Ts e``, ``η⁺ = (1 − N Ts) η + e``,
+    ``u = ξ − Kd N² Ts η + (Kp + Kd N) e``). Every state is a past signal value, O(1) in normalised
+    units: no polynomial products, no δ-coefficients (which grow like Ts^−order).
+
+    Returns
+    -------
+    A : ndarray (P, n, n)
+    Br : ndarray (P, n)
+        Input matrix of a unit reference.
+    cy : ndarray (n,)
+        ``y(t) = cy · x_t``.
+    """
+    a = np.atleast_1d(np.asarray(a, dtype=float))
+    bb = np.concatenate([np.zeros(int(nk) - 1), np.atleast_1d(np.asarray(b, dtype=float))])
+    na, nb = a.size, bb.size
+    n = na + nb + 2
+    xi, eta = na + nb, na + nb + 1
+    cy = np.concatenate([-a, bb, [0.0, 0.0]])
+    T = np.zeros((4, n, n))  # A = T0 + Dc·T1 + (Kd N² Ts)·T2 + (Ki Ts)·T3
+    R = np.zeros((4, n))
+    T[0, 0] = cy
+    for i in range(1, na):
+        T[0, i, i - 1] = 1.0
+    for i in range(1, nb):
+        T[0, na + i, na + i - 1] = 1.0
+    T[0, na, xi] = 1.0  # v = ξ + …
+    T[1, na] = -cy  # … + Dc (r − y)
+    R[1, na] = 1.0
+    T[2, na, eta] = -1.0  # … − Kd N² Ts η
+    T[3, xi] = -cy  # ξ⁺ = ξ + Ki Ts (r − y)
+    R[3, xi] = 1.0
+    T[0, xi, xi] = 1.0
+    T[0, eta] = -cy  # η⁺ = p η + (r − y)
+    T[0, eta, eta] = 1.0 - N * Ts
+    R[0, eta] = 1.0
+    coef = np.column_stack([np.ones(len(G)), G[:, 0] + G[:, 2] * N, G[:, 2] * N * N * Ts, G[:, 1] * Ts])
+    A = (coef @ T.reshape(4, -1)).reshape(len(G), n, n)
+    return A, coef @ R, cy
+
+
+#: output rows of the beam's C, as :data:`flexid.beam.OUTPUTS`
+BEAM_OUTPUTS = ("hub_angle", "tip_displacement", "tip_deflection")
+
+
+@dataclass(frozen=True)
+class FDLoop:
+    """The augmented closed loop at the controller rate: state ``[x; ξ; η]``, inputs ``[r, d]``.
+
+    Attributes
+    ----------
+    A, B : ndarray
+        ``X_{j+1} = A X_j + B [r_j, d_j]``.
+    outputs : dict of name -> (C, D)
+        Rows at the controller samples: ``y`` (normalised tip displacement), ``u`` (PID
+        output), ``torque`` (N m), and the beam outputs ``hub_angle`` (rad),
+        ``tip_displacement`` (m), ``tip_deflection`` (m).
+    fine : dict of name -> (C, D)
+        For ``tip_displacement`` and ``tip_deflection``: ``k`` rows each, the value ``i`` FD
+        steps into the hold interval (row 0 = the sample itself).
+    sample_time, fd_time_step : float
+        Ts and Δt, s.
+    hold : int
+        k = Ts / Δt.
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    outputs: dict
+    fine: dict
+    sample_time: float
+    fd_time_step: float
+    hold: int
+
+    def poles(self) -> np.ndarray:
+        """Closed-loop eigenvalues (in z)."""
+        if not np.isfinite(self.A).all():
+            return np.array([np.inf + 0j])
+        return np.linalg.eigvals(self.A)
+
+    @property
+    def spectral_radius(self) -> float:
+        """Largest closed-loop eigenvalue modulus (< 1: asymptotically stable)."""
+        return float(np.max(np.abs(self.poles())))
+
+    def dc_gain(self, output: str = "y") -> float:
+        """Steady-state response of ``output`` to a unit reference (``C (I − A)^{-1} B_r + D_r``)."""
+        C, D = self.outputs[output]
+        n = self.A.shape[0]
+        try:
+            x = np.linalg.solve(np.eye(n) - self.A, self.B[:, 0])
+        except np.linalg.LinAlgError:
+            return float("nan")
+        return float(C @ x + D[0])
+
+
+def build_fd_loop(
+    A: np.ndarray,
+    B: np.ndarray,
+    C: np.ndarray,
+    *,
+    fd_time_step: float,
+    hold: int,
+    kp: float,
+    ki: float,
+    kd: float,
+    N: float,
+    u_scale: float,
+    y_scale: float,
+    measured: int = 1,
+) -> FDLoop:
+    """Close the PID loop around the FD beam.
+
+    Parameters
+    ----------
+    A, B, C : ndarray
+        The FD beam at Δt: ``x⁺ = A x + B τ`` (τ in N m), rows of ``C`` = hub angle (rad), tip
+        displacement (m), tip deflection (m).
+    fd_time_step : float
+        Δt, s.
+    hold : int
+        k: controller sample time ``Ts = k Δt`` (zero-order hold over k FD steps).
+    kp, ki, kd, N : float
+        PID of eq. 24 in normalised units.
+    u_scale, y_scale : float
+        Normalisation (physical = normalised × scale): ``τ = u_scale (u + d)``, ``y_n = y / y_scale``.
+    measured : int
+        Row of ``C`` the controller measures (1 = tip displacement).
+
+    Returns
+    -------
+    FDLoop
+    """
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float).reshape(-1)
+    C = np.atleast_2d(np.asarray(C, dtype=float))
+    if not (u_scale > 0 and y_scale > 0):
+        raise ValueError(f"u_scale and y_scale must be > 0, got {u_scale}, {y_scale}")
+    k = int(hold)
+    Ts = k * fd_time_step
+    Ad, Bd, powers, sums = zoh_discretise(A, B, k)
+    Ac, Bc, Cc, Dc = pid_state_space(kp, ki, kd, N, Ts)
+    n = A.shape[0]
+    Cy = C[measured] / y_scale  # normalised measurement row, 1/m
+    us = float(u_scale)
+
+    # torque τ = us (u + d), u = Cc xc + Dc (r − Cy x)
+    tq_C = np.concatenate([-us * Dc * Cy, us * Cc])
+    tq_D = np.array([us * Dc, us])
+    Acl = np.zeros((n + 2, n + 2))
+    Acl[:n, :n] = Ad
+    Acl += np.outer(np.concatenate([Bd, np.zeros(2)]), tq_C)
+    Acl[n:, :n] = -np.outer(Bc, Cy)
+    Acl[n:, n:] = Ac
+    Bcl = np.zeros((n + 2, 2))
+    Bcl[:n] = np.outer(Bd, tq_D)
+    Bcl[n:, 0] = Bc
+
+    outputs = {
+        "y": (np.concatenate([Cy, [0.0, 0.0]]), np.zeros(2)),
+        "u": (np.concatenate([-Dc * Cy, Cc]), np.array([Dc, 0.0])),
+        "torque": (tq_C, tq_D),
+    }
+    for i, name in enumerate(BEAM_OUTPUTS[: C.shape[0]]):
+        outputs[name] = (np.concatenate([C[i], [0.0, 0.0]]), np.zeros(2))
+    fine = {}
+    for name in ("tip_displacement", "tip_deflection"):
+        if name not in outputs:
+            continue
+        c = C[BEAM_OUTPUTS.index(name)]
+        rows_C, rows_D = [], []
+        for P, SB in zip(powers, sums):
+            g = float(c @ SB)  # response i steps in to the held torque, per N m
+            rows_C.append(np.concatenate([c @ P, [0.0, 0.0]]) + g * tq_C)
+            rows_D.append(g * tq_D)
+        fine[name] = (np.array(rows_C), np.array(rows_D))
+    return FDLoop(A=Acl, B=Bcl, outputs=outputs, fine=fine, sample_time=Ts, fd_time_step=float(fd_time_step), hold=k)
+
+
+def build_arx_loop(a, b, *, kp: float, ki: float, kd: float, N: float, Ts: float, u_scale: float = 1.0) -> FDLoop:
+    """The PID of eq. 24 around the ARX model, as an augmented LTI system for :func:`simulate_lti`.
+
+    The state is the ARX regressor itself, ``[y(t−1) … y(t−na), v(t−1) … v(t−nb), ξ, η]`` with
+    ``v = u + d`` the plant input, so one step of the system *is* the difference equation
+    ``y(t) = −Σ a_i y(t−i) + Σ b_i v(t−i)`` (nk = 1): no polynomial products are formed, which
+    keeps 20 µs models with poles within 1e-5 of z = 1 accurate (the closed-loop polynomial
+    ``Dc·A + Nc·B`` loses those digits).
+
+    Parameters
+    ----------
+    a, b : array_like
+        ARX coefficients ``a1 … a_na``, ``b1 … b_nb`` (normalised units).
+    kp, ki, kd, N, Ts : float
+        PID of eq. 24 and the sample time, s.
+    u_scale : float
+        Torque per normalised control unit (for the ``torque`` output), N m.
+
+    Returns
+    -------
+    FDLoop
+        With outputs ``y``, ``u`` and ``torque`` (no beam outputs, ``hold = 1``).
+    """
+
+    na, nb = np.size(a), np.size(b)
+    A3, Br, Cy = regressor_loop(a, b, 1, N, Ts, np.array([[kp, ki, kd]], dtype=float))
+    A = A3[0]
+    xi = na + nb
+    if ki == 0.0:  # no integrator: park ξ at z = 0 with no output (see pid_state_space)
+        A[xi, xi] = 0.0
+        A[na, xi] = 0.0
+    # v(t) = Cc xc + Dc (r − y(t)) + d: row na of A is the controller output u as a function of x
+    Dc = float(kp + kd * N)
+    B = np.zeros((A.shape[0], 2))
+    B[:, 0] = Br[0]
+    B[na, 1] = 1.0
+    u_C = A[na].copy()
+    outputs = {
+        "y": (Cy, np.zeros(2)),
+        "u": (u_C, np.array([Dc, 0.0])),
+        "torque": (u_scale * u_C, u_scale * np.array([Dc, 1.0])),
+    }
+    return FDLoop(A=A, B=B, outputs=outputs, fine={}, sample_time=float(Ts), fd_time_step=float(Ts), hold=1)
+
+
+@dataclass(frozen=True)
+class FDLoopResponse:
+    """Signals of the FD closed loop.
+
+    Attributes
+    ----------
+    t : ndarray
+        Controller sample times ``j Ts``, s.
+    y : ndarray
+        Measured tip displacement, normalised (``/ y_scale``).
+    u : ndarray
+        PID output (normalised control units), before the disturbance.
+    torque : ndarray
+        Hub torque ``u_scale (u + d)``, N m.
+    hub_angle, tip_displacement, tip_deflection : ndarray
+        Beam outputs at the controller samples (rad, m, m).
+    t_fine : ndarray
+        FD sample times ``i Δt``, s (only if requested, else empty).
+    tip_displacement_fine, tip_deflection_fine : ndarray
+        The beam at every FD step (m), including between controller samples.
+    spectral_radius : float
+        Of the closed-loop matrix; < 1 is asymptotically stable.
+    dc_gain : float
+        Steady-state ``y / r`` (1 with integral action, for a stable loop).
+    """
+
+    t: np.ndarray
+    y: np.ndarray
+    u: np.ndarray
+    torque: np.ndarray
+    hub_angle: np.ndarray
+    tip_displacement: np.ndarray
+    tip_deflection: np.ndarray
+    t_fine: np.ndarray
+    tip_displacement_fine: np.ndarray
+    tip_deflection_fine: np.ndarray
+    spectral_radius: float
+    dc_gain: float
+
+
+def simulate_fd_loop(
+    loop: FDLoop, reference: np.ndarray, disturbance: np.ndarray | None = None, *, fine: bool = False
+) -> FDLoopResponse:
+    """Simulate an :class:`FDLoop` from rest.
+
+    Parameters
+    ----------
+    loop : FDLoop
+    reference : ndarray (K,)
+        ``r_j`` at the controller samples, normalised output units.
+    disturbance : ndarray (K,), optional
+        ``d_j`` added to the PID output (normalised control units).
+    fine : bool
+        Also return the tip displacement and deflection at every FD step.
+    """
+    r = np.asarray(reference, dtype=float)
+    K = r.size
+    d = np.zeros(K) if disturbance is None else np.asarray(disturbance, dtype=float)
+    if d.shape != r.shape:
+        raise ValueError(f"disturbance has shape {d.shape}, reference {r.shape}")
+    U = np.column_stack([r, d])
+    names = list(loop.outputs)
+    Cs = [loop.outputs[nm][0] for nm in names]
+    Ds = [loop.outputs[nm][1] for nm in names]
+    fine_names = list(loop.fine) if fine else []
+    for nm in fine_names:
+        Cs.extend(loop.fine[nm][0])
+        Ds.extend(loop.fine[nm][1])
+    Y = simulate_lti(loop.A, loop.B, np.array(Cs), np.array(Ds), U)
+    out = {nm: Y[:, i] for i, nm in enumerate(names)}
+    k = loop.hold
+    col = len(names)
+    fine_out = {}
+    for nm in fine_names:
+        fine_out[nm] = Y[:, col : col + k].reshape(-1)
+        col += k
+    empty = np.zeros(0)
+    return FDLoopResponse(
+        t=np.arange(K) * loop.sample_time,
+        y=out["y"],
+        u=out["u"],
+        torque=out["torque"],
+        hub_angle=out.get("hub_angle", empty),
+        tip_displacement=out.get("tip_displacement", empty),
+        tip_deflection=out.get("tip_deflection", empty),
+        t_fine=np.arange(K * k) * loop.fd_time_step if fine else empty,
+        tip_displacement_fine=fine_out.get("tip_displacement", empty),
+        tip_deflection_fine=fine_out.get("tip_deflection", empty),
+        spectral_radius=loop.spectral_radius,
+        dc_gain=loop.dc_gain("y"),
+    )
+

@@ -1,0 +1,103 @@
+# What a careful engineer would run with the paper's method (DESIGN.md §5): the same beam and
+# manoeuvre as configs/paper.yaml, but identification at a sample time a controller can use,
+# realistic noise and damping, and every controller checked on the FD beam it was identified from.
+name: recommended
+seed: 1                          # one seed drives the output noise, GA and PSO
+
+simulate:
+  beam:                          # the same aluminium laboratory beam as configs/paper.yaml
+    length: 0.9                  # m
+    width: 0.019008              # m
+    thickness: 0.0032004         # m, bending direction
+    youngs_modulus: 71e9         # Pa, aluminium
+    density: 2710                # kg/m^3, aluminium
+  hub_inertia: 5.8598e-4         # kg m^2, the rig's motor hub
+  payload_mass: 0.0              # kg, no payload (as the paper)
+  damping_ratio: 0.01            # 1 % modal damping: a bare aluminium beam in air has ~0.5-2 %;
+                                 # zero damping makes the FD plant's modes ring forever in closed loop
+  sections: 20                   # 20 FD segments: the first three modes of the discretised beam are
+                                 # 13.3, 34.8 and 63.5 Hz (flexid.beam, this config)
+  time_step: 2.0e-5              # s: λ² ≈ 0.0022, far inside the explicit scheme's 0.25 limit, and
+                                 # a small time-discretisation error (ωΔt ≈ 0.008 at the third mode)
+  duration: 3.0                  # s: the 0.65 s manoeuvre plus 2.35 s of free vibration, 750 samples at 4 ms
+                                 # (375 per half: order 16's 32 parameters need 330, 10 per parameter)
+  torque:                        # the bang-bang manoeuvre of configs/paper.yaml
+    kind: bang_bang
+    amplitude: 0.3               # N m
+    start: 0.1                   # s of rest, so the data start at equilibrium
+    width: 0.275                 # s per half. The pulse spectrum ∝ sin²(πfT)/f has zeros at f = k/T; 0.3 s
+                                 # put one at 13.33 Hz, on mode 1 (13.25 Hz). At 0.275 s f·T = 3.64, 9.58,
+                                 # 17.46 for modes 1-3, all far from integers: post-pulse tip amplitudes
+                                 # 8.4, 1.5, 0.26 mm (0.22, 1.5, 0.075 mm at 0.3 s; flexid.beam, 1 % damping)
+  output_noise_std: 0.0005       # m: 0.1 % of the 0.51 m tip swing, a good tip sensor (laser or camera),
+                                 # so the RLS sees noise. Order 16's free-run fit % on validation (seed 1):
+                                 # +67 noise-free, +39 at 0.2 mm, -97 here, -316 at 1 mm, -1595 at 5 mm
+                                 # (seeds 2-5 here: +42, +5, +20, +70). The validation half is the beam at
+                                 # rest with 1.9 mm RMS of decaying vibration, and the free-run error is
+                                 # mostly a slow rigid-body drift (6.6 mm by the end); with a straight line
+                                 # removed from the error it is 0.14 mm RMS, a fit of 92 %
+
+identify:
+  input: torque                  # u: hub torque
+  output: tip_displacement       # y: tip position
+  decimate: 200                  # 20 µs x 200 = 4 ms: Nyquist 125 Hz is 2x the third mode (63.5 Hz), and
+                                 # 4 ms is a realistic controller rate. At 1 ms and 2 ms (decimate 50, 100)
+                                 # no order up to 16 places a pole within 10 % of 13.25 or 34.8 Hz (the
+                                 # nearest: 29.8-30.3 Hz, ζ ≥ 0.13); at 20 µs the poles crowd at z = 1
+  normalize: true                # u and y in [-1, 1] as the paper; scales go to model.json
+  split: 0.5                     # half estimates, half validates
+  orders: [2, 4, 6, 8, 10, 12, 16] # order 2 is the rigid body only; each flexible mode needs 2 more, and
+                                 # the truncated higher modes and the noise need spare poles: order 10
+                                 # finds 13.6, 35.5, 65.5 Hz with ζ 0.19, 0.05, 0.03 (FD: 0.01), order 12
+                                 # 13.26, 34.85, 63.61 Hz, order 16 13.25, 34.82, 63.52 Hz, ζ 0.010-0.014
+  forgetting_factor: 1.0         # a time-invariant plant: no forgetting
+  initial_covariance: 1.0e+6     # P(0) = 1e6 I, the textbook choice; at 4 ms it moves the coefficients by
+                                 # 0.02-15 % from plain least squares (sweep[].batch_ls_relative_difference),
+                                 # but P(0) = 1e8-1e12 selects the same order 16 with the same 13.25/34.82 Hz modes
+  select: mse_simulation         # rank orders by the free-run (simulation) MSE on the validation half:
+                                 # the controller is tuned on the model's simulated response, not on
+                                 # one-step predictions (the one-step MSE also picks 16 here)
+
+tune:
+  model_order: best              # the order picked by identify
+  filter_coefficient: 10.0       # N, 1/s: derivative filter corner 1.6 Hz, well below the first mode
+                                 # (13.3 Hz). With MATLAB's default N = 100 (corner 16 Hz) the filter's
+                                 # phase lead at the first mode destabilises it on the FD beam: on a
+                                 # 5x5x5 grid over the box below (this config's order-16 model and FD
+                                 # beam), 75 of 125 gain triples have a growing ~13 Hz closed-loop pole at
+                                 # N = 100, none at N = 10 (its 63 unstable triples are slow rigid-body
+                                 # instabilities the model shows too). N·Ts = 0.04 < 2
+  bounds:                        # normalised units (u_scale 0.338 N m: the 0.3 N m pulse's peak after the
+                                 # decimation filter's overshoot; y_scale 0.512 m). The MSE optimum of
+                                 # eq. 25 sits on the box's edge (the fastest loop allowed), so the box sets
+                                 # the bandwidth. The step's torque peaks at (Kp + Kd·N)·u_scale, the first
+                                 # sample: Kd ≤ 0.2 keeps it at 0.72 N m, 2.4x the manoeuvre's 0.3 N m
+                                 # (the box Kp ≤ 3, Ki ≤ 1, Kd ≤ 1 gave Kp ≈ Ki ≈ 0, Kd = 1: 3.4 N m and
+                                 # 0.33 m of tip deflection on the FD beam). Ki ≥ 0.01: on a double
+                                 # integrator the MSE optimum drives Ki to 0, a PD whose idle integrator
+                                 # leaves a closed-loop pole at z = 1 (flagged unstable on the FD beam).
+                                 # With this box (seed 1) GA and PSO rise in 0.39 / 0.37 s, overshoot 18 /
+                                 # 20 % and settle in 3.8 / 3.4 s on the FD beam, within 0.01 s and 0.4 %
+                                 # of the model (seeds 2, 4, 5: rise 0.34-0.38 s, overshoot 19-27 %)
+    kp: [0, 1]
+    ki: [0.01, 1]
+    kd: [0, 0.2]
+  horizon: 10.0                  # s: as Figs. 13 and 15, 2 500 steps at 4 ms; the tuned loops settle in < 4 s
+  reference: 1.0                 # unit step in normalised output units (≈ y_scale metres at the tip)
+  cost: mse                      # eq. 25, so the two configs compare
+  optimizers: [ga, pso]
+  ga: {population: 50, generations: 100, crossover_rate: 0.8, mutation_rate: 0.2, elite: 1}   # 100 iterations (Sec. 4.1)
+  pso: {particles: 50, iterations: 100, c1: 2.0, c2: 2.0, inertia: [0.9, 0.4]}              # c1 + c2 = 4 (Sec. 3.2.1)
+
+evaluate:
+  # Fig. 14's repeating sequence: a sawtooth from 0 to 2 every 2 s (the Simulink default), here
+  # scaled by gain 0.1: 0 to 0.2 normalised units, i.e. up to 0.068 N m of hub torque, 20 % of
+  # the 0.34 N m manoeuvre - a realistic load or friction disturbance. At gain 1
+  # (0.68 N m, twice the manoeuvre torque) it swamps the step: the tip is pushed 7 normalised
+  # units (3.6 m of arc) off the reference, which says nothing about the controllers. Even at 0.1 the
+  # MSE-tuned loops (Ki at its lower bound) deviate 0.71 units (0.36 m) at peak: eq. 25 tunes for
+  # step tracking, not for load rejection.
+  disturbance: {kind: repeating_sequence, times: [0.0, 2.0], values: [0.0, 2.0], start: 0.0, gain: 0.1}
+  plants: [model, fd]            # both: a controller tuned on the model must also work on the beam
+  settling_band: 0.02            # MATLAB stepinfo's 2 %
+  rise_limits: [0.1, 0.9]        # MATLAB stepinfo's 10-90 %
