@@ -32,7 +32,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from flexid.optim.ga import minimize_ga  # noqa: E402
-from flexid.control.cost import StepCost, step_cost_lfilter  # noqa: E402
+from flexid.control.step_cost import StepCost, step_cost_lfilter  # noqa: E402
 from flexid.optim.pso import minimize_pso  # noqa: E402
 
 

@@ -41,9 +41,9 @@ QuietOpt = typer.Option(False, "--quiet", "-q", help="no progress bars or tables
 
 
 def _context(config_path: Path, runs_dir: Path, quiet: bool):
-    from flexid.store.artifacts import RunFolder
     from flexid.settings import load_config
     from flexid.stages import StageContext
+    from flexid.store.artifacts import RunFolder
 
     config, text = load_config(config_path)
     run = RunFolder(runs_dir, config.name, config_path, default_runs_dir=(runs_dir == DEFAULT_RUNS_DIR))

@@ -15,7 +15,7 @@ from scipy.signal import cont2discrete
 control = pytest.importorskip("control")
 
 from flexid.errors import ConfigError, UserError  # noqa: E402
-from flexid.control.cost import StepCost, step_cost, step_cost_lfilter  # noqa: E402
+from flexid.control.step_cost import StepCost, step_cost, step_cost_lfilter  # noqa: E402
 from flexid.control.pid import check_filter_coefficient, pid_transfer_function  # noqa: E402
 from flexid.control.loops import closed_loop_poles, plant_delta, simulate_closed_loop, spectral_radius  # noqa: E402
 

@@ -8,7 +8,7 @@ reference is the literal per-sample loop of tests/test_pid.py.
 import numpy as np
 import pytest
 
-from flexid.control.cost import StepCost
+from flexid.control.step_cost import StepCost
 from tests.test_pid import literal_loop
 
 TS = 4e-3  # s, as configs/recommended.yaml identifies

@@ -8,7 +8,7 @@ from scipy.optimize import differential_evolution, minimize
 from scipy.signal import cont2discrete
 
 from flexid.optim.ga import minimize_ga
-from flexid.control.cost import StepCost
+from flexid.control.step_cost import StepCost
 from flexid.optim.pso import minimize_pso
 
 

@@ -9,83 +9,21 @@ is kept apart, so the reported best cost never rises even with ``elite = 0``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
+from pydantic import Field, model_validator
 
-__all__ = ["OptimResult", "roulette_probabilities", "roulette_select", "crossover", "mutate", "minimize_ga"]
+from flexid.optim.base import (
+    History,
+    Objective,
+    OptimResult,
+    box_bounds,
+    evaluate_batch,
+)
+from flexid.schema import Section
 
-Objective = Callable[[np.ndarray], np.ndarray]
-
-
-@dataclass
-class OptimResult:
-    """Outcome of a GA or PSO run.
-
-    Attributes
-    ----------
-    x : ndarray, shape (D,)
-        Best point found.
-    cost : float
-        Its cost (``inf`` if nothing finite was found).
-    evaluations : int
-        Objective evaluations (points), initial population included.
-    best : ndarray, shape (G,)
-        Best cost so far after each generation/iteration (non-increasing).
-    best_x : ndarray, shape (G, D)
-        The best-so-far point after each generation.
-    generation_best, mean, worst : ndarray, shape (G,)
-        Best, mean and worst cost of each generation's population (mean and worst over the
-        finite costs; ``inf`` when none is finite).
-    unstable : ndarray, shape (G,)
-        How many points of each generation had an infinite cost.
-    """
-
-    x: np.ndarray
-    cost: float
-    evaluations: int
-    best: np.ndarray
-    best_x: np.ndarray
-    generation_best: np.ndarray
-    mean: np.ndarray
-    worst: np.ndarray
-    unstable: np.ndarray
-
-
-class _History:
-    def __init__(self):
-        self.best, self.best_x, self.gbest, self.mean, self.worst, self.unstable = [], [], [], [], [], []
-
-    def record(self, costs: np.ndarray, best_cost: float, best_x: np.ndarray) -> None:
-        fin = costs[np.isfinite(costs)]
-        self.best.append(best_cost)
-        self.best_x.append(best_x.copy())
-        self.gbest.append(float(costs.min()))
-        self.mean.append(float(fin.mean()) if fin.size else np.inf)
-        self.worst.append(float(fin.max()) if fin.size else np.inf)
-        self.unstable.append(int(costs.size - fin.size))
-
-    def result(self, x: np.ndarray, cost: float, evaluations: int) -> OptimResult:
-        return OptimResult(
-            x=x.copy(), cost=float(cost), evaluations=int(evaluations),
-            best=np.array(self.best), best_x=np.array(self.best_x), generation_best=np.array(self.gbest),
-            mean=np.array(self.mean), worst=np.array(self.worst), unstable=np.array(self.unstable),
-        )
-
-
-def _bounds(lower, upper) -> tuple[np.ndarray, np.ndarray]:
-    lo = np.asarray(lower, dtype=float)
-    hi = np.asarray(upper, dtype=float)
-    if lo.shape != hi.shape or lo.ndim != 1 or not np.all(lo < hi):
-        raise ValueError(f"bounds must be two equal-length vectors with lower < upper, got {lo} and {hi}")
-    return lo, hi
-
-
-def _evaluate(f: Objective, X: np.ndarray) -> np.ndarray:
-    c = np.asarray(f(X), dtype=float).reshape(X.shape[0])
-    return np.where(np.isnan(c), np.inf, c)  # NaN is never a valid cost
-
+__all__ = ["GASettings", "roulette_probabilities", "roulette_select", "crossover", "mutate", "minimize_ga", "run_ga"]
 
 def roulette_probabilities(costs: np.ndarray) -> np.ndarray:
     """Selection probabilities of eq. 17, ``P_i = (c_max − c_i) / Σ_j (c_max − c_j)``.
@@ -161,15 +99,15 @@ def minimize_ga(
     -------
     OptimResult
     """
-    lo, hi = _bounds(lower, upper)
+    lo, hi = box_bounds(lower, upper)
     D = lo.size
     if population < 2 or generations < 1 or not 0 <= elite < population:
         raise ValueError(f"need population ≥ 2, generations ≥ 1, 0 ≤ elite < population; got {population}, {generations}, {elite}")
     X = lo + (hi - lo) * rng.random((population, D))
-    hist = _History()
+    hist = History()
     best_x, best_c = X[0].copy(), np.inf
     for g in range(generations):
-        c = _evaluate(f, X)
+        c = evaluate_batch(f, X)
         i = int(np.argmin(c))  # first of the minima: deterministic
         if c[i] < best_c:
             best_c, best_x = float(c[i]), X[i].copy()
@@ -193,3 +131,32 @@ def minimize_ga(
         children = np.clip(mutate(children, lo, hi, mutation_rate, rng), lo, hi)
         X = np.concatenate([elites, children], axis=0)
     return hist.result(best_x, best_c, population * generations)
+
+
+class GASettings(Section):
+    """``tune.ga``: the GA of Sec. 3.1."""
+
+    population: int = Field(50, ge=2, description="chromosomes per generation")
+    generations: int = Field(100, ge=1, description="number of generations")
+    crossover_rate: float = Field(0.8, ge=0, le=1, description="probability a selected pair is crossed (eq. 21)")
+    mutation_rate: float = Field(0.2, ge=0, le=1, description="probability a gene is mutated (eqs. 22-23)")
+    elite: int = Field(1, ge=0, description="best chromosomes copied unchanged into the next generation")
+
+    @model_validator(mode="after")
+    def _elite(self) -> "GASettings":
+        if self.elite >= self.population:
+            raise ValueError(f"elite must be smaller than population ({self.population}), got {self.elite}")
+        return self
+
+    @property
+    def generation_count(self) -> int:
+        """Generations (for progress bars)."""
+        return self.generations
+
+
+def run_ga(f: Objective, lower, upper, s: GASettings, rng: np.random.Generator,
+           callback: Callable[[int], None] | None = None) -> OptimResult:
+    """:func:`minimize_ga` with the settings of ``tune.ga``."""
+    return minimize_ga(f, lower, upper, population=s.population, generations=s.generations,
+                       crossover_rate=s.crossover_rate, mutation_rate=s.mutation_rate, elite=s.elite,
+                       rng=rng, callback=callback)

@@ -16,10 +16,18 @@ from __future__ import annotations
 from typing import Callable
 
 import numpy as np
+from pydantic import Field
 
-from flexid.optim.ga import Objective, OptimResult, _bounds, _evaluate, _History
+from flexid.optim.base import (
+    History,
+    Objective,
+    OptimResult,
+    box_bounds,
+    evaluate_batch,
+)
+from flexid.schema import Section
 
-__all__ = ["inertia_schedule", "minimize_pso"]
+__all__ = ["PSOSettings", "inertia_schedule", "minimize_pso", "run_pso"]
 
 
 def inertia_schedule(w_start: float, w_end: float, updates: int) -> np.ndarray:
@@ -61,7 +69,7 @@ def minimize_pso(
     -------
     OptimResult
     """
-    lo, hi = _bounds(lower, upper)
+    lo, hi = box_bounds(lower, upper)
     D = lo.size
     if particles < 1 or iterations < 1:
         raise ValueError(f"need particles ≥ 1 and iterations ≥ 1, got {particles}, {iterations}")
@@ -69,11 +77,11 @@ def minimize_pso(
     X = lo + (hi - lo) * rng.random((particles, D))
     V = vmax * (2.0 * rng.random((particles, D)) - 1.0)
     weights = inertia_schedule(inertia[0], inertia[1], iterations - 1)
-    hist = _History()
+    hist = History()
     pbest_x, pbest_c = X.copy(), np.full(particles, np.inf)
     gbest_x, gbest_c = X[0].copy(), np.inf
     for t in range(iterations):
-        c = _evaluate(f, X)
+        c = evaluate_batch(f, X)
         better = c < pbest_c
         pbest_c = np.where(better, c, pbest_c)
         pbest_x = np.where(better[:, None], X, pbest_x)
@@ -94,3 +102,28 @@ def minimize_pso(
         X = np.clip(X, lo, hi)
         V = np.where(out, 0.0, V)
     return hist.result(gbest_x, gbest_c, particles * iterations)
+
+
+class PSOSettings(Section):
+    """``tune.pso``: the PSO of Sec. 3.2."""
+
+    particles: int = Field(50, ge=2, description="swarm size")
+    iterations: int = Field(100, ge=1, description="number of iterations")
+    c1: float = Field(2.0, ge=0, description="cognitive coefficient (pull to the particle's best), 1")
+    c2: float = Field(2.0, ge=0, description="social coefficient (pull to the swarm's best), 1")
+    inertia: tuple[float, float] = Field((0.9, 0.4), description="inertia weight w, linearly from the first to the second value")
+    velocity_clamp: float = Field(
+        0.2, gt=0, le=1, description="largest velocity per iteration as a fraction of each bound's width"
+    )
+
+    @property
+    def generation_count(self) -> int:
+        """Iterations (for progress bars)."""
+        return self.iterations
+
+
+def run_pso(f: Objective, lower, upper, s: PSOSettings, rng: np.random.Generator,
+            callback: Callable[[int], None] | None = None) -> OptimResult:
+    """:func:`minimize_pso` with the settings of ``tune.pso``."""
+    return minimize_pso(f, lower, upper, particles=s.particles, iterations=s.iterations, c1=s.c1, c2=s.c2,
+                        inertia=tuple(s.inertia), velocity_clamp=s.velocity_clamp, rng=rng, callback=callback)

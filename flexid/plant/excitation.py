@@ -1,12 +1,78 @@
-"""Input signals: the estimation torque (bang-bang, eq. of Fig. 4) and the evaluate stage's
-repeating-sequence disturbance (Fig. 14), and their amplitude spectrum.
+"""Input signals: the ``EXCITATIONS`` registry of estimation torques (bang-bang of the paper's
+Fig. 4, ...), the evaluate stage's repeating-sequence disturbance (Fig. 14), and the amplitude
+spectrum.
+
+Adding an excitation: write its settings model (a :class:`~flexid.schema.Section` with a
+``kind: Literal["name"]`` field) and its generator ``(settings, n_samples, time_step, rng) →
+torque (N m)``, and register both with :func:`register_excitation`; ``simulate.torque.kind``
+then accepts the name.
 """
 
 from __future__ import annotations
 
-from typing import Sequence
+from dataclasses import dataclass
+from typing import Callable, Literal, Sequence
 
 import numpy as np
+from pydantic import Field
+
+from flexid.registry import Registry
+from flexid.schema import Section
+
+#: ``(settings, n_samples, time_step s, rng) → torque`` N m, shape (n_samples,)
+Generator = Callable[..., np.ndarray]
+
+
+@dataclass(frozen=True)
+class Excitation:
+    """One registered excitation: its settings model and its generator.
+
+    Attributes
+    ----------
+    settings : type[Section]
+        Model of ``simulate.torque`` for this kind; its ``kind`` field is ``Literal[name]``.
+    generate : Generator
+        ``generate(settings, n_samples, time_step, rng)`` → torque, N m.
+    description : str
+        One line for ``--help`` and the docs.
+    summarize : callable, optional
+        ``summarize(settings, torque, time_step, rigid_body_inertia)`` → extra entries of
+        ``summary.json``'s ``torque`` (e.g. the band it excites, checks of its impulse).
+    """
+
+    settings: type[Section]
+    generate: Generator
+    description: str = ""
+    summarize: Callable[..., dict] | None = None
+
+
+EXCITATIONS: Registry[Excitation] = Registry("excitation")
+
+
+def register_excitation(name: str, settings: type[Section], generate: Generator, description: str = "",
+                        *, summarize: Callable[..., dict] | None = None, replace: bool = False) -> Excitation:
+    """Register an excitation under ``name`` (the value of ``simulate.torque.kind``)."""
+    return EXCITATIONS.register(name, Excitation(settings, generate, description, summarize), replace=replace)
+
+
+def excitation_summary(settings: Section, torque: np.ndarray, time_step: float, rigid_body_inertia: float) -> dict:
+    """``summary.json``'s ``torque`` entry: the settings, then what the excitation adds about its record."""
+    out = settings.model_dump(mode="json")
+    extra = EXCITATIONS[settings.kind].summarize
+    if extra is not None:
+        out.update(extra(settings, torque, time_step, rigid_body_inertia))
+    return out
+
+
+def active_end(torque: np.ndarray) -> int:
+    """Index after the last non-zero torque sample (0 for an all-zero record): where the free response starts."""
+    nz = np.flatnonzero(np.asarray(torque) != 0)
+    return int(nz[-1]) + 1 if nz.size else 0
+
+
+def generate_excitation(settings: Section, n_samples: int, time_step: float, rng: np.random.Generator) -> np.ndarray:
+    """The torque record, N m, of the excitation that ``settings.kind`` names."""
+    return EXCITATIONS[settings.kind].generate(settings, n_samples, time_step, rng)
 
 
 def repeating_sequence(
@@ -116,3 +182,29 @@ def amplitude_spectrum(signal: np.ndarray, time_step: float) -> tuple[np.ndarray
     amp = np.abs(np.fft.rfft(x * win)) * 2.0 / win.sum()
     return np.fft.rfftfreq(len(x), time_step), amp
 
+
+
+class BangBangSettings(Section):
+    """Bang-bang hub torque: +amplitude for ``width`` seconds from ``start``, then -amplitude for ``width``."""
+
+    kind: Literal["bang_bang"] = Field("bang_bang", description="torque profile")
+    amplitude: float = Field(0.3, description="torque amplitude τ0, N m")
+    start: float = Field(0.1, ge=0, description="time the positive pulse begins, s")
+    width: float = Field(
+        0.275, gt=0, description="duration of each half of the pulse, s (0.3 s would put a spectral zero on mode 1)"
+    )
+
+
+def _bang_bang(s: BangBangSettings, n_samples: int, time_step: float, rng: np.random.Generator) -> np.ndarray:
+    return bang_bang_torque(n_samples, time_step, s.amplitude, s.start, s.width)
+
+
+def _bang_bang_summary(s: BangBangSettings, torque: np.ndarray, time_step: float, rigid_body_inertia: float) -> dict:
+    # a symmetric pulse pair leaves the rigid body turned by τ0·T²/J and at rest (docs/beam_fd.md)
+    width = np.sum(torque > 0) * time_step
+    return {"impulse_each_half": float(np.sum(torque[torque > 0]) * time_step),
+            "rigid_rotation_expected": float(s.amplitude * width**2 / rigid_body_inertia)}
+
+
+register_excitation("bang_bang", BangBangSettings, _bang_bang, "±amplitude pulse pair (the paper's Fig. 4)",
+                    summarize=_bang_bang_summary)

@@ -17,10 +17,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from flexid.plots.style import optimizer_color
+
 MAX_POINTS = 4000
 
 #: one colour per optimiser, one line style per plant
-COLORS = {"ga": "tab:purple", "pso": "tab:green"}
 STYLES = {"model": "-", "fd": "--"}
 
 Curve = tuple[np.ndarray, np.ndarray]
@@ -64,7 +65,7 @@ def _lines(ax, curves: Mapping[tuple[str, str], Curve], label_fmt: str = "{opt} 
             ends.append(float(t[min(n, len(t) - 1)]))
         k = _thin(n)
         label = label_fmt.format(opt=opt.upper(), plant=plant) + (" (diverges)" if cut else "")
-        ax.plot(t[:n][k], y[:n][k], STYLES.get(plant, "-"), color=COLORS.get(opt), lw=1.2, label=label)
+        ax.plot(t[:n][k], y[:n][k], STYLES.get(plant, "-"), color=optimizer_color(opt), lw=1.2, label=label)
     if ends and len(ends) == len(curves):
         ax.set_xlim(0, 1.5 * max(ends) if max(ends) > 0 else 1.0)
 

@@ -18,14 +18,14 @@ from matplotlib.cm import ScalarMappable  # noqa: E402
 from matplotlib.colors import Normalize  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
+from flexid.plots.style import optimizer_color, optimizer_label
+
 # Bare Figure objects (no pyplot: its import and figure manager cost ~0.1 s per process, and
 # nothing needs closing). Titles are set at an explicit y = 1.0, matplotlib's default height:
 # that turns off its automatic title placement, whose tight-bbox pass over the tick labels costs
 # ~50 ms per axes and moves nothing here (no ticks or offset text above these axes).
 
 FIGSIZE = (6.4, 3.6)
-COLORS = {"ga": "tab:purple", "pso": "tab:green"}
-LABELS = {"ga": "GA", "pso": "PSO"}
 
 
 def _finish(fig, ax, path: Path) -> None:
@@ -49,9 +49,9 @@ def cost_history(path: Path, histories: Mapping[str, Mapping[str, np.ndarray]], 
         g = np.arange(1, len(h["best"]) + 1)
         best = np.where(np.isfinite(h["best"]), h["best"], np.nan)
         mean = np.where(np.isfinite(h["mean"]), h["mean"], np.nan)
-        c = COLORS.get(name)
-        ax.plot(g, best, color=c, lw=1.6, label=f"{LABELS.get(name, name)} best")
-        ax.plot(g, mean, color=c, lw=0.9, ls="--", alpha=0.7, label=f"{LABELS.get(name, name)} population mean")
+        c = optimizer_color(name)
+        ax.plot(g, best, color=c, lw=1.6, label=f"{optimizer_label(name)} best")
+        ax.plot(g, mean, color=c, lw=0.9, ls="--", alpha=0.7, label=f"{optimizer_label(name)} population mean")
     if np.any(np.isfinite([np.nanmax(np.r_[h["best"], np.nan]) for h in histories.values()])):
         ax.set_yscale("log")
     ax.set_xlabel("generation / iteration")
@@ -84,7 +84,7 @@ def step_final(path: Path, t: np.ndarray, responses: Mapping[str, np.ndarray], r
     """The final GA and PSO step responses side by side with the reference."""
     fig, ax = _subplots(FIGSIZE)
     for name, y in responses.items():
-        ax.plot(t, np.where(np.isfinite(y), y, np.nan), color=COLORS.get(name), lw=1.4, label=labels.get(name, name))
+        ax.plot(t, np.where(np.isfinite(y), y, np.nan), color=optimizer_color(name), lw=1.4, label=labels.get(name, name))
     ax.axhline(reference, color="k", lw=0.8, ls=":", label="reference")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("output (normalised)")

@@ -12,14 +12,17 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from pydantic import Field, ValidationError
+from pydantic import Field, ValidationError, create_model
 
+from flexid.control.cost import COSTS
 from flexid.errors import ConfigError
+from flexid.optim import OPTIMIZERS
+from flexid.plant.excitation import EXCITATIONS
 from flexid.settings.base import Section
 from flexid.settings.evaluate import EvaluateConfig
 from flexid.settings.identify import IdentifyConfig
-from flexid.settings.simulate import SimulateConfig
-from flexid.settings.tune import TuneConfig
+from flexid.settings.simulate import SimulateConfig, simulate_model
+from flexid.settings.tune import TuneConfig, tune_model
 
 STAGES = ("simulate", "identify", "tune", "evaluate")
 
@@ -37,6 +40,31 @@ class Config(Section):
     identify: IdentifyConfig = Field(default_factory=IdentifyConfig)
     tune: TuneConfig = Field(default_factory=TuneConfig)
     evaluate: EvaluateConfig = Field(default_factory=EvaluateConfig)
+
+
+def _registry_key() -> tuple[int, int, int]:
+    return (EXCITATIONS.version, COSTS.version, OPTIMIZERS.version)
+
+
+_MODEL: dict[str, object] = {"key": _registry_key(), "model": Config}
+
+
+def config_model() -> type[Config]:
+    """The root model for what the registries hold now.
+
+    ``Config`` itself is built for the built-in excitations, costs and optimisers; after a
+    registration (an excitation, cost or optimiser added from outside the package) the model
+    is rebuilt once, so the new names validate like the built-in ones.
+    """
+    key = _registry_key()
+    if _MODEL["key"] != key:
+        sim, tune = simulate_model(), tune_model()
+        _MODEL["model"] = create_model(
+            "Config", __base__=Config, __module__=__name__,
+            simulate=(sim, Field(default_factory=sim)), tune=(tune, Field(default_factory=tune)),
+        )
+        _MODEL["key"] = key
+    return _MODEL["model"]  # type: ignore[return-value]
 
 
 class _Loader(yaml.SafeLoader):
@@ -105,7 +133,7 @@ def validate_config(data: Any, source: str = "<config>") -> Config:
     if not isinstance(data, dict):
         raise ConfigError(f"{source}: the top level must be a mapping of keys, got {type(data).__name__}")
     try:
-        return Config.model_validate(data)
+        return config_model().model_validate(data)
     except ValidationError as exc:
         lines = [_format_error(e) for e in exc.errors(include_url=False)]
         raise ConfigError(f"{source}: invalid config\n  " + "\n  ".join(lines)) from None
@@ -141,6 +169,7 @@ __all__ = [
     "SimulateConfig",
     "TuneConfig",
     "STAGES",
+    "config_model",
     "load_config",
     "parse_yaml",
     "validate_config",

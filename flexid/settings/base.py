@@ -1,10 +1,7 @@
-"""Common base for config sections: unknown keys are errors, values are immutable and finite."""
+"""Common base for config sections (defined in :mod:`flexid.schema`, so the core can use it too)."""
 
 from __future__ import annotations
 
-from pydantic import BaseModel, ConfigDict
+from flexid.schema import Section
 
-
-class Section(BaseModel):
-    # allow_inf_nan=False: YAML's .inf/.nan would otherwise pass every bound check
-    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True, allow_inf_nan=False)
+__all__ = ["Section"]

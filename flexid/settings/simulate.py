@@ -2,10 +2,17 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Annotated, Union
 
-from pydantic import Field, ValidationInfo, field_validator, model_validator
+from pydantic import (
+    Field,
+    ValidationInfo,
+    create_model,
+    field_validator,
+    model_validator,
+)
 
+from flexid.plant.excitation import EXCITATIONS
 from flexid.settings.base import Section
 
 if TYPE_CHECKING:
@@ -38,18 +45,7 @@ class BeamConfig(Section):
         return self.density * self.width * self.thickness
 
 
-class TorqueConfig(Section):
-    """Bang-bang hub torque: +amplitude for ``width`` seconds from ``start``, then -amplitude for ``width``."""
-
-    kind: Literal["bang_bang"] = Field("bang_bang", description="torque profile; only bang_bang for now")
-    amplitude: float = Field(0.3, description="torque amplitude τ0, N m")
-    start: float = Field(0.1, ge=0, description="time the positive pulse begins, s")
-    width: float = Field(
-        0.275, gt=0, description="duration of each half of the pulse, s (0.3 s would put a spectral zero on mode 1)"
-    )
-
-
-class SimulateConfig(Section):
+class SimulateBase(Section):
     """The FD model of the hub–beam–payload system and the excitation."""
 
     beam: BeamConfig = Field(default_factory=BeamConfig)
@@ -59,7 +55,6 @@ class SimulateConfig(Section):
     sections: int = Field(20, ge=4, le=2000, description="number of FD segments along the beam")
     time_step: float = Field(2.0e-5, gt=0, description="FD time step = output sample time Δt, s")
     duration: float = Field(2.75372, gt=0, description="simulated time, s (samples = round(duration/Δt))")
-    torque: TorqueConfig = Field(default_factory=TorqueConfig)
     output_noise_std: float = Field(
         0.0, ge=0, description="std of white noise added to the recorded tip displacement and deflection, m"
     )
@@ -162,3 +157,21 @@ def _max_stable(beam: BeamConfig, sections: int, d: dict) -> float:
 
     props = _beam_properties(beam, d["hub_inertia"], d["payload_mass"])
     return min(_lambda_time_step(beam, sections), max_stable_time_step(props, sections))
+
+
+def excitation_type():
+    """The type of ``simulate.torque``: the registered excitations' settings, told apart by ``kind``."""
+    models = tuple(e.settings for _, e in EXCITATIONS.items())
+    if len(models) == 1:
+        return models[0]
+    return Annotated[Union[models], Field(discriminator="kind")]
+
+
+def simulate_model() -> type[SimulateBase]:
+    """The ``simulate:`` model for the excitations registered now (default: the first, bang_bang)."""
+    first = next(iter(EXCITATIONS.items()))[1].settings
+    torque = (excitation_type(), Field(default_factory=first, description="estimation torque; kind picks the excitation"))
+    return create_model("SimulateConfig", __base__=SimulateBase, __module__=__name__, torque=torque)
+
+
+SimulateConfig = simulate_model()

@@ -1,11 +1,18 @@
-"""``tune:`` section: discrete PID tuned by GA and PSO (DESIGN.md §4, paper Secs. 3–4)."""
+"""``tune:`` section: the discrete PID of eq. 24 tuned by the registered optimisers (paper Secs. 3–4).
+
+The allowed ``cost`` names, the ``optimizers`` names and one ``tune.<optimizer>`` section per
+registered optimiser come from the registries (:data:`flexid.control.cost.COSTS`,
+:data:`flexid.optim.OPTIMIZERS`): :func:`tune_model` builds the section's model from them.
+"""
 
 from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import Field, field_validator, model_validator
+from pydantic import Field, create_model, field_validator, model_validator
 
+from flexid.control.cost import COSTS
+from flexid.optim import OPTIMIZERS
 from flexid.settings.base import Section
 
 Interval = tuple[float, float]
@@ -30,47 +37,20 @@ class GainBounds(Section):
         return self
 
 
-class GAConfig(Section):
-    population: int = Field(50, ge=2, description="chromosomes per generation")
-    generations: int = Field(100, ge=1, description="number of generations")
-    crossover_rate: float = Field(0.8, ge=0, le=1, description="probability a selected pair is crossed (eq. 21)")
-    mutation_rate: float = Field(0.2, ge=0, le=1, description="probability a gene is mutated (eqs. 22-23)")
-    elite: int = Field(1, ge=0, description="best chromosomes copied unchanged into the next generation")
+class TuneBase(Section):
+    """The fields of ``tune:`` that do not depend on the registries."""
 
-    @model_validator(mode="after")
-    def _elite(self) -> "GAConfig":
-        if self.elite >= self.population:
-            raise ValueError(f"elite must be smaller than population ({self.population}), got {self.elite}")
-        return self
-
-
-class PSOConfig(Section):
-    particles: int = Field(50, ge=2, description="swarm size")
-    iterations: int = Field(100, ge=1, description="number of iterations")
-    c1: float = Field(2.0, ge=0, description="cognitive coefficient (pull to the particle's best), 1")
-    c2: float = Field(2.0, ge=0, description="social coefficient (pull to the swarm's best), 1")
-    inertia: Interval = Field((0.9, 0.4), description="inertia weight w, linearly from the first to the second value")
-    velocity_clamp: float = Field(
-        0.2, gt=0, le=1, description="largest velocity per iteration as a fraction of each bound's width"
-    )
-
-
-class TuneConfig(Section):
     model_order: int | Literal["best"] = Field("best", description="ARX order to tune on: 'best' or an order of the sweep")
     filter_coefficient: float = Field(100.0, gt=0, description="derivative filter coefficient N, 1/s; needs 0 < N·Ts < 2")
     bounds: GainBounds = Field(default_factory=GainBounds)
     horizon: float = Field(10.0, gt=0, description="length of the closed-loop step response the cost is computed on, s")
     reference: float = Field(1.0, description="step amplitude, normalised output units")
-    cost: Literal["mse", "ise", "iae", "itae"] = Field("mse", description="cost of the error over the horizon (eq. 25: mse)")
-    optimizers: list[Literal["ga", "pso"]] = Field(["ga", "pso"], min_length=1, description="optimisers to run")
-    ga: GAConfig = Field(default_factory=GAConfig)
-    pso: PSOConfig = Field(default_factory=PSOConfig)
     step_points: int = Field(
         2000, ge=10, le=100_000,
         description="largest number of samples of each stored step response in history.mcap (/step), evenly picked",
     )
 
-    @field_validator("optimizers")
+    @field_validator("optimizers", check_fields=False)
     @classmethod
     def _unique(cls, v: list[str]) -> list[str]:
         if len(set(v)) != len(v):
@@ -83,3 +63,19 @@ class TuneConfig(Section):
         if v == 0:
             raise ValueError("reference must be non-zero")
         return v
+
+
+def tune_model() -> type[TuneBase]:
+    """The ``tune:`` model for the optimisers and costs registered now."""
+    costs = tuple(COSTS.names())
+    names = tuple(OPTIMIZERS.names())
+    fields = {
+        "cost": (Literal[costs], Field("mse", description=f"cost of the error over the horizon (eq. 25: mse); one of {', '.join(costs)}")),
+        "optimizers": (list[Literal[names]], Field(["ga", "pso"], min_length=1, description=f"optimisers to run, any of {', '.join(names)}")),
+    }
+    for name, opt in OPTIMIZERS.items():
+        fields[name] = (opt.settings, Field(default_factory=opt.settings, description=f"settings of {opt.label}"))
+    return create_model("TuneConfig", __base__=TuneBase, __module__=__name__, **fields)
+
+
+TuneConfig = tune_model()

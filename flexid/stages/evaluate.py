@@ -35,6 +35,7 @@ from flexid.control.metrics import (
 )
 from flexid.control.pid import pid_transfer_function
 from flexid.errors import DataError, UpstreamError
+from flexid.optim import OPTIMIZERS
 from flexid.plant.beam import BeamProperties, build_fd_model
 from flexid.plant.excitation import repeating_sequence
 from flexid.stages import StageContext
@@ -42,7 +43,6 @@ from flexid.store.artifacts import from_json_float
 from flexid.store.mcap import write_signals
 
 STAGE = "evaluate"
-OPTIMIZERS = ("ga", "pso")
 
 
 def _field(doc: dict, key: str, path, command: str):
@@ -192,9 +192,9 @@ def run(ctx: StageContext) -> None:
         K = int(result.get("samples", int(round(horizon / Ts))))
         norm = _field(model, "normalization", mpath, icmd)
         u_scale, y_scale = float(norm["u_scale"]), float(norm["y_scale"])
-        optimizers = [o for o in OPTIMIZERS if o in result]
+        optimizers = [o for o in OPTIMIZERS if o in result]  # registry order
         if not optimizers:
-            raise UpstreamError(f"{rpath}: no tuned controller (neither 'ga' nor 'pso')", tcmd)
+            raise UpstreamError(f"{rpath}: no tuned controller (none of {', '.join(OPTIMIZERS)})", tcmd)
         gains = {o: tuple(float(result[o][g]) for g in ("kp", "ki", "kd")) for o in optimizers}
 
     t = np.arange(K) * Ts

@@ -15,7 +15,12 @@ from __future__ import annotations
 import numpy as np
 
 from flexid.plant.beam import build_fd_model, max_stable_time_step
-from flexid.plant.excitation import amplitude_spectrum, bang_bang_torque
+from flexid.plant.excitation import (
+    active_end,
+    amplitude_spectrum,
+    excitation_summary,
+    generate_excitation,
+)
 from flexid.stages import StageContext
 from flexid.store.mcap import write_signals
 
@@ -30,7 +35,8 @@ def run(ctx: StageContext) -> None:
     with ctx.progress(4, "simulate") as bar:
         model = build_fd_model(props, cfg.sections, dt, cfg.damping_ratio)
         tq = cfg.torque
-        torque = bang_bang_torque(n, dt, tq.amplitude, tq.start, tq.width)
+        # the excitation's own stream: the noise draw below keeps default_rng(seed) (0.1's numbers)
+        torque = generate_excitation(tq, n, dt, np.random.default_rng((ctx.config.seed, 1)))
         response = model.simulate(torque)
         tip = response.tip_displacement
         deflection = response.tip_deflection
@@ -41,7 +47,7 @@ def run(ctx: StageContext) -> None:
         t = np.arange(n) * dt
         bar.update()
 
-        pulse_end = int(round(tq.start / dt)) + 2 * int(round(tq.width / dt))
+        pulse_end = active_end(torque)
         free = slice(pulse_end, None) if n - pulse_end >= 64 else slice(None)
         freq, amp = amplitude_spectrum(deflection[free], dt)
         freqs = model.natural_frequencies_hz
@@ -64,14 +70,7 @@ def run(ctx: StageContext) -> None:
                 "hub_inertia": props.hub_inertia,
                 "payload_mass": props.payload_mass,
             },
-            "torque": {
-                "kind": tq.kind,
-                "amplitude": tq.amplitude,
-                "start": tq.start,
-                "width": tq.width,
-                "impulse_each_half": float(np.sum(torque[torque > 0]) * dt),
-                "rigid_rotation_expected": float(tq.amplitude * (np.sum(torque > 0) * dt) ** 2 / props.rigid_body_inertia),
-            },
+            "torque": excitation_summary(tq, torque, dt, props.rigid_body_inertia),
             "noise": {"output_noise_std": cfg.output_noise_std, "seed": ctx.config.seed,
                       "applied_to": ["tip_displacement", "tip_deflection"]},
             "peaks": {

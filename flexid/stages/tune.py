@@ -25,17 +25,14 @@ from typing import Optional
 import numpy as np
 from pydantic import BaseModel
 
-from flexid.control.cost import StepCost
 from flexid.control.loops import closed_loop_poles, step_response_at
 from flexid.control.pid import check_filter_coefficient
+from flexid.control.step_cost import StepCost
 from flexid.errors import ConfigError, DataError, UpstreamError
-from flexid.optim.ga import OptimResult, minimize_ga
-from flexid.optim.pso import minimize_pso
+from flexid.optim import OPTIMIZERS, OptimResult
 from flexid.stages import StageContext
 from flexid.store.artifacts import from_json_float
 
-#: spawn key of each optimiser's random stream: np.random.SeedSequence(seed, spawn_key=(k,))
-STREAMS = {"ga": 1, "pso": 2}
 #: log_time step between generations in history.mcap
 GENERATION_NS = 1_000_000_000
 
@@ -145,20 +142,12 @@ def run(ctx: StageContext) -> None:
     methods: dict[str, tuple] = {}
     for name in cfg.optimizers:
         cost = StepCost(a, b, N, Ts, K, cfg.reference, cfg.cost, nk)
-        rng = np.random.default_rng(np.random.SeedSequence(ctx.config.seed, spawn_key=(STREAMS[name],)))
+        rng = np.random.default_rng(np.random.SeedSequence(ctx.config.seed, spawn_key=(OPTIMIZERS[name].stream,)))
         t0 = time.perf_counter()
-        if name == "ga":
-            g = cfg.ga
-            with ctx.progress(g.generations, "GA generations") as bar:
-                res = minimize_ga(cost, lo, hi, population=g.population, generations=g.generations,
-                                  crossover_rate=g.crossover_rate, mutation_rate=g.mutation_rate, elite=g.elite,
-                                  rng=rng, callback=lambda _i: bar.update(1))
-        else:
-            p = cfg.pso
-            with ctx.progress(p.iterations, "PSO iterations") as bar:
-                res = minimize_pso(cost, lo, hi, particles=p.particles, iterations=p.iterations, c1=p.c1, c2=p.c2,
-                                   inertia=tuple(p.inertia), velocity_clamp=p.velocity_clamp,
-                                   rng=rng, callback=lambda _i: bar.update(1))
+        opt = OPTIMIZERS[name]
+        settings = getattr(cfg, name)
+        with ctx.progress(settings.generation_count, f"{opt.label} generations") as bar:
+            res = opt.run(cost, lo, hi, settings, rng, lambda _i: bar.update(1))
         walls[name] = time.perf_counter() - t0
         counts[name] = cost.evaluations
         results[name] = res
@@ -229,7 +218,7 @@ def run(ctx: StageContext) -> None:
             "history_worst": res.worst,
             "history_unstable": res.unstable,
             "seed": ctx.config.seed,
-            "seed_stream": STREAMS[name],
+            "seed_stream": OPTIMIZERS[name].stream,
             "poles": [[float(z.real), float(z.imag)] for z in poles],
             "spectral_radius": rho,
             "stable": bool(np.isfinite(res.cost)),

@@ -1,0 +1,89 @@
+"""What every optimiser shares: the objective type, the result object, the per-generation
+history, the box check and the batch evaluation. Public, so that each optimiser module (and an
+optimiser registered from outside the package) uses the same ones.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+__all__ = ["Objective", "OptimResult", "History", "box_bounds", "evaluate_batch"]
+
+Objective = Callable[[np.ndarray], np.ndarray]
+
+
+@dataclass
+class OptimResult:
+    """Outcome of a GA or PSO run.
+
+    Attributes
+    ----------
+    x : ndarray, shape (D,)
+        Best point found.
+    cost : float
+        Its cost (``inf`` if nothing finite was found).
+    evaluations : int
+        Objective evaluations (points), initial population included.
+    best : ndarray, shape (G,)
+        Best cost so far after each generation/iteration (non-increasing).
+    best_x : ndarray, shape (G, D)
+        The best-so-far point after each generation.
+    generation_best, mean, worst : ndarray, shape (G,)
+        Best, mean and worst cost of each generation's population (mean and worst over the
+        finite costs; ``inf`` when none is finite).
+    unstable : ndarray, shape (G,)
+        How many points of each generation had an infinite cost.
+    """
+
+    x: np.ndarray
+    cost: float
+    evaluations: int
+    best: np.ndarray
+    best_x: np.ndarray
+    generation_best: np.ndarray
+    mean: np.ndarray
+    worst: np.ndarray
+    unstable: np.ndarray
+
+
+class History:
+    """Per-generation record of a population-based search, turned into an :class:`OptimResult`."""
+
+    def __init__(self):
+        self.best, self.best_x, self.gbest, self.mean, self.worst, self.unstable = [], [], [], [], [], []
+
+    def record(self, costs: np.ndarray, best_cost: float, best_x: np.ndarray) -> None:
+        fin = costs[np.isfinite(costs)]
+        self.best.append(best_cost)
+        self.best_x.append(best_x.copy())
+        self.gbest.append(float(costs.min()))
+        self.mean.append(float(fin.mean()) if fin.size else np.inf)
+        self.worst.append(float(fin.max()) if fin.size else np.inf)
+        self.unstable.append(int(costs.size - fin.size))
+
+    def result(self, x: np.ndarray, cost: float, evaluations: int) -> OptimResult:
+        return OptimResult(
+            x=x.copy(), cost=float(cost), evaluations=int(evaluations),
+            best=np.array(self.best), best_x=np.array(self.best_x), generation_best=np.array(self.gbest),
+            mean=np.array(self.mean), worst=np.array(self.worst), unstable=np.array(self.unstable),
+        )
+
+
+def box_bounds(lower, upper) -> tuple[np.ndarray, np.ndarray]:
+    """The box as two float vectors; ``ValueError`` unless ``lower < upper`` elementwise."""
+    lo = np.asarray(lower, dtype=float)
+    hi = np.asarray(upper, dtype=float)
+    if lo.shape != hi.shape or lo.ndim != 1 or not np.all(lo < hi):
+        raise ValueError(f"bounds must be two equal-length vectors with lower < upper, got {lo} and {hi}")
+    return lo, hi
+
+
+def evaluate_batch(f: Objective, X: np.ndarray) -> np.ndarray:
+    """``f(X)`` as P floats, NaN replaced by ``+inf`` (NaN is never a valid cost)."""
+    c = np.asarray(f(X), dtype=float).reshape(X.shape[0])
+    return np.where(np.isnan(c), np.inf, c)  # NaN is never a valid cost
+
+
