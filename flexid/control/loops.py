@@ -14,7 +14,13 @@ import numpy as np
 from scipy.linalg import matrix_balance, schur
 
 from flexid.control.lti import power_minus_identity, simulate_lti, zoh_discretise
-from flexid.control.pid import gain_arrays, pid_state_space, pid_transfer_function
+from flexid.control.pid import (
+    ControllerMatrices,
+    PIDStructure,
+    controller_state_space,
+    gain_arrays,
+    pid_transfer_function,
+)
 
 
 def plant_polynomials(a, b, nk: int = 1) -> tuple[np.ndarray, np.ndarray]:
@@ -107,63 +113,86 @@ def plant_delta(a, b, Ts: float, nk: int = 1) -> DeltaPlant:
     return DeltaPlant(A=Ab, B=Bv / scale, C=Cv * scale, Ts=float(Ts))
 
 
-def _loop_delta(plant: DeltaPlant, kp, ki, kd, N: float, with_reference_state: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Closed loop in δ: state ``X = [x_p, x_I, f]`` (+ ``r`` as a constant state).
+def close_loop(Ap: np.ndarray, Bp: np.ndarray, Cp: np.ndarray, ctrl: ControllerMatrices,
+               plant_dynamics: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Close a controller of :mod:`flexid.control.pid` around a strictly proper plant (unity feedback).
 
-    ``e = r − C x_p``; ``u = (Kp + Kd N) e + x_I − Kd N f``; ``δx_p = A x_p + B (u + d)``;
-    ``δx_I = Ki e`` (forward-Euler integrator, ``x_I`` is the integral term of ``u``);
-    ``δf = N (e − f)`` (forward-Euler filter; ``Kd N (e − f)`` is the derivative term).
+    The plant ``x⁺ = Ap x + Bp v`` (or ``δx = …``), ``y = Cp x``, with input ``v = u + d``; the
+    controller ``xc⁺ = Ac xc + Bc [r, y]``, ``u = Cc xc + Dc [r, y]``. The loop, state ``[x, xc]``::
+
+        x⁺  = (Ap + Bp Dc_y Cp) x + Bp Cc xc + Bp Dc_r r + Bp d
+        xc⁺ = Bc_y Cp x + Ac xc + Bc_r r
+
+    It is linear in the controller's matrices, so closing the loop with the parameter basis of
+    :meth:`~flexid.control.pid.PIDStructure.delta_basis` (``plant_dynamics=False`` for all but the
+    constant part) gives the templates of a population's loops.
+
+    Returns
+    -------
+    Acl : (P, n + 2, n + 2), Br : (P, n + 2) input column of r, Bd : (n + 2,) input column of d
+    """
+    Ap, Bp, Cp = (np.asarray(v, dtype=float) for v in (Ap, Bp, Cp))
+    n = Ap.shape[0]
+    P = ctrl.D.shape[0]
+    Acl = np.zeros((P, n + 2, n + 2))
+    if plant_dynamics:
+        Acl[:, :n, :n] = Ap[None]
+    BC = np.outer(Bp, Cp)
+    Acl[:, :n, :n] += BC[None] * ctrl.D[:, 1, None, None]
+    Acl[:, :n, n:] = Bp[None, :, None] * ctrl.C[:, None, :]
+    Acl[:, n:, :n] = ctrl.B[:, :, 1, None] * Cp[None, None, :]
+    Acl[:, n:, n:] = ctrl.A
+    Br = np.zeros((P, n + 2))
+    Br[:, :n] = ctrl.D[:, 0, None] * Bp[None, :]
+    Br[:, n:] = ctrl.B[:, :, 0]
+    Bd = np.zeros(n + 2)
+    Bd[:n] = Bp
+    return Acl, Br, Bd
+
+
+def _structure(N: float, Ts: float, structure: PIDStructure | None) -> PIDStructure:
+    return PIDStructure(float(N), float(Ts)) if structure is None else structure
+
+
+def _loop_delta(plant: DeltaPlant, G, N: float, with_reference_state: bool,
+                structure: PIDStructure | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Closed loop in δ (:func:`close_loop` of the δ-plant and the controller's δ form): state
+    ``X = [x_p, x_I, f]`` (+ ``r`` as a constant state, ``δr = 0``, whose column is then Br).
 
     Returns
     -------
     Acl : (P, M, M), Br : (P, M) input matrix of r, Bd : (M,) input matrix of d
-        (with ``with_reference_state`` the last state is r, ``δr = 0``, and Br is its column).
     """
-    kp, ki, kd = gain_arrays(kp, ki, kd)
-    n = plant.order
-    P = kp.size
-    M = n + 2 + (1 if with_reference_state else 0)
-    Ap, Bp, Cp = plant.A, plant.B, plant.C
-    kpd = kp + kd * N
-    kdn = kd * N
-    Acl = np.zeros((P, M, M))
-    Acl[:, :n, :n] = Ap[None] - kpd[:, None, None] * np.outer(Bp, Cp)[None]
-    Acl[:, :n, n] = Bp[None, :]
-    Acl[:, :n, n + 1] = -kdn[:, None] * Bp[None, :]
-    Acl[:, n, :n] = -ki[:, None] * Cp[None, :]
-    Acl[:, n + 1, :n] = -N * Cp[None, :]
-    Acl[:, n + 1, n + 1] = -N
-    Br = np.zeros((P, M))
-    Br[:, :n] = kpd[:, None] * Bp[None, :]
-    Br[:, n] = ki
-    Br[:, n + 1] = N
-    Bd = np.zeros(M)
-    Bd[:n] = Bp
+    s = _structure(N, plant.Ts, structure)
+    ctrl = s.delta_matrices(s.delta_parameters(G))
+    Acl, Br, Bd = close_loop(plant.A, plant.B, plant.C, ctrl)
     if with_reference_state:
-        Acl[:, :, M - 1] = Br
-        Br = Br.copy()
+        P, M0, _ = Acl.shape
+        Aug = np.zeros((P, M0 + 1, M0 + 1))
+        Aug[:, :M0, :M0] = Acl
+        Aug[:, :M0, M0] = Br
+        Br = np.zeros((P, M0 + 1))
+        Br[:, :M0] = Aug[:, :M0, M0]
+        Acl, Bd = Aug, np.append(Bd, 0.0)
     return Acl, Br, Bd
 
 
-def loop_templates(plant: DeltaPlant, N: float) -> np.ndarray:
-    """The δ-loop with the reference state (:func:`_loop_delta`) as ``T0 + (Kp + Kd N) T1 + Kd N T2 + Ki T3``.
+def loop_templates(plant: DeltaPlant, N: float, structure: PIDStructure | None = None) -> np.ndarray:
+    """The δ-loop with the reference state as ``T0 + Σ θ_i T_i`` (``θ`` of
+    :meth:`~flexid.control.pid.PIDStructure.delta_parameters`; eq. 24: ``[Kp + Kd N, Kd N, Ki]``).
 
-    Returns ``[T0, T1, T2, T3]``, shape (4, M, M), ``M = n + 3``.
+    Returns ``[T0, T1, …]``, shape (1 + len(θ), M, M), ``M = n + 3``: :func:`close_loop` with the
+    controller's parameter basis.
     """
+    s = _structure(N, plant.Ts, structure)
     n = plant.order
     M = n + 3
-    Ap, Bp, Cp = plant.A, plant.B, plant.C
-    T = np.zeros((4, M, M))
-    T[0, :n, :n] = Ap
-    T[0, :n, n] = Bp
-    T[0, n + 1, :n] = -N * Cp
-    T[0, n + 1, n + 1] = -N
-    T[0, n + 1, M - 1] = N
-    T[1, :n, :n] = -np.outer(Bp, Cp)
-    T[1, :n, M - 1] = Bp
-    T[2, :n, n + 1] = -Bp
-    T[3, n, :n] = -Cp
-    T[3, n, M - 1] = 1.0
+    basis = s.delta_basis()
+    T = np.zeros((len(basis), M, M))
+    for i, ctrl in enumerate(basis):
+        Acl, Br, _ = close_loop(plant.A, plant.B, plant.C, ctrl, plant_dynamics=(i == 0))
+        T[i, : M - 1, : M - 1] = Acl[0]
+        T[i, : M - 1, M - 1] = Br[0]
     return T
 
 
@@ -186,7 +215,8 @@ def closed_loop_poles(a, b, kp, ki, kd, N: float, Ts: float, nk: int = 1) -> np.
 
 def _loop_eigenvalues(plant: DeltaPlant, kp, ki, kd, N: float) -> np.ndarray:
     kp, ki, kd = gain_arrays(kp, ki, kd)
-    Acl, _, _ = _loop_delta(plant, kp, ki, kd, N, with_reference_state=False)
+    # the poles depend on the feedback path only, which is eq. 24 for both structures
+    Acl, _, _ = _loop_delta(plant, np.column_stack([kp, ki, kd]), N, with_reference_state=False)
     n = plant.order
     P, M, _ = Acl.shape
     lam = np.full((P, M), np.nan + 0j)
@@ -260,6 +290,7 @@ def _simulate_delta(Acl: np.ndarray, Bw: np.ndarray, Ts: float, w: np.ndarray) -
 def simulate_closed_loop(
     a, b, kp: float, ki: float, kd: float, N: float, Ts: float,
     reference: np.ndarray, disturbance: np.ndarray | None = None, nk: int = 1,
+    structure: PIDStructure | None = None, setpoint_weight: float = 1.0,
 ) -> ClosedLoopResponse:
     """Simulate the unity-feedback loop of eq. 24 around the ARX plant from rest.
 
@@ -277,6 +308,10 @@ def simulate_closed_loop(
         Reference ``r_k``.
     disturbance : ndarray, shape (K,), optional
         Added to the controller output at the plant input: plant input ``= u + d``.
+    nk : int
+        Plant input delay, samples.
+    structure : PIDStructure, optional
+        Default eq. 24 (``PIDStructure(N, Ts)``); a 2-DOF structure uses ``setpoint_weight`` (b).
 
     Returns
     -------
@@ -291,7 +326,9 @@ def simulate_closed_loop(
         raise ValueError(f"disturbance has shape {d.shape}, reference {r.shape}")
     plant = plant_delta(a, b, Ts, nk)
     n = plant.order
-    Acl, Br, Bd = _loop_delta(plant, kp, ki, kd, N, with_reference_state=False)
+    s = _structure(N, Ts, structure)
+    G = [[kp, ki, kd, setpoint_weight]] if s.two_dof else [[kp, ki, kd]]
+    Acl, Br, Bd = _loop_delta(plant, G, N, with_reference_state=False, structure=s)
     Acl, Br = Acl[0], Br[0]
     keep = np.arange(n + 2) if ki != 0 else np.r_[np.arange(n), n + 1]  # Ki = 0: x_I ≡ 0
     A_ = Acl[np.ix_(keep, keep)]
@@ -302,16 +339,28 @@ def simulate_closed_loop(
         X[:, keep] = Xk
         y = X[:, :n] @ plant.C
         e = r - y
-        u = (kp + kd * N) * e + X[:, n] - kd * N * X[:, n + 1]
+        u = _control_output(s, G, X[:, n:], r, y, e)
     return ClosedLoopResponse(y=y, u=u, e=e)
 
 
-def step_response(a, b, kp, ki, kd, N: float, Ts: float, samples: int, reference: float = 1.0, nk: int = 1) -> ClosedLoopResponse:
+def _control_output(s: PIDStructure, G, xc: np.ndarray, r: np.ndarray, y: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """``u = C_δ [x_I, f] + Dr r − Dy y`` of one controller (eq. 24: ``D·e``), records along axis 0."""
+    M = s.delta_matrices(s.delta_parameters(G))
+    u = xc @ M.C[0]
+    if s.two_dof:
+        return u + M.D[0, 0] * r + M.D[0, 1] * y
+    return M.D[0, 0] * e + u
+
+
+def step_response(a, b, kp, ki, kd, N: float, Ts: float, samples: int, reference: float = 1.0, nk: int = 1,
+                  structure: PIDStructure | None = None, setpoint_weight: float = 1.0) -> ClosedLoopResponse:
     """Closed-loop response to a step of height ``reference`` at ``k = 0``, ``samples`` long."""
-    return simulate_closed_loop(a, b, kp, ki, kd, N, Ts, np.full(int(samples), float(reference)), nk=nk)
+    return simulate_closed_loop(a, b, kp, ki, kd, N, Ts, np.full(int(samples), float(reference)), nk=nk,
+                                structure=structure, setpoint_weight=setpoint_weight)
 
 
-def step_response_at(a, b, kp, ki, kd, N: float, Ts: float, step: int, count: int, reference: float = 1.0, nk: int = 1) -> ClosedLoopResponse:
+def step_response_at(a, b, kp, ki, kd, N: float, Ts: float, step: int, count: int, reference: float = 1.0, nk: int = 1,
+                     structure: PIDStructure | None = None, setpoint_weight: float = 1.0) -> ClosedLoopResponse:
     """Step response at the evenly spaced samples ``k = 0, step, 2·step, …`` (``count`` of them), without stepping.
 
     With the reference as a constant state the loop is ``X_{k+1} = F X_k``; ``Fˢ − I`` is formed
@@ -321,7 +370,9 @@ def step_response_at(a, b, kp, ki, kd, N: float, Ts: float, step: int, count: in
     step, count = int(step), int(count)
     plant = plant_delta(a, b, Ts, nk)
     n = plant.order
-    Acl, _, _ = _loop_delta(plant, kp, ki, kd, N, with_reference_state=True)
+    s = _structure(N, Ts, structure)
+    G = [[kp, ki, kd, setpoint_weight]] if s.two_dof else [[kp, ki, kd]]
+    Acl, _, _ = _loop_delta(plant, G, N, with_reference_state=True, structure=s)
     Es = power_minus_identity(Ts * Acl[0], step)
     M = Es.shape[0]
     X = np.zeros((count, M))
@@ -333,18 +384,40 @@ def step_response_at(a, b, kp, ki, kd, N: float, Ts: float, step: int, count: in
             x = x + Es @ x
         y = X[:, :n] @ plant.C
         e = X[:, M - 1] - y
-        u = (kp + kd * N) * e + X[:, n] - kd * N * X[:, n + 1]
+        u = _control_output(s, G, X[:, n : n + 2], X[:, M - 1], y, e)
     return ClosedLoopResponse(y=y, u=u, e=e)
 
 
-def regressor_loop(a, b, nk: int, N: float, Ts: float, G: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The loop of eq. 24 around the ARX model in regressor coordinates, for a population.
+def arx_regressor_plant(a, b, nk: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The ARX model in regressor coordinates: ``x⁺ = Ap x + Bp v``, ``y(t) = cy · x_t``.
 
-    State ``[y(t−1) … y(t−na), v(t−1) … v(t−nb'), ξ, η]`` (``v`` the plant input, ``nb' = nb + nk − 1``
-    with the delay as leading zero coefficients), so one step *is* the ARX difference equation and
-    the PID recursion of eq. 24 (``ξ⁺ = ξ + Ki Ts e``, ``η⁺ = (1 − N Ts) η + e``,
-    ``u = ξ − Kd N² Ts η + (Kp + Kd N) e``). Every state is a past signal value, O(1) in normalised
-    units: no polynomial products, no δ-coefficients (which grow like Ts^−order).
+    State ``[y(t−1) … y(t−na), v(t−1) … v(t−nb')]`` (``v`` the plant input, ``nb' = nb + nk − 1``
+    with the delay as leading zero coefficients): one step *is* the ARX difference equation.
+    """
+    a = np.atleast_1d(np.asarray(a, dtype=float))
+    bb = np.concatenate([np.zeros(int(nk) - 1), np.atleast_1d(np.asarray(b, dtype=float))])
+    na, nb = a.size, bb.size
+    n = na + nb
+    cy = np.concatenate([-a, bb])
+    Ap = np.zeros((n, n))
+    Ap[0] = cy
+    for i in range(1, na):
+        Ap[i, i - 1] = 1.0
+    for i in range(1, nb):
+        Ap[na + i, na + i - 1] = 1.0
+    Bp = np.zeros(n)
+    Bp[na] = 1.0
+    return Ap, Bp, cy
+
+
+def regressor_loop(a, b, nk: int, N: float, Ts: float, G: np.ndarray,
+                   structure: PIDStructure | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The PID loop around the ARX model in regressor coordinates, for a population.
+
+    :func:`close_loop` of :func:`arx_regressor_plant` and the controller's shift-operator form
+    (state ``[ξ, η]``), as ``T0 + Σ θ_i T_i`` with the z-parameters ``θ`` of
+    :meth:`~flexid.control.pid.PIDStructure.z_parameters`. Every state is a past signal value,
+    O(1) in normalised units: no polynomial products, no δ-coefficients (which grow like Ts^−order).
 
     Returns
     -------
@@ -354,32 +427,20 @@ def regressor_loop(a, b, nk: int, N: float, Ts: float, G: np.ndarray) -> tuple[n
     cy : ndarray (n,)
         ``y(t) = cy · x_t``.
     """
-    a = np.atleast_1d(np.asarray(a, dtype=float))
-    bb = np.concatenate([np.zeros(int(nk) - 1), np.atleast_1d(np.asarray(b, dtype=float))])
-    na, nb = a.size, bb.size
-    n = na + nb + 2
-    xi, eta = na + nb, na + nb + 1
-    cy = np.concatenate([-a, bb, [0.0, 0.0]])
-    T = np.zeros((4, n, n))  # A = T0 + Dc·T1 + (Kd N² Ts)·T2 + (Ki Ts)·T3
-    R = np.zeros((4, n))
-    T[0, 0] = cy
-    for i in range(1, na):
-        T[0, i, i - 1] = 1.0
-    for i in range(1, nb):
-        T[0, na + i, na + i - 1] = 1.0
-    T[0, na, xi] = 1.0  # v = ξ + …
-    T[1, na] = -cy  # … + Dc (r − y)
-    R[1, na] = 1.0
-    T[2, na, eta] = -1.0  # … − Kd N² Ts η
-    T[3, xi] = -cy  # ξ⁺ = ξ + Ki Ts (r − y)
-    R[3, xi] = 1.0
-    T[0, xi, xi] = 1.0
-    T[0, eta] = -cy  # η⁺ = p η + (r − y)
-    T[0, eta, eta] = 1.0 - N * Ts
-    R[0, eta] = 1.0
-    coef = np.column_stack([np.ones(len(G)), G[:, 0] + G[:, 2] * N, G[:, 2] * N * N * Ts, G[:, 1] * Ts])
-    A = (coef @ T.reshape(4, -1)).reshape(len(G), n, n)
-    return A, coef @ R, cy
+    s = _structure(N, Ts, structure)
+    Ap, Bp, cy0 = arx_regressor_plant(a, b, nk)
+    basis = s.z_basis()
+    T, R = [], []
+    for i, ctrl in enumerate(basis):
+        Acl, Br, _ = close_loop(Ap, Bp, cy0, ctrl, plant_dynamics=(i == 0))
+        T.append(Acl[0])
+        R.append(Br[0])
+    T, R = np.array(T), np.array(R)
+    G = s.gains(G)
+    coef = np.column_stack([np.ones(len(G)), s.z_parameters(G)])
+    n = T.shape[1]
+    A = (coef @ T.reshape(len(basis), -1)).reshape(len(G), n, n)
+    return A, coef @ R, np.concatenate([cy0, [0.0, 0.0]])
 
 
 #: output rows of the beam's C, as :data:`flexid.beam.OUTPUTS`
@@ -451,6 +512,8 @@ def build_fd_loop(
     u_scale: float,
     y_scale: float,
     measured: int = 1,
+    structure: PIDStructure | None = None,
+    setpoint_weight: float = 1.0,
 ) -> FDLoop:
     """Close the PID loop around the FD beam.
 
@@ -464,11 +527,13 @@ def build_fd_loop(
     hold : int
         k: controller sample time ``Ts = k Δt`` (zero-order hold over k FD steps).
     kp, ki, kd, N : float
-        PID of eq. 24 in normalised units.
+        PID gains (normalised units) and derivative filter coefficient, 1/s.
     u_scale, y_scale : float
         Normalisation (physical = normalised × scale): ``τ = u_scale (u + d)``, ``y_n = y / y_scale``.
     measured : int
         Row of ``C`` the controller measures (1 = tip displacement).
+    structure : PIDStructure, optional
+        Default eq. 24; a 2-DOF structure uses ``setpoint_weight`` (b).
 
     Returns
     -------
@@ -482,26 +547,29 @@ def build_fd_loop(
     k = int(hold)
     Ts = k * fd_time_step
     Ad, Bd, powers, sums = zoh_discretise(A, B, k)
-    Ac, Bc, Cc, Dc = pid_state_space(kp, ki, kd, N, Ts)
+    s = _structure(N, Ts, structure)
+    ctrl = controller_state_space(s, [[kp, ki, kd, setpoint_weight]] if s.two_dof else [[kp, ki, kd]])
+    Ac, Bc_r, Bc_y, Cc = ctrl.A[0], ctrl.B[0, :, 0], ctrl.B[0, :, 1], ctrl.C[0]
+    Dr, Dy = float(ctrl.D[0, 0]), float(-ctrl.D[0, 1])
     n = A.shape[0]
     Cy = C[measured] / y_scale  # normalised measurement row, 1/m
     us = float(u_scale)
 
-    # torque τ = us (u + d), u = Cc xc + Dc (r − Cy x)
-    tq_C = np.concatenate([-us * Dc * Cy, us * Cc])
-    tq_D = np.array([us * Dc, us])
+    # torque τ = us (u + d), u = Cc xc + Dr r − Dy Cy x
+    tq_C = np.concatenate([-us * Dy * Cy, us * Cc])
+    tq_D = np.array([us * Dr, us])
     Acl = np.zeros((n + 2, n + 2))
     Acl[:n, :n] = Ad
     Acl += np.outer(np.concatenate([Bd, np.zeros(2)]), tq_C)
-    Acl[n:, :n] = -np.outer(Bc, Cy)
+    Acl[n:, :n] = np.outer(Bc_y, Cy)
     Acl[n:, n:] = Ac
     Bcl = np.zeros((n + 2, 2))
     Bcl[:n] = np.outer(Bd, tq_D)
-    Bcl[n:, 0] = Bc
+    Bcl[n:, 0] = Bc_r
 
     outputs = {
         "y": (np.concatenate([Cy, [0.0, 0.0]]), np.zeros(2)),
-        "u": (np.concatenate([-Dc * Cy, Cc]), np.array([Dc, 0.0])),
+        "u": (np.concatenate([-Dy * Cy, Cc]), np.array([Dr, 0.0])),
         "torque": (tq_C, tq_D),
     }
     for i, name in enumerate(BEAM_OUTPUTS[: C.shape[0]]):
@@ -520,12 +588,13 @@ def build_fd_loop(
     return FDLoop(A=Acl, B=Bcl, outputs=outputs, fine=fine, sample_time=Ts, fd_time_step=float(fd_time_step), hold=k)
 
 
-def build_arx_loop(a, b, *, kp: float, ki: float, kd: float, N: float, Ts: float, u_scale: float = 1.0) -> FDLoop:
-    """The PID of eq. 24 around the ARX model, as an augmented LTI system for :func:`simulate_lti`.
+def build_arx_loop(a, b, *, kp: float, ki: float, kd: float, N: float, Ts: float, u_scale: float = 1.0, nk: int = 1,
+                   structure: PIDStructure | None = None, setpoint_weight: float = 1.0) -> FDLoop:
+    """The PID around the ARX model, as an augmented LTI system for :func:`simulate_lti`.
 
     The state is the ARX regressor itself, ``[y(t−1) … y(t−na), v(t−1) … v(t−nb), ξ, η]`` with
     ``v = u + d`` the plant input, so one step of the system *is* the difference equation
-    ``y(t) = −Σ a_i y(t−i) + Σ b_i v(t−i)`` (nk = 1): no polynomial products are formed, which
+    ``y(t) = −Σ a_i y(t−i) + Σ b_i v(t−nk+1−i)``: no polynomial products are formed, which
     keeps 20 µs models with poles within 1e-5 of z = 1 accurate (the closed-loop polynomial
     ``Dc·A + Nc·B`` loses those digits).
 
@@ -534,9 +603,13 @@ def build_arx_loop(a, b, *, kp: float, ki: float, kd: float, N: float, Ts: float
     a, b : array_like
         ARX coefficients ``a1 … a_na``, ``b1 … b_nb`` (normalised units).
     kp, ki, kd, N, Ts : float
-        PID of eq. 24 and the sample time, s.
+        PID gains, derivative filter coefficient (1/s) and the sample time, s.
     u_scale : float
         Torque per normalised control unit (for the ``torque`` output), N m.
+    nk : int
+        Plant input delay, samples (≥ 1).
+    structure, setpoint_weight
+        As :func:`build_fd_loop`.
 
     Returns
     -------
@@ -544,15 +617,17 @@ def build_arx_loop(a, b, *, kp: float, ki: float, kd: float, N: float, Ts: float
         With outputs ``y``, ``u`` and ``torque`` (no beam outputs, ``hold = 1``).
     """
 
-    na, nb = np.size(a), np.size(b)
-    A3, Br, Cy = regressor_loop(a, b, 1, N, Ts, np.array([[kp, ki, kd]], dtype=float))
+    s = _structure(N, Ts, structure)
+    G = [[kp, ki, kd, setpoint_weight]] if s.two_dof else [[kp, ki, kd]]
+    na, nb = np.size(a), np.size(b) + int(nk) - 1
+    A3, Br, Cy = regressor_loop(a, b, nk, N, Ts, np.array(G, dtype=float), structure=s)
     A = A3[0]
     xi = na + nb
     if ki == 0.0:  # no integrator: park ξ at z = 0 with no output (see pid_state_space)
         A[xi, xi] = 0.0
         A[na, xi] = 0.0
-    # v(t) = Cc xc + Dc (r − y(t)) + d: row na of A is the controller output u as a function of x
-    Dc = float(kp + kd * N)
+    # v(t) = Cc xc + Dr r − Dy y(t) + d: row na of A is the controller output u as a function of x
+    Dc = float(s.delta_parameters(G)[0, 0])  # Dr
     B = np.zeros((A.shape[0], 2))
     B[:, 0] = Br[0]
     B[na, 1] = 1.0

@@ -1,16 +1,36 @@
-"""The discrete PID of the paper's eq. 24 (MATLAB's parallel form, forward-Euler integrator and
-derivative filter): its parameter checks, polynomial and transfer-function forms, and state space.
+"""The discrete PID, defined once: eq. 24 (``pid``, MATLAB's parallel form, forward-Euler integrator
+and derivative filter) and its 2-DOF form (``pid2dof``: set-point weight ``b`` on the proportional
+term, derivative on the measurement only).
 
-Conventions: polynomials in ascending powers of ``z⁻¹``; ``C(z) = Kp + Ki·Ts/(z − 1) +
-Kd·N/(1 + N·Ts/(z − 1))``; the derivative filter's pole ``p = 1 − N·Ts`` is inside the unit
-circle iff ``0 < N·Ts < 2``. See ``docs/tuning.md``.
+The one definition is :class:`PIDStructure`: the controller as a two-input (``r``, ``y``) system in
+the delta operator ``δ = (z − 1)/Ts`` with state ``[x_I, f]``::
+
+    δx_I = Ki (r − y)                      forward-Euler integrator, x_I is the integral term of u
+    δf   = N (c r − y − f)                 forward-Euler derivative filter
+    u    = x_I − Kd N f + Dr r − Dy y      Dr = Kp b + c Kd N,  Dy = Kp + Kd N
+
+with ``c = 1, b = 1`` for eq. 24 (derivative on the error) and ``c = 0`` for ``pid2dof``. Its
+matrices are affine in a few parameters (:meth:`PIDStructure.delta_parameters`); every other
+form is derived from them: the shift-operator state space (:meth:`PIDStructure.state_space`,
+state ``[ξ, η] = [x_I, f/(N Ts)]``), the feedback transfer function ``C_fb`` and its polynomials
+(:func:`pid_polynomials`), and the closed loops of :mod:`flexid.control.loops` (which close any
+plant with these matrices). The feedback part ``C_fb`` (``u`` from ``−y``) is eq. 24's
+``C(z) = Kp + Ki·Ts/(z − 1) + Kd·N/(1 + N·Ts/(z − 1))`` for both structures.
+
+Conventions: polynomials in ascending powers of ``z⁻¹``; the derivative filter's pole
+``p = 1 − N·Ts`` is inside the unit circle iff ``0 < N·Ts < 2``. See ``docs/tuning.md``.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from dataclasses import dataclass
+
 from flexid.errors import ConfigError
+
+#: controller structures (the values of ``tune.controller``) and their gain vectors
+CONTROLLERS = {"pid": ("kp", "ki", "kd"), "pid2dof": ("kp", "ki", "kd", "b")}
 
 
 def check_filter_coefficient(N: float, Ts: float) -> None:
@@ -40,8 +60,197 @@ def check_filter_coefficient(N: float, Ts: float) -> None:
         )
 
 
+def gain_arrays(kp, ki, kd) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The three gains as broadcast 1-D float arrays."""
+    kp, ki, kd = np.broadcast_arrays(*(np.atleast_1d(np.asarray(g, dtype=float)) for g in (kp, ki, kd)))
+    return kp, ki, kd
+
+
+@dataclass(frozen=True)
+class ControllerMatrices:
+    """A batch of controllers with inputs ``[r, y]`` and output ``u``: ``x⁺ = A x + B [r, y]``
+    (or ``δx = …`` in the delta form), ``u = C x + D [r, y]``.
+
+    Attributes
+    ----------
+    A : ndarray (P, 2, 2)
+    B : ndarray (P, 2, 2)
+        Columns: reference, measurement.
+    C : ndarray (P, 2)
+    D : ndarray (P, 2)
+        ``[Dr, −Dy]``.
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+
+
+@dataclass(frozen=True)
+class PIDStructure:
+    """The discrete PID of eq. 24 (``two_dof = False``) or its 2-DOF form, for any number of gain vectors.
+
+    Parameters
+    ----------
+    N : float
+        Derivative filter coefficient, 1/s.
+    Ts : float
+        Controller sample time, s.
+    two_dof : bool
+        ``pid2dof``: gains ``[Kp, Ki, Kd, b]``, derivative on the measurement; else eq. 24, gains
+        ``[Kp, Ki, Kd]``.
+
+    Notes
+    -----
+    The parameters ``θ`` are the entries of the controller's matrices that depend on the gains:
+    eq. 24 has ``θ = [D, Kd N, Ki]`` (``D = Dr = Dy = Kp + Kd N``); ``pid2dof`` has
+    ``θ = [Dr, Dy, Kd N, Ki]`` (``Dr = Kp b``). The matrices are affine in ``θ``, so a closed loop
+    around any strictly proper plant is ``T0 + Σ θ_i T_i`` with templates ``T_i`` obtained by
+    closing the loop with :meth:`delta_basis` (``flexid.control.loops``). The shift-operator
+    parameters (:meth:`z_parameters`) are those of the state ``η = f/(N Ts)``:
+    ``[D, Kd N² Ts, Ki Ts]`` (resp. ``[Dr, Dy, Kd N² Ts, Ki Ts]``).
+    """
+
+    N: float
+    Ts: float
+    two_dof: bool = False
+
+    @classmethod
+    def named(cls, controller: str, N: float, Ts: float) -> "PIDStructure":
+        """The structure of ``tune.controller`` (``pid`` or ``pid2dof``)."""
+        if controller not in CONTROLLERS:
+            raise ValueError(f"unknown controller {controller!r}; allowed: {', '.join(CONTROLLERS)}")
+        return cls(float(N), float(Ts), controller == "pid2dof")
+
+    @property
+    def name(self) -> str:
+        return "pid2dof" if self.two_dof else "pid"
+
+    @property
+    def gain_names(self) -> tuple[str, ...]:
+        return CONTROLLERS[self.name]
+
+    @property
+    def pole(self) -> float:
+        """The derivative filter's pole ``p = 1 − N Ts`` (in z)."""
+        return 1.0 - self.N * self.Ts
+
+    def gains(self, G) -> np.ndarray:
+        """``G`` as a (P, 3) or (P, 4) float array (``b = 1`` appended to triples for ``pid2dof``)."""
+        G = np.atleast_2d(np.asarray(G, dtype=float))
+        if self.two_dof and G.shape[1] == 3:
+            G = np.column_stack([G, np.ones(G.shape[0])])
+        want = len(self.gain_names)
+        if G.shape[1] != want:
+            raise ValueError(f"{self.name} needs {want} gains {self.gain_names} per row, got shape {G.shape}")
+        return G
+
+    def delta_parameters(self, G) -> np.ndarray:
+        """``θ`` of the delta form (see the class notes), shape (P, 3) or (P, 4)."""
+        G = self.gains(G)
+        kdn = G[:, 2] * self.N
+        if self.two_dof:
+            return np.column_stack([G[:, 0] * G[:, 3], G[:, 0] + kdn, kdn, G[:, 1]])
+        return np.column_stack([G[:, 0] + kdn, kdn, G[:, 1]])
+
+    def z_parameters(self, G) -> np.ndarray:
+        """``θ`` of the shift-operator form in ``[ξ, η]``: ``Kd N → Kd N² Ts``, ``Ki → Ki Ts``."""
+        G = self.gains(G)
+        th = self.delta_parameters(G)
+        th[:, -2] = G[:, 2] * self.N * self.N * self.Ts
+        th[:, -1] = G[:, 1] * self.Ts
+        return th
+
+    def _split(self, theta: np.ndarray):
+        theta = np.atleast_2d(theta)
+        if self.two_dof:
+            dr, dy, kd, ki = theta.T
+        else:
+            dr, kd, ki = theta.T
+            dy = dr
+        return dr, dy, kd, ki
+
+    def delta_matrices(self, theta) -> ControllerMatrices:
+        """The controller in δ, state ``[x_I, f]`` (module docstring), for parameters ``θ`` (P, ·)."""
+        dr, dy, kdn, ki = self._split(theta)
+        P, N, c = dr.size, self.N, 0.0 if self.two_dof else 1.0
+        A = np.zeros((P, 2, 2))
+        A[:, 1, 1] = -N
+        B = np.zeros((P, 2, 2))
+        B[:, 0, 0], B[:, 0, 1] = ki, -ki
+        B[:, 1, 0], B[:, 1, 1] = c * N, -N
+        C = np.column_stack([np.ones(P), -kdn])
+        D = np.column_stack([dr, -dy])
+        return ControllerMatrices(A, B, C, D)
+
+    def z_matrices(self, theta) -> ControllerMatrices:
+        """The controller in the shift operator, state ``[ξ, η] = [x_I, f/(N Ts)]``, for z-parameters ``θ``.
+
+        ``ξ⁺ = ξ + Ki Ts (r − y)``, ``η⁺ = p η + (c r − y)``, ``u = ξ − Kd N² Ts η + Dr r − Dy y``:
+        the δ form's ``I + Ts A_δ`` after the state scaling ``f = N Ts η``.
+        """
+        dr, dy, kdn2, kits = self._split(theta)
+        P, c = dr.size, 0.0 if self.two_dof else 1.0
+        A = np.zeros((P, 2, 2))
+        A[:, 0, 0], A[:, 1, 1] = 1.0, self.pole
+        B = np.zeros((P, 2, 2))
+        B[:, 0, 0], B[:, 0, 1] = kits, -kits
+        B[:, 1, 0], B[:, 1, 1] = c, -1.0
+        C = np.column_stack([np.ones(P), -kdn2])
+        D = np.column_stack([dr, -dy])
+        return ControllerMatrices(A, B, C, D)
+
+    def delta_basis(self) -> list[ControllerMatrices]:
+        """``[M(0), M(e_1) − M(0), …]``: the constant part and the derivative in each δ-parameter."""
+        return self._basis(self.delta_matrices)
+
+    def z_basis(self) -> list[ControllerMatrices]:
+        """As :meth:`delta_basis` for the shift-operator form."""
+        return self._basis(self.z_matrices)
+
+    def _basis(self, make) -> list[ControllerMatrices]:
+        m = 4 if self.two_dof else 3
+        zero = make(np.zeros((1, m)))
+        out = [zero]
+        for i in range(m):
+            e = np.zeros((1, m))
+            e[0, i] = 1.0
+            Mi = make(e)
+            out.append(ControllerMatrices(Mi.A - zero.A, Mi.B - zero.B, Mi.C - zero.C, Mi.D - zero.D))
+        return out
+
+    def state_space(self, G) -> ControllerMatrices:
+        """The shift-operator realisation for gains ``G`` (:meth:`z_matrices` of :meth:`z_parameters`)."""
+        return self.z_matrices(self.z_parameters(G))
+
+    def feedback_residues(self, G) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``C_fb(z) = Dy + r_I/(z − 1) + r_f/(z − p)`` (``u`` from ``−y``) from :meth:`state_space`.
+
+        ``A`` is diagonal, so the residues are ``−C_i B_{i,y}``: ``r_I = Ki Ts`` and ``r_f = −Kd N² Ts``.
+        Returns ``(Dy, r_I, r_f)``, each shape (P,).
+        """
+        M = self.state_space(G)
+        return -M.D[:, 1], -M.C[:, 0] * M.B[:, 0, 1], -M.C[:, 1] * M.B[:, 1, 1]
+
+    def feedback_response(self, G, z) -> np.ndarray:
+        """``C_fb(z)`` at the points ``z`` (W,), shape (P, W)."""
+        dy, rI, rf = self.feedback_residues(G)
+        z = np.asarray(z, dtype=complex)[None, :]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return dy[:, None] + rI[:, None] / (z - 1.0) + rf[:, None] / (z - self.pole)
+
+    def reference_response(self, G, z) -> np.ndarray:
+        """``C_ff(z)``, the transfer function from ``r`` to ``u``, at ``z`` (W,), shape (P, W)."""
+        M = self.state_space(G)
+        z = np.asarray(z, dtype=complex)[None, :]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return (M.D[:, 0][:, None] + (M.C[:, 0] * M.B[:, 0, 0])[:, None] / (z - 1.0)
+                    + (M.C[:, 1] * M.B[:, 1, 0])[:, None] / (z - self.pole))
+
+
 def pid_polynomials(kp, ki, kd, N: float, Ts: float) -> tuple[np.ndarray, np.ndarray]:
-    """Eq. 24 as ``C = Nc/Dc`` for one or many gain triples.
+    """Eq. 24 as ``C = Nc/Dc`` for one or many gain triples, from :meth:`PIDStructure.feedback_residues`.
 
     Parameters
     ----------
@@ -55,58 +264,49 @@ def pid_polynomials(kp, ki, kd, N: float, Ts: float) -> tuple[np.ndarray, np.nda
     Returns
     -------
     num : ndarray, shape (..., 3)
-        ``Nc = [Kp + Kd N, −Kp(1 + p) + Ki Ts − 2 Kd N, Kp p − Ki Ts p + Kd N]``, ascending in ``z⁻¹``.
+        ``Nc = Dy (1 − z⁻¹)(1 − p z⁻¹) + r_I z⁻¹ (1 − p z⁻¹) + r_f z⁻¹ (1 − z⁻¹)``, ascending in ``z⁻¹``
+        (``= [Kp + Kd N, −Kp(1 + p) + Ki Ts − 2 Kd N, Kp p − Ki Ts p + Kd N]``).
     den : ndarray, shape (3,)
         ``Dc = (1 − z⁻¹)(1 − p z⁻¹) = [1, −(1 + p), p]`` with ``p = 1 − N·Ts``.
     """
     kp, ki, kd = np.broadcast_arrays(*(np.asarray(g, dtype=float) for g in (kp, ki, kd)))
-    p = 1.0 - N * Ts
-    kdn = kd * N
-    kits = ki * Ts
-    num = np.stack([kp + kdn, -kp * (1.0 + p) + kits - 2.0 * kdn, kp * p - kits * p + kdn], axis=-1)
+    shape = kp.shape
+    s = PIDStructure(float(N), float(Ts))
+    dy, rI, rf = s.feedback_residues(np.column_stack([kp.ravel(), ki.ravel(), kd.ravel()]))
+    p = s.pole
+    num = np.stack([dy, -dy * (1.0 + p) + rI + rf, dy * p - rI * p - rf], axis=-1)
     den = np.array([1.0, -(1.0 + p), p])
-    return num, den
+    return num.reshape(shape + (3,)), den
 
 
 def pid_transfer_function(kp: float, ki: float, kd: float, N: float, Ts: float) -> tuple[np.ndarray, np.ndarray]:
-    """The discrete PID of eq. 24 as ``(num, den)`` in ascending powers of ``z⁻¹`` (both length 3).
-
-    ``C(z) = Kp + Ki·Ts/(z − 1) + Kd·N/(1 + N·Ts/(z − 1))``; ``den = [1, −(2 − N Ts), 1 − N Ts]``.
-    """
+    """The discrete PID of eq. 24 as ``(num, den)`` in ascending powers of ``z⁻¹`` (both length 3)."""
     num, den = pid_polynomials(float(kp), float(ki), float(kd), N, Ts)
     return num.reshape(3), den
 
 
-def gain_arrays(kp, ki, kd) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    kp, ki, kd = np.broadcast_arrays(*(np.atleast_1d(np.asarray(g, dtype=float)) for g in (kp, ki, kd)))
-    return kp, ki, kd
-
-
 def pid_state_space(kp: float, ki: float, kd: float, N: float, Ts: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    """State-space realisation ``(Ac, Bc, Cc, Dc)`` of the PID of eq. 24 (error in, control out).
+    """Single-input realisation ``(Ac, Bc, Cc, Dc)`` of the feedback path (error in, control out) of eq. 24.
 
-    ``C(z) = Kp + Ki Ts/(z − 1) + Kd N/(1 + N Ts/(z − 1))`` with state ``[ξ, η]``:
-    ``ξ⁺ = ξ + Ki Ts e`` (forward-Euler integrator), ``η⁺ = p η + e`` with ``p = 1 − N Ts``
-    (derivative filter, since ``(z − 1)/(z − p) = 1 − N Ts/(z − p)``), and
-    ``u = ξ − Kd N² Ts η + (Kp + Kd N) e``.
-
-    Parameters
-    ----------
-    kp, ki, kd : float
-        Gains (1, 1/s, s) in the units of the loop (normalised here).
-    N : float
-        Derivative filter coefficient, 1/s.
-    Ts : float
-        Controller sample time, s.
+    :meth:`PIDStructure.state_space` with the reference and measurement columns merged (``e = r − y``):
+    ``ξ⁺ = ξ + Ki Ts e``, ``η⁺ = p η + e``, ``u = ξ − Kd N² Ts η + (Kp + Kd N) e``. With ``Ki = 0``
+    the integrator would be an uncontrollable pole at exactly z = 1 (every loop would look
+    marginally unstable); it is parked at z = 0 with no output: the same transfer function.
     """
-    p = 1.0 - N * Ts
-    # With Ki = 0 there is no integrator: ξ gets no input, so it would sit as an uncontrollable
-    # pole at exactly z = 1 and make every loop look marginally unstable. Park it at z = 0
-    # with no output instead: the same transfer function, the same state size.
-    integrating = ki != 0.0
-    Ac = np.array([[1.0 if integrating else 0.0, 0.0], [0.0, p]])
-    Bc = np.array([ki * Ts, 1.0])
-    Cc = np.array([1.0 if integrating else 0.0, -kd * N * N * Ts])
-    Dc = float(kp + kd * N)
-    return Ac, Bc, Cc, Dc
+    M = PIDStructure(float(N), float(Ts)).state_space([[kp, ki, kd]])
+    Ac, Bc, Cc = M.A[0].copy(), M.B[0, :, 0].copy(), M.C[0].copy()
+    if ki == 0.0:
+        Ac[0, 0] = 0.0
+        Cc[0] = 0.0
+    return Ac, Bc, Cc, float(M.D[0, 0])
 
+
+def controller_state_space(structure: PIDStructure, gains) -> ControllerMatrices:
+    """Two-input realisation of one controller (P = 1), with the idle integrator of ``Ki = 0`` parked at z = 0."""
+    M = structure.state_space(gains)
+    if structure.gains(gains)[0, 1] == 0.0:
+        A, C = M.A.copy(), M.C.copy()
+        A[:, 0, 0] = 0.0
+        C[:, 0] = 0.0
+        M = ControllerMatrices(A, M.B, C, M.D)
+    return M
