@@ -59,35 +59,38 @@ identify:
                                  # one-step predictions (the one-step MSE also picks 16 here)
 
 tune:
+  # The engineering path for control (DESIGN.md: a constrained 2-DOF controller checked on FD
+  # beams that differ from the nominal one). docs/tuning.md gives the measured figures.
   model_order: best              # the order picked by identify
+  controller: pid2dof            # set-point weight b on P, derivative on the measurement: no kick
+                                 # on the step, and integral action is kept for load rejection
   filter_coefficient: 10.0       # N, 1/s: derivative filter corner 1.6 Hz, well below the first mode
-                                 # (13.3 Hz). With MATLAB's default N = 100 (corner 16 Hz) the filter's
-                                 # phase lead at the first mode destabilises it on the FD beam: on a
-                                 # 5x5x5 grid over the box below (this config's order-16 model and FD
-                                 # beam), 75 of 125 gain triples have a growing ~13 Hz closed-loop pole at
-                                 # N = 100, none at N = 10 (its 63 unstable triples are slow rigid-body
-                                 # instabilities the model shows too). N·Ts = 0.04 < 2
-  bounds:                        # normalised units (u_scale 0.338 N m: the 0.3 N m pulse's peak after the
-                                 # decimation filter's overshoot; y_scale 0.512 m). The MSE optimum of
-                                 # eq. 25 sits on the box's edge (the fastest loop allowed), so the box sets
-                                 # the bandwidth. The step's torque peaks at (Kp + Kd·N)·u_scale, the first
-                                 # sample: Kd ≤ 0.2 keeps it at 0.72 N m, 2.4x the manoeuvre's 0.3 N m
-                                 # (the box Kp ≤ 3, Ki ≤ 1, Kd ≤ 1 gave Kp ≈ Ki ≈ 0, Kd = 1: 3.4 N m and
-                                 # 0.33 m of tip deflection on the FD beam). Ki ≥ 0.01: on a double
-                                 # integrator the MSE optimum drives Ki to 0, a PD whose idle integrator
-                                 # leaves a closed-loop pole at z = 1 (flagged unstable on the FD beam).
-                                 # With this box (seed 1) GA and PSO rise in 0.39 / 0.37 s, overshoot 18 /
-                                 # 20 % and settle in 3.8 / 3.4 s on the FD beam, within 0.01 s and 0.4 %
-                                 # of the model (seeds 2, 4, 5: rise 0.34-0.38 s, overshoot 19-27 %)
-    kp: [0, 1]
-    ki: [0.01, 1]
-    kd: [0, 0.2]
-  horizon: 10.0                  # s: as Figs. 13 and 15, 2 500 steps at 4 ms; the tuned loops settle in < 4 s
-  reference: 1.0                 # unit step in normalised output units (≈ y_scale metres at the tip)
-  cost: mse                      # eq. 25, so the two configs compare
-  optimizers: [ga, pso]
-  ga: {population: 50, generations: 100, crossover_rate: 0.8, mutation_rate: 0.2, elite: 1}   # 100 iterations (Sec. 4.1)
-  pso: {particles: 50, iterations: 100, c1: 2.0, c2: 2.0, inertia: [0.9, 0.4]}              # c1 + c2 = 4 (Sec. 3.2.1)
+                                 # (13.3 Hz); at N = 100 the filter's phase lead at the first mode
+                                 # destabilises it on the FD beam. N·Ts = 0.04 < 2
+  bounds:                        # normalised units (u_scale 0.338 N m, y_scale 0.512 m); wide enough
+    kp: [0, 4]                   # that no gain of the constrained optimum sits on an edge
+    ki: [0, 4]
+    kd: [0, 1]
+    b: [0, 2]
+  horizon: 8.0                   # s: well past the 3 s settling target, so a loop that has barely
+                                 # moved is not counted as settled (settling is measured around the
+                                 # steady-state value r, never around the last sample)
+  reference: 1.0                 # unit step in normalised output units
+  cost: itae                     # ITAE of the step error …
+  load_disturbance: {amplitude: 0.1, weight: 1.0}   # … + IAE of the tip after a 0.034 N m step load
+  constraints:                   # on every tuning plant
+    overshoot_percent: 5.0
+    settling_time: 3.0           # s, 2 % band (settling_band)
+    peak_torque: 1.0             # N m, physical hub torque of the step response
+    sensitivity_peak: 2.0        # Ms = max |1/(1 + C_fb G)|
+  settling_band: 0.02
+  plants: [model, fd]            # the identified model and the FD beams below (ZOH at 4 ms)
+  variants: {damping_ratio: [0.002, 0.01], payload_mass: [0.0, 0.02]}   # 4 FD beams (product)
+  on_bound: error                # a gain on the box's edge means the box, not the spec, chose it
+  optimizers: [ga, pso, de]
+  ga: {population: 30, generations: 40, crossover_rate: 0.8, mutation_rate: 0.2, elite: 1}
+  pso: {particles: 30, iterations: 40, c1: 2.0, c2: 2.0, inertia: [0.9, 0.4]}
+  de: {population: 30, generations: 40}
 
 evaluate:
   # Fig. 14's repeating sequence: a sawtooth from 0 to 2 every 2 s (the Simulink default), here
@@ -101,3 +104,4 @@ evaluate:
   plants: [model, fd]            # both: a controller tuned on the model must also work on the beam
   settling_band: 0.02            # MATLAB stepinfo's 2 %
   rise_limits: [0.1, 0.9]        # MATLAB stepinfo's 10-90 %
+  variants: {damping_ratio: [0.002, 0.01], payload_mass: [0.0, 0.02]}   # robustness table: the tuning variants

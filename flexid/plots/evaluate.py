@@ -135,3 +135,21 @@ def control_signals(path: Path, curves: Mapping[tuple[str, str], Curve], title: 
     fig, ax = plt.subplots(figsize=(7.0, 3.6), dpi=100)
     _lines(ax, curves, limit=limit, diverging=diverging)
     _finish(fig, ax, path, "time (s)", "hub torque (N m)", title)
+
+
+def variant_responses(path: Path, curves: Mapping[tuple, Curve], reference_m: float, title: str) -> None:
+    """FD tip displacement (m) of each optimiser's loop on each beam variant ``(opt, ζ, payload)``."""
+    from flexid.plots.style import optimizer_color, optimizer_label
+
+    fig, ax = plt.subplots(figsize=(7.0, 4.2), dpi=100)
+    t_end = max(float(t[-1]) for t, _ in curves.values())
+    ax.plot([0, t_end], [reference_m, reference_m], ":", color="k", lw=1.0, label="reference")
+    styles = {}
+    for (opt, z, m), (t, y) in curves.items():
+        ls = styles.setdefault((z, m), ["-", "--", "-.", ":"][len(styles) % 4])
+        y = np.asarray(y, dtype=float)
+        y = np.where(np.abs(y) <= 3 * abs(reference_m), y, np.nan)
+        k = _thin(len(t))
+        ax.plot(np.asarray(t)[k], y[k], ls, color=optimizer_color(opt), lw=1.1,
+                label=f"{optimizer_label(opt)}, ζ={z:g}, {1e3 * m:g} g")
+    _finish(fig, ax, path, "time (s)", "tip displacement (m)", title)

@@ -7,6 +7,7 @@ from typing import Literal
 from pydantic import Field, field_validator, model_validator
 
 from flexid.settings.base import Section
+from flexid.settings.tune import Variants
 
 
 class DisturbanceConfig(Section):
@@ -36,6 +37,7 @@ class EvaluateConfig(Section):
     plants: list[Literal["model", "fd"]] = Field(["model", "fd"], min_length=1, description="plants the tuned loops are tested on")
     settling_band: float = Field(0.02, gt=0, lt=1, description="settling band as a fraction of the final value")
     rise_limits: tuple[float, float] = Field((0.1, 0.9), description="rise time from the first to the second fraction of the final value")
+    variants: Variants = Field(default_factory=Variants, description="FD beams of the robustness table (product), as tune.variants")
     response_samples: int = Field(
         10000, ge=100, description="most samples per signal written to responses.mcap; longer responses are thinned by an integer stride (metrics always use every sample)"
     )

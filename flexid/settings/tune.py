@@ -7,7 +7,7 @@ registered optimiser come from the registries (:data:`flexid.control.cost.COSTS`
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Literal, Optional
 
 from pydantic import Field, create_model, field_validator, model_validator
 
@@ -29,12 +29,61 @@ class GainBounds(Section):
     kp: Interval = Field((0.0, 10.0), description="search interval of the proportional gain Kp, 1")
     ki: Interval = Field((0.0, 10.0), description="search interval of the integral gain Ki, 1/s")
     kd: Interval = Field((0.0, 1.0), description="search interval of the derivative gain Kd, s")
+    b: Interval = Field((0.0, 1.0), description="search interval of the set-point weight b (pid2dof only), 1")
 
     @model_validator(mode="after")
     def _ordered(self) -> "GainBounds":
-        for name in ("kp", "ki", "kd"):
+        for name in ("kp", "ki", "kd", "b"):
             _check_interval(name, getattr(self, name))
         return self
+
+
+class LoadDisturbance(Section):
+    """A step load at the plant input (r = 0); ``weight`` × IAE of the output is added to the cost."""
+
+    amplitude: float = Field(0.0, description="height of the load step, normalised control units")
+    weight: float = Field(0.0, ge=0, description="weight of the load response's IAE (Ts Σ|y|) in the cost")
+
+
+class Constraints(Section):
+    """Limits that must hold on every tuning plant (unset: not constrained)."""
+
+    overshoot_percent: Optional[float] = Field(None, ge=0, description="largest step overshoot, % of the final value")
+    settling_time: Optional[float] = Field(None, gt=0, description="longest 2 % settling time (tune.settling_band), s")
+    peak_torque: Optional[float] = Field(None, gt=0, description="largest hub torque of the step response, N m (physical)")
+    sensitivity_peak: Optional[float] = Field(None, gt=1, description="largest Ms = max |1/(1 + C_fb G)|, 1")
+    gain_margin_db: Optional[float] = Field(None, description="smallest gain margin, dB")
+    phase_margin_deg: Optional[float] = Field(None, description="smallest phase margin, degrees")
+
+    def limits(self) -> dict[str, float]:
+        return {k: float(v) for k, v in self.model_dump().items() if v is not None}
+
+
+class Variants(Section):
+    """FD beams as the product of the listed values (an empty list: the simulated beam's value)."""
+
+    damping_ratio: list[float] = Field([], description="modal damping ratios of the FD variants, 1")
+    payload_mass: list[float] = Field([], description="tip payloads of the FD variants, kg")
+
+    @field_validator("damping_ratio")
+    @classmethod
+    def _zeta(cls, v: list[float]) -> list[float]:
+        if any(not 0.0 <= z < 1.0 for z in v):
+            raise ValueError(f"damping ratios must be in [0, 1), got {v}")
+        return v
+
+    @field_validator("payload_mass")
+    @classmethod
+    def _mass(cls, v: list[float]) -> list[float]:
+        if any(m < 0 for m in v):
+            raise ValueError(f"payload masses must be ≥ 0, got {v}")
+        return v
+
+    def product(self, damping_ratio: float, payload_mass: float) -> list[tuple[float, float]]:
+        """``(ζ, payload)`` pairs, defaulting each empty list to the given value."""
+        zs = self.damping_ratio or [float(damping_ratio)]
+        ms = self.payload_mass or [float(payload_mass)]
+        return [(float(z), float(m)) for z in zs for m in ms]
 
 
 class TuneBase(Section):
@@ -45,6 +94,15 @@ class TuneBase(Section):
     bounds: GainBounds = Field(default_factory=GainBounds)
     horizon: float = Field(10.0, gt=0, description="length of the closed-loop step response the cost is computed on, s")
     reference: float = Field(1.0, description="step amplitude, normalised output units")
+    controller: Literal["pid", "pid2dof"] = Field(
+        "pid", description="pid: eq. 24; pid2dof: set-point weight b, derivative on the measurement (b tuned in bounds.b)")
+    load_disturbance: LoadDisturbance = Field(default_factory=LoadDisturbance)
+    constraints: Constraints = Field(default_factory=Constraints)
+    plants: list[Literal["model", "fd"]] = Field(
+        ["model"], min_length=1, description="tuning plants: the ARX model and/or the FD beam variants; cost = worst plant")
+    variants: Variants = Field(default_factory=Variants)
+    settling_band: float = Field(0.02, gt=0, lt=1, description="settling band of the settling_time constraint, fraction of the final value")
+    on_bound: Literal["warn", "error"] = Field("warn", description="a tuned gain on a bound: warn, or error (exit 2)")
     step_points: int = Field(
         2000, ge=10, le=100_000,
         description="largest number of samples of each stored step response in history.mcap (/step), evenly picked",
@@ -55,6 +113,19 @@ class TuneBase(Section):
     def _unique(cls, v: list[str]) -> list[str]:
         if len(set(v)) != len(v):
             raise ValueError(f"optimizers must not repeat, got {v}")
+        return v
+
+    @property
+    def paper_path(self) -> bool:
+        """Eq. 24 tuned on the model alone by the step cost (the exact evaluator of 0.1)."""
+        return (self.controller == "pid" and self.plants == ["model"] and not self.constraints.limits()
+                and (self.load_disturbance.weight == 0.0 or self.load_disturbance.amplitude == 0.0))
+
+    @field_validator("plants")
+    @classmethod
+    def _unique_plants(cls, v: list[str]) -> list[str]:
+        if len(set(v)) != len(v):
+            raise ValueError(f"plants must not repeat, got {v}")
         return v
 
     @field_validator("reference")

@@ -17,27 +17,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexid.control.cost import loop_cost
-from flexid.control.loops import (
-    build_arx_loop,
-    build_fd_loop,
-    closed_loop_poles,
-    simulate_fd_loop,
-)
-from flexid.control.lti import state_space_frequency_response, zoh_discretise
-from flexid.control.metrics import (
-    closed_loop_dc_gain,
-    deviation,
-    effort,
-    residual_vibration,
-    stability_margins,
-    step_info,
-)
-from flexid.control.pid import pid_transfer_function
+from flexid.control.evaluation import evaluate_controllers, robustness_table
+from flexid.control.pid import CONTROLLERS
+from flexid.control.tuning import fd_hold, fd_variants
 from flexid.errors import DataError, UpstreamError
 from flexid.optim import OPTIMIZERS
-from flexid.plant.beam import BeamProperties, build_fd_model
 from flexid.plant.excitation import repeating_sequence
+from flexid.stages.tune import beam_source
 from flexid.stages import StageContext
 from flexid.store.artifacts import from_json_float
 from flexid.store.mcap import write_signals
@@ -50,120 +36,6 @@ def _field(doc: dict, key: str, path, command: str):
         return doc[key]
     except KeyError:
         raise UpstreamError(f"{path}: no '{key}' key (written by an older flexid?)", command) from None
-
-
-def _step_metrics(t, y, e, final_value, reference, cfg, Ts, cost_kind) -> dict:
-    info = step_info(
-        t, y, final_value=final_value, reference=reference,
-        settling_band=cfg.settling_band, rise_limits=tuple(cfg.rise_limits),
-    ).as_dict()
-    info["cost"] = loop_cost(e, Ts, cost_kind)
-    return info
-
-
-def _model_plant(a, b, gains, N, Ts, r, d, cfg, cost_kind, u_scale):
-    """Both runs (step, disturbed) of one controller on the ARX model."""
-    kp, ki, kd = gains
-    poles = closed_loop_poles(a, b, kp, ki, kd, N, Ts)
-    A_ = np.concatenate([[1.0], a])  # A(z^-1) = 1 + a1 z^-1 + ..., B(z^-1) = b1 z^-1 + ... (nk = 1)
-    B_ = np.concatenate([[0.0], b])
-    A1, B1 = float(np.sum(A_)), float(np.sum(B_))
-    dc = closed_loop_dc_gain(kp, ki, B1 / A1 if A1 != 0 else float("inf"))
-    K = r.size
-    t = np.arange(K) * Ts
-    runs = {}
-    loop_ss = build_arx_loop(a, b, kp=kp, ki=ki, kd=kd, N=N, Ts=Ts, u_scale=u_scale)
-    for label, dist in (("step", None), ("disturbed", d)):
-        with np.errstate(over="ignore", invalid="ignore"):
-            resp = simulate_fd_loop(loop_ss, r, dist)
-        runs[label] = {"t": t, "y": resp.y, "e": r - resp.y, "u": resp.u, "torque": resp.torque}
-    num, den = pid_transfer_function(kp, ki, kd, N, Ts)
-
-    def loop(z):
-        zi = 1.0 / z
-        G = np.polyval(B_[::-1], zi) / np.polyval(A_[::-1], zi)
-        return G * np.polyval(num[::-1], zi) / np.polyval(den[::-1], zi)
-
-    return runs, poles, dc, stability_margins(loop, Ts)
-
-
-def _fd_plant(ss, hold, fd_dt, gains, N, u_scale, y_scale, r, d, G_fd):
-    kp, ki, kd = gains
-    loop = build_fd_loop(ss.A, ss.B, ss.C, fd_time_step=fd_dt, hold=hold, kp=kp, ki=ki, kd=kd, N=N,
-                         u_scale=u_scale, y_scale=y_scale)
-    runs = {}
-    for label, dist in (("step", None), ("disturbed", d)):
-        with np.errstate(over="ignore", invalid="ignore"):
-            resp = simulate_fd_loop(loop, r, dist, fine=hold > 1)
-        runs[label] = {
-            "t": resp.t, "y": resp.y, "e": r - resp.y, "u": resp.u, "torque": resp.torque,
-            "tip_displacement": resp.tip_displacement, "tip_deflection": resp.tip_deflection,
-            "t_fine": resp.t_fine if hold > 1 else resp.t,
-            "tip_deflection_fine": resp.tip_deflection_fine if hold > 1 else resp.tip_deflection,
-        }
-    Ts = hold * fd_dt
-    num, den = pid_transfer_function(kp, ki, kd, N, Ts)
-
-    def L(z):
-        zi = 1.0 / z
-        return G_fd(z) * (u_scale / y_scale) * np.polyval(num[::-1], zi) / np.polyval(den[::-1], zi)
-
-    return runs, loop.poles(), loop.dc_gain("y"), stability_margins(L, Ts)
-
-
-def _unstable_modes_hz(poles: np.ndarray, Ts: float, most: int = 4) -> list[float]:
-    """Frequencies |arg z|/(2π Ts), Hz, of the fastest-growing closed-loop poles (one per pair).
-
-    Only poles with ``|z| > 1 + 1e-9`` count: an undamped mode that the loop leaves on the
-    unit circle sits at ``|z| = 1`` up to rounding and is marginal, not growing.
-    """
-    p = poles[np.isfinite(poles) & (np.abs(poles) > 1.0 + 1e-9) & (poles.imag >= 0)]
-    p = p[np.argsort(-np.abs(p))][:most]
-    return [float(abs(np.angle(z)) / (2 * np.pi * Ts)) for z in p]
-
-
-def _summarise(runs, poles, dc, margins, r0, cfg, Ts, cost_kind, fd: bool, y_scale: float) -> dict:
-    rho = float(np.max(np.abs(poles))) if poles.size else 0.0
-    stable = bool(np.isfinite(rho) and rho < 1.0)
-    # the final value of a stable loop is its DC gain times the reference (DESIGN.md §4); an
-    # unstable loop has none, so its metrics are taken relative to the reference
-    final = dc * r0 if stable and np.isfinite(dc) else r0
-    out = {}
-    for label, run in runs.items():
-        m = _step_metrics(run["t"], run["y"], run["e"], final, r0, cfg, Ts, cost_kind)
-        eff = effort(run["torque"])
-        m["effort"] = {"peak_torque": eff["peak"], "rms_torque": eff["rms"]}
-        if fd:
-            m["residual_vibration"] = residual_vibration(run["t_fine"], run["tip_deflection_fine"], m["settling_time"])
-            m["peak_tip_deflection"] = effort(run["tip_deflection_fine"])["peak"]
-            m["final_tip_displacement"] = float(run["tip_displacement"][-1])
-        out[label] = m
-    report = out["step"]
-    dist = out["disturbed"]
-    dev = deviation(runs["disturbed"]["y"], runs["step"]["y"])
-    dist["deviation"] = {"peak": dev["peak"], "rms": dev["rms"]}
-    if fd:
-        dev_m = deviation(runs["disturbed"]["tip_displacement"], runs["step"]["tip_displacement"])
-        dist["deviation"].update({"peak_m": dev_m["peak"], "rms_m": dev_m["rms"]})
-    # Under a periodic disturbance there is no constant final value, so the DC-gain formula would
-    # just repeat the undisturbed number: report the mean error over the last full period instead.
-    period = float(cfg.disturbance.times[-1])
-    t_dist, e_dist = runs["disturbed"]["t"], runs["disturbed"]["e"]
-    last = t_dist >= t_dist[-1] - period
-    if t_dist[-1] - t_dist[0] >= period and last.any():
-        dist["steady_state_error"] = float(np.mean(e_dist[last]) / r0)
-        dist["steady_state_error_definition"] = "mean error over the last disturbance period / reference"
-    report["disturbed"] = dist
-    if not stable:
-        report["steady_state_error"] = dist["steady_state_error"] = float("nan")
-    report["stable"] = stable
-    report["unstable_modes_hz"] = _unstable_modes_hz(poles, Ts)
-    report["spectral_radius"] = rho
-    report["dc_gain"] = dc
-    report["margins"] = margins.as_dict()
-    if fd:
-        report["reference_m"] = r0 * y_scale
-    return report
 
 
 def _thin(n: int, most: int) -> int:
@@ -195,48 +67,49 @@ def run(ctx: StageContext) -> None:
         optimizers = [o for o in OPTIMIZERS if o in result]  # registry order
         if not optimizers:
             raise UpstreamError(f"{rpath}: no tuned controller (none of {', '.join(OPTIMIZERS)})", tcmd)
-        gains = {o: tuple(float(result[o][g]) for g in ("kp", "ki", "kd")) for o in optimizers}
+        controller = str(result.get("controller", "pid"))
+        gain_names = CONTROLLERS.get(controller)
+        if gain_names is None:
+            raise UpstreamError(f"{rpath}: unknown controller {controller!r} (allowed: {', '.join(CONTROLLERS)})", tcmd)
+        nk = int(result.get("nk", model.get("nk", 1)))
+        gains = {o: tuple(float(result[o][g]) for g in gain_names) for o in optimizers}
 
     t = np.arange(K) * Ts
     r = np.full(K, r0)
     dcfg = cfg.disturbance
     d = repeating_sequence(t, dcfg.times, dcfg.values, start=dcfg.start, gain=dcfg.gain)
 
-    fd_ss = hold = fd_dt = G_fd = None
-    if "fd" in cfg.plants:
-        fd_dt = float(_field(summary, "sample_time", spath, scmd))
-        hold = int(round(Ts / fd_dt))
-        if hold < 1 or abs(hold * fd_dt - Ts) > 1e-9 * Ts:
-            raise DataError(
-                f"the model's sample time {Ts:g} s is not a whole number of FD steps of {fd_dt:g} s; "
-                f"the FD closed loop needs identify.decimate to be an integer (evaluate.plants: drop 'fd' or re-identify)"
-            )
-        beam = _field(summary, "beam", spath, scmd)
-        fdm = build_fd_model(
-            BeamProperties(**{k: float(beam[k]) for k in ("length", "flexural_rigidity", "mass_per_length", "hub_inertia", "payload_mass")}),
-            int(_field(summary, "sections", spath, scmd)), fd_dt, float(summary.get("damping_ratio", 0.0)),
-        )
-        fd_ss = fdm.state_space()
-        Ad, Bd, _, _ = zoh_discretise(fd_ss.A, fd_ss.B, hold)
-        G_fd = state_space_frequency_response(Ad, Bd, fd_ss.C[1])
+    fd_ss = hold = fd_dt = beam = None
+    if "fd" in cfg.plants or cfg.variants.damping_ratio or cfg.variants.payload_mass:
+        with ctx.parsing("simulate", "summary"):
+            beam = beam_source(summary, spath, scmd)
+        fd_dt = beam.time_step
+        try:
+            hold = fd_hold(Ts, fd_dt)
+        except DataError as exc:
+            raise DataError(f"{exc} (evaluate.plants: drop 'fd' or re-identify)") from None
+        fd_ss = beam.state_space(beam.damping_ratio, beam.props.payload_mass)
 
-    controllers: dict = {}
-    signals: dict = {}
     with ctx.progress(len(optimizers) * len(cfg.plants), "evaluate") as bar:
-        for opt in optimizers:
-            controllers[opt] = {"gains": dict(zip(("kp", "ki", "kd"), gains[opt])),
-                                "tuned_cost": from_json_float(result[opt].get("cost", "nan"))}
-            for plant in cfg.plants:
-                if plant == "model":
-                    runs, poles, dc, mg = _model_plant(a, b, gains[opt], N, Ts, r, d, cfg, cost_kind, u_scale)
-                else:
-                    runs, poles, dc, mg = _fd_plant(fd_ss, hold, fd_dt, gains[opt], N, u_scale, y_scale, r, d, G_fd)
-                controllers[opt][plant] = _summarise(runs, poles, dc, mg, r0, cfg, Ts, cost_kind, plant == "fd", y_scale)
-                signals[(opt, plant)] = runs
-                bar.update()
+        runs_by_plant, signals = evaluate_controllers(
+            a=a, b=b, nk=nk, Ts=Ts, N=N, controller=controller, gains=gains, r=r, d=d, cfg=cfg, cost_kind=cost_kind,
+            u_scale=u_scale, y_scale=y_scale, fd=(fd_ss, hold, fd_dt) if "fd" in cfg.plants else None, progress=bar)
+    controllers = {
+        opt: {"gains": runs_by_plant[opt].pop("gains"), "tuned_cost": from_json_float(result[opt].get("cost", "nan")),
+              **runs_by_plant[opt]}
+        for opt in optimizers
+    }
+    robustness, robust_curves = [], {}
+    if beam is not None and (cfg.variants.damping_ratio or cfg.variants.payload_mass):
+        robustness, robust_curves = robustness_table(
+            beam=beam, variants=fd_variants(beam, cfg.variants), hold=hold, Ts=Ts, N=N, controller=controller,
+            gains=gains, r=r, u_scale=u_scale, y_scale=y_scale, settling_band=cfg.settling_band,
+            rise_limits=cfg.rise_limits)
 
     report = {
         "controllers": controllers,
+        "controller": controller,
+        "nk": nk,
         "plants": list(cfg.plants),
         "optimizers": optimizers,
         "sample_time": Ts,
@@ -252,6 +125,7 @@ def run(ctx: StageContext) -> None:
                "natural_frequencies_hz": summary.get("natural_frequencies_hz", [])[:5]} if fd_ss is not None else None,
         "disturbance": {**dcfg.model_dump(mode="json"), "peak": float(np.max(np.abs(d))) if d.size else 0.0,
                         "peak_torque": float(u_scale * np.max(np.abs(d))) if d.size else 0.0},
+        "robustness": robustness,
         "settling_band": cfg.settling_band,
         "rise_limits": list(cfg.rise_limits),
         "units": {
@@ -315,6 +189,10 @@ def run(ctx: StageContext) -> None:
             defl = {k: (signals[k]["step"]["t_fine"], signals[k]["step"]["tip_deflection_fine"]) for k in fd_keys}
             plots.fd_responses(out.plot("fd_responses.png"), tip, defl, r0 * y_scale, "The tuned PIDs on the FD beam", diverging)
             figures.append("fd_responses.png")
+        if robust_curves:
+            plots.variant_responses(out.plot("fd_variants.png"), robust_curves, r0 * y_scale,
+                                    "FD step responses across the beam variants")
+            figures.append("fd_variants.png")
         text = report_md.render(report, model, result, summary, figures, ctx.run.root)
         out.write_text("report_md", text)
 
@@ -330,4 +208,11 @@ def run(ctx: StageContext) -> None:
                 modes = ", ".join(f"{f:.3g}" for f in c["unstable_modes_hz"]) or "-"
                 detail = f"UNSTABLE  spectral radius {c['spectral_radius']:.8g}, growing poles at {modes} Hz"
             ctx.echo(f"evaluate: {opt.upper():3s} on {plant:5s}: {detail}")
+        if result[opt].get("feasible") is False:
+            ctx.echo(f"evaluate: {opt.upper():3s} is INFEASIBLE: tune found no candidate meeting every constraint; "
+                     f"this is the least-violating one")
+    for e in robustness:
+        ctx.echo(f"evaluate: {e['optimizer'].upper():3s} on FD ζ={e['damping_ratio']:g}, payload {e['payload_mass']:g} kg: "
+                 + (f"stable, overshoot {e['overshoot_percent']:.3g} %, settling {e['settling_time']:.3g} s, "
+                    f"peak torque {e['peak_torque']:.3g} N m, Ms {e['sensitivity_peak']:.3g}" if e["stable"] else "UNSTABLE"))
     ctx.echo(f"evaluate: -> {ctx.run.stage_dir(STAGE)}")

@@ -164,13 +164,15 @@ def _controllers(report: dict, result: dict) -> list[str]:
             if not m:
                 continue
             mg = m.get("margins", {})
-            rows.append([opt.upper(), f"{fmt(g['kp'])} / {fmt(g['ki'])} / {fmt(g['kd'])}", plant,
+            gains = f"{fmt(g['kp'])} / {fmt(g['ki'])} / {fmt(g['kd'])}" + (f" / b {fmt(g['b'])}" if "b" in g else "")
+            rows.append([opt.upper(), gains, plant,
                          "yes" if m["stable"] else "**no**", metric_cell(m, "rise_time"), metric_cell(m, "overshoot_percent"),
                          metric_cell(m, "settling_time"), metric_cell(m, "steady_state_error"), metric_cell(m, "cost"),
                          fmt(mg.get("gain_margin_db")), fmt(mg.get("phase_margin_deg"))])
-    out.append(_table(["optimiser", "Kp / Ki / Kd", "plant", "stable", "rise (s)", "overshoot (%)", "settling (s)",
+    out.append(_table(["optimiser", "Kp / Ki / Kd (/ b)", "plant", "stable", "rise (s)", "overshoot (%)", "settling (s)",
                        "ss error", report.get("cost", "cost"), "GM (dB)", "PM (°)"], rows))
     out.append("")
+    out += _feasibility(result)
     out.append(
         "Margins follow python-control's convention: of all crossovers, the gain margin nearest to 1 (0 dB) and the "
         "phase margin smallest in magnitude. Around a double integrator with an integrating PID the loop is "
@@ -231,6 +233,45 @@ def _controllers(report: dict, result: dict) -> list[str]:
             f"{PAPER_GA_COST}; the cost is the mean squared step error over the horizon, so it is dominated by the "
             "rise (the error is ~1 until the output moves) and scales with how fast the loop can be."
         )
+    out.append("")
+    return out
+
+
+def _feasibility(result: dict) -> list[str]:
+    """What the constrained tuning achieved: feasible or, plainly, not (with the binding constraints)."""
+    limits = result.get("constraint_limits")
+    if not limits:
+        return []
+    out = ["Constraints on every tuning plant: " + ", ".join(f"{k} {'≥' if k.endswith(('_db', '_deg')) else '≤'} {fmt(v)}"
+                                                          for k, v in limits.items()) + ".", ""]
+    for opt in result:
+        e = result[opt]
+        if not isinstance(e, dict) or "feasible" not in e:
+            continue
+        if e["feasible"]:
+            out.append(f"- **{opt.upper()}**: feasible (every constraint holds on every tuning plant); worst-plant cost {fmt(e.get('cost'))}.")
+        else:
+            out.append(f"- **{opt.upper()}: NOT FEASIBLE.** No candidate met every constraint; the controller reported is the "
+                       f"least-violating one (total relative violation {fmt(e.get('violation'))}; binding: "
+                       f"{', '.join(e.get('binding', [])) or '–'}).")
+    out.append("")
+    return out
+
+
+def _robustness(report: dict) -> list[str]:
+    rows = report.get("robustness") or []
+    if not rows:
+        return []
+    out = ["## Robustness: the controllers on FD beam variants", ""]
+    out.append(_table(["optimiser", "ζ", "payload (kg)", "stable", "overshoot (%)", "settling (s)", "peak torque (N m)",
+                       "peak tip deflection (m)", "Ms"],
+                      [[e["optimizer"].upper(), fmt(e["damping_ratio"]), fmt(e["payload_mass"]),
+                        "yes" if e["stable"] else "**no**", metric_cell(e, "overshoot_percent"),
+                        metric_cell(e, "settling_time"), fmt(e["peak_torque"]), fmt(e["peak_tip_deflection"]),
+                        fmt(e["sensitivity_peak"])] for e in rows]))
+    out.append("")
+    out.append("Settling is MATLAB's: the 2 % band around the loop's steady-state value (the reference, with integral "
+               "action), never around the last sample; Ms = max |1/(1 + C_fb G)| on the unit circle.")
     out.append("")
     return out
 
@@ -370,5 +411,6 @@ def render(report: dict, model: dict, result: dict, summary: dict, figures: list
     lines += _controllers(report, result)
     lines += _disturbance(report)
     lines += _fd(report)
+    lines += _robustness(report)
     lines += _figures(figures, root)
     return "\n".join(lines).rstrip() + "\n"

@@ -19,17 +19,15 @@ Reads ``identify/model.json``; writes ``tune/result.json``, ``tune/history.mcap`
 from __future__ import annotations
 
 import sys
-import time
 from typing import Optional
 
 import numpy as np
 from pydantic import BaseModel
 
-from flexid.control.loops import closed_loop_poles, step_response_at
-from flexid.control.pid import check_filter_coefficient
-from flexid.control.step_cost import StepCost
+from flexid.control.pid import PIDStructure
+from flexid.control.tuning import BeamSource, tune_controller
 from flexid.errors import ConfigError, DataError, UpstreamError
-from flexid.optim import OPTIMIZERS, OptimResult
+from flexid.optim import OPTIMIZERS
 from flexid.stages import StageContext
 from flexid.store.artifacts import from_json_float
 
@@ -50,6 +48,7 @@ class Generation(BaseModel):
     kp: float
     ki: float
     kd: float
+    b: Optional[float] = None
 
 
 class StepHistory(BaseModel):
@@ -60,6 +59,7 @@ class StepHistory(BaseModel):
     kp: float
     ki: float
     kd: float
+    b: Optional[float] = None
     cost: Optional[float]
     t: list[float]
     y: list[Optional[float]]
@@ -119,6 +119,20 @@ def _opt_list(a: np.ndarray) -> list:
     return [x if np.isfinite(x) else None for x in a.tolist()]
 
 
+def beam_source(summary: dict, path, command) -> BeamSource:
+    """The simulated beam from ``simulate/summary.json`` (for FD tuning plants and the evaluate stage)."""
+    from flexid.plant.beam import BeamProperties
+
+    try:
+        beam = summary["beam"]
+        props = BeamProperties(**{k: float(beam[k]) for k in ("length", "flexural_rigidity", "mass_per_length",
+                                                               "hub_inertia", "payload_mass")})
+        return BeamSource(props, int(summary["sections"]), float(summary["sample_time"]),
+                          float(summary.get("damping_ratio", 0.0)))
+    except KeyError as exc:
+        raise UpstreamError(f"{path}: missing key {exc}", command) from None
+
+
 def run(ctx: StageContext) -> None:
     ctx.run.require_current("identify", ctx.config)
     cfg = ctx.config.tune
@@ -127,109 +141,22 @@ def run(ctx: StageContext) -> None:
     model = ctx.read_json("identify", "model")
     with ctx.parsing("identify", "model"):
         plant = select_plant(model, cfg.model_order, model_path, cmd)
-    a, b, nk, Ts = plant["a"], plant["b"], plant["nk"], plant["sample_time"]
-    N = cfg.filter_coefficient
-    check_filter_coefficient(N, Ts)
-    K = int(round(cfg.horizon / Ts))
-    if K < 2:
-        raise ConfigError(f"tune.horizon: {cfg.horizon:g} s is shorter than two samples of the model ({Ts:g} s)")
-    lo = np.array([cfg.bounds.kp[0], cfg.bounds.ki[0], cfg.bounds.kd[0]])
-    hi = np.array([cfg.bounds.kp[1], cfg.bounds.ki[1], cfg.bounds.kd[1]])
-
-    results: dict[str, OptimResult] = {}
-    walls: dict[str, float] = {}
-    counts: dict[str, int] = {}
-    methods: dict[str, tuple] = {}
-    for name in cfg.optimizers:
-        cost = StepCost(a, b, N, Ts, K, cfg.reference, cfg.cost, nk)
-        rng = np.random.default_rng(np.random.SeedSequence(ctx.config.seed, spawn_key=(OPTIMIZERS[name].stream,)))
-        t0 = time.perf_counter()
-        opt = OPTIMIZERS[name]
-        settings = getattr(cfg, name)
-        with ctx.progress(settings.generation_count, f"{opt.label} generations") as bar:
-            res = opt.run(cost, lo, hi, settings, rng, lambda _i: bar.update(1))
-        walls[name] = time.perf_counter() - t0
-        counts[name] = cost.evaluations
-        results[name] = res
-        methods[name] = (cost.method, cost.check_error, cost.simulation_block if cost.method == "simulation" else None)
-        if cost.check_error > StepCost.CHECK_TOLERANCE:
-            print(f"warning: {name}: the cost evaluator's check against a long-double simulation is off by "
-                  f"{cost.check_error:.2g} relative (> {StepCost.CHECK_TOLERANCE:g})", file=sys.stderr)
-    if not any(np.isfinite(res.cost) for res in results.values()):
-        raise DataError(
-            f"tune.bounds: no gain triple the optimisers tried stabilises the order-{plant['order']} model's loop "
-            f"(kp {list(cfg.bounds.kp)}, ki {list(cfg.bounds.ki)}, kd {list(cfg.bounds.kd)}); widen or move the "
-            f"bounds, or change tune.filter_coefficient or tune.model_order"
-        )
-
-    # step responses of the best-so-far of every generation (distinct gains simulated once)
-    stride = -(-K // cfg.step_points)  # ceil: at most step_points samples, evenly spaced
-    count = -(-K // stride)
-    t_pick = np.arange(count) * stride * Ts
-    cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
-
-    def response(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        key = x.tobytes()
-        if key not in cache:
-            out = step_response_at(a, b, x[0], x[1], x[2], N, Ts, stride, count, cfg.reference, nk)
-            cache[key] = (out.y, out.u)
-        return cache[key]
-
-    with ctx.progress(sum(len(res.best) for res in results.values()), "step responses") as bar:
-        steps = {}
-        for name, res in results.items():
-            steps[name] = []
-            for x in res.best_x:
-                steps[name].append(response(x))
-                bar.update(1)
-
-    result: dict = {
-        "model_order": plant["order"],
-        "model_order_setting": cfg.model_order,
-        "na": int(a.size),
-        "nb": int(b.size),
-        "nk": nk,
-        "a": a,
-        "b": b,
-        "sample_time": Ts,
-        "normalization": model.get("normalization"),
-        "filter_coefficient": N,
-        "horizon": cfg.horizon,
-        "samples": K,
-        "reference": cfg.reference,
-        "cost": cfg.cost,
-        "bounds": {"kp": list(cfg.bounds.kp), "ki": list(cfg.bounds.ki), "kd": list(cfg.bounds.kd)},
-        "cost_evaluator": (
-            "doubling: exact finite-horizon sum of the delta-operator loop, O(log K); simulation: every sample, "
-            "regressor coordinates; chosen per run by a check against a long-double simulation (docs/tuning.md)"
-        ),
-    }
-    for name, res in results.items():
-        kp, ki, kd = (float(v) for v in res.x)
-        poles = closed_loop_poles(a, b, kp, ki, kd, N, Ts, nk)
-        rho = float(np.abs(poles).max()) if poles.size else 0.0
-        result[name] = {
-            "kp": kp, "ki": ki, "kd": kd,
-            "cost": res.cost,
-            "evaluations": int(counts[name]),
-            "history": res.best,
-            "history_population_best": res.generation_best,
-            "history_mean": res.mean,
-            "history_worst": res.worst,
-            "history_unstable": res.unstable,
-            "seed": ctx.config.seed,
-            "seed_stream": OPTIMIZERS[name].stream,
-            "poles": [[float(z.real), float(z.imag)] for z in poles],
-            "spectral_radius": rho,
-            "stable": bool(np.isfinite(res.cost)),
-            "cost_method": methods[name][0],
-            "cost_check_error": methods[name][1],
-            "cost_simulation_block": methods[name][2],
-            # the MSE keeps falling as the loop gets faster, so the optimum often sits on the box
-            "at_bounds": [g for g, v, l, h in zip(("kp", "ki", "kd"), res.x, lo, hi) if v <= l or v >= h],
-        }
-    finite = {n: results[n].cost for n in results if np.isfinite(results[n].cost)}
-    result["best_optimizer"] = min(finite, key=finite.get) if finite else None
+    inputs = [model_path]
+    beam = None
+    if "fd" in cfg.plants and not cfg.paper_path:
+        summary = ctx.read_json("simulate", "summary")
+        spath = ctx.run.path("simulate", "summary")
+        with ctx.parsing("simulate", "summary"):
+            beam = beam_source(summary, spath, ctx.run.command("simulate"))
+        inputs.append(spath)
+    outcome = tune_controller(plant, cfg, ctx.config.seed, normalization=model.get("normalization"), beam=beam,
+                              progress=ctx.progress)
+    result, results, steps, t_pick = outcome.result, outcome.runs, outcome.steps, outcome.t_pick
+    Ts, K = plant["sample_time"], result["samples"]
+    names = PIDStructure.named(cfg.controller, cfg.filter_coefficient, Ts).gain_names
+    for w in outcome.warnings:
+        if "check against a long-double" in w:
+            print(f"warning: {w}", file=sys.stderr)
 
     inputs = [model_path]
     with ctx.output("tune", inputs) as out:
@@ -242,13 +169,15 @@ def run(ctx: StageContext) -> None:
                         population_best=_opt(res.generation_best[g]), population_mean=_opt(res.mean[g]),
                         population_worst=_opt(res.worst[g]), unstable=int(res.unstable[g]),
                         kp=float(res.best_x[g, 0]), ki=float(res.best_x[g, 1]), kd=float(res.best_x[g, 2]),
+                        b=float(res.best_x[g, 3]) if len(names) > 3 else None,
                     ).model_dump())
                     for g in range(len(res.best))
                 ))
                 m.write_messages("/step", StepHistory, (
                     (g * GENERATION_NS, {
                         "optimizer": name, "generation": g, "kp": float(res.best_x[g, 0]), "ki": float(res.best_x[g, 1]),
-                        "kd": float(res.best_x[g, 2]), "cost": _opt(res.best[g]), "t": t_pick.tolist(),
+                        "kd": float(res.best_x[g, 2]), "b": float(res.best_x[g, 3]) if len(names) > 3 else None,
+                        "cost": _opt(res.best[g]), "t": t_pick.tolist(),
                         "y": _opt_list(steps[name][g][0]), "u": _opt_list(steps[name][g][1]),
                     })
                     for g in range(len(res.best))
@@ -257,18 +186,28 @@ def run(ctx: StageContext) -> None:
         out.write_json("result", result)
         from flexid.plots import tune as plots
 
+        cost_label = cfg.cost if cfg.paper_path else "rank value (J/(1+J) feasible, 1 + violation infeasible)"
         plots.cost_history(out.plot("cost_ga_pso.png"),
-                           {n: {"best": res.best, "mean": res.mean} for n, res in results.items()}, cfg.cost)
+                           {n: {"best": res.best, "mean": res.mean} for n, res in results.items()}, cost_label)
+        paper_fig = {"ga": " (paper Fig. 13)", "pso": " (paper Fig. 15)"}
         for name in results:
             plots.step_generations(out.plot(f"step_generations_{name}.png"), t_pick, [s[0] for s in steps[name]],
-                                   cfg.reference, f"Best of every {'generation' if name == 'ga' else 'iteration'}: "
-                                   f"{name.upper()} (paper Fig. {13 if name == 'ga' else 15})")
+                                   cfg.reference, f"Best of every generation: {OPTIMIZERS[name].label}"
+                                   f"{paper_fig.get(name, '') if cfg.paper_path else ''}")
         plots.step_final(out.plot("step_final.png"), t_pick, {n: steps[n][-1][0] for n in results}, cfg.reference,
-                         {n: f"{n.upper()}: Kp={results[n].x[0]:.4g}, Ki={results[n].x[1]:.4g}, Kd={results[n].x[2]:.4g}"
+                         {n: f"{OPTIMIZERS[n].label}: " + ", ".join(f"{g}={result[n][g]:.4g}" for g in names)
                           for n in results})
 
-    ctx.echo(f"tune: order-{plant['order']} ARX model, Ts = {Ts:g} s, horizon {K} samples, cost {cfg.cost}")
+    ctx.echo(f"tune: order-{plant['order']} ARX model, Ts = {Ts:g} s, horizon {K} samples, cost {cfg.cost}, "
+             f"controller {cfg.controller}" + ("" if cfg.paper_path else f", {len(result['plants'])} tuning plants"))
     for name, res in results.items():
-        ctx.echo(f"  {name.upper():3s} Kp={res.x[0]:.6g} Ki={res.x[1]:.6g} Kd={res.x[2]:.6g}  cost={res.cost:.6g}  "
-                 f"({counts[name]} evaluations in {walls[name]:.2f} s, {methods[name][0]} evaluator)"
-                 + (f"  at bounds: {', '.join(result[name]['at_bounds'])}" if result[name]["at_bounds"] else ""))
+        e = result[name]
+        gains = " ".join(f"{g}={e[g]:.6g}" for g in names)
+        verdict = ""
+        if not cfg.paper_path:
+            verdict = "  feasible" if e["feasible"] else (
+                f"  INFEASIBLE: no candidate met every constraint; this is the least-violating one "
+                f"(violation {e['violation']:.3g}; binding: {', '.join(e['binding']) or '-'})")
+        ctx.echo(f"  {name.upper():3s} {gains}  cost={e['cost']:.6g}  "
+                 f"({e['evaluations']} evaluations in {outcome.walls[name]:.2f} s, {e['cost_method']} evaluator)"
+                 + (f"  at bounds: {', '.join(e['at_bounds'])}" if e["at_bounds"] else "") + verdict)

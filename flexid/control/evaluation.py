@@ -1,0 +1,251 @@
+"""The evaluate workflow's numerics: the tuned loops on the identified model and on the FD beam
+(step and disturbed runs, step metrics, margins, stability), and the robustness table over FD beam
+variants. The evaluate stage reads the artifacts, calls :func:`evaluate_controllers` and
+:func:`robustness_table`, and writes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from flexid.control.cost import loop_cost
+from flexid.control.loops import build_arx_loop, build_fd_loop, closed_loop_poles, simulate_fd_loop
+from flexid.control.lti import state_space_frequency_response, zoh_discretise
+from flexid.control.metrics import deviation, effort, residual_vibration, stability_margins, step_info
+from flexid.control.pid import PIDStructure
+from flexid.control.robust import fd_plant, frequency_grid
+
+__all__ = ["evaluate_controllers", "robustness_table", "loop_frequency_response"]
+
+
+def _gains_row(structure: PIDStructure, gains) -> list:
+    return [list(gains)]
+
+
+def _setpoint(structure: PIDStructure, gains) -> float:
+    return float(gains[3]) if structure.two_dof and len(gains) > 3 else 1.0
+
+
+def loop_frequency_response(structure: PIDStructure, gains, plant_response):
+    """``L(z) = C_fb(z) G(z)`` as a function of ``z`` (for :func:`flexid.control.metrics.stability_margins`)."""
+    g = [list(gains[:3])]
+
+    def L(z):
+        z = np.atleast_1d(np.asarray(z, dtype=complex))
+        return structure.feedback_response(g, z)[0] * plant_response(z)
+
+    return L
+
+
+def _step_metrics(t, y, e, final_value, reference, cfg, Ts, cost_kind) -> dict:
+    info = step_info(
+        t, y, final_value=final_value, reference=reference,
+        settling_band=cfg.settling_band, rise_limits=tuple(cfg.rise_limits),
+    ).as_dict()
+    info["cost"] = loop_cost(e, Ts, cost_kind)
+    return info
+
+
+def _model_plant(a, b, nk, structure, gains, N, Ts, r, d, cfg, cost_kind, u_scale):
+    """Both runs (step, disturbed) of one controller on the ARX model."""
+    kp, ki, kd = gains[:3]
+    poles = closed_loop_poles(a, b, kp, ki, kd, N, Ts, nk)
+    A_ = np.concatenate([[1.0], a])  # A(z^-1) = 1 + a1 z^-1 + ..., B(z^-1) = z^-nk (b1 + b2 z^-1 + ...)
+    B_ = np.concatenate([np.zeros(int(nk)), b])
+    K = r.size
+    t = np.arange(K) * Ts
+    runs = {}
+    loop_ss = build_arx_loop(a, b, kp=kp, ki=ki, kd=kd, N=N, Ts=Ts, u_scale=u_scale, nk=nk, structure=structure,
+                             setpoint_weight=_setpoint(structure, gains))
+    dc = _dc_gain(loop_ss, ki)
+    for label, dist in (("step", None), ("disturbed", d)):
+        with np.errstate(over="ignore", invalid="ignore"):
+            resp = simulate_fd_loop(loop_ss, r, dist)
+        runs[label] = {"t": t, "y": resp.y, "e": r - resp.y, "u": resp.u, "torque": resp.torque}
+
+    def G(z):
+        zi = 1.0 / z
+        return np.polyval(B_[::-1], zi) / np.polyval(A_[::-1], zi)
+
+    return runs, poles, dc, stability_margins(loop_frequency_response(structure, gains, G), Ts)
+
+
+def _dc_gain(loop, ki: float) -> float:
+    """Steady-state ``y/r`` of a stable loop: 1 with integral action (DESIGN §4), else from the loop."""
+    return 1.0 if ki != 0 else loop.dc_gain("y")
+
+
+def _fd_plant(ss, hold, fd_dt, structure, gains, N, u_scale, y_scale, r, d, G_fd):
+    kp, ki, kd = gains[:3]
+    loop = build_fd_loop(ss.A, ss.B, ss.C, fd_time_step=fd_dt, hold=hold, kp=kp, ki=ki, kd=kd, N=N,
+                         u_scale=u_scale, y_scale=y_scale, structure=structure,
+                         setpoint_weight=_setpoint(structure, gains))
+    runs = {}
+    for label, dist in (("step", None), ("disturbed", d)):
+        with np.errstate(over="ignore", invalid="ignore"):
+            resp = simulate_fd_loop(loop, r, dist, fine=hold > 1)
+        runs[label] = {
+            "t": resp.t, "y": resp.y, "e": r - resp.y, "u": resp.u, "torque": resp.torque,
+            "tip_displacement": resp.tip_displacement, "tip_deflection": resp.tip_deflection,
+            "t_fine": resp.t_fine if hold > 1 else resp.t,
+            "tip_deflection_fine": resp.tip_deflection_fine if hold > 1 else resp.tip_deflection,
+        }
+    Ts = hold * fd_dt
+
+    def G(z):
+        return G_fd(z) * (u_scale / y_scale)
+
+    return runs, loop.poles(), loop.dc_gain("y"), stability_margins(loop_frequency_response(structure, gains, G), Ts)
+
+
+def _unstable_modes_hz(poles: np.ndarray, Ts: float, most: int = 4) -> list[float]:
+    """Frequencies |arg z|/(2π Ts), Hz, of the fastest-growing closed-loop poles (one per pair).
+
+    Only poles with ``|z| > 1 + 1e-9`` count: an undamped mode that the loop leaves on the
+    unit circle sits at ``|z| = 1`` up to rounding and is marginal, not growing.
+    """
+    p = poles[np.isfinite(poles) & (np.abs(poles) > 1.0 + 1e-9) & (poles.imag >= 0)]
+    p = p[np.argsort(-np.abs(p))][:most]
+    return [float(abs(np.angle(z)) / (2 * np.pi * Ts)) for z in p]
+
+
+def _summarise(runs, poles, dc, margins, r0, cfg, Ts, cost_kind, fd: bool, y_scale: float) -> dict:
+    rho = float(np.max(np.abs(poles))) if poles.size else 0.0
+    stable = bool(np.isfinite(rho) and rho < 1.0)
+    # the final value of a stable loop is its DC gain times the reference (DESIGN.md §4); an
+    # unstable loop has none, so its metrics are taken relative to the reference
+    final = dc * r0 if stable and np.isfinite(dc) else r0
+    out = {}
+    for label, run in runs.items():
+        m = _step_metrics(run["t"], run["y"], run["e"], final, r0, cfg, Ts, cost_kind)
+        eff = effort(run["torque"])
+        m["effort"] = {"peak_torque": eff["peak"], "rms_torque": eff["rms"]}
+        if fd:
+            m["residual_vibration"] = residual_vibration(run["t_fine"], run["tip_deflection_fine"], m["settling_time"])
+            m["peak_tip_deflection"] = effort(run["tip_deflection_fine"])["peak"]
+            m["final_tip_displacement"] = float(run["tip_displacement"][-1])
+        out[label] = m
+    report = out["step"]
+    dist = out["disturbed"]
+    dev = deviation(runs["disturbed"]["y"], runs["step"]["y"])
+    dist["deviation"] = {"peak": dev["peak"], "rms": dev["rms"]}
+    if fd:
+        dev_m = deviation(runs["disturbed"]["tip_displacement"], runs["step"]["tip_displacement"])
+        dist["deviation"].update({"peak_m": dev_m["peak"], "rms_m": dev_m["rms"]})
+    # Under a periodic disturbance there is no constant final value, so the DC-gain formula would
+    # just repeat the undisturbed number: report the mean error over the last full period instead.
+    period = float(cfg.disturbance.times[-1])
+    t_dist, e_dist = runs["disturbed"]["t"], runs["disturbed"]["e"]
+    last = t_dist >= t_dist[-1] - period
+    if t_dist[-1] - t_dist[0] >= period and last.any():
+        dist["steady_state_error"] = float(np.mean(e_dist[last]) / r0)
+        dist["steady_state_error_definition"] = "mean error over the last disturbance period / reference"
+    report["disturbed"] = dist
+    if not stable:
+        report["steady_state_error"] = dist["steady_state_error"] = float("nan")
+    report["stable"] = stable
+    report["unstable_modes_hz"] = _unstable_modes_hz(poles, Ts)
+    report["spectral_radius"] = rho
+    report["dc_gain"] = dc
+    report["margins"] = margins.as_dict()
+    if fd:
+        report["reference_m"] = r0 * y_scale
+    return report
+
+
+def evaluate_controllers(*, a, b, nk: int, Ts: float, N: float, controller: str, gains: dict, r: np.ndarray,
+                         d: np.ndarray, cfg, cost_kind: str, u_scale: float, y_scale: float, fd=None,
+                         progress=None) -> tuple[dict, dict]:
+    """Every optimiser's controller on every plant of ``evaluate.plants``: both runs and their summary.
+
+    Parameters
+    ----------
+    a, b, nk, Ts : ARX model (normalised units), delay (samples) and sample time (s).
+    N : float
+        Derivative filter coefficient, 1/s.
+    controller : str
+        ``pid`` or ``pid2dof``.
+    gains : dict
+        optimiser → gain tuple (``kp, ki, kd[, b]``).
+    r, d : ndarray (K,)
+        Reference and the disturbance added at the plant input (normalised).
+    cfg : EvaluateConfig
+    cost_kind : str
+        Cost name of :data:`flexid.control.cost.COSTS`.
+    u_scale, y_scale : float
+        Normalisation, N m and m per unit.
+    fd : tuple, optional
+        ``(state_space, hold, fd_dt)`` of the FD beam, for the ``fd`` plant.
+    progress : context manager with ``update()``, optional
+
+    Returns
+    -------
+    controllers : dict
+        ``controllers[opt][plant]``: the ``report.json`` entries (metrics of DESIGN §3).
+    signals : dict
+        ``(opt, plant) → {"step": run, "disturbed": run}`` with the simulated records.
+    """
+    structure = PIDStructure.named(controller, N, Ts)
+    r0 = float(r[0]) if r.size else 1.0
+    G_fd = None
+    if fd is not None:
+        ss, hold, fd_dt = fd
+        Ad, Bd, _, _ = zoh_discretise(ss.A, ss.B, hold)
+        G_fd = state_space_frequency_response(Ad, Bd, ss.C[1])
+    controllers: dict = {}
+    signals: dict = {}
+    for opt, g in gains.items():
+        controllers[opt] = {"gains": dict(zip(structure.gain_names, g))}
+        for plant in cfg.plants:
+            if plant == "model":
+                runs, poles, dc, mg = _model_plant(a, b, nk, structure, g, N, Ts, r, d, cfg, cost_kind, u_scale)
+            else:
+                runs, poles, dc, mg = _fd_plant(ss, hold, fd_dt, structure, g, N, u_scale, y_scale, r, d, G_fd)
+            controllers[opt][plant] = _summarise(runs, poles, dc, mg, r0, cfg, Ts, cost_kind, plant == "fd", y_scale)
+            signals[(opt, plant)] = runs
+            if progress is not None:
+                progress.update()
+    return controllers, signals
+
+
+def robustness_table(*, beam, variants, hold: int, Ts: float, N: float, controller: str, gains: dict, r: np.ndarray,
+                     u_scale: float, y_scale: float, settling_band: float, rise_limits) -> tuple[list, dict]:
+    """Every optimiser's controller on every FD variant (``report.json`` ``robustness``, DESIGN §3).
+
+    Returns the entries (``optimizer``, ``damping_ratio``, ``payload_mass``, ``stable``,
+    ``overshoot_percent``, ``settling_time``, ``peak_torque`` N m, ``peak_tip_deflection`` m,
+    ``sensitivity_peak``) and ``(opt, ζ, payload) → (t, tip displacement m)`` of the step responses.
+    """
+    structure = PIDStructure.named(controller, N, Ts)
+    entries, curves = [], {}
+    r0 = float(r[0])
+    for z, m in variants:
+        ss = beam.state_space(z, m)
+        plant = fd_plant(ss, hold, u_scale, y_scale, damping_ratio=z, payload_mass=m)
+        w = frequency_grid([plant], Ts)
+        zw = np.exp(1j * w * Ts)
+        Gw = plant.frequency_response(zw)
+        for opt, g in gains.items():
+            loop = build_fd_loop(ss.A, ss.B, ss.C, fd_time_step=ss.dt, hold=hold, kp=g[0], ki=g[1], kd=g[2], N=N,
+                                 u_scale=u_scale, y_scale=y_scale, structure=structure,
+                                 setpoint_weight=_setpoint(structure, g))
+            with np.errstate(over="ignore", invalid="ignore"):
+                resp = simulate_fd_loop(loop, r, None, fine=hold > 1)
+            stable = bool(resp.spectral_radius < 1.0)
+            dc = resp.dc_gain if stable and np.isfinite(resp.dc_gain) else 1.0
+            info = step_info(resp.t, resp.y, final_value=dc * r0, reference=r0, settling_band=settling_band,
+                             rise_limits=tuple(rise_limits))
+            defl = resp.tip_deflection_fine if hold > 1 else resp.tip_deflection
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+                ms = float(np.max(1.0 / np.abs(1.0 + structure.feedback_response([list(g[:3])], zw)[0] * Gw)))
+            entries.append({
+                "optimizer": opt, "damping_ratio": z, "payload_mass": m, "stable": stable,
+                "spectral_radius": float(resp.spectral_radius),
+                "overshoot_percent": info.overshoot_percent if stable else float("nan"),
+                "settling_time": info.settling_time if stable else float("inf"),
+                "peak_torque": effort(resp.torque)["peak"],
+                "peak_tip_deflection": effort(defl)["peak"],
+                "sensitivity_peak": ms,
+            })
+            curves[(opt, z, m)] = (resp.t, resp.tip_displacement)
+    return entries, curves

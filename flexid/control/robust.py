@@ -1,0 +1,470 @@
+"""Constrained, robust tuning: the PID (either structure of :mod:`flexid.control.pid`) on several
+plants at once — the ARX model and FD beams at the controller rate — with a load-disturbance
+term, constraints and the feasibility ranking. ``docs/tuning.md`` states the rules.
+
+Every plant is a strictly proper discrete system ``x⁺ = A x + B v``, ``y = C x`` in normalised
+units (``v`` the plant input = PID output + load, ``y`` the measured output), built by
+:func:`model_plant` (the ARX model in regressor coordinates) or :func:`fd_plant` (the FD beam,
+the zero-order hold of :func:`flexid.control.lti.zoh_discretise`, the discretisation the evaluate
+stage uses). :class:`RobustCost` simulates a population on all plants in one batched per-sample
+recursion (the plants padded to one state size), for a unit-height step of the reference and, when
+``load_amplitude`` is set, a step load at the plant input with ``r = 0``.
+
+Ranking (Deb's feasibility rule, as one scalar the optimisers minimise)::
+
+    unstable on any plant, or a non-finite response      → +inf
+    feasible  (every constraint holds on every plant)    → J / (1 + J)          in [0, 1)
+    infeasible                                           → 1 + V                in [1, ∞)
+
+with ``J`` the worst plant's cost and ``V`` the total relative violation (sum over plants and
+constraints of ``max(0, value/limit − 1)`` for upper limits, ``max(0, 1 − value/limit)`` for lower
+ones). So a feasible candidate always beats an infeasible one, feasible ones rank by cost and
+infeasible ones by violation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Mapping
+
+import numpy as np
+
+from flexid.control.cost import COSTS
+from flexid.control.loops import arx_regressor_plant, close_loop
+from flexid.control.lti import state_space_frequency_response, zoh_discretise
+from flexid.control.pid import PIDStructure
+
+__all__ = ["CONSTRAINTS", "LoopPlant", "RobustCost", "Evaluation", "model_plant", "fd_plant", "rank_value",
+           "frequency_grid", "batch_step_metrics", "batch_margins"]
+
+#: constraint name → (sense, unit); "max": value ≤ limit, "min": value ≥ limit
+CONSTRAINTS = {
+    "overshoot_percent": ("max", "%"),
+    "settling_time": ("max", "s"),
+    "peak_torque": ("max", "N m"),
+    "sensitivity_peak": ("max", "1"),
+    "gain_margin_db": ("min", "dB"),
+    "phase_margin_deg": ("min", "deg"),
+}
+
+
+@dataclass(frozen=True)
+class LoopPlant:
+    """One tuning plant in normalised units.
+
+    Attributes
+    ----------
+    name : str
+        ``model`` or ``fd:ζ=…,payload=…``.
+    A, B, C : ndarray
+        ``x⁺ = A x + B v``, ``y = C x`` at the controller sample time.
+    u_scale : float
+        N m per normalised control unit (physical torque = ``u_scale · u``).
+    damping_ratio, payload_mass : float or None
+        The FD variant (``None`` for the model).
+    resonances : ndarray
+        Angular frequencies (rad/s) and damping of the plant's lightly damped poles, shape (m, 2),
+        where the frequency grid is refined.
+    """
+
+    name: str
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    u_scale: float
+    damping_ratio: float | None = None
+    payload_mass: float | None = None
+    resonances: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+
+    def frequency_response(self, z: np.ndarray) -> np.ndarray:
+        """``G(z) = C (zI − A)⁻¹ B`` at the points ``z``."""
+        return state_space_frequency_response(self.A, self.B, self.C, z)
+
+
+def _resonances(A: np.ndarray, Ts: float, zeta_max: float = 0.2) -> np.ndarray:
+    lam = np.linalg.eigvals(A)
+    lam = lam[(lam.imag > 0) & (np.abs(lam) > 0)]
+    w = np.angle(lam) / Ts
+    sigma = -np.log(np.abs(lam)) / Ts
+    zeta = sigma / np.hypot(w, sigma)
+    keep = np.abs(zeta) < zeta_max
+    return np.column_stack([w[keep], np.abs(zeta[keep])])
+
+
+def model_plant(a, b, nk: int, Ts: float, u_scale: float) -> LoopPlant:
+    """The identified ARX model (normalised units) in regressor coordinates."""
+    A, B, C = arx_regressor_plant(a, b, nk)
+    return LoopPlant("model", A, B, C, float(u_scale), resonances=_resonances(A, Ts))
+
+
+def fd_plant(fd_state_space, hold: int, u_scale: float, y_scale: float, *, damping_ratio: float,
+             payload_mass: float, measured: int = 1) -> LoopPlant:
+    """The FD beam seen by the controller: ZOH over ``hold`` FD steps (:func:`zoh_discretise`), normalised.
+
+    Parameters
+    ----------
+    fd_state_space : DiscreteStateSpace
+        :meth:`flexid.plant.beam.FDModel.state_space` at Δt (torque in N m, outputs in rad/m).
+    hold : int
+        FD steps per controller sample.
+    u_scale, y_scale : float
+        Normalisation: ``τ = u_scale v``, ``y = tip / y_scale``.
+    damping_ratio, payload_mass : float
+        The variant, for the plant's name and the tables.
+    measured : int
+        Row of the beam's C that is measured (1: tip displacement).
+    """
+    Ad, Bd, _, _ = zoh_discretise(fd_state_space.A, fd_state_space.B, hold)
+    Ts = hold * fd_state_space.dt
+    name = f"fd:damping_ratio={damping_ratio:g},payload_mass={payload_mass:g}"
+    return LoopPlant(name, Ad, Bd * float(u_scale), fd_state_space.C[measured] / float(y_scale), float(u_scale),
+                     float(damping_ratio), float(payload_mass), resonances=_resonances(Ad, Ts))
+
+
+def frequency_grid(plants, Ts: float, points: int = 3000, decades: float = 5.0, local: int = 81) -> np.ndarray:
+    """Angular frequencies (rad/s) for Ms and the margins: a log grid below Nyquist plus ``local``
+    points within ±20 half-power bandwidths of every lightly damped plant pole."""
+    wn = np.pi / Ts
+    w = [np.geomspace(wn * 10.0**-decades, wn, points)]
+    for p in plants:
+        for wr, z in p.resonances:
+            half = max(z, 1e-4) * wr
+            w.append(wr + half * np.linspace(-20.0, 20.0, local))
+    w = np.concatenate(w)
+    return np.unique(w[(w > 0) & (w <= wn)])
+
+
+def rank_value(cost: np.ndarray, violation: np.ndarray, stable: np.ndarray) -> np.ndarray:
+    """The scalar of the feasibility rule (module docstring): ``J/(1+J)`` if feasible, ``1 + V`` if not, inf if unstable."""
+    cost, violation = np.asarray(cost, dtype=float), np.asarray(violation, dtype=float)
+    feasible = violation <= 0
+    with np.errstate(invalid="ignore", over="ignore"):
+        val = np.where(feasible, cost / (1.0 + cost), 1.0 + violation)
+    return np.where(np.asarray(stable, bool) & np.isfinite(val) & np.isfinite(cost), val, np.inf)
+
+
+def batch_step_metrics(y: np.ndarray, Ts: float, final: np.ndarray, band: float = 0.02) -> dict:
+    """Overshoot (%) and settling time (s) of step responses from rest, as MATLAB's ``stepinfo``.
+
+    ``y`` (..., K) starts at 0 (``y[..., 0]`` is the response at t = 0); ``final`` (...) the
+    steady-state value. Settling: the first time after which ``|y − final| ≤ band·|final|``,
+    interpolated between the last sample outside the band and the next one; ``inf`` if the last
+    sample is outside. ``settled_error`` is the last sample's ``|y/final − 1|``.
+    """
+    y = np.asarray(y, dtype=float)
+    K = y.shape[-1]
+    final = np.asarray(final, dtype=float)[..., None]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = y / final
+        err = np.abs(s - 1.0)
+    overshoot = np.maximum(0.0, np.max(s, axis=-1) - 1.0) * 100.0
+    outside = err > band
+    any_out = outside.any(axis=-1)
+    last = K - 1 - np.argmax(outside[..., ::-1], axis=-1)  # last index outside (valid where any_out)
+    nxt = np.minimum(last + 1, K - 1)
+    e0 = np.take_along_axis(err, last[..., None], -1)[..., 0]
+    e1 = np.take_along_axis(err, nxt[..., None], -1)[..., 0]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        frac = np.where(e0 != e1, (e0 - band) / (e0 - e1), 1.0)
+    settling = np.where(any_out, (last + frac) * Ts, 0.0)
+    settling = np.where(any_out & (last == K - 1), np.inf, settling)
+    finite = np.isfinite(y).all(axis=-1)
+    return {"overshoot_percent": np.where(finite, overshoot, np.inf),
+            "settling_time": np.where(finite, settling, np.inf),
+            "end_error": np.where(finite, err[..., -1], np.inf)}
+
+
+def batch_margins(L: np.ndarray, w: np.ndarray) -> dict:
+    """Ms, gain margin (dB) and phase margin (deg) of loops ``L`` (P, W) on the grid ``w`` (ascending).
+
+    Ms = max |1/(1 + L)| over the grid. Crossovers are located between grid points by linear
+    interpolation (of ``Im L`` for the phase crossover, of ``log|L|`` for the gain crossover),
+    with python-control's choices: the phase crossover whose margin is nearest 1 in the log
+    sense, the gain crossover with the smallest |phase margin|; ``inf`` where there is none.
+    """
+    L = np.atleast_2d(L)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        ms = np.max(1.0 / np.abs(1.0 + L), axis=1)
+        lm = np.log(np.abs(L))
+    P = L.shape[0]
+    gm_db = np.full(P, np.inf)
+    pm = np.full(P, np.inf)
+    im = L.imag
+    for i in range(P):
+        # phase crossovers
+        s = np.sign(im[i])
+        idx = np.nonzero(s[:-1] * s[1:] < 0)[0]
+        best = None
+        for j in idx:
+            f = im[i, j] / (im[i, j] - im[i, j + 1])
+            Lc = L[i, j] + f * (L[i, j + 1] - L[i, j])
+            if Lc.real < 0 and abs(L[i, j + 1] - L[i, j]) < 0.5 * abs(Lc) + 1e-300:
+                g = -20.0 * np.log10(abs(Lc.real))
+                if best is None or abs(g) < abs(best):
+                    best = g
+        if best is not None:
+            gm_db[i] = best
+        # gain crossovers
+        s = np.sign(lm[i])
+        idx = np.nonzero((s[:-1] * s[1:] < 0) & np.isfinite(lm[i, :-1]) & np.isfinite(lm[i, 1:]))[0]
+        bestp = None
+        for j in idx:
+            f = lm[i, j] / (lm[i, j] - lm[i, j + 1])
+            ph0, ph1 = np.angle(L[i, j]), np.angle(L[i, j + 1])
+            dph = np.remainder(ph1 - ph0 + np.pi, 2 * np.pi) - np.pi
+            ph = ph0 + f * dph
+            m = np.remainder(np.degrees(ph), 360.0) - 180.0
+            if bestp is None or abs(m) < abs(bestp):
+                bestp = m
+        if bestp is not None:
+            pm[i] = bestp
+    return {"sensitivity_peak": ms, "gain_margin_db": gm_db, "phase_margin_deg": pm}
+
+
+@dataclass
+class Evaluation:
+    """Everything :class:`RobustCost` computes for a population (arrays over candidates, per plant)."""
+
+    value: np.ndarray  # (P,) the ranked scalar
+    cost: np.ndarray  # (P,) worst plant's cost
+    plant_cost: np.ndarray  # (nplants, P)
+    violation: np.ndarray  # (P,)
+    stable: np.ndarray  # (nplants, P)
+    spectral_radius: np.ndarray  # (nplants, P), nan where not computed
+    constraints: dict  # name -> (nplants, P) values
+    metrics: dict  # overshoot_percent, settling_time, peak_torque, sensitivity_peak, ... (nplants, P)
+
+    @property
+    def feasible(self) -> np.ndarray:
+        return np.isfinite(self.value) & (self.value < 1.0)
+
+
+class RobustCost:
+    """The constrained worst-plant cost of a population of gain vectors.
+
+    Parameters
+    ----------
+    plants : sequence of LoopPlant
+        The tuning plants (the cost is the worst plant's).
+    structure : PIDStructure
+        Controller structure, filter coefficient N and sample time Ts.
+    samples : int
+        Horizon K of the simulated responses.
+    reference : float
+        Step height R (normalised output units).
+    cost : str
+        A name in :data:`flexid.control.cost.COSTS` (of the step error ``r − y``).
+    load_amplitude, load_weight : float
+        Step load at the plant input (normalised control units) and the weight of its output's IAE,
+        ``Ts Σ |y|``, added to each plant's cost.
+    constraints : mapping
+        ``name → limit`` (:data:`CONSTRAINTS`); each must hold on every plant.
+    settling_band : float
+        Settling band (fraction of the final value).
+
+    Notes
+    -----
+    Calling the object with gains (P, 3 or 4) returns the ranked values; :meth:`evaluate` returns
+    the :class:`Evaluation`. Stability is decided by the eigenvalues of each closed loop
+    (:func:`flexid.control.loops.close_loop`), computed for every candidate whose responses stayed
+    finite. ``evaluations`` counts candidates.
+    """
+
+    def __init__(self, plants, structure: PIDStructure, samples: int, reference: float = 1.0, cost: str = "mse",
+                 load_amplitude: float = 0.0, load_weight: float = 0.0, constraints: Mapping[str, float] | None = None,
+                 settling_band: float = 0.02):
+        if cost not in COSTS:
+            raise ValueError(f"unknown cost {cost!r}; allowed: {', '.join(COSTS)}")
+        self.plants = list(plants)
+        self.structure = structure
+        self.K, self.R, self.cost = int(samples), float(reference), cost
+        self.load_amplitude, self.load_weight = float(load_amplitude), float(load_weight)
+        self.constraints = dict(constraints or {})
+        for k in self.constraints:
+            if k not in CONSTRAINTS:
+                raise ValueError(f"unknown constraint {k!r}; allowed: {', '.join(CONSTRAINTS)}")
+        self.band = float(settling_band)
+        self.Ts = structure.Ts
+        n = max(p.A.shape[0] for p in self.plants)
+        m = len(self.plants)
+        self._n = n
+        self._A = np.zeros((m, n, n))
+        self._B = np.zeros((m, n))
+        self._C = np.zeros((m, n))
+        for i, p in enumerate(self.plants):
+            k = p.A.shape[0]
+            self._A[i, :k, :k] = p.A
+            self._B[i, :k] = p.B
+            self._C[i, :k] = p.C
+        self._AT = np.ascontiguousarray(self._A.transpose(0, 2, 1))
+        self._us = np.array([p.u_scale for p in self.plants])
+        self._margins = any(k in self.constraints for k in ("gain_margin_db", "phase_margin_deg"))
+        need_freq = self._margins or "sensitivity_peak" in self.constraints
+        self._w = frequency_grid(self.plants, self.Ts) if need_freq else np.zeros(0)
+        self._zw = np.exp(1j * self._w * self.Ts)
+        self._G = np.array([p.frequency_response(self._zw) for p in self.plants]) if need_freq else None
+        self.evaluations = 0
+
+    # -- simulation -------------------------------------------------------------------------
+    def simulate(self, G) -> dict:
+        """Per-sample responses of every candidate on every plant: ``y_step``, ``u_step``, ``y_load`` (nplants, P, K)."""
+        s = self.structure
+        G = s.gains(G)
+        P, m, K, n = G.shape[0], len(self.plants), self.K, self._n
+        th = s.z_parameters(G)
+        M = s.z_matrices(th)
+        load = self.load_amplitude != 0.0
+        S = 2 if load else 1
+        # scenario rows: [step (r = R, d = 0) | load (r = 0, d = amplitude)]
+        r = np.concatenate([np.full(P, self.R), np.zeros(P)])[: S * P]
+        d = np.concatenate([np.zeros(P), np.full(P, self.load_amplitude)])[: S * P]
+        tile = lambda v: np.tile(v, S)  # noqa: E731
+        dr, dy = tile(M.D[:, 0]), tile(-M.D[:, 1])
+        kiT, k2 = tile(M.B[:, 0, 0]), tile(-M.C[:, 1])
+        cr = M.B[0, 1, 0]
+        p = s.pole
+        X = np.zeros((m, S * P, n))
+        xi = np.zeros((m, S * P))
+        eta = np.zeros((m, S * P))
+        Y = np.empty((K, m, S * P))
+        U = np.empty((K, m, S * P))
+        Bm = self._B[:, None, :]
+        Cm = self._C[:, :, None]
+        rcr = cr * r
+        ur = dr * r
+        with np.errstate(over="ignore", invalid="ignore"):
+            for k in range(K):
+                y = np.matmul(X, Cm)[..., 0]
+                u = xi - k2 * eta + ur - dy * y
+                Y[k] = y
+                U[k] = u
+                X = np.matmul(X, self._AT)
+                X += (u + d)[..., None] * Bm
+                xi += kiT * (r - y)
+                eta = p * eta + rcr - y
+        Y = Y.transpose(1, 2, 0)
+        U = U.transpose(1, 2, 0)
+        out = {"y_step": Y[:, :P], "u_step": U[:, :P]}
+        if load:
+            out["y_load"] = Y[:, P:]
+        return out
+
+    # -- stability --------------------------------------------------------------------------
+    def spectral_radius(self, G, which: np.ndarray | None = None) -> np.ndarray:
+        """Largest closed-loop pole modulus per plant and candidate (nplants, P); ``nan`` where ``which`` is False."""
+        s = self.structure
+        G = s.gains(G)
+        P = G.shape[0]
+        rho = np.full((len(self.plants), P), np.nan)
+        ctrl = s.z_matrices(s.z_parameters(G))
+        for i, p in enumerate(self.plants):
+            sel = np.arange(P) if which is None else np.flatnonzero(which[i])
+            if not sel.size:
+                continue
+            from flexid.control.pid import ControllerMatrices
+
+            sub = ControllerMatrices(ctrl.A[sel].copy(), ctrl.B[sel], ctrl.C[sel].copy(), ctrl.D[sel])
+            noint = G[sel, 1] == 0.0  # the idle integrator's pole z = 1 is cancelled: park it at 0
+            sub.A[noint, 0, 0] = 0.0
+            sub.C[noint, 0] = 0.0
+            Acl, _, _ = close_loop(p.A, p.B, p.C, sub)
+            rho[i, sel] = np.max(np.abs(np.linalg.eigvals(Acl)), axis=1)
+        return rho
+
+    # -- the cost ---------------------------------------------------------------------------
+    def dc_gain(self, G) -> np.ndarray:
+        """Steady-state ``y/r`` of each loop (1 with integral action), shape (nplants, P)."""
+        s = self.structure
+        G = s.gains(G)
+        out = np.ones((len(self.plants), G.shape[0]))
+        noint = G[:, 1] == 0.0
+        if noint.any():
+            one = np.array([1.0 + 0j])
+            cfb = s.feedback_response(G[noint], one)[:, 0].real
+            cff = s.reference_response(G[noint], one)[:, 0].real
+            for i, p in enumerate(self.plants):
+                try:
+                    g1 = float(p.C @ np.linalg.solve(np.eye(p.A.shape[0]) - p.A, p.B))
+                except np.linalg.LinAlgError:
+                    g1 = np.inf
+                if not np.isfinite(g1) or abs(g1) > 1e12:
+                    out[i, noint] = cff / cfb
+                else:
+                    out[i, noint] = cff * g1 / (1.0 + cfb * g1)
+        return out
+
+    def frequency_metrics(self, G, margins: bool = True) -> dict:
+        """Ms (and, with ``margins``, the gain and phase margins) per plant and candidate (nplants, P)."""
+        s = self.structure
+        G = s.gains(G)
+        if self._G is None:
+            self._w = frequency_grid(self.plants, self.Ts)
+            self._zw = np.exp(1j * self._w * self.Ts)
+            self._G = np.array([p.frequency_response(self._zw) for p in self.plants])
+        cfb = s.feedback_response(G, self._zw)  # (P, W)
+        m, P = len(self.plants), G.shape[0]
+        out = {"sensitivity_peak": np.empty((m, P))}
+        if margins:
+            out["gain_margin_db"] = np.empty((m, P))
+            out["phase_margin_deg"] = np.empty((m, P))
+        for i in range(m):
+            L = cfb * self._G[i][None, :]
+            if margins:
+                for k, v in batch_margins(L, self._w).items():
+                    out[k][i] = v
+            else:
+                with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+                    out["sensitivity_peak"][i] = np.max(1.0 / np.abs(1.0 + L), axis=1)
+        return out
+
+    def evaluate(self, G) -> Evaluation:
+        s = self.structure
+        G = s.gains(G)
+        P, Ts = G.shape[0], self.Ts
+        sim = self.simulate(G)
+        y, u = sim["y_step"], sim["u_step"]
+        e = self.R - y
+        with np.errstate(over="ignore", invalid="ignore"):
+            pc = np.asarray(COSTS[self.cost].of_error(e, Ts), dtype=float)
+            if "y_load" in sim:
+                pc = pc + self.load_weight * Ts * np.sum(np.abs(sim["y_load"]), axis=-1)
+        finite = np.isfinite(y).all(axis=-1) & np.isfinite(u).all(axis=-1) & np.isfinite(pc)
+        if "y_load" in sim:
+            finite &= np.isfinite(sim["y_load"]).all(axis=-1)
+        rho = self.spectral_radius(G, finite)
+        stable = finite & (rho < 1.0)
+        final = self.dc_gain(G) * self.R
+        step = batch_step_metrics(y, Ts, final, self.band)
+        with np.errstate(invalid="ignore"):
+            metrics = {
+                "overshoot_percent": step["overshoot_percent"],
+                "settling_time": step["settling_time"],
+                "peak_torque": np.max(np.abs(u), axis=-1) * self._us[:, None],
+            }
+        if self._G is not None:
+            metrics.update(self.frequency_metrics(G, margins=self._margins))
+        viol = np.zeros(P)
+        cons = {}
+        for name, limit in self.constraints.items():
+            v = metrics[name]
+            cons[name] = v
+            sense = CONSTRAINTS[name][0]
+            with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+                if name == "settling_time":
+                    horizon = self.K * Ts
+                    vv = np.where(np.isfinite(v), v, horizon + horizon * step["end_error"] / self.band)
+                    part = np.maximum(0.0, vv / limit - 1.0)
+                elif sense == "max":
+                    part = np.maximum(0.0, v / limit - 1.0)
+                else:
+                    part = np.where(np.isinf(v) & (v > 0), 0.0, np.maximum(0.0, (limit - v) / abs(limit)))
+            viol += np.sum(np.where(np.isfinite(part), part, 1e6), axis=0)
+        worst = np.max(np.where(stable, pc, np.inf), axis=0)
+        value = rank_value(worst, viol, stable.all(axis=0))
+        return Evaluation(value=value, cost=worst, plant_cost=pc, violation=viol, stable=stable,
+                          spectral_radius=rho, constraints=cons, metrics=metrics)
+
+    def __call__(self, G) -> np.ndarray:
+        G = np.atleast_2d(np.asarray(G, dtype=float))
+        self.evaluations += G.shape[0]
+        return self.evaluate(G).value
