@@ -407,3 +407,13 @@ def test_zero_torque_stays_at_rest_and_outputs_are_consistent():
     np.testing.assert_allclose(r.tip_deflection, r.tip_displacement - L * r.hub_angle, rtol=0, atol=1e-15)
     # sample 0 is the rest state; τ_0 enters sample 1 (θ_1 = Δt²τ_0/I_h: only the hub row is forced)
     assert r.hub_angle[0] == 0.0 and r.hub_angle[1] == pytest.approx(DT**2 * 0.3 / IH, rel=1e-12)
+
+
+def test_fd_model_is_a_plant():
+    from flexid.plant.base import OUTPUTS, Plant
+
+    model = build_fd_model(BeamProperties(length=0.9, flexural_rigidity=3.7, mass_per_length=0.165,
+                                          hub_inertia=5.86e-4, payload_mass=0.0), 6, 1e-4)
+    assert isinstance(model, Plant)
+    ss = model.state_space()
+    assert ss.outputs == OUTPUTS and ss.dt == model.time_step

@@ -36,8 +36,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg
-from scipy.linalg.lapack import dtbtrs
 
 from flexid.errors import ConfigError
 from flexid.plant.base import DiscreteStateSpace
@@ -162,6 +160,8 @@ def max_omega(props: BeamProperties, sections: int) -> float:
     """Largest natural angular frequency of the semi-discrete model, rad/s (banded eigensolver, O(n))."""
     mass, K, _ = fd_matrices(props, sections)
     n1 = len(mass)
+    import scipy.linalg  # imported where used: settings validation imports this module
+
     top = scipy.linalg.eigvals_banded(_banded_scaled(mass, K), select="i", select_range=(n1 - 1, n1 - 1))
     return float(np.sqrt(max(top[-1], 0.0)))
 
@@ -286,6 +286,8 @@ class FDModel:
             raise ValueError(f"torque must be one-dimensional, got shape {tau.shape}")
         if not np.isfinite(tau).all():
             raise ValueError("torque contains NaN or inf")
+        from scipy.linalg.lapack import dtbtrs
+
         c1, c2, g = self._modal_coefficients()
         N, modes = len(tau), len(c1)
         buf = np.empty((min(self._BLOCK, modes), N))
@@ -463,6 +465,8 @@ def build_fd_model(props: BeamProperties, sections: int, time_step: float, dampi
     if lam2 > LAMBDA_SQUARED_LIMIT:
         raise _time_step_error(props, sections, time_step, f"λ² = {lam2:.4g} > {LAMBDA_SQUARED_LIMIT}")
     d = 1.0 / np.sqrt(mass)
+    import scipy.linalg
+
     w2, v = scipy.linalg.eigh(K * d[:, None] * d[None, :])
     # mode 0 is the rigid rotation q = [1, x_1, ..., x_n]·θ (K q = 0 exactly); replace the
     # numerically computed near-zero pair by the exact one so the rigid mode neither drifts nor oscillates

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Annotated, Union
+from typing import Annotated, Union
 
 from pydantic import (
     Field,
@@ -12,14 +12,15 @@ from pydantic import (
     model_validator,
 )
 
+from flexid.plant.beam import (
+    LAMBDA_SQUARED_LIMIT,
+    BeamProperties,
+    lambda_squared,
+    max_omega,
+    max_stable_time_step,
+)
 from flexid.plant.excitation import EXCITATIONS
 from flexid.settings.base import Section
-
-if TYPE_CHECKING:
-    from flexid.plant.beam import BeamProperties
-
-#: Tokhi's explicit central-difference scheme is stable for λ² = EIΔt²/(ρAΔx⁴) ≤ 1/4.
-LAMBDA_SQUARED_LIMIT = 0.25
 
 #: samples a run may record: 1e7 one-message-per-sample MCAP records are ~1 GB and ~1 min to write
 MAX_SAMPLES = 10_000_000
@@ -69,8 +70,8 @@ class SimulateBase(Section):
         """λ² = EIΔt²/(ρAΔx⁴) of the explicit scheme."""
         return _lambda_squared(self.beam, self.sections, self.time_step)
 
-    def beam_properties(self) -> "BeamProperties":
-        """The section as the numerical core's :class:`flexid.beam.BeamProperties` (SI units)."""
+    def beam_properties(self) -> BeamProperties:
+        """The section as the numerical core's :class:`flexid.plant.beam.BeamProperties` (SI units)."""
         return _beam_properties(self.beam, self.hub_inertia, self.payload_mass)
 
     @property
@@ -85,7 +86,6 @@ class SimulateBase(Section):
         For ordinary beams this is the λ² bound; the spectral bound is smaller only when the hub
         row is stiffer than the interior (I_h below about ρAΔx³/8).
         """
-        from flexid.plant.beam import max_stable_time_step
 
         return min(self.lambda_squared_time_step, max_stable_time_step(self.beam_properties(), self.sections))
 
@@ -106,7 +106,6 @@ class SimulateBase(Section):
         # the hub row can out-stiffen the interior only for a light hub (docs/beam_fd.md); skip the
         # eigensolver (and its scipy import, paid by every command) when the hub is far heavier
         if d["hub_inertia"] < beam.mass_per_length * dx**3:
-            from flexid.plant.beam import max_omega
 
             w_max = max_omega(_beam_properties(beam, d["hub_inertia"], d["payload_mass"]), sections)
             if dt * w_max >= 2.0:
@@ -131,8 +130,7 @@ class SimulateBase(Section):
 
 
 def _lambda_squared(beam: BeamConfig, sections: int, dt: float) -> float:
-    dx = beam.length / sections
-    return beam.flexural_rigidity * dt**2 / (beam.mass_per_length * dx**4)
+    return lambda_squared(_beam_properties(beam, 1.0, 0.0), sections, dt)  # λ² involves neither hub nor payload
 
 
 def _lambda_time_step(beam: BeamConfig, sections: int) -> float:
@@ -140,9 +138,7 @@ def _lambda_time_step(beam: BeamConfig, sections: int) -> float:
     return (LAMBDA_SQUARED_LIMIT * beam.mass_per_length * dx**4 / beam.flexural_rigidity) ** 0.5
 
 
-def _beam_properties(beam: BeamConfig, hub_inertia: float, payload_mass: float) -> "BeamProperties":
-    from flexid.plant.beam import BeamProperties
-
+def _beam_properties(beam: BeamConfig, hub_inertia: float, payload_mass: float) -> BeamProperties:
     return BeamProperties(
         length=beam.length,
         flexural_rigidity=beam.flexural_rigidity,
