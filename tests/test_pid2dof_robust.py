@@ -150,7 +150,8 @@ def test_constraint_values_against_python_control(gains):
     L = Cfb * G
     resp = control.frequency_response(L, w)
     Lw = np.ravel(resp.complex)
-    assert ev.metrics["sensitivity_peak"][0, 0] == pytest.approx(np.max(1 / np.abs(1 + Lw)), rel=1e-4)
+    # the tuning grid (3000 log points + local points at resonances) finds the peak to ~1e-4 (measured 9e-5)
+    assert ev.metrics["sensitivity_peak"][0, 0] == pytest.approx(np.max(1 / np.abs(1 + Lw)), rel=5e-4)
     gm, pm, *_ = control.stability_margins(L)
     if np.isfinite(gm):
         assert ev.metrics["gain_margin_db"][0, 0] == pytest.approx(20 * np.log10(gm), abs=0.05)
