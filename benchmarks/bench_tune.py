@@ -82,6 +82,42 @@ def evaluations_per_second() -> None:
           " (the z-domain lfilter's own error at 1 ms; tests/test_pid.py checks ours against literal loops)")
 
 
+def robust_evaluations_per_second() -> None:
+    """RobustCost (batched over candidates and plants) against a per-candidate, per-plant loop of
+    the evaluate stage's simulator (build_arx_loop + simulate_fd_loop), same cost, same run."""
+    from flexid.control.cost import loop_cost
+    from flexid.control.loops import build_arx_loop, simulate_fd_loop
+    from flexid.control.pid import PIDStructure
+    from flexid.control.robust import RobustCost, model_plant
+
+    Ts, K, P = 4e-3, 1500, 50
+    plants = []
+    for zeta in (0.002, 0.01, 0.05, 0.2, 0.3):
+        w = 2 * np.pi * 2.0
+        num, den, _ = cont2discrete(([w * w], [1.0, 2 * zeta * w, w * w]), Ts, "zoh")
+        plants.append((den[1:], np.ravel(num)[1:]))
+    s = PIDStructure(5.0, Ts, two_dof=True)
+    rc = RobustCost([model_plant(a, b, 1, Ts, 1.0) for a, b in plants], s, K, 1.0, "itae",
+                    load_amplitude=0.1, load_weight=1.0, constraints={"overshoot_percent": 5.0})
+    G = np.random.default_rng(1).uniform([0, 0.01, 0, 0], [2, 2, 0.3, 1], size=(P, 4))
+    rc(G)
+
+    def loop():
+        for g in G:
+            for a, b in plants:
+                lp = build_arx_loop(a, b, kp=g[0], ki=g[1], kd=g[2], N=5.0, Ts=Ts, structure=s, setpoint_weight=g[3])
+                st = simulate_fd_loop(lp, np.ones(K))
+                ld = simulate_fd_loop(lp, np.zeros(K), np.full(K, 0.1))
+                loop_cost(1 - st.y, Ts, "itae") + loop_cost(-ld.y, Ts, "iae")
+
+    t_ours = best_of(lambda: rc(G), 3)
+    t_loop = best_of(loop, 1)
+    print(f"RobustCost, 5 plants (2nd order), K = {K}, population {P}, step + load:")
+    print(f"  batched:                 {t_ours * 1e3:8.1f} ms/population = {P / t_ours:8.0f} candidates/s")
+    print(f"  per-candidate loop:      {t_loop * 1e3:8.1f} ms/population = {P / t_loop:8.0f} candidates/s"
+          f"  -> ratio {t_loop / t_ours:5.1f}x")
+
+
 def tune_end_to_end(config: Path) -> None:
     env = dict(os.environ, MPLBACKEND="Agg")
     exe = [sys.executable, "-m", "flexid"]
@@ -97,8 +133,14 @@ def tune_end_to_end(config: Path) -> None:
         res = json.loads((runs / name / "tune" / "result.json").read_text())
         print(f"flexid tune {config}: {wall:.2f} s end to end (order-{res['model_order']} model, Ts = {res['sample_time']:g} s, "
               f"{res['samples']} samples per response)")
-        check_against_simulation(res)
-        compare_with_de(res, config)
+        if res.get("controller", "pid") == "pid" and "plants" not in res:  # the paper path's exact evaluator
+            check_against_simulation(res)
+            compare_with_de(res, config)
+        else:
+            for alg in ("ga", "pso", "de"):
+                if alg in res:
+                    print(f"  {alg.upper()}: cost {res[alg]['cost']:.6g}, feasible {res[alg].get('feasible')}, "
+                          f"{res[alg]['evaluations']} evaluations")
 
 
 def check_against_simulation(res: dict) -> None:
@@ -152,6 +194,7 @@ def compare_with_de(res: dict, config: Path) -> None:
 def main() -> None:
     configs = [Path(c) for c in sys.argv[1:]] or [ROOT / "configs" / "recommended.yaml", ROOT / "configs" / "paper.yaml"]
     evaluations_per_second()
+    robust_evaluations_per_second()
     for c in configs:
         if c.is_file():
             tune_end_to_end(c)
