@@ -14,7 +14,7 @@ Ranking (Deb's feasibility rule, as one scalar the optimisers minimise)::
 
     unstable on any plant, or a non-finite response      → +inf
     feasible  (every constraint holds on every plant)    → J / (1 + J)          in [0, 1)
-    infeasible                                           → 1 + V                in [1, ∞)
+    infeasible                                           → 1 + V / (1 + V)      in [1, 2)
 
 with ``J`` the worst plant's cost and ``V`` the total relative violation (sum over plants and
 constraints of ``max(0, value/limit − 1)`` for upper limits, ``max(0, 1 − value/limit)`` for lower
@@ -135,11 +135,16 @@ def frequency_grid(plants, Ts: float, points: int = 3000, decades: float = 5.0, 
 
 
 def rank_value(cost: np.ndarray, violation: np.ndarray, stable: np.ndarray) -> np.ndarray:
-    """The scalar of the feasibility rule (module docstring): ``J/(1+J)`` if feasible, ``1 + V`` if not, inf if unstable."""
+    """The scalar of the feasibility rule (module docstring): ``J/(1+J)`` if feasible, ``1 + V/(1+V)`` if not, inf if unstable.
+
+    Both maps are increasing, so the order is that of the rule; bounding the infeasible values
+    below 2 keeps the GA's roulette (eq. 17, weights ``c_max − c_i``) selective among feasible
+    candidates when a population also holds badly infeasible ones.
+    """
     cost, violation = np.asarray(cost, dtype=float), np.asarray(violation, dtype=float)
     feasible = violation <= 0
     with np.errstate(invalid="ignore", over="ignore"):
-        val = np.where(feasible, cost / (1.0 + cost), 1.0 + violation)
+        val = np.where(feasible, cost / (1.0 + cost), 1.0 + violation / (1.0 + violation))
     return np.where(np.asarray(stable, bool) & np.isfinite(val) & np.isfinite(cost), val, np.inf)
 
 

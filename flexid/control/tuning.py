@@ -94,8 +94,13 @@ class TuneOutcome:
     warnings: list[str] = field(default_factory=list)
 
 
+#: a gain within this fraction of the box width from a bound counts as on it (DE does not clip to the box)
+BOUND_TOLERANCE = 1e-4
+
+
 def _at_bounds(names, x, lo, hi) -> list[str]:
-    return [g for g, v, l, h in zip(names, x, lo, hi) if v <= l or v >= h]
+    tol = BOUND_TOLERANCE * (np.asarray(hi) - np.asarray(lo))
+    return [g for g, v, l, h, t in zip(names, x, lo, hi, tol) if v <= l + t or v >= h - t]
 
 
 def tune_controller(plant: dict, cfg, seed: int, *, normalization: dict | None = None, beam: BeamSource | None = None,
@@ -231,7 +236,7 @@ def tune_controller(plant: dict, cfg, seed: int, *, normalization: dict | None =
             "regressor coordinates; chosen per run by a check against a long-double simulation (docs/tuning.md)"
             if paper else
             "per-sample batched simulation of every candidate on every tuning plant; worst plant's cost; "
-            "feasibility ranking J/(1+J) feasible, 1 + violation infeasible (docs/tuning.md)"
+            "feasibility ranking J/(1+J) feasible, 1 + V/(1+V) infeasible (V: total relative violation; docs/tuning.md)"
         ),
     }
     if not paper:

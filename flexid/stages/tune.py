@@ -186,7 +186,7 @@ def run(ctx: StageContext) -> None:
         out.write_json("result", result)
         from flexid.plots import tune as plots
 
-        cost_label = cfg.cost if cfg.paper_path else "rank value (J/(1+J) feasible, 1 + violation infeasible)"
+        cost_label = cfg.cost if cfg.paper_path else "rank value (J/(1+J) feasible, 1 + V/(1+V) infeasible)"
         plots.cost_history(out.plot("cost_ga_pso.png"),
                            {n: {"best": res.best, "mean": res.mean} for n, res in results.items()}, cost_label)
         paper_fig = {"ga": " (paper Fig. 13)", "pso": " (paper Fig. 15)"}
