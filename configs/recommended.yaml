@@ -1,8 +1,9 @@
-# What a careful engineer would run with the paper's method (DESIGN.md §5): the same beam and
-# manoeuvre as configs/paper.yaml, but identification at a sample time a controller can use,
-# realistic noise and damping, and every controller checked on the FD beam it was identified from.
+# What a careful engineer would run with the paper's method (DESIGN.md §5): the same beam as
+# configs/paper.yaml, but an informative excitation, a separate validation experiment (the paper's
+# manoeuvre), a model structure that knows the rigid-body double integrator, identification at a sample
+# time a controller can use, realistic noise and damping, and every controller checked on the FD beam.
 name: recommended
-seed: 1                          # one seed drives the output noise, GA and PSO
+seed: 1                          # one seed drives the excitation, the noise draws, GA and PSO
 
 simulate:
   beam:                          # the same aluminium laboratory beam as configs/paper.yaml
@@ -16,47 +17,47 @@ simulate:
   damping_ratio: 0.01            # 1 % modal damping: a bare aluminium beam in air has ~0.5-2 %;
                                  # zero damping makes the FD plant's modes ring forever in closed loop
   sections: 20                   # 20 FD segments: the first three modes of the discretised beam are
-                                 # 13.3, 34.8 and 63.5 Hz (flexid.beam, this config)
+                                 # 13.25, 34.83 and 63.49 Hz (summary.json, this config)
   time_step: 2.0e-5              # s: λ² ≈ 0.0022, far inside the explicit scheme's 0.25 limit, and
                                  # a small time-discretisation error (ωΔt ≈ 0.008 at the third mode)
-  duration: 3.0                  # s: the 0.65 s manoeuvre plus 2.35 s of free vibration, 750 samples at 4 ms
-                                 # (375 per half: order 16's 32 parameters need 330, 10 per parameter)
-  torque:                        # the bang-bang manoeuvre of configs/paper.yaml
-    kind: bang_bang
-    amplitude: 0.3               # N m
+  duration: 6.0                  # s of estimation experiment: 1 500 samples at 4 ms, 38 per parameter of
+                                 # the largest order below (A' and B of degree 20)
+  torque:                        # estimation input: a PRBS excites every mode up to 100 Hz about equally,
+    kind: prbs                   # where the bang-bang pulse has spectral zeros at k/width and little above
+    amplitude: 0.1               # 20 Hz. N m: the tip moves ~1 m over the 6 s (the rigid body random-walks)
+    clock: 0.004                 # s: on the 4 ms identification grid; flat within 3 dB to 0.4/clock = 100 Hz,
+                                 # past the third mode (63.5 Hz)
     start: 0.1                   # s of rest, so the data start at equilibrium
-    width: 0.275                 # s per half. The pulse spectrum ∝ sin²(πfT)/f has zeros at f = k/T; 0.3 s
-                                 # put one at 13.33 Hz, on mode 1 (13.25 Hz). At 0.275 s f·T = 3.64, 9.58,
-                                 # 17.46 for modes 1-3, all far from integers: post-pulse tip amplitudes
-                                 # 8.4, 1.5, 0.26 mm (0.22, 1.5, 0.075 mm at 0.3 s; flexid.beam, 1 % damping)
-  output_noise_std: 0.0005       # m: 0.1 % of the 0.51 m tip swing, a good tip sensor (laser or camera),
-                                 # so the RLS sees noise. Order 16's free-run fit % on validation (seed 1):
-                                 # +67 noise-free, +39 at 0.2 mm, -97 here, -316 at 1 mm, -1595 at 5 mm
-                                 # (seeds 2-5 here: +42, +5, +20, +70). The validation half is the beam at
-                                 # rest with 1.9 mm RMS of decaying vibration, and the free-run error is
-                                 # mostly a slow rigid-body drift (6.6 mm by the end); with a straight line
-                                 # removed from the error it is 0.14 mm RMS, a fit of 92 %
+  output_noise_std: 0.0005       # m: 0.05-0.1 % of the tip swing, a good tip sensor (laser or camera)
+  hub_angle_noise_std: 3.0e-5    # rad: a 16-bit encoder's quantisation (2π/65536/√12); only the hub angle
+                                 # and the tip deflection carry it, not the identified tip displacement
+  validation:                    # a separate experiment from rest, its own noise draw: the paper's manoeuvre,
+    torque: {kind: bang_bang, amplitude: 0.3, start: 0.1, width: 0.275}   # the motion the controller must make
+    duration: 3.0                # s: the 0.65 s manoeuvre and 2.35 s of free vibration
 
 identify:
   input: torque                  # u: hub torque
-  output: tip_displacement       # y: tip position
+  output: tip_displacement       # y: tip position, the controlled variable of the tune stage
   decimate: 200                  # 20 µs x 200 = 4 ms: Nyquist 125 Hz is 2x the third mode (63.5 Hz), and
-                                 # 4 ms is a realistic controller rate. At 1 ms and 2 ms (decimate 50, 100)
-                                 # no order up to 16 places a pole within 10 % of 13.25 or 34.8 Hz (the
-                                 # nearest: 29.8-30.3 Hz, ζ ≥ 0.13); at 20 µs the poles crowd at z = 1
+                                 # 4 ms is a realistic controller rate
+  decimation_filter: causal      # the FIR applied causally to u and y alike (DESIGN.md §4: a zero-phase filter
+                                 # gave a spurious pole beyond -1 with integrators on a steel beam). Here both
+                                 # work: order 18 fits 99.50 % causal, 99.68 % zero-phase; plain subsampling
+                                 # aliases the noise: 81 % (docs/identification.md)
   normalize: true                # u and y in [-1, 1] as the paper; scales go to model.json
-  split: 0.5                     # half estimates, half validates
-  orders: [2, 4, 6, 8, 10, 12, 16] # order 2 is the rigid body only; each flexible mode needs 2 more, and
-                                 # the truncated higher modes and the noise need spare poles: order 10
-                                 # finds 13.6, 35.5, 65.5 Hz with ζ 0.19, 0.05, 0.03 (FD: 0.01), order 12
-                                 # 13.26, 34.85, 63.61 Hz, order 16 13.25, 34.82, 63.52 Hz, ζ 0.010-0.014
+  validation: experiment         # free run from rest on simulate.validation: the manoeuvre the controller
+                                 # will make, on data the estimation never saw. (split would validate on
+                                 # the PRBS record's second half, a random walk far from rest.)
+  orders: [12, 14, 16, 18, 20]   # degree of A' and B. Each flexible mode needs 2 poles; the truncated higher
+                                 # modes and the filter need spare ones: order 10 fits 84 %, 14+ fit 99 %
+  delay: 1                       # nk = 1: the PID loop needs a strictly proper plant (no b0)
+  integrators: 2                 # A = (1 - q^-1)^2 A': the rigid body's double integrator is built in, so it
+                                 # can't split into a pole above 1 (plain ARX: |z| 1.0013-1.0019 here)
   forgetting_factor: 1.0         # a time-invariant plant: no forgetting
-  initial_covariance: 1.0e+6     # P(0) = 1e6 I, the textbook choice; at 4 ms it moves the coefficients by
-                                 # 0.02-15 % from plain least squares (sweep[].batch_ls_relative_difference),
-                                 # but P(0) = 1e8-1e12 selects the same order 16 with the same 13.25/34.82 Hz modes
-  select: mse_simulation         # rank orders by the free-run (simulation) MSE on the validation half:
-                                 # the controller is tuned on the model's simulated response, not on
-                                 # one-step predictions (the one-step MSE also picks 16 here)
+  initial_covariance: exact      # RLS from the batch solution of its first rows: least squares on all data.
+                                 # P(0) = 1e6 I moves the coefficients by 4-15 % here (cond(Φ) up to 1e5)
+  select: fit_percent            # the order whose free run fits the validation experiment best: the
+                                 # controller is tuned on the model's simulated response
 
 tune:
   model_order: best              # the order picked by identify

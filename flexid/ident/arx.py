@@ -48,6 +48,8 @@ __all__ = [
     "predict_one_step",
     "simulate",
     "modal_frequencies",
+    "expand_integrators",
+    "difference",
 ]
 
 
@@ -67,23 +69,29 @@ class ArxModel:
     sample_time : float
         Ts, s.
     nk : int
-        Input delay in samples (1 in this project).
+        Input delay in samples: b[j] multiplies u(t − nk − j) (1 in the paper; 0 adds the direct term b0).
+    integrators : int
+        d: A(q) = (1 − q⁻¹)^d A'(q) is known to hold d poles at z = 1 (built in when estimated,
+        DESIGN.md §4). ``a`` is the full A; :attr:`poles` reports the d integrators exactly.
     """
 
     a: np.ndarray
     b: np.ndarray
     sample_time: float
     nk: int = 1
+    integrators: int = 0
 
     def __post_init__(self):
         object.__setattr__(self, "a", np.asarray(self.a, dtype=float).ravel())
         object.__setattr__(self, "b", np.asarray(self.b, dtype=float).ravel())
 
     @classmethod
-    def from_theta(cls, theta: np.ndarray, na: int, nb: int, sample_time: float, nk: int = 1) -> "ArxModel":
-        """Split β = [a1..a_na, b1..b_nb] (eq. 10) into a model."""
+    def from_theta(cls, theta: np.ndarray, na: int, nb: int, sample_time: float, nk: int = 1,
+                   integrators: int = 0) -> "ArxModel":
+        """Split β = [a1..a_na, b1..b_nb] (eq. 10) into a model; with ``integrators`` d, β holds A' and
+        the model's A is (1 − q⁻¹)^d A' (:func:`expand_integrators`)."""
         theta = np.asarray(theta, dtype=float)
-        return cls(theta[:na], theta[na : na + nb], sample_time, nk)
+        return cls(expand_integrators(theta[:na], integrators), theta[na : na + nb], sample_time, nk, integrators)
 
     @property
     def na(self) -> int:
@@ -109,11 +117,30 @@ class ArxModel:
         return np.concatenate([[1.0], self.a])
 
     @property
+    def a_prime(self) -> np.ndarray:
+        """a'1..a'_{na−d} of A'(q) = A(q) / (1 − q⁻¹)^d (deflated by repeated cumulative sums)."""
+        den = self.den
+        for _ in range(self.integrators):
+            den = np.cumsum(den)[:-1]
+        return den[1:]
+
+    @property
+    def free_poles(self) -> np.ndarray:
+        """Roots of A' (the poles the data placed), sorted by angle then magnitude."""
+        if self.na - self.integrators == 0:
+            return np.zeros(0, dtype=complex)
+        p = np.roots(np.concatenate([[1.0], self.a_prime])).astype(complex)
+        return p[np.lexsort((np.abs(p), np.abs(np.angle(p)), np.angle(p) < 0))]
+
+    @property
     def poles(self) -> np.ndarray:
-        """Roots of zⁿᵃ + a1 zⁿᵃ⁻¹ + ... + a_na, sorted by angle then magnitude."""
+        """Roots of zⁿᵃ + a1 zⁿᵃ⁻¹ + ... + a_na, sorted by angle then magnitude (built-in integrators exactly 1)."""
         if self.na == 0:
             return np.zeros(0, dtype=complex)
-        p = np.roots(self.den).astype(complex)
+        if self.integrators:
+            p = np.concatenate([np.ones(self.integrators, dtype=complex), self.free_poles])
+        else:
+            p = np.roots(self.den).astype(complex)
         return p[np.lexsort((np.abs(p), np.abs(np.angle(p)), np.angle(p) < 0))]
 
     @property
@@ -121,12 +148,18 @@ class ArxModel:
         p = self.poles
         return float(np.abs(p).max()) if p.size else 0.0
 
+    @property
+    def max_free_pole_magnitude(self) -> float:
+        """Largest |z| of the poles other than the built-in integrators (0 when there are none)."""
+        p = self.free_poles
+        return float(np.abs(p).max()) if p.size else 0.0
+
     def scaled(self, u_scale: float, y_scale: float) -> "ArxModel":
         """The same model for physical signals when this one maps u/u_scale to y/y_scale.
 
         A(q) is unchanged; B(q) is multiplied by y_scale / u_scale.
         """
-        return ArxModel(self.a, self.b * (y_scale / u_scale), self.sample_time, self.nk)
+        return ArxModel(self.a, self.b * (y_scale / u_scale), self.sample_time, self.nk, self.integrators)
 
     def frequency_response(self, frequencies_hz: np.ndarray) -> np.ndarray:
         """G(e^{jωTs}) at ``frequencies_hz`` (Hz), complex, units of y per unit of u."""
@@ -135,6 +168,19 @@ class ArxModel:
         w = 2.0 * np.pi * np.asarray(frequencies_hz, float) * self.sample_time
         zm1 = np.exp(-1j * w)
         return np.polynomial.polynomial.polyval(zm1, self.num) / np.polynomial.polynomial.polyval(zm1, self.den)
+
+
+def expand_integrators(a_prime: np.ndarray, integrators: int) -> np.ndarray:
+    """a1..a_{na'+d} of A = (1 − q⁻¹)^d A' for A' = 1 + a'1 q⁻¹ + … (DESIGN.md §4)."""
+    den = np.concatenate([[1.0], np.asarray(a_prime, dtype=float).ravel()])
+    for _ in range(int(integrators)):
+        den = np.convolve(den, [1.0, -1.0])
+    return den[1:]
+
+
+def difference(y: np.ndarray, integrators: int) -> np.ndarray:
+    """Δ^d y = (1 − q⁻¹)^d y for t = d..N−1 (the first d samples have no complete past and are dropped)."""
+    return np.diff(np.asarray(y, dtype=float), n=int(integrators)) if integrators else np.asarray(y, dtype=float)
 
 
 def modal_frequencies(poles: np.ndarray, sample_time: float, imag_tol: float = 1e-10) -> tuple[np.ndarray, np.ndarray]:
@@ -181,7 +227,7 @@ def regressors(u: np.ndarray, y: np.ndarray, na: int, nb: int, nk: int = 1) -> t
     u, y : ndarray, shape (N,)
         Input and output samples.
     na, nb, nk : int
-        Orders and input delay (nb ≥ 1 and nk ≥ 1, or nb = 0).
+        Orders and input delay (nk ≥ 0; nk = 0 puts u(t) itself, the direct term b0, in the regressor).
 
     Returns
     -------
@@ -229,6 +275,11 @@ class RlsResult:
         The minimiser of the same weighted cost without the P(0) term (for γ = 1: the
         batch least-squares solution, minimum-norm if Φ is rank deficient). Its distance
         to ``theta`` shows how much the prior, rather than the data, fixes β.
+    condition_number : float
+        2-norm condition number of the (weighted) regressor matrix Φ, from its triangular factor.
+    start : int
+        Rows solved in batch before the recursion (``exact``: the first snapshot with full rank;
+        0 with a P(0) prior). Trajectory entries before it repeat the batch start.
     """
 
     theta: np.ndarray
@@ -236,6 +287,8 @@ class RlsResult:
     trajectory: np.ndarray
     loss: float
     theta_without_prior: np.ndarray
+    condition_number: float = float("nan")
+    start: int = 0
 
 
 def _qr_r(stack: np.ndarray) -> np.ndarray:
@@ -252,11 +305,11 @@ def rls(
     phi: np.ndarray,
     target: np.ndarray,
     forgetting_factor: float = 1.0,
-    initial_covariance: float = 1.0e6,
+    initial_covariance: float | str = 1.0e6,
     theta0: np.ndarray | None = None,
     snapshots: int = 2000,
 ) -> RlsResult:
-    """Recursive least squares with forgetting factor and P(0) = initial_covariance·I.
+    """Recursive least squares with forgetting factor and P(0) = initial_covariance·I, or ``"exact"``.
 
     Computes exactly (up to rounding) what the recursion of eqs. 12–14 in its standard
     form K = Pφ/(γ + φᵀPφ), β ← β + K(y − φᵀβ), P ← (P − KφᵀP)/γ produces, without the
@@ -270,9 +323,12 @@ def rls(
         y(t) for each row.
     forgetting_factor : float
         γ in (0, 1]; the data memory is about 1/(1 − γ) rows (∞ for γ = 1).
-    initial_covariance : float
+    initial_covariance : float or "exact"
         P(0) = initial_covariance · I (> 0); a large value is a vague prior. The prior acts
-        as a ridge penalty of weight γ^t / initial_covariance on β − β0.
+        as a ridge penalty of weight γ^t / initial_covariance on β − β0. ``"exact"``: no prior;
+        the recursion starts from the batch least-squares solution of its first rows (the first
+        snapshot at which Φ has full rank, P(0) = (Φ₀ᵀΦ₀)⁻¹), so every later β_t is the
+        (weighted) least-squares solution of all rows so far, and the last one that of all data.
     theta0 : ndarray, shape (p,), optional
         β(0), zero by default.
     snapshots : int
@@ -300,7 +356,10 @@ def rls(
         raise ValueError(f"phi has {m} rows but target has {target.size} values")
     if not 0.0 < forgetting_factor <= 1.0:
         raise ValueError(f"forgetting factor must be in (0, 1], got {forgetting_factor}")
-    if not initial_covariance > 0.0:
+    exact = isinstance(initial_covariance, str)
+    if exact and initial_covariance != "exact":
+        raise ValueError(f"initial covariance must be > 0 or 'exact', got {initial_covariance!r}")
+    if not exact and not initial_covariance > 0.0:
         raise ValueError(f"initial covariance must be > 0, got {initial_covariance}")
     theta0 = np.zeros(p) if theta0 is None else np.asarray(theta0, dtype=float).ravel()
     gamma = float(forgetting_factor)
@@ -328,10 +387,12 @@ def rls(
 
     # running factor: merge the prior with each block in turn (one small Householder QR
     # per block, LAPACK dgeqrf), the older factor decayed by γ^(rows of the block)/2
+    cond = float(np.linalg.cond(r_data[:p, :p])) if p else 1.0
     running = np.zeros((q, q))
-    c = 1.0 / np.sqrt(initial_covariance)
-    running[:p, :p] = c * np.eye(p)
-    running[:p, p] = c * theta0
+    if not exact:
+        c = 1.0 / np.sqrt(initial_covariance)
+        running[:p, :p] = c * np.eye(p)
+        running[:p, p] = c * theta0
     decay = gamma ** (0.5 * np.diff(np.concatenate([[0], ends]))) if gamma < 1.0 else np.ones(k)
     out = np.empty((k, q, q))
     stack = np.empty((2 * q, q), order="F")
@@ -346,10 +407,26 @@ def rls(
 
     r = factors[1:, :p, :p]
     z = factors[1:, :p, p:]
-    trajectory = np.linalg.solve(r, z)[..., 0]
+    start = 0
+    if exact:
+        # the recursion starts at the first snapshot whose rows determine β (full-rank factor)
+        diag = np.abs(np.diagonal(r, axis1=1, axis2=2))
+        full = diag.min(axis=1) > 1e-13 * np.maximum(diag.max(axis=1), np.finfo(float).tiny)
+        if not full.any():
+            trajectory = np.repeat(theta_np[None, :], k, axis=0)
+            return RlsResult(theta=theta_np.copy(), samples=ends[1:].astype(int), trajectory=trajectory,
+                             loss=float(factors[-1, p, p] ** 2), theta_without_prior=theta_np,
+                             condition_number=float("inf"), start=int(m))
+        j0 = int(np.argmax(full))
+        trajectory = np.empty((k, p))
+        trajectory[j0:] = np.linalg.solve(r[j0:], z[j0:])[..., 0]
+        trajectory[:j0] = trajectory[j0]
+        start = int(ends[j0 + 1])
+    else:
+        trajectory = np.linalg.solve(r, z)[..., 0]
     loss = float(factors[-1, p, p] ** 2)
     return RlsResult(theta=trajectory[-1].copy(), samples=ends[1:].astype(int), trajectory=trajectory, loss=loss,
-                     theta_without_prior=theta_np)
+                     theta_without_prior=theta_np, condition_number=cond, start=start)
 
 
 def least_squares(phi: np.ndarray, target: np.ndarray) -> np.ndarray:

@@ -245,8 +245,19 @@ def decimation_filter(q: int) -> np.ndarray:
     return scipy.signal.firwin(20 * q + 1, 1.0 / q, window="hamming")
 
 
-def decimate(x: np.ndarray, q: int) -> np.ndarray:
-    """Anti-aliased, zero-phase decimation by an integer factor ``q``.
+DECIMATION_FILTERS = ("zero_phase", "causal", "none")
+
+
+def decimate(x: np.ndarray, q: int, filter: str = "zero_phase") -> np.ndarray:
+    """Anti-aliased decimation by an integer factor ``q``.
+
+    ``filter`` picks how: ``zero_phase`` (below, 0.1's behaviour), ``causal`` — the same FIR
+    applied causally, output k = Σ_j h_j x(kq − j) (``scipy.signal.upfirdn``, zeros before the
+    record), so the filter's delay of 10q input samples stays in both u and y — or ``none``:
+    plain subsampling x(kq), exact for an input held on the kq grid but aliasing the noise.
+    Why offer the causal one: a zero-phase filter is non-causal, and equation-error ARX with
+    built-in integrators fitted to zero-phase-filtered data gets a spurious real pole beyond −1
+    (DESIGN.md §4, docs/identification.md, tests/test_identify_structures.py).
 
     Output sample k is the filtered signal at input sample k·q, so times stay aligned
     (t_k = k q Ts). Same filter and alignment as ``scipy.signal.decimate(x, q,
@@ -262,10 +273,16 @@ def decimate(x: np.ndarray, q: int) -> np.ndarray:
     """
     x = np.asarray(x, dtype=float)
     q = int(q)
+    if filter not in DECIMATION_FILTERS:
+        raise ValueError(f"unknown decimation filter {filter!r}; allowed: {', '.join(DECIMATION_FILTERS)}")
     if q == 1:
         return x.copy()
+    if filter == "none":
+        return x[::q].copy()
     import scipy.signal
 
+    if filter == "causal":
+        return scipy.signal.upfirdn(decimation_filter(q), x, up=1, down=q)[: -(-x.size // q)]
     return scipy.signal.resample_poly(x, 1, q, window=decimation_filter(q), padtype="line")
 
 

@@ -185,3 +185,75 @@ def residual_tests(path: Path, whiteness, cross, order: int) -> None:
         ax.legend(loc="upper right", fontsize=8)
     fig.suptitle(f"Residual tests, ARX({order},{order}), validation data", fontsize=10)
     _finish(fig, axes, path, bottom=0.09, top=0.88, hspace=0.55)
+
+
+def free_run_validation(path: Path, t, y, y_simulated, title: str, unit: str) -> None:
+    """Measured output against the model's free run on the validation samples, with the error beneath."""
+    k = _thin(len(t))
+    fig, axes = _subplots(2, 1, figsize=(6.4, 5.0), dpi=100, sharex=True, height_ratios=[2, 1])
+    axes[0].plot(t[k], y[k], color="C3", lw=1.4, label="measured")
+    finite = np.all(np.isfinite(y_simulated)) and np.max(np.abs(y_simulated)) < 1e3 * max(np.max(np.abs(y)), 1e-300)
+    if finite:
+        axes[0].plot(t[k], y_simulated[k], color="C2", lw=1.0, ls="--", label="model, free run")
+        axes[1].plot(t[k], (y - y_simulated)[k], color="C0", lw=0.8)
+    axes[0].set_ylabel(f"output ({unit})")
+    axes[0].set_title(title, y=1.0, fontsize=10)
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[1].set_ylabel(f"error ({unit})")
+    axes[1].set_xlabel("time (s)")
+    _finish(fig, axes, path, bottom=0.1, top=0.93, hspace=0.12)
+
+
+def residual_tests_on(path: Path, whiteness, cross, title: str) -> None:
+    """Residual autocorrelation and residual–input cross-correlation with their 95 % bands, titled by the record used."""
+    fig, axes = _subplots(2, 1, figsize=(6.4, 5.0), dpi=100)
+    for ax, test, name in (
+        (axes[0], whiteness, f"autocorrelation of the one-step residual (Ljung–Box p = {whiteness.p_value:.3g})"),
+        (axes[1], cross, "residual–input cross-correlation " + (
+            f"(p = {cross.p_value:.3g})" if cross.passed is not None else "(undefined: the input is constant here)")),
+    ):
+        ax.vlines(test.lags, 0.0, test.values, color="C0", lw=2.0)
+        ax.axhspan(-test.bound, test.bound, color="C1", alpha=0.25, label="±1.96/√N")
+        ax.set_title(name, fontsize=9, y=1.0)
+        ax.set_xlabel("lag (samples)")
+        ax.legend(loc="upper right", fontsize=8)
+    fig.suptitle(title, fontsize=10)
+    _finish(fig, axes, path, bottom=0.09, top=0.88, hspace=0.55)
+
+
+def pole_map_modes(path: Path, poles: np.ndarray, integrators: int, natural_hz: Sequence[float], sample_time: float,
+                   damping_ratio: float, title: str) -> None:
+    """The selected model's poles with the beam's modes marked where they would sit in the z-plane.
+
+    A beam mode of frequency f and damping ζ maps to z = exp(s Ts), s = −ζω ± jω√(1 − ζ²), ω = 2πf;
+    the built-in integrators (z = 1) are drawn apart from the estimated poles.
+    """
+    fig, axes = _subplots(1, 2, figsize=(8.0, 4.0), dpi=100)
+    th = np.linspace(0, 2 * np.pi, 400)
+    p = np.asarray(poles, dtype=complex)
+    if integrators:
+        p = p[np.argsort(np.abs(p - 1.0))][integrators:]  # drop the exact integrators, drawn separately
+    w = 2 * np.pi * np.asarray([f for f in natural_hz if f < 0.5 / sample_time], float)
+    s = -damping_ratio * w + 1j * w * np.sqrt(max(0.0, 1 - damping_ratio**2))
+    zb = np.exp(s * sample_time)
+    near = np.concatenate([zb, p[np.abs(p) > 0.9]]) if zb.size else p
+    lim = max(0.05, 1.1 * float(np.max(np.abs(near - 1.0)))) if near.size else 1.0
+    for ax, zoom in zip(axes, (False, True)):
+        ax.plot(np.cos(th), np.sin(th), color="0.5", lw=0.8)
+        ax.plot(p.real, p.imag, "x", color="C0", ms=6, label="estimated poles")
+        if integrators:
+            ax.plot([1.0], [0.0], "s", mfc="none", color="C2", ms=8, label=f"built-in integrators ({integrators})")
+        if zb.size:
+            ax.plot(zb.real, zb.imag, "o", mfc="none", color="C3", ms=9, label="FD beam modes")
+            ax.plot(zb.real, -zb.imag, "o", mfc="none", color="C3", ms=9)
+        ax.set_aspect("equal")
+        ax.set_xlabel("Re z")
+        ax.set_ylabel("Im z")
+        if zoom:
+            ax.set_xlim(1 - 1.2 * lim, 1 + 0.2 * lim)
+            ax.set_ylim(-0.7 * lim, 0.7 * lim)
+            ax.set_title("zoom: the beam's modes", y=1.0)
+        else:
+            ax.set_title(title, y=1.0, fontsize=9)
+    axes[0].legend(loc="lower left", fontsize=7)
+    _finish(fig, axes, path, left=0.09, wspace=0.35)

@@ -42,9 +42,43 @@ def _time_plot(path: Path, t: np.ndarray, y: np.ndarray, ylabel: str, title: str
     fig.savefig(path)
 
 
-def torque(path: Path, t: np.ndarray, tau: np.ndarray) -> None:
-    """Bang-bang hub torque, N m, against time, s (the paper's Fig. 4)."""
-    _time_plot(path, t, tau, "hub torque (N m)", "Input: bang-bang torque", steps=True)
+def torque(path: Path, t: np.ndarray, tau: np.ndarray, title: str = "Input: hub torque") -> None:
+    """Hub torque, N m, against time, s (the paper's Fig. 4 for the bang-bang input)."""
+    _time_plot(path, t, tau, "hub torque (N m)", title, steps=True)
+
+
+def torque_spectrum(path: Path, freq_hz: np.ndarray, amplitude: np.ndarray, band_hz, natural_hz: np.ndarray,
+                    fmax: float) -> None:
+    """Amplitude spectrum of the torque (N m) with the band the excitation states and the beam's modes.
+
+    Parameters
+    ----------
+    freq_hz, amplitude : ndarray
+        One-sided spectrum (Hz, N m) computed by the stage.
+    band_hz : sequence of two floats or None
+        The excited band of ``summary.json``, shaded.
+    natural_hz : ndarray
+        Flexible-mode frequencies of the FD model, Hz.
+    fmax : float
+        Upper end of the frequency axis, Hz.
+    """
+    keep = (freq_hz > 0) & (freq_hz <= fmax)
+    fig, ax = _figure()
+    amp = amplitude[keep]
+    if np.any(amp > 0):
+        ax.semilogy(freq_hz[keep], amp, lw=0.8, label="torque")
+    else:
+        ax.plot(freq_hz[keep], amp, lw=0.8, label="torque (zero)")
+    if band_hz and len(band_hz) == 2:
+        ax.axvspan(band_hz[0], min(band_hz[1], fmax), color="C2", alpha=0.12, label="stated band")
+    for i, f in enumerate(natural_hz[natural_hz <= fmax]):
+        ax.axvline(f, color="C3", ls="--", lw=0.8, label="FD natural frequencies" if i == 0 else None)
+    ax.set_xlabel("frequency (Hz)")
+    ax.set_ylabel("amplitude (N m)")
+    ax.set_title("Spectrum of the input torque")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(loc="upper right")
+    fig.savefig(path)
 
 
 def tip_displacement(path: Path, t: np.ndarray, y: np.ndarray) -> None:

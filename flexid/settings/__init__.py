@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from pydantic import Field, ValidationError, create_model
+from pydantic import Field, ValidationError, create_model, model_validator
 
 from flexid.control.cost import COSTS
 from flexid.errors import ConfigError
@@ -40,6 +40,13 @@ class Config(Section):
     identify: IdentifyConfig = Field(default_factory=IdentifyConfig)
     tune: TuneConfig = Field(default_factory=TuneConfig)
     evaluate: EvaluateConfig = Field(default_factory=EvaluateConfig)
+
+    @model_validator(mode="after")
+    def _validation_experiment(self) -> "Config":
+        if self.identify.validation == "experiment" and self.simulate.validation is None:
+            raise ValueError("identify.validation: 'experiment' needs a validation experiment, but simulate.validation "
+                             "is not set (add simulate.validation {torque, duration}, or use identify.validation: split)")
+        return self
 
 
 def _registry_key() -> tuple[int, int, int]:
@@ -107,6 +114,8 @@ def _format_location(loc: tuple) -> str:
 def _format_error(err: dict) -> str:
     # pydantic appends the union/tag branch names to loc; keep only the user's keys
     loc = tuple(p for p in err["loc"] if not (isinstance(p, str) and p.startswith(("function-", "tagged-union"))))
+    # the excitation union's branch tag (simulate.torque.<kind>.field): keep only the user's keys
+    loc = tuple(p for i, p in enumerate(loc) if not (i and loc[i - 1] == "torque" and p in EXCITATIONS))
     where = _format_location(loc)
     kind = err["type"]
     value = err.get("input")

@@ -2,26 +2,43 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Literal, Union
 
 from pydantic import Field, field_validator
 
 from flexid.settings.base import Section
 
 Signal = Literal["torque", "hub_angle", "tip_displacement", "tip_deflection"]
+Output = Literal["tip_displacement", "tip_deflection", "hub_angle"]
 
 
 class IdentifyConfig(Section):
     input: Signal = Field("torque", description="signal of signals.mcap used as the ARX input u")
-    output: Signal = Field("tip_displacement", description="signal of signals.mcap used as the ARX output y")
+    output: Output = Field("tip_displacement", description="signal of signals.mcap used as the ARX output y")
     decimate: int = Field(1, ge=1, description="keep every k-th sample after an anti-aliasing filter, 1 = none")
+    decimation_filter: Literal["zero_phase", "causal"] = Field(
+        "zero_phase", description="anti-aliasing FIR before decimating: zero_phase (linear phase, delay removed; 0.1) "
+        "or causal (the same FIR, delay kept: equation-error ARX with integrators needs it, docs/identification.md)"
+    )
     normalize: bool = Field(True, description="divide u and y by their max |value| (no offset); scales go in model.json")
-    split: float = Field(0.5, gt=0, lt=1, description="fraction of samples used for estimation, rest validates")
-    orders: list[int] = Field([2, 4, 6, 8], min_length=1, description="ARX orders to sweep, na = nb = order, nk = 1")
+    split: float = Field(0.5, gt=0, lt=1, description="fraction of samples used for estimation, rest validates (validation: split)")
+    orders: list[int] = Field([2, 4, 6, 8], min_length=1, description="ARX orders to sweep: na' = nb = order")
+    delay: int = Field(1, ge=0, le=50, description="nk: b[j] multiplies u(t − nk − j); 0 adds the direct term b0")
+    integrators: int = Field(0, ge=0, le=2, description="d: A(q) = (1 − q⁻¹)^d A'(q), A' and B of degree `order`")
+    validation: Literal["split", "experiment"] = Field(
+        "split", description="split: the rest of the record; experiment: simulate.validation, free run from rest"
+    )
+    initial_state: Literal["measured", "estimated"] = Field(
+        "measured", description="split only: the free run starts from the measured samples, or from a state "
+        "estimated by least squares over the validation window"
+    )
     forgetting_factor: float = Field(1.0, gt=0, le=1, description="RLS forgetting factor γ, 0 < γ ≤ 1")
-    initial_covariance: float = Field(1.0e6, gt=0, description="P(0) = initial_covariance · I")
-    select: Literal["mse_one_step", "mse_simulation", "aic", "fpe"] = Field(
-        "mse_one_step", description="criterion that picks the best order (lowest value wins)"
+    initial_covariance: Union[Literal["exact"], float] = Field(
+        1.0e6, description="P(0) = initial_covariance · I (> 0), or `exact`: RLS started from the batch "
+        "least-squares solution of its first rows (then equal to least squares on all data)"
+    )
+    select: Literal["mse_one_step", "mse_simulation", "fit_percent", "aic", "fpe"] = Field(
+        "mse_one_step", description="criterion that picks the best order (fit_percent: highest wins, others lowest)"
     )
 
     @field_validator("orders")
@@ -33,3 +50,10 @@ class IdentifyConfig(Section):
         if len(set(v)) != len(v):
             raise ValueError(f"orders must not repeat, got {v}")
         return sorted(v)
+
+    @field_validator("initial_covariance")
+    @classmethod
+    def _covariance(cls, v):
+        if v != "exact" and not v > 0:
+            raise ValueError("must be > 0 or 'exact'")
+        return v

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Annotated, Union
+from typing import TYPE_CHECKING, Annotated, Optional, Union
 
 from pydantic import (
+    Discriminator,
     Field,
+    Tag,
     ValidationInfo,
     create_model,
     field_validator,
@@ -57,6 +59,10 @@ class SimulateBase(Section):
     duration: float = Field(2.75372, gt=0, description="simulated time, s (samples = round(duration/Δt))")
     output_noise_std: float = Field(
         0.0, ge=0, description="std of white noise added to the recorded tip displacement and deflection, m"
+    )
+    hub_angle_noise_std: float = Field(
+        0.0, ge=0, description="std of white noise on the recorded hub angle (encoder), rad; the recorded "
+        "tip deflection is tip displacement − L·hub angle of the recorded signals"
     )
 
     @property
@@ -127,6 +133,19 @@ class SimulateBase(Section):
             )
         if self.samples < 2:
             raise ValueError(f"duration {self.duration:g} s is shorter than two time steps of {self.time_step:g} s")
+        from flexid.plant.excitation import excitation_problems
+
+        experiments = [("torque", getattr(self, "torque", None), self.duration)]
+        val = getattr(self, "validation", None)
+        if val is not None:
+            if val.duration / self.time_step > MAX_SAMPLES or int(round(val.duration / self.time_step)) < 2:
+                raise ValueError(f"validation.duration {val.duration:g} s must hold 2 to {MAX_SAMPLES:.0e} samples of "
+                                 f"time_step {self.time_step:g} s")
+            experiments.append(("validation.torque", val.torque, val.duration))
+        problems = [f"{where}.{key}: {msg}" for where, tq, dur in experiments if tq is not None
+                    for key, msg in excitation_problems(tq, self.time_step, dur)]
+        if problems:
+            raise ValueError("; ".join(problems))
         return self
 
 
@@ -160,18 +179,43 @@ def _max_stable(beam: BeamConfig, sections: int, d: dict) -> float:
 
 
 def excitation_type():
-    """The type of ``simulate.torque``: the registered excitations' settings, told apart by ``kind``."""
-    models = tuple(e.settings for _, e in EXCITATIONS.items())
-    if len(models) == 1:
-        return models[0]
-    return Annotated[Union[models], Field(discriminator="kind")]
+    """The type of ``simulate.torque``: the registered excitations' settings, told apart by ``kind``.
+
+    A mapping without ``kind`` is the first registered excitation (bang_bang), as in 0.1's configs.
+    """
+    entries = list(EXCITATIONS.items())
+    if len(entries) == 1:
+        return entries[0][1].settings
+    first = entries[0][0]
+
+    def kind(value):
+        if isinstance(value, dict):
+            return value.get("kind", first)
+        return getattr(value, "kind", first)
+
+    models = tuple(Annotated[e.settings, Tag(name)] for name, e in entries)
+    names = ", ".join(name for name, _ in entries)
+    return Annotated[Union[models], Discriminator(
+        kind, custom_error_type="excitation_kind",
+        custom_error_message=f"unknown excitation kind; allowed: {names}")]
+
+
+class ValidationBase(Section):
+    """A second experiment on the same beam (``simulate.validation``): its own torque, duration and noise draw."""
+
+    duration: float = Field(4.0, gt=0, description="simulated time of the validation experiment, s")
 
 
 def simulate_model() -> type[SimulateBase]:
     """The ``simulate:`` model for the excitations registered now (default: the first, bang_bang)."""
     first = next(iter(EXCITATIONS.items()))[1].settings
     torque = (excitation_type(), Field(default_factory=first, description="estimation torque; kind picks the excitation"))
-    return create_model("SimulateConfig", __base__=SimulateBase, __module__=__name__, torque=torque)
+    val_torque = (excitation_type(), Field(default_factory=first, description="validation torque; kind picks the excitation"))
+    validation = create_model("ValidationConfig", __base__=ValidationBase, __module__=__name__, torque=val_torque)
+    return create_model(
+        "SimulateConfig", __base__=SimulateBase, __module__=__name__, torque=torque,
+        validation=(Optional[validation], Field(None, description="optional validation experiment → validation.mcap")),
+    )
 
 
 SimulateConfig = simulate_model()

@@ -25,7 +25,7 @@ from pydantic import BaseModel
 from flexid.errors import DataError
 from flexid.ident import validation as sysid
 from flexid.ident.arx import MODE_DAMPING_MAX, lightly_damped_modes
-from flexid.ident.workflow import OrderFit, Sweep, prepare, sweep
+from flexid.ident.workflow import OrderFit, Sweep, beam_mode_errors, mode_table, prepare, sweep
 from flexid.stages import StageContext
 from flexid.store.mcap import read_blocks, sample_time_ns, write_signals
 
@@ -54,7 +54,7 @@ def _test(t: sysid.CorrelationTest) -> dict:
             "statistic": t.statistic, "max_lag": int(np.max(np.abs(t.lags)))}
 
 
-def _entry(fit: OrderFit, data) -> dict:
+def _entry(fit: OrderFit, data, natural=()) -> dict:
     m = fit.model
     return {
         "order": fit.order,
@@ -63,9 +63,13 @@ def _entry(fit: OrderFit, data) -> dict:
         "nk": m.nk,
         "a": m.a,
         "b": m.b,
+        "a_prime": m.a_prime,
         "b_physical": m.b * (data.y_scale / data.u_scale),
         "poles": _poles(fit.poles),
         "max_pole_magnitude": m.max_pole_magnitude,
+        "max_free_pole_magnitude": m.max_free_pole_magnitude,
+        "modes": mode_table(fit.modal_frequencies_hz, fit.damping_ratios, natural),
+        "condition_number": fit.condition_number,
         "modal_frequencies_hz": fit.modal_frequencies_hz,
         "damping_ratios": fit.damping_ratios,
         "stable": fit.stable,
@@ -81,6 +85,7 @@ def _entry(fit: OrderFit, data) -> dict:
         "fpe_estimation": fit.fpe_estimation,
         "whiteness": _test(fit.whiteness),
         "cross_correlation": _test(fit.cross_correlation),
+        "residual_record": fit.residual_record,
         "batch_ls_relative_difference": fit.batch_ls_relative_difference,
     }
 
@@ -88,11 +93,19 @@ def _entry(fit: OrderFit, data) -> dict:
 def model_dict(result: Sweep, cfg, summary: dict) -> dict:
     """model.json contents (DESIGN.md §3 keys plus the sweep details)."""
     data, best = result.data, result.best_fit
-    entry = _entry(best, data)
+    natural = [float(f) for f in summary.get("natural_frequencies_hz", [])]
+    entry = _entry(best, data, natural)
     out = {k: entry[k] for k in ("order", "na", "nb", "nk", "a", "b", "b_physical", "poles", "modal_frequencies_hz",
-                                 "damping_ratios", "stable", "mse_one_step", "mse_simulation", "fit_percent", "aic", "fpe")}
+                                 "damping_ratios", "stable", "mse_one_step", "mse_simulation", "fit_percent", "aic", "fpe",
+                                 "modes", "condition_number")}
     out.update(
         {
+            "beam_modes": beam_mode_errors(entry["modes"], natural, 0.5 / data.sample_time),
+            "structure": {"output": cfg.output, "delay": cfg.delay, "integrators": cfg.integrators,
+                          "a_prime_degree": best.order, "b_degree": best.order - 1 + best.model.nk},
+            "validation": {"kind": data.validation, "samples": int(data.n_validation), "fit_percent": best.fit_percent,
+                           "mse_simulation": best.mse_simulation, "initial_state": best.initial_state,
+                           "residual_record": best.residual_record},
             "num": best.model.num,
             "den": best.model.den,
             "sample_time": data.sample_time,
@@ -102,6 +115,7 @@ def model_dict(result: Sweep, cfg, summary: dict) -> dict:
             "units": {"input": UNITS.get(cfg.input, ""), "output": UNITS.get(cfg.output, ""),
                       "metrics": "normalised output units (y / y_scale)"},
             "decimate": data.decimate,
+            "decimation_filter": data.decimation_filter,
             "select": result.select,
             "split": cfg.split,
             "forgetting_factor": cfg.forgetting_factor,
@@ -110,11 +124,31 @@ def model_dict(result: Sweep, cfg, summary: dict) -> dict:
             "estimation_samples": int(data.n_estimation),
             "validation_samples": int(data.n_validation),
             "natural_frequencies_hz": summary.get("natural_frequencies_hz", []),
-            "sweep": [_entry(f, data) for f in result.fits],
+            "sweep": [_entry(f, data, natural) for f in result.fits],
             "warnings": result.warnings,
         }
     )
     return out
+
+
+def structure_label(fit: OrderFit) -> str:
+    """``ARX(na, nb, nk)``, with the built-in integrators named (e.g. ``ARX(18, 16, 1), A = Δ²A'``)."""
+    m = fit.model
+    label = f"ARX({m.na},{m.nb},{m.nk})"
+    return label + (f", A = Δ{'²' if m.integrators == 2 else ''}A'" if m.integrators else "")
+
+
+def mode_lines(modes: list[dict]) -> str:
+    """The mode table of the selected model as text (identified vs FD beam)."""
+    if not modes:
+        return "no lightly damped mode identified"
+    lines = [f"{'mode':>4}  {'f (Hz)':>9}  {'ζ':>7}  {'FD f (Hz)':>9}  {'error %':>8}  matched"]
+    for i, m in enumerate(modes, 1):
+        fb = "-" if m["beam_frequency_hz"] is None else f"{m['beam_frequency_hz']:.3f}"
+        err = "-" if m["relative_error"] is None else f"{100 * m['relative_error']:+.3f}"
+        lines.append(f"{i:>4}  {m['frequency_hz']:9.3f}  {m['damping_ratio']:7.4f}  {fb:>9}  {err:>8}  "
+                     f"{'yes' if m.get('matched') else 'no (extra pole pair)'}")
+    return "\n".join(lines)
 
 
 def _fmt(v: float, spec: str = ".4g") -> str:
@@ -134,7 +168,8 @@ def sweep_table(result: Sweep) -> str:
             f"{_fmt(f.fit_percent, '9.3f'):>9}  {_fmt(f.aic, '9.3f'):>9}  {_fmt(f.fpe, '11.4e'):>11}  "
             f"{'yes' if f.stable else 'no':>6}  {modes}"
         )
-    lines.append(f"* best by {result.select} (validation part; MSE in normalised units)")
+    where = "validation experiment" if result.data.validation == "experiment" else "validation part"
+    lines.append(f"* best by {result.select} ({where}; MSE in normalised units)")
     return "\n".join(lines)
 
 
@@ -142,7 +177,7 @@ def _parameter_messages(result: Sweep, dt_ns: int):
     data = result.data
     msgs = []
     for fit in result.fits:
-        na = fit.model.na
+        na = fit.order  # β = [a' (A' of degree order), b]
         idx = fit.t0 + fit.rls.samples - 1  # sample of the last regressor row used
         for j, (rows, theta) in enumerate(zip(fit.rls.samples, fit.rls.trajectory)):
             payload = {"order": fit.order, "samples": int(rows), "t": float(data.t[idx[j]]),
@@ -164,11 +199,23 @@ def run(ctx: StageContext) -> None:
             have = ", ".join(k for k in signals if k != "sample_time")
             raise source.fail(f"no signal '{name}' on /signals/blocks (it has: {have})")
     summary = ctx.read_json("simulate", "summary")
+    inputs = [signals_path, summary_path]
+    validation = None
+    if cfg.validation == "experiment":
+        val_path = ctx.run.path("simulate", "validation")
+        vsrc = ctx.source("simulate", "validation")
+        if not val_path.is_file():
+            raise vsrc.fail("missing: identify.validation is 'experiment' but simulate did not write the validation "
+                            "experiment (set simulate.validation)")
+        vsig = read_blocks(vsrc, "/signals/blocks")
+        validation = (vsig[cfg.input], vsig[cfg.output])
+        inputs.append(val_path)
     try:
         data = prepare(
             signals[cfg.input], signals[cfg.output], signals["sample_time"],
-            decimate=cfg.decimate, normalize=cfg.normalize, split=cfg.split, max_order=max(cfg.orders),
-            input_name=cfg.input, output_name=cfg.output,
+            decimate=cfg.decimate, normalize=cfg.normalize, split=cfg.split, max_order=max(cfg.orders) + cfg.integrators,
+            input_name=cfg.input, output_name=cfg.output, validation=validation,
+            decimation_filter=cfg.decimation_filter, n_parameters=2 * max(cfg.orders),
         )
         sample_time_ns(data.sample_time)
     except DataError as exc:
@@ -178,41 +225,44 @@ def run(ctx: StageContext) -> None:
 
     with ctx.progress(len(cfg.orders), "identify: RLS sweep") as bar:
         result = sweep(
-            data, cfg.orders, forgetting_factor=cfg.forgetting_factor, initial_covariance=cfg.initial_covariance,
-            select=cfg.select, snapshots=PARAMETER_SNAPSHOTS, on_order=lambda _fit: bar.update(),
+            data, cfg.orders, delay=cfg.delay, integrators=cfg.integrators, forgetting_factor=cfg.forgetting_factor,
+            initial_covariance=cfg.initial_covariance, initial_state=cfg.initial_state, select=cfg.select,
+            snapshots=PARAMETER_SNAPSHOTS, on_order=lambda _fit: bar.update(),
         )
     for w in result.warnings:
         print(f"warning: {w}", file=sys.stderr, flush=True)
 
     best = result.best_fit
     ys = data.y_scale
-    n_est = data.n_estimation
-    t_val = data.t[n_est:]
-    y_val = data.y[n_est:] * ys
+    n_first = data.n_estimation if data.validation == "split" else 0
+    t_val = data.t_validation
+    y_val = data.validation_signals[1] * ys
     y1 = best.y_one_step * ys
     ysim = best.y_simulated * ys
     unit = UNITS.get(cfg.output, "")
     with ctx.parsing("simulate", "summary"):
         natural = [float(f) for f in summary.get("natural_frequencies_hz", [])]
 
-    with ctx.output(STAGE, [signals_path, summary_path]) as out:
+    with ctx.output(STAGE, inputs) as out:
         with open(out.artifact("fit"), "wb") as f:
             m = ctx.mcap(f, STAGE)
             columns = {"t": t_val, "y": y_val, "y_one_step": y1, "y_simulated": ysim,
                        "error": y_val - y1, "error_simulated": y_val - ysim}
-            write_signals(m, "/fit", "Fit", columns, data.sample_time, first_index=n_est,
-                          doc=f"validation sample of ARX({best.order},{best.order}): t s; y, predictions and errors in {unit or 'output units'}")
+            write_signals(m, "/fit", "Fit", columns, data.sample_time, first_index=n_first,
+                          doc=f"validation sample ({data.validation}) of {structure_label(best)}: t s; y, predictions "
+                              f"and errors in {unit or 'output units'}")
             m.write_messages("/parameters", ParameterSnapshot, _parameter_messages(result, sample_time_ns(data.sample_time)))
             m.finish()
         out.write_json("model", model_dict(result, cfg, summary))
-        _plots(out, result, t_val, y_val, y1, ysim, unit, natural, signals, cfg)
+        _plots(out, result, t_val, y_val, y1, ysim, unit, natural, signals, cfg, summary)
     ctx.echo(sweep_table(result))
+    ctx.echo(mode_lines(mode_table(best.modal_frequencies_hz, best.damping_ratios, natural)))
     modes = ", ".join(f"{x:.2f}" for x in lightly_damped_modes(best.modal_frequencies_hz, best.damping_ratios)[:4]) or "none"
-    ctx.echo(f"identify: ARX({best.order},{best.order}) at Ts = {data.sample_time:g} s, lightly damped modes at {modes} Hz "
+    ctx.echo(f"identify: {structure_label(best)}, validation fit {_fmt(best.fit_percent, '.2f')} % ({data.validation}) at Ts = {data.sample_time:g} s, lightly damped modes at {modes} Hz "
              f"-> {ctx.run.stage_dir(STAGE)}")
 
 
-def _plots(out, result: Sweep, t_val, y_val, y1, ysim, unit, natural, signals, cfg) -> None:
+def _plots(out, result: Sweep, t_val, y_val, y1, ysim, unit, natural, signals, cfg, summary) -> None:
     from flexid.plots import identify as plots
 
     data, best = result.data, result.best_fit
@@ -236,4 +286,13 @@ def _plots(out, result: Sweep, t_val, y_val, y1, ysim, unit, natural, signals, c
                        [f.mse_one_step for f in result.fits], [f.mse_simulation for f in result.fits],
                        result.best, result.select)
     plots.residual_tests(out.plot("residuals.png"), best.whiteness, best.cross_correlation, best.order)
+    label = structure_label(best)
+    where = "the validation experiment, free run from rest" if data.validation == "experiment" else (
+        f"the validation part, free run from the {best.initial_state} state")
+    plots.free_run_validation(out.plot("validation_free_run.png"), t_val, y_val, ysim,
+                              f"{label} on {where}: fit {_fmt(best.fit_percent, '.2f')} %", unit)
+    plots.residual_tests_on(out.plot("residual_tests.png"), best.whiteness, best.cross_correlation,
+                            f"Residual tests, {label}, {best.residual_record} record")
+    plots.pole_map_modes(out.plot("poles_modes.png"), best.poles, best.model.integrators, natural, ts,
+                         float(summary.get("damping_ratio", 0.0)), f"{label}: poles and FD beam modes")
     # the RLS trajectory is in fit.mcap /parameters (plot it in Foxglove); no PNG, to keep the stage fast

@@ -1,13 +1,17 @@
-"""``flexid simulate CONFIG``: the FD hub-beam-payload under a bang-bang torque (DESIGN.md §4).
+"""``flexid simulate CONFIG``: the FD hub-beam-payload under the configured torque (DESIGN.md §4).
 
 Writes ``signals.mcap`` (topic ``/signals``: t, torque, hub_angle, tip_displacement,
-tip_deflection; plus ``/signals/blocks``), ``summary.json`` and ``plots/``.
+tip_deflection; plus ``/signals/blocks``), ``summary.json`` and ``plots/``; with
+``simulate.validation`` also ``validation.mcap`` (same topics and fields), a second experiment
+on the same beam with its own torque, duration and noise draws.
 
-Output noise: ``numpy.random.default_rng(seed)`` draws one white sequence of std
-``simulate.output_noise_std`` (m), added to the recorded tip displacement. The recorded
-tip deflection gets the same sequence, as if it were computed from the noisy tip measurement
-and the (noise-free) hub encoder, so ``tip_deflection = tip_displacement − L·hub_angle``
-holds exactly on the recorded data. No noise is drawn when the std is 0.
+Random streams (:data:`STREAMS`): the estimation output noise is ``default_rng(seed)`` (0.1's
+draw), every other draw has its own ``default_rng((seed, k))``: the excitation, the hub-angle
+(encoder) noise, and the validation experiment's excitation, output noise and encoder noise.
+The tip sensor's noise (std ``output_noise_std``, m) goes on the tip displacement, the
+encoder's (``hub_angle_noise_std``, rad) on the hub angle; the recorded tip deflection is
+computed from the recorded signals, so ``tip_deflection = tip_displacement − L·hub_angle``
+holds exactly on the recorded data. No noise is drawn when a std is 0.
 """
 
 from __future__ import annotations
@@ -28,24 +32,61 @@ STAGE = "simulate"
 SPECTRUM_MODES = 6  # natural frequencies drawn on the spectrum plot
 
 
+#: independent random streams of one run, ``default_rng((seed, k))``; the estimation output noise keeps
+#: ``default_rng(seed)`` so 0.1's numbers hold
+STREAMS = {"excitation": 1, "hub_angle_noise": 2, "validation_excitation": 3, "validation_output_noise": 4,
+           "validation_hub_angle_noise": 5}
+
+
+def _rng(seed: int, stream: str) -> np.random.Generator:
+    return np.random.default_rng((seed, STREAMS[stream]))
+
+
+def record(model, torque_settings, n: int, dt: float, length: float, output_noise_std: float, hub_angle_noise_std: float,
+           rng_excitation, rng_output_noise, rng_hub_noise) -> tuple[dict, object]:
+    """One experiment: the torque, the FD response and the recorded (noisy) signals, physical units.
+
+    The tip sensor's noise goes on the tip displacement, the encoder's on the hub angle; the recorded
+    tip deflection is tip displacement − L·hub angle of the recorded signals, so it carries both.
+    """
+    torque = generate_excitation(torque_settings, n, dt, rng_excitation)
+    response = model.simulate(torque)
+    tip = response.tip_displacement
+    deflection = response.tip_deflection
+    hub = response.hub_angle
+    if output_noise_std > 0:
+        noise = rng_output_noise.standard_normal(n) * output_noise_std
+        tip = tip + noise
+        deflection = deflection + noise
+    if hub_angle_noise_std > 0:
+        enc = rng_hub_noise.standard_normal(n) * hub_angle_noise_std
+        hub = hub + enc
+        deflection = deflection - length * enc
+    columns = {"t": np.arange(n) * dt, "torque": torque, "hub_angle": hub, "tip_displacement": tip,
+               "tip_deflection": deflection}
+    return columns, response
+
+
 def run(ctx: StageContext) -> None:
     cfg = ctx.config.simulate
+    seed = ctx.config.seed
     props = cfg.beam_properties()
     dt, n = cfg.time_step, cfg.samples
-    with ctx.progress(4, "simulate") as bar:
+    val = cfg.validation
+    with ctx.progress(4 + (val is not None), "simulate") as bar:
         model = build_fd_model(props, cfg.sections, dt, cfg.damping_ratio)
         tq = cfg.torque
-        # the excitation's own stream: the noise draw below keeps default_rng(seed) (0.1's numbers)
-        torque = generate_excitation(tq, n, dt, np.random.default_rng((ctx.config.seed, 1)))
-        response = model.simulate(torque)
-        tip = response.tip_displacement
-        deflection = response.tip_deflection
-        if cfg.output_noise_std > 0:
-            noise = np.random.default_rng(ctx.config.seed).standard_normal(n) * cfg.output_noise_std
-            tip = tip + noise
-            deflection = deflection + noise
-        t = np.arange(n) * dt
+        columns, response = record(model, tq, n, dt, props.length, cfg.output_noise_std, cfg.hub_angle_noise_std,
+                                   _rng(seed, "excitation"), np.random.default_rng(seed), _rng(seed, "hub_angle_noise"))
+        t, torque, tip, deflection = columns["t"], columns["torque"], columns["tip_displacement"], columns["tip_deflection"]
         bar.update()
+        val_columns = None
+        if val is not None:
+            nv = int(round(val.duration / dt))
+            val_columns, _ = record(model, val.torque, nv, dt, props.length, cfg.output_noise_std, cfg.hub_angle_noise_std,
+                                    _rng(seed, "validation_excitation"), _rng(seed, "validation_output_noise"),
+                                    _rng(seed, "validation_hub_angle_noise"))
+            bar.update()
 
         pulse_end = active_end(torque)
         free = slice(pulse_end, None) if n - pulse_end >= 64 else slice(None)
@@ -71,8 +112,9 @@ def run(ctx: StageContext) -> None:
                 "payload_mass": props.payload_mass,
             },
             "torque": excitation_summary(tq, torque, dt, props.rigid_body_inertia),
-            "noise": {"output_noise_std": cfg.output_noise_std, "seed": ctx.config.seed,
-                      "applied_to": ["tip_displacement", "tip_deflection"]},
+            "noise": {"output_noise_std": cfg.output_noise_std, "hub_angle_noise_std": cfg.hub_angle_noise_std,
+                      "seed": seed, "applied_to": ["tip_displacement", "tip_deflection"]
+                      + (["hub_angle"] if cfg.hub_angle_noise_std > 0 else [])},
             "peaks": {
                 "hub_angle": float(np.max(np.abs(response.hub_angle))),
                 "tip_displacement": float(np.max(np.abs(response.tip_displacement))),
@@ -80,8 +122,12 @@ def run(ctx: StageContext) -> None:
             },
             "units": {"t": "s", "torque": "N m", "hub_angle": "rad", "tip_displacement": "m", "tip_deflection": "m"},
         }
-        columns = {"t": t, "torque": torque, "hub_angle": response.hub_angle, "tip_displacement": tip,
-                   "tip_deflection": deflection}
+        if val_columns is not None:
+            summary["validation"] = {
+                "samples": int(val_columns["t"].size),
+                "duration": float(f"{val_columns['t'].size * dt:.12g}"),
+                "torque": excitation_summary(val.torque, val_columns["torque"], dt, props.rigid_body_inertia),
+            }
 
         with ctx.output(STAGE, []) as out:
             with open(out.artifact("signals"), "wb") as f:
@@ -89,11 +135,23 @@ def run(ctx: StageContext) -> None:
                 write_signals(m, "/signals", "Signals", columns, dt,
                               doc="one FD sample: t s, torque N m, hub_angle rad, tip_displacement m, tip_deflection m")
                 m.finish()
+            if val_columns is not None:
+                with open(out.artifact("validation"), "wb") as f:
+                    m = ctx.mcap(f, STAGE)
+                    write_signals(m, "/signals", "Signals", val_columns, dt,
+                                  doc="validation experiment, one FD sample: t s, torque N m, hub_angle rad, "
+                                      "tip_displacement m, tip_deflection m")
+                    m.finish()
             bar.update()
             out.write_json("summary", summary)
             from flexid.plots import simulate as plots
 
             plots.torque(out.plot("torque.png"), t, torque)
+            plots.torque_spectrum(out.plot("torque_spectrum.png"), *amplitude_spectrum(torque, dt),
+                                  summary["torque"].get("band_hz"), freqs[:SPECTRUM_MODES], min(1.25 * freqs[min(SPECTRUM_MODES, len(freqs)) - 1], 0.5 / dt))
+            if val_columns is not None:
+                plots.torque(out.plot("validation_torque.png"), val_columns["t"], val_columns["torque"],
+                             title="Validation experiment: torque")
             plots.tip_displacement(out.plot("tip_displacement.png"), t, tip)
             plots.tip_deflection(out.plot("tip_deflection.png"), t, deflection)
             bar.update()

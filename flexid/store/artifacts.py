@@ -27,7 +27,7 @@ from flexid.errors import UpstreamError
 
 #: artifact key -> file name, per stage (DESIGN.md §3)
 STAGE_FILES: dict[str, dict[str, str]] = {
-    "simulate": {"signals": "signals.mcap", "summary": "summary.json"},
+    "simulate": {"signals": "signals.mcap", "summary": "summary.json", "validation": "validation.mcap"},
     "identify": {"model": "model.json", "fit": "fit.mcap"},
     "tune": {"result": "result.json", "history": "history.mcap"},
     "evaluate": {"report": "report.json", "report_md": "report.md", "responses": "responses.mcap"},
