@@ -264,7 +264,7 @@ def prbs_torque(n_samples: int, time_step: float, amplitude: float, clock: float
                 rng: np.random.Generator) -> np.ndarray:
     """Random binary sequence, N m: ±amplitude with independent equiprobable signs per clock period.
 
-    Clock period j spans samples ``s + round(j·clock/Δt)`` up to the next edge, ``s = round(start/Δt)``;
+    Clock period j spans samples ``s + ⌊j·clock/Δt + ½⌋`` up to the next edge, ``s = round(start/Δt)``;
     zero before ``s``. Independent signs give the power spectrum A²·clock·sinc²(f·clock) of a
     maximum-length PRBS without its period constraint: flat within 3 dB (−2.4 dB) up to 0.4/clock.
     """
@@ -274,7 +274,7 @@ def prbs_torque(n_samples: int, time_step: float, amplitude: float, clock: float
     if m <= 0:
         return tau
     slots = int(np.ceil(m * time_step / clock)) + 1
-    edges = np.round(np.arange(slots + 1) * (clock / time_step)).astype(np.int64)
+    edges = np.floor(np.arange(slots + 1) * clock / time_step + 0.5).astype(np.int64)  # round half up
     signs = 2.0 * rng.integers(0, 2, size=slots) - 1.0
     tau[s:] = amplitude * signs[np.searchsorted(edges, np.arange(m), side="right") - 1]
     return tau
