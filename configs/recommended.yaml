@@ -20,8 +20,8 @@ simulate:
                                  # 13.25, 34.83 and 63.49 Hz (summary.json, this config)
   time_step: 2.0e-5              # s: λ² ≈ 0.0022, far inside the explicit scheme's 0.25 limit, and
                                  # a small time-discretisation error (ωΔt ≈ 0.008 at the third mode)
-  duration: 6.0                  # s of estimation experiment: 1 500 samples at 4 ms, 42 per parameter of
-                                 # the largest order below (A' and B of degree 18)
+  duration: 6.0                  # s of estimation experiment: 1 500 samples at 4 ms, 53 per parameter of
+                                 # the largest order below (A' and B of degree 14)
   torque:                        # estimation input: a PRBS excites every mode up to 100 Hz about equally,
     kind: prbs                   # where the bang-bang pulse has spectral zeros at k/width and little above
     amplitude: 0.1               # 20 Hz. N m: the tip moves ~1 m over the 6 s (the rigid body random-walks)
@@ -48,10 +48,11 @@ identify:
   validation: experiment         # free run from rest on simulate.validation: the manoeuvre the controller
                                  # will make, on data the estimation never saw. (split would validate on
                                  # the PRBS record's second half, a random walk far from rest.)
-  orders: [12, 14, 16, 18]       # degree of A' and B (A has 2 more). Each flexible mode needs 2 poles; the
+  orders: [10, 12, 14]           # degree of A' and B (A has 2 more). Each flexible mode needs 2 poles; the
                                  # truncated higher modes and the filter need spare ones: order 10 fits 84 %,
-                                 # 12 93 %, 14-18 99.2-99.6 %. Order 20 (99.8 %) is left out: its na = 22 loop
-                                 # is beyond the accuracy of the tune stage's delta-operator loop model
+                                 # 12 93 %, 14 99.2 % (16-20: 99.4-99.8 %). The sweep stops at 14 (na = 16):
+                                 # the tune stage's fast step cost (δ-form doubling) returns inf for stable
+                                 # loops at na ≥ 18 on this 4 ms model (step_cost_lfilter gives finite costs)
   delay: 1                       # nk = 1: the PID loop needs a strictly proper plant (no b0)
   integrators: 2                 # A = (1 - q^-1)^2 A': the rigid body's double integrator is built in, so it
                                  # can't split into a pole above 1 (plain ARX: |z| 1.0013-1.0019 here)
