@@ -47,10 +47,13 @@ def test_first_run_writes_every_artifact_with_consistent_manifests(first_run):
     for stage in STAGES:
         assert f"{stage}: running" in proc.stdout
     root = tmp / "out" / "tiny"
-    for stage, files in STAGE_FILES.items():
-        for name in files.values():
-            assert (root / stage / name).is_file(), f"{stage}/{name} missing"
     config, _ = load_config(tmp / "tiny.yaml")
+    for stage, files in STAGE_FILES.items():
+        for key, name in files.items():
+            if (stage, key) == ("simulate", "validation") and config.simulate.validation is None:
+                assert not (root / stage / name).exists()  # written only for a validation experiment
+                continue
+            assert (root / stage / name).is_file(), f"{stage}/{name} missing"
     run = RunFolder(tmp / "out", "tiny", tmp / "tiny.yaml", False)
     manifests = _manifests(tmp / "out")
     for stage in STAGES:
