@@ -36,6 +36,16 @@ class BeamSource:
     time_step: float
     damping_ratio: float
 
+    @classmethod
+    def from_summary(cls, summary: dict) -> "BeamSource":
+        """From ``simulate/summary.json`` (``KeyError``/``TypeError`` on a malformed document)."""
+        from flexid.plant.beam import BeamProperties
+
+        beam = summary["beam"]
+        props = BeamProperties(**{k: float(beam[k]) for k in ("length", "flexural_rigidity", "mass_per_length",
+                                                               "hub_inertia", "payload_mass")})
+        return cls(props, int(summary["sections"]), float(summary["sample_time"]), float(summary.get("damping_ratio", 0.0)))
+
     def state_space(self, damping_ratio: float, payload_mass: float):
         """The FD beam with this damping and payload (:func:`flexid.plant.beam.build_fd_model`), at Δt."""
         from flexid.plant.beam import build_fd_model

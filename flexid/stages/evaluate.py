@@ -19,11 +19,10 @@ import numpy as np
 
 from flexid.control.evaluation import evaluate_controllers, robustness_table
 from flexid.control.pid import CONTROLLERS
-from flexid.control.tuning import fd_hold, fd_variants
+from flexid.control.tuning import BeamSource, fd_hold, fd_variants
 from flexid.errors import DataError, UpstreamError
 from flexid.optim import OPTIMIZERS
 from flexid.plant.excitation import repeating_sequence
-from flexid.stages.tune import beam_source
 from flexid.stages import StageContext
 from flexid.store.artifacts import from_json_float
 from flexid.store.mcap import write_signals
@@ -51,7 +50,6 @@ def run(ctx: StageContext) -> None:
     summary = ctx.read_json("simulate", "summary")
     rpath, tcmd = ctx.run.path("tune", "result"), ctx.run.command("tune")
     mpath, icmd = ctx.run.path("identify", "model"), ctx.run.command("identify")
-    spath, scmd = ctx.run.path("simulate", "summary"), ctx.run.command("simulate")
 
     with ctx.parsing("tune", "result"):  # result.json and the model.json fields it relies on
         a = np.asarray(_field(result, "a", rpath, tcmd), dtype=float)
@@ -82,7 +80,7 @@ def run(ctx: StageContext) -> None:
     fd_ss = hold = fd_dt = beam = None
     if "fd" in cfg.plants or cfg.variants.damping_ratio or cfg.variants.payload_mass:
         with ctx.parsing("simulate", "summary"):
-            beam = beam_source(summary, spath, scmd)
+            beam = BeamSource.from_summary(summary)
         fd_dt = beam.time_step
         try:
             hold = fd_hold(Ts, fd_dt)

@@ -119,20 +119,6 @@ def _opt_list(a: np.ndarray) -> list:
     return [x if np.isfinite(x) else None for x in a.tolist()]
 
 
-def beam_source(summary: dict, path, command) -> BeamSource:
-    """The simulated beam from ``simulate/summary.json`` (for FD tuning plants and the evaluate stage)."""
-    from flexid.plant.beam import BeamProperties
-
-    try:
-        beam = summary["beam"]
-        props = BeamProperties(**{k: float(beam[k]) for k in ("length", "flexural_rigidity", "mass_per_length",
-                                                               "hub_inertia", "payload_mass")})
-        return BeamSource(props, int(summary["sections"]), float(summary["sample_time"]),
-                          float(summary.get("damping_ratio", 0.0)))
-    except KeyError as exc:
-        raise UpstreamError(f"{path}: missing key {exc}", command) from None
-
-
 def run(ctx: StageContext) -> None:
     ctx.run.require_current("identify", ctx.config)
     cfg = ctx.config.tune
@@ -147,7 +133,7 @@ def run(ctx: StageContext) -> None:
         summary = ctx.read_json("simulate", "summary")
         spath = ctx.run.path("simulate", "summary")
         with ctx.parsing("simulate", "summary"):
-            beam = beam_source(summary, spath, ctx.run.command("simulate"))
+            beam = BeamSource.from_summary(summary)
         inputs.append(spath)
     outcome = tune_controller(plant, cfg, ctx.config.seed, normalization=model.get("normalization"), beam=beam,
                               progress=ctx.progress)
