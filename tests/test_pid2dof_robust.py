@@ -237,3 +237,19 @@ def test_optimisers_reach_the_brute_force_constrained_optimum():
         ev = rc.evaluate(res.x[None])
         assert ev.feasible[0], name
         assert ev.cost[0] <= 1.01 * j_grid, (name, ev.cost[0], j_grid)
+
+
+def test_delay_is_taken_from_nk_not_assumed():
+    """nk = 2 is the same plant as nk = 1 with a leading zero b coefficient (evaluate reads nk from result.json)."""
+    a, b = _arx()
+    s = PIDStructure(20.0, TS, two_dof=True)
+    K = 400
+    r = np.ones(K)
+    d = np.where(np.arange(K) > 200, 0.2, 0.0)
+    l2 = build_arx_loop(a, b, kp=1.0, ki=0.5, kd=0.05, N=20.0, Ts=TS, nk=2, structure=s, setpoint_weight=0.6)
+    l1 = build_arx_loop(a, np.concatenate([[0.0], b]), kp=1.0, ki=0.5, kd=0.05, N=20.0, Ts=TS, nk=1, structure=s,
+                        setpoint_weight=0.6)
+    y2, y1 = simulate_fd_loop(l2, r, d).y, simulate_fd_loop(l1, r, d).y
+    assert np.max(np.abs(y2 - y1)) <= 1e-13
+    y_lit, _ = literal_loop(a, np.concatenate([[0.0], b]), 1.0, 0.5, 0.05, 20.0, TS, r, d, 0.6)
+    assert np.max(np.abs(y2 - y_lit)) <= 1e-12 * np.abs(y_lit).max()
