@@ -72,17 +72,17 @@ tune:
                                  # (13.3 Hz). Ms peaks at that mode on the ζ = 0.002 beams, reached
                                  # through the derivative path: with N = 10 no candidate met Ms ≤ 2
                                  # there (docs/tuning.md). N·Ts = 0.02 < 2
-  bounds:                        # normalised units (u_scale 0.338 N m, y_scale 0.512 m); wide enough
+  bounds:                        # normalised units (u_scale 0.177 N m, y_scale 1.06 m); wide enough
     kp: [0, 4]                   # that no gain of the constrained optimum sits on an edge
     ki: [0, 4]
-    kd: [0, 1]
+    kd: [0, 2]
     b: [0, 2]
   horizon: 8.0                   # s: well past the 3 s settling target, so a loop that has barely
                                  # moved is not counted as settled (settling is measured around the
                                  # steady-state value r, never around the last sample)
   reference: 1.0                 # unit step in normalised output units
   cost: itae                     # ITAE of the step error …
-  load_disturbance: {amplitude: 0.1, weight: 1.0}   # … + IAE of the tip after a 0.034 N m step load
+  load_disturbance: {amplitude: 0.2, weight: 1.0}   # … + IAE of the tip after a 0.035 N m step load
   constraints:                   # on every tuning plant
     overshoot_percent: 5.0
     settling_time: 5.0           # s, 2 % band (settling_band). The 3 s target is out of reach with

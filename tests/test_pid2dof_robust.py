@@ -253,3 +253,53 @@ def test_delay_is_taken_from_nk_not_assumed():
     assert np.max(np.abs(y2 - y1)) <= 1e-13
     y_lit, _ = literal_loop(a, np.concatenate([[0.0], b]), 1.0, 0.5, 0.05, 20.0, TS, r, d, 0.6)
     assert np.max(np.abs(y2 - y_lit)) <= 1e-12 * np.abs(y_lit).max()
+
+
+def test_notch_in_the_feedback_path_equals_a_literal_filter():
+    """The optional notch: y_f = F(z) y as its own difference equation, in front of the 2-DOF law."""
+    from flexid.control.pid import Notch
+
+    a, b = _arx(w=2 * np.pi * 3.0, zeta=0.05)
+    notch = Notch(3.0, 0.05, 0.5, TS)
+    g, c1, c2, d1, d2 = notch.coefficients()
+    z = np.exp(1j * 2 * np.pi * np.array([0.0, 3.0]) * TS)
+    F = g * (z * z + c1 * z + c2) / (z * z + d1 * z + d2)
+    assert abs(F[0] - 1.0) < 1e-12 and abs(F[1]) < 0.1  # unit DC gain, a notch at 3 Hz
+    kp, ki, kd, bw, N, K = 1.0, 0.6, 0.05, 0.5, 20.0, 500
+    r = np.ones(K)
+    d = np.where(np.arange(K) >= 250, 0.2, 0.0)
+    # literal: plant, notch, then the 2-DOF law on y_f
+    y = np.zeros(K)
+    v = np.zeros(K)
+    yf = np.zeros(K)
+    u_ref = np.zeros(K)
+    integ = deriv = prev = 0.0
+    p = 1 - N * TS
+    for k in range(K):
+        y[k] = -sum(a[i] * y[k - 1 - i] for i in range(len(a)) if k - 1 - i >= 0) + sum(
+            b[i] * v[k - 1 - i] for i in range(len(b)) if k - 1 - i >= 0)
+        yk1 = y[k - 1] if k >= 1 else 0.0
+        yk2 = y[k - 2] if k >= 2 else 0.0
+        f1 = yf[k - 1] if k >= 1 else 0.0
+        f2 = yf[k - 2] if k >= 2 else 0.0
+        yf[k] = g * (y[k] + c1 * yk1 + c2 * yk2) - d1 * f1 - d2 * f2
+        deriv = p * deriv + kd * N * (-yf[k] - prev)
+        prev = -yf[k]
+        u_ref[k] = kp * (bw * r[k] - yf[k]) + integ + deriv
+        integ += ki * TS * (r[k] - yf[k])
+        v[k] = u_ref[k] + d[k]
+    s = PIDStructure(N, TS, True, notch)
+    out = simulate_closed_loop(a, b, kp, ki, kd, N, TS, r, d, structure=s, setpoint_weight=bw)
+    assert np.max(np.abs(out.y - y)) <= 1e-11 * np.abs(y).max()
+    assert np.max(np.abs(out.u - u_ref)) <= 1e-11 * np.abs(u_ref).max()
+    loop = build_arx_loop(a, b, kp=kp, ki=ki, kd=kd, N=N, Ts=TS, structure=s, setpoint_weight=bw)
+    assert np.max(np.abs(simulate_fd_loop(loop, r, d).y - y)) <= 1e-12 * np.abs(y).max()
+    rc = RobustCost([model_plant(a, b, 1, TS, 1.0)], s, K, 1.0, "iae")
+    y_step = rc.simulate([[kp, ki, kd, bw]])["y_step"][0, 0]
+    loop_step = simulate_fd_loop(loop, r).y
+    assert np.max(np.abs(y_step - loop_step)) <= 1e-12 * np.abs(loop_step).max()
+    # C_fb of the structure is eq. 24's C(z) times F(z)
+    zz = np.exp(1j * np.linspace(0.01, 3.0, 40))
+    C = (kp + ki * TS / (zz - 1) + kd * N / (1 + N * TS / (zz - 1))) * notch.response(zz)
+    got = s.feedback_response([[kp, ki, kd, bw]], zz)[0]
+    assert np.max(np.abs(got - C) / np.abs(C)) <= 1e-12

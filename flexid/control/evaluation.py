@@ -12,7 +12,7 @@ from flexid.control.cost import loop_cost
 from flexid.control.loops import build_arx_loop, build_fd_loop, closed_loop_poles, simulate_fd_loop
 from flexid.control.lti import state_space_frequency_response, zoh_discretise
 from flexid.control.metrics import deviation, effort, residual_vibration, stability_margins, step_info
-from flexid.control.pid import PIDStructure
+from flexid.control.pid import Notch, PIDStructure
 from flexid.control.robust import fd_plant, frequency_grid
 
 __all__ = ["evaluate_controllers", "robustness_table", "loop_frequency_response"]
@@ -49,7 +49,7 @@ def _step_metrics(t, y, e, final_value, reference, cfg, Ts, cost_kind) -> dict:
 def _model_plant(a, b, nk, structure, gains, N, Ts, r, d, cfg, cost_kind, u_scale):
     """Both runs (step, disturbed) of one controller on the ARX model."""
     kp, ki, kd = gains[:3]
-    poles = closed_loop_poles(a, b, kp, ki, kd, N, Ts, nk)
+    poles = closed_loop_poles(a, b, kp, ki, kd, N, Ts, nk, structure=structure)
     A_ = np.concatenate([[1.0], a])  # A(z^-1) = 1 + a1 z^-1 + ..., B(z^-1) = z^-nk (b1 + b2 z^-1 + ...)
     B_ = np.concatenate([np.zeros(int(nk)), b])
     K = r.size
@@ -155,7 +155,7 @@ def _summarise(runs, poles, dc, margins, r0, cfg, Ts, cost_kind, fd: bool, y_sca
 
 def evaluate_controllers(*, a, b, nk: int, Ts: float, N: float, controller: str, gains: dict, r: np.ndarray,
                          d: np.ndarray, cfg, cost_kind: str, u_scale: float, y_scale: float, fd=None,
-                         progress=None) -> tuple[dict, dict]:
+                         progress=None, notch: Notch | None = None) -> tuple[dict, dict]:
     """Every optimiser's controller on every plant of ``evaluate.plants``: both runs and their summary.
 
     Parameters
@@ -165,6 +165,8 @@ def evaluate_controllers(*, a, b, nk: int, Ts: float, N: float, controller: str,
         Derivative filter coefficient, 1/s.
     controller : str
         ``pid`` or ``pid2dof``.
+    notch : Notch, optional
+        The notch on the measurement the controller was tuned with.
     gains : dict
         optimiser → gain tuple (``kp, ki, kd[, b]``).
     r, d : ndarray (K,)
@@ -185,7 +187,7 @@ def evaluate_controllers(*, a, b, nk: int, Ts: float, N: float, controller: str,
     signals : dict
         ``(opt, plant) → {"step": run, "disturbed": run}`` with the simulated records.
     """
-    structure = PIDStructure.named(controller, N, Ts)
+    structure = PIDStructure.named(controller, N, Ts, notch)
     r0 = float(r[0]) if r.size else 1.0
     G_fd = None
     if fd is not None:
@@ -209,14 +211,15 @@ def evaluate_controllers(*, a, b, nk: int, Ts: float, N: float, controller: str,
 
 
 def robustness_table(*, beam, variants, hold: int, Ts: float, N: float, controller: str, gains: dict, r: np.ndarray,
-                     u_scale: float, y_scale: float, settling_band: float, rise_limits) -> tuple[list, dict]:
+                     u_scale: float, y_scale: float, settling_band: float, rise_limits,
+                     notch: Notch | None = None) -> tuple[list, dict]:
     """Every optimiser's controller on every FD variant (``report.json`` ``robustness``, DESIGN §3).
 
     Returns the entries (``optimizer``, ``damping_ratio``, ``payload_mass``, ``stable``,
     ``overshoot_percent``, ``settling_time``, ``peak_torque`` N m, ``peak_tip_deflection`` m,
     ``sensitivity_peak``) and ``(opt, ζ, payload) → (t, tip displacement m)`` of the step responses.
     """
-    structure = PIDStructure.named(controller, N, Ts)
+    structure = PIDStructure.named(controller, N, Ts, notch)
     entries, curves = [], {}
     r0 = float(r[0])
     for z, m in variants:

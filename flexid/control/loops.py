@@ -129,12 +129,13 @@ def close_loop(Ap: np.ndarray, Bp: np.ndarray, Cp: np.ndarray, ctrl: ControllerM
 
     Returns
     -------
-    Acl : (P, n + 2, n + 2), Br : (P, n + 2) input column of r, Bd : (n + 2,) input column of d
+    Acl : (P, n + nc, n + nc), Br : (P, n + nc) input column of r, Bd : (n + nc,) input column of d
+        (``nc`` controller states: 2, or 4 with a notch)
     """
     Ap, Bp, Cp = (np.asarray(v, dtype=float) for v in (Ap, Bp, Cp))
     n = Ap.shape[0]
-    P = ctrl.D.shape[0]
-    Acl = np.zeros((P, n + 2, n + 2))
+    P, nc = ctrl.D.shape[0], ctrl.A.shape[1]
+    Acl = np.zeros((P, n + nc, n + nc))
     if plant_dynamics:
         Acl[:, :n, :n] = Ap[None]
     BC = np.outer(Bp, Cp)
@@ -142,10 +143,10 @@ def close_loop(Ap: np.ndarray, Bp: np.ndarray, Cp: np.ndarray, ctrl: ControllerM
     Acl[:, :n, n:] = Bp[None, :, None] * ctrl.C[:, None, :]
     Acl[:, n:, :n] = ctrl.B[:, :, 1, None] * Cp[None, None, :]
     Acl[:, n:, n:] = ctrl.A
-    Br = np.zeros((P, n + 2))
+    Br = np.zeros((P, n + nc))
     Br[:, :n] = ctrl.D[:, 0, None] * Bp[None, :]
     Br[:, n:] = ctrl.B[:, :, 0]
-    Bd = np.zeros(n + 2)
+    Bd = np.zeros(n + nc)
     Bd[:n] = Bp
     return Acl, Br, Bd
 
@@ -186,7 +187,7 @@ def loop_templates(plant: DeltaPlant, N: float, structure: PIDStructure | None =
     """
     s = _structure(N, plant.Ts, structure)
     n = plant.order
-    M = n + 3
+    M = n + s.states + 1
     basis = s.delta_basis()
     T = np.zeros((len(basis), M, M))
     for i, ctrl in enumerate(basis):
@@ -196,7 +197,7 @@ def loop_templates(plant: DeltaPlant, N: float, structure: PIDStructure | None =
     return T
 
 
-def closed_loop_poles(a, b, kp, ki, kd, N: float, Ts: float, nk: int = 1) -> np.ndarray:
+def closed_loop_poles(a, b, kp, ki, kd, N: float, Ts: float, nk: int = 1, structure: PIDStructure | None = None) -> np.ndarray:
     """Poles (in z) of the loop of eq. 24 around the ARX plant.
 
     Computed as ``z = 1 + Ts λ`` from the eigenvalues ``λ`` of the delta-operator loop (accurate
@@ -205,7 +206,7 @@ def closed_loop_poles(a, b, kp, ki, kd, N: float, Ts: float, nk: int = 1) -> np.
     for Ki = 0; arrays give (P, n + 2) with nan padding in Ki = 0 rows.
     """
     scalar = np.ndim(kp) == 0 and np.ndim(ki) == 0 and np.ndim(kd) == 0
-    lam = _loop_eigenvalues(plant_delta(a, b, Ts, nk), kp, ki, kd, N)
+    lam = _loop_eigenvalues(plant_delta(a, b, Ts, nk), kp, ki, kd, N, structure)
     z = 1.0 + Ts * lam
     if scalar:
         row = z[0]
@@ -213,10 +214,11 @@ def closed_loop_poles(a, b, kp, ki, kd, N: float, Ts: float, nk: int = 1) -> np.
     return z
 
 
-def _loop_eigenvalues(plant: DeltaPlant, kp, ki, kd, N: float) -> np.ndarray:
+def _loop_eigenvalues(plant: DeltaPlant, kp, ki, kd, N: float, structure: PIDStructure | None = None) -> np.ndarray:
     kp, ki, kd = gain_arrays(kp, ki, kd)
-    # the poles depend on the feedback path only, which is eq. 24 for both structures
-    Acl, _, _ = _loop_delta(plant, np.column_stack([kp, ki, kd]), N, with_reference_state=False)
+    # the poles depend on the feedback path only (eq. 24's, times the notch if any) for both structures
+    s = PIDStructure(float(N), plant.Ts, False, None if structure is None else structure.notch)
+    Acl, _, _ = _loop_delta(plant, np.column_stack([kp, ki, kd]), N, with_reference_state=False, structure=s)
     n = plant.order
     P, M, _ = Acl.shape
     lam = np.full((P, M), np.nan + 0j)
@@ -224,7 +226,7 @@ def _loop_eigenvalues(plant: DeltaPlant, kp, ki, kd, N: float) -> np.ndarray:
     if integ.any():
         lam[integ] = np.linalg.eigvals(Acl[integ])
     if (~integ).any():
-        keep = np.r_[np.arange(n), n + 1]
+        keep = np.r_[np.arange(n), np.arange(n + 1, M)]
         lam[~integ, : M - 1] = np.linalg.eigvals(Acl[~integ][:, keep][:, :, keep])
     return lam
 
@@ -330,12 +332,13 @@ def simulate_closed_loop(
     G = [[kp, ki, kd, setpoint_weight]] if s.two_dof else [[kp, ki, kd]]
     Acl, Br, Bd = _loop_delta(plant, G, N, with_reference_state=False, structure=s)
     Acl, Br = Acl[0], Br[0]
-    keep = np.arange(n + 2) if ki != 0 else np.r_[np.arange(n), n + 1]  # Ki = 0: x_I ≡ 0
+    nx = n + s.states
+    keep = np.arange(nx) if ki != 0 else np.r_[np.arange(n), np.arange(n + 1, nx)]  # Ki = 0: x_I ≡ 0
     A_ = Acl[np.ix_(keep, keep)]
     Bw = np.stack([Br[keep], Bd[keep]], axis=1)
     with np.errstate(over="ignore", invalid="ignore"):
         Xk = _simulate_delta(A_, Bw, Ts, np.stack([r, d], axis=1))
-        X = np.zeros((K, n + 2))
+        X = np.zeros((K, nx))
         X[:, keep] = Xk
         y = X[:, :n] @ plant.C
         e = r - y
@@ -347,7 +350,7 @@ def _control_output(s: PIDStructure, G, xc: np.ndarray, r: np.ndarray, y: np.nda
     """``u = C_δ [x_I, f] + Dr r − Dy y`` of one controller (eq. 24: ``D·e``), records along axis 0."""
     M = s.delta_matrices(s.delta_parameters(G))
     u = xc @ M.C[0]
-    if s.two_dof:
+    if s.two_dof or s.notch is not None:
         return u + M.D[0, 0] * r + M.D[0, 1] * y
     return M.D[0, 0] * e + u
 
@@ -384,7 +387,7 @@ def step_response_at(a, b, kp, ki, kd, N: float, Ts: float, step: int, count: in
             x = x + Es @ x
         y = X[:, :n] @ plant.C
         e = X[:, M - 1] - y
-        u = _control_output(s, G, X[:, n : n + 2], X[:, M - 1], y, e)
+        u = _control_output(s, G, X[:, n : M - 1], X[:, M - 1], y, e)
     return ClosedLoopResponse(y=y, u=u, e=e)
 
 
@@ -440,7 +443,7 @@ def regressor_loop(a, b, nk: int, N: float, Ts: float, G: np.ndarray,
     coef = np.column_stack([np.ones(len(G)), s.z_parameters(G)])
     n = T.shape[1]
     A = (coef @ T.reshape(len(basis), -1)).reshape(len(G), n, n)
-    return A, coef @ R, np.concatenate([cy0, [0.0, 0.0]])
+    return A, coef @ R, np.concatenate([cy0, np.zeros(s.states)])
 
 
 #: output rows of the beam's C, as :data:`flexid.beam.OUTPUTS`
@@ -558,22 +561,24 @@ def build_fd_loop(
     # torque τ = us (u + d), u = Cc xc + Dr r − Dy Cy x
     tq_C = np.concatenate([-us * Dy * Cy, us * Cc])
     tq_D = np.array([us * Dr, us])
-    Acl = np.zeros((n + 2, n + 2))
+    nc = Ac.shape[0]
+    z2 = np.zeros(nc)
+    Acl = np.zeros((n + nc, n + nc))
     Acl[:n, :n] = Ad
-    Acl += np.outer(np.concatenate([Bd, np.zeros(2)]), tq_C)
+    Acl += np.outer(np.concatenate([Bd, z2]), tq_C)
     Acl[n:, :n] = np.outer(Bc_y, Cy)
     Acl[n:, n:] = Ac
-    Bcl = np.zeros((n + 2, 2))
+    Bcl = np.zeros((n + nc, 2))
     Bcl[:n] = np.outer(Bd, tq_D)
     Bcl[n:, 0] = Bc_r
 
     outputs = {
-        "y": (np.concatenate([Cy, [0.0, 0.0]]), np.zeros(2)),
+        "y": (np.concatenate([Cy, z2]), np.zeros(2)),
         "u": (np.concatenate([-Dy * Cy, Cc]), np.array([Dr, 0.0])),
         "torque": (tq_C, tq_D),
     }
     for i, name in enumerate(BEAM_OUTPUTS[: C.shape[0]]):
-        outputs[name] = (np.concatenate([C[i], [0.0, 0.0]]), np.zeros(2))
+        outputs[name] = (np.concatenate([C[i], z2]), np.zeros(2))
     fine = {}
     for name in ("tip_displacement", "tip_deflection"):
         if name not in outputs:
@@ -582,7 +587,7 @@ def build_fd_loop(
         rows_C, rows_D = [], []
         for P, SB in zip(powers, sums):
             g = float(c @ SB)  # response i steps in to the held torque, per N m
-            rows_C.append(np.concatenate([c @ P, [0.0, 0.0]]) + g * tq_C)
+            rows_C.append(np.concatenate([c @ P, z2]) + g * tq_C)
             rows_D.append(g * tq_D)
         fine[name] = (np.array(rows_C), np.array(rows_D))
     return FDLoop(A=Acl, B=Bcl, outputs=outputs, fine=fine, sample_time=Ts, fd_time_step=float(fd_time_step), hold=k)

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
+import dataclasses
 from dataclasses import dataclass
 
 from flexid.errors import ConfigError
@@ -88,6 +89,74 @@ class ControllerMatrices:
 
 
 @dataclass(frozen=True)
+class Notch:
+    """A discrete notch on the measurement, ``y_f = F(z) y`` (optional element of the feedback path).
+
+    Matched pole-zero design at ``ω0 = 2π frequency_hz``: zeros at ``exp(Ts(−ζ_z ω0 ± j ω0 √(1 − ζ_z²)))``,
+    poles the same with ``ζ_p``, scaled to ``F(1) = 1`` (integral action and the DC gain kept)::
+
+        F(z) = g (z² + c1 z + c2)/(z² + d1 z + d2)
+
+    Realised as ``x⁺ = A x + B y``, ``y_f = C x + D y`` (controllable canonical form).
+    """
+
+    frequency_hz: float
+    zeta_zero: float
+    zeta_pole: float
+    Ts: float
+
+    def _quadratic(self, zeta: float) -> tuple[float, float]:
+        w = 2 * np.pi * self.frequency_hz
+        r = np.exp(-zeta * w * self.Ts)
+        wd = w * np.sqrt(max(0.0, 1.0 - zeta * zeta))
+        return -2.0 * r * np.cos(wd * self.Ts), r * r
+
+    def coefficients(self) -> tuple[float, float, float, float, float]:
+        """``(g, c1, c2, d1, d2)``."""
+        c1, c2 = self._quadratic(self.zeta_zero)
+        d1, d2 = self._quadratic(self.zeta_pole)
+        g = (1.0 + d1 + d2) / (1.0 + c1 + c2)
+        return g, c1, c2, d1, d2
+
+    def matrices(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """``(A, B, C, D)``: ``F = D + C (zI − A)⁻¹ B``."""
+        g, c1, c2, d1, d2 = self.coefficients()
+        A = np.array([[-d1, -d2], [1.0, 0.0]])
+        B = np.array([1.0, 0.0])
+        C = g * np.array([c1 - d1, c2 - d2])
+        return A, B, C, float(g)
+
+    def response(self, z) -> np.ndarray:
+        g, c1, c2, d1, d2 = self.coefficients()
+        z = np.asarray(z, dtype=complex)
+        return g * (z * z + c1 * z + c2) / (z * z + d1 * z + d2)
+
+    def as_dict(self) -> dict:
+        return {"frequency_hz": self.frequency_hz, "zeta_zero": self.zeta_zero, "zeta_pole": self.zeta_pole}
+
+
+def _with_notch(M: "ControllerMatrices", notch: Notch | None, delta: bool, Ts: float) -> "ControllerMatrices":
+    """The controller with the notch in front of its measurement input (states ``[pid…, notch…]``)."""
+    if notch is None:
+        return M
+    An, Bn, Cn, Dn = notch.matrices()
+    if delta:
+        An, Bn = (An - np.eye(2)) / Ts, Bn / Ts
+    P, k = M.D.shape[0], M.A.shape[1]
+    A = np.zeros((P, k + 2, k + 2))
+    A[:, :k, :k] = M.A
+    A[:, :k, k:] = M.B[:, :, 1, None] * Cn[None, None, :]
+    A[:, k:, k:] = An
+    B = np.zeros((P, k + 2, 2))
+    B[:, :k, 0] = M.B[:, :, 0]
+    B[:, :k, 1] = M.B[:, :, 1] * Dn
+    B[:, k:, 1] = Bn
+    C = np.concatenate([M.C, M.D[:, 1, None] * Cn[None, :]], axis=1)
+    D = np.column_stack([M.D[:, 0], M.D[:, 1] * Dn])
+    return ControllerMatrices(A, B, C, D)
+
+
+@dataclass(frozen=True)
 class PIDStructure:
     """The discrete PID of eq. 24 (``two_dof = False``) or its 2-DOF form, for any number of gain vectors.
 
@@ -115,13 +184,19 @@ class PIDStructure:
     N: float
     Ts: float
     two_dof: bool = False
+    notch: Notch | None = None
 
     @classmethod
-    def named(cls, controller: str, N: float, Ts: float) -> "PIDStructure":
-        """The structure of ``tune.controller`` (``pid`` or ``pid2dof``)."""
+    def named(cls, controller: str, N: float, Ts: float, notch: Notch | None = None) -> "PIDStructure":
+        """The structure of ``tune.controller`` (``pid`` or ``pid2dof``), optionally with a notch on the measurement."""
         if controller not in CONTROLLERS:
             raise ValueError(f"unknown controller {controller!r}; allowed: {', '.join(CONTROLLERS)}")
-        return cls(float(N), float(Ts), controller == "pid2dof")
+        return cls(float(N), float(Ts), controller == "pid2dof", notch)
+
+    @property
+    def states(self) -> int:
+        """Controller states: 2 (integrator, derivative filter), + 2 with the notch."""
+        return 2 if self.notch is None else 4
 
     @property
     def name(self) -> str:
@@ -182,7 +257,7 @@ class PIDStructure:
         B[:, 1, 0], B[:, 1, 1] = c * N, -N
         C = np.column_stack([np.ones(P), -kdn])
         D = np.column_stack([dr, -dy])
-        return ControllerMatrices(A, B, C, D)
+        return _with_notch(ControllerMatrices(A, B, C, D), self.notch, True, self.Ts)
 
     def z_matrices(self, theta) -> ControllerMatrices:
         """The controller in the shift operator, state ``[ξ, η] = [x_I, f/(N Ts)]``, for z-parameters ``θ``.
@@ -199,7 +274,7 @@ class PIDStructure:
         B[:, 1, 0], B[:, 1, 1] = c, -1.0
         C = np.column_stack([np.ones(P), -kdn2])
         D = np.column_stack([dr, -dy])
-        return ControllerMatrices(A, B, C, D)
+        return _with_notch(ControllerMatrices(A, B, C, D), self.notch, False, self.Ts)
 
     def delta_basis(self) -> list[ControllerMatrices]:
         """``[M(0), M(e_1) − M(0), …]``: the constant part and the derivative in each δ-parameter."""
@@ -230,19 +305,20 @@ class PIDStructure:
         ``A`` is diagonal, so the residues are ``−C_i B_{i,y}``: ``r_I = Ki Ts`` and ``r_f = −Kd N² Ts``.
         Returns ``(Dy, r_I, r_f)``, each shape (P,).
         """
-        M = self.state_space(G)
+        M = dataclasses.replace(self, notch=None).state_space(G)
         return -M.D[:, 1], -M.C[:, 0] * M.B[:, 0, 1], -M.C[:, 1] * M.B[:, 1, 1]
 
     def feedback_response(self, G, z) -> np.ndarray:
-        """``C_fb(z)`` at the points ``z`` (W,), shape (P, W)."""
+        """``C_fb(z)`` at the points ``z`` (W,), shape (P, W) (times the notch's ``F(z)`` when there is one)."""
         dy, rI, rf = self.feedback_residues(G)
         z = np.asarray(z, dtype=complex)[None, :]
         with np.errstate(divide="ignore", invalid="ignore"):
-            return dy[:, None] + rI[:, None] / (z - 1.0) + rf[:, None] / (z - self.pole)
+            c = dy[:, None] + rI[:, None] / (z - 1.0) + rf[:, None] / (z - self.pole)
+            return c if self.notch is None else c * self.notch.response(z)
 
     def reference_response(self, G, z) -> np.ndarray:
         """``C_ff(z)``, the transfer function from ``r`` to ``u``, at ``z`` (W,), shape (P, W)."""
-        M = self.state_space(G)
+        M = dataclasses.replace(self, notch=None).state_space(G)
         z = np.asarray(z, dtype=complex)[None, :]
         with np.errstate(divide="ignore", invalid="ignore"):
             return (M.D[:, 0][:, None] + (M.C[:, 0] * M.B[:, 0, 0])[:, None] / (z - 1.0)

@@ -24,6 +24,7 @@ infeasible ones by violation.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Mapping
 
@@ -317,7 +318,7 @@ class RobustCost:
         G = s.gains(G)
         P, m, K, n = G.shape[0], len(self.plants), self.K, self._n
         th = s.z_parameters(G)
-        M = s.z_matrices(th)
+        M = dataclasses.replace(s, notch=None).z_matrices(th)  # the PID part; the notch below
         load = self.load_amplitude != 0.0
         S = 2 if load else 1
         # scenario rows: [step (r = R, d = 0) | load (r = 0, d = amplitude)]
@@ -337,16 +338,27 @@ class RobustCost:
         Cm = self._C[:, :, None]
         rcr = cr * r
         ur = dr * r
+        notch = s.notch
+        if notch is not None:
+            (a11, a12), _ = notch.matrices()[0]
+            _, _, (c1, c2), dn = notch.matrices()
+            n1 = np.zeros((m, S * P))
+            n2 = np.zeros((m, S * P))
         with np.errstate(over="ignore", invalid="ignore"):
             for k in range(K):
                 y = np.matmul(X, Cm)[..., 0]
-                u = xi - k2 * eta + ur - dy * y
+                if notch is None:
+                    yf = y
+                else:  # y_f = C x_n + D y, x_n⁺ = A x_n + [y, 0] (controllable canonical form)
+                    yf = c1 * n1 + c2 * n2 + dn * y
+                    n1, n2 = a11 * n1 + a12 * n2 + y, n1
+                u = xi - k2 * eta + ur - dy * yf
                 Y[k] = y
                 U[k] = u
                 X = np.matmul(X, self._AT)
                 X += (u + d)[..., None] * Bm
-                xi += kiT * (r - y)
-                eta = p * eta + rcr - y
+                xi += kiT * (r - yf)
+                eta = p * eta + rcr - yf
         Y = Y.transpose(1, 2, 0)
         U = U.transpose(1, 2, 0)
         out = {"y_step": Y[:, :P], "u_step": U[:, :P]}

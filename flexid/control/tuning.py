@@ -18,7 +18,7 @@ from typing import Callable
 import numpy as np
 
 from flexid.control.loops import closed_loop_poles, step_response_at
-from flexid.control.pid import PIDStructure, check_filter_coefficient
+from flexid.control.pid import Notch, PIDStructure, check_filter_coefficient
 from flexid.control.robust import CONSTRAINTS, LoopPlant, RobustCost, fd_plant, model_plant
 from flexid.control.step_cost import StepCost
 from flexid.errors import ConfigError, DataError
@@ -84,6 +84,18 @@ def tuning_plants(cfg, a, b, nk: int, Ts: float, u_scale: float, y_scale: float,
     return plants
 
 
+def design_notch(cfg, modes, Ts: float) -> Notch:
+    """The notch of ``tune.notch`` at the ``cfg.mode``-th lowest identified mode (``model.json`` ``modes``)."""
+    freqs = sorted(float(m["frequency_hz"]) for m in (modes or []) if np.isfinite(float(m["frequency_hz"])))
+    if len(freqs) < cfg.mode:
+        raise DataError(f"tune.notch.mode: {cfg.mode} needs that many identified modes in model.json "
+                        f"(it lists {len(freqs)}); choose a lower mode or disable tune.notch")
+    f = freqs[cfg.mode - 1]
+    if not 0 < f < 0.5 / Ts:
+        raise DataError(f"tune.notch: mode {cfg.mode} at {f:g} Hz is not below Nyquist ({0.5 / Ts:g} Hz)")
+    return Notch(f, float(cfg.zeta_zero), float(cfg.zeta_pole), float(Ts))
+
+
 def rank_to_cost(v: np.ndarray) -> np.ndarray:
     """The cost ``J`` of a ranked value ``J/(1 + J)`` (feasible); ``nan`` for an infeasible one (≥ 1)."""
     v = np.asarray(v, dtype=float)
@@ -142,7 +154,8 @@ def tune_controller(plant: dict, cfg, seed: int, *, normalization: dict | None =
     K = int(round(cfg.horizon / Ts))
     if K < 2:
         raise ConfigError(f"tune.horizon: {cfg.horizon:g} s is shorter than two samples of the model ({Ts:g} s)")
-    structure = PIDStructure.named(cfg.controller, N, Ts)
+    notch = design_notch(cfg.notch, plant.get("modes"), Ts) if cfg.notch.enabled else None
+    structure = PIDStructure.named(cfg.controller, N, Ts, notch)
     names = structure.gain_names
     lo = np.array([getattr(cfg.bounds, g)[0] for g in names], dtype=float)
     hi = np.array([getattr(cfg.bounds, g)[1] for g in names], dtype=float)
@@ -240,6 +253,7 @@ def tune_controller(plant: dict, cfg, seed: int, *, normalization: dict | None =
         "reference": cfg.reference,
         "cost": cfg.cost,
         "controller": cfg.controller,
+        "notch": notch.as_dict() if notch is not None else None,
         "bounds": {g: list(getattr(cfg.bounds, g)) for g in names},
         "cost_evaluator": (
             "doubling: exact finite-horizon sum of the delta-operator loop, O(log K); simulation: every sample, "
@@ -257,7 +271,7 @@ def tune_controller(plant: dict, cfg, seed: int, *, normalization: dict | None =
         result["settling_band"] = cfg.settling_band
     for name, res in runs.items():
         x = res.x
-        poles = closed_loop_poles(a, b, x[0], x[1], x[2], N, Ts, nk)
+        poles = closed_loop_poles(a, b, x[0], x[1], x[2], N, Ts, nk, structure=structure)
         rho = float(np.abs(poles).max()) if poles.size else 0.0
         entry = {g: float(v) for g, v in zip(names, x)}
         hist = res.best

@@ -45,6 +45,15 @@ class LoadDisturbance(Section):
     weight: float = Field(0.0, ge=0, description="weight of the load response's IAE (Ts Σ|y|) in the cost")
 
 
+class NotchConfig(Section):
+    """Optional notch on the measurement in the feedback path, at an identified mode of ``model.json``."""
+
+    enabled: bool = Field(False, description="put a notch F(z) in front of the controller's measurement input")
+    mode: int = Field(1, ge=1, description="which identified mode (1 = the lowest frequency in model.json's modes)")
+    zeta_zero: float = Field(0.05, ge=0, lt=1, description="damping of the notch zeros (depth), 1")
+    zeta_pole: float = Field(0.5, gt=0, lt=1, description="damping of the notch poles (width), 1")
+
+
 class Constraints(Section):
     """Limits that must hold on every tuning plant (unset: not constrained)."""
 
@@ -98,6 +107,7 @@ class TuneBase(Section):
         "pid", description="pid: eq. 24; pid2dof: set-point weight b, derivative on the measurement (b tuned in bounds.b)")
     load_disturbance: LoadDisturbance = Field(default_factory=LoadDisturbance)
     constraints: Constraints = Field(default_factory=Constraints)
+    notch: NotchConfig = Field(default_factory=NotchConfig)
     plants: list[Literal["model", "fd"]] = Field(
         ["model"], min_length=1, description="tuning plants: the ARX model and/or the FD beam variants; cost = worst plant")
     variants: Variants = Field(default_factory=Variants)
@@ -119,6 +129,7 @@ class TuneBase(Section):
     def paper_path(self) -> bool:
         """Eq. 24 tuned on the model alone by the step cost (the exact evaluator of 0.1)."""
         return (self.controller == "pid" and self.plants == ["model"] and not self.constraints.limits()
+                and not self.notch.enabled
                 and (self.load_disturbance.weight == 0.0 or self.load_disturbance.amplitude == 0.0))
 
     @field_validator("plants")

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from flexid.control.evaluation import evaluate_controllers, robustness_table
-from flexid.control.pid import CONTROLLERS
+from flexid.control.pid import CONTROLLERS, Notch
 from flexid.control.tuning import BeamSource, fd_hold, fd_variants
 from flexid.errors import DataError, UpstreamError
 from flexid.optim import OPTIMIZERS
@@ -70,6 +70,8 @@ def run(ctx: StageContext) -> None:
         if gain_names is None:
             raise UpstreamError(f"{rpath}: unknown controller {controller!r} (allowed: {', '.join(CONTROLLERS)})", tcmd)
         nk = int(result.get("nk", model.get("nk", 1)))
+        nd = result.get("notch")
+        notch = Notch(float(nd["frequency_hz"]), float(nd["zeta_zero"]), float(nd["zeta_pole"]), Ts) if nd else None
         gains = {o: tuple(float(result[o][g]) for g in gain_names) for o in optimizers}
 
     t = np.arange(K) * Ts
@@ -91,7 +93,8 @@ def run(ctx: StageContext) -> None:
     with ctx.progress(len(optimizers) * len(cfg.plants), "evaluate") as bar:
         runs_by_plant, signals = evaluate_controllers(
             a=a, b=b, nk=nk, Ts=Ts, N=N, controller=controller, gains=gains, r=r, d=d, cfg=cfg, cost_kind=cost_kind,
-            u_scale=u_scale, y_scale=y_scale, fd=(fd_ss, hold, fd_dt) if "fd" in cfg.plants else None, progress=bar)
+            u_scale=u_scale, y_scale=y_scale, fd=(fd_ss, hold, fd_dt) if "fd" in cfg.plants else None, progress=bar,
+            notch=notch)
     controllers = {
         opt: {"gains": runs_by_plant[opt].pop("gains"), "tuned_cost": from_json_float(result[opt].get("cost", "nan")),
               **runs_by_plant[opt]}
@@ -102,11 +105,12 @@ def run(ctx: StageContext) -> None:
         robustness, robust_curves = robustness_table(
             beam=beam, variants=fd_variants(beam, cfg.variants), hold=hold, Ts=Ts, N=N, controller=controller,
             gains=gains, r=r, u_scale=u_scale, y_scale=y_scale, settling_band=cfg.settling_band,
-            rise_limits=cfg.rise_limits)
+            rise_limits=cfg.rise_limits, notch=notch)
 
     report = {
         "controllers": controllers,
         "controller": controller,
+        "notch": notch.as_dict() if notch is not None else None,
         "nk": nk,
         "plants": list(cfg.plants),
         "optimizers": optimizers,

@@ -105,7 +105,7 @@ def select_plant(model: dict, order, path, command) -> dict:
         raise UpstreamError(f"{path}: sample_time must be a positive number, got {Ts!r}", command)
     if nk < 1:
         raise UpstreamError(f"{path}: nk must be ≥ 1 for a PID loop, got {nk}", command)
-    return {"a": a, "b": b, "nk": nk, "order": sel_order, "sample_time": Ts}
+    return {"a": a, "b": b, "nk": nk, "order": sel_order, "sample_time": Ts, "modes": model.get("modes")}
 
 
 def _opt(v: float) -> Optional[float]:
