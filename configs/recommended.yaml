@@ -68,14 +68,17 @@ tune:
   model_order: best              # the order picked by identify
   controller: pid2dof            # set-point weight b on P, derivative on the measurement: no kick
                                  # on the step, and integral action is kept for load rejection
-  filter_coefficient: 5.0        # N, 1/s: derivative filter corner 0.8 Hz, far below the first mode
-                                 # (13.3 Hz). Ms peaks at that mode on the ζ = 0.002 beams, reached
-                                 # through the derivative path: with N = 10 no candidate met Ms ≤ 2
-                                 # there (docs/tuning.md). N·Ts = 0.02 < 2
+  filter_coefficient: 10.0       # N, 1/s: derivative filter corner 1.6 Hz, below the first mode
+                                 # (13.3 Hz). N·Ts = 0.04 < 2
+  notch:                         # at the first identified mode (model.json modes), in the feedback
+    enabled: true                # path: without it Ms peaks at that mode on the ζ = 0.002 beams
+    mode: 1                      # (reached through the derivative path) and no search met Ms ≤ 2
+    zeta_zero: 0.05              # with 3 s settling there (docs/tuning.md); zeros damped 0.05 (depth),
+    zeta_pole: 0.5               # poles 0.5 (width: covers the 20 g payload's lower first mode)
   bounds:                        # normalised units (u_scale 0.177 N m, y_scale 1.06 m); wide enough
-    kp: [0, 4]                   # that no gain of the constrained optimum sits on an edge
-    ki: [0, 4]
-    kd: [0, 2]
+    kp: [0, 8]                   # that no gain of the constrained optimum sits on an edge
+    ki: [0, 8]
+    kd: [0, 3]
     b: [0, 2]
   horizon: 8.0                   # s: well past the 3 s settling target, so a loop that has barely
                                  # moved is not counted as settled (settling is measured around the
@@ -85,10 +88,7 @@ tune:
   load_disturbance: {amplitude: 0.2, weight: 1.0}   # … + IAE of the tip after a 0.035 N m step load
   constraints:                   # on every tuning plant
     overshoot_percent: 5.0
-    settling_time: 5.0           # s, 2 % band (settling_band). The 3 s target is out of reach with
-                                 # the rest: a DE search at 3 s ends 3 % short (Ms 2.06 on ζ = 0.002,
-                                 # settling 3.0 s; docs/tuning.md), so the limit is the closest
-                                 # feasible value found, and the cost makes settling as short as it can
+    settling_time: 3.0           # s, 2 % band (settling_band): the target; the cost makes it shorter
     peak_torque: 1.0             # N m, physical hub torque of the step response
     sensitivity_peak: 2.0        # Ms = max |1/(1 + C_fb G)|
   settling_band: 0.02

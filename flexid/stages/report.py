@@ -242,7 +242,12 @@ def _feasibility(result: dict) -> list[str]:
     limits = result.get("constraint_limits")
     if not limits:
         return []
-    out = ["Constraints on every tuning plant: " + ", ".join(f"{k} {'≥' if k.endswith(('_db', '_deg')) else '≤'} {fmt(v)}"
+    out = []
+    nd = result.get("notch")
+    if nd:
+        out += [f"The controller has a notch on the measurement at {fmt(nd['frequency_hz'])} Hz (the first identified "
+                f"mode; zeros damped {fmt(nd['zeta_zero'])}, poles {fmt(nd['zeta_pole'])}).", ""]
+    out += ["Constraints on every tuning plant: " + ", ".join(f"{k} {'≥' if k.endswith(('_db', '_deg')) else '≤'} {fmt(v)}"
                                                           for k, v in limits.items()) + ".", ""]
     for opt in result:
         e = result[opt]

@@ -185,7 +185,8 @@ def run(ctx: StageContext) -> None:
                           for n in results})
 
     ctx.echo(f"tune: order-{plant['order']} ARX model, Ts = {Ts:g} s, horizon {K} samples, cost {cfg.cost}, "
-             f"controller {cfg.controller}" + ("" if cfg.paper_path else f", {len(result['plants'])} tuning plants"))
+             f"controller {cfg.controller}" + ("" if cfg.paper_path else f", {len(result['plants'])} tuning plants")
+             + (f", notch at {result['notch']['frequency_hz']:.4g} Hz" if result.get("notch") else ""))
     for name, res in results.items():
         e = result[name]
         gains = " ".join(f"{g}={e[g]:.6g}" for g in names)
