@@ -1,7 +1,7 @@
 """The 2-DOF PID and the constrained, robust tuning (issue: a controller that holds on the beam).
 
 References are independent of the code under test: a literal per-sample loop of the 2-DOF law
-(DESIGN §4), python-control (step_info, stability_margins, frequency response), per-plant costs
+(docs/contract.md §4), python-control (step_info, stability_margins, frequency response), per-plant costs
 computed one loop at a time by the evaluate stage's simulator, and a brute-force grid optimum.
 """
 
@@ -40,7 +40,7 @@ def _integrating_arx(Ts=TS):
 
 
 def literal_loop(a, b, kp, ki, kd, N, Ts, r, d, bw=1.0, derivative_on_error=False):
-    """DESIGN §4 written sample by sample: u = Kp(b r − y) + Ki Ts/(z−1)(r − y) − Kd N/(1 + N Ts/(z−1)) y."""
+    """docs/contract.md §4 written sample by sample: u = Kp(b r − y) + Ki Ts/(z−1)(r − y) − Kd N/(1 + N Ts/(z−1)) y."""
     K = len(r)
     na, nb = len(a), len(b)
     y = np.zeros(K)

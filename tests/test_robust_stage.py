@@ -1,6 +1,6 @@
 """The constrained/robust tune path and the evaluate robustness table through the CLI (small run).
 
-Checks the contract keys (DESIGN §3: ``b``, ``feasible``, ``constraints`` per plant, ``at_bounds``,
+Checks the contract keys (docs/contract.md §3: ``b``, ``feasible``, ``constraints`` per plant, ``at_bounds``,
 ``robustness``), that the recorded constraint values are those of an independent recomputation
 (the evaluate stage's simulator on the same FD variant), the plain infeasibility message and
 ``on_bound: error``.

@@ -18,10 +18,6 @@ from flexid.control.robust import fd_plant, frequency_grid
 __all__ = ["evaluate_controllers", "robustness_table", "loop_frequency_response"]
 
 
-def _gains_row(structure: PIDStructure, gains) -> list:
-    return [list(gains)]
-
-
 def _setpoint(structure: PIDStructure, gains) -> float:
     return float(gains[3]) if structure.two_dof and len(gains) > 3 else 1.0
 
@@ -71,7 +67,7 @@ def _model_plant(a, b, nk, structure, gains, N, Ts, r, d, cfg, cost_kind, u_scal
 
 
 def _dc_gain(loop, ki: float) -> float:
-    """Steady-state ``y/r`` of a stable loop: 1 with integral action (DESIGN §4), else from the loop."""
+    """Steady-state ``y/r`` of a stable loop: 1 with integral action (docs/contract.md §4), else from the loop."""
     return 1.0 if ki != 0 else loop.dc_gain("y")
 
 
@@ -112,7 +108,7 @@ def _unstable_modes_hz(poles: np.ndarray, Ts: float, most: int = 4) -> list[floa
 def _summarise(runs, poles, dc, margins, r0, cfg, Ts, cost_kind, fd: bool, y_scale: float) -> dict:
     rho = float(np.max(np.abs(poles))) if poles.size else 0.0
     stable = bool(np.isfinite(rho) and rho < 1.0)
-    # the final value of a stable loop is its DC gain times the reference (DESIGN.md §4); an
+    # the final value of a stable loop is its DC gain times the reference (docs/contract.md §4); an
     # unstable loop has none, so its metrics are taken relative to the reference
     final = dc * r0 if stable and np.isfinite(dc) else r0
     out = {}
@@ -183,7 +179,7 @@ def evaluate_controllers(*, a, b, nk: int, Ts: float, N: float, controller: str,
     Returns
     -------
     controllers : dict
-        ``controllers[opt][plant]``: the ``report.json`` entries (metrics of DESIGN §3).
+        ``controllers[opt][plant]``: the ``report.json`` entries (metrics of docs/contract.md §3).
     signals : dict
         ``(opt, plant) → {"step": run, "disturbed": run}`` with the simulated records.
     """
@@ -213,7 +209,7 @@ def evaluate_controllers(*, a, b, nk: int, Ts: float, N: float, controller: str,
 def robustness_table(*, beam, variants, hold: int, Ts: float, N: float, controller: str, gains: dict, r: np.ndarray,
                      u_scale: float, y_scale: float, settling_band: float, rise_limits,
                      notch: Notch | None = None) -> tuple[list, dict]:
-    """Every optimiser's controller on every FD variant (``report.json`` ``robustness``, DESIGN §3).
+    """Every optimiser's controller on every FD variant (``report.json`` ``robustness``, docs/contract.md §3).
 
     Returns the entries (``optimizer``, ``damping_ratio``, ``payload_mass``, ``stable``,
     ``overshoot_percent``, ``settling_time``, ``peak_torque`` N m, ``peak_tip_deflection`` m,

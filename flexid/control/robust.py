@@ -33,7 +33,7 @@ import numpy as np
 from flexid.control.cost import COSTS
 from flexid.control.loops import arx_regressor_plant, close_loop
 from flexid.control.lti import state_space_frequency_response, zoh_discretise
-from flexid.control.pid import PIDStructure
+from flexid.control.pid import ControllerMatrices, PIDStructure
 
 __all__ = ["CONSTRAINTS", "LoopPlant", "RobustCost", "Evaluation", "model_plant", "fd_plant", "rank_value",
            "frequency_grid", "batch_step_metrics", "batch_margins"]
@@ -378,8 +378,6 @@ class RobustCost:
             sel = np.arange(P) if which is None else np.flatnonzero(which[i])
             if not sel.size:
                 continue
-            from flexid.control.pid import ControllerMatrices
-
             sub = ControllerMatrices(ctrl.A[sel].copy(), ctrl.B[sel], ctrl.C[sel].copy(), ctrl.D[sel])
             noint = G[sel, 1] == 0.0  # the idle integrator's pole z = 1 is cancelled: park it at 0
             sub.A[noint, 0, 0] = 0.0

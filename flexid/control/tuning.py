@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -184,11 +185,9 @@ def tune_controller(plant: dict, cfg, seed: int, *, normalization: dict | None =
         opt = OPTIMIZERS[name]
         settings = getattr(cfg, name)
         t0 = time.perf_counter()
-        if progress is None:
-            res = opt.run(cost, lo, hi, settings, rng, None)
-        else:
-            with progress(settings.generation_count, f"{opt.label} generations") as bar:
-                res = opt.run(cost, lo, hi, settings, rng, lambda _i: bar.update(1))
+        with (progress(settings.generation_count, f"{opt.label} generations") if progress is not None
+              else nullcontext()) as bar:
+            res = opt.run(cost, lo, hi, settings, rng, None if bar is None else (lambda _i: bar.update(1)))
         walls[name] = time.perf_counter() - t0
         counts[name] = cost.evaluations
         runs[name] = res
@@ -224,18 +223,13 @@ def tune_controller(plant: dict, cfg, seed: int, *, normalization: dict | None =
 
     steps: dict[str, list] = {}
     total = sum(len(res.best) for res in runs.values())
-    ctx = progress(total, "step responses") if progress is not None else None
-    bar = ctx.__enter__() if ctx is not None else None
-    try:
+    with (progress(total, "step responses") if progress is not None else nullcontext()) as bar:
         for name, res in runs.items():
             steps[name] = []
             for x in res.best_x:
                 steps[name].append(response(x))
                 if bar is not None:
                     bar.update(1)
-    finally:
-        if ctx is not None:
-            ctx.__exit__(None, None, None)
 
     result: dict = {
         "model_order": plant["order"],
