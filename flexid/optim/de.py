@@ -10,7 +10,7 @@ for ``generations`` generations, the random initial population included, so it s
 
 from __future__ import annotations
 
-from typing import Callable, Literal
+from typing import Annotated, Callable, Literal
 
 import numpy as np
 from pydantic import Field
@@ -22,7 +22,7 @@ from flexid.optim.base import (
     box_bounds,
     evaluate_batch,
 )
-from flexid.schema import Section
+from flexid.schema import EACH_ONE_COSTS, EVERY_GENERATION, Section, cap
 
 __all__ = ["DESettings", "de_arguments", "minimize_de", "run_de"]
 
@@ -30,8 +30,8 @@ __all__ = ["DESettings", "de_arguments", "minimize_de", "run_de"]
 class DESettings(Section):
     """``tune.de``: scipy's differential evolution on the GA's budget."""
 
-    population: int = Field(50, ge=5, description="points per generation (scipy needs at least 5)")
-    generations: int = Field(100, ge=1, description="generations, the initial population included")
+    population: Annotated[int, cap(10_000, EACH_ONE_COSTS)] = Field(50, ge=5, description="points per generation (scipy needs at least 5)")
+    generations: Annotated[int, cap(100_000, EVERY_GENERATION)] = Field(100, ge=1, description="generations, the initial population included")
     mutation: tuple[float, float] = Field((0.5, 1.0), description="dithered differential weight F, drawn per generation from [lo, hi)")
     recombination: float = Field(0.7, ge=0, le=1, description="crossover probability CR")
     strategy: Literal["best1bin", "rand1bin", "currenttobest1bin", "best2bin", "rand2bin"] = Field(
@@ -42,6 +42,11 @@ class DESettings(Section):
     def generation_count(self) -> int:
         """Generations (for progress bars)."""
         return self.generations
+
+    @property
+    def evaluation_count(self) -> int:
+        """Cost evaluations of a run, population × generations (capped by tune)."""
+        return self.population * self.generations
 
 
 def de_arguments(lower, upper, *, population: int, generations: int, rng: np.random.Generator,

@@ -9,7 +9,7 @@ is kept apart, so the reported best cost never rises even with ``elite = 0``.
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import Annotated, Callable
 
 import numpy as np
 from pydantic import Field, model_validator
@@ -21,7 +21,7 @@ from flexid.optim.base import (
     box_bounds,
     evaluate_batch,
 )
-from flexid.schema import Section
+from flexid.schema import EACH_ONE_COSTS, EVERY_GENERATION, Section, cap
 
 __all__ = ["GASettings", "roulette_probabilities", "roulette_select", "crossover", "mutate", "minimize_ga", "run_ga"]
 
@@ -136,8 +136,8 @@ def minimize_ga(
 class GASettings(Section):
     """``tune.ga``: the GA of Sec. 3.1."""
 
-    population: int = Field(50, ge=2, description="chromosomes per generation")
-    generations: int = Field(100, ge=1, description="number of generations")
+    population: Annotated[int, cap(10_000, EACH_ONE_COSTS)] = Field(50, ge=2, description="chromosomes per generation")
+    generations: Annotated[int, cap(100_000, EVERY_GENERATION)] = Field(100, ge=1, description="number of generations")
     crossover_rate: float = Field(0.8, ge=0, le=1, description="probability a selected pair is crossed (eq. 21)")
     mutation_rate: float = Field(0.2, ge=0, le=1, description="probability a gene is mutated (eqs. 22-23)")
     elite: int = Field(1, ge=0, description="best chromosomes copied unchanged into the next generation")
@@ -152,6 +152,11 @@ class GASettings(Section):
     def generation_count(self) -> int:
         """Generations (for progress bars)."""
         return self.generations
+
+    @property
+    def evaluation_count(self) -> int:
+        """Cost evaluations of a run, population × generations (capped by tune)."""
+        return self.population * self.generations
 
 
 def run_ga(f: Objective, lower, upper, s: GASettings, rng: np.random.Generator,

@@ -13,7 +13,7 @@ absorbing wall), so every evaluated point lies inside the bounds.
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import Annotated, Callable
 
 import numpy as np
 from pydantic import Field
@@ -25,7 +25,7 @@ from flexid.optim.base import (
     box_bounds,
     evaluate_batch,
 )
-from flexid.schema import Section
+from flexid.schema import EACH_ONE_COSTS, EVERY_GENERATION, Section, cap
 
 __all__ = ["PSOSettings", "inertia_schedule", "minimize_pso", "run_pso"]
 
@@ -107,8 +107,8 @@ def minimize_pso(
 class PSOSettings(Section):
     """``tune.pso``: the PSO of Sec. 3.2."""
 
-    particles: int = Field(50, ge=2, description="swarm size")
-    iterations: int = Field(100, ge=1, description="number of iterations")
+    particles: Annotated[int, cap(10_000, EACH_ONE_COSTS)] = Field(50, ge=2, description="swarm size")
+    iterations: Annotated[int, cap(100_000, EVERY_GENERATION)] = Field(100, ge=1, description="number of iterations")
     c1: float = Field(2.0, ge=0, description="cognitive coefficient (pull to the particle's best), 1")
     c2: float = Field(2.0, ge=0, description="social coefficient (pull to the swarm's best), 1")
     inertia: tuple[float, float] = Field((0.9, 0.4), description="inertia weight w, linearly from the first to the second value")
@@ -120,6 +120,11 @@ class PSOSettings(Section):
     def generation_count(self) -> int:
         """Iterations (for progress bars)."""
         return self.iterations
+
+    @property
+    def evaluation_count(self) -> int:
+        """Cost evaluations of a run, particles × iterations (capped by tune)."""
+        return self.particles * self.iterations
 
 
 def run_pso(f: Objective, lower, upper, s: PSOSettings, rng: np.random.Generator,

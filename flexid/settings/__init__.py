@@ -27,12 +27,18 @@ from flexid.settings.tune import TuneConfig, tune_model
 STAGES = ("simulate", "identify", "tune", "evaluate")
 
 
+#: a run name (and a config file stem used as one): no leading dot, so "." and ".." cannot leave the runs folder
+NAME_PATTERN = r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$"
+NAME_MAX_LENGTH = 100
+
+
 class Config(Section):
     """The whole run: a name, one seed, and a section per stage."""
 
     name: str | None = Field(
         None,
-        pattern=r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$",  # no leading dot: ".." must not leave the runs folder
+        pattern=NAME_PATTERN,
+        max_length=NAME_MAX_LENGTH,
         description="run folder name under --runs-dir; defaults to the config file's stem",
     )
     seed: int = Field(1, ge=0, le=2**32 - 1, description="one seed drives every random choice of the run")
@@ -74,12 +80,98 @@ def config_model() -> type[Config]:
     return _MODEL["model"]  # type: ignore[return-value]
 
 
+#: deepest nesting of mappings/lists a config may have (the real configs use 3); the YAML composer
+#: recurses per level, so without a bound a few hundred levels end in a RecursionError
+MAX_DEPTH = 50
+#: most values (scalars, lists, mappings) a config may hold once its aliases are expanded: nested
+#: aliases grow exponentially (a 1.4 KB "billion laughs" is 10^9 values) and pydantic walks them all
+MAX_VALUES = 100_000
+
+
+class _LimitError(yaml.YAMLError):
+    """A config that is valid YAML but too deep, too large, or ambiguous (a duplicate key)."""
+
+
 class _Loader(yaml.SafeLoader):
-    """SafeLoader that also reads ``71e9`` and ``1e6`` as floats (YAML 1.2 style).
+    """SafeLoader with bounded nesting and alias expansion, duplicate keys rejected, and YAML 1.2 floats.
 
     PyYAML follows YAML 1.1, where a float needs a dot and a signed exponent, so ``1e6``
-    would arrive as the string "1e6".
+    would arrive as the string "1e6"; here ``71e9`` and ``1e6`` are floats.
     """
+
+    def __init__(self, stream):
+        super().__init__(stream)
+        self._depth = 0
+
+    def compose_node(self, parent, index):
+        self._depth += 1
+        try:
+            if self._depth > MAX_DEPTH:
+                mark = self.peek_event().start_mark
+                raise _LimitError(f"line {mark.line + 1}: nested more than {MAX_DEPTH} levels deep")
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+    def compose_document(self):
+        node = super().compose_document()
+        _check_expanded_size(node)
+        return node
+
+    def construct_mapping(self, node, deep=False):
+        if isinstance(node, yaml.MappingNode):
+            seen: dict = {}
+            for key_node, _ in node.value:
+                if key_node.tag == "tag:yaml.org,2002:merge":
+                    continue
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    first = seen.setdefault(key, key_node.start_mark.line + 1)
+                except TypeError:  # an unhashable key; the constructor reports it
+                    continue
+                if first != key_node.start_mark.line + 1:
+                    raise _LimitError(
+                        f"duplicate key {_short(key)} on lines {first} and {key_node.start_mark.line + 1} "
+                        f"(a key may appear once per mapping)"
+                    )
+        return super().construct_mapping(node, deep=deep)
+
+
+def _check_expanded_size(root) -> None:
+    """Raise :class:`_LimitError` if the document expands to more than :data:`MAX_VALUES` values.
+
+    An alias is a reference to an anchored node, so the composed graph stays small; the size
+    after expansion is computed on the graph with one memoised count per node (depth ≤ MAX_DEPTH).
+    """
+    if root is None:
+        return
+    sizes: dict[int, int] = {}
+
+    def size(node) -> int:
+        key = id(node)
+        if key in sizes:
+            return sizes[key]
+        sizes[key] = 1  # a cycle (recursive alias) counts once here; the constructor handles it
+        total = 1
+        if isinstance(node, yaml.SequenceNode):
+            for child in node.value:
+                total += size(child)
+                if total > MAX_VALUES:
+                    break
+        elif isinstance(node, yaml.MappingNode):
+            for k, v in node.value:
+                total += size(k) + size(v)
+                if total > MAX_VALUES:
+                    break
+        sizes[key] = total
+        return total
+
+    total = size(root)
+    if total > MAX_VALUES:
+        raise _LimitError(
+            f"more than {MAX_VALUES} values once its aliases (*name) are expanded; nested aliases "
+            f"grow exponentially, and no config needs that many"
+        )
 
 
 _FLOAT = re.compile(
@@ -94,11 +186,42 @@ _Loader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT, list("-+0123456
 
 
 def parse_yaml(text: str, source: str = "<config>") -> Any:
-    """Parse YAML text with the project's number rules; errors name ``source``."""
+    """Parse YAML text with the project's number rules and limits; errors name ``source``."""
     try:
         return yaml.load(text, Loader=_Loader)  # noqa: S506 - _Loader is a SafeLoader
+    except _LimitError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
     except yaml.YAMLError as exc:
-        raise ConfigError(f"{source}: not valid YAML: {exc}") from None
+        raise ConfigError(f"{source}: not valid YAML: {_short(str(exc), 400)}") from None
+    except RecursionError:  # a recursive alias (&a [*a]) reached the constructor
+        raise ConfigError(f"{source}: an alias refers to itself (recursive YAML structures are not allowed)") from None
+
+
+#: longest rendering of a value in a message, and most problems listed
+MAX_SHOWN = 80
+MAX_ERROR_LINES = 20
+
+
+def _short(value: Any, most: int = MAX_SHOWN) -> str:
+    """``repr`` of ``value`` (``str`` kept as is), cut to ``most`` characters with the total size."""
+    text = value if isinstance(value, str) and most > MAX_SHOWN else repr(value)
+    if len(text) <= most:
+        return text
+    if isinstance(value, (list, tuple, dict)):
+        size = f"{len(value)} items"
+    else:
+        size = f"{len(text)} characters"
+    return f"{text[:most]}… ({size})"
+
+
+#: loc parts pydantic adds for union members and wrapper validators: not keys the user wrote
+_TAG_PREFIXES = ("function-", "tagged-union", "literal[", "lax-or-strict", "json-or-python", "chain[", "nullable[",
+                 "is-instance[", "constrained-", "list[", "tuple[", "dict[", "union[")
+_TAG_NAMES = {"int", "float", "str", "bool", "none", "list", "tuple", "dict", "set", "bytes"}
+
+
+def _is_tag(part: Any) -> bool:
+    return isinstance(part, str) and (part in _TAG_NAMES or part.startswith(_TAG_PREFIXES) or "[" in part)
 
 
 def _format_location(loc: tuple) -> str:
@@ -111,40 +234,101 @@ def _format_location(loc: tuple) -> str:
     return "".join(parts) or "<root>"
 
 
-def _format_error(err: dict) -> str:
-    # pydantic appends the union/tag branch names to loc; keep only the user's keys
-    loc = tuple(p for p in err["loc"] if not (isinstance(p, str) and p.startswith(("function-", "tagged-union"))))
-    # the excitation union's branch tag (simulate.torque.<kind>.field): keep only the user's keys
-    loc = tuple(p for i, p in enumerate(loc) if not (i and loc[i - 1] == "torque" and p in EXCITATIONS))
-    where = _format_location(loc)
-    kind = err["type"]
-    value = err.get("input")
+_BOUNDS = {"greater_than_equal": "≥ {ge}", "greater_than": "> {gt}", "less_than_equal": "≤ {le}", "less_than": "< {lt}"}
+_KINDS = {"int_type": "an integer", "int_from_float": "an integer", "float_type": "a number", "string_type": "a string",
+          "bool_type": "true or false", "list_type": "a list", "tuple_type": "a list", "dict_type": "a mapping",
+          "model_type": "a mapping", "model_attributes_type": "a mapping", "none_required": "null"}
+
+
+def _requirement(err: dict) -> str:
+    """What the value must be, as a phrase after "must be" (no pydantic vocabulary)."""
+    kind, ctx = err["type"], err.get("ctx") or {}
+    if kind in _BOUNDS:
+        return _BOUNDS[kind].format(**ctx)
+    if kind in _KINDS:
+        return _KINDS[kind]
+    if kind == "too_long":
+        return f"a list of at most {ctx.get('max_length')} items"
+    if kind == "too_short":
+        return f"a list of at least {ctx.get('min_length')} items"
+    if kind == "literal_error":
+        expected = str(ctx.get("expected", ""))
+        return ("one of " + expected) if " or " in expected else expected
+    msg = err["msg"]
+    for prefix in ("Value error, ", "Input should be "):
+        if msg.startswith(prefix):
+            msg = msg[len(prefix):]
+    return msg
+
+
+def _hint(value: Any, kinds: set[str]) -> str:
+    if isinstance(value, bool) and kinds & {"int_type", "float_type"}:
+        return " (true/false is not a number)"
+    if isinstance(value, str) and kinds & {"int_type", "float_type", "bool_type"}:
+        try:
+            float(value)
+            return " (a quoted number is a string: remove the quotes)"
+        except ValueError:
+            pass
+    if isinstance(value, float) and "int_type" in kinds and value.is_integer():
+        return " (write it without a decimal point)"
+    return ""
+
+
+def _format_group(where: str, errs: list[dict]) -> str:
+    """One message for the errors pydantic reports at one user key (several for a union)."""
+    value = errs[0].get("input")
+    kind = errs[0]["type"]
     if kind == "extra_forbidden":
         return f"{where}: unknown key (check the spelling; see configs/paper.yaml for every key)"
     if kind == "missing":
         return f"{where}: required key is missing"
-    msg = err["msg"]
-    ctx = err.get("ctx") or {}
-    bounds = {"greater_than_equal": "≥ {ge}", "greater_than": "> {gt}", "less_than_equal": "≤ {le}", "less_than": "< {lt}"}
-    if kind in bounds:
-        msg = "must be " + bounds[kind].format(**ctx)
-    elif msg.startswith("Value error, "):
-        msg = msg[len("Value error, ") :]
-    if isinstance(value, dict):  # a cross-field check: the message names the keys itself
+    kinds = {e["type"] for e in errs}
+    if len(errs) > 1:  # a union: say every accepted form once
+        reqs: list[str] = []
+        for e in errs:
+            r = _requirement(e)
+            if r not in reqs:
+                reqs.append(r)
+        msg = "must be " + " or ".join(reqs)
+    elif errs[0]["msg"].startswith("Value error, "):
+        msg = errs[0]["msg"][len("Value error, "):]
+    else:
+        msg = "must be " + _requirement(errs[0])
+    if kind in ("too_long", "too_short") and isinstance(value, (list, tuple)):
+        return f"{where}: {msg}, got {len(value)} items"
+    if isinstance(value, dict) or " got " in msg or msg.endswith(" got"):
+        # a cross-field check names the keys itself; a custom check may already show the value
         return f"{where}: {msg}"
-    return f"{where}: {msg}, got {value!r}"
+    return f"{where}: {msg}, got {_short(value)}{_hint(value, kinds)}"
+
+
+def format_errors(errors: list[dict]) -> list[str]:
+    """pydantic errors as one line per offending key, in order, union branches merged."""
+    groups: dict[str, list[dict]] = {}
+    for err in errors:
+        loc = tuple(p for p in err["loc"] if not _is_tag(p))
+        # the excitation union's branch tag (simulate.torque.<kind>.field): keep only the user's keys
+        loc = tuple(p for i, p in enumerate(loc) if not (i and loc[i - 1] == "torque" and p in EXCITATIONS))
+        groups.setdefault(_format_location(loc), []).append(err)
+    return [_format_group(where, errs) for where, errs in groups.items()]
 
 
 def validate_config(data: Any, source: str = "<config>") -> Config:
     """Validate a parsed mapping; raise :class:`ConfigError` listing every problem."""
     if data is None:
-        data = {}
+        raise ConfigError(
+            f"{source}: the file has no keys (it is empty or only comments); write the keys you want, "
+            f"e.g. `name: myrun` (configs/paper.yaml lists every key)"
+        )
     if not isinstance(data, dict):
         raise ConfigError(f"{source}: the top level must be a mapping of keys, got {type(data).__name__}")
     try:
         return config_model().model_validate(data)
     except ValidationError as exc:
-        lines = [_format_error(e) for e in exc.errors(include_url=False)]
+        lines = format_errors(exc.errors(include_url=False))
+        if len(lines) > MAX_ERROR_LINES:
+            lines = lines[:MAX_ERROR_LINES] + [f"… and {len(lines) - MAX_ERROR_LINES} more"]
         raise ConfigError(f"{source}: invalid config\n  " + "\n  ".join(lines)) from None
 
 
@@ -154,7 +338,8 @@ def load_config(path: str | Path) -> tuple[Config, str]:
     Returns
     -------
     config : Config
-        The validated configuration; ``config.name`` is filled from the file stem if unset.
+        The validated configuration; ``config.name`` is filled from the file stem if unset
+        (the stem must then pass the same check as ``name:``).
     text : str
         The file's text, attached verbatim to MCAP artifacts.
     """
@@ -167,7 +352,14 @@ def load_config(path: str | Path) -> tuple[Config, str]:
         raise ConfigError(f"{path}: cannot read config file: {exc}") from None
     config = validate_config(parse_yaml(text, str(path)), str(path))
     if config.name is None:
-        config = config.model_copy(update={"name": path.stem})
+        stem = path.stem
+        if not re.fullmatch(NAME_PATTERN, stem) or len(stem) > NAME_MAX_LENGTH:
+            raise ConfigError(
+                f"{path}: the file name's stem {_short(stem)} is not a valid run name (letters, digits, "
+                f"'_', '.', '-', not starting with a dot, at most {NAME_MAX_LENGTH} characters); "
+                f"rename the file or set `name:` in it"
+            )
+        config = config.model_copy(update={"name": stem})
     return config, text
 
 
@@ -182,4 +374,5 @@ __all__ = [
     "load_config",
     "parse_yaml",
     "validate_config",
+    "format_errors",
 ]

@@ -2,6 +2,6 @@
 
 from __future__ import annotations
 
-from flexid.schema import Section
+from flexid.schema import Section, cap
 
-__all__ = ["Section"]
+__all__ = ["Section", "cap"]

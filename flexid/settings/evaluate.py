@@ -13,8 +13,8 @@ class DisturbanceConfig(Section):
     """Simulink's Repeating Sequence: a periodic piecewise-linear signal through (times, values)."""
 
     kind: Literal["repeating_sequence"] = Field("repeating_sequence", description="disturbance generator")
-    times: list[float] = Field([0.0, 2.0], min_length=2, description="breakpoint times of one period, s, non-decreasing, first 0")
-    values: list[float] = Field([0.0, 2.0], min_length=2, description="values at the breakpoints, control units")
+    times: list[float] = Field([0.0, 2.0], min_length=2, max_length=10_000, description="breakpoint times of one period, s, non-decreasing, first 0")
+    values: list[float] = Field([0.0, 2.0], min_length=2, max_length=10_000, description="values at the breakpoints, control units")
     start: float = Field(0.0, ge=0, description="time the disturbance is switched on, s")
     gain: float = Field(1.0, description="scale applied to the values, 1")
 
@@ -37,7 +37,7 @@ class EvaluateConfig(Section):
     settling_band: float = Field(0.02, gt=0, lt=1, description="settling band as a fraction of the final value")
     rise_limits: tuple[float, float] = Field((0.1, 0.9), description="rise time from the first to the second fraction of the final value")
     response_samples: int = Field(
-        10000, ge=100, description="most samples per signal written to responses.mcap; longer responses are thinned by an integer stride (metrics always use every sample)"
+        10000, ge=100, le=1_000_000, description="most samples per signal written to responses.mcap; longer responses are thinned by an integer stride (metrics always use every sample)"
     )
 
     @field_validator("rise_limits")

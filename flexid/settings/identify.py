@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-from typing import Literal, Union
+from typing import Annotated, Literal, Union
 
 from pydantic import Field, field_validator
 
-from flexid.settings.base import Section
+from flexid.settings.base import Section, cap
 
 Signal = Literal["torque", "hub_angle", "tip_displacement", "tip_deflection"]
 Output = Literal["tip_displacement", "tip_deflection", "hub_angle"]
@@ -15,14 +15,15 @@ Output = Literal["tip_displacement", "tip_deflection", "hub_angle"]
 class IdentifyConfig(Section):
     input: Signal = Field("torque", description="signal of signals.mcap used as the ARX input u")
     output: Output = Field("tip_displacement", description="signal of signals.mcap used as the ARX output y")
-    decimate: int = Field(1, ge=1, description="keep every k-th sample after an anti-aliasing filter, 1 = none")
+    decimate: Annotated[int, cap(10_000, "a larger factor leaves too few samples of any record flexid can simulate")] = Field(
+        1, ge=1, description="keep every k-th sample after an anti-aliasing filter, 1 = none")
     decimation_filter: Literal["zero_phase", "causal"] = Field(
         "zero_phase", description="anti-aliasing FIR before decimating: zero_phase (linear phase, delay removed; 0.1) "
         "or causal (the same FIR, delay kept: equation-error ARX with integrators needs it, docs/identification.md)"
     )
     normalize: bool = Field(True, description="divide u and y by their max |value| (no offset); scales go in model.json")
     split: float = Field(0.5, gt=0, lt=1, description="fraction of samples used for estimation, rest validates (validation: split)")
-    orders: list[int] = Field([2, 4, 6, 8], min_length=1, description="ARX orders to sweep: na' = nb = order")
+    orders: list[int] = Field([2, 4, 6, 8], min_length=1, max_length=50, description="ARX orders to sweep: na' = nb = order")
     delay: int = Field(1, ge=0, le=50, description="nk: b[j] multiplies u(t − nk − j); 0 adds the direct term b0")
     integrators: int = Field(0, ge=0, le=2, description="d: A(q) = (1 − q⁻¹)^d A'(q), A' and B of degree `order`")
     validation: Literal["split", "experiment"] = Field(
@@ -46,7 +47,7 @@ class IdentifyConfig(Section):
     def _orders(cls, v: list[int]) -> list[int]:
         bad = [o for o in v if not 1 <= o <= 50]
         if bad:
-            raise ValueError(f"every order must be an integer in 1..50, got {bad}")
+            raise ValueError(f"every order must be an integer in 1..50 (each order costs an RLS pass), got {bad}")
         if len(set(v)) != len(v):
             raise ValueError(f"orders must not repeat, got {v}")
         return sorted(v)

@@ -26,6 +26,8 @@ from flexid.settings.base import Section
 
 #: samples a run may record: 1e7 one-message-per-sample MCAP records are ~1 GB and ~1 min to write
 MAX_SAMPLES = 10_000_000
+#: most FD node updates (samples × sections) of one simulation; the paper's run is 2.8e6
+MAX_NODE_UPDATES = 1_000_000_000
 
 
 class BeamConfig(Section):
@@ -129,6 +131,11 @@ class SimulateBase(Section):
             raise ValueError(
                 f"duration {self.duration:g} s at time_step {self.time_step:g} s is {self.duration / self.time_step:.3g} "
                 f"samples; at most {MAX_SAMPLES:.0e} are allowed (one MCAP message per sample)"
+            )
+        if self.samples * self.sections > MAX_NODE_UPDATES:
+            raise ValueError(
+                f"{self.samples} samples × {self.sections} sections = {self.samples * self.sections:.3g} FD node updates; "
+                f"at most {MAX_NODE_UPDATES:.0e} are allowed (run time grows with both; shorten duration or use fewer sections)"
             )
         if self.samples < 2:
             raise ValueError(f"duration {self.duration:g} s is shorter than two time steps of {self.time_step:g} s")

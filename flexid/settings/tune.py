@@ -15,6 +15,13 @@ from flexid.control.cost import COSTS
 from flexid.optim import OPTIMIZERS
 from flexid.settings.base import Section
 
+#: most cost evaluations one optimiser may spend (its ``evaluation_count``: population × generations);
+#: the paper's GA and PSO spend 5 000 each
+MAX_EVALUATIONS = 1_000_000
+#: most samples of the tuning horizon (horizon / Ts), checked when the model's Ts is known; the
+#: paper's is 500 000, and evaluate simulates every one of them on the model and the FD beam
+MAX_HORIZON_SAMPLES = 5_000_000
+
 Interval = tuple[float, float]
 
 
@@ -56,6 +63,17 @@ class TuneBase(Section):
         if len(set(v)) != len(v):
             raise ValueError(f"optimizers must not repeat, got {v}")
         return v
+
+    @model_validator(mode="after")
+    def _budget(self) -> "TuneBase":
+        for name in getattr(self, "optimizers", ()):
+            count = getattr(getattr(self, name, None), "evaluation_count", None)
+            if count is not None and count > MAX_EVALUATIONS:
+                raise ValueError(
+                    f"tune.{name} spends {count} cost evaluations (population × generations); at most "
+                    f"{MAX_EVALUATIONS} are allowed (each is a closed-loop simulation over the horizon; the paper uses 5000)"
+                )
+        return self
 
     @field_validator("reference")
     @classmethod
