@@ -14,7 +14,7 @@ from pathlib import Path
 import typer
 
 from flexid import __version__
-from flexid.errors import UserError
+from flexid.errors import ConfigError, UserError
 
 DEFAULT_RUNS_DIR = Path("runs")
 
@@ -36,8 +36,20 @@ app = typer.Typer(
 )
 
 ConfigArg = typer.Argument(..., help="YAML config file (see configs/paper.yaml for every key).", show_default=False)
-RunsDirOpt = typer.Option(DEFAULT_RUNS_DIR, "--runs-dir", help="folder that holds the run folders")
+
+
+def _runs_dir(value) -> Path:
+    if not str(value).strip():
+        raise typer.BadParameter("must name a folder (an empty value would write into the current folder; use '.' for that)")
+    return Path(value)
+
+
+RunsDirOpt = typer.Option(str(DEFAULT_RUNS_DIR), "--runs-dir", help="folder that holds the run folders", parser=_runs_dir)
 QuietOpt = typer.Option(False, "--quiet", "-q", help="no progress bars or tables; errors are still printed")
+WaitOpt = typer.Option(
+    0.0, "--wait", min=0.0, max=86400.0,
+    help="seconds to wait for a run folder another flexid process is working in (0: exit 2 at once, naming it)",
+)
 
 
 def _context(config_path: Path, runs_dir: Path, quiet: bool):
@@ -50,6 +62,20 @@ def _context(config_path: Path, runs_dir: Path, quiet: bool):
     return StageContext(config=config, config_text=text, run=run, quiet=quiet)
 
 
+def _locked(ctx, wait: float, body) -> None:
+    """Run ``body()`` holding the run folder's lock, after repairing what a killed run left."""
+    config_path = ctx.run.config_path
+    with ctx.run.lock(wait, notify=lambda msg: typer.echo(f"waiting: {msg}", err=True)):
+        for line in ctx.run.recover():
+            typer.echo(f"note: {line}", err=True)
+        try:
+            body()
+        except ConfigError as exc:  # raised while running (a key that only the artifacts can check)
+            if not str(exc).startswith(str(config_path)):
+                raise ConfigError(f"{config_path}: {exc}") from None
+            raise
+
+
 def _guarded(fn, *args) -> None:
     """Run ``fn``; user errors become a message and exit 2, anything else exit 1."""
     try:
@@ -57,13 +83,17 @@ def _guarded(fn, *args) -> None:
     except UserError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(exc.exit_code) from None
-    except KeyboardInterrupt:
-        typer.echo("interrupted; artifacts of the unfinished stage were not written", err=True)
+    except KeyboardInterrupt as exc:
+        note = getattr(exc, "stage_note", None) or (
+            "the stage that was running was not committed; its previous artifacts (if any) are unchanged"
+        )
+        typer.echo(f"interrupted: {note}", err=True)
         raise typer.Exit(130) from None
     except typer.Exit:
         raise
     except OSError as exc:  # the file system refused (runs dir is a file, disk full, permissions)
-        typer.echo(f"error: {exc}", err=True)
+        where = f": {exc.filename}" if exc.filename else ""
+        typer.echo(f"error: {exc.strerror or exc}{where}", err=True)
         raise typer.Exit(2) from None
     except Exception:
         typer.echo("internal error (a bug in flexid; please report it with this traceback):", err=True)
@@ -72,11 +102,13 @@ def _guarded(fn, *args) -> None:
 
 
 def _stage_command(stage: str, summary: str):
-    def command(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt, quiet: bool = QuietOpt) -> None:
+    def command(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt, quiet: bool = QuietOpt,
+                wait: float = WaitOpt) -> None:
         def go():
             from flexid.stages import run_stage
 
-            run_stage(_context(config, runs_dir, quiet), stage)
+            ctx = _context(config, runs_dir, quiet)
+            _locked(ctx, wait, lambda: run_stage(ctx, stage))
 
         _guarded(go)
 
@@ -121,13 +153,15 @@ def run(
     runs_dir: Path = RunsDirOpt,
     quiet: bool = QuietOpt,
     force: bool = typer.Option(False, "--force", help="rerun every stage even if its artifacts are current"),
+    wait: float = WaitOpt,
 ) -> None:
     """Run simulate, identify, tune and evaluate; a stage whose artifacts are current (same config section, same input hashes) is skipped, a stale one reruns with everything downstream."""
 
     def go():
         from flexid.stages import pipeline
 
-        pipeline.run(_context(config, runs_dir, quiet), force=force)
+        ctx = _context(config, runs_dir, quiet)
+        _locked(ctx, wait, lambda: pipeline.run(ctx, force=force))
 
     _guarded(go)
 
@@ -146,10 +180,12 @@ def _main(
 
 
 def _terminate(signum, frame):
-    # SIGTERM (CI timeouts, kill) unwinds like Ctrl-C, so a stage removes its temporary files
+    # SIGTERM (CI timeouts, kill) and SIGHUP (a closed terminal or ssh session) unwind like
+    # Ctrl-C, so a stage removes its temporary folder and the lock is released
     raise KeyboardInterrupt
 
 
 def main() -> None:
     signal.signal(signal.SIGTERM, _terminate)
+    signal.signal(signal.SIGHUP, _terminate)
     app()

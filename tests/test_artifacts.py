@@ -114,12 +114,11 @@ def test_missing_stage_names_its_command(tmp_path):
         run.require_current("simulate", config)
 
 
-def test_json_keeps_non_finite_numbers_readable():
+def test_json_writes_non_finite_numbers_as_null():
     import numpy as np
 
-    data = json.loads(to_json_bytes({"a": float("inf"), "b": np.float64("nan"), "c": [np.int64(3), 1.5]}))
-    assert data == {"a": "inf", "b": "nan", "c": [3, 1.5]}
-    assert float(data["a"]) == float("inf")
+    data = json.loads(to_json_bytes({"a": float("inf"), "b": np.float64("nan"), "c": [np.int64(3), 1.5, -np.inf]}))
+    assert data == {"a": None, "b": None, "c": [3, 1.5, None]}
 
 
 def test_leftover_temporaries_are_swept_and_stale_plots_pruned(tmp_path):
@@ -130,8 +129,11 @@ def test_leftover_temporaries_are_swept_and_stale_plots_pruned(tmp_path):
             f.write(b"sig")
         for name in ("a.png", "b.png"):
             out.write_bytes(run.stage_dir("simulate") / "plots" / name, b"png")
-    # a SIGKILLed run leaves a temporary behind; the next run of the stage removes it
+    # a SIGKILLed run leaves a temporary behind; recovery (every command, under the lock) removes it
     (run.stage_dir("simulate") / ".signals.tmp-dead.mcap").write_bytes(b"half")
+    (run.root / ".simulate.tmp-dead").mkdir()
+    run.recover()
+    assert not (run.root / ".simulate.tmp-dead").exists()
     with stage_output(run, "simulate", config, []) as out:
         out.write_json("summary", {})
         with open(out.artifact("signals"), "wb") as f:

@@ -1,18 +1,34 @@
 """Run folders, atomic artifact writing, hashing and manifests (DESIGN.md §3).
 
 This is the one place that binds artifact names to files (the "catalog"): stages ask
-:class:`RunFolder` for paths and write through :class:`StageOutput`, which writes every
-file under a temporary name in the destination folder and moves it into place only when
-the whole stage has succeeded; the manifest is written last. An interrupted stage thus
-leaves the previous artifacts intact and never a half-written file under a real name.
+:class:`RunFolder` for paths and write through :class:`StageOutput`, which builds the whole
+stage folder (artifacts, plots, manifest) in a sibling temporary folder ``.<stage>.tmp-*`` and
+swaps it in by two renames only when the stage has succeeded (docs/artifacts.md):
+
+1. ``<stage>`` → ``.<stage>.old-*`` (if there is a previous stage folder);
+2. ``.<stage>.tmp-*`` → ``<stage>``; then ``.<stage>.old-*`` is removed.
+
+Catchable signals are blocked during the swap. If step 2 fails, step 1 is undone; if the process
+is killed between the two, :meth:`RunFolder.recover` (run by every command, under the run lock)
+renames the previous folder back. At every instant the real name thus holds the previous or the
+new complete stage, or is absent with the previous one beside it under ``.<stage>.old-*``.
+
+A run folder is locked by :meth:`RunFolder.lock` (``flock`` on ``<run>/.flexid.lock``, which
+records the holder) for as long as a command works in it.
 """
 
 from __future__ import annotations
 
+import errno
+import fcntl
 import hashlib
 import json
 import os
 import secrets
+import shutil
+import signal
+import socket
+import sys
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -23,7 +39,7 @@ from typing import Any, Iterator
 import orjson
 
 from flexid import __version__
-from flexid.errors import UpstreamError
+from flexid.errors import UpstreamError, UserError
 
 #: artifact key -> file name, per stage (DESIGN.md §3)
 STAGE_FILES: dict[str, dict[str, str]] = {
@@ -46,6 +62,10 @@ USES_SEED = {"simulate", "tune"}
 
 MANIFEST = "manifest.json"
 PLOTS = "plots"
+LOCK = ".flexid.lock"
+#: version of the artifact layout and JSON conventions; a manifest with another one is stale
+#: (2: non-finite numbers are null beside an explicit status, no longer the strings "inf"/"nan")
+ARTIFACT_FORMAT = 2
 
 
 def sha256_bytes(data: bytes) -> str:
@@ -72,8 +92,9 @@ def sha256_file(path: Path) -> str:
 def to_json_bytes(obj: Any) -> bytes:
     """Canonical JSON (sorted keys, indented) for artifacts people read and diff.
 
-    Non-finite floats are written as the strings "inf", "-inf", "nan" rather than
-    silently becoming null: an unstable model's MSE of +inf stays readable.
+    Non-finite floats are written as null (strings like "inf" would break numeric typing in
+    pandas and MATLAB's ``jsondecode``); every place that can produce one also writes an
+    explicit status beside it (``stable``, ``diverged``, ``settled`` ...).
     """
     return json.dumps(_json_safe(obj), indent=2, sort_keys=True, ensure_ascii=False).encode() + b"\n"
 
@@ -89,11 +110,7 @@ def _json_safe(obj: Any) -> Any:
         return _json_safe(obj.tolist())
     if isinstance(obj, (np.floating, float)):
         v = float(obj)
-        if v != v:
-            return "nan"
-        if v in (float("inf"), float("-inf")):
-            return "inf" if v > 0 else "-inf"
-        return v
+        return v if v - v == 0 else None  # inf - inf and nan - nan are nan
     if isinstance(obj, np.integer):
         return int(obj)
     if isinstance(obj, np.bool_):
@@ -104,8 +121,8 @@ def _json_safe(obj: Any) -> Any:
 
 
 def from_json_float(v: Any) -> float:
-    """Inverse of the non-finite encoding of :func:`to_json_bytes`."""
-    return float(v)  # float("inf"), float("nan") parse the strings
+    """A JSON number of an artifact as a float; null (a non-finite value) becomes nan."""
+    return float("nan") if v is None else float(v)
 
 
 def _temp_name(final: Path) -> Path:
@@ -140,6 +157,40 @@ def parameters_sha256(params: dict) -> str:
     return sha256_bytes(orjson.dumps(params, option=orjson.OPT_SORT_KEYS))
 
 
+class RunLocked(UserError):
+    """Another process works in the run folder."""
+
+
+def _holder_record() -> dict:
+    return {
+        "pid": os.getpid(),
+        "host": socket.gethostname(),
+        "command": " ".join(os.path.basename(a) if i == 0 else a for i, a in enumerate(sys.argv))[:300],
+        "since": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+    }
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # exists, owned by someone else
+        return True
+    return True
+
+
+def _describe_holder(holder: dict | None) -> str:
+    if not holder:
+        return "another process (it has not recorded itself yet)"
+    text = f"PID {holder.get('pid')} on host {holder.get('host')}"
+    if holder.get("command"):
+        text += f" ({holder['command']})"
+    if holder.get("since"):
+        text += f", since {holder['since']}"
+    return text
+
+
 @dataclass(frozen=True)
 class RunFolder:
     """``<runs_dir>/<name>/<stage>/<file>``, and the command that recreates each stage."""
@@ -171,27 +222,47 @@ class RunFolder:
     def relative(self, path: Path) -> str:
         return path.relative_to(self.root).as_posix()
 
-    def read_manifest(self, stage: str) -> dict | None:
+    def load_manifest(self, stage: str) -> tuple[dict | None, str | None]:
+        """``(manifest, problem)``: the parsed manifest, or None and why (None if it is just missing)."""
         path = self.manifest_path(stage)
         try:
-            return json.loads(path.read_text(encoding="utf-8"))
-        except (FileNotFoundError, json.JSONDecodeError, UnicodeDecodeError):
-            return None
+            doc = json.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            return None, None
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            return None, f"{self.relative(path)} is corrupt ({type(exc).__name__}: {str(exc)[:120]})"
+        if not isinstance(doc, dict):
+            return None, f"{self.relative(path)} is corrupt (a JSON {type(doc).__name__}, not an object)"
+        return doc, None
+
+    def read_manifest(self, stage: str) -> dict | None:
+        return self.load_manifest(stage)[0]
 
     def staleness(self, stage: str, config: Any) -> str | None:
         """Why the stage's artifacts are not current for ``config`` (None if they are).
 
-        Current means: a manifest exists; it was made with the same parameters; every
-        output and every input it lists still has the recorded sha256; and every upstream
-        stage is current too.
+        Current means: a readable manifest exists, written by this flexid version in this
+        artifact format; it was made with the same parameters; every output and every input it
+        lists still has the recorded sha256; and every upstream stage is current too.
         """
-        manifest = self.read_manifest(stage)
+        manifest, problem = self.load_manifest(stage)
+        if problem is not None:
+            return f"{stage}: {problem}"
         if manifest is None:
             return f"{stage} has not been run (no {self.relative(self.manifest_path(stage))})"
+        version = manifest.get("flexid_version")
+        if version != __version__:
+            return f"{stage} was written by flexid {version} (this is flexid {__version__})"
+        if manifest.get("artifact_format") != ARTIFACT_FORMAT:
+            return (f"{stage} was written in artifact format {manifest.get('artifact_format', 1)} "
+                    f"(this flexid writes format {ARTIFACT_FORMAT})")
         if manifest.get("config_sha256") != parameters_sha256(stage_parameters(config, stage)):
             return f"{stage} was run with a different '{stage}' config section"
         for kind in ("outputs", "inputs"):
-            for rel, digest in manifest.get(kind, {}).items():
+            entries = manifest.get(kind, {})
+            if not isinstance(entries, dict):
+                return f"{stage}: {self.relative(self.manifest_path(stage))} is corrupt ('{kind}' is not a mapping)"
+            for rel, digest in entries.items():
                 path = self.root / rel
                 if not path.is_file():
                     return f"{stage}: {kind[:-1]} {rel} is missing"
@@ -215,6 +286,132 @@ class RunFolder:
             raise UpstreamError(f"{self.root}: {why}", self.command(first))
         return self.read_manifest(stage)  # type: ignore[return-value]
 
+    # -- recovery and locking ------------------------------------------------------------
+
+    def recover(self) -> list[str]:
+        """Repair what an interrupted or killed command left; call it holding :meth:`lock`.
+
+        * a stage folder that is absent while ``.<stage>.old-*`` exists (killed between the two
+          renames of a commit) gets its previous folder back;
+        * every other ``.<stage>.old-*`` and ``.<stage>.tmp-*`` folder, and every temporary file
+          ``.*.tmp-*`` inside a stage folder, is removed, also when the stage is current.
+
+        Returns a line per repair (the caller may print them).
+        """
+        done: list[str] = []
+        if not self.root.is_dir():
+            return done
+        for stage in STAGE_FILES:
+            folder = self.stage_dir(stage)
+            olds = sorted(self.root.glob(f".{stage}.old-*"), key=lambda p: p.stat().st_mtime, reverse=True)
+            if olds and not folder.exists():
+                os.rename(olds[0], folder)
+                done.append(f"{stage}: restored the previous artifacts from {olds[0].name} (a commit was interrupted)")
+                olds = olds[1:]
+            for leftover in [*olds, *self.root.glob(f".{stage}.tmp-*")]:
+                shutil.rmtree(leftover, ignore_errors=True)
+                if leftover.exists() and not leftover.is_dir():
+                    leftover.unlink(missing_ok=True)
+            if folder.is_dir():
+                for leftover in folder.rglob(".*.tmp-*"):
+                    if leftover.is_file():
+                        leftover.unlink(missing_ok=True)
+        return done
+
+    @contextmanager
+    def lock(self, wait: float = 0.0, notify=None) -> Iterator[None]:
+        """Hold the run folder for this process (``flock`` on ``<run>/.flexid.lock``).
+
+        The lock belongs to the open file, so the kernel releases it when the process ends in
+        any way (SIGKILL included) and the next process takes it over; that also holds for
+        processes in other PID namespaces on the same machine, whose PIDs mean nothing here.
+        The file records the holder (PID, host, command, start) for the message a second
+        process prints. Where the file system refuses ``flock``, the record alone is the lock:
+        it is taken over when its holder was on this host and its PID is gone.
+
+        Parameters
+        ----------
+        wait : float
+            Seconds to wait for a busy lock (0: fail at once), s.
+        notify : callable, optional
+            ``notify(message)`` once when starting to wait.
+
+        Raises
+        ------
+        RunLocked
+            The folder stays busy (exit 2), naming the holder.
+        """
+        self.root.mkdir(parents=True, exist_ok=True)
+        path = self.root / LOCK
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+        try:
+            use_flock = True
+            deadline = time.monotonic() + max(0.0, wait)
+            told = False
+            while True:
+                if use_flock:
+                    try:
+                        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                        break
+                    except BlockingIOError:
+                        pass
+                    except OSError as exc:
+                        if exc.errno not in (errno.ENOLCK, errno.EOPNOTSUPP, errno.EINVAL):
+                            raise
+                        use_flock = False
+                        continue
+                holder = _read_holder(path)
+                if not use_flock and _record_is_stale(holder):
+                    break
+                if time.monotonic() >= deadline:
+                    hint = f"wait for it to finish, or pass --wait SECONDS" if wait <= 0 else f"waited {wait:g} s"
+                    extra = ""
+                    if not use_flock and holder and holder.get("host") != socket.gethostname():
+                        extra = f"; if that process is gone, delete {path}"
+                    raise RunLocked(f"{self.root}: the run folder is in use by {_describe_holder(holder)}; {hint}{extra}")
+                if not told and notify is not None:
+                    notify(f"{self.root}: in use by {_describe_holder(holder)}; waiting up to {wait:g} s")
+                    told = True
+                time.sleep(0.1)
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, json.dumps(_holder_record()).encode(), 0)
+            try:
+                yield
+            finally:
+                os.ftruncate(fd, 0)
+                if use_flock:
+                    fcntl.flock(fd, fcntl.LOCK_UN)
+        finally:
+            os.close(fd)
+
+
+def _read_holder(path: Path) -> dict | None:
+    for _ in range(3):  # a holder may be between truncating the file and writing its record
+        try:
+            text = path.read_text(encoding="utf-8")
+        except OSError:
+            return None
+        if text.strip():
+            try:
+                doc = json.loads(text)
+                return doc if isinstance(doc, dict) else None
+            except json.JSONDecodeError:
+                pass
+        time.sleep(0.02)
+    return None
+
+
+def _record_is_stale(holder: dict | None) -> bool:
+    """Without ``flock``: a missing record, or one of a dead process on this host, is free."""
+    if not holder:
+        return True
+    if holder.get("host") != socket.gethostname():
+        return False  # cannot check another machine's process
+    try:
+        return not _pid_alive(int(holder["pid"]))
+    except (KeyError, TypeError, ValueError):
+        return True
+
 
 def _ancestors(stage: str) -> list[str]:
     """Upstream stages of ``stage``, nearest first."""
@@ -228,23 +425,61 @@ def _ancestors(stage: str) -> list[str]:
     return seen
 
 
+_SWAP_SIGNALS = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
+
+
+def _fsync_dir(path: Path) -> None:
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _carry(src: Path, dst: Path) -> None:
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        os.link(src, dst)  # the old folder keeps its link until the swap succeeded
+    except OSError:
+        shutil.copy2(src, dst)
+
+
 @dataclass
 class StageOutput:
-    """Collects a stage's files under temporary names; :meth:`commit` moves them into place."""
+    """Builds a stage folder in ``.<stage>.tmp-*`` beside the real one; :meth:`commit` swaps it in.
+
+    Paths handed out (:meth:`artifact`, :meth:`plot`, :meth:`temp_path`) are inside the
+    temporary folder, under their final names. ``state`` is ``building``, then ``committed``;
+    or ``restored`` / ``recoverable`` after a failed swap (see the module docstring).
+    """
 
     run: RunFolder
     stage: str
-    _pending: list[tuple[Path, Path]] = field(default_factory=list)
+    building: Path | None = None
+    state: str = "building"
+    last_file: Path | None = None
+    _pending: list[Path] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        if self.building is None:
+            self.building = self.run.root / f".{self.stage}.tmp-{secrets.token_hex(4)}"
 
     @property
     def folder(self) -> Path:
         return self.run.stage_dir(self.stage)
 
     def temp_path(self, final: Path) -> Path:
-        """A temporary path that becomes ``final`` on commit; write to it however you like."""
-        final.parent.mkdir(parents=True, exist_ok=True)
-        tmp = _temp_name(final)
-        self._pending.append((tmp, final))
+        """Where to write the file that becomes ``final`` (a path in the stage folder) on commit."""
+        rel = Path(final).relative_to(self.folder)
+        tmp = self.building / rel
+        tmp.parent.mkdir(parents=True, exist_ok=True)
+        self._pending.append(tmp)
+        self.last_file = Path(final)
         return tmp
 
     def artifact(self, key: str) -> Path:
@@ -267,66 +502,115 @@ class StageOutput:
         self.write_bytes(self.run.path(self.stage, key), text.encode("utf-8"))
 
     def discard(self) -> None:
-        for tmp, _ in self._pending:
-            tmp.unlink(missing_ok=True)
+        """Remove the temporary folder (unless it became the stage folder)."""
+        if self.state != "committed" and self.building is not None:
+            shutil.rmtree(self.building, ignore_errors=True)
         self._pending.clear()
 
-    def sweep_leftovers(self) -> None:
-        """Remove temporary files that a killed earlier run (SIGKILL, power loss) left behind."""
-        if self.folder.is_dir():
-            for leftover in self.folder.rglob(".*.tmp-*"):
-                leftover.unlink(missing_ok=True)
+    def describe(self) -> str:
+        """What an interruption left, true for the current ``state`` (printed by the CLI)."""
+        if self.state == "committed":
+            return f"{self.stage} had been committed just before the interruption"
+        if self.state == "recoverable":
+            return (f"{self.stage} was not committed; its previous artifacts are in {self.run.root}/.{self.stage}.old-* "
+                    f"and the next flexid command on this run puts them back")
+        return f"{self.stage} was not committed; its previous artifacts (if any) are unchanged"
+
+    def _user_files(self) -> list[Path]:
+        """Files of the current stage folder that flexid did not write (kept across the swap)."""
+        if not self.folder.is_dir():
+            return []
+        manifest, _ = self.run.load_manifest(self.stage)
+        written = {self.run.relative(self.run.manifest_path(self.stage))}
+        if manifest is not None and isinstance(manifest.get("outputs"), dict):
+            written |= set(manifest["outputs"])
+        else:  # no record of what flexid wrote: keep everything but the named artifacts
+            written |= {f"{self.stage}/{name}" for name in STAGE_FILES[self.stage].values()}
+        return [p for p in self.folder.rglob("*")
+                if p.is_file() and not p.name.startswith(".") and self.run.relative(p) not in written]
 
     def commit(self, manifest: dict) -> None:
-        for tmp, _ in self._pending:
+        for tmp in self._pending:
             if not tmp.is_file():
                 raise RuntimeError(f"stage {self.stage} reserved {tmp.name} but never wrote it")
             with open(tmp, "rb") as f:
                 os.fsync(f.fileno())
-        outputs = {}
-        for tmp, final in self._pending:
-            os.replace(tmp, final)
-            outputs[self.run.relative(final)] = sha256_file(final)
+        outputs = {f"{self.stage}/{tmp.relative_to(self.building).as_posix()}": sha256_file(tmp) for tmp in self._pending}
         self._pending.clear()
-        # a plot an earlier run drew but this one did not (e.g. a plant dropped) would otherwise
-        # stay beside the current ones, looking current
-        plots = self.folder / PLOTS
-        if plots.is_dir():
-            for old in plots.iterdir():
-                if old.is_file() and self.run.relative(old) not in outputs:
-                    old.unlink()
+        for user in self._user_files():
+            rel = user.relative_to(self.folder)
+            if f"{self.stage}/{rel.as_posix()}" not in outputs:
+                _carry(user, self.building / rel)
         manifest["outputs"] = dict(sorted(outputs.items()))
-        atomic_write_bytes(self.run.manifest_path(self.stage), to_json_bytes(manifest))
+        with open(self.building / MANIFEST, "wb") as f:
+            f.write(to_json_bytes(manifest))
+            f.flush()
+            os.fsync(f.fileno())
+        for d in {self.building, *(p.parent for p in self.building.rglob("*") if p.is_file())}:
+            _fsync_dir(d)
+        self._swap()
+
+    def _swap(self) -> None:
+        old = self.run.root / f".{self.stage}.old-{secrets.token_hex(4)}"
+        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, _SWAP_SIGNALS)
+        try:
+            had_old = self.folder.exists()
+            if had_old:
+                os.rename(self.folder, old)
+            try:
+                os.rename(self.building, self.folder)
+            except BaseException:
+                if had_old:
+                    try:
+                        os.rename(old, self.folder)
+                        self.state = "restored"
+                    except BaseException:
+                        self.state = "recoverable"
+                raise
+            self.state = "committed"
+            _fsync_dir(self.run.root)
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+        if had_old:
+            shutil.rmtree(old, ignore_errors=True)
 
 
 @contextmanager
 def stage_output(
     run: RunFolder, stage: str, config: Any, inputs: list[Path], started: tuple[float, float] | None = None
 ) -> Iterator[StageOutput]:
-    """Write a stage's artifacts atomically and record its manifest.
+    """Write a stage's artifacts as one folder and record its manifest (all or nothing).
 
     Inputs are hashed before the stage body runs, so the manifest records what was read.
-    On any exception every temporary file is removed and the previous artifacts stay.
-    ``started`` = (epoch s, perf_counter s) when the stage began, if before this call (the
-    manifest's start and wall time then cover the computation too, not only the writing).
+    On any exception the temporary folder is removed and the previous stage folder stays;
+    a ``KeyboardInterrupt`` gets a ``stage_note`` attribute saying so (see
+    :meth:`StageOutput.describe`), and an ``OSError`` without a file name (a full disk)
+    gets the file being written. ``started`` = (epoch s, perf_counter s) when the stage began,
+    if before this call (the manifest's start and wall time then cover the computation too).
     """
     started, t0 = started if started is not None else (time.time(), time.perf_counter())
     params = stage_parameters(config, stage)
     manifest = {
         "stage": stage,
         "flexid_version": __version__,
+        "artifact_format": ARTIFACT_FORMAT,
         "config": params,
         "config_sha256": parameters_sha256(params),
         "seed": config.seed,
         "inputs": {run.relative(p): sha256_file(p) for p in sorted(inputs)},
         "started_at": datetime.fromtimestamp(started, timezone.utc).isoformat(timespec="seconds"),
     }
+    run.root.mkdir(parents=True, exist_ok=True)
     out = StageOutput(run, stage)
-    out.sweep_leftovers()
+    out.building.mkdir()
     try:
         yield out
-    except BaseException:
+        manifest["wall_time_s"] = round(time.perf_counter() - t0, 3)
+        out.commit(manifest)
+    except BaseException as exc:
         out.discard()
+        if isinstance(exc, KeyboardInterrupt):
+            exc.stage_note = out.describe()  # type: ignore[attr-defined]
+        elif isinstance(exc, OSError) and exc.filename is None and out.last_file is not None:
+            raise OSError(exc.errno, f"{exc.strerror} (writing {out.last_file})") from exc
         raise
-    manifest["wall_time_s"] = round(time.perf_counter() - t0, 3)
-    out.commit(manifest)
