@@ -153,7 +153,9 @@ def test_malformed_upstream_json_is_an_upstream_error(tmp_path):
     with pytest.raises(UpstreamError, match="expected a JSON object.*\n.*flexid identify"):
         ctx.read_json("identify", "model")
     path.write_text('{"sample_time": "fast"}')
-    doc = ctx.read_json("identify", "model")
+    with pytest.raises(UpstreamError, match="model.json: unexpected content\n(.*\n)*  sample_time: must be a number, got 'fast'"):
+        ctx.read_json("identify", "model")
+    doc = {"sample_time": "fast"}
     with pytest.raises(UpstreamError, match="model.json: unexpected content .*ValueError"):
         with ctx.parsing("identify", "model"):
             float(doc["sample_time"])

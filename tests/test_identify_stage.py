@@ -191,7 +191,7 @@ def test_too_few_samples_and_constant_input_are_refused(run, tmp_path):
     shutil.rmtree(tmp_path / "runs")
 
 
-def test_a_diverging_model_is_reported_with_inf_not_a_crash():
+def test_a_diverging_model_is_reported_with_null_and_status_not_a_crash():
     import dataclasses
 
     from flexid.ident.arx import ArxModel, simulate
@@ -211,7 +211,8 @@ def test_a_diverging_model_is_reported_with_inf_not_a_crash():
     assert result.best_fit is good
     model = json.loads(to_json_bytes(model_dict(result, IdentifyConfig(orders=[2, 3]), {})))
     entry = model["sweep"][1]
-    assert entry["mse_simulation"] == "inf" and entry["fit_percent"] == "-inf" and entry["stable"] is False
-    assert float(entry["mse_simulation"]) == np.inf  # the documented way to read it back
+    # non-finite metrics are null beside an explicit status
+    assert entry["mse_simulation"] is None and entry["fit_percent"] is None
+    assert entry["stable"] is False and entry["diverged"] is True
     assert any("diverges" in w for w in model["warnings"])
     assert " inf " in sweep_table(result)

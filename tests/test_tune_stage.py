@@ -180,13 +180,13 @@ def test_missing_identify_names_the_command(tmp_path):
     assert r.exit_code == 2 and "flexid simulate" in r.output and "Traceback" not in r.output
 
 
-def test_select_plant_refuses_a_diverged_sweep_entry_and_parses_inf_strings():
-    from flexid.errors import DataError
+def test_select_plant_refuses_a_diverged_sweep_entry_written_as_null():
+    from flexid.errors import ConfigError
     from flexid.stages.tune import select_plant
 
     model = {"order": 2, "nk": 1, "a": [-1.5, 0.6], "b": [0.1, 0.05], "sample_time": 0.01,
-             "sweep": [{"order": 2, "a": [-1.5, 0.6], "b": [0.1, 0.05]}, {"order": 4, "a": ["inf", 0, 0, 0], "b": [1, 1, 1, 1]}]}
+             "sweep": [{"order": 2, "a": [-1.5, 0.6], "b": [0.1, 0.05]}, {"order": 4, "a": [None, 0, 0, 0], "b": [1, 1, 1, 1]}]}
     p = select_plant(model, 2, "model.json", "flexid identify x")
     assert p["order"] == 2 and p["a"].tolist() == [-1.5, 0.6] and p["sample_time"] == 0.01
-    with pytest.raises(DataError, match="tune.model_order"):
+    with pytest.raises(ConfigError, match="tune.model_order"):
         select_plant(model, 4, "model.json", "flexid identify x")

@@ -541,4 +541,5 @@ def lightly_damped_modes(freqs_hz, damping_ratios) -> list[float]:
     An ARX fit also returns heavily damped pairs that shape the noise or the zeros, and it splits
     the rigid body's double pole at z = 1 into a pair at a few mHz; model.json keeps them all.
     """
-    return [float(f) for f, z in zip(freqs_hz, damping_ratios) if z < MODE_DAMPING_MAX and f > MODE_FREQUENCY_MIN]
+    return [float(f) for f, z in zip(freqs_hz, damping_ratios)
+            if f is not None and z is not None and z < MODE_DAMPING_MAX and f > MODE_FREQUENCY_MIN]

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Iterator
 
+from flexid.documents import validate_document
 from flexid.errors import UpstreamError
 from flexid.progress import Progress, progress
 from flexid.settings import Config
@@ -57,7 +58,11 @@ class StageContext:
         return McapSource(self.run.path(stage, key), self.run.command(stage))
 
     def read_json(self, stage: str, key: str) -> dict:
-        """An upstream JSON artifact; missing or corrupt is an :class:`UpstreamError` naming the command."""
+        """An upstream JSON artifact, checked against :data:`flexid.documents.DOCUMENTS`.
+
+        Missing, corrupt or invalid content is an :class:`UpstreamError` naming the file, the key
+        and the command that recreates it.
+        """
         path = self.run.path(stage, key)
         try:
             doc = json.loads(path.read_text(encoding="utf-8"))
@@ -67,6 +72,10 @@ class StageContext:
             raise UpstreamError(f"{path}: corrupt JSON ({exc})", self.run.command(stage)) from None
         if not isinstance(doc, dict):
             raise UpstreamError(f"{path}: expected a JSON object, got {type(doc).__name__}", self.run.command(stage))
+        problems = validate_document(stage, key, doc)
+        if problems:
+            shown = problems[:10] + ([f"… and {len(problems) - 10} more"] if len(problems) > 10 else [])
+            raise UpstreamError(f"{path}: unexpected content\n  " + "\n  ".join(shown), self.run.command(stage))
         return doc
 
     @contextmanager

@@ -161,6 +161,9 @@ def _summarise(runs, poles, dc, margins, r0, cfg, Ts, cost_kind, fd: bool, y_sca
     report["spectral_radius"] = rho
     report["dc_gain"] = dc
     report["margins"] = margins.as_dict()
+    # an infinite margin (no crossover) is written as null: say which crossovers exist
+    report["margins"]["phase_crossover"] = bool(np.isfinite(margins.phase_crossover_hz))
+    report["margins"]["gain_crossover"] = bool(np.isfinite(margins.gain_crossover_hz))
     if fd:
         report["reference_m"] = r0 * y_scale
     return report
@@ -225,7 +228,7 @@ def run(ctx: StageContext) -> None:
     with ctx.progress(len(optimizers) * len(cfg.plants), "evaluate") as bar:
         for opt in optimizers:
             controllers[opt] = {"gains": dict(zip(("kp", "ki", "kd"), gains[opt])),
-                                "tuned_cost": from_json_float(result[opt].get("cost", "nan"))}
+                                "tuned_cost": from_json_float(result[opt].get("cost"))}
             for plant in cfg.plants:
                 if plant == "model":
                     runs, poles, dc, mg = _model_plant(a, b, gains[opt], N, Ts, r, d, cfg, cost_kind, u_scale)

@@ -6,7 +6,8 @@ writes ``identify/model.json``, ``identify/fit.mcap`` and ``identify/plots/``.
 * ``model.json``: the selected order (DESIGN.md §3 keys) and a ``sweep`` entry per order
   with its coefficients, poles, modal frequencies and validation metrics. ``a``/``b`` map
   the normalised input u/u_scale to the normalised output y/y_scale; MSE, AIC and FPE are
-  in those normalised units. Non-finite values are written as the strings "inf"/"-inf".
+  in those normalised units. A non-finite value is written as null; ``stable`` and ``diverged``
+  (the free-run simulation blew up) say why.
 * ``fit.mcap``: topic ``/fit`` (+ ``/fit/blocks``), one message per validation sample of
   the selected order, in physical units (y in the output's unit): ``t`` (record time, s),
   ``y``, ``y_one_step``, ``y_simulated``, ``error`` = y − y_one_step, ``error_simulated``
@@ -96,7 +97,7 @@ def model_dict(result: Sweep, cfg, summary: dict) -> dict:
     natural = [float(f) for f in summary.get("natural_frequencies_hz", [])]
     entry = _entry(best, data, natural)
     out = {k: entry[k] for k in ("order", "na", "nb", "nk", "a", "b", "b_physical", "poles", "modal_frequencies_hz",
-                                 "damping_ratios", "stable", "mse_one_step", "mse_simulation", "fit_percent", "aic", "fpe",
+                                 "damping_ratios", "stable", "diverged", "mse_one_step", "mse_simulation", "fit_percent", "aic", "fpe",
                                  "modes", "condition_number")}
     out.update(
         {

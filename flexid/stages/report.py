@@ -54,8 +54,17 @@ def fmt(v: Any, digits: int = 4) -> str:
 
 
 def metric_cell(entry: dict, key: str) -> str:
-    """A metric of a loop for a table; an unstable loop's growing response has no meaningful value."""
-    return fmt(entry.get(key)) if entry.get("stable", True) else "diverges"
+    """A metric of a loop for a table; an unstable loop's growing response has no meaningful value.
+
+    A non-finite metric is null in the JSON artifacts; its status key says why.
+    """
+    if not entry.get("stable", True):
+        return "diverges"
+    if key == "settling_time" and entry.get("settled") is False:
+        return "not settled"
+    if key == "rise_time" and entry.get("rose") is False:
+        return "does not rise"
+    return fmt(entry.get(key))
 
 
 def _table(header: Iterable[str], rows: Iterable[Iterable[Any]]) -> str:

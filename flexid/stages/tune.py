@@ -30,6 +30,7 @@ from flexid.control.pid import check_filter_coefficient
 from flexid.control.step_cost import StepCost
 from flexid.errors import ConfigError, DataError, UpstreamError
 from flexid.optim import OPTIMIZERS, OptimResult
+from flexid.settings.tune import MAX_HORIZON_SAMPLES
 from flexid.stages import StageContext
 from flexid.store.artifacts import from_json_float
 
@@ -97,7 +98,7 @@ def select_plant(model: dict, order, path, command) -> dict:
     except KeyError as exc:
         raise UpstreamError(f"{path}: missing key {exc}", command) from None
     if not (np.isfinite(a).all() and np.isfinite(b).all()):
-        raise DataError(
+        raise ConfigError(
             f"tune.model_order: the order-{sel_order} model in {path} has non-finite coefficients "
             f"(its RLS diverged); choose another order"
         )
@@ -133,6 +134,11 @@ def run(ctx: StageContext) -> None:
     K = int(round(cfg.horizon / Ts))
     if K < 2:
         raise ConfigError(f"tune.horizon: {cfg.horizon:g} s is shorter than two samples of the model ({Ts:g} s)")
+    if K > MAX_HORIZON_SAMPLES:
+        raise ConfigError(
+            f"tune.horizon: {cfg.horizon:g} s is {K} samples of the model's Ts = {Ts:g} s; at most "
+            f"{MAX_HORIZON_SAMPLES} are allowed (evaluate simulates every sample on the model and the FD beam)"
+        )
     lo = np.array([cfg.bounds.kp[0], cfg.bounds.ki[0], cfg.bounds.kd[0]])
     hi = np.array([cfg.bounds.kp[1], cfg.bounds.ki[1], cfg.bounds.kd[1]])
 

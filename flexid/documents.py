@@ -1,0 +1,197 @@
+"""What the JSON artifacts must contain to be read: a pydantic model per upstream document.
+
+A stage reads ``summary.json``, ``model.json``, ``result.json`` (and scripts ``report.json``)
+through :func:`validate_document` (via :meth:`flexid.stages.StageContext.read_json`), so a file
+whose hash matches its manifest but whose content is wrong (edited by hand, written by another
+tool) is an error naming the file and the key, exit 2, and never a crash deep in the numerics.
+
+The models check the keys the readers use (DESIGN.md §3) and allow any other key. Numbers are
+strict (a string such as ``"nan"`` is not a number) and finite; ``null`` stands for a non-finite
+metric, beside its status key (``stable``, ``diverged``, ``settled`` ...). Coefficients and gains
+are bounded by :data:`MAX_COEFFICIENT`.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Optional
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+#: largest |coefficient| or |gain| accepted: the largest coefficient of a degree-50 polynomial
+#: with every root in the unit disk is C(50, 25) ≈ 1.3e14; beyond that the loop simulations overflow
+MAX_COEFFICIENT = 1e15
+
+Coefficient = Annotated[float, Field(ge=-MAX_COEFFICIENT, le=MAX_COEFFICIENT)]
+Positive = Annotated[float, Field(gt=0)]
+NonNegative = Annotated[float, Field(ge=0)]
+Metric = Optional[float]  # null: not finite (see the status key beside it)
+
+
+class Document(BaseModel):
+    model_config = ConfigDict(extra="allow", strict=True, allow_inf_nan=False, frozen=True)
+
+
+class Beam(Document):
+    length: Positive
+    flexural_rigidity: Positive
+    mass_per_length: Positive
+    hub_inertia: Positive
+    payload_mass: NonNegative
+
+
+class Summary(Document):
+    """``simulate/summary.json``."""
+
+    natural_frequencies_hz: list[NonNegative]
+    sample_time: Positive
+    samples: int = Field(ge=2)
+    lambda_squared: NonNegative
+    rigid_body_inertia: Positive
+    sections: int = Field(ge=1, le=2000)
+    damping_ratio: float = Field(0.0, ge=0, lt=1)
+    beam: Beam
+
+
+class Normalization(Document):
+    u_scale: Positive
+    y_scale: Positive
+
+
+class SweepEntry(Document):
+    order: int = Field(ge=1)
+    na: int = Field(ge=0)
+    nb: int = Field(ge=1)
+    nk: int = Field(ge=0)
+    a: list[Optional[Coefficient]]  # null: the RLS of this order diverged
+    b: list[Optional[Coefficient]]
+    mse_one_step: Metric
+    mse_simulation: Metric
+    fit_percent: Metric
+    aic: Metric
+    fpe: Metric
+
+    @model_validator(mode="after")
+    def _lengths(self) -> "SweepEntry":
+        _check_lengths(self)
+        return self
+
+
+class Model(Document):
+    """``identify/model.json``: the selected ARX model and the sweep."""
+
+    order: int = Field(ge=1)
+    na: int = Field(ge=0)
+    nb: int = Field(ge=1)
+    nk: int = Field(ge=0)
+    a: list[Coefficient]
+    b: list[Coefficient]
+    sample_time: Positive
+    normalization: Normalization
+    sweep: list[SweepEntry] = Field(min_length=1)
+    decimate: int = Field(1, ge=1)
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "Model":
+        _check_lengths(self)
+        orders = [e.order for e in self.sweep]
+        if self.order not in orders:
+            raise ValueError(f"order {self.order} is not one of the sweep's orders {orders}")
+        return self
+
+
+def _check_lengths(doc) -> None:
+    if doc.na is not None and len(doc.a) != doc.na:
+        raise ValueError(f"a has {len(doc.a)} coefficients but na = {doc.na}")
+    if doc.nb is not None and len(doc.b) != doc.nb:
+        raise ValueError(f"b has {len(doc.b)} coefficients but nb = {doc.nb}")
+
+
+class Controller(Document):
+    kp: Coefficient
+    ki: Coefficient
+    kd: Coefficient
+    cost: Optional[NonNegative]  # null: no stable loop was found
+    evaluations: int = Field(ge=0)
+    history: list[Optional[NonNegative]]
+    seed: int = Field(ge=0)
+
+
+class Result(Document):
+    """``tune/result.json``: the tuned controllers and the plant they were tuned on."""
+
+    model_order: Optional[int] = Field(None, ge=1)
+    na: Optional[int] = Field(None, ge=0)
+    nb: Optional[int] = Field(None, ge=1)
+    nk: Optional[int] = Field(None, ge=1)
+    a: list[Coefficient]
+    b: list[Coefficient]
+    sample_time: Positive
+    filter_coefficient: Positive
+    horizon: Positive
+    samples: Optional[int] = Field(None, ge=2)
+    reference: float
+    cost: str = "mse"
+    ga: Optional[Controller] = None
+    pso: Optional[Controller] = None
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "Result":
+        _check_lengths(self)
+        from flexid.settings.tune import MAX_HORIZON_SAMPLES
+
+        if self.samples is not None and self.samples > MAX_HORIZON_SAMPLES:
+            raise ValueError(f"samples = {self.samples} exceeds the {MAX_HORIZON_SAMPLES} a horizon may have")
+        if self.reference == 0:
+            raise ValueError("reference must be non-zero")
+        return self
+
+
+class Loop(Document):
+    rise_time: Metric
+    overshoot_percent: Metric
+    settling_time: Metric
+    peak: Metric
+    peak_time: Metric
+    steady_state_error: Metric
+    cost: Metric
+    stable: bool
+    settled: bool
+    disturbed: dict
+
+
+class ControllerReport(Document):
+    gains: dict[str, float]
+    model: Optional[Loop] = None
+    fd: Optional[Loop] = None
+
+
+class Report(Document):
+    """``evaluate/report.json``."""
+
+    controllers: dict[str, ControllerReport]
+    plants: list[str]
+    optimizers: list[str]
+    sample_time: Positive
+
+
+#: (stage, artifact key) -> its model
+DOCUMENTS: dict[tuple[str, str], type[Document]] = {
+    ("simulate", "summary"): Summary,
+    ("identify", "model"): Model,
+    ("tune", "result"): Result,
+    ("evaluate", "report"): Report,
+}
+
+
+def validate_document(stage: str, key: str, doc: Any) -> list[str]:
+    """Problems of a parsed JSON artifact, one line per key (empty if it is valid or has no model)."""
+    model = DOCUMENTS.get((stage, key))
+    if model is None:
+        return []
+    try:
+        model.model_validate(doc)
+    except ValidationError as exc:
+        from flexid.settings import format_errors
+
+        return format_errors(exc.errors(include_url=False))
+    return []
