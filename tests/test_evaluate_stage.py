@@ -186,9 +186,45 @@ def test_unstable_controller_is_reported_not_a_crash(upstream, tmp_path):
         entry = report["controllers"]["ga"][plant]
         assert entry["stable"] is False
         assert entry["spectral_radius"] >= 1
-    assert "NaN" not in text and "Infinity" not in text  # non-finite values are the strings "inf"/"nan"
+    assert "NaN" not in text and "Infinity" not in text  # non-finite values are null
     md = ctx.run.path("evaluate", "report_md").read_text()
     assert "**unstable**" in md and "diverges" in md
+
+
+def _strings(doc, path=""):
+    """Every string value in a JSON document, with its dotted path."""
+    if isinstance(doc, dict):
+        for k, v in doc.items():
+            yield from _strings(v, f"{path}.{k}" if path else k)
+    elif isinstance(doc, list):
+        for i, v in enumerate(doc):
+            yield from _strings(v, f"{path}[{i}]")
+    elif isinstance(doc, str):
+        yield path, doc
+
+
+def test_non_finite_values_are_null_beside_a_status(upstream, tmp_path):
+    """Issue 10 item 14: no "inf"/"nan" strings (pandas and MATLAB's jsondecode type them as text)."""
+    from flexid.documents import Report
+
+    shutil.copytree(upstream / "runs", tmp_path / "runs")
+    ctx = _ctx(tmp_path, SMALL)
+    _fake_tune(ctx, {"ga": (0.5, 10.0, 0.0), "pso": GOOD["pso"]})  # ga diverges: its metrics are not finite
+    evaluate_stage.run(ctx)
+    for stage, key in (("simulate", "summary"), ("identify", "model"), ("tune", "result"), ("evaluate", "report")):
+        doc = json.loads(ctx.run.path(stage, key).read_text())
+        bad = [(where, v) for where, v in _strings(doc) if v.lower().lstrip("+-") in ("inf", "nan", "infinity")]
+        assert not bad, f"{stage}/{key}: {bad[:5]}"
+    report = json.loads(ctx.run.path("evaluate", "report").read_text())
+    Report.model_validate(report)  # DESIGN.md §3 keys present (null allowed for a non-finite metric)
+    ga = report["controllers"]["ga"]["model"]
+    assert ga["stable"] is False and ga["settled"] is False
+    assert ga["settling_time"] is None and ga["steady_state_error"] is None
+    for key in ("rise_time", "overshoot_percent", "settling_time", "peak", "peak_time", "steady_state_error", "cost"):
+        assert key in ga and key in ga["disturbed"]
+    pso = report["controllers"]["pso"]["model"]
+    assert pso["stable"] is True and isinstance(pso["settling_time"], float) and pso["settled"] is True
+    assert set(pso["margins"]) >= {"gain_margin", "phase_margin_deg", "phase_crossover", "gain_crossover"}
 
 
 def test_missing_tune_names_the_command(upstream, tmp_path):

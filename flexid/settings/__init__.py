@@ -85,7 +85,7 @@ def config_model() -> type[Config]:
 MAX_DEPTH = 50
 #: most values (scalars, lists, mappings) a config may hold once its aliases are expanded: nested
 #: aliases grow exponentially (a 1.4 KB "billion laughs" is 10^9 values) and pydantic walks them all
-MAX_VALUES = 100_000
+MAX_VALUES = 1_000_000
 
 
 class _LimitError(yaml.YAMLError):
@@ -150,8 +150,12 @@ def _check_expanded_size(root) -> None:
     def size(node) -> int:
         key = id(node)
         if key in sizes:
+            if sizes[key] < 0:
+                mark = node.start_mark
+                raise _LimitError(f"line {mark.line + 1}: an alias refers to the structure that contains it "
+                                  f"(recursive structures are not allowed)")
             return sizes[key]
-        sizes[key] = 1  # a cycle (recursive alias) counts once here; the constructor handles it
+        sizes[key] = -1  # in progress: meeting it again below means a cycle
         total = 1
         if isinstance(node, yaml.SequenceNode):
             for child in node.value:
@@ -169,8 +173,8 @@ def _check_expanded_size(root) -> None:
     total = size(root)
     if total > MAX_VALUES:
         raise _LimitError(
-            f"more than {MAX_VALUES} values once its aliases (*name) are expanded; nested aliases "
-            f"grow exponentially, and no config needs that many"
+            f"more than {MAX_VALUES} values, counting each alias (*name) as the structure it stands for; "
+            f"nested aliases grow exponentially, and no config needs that many"
         )
 
 
@@ -200,6 +204,7 @@ def parse_yaml(text: str, source: str = "<config>") -> Any:
 #: longest rendering of a value in a message, and most problems listed
 MAX_SHOWN = 80
 MAX_ERROR_LINES = 20
+MAX_LINE = 400
 
 
 def _short(value: Any, most: int = MAX_SHOWN) -> str:
@@ -209,6 +214,8 @@ def _short(value: Any, most: int = MAX_SHOWN) -> str:
         return text
     if isinstance(value, (list, tuple, dict)):
         size = f"{len(value)} items"
+    elif isinstance(value, str):
+        size = f"{len(value)} characters"
     else:
         size = f"{len(text)} characters"
     return f"{text[:most]}… ({size})"
@@ -240,13 +247,21 @@ _KINDS = {"int_type": "an integer", "int_from_float": "an integer", "float_type"
           "model_type": "a mapping", "model_attributes_type": "a mapping", "none_required": "null"}
 
 
+def _number(v: Any) -> str:
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
 def _requirement(err: dict) -> str:
     """What the value must be, as a phrase after "must be" (no pydantic vocabulary)."""
     kind, ctx = err["type"], err.get("ctx") or {}
     if kind in _BOUNDS:
-        return _BOUNDS[kind].format(**ctx)
+        return _BOUNDS[kind].format(**{k: _number(v) for k, v in ctx.items()})
     if kind in _KINDS:
         return _KINDS[kind]
+    if kind == "string_too_long":
+        return f"at most {ctx.get('max_length')} characters"
+    if kind == "string_pattern_mismatch":
+        return f"a string matching {ctx.get('pattern')}"
     if kind == "too_long":
         return f"a list of at most {ctx.get('max_length')} items"
     if kind == "too_short":
@@ -311,7 +326,9 @@ def format_errors(errors: list[dict]) -> list[str]:
         # the excitation union's branch tag (simulate.torque.<kind>.field): keep only the user's keys
         loc = tuple(p for i, p in enumerate(loc) if not (i and loc[i - 1] == "torque" and p in EXCITATIONS))
         groups.setdefault(_format_location(loc), []).append(err)
-    return [_format_group(where, errs) for where, errs in groups.items()]
+    lines = [_format_group(where, errs) for where, errs in groups.items()]
+    # a custom check may quote a long value itself: keep every line readable
+    return [line if len(line) <= MAX_LINE else line[:MAX_LINE] + f"… ({len(line)} characters)" for line in lines]
 
 
 def validate_config(data: Any, source: str = "<config>") -> Config:

@@ -1,0 +1,422 @@
+"""Reliability under concurrent, interrupted, killed and hostile use (issue 10, items 1-9; 14 is in
+test_evaluate_stage.py). One test (or one small group) per item; each failed on 0.1.
+
+Subprocess timeouts here are hang guards (a hostile input that runs until killed), not performance
+assertions: they are far above the fraction of a second the checks take.
+"""
+
+from __future__ import annotations
+
+import errno
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import typer
+
+from flexid.artifacts import RunFolder, sha256_file, stage_output
+from flexid.errors import ConfigError
+from flexid.settings import load_config, parse_yaml, validate_config
+from tests.small_config import small_config
+
+REPO = Path(__file__).resolve().parents[1]
+
+SMALL = small_config("hard", 4, """
+tune:
+  filter_coefficient: 10.0
+  horizon: 5.0
+  bounds: {kp: [0, 5], ki: [0, 2], kd: [0, 1]}
+  ga: {population: 8, generations: 4}
+  pso: {particles: 8, iterations: 4}
+evaluate:
+  plants: [model]
+""")
+
+
+def _flexid(*args: str, cwd: Path, timeout: float = 120) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    return subprocess.run([sys.executable, "-m", "flexid", *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=timeout, env=env)
+
+
+def _listing(folder: Path) -> dict[str, bytes]:
+    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def full_run(tmp_path_factory):
+    """The small config run through every stage once; tests copy it before changing anything."""
+    tmp = tmp_path_factory.mktemp("hardening")
+    (tmp / "hard.yaml").write_text(SMALL)
+    proc = _flexid("run", "hard.yaml", "--runs-dir", "out", "-q", cwd=tmp)
+    assert proc.returncode == 0, proc.stderr
+    return tmp
+
+
+def _copy(full_run: Path, tmp_path: Path) -> Path:
+    shutil.copytree(full_run / "out", tmp_path / "out")
+    shutil.copy(full_run / "hard.yaml", tmp_path / "hard.yaml")
+    return tmp_path
+
+
+def _rewrite(tmp: Path, stage: str, file: str, change) -> None:
+    """Change a JSON artifact and update its producer's manifest, so that its hash matches again."""
+    path = tmp / "out" / "hard" / stage / file
+    doc = json.loads(path.read_text())
+    change(doc)
+    path.write_text(json.dumps(doc))
+    manifest_path = path.parent / "manifest.json"
+    manifest = json.loads(manifest_path.read_text())
+    manifest["outputs"][f"{stage}/{file}"] = sha256_file(path)
+    manifest_path.write_text(json.dumps(manifest))
+
+
+# -- 1. lock ------------------------------------------------------------------------------------
+
+HOLDER = """
+import sys
+from pathlib import Path
+from flexid.artifacts import RunFolder
+run = RunFolder(Path(sys.argv[1]), "hard", Path("hard.yaml"))
+with run.lock():
+    print("locked", flush=True)
+    sys.stdin.read()
+"""
+
+
+def test_1_a_second_process_is_refused_or_waits_and_takes_over_a_dead_holder(full_run, tmp_path):
+    tmp = _copy(full_run, tmp_path)
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    holder = subprocess.Popen([sys.executable, "-c", HOLDER, "out"], cwd=tmp, stdin=subprocess.PIPE,
+                              stdout=subprocess.PIPE, text=True, env=env)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        refused = _flexid("run", "hard.yaml", "--runs-dir", "out", cwd=tmp)
+        assert refused.returncode == 2, refused.stderr
+        assert f"in use by PID {holder.pid}" in refused.stderr and "Traceback" not in refused.stderr
+        # a waiting process names the holder, and takes the lock over once the holder is killed
+        waiter = subprocess.Popen([sys.executable, "-m", "flexid", "run", "hard.yaml", "--runs-dir", "out",
+                                   "--wait", "60"], cwd=tmp, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                  text=True, env=env)
+        time.sleep(1.0)
+        assert waiter.poll() is None  # still waiting
+        holder.send_signal(signal.SIGKILL)
+        holder.wait(timeout=30)
+        out, err = waiter.communicate(timeout=120)
+        assert waiter.returncode == 0, err
+        assert f"in use by PID {holder.pid}" in err and "waiting up to 60 s" in err
+    finally:
+        if holder.poll() is None:
+            holder.kill()
+            holder.wait()
+
+
+def test_1_two_concurrent_runs_of_one_config_both_finish_without_a_traceback(tmp_path):
+    (tmp_path / "hard.yaml").write_text(SMALL)
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    cmd = [sys.executable, "-m", "flexid", "run", "hard.yaml", "--runs-dir", "out", "-q", "--wait", "300"]
+    procs = [subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+             for _ in range(2)]
+    results = [p.communicate(timeout=400) for p in procs]
+    for p, (_, err) in zip(procs, results):
+        assert p.returncode == 0 and "Traceback" not in err, err
+    config, _ = load_config(tmp_path / "hard.yaml")
+    run = RunFolder(tmp_path / "out", "hard", tmp_path / "hard.yaml", False)
+    assert all(run.staleness(s, config) is None for s in ("simulate", "identify", "tune", "evaluate"))
+
+
+# -- 2. all-or-nothing commit -------------------------------------------------------------------
+
+
+def _failing_renames(monkeypatch, fail_on: set[int], exc: type[BaseException] = OSError):
+    """Make the n-th call (1-based) of os.rename/os.replace, counted together, raise ``exc``."""
+    calls = {"n": 0}
+    real_rename, real_replace = os.rename, os.replace
+
+    def wrap(real):
+        def f(*args, **kwargs):
+            calls["n"] += 1
+            if calls["n"] in fail_on:
+                raise exc(errno.EIO, "injected failure") if exc is OSError else exc()
+            return real(*args, **kwargs)
+        return f
+
+    monkeypatch.setattr(os, "rename", wrap(real_rename))
+    monkeypatch.setattr(os, "replace", wrap(real_replace))
+    return calls
+
+
+def _write_stage(run, config, version: bytes) -> None:
+    with stage_output(run, "simulate", config, []) as out:
+        with open(out.artifact("signals"), "wb") as f:
+            f.write(b"signals " + version)
+        out.write_json("summary", {"version": version.decode()})
+        out.write_bytes(run.stage_dir("simulate") / "plots" / "torque.png", b"png " + version)
+
+
+def test_2_a_failing_second_rename_leaves_the_previous_stage_whole(tmp_path, monkeypatch):
+    run = RunFolder(tmp_path / "runs", "demo", Path("demo.yaml"), default_runs_dir=False)
+    old_cfg, new_cfg = validate_config({"seed": 1}), validate_config({"seed": 2})
+    _write_stage(run, old_cfg, b"old")
+    before = _listing(run.stage_dir("simulate"))
+
+    _failing_renames(monkeypatch, {2})
+    with pytest.raises(OSError, match="injected"):
+        _write_stage(run, new_cfg, b"new")
+    monkeypatch.undo()
+    assert _listing(run.stage_dir("simulate")) == before  # every old file, byte for byte, and only those
+    assert run.staleness("simulate", old_cfg) is None
+    assert sorted(p.name for p in run.root.iterdir()) == ["simulate"]  # no temporary or old folder left
+
+    # a signal at the same point: the message says what is true
+    _failing_renames(monkeypatch, {2}, KeyboardInterrupt)
+    with pytest.raises(KeyboardInterrupt) as err:
+        _write_stage(run, new_cfg, b"new")
+    monkeypatch.undo()
+    assert "not committed" in err.value.stage_note and "unchanged" in err.value.stage_note
+    assert _listing(run.stage_dir("simulate")) == before
+
+    # the undo fails too (as if killed between the renames): the next command puts the old folder back
+    _failing_renames(monkeypatch, {2, 3})
+    with pytest.raises(OSError):
+        _write_stage(run, new_cfg, b"new")
+    monkeypatch.undo()
+    assert not run.stage_dir("simulate").exists()
+    assert any("restored" in line for line in run.recover())
+    assert _listing(run.stage_dir("simulate")) == before
+    assert sorted(p.name for p in run.root.iterdir()) == ["simulate"]
+
+    _write_stage(run, new_cfg, b"new")  # and a commit that works replaces the whole folder
+    assert run.staleness("simulate", new_cfg) is None
+    assert run.path("simulate", "signals").read_bytes() == b"signals new"
+
+
+# -- 3. folder escape through the stem ----------------------------------------------------------
+
+
+@pytest.mark.parametrize("stem", ["..", ".", ".hidden"])
+def test_3_a_config_stem_that_is_not_a_run_name_is_refused(tmp_path, stem):
+    path = tmp_path / f"{stem}.yaml"
+    path.write_text("seed: 1\n")
+    with pytest.raises(ConfigError, match="not a valid run name"):
+        load_config(path)
+
+
+# -- 4. hostile YAML ----------------------------------------------------------------------------
+
+BOMB = "".join(
+    f"l{i}: &l{i} [" + ", ".join([f"*l{i - 1}"] * 9 if i else ["1"] * 9) + "]\n" for i in range(10)
+) + "identify:\n  orders: *l9\n"  # 9^10 ≈ 3.5e9 values once expanded, in 0.6 KB
+
+
+@pytest.mark.parametrize("text, message", [
+    (BOMB, "aliases"),
+    ("identify:\n  orders: " + "[" * 900 + "]" * 900 + "\n", "nested more than"),
+    ("identify:\n  orders: &a [2, *a]\n", "recursive structures are not allowed"),
+])
+def test_4_alias_bombs_and_deep_nesting_exit_2_at_once(tmp_path, text, message):
+    path = tmp_path / "hostile.yaml"
+    path.write_text(text)
+    t0 = time.perf_counter()
+    proc = _flexid("simulate", "hostile.yaml", "--runs-dir", "out", cwd=tmp_path, timeout=30)
+    elapsed = time.perf_counter() - t0
+    assert proc.returncode == 2, proc.stderr
+    assert "hostile.yaml" in proc.stderr and "Traceback" not in proc.stderr
+    import re
+    assert re.search(message, proc.stderr)
+    print(f"{message}: exit 2 after {elapsed:.2f} s (process start included)")
+
+
+# -- 5. strict types ----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("text, key", [
+    ("simulate: {sections: '20'}", "simulate.sections"),
+    ("simulate: {beam: {youngs_modulus: '71e9'}}", "simulate.beam.youngs_modulus"),
+    ("seed: true", "seed"),
+    ("identify: {normalize: 'off'}", "identify.normalize"),
+    ("identify: {normalize: 0}", "identify.normalize"),
+    ("tune: {horizon: '2'}", "tune.horizon"),
+    ("identify: {orders: ['2', 4.0]}", "identify.orders[0]"),
+    ("identify: {orders: ['2', 4.0]}", "identify.orders[1]"),
+    ("simulate: {sections: true}", "simulate.sections"),
+    ("tune: {bounds: {kp: [0, '5']}}", "tune.bounds.kp[1]"),
+    ("", "no keys"),
+    ("# only a comment\n", "no keys"),
+    ("seed: 1\nname: a\nseed: 2\n", "duplicate key 'seed' on lines 1 and 3"),
+])
+def test_5_loose_types_empty_files_and_duplicate_keys_are_rejected(text, key):
+    with pytest.raises(ConfigError) as err:
+        validate_config(parse_yaml(text, "x.yaml"), "x.yaml")
+    assert key in str(err.value)
+
+
+def test_5_yaml_1_2_numbers_and_ints_for_floats_still_load():
+    c = validate_config(parse_yaml("simulate:\n  beam: {youngs_modulus: 71e9, density: 2710}\n"
+                                   "identify: {initial_covariance: 1e6}\n"))
+    assert c.simulate.beam.youngs_modulus == 71e9 and isinstance(c.simulate.beam.density, float)
+    assert c.identify.initial_covariance == 1e6
+    for name in ("paper", "recommended"):
+        load_config(REPO / "configs" / f"{name}.yaml")
+
+
+# -- 6. caps --------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("text, key, reason", [
+    ("tune: {ga: {generations: 1000000000}}", "tune.ga.generations", "≤ 100000"),
+    ("tune: {ga: {population: 20000}}", "tune.ga.population", "≤ 10000"),
+    ("tune: {ga: {population: 5000, generations: 1000}}", "tune.ga", "cost evaluations"),
+    ("tune: {pso: {particles: 5000, iterations: 1000}}", "tune.pso", "cost evaluations"),
+    ("tune: {pso: {iterations: 1000000}}", "tune.pso.iterations", "≤ 100000"),
+    ("simulate: {duration: 1000.0}", "simulate", "samples"),
+    ("simulate: {sections: 200, time_step: 2.0e-7, duration: 1.5}", "simulate", "FD node updates"),
+    ("identify: {decimate: 100000}", "identify.decimate", "≤ 10000"),
+    ("identify: {orders: [" + ", ".join(map(str, range(1, 61))) + "]}", "identify.orders", "at most 50 items"),
+    ("evaluate: {response_samples: 100000000}", "evaluate.response_samples", "≤ 1000000"),
+    ("evaluate: {disturbance: {times: [" + ", ".join(["0.0"] * 20000) + "], values: [0.0, 1.0]}}",
+     "evaluate.disturbance.times", "at most 10000 items"),
+    ("name: " + "a" * 300, "name", "at most 100 characters"),
+])
+def test_6_every_cost_driver_is_capped_with_a_reason(text, key, reason):
+    with pytest.raises(ConfigError) as err:
+        validate_config(parse_yaml(text, "x.yaml"), "x.yaml")
+    msg = str(err.value)
+    assert key in msg and reason in msg, msg
+    assert len(msg) < 600  # the offending value is not echoed in full
+
+
+def test_6_a_horizon_of_too_many_samples_is_refused_before_tuning(full_run, tmp_path):
+    tmp = _copy(full_run, tmp_path)
+    (tmp / "hard.yaml").write_text(SMALL.replace("horizon: 5.0", "horizon: 1.0e+9"))
+    proc = _flexid("tune", "hard.yaml", "--runs-dir", "out", cwd=tmp, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    assert "tune.horizon" in proc.stderr and "at most 5000000" in proc.stderr
+
+
+# -- 7. upstream JSON validated on read ---------------------------------------------------------
+
+
+@pytest.mark.parametrize("stage, file, change, command, expect", [
+    ("identify", "model.json", lambda d: d["a"].__setitem__(0, 1e308), "tune", "a[0]: must be ≤ 1e+15"),
+    ("identify", "model.json", lambda d: d.__setitem__("order", 3), "tune", "order 3 is not one of the sweep's orders"),
+    ("identify", "model.json", lambda d: d["sweep"][1]["b"].__setitem__(0, "nan"), "tune", "sweep[1].b[0]"),
+    ("identify", "model.json", lambda d: d["normalization"].__setitem__("y_scale", 0), "tune", "normalization.y_scale"),
+    ("tune", "result.json", lambda d: d["ga"].__setitem__("kp", "nan"), "evaluate", "ga.kp: must be a number, got 'nan'"),
+    ("tune", "result.json", lambda d: d.__setitem__("a", [1e300] * len(d["a"])), "evaluate", "a[0]"),
+    ("simulate", "summary.json", lambda d: d.__setitem__("sample_time", -1.0), "identify", "sample_time: must be > 0"),
+    ("simulate", "summary.json", lambda d: d["beam"].__setitem__("length", "0.9"), "identify", "beam.length"),
+])
+def test_7_a_corrupt_upstream_json_with_a_matching_hash_exits_2_naming_file_and_key(
+        full_run, tmp_path, stage, file, change, command, expect):
+    tmp = _copy(full_run, tmp_path)
+    _rewrite(tmp, stage, file, change)
+    proc = _flexid(command, "hard.yaml", "--runs-dir", "out", cwd=tmp, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    assert f"{stage}/{file}" in proc.stderr and expect in proc.stderr, proc.stderr
+    assert f"run first: flexid {stage}" in proc.stderr and "Traceback" not in proc.stderr
+
+
+# -- 8. leftovers, SIGHUP, user files -----------------------------------------------------------
+
+
+def test_8_leftovers_are_swept_when_current_and_user_files_survive_reruns(full_run, tmp_path):
+    tmp = _copy(full_run, tmp_path)
+    root = tmp / "out" / "hard"
+    (root / "simulate" / ".signals.tmp-dead.mcap").write_bytes(b"x" * 1000)  # a SIGKILLed run's temporaries
+    (root / ".identify.tmp-dead").mkdir()
+    (root / ".identify.tmp-dead" / "model.json").write_text("{}")
+    (root / "tune" / "plots" / "my_notes.txt").write_text("mine")  # user files
+    (root / "evaluate" / "my_table.csv").write_text("1,2")
+    proc = _flexid("run", "hard.yaml", "--runs-dir", "out", cwd=tmp)
+    assert proc.returncode == 0 and "every stage is up to date" in proc.stdout, proc.stderr
+    assert not (root / "simulate" / ".signals.tmp-dead.mcap").exists()
+    assert not (root / ".identify.tmp-dead").exists()
+    proc = _flexid("run", "hard.yaml", "--runs-dir", "out", "--force", cwd=tmp)
+    assert proc.returncode == 0, proc.stderr
+    assert (root / "tune" / "plots" / "my_notes.txt").read_text() == "mine"
+    assert (root / "evaluate" / "my_table.csv").read_text() == "1,2"
+    manifest = json.loads((root / "tune" / "manifest.json").read_text())
+    assert "tune/plots/my_notes.txt" not in manifest["outputs"]  # not flexid's, so not hashed either
+
+
+def test_8_sighup_unwinds_like_sigterm(tmp_path):
+    (tmp_path / "hard.yaml").write_text(SMALL)
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    proc = subprocess.Popen([sys.executable, "-m", "flexid", "run", "hard.yaml", "--runs-dir", "out"], cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    assert proc.stdout.readline().startswith("simulate: running")
+    proc.send_signal(signal.SIGHUP)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted:" in err and "Traceback" not in err
+    root = tmp_path / "out" / "hard"
+    assert not [p for p in root.rglob("*") if ".tmp-" in p.name or ".old-" in p.name]
+    again = _flexid("run", "hard.yaml", "--runs-dir", "out", "-q", cwd=tmp_path)  # the lock was released
+    assert again.returncode == 0, again.stderr
+
+
+# -- 9. messages ----------------------------------------------------------------------------------
+
+
+def test_9_disk_full_names_the_file(tmp_path, capsys):
+    from flexid.cli import _guarded
+
+    run, config = RunFolder(tmp_path / "runs", "demo", Path("demo.yaml"), False), validate_config({"seed": 1})
+
+    def body():
+        with stage_output(run, "simulate", config, []) as out:
+            out.write_json("summary", {})
+            with open(out.artifact("signals"), "wb"):
+                raise OSError(errno.ENOSPC, "No space left on device")
+
+    with pytest.raises(typer.Exit) as exit_:
+        _guarded(body)
+    assert exit_.value.exit_code == 2
+    err = capsys.readouterr().err
+    assert "No space left on device" in err and "simulate/signals.mcap" in err
+    assert not run.root.exists() or not any(run.root.iterdir())
+
+
+def test_9_corrupt_and_foreign_manifests_are_named_as_such(full_run, tmp_path):
+    tmp = _copy(full_run, tmp_path)
+    config, _ = load_config(tmp / "hard.yaml")
+    run = RunFolder(tmp / "out", "hard", tmp / "hard.yaml", False)
+    (tmp / "out" / "hard" / "identify" / "manifest.json").write_text("{not json")
+    assert "identify/manifest.json is corrupt" in run.staleness("identify", config)
+    path = tmp / "out" / "hard" / "simulate" / "manifest.json"
+    manifest = json.loads(path.read_text())
+    manifest["flexid_version"] = "0.0.1"
+    path.write_text(json.dumps(manifest))
+    assert "written by flexid 0.0.1" in run.staleness("simulate", config)
+
+
+@pytest.mark.parametrize("text, good, bad", [
+    ("identify: {orders: [0]}", "got [0]", "got [0], got [0]"),
+    ("tune: {model_order: 'x'}", "must be an integer or 'best', got 'x'", ".int"),
+    ("tune: {model_order: 'x'}", "'best'", "literal["),
+    ("identify: {orders: [" + ", ".join(["0"] * 200000) + "]}", "got 200000 items", "0, " * 100),
+    ("name: " + "b" * 100000, "(100000 characters)", "b" * 200),
+])
+def test_9_messages_say_it_once_without_pydantic_internals_and_short(text, good, bad):
+    with pytest.raises(ConfigError) as err:
+        validate_config(parse_yaml(text, "x.yaml"), "x.yaml")
+    msg = str(err.value)
+    assert good in msg and bad not in msg, msg[:500]
+
+
+def test_9_runtime_key_errors_name_the_config_file_and_empty_runs_dir_is_refused(full_run, tmp_path):
+    tmp = _copy(full_run, tmp_path)
+    (tmp / "hard.yaml").write_text(SMALL.replace("tune:\n", "tune:\n  model_order: 3\n"))
+    proc = _flexid("tune", "hard.yaml", "--runs-dir", "out", cwd=tmp, timeout=60)
+    assert proc.returncode == 2, proc.stderr
+    assert "error: hard.yaml: tune.model_order: order 3 is not in the identify sweep" in proc.stderr
+    proc = _flexid("simulate", "hard.yaml", "--runs-dir", "", cwd=tmp, timeout=60)
+    assert proc.returncode == 2 and "--runs-dir" in proc.stderr
+    assert not (tmp / "hard").exists()
