@@ -104,13 +104,13 @@ def test_1_a_second_process_is_refused_or_waits_and_takes_over_a_dead_holder(ful
         waiter = subprocess.Popen([sys.executable, "-m", "flexid", "run", "hard.yaml", "--runs-dir", "out",
                                    "--wait", "60"], cwd=tmp, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                   text=True, env=env)
-        time.sleep(1.0)
+        first = waiter.stderr.readline()  # blocks until the waiter reports the holder
+        assert f"in use by PID {holder.pid}" in first and "waiting up to 60 s" in first, first
         assert waiter.poll() is None  # still waiting
         holder.send_signal(signal.SIGKILL)
         holder.wait(timeout=30)
         out, err = waiter.communicate(timeout=120)
         assert waiter.returncode == 0, err
-        assert f"in use by PID {holder.pid}" in err and "waiting up to 60 s" in err
     finally:
         if holder.poll() is None:
             holder.kill()
