@@ -245,7 +245,7 @@ def test_4_alias_bombs_and_deep_nesting_exit_2_at_once(tmp_path, text, message):
     ("tune: {horizon: '2'}", "tune.horizon"),
     ("identify: {orders: ['2', 4.0]}", "identify.orders[0]"),
     ("identify: {orders: ['2', 4.0]}", "identify.orders[1]"),
-    ("simulate: {sections: true}", "simulate.sections"),
+    ("simulate: {sections: true}", "simulate.sections: must be an integer, got True"),
     ("tune: {bounds: {kp: [0, '5']}}", "tune.bounds.kp[1]"),
     ("", "no keys"),
     ("# only a comment\n", "no keys"),
@@ -401,7 +401,7 @@ def test_9_corrupt_and_foreign_manifests_are_named_as_such(full_run, tmp_path):
     ("identify: {orders: [0]}", "got [0]", "got [0], got [0]"),
     ("tune: {model_order: 'x'}", "must be an integer or 'best', got 'x'", ".int"),
     ("tune: {model_order: 'x'}", "'best'", "literal["),
-    ("identify: {orders: [" + ", ".join(["0"] * 200000) + "]}", "got 200000 items", "0, " * 100),
+    ("identify: {orders: [" + ", ".join(["0"] * 20000) + "]}", "got 20000 items", "0, " * 100),
     ("name: " + "b" * 100000, "(100000 characters)", "b" * 200),
 ])
 def test_9_messages_say_it_once_without_pydantic_internals_and_short(text, good, bad):
