@@ -23,7 +23,7 @@ import sys
 import numpy as np
 from pydantic import BaseModel
 
-from flexid.errors import DataError
+from flexid.errors import ConfigError, DataError
 from flexid.ident import validation as sysid
 from flexid.ident.arx import MODE_DAMPING_MAX, lightly_damped_modes
 from flexid.ident.workflow import OrderFit, Sweep, beam_mode_errors, mode_table, prepare, sweep
@@ -222,7 +222,7 @@ def run(ctx: StageContext) -> None:
     except DataError as exc:
         raise DataError(f"{signals_path}: {exc}") from None
     except ValueError as exc:  # a decimated sample time that is not whole nanoseconds
-        raise DataError(f"identify.decimate = {cfg.decimate}: {exc}") from None
+        raise ConfigError(f"identify.decimate = {cfg.decimate}: {exc}") from None
 
     with ctx.progress(len(cfg.orders), "identify: RLS sweep") as bar:
         result = sweep(

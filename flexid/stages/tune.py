@@ -28,7 +28,7 @@ from pydantic import BaseModel
 from flexid.control.loops import closed_loop_poles, step_response_at
 from flexid.control.pid import check_filter_coefficient
 from flexid.control.step_cost import StepCost
-from flexid.errors import ConfigError, DataError, UpstreamError
+from flexid.errors import ConfigError, UpstreamError
 from flexid.optim import OPTIMIZERS, OptimResult
 from flexid.settings.tune import MAX_HORIZON_SAMPLES
 from flexid.stages import StageContext
@@ -162,7 +162,7 @@ def run(ctx: StageContext) -> None:
             print(f"warning: {name}: the cost evaluator's check against a long-double simulation is off by "
                   f"{cost.check_error:.2g} relative (> {StepCost.CHECK_TOLERANCE:g})", file=sys.stderr)
     if not any(np.isfinite(res.cost) for res in results.values()):
-        raise DataError(
+        raise ConfigError(
             f"tune.bounds: no gain triple the optimisers tried stabilises the order-{plant['order']} model's loop "
             f"(kp {list(cfg.bounds.kp)}, ki {list(cfg.bounds.ki)}, kd {list(cfg.bounds.kd)}); widen or move the "
             f"bounds, or change tune.filter_coefficient or tune.model_order"

@@ -364,7 +364,7 @@ class RunFolder:
                 if not use_flock and _record_is_stale(holder):
                     break
                 if time.monotonic() >= deadline:
-                    hint = f"wait for it to finish, or pass --wait SECONDS" if wait <= 0 else f"waited {wait:g} s"
+                    hint = "wait for it to finish, or pass --wait SECONDS" if wait <= 0 else f"waited {wait:g} s"
                     extra = ""
                     if not use_flock and holder and holder.get("host") != socket.gethostname():
                         extra = f"; if that process is gone, delete {path}"
@@ -527,7 +527,7 @@ class StageOutput:
         else:  # no record of what flexid wrote: keep everything but the named artifacts
             written |= {f"{self.stage}/{name}" for name in STAGE_FILES[self.stage].values()}
         return [p for p in self.folder.rglob("*")
-                if p.is_file() and not p.name.startswith(".") and self.run.relative(p) not in written]
+                if p.is_file() and ".tmp-" not in p.name and self.run.relative(p) not in written]
 
     def commit(self, manifest: dict) -> None:
         for tmp in self._pending:
