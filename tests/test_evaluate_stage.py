@@ -205,7 +205,7 @@ def _strings(doc, path=""):
 
 def test_non_finite_values_are_null_beside_a_status(upstream, tmp_path):
     """Issue 10 item 14: no "inf"/"nan" strings (pandas and MATLAB's jsondecode type them as text)."""
-    from flexid.documents import Report
+    from flexid.store.documents import Report
 
     shutil.copytree(upstream / "runs", tmp_path / "runs")
     ctx = _ctx(tmp_path, SMALL)

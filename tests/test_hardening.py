@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 import typer
 
-from flexid.artifacts import RunFolder, sha256_file, stage_output
+from flexid.store.artifacts import RunFolder, sha256_file, stage_output
 from flexid.errors import ConfigError
 from flexid.settings import load_config, parse_yaml, validate_config
 from tests.small_config import small_config
@@ -82,7 +82,7 @@ def _rewrite(tmp: Path, stage: str, file: str, change) -> None:
 HOLDER = """
 import sys
 from pathlib import Path
-from flexid.artifacts import RunFolder
+from flexid.store.artifacts import RunFolder
 run = RunFolder(Path(sys.argv[1]), "hard", Path("hard.yaml"))
 with run.lock():
     print("locked", flush=True)

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Iterator
 
-from flexid.documents import validate_document
+from flexid.store.documents import validate_document
 from flexid.errors import UpstreamError
 from flexid.progress import Progress, progress
 from flexid.settings import Config
@@ -58,7 +58,7 @@ class StageContext:
         return McapSource(self.run.path(stage, key), self.run.command(stage))
 
     def read_json(self, stage: str, key: str) -> dict:
-        """An upstream JSON artifact, checked against :data:`flexid.documents.DOCUMENTS`.
+        """An upstream JSON artifact, checked against :data:`flexid.store.documents.DOCUMENTS`.
 
         Missing, corrupt or invalid content is an :class:`UpstreamError` naming the file, the key
         and the command that recreates it.

@@ -131,8 +131,7 @@ class Result(Document):
     samples: Optional[int] = Field(None, ge=2)
     reference: float
     cost: str = "mse"
-    ga: Optional[Controller] = None
-    pso: Optional[Controller] = None
+    # one Optional[Controller] per registered optimiser is added by validate_document
 
     @model_validator(mode="after")
     def _consistent(self) -> "Result":
@@ -188,6 +187,13 @@ def validate_document(stage: str, key: str, doc: Any) -> list[str]:
     model = DOCUMENTS.get((stage, key))
     if model is None:
         return []
+    if model is Result:  # one controller entry per registered optimiser, e.g. "de"
+        from pydantic import create_model
+
+        from flexid.optim import OPTIMIZERS
+
+        model = create_model("Result", __base__=Result, __module__=__name__,
+                             **{name: (Optional[Controller], None) for name in OPTIMIZERS.names()})
     try:
         model.model_validate(doc)
     except ValidationError as exc:
