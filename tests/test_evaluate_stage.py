@@ -205,7 +205,7 @@ def _strings(doc, path=""):
 
 def test_non_finite_values_are_null_beside_a_status(upstream, tmp_path):
     """Issue 10 item 14: no "inf"/"nan" strings (pandas and MATLAB's jsondecode type them as text)."""
-    from flexid.store.documents import Report
+    from flexid.store.documents import Report, validate_document
 
     shutil.copytree(upstream / "runs", tmp_path / "runs")
     ctx = _ctx(tmp_path, SMALL)
@@ -215,6 +215,7 @@ def test_non_finite_values_are_null_beside_a_status(upstream, tmp_path):
         doc = json.loads(ctx.run.path(stage, key).read_text())
         bad = [(where, v) for where, v in _strings(doc) if v.lower().lstrip("+-") in ("inf", "nan", "infinity")]
         assert not bad, f"{stage}/{key}: {bad[:5]}"
+        assert validate_document(stage, key, doc) == []  # the DESIGN.md §3 keys are all there
     report = json.loads(ctx.run.path("evaluate", "report").read_text())
     Report.model_validate(report)  # DESIGN.md §3 keys present (null allowed for a non-finite metric)
     ga = report["controllers"]["ga"]["model"]

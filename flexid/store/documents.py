@@ -89,6 +89,8 @@ class Model(Document):
     normalization: Normalization
     sweep: list[SweepEntry] = Field(min_length=1)
     decimate: int = Field(1, ge=1)
+    poles: list[Annotated[list[float], Field(min_length=2, max_length=2)]]  # [re, im] of each pole of the selected model
+    modal_frequencies_hz: list[Optional[float]]
 
     @model_validator(mode="after")
     def _consistent(self) -> "Model":
