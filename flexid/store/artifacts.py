@@ -165,9 +165,16 @@ def _holder_record() -> dict:
     return {
         "pid": os.getpid(),
         "host": socket.gethostname(),
-        "command": " ".join(os.path.basename(a) if i == 0 else a for i, a in enumerate(sys.argv))[:300],
+        "command": _command_line()[:300],
         "since": datetime.now(timezone.utc).isoformat(timespec="seconds"),
     }
+
+
+def _command_line() -> str:
+    prog = os.path.basename(sys.argv[0]) if sys.argv and sys.argv[0] else "python"
+    if prog in ("__main__.py", "flexid"):  # python -m flexid, or the console script
+        prog = "flexid"
+    return " ".join([prog, *sys.argv[1:]])
 
 
 def _pid_alive(pid: int) -> bool:
