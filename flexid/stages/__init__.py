@@ -96,6 +96,6 @@ class StageContext:
 
     @contextmanager
     def output(self, stage: str, inputs: list[Path]) -> Iterator[StageOutput]:
-        """Atomic writer for ``stage``'s artifacts; see :func:`flexid.artifacts.stage_output`."""
+        """Atomic writer for ``stage``'s artifacts; see :func:`flexid.store.artifacts.stage_output`."""
         with stage_output(self.run, stage, self.config, inputs, started=self.stage_started.get(stage)) as out:
             yield out
