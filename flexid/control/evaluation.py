@@ -144,6 +144,9 @@ def _summarise(runs, poles, dc, margins, r0, cfg, Ts, cost_kind, fd: bool, y_sca
     report["spectral_radius"] = rho
     report["dc_gain"] = dc
     report["margins"] = margins.as_dict()
+    # an infinite margin (no crossover) is written as null: say which crossovers exist
+    report["margins"]["phase_crossover"] = bool(np.isfinite(margins.phase_crossover_hz))
+    report["margins"]["gain_crossover"] = bool(np.isfinite(margins.gain_crossover_hz))
     if fd:
         report["reference_m"] = r0 * y_scale
     return report
@@ -242,6 +245,7 @@ def robustness_table(*, beam, variants, hold: int, Ts: float, N: float, controll
                 "spectral_radius": float(resp.spectral_radius),
                 "overshoot_percent": info.overshoot_percent if stable else float("nan"),
                 "settling_time": info.settling_time if stable else float("inf"),
+                "settled": bool(stable and info.settled),
                 "peak_torque": effort(resp.torque)["peak"],
                 "peak_tip_deflection": effort(defl)["peak"],
                 "sensitivity_peak": ms,

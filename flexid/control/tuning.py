@@ -89,11 +89,11 @@ def design_notch(cfg, modes, Ts: float) -> Notch:
     """The notch of ``tune.notch`` at the ``cfg.mode``-th lowest identified mode (``model.json`` ``modes``)."""
     freqs = sorted(float(m["frequency_hz"]) for m in (modes or []) if np.isfinite(float(m["frequency_hz"])))
     if len(freqs) < cfg.mode:
-        raise DataError(f"tune.notch.mode: {cfg.mode} needs that many identified modes in model.json "
+        raise ConfigError(f"tune.notch.mode: {cfg.mode} needs that many identified modes in model.json "
                         f"(it lists {len(freqs)}); choose a lower mode or disable tune.notch")
     f = freqs[cfg.mode - 1]
     if not 0 < f < 0.5 / Ts:
-        raise DataError(f"tune.notch: mode {cfg.mode} at {f:g} Hz is not below Nyquist ({0.5 / Ts:g} Hz)")
+        raise ConfigError(f"tune.notch: mode {cfg.mode} at {f:g} Hz is not below Nyquist ({0.5 / Ts:g} Hz)")
     return Notch(f, float(cfg.zeta_zero), float(cfg.zeta_pole), float(Ts))
 
 
@@ -201,7 +201,7 @@ def tune_controller(plant: dict, cfg, seed: int, *, normalization: dict | None =
             final[name] = cost.evaluate(res.x[None, :])
     if not any(np.isfinite(res.cost) for res in runs.values()):
         bounds = ", ".join(f"{g} {list(getattr(cfg.bounds, g))}" for g in names)
-        raise DataError(
+        raise ConfigError(
             f"tune.bounds: no gain vector the optimisers tried stabilises the loop on every tuning plant "
             f"({bounds}); widen or move the bounds, or change tune.filter_coefficient or tune.model_order"
         )
@@ -310,7 +310,7 @@ def tune_controller(plant: dict, cfg, seed: int, *, normalization: dict | None =
             msg = f"{name}: {', '.join(entry['at_bounds'])} ended on a bound of the search box"
             if cfg.on_bound == "error":
                 bad = entry["at_bounds"][0]
-                raise DataError(
+                raise ConfigError(
                     f"tune.on_bound: {name.upper()} ended with {bad} = {entry[bad]:g} on its bound "
                     f"tune.bounds.{bad} = {list(getattr(cfg.bounds, bad))}; widen the box (or set tune.on_bound: warn)"
                 )

@@ -96,7 +96,7 @@ def run(ctx: StageContext) -> None:
             u_scale=u_scale, y_scale=y_scale, fd=(fd_ss, hold, fd_dt) if "fd" in cfg.plants else None, progress=bar,
             notch=notch)
     controllers = {
-        opt: {"gains": runs_by_plant[opt].pop("gains"), "tuned_cost": from_json_float(result[opt].get("cost", "nan")),
+        opt: {"gains": runs_by_plant[opt].pop("gains"), "tuned_cost": from_json_float(result[opt].get("cost")),
               **runs_by_plant[opt]}
         for opt in optimizers
     }

@@ -26,8 +26,9 @@ from pydantic import BaseModel
 
 from flexid.control.pid import PIDStructure
 from flexid.control.tuning import BeamSource, tune_controller
-from flexid.errors import ConfigError, DataError, UpstreamError
+from flexid.errors import ConfigError, UpstreamError
 from flexid.optim import OPTIMIZERS
+from flexid.settings.tune import MAX_HORIZON_SAMPLES
 from flexid.stages import StageContext
 from flexid.store.artifacts import from_json_float
 
@@ -97,7 +98,7 @@ def select_plant(model: dict, order, path, command) -> dict:
     except KeyError as exc:
         raise UpstreamError(f"{path}: missing key {exc}", command) from None
     if not (np.isfinite(a).all() and np.isfinite(b).all()):
-        raise DataError(
+        raise ConfigError(
             f"tune.model_order: the order-{sel_order} model in {path} has non-finite coefficients "
             f"(its RLS diverged); choose another order"
         )
@@ -127,6 +128,12 @@ def run(ctx: StageContext) -> None:
     model = ctx.read_json("identify", "model")
     with ctx.parsing("identify", "model"):
         plant = select_plant(model, cfg.model_order, model_path, cmd)
+    K = int(round(cfg.horizon / plant["sample_time"]))
+    if K > MAX_HORIZON_SAMPLES:
+        raise ConfigError(
+            f"tune.horizon: {cfg.horizon:g} s is {K} samples of the model's Ts = {plant['sample_time']:g} s; at most "
+            f"{MAX_HORIZON_SAMPLES} are allowed (evaluate simulates every sample on the model and the FD beam)"
+        )
     inputs = [model_path]
     beam = None
     if "fd" in cfg.plants and not cfg.paper_path:
