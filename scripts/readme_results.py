@@ -28,7 +28,8 @@ from flexid.ident.arx import lightly_damped_modes  # noqa: E402
 START, END = "<!-- results:start -->", "<!-- results:end -->"
 CONFIGS = ("paper", "recommended")
 #: (config, evaluate plot) pairs embedded in the README
-FIGURES = (("paper", "step_responses.png"), ("recommended", "fd_responses.png"), ("recommended", "disturbed.png"))
+FIGURES = (("paper", "step_responses.png"), ("recommended", "fd_responses.png"), ("recommended", "disturbed.png"),
+           ("recommended", "fd_variants.png"))
 
 
 def _load(path: Path) -> dict | None:
@@ -95,7 +96,8 @@ def section(runs: Path, figures_dir: Path, readme_dir: Path, copy: bool = True) 
                 if not m:
                     continue
                 lines.append(_row([
-                    name, opt.upper(), f"{fmt(g['kp'])} / {fmt(g['ki'])} / {fmt(g['kd'])}", plant,
+                    name, opt.upper(), f"{fmt(g['kp'])} / {fmt(g['ki'])} / {fmt(g['kd'])}"
+                    + (f" / b {fmt(g['b'])}" if "b" in g else ""), plant,
                     "yes" if m["stable"] else "**no**", metric_cell(m, "rise_time"), metric_cell(m, "overshoot_percent"),
                     metric_cell(m, "settling_time"), metric_cell(m, "cost"),
                     fmt(m["disturbed"]["deviation"]["peak"]) if m["stable"] else "diverges",
@@ -119,6 +121,17 @@ def section(runs: Path, figures_dir: Path, readme_dir: Path, copy: bool = True) 
                 modes = ", ".join(fmt(f) for f in fd.get("unstable_modes_hz", [])[:2])
                 notes.append(f"{name} {opt.upper()}: stable on the model it was tuned on but unstable on the FD beam "
                              f"(spectral radius {fd['spectral_radius']:.7f}, growing poles at {modes} Hz)")
+            entry = result.get(opt, {})
+            if entry.get("feasible") is False:
+                notes.append(f"{name} {opt.upper()}: NOT FEASIBLE — no candidate met every tuning constraint; the "
+                             f"least-violating one is shown (binding: {', '.join(entry.get('binding', [])) or '–'})")
+            rows = [e for e in report.get("robustness") or [] if e["optimizer"] == opt]
+            if rows:
+                worst = lambda k: max((e[k] for e in rows if e.get(k) is not None), default=None)  # noqa: E731
+                notes.append(f"{name} {opt.upper()} on {len(rows)} FD variants: "
+                             f"{'all stable' if all(e['stable'] for e in rows) else '**not all stable**'}, worst overshoot "
+                             f"{fmt(worst('overshoot_percent'))} %, settling {fmt(worst('settling_time'))} s, peak torque "
+                             f"{fmt(worst('peak_torque'))} N m, Ms {fmt(worst('sensitivity_peak'))}")
             if bounds:
                 notes.append(f"{name} {opt.upper()}: {', '.join(bounds)} ended on the search bounds (the MSE keeps "
                              f"falling as the loop gets faster, so the box decides)")
