@@ -80,9 +80,9 @@ tune:
                                  # 0.33 m of tip deflection on the FD beam). Ki ≥ 0.01: on a double
                                  # integrator the MSE optimum drives Ki to 0, a PD whose idle integrator
                                  # leaves a closed-loop pole at z = 1 (flagged unstable on the FD beam).
-                                 # With this box (seed 1) GA and PSO rise in 0.39 / 0.37 s, overshoot 18 /
-                                 # 20 % and settle in 3.8 / 3.4 s on the FD beam, within 0.01 s and 0.4 %
-                                 # of the model (seeds 2, 4, 5: rise 0.34-0.38 s, overshoot 19-27 %)
+                                 # With this box (seed 1) GA and PSO rise in 0.38 / 0.39 s, overshoot 18.5 /
+                                 # 18.1 % and settle in 3.75 / 3.82 s on the FD beam, within 0.012 s, 0.3 %
+                                 # and 0.02 s of the model (seeds 2-5: rise 0.36-0.38 s, overshoot 18.7-20.7 %)
     kp: [0, 1]
     ki: [0.01, 1]
     kd: [0, 0.2]
