@@ -14,7 +14,7 @@ from pathlib import Path
 import typer
 
 from flexid import __version__
-from flexid.errors import UserError
+from flexid.errors import UpstreamError, UserError
 
 DEFAULT_RUNS_DIR = Path("runs")
 
@@ -31,7 +31,7 @@ app = typer.Typer(
         "names the file, the key and the command to run first); 1 internal error. See README.md and docs/."
     ),
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,
     pretty_exceptions_enable=False,
 )
 
@@ -132,6 +132,52 @@ def run(
     _guarded(go)
 
 
+@app.command("export")
+def export(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt, quiet: bool = QuietOpt) -> None:
+    """Write RUNS_DIR/<name>/export/model.mat (MATLAB: A, B for idpoly(A, B, 1, 1, 1, 0, Ts), Ts, nk, u_scale, y_scale, a struct per optimiser with Kp, Ki, Kd, b, N, Ts) and model.npz; identify and tune must be current."""
+
+    def go():
+        from flexid.export import export_run
+
+        ctx = _context(config, runs_dir, quiet)
+        paths = export_run(ctx.run, ctx.config)
+        ctx.echo(f"export: {paths['mat']}, {paths['npz'].name}")
+
+    _guarded(go)
+
+
+@app.command("runs")
+def runs(runs_dir: Path = RunsDirOpt) -> None:
+    """List every run folder under RUNS_DIR with each stage's status (current / stale / missing / failed) and its headline numbers (order, fit %, cost per optimiser, FD stability)."""
+
+    def go():
+        from flexid.runs_table import runs_table
+
+        typer.echo(runs_table(runs_dir))
+
+    _guarded(go)
+
+
+@app.command("show")
+def show(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt) -> None:
+    """Print one run's summary: stage status (config sections included), model and its modes, controllers, step metrics on the model and the FD beam."""
+
+    def go():
+        from flexid.api import open_run
+        from flexid.runs_table import show_text
+
+        run = open_run(config, runs_dir) if config.is_file() else None
+        if run is None:
+            from flexid.settings import load_config
+
+            load_config(config)  # the config error, naming the file
+        if not run.root.is_dir():
+            raise UpstreamError(f"{run.root}: no run folder", run.command("run"))
+        typer.echo(show_text(run))
+
+    _guarded(go)
+
+
 def _version(value: bool) -> None:
     if value:
         typer.echo(f"flexid {__version__}")
@@ -140,7 +186,7 @@ def _version(value: bool) -> None:
 
 @app.callback()
 def _main(
-    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="print the version and exit"),
+    version: bool = typer.Option(False, "--version", "-V", callback=_version, is_eager=True, help="print the version and exit"),
 ) -> None:
     pass
 

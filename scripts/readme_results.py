@@ -65,7 +65,7 @@ def section(runs: Path, figures_dir: Path, readme_dir: Path, copy: bool = True) 
             name, fmt(model.get("sample_time")), model.get("order"), fmt(best.get("mse_one_step")),
             fmt(best.get("mse_simulation")), fmt(best.get("fit_percent")),
             ", ".join(fmt(f) for f in lightly_damped_modes(model.get("modal_frequencies_hz", []),
-                                                           model.get("damping_ratios", []))[:3]) or "–",
+                                                           model.get("damping_ratios", []))) or "–",
             ", ".join(fmt(f) for f in summary.get("natural_frequencies_hz", [])[:3]) or "–",
         ]))
     lines.append("")

@@ -538,7 +538,21 @@ MODE_FREQUENCY_MIN = 0.5  # Hz
 def lightly_damped_modes(freqs_hz, damping_ratios) -> list[float]:
     """The oscillatory poles that look like structural modes (ζ < 0.1, f > 0.5 Hz), ascending, Hz.
 
-    An ARX fit also returns heavily damped pairs that shape the noise or the zeros, and it splits
-    the rigid body's double pole at z = 1 into a pair at a few mHz; model.json keeps them all.
+    The one definition of the model's "lightly damped modes": the identify table on the terminal,
+    report.md, the README's results and ``flexid show`` all print this whole list, never a prefix
+    of it. An ARX fit also returns heavily damped pairs that shape the noise or the zeros, and it
+    splits the rigid body's double pole at z = 1 into a pair at a few mHz; model.json keeps them all.
+
+    Parameters
+    ----------
+    freqs_hz : sequence of float
+        Frequencies of the model's oscillatory poles, Hz (``modal_frequencies_hz`` of model.json).
+    damping_ratios : sequence of float
+        Their damping ratios, 1 (``damping_ratios`` of model.json), same order.
+
+    Returns
+    -------
+    list of float
+        The frequencies that pass the filter, in the order given (model.json lists them ascending).
     """
     return [float(f) for f, z in zip(freqs_hz, damping_ratios) if z < MODE_DAMPING_MAX and f > MODE_FREQUENCY_MIN]

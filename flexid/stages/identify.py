@@ -161,7 +161,7 @@ def sweep_table(result: Sweep) -> str:
             f"modes, ζ < {MODE_DAMPING_MAX} (Hz)")
     lines = [head, "-" * len(head)]
     for i, f in enumerate(result.fits):
-        modes = ", ".join(f"{x:.2f}" for x in lightly_damped_modes(f.modal_frequencies_hz, f.damping_ratios)[:4]) or "-"
+        modes = ", ".join(f"{x:.2f}" for x in lightly_damped_modes(f.modal_frequencies_hz, f.damping_ratios)) or "-"
         mark = "*" if i == result.best else " "
         lines.append(
             f"{f.order:>4}{mark}  {_fmt(f.mse_one_step, '11.4e')}  {_fmt(f.mse_simulation, '11.4e'):>11}  "
@@ -257,7 +257,7 @@ def run(ctx: StageContext) -> None:
         _plots(out, result, t_val, y_val, y1, ysim, unit, natural, signals, cfg, summary)
     ctx.echo(sweep_table(result))
     ctx.echo(mode_lines(mode_table(best.modal_frequencies_hz, best.damping_ratios, natural)))
-    modes = ", ".join(f"{x:.2f}" for x in lightly_damped_modes(best.modal_frequencies_hz, best.damping_ratios)[:4]) or "none"
+    modes = ", ".join(f"{x:.2f}" for x in lightly_damped_modes(best.modal_frequencies_hz, best.damping_ratios)) or "none"
     ctx.echo(f"identify: {structure_label(best)}, validation fit {_fmt(best.fit_percent, '.2f')} % ({data.validation}) at Ts = {data.sample_time:g} s, lightly damped modes at {modes} Hz "
              f"-> {ctx.run.stage_dir(STAGE)}")
 

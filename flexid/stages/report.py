@@ -146,7 +146,7 @@ def _identification(model: dict, summary: dict) -> list[str]:
         out.append("")
         out.append(
             f"The FD beam's first flexible modes are {', '.join(fmt(f) for f in freqs)} Hz; the selected model's "
-            f"lightly damped poles (ζ < {MODE_DAMPING_MAX}) map to {', '.join(fmt(f) for f in mf[:4]) if mf else 'no'} Hz "
+            f"lightly damped poles (ζ < {MODE_DAMPING_MAX}) map to {', '.join(fmt(f) for f in mf) if mf else 'no'} Hz "
             f"(model.json lists every oscillatory pole, with its damping)."
         )
     out.append("")

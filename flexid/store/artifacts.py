@@ -33,13 +33,23 @@ STAGE_FILES: dict[str, dict[str, str]] = {
     "evaluate": {"report": "report.json", "report_md": "report.md", "responses": "responses.mcap"},
 }
 
+#: artifact key -> file name of the outputs made on request from current stages (``flexid export``);
+#: they have a manifest and staleness like a stage, but ``flexid run`` does not make them
+DERIVED_FILES: dict[str, dict[str, str]] = {
+    "export": {"mat": "model.mat", "npz": "model.npz"},
+}
+
 #: the stages whose artifacts each stage reads (the DAG of the pipeline)
 UPSTREAM: dict[str, tuple[str, ...]] = {
     "simulate": (),
     "identify": ("simulate",),
     "tune": ("identify",),
     "evaluate": ("tune", "identify", "simulate"),
+    "export": ("tune", "identify"),
 }
+
+#: what :func:`stage_status` reports for a stage folder
+STATUSES = ("current", "stale", "missing", "failed")
 
 #: stages that draw random numbers, so the run's seed is part of their parameters
 USES_SEED = {"simulate", "tune"}
@@ -108,6 +118,10 @@ def from_json_float(v: Any) -> float:
     return float(v)  # float("inf"), float("nan") parse the strings
 
 
+#: glob of the temporary names :func:`_temp_name` makes
+TEMP_GLOB = ".*.tmp-*"
+
+
 def _temp_name(final: Path) -> Path:
     # same folder (so os.replace is atomic), suffix kept so tools infer the format
     return final.with_name(f".{final.stem}.tmp-{secrets.token_hex(4)}{final.suffix}")
@@ -129,8 +143,12 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
 
 
 def stage_parameters(config: Any, stage: str) -> dict:
-    """The part of the config a stage depends on: its own section, plus the seed if it draws random numbers."""
-    params = {stage: getattr(config, stage).model_dump(mode="json")}
+    """The part of the config a stage depends on: its own section, plus the seed if it draws random numbers.
+
+    An output without a config section of its own (``export``) depends on its inputs only: ``{stage: {}}``.
+    """
+    section = getattr(config, stage, None)
+    params = {stage: section.model_dump(mode="json") if section is not None else {}}
     if stage in USES_SEED:
         params["seed"] = config.seed
     return params
@@ -157,7 +175,8 @@ class RunFolder:
         return self.root / stage
 
     def path(self, stage: str, key: str) -> Path:
-        return self.stage_dir(stage) / STAGE_FILES[stage][key]
+        files = STAGE_FILES[stage] if stage in STAGE_FILES else DERIVED_FILES[stage]
+        return self.stage_dir(stage) / files[key]
 
     def manifest_path(self, stage: str) -> Path:
         return self.stage_dir(stage) / MANIFEST
@@ -178,17 +197,19 @@ class RunFolder:
         except (FileNotFoundError, json.JSONDecodeError, UnicodeDecodeError):
             return None
 
-    def staleness(self, stage: str, config: Any) -> str | None:
+    def staleness(self, stage: str, config: Any | None) -> str | None:
         """Why the stage's artifacts are not current for ``config`` (None if they are).
 
         Current means: a manifest exists; it was made with the same parameters; every
         output and every input it lists still has the recorded sha256; and every upstream
-        stage is current too.
+        stage is current too. With ``config=None`` (a run folder looked at without its
+        config file, as ``flexid runs`` does) the parameter check is skipped: the files
+        must still agree with the manifests.
         """
         manifest = self.read_manifest(stage)
         if manifest is None:
             return f"{stage} has not been run (no {self.relative(self.manifest_path(stage))})"
-        if manifest.get("config_sha256") != parameters_sha256(stage_parameters(config, stage)):
+        if config is not None and manifest.get("config_sha256") != parameters_sha256(stage_parameters(config, stage)):
             return f"{stage} was run with a different '{stage}' config section"
         for kind in ("outputs", "inputs"):
             for rel, digest in manifest.get(kind, {}).items():
@@ -214,6 +235,52 @@ class RunFolder:
                     first = up
             raise UpstreamError(f"{self.root}: {why}", self.command(first))
         return self.read_manifest(stage)  # type: ignore[return-value]
+
+    def leftovers(self, stage: str) -> list[Path]:
+        """Temporary files of an interrupted write of ``stage`` (see :func:`_temp_name`), sorted."""
+        folder = self.stage_dir(stage)
+        return sorted(folder.rglob(TEMP_GLOB)) if folder.is_dir() else []
+
+
+@dataclass(frozen=True)
+class StageStatus:
+    """What :func:`stage_status` found: one of :data:`STATUSES`, and why (None when current)."""
+
+    status: str
+    reason: str | None = None
+
+
+def stage_status(run: RunFolder, stage: str, config: Any | None = None) -> StageStatus:
+    """The state of one stage folder of a run.
+
+    * ``missing``: no stage folder, or a folder without a manifest and without artifacts.
+    * ``failed``: the last attempt did not finish cleanly: temporary files of an interrupted
+      write are left (a killed run), the manifest is not valid JSON, or artifacts lie there
+      without a manifest.
+    * ``stale``: :meth:`RunFolder.staleness` gives a reason (a file changed or is missing, an
+      upstream stage is not current, or, when ``config`` is given, its section changed).
+    * ``current``: otherwise.
+    """
+    folder = run.stage_dir(stage)
+    if not folder.is_dir():
+        return StageStatus("missing", f"no {run.relative(folder)}/")
+    left = run.leftovers(stage)
+    if left:
+        return StageStatus("failed", f"an interrupted run left {len(left)} temporary file(s), e.g. {run.relative(left[0])}")
+    mpath = run.manifest_path(stage)
+    if not mpath.is_file():
+        files = STAGE_FILES.get(stage) or DERIVED_FILES.get(stage, {})
+        if any((folder / name).exists() for name in files.values()):
+            return StageStatus("failed", f"artifacts without {run.relative(mpath)} (the stage did not finish)")
+        return StageStatus("missing", f"no {run.relative(mpath)}")
+    try:
+        manifest = json.loads(mpath.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        return StageStatus("failed", f"{run.relative(mpath)} is not readable JSON ({type(exc).__name__})")
+    if not isinstance(manifest, dict):
+        return StageStatus("failed", f"{run.relative(mpath)} is not a JSON object")
+    why = run.staleness(stage, config)
+    return StageStatus("current") if why is None else StageStatus("stale", why)
 
 
 def _ancestors(stage: str) -> list[str]:
@@ -274,7 +341,7 @@ class StageOutput:
     def sweep_leftovers(self) -> None:
         """Remove temporary files that a killed earlier run (SIGKILL, power loss) left behind."""
         if self.folder.is_dir():
-            for leftover in self.folder.rglob(".*.tmp-*"):
+            for leftover in self.folder.rglob(TEMP_GLOB):
                 leftover.unlink(missing_ok=True)
 
     def commit(self, manifest: dict) -> None:

@@ -1,0 +1,417 @@
+"""Python access to a run folder: the identified model, the tuned controllers, the signals.
+
+::
+
+    from flexid.api import open_run
+
+    run = open_run("runs/recommended")          # or open_run("configs/recommended.yaml")
+    run.status()                                # {"simulate": StageStatus("current"), ...}
+    G = run.model.to_dlti()                     # scipy.signal.dlti, normalised units
+    G_m = run.model.to_dlti(physical=True)      # m per N m (tip displacement per hub torque)
+    C = run.controllers["ga"].to_control()      # python-control TransferFunction, eq. 24, dt = Ts
+    run.signals.t, run.signals.torque           # numpy arrays of simulate/signals.mcap
+
+Everything is read lazily from the artifacts of DESIGN.md §3, so a run with only
+``simulate`` done opens, and asking for ``run.model`` then raises :class:`MissingStageError`
+naming the command that makes it. Nothing here checks that a stage is *current*: that is
+:meth:`Run.status` (``stale`` when a file changed since its stage ran, or, if the run was
+opened from its config file, when the config section changed).
+
+Units: the model and the gains act on normalised signals ``u/u_scale`` (torque, N m) and
+``y/y_scale`` (the identified output, m for the tip displacement), as the stages use them
+(DESIGN.md §2, ``identify.normalize``). The physical plant is ``(y_scale/u_scale)·G``; the
+physical controller (N m per m) is ``(u_scale/y_scale)·C``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flexid.artifacts import RunFolder, StageStatus, stage_status
+from flexid.errors import UpstreamError
+
+__all__ = ["Controller", "MissingStageError", "Model", "Run", "Signals", "open_run"]
+
+#: stages and on-request outputs whose status :meth:`Run.status` reports, in pipeline order
+STATUS_STAGES = ("simulate", "identify", "tune", "evaluate", "export")
+
+CONTROL_EXTRA_MESSAGE = (
+    "python-control is not installed; install the optional extra: pip install 'flexid[control]' "
+    "(or pip install 'control>=0.10')"
+)
+
+
+class MissingStageError(UpstreamError):
+    """An artifact that a property needs has not been made (its stage has not run, or failed)."""
+
+
+def _control():
+    try:
+        import control
+    except ImportError as exc:
+        raise ImportError(CONTROL_EXTRA_MESSAGE) from exc
+    return control
+
+
+def json_number(v: Any) -> float:
+    """A number of an artifact as a float: JSON numbers, the strings "inf"/"-inf"/"nan", null → nan."""
+    if v is None:
+        return float("nan")
+    return float(v)
+
+
+def _poles(entries) -> np.ndarray:
+    """model.json's ``poles`` (``[[re, im], …]`` or ``{"re", "im"}`` objects) as complex numbers."""
+    out = []
+    for p in entries:
+        if isinstance(p, dict):
+            out.append(complex(json_number(p["re"]), json_number(p["im"])))
+        elif isinstance(p, (list, tuple)):
+            out.append(complex(json_number(p[0]), json_number(p[1])))
+        else:
+            out.append(complex(json_number(p), 0.0))
+    return np.array(out, dtype=complex)
+
+
+@dataclass(frozen=True)
+class Model:
+    """The ARX model of ``identify/model.json``: ``A(q) y(t) = B(q) u(t) + e(t)`` (DESIGN.md §2.1, §4).
+
+    ``A(z⁻¹) = 1 + a1 z⁻¹ + … + a_na z⁻ⁿᵃ``; ``b[j]`` multiplies ``u(t − nk − j)``, j = 0…nb−1,
+    i.e. ``B(z⁻¹) = z⁻ⁿᵏ (b[0] + b[1] z⁻¹ + …)``. Coefficients are in normalised units.
+
+    Attributes
+    ----------
+    a, b : ndarray
+        ``a1…a_na`` (the full A, integrators expanded) and ``b[0]…b[nb−1]``.
+    nk : int
+        Input delay, samples.
+    Ts : float
+        Sample time, s.
+    na, nb, order : int
+        Degrees of A and B, and the selected order of the identify sweep.
+    u_scale, y_scale : float
+        Normalisation of the input (N m) and the output (its unit, m for the tip): 1 when off.
+    structure : dict or None
+        ``{output, delay, integrators}`` when model.json has it.
+    poles : ndarray of complex
+        The poles model.json lists (roots of A).
+    raw : dict
+        The whole model.json.
+    """
+
+    a: np.ndarray
+    b: np.ndarray
+    nk: int
+    Ts: float
+    na: int
+    nb: int
+    order: int
+    u_scale: float
+    y_scale: float
+    structure: dict | None
+    poles: np.ndarray
+    raw: dict = field(repr=False)
+
+    @classmethod
+    def from_json(cls, doc: dict) -> "Model":
+        a = np.array([json_number(v) for v in doc["a"]], dtype=float)
+        b = np.array([json_number(v) for v in doc["b"]], dtype=float)
+        norm = doc.get("normalization") or {}
+        return cls(
+            a=a, b=b, nk=int(doc.get("nk", 1)), Ts=float(doc["sample_time"]),
+            na=int(doc.get("na", a.size)), nb=int(doc.get("nb", b.size)), order=int(doc["order"]),
+            u_scale=float(norm.get("u_scale", 1.0)), y_scale=float(norm.get("y_scale", 1.0)),
+            structure=doc.get("structure"), poles=_poles(doc.get("poles", [])), raw=doc,
+        )
+
+    @property
+    def gain_scale(self) -> float:
+        """``y_scale/u_scale``: the physical plant is this times the normalised one (output unit per N m)."""
+        return self.y_scale / self.u_scale
+
+    def polynomials(self, physical: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """``(num, den)`` of ``G(z) = B/A`` in descending powers of z, of equal length.
+
+        ``den = [1, a1, …, a_na, 0…]`` and ``num = [0]*nk + [b…] + [0…]``, both padded to
+        ``max(na, nk + nb − 1) + 1`` (multiplying ``B(z⁻¹)/A(z⁻¹)`` by ``zⁿ`` top and bottom).
+        ``physical=True`` scales ``num`` by ``y_scale/u_scale``.
+        """
+        A = np.concatenate([[1.0], self.a])
+        B = np.concatenate([np.zeros(self.nk), self.b])
+        n = max(A.size, B.size)
+        A = np.pad(A, (0, n - A.size))
+        B = np.pad(B, (0, n - B.size))
+        return (B * self.gain_scale if physical else B), A
+
+    def to_dlti(self, physical: bool = False):
+        """The model as :class:`scipy.signal.dlti` with ``dt = Ts``.
+
+        Parameters
+        ----------
+        physical : bool
+            False (default): normalised units, the plant the controllers were tuned on.
+            True: physical units, output unit per N m (``y_scale/u_scale`` times the normalised gain).
+        """
+        from scipy.signal import dlti
+
+        num, den = self.polynomials(physical)
+        return dlti(num, den, dt=self.Ts)
+
+    def to_control(self, physical: bool = False):
+        """The model as a python-control ``TransferFunction`` with ``dt = Ts`` (needs ``flexid[control]``)."""
+        control = _control()
+        num, den = self.polynomials(physical)
+        return control.tf(num, den, self.Ts)
+
+
+@dataclass(frozen=True)
+class Controller:
+    """One tuned controller of ``tune/result.json`` (DESIGN.md §4, eq. 24; ``pid2dof`` when ``b`` is set).
+
+    Attributes
+    ----------
+    name : str
+        The optimiser that tuned it (``ga``, ``pso``, ``de``).
+    kp, ki, kd : float
+        Gains in normalised units: Kp (1), Ki (1/s), Kd (s).
+    b : float or None
+        Set-point weight of the 2-DOF PID; None for eq. 24 (which is b = 1).
+    N : float
+        Derivative filter coefficient, 1/s.
+    Ts : float
+        Sample time, s.
+    cost : float
+        The tuning cost (eq. 25 or the configured one); inf for an unstable loop.
+    raw : dict
+        The optimiser's whole entry of result.json.
+    """
+
+    name: str
+    kp: float
+    ki: float
+    kd: float
+    b: float | None
+    N: float
+    Ts: float
+    cost: float
+    raw: dict = field(repr=False)
+
+    def polynomials(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(num, den)`` of the feedback part ``C(z)`` (eq. 24), descending powers of z, both length 3.
+
+        From :func:`flexid.pid.pid_transfer_function` (ascending in ``z⁻¹``, both of length 3, so
+        multiplying by ``z²`` makes them the descending-z coefficients unchanged).
+        """
+        from flexid.pid import pid_transfer_function
+
+        return pid_transfer_function(self.kp, self.ki, self.kd, self.N, self.Ts)
+
+    def to_control(self):
+        """``C(z) = Kp + Ki·Ts/(z − 1) + Kd·N/(1 + N·Ts/(z − 1))`` as python-control ``TransferFunction``.
+
+        For a 2-DOF PID this is the feedback part ``C_fb`` (acting on ``−y``); the set-point
+        weight ``b`` only changes the path from the reference. Needs ``flexid[control]``.
+        """
+        control = _control()
+        num, den = self.polynomials()
+        return control.tf(num, den, self.Ts)
+
+
+class Signals:
+    """The columns of ``simulate/signals.mcap`` (topic ``/signals``) as numpy arrays, read on first use.
+
+    Attributes ``t`` (s), ``torque`` (N m), ``hub_angle`` (rad), ``tip_displacement`` and
+    ``tip_deflection`` (m); ``sample_time`` (s); ``names`` lists the columns. ``signals[name]``
+    works too.
+    """
+
+    def __init__(self, path: Path, command: str | None):
+        self._path = path
+        self._command = command
+        self._data: dict | None = None
+
+    def _load(self) -> dict:
+        if self._data is None:
+            from flexid.mcapio import McapSource, read_blocks
+
+            if not self._path.is_file():
+                raise MissingStageError(f"{self._path}: missing", self._command)
+            self._data = read_blocks(McapSource(self._path, self._command), "/signals/blocks")
+        return self._data
+
+    @property
+    def names(self) -> list[str]:
+        return [k for k in self._load() if k != "sample_time"]
+
+    @property
+    def sample_time(self) -> float:
+        return float(self._load()["sample_time"])
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        data = self._load()
+        if name == "sample_time" or name not in data:
+            raise KeyError(f"{self._path}: no signal {name!r} (it has: {', '.join(self.names)})")
+        return data[name]
+
+    def __getattr__(self, name: str) -> np.ndarray:
+        if name.startswith("_"):
+            raise AttributeError(name)
+        try:
+            return self[name]
+        except KeyError as exc:
+            raise AttributeError(str(exc)) from None
+
+    def __repr__(self) -> str:
+        return f"Signals({self._path}{', not loaded' if self._data is None else ''})"
+
+
+class Run:
+    """One run folder, ``<runs_dir>/<name>/``; see the module docstring. Made by :func:`open_run`."""
+
+    def __init__(self, folder: RunFolder, config: Any | None = None):
+        self.folder = folder
+        self.config = config
+
+    @property
+    def root(self) -> Path:
+        return self.folder.root
+
+    @property
+    def name(self) -> str:
+        return self.folder.name
+
+    def __repr__(self) -> str:
+        return f"Run({str(self.root)!r})"
+
+    # ------------------------------------------------------------------ stage state
+
+    def status(self) -> dict[str, StageStatus]:
+        """Each stage's :class:`~flexid.artifacts.StageStatus` (current / stale / missing / failed)."""
+        return {s: stage_status(self.folder, s, self.config) for s in STATUS_STAGES}
+
+    def command(self, stage: str) -> str:
+        """The command that (re)makes ``stage``."""
+        return self.folder.command(stage)
+
+    def _json(self, stage: str, key: str) -> dict:
+        path = self.folder.path(stage, key)
+        try:
+            doc = json.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise MissingStageError(f"{path}: missing ({stage} has not run)", self.command(stage)) from None
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise UpstreamError(f"{path}: corrupt JSON ({exc})", self.command(stage)) from None
+        if not isinstance(doc, dict):
+            raise UpstreamError(f"{path}: expected a JSON object, got {type(doc).__name__}", self.command(stage))
+        return doc
+
+    def parsed(self, stage: str, key: str, fn):
+        """``fn()``, with a malformed artifact (missing key, wrong type) as an :class:`UpstreamError` naming it."""
+        try:
+            return fn()
+        except (KeyError, TypeError, ValueError, IndexError) as exc:
+            what = f"missing key {exc}" if isinstance(exc, KeyError) else f"{type(exc).__name__}: {exc}"
+            raise UpstreamError(f"{self.folder.path(stage, key)}: unexpected content ({what})", self.command(stage)) from None
+
+    # ------------------------------------------------------------------ artifacts
+
+    @cached_property
+    def summary(self) -> dict:
+        """``simulate/summary.json``."""
+        return self._json("simulate", "summary")
+
+    @cached_property
+    def model_json(self) -> dict:
+        """``identify/model.json`` as a dict."""
+        return self._json("identify", "model")
+
+    @cached_property
+    def result(self) -> dict:
+        """``tune/result.json`` as a dict."""
+        return self._json("tune", "result")
+
+    @cached_property
+    def report(self) -> dict:
+        """``evaluate/report.json`` as a dict."""
+        return self._json("evaluate", "report")
+
+    @property
+    def report_md(self) -> str:
+        """``evaluate/report.md``."""
+        path = self.folder.path("evaluate", "report_md")
+        if not path.is_file():
+            raise MissingStageError(f"{path}: missing (evaluate has not run)", self.command("evaluate"))
+        return path.read_text(encoding="utf-8")
+
+    @cached_property
+    def model(self) -> Model:
+        """The selected ARX model of ``identify/model.json``."""
+        doc = self.model_json
+        return self.parsed("identify", "model", lambda: Model.from_json(doc))
+
+    @cached_property
+    def controllers(self) -> dict[str, Controller]:
+        """Optimiser name → :class:`Controller`, for every optimiser in ``tune/result.json``."""
+        doc = self.result
+
+        def build() -> dict[str, Controller]:
+            N, Ts = float(doc["filter_coefficient"]), float(doc["sample_time"])
+            out = {}
+            for name, entry in doc.items():
+                # an optimiser's entry: scalar gains (``bounds`` also has kp/ki/kd keys, as intervals)
+                if isinstance(entry, dict) and all(isinstance(entry.get(g), (int, float)) for g in ("kp", "ki", "kd")):
+                    out[name] = Controller(
+                        name=name, kp=float(entry["kp"]), ki=float(entry["ki"]), kd=float(entry["kd"]),
+                        b=None if entry.get("b") is None else float(entry["b"]), N=N, Ts=Ts,
+                        cost=json_number(entry.get("cost")), raw=entry,
+                    )
+            return out
+
+        return self.parsed("tune", "result", build)
+
+    @cached_property
+    def signals(self) -> Signals:
+        """The simulated signals (``simulate/signals.mcap``), loaded on first access of a column."""
+        return Signals(self.folder.path("simulate", "signals"), self.command("simulate"))
+
+
+def open_run(path: str | Path, runs_dir: str | Path = "runs") -> Run:
+    """Open a run folder for reading.
+
+    Parameters
+    ----------
+    path : str or Path
+        A run folder (``runs/<name>``, the one holding ``simulate/``, ``identify/``…), or a
+        config file (``.yaml``/``.yml``): then the run is ``runs_dir/<name>`` as the CLI
+        resolves it, and :meth:`Run.status` also checks each stage's config section.
+    runs_dir : str or Path
+        Only with a config file: the ``--runs-dir`` the run was made with.
+
+    Raises
+    ------
+    FileNotFoundError
+        ``path`` does not exist, or is a folder that holds no stage folder.
+    flexid.errors.ConfigError
+        A config file that does not load.
+    """
+    path = Path(path)
+    if path.is_file() and path.suffix.lower() in (".yaml", ".yml"):
+        from flexid.settings import load_config
+
+        config, _text = load_config(path)
+        runs_dir = Path(runs_dir)
+        return Run(RunFolder(runs_dir, config.name, path, default_runs_dir=(runs_dir == Path("runs"))), config)
+    if not path.is_dir():
+        raise FileNotFoundError(f"{path}: no such run folder")
+    if not any((path / stage).is_dir() for stage in STATUS_STAGES):
+        raise FileNotFoundError(f"{path}: not a run folder (no {', '.join(s + '/' for s in STATUS_STAGES)})")
+    path = path.resolve() if path.name in ("", ".", "..") else path
+    return Run(RunFolder(path.parent, path.name, Path("CONFIG"), default_runs_dir=False))
+

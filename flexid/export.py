@@ -1,0 +1,134 @@
+"""``flexid export CONFIG``: the tuned-on ARX plant and the controllers as MATLAB ``model.mat`` and ``model.npz``.
+
+Writes ``<run>/export/model.mat`` (:func:`scipy.io.savemat`) and ``<run>/export/model.npz``
+with a manifest, like a stage (DESIGN.md §2.1, §3): both files appear together or not at all,
+and ``flexid runs`` reports the export stale once ``identify/model.json`` or
+``tune/result.json`` changes. Identify and tune must be current.
+
+Contents (normalised units, as the gains were tuned; ``u_scale``, ``y_scale`` convert)::
+
+    A        [1, a1 … a_na]                  A(q⁻¹), integrators expanded
+    B        [zeros(1, nk), b1 … b_nb]       b[j] multiplies u(t − nk − j) (DESIGN.md §2.1)
+    Ts, nk, na, nb, order, u_scale, y_scale
+    ga, pso, de (those in result.json): struct Kp, Ki, Kd, b, N, Tf = 1/N, Ts, cost
+                                        (b = 1 for the eq. 24 PID, the set-point weight for pid2dof)
+
+In MATLAB (System Identification and Control System toolboxes)::
+
+    S = load('model.mat');
+    G = idpoly(S.A, S.B, 1, 1, 1, 0, S.Ts);           % the ARX model, normalised units
+    C = pid(S.ga.Kp, S.ga.Ki, S.ga.Kd, S.ga.Tf, S.Ts, ...
+            'IFormula', 'ForwardEuler', 'DFormula', 'ForwardEuler');   % eq. 24
+    T = feedback(C * tf(G), 1);
+
+``model.npz`` holds the same arrays, the structs flattened to ``ga.Kp``, ``ga.Ki``, …. Both files
+are byte-for-byte reproducible (fixed MAT header text, fixed zip timestamps).
+"""
+
+from __future__ import annotations
+
+import io
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flexid import __version__
+from flexid.api import Run
+from flexid.artifacts import RunFolder, stage_output
+
+STAGE = "export"
+#: the 116-byte descriptive text at the start of a MAT 5 file; scipy writes the clock time there
+MAT_HEADER_TEXT = f"MATLAB 5.0 MAT-file, written by flexid {__version__} (flexid export)"
+#: zip member timestamp of model.npz (the earliest a zip file can hold), so the file is reproducible
+NPZ_DATE_TIME = (1980, 1, 1, 0, 0, 0)
+
+
+def export_contents(run: Run) -> dict[str, Any]:
+    """The variables of model.mat: plant polynomials, scales and one struct (dict) per optimiser.
+
+    The plant is the one in ``tune/result.json``, i.e. the model the gains were tuned on
+    (identify's selected model unless ``tune.model_order`` picked another order).
+    """
+    result = run.result
+    scales = run.model
+
+    def build() -> dict[str, Any]:
+        a = np.array([float(v) for v in result["a"]], dtype=float)
+        b = np.array([float(v) for v in result["b"]], dtype=float)
+        nk = int(result["nk"])
+        Ts = float(result["sample_time"])
+        out: dict[str, Any] = {
+            "A": np.concatenate([[1.0], a]),
+            "B": np.concatenate([np.zeros(nk), b]),
+            "Ts": Ts,
+            "nk": float(nk),
+            "na": float(a.size),
+            "nb": float(b.size),
+            "order": float(result.get("model_order", scales.order)),
+            "u_scale": scales.u_scale,
+            "y_scale": scales.y_scale,
+        }
+        for name, c in run.controllers.items():
+            out[name] = {
+                "Kp": c.kp, "Ki": c.ki, "Kd": c.kd, "b": 1.0 if c.b is None else c.b,
+                "N": c.N, "Tf": 1.0 / c.N, "Ts": c.Ts, "cost": c.cost,
+            }
+        return out
+
+    return run.parsed("tune", "result", build)
+
+
+def mat_bytes(contents: dict[str, Any]) -> bytes:
+    """``contents`` as a MAT 5 file (uncompressed, row vectors), with a fixed header text."""
+    from scipy.io import savemat
+
+    buf = io.BytesIO()
+    savemat(buf, contents, format="5", oned_as="row", do_compression=False)
+    data = bytearray(buf.getvalue())
+    data[:116] = MAT_HEADER_TEXT.encode("ascii").ljust(116, b" ")
+    return bytes(data)
+
+
+def flat_arrays(contents: dict[str, Any]) -> dict[str, np.ndarray]:
+    """The variables with each struct flattened to ``name.field`` (the members of model.npz)."""
+    flat: dict[str, np.ndarray] = {}
+    for key, value in contents.items():
+        if isinstance(value, dict):
+            for field, v in value.items():
+                flat[f"{key}.{field}"] = np.asarray(v, dtype=float)
+        else:
+            flat[key] = np.asarray(value, dtype=float)
+    return flat
+
+
+def npz_bytes(contents: dict[str, Any]) -> bytes:
+    """An ``np.load``-readable .npz of :func:`flat_arrays` with fixed member timestamps."""
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_STORED) as zf:
+        for name, arr in flat_arrays(contents).items():
+            member = io.BytesIO()
+            np.lib.format.write_array(member, arr, allow_pickle=False)
+            zf.writestr(zipfile.ZipInfo(f"{name}.npy", date_time=NPZ_DATE_TIME), member.getvalue())
+    return buf.getvalue()
+
+
+def export_run(folder: RunFolder, config: Any) -> dict[str, Path]:
+    """Write ``export/model.mat`` and ``export/model.npz`` of a run whose identify and tune are current.
+
+    Raises
+    ------
+    flexid.errors.UpstreamError
+        identify or tune is missing or stale (the message names the command to run first), or
+        their JSON is corrupt.
+    """
+    folder.require_current("identify", config)
+    folder.require_current("tune", config)
+    run = Run(folder, config)
+    contents = export_contents(run)
+    inputs = [folder.path("identify", "model"), folder.path("tune", "result")]
+    with stage_output(folder, STAGE, config, inputs) as out:
+        out.write_bytes(folder.path(STAGE, "mat"), mat_bytes(contents))
+        out.write_bytes(folder.path(STAGE, "npz"), npz_bytes(contents))
+    return {"mat": folder.path(STAGE, "mat"), "npz": folder.path(STAGE, "npz")}

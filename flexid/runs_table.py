@@ -1,0 +1,201 @@
+"""``flexid runs`` (every run folder, each stage's status, headline numbers) and ``flexid show`` (one run).
+
+Both read only JSON artifacts and manifests (and hash the files the manifests list), never
+MCAP messages, and import no matplotlib (``flexid runs`` no scipy either), so they stay quick. Stage status is
+:func:`flexid.artifacts.stage_status`: ``flexid runs`` looks at folders without their config
+files, so there ``stale`` means a file changed or an upstream stage is not current; ``flexid
+show CONFIG`` also compares each stage's config section.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, Callable, Iterable
+
+from flexid.api import STATUS_STAGES, Run, json_number, open_run
+from flexid.errors import UserError
+
+__all__ = ["find_runs", "headline", "runs_table", "show_text"]
+
+#: how deep below --runs-dir run folders are looked for (``<sweep>/<point>/`` is two levels)
+MAX_DEPTH = 2
+#: FD beam modes listed by ``flexid show``
+BEAM_MODES_SHOWN = 4
+
+
+def find_runs(runs_dir: Path) -> list[Path]:
+    """Run folders under ``runs_dir`` (a folder holding a stage folder), sorted, up to :data:`MAX_DEPTH` deep."""
+    found: list[Path] = []
+
+    def visit(folder: Path, depth: int) -> None:
+        try:
+            children = sorted(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith("."))
+        except OSError:
+            return
+        if any((folder / s).is_dir() for s in STATUS_STAGES) and folder != runs_dir:
+            found.append(folder)
+            return
+        if depth < MAX_DEPTH:
+            for child in children:
+                visit(child, depth + 1)
+
+    visit(runs_dir, 0)
+    return found
+
+
+def _fmt(v: Any, digits: int = 4) -> str:
+    if v is None:
+        return "–"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, int):
+        return str(v)
+    try:
+        x = json_number(v)
+    except (TypeError, ValueError):
+        return str(v)
+    if math.isnan(x):
+        return "–"
+    if math.isinf(x):
+        return "inf" if x > 0 else "-inf"
+    return f"{x:.{digits}g}"
+
+
+def _safe(fn: Callable[[], Any]) -> Any:
+    """``fn()``, or None when the artifact behind it is missing or malformed (a table cell shows '–')."""
+    try:
+        return fn()
+    except (UserError, OSError, KeyError, TypeError, ValueError, IndexError, AttributeError):
+        return None
+
+
+def _fit_percent(model: dict) -> Any:
+    validation = model.get("validation")
+    if isinstance(validation, dict) and "fit_percent" in validation:
+        return validation["fit_percent"]
+    return model.get("fit_percent")
+
+
+def headline(run: Run) -> dict[str, Any]:
+    """The numbers ``flexid runs`` prints for a run: order, fit %, cost per optimiser, FD stability.
+
+    Values are None where the artifact is missing or does not hold them.
+    """
+    model = _safe(lambda: run.model_json)
+    controllers = _safe(lambda: run.controllers) or {}
+    report = _safe(lambda: run.report) or {}
+    fd_stable = {}
+    for name in controllers:
+        fd_stable[name] = _safe(lambda: report["controllers"][name]["fd"]["stable"])
+    return {
+        "order": _safe(lambda: int(model["order"])) if model else None,
+        "fit_percent": _safe(lambda: _fit_percent(model)) if model else None,
+        "cost": {name: c.cost for name, c in controllers.items()},
+        "fd_stable": fd_stable,
+    }
+
+
+def _table(header: list[str], rows: Iterable[list[str]]) -> str:
+    rows = [header] + list(rows)
+    widths = [max(len(r[i]) for r in rows) for i in range(len(header))]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)
+
+
+def runs_table(runs_dir: Path) -> str:
+    """The text of ``flexid runs``: one row per run folder under ``runs_dir``.
+
+    Raises
+    ------
+    UserError
+        ``runs_dir`` is not a folder.
+    """
+    if not runs_dir.is_dir():
+        raise UserError(f"{runs_dir}: no such runs folder (pass --runs-dir, or make a run with: flexid run CONFIG)")
+    runs = [open_run(p) for p in find_runs(runs_dir)]
+    if not runs:
+        return f"{runs_dir}: no run folders"
+    status = {r.root: r.status() for r in runs}
+    heads = {r.root: headline(r) for r in runs}
+    optimizers: list[str] = []
+    for h in heads.values():
+        optimizers += [o for o in h["cost"] if o not in optimizers]
+    header = ["run", *STATUS_STAGES, "order", "fit %", *(f"cost {o}" for o in optimizers),
+              "FD stable" + (f" ({'/'.join(optimizers)})" if optimizers else "")]
+    rows = []
+    for r in runs:
+        h = heads[r.root]
+        stable = "/".join(_fmt(h["fd_stable"].get(o)) for o in optimizers) if h["fd_stable"] else "–"
+        rows.append([
+            r.root.relative_to(runs_dir).as_posix(), *(status[r.root][s].status for s in STATUS_STAGES),
+            _fmt(h["order"]), _fmt(h["fit_percent"]), *(_fmt(h["cost"].get(o)) for o in optimizers), stable,
+        ])
+    notes = []
+    for r in runs:
+        for s in STATUS_STAGES:
+            st = status[r.root][s]
+            if st.status in ("stale", "failed"):
+                notes.append(f"  {r.root.relative_to(runs_dir).as_posix()}/{s}: {st.status}: {st.reason}")
+    text = _table(header, rows)
+    legend = ("status without the config files: stale = a file changed since its stage ran or an upstream stage is "
+              "not current (a changed config section shows in `flexid show CONFIG`); failed = an interrupted write or "
+              "an unreadable manifest")
+    return text + "\n" + ("\n".join(notes) + "\n" if notes else "") + legend
+
+
+def show_text(run: Run) -> str:
+    """The text of ``flexid show``: stage status, model, modes, controllers, step metrics on model and FD."""
+    from flexid.arx import MODE_DAMPING_MAX, lightly_damped_modes  # scipy.linalg: only here, not in `flexid runs`
+
+    out = [f"run {run.root}"]
+    status = run.status()
+    for s in STATUS_STAGES:
+        st = status[s]
+        line = f"  {s:<9} {st.status}"
+        if st.status != "current":
+            line += f"  ({st.reason}; run: {run.command('run' if s != 'export' else 'export')})"
+        out.append(line)
+
+    summary = _safe(lambda: run.summary)
+    if summary:
+        freqs = summary.get("natural_frequencies_hz", [])[:BEAM_MODES_SHOWN]
+        out.append("")
+        out.append(f"FD beam: {_fmt(summary.get('samples'))} samples at {_fmt(summary.get('sample_time'))} s, "
+                   f"first modes {', '.join(_fmt(f) for f in freqs) or '–'} Hz")
+
+    model = _safe(lambda: run.model)
+    if model is not None:
+        doc = model.raw
+        modes = lightly_damped_modes(doc.get("modal_frequencies_hz", []), doc.get("damping_ratios", []))
+        units = doc.get("units") or {}
+        out.append("")
+        out.append(f"model: ARX order {model.order} (na {model.na}, nb {model.nb}, nk {model.nk}), Ts {_fmt(model.Ts)} s, "
+                   f"u_scale {_fmt(model.u_scale)} {units.get('input', '')}, y_scale {_fmt(model.y_scale)} {units.get('output', '')}")
+        out.append(f"  validation: fit {_fmt(_fit_percent(doc))} %, one-step MSE {_fmt(doc.get('mse_one_step'))}, "
+                   f"simulation MSE {_fmt(doc.get('mse_simulation'))}, stable {_fmt(doc.get('stable'))}")
+        out.append(f"  lightly damped modes (ζ < {MODE_DAMPING_MAX}): {', '.join(_fmt(f) for f in modes) + ' Hz' if modes else 'none'}")
+
+    controllers = _safe(lambda: run.controllers)
+    if controllers:
+        out.append("")
+        out.append(_table(["controller", "Kp", "Ki", "Kd", "b", "N", "cost", "at bounds"], [
+            [name, _fmt(c.kp), _fmt(c.ki), _fmt(c.kd), _fmt(c.b), _fmt(c.N), _fmt(c.cost),
+             ", ".join(c.raw.get("at_bounds") or []) or "–"]
+            for name, c in controllers.items()
+        ]))
+
+    report = _safe(lambda: run.report)
+    if report and isinstance(report.get("controllers"), dict):
+        rows = []
+        for name, entry in report["controllers"].items():
+            for plant in ("model", "fd"):
+                m = entry.get(plant) if isinstance(entry, dict) else None
+                if isinstance(m, dict):
+                    rows.append([name, plant, _fmt(m.get("stable")), _fmt(m.get("rise_time")),
+                                 _fmt(m.get("overshoot_percent")), _fmt(m.get("settling_time")), _fmt(m.get("cost"))])
+        if rows:
+            out.append("")
+            out.append(_table(["controller", "plant", "stable", "rise (s)", "overshoot (%)", "settling (s)", "cost"], rows))
+    return "\n".join(out)
