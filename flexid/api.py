@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from flexid.artifacts import RunFolder, StageStatus, stage_status
+from flexid.store.artifacts import RunFolder, StageStatus, stage_status
 from flexid.errors import UpstreamError
 
 __all__ = ["Controller", "MissingStageError", "Model", "Run", "Signals", "open_run"]
@@ -162,7 +162,8 @@ class Model:
         from scipy.signal import dlti
 
         num, den = self.polynomials(physical)
-        return dlti(num, den, dt=self.Ts)
+        # the delay's exact leading zeros go (scipy would drop them too, with a BadCoefficients warning)
+        return dlti(np.trim_zeros(num, "f") if num.any() else num, den, dt=self.Ts)
 
     def to_control(self, physical: bool = False):
         """The model as a python-control ``TransferFunction`` with ``dt = Ts`` (needs ``flexid[control]``)."""
@@ -206,10 +207,10 @@ class Controller:
     def polynomials(self) -> tuple[np.ndarray, np.ndarray]:
         """``(num, den)`` of the feedback part ``C(z)`` (eq. 24), descending powers of z, both length 3.
 
-        From :func:`flexid.pid.pid_transfer_function` (ascending in ``z⁻¹``, both of length 3, so
+        From :func:`flexid.control.pid.pid_transfer_function` (ascending in ``z⁻¹``, both of length 3, so
         multiplying by ``z²`` makes them the descending-z coefficients unchanged).
         """
-        from flexid.pid import pid_transfer_function
+        from flexid.control.pid import pid_transfer_function
 
         return pid_transfer_function(self.kp, self.ki, self.kd, self.N, self.Ts)
 
@@ -239,7 +240,7 @@ class Signals:
 
     def _load(self) -> dict:
         if self._data is None:
-            from flexid.mcapio import McapSource, read_blocks
+            from flexid.store.mcap import McapSource, read_blocks
 
             if not self._path.is_file():
                 raise MissingStageError(f"{self._path}: missing", self._command)
@@ -293,7 +294,7 @@ class Run:
     # ------------------------------------------------------------------ stage state
 
     def status(self) -> dict[str, StageStatus]:
-        """Each stage's :class:`~flexid.artifacts.StageStatus` (current / stale / missing / failed)."""
+        """Each stage's :class:`~flexid.store.artifacts.StageStatus` (current / stale / missing / failed)."""
         return {s: stage_status(self.folder, s, self.config) for s in STATUS_STAGES}
 
     def command(self, stage: str) -> str:

@@ -36,7 +36,7 @@ import numpy as np
 
 from flexid import __version__
 from flexid.api import Run
-from flexid.artifacts import RunFolder, stage_output
+from flexid.store.artifacts import RunFolder, stage_output
 
 STAGE = "export"
 #: the 116-byte descriptive text at the start of a MAT 5 file; scipy writes the clock time there

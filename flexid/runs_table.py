@@ -2,7 +2,7 @@
 
 Both read only JSON artifacts and manifests (and hash the files the manifests list), never
 MCAP messages, and import no matplotlib (``flexid runs`` no scipy either), so they stay quick. Stage status is
-:func:`flexid.artifacts.stage_status`: ``flexid runs`` looks at folders without their config
+:func:`flexid.store.artifacts.stage_status`: ``flexid runs`` looks at folders without their config
 files, so there ``stale`` means a file changed or an upstream stage is not current; ``flexid
 show CONFIG`` also compares each stage's config section.
 """
@@ -147,7 +147,7 @@ def runs_table(runs_dir: Path) -> str:
 
 def show_text(run: Run) -> str:
     """The text of ``flexid show``: stage status, model, modes, controllers, step metrics on model and FD."""
-    from flexid.arx import MODE_DAMPING_MAX, lightly_damped_modes  # scipy.linalg: only here, not in `flexid runs`
+    from flexid.ident.arx import MODE_DAMPING_MAX, lightly_damped_modes  # scipy.linalg: only here, not in `flexid runs`
 
     out = [f"run {run.root}"]
     status = run.status()

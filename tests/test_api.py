@@ -1,0 +1,169 @@
+"""flexid.api.open_run: the model, controllers and signals of a run folder, against independent references.
+
+References: the JSON artifacts read here with json (not through flexid), the ARX difference
+equation written out below, python-control's own algebra for eq. 24, and the simulate stage's
+summary.json for the signal grid.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+
+import numpy as np
+import pytest
+
+control = pytest.importorskip("control")
+
+from flexid.api import MissingStageError, open_run  # noqa: E402
+
+
+def _json(path):
+    return json.loads(path.read_text())
+
+
+def _sorted(z):
+    z = np.asarray(z, dtype=complex)
+    return z[np.lexsort((z.imag, z.real))]
+
+
+def test_to_dlti_poles_equal_model_json(small_run):
+    # the poles identify wrote into model.json and the roots of the dlti's denominator are two
+    # root findings of the same polynomial; order 4 with distinct roots: 1e-9 absolute is rounding
+    doc = _json(small_run.root / "identify" / "model.json")
+    poles_json = np.array([complex(re, im) for re, im in doc["poles"]])
+    G = open_run(small_run.root).model.to_dlti()
+    assert G.dt == doc["sample_time"]
+    np.testing.assert_allclose(_sorted(G.poles), _sorted(poles_json), atol=1e-9)
+
+
+def test_to_dlti_is_the_arx_difference_equation(small_run):
+    # y(t) = −Σ a_i y(t−i) + Σ_j b[j] u(t − nk − j) (DESIGN.md §2.1), written out sample by sample
+    doc = _json(small_run.root / "identify" / "model.json")
+    a, b, nk = np.array(doc["a"]), np.array(doc["b"]), int(doc["nk"])
+    rng = np.random.default_rng(0)
+    u = rng.standard_normal(300)
+    y = np.zeros_like(u)
+    for t in range(u.size):
+        acc = 0.0
+        for i, ai in enumerate(a, start=1):
+            if t - i >= 0:
+                acc -= ai * y[t - i]
+        for j, bj in enumerate(b):
+            if t - nk - j >= 0:
+                acc += bj * u[t - nk - j]
+        y[t] = acc
+    from scipy.signal import dlsim
+
+    _, y_dlti = dlsim(open_run(small_run.root).model.to_dlti(), u)
+    # dlsim goes through a state-space realisation: rounding, amplified by poles near z = 1
+    np.testing.assert_allclose(y_dlti[:, 0], y, atol=1e-9 * np.abs(y).max())
+
+
+def test_physical_units_scale_by_y_over_u(small_run):
+    # identify writes b_physical = b·y_scale/u_scale into model.json (its own computation)
+    doc = _json(small_run.root / "identify" / "model.json")
+    model = open_run(small_run.root).model
+    num, den = model.polynomials(physical=True)
+    np.testing.assert_allclose(num, np.concatenate([[0.0] * doc["nk"], doc["b_physical"]]), rtol=1e-12)
+    np.testing.assert_allclose(den, [1.0, *doc["a"]], rtol=0)
+    Gp, Gn = model.to_dlti(physical=True), model.to_dlti()
+    w = np.array([0.01, 0.3, 1.0, 2.5])
+    ratio = Gp.freqresp(w)[1] / Gn.freqresp(w)[1]
+    norm = doc["normalization"]
+    np.testing.assert_allclose(ratio, norm["y_scale"] / norm["u_scale"], rtol=1e-12)
+
+
+def test_model_to_control_matches_scipy(small_run):
+    model = open_run(small_run.root).model
+    G = model.to_control()
+    assert G.dt == model.Ts
+    w = np.array([0.05, 0.5, 2.0])  # rad/sample for scipy, rad/s for python-control
+    h_scipy = model.to_dlti().freqresp(w)[1]
+    h_control = np.array([complex(G(np.exp(1j * wi))) for wi in w])
+    np.testing.assert_allclose(h_control, h_scipy, rtol=1e-10)
+
+
+def test_controllers_are_result_json_and_eq24(small_run):
+    result = _json(small_run.root / "tune" / "result.json")
+    ctl = open_run(small_run.root).controllers
+    assert set(ctl) == {"ga", "pso"}
+    for name, c in ctl.items():
+        raw = result[name]
+        assert (c.kp, c.ki, c.kd, c.cost) == (raw["kp"], raw["ki"], raw["kd"], raw["cost"])
+        assert (c.N, c.Ts, c.b) == (result["filter_coefficient"], result["sample_time"], None)
+        # eq. 24 built with python-control's own algebra from the raw gains
+        Ts, N = result["sample_time"], result["filter_coefficient"]
+        z = control.tf([1, 0], [1], Ts)
+        ref = raw["kp"] + raw["ki"] * Ts / (z - 1) + raw["kd"] * N / (1 + N * Ts / (z - 1))
+        C = c.to_control()
+        assert C.dt == Ts
+        for zi in np.exp(1j * np.array([0.01, 0.2, 1.0, 3.0])):
+            assert complex(C(zi)) == pytest.approx(complex(ref(zi)), rel=1e-10)
+
+
+def test_to_control_without_python_control_names_the_extra(small_run, monkeypatch):
+    run = open_run(small_run.root)
+    monkeypatch.setitem(sys.modules, "control", None)  # import control -> ImportError
+    with pytest.raises(ImportError, match=r"flexid\[control\]"):
+        run.model.to_control()
+    with pytest.raises(ImportError, match=r"flexid\[control\]"):
+        run.controllers["ga"].to_control()
+
+
+def test_signals_are_lazy_numpy_arrays_on_the_simulate_grid(small_run):
+    summary = _json(small_run.root / "simulate" / "summary.json")
+    run = open_run(small_run.root)
+    sig = run.signals
+    assert "not loaded" in repr(sig)
+    assert set(sig.names) == {"t", "torque", "hub_angle", "tip_displacement", "tip_deflection"}
+    n = summary["samples"]
+    for name in sig.names:
+        assert isinstance(sig[name], np.ndarray) and sig[name].shape == (n,)
+    np.testing.assert_allclose(sig.t, np.arange(n) * summary["sample_time"], rtol=1e-12, atol=1e-15)
+    assert sig.sample_time == summary["sample_time"]
+    # the elastic deflection is the total tip displacement minus the rigid rotation L·θ
+    L = summary["beam"]["length"]
+    np.testing.assert_allclose(sig.tip_deflection, sig.tip_displacement - L * sig.hub_angle, atol=1e-12)
+    with pytest.raises(AttributeError, match="no signal"):
+        sig.torq
+
+
+def test_partial_run_opens_and_names_the_missing_stage(small_run, tmp_path):
+    root = tmp_path / "runs" / "partial"
+    root.mkdir(parents=True)
+    shutil.copytree(small_run.root / "simulate", root / "simulate")
+    run = open_run(root)
+    status = run.status()
+    assert status["simulate"].status == "current"
+    assert {s: status[s].status for s in ("identify", "tune", "evaluate", "export")} == dict.fromkeys(
+        ("identify", "tune", "evaluate", "export"), "missing")
+    assert run.signals.torque.size == _json(root / "simulate" / "summary.json")["samples"]
+    assert run.summary["samples"] == run.signals.t.size
+    with pytest.raises(MissingStageError, match=r"model\.json: missing.*\n  run first: flexid identify"):
+        run.model
+    with pytest.raises(MissingStageError, match="run first: flexid tune"):
+        run.controllers
+    with pytest.raises(MissingStageError, match="run first: flexid evaluate"):
+        run.report
+
+
+def test_open_run_from_config_checks_config_sections(small_run, tmp_path):
+    r = small_run.copy(tmp_path)
+    run = open_run(r.config, r.runs_dir)
+    assert {s: st.status for s, st in run.status().items()} == {
+        "simulate": "current", "identify": "current", "tune": "current", "evaluate": "current", "export": "missing"}
+    r.config.write_text(r.config.read_text().replace("generations: 4", "generations: 5"))
+    status = open_run(r.config, r.runs_dir).status()
+    assert [status[s].status for s in ("simulate", "identify", "tune", "evaluate")] == ["current", "current", "stale", "stale"]
+    assert "different 'tune' config section" in status["tune"].reason
+    # without the config the folder is still internally consistent
+    assert open_run(r.root).status()["tune"].status == "current"
+
+
+def test_open_run_refuses_a_folder_that_is_not_a_run(tmp_path):
+    with pytest.raises(FileNotFoundError, match="not a run folder"):
+        open_run(tmp_path)
+    with pytest.raises(FileNotFoundError, match="no such run folder"):
+        open_run(tmp_path / "nope")

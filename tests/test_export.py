@@ -1,0 +1,120 @@
+"""``flexid export``: model.mat read back with scipy.io.loadmat, checked against python-control and the run's JSON."""
+
+from __future__ import annotations
+
+import json
+import os
+import zipfile
+
+import numpy as np
+import pytest
+from scipy.io import loadmat
+
+from tests.small_config import flexid_cli
+
+control = pytest.importorskip("control")
+
+
+def _json(path):
+    return json.loads(path.read_text())
+
+
+def _export(run):
+    return flexid_cli("export", run.config.name, "--runs-dir", run.runs_dir.name, cwd=run.cwd)
+
+
+@pytest.fixture(scope="module")
+def exported(small_run, tmp_path_factory):
+    run = small_run.copy(tmp_path_factory.mktemp("export"))
+    proc = _export(run)
+    assert proc.returncode == 0, proc.stderr
+    return run
+
+
+def _mat(run):
+    return loadmat(run.root / "export" / "model.mat", squeeze_me=True, struct_as_record=False)
+
+
+def test_mat_round_trip_holds_the_polynomials_and_gains(exported):
+    model = _json(exported.root / "identify" / "model.json")
+    result = _json(exported.root / "tune" / "result.json")
+    S = _mat(exported)
+    nk = model["nk"]
+    # DESIGN.md §2.1: b[j] multiplies u(t − nk − j), so B = [zeros(nk), b…] as MATLAB's idpoly takes it
+    np.testing.assert_array_equal(S["A"], [1.0, *model["a"]])
+    np.testing.assert_array_equal(S["B"], [0.0] * nk + model["b"])
+    assert S["Ts"] == model["sample_time"] and S["nk"] == nk
+    assert S["u_scale"] == model["normalization"]["u_scale"] and S["y_scale"] == model["normalization"]["y_scale"]
+    for name in ("ga", "pso"):
+        c = S[name]
+        assert (c.Kp, c.Ki, c.Kd) == (result[name]["kp"], result[name]["ki"], result[name]["kd"])
+        assert (c.b, c.N, c.Ts) == (1.0, result["filter_coefficient"], result["sample_time"])
+        assert c.Tf == pytest.approx(1.0 / c.N, rel=1e-15)
+
+
+def test_mat_polynomials_reproduce_model_poles_and_closed_loop(exported):
+    model = _json(exported.root / "identify" / "model.json")
+    result = _json(exported.root / "tune" / "result.json")
+    S = _mat(exported)
+    G = control.tf(S["B"], S["A"], S["Ts"])  # ascending z⁻¹ with equal length is descending z (×zⁿ)
+    poles_json = np.array([complex(re, im) for re, im in model["poles"]])
+    np.testing.assert_allclose(np.sort_complex(G.poles()), np.sort_complex(poles_json), atol=1e-9)
+    z = control.tf([1, 0], [1], S["Ts"])
+    for name in ("ga", "pso"):
+        c = S[name]
+        C = c.Kp + c.Ki * c.Ts / (z - 1) + c.Kd * c.N / (1 + c.N * c.Ts / (z - 1))  # eq. 24, python-control's algebra
+        # tune computed the closed-loop poles its own way (delta-operator state space, flexid.control.pid)
+        cl = control.feedback(C * G, 1)
+        tuned = np.array([complex(re, im) for re, im in result[name]["poles"]])
+        # a degree-6 polynomial formed in z at Ts = 1 ms with poles near 1: 1e-6 covers its rounding
+        np.testing.assert_allclose(np.sort_complex(cl.poles()), np.sort_complex(tuned), atol=1e-6)
+
+
+def test_npz_holds_the_same_content(exported):
+    S = _mat(exported)
+    with np.load(exported.root / "export" / "model.npz") as npz:
+        for key in ("A", "B", "Ts", "nk", "u_scale", "y_scale"):
+            np.testing.assert_array_equal(npz[key], S[key])
+        for name in ("ga", "pso"):
+            for field in ("Kp", "Ki", "Kd", "b", "N", "Ts"):
+                assert npz[f"{name}.{field}"] == getattr(S[name], field)
+    # reproducible bytes: no clock time in the MAT header or the zip members
+    head = (exported.root / "export" / "model.mat").read_bytes()[:116].decode("ascii")
+    assert head.startswith("MATLAB 5.0 MAT-file, written by flexid") and "Created on" not in head
+    with zipfile.ZipFile(exported.root / "export" / "model.npz") as zf:
+        assert {i.date_time for i in zf.infolist()} == {(1980, 1, 1, 0, 0, 0)}
+
+
+def test_export_is_a_stage_with_a_manifest_and_staleness(exported, tmp_path):
+    manifest = _json(exported.root / "export" / "manifest.json")
+    assert manifest["stage"] == "export"
+    assert set(manifest["outputs"]) == {"export/model.mat", "export/model.npz"}
+    assert set(manifest["inputs"]) == {"identify/model.json", "tune/result.json"}
+    run = exported.copy(tmp_path / "c")
+    before = (run.root / "export" / "model.mat").read_bytes()
+    assert _export(run).returncode == 0
+    assert (run.root / "export" / "model.mat").read_bytes() == before  # same run, same bytes
+    proc = flexid_cli("runs", "--runs-dir", run.runs_dir.name, cwd=run.cwd)
+    assert proc.returncode == 0 and proc.stdout.splitlines()[2].split()[5] == "current"
+    # a tune that reran since: export is stale, and export itself refuses until tune is current again
+    result = run.root / "tune" / "result.json"
+    result.write_text(result.read_text().replace('"horizon": 5.0', '"horizon": 5.5'))
+    proc = flexid_cli("runs", "--runs-dir", run.runs_dir.name, cwd=run.cwd)
+    assert proc.stdout.splitlines()[2].split()[3:6] == ["stale", "stale", "stale"]  # tune, evaluate, export
+    proc = _export(run)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert "tune/result.json changed" in proc.stderr and "run first: flexid tune small.yaml\n" in proc.stderr
+
+
+def test_export_needs_identify_and_tune(small_run, tmp_path):
+    run = small_run.copy(tmp_path)
+    for stage in ("tune", "evaluate"):
+        os.rename(run.root / stage, tmp_path / f"gone-{stage}")
+    proc = _export(run)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert "run first: flexid tune small.yaml\n" in proc.stderr
+    assert not (run.root / "export").exists()
+    run.config.write_text(run.config.read_text().replace("orders: [2, 4]", "orders: [2, 3]"))
+    proc = _export(run)
+    assert proc.returncode == 2 and "run first: flexid identify small.yaml\n" in proc.stderr
+

@@ -1,0 +1,194 @@
+"""``flexid runs`` and ``flexid show``; one list of lightly damped modes everywhere; CLI housekeeping."""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import sys
+import tomllib
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+
+from tests.small_config import flexid_cli
+
+ROOT = Path(__file__).resolve().parents[1]
+STAGE_COLUMNS = ("simulate", "identify", "tune", "evaluate", "export")
+
+
+def _json(path):
+    return json.loads(path.read_text())
+
+
+def _rows(stdout: str) -> dict[str, dict[str, str]]:
+    """The table of ``flexid runs`` as {run: {column: cell}} (cells have no spaces, except the header's)."""
+    lines = stdout.splitlines()
+    header = re.split(r"\s{2,}", lines[0].strip())
+    out = {}
+    for line in lines[2:]:
+        if not line or line.startswith(("  ", "status ")):
+            continue
+        cells = re.split(r"\s{2,}", line.strip())
+        out[cells[0]] = dict(zip(header, cells))
+    return out
+
+
+@pytest.fixture(scope="module")
+def runs_folder(small_run, tmp_path_factory):
+    """One runs folder with a run in every state: whole, partial, stale, failed (temporaries), corrupt manifest."""
+    tmp = tmp_path_factory.mktemp("runs_cli")
+    base = small_run.copy(tmp / "base")
+    runs = tmp / "runs"
+    runs.mkdir()
+    for name in ("whole", "stale", "leftover", "corrupt"):
+        shutil.copytree(base.root, runs / name)
+    (runs / "partial").mkdir()
+    shutil.copytree(base.root / "simulate", runs / "partial" / "simulate")
+    model = runs / "stale" / "identify" / "model.json"
+    model.write_text(model.read_text().replace('"order": 4', '"order": 2', 1))
+    (runs / "leftover" / "tune" / ".result.tmp-0a1b2c3d.json").write_text("{")
+    (runs / "corrupt" / "evaluate" / "manifest.json").write_text("{not json")
+    (runs / "sweep" / "seed=1").mkdir(parents=True)  # a sweep's point folders are one level deeper
+    shutil.copytree(base.root / "simulate", runs / "sweep" / "seed=1" / "simulate")
+    (runs / "notes").mkdir()  # no stage folder: not a run
+    return tmp, base
+
+
+def test_runs_lists_every_run_with_stage_status(runs_folder):
+    tmp, _ = runs_folder
+    proc = flexid_cli("runs", "--runs-dir", "runs", cwd=tmp)
+    assert proc.returncode == 0, proc.stderr
+    rows = _rows(proc.stdout)
+    assert set(rows) == {"whole", "partial", "stale", "leftover", "corrupt", "sweep/seed=1"}
+    status = {run: [row[s] for s in STAGE_COLUMNS] for run, row in rows.items()}
+    assert status["whole"] == ["current", "current", "current", "current", "missing"]
+    assert status["partial"] == ["current", "missing", "missing", "missing", "missing"]
+    assert status["sweep/seed=1"] == status["partial"]
+    assert status["stale"] == ["current", "stale", "stale", "stale", "missing"]
+    assert status["leftover"] == ["current", "current", "failed", "current", "missing"]
+    assert status["corrupt"] == ["current", "current", "current", "failed", "missing"]
+    # each stale / failed stage says why under the table
+    assert "stale/identify: stale: identify: output identify/model.json changed since identify ran" in proc.stdout
+    assert "leftover/tune: failed: an interrupted run left 1 temporary file(s), e.g. tune/.result.tmp-0a1b2c3d.json" in proc.stdout
+    assert "corrupt/evaluate: failed: evaluate/manifest.json is not readable JSON" in proc.stdout
+
+
+def test_runs_headline_numbers_are_the_artifacts(runs_folder):
+    tmp, base = runs_folder
+    rows = _rows(flexid_cli("runs", "--runs-dir", "runs", cwd=tmp).stdout)
+    model = _json(base.root / "identify" / "model.json")
+    result = _json(base.root / "tune" / "result.json")
+    report = _json(base.root / "evaluate" / "report.json")
+    row = rows["whole"]
+    assert row["order"] == str(model["order"])
+    assert float(row["fit %"]) == pytest.approx(model["fit_percent"], rel=1e-3)  # printed to 4 digits
+    for opt in ("ga", "pso"):
+        assert float(row[f"cost {opt}"]) == pytest.approx(result[opt]["cost"], rel=1e-3)
+    stable = ["yes" if report["controllers"][o]["fd"]["stable"] else "no" for o in ("ga", "pso")]
+    assert row["FD stable (ga/pso)"] == "/".join(stable)
+    assert rows["partial"]["order"] == "–" and rows["partial"]["cost ga"] == "–"
+
+
+def test_runs_and_show_do_not_import_matplotlib(runs_folder):
+    tmp, base = runs_folder
+    for args, cwd, banned in ((["runs", "--runs-dir", "runs"], tmp, ("matplotlib", "scipy")),
+                              (["show", base.config.name], base.cwd, ("matplotlib",))):
+        proc = _importtime(args, cwd)
+        assert proc.returncode == 0, proc.stderr
+        imported = {line.split("|")[-1].strip().split(".")[0] for line in proc.stderr.splitlines() if line.startswith("import time:")}
+        assert "flexid" in imported and not imported & set(banned), args
+
+
+def _importtime(args, cwd):
+    import subprocess
+
+    return subprocess.run([sys.executable, "-X", "importtime", "-m", "flexid", *args], cwd=cwd,
+                          capture_output=True, text=True, timeout=60)
+
+
+def test_show_prints_the_run_summary(small_run):
+    proc = flexid_cli("show", small_run.config.name, cwd=small_run.cwd)
+    assert proc.returncode == 0, proc.stderr
+    out = proc.stdout
+    model = _json(small_run.root / "identify" / "model.json")
+    result = _json(small_run.root / "tune" / "result.json")
+    report = _json(small_run.root / "evaluate" / "report.json")
+    for stage in ("simulate", "identify", "tune", "evaluate"):
+        assert re.search(rf"^  {stage}\s+current$", out, re.M)
+    assert re.search(r"^  export\s+missing .*run: flexid export small.yaml\)$", out, re.M)
+    assert f"ARX order {model['order']} (na {model['na']}, nb {model['nb']}, nk {model['nk']})" in out
+    for opt in ("ga", "pso"):
+        assert re.search(rf"^{opt}\s+{result[opt]['kp']:.4g}\s+{result[opt]['ki']:.4g}\s+{result[opt]['kd']:.4g}\s", out, re.M)
+        for plant in ("model", "fd"):
+            m = report["controllers"][opt][plant]
+            assert re.search(rf"^{opt}\s+{plant}\s+{'yes' if m['stable'] else 'no'}\s+{m['rise_time']:.4g}\s+"
+                             rf"{m['overshoot_percent']:.4g}\s", out, re.M)
+
+
+def test_show_sees_a_changed_config_section_and_a_missing_run(small_run, tmp_path):
+    run = small_run.copy(tmp_path)
+    run.config.write_text(run.config.read_text().replace("horizon: 5.0", "horizon: 4.0"))
+    out = flexid_cli("show", run.config.name, cwd=run.cwd).stdout
+    assert re.search(r"^  tune\s+stale  \(tune was run with a different 'tune' config section; run: flexid run small.yaml\)$", out, re.M)
+    assert re.search(r"^  identify\s+current$", out, re.M)
+    (tmp_path / "other.yaml").write_text("name: other\n")
+    proc = flexid_cli("show", "other.yaml", cwd=tmp_path)
+    assert proc.returncode == 2 and "runs/other: no run folder" in proc.stderr and "flexid run other.yaml" in proc.stderr
+    proc = flexid_cli("runs", "--runs-dir", "nowhere", cwd=tmp_path)
+    assert proc.returncode == 2 and "nowhere: no such runs folder" in proc.stderr and "Traceback" not in proc.stderr
+
+
+# ---------------------------------------------------------------------- one list of modes
+
+SIX_MODES = [0.009, 13.25, 34.82, 59.3, 63.52, 85.52, 101.5, 115.69]
+SIX_ZETAS = [0.058, 0.0101, 0.0100, 0.113, 0.0142, 0.0378, 0.0450, 0.0290]
+LIGHTLY_DAMPED = ["13.25", "34.82", "63.52", "85.52", "101.5", "115.7"]  # ζ < 0.1 and f > 0.5 Hz, 4 digits
+
+
+def test_report_show_and_identify_table_list_every_lightly_damped_mode(small_run, tmp_path):
+    # a model like the recommended config's order 16: six lightly damped pairs, a ζ = 0.11 pair, the rigid pair
+    run = small_run.copy(tmp_path)
+    model_path = run.root / "identify" / "model.json"
+    model = _json(model_path)
+    model.update(modal_frequencies_hz=SIX_MODES, damping_ratios=SIX_ZETAS)
+    model_path.write_text(json.dumps(model))
+
+    from flexid.stages.report import render
+
+    md = render(_json(run.root / "evaluate" / "report.json"), model, _json(run.root / "tune" / "result.json"),
+                _json(run.root / "simulate" / "summary.json"), [])
+    sentence = re.search(r"lightly damped poles \(ζ < 0.1\) map to ([^H]*) Hz", md).group(1)
+    assert sentence.split(", ") == LIGHTLY_DAMPED
+
+    out = flexid_cli("show", run.config.name, cwd=run.cwd).stdout
+    listed = re.search(r"lightly damped modes \(ζ < 0.1\): (.*) Hz$", out, re.M).group(1)
+    assert listed.split(", ") == LIGHTLY_DAMPED
+
+    from flexid.stages.identify import sweep_table
+
+    fit = SimpleNamespace(order=16, modal_frequencies_hz=SIX_MODES, damping_ratios=SIX_ZETAS, mse_one_step=1.0,
+                          mse_simulation=1.0, fit_percent=1.0, aic=1.0, fpe=1.0, stable=True)
+    table = sweep_table(SimpleNamespace(fits=[fit], best=0, select="mse_simulation"))
+    assert table.splitlines()[2].endswith("13.25, 34.82, 63.52, 85.52, 101.50, 115.69")
+
+
+# ---------------------------------------------------------------------- housekeeping
+
+
+def test_version_short_and_long_and_shell_completion(tmp_path):
+    from flexid import __version__
+
+    for flag in ("-V", "--version"):
+        proc = flexid_cli(flag, cwd=tmp_path)
+        assert proc.returncode == 0 and proc.stdout.strip() == f"flexid {__version__}"
+    help_text = flexid_cli("--help", cwd=tmp_path).stdout
+    assert "--install-completion" in help_text and "--show-completion" in help_text
+
+
+def test_pyproject_declares_rich_and_the_control_extra():
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    names = {re.split(r"[<>=\[ ;]", d, maxsplit=1)[0] for d in project["dependencies"]}
+    assert "rich" in names  # flexid.progress imports it
+    assert project["optional-dependencies"]["control"] == ["control>=0.10"]
