@@ -167,3 +167,15 @@ def test_open_run_refuses_a_folder_that_is_not_a_run(tmp_path):
         open_run(tmp_path)
     with pytest.raises(FileNotFoundError, match="no such run folder"):
         open_run(tmp_path / "nope")
+
+
+def test_readme_example_runs(small_run, capsys):
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    section = readme[readme.index("## Python API"):]
+    code = section[section.index("```python\n") + len("```python\n"):]
+    code = code[:code.index("```")]
+    assert 'open_run("runs/recommended")' in code
+    exec(compile(code.replace("runs/recommended", str(small_run.root)), "README.md", "exec"), {})
+    assert "'simulate': 'current'" in capsys.readouterr().out
