@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from flexid.store.artifacts import RunFolder, StageStatus, stage_status
+from flexid.store.artifacts import RunFolder, StageStatus, from_json_float, stage_status
 from flexid.errors import UpstreamError
 
 __all__ = ["Controller", "MissingStageError", "Model", "Run", "Signals", "open_run"]
@@ -59,23 +59,16 @@ def _control():
     return control
 
 
-def json_number(v: Any) -> float:
-    """A number of an artifact as a float: JSON numbers, the strings "inf"/"-inf"/"nan", null → nan."""
-    if v is None:
-        return float("nan")
-    return float(v)
-
-
 def _poles(entries) -> np.ndarray:
     """model.json's ``poles`` (``[[re, im], …]`` or ``{"re", "im"}`` objects) as complex numbers."""
     out = []
     for p in entries:
         if isinstance(p, dict):
-            out.append(complex(json_number(p["re"]), json_number(p["im"])))
+            out.append(complex(from_json_float(p["re"]), from_json_float(p["im"])))
         elif isinstance(p, (list, tuple)):
-            out.append(complex(json_number(p[0]), json_number(p[1])))
+            out.append(complex(from_json_float(p[0]), from_json_float(p[1])))
         else:
-            out.append(complex(json_number(p), 0.0))
+            out.append(complex(from_json_float(p), 0.0))
     return np.array(out, dtype=complex)
 
 
@@ -121,8 +114,8 @@ class Model:
 
     @classmethod
     def from_json(cls, doc: dict) -> "Model":
-        a = np.array([json_number(v) for v in doc["a"]], dtype=float)
-        b = np.array([json_number(v) for v in doc["b"]], dtype=float)
+        a = np.array([from_json_float(v) for v in doc["a"]], dtype=float)
+        b = np.array([from_json_float(v) for v in doc["b"]], dtype=float)
         norm = doc.get("normalization") or {}
         return cls(
             a=a, b=b, nk=int(doc.get("nk", 1)), Ts=float(doc["sample_time"]),
@@ -371,7 +364,7 @@ class Run:
                     out[name] = Controller(
                         name=name, kp=float(entry["kp"]), ki=float(entry["ki"]), kd=float(entry["kd"]),
                         b=None if entry.get("b") is None else float(entry["b"]), N=N, Ts=Ts,
-                        cost=json_number(entry.get("cost")), raw=entry,
+                        cost=from_json_float(entry.get("cost")), raw=entry,
                     )
             return out
 

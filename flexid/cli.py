@@ -163,17 +163,13 @@ def show(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt) -> None:
     """Print one run's summary: stage status (config sections included), model and its modes, controllers, step metrics on the model and the FD beam."""
 
     def go():
-        from flexid.api import open_run
+        from flexid.api import Run
         from flexid.runs_table import show_text
 
-        run = open_run(config, runs_dir) if config.is_file() else None
-        if run is None:
-            from flexid.settings import load_config
-
-            load_config(config)  # the config error, naming the file
-        if not run.root.is_dir():
-            raise UpstreamError(f"{run.root}: no run folder", run.command("run"))
-        typer.echo(show_text(run))
+        ctx = _context(config, runs_dir, True)
+        if not ctx.run.root.is_dir():
+            raise UpstreamError(f"{ctx.run.root}: no run folder", ctx.run.command("run"))
+        typer.echo(show_text(Run(ctx.run, ctx.config)))
 
     _guarded(go)
 

@@ -13,8 +13,9 @@ import math
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
-from flexid.api import STATUS_STAGES, Run, json_number, open_run
+from flexid.api import STATUS_STAGES, Run, open_run
 from flexid.errors import UserError
+from flexid.store.artifacts import from_json_float
 
 __all__ = ["find_runs", "headline", "runs_table", "show_text"]
 
@@ -52,7 +53,7 @@ def _fmt(v: Any, digits: int = 4) -> str:
     if isinstance(v, int):
         return str(v)
     try:
-        x = json_number(v)
+        x = from_json_float(v)
     except (TypeError, ValueError):
         return str(v)
     if math.isnan(x):

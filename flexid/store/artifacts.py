@@ -237,9 +237,13 @@ class RunFolder:
         return self.read_manifest(stage)  # type: ignore[return-value]
 
     def leftovers(self, stage: str) -> list[Path]:
-        """Temporary files of an interrupted write of ``stage`` (see :func:`_temp_name`), sorted."""
+        """What an interrupted write of ``stage`` left, sorted: temporary files (:func:`_temp_name`)
+        in its folder, and ``.<stage>.tmp-*`` / ``.<stage>.old-*`` beside it."""
         folder = self.stage_dir(stage)
-        return sorted(folder.rglob(TEMP_GLOB)) if folder.is_dir() else []
+        found = list(folder.rglob(TEMP_GLOB)) if folder.is_dir() else []
+        if self.root.is_dir():
+            found += [*self.root.glob(f".{stage}.tmp-*"), *self.root.glob(f".{stage}.old-*")]
+        return sorted(found)
 
 
 @dataclass(frozen=True)
