@@ -42,13 +42,14 @@ def runs_folder(small_run, tmp_path_factory):
     base = small_run.copy(tmp / "base")
     runs = tmp / "runs"
     runs.mkdir()
-    for name in ("whole", "stale", "leftover", "corrupt"):
+    for name in ("whole", "stale", "leftover", "swap", "corrupt"):
         shutil.copytree(base.root, runs / name)
     (runs / "partial").mkdir()
     shutil.copytree(base.root / "simulate", runs / "partial" / "simulate")
     model = runs / "stale" / "identify" / "model.json"
     model.write_text(model.read_text().replace('"order": 4', '"order": 2', 1))
     (runs / "leftover" / "tune" / ".result.tmp-0a1b2c3d.json").write_text("{")
+    (runs / "swap" / ".identify.tmp-0a1b2c3d").mkdir()  # a stage folder being built beside the real one
     (runs / "corrupt" / "evaluate" / "manifest.json").write_text("{not json")
     (runs / "sweep" / "seed=1").mkdir(parents=True)  # a sweep's point folders are one level deeper
     shutil.copytree(base.root / "simulate", runs / "sweep" / "seed=1" / "simulate")
@@ -61,13 +62,14 @@ def test_runs_lists_every_run_with_stage_status(runs_folder):
     proc = flexid_cli("runs", "--runs-dir", "runs", cwd=tmp)
     assert proc.returncode == 0, proc.stderr
     rows = _rows(proc.stdout)
-    assert set(rows) == {"whole", "partial", "stale", "leftover", "corrupt", "sweep/seed=1"}
+    assert set(rows) == {"whole", "partial", "stale", "leftover", "swap", "corrupt", "sweep/seed=1"}
     status = {run: [row[s] for s in STAGE_COLUMNS] for run, row in rows.items()}
     assert status["whole"] == ["current", "current", "current", "current", "missing"]
     assert status["partial"] == ["current", "missing", "missing", "missing", "missing"]
     assert status["sweep/seed=1"] == status["partial"]
     assert status["stale"] == ["current", "stale", "stale", "stale", "missing"]
     assert status["leftover"] == ["current", "current", "failed", "current", "missing"]
+    assert status["swap"] == ["current", "failed", "current", "current", "missing"]
     assert status["corrupt"] == ["current", "current", "current", "failed", "missing"]
     # each stale / failed stage says why under the table
     assert "stale/identify: stale: identify: output identify/model.json changed since identify ran" in proc.stdout
