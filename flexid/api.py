@@ -33,13 +33,13 @@ from typing import Any
 
 import numpy as np
 
-from flexid.store.artifacts import RunFolder, StageStatus, from_json_float, stage_status
+from flexid.store.artifacts import STAGE_FILES, RunFolder, StageStatus, from_json_float, stage_status
 from flexid.errors import UpstreamError
 
 __all__ = ["Controller", "MissingStageError", "Model", "Run", "Signals", "open_run"]
 
-#: stages and on-request outputs whose status :meth:`Run.status` reports, in pipeline order
-STATUS_STAGES = ("simulate", "identify", "tune", "evaluate", "export")
+#: stages (and ``export``, made on request) whose status :meth:`Run.status` reports, in pipeline order
+STATUS_STAGES = tuple(STAGE_FILES)
 
 CONTROL_EXTRA_MESSAGE = (
     "python-control is not installed; install the optional extra: pip install 'flexid[control]' "

@@ -48,8 +48,8 @@ def test_first_run_writes_every_artifact_with_consistent_manifests(first_run):
         assert f"{stage}: running" in proc.stdout
     root = tmp / "out" / "tiny"
     config, _ = load_config(tmp / "tiny.yaml")
-    for stage, files in STAGE_FILES.items():
-        for key, name in files.items():
+    for stage in STAGES:  # export is made by `flexid export`, not by `flexid run`
+        for key, name in STAGE_FILES[stage].items():
             if (stage, key) == ("simulate", "validation") and config.simulate.validation is None:
                 assert not (root / stage / name).exists()  # written only for a validation experiment
                 continue

@@ -31,11 +31,8 @@ STAGE_FILES: dict[str, dict[str, str]] = {
     "identify": {"model": "model.json", "fit": "fit.mcap"},
     "tune": {"result": "result.json", "history": "history.mcap"},
     "evaluate": {"report": "report.json", "report_md": "report.md", "responses": "responses.mcap"},
-}
-
-#: artifact key -> file name of the outputs made on request from current stages (``flexid export``);
-#: they have a manifest and staleness like a stage, but ``flexid run`` does not make them
-DERIVED_FILES: dict[str, dict[str, str]] = {
+    # made on request from current identify and tune (`flexid export`), not by `flexid run`
+    # (whose stages are flexid.settings.STAGES); manifest and staleness as for a stage
     "export": {"mat": "model.mat", "npz": "model.npz"},
 }
 
@@ -175,8 +172,7 @@ class RunFolder:
         return self.root / stage
 
     def path(self, stage: str, key: str) -> Path:
-        files = STAGE_FILES[stage] if stage in STAGE_FILES else DERIVED_FILES[stage]
-        return self.stage_dir(stage) / files[key]
+        return self.stage_dir(stage) / STAGE_FILES[stage][key]
 
     def manifest_path(self, stage: str) -> Path:
         return self.stage_dir(stage) / MANIFEST
@@ -273,8 +269,7 @@ def stage_status(run: RunFolder, stage: str, config: Any | None = None) -> Stage
         return StageStatus("failed", f"an interrupted run left {len(left)} temporary file(s), e.g. {run.relative(left[0])}")
     mpath = run.manifest_path(stage)
     if not mpath.is_file():
-        files = STAGE_FILES.get(stage) or DERIVED_FILES.get(stage, {})
-        if any((folder / name).exists() for name in files.values()):
+        if any((folder / name).exists() for name in STAGE_FILES[stage].values()):
             return StageStatus("failed", f"artifacts without {run.relative(mpath)} (the stage did not finish)")
         return StageStatus("missing", f"no {run.relative(mpath)}")
     try:
