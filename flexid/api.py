@@ -352,7 +352,7 @@ class Run:
 
     @cached_property
     def controllers(self) -> dict[str, Controller]:
-        """Optimiser name → :class:`Controller`, for every optimiser in ``tune/result.json``."""
+        """Optimiser name → :class:`Controller`, for every optimiser in ``tune/result.json``, in config order."""
         doc = self.result
 
         def build() -> dict[str, Controller]:
@@ -366,7 +366,11 @@ class Run:
                         b=None if entry.get("b") is None else float(entry["b"]), N=N, Ts=Ts,
                         cost=from_json_float(entry.get("cost")), raw=entry,
                     )
-            return out
+            # in the order the config listed them (the tune manifest records it); result.json sorts its keys
+            manifest = self.folder.read_manifest("tune") or {}
+            listed = ((manifest.get("config") or {}).get("tune") or {}).get("optimizers") or []
+            order = [n for n in listed if n in out] + [n for n in out if n not in listed]
+            return {n: out[n] for n in order}
 
         return self.parsed("tune", "result", build)
 

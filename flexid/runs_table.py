@@ -190,7 +190,10 @@ def show_text(run: Run) -> str:
     report = _safe(lambda: run.report)
     if report and isinstance(report.get("controllers"), dict):
         rows = []
-        for name, entry in report["controllers"].items():
+        names = [n for n in (controllers or {}) if n in report["controllers"]]
+        names += [n for n in report["controllers"] if n not in names]
+        for name in names:
+            entry = report["controllers"][name]
             for plant in ("model", "fd"):
                 m = entry.get(plant) if isinstance(entry, dict) else None
                 if isinstance(m, dict):

@@ -88,7 +88,7 @@ def test_model_to_control_matches_scipy(small_run):
 def test_controllers_are_result_json_and_eq24(small_run):
     result = _json(small_run.root / "tune" / "result.json")
     ctl = open_run(small_run.root).controllers
-    assert set(ctl) == {"ga", "pso"}
+    assert list(ctl) == ["ga", "pso", "de"]  # the config's order
     for name, c in ctl.items():
         raw = result[name]
         assert (c.kp, c.ki, c.kd, c.cost) == (raw["kp"], raw["ki"], raw["kd"], raw["cost"])

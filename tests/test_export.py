@@ -45,7 +45,7 @@ def test_mat_round_trip_holds_the_polynomials_and_gains(exported):
     np.testing.assert_array_equal(S["B"], [0.0] * nk + model["b"])
     assert S["Ts"] == model["sample_time"] and S["nk"] == nk
     assert S["u_scale"] == model["normalization"]["u_scale"] and S["y_scale"] == model["normalization"]["y_scale"]
-    for name in ("ga", "pso"):
+    for name in ("ga", "pso", "de"):
         c = S[name]
         assert (c.Kp, c.Ki, c.Kd) == (result[name]["kp"], result[name]["ki"], result[name]["kd"])
         assert (c.b, c.N, c.Ts) == (1.0, result["filter_coefficient"], result["sample_time"])
@@ -60,7 +60,7 @@ def test_mat_polynomials_reproduce_model_poles_and_closed_loop(exported):
     poles_json = np.array([complex(re, im) for re, im in model["poles"]])
     np.testing.assert_allclose(np.sort_complex(G.poles()), np.sort_complex(poles_json), atol=1e-9)
     z = control.tf([1, 0], [1], S["Ts"])
-    for name in ("ga", "pso"):
+    for name in ("ga", "pso", "de"):
         c = S[name]
         C = c.Kp + c.Ki * c.Ts / (z - 1) + c.Kd * c.N / (1 + c.N * c.Ts / (z - 1))  # eq. 24, python-control's algebra
         # tune computed the closed-loop poles its own way (delta-operator state space, flexid.control.pid)
@@ -75,7 +75,7 @@ def test_npz_holds_the_same_content(exported):
     with np.load(exported.root / "export" / "model.npz") as npz:
         for key in ("A", "B", "Ts", "nk", "u_scale", "y_scale"):
             np.testing.assert_array_equal(npz[key], S[key])
-        for name in ("ga", "pso"):
+        for name in ("ga", "pso", "de"):
             for field in ("Kp", "Ki", "Kd", "b", "N", "Ts"):
                 assert npz[f"{name}.{field}"] == getattr(S[name], field)
     # reproducible bytes: no clock time in the MAT header or the zip members

@@ -86,10 +86,10 @@ def test_runs_headline_numbers_are_the_artifacts(runs_folder):
     row = rows["whole"]
     assert row["order"] == str(model["order"])
     assert float(row["fit %"]) == pytest.approx(model["fit_percent"], rel=1e-3)  # printed to 4 digits
-    for opt in ("ga", "pso"):
+    for opt in ("ga", "pso", "de"):
         assert float(row[f"cost {opt}"]) == pytest.approx(result[opt]["cost"], rel=1e-3)
-    stable = ["yes" if report["controllers"][o]["fd"]["stable"] else "no" for o in ("ga", "pso")]
-    assert row["FD stable (ga/pso)"] == "/".join(stable)
+    stable = ["yes" if report["controllers"][o]["fd"]["stable"] else "no" for o in ("ga", "pso", "de")]
+    assert row["FD stable (ga/pso/de)"] == "/".join(stable)
     assert rows["partial"]["order"] == "–" and rows["partial"]["cost ga"] == "–"
 
 
@@ -121,7 +121,7 @@ def test_show_prints_the_run_summary(small_run):
         assert re.search(rf"^  {stage}\s+current$", out, re.M)
     assert re.search(r"^  export\s+missing .*run: flexid export small.yaml\)$", out, re.M)
     assert f"ARX order {model['order']} (na {model['na']}, nb {model['nb']}, nk {model['nk']})" in out
-    for opt in ("ga", "pso"):
+    for opt in ("ga", "pso", "de"):
         assert re.search(rf"^{opt}\s+{result[opt]['kp']:.4g}\s+{result[opt]['ki']:.4g}\s+{result[opt]['kd']:.4g}\s", out, re.M)
         for plant in ("model", "fd"):
             m = report["controllers"][opt][plant]
