@@ -411,5 +411,5 @@ def open_run(path: str | Path, runs_dir: str | Path = "runs") -> Run:
     if not any((path / stage).is_dir() for stage in STATUS_STAGES):
         raise FileNotFoundError(f"{path}: not a run folder (no {', '.join(s + '/' for s in STATUS_STAGES)})")
     path = path.resolve() if path.name in ("", ".", "..") else path
-    return Run(RunFolder(path.parent, path.name, Path("CONFIG"), default_runs_dir=False))
+    return Run(RunFolder(path.parent, path.name, Path("CONFIG"), default_runs_dir=(path.parent == Path("runs"))))
 
