@@ -262,11 +262,11 @@ def stage_status(run: RunFolder, stage: str, config: Any | None = None) -> Stage
     * ``current``: otherwise.
     """
     folder = run.stage_dir(stage)
-    if not folder.is_dir():
-        return StageStatus("missing", f"no {run.relative(folder)}/")
     left = run.leftovers(stage)
     if left:
         return StageStatus("failed", f"an interrupted run left {len(left)} temporary file(s), e.g. {run.relative(left[0])}")
+    if not folder.is_dir():
+        return StageStatus("missing", f"no {run.relative(folder)}/")
     mpath = run.manifest_path(stage)
     if not mpath.is_file():
         if any((folder / name).exists() for name in STAGE_FILES[stage].values()):
