@@ -117,6 +117,8 @@ def runs_table(runs_dir: Path) -> str:
         raise UserError(f"{runs_dir}: no such runs folder (pass --runs-dir, or make a run with: flexid run CONFIG)")
     runs = [open_run(p) for p in find_runs(runs_dir)]
     if not runs:
+        if any((runs_dir / s).is_dir() for s in STATUS_STAGES):
+            return f"{runs_dir} is a run folder, not a folder of runs: --runs-dir {runs_dir.parent}, or flexid show CONFIG"
         return f"{runs_dir}: no run folders"
     status = {r.root: r.status() for r in runs}
     heads = {r.root: headline(r) for r in runs}
@@ -140,10 +142,9 @@ def runs_table(runs_dir: Path) -> str:
             if st.status in ("stale", "failed"):
                 notes.append(f"  {r.root.relative_to(runs_dir).as_posix()}/{s}: {st.status}: {st.reason}")
     text = _table(header, rows)
-    legend = ("status without the config files: stale = a file changed since its stage ran or an upstream stage is "
-              "not current (a changed config section shows in `flexid show CONFIG`); failed = an interrupted write or "
-              "an unreadable manifest")
-    return text + "\n" + ("\n".join(notes) + "\n" if notes else "") + legend
+    legend = ("without the config files, stale = a file changed since its stage ran or an upstream stage is not current\n"
+              "(`flexid show CONFIG` also compares the config); failed = an interrupted write or an unreadable manifest")
+    return text + "\n\n" + ("\n".join(notes) + "\n" if notes else "") + legend
 
 
 def show_text(run: Run) -> str:

@@ -23,13 +23,13 @@ def _json(path):
 
 
 def _rows(stdout: str) -> dict[str, dict[str, str]]:
-    """The table of ``flexid runs`` as {run: {column: cell}} (cells have no spaces, except the header's)."""
+    """The table of ``flexid runs`` as {run: {column: cell}} (it ends at the first blank line)."""
     lines = stdout.splitlines()
     header = re.split(r"\s{2,}", lines[0].strip())
     out = {}
     for line in lines[2:]:
-        if not line or line.startswith(("  ", "status ")):
-            continue
+        if not line:
+            break
         cells = re.split(r"\s{2,}", line.strip())
         out[cells[0]] = dict(zip(header, cells))
     return out
