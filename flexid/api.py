@@ -379,6 +379,11 @@ class Run:
         """The simulated signals (``simulate/signals.mcap``), loaded on first access of a column."""
         return Signals(self.folder.path("simulate", "signals"), self.command("simulate"))
 
+    @cached_property
+    def validation_signals(self) -> Signals:
+        """The validation experiment (``simulate/validation.mcap``, only when ``simulate.validation`` is set)."""
+        return Signals(self.folder.path("simulate", "validation"), self.command("simulate"))
+
 
 def open_run(path: str | Path, runs_dir: str | Path = "runs") -> Run:
     """Open a run folder for reading.

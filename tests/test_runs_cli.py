@@ -168,11 +168,19 @@ def test_report_show_and_identify_table_list_every_lightly_damped_mode(small_run
     listed = re.search(r"lightly damped modes \(ζ < 0.1\): (.*) Hz$", out, re.M).group(1)
     assert listed.split(", ") == LIGHTLY_DAMPED
 
+    from flexid.ident.arx import lightly_damped_modes
+    from flexid.ident.workflow import mode_table
+
+    # model.json's mode table (identified vs beam) lists the same modes
+    listed = lightly_damped_modes(SIX_MODES, SIX_ZETAS)
+    assert [m["frequency_hz"] for m in mode_table(SIX_MODES, SIX_ZETAS, [13.2, 34.8, 63.5, 111.5])] == listed
+    assert [f"{f:.4g}" for f in listed] == LIGHTLY_DAMPED
+
     from flexid.stages.identify import sweep_table
 
     fit = SimpleNamespace(order=16, modal_frequencies_hz=SIX_MODES, damping_ratios=SIX_ZETAS, mse_one_step=1.0,
                           mse_simulation=1.0, fit_percent=1.0, aic=1.0, fpe=1.0, stable=True)
-    table = sweep_table(SimpleNamespace(fits=[fit], best=0, select="mse_simulation"))
+    table = sweep_table(SimpleNamespace(fits=[fit], best=0, select="mse_simulation", data=SimpleNamespace(validation="split")))
     assert table.splitlines()[2].endswith("13.25, 34.82, 63.52, 85.52, 101.50, 115.69")
 
 

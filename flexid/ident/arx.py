@@ -555,4 +555,13 @@ def lightly_damped_modes(freqs_hz, damping_ratios) -> list[float]:
     list of float
         The frequencies that pass the filter, in the order given (model.json lists them ascending).
     """
-    return [float(f) for f, z in zip(freqs_hz, damping_ratios) if z < MODE_DAMPING_MAX and f > MODE_FREQUENCY_MIN]
+    return [float(f) for f, z in zip(freqs_hz, damping_ratios) if is_lightly_damped(f, z)]
+
+
+def is_lightly_damped(frequency_hz: float, damping_ratio: float) -> bool:
+    """Whether one oscillatory pole is a structural mode: ζ < :data:`MODE_DAMPING_MAX`, f > :data:`MODE_FREQUENCY_MIN`.
+
+    The filter of :func:`lightly_damped_modes` and of the mode table of model.json, so both list
+    the same modes.
+    """
+    return damping_ratio < MODE_DAMPING_MAX and frequency_hz > MODE_FREQUENCY_MIN

@@ -17,11 +17,10 @@ import numpy as np
 from flexid.errors import DataError
 from flexid.ident import validation as sysid
 from flexid.ident.arx import (
-    MODE_DAMPING_MAX,
-    MODE_FREQUENCY_MIN,
     ArxModel,
     RlsResult,
     difference,
+    is_lightly_damped,
     modal_frequencies,
     predict_one_step,
     regressors,
@@ -425,7 +424,7 @@ def mode_table(freqs_hz, damping_ratios, beam_hz) -> list[dict]:
     beam = np.asarray(beam_hz, dtype=float)
     out = []
     for f, z in zip(freqs_hz, damping_ratios):
-        if not (z < MODE_DAMPING_MAX and f > MODE_FREQUENCY_MIN):
+        if not is_lightly_damped(f, z):
             continue
         if beam.size:
             fb = float(beam[np.argmin(np.abs(beam - f))])
