@@ -71,22 +71,25 @@ tune:
                                  # beam), 75 of 125 gain triples have a growing ~13 Hz closed-loop pole at
                                  # N = 100, none at N = 10 (its 63 unstable triples are slow rigid-body
                                  # instabilities the model shows too). N·Ts = 0.04 < 2
-  bounds:                        # normalised units (u_scale 0.338 N m: the 0.3 N m pulse's peak after the
-                                 # decimation filter's overshoot; y_scale 0.512 m). The MSE optimum of
-                                 # eq. 25 sits on the box's edge (the fastest loop allowed), so the box sets
-                                 # the bandwidth. The step's torque peaks at (Kp + Kd·N)·u_scale, the first
-                                 # sample: Kd ≤ 0.2 keeps it at 0.72 N m, 2.4x the manoeuvre's 0.3 N m
-                                 # (the box Kp ≤ 3, Ki ≤ 1, Kd ≤ 1 gave Kp ≈ Ki ≈ 0, Kd = 1: 3.4 N m and
-                                 # 0.33 m of tip deflection on the FD beam). Ki ≥ 0.01: on a double
-                                 # integrator the MSE optimum drives Ki to 0, a PD whose idle integrator
-                                 # leaves a closed-loop pole at z = 1 (flagged unstable on the FD beam).
-                                 # With this box (seed 1) GA and PSO rise in 0.38 / 0.39 s, overshoot 18.5 /
-                                 # 18.1 % and settle in 3.75 / 3.82 s on the FD beam, within 0.012 s, 0.3 %
-                                 # and 0.02 s of the model (seeds 2-5: rise 0.36-0.38 s, overshoot 18.7-20.7 %)
+  bounds:                        # normalised units (u_scale 0.177 N m: the 0.1 N m PRBS's peak after the
+                                 # decimation filter; y_scale 1.06 m: the PRBS record's largest tip excursion,
+                                 # so a unit step moves the tip 1.06 m). The MSE optimum of eq. 25 sits on the
+                                 # box's edge (Ki and Kd end on their bounds), so the box sets the bandwidth.
+                                 # The step's torque peaks at (Kp + Kd·N)·u_scale, the first sample: Kd ≤ 0.2
+                                 # keeps it at 0.46 N m (the box Kp ≤ 3, Ki ≤ 1, Kd ≤ 1 gives Kp ≈ 0.04, Ki = 0,
+                                 # Kd = 1: 1.77 N m and 0.17 m of tip deflection on the FD beam, for 3 %
+                                 # overshoot and 1.3 s settling). Ki ≥ 0.01 keeps integral action: the MSE
+                                 # optimum puts Ki on its lower bound (0 in that box: a PD).
+                                 # With this box (seed 1) GA and PSO rise in 0.62 s and overshoot 56 % on the
+                                 # FD beam, within 0.001 s and 0.3 % of the model, and neither settles into
+                                 # 2 % within the 10 s horizon. y_scale, hence the step in metres, changes
+                                 # with the seed's PRBS (seeds 2-5: y_scale 0.20-1.57 m, rise 0.31-0.67 s,
+                                 # overshoot 15-66 %; seed 3 selects order 12)
     kp: [0, 1]
     ki: [0.01, 1]
     kd: [0, 0.2]
-  horizon: 10.0                  # s: as Figs. 13 and 15, 2 500 steps at 4 ms; the tuned loops settle in < 4 s
+  horizon: 10.0                  # s: as Figs. 13 and 15, 2 500 steps at 4 ms (the seed-1 loops do not settle
+                                 # into 2 % within it: see the bounds)
   reference: 1.0                 # unit step in normalised output units (≈ y_scale metres at the tip)
   cost: mse                      # eq. 25, so the two configs compare
   optimizers: [ga, pso]
