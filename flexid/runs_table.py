@@ -173,7 +173,9 @@ def show_text(run: Run) -> str:
         modes = lightly_damped_modes(doc.get("modal_frequencies_hz", []), doc.get("damping_ratios", []))
         units = doc.get("units") or {}
         out.append("")
-        out.append(f"model: ARX order {model.order} (na {model.na}, nb {model.nb}, nk {model.nk}), Ts {_fmt(model.Ts)} s, "
+        integrators = int((model.structure or {}).get("integrators") or 0)
+        built_in = f", A = Δ{'²' if integrators == 2 else ''}A'" if integrators else ""
+        out.append(f"model: ARX order {model.order} (na {model.na}, nb {model.nb}, nk {model.nk}{built_in}), Ts {_fmt(model.Ts)} s, "
                    f"u_scale {_fmt(model.u_scale)} {units.get('input', '')}, y_scale {_fmt(model.y_scale)} {units.get('output', '')}")
         out.append(f"  validation: fit {_fmt(_fit_percent(doc))} %, one-step MSE {_fmt(doc.get('mse_one_step'))}, "
                    f"simulation MSE {_fmt(doc.get('mse_simulation'))}, stable {_fmt(doc.get('stable'))}")
