@@ -35,6 +35,7 @@ import numpy as np
 
 from flexid.store.artifacts import STAGE_FILES, RunFolder, StageStatus, from_json_float, stage_status
 from flexid.errors import UpstreamError
+from flexid.store.documents import validate_document
 
 __all__ = ["Controller", "MissingStageError", "Model", "Run", "Signals", "open_run"]
 
@@ -304,6 +305,10 @@ class Run:
             raise UpstreamError(f"{path}: corrupt JSON ({exc})", self.command(stage)) from None
         if not isinstance(doc, dict):
             raise UpstreamError(f"{path}: expected a JSON object, got {type(doc).__name__}", self.command(stage))
+        problems = validate_document(stage, key, doc)
+        if problems:
+            shown = problems[:10] + ([f"… and {len(problems) - 10} more"] if len(problems) > 10 else [])
+            raise UpstreamError(f"{path}: unexpected content\n  " + "\n  ".join(shown), self.command(stage))
         return doc
 
     def parsed(self, stage: str, key: str, fn):
@@ -364,7 +369,8 @@ class Run:
                     out[name] = Controller(
                         name=name, kp=float(entry["kp"]), ki=float(entry["ki"]), kd=float(entry["kd"]),
                         b=None if entry.get("b") is None else float(entry["b"]), N=N, Ts=Ts,
-                        cost=from_json_float(entry.get("cost")), raw=entry,
+                        # null: no stable loop was found, whose cost is +inf (DESIGN.md §4)
+                        cost=float("inf") if entry.get("cost") is None else float(entry["cost"]), raw=entry,
                     )
             # in the order the config listed them (the tune manifest records it); result.json sorts its keys
             manifest = self.folder.read_manifest("tune") or {}

@@ -200,8 +200,11 @@ def show_text(run: Run) -> str:
             for plant in ("model", "fd"):
                 m = entry.get(plant) if isinstance(entry, dict) else None
                 if isinstance(m, dict):
+                    settling = m.get("settling_time")
+                    if settling is None and m.get("settled") is False:
+                        settling = "not settled"  # null beside settled: false (artifact format 2)
                     rows.append([name, plant, _fmt(m.get("stable")), _fmt(m.get("rise_time")),
-                                 _fmt(m.get("overshoot_percent")), _fmt(m.get("settling_time")), _fmt(m.get("cost"))])
+                                 _fmt(m.get("overshoot_percent")), _fmt(settling), _fmt(m.get("cost"))])
         if rows:
             out.append("")
             out.append(_table(["controller", "plant", "stable", "rise (s)", "overshoot (%)", "settling (s)", "cost"], rows))

@@ -179,3 +179,15 @@ def test_readme_example_runs(small_run, capsys):
     assert 'open_run("runs/recommended")' in code
     exec(compile(code.replace("runs/recommended", str(small_run.root)), "README.md", "exec"), {})
     assert "'simulate': 'current'" in capsys.readouterr().out
+
+
+def test_malformed_json_is_an_upstream_error_naming_file_and_key(small_run, tmp_path):
+    from flexid.errors import UpstreamError
+
+    run = small_run.copy(tmp_path)
+    path = run.root / "identify" / "model.json"
+    doc = _json(path)
+    doc["a"][1] = 1e308  # finite, but beyond any coefficient a stable-ish ARX fit can have
+    path.write_text(json.dumps(doc))
+    with pytest.raises(UpstreamError, match=r"model\.json: unexpected content\n  a\[1\]"):
+        open_run(run.root).model

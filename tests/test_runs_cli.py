@@ -74,7 +74,7 @@ def test_runs_lists_every_run_with_stage_status(runs_folder):
     # each stale / failed stage says why under the table
     assert "stale/identify: stale: identify: output identify/model.json changed since identify ran" in proc.stdout
     assert "leftover/tune: failed: an interrupted run left 1 temporary file(s), e.g. tune/.result.tmp-0a1b2c3d.json" in proc.stdout
-    assert "corrupt/evaluate: failed: evaluate/manifest.json is not readable JSON" in proc.stdout
+    assert "corrupt/evaluate: failed: evaluate/manifest.json is corrupt (JSONDecodeError" in proc.stdout
 
 
 def test_runs_headline_numbers_are_the_artifacts(runs_folder):

@@ -562,6 +562,7 @@ def is_lightly_damped(frequency_hz: float, damping_ratio: float) -> bool:
     """Whether one oscillatory pole is a structural mode: ζ < :data:`MODE_DAMPING_MAX`, f > :data:`MODE_FREQUENCY_MIN`.
 
     The filter of :func:`lightly_damped_modes` and of the mode table of model.json, so both list
-    the same modes.
+    the same modes. A pole without a frequency or damping (null in model.json) is not one.
     """
-    return damping_ratio < MODE_DAMPING_MAX and frequency_hz > MODE_FREQUENCY_MIN
+    return (frequency_hz is not None and damping_ratio is not None
+            and damping_ratio < MODE_DAMPING_MAX and frequency_hz > MODE_FREQUENCY_MIN)
