@@ -47,6 +47,9 @@ STAGE_FILES: dict[str, dict[str, str]] = {
     "identify": {"model": "model.json", "fit": "fit.mcap"},
     "tune": {"result": "result.json", "history": "history.mcap"},
     "evaluate": {"report": "report.json", "report_md": "report.md", "responses": "responses.mcap"},
+    # made on request from current identify and tune (`flexid export`), not by `flexid run`
+    # (whose stages are flexid.settings.STAGES); manifest and staleness as for a stage
+    "export": {"mat": "model.mat", "npz": "model.npz"},
 }
 
 #: the stages whose artifacts each stage reads (the DAG of the pipeline)
@@ -55,7 +58,11 @@ UPSTREAM: dict[str, tuple[str, ...]] = {
     "identify": ("simulate",),
     "tune": ("identify",),
     "evaluate": ("tune", "identify", "simulate"),
+    "export": ("tune", "identify"),
 }
+
+#: what :func:`stage_status` reports for a stage folder
+STATUSES = ("current", "stale", "missing", "failed")
 
 #: stages that draw random numbers, so the run's seed is part of their parameters
 USES_SEED = {"simulate", "tune"}
@@ -125,6 +132,10 @@ def from_json_float(v: Any) -> float:
     return float("nan") if v is None else float(v)
 
 
+#: glob of the temporary names :func:`_temp_name` makes
+TEMP_GLOB = ".*.tmp-*"
+
+
 def _temp_name(final: Path) -> Path:
     # same folder (so os.replace is atomic), suffix kept so tools infer the format
     return final.with_name(f".{final.stem}.tmp-{secrets.token_hex(4)}{final.suffix}")
@@ -146,8 +157,12 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
 
 
 def stage_parameters(config: Any, stage: str) -> dict:
-    """The part of the config a stage depends on: its own section, plus the seed if it draws random numbers."""
-    params = {stage: getattr(config, stage).model_dump(mode="json")}
+    """The part of the config a stage depends on: its own section, plus the seed if it draws random numbers.
+
+    An output without a config section of its own (``export``) depends on its inputs only: ``{stage: {}}``.
+    """
+    section = getattr(config, stage, None)
+    params = {stage: section.model_dump(mode="json") if section is not None else {}}
     if stage in USES_SEED:
         params["seed"] = config.seed
     return params
@@ -245,12 +260,14 @@ class RunFolder:
     def read_manifest(self, stage: str) -> dict | None:
         return self.load_manifest(stage)[0]
 
-    def staleness(self, stage: str, config: Any) -> str | None:
+    def staleness(self, stage: str, config: Any | None) -> str | None:
         """Why the stage's artifacts are not current for ``config`` (None if they are).
 
         Current means: a readable manifest exists, written by this flexid version in this
         artifact format; it was made with the same parameters; every output and every input it
-        lists still has the recorded sha256; and every upstream stage is current too.
+        lists still has the recorded sha256; and every upstream stage is current too. With
+        ``config=None`` (a run folder looked at without its config file, as ``flexid runs``
+        does) the parameter check is skipped: the files must still agree with the manifests.
         """
         manifest, problem = self.load_manifest(stage)
         if problem is not None:
@@ -263,7 +280,7 @@ class RunFolder:
         if manifest.get("artifact_format") != ARTIFACT_FORMAT:
             return (f"{stage} was written in artifact format {manifest.get('artifact_format', 1)} "
                     f"(this flexid writes format {ARTIFACT_FORMAT})")
-        if manifest.get("config_sha256") != parameters_sha256(stage_parameters(config, stage)):
+        if config is not None and manifest.get("config_sha256") != parameters_sha256(stage_parameters(config, stage)):
             return f"{stage} was run with a different '{stage}' config section"
         for kind in ("outputs", "inputs"):
             entries = manifest.get(kind, {})
@@ -293,6 +310,16 @@ class RunFolder:
             raise UpstreamError(f"{self.root}: {why}", self.command(first))
         return self.read_manifest(stage)  # type: ignore[return-value]
 
+    def leftovers(self, stage: str) -> list[Path]:
+        """What an interrupted write of ``stage`` left, sorted: temporary files (:func:`_temp_name`)
+        in its folder, and ``.<stage>.tmp-*`` / ``.<stage>.old-*`` beside it."""
+        folder = self.stage_dir(stage)
+        found = list(folder.rglob(TEMP_GLOB)) if folder.is_dir() else []
+        if self.root.is_dir():
+            found += [*self.root.glob(f".{stage}.tmp-*"), *self.root.glob(f".{stage}.old-*")]
+        return sorted(found)
+
+
     # -- recovery and locking ------------------------------------------------------------
 
     def recover(self) -> list[str]:
@@ -320,7 +347,7 @@ class RunFolder:
                 if leftover.exists() and not leftover.is_dir():
                     leftover.unlink(missing_ok=True)
             if folder.is_dir():
-                for leftover in folder.rglob(".*.tmp-*"):
+                for leftover in folder.rglob(TEMP_GLOB):
                     if leftover.is_file():
                         leftover.unlink(missing_ok=True)
         return done
@@ -418,6 +445,43 @@ def _record_is_stale(holder: dict | None) -> bool:
         return not _pid_alive(int(holder["pid"]))
     except (KeyError, TypeError, ValueError):
         return True
+
+
+@dataclass(frozen=True)
+class StageStatus:
+    """What :func:`stage_status` found: one of :data:`STATUSES`, and why (None when current)."""
+
+    status: str
+    reason: str | None = None
+
+
+def stage_status(run: RunFolder, stage: str, config: Any | None = None) -> StageStatus:
+    """The state of one stage folder of a run.
+
+    * ``missing``: no stage folder, or a folder without a manifest and without artifacts.
+    * ``failed``: the last attempt did not finish cleanly: temporary files of an interrupted
+      write are left (a killed run), the manifest is not valid JSON, or artifacts lie there
+      without a manifest.
+    * ``stale``: :meth:`RunFolder.staleness` gives a reason (a file changed or is missing, an
+      upstream stage is not current, or, when ``config`` is given, its section changed).
+    * ``current``: otherwise.
+    """
+    folder = run.stage_dir(stage)
+    left = run.leftovers(stage)
+    if left:
+        return StageStatus("failed", f"an interrupted run left {len(left)} temporary file(s), e.g. {run.relative(left[0])}")
+    if not folder.is_dir():
+        return StageStatus("missing", f"no {run.relative(folder)}/")
+    manifest, problem = run.load_manifest(stage)
+    if problem is not None:
+        return StageStatus("failed", problem)
+    if manifest is None:
+        mpath = run.manifest_path(stage)
+        if any((folder / name).exists() for name in STAGE_FILES[stage].values()):
+            return StageStatus("failed", f"artifacts without {run.relative(mpath)} (the stage did not finish)")
+        return StageStatus("missing", f"no {run.relative(mpath)}")
+    why = run.staleness(stage, config)
+    return StageStatus("current") if why is None else StageStatus("stale", why)
 
 
 def _ancestors(stage: str) -> list[str]:
