@@ -197,6 +197,18 @@ class Controller:
     Ts: float
     cost: float
     raw: dict = field(repr=False)
+    #: the notch on the measurement (``result.json`` ``notch``: frequency_hz, zeta_zero, zeta_pole), if any
+    notch: dict | None = None
+
+    def notch_polynomials(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """``(num, den)`` of the notch ``F(z)`` in descending powers of z (None without a notch)."""
+        if not self.notch:
+            return None
+        from flexid.control.pid import Notch
+
+        g, c1, c2, d1, d2 = Notch(float(self.notch["frequency_hz"]), float(self.notch["zeta_zero"]),
+                                  float(self.notch["zeta_pole"]), self.Ts).coefficients()
+        return g * np.array([1.0, c1, c2]), np.array([1.0, d1, d2])
 
     def polynomials(self) -> tuple[np.ndarray, np.ndarray]:
         """``(num, den)`` of the feedback part ``C(z)`` (eq. 24), descending powers of z, both length 3.
@@ -212,11 +224,14 @@ class Controller:
         """``C(z) = Kp + Ki·Ts/(z − 1) + Kd·N/(1 + N·Ts/(z − 1))`` as python-control ``TransferFunction``.
 
         For a 2-DOF PID this is the feedback part ``C_fb`` (acting on ``−y``); the set-point
-        weight ``b`` only changes the path from the reference. Needs ``flexid[control]``.
+        weight ``b`` only changes the path from the reference. With a notch on the measurement the
+        feedback part is ``C(z) F(z)``. Needs ``flexid[control]``.
         """
         control = _control()
         num, den = self.polynomials()
-        return control.tf(num, den, self.Ts)
+        C = control.tf(num, den, self.Ts)
+        nf = self.notch_polynomials()
+        return C if nf is None else C * control.tf(nf[0], nf[1], self.Ts)
 
 
 class Signals:
@@ -371,6 +386,7 @@ class Run:
                         b=None if entry.get("b") is None else float(entry["b"]), N=N, Ts=Ts,
                         # null: no stable loop was found, whose cost is +inf (DESIGN.md §4)
                         cost=float("inf") if entry.get("cost") is None else float(entry["cost"]), raw=entry,
+                        notch=doc.get("notch"),
                     )
             # in the order the config listed them (the tune manifest records it); result.json sorts its keys
             manifest = self.folder.read_manifest("tune") or {}

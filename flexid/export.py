@@ -75,6 +75,9 @@ def export_contents(run: Run) -> dict[str, Any]:
                 "Kp": c.kp, "Ki": c.ki, "Kd": c.kd, "b": 1.0 if c.b is None else c.b,
                 "N": c.N, "Tf": 1.0 / c.N, "Ts": c.Ts, "cost": c.cost,
             }
+            nf = c.notch_polynomials()
+            if nf is not None:  # F(z) on the measurement, descending powers of z
+                out[name]["notch_num"], out[name]["notch_den"] = nf
         return out
 
     return run.parsed("tune", "result", build)

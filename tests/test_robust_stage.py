@@ -185,3 +185,42 @@ def test_variants_product():
     v = Variants(damping_ratio=[0.1, 0.2], payload_mass=[])
     assert v.product(0.01, 0.05) == [(0.1, 0.05), (0.2, 0.05)]
     assert np.array(Variants(damping_ratio=[0.1], payload_mass=[0.0, 1.0]).product(0, 0)).shape == (2, 2)
+
+
+def test_notch_needs_an_identified_mode(tmp_path, run):
+    _, _, runs, *_ = run
+    text = small_config("robust", 2, TUNE % {"os": 20.0, "on_bound": "warn"}).replace(
+        "  plants: [model, fd]\n  variants", "  notch: {enabled: true, zeta_pole: 0.4}\n  plants: [model, fd]\n  variants", 1)
+    cfg = write(tmp_path, text)
+    r = cli("tune", cfg, "--runs-dir", runs)  # the shared small model (orders 2, 4) lists no lightly damped mode
+    assert r.exit_code == 2 and "tune.notch.mode" in r.output and "Traceback" not in r.output
+
+
+def test_notch_designed_from_the_modes_recorded_and_in_the_api():
+    """tune_controller designs the notch at the lowest listed mode; the API's C_fb includes it."""
+    control = pytest.importorskip("control")
+    from scipy.signal import cont2discrete
+
+    from flexid.api import Controller
+    from flexid.control.pid import Notch, PIDStructure
+    from flexid.control.tuning import tune_controller
+    from flexid.settings.tune import TuneConfig
+
+    Ts = 0.01
+    w = 2 * np.pi * 3.0
+    num, den, _ = cont2discrete(([w * w], [1.0, 2 * 0.05 * w, w * w]), Ts, "zoh")
+    plant = {"a": den[1:], "b": np.ravel(num)[1:], "nk": 1, "order": 2, "sample_time": Ts,
+             "modes": [{"frequency_hz": 7.0}, {"frequency_hz": 3.0}]}
+    cfg = TuneConfig(controller="pid2dof", filter_coefficient=10.0, horizon=3.0, cost="iae", optimizers=["de"],
+                     notch={"enabled": True, "zeta_pole": 0.4}, constraints={"overshoot_percent": 20.0},
+                     de={"population": 8, "generations": 3})
+    out = tune_controller(plant, cfg, 1)
+    assert out.result["notch"] == {"frequency_hz": 3.0, "zeta_zero": 0.05, "zeta_pole": 0.4}
+    e = out.result["de"]
+    c = Controller(name="de", kp=e["kp"], ki=e["ki"], kd=e["kd"], b=e["b"], N=10.0, Ts=Ts, cost=e["cost"], raw=e,
+                   notch=out.result["notch"])
+    s = PIDStructure(10.0, Ts, True, Notch(3.0, 0.05, 0.4, Ts))
+    z = np.exp(1j * np.linspace(0.05, 3.0, 7))
+    want = s.feedback_response([[c.kp, c.ki, c.kd, c.b]], z)[0]
+    got = np.array([complex(control.evalfr(c.to_control(), zi)) for zi in z])
+    assert np.max(np.abs(got - want) / np.abs(want)) <= 1e-9
