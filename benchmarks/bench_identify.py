@@ -9,6 +9,11 @@
    70 000 rows, same γ and P(0); speed ratio and agreement of the two estimates. Also the
    agreement on the paper's 20 µs FD data (nearly collinear regressors) and with γ < 1.
 
+3. ``flexid identify configs/recommended.yaml`` (the engineering path of issue 14: a 6 s PRBS record
+   and a 3 s validation experiment, A = Δ²A′, exact RLS) against the 0.1 recommended config
+   (tests/data/v0_1/recommended.yaml: 3 s bang-bang, plain ARX) as the baseline, both measured in
+   this run, alternating, as CLI subprocesses; the issue's budget is a ratio of at most 1.5.
+
 Run: ``.venv/bin/python benchmarks/bench_identify.py`` (a few seconds of simulate set-up first).
 """
 
@@ -125,8 +130,47 @@ def bench_rls(runs: Path) -> None:
     _compare(phi, target, 1.0, 1e-6, "RLS, paper FD data at 20 µs (ill-conditioned)", repeat_ref=1)
 
 
+#: the code before issue 14 (0.1.0, the commit tests/test_regression_v01.py pins); override with FLEXID_BASELINE_REV
+BASELINE_REV = os.environ.get("FLEXID_BASELINE_REV", "7fb74b4")
+
+
+def bench_recommended(runs: Path, repeat: int = 3) -> None:
+    print(f"-- identify configs/recommended.yaml vs the 0.1 recommended config on the code at {BASELINE_REV} (same run)")
+    old_tree = runs.parent / "baseline_code"
+    old_tree.mkdir()
+    archive = subprocess.run(["git", "archive", BASELINE_REV, "flexid"], cwd=ROOT, check=True, capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(old_tree)], input=archive, check=True)
+    old_env = dict(ENV, PYTHONPATH=str(old_tree))  # the old package shadows the installed one
+    base = runs.parent / "baseline.yaml"
+    base.write_text((ROOT / "tests" / "data" / "v0_1" / "recommended.yaml").read_text()
+                    .replace("name: recommended", "name: baseline_v01"))
+    old_runs = runs.parent / "old_runs"
+    subprocess.run(FLEXID + ["simulate", str(base), "--runs-dir", str(old_runs), "-q"], check=True, cwd=ROOT, env=old_env)
+    for cfg in (base, ROOT / "configs" / "recommended.yaml"):
+        subprocess.run(FLEXID + ["simulate", str(cfg), "--runs-dir", str(runs), "-q"], check=True, cwd=ROOT, env=ENV)
+
+    def once(cfg, where, env):
+        t = time.perf_counter()
+        subprocess.run(FLEXID + ["identify", str(cfg), "--runs-dir", str(where), "-q"], check=True, cwd=ROOT, env=env,
+                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        return time.perf_counter() - t
+
+    old, same, new = [], [], []
+    for _ in range(repeat):  # alternate, so a change in the machine's load hits all three
+        old.append(once(base, old_runs, old_env))
+        same.append(once(base, runs, ENV))
+        new.append(once(ROOT / "configs" / "recommended.yaml", runs, ENV))
+    ratio = min(new) / min(old)
+    print(f"   baseline: 0.1 recommended on the old code: min {min(old):.3f} s, median {statistics.median(old):.3f} s")
+    print(f"   0.1 recommended on this code:              min {min(same):.3f} s, median {statistics.median(same):.3f} s")
+    print(f"   recommended on this code:                  min {min(new):.3f} s, median {statistics.median(new):.3f} s")
+    print(f"   ratio recommended / baseline: min/min {ratio:.2f}, median/median "
+          f"{statistics.median(new) / statistics.median(old):.2f}  (budget 1.5: {'PASS' if ratio <= 1.5 else 'FAIL'})")
+
+
 if __name__ == "__main__":
     with tempfile.TemporaryDirectory() as tmp:
         runs = Path(tmp) / "runs"
+        bench_recommended(runs)
         bench_stage(runs)
         bench_rls(runs)

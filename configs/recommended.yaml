@@ -23,12 +23,15 @@ simulate:
   duration: 6.0                  # s of estimation experiment: 1 500 samples at 4 ms, 53 per parameter of
                                  # the largest order below (A' and B of degree 14)
   torque:                        # estimation input: a PRBS excites every mode up to 100 Hz about equally,
-    kind: prbs                   # where the bang-bang pulse has spectral zeros at k/width and little above
-    amplitude: 0.1               # 20 Hz. N m: the tip moves ~1 m over the 6 s (the rigid body random-walks)
+    kind: prbs                   # where the bang-bang pulse has spectral zeros at k/width and little above 20 Hz
+    amplitude: 0.2               # N m, 2/3 of the manoeuvre's torque; the rigid body random-walks, the tip
+                                 # moves ~2 m over the 6 s. Validation fit of order 14, seeds 1-5: 99.84, 98.72,
+                                 # 99.50, 98.38, 99.29 % (at 0.1 N m, half the signal-to-noise: 99.25, 96.29,
+                                 # 98.67, 95.37 % for seeds 1-4)
     clock: 0.004                 # s: on the 4 ms identification grid; flat within 3 dB to 0.4/clock = 100 Hz,
                                  # past the third mode (63.5 Hz)
     start: 0.1                   # s of rest, so the data start at equilibrium
-  output_noise_std: 0.0005       # m: 0.05-0.1 % of the tip swing, a good tip sensor (laser or camera)
+  output_noise_std: 0.0005       # m: 0.03 % of the tip swing, a good tip sensor (laser or camera)
   hub_angle_noise_std: 3.0e-5    # rad: a 16-bit encoder's quantisation (2π/65536/√12); only the hub angle
                                  # and the tip deflection carry it, not the identified tip displacement
   validation:                    # a separate experiment from rest, its own noise draw: the paper's manoeuvre,
