@@ -159,6 +159,38 @@ def _identification(model: dict, summary: dict) -> list[str]:
             f"(model.json lists every oscillatory pole, with its damping)."
         )
     out.append("")
+    out += _structure_and_modes(model)
+    return out
+
+
+def _structure_and_modes(model: dict) -> list[str]:
+    """The 0.2 structure, the validation it was judged on, and the mode table (identified vs FD beam)."""
+    st, val = model.get("structure"), model.get("validation")
+    if not st or not val:
+        return []
+    out = ["### Structure, validation and modes", ""]
+    d = int(st.get("integrators", 0))
+    where = ("the separate validation experiment, free run from rest" if val.get("kind") == "experiment" else
+             f"the rest of the record, free run from the {val.get('initial_state', 'measured')} state")
+    out.append(
+        f"Output `{st.get('output')}`, delay nk = {st.get('delay')}, "
+        + (f"A = (1 − q⁻¹)^{d}·A′ ({d} built-in integrator{'s' if d > 1 else ''} at z = 1), " if d else "plain ARX, ")
+        + f"na = {model.get('na')}, nb = {model.get('nb')}. Validated on {where} ({val.get('samples')} samples): "
+        f"fit **{fmt(val.get('fit_percent'))} %**, simulation MSE {fmt(val.get('mse_simulation'))}"
+        + (f"; cond(Φ) = {fmt(model.get('condition_number'), 3)}." if model.get("condition_number") is not None else ".")
+    )
+    modes = model.get("modes") or []
+    if modes:
+        out.append("")
+        rows = [[i, fmt(m.get("frequency_hz")), fmt(m.get("damping_ratio"), 3), fmt(m.get("beam_frequency_hz")),
+                 "–" if m.get("relative_error") is None else f"{100 * _f(m['relative_error']):+.3f}",
+                 "yes" if m.get("matched") else "no (extra pole pair)"]
+                for i, m in enumerate(modes, 1)]
+        out.append(_table(["mode", "identified f (Hz)", "ζ", "nearest FD f (Hz)", "error (%)", "matched"], rows))
+        out.append("")
+        out.append("A matched mode is the identified one nearest to its FD mode; the others are pole pairs the fit "
+                   "uses for the truncated higher modes, the decimation filter and the noise (ζ of a few %).")
+    out.append("")
     return out
 
 
