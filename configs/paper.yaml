@@ -29,14 +29,23 @@ simulate:
                                  # (flexid.beam, undamped). The manoeuvre ends at 0.65 s, leaving free
                                  # vibration to identify
   output_noise_std: 0.0          # m: the paper identifies from noise-free simulated data
+  hub_angle_noise_std: 0.0       # rad: nor does it model an encoder
+  # no simulate.validation: the paper validates on the second half of the same record
 
 identify:
   input: torque                  # u: bang-bang torque (Sec. 2.3)
   output: tip_displacement       # y: tip position (Fig. 5)
   decimate: 1                    # the paper identifies at the full 0.02 ms rate
+  decimation_filter: zero_phase  # (unused at decimate 1) 0.1's filter
   normalize: true                # "normalized between -1 and 1" (Sec. 2.3)
   split: 0.5                     # half estimates, half validates
   orders: [2, 4, 6, 8]           # Table 1
+  delay: 1                       # nk = 1, b0 = 0 (eqs. 5-9)
+  integrators: 0                 # plain ARX: the paper builds nothing in (its eq. 16 has a pole at z = 1 by fit)
+  validation: split              # the paper's procedure: the second half of the same record. It is the beam
+                                 # coasting after the manoeuvre, so the free-run fit mostly measures how the
+                                 # initial state and the rigid-body drift propagate (-4 076 %, docs/identification.md)
+  initial_state: measured        # the free run starts from the measured samples before the validation half (0.1)
   forgetting_factor: 1.0         # not given; 1 = ordinary least squares on all data
   initial_covariance: 1.0e+6     # P(0) = 1e6 I, the textbook choice (not given). It is a ridge of 1e-6 on the
                                  # normalised normal equations, and at 20 µs ΦᵀΦ has eigenvalues down to 1e-11,

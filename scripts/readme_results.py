@@ -52,17 +52,22 @@ def section(runs: Path, figures_dir: Path, readme_dir: Path, copy: bool = True) 
     lines.append("")
     lines.append("### Identification")
     lines.append("")
-    lines.append(_row(["config", "Ts (s)", "selected order", "one-step MSE", "simulation MSE", "fit %", "lightly damped modes, ζ < 0.1 (Hz)", "beam modes (Hz)"]))
-    lines.append("|---" * 8 + "|")
+    lines.append(_row(["config", "Ts (s)", "structure", "validation", "one-step MSE", "simulation MSE", "fit %",
+                       "lightly damped modes, ζ < 0.1 (Hz)", "beam modes (Hz)"]))
+    lines.append("|---" * 9 + "|")
     for name in CONFIGS:
         model = _load(runs / name / "identify" / "model.json")
         summary = _load(runs / name / "simulate" / "summary.json") or {}
         if model is None:
-            lines.append(_row([name, "not run"] + [""] * 6))
+            lines.append(_row([name, "not run"] + [""] * 7))
             continue
         best = next((e for e in model.get("sweep", []) if e.get("order") == model.get("order")), {})
+        st = model.get("structure", {})
+        d = int(st.get("integrators", 0))
+        structure = f"ARX({model.get('na')},{model.get('nb')},{model.get('nk')})" + (f", A = (1−q⁻¹)^{d}A′" if d else "")
+        validation = (model.get("validation") or {}).get("kind", "split")
         lines.append(_row([
-            name, fmt(model.get("sample_time")), model.get("order"), fmt(best.get("mse_one_step")),
+            name, fmt(model.get("sample_time")), structure, validation, fmt(best.get("mse_one_step")),
             "diverges" if best.get("diverged") else fmt(best.get("mse_simulation")),
             "diverges" if best.get("diverged") else fmt(best.get("fit_percent")),
             ", ".join(fmt(f) for f in lightly_damped_modes(model.get("modal_frequencies_hz", []),
@@ -71,11 +76,13 @@ def section(runs: Path, figures_dir: Path, readme_dir: Path, copy: bool = True) 
         ]))
     lines.append("")
     lines.append(
-        "MSEs are on the validation half in normalised units; the one-step MSE is the paper's Table 1 "
-        "criterion. Fit % is MATLAB's `compare` formula on the free-run simulation: the validation half "
-        "is the beam coasting after the manoeuvre (nearly constant), so it mostly measures the slow drift "
-        "of the identified rigid-body poles (|z| within 1e-3 of 1); see docs/identification.md. At the "
-        "paper's 20 µs no lightly damped pole appears at all."
+        "MSEs are on the validation data in normalised units; the one-step MSE is the paper's Table 1 "
+        "criterion. Fit % is MATLAB's `compare` formula on the free-run simulation. `split` (the paper's "
+        "procedure) validates on the record's second half, the beam coasting after the manoeuvre (nearly "
+        "constant), so its fit mostly measures the slow drift of plain ARX's rigid-body poles (|z| within "
+        "1e-3 of 1); `experiment` validates by a free run from rest on a separate experiment (the bang-bang "
+        "manoeuvre) of a model estimated on PRBS data with the rigid body's double integrator built in; see "
+        "docs/identification.md. At the paper's 20 µs no lightly damped pole appears at all."
     )
     lines.append("")
     lines.append("### Controllers (paper: GA rise 2.5 s / 13.6 % and 3.5 s / 1 %, PSO 2.5 s / 12 %)")

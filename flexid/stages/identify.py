@@ -1,7 +1,9 @@
 """``flexid identify CONFIG``: ARX models by RLS on the simulated data (paper Sec. 2.2–2.3).
 
-Reads ``simulate/signals.mcap`` (``/signals/blocks``) and ``simulate/summary.json``;
-writes ``identify/model.json``, ``identify/fit.mcap`` and ``identify/plots/``.
+Reads ``simulate/signals.mcap`` (``/signals/blocks``) and ``simulate/summary.json`` (and
+``simulate/validation.mcap`` with ``identify.validation: experiment``); writes
+``identify/model.json``, ``identify/fit.mcap`` and ``identify/plots/``. The numerics are
+:mod:`flexid.ident.workflow`'s (structures, validation kinds: docs/identification.md §7).
 
 * ``model.json``: the selected order (DESIGN.md §3 keys) and a ``sweep`` entry per order
   with its coefficients, poles, modal frequencies and validation metrics. ``a``/``b`` map
@@ -9,11 +11,12 @@ writes ``identify/model.json``, ``identify/fit.mcap`` and ``identify/plots/``.
   in those normalised units. A non-finite value is written as null; ``stable`` and ``diverged``
   (the free-run simulation blew up) say why.
 * ``fit.mcap``: topic ``/fit`` (+ ``/fit/blocks``), one message per validation sample of
-  the selected order, in physical units (y in the output's unit): ``t`` (record time, s),
+  the selected order, in physical units (y in the output's unit): ``t`` (record time, s; the
+  validation experiment's own time from 0 with ``validation: experiment``),
   ``y``, ``y_one_step``, ``y_simulated``, ``error`` = y − y_one_step, ``error_simulated``
   = y − y_simulated. Topic ``/parameters``: the RLS trajectory β(t) of every order at up
-  to ``PARAMETER_SNAPSHOTS`` (1 000) instants (``order``, ``samples`` rows used, ``t``, ``a``, ``b``
-  normalised), logged at the sample of the last row used.
+  to ``PARAMETER_SNAPSHOTS`` (1 000) instants (``order``, ``samples`` rows used, ``t``, ``a`` (A′ with
+  built-in integrators), ``b``, normalised), logged at the sample of the last row used.
 """
 
 from __future__ import annotations
