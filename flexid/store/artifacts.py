@@ -43,7 +43,7 @@ from flexid.errors import UpstreamError, UserError
 
 #: artifact key -> file name, per stage (DESIGN.md §3)
 STAGE_FILES: dict[str, dict[str, str]] = {
-    "simulate": {"signals": "signals.mcap", "summary": "summary.json"},
+    "simulate": {"signals": "signals.mcap", "summary": "summary.json", "validation": "validation.mcap"},
     "identify": {"model": "model.json", "fit": "fit.mcap"},
     "tune": {"result": "result.json", "history": "history.mcap"},
     "evaluate": {"report": "report.json", "report_md": "report.md", "responses": "responses.mcap"},
@@ -51,9 +51,6 @@ STAGE_FILES: dict[str, dict[str, str]] = {
     # (whose stages are flexid.settings.STAGES); manifest and staleness as for a stage
     "export": {"mat": "model.mat", "npz": "model.npz"},
 }
-
-#: artifacts a stage writes only when configured (simulate.validation → validation.mcap)
-OPTIONAL_FILES: dict[str, dict[str, str]] = {"simulate": {"validation": "validation.mcap"}}
 
 #: the stages whose artifacts each stage reads (the DAG of the pipeline)
 UPSTREAM: dict[str, tuple[str, ...]] = {
@@ -233,8 +230,7 @@ class RunFolder:
         return self.root / stage
 
     def path(self, stage: str, key: str) -> Path:
-        files = STAGE_FILES[stage]
-        return self.stage_dir(stage) / (files[key] if key in files else OPTIONAL_FILES[stage][key])
+        return self.stage_dir(stage) / STAGE_FILES[stage][key]
 
     def manifest_path(self, stage: str) -> Path:
         return self.stage_dir(stage) / MANIFEST
