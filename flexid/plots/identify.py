@@ -197,8 +197,8 @@ def free_run_validation(path: Path, t, y, y_simulated, title: str, unit: str) ->
         axes[0].plot(t[k], y_simulated[k], color="C2", lw=1.0, ls="--", label="model, free run")
         axes[1].plot(t[k], (y - y_simulated)[k], color="C0", lw=0.8)
     axes[0].set_ylabel(f"output ({unit})")
-    axes[0].set_title(title, y=1.0, fontsize=10)
-    axes[0].legend(loc="upper right", fontsize=8)
+    axes[0].set_title(title, y=1.0, fontsize=9)
+    axes[0].legend(loc="lower right", fontsize=8)
     axes[1].set_ylabel(f"error ({unit})")
     axes[1].set_xlabel("time (s)")
     _finish(fig, axes, path, bottom=0.1, top=0.93, hspace=0.12)
@@ -236,8 +236,8 @@ def pole_map_modes(path: Path, poles: np.ndarray, integrators: int, natural_hz: 
     w = 2 * np.pi * np.asarray([f for f in natural_hz if f < 0.5 / sample_time], float)
     s = -damping_ratio * w + 1j * w * np.sqrt(max(0.0, 1 - damping_ratio**2))
     zb = np.exp(s * sample_time)
-    near = np.concatenate([zb, p[np.abs(p) > 0.9]]) if zb.size else p
-    lim = max(0.05, 1.1 * float(np.max(np.abs(near - 1.0)))) if near.size else 1.0
+    # the zoom frames z = 1 and the first beam mode (at a fast sample time all modes crowd there)
+    lim = max(0.02, 1.5 * float(np.abs(zb[0] - 1.0))) if zb.size else 0.3
     for ax, zoom in zip(axes, (False, True)):
         ax.plot(np.cos(th), np.sin(th), color="0.5", lw=0.8)
         ax.plot(p.real, p.imag, "x", color="C0", ms=6, label="estimated poles")
@@ -252,7 +252,7 @@ def pole_map_modes(path: Path, poles: np.ndarray, integrators: int, natural_hz: 
         if zoom:
             ax.set_xlim(1 - 1.2 * lim, 1 + 0.2 * lim)
             ax.set_ylim(-0.7 * lim, 0.7 * lim)
-            ax.set_title("zoom: the beam's modes", y=1.0)
+            ax.set_title("zoom near z = 1 (first mode)", y=1.0, fontsize=9)
         else:
             ax.set_title(title, y=1.0, fontsize=9)
     axes[0].legend(loc="lower left", fontsize=7)

@@ -291,10 +291,10 @@ def _plots(out, result: Sweep, t_val, y_val, y1, ysim, unit, natural, signals, c
                        result.best, result.select)
     plots.residual_tests(out.plot("residuals.png"), best.whiteness, best.cross_correlation, best.order)
     label = structure_label(best)
-    where = "the validation experiment, free run from rest" if data.validation == "experiment" else (
-        f"the validation part, free run from the {best.initial_state} state")
+    where = "validation experiment, from rest" if data.validation == "experiment" else (
+        f"validation part, {best.initial_state} start")
     plots.free_run_validation(out.plot("validation_free_run.png"), t_val, y_val, ysim,
-                              f"{label} on {where}: fit {_fmt(best.fit_percent, '.2f')} %", unit)
+                              f"{label}, free run on the {where}: fit {_fmt(best.fit_percent, '.2f')} %", unit)
     plots.residual_tests_on(out.plot("residual_tests.png"), best.whiteness, best.cross_correlation,
                             f"Residual tests, {label}, {best.residual_record} record")
     plots.pole_map_modes(out.plot("poles_modes.png"), best.poles, best.model.integrators, natural, ts,
