@@ -24,14 +24,13 @@ simulate:
                                  # the largest order below (A' and B of degree 14)
   torque:                        # estimation input: a PRBS excites every mode up to 100 Hz about equally,
     kind: prbs                   # where the bang-bang pulse has spectral zeros at k/width and little above 20 Hz
-    amplitude: 0.2               # N m, 2/3 of the manoeuvre's torque; the rigid body random-walks, the tip
-                                 # moves ~2 m over the 6 s. Validation fit of order 14, seeds 1-5: 99.84, 98.72,
-                                 # 99.50, 98.38, 99.29 % (at 0.1 N m, half the signal-to-noise: 99.25, 96.29,
-                                 # 98.67, 95.37 % for seeds 1-4)
+    amplitude: 0.1               # N m: the rigid body random-walks, the tip moves ~1 m over the 6 s. Validation
+                                 # fit (order 14), seeds 1-4: 99.25, 96.29, 98.67, 95.37 %; at 0.2 N m (twice the
+                                 # signal-to-noise) seeds 1-5 give 99.84, 98.72, 99.50, 98.38, 99.29 %
     clock: 0.004                 # s: on the 4 ms identification grid; flat within 3 dB to 0.4/clock = 100 Hz,
                                  # past the third mode (63.5 Hz)
     start: 0.1                   # s of rest, so the data start at equilibrium
-  output_noise_std: 0.0005       # m: 0.03 % of the tip swing, a good tip sensor (laser or camera)
+  output_noise_std: 0.0005       # m: 0.05-0.1 % of the tip swing, a good tip sensor (laser or camera)
   hub_angle_noise_std: 3.0e-5    # rad: a 16-bit encoder's quantisation (2π/65536/√12); only the hub angle
                                  # and the tip deflection carry it, not the identified tip displacement
   validation:                    # a separate experiment from rest, its own noise draw: the paper's manoeuvre,
@@ -45,23 +44,24 @@ identify:
                                  # 4 ms is a realistic controller rate
   decimation_filter: causal      # the FIR applied causally to u and y alike (DESIGN.md §4: a zero-phase filter
                                  # gave a spurious pole beyond -1 with integrators on a steel beam). Here both
-                                 # work: order 18 fits 99.50 % causal, 99.68 % zero-phase; plain subsampling
-                                 # aliases the noise: 81 % (docs/identification.md)
+                                 # work: order 14 fits 99.25 % causal, 99.10 % zero-phase; plain subsampling
+                                 # aliases the noise: 82 % (docs/identification.md)
   normalize: true                # u and y in [-1, 1] as the paper; scales go to model.json
   validation: experiment         # free run from rest on simulate.validation: the manoeuvre the controller
                                  # will make, on data the estimation never saw. (split would validate on
                                  # the PRBS record's second half, a random walk far from rest.)
   orders: [10, 12, 14]           # degree of A' and B (A has 2 more). Each flexible mode needs 2 poles; the
-                                 # truncated higher modes and the filter need spare ones: order 10 fits 84 %,
-                                 # 12 93 %, 14 99.2 % (16-20: 99.4-99.8 %). The sweep stops at 14 (na = 16):
+                                 # truncated higher modes and the filter need spare ones: order 10 fits 87 %,
+                                 # 12 93 %, 14 99.25 % (16, 18: 99.45, 99.56 %). The sweep stops at 14 (na = 16):
                                  # the tune stage's fast step cost (δ-form doubling) returns inf for stable
                                  # loops at na ≥ 18 on this 4 ms model (step_cost_lfilter gives finite costs)
   delay: 1                       # nk = 1: the PID loop needs a strictly proper plant (no b0)
   integrators: 2                 # A = (1 - q^-1)^2 A': the rigid body's double integrator is built in, so it
-                                 # can't split into a pole above 1 (plain ARX: |z| 1.0013-1.0019 here)
+                                 # can't split into a pole above 1 (plain ARX, orders 10-14: |z| 1.0004-1.0008)
   forgetting_factor: 1.0         # a time-invariant plant: no forgetting
   initial_covariance: exact      # RLS from the batch solution of its first rows: least squares on all data.
-                                 # P(0) = 1e6 I moves the coefficients by 4-15 % here (cond(Φ) up to 1e5)
+                                 # P(0) = 1e6 I moves them by 2.5 / 17 / 45 % at orders 10 / 12 / 14 (cond(Φ)
+                                 # 5.8e3 / 1.2e4 / 2.3e4)
   select: fit_percent            # the order whose free run fits the validation experiment best: the
                                  # controller is tuned on the model's simulated response
 
