@@ -55,6 +55,7 @@ identify:
 
 tune:
   model_order: best              # the order picked by identify (the paper: 2)
+  controller: pid                # eq. 24 (error-driven P, I and filtered D); no notch
   filter_coefficient: 100.0      # N, 1/s: MATLAB's default PID block N; N·Ts = 0.002 < 2
   bounds:                        # not given; wide enough for the paper's ~2.5 s rise times
     kp: [0, 10]
@@ -62,7 +63,9 @@ tune:
     kd: [0, 1]
   horizon: 10.0                  # s: Figs. 13 and 15 show 10 s of step response
   reference: 1.0                 # unit step in normalised output units
-  cost: mse                      # eq. 25
+  cost: mse                      # eq. 25, no load term and no constraints (the paper states none)
+  plants: [model]                # the paper tunes on the identified model only
+  on_bound: warn                 # the paper's gains are reported wherever they end (here: on the box)
   optimizers: [ga, pso]
   ga: {population: 50, generations: 100, crossover_rate: 0.8, mutation_rate: 0.2, elite: 1}   # 100 iterations (Sec. 4.1)
   pso: {particles: 50, iterations: 100, c1: 2.0, c2: 2.0, inertia: [0.9, 0.4]}              # c1 + c2 = 4 (Sec. 3.2.1)
