@@ -181,13 +181,9 @@ class StepCost:
     """
 
     #: relative error against the long-double simulation above which the doubling is abandoned
-    #: (the issue's bar for "equals a straightforward per-sample simulation")
     CHECK_TOLERANCE = 1e-9
-    #: candidate samples per lifted block of the double-precision simulation, largest first. The
-    #: companion-like regressor matrix has entries up to Σ|a_i| (~100 for order 16), so its
-    #: powers lose digits: on the order-16 test plant at 4 ms the error against long double is
-    #: 2e-11 at 1-2 samples per block, 4e-10 at 4 and 7e-9 at 16 (tests/test_pid_highorder.py).
-    #: The largest block within a tenth of CHECK_TOLERANCE on the checked candidates is used.
+    #: candidate samples per lifted block of the double-precision simulation, largest first; the
+    #: largest within a tenth of CHECK_TOLERANCE on the checked candidates is used (docs/tuning.md)
     SIMULATION_BLOCKS = (8, 4, 2, 1)
     #: the long-double reference needs fewer steps (its rounding is 2 000x smaller)
     REFERENCE_BLOCK = 16
@@ -210,16 +206,8 @@ class StepCost:
         # Ts·A_aug = T0 + (Kp + Kd N)·T1 + Kd N·T2 + Ki·T3: one small matrix product per population
         T = Ts * loop_templates(self.plant, self.N)
         self._templates = T.reshape(4, -1)
-        # The same loop about its unit-step equilibrium, without the reference state (M = n + 2).
-        # With the plant in balanced controllable canonical form, x_p∞ = e_{n−1}/C_{n−1} (y = C x_p
-        # = r = 1), u∞ = x_I∞ = −A_{0,n−1} x_p∞,{n−1} / B_0 (δx_p = 0), f∞ = 0 (δf = N(e − f) = 0);
-        # it does not depend on the gains and is a fixed point of the loop for every gain triple
-        # (Ki = 0 included). So z_k = X_k − X∞ obeys z_{k+1} = F z_k from z_0 = −X∞ and the error is
-        # e_k = −C z_{p,k}: the step response computed directly as a transient (no r − C x cancellation
-        # late in the response), by products of (n+2)² matrices instead of (n+3)². The divisions are
-        # by values known to the last bit (powers of two times the exact δ-coefficients), so X∞ is
-        # correctly rounded up to a couple of ulps. A plant with a zero at z = 1 (C_{n−1} = 0) has no
-        # such equilibrium: the augmented loop (reference as a state) is used instead.
+        # the same loop about its gain-independent unit-step equilibrium X∞, without the reference
+        # state (M = n + 2); a plant with a zero at z = 1 has none (docs/tuning.md, "equilibrium form")
         self._z_form = bool(self.plant.C[n - 1] != 0.0 and np.isfinite(1.0 / self.plant.C[n - 1]))
         if self._z_form:
             Mz = n + 2
