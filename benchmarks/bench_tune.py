@@ -32,8 +32,9 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from flexid.optim.ga import minimize_ga  # noqa: E402
-from flexid.control.step_cost import StepCost, step_cost_lfilter  # noqa: E402
+from flexid.control.step_cost import StepCost  # noqa: E402
 from flexid.optim.pso import minimize_pso  # noqa: E402
+from tests.references import step_cost_lfilter  # noqa: E402
 
 
 def best_of(fn, repeat: int) -> float:

@@ -14,7 +14,3 @@ def rosenbrock(X):
 def rastrigin(X):
     return 10.0 * X.shape[1] + (X**2 - 10.0 * np.cos(2 * np.pi * X)).sum(axis=1)  # 0 at 0; local minima ≥ ~1
 
-
-def random_search(f, lo, hi, n, seed):
-    X = lo + (hi - lo) * np.random.default_rng(seed).random((n, len(lo)))
-    return f(X).min()

@@ -1,6 +1,7 @@
 """ARX regressors, RLS, prediction and simulation against independent references.
 
-References: systems with known coefficients, numpy.linalg.lstsq, a literal implementation
+References: systems with known coefficients, numpy.linalg.lstsq, normal equations solved in
+long double, a literal implementation
 of the covariance-form RLS update (written here, independently of flexid.arx), the
 asymptotic covariance of least squares, and python-control.
 """
@@ -24,6 +25,25 @@ def random_arx(order: int, rng: np.random.Generator, radius=(0.3, 0.95)) -> ArxM
     b = rng.standard_normal(order)
     b[0] = np.sign(b[0]) * (0.5 + abs(b[0]))
     return ArxModel(a, b, 1.0)
+
+
+def normal_equations_long_double(phi, y):
+    """Least squares by the normal equations in long double: Gaussian elimination with partial pivoting."""
+    P = np.asarray(phi, dtype=np.longdouble)
+    M = P.T @ P
+    v = P.T @ np.asarray(y, dtype=np.longdouble)
+    n = M.shape[0]
+    for c in range(n):
+        piv = c + int(np.argmax(np.abs(M[c:, c])))
+        M[[c, piv]], v[[c, piv]] = M[[piv, c]], v[[piv, c]]
+        for r in range(c + 1, n):
+            f = M[r, c] / M[c, c]
+            M[r, c:] -= f * M[c, c:]
+            v[r] -= f * v[c]
+    x = np.zeros(n, dtype=np.longdouble)
+    for r in range(n - 1, -1, -1):
+        x[r] = (v[r] - M[r, r + 1 :] @ x[r + 1 :]) / M[r, r]
+    return x.astype(float)
 
 
 def literal_rls(phi, y, gamma, p0, symmetrize=True):
@@ -130,7 +150,14 @@ def test_rls_with_unit_forgetting_and_large_p0_equals_batch_least_squares():
     # 1e-6 (the issue's bound): the prior's ridge term shifts β by ~‖(ΦᵀΦ)⁻¹‖·‖β‖/P0 ≈ 1e-12
     rel = np.linalg.norm(est.theta - ref) / np.linalg.norm(ref)
     assert rel < 1e-6, rel
-    np.testing.assert_allclose(least_squares(phi, target), ref, rtol=1e-12)
+    # least_squares against the normal equations ΦᵀΦ β = Φᵀy formed and solved in 80-bit long double
+    # (no LAPACK, no SVD): cond(ΦᵀΦ) ≈ 7e2 here, so the reference is good to ~1e-16; the SVD
+    # solution carries ~cond(Φ)·eps ≈ 1e-14 (measured 9e-15), 1e-11 leaves room
+    np.testing.assert_allclose(least_squares(phi, target), normal_equations_long_double(phi, target), rtol=1e-11)
+    # and on noise-free data the known coefficients themselves (rounding of the simulation only)
+    y0 = simulate(true, u)
+    phi0, target0, _ = regressors(u, y0, 4, 4)
+    np.testing.assert_allclose(least_squares(phi0, target0), np.r_[true.a, true.b], rtol=0, atol=1e-10)
     # the prior-free solution from the same QR factors is the batch least squares itself
     np.testing.assert_allclose(est.theta_without_prior, ref, rtol=1e-10)
 

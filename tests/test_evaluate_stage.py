@@ -24,6 +24,7 @@ from flexid.stages import StageContext
 from flexid.stages import evaluate as evaluate_stage
 from flexid.stages import identify as identify_stage
 from flexid.stages import simulate as simulate_stage
+from tests.references import literal_fd_loop, literal_loop, zoh_hold
 from tests.small_config import small_config
 
 SMALL = small_config("small", 3, """
@@ -257,3 +258,176 @@ def test_disturbed_steady_state_error_is_the_last_period_mean(evaluated):
         got = report["controllers"][opt]["model"]["disturbed"]["steady_state_error"]
         assert got == pytest.approx(expected, rel=1e-9, abs=1e-12)  # the MCAP holds the same samples
         assert got != report["controllers"][opt]["model"]["steady_state_error"]
+
+
+# ----------------------------------------------------------------------------- the disturbed run and the margins
+# References written here (tests/references.py): the loop of eq. 24 sample by sample with the
+# disturbance added to the controller output (the plant input), on the ARX model and on the FD beam
+# held at the controller rate; python-control's stability_margins on both open loops, the FD one in
+# physical units (torque = u_scale·u, measured y = tip displacement / y_scale).
+
+
+def _sawtooth(K: int, Ts: float) -> np.ndarray:
+    """SMALL's disturbance by hand: times [0, 2] s, values [0, 0.5], switched on at 1 s, gain 1.
+
+    d = 0.25·((t − 1) mod 2) for t ≥ 1 s, in whole samples (no rounding of t at the wraps).
+    """
+    k = np.arange(K)
+    k0, period = int(round(1.0 / Ts)), int(round(2.0 / Ts))
+    return np.where(k >= k0, 0.5 * ((k - k0) % period) / period, 0.0)
+
+
+def _fd_plant_at_controller_rate(ctx, Ts):
+    """The beam of simulate/summary.json (its own state space at Δt) held over Ts, built here."""
+    from flexid.plant.beam import BeamProperties, build_fd_model
+
+    summary = json.loads(ctx.run.path("simulate", "summary").read_text())
+    beam = summary["beam"]
+    props = BeamProperties(**{k: float(beam[k]) for k in ("length", "flexural_rigidity", "mass_per_length", "hub_inertia", "payload_mass")})
+    ss = build_fd_model(props, int(summary["sections"]), float(summary["sample_time"]), float(summary["damping_ratio"])).state_space()
+    k = int(round(Ts / ss.dt))
+    assert abs(k * ss.dt - Ts) < 1e-12 * Ts
+    Ad, Bd = zoh_hold(ss.A, ss.B, k)
+    return Ad, Bd, np.asarray(ss.C)
+
+
+def _scales(ctx):
+    norm = json.loads(ctx.run.path("identify", "model").read_text())["normalization"]
+    return float(norm["u_scale"]), float(norm["y_scale"])
+
+
+def test_disturbance_signal_is_the_configured_sawtooth(evaluated):
+    ctx, res, _ = evaluated
+    K = int(round(res["horizon"] / res["sample_time"]))
+    d = _sawtooth(K, res["sample_time"])
+    src = McapSource(ctx.run.path("evaluate", "responses"))
+    data = read_blocks(src, "/ga/model/disturbed/blocks")
+    # interpolation of exact breakpoints: only the rounding of t = k·Ts separates them
+    np.testing.assert_allclose(data["disturbance"], d, rtol=0, atol=1e-12)
+
+
+def test_model_disturbed_run_is_the_literal_loop_with_d_at_the_plant_input(evaluated):
+    ctx, res, report = evaluated
+    a, b, Ts = np.array(res["a"]), np.array(res["b"]), res["sample_time"]
+    N, r0 = res["filter_coefficient"], res["reference"]
+    K = int(round(res["horizon"] / Ts))
+    r, d = np.full(K, r0), _sawtooth(K, Ts)
+    src = McapSource(ctx.run.path("evaluate", "responses"))
+    for opt, g in GOOD.items():
+        y_step, _, _ = literal_loop(a, b, *g, N, Ts, r)
+        y_dist, u_dist, e_dist = literal_loop(a, b, *g, N, Ts, r, d)
+        data = read_blocks(src, f"/{opt}/model/disturbed/blocks")
+        # regressor-form LTI simulation vs the per-sample recursion: float64 rounding over 8 000
+        # steps, measured ≤ 2.3e-11 of max|y|; 1e-9 leaves room. d added to the reference instead
+        # moves y by tenths (the reported peak deviation goes 0.17 -> 0.53 for GA).
+        np.testing.assert_allclose(data["output"], y_dist, rtol=0, atol=1e-9 * np.abs(y_dist).max())
+        np.testing.assert_allclose(data["control"], u_dist, rtol=0, atol=1e-9 * np.abs(u_dist).max())
+        np.testing.assert_allclose(data["torque"], _scales(ctx)[0] * (u_dist + d), rtol=0, atol=1e-9 * np.abs(u_dist + d).max())
+        entry = report["controllers"][opt]["model"]["disturbed"]
+        dev = y_dist - y_step
+        # differences of the runs above: measured ≤ 2e-11 relative
+        assert entry["deviation"]["peak"] == pytest.approx(np.max(np.abs(dev)), rel=1e-8)
+        assert entry["deviation"]["rms"] == pytest.approx(np.sqrt(np.mean(dev**2)), rel=1e-8)
+        last = np.arange(K) * Ts >= (K - 1) * Ts - 2.0  # the last full disturbance period
+        assert entry["steady_state_error"] == pytest.approx(np.mean(e_dist[last]) / r0, rel=1e-7, abs=1e-12)
+        assert entry["cost"] == pytest.approx(np.mean(e_dist**2), rel=1e-8)
+
+
+def test_fd_disturbed_run_is_the_literal_loop_on_the_held_beam(evaluated):
+    ctx, res, report = evaluated
+    Ts, N, r0 = res["sample_time"], res["filter_coefficient"], res["reference"]
+    K = int(round(res["horizon"] / Ts))
+    us, ys = _scales(ctx)
+    Ad, Bd, C = _fd_plant_at_controller_rate(ctx, Ts)
+    r, d = np.full(K, r0), _sawtooth(K, Ts)
+    src = McapSource(ctx.run.path("evaluate", "responses"))
+    for opt, g in GOOD.items():
+        step = literal_fd_loop(Ad, Bd, C, 1, *g, N, Ts, us, ys, r)
+        dist = literal_fd_loop(Ad, Bd, C, 1, *g, N, Ts, us, ys, r, d)
+        for label, ref in (("step", step), ("disturbed", dist)):
+            data = read_blocks(src, f"/{opt}/fd/{label}/blocks")
+            # the stage's augmented loop vs this recursion: same arithmetic in another order; the
+            # beam's rigid mode integrates the rounding, measured ≤ 6e-13 of max|y|; 1e-8 leaves room
+            np.testing.assert_allclose(data["output"], ref["y"], rtol=0, atol=1e-8 * np.abs(ref["y"]).max())
+            np.testing.assert_allclose(data["tip_displacement"], ref["outputs"][:, 1], rtol=0,
+                                       atol=1e-8 * np.abs(ref["outputs"][:, 1]).max())
+            np.testing.assert_allclose(data["torque"], ref["torque"], rtol=0, atol=1e-8 * np.abs(ref["torque"]).max())
+        entry = report["controllers"][opt]["fd"]
+        assert entry["final_tip_displacement"] == pytest.approx(step["outputs"][-1, 1], rel=1e-8)
+        dev, dev_m = dist["y"] - step["y"], dist["outputs"][:, 1] - step["outputs"][:, 1]
+        got = entry["disturbed"]["deviation"]
+        # measured ≤ 6e-13 relative
+        assert got["peak"] == pytest.approx(np.max(np.abs(dev)), rel=1e-8)
+        assert got["rms"] == pytest.approx(np.sqrt(np.mean(dev**2)), rel=1e-8)
+        assert got["peak_m"] == pytest.approx(np.max(np.abs(dev_m)), rel=1e-8)
+        assert got["rms_m"] == pytest.approx(np.sqrt(np.mean(dev_m**2)), rel=1e-8)
+        last = np.arange(K) * Ts >= (K - 1) * Ts - 2.0
+        assert entry["disturbed"]["steady_state_error"] == pytest.approx(np.mean(r0 - dist["y"][last]) / r0, rel=1e-6, abs=1e-12)
+
+
+MARGIN_GRID = 4000  # log-spaced points over the five decades below Nyquist
+
+
+def _grid(Ts):
+    return np.geomspace(np.pi / Ts * 1e-5, np.pi / Ts, MARGIN_GRID)
+
+
+def _margins_python_control(response, w, Ts):
+    """python-control's stability_margins on a loop's frequency response sampled on ``w`` (rad/s).
+
+    (Handed the loops as systems, python-control goes through z-polynomials: the ARX model's poles
+    lie within ~1e-3 of z = 1, so its transfer function evaluated in float64 puts the model loop's
+    0.07 Hz phase crossover 4e-5 off, and the FD loop's degree-16 polynomial with a double pole at
+    z = 1 loses the crossovers altogether. The responses are therefore evaluated here, the model's
+    in long double, the FD loop's from its state space; ten times the grid changes nothing above 1e-9.)
+    """
+    gm, pm, sm, wpc, wgc, _ = control.stability_margins(control.frd(response, w, dt=Ts))
+    return {"gain_margin": gm, "phase_margin_deg": pm, "stability_margin": sm,
+            "phase_crossover_hz": wpc / (2 * np.pi), "gain_crossover_hz": wgc / (2 * np.pi)}
+
+
+def _check_margins(got: dict, ref: dict):
+    # the crossovers are refined on both sides (the stage by root finding, python-control by
+    # interpolating the dense grid): measured ≤ 7e-10 relative; 1e-7 leaves room, while dropping
+    # u_scale/y_scale from the FD loop gain moves its gain margin by 30 %
+    for key in ("gain_margin", "phase_margin_deg", "phase_crossover_hz", "gain_crossover_hz"):
+        assert got[key] == pytest.approx(ref[key], rel=1e-7), key
+    # the distance to −1 is a minimum over each side's own grid (no refinement): measured ≤ 4e-5
+    assert got["stability_margin"] == pytest.approx(ref["stability_margin"], rel=2e-4)
+
+
+def _model_loop_long_double(a, b, kp, ki, kd, N, Ts, w):
+    """``L = C(z) B(z⁻¹)/A(z⁻¹)`` on ``z = e^{jωTs}``, eq. 24 literally, in long double."""
+    ld = np.longdouble
+    th = w.astype(ld) * ld(Ts)
+    zi = (np.cos(th) - 1j * np.sin(th)).astype(np.clongdouble)  # z⁻¹
+    z = 1 / zi
+    G = np.polyval(np.r_[0.0, b].astype(ld)[::-1], zi) / np.polyval(np.r_[1.0, a].astype(ld)[::-1], zi)
+    C = ld(kp) + ld(ki) * ld(Ts) / (z - 1) + ld(kd) * ld(N) / (1 + ld(N) * ld(Ts) / (z - 1))
+    return (C * G).astype(complex)
+
+
+def test_model_margins_match_python_control(evaluated):
+    _, res, report = evaluated
+    a, b, Ts, N = np.array(res["a"]), np.array(res["b"]), res["sample_time"], res["filter_coefficient"]
+    w = _grid(Ts)
+    for opt, g in GOOD.items():
+        ref = _margins_python_control(_model_loop_long_double(a, b, *g, N, Ts, w), w, Ts)
+        _check_margins(report["controllers"][opt]["model"]["margins"], ref)
+
+
+def test_fd_margins_match_python_control_in_physical_units(evaluated):
+    ctx, res, report = evaluated
+    Ts, N = res["sample_time"], res["filter_coefficient"]
+    us, ys = _scales(ctx)
+    Ad, Bd, C = _fd_plant_at_controller_rate(ctx, Ts)
+    beam = control.ss(Ad, Bd[:, None], C[1:2], 0.0, dt=Ts)  # hub torque (N m) -> tip displacement (m)
+    z = control.tf([1, 0], [1], dt=Ts)
+    for opt, (kp, ki, kd) in GOOD.items():
+        pid = control.ss(kp + ki * Ts / (z - 1) + kd * N / (1 + N * Ts / (z - 1)))
+        # the loop the controller sees: normalised error -> u -> τ = u_scale·u -> tip (m) -> / y_scale
+        L = beam * pid * (us / ys)
+        w = _grid(Ts)
+        ref = _margins_python_control(L(np.exp(1j * w * Ts)), w, Ts)
+        _check_margins(report["controllers"][opt]["fd"]["margins"], ref)
+        assert ref["gain_margin"] > 1 and ref["phase_margin_deg"] > 0  # these gains are stable on the beam

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from flexid.optim.ga import crossover, minimize_ga, mutate, roulette_probabilities, roulette_select
-from tests.optim_functions import random_search, rastrigin, rosenbrock, sphere
+from tests.optim_functions import rastrigin, rosenbrock, sphere
 
 
 
@@ -105,12 +105,27 @@ def test_ga_finds_known_minima_in_3d(seed):
     assert r.evaluations == 50 * 400
 
 
-def test_tolerances_are_not_met_by_random_search_of_the_same_budget():
-    # shows the sphere and Rastrigin tolerances above can fail: 20 000 uniform points do not reach them.
-    # (Not so for Rosenbrock: random search of that budget reaches 0.12, better than the paper's GA,
-    # whose fixed mutation step 0.1·(varmax − varmin) is too coarse for the curved valley; see docs/tuning.md.)
-    assert random_search(sphere, np.full(3, -5.0), np.full(3, 5.0), 20_000, 0) > 1e-3
-    assert random_search(rastrigin, np.full(3, -5.12), np.full(3, 5.12), 20_000, 0) > 0.01
+@pytest.mark.parametrize("f, lo, tol", [(sphere, 5.0, 1e-3), (rastrigin, 5.12, 0.01)])
+def test_tolerances_are_not_met_without_the_generations(f, lo, tol):
+    # the same budget (20 000 evaluations) spent on one uniform population, with no selection,
+    # crossover or mutation, misses the sphere and Rastrigin tolerances of the known-minima test:
+    # what meets them there is the generational loop. (Not so for Rosenbrock: one population of
+    # that budget reaches ~0.1, better than the paper's GA, whose fixed mutation step
+    # 0.1·(varmax − varmin) is too coarse for the curved valley; see docs/tuning.md.) With one
+    # generation the result is exactly the best point evaluated.
+    seen = []
+
+    def rec(X):
+        seen.append(X.copy())
+        return f(X)
+
+    lower, upper = np.full(3, -lo), np.full(3, lo)
+    r = minimize_ga(rec, lower, upper, population=20_000, generations=1, rng=np.random.default_rng(0))
+    (X,) = seen
+    assert X.shape == (20_000, 3) and np.all(X >= lower) and np.all(X <= upper)
+    costs = f(X)
+    assert r.cost == costs.min() and np.array_equal(r.x, X[np.argmin(costs)])
+    assert r.cost > tol
 
 
 def test_elitism_best_never_rises_and_points_stay_in_bounds():

@@ -1,7 +1,7 @@
 """The controller of eq. 24, the closed loop, and the exact fast cost, against independent references.
 
 References used here: python-control (transfer functions, feedback, poles, DC gain), a literal
-per-sample simulation of the two difference equations written below (in float64 and in
+per-sample simulation of the two difference equations (tests/references.py, in float64 and in
 80-bit long double), scipy's lfilter on the z-domain error transfer function (at a coarse
 sample time, where that polynomial is well conditioned), and scipy's cont2discrete for the plants.
 """
@@ -15,9 +15,10 @@ from scipy.signal import cont2discrete
 control = pytest.importorskip("control")
 
 from flexid.errors import ConfigError, UserError  # noqa: E402
-from flexid.control.step_cost import StepCost, step_cost, step_cost_lfilter  # noqa: E402
+from flexid.control.step_cost import StepCost, step_cost  # noqa: E402
 from flexid.control.pid import check_filter_coefficient, pid_transfer_function  # noqa: E402
 from flexid.control.loops import closed_loop_poles, plant_delta, simulate_closed_loop, spectral_radius  # noqa: E402
+from tests.references import literal_loop, step_cost_lfilter  # noqa: E402
 
 
 def arx_plant(Ts: float, w: float = 2 * np.pi, zeta: float = 0.3, lag: float | None = None):
@@ -30,42 +31,6 @@ def arx_plant(Ts: float, w: float = 2 * np.pi, zeta: float = 0.3, lag: float | N
     dd = np.asarray(dd) / dd[0]
     assert abs(num[0]) < 1e-15  # strictly proper: b0 = 0, so nk = 1
     return dd[1:], num[1:]
-
-
-def literal_loop(a, b, kp, ki, kd, N, Ts, r, d=None, dtype=float):
-    """Per-sample difference equations, written out: ARX plant and eq. 24's three terms.
-
-    y_k = −Σ a_i y_{k−i} + Σ b_i v_{k−i} (v = u + d); e_k = r_k − y_k;
-    I_k = I_{k−1} + Ki Ts e_{k−1} (forward Euler); D_k = p D_{k−1} + Kd N (e_k − e_{k−1});
-    u_k = Kp e_k + I_k + D_k.
-    """
-    K = len(r)
-    d = np.zeros(K) if d is None else d
-    f = dtype
-    a = [f(x) for x in a]
-    b = [f(x) for x in b]
-    kp, ki, kd, N, Ts = f(kp), f(ki), f(kd), f(N), f(Ts)
-    p = f(1) - N * Ts
-    ys, vs = [f(0)] * len(a), [f(0)] * len(b)  # most recent first
-    I = D = e_prev = f(0)
-    y_out, u_out, e_out = [], [], []
-    for k in range(K):
-        y = f(0)
-        for i in range(len(a)):
-            y -= a[i] * ys[i]
-        for i in range(len(b)):
-            y += b[i] * vs[i]
-        e = f(r[k]) - y
-        D = p * D + kd * N * (e - e_prev)
-        u = kp * e + I + D
-        I = I + ki * Ts * e
-        e_prev = e
-        ys = [y] + ys[:-1]
-        vs = [u + f(d[k])] + vs[:-1]
-        y_out.append(y)
-        u_out.append(u)
-        e_out.append(e)
-    return np.array(y_out), np.array(u_out), np.array(e_out)
 
 
 # ----------------------------------------------------------------------------- eq. 24
@@ -91,9 +56,11 @@ def test_filter_coefficient_outside_range_is_refused(N, Ts):
     assert "tune.filter_coefficient" in str(exc.value) and "0 < N·Ts < 2" in str(exc.value)
 
 
-def test_filter_coefficient_inside_range_passes():
-    check_filter_coefficient(100.0, 2e-5)
-    check_filter_coefficient(1999.0, 1e-3)
+@pytest.mark.parametrize("N, Ts", [(100.0, 2e-5), (1999.0, 1e-3), (1e-6, 1e-3), (np.nextafter(2.0, 0.0), 1.0)])
+def test_filter_coefficient_inside_range_passes(N, Ts):
+    # strictly inside 0 < N·Ts < 2 (the last case one ulp below the bound, where eq. 24's filter
+    # pole 1 − N·Ts is just inside −1): accepted, nothing returned; N·Ts = 2 itself is refused above
+    assert check_filter_coefficient(N, Ts) is None
 
 
 # ----------------------------------------------------------------------------- closed loop

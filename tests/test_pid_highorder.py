@@ -2,14 +2,14 @@
 
 There the δ-operator realisation behind the O(log K) doubling is badly scaled (its coefficients
 grow like Ts^−order), so :class:`flexid.pid.StepCost` must notice and simulate instead. The
-reference is the literal per-sample loop of tests/test_pid.py.
+reference is the literal per-sample loop of tests/references.py.
 """
 
 import numpy as np
 import pytest
 
 from flexid.control.step_cost import StepCost
-from tests.test_pid import literal_loop
+from tests.references import literal_loop
 
 TS = 4e-3  # s, as configs/recommended.yaml identifies
 
@@ -57,16 +57,17 @@ def test_cost_equals_literal_loop_on_order16_at_4ms(gains, cost_kind):
 
 
 def test_doubling_alone_is_not_trusted_on_this_plant():
-    # the reason the check exists: forcing the O(log K) doubling gives a visibly wrong cost here
+    # the reason the check exists: on this plant the O(log K) doubling, forced, is 1.5e-6 off the
+    # literal loop (measured), far outside the 1e-9 bar; the checked evaluator must therefore not
+    # pick it, and what it returns instead must meet the bar
     a, b = beam_like_arx()
     K, N, gains = 2500, 10.0, (0.15, 0.01, 0.2)
-    forced = StepCost(a, b, N, TS, K)
-    forced.method = "doubling"
     _, _, e = literal_loop(a, b, *gains, N, TS, np.ones(K))
     ref = np.mean(e * e)
+    forced = StepCost(a, b, N, TS, K)
+    forced.method = "doubling"
+    assert abs(forced(np.array([gains]))[0] - ref) > 1e-7 * ref  # the plant really defeats the doubling
     checked = StepCost(a, b, N, TS, K)
-    checked(np.array([gains]))
-    if checked.method == "doubling":  # the doubling happened to be accurate: then it must be
-        assert forced(np.array([gains]))[0] == pytest.approx(ref, rel=1e-9)
-    else:
-        assert abs(forced(np.array([gains]))[0] - ref) > 1e-9 * ref
+    cost = checked(np.array([gains]))[0]
+    assert checked.method != "doubling"
+    assert cost == pytest.approx(ref, rel=1e-9)  # measured 1.6e-11

@@ -7,10 +7,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from flexid.store.artifacts import STAGE_FILES, RunFolder, sha256_file
 from flexid.settings import STAGES, load_config
+from tests.references import literal_loop
 from tests.small_config import small_config
 
 SMALL = small_config("tiny", 5, """
@@ -108,13 +110,23 @@ def test_bad_config_exits_2_without_traceback(tmp_path):
     assert "evaluate.plants" in proc.stderr and "Traceback" not in proc.stderr
 
 
-def test_evaluated_model_cost_equals_tuned_cost(first_run):
-    # two independent computations of eq. 25 for the same gains: the tune stage's closed-form
-    # finite-horizon sum and the evaluate stage's simulation of the difference equation;
-    # rounding only (measured 1e-10 relative at 20 µs / 500 000 steps, far less here)
+def test_tuned_and_evaluated_costs_equal_a_literal_loop(first_run):
+    # eq. 25 for the tuned gains, three ways: the tune stage's cost evaluator (result.json), the
+    # evaluate stage's simulation (report.json) -- both built on flexid's regressor-form loop --
+    # and the per-sample difference equations of tests/references.py, which share no code with
+    # either. float64 rounding only: measured 4e-13 (tune) and 1.3e-10 (evaluate) relative to the
+    # literal loop; 1e-8 leaves room, while a one-sample shift or a wrong gain moves it by >1e-3.
     tmp, _ = first_run
     root = tmp / "out" / "tiny"
     result = json.loads((root / "tune" / "result.json").read_text())
     report = json.loads((root / "evaluate" / "report.json").read_text())
+    assert result["cost"] == "mse"
+    Ts, N, r0 = result["sample_time"], result["filter_coefficient"], result["reference"]
+    K = int(round(result["horizon"] / Ts))
     for opt in ("ga", "pso"):
-        assert float(report["controllers"][opt]["model"]["cost"]) == pytest.approx(float(result[opt]["cost"]), rel=1e-8)
+        g = result[opt]
+        _, _, e = literal_loop(result["a"], result["b"], g["kp"], g["ki"], g["kd"], N, Ts, np.full(K, r0))
+        literal = float(np.mean(e * e))
+        assert np.isfinite(literal)
+        assert float(g["cost"]) == pytest.approx(literal, rel=1e-8)
+        assert float(report["controllers"][opt]["model"]["cost"]) == pytest.approx(literal, rel=1e-8)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from flexid.optim.pso import inertia_schedule, minimize_pso
-from tests.optim_functions import random_search, rastrigin, rosenbrock, sphere
+from tests.optim_functions import rastrigin, rosenbrock, sphere
 
 
 
@@ -24,9 +24,108 @@ def test_pso_finds_known_minima_in_3d(seed):
     assert r.evaluations == 40 * 300
 
 
-def test_tolerances_are_not_met_by_random_search_of_the_same_budget():
-    assert random_search(sphere, np.full(3, -5.0), np.full(3, 5.0), 12_000, 1) > 1e-6
-    assert random_search(rosenbrock, np.full(3, -2.0), np.full(3, 2.0), 12_000, 1) > 0.05
+@pytest.mark.parametrize("f, lo, tol", [(sphere, 5.0, 1e-6), (rosenbrock, 2.0, 0.05)])
+def test_tolerances_are_not_met_without_the_swarm_updates(f, lo, tol):
+    # the same budget (12 000 evaluations) spent on one uniform swarm, with no velocity update, misses
+    # the tolerances of the known-minima test: what meets them there is the update loop. And with
+    # one iteration the result is exactly the best point evaluated.
+    seen = []
+
+    def rec(X):
+        seen.append(X.copy())
+        return f(X)
+
+    lower, upper = np.full(3, -lo), np.full(3, lo)
+    r = minimize_pso(rec, lower, upper, particles=12_000, iterations=1, rng=np.random.default_rng(1))
+    (X,) = seen
+    assert X.shape == (12_000, 3) and np.all(X >= lower) and np.all(X <= upper)
+    costs = f(X)
+    assert r.cost == costs.min() and np.array_equal(r.x, X[np.argmin(costs)])
+    assert r.cost > tol
+
+
+class _ScriptedRandom:
+    """Stands in for a Generator: hands out the given U[0, 1) arrays in order, checking each shape."""
+
+    def __init__(self, arrays):
+        self.arrays = [np.asarray(x, dtype=float) for x in arrays]
+
+    def random(self, shape):
+        x = self.arrays.pop(0)
+        assert x.shape == tuple(np.atleast_1d(shape)), (x.shape, shape)
+        return x
+
+
+def _literal_pso_updates(X, V, draws, lo, hi, vmax, c1, c2, weights, f):
+    """Eqs. 24-25 of Sec. 3.2 one particle and one dimension at a time, with the clamp and the wall.
+
+    v ← w v + c1 r1 (x_local − x) + c2 r2 (x_global − x); v clamped to ±vmax; x ← x + v; a
+    component that leaves [lo, hi] is put on the wall and its velocity set to 0. Returns every
+    swarm evaluated and what the step exercised.
+    """
+    P, D = X.shape
+    X, V = [list(map(float, row)) for row in X], [list(map(float, row)) for row in V]
+    seen, hits = [], {"clamped": 0, "wall": 0, "cognitive": 0, "inertia": 0}
+    pbest, pcost, gbest, gcost = [None] * P, [np.inf] * P, None, np.inf
+    for t in range(len(weights) + 1):
+        seen.append(np.array(X))
+        c = f(np.array(X))
+        for i in range(P):
+            if c[i] < pcost[i]:
+                pcost[i], pbest[i] = c[i], list(X[i])
+        i = int(np.argmin(pcost))
+        if pcost[i] < gcost:
+            gcost, gbest = pcost[i], list(pbest[i])
+        if t == len(weights):
+            break
+        r1, r2 = draws[2 * t], draws[2 * t + 1]
+        for i in range(P):
+            for j in range(D):
+                hits["cognitive"] += pbest[i][j] != X[i][j]
+                hits["inertia"] += V[i][j] != 0
+                v = weights[t] * V[i][j] + c1 * r1[i][j] * (pbest[i][j] - X[i][j]) + c2 * r2[i][j] * (gbest[j] - X[i][j])
+                if abs(v) > vmax[j]:
+                    v, hits["clamped"] = float(np.sign(v) * vmax[j]), hits["clamped"] + 1
+                x = X[i][j] + v
+                if x < lo[j] or x > hi[j]:
+                    x, v, hits["wall"] = min(max(x, lo[j]), hi[j]), 0.0, hits["wall"] + 1
+                X[i][j], V[i][j] = x, v
+    return seen, hits, np.array(gbest), gcost
+
+
+def test_one_pso_step_is_eqs_24_25_with_clamp_and_absorbing_wall():
+    lo, hi = np.array([-1.0, 0.0]), np.array([1.0, 4.0])
+    c1, c2, clamp = 1.5, 2.5, 0.25
+    vmax = clamp * (hi - lo)  # [0.5, 1.0]
+    target = np.array([0.2, 1.0])
+
+    def f(X):
+        seen.append(X.copy())
+        return ((X - target) ** 2).sum(axis=1)
+
+    R_x = np.array([[0.5, 0.25], [0.9, 0.5], [0.1, 0.95]])  # x0 = lo + (hi − lo) R_x
+    R_v = np.array([[0.5, 0.75], [0.25, 0.5], [0.9, 0.95]])  # v0 = vmax (2 R_v − 1)
+    draws = [np.array([[0.3, 0.6], [0.2, 0.4], [0.7, 0.1]]), np.array([[0.5, 0.2], [0.8, 0.9], [0.4, 0.01]]),  # r1, r2
+             np.array([[0.9, 0.35], [0.15, 0.8], [0.6, 0.45]]), np.array([[0.05, 0.7], [0.55, 0.25], [0.95, 0.05]])]
+    rng = _ScriptedRandom([R_x, R_v, *draws])
+    seen = []
+    # three swarm evaluations: two velocity updates, with w = 0.9 and w = 0.4 (the linear schedule's ends)
+    r = minimize_pso(f, lo, hi, particles=3, iterations=3, c1=c1, c2=c2, inertia=(0.9, 0.4), velocity_clamp=clamp, rng=rng)
+    assert rng.arrays == []  # every scripted draw used, none more
+    got = seen
+    seen = []
+    X0, V0 = lo + (hi - lo) * R_x, vmax * (2 * R_v - 1)
+    expect, hits, gbest, gcost = _literal_pso_updates(X0, V0, draws, lo, hi, vmax, c1, c2, [0.9, 0.4], f)
+    # the step exercised every term: inertia, the cognitive pull (a particle whose second position is
+    # worse than its first), the clamp and the wall
+    assert min(hits.values()) > 0, hits
+    assert len(got) == 3
+    # same operations on the same doubles (numpy elementwise vs Python floats): equal up to the order
+    # of the three additions, 1e-15
+    for g, e in zip(got, expect):
+        np.testing.assert_allclose(g, e, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(r.x, gbest, rtol=0, atol=1e-15)
+    assert r.cost == pytest.approx(gcost, abs=1e-15)
 
 
 def test_inertia_schedule_is_linear():

@@ -9,7 +9,6 @@ import numpy as np
 
 from flexid.control.cost import COSTS, ErrorSums
 from flexid.control.loops import (
-    closed_loop_polynomials,
     loop_templates,
     plant_delta,
     regressor_loop,
@@ -315,28 +314,3 @@ def step_cost(
 ) -> np.ndarray:
     """Cost of the closed-loop step error for a population of gains ``[Kp, Ki, Kd]`` (P, 3); see :class:`StepCost`."""
     return StepCost(a, b, N, Ts, samples, reference, cost, nk)(gains)
-
-
-def step_cost_lfilter(a, b, gains: np.ndarray, N: float, Ts: float, samples: int, reference: float = 1.0, nk: int = 1) -> np.ndarray:
-    """The straightforward evaluator: per candidate, ``np.roots`` for stability and ``lfilter`` of ``e = Dc A/Q · r``.
-
-    The speed baseline of ``benchmarks/bench_tune.py``. Uses the z-domain polynomials, so it
-    is only trustworthy at coarse sample times (≳ 1e-4 s).
-    """
-    from scipy.signal import lfilter
-
-    G = np.atleast_2d(np.asarray(gains, dtype=float))
-    r = np.full(int(samples), float(reference))
-    out = np.full(G.shape[0], np.inf)
-    for i, (kp, ki, kd) in enumerate(G):
-        pol = closed_loop_polynomials(a, b, kp, ki, kd, N, Ts, nk)
-        Q = pol["Q"]
-        roots = np.roots(Q)
-        if ki == 0:  # the integrator root z = 1 is cancelled
-            roots = np.delete(roots, np.argmin(np.abs(roots - 1.0)))
-        if roots.size and np.abs(roots).max() >= 1.0:
-            continue
-        e = lfilter(np.convolve(pol["Dc"], pol["A"]), Q, r)
-        v = float(np.mean(e * e))
-        out[i] = v if np.isfinite(v) else np.inf
-    return out
