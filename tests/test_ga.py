@@ -85,6 +85,87 @@ def test_mutation_is_eq22_23():
     assert frac == pytest.approx(0.2, abs=0.005)  # SE 0.0005
 
 
+class _ScriptedRandom:
+    """Stands in for a Generator: hands out the given arrays in order, uniform and normal draws apart."""
+
+    def __init__(self, uniform, normal):
+        self.uniform = [np.asarray(x, dtype=float) for x in uniform]
+        self.normal = [np.asarray(x, dtype=float) for x in normal]
+
+    def random(self, shape):
+        x = self.uniform.pop(0)
+        assert x.shape == tuple(np.atleast_1d(shape)), (x.shape, shape)
+        return x
+
+    def standard_normal(self, shape):
+        x = self.normal.pop(0)
+        assert x.shape == tuple(np.atleast_1d(shape)), (x.shape, shape)
+        return x
+
+
+def test_one_generation_is_eqs_17_to_23_with_elitism():
+    # one generation written out per pair and per gene: roulette selection (eqs. 17-20), arithmetic
+    # crossover with its own α per pair, applied with probability crossover_rate (eq. 21), Gaussian
+    # mutation of a gene with probability mutation_rate (eqs. 22-23) clipped to the box, the best
+    # chromosome copied unchanged
+    lo, hi = np.array([0.0, -2.0]), np.array([4.0, 2.0])
+    P, elite, rate_x, rate_m = 5, 1, 0.5, 0.3
+    target = np.array([1.0, 0.5])
+    seen = []
+
+    def f(X):
+        seen.append(X.copy())
+        return ((X - target) ** 2).sum(axis=1)
+
+    R_x = np.array([[0.1, 0.5], [0.3, 0.9], [0.8, 0.2], [0.5, 0.6], [0.95, 0.05]])
+    u_sel = np.array([0.9, 0.2, 0.55, 0.05])  # two pairs of parents
+    alpha = np.array([0.25, 0.6])
+    u_cross = np.array([0.3, 0.7])  # pair 0 crossed, pair 1 copied
+    u_mut = np.array([[0.5, 0.1], [0.9, 0.8], [0.2, 0.95], [0.6, 0.4]])  # genes (0,1) and (2,0) mutate
+    beta = np.array([[0.3, 1.5], [-0.7, 0.2], [-9.0, 1.1], [0.4, -0.8]])  # (2,0) leaves the box
+    rng = _ScriptedRandom([R_x, u_sel, alpha, u_cross, u_mut], [beta])
+    r = minimize_ga(f, lo, hi, population=P, generations=2, crossover_rate=rate_x, mutation_rate=rate_m,
+                    elite=elite, rng=rng)
+    assert rng.uniform == [] and rng.normal == []
+
+    X0 = lo + (hi - lo) * R_x
+    c = ((X0 - target) ** 2).sum(axis=1)
+    w = c.max() - c  # eq. 17
+    v = np.cumsum(w / w.sum())  # eq. 19
+    picks = [int(np.flatnonzero((1.0 - u) * v[-1] <= v)[0]) for u in u_sel]  # eq. 20: first j with r ≤ v_j
+    children = []
+    for k in range(2):
+        x1, x2 = X0[picks[2 * k]], X0[picks[2 * k + 1]]
+        if u_cross[k] < rate_x:
+            children += [alpha[k] * x1 + (1 - alpha[k]) * x2, alpha[k] * x2 + (1 - alpha[k]) * x1]
+        else:
+            children += [x1.copy(), x2.copy()]
+    children = np.array(children)
+    for i in range(4):
+        for j in range(2):
+            if u_mut[i, j] < rate_m:
+                children[i, j] = min(max(children[i, j] + 0.1 * (hi[j] - lo[j]) * beta[i, j], lo[j]), hi[j])
+    X1 = np.vstack([X0[np.argmin(c)], children])
+    assert children[2, 0] == lo[0]  # the clipped gene
+    np.testing.assert_array_equal(seen[0], X0)
+    # same doubles through the same operations, grouped differently: 1e-15
+    np.testing.assert_allclose(seen[1], X1, rtol=0, atol=1e-15)
+    c1 = ((X1 - target) ** 2).sum(axis=1)
+    assert r.cost == pytest.approx(min(c.min(), c1.min()), abs=1e-15)
+
+
+def test_arguments_are_checked():
+    lo, hi = np.zeros(2), np.ones(2)
+    for kw in ({"population": 1}, {"generations": 0}, {"elite": 3, "population": 3}, {"elite": -1}):
+        with pytest.raises(ValueError, match="population ≥ 2, generations ≥ 1, 0 ≤ elite < population"):
+            minimize_ga(sphere, lo, hi, **{"population": 4, "generations": 2, **kw}, rng=np.random.default_rng(0))
+    # the smallest valid ones run: two chromosomes, no elite, one generation
+    r = minimize_ga(sphere, lo, hi, population=2, generations=1, elite=0, rng=np.random.default_rng(0))
+    assert r.evaluations == 2
+    with pytest.raises(ValueError, match="lower < upper"):
+        minimize_ga(sphere, hi, lo, rng=np.random.default_rng(0))
+
+
 # ----------------------------------------------------------------------------- the algorithm
 
 
@@ -145,6 +226,23 @@ def test_elitism_best_never_rises_and_points_stay_in_bounds():
     assert X.shape == (30 * 60, 3) and np.all(X >= lo) and np.all(X <= hi)
     assert r.cost == r.best[-1] == f(r.x[None])[0]
     assert r.unstable.sum() > 0 and np.all(np.isfinite(r.mean))
+    # the per-generation history, recomputed from the points evaluated (seen has 60 + 1 calls now)
+    C = rastrigin(X).reshape(60, 30)
+    C[X.reshape(60, 30, 3)[:, :, 0] > 3] = np.inf
+    fin = np.where(np.isfinite(C), C, np.nan)
+    np.testing.assert_array_equal(r.generation_best, C.min(axis=1))
+    np.testing.assert_array_equal(r.unstable, np.isinf(C).sum(axis=1))
+    np.testing.assert_allclose(r.mean, np.nanmean(fin, axis=1), rtol=1e-14)
+    np.testing.assert_array_equal(r.worst, np.nanmax(fin, axis=1))
+    np.testing.assert_array_equal(r.best, np.minimum.accumulate(C.min(axis=1)))
+    assert r.best_x.shape == (60, 3) and np.array_equal(r.best_x[-1], r.x)
+    np.testing.assert_array_equal(f(r.best_x), r.best)
+
+
+def test_callback_gets_each_generation_index():
+    calls = []
+    minimize_ga(sphere, np.zeros(2), np.ones(2), population=4, generations=5, rng=np.random.default_rng(0), callback=calls.append)
+    assert calls == [0, 1, 2, 3, 4]
 
 
 def test_same_seed_same_result_bit_for_bit():

@@ -132,6 +132,20 @@ def test_inertia_schedule_is_linear():
     w = inertia_schedule(0.9, 0.4, 99)
     assert w[0] == 0.9 and w[-1] == 0.4 and w.size == 99
     np.testing.assert_allclose(np.diff(w), -0.5 / 98, atol=1e-15)
+    # one update uses the starting weight; none, nothing
+    assert inertia_schedule(0.9, 0.4, 1).tolist() == [0.9] and inertia_schedule(0.9, 0.4, 0).size == 0
+
+
+def test_arguments_are_checked_and_the_smallest_swarm_runs():
+    lo, hi = np.zeros(2), np.ones(2)
+    for kw in ({"particles": 0}, {"iterations": 0}):
+        with pytest.raises(ValueError, match="need particles ≥ 1 and iterations ≥ 1"):
+            minimize_pso(sphere, lo, hi, **{"particles": 3, "iterations": 2, **kw}, rng=np.random.default_rng(0))
+    with pytest.raises(ValueError, match="lower < upper"):
+        minimize_pso(sphere, hi, lo, rng=np.random.default_rng(0))
+    calls = []
+    r = minimize_pso(sphere, lo, hi, particles=1, iterations=4, rng=np.random.default_rng(0), callback=calls.append)
+    assert r.evaluations == 4 and calls == [0, 1, 2, 3]
 
 
 def test_velocity_clamp_bounds_and_best_never_rises():
