@@ -6,7 +6,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 RUNS   ?= runs
 
-.PHONY: all install test reproduce results bench clean
+.PHONY: all install test reproduce results bench mutants clean
 
 all: install
 
@@ -34,6 +34,13 @@ results: $(STAMP)
 
 bench: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python benchmarks/run_all.py
+
+# mutation check of flexid/{plant,ident,control,optim} with mutmut (docs/testing.md); not part of
+# `make test` or CI. Budget per package in minutes; the tool lives in the optional `mutation` extra.
+MUTANTS_MINUTES ?= 8
+mutants: $(STAMP)
+	$(BIN)/python -m pip install --quiet -e ".[dev,bench,mutation]"
+	MPLBACKEND=Agg $(BIN)/python scripts/mutants.py --minutes $(MUTANTS_MINUTES)
 
 clean:
 	rm -rf $(VENV) *.egg-info
