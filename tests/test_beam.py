@@ -265,6 +265,25 @@ def test_simulate_matches_plain_ghost_node_scheme(payload, zeta):
         assert np.abs(got - ref[:, k]).max() < 1e-9 * np.abs(ref[:, k]).max(), name
 
 
+def test_simulate_with_more_modes_than_one_block():
+    # 70 sections: 71 modes, more than the 64 the modal simulation solves per block, so every output
+    # is a sum over two blocks; against the plain ghost-node scheme as above
+    p = props(payload=0.05)
+    n = 70
+    dt = 0.5 * max_stable_time_step(p, n)
+    tau = bang_bang_torque(600, dt, 0.3, 20 * dt, 200 * dt)
+    ref = _ghost_node_reference(p, n, dt, tau, 0.0)
+    model = build_fd_model(p, n, dt)
+    assert model.modes.shape[1] == n + 1 > 64
+    r = model.simulate(tau)
+    for k, name in enumerate(OUTPUTS):
+        # same recursion, different rounding: 1e-9 of the peak, as above
+        assert np.abs(getattr(r, name) - ref[:, k]).max() < 1e-9 * np.abs(ref[:, k]).max(), name
+    q = model.simulate_dofs(tau)  # (samples, n + 1): θ, y_1 … y_n
+    assert np.abs(q[:, 0] - ref[:, 0]).max() < 1e-9 * np.abs(ref[:, 0]).max()
+    assert np.abs(q[:, n] - ref[:, 1]).max() < 1e-9 * np.abs(ref[:, 1]).max()
+
+
 def _step(ss, tau):
     x = np.zeros(len(ss.B))
     y = np.empty((len(tau), len(ss.C)))

@@ -32,6 +32,17 @@ def test_square_wave_from_repeated_breakpoints():
     np.testing.assert_allclose(got, [1, 1, 1, -1, -1, 1, 1], atol=1e-12)
 
 
+def test_jump_at_the_start_of_a_short_period_and_an_offset_start():
+    # times [0, 0, 0.5], values [1, -1, 1]: the repeated time 0 is a jump (the later value, -1, applies),
+    # then a ramp to 1 over a 0.5 s period; switched on at 0.2 s (not half a period, so t − start and
+    # t + start differ): d = −1 + 4τ with τ = (t − 0.2) mod 0.5, by hand
+    t = np.array([0.1, 0.2, 0.3, 0.45, 0.8, 1.15])
+    expect = np.array([0.0, -1.0, -0.6, 0.0, -0.6, 0.8])
+    got = repeating_sequence(t, [0.0, 0.0, 0.5], [1.0, -1.0, 1.0], start=0.2)
+    # rounding of t − start and of the mod (τ = 0.1 comes out as 0.1 + 9e-17): 1e-12
+    np.testing.assert_allclose(got, expect, atol=1e-12)
+
+
 def test_periodic_and_bounded():
     t = np.linspace(0, 20, 20001)
     d = repeating_sequence(t, [0.0, 0.3, 2.0], [0.0, 3.0, -1.0], start=0.0, gain=0.5)
