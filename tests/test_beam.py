@@ -436,3 +436,19 @@ def test_fd_model_is_a_plant():
     assert isinstance(model, Plant)
     ss = model.state_space()
     assert ss.outputs == OUTPUTS and ss.dt == model.time_step
+
+
+def test_time_step_beyond_the_stiffest_boundary_row_is_refused():
+    # with a very light hub the hub row is the stiffest: Δt·ω_max reaches 2 (the centred scheme's
+    # limit) long before λ² reaches 1/4, and that check must refuse the step. ω_max here from a dense
+    # eigen-solve of M⁻¹K (flexid uses a banded symmetric one)
+    p = props(hub_inertia=1e-8)
+    model = build_fd_model(p, 20, 1e-6)
+    w_max = float(np.sqrt(np.max(np.linalg.eigvals(model.stiffness / model.mass[:, None]).real)))
+    dt = 2.0 / w_max
+    assert lambda_squared(p, 20, 1.01 * dt) < 0.01 * LAMBDA_SQUARED_LIMIT
+    with pytest.raises(UnstableTimeStepError, match="ω_max"):
+        build_fd_model(p, 20, 1.01 * dt)
+    # the largest accepted step is this limit (less 1e-9), and a step just inside it is accepted
+    assert max_stable_time_step(p, 20) == pytest.approx(dt, rel=1e-8)
+    build_fd_model(p, 20, 0.99 * dt)
