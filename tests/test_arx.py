@@ -295,3 +295,16 @@ def test_lightly_damped_modes_drop_rigid_body_and_noise_pairs():
     freqs = [0.0092, 13.25, 34.82, 59.3, 63.52]
     zetas = [0.02, 0.0101, 0.0100, 0.11, 0.0142]
     assert lightly_damped_modes(freqs, zetas) == [13.25, 34.82, 63.52]
+
+
+def test_from_theta_splits_beta_of_eq_10():
+    m = ArxModel.from_theta(np.array([0.5, -0.2, 1.5, 0.25, 9.0]), 2, 2, 1e-3)
+    assert m.a.tolist() == [0.5, -0.2] and m.b.tolist() == [1.5, 0.25]  # the trailing entry is not used
+    assert m.sample_time == 1e-3 and m.nk == 1
+    assert ArxModel.from_theta(np.zeros(2), 1, 1, 0.5, nk=3).nk == 3
+
+
+def test_modal_frequencies_of_real_poles_are_empty():
+    # no oscillatory pole: nothing to report, in two empty arrays
+    f, zeta = modal_frequencies(np.array([0.9, -0.5, 0.99 + 0.0j]), 1e-3)
+    assert f.shape == (0,) and zeta.shape == (0,)

@@ -210,3 +210,24 @@ def test_sweep_recovers_the_true_order_on_noisy_data():
     np.testing.assert_allclose(phys.theta, true.theta, atol=5e-3)
     assert s.best_fit.whiteness.passed and s.best_fit.cross_correlation.passed
     assert not s.fits[0].whiteness.passed  # order 1 leaves structure in the residual
+
+
+@pytest.mark.parametrize("n, nperseg", [(5000, 512), (3001, 255)])  # even and odd segments, a partial last one
+def test_welch_spectra_equal_scipy_signal(n, nperseg):
+    # the in-house Welch estimates against scipy.signal.welch / csd / coherence with the same
+    # defaults (periodic Hann, 50 % overlap, constant detrend, one-sided density): only the FFTs'
+    # rounding separates them, 1e-10 relative of the largest value
+    rng = np.random.default_rng(8)
+    u = rng.standard_normal(n)
+    y = scipy.signal.lfilter([0.0, 0.4, 0.2], [1.0, -1.2, 0.5], u) + 0.1 * rng.standard_normal(n)
+    Ts = 2e-3
+    f, pxx = sysid.spectrum(u, Ts, nperseg=nperseg)
+    f_ref, p_ref = scipy.signal.welch(u, fs=1 / Ts, nperseg=nperseg)
+    np.testing.assert_allclose(f, f_ref, rtol=1e-14)
+    np.testing.assert_allclose(pxx, p_ref, rtol=0, atol=1e-10 * p_ref.max())
+    f, h, coh = sysid.empirical_frf(u, y, Ts, nperseg=nperseg)
+    _, suy = scipy.signal.csd(u, y, fs=1 / Ts, nperseg=nperseg)
+    _, c_ref = scipy.signal.coherence(u, y, fs=1 / Ts, nperseg=nperseg)
+    h_ref = suy / p_ref
+    np.testing.assert_allclose(h, h_ref, rtol=0, atol=1e-10 * np.abs(h_ref).max())
+    np.testing.assert_allclose(coh, c_ref, rtol=0, atol=1e-10)
