@@ -105,14 +105,14 @@ def test_cross_correlation_detects_input_left_in_the_residual():
 # --------------------------------------------------------------------------- decimation, spectra
 
 
-def test_decimation_matches_scipy_decimate_away_from_the_ends():
+@pytest.mark.parametrize("q", [2, 5, 10])
+def test_decimation_matches_scipy_decimate_away_from_the_ends(q):
     rng = np.random.default_rng(3)
     x = np.cumsum(rng.standard_normal(5000)) * 0.01 + np.sin(np.arange(5000) * 0.01)
-    q = 10
     ours = sysid.decimate(x, q)
     ref = scipy.signal.decimate(x, q, ftype="fir", zero_phase=True)
     assert ours.size == ref.size
-    edge = 20  # the 201-tap filter reaches 10 output samples into each end; padding differs there
+    edge = 20  # the (20q + 1)-tap filter reaches 10 output samples into each end; padding differs there
     np.testing.assert_allclose(ours[edge:-edge], ref[edge:-edge], rtol=1e-10, atol=1e-12)
 
 
