@@ -119,6 +119,22 @@ def test_effort_deviation_residual():
     assert np.isnan(residual_vibration(t, w, np.inf))
 
 
+def test_effort_deviation_residual_by_hand():
+    # small records worked out by hand: peak = max|x|, rms = sqrt(mean x²)
+    assert effort(np.array([3.0, -4.0, 0.0, 0.0])) == {"peak": 4.0, "rms": 2.5}
+    d = deviation(np.array([1.0, 2.0, 0.0, 5.0]), np.array([1.0, 5.0, 4.0, 5.0]))  # differences 0, −3, −4, 0
+    assert d == {"peak": 4.0, "rms": 2.5}
+    for f in (effort, lambda x: deviation(x, np.zeros(3))):
+        assert f(np.array([1.0, np.inf, 0.0])) == {"peak": np.inf, "rms": np.inf}
+        assert f(np.array([1.0, np.nan, 0.0])) == {"peak": np.inf, "rms": np.inf}
+    # residual vibration: RMS of the samples from t0 + settling on; the record may start at t0 ≠ 0
+    t = 10.0 + np.arange(6) * 0.5  # 10.0 … 12.5 s
+    w = np.array([9.0, 9.0, 3.0, -4.0, 0.0, 0.0])
+    assert residual_vibration(t, w, 1.0) == 2.5  # samples at t − t0 ≥ 1 s: 3, −4, 0, 0
+    assert np.isnan(residual_vibration(t, w, 3.0))  # nothing left after settling
+    assert residual_vibration(t, np.array([0.0, np.inf, 0, 0, 0, 0]), 1.0) == np.inf
+
+
 def _loop_callable(num, den):
     def L(z):
         return np.polyval(num, z) / np.polyval(den, z)
