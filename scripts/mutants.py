@@ -32,7 +32,7 @@ TESTS = {
     "plant": ["tests/test_beam.py", "tests/test_disturbance.py"],
     "ident": ["tests/test_arx.py", "tests/test_sysid.py"],
     "control": ["tests/test_pid.py", "tests/test_pid_highorder.py", "tests/test_fdloop.py", "tests/test_metrics.py"],
-    "optim": ["tests/test_ga.py", "tests/test_pso.py"],
+    "optim": ["tests/test_ga.py", "tests/test_pso.py", "tests/test_de.py"],
 }
 
 STATUSES = ("killed", "survived", "timeout", "suspicious", "no tests", "skipped", "segfault", "not checked",

@@ -251,3 +251,27 @@ def test_same_seed_same_result_bit_for_bit():
     c = minimize_ga(rosenbrock, np.full(3, -2.0), np.full(3, 2.0), population=20, generations=30, rng=np.random.default_rng(12))
     assert a.x.tobytes() == b.x.tobytes() and a.best.tobytes() == b.best.tobytes() and a.mean.tobytes() == b.mean.tobytes()
     assert a.x.tobytes() != c.x.tobytes()
+
+
+def test_bounds_and_objective_values_are_checked_and_normalised():
+    lo, hi = np.zeros(2), np.ones(2)
+    for bad_hi in (np.ones(3), np.array([1.0, 0.0])):  # shape mismatch; an empty side (lower == upper)
+        with pytest.raises(ValueError, match="lower < upper"):
+            minimize_ga(sphere, lo, bad_hi, population=4, generations=2, rng=np.random.default_rng(0))
+    # an objective returning a column, NaN for some points and nothing finite in one generation:
+    # NaN counts as inf, the column is read as one cost per point, an all-inf generation has inf
+    # mean and worst
+    calls = []
+
+    def f(X):
+        calls.append(len(calls))
+        c = sphere(X)
+        c[::2] = np.nan
+        if len(calls) == 1:
+            c[:] = np.inf
+        return c[:, None]
+
+    r = minimize_ga(f, lo, hi, population=6, generations=3, elite=1, rng=np.random.default_rng(1))
+    assert r.unstable.tolist() == [6, 3, 3]
+    assert r.mean[0] == np.inf and r.worst[0] == np.inf and np.isfinite(r.mean[1:]).all()
+    assert np.isfinite(r.cost) and r.cost == r.best[-1]
