@@ -352,6 +352,7 @@ def test_fd_disturbed_run_is_the_literal_loop_on_the_held_beam(evaluated):
             np.testing.assert_allclose(data["tip_displacement"], ref["outputs"][:, 1], rtol=0,
                                        atol=1e-8 * np.abs(ref["outputs"][:, 1]).max())
             np.testing.assert_allclose(data["torque"], ref["torque"], rtol=0, atol=1e-8 * np.abs(ref["torque"]).max())
+            np.testing.assert_allclose(data["control"], ref["u"], rtol=0, atol=1e-8 * np.abs(ref["u"]).max())  # before d
         entry = report["controllers"][opt]["fd"]
         assert entry["final_tip_displacement"] == pytest.approx(step["outputs"][-1, 1], rel=1e-8)
         dev, dev_m = dist["y"] - step["y"], dist["outputs"][:, 1] - step["outputs"][:, 1]

@@ -199,7 +199,7 @@ def test_unstable_loops_cost_inf_never_nan_and_agree_with_python_control():
     G = np.vstack([rng.uniform([0, 0, 0], [10, 10, 1], size=(60, 3)), [[1e12, 1e12, 1e12], [0.3, 0.0, 0.0]]])
     c = StepCost(a, b, N, Ts, K)(G)
     assert not np.isnan(c).any()
-    ref_unstable = []
+    ref_unstable, ref_rho = [], []
     for kp, ki, kd in G:
         num, den = pid_transfer_function(kp, ki, kd, N, Ts)
         T = control.feedback(control.tf(num, den, dt=Ts) * control.tf(np.r_[0.0, b], np.r_[1.0, a], dt=Ts), 1)
@@ -207,10 +207,14 @@ def test_unstable_loops_cost_inf_never_nan_and_agree_with_python_control():
         if ki == 0:
             p = np.delete(p, np.argmin(np.abs(p - 1)))
         ref_unstable.append(np.abs(p).max() >= 1)
+        ref_rho.append(np.abs(p).max())
     np.testing.assert_array_equal(np.isinf(c), ref_unstable)
     assert 5 < np.sum(ref_unstable) < len(G) - 5  # the draw covers both cases
     rho = spectral_radius(a, b, G[:, 0], G[:, 1], G[:, 2], N, Ts)
     np.testing.assert_array_equal(rho >= 1, ref_unstable)
+    # and the value itself for the moderate gains (the 1e12 row's poles are beyond the polynomial
+    # roots' accuracy): python-control's roots of the z-polynomial carry its conditioning, 1e-7
+    np.testing.assert_allclose(rho[:60], np.array(ref_rho[:60]), rtol=1e-7)
 
 
 @pytest.mark.parametrize("Ts, K", [(1e-3, 5000), (2e-5, 40000)])
