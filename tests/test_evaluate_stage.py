@@ -346,6 +346,7 @@ def test_fd_disturbed_run_is_the_literal_loop_on_the_held_beam(evaluated):
         dist = literal_fd_loop(Ad, Bd, C, 1, *g, N, Ts, us, ys, r, d)
         for label, ref in (("step", step), ("disturbed", dist)):
             data = read_blocks(src, f"/{opt}/fd/{label}/blocks")
+            np.testing.assert_allclose(data["t"], np.arange(K) * Ts, rtol=1e-12, atol=0)  # the metrics' time axis
             # the stage's augmented loop vs this recursion: same arithmetic in another order; the
             # beam's rigid mode integrates the rounding, measured ≤ 6e-13 of max|y|; 1e-8 leaves room
             np.testing.assert_allclose(data["output"], ref["y"], rtol=0, atol=1e-8 * np.abs(ref["y"]).max())

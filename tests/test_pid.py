@@ -54,6 +54,8 @@ def test_filter_coefficient_outside_range_is_refused(N, Ts):
         check_filter_coefficient(N, Ts)
     assert isinstance(exc.value, UserError)
     assert "tune.filter_coefficient" in str(exc.value) and "0 < N·Ts < 2" in str(exc.value)
+    if np.isfinite(N) and N > 0:  # the message gives the pole and the largest allowed N for this Ts
+        assert f"1 − N·Ts = {1 - N * Ts:g}" in str(exc.value) and f"< {2.0 / Ts:g} 1/s" in str(exc.value)
 
 
 @pytest.mark.parametrize("N, Ts", [(100.0, 2e-5), (1999.0, 1e-3), (1e-6, 1e-3), (np.nextafter(2.0, 0.0), 1.0)])
