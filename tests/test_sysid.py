@@ -231,3 +231,30 @@ def test_welch_spectra_equal_scipy_signal(n, nperseg):
     h_ref = suy / p_ref
     np.testing.assert_allclose(h, h_ref, rtol=0, atol=1e-10 * np.abs(h_ref).max())
     np.testing.assert_allclose(coh, c_ref, rtol=0, atol=1e-10)
+
+
+def test_cross_correlation_fields_against_a_literal_computation():
+    # every lag by a plain sum, the band, the fraction outside it, N Σ r² and its χ²(2M+1) p-value
+    # (scipy.stats), for the leaked residual of the test above and for a shorter record (M = N // 4)
+    from scipy.stats import chi2
+
+    rng = np.random.default_rng(2)
+    for n, max_lag in ((4000, 25), (40, 25)):
+        u = rng.standard_normal(n)
+        e = rng.standard_normal(n) + 0.3 * np.roll(u, 3)
+        t = sysid.cross_correlation(e, u, max_lag=max_lag)
+        m = min(max_lag, n // 4)
+        x, z = e - e.mean(), u - u.mean()
+        scale = np.sqrt((x @ x) * (z @ z))
+        r = np.array([np.sum(x[k:] * z[: n - k]) if k >= 0 else np.sum(x[: n + k] * z[-k:]) for k in range(-m, m + 1)]) / scale
+        assert t.lags.tolist() == list(range(-m, m + 1))
+        np.testing.assert_allclose(t.values, r, rtol=0, atol=1e-12)
+        assert t.bound == pytest.approx(1.96 / np.sqrt(n), rel=1e-15)
+        assert t.fraction_outside == np.mean(np.abs(r) > 1.96 / np.sqrt(n))
+        assert t.statistic == pytest.approx(n * np.sum(r**2), rel=1e-10)
+        assert t.p_value == pytest.approx(chi2.sf(n * np.sum(r**2), 2 * m + 1), rel=1e-8, abs=1e-300)
+        assert t.passed == (t.p_value >= 0.05)
+    # the undefined case (a constant input) reports the band and nothing outside it
+    undefined = sysid.cross_correlation(np.ones(100) + rng.standard_normal(100), np.zeros(100))
+    assert undefined.bound == pytest.approx(0.196) and undefined.fraction_outside == 0.0
+    assert np.isnan(undefined.statistic) and undefined.values.tolist() == [0.0] * 51
