@@ -105,14 +105,14 @@ def test_cross_correlation_detects_input_left_in_the_residual():
 # --------------------------------------------------------------------------- decimation, spectra
 
 
-def test_decimation_matches_scipy_decimate_away_from_the_ends():
+@pytest.mark.parametrize("q", [2, 5, 10])
+def test_decimation_matches_scipy_decimate_away_from_the_ends(q):
     rng = np.random.default_rng(3)
     x = np.cumsum(rng.standard_normal(5000)) * 0.01 + np.sin(np.arange(5000) * 0.01)
-    q = 10
     ours = sysid.decimate(x, q)
     ref = scipy.signal.decimate(x, q, ftype="fir", zero_phase=True)
     assert ours.size == ref.size
-    edge = 20  # the 201-tap filter reaches 10 output samples into each end; padding differs there
+    edge = 20  # the (20q + 1)-tap filter reaches 10 output samples into each end; padding differs there
     np.testing.assert_allclose(ours[edge:-edge], ref[edge:-edge], rtol=1e-10, atol=1e-12)
 
 
@@ -210,3 +210,51 @@ def test_sweep_recovers_the_true_order_on_noisy_data():
     np.testing.assert_allclose(phys.theta, true.theta, atol=5e-3)
     assert s.best_fit.whiteness.passed and s.best_fit.cross_correlation.passed
     assert not s.fits[0].whiteness.passed  # order 1 leaves structure in the residual
+
+
+@pytest.mark.parametrize("n, nperseg", [(5000, 512), (3001, 255)])  # even and odd segments, a partial last one
+def test_welch_spectra_equal_scipy_signal(n, nperseg):
+    # the in-house Welch estimates against scipy.signal.welch / csd / coherence with the same
+    # defaults (periodic Hann, 50 % overlap, constant detrend, one-sided density): only the FFTs'
+    # rounding separates them, 1e-10 relative of the largest value
+    rng = np.random.default_rng(8)
+    u = rng.standard_normal(n)
+    y = scipy.signal.lfilter([0.0, 0.4, 0.2], [1.0, -1.2, 0.5], u) + 0.1 * rng.standard_normal(n)
+    Ts = 2e-3
+    f, pxx = sysid.spectrum(u, Ts, nperseg=nperseg)
+    f_ref, p_ref = scipy.signal.welch(u, fs=1 / Ts, nperseg=nperseg)
+    np.testing.assert_allclose(f, f_ref, rtol=1e-14)
+    np.testing.assert_allclose(pxx, p_ref, rtol=0, atol=1e-10 * p_ref.max())
+    f, h, coh = sysid.empirical_frf(u, y, Ts, nperseg=nperseg)
+    _, suy = scipy.signal.csd(u, y, fs=1 / Ts, nperseg=nperseg)
+    _, c_ref = scipy.signal.coherence(u, y, fs=1 / Ts, nperseg=nperseg)
+    h_ref = suy / p_ref
+    np.testing.assert_allclose(h, h_ref, rtol=0, atol=1e-10 * np.abs(h_ref).max())
+    np.testing.assert_allclose(coh, c_ref, rtol=0, atol=1e-10)
+
+
+def test_cross_correlation_fields_against_a_literal_computation():
+    # every lag by a plain sum, the band, the fraction outside it, N Σ r² and its χ²(2M+1) p-value
+    # (scipy.stats), for the leaked residual of the test above and for a shorter record (M = N // 4)
+    from scipy.stats import chi2
+
+    rng = np.random.default_rng(2)
+    for n, max_lag in ((4000, 25), (40, 25)):
+        u = rng.standard_normal(n)
+        e = rng.standard_normal(n) + 0.3 * np.roll(u, 3)
+        t = sysid.cross_correlation(e, u, max_lag=max_lag)
+        m = min(max_lag, n // 4)
+        x, z = e - e.mean(), u - u.mean()
+        scale = np.sqrt((x @ x) * (z @ z))
+        r = np.array([np.sum(x[k:] * z[: n - k]) if k >= 0 else np.sum(x[: n + k] * z[-k:]) for k in range(-m, m + 1)]) / scale
+        assert t.lags.tolist() == list(range(-m, m + 1))
+        np.testing.assert_allclose(t.values, r, rtol=0, atol=1e-12)
+        assert t.bound == pytest.approx(1.96 / np.sqrt(n), rel=1e-15)
+        assert t.fraction_outside == np.mean(np.abs(r) > 1.96 / np.sqrt(n))
+        assert t.statistic == pytest.approx(n * np.sum(r**2), rel=1e-10)
+        assert t.p_value == pytest.approx(chi2.sf(n * np.sum(r**2), 2 * m + 1), rel=1e-8, abs=1e-300)
+        assert t.passed == (t.p_value >= 0.05)
+    # the undefined case (a constant input) reports the band and nothing outside it
+    undefined = sysid.cross_correlation(np.ones(100) + rng.standard_normal(100), np.zeros(100))
+    assert undefined.bound == pytest.approx(0.196) and undefined.fraction_outside == 0.0
+    assert np.isnan(undefined.statistic) and undefined.values.tolist() == [0.0] * 51
