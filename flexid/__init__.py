@@ -1,3 +1,3 @@
-"""flexid: finite-difference flexible manipulator, ARX identification, GA/PSO-tuned PID."""
+"""flexid: finite-difference flexible manipulator, ARX identification, GA/PSO/DE-tuned PID."""
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"

@@ -22,13 +22,13 @@ app = typer.Typer(
     name="flexid",
     help=(
         "Flexible-manipulator pipeline (Gol Zardian, Mat Darus & Miveh): simulate a flexible "
-        "link by finite differences, identify an ARX model by RLS, tune a discrete PID by GA "
-        "and PSO, and evaluate the loops on the model and on the simulated beam. Artifacts go "
+        "link by finite differences, identify an ARX model by RLS, tune a discrete PID (eq. 24 or "
+        "2-DOF) by GA, PSO and DE, and evaluate the loops on the model and on the simulated beam. Artifacts go "
         "to RUNS_DIR/<name>/<stage>/ (MCAP + JSON + plots)."
     ),
     epilog=(
         "Exit codes: 0 success; 2 bad usage, bad config, or missing/stale/corrupt input (the message "
-        "names the file, the key and the command to run first); 1 internal error. See README.md and docs/."
+        "names the file, the key and the command to run first); 1 internal error; 130 interrupted. See README.md and docs/."
     ),
     no_args_is_help=True,
     add_completion=True,
@@ -120,8 +120,9 @@ def _stage_command(stage: str, summary: str):
 app.command("simulate")(
     _stage_command(
         "simulate",
-        "Simulate the hub-beam-payload by finite differences under a bang-bang torque. "
-        "Writes signals.mcap (topic /signals), summary.json (natural frequencies, λ²) and plots.",
+        "Simulate the hub-beam-payload by finite differences under the simulate.torque excitation "
+        "(bang_bang, prbs, multisine, chirp), and the optional simulate.validation experiment. Writes "
+        "signals.mcap (topic /signals), validation.mcap, summary.json (natural frequencies, λ²) and plots.",
     )
 )
 app.command("identify")(
@@ -134,8 +135,9 @@ app.command("identify")(
 app.command("tune")(
     _stage_command(
         "tune",
-        "Tune a discrete PID (eq. 24) on the identified ARX model with the GA and PSO of the paper "
-        "(cost: MSE of the step error, eq. 25). Writes result.json, history.mcap, plots.",
+        "Tune a discrete PID (eq. 24, or 2-DOF with tune.controller: pid2dof) by the optimisers in "
+        "tune.optimizers (GA and PSO of the paper, DE) on the identified model and optionally FD beam "
+        "variants, with tune.cost (eq. 25's MSE by default) and tune.constraints. Writes result.json, history.mcap, plots.",
     )
 )
 app.command("evaluate")(

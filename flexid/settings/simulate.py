@@ -200,7 +200,7 @@ def excitation_type():
     names = ", ".join(name for name, _ in entries)
     return Annotated[Union[models], Discriminator(
         kind, custom_error_type="excitation_kind",
-        custom_error_message=f"unknown excitation kind; allowed: {names}")]
+        custom_error_message=f"one of the registered excitation kinds ({names})")]
 
 
 class ValidationBase(Section):

@@ -256,24 +256,37 @@ def _controllers(report: dict, result: dict) -> list[str]:
     if "ga" in ctl:
         out.append("- The paper shows two GA responses (13.6 % and 1 % overshoot, Fig. 13) as a trade-off to choose "
                    "from; with one cost, one seed and elitism the GA returns one optimum, reported above.")
-    ga, pso = ctl.get("ga", {}).get("model"), ctl.get("pso", {}).get("model")
-    if ga and pso:
-        same = abs(_f(ga["cost"]) - _f(pso["cost"])) <= 1e-3 * max(abs(_f(ga["cost"])), 1e-300)
+    tuned = {o: _f(ctl[o].get("tuned_cost")) for o in ctl}
+    if len(tuned) > 1:
+        vals = list(tuned.values())
+        same = all(math.isfinite(v) for v in vals) and max(vals) - min(vals) <= 1e-3 * max(abs(min(vals)), 1e-300)
+        listed = ", ".join(f"{fmt(v)} ({o.upper()})" for o, v in tuned.items())
+        feas = {o: result.get(o, {}).get("feasible") for o in ctl}
         out.append(
-            f"- GA and PSO reach costs {fmt(ga['cost'])} and {fmt(pso['cost'])}"
-            + (" — the same optimum, as expected for a smooth 3-parameter problem with enough evaluations; the "
-               "paper's different GA and PSO responses (Figs. 13 vs 15) therefore come from where its searches "
-               "stopped or from settings it does not report, not from the plant or the cost."
+            f"- The tuned costs are {listed}"
+            + (" — the same optimum, as expected for a smooth problem with enough evaluations; the paper's different "
+               "GA and PSO responses (Figs. 13 vs 15) therefore come from where its searches stopped or from settings "
+               "it does not report, not from the plant or the cost."
                if same else
-               "; the difference is where each search stopped after its fixed budget of evaluations.")
+               "; they differ where each search stopped after its fixed budget of evaluations"
+               + (" and because " + ", ".join(o.upper() for o, f in feas.items() if f is False)
+                  + " ended infeasible (its value ranks the least violation, not the cost)"
+                  if any(f is False for f in feas.values()) else "") + ".")
         )
-    tc = [_f(ctl[o].get("tuned_cost")) for o in ctl]
-    if tc:
-        out.append(
-            f"- The tuned costs ({', '.join(fmt(x) for x in tc)}) compare with the paper's best GA cost of "
-            f"{PAPER_GA_COST}; the cost is the mean squared step error over the horizon, so it is dominated by the "
-            "rise (the error is ~1 until the output moves) and scales with how fast the loop can be."
-        )
+    cost_name = str(result.get("cost", "mse"))
+    what = {"mse": "the mean squared step error over the horizon (eq. 25), so it is dominated by the rise (the error "
+                   "is ~1 until the output moves) and scales with how fast the loop can be",
+            "ise": "the integral of the squared step error", "iae": "the integral of the absolute step error",
+            "itae": "the time-weighted integral of the absolute step error"}.get(cost_name, f"the {cost_name} cost")
+    load = (result.get("load_disturbance") or {})
+    if _f(load.get("weight", 0.0)) > 0:
+        what += f", plus {fmt(load['weight'])} × the IAE of the output after a load step at the plant input"
+    if ctl and cost_name == "mse" and not result.get("constraint_limits"):
+        out.append(f"- The tuned costs compare with the paper's best GA cost of {PAPER_GA_COST}; the cost is {what}.")
+    elif ctl:
+        out.append(f"- The tuning cost is {what}" + ("; with constraints, the optimisers rank candidates by the rule in "
+                   "docs/tuning.md (feasible first, then cost; infeasible by total violation)"
+                   if result.get("constraint_limits") else "") + ".")
     out.append("")
     return out
 
