@@ -9,6 +9,8 @@ from __future__ import annotations
 import signal
 import sys
 import traceback
+from contextlib import contextmanager
+from enum import Enum
 from pathlib import Path
 
 import typer
@@ -40,14 +42,43 @@ RunsDirOpt = typer.Option(DEFAULT_RUNS_DIR, "--runs-dir", help="folder that hold
 QuietOpt = typer.Option(False, "--quiet", "-q", help="no progress bars or tables; errors are still printed")
 
 
-def _context(config_path: Path, runs_dir: Path, quiet: bool):
-    from flexid.store.artifacts import RunFolder
-    from flexid.settings import load_config
-    from flexid.stages import StageContext
+class PlotFormat(str, Enum):
+    """File format of the figures in <stage>/plots/ (the values of flexid.stages.PLOT_FORMATS)."""
 
-    config, text = load_config(config_path)
-    run = RunFolder(runs_dir, config.name, config_path, default_runs_dir=(runs_dir == DEFAULT_RUNS_DIR))
-    return StageContext(config=config, config_text=text, run=run, quiet=quiet)
+    png = "png"
+    svg = "svg"
+    pdf = "pdf"
+
+
+PlotFormatOpt = typer.Option(PlotFormat.png, "--plot-format", help="file format of the figures in <stage>/plots/",
+                             case_sensitive=False)
+
+
+@contextmanager
+def _context(config_path: Path, runs_dir: Path, quiet: bool, plot_format: PlotFormat = PlotFormat.png):
+    """The stage context, with a plot process started before anything heavy is imported.
+
+    The plot process imports matplotlib while this one imports numpy/scipy, reads the config
+    and computes; it is killed on any error and closed at the end.
+    """
+    from flexid.plots.worker import PlotWorker, fork_available
+
+    worker = PlotWorker().start() if fork_available() else None
+    try:
+        from flexid.settings import load_config
+        from flexid.stages import StageContext
+        from flexid.store.artifacts import RunFolder
+
+        config, text = load_config(config_path)
+        run = RunFolder(runs_dir, config.name, config_path, default_runs_dir=(runs_dir == DEFAULT_RUNS_DIR))
+        yield StageContext(config=config, config_text=text, run=run, quiet=quiet, plot_worker=worker,
+                           plot_format=PlotFormat(plot_format).value)
+    except BaseException:
+        if worker is not None:
+            worker.abort()
+        raise
+    if worker is not None:
+        worker.close()
 
 
 def _guarded(fn, *args) -> None:
@@ -72,11 +103,13 @@ def _guarded(fn, *args) -> None:
 
 
 def _stage_command(stage: str, summary: str):
-    def command(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt, quiet: bool = QuietOpt) -> None:
+    def command(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt, quiet: bool = QuietOpt,
+                plot_format: PlotFormat = PlotFormatOpt) -> None:
         def go():
-            from flexid.stages import run_stage
+            with _context(config, runs_dir, quiet, plot_format) as ctx:
+                from flexid.stages import run_stage
 
-            run_stage(_context(config, runs_dir, quiet), stage)
+                run_stage(ctx, stage)
 
         _guarded(go)
 
@@ -121,13 +154,15 @@ def run(
     runs_dir: Path = RunsDirOpt,
     quiet: bool = QuietOpt,
     force: bool = typer.Option(False, "--force", help="rerun every stage even if its artifacts are current"),
+    plot_format: PlotFormat = PlotFormatOpt,
 ) -> None:
     """Run simulate, identify, tune and evaluate; a stage whose artifacts are current (same config section, same input hashes) is skipped, a stale one reruns with everything downstream."""
 
     def go():
-        from flexid.stages import pipeline
+        with _context(config, runs_dir, quiet, plot_format) as ctx:
+            from flexid.stages import pipeline
 
-        pipeline.run(_context(config, runs_dir, quiet), force=force)
+            pipeline.run(ctx, force=force)
 
     _guarded(go)
 

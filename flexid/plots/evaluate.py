@@ -2,8 +2,11 @@
 repeating-sequence disturbance (Fig. 14), the disturbed responses, and the FD-plant responses
 with the elastic tip deflection.
 
-Only draws: every array comes from the stage. Long signals are thinned to at most
-``MAX_POINTS`` points by striding.
+Only draws: every array comes from the stage. Long signals are drawn through their min/max
+envelope (:func:`flexid.plots.lines.envelope`). Optimisers differ in colour, width and
+marker (:func:`flexid.plots.lines.optimizer_style`), plants in line style, so coinciding GA
+and PSO curves stay visible. Normalised axes carry a second axis in physical units when the
+stage passes the scale.
 """
 
 from __future__ import annotations
@@ -14,25 +17,29 @@ from typing import Collection, Mapping
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
 
-MAX_POINTS = 4000
+from flexid.plots.lines import OPTIMIZER_STYLES, envelope, optimizer_style, physical_axis  # noqa: E402
 
 #: one colour per optimiser, one line style per plant
-COLORS = {"ga": "tab:purple", "pso": "tab:green"}
+COLORS = {name: style["color"] for name, style in OPTIMIZER_STYLES.items()}
 STYLES = {"model": "-", "fd": "--"}
 
 Curve = tuple[np.ndarray, np.ndarray]
 
 
-def _thin(n: int) -> slice:
-    return slice(None, None, max(1, -(-n // MAX_POINTS)))
-
-
 def _finite(y: np.ndarray) -> np.ndarray:
     y = np.asarray(y, dtype=float)
     return np.where(np.isfinite(y), y, np.nan)
+
+
+def _cut_index(y: np.ndarray, limit: float | None) -> int | None:
+    """Index of the first sample beyond ``±limit`` (or non-finite), None if there is none."""
+    if limit is None:
+        return None
+    out = np.flatnonzero(~(np.abs(np.asarray(y, dtype=float)) <= limit))
+    return int(out[0]) if out.size else None
 
 
 def _cut(y: np.ndarray, limit: float | None) -> tuple[np.ndarray, bool]:
@@ -42,31 +49,50 @@ def _cut(y: np.ndarray, limit: float | None) -> tuple[np.ndarray, bool]:
     the plotted range and is labelled as diverging.
     """
     y = _finite(y)
-    if limit is None:
-        return y, False
-    out = np.flatnonzero(~(np.abs(y) <= limit))
-    if out.size == 0:
+    k = _cut_index(y, limit)
+    if k is None:
         return y, False
     y = y.copy()
-    y[out[0] + 1 :] = np.nan
+    y[k + 1 :] = np.nan
     return y, True
 
 
 def _lines(ax, curves: Mapping[tuple[str, str], Curve], label_fmt: str = "{opt} on {plant}",
-           limit: float | None = None, diverging: Collection = ()) -> None:
-    """Draw the curves; if every curve diverges, zoom the time axis onto the divergence."""
+           limit: float | None = None, diverging: Collection = (), cut_times: Mapping | None = None) -> list[float]:
+    """Draw the curves; if every curve diverges, zoom the time axis onto the divergence.
+
+    ``cut_times`` maps a curve to the time at which to end it (instead of its own excursion
+    beyond ``limit``), so that two panels of one loop end at one instant. Returns the end times
+    of the cut curves.
+    """
     ends = []
     for (opt, plant), (t, y) in curves.items():
-        y, cut = _cut(y, limit if (opt, plant) in diverging else None)
-        n = len(t)
+        t = np.asarray(t, dtype=float)
+        y = _finite(y)
+        cut = False
+        if cut_times is not None and (opt, plant) in cut_times:
+            n = int(np.searchsorted(t, cut_times[(opt, plant)], side="right"))
+            cut = True
+        elif (opt, plant) in diverging:
+            k = _cut_index(y, limit)
+            n = len(t) if k is None else k + 1
+            cut = k is not None
+        else:
+            n = len(t)
+        n = max(1, min(n, len(t)))
         if cut:
-            n = int(np.flatnonzero(np.isfinite(y))[-1]) + 1 if np.isfinite(y).any() else 1
-            ends.append(float(t[min(n, len(t) - 1)]))
-        k = _thin(n)
+            ends.append(float(t[n - 1]))
         label = label_fmt.format(opt=opt.upper(), plant=plant) + (" (diverges)" if cut else "")
-        ax.plot(t[:n][k], y[:n][k], STYLES.get(plant, "-"), color=COLORS.get(opt), lw=1.2, label=label)
+        tt, yy = envelope(t[:n], y[:n])
+        ax.plot(tt, yy, STYLES.get(plant, "-"), label=label, **optimizer_style(opt, points=len(tt)))
     if ends and len(ends) == len(curves):
-        ax.set_xlim(0, 1.5 * max(ends) if max(ends) > 0 else 1.0)
+        ax.set_xlim(0, 1.05 * max(ends) if max(ends) > 0 else 1.0)
+    return ends
+
+
+def _figure(figsize, nrows: int = 1, **kw):
+    fig = Figure(figsize=figsize, dpi=100)
+    return fig, fig.subplots(nrows, 1, **kw)
 
 
 def _finish(fig, ax, path: Path, xlabel: str, ylabel: str, title: str, legend: bool = True) -> None:
@@ -78,27 +104,31 @@ def _finish(fig, ax, path: Path, xlabel: str, ylabel: str, title: str, legend: b
         ax.legend(loc="best", fontsize=8)
     fig.tight_layout()
     fig.savefig(path)
-    plt.close(fig)
 
 
 def step_responses(path: Path, curves: Mapping[tuple[str, str], Curve], reference: float, title: str,
-                   diverging: Collection = ()) -> None:
+                   diverging: Collection = (), y_scale: float | None = None, unit: str = "m") -> None:
     """Closed-loop step responses, normalised output, per (optimiser, plant) (Figs. 13 and 15).
 
     Curves whose key is in ``diverging`` (unstable loops) are cut where they leave ±3 × reference.
+    With ``y_scale`` a right-hand axis reads the output in ``unit`` (output × y_scale).
     """
-    fig, ax = plt.subplots(figsize=(7.0, 4.0), dpi=100)
+    fig, ax = _figure((7.0, 4.0))
     t_end = max(float(t[-1]) for t, _ in curves.values())
     ax.plot([0, t_end], [reference, reference], ":", color="k", lw=1.0, label="reference")
     _lines(ax, curves, limit=3 * abs(reference), diverging=diverging)
+    if y_scale is not None:
+        physical_axis(ax, y_scale, f"tip displacement ({unit})")
     _finish(fig, ax, path, "time (s)", "tip displacement (normalised)", title)
 
 
-def disturbance(path: Path, t: np.ndarray, d: np.ndarray, title: str) -> None:
-    """The repeating-sequence disturbance added to the control signal (Fig. 14)."""
-    fig, ax = plt.subplots(figsize=(7.0, 3.2), dpi=100)
-    k = _thin(len(t))
-    ax.plot(t[k], d[k], color="tab:red", lw=1.2)
+def disturbance(path: Path, t: np.ndarray, d: np.ndarray, title: str, u_scale: float | None = None) -> None:
+    """The repeating-sequence disturbance added to the control signal (Fig. 14); with ``u_scale``
+    a right-hand axis reads it as hub torque, N m."""
+    fig, ax = _figure((7.0, 3.2))
+    ax.plot(*envelope(t, d), color="tab:red", lw=1.2)
+    if u_scale is not None:
+        physical_axis(ax, u_scale, "hub torque (N m)")
     _finish(fig, ax, path, "time (s)", "disturbance (normalised control)", title, legend=False)
 
 
@@ -110,27 +140,41 @@ def fd_responses(
     title: str,
     diverging: Collection = (),
 ) -> None:
-    """FD-plant responses: tip displacement (m) and elastic tip deflection (mm), two panels.
+    """FD-plant responses: tip displacement and elastic tip deflection, both in mm, one time axis.
 
-    Unstable loops (keys in ``diverging``) are cut where they leave ±3 × reference (both panels).
+    An unstable loop (key in ``diverging``) is cut in both panels at the same instant: the first
+    time either its tip displacement or its deflection leaves ±3 × reference.
     """
-    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7.0, 5.6), dpi=100)
+    fig, (a1, a2) = _figure((7.0, 5.6), nrows=2, sharex=True)
+    limit = 3e3 * abs(reference_m)
+    cuts = {}
+    for key in diverging:
+        if key in tip and key in deflection:
+            times = []
+            for t, y in (tip[key], deflection[key]):
+                k = _cut_index(1e3 * np.asarray(y, dtype=float), limit)
+                if k is not None:
+                    times.append(float(np.asarray(t)[k]))
+            if times:
+                cuts[key] = min(times)
     t_end = max(float(t[-1]) for t, _ in tip.values())
-    a1.plot([0, t_end], [reference_m, reference_m], ":", color="k", lw=1.0, label="reference")
-    _lines(a1, tip, "{opt} on the FD beam", limit=3 * abs(reference_m), diverging=diverging)
-    a1.set_ylabel("tip displacement (m)")
-    a1.set_xlabel("time (s)")
+    mm_tip = {key: (t, 1e3 * np.asarray(y, dtype=float)) for key, (t, y) in tip.items()}
+    mm_defl = {key: (t, 1e3 * np.asarray(y, dtype=float)) for key, (t, y) in deflection.items()}
+    a1.plot([0, t_end], [1e3 * reference_m] * 2, ":", color="k", lw=1.0, label="reference")
+    _lines(a1, mm_tip, "{opt} on the FD beam", cut_times=cuts)
+    _lines(a2, mm_defl, "{opt}", cut_times=cuts)
+    if cuts and len(cuts) == len(tip):
+        a1.set_xlim(0, 1.05 * max(cuts.values()) if max(cuts.values()) > 0 else 1.0)
+    a1.set_ylabel("tip displacement (mm)")
     a1.set_title(title)
     a1.grid(True, alpha=0.3)
     a1.legend(loc="best", fontsize=8)
-    mm = {key: (t, 1e3 * np.asarray(y)) for key, (t, y) in deflection.items()}
-    _lines(a2, mm, "{opt}", limit=3e3 * abs(reference_m), diverging=diverging)
     _finish(fig, a2, path, "time (s)", "tip deflection (mm)", "elastic tip deflection w(L, t)")
 
 
 def control_signals(path: Path, curves: Mapping[tuple[str, str], Curve], title: str, limit: float | None = None,
                     diverging: Collection = ()) -> None:
     """Hub torque commanded by each loop, N m (unstable loops cut where they leave ``±limit``)."""
-    fig, ax = plt.subplots(figsize=(7.0, 3.6), dpi=100)
+    fig, ax = _figure((7.0, 3.6))
     _lines(ax, curves, limit=limit, diverging=diverging)
     _finish(fig, ax, path, "time (s)", "hub torque (N m)", title)

@@ -3,8 +3,8 @@
 against the empirical H1 estimate, pole map, MSE vs order (Table 1 as a figure), residual
 tests.
 
-Only draws: every array comes from the stage. Long signals are thinned to at most
-``MAX_POINTS`` points by striding for drawing (the 20 µs signals are smooth at that scale).
+Only draws: every array comes from the stage. Long signals are drawn through their min/max
+envelope (:func:`flexid.plots.lines.envelope`). Legends sit beside the axes, not on the data.
 """
 
 from __future__ import annotations
@@ -19,8 +19,11 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.ticker import LogFormatter, NullLocator  # noqa: E402
 
-MAX_POINTS = 4000
+from flexid.plots.lines import envelope  # noqa: E402
+
 FIGSIZE = (6.4, 3.6)
+#: a free run whose peak exceeds this multiple of the measured range is drawn clipped, not scaled to
+FREE_RUN_RANGE = 1.5
 
 
 def _subplots(nrows: int = 1, ncols: int = 1, *, figsize, dpi: int = 100, **kw):
@@ -29,8 +32,9 @@ def _subplots(nrows: int = 1, ncols: int = 1, *, figsize, dpi: int = 100, **kw):
     return fig, fig.subplots(nrows, ncols, **kw)
 
 
-def _thin(n: int) -> slice:
-    return slice(None, None, max(1, -(-n // MAX_POINTS)))
+def _legend_outside(ax, fontsize: float = 8, **kw) -> None:
+    # beside the axes (the right margin of the figure is widened for it): never over a curve
+    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0, fontsize=fontsize, **kw)
 
 
 def _plain_log_labels(a) -> None:
@@ -60,13 +64,27 @@ def _modes(ax, natural_hz: Sequence[float], fmax: float) -> None:
 
 
 def output_fit(path: Path, t, y, y_one_step, y_simulated, order: int, unit: str) -> None:
-    """Validation output: measured, one-step prediction (eq. 15) and free-run simulation (Fig. 6)."""
-    k = _thin(len(t))
+    """Validation output: measured, one-step prediction (eq. 15) and free-run simulation (Fig. 6).
+
+    The y range is set by the measured output and the one-step prediction; a free run that
+    leaves it (a diverging model) is drawn clipped at the axes and labelled so.
+    """
     fig, ax = _subplots(figsize=FIGSIZE, dpi=100)
-    ax.plot(t[k], y[k], color="C3", lw=1.4, label="actual")
-    ax.plot(t[k], y_one_step[k], color="C0", lw=1.0, ls="--", label="one-step prediction")
-    if np.all(np.isfinite(y_simulated)) and np.max(np.abs(y_simulated)) < 1e3 * max(np.max(np.abs(y)), 1e-300):
-        ax.plot(t[k], y_simulated[k], color="C2", lw=1.0, label="free-run simulation")
+    ax.plot(*envelope(t, y), color="C3", lw=1.4, label="actual")
+    ax.plot(*envelope(t, y_one_step), color="C0", lw=1.0, ls="--", label="one-step prediction")
+    ref = np.concatenate([np.asarray(y, float), np.asarray(y_one_step, float)])
+    ref = ref[np.isfinite(ref)]
+    lo, hi = (float(ref.min()), float(ref.max())) if ref.size else (-1.0, 1.0)
+    pad = 0.05 * (hi - lo) if hi > lo else max(abs(hi), 1e-300)
+    sim = np.asarray(y_simulated, float)
+    fin = sim[np.isfinite(sim)]
+    leaves = fin.size < sim.size or (fin.size and (fin.min() < lo - FREE_RUN_RANGE * (hi - lo) or
+                                                   fin.max() > hi + FREE_RUN_RANGE * (hi - lo)))
+    label = "free-run simulation" + (" (diverges, clipped)" if leaves else "")
+    ax.plot(*envelope(t, np.clip(np.where(np.isfinite(sim), sim, np.nan), -1e300, 1e300)), color="C2", lw=1.0,
+            label=label)
+    if leaves:
+        ax.set_ylim(lo - pad, hi + pad)
     ax.set_xlabel("time (s)")
     ax.set_ylabel(f"output ({unit})")
     ax.set_title(f"ARX({order},{order}) on the validation data", y=1.0)
@@ -76,17 +94,18 @@ def output_fit(path: Path, t, y, y_one_step, y_simulated, order: int, unit: str)
 
 def absolute_error(path: Path, t, error_one_step, error_simulated, unit: str) -> None:
     """|y − ŷ| of the one-step prediction and of the free run, log scale (Fig. 7)."""
-    k = _thin(len(t))
     fig, ax = _subplots(figsize=FIGSIZE, dpi=100)
     tiny = np.finfo(float).tiny
-    ax.semilogy(t[k], np.maximum(np.abs(error_one_step[k]), tiny), color="C0", lw=0.8, label="one-step")
+    te, e1 = envelope(t, np.abs(np.asarray(error_one_step, float)))
+    ax.semilogy(te, np.maximum(e1, tiny), color="C0", lw=0.8, label="one-step")
     if np.all(np.isfinite(error_simulated)):
-        ax.semilogy(t[k], np.maximum(np.abs(error_simulated[k]), tiny), color="C2", lw=0.8, label="free run")
+        te, es = envelope(t, np.abs(np.asarray(error_simulated, float)))
+        ax.semilogy(te, np.maximum(es, tiny), color="C2", lw=0.8, label="free run")
     ax.set_xlabel("time (s)")
     ax.set_ylabel(f"absolute error ({unit})")
     ax.set_title("Absolute error between actual and estimated output", y=1.0)
-    ax.legend(loc="upper right")
-    _finish(fig, ax, path)
+    _legend_outside(ax)
+    _finish(fig, ax, path, left=0.13, right=0.80)
 
 
 def output_spectrum(path: Path, f, p_actual, p_simulated, natural_hz, fmax: float, unit: str) -> None:
@@ -147,8 +166,9 @@ def pole_map(path: Path, orders: Sequence[int], poles: Sequence[np.ndarray], bes
             ax.set_title("zoom near z = 1", y=1.0)
         else:
             ax.set_title("poles", y=1.0)
-    axes[0].legend(loc="lower left", fontsize=7)
-    _finish(fig, axes, path, left=0.09, wspace=0.35)
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="center right", fontsize=7, borderaxespad=0.3)
+    _finish(fig, axes, path, left=0.08, right=0.82, wspace=0.35)
 
 
 def mse_vs_order(path: Path, orders, mse_one_step, mse_simulation, best: int, criterion: str) -> None:
@@ -166,8 +186,8 @@ def mse_vs_order(path: Path, orders, mse_one_step, mse_simulation, best: int, cr
     ax.set_xlabel("model order (na = nb)")
     ax.set_ylabel("MSE (normalised units²)")
     ax.set_title("Validation MSE vs model order", y=1.0)
-    ax.legend(loc="upper right")
-    _finish(fig, ax, path)
+    _legend_outside(ax)
+    _finish(fig, ax, path, left=0.13, right=0.72)
 
 
 def residual_tests(path: Path, whiteness, cross, order: int) -> None:

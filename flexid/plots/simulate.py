@@ -1,9 +1,8 @@
 """Figures of the simulate stage: input torque (paper Fig. 4), tip displacement (Fig. 5),
 elastic tip deflection, and the deflection spectrum against the FD model's natural frequencies.
 
-Only draws: every array comes from the stage. Long signals are thinned to at most
-``MAX_POINTS`` points by striding (the 20 µs signals are smooth at that scale; the torque,
-drawn as steps, keeps its levels, its edges move by at most one stride).
+Only draws: every array comes from the stage. Long signals are drawn through their min/max
+envelope (:func:`flexid.plots.lines.envelope`): the same pixels from a few thousand points.
 """
 
 from __future__ import annotations
@@ -16,7 +15,7 @@ matplotlib.use("Agg")
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-MAX_POINTS = 4000
+from flexid.plots.lines import envelope  # noqa: E402
 
 
 def _figure() -> tuple[Figure, object]:
@@ -27,14 +26,9 @@ def _figure() -> tuple[Figure, object]:
     return fig, ax
 
 
-def _thin(n: int) -> slice:
-    return slice(None, None, max(1, -(-n // MAX_POINTS)))
-
-
 def _time_plot(path: Path, t: np.ndarray, y: np.ndarray, ylabel: str, title: str, steps: bool = False) -> None:
-    k = _thin(len(t))
     fig, ax = _figure()
-    ax.plot(t[k], y[k], lw=1.0, drawstyle="steps-post" if steps else "default")
+    ax.plot(*envelope(t, y), lw=1.0, drawstyle="steps-post" if steps else "default")
     ax.set_xlabel("time (s)")
     ax.set_ylabel(ylabel)
     ax.set_title(title)

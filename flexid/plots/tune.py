@@ -18,20 +18,29 @@ from matplotlib.cm import ScalarMappable  # noqa: E402
 from matplotlib.colors import Normalize  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
+from flexid.plots.lines import OPTIMIZER_STYLES, optimizer_style, physical_axis  # noqa: E402
+
 # Bare Figure objects (no pyplot: its import and figure manager cost ~0.1 s per process, and
 # nothing needs closing). Titles are set at an explicit y = 1.0, matplotlib's default height:
 # that turns off its automatic title placement, whose tight-bbox pass over the tick labels costs
 # ~50 ms per axes and moves nothing here (no ticks or offset text above these axes).
 
 FIGSIZE = (6.4, 3.6)
-COLORS = {"ga": "tab:purple", "pso": "tab:green"}
-LABELS = {"ga": "GA", "pso": "PSO"}
+COLORS = {name: style["color"] for name, style in OPTIMIZER_STYLES.items()}
+LABELS = {"ga": "GA", "pso": "PSO", "de": "DE"}
 
 
-def _finish(fig, ax, path: Path) -> None:
+def _finish(fig, ax, path: Path, right: float = 0.97) -> None:
     ax.grid(True, which="major", alpha=0.3)
-    fig.subplots_adjust(left=0.15, right=0.97, bottom=0.13, top=0.91)
+    fig.subplots_adjust(left=0.15, right=right, bottom=0.13, top=0.91)
     fig.savefig(path)
+
+
+def _physical(ax, physical) -> float:
+    """Secondary axis for ``physical = (y_scale, unit)``; the right margin the figure needs."""
+    if physical is None or physical_axis(ax, physical[0], f"output ({physical[1] or 'physical units'})") is None:
+        return 0.97
+    return 0.85
 
 
 def _subplots(figsize):
@@ -61,8 +70,12 @@ def cost_history(path: Path, histories: Mapping[str, Mapping[str, np.ndarray]], 
     _finish(fig, ax, path)
 
 
-def step_generations(path: Path, t: np.ndarray, responses: Sequence[np.ndarray], reference: float, title: str) -> None:
-    """Step response of the best controller of every generation, coloured from first to last."""
+def step_generations(path: Path, t: np.ndarray, responses: Sequence[np.ndarray], reference: float, title: str,
+                     physical: tuple[float, str] | None = None) -> None:
+    """Step response of the best controller of every generation, coloured from first to last.
+
+    ``physical = (y_scale, unit)`` adds a right-hand axis in physical units (output × y_scale).
+    """
     fig, ax = _subplots(FIGSIZE)
     cmap = colormaps["viridis"]
     n = max(len(responses) - 1, 1)
@@ -71,7 +84,9 @@ def step_generations(path: Path, t: np.ndarray, responses: Sequence[np.ndarray],
         ax.plot(t, y, color=cmap(i / n), lw=0.7, alpha=0.8)
     ax.axhline(reference, color="k", lw=0.8, ls=":")
     sm = ScalarMappable(cmap=cmap, norm=Normalize(1, len(responses)))
-    fig.colorbar(sm, ax=ax, label="generation")
+    if physical is not None:
+        physical_axis(ax, physical[0], f"output ({physical[1] or 'physical units'})")
+    fig.colorbar(sm, ax=ax, label="generation", pad=0.16 if physical is not None else 0.05)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("output (normalised)")
     ax.set_title(title, y=1.0)
@@ -80,14 +95,19 @@ def step_generations(path: Path, t: np.ndarray, responses: Sequence[np.ndarray],
     fig.savefig(path)
 
 
-def step_final(path: Path, t: np.ndarray, responses: Mapping[str, np.ndarray], reference: float, labels: Mapping[str, str]) -> None:
-    """The final GA and PSO step responses side by side with the reference."""
+def step_final(path: Path, t: np.ndarray, responses: Mapping[str, np.ndarray], reference: float, labels: Mapping[str, str],
+               physical: tuple[float, str] | None = None) -> None:
+    """The final step responses of every optimiser with the reference (GA wide and pale under PSO).
+
+    ``physical = (y_scale, unit)`` adds a right-hand axis in physical units (output × y_scale).
+    """
     fig, ax = _subplots(FIGSIZE)
     for name, y in responses.items():
-        ax.plot(t, np.where(np.isfinite(y), y, np.nan), color=COLORS.get(name), lw=1.4, label=labels.get(name, name))
+        ax.plot(t, np.where(np.isfinite(y), y, np.nan), label=labels.get(name, name),
+                **optimizer_style(name, points=len(t)))
     ax.axhline(reference, color="k", lw=0.8, ls=":", label="reference")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("output (normalised)")
     ax.set_title("Tuned PIDs on the identified model", y=1.0)
     ax.legend(fontsize=8)
-    _finish(fig, ax, path)
+    _finish(fig, ax, path, right=_physical(ax, physical))

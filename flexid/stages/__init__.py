@@ -15,10 +15,14 @@ from pathlib import Path
 from typing import IO, Iterator
 
 from flexid.errors import UpstreamError
+from flexid.plots.worker import PlotCalls, PlotWorker
 from flexid.progress import Progress, progress
 from flexid.settings import Config
 from flexid.store.artifacts import RunFolder, StageOutput, sha256_bytes, stage_output
 from flexid.store.mcap import McapArtifact, McapSource
+
+#: file formats a stage can draw its figures in (``--plot-format``)
+PLOT_FORMATS = ("png", "svg", "pdf")
 
 
 def run_stage(ctx: "StageContext", stage: str) -> None:
@@ -39,6 +43,18 @@ class StageContext:
     quiet: bool = False
     #: stage -> (epoch, perf_counter) when it started, so the manifest's wall time covers the whole stage
     stage_started: dict = field(default_factory=dict)
+    #: the process that draws the figures (None: draw in this process)
+    plot_worker: PlotWorker | None = None
+    #: file format of the figures, one of :data:`PLOT_FORMATS`
+    plot_format: str = "png"
+
+    def plots(self, module: str) -> PlotCalls:
+        """The figure functions of ``flexid.plots.<module>``; with a plot worker they draw in its process.
+
+        Call them inside :meth:`output` with paths from ``out.plot(...)``: the output block
+        waits for every figure before it commits the stage.
+        """
+        return PlotCalls(f"flexid.plots.{module}", self.plot_worker)
 
     @property
     def config_sha256(self) -> str:
@@ -87,6 +103,19 @@ class StageContext:
 
     @contextmanager
     def output(self, stage: str, inputs: list[Path]) -> Iterator[StageOutput]:
-        """Atomic writer for ``stage``'s artifacts; see :func:`flexid.artifacts.stage_output`."""
-        with stage_output(self.run, stage, self.config, inputs, started=self.stage_started.get(stage)) as out:
-            yield out
+        """Atomic writer for ``stage``'s artifacts; see :func:`flexid.store.artifacts.stage_output`.
+
+        Figures queued with :meth:`plots` are waited for before the stage commits; on any
+        error (or Ctrl-C) the plot worker is killed first, so it writes nothing after the
+        stage's temporary files are removed.
+        """
+        with stage_output(self.run, stage, self.config, inputs, started=self.stage_started.get(stage),
+                          plot_format=self.plot_format) as out:
+            try:
+                yield out
+                if self.plot_worker is not None:
+                    self.plot_worker.wait()
+            except BaseException:
+                if self.plot_worker is not None:
+                    self.plot_worker.abort()
+                raise

@@ -43,6 +43,9 @@ from flexid.store.mcap import write_signals
 
 STAGE = "evaluate"
 OPTIMIZERS = ("ga", "pso")
+#: units of the responses.mcap fields that are not in flexid.store.mcap.SIGNAL_FIELDS
+RESPONSE_UNITS = {"reference": "1 (normalised output)", "output": "1 (normalised output)",
+                  "control": "1 (normalised control)", "disturbance": "1 (normalised control)"}
 
 
 def _field(doc: dict, key: str, path, command: str):
@@ -262,8 +265,10 @@ def run(ctx: StageContext) -> None:
         },
     }
 
-    from flexid.plots import evaluate as plots
     from flexid.stages import report as report_md
+
+    plots = ctx.plots("evaluate")
+    y_unit = (model.get("units") or {}).get("output") or "m"
 
     with ctx.output(STAGE, inputs) as out:
         stride = _thin(K, cfg.response_samples)
@@ -282,9 +287,12 @@ def run(ctx: StageContext) -> None:
                     if plant == "fd":
                         cols["tip_displacement"] = run_["tip_displacement"][::stride]
                         cols["tip_deflection"] = run_["tip_deflection"][::stride]
-                    write_signals(m, f"/{opt}/{plant}/{label}", "Response", cols, Ts * stride,
+                    # one schema per message type: the FD messages also carry the beam's tip signals
+                    write_signals(m, f"/{opt}/{plant}/{label}", "Response" if plant == "model" else "FdResponse",
+                                  cols, Ts * stride, units=RESPONSE_UNITS,
                                   doc="closed-loop sample: t s, reference/output normalised, control normalised, "
-                                      "torque N m, disturbance normalised, tip_displacement m, tip_deflection m")
+                                      "torque N m, disturbance normalised"
+                                      + (", tip_displacement m, tip_deflection m" if plant == "fd" else ""))
             m.finish()
         out.write_json("report", report)
 
@@ -296,15 +304,16 @@ def run(ctx: StageContext) -> None:
         figures = []
         if model_curves:
             plots.step_responses(out.plot("step_responses.png"), model_curves, r0,
-                                 "Step responses on the identified model (Figs. 13, 15)", diverging)
+                                 "Step responses on the identified model (Figs. 13, 15)", diverging, y_scale, y_unit)
             figures.append("step_responses.png")
         plots.step_responses(out.plot("step_responses_all.png"), step, r0,
-                             "Step responses: model (solid) and FD beam (dashed)", diverging)
+                             "Step responses: model (solid) and FD beam (dashed)", diverging, y_scale, y_unit)
         figures.append("step_responses_all.png")
-        plots.disturbance(out.plot("disturbance.png"), t, d, "Repeating-sequence disturbance added after the controller (Fig. 14)")
+        plots.disturbance(out.plot("disturbance.png"), t, d, "Repeating-sequence disturbance added after the controller (Fig. 14)",
+                          u_scale)
         figures.append("disturbance.png")
         dist = {key: (runs["disturbed"]["t"], runs["disturbed"]["y"]) for key, runs in signals.items()}
-        plots.step_responses(out.plot("disturbed.png"), dist, r0, "Step responses with the disturbance", diverging)
+        plots.step_responses(out.plot("disturbed.png"), dist, r0, "Step responses with the disturbance", diverging, y_scale, y_unit)
         figures.append("disturbed.png")
         plots.control_signals(out.plot("control.png"), {key: (runs["step"]["t"], runs["step"]["torque"]) for key, runs in signals.items()},
                               "Hub torque of each loop (step)", torque_limit, diverging)
@@ -315,7 +324,7 @@ def run(ctx: StageContext) -> None:
             defl = {k: (signals[k]["step"]["t_fine"], signals[k]["step"]["tip_deflection_fine"]) for k in fd_keys}
             plots.fd_responses(out.plot("fd_responses.png"), tip, defl, r0 * y_scale, "The tuned PIDs on the FD beam", diverging)
             figures.append("fd_responses.png")
-        text = report_md.render(report, model, result, summary, figures, ctx.run.root)
+        text = report_md.render(report, model, result, summary, figures, ctx.run.root, plot_format=ctx.plot_format)
         out.write_text("report_md", text)
 
     for opt in optimizers:

@@ -7,7 +7,7 @@ writes ``identify/model.json``, ``identify/fit.mcap`` and ``identify/plots/``.
   with its coefficients, poles, modal frequencies and validation metrics. ``a``/``b`` map
   the normalised input u/u_scale to the normalised output y/y_scale; MSE, AIC and FPE are
   in those normalised units. Non-finite values are written as the strings "inf"/"-inf".
-* ``fit.mcap``: topic ``/fit`` (+ ``/fit/blocks``), one message per validation sample of
+* ``fit.mcap``: topic ``/fit``, one message per validation sample of
   the selected order, in physical units (y in the output's unit): ``t`` (record time, s),
   ``y``, ``y_one_step``, ``y_simulated``, ``error`` = y − y_one_step, ``error_simulated``
   = y − y_simulated. Topic ``/parameters``: the RLS trajectory β(t) of every order at up
@@ -201,20 +201,20 @@ def run(ctx: StageContext) -> None:
             columns = {"t": t_val, "y": y_val, "y_one_step": y1, "y_simulated": ysim,
                        "error": y_val - y1, "error_simulated": y_val - ysim}
             write_signals(m, "/fit", "Fit", columns, data.sample_time, first_index=n_est,
-                          doc=f"validation sample of ARX({best.order},{best.order}): t s; y, predictions and errors in {unit or 'output units'}")
-            m.write_messages("/parameters", ParameterSnapshot, _parameter_messages(result, sample_time_ns(data.sample_time)))
+                          doc=f"validation sample of ARX({best.order},{best.order}): t s; y, predictions and errors in {unit or 'output units'}",
+                          units={k: unit for k in columns if k != "t"} if unit else None)
+            m.write_messages("/parameters", ParameterSnapshot, _parameter_messages(result, sample_time_ns(data.sample_time)),
+                             units={"t": "s", "a": "1 (normalised)", "b": "1 (normalised)"})
             m.finish()
         out.write_json("model", model_dict(result, cfg, summary))
-        _plots(out, result, t_val, y_val, y1, ysim, unit, natural, signals, cfg)
+        _plots(ctx.plots("identify"), out, result, t_val, y_val, y1, ysim, unit, natural, signals, cfg)
     ctx.echo(sweep_table(result))
     modes = ", ".join(f"{x:.2f}" for x in lightly_damped_modes(best.modal_frequencies_hz, best.damping_ratios)[:4]) or "none"
     ctx.echo(f"identify: ARX({best.order},{best.order}) at Ts = {data.sample_time:g} s, lightly damped modes at {modes} Hz "
              f"-> {ctx.run.stage_dir(STAGE)}")
 
 
-def _plots(out, result: Sweep, t_val, y_val, y1, ysim, unit, natural, signals, cfg) -> None:
-    from flexid.plots import identify as plots
-
+def _plots(plots, out, result: Sweep, t_val, y_val, y1, ysim, unit, natural, signals, cfg) -> None:
     data, best = result.data, result.best_fit
     ts = data.sample_time
     nyq = 0.5 / ts

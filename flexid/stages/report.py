@@ -328,22 +328,29 @@ def _fd(report: dict) -> list[str]:
     return out
 
 
-def _figures(figures: list[str], root: Path | None) -> list[str]:
+def _figure_link(alt: str, target: str) -> str:
+    # PDF is not an image format of Markdown viewers: link it instead of embedding it
+    return f"[{alt}]({target})" if target.endswith(".pdf") else f"![{alt}]({target})"
+
+
+def _figures(figures: list[str], root: Path | None, plot_format: str = "png") -> list[str]:
     out = ["## Figures", ""]
     for name in figures:
-        out.append(f"![{name}](plots/{name})")
+        name = Path(name).with_suffix("." + plot_format).name
+        out.append(_figure_link(name, f"plots/{name}"))
         out.append("")
     if root is not None:
         for stage in ("simulate", "identify", "tune"):
             folder = Path(root) / stage / "plots"
             if folder.is_dir():
-                for p in sorted(folder.glob("*.png")):
-                    out.append(f"![{stage}: {p.name}](../{stage}/plots/{p.name})")
+                for p in sorted(q for q in folder.iterdir() if q.suffix in (".png", ".svg", ".pdf")):
+                    out.append(_figure_link(f"{stage}: {p.name}", f"../{stage}/plots/{p.name}"))
                     out.append("")
     return out
 
 
-def render(report: dict, model: dict, result: dict, summary: dict, figures: list[str], root: Path | None = None) -> str:
+def render(report: dict, model: dict, result: dict, summary: dict, figures: list[str], root: Path | None = None,
+           plot_format: str = "png") -> str:
     """The Markdown report of one run.
 
     Parameters
@@ -355,7 +362,9 @@ def render(report: dict, model: dict, result: dict, summary: dict, figures: list
     figures : list of str
         File names under ``evaluate/plots/`` to embed.
     root : Path, optional
-        The run folder; upstream stages' ``plots/*.png`` found there are embedded too.
+        The run folder; upstream stages' figures found there are embedded too.
+    plot_format : str
+        File format of this stage's figures (``figures`` are named ``*.png`` and get this suffix).
     """
     name = Path(root).name if root is not None else "run"
     lines = [f"# flexid report: {name}", ""]
@@ -370,5 +379,5 @@ def render(report: dict, model: dict, result: dict, summary: dict, figures: list
     lines += _controllers(report, result)
     lines += _disturbance(report)
     lines += _fd(report)
-    lines += _figures(figures, root)
+    lines += _figures(figures, root, plot_format)
     return "\n".join(lines).rstrip() + "\n"

@@ -1,7 +1,7 @@
 """``flexid simulate CONFIG``: the FD hub-beam-payload under a bang-bang torque (DESIGN.md §4).
 
 Writes ``signals.mcap`` (topic ``/signals``: t, torque, hub_angle, tip_displacement,
-tip_deflection; plus ``/signals/blocks``), ``summary.json`` and ``plots/``.
+tip_deflection; titles and units in its schema), ``summary.json`` and ``plots/``.
 
 Output noise: ``numpy.random.default_rng(seed)`` draws one white sequence of std
 ``simulate.output_noise_std`` (m), added to the recorded tip displacement. The recorded
@@ -92,8 +92,7 @@ def run(ctx: StageContext) -> None:
                 m.finish()
             bar.update()
             out.write_json("summary", summary)
-            from flexid.plots import simulate as plots
-
+            plots = ctx.plots("simulate")  # drawn by the plot process while this one finishes
             plots.torque(out.plot("torque.png"), t, torque)
             plots.tip_displacement(out.plot("tip_displacement.png"), t, tip)
             plots.tip_deflection(out.plot("tip_deflection.png"), t, deflection)

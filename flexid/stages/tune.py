@@ -38,6 +38,12 @@ from flexid.store.artifacts import from_json_float
 STREAMS = {"ga": 1, "pso": 2}
 #: log_time step between generations in history.mcap
 GENERATION_NS = 1_000_000_000
+#: units recorded in the history.mcap schemas (costs of the normalised error, gains of the normalised loop)
+_COST_UNIT = "cost of the normalised error (mse: 1; iae: s; itae: s²)"
+GENERATION_UNITS = {"best_cost": _COST_UNIT, "population_best": _COST_UNIT, "population_mean": _COST_UNIT,
+                    "population_worst": _COST_UNIT, "kp": "1", "ki": "1/s", "kd": "s"}
+STEP_UNITS = {"kp": "1", "ki": "1/s", "kd": "s", "cost": _COST_UNIT, "t": "s", "y": "1 (normalised output)",
+              "u": "1 (normalised control)"}
 
 
 class Generation(BaseModel):
@@ -255,7 +261,7 @@ def run(ctx: StageContext) -> None:
                         kp=float(res.best_x[g, 0]), ki=float(res.best_x[g, 1]), kd=float(res.best_x[g, 2]),
                     ).model_dump())
                     for g in range(len(res.best))
-                ))
+                ), units=GENERATION_UNITS)
                 m.write_messages("/step", StepHistory, (
                     (g * GENERATION_NS, {
                         "optimizer": name, "generation": g, "kp": float(res.best_x[g, 0]), "ki": float(res.best_x[g, 1]),
@@ -263,20 +269,21 @@ def run(ctx: StageContext) -> None:
                         "y": _opt_list(steps[name][g][0]), "u": _opt_list(steps[name][g][1]),
                     })
                     for g in range(len(res.best))
-                ))
+                ), units=STEP_UNITS)
             m.finish()
         out.write_json("result", result)
-        from flexid.plots import tune as plots
-
+        plots = ctx.plots("tune")
+        norm = model.get("normalization") or {}
+        physical = (norm["y_scale"], (model.get("units") or {}).get("output", "")) if "y_scale" in norm else None
         plots.cost_history(out.plot("cost_ga_pso.png"),
                            {n: {"best": res.best, "mean": res.mean} for n, res in results.items()}, cfg.cost)
         for name in results:
             plots.step_generations(out.plot(f"step_generations_{name}.png"), t_pick, [s[0] for s in steps[name]],
                                    cfg.reference, f"Best of every {'generation' if name == 'ga' else 'iteration'}: "
-                                   f"{name.upper()} (paper Fig. {13 if name == 'ga' else 15})")
+                                   f"{name.upper()} (paper Fig. {13 if name == 'ga' else 15})", physical=physical)
         plots.step_final(out.plot("step_final.png"), t_pick, {n: steps[n][-1][0] for n in results}, cfg.reference,
                          {n: f"{n.upper()}: Kp={results[n].x[0]:.4g}, Ki={results[n].x[1]:.4g}, Kd={results[n].x[2]:.4g}"
-                          for n in results})
+                          for n in results}, physical=physical)
 
     ctx.echo(f"tune: order-{plant['order']} ARX model, Ts = {Ts:g} s, horizon {K} samples, cost {cfg.cost}")
     for name, res in results.items():

@@ -235,6 +235,8 @@ class StageOutput:
     run: RunFolder
     stage: str
     _pending: list[tuple[Path, Path]] = field(default_factory=list)
+    #: file format of the figures: ``plot("torque.png")`` becomes ``plots/torque.<plot_format>``
+    plot_format: str = "png"
 
     @property
     def folder(self) -> Path:
@@ -252,8 +254,8 @@ class StageOutput:
         return self.temp_path(self.run.path(self.stage, key))
 
     def plot(self, name: str) -> Path:
-        """Temporary path for ``plots/<name>`` (e.g. ``"torque.png"``)."""
-        return self.temp_path(self.folder / PLOTS / name)
+        """Temporary path for ``plots/<name>`` (e.g. ``"torque.png"``), in the stage's plot format."""
+        return self.temp_path((self.folder / PLOTS / name).with_suffix("." + self.plot_format))
 
     def write_bytes(self, final: Path, data: bytes) -> None:
         tmp = self.temp_path(final)
@@ -301,7 +303,8 @@ class StageOutput:
 
 @contextmanager
 def stage_output(
-    run: RunFolder, stage: str, config: Any, inputs: list[Path], started: tuple[float, float] | None = None
+    run: RunFolder, stage: str, config: Any, inputs: list[Path], started: tuple[float, float] | None = None,
+    plot_format: str = "png",
 ) -> Iterator[StageOutput]:
     """Write a stage's artifacts atomically and record its manifest.
 
@@ -321,7 +324,7 @@ def stage_output(
         "inputs": {run.relative(p): sha256_file(p) for p in sorted(inputs)},
         "started_at": datetime.fromtimestamp(started, timezone.utc).isoformat(timespec="seconds"),
     }
-    out = StageOutput(run, stage)
+    out = StageOutput(run, stage, plot_format=plot_format)
     out.sweep_leftovers()
     try:
         yield out

@@ -1,0 +1,98 @@
+"""Helpers every figure module shares: what a screen can show of a long signal, one look per
+optimiser, and a second axis in physical units.
+
+:func:`envelope`
+    A long evenly sampled signal reduced to the minimum and the maximum of each of ``bins``
+    consecutive groups of samples, in the order they occur. Drawn as a line it covers the
+    same pixels as the whole signal (every extreme is kept, which striding would skip) from
+    at most ``2 * bins`` points, so drawing, pickling and the vector formats stay cheap.
+:data:`OPTIMIZER_STYLES`, :func:`optimizer_style`
+    Colour, width and marker per optimiser: GA wide and pale with circles, PSO narrow on top
+    with crosses, so two nearly identical responses are both visible.
+:func:`physical_axis`
+    A secondary y axis that reads a normalised quantity in physical units (``value * scale``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+#: groups per curve in :func:`envelope`: ~4× the ~530-pixel-wide axes of a 6.4-inch figure at 100 dpi
+DEFAULT_BINS = 2000
+
+#: keyword arguments of ``Axes.plot`` per optimiser (unknown optimisers get matplotlib's cycle)
+OPTIMIZER_STYLES: dict[str, dict[str, Any]] = {
+    "ga": {"color": "tab:purple", "lw": 2.6, "alpha": 0.55, "marker": "o", "ms": 4.5, "mfc": "none", "zorder": 2},
+    "pso": {"color": "tab:green", "lw": 1.1, "alpha": 1.0, "marker": "x", "ms": 4.5, "zorder": 3},
+    "de": {"color": "tab:orange", "lw": 1.1, "alpha": 1.0, "marker": "^", "ms": 4.0, "mfc": "none", "zorder": 3},
+}
+#: markers per curve (spread evenly, offset per optimiser so they do not sit on each other)
+MARKERS_PER_CURVE = 12
+
+
+def envelope(x: np.ndarray, y: np.ndarray, bins: int = DEFAULT_BINS) -> tuple[np.ndarray, np.ndarray]:
+    """Min/max envelope of ``y`` over ``bins`` equal groups of consecutive samples.
+
+    Parameters
+    ----------
+    x, y : array_like
+        Abscissa (monotone, e.g. time in s) and ordinate of one curve, same length.
+    bins : int
+        Number of groups; a curve of at most ``2 * bins`` samples is returned unchanged.
+
+    Returns
+    -------
+    x, y : ndarray
+        At most ``2 * bins + 2`` samples of the input (the first and last sample always among
+        them): per group the sample of its minimum and of its maximum, in time order.
+        Non-finite samples never win a group; a group with no finite sample keeps one
+        non-finite sample, so the drawn line breaks there as it would on the full signal.
+    """
+    x = np.asarray(x)
+    y = np.asarray(y, dtype=float)
+    n = y.size
+    if x.shape != y.shape or y.ndim != 1:
+        raise ValueError(f"envelope: x and y must be 1-D of one length, got {x.shape} and {y.shape}")
+    if n <= 2 * bins or bins < 1:
+        return x, y
+    per = -(-n // bins)
+    groups = -(-n // per)
+    padded = np.full(groups * per, np.nan)
+    padded[:n] = y
+    block = padded.reshape(groups, per)
+    finite = np.isfinite(block)
+    lo = np.where(finite, block, np.inf).argmin(axis=1)
+    hi = np.where(finite, block, -np.inf).argmax(axis=1)
+    start = np.arange(groups) * per
+    idx = np.concatenate(([0], (start[:, None] + np.sort(np.stack([lo, hi], axis=1), axis=1)).ravel(), [n - 1]))
+    idx = np.unique(np.minimum(idx, n - 1))
+    return x[idx], y[idx]
+
+
+def optimizer_style(name: str, index: int = 0, points: int | None = None) -> dict[str, Any]:
+    """``Axes.plot`` keyword arguments for optimiser ``name`` (its ``index``-th curve of ``points`` points).
+
+    ``markevery`` spreads :data:`MARKERS_PER_CURVE` markers over the curve, shifted by half a
+    spacing for every other optimiser so that coinciding curves show both marker kinds.
+    """
+    style = dict(OPTIMIZER_STYLES.get(name, {"lw": 1.2}))
+    if points is not None and "marker" in style:
+        every = max(1, points // MARKERS_PER_CURVE)
+        order = list(OPTIMIZER_STYLES).index(name) if name in OPTIMIZER_STYLES else 0
+        style["markevery"] = (min(points - 1, (every * order) // 2 + index), every)
+    return style
+
+
+def physical_axis(ax, scale: float, label: str, side: str = "right"):
+    """A secondary y axis showing ``value * scale`` (e.g. normalised output -> m); None if ``scale`` is unusable."""
+    try:
+        s = float(scale)
+    except (TypeError, ValueError):
+        return None
+    if not np.isfinite(s) or s == 0:
+        return None
+    sec = ax.secondary_yaxis(side, functions=(lambda v: v * s, lambda v: v / s))
+    sec.set_ylabel(label)
+    return sec
