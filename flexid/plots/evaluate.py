@@ -95,14 +95,17 @@ def _figure(figsize, nrows: int = 1, **kw):
     return fig, fig.subplots(nrows, 1, **kw)
 
 
-def _finish(fig, ax, path: Path, xlabel: str, ylabel: str, title: str, legend: bool = True) -> None:
+def _finish(fig, ax, path: Path, xlabel: str, ylabel: str, title: str, legend: bool = True, **margins) -> None:
+    # fixed margins instead of tight_layout (its layout pass cost as much as drawing); titles at an
+    # explicit y = 1.0 skip matplotlib's automatic title placement
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
-    ax.set_title(title)
+    ax.set_title(title, y=1.0)
     ax.grid(True, alpha=0.3)
     if legend:
         ax.legend(loc="best", fontsize=8)
-    fig.tight_layout()
+    right = 0.89 if any(a.get_ylabel() for a in ax.child_axes) else 0.97
+    fig.subplots_adjust(**({"left": 0.1, "right": right, "bottom": 0.12, "top": 0.92} | margins))
     fig.savefig(path)
 
 
@@ -129,7 +132,7 @@ def disturbance(path: Path, t: np.ndarray, d: np.ndarray, title: str, u_scale: f
     ax.plot(*envelope(t, d), color="tab:red", lw=1.2)
     if u_scale is not None:
         physical_axis(ax, u_scale, "hub torque (N m)")
-    _finish(fig, ax, path, "time (s)", "disturbance (normalised control)", title, legend=False)
+    _finish(fig, ax, path, "time (s)", "disturbance (normalised control)", title, legend=False, bottom=0.15, top=0.9)
 
 
 def fd_responses(
@@ -166,10 +169,11 @@ def fd_responses(
     if cuts and len(cuts) == len(tip):
         a1.set_xlim(0, 1.05 * max(cuts.values()) if max(cuts.values()) > 0 else 1.0)
     a1.set_ylabel("tip displacement (mm)")
-    a1.set_title(title)
+    a1.set_title(title, y=1.0)
     a1.grid(True, alpha=0.3)
     a1.legend(loc="best", fontsize=8)
-    _finish(fig, a2, path, "time (s)", "tip deflection (mm)", "elastic tip deflection w(L, t)")
+    _finish(fig, a2, path, "time (s)", "tip deflection (mm)", "elastic tip deflection w(L, t)", left=0.12,
+            bottom=0.08, top=0.95, hspace=0.25)
 
 
 def control_signals(path: Path, curves: Mapping[tuple[str, str], Curve], title: str, limit: float | None = None,

@@ -17,9 +17,8 @@ import matplotlib
 matplotlib.use("Agg")
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
-from matplotlib.ticker import LogFormatter, NullLocator  # noqa: E402
 
-from flexid.plots.lines import envelope  # noqa: E402
+from flexid.plots.lines import envelope, plain_log_labels  # noqa: E402
 
 FIGSIZE = (6.4, 3.6)
 #: a free run whose peak exceeds this multiple of the measured range is drawn clipped, not scaled to
@@ -37,15 +36,6 @@ def _legend_outside(ax, fontsize: float = 8, **kw) -> None:
     ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0, fontsize=fontsize, **kw)
 
 
-def _plain_log_labels(a) -> None:
-    # "1e-06" instead of mathtext "10^{-6}": parsing mathtext costs ~0.3 s per process;
-    # no minor ticks
-    for axis in (a.xaxis, a.yaxis):
-        if axis.get_scale() == "log":
-            axis.set_major_formatter(LogFormatter(labelOnlyBase=True))
-            axis.set_minor_locator(NullLocator())  # each minor tick is a Tick object to build and draw
-
-
 def _finish(fig, ax, path: Path, **margins) -> None:
     # titles are set with an explicit y = 1.0 (matplotlib's default height): that turns off the
     # automatic title placement, whose tight-bbox pass over the tick labels costs ~15 ms per axes
@@ -53,7 +43,7 @@ def _finish(fig, ax, path: Path, **margins) -> None:
     # fixed margins instead of tight_layout: the layout pass costs as much as drawing
     for a in np.atleast_1d(ax):
         a.grid(True, which="major", alpha=0.3)
-        _plain_log_labels(a)
+        plain_log_labels(a)
     fig.subplots_adjust(**({"left": 0.15, "right": 0.97, "bottom": 0.13, "top": 0.91} | margins))
     fig.savefig(path)
 
@@ -88,8 +78,8 @@ def output_fit(path: Path, t, y, y_one_step, y_simulated, order: int, unit: str)
     ax.set_xlabel("time (s)")
     ax.set_ylabel(f"output ({unit})")
     ax.set_title(f"ARX({order},{order}) on the validation data", y=1.0)
-    ax.legend(loc="upper right")
-    _finish(fig, ax, path)
+    _legend_outside(ax)
+    _finish(fig, ax, path, left=0.13, right=0.74)
 
 
 def absolute_error(path: Path, t, error_one_step, error_simulated, unit: str) -> None:
@@ -168,7 +158,7 @@ def pole_map(path: Path, orders: Sequence[int], poles: Sequence[np.ndarray], bes
             ax.set_title("poles", y=1.0)
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="center right", fontsize=7, borderaxespad=0.3)
-    _finish(fig, axes, path, left=0.08, right=0.82, wspace=0.35)
+    _finish(fig, axes, path, left=0.1, right=0.84, wspace=0.4)
 
 
 def mse_vs_order(path: Path, orders, mse_one_step, mse_simulation, best: int, criterion: str) -> None:

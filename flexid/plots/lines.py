@@ -85,6 +85,20 @@ def optimizer_style(name: str, index: int = 0, points: int | None = None) -> dic
     return style
 
 
+def plain_log_labels(ax) -> None:
+    """Log axes of ``ax`` with "1e-06" labels on the decades and no minor ticks.
+
+    Matplotlib's default mathtext labels (10^{-6}) cost ~0.3 s per process to parse, and each
+    minor tick is a Tick object to build and draw.
+    """
+    from matplotlib.ticker import LogFormatter, NullLocator
+
+    for axis in (ax.xaxis, ax.yaxis):
+        if axis.get_scale() == "log":
+            axis.set_major_formatter(LogFormatter(labelOnlyBase=True))
+            axis.set_minor_locator(NullLocator())
+
+
 def physical_axis(ax, scale: float, label: str, side: str = "right"):
     """A secondary y axis showing ``value * scale`` (e.g. normalised output -> m); None if ``scale`` is unusable."""
     try:

@@ -15,7 +15,7 @@ matplotlib.use("Agg")
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from flexid.plots.lines import envelope  # noqa: E402
+from flexid.plots.lines import envelope, plain_log_labels  # noqa: E402
 
 
 def _figure() -> tuple[Figure, object]:
@@ -75,6 +75,7 @@ def spectrum(path: Path, freq_hz: np.ndarray, amplitude: np.ndarray, natural_hz:
     ax.set_xlabel("frequency (Hz)")
     ax.set_ylabel("amplitude (m)")
     ax.set_title("Spectrum of the tip deflection")
+    plain_log_labels(ax)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(loc="upper right")
     fig.savefig(path)

@@ -15,6 +15,7 @@ matplotlib.use("Agg")
 import numpy as np  # noqa: E402
 from matplotlib import colormaps  # noqa: E402
 from matplotlib.cm import ScalarMappable  # noqa: E402
+from matplotlib.collections import LineCollection  # noqa: E402
 from matplotlib.colors import Normalize  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
@@ -62,7 +63,7 @@ def cost_history(path: Path, histories: Mapping[str, Mapping[str, np.ndarray]], 
         ax.plot(g, best, color=c, lw=1.6, label=f"{LABELS.get(name, name)} best")
         ax.plot(g, mean, color=c, lw=0.9, ls="--", alpha=0.7, label=f"{LABELS.get(name, name)} population mean")
     if np.any(np.isfinite([np.nanmax(np.r_[h["best"], np.nan]) for h in histories.values()])):
-        ax.set_yscale("log")
+        ax.set_yscale("log")  # default labels: a range within one decade still gets minor-tick labels
     ax.set_xlabel("generation / iteration")
     ax.set_ylabel(f"cost ({cost_name}, eq. 25)")
     ax.set_title("Cost vs iteration (paper Figs. 12 and 16)", y=1.0)
@@ -79,9 +80,11 @@ def step_generations(path: Path, t: np.ndarray, responses: Sequence[np.ndarray],
     fig, ax = _subplots(FIGSIZE)
     cmap = colormaps["viridis"]
     n = max(len(responses) - 1, 1)
-    for i, y in enumerate(responses):
-        y = np.where(np.isfinite(y), y, np.nan)
-        ax.plot(t, y, color=cmap(i / n), lw=0.7, alpha=0.8)
+    # one LineCollection for all generations: one artist to draw instead of one per generation
+    segments = [np.column_stack([t, np.where(np.isfinite(y), y, np.nan)]) for y in responses]
+    ax.add_collection(LineCollection(segments, colors=[cmap(i / n) for i in range(len(responses))], linewidths=0.7,
+                                     alpha=0.8))
+    ax.autoscale_view()
     ax.axhline(reference, color="k", lw=0.8, ls=":")
     sm = ScalarMappable(cmap=cmap, norm=Normalize(1, len(responses)))
     if physical is not None:

@@ -225,15 +225,20 @@ def run(ctx: StageContext) -> None:
 
     controllers: dict = {}
     signals: dict = {}
+    simulated: dict = {}
     with ctx.progress(len(optimizers) * len(cfg.plants), "evaluate") as bar:
         for opt in optimizers:
             controllers[opt] = {"gains": dict(zip(("kp", "ki", "kd"), gains[opt])),
                                 "tuned_cost": from_json_float(result[opt].get("cost", "nan"))}
             for plant in cfg.plants:
-                if plant == "model":
-                    runs, poles, dc, mg = _model_plant(a, b, gains[opt], N, Ts, r, d, cfg, cost_kind, u_scale)
+                key = (plant, gains[opt])  # optimisers that found the same gains share one simulation
+                if key in simulated:
+                    runs, poles, dc, mg = simulated[key]
+                elif plant == "model":
+                    runs, poles, dc, mg = simulated[key] = _model_plant(a, b, gains[opt], N, Ts, r, d, cfg, cost_kind, u_scale)
                 else:
-                    runs, poles, dc, mg = _fd_plant(fd_ss, hold, fd_dt, gains[opt], N, u_scale, y_scale, r, d, G_fd)
+                    runs, poles, dc, mg = simulated[key] = _fd_plant(fd_ss, hold, fd_dt, gains[opt], N, u_scale, y_scale,
+                                                                     r, d, G_fd)
                 controllers[opt][plant] = _summarise(runs, poles, dc, mg, r0, cfg, Ts, cost_kind, plant == "fd", y_scale)
                 signals[(opt, plant)] = runs
                 bar.update()

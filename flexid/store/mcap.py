@@ -92,6 +92,8 @@ def sample_model(name: str, fields: Sequence[str], doc: str = "", units: Mapping
 def _schema_bytes(model: type[BaseModel], units: Mapping[str, str] | None = None) -> bytes:
     """``model``'s JSON Schema; ``units[field]`` is added to that property as ``unit`` (and its description)."""
     schema = model.model_json_schema()
+    # a message carries exactly the declared fields (a validator then catches an undeclared one)
+    schema.setdefault("additionalProperties", False)
     for field, unit in (units or {}).items():
         prop = schema.get("properties", {}).get(field)
         if prop is None:

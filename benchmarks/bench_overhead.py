@@ -1,0 +1,125 @@
+"""What a stage costs beyond its work (issue 11): each CLI command against a reference process,
+and ``flexid run --force`` against the code before the issue, all measured in one run.
+
+Reference: ``benchmarks/reference_fd_loop.py`` in a fresh interpreter (Python importing numpy
+and stepping the paper's FD scheme, 20 sections, 137 686 steps, one numpy product per step).
+
+Commands, each a fresh process on ``configs/paper.yaml`` in a temporary runs folder, with
+``--quiet`` and ``MPLBACKEND=Agg``: ``flexid simulate``, ``identify``, ``tune``, ``evaluate``
+(in that order, each on the previous one's artifacts), ``flexid --help`` and
+``flexid run configs/paper.yaml --force``.
+
+Before/after: the commit before the issue (``BASELINE``, override with ``--baseline REV``) is
+exported with ``git archive`` into a temporary folder and run with this checkout's virtualenv
+(``PYTHONPATH`` puts its ``flexid`` first; the dependencies are the same), so both versions
+see the same interpreter, libraries and machine load. Rounds alternate reference, baseline
+and HEAD; each figure is the best of ``--repeats`` rounds (default 3), the least disturbed by
+other load. Targets of the issue: simulate, identify, tune ≤ 1.5 × reference; evaluate ≤ 2 ×;
+``--help`` ≤ 0.3 s; ``run --force`` ≥ 2 × faster than the baseline.
+
+Run: ``make bench`` (all benchmarks) or ``.venv/bin/python benchmarks/bench_overhead.py
+[--repeats N] [--baseline REV]``; about 2 minutes per round on an idle 2-core machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+BASELINE = "6f911f4"  # the layout refactor, the last commit before issue 11
+STAGES = ("simulate", "identify", "tune", "evaluate")
+TARGETS = {"simulate": 1.5, "identify": 1.5, "tune": 1.5, "evaluate": 2.0}
+HELP_TARGET_S = 0.3
+RUN_SPEEDUP_TARGET = 2.0
+
+
+def _wall(cmd: list[str], cwd: Path, env: dict) -> float:
+    t = time.perf_counter()
+    done = subprocess.run(cmd, cwd=cwd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    wall = time.perf_counter() - t
+    if done.returncode != 0:
+        raise SystemExit(f"{' '.join(cmd)} (in {cwd}) exited {done.returncode}:\n{done.stderr.decode()[-2000:]}")
+    return wall
+
+
+def _export(rev: str, dest: Path) -> bool:
+    archive = subprocess.run(["git", "archive", "--format=tar", rev], cwd=ROOT, capture_output=True)
+    if archive.returncode != 0:
+        print(f"baseline {rev}: not in this clone ({archive.stderr.decode().strip()}); before/after skipped")
+        return False
+    dest.mkdir(parents=True)
+    subprocess.run(["tar", "-x", "-C", str(dest)], input=archive.stdout, check=True)
+    return True
+
+
+def _version(name: str, src: Path, tmp: Path) -> dict:
+    env = dict(os.environ, MPLBACKEND="Agg", PYTHONPATH=str(src))
+    env.pop("FLEXID_PLOT_PROCESS", None)
+    where = subprocess.run([sys.executable, "-c", "import flexid, sys; print(flexid.__file__)"], cwd=src, env=env,
+                           capture_output=True, text=True, check=True).stdout.strip()
+    if not where.startswith(str(src)):
+        raise SystemExit(f"{name}: imports flexid from {where}, not from {src}")
+    return {"name": name, "src": src, "env": env, "runs": tmp / f"runs-{name}"}
+
+
+def _round(v: dict) -> dict[str, float]:
+    flexid = [sys.executable, "-m", "flexid"]
+    out = {}
+    for stage in STAGES:
+        out[stage] = _wall(flexid + [stage, "configs/paper.yaml", "--runs-dir", str(v["runs"]), "--quiet"], v["src"], v["env"])
+    out["--help"] = _wall(flexid + ["--help"], v["src"], v["env"])
+    out["run --force"] = _wall(flexid + ["run", "configs/paper.yaml", "--runs-dir", str(v["runs"]), "--force", "--quiet"],
+                               v["src"], v["env"])
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--baseline", default=BASELINE)
+    args = ap.parse_args()
+    print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores (figures are noisy above ~1)")
+    with tempfile.TemporaryDirectory(prefix="flexid-bench-") as tmp_:
+        tmp = Path(tmp_)
+        versions = []
+        if _export(args.baseline, tmp / "baseline"):
+            versions.append(_version(f"before ({args.baseline})", tmp / "baseline", tmp))
+        versions.append(_version("HEAD", ROOT, tmp))
+        ref_env = dict(os.environ)
+        best: dict = {"reference": float("inf")}
+        for r in range(args.repeats):
+            best["reference"] = min(best["reference"],
+                                    _wall([sys.executable, str(ROOT / "benchmarks" / "reference_fd_loop.py")], ROOT, ref_env))
+            for v in versions:
+                for key, wall in _round(v).items():
+                    best[(v["name"], key)] = min(best.get((v["name"], key), float("inf")), wall)
+            print(f"  round {r + 1}/{args.repeats} done (load {os.getloadavg()[0]:.2f})", flush=True)
+    ref = best["reference"]
+    print(f"\nreference process (numpy + per-sample FD loop, 137 686 steps): {ref:.2f} s, best of {args.repeats}")
+    names = [v["name"] for v in versions]
+    head = "| command | " + " | ".join(f"{n} s | {n} × ref" for n in names) + " | target |"
+    print(head)
+    print("|" + "---|" * (1 + 2 * len(names) + 1))
+    for key in (*STAGES, "--help", "run --force"):
+        cells = []
+        for n in names:
+            t = best[(n, key)]
+            cells.append(f"{t:.2f} | {t / ref:.2f}")
+        target = (f"≤ {TARGETS[key]} × ref" if key in TARGETS else f"≤ {HELP_TARGET_S} s" if key == "--help"
+                  else f"≥ {RUN_SPEEDUP_TARGET}× faster than before")
+        print(f"| flexid {key} | " + " | ".join(cells) + f" | {target} |")
+    if len(names) == 2:
+        before, after = best[(names[0], "run --force")], best[(names[1], "run --force")]
+        print(f"\nrun --force: {before:.2f} s before, {after:.2f} s now = {before / after:.2f}x faster "
+              f"(target ≥ {RUN_SPEEDUP_TARGET}x)")
+    print(f"load average after: {os.getloadavg()[0]:.2f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,156 @@
+"""Every MCAP a run writes: each topic's JSON Schema validates each of its messages (jsonschema),
+one schema per message type, titles and units declared; the fast reader agrees with the mcap
+library's own reader."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import jsonschema
+import numpy as np
+import orjson
+import pytest
+from mcap.reader import make_reader
+
+from flexid.store.mcap import McapArtifact, McapSource, read_blocks, read_samples, sample_model, write_signals
+from tests.small_config import small_config
+
+SMALL = small_config("schemas", 3, """
+tune:
+  filter_coefficient: 10.0
+  horizon: 3.0
+  bounds: {kp: [0, 5], ki: [0, 2], kd: [0, 1]}
+  ga: {population: 6, generations: 3}
+  pso: {particles: 6, iterations: 3}
+evaluate:
+  plants: [model, fd]
+""")
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("schemas")
+    (tmp / "schemas.yaml").write_text(SMALL)
+    proc = subprocess.run([sys.executable, "-m", "flexid", "run", "schemas.yaml", "--runs-dir", "out", "-q"], cwd=tmp,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    return tmp / "out" / "schemas"
+
+
+def _library_messages(path):
+    """topic -> (schema name, schema dict, [(log_time, message dict)]) through the mcap library."""
+    out: dict = {}
+    with open(path, "rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            entry = out.setdefault(channel.topic, (schema.name, json.loads(schema.data), []))
+            entry[2].append((message.log_time, orjson.loads(message.data)))
+    return out
+
+
+FILES = ["simulate/signals.mcap", "identify/fit.mcap", "tune/history.mcap", "evaluate/responses.mcap"]
+
+
+@pytest.mark.parametrize("rel", FILES)
+def test_every_message_validates_against_its_topics_schema(run, rel):
+    topics = _library_messages(run / rel)
+    assert topics
+    for topic, (name, schema, messages) in topics.items():
+        assert not topic.endswith("/blocks")  # the block copies are no longer written
+        jsonschema.Draft202012Validator.check_schema(schema)
+        validator = jsonschema.Draft202012Validator(schema)
+        assert schema.get("additionalProperties") is False, f"{rel} {topic}: undeclared fields would pass"
+        for _t, msg in messages:
+            validator.validate(msg)
+        for field, prop in schema["properties"].items():
+            assert prop.get("title"), f"{rel} {topic}.{field} has no title"
+
+
+@pytest.mark.parametrize("rel, unitless", [
+    ("simulate/signals.mcap", set()),
+    ("identify/fit.mcap", {"order", "samples"}),
+    ("tune/history.mcap", {"optimizer", "generation", "unstable"}),
+    ("evaluate/responses.mcap", set()),
+])
+def test_numeric_fields_carry_a_unit(run, rel, unitless):
+    for topic, (_name, schema, _m) in _library_messages(run / rel).items():
+        for field, prop in schema["properties"].items():
+            if field not in unitless:
+                assert prop.get("unit"), f"{rel} {topic}.{field}: no unit"
+
+
+def test_one_schema_per_message_type_in_responses(run):
+    topics = _library_messages(run / "evaluate" / "responses.mcap")
+    model = {t: v for t, v in topics.items() if "/model/" in t}
+    fd = {t: v for t, v in topics.items() if "/fd/" in t}
+    assert model and fd
+    assert {v[0] for v in model.values()} == {"Response"} and {v[0] for v in fd.values()} == {"FdResponse"}
+    fd_props = next(iter(fd.values()))[1]["properties"]
+    model_props = next(iter(model.values()))[1]["properties"]
+    assert {"tip_displacement", "tip_deflection"} <= set(fd_props)
+    assert not {"tip_displacement", "tip_deflection"} & set(model_props)
+    for _t, (_n, _s, messages) in fd.items():
+        assert {"tip_displacement", "tip_deflection"} <= set(messages[0][1])
+
+
+@pytest.mark.parametrize("rel", FILES)
+def test_fast_reader_agrees_with_the_mcap_library(run, rel):
+    src = McapSource(run / rel)
+    for topic, (_name, _schema, messages) in _library_messages(run / rel).items():
+        got = read_samples(src, topic)
+        messages = sorted(messages, key=lambda m: m[0])
+        assert got["log_time"].tolist() == [t for t, _ in messages]
+        for key in messages[0][1]:
+            ref = [m[key] for _t, m in messages]
+            if isinstance(ref[0], (int, float)) or ref[0] is None:
+                np.testing.assert_array_equal(got[key], np.array(ref, dtype=float))  # bit for bit (null -> nan)
+            elif isinstance(ref[0], list) and isinstance(got[key], np.ndarray):
+                np.testing.assert_array_equal(got[key], np.array(ref, dtype=float))
+            else:
+                assert list(got[key]) == ref
+
+
+def test_block_reads_fall_back_to_the_per_sample_topic(run):
+    src = McapSource(run / "simulate" / "signals.mcap")
+    blocks = read_blocks(src, "/signals/blocks")
+    samples = read_samples(src, "/signals")
+    assert blocks["sample_time"] == 2e-4  # the config's time step, from the integer log times
+    for key in ("t", "torque", "tip_displacement"):
+        np.testing.assert_array_equal(blocks[key], samples[key])
+
+
+def test_a_schema_name_is_not_reused_for_other_fields(tmp_path):
+    with open(tmp_path / "x.mcap", "wb") as f:
+        art = McapArtifact(f, stage="x", config_text="", config_sha256="0")
+        write_signals(art, "/a", "Response", {"t": np.arange(3.0), "y": np.zeros(3)}, 1e-3)
+        with pytest.raises(ValueError, match="already registered with other fields"):
+            write_signals(art, "/b", "Response", {"t": np.arange(3.0), "y": np.zeros(3), "w": np.ones(3)}, 1e-3)
+
+
+def test_units_argument_and_unknown_fields(tmp_path):
+    model = sample_model("S", ["t", "y"], units={"y": "N m"})
+    props = model.model_json_schema()["properties"]
+    assert props["t"]["unit"] == "s" and props["y"]["unit"] == "N m"
+    with open(tmp_path / "u.mcap", "wb") as f:
+        art = McapArtifact(f, stage="x", config_text="", config_sha256="0")
+        with pytest.raises(ValueError, match="no field 'z'"):
+            art.write_messages("/m", model, [(0, {"t": 0.0, "y": 1.0})], units={"z": "m"})
+
+
+def test_a_damaged_chunk_is_reported_as_corrupt(tmp_path):
+    from flexid.errors import UpstreamError
+
+    path = tmp_path / "c.mcap"
+    with open(path, "wb") as f:
+        art = McapArtifact(f, stage="x", config_text="", config_sha256="0")
+        write_signals(art, "/s", "S", {"t": np.arange(50_000) * 1e-3, "y": np.sin(np.arange(50_000.0))}, 1e-3)
+        art.finish()
+    data = bytearray(path.read_bytes())
+    with open(path, "rb") as f:
+        index = make_reader(f).get_summary().chunk_indexes[0]
+    mid = index.chunk_start_offset + index.chunk_length // 2
+    data[mid : mid + 8] = bytes(8)
+    path.write_bytes(bytes(data))
+    with pytest.raises(UpstreamError, match="corrupt"):
+        read_samples(McapSource(path, "cmd"), "/s")

@@ -1,0 +1,117 @@
+"""The plot process: same figures as drawing in-process, errors surface, a failed or interrupted
+stage commits nothing, and the process is gone after abort."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flexid.plots.worker import PlotCalls, PlotError, PlotWorker, fork_available
+from flexid.settings import load_config
+from flexid.stages import StageContext
+from flexid.store.artifacts import RunFolder
+from tests.small_config import small_config
+
+pytestmark = pytest.mark.skipif(not fork_available(), reason="the plot process needs fork (Linux)")
+
+
+@pytest.fixture
+def worker():
+    w = PlotWorker().start()
+    yield w
+    w.abort()
+
+
+def test_worker_draws_the_same_bytes_as_in_process(worker, tmp_path):
+    t = np.arange(20_000) * 2e-5
+    y = np.sin(2 * np.pi * 13 * t) * np.exp(-t)
+    PlotCalls("flexid.plots.simulate", worker).tip_deflection(tmp_path / "w.png", t, y)
+    worker.wait()
+    PlotCalls("flexid.plots.simulate", None).tip_deflection(tmp_path / "i.png", t, y)
+    assert (tmp_path / "w.png").read_bytes() == (tmp_path / "i.png").read_bytes()
+
+
+def test_a_failing_figure_raises_with_the_workers_traceback(worker, tmp_path):
+    PlotCalls("flexid.plots.lines", worker).envelope(np.zeros(3), np.zeros(4))  # shapes differ: ValueError
+    with pytest.raises(PlotError, match="ValueError: envelope: x and y must be 1-D of one length"):
+        worker.wait()
+    # the worker survives a failed job and draws the next one
+    PlotCalls("flexid.plots.simulate", worker).torque(tmp_path / "t.png", np.arange(10.0), np.ones(10))
+    worker.wait()
+    assert (tmp_path / "t.png").stat().st_size > 0
+
+
+def test_a_dead_worker_is_reported_not_waited_for(worker):
+    with pytest.raises(AttributeError):
+        PlotCalls("os", worker)._exit  # private names are not forwarded
+    worker.submit("os", "_exit", (3,), {})
+    with pytest.raises(PlotError, match="died"):
+        worker.wait()
+    assert not worker.alive
+
+
+def test_abort_kills_the_process(worker):
+    proc = worker._proc
+    worker.submit("time", "sleep", (30,), {})
+    worker.abort()
+    assert not proc.is_alive() and proc.exitcode is not None
+
+
+def _ctx(tmp_path: Path, worker) -> StageContext:
+    cfg = tmp_path / "w.yaml"
+    cfg.write_text(small_config("w", 1, ""))
+    config, text = load_config(cfg)
+    return StageContext(config=config, config_text=text, run=RunFolder(tmp_path / "runs", "w", cfg), quiet=True,
+                        plot_worker=worker)
+
+
+def test_a_stage_whose_figure_fails_commits_nothing(worker, tmp_path):
+    ctx = _ctx(tmp_path, worker)
+    with pytest.raises(PlotError):
+        with ctx.output("simulate", []) as out:
+            out.write_json("summary", {"x": 1})
+            ctx.plots("simulate").torque(out.plot("torque.png"), np.arange(3.0), np.ones(4))  # shapes differ
+    folder = tmp_path / "runs" / "w" / "simulate"
+    assert not (folder / "manifest.json").exists() and not (folder / "summary.json").exists()
+    assert not [p for p in folder.rglob("*") if p.is_file()]  # no temporaries either
+
+
+def test_an_interrupted_stage_kills_the_worker_before_removing_its_files(worker, tmp_path):
+    ctx = _ctx(tmp_path, worker)
+    proc = worker._proc
+    with pytest.raises(KeyboardInterrupt):
+        with ctx.output("simulate", []) as out:
+            worker.submit("time", "sleep", (30,), {})
+            ctx.plots("simulate").torque(out.plot("torque.png"), np.arange(10.0), np.ones(10))
+            raise KeyboardInterrupt
+    assert not proc.is_alive()
+    folder = tmp_path / "runs" / "w" / "simulate"
+    assert not [p for p in folder.rglob("*") if p.is_file()]
+
+
+@pytest.mark.parametrize("fmt", ["svg", "pdf"])
+def test_plot_format_option(tmp_path, fmt):
+    (tmp_path / "f.yaml").write_text(small_config("f", 2, ""))
+    env = dict(os.environ, MPLBACKEND="Agg")
+    proc = subprocess.run([sys.executable, "-m", "flexid", "simulate", "f.yaml", "--runs-dir", "out", "-q",
+                           "--plot-format", fmt], cwd=tmp_path, capture_output=True, text=True, timeout=120, env=env)
+    assert proc.returncode == 0, proc.stderr
+    plots = sorted(p.name for p in (tmp_path / "out" / "f" / "simulate" / "plots").iterdir())
+    assert plots == [f"{n}.{fmt}" for n in ("spectrum", "tip_deflection", "tip_displacement", "torque")]
+    manifest = json.loads((tmp_path / "out" / "f" / "simulate" / "manifest.json").read_text())
+    assert {k for k in manifest["outputs"] if k.startswith("simulate/plots/")} == {f"simulate/plots/{p}" for p in plots}
+    magic = {"svg": b"<?xml", "pdf": b"%PDF"}[fmt]
+    assert all((tmp_path / "out" / "f" / "simulate" / "plots" / p).read_bytes().startswith(magic) for p in plots)
+
+
+def test_plot_format_refuses_other_formats(tmp_path):
+    (tmp_path / "f.yaml").write_text(small_config("f", 2, ""))
+    proc = subprocess.run([sys.executable, "-m", "flexid", "simulate", "f.yaml", "--plot-format", "gif"], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "gif" in proc.stderr and "Traceback" not in proc.stderr

@@ -1,0 +1,144 @@
+"""Figures: the min/max envelope against brute force, and what issue 10 item 15 asks of the plots
+(legends beside the data, GA visible under PSO, FD panels on one time axis and unit, a diverging
+free run not setting the y range, physical units beside normalised ones)."""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+import pytest
+from matplotlib.figure import Figure
+
+from flexid.plots import evaluate as ev
+from flexid.plots import identify as idp
+from flexid.plots import tune as tp
+from flexid.plots.lines import envelope
+
+
+@pytest.fixture
+def figures(monkeypatch):
+    """Figures the plot functions save, drawn to memory instead of a file."""
+    saved: list[Figure] = []
+    original = Figure.savefig
+
+    def capture(self, path, **kw):
+        original(self, io.BytesIO(), format="png")  # draws, so extents are known
+        saved.append(self)
+
+    monkeypatch.setattr(Figure, "savefig", capture)
+    return saved
+
+
+@pytest.mark.parametrize("n, bins", [(10_000, 100), (137_686, 2000), (4001, 2000), (999, 2000)])
+def test_envelope_keeps_every_group_extreme(n, bins):
+    rng = np.random.default_rng(n)
+    x = np.arange(n) * 2e-5
+    y = np.cumsum(rng.standard_normal(n)) + 5 * np.sin(x * 900)
+    xe, ye = envelope(x, y, bins)
+    assert xe[0] == x[0] and xe[-1] == x[-1] and ye[0] == y[0] and ye[-1] == y[-1]
+    assert np.all(np.diff(xe) > 0)  # time order, no duplicates
+    if n <= 2 * bins:
+        assert xe.size == n
+        return
+    assert xe.size <= 2 * bins + 2
+    # brute force: in every group of `per` samples, the group's min and max are among the points
+    per = -(-n // bins)
+    for g in range(0, n, per):
+        seg = y[g : g + per]
+        inside = (xe >= x[g]) & (xe <= x[min(g + per, n) - 1])
+        assert ye[inside].min() == seg.min() and ye[inside].max() == seg.max()
+    # and every returned point is a sample of the input
+    assert np.all(y[np.searchsorted(x, xe)] == ye)
+
+
+def test_envelope_non_finite_samples_never_win_and_empty_groups_break_the_line():
+    y = np.arange(10_000, dtype=float)
+    y[100] = np.inf
+    y[5000:6000] = np.nan
+    x = np.arange(y.size, dtype=float)
+    xe, ye = envelope(x, y, bins=100)
+    assert np.inf not in ye
+    assert np.isnan(ye).any()  # the all-nan groups keep a nan: the drawn line breaks there
+    fin = ye[np.isfinite(ye)]
+    assert fin.max() == 9999.0
+
+
+def _outside(inner, outer) -> bool:
+    """Boxes do not overlap (inner is entirely left/right/above/below outer)."""
+    return inner.x0 >= outer.x1 or inner.x1 <= outer.x0 or inner.y0 >= outer.y1 or inner.y1 <= outer.y0
+
+
+def test_legends_beside_the_data(figures, tmp_path):
+    t = np.linspace(0, 1, 5000)
+    idp.absolute_error(tmp_path / "a.png", t, 1e-6 * np.sin(50 * t), 1e-3 * t, "m")
+    idp.mse_vs_order(tmp_path / "m.png", [2, 4, 6, 8], [1e-8, 2e-8, 4e-7, 6e-7], [1e-2, 1e-3, np.inf, 1e-1], 1, "mse")
+    poles = [np.exp(np.array([0.99 + 0.1j, 0.99 - 0.1j, 0.5])) for _ in range(4)]
+    idp.pole_map(tmp_path / "p.png", [2, 4, 6, 8], poles, 1)
+    for fig in figures:
+        legends = [a.get_legend() for a in fig.axes if a.get_legend() is not None] + list(fig.legends)
+        assert legends, "a legend is expected"
+        for leg in legends:
+            box = leg.get_window_extent()
+            for ax in fig.axes:
+                assert _outside(box, ax.get_window_extent()), f"legend over the axes in {fig.axes[0].get_title()}"
+
+
+def test_ga_stays_visible_under_pso(figures, tmp_path):
+    t = np.linspace(0, 10, 1000)
+    y = 1 - np.exp(-t)
+    tp.step_final(tmp_path / "f.png", t, {"ga": y, "pso": y}, 1.0, {"ga": "GA", "pso": "PSO"})
+    ev.step_responses(tmp_path / "s.png", {("ga", "model"): (t, y), ("pso", "model"): (t, y)}, 1.0, "x")
+    for fig in figures:
+        lines = {ln.get_label().split()[0].rstrip(":"): ln for ln in fig.axes[0].get_lines()}
+        ga, pso = lines["GA"], lines["PSO"]
+        assert ga.get_marker() != pso.get_marker()
+        assert ga.get_linewidth() > pso.get_linewidth()  # the wide GA line shows around the narrow PSO one
+        assert pso.get_zorder() > ga.get_zorder()
+        assert ga.get_markevery() != pso.get_markevery()  # markers interleave, not overlap
+
+
+def test_fd_panels_share_time_axis_and_unit_and_cut_together(figures, tmp_path):
+    t = np.linspace(0, 1, 20_000)
+    grow = np.exp(40 * t) * 1e-6
+    tip = {("ga", "fd"): (t, grow), ("pso", "fd"): (t, 0.5 * (1 - np.exp(-5 * t)))}
+    t_fine = np.linspace(0, 1, 80_000)
+    defl = {("ga", "fd"): (t_fine, np.exp(40 * t_fine) * 3e-7), ("pso", "fd"): (t_fine, 1e-3 * np.sin(60 * t_fine))}
+    ev.fd_responses(tmp_path / "fd.png", tip, defl, 0.5, "FD", diverging={("ga", "fd")})
+    top, bottom = figures[0].axes[:2]
+    assert top.get_xlim() == bottom.get_xlim()
+    assert "(mm)" in top.get_ylabel() and "(mm)" in bottom.get_ylabel()
+    ends = []
+    for ax in (top, bottom):
+        ga = next(ln for ln in ax.get_lines() if ln.get_label().startswith("GA"))
+        x, y = ga.get_data()
+        ends.append(float(np.asarray(x)[np.isfinite(y)][-1]))
+        assert np.nanmax(np.abs(y)) <= 3e3 * 0.5 * 1.01 or ax is bottom
+    # both panels end the diverging loop at one instant (within a coarse sample)
+    assert abs(ends[0] - ends[1]) <= t[1] - t[0]
+
+
+def test_diverging_free_run_does_not_set_the_y_range(figures, tmp_path):
+    t = np.linspace(0, 1, 5000)
+    y = 0.5 + 0.01 * np.sin(40 * t)
+    free = y + np.exp(30 * t) - 1  # leaves the measured range by 1e13
+    idp.output_fit(tmp_path / "o.png", t, y, y + 1e-5, free, 4, "m")
+    lo, hi = figures[0].axes[0].get_ylim()
+    assert lo > 0.45 and hi < 0.55
+    assert any("diverges" in ln.get_label() for ln in figures[0].axes[0].get_lines())
+
+
+def test_physical_units_beside_normalised(figures, tmp_path):
+    t = np.linspace(0, 10, 500)
+    y = 1 - np.exp(-t)
+    tp.step_final(tmp_path / "f.png", t, {"ga": y}, 1.0, {"ga": "GA"}, physical=(0.52, "m"))
+    ev.step_responses(tmp_path / "s.png", {("ga", "model"): (t, y)}, 1.0, "x", y_scale=0.52, unit="m")
+    ev.disturbance(tmp_path / "d.png", t, np.mod(t, 2.0), "d", u_scale=0.34)
+    for fig, label, scale in zip(figures, ("output (m)", "tip displacement (m)", "hub torque (N m)"), (0.52, 0.52, 0.34)):
+        ax = fig.axes[0]
+        sec = [c for c in ax.child_axes]
+        assert len(sec) == 1 and sec[0].get_ylabel() == label
+        # the secondary axis reads value × scale
+        lo, hi = ax.get_ylim()
+        slo, shi = sec[0].get_ylim()
+        assert slo == pytest.approx(lo * scale, rel=1e-12, abs=1e-12) and shi == pytest.approx(hi * scale, rel=1e-12)
