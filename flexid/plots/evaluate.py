@@ -20,10 +20,10 @@ matplotlib.use("Agg")
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from flexid.plots.lines import OPTIMIZER_STYLES, envelope, optimizer_style, physical_axis  # noqa: E402
+from flexid.plots.lines import envelope, physical_axis  # noqa: E402
+from flexid.plots.style import optimizer_style  # noqa: E402
 
-#: one colour per optimiser, one line style per plant
-COLORS = {name: style["color"] for name, style in OPTIMIZER_STYLES.items()}
+#: one line style per plant (the look per optimiser: flexid.plots.style)
 STYLES = {"model": "-", "fd": "--"}
 
 Curve = tuple[np.ndarray, np.ndarray]

@@ -19,7 +19,8 @@ from matplotlib.collections import LineCollection  # noqa: E402
 from matplotlib.colors import Normalize  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from flexid.plots.lines import OPTIMIZER_STYLES, optimizer_style, physical_axis  # noqa: E402
+from flexid.plots.lines import physical_axis  # noqa: E402
+from flexid.plots.style import optimizer_color, optimizer_label, optimizer_style  # noqa: E402
 
 # Bare Figure objects (no pyplot: its import and figure manager cost ~0.1 s per process, and
 # nothing needs closing). Titles are set at an explicit y = 1.0, matplotlib's default height:
@@ -27,8 +28,6 @@ from flexid.plots.lines import OPTIMIZER_STYLES, optimizer_style, physical_axis 
 # ~50 ms per axes and moves nothing here (no ticks or offset text above these axes).
 
 FIGSIZE = (6.4, 3.6)
-COLORS = {name: style["color"] for name, style in OPTIMIZER_STYLES.items()}
-LABELS = {"ga": "GA", "pso": "PSO", "de": "DE"}
 
 
 def _finish(fig, ax, path: Path, right: float = 0.97) -> None:
@@ -59,9 +58,9 @@ def cost_history(path: Path, histories: Mapping[str, Mapping[str, np.ndarray]], 
         g = np.arange(1, len(h["best"]) + 1)
         best = np.where(np.isfinite(h["best"]), h["best"], np.nan)
         mean = np.where(np.isfinite(h["mean"]), h["mean"], np.nan)
-        c = COLORS.get(name)
-        ax.plot(g, best, color=c, lw=1.6, label=f"{LABELS.get(name, name)} best")
-        ax.plot(g, mean, color=c, lw=0.9, ls="--", alpha=0.7, label=f"{LABELS.get(name, name)} population mean")
+        c = optimizer_color(name)
+        ax.plot(g, best, color=c, lw=1.6, label=f"{optimizer_label(name)} best")
+        ax.plot(g, mean, color=c, lw=0.9, ls="--", alpha=0.7, label=f"{optimizer_label(name)} population mean")
     if np.any(np.isfinite([np.nanmax(np.r_[h["best"], np.nan]) for h in histories.values()])):
         ax.set_yscale("log")  # default labels: a range within one decade still gets minor-tick labels
     ax.set_xlabel("generation / iteration")

@@ -2,17 +2,25 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Literal
+from typing import Annotated, Union
 
-from pydantic import Field, ValidationInfo, field_validator, model_validator
+from pydantic import (
+    Field,
+    ValidationInfo,
+    create_model,
+    field_validator,
+    model_validator,
+)
 
+from flexid.plant.beam import (
+    LAMBDA_SQUARED_LIMIT,
+    BeamProperties,
+    lambda_squared,
+    max_omega,
+    max_stable_time_step,
+)
+from flexid.plant.excitation import EXCITATIONS
 from flexid.settings.base import Section
-
-if TYPE_CHECKING:
-    from flexid.plant.beam import BeamProperties
-
-#: Tokhi's explicit central-difference scheme is stable for λ² = EIΔt²/(ρAΔx⁴) ≤ 1/4.
-LAMBDA_SQUARED_LIMIT = 0.25
 
 #: samples a run may record: 1e7 one-message-per-sample MCAP records are ~1 GB and ~1 min to write
 MAX_SAMPLES = 10_000_000
@@ -38,18 +46,7 @@ class BeamConfig(Section):
         return self.density * self.width * self.thickness
 
 
-class TorqueConfig(Section):
-    """Bang-bang hub torque: +amplitude for ``width`` seconds from ``start``, then -amplitude for ``width``."""
-
-    kind: Literal["bang_bang"] = Field("bang_bang", description="torque profile; only bang_bang for now")
-    amplitude: float = Field(0.3, description="torque amplitude τ0, N m")
-    start: float = Field(0.1, ge=0, description="time the positive pulse begins, s")
-    width: float = Field(
-        0.275, gt=0, description="duration of each half of the pulse, s (0.3 s would put a spectral zero on mode 1)"
-    )
-
-
-class SimulateConfig(Section):
+class SimulateBase(Section):
     """The FD model of the hub–beam–payload system and the excitation."""
 
     beam: BeamConfig = Field(default_factory=BeamConfig)
@@ -59,7 +56,6 @@ class SimulateConfig(Section):
     sections: int = Field(20, ge=4, le=2000, description="number of FD segments along the beam")
     time_step: float = Field(2.0e-5, gt=0, description="FD time step = output sample time Δt, s")
     duration: float = Field(2.75372, gt=0, description="simulated time, s (samples = round(duration/Δt))")
-    torque: TorqueConfig = Field(default_factory=TorqueConfig)
     output_noise_std: float = Field(
         0.0, ge=0, description="std of white noise added to the recorded tip displacement and deflection, m"
     )
@@ -74,8 +70,8 @@ class SimulateConfig(Section):
         """λ² = EIΔt²/(ρAΔx⁴) of the explicit scheme."""
         return _lambda_squared(self.beam, self.sections, self.time_step)
 
-    def beam_properties(self) -> "BeamProperties":
-        """The section as the numerical core's :class:`flexid.beam.BeamProperties` (SI units)."""
+    def beam_properties(self) -> BeamProperties:
+        """The section as the numerical core's :class:`flexid.plant.beam.BeamProperties` (SI units)."""
         return _beam_properties(self.beam, self.hub_inertia, self.payload_mass)
 
     @property
@@ -90,7 +86,6 @@ class SimulateConfig(Section):
         For ordinary beams this is the λ² bound; the spectral bound is smaller only when the hub
         row is stiffer than the interior (I_h below about ρAΔx³/8).
         """
-        from flexid.plant.beam import max_stable_time_step
 
         return min(self.lambda_squared_time_step, max_stable_time_step(self.beam_properties(), self.sections))
 
@@ -111,7 +106,6 @@ class SimulateConfig(Section):
         # the hub row can out-stiffen the interior only for a light hub (docs/beam_fd.md); skip the
         # eigensolver (and its scipy import, paid by every command) when the hub is far heavier
         if d["hub_inertia"] < beam.mass_per_length * dx**3:
-            from flexid.plant.beam import max_omega
 
             w_max = max_omega(_beam_properties(beam, d["hub_inertia"], d["payload_mass"]), sections)
             if dt * w_max >= 2.0:
@@ -136,8 +130,7 @@ class SimulateConfig(Section):
 
 
 def _lambda_squared(beam: BeamConfig, sections: int, dt: float) -> float:
-    dx = beam.length / sections
-    return beam.flexural_rigidity * dt**2 / (beam.mass_per_length * dx**4)
+    return lambda_squared(_beam_properties(beam, 1.0, 0.0), sections, dt)  # λ² involves neither hub nor payload
 
 
 def _lambda_time_step(beam: BeamConfig, sections: int) -> float:
@@ -145,9 +138,7 @@ def _lambda_time_step(beam: BeamConfig, sections: int) -> float:
     return (LAMBDA_SQUARED_LIMIT * beam.mass_per_length * dx**4 / beam.flexural_rigidity) ** 0.5
 
 
-def _beam_properties(beam: BeamConfig, hub_inertia: float, payload_mass: float) -> "BeamProperties":
-    from flexid.plant.beam import BeamProperties
-
+def _beam_properties(beam: BeamConfig, hub_inertia: float, payload_mass: float) -> BeamProperties:
     return BeamProperties(
         length=beam.length,
         flexural_rigidity=beam.flexural_rigidity,
@@ -162,3 +153,21 @@ def _max_stable(beam: BeamConfig, sections: int, d: dict) -> float:
 
     props = _beam_properties(beam, d["hub_inertia"], d["payload_mass"])
     return min(_lambda_time_step(beam, sections), max_stable_time_step(props, sections))
+
+
+def excitation_type():
+    """The type of ``simulate.torque``: the registered excitations' settings, told apart by ``kind``."""
+    models = tuple(e.settings for _, e in EXCITATIONS.items())
+    if len(models) == 1:
+        return models[0]
+    return Annotated[Union[models], Field(discriminator="kind")]
+
+
+def simulate_model() -> type[SimulateBase]:
+    """The ``simulate:`` model for the excitations registered now (default: the first, bang_bang)."""
+    first = next(iter(EXCITATIONS.items()))[1].settings
+    torque = (excitation_type(), Field(default_factory=first, description="estimation torque; kind picks the excitation"))
+    return create_model("SimulateConfig", __base__=SimulateBase, __module__=__name__, torque=torque)
+
+
+SimulateConfig = simulate_model()
