@@ -115,3 +115,23 @@ def test_plot_format_refuses_other_formats(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "flexid", "simulate", "f.yaml", "--plot-format", "gif"], cwd=tmp_path,
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and "gif" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_run_redraws_current_stages_in_a_new_plot_format(tmp_path):
+    (tmp_path / "f.yaml").write_text(small_config("f", 2, "tune:\n  ga: {population: 6, generations: 2}\n"
+                                                  "  pso: {particles: 6, iterations: 2}\n"
+                                                  "evaluate:\n  plants: [model]\n"))
+    env = dict(os.environ, MPLBACKEND="Agg")
+
+    def flexid(*args):
+        return subprocess.run([sys.executable, "-m", "flexid", "run", "f.yaml", "--runs-dir", "out", *args],
+                              cwd=tmp_path, capture_output=True, text=True, timeout=300, env=env)
+
+    assert flexid("-q").returncode == 0
+    signals = (tmp_path / "out" / "f" / "simulate" / "signals.mcap").read_bytes()
+    again = flexid("--plot-format", "svg")
+    assert again.returncode == 0, again.stderr
+    assert "simulate: running (its figures are not in the requested format (svg))" in again.stdout
+    assert {p.suffix for p in (tmp_path / "out" / "f" / "simulate" / "plots").iterdir()} == {".svg"}
+    assert (tmp_path / "out" / "f" / "simulate" / "signals.mcap").read_bytes() == signals  # data unchanged
+    assert "up to date" in flexid("--plot-format", "svg").stdout

@@ -3,7 +3,8 @@
 A stage is skipped when its manifest shows the same config section and the same input and
 output hashes (:meth:`flexid.artifacts.RunFolder.staleness` is ``None``) and no stage upstream
 of it ran in this invocation; otherwise it runs, and so does everything downstream. ``--force``
-reruns every stage.
+reruns every stage. A current stage whose figures are in another format than ``--plot-format``
+reruns too (its data files come out the same, byte for byte).
 """
 
 from __future__ import annotations
@@ -15,6 +16,20 @@ from flexid.stages import StageContext, run_stage
 from flexid.store.artifacts import UPSTREAM
 
 
+def _figures_in_other_format(ctx: StageContext, stage: str) -> str | None:
+    """Why a current stage must rerun for ``ctx.plot_format`` (None if its figures are in it)."""
+    manifest = ctx.run.read_manifest(stage) or {}
+    figures = [rel for rel in manifest.get("outputs", {}) if "/plots/" in rel]
+    if figures and not all(rel.endswith("." + ctx.plot_format) for rel in figures):
+        return f"its figures are not in the requested format ({ctx.plot_format})"
+    return None
+
+
+def _staleness(ctx: StageContext, stage: str) -> str | None:
+    why = ctx.run.staleness(stage, ctx.config)
+    return why if why is not None else _figures_in_other_format(ctx, stage)
+
+
 def plan(ctx: StageContext, force: bool = False) -> list[tuple[str, str | None]]:
     """``(stage, reason)`` per stage as :func:`run` would decide before running anything.
 
@@ -23,7 +38,7 @@ def plan(ctx: StageContext, force: bool = False) -> list[tuple[str, str | None]]
     """
     out = []
     for stage in STAGES:
-        out.append((stage, "--force" if force else ctx.run.staleness(stage, ctx.config)))
+        out.append((stage, "--force" if force else _staleness(ctx, stage)))
     return out
 
 
@@ -38,7 +53,7 @@ def run(ctx: StageContext, force: bool = False) -> dict[str, float | None]:
         elif upstream_ran:
             why = f"upstream {', '.join(upstream_ran)} reran"
         else:
-            why = ctx.run.staleness(stage, ctx.config)
+            why = _staleness(ctx, stage)
         if why is None:
             ctx.echo(f"{stage}: up to date, skipped")
             timings[stage] = None
