@@ -111,7 +111,7 @@ def phases() -> None:
     print("in-process phases (one run):")
     print(f"  imports numpy/scipy/flexid/mcap  {t1 - t0:6.3f} s")
     print(f"  config + model + simulate        {t2 - t1:6.3f} s")
-    print(f"  MCAP write ({n} msgs + blocks) {t3 - t2:6.3f} s  ({len(buf.getvalue()) / 1e6:.1f} MB)")
+    print(f"  MCAP write ({n} msgs)        {t3 - t2:6.3f} s  ({len(buf.getvalue()) / 1e6:.1f} MB)")
     print(f"  import matplotlib                {t4 - t3:6.3f} s")
     print(f"  three time plots                 {t5 - t4:6.3f} s")
 

@@ -76,7 +76,8 @@ def test_signals_mcap_contract(noisy):
     np.testing.assert_array_equal(samples["log_time"], np.arange(n, dtype=np.int64) * 200_000)
     np.testing.assert_allclose(samples["t"], np.arange(n) * 2e-4, rtol=0, atol=1e-15)
     for k in SIGNALS:
-        np.testing.assert_array_equal(samples[k], blocks[k])  # both copies from the same arrays
+        np.testing.assert_array_equal(samples[k], blocks[k])  # a block read falls back to /signals (no copy is written)
+    assert blocks["sample_time"] == 2e-4
     # torque: +0.3 on samples 250..749, −0.3 on 750..1249
     tau = samples["torque"]
     assert tau[250] == 0.3 and tau[749] == 0.3 and tau[750] == -0.3 and tau[1249] == -0.3

@@ -1,6 +1,6 @@
 """``flexid identify CONFIG``: ARX models by RLS on the simulated data (paper Sec. 2.2–2.3).
 
-Reads ``simulate/signals.mcap`` (``/signals/blocks``) and ``simulate/summary.json``;
+Reads ``simulate/signals.mcap`` (``/signals``) and ``simulate/summary.json``;
 writes ``identify/model.json``, ``identify/fit.mcap`` and ``identify/plots/``.
 
 * ``model.json``: the selected order (DESIGN.md §3 keys) and a ``sweep`` entry per order
@@ -162,7 +162,7 @@ def run(ctx: StageContext) -> None:
     for name in (cfg.input, cfg.output):
         if name not in signals:
             have = ", ".join(k for k in signals if k != "sample_time")
-            raise source.fail(f"no signal '{name}' on /signals/blocks (it has: {have})")
+            raise source.fail(f"no signal '{name}' on /signals (it has: {have})")
     summary = ctx.read_json("simulate", "summary")
     try:
         data = prepare(

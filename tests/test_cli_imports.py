@@ -1,0 +1,47 @@
+"""Imports follow use: ``flexid --help`` loads none of the numerical or plotting libraries, and a
+stage command leaves matplotlib to the plot process (no timing here; the benchmark times them)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from flexid.plots.worker import fork_available
+from tests.small_config import small_config
+
+PROBE = """
+import runpy, sys
+sys.argv = ["flexid", *{args!r}]
+try:
+    runpy.run_module("flexid", run_name="__main__")
+except SystemExit as exc:
+    code = exc.code
+else:
+    code = 0
+heavy = ("numpy", "scipy", "matplotlib", "pydantic", "mcap", "yaml")
+print("LOADED", code, sorted(m for m in heavy if m in sys.modules))
+"""
+
+
+def _loaded(args, cwd):
+    out = subprocess.run([sys.executable, "-c", PROBE.format(args=list(args))], cwd=cwd, capture_output=True, text=True,
+                         timeout=300, env={"MPLBACKEND": "Agg", "PATH": "/usr/bin:/bin"})
+    line = next(ln for ln in out.stdout.splitlines() if ln.startswith("LOADED"))
+    _, code, mods = line.split(" ", 2)
+    return int(code), eval(mods)
+
+
+def test_help_imports_no_heavy_library(tmp_path):
+    code, mods = _loaded(["--help"], tmp_path)
+    assert code == 0 and mods == []
+
+
+@pytest.mark.skipif(not fork_available(), reason="without fork the figures are drawn in-process")
+def test_a_stage_leaves_matplotlib_to_the_plot_process(tmp_path):
+    (tmp_path / "s.yaml").write_text(small_config("s", 1, ""))
+    code, mods = _loaded(["simulate", "s.yaml", "--runs-dir", "out", "-q"], tmp_path)
+    assert code == 0
+    assert "numpy" in mods and "matplotlib" not in mods
+    assert sorted(p.name for p in (tmp_path / "out" / "s" / "simulate" / "plots").iterdir())  # figures were drawn
