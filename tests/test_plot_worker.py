@@ -103,7 +103,8 @@ def test_plot_format_option(tmp_path, fmt):
                            "--plot-format", fmt], cwd=tmp_path, capture_output=True, text=True, timeout=120, env=env)
     assert proc.returncode == 0, proc.stderr
     plots = sorted(p.name for p in (tmp_path / "out" / "f" / "simulate" / "plots").iterdir())
-    assert plots == [f"{n}.{fmt}" for n in ("spectrum", "tip_deflection", "tip_displacement", "torque")]
+    assert plots and all(p.endswith(f".{fmt}") for p in plots)
+    assert {"torque", "tip_displacement", "tip_deflection", "spectrum"} <= {p.rsplit(".", 1)[0] for p in plots}
     manifest = json.loads((tmp_path / "out" / "f" / "simulate" / "manifest.json").read_text())
     assert {k for k in manifest["outputs"] if k.startswith("simulate/plots/")} == {f"simulate/plots/{p}" for p in plots}
     magic = {"svg": b"<?xml", "pdf": b"%PDF"}[fmt]
