@@ -136,3 +136,19 @@ def test_run_redraws_current_stages_in_a_new_plot_format(tmp_path):
     assert {p.suffix for p in (tmp_path / "out" / "f" / "simulate" / "plots").iterdir()} == {".svg"}
     assert (tmp_path / "out" / "f" / "simulate" / "signals.mcap").read_bytes() == signals  # data unchanged
     assert "up to date" in flexid("--plot-format", "svg").stdout
+
+
+def test_close_without_jobs_does_not_wait_for_the_warm_up():
+    w = PlotWorker().start()
+    proc = w._proc
+    w.close()
+    assert proc.exitcode == -9  # killed (SIGKILL), not left to finish importing matplotlib
+
+
+def test_close_after_jobs_lets_the_process_exit_by_itself(tmp_path):
+    w = PlotWorker().start()
+    proc = w._proc
+    PlotCalls("flexid.plots.simulate", w).torque(tmp_path / "t.png", np.arange(10.0), np.ones(10))
+    w.wait()
+    w.close()
+    assert proc.exitcode == 0 and (tmp_path / "t.png").exists()

@@ -165,7 +165,14 @@ class PlotWorker:
         self._reset()
 
     def close(self) -> None:
-        """Let the process finish its queue and exit (call :meth:`wait` first to see errors)."""
+        """Let the process finish its queue and exit (call :meth:`wait` first to see errors).
+
+        A process that was never given a job is killed instead: it may still be importing
+        matplotlib, and nothing of it is needed (``flexid run`` with every stage current).
+        """
+        if self._proc is not None and self._next == 0:
+            self.abort()
+            return
         if self._proc is not None:
             self._outbox.put(None)  # the sender closes the pipe after the last job: EOF ends the worker
             self._proc.join(10.0)
