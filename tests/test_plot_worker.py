@@ -152,3 +152,14 @@ def test_close_after_jobs_lets_the_process_exit_by_itself(tmp_path):
     w.wait()
     w.close()
     assert proc.exitcode == 0 and (tmp_path / "t.png").exists()
+
+
+def test_result_objects_travel_as_plain_namespaces():
+    from flexid.ident.validation import CorrelationTest
+    from flexid.plots.worker import plain
+
+    test = CorrelationTest(lags=np.arange(3), values=np.zeros(3), bound=0.1, fraction_outside=0.0, statistic=1.0,
+                           p_value=0.5, passed=True)
+    sent = plain(({"w": test}, [test]))
+    assert type(sent[0]["w"]).__module__ == "types" and sent[1][0].p_value == 0.5
+    assert np.array_equal(sent[0]["w"].lags, test.lags)

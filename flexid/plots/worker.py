@@ -31,6 +31,25 @@ ENV_SWITCH = "FLEXID_PLOT_PROCESS"
 WARM_MODULES = ("matplotlib.figure", "matplotlib.backends.backend_agg")
 
 
+def plain(value: Any) -> Any:
+    """``value`` with every dataclass instance replaced by a ``SimpleNamespace`` of its fields.
+
+    Figure functions read result objects by attribute only; sent as namespaces, unpickling
+    them does not import the module that defines them (``flexid.ident.validation`` pulls in
+    scipy, half a second in the plot process). Containers (tuple, list, dict) are walked.
+    """
+    import dataclasses
+    from types import SimpleNamespace
+
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return SimpleNamespace(**{f.name: plain(getattr(value, f.name)) for f in dataclasses.fields(value)})
+    if isinstance(value, (list, tuple)) and not hasattr(value, "_fields"):
+        return type(value)(plain(v) for v in value)
+    if isinstance(value, dict):
+        return {k: plain(v) for k, v in value.items()}
+    return value
+
+
 class PlotError(RuntimeError):
     """A figure could not be drawn; the message holds the drawing process's traceback."""
 
@@ -131,7 +150,8 @@ class PlotWorker:
         self._next += 1
         self._pending[key] = f"{module}.{func}"
         # pickled now, so later changes to the caller's arrays cannot reach the figure
-        self._outbox.put(pickle.dumps((key, module, func, args, kwargs), protocol=pickle.HIGHEST_PROTOCOL))
+        job = (key, module, func, plain(args), plain(kwargs))
+        self._outbox.put(pickle.dumps(job, protocol=pickle.HIGHEST_PROTOCOL))
 
     def wait(self) -> None:
         """Block until every submitted figure is drawn; :class:`PlotError` for the first that failed."""
