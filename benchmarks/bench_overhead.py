@@ -14,7 +14,9 @@ exported with ``git archive`` into a temporary folder and run with this checkout
 (``PYTHONPATH`` puts its ``flexid`` first; the dependencies are the same), so both versions
 see the same interpreter, libraries and machine load. Rounds alternate reference, baseline
 and HEAD; each figure is the best of ``--repeats`` rounds (default 3), the least disturbed by
-other load. Targets of the issue: simulate, identify, tune ≤ 1.5 × reference; evaluate ≤ 2 ×;
+other load. Wall time is what the targets are about; CPU time (user + system of the command and
+of every child it waited for, the plot process included) is printed beside it: the work done,
+which the load of other processes changes much less than the wall time. Targets of the issue: simulate, identify, tune ≤ 1.5 × reference; evaluate ≤ 2 ×;
 ``--help`` ≤ 0.3 s; ``run --force`` ≥ 2 × faster than the baseline.
 
 Run: ``make bench`` (all benchmarks) or ``.venv/bin/python benchmarks/bench_overhead.py
@@ -25,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -39,13 +42,16 @@ HELP_TARGET_S = 0.3
 RUN_SPEEDUP_TARGET = 2.0
 
 
-def _wall(cmd: list[str], cwd: Path, env: dict) -> float:
+def _wall(cmd: list[str], cwd: Path, env: dict) -> tuple[float, float]:
+    """Wall time and CPU time (user + system of the process and every child it waited for, e.g. the plot process)."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     done = subprocess.run(cmd, cwd=cwd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     wall = time.perf_counter() - t
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if done.returncode != 0:
         raise SystemExit(f"{' '.join(cmd)} (in {cwd}) exited {done.returncode}:\n{done.stderr.decode()[-2000:]}")
-    return wall
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
 def _export(rev: str, dest: Path) -> bool:
@@ -68,9 +74,9 @@ def _version(name: str, src: Path, tmp: Path) -> dict:
     return {"name": name, "src": src, "env": env, "runs": tmp / f"runs-{name}"}
 
 
-def _round(v: dict) -> dict[str, float]:
+def _round(v: dict) -> dict[str, tuple[float, float]]:
     flexid = [sys.executable, "-m", "flexid"]
-    out = {}
+    out: dict[str, tuple[float, float]] = {}
     for stage in STAGES:
         out[stage] = _wall(flexid + [stage, "configs/paper.yaml", "--runs-dir", str(v["runs"]), "--quiet"], v["src"], v["env"])
     out["--help"] = _wall(flexid + ["--help"], v["src"], v["env"])
@@ -92,30 +98,34 @@ def main() -> None:
             versions.append(_version(f"before ({args.baseline})", tmp / "baseline", tmp))
         versions.append(_version("HEAD", ROOT, tmp))
         ref_env = dict(os.environ)
-        best: dict = {"reference": float("inf")}
+        inf = (float("inf"), float("inf"))
+        best: dict = {"reference": inf}
         for r in range(args.repeats):
-            best["reference"] = min(best["reference"],
-                                    _wall([sys.executable, str(ROOT / "benchmarks" / "reference_fd_loop.py")], ROOT, ref_env))
+            ref_run = _wall([sys.executable, str(ROOT / "benchmarks" / "reference_fd_loop.py")], ROOT, ref_env)
+            best["reference"] = tuple(map(min, best["reference"], ref_run))  # best wall and best CPU, each
             for v in versions:
                 for key, wall in _round(v).items():
-                    best[(v["name"], key)] = min(best.get((v["name"], key), float("inf")), wall)
+                    best[(v["name"], key)] = tuple(map(min, best.get((v["name"], key), inf), wall))
             print(f"  round {r + 1}/{args.repeats} done (load {os.getloadavg()[0]:.2f})", flush=True)
-    ref = best["reference"]
-    print(f"\nreference process (numpy + per-sample FD loop, 137 686 steps): {ref:.2f} s, best of {args.repeats}")
+    ref, ref_cpu = best["reference"]
+    print(f"\nreference process (numpy + per-sample FD loop, 137 686 steps): {ref:.2f} s wall, {ref_cpu:.2f} s CPU, "
+          f"best of {args.repeats}")
+    print("wall: the figure the targets are about; CPU (user + system, plot process included): the work done, which "
+          "load changes less")
     names = [v["name"] for v in versions]
-    head = "| command | " + " | ".join(f"{n} s | {n} × ref" for n in names) + " | target |"
+    head = "| command | " + " | ".join(f"{n}: wall s (× ref) | CPU s (× ref)" for n in names) + " | target |"
     print(head)
     print("|" + "---|" * (1 + 2 * len(names) + 1))
     for key in (*STAGES, "--help", "run --force"):
         cells = []
         for n in names:
-            t = best[(n, key)]
-            cells.append(f"{t:.2f} | {t / ref:.2f}")
+            t, c = best[(n, key)]
+            cells.append(f"{t:.2f} ({t / ref:.2f}) | {c:.2f} ({c / ref_cpu:.2f})")
         target = (f"≤ {TARGETS[key]} × ref" if key in TARGETS else f"≤ {HELP_TARGET_S} s" if key == "--help"
                   else f"≥ {RUN_SPEEDUP_TARGET}× faster than before")
         print(f"| flexid {key} | " + " | ".join(cells) + f" | {target} |")
     if len(names) == 2:
-        before, after = best[(names[0], "run --force")], best[(names[1], "run --force")]
+        before, after = best[(names[0], "run --force")][0], best[(names[1], "run --force")][0]
         print(f"\nrun --force: {before:.2f} s before, {after:.2f} s now = {before / after:.2f}x faster "
               f"(target ≥ {RUN_SPEEDUP_TARGET}x)")
     print(f"load average after: {os.getloadavg()[0]:.2f}")
