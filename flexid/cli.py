@@ -16,7 +16,7 @@ from pathlib import Path
 import typer
 
 from flexid import __version__
-from flexid.errors import UserError
+from flexid.errors import ConfigError, UpstreamError, UserError
 
 DEFAULT_RUNS_DIR = Path("runs")
 
@@ -33,13 +33,25 @@ app = typer.Typer(
         "names the file, the key and the command to run first); 1 internal error. See README.md and docs/."
     ),
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,
     pretty_exceptions_enable=False,
 )
 
 ConfigArg = typer.Argument(..., help="YAML config file (see configs/paper.yaml for every key).", show_default=False)
-RunsDirOpt = typer.Option(DEFAULT_RUNS_DIR, "--runs-dir", help="folder that holds the run folders")
+
+
+def _runs_dir(value) -> Path:
+    if not str(value).strip():
+        raise typer.BadParameter("must name a folder (an empty value would write into the current folder; use '.' for that)")
+    return Path(value)
+
+
+RunsDirOpt = typer.Option(str(DEFAULT_RUNS_DIR), "--runs-dir", help="folder that holds the run folders", parser=_runs_dir)
 QuietOpt = typer.Option(False, "--quiet", "-q", help="no progress bars or tables; errors are still printed")
+WaitOpt = typer.Option(
+    0.0, "--wait", min=0.0, max=86400.0,
+    help="seconds to wait for a run folder another flexid process is working in (0: exit 2 at once, naming it)",
+)
 
 
 class PlotFormat(str, Enum):
@@ -55,30 +67,48 @@ PlotFormatOpt = typer.Option(PlotFormat.png, "--plot-format", help="file format 
 
 
 @contextmanager
-def _context(config_path: Path, runs_dir: Path, quiet: bool, plot_format: PlotFormat = PlotFormat.png):
-    """The stage context, with a plot process started before anything heavy is imported.
+def _plot_process():
+    """A plot process started before anything heavy is imported (None where fork is unavailable).
 
-    The plot process imports matplotlib while this one imports numpy/scipy, reads the config
-    and computes; it is killed on any error and closed at the end.
+    It imports matplotlib while this process imports numpy/scipy, reads the config and
+    computes; it is killed on any error (and on Ctrl-C/SIGTERM) and closed at the end.
     """
     from flexid.plots.worker import PlotWorker, fork_available
 
     worker = PlotWorker().start() if fork_available() else None
     try:
-        from flexid.settings import load_config
-        from flexid.stages import StageContext
-        from flexid.store.artifacts import RunFolder
-
-        config, text = load_config(config_path)
-        run = RunFolder(runs_dir, config.name, config_path, default_runs_dir=(runs_dir == DEFAULT_RUNS_DIR))
-        yield StageContext(config=config, config_text=text, run=run, quiet=quiet, plot_worker=worker,
-                           plot_format=PlotFormat(plot_format).value)
+        yield worker
     except BaseException:
         if worker is not None:
             worker.abort()
         raise
     if worker is not None:
         worker.close()
+
+
+def _context(config_path: Path, runs_dir: Path, quiet: bool, plot_worker=None, plot_format: str = "png"):
+    from flexid.settings import load_config
+    from flexid.stages import StageContext
+    from flexid.store.artifacts import RunFolder
+
+    config, text = load_config(config_path)
+    run = RunFolder(runs_dir, config.name, config_path, default_runs_dir=(runs_dir == DEFAULT_RUNS_DIR))
+    return StageContext(config=config, config_text=text, run=run, quiet=quiet, plot_worker=plot_worker,
+                        plot_format=PlotFormat(plot_format).value)
+
+
+def _locked(ctx, wait: float, body) -> None:
+    """Run ``body()`` holding the run folder's lock, after repairing what a killed run left."""
+    config_path = ctx.run.config_path
+    with ctx.run.lock(wait, notify=lambda msg: typer.echo(f"waiting: {msg}", err=True)):
+        for line in ctx.run.recover():
+            typer.echo(f"note: {line}", err=True)
+        try:
+            body()
+        except ConfigError as exc:  # raised while running (a key that only the artifacts can check)
+            if not str(exc).startswith(str(config_path)):
+                raise ConfigError(f"{config_path}: {exc}") from None
+            raise
 
 
 def _guarded(fn, *args) -> None:
@@ -88,13 +118,17 @@ def _guarded(fn, *args) -> None:
     except UserError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(exc.exit_code) from None
-    except KeyboardInterrupt:
-        typer.echo("interrupted; artifacts of the unfinished stage were not written", err=True)
+    except KeyboardInterrupt as exc:
+        note = getattr(exc, "stage_note", None) or (
+            "the stage that was running was not committed; its previous artifacts (if any) are unchanged"
+        )
+        typer.echo(f"interrupted: {note}", err=True)
         raise typer.Exit(130) from None
     except typer.Exit:
         raise
     except OSError as exc:  # the file system refused (runs dir is a file, disk full, permissions)
-        typer.echo(f"error: {exc}", err=True)
+        where = f": {exc.filename}" if exc.filename else ""
+        typer.echo(f"error: {exc.strerror or exc}{where}", err=True)
         raise typer.Exit(2) from None
     except Exception:
         typer.echo("internal error (a bug in flexid; please report it with this traceback):", err=True)
@@ -104,12 +138,13 @@ def _guarded(fn, *args) -> None:
 
 def _stage_command(stage: str, summary: str):
     def command(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt, quiet: bool = QuietOpt,
-                plot_format: PlotFormat = PlotFormatOpt) -> None:
+                wait: float = WaitOpt, plot_format: PlotFormat = PlotFormatOpt) -> None:
         def go():
-            with _context(config, runs_dir, quiet, plot_format) as ctx:
+            with _plot_process() as worker:
                 from flexid.stages import run_stage
 
-                run_stage(ctx, stage)
+                ctx = _context(config, runs_dir, quiet, worker, plot_format)
+                _locked(ctx, wait, lambda: run_stage(ctx, stage))
 
         _guarded(go)
 
@@ -154,15 +189,63 @@ def run(
     runs_dir: Path = RunsDirOpt,
     quiet: bool = QuietOpt,
     force: bool = typer.Option(False, "--force", help="rerun every stage even if its artifacts are current"),
+    wait: float = WaitOpt,
     plot_format: PlotFormat = PlotFormatOpt,
 ) -> None:
     """Run simulate, identify, tune and evaluate; a stage whose artifacts are current (same config section, same input hashes) is skipped, a stale one reruns with everything downstream."""
 
     def go():
-        with _context(config, runs_dir, quiet, plot_format) as ctx:
+        with _plot_process() as worker:
             from flexid.stages import pipeline
 
-            pipeline.run(ctx, force=force)
+            ctx = _context(config, runs_dir, quiet, worker, plot_format)
+            _locked(ctx, wait, lambda: pipeline.run(ctx, force=force))
+
+    _guarded(go)
+
+
+@app.command("export")
+def export(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt, quiet: bool = QuietOpt, wait: float = WaitOpt) -> None:
+    """Write RUNS_DIR/<name>/export/model.mat (MATLAB: A, B for idpoly(A, B, 1, 1, 1, 0, Ts), Ts, nk, u_scale, y_scale, a struct per optimiser with Kp, Ki, Kd, b, N, Ts) and model.npz; identify and tune must be current."""
+
+    def go():
+        from flexid.export import export_run
+
+        ctx = _context(config, runs_dir, quiet)
+
+        def body():
+            paths = export_run(ctx.run, ctx.config)
+            ctx.echo(f"export: {paths['mat']}, {paths['npz'].name}")
+
+        _locked(ctx, wait, body)
+
+    _guarded(go)
+
+
+@app.command("runs")
+def runs(runs_dir: Path = RunsDirOpt) -> None:
+    """List every run folder under RUNS_DIR with each stage's status (current / stale / missing / failed) and its headline numbers (order, fit %, cost per optimiser, FD stability)."""
+
+    def go():
+        from flexid.runs_table import runs_table
+
+        typer.echo(runs_table(runs_dir))
+
+    _guarded(go)
+
+
+@app.command("show")
+def show(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt) -> None:
+    """Print one run's summary: stage status (config sections included), model and its modes, controllers, step metrics on the model and the FD beam."""
+
+    def go():
+        from flexid.api import Run
+        from flexid.runs_table import show_text
+
+        ctx = _context(config, runs_dir, True)
+        if not ctx.run.root.is_dir():
+            raise UpstreamError(f"{ctx.run.root}: no run folder", ctx.run.command("run"))
+        typer.echo(show_text(Run(ctx.run, ctx.config)))
 
     _guarded(go)
 
@@ -175,16 +258,18 @@ def _version(value: bool) -> None:
 
 @app.callback()
 def _main(
-    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="print the version and exit"),
+    version: bool = typer.Option(False, "--version", "-V", callback=_version, is_eager=True, help="print the version and exit"),
 ) -> None:
     pass
 
 
 def _terminate(signum, frame):
-    # SIGTERM (CI timeouts, kill) unwinds like Ctrl-C, so a stage removes its temporary files
+    # SIGTERM (CI timeouts, kill) and SIGHUP (a closed terminal or ssh session) unwind like
+    # Ctrl-C, so a stage removes its temporary folder and the lock is released
     raise KeyboardInterrupt
 
 
 def main() -> None:
     signal.signal(signal.SIGTERM, _terminate)
+    signal.signal(signal.SIGHUP, _terminate)
     app()

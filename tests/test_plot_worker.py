@@ -79,7 +79,7 @@ def test_a_stage_whose_figure_fails_commits_nothing(worker, tmp_path):
             ctx.plots("simulate").torque(out.plot("torque.png"), np.arange(3.0), np.ones(4))  # shapes differ
     folder = tmp_path / "runs" / "w" / "simulate"
     assert not (folder / "manifest.json").exists() and not (folder / "summary.json").exists()
-    assert not [p for p in folder.rglob("*") if p.is_file()]  # no temporaries either
+    assert not [p for p in (tmp_path / "runs").rglob("*") if p.is_file()]  # no temporaries either
 
 
 def test_an_interrupted_stage_kills_the_worker_before_removing_its_files(worker, tmp_path):
@@ -91,8 +91,7 @@ def test_an_interrupted_stage_kills_the_worker_before_removing_its_files(worker,
             ctx.plots("simulate").torque(out.plot("torque.png"), np.arange(10.0), np.ones(10))
             raise KeyboardInterrupt
     assert not proc.is_alive()
-    folder = tmp_path / "runs" / "w" / "simulate"
-    assert not [p for p in folder.rglob("*") if p.is_file()]
+    assert not [p for p in (tmp_path / "runs").rglob("*") if p.is_file()]
 
 
 @pytest.mark.parametrize("fmt", ["svg", "pdf"])

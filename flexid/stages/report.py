@@ -54,8 +54,17 @@ def fmt(v: Any, digits: int = 4) -> str:
 
 
 def metric_cell(entry: dict, key: str) -> str:
-    """A metric of a loop for a table; an unstable loop's growing response has no meaningful value."""
-    return fmt(entry.get(key)) if entry.get("stable", True) else "diverges"
+    """A metric of a loop for a table; an unstable loop's growing response has no meaningful value.
+
+    A non-finite metric is null in the JSON artifacts; its status key says why.
+    """
+    if not entry.get("stable", True):
+        return "diverges"
+    if key == "settling_time" and entry.get("settled") is False:
+        return "not settled"
+    if key == "rise_time" and entry.get("rose") is False:
+        return "does not rise"
+    return fmt(entry.get(key))
 
 
 def _table(header: Iterable[str], rows: Iterable[Iterable[Any]]) -> str:
@@ -146,7 +155,7 @@ def _identification(model: dict, summary: dict) -> list[str]:
         out.append("")
         out.append(
             f"The FD beam's first flexible modes are {', '.join(fmt(f) for f in freqs)} Hz; the selected model's "
-            f"lightly damped poles (ζ < {MODE_DAMPING_MAX}) map to {', '.join(fmt(f) for f in mf[:4]) if mf else 'no'} Hz "
+            f"lightly damped poles (ζ < {MODE_DAMPING_MAX}) map to {', '.join(fmt(f) for f in mf) if mf else 'no'} Hz "
             f"(model.json lists every oscillatory pole, with its damping)."
         )
     out.append("")
