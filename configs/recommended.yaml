@@ -23,8 +23,10 @@ simulate:
   duration: 6.0                  # s of estimation experiment: 1 500 samples at 4 ms, 53 per parameter of
                                  # the largest order below (A' and B of degree 14)
   torque:                        # estimation input: a PRBS excites every mode up to 100 Hz about equally,
-    kind: prbs                   # where the bang-bang pulse has spectral zeros at k/width and little above
-    amplitude: 0.1               # 20 Hz. N m: the tip moves ~1 m over the 6 s (the rigid body random-walks)
+    kind: prbs                   # where the bang-bang pulse has spectral zeros at k/width and little above 20 Hz
+    amplitude: 0.1               # N m: the rigid body random-walks, the tip moves ~1 m over the 6 s. Validation
+                                 # fit (order 14), seeds 1-4: 99.25, 96.29, 98.67, 95.37 %; at 0.2 N m (twice the
+                                 # signal-to-noise) seeds 1-5 give 99.84, 98.72, 99.50, 98.38, 99.29 %
     clock: 0.004                 # s: on the 4 ms identification grid; flat within 3 dB to 0.4/clock = 100 Hz,
                                  # past the third mode (63.5 Hz)
     start: 0.1                   # s of rest, so the data start at equilibrium
@@ -42,59 +44,64 @@ identify:
                                  # 4 ms is a realistic controller rate
   decimation_filter: causal      # the FIR applied causally to u and y alike (DESIGN.md §4: a zero-phase filter
                                  # gave a spurious pole beyond -1 with integrators on a steel beam). Here both
-                                 # work: order 18 fits 99.50 % causal, 99.68 % zero-phase; plain subsampling
-                                 # aliases the noise: 81 % (docs/identification.md)
+                                 # work: order 14 fits 99.25 % causal, 99.10 % zero-phase; plain subsampling
+                                 # aliases the noise: 82 % (docs/identification.md)
   normalize: true                # u and y in [-1, 1] as the paper; scales go to model.json
   validation: experiment         # free run from rest on simulate.validation: the manoeuvre the controller
                                  # will make, on data the estimation never saw. (split would validate on
                                  # the PRBS record's second half, a random walk far from rest.)
   orders: [10, 12, 14]           # degree of A' and B (A has 2 more). Each flexible mode needs 2 poles; the
-                                 # truncated higher modes and the filter need spare ones: order 10 fits 84 %,
-                                 # 12 93 %, 14 99.2 % (16-20: 99.4-99.8 %). The sweep stops at 14 (na = 16):
+                                 # truncated higher modes and the filter need spare ones: order 10 fits 87 %,
+                                 # 12 93 %, 14 99.25 % (16, 18: 99.45, 99.56 %). The sweep stops at 14 (na = 16):
                                  # the tune stage's fast step cost (δ-form doubling) returns inf for stable
                                  # loops at na ≥ 18 on this 4 ms model (step_cost_lfilter gives finite costs)
   delay: 1                       # nk = 1: the PID loop needs a strictly proper plant (no b0)
   integrators: 2                 # A = (1 - q^-1)^2 A': the rigid body's double integrator is built in, so it
-                                 # can't split into a pole above 1 (plain ARX: |z| 1.0013-1.0019 here)
+                                 # can't split into a pole above 1 (plain ARX, orders 10-14: |z| 1.0004-1.0008)
   forgetting_factor: 1.0         # a time-invariant plant: no forgetting
   initial_covariance: exact      # RLS from the batch solution of its first rows: least squares on all data.
-                                 # P(0) = 1e6 I moves the coefficients by 4-15 % here (cond(Φ) up to 1e5)
+                                 # P(0) = 1e6 I moves them by 2.5 / 17 / 45 % at orders 10 / 12 / 14 (cond(Φ)
+                                 # 5.8e3 / 1.2e4 / 2.3e4)
   select: fit_percent            # the order whose free run fits the validation experiment best: the
                                  # controller is tuned on the model's simulated response
 
 tune:
+  # The engineering path for control (DESIGN.md: a constrained 2-DOF controller checked on FD
+  # beams that differ from the nominal one). docs/tuning.md gives the measured figures.
   model_order: best              # the order picked by identify
-  filter_coefficient: 10.0       # N, 1/s: derivative filter corner 1.6 Hz, well below the first mode
-                                 # (13.3 Hz). With MATLAB's default N = 100 (corner 16 Hz) the filter's
-                                 # phase lead at the first mode destabilises it on the FD beam: on a
-                                 # 5x5x5 grid over the box below (this config's order-16 model and FD
-                                 # beam), 75 of 125 gain triples have a growing ~13 Hz closed-loop pole at
-                                 # N = 100, none at N = 10 (its 63 unstable triples are slow rigid-body
-                                 # instabilities the model shows too). N·Ts = 0.04 < 2
-  bounds:                        # normalised units (u_scale 0.177 N m: the 0.1 N m PRBS's peak after the
-                                 # decimation filter; y_scale 1.06 m: the PRBS record's largest tip excursion,
-                                 # so a unit step moves the tip 1.06 m). The MSE optimum of eq. 25 sits on the
-                                 # box's edge (Ki and Kd end on their bounds), so the box sets the bandwidth.
-                                 # The step's torque peaks at (Kp + Kd·N)·u_scale, the first sample: Kd ≤ 0.2
-                                 # keeps it at 0.46 N m (the box Kp ≤ 3, Ki ≤ 1, Kd ≤ 1 gives Kp ≈ 0.04, Ki = 0,
-                                 # Kd = 1: 1.77 N m and 0.17 m of tip deflection on the FD beam, for 3 %
-                                 # overshoot and 1.3 s settling). Ki ≥ 0.01 keeps integral action: the MSE
-                                 # optimum puts Ki on its lower bound (0 in that box: a PD).
-                                 # With this box (seed 1) GA and PSO rise in 0.62 s and overshoot 56 % on the
-                                 # FD beam, within 0.001 s and 0.3 % of the model, and neither settles into
-                                 # 2 % within the 10 s horizon. y_scale, hence the step in metres, changes
-                                 # with the seed's PRBS (seeds 2-5: y_scale 0.20-1.57 m, rise 0.31-0.67 s,
-                                 # overshoot 15-66 %; seed 3 selects order 12)
-    kp: [0, 1]
-    ki: [0.01, 1]
-    kd: [0, 0.2]
-  horizon: 10.0                  # s: as Figs. 13 and 15, 2 500 steps at 4 ms (the seed-1 loops do not settle
-                                 # into 2 % within it: see the bounds)
-  reference: 1.0                 # unit step in normalised output units (≈ y_scale metres at the tip)
-  cost: mse                      # eq. 25, so the two configs compare
-  optimizers: [ga, pso]
-  ga: {population: 50, generations: 100, crossover_rate: 0.8, mutation_rate: 0.2, elite: 1}   # 100 iterations (Sec. 4.1)
-  pso: {particles: 50, iterations: 100, c1: 2.0, c2: 2.0, inertia: [0.9, 0.4]}              # c1 + c2 = 4 (Sec. 3.2.1)
+  controller: pid2dof            # set-point weight b on P, derivative on the measurement: no kick
+                                 # on the step, and integral action is kept for load rejection
+  filter_coefficient: 10.0       # N, 1/s: derivative filter corner 1.6 Hz, below the first mode
+                                 # (13.3 Hz). N·Ts = 0.04 < 2
+  notch:                         # at the first identified mode (model.json modes), in the feedback
+    enabled: true                # path: without it Ms peaks at that mode on the ζ = 0.002 beams
+    mode: 1                      # (reached through the derivative path) and no search met Ms ≤ 2
+    zeta_zero: 0.05              # with 3 s settling there (docs/tuning.md); zeros damped 0.05 (depth),
+    zeta_pole: 0.5               # poles 0.5 (width: covers the 20 g payload's lower first mode)
+  bounds:                        # normalised units (u_scale 0.177 N m, y_scale 1.06 m); wide enough
+    kp: [0, 8]                   # that no gain of the constrained optimum sits on an edge
+    ki: [0, 8]
+    kd: [0, 3]
+    b: [0, 2]
+  horizon: 8.0                   # s: well past the 3 s settling target, so a loop that has barely
+                                 # moved is not counted as settled (settling is measured around the
+                                 # steady-state value r, never around the last sample)
+  reference: 1.0                 # unit step in normalised output units
+  cost: itae                     # ITAE of the step error …
+  load_disturbance: {amplitude: 0.2, weight: 1.0}   # … + IAE of the tip after a 0.035 N m step load
+  constraints:                   # on every tuning plant
+    overshoot_percent: 5.0
+    settling_time: 3.0           # s, 2 % band (settling_band): the target; the cost makes it shorter
+    peak_torque: 1.0             # N m, physical hub torque of the step response
+    sensitivity_peak: 2.0        # Ms = max |1/(1 + C_fb G)|
+  settling_band: 0.02
+  plants: [model, fd]            # the identified model and the FD beams below (ZOH at 4 ms)
+  variants: {damping_ratio: [0.002, 0.01], payload_mass: [0.0, 0.02]}   # 4 FD beams (product)
+  on_bound: error                # a gain on the box's edge means the box, not the spec, chose it
+  optimizers: [ga, pso, de]
+  ga: {population: 30, generations: 40, crossover_rate: 0.8, mutation_rate: 0.2, elite: 1}
+  pso: {particles: 30, iterations: 40, c1: 2.0, c2: 2.0, inertia: [0.9, 0.4]}
+  de: {population: 30, generations: 40}
 
 evaluate:
   # Fig. 14's repeating sequence: a sawtooth from 0 to 2 every 2 s (the Simulink default), here
@@ -108,3 +115,4 @@ evaluate:
   plants: [model, fd]            # both: a controller tuned on the model must also work on the beam
   settling_band: 0.02            # MATLAB stepinfo's 2 %
   rise_limits: [0.1, 0.9]        # MATLAB stepinfo's 10-90 %
+  variants: {damping_ratio: [0.002, 0.01], payload_mass: [0.0, 0.02]}   # robustness table: the tuning variants

@@ -28,7 +28,8 @@ from flexid.ident.arx import lightly_damped_modes  # noqa: E402
 START, END = "<!-- results:start -->", "<!-- results:end -->"
 CONFIGS = ("paper", "recommended")
 #: (config, evaluate plot) pairs embedded in the README
-FIGURES = (("paper", "step_responses.png"), ("recommended", "fd_responses.png"), ("recommended", "disturbed.png"))
+FIGURES = (("paper", "step_responses.png"), ("recommended", "fd_responses.png"), ("recommended", "disturbed.png"),
+           ("recommended", "fd_variants.png"))
 
 
 def _load(path: Path) -> dict | None:
@@ -52,17 +53,22 @@ def section(runs: Path, figures_dir: Path, readme_dir: Path, copy: bool = True) 
     lines.append("")
     lines.append("### Identification")
     lines.append("")
-    lines.append(_row(["config", "Ts (s)", "selected order", "one-step MSE", "simulation MSE", "fit %", "lightly damped modes, ζ < 0.1 (Hz)", "beam modes (Hz)"]))
-    lines.append("|---" * 8 + "|")
+    lines.append(_row(["config", "Ts (s)", "structure", "validation", "one-step MSE", "simulation MSE", "fit %",
+                       "lightly damped modes, ζ < 0.1 (Hz)", "beam modes (Hz)"]))
+    lines.append("|---" * 9 + "|")
     for name in CONFIGS:
         model = _load(runs / name / "identify" / "model.json")
         summary = _load(runs / name / "simulate" / "summary.json") or {}
         if model is None:
-            lines.append(_row([name, "not run"] + [""] * 6))
+            lines.append(_row([name, "not run"] + [""] * 7))
             continue
         best = next((e for e in model.get("sweep", []) if e.get("order") == model.get("order")), {})
+        st = model.get("structure", {})
+        d = int(st.get("integrators", 0))
+        structure = f"ARX({model.get('na')},{model.get('nb')},{model.get('nk')})" + (f", A = (1−q⁻¹)^{d}A′" if d else "")
+        validation = (model.get("validation") or {}).get("kind", "split")
         lines.append(_row([
-            name, fmt(model.get("sample_time")), model.get("order"), fmt(best.get("mse_one_step")),
+            name, fmt(model.get("sample_time")), structure, validation, fmt(best.get("mse_one_step")),
             "diverges" if best.get("diverged") else fmt(best.get("mse_simulation")),
             "diverges" if best.get("diverged") else fmt(best.get("fit_percent")),
             ", ".join(fmt(f) for f in lightly_damped_modes(model.get("modal_frequencies_hz", []),
@@ -71,11 +77,13 @@ def section(runs: Path, figures_dir: Path, readme_dir: Path, copy: bool = True) 
         ]))
     lines.append("")
     lines.append(
-        "MSEs are on the validation half in normalised units; the one-step MSE is the paper's Table 1 "
-        "criterion. Fit % is MATLAB's `compare` formula on the free-run simulation: the validation half "
-        "is the beam coasting after the manoeuvre (nearly constant), so it mostly measures the slow drift "
-        "of the identified rigid-body poles (|z| within 1e-3 of 1); see docs/identification.md. At the "
-        "paper's 20 µs no lightly damped pole appears at all."
+        "MSEs are on the validation data in normalised units; the one-step MSE is the paper's Table 1 "
+        "criterion. Fit % is MATLAB's `compare` formula on the free-run simulation. `split` (the paper's "
+        "procedure) validates on the record's second half, the beam coasting after the manoeuvre (nearly "
+        "constant), so its fit mostly measures the slow drift of plain ARX's rigid-body poles (|z| within "
+        "1e-3 of 1); `experiment` validates by a free run from rest on a separate experiment (the bang-bang "
+        "manoeuvre) of a model estimated on PRBS data with the rigid body's double integrator built in; see "
+        "docs/identification.md. At the paper's 20 µs no lightly damped pole appears at all."
     )
     lines.append("")
     lines.append("### Controllers (paper: GA rise 2.5 s / 13.6 % and 3.5 s / 1 %, PSO 2.5 s / 12 %)")
@@ -95,7 +103,8 @@ def section(runs: Path, figures_dir: Path, readme_dir: Path, copy: bool = True) 
                 if not m:
                     continue
                 lines.append(_row([
-                    name, opt.upper(), f"{fmt(g['kp'])} / {fmt(g['ki'])} / {fmt(g['kd'])}", plant,
+                    name, opt.upper(), f"{fmt(g['kp'])} / {fmt(g['ki'])} / {fmt(g['kd'])}"
+                    + (f" / b {fmt(g['b'])}" if "b" in g else ""), plant,
                     "yes" if m["stable"] else "**no**", metric_cell(m, "rise_time"), metric_cell(m, "overshoot_percent"),
                     metric_cell(m, "settling_time"), metric_cell(m, "cost"),
                     fmt(m["disturbed"]["deviation"]["peak"]) if m["stable"] else "diverges",
@@ -119,6 +128,17 @@ def section(runs: Path, figures_dir: Path, readme_dir: Path, copy: bool = True) 
                 modes = ", ".join(fmt(f) for f in fd.get("unstable_modes_hz", [])[:2])
                 notes.append(f"{name} {opt.upper()}: stable on the model it was tuned on but unstable on the FD beam "
                              f"(spectral radius {fd['spectral_radius']:.7f}, growing poles at {modes} Hz)")
+            entry = result.get(opt, {})
+            if entry.get("feasible") is False:
+                notes.append(f"{name} {opt.upper()}: NOT FEASIBLE — no candidate met every tuning constraint; the "
+                             f"least-violating one is shown (binding: {', '.join(entry.get('binding', [])) or '–'})")
+            rows = [e for e in report.get("robustness") or [] if e["optimizer"] == opt]
+            if rows:
+                worst = lambda k: max((e[k] for e in rows if e.get(k) is not None), default=None)  # noqa: E731
+                notes.append(f"{name} {opt.upper()} on {len(rows)} FD variants: "
+                             f"{'all stable' if all(e['stable'] for e in rows) else '**not all stable**'}, worst overshoot "
+                             f"{fmt(worst('overshoot_percent'))} %, settling {fmt(worst('settling_time'))} s, peak torque "
+                             f"{fmt(worst('peak_torque'))} N m, Ms {fmt(worst('sensitivity_peak'))}")
             if bounds:
                 notes.append(f"{name} {opt.upper()}: {', '.join(bounds)} ended on the search bounds (the MSE keeps "
                              f"falling as the loop gets faster, so the box decides)")
