@@ -82,9 +82,11 @@ def _serve(jobs, results, parent_end) -> None:
     import signal
     import traceback
 
-    # the parent handles Ctrl-C and SIGTERM and then kills this process; it must not unwind on its own
+    # the parent handles Ctrl-C, SIGTERM and SIGHUP and then kills this process; it must not unwind on its own
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if hasattr(signal, "SIGHUP"):
+        signal.signal(signal.SIGHUP, signal.SIG_DFL)
     parent_end.close()  # so that the parent's death (even SIGKILL) ends recv() below with EOFError
     try:
         _warm_up()
