@@ -265,6 +265,25 @@ def test_simulate_matches_plain_ghost_node_scheme(payload, zeta):
         assert np.abs(got - ref[:, k]).max() < 1e-9 * np.abs(ref[:, k]).max(), name
 
 
+def test_simulate_with_more_modes_than_one_block():
+    # 70 sections: 71 modes, more than the 64 the modal simulation solves per block, so every output
+    # is a sum over two blocks; against the plain ghost-node scheme as above
+    p = props(payload=0.05)
+    n = 70
+    dt = 0.5 * max_stable_time_step(p, n)
+    tau = bang_bang_torque(600, dt, 0.3, 20 * dt, 200 * dt)
+    ref = _ghost_node_reference(p, n, dt, tau, 0.0)
+    model = build_fd_model(p, n, dt)
+    assert model.modes.shape[1] == n + 1 > 64
+    r = model.simulate(tau)
+    for k, name in enumerate(OUTPUTS):
+        # same recursion, different rounding: 1e-9 of the peak, as above
+        assert np.abs(getattr(r, name) - ref[:, k]).max() < 1e-9 * np.abs(ref[:, k]).max(), name
+    q = model.simulate_dofs(tau)  # (samples, n + 1): θ, y_1 … y_n
+    assert np.abs(q[:, 0] - ref[:, 0]).max() < 1e-9 * np.abs(ref[:, 0]).max()
+    assert np.abs(q[:, n] - ref[:, 1]).max() < 1e-9 * np.abs(ref[:, 1]).max()
+
+
 def _step(ss, tau):
     x = np.zeros(len(ss.B))
     y = np.empty((len(tau), len(ss.C)))
@@ -417,3 +436,19 @@ def test_fd_model_is_a_plant():
     assert isinstance(model, Plant)
     ss = model.state_space()
     assert ss.outputs == OUTPUTS and ss.dt == model.time_step
+
+
+def test_time_step_beyond_the_stiffest_boundary_row_is_refused():
+    # with a very light hub the hub row is the stiffest: Δt·ω_max reaches 2 (the centred scheme's
+    # limit) long before λ² reaches 1/4, and that check must refuse the step. ω_max here from a dense
+    # eigen-solve of M⁻¹K (flexid uses a banded symmetric one)
+    p = props(hub_inertia=1e-8)
+    model = build_fd_model(p, 20, 1e-6)
+    w_max = float(np.sqrt(np.max(np.linalg.eigvals(model.stiffness / model.mass[:, None]).real)))
+    dt = 2.0 / w_max
+    assert lambda_squared(p, 20, 1.01 * dt) < 0.01 * LAMBDA_SQUARED_LIMIT
+    with pytest.raises(UnstableTimeStepError, match="ω_max"):
+        build_fd_model(p, 20, 1.01 * dt)
+    # the largest accepted step is this limit (less 1e-9), and a step just inside it is accepted
+    assert max_stable_time_step(p, 20) == pytest.approx(dt, rel=1e-8)
+    build_fd_model(p, 20, 0.99 * dt)
