@@ -9,6 +9,8 @@ from __future__ import annotations
 import signal
 import sys
 import traceback
+from contextlib import contextmanager
+from enum import Enum
 from pathlib import Path
 
 import typer
@@ -52,14 +54,47 @@ WaitOpt = typer.Option(
 )
 
 
-def _context(config_path: Path, runs_dir: Path, quiet: bool):
+class PlotFormat(str, Enum):
+    """File format of the figures in <stage>/plots/ (the values of flexid.stages.PLOT_FORMATS)."""
+
+    png = "png"
+    svg = "svg"
+    pdf = "pdf"
+
+
+PlotFormatOpt = typer.Option(PlotFormat.png, "--plot-format", help="file format of the figures in <stage>/plots/",
+                             case_sensitive=False)
+
+
+@contextmanager
+def _plot_process():
+    """A plot process started before anything heavy is imported (None where fork is unavailable).
+
+    It imports matplotlib while this process imports numpy/scipy, reads the config and
+    computes; it is killed on any error (and on Ctrl-C/SIGTERM) and closed at the end.
+    """
+    from flexid.plots.worker import PlotWorker, fork_available
+
+    worker = PlotWorker().start() if fork_available() else None
+    try:
+        yield worker
+    except BaseException:
+        if worker is not None:
+            worker.abort()
+        raise
+    if worker is not None:
+        worker.close()
+
+
+def _context(config_path: Path, runs_dir: Path, quiet: bool, plot_worker=None, plot_format: str = "png"):
     from flexid.settings import load_config
     from flexid.stages import StageContext
     from flexid.store.artifacts import RunFolder
 
     config, text = load_config(config_path)
     run = RunFolder(runs_dir, config.name, config_path, default_runs_dir=(runs_dir == DEFAULT_RUNS_DIR))
-    return StageContext(config=config, config_text=text, run=run, quiet=quiet)
+    return StageContext(config=config, config_text=text, run=run, quiet=quiet, plot_worker=plot_worker,
+                        plot_format=PlotFormat(plot_format).value)
 
 
 def _locked(ctx, wait: float, body) -> None:
@@ -103,12 +138,13 @@ def _guarded(fn, *args) -> None:
 
 def _stage_command(stage: str, summary: str):
     def command(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt, quiet: bool = QuietOpt,
-                wait: float = WaitOpt) -> None:
+                wait: float = WaitOpt, plot_format: PlotFormat = PlotFormatOpt) -> None:
         def go():
-            from flexid.stages import run_stage
+            with _plot_process() as worker:
+                from flexid.stages import run_stage
 
-            ctx = _context(config, runs_dir, quiet)
-            _locked(ctx, wait, lambda: run_stage(ctx, stage))
+                ctx = _context(config, runs_dir, quiet, worker, plot_format)
+                _locked(ctx, wait, lambda: run_stage(ctx, stage))
 
         _guarded(go)
 
@@ -156,14 +192,16 @@ def run(
     quiet: bool = QuietOpt,
     force: bool = typer.Option(False, "--force", help="rerun every stage even if its artifacts are current"),
     wait: float = WaitOpt,
+    plot_format: PlotFormat = PlotFormatOpt,
 ) -> None:
     """Run simulate, identify, tune and evaluate; a stage whose artifacts are current (same config section, same input hashes) is skipped, a stale one reruns with everything downstream."""
 
     def go():
-        from flexid.stages import pipeline
+        with _plot_process() as worker:
+            from flexid.stages import pipeline
 
-        ctx = _context(config, runs_dir, quiet)
-        _locked(ctx, wait, lambda: pipeline.run(ctx, force=force))
+            ctx = _context(config, runs_dir, quiet, worker, plot_format)
+            _locked(ctx, wait, lambda: pipeline.run(ctx, force=force))
 
     _guarded(go)
 

@@ -195,13 +195,19 @@ def evaluate_controllers(*, a, b, nk: int, Ts: float, N: float, controller: str,
         G_fd = state_space_frequency_response(Ad, Bd, ss.C[1])
     controllers: dict = {}
     signals: dict = {}
+    simulated: dict = {}  # optimisers that found the same gains share one simulation per plant
     for opt, g in gains.items():
         controllers[opt] = {"gains": dict(zip(structure.gain_names, g))}
         for plant in cfg.plants:
-            if plant == "model":
-                runs, poles, dc, mg = _model_plant(a, b, nk, structure, g, N, Ts, r, d, cfg, cost_kind, u_scale)
+            key = (plant, tuple(np.asarray(g, dtype=float).tolist()))
+            if key in simulated:
+                runs, poles, dc, mg = simulated[key]
+            elif plant == "model":
+                runs, poles, dc, mg = simulated[key] = _model_plant(a, b, nk, structure, g, N, Ts, r, d, cfg, cost_kind,
+                                                                    u_scale)
             else:
-                runs, poles, dc, mg = _fd_plant(ss, hold, fd_dt, structure, g, N, u_scale, y_scale, r, d, G_fd)
+                runs, poles, dc, mg = simulated[key] = _fd_plant(ss, hold, fd_dt, structure, g, N, u_scale, y_scale, r, d,
+                                                                 G_fd)
             controllers[opt][plant] = _summarise(runs, poles, dc, mg, r0, cfg, Ts, cost_kind, plant == "fd", y_scale)
             signals[(opt, plant)] = runs
             if progress is not None:

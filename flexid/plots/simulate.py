@@ -1,9 +1,8 @@
 """Figures of the simulate stage: input torque (paper Fig. 4), tip displacement (Fig. 5),
 elastic tip deflection, and the deflection spectrum against the FD model's natural frequencies.
 
-Only draws: every array comes from the stage. Long signals are thinned to at most
-``MAX_POINTS`` points by striding (the 20 µs signals are smooth at that scale; the torque,
-drawn as steps, keeps its levels, its edges move by at most one stride).
+Only draws: every array comes from the stage. Long signals are drawn through their min/max
+envelope (:func:`flexid.plots.lines.envelope`): the same pixels from a few thousand points.
 """
 
 from __future__ import annotations
@@ -16,7 +15,7 @@ matplotlib.use("Agg")
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-MAX_POINTS = 4000
+from flexid.plots.lines import envelope, plain_log_labels  # noqa: E402
 
 
 def _figure() -> tuple[Figure, object]:
@@ -27,14 +26,9 @@ def _figure() -> tuple[Figure, object]:
     return fig, ax
 
 
-def _thin(n: int) -> slice:
-    return slice(None, None, max(1, -(-n // MAX_POINTS)))
-
-
 def _time_plot(path: Path, t: np.ndarray, y: np.ndarray, ylabel: str, title: str, steps: bool = False) -> None:
-    k = _thin(len(t))
     fig, ax = _figure()
-    ax.plot(t[k], y[k], lw=1.0, drawstyle="steps-post" if steps else "default")
+    ax.plot(*envelope(t, y), lw=1.0, drawstyle="steps-post" if steps else "default")
     ax.set_xlabel("time (s)")
     ax.set_ylabel(ylabel)
     ax.set_title(title)
@@ -66,7 +60,7 @@ def torque_spectrum(path: Path, freq_hz: np.ndarray, amplitude: np.ndarray, band
     fig, ax = _figure()
     amp = amplitude[keep]
     if np.any(amp > 0):
-        ax.semilogy(freq_hz[keep], amp, lw=0.8, label="torque")
+        ax.semilogy(*envelope(freq_hz[keep], amp), lw=0.8, label="torque")
     else:
         ax.plot(freq_hz[keep], amp, lw=0.8, label="torque (zero)")
     if band_hz and len(band_hz) == 2:
@@ -76,6 +70,7 @@ def torque_spectrum(path: Path, freq_hz: np.ndarray, amplitude: np.ndarray, band
     ax.set_xlabel("frequency (Hz)")
     ax.set_ylabel("amplitude (N m)")
     ax.set_title("Spectrum of the input torque")
+    plain_log_labels(ax)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(loc="upper right")
     fig.savefig(path)
@@ -115,6 +110,7 @@ def spectrum(path: Path, freq_hz: np.ndarray, amplitude: np.ndarray, natural_hz:
     ax.set_xlabel("frequency (Hz)")
     ax.set_ylabel("amplitude (m)")
     ax.set_title("Spectrum of the tip deflection")
+    plain_log_labels(ax)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(loc="upper right")
     fig.savefig(path)

@@ -15,10 +15,12 @@ matplotlib.use("Agg")
 import numpy as np  # noqa: E402
 from matplotlib import colormaps  # noqa: E402
 from matplotlib.cm import ScalarMappable  # noqa: E402
+from matplotlib.collections import LineCollection  # noqa: E402
 from matplotlib.colors import Normalize  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from flexid.plots.style import optimizer_color, optimizer_label
+from flexid.plots.lines import physical_axis  # noqa: E402
+from flexid.plots.style import optimizer_color, optimizer_label, optimizer_style  # noqa: E402
 
 # Bare Figure objects (no pyplot: its import and figure manager cost ~0.1 s per process, and
 # nothing needs closing). Titles are set at an explicit y = 1.0, matplotlib's default height:
@@ -28,10 +30,17 @@ from flexid.plots.style import optimizer_color, optimizer_label
 FIGSIZE = (6.4, 3.6)
 
 
-def _finish(fig, ax, path: Path) -> None:
+def _finish(fig, ax, path: Path, right: float = 0.97) -> None:
     ax.grid(True, which="major", alpha=0.3)
-    fig.subplots_adjust(left=0.15, right=0.97, bottom=0.13, top=0.91)
+    fig.subplots_adjust(left=0.15, right=right, bottom=0.13, top=0.91)
     fig.savefig(path)
+
+
+def _physical(ax, physical) -> float:
+    """Secondary axis for ``physical = (y_scale, unit)``; the right margin the figure needs."""
+    if physical is None or physical_axis(ax, physical[0], f"output ({physical[1] or 'physical units'})") is None:
+        return 0.97
+    return 0.85
 
 
 def _subplots(figsize):
@@ -53,7 +62,7 @@ def cost_history(path: Path, histories: Mapping[str, Mapping[str, np.ndarray]], 
         ax.plot(g, best, color=c, lw=1.6, label=f"{optimizer_label(name)} best")
         ax.plot(g, mean, color=c, lw=0.9, ls="--", alpha=0.7, label=f"{optimizer_label(name)} population mean")
     if np.any(np.isfinite([np.nanmax(np.r_[h["best"], np.nan]) for h in histories.values()])):
-        ax.set_yscale("log")
+        ax.set_yscale("log")  # default labels: a range within one decade still gets minor-tick labels
     ax.set_xlabel("generation / iteration")
     ax.set_ylabel(f"cost ({cost_name}, eq. 25)")
     ax.set_title("Cost vs iteration (paper Figs. 12 and 16)", y=1.0)
@@ -61,17 +70,25 @@ def cost_history(path: Path, histories: Mapping[str, Mapping[str, np.ndarray]], 
     _finish(fig, ax, path)
 
 
-def step_generations(path: Path, t: np.ndarray, responses: Sequence[np.ndarray], reference: float, title: str) -> None:
-    """Step response of the best controller of every generation, coloured from first to last."""
+def step_generations(path: Path, t: np.ndarray, responses: Sequence[np.ndarray], reference: float, title: str,
+                     physical: tuple[float, str] | None = None) -> None:
+    """Step response of the best controller of every generation, coloured from first to last.
+
+    ``physical = (y_scale, unit)`` adds a right-hand axis in physical units (output × y_scale).
+    """
     fig, ax = _subplots(FIGSIZE)
     cmap = colormaps["viridis"]
     n = max(len(responses) - 1, 1)
-    for i, y in enumerate(responses):
-        y = np.where(np.isfinite(y), y, np.nan)
-        ax.plot(t, y, color=cmap(i / n), lw=0.7, alpha=0.8)
+    # one LineCollection for all generations: one artist to draw instead of one per generation
+    segments = [np.column_stack([t, np.where(np.isfinite(y), y, np.nan)]) for y in responses]
+    ax.add_collection(LineCollection(segments, colors=[cmap(i / n) for i in range(len(responses))], linewidths=0.7,
+                                     alpha=0.8))
+    ax.autoscale_view()
     ax.axhline(reference, color="k", lw=0.8, ls=":")
     sm = ScalarMappable(cmap=cmap, norm=Normalize(1, len(responses)))
-    fig.colorbar(sm, ax=ax, label="generation")
+    if physical is not None:
+        physical_axis(ax, physical[0], f"output ({physical[1] or 'physical units'})")
+    fig.colorbar(sm, ax=ax, label="generation", pad=0.16 if physical is not None else 0.05)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("output (normalised)")
     ax.set_title(title, y=1.0)
@@ -80,14 +97,19 @@ def step_generations(path: Path, t: np.ndarray, responses: Sequence[np.ndarray],
     fig.savefig(path)
 
 
-def step_final(path: Path, t: np.ndarray, responses: Mapping[str, np.ndarray], reference: float, labels: Mapping[str, str]) -> None:
-    """The final GA and PSO step responses side by side with the reference."""
+def step_final(path: Path, t: np.ndarray, responses: Mapping[str, np.ndarray], reference: float, labels: Mapping[str, str],
+               physical: tuple[float, str] | None = None) -> None:
+    """The final step responses of every optimiser with the reference (GA wide and pale under PSO).
+
+    ``physical = (y_scale, unit)`` adds a right-hand axis in physical units (output × y_scale).
+    """
     fig, ax = _subplots(FIGSIZE)
     for name, y in responses.items():
-        ax.plot(t, np.where(np.isfinite(y), y, np.nan), color=optimizer_color(name), lw=1.4, label=labels.get(name, name))
+        ax.plot(t, np.where(np.isfinite(y), y, np.nan), label=labels.get(name, name),
+                **optimizer_style(name, points=len(t)))
     ax.axhline(reference, color="k", lw=0.8, ls=":", label="reference")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("output (normalised)")
     ax.set_title("Tuned PIDs on the identified model", y=1.0)
     ax.legend(fontsize=8)
-    _finish(fig, ax, path)
+    _finish(fig, ax, path, right=_physical(ax, physical))

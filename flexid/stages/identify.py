@@ -1,6 +1,6 @@
 """``flexid identify CONFIG``: ARX models by RLS on the simulated data (paper Sec. 2.2–2.3).
 
-Reads ``simulate/signals.mcap`` (``/signals/blocks``) and ``simulate/summary.json`` (and
+Reads ``simulate/signals.mcap`` (``/signals``) and ``simulate/summary.json`` (and
 ``simulate/validation.mcap`` with ``identify.validation: experiment``); writes
 ``identify/model.json``, ``identify/fit.mcap`` and ``identify/plots/``. The numerics are
 :mod:`flexid.ident.workflow`'s (structures, validation kinds: docs/identification.md §7).
@@ -10,7 +10,7 @@ Reads ``simulate/signals.mcap`` (``/signals/blocks``) and ``simulate/summary.jso
   the normalised input u/u_scale to the normalised output y/y_scale; MSE, AIC and FPE are
   in those normalised units. A non-finite value is written as null; ``stable`` and ``diverged``
   (the free-run simulation blew up) say why.
-* ``fit.mcap``: topic ``/fit`` (+ ``/fit/blocks``), one message per validation sample of
+* ``fit.mcap``: topic ``/fit``, one message per validation sample of
   the selected order, in physical units (y in the output's unit): ``t`` (record time, s; the
   validation experiment's own time from 0 with ``validation: experiment``),
   ``y``, ``y_one_step``, ``y_simulated``, ``error`` = y − y_one_step, ``error_simulated``
@@ -201,7 +201,7 @@ def run(ctx: StageContext) -> None:
     for name in (cfg.input, cfg.output):
         if name not in signals:
             have = ", ".join(k for k in signals if k != "sample_time")
-            raise source.fail(f"no signal '{name}' on /signals/blocks (it has: {have})")
+            raise source.fail(f"no signal '{name}' on /signals (it has: {have})")
     summary = ctx.read_json("simulate", "summary")
     inputs = [signals_path, summary_path]
     validation = None
@@ -254,11 +254,13 @@ def run(ctx: StageContext) -> None:
                        "error": y_val - y1, "error_simulated": y_val - ysim}
             write_signals(m, "/fit", "Fit", columns, data.sample_time, first_index=n_first,
                           doc=f"validation sample ({data.validation}) of {structure_label(best)}: t s; y, predictions "
-                              f"and errors in {unit or 'output units'}")
-            m.write_messages("/parameters", ParameterSnapshot, _parameter_messages(result, sample_time_ns(data.sample_time)))
+                              f"and errors in {unit or 'output units'}",
+                          units={k: unit for k in columns if k != "t"} if unit else None)
+            m.write_messages("/parameters", ParameterSnapshot, _parameter_messages(result, sample_time_ns(data.sample_time)),
+                             units={"t": "s", "a": "1 (normalised)", "b": "1 (normalised)"})
             m.finish()
         out.write_json("model", model_dict(result, cfg, summary))
-        _plots(out, result, t_val, y_val, y1, ysim, unit, natural, signals, cfg, summary)
+        _plots(ctx.plots("identify"), out, result, t_val, y_val, y1, ysim, unit, natural, signals, cfg, summary)
     ctx.echo(sweep_table(result))
     ctx.echo(mode_lines(mode_table(best.modal_frequencies_hz, best.damping_ratios, natural)))
     modes = ", ".join(f"{x:.2f}" for x in lightly_damped_modes(best.modal_frequencies_hz, best.damping_ratios)) or "none"
@@ -266,9 +268,7 @@ def run(ctx: StageContext) -> None:
              f"-> {ctx.run.stage_dir(STAGE)}")
 
 
-def _plots(out, result: Sweep, t_val, y_val, y1, ysim, unit, natural, signals, cfg, summary) -> None:
-    from flexid.plots import identify as plots
-
+def _plots(plots, out, result: Sweep, t_val, y_val, y1, ysim, unit, natural, signals, cfg, summary) -> None:
     data, best = result.data, result.best_fit
     ts = data.sample_time
     nyq = 0.5 / ts

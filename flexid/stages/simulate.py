@@ -1,7 +1,7 @@
 """``flexid simulate CONFIG``: the FD hub-beam-payload under the configured torque (DESIGN.md §4).
 
 Writes ``signals.mcap`` (topic ``/signals``: t, torque, hub_angle, tip_displacement,
-tip_deflection; plus ``/signals/blocks``), ``summary.json`` and ``plots/``; with
+tip_deflection; titles and units in its schema), ``summary.json`` and ``plots/``; with
 ``simulate.validation`` also ``validation.mcap`` (same topics and fields), a second experiment
 on the same beam with its own torque, duration and noise draws.
 
@@ -144,8 +144,7 @@ def run(ctx: StageContext) -> None:
                     m.finish()
             bar.update()
             out.write_json("summary", summary)
-            from flexid.plots import simulate as plots
-
+            plots = ctx.plots("simulate")  # drawn by the plot process while this one finishes
             plots.torque(out.plot("torque.png"), t, torque)
             plots.torque_spectrum(out.plot("torque_spectrum.png"), *amplitude_spectrum(torque, dt),
                                   summary["torque"].get("band_hz"), freqs[:SPECTRUM_MODES], min(1.25 * freqs[min(SPECTRUM_MODES, len(freqs)) - 1], 0.5 / dt))

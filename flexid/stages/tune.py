@@ -34,6 +34,14 @@ from flexid.store.artifacts import from_json_float
 
 #: log_time step between generations in history.mcap
 GENERATION_NS = 1_000_000_000
+#: units recorded in the history.mcap schemas (costs of the normalised error, gains of the normalised loop)
+_COST_UNIT = "cost of the normalised error (mse: 1; iae: s; itae: s²)"
+GENERATION_UNITS = {"best_cost": _COST_UNIT, "population_best": _COST_UNIT, "population_mean": _COST_UNIT,
+                    "population_worst": _COST_UNIT, "kp": "1", "ki": "1/s", "kd": "s",
+                    "b": "1 (set-point weight, pid2dof)"}
+STEP_UNITS = {"kp": "1", "ki": "1/s", "kd": "s", "b": "1 (set-point weight, pid2dof)", "cost": _COST_UNIT, "t": "s",
+              "y": "1 (normalised output)",
+              "u": "1 (normalised control)"}
 
 
 class Generation(BaseModel):
@@ -165,7 +173,7 @@ def run(ctx: StageContext) -> None:
                         b=float(res.best_x[g, 3]) if len(names) > 3 else None,
                     ).model_dump())
                     for g in range(len(res.best))
-                ))
+                ), units=GENERATION_UNITS)
                 m.write_messages("/step", StepHistory, (
                     (g * GENERATION_NS, {
                         "optimizer": name, "generation": g, "kp": float(res.best_x[g, 0]), "ki": float(res.best_x[g, 1]),
@@ -174,11 +182,12 @@ def run(ctx: StageContext) -> None:
                         "y": _opt_list(steps[name][g][0]), "u": _opt_list(steps[name][g][1]),
                     })
                     for g in range(len(res.best))
-                ))
+                ), units=STEP_UNITS)
             m.finish()
         out.write_json("result", result)
-        from flexid.plots import tune as plots
-
+        plots = ctx.plots("tune")
+        norm = model.get("normalization") or {}
+        physical = (norm["y_scale"], (model.get("units") or {}).get("output", "")) if "y_scale" in norm else None
         cost_label = cfg.cost if cfg.paper_path else "rank value (J/(1+J) feasible, 1 + V/(1+V) infeasible)"
         plots.cost_history(out.plot("cost_ga_pso.png"),
                            {n: {"best": res.best, "mean": res.mean} for n, res in results.items()}, cost_label)
@@ -186,10 +195,10 @@ def run(ctx: StageContext) -> None:
         for name in results:
             plots.step_generations(out.plot(f"step_generations_{name}.png"), t_pick, [s[0] for s in steps[name]],
                                    cfg.reference, f"Best of every generation: {OPTIMIZERS[name].label}"
-                                   f"{paper_fig.get(name, '') if cfg.paper_path else ''}")
+                                   f"{paper_fig.get(name, '') if cfg.paper_path else ''}", physical=physical)
         plots.step_final(out.plot("step_final.png"), t_pick, {n: steps[n][-1][0] for n in results}, cfg.reference,
                          {n: f"{OPTIMIZERS[n].label}: " + ", ".join(f"{g}={result[n][g]:.4g}" for g in names)
-                          for n in results})
+                          for n in results}, physical=physical)
 
     ctx.echo(f"tune: order-{plant['order']} ARX model, Ts = {Ts:g} s, horizon {K} samples, cost {cfg.cost}, "
              f"controller {cfg.controller}" + ("" if cfg.paper_path else f", {len(result['plants'])} tuning plants")

@@ -535,6 +535,8 @@ class StageOutput:
     state: str = "building"
     last_file: Path | None = None
     _pending: list[Path] = field(default_factory=list)
+    #: file format of the figures: ``plot("torque.png")`` becomes ``plots/torque.<plot_format>``
+    plot_format: str = "png"
 
     def __post_init__(self) -> None:
         if self.building is None:
@@ -558,8 +560,8 @@ class StageOutput:
         return self.temp_path(self.run.path(self.stage, key))
 
     def plot(self, name: str) -> Path:
-        """Temporary path for ``plots/<name>`` (e.g. ``"torque.png"``)."""
-        return self.temp_path(self.folder / PLOTS / name)
+        """Temporary path for ``plots/<name>`` (e.g. ``"torque.png"``), in the stage's plot format."""
+        return self.temp_path((self.folder / PLOTS / name).with_suffix("." + self.plot_format))
 
     def write_bytes(self, final: Path, data: bytes) -> None:
         tmp = self.temp_path(final)
@@ -648,7 +650,8 @@ class StageOutput:
 
 @contextmanager
 def stage_output(
-    run: RunFolder, stage: str, config: Any, inputs: list[Path], started: tuple[float, float] | None = None
+    run: RunFolder, stage: str, config: Any, inputs: list[Path], started: tuple[float, float] | None = None,
+    plot_format: str = "png",
 ) -> Iterator[StageOutput]:
     """Write a stage's artifacts as one folder and record its manifest (all or nothing).
 
@@ -672,7 +675,7 @@ def stage_output(
         "started_at": datetime.fromtimestamp(started, timezone.utc).isoformat(timespec="seconds"),
     }
     run.root.mkdir(parents=True, exist_ok=True)
-    out = StageOutput(run, stage)
+    out = StageOutput(run, stage, plot_format=plot_format)
     out.building.mkdir()
     try:
         yield out
