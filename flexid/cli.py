@@ -212,6 +212,30 @@ def show(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt) -> None:
     _guarded(go)
 
 
+@app.command("sweep")
+def sweep(
+    sweep_file: Path = typer.Argument(..., help="sweep YAML: {name, base: CONFIG, grid: {dotted.key: [values]}} (docs/sweep.md)",
+                                      show_default=False),
+    scheduler: str = typer.Option(None, "--scheduler", help="address of a running dask scheduler, e.g. tcp://host:8786 "
+                                  "(default: a local cluster of worker processes)"),
+    workers: int = typer.Option(None, "--workers", min=1, help="worker processes of the local cluster (default: one per core)"),
+    runs_dir: Path = RunsDirOpt,
+    quiet: bool = QuietOpt,
+) -> None:
+    """Run every point of a grid of configs as a full run in RUNS_DIR/<sweep>/<point id>/ on dask.distributed (current points are skipped), then write summary.csv, summary.json, report.md and plots. Exit 0 when every point ran, 2 when some failed for bad input, 1 when one failed internally."""
+    code = {}
+
+    def go():
+        from flexid.sweep import load_sweep, run_sweep
+
+        code["exit"] = run_sweep(load_sweep(sweep_file), runs_dir, scheduler=scheduler, workers=workers, quiet=quiet,
+                                 echo=typer.echo).exit_code
+
+    _guarded(go)
+    if code.get("exit"):
+        raise typer.Exit(code["exit"])
+
+
 def _version(value: bool) -> None:
     if value:
         typer.echo(f"flexid {__version__}")

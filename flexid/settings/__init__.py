@@ -26,9 +26,9 @@ from flexid.settings.tune import TuneConfig, tune_model
 
 STAGES = ("simulate", "identify", "tune", "evaluate")
 
-
-#: a run name (and a config file stem used as one): no leading dot, so "." and ".." cannot leave the runs folder
-NAME_PATTERN = r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$"
+#: a run name (and a config file stem used as one): no leading dot, so "." and ".." cannot leave the
+#: runs folder; "," "=" "+" for sweep point ids (seed=3,simulate.payload_mass=0.02)
+NAME_PATTERN = r"^[A-Za-z0-9_][A-Za-z0-9_.,=+-]*$"
 NAME_MAX_LENGTH = 100
 
 
@@ -373,7 +373,7 @@ def load_config(path: str | Path) -> tuple[Config, str]:
         if not re.fullmatch(NAME_PATTERN, stem) or len(stem) > NAME_MAX_LENGTH:
             raise ConfigError(
                 f"{path}: the file name's stem {_short(stem)} is not a valid run name (letters, digits, "
-                f"'_', '.', '-', not starting with a dot, at most {NAME_MAX_LENGTH} characters); "
+                f"'_', '.', '-', ',', '=', '+', not starting with a dot, at most {NAME_MAX_LENGTH} characters); "
                 f"rename the file or set `name:` in it"
             )
         config = config.model_copy(update={"name": stem})
@@ -388,6 +388,8 @@ __all__ = [
     "TuneConfig",
     "STAGES",
     "config_model",
+    "NAME_PATTERN",
+    "NAME_MAX_LENGTH",
     "load_config",
     "parse_yaml",
     "validate_config",

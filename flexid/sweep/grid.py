@@ -1,0 +1,281 @@
+"""Sweep files and their grids: expansion into points, readable file-safe point ids, and the
+point configs (the base config with the grid values put in, validated like any config).
+
+A sweep file (DESIGN.md §2.1) is::
+
+    name: payload                 # optional; default: the sweep file's stem
+    base: ../recommended.yaml     # the config every point starts from, relative to this file
+    grid:                         # dotted config keys -> the values to try (the product is swept)
+      seed: [1, 2, 3]
+      simulate.payload_mass: [0.0, 0.02]
+    cross_evaluate: false         # optional: every tuned controller on every point's FD beam
+
+Pure apart from :func:`load_sweep` reading the two files: no dask, no run folders.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import itertools
+import re
+import types
+import typing
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import orjson
+import yaml
+from pydantic import BaseModel
+
+from flexid.errors import ConfigError
+from flexid.settings import NAME_PATTERN, Config, parse_yaml, validate_config
+
+SWEEP_KEYS = ("name", "base", "grid", "cross_evaluate")
+#: characters a point id keeps; everything else becomes "_"
+_UNSAFE = re.compile(r"[^A-Za-z0-9_.,=+-]")
+#: longest point id (one path component; file systems allow 255 bytes)
+MAX_ID = 150
+
+
+@dataclass(frozen=True)
+class Point:
+    """One grid point: its values (grid order), its id and its config (``None`` if invalid).
+
+    Attributes
+    ----------
+    values : dict
+        Dotted key -> value, in the sweep file's grid order.
+    id : str
+        The run folder name, e.g. ``seed=3,simulate.payload_mass=0.02``.
+    data : dict
+        The point's config mapping (base with the values put in, ``name`` = ``id``).
+    error : str or None
+        The one-line validation message if the point's config is invalid.
+    """
+
+    values: dict
+    id: str
+    data: dict
+    error: str | None
+
+    @property
+    def config_text(self) -> str:
+        """The point's config as YAML (keys in the base's order)."""
+        return yaml.safe_dump(self.data, sort_keys=False, allow_unicode=True, width=120)
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A loaded sweep file."""
+
+    path: Path
+    name: str
+    base: Path
+    grid: dict
+    cross_evaluate: bool
+    points: tuple[Point, ...]
+
+    @property
+    def keys(self) -> list[str]:
+        return list(self.grid)
+
+
+def one_line(message: str) -> str:
+    """A multi-line error message on one line (``"; "`` between its lines)."""
+    return "; ".join(part.strip() for part in str(message).splitlines() if part.strip())
+
+
+def _model_of(annotation: Any) -> list[type[BaseModel]] | None:
+    """The pydantic models a field's annotation can hold (unions, Optional, Annotated), or
+    ``None`` if it holds a mapping with free keys; ``[]`` for a leaf (number, list, literal...)."""
+    origin = typing.get_origin(annotation)
+    if origin is typing.Annotated:
+        return _model_of(typing.get_args(annotation)[0])
+    if origin in (typing.Union, types.UnionType):
+        models: list[type[BaseModel]] = []
+        for arg in typing.get_args(annotation):
+            sub = _model_of(arg)
+            if sub is None:
+                return None
+            models.extend(sub)
+        return models
+    if origin in (dict, typing.Mapping) or annotation is dict:
+        return None
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return [annotation]
+    return []
+
+
+def check_key(key: str, source: str) -> None:
+    """Raise :class:`ConfigError` unless ``key`` (dotted) names a config key.
+
+    Parameters
+    ----------
+    key : str
+        E.g. ``simulate.payload_mass`` or ``tune.ga.population``.
+    source : str
+        The sweep file, for the message.
+    """
+    if key == "name":
+        raise ConfigError(f"{source}: grid.name: the sweep names each point's run itself; 'name' cannot be swept")
+    models: list[type[BaseModel]] | None = [Config]
+    done: list[str] = []
+    for part in key.split("."):
+        if models is None:  # inside a free mapping (e.g. tune.variants): any key
+            return
+        fields = {}
+        for m in models:
+            fields.update({n: f for n, f in m.model_fields.items() if n not in fields})
+        if part not in fields:
+            where = ".".join(done) or "the top level"
+            allowed = ", ".join(sorted(fields)) or "none (it is a value, not a section)"
+            raise ConfigError(
+                f"{source}: grid.{key}: unknown config key '{part}' in {where} (allowed: {allowed})"
+            )
+        done.append(part)
+        models = _model_of(fields[part].annotation)
+        if models == [] and len(done) < len(key.split(".")):
+            raise ConfigError(f"{source}: grid.{key}: '{'.'.join(done)}' is a value, not a section")
+
+
+def set_dotted(data: dict, key: str, value: Any) -> dict:
+    """A deep copy of ``data`` with ``key`` (dotted) set to ``value``; missing sections are created."""
+    out = copy.deepcopy(data)
+    node = out
+    parts = key.split(".")
+    for part in parts[:-1]:
+        if not isinstance(node.get(part), dict):
+            node[part] = {}
+        node = node[part]
+    node[parts[-1]] = copy.deepcopy(value)
+    return out
+
+
+def format_value(value: Any) -> str:
+    """A grid value as it appears in a point id: ``0.02``, ``true``, lists joined by ``+``."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if value is None:
+        return "null"
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, (list, tuple)):
+        return "+".join(format_value(v) for v in value)
+    if isinstance(value, dict):
+        return "+".join(f"{k}-{format_value(v)}" for k, v in value.items())
+    return str(value)
+
+
+def _digest(values: dict) -> str:
+    return hashlib.sha256(orjson.dumps(values, option=orjson.OPT_SORT_KEYS)).hexdigest()[:8]
+
+
+def point_ids(points: list[dict]) -> list[str]:
+    """Readable, file-safe, unique ids for grid points (each a dotted key -> value mapping).
+
+    ``key=value`` pairs in grid order joined by ``,``; characters other than letters, digits
+    and ``_ . , = + -`` become ``_``. Ids that would still collide (values differing only in
+    replaced characters) or exceed :data:`MAX_ID` characters get ``+`` and 8 hex digits of the
+    sha256 of the exact values appended, so every id is unique and the same on every run.
+    """
+    raw = [_UNSAFE.sub("_", ",".join(f"{k}={format_value(v)}" for k, v in p.items())) for p in points]
+    counts: dict[str, int] = {}
+    for r in raw:
+        counts[r] = counts.get(r, 0) + 1
+    ids = []
+    for r, p in zip(raw, points):
+        if counts[r] > 1 or len(r) > MAX_ID:
+            r = f"{r[: MAX_ID - 9]}+{_digest(p)}"
+        ids.append(r)
+    return ids
+
+
+def expand(grid: dict) -> list[dict]:
+    """Every combination of the grid's values, the last key varying fastest."""
+    keys = list(grid)
+    return [dict(zip(keys, combo)) for combo in itertools.product(*(grid[k] for k in keys))]
+
+
+def _check_grid(grid: Any, source: str) -> dict:
+    if not isinstance(grid, dict) or not grid:
+        raise ConfigError(f"{source}: grid: must be a non-empty mapping of dotted config keys to lists of values")
+    for key, values in grid.items():
+        if not isinstance(key, str):
+            raise ConfigError(f"{source}: grid: keys must be dotted config keys, got {key!r}")
+        check_key(key, source)
+        if not isinstance(values, list) or not values:
+            raise ConfigError(f"{source}: grid.{key}: must be a non-empty list of values, got {values!r}")
+        seen = set()
+        for v in values:
+            canon = orjson.dumps(v, option=orjson.OPT_SORT_KEYS)
+            if canon in seen:
+                raise ConfigError(f"{source}: grid.{key}: the value {v!r} is listed twice")
+            seen.add(canon)
+    return grid
+
+
+def point_configs(base_data: dict, grid: dict, base_source: str) -> list[Point]:
+    """The grid's points with their configs; a point whose config does not validate carries the message."""
+    combos = expand(grid)
+    points = []
+    for values, pid in zip(combos, point_ids(combos)):
+        data = dict(base_data)
+        for key, value in values.items():
+            data = set_dotted(data, key, value)
+        data["name"] = pid
+        data = {"name": pid, **{k: v for k, v in data.items() if k != "name"}}
+        error = None
+        try:
+            validate_config(data, f"{base_source} with {', '.join(f'{k}={format_value(v)}' for k, v in values.items())}")
+        except ConfigError as exc:
+            error = one_line(exc)
+        points.append(Point(values=values, id=pid, data=data, error=error))
+    return points
+
+
+def load_sweep(path: str | Path) -> Sweep:
+    """Read a sweep file and its base config; raise :class:`ConfigError` (exit 2) on a bad sweep file.
+
+    A point whose own config is invalid (a grid value out of range) does not fail the sweep:
+    the point carries the message (:attr:`Point.error`) and fails alone.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: sweep file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read sweep file: {exc}") from None
+    doc = parse_yaml(text, str(path))
+    if not isinstance(doc, dict):
+        raise ConfigError(f"{path}: a sweep file is a mapping with keys {', '.join(SWEEP_KEYS)}")
+    unknown = [k for k in doc if k not in SWEEP_KEYS]
+    if unknown:
+        raise ConfigError(f"{path}: {unknown[0]}: unknown key (allowed: {', '.join(SWEEP_KEYS)})")
+    name = doc.get("name", path.stem)
+    if not isinstance(name, str) or not re.fullmatch(NAME_PATTERN, name):
+        raise ConfigError(f"{path}: name: must be letters, digits and _ . , = + - (not starting with . or -), got {name!r}")
+    base_rel = doc.get("base")
+    if not isinstance(base_rel, str) or not base_rel:
+        raise ConfigError(f"{path}: base: required, the path of the config every point starts from (relative to the sweep file)")
+    cross = doc.get("cross_evaluate", False)
+    if not isinstance(cross, bool):
+        raise ConfigError(f"{path}: cross_evaluate: must be true or false, got {cross!r}")
+    grid = _check_grid(doc.get("grid"), str(path))
+    base = (path.parent / base_rel)
+    try:
+        base_text = base.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: base: config file {base} not found (base is relative to the sweep file)") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: base: cannot read {base}: {exc}") from None
+    base_data = parse_yaml(base_text, str(base))
+    if base_data is None:
+        base_data = {}
+    if not isinstance(base_data, dict):
+        raise ConfigError(f"{base}: the top level must be a mapping of keys, got {type(base_data).__name__}")
+    validate_config({**base_data, "name": name}, str(base))  # a broken base fails the sweep, not every point
+    points = point_configs(base_data, grid, str(base))
+    return Sweep(path=path, name=name, base=base, grid=grid, cross_evaluate=cross, points=tuple(points))

@@ -1,0 +1,314 @@
+"""``flexid sweep``: every grid point as a full run on dask.distributed, then the aggregation.
+
+Layout under ``DIR/<sweep name>/``:
+
+* ``<point id>/config.yaml`` -- the point's config (the base with the grid values, ``name`` = the
+  point id), so ``flexid run <point id>/config.yaml --runs-dir DIR/<sweep name>`` reruns one point
+  by hand; ``<point id>/<stage>/`` -- the four stages' artifacts and manifests, as a single run;
+  ``<point id>/sweep.log`` -- what the last sweep did there (stages run or skipped, the error,
+  and for an internal failure its traceback).
+* ``summary.csv``, ``summary.json`` (rows, statistics per optimiser), ``report.md``, ``plots/``;
+  ``cross.csv``, ``cross.json`` with ``cross_evaluate: true``; ``run_log.json`` (per point the
+  stages that ran and their wall times: the only file that changes between identical reruns).
+
+Each point runs :func:`flexid.stages.pipeline.run`, so a point whose stages are current is
+skipped stage by stage. Exit status (:attr:`SweepOutcome.exit_code`): 0 when every point ran;
+1 when any point failed for an internal reason (a bug; its traceback is in its ``sweep.log``);
+else 2 when some failed for bad input (config value, stale or corrupt input).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import logging
+import os
+import sys
+import time
+import traceback
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+
+from flexid.artifacts import atomic_write_bytes, to_json_bytes
+from flexid.errors import UserError
+from flexid.sweep.cross import CROSS_METRICS
+from flexid.sweep.grid import Point, Sweep, format_value, one_line
+from flexid.sweep import summary as agg
+
+CONFIG = "config.yaml"
+LOG = "sweep.log"
+
+
+@dataclass(frozen=True)
+class PointOutcome:
+    """What happened to one point: ``status`` ok / failed; ``kind`` input / internal for a failure."""
+
+    id: str
+    status: str
+    kind: str | None
+    error: str | None
+    stages: dict
+    wall_time: float
+
+
+@dataclass(frozen=True)
+class SweepOutcome:
+    root: Path
+    points: list[PointOutcome]
+    rows: list[dict]
+    exit_code: int
+
+
+def run_point(config_path: str, runs_dir: str) -> PointOutcome:
+    """Run one point's pipeline (on a dask worker); never raises for a failing point.
+
+    Parameters
+    ----------
+    config_path : str
+        The point's materialised ``config.yaml``.
+    runs_dir : str
+        The sweep folder (the point's run folder is ``runs_dir/<name>``).
+    """
+    from flexid.artifacts import RunFolder
+    from flexid.settings import load_config
+    from flexid.stages import StageContext, pipeline
+
+    t0 = time.perf_counter()
+    started = datetime.now(timezone.utc).isoformat(timespec="seconds")
+    log = io.StringIO()
+    stages: dict = {}
+    kind = error = None
+    pid = Path(config_path).parent.name
+    try:
+        config, text = load_config(config_path)
+        pid = config.name
+        run = RunFolder(Path(runs_dir), config.name, Path(config_path), default_runs_dir=False)
+        ctx = StageContext(config=config, config_text=text, run=run, quiet=True)
+        with contextlib.redirect_stderr(log):  # stage warnings go to the point's log, not the console
+            stages = pipeline.run(ctx)
+    except (UserError, OSError) as exc:
+        kind, error = "input", one_line(exc)
+    except Exception as exc:  # a bug: keep the sweep going, the traceback goes to the point's log
+        kind, error = "internal", one_line(f"{type(exc).__name__}: {exc}")
+        log.write(traceback.format_exc())
+    wall = time.perf_counter() - t0
+    head = [f"sweep point {pid}, started {started}, {wall:.2f} s"]
+    head += [f"{s}: " + ("skipped (up to date)" if t is None else f"ran in {t:.2f} s") for s, t in stages.items()]
+    head.append("status: ok" if error is None else f"status: failed ({kind}): {error}")
+    try:
+        atomic_write_bytes(Path(config_path).parent / LOG, ("\n".join(head) + "\n" + log.getvalue()).encode())
+    except OSError:
+        pass
+    return PointOutcome(id=pid, status="ok" if error is None else "failed", kind=kind, error=error,
+                        stages=stages, wall_time=wall)
+
+
+def materialise(sweep: Sweep, root: Path) -> dict[str, Path]:
+    """Write each point's ``config.yaml`` (only when its text changed); return id -> path."""
+    paths = {}
+    for p in sweep.points:
+        path = root / p.id / CONFIG
+        text = p.config_text.encode("utf-8")
+        if not (path.is_file() and path.read_bytes() == text):
+            atomic_write_bytes(path, text)
+        paths[p.id] = path
+    return paths
+
+
+def default_workers() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def _client(scheduler: str | None, workers: int | None, dashboard: bool):
+    """A dask client: to ``scheduler`` if given, else to a new LocalCluster of worker processes."""
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            return Client(scheduler, timeout="10s"), None
+        except (OSError, TimeoutError) as exc:
+            raise UserError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+    cluster = LocalCluster(n_workers=workers or default_workers(), threads_per_worker=1, processes=True,
+                           dashboard_address=":8787" if dashboard else None, silence_logs=logging.ERROR)
+    return Client(cluster), cluster
+
+
+def _read_json(path: Path):
+    import json
+
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+
+
+def run_sweep(sweep: Sweep, runs_dir: Path, *, scheduler: str | None = None, workers: int | None = None,
+              quiet: bool = False, echo=print) -> SweepOutcome:
+    """Run every point of ``sweep`` on dask and aggregate (see the module docstring).
+
+    Parameters
+    ----------
+    sweep : Sweep
+        From :func:`flexid.sweep.grid.load_sweep`.
+    runs_dir : Path
+        ``DIR``; the sweep's folder is ``DIR/<sweep.name>``.
+    scheduler : str, optional
+        Address of an existing dask scheduler (its workers must see ``DIR`` at the same path).
+    workers : int, optional
+        Worker processes of the local cluster (default: the cores this process may use).
+    quiet : bool
+        No progress bar and no echo.
+    """
+    from flexid.progress import progress
+
+    say = (lambda *_: None) if quiet else echo
+    root = (Path(runs_dir) / sweep.name).resolve()
+    paths = materialise(sweep, root)
+    outcomes: dict[str, PointOutcome] = {}
+    for p in sweep.points:
+        if p.error is not None:
+            outcomes[p.id] = PointOutcome(p.id, "failed", "input", p.error, {}, 0.0)
+            atomic_write_bytes(root / p.id / LOG, f"sweep point {p.id}\nstatus: failed (input): {p.error}\n".encode())
+    todo = [p for p in sweep.points if p.error is None]
+    cross: list[dict] | None = None
+    t0 = time.perf_counter()
+    if todo:
+        from distributed import as_completed
+
+        tty = sys.stderr.isatty() and not quiet
+        client, cluster = _client(scheduler, workers, dashboard=tty)
+        try:
+            if tty:
+                say(f"sweep: dask dashboard {client.dashboard_link}")
+            say(f"sweep {sweep.name}: {len(sweep.points)} points on "
+                f"{len(client.scheduler_info().get('workers', {}))} workers -> {root}")
+            futures = [client.submit(run_point, str(paths[p.id]), str(root), key=f"flexid-{sweep.name}-{p.id}", pure=False)
+                       for p in todo]
+            with progress(len(futures), "sweep points", quiet) as bar:
+                for fut in as_completed(futures):
+                    try:
+                        res = fut.result()
+                    except Exception as exc:  # the worker died (KilledWorker) or could not unpickle
+                        pid = str(fut.key).removeprefix(f"flexid-{sweep.name}-")
+                        res = PointOutcome(pid, "failed", "internal", one_line(f"{type(exc).__name__}: {exc}"), {}, 0.0)
+                    outcomes[res.id] = res
+                    bar.update(1)
+            if sweep.cross_evaluate:
+                cross = _cross(client, sweep, root, outcomes)
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    wall = time.perf_counter() - t0
+    ordered = [outcomes[p.id] for p in sweep.points]
+    rows = aggregate(sweep, root, ordered, cross)
+    _write_run_log(root, sweep, ordered, wall, scheduler, workers)
+    failed = [o for o in ordered if o.status != "ok"]
+    ran = sum(any(t is not None for t in o.stages.values()) for o in ordered if o.status == "ok")
+    say(f"sweep {sweep.name}: {len(ordered) - len(failed)} ok ({ran} ran, {len(ordered) - len(failed) - ran} up to date), "
+        f"{len(failed)} failed in {wall:.1f} s -> {root / 'summary.csv'}")
+    for o in failed:  # errors are printed even with --quiet
+        print(f"  failed {o.id}: {o.error}", file=sys.stderr)
+    code = 0 if not failed else (1 if any(o.kind == "internal" for o in failed) else 2)
+    return SweepOutcome(root=root, points=ordered, rows=rows, exit_code=code)
+
+
+def _plant_label(sweep: Sweep, p: Point) -> str:
+    sim = {k: v for k, v in p.values.items() if k.startswith("simulate.")}
+    return ",".join(f"{k}={format_value(v)}" for k, v in sim.items()) or p.id
+
+
+def _cross(client, sweep: Sweep, root: Path, outcomes: dict) -> list[dict]:
+    """Cross-evaluation on the cluster, one task per controller point."""
+    from flexid.sweep.cross import cross_point, plant_key
+
+    ok = [p for p in sweep.points if outcomes[p.id].status == "ok"]
+    plants: dict[bytes, tuple[str, dict]] = {}
+    label_of: dict[str, str] = {}
+    for p in ok:
+        summary = _read_json(root / p.id / "simulate" / "summary.json")
+        key = plant_key(summary)
+        if key not in plants:
+            plants[key] = (_plant_label(sweep, p), summary)
+        label_of[p.id] = plants[key][0]
+    plant_list = list(plants.values())
+    futures = [client.submit(cross_point, p.id, label_of[p.id], _read_json(root / p.id / "evaluate" / "report.json"),
+                             plant_list, pure=False) for p in ok]
+    return [entry for fut in futures for entry in fut.result()]
+
+
+def aggregate(sweep: Sweep, root: Path, outcomes: list[PointOutcome], cross: list[dict] | None = None) -> list[dict]:
+    """Read the points' artifacts, write summary.csv/json, report.md, plots (and the cross table)."""
+    rows = []
+    for p, o in zip(sweep.points, outcomes):
+        docs = {"model": None, "result": None, "report": None}
+        if o.status == "ok":
+            docs = {"model": _read_json(root / p.id / "identify" / "model.json"),
+                    "result": _read_json(root / p.id / "tune" / "result.json"),
+                    "report": _read_json(root / p.id / "evaluate" / "report.json")}
+        rows.append(agg.point_row(p.values, p.id, o.status, o.error, **docs))
+    cols = agg.columns(rows, sweep.keys)
+    rows = agg.complete(rows, cols)
+    stats = agg.statistics(rows, sweep.keys)
+    figures = _plots(root, sweep, rows, cross)
+    doc = {"sweep": sweep.name, "base": sweep.base.name, "grid": sweep.grid, "columns": cols, "rows": rows,
+           "failed": [{"point": r["point"], "error": r["error"]} for r in rows if r["status"] != "ok"],
+           "statistics": stats}
+    atomic_write_bytes(root / "summary.json", to_json_bytes(doc))
+    atomic_write_bytes(root / "summary.csv", agg.to_csv(rows, cols).encode("utf-8"))
+    if cross is not None:
+        ccols = ["controller", "optimizer", "tuned_on", "plant", "stable", "spectral_radius", *CROSS_METRICS, "error"]
+        atomic_write_bytes(root / "cross.json", to_json_bytes({"sweep": sweep.name, "entries": cross}))
+        atomic_write_bytes(root / "cross.csv", agg.to_csv(cross, ccols).encode("utf-8"))
+    atomic_write_bytes(root / "report.md",
+                       agg.render_report(sweep.name, sweep.grid, rows, stats, figures, cross).encode("utf-8"))
+    return rows
+
+
+def _plots(root: Path, sweep: Sweep, rows: list[dict], cross: list[dict] | None) -> list[str]:
+    """Draw the sweep's figures into ``root/plots`` (each written atomically); return their names."""
+    from flexid.plots import sweep as plots
+
+    out: list[str] = []
+    folder = root / "plots"
+
+    def save(name: str, fig) -> None:
+        if fig is None:
+            return
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png")
+        atomic_write_bytes(folder / name, buf.getvalue())
+        out.append(name)
+
+    ok = [r for r in rows if r["status"] == "ok"]
+    if not ok:
+        return out
+    opts = sorted({c.split(".")[0] for c in rows[0] if c.endswith(".cost") and c.count(".") == 1})
+    groups = agg.group_keys(sweep.keys)
+    save("cost_boxplot.png", plots.cost_boxplot(ok, opts, groups))
+    save("feasible_rate.png", plots.feasible_rate(ok, opts))
+    if "simulate.payload_mass" in sweep.grid:
+        save("metrics_vs_payload.png", plots.metrics_against(ok, opts, "simulate.payload_mass", "payload mass, kg"))
+    if cross:
+        for opt in sorted({c["optimizer"] for c in cross}):
+            tuned, run, med, stab = agg.cross_matrix(cross, opt)
+            save(f"cross_{opt}.png", plots.cross_heatmap(tuned, run, med, stab, opt))
+    return out
+
+
+def _write_run_log(root: Path, sweep: Sweep, outcomes: list[PointOutcome], wall: float,
+                   scheduler: str | None, workers: int | None) -> None:
+    atomic_write_bytes(root / "run_log.json", to_json_bytes({
+        "sweep": sweep.name,
+        "finished_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "wall_time_s": round(wall, 3),
+        "scheduler": scheduler or "local",
+        "workers": (workers or default_workers()) if scheduler is None else None,
+        "points": {o.id: {"status": o.status, "kind": o.kind, "error": o.error, "wall_time_s": round(o.wall_time, 3),
+                          "stages": {s: (None if t is None else round(t, 3)) for s, t in o.stages.items()}}
+                   for o in outcomes},
+    }))
