@@ -1,11 +1,11 @@
 """Cross-evaluation: every tuned controller of a sweep on every FD beam of the sweep.
 
 A controller tuned at one payload (or damping, or beam) is run on the FD beam of every other
-point, with the same closed loop as the evaluate stage (:func:`flexid.fdloop.build_fd_loop`,
-:func:`flexid.fdloop.simulate_fd_loop`: the beam at its FD step under a zero-order hold at the
-controller's sample time, DESIGN.md §4) and the same step metrics (:func:`flexid.metrics.step_info`
+point, with the same closed loop as the evaluate stage (:func:`flexid.control.loops.build_fd_loop`,
+:func:`flexid.control.loops.simulate_fd_loop`: the beam at its FD step under a zero-order hold at the
+controller's sample time, DESIGN.md §4) and the same step metrics (:func:`flexid.control.metrics.step_info`
 with the final value = DC gain × reference for a stable loop, the cost of eq. 25 by
-:func:`flexid.metrics.loop_cost`). The step only, without the disturbance.
+:func:`flexid.control.cost.loop_cost`). The step only, without the disturbance.
 
 Pure numerical core on already-read documents: ``report.json`` of the controller's point (gains,
 N, Ts, reference, horizon samples, normalisation, settling band and rise limits) and
@@ -19,9 +19,10 @@ from typing import Mapping
 import numpy as np
 import orjson
 
-from flexid.beam import BeamProperties, build_fd_model
-from flexid.fdloop import build_fd_loop, simulate_fd_loop
-from flexid.metrics import loop_cost, step_info
+from flexid.plant.beam import BeamProperties, build_fd_model
+from flexid.control.loops import build_fd_loop, simulate_fd_loop
+from flexid.control.cost import loop_cost
+from flexid.control.metrics import step_info
 
 #: summary.json keys that define the FD plant (the seed's noise does not change the beam)
 PLANT_KEYS = ("beam", "sections", "sample_time", "damping_ratio")
@@ -39,7 +40,7 @@ def fd_state_space(summary: Mapping):
 
     Returns
     -------
-    ss : flexid.beam.DiscreteStateSpace
+    ss : flexid.plant.beam.DiscreteStateSpace
         ``x⁺ = A x + B τ`` (τ in N m), rows of ``C``: hub angle (rad), tip displacement (m), tip deflection (m).
     time_step : float
         Δt, s.

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 
-from flexid.artifacts import atomic_write_bytes, to_json_bytes
+from flexid.store.artifacts import atomic_write_bytes, to_json_bytes
 from flexid.errors import UserError
 from flexid.sweep.cross import CROSS_METRICS
 from flexid.sweep.grid import Point, Sweep, format_value, one_line
@@ -70,7 +70,7 @@ def run_point(config_path: str, runs_dir: str) -> PointOutcome:
     runs_dir : str
         The sweep folder (the point's run folder is ``runs_dir/<name>``).
     """
-    from flexid.artifacts import RunFolder
+    from flexid.store.artifacts import RunFolder
     from flexid.settings import load_config
     from flexid.stages import StageContext, pipeline
 
@@ -132,8 +132,10 @@ def _client(scheduler: str | None, workers: int | None, dashboard: bool):
             return Client(scheduler, timeout="10s"), None
         except (OSError, TimeoutError) as exc:
             raise UserError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+    # without the dashboard the scheduler still serves its health routes: on a free port, not 8787
+    http = {"dashboard_address": ":8787"} if dashboard else {"scheduler_kwargs": {"dashboard": False, "dashboard_address": ":0"}}
     cluster = LocalCluster(n_workers=workers or default_workers(), threads_per_worker=1, processes=True,
-                           dashboard_address=":8787" if dashboard else None, silence_logs=logging.ERROR)
+                           silence_logs=logging.ERROR, **http)
     return Client(cluster), cluster
 
 

@@ -1,0 +1,345 @@
+"""``flexid sweep``: grid expansion and point ids (unit), aggregation (unit, hand-computed
+references), and a 2×2 sweep on the shared small config on a dask LocalCluster of worker
+processes (integration: artifacts read back independently with json, skipping, partial reruns,
+a failing point, 1 worker vs 2, one point against ``flexid run`` alone, cross-evaluation).
+
+The integration tests share one sweep folder and run in file order (each states what it needs).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import re
+import shutil
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from flexid.cli import app
+from flexid.errors import ConfigError
+from flexid.settings import NAME_PATTERN, STAGES
+from flexid.sweep import grid as sweep_grid
+from flexid.sweep import load_sweep, run_sweep
+from flexid.sweep import summary as agg
+from tests.small_config import small_config
+
+TINY = small_config("tiny", 5, """
+tune:
+  filter_coefficient: 10.0
+  horizon: 5.0
+  bounds: {kp: [0, 5], ki: [0, 2], kd: [0, 1]}
+  ga: {population: 8, generations: 4}
+  pso: {particles: 8, iterations: 4}
+evaluate:
+  plants: [model, fd]
+""")
+
+SWEEP = """name: tiny2x2
+base: ../base/tiny.yaml
+grid:
+  seed: [1, 2]
+  simulate.payload_mass: [0.0, 0.02]
+cross_evaluate: true
+"""
+
+IDS = ["seed=1,simulate.payload_mass=0.0", "seed=1,simulate.payload_mass=0.02",
+       "seed=2,simulate.payload_mass=0.0", "seed=2,simulate.payload_mass=0.02"]
+
+
+def _write(folder: Path, sweep_text: str = SWEEP, name: str = "sweep.yaml") -> Path:
+    (folder / "base").mkdir(parents=True, exist_ok=True)
+    (folder / "base" / "tiny.yaml").write_text(TINY)
+    (folder / "sweeps").mkdir(exist_ok=True)
+    path = folder / "sweeps" / name
+    path.write_text(sweep_text)
+    return path
+
+
+def _cli(*args: str):
+    return CliRunner().invoke(app, list(args), catch_exceptions=False)
+
+
+# ---------------------------------------------------------------- grid and point ids (no dask)
+
+def test_point_ids_are_readable_file_safe_and_valid_run_names():
+    pts = [{"seed": 3, "simulate.payload_mass": 0.02}, {"identify.orders": [2, 4], "tune.model_order": "best"},
+           {"tune.cost": "a/b c", "evaluate.plants": ["model"]}, {"simulate.damping_ratio": 1e-05, "x": True}]
+    ids = sweep_grid.point_ids(pts)
+    assert ids[0] == "seed=3,simulate.payload_mass=0.02"  # DESIGN.md §2.1's example
+    assert ids[1] == "identify.orders=2+4,tune.model_order=best"
+    assert ids[2] == "tune.cost=a_b_c,evaluate.plants=model"
+    assert ids[3] == "simulate.damping_ratio=1e-05,x=true"
+    for pid in ids:
+        assert re.fullmatch(NAME_PATTERN, pid) and "/" not in pid
+
+
+def test_colliding_and_long_ids_get_a_stable_hash_suffix():
+    ids = sweep_grid.point_ids([{"k": "a/b"}, {"k": "a b"}, {"k": "c"}])
+    assert ids[2] == "k=c"
+    assert ids[0] != ids[1] and ids[0].startswith("k=a_b+") and ids[1].startswith("k=a_b+")
+    assert sweep_grid.point_ids([{"k": "a/b"}, {"k": "a b"}]) == ids[:2]  # same values, same ids
+    long = sweep_grid.point_ids([{"k": "x" * 400}])[0]
+    assert len(long) <= sweep_grid.MAX_ID and re.fullmatch(NAME_PATTERN, long)
+
+
+def test_expansion_is_the_product_with_the_last_key_fastest():
+    pts = sweep_grid.expand({"a": [1, 2], "b": ["x", "y", "z"]})
+    assert len(pts) == 6
+    assert pts[:4] == [{"a": 1, "b": "x"}, {"a": 1, "b": "y"}, {"a": 1, "b": "z"}, {"a": 2, "b": "x"}]
+
+
+def test_load_resolves_base_against_the_sweep_folder_and_builds_point_configs(tmp_path, monkeypatch):
+    path = _write(tmp_path)
+    monkeypatch.chdir(tmp_path / "base")  # cwd must not matter
+    sw = load_sweep(path)
+    assert sw.name == "tiny2x2" and sw.base == path.parent / "../base/tiny.yaml" and sw.cross_evaluate
+    assert [p.id for p in sw.points] == IDS
+    p = sw.points[1]
+    assert p.error is None and p.data["name"] == p.id and p.data["seed"] == 1
+    assert p.data["simulate"]["payload_mass"] == 0.02 and p.data["simulate"]["sections"] == 6  # base kept
+    from flexid.settings import parse_yaml, validate_config
+
+    assert validate_config(parse_yaml(p.config_text)).simulate.payload_mass == 0.02
+
+
+@pytest.mark.parametrize("grid, key", [
+    ("simulate.payload_mas: [0.0]", "simulate.payload_mas"),
+    ("simulat.payload_mass: [0.0]", "simulat.payload_mass"),
+    ("seed.value: [1]", "seed.value"),
+    ("tune.ga.populaton: [4]", "tune.ga.populaton"),
+])
+def test_unknown_dotted_key_exits_2_naming_the_sweep_file_and_key(tmp_path, grid, key):
+    path = _write(tmp_path, f"base: ../base/tiny.yaml\ngrid:\n  {grid}\n", "bad.yaml")
+    res = _cli("sweep", str(path), "--runs-dir", str(tmp_path / "out"))
+    assert res.exit_code == 2
+    assert str(path) in res.output and f"grid.{key}" in res.output and "Traceback" not in res.output
+    assert not (tmp_path / "out").exists()  # nothing written
+
+
+def test_known_keys_inside_sections_and_free_mappings_pass():
+    for key in ("seed", "simulate.torque.amplitude", "tune.bounds.kp", "tune.ga.population", "evaluate.disturbance.gain"):
+        sweep_grid.check_key(key, "s.yaml")
+
+
+@pytest.mark.parametrize("text, needle", [
+    ("base: ../base/tiny.yaml\ngrid: {seed: [1, 1]}\n", "grid.seed: the value 1 is listed twice"),
+    ("base: ../base/tiny.yaml\ngrid: {seed: []}\n", "grid.seed: must be a non-empty list"),
+    ("base: ../base/tiny.yaml\ngrid: {name: [a]}\n", "grid.name"),
+    ("base: ../base/missing.yaml\ngrid: {seed: [1]}\n", "not found"),
+    ("base: ../base/tiny.yaml\ngrid: {seed: [1]}\nworkers: 3\n", "workers: unknown key"),
+])
+def test_bad_sweep_files_are_config_errors(tmp_path, text, needle):
+    path = _write(tmp_path, text, "bad.yaml")
+    with pytest.raises(ConfigError, match=re.escape(needle)):
+        load_sweep(path)
+
+
+def test_an_invalid_grid_value_fails_only_its_point(tmp_path):
+    path = _write(tmp_path, "base: ../base/tiny.yaml\ngrid: {tune.ga.population: [8, 1]}\n", "pop.yaml")
+    ok, bad = load_sweep(path).points
+    assert ok.error is None
+    assert "tune.ga.population: must be ≥ 2, got 1" in bad.error and "\n" not in bad.error
+
+
+# ---------------------------------------------------------------- aggregation (no dask)
+
+def test_spread_matches_hand_computed_quartiles():
+    # linear interpolation on the sorted finite values 1, 2, 3, 4: positions 0.75, 1.5, 2.25
+    s = agg.spread([4.0, 1.0, float("inf"), 3.0, 2.0, None])
+    assert (s["median"], s["q1"], s["q3"], s["iqr"], s["min"], s["max"]) == (2.5, 1.75, 3.25, 1.5, 1.0, 4.0)
+    assert (s["n"], s["non_finite"]) == (5, 1)
+    assert agg.rate([True, False, None, True]) == {"n": 3, "true": 2, "rate": 2 / 3}
+
+
+def test_rows_read_whatever_optimisers_result_json_holds():
+    result = {"bounds": {"kp": [0, 1], "ki": [0, 1], "kd": [0, 1]}, "a": [0.1], "b": [0.2],
+              "de": {"kp": 1.0, "ki": 2.0, "kd": 3.0, "b": 0.5, "cost": "inf", "feasible": False},
+              "ga": {"kp": 0.1, "ki": 0.2, "kd": 0.3, "cost": 0.01}}
+    report = {"controllers": {"ga": {"gains": {}, "fd": {"stable": True, "rise_time": 0.5, "cost": 0.02}}}}
+    row = agg.point_row({"seed": 1}, "seed=1", "ok", None, {"order": 4, "fit_percent": 90.0}, result, report)
+    cols = agg.columns([row], ["seed"])
+    assert cols[:6] == ["point", "seed", "status", "error", "order", "fit_percent"]
+    assert cols[6:12] == ["de.kp", "de.ki", "de.kd", "de.b", "de.cost", "de.feasible"]
+    assert "bounds.kp" not in cols and "ga.b" not in cols and "ga.fd.rise_time" in cols and "ga.model.cost" not in cols
+    full = agg.complete([row], cols)[0]
+    assert full["de.cost"] == math.inf and full["de.feasible"] is False and full["ga.feasible"] is None
+    assert full["ga.fd.rise_time"] == 0.5 and full["ga.fd.peak"] is None
+    text = agg.to_csv([full], cols)
+    back = list(csv.DictReader(text.splitlines()))[0]
+    assert back["de.cost"] == "inf" and back["ga.feasible"] == "" and float(back["ga.kp"]) == 0.1
+
+
+def test_an_internal_failure_is_recorded_with_its_traceback_in_the_point_log(tmp_path, monkeypatch):
+    from flexid.stages import pipeline
+    from flexid.sweep.runner import run_point
+
+    (tmp_path / "p").mkdir()
+    (tmp_path / "p" / "config.yaml").write_text(TINY.replace("name: tiny", "name: p"))
+
+    def boom(ctx, force=False):
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(pipeline, "run", boom)
+    out = run_point(str(tmp_path / "p" / "config.yaml"), str(tmp_path))
+    assert (out.status, out.kind, out.error) == ("failed", "internal", "RuntimeError: boom")
+    log = (tmp_path / "p" / "sweep.log").read_text()
+    assert "Traceback" in log and "status: failed (internal): RuntimeError: boom" in log
+
+
+# ---------------------------------------------------------------- on a dask cluster
+
+@pytest.fixture(scope="module")
+def cluster():
+    """Two worker processes, one thread each (as the default local cluster of a 2-core machine)."""
+    import logging
+
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, silence_logs=logging.ERROR,
+                      scheduler_kwargs={"dashboard": False, "dashboard_address": ":0"}) as c:
+        yield c.scheduler_address
+
+
+@pytest.fixture(scope="module")
+def swept(tmp_path_factory, cluster):
+    tmp = tmp_path_factory.mktemp("sweep")
+    path = _write(tmp)
+    res = _cli("sweep", str(path), "--scheduler", cluster, "--runs-dir", str(tmp / "runs"))
+    assert res.exit_code == 0, res.output
+    return tmp, path, tmp / "runs" / "tiny2x2"
+
+
+def _manifests(point: Path) -> dict:
+    return {s: (point / s / "manifest.json").read_bytes() for s in STAGES}
+
+
+def _stages_ran(root: Path) -> dict:
+    log = json.loads((root / "run_log.json").read_text())
+    return {pid: sorted(s for s, t in p["stages"].items() if t is not None) for pid, p in log["points"].items()}
+
+
+def _num(v):
+    return float(v) if isinstance(v, str) else v  # artifacts write inf/nan as strings
+
+
+def test_every_point_is_a_full_run_and_the_rows_match_its_artifacts(swept):
+    tmp, _, root = swept
+    assert sorted(p.name for p in root.iterdir() if p.is_dir() and p.name != "plots") == IDS
+    assert _stages_ran(root) == {pid: sorted(STAGES) for pid in IDS}
+    summary = json.loads((root / "summary.json").read_text())
+    with open(root / "summary.csv", newline="") as f:
+        csv_rows = list(csv.DictReader(f))
+    assert [r["point"] for r in summary["rows"]] == [r["point"] for r in csv_rows] == IDS
+    for row, crow in zip(summary["rows"], csv_rows):
+        point = root / row["point"]
+        cfg = (point / "config.yaml").read_text()
+        assert f"name: {row['point']}" in cfg or f"name: '{row['point']}'" in cfg
+        model = json.loads((point / "identify" / "model.json").read_text())
+        result = json.loads((point / "tune" / "result.json").read_text())
+        report = json.loads((point / "evaluate" / "report.json").read_text())
+        assert row["status"] == "ok" and row["error"] is None
+        assert row["seed"] == result["ga"]["seed"] and row["simulate.payload_mass"] == json.loads(
+            (point / "simulate" / "summary.json").read_text())["beam"]["payload_mass"]
+        assert row["order"] == model["order"] and row["fit_percent"] == model["fit_percent"]
+        for opt in ("ga", "pso"):
+            for key in ("kp", "ki", "kd", "cost"):
+                assert _num(row[f"{opt}.{key}"]) == _num(result[opt][key])
+                assert float(crow[f"{opt}.{key}"]) == _num(result[opt][key])  # csv holds the exact float
+            assert row[f"{opt}.feasible"] is None  # this base's result.json records no feasibility
+            for plant in ("model", "fd"):
+                for m in ("stable", "rise_time", "overshoot_percent", "settling_time", "peak", "steady_state_error", "cost"):
+                    # summary.json writes non-finite numbers as the artifacts do ("inf", "nan")
+                    assert _num(row[f"{opt}.{plant}.{m}"]) == _num(report["controllers"][opt][plant][m]), (opt, plant, m)
+    stats = {(s["optimizer"], s["group"]["simulate.payload_mass"]): s for s in summary["statistics"]}
+    assert set(stats) == {(o, p) for o in ("ga", "pso") for p in (0.0, 0.02)}
+    costs = sorted(_num(r["ga.cost"]) for r in summary["rows"] if r["simulate.payload_mass"] == 0.02)
+    assert stats[("ga", 0.02)]["cost"]["median"] == pytest.approx((costs[0] + costs[1]) / 2, rel=1e-15)
+    assert {p.name for p in (root / "plots").iterdir()} >= {"cost_boxplot.png", "feasible_rate.png",
+                                                           "metrics_vs_payload.png", "cross_ga.png", "cross_pso.png"}
+    assert "| GA | 0.02 | 2 |" in (root / "report.md").read_text()
+
+
+def test_cross_evaluation_on_its_own_beam_reproduces_the_evaluate_stage(swept):
+    # the same loop and metrics as evaluate, without the intersample output rows: rounding only
+    _, _, root = swept
+    cross = json.loads((root / "cross.json").read_text())["entries"]
+    assert len(cross) == 4 * 2 * 2  # 4 controllers points x 2 optimisers x 2 distinct beams
+    for e in cross:
+        own = e["plant"] == "simulate.payload_mass=" + e["controller"].split("=")[-1]
+        if own:
+            rep = json.loads((root / e["controller"] / "evaluate" / "report.json").read_text())
+            fd = rep["controllers"][e["optimizer"]]["fd"]
+            for m in ("rise_time", "overshoot_percent", "settling_time", "peak", "cost"):
+                assert e[m] == pytest.approx(_num(fd[m]), rel=1e-9, abs=1e-12), m
+            assert e["stable"] == fd["stable"]
+    assert len(list(csv.DictReader((root / "cross.csv").read_text().splitlines()))) == 16
+
+
+def test_a_point_equals_flexid_run_alone(swept):
+    tmp, _, root = swept
+    pid = IDS[3]
+    res = _cli("run", str(root / pid / "config.yaml"), "--runs-dir", str(tmp / "alone"), "-q")
+    assert res.exit_code == 0, res.output
+    for stage, name in (("simulate", "summary.json"), ("simulate", "signals.mcap"), ("identify", "model.json"),
+                        ("tune", "result.json"), ("tune", "history.mcap"), ("evaluate", "report.json")):
+        assert (tmp / "alone" / pid / stage / name).read_bytes() == (root / pid / stage / name).read_bytes(), name
+
+
+def test_rerun_skips_every_point(swept, cluster):
+    tmp, path, root = swept
+    before = {pid: _manifests(root / pid) for pid in IDS}
+    summary = (root / "summary.json").read_bytes()
+    res = _cli("sweep", str(path), "--scheduler", cluster, "--runs-dir", str(tmp / "runs"))
+    assert res.exit_code == 0, res.output
+    assert "4 ok (0 ran, 4 up to date)" in res.output
+    assert _stages_ran(root) == {pid: [] for pid in IDS}
+    assert {pid: _manifests(root / pid) for pid in IDS} == before
+    assert (root / "summary.json").read_bytes() == summary
+
+
+def test_deleting_one_tune_folder_reruns_only_its_tune_and_evaluate(swept, cluster):
+    tmp, path, root = swept
+    before = {pid: _manifests(root / pid) for pid in IDS}
+    rows = json.loads((root / "summary.json").read_text())["rows"]
+    shutil.rmtree(root / IDS[1] / "tune")
+    res = _cli("sweep", str(path), "--scheduler", cluster, "--runs-dir", str(tmp / "runs"))
+    assert res.exit_code == 0, res.output
+    assert _stages_ran(root) == {pid: (["evaluate", "tune"] if pid == IDS[1] else []) for pid in IDS}
+    after = {pid: _manifests(root / pid) for pid in IDS}
+    for pid in IDS:
+        same = STAGES if pid != IDS[1] else ("simulate", "identify")
+        assert all(after[pid][s] == before[pid][s] for s in same)
+    assert json.loads((root / "summary.json").read_text())["rows"] == rows  # same seed, same numbers
+
+
+def test_one_worker_gives_the_same_rows(swept):
+    # the seed-2 half of the grid (two points, to keep the test short) on a new one-worker local
+    # cluster: its rows equal those the two-worker sweep computed for the same points, bit for bit
+    tmp, _, root = swept
+    path = _write(tmp, SWEEP.replace("seed: [1, 2]", "seed: [2]"), "half.yaml")
+    out = run_sweep(load_sweep(path), tmp / "one", workers=1, quiet=True)
+    assert out.exit_code == 0
+    rows = json.loads((out.root / "summary.json").read_text())["rows"]
+    assert [r["point"] for r in rows] == IDS[2:]
+    assert rows == json.loads((root / "summary.json").read_text())["rows"][2:]
+
+
+def test_a_point_with_an_invalid_value_fails_alone_with_its_message(swept, cluster):
+    # same sweep name: the valid point is the first sweep's, current, so it is skipped
+    tmp, _, root = swept
+    path = _write(tmp, "name: tiny2x2\nbase: ../base/tiny.yaml\ngrid:\n  seed: [1]\n"
+                       "  simulate.payload_mass: [0.0, -0.5]\n", "bad_point.yaml")
+    res = CliRunner().invoke(app, ["sweep", str(path), "--scheduler", cluster, "--runs-dir", str(tmp / "runs")],
+                             catch_exceptions=False)
+    assert res.exit_code == 2
+    assert "Traceback" not in res.output
+    assert "failed seed=1,simulate.payload_mass=-0.5" in res.output and "simulate.payload_mass: must be ≥ 0.0" in res.output
+    rows = {r["point"]: r for r in json.loads((root / "summary.json").read_text())["rows"]}
+    assert rows["seed=1,simulate.payload_mass=0.0"]["status"] == "ok"
+    bad = rows["seed=1,simulate.payload_mass=-0.5"]
+    assert bad["status"] == "failed" and "simulate.payload_mass: must be ≥ 0.0, got -0.5" in bad["error"]
+    assert bad["ga.cost"] is None and not (root / bad["point"] / "simulate").exists()
+    assert "## Failed points" in (root / "report.md").read_text()
