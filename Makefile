@@ -6,7 +6,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 RUNS   ?= runs
 
-.PHONY: all install test reproduce results bench mutants clean
+.PHONY: all install test reproduce results sweep bench mutants clean
 
 all: install
 
@@ -31,6 +31,10 @@ reproduce: $(STAMP)
 # the README's results section and docs/results/*.png, from the last `make reproduce`
 results: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python scripts/readme_results.py
+
+# GA vs PSO over 20 seeds on configs/recommended.yaml, on a local dask cluster (docs/sweep.md)
+sweep: $(STAMP)
+	MPLBACKEND=Agg $(BIN)/flexid sweep configs/sweeps/seeds.yaml --runs-dir $(RUNS)/sweeps
 
 bench: $(STAMP)
 	MPLBACKEND=Agg $(BIN)/python benchmarks/run_all.py

@@ -50,6 +50,8 @@ class PointOutcome:
     error: str | None
     stages: dict
     wall_time: float
+    #: CPU time of the worker process on the point, s (below wall_time when the machine is shared)
+    cpu_time: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -58,6 +60,8 @@ class SweepOutcome:
     points: list[PointOutcome]
     rows: list[dict]
     exit_code: int
+    #: wall time, s, of the phases: ``cluster`` (start or connect), ``points``, ``cross``, ``aggregate``; and ``workers``
+    timings: dict
 
 
 def run_point(config_path: str, runs_dir: str) -> PointOutcome:
@@ -74,7 +78,7 @@ def run_point(config_path: str, runs_dir: str) -> PointOutcome:
     from flexid.settings import load_config
     from flexid.stages import StageContext, pipeline
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     started = datetime.now(timezone.utc).isoformat(timespec="seconds")
     log = io.StringIO()
     stages: dict = {}
@@ -101,7 +105,7 @@ def run_point(config_path: str, runs_dir: str) -> PointOutcome:
     except OSError:
         pass
     return PointOutcome(id=pid, status="ok" if error is None else "failed", kind=kind, error=error,
-                        stages=stages, wall_time=wall)
+                        stages=stages, wall_time=wall, cpu_time=time.process_time() - c0)
 
 
 def materialise(sweep: Sweep, root: Path) -> dict[str, Path]:
@@ -178,16 +182,19 @@ def run_sweep(sweep: Sweep, runs_dir: Path, *, scheduler: str | None = None, wor
     todo = [p for p in sweep.points if p.error is None]
     cross: list[dict] | None = None
     t0 = time.perf_counter()
+    timings = {"cluster": 0.0, "points": 0.0, "cross": 0.0, "aggregate": 0.0, "workers": 0}
     if todo:
         from distributed import as_completed
 
         tty = sys.stderr.isatty() and not quiet
         client, cluster = _client(scheduler, workers, dashboard=tty)
+        timings["cluster"] = time.perf_counter() - t0
         try:
             if tty:
                 say(f"sweep: dask dashboard {client.dashboard_link}")
-            say(f"sweep {sweep.name}: {len(sweep.points)} points on "
-                f"{len(client.scheduler_info().get('workers', {}))} workers -> {root}")
+            timings["workers"] = len(client.scheduler_info().get("workers", {}))
+            say(f"sweep {sweep.name}: {len(sweep.points)} points on {timings['workers']} workers -> {root}")
+            t1 = time.perf_counter()
             futures = [client.submit(run_point, str(paths[p.id]), str(root), key=f"flexid-{sweep.name}-{p.id}", pure=False)
                        for p in todo]
             with progress(len(futures), "sweep points", quiet) as bar:
@@ -199,16 +206,21 @@ def run_sweep(sweep: Sweep, runs_dir: Path, *, scheduler: str | None = None, wor
                         res = PointOutcome(pid, "failed", "internal", one_line(f"{type(exc).__name__}: {exc}"), {}, 0.0)
                     outcomes[res.id] = res
                     bar.update(1)
+            timings["points"] = time.perf_counter() - t1
             if sweep.cross_evaluate:
+                t3 = time.perf_counter()
                 cross = _cross(client, sweep, root, outcomes)
+                timings["cross"] = time.perf_counter() - t3
         finally:
             client.close()
             if cluster is not None:
                 cluster.close()
-    wall = time.perf_counter() - t0
     ordered = [outcomes[p.id] for p in sweep.points]
+    t2 = time.perf_counter()
     rows = aggregate(sweep, root, ordered, cross)
-    _write_run_log(root, sweep, ordered, wall, scheduler, workers)
+    timings["aggregate"] = time.perf_counter() - t2
+    wall = time.perf_counter() - t0
+    _write_run_log(root, sweep, ordered, wall, scheduler, timings)
     failed = [o for o in ordered if o.status != "ok"]
     ran = sum(any(t is not None for t in o.stages.values()) for o in ordered if o.status == "ok")
     say(f"sweep {sweep.name}: {len(ordered) - len(failed)} ok ({ran} ran, {len(ordered) - len(failed) - ran} up to date), "
@@ -216,7 +228,7 @@ def run_sweep(sweep: Sweep, runs_dir: Path, *, scheduler: str | None = None, wor
     for o in failed:  # errors are printed even with --quiet
         print(f"  failed {o.id}: {o.error}", file=sys.stderr)
     code = 0 if not failed else (1 if any(o.kind == "internal" for o in failed) else 2)
-    return SweepOutcome(root=root, points=ordered, rows=rows, exit_code=code)
+    return SweepOutcome(root=root, points=ordered, rows=rows, exit_code=code, timings=timings)
 
 
 def _plant_label(sweep: Sweep, p: Point) -> str:
@@ -303,14 +315,15 @@ def _plots(root: Path, sweep: Sweep, rows: list[dict], cross: list[dict] | None)
 
 
 def _write_run_log(root: Path, sweep: Sweep, outcomes: list[PointOutcome], wall: float,
-                   scheduler: str | None, workers: int | None) -> None:
+                   scheduler: str | None, timings: dict) -> None:
     atomic_write_bytes(root / "run_log.json", to_json_bytes({
         "sweep": sweep.name,
         "finished_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "wall_time_s": round(wall, 3),
         "scheduler": scheduler or "local",
-        "workers": (workers or default_workers()) if scheduler is None else None,
-        "points": {o.id: {"status": o.status, "kind": o.kind, "error": o.error, "wall_time_s": round(o.wall_time, 3),
+        "workers": timings["workers"],
+        "phases_s": {k: round(timings[k], 3) for k in ("cluster", "points", "cross", "aggregate")},
+        "points": {o.id: {"status": o.status, "kind": o.kind, "error": o.error, "wall_time_s": round(o.wall_time, 3), "cpu_time_s": round(o.cpu_time, 3),
                           "stages": {s: (None if t is None else round(t, 3)) for s, t in o.stages.items()}}
                    for o in outcomes},
     }))
