@@ -137,6 +137,19 @@ def test_bad_sweep_files_are_config_errors(tmp_path, text, needle):
         load_sweep(path)
 
 
+def test_overrides_apply_to_every_point_and_stay_out_of_the_ids(tmp_path):
+    path = _write(tmp_path, "base: ../base/tiny.yaml\noverrides: {tune.optimizers: [ga, pso, de], tune.ga.generations: 3}\n"
+                            "grid: {seed: [1, 2]}\n", "ov.yaml")
+    sw = load_sweep(path)
+    assert [p.id for p in sw.points] == ["seed=1", "seed=2"]
+    for p in sw.points:
+        assert p.error is None and p.data["tune"]["optimizers"] == ["ga", "pso", "de"]
+        assert p.data["tune"]["ga"] == {"population": 8, "generations": 3}  # merged into the base's section
+    bad = _write(tmp_path, "base: ../base/tiny.yaml\noverrides: {tune.ga.generatons: 3}\ngrid: {seed: [1]}\n", "ov2.yaml")
+    with pytest.raises(ConfigError, match=re.escape("overrides.tune.ga.generatons: unknown config key 'generatons'")):
+        load_sweep(bad)
+
+
 def test_an_invalid_grid_value_fails_only_its_point(tmp_path):
     path = _write(tmp_path, "base: ../base/tiny.yaml\ngrid: {tune.ga.population: [8, 1]}\n", "pop.yaml")
     ok, bad = load_sweep(path).points

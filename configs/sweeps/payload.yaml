@@ -4,6 +4,8 @@
 # (cross.csv, cross.json, plots/cross_<optimizer>.png: rows = tuned on, columns = runs on).
 name: payload
 base: ../recommended.yaml
+overrides:
+  tune.optimizers: [ga, pso, de]
 grid:
   seed: [1, 2, 3, 4, 5]
   simulate.payload_mass: [0.0, 0.01, 0.02, 0.05]   # kg

@@ -5,6 +5,8 @@ A sweep file (DESIGN.md §2.1) is::
 
     name: payload                 # optional; default: the sweep file's stem
     base: ../recommended.yaml     # the config every point starts from, relative to this file
+    overrides:                    # optional: dotted config keys -> one value, for every point
+      tune.optimizers: [ga, pso, de]
     grid:                         # dotted config keys -> the values to try (the product is swept)
       seed: [1, 2, 3]
       simulate.payload_mass: [0.0, 0.02]
@@ -30,9 +32,9 @@ import yaml
 from pydantic import BaseModel
 
 from flexid.errors import ConfigError
-from flexid.settings import NAME_PATTERN, Config, parse_yaml, validate_config
+from flexid.settings import NAME_PATTERN, config_model, parse_yaml, validate_config
 
-SWEEP_KEYS = ("name", "base", "grid", "cross_evaluate")
+SWEEP_KEYS = ("name", "base", "overrides", "grid", "cross_evaluate")
 #: characters a point id keeps; everything else becomes "_"
 _UNSAFE = re.compile(r"[^A-Za-z0-9_.,=+-]")
 #: longest point id (one path component; file systems allow 255 bytes)
@@ -73,6 +75,7 @@ class Sweep:
     path: Path
     name: str
     base: Path
+    overrides: dict
     grid: dict
     cross_evaluate: bool
     points: tuple[Point, ...]
@@ -108,7 +111,7 @@ def _model_of(annotation: Any) -> list[type[BaseModel]] | None:
     return []
 
 
-def check_key(key: str, source: str) -> None:
+def check_key(key: str, source: str, section: str = "grid") -> None:
     """Raise :class:`ConfigError` unless ``key`` (dotted) names a config key.
 
     Parameters
@@ -119,8 +122,8 @@ def check_key(key: str, source: str) -> None:
         The sweep file, for the message.
     """
     if key == "name":
-        raise ConfigError(f"{source}: grid.name: the sweep names each point's run itself; 'name' cannot be swept")
-    models: list[type[BaseModel]] | None = [Config]
+        raise ConfigError(f"{source}: {section}.name: the sweep names each point's run itself; 'name' cannot be set")
+    models: list[type[BaseModel]] | None = [config_model()]
     done: list[str] = []
     for part in key.split("."):
         if models is None:  # inside a free mapping (e.g. tune.variants): any key
@@ -132,12 +135,12 @@ def check_key(key: str, source: str) -> None:
             where = ".".join(done) or "the top level"
             allowed = ", ".join(sorted(fields)) or "none (it is a value, not a section)"
             raise ConfigError(
-                f"{source}: grid.{key}: unknown config key '{part}' in {where} (allowed: {allowed})"
+                f"{source}: {section}.{key}: unknown config key '{part}' in {where} (allowed: {allowed})"
             )
         done.append(part)
         models = _model_of(fields[part].annotation)
         if models == [] and len(done) < len(key.split(".")):
-            raise ConfigError(f"{source}: grid.{key}: '{'.'.join(done)}' is a value, not a section")
+            raise ConfigError(f"{source}: {section}.{key}: '{'.'.join(done)}' is a value, not a section")
 
 
 def set_dotted(data: dict, key: str, value: Any) -> dict:
@@ -264,6 +267,15 @@ def load_sweep(path: str | Path) -> Sweep:
     if not isinstance(cross, bool):
         raise ConfigError(f"{path}: cross_evaluate: must be true or false, got {cross!r}")
     grid = _check_grid(doc.get("grid"), str(path))
+    overrides = doc.get("overrides") or {}
+    if not isinstance(overrides, dict):
+        raise ConfigError(f"{path}: overrides: must be a mapping of dotted config keys to one value each")
+    for key in overrides:
+        if not isinstance(key, str):
+            raise ConfigError(f"{path}: overrides: keys must be dotted config keys, got {key!r}")
+        check_key(key, str(path), "overrides")
+        if key in grid:
+            raise ConfigError(f"{path}: overrides.{key}: also a grid key; give it in one place")
     base = (path.parent / base_rel)
     try:
         base_text = base.read_text(encoding="utf-8")
@@ -276,6 +288,10 @@ def load_sweep(path: str | Path) -> Sweep:
         base_data = {}
     if not isinstance(base_data, dict):
         raise ConfigError(f"{base}: the top level must be a mapping of keys, got {type(base_data).__name__}")
-    validate_config({**base_data, "name": name}, str(base))  # a broken base fails the sweep, not every point
-    points = point_configs(base_data, grid, str(base))
-    return Sweep(path=path, name=name, base=base, grid=grid, cross_evaluate=cross, points=tuple(points))
+    for key, value in overrides.items():
+        base_data = set_dotted(base_data, key, value)
+    where = f"{base} with the overrides of {path}" if overrides else str(base)
+    validate_config({**base_data, "name": name}, where)  # a broken base fails the sweep, not every point
+    points = point_configs(base_data, grid, where)
+    return Sweep(path=path, name=name, base=base, overrides=overrides, grid=grid, cross_evaluate=cross,
+                 points=tuple(points))

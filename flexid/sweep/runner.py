@@ -269,7 +269,8 @@ def aggregate(sweep: Sweep, root: Path, outcomes: list[PointOutcome], cross: lis
     rows = agg.complete(rows, cols)
     stats = agg.statistics(rows, sweep.keys)
     figures = _plots(root, sweep, rows, cross)
-    doc = {"sweep": sweep.name, "base": sweep.base.name, "grid": sweep.grid, "columns": cols, "rows": rows,
+    doc = {"sweep": sweep.name, "base": sweep.base.name, "overrides": sweep.overrides, "grid": sweep.grid,
+           "columns": cols, "rows": rows,
            "failed": [{"point": r["point"], "error": r["error"]} for r in rows if r["status"] != "ok"],
            "statistics": stats}
     atomic_write_bytes(root / "summary.json", to_json_bytes(doc))
