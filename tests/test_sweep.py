@@ -119,6 +119,12 @@ def test_unknown_dotted_key_exits_2_naming_the_sweep_file_and_key(tmp_path, grid
     assert not (tmp_path / "out").exists()  # nothing written
 
 
+def test_workers_with_a_scheduler_is_a_usage_error(tmp_path):
+    res = _cli("sweep", str(_write(tmp_path)), "--scheduler", "tcp://127.0.0.1:1", "--workers", "2",
+               "--runs-dir", str(tmp_path / "out"))
+    assert res.exit_code == 2 and "--workers sizes the local cluster" in res.output
+
+
 def test_known_keys_inside_sections_and_free_mappings_pass():
     for key in ("seed", "simulate.torque.amplitude", "tune.bounds.kp", "tune.ga.population", "evaluate.disturbance.gain"):
         sweep_grid.check_key(key, "s.yaml")

@@ -15,6 +15,7 @@ matplotlib.use("Agg")
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
+from flexid.plots.style import optimizer_color, optimizer_label  # noqa: E402
 from flexid.sweep.grid import format_value  # noqa: E402
 
 FIGSIZE = (6.4, 3.6)
@@ -39,17 +40,21 @@ def cost_boxplot(rows: Sequence[Mapping], optimizers: Sequence[str], group_keys:
     groups: dict[str, list[Mapping]] = {}
     for r in rows:
         groups.setdefault(",".join(f"{k}={format_value(r.get(k))}" for k in group_keys), []).append(r)
-    data, labels = [], []
+    data, labels, colors = [], [], []
     short, keys = _short(list(groups))
     for g, members in zip(short, groups.values()):
         for opt in optimizers:
             data.append(_finite(m.get(f"{opt}.cost") for m in members))
-            labels.append(opt.upper() + (f"\n{g}" if g else ""))
+            labels.append(optimizer_label(opt) + (f"\n{g}" if g else ""))
+            colors.append(optimizer_color(opt))
     if not any(data):
         return None
     fig = Figure(figsize=(max(FIGSIZE[0], 0.9 * len(data)), FIGSIZE[1]))
     ax = fig.subplots()
-    ax.boxplot([d if d else [np.nan] for d in data], showfliers=True)
+    parts = ax.boxplot([d if d else [np.nan] for d in data], showfliers=True)
+    for box, median, c in zip(parts["boxes"], parts["medians"], colors):
+        box.set_color(c)
+        median.set_color(c)
     ax.set_xticks(range(1, len(labels) + 1), labels, fontsize=8)
     flat = [v for d in data for v in d]
     if flat and min(flat) > 0 and max(flat) / min(flat) > 100:
@@ -66,7 +71,7 @@ def cost_boxplot(rows: Sequence[Mapping], optimizers: Sequence[str], group_keys:
 def feasible_rate(rows: Sequence[Mapping], optimizers: Sequence[str]) -> Figure | None:
     """Share of points with a feasible controller per optimiser (``feasible`` of result.json);
     where no point records feasibility, the share stable on the FD beam instead (the bar says which)."""
-    rates, labels = [], []
+    rates, labels, colors = [], [], []
     for opt in optimizers:
         feas = [r.get(f"{opt}.feasible") for r in rows if isinstance(r.get(f"{opt}.feasible"), bool)]
         what = "feasible"
@@ -75,12 +80,13 @@ def feasible_rate(rows: Sequence[Mapping], optimizers: Sequence[str]) -> Figure 
             what = "stable on FD"
         if feas:
             rates.append(sum(feas) / len(feas))
-            labels.append(f"{opt.upper()}\n{what} ({sum(feas)}/{len(feas)})")
+            labels.append(f"{optimizer_label(opt)}\n{what} ({sum(feas)}/{len(feas)})")
+            colors.append(optimizer_color(opt))
     if not rates:
         return None
     fig = Figure(figsize=FIGSIZE)
     ax = fig.subplots()
-    ax.bar(range(len(rates)), rates, color="tab:blue")
+    ax.bar(range(len(rates)), rates, color=colors)
     ax.set_xticks(range(len(rates)), labels, fontsize=8)
     ax.set_ylim(0, 1.05)
     ax.set_ylabel("share of points")
@@ -112,7 +118,8 @@ def metrics_against(rows: Sequence[Mapping], optimizers: Sequence[str], key: str
                     lo.append(np.median(v) - min(v))
                     hi.append(max(v) - np.median(v))
             if xv:
-                ax.errorbar(xv, med, yerr=[lo, hi], marker="o", capsize=3, label=opt.upper())
+                ax.errorbar(xv, med, yerr=[lo, hi], marker="o", capsize=3, label=optimizer_label(opt),
+                            color=optimizer_color(opt))
         ax.set_ylabel(label, fontsize=8)
         ax.grid(True, alpha=0.3)
     axes[0].legend(fontsize=8)
@@ -143,6 +150,6 @@ def cross_heatmap(tuned: Sequence[str], run: Sequence[str], median: np.ndarray, 
     ax.set_yticks(range(len(tuned)), tuned_s, fontsize=8)
     ax.set_xlabel("runs on (FD beam)" + (f": {run_k}" if run_k else ""))
     ax.set_ylabel("tuned on" + (f": {tuned_k}" if tuned_k else ""))
-    ax.set_title(f"{optimizer.upper()}: cross-evaluation (text: stable share)", y=1.0)
+    ax.set_title(f"{optimizer_label(optimizer)}: cross-evaluation (text: stable share)", y=1.0)
     fig.subplots_adjust(left=0.2, right=0.88, bottom=0.2, top=0.9)
     return fig

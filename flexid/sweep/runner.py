@@ -171,6 +171,8 @@ def run_sweep(sweep: Sweep, runs_dir: Path, *, scheduler: str | None = None, wor
     """
     from flexid.progress import progress
 
+    if scheduler and workers:
+        raise UserError("--workers sizes the local cluster; with --scheduler the cluster's own workers run the points")
     say = (lambda *_: None) if quiet else echo
     root = (Path(runs_dir) / sweep.name).resolve()
     paths = materialise(sweep, root)
