@@ -181,7 +181,9 @@ def test_rows_read_whatever_optimisers_result_json_holds():
     row = agg.point_row({"seed": 1}, "seed=1", "ok", None, {"order": 4, "fit_percent": 90.0}, result, report)
     cols = agg.columns([row], ["seed"])
     assert cols[:6] == ["point", "seed", "status", "error", "order", "fit_percent"]
-    assert cols[6:12] == ["de.kp", "de.ki", "de.kd", "de.b", "de.cost", "de.feasible"]
+    assert cols[6:10] == ["ga.kp", "ga.ki", "ga.kd", "ga.cost"]  # registry order: GA, PSO, DE
+    i = cols.index("de.kp")
+    assert cols[i:i + 6] == ["de.kp", "de.ki", "de.kd", "de.b", "de.cost", "de.feasible"] and i > cols.index("ga.fd.cost")
     assert "bounds.kp" not in cols and "ga.b" not in cols and "ga.fd.rise_time" in cols and "ga.model.cost" not in cols
     full = agg.complete([row], cols)[0]
     assert full["de.cost"] == math.inf and full["de.feasible"] is False and full["ga.feasible"] is None

@@ -245,16 +245,27 @@ def _cross(client, sweep: Sweep, root: Path, outcomes: dict) -> list[dict]:
     ok = [p for p in sweep.points if outcomes[p.id].status == "ok"]
     plants: dict[bytes, tuple[str, dict]] = {}
     label_of: dict[str, str] = {}
+    reports: dict[str, dict] = {}
     for p in ok:
         summary = _read_json(root / p.id / "simulate" / "summary.json")
+        report = _read_json(root / p.id / "evaluate" / "report.json")
+        if not isinstance(summary, dict) or not isinstance(report, dict):
+            continue
         key = plant_key(summary)
         if key not in plants:
             plants[key] = (_plant_label(sweep, p), summary)
         label_of[p.id] = plants[key][0]
+        reports[p.id] = report
     plant_list = list(plants.values())
-    futures = [client.submit(cross_point, p.id, label_of[p.id], _read_json(root / p.id / "evaluate" / "report.json"),
-                             plant_list, pure=False) for p in ok]
-    return [entry for fut in futures for entry in fut.result()]
+    futures = {pid: client.submit(cross_point, pid, label_of[pid], report, plant_list, pure=False)
+               for pid, report in reports.items()}
+    entries: list[dict] = []
+    for pid, fut in futures.items():
+        try:
+            entries.extend(fut.result())
+        except Exception as exc:  # one point's documents the cross table cannot use: the rest still count
+            print(f"warning: cross-evaluation of {pid} failed: {one_line(f'{type(exc).__name__}: {exc}')}", file=sys.stderr)
+    return entries
 
 
 def aggregate(sweep: Sweep, root: Path, outcomes: list[PointOutcome], cross: list[dict] | None = None) -> list[dict]:
@@ -304,14 +315,14 @@ def _plots(root: Path, sweep: Sweep, rows: list[dict], cross: list[dict] | None)
     ok = [r for r in rows if r["status"] == "ok"]
     if not ok:
         return out
-    opts = sorted({c.split(".")[0] for c in rows[0] if c.endswith(".cost") and c.count(".") == 1})
+    opts = agg.optimizers_of(rows[:1])
     groups = agg.group_keys(sweep.keys)
     save("cost_boxplot.png", plots.cost_boxplot(ok, opts, groups))
     save("feasible_rate.png", plots.feasible_rate(ok, opts))
     if "simulate.payload_mass" in sweep.grid:
         save("metrics_vs_payload.png", plots.metrics_against(ok, opts, "simulate.payload_mass", "payload mass, kg"))
     if cross:
-        for opt in sorted({c["optimizer"] for c in cross}):
+        for opt in agg.optimizer_order(c["optimizer"] for c in cross):
             tuned, run, med, stab = agg.cross_matrix(cross, opt)
             save(f"cross_{opt}.png", plots.cross_heatmap(tuned, run, med, stab, opt))
     return out

@@ -15,6 +15,7 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
+from flexid.optim import OPTIMIZERS
 from flexid.store.artifacts import from_json_float
 from flexid.sweep.grid import format_value
 
@@ -26,11 +27,23 @@ METRICS = ("stable", "rise_time", "overshoot_percent", "settling_time", "peak", 
 PLANTS = ("model", "fd")
 
 
+def optimizer_order(names: Iterable[str]) -> list[str]:
+    """Optimiser names in the registry's order (GA, PSO, DE, ...), unregistered ones after, sorted."""
+    names = set(names)
+    known = [n for n in OPTIMIZERS.names() if n in names]
+    return known + sorted(names - set(known))
+
+
 def optimizers_in(result: Mapping | None) -> list[str]:
-    """The optimisers of a ``result.json``: top-level entries with gains and a cost, sorted."""
+    """The optimisers of a ``result.json``: top-level entries with gains and a cost (registry order)."""
     if not result:
         return []
-    return sorted(k for k, v in result.items() if isinstance(v, Mapping) and {"kp", "ki", "kd", "cost"} <= v.keys())
+    return optimizer_order(k for k, v in result.items() if isinstance(v, Mapping) and {"kp", "ki", "kd", "cost"} <= v.keys())
+
+
+def optimizers_of(rows: Iterable[Mapping]) -> list[str]:
+    """The optimisers that have a ``<opt>.cost`` column in any of ``rows`` (registry order)."""
+    return optimizer_order({c.split(".")[0] for r in rows for c in r if c.endswith(".cost") and c.count(".") == 1})
 
 
 def _num(v: Any) -> float | None:
@@ -75,12 +88,12 @@ def point_row(values: Mapping, point: str, status: str, error: str | None,
 
 
 def columns(rows: Iterable[Mapping], grid_keys: list[str]) -> list[str]:
-    """Column order: point, grid keys, status, error, order, fit %, then per optimiser (sorted)
+    """Column order: point, grid keys, status, error, order, fit %, then per optimiser (registry order)
     gains, cost, feasible and the step metrics per plant (model, fd, then others sorted)."""
     rows = list(rows)
     present = set().union(*(r.keys() for r in rows)) if rows else set()
     cols = ["point", *grid_keys, "status", "error", "order", "fit_percent"]
-    opts = sorted({c.split(".")[0] for c in present if c.endswith(".cost") and c.count(".") == 1})
+    opts = optimizers_of([dict.fromkeys(present)])
     for opt in opts:
         cols += [f"{opt}.{g}" for g in GAINS if f"{opt}.{g}" in present]
         cols += [f"{opt}.cost", f"{opt}.feasible"]
@@ -165,7 +178,7 @@ def statistics(rows: list[Mapping], grid_keys: list[str]) -> list[dict]:
     """
     ok = [r for r in rows if r.get("status") == "ok"]
     gkeys = group_keys(grid_keys)
-    opts = sorted({c.split(".")[0] for r in ok for c in r if c.endswith(".cost") and c.count(".") == 1})
+    opts = optimizers_of(ok)
     groups: dict[str, tuple[dict, list]] = {}
     for r in ok:
         g = {k: r.get(k) for k in gkeys}
@@ -190,7 +203,7 @@ def render_report(name: str, grid: Mapping, rows: list[Mapping], stats: list[dic
     """``report.md`` of a sweep: points, failures, and per optimiser the median and spread."""
     ok = sum(r.get("status") == "ok" for r in rows)
     lines = [f"# Sweep `{name}`", ""]
-    lines.append(f"{len(rows)} points ({ok} ok, {len(rows) - ok} failed) over "
+    lines.append(f"{len(rows)} point{'s' if len(rows) != 1 else ''} ({ok} ok, {len(rows) - ok} failed) over "
                  + " × ".join(f"`{k}` ({len(v)})" for k, v in grid.items()) + ".")
     lines += ["", "Spreads are over the ok points of each group: median, interquartile range "
               "(q1–q3, linear interpolation) and min–max of the finite values; `non-finite` counts "
@@ -257,7 +270,7 @@ def cross_matrix(cross: list[Mapping], optimizer: str, value: str = "cost") -> t
 
 def cross_table_md(cross: list[Mapping]) -> list[str]:
     lines: list[str] = []
-    for opt in sorted({c["optimizer"] for c in cross}):
+    for opt in optimizer_order(c["optimizer"] for c in cross):
         tuned, run, med, stab = cross_matrix(cross, opt)
         lines += [f"**{opt.upper()}** (stable share, median cost)", "",
                   "| tuned on \\ runs on | " + " | ".join(f"`{p}`" for p in run) + " |", "|" + "---|" * (len(run) + 1)]
