@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 import re
 import shutil
 from pathlib import Path
@@ -125,6 +124,16 @@ def test_workers_with_a_scheduler_is_a_usage_error(tmp_path):
     assert res.exit_code == 2 and "--workers sizes the local cluster" in res.output
 
 
+def test_a_sweep_folder_in_use_exits_2_before_anything_runs(tmp_path):
+    from flexid.store.artifacts import RunFolder
+
+    path = _write(tmp_path)
+    with RunFolder(tmp_path / "out", "tiny2x2", path, default_runs_dir=False).lock(0.0):  # another sweep
+        res = _cli("sweep", str(path), "--runs-dir", str(tmp_path / "out"))
+    assert res.exit_code == 2 and "in use" in res.output and "Traceback" not in res.output
+    assert not any(p.is_dir() for p in (tmp_path / "out" / "tiny2x2").iterdir())  # no point folder
+
+
 def test_known_keys_inside_sections_and_free_mappings_pass():
     for key in ("seed", "simulate.torque.amplitude", "tune.bounds.kp", "tune.ga.population", "evaluate.disturbance.gain"):
         sweep_grid.check_key(key, "s.yaml")
@@ -167,15 +176,16 @@ def test_an_invalid_grid_value_fails_only_its_point(tmp_path):
 
 def test_spread_matches_hand_computed_quartiles():
     # linear interpolation on the sorted finite values 1, 2, 3, 4: positions 0.75, 1.5, 2.25
+    # null is how the artifacts write a non-finite value: it counts as one, not as a sample
     s = agg.spread([4.0, 1.0, float("inf"), 3.0, 2.0, None])
     assert (s["median"], s["q1"], s["q3"], s["iqr"], s["min"], s["max"]) == (2.5, 1.75, 3.25, 1.5, 1.0, 4.0)
-    assert (s["n"], s["non_finite"]) == (5, 1)
+    assert (s["n"], s["non_finite"]) == (6, 2)
     assert agg.rate([True, False, None, True]) == {"n": 3, "true": 2, "rate": 2 / 3}
 
 
 def test_rows_read_whatever_optimisers_result_json_holds():
     result = {"bounds": {"kp": [0, 1], "ki": [0, 1], "kd": [0, 1]}, "a": [0.1], "b": [0.2],
-              "de": {"kp": 1.0, "ki": 2.0, "kd": 3.0, "b": 0.5, "cost": "inf", "feasible": False},
+              "de": {"kp": 1.0, "ki": 2.0, "kd": 3.0, "b": 0.5, "cost": None, "feasible": False},
               "ga": {"kp": 0.1, "ki": 0.2, "kd": 0.3, "cost": 0.01}}
     report = {"controllers": {"ga": {"gains": {}, "fd": {"stable": True, "rise_time": 0.5, "cost": 0.02}}}}
     row = agg.point_row({"seed": 1}, "seed=1", "ok", None, {"order": 4, "fit_percent": 90.0}, result, report)
@@ -186,11 +196,12 @@ def test_rows_read_whatever_optimisers_result_json_holds():
     assert cols[i:i + 6] == ["de.kp", "de.ki", "de.kd", "de.b", "de.cost", "de.feasible"] and i > cols.index("ga.fd.cost")
     assert "bounds.kp" not in cols and "ga.b" not in cols and "ga.fd.rise_time" in cols and "ga.model.cost" not in cols
     full = agg.complete([row], cols)[0]
-    assert full["de.cost"] == math.inf and full["de.feasible"] is False and full["ga.feasible"] is None
+    assert full["de.cost"] is None and full["de.feasible"] is False and full["ga.feasible"] is None
     assert full["ga.fd.rise_time"] == 0.5 and full["ga.fd.peak"] is None
     text = agg.to_csv([full], cols)
     back = list(csv.DictReader(text.splitlines()))[0]
-    assert back["de.cost"] == "inf" and back["ga.feasible"] == "" and float(back["ga.kp"]) == 0.1
+    assert back["de.cost"] == "" and back["de.feasible"] == "false" and back["ga.feasible"] == ""
+    assert float(back["ga.kp"]) == 0.1
 
 
 def test_an_internal_failure_is_recorded_with_its_traceback_in_the_point_log(tmp_path, monkeypatch):
@@ -243,7 +254,7 @@ def _stages_ran(root: Path) -> dict:
 
 
 def _num(v):
-    return float(v) if isinstance(v, str) else v  # artifacts write inf/nan as strings
+    return float(v) if isinstance(v, str) else v
 
 
 def test_every_point_is_a_full_run_and_the_rows_match_its_artifacts(swept):
@@ -272,7 +283,7 @@ def test_every_point_is_a_full_run_and_the_rows_match_its_artifacts(swept):
             assert row[f"{opt}.feasible"] is None  # this base's result.json records no feasibility
             for plant in ("model", "fd"):
                 for m in ("stable", "rise_time", "overshoot_percent", "settling_time", "peak", "steady_state_error", "cost"):
-                    # summary.json writes non-finite numbers as the artifacts do ("inf", "nan")
+                    # summary.json writes non-finite numbers as the artifacts do (null)
                     assert _num(row[f"{opt}.{plant}.{m}"]) == _num(report["controllers"][opt][plant][m]), (opt, plant, m)
     stats = {(s["optimizer"], s["group"]["simulate.payload_mass"]): s for s in summary["statistics"]}
     assert set(stats) == {(o, p) for o in ("ga", "pso") for p in (0.0, 0.02)}
@@ -357,10 +368,10 @@ def test_a_point_with_an_invalid_value_fails_alone_with_its_message(swept, clust
                              catch_exceptions=False)
     assert res.exit_code == 2
     assert "Traceback" not in res.output
-    assert "failed seed=1,simulate.payload_mass=-0.5" in res.output and "simulate.payload_mass: must be ≥ 0.0" in res.output
+    assert re.search(r"failed seed=1,simulate\.payload_mass=-0\.5: .*simulate\.payload_mass: must be ≥ 0", res.output)
     rows = {r["point"]: r for r in json.loads((root / "summary.json").read_text())["rows"]}
     assert rows["seed=1,simulate.payload_mass=0.0"]["status"] == "ok"
     bad = rows["seed=1,simulate.payload_mass=-0.5"]
-    assert bad["status"] == "failed" and "simulate.payload_mass: must be ≥ 0.0, got -0.5" in bad["error"]
+    assert bad["status"] == "failed" and re.search(r"simulate\.payload_mass: must be ≥ 0(\.0)?, got -0\.5$", bad["error"])
     assert bad["ga.cost"] is None and not (root / bad["point"] / "simulate").exists()
     assert "## Failed points" in (root / "report.md").read_text()

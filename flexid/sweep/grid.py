@@ -32,13 +32,13 @@ import yaml
 from pydantic import BaseModel
 
 from flexid.errors import ConfigError
-from flexid.settings import NAME_PATTERN, config_model, parse_yaml, validate_config
+from flexid.settings import NAME_MAX_LENGTH, NAME_PATTERN, config_model, parse_yaml, validate_config
 
 SWEEP_KEYS = ("name", "base", "overrides", "grid", "cross_evaluate")
 #: characters a point id keeps; everything else becomes "_"
 _UNSAFE = re.compile(r"[^A-Za-z0-9_.,=+-]")
-#: longest point id (one path component; file systems allow 255 bytes)
-MAX_ID = 150
+#: longest point id (it is the point's run name)
+MAX_ID = NAME_MAX_LENGTH
 
 
 @dataclass(frozen=True)

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 
-from flexid.store.artifacts import atomic_write_bytes, to_json_bytes
+from flexid.store.artifacts import RunFolder, atomic_write_bytes, to_json_bytes
 from flexid.errors import UserError
 from flexid.sweep.cross import CROSS_METRICS
 from flexid.sweep.grid import Point, Sweep, format_value, one_line
@@ -74,7 +74,6 @@ def run_point(config_path: str, runs_dir: str) -> PointOutcome:
     runs_dir : str
         The sweep folder (the point's run folder is ``runs_dir/<name>``).
     """
-    from flexid.store.artifacts import RunFolder
     from flexid.settings import load_config
     from flexid.stages import StageContext, pipeline
 
@@ -89,7 +88,10 @@ def run_point(config_path: str, runs_dir: str) -> PointOutcome:
         pid = config.name
         run = RunFolder(Path(runs_dir), config.name, Path(config_path), default_runs_dir=False)
         ctx = StageContext(config=config, config_text=text, run=run, quiet=True)
-        with contextlib.redirect_stderr(log):  # stage warnings go to the point's log, not the console
+        # as `flexid run`: hold the point's run folder, repair what a killed run left, then run
+        with run.lock(0.0), contextlib.redirect_stderr(log):  # stage warnings go to the point's log
+            for line in run.recover():
+                log.write(f"note: {line}\n")
             stages = pipeline.run(ctx)
     except (UserError, OSError) as exc:
         kind, error = "input", one_line(exc)
@@ -175,6 +177,14 @@ def run_sweep(sweep: Sweep, runs_dir: Path, *, scheduler: str | None = None, wor
         raise UserError("--workers sizes the local cluster; with --scheduler the cluster's own workers run the points")
     say = (lambda *_: None) if quiet else echo
     root = (Path(runs_dir) / sweep.name).resolve()
+    # one sweep at a time in a sweep folder (the points' own folders are locked by their runs)
+    with RunFolder(root.parent, sweep.name, sweep.path, default_runs_dir=False).lock(0.0):
+        return _run_locked(sweep, root, scheduler, workers, quiet, say)
+
+
+def _run_locked(sweep: Sweep, root: Path, scheduler: str | None, workers: int | None, quiet: bool, say) -> SweepOutcome:
+    from flexid.progress import progress
+
     paths = materialise(sweep, root)
     outcomes: dict[str, PointOutcome] = {}
     for p in sweep.points:

@@ -47,7 +47,7 @@ def optimizers_of(rows: Iterable[Mapping]) -> list[str]:
 
 
 def _num(v: Any) -> float | None:
-    """A JSON number or the "inf"/"nan" strings of the artifacts as float; None stays None."""
+    """A JSON number of an artifact as float; null (a non-finite value, or absent) stays None."""
     if v is None or isinstance(v, bool):
         return v
     return from_json_float(v)
@@ -121,7 +121,7 @@ def _csv_cell(v: Any) -> str:
 
 
 def to_csv(rows: list[Mapping], cols: list[str]) -> str:
-    """CSV text: header = column names; empty cell = null; non-finite as inf / nan; floats exact (repr)."""
+    """CSV text: header = column names; empty cell = null (the artifacts' non-finite values); floats exact (repr)."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(cols)
@@ -131,12 +131,13 @@ def to_csv(rows: list[Mapping], cols: list[str]) -> str:
 
 
 def spread(values: Iterable[Any]) -> dict:
-    """Median, quartiles, min and max of the finite values; counts of all and of non-finite ones.
+    """Median, quartiles, min and max of the finite values; counts of all and of the others.
 
-    Quartiles by linear interpolation (numpy's default, as MATLAB's ``prctile`` is not): with
-    fewer than 2 finite values the quartiles are the value itself.
+    ``non_finite`` counts null (the artifacts' non-finite values: an unstable loop's cost, a
+    response that never settles), inf and nan. Quartiles by linear interpolation (numpy's
+    default; MATLAB's ``prctile`` differs): with one finite value they are the value itself.
     """
-    vals = [float(v) for v in values if v is not None and not isinstance(v, bool)]
+    vals = [np.nan if v is None else float(v) for v in values if not isinstance(v, bool)]
     finite = np.array([v for v in vals if np.isfinite(v)], dtype=float)
     out: dict = {"n": len(vals), "non_finite": len(vals) - int(finite.size)}
     if finite.size:
@@ -207,7 +208,7 @@ def render_report(name: str, grid: Mapping, rows: list[Mapping], stats: list[dic
                  + " × ".join(f"`{k}` ({len(v)})" for k, v in grid.items()) + ".")
     lines += ["", "Spreads are over the ok points of each group: median, interquartile range "
               "(q1–q3, linear interpolation) and min–max of the finite values; `non-finite` counts "
-              "unstable loops (cost +inf).", ""]
+              "the others (null in the artifacts: e.g. an unstable loop's cost).", ""]
     gk = list(stats[0]["group"]) if stats else []
     head = ["optimizer", *gk, "points", "cost median", "cost q1–q3", "cost min–max", "non-finite",
             "feasible", "FD stable", "FD overshoot % median (q1–q3)", "FD settling s median (q1–q3)"]
