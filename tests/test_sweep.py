@@ -348,15 +348,16 @@ def test_deleting_one_tune_folder_reruns_only_its_tune_and_evaluate(swept, clust
 
 
 def test_one_worker_gives_the_same_rows(swept):
-    # the seed-2 half of the grid (two points, to keep the test short) on a new one-worker local
-    # cluster: its rows equal those the two-worker sweep computed for the same points, bit for bit
+    # one point of the grid (to keep the test short; in the two-worker sweep each worker already
+    # ran two points in turn) on run_sweep's own one-worker local cluster: its row equals the one
+    # the two-worker sweep computed for the same point, bit for bit
     tmp, _, root = swept
-    path = _write(tmp, SWEEP.replace("seed: [1, 2]", "seed: [2]"), "half.yaml")
+    path = _write(tmp, SWEEP.replace("seed: [1, 2]", "seed: [2]").replace("[0.0, 0.02]", "[0.02]"), "one.yaml")
     out = run_sweep(load_sweep(path), tmp / "one", workers=1, quiet=True)
-    assert out.exit_code == 0
+    assert out.exit_code == 0 and out.timings["workers"] == 1
     rows = json.loads((out.root / "summary.json").read_text())["rows"]
-    assert [r["point"] for r in rows] == IDS[2:]
-    assert rows == json.loads((root / "summary.json").read_text())["rows"][2:]
+    assert [r["point"] for r in rows] == IDS[3:]
+    assert rows == json.loads((root / "summary.json").read_text())["rows"][3:]
 
 
 def test_a_point_with_an_invalid_value_fails_alone_with_its_message(swept, cluster):
