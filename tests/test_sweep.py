@@ -295,7 +295,7 @@ def test_every_point_is_a_full_run_and_the_rows_match_its_artifacts(swept):
 
 
 def test_cross_evaluation_on_its_own_beam_reproduces_the_evaluate_stage(swept):
-    # the same loop and metrics as evaluate, without the intersample output rows: rounding only
+    # the evaluate stage's own numerics on the same beam and gains: equal to the last bit
     _, _, root = swept
     cross = json.loads((root / "cross.json").read_text())["entries"]
     assert len(cross) == 4 * 2 * 2  # 4 controllers points x 2 optimisers x 2 distinct beams
@@ -304,9 +304,10 @@ def test_cross_evaluation_on_its_own_beam_reproduces_the_evaluate_stage(swept):
         if own:
             rep = json.loads((root / e["controller"] / "evaluate" / "report.json").read_text())
             fd = rep["controllers"][e["optimizer"]]["fd"]
-            for m in ("rise_time", "overshoot_percent", "settling_time", "peak", "cost"):
-                assert e[m] == pytest.approx(_num(fd[m]), rel=1e-9, abs=1e-12), m
-            assert e["stable"] == fd["stable"]
+            for m in ("rise_time", "overshoot_percent", "settling_time", "peak", "cost", "spectral_radius", "stable"):
+                assert e[m] == fd[m], m
+    other = [e for e in cross if e["plant"] != "simulate.payload_mass=" + e["controller"].split("=")[-1]]
+    assert len(other) == 8 and all(e["error"] is None and e["cost"] is not None for e in other)
     assert len(list(csv.DictReader((root / "cross.csv").read_text().splitlines()))) == 16
 
 

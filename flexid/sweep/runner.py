@@ -267,7 +267,7 @@ def _cross(client, sweep: Sweep, root: Path, outcomes: dict) -> list[dict]:
         label_of[p.id] = plants[key][0]
         reports[p.id] = report
     plant_list = list(plants.values())
-    futures = {pid: client.submit(cross_point, pid, label_of[pid], report, plant_list, pure=False)
+    futures = {pid: client.submit(cross_point, pid, label_of[pid], report, str(root / pid / CONFIG), plant_list, pure=False)
                for pid, report in reports.items()}
     entries: list[dict] = []
     for pid, fut in futures.items():
