@@ -1,0 +1,101 @@
+"""Cross-evaluation: every tuned controller of a sweep on every FD beam of the sweep.
+
+A controller tuned at one payload (or damping, or beam) is run on the FD beam of every other
+point by the evaluate stage's own numerics, :func:`flexid.control.evaluation.evaluate_controllers`
+with the ``fd`` plant only: the beam at its FD step under a zero-order hold at the controller's
+sample time, the controller as tuned (PID or 2-DOF PID, notch included), the step and the
+disturbed run of the controller's own ``evaluate`` section, and the same step metrics
+(docs/contract.md §3–4). On its own beam a controller therefore reproduces its point's
+``report.json`` FD entry exactly.
+
+Pure numerical core on already-read documents: the controller point's ``report.json`` (model,
+controller, gains, N, Ts, reference, horizon samples, normalisation, cost) and its validated
+``evaluate`` section, and the plant point's ``simulate/summary.json`` (the beam).
+"""
+
+from __future__ import annotations
+
+from typing import Mapping
+
+import numpy as np
+import orjson
+
+from flexid.control.evaluation import evaluate_controllers
+from flexid.control.pid import CONTROLLERS, Notch
+from flexid.control.tuning import BeamSource, fd_hold
+from flexid.errors import DataError
+from flexid.plant.excitation import repeating_sequence
+
+#: summary.json keys that define the FD plant (the seed's noise does not change the beam)
+PLANT_KEYS = ("beam", "sections", "sample_time", "damping_ratio")
+#: per-entry metrics of the cross table (the undisturbed step on the beam; report.json's fd entry)
+CROSS_METRICS = ("rise_time", "overshoot_percent", "settling_time", "peak", "cost")
+
+
+def plant_key(summary: Mapping) -> bytes:
+    """Canonical bytes of the beam a ``summary.json`` describes (equal for points sharing the plant)."""
+    return orjson.dumps({k: summary.get(k) for k in PLANT_KEYS}, option=orjson.OPT_SORT_KEYS)
+
+
+def fd_entries(report: Mapping, evaluate_cfg, summary: Mapping) -> dict:
+    """Every controller of one point's ``report.json`` on the FD beam of one ``summary.json``.
+
+    Parameters
+    ----------
+    report : mapping
+        The controller's point's ``evaluate/report.json``.
+    evaluate_cfg : EvaluateConfig
+        That point's ``evaluate`` section (disturbance, settling band, rise limits).
+    summary : mapping
+        The plant's point's ``simulate/summary.json``.
+
+    Returns
+    -------
+    dict
+        optimiser -> the ``report.json`` ``controllers.<opt>.fd`` entry of that controller on that beam.
+    """
+    Ts = float(report["sample_time"])
+    controller = str(report.get("controller", "pid"))
+    names = CONTROLLERS[controller]
+    gains = {opt: tuple(float(report["controllers"][opt]["gains"][g]) for g in names) for opt in report["optimizers"]}
+    nd = report.get("notch")
+    notch = Notch(float(nd["frequency_hz"]), float(nd["zeta_zero"]), float(nd["zeta_pole"]), Ts) if nd else None
+    beam = BeamSource.from_summary(summary)
+    hold = fd_hold(Ts, beam.time_step)
+    ss = beam.state_space(beam.damping_ratio, beam.props.payload_mass)
+    K = int(report["samples"])
+    t = np.arange(K) * Ts
+    r = np.full(K, float(report["reference"]))
+    dcfg = evaluate_cfg.disturbance
+    d = repeating_sequence(t, dcfg.times, dcfg.values, start=dcfg.start, gain=dcfg.gain)
+    norm = report["normalization"]
+    controllers, _ = evaluate_controllers(
+        a=np.asarray(report["model"]["a"], dtype=float), b=np.asarray(report["model"]["b"], dtype=float),
+        nk=int(report.get("nk", 1)), Ts=Ts, N=float(report["filter_coefficient"]), controller=controller, gains=gains,
+        r=r, d=d, cfg=evaluate_cfg.model_copy(update={"plants": ["fd"]}), cost_kind=str(report.get("cost", "mse")),
+        u_scale=float(norm["u_scale"]), y_scale=float(norm["y_scale"]), fd=(ss, hold, beam.time_step), notch=notch)
+    return {opt: controllers[opt]["fd"] for opt in gains}
+
+
+def cross_point(point: str, tuned_on: str, report: Mapping, config_path: str,
+                plants: list[tuple[str, Mapping]]) -> list[dict]:
+    """Every controller of one point on every plant ``(label, summary.json)``: rows of the cross table.
+
+    ``config_path`` is the point's materialised config (its ``evaluate`` section is used).
+    """
+    from flexid.settings import load_config
+
+    evaluate_cfg = load_config(config_path)[0].evaluate
+    out = []
+    for label, summary in plants:
+        try:
+            fd = fd_entries(report, evaluate_cfg, summary)
+            error = None
+        except DataError as exc:  # e.g. a controller sample time that is not a whole number of FD steps
+            fd, error = {}, str(exc)
+        for opt in report["optimizers"]:
+            m = fd.get(opt, {})
+            out.append({"controller": point, "optimizer": opt, "tuned_on": tuned_on, "plant": label,
+                        "stable": m.get("stable"), "spectral_radius": m.get("spectral_radius"),
+                        **{k: m.get(k) for k in CROSS_METRICS}, "error": error})
+    return out
