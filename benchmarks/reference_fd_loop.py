@@ -4,7 +4,7 @@ FD scheme (20 sections, 137 686 steps of 20 µs) with a plain per-sample numpy l
 Self-contained on purpose (no flexid import): it is the yardstick "one plain simulation in a
 fresh interpreter" that a stage's wall time is divided by. The scheme is the explicit central
 difference q_{j+1} = 2q_j − q_{j−1} − P q_j + b τ_j (P = λ² S, b the hub-torque column) on the
-pinned-free beam (DESIGN.md §4), written as the per-step loop of ``bench_simulate.py`` (hub and
+pinned-free beam (docs/contract.md §4), written as the per-step loop of ``bench_simulate.py`` (hub and
 tip recorded every step); boundary rows are the usual ghost-node closure, accurate enough for a
 timing yardstick (the stage's own FD core is tested against analytic references elsewhere).
 """

@@ -1,5 +1,5 @@
 # The paper's setting, as faithfully as the paper allows (Gol Zardian, Mat Darus & Miveh).
-# Where the paper is silent, each value below says why it was chosen (DESIGN.md §5).
+# Where the paper is silent, each value below says why it was chosen (docs/contract.md §5).
 name: paper
 seed: 1                          # one seed drives the output noise, GA and PSO
 

@@ -1,4 +1,4 @@
-# What a careful engineer would run with the paper's method (DESIGN.md §5): the same beam as
+# What a careful engineer would run with the paper's method (docs/contract.md §5): the same beam as
 # configs/paper.yaml, but an informative excitation, a separate validation experiment (the paper's
 # manoeuvre), a model structure that knows the rigid-body double integrator, identification at a sample
 # time a controller can use, realistic noise and damping, and every controller checked on the FD beam.
@@ -42,7 +42,7 @@ identify:
   output: tip_displacement       # y: tip position, the controlled variable of the tune stage
   decimate: 200                  # 20 µs x 200 = 4 ms: Nyquist 125 Hz is 2x the third mode (63.5 Hz), and
                                  # 4 ms is a realistic controller rate
-  decimation_filter: causal      # the FIR applied causally to u and y alike (DESIGN.md §4: a zero-phase filter
+  decimation_filter: causal      # the FIR applied causally to u and y alike (docs/contract.md §4: a zero-phase filter
                                  # gave a spurious pole beyond -1 with integrators on a steel beam). Here both
                                  # work: order 14 fits 99.25 % causal, 99.10 % zero-phase; plain subsampling
                                  # aliases the noise: 82 % (docs/identification.md)
@@ -66,7 +66,7 @@ identify:
                                  # controller is tuned on the model's simulated response
 
 tune:
-  # The engineering path for control (DESIGN.md: a constrained 2-DOF controller checked on FD
+  # The engineering path for control (docs/contract.md: a constrained 2-DOF controller checked on FD
   # beams that differ from the nominal one). docs/tuning.md gives the measured figures.
   model_order: best              # the order picked by identify
   controller: pid2dof            # set-point weight b on P, derivative on the measurement: no kick

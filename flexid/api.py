@@ -11,7 +11,7 @@
     C = run.controllers["ga"].to_control()      # python-control TransferFunction, eq. 24, dt = Ts
     run.signals.t, run.signals.torque           # numpy arrays of simulate/signals.mcap
 
-Everything is read lazily from the artifacts of DESIGN.md §3, so a run with only
+Everything is read lazily from the artifacts of docs/contract.md §3, so a run with only
 ``simulate`` done opens, and asking for ``run.model`` then raises :class:`MissingStageError`
 naming the command that makes it. Nothing here checks that a stage is *current*: that is
 :meth:`Run.status` (``stale`` when a file changed since its stage ran, or, if the run was
@@ -19,7 +19,7 @@ opened from its config file, when the config section changed).
 
 Units: the model and the gains act on normalised signals ``u/u_scale`` (torque, N m) and
 ``y/y_scale`` (the identified output, m for the tip displacement), as the stages use them
-(DESIGN.md §2, ``identify.normalize``). The physical plant is ``(y_scale/u_scale)·G``; the
+(docs/contract.md §2, ``identify.normalize``). The physical plant is ``(y_scale/u_scale)·G``; the
 physical controller (N m per m) is ``(u_scale/y_scale)·C``.
 """
 
@@ -75,7 +75,7 @@ def _poles(entries) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Model:
-    """The ARX model of ``identify/model.json``: ``A(q) y(t) = B(q) u(t) + e(t)`` (DESIGN.md §2.1, §4).
+    """The ARX model of ``identify/model.json``: ``A(q) y(t) = B(q) u(t) + e(t)`` (docs/contract.md §2.1, §4).
 
     ``A(z⁻¹) = 1 + a1 z⁻¹ + … + a_na z⁻ⁿᵃ``; ``b[j]`` multiplies ``u(t − nk − j)``, j = 0…nb−1,
     i.e. ``B(z⁻¹) = z⁻ⁿᵏ (b[0] + b[1] z⁻¹ + …)``. Coefficients are in normalised units.
@@ -168,7 +168,7 @@ class Model:
 
 @dataclass(frozen=True)
 class Controller:
-    """One tuned controller of ``tune/result.json`` (DESIGN.md §4, eq. 24; ``pid2dof`` when ``b`` is set).
+    """One tuned controller of ``tune/result.json`` (docs/contract.md §4, eq. 24; ``pid2dof`` when ``b`` is set).
 
     Attributes
     ----------
@@ -384,7 +384,7 @@ class Run:
                     out[name] = Controller(
                         name=name, kp=float(entry["kp"]), ki=float(entry["ki"]), kd=float(entry["kd"]),
                         b=None if entry.get("b") is None else float(entry["b"]), N=N, Ts=Ts,
-                        # null: no stable loop was found, whose cost is +inf (DESIGN.md §4)
+                        # null: no stable loop was found, whose cost is +inf (docs/contract.md §4)
                         cost=float("inf") if entry.get("cost") is None else float(entry["cost"]), raw=entry,
                         notch=doc.get("notch"),
                     )

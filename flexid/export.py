@@ -1,14 +1,14 @@
 """``flexid export CONFIG``: the tuned-on ARX plant and the controllers as MATLAB ``model.mat`` and ``model.npz``.
 
 Writes ``<run>/export/model.mat`` (:func:`scipy.io.savemat`) and ``<run>/export/model.npz``
-with a manifest, like a stage (DESIGN.md §2.1, §3): both files appear together or not at all,
+with a manifest, like a stage (docs/contract.md §2.1, §3): both files appear together or not at all,
 and ``flexid runs`` reports the export stale once ``identify/model.json`` or
 ``tune/result.json`` changes. Identify and tune must be current.
 
 Contents (normalised units, as the gains were tuned; ``u_scale``, ``y_scale`` convert)::
 
     A        [1, a1 … a_na]                  A(q⁻¹), integrators expanded
-    B        [zeros(1, nk), b1 … b_nb]       b[j] multiplies u(t − nk − j) (DESIGN.md §2.1)
+    B        [zeros(1, nk), b1 … b_nb]       b[j] multiplies u(t − nk − j) (docs/contract.md §2.1)
     Ts, nk, na, nb, order, u_scale, y_scale
     ga, pso, de (those in result.json): struct Kp, Ki, Kd, b, N, Tf = 1/N, Ts, cost
                                         (b = 1 for the eq. 24 PID, the set-point weight for pid2dof)

@@ -39,7 +39,7 @@ def test_to_dlti_poles_equal_model_json(small_run):
 
 
 def test_to_dlti_is_the_arx_difference_equation(small_run):
-    # y(t) = −Σ a_i y(t−i) + Σ_j b[j] u(t − nk − j) (DESIGN.md §2.1), written out sample by sample
+    # y(t) = −Σ a_i y(t−i) + Σ_j b[j] u(t − nk − j) (docs/contract.md §2.1), written out sample by sample
     doc = _json(small_run.root / "identify" / "model.json")
     a, b, nk = np.array(doc["a"]), np.array(doc["b"]), int(doc["nk"])
     rng = np.random.default_rng(0)

@@ -1,4 +1,4 @@
-"""Atomic writes, manifests and staleness (DESIGN.md §3)."""
+"""Atomic writes, manifests and staleness (docs/contract.md §3)."""
 
 import json
 import os

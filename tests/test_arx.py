@@ -47,7 +47,7 @@ def normal_equations_long_double(phi, y):
 
 
 def literal_rls(phi, y, gamma, p0, symmetrize=True):
-    """Eqs. 12-14 in the standard form of DESIGN.md §4, one sample at a time.
+    """Eqs. 12-14 in the standard form of docs/contract.md §4, one sample at a time.
 
     K = Pφ/(γ + φᵀPφ); β ← β + K(y − φᵀβ); P ← (P − KφᵀP)/γ. P is re-symmetrised each
     step: without it the skew part of P grows like γ^-t and the recursion diverges for

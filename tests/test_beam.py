@@ -7,7 +7,7 @@ References used here, none of them flexid's own output:
 - Newton's laws for the rigid rotation after a symmetric bang-bang pulse (τ₀T²/J_total) and
   conservation of angular momentum;
 - a plain per-step ghost-node implementation of Tokhi's scheme written here from the PDE
-  and the ghost-node formulas of DESIGN.md §4 (not from flexid's matrices);
+  and the ghost-node formulas of docs/contract.md §4 (not from flexid's matrices);
 - the logarithmic decrement of a damped free vibration.
 """
 

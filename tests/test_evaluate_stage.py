@@ -216,9 +216,9 @@ def test_non_finite_values_are_null_beside_a_status(upstream, tmp_path):
         doc = json.loads(ctx.run.path(stage, key).read_text())
         bad = [(where, v) for where, v in _strings(doc) if v.lower().lstrip("+-") in ("inf", "nan", "infinity")]
         assert not bad, f"{stage}/{key}: {bad[:5]}"
-        assert validate_document(stage, key, doc) == []  # the DESIGN.md §3 keys are all there
+        assert validate_document(stage, key, doc) == []  # the docs/contract.md §3 keys are all there
     report = json.loads(ctx.run.path("evaluate", "report").read_text())
-    Report.model_validate(report)  # DESIGN.md §3 keys present (null allowed for a non-finite metric)
+    Report.model_validate(report)  # docs/contract.md §3 keys present (null allowed for a non-finite metric)
     ga = report["controllers"]["ga"]["model"]
     assert ga["stable"] is False and ga["settled"] is False
     assert ga["settling_time"] is None and ga["steady_state_error"] is None

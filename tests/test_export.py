@@ -40,7 +40,7 @@ def test_mat_round_trip_holds_the_polynomials_and_gains(exported):
     result = _json(exported.root / "tune" / "result.json")
     S = _mat(exported)
     nk = model["nk"]
-    # DESIGN.md §2.1: b[j] multiplies u(t − nk − j), so B = [zeros(nk), b…] as MATLAB's idpoly takes it
+    # docs/contract.md §2.1: b[j] multiplies u(t − nk − j), so B = [zeros(nk), b…] as MATLAB's idpoly takes it
     np.testing.assert_array_equal(S["A"], [1.0, *model["a"]])
     np.testing.assert_array_equal(S["B"], [0.0] * nk + model["b"])
     assert S["Ts"] == model["sample_time"] and S["nk"] == nk

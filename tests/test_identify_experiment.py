@@ -7,7 +7,7 @@ model's own eigenfrequencies (summary.json, from its generalised eigenproblem, t
 Euler–Bernoulli equation in test_beam.py) and the validation experiment's measured samples.
 Required: the first two eigenfrequencies within 2 % and a free-run fit ≥ 95 % from rest.
 Measured here: errors below 0.1 % and fits of 98-99.7 % (causal and zero-phase FIR; plain
-subsampling, which aliases the noise, is what DESIGN.md §4 warns about and is not required to pass).
+subsampling, which aliases the noise, is what docs/contract.md §4 warns about and is not required to pass).
 """
 
 from __future__ import annotations

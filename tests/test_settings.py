@@ -22,7 +22,7 @@ def test_shipped_configs_load():
 def test_paper_config_reads_the_papers_numbers():
     config, _ = load_config(ROOT / "configs" / "paper.yaml")
     sim = config.simulate
-    assert sim.samples == 137_686  # DESIGN §5: 137 686 samples at 0.02 ms
+    assert sim.samples == 137_686  # contract §5: 137 686 samples at 0.02 ms
     assert sim.time_step == 2e-5
     assert sim.sections == 20
     assert sim.beam.youngs_modulus == 71e9  # written as "71e9": must be a float, not a string

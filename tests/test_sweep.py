@@ -67,7 +67,7 @@ def test_point_ids_are_readable_file_safe_and_valid_run_names():
     pts = [{"seed": 3, "simulate.payload_mass": 0.02}, {"identify.orders": [2, 4], "tune.model_order": "best"},
            {"tune.cost": "a/b c", "evaluate.plants": ["model"]}, {"simulate.damping_ratio": 1e-05, "x": True}]
     ids = sweep_grid.point_ids(pts)
-    assert ids[0] == "seed=3,simulate.payload_mass=0.02"  # DESIGN.md §2.1's example
+    assert ids[0] == "seed=3,simulate.payload_mass=0.02"  # docs/contract.md §2.1's example
     assert ids[1] == "identify.orders=2+4,tune.model_order=best"
     assert ids[2] == "tune.cost=a_b_c,evaluate.plants=model"
     assert ids[3] == "simulate.damping_ratio=1e-05,x=true"

@@ -1,4 +1,4 @@
-"""Closed-loop metrics and test signals (DESIGN.md §4 "Step metrics"; paper Sec. 4, Figs. 13-15).
+"""Closed-loop metrics and test signals (docs/contract.md §4 "Step metrics"; paper Sec. 4, Figs. 13-15).
 
 Pure numerical core: numpy/scipy only, no file I/O, no config objects.
 
@@ -102,7 +102,7 @@ def step_info(
         Response, output units.
     final_value : float, optional
         Steady-state value ``yfinal``; default ``y[-1]``. Pass the DC gain times the
-        reference for a stable loop (DESIGN.md §4).
+        reference for a stable loop (docs/contract.md §4).
     initial_value : float, optional
         Value before the step; default ``y[0]``.
     reference : float, optional

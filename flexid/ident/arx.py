@@ -1,4 +1,4 @@
-"""ARX models estimated by recursive least squares (paper Sec. 2.2, DESIGN.md §4).
+"""ARX models estimated by recursive least squares (paper Sec. 2.2, docs/contract.md §4).
 
 Pure numerical core: numpy/scipy only, no file I/O, no config objects.
 
@@ -11,7 +11,7 @@ so the regressor is φ(t) = [-y(t-1) ... -y(t-na), u(t-nk) ... u(t-nk-nb+1)] (th
 eq. 9 prints ``y(t+1)``, a typo) and β = [a1..a_na, b1..b_nb] (eq. 10). As a transfer
 function in z⁻¹: ``num = [0]*nk + [b1..b_nb]``, ``den = [1, a1..a_na]``.
 
-The RLS estimate of eqs. 12–14 (standard form with forgetting factor γ, DESIGN.md §4)
+The RLS estimate of eqs. 12–14 (standard form with forgetting factor γ, docs/contract.md §4)
 
     K = P φ / (γ + φᵀ P φ);   β ← β + K (y − φᵀ β);   P ← (P − K φᵀ P) / γ
 
@@ -72,7 +72,7 @@ class ArxModel:
         Input delay in samples: b[j] multiplies u(t − nk − j) (1 in the paper; 0 adds the direct term b0).
     integrators : int
         d: A(q) = (1 − q⁻¹)^d A'(q) is known to hold d poles at z = 1 (built in when estimated,
-        DESIGN.md §4). ``a`` is the full A; :attr:`poles` reports the d integrators exactly.
+        docs/contract.md §4). ``a`` is the full A; :attr:`poles` reports the d integrators exactly.
     """
 
     a: np.ndarray
@@ -171,7 +171,7 @@ class ArxModel:
 
 
 def expand_integrators(a_prime: np.ndarray, integrators: int) -> np.ndarray:
-    """a1..a_{na'+d} of A = (1 − q⁻¹)^d A' for A' = 1 + a'1 q⁻¹ + … (DESIGN.md §4)."""
+    """a1..a_{na'+d} of A = (1 − q⁻¹)^d A' for A' = 1 + a'1 q⁻¹ + … (docs/contract.md §4)."""
     den = np.concatenate([[1.0], np.asarray(a_prime, dtype=float).ravel()])
     for _ in range(int(integrators)):
         den = np.convolve(den, [1.0, -1.0])
@@ -200,7 +200,7 @@ def modal_frequencies(poles: np.ndarray, sample_time: float, imag_tol: float = 1
     -------
     frequencies_hz : ndarray
         f = |arg z| / (2π Ts) for each pole of positive imaginary part (one per conjugate
-        pair), ascending, Hz (DESIGN.md §4).
+        pair), ascending, Hz (docs/contract.md §4).
     damping_ratios : ndarray
         ζ = −ln|z| / |ln z| of the same poles (the continuous pole s = ln(z)/Ts has
         ζ = −Re s / |s|), dimensionless.

@@ -257,7 +257,7 @@ def decimate(x: np.ndarray, q: int, filter: str = "zero_phase") -> np.ndarray:
     plain subsampling x(kq), exact for an input held on the kq grid but aliasing the noise.
     Why offer the causal one: a zero-phase filter is non-causal, and equation-error ARX with
     built-in integrators fitted to zero-phase-filtered data gets a spurious real pole beyond −1
-    (DESIGN.md §4, docs/identification.md, tests/test_identify_structures.py).
+    (docs/contract.md §4, docs/identification.md, tests/test_identify_structures.py).
 
     Output sample k is the filtered signal at input sample k·q, so times stay aligned
     (t_k = k q Ts). Same filter and alignment as ``scipy.signal.decimate(x, q,

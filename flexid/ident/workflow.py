@@ -230,7 +230,7 @@ class OrderFit:
 
 
 def estimation_regression(data: Prepared, order: int, delay: int = 1, integrators: int = 0):
-    """The regression of DESIGN.md §4 on the estimation part: Δ^d y(t) = φ(t)ᵀβ + e(t).
+    """The regression of docs/contract.md §4 on the estimation part: Δ^d y(t) = φ(t)ᵀβ + e(t).
 
     φ(t) = [−w(t−1) … −w(t−order), u(t−nk) … u(t−nk−order+1)] with w = Δ^d y = (1 − q⁻¹)^d y,
     β = [a'1 … a'_order, b_0 … b_{order−1}] (b_j multiplies u(t − nk − j)).

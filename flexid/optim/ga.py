@@ -1,4 +1,4 @@
-"""Real-coded genetic algorithm of the paper's Sec. 3.1 (DESIGN.md §4), minimising over a box.
+"""Real-coded genetic algorithm of the paper's Sec. 3.1 (docs/contract.md §4), minimising over a box.
 
 One generation: evaluate the population; keep the ``elite`` best unchanged; fill the rest
 with children of parents drawn by the roulette wheel (eqs. 17–20), crossed by the arithmetic

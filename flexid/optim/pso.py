@@ -1,4 +1,4 @@
-"""Particle swarm optimisation of the paper's Sec. 3.2 (DESIGN.md §4), minimising over a box.
+"""Particle swarm optimisation of the paper's Sec. 3.2 (docs/contract.md §4), minimising over a box.
 
 Velocity and position updates (the paper's eqs. 25 and 24 of Sec. 3.2.1)::
 

@@ -1,4 +1,4 @@
-"""Finite-difference model of the hub–beam–payload system (DESIGN.md §4, paper Sec. 2.1, eq. 2).
+"""Finite-difference model of the hub–beam–payload system (docs/contract.md §4, paper Sec. 2.1, eq. 2).
 
 Pure numerical core: numpy/scipy only, no file I/O, no config objects, SI units.
 

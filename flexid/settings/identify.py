@@ -1,4 +1,4 @@
-"""``identify:`` section: ARX by recursive least squares (DESIGN.md §4, paper Sec. 2.2)."""
+"""``identify:`` section: ARX by recursive least squares (docs/contract.md §4, paper Sec. 2.2)."""
 
 from __future__ import annotations
 

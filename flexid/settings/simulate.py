@@ -1,4 +1,4 @@
-"""``simulate:`` section: the finite-difference flexible link (DESIGN.md §4, paper Sec. 2.1)."""
+"""``simulate:`` section: the finite-difference flexible link (docs/contract.md §4, paper Sec. 2.1)."""
 
 from __future__ import annotations
 

@@ -6,7 +6,7 @@ Reads ``tune/result.json`` (gains, the ARX model they were tuned on, horizon, re
 of ``evaluate.plants`` it simulates the step response with and without the repeating-sequence
 disturbance (Fig. 14) over the tuning horizon and writes
 
-* ``report.json`` -- ``controllers.<ga|pso>.<model|fd>``: step metrics (DESIGN.md §4), cost,
+* ``report.json`` -- ``controllers.<ga|pso>.<model|fd>``: step metrics (docs/contract.md §4), cost,
   effort, margins, stability, residual vibration (FD), and the same under ``disturbed``;
 * ``responses.mcap`` -- topics ``/<opt>/<plant>/step`` and ``/<opt>/<plant>/disturbed``
   (thinned by an integer stride to at most ``evaluate.response_samples`` samples);

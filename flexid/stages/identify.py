@@ -5,7 +5,7 @@ Reads ``simulate/signals.mcap`` (``/signals``) and ``simulate/summary.json`` (an
 ``identify/model.json``, ``identify/fit.mcap`` and ``identify/plots/``. The numerics are
 :mod:`flexid.ident.workflow`'s (structures, validation kinds: docs/identification.md §7).
 
-* ``model.json``: the selected order (DESIGN.md §3 keys) and a ``sweep`` entry per order
+* ``model.json``: the selected order (docs/contract.md §3 keys) and a ``sweep`` entry per order
   with its coefficients, poles, modal frequencies and validation metrics. ``a``/``b`` map
   the normalised input u/u_scale to the normalised output y/y_scale; MSE, AIC and FPE are
   in those normalised units. A non-finite value is written as null; ``stable`` and ``diverged``
@@ -95,7 +95,7 @@ def _entry(fit: OrderFit, data, natural=()) -> dict:
 
 
 def model_dict(result: Sweep, cfg, summary: dict) -> dict:
-    """model.json contents (DESIGN.md §3 keys plus the sweep details)."""
+    """model.json contents (docs/contract.md §3 keys plus the sweep details)."""
     data, best = result.data, result.best_fit
     natural = [float(f) for f in summary.get("natural_frequencies_hz", [])]
     entry = _entry(best, data, natural)

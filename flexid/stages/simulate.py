@@ -1,4 +1,4 @@
-"""``flexid simulate CONFIG``: the FD hub-beam-payload under the configured torque (DESIGN.md §4).
+"""``flexid simulate CONFIG``: the FD hub-beam-payload under the configured torque (docs/contract.md §4).
 
 Writes ``signals.mcap`` (topic ``/signals``: t, torque, hub_angle, tip_displacement,
 tip_deflection; titles and units in its schema), ``summary.json`` and ``plots/``; with

@@ -1,7 +1,7 @@
 """``flexid tune CONFIG``: a discrete PID (eq. 24) tuned on the identified ARX model by GA and PSO.
 
 Reads ``identify/model.json``; writes ``tune/result.json``, ``tune/history.mcap`` and
-``tune/plots/`` (DESIGN.md §3–4, paper Secs. 3–4).
+``tune/plots/`` (docs/contract.md §3–4, paper Secs. 3–4).
 
 * ``result.json``: per optimiser (``ga``, ``pso``) the gains, their cost, the number of cost
   evaluations, the best-so-far cost per generation (``history``), the seed and stream, the

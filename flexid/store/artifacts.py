@@ -1,4 +1,4 @@
-"""Run folders, atomic artifact writing, hashing and manifests (DESIGN.md §3).
+"""Run folders, atomic artifact writing, hashing and manifests (docs/contract.md §3).
 
 This is the one place that binds artifact names to files (the "catalog"): stages ask
 :class:`RunFolder` for paths and write through :class:`StageOutput`, which builds the whole
@@ -41,7 +41,7 @@ import orjson
 from flexid import __version__
 from flexid.errors import UpstreamError, UserError
 
-#: artifact key -> file name, per stage (DESIGN.md §3)
+#: artifact key -> file name, per stage (docs/contract.md §3)
 STAGE_FILES: dict[str, dict[str, str]] = {
     "simulate": {"signals": "signals.mcap", "summary": "summary.json", "validation": "validation.mcap"},
     "identify": {"model": "model.json", "fit": "fit.mcap"},

@@ -5,7 +5,7 @@ through :func:`validate_document` (via :meth:`flexid.stages.StageContext.read_js
 whose hash matches its manifest but whose content is wrong (edited by hand, written by another
 tool) is an error naming the file and the key, exit 2, and never a crash deep in the numerics.
 
-The models check the keys the readers use (DESIGN.md §3) and allow any other key. Numbers are
+The models check the keys the readers use (docs/contract.md §3) and allow any other key. Numbers are
 strict (a string such as ``"nan"`` is not a number) and finite; ``null`` stands for a non-finite
 metric, beside its status key (``stable``, ``diverged``, ``settled`` ...). Coefficients and gains
 are bounded by :data:`MAX_COEFFICIENT`.

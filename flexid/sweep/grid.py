@@ -1,7 +1,7 @@
 """Sweep files and their grids: expansion into points, readable file-safe point ids, and the
 point configs (the base config with the grid values put in, validated like any config).
 
-A sweep file (DESIGN.md §2.1) is::
+A sweep file (docs/contract.md §2.1) is::
 
     name: payload                 # optional; default: the sweep file's stem
     base: ../recommended.yaml     # the config every point starts from, relative to this file

@@ -2,7 +2,7 @@
 
 Pure functions on already-read documents (``model.json``, ``result.json``, ``report.json`` as
 dicts); :mod:`flexid.sweep.runner` does the reading and writing. Column names are dotted:
-``ga.kp``, ``pso.cost``, ``ga.fd.overshoot_percent`` (DESIGN.md §3, sweep row). Optimisers are
+``ga.kp``, ``pso.cost``, ``ga.fd.overshoot_percent`` (docs/contract.md §3, sweep row). Optimisers are
 whatever ``result.json`` holds (every top-level entry with gains), plants whatever
 ``report.json`` holds under ``controllers.<optimizer>``.
 """
