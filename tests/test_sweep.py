@@ -280,7 +280,7 @@ def test_every_point_is_a_full_run_and_the_rows_match_its_artifacts(swept):
             for key in ("kp", "ki", "kd", "cost"):
                 assert _num(row[f"{opt}.{key}"]) == _num(result[opt][key])
                 assert float(crow[f"{opt}.{key}"]) == _num(result[opt][key])  # csv holds the exact float
-            assert row[f"{opt}.feasible"] is None  # this base's result.json records no feasibility
+            assert row[f"{opt}.feasible"] == result[opt].get("feasible")  # null where result.json has none
             for plant in ("model", "fd"):
                 for m in ("stable", "rise_time", "overshoot_percent", "settling_time", "peak", "steady_state_error", "cost"):
                     # summary.json writes non-finite numbers as the artifacts do (null)
