@@ -9,6 +9,8 @@
     G = run.model.to_dlti()                     # scipy.signal.dlti, normalised units
     G_m = run.model.to_dlti(physical=True)      # m per N m (tip displacement per hub torque)
     C = run.controllers["ga"].to_control()      # python-control TransferFunction, eq. 24, dt = Ts
+    C_r, C_y = run.controllers["ga"].to_control_2dof()   # u = C_r r − C_y y (pid2dof, notch)
+    run.controllers["ga"].feasible              # False: least-violating, constraints not met
     run.signals.t, run.signals.torque           # numpy arrays of simulate/signals.mcap
 
 Everything is read lazily from the artifacts of docs/contract.md §3, so a run with only
@@ -46,6 +48,11 @@ CONTROL_EXTRA_MESSAGE = (
     "python-control is not installed; install the optional extra: pip install 'flexid[control]' "
     "(or pip install 'control>=0.10')"
 )
+
+
+#: short names of the tune.constraints keys, as ``flexid show``/``runs``/``export`` print them
+CONSTRAINT_LABELS = {"overshoot_percent": "overshoot", "settling_time": "settling", "peak_torque": "peak torque",
+                     "sensitivity_peak": "Ms", "gain_margin_db": "GM", "phase_margin_deg": "PM"}
 
 
 class MissingStageError(UpstreamError):
@@ -186,6 +193,17 @@ class Controller:
         The tuning cost (eq. 25 or the configured one); inf for an unstable loop.
     raw : dict
         The optimiser's whole entry of result.json.
+    controller : str
+        ``tune.controller``: ``pid`` (eq. 24) or ``pid2dof``.
+    feasible : bool or None
+        Whether every ``tune.constraints`` limit held on every tuning plant; None for a run
+        without constraints. An infeasible controller is the least-violating candidate.
+    constraints : dict or None
+        ``constraint → tuning plant → value`` (result.json's entry), when the run has constraints.
+    constraint_limits : dict or None
+        ``constraint → limit`` (result.json's ``constraint_limits``).
+    notch : dict or None
+        The notch on the measurement (result.json ``notch``: frequency_hz, zeta_zero, zeta_pole).
     """
 
     name: str
@@ -197,8 +215,34 @@ class Controller:
     Ts: float
     cost: float
     raw: dict = field(repr=False)
-    #: the notch on the measurement (``result.json`` ``notch``: frequency_hz, zeta_zero, zeta_pole), if any
     notch: dict | None = None
+    controller: str = "pid"
+    feasible: bool | None = None
+    constraints: dict | None = field(default=None, repr=False)
+    constraint_limits: dict | None = field(default=None, repr=False)
+
+    @property
+    def infeasibility(self) -> str | None:
+        """``"infeasible: Ms"`` (the violated constraints, short names) for an infeasible controller, else None."""
+        if self.feasible is not False:
+            return None
+        names = [CONSTRAINT_LABELS.get(n, n) for n in self.violated]
+        return "infeasible" + (f": {', '.join(names)}" if names else "")
+
+    @property
+    def violated(self) -> list[str]:
+        """The constraints whose limit fails on at least one tuning plant (empty when feasible or unconstrained).
+
+        Limits ending in ``_db``/``_deg`` (margins) are lower limits, the others upper ones
+        (``flexid.control.robust.CONSTRAINTS``).
+        """
+        out = []
+        for name, limit in (self.constraint_limits or {}).items():
+            values = [from_json_float(v) for v in ((self.constraints or {}).get(name) or {}).values()]
+            lower = name.endswith(("_db", "_deg"))
+            if any(v != v or (v < float(limit) if lower else v > float(limit)) for v in values):
+                out.append(name)
+        return out
 
     def notch_polynomials(self) -> tuple[np.ndarray, np.ndarray] | None:
         """``(num, den)`` of the notch ``F(z)`` in descending powers of z (None without a notch)."""
@@ -232,6 +276,29 @@ class Controller:
         C = control.tf(num, den, self.Ts)
         nf = self.notch_polynomials()
         return C if nf is None else C * control.tf(nf[0], nf[1], self.Ts)
+
+    def reference_polynomials(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(num, den)`` of ``C_r(z)``, the path from the reference ``r`` to ``u``, descending powers of z.
+
+        ``pid2dof`` (DESIGN.md §4): ``C_r = Kp·b + Ki·Ts/(z − 1)`` (no derivative of ``r``);
+        eq. 24: ``C_r = C(z)``, the feedback part without the notch.
+        """
+        if self.controller != "pid2dof":
+            return self.polynomials()
+        b = 1.0 if self.b is None else self.b
+        return np.array([self.kp * b, self.ki * self.Ts - self.kp * b]), np.array([1.0, -1.0])
+
+    def to_control_2dof(self):
+        """``(C_r, C_y)`` as python-control ``TransferFunction`` s: ``u = C_r r − C_y y``.
+
+        ``C_y`` is :meth:`to_control` (``C(z)``, times the notch ``F(z)`` when there is one: the
+        notch filters the measurement only); ``C_r`` is :meth:`reference_polynomials`. The
+        closed loop from ``r`` to ``y`` around a plant ``G`` is ``G C_r / (1 + G C_y)``, in
+        python-control ``C_r * control.feedback(G, C_y)``. Needs ``flexid[control]``.
+        """
+        control = _control()
+        num, den = self.reference_polynomials()
+        return control.tf(num, den, self.Ts), self.to_control()
 
 
 class Signals:
@@ -386,7 +453,12 @@ class Run:
                         b=None if entry.get("b") is None else float(entry["b"]), N=N, Ts=Ts,
                         # null: no stable loop was found, whose cost is +inf (docs/contract.md §4)
                         cost=float("inf") if entry.get("cost") is None else float(entry["cost"]), raw=entry,
-                        notch=doc.get("notch"),
+                        notch=doc.get("notch"), controller=str(doc.get("controller") or "pid"),
+                        # unconstrained runs record feasible: true too; here that is None (nothing to meet)
+                        feasible=(None if not doc.get("constraint_limits") or entry.get("feasible") is None
+                                  else bool(entry["feasible"])),
+                        constraints=entry.get("constraints") if isinstance(entry.get("constraints"), dict) else None,
+                        constraint_limits=doc.get("constraint_limits") or None,
                     )
             # in the order the config listed them (the tune manifest records it); result.json sorts its keys
             manifest = self.folder.read_manifest("tune") or {}

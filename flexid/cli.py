@@ -208,16 +208,19 @@ def run(
 
 @app.command("export")
 def export(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt, quiet: bool = QuietOpt, wait: float = WaitOpt) -> None:
-    """Write RUNS_DIR/<name>/export/model.mat (MATLAB: A, B for idpoly(A, B, 1, 1, 1, 0, Ts), Ts, nk, u_scale, y_scale, a struct per optimiser with Kp, Ki, Kd, b, N, Ts) and model.npz; identify and tune must be current."""
+    """Write RUNS_DIR/<name>/export/model.mat (MATLAB: A, B for idpoly(A, B, 1, 1, 1, 0, Ts), Ts, nk, u_scale, y_scale, a struct per optimiser with Kp, Ki, Kd, b, N, Ts, cost, feasible) and model.npz; notes an infeasible controller; identify and tune must be current."""
 
     def go():
-        from flexid.export import export_run
+        from flexid.api import Run
+        from flexid.export import export_run, infeasible_notes
 
         ctx = _context(config, runs_dir, quiet)
 
         def body():
             paths = export_run(ctx.run, ctx.config)
             ctx.echo(f"export: {paths['mat']}, {paths['npz'].name}")
+            for note in infeasible_notes(Run(ctx.run, ctx.config)):
+                typer.echo(note, err=True)
 
         _locked(ctx, wait, body)
 

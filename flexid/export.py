@@ -10,8 +10,11 @@ Contents (normalised units, as the gains were tuned; ``u_scale``, ``y_scale`` co
     A        [1, a1 … a_na]                  A(q⁻¹), integrators expanded
     B        [zeros(1, nk), b1 … b_nb]       b[j] multiplies u(t − nk − j) (docs/contract.md §2.1)
     Ts, nk, na, nb, order, u_scale, y_scale
-    ga, pso, de (those in result.json): struct Kp, Ki, Kd, b, N, Tf = 1/N, Ts, cost
-                                        (b = 1 for the eq. 24 PID, the set-point weight for pid2dof)
+    ga, pso, de (those in result.json): struct Kp, Ki, Kd, b, N, Tf = 1/N, Ts, cost, feasible
+                                        (b = 1 for the eq. 24 PID, the set-point weight for pid2dof;
+                                        feasible = 1 when every tune.constraints limit held on every
+                                        tuning plant, 0 for the least-violating infeasible candidate;
+                                        notch_num, notch_den with a notch on the measurement)
 
 In MATLAB (System Identification and Control System toolboxes)::
 
@@ -74,6 +77,7 @@ def export_contents(run: Run) -> dict[str, Any]:
             out[name] = {
                 "Kp": c.kp, "Ki": c.ki, "Kd": c.kd, "b": 1.0 if c.b is None else c.b,
                 "N": c.N, "Tf": 1.0 / c.N, "Ts": c.Ts, "cost": c.cost,
+                "feasible": 0.0 if c.feasible is False else 1.0,
             }
             nf = c.notch_polynomials()
             if nf is not None:  # F(z) on the measurement, descending powers of z
@@ -81,6 +85,13 @@ def export_contents(run: Run) -> dict[str, Any]:
         return out
 
     return run.parsed("tune", "result", build)
+
+
+def infeasible_notes(run: Run) -> list[str]:
+    """One line per exported controller that did not meet ``tune.constraints`` (the CLI prints them)."""
+    return [f"note: {name.upper()} is infeasible (violates {', '.join(c.violated) or 'a constraint'}; "
+            f"exported as the least-violating candidate, feasible = 0)"
+            for name, c in run.controllers.items() if c.feasible is False]
 
 
 def mat_bytes(contents: dict[str, Any]) -> bytes:

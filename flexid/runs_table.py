@@ -17,7 +17,7 @@ from flexid.api import STATUS_STAGES, Run, open_run
 from flexid.errors import UserError
 from flexid.store.artifacts import from_json_float
 
-__all__ = ["find_runs", "headline", "runs_table", "show_text"]
+__all__ = ["cost_cell", "feasible_cell", "find_runs", "headline", "runs_table", "show_text"]
 
 #: how deep below --runs-dir run folders are looked for (``<sweep>/<point>/`` is two levels)
 MAX_DEPTH = 2
@@ -63,12 +63,31 @@ def _fmt(v: Any, digits: int = 4) -> str:
     return f"{x:.{digits}g}"
 
 
+def cost_cell(c) -> str:
+    """A controller's tuned cost, with ``(infeasible: Ms)`` when its constraints were not met."""
+    note = c.infeasibility
+    return _fmt(c.cost) + (f" ({note})" if note else "")
+
+
+def feasible_cell(c) -> str:
+    """``yes`` / ``no`` / ``–`` (no constraints in the run)."""
+    return _fmt(c.feasible)
+
+
 def _safe(fn: Callable[[], Any]) -> Any:
     """``fn()``, or None when the artifact behind it is missing or malformed (a table cell shows '–')."""
     try:
         return fn()
     except (UserError, OSError, KeyError, TypeError, ValueError, IndexError, AttributeError):
         return None
+
+
+def evaluate_cost_name(report: dict, run: Run) -> str:
+    """The name of the cost evaluate reports per loop (``ITAE``, ``MSE``…): report.json's, else tune's, else ``cost``."""
+    name = report.get("cost")
+    if not isinstance(name, str):
+        name = _safe(lambda: run.result.get("cost"))
+    return name.upper() if isinstance(name, str) else "cost"
 
 
 def _fit_percent(model: dict) -> Any:
@@ -79,7 +98,7 @@ def _fit_percent(model: dict) -> Any:
 
 
 def headline(run: Run) -> dict[str, Any]:
-    """The numbers ``flexid runs`` prints for a run: order, fit %, cost per optimiser, FD stability.
+    """The numbers ``flexid runs`` prints for a run: order, fit %, cost and feasibility per optimiser, FD stability.
 
     Values are None where the artifact is missing or does not hold them.
     """
@@ -93,6 +112,8 @@ def headline(run: Run) -> dict[str, Any]:
         "order": _safe(lambda: int(model["order"])) if model else None,
         "fit_percent": _safe(lambda: _fit_percent(model)) if model else None,
         "cost": {name: c.cost for name, c in controllers.items()},
+        "cost_cell": {name: cost_cell(c) for name, c in controllers.items()},
+        "feasible": {name: c.feasible for name, c in controllers.items()},
         "fd_stable": fd_stable,
     }
 
@@ -125,15 +146,19 @@ def runs_table(runs_dir: Path) -> str:
     optimizers: list[str] = []
     for h in heads.values():
         optimizers += [o for o in h["cost"] if o not in optimizers]
-    header = ["run", *STATUS_STAGES, "order", "fit %", *(f"cost {o}" for o in optimizers),
-              "FD stable" + (f" ({'/'.join(optimizers)})" if optimizers else "")]
+    constrained = any(v is not None for h in heads.values() for v in h["feasible"].values())
+    slash = f" ({'/'.join(optimizers)})" if optimizers else ""
+    header = ["run", *STATUS_STAGES, "order", "fit %", *(f"tuned cost {o}" for o in optimizers),
+              *(["feasible" + slash] if constrained else []), "FD stable" + slash]
     rows = []
     for r in runs:
         h = heads[r.root]
         stable = "/".join(_fmt(h["fd_stable"].get(o)) for o in optimizers) if h["fd_stable"] else "–"
+        feasible = ["/".join(_fmt(h["feasible"].get(o)) for o in optimizers) if h["feasible"] else "–"] if constrained else []
         rows.append([
             r.root.relative_to(runs_dir).as_posix(), *(status[r.root][s].status for s in STATUS_STAGES),
-            _fmt(h["order"]), _fmt(h["fit_percent"]), *(_fmt(h["cost"].get(o)) for o in optimizers), stable,
+            _fmt(h["order"]), _fmt(h["fit_percent"]), *(h["cost_cell"].get(o, "–") for o in optimizers),
+            *feasible, stable,
         ])
     notes = []
     for r in runs:
@@ -184,9 +209,11 @@ def show_text(run: Run) -> str:
     controllers = _safe(lambda: run.controllers)
     if controllers:
         out.append("")
-        out.append(_table(["controller", "Kp", "Ki", "Kd", "b", "N", "cost", "at bounds"], [
-            [name, _fmt(c.kp), _fmt(c.ki), _fmt(c.kd), _fmt(c.b), _fmt(c.N), _fmt(c.cost),
-             ", ".join(c.raw.get("at_bounds") or []) or "–"]
+        constrained = any(c.feasible is not None for c in controllers.values())
+        out.append(_table(["controller", "Kp", "Ki", "Kd", "b", "N", "tuned cost", *(["feasible"] if constrained else []),
+                           "at bounds"], [
+            [name, _fmt(c.kp), _fmt(c.ki), _fmt(c.kd), _fmt(c.b), _fmt(c.N), cost_cell(c),
+             *([feasible_cell(c)] if constrained else []), ", ".join(c.raw.get("at_bounds") or []) or "–"]
             for name, c in controllers.items()
         ]))
 
@@ -207,5 +234,6 @@ def show_text(run: Run) -> str:
                                  _fmt(m.get("overshoot_percent")), _fmt(settling), _fmt(m.get("cost"))])
         if rows:
             out.append("")
-            out.append(_table(["controller", "plant", "stable", "rise (s)", "overshoot (%)", "settling (s)", "cost"], rows))
+            out.append(_table(["controller", "plant", "stable", "rise (s)", "overshoot (%)", "settling (s)",
+                               f"step {evaluate_cost_name(report, run)}"], rows))
     return "\n".join(out)

@@ -64,3 +64,20 @@ class SmallRun:
         shutil.copy2(self.config, dest / self.config.name)
         shutil.copytree(self.runs_dir, dest / self.runs_dir.name)
         return SmallRun(dest, dest / self.config.name, dest / self.runs_dir.name)
+
+
+#: tune/evaluate sections of a small constrained pid2dof run whose GA and PSO both end infeasible
+#: (Ms ≤ 1.4 and 5 % overshoot cannot both hold with b ≥ 1 on this beam) and overshoot ~9 %
+CONSTRAINED_REST = """
+tune:
+  controller: pid2dof
+  filter_coefficient: 10.0
+  horizon: 5.0
+  bounds: {kp: [0, 5], ki: [0, 2], kd: [0, 1], b: [1, 2]}
+  constraints: {overshoot_percent: 5.0, sensitivity_peak: 1.4}
+  optimizers: [ga, pso]
+  ga: {population: 8, generations: 4}
+  pso: {particles: 8, iterations: 4}
+evaluate:
+  plants: [model]
+"""

@@ -191,3 +191,68 @@ def test_malformed_json_is_an_upstream_error_naming_file_and_key(small_run, tmp_
     path.write_text(json.dumps(doc))
     with pytest.raises(UpstreamError, match=r"model\.json: unexpected content\n  a\[1\]"):
         open_run(run.root).model
+
+
+def test_controllers_carry_feasibility_constraints_and_kind(constrained_run, small_run):
+    result = _json(constrained_run.root / "tune" / "result.json")
+    ctl = open_run(constrained_run.root).controllers
+    for name, c in ctl.items():
+        raw = result[name]
+        assert c.controller == "pid2dof" and c.b == raw["b"]
+        assert c.feasible is raw["feasible"] is False
+        assert c.constraints == raw["constraints"] and c.constraint_limits == result["constraint_limits"]
+        assert c.notch is None
+        # violated: the limits some plant's value exceeds, read here from the JSON by hand (both are upper limits)
+        want = [k for k, lim in result["constraint_limits"].items() if max(raw["constraints"][k].values()) > lim]
+        assert want and c.violated == want
+        labels = {"overshoot_percent": "overshoot", "sensitivity_peak": "Ms"}
+        assert c.infeasibility == "infeasible: " + ", ".join(labels[k] for k in want)
+    for c in open_run(small_run.root).controllers.values():  # no constraints: nothing violated, no note
+        assert c.controller == "pid" and c.violated == [] and c.infeasibility is None
+
+
+def test_to_control_2dof_reproduces_evaluate_step_overshoot(constrained_run):
+    """y/r = G C_r/(1 + G C_y) from python-control reproduces the evaluate stage's step overshoot.
+
+    State-space interconnection: the degree-8 closed-loop polynomial at Ts = 1 ms with poles near
+    1 loses ~1e-3 in tf form; in state space the peak agrees to ~1e-9, so 1e-6 relative.
+    """
+    run = open_run(constrained_run.root)
+    report = run.report
+    G = control.ss(run.model.to_control())
+    for name, c in run.controllers.items():
+        C_r, C_y = c.to_control_2dof()
+        Ts, N, b = c.Ts, c.N, c.b
+        z = control.tf([1, 0], [1], Ts)
+        ref_r = c.kp * b + c.ki * Ts / (z - 1)  # DESIGN.md §4: no derivative on r
+        ref_y = c.kp + c.ki * Ts / (z - 1) + c.kd * N / (1 + N * Ts / (z - 1))
+        for zi in np.exp(1j * np.array([0.01, 0.2, 1.0, 3.0])):
+            assert complex(C_r(zi)) == pytest.approx(complex(ref_r(zi)), rel=1e-10)
+            assert complex(C_y(zi)) == pytest.approx(complex(ref_y(zi)), rel=1e-10)
+        T = control.ss(C_r) * control.feedback(G, control.ss(C_y))
+        t = np.arange(report["samples"]) * Ts
+        y = control.forced_response(T, t, np.full_like(t, report["reference"])).outputs
+        want = report["controllers"][name]["model"]["overshoot_percent"]
+        assert want > 1.0  # a real overshoot to compare (final value 1: integral action)
+        assert (y.max() / report["reference"] - 1) * 100 == pytest.approx(want, rel=1e-6)
+        # the unity-feedback loop of C_y alone (what the old README built) is a different loop
+        y1 = control.forced_response(control.feedback(G * control.ss(C_y), 1), t, np.ones_like(t)).outputs
+        assert abs((y1.max() - 1) * 100 - want) > 1.0
+
+
+def test_to_control_2dof_puts_the_notch_on_the_measurement_only():
+    """With a notch, C_y = C·F and C_r has no F: checked against the controller's state space (flexid.control.pid)."""
+    from flexid.api import Controller
+    from flexid.control.pid import Notch, PIDStructure
+
+    Ts, N = 1e-3, 10.0
+    notch = {"frequency_hz": 13.0, "zeta_zero": 0.05, "zeta_pole": 0.5}
+    c = Controller(name="x", kp=2.0, ki=1.5, kd=0.3, b=0.6, N=N, Ts=Ts, cost=1.0, raw={}, notch=notch, controller="pid2dof")
+    C_r, C_y = c.to_control_2dof()
+    M = PIDStructure.named("pid2dof", N, Ts, Notch(13.0, 0.05, 0.5, Ts)).state_space([[2.0, 1.5, 0.3, 0.6]])
+    A, B, C, D = M.A[0], M.B[0], M.C[0], M.D[0]
+    for zi in np.exp(1j * np.array([0.01, 2 * np.pi * 13.0 * Ts, 1.0, 3.0])):
+        H = C @ np.linalg.solve(zi * np.eye(A.shape[0]) - A, B) + D  # u = H[0] r + H[1] y
+        # the notch's tf coefficients near z = 1 round at ~1e-9 relative: 1e-7
+        assert complex(C_r(zi)) == pytest.approx(H[0], rel=1e-7)
+        assert complex(C_y(zi)) == pytest.approx(-H[1], rel=1e-7)

@@ -118,3 +118,23 @@ def test_export_needs_identify_and_tune(small_run, tmp_path):
     proc = _export(run)
     assert proc.returncode == 2 and "run first: flexid identify small.yaml\n" in proc.stderr
 
+
+
+def test_export_writes_feasible_and_notes_an_infeasible_controller(constrained_run, small_run, tmp_path):
+    run = constrained_run.copy(tmp_path / "con")
+    proc = _export(run)
+    assert proc.returncode == 0, proc.stderr
+    result = _json(run.root / "tune" / "result.json")
+    S = _mat(run)
+    with np.load(run.root / "export" / "model.npz") as npz:
+        for name in ("ga", "pso"):
+            assert result[name]["feasible"] is False
+            assert S[name].feasible == 0.0 and float(npz[f"{name}.feasible"]) == 0.0
+            assert S[name].b == result[name]["b"]
+            assert f"note: {name.upper()} is infeasible (violates " in proc.stderr
+    # an unconstrained run: every controller feasible = 1, no note
+    plain = small_run.copy(tmp_path / "plain")
+    proc = _export(plain)
+    assert proc.returncode == 0 and "infeasible" not in proc.stderr + proc.stdout
+    S = _mat(plain)
+    assert all(S[name].feasible == 1.0 for name in ("ga", "pso", "de"))

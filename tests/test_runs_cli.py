@@ -87,10 +87,10 @@ def test_runs_headline_numbers_are_the_artifacts(runs_folder):
     assert row["order"] == str(model["order"])
     assert float(row["fit %"]) == pytest.approx(model["fit_percent"], rel=1e-3)  # printed to 4 digits
     for opt in ("ga", "pso", "de"):
-        assert float(row[f"cost {opt}"]) == pytest.approx(result[opt]["cost"], rel=1e-3)
+        assert float(row[f"tuned cost {opt}"]) == pytest.approx(result[opt]["cost"], rel=1e-3)
     stable = ["yes" if report["controllers"][o]["fd"]["stable"] else "no" for o in ("ga", "pso", "de")]
     assert row["FD stable (ga/pso/de)"] == "/".join(stable)
-    assert rows["partial"]["order"] == "–" and rows["partial"]["cost ga"] == "–"
+    assert rows["partial"]["order"] == "–" and rows["partial"]["tuned cost ga"] == "–"
 
 
 def test_runs_and_show_do_not_import_matplotlib(runs_folder):
@@ -202,3 +202,31 @@ def test_pyproject_declares_rich_and_the_control_extra():
     names = {re.split(r"[<>=\[ ;]", d, maxsplit=1)[0] for d in project["dependencies"]}
     assert "rich" in names  # flexid.progress imports it
     assert project["optional-dependencies"]["control"] == ["control>=0.10"]
+
+
+def test_runs_and_show_mark_an_infeasible_controller(constrained_run):
+    result = _json(constrained_run.root / "tune" / "result.json")
+    labels = {"overshoot_percent": "overshoot", "sensitivity_peak": "Ms"}
+    notes = {}
+    for opt in ("ga", "pso"):
+        raw = result[opt]
+        assert raw["feasible"] is False
+        bad = [labels[k] for k, lim in result["constraint_limits"].items() if max(raw["constraints"][k].values()) > lim]
+        notes[opt] = f"{raw['cost']:.4g} (infeasible: {', '.join(bad)})"
+    proc = flexid_cli("runs", "--runs-dir", "runs", cwd=constrained_run.cwd)
+    assert proc.returncode == 0, proc.stderr
+    row = _rows(proc.stdout)["small"]
+    assert row["tuned cost ga"] == notes["ga"] and row["tuned cost pso"] == notes["pso"]
+    assert row["feasible (ga/pso)"] == "no/no"
+    out = flexid_cli("show", "con.yaml", cwd=constrained_run.cwd).stdout
+    for opt in ("ga", "pso"):
+        assert re.search(rf"^{opt}\s.*\s{re.escape(notes[opt])}\s+no\s", out, re.M), out
+    # the two cost columns say which cost they are: the tuning cost, and evaluate's step cost (tune.cost: mse)
+    assert re.search(r"^controller\s+Kp\s+Ki\s+Kd\s+b\s+N\s+tuned cost\s+feasible\s+at bounds$", out, re.M)
+    assert re.search(r"^controller\s+plant\s+stable.*settling \(s\)\s+step MSE$", out, re.M)
+
+
+def test_runs_has_no_feasible_column_without_constraints(small_run):
+    proc = flexid_cli("runs", "--runs-dir", "runs", cwd=small_run.cwd)
+    header = proc.stdout.splitlines()[0]
+    assert "feasible" not in header and "infeasible" not in proc.stdout
