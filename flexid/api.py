@@ -370,7 +370,7 @@ class Run:
     # ------------------------------------------------------------------ stage state
 
     def status(self) -> dict[str, StageStatus]:
-        """Each stage's :class:`~flexid.store.artifacts.StageStatus` (current / stale / missing / failed)."""
+        """Each stage's :class:`~flexid.store.artifacts.StageStatus` (current / stale / missing / failed / running)."""
         return {s: stage_status(self.folder, s, self.config) for s in STATUS_STAGES}
 
     def command(self, stage: str) -> str:

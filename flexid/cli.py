@@ -229,7 +229,7 @@ def export(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt, quiet: bool = 
 
 @app.command("runs")
 def runs(runs_dir: Path = RunsDirOpt) -> None:
-    """List every run folder under RUNS_DIR with each stage's status (current / stale / missing / failed) and its headline numbers (order, fit %, cost per optimiser, FD stability)."""
+    """List every run folder under RUNS_DIR with each stage's status (current / stale / missing / failed / running) and its headline numbers (order, fit %, cost per optimiser, FD stability)."""
 
     def go():
         from flexid.runs_table import runs_table

@@ -164,11 +164,12 @@ def runs_table(runs_dir: Path) -> str:
     for r in runs:
         for s in STATUS_STAGES:
             st = status[r.root][s]
-            if st.status in ("stale", "failed"):
+            if st.status in ("stale", "failed", "running"):
                 notes.append(f"  {r.root.relative_to(runs_dir).as_posix()}/{s}: {st.status}: {st.reason}")
     text = _table(header, rows)
     legend = ("without the config files, stale = a file changed since its stage ran or an upstream stage is not current\n"
-              "(`flexid show CONFIG` also compares the config); failed = an interrupted write or an unreadable manifest")
+              "(`flexid show CONFIG` also compares the config); failed = an interrupted write or an unreadable manifest;\n"
+              "running = being written now by the process holding the run folder's lock")
     return text + "\n\n" + ("\n".join(notes) + "\n" if notes else "") + legend
 
 
@@ -181,7 +182,9 @@ def show_text(run: Run) -> str:
     for s in STATUS_STAGES:
         st = status[s]
         line = f"  {s:<9} {st.status}"
-        if st.status != "current":
+        if st.status == "running":
+            line += f" ({st.reason})"
+        elif st.status != "current":
             line += f"  ({st.reason}; run: {run.command('run' if s != 'export' else 'export')})"
         out.append(line)
 

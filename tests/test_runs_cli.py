@@ -230,3 +230,32 @@ def test_runs_has_no_feasible_column_without_constraints(small_run):
     proc = flexid_cli("runs", "--runs-dir", "runs", cwd=small_run.cwd)
     header = proc.stdout.splitlines()[0]
     assert "feasible" not in header and "infeasible" not in proc.stdout
+
+
+def test_a_stage_being_written_under_a_live_lock_is_running_not_failed(small_run, tmp_path):
+    """A child process holds the run lock (flexid's own RunFolder.lock) while tune's temporary folder exists."""
+    import subprocess
+    import time
+
+    run = small_run.copy(tmp_path)
+    (run.root / ".tune.tmp-0a1b2c3d").mkdir()  # the folder a running tune builds beside tune/
+    holder = subprocess.Popen(
+        [sys.executable, "-c",
+         "import sys, time; from pathlib import Path; from flexid.store.artifacts import RunFolder\n"
+         f"f = RunFolder(Path({str(run.runs_dir)!r}), 'small', Path('small.yaml'))\n"
+         "with f.lock():\n    print('locked', flush=True); sys.stdin.read()"],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        proc = flexid_cli("runs", "--runs-dir", run.runs_dir.name, cwd=run.cwd)
+        assert proc.returncode == 0, proc.stderr
+        assert _rows(proc.stdout)["small"]["tune"] == "running"
+        assert f"small/tune: running: PID {holder.pid}" in proc.stdout and "small/tune: failed" not in proc.stdout
+        show = flexid_cli("show", run.config.name, cwd=run.cwd).stdout
+        assert re.search(rf"^  tune\s+running \(PID {holder.pid}\b", show, re.M), show
+    finally:
+        holder.stdin.close()
+        holder.wait(timeout=30)
+    # the holder is gone: the same leftovers are an interrupted run again
+    proc = flexid_cli("runs", "--runs-dir", run.runs_dir.name, cwd=run.cwd)
+    assert _rows(proc.stdout)["small"]["tune"] == "failed"

@@ -62,7 +62,7 @@ UPSTREAM: dict[str, tuple[str, ...]] = {
 }
 
 #: what :func:`stage_status` reports for a stage folder
-STATUSES = ("current", "stale", "missing", "failed")
+STATUSES = ("current", "stale", "missing", "failed", "running")
 
 #: stages that draw random numbers, so the run's seed is part of their parameters
 USES_SEED = {"simulate", "tune"}
@@ -447,6 +447,25 @@ def _record_is_stale(holder: dict | None) -> bool:
         return True
 
 
+def live_lock_holder(run: "RunFolder") -> dict | None:
+    """The lock record of ``<run>/.flexid.lock`` when its holder is a live process on this host, else None.
+
+    A holder empties the record when it releases the lock, so a record left behind is one of a
+    killed process, whose PID is gone (or, rarely, reused: then a killed run reads as running
+    until the next command on the folder repairs it).
+    """
+    path = run.root / LOCK
+    if not path.is_file():
+        return None
+    holder = _read_holder(path)
+    if not holder or holder.get("host") != socket.gethostname():
+        return None
+    try:
+        return holder if _pid_alive(int(holder["pid"])) else None
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
 @dataclass(frozen=True)
 class StageStatus:
     """What :func:`stage_status` found: one of :data:`STATUSES`, and why (None when current)."""
@@ -459,6 +478,8 @@ def stage_status(run: RunFolder, stage: str, config: Any | None = None) -> Stage
     """The state of one stage folder of a run.
 
     * ``missing``: no stage folder, or a folder without a manifest and without artifacts.
+    * ``running``: temporary files of a write are there and the run folder's lock is held by a
+      live process (:func:`live_lock_holder`): the stage is being made now.
     * ``failed``: the last attempt did not finish cleanly: temporary files of an interrupted
       write are left (a killed run), the manifest is not valid JSON, or artifacts lie there
       without a manifest.
@@ -469,6 +490,10 @@ def stage_status(run: RunFolder, stage: str, config: Any | None = None) -> Stage
     folder = run.stage_dir(stage)
     left = run.leftovers(stage)
     if left:
+        holder = live_lock_holder(run)
+        if holder is not None:
+            command = f": {holder['command']}" if holder.get("command") else ""
+            return StageStatus("running", f"PID {holder['pid']}{command}")
         return StageStatus("failed", f"an interrupted run left {len(left)} temporary file(s), e.g. {run.relative(left[0])}")
     if not folder.is_dir():
         return StageStatus("missing", f"no {run.relative(folder)}/")
