@@ -18,11 +18,14 @@ Contents (normalised units, as the gains were tuned; ``u_scale``, ``y_scale`` co
 
 In MATLAB (System Identification and Control System toolboxes)::
 
-    S = load('model.mat');
-    G = idpoly(S.A, S.B, 1, 1, 1, 0, S.Ts);           % the ARX model, normalised units
-    C = pid(S.ga.Kp, S.ga.Ki, S.ga.Kd, S.ga.Tf, S.Ts, ...
-            'IFormula', 'ForwardEuler', 'DFormula', 'ForwardEuler');   % eq. 24
-    T = feedback(C * tf(G), 1);
+    S = load('model.mat');  c = S.ga;
+    G  = ss(tf(idpoly(S.A, S.B, 1, 1, 1, 0, S.Ts)));  % the ARX model, normalised units
+    z  = tf('z', S.Ts);
+    Cy = pid(c.Kp, c.Ki, c.Kd, c.Tf, S.Ts, ...
+             'IFormula', 'ForwardEuler', 'DFormula', 'ForwardEuler');  % eq. 24, on the measurement
+    Cr = c.b*c.Kp + c.Ki*S.Ts/(z - 1);                % pid2dof (eq. 24: Cr = Cy before the notch)
+    if isfield(c, 'notch_num'), Cy = Cy * tf(c.notch_num, c.notch_den, S.Ts); end
+    T  = ss(Cr) * feedback(G, ss(Cy));                % y/r, u = Cr r - Cy y (DESIGN.md §4)
 
 ``model.npz`` holds the same arrays, the structs flattened to ``ga.Kp``, ``ga.Ki``, …. Both files
 are byte-for-byte reproducible (fixed MAT header text, fixed zip timestamps).
