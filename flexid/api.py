@@ -280,7 +280,7 @@ class Controller:
     def reference_polynomials(self) -> tuple[np.ndarray, np.ndarray]:
         """``(num, den)`` of ``C_r(z)``, the path from the reference ``r`` to ``u``, descending powers of z.
 
-        ``pid2dof`` (DESIGN.md §4): ``C_r = Kp·b + Ki·Ts/(z − 1)`` (no derivative of ``r``);
+        ``pid2dof`` (docs/contract.md §4): ``C_r = Kp·b + Ki·Ts/(z − 1)`` (no derivative of ``r``);
         eq. 24: ``C_r = C(z)``, the feedback part without the notch.
         """
         if self.controller != "pid2dof":

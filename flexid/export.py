@@ -25,7 +25,7 @@ In MATLAB (System Identification and Control System toolboxes)::
              'IFormula', 'ForwardEuler', 'DFormula', 'ForwardEuler');  % eq. 24, on the measurement
     Cr = c.b*c.Kp + c.Ki*S.Ts/(z - 1);                % pid2dof (eq. 24: Cr = Cy before the notch)
     if isfield(c, 'notch_num'), Cy = Cy * tf(c.notch_num, c.notch_den, S.Ts); end
-    T  = ss(Cr) * feedback(G, ss(Cy));                % y/r, u = Cr r - Cy y (DESIGN.md §4)
+    T  = ss(Cr) * feedback(G, ss(Cy));                % y/r, u = Cr r - Cy y (docs/contract.md §4)
 
 ``model.npz`` holds the same arrays, the structs flattened to ``ga.Kp``, ``ga.Ki``, …. Both files
 are byte-for-byte reproducible (fixed MAT header text, fixed zip timestamps).

@@ -224,7 +224,7 @@ def test_to_control_2dof_reproduces_evaluate_step_overshoot(constrained_run):
         C_r, C_y = c.to_control_2dof()
         Ts, N, b = c.Ts, c.N, c.b
         z = control.tf([1, 0], [1], Ts)
-        ref_r = c.kp * b + c.ki * Ts / (z - 1)  # DESIGN.md §4: no derivative on r
+        ref_r = c.kp * b + c.ki * Ts / (z - 1)  # docs/contract.md §4: no derivative on r
         ref_y = c.kp + c.ki * Ts / (z - 1) + c.kd * N / (1 + N * Ts / (z - 1))
         for zi in np.exp(1j * np.array([0.01, 0.2, 1.0, 3.0])):
             assert complex(C_r(zi)) == pytest.approx(complex(ref_r(zi)), rel=1e-10)
