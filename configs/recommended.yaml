@@ -105,12 +105,12 @@ tune:
 
 evaluate:
   # Fig. 14's repeating sequence: a sawtooth from 0 to 2 every 2 s (the Simulink default), here
-  # scaled by gain 0.1: 0 to 0.2 normalised units, i.e. up to 0.068 N m of hub torque, 20 % of
-  # the 0.34 N m manoeuvre - a realistic load or friction disturbance. At gain 1
-  # (0.68 N m, twice the manoeuvre torque) it swamps the step: the tip is pushed 7 normalised
-  # units (3.6 m of arc) off the reference, which says nothing about the controllers. Even at 0.1 the
-  # MSE-tuned loops (Ki at its lower bound) deviate 0.71 units (0.36 m) at peak: eq. 25 tunes for
-  # step tracking, not for load rejection.
+  # scaled by gain 0.1: up to 0.1996 normalised units (the last sample before each reset), i.e.
+  # 0.035 N m of hub torque at this config's u_scale 0.1766 N m (report.json disturbance.peak_torque),
+  # 12 % of the 0.3 N m manoeuvre - a realistic load or friction disturbance. The loops tuned here
+  # (ITAE + load IAE) deviate 0.026-0.031 units (27-33 mm of tip on the FD beam) at peak. The loop
+  # is linear: gain 1 (0.35 N m) scales that ten-fold. The disturbance is in normalised units, so
+  # its N m follow u_scale, i.e. the estimation excitation (simulate.torque).
   disturbance: {kind: repeating_sequence, times: [0.0, 2.0], values: [0.0, 2.0], start: 0.0, gain: 0.1}
   plants: [model, fd]            # both: a controller tuned on the model must also work on the beam
   settling_band: 0.02            # MATLAB stepinfo's 2 %
