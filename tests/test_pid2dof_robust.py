@@ -203,7 +203,7 @@ def test_feasibility_ranking_rule():
     assert np.array_equal(np.argsort(v[f], kind="stable"), np.argsort(cost[f], kind="stable"))
     i = np.flatnonzero(~feas)
     assert np.array_equal(np.argsort(v[i], kind="stable"), np.argsort(viol[i], kind="stable"))
-    assert np.isinf(rank_value([0.1], [0.0], [False])[0])  # unstable is never ranked
+    assert rank_value([0.1], [0.0], [False])[0] >= 2.0  # unstable ranks after every stable candidate
 
 
 def _small_problem():
@@ -303,3 +303,55 @@ def test_notch_in_the_feedback_path_equals_a_literal_filter():
     C = (kp + ki * TS / (zz - 1) + kd * N / (1 + N * TS / (zz - 1))) * notch.response(zz)
     got = s.feedback_response([[kp, ki, kd, bw]], zz)[0]
     assert np.max(np.abs(got - C) / np.abs(C)) <= 1e-12
+
+
+def test_ranking_orders_feasible_infeasible_unstable_and_grades_instability():
+    """docs/tuning.md §11: feasible < infeasible < unstable whatever the numbers; the less unstable wins."""
+    rng = np.random.default_rng(5)
+    n = 300
+    cost = rng.uniform(0, 1e6, n)
+    viol = np.where(rng.random(n) < 0.5, 0.0, rng.uniform(1e-9, 1e60, n))
+    stable = rng.random(n) < 0.6
+    excess = rng.uniform(0, 1e3, n)  # Σ max(0, ρ − 1)
+    v = rank_value(cost, viol, stable, np.where(stable, 0.0, excess))
+    assert np.isfinite(v).all()
+    feas, infeas, unst = stable & (viol == 0), stable & (viol > 0), ~stable
+    assert v[feas].max() < v[infeas].min() <= v[infeas].max() < v[unst].min()
+    u = np.flatnonzero(unst)
+    assert np.array_equal(np.argsort(v[u], kind="stable"), np.argsort(excess[u], kind="stable"))
+    assert v[unst].min() >= 2.0 and v[unst].max() < 3.0
+    # an unmeasurable instability (nan/inf spectral radius, or none given) ranks last, at 3; a non-finite
+    # cost of a loop with every ρ ≤ 1 at 2
+    assert rank_value([0.1, 0.1, np.inf], [0.0, 0.0, 0.0], [False, False, True], [np.nan, np.inf, 0.0]).tolist() == [3.0, 3.0, 2.0]
+    assert rank_value([0.1], [0.0], [False])[0] == 3.0
+    assert rank_value([0.1], [0.0], [False], [0.0])[0] == 2.0  # marginal (ρ = 1) is still above every infeasible
+
+
+def _python_control_stable(a, b, kp, ki, kd, N, Ts):
+    """Eq. 24 typed into python-control, in unity feedback with the ARX model B/A (nk = 1)."""
+    z = control.tf([1.0, 0.0], [1.0], Ts)
+    C = kp + ki * Ts / (z - 1) + kd * N / (1 + N * Ts / (z - 1))
+    G = control.tf(np.concatenate([[0.0], b]), np.concatenate([[1.0], a]), Ts)
+    return bool(np.max(np.abs(control.poles(control.feedback(C * G, 1)))) < 1.0)
+
+
+def test_pso_moves_out_of_an_entirely_unstable_first_swarm():
+    """Review: with every unstable candidate at +inf, a swarm with no stable particle never moves its bests
+    and returns its first particle. Box where 0.15 % of the volume is stable (4000 uniform points),
+    seed chosen so that the whole first swarm is unstable."""
+    a, b = _arx(zeta=0.3)
+    N = 10.0
+    rc = RobustCost([model_plant(a, b, 1, TS, 1.0)], PIDStructure(N, TS, two_dof=False), 300, 1.0, "ise",
+                    constraints={"overshoot_percent": 2.0, "peak_torque": 3.0})
+    lo, hi = np.zeros(3), np.array([1000.0, 1000.0, 50.0])
+    X = lo + (hi - lo) * np.random.default_rng(0).random((4000, 3))
+    assert rc.evaluate(X).stable.all(axis=0).mean() < 0.005  # the stable region is small
+    settings = OPTIMIZERS["pso"].settings(particles=20, iterations=40)
+    res = OPTIMIZERS["pso"].run(rc, lo, hi, settings, np.random.default_rng(11), None)
+    assert res.unstable[0] == 20  # no particle of the first swarm is stable
+    assert res.cost < 2.0  # ranked stable
+    assert _python_control_stable(a, b, *res.x, N, TS)
+    # the same run with unstable candidates at +inf (the old rule) stays on an unstable first particle
+    old = OPTIMIZERS["pso"].run(lambda G: np.where(rc(G) >= 2.0, np.inf, rc(G)), lo, hi, settings,
+                                np.random.default_rng(11), None)
+    assert np.isinf(old.cost) and not _python_control_stable(a, b, *old.x, N, TS)

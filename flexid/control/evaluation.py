@@ -23,12 +23,19 @@ def _setpoint(structure: PIDStructure, gains) -> float:
 
 
 def loop_frequency_response(structure: PIDStructure, gains, plant_response):
-    """``L(z) = C_fb(z) G(z)`` as a function of ``z`` (for :func:`flexid.control.metrics.stability_margins`)."""
+    """``L(z) = C_fb(z) G(z)`` as a function of ``z`` (for :func:`flexid.control.metrics.stability_margins`).
+
+    At a pole of ``C_fb`` or ``G`` on the unit circle (the integrators at z = 1, reached in
+    floating point by the lowest grid frequencies) ``L`` is inf or nan; those points are expected,
+    not errors, and ``stability_margins`` leaves non-finite values out, so numpy's warnings about
+    them are silenced here (and only here).
+    """
     g = [list(gains[:3])]
 
     def L(z):
         z = np.atleast_1d(np.asarray(z, dtype=complex))
-        return structure.feedback_response(g, z)[0] * plant_response(z)
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            return structure.feedback_response(g, z)[0] * plant_response(z)
 
     return L
 
@@ -59,9 +66,10 @@ def _model_plant(a, b, nk, structure, gains, N, Ts, r, d, cfg, cost_kind, u_scal
             resp = simulate_fd_loop(loop_ss, r, dist)
         runs[label] = {"t": t, "y": resp.y, "e": r - resp.y, "u": resp.u, "torque": resp.torque}
 
-    def G(z):
+    def G(z):  # inf at the model's integrators (A = 0 at z = 1): see loop_frequency_response
         zi = 1.0 / z
-        return np.polyval(B_[::-1], zi) / np.polyval(A_[::-1], zi)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.polyval(B_[::-1], zi) / np.polyval(A_[::-1], zi)
 
     return runs, poles, dc, stability_margins(loop_frequency_response(structure, gains, G), Ts)
 

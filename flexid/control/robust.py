@@ -12,14 +12,16 @@ recursion (the plants padded to one state size), for a unit-height step of the r
 
 Ranking (Deb's feasibility rule, as one scalar the optimisers minimise)::
 
-    unstable on any plant, or a non-finite response      → +inf
     feasible  (every constraint holds on every plant)    → J / (1 + J)          in [0, 1)
     infeasible                                           → 1 + V / (1 + V)      in [1, 2)
+    unstable on any plant, or a non-finite response      → 2 + S / (1 + S)      in [2, 3]
 
-with ``J`` the worst plant's cost and ``V`` the total relative violation (sum over plants and
+with ``J`` the worst plant's cost, ``V`` the total relative violation (sum over plants and
 constraints of ``max(0, value/limit − 1)`` for upper limits, ``max(0, 1 − value/limit)`` for lower
-ones). So a feasible candidate always beats an infeasible one, feasible ones rank by cost and
-infeasible ones by violation.
+ones) and ``S`` the total instability ``Σ_plants max(0, ρ − 1)`` (ρ the closed loop's spectral
+radius; ``3`` when it is not finite). So a feasible candidate always beats an infeasible one, a
+stable one always beats an unstable one, and each class ranks by cost, violation or instability:
+a search whose first population holds no stable candidate still moves towards stability.
 """
 
 from __future__ import annotations
@@ -36,7 +38,15 @@ from flexid.control.lti import state_space_frequency_response, zoh_discretise
 from flexid.control.pid import ControllerMatrices, PIDStructure
 
 __all__ = ["CONSTRAINTS", "LoopPlant", "RobustCost", "Evaluation", "model_plant", "fd_plant", "rank_value",
+           "INFEASIBLE_RANK", "UNSTABLE_RANK", "NONFINITE_RANK",
            "frequency_grid", "batch_step_metrics", "batch_margins"]
+
+#: ranked values from here on are infeasible (stable) candidates, see :func:`rank_value`
+INFEASIBLE_RANK = 1.0
+#: ranked values from here on are unstable candidates (on at least one plant)
+UNSTABLE_RANK = 2.0
+#: the rank of a candidate whose instability could not be measured (a non-finite spectral radius)
+NONFINITE_RANK = 3.0
 
 #: constraint name → (sense, unit); "max": value ≤ limit, "min": value ≥ limit
 CONSTRAINTS = {
@@ -135,18 +145,31 @@ def frequency_grid(plants, Ts: float, points: int = 3000, decades: float = 5.0, 
     return np.unique(w[(w > 0) & (w <= wn)])
 
 
-def rank_value(cost: np.ndarray, violation: np.ndarray, stable: np.ndarray) -> np.ndarray:
-    """The scalar of the feasibility rule (module docstring): ``J/(1+J)`` if feasible, ``1 + V/(1+V)`` if not, inf if unstable.
+def rank_value(cost: np.ndarray, violation: np.ndarray, stable: np.ndarray,
+               instability: np.ndarray | None = None) -> np.ndarray:
+    """The scalar of the feasibility rule (module docstring).
 
-    Both maps are increasing, so the order is that of the rule; bounding the infeasible values
-    below 2 keeps the GA's roulette (eq. 17, weights ``c_max − c_i``) selective among feasible
-    candidates when a population also holds badly infeasible ones.
+    ``J/(1+J)`` if feasible, ``1 + V/(1+V)`` if stable but infeasible, ``2 + S/(1+S)`` if unstable
+    (or with a non-finite cost), ``S = instability ≥ 0`` the total excess of the spectral radius
+    over 1 (:data:`NONFINITE_RANK` = 3 where ``S`` is not finite or not given).
+
+    All three maps are increasing and their ranges are ordered, so the order is that of the rule;
+    bounding the infeasible values below 2 keeps the GA's roulette (eq. 17, weights
+    ``c_max − c_i``) selective among feasible candidates when a population also holds badly
+    infeasible ones (the GA leaves values ≥ :data:`UNSTABLE_RANK` out of the roulette while any
+    population member is below it). Every value is finite.
     """
     cost, violation = np.asarray(cost, dtype=float), np.asarray(violation, dtype=float)
     feasible = violation <= 0
     with np.errstate(invalid="ignore", over="ignore"):
         val = np.where(feasible, cost / (1.0 + cost), 1.0 + violation / (1.0 + violation))
-    return np.where(np.asarray(stable, bool) & np.isfinite(val) & np.isfinite(cost), val, np.inf)
+        if instability is None:
+            bad = np.full(np.shape(val), NONFINITE_RANK)
+        else:
+            s = np.maximum(0.0, np.asarray(instability, dtype=float))
+            bad = np.where(np.isfinite(s), UNSTABLE_RANK + s / (1.0 + s), NONFINITE_RANK)
+    ok = np.asarray(stable, bool) & np.isfinite(val) & np.isfinite(cost)
+    return np.where(ok, val, bad)
 
 
 def batch_step_metrics(y: np.ndarray, Ts: float, final: np.ndarray, band: float = 0.02) -> dict:
@@ -236,13 +259,18 @@ class Evaluation:
     plant_cost: np.ndarray  # (nplants, P)
     violation: np.ndarray  # (P,)
     stable: np.ndarray  # (nplants, P)
-    spectral_radius: np.ndarray  # (nplants, P), nan where not computed
+    spectral_radius: np.ndarray  # (nplants, P)
     constraints: dict  # name -> (nplants, P) values
     metrics: dict  # overshoot_percent, settling_time, peak_torque, sensitivity_peak, ... (nplants, P)
 
     @property
     def feasible(self) -> np.ndarray:
-        return np.isfinite(self.value) & (self.value < 1.0)
+        return np.isfinite(self.value) & (self.value < INFEASIBLE_RANK)
+
+    @property
+    def instability(self) -> np.ndarray:
+        """``S = Σ_plants max(0, ρ − 1)`` per candidate (nan if a spectral radius is not finite)."""
+        return np.sum(np.maximum(0.0, self.spectral_radius - 1.0), axis=0)
 
 
 class RobustCost:
@@ -272,9 +300,13 @@ class RobustCost:
     -----
     Calling the object with gains (P, 3 or 4) returns the ranked values; :meth:`evaluate` returns
     the :class:`Evaluation`. Stability is decided by the eigenvalues of each closed loop
-    (:func:`flexid.control.loops.close_loop`), computed for every candidate whose responses stayed
-    finite. ``evaluations`` counts candidates.
+    (:func:`flexid.control.loops.close_loop`), computed for every candidate (a non-finite response
+    is unstable whatever they say; their spectral radius grades the instability). ``evaluations``
+    counts candidates; ``unstable_from`` (= :data:`UNSTABLE_RANK`) tells the optimisers' records
+    and the GA's roulette which values are unstable.
     """
+
+    unstable_from = UNSTABLE_RANK
 
     def __init__(self, plants, structure: PIDStructure, samples: int, reference: float = 1.0, cost: str = "mse",
                  load_amplitude: float = 0.0, load_weight: float = 0.0, constraints: Mapping[str, float] | None = None,
@@ -446,7 +478,7 @@ class RobustCost:
         finite = np.isfinite(y).all(axis=-1) & np.isfinite(u).all(axis=-1) & np.isfinite(pc)
         if "y_load" in sim:
             finite &= np.isfinite(sim["y_load"]).all(axis=-1)
-        rho = self.spectral_radius(G, finite)
+        rho = self.spectral_radius(G)
         stable = finite & (rho < 1.0)
         final = self.dc_gain(G) * self.R
         step = batch_step_metrics(y, Ts, final, self.band)
@@ -475,7 +507,8 @@ class RobustCost:
                     part = np.where(np.isinf(v) & (v > 0), 0.0, np.maximum(0.0, (limit - v) / abs(limit)))
             viol += np.sum(np.where(np.isfinite(part), part, 1e6), axis=0)
         worst = np.max(np.where(stable, pc, np.inf), axis=0)
-        value = rank_value(worst, viol, stable.all(axis=0))
+        instability = np.sum(np.maximum(0.0, rho - 1.0), axis=0)
+        value = rank_value(worst, viol, stable.all(axis=0), instability)
         return Evaluation(value=value, cost=worst, plant_cost=pc, violation=viol, stable=stable,
                           spectral_radius=rho, constraints=cons, metrics=metrics)
 

@@ -20,7 +20,7 @@ import numpy as np
 
 from flexid.control.loops import closed_loop_poles, step_response_at
 from flexid.control.pid import Notch, PIDStructure, check_filter_coefficient
-from flexid.control.robust import CONSTRAINTS, LoopPlant, RobustCost, fd_plant, model_plant
+from flexid.control.robust import CONSTRAINTS, UNSTABLE_RANK, LoopPlant, RobustCost, fd_plant, model_plant
 from flexid.control.step_cost import StepCost
 from flexid.errors import ConfigError, DataError
 from flexid.optim import OPTIMIZERS, OptimResult
@@ -199,7 +199,12 @@ def tune_controller(plant: dict, cfg, seed: int, *, normalization: dict | None =
         else:
             methods[name] = ("per-sample simulation", None, None)
             final[name] = cost.evaluate(res.x[None, :])
-    if not any(np.isfinite(res.cost) for res in runs.values()):
+    cutoff = np.inf if paper else UNSTABLE_RANK  # ranked values from here on are unstable candidates
+
+    def stable_value(v) -> bool:
+        return bool(np.isfinite(v) and v < cutoff)
+
+    if not any(stable_value(res.cost) for res in runs.values()):
         bounds = ", ".join(f"{g} {list(getattr(cfg.bounds, g))}" for g in names)
         raise ConfigError(
             f"tune.bounds: no gain vector the optimisers tried stabilises the loop on every tuning plant "
@@ -254,7 +259,8 @@ def tune_controller(plant: dict, cfg, seed: int, *, normalization: dict | None =
             "regressor coordinates; chosen per run by a check against a long-double simulation (docs/tuning.md)"
             if paper else
             "per-sample batched simulation of every candidate on every tuning plant; worst plant's cost; "
-            "feasibility ranking J/(1+J) feasible, 1 + V/(1+V) infeasible (V: total relative violation; docs/tuning.md)"
+            "feasibility ranking J/(1+J) feasible, 1 + V/(1+V) infeasible, 2 + S/(1+S) unstable "
+            "(V: total relative violation, S: total excess of the spectral radius over 1; docs/tuning.md)"
         ),
     }
     if not paper:
@@ -305,6 +311,14 @@ def tune_controller(plant: dict, cfg, seed: int, *, normalization: dict | None =
                 for i, p in enumerate(plants)
             }
             entry["binding"] = binding_constraints(ev, limits, plants)
+            entry["unstable_on"] = [p.name for i, p in enumerate(plants) if not ev.stable[i, 0]]
+            if entry["unstable_on"]:
+                warnings.append(f"{name}: the tuned controller is UNSTABLE on {', '.join(entry['unstable_on'])} "
+                                f"(no candidate {OPTIMIZERS[name].label} tried stabilised every tuning plant; this is the "
+                                f"least unstable one, total spectral-radius excess {float(ev.instability[0]):.3g})")
+        elif not entry["stable"]:
+            warnings.append(f"{name}: the tuned controller is UNSTABLE on the model (no candidate "
+                            f"{OPTIMIZERS[name].label} tried gave a stable loop)")
         result[name] = entry
         if entry["at_bounds"]:
             msg = f"{name}: {', '.join(entry['at_bounds'])} ended on a bound of the search box"
@@ -316,7 +330,7 @@ def tune_controller(plant: dict, cfg, seed: int, *, normalization: dict | None =
                 )
             warnings.append(msg)
     ranked = {n: (result[n].get("rank_value", runs[n].cost)) for n in runs}
-    finite = {n: v for n, v in ranked.items() if np.isfinite(v)}
+    finite = {n: v for n, v in ranked.items() if stable_value(v)}
     result["best_optimizer"] = min(finite, key=finite.get) if finite else None
     return TuneOutcome(result=result, runs=runs, steps=steps, t_pick=t_pick, walls=walls, warnings=warnings)
 

@@ -18,12 +18,13 @@ from flexid.optim.base import (
     OptimResult,
     box_bounds,
     evaluate_batch,
+    unstable_from,
 )
 from flexid.registry import Registry
 from flexid.schema import Section
 
 __all__ = ["OPTIMIZERS", "Optimizer", "register_optimizer", "History", "Objective", "OptimResult",
-           "box_bounds", "evaluate_batch"]
+           "box_bounds", "evaluate_batch", "unstable_from"]
 
 
 @dataclass(frozen=True)

@@ -10,9 +10,16 @@ from typing import Callable
 
 import numpy as np
 
-__all__ = ["Objective", "OptimResult", "History", "box_bounds", "evaluate_batch"]
+__all__ = ["Objective", "OptimResult", "History", "box_bounds", "evaluate_batch", "unstable_from"]
 
 Objective = Callable[[np.ndarray], np.ndarray]
+
+
+def unstable_from(f: Objective) -> float:
+    """The value from which ``f``'s costs mean an unstable candidate: ``f.unstable_from`` if the
+    objective has it (a ranked cost that grades unstable candidates by finite values, such as
+    :class:`flexid.control.robust.RobustCost`), else ``inf`` (unstable costs ``+inf``)."""
+    return float(getattr(f, "unstable_from", np.inf))
 
 
 @dataclass
@@ -33,9 +40,10 @@ class OptimResult:
         The best-so-far point after each generation.
     generation_best, mean, worst : ndarray, shape (G,)
         Best, mean and worst cost of each generation's population (mean and worst over the
-        finite costs; ``inf`` when none is finite).
+        stable candidates' costs; ``inf`` when there is none).
     unstable : ndarray, shape (G,)
-        How many points of each generation had an infinite cost.
+        How many points of each generation were unstable (an infinite cost, or one at or above
+        the objective's :func:`unstable_from`).
     """
 
     x: np.ndarray
@@ -50,13 +58,17 @@ class OptimResult:
 
 
 class History:
-    """Per-generation record of a population-based search, turned into an :class:`OptimResult`."""
+    """Per-generation record of a population-based search, turned into an :class:`OptimResult`.
 
-    def __init__(self):
+    ``unstable_from``: costs at or above it (and non-finite ones) count as unstable.
+    """
+
+    def __init__(self, unstable_from: float = np.inf):
         self.best, self.best_x, self.gbest, self.mean, self.worst, self.unstable = [], [], [], [], [], []
+        self.unstable_from = float(unstable_from)
 
     def record(self, costs: np.ndarray, best_cost: float, best_x: np.ndarray) -> None:
-        fin = costs[np.isfinite(costs)]
+        fin = costs[np.isfinite(costs) & (costs < self.unstable_from)]
         self.best.append(best_cost)
         self.best_x.append(best_x.copy())
         self.gbest.append(float(costs.min()))

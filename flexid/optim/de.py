@@ -21,6 +21,7 @@ from flexid.optim.base import (
     OptimResult,
     box_bounds,
     evaluate_batch,
+    unstable_from,
 )
 from flexid.schema import EACH_ONE_COSTS, EVERY_GENERATION, Section, cap
 
@@ -99,7 +100,7 @@ def minimize_de(
         raise ValueError(f"need population ≥ 5 and generations ≥ 1, got {population}, {generations}")
     kwargs = de_arguments(lower, upper, population=population, generations=generations, rng=rng,
                           mutation=mutation, recombination=recombination, strategy=strategy)
-    hist = History()
+    hist = History(unstable_from(f))
     state = {"x": None, "c": np.inf, "g": 0, "evals": 0}
 
     def objective(xt: np.ndarray) -> np.ndarray:

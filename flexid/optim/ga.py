@@ -20,20 +20,24 @@ from flexid.optim.base import (
     OptimResult,
     box_bounds,
     evaluate_batch,
+    unstable_from,
 )
 from flexid.schema import EACH_ONE_COSTS, EVERY_GENERATION, Section, cap
 
 __all__ = ["GASettings", "roulette_probabilities", "roulette_select", "crossover", "mutate", "minimize_ga", "run_ga"]
 
-def roulette_probabilities(costs: np.ndarray) -> np.ndarray:
+def roulette_probabilities(costs: np.ndarray, cutoff: float = np.inf) -> np.ndarray:
     """Selection probabilities of eq. 17, ``P_i = (c_max − c_i) / Σ_j (c_max − c_j)``.
 
-    ``c_max`` is the largest *finite* cost; infinite (or NaN) costs get probability 0. When
-    every finite cost is equal (the sum is 0) the finite ones are equally likely; when none
-    is finite all are.
+    ``c_max`` is the largest *finite* cost below ``cutoff`` (the objective's
+    :func:`~flexid.optim.base.unstable_from`); infinite (or NaN) costs, and costs at or above
+    ``cutoff`` while any cost is below it, get probability 0. When every counted cost is equal
+    (the sum is 0) those are equally likely; when none is finite all are.
     """
     c = np.asarray(costs, dtype=float)
-    fin = np.isfinite(c)
+    fin = np.isfinite(c) & (c < cutoff)
+    if not fin.any():
+        fin = np.isfinite(c)
     if not fin.any():
         return np.full(c.size, 1.0 / c.size)
     cmax = c[fin].max()
@@ -104,7 +108,8 @@ def minimize_ga(
     if population < 2 or generations < 1 or not 0 <= elite < population:
         raise ValueError(f"need population ≥ 2, generations ≥ 1, 0 ≤ elite < population; got {population}, {generations}, {elite}")
     X = lo + (hi - lo) * rng.random((population, D))
-    hist = History()
+    cutoff = unstable_from(f)
+    hist = History(cutoff)
     best_x, best_c = X[0].copy(), np.inf
     for g in range(generations):
         c = evaluate_batch(f, X)
@@ -120,7 +125,7 @@ def minimize_ga(
         elites = X[order[:elite]]
         n_child = population - elite
         n_pairs = (n_child + 1) // 2
-        p = roulette_probabilities(c)
+        p = roulette_probabilities(c, cutoff)
         parents = X[roulette_select(p, 2 * n_pairs, rng)].reshape(n_pairs, 2, D)
         alpha = rng.random(n_pairs)
         cross = rng.random(n_pairs) < crossover_rate

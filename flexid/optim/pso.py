@@ -24,6 +24,7 @@ from flexid.optim.base import (
     OptimResult,
     box_bounds,
     evaluate_batch,
+    unstable_from,
 )
 from flexid.schema import EACH_ONE_COSTS, EVERY_GENERATION, Section, cap
 
@@ -77,7 +78,7 @@ def minimize_pso(
     X = lo + (hi - lo) * rng.random((particles, D))
     V = vmax * (2.0 * rng.random((particles, D)) - 1.0)
     weights = inertia_schedule(inertia[0], inertia[1], iterations - 1)
-    hist = History()
+    hist = History(unstable_from(f))
     pbest_x, pbest_c = X.copy(), np.full(particles, np.inf)
     gbest_x, gbest_c = X[0].copy(), np.inf
     for t in range(iterations):

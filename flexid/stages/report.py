@@ -262,17 +262,30 @@ def _controllers(report: dict, result: dict) -> list[str]:
         same = all(math.isfinite(v) for v in vals) and max(vals) - min(vals) <= 1e-3 * max(abs(min(vals)), 1e-300)
         listed = ", ".join(f"{fmt(v)} ({o.upper()})" for o, v in tuned.items())
         feas = {o: result.get(o, {}).get("feasible") for o in ctl}
-        out.append(
-            f"- The tuned costs are {listed}"
-            + (" — the same optimum, as expected for a smooth problem with enough evaluations; the paper's different "
-               "GA and PSO responses (Figs. 13 vs 15) therefore come from where its searches stopped or from settings "
-               "it does not report, not from the plant or the cost."
-               if same else
-               "; they differ where each search stopped after its fixed budget of evaluations"
-               + (" and because " + ", ".join(o.upper() for o, f in feas.items() if f is False)
-                  + " ended infeasible (its value ranks the least violation, not the cost)"
-                  if any(f is False for f in feas.values()) else "") + ".")
-        )
+        unstable = [o for o in ctl if result.get(o, {}).get("stable") is False]
+        infeasible = [o for o, f in feas.items() if f is False and o not in unstable]
+        if unstable:
+            out.append(
+                f"- The tuned costs are {listed}. "
+                + "; ".join(f"{o.upper()} ends UNSTABLE on "
+                            + (", ".join(result[o].get("unstable_on") or []) or "the model") for o in unstable)
+                + ": no candidate of that search stabilised every tuning plant, so its controller is the least "
+                "unstable one found, not a tuned one, and its cost is not comparable"
+                + (("; " + ", ".join(o.upper() for o in infeasible) + " ended infeasible (its value ranks the least "
+                    "violation, not the cost)") if infeasible else "") + "."
+            )
+        else:
+            out.append(
+                f"- The tuned costs are {listed}"
+                + (" — the same optimum, as expected for a smooth problem with enough evaluations; the paper's different "
+                   "GA and PSO responses (Figs. 13 vs 15) therefore come from where its searches stopped or from settings "
+                   "it does not report, not from the plant or the cost."
+                   if same else
+                   "; they differ where each search stopped after its fixed budget of evaluations"
+                   + (" and because " + ", ".join(o.upper() for o in infeasible)
+                      + " ended infeasible (its value ranks the least violation, not the cost)"
+                      if infeasible else "") + ".")
+            )
     cost_name = str(result.get("cost", "mse"))
     what = {"mse": "the mean squared step error over the horizon (eq. 25), so it is dominated by the rise (the error "
                    "is ~1 until the output moves) and scales with how fast the loop can be",
@@ -307,7 +320,11 @@ def _feasibility(result: dict) -> list[str]:
         e = result[opt]
         if not isinstance(e, dict) or "feasible" not in e:
             continue
-        if e["feasible"]:
+        if e.get("stable") is False:
+            out.append(f"- **{opt.upper()}: UNSTABLE** on {', '.join(e.get('unstable_on') or []) or 'a tuning plant'}. No "
+                       "candidate of this search stabilised every tuning plant; the controller reported is the least "
+                       "unstable one (smallest total excess of the closed-loop spectral radius over 1), not a tuned one.")
+        elif e["feasible"]:
             out.append(f"- **{opt.upper()}**: feasible (every constraint holds on every tuning plant); worst-plant cost {fmt(e.get('cost'))}.")
         else:
             out.append(f"- **{opt.upper()}: NOT FEASIBLE.** No candidate met every constraint; the controller reported is the "
@@ -414,8 +431,12 @@ def _fd(report: dict) -> list[str]:
                 elif f0 < 0.5 * beam[0]:
                     near = " — a slow rigid-body (hub rotation) pole, below every flexible mode"
             s = (f"- **{opt.upper()}** is **unstable** on the FD beam (spectral radius {fmt(m['spectral_radius'], 8)} ≥ 1; "
-                 f"fastest-growing closed-loop pole{'s' if len(modes) > 1 else ''} at {', '.join(fmt(f) for f in modes) or '?'} Hz{near}), "
-                 "although it is "
+                 f"fastest-growing closed-loop pole{'s' if len(modes) > 1 else ''} at {', '.join(fmt(f) for f in modes) or '?'} Hz{near})")
+            if mm and not mm["stable"]:
+                out.append(s + ", and on the model it was tuned on: the search found no stabilising gains (see the "
+                           "controllers section), so this is not a model-mismatch effect.")
+                continue
+            s += (", although it is "
                  + ("stable" if mm and mm["stable"] else "evaluated")
                  + " on the model it was tuned on. The model misses or misplaces the lightly damped flexible modes, so "
                  "the optimiser never saw what the loop's gain and phase there — the derivative term with its filter N, "

@@ -156,7 +156,7 @@ def run(ctx: StageContext) -> None:
     Ts, K = plant["sample_time"], result["samples"]
     names = PIDStructure.named(cfg.controller, cfg.filter_coefficient, Ts).gain_names
     for w in outcome.warnings:
-        if "check against a long-double" in w:
+        if "check against a long-double" in w or "UNSTABLE" in w:
             print(f"warning: {w}", file=sys.stderr)
 
     inputs = [model_path]
@@ -188,7 +188,7 @@ def run(ctx: StageContext) -> None:
         plots = ctx.plots("tune")
         norm = model.get("normalization") or {}
         physical = (norm["y_scale"], (model.get("units") or {}).get("output", "")) if "y_scale" in norm else None
-        cost_label = cfg.cost if cfg.paper_path else "rank value (J/(1+J) feasible, 1 + V/(1+V) infeasible)"
+        cost_label = cfg.cost if cfg.paper_path else "rank value (J/(1+J) feasible, 1 + V/(1+V) infeasible, 2 + S/(1+S) unstable)"
         plots.cost_history(out.plot("cost_ga_pso.png"),
                            {n: {"best": res.best, "mean": res.mean} for n, res in results.items()}, cost_label)
         paper_fig = {"ga": " (paper Fig. 13)", "pso": " (paper Fig. 15)"}
@@ -209,6 +209,8 @@ def run(ctx: StageContext) -> None:
         verdict = ""
         if not cfg.paper_path:
             verdict = "  feasible" if e["feasible"] else (
+                f"  UNSTABLE on {', '.join(e['unstable_on'])}: no candidate stabilised every tuning plant; "
+                f"this is the least unstable one") if e.get("unstable_on") else (
                 f"  INFEASIBLE: no candidate met every constraint; this is the least-violating one "
                 f"(violation {e['violation']:.3g}; binding: {', '.join(e['binding']) or '-'})")
         ctx.echo(f"  {name.upper():3s} {gains}  cost={e['cost']:.6g}  "
