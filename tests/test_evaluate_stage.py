@@ -433,3 +433,26 @@ def test_fd_margins_match_python_control_in_physical_units(evaluated):
         ref = _margins_python_control(L(np.exp(1j * w * Ts)), w, Ts)
         _check_margins(report["controllers"][opt]["fd"]["margins"], ref)
         assert ref["gain_margin"] > 1 and ref["phase_margin_deg"] > 0  # these gains are stable on the beam
+
+
+def test_margins_of_a_double_integrator_model_raise_no_numpy_warning():
+    """Review: A(z⁻¹) = 0 in floating point at the lowest grid frequencies of an identified double integrator
+    (29 of the 20 000 margin-grid points for this A) leaked 'divide by zero' / 'invalid value' RuntimeWarnings.
+    Those points are non-finite by nature and skipped by the margins (fails without the errstate)."""
+    import warnings
+
+    from flexid.control.evaluation import evaluate_controllers
+    from flexid.settings.evaluate import EvaluateConfig
+
+    Ts, K = 0.004, 500
+    a = np.convolve([1.0, -2.0, 1.0], [1.0, -1.5, 0.7])[1:]
+    b = np.array([1e-4, 2e-4, 1e-4])
+    kp, ki, kd, N = 0.5, 0.1, 0.05, 10.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        ctl, _ = evaluate_controllers(a=a, b=b, nk=1, Ts=Ts, N=N, controller="pid", gains={"x": (kp, ki, kd)},
+                                      r=np.ones(K), d=np.zeros(K), cfg=EvaluateConfig(plants=["model"]),
+                                      cost_kind="mse", u_scale=1.0, y_scale=1.0)
+    m = ctl["x"]["model"]["margins"]
+    assert ctl["x"]["model"]["stable"]
+    assert np.isfinite(m["gain_margin_db"]) and np.isfinite(m["phase_margin_deg"])

@@ -224,3 +224,41 @@ def test_notch_designed_from_the_modes_recorded_and_in_the_api():
     want = s.feedback_response([[c.kp, c.ki, c.kd, c.b]], z)[0]
     got = np.array([complex(control.evalfr(c.to_control(), zi)) for zi in z])
     assert np.max(np.abs(got - want) / np.abs(want)) <= 1e-9
+
+
+def worst_corner_search(f, lower, upper, s, rng, callback=None):
+    """The worst-ranked corner of the box: an optimiser whose answer is unstable (when a corner is)."""
+    lo, hi = box_bounds(lower, upper)
+    X = np.stack(np.meshgrid(*[np.linspace(a, b, s.points) for a, b in zip(lo, hi)], indexing="ij"), -1).reshape(-1, lo.size)
+    c = np.asarray(f(X), dtype=float)
+    i = int(np.argmax(c))
+    h = History(2.0)
+    h.record(c, float(c[i]), X[i])
+    return h.result(X[i], float(c[i]), X.shape[0])
+
+
+@pytest.fixture
+def worst_optimizer():
+    register_optimizer("worst", worst_corner_search, CornerSettings, "Worst", stream=97)
+    yield
+    OPTIMIZERS.unregister("worst")
+
+
+def test_an_unstable_tuned_controller_is_said_plainly(tmp_path, run, worst_optimizer):
+    """Review: an optimiser that ends unstable must be named on stderr, recorded stable: false (cost null),
+    and report.md must not put its cost down to where the searches stopped."""
+    _, _, runs, *_ = run
+    text = small_config("robust", 2, TUNE % {"os": 20.0, "on_bound": "warn"}).replace(
+        "optimizers: [ga, pso, de]", "optimizers: [ga, worst]")
+    cfg = write(tmp_path, text)
+    r = cli("run", cfg, "--runs-dir", runs)
+    assert r.exit_code == 0, r.output
+    result = json.loads((runs / "robust" / "tune" / "result.json").read_text())
+    md = (runs / "robust" / "evaluate" / "report.md").read_text()
+    w = result["worst"]
+    assert w["rank_value"] >= 2.0  # the precondition: the worst corner is unstable on some tuning plant
+    assert w["stable"] is False and w["cost"] is None and w["feasible"] is False and w["unstable_on"]
+    assert result["ga"]["stable"] is True and result["best_optimizer"] == "ga"
+    assert f"warning: worst: the tuned controller is UNSTABLE on {w['unstable_on'][0]}" in r.output
+    assert "**WORST: UNSTABLE**" in md and "WORST ends UNSTABLE on" in md
+    assert "where each search stopped" not in md

@@ -260,7 +260,7 @@ def _controllers(report: dict, result: dict) -> list[str]:
     if len(tuned) > 1:
         vals = list(tuned.values())
         same = all(math.isfinite(v) for v in vals) and max(vals) - min(vals) <= 1e-3 * max(abs(min(vals)), 1e-300)
-        listed = ", ".join(f"{fmt(v)} ({o.upper()})" for o, v in tuned.items())
+        listed = ", ".join(f"{fmt(v) if math.isfinite(v) else 'none'} ({o.upper()})" for o, v in tuned.items())
         feas = {o: result.get(o, {}).get("feasible") for o in ctl}
         unstable = [o for o in ctl if result.get(o, {}).get("stable") is False]
         infeasible = [o for o, f in feas.items() if f is False and o not in unstable]
