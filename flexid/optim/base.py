@@ -1,16 +1,18 @@
 """What every optimiser shares: the objective type, the result object, the per-generation
-history, the box check and the batch evaluation. Public, so that each optimiser module (and an
+history, the box check, the batch evaluation and the base of the population-search settings. Public, so that each optimiser module (and an
 optimiser registered from outside the package) uses the same ones.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, ClassVar
 
 import numpy as np
 
-__all__ = ["Objective", "OptimResult", "History", "box_bounds", "evaluate_batch", "unstable_from"]
+from flexid.schema import Section
+
+__all__ = ["Objective", "OptimResult", "History", "PopulationSettings", "box_bounds", "evaluate_batch", "unstable_from"]
 
 Objective = Callable[[np.ndarray], np.ndarray]
 
@@ -99,3 +101,24 @@ def evaluate_batch(f: Objective, X: np.ndarray) -> np.ndarray:
     return np.where(np.isnan(c), np.inf, c)  # NaN is never a valid cost
 
 
+
+
+class PopulationSettings(Section):
+    """Settings of a search that evaluates ``size`` points per step for ``steps`` steps.
+
+    Subclasses name their two fields in :attr:`SIZE` and :attr:`STEPS` (``population`` and
+    ``generations``; ``particles`` and ``iterations``).
+    """
+
+    SIZE: ClassVar[str] = "population"
+    STEPS: ClassVar[str] = "generations"
+
+    @property
+    def generation_count(self) -> int:
+        """Steps of the search (for progress bars)."""
+        return getattr(self, self.STEPS)
+
+    @property
+    def evaluation_count(self) -> int:
+        """Cost evaluations of a run, size × steps (capped by tune)."""
+        return getattr(self, self.SIZE) * getattr(self, self.STEPS)

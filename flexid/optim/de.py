@@ -19,16 +19,17 @@ from flexid.optim.base import (
     History,
     Objective,
     OptimResult,
+    PopulationSettings,
     box_bounds,
     evaluate_batch,
     unstable_from,
 )
-from flexid.schema import EACH_ONE_COSTS, EVERY_GENERATION, Section, cap
+from flexid.schema import EACH_ONE_COSTS, EVERY_GENERATION, cap
 
 __all__ = ["DESettings", "de_arguments", "minimize_de", "run_de"]
 
 
-class DESettings(Section):
+class DESettings(PopulationSettings):
     """``tune.de``: scipy's differential evolution on the GA's budget."""
 
     population: Annotated[int, cap(10_000, EACH_ONE_COSTS)] = Field(50, ge=5, description="points per generation (scipy needs at least 5)")
@@ -38,16 +39,6 @@ class DESettings(Section):
     strategy: Literal["best1bin", "rand1bin", "currenttobest1bin", "best2bin", "rand2bin"] = Field(
         "best1bin", description="scipy's mutation strategy"
     )
-
-    @property
-    def generation_count(self) -> int:
-        """Generations (for progress bars)."""
-        return self.generations
-
-    @property
-    def evaluation_count(self) -> int:
-        """Cost evaluations of a run, population × generations (capped by tune)."""
-        return self.population * self.generations
 
 
 def de_arguments(lower, upper, *, population: int, generations: int, rng: np.random.Generator,

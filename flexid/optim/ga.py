@@ -18,11 +18,12 @@ from flexid.optim.base import (
     History,
     Objective,
     OptimResult,
+    PopulationSettings,
     box_bounds,
     evaluate_batch,
     unstable_from,
 )
-from flexid.schema import EACH_ONE_COSTS, EVERY_GENERATION, Section, cap
+from flexid.schema import EACH_ONE_COSTS, EVERY_GENERATION, cap
 
 __all__ = ["GASettings", "roulette_probabilities", "roulette_select", "crossover", "mutate", "minimize_ga", "run_ga"]
 
@@ -138,7 +139,7 @@ def minimize_ga(
     return hist.result(best_x, best_c, population * generations)
 
 
-class GASettings(Section):
+class GASettings(PopulationSettings):
     """``tune.ga``: the GA of Sec. 3.1."""
 
     population: Annotated[int, cap(10_000, EACH_ONE_COSTS)] = Field(50, ge=2, description="chromosomes per generation")
@@ -152,16 +153,6 @@ class GASettings(Section):
         if self.elite >= self.population:
             raise ValueError(f"elite must be smaller than population ({self.population}), got {self.elite}")
         return self
-
-    @property
-    def generation_count(self) -> int:
-        """Generations (for progress bars)."""
-        return self.generations
-
-    @property
-    def evaluation_count(self) -> int:
-        """Cost evaluations of a run, population × generations (capped by tune)."""
-        return self.population * self.generations
 
 
 def run_ga(f: Objective, lower, upper, s: GASettings, rng: np.random.Generator,

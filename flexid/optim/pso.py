@@ -13,7 +13,7 @@ absorbing wall), so every evaluated point lies inside the bounds.
 
 from __future__ import annotations
 
-from typing import Annotated, Callable
+from typing import Annotated, Callable, ClassVar
 
 import numpy as np
 from pydantic import Field
@@ -22,11 +22,12 @@ from flexid.optim.base import (
     History,
     Objective,
     OptimResult,
+    PopulationSettings,
     box_bounds,
     evaluate_batch,
     unstable_from,
 )
-from flexid.schema import EACH_ONE_COSTS, EVERY_GENERATION, Section, cap
+from flexid.schema import EACH_ONE_COSTS, EVERY_GENERATION, cap
 
 __all__ = ["PSOSettings", "inertia_schedule", "minimize_pso", "run_pso"]
 
@@ -105,8 +106,11 @@ def minimize_pso(
     return hist.result(gbest_x, gbest_c, particles * iterations)
 
 
-class PSOSettings(Section):
+class PSOSettings(PopulationSettings):
     """``tune.pso``: the PSO of Sec. 3.2."""
+
+    SIZE: ClassVar[str] = "particles"
+    STEPS: ClassVar[str] = "iterations"
 
     particles: Annotated[int, cap(10_000, EACH_ONE_COSTS)] = Field(50, ge=2, description="swarm size")
     iterations: Annotated[int, cap(100_000, EVERY_GENERATION)] = Field(100, ge=1, description="number of iterations")
@@ -116,16 +120,6 @@ class PSOSettings(Section):
     velocity_clamp: float = Field(
         0.2, gt=0, le=1, description="largest velocity per iteration as a fraction of each bound's width"
     )
-
-    @property
-    def generation_count(self) -> int:
-        """Iterations (for progress bars)."""
-        return self.iterations
-
-    @property
-    def evaluation_count(self) -> int:
-        """Cost evaluations of a run, particles × iterations (capped by tune)."""
-        return self.particles * self.iterations
 
 
 def run_pso(f: Objective, lower, upper, s: PSOSettings, rng: np.random.Generator,

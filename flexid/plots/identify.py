@@ -181,20 +181,8 @@ def mse_vs_order(path: Path, orders, mse_one_step, mse_simulation, best: int, cr
 
 
 def residual_tests(path: Path, whiteness, cross, order: int) -> None:
-    """Residual autocorrelation and residual–input cross-correlation with their 95 % bands."""
-    fig, axes = _subplots(2, 1, figsize=(6.4, 5.0), dpi=100)
-    for ax, test, title in (
-        (axes[0], whiteness, f"autocorrelation of the one-step residual (Ljung–Box p = {whiteness.p_value:.3g})"),
-        (axes[1], cross, "residual–input cross-correlation " + (
-            f"(p = {cross.p_value:.3g})" if cross.passed is not None else "(undefined: the input is constant here)")),
-    ):
-        ax.vlines(test.lags, 0.0, test.values, color="C0", lw=2.0)
-        ax.axhspan(-test.bound, test.bound, color="C1", alpha=0.25, label="±1.96/√N")
-        ax.set_title(title, fontsize=9, y=1.0)
-        ax.set_xlabel("lag (samples)")
-        ax.legend(loc="upper right", fontsize=8)
-    fig.suptitle(f"Residual tests, ARX({order},{order}), validation data", fontsize=10)
-    _finish(fig, axes, path, bottom=0.09, top=0.88, hspace=0.55)
+    """Residual autocorrelation and residual–input cross-correlation with their 95 % bands (validation data)."""
+    residual_tests_on(path, whiteness, cross, f"Residual tests, ARX({order},{order}), validation data")
 
 
 def free_run_validation(path: Path, t, y, y_simulated, title: str, unit: str) -> None:

@@ -56,24 +56,8 @@ def torque_spectrum(path: Path, freq_hz: np.ndarray, amplitude: np.ndarray, band
     fmax : float
         Upper end of the frequency axis, Hz.
     """
-    keep = (freq_hz > 0) & (freq_hz <= fmax)
-    fig, ax = _figure()
-    amp = amplitude[keep]
-    if np.any(amp > 0):
-        ax.semilogy(*envelope(freq_hz[keep], amp), lw=0.8, label="torque")
-    else:
-        ax.plot(freq_hz[keep], amp, lw=0.8, label="torque (zero)")
-    if band_hz and len(band_hz) == 2:
-        ax.axvspan(band_hz[0], min(band_hz[1], fmax), color="C2", alpha=0.12, label="stated band")
-    for i, f in enumerate(natural_hz[natural_hz <= fmax]):
-        ax.axvline(f, color="C3", ls="--", lw=0.8, label="FD natural frequencies" if i == 0 else None)
-    ax.set_xlabel("frequency (Hz)")
-    ax.set_ylabel("amplitude (N m)")
-    ax.set_title("Spectrum of the input torque")
-    plain_log_labels(ax)
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(loc="upper right")
-    fig.savefig(path)
+    _spectrum(path, freq_hz, amplitude, natural_hz, fmax, label="torque", unit="N m",
+              title="Spectrum of the input torque", lw=0.8, band_hz=band_hz, reduce=True)
 
 
 def tip_displacement(path: Path, t: np.ndarray, y: np.ndarray) -> None:
@@ -98,18 +82,27 @@ def spectrum(path: Path, freq_hz: np.ndarray, amplitude: np.ndarray, natural_hz:
     fmax : float
         Upper end of the frequency axis, Hz.
     """
+    _spectrum(path, freq_hz, amplitude, natural_hz, fmax, label="tip deflection", unit="m",
+              title="Spectrum of the tip deflection", lw=1.0)
+
+
+def _spectrum(path: Path, freq_hz: np.ndarray, amplitude: np.ndarray, natural_hz: np.ndarray, fmax: float, *,
+              label: str, unit: str, title: str, lw: float, band_hz=None, reduce: bool = False) -> None:
+    """One amplitude spectrum up to ``fmax`` Hz on a log axis, the FD modes dashed, an optional shaded band."""
     keep = (freq_hz > 0) & (freq_hz <= fmax)
     fig, ax = _figure()
     amp = amplitude[keep]
     if np.any(amp > 0):
-        ax.semilogy(freq_hz[keep], amp, lw=1.0, label="tip deflection")
+        ax.semilogy(*(envelope(freq_hz[keep], amp) if reduce else (freq_hz[keep], amp)), lw=lw, label=label)
     else:  # nothing moved (zero torque): a log axis has nothing to show
-        ax.plot(freq_hz[keep], amp, lw=1.0, label="tip deflection (zero)")
+        ax.plot(freq_hz[keep], amp, lw=lw, label=f"{label} (zero)")
+    if band_hz and len(band_hz) == 2:
+        ax.axvspan(band_hz[0], min(band_hz[1], fmax), color="C2", alpha=0.12, label="stated band")
     for i, f in enumerate(natural_hz[natural_hz <= fmax]):
         ax.axvline(f, color="C3", ls="--", lw=0.8, label="FD natural frequencies" if i == 0 else None)
     ax.set_xlabel("frequency (Hz)")
-    ax.set_ylabel("amplitude (m)")
-    ax.set_title("Spectrum of the tip deflection")
+    ax.set_ylabel(f"amplitude ({unit})")
+    ax.set_title(title)
     plain_log_labels(ax)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(loc="upper right")

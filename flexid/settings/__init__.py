@@ -349,6 +349,16 @@ def validate_config(data: Any, source: str = "<config>") -> Config:
         raise ConfigError(f"{source}: invalid config\n  " + "\n  ".join(lines)) from None
 
 
+def read_text_file(path: Path, kind: str) -> str:
+    """The UTF-8 text of ``path``; :class:`ConfigError` naming the file and ``kind`` ("config file") if it cannot be read."""
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: {kind} not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"{path}: cannot read {kind}: {exc}") from None
+
+
 def load_config(path: str | Path) -> tuple[Config, str]:
     """Read and validate a config file.
 
@@ -361,12 +371,7 @@ def load_config(path: str | Path) -> tuple[Config, str]:
         The file's text, attached verbatim to MCAP artifacts.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: config file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read config file: {exc}") from None
+    text = read_text_file(path, "config file")
     config = validate_config(parse_yaml(text, str(path)), str(path))
     if config.name is None:
         stem = path.stem
@@ -391,6 +396,7 @@ __all__ = [
     "NAME_PATTERN",
     "NAME_MAX_LENGTH",
     "load_config",
+    "read_text_file",
     "parse_yaml",
     "validate_config",
     "format_errors",

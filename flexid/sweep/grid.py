@@ -32,7 +32,7 @@ import yaml
 from pydantic import BaseModel
 
 from flexid.errors import ConfigError
-from flexid.settings import NAME_MAX_LENGTH, NAME_PATTERN, config_model, parse_yaml, validate_config
+from flexid.settings import NAME_MAX_LENGTH, NAME_PATTERN, config_model, parse_yaml, read_text_file, validate_config
 
 SWEEP_KEYS = ("name", "base", "overrides", "grid", "cross_evaluate")
 #: characters a point id keeps; everything else becomes "_"
@@ -245,12 +245,7 @@ def load_sweep(path: str | Path) -> Sweep:
     the point carries the message (:attr:`Point.error`) and fails alone.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: sweep file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read sweep file: {exc}") from None
+    text = read_text_file(path, "sweep file")
     doc = parse_yaml(text, str(path))
     if not isinstance(doc, dict):
         raise ConfigError(f"{path}: a sweep file is a mapping with keys {', '.join(SWEEP_KEYS)}")

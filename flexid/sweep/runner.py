@@ -171,8 +171,6 @@ def run_sweep(sweep: Sweep, runs_dir: Path, *, scheduler: str | None = None, wor
     quiet : bool
         No progress bar and no echo.
     """
-    from flexid.progress import progress
-
     if scheduler and workers:
         raise UserError("--workers sizes the local cluster; with --scheduler the cluster's own workers run the points")
     say = (lambda *_: None) if quiet else echo
