@@ -35,8 +35,14 @@ from typing import Any
 
 import numpy as np
 
-from flexid.store.artifacts import STAGE_FILES, RunFolder, StageStatus, from_json_float, stage_status
 from flexid.errors import UpstreamError
+from flexid.store.artifacts import (
+    STAGE_FILES,
+    RunFolder,
+    StageStatus,
+    from_json_float,
+    stage_status,
+)
 from flexid.store.documents import validate_document
 
 __all__ = ["Controller", "MissingStageError", "Model", "Run", "Signals", "open_run"]

@@ -175,7 +175,10 @@ def runs_table(runs_dir: Path) -> str:
 
 def show_text(run: Run) -> str:
     """The text of ``flexid show``: stage status, model, modes, controllers, step metrics on model and FD."""
-    from flexid.ident.arx import MODE_DAMPING_MAX, lightly_damped_modes  # scipy.linalg: only here, not in `flexid runs`
+    from flexid.ident.arx import (  # scipy.linalg: only here, not in `flexid runs`
+        MODE_DAMPING_MAX,
+        lightly_damped_modes,
+    )
 
     out = [f"run {run.root}"]
     status = run.status()

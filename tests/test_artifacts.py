@@ -6,9 +6,15 @@ from pathlib import Path
 
 import pytest
 
-from flexid.store.artifacts import RunFolder, atomic_write_bytes, sha256_file, stage_output, to_json_bytes
 from flexid.errors import UpstreamError
 from flexid.settings import validate_config
+from flexid.store.artifacts import (
+    RunFolder,
+    atomic_write_bytes,
+    sha256_file,
+    stage_output,
+    to_json_bytes,
+)
 
 
 def _run(tmp_path) -> RunFolder:

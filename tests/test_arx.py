@@ -10,7 +10,15 @@ import control
 import numpy as np
 import pytest
 
-from flexid.ident.arx import ArxModel, least_squares, modal_frequencies, predict_one_step, regressors, rls, simulate
+from flexid.ident.arx import (
+    ArxModel,
+    least_squares,
+    modal_frequencies,
+    predict_one_step,
+    regressors,
+    rls,
+    simulate,
+)
 
 
 def random_arx(order: int, rng: np.random.Generator, radius=(0.3, 0.95)) -> ArxModel:

@@ -19,10 +19,17 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from flexid.plant.beam import LAMBDA_SQUARED_LIMIT, BeamProperties, UnstableTimeStepError, build_fd_model, lambda_squared, max_stable_time_step
-from flexid.plant.base import OUTPUTS
-from flexid.plant.excitation import bang_bang_torque
 from flexid.errors import ConfigError
+from flexid.plant.base import OUTPUTS
+from flexid.plant.beam import (
+    LAMBDA_SQUARED_LIMIT,
+    BeamProperties,
+    UnstableTimeStepError,
+    build_fd_model,
+    lambda_squared,
+    max_stable_time_step,
+)
+from flexid.plant.excitation import bang_bang_torque
 
 # the lab beam of configs/paper.yaml: 900 x 19.008 x 3.2004 mm aluminium
 L = 0.9

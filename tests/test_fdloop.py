@@ -12,10 +12,14 @@ import numpy as np
 import pytest
 from scipy.signal import lfilter
 
-from flexid.plant.beam import BeamProperties, build_fd_model
 from flexid.control.loops import build_arx_loop, build_fd_loop, simulate_fd_loop
+from flexid.control.lti import (
+    simulate_lti,
+    state_space_frequency_response,
+    zoh_discretise,
+)
 from flexid.control.pid import pid_state_space
-from flexid.control.lti import simulate_lti, state_space_frequency_response, zoh_discretise
+from flexid.plant.beam import BeamProperties, build_fd_model
 
 # the paper's aluminium beam, coarse (6 sections) so that the straightforward loop is quick
 E, W, TH, RHO, L = 71e9, 0.019008, 0.0032004, 2710.0, 0.9

@@ -6,11 +6,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from flexid.optim.ga import crossover, minimize_ga, mutate, roulette_probabilities, roulette_select
+from flexid.optim.ga import (
+    crossover,
+    minimize_ga,
+    mutate,
+    roulette_probabilities,
+    roulette_select,
+)
 from tests.optim_functions import rastrigin, rosenbrock, sphere
-
-
-
 
 # ----------------------------------------------------------------------------- eqs. 17-20
 

@@ -20,9 +20,9 @@ from pathlib import Path
 import pytest
 import typer
 
-from flexid.store.artifacts import RunFolder, sha256_file, stage_output
 from flexid.errors import ConfigError
 from flexid.settings import load_config, parse_yaml, validate_config
+from flexid.store.artifacts import RunFolder, sha256_file, stage_output
 from tests.small_config import small_config
 
 REPO = Path(__file__).resolve().parents[1]

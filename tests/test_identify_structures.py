@@ -20,7 +20,13 @@ import pytest
 
 from flexid.ident.arx import ArxModel, regressors, rls, simulate
 from flexid.ident.validation import fit_percent
-from flexid.ident.workflow import estimated_free_run, fit_order, prepare, select_best, validate
+from flexid.ident.workflow import (
+    estimated_free_run,
+    fit_order,
+    prepare,
+    select_best,
+    validate,
+)
 
 A_PRIME = np.array([-1.6, 0.89])  # poles 0.8 ± 0.5j, |z| = 0.943
 B = np.array([0.7, -0.3])

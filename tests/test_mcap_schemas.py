@@ -14,7 +14,14 @@ import orjson
 import pytest
 from mcap.reader import make_reader
 
-from flexid.store.mcap import McapArtifact, McapSource, read_blocks, read_samples, sample_model, write_signals
+from flexid.store.mcap import (
+    McapArtifact,
+    McapSource,
+    read_blocks,
+    read_samples,
+    sample_model,
+    write_signals,
+)
 from tests.small_config import small_config
 
 SMALL = small_config("schemas", 3, """

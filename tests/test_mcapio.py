@@ -8,7 +8,17 @@ import pytest
 from mcap.reader import make_reader
 
 from flexid.errors import UpstreamError
-from flexid.store.mcap import McapArtifact, McapSource, read_attachment, read_blocks, read_metadata, read_samples, sample_model, sample_time_ns, write_signals
+from flexid.store.mcap import (
+    McapArtifact,
+    McapSource,
+    read_attachment,
+    read_blocks,
+    read_metadata,
+    read_samples,
+    sample_model,
+    sample_time_ns,
+    write_signals,
+)
 
 CONFIG = "name: demo\nseed: 1\n"
 

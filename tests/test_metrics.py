@@ -10,7 +10,13 @@ import control
 import numpy as np
 import pytest
 
-from flexid.control.metrics import deviation, effort, residual_vibration, stability_margins, step_info
+from flexid.control.metrics import (
+    deviation,
+    effort,
+    residual_vibration,
+    stability_margins,
+    step_info,
+)
 
 
 def _step(sys, t):

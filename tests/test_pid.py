@@ -14,10 +14,15 @@ from scipy.signal import cont2discrete
 
 control = pytest.importorskip("control")
 
-from flexid.errors import ConfigError, UserError  # noqa: E402
-from flexid.control.step_cost import StepCost, step_cost  # noqa: E402
+from flexid.control.loops import (  # noqa: E402
+    closed_loop_poles,
+    plant_delta,
+    simulate_closed_loop,
+    spectral_radius,
+)
 from flexid.control.pid import check_filter_coefficient, pid_transfer_function  # noqa: E402
-from flexid.control.loops import closed_loop_poles, plant_delta, simulate_closed_loop, spectral_radius  # noqa: E402
+from flexid.control.step_cost import StepCost, step_cost  # noqa: E402
+from flexid.errors import ConfigError, UserError  # noqa: E402
 from tests.references import literal_loop, step_cost_lfilter  # noqa: E402
 
 

@@ -7,8 +7,8 @@ import pytest
 from scipy.optimize import differential_evolution, minimize
 from scipy.signal import cont2discrete
 
-from flexid.optim.ga import minimize_ga
 from flexid.control.step_cost import StepCost
+from flexid.optim.ga import minimize_ga
 from flexid.optim.pso import minimize_pso
 
 

@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flexid.store.artifacts import STAGE_FILES, RunFolder, sha256_file
 from flexid.settings import STAGES, load_config
+from flexid.store.artifacts import STAGE_FILES, RunFolder, sha256_file
 from tests.references import literal_loop
 from tests.small_config import small_config
 

@@ -10,8 +10,6 @@ from flexid.optim.pso import inertia_schedule, minimize_pso
 from tests.optim_functions import rastrigin, rosenbrock, sphere
 
 
-
-
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
 def test_pso_finds_known_minima_in_3d(seed):
     kw = dict(particles=40, iterations=300, c1=2.0, c2=2.0, inertia=(0.9, 0.4))

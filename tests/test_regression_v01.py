@@ -17,10 +17,10 @@ import shutil
 from pathlib import Path
 
 import pytest
+from regression_numbers import headline
 from typer.testing import CliRunner
 
 from flexid.cli import app
-from regression_numbers import headline
 
 DATA = Path(__file__).parent / "data" / "v0_1"
 EXPECTED = json.loads((DATA / "expected.json").read_text())

@@ -13,9 +13,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
-
 from pydantic import Field
+from typer.testing import CliRunner
 
 from flexid.cli import app
 from flexid.optim import OPTIMIZERS, History, box_bounds, register_optimizer

@@ -235,7 +235,6 @@ def test_runs_has_no_feasible_column_without_constraints(small_run):
 def test_a_stage_being_written_under_a_live_lock_is_running_not_failed(small_run, tmp_path):
     """A child process holds the run lock (flexid's own RunFolder.lock) while tune's temporary folder exists."""
     import subprocess
-    import time
 
     run = small_run.copy(tmp_path)
     (run.root / ".tune.tmp-0a1b2c3d").mkdir()  # the folder a running tune builds beside tune/

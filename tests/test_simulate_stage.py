@@ -11,7 +11,13 @@ import pytest
 from typer.testing import CliRunner
 
 from flexid.cli import app
-from flexid.store.mcap import McapSource, read_attachment, read_blocks, read_metadata, read_samples
+from flexid.store.mcap import (
+    McapSource,
+    read_attachment,
+    read_blocks,
+    read_metadata,
+    read_samples,
+)
 
 SMALL = """\
 name: small

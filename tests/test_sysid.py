@@ -4,11 +4,10 @@ import numpy as np
 import pytest
 import scipy.signal
 
+from flexid.errors import DataError
 from flexid.ident import validation as sysid
 from flexid.ident.arx import ArxModel, simulate
-from flexid.errors import DataError
 from flexid.ident.workflow import prepare, sweep, validate
-
 
 # --------------------------------------------------------------------------- fit %, AIC, FPE
 

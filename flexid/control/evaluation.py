@@ -9,9 +9,20 @@ from __future__ import annotations
 import numpy as np
 
 from flexid.control.cost import loop_cost
-from flexid.control.loops import build_arx_loop, build_fd_loop, closed_loop_poles, simulate_fd_loop
+from flexid.control.loops import (
+    build_arx_loop,
+    build_fd_loop,
+    closed_loop_poles,
+    simulate_fd_loop,
+)
 from flexid.control.lti import state_space_frequency_response, zoh_discretise
-from flexid.control.metrics import deviation, effort, residual_vibration, stability_margins, step_info
+from flexid.control.metrics import (
+    deviation,
+    effort,
+    residual_vibration,
+    stability_margins,
+    step_info,
+)
 from flexid.control.pid import Notch, PIDStructure
 from flexid.control.robust import fd_plant, frequency_grid
 

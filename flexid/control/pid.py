@@ -23,10 +23,10 @@ Conventions: polynomials in ascending powers of ``z⁻¹``; the derivative filte
 
 from __future__ import annotations
 
-import numpy as np
-
 import dataclasses
 from dataclasses import dataclass
+
+import numpy as np
 
 from flexid.errors import ConfigError
 

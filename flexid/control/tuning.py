@@ -20,7 +20,14 @@ import numpy as np
 
 from flexid.control.loops import closed_loop_poles, step_response_at
 from flexid.control.pid import Notch, PIDStructure, check_filter_coefficient
-from flexid.control.robust import CONSTRAINTS, UNSTABLE_RANK, LoopPlant, RobustCost, fd_plant, model_plant
+from flexid.control.robust import (
+    CONSTRAINTS,
+    UNSTABLE_RANK,
+    LoopPlant,
+    RobustCost,
+    fd_plant,
+    model_plant,
+)
 from flexid.control.step_cost import StepCost
 from flexid.errors import ConfigError, DataError
 from flexid.optim import OPTIMIZERS, OptimResult

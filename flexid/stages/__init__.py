@@ -14,12 +14,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Iterator
 
-from flexid.store.documents import validate_document
 from flexid.errors import UpstreamError
 from flexid.plots.worker import PlotCalls, PlotWorker
 from flexid.progress import Progress, progress
 from flexid.settings import Config
 from flexid.store.artifacts import RunFolder, StageOutput, sha256_bytes, stage_output
+from flexid.store.documents import validate_document
 from flexid.store.mcap import McapArtifact, McapSource
 
 #: file formats a stage can draw its figures in (``--plot-format``)

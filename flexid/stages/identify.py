@@ -29,7 +29,14 @@ from pydantic import BaseModel
 from flexid.errors import ConfigError, DataError
 from flexid.ident import validation as sysid
 from flexid.ident.arx import MODE_DAMPING_MAX, lightly_damped_modes
-from flexid.ident.workflow import OrderFit, Sweep, beam_mode_errors, mode_table, prepare, sweep
+from flexid.ident.workflow import (
+    OrderFit,
+    Sweep,
+    beam_mode_errors,
+    mode_table,
+    prepare,
+    sweep,
+)
 from flexid.stages import StageContext
 from flexid.store.mcap import read_blocks, sample_time_ns, write_signals
 

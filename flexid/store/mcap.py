@@ -23,9 +23,9 @@ from __future__ import annotations
 
 import struct
 import zlib
-from itertools import chain, repeat
 from contextlib import contextmanager
 from dataclasses import dataclass
+from itertools import chain, repeat
 from pathlib import Path
 from typing import IO, Iterable, Iterator, Mapping, Sequence
 

@@ -32,7 +32,14 @@ import yaml
 from pydantic import BaseModel
 
 from flexid.errors import ConfigError
-from flexid.settings import NAME_MAX_LENGTH, NAME_PATTERN, config_model, parse_yaml, read_text_file, validate_config
+from flexid.settings import (
+    NAME_MAX_LENGTH,
+    NAME_PATTERN,
+    config_model,
+    parse_yaml,
+    read_text_file,
+    validate_config,
+)
 
 SWEEP_KEYS = ("name", "base", "overrides", "grid", "cross_evaluate")
 #: characters a point id keeps; everything else becomes "_"

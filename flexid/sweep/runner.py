@@ -30,11 +30,11 @@ from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 
-from flexid.store.artifacts import RunFolder, atomic_write_bytes, to_json_bytes
 from flexid.errors import UserError
+from flexid.store.artifacts import RunFolder, atomic_write_bytes, to_json_bytes
+from flexid.sweep import summary as agg
 from flexid.sweep.cross import CROSS_METRICS
 from flexid.sweep.grid import Point, Sweep, format_value, one_line
-from flexid.sweep import summary as agg
 
 CONFIG = "config.yaml"
 LOG = "sweep.log"
