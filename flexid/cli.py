@@ -73,9 +73,9 @@ def _plot_process():
     It imports matplotlib while this process imports numpy/scipy, reads the config and
     computes; it is killed on any error (and on Ctrl-C/SIGTERM) and closed at the end.
     """
-    from flexid.plots.worker import PlotWorker, fork_available
+    from flexid.plots.worker import PlotWorker, configured_processes, fork_available
 
-    worker = PlotWorker().start() if fork_available() else None
+    worker = PlotWorker(processes=configured_processes()).start() if fork_available() else None
     try:
         yield worker
     except BaseException:

@@ -162,3 +162,81 @@ def test_result_objects_travel_as_plain_namespaces():
     sent = plain(({"w": test}, [test]))
     assert type(sent[0]["w"]).__module__ == "types" and sent[1][0].p_value == 0.5
     assert np.array_equal(sent[0]["w"].lags, test.lags)
+
+
+def _record_pid(path: str, pause: float = 0.0, then: float = 0.0) -> None:
+    """A job: wait ``pause`` s, write the drawing process's pid to ``path``, then wait ``then`` s."""
+    import time
+
+    time.sleep(pause)
+    Path(path + ".part").write_text(str(os.getpid()))
+    os.replace(path + ".part", path)
+    time.sleep(then)
+
+
+def _gone(pid: int) -> bool:
+    """Whether process ``pid`` has ended (absent, or a zombie nobody has reaped yet)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] in ("Z", "X")
+    except (FileNotFoundError, ProcessLookupError):
+        return True
+
+
+def _wait_until(predicate, timeout: float = 20.0) -> bool:
+    import time
+
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.05)
+    return predicate()
+
+
+def test_two_lanes_draw_two_jobs_at_once_in_two_processes(tmp_path):
+    w = PlotWorker(processes=2).start()
+    try:
+        # the first lane is busy with the first job when the second arrives: the second lane takes it
+        w.submit("tests.test_plot_worker", "_record_pid", (str(tmp_path / "a"), 2.0), {})
+        w.submit("tests.test_plot_worker", "_record_pid", (str(tmp_path / "b"), 0.0), {})
+        w.wait()
+        pids = {int((tmp_path / n).read_text()) for n in "ab"}
+        assert len(pids) == 2 and os.getpid() not in pids
+        assert w._proc.pid in pids  # one of them is the first lane, the other its fork
+    finally:
+        w.abort()
+    assert all(_wait_until(lambda p=p: _gone(p)) for p in pids)
+
+
+def test_abort_ends_every_lane(tmp_path):
+    w = PlotWorker(processes=2).start()
+    # both lanes busy for a minute: only a kill ends them within the 20 s allowed below
+    w.submit("tests.test_plot_worker", "_record_pid", (str(tmp_path / "a"), 0.0, 60.0), {})
+    w.submit("tests.test_plot_worker", "_record_pid", (str(tmp_path / "b"), 0.0, 60.0), {})
+    assert _wait_until(lambda: (tmp_path / "a").exists() and (tmp_path / "b").exists())
+    pids = {int((tmp_path / n).read_text()) for n in "ab"}
+    assert len(pids) == 2
+    w.abort()
+    assert all(_wait_until(lambda p=p: _gone(p)) for p in pids)
+
+
+def test_lanes_end_when_the_command_is_killed(tmp_path):
+    script = (
+        "import os, signal, sys, time\n"
+        "sys.path.insert(0, sys.argv[1])\n"
+        "from flexid.plots.worker import PlotWorker\n"
+        "w = PlotWorker(processes=2).start()\n"
+        "w.submit('tests.test_plot_worker', '_record_pid', (sys.argv[2] + '/a', 0.5), {})\n"
+        "w.submit('tests.test_plot_worker', '_record_pid', (sys.argv[2] + '/b', 0.0), {})\n"
+        "w.wait()\n"
+        "print(open(sys.argv[2] + '/a').read(), open(sys.argv[2] + '/b').read(), flush=True)\n"
+        "os.kill(os.getpid(), signal.SIGKILL)\n"
+    )
+    root = Path(__file__).resolve().parents[1]
+    proc = subprocess.run([sys.executable, "-c", script, str(root), str(tmp_path)], capture_output=True, text=True,
+                          timeout=120, env=dict(os.environ, MPLBACKEND="Agg"))
+    assert proc.returncode == -9, proc.stderr
+    pids = [int(p) for p in proc.stdout.split()]
+    assert len(set(pids)) == 2
+    # the lanes see EOF on their job pipes (the killed parent held the only write ends) and exit
+    assert all(_wait_until(lambda p=p: _gone(p)) for p in pids)

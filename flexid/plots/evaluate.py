@@ -20,7 +20,7 @@ matplotlib.use("Agg")
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from flexid.plots.lines import envelope, physical_axis  # noqa: E402
+from flexid.plots.lines import envelope, physical_axis, save_figure  # noqa: E402
 from flexid.plots.style import optimizer_style  # noqa: E402
 
 #: one line style per plant (the look per optimiser: flexid.plots.style)
@@ -106,7 +106,7 @@ def _finish(fig, ax, path: Path, xlabel: str, ylabel: str, title: str, legend: b
         ax.legend(loc="best", fontsize=8)
     right = 0.89 if any(a.get_ylabel() for a in ax.child_axes) else 0.97
     fig.subplots_adjust(**({"left": 0.1, "right": right, "bottom": 0.12, "top": 0.92} | margins))
-    fig.savefig(path)
+    save_figure(fig, path)
 
 
 def step_responses(path: Path, curves: Mapping[tuple[str, str], Curve], reference: float, title: str,

@@ -18,7 +18,7 @@ matplotlib.use("Agg")
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from flexid.plots.lines import envelope, plain_log_labels  # noqa: E402
+from flexid.plots.lines import envelope, plain_log_labels, save_figure  # noqa: E402
 
 FIGSIZE = (6.4, 3.6)
 #: a free run whose peak exceeds this multiple of the measured range is drawn clipped, not scaled to
@@ -45,7 +45,7 @@ def _finish(fig, ax, path: Path, **margins) -> None:
         a.grid(True, which="major", alpha=0.3)
         plain_log_labels(a)
     fig.subplots_adjust(**({"left": 0.15, "right": 0.97, "bottom": 0.13, "top": 0.91} | margins))
-    fig.savefig(path)
+    save_figure(fig, path)
 
 
 def _modes(ax, natural_hz: Sequence[float], fmax: float) -> None:

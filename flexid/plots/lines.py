@@ -8,11 +8,25 @@ labels, and a second axis in physical units (the look per optimiser is in :mod:`
     at most ``2 * bins`` points, so drawing, pickling and the vector formats stay cheap.
 :func:`physical_axis`
     A secondary y axis that reads a normalised quantity in physical units (``value * scale``).
+:func:`save_figure`
+    ``fig.savefig`` with the PNG written at zlib level 1 (docs/performance.md).
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+#: zlib level of the PNG files: level 1 takes ~8 ms less per figure than Pillow's default 6, for ~9 % more bytes
+PNG_COMPRESS_LEVEL = 1
+
+
+def save_figure(fig, path) -> None:
+    """Write ``fig`` to ``path`` in the format its suffix names (PNG at :data:`PNG_COMPRESS_LEVEL`)."""
+    if str(path).lower().endswith(".png"):
+        fig.savefig(path, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
+    else:
+        fig.savefig(path)
+
 
 #: groups per curve in :func:`envelope`: ~4× the ~530-pixel-wide axes of a 6.4-inch figure at 100 dpi
 DEFAULT_BINS = 2000

@@ -15,7 +15,7 @@ matplotlib.use("Agg")
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from flexid.plots.lines import envelope, plain_log_labels  # noqa: E402
+from flexid.plots.lines import envelope, plain_log_labels, save_figure  # noqa: E402
 
 
 def _figure() -> tuple[Figure, object]:
@@ -33,7 +33,7 @@ def _time_plot(path: Path, t: np.ndarray, y: np.ndarray, ylabel: str, title: str
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
-    fig.savefig(path)
+    save_figure(fig, path)
 
 
 def torque(path: Path, t: np.ndarray, tau: np.ndarray, title: str = "Input: hub torque") -> None:
@@ -106,4 +106,4 @@ def _spectrum(path: Path, freq_hz: np.ndarray, amplitude: np.ndarray, natural_hz
     plain_log_labels(ax)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(loc="upper right")
-    fig.savefig(path)
+    save_figure(fig, path)

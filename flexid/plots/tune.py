@@ -19,7 +19,7 @@ from matplotlib.collections import LineCollection  # noqa: E402
 from matplotlib.colors import Normalize  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from flexid.plots.lines import physical_axis  # noqa: E402
+from flexid.plots.lines import physical_axis, save_figure  # noqa: E402
 from flexid.plots.style import optimizer_color, optimizer_label, optimizer_style  # noqa: E402
 
 # Bare Figure objects (no pyplot: its import and figure manager cost ~0.1 s per process, and
@@ -33,7 +33,7 @@ FIGSIZE = (6.4, 3.6)
 def _finish(fig, ax, path: Path, right: float = 0.97) -> None:
     ax.grid(True, which="major", alpha=0.3)
     fig.subplots_adjust(left=0.15, right=right, bottom=0.13, top=0.91)
-    fig.savefig(path)
+    save_figure(fig, path)
 
 
 def _physical(ax, physical) -> float:
@@ -94,7 +94,7 @@ def step_generations(path: Path, t: np.ndarray, responses: Sequence[np.ndarray],
     ax.set_title(title, y=1.0)
     ax.grid(True, alpha=0.3)
     fig.subplots_adjust(left=0.12, right=0.98, bottom=0.13, top=0.91)
-    fig.savefig(path)
+    save_figure(fig, path)
 
 
 def step_final(path: Path, t: np.ndarray, responses: Mapping[str, np.ndarray], reference: float, labels: Mapping[str, str],

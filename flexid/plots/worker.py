@@ -1,20 +1,24 @@
-"""Draw a stage's figures in a second process while the stage writes its other artifacts.
+"""Draw a stage's figures in forked processes while the stage writes its other artifacts.
 
 A stage asks :meth:`flexid.stages.StageContext.plots` for a :class:`PlotCalls` of one plot
 module (``flexid.plots.simulate`` …) and calls its functions as if they were local:
 ``plots.torque(out.plot("torque.png"), t, tau)``. With a :class:`PlotWorker` behind it the
-call only queues the job: a process forked when the command started has already imported
-matplotlib (about half a second) while the stage imported and computed, and it draws while
-the stage encodes MCAP and JSON on the first core. :meth:`PlotWorker.wait` returns when
-every queued figure is written and raises :class:`PlotError` (with the worker's traceback)
-if one failed; the stage commits its files only after that, so a figure is never half
-written under its real name. :meth:`PlotWorker.abort` kills the worker and waits for it
-(Ctrl-C, SIGTERM, an error in the stage), after which the stage's temporary files can be
-removed safely.
+call only queues the job. The worker's first process ("lane") is forked when the command
+starts and imports matplotlib (about half a second) while the stage imports and computes;
+it then forks the other lanes from itself, one per core, so matplotlib is imported once.
+Each figure goes to the first idle lane, so the figures of a stage are drawn side by side
+while the stage encodes MCAP and JSON. :meth:`PlotWorker.wait` returns when every queued
+figure is written and raises :class:`PlotError` (with the lane's traceback) if one failed;
+the stage commits its files only after that, so a figure is never half written under its
+real name. :meth:`PlotWorker.abort` kills every lane and waits until each is gone (Ctrl-C,
+SIGTERM, an error in the stage), after which the stage's temporary files can be removed
+safely. A lane is killed with the first (Linux's parent-death signal) and sees EOF when the
+command dies, so none outlives it.
 
 Where ``fork`` is unavailable (Windows, macOS' default), inside a daemonic process (dask,
 multiprocessing pools) or with ``FLEXID_PLOT_PROCESS=0`` in the environment, the same calls
 draw in the calling process: the figures are the same, only the overlap is lost.
+``FLEXID_PLOT_PROCESS=N`` (N ≥ 1) sets the number of lanes.
 """
 
 from __future__ import annotations
@@ -24,7 +28,7 @@ import os
 import sys
 from typing import Any
 
-#: the environment variable that turns the plot process off ("0")
+#: the environment variable that turns the plot processes off ("0") or sets how many there are ("1", "2", …)
 ENV_SWITCH = "FLEXID_PLOT_PROCESS"
 
 #: modules the worker imports before its first job
@@ -54,8 +58,14 @@ class PlotError(RuntimeError):
     """A figure could not be drawn; the message holds the drawing process's traceback."""
 
 
+def configured_processes() -> int | None:
+    """Lanes asked for by :data:`ENV_SWITCH` (a positive integer), else ``None`` (the default)."""
+    value = os.environ.get(ENV_SWITCH, "").strip()
+    return int(value) if value.isdigit() and int(value) > 0 else None
+
+
 def fork_available() -> bool:
-    """Whether figures can be drawn in a forked process here (Linux, not a daemonic process)."""
+    """Whether figures can be drawn in forked processes here (Linux, not a daemonic process)."""
     if os.environ.get(ENV_SWITCH, "1") == "0" or not sys.platform.startswith("linux"):
         return False
     import multiprocessing
@@ -77,21 +87,11 @@ def _warm_up() -> None:
     fig.savefig(io.BytesIO(), format="png")
 
 
-def _serve(jobs, results, parent_end) -> None:
+def _serve(jobs, results) -> None:
+    """Draw the jobs arriving on ``jobs`` until EOF, one result per job on ``results``."""
     import pickle
-    import signal
     import traceback
 
-    # the parent handles Ctrl-C, SIGTERM and SIGHUP and then kills this process; it must not unwind on its own
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    if hasattr(signal, "SIGHUP"):
-        signal.signal(signal.SIGHUP, signal.SIG_DFL)
-    parent_end.close()  # so that the parent's death (even SIGKILL) ends recv() below with EOFError
-    try:
-        _warm_up()
-    except Exception:
-        pass  # the first job then imports what it needs and reports any error itself
     while True:
         try:
             job = jobs.recv_bytes()
@@ -105,42 +105,162 @@ def _serve(jobs, results, parent_end) -> None:
             results.send((key, traceback.format_exc()))
 
 
-class PlotWorker:
-    """One forked drawing process; jobs run in submission order.
+def _keep_only(ends, *keep) -> None:
+    for conn in ends:
+        if not any(conn is k for k in keep):
+            conn.close()
 
-    Use :meth:`start` early (before the heavy imports of a stage) so that its imports overlap
-    the stage's; :meth:`submit` queues, :meth:`wait` collects, :meth:`abort` kills.
+
+def _die_with_parent(parent: int) -> None:
+    """Ask Linux to SIGKILL this process when its parent (the first lane) dies (``prctl(PR_SET_PDEATHSIG)``)."""
+    import ctypes
+    import signal
+
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL), 0, 0, 0)  # 1 = PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != parent:  # the parent died before the request took effect
+        os._exit(0)
+
+
+def _lanes_main(lane_ends, all_ends, nice: int) -> None:
+    """The first lane: import matplotlib, fork the other lanes from itself (warm), then draw.
+
+    ``lane_ends[k]`` is lane k's ``(jobs, results)`` pair of child ends; ``all_ends`` every pipe
+    end of every lane. Each lane keeps only its own two: the parent's death (even SIGKILL)
+    ends every lane's ``recv`` with EOF, and a lane's death closes its result pipe, which is
+    how the parent sees it.
+    """
+    import signal
+
+    # the parent handles Ctrl-C, SIGTERM and SIGHUP and then kills the lanes; they must not unwind on their own
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if hasattr(signal, "SIGHUP"):
+        signal.signal(signal.SIGHUP, signal.SIG_DFL)
+    children = [end for pair in lane_ends[1:] for end in pair]
+    _keep_only(all_ends, *lane_ends[0], *children)
+    if nice:
+        try:
+            os.nice(nice)  # the stage's own work (and its imports) come first while both compete for a core
+        except OSError:
+            pass
+    try:
+        _warm_up()
+    except Exception:
+        pass  # the first job then imports what it needs and reports any error itself
+    me = os.getpid()
+    pids = []
+    for jobs, results in lane_ends[1:]:
+        pid = os.fork()
+        if pid == 0:  # a further lane: matplotlib is already imported, nothing to warm up
+            try:
+                _die_with_parent(me)
+                _keep_only(children + list(lane_ends[0]), jobs, results)
+                _serve(jobs, results)
+            finally:
+                os._exit(0)
+        pids.append(pid)
+        jobs.close()
+        results.close()
+    _serve(*lane_ends[0])
+    lane_ends[0][1].close()
+    for pid in pids:
+        try:
+            os.waitpid(pid, 0)
+        except ChildProcessError:
+            pass
+
+
+def default_processes() -> int:
+    """Drawing processes by default: one per available core, at most :data:`MAX_PROCESSES`."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        cores = os.cpu_count() or 1
+    return max(1, min(MAX_PROCESSES, cores))
+
+
+#: most drawing processes a command starts
+MAX_PROCESSES = 4
+#: niceness increment of the drawing processes (0: none)
+NICE = 5
+
+
+class _Lane:
+    """One drawing process as the parent sees it: its two pipe ends and the job it is drawing."""
+
+    def __init__(self, send, recv):
+        self.send, self.recv = send, recv
+        self.job: int | None = None
+        self.dead = False
+
+
+class PlotWorker:
+    """Drawing processes ("lanes") forked when the command starts; each figure goes to the first idle one.
+
+    The first lane imports matplotlib (while this process imports numpy and scipy and
+    computes) and then forks the others from itself, so matplotlib is imported once. Use
+    :meth:`start` early; :meth:`submit` queues, :meth:`wait` collects, :meth:`abort` kills. A
+    thread of this process hands queued jobs to idle lanes and collects their results, so
+    figures are drawn while the stage goes on computing and writing. Which lane draws a
+    figure does not change its bytes.
+
+    Parameters
+    ----------
+    processes : int, optional
+        Lanes (default :func:`default_processes`: one per core, at most 4).
+    nice : int
+        Niceness added to the lanes, so that the stage's process keeps its core while they
+        import and draw (default :data:`NICE`).
     """
 
-    def __init__(self) -> None:
-        self._proc = None
-        self._send = None  # parent's end of the job pipe
-        self._recv = None  # parent's end of the result pipe
-        self._outbox = None  # pickled jobs for the sender thread (a pipe write blocks while the worker is busy)
+    def __init__(self, processes: int | None = None, nice: int = NICE) -> None:
+        self.processes = default_processes() if processes is None else max(1, int(processes))
+        self.nice = int(nice)
+        self._proc = None  # the first lane (the other lanes are its children)
+        self._lanes: list[_Lane] = []
+        self._jobs = None  # deque of (key, pickled job); None in it: close after the last one
+        self._lock = None
+        self._wake_r = self._wake_w = None  # a pipe whose bytes wake the dispatcher
+        self._results = None  # queue.Queue of (key, error | None) and ("died", detail)
+        self._dispatcher = None
+        self._stop = False
         self._pending: dict[int, str] = {}
         self._next = 0
 
     @property
     def alive(self) -> bool:
-        return self._proc is not None and self._proc.is_alive()
+        return self._proc is not None and self._proc.is_alive() and not any(lane.dead for lane in self._lanes)
 
     def start(self) -> "PlotWorker":
         if self._proc is None:
+            import collections
             import multiprocessing
             import queue
             import threading
 
             mp = multiprocessing.get_context("fork")
-            job_r, job_w = mp.Pipe(duplex=False)
-            res_r, res_w = mp.Pipe(duplex=False)
+            pipes = [(mp.Pipe(duplex=False), mp.Pipe(duplex=False)) for _ in range(self.processes)]
+            all_ends = [end for pair in pipes for pipe in pair for end in pipe]
+            lane_ends = [(job_r, res_w) for (job_r, _), (_, res_w) in pipes]
             # daemon: killed at interpreter exit if the parent never calls close()
-            self._proc = mp.Process(target=_serve, args=(job_r, res_w, job_w), name="flexid-plots", daemon=True)
+            self._proc = mp.Process(target=_lanes_main, args=(lane_ends, all_ends, self.nice), name="flexid-plots",
+                                    daemon=True)
             self._proc.start()
-            job_r.close()
-            res_w.close()
-            self._send, self._recv = job_w, res_r
-            self._outbox = queue.SimpleQueue()
-            threading.Thread(target=_sender, args=(self._outbox, job_w), name="flexid-plot-sender", daemon=True).start()
+            for (job_r, job_w), (res_r, res_w) in pipes:
+                job_r.close()
+                res_w.close()
+                self._lanes.append(_Lane(job_w, res_r))
+            self._jobs = collections.deque()
+            self._lock = threading.Lock()
+            self._wake_r, self._wake_w = os.pipe()
+            self._results = queue.Queue()
+            self._stop = False
+            # started after the fork: the lane is never forked while this thread holds a lock
+            self._dispatcher = threading.Thread(target=self._dispatch, name="flexid-plot-dispatcher", daemon=True)
+            self._dispatcher.start()
         return self
 
     def submit(self, module: str, func: str, args: tuple, kwargs: dict) -> None:
@@ -153,24 +273,72 @@ class PlotWorker:
         self._pending[key] = f"{module}.{func}"
         # pickled now, so later changes to the caller's arrays cannot reach the figure
         job = (key, module, func, plain(args), plain(kwargs))
-        self._outbox.put(pickle.dumps(job, protocol=pickle.HIGHEST_PROTOCOL))
+        self._post((key, pickle.dumps(job, protocol=pickle.HIGHEST_PROTOCOL)))
+
+    def _post(self, item) -> None:
+        with self._lock:
+            self._jobs.append(item)
+        os.write(self._wake_w, b"j")
+
+    def _dispatch(self) -> None:
+        from multiprocessing.connection import wait
+
+        closing = False
+        lanes = list(self._lanes)
+        try:
+            while not self._stop:
+                with self._lock:
+                    while self._jobs and self._jobs[0] is None:
+                        self._jobs.popleft()
+                        closing = True
+                    idle = [lane for lane in lanes if lane.job is None and not lane.dead]
+                    handed = []
+                    while self._jobs and idle and self._jobs[0] is not None:
+                        handed.append((idle.pop(0), self._jobs.popleft()))
+                for lane, (key, data) in handed:
+                    lane.job = key
+                    lane.send.send_bytes(data)  # blocks while the lane reads a large job
+                if closing and not self._jobs and all(lane.job is None for lane in lanes):
+                    for lane in lanes:
+                        lane.send.close()  # EOF: each lane exits after its last job
+                    return
+                ready = wait([self._wake_r] + [lane.recv for lane in lanes if not lane.dead])
+                for obj in ready:
+                    if obj == self._wake_r:
+                        os.read(self._wake_r, 4096)
+                        continue
+                    lane = next(lane for lane in lanes if lane.recv is obj)
+                    try:
+                        key, error = lane.recv.recv()
+                    except (EOFError, OSError):
+                        lane.dead = True
+                        if not self._stop:
+                            self._results.put(("died", lanes.index(lane)))
+                        continue
+                    lane.job = None
+                    self._results.put((key, error))
+        except OSError:  # a lane died while a job was sent to it
+            if not self._stop:
+                self._results.put(("died", None))
 
     def wait(self) -> None:
         """Block until every submitted figure is drawn; :class:`PlotError` for the first that failed."""
+        import queue
+
         failures = []
         while self._pending:
             try:
-                ready = self._recv.poll(0.5)
-                message = self._recv.recv() if ready else None
-            except (EOFError, OSError):
-                ready, message = False, None
-            if message is None:
-                if ready or not self._proc.is_alive():
-                    names = ", ".join(self._pending.values())
-                    code = self._proc.exitcode
-                    self.abort()
-                    raise PlotError(f"the plotting process died (exit code {code}) before drawing {names}")
-                continue
+                message = self._results.get(timeout=0.5)
+            except queue.Empty:
+                if self._dispatcher.is_alive():
+                    continue
+                message = ("died", None)
+            if message[0] == "died":
+                names = ", ".join(self._pending.values())
+                first_lane = message[1] == 0
+                self.abort()
+                how = f"exit code {self._last_exitcode}" if first_lane else "killed or crashed"
+                raise PlotError(f"the plotting process died ({how}) before drawing {names}")
             key, error = message
             name = self._pending.pop(key, "?")
             if error is not None:
@@ -178,51 +346,77 @@ class PlotWorker:
         if failures:
             raise PlotError("drawing a figure failed in the plotting process:\n" + "\n".join(failures))
 
+    _last_exitcode = None
+
     def abort(self) -> None:
-        """Kill the process and wait for it, so that it writes no more files."""
+        """Kill every lane and wait until each is gone, so that none writes another file."""
+        self._stop = True
         if self._proc is not None:
-            self._proc.kill()
+            self._proc.kill()  # the other lanes get SIGKILL with it (their parent-death signal)
             self._proc.join()
+            self._last_exitcode = self._proc.exitcode
+            self._stop_dispatcher()
+            for lane in self._lanes:
+                self._until_gone(lane)
         self._pending.clear()
         self._reset()
 
-    def close(self) -> None:
-        """Let the process finish its queue and exit (call :meth:`wait` first to see errors).
+    @staticmethod
+    def _until_gone(lane: _Lane, timeout: float = 10.0) -> None:
+        # a lane's death closes the last write end of its result pipe: recv then raises EOFError
+        import time
 
-        A process that was never given a job is killed instead: it may still be importing
-        matplotlib, and nothing of it is needed (``flexid run`` with every stage current).
+        deadline = time.monotonic() + timeout
+        while not lane.dead and time.monotonic() < deadline:
+            try:
+                if lane.recv.poll(0.2):
+                    lane.recv.recv()
+            except (EOFError, OSError):
+                lane.dead = True
+
+    def close(self) -> None:
+        """Let the lanes finish their queue and exit (call :meth:`wait` first to see errors).
+
+        Lanes that were never given a job are killed instead: they may still be importing
+        matplotlib, and nothing of them is needed (``flexid run`` with every stage current).
         """
         if self._proc is not None and self._next == 0:
             self.abort()
             return
         if self._proc is not None:
-            self._outbox.put(None)  # the sender closes the pipe after the last job: EOF ends the worker
+            self._post(None)  # the dispatcher closes the job pipes after the last job: EOF ends the lanes
             self._proc.join(10.0)
             if self._proc.is_alive():
-                self._proc.kill()
-                self._proc.join()
+                self.abort()
+                return
         self._reset()
 
+    def _stop_dispatcher(self) -> None:
+        if self._dispatcher is not None:
+            self._stop = True
+            try:
+                os.write(self._wake_w, b"s")
+            except OSError:
+                pass
+            self._dispatcher.join(5.0)
+
     def _reset(self) -> None:
-        for conn in (self._recv,):
-            if conn is not None:
-                conn.close()
-        if self._outbox is not None and self._proc is not None and self._proc.exitcode is not None:
-            self._outbox.put(None)
-        self._proc = self._send = self._recv = self._outbox = None
-
-
-def _sender(outbox, conn) -> None:
-    try:
-        while True:
-            data = outbox.get()
-            if data is None:
-                break
-            conn.send_bytes(data)
-    except OSError:  # the worker was killed
-        pass
-    finally:
-        conn.close()
+        self._stop_dispatcher()
+        for lane in self._lanes:
+            for conn in (lane.send, lane.recv):
+                try:
+                    conn.close()
+                except OSError:
+                    pass
+        for fd in (self._wake_r, self._wake_w):
+            if fd is not None:
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+        self._proc = None
+        self._lanes = []
+        self._jobs = self._lock = self._wake_r = self._wake_w = self._results = self._dispatcher = None
 
 
 class PlotCalls:
