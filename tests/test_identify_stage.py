@@ -216,3 +216,17 @@ def test_a_diverging_model_is_reported_with_null_and_status_not_a_crash():
     assert entry["stable"] is False and entry["diverged"] is True
     assert any("diverges" in w for w in model["warnings"])
     assert " inf " in sweep_table(result)
+
+
+def test_the_closing_line_lists_the_lightly_damped_modes_or_says_there_are_none(run):
+    """The modes the closing line lists are model.json's lightly damped ones; none is said in words."""
+    from flexid.ident.arx import lightly_damped_modes
+
+    model = _model(run)
+    listed = lightly_damped_modes(model["modal_frequencies_hz"], model["damping_ratios"])
+    line = next(ln for ln in run["output"].splitlines() if ln.startswith("identify:"))
+    if len(listed):
+        assert "lightly damped modes at " + ", ".join(f"{x:.2f}" for x in listed) + " Hz" in line
+    else:
+        assert "no lightly damped modes" in line
+    assert "none Hz" not in line

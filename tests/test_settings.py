@@ -144,3 +144,12 @@ def test_cli_missing_config_file(tmp_path):
     result = runner.invoke(app, ["simulate", str(tmp_path / "nope.yaml")])
     assert result.exit_code == 2
     assert "config file not found" in result.output
+
+
+def test_a_yaml_syntax_error_points_into_the_file_by_its_name(tmp_path):
+    path = tmp_path / "bad.yaml"
+    path.write_text("name: x\nseed: [1\n")
+    result = runner.invoke(app, ["simulate", str(path), "--runs-dir", str(tmp_path / "runs")])
+    assert result.exit_code == 2
+    assert f'in "{path}", line 2, column 7' in result.output  # where the parser stopped, in the user's file
+    assert "<unicode string>" not in result.output

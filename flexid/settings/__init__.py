@@ -196,7 +196,9 @@ def parse_yaml(text: str, source: str = "<config>") -> Any:
     except _LimitError as exc:
         raise ConfigError(f"{source}: {exc}") from None
     except yaml.YAMLError as exc:
-        raise ConfigError(f"{source}: not valid YAML: {_short(str(exc), 400)}") from None
+        # PyYAML names a parsed string "<unicode string>": name the file instead
+        message = str(exc).replace('"<unicode string>"', f'"{source}"')
+        raise ConfigError(f"{source}: not valid YAML: {_short(message, 400)}") from None
     except RecursionError:  # a recursive alias (&a [*a]) reached the constructor
         raise ConfigError(f"{source}: an alias refers to itself (recursive YAML structures are not allowed)") from None
 

@@ -270,8 +270,9 @@ def run(ctx: StageContext) -> None:
         _plots(ctx.plots("identify"), out, result, t_val, y_val, y1, ysim, unit, natural, signals, cfg, summary)
     ctx.echo(sweep_table(result))
     ctx.echo(mode_lines(mode_table(best.modal_frequencies_hz, best.damping_ratios, natural)))
-    modes = ", ".join(f"{x:.2f}" for x in lightly_damped_modes(best.modal_frequencies_hz, best.damping_ratios)) or "none"
-    ctx.echo(f"identify: {structure_label(best)}, validation fit {_fmt(best.fit_percent, '.2f')} % ({data.validation}) at Ts = {data.sample_time:g} s, lightly damped modes at {modes} Hz "
+    modes = ", ".join(f"{x:.2f}" for x in lightly_damped_modes(best.modal_frequencies_hz, best.damping_ratios))
+    modes = f"lightly damped modes at {modes} Hz" if modes else "no lightly damped modes"
+    ctx.echo(f"identify: {structure_label(best)}, validation fit {_fmt(best.fit_percent, '.2f')} % ({data.validation}) at Ts = {data.sample_time:g} s, {modes} "
              f"-> {ctx.run.stage_dir(STAGE)}")
 
 
