@@ -190,3 +190,15 @@ def test_select_plant_refuses_a_diverged_sweep_entry_written_as_null():
     assert p["order"] == 2 and p["a"].tolist() == [-1.5, 0.6] and p["sample_time"] == 0.01
     with pytest.raises(ConfigError, match="tune.model_order"):
         select_plant(model, 4, "model.json", "flexid identify x")
+
+
+def test_a_set_point_bound_with_the_one_dof_pid_is_reported_unused_and_changes_nothing(upstream, tuned):
+    tmp, _cfg, runs, res = tuned
+    folder = tmp / "unused_b"
+    shutil.copytree(runs, folder / "runs")
+    cfg = write_config(folder, SMALL.replace("kd: [0, 1]}", "kd: [0, 1], b: [0, 2]}"))
+    r = cli("tune", cfg, "--runs-dir", folder / "runs", "--quiet")
+    assert r.exit_code == 0, r.output
+    assert "warning: tune.bounds.b is not used" in r.output and "pid2dof" in r.output
+    again = json.loads((folder / "runs" / "small" / "tune" / "result.json").read_text())
+    assert (again["ga"]["kp"], again["pso"]["kd"]) == (res["ga"]["kp"], res["pso"]["kd"])

@@ -142,6 +142,10 @@ def run(ctx: StageContext) -> None:
             f"tune.horizon: {cfg.horizon:g} s is {K} samples of the model's Ts = {plant['sample_time']:g} s; at most "
             f"{MAX_HORIZON_SAMPLES} are allowed (evaluate simulates every sample on the model and the FD beam)"
         )
+    if cfg.controller != "pid2dof" and "b" in cfg.bounds.model_fields_set:
+        # a warning, not an error: a sweep over tune.controller shares one bounds section
+        print(f"warning: tune.bounds.b is not used: it bounds the set-point weight of controller pid2dof, and "
+              f"tune.controller is {cfg.controller}", file=sys.stderr)
     inputs = [model_path]
     beam = None
     if "fd" in cfg.plants and not cfg.paper_path:
