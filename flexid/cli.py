@@ -6,6 +6,7 @@ no traceback); 1 an unexpected internal failure.
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import traceback
@@ -140,6 +141,7 @@ def _stage_command(stage: str, summary: str):
     def command(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt, quiet: bool = QuietOpt,
                 wait: float = WaitOpt, plot_format: PlotFormat = PlotFormatOpt) -> None:
         def go():
+            _FAST_EXIT.append(True)
             with _plot_process() as worker:
                 from flexid.stages import run_stage
 
@@ -197,6 +199,7 @@ def run(
     """Run simulate, identify, tune and evaluate; a stage whose artifacts are current (same config section, same input hashes) is skipped, a stale one reruns with everything downstream."""
 
     def go():
+        _FAST_EXIT.append(True)
         with _plot_process() as worker:
             from flexid.stages import pipeline
 
@@ -298,7 +301,38 @@ def _terminate(signum, frame):
     raise KeyboardInterrupt
 
 
+#: set by the stage commands and ``run``: end the process without the interpreter's teardown
+_FAST_EXIT: list[bool] = []
+
+
+def _exit_now(code) -> None:
+    """Flush stdout and stderr and end the process with ``code`` (``SystemExit`` semantics).
+
+    The interpreter's teardown (every module's objects collected one by one) costs ~0.1 s
+    after a stage; there is nothing left for it to do: artifacts are closed and committed, the
+    lock is released and the plot processes have ended when a command returns.
+    """
+    if code is None:
+        code = 0
+    elif not isinstance(code, int):
+        print(code, file=sys.stderr)
+        code = 1
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(code)
+
+
 def main() -> None:
     signal.signal(signal.SIGTERM, _terminate)
     signal.signal(signal.SIGHUP, _terminate)
-    app()
+    try:
+        app()
+        code = 0
+    except SystemExit as exc:
+        code = exc.code
+    if _FAST_EXIT:
+        _exit_now(code)
+    raise SystemExit(code)

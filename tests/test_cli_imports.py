@@ -13,6 +13,12 @@ from tests.small_config import small_config
 
 PROBE = """
 import runpy, sys
+import flexid.cli
+
+def _exit(code):  # the CLI ends a stage command with os._exit; here the probe must go on to print
+    raise SystemExit(code)
+
+flexid.cli._exit_now = _exit
 sys.argv = ["flexid", *{args!r}]
 try:
     runpy.run_module("flexid", run_name="__main__")

@@ -147,31 +147,7 @@ def run(ctx: StageContext) -> None:
     y_unit = (model.get("units") or {}).get("output") or "m"
 
     with ctx.output(STAGE, inputs) as out:
-        stride = _thin(K, cfg.response_samples)
-        with open(out.artifact("responses"), "wb") as f:
-            m = ctx.mcap(f, STAGE)
-            for (opt, plant), runs in signals.items():
-                for label, run_ in runs.items():
-                    cols = {
-                        "t": run_["t"][::stride],
-                        "reference": r[::stride],
-                        "output": run_["y"][::stride],
-                        "control": run_["u"][::stride],
-                        "torque": run_["torque"][::stride],
-                        "disturbance": (d if label == "disturbed" else np.zeros(K))[::stride],
-                    }
-                    if plant == "fd":
-                        cols["tip_displacement"] = run_["tip_displacement"][::stride]
-                        cols["tip_deflection"] = run_["tip_deflection"][::stride]
-                    # one schema per message type: the FD messages also carry the beam's tip signals
-                    write_signals(m, f"/{opt}/{plant}/{label}", "Response" if plant == "model" else "FdResponse",
-                                  cols, Ts * stride, units=RESPONSE_UNITS,
-                                  doc="closed-loop sample: t s, reference/output normalised, control normalised, "
-                                      "torque N m, disturbance normalised"
-                                      + (", tip_displacement m, tip_deflection m" if plant == "fd" else ""))
-            m.finish()
-        out.write_json("report", report)
-
+        # figures first: the plot processes draw them while this one encodes responses.mcap
         step = {key: (runs["step"]["t"], runs["step"]["y"]) for key, runs in signals.items()}
         diverging = {key for key in signals if not controllers[key[0]][key[1]]["stable"]}
         stable_peaks = [controllers[o][p]["effort"]["peak_torque"] for (o, p) in signals if (o, p) not in diverging]
@@ -204,6 +180,31 @@ def run(ctx: StageContext) -> None:
             plots.variant_responses(out.plot("fd_variants.png"), robust_curves, r0 * y_scale,
                                     "FD step responses across the beam variants")
             figures.append("fd_variants.png")
+        stride = _thin(K, cfg.response_samples)
+        with open(out.artifact("responses"), "wb") as f:
+            m = ctx.mcap(f, STAGE)
+            for (opt, plant), runs in signals.items():
+                for label, run_ in runs.items():
+                    cols = {
+                        "t": run_["t"][::stride],
+                        "reference": r[::stride],
+                        "output": run_["y"][::stride],
+                        "control": run_["u"][::stride],
+                        "torque": run_["torque"][::stride],
+                        "disturbance": (d if label == "disturbed" else np.zeros(K))[::stride],
+                    }
+                    if plant == "fd":
+                        cols["tip_displacement"] = run_["tip_displacement"][::stride]
+                        cols["tip_deflection"] = run_["tip_deflection"][::stride]
+                    # one schema per message type: the FD messages also carry the beam's tip signals
+                    write_signals(m, f"/{opt}/{plant}/{label}", "Response" if plant == "model" else "FdResponse",
+                                  cols, Ts * stride, units=RESPONSE_UNITS,
+                                  doc="closed-loop sample: t s, reference/output normalised, control normalised, "
+                                      "torque N m, disturbance normalised"
+                                      + (", tip_displacement m, tip_deflection m" if plant == "fd" else ""))
+            m.finish()
+        out.write_json("report", report)
+
         text = report_md.render(report, model, result, summary, figures, ctx.run.root, plot_format=ctx.plot_format)
         out.write_text("report_md", text)
 

@@ -255,6 +255,8 @@ def run(ctx: StageContext) -> None:
         natural = [float(f) for f in summary.get("natural_frequencies_hz", [])]
 
     with ctx.output(STAGE, inputs) as out:
+        # figures first: the plot processes draw them while this one encodes the MCAP and JSON files
+        _plots(ctx.plots("identify"), out, result, t_val, y_val, y1, ysim, unit, natural, signals, cfg, summary)
         with open(out.artifact("fit"), "wb") as f:
             m = ctx.mcap(f, STAGE)
             columns = {"t": t_val, "y": y_val, "y_one_step": y1, "y_simulated": ysim,
@@ -267,7 +269,6 @@ def run(ctx: StageContext) -> None:
                              units={"t": "s", "a": "1 (normalised)", "b": "1 (normalised)"})
             m.finish()
         out.write_json("model", model_dict(result, cfg, summary))
-        _plots(ctx.plots("identify"), out, result, t_val, y_val, y1, ysim, unit, natural, signals, cfg, summary)
     ctx.echo(sweep_table(result))
     ctx.echo(mode_lines(mode_table(best.modal_frequencies_hz, best.damping_ratios, natural)))
     modes = ", ".join(f"{x:.2f}" for x in lightly_damped_modes(best.modal_frequencies_hz, best.damping_ratios))

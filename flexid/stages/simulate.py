@@ -130,6 +130,20 @@ def run(ctx: StageContext) -> None:
             }
 
         with ctx.output(STAGE, []) as out:
+            # figures first: the plot processes draw them while this one encodes the MCAP files
+            plots = ctx.plots("simulate")
+            plots.torque(out.plot("torque.png"), t, torque)
+            plots.torque_spectrum(out.plot("torque_spectrum.png"), *amplitude_spectrum(torque, dt),
+                                  summary["torque"].get("band_hz"), freqs[:SPECTRUM_MODES], min(1.25 * freqs[min(SPECTRUM_MODES, len(freqs)) - 1], 0.5 / dt))
+            if val_columns is not None:
+                plots.torque(out.plot("validation_torque.png"), val_columns["t"], val_columns["torque"],
+                             title="Validation experiment: torque")
+            plots.tip_displacement(out.plot("tip_displacement.png"), t, tip)
+            plots.tip_deflection(out.plot("tip_deflection.png"), t, deflection)
+            bar.update()
+            fmax = 1.25 * freqs[min(SPECTRUM_MODES, len(freqs)) - 1]
+            plots.spectrum(out.plot("spectrum.png"), freq, amp, freqs[:SPECTRUM_MODES], min(fmax, 0.5 / dt))
+            bar.update()
             with open(out.artifact("signals"), "wb") as f:
                 m = ctx.mcap(f, STAGE)
                 write_signals(m, "/signals", "Signals", columns, dt,
@@ -144,19 +158,6 @@ def run(ctx: StageContext) -> None:
                     m.finish()
             bar.update()
             out.write_json("summary", summary)
-            plots = ctx.plots("simulate")  # drawn by the plot process while this one finishes
-            plots.torque(out.plot("torque.png"), t, torque)
-            plots.torque_spectrum(out.plot("torque_spectrum.png"), *amplitude_spectrum(torque, dt),
-                                  summary["torque"].get("band_hz"), freqs[:SPECTRUM_MODES], min(1.25 * freqs[min(SPECTRUM_MODES, len(freqs)) - 1], 0.5 / dt))
-            if val_columns is not None:
-                plots.torque(out.plot("validation_torque.png"), val_columns["t"], val_columns["torque"],
-                             title="Validation experiment: torque")
-            plots.tip_displacement(out.plot("tip_displacement.png"), t, tip)
-            plots.tip_deflection(out.plot("tip_deflection.png"), t, deflection)
-            bar.update()
-            fmax = 1.25 * freqs[min(SPECTRUM_MODES, len(freqs)) - 1]
-            plots.spectrum(out.plot("spectrum.png"), freq, amp, freqs[:SPECTRUM_MODES], min(fmax, 0.5 / dt))
-            bar.update()
     shown = ", ".join(f"{f:.2f}" for f in freqs[:4])
     ctx.echo(f"simulate: {n} samples at {dt:g} s, λ² = {model.lambda_squared:.4g}, modes {shown} Hz "
              f"-> {ctx.run.stage_dir(STAGE)}")

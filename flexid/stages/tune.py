@@ -165,6 +165,21 @@ def run(ctx: StageContext) -> None:
 
     inputs = [model_path]
     with ctx.output("tune", inputs) as out:
+        # figures first: the plot processes draw them while this one encodes history.mcap
+        plots = ctx.plots("tune")
+        norm = model.get("normalization") or {}
+        physical = (norm["y_scale"], (model.get("units") or {}).get("output", "")) if "y_scale" in norm else None
+        cost_label = cfg.cost if cfg.paper_path else "rank value (J/(1+J) feasible, 1 + V/(1+V) infeasible, 2 + S/(1+S) unstable)"
+        plots.cost_history(out.plot("cost_ga_pso.png"),
+                           {n: {"best": res.best, "mean": res.mean} for n, res in results.items()}, cost_label)
+        paper_fig = {"ga": " (paper Fig. 13)", "pso": " (paper Fig. 15)"}
+        for name in results:
+            plots.step_generations(out.plot(f"step_generations_{name}.png"), t_pick, [s[0] for s in steps[name]],
+                                   cfg.reference, f"Best of every generation: {OPTIMIZERS[name].label}"
+                                   f"{paper_fig.get(name, '') if cfg.paper_path else ''}", physical=physical)
+        plots.step_final(out.plot("step_final.png"), t_pick, {n: steps[n][-1][0] for n in results}, cfg.reference,
+                         {n: f"{OPTIMIZERS[n].label}: " + ", ".join(f"{g}={result[n][g]:.4g}" for g in names)
+                          for n in results}, physical=physical)
         with open(out.artifact("history"), "wb") as f:
             m = ctx.mcap(f, "tune")
             for name, res in results.items():
@@ -189,20 +204,6 @@ def run(ctx: StageContext) -> None:
                 ), units=STEP_UNITS)
             m.finish()
         out.write_json("result", result)
-        plots = ctx.plots("tune")
-        norm = model.get("normalization") or {}
-        physical = (norm["y_scale"], (model.get("units") or {}).get("output", "")) if "y_scale" in norm else None
-        cost_label = cfg.cost if cfg.paper_path else "rank value (J/(1+J) feasible, 1 + V/(1+V) infeasible, 2 + S/(1+S) unstable)"
-        plots.cost_history(out.plot("cost_ga_pso.png"),
-                           {n: {"best": res.best, "mean": res.mean} for n, res in results.items()}, cost_label)
-        paper_fig = {"ga": " (paper Fig. 13)", "pso": " (paper Fig. 15)"}
-        for name in results:
-            plots.step_generations(out.plot(f"step_generations_{name}.png"), t_pick, [s[0] for s in steps[name]],
-                                   cfg.reference, f"Best of every generation: {OPTIMIZERS[name].label}"
-                                   f"{paper_fig.get(name, '') if cfg.paper_path else ''}", physical=physical)
-        plots.step_final(out.plot("step_final.png"), t_pick, {n: steps[n][-1][0] for n in results}, cfg.reference,
-                         {n: f"{OPTIMIZERS[n].label}: " + ", ".join(f"{g}={result[n][g]:.4g}" for g in names)
-                          for n in results}, physical=physical)
 
     ctx.echo(f"tune: order-{plant['order']} ARX model, Ts = {Ts:g} s, horizon {K} samples, cost {cfg.cost}, "
              f"controller {cfg.controller}" + ("" if cfg.paper_path else f", {len(result['plants'])} tuning plants")
