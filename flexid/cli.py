@@ -68,15 +68,17 @@ PlotFormatOpt = typer.Option(PlotFormat.png, "--plot-format", help="file format 
 
 
 @contextmanager
-def _plot_process():
-    """A plot process started before anything heavy is imported (None where fork is unavailable).
+def _plot_process(stages=("simulate", "identify", "tune", "evaluate")):
+    """Plot processes started before anything heavy is imported (None where fork is unavailable).
 
-    It imports matplotlib while this process imports numpy/scipy, reads the config and
-    computes; it is killed on any error (and on Ctrl-C/SIGTERM) and closed at the end.
+    The first imports matplotlib and the figure modules of ``stages`` while this process
+    imports numpy/scipy, reads the config and computes, then forks the others; they are
+    killed on any error (and on Ctrl-C/SIGTERM) and closed at the end.
     """
     from flexid.plots.worker import PlotWorker, configured_processes, fork_available
 
-    worker = PlotWorker(processes=configured_processes()).start() if fork_available() else None
+    modules = tuple(f"flexid.plots.{stage}" for stage in stages)
+    worker = PlotWorker(processes=configured_processes(), modules=modules).start() if fork_available() else None
     try:
         yield worker
     except BaseException:
@@ -142,7 +144,7 @@ def _stage_command(stage: str, summary: str):
                 wait: float = WaitOpt, plot_format: PlotFormat = PlotFormatOpt) -> None:
         def go():
             _FAST_EXIT.append(True)
-            with _plot_process() as worker:
+            with _plot_process((stage,)) as worker:
                 from flexid.stages import run_stage
 
                 ctx = _context(config, runs_dir, quiet, worker, plot_format)

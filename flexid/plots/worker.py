@@ -73,11 +73,11 @@ def fork_available() -> bool:
     return "fork" in multiprocessing.get_all_start_methods() and not multiprocessing.current_process().daemon
 
 
-def _warm_up() -> None:
+def _warm_up(modules: tuple[str, ...] = ()) -> None:
     import io
 
     os.environ.setdefault("MPLBACKEND", "Agg")
-    for name in WARM_MODULES:
+    for name in WARM_MODULES + tuple(modules):
         importlib.import_module(name)
     from matplotlib.figure import Figure
 
@@ -124,7 +124,7 @@ def _die_with_parent(parent: int) -> None:
         os._exit(0)
 
 
-def _lanes_main(lane_ends, all_ends, nice: int) -> None:
+def _lanes_main(lane_ends, all_ends, nice: int, modules: tuple[str, ...] = ()) -> None:
     """The first lane: import matplotlib, fork the other lanes from itself (warm), then draw.
 
     ``lane_ends[k]`` is lane k's ``(jobs, results)`` pair of child ends; ``all_ends`` every pipe
@@ -147,7 +147,7 @@ def _lanes_main(lane_ends, all_ends, nice: int) -> None:
         except OSError:
             pass
     try:
-        _warm_up()
+        _warm_up(modules)
     except Exception:
         pass  # the first job then imports what it needs and reports any error itself
     me = os.getpid()
@@ -214,11 +214,15 @@ class PlotWorker:
     nice : int
         Niceness added to the lanes, so that the stage's process keeps its core while they
         import and draw (default :data:`NICE`).
+    modules : tuple of str
+        Plot modules the first lane imports before it forks the others (``"flexid.plots.tune"``):
+        imported once for all lanes, not by each lane's first job.
     """
 
-    def __init__(self, processes: int | None = None, nice: int = NICE) -> None:
+    def __init__(self, processes: int | None = None, nice: int = NICE, modules: tuple[str, ...] = ()) -> None:
         self.processes = default_processes() if processes is None else max(1, int(processes))
         self.nice = int(nice)
+        self.modules = tuple(modules)
         self._proc = None  # the first lane (the other lanes are its children)
         self._lanes: list[_Lane] = []
         self._jobs = None  # deque of (key, pickled job); None in it: close after the last one
@@ -246,8 +250,8 @@ class PlotWorker:
             all_ends = [end for pair in pipes for pipe in pair for end in pipe]
             lane_ends = [(job_r, res_w) for (job_r, _), (_, res_w) in pipes]
             # daemon: killed at interpreter exit if the parent never calls close()
-            self._proc = mp.Process(target=_lanes_main, args=(lane_ends, all_ends, self.nice), name="flexid-plots",
-                                    daemon=True)
+            self._proc = mp.Process(target=_lanes_main, args=(lane_ends, all_ends, self.nice, self.modules),
+                                    name="flexid-plots", daemon=True)
             self._proc.start()
             for (job_r, job_w), (res_r, res_w) in pipes:
                 job_r.close()
