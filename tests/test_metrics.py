@@ -193,12 +193,16 @@ def test_margins_agree_with_python_control(num, den, dt):
         assert m.gain_margin == np.inf
     assert m.phase_margin_deg == pytest.approx(pm, rel=tol, abs=1e-6)
     assert m.gain_crossover_hz == pytest.approx(wgc / (2 * np.pi), rel=tol)
-    # definition check, independent of python-control: |L| = 1 at the gain crossover and L is
-    # real and negative at the phase crossover (Brent tolerance 1e-12 relative in frequency)
+    # definition check, independent of python-control: |L| = 1 at the gain crossover, and at the
+    # phase crossover L is real and negative: Re L < 0 and Im L changes sign within 1e-9 relative
+    # in frequency (crossings are resolved to 1e-13). Not |Im L| ≈ 0 at one point: near z = 1 the
+    # polynomial loop of the PID case is evaluated with ~1e-5 rounding noise in Im L, so a zero
+    # of it is only defined as a sign change
     Lf = _loop_callable(nL, dL)
     assert abs(Lf(np.exp(2j * np.pi * m.gain_crossover_hz * dt))) == pytest.approx(1.0, abs=1e-8)
     if np.isfinite(m.gain_margin):
-        v = Lf(np.exp(2j * np.pi * m.phase_crossover_hz * dt))
-        assert v.real < 0 and abs(v.imag) <= 1e-8 * abs(v)
+        w180 = 2 * np.pi * m.phase_crossover_hz
+        v = Lf(np.exp(1j * w180 * (1 + np.linspace(-1e-9, 1e-9, 201)) * dt))
+        assert np.all(v.real < 0) and v.imag.min() < 0 < v.imag.max()
     # stability margin: ours is the grid minimum (20 000 points), theirs is refined
     assert m.stability_margin == pytest.approx(sm, rel=1e-3)

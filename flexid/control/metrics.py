@@ -18,7 +18,6 @@ from dataclasses import asdict, dataclass
 from typing import Callable
 
 import numpy as np
-from scipy.optimize import brentq
 
 
 @dataclass(frozen=True)
@@ -222,6 +221,56 @@ class Margins:
         return asdict(self)
 
 
+def bisect_roots(f: Callable[[np.ndarray], np.ndarray], lo: np.ndarray, hi: np.ndarray, sign_lo: np.ndarray,
+                 rtol: float = 1e-13) -> np.ndarray:
+    """Roots of ``f`` in every bracket ``[lo_i, hi_i]`` at once, by bisection.
+
+    Parameters
+    ----------
+    f : callable
+        Vectorised: ``f(x)`` for an array ``x`` returns ``f`` at each point.
+    lo, hi : ndarray
+        Brackets with ``0 < lo < hi``; ``f`` changes sign across each.
+    sign_lo : ndarray
+        ``sign(f(lo))`` (±1).
+    rtol : float
+        Relative width at which a bracket is resolved; its midpoint is returned.
+
+    Returns
+    -------
+    ndarray
+        One root per bracket: of the resolved bracket's ends and its false-position point, the
+        one where ``|f|`` is least. Every step halves
+        all brackets with one call of ``f`` on all midpoints, so the ``ceil(log2(width / (rtol lo)))``
+        steps cost as many vectorised calls, not a scalar call per step per root (Brent's method
+        in a loop).
+    """
+    a, b = np.array(lo, dtype=float), np.array(hi, dtype=float)
+    if a.size == 0:
+        return a
+    sa = np.asarray(sign_lo, dtype=float)
+    fa, fb = np.asarray(f(a), dtype=float), np.asarray(f(b), dtype=float)
+    steps = int(np.ceil(np.log2(max(float(np.max((b - a) / (rtol * a))), 1.0))))
+    for _ in range(steps):
+        m = 0.5 * (a + b)
+        fm = np.asarray(f(m), dtype=float)
+        same = np.sign(fm) == sa  # the root lies above m (a non-finite value keeps the lower half)
+        a, fa = np.where(same, m, a), np.where(same, fm, fa)
+        b, fb = np.where(same, b, m), np.where(same, fb, fm)
+    # one false-position step on the resolved bracket: f is linear there, so this lands on the zero
+    # itself (a steep f, e.g. Im L beside a lightly damped resonance, is far from 0 at the midpoint)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = a + (b - a) * fa / (fa - fb)
+    x = np.where(np.isfinite(x) & (x >= a) & (x <= b), x, 0.5 * (a + b))
+    # of the three points the one where |f| is least (as Brent's method returns its best point):
+    # a loop evaluated near z = 1 is noisy at this resolution
+    fx = np.abs(np.asarray(f(x), dtype=float))
+    cand = np.stack([x, a, b])
+    err = np.stack([np.where(np.isfinite(fx), fx, np.inf), np.abs(fa), np.abs(fb)])
+    err = np.where(np.isfinite(err), err, np.inf)
+    return cand[np.argmin(err, axis=0), np.arange(x.size)]
+
+
 def stability_margins(
     loop: Callable[[np.ndarray], np.ndarray], sample_time: float, *, points: int = 20000, decades: float = 9.0
 ) -> Margins:
@@ -235,7 +284,7 @@ def stability_margins(
         Sample time Ts of the loop, s; frequencies run up to Nyquist ``π/Ts`` rad/s.
     points : int
         Log-spaced grid points between ``π/Ts · 10^-decades`` and ``π/Ts``; every sign
-        change on the grid is refined with Brent's method.
+        change on the grid is refined by :func:`bisect_roots` to 1e-13 relative.
     decades : float
         Span of the grid below Nyquist.
 
@@ -264,37 +313,31 @@ def stability_margins(
         lm = np.log(np.abs(Lw))
 
     def roots(f_grid, f, accept):
-        found = []
         s = np.sign(f_grid)
         idx = np.nonzero((s[:-1] * s[1:] < 0) & ok[:-1] & ok[1:])[0]
-        for i in idx:
-            try:
-                wr = brentq(f, w[i], w[i + 1], xtol=1e-12 * w[i], maxiter=200)
-            except ValueError:
-                continue
-            if accept(wr):
-                found.append(wr)
-        # exact zeros on the grid
-        for i in np.nonzero((f_grid == 0) & ok)[0]:
-            if accept(w[i]):
-                found.append(w[i])
-        return np.array(sorted(found))
+        found = bisect_roots(f, w[idx], w[idx + 1], s[idx])
+        found = found[accept(found)] if found.size else found
+        on_grid = w[np.nonzero((f_grid == 0) & ok)[0]]  # exact zeros on the grid
+        if on_grid.size:
+            found = np.concatenate([found, on_grid[accept(on_grid)]])
+        return np.sort(found)
 
     def im_f(x):
-        return float(L(np.array([x]))[0].imag)
+        return L(x).imag
 
     def lm_f(x):
-        return float(np.log(abs(L(np.array([x]))[0])))
+        with np.errstate(divide="ignore"):
+            return np.log(np.abs(L(x)))
 
     def is_real_negative(x):
-        v = L(np.array([x]))[0]
-        return np.isfinite(v) and v.real < 0 and abs(v.imag) <= 1e-6 * abs(v)
+        v = L(x)
+        return np.isfinite(v) & (v.real < 0) & (np.abs(v.imag) <= 1e-6 * np.abs(v))
 
     w180 = roots(im, im_f, is_real_negative)
     # Nyquist: L(-1) is real for a real system; a negative value is a phase crossover
     if ok[-1] and Lw[-1].real < 0 and abs(Lw[-1].imag) <= 1e-9 * abs(Lw[-1]) and not (w180.size and np.isclose(w180[-1], wn)):
         w180 = np.append(w180, wn)
-    wc = roots(np.where(np.isfinite(lm), lm, np.sign(lm)), lm_f, lambda x: True)
+    wc = roots(np.where(np.isfinite(lm), lm, np.sign(lm)), lm_f, lambda x: np.ones(x.shape, dtype=bool))
 
     nan, inf = float("nan"), float("inf")
     if w180.size:
