@@ -99,7 +99,12 @@ tune:
   variants: {damping_ratio: [0.002, 0.01], payload_mass: [0.0, 0.02]}   # 4 FD beams (product)
   on_bound: error                # a gain on the box's edge means the box, not the spec, chose it
   optimizers: [ga, pso, de]
-  ga: {population: 30, generations: 40, crossover_rate: 0.8, mutation_rate: 0.2, elite: 1}
+  ga: {population: 30, generations: 80, crossover_rate: 0.8, mutation_rate: 0.2, elite: 1, selection: tournament}
+                                 # Deb's binary tournament (feasible first, then violation, then cost) in place of
+                                 # the paper's roulette, and twice PSO's and DE's generations: the feasible set is a
+                                 # thin sheet at Ms = 2 (0.3 % of the Kd range wide at DE's optimum). GA streams
+                                 # 1-10 on this model: roulette 30x40 feasible 1/5 (seeds 1-5), 30x80 ROULETTE80;
+                                 # tournament 30x40 2/5, 30x80 10/10, cost 0.337-0.366 (docs/tuning.md)
   pso: {particles: 30, iterations: 40, c1: 2.0, c2: 2.0, inertia: [0.9, 0.4]}
   de: {population: 30, generations: 40}
 

@@ -12,6 +12,7 @@ from flexid.optim.ga import (
     mutate,
     roulette_probabilities,
     roulette_select,
+    tournament_select,
 )
 from tests.optim_functions import rastrigin, rosenbrock, sphere
 
@@ -62,6 +63,103 @@ def test_roulette_select_frequencies_match_probabilities():
     # binomial standard error sqrt(p(1−p)/n) ≤ 8e-4; 5 of them keeps a false failure below 1e-6
     np.testing.assert_allclose(counts / n, p, atol=5 * np.sqrt(0.25 / n))
     assert counts[2] == 0 and counts[3] == 0 and counts[5] == 0  # inf and the worst (c_max) are never drawn
+
+
+# ----------------------------------------------------------------------------- tournament (Deb 2000)
+
+
+def _deb_winner(p, q, pop) -> int:
+    """Deb's (2000) rules on raw (cost, violation) pairs: feasible beats infeasible, the smaller
+    violation wins between infeasible ones, the lower cost between feasible ones; ``p`` on a tie."""
+    (cp, vp), (cq, vq) = pop[p], pop[q]
+    if (vp == 0) != (vq == 0):
+        return p if vp == 0 else q
+    if vp > 0:
+        return q if vq < vp else p
+    return q if cq < cp else p
+
+
+def test_tournament_follows_debs_feasibility_rules_on_a_ranked_population():
+    from flexid.control.robust import rank_value
+
+    # hand-made (cost J, total violation V): a feasible point of huge cost, infeasible points of tiny and
+    # large violation but small cost, feasible points of small cost; values by the constrained cost's ranking
+    pop = [(50.0, 0.0), (0.01, 1e-6), (0.02, 3.0), (0.3, 0.0), (0.1, 0.0), (0.001, 0.5), (0.05, 1e-6)]
+    J = np.array([c for c, _ in pop])
+    V = np.array([v for _, v in pop])
+    values = rank_value(J, V, np.ones(len(pop), bool))
+    count = 5000
+    winners = tournament_select(values, count, np.random.default_rng(3))
+    # the reference draws: two uniform indices per tournament from the same seeded generator
+    i, j = np.random.default_rng(3).integers(0, len(pop), size=(2, count))
+    expected = [_deb_winner(a, b, pop) for a, b in zip(i, j)]
+    assert winners.tolist() == expected
+    # the three rules, each met by at least one drawn pair
+    pairs = list(zip(i.tolist(), j.tolist()))
+    assert (0, 1) in pairs or (1, 0) in pairs  # feasible (cost 50) against infeasible (V 1e-6): 0 wins
+    assert all(w == 0 for (a, b), w in zip(pairs, winners) if {a, b} == {0, 1})
+    assert all(w == 1 for (a, b), w in zip(pairs, winners) if {a, b} == {1, 2})  # smaller violation
+    assert all(w == 4 for (a, b), w in zip(pairs, winners) if {a, b} == {3, 4})  # lower cost among feasible
+    # the same generator state gives the same parents; another seed others
+    assert np.array_equal(tournament_select(values, count, np.random.default_rng(3)), winners)
+    assert not np.array_equal(tournament_select(values, count, np.random.default_rng(4)), winners)
+
+
+def test_tournament_win_frequencies_are_the_binary_tournament_closed_form():
+    # n distinct values: the k-th best (k = 0 best) wins a binary tournament with replacement with
+    # probability ((n − k)² − (n − k − 1)²) / n² (both draws among the n − k not better, not both
+    # among the n − k − 1 worse); inf and NaN tie as the worst (NaN counts as inf), so each wins only the
+    # two draws where it is first against one of them: 2/n²
+    values = np.array([0.3, np.inf, 1.5, 0.1, 2.5, np.nan, 1.2])
+    order = [3, 0, 6, 2, 4, 1, 5]  # best to worst (the two non-finite last)
+    n, draws = values.size, 400_000
+    counts = np.bincount(tournament_select(values, draws, np.random.default_rng(9)), minlength=n) / draws
+    k = np.arange(n)
+    p = ((n - k) ** 2 - (n - k - 1) ** 2) / n**2
+    p[-2:] = 2 / n**2
+    # binomial standard error ≤ sqrt(0.25/n_draws) = 7.9e-4; 5 of them keeps a false failure below 1e-6
+    np.testing.assert_allclose(counts[order], p, atol=5 * np.sqrt(0.25 / draws))
+
+
+def test_tournament_selection_replaces_only_the_parent_draw():
+    # the tournament GA, replayed from the same seeded generator: the first generation's children are
+    # built from the tournament winners by the same crossover and mutation as the roulette GA (eqs. 21-23)
+    lo, hi = np.array([0.0, -2.0]), np.array([4.0, 2.0])
+    target = np.array([1.0, 0.5])
+    seen = []
+
+    def f(X):
+        seen.append(X.copy())
+        return ((X - target) ** 2).sum(axis=1)
+
+    rng = np.random.default_rng(5)
+    minimize_ga(f, lo, hi, population=5, generations=2, crossover_rate=0.5, mutation_rate=0.3, elite=1,
+                selection="tournament", rng=rng)
+    ref = np.random.default_rng(5)
+    X0 = lo + (hi - lo) * ref.random((5, 2))
+    c = ((X0 - target) ** 2).sum(axis=1)
+    a, b = ref.integers(0, 5, size=(2, 4))
+    picks = np.where(c[b] < c[a], b, a)
+    alpha, u_cross = ref.random(2), ref.random(2)
+    u_mut, beta = ref.random((4, 2)), ref.standard_normal((4, 2))
+    children = []
+    for k in range(2):
+        x1, x2 = X0[picks[2 * k]], X0[picks[2 * k + 1]]
+        if u_cross[k] < 0.5:
+            children += [alpha[k] * x1 + (1 - alpha[k]) * x2, alpha[k] * x2 + (1 - alpha[k]) * x1]
+        else:
+            children += [x1.copy(), x2.copy()]
+    children = np.array(children)
+    step = np.where(u_mut < 0.3, 0.1 * (hi - lo) * beta, 0.0)
+    children = np.clip(children + step, lo, hi)
+    np.testing.assert_array_equal(seen[0], X0)
+    np.testing.assert_allclose(seen[1], np.vstack([X0[np.argmin(c)], children]), rtol=0, atol=1e-15)
+
+
+def test_selection_is_checked():
+    with pytest.raises(ValueError, match="selection in"):
+        minimize_ga(sphere, np.zeros(2), np.ones(2), population=4, generations=2, selection="rank",
+                    rng=np.random.default_rng(0))
 
 
 # ----------------------------------------------------------------------------- eqs. 21-23

@@ -213,10 +213,12 @@ def _small_problem():
                       constraints={"overshoot_percent": 2.0, "peak_torque": 3.0})
 
 
-def test_optimisers_reach_the_brute_force_constrained_optimum():
+@pytest.fixture(scope="module")
+def brute_force_optimum():
+    """The small problem, its box and its constrained optimum by brute force: a 41³ grid, then a finer
+    grid around its best point (returns the cost J there)."""
     rc = _small_problem()
     lo, hi = np.array([0.0, 0.0, 0.0]), np.array([3.0, 3.0, 0.2])
-    # brute force: a 41³ grid, then a finer grid around its best point
     axes = [np.linspace(l, h, 41) for l, h in zip(lo, hi)]
     best_x, best_v = None, np.inf
     for _ in range(2):
@@ -228,7 +230,11 @@ def test_optimisers_reach_the_brute_force_constrained_optimum():
         step = [(h - l) / 40 for l, h in zip(lo, hi)]
         axes = [np.linspace(max(l, c - 2 * s_), min(h, c + 2 * s_), 41) for l, h, c, s_ in zip(lo, hi, best_x, step)]
     assert best_v < 1.0  # feasible
-    j_grid = best_v / (1 - best_v)
+    return rc, lo, hi, best_v / (1 - best_v)
+
+
+def test_optimisers_reach_the_brute_force_constrained_optimum(brute_force_optimum):
+    rc, lo, hi, j_grid = brute_force_optimum
     for name in ("ga", "pso", "de"):
         opt = OPTIMIZERS[name]
         settings = opt.settings(**({"population": 40, "generations": 80} if name in ("ga", "de")
@@ -237,6 +243,20 @@ def test_optimisers_reach_the_brute_force_constrained_optimum():
         ev = rc.evaluate(res.x[None])
         assert ev.feasible[0], name
         assert ev.cost[0] <= 1.01 * j_grid, (name, ev.cost[0], j_grid)
+
+
+@pytest.mark.parametrize("seed", [7, 8, 9])
+def test_tournament_ga_reaches_the_brute_force_constrained_optimum(brute_force_optimum, seed):
+    """The GA with Deb's tournament selection (tune.ga.selection) at configs/recommended.yaml's budget
+    (30 × 80): feasible and within 1 % of the grid optimum. (The paper's roulette at this budget ended
+    0.2-6.9 % above it on seeds 7-12, three of them beyond 1 %; the tournament 0.07-0.15 %.)"""
+    rc, lo, hi, j_grid = brute_force_optimum
+    opt = OPTIMIZERS["ga"]
+    settings = opt.settings(population=30, generations=80, selection="tournament")
+    res = opt.run(rc, lo, hi, settings, np.random.default_rng(seed), None)
+    ev = rc.evaluate(res.x[None])
+    assert ev.feasible[0]
+    assert ev.cost[0] <= 1.01 * j_grid, (ev.cost[0], j_grid)
 
 
 def test_delay_is_taken_from_nk_not_assumed():

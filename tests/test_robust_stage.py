@@ -178,6 +178,17 @@ def test_bad_new_keys_exit_2(tmp_path, change, needle):
     assert "tune." in r.output and "Traceback" not in r.output
 
 
+@pytest.mark.parametrize("value", ["rank", "1", "[roulette]", "Tournament"])
+def test_a_bad_ga_selection_exits_2_naming_the_key_and_the_choices(tmp_path, value):
+    text = small_config("robust", 2, TUNE % {"os": 20.0, "on_bound": "warn"}).replace(
+        "elite: 1}", f"elite: 1, selection: {value}}}", 1)
+    cfg = write(tmp_path, text)
+    r = cli("tune", cfg, "--runs-dir", tmp_path / "runs")
+    assert r.exit_code == 2, r.output
+    assert "tune.ga.selection" in r.output and "'roulette'" in r.output and "'tournament'" in r.output, r.output
+    assert "Traceback" not in r.output and not (tmp_path / "runs").exists()
+
+
 def test_variants_product():
     from flexid.settings.tune import Variants
 

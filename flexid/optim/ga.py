@@ -5,11 +5,18 @@ with children of parents drawn by the roulette wheel (eqs. 17–20), crossed by 
 crossover of eq. 21 with probability ``crossover_rate`` and mutated gene by gene with
 probability ``mutation_rate`` by eqs. 22–23; clip to the bounds. The incumbent (best so far)
 is kept apart, so the reported best cost never rises even with ``elite = 0``.
+
+One option leaves the paper's operators for constrained searches (the default is the paper's):
+``selection = "tournament"`` draws each parent by a binary tournament with the feasibility rules
+of Deb (2000), "An efficient constraint handling method for genetic algorithms" (feasible beats
+infeasible, the smaller violation wins between infeasible, the lower cost between feasible), in
+place of the roulette; crossover and mutation are unchanged. ``docs/tuning.md`` gives the
+measurements that motivate it.
 """
 
 from __future__ import annotations
 
-from typing import Annotated, Callable
+from typing import Annotated, Callable, Literal
 
 import numpy as np
 from pydantic import Field, model_validator
@@ -25,7 +32,11 @@ from flexid.optim.base import (
 )
 from flexid.schema import EACH_ONE_COSTS, EVERY_GENERATION, cap
 
-__all__ = ["GASettings", "roulette_probabilities", "roulette_select", "crossover", "mutate", "minimize_ga", "run_ga"]
+__all__ = ["GASettings", "SELECTIONS", "roulette_probabilities", "roulette_select", "tournament_select", "crossover",
+           "mutate", "minimize_ga", "run_ga"]
+
+#: parent selection rules of ``tune.ga.selection`` (the first is the paper's)
+SELECTIONS = ("roulette", "tournament")
 
 def roulette_probabilities(costs: np.ndarray, cutoff: float = np.inf) -> np.ndarray:
     """Selection probabilities of eq. 17, ``P_i = (c_max − c_i) / Σ_j (c_max − c_j)``.
@@ -60,6 +71,35 @@ def roulette_select(p: np.ndarray, count: int, rng: np.random.Generator) -> np.n
     return np.minimum(np.searchsorted(v, r, side="left"), p.size - 1)
 
 
+def tournament_select(costs: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
+    """Indices drawn by ``count`` binary tournaments with Deb's (2000) feasibility rules.
+
+    Each tournament draws two indices ``i``, ``j`` uniformly with replacement (``rng.integers(0, n,
+    (2, count))``: row 0 the ``i``, row 1 the ``j``) and keeps the one with the lower value, ``i`` on a
+    tie. On a ranked objective whose values order candidates by the rules (feasible below infeasible,
+    infeasible by violation, feasible by cost, as :func:`flexid.control.robust.rank_value` does) the
+    lower value is the rules' winner; no fitness scaling is involved, only comparisons. NaN counts
+    as ``+inf``.
+
+    Parameters
+    ----------
+    costs : ndarray, shape (n,)
+        Values of the population (lower is better).
+    count : int
+        Parents to draw.
+    rng : numpy.random.Generator
+        Source of the draws.
+
+    Returns
+    -------
+    ndarray of int, shape (count,)
+    """
+    c = np.asarray(costs, dtype=float)
+    c = np.where(np.isnan(c), np.inf, c)
+    i, j = rng.integers(0, c.size, size=(2, count))
+    return np.where(c[j] < c[i], j, i)
+
+
 def crossover(x1: np.ndarray, x2: np.ndarray, alpha: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Arithmetic crossover of eq. 21: ``y1 = α x1 + (1 − α) x2``, ``y2 = α x2 + (1 − α) x1`` (α per pair)."""
     alpha = np.asarray(alpha, dtype=float)[..., None]
@@ -76,7 +116,7 @@ def mutate(x: np.ndarray, lower: np.ndarray, upper: np.ndarray, rate: float, rng
 
 def minimize_ga(
     f: Objective, lower, upper, *, population: int = 50, generations: int = 100, crossover_rate: float = 0.8,
-    mutation_rate: float = 0.2, elite: int = 1, rng: np.random.Generator,
+    mutation_rate: float = 0.2, elite: int = 1, selection: str = "roulette", rng: np.random.Generator,
     callback: Callable[[int], None] | None = None,
 ) -> OptimResult:
     """Minimise ``f`` over the box ``[lower, upper]`` with the GA of Sec. 3.1.
@@ -95,6 +135,8 @@ def minimize_ga(
         Probability that a selected pair is crossed (eq. 21), that a gene is mutated (eq. 22).
     elite : int
         Best chromosomes copied unchanged into the next generation.
+    selection : {"roulette", "tournament"}
+        Parent selection: the roulette wheel of eqs. 17–20 (the paper's) or :func:`tournament_select`.
     rng : numpy.random.Generator
         The only source of randomness (same generator state → same result, bit for bit).
     callback : callable, optional
@@ -108,6 +150,8 @@ def minimize_ga(
     D = lo.size
     if population < 2 or generations < 1 or not 0 <= elite < population:
         raise ValueError(f"need population ≥ 2, generations ≥ 1, 0 ≤ elite < population; got {population}, {generations}, {elite}")
+    if selection not in SELECTIONS:
+        raise ValueError(f"need selection in {SELECTIONS}; got {selection!r}")
     X = lo + (hi - lo) * rng.random((population, D))
     cutoff = unstable_from(f)
     hist = History(cutoff)
@@ -126,8 +170,11 @@ def minimize_ga(
         elites = X[order[:elite]]
         n_child = population - elite
         n_pairs = (n_child + 1) // 2
-        p = roulette_probabilities(c, cutoff)
-        parents = X[roulette_select(p, 2 * n_pairs, rng)].reshape(n_pairs, 2, D)
+        if selection == "roulette":
+            picks = roulette_select(roulette_probabilities(c, cutoff), 2 * n_pairs, rng)
+        else:
+            picks = tournament_select(c, 2 * n_pairs, rng)
+        parents = X[picks].reshape(n_pairs, 2, D)
         alpha = rng.random(n_pairs)
         cross = rng.random(n_pairs) < crossover_rate
         y1, y2 = crossover(parents[:, 0], parents[:, 1], alpha)
@@ -147,6 +194,8 @@ class GASettings(PopulationSettings):
     crossover_rate: float = Field(0.8, ge=0, le=1, description="probability a selected pair is crossed (eq. 21)")
     mutation_rate: float = Field(0.2, ge=0, le=1, description="probability a gene is mutated (eqs. 22-23)")
     elite: int = Field(1, ge=0, description="best chromosomes copied unchanged into the next generation")
+    selection: Literal["roulette", "tournament"] = Field(
+        "roulette", description="parent selection: roulette (eqs. 17-20) or tournament (binary, Deb's feasibility rules)")
 
     @model_validator(mode="after")
     def _elite(self) -> "GASettings":
@@ -160,4 +209,4 @@ def run_ga(f: Objective, lower, upper, s: GASettings, rng: np.random.Generator,
     """:func:`minimize_ga` with the settings of ``tune.ga``."""
     return minimize_ga(f, lower, upper, population=s.population, generations=s.generations,
                        crossover_rate=s.crossover_rate, mutation_rate=s.mutation_rate, elite=s.elite,
-                       rng=rng, callback=callback)
+                       selection=s.selection, rng=rng, callback=callback)
