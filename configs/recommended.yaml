@@ -102,9 +102,9 @@ tune:
   ga: {population: 30, generations: 80, crossover_rate: 0.8, mutation_rate: 0.2, elite: 1, selection: tournament}
                                  # Deb's binary tournament (feasible first, then violation, then cost) in place of
                                  # the paper's roulette, and twice PSO's and DE's generations: the feasible set is a
-                                 # thin sheet at Ms = 2 (0.3 % of the Kd range wide at DE's optimum). GA streams
-                                 # 1-10 on this model: roulette 30x40 feasible 1/5 (seeds 1-5), 30x80 ROULETTE80;
-                                 # tournament 30x40 2/5, 30x80 10/10, cost 0.337-0.366 (docs/tuning.md)
+                                 # thin sheet at Ms = 2 (0.5 % of the Kd range wide at DE's optimum). GA streams 1-10
+                                 # on this model, feasible within 40 / 60 / 80 generations: roulette 1 / 6 / 10,
+                                 # tournament 6 / 10 / 10, cost at 80 0.337-0.366 (roulette 0.338-0.567); docs/tuning.md
   pso: {particles: 30, iterations: 40, c1: 2.0, c2: 2.0, inertia: [0.9, 0.4]}
   de: {population: 30, generations: 40}
 
