@@ -194,7 +194,7 @@ class GASettings(PopulationSettings):
     crossover_rate: float = Field(0.8, ge=0, le=1, description="probability a selected pair is crossed (eq. 21)")
     mutation_rate: float = Field(0.2, ge=0, le=1, description="probability a gene is mutated (eqs. 22-23)")
     elite: int = Field(1, ge=0, description="best chromosomes copied unchanged into the next generation")
-    selection: Literal["roulette", "tournament"] = Field(
+    selection: Literal[SELECTIONS] = Field(
         "roulette", description="parent selection: roulette (eqs. 17-20) or tournament (binary, Deb's feasibility rules)")
 
     @model_validator(mode="after")
