@@ -335,6 +335,7 @@ def main() -> None:
         code = 0
     except SystemExit as exc:
         code = exc.code
-    if _FAST_EXIT:
+    # not under a profiler or tracer (cProfile, coverage): they write their results at interpreter exit
+    if _FAST_EXIT and sys.getprofile() is None and sys.gettrace() is None:
         _exit_now(code)
     raise SystemExit(code)
