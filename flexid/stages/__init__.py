@@ -48,6 +48,10 @@ class StageContext:
     plot_worker: PlotWorker | None = None
     #: file format of the figures, one of :data:`PLOT_FORMATS`
     plot_format: str = "png"
+    #: ``flexid run``: a stage's commit waits until the next stage starts writing (see :meth:`output`)
+    defer_commits: bool = False
+    #: stage -> (its StageOutput, the function that commits it), for a stage whose figures are still drawn
+    pending: dict = field(default_factory=dict)
 
     def plots(self, module: str) -> PlotCalls:
         """The figure functions of ``flexid.plots.<module>``; with a plot worker they draw in its process.
@@ -69,9 +73,21 @@ class StageContext:
     def progress(self, total: int, label: str) -> "contextmanager[Progress]":
         return progress(total, label, self.quiet)
 
+    def _read_path(self, stage: str, key: str) -> Path:
+        """Where ``stage``'s artifact ``key`` is read from: its temporary folder while it awaits its commit."""
+        if stage in self.pending:
+            out = self.pending[stage][0]
+            return out.building / self.run.path(stage, key).relative_to(out.folder)
+        return self.run.path(stage, key)
+
+    def require_current(self, stage: str) -> None:
+        """:meth:`RunFolder.require_current` for ``stage``; a stage this command just ran and has not committed yet is current."""
+        if stage not in self.pending:
+            self.run.require_current(stage, self.config)
+
     def source(self, stage: str, key: str) -> McapSource:
         """An upstream MCAP artifact with the command that recreates it."""
-        return McapSource(self.run.path(stage, key), self.run.command(stage))
+        return McapSource(self._read_path(stage, key), self.run.command(stage))
 
     def read_json(self, stage: str, key: str) -> dict:
         """An upstream JSON artifact, checked against :data:`flexid.store.documents.DOCUMENTS`.
@@ -79,7 +95,7 @@ class StageContext:
         Missing, corrupt or invalid content is an :class:`UpstreamError` naming the file, the key
         and the command that recreates it.
         """
-        path = self.run.path(stage, key)
+        path = self._read_path(stage, key)
         try:
             doc = json.loads(path.read_text(encoding="utf-8"))
         except FileNotFoundError:
@@ -116,15 +132,43 @@ class StageContext:
 
         Figures queued with :meth:`plots` are waited for before the stage commits; on any
         error (or Ctrl-C) the plot worker is killed first, so it writes nothing after the
-        stage's temporary files are removed.
+        stage's temporary files are removed. With :attr:`defer_commits` (``flexid run``) the
+        stage is committed when the next stage's output block opens (or by
+        :meth:`commit_pending`): its figures are drawn while the next stage reads and computes,
+        which reads its files from the temporary folder meanwhile.
         """
+        self.commit_pending()
+        defer = self._defer if self.defer_commits and self.plot_worker is not None else None
         with stage_output(self.run, stage, self.config, inputs, started=self.stage_started.get(stage),
-                          plot_format=self.plot_format) as out:
+                          plot_format=self.plot_format, defer=defer) as out:
             try:
                 yield out
-                if self.plot_worker is not None:
+                if self.plot_worker is not None and defer is None:
                     self.plot_worker.wait()
             except BaseException:
                 if self.plot_worker is not None:
                     self.plot_worker.abort()
                 raise
+
+    def _defer(self, out: StageOutput, commit) -> None:
+        self.pending[out.stage] = (out, commit)
+
+    def commit_pending(self) -> None:
+        """Wait for the figures of the stage awaiting its commit and commit it (nothing if none is).
+
+        If a figure fails (or the wait is interrupted) the plot worker is killed and the stage's
+        temporary folder removed; the previous artifacts of the stage stay.
+        """
+        for stage in list(self.pending):
+            out, commit = self.pending[stage]
+            try:
+                if self.plot_worker is not None:
+                    self.plot_worker.wait()
+                commit()
+            except BaseException:
+                if self.plot_worker is not None:
+                    self.plot_worker.abort()
+                out.discard()
+                raise
+            finally:
+                del self.pending[stage]

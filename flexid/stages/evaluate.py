@@ -46,7 +46,7 @@ def _thin(n: int, most: int) -> int:
 
 def run(ctx: StageContext) -> None:
     cfg = ctx.config.evaluate
-    ctx.run.require_current("tune", ctx.config)
+    ctx.require_current("tune")
     inputs = [ctx.run.path("tune", "result"), ctx.run.path("identify", "model"), ctx.run.path("simulate", "summary")]
     result = ctx.read_json("tune", "result")
     model = ctx.read_json("identify", "model")

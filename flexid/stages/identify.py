@@ -200,7 +200,7 @@ def _parameter_messages(result: Sweep, dt_ns: int):
 
 def run(ctx: StageContext) -> None:
     cfg = ctx.config.identify
-    ctx.run.require_current("simulate", ctx.config)
+    ctx.require_current("simulate")
     signals_path = ctx.run.path("simulate", "signals")
     summary_path = ctx.run.path("simulate", "summary")
     source = ctx.source("simulate", "signals")

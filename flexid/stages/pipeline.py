@@ -9,6 +9,7 @@ reruns too (its data files come out the same, byte for byte).
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 from flexid.settings import STAGES
@@ -43,7 +44,31 @@ def plan(ctx: StageContext, force: bool = False) -> list[tuple[str, str | None]]
 
 
 def run(ctx: StageContext, force: bool = False) -> dict[str, float | None]:
-    """Run the pipeline; return the wall time of each stage that ran (``None`` for a skipped one)."""
+    """Run the pipeline; return the wall time of each stage that ran (``None`` for a skipped one).
+
+    A stage is committed when the next one opens its output (``StageContext.defer_commits``), so
+    its figures are drawn while the next stage reads and computes; the last is committed at the
+    end. If a stage fails, the one before it is still committed first (as if each ran alone).
+    """
+    ctx = dataclasses.replace(ctx, defer_commits=True, pending={})
+    try:
+        timings = _run(ctx, force)
+    except BaseException:
+        try:
+            ctx.commit_pending()
+        except Exception:
+            pass  # the stage's own failure is the one to report
+        raise
+    ctx.commit_pending()
+    done = {s: t for s, t in timings.items() if t is not None}
+    if done:
+        ctx.echo("run: " + ", ".join(f"{s} {t:.1f} s" for s, t in done.items()) + f"; total {sum(done.values()):.1f} s")
+    else:
+        ctx.echo("run: every stage is up to date")
+    return timings
+
+
+def _run(ctx: StageContext, force: bool) -> dict[str, float | None]:
     ran: set[str] = set()
     timings: dict[str, float | None] = {}
     for stage in STAGES:
@@ -63,9 +88,4 @@ def run(ctx: StageContext, force: bool = False) -> dict[str, float | None]:
         run_stage(ctx, stage)
         timings[stage] = time.perf_counter() - t0
         ran.add(stage)
-    done = {s: t for s, t in timings.items() if t is not None}
-    if done:
-        ctx.echo("run: " + ", ".join(f"{s} {t:.1f} s" for s, t in done.items()) + f"; total {sum(done.values()):.1f} s")
-    else:
-        ctx.echo("run: every stage is up to date")
     return timings

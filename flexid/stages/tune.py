@@ -129,7 +129,7 @@ def _opt_list(a: np.ndarray) -> list:
 
 
 def run(ctx: StageContext) -> None:
-    ctx.run.require_current("identify", ctx.config)
+    ctx.require_current("identify")
     cfg = ctx.config.tune
     model_path = ctx.run.path("identify", "model")
     cmd = ctx.run.command("identify")

@@ -34,7 +34,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
 import orjson
 
@@ -676,7 +676,7 @@ class StageOutput:
 @contextmanager
 def stage_output(
     run: RunFolder, stage: str, config: Any, inputs: list[Path], started: tuple[float, float] | None = None,
-    plot_format: str = "png",
+    plot_format: str = "png", defer: Callable[[StageOutput, Callable[[], None]], None] | None = None,
 ) -> Iterator[StageOutput]:
     """Write a stage's artifacts as one folder and record its manifest (all or nothing).
 
@@ -686,6 +686,11 @@ def stage_output(
     :meth:`StageOutput.describe`), and an ``OSError`` without a file name (a full disk)
     gets the file being written. ``started`` = (epoch s, perf_counter s) when the stage began,
     if before this call (the manifest's start and wall time then cover the computation too).
+
+    With ``defer``, a body that ends without an exception is not committed here:
+    ``defer(out, commit)`` receives the output and a function that commits it (or raises), and the
+    caller commits it (or calls :meth:`StageOutput.discard`) later, e.g. once figures drawn
+    elsewhere are written. ``wall_time_s`` is then the body's time.
     """
     started, t0 = started if started is not None else (time.time(), time.perf_counter())
     params = stage_parameters(config, stage)
@@ -705,7 +710,10 @@ def stage_output(
     try:
         yield out
         manifest["wall_time_s"] = round(time.perf_counter() - t0, 3)
-        out.commit(manifest)
+        if defer is not None:
+            defer(out, lambda: out.commit(manifest))
+        else:
+            out.commit(manifest)
     except BaseException as exc:
         out.discard()
         if isinstance(exc, KeyboardInterrupt):
