@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-#: zlib level of the PNG files: level 1 takes ~8 ms less per figure than Pillow's default 6, for ~9 % more bytes
+#: zlib level of the PNG files: level 1 takes ~8 ms less per figure than Pillow's default 6, for 4-9 % more bytes
 PNG_COMPRESS_LEVEL = 1
 
 
