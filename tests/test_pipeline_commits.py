@@ -25,8 +25,17 @@ def _files(root: Path) -> dict[str, bytes]:
             if p.is_file() and p.name != "manifest.json" and not p.name.startswith(".")}
 
 
-def test_run_writes_what_the_stage_commands_write(tmp_path):
-    (tmp_path / "small.yaml").write_text(small_config("small", 1, SMALL_REST))
+#: the small run with a validation experiment (simulate writes validation.mcap, identify reads it)
+EXPERIMENT = small_config("small", 1, SMALL_REST).replace(
+    "  damping_ratio: 0.02\n",
+    "  damping_ratio: 0.02\n  validation:\n    torque: {kind: bang_bang, amplitude: 0.3, start: 0.1, width: 0.275}\n"
+    "    duration: 1.0\n",
+).replace("  orders: [2, 4]\n", "  orders: [2, 4]\n  validation: experiment\n")
+
+
+@pytest.mark.parametrize("text", [small_config("small", 1, SMALL_REST), EXPERIMENT], ids=["split", "experiment"])
+def test_run_writes_what_the_stage_commands_write(tmp_path, text):
+    (tmp_path / "small.yaml").write_text(text)
     r = flexid_cli("run", "small.yaml", "--runs-dir", "a", "-q", cwd=tmp_path, timeout=300)
     assert r.returncode == 0, r.stderr
     for stage in STAGES:

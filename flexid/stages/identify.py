@@ -215,7 +215,7 @@ def run(ctx: StageContext) -> None:
     if cfg.validation == "experiment":
         val_path = ctx.run.path("simulate", "validation")
         vsrc = ctx.source("simulate", "validation")
-        if not val_path.is_file():
+        if not vsrc.path.is_file():
             raise vsrc.fail("missing: identify.validation is 'experiment' but simulate did not write the validation "
                             "experiment (set simulate.validation)")
         vsig = read_blocks(vsrc, "/signals/blocks")
