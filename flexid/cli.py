@@ -18,6 +18,7 @@ import typer
 
 from flexid import __version__
 from flexid.errors import ConfigError, UpstreamError, UserError
+from flexid.plots.worker import PlotProcessDied
 
 DEFAULT_RUNS_DIR = Path("runs")
 
@@ -129,6 +130,10 @@ def _guarded(fn, *args) -> None:
         raise typer.Exit(130) from None
     except typer.Exit:
         raise
+    except PlotProcessDied as exc:  # killed from outside (OOM killer, kill -9): not a bug in flexid
+        typer.echo(f"error: {exc}; the stage was not committed (its previous artifacts, if any, are unchanged)",
+                   err=True)
+        raise typer.Exit(1) from None
     except OSError as exc:  # the file system refused (runs dir is a file, disk full, permissions)
         where = f": {exc.filename}" if exc.filename else ""
         typer.echo(f"error: {exc.strerror or exc}{where}", err=True)
@@ -321,7 +326,8 @@ def _exit_now(code) -> None:
         code = 1
     for stream in (sys.stdout, sys.stderr):
         try:
-            stream.flush()
+            if stream is not None:  # None: the command was started with the stream closed
+                stream.flush()
         except (OSError, ValueError):
             pass
     os._exit(code)

@@ -30,7 +30,7 @@ def progress(total: int, label: str, quiet: bool = False) -> Iterator[Progress]:
 
     Quiet when ``quiet`` is set or stderr is not a TTY (CI logs, pipes, tests).
     """
-    if quiet or not sys.stderr.isatty() or total <= 0:
+    if quiet or sys.stderr is None or not sys.stderr.isatty() or total <= 0:
         yield _Silent()
         return
     from rich.console import Console

@@ -12,7 +12,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flexid.plots.worker import PlotCalls, PlotError, PlotWorker, fork_available
+from flexid.plots.worker import (
+    PlotCalls,
+    PlotError,
+    PlotProcessDied,
+    PlotWorker,
+    fork_available,
+)
 from flexid.settings import load_config
 from flexid.stages import StageContext
 from flexid.store.artifacts import RunFolder
@@ -51,9 +57,33 @@ def test_a_dead_worker_is_reported_not_waited_for(worker):
     with pytest.raises(AttributeError):
         PlotCalls("os", worker)._exit  # private names are not forwarded
     worker.submit("os", "_exit", (3,), {})
-    with pytest.raises(PlotError, match="died"):
+    with pytest.raises(PlotProcessDied, match=r"ended \(exit code 3\) before drawing os._exit"):
         worker.wait()
     assert not worker.alive
+
+
+def test_a_lane_killed_from_outside_is_said_plainly_by_the_cli(tmp_path):
+    """kill -9 of a plot process (the OOM killer): exit 1, a one-line error, no traceback, nothing committed."""
+    (tmp_path / "k.yaml").write_text(small_config("k", 1, ""))
+    script = (
+        "import os, signal, sys\n"
+        "sys.path.insert(0, sys.argv[1])\n"
+        "import flexid.plots.worker as w\n"
+        "real = w.PlotWorker.wait\n"
+        "def wait(self):\n"
+        "    os.kill(self._proc.pid, signal.SIGKILL)  # the first lane, and the others with it\n"
+        "    return real(self)\n"
+        "w.PlotWorker.wait = wait\n"
+        "sys.argv = ['flexid', 'simulate', 'k.yaml', '--runs-dir', 'out', '-q']\n"
+        "from flexid.cli import main\n"
+        "main()\n"
+    )
+    root = Path(__file__).resolve().parents[1]
+    proc = subprocess.run([sys.executable, "-c", script, str(root)], cwd=tmp_path, capture_output=True, text=True,
+                          timeout=120, env=dict(os.environ, MPLBACKEND="Agg"))
+    assert proc.returncode == 1, proc.stderr
+    assert "error: a plotting process ended (killed by signal 9)" in proc.stderr and "Traceback" not in proc.stderr
+    assert not (tmp_path / "out" / "k" / "simulate").exists()
 
 
 def test_abort_kills_the_process(worker):
@@ -240,3 +270,80 @@ def test_lanes_end_when_the_command_is_killed(tmp_path):
     assert len(set(pids)) == 2
     # the lanes see EOF on their job pipes (the killed parent held the only write ends) and exit
     assert all(_wait_until(lambda p=p: _gone(p)) for p in pids)
+
+
+def _full_disk(path: str) -> None:
+    """A job that meets a full disk while writing ``path``."""
+    import errno
+
+    raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), path)
+
+
+def test_a_full_disk_in_a_lane_is_a_file_system_error_naming_the_final_file(worker, tmp_path):
+    ctx = _ctx(tmp_path, worker)
+    with pytest.raises(OSError) as caught:
+        with ctx.output("simulate", []) as out:
+            out.write_json("summary", {"x": 1})
+            target = out.plot("torque.png")
+            worker.submit("tests.test_plot_worker", "_full_disk", (str(target),), {})
+    err = caught.value
+    final = tmp_path / "runs" / "w" / "simulate" / "plots" / "torque.png"
+    assert err.errno == 28 and str(final) in str(err) and ".tmp-" not in str(err)  # not a PlotError: exit 2
+    assert not isinstance(err, PlotError)
+    assert not [p for p in (tmp_path / "runs").rglob("*") if p.is_file()]
+
+
+@pytest.mark.parametrize("fmt", ["svg", "pdf"])
+def test_vector_figures_are_the_same_bytes_every_time(tmp_path, fmt):
+    t = np.linspace(0, 1, 500)
+    for name in ("a", "b"):
+        PlotCalls("flexid.plots.simulate", None).torque(tmp_path / f"{name}.{fmt}", t, np.sin(7 * t))
+    assert (tmp_path / f"a.{fmt}").read_bytes() == (tmp_path / f"b.{fmt}").read_bytes()
+
+
+@pytest.mark.parametrize("value, expected", [("2", 2), (" 3 ", 3), ("0", None), ("", None)])
+def test_the_number_of_lanes_from_the_environment(monkeypatch, value, expected):
+    from flexid.plots.worker import configured_processes
+
+    monkeypatch.setenv("FLEXID_PLOT_PROCESS", value)
+    assert configured_processes() == expected
+
+
+@pytest.mark.parametrize("value", ["abc", "-1", "600"])
+def test_a_bad_number_of_lanes_is_said_and_the_default_used(monkeypatch, capsys, value):
+    from flexid.plots.worker import configured_processes
+
+    monkeypatch.setenv("FLEXID_PLOT_PROCESS", value)
+    assert configured_processes() is None
+    assert f"FLEXID_PLOT_PROCESS={value!r}" in capsys.readouterr().err
+
+
+def test_zero_lanes_with_spaces_still_draws_in_process(monkeypatch):
+    monkeypatch.setenv("FLEXID_PLOT_PROCESS", " 0 ")
+    assert not fork_available()
+
+
+def test_a_stdout_that_refuses_lines_does_not_stop_the_stage(tmp_path):
+    (tmp_path / "s.yaml").write_text(small_config("s", 1, ""))
+    r, w = os.pipe()
+    os.close(r)  # the reader is gone (a pager that quit): every write to stdout fails
+    try:
+        proc = subprocess.run([sys.executable, "-m", "flexid", "simulate", "s.yaml", "--runs-dir", "out"], cwd=tmp_path,
+                              stdout=w, stderr=subprocess.PIPE, text=True, timeout=120,
+                              env=dict(os.environ, MPLBACKEND="Agg"))
+    finally:
+        os.close(w)
+    assert proc.returncode == 0, proc.stderr
+    assert "stdout cannot be written" in proc.stderr and "Traceback" not in proc.stderr
+    assert (tmp_path / "out" / "s" / "simulate" / "manifest.json").is_file()
+
+
+@pytest.mark.parametrize("fd", [1, 2])
+def test_a_command_started_with_stdout_or_stderr_closed_succeeds(tmp_path, fd):
+    (tmp_path / "s.yaml").write_text(small_config("s", 1, ""))
+    keep = subprocess.PIPE
+    proc = subprocess.run([sys.executable, "-m", "flexid", "simulate", "s.yaml", "--runs-dir", "out"], cwd=tmp_path,
+                          stdout=keep if fd == 2 else None, stderr=keep if fd == 1 else None, text=True, timeout=120,
+                          env=dict(os.environ, MPLBACKEND="Agg"), preexec_fn=lambda: os.close(fd))
+    assert proc.returncode == 0, (proc.stdout, proc.stderr)
+    assert (tmp_path / "out" / "s" / "simulate" / "manifest.json").is_file()

@@ -9,7 +9,8 @@ labels, and a second axis in physical units (the look per optimiser is in :mod:`
 :func:`physical_axis`
     A secondary y axis that reads a normalised quantity in physical units (``value * scale``).
 :func:`save_figure`
-    ``fig.savefig`` with the PNG written at zlib level 1 (docs/performance.md).
+    ``fig.savefig`` with the PNG written at zlib level 1 (docs/performance.md), SVG and PDF
+    without dates or random ids (the same figure gives the same bytes).
 """
 
 from __future__ import annotations
@@ -21,9 +22,21 @@ PNG_COMPRESS_LEVEL = 1
 
 
 def save_figure(fig, path) -> None:
-    """Write ``fig`` to ``path`` in the format its suffix names (PNG at :data:`PNG_COMPRESS_LEVEL`)."""
-    if str(path).lower().endswith(".png"):
+    """Write ``fig`` to ``path`` in the format its suffix names, the same bytes for the same figure.
+
+    PNG at :data:`PNG_COMPRESS_LEVEL`; SVG and PDF without the creation date matplotlib writes by
+    default, and SVG with element ids from a fixed hash salt instead of random ones.
+    """
+    suffix = str(path).lower().rsplit(".", 1)[-1]
+    if suffix == "png":
         fig.savefig(path, pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
+    elif suffix == "svg":
+        import matplotlib
+
+        with matplotlib.rc_context({"svg.hashsalt": "flexid"}):
+            fig.savefig(path, metadata={"Date": None})
+    elif suffix == "pdf":
+        fig.savefig(path, metadata={"CreationDate": None})
     else:
         fig.savefig(path)
 

@@ -58,15 +58,32 @@ class PlotError(RuntimeError):
     """A figure could not be drawn; the message holds the drawing process's traceback."""
 
 
+class PlotProcessDied(PlotError):
+    """A plot process ended before drawing its figures (killed from outside, e.g. by the OOM killer)."""
+
+
+#: most lanes :data:`ENV_SWITCH` may ask for
+MAX_CONFIGURED = 32
+
+
 def configured_processes() -> int | None:
-    """Lanes asked for by :data:`ENV_SWITCH` (a positive integer), else ``None`` (the default)."""
+    """Lanes asked for by :data:`ENV_SWITCH` (1 to :data:`MAX_CONFIGURED`), else ``None`` (the default).
+
+    Any other value (``abc``, ``-1``, ``600``) is said on stderr and the default is used.
+    """
     value = os.environ.get(ENV_SWITCH, "").strip()
-    return int(value) if value.isdigit() and int(value) > 0 else None
+    if not value or value == "0":
+        return None
+    if value.isdigit() and 1 <= int(value) <= MAX_CONFIGURED:
+        return int(value)
+    print(f"warning: {ENV_SWITCH}={value!r} is not 0 (no plot processes) or a number of plot processes from 1 to "
+          f"{MAX_CONFIGURED}; using the default ({default_processes()})", file=sys.stderr)
+    return None
 
 
 def fork_available() -> bool:
     """Whether figures can be drawn in forked processes here (Linux, not a daemonic process)."""
-    if os.environ.get(ENV_SWITCH, "1") == "0" or not sys.platform.startswith("linux"):
+    if os.environ.get(ENV_SWITCH, "1").strip() == "0" or not sys.platform.startswith("linux"):
         return False
     import multiprocessing
 
@@ -100,9 +117,15 @@ def _serve(jobs, results) -> None:
         key, module, func, args, kwargs = pickle.loads(job)
         try:
             getattr(importlib.import_module(module), func)(*args, **kwargs)
-            results.send((key, None))
+            message = (key, None, None)
+        except OSError as exc:  # the file system refused (a full disk): the command reports it as such
+            message = (key, traceback.format_exc(), (exc.errno, exc.strerror, exc.filename))
         except BaseException:
-            results.send((key, traceback.format_exc()))
+            message = (key, traceback.format_exc(), None)
+        try:
+            results.send(message)
+        except OSError:  # the command is gone (killed): nobody to tell
+            return
 
 
 def _keep_only(ends, *keep) -> None:
@@ -313,14 +336,14 @@ class PlotWorker:
                         continue
                     lane = next(lane for lane in lanes if lane.recv is obj)
                     try:
-                        key, error = lane.recv.recv()
+                        key, error, oserror = lane.recv.recv()
                     except (EOFError, OSError):
                         lane.dead = True
                         if not self._stop:
                             self._results.put(("died", lanes.index(lane)))
                         continue
                     lane.job = None
-                    self._results.put((key, error))
+                    self._results.put((key, error, oserror))
         except OSError:  # a lane died while a job was sent to it
             if not self._stop:
                 self._results.put(("died", None))
@@ -329,7 +352,7 @@ class PlotWorker:
         """Block until every submitted figure is drawn; :class:`PlotError` for the first that failed."""
         import queue
 
-        failures = []
+        failures, refused = [], None
         while self._pending:
             try:
                 message = self._results.get(timeout=0.5)
@@ -339,18 +362,22 @@ class PlotWorker:
                 message = ("died", None)
             if message[0] == "died":
                 names = ", ".join(self._pending.values())
-                first_lane = message[1] == 0
+                self._proc.join(0.5)  # the first lane's own end (the others die with it), before abort() kills it
+                code = self._proc.exitcode
                 self.abort()
-                how = f"exit code {self._last_exitcode}" if first_lane else "killed or crashed"
-                raise PlotError(f"the plotting process died ({how}) before drawing {names}")
-            key, error = message
+                how = (f"killed by signal {-code}" if code is not None and code < 0
+                       else f"exit code {code}" if code is not None else "killed or crashed")
+                raise PlotProcessDied(f"a plotting process ended ({how}) before drawing {names}")
+            key, error, oserror = message
             name = self._pending.pop(key, "?")
-            if error is not None:
+            if oserror is not None and refused is None:
+                refused = oserror
+            elif error is not None:
                 failures.append(f"{name}:\n{error}")
+        if refused is not None:
+            raise OSError(*refused)  # as if this process had written the figure
         if failures:
             raise PlotError("drawing a figure failed in the plotting process:\n" + "\n".join(failures))
-
-    _last_exitcode = None
 
     def abort(self) -> None:
         """Kill every lane and wait until each is gone, so that none writes another file."""
@@ -358,7 +385,6 @@ class PlotWorker:
         if self._proc is not None:
             self._proc.kill()  # the other lanes get SIGKILL with it (their parent-death signal)
             self._proc.join()
-            self._last_exitcode = self._proc.exitcode
             self._stop_dispatcher()
             for lane in self._lanes:
                 self._until_gone(lane)

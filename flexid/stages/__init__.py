@@ -7,6 +7,7 @@ command line; the CLI builds the :class:`StageContext` and calls them.
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from contextlib import contextmanager
@@ -24,6 +25,18 @@ from flexid.store.mcap import McapArtifact, McapSource
 
 #: file formats a stage can draw its figures in (``--plot-format``)
 PLOT_FORMATS = ("png", "svg", "pdf")
+
+
+#: set once stdout has refused a line (:meth:`StageContext.echo`)
+_STDOUT_GONE: list[bool] = []
+
+
+def _warn(message: str) -> None:
+    if sys.stderr is not None:
+        try:
+            print(message, file=sys.stderr, flush=True)
+        except (OSError, ValueError):
+            pass
 
 
 def run_stage(ctx: "StageContext", stage: str) -> None:
@@ -66,9 +79,23 @@ class StageContext:
         return sha256_bytes(self.config_text.encode("utf-8"))
 
     def echo(self, message: str = "") -> None:
-        """A line of human-facing output on stdout (suppressed by --quiet)."""
-        if not self.quiet:
+        """A line of human-facing output on stdout (suppressed by --quiet).
+
+        If stdout cannot take it (a pager that quit, ``> /dev/full``, a closed stdout), that is
+        said once on stderr and the stage goes on: the artifacts are the work, not the lines.
+        """
+        if self.quiet or _STDOUT_GONE:
+            return
+        try:
             print(message, file=sys.stdout, flush=True)
+        except (OSError, ValueError, AttributeError) as exc:
+            _STDOUT_GONE.append(True)
+            try:
+                sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - for the rest of the process
+            except OSError:
+                pass
+            why = getattr(exc, "strerror", None) or type(exc).__name__
+            _warn(f"warning: stdout cannot be written ({why}); the command goes on without its terminal output")
 
     def progress(self, total: int, label: str) -> "contextmanager[Progress]":
         return progress(total, label, self.quiet)
@@ -165,10 +192,13 @@ class StageContext:
                 if self.plot_worker is not None:
                     self.plot_worker.wait()
                 commit()
-            except BaseException:
+            except BaseException as exc:
                 if self.plot_worker is not None:
                     self.plot_worker.abort()
                 out.discard()
+                named = out.name_oserror(exc) if isinstance(exc, OSError) else None
+                if named is not None:
+                    raise named from exc
                 raise
             finally:
                 del self.pending[stage]

@@ -599,6 +599,21 @@ class StageOutput:
     def write_text(self, key: str, text: str) -> None:
         self.write_bytes(self.run.path(self.stage, key), text.encode("utf-8"))
 
+    def name_oserror(self, exc: OSError) -> OSError | None:
+        """``exc`` naming the stage file it was writing by its final path (None: keep ``exc`` as it is).
+
+        A file system error on a file of the temporary folder is said with the file's final name
+        (the temporary folder is removed by the time anyone reads the message); one without a file
+        name (a full disk during a write) with the file being written.
+        """
+        if exc.filename is None:
+            return OSError(exc.errno, f"{exc.strerror} (writing {self.last_file})") if self.last_file is not None else None
+        try:
+            rel = Path(exc.filename).relative_to(self.building)
+        except ValueError:
+            return None
+        return OSError(exc.errno, f"{exc.strerror} (writing {self.folder / rel})")
+
     def discard(self) -> None:
         """Remove the temporary folder (unless it became the stage folder)."""
         if self.state != "committed" and self.building is not None:
@@ -718,6 +733,8 @@ def stage_output(
         out.discard()
         if isinstance(exc, KeyboardInterrupt):
             exc.stage_note = out.describe()  # type: ignore[attr-defined]
-        elif isinstance(exc, OSError) and exc.filename is None and out.last_file is not None:
-            raise OSError(exc.errno, f"{exc.strerror} (writing {out.last_file})") from exc
+        elif isinstance(exc, OSError):
+            named = out.name_oserror(exc)
+            if named is not None:
+                raise named from exc
         raise
