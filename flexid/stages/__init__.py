@@ -114,7 +114,7 @@ class StageContext:
 
     def source(self, stage: str, key: str) -> McapSource:
         """An upstream MCAP artifact with the command that recreates it."""
-        return McapSource(self._read_path(stage, key), self.run.command(stage))
+        return McapSource(self._read_path(stage, key), self.run.command(stage), shown=self.run.path(stage, key))
 
     def read_json(self, stage: str, key: str) -> dict:
         """An upstream JSON artifact, checked against :data:`flexid.store.documents.DOCUMENTS`.
@@ -122,9 +122,9 @@ class StageContext:
         Missing, corrupt or invalid content is an :class:`UpstreamError` naming the file, the key
         and the command that recreates it.
         """
-        path = self._read_path(stage, key)
+        path = self.run.path(stage, key)  # the name messages give (the file may be read from the temporary folder)
         try:
-            doc = json.loads(path.read_text(encoding="utf-8"))
+            doc = json.loads(self._read_path(stage, key).read_text(encoding="utf-8"))
         except FileNotFoundError:
             raise UpstreamError(f"{path}: missing", self.run.command(stage)) from None
         except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:

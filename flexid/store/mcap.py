@@ -350,9 +350,12 @@ class McapSource:
 
     path: Path
     command: str | None = None
+    #: the name messages give the file (default ``path``; the final name of a file read from a
+    #: stage's temporary folder while that stage awaits its commit)
+    shown: Path | None = None
 
     def fail(self, what: str) -> UpstreamError:
-        return UpstreamError(f"{self.path}: {what}", self.command)
+        return UpstreamError(f"{self.shown or self.path}: {what}", self.command)
 
 
 def _check_file(src: McapSource) -> None:
