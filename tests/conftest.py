@@ -9,27 +9,29 @@ os.environ.setdefault("NO_COLOR", "1")
 os.environ.setdefault("TERM", "dumb")
 
 
+def _finished_run(tmp_path_factory, folder: str, config_name: str, seed: int, rest: str):
+    """``flexid run`` of the shared small simulate/identify sections plus ``rest``, in a fresh folder."""
+    from tests.small_config import SmallRun, flexid_cli, small_config
+
+    tmp = tmp_path_factory.mktemp(folder)
+    config = tmp / config_name
+    config.write_text(small_config("small", seed, rest))
+    proc = flexid_cli("run", config_name, "--runs-dir", "runs", "--quiet", cwd=tmp)
+    assert proc.returncode == 0, proc.stderr
+    return SmallRun(tmp, config, tmp / "runs")
+
+
 @pytest.fixture(scope="session")
 def small_run(tmp_path_factory):
     """One ``flexid run`` of the shared small config (a few seconds); read-only: ``.copy(dest)`` it to change it."""
-    from tests.small_config import SMALL_REST, SmallRun, flexid_cli, small_config
+    from tests.small_config import SMALL_REST
 
-    tmp = tmp_path_factory.mktemp("small_run")
-    config = tmp / "small.yaml"
-    config.write_text(small_config("small", 5, SMALL_REST))
-    proc = flexid_cli("run", "small.yaml", "--runs-dir", "runs", "--quiet", cwd=tmp)
-    assert proc.returncode == 0, proc.stderr
-    return SmallRun(tmp, config, tmp / "runs")
+    return _finished_run(tmp_path_factory, "small_run", "small.yaml", 5, SMALL_REST)
 
 
 @pytest.fixture(scope="session")
 def constrained_run(tmp_path_factory):
     """A small constrained ``pid2dof`` run (GA and PSO infeasible); read-only: ``.copy(dest)`` it to change it."""
-    from tests.small_config import CONSTRAINED_REST, SmallRun, flexid_cli, small_config
+    from tests.small_config import CONSTRAINED_REST
 
-    tmp = tmp_path_factory.mktemp("constrained_run")
-    config = tmp / "con.yaml"
-    config.write_text(small_config("small", 3, CONSTRAINED_REST))
-    proc = flexid_cli("run", "con.yaml", "--runs-dir", "runs", "--quiet", cwd=tmp)
-    assert proc.returncode == 0, proc.stderr
-    return SmallRun(tmp, config, tmp / "runs")
+    return _finished_run(tmp_path_factory, "constrained_run", "con.yaml", 3, CONSTRAINED_REST)

@@ -26,7 +26,19 @@ def small_config(name: str, seed: int, rest: str) -> str:
     return f"name: {name}\nseed: {seed}\n{UPSTREAM}{rest.lstrip(chr(10))}"
 
 
-#: tune/evaluate sections for a whole small run in a few seconds (tests/test_pipeline.py's, plus DE)
+#: tune/evaluate sections of a whole small run with GA and PSO (tests/test_pipeline.py, tests/test_sweep.py)
+GA_PSO_REST = """
+tune:
+  filter_coefficient: 10.0
+  horizon: 5.0
+  bounds: {kp: [0, 5], ki: [0, 2], kd: [0, 1]}
+  ga: {population: 8, generations: 4}
+  pso: {particles: 8, iterations: 4}
+evaluate:
+  plants: [model, fd]
+"""
+
+#: tune/evaluate sections for a whole small run in a few seconds (GA_PSO_REST plus DE)
 SMALL_REST = """
 tune:
   filter_coefficient: 10.0

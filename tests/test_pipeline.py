@@ -13,18 +13,9 @@ import pytest
 from flexid.settings import STAGES, load_config
 from flexid.store.artifacts import STAGE_FILES, RunFolder, sha256_file
 from tests.references import literal_loop
-from tests.small_config import small_config
+from tests.small_config import GA_PSO_REST, small_config
 
-SMALL = small_config("tiny", 5, """
-tune:
-  filter_coefficient: 10.0
-  horizon: 5.0
-  bounds: {kp: [0, 5], ki: [0, 2], kd: [0, 1]}
-  ga: {population: 8, generations: 4}
-  pso: {particles: 8, iterations: 4}
-evaluate:
-  plants: [model, fd]
-""")
+SMALL = small_config("tiny", 5, GA_PSO_REST)
 
 
 def _flexid(*args: str, cwd: Path) -> subprocess.CompletedProcess:

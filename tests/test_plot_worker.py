@@ -299,6 +299,8 @@ def test_vector_figures_are_the_same_bytes_every_time(tmp_path, fmt):
     for name in ("a", "b"):
         PlotCalls("flexid.plots.simulate", None).torque(tmp_path / f"{name}.{fmt}", t, np.sin(7 * t))
     assert (tmp_path / f"a.{fmt}").read_bytes() == (tmp_path / f"b.{fmt}").read_bytes()
+    # two renders within one second share matplotlib's default date: its absence is what makes them equal
+    assert {"svg": b"<dc:date>", "pdf": b"/CreationDate"}[fmt] not in (tmp_path / f"a.{fmt}").read_bytes()
 
 
 @pytest.mark.parametrize("value, expected", [("2", 2), (" 3 ", 3), ("0", None), ("", None)])

@@ -23,18 +23,9 @@ from flexid.settings import NAME_PATTERN, STAGES
 from flexid.sweep import grid as sweep_grid
 from flexid.sweep import load_sweep, run_sweep
 from flexid.sweep import summary as agg
-from tests.small_config import small_config
+from tests.small_config import GA_PSO_REST, small_config
 
-TINY = small_config("tiny", 5, """
-tune:
-  filter_coefficient: 10.0
-  horizon: 5.0
-  bounds: {kp: [0, 5], ki: [0, 2], kd: [0, 1]}
-  ga: {population: 8, generations: 4}
-  pso: {particles: 8, iterations: 4}
-evaluate:
-  plants: [model, fd]
-""")
+TINY = small_config("tiny", 5, GA_PSO_REST)
 
 SWEEP = """name: tiny2x2
 base: ../base/tiny.yaml

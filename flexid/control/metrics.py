@@ -264,9 +264,8 @@ def bisect_roots(f: Callable[[np.ndarray], np.ndarray], lo: np.ndarray, hi: np.n
     x = np.where(np.isfinite(x) & (x >= a) & (x <= b), x, 0.5 * (a + b))
     # of the three points the one where |f| is least (as Brent's method returns its best point):
     # a loop evaluated near z = 1 is noisy at this resolution
-    fx = np.abs(np.asarray(f(x), dtype=float))
     cand = np.stack([x, a, b])
-    err = np.stack([np.where(np.isfinite(fx), fx, np.inf), np.abs(fa), np.abs(fb)])
+    err = np.abs(np.stack([np.asarray(f(x), dtype=float), fa, fb]))
     err = np.where(np.isfinite(err), err, np.inf)
     return cand[np.argmin(err, axis=0), np.arange(x.size)]
 
