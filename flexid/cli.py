@@ -19,6 +19,7 @@ import typer
 from flexid import __version__
 from flexid.errors import ConfigError, UpstreamError, UserError
 from flexid.plots.worker import PlotProcessDied
+from flexid.threads import single_threaded_blas
 
 DEFAULT_RUNS_DIR = Path("runs")
 
@@ -334,6 +335,7 @@ def _exit_now(code) -> None:
 
 
 def main() -> None:
+    single_threaded_blas()  # before numpy is imported (flexid/threads.py)
     signal.signal(signal.SIGTERM, _terminate)
     signal.signal(signal.SIGHUP, _terminate)
     try:

@@ -4,6 +4,9 @@ import os
 
 import pytest
 
+from flexid.threads import single_threaded_blas
+
+single_threaded_blas()  # as the CLI does, so in-process results match its subprocesses bit for bit
 os.environ.setdefault("MPLBACKEND", "Agg")
 os.environ.setdefault("NO_COLOR", "1")
 os.environ.setdefault("TERM", "dumb")

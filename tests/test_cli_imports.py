@@ -27,16 +27,45 @@ except SystemExit as exc:
 else:
     code = 0
 heavy = ("numpy", "scipy", "matplotlib", "pydantic", "mcap", "yaml")
+import os
+print("BLAS", os.environ.get("OPENBLAS_NUM_THREADS"))
 print("LOADED", code, sorted(m for m in heavy if m in sys.modules))
 """
 
 
-def _loaded(args, cwd):
+def _probe(args, cwd, **env):
     out = subprocess.run([sys.executable, "-c", PROBE.format(args=list(args))], cwd=cwd, capture_output=True, text=True,
-                         timeout=300, env={"MPLBACKEND": "Agg", "PATH": "/usr/bin:/bin"})
-    line = next(ln for ln in out.stdout.splitlines() if ln.startswith("LOADED"))
+                         timeout=300, env={"MPLBACKEND": "Agg", "PATH": "/usr/bin:/bin", **env})
+    return out.stdout.splitlines()
+
+
+def _loaded(args, cwd):
+    line = next(ln for ln in _probe(args, cwd) if ln.startswith("LOADED"))
     _, code, mods = line.split(" ", 2)
     return int(code), eval(mods)
+
+
+def test_the_cli_sets_one_blas_thread_before_numpy_is_loaded(tmp_path):
+    """Import of the CLI loads no numpy, and ``main`` sets OPENBLAS_NUM_THREADS=1 unless the user set a thread count."""
+    (tmp_path / "s.yaml").write_text(small_config("s", 1, ""))
+    args = ["simulate", "s.yaml", "--runs-dir", "out", "-q"]
+    out = subprocess.run([sys.executable, "-c", "import sys, flexid.cli; print(sorted(m for m in ('numpy', 'scipy') "
+                          "if m in sys.modules))"], capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    assert out.stdout.strip() == "[]", out.stderr
+    assert "BLAS 1" in _probe(args, tmp_path)
+    assert "BLAS 3" in _probe(args, tmp_path, OPENBLAS_NUM_THREADS="3")
+    assert "BLAS None" in _probe(args, tmp_path, OMP_NUM_THREADS="2")  # a choice of the user's, left to OpenBLAS
+
+
+def test_single_threaded_blas_leaves_a_users_choice_alone():
+    from flexid.threads import BLAS_THREAD_VARIABLES, single_threaded_blas
+
+    env = {"HOME": "/x"}
+    assert single_threaded_blas(env) is True
+    assert env == {"HOME": "/x", **{name: "1" for name in BLAS_THREAD_VARIABLES}}
+    for name in BLAS_THREAD_VARIABLES:
+        env = {name: "4"}
+        assert single_threaded_blas(env) is False and env == {name: "4"}
 
 
 def test_help_imports_no_heavy_library(tmp_path):

@@ -46,3 +46,31 @@ def test_pso_reaches_the_known_optimum_within_0p1_percent(problem, seed):
     r = minimize_pso(cost, lo, hi, particles=50, iterations=100, rng=np.random.default_rng(seed))
     # within 0.1 %; measured ~1e-14 relative, the swarm converges onto the optimum
     assert best * (1 - 1e-12) <= r.cost <= best * 1.001
+
+
+def test_the_optimisers_of_one_tune_share_one_accuracy_check(monkeypatch):
+    """On the paper path GA and PSO tune one plant with one cost: the long-double check runs once,
+    its verdict is reported for both, and each optimiser still counts only its own evaluations."""
+    from flexid.control.tuning import tune_controller
+    from flexid.settings.tune import TuneConfig
+
+    calls = []
+    real = StepCost.simulated
+
+    def counting(self, gains, dtype=np.float64, block=None):
+        calls.append(np.dtype(dtype))
+        return real(self, gains, dtype, block)
+
+    monkeypatch.setattr(StepCost, "simulated", counting)
+    a, b = [-1.6, 0.64], [0.02, 0.015]  # poles at z = 0.8 (double), well damped
+    plant = {"a": a, "b": b, "nk": 1, "order": 2, "sample_time": 0.01}
+    cfg = TuneConfig(filter_coefficient=20.0, horizon=2.0, cost="mse", plants=["model"], optimizers=["ga", "pso"],
+                     bounds={"kp": [0, 2], "ki": [0, 2], "kd": [0, 0.1]}, on_bound="warn",
+                     ga={"population": 12, "generations": 5}, pso={"particles": 10, "iterations": 4})
+    assert cfg.paper_path
+    out = tune_controller(plant, cfg, 1)
+    assert calls == [np.dtype(np.longdouble)]
+    ga, pso = out.result["ga"], out.result["pso"]
+    assert ga["cost_method"] == pso["cost_method"] == "doubling"
+    assert ga["cost_check_error"] == pso["cost_check_error"] <= StepCost.CHECK_TOLERANCE
+    assert (ga["evaluations"], pso["evaluations"]) == (12 * 5, 10 * 4)

@@ -186,8 +186,12 @@ def tune_controller(plant: dict, cfg, seed: int, *, normalization: dict | None =
     methods: dict[str, tuple] = {}
     warnings: list[str] = []
     final: dict[str, object] = {}
+    # the paper path's evaluator checks its accuracy on this plant once (StepCost, on the first
+    # population it sees); the optimisers after the first reuse it and its verdict
+    shared = make_cost() if paper else None
     for name in cfg.optimizers:
-        cost = make_cost()
+        cost = shared if paper else make_cost()
+        evaluations_before = cost.evaluations
         rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(OPTIMIZERS[name].stream,)))
         opt = OPTIMIZERS[name]
         settings = getattr(cfg, name)
@@ -196,7 +200,7 @@ def tune_controller(plant: dict, cfg, seed: int, *, normalization: dict | None =
               else nullcontext()) as bar:
             res = opt.run(cost, lo, hi, settings, rng, None if bar is None else (lambda _i: bar.update(1)))
         walls[name] = time.perf_counter() - t0
-        counts[name] = cost.evaluations
+        counts[name] = cost.evaluations - evaluations_before
         runs[name] = res
         if paper:
             methods[name] = (cost.method, cost.check_error, cost.simulation_block if cost.method == "simulation" else None)
