@@ -17,7 +17,9 @@ and HEAD; each figure is the best of ``--repeats`` rounds (default 3), the least
 other load. Wall time is what the targets are about; CPU time (user + system of the command and
 of every child it waited for, the plot process included) is printed beside it: the work done,
 which the load of other processes changes much less than the wall time. Targets of the issue: simulate, identify, tune ≤ 1.5 × reference; evaluate ≤ 2 ×;
-``--help`` ≤ 0.3 s; ``run --force`` ≥ 2 × faster than the baseline.
+``--help`` ≤ 0.3 s; ``run --force`` ≥ 2 × faster than the baseline. Both trees are byte-compiled
+(``compileall``) before the first round, as an installed package is, so neither pays for compiling
+its modules in every process (which ``PYTHONDONTWRITEBYTECODE=1`` would otherwise cause).
 
 Run: ``make bench`` (all benchmarks) or ``.venv/bin/python benchmarks/bench_overhead.py
 [--repeats N] [--baseline REV]``; about 2 minutes per round on an idle 2-core machine.
@@ -67,6 +69,9 @@ def _export(rev: str, dest: Path) -> bool:
 def _version(name: str, src: Path, tmp: Path) -> dict:
     env = dict(os.environ, MPLBACKEND="Agg", PYTHONPATH=str(src))
     env.pop("FLEXID_PLOT_PROCESS", None)
+    # bytecode for both trees, as an installed package has it: without it, under
+    # PYTHONDONTWRITEBYTECODE=1 every command would compile flexid's modules again
+    subprocess.run([sys.executable, "-m", "compileall", "-q", str(src / "flexid")], check=True)
     where = subprocess.run([sys.executable, "-c", "import flexid, sys; print(flexid.__file__)"], cwd=src, env=env,
                            capture_output=True, text=True, check=True).stdout.strip()
     if not where.startswith(str(src)):

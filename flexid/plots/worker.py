@@ -98,9 +98,13 @@ def _warm_up(modules: tuple[str, ...] = ()) -> None:
         importlib.import_module(name)
     from matplotlib.figure import Figure
 
-    # the first text drawn loads the font and builds its cache: do it before the first job
+    # the first text drawn loads the font and builds its cache, and the first mathtext label
+    # (log-axis ticks such as 10^-1 in cost_history) builds mathtext's parser (~65 ms): both
+    # here, in the first lane's idle time before any job, and inherited by the lanes forked after
     fig = Figure(figsize=(1, 1), dpi=20)
-    fig.subplots().set_title("0.5")
+    ax = fig.subplots()
+    ax.set_title("0.5")
+    ax.set_xlabel(r"$\mathdefault{10^{-1}}$")
     fig.savefig(io.BytesIO(), format="png")
 
 
