@@ -349,3 +349,27 @@ def test_a_command_started_with_stdout_or_stderr_closed_succeeds(tmp_path, fd):
                           env=dict(os.environ, MPLBACKEND="Agg"), preexec_fn=lambda: os.close(fd))
     assert proc.returncode == 0, (proc.stdout, proc.stderr)
     assert (tmp_path / "out" / "s" / "simulate" / "manifest.json").is_file()
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="reads the thread's signal mask from Linux's /proc")
+def test_the_dispatcher_thread_leaves_ctrl_c_and_sigterm_to_the_main_thread(worker):
+    """A signal sent to the process goes to a thread that does not block it; the dispatcher blocks
+    SIGINT, SIGTERM and SIGHUP, so they reach the main thread (which blocks them while it commits)."""
+    import signal
+    import threading
+    import time
+
+    def blocked_mask(tid: int) -> int:
+        status = Path(f"/proc/self/task/{tid}/status").read_text()
+        return int(next(ln for ln in status.splitlines() if ln.startswith("SigBlk:")).split()[1], 16)
+
+    tid = worker._dispatcher.native_id
+    deadline = time.monotonic() + 10
+    while True:
+        blocked = blocked_mask(tid)
+        want = [signal.SIGINT, signal.SIGTERM, signal.SIGHUP]
+        if all(blocked >> (s - 1) & 1 for s in want) or time.monotonic() > deadline:
+            break
+        time.sleep(0.01)  # the thread sets its mask as it starts
+    assert [bool(blocked >> (s - 1) & 1) for s in want] == [True, True, True]
+    assert not blocked_mask(threading.main_thread().native_id) >> (signal.SIGINT - 1) & 1  # the main thread takes Ctrl-C

@@ -25,11 +25,15 @@ from __future__ import annotations
 
 import importlib
 import os
+import signal
 import sys
 from typing import Any
 
 #: the environment variable that turns the plot processes off ("0") or sets how many there are ("1", "2", …)
 ENV_SWITCH = "FLEXID_PLOT_PROCESS"
+
+#: signals the dispatcher thread never receives (the main thread handles them)
+DISPATCHER_BLOCKED_SIGNALS = frozenset(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
 
 #: modules the worker imports before its first job
 WARM_MODULES = ("matplotlib.figure", "matplotlib.backends.backend_agg")
@@ -141,7 +145,6 @@ def _keep_only(ends, *keep) -> None:
 def _die_with_parent(parent: int) -> None:
     """Ask Linux to SIGKILL this process when its parent (the first lane) dies (``prctl(PR_SET_PDEATHSIG)``)."""
     import ctypes
-    import signal
 
     try:
         ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL), 0, 0, 0)  # 1 = PR_SET_PDEATHSIG
@@ -159,7 +162,6 @@ def _lanes_main(lane_ends, all_ends, nice: int, modules: tuple[str, ...] = ()) -
     ends every lane's ``recv`` with EOF, and a lane's death closes its result pipe, which is
     how the parent sees it.
     """
-    import signal
 
     # the parent handles Ctrl-C, SIGTERM and SIGHUP and then kills the lanes; they must not unwind on their own
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -314,6 +316,10 @@ class PlotWorker:
     def _dispatch(self) -> None:
         from multiprocessing.connection import wait
 
+        # Ctrl-C, SIGTERM and SIGHUP go to the main thread only: there they interrupt a wait at
+        # once, and the commit's brief signal block (StageOutput._swap) holds for the whole process
+        if hasattr(signal, "pthread_sigmask"):
+            signal.pthread_sigmask(signal.SIG_BLOCK, DISPATCHER_BLOCKED_SIGNALS)
         closing = False
         lanes = list(self._lanes)
         try:
