@@ -173,7 +173,7 @@ def _summarise(runs, poles, dc, margins, r0, cfg, Ts, cost_kind, fd: bool, y_sca
 
 def evaluate_controllers(*, a, b, nk: int, Ts: float, N: float, controller: str, gains: dict, r: np.ndarray,
                          d: np.ndarray, cfg, cost_kind: str, u_scale: float, y_scale: float, fd=None,
-                         progress=None, notch: Notch | None = None) -> tuple[dict, dict]:
+                         progress=None, notch: Notch | None = None, on_plant=None) -> tuple[dict, dict]:
     """Every optimiser's controller on every plant of ``evaluate.plants``: both runs and their summary.
 
     Parameters
@@ -197,6 +197,11 @@ def evaluate_controllers(*, a, b, nk: int, Ts: float, N: float, controller: str,
     fd : tuple, optional
         ``(state_space, hold, fd_dt)`` of the FD beam, for the ``fd`` plant.
     progress : context manager with ``update()``, optional
+    on_plant : callable, optional
+        ``on_plant(plant, summaries, signals)`` once all optimisers are done on ``plant`` (the
+        plants in ``evaluate.plants`` order), with that plant's ``{opt: summary}`` and
+        ``{(opt, plant): runs}``; the stage queues a plant's figures from it while the next
+        plant is simulated.
 
     Returns
     -------
@@ -212,12 +217,11 @@ def evaluate_controllers(*, a, b, nk: int, Ts: float, N: float, controller: str,
         ss, hold, fd_dt = fd
         Ad, Bd, _, _ = zoh_discretise(ss.A, ss.B, hold)
         G_fd = state_space_frequency_response(Ad, Bd, ss.C[1])
-    controllers: dict = {}
-    signals: dict = {}
+    summaries: dict = {}
+    records: dict = {}
     simulated: dict = {}  # optimisers that found the same gains share one simulation per plant
-    for opt, g in gains.items():
-        controllers[opt] = {"gains": dict(zip(structure.gain_names, g))}
-        for plant in cfg.plants:
+    for plant in cfg.plants:  # plant by plant, so on_plant can hand the model's runs on early
+        for opt, g in gains.items():
             key = (plant, tuple(np.asarray(g, dtype=float).tolist()))
             if key in simulated:
                 runs, poles, dc, mg = simulated[key]
@@ -227,10 +231,17 @@ def evaluate_controllers(*, a, b, nk: int, Ts: float, N: float, controller: str,
             else:
                 runs, poles, dc, mg = simulated[key] = _fd_plant(ss, hold, fd_dt, structure, g, N, u_scale, y_scale, r, d,
                                                                  G_fd)
-            controllers[opt][plant] = _summarise(runs, poles, dc, mg, r0, cfg, Ts, cost_kind, plant == "fd", y_scale)
-            signals[(opt, plant)] = runs
+            summaries[(opt, plant)] = _summarise(runs, poles, dc, mg, r0, cfg, Ts, cost_kind, plant == "fd", y_scale)
+            records[(opt, plant)] = runs
             if progress is not None:
                 progress.update()
+        if on_plant is not None:
+            on_plant(plant, {opt: summaries[(opt, plant)] for opt in gains},
+                     {(opt, plant): records[(opt, plant)] for opt in gains})
+    # report order: optimiser by optimiser, each with its plants in evaluate.plants order
+    controllers = {opt: {"gains": dict(zip(structure.gain_names, g)), **{p: summaries[(opt, p)] for p in cfg.plants}}
+                   for opt, g in gains.items()}
+    signals = {(opt, p): records[(opt, p)] for opt in gains for p in cfg.plants}
     return controllers, signals
 
 

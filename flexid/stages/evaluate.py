@@ -93,61 +93,73 @@ def run(ctx: StageContext) -> None:
             raise DataError(f"{exc} (evaluate.plants: drop 'fd' or re-identify)") from None
         fd_ss = beam.state_space(beam.damping_ratio, beam.props.payload_mass)
 
-    with ctx.progress(len(optimizers) * len(cfg.plants), "evaluate") as bar:
-        runs_by_plant, signals = evaluate_controllers(
-            a=a, b=b, nk=nk, Ts=Ts, N=N, controller=controller, gains=gains, r=r, d=d, cfg=cfg, cost_kind=cost_kind,
-            u_scale=u_scale, y_scale=y_scale, fd=(fd_ss, hold, fd_dt) if "fd" in cfg.plants else None, progress=bar,
-            notch=notch)
-    controllers = {
-        opt: {"gains": runs_by_plant[opt].pop("gains"), "tuned_cost": from_json_float(result[opt].get("cost")),
-              **runs_by_plant[opt]}
-        for opt in optimizers
-    }
-    robustness, robust_curves = [], {}
-    if beam is not None and (cfg.variants.damping_ratio or cfg.variants.payload_mass):
-        robustness, robust_curves = robustness_table(
-            beam=beam, variants=fd_variants(beam, cfg.variants), hold=hold, Ts=Ts, N=N, controller=controller,
-            gains=gains, r=r, u_scale=u_scale, y_scale=y_scale, settling_band=cfg.settling_band,
-            rise_limits=cfg.rise_limits, notch=notch)
-
-    report = {
-        "controllers": controllers,
-        "controller": controller,
-        "notch": notch.as_dict() if notch is not None else None,
-        "nk": nk,
-        "plants": list(cfg.plants),
-        "optimizers": optimizers,
-        "sample_time": Ts,
-        "samples": K,
-        "horizon": horizon,
-        "reference": r0,
-        "cost": cost_kind,
-        "filter_coefficient": N,
-        "normalization": {"u_scale": u_scale, "y_scale": y_scale},
-        "model": {"order": result.get("model_order", model.get("order")), "a": a.tolist(), "b": b.tolist()},
-        "fd": {"time_step": fd_dt, "hold": hold, "sections": summary.get("sections"),
-               "damping_ratio": summary.get("damping_ratio"),
-               "natural_frequencies_hz": summary.get("natural_frequencies_hz", [])[:5]} if fd_ss is not None else None,
-        "disturbance": {**dcfg.model_dump(mode="json"), "peak": float(np.max(np.abs(d))) if d.size else 0.0,
-                        "peak_torque": float(u_scale * np.max(np.abs(d))) if d.size else 0.0},
-        "robustness": robustness,
-        "settling_band": cfg.settling_band,
-        "rise_limits": list(cfg.rise_limits),
-        "units": {
-            "rise_time": "s", "settling_time": "s", "peak_time": "s", "overshoot_percent": "%",
-            "peak": "normalised output", "steady_state_error": "fraction of the reference",
-            "cost": f"{cost_kind} of the normalised error", "effort": "N m", "residual_vibration": "m (RMS elastic tip deflection after settling)",
-            "deviation": "normalised output (peak_m, rms_m: m)", "margins": "gain 1 (and dB), phase degrees, crossovers Hz",
-        },
-    }
-
     from flexid.stages import report as report_md
 
     plots = ctx.plots("evaluate")
     y_unit = (model.get("units") or {}).get("output") or "m"
+    title_model = "Step responses on the identified model (Figs. 13, 15)"
 
     with ctx.output(STAGE, inputs) as out:
-        # figures first: the plot processes draw them while this one encodes responses.mcap
+        # each figure is queued as soon as its data exist: the plot processes draw the disturbance
+        # and the model's step responses while this process simulates the FD loops and encodes
+        plots.disturbance(out.plot("disturbance.png"), t, d, "Repeating-sequence disturbance added after the controller (Fig. 14)",
+                          u_scale)
+
+        def model_figure(plant: str, summaries: dict, runs: dict) -> None:
+            if plant == "model":
+                curves = {key: (rr["step"]["t"], rr["step"]["y"]) for key, rr in runs.items()}
+                unstable = {(opt, plant) for opt, c in summaries.items() if not c["stable"]}
+                plots.step_responses(out.plot("step_responses.png"), curves, r0, title_model, unstable, y_scale, y_unit)
+
+        with ctx.progress(len(optimizers) * len(cfg.plants), "evaluate") as bar:
+            runs_by_plant, signals = evaluate_controllers(
+                a=a, b=b, nk=nk, Ts=Ts, N=N, controller=controller, gains=gains, r=r, d=d, cfg=cfg, cost_kind=cost_kind,
+                u_scale=u_scale, y_scale=y_scale, fd=(fd_ss, hold, fd_dt) if "fd" in cfg.plants else None, progress=bar,
+                notch=notch, on_plant=model_figure)
+        controllers = {
+            opt: {"gains": runs_by_plant[opt].pop("gains"), "tuned_cost": from_json_float(result[opt].get("cost")),
+                  **runs_by_plant[opt]}
+            for opt in optimizers
+        }
+        robustness, robust_curves = [], {}
+        if beam is not None and (cfg.variants.damping_ratio or cfg.variants.payload_mass):
+            robustness, robust_curves = robustness_table(
+                beam=beam, variants=fd_variants(beam, cfg.variants), hold=hold, Ts=Ts, N=N, controller=controller,
+                gains=gains, r=r, u_scale=u_scale, y_scale=y_scale, settling_band=cfg.settling_band,
+                rise_limits=cfg.rise_limits, notch=notch)
+
+        report = {
+            "controllers": controllers,
+            "controller": controller,
+            "notch": notch.as_dict() if notch is not None else None,
+            "nk": nk,
+            "plants": list(cfg.plants),
+            "optimizers": optimizers,
+            "sample_time": Ts,
+            "samples": K,
+            "horizon": horizon,
+            "reference": r0,
+            "cost": cost_kind,
+            "filter_coefficient": N,
+            "normalization": {"u_scale": u_scale, "y_scale": y_scale},
+            "model": {"order": result.get("model_order", model.get("order")), "a": a.tolist(), "b": b.tolist()},
+            "fd": {"time_step": fd_dt, "hold": hold, "sections": summary.get("sections"),
+                   "damping_ratio": summary.get("damping_ratio"),
+                   "natural_frequencies_hz": summary.get("natural_frequencies_hz", [])[:5]} if fd_ss is not None else None,
+            "disturbance": {**dcfg.model_dump(mode="json"), "peak": float(np.max(np.abs(d))) if d.size else 0.0,
+                            "peak_torque": float(u_scale * np.max(np.abs(d))) if d.size else 0.0},
+            "robustness": robustness,
+            "settling_band": cfg.settling_band,
+            "rise_limits": list(cfg.rise_limits),
+            "units": {
+                "rise_time": "s", "settling_time": "s", "peak_time": "s", "overshoot_percent": "%",
+                "peak": "normalised output", "steady_state_error": "fraction of the reference",
+                "cost": f"{cost_kind} of the normalised error", "effort": "N m", "residual_vibration": "m (RMS elastic tip deflection after settling)",
+                "deviation": "normalised output (peak_m, rms_m: m)", "margins": "gain 1 (and dB), phase degrees, crossovers Hz",
+            },
+        }
+
+
         step = {key: (runs["step"]["t"], runs["step"]["y"]) for key, runs in signals.items()}
         diverging = {key for key in signals if not controllers[key[0]][key[1]]["stable"]}
         stable_peaks = [controllers[o][p]["effort"]["peak_torque"] for (o, p) in signals if (o, p) not in diverging]
@@ -155,15 +167,11 @@ def run(ctx: StageContext) -> None:
         model_curves = {k: v for k, v in step.items() if k[1] == "model"}
         figures = []
         if model_curves:
-            plots.step_responses(out.plot("step_responses.png"), model_curves, r0,
-                                 "Step responses on the identified model (Figs. 13, 15)", diverging, y_scale, y_unit)
-            figures.append("step_responses.png")
+            figures.append("step_responses.png")  # queued by model_figure
         plots.step_responses(out.plot("step_responses_all.png"), step, r0,
                              "Step responses: model (solid) and FD beam (dashed)", diverging, y_scale, y_unit)
         figures.append("step_responses_all.png")
-        plots.disturbance(out.plot("disturbance.png"), t, d, "Repeating-sequence disturbance added after the controller (Fig. 14)",
-                          u_scale)
-        figures.append("disturbance.png")
+        figures.append("disturbance.png")  # queued first
         dist = {key: (runs["disturbed"]["t"], runs["disturbed"]["y"]) for key, runs in signals.items()}
         plots.step_responses(out.plot("disturbed.png"), dist, r0, "Step responses with the disturbance", diverging, y_scale, y_unit)
         figures.append("disturbed.png")
