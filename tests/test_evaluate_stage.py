@@ -456,3 +456,33 @@ def test_margins_of_a_double_integrator_model_raise_no_numpy_warning():
     m = ctl["x"]["model"]["margins"]
     assert ctl["x"]["model"]["stable"]
     assert np.isfinite(m["gain_margin_db"]) and np.isfinite(m["phase_margin_deg"])
+
+
+def test_evaluate_controllers_hands_each_plant_on_when_it_is_done_and_reports_by_optimiser():
+    """``on_plant`` sees every optimiser's runs of one plant before the next plant is simulated (the
+    stage queues that plant's figures from it); the results keep the optimiser-major order of report.json,
+    and optimisers with the same gains share one simulation."""
+    from flexid.control.evaluation import evaluate_controllers
+    from flexid.plant.beam import BeamProperties, build_fd_model
+    from flexid.settings.evaluate import EvaluateConfig
+
+    # the paper's aluminium beam (EI = 71e9 · 0.019008 · 0.0032004³ / 12, ρA = 2710 · 0.019008 · 0.0032004), 4 sections
+    props = BeamProperties(0.9, 71e9 * 0.019008 * 0.0032004**3 / 12, 2710 * 0.019008 * 0.0032004, 5.8598e-4)
+    fd_dt, Ts, K = 1e-4, 0.004, 300
+    ss = build_fd_model(props, 4, fd_dt, 0.02).state_space()
+    a, b = np.array([-1.9, 0.905]), np.array([2e-3, 1.9e-3])
+    gains = {"ga": (0.5, 0.1, 0.05), "pso": (0.4, 0.1, 0.05), "de": (0.5, 0.1, 0.05)}
+    seen = []
+
+    def on_plant(plant, summaries, runs):
+        seen.append((plant, list(summaries), list(runs)))
+
+    ctl, sig = evaluate_controllers(
+        a=a, b=b, nk=1, Ts=Ts, N=10.0, controller="pid", gains=gains, r=np.ones(K), d=np.zeros(K),
+        cfg=EvaluateConfig(plants=["model", "fd"]), cost_kind="mse", u_scale=0.2, y_scale=1.0,
+        fd=(ss, round(Ts / fd_dt), fd_dt), on_plant=on_plant)
+    assert seen == [("model", ["ga", "pso", "de"], [("ga", "model"), ("pso", "model"), ("de", "model")]),
+                    ("fd", ["ga", "pso", "de"], [("ga", "fd"), ("pso", "fd"), ("de", "fd")])]
+    assert list(ctl) == ["ga", "pso", "de"] and all(list(c) == ["gains", "model", "fd"] for c in ctl.values())
+    assert list(sig) == [(o, p) for o in gains for p in ("model", "fd")]
+    assert sig[("ga", "fd")] is sig[("de", "fd")] and sig[("ga", "fd")] is not sig[("pso", "fd")]
