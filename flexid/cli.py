@@ -16,7 +16,7 @@ from pathlib import Path
 
 import typer
 
-from flexid import __version__
+from flexid import __version__, interrupts
 from flexid.errors import ConfigError, UpstreamError, UserError
 from flexid.plots.worker import PlotProcessDied
 from flexid.threads import single_threaded_blas
@@ -143,6 +143,9 @@ def _guarded(fn, *args) -> None:
         typer.echo("internal error (a bug in flexid; please report it with this traceback):", err=True)
         traceback.print_exc(file=sys.stderr)
         raise typer.Exit(1) from None
+    if interrupts.requested() is not None:  # a stop a library swallowed, after the last check: not a success
+        typer.echo("interrupted: the stop took effect after the last commit; what ran is committed", err=True)
+        raise typer.Exit(130)
 
 
 def _stage_command(stage: str, summary: str):
@@ -305,7 +308,9 @@ def _main(
 
 def _terminate(signum, frame):
     # SIGTERM (CI timeouts, kill) and SIGHUP (a closed terminal or ssh session) unwind like
-    # Ctrl-C, so a stage removes its temporary folder and the lock is released
+    # Ctrl-C, so a stage removes its temporary folder and the lock is released; the request is
+    # also recorded, so a library that swallows the exception only delays it (flexid/interrupts.py)
+    interrupts.request(signum)
     raise KeyboardInterrupt
 
 
@@ -338,6 +343,8 @@ def main() -> None:
     single_threaded_blas()  # before numpy is imported (flexid/threads.py)
     signal.signal(signal.SIGTERM, _terminate)
     signal.signal(signal.SIGHUP, _terminate)
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # not if started with Ctrl-C ignored (nohup, &)
+        signal.signal(signal.SIGINT, _terminate)
     try:
         app()
         code = 0

@@ -448,3 +448,42 @@ def test_9_runtime_key_errors_name_the_config_file_and_empty_runs_dir_is_refused
     proc = _flexid("simulate", "hard.yaml", "--runs-dir", "", cwd=tmp, timeout=60)
     assert proc.returncode == 2 and "--runs-dir" in proc.stderr
     assert not (tmp / "hard").exists()
+
+
+SWALLOWING = """
+import os, signal, sys, time
+import flexid.cli
+import flexid.stages.simulate as simulate
+
+real_run = simulate.run
+
+
+def run(ctx):  # simulate, then a library that catches everything while the signal arrives
+    try:
+        os.kill(os.getpid(), signal.{sig})
+        time.sleep(0.5)
+    except BaseException:
+        pass
+    real_run(ctx)
+
+
+simulate.run = run
+sys.argv = ["flexid", *sys.argv[1:]]
+flexid.cli.main()
+"""
+
+
+@pytest.mark.parametrize("sig", ["SIGHUP", "SIGTERM", "SIGINT"])
+def test_8_a_stop_that_a_library_swallows_still_stops_the_run(tmp_path, sig):
+    """Measured: 1 in 40-60 SIGHUPs sent just after "simulate: running" was swallowed while numpy
+    initialised an extension module, and the run finished with exit 0. The stop is now recorded
+    and checked before each commit and each stage: simulate is not committed, nothing after it runs."""
+    (tmp_path / "hard.yaml").write_text(SMALL)
+    (tmp_path / "probe.py").write_text(SWALLOWING.replace("{sig}", sig))
+    proc = subprocess.run([sys.executable, "probe.py", "run", "hard.yaml", "--runs-dir", "out"], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=120, env={**os.environ, "PYTHONPATH": str(REPO)})
+    assert proc.returncode == 130, proc.stderr
+    assert "interrupted:" in proc.stderr and "Traceback" not in proc.stderr
+    root = tmp_path / "out" / "hard"
+    assert not [p.name for p in root.iterdir() if p.is_dir()]  # no stage committed, no temporary left
+    assert "identify: running" not in proc.stdout

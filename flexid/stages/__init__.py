@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Iterator
 
+from flexid import interrupts
 from flexid.errors import UpstreamError
 from flexid.plots.worker import PlotCalls, PlotWorker
 from flexid.progress import Progress, progress
@@ -43,6 +44,7 @@ def run_stage(ctx: "StageContext", stage: str) -> None:
     """Run ``flexid.stages.<stage>.run(ctx)``; its manifest's wall time counts from here."""
     import importlib
 
+    interrupts.raise_if_requested()
     ctx.stage_started[stage] = (time.time(), time.perf_counter())
     importlib.import_module(f"flexid.stages.{stage}").run(ctx)
 
@@ -170,6 +172,7 @@ class StageContext:
                           plot_format=self.plot_format, defer=defer) as out:
             try:
                 yield out
+                interrupts.raise_if_requested()  # stopped meanwhile: commit nothing
                 if self.plot_worker is not None and defer is None:
                     self.plot_worker.wait()
             except BaseException:
