@@ -118,6 +118,7 @@ def _locked(ctx, wait: float, body) -> None:
 
 def _guarded(fn, *args) -> None:
     """Run ``fn``; user errors become a message and exit 2, anything else exit 1."""
+    _STARTED.append(True)
     try:
         fn(*args)
     except UserError as exc:
@@ -127,6 +128,7 @@ def _guarded(fn, *args) -> None:
         note = getattr(exc, "stage_note", None) or (
             "the stage that was running was not committed; its previous artifacts (if any) are unchanged"
         )
+        _REPORTED.append(True)
         typer.echo(f"interrupted: {note}", err=True)
         raise typer.Exit(130) from None
     except typer.Exit:
@@ -144,6 +146,7 @@ def _guarded(fn, *args) -> None:
         traceback.print_exc(file=sys.stderr)
         raise typer.Exit(1) from None
     if interrupts.requested() is not None:  # a stop a library swallowed, after the last check: not a success
+        _REPORTED.append(True)
         typer.echo("interrupted: the stop took effect after the last commit; what ran is committed", err=True)
         raise typer.Exit(130)
 
@@ -316,6 +319,19 @@ def _terminate(signum, frame):
 
 #: set by the stage commands and ``run``: end the process without the interpreter's teardown
 _FAST_EXIT: list[bool] = []
+#: set when a command's body starts, and once an "interrupted:" line is printed (a second
+#: signal while exiting prints no other)
+_STARTED: list[bool] = []
+_REPORTED: list[bool] = []
+
+
+def _stop_signals() -> list:
+    return [getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name)]
+
+
+def _ignore_stop_signals() -> None:
+    for sig in _stop_signals():
+        signal.signal(sig, signal.SIG_IGN)
 
 
 def _exit_now(code) -> None:
@@ -341,16 +357,27 @@ def _exit_now(code) -> None:
 
 def main() -> None:
     single_threaded_blas()  # before numpy is imported (flexid/threads.py)
+    previous = {s: signal.getsignal(s) for s in _stop_signals()}
     signal.signal(signal.SIGTERM, _terminate)
     signal.signal(signal.SIGHUP, _terminate)
     if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # not if started with Ctrl-C ignored (nohup, &)
         signal.signal(signal.SIGINT, _terminate)
     try:
-        app()
-        code = 0
-    except SystemExit as exc:
-        code = exc.code
+        try:
+            app()
+            code = 0
+        except SystemExit as exc:
+            code = exc.code
+    except KeyboardInterrupt:  # a further signal after the command had ended (or was already ending)
+        if not _STARTED:
+            typer.echo("interrupted: before the command started; nothing was changed", err=True)
+        elif not _REPORTED:
+            typer.echo("interrupted: the stop took effect after the last commit; what ran is committed", err=True)
+        code = 130
+    _ignore_stop_signals()  # the command has ended: a late signal must not turn its exit into a traceback
     # not under a profiler or tracer (cProfile, coverage): they write their results at interpreter exit
     if _FAST_EXIT and sys.getprofile() is None and sys.gettrace() is None:
         _exit_now(code)
+    for sig, handler in previous.items():  # an in-process caller (a profiler's) gets its handlers back
+        signal.signal(sig, handler)
     raise SystemExit(code)

@@ -487,3 +487,78 @@ def test_8_a_stop_that_a_library_swallows_still_stops_the_run(tmp_path, sig):
     root = tmp_path / "out" / "hard"
     assert not [p.name for p in root.iterdir() if p.is_dir()]  # no stage committed, no temporary left
     assert "identify: running" not in proc.stdout
+
+
+STOP_AT = """
+import os, signal, sys, time
+import flexid.cli
+import flexid.plots.worker as worker
+import flexid.stages.identify as identify
+
+mode = os.environ["STOP_AT"]
+
+
+def ctrl_c():
+    os.kill(os.getpid(), signal.SIGINT)
+    time.sleep(0.5)  # the handler raises here
+
+
+if mode in ("before", "after"):  # a Ctrl-C while typer builds the command, or after the command returned
+    real_app = flexid.cli.app
+
+    def app():
+        if mode == "before":
+            ctrl_c()
+        try:
+            real_app()
+        finally:
+            if mode == "after":
+                ctrl_c()
+
+    flexid.cli.app = app
+elif mode == "identify":  # while identify computes: simulate awaits its commit (its figures)
+    real_identify = identify.run
+
+    def run(ctx):
+        ctrl_c()
+        real_identify(ctx)
+
+    identify.run = run
+elif mode == "figures":  # while identify waits for simulate's figures before committing simulate
+    real_wait = worker.PlotWorker.wait
+    calls = []
+
+    def wait(self):
+        calls.append(1)
+        if len(calls) == 1:
+            ctrl_c()
+        real_wait(self)
+
+    worker.PlotWorker.wait = wait
+sys.argv = ["flexid", *sys.argv[1:]]
+flexid.cli.main()
+"""
+
+
+@pytest.mark.parametrize("mode, committed, says", [
+    ("before", [], "before the command started; nothing was changed"),
+    ("after", ["simulate"], "what ran is committed"),
+])
+def test_8_the_interrupted_message_says_what_was_committed(tmp_path, mode, committed, says):
+    """A Ctrl-C at four instants of ``flexid run``/``simulate``: exit 130, one "interrupted:" line
+    that says truthfully which stages the command committed, no traceback (a Ctrl-C in the CLI's own
+    exit path gave one, and a stop in the middle of a run said nothing of the stage it still
+    committed, or of the one it discarded while waiting for its figures)."""
+    (tmp_path / "hard.yaml").write_text(SMALL)
+    (tmp_path / "probe.py").write_text(STOP_AT)
+    command = "simulate" if mode == "after" else "run"
+    proc = subprocess.run([sys.executable, "probe.py", command, "hard.yaml", "--runs-dir", "out"], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=120,
+                          env={**os.environ, "PYTHONPATH": str(REPO), "STOP_AT": mode, "FLEXID_PLOT_PROCESS": "1"})
+    assert proc.returncode == 130, proc.stderr
+    assert "Traceback" not in proc.stderr
+    lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("interrupted")]
+    assert len(lines) == 1 and says in lines[0], proc.stderr
+    root = tmp_path / "out" / "hard"
+    stages = sorted(p.name for p in root.iterdir() if p.is_dir()) if root.is_dir() else []
+    assert stages == committed  # and no temporary folder is left
