@@ -543,6 +543,8 @@ flexid.cli.main()
 @pytest.mark.parametrize("mode, committed, says", [
     ("before", [], "before the command started; nothing was changed"),
     ("after", ["simulate"], "what ran is committed"),
+    ("identify", ["simulate"], "simulate had been computed and is committed; the stage that was running was not committed"),
+    ("figures", [], "simulate was not committed"),
 ])
 def test_8_the_interrupted_message_says_what_was_committed(tmp_path, mode, committed, says):
     """A Ctrl-C at four instants of ``flexid run``/``simulate``: exit 130, one "interrupted:" line

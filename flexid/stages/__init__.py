@@ -199,6 +199,8 @@ class StageContext:
                 if self.plot_worker is not None:
                     self.plot_worker.abort()
                 out.discard()
+                if isinstance(exc, KeyboardInterrupt) and not hasattr(exc, "stage_note"):
+                    exc.stage_note = out.describe()  # type: ignore[attr-defined]
                 named = out.name_oserror(exc) if isinstance(exc, OSError) else None
                 if named is not None:
                     raise named from exc

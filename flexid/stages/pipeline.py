@@ -53,11 +53,16 @@ def run(ctx: StageContext, force: bool = False) -> dict[str, float | None]:
     ctx = dataclasses.replace(ctx, defer_commits=True, pending={})
     try:
         timings = _run(ctx, force)
-    except BaseException:
+    except BaseException as exc:
+        flushed = list(ctx.pending)
         try:
             ctx.commit_pending()
         except Exception:
-            pass  # the stage's own failure is the one to report
+            flushed = []  # the stage's own failure is the one to report
+        if flushed and isinstance(exc, KeyboardInterrupt):  # say what the stop still committed
+            note = getattr(exc, "stage_note", None) or (
+                "the stage that was running was not committed; its previous artifacts (if any) are unchanged")
+            exc.stage_note = f"{', '.join(flushed)} had been computed and is committed; {note}"  # type: ignore[attr-defined]
         raise
     ctx.commit_pending()
     done = {s: t for s, t in timings.items() if t is not None}
