@@ -362,19 +362,20 @@ def main() -> None:
     signal.signal(signal.SIGHUP, _terminate)
     if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # not if started with Ctrl-C ignored (nohup, &)
         signal.signal(signal.SIGINT, _terminate)
+    escaped = False
     try:
         try:
             app()
             code = 0
         except SystemExit as exc:
             code = exc.code
-    except KeyboardInterrupt:  # a further signal after the command had ended (or was already ending)
-        if not _STARTED:
-            typer.echo("interrupted: before the command started; nothing was changed", err=True)
-        elif not _REPORTED:
-            typer.echo("interrupted: the stop took effect after the last commit; what ran is committed", err=True)
-        code = 130
+    except KeyboardInterrupt:  # a signal after the command had ended (or was already ending), or before it began
+        code, escaped = 130, True
     _ignore_stop_signals()  # the command has ended: a late signal must not turn its exit into a traceback
+    # typer exits 130 silently on a Ctrl-C before the command's body; a stop may also escape the body
+    if code == 130 and not _REPORTED and (escaped or interrupts.requested() is not None):
+        typer.echo("interrupted: " + ("before the command started; nothing was changed" if not _STARTED else
+                                      "the stop took effect after the last commit; what ran is committed"), err=True)
     # not under a profiler or tracer (cProfile, coverage): they write their results at interpreter exit
     if _FAST_EXIT and sys.getprofile() is None and sys.gettrace() is None:
         _exit_now(code)

@@ -503,7 +503,15 @@ def ctrl_c():
     time.sleep(0.5)  # the handler raises here
 
 
-if mode in ("before", "after"):  # a Ctrl-C while typer builds the command, or after the command returned
+if mode == "parsing":  # a Ctrl-C inside typer, before the command's body (typer exits 130 silently)
+    real_guarded = flexid.cli._guarded
+
+    def guarded(*args):
+        ctrl_c()
+        real_guarded(*args)
+
+    flexid.cli._guarded = guarded
+elif mode in ("before", "after"):  # a Ctrl-C while typer builds the command, or after the command returned
     real_app = flexid.cli.app
 
     def app():
@@ -542,8 +550,9 @@ flexid.cli.main()
 
 @pytest.mark.parametrize("mode, committed, says", [
     ("before", [], "before the command started; nothing was changed"),
+    ("parsing", [], "before the command started; nothing was changed"),
     ("after", ["simulate"], "what ran is committed"),
-    ("identify", ["simulate"], "simulate had been computed and is committed; the stage that was running was not committed"),
+    ("identify", ["simulate"], "simulate had been computed and is committed; identify was not committed"),
     ("figures", [], "simulate was not committed"),
 ])
 def test_8_the_interrupted_message_says_what_was_committed(tmp_path, mode, committed, says):

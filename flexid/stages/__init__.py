@@ -46,7 +46,12 @@ def run_stage(ctx: "StageContext", stage: str) -> None:
 
     interrupts.raise_if_requested()
     ctx.stage_started[stage] = (time.time(), time.perf_counter())
-    importlib.import_module(f"flexid.stages.{stage}").run(ctx)
+    try:
+        importlib.import_module(f"flexid.stages.{stage}").run(ctx)
+    except KeyboardInterrupt as exc:  # stopped before its output block: name the stage in the message
+        if not hasattr(exc, "stage_note"):
+            exc.stage_note = f"{stage} was not committed; its previous artifacts (if any) are unchanged"  # type: ignore[attr-defined]
+        raise
 
 
 @dataclass(frozen=True)
