@@ -314,7 +314,8 @@ def _terminate(signum, frame):
     # Ctrl-C, so a stage removes its temporary folder and the lock is released; the request is
     # also recorded, so a library that swallows the exception only delays it (flexid/interrupts.py)
     interrupts.request(signum)
-    raise KeyboardInterrupt
+    if not _ENDED:
+        raise KeyboardInterrupt
 
 
 #: set by the stage commands and ``run``: end the process without the interpreter's teardown
@@ -325,13 +326,8 @@ _STARTED: list[bool] = []
 _REPORTED: list[bool] = []
 
 
-def _stop_signals() -> list:
-    return [getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name)]
-
-
-def _ignore_stop_signals() -> None:
-    for sig in _stop_signals():
-        signal.signal(sig, signal.SIG_IGN)
+#: set by ``main`` once the command has ended
+_ENDED: list[bool] = []
 
 
 def _exit_now(code) -> None:
@@ -357,7 +353,6 @@ def _exit_now(code) -> None:
 
 def main() -> None:
     single_threaded_blas()  # before numpy is imported (flexid/threads.py)
-    previous = {s: signal.getsignal(s) for s in _stop_signals()}
     signal.signal(signal.SIGTERM, _terminate)
     signal.signal(signal.SIGHUP, _terminate)
     if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # not if started with Ctrl-C ignored (nohup, &)
@@ -369,9 +364,11 @@ def main() -> None:
             code = 0
         except SystemExit as exc:
             code = exc.code
+        finally:
+            _ENDED.append(True)  # from here a late signal is recorded, not raised: no traceback on the way out
     except KeyboardInterrupt:  # a signal after the command had ended (or was already ending), or before it began
         code, escaped = 130, True
-    _ignore_stop_signals()  # the command has ended: a late signal must not turn its exit into a traceback
+        _ENDED.append(True)
     # typer exits 130 silently on a Ctrl-C before the command's body; a stop may also escape the body
     if code == 130 and not _REPORTED and (escaped or interrupts.requested() is not None):
         typer.echo("interrupted: " + ("before the command started; nothing was changed" if not _STARTED else
@@ -379,6 +376,4 @@ def main() -> None:
     # not under a profiler or tracer (cProfile, coverage): they write their results at interpreter exit
     if _FAST_EXIT and sys.getprofile() is None and sys.gettrace() is None:
         _exit_now(code)
-    for sig, handler in previous.items():  # an in-process caller (a profiler's) gets its handlers back
-        signal.signal(sig, handler)
     raise SystemExit(code)
