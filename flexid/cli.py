@@ -373,6 +373,8 @@ def main() -> None:
     if code == 130 and not _REPORTED and (escaped or interrupts.requested() is not None):
         typer.echo("interrupted: " + ("before the command started; nothing was changed" if not _STARTED else
                                       "the stop took effect after the last commit; what ran is committed"), err=True)
+    for name in ("SIGINT", "SIGTERM", "SIGHUP"):  # ignored, not just quiet: teardown would restore the defaults
+        signal.signal(getattr(signal, name), signal.SIG_IGN)
     # not under a profiler or tracer (cProfile, coverage): they write their results at interpreter exit
     if _FAST_EXIT and sys.getprofile() is None and sys.gettrace() is None:
         _exit_now(code)
