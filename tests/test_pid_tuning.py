@@ -69,8 +69,12 @@ def test_the_optimisers_of_one_tune_share_one_accuracy_check(monkeypatch):
                      ga={"population": 12, "generations": 5}, pso={"particles": 10, "iterations": 4})
     assert cfg.paper_path
     out = tune_controller(plant, cfg, 1)
-    assert calls == [np.dtype(np.longdouble)]
+    assert calls == [np.dtype(np.longdouble)]  # one check, before either optimiser
     ga, pso = out.result["ga"], out.result["pso"]
     assert ga["cost_method"] == pso["cost_method"] == "doubling"
     assert ga["cost_check_error"] == pso["cost_check_error"] <= StepCost.CHECK_TOLERANCE
     assert (ga["evaluations"], pso["evaluations"]) == (12 * 5, 10 * 4)
+    # docs/tuning.md §6: an optimiser's result does not depend on which others ran before it
+    alone = tune_controller(plant, cfg.model_copy(update={"optimizers": ["pso"]}), 1).result["pso"]
+    assert {k: alone[k] for k in ("kp", "ki", "kd", "cost", "cost_check_error", "evaluations")} == \
+        {k: pso[k] for k in ("kp", "ki", "kd", "cost", "cost_check_error", "evaluations")}

@@ -124,6 +124,13 @@ class TuneOutcome:
     warnings: list[str] = field(default_factory=list)
 
 
+#: spawn key (under the run seed) of the candidates on which the paper path's evaluator checks
+#: its accuracy (:class:`~flexid.control.step_cost.StepCost`), apart from every optimiser's stream
+CHECK_STREAM = 1 << 16
+#: candidates drawn uniformly in the box for that check; its first stable ones are checked. If none
+#: is stable the first population of the first optimiser decides, as StepCost does on its own
+CHECK_CANDIDATES = 64
+
 #: a gain within this fraction of the box width from a bound counts as on it (DE does not clip to the box)
 BOUND_TOLERANCE = 1e-4
 
@@ -186,9 +193,13 @@ def tune_controller(plant: dict, cfg, seed: int, *, normalization: dict | None =
     methods: dict[str, tuple] = {}
     warnings: list[str] = []
     final: dict[str, object] = {}
-    # the paper path's evaluator checks its accuracy on this plant once (StepCost, on the first
-    # population it sees); the optimisers after the first reuse it and its verdict
-    shared = make_cost() if paper else None
+    # the paper path's evaluator checks its accuracy on this plant once, on candidates of its own
+    # random stream, so the verdict (and every cost after it) is the same whichever optimisers run
+    shared = None
+    if paper:
+        shared = make_cost()
+        probes = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(CHECK_STREAM,)))
+        shared(lo + (hi - lo) * probes.random((CHECK_CANDIDATES, lo.size)))
     for name in cfg.optimizers:
         cost = shared if paper else make_cost()
         evaluations_before = cost.evaluations
