@@ -368,3 +368,28 @@ def test_a_point_with_an_invalid_value_fails_alone_with_its_message(swept, clust
     assert bad["status"] == "failed" and re.search(r"simulate\.payload_mass: must be ≥ 0(\.0)?, got -0\.5$", bad["error"])
     assert bad["ga.cost"] is None and not (root / bad["point"] / "simulate").exists()
     assert "## Failed points" in (root / "report.md").read_text()
+
+
+def test_the_workers_compute_with_the_blas_thread_count_of_flexid_run(monkeypatch):
+    """dask sets OPENBLAS/OMP/MKL_NUM_THREADS=1 in its workers; a user's choice (here 3) must reach
+    them too, or a sweep point's last digits differ from `flexid run` of its config."""
+    import os
+
+    from flexid.sweep.runner import _client, worker_environ
+    from flexid.threads import BLAS_THREAD_VARIABLES
+
+    base = {"MALLOC_TRIM_THRESHOLD_": 65536, "OMP_NUM_THREADS": 1, "MKL_NUM_THREADS": 1, "OPENBLAS_NUM_THREADS": 1}
+    assert worker_environ({"OMP_NUM_THREADS": "2"}, base) == {"MALLOC_TRIM_THRESHOLD_": 65536, "OMP_NUM_THREADS": "2"}
+    assert worker_environ({name: "1" for name in BLAS_THREAD_VARIABLES}, base) == {
+        "MALLOC_TRIM_THRESHOLD_": 65536, **{name: "1" for name in BLAS_THREAD_VARIABLES}}
+    for name in BLAS_THREAD_VARIABLES:
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "3")
+    client, cluster = _client(None, 1, False)
+    try:
+        seen = list(client.run(lambda: {n: os.environ.get(n) for n in BLAS_THREAD_VARIABLES}).values())
+    finally:
+        client.close()
+        cluster.close()
+    assert seen == [{"OPENBLAS_NUM_THREADS": "3", "OMP_NUM_THREADS": None, "MKL_NUM_THREADS": None,
+                     "BLIS_NUM_THREADS": None}]

@@ -138,11 +138,30 @@ def _client(scheduler: str | None, workers: int | None, dashboard: bool):
             return Client(scheduler, timeout="10s"), None
         except (OSError, TimeoutError) as exc:
             raise UserError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+    import dask
+
     # without the dashboard the scheduler still serves its health routes: on a free port, not 8787
     http = {"dashboard_address": ":8787"} if dashboard else {"scheduler_kwargs": {"dashboard": False, "dashboard_address": ":0"}}
-    cluster = LocalCluster(n_workers=workers or default_workers(), threads_per_worker=1, processes=True,
-                           silence_logs=logging.ERROR, **http)
+    spawn = worker_environ(os.environ, dask.config.get("distributed.nanny.pre-spawn-environ", None) or {})
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": spawn}):
+        cluster = LocalCluster(n_workers=workers or default_workers(), threads_per_worker=1, processes=True,
+                               silence_logs=logging.ERROR, **http)
     return Client(cluster), cluster
+
+
+def worker_environ(environ, pre_spawn: dict) -> dict:
+    """dask's ``pre-spawn-environ`` for the sweep's workers, with this process's BLAS thread counts.
+
+    dask sets ``OMP_NUM_THREADS``, ``MKL_NUM_THREADS`` and ``OPENBLAS_NUM_THREADS`` to 1 in its
+    workers; the CLI has already chosen the counts (:mod:`flexid.threads`: 1, or the user's
+    choice), and a point must compute with the same as ``flexid run`` does, or its last digits
+    differ. So the workers get exactly this process's values of those variables, and none it lacks.
+    """
+    from flexid.threads import BLAS_THREAD_VARIABLES
+
+    env = {k: v for k, v in pre_spawn.items() if k not in BLAS_THREAD_VARIABLES}
+    env.update({k: environ[k] for k in BLAS_THREAD_VARIABLES if k in environ})
+    return env
 
 
 def _read_json(path: Path):
