@@ -10,8 +10,11 @@ from flexid.optim.ga import (
     crossover,
     minimize_ga,
     mutate,
+    polynomial_mutation,
     roulette_probabilities,
     roulette_select,
+    sbx_crossover,
+    sbx_spread,
     tournament_select,
 )
 from tests.optim_functions import rastrigin, rosenbrock, sphere
@@ -376,3 +379,103 @@ def test_bounds_and_objective_values_are_checked_and_normalised():
     assert r.unstable.tolist() == [6, 3, 3]
     assert r.mean[0] == np.inf and r.worst[0] == np.inf and np.isfinite(r.mean[1:]).all()
     assert np.isfinite(r.cost) and r.cost == r.best[-1]
+
+
+# ----------------------------------------------------------------------------- the options of Deb (2000) and NSGA-II
+
+
+@pytest.mark.parametrize("eta", [2.0, 15.0])
+def test_sbx_spread_follows_its_closed_form_distribution(eta):
+    # the closed-form CDF of Deb & Agrawal (1995): F(β) = β^(η+1)/2 below 1, 1 − β^(−(η+1))/2 above;
+    # Kolmogorov-Smirnov on 200 000 draws: a false failure at p < 1e-6 is that unlikely, and a wrong
+    # exponent (η in place of η + 1, say) gives D ≈ 0.02, p ≈ 1e-70
+    from scipy.stats import kstest
+
+    beta = sbx_spread(np.random.default_rng(21).random(200_000), eta)
+
+    def cdf(b):
+        return np.where(b <= 1.0, 0.5 * b ** (eta + 1.0), 1.0 - 0.5 * b ** -(eta + 1.0))
+
+    assert kstest(beta, cdf).pvalue > 1e-6
+    assert np.mean(beta <= 1.0) == pytest.approx(0.5, abs=5 * np.sqrt(0.25 / beta.size))
+
+
+def test_sbx_children_keep_the_parents_mean_and_spread_by_beta():
+    rng = np.random.default_rng(3)
+    x1, x2 = rng.normal(size=(50, 4)), rng.normal(size=(50, 4))
+    u = rng.random((50, 4))
+    y1, y2 = sbx_crossover(x1, x2, u, 15.0)
+    np.testing.assert_allclose(y1 + y2, x1 + x2, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(np.abs(y2 - y1), sbx_spread(u, 15.0) * np.abs(x2 - x1), rtol=1e-13, atol=1e-14)
+    # u = 1/2 (β = 1) returns the parents themselves
+    z1, z2 = sbx_crossover(x1, x2, np.full((50, 4), 0.5), 15.0)
+    np.testing.assert_allclose(z1, x1, atol=1e-15) and np.testing.assert_allclose(z2, x2, atol=1e-15)
+
+
+@pytest.mark.parametrize("where", [0.1, 0.5, 0.97])
+def test_polynomial_mutation_follows_its_closed_form_distribution(where):
+    # the bounded polynomial mutation: density ∝ (1 − |δ|)^η cut to [−δ1, δ2], mass 1/2 on each side
+    # of x; its CDF written out independently, KS on 100 000 draws (a false failure at p < 1e-6 is
+    # that unlikely). Near a bound (δ1 = 0.1, δ2 = 0.03) the truncation matters: the unbounded
+    # form's CDF fails there
+    from scipy.stats import kstest
+
+    eta, n = 20.0, 100_000
+    lo, hi = np.array([-1.0]), np.array([3.0])
+    x = lo + where * (hi - lo)
+    y = polynomial_mutation(np.full((n, 1), x), lo, hi, 1.0, eta, np.random.default_rng(8))[:, 0]
+    assert np.all(y >= lo) and np.all(y <= hi)
+    d = (y - x[0]) / (hi - lo)[0]
+    d1, d2 = where, 1.0 - where
+    tl, tr = (1.0 - d1) ** (eta + 1.0), (1.0 - d2) ** (eta + 1.0)
+
+    def cdf(t):
+        t = np.asarray(t, dtype=float)
+        left = ((1.0 + np.minimum(t, 0.0)) ** (eta + 1.0) - tl) / (2.0 * (1.0 - tl))
+        right = 0.5 + (1.0 - (1.0 - np.maximum(t, 0.0)) ** (eta + 1.0)) / (2.0 * (1.0 - tr))
+        return np.clip(np.where(t < 0.0, left, right), 0.0, 1.0)
+
+    assert kstest(d, cdf).pvalue > 1e-6
+    if where != 0.5:
+        unbounded = lambda t: np.where(np.asarray(t) < 0, 0.5 * (1 + np.minimum(t, 0)) ** (eta + 1),  # noqa: E731
+                                       1 - 0.5 * (1 - np.maximum(t, 0)) ** (eta + 1))
+        assert kstest(d, unbounded).pvalue < 1e-6
+
+
+def test_polynomial_mutation_hits_genes_at_the_rate():
+    x = np.full((20_000, 4), 0.5)
+    y = polynomial_mutation(x, np.zeros(4), np.ones(4), 0.25, 20.0, np.random.default_rng(2))
+    # binomial standard error sqrt(0.25 · 0.75 / 80 000) = 1.5e-3; 5 of them
+    assert np.mean(y != x) == pytest.approx(0.25, abs=5 * 1.5e-3)
+
+
+def test_plus_survival_never_loses_a_better_member():
+    # (μ + λ): the survivors are the best `population` of parents and children, so every order
+    # statistic of the population's costs is non-increasing; generational replacement (the paper's)
+    # does not have this (its population mean rises in some generations here)
+    kw = dict(population=20, generations=40, selection="tournament", rng=None)
+    lo, hi = np.full(3, -2.0), np.full(3, 2.0)
+    seen = []
+
+    def f(X):
+        seen.append(X.copy())
+        return rosenbrock(X)
+
+    r = minimize_ga(f, lo, hi, **{**kw, "rng": np.random.default_rng(1)}, crossover_kind="sbx", mutation_kind="polynomial",
+                    survival="plus")
+    assert len(seen) == 40 and all(X.shape == (20, 3) for X in seen) and r.evaluations == 20 * 40
+    assert np.all(np.diff(r.worst) <= 0) and np.all(np.diff(r.mean) <= 1e-15) and np.all(np.diff(r.generation_best) <= 0)
+    X = np.concatenate(seen)
+    assert np.all(X >= lo) and np.all(X <= hi)
+    g = minimize_ga(rosenbrock, lo, hi, **{**kw, "rng": np.random.default_rng(1)})
+    assert np.any(np.diff(g.mean) > 0)
+
+
+def test_new_options_are_checked():
+    for kw, name in (({"crossover_kind": "blx"}, "crossover"), ({"mutation_kind": "cauchy"}, "mutation"),
+                     ({"survival": "comma"}, "survival")):
+        with pytest.raises(ValueError, match=f"need {name} in"):
+            minimize_ga(sphere, np.zeros(2), np.ones(2), population=4, generations=2, rng=np.random.default_rng(0), **kw)
+    with pytest.raises(ValueError, match="eta"):
+        minimize_ga(sphere, np.zeros(2), np.ones(2), population=4, generations=2, rng=np.random.default_rng(0),
+                    mutation_eta=0.0)

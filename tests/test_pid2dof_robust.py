@@ -245,14 +245,21 @@ def test_optimisers_reach_the_brute_force_constrained_optimum(brute_force_optimu
         assert ev.cost[0] <= 1.01 * j_grid, (name, ev.cost[0], j_grid)
 
 
+DEB_GA = {"selection": "tournament", "crossover": "sbx", "mutation": "polynomial", "survival": "plus",
+          "mutation_rate": 0.25}
+
+
+@pytest.mark.parametrize("operators", [{"selection": "tournament"}, DEB_GA], ids=["tournament", "deb"])
 @pytest.mark.parametrize("seed", [7, 8, 9])
-def test_tournament_ga_reaches_the_brute_force_constrained_optimum(brute_force_optimum, seed):
-    """The GA with Deb's tournament selection (tune.ga.selection) at configs/recommended.yaml's budget
-    (30 × 80): feasible and within 1 % of the grid optimum. (The paper's roulette at this budget ended
-    0.2-6.9 % above it on seeds 7-12, three of them beyond 1 %; the tournament 0.07-0.15 %.)"""
+def test_tournament_ga_reaches_the_brute_force_constrained_optimum(brute_force_optimum, seed, operators):
+    """The GA with Deb's tournament selection (tune.ga.selection), alone and with SBX, polynomial mutation
+    and (μ + λ) survival (configs/recommended.yaml's GA), at that config's budget (30 × 80): feasible and
+    within 1 % of the grid optimum. (The paper's roulette at this budget ended 0.2-6.9 % above it on
+    seeds 7-12, three of them beyond 1 %; the tournament 0.07-0.15 %; with the other three options
+    0.01-0.03 % on seeds 1-10, the tournament alone 0.04-0.16 %.)"""
     rc, lo, hi, j_grid = brute_force_optimum
     opt = OPTIMIZERS["ga"]
-    settings = opt.settings(population=30, generations=80, selection="tournament")
+    settings = opt.settings(population=30, generations=80, **operators)
     res = opt.run(rc, lo, hi, settings, np.random.default_rng(seed), None)
     ev = rc.evaluate(res.x[None])
     assert ev.feasible[0]

@@ -189,6 +189,26 @@ def test_a_bad_ga_selection_exits_2_naming_the_key_and_the_choices(tmp_path, val
     assert "Traceback" not in r.output and not (tmp_path / "runs").exists()
 
 
+@pytest.mark.parametrize("key, value, allowed", [
+    ("crossover", "blx", ["'arithmetic'", "'sbx'"]),
+    ("crossover", "SBX", ["'arithmetic'", "'sbx'"]),
+    ("mutation", "cauchy", ["'gaussian'", "'polynomial'"]),
+    ("mutation", "[polynomial]", ["'gaussian'", "'polynomial'"]),
+    ("survival", "comma", ["'generational'", "'plus'"]),
+    ("crossover_eta", "0", ["greater than 0"]),
+    ("mutation_eta", "-5", ["greater than 0"]),
+    ("mutation_eta", "fast", ["number"]),
+])
+def test_a_bad_ga_operator_exits_2_naming_the_key_and_the_choices(tmp_path, key, value, allowed):
+    text = small_config("robust", 2, TUNE % {"os": 20.0, "on_bound": "warn"}).replace(
+        "elite: 1}", f"elite: 1, {key}: {value}}}", 1)
+    cfg = write(tmp_path, text)
+    r = cli("tune", cfg, "--runs-dir", tmp_path / "runs")
+    assert r.exit_code == 2, r.output
+    assert f"tune.ga.{key}" in r.output and all(a in r.output for a in allowed), r.output
+    assert "Traceback" not in r.output and not (tmp_path / "runs").exists()
+
+
 def test_variants_product():
     from flexid.settings.tune import Variants
 
