@@ -195,8 +195,8 @@ def test_a_bad_ga_selection_exits_2_naming_the_key_and_the_choices(tmp_path, val
     ("mutation", "cauchy", ["'gaussian'", "'polynomial'"]),
     ("mutation", "[polynomial]", ["'gaussian'", "'polynomial'"]),
     ("survival", "comma", ["'generational'", "'plus'"]),
-    ("crossover_eta", "0", ["greater than 0"]),
-    ("mutation_eta", "-5", ["greater than 0"]),
+    ("crossover_eta", "0", ["> 0"]),
+    ("mutation_eta", "-5", ["> 0"]),
     ("mutation_eta", "fast", ["number"]),
 ])
 def test_a_bad_ga_operator_exits_2_naming_the_key_and_the_choices(tmp_path, key, value, allowed):

@@ -250,15 +250,6 @@ def minimize_ga(
     best_x, best_c = X[0].copy(), np.inf
     c = evaluate_batch(f, X)
     for g in range(generations):
-        if g > 0:
-            # the population of generation g: under "plus" the children are evaluated and merged
-            # with their parents' population; otherwise X is the new population (elites re-evaluated)
-            cx = evaluate_batch(f, X)
-            if plus:
-                X, cx = np.concatenate([X_prev, X]), np.concatenate([c, cx])
-                keep = np.argsort(cx, kind="stable")[:population]
-                X, cx = X[keep], cx[keep]
-            c = cx
         i = int(np.argmin(c))  # first of the minima: deterministic
         if c[i] < best_c:
             best_c, best_x = float(c[i]), X[i].copy()
@@ -295,8 +286,15 @@ def minimize_ga(
             # SBX children may leave the box; the polynomial mutation needs them inside
             children = np.clip(polynomial_mutation(np.clip(children, lo, hi), lo, hi, mutation_rate, mutation_eta, rng),
                                lo, hi)
-        X_prev = X
-        X = np.concatenate([elites, children], axis=0)
+        X_new = np.concatenate([elites, children], axis=0)
+        c_new = evaluate_batch(f, X_new)  # the elites are re-evaluated (generational)
+        if plus:
+            # (μ + λ): the best `population` of the parents' population and its children, stable order
+            X_all, c_all = np.concatenate([X, X_new]), np.concatenate([c, c_new])
+            keep = np.argsort(c_all, kind="stable")[:population]
+            X, c = X_all[keep], c_all[keep]
+        else:
+            X, c = X_new, c_new
     return hist.result(best_x, best_c, population * generations)
 
 
