@@ -99,12 +99,15 @@ tune:
   variants: {damping_ratio: [0.002, 0.01], payload_mass: [0.0, 0.02]}   # 4 FD beams (product)
   on_bound: error                # a gain on the box's edge means the box, not the spec, chose it
   optimizers: [ga, pso, de]
-  ga: {population: 30, generations: 80, crossover_rate: 0.8, mutation_rate: 0.2, elite: 1, selection: tournament}
-                                 # Deb's binary tournament (feasible first, then violation, then cost) in place of
-                                 # the paper's roulette, and twice PSO's and DE's generations: the feasible set is a
-                                 # thin sheet at Ms = 2 (0.5 % of the Kd range wide at DE's optimum). GA streams 1-10
-                                 # on this model, feasible within 40 / 60 / 80 generations: roulette 1 / 6 / 10,
-                                 # tournament 6 / 10 / 10, cost at 80 0.337-0.366 (roulette 0.338-0.567); docs/tuning.md
+  ga: {population: 30, generations: 80, crossover_rate: 0.8, mutation_rate: 0.25, elite: 1, selection: tournament,
+       crossover: sbx, mutation: polynomial, survival: plus}
+                                 # Deb's real-coded GA in place of the paper's operators: binary tournament (feasible
+                                 # first, then violation, then cost), simulated binary crossover (eta 15), bounded
+                                 # polynomial mutation (eta 20, rate 1/4 = one gene per child) and (mu + lambda)
+                                 # survival; twice PSO's and DE's generations. The feasible set is a thin sheet at
+                                 # Ms = 2, and its place in these normalised gains scales with y_scale/u_scale, which
+                                 # the random PRBS walk sets (0.37-11 over seeds 1-20): eq. 23's step, a fixed 10 % of
+                                 # the box, missed it on 11 of 20 seeds; these operators on all 20 (docs/tuning.md)
   pso: {particles: 30, iterations: 40, c1: 2.0, c2: 2.0, inertia: [0.9, 0.4]}
   de: {population: 30, generations: 40}
 

@@ -1,8 +1,10 @@
 # GA against PSO against DE over 20 seeds on the engineering path: every point is
-# configs/recommended.yaml with its own seed, which draws the output noise of the identification
-# experiment and each optimiser's random stream; DE (scipy) runs on the same budget as GA and PSO
-# (50 x 100 evaluations). `make sweep` runs this file; results go to runs/sweeps/seeds/
-# (summary.csv, summary.json, report.md, plots/).
+# configs/recommended.yaml with its own seed, which draws the PRBS and the noise of the identification
+# experiment (so the rigid body's random walk, and with it the normalisation y_scale, 0.06-1.9 m over
+# seeds 1-20) and each optimiser's random stream. The budgets
+# are recommended.yaml's: GA 30 x 80 (2 400 evaluations), PSO and DE 30 x 40 (1 200 each).
+# `make sweep` runs this file; results go to runs/sweeps/seeds/ (summary.csv, summary.json,
+# report.md, plots/).
 name: seeds
 base: ../recommended.yaml
 overrides:
