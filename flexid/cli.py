@@ -125,9 +125,7 @@ def _guarded(fn, *args) -> None:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(exc.exit_code) from None
     except KeyboardInterrupt as exc:
-        note = getattr(exc, "stage_note", None) or (
-            "the stage that was running was not committed; its previous artifacts (if any) are unchanged"
-        )
+        note = getattr(exc, "stage_note", None) or interrupts.not_committed("the stage that was running")
         _REPORTED.append(True)
         typer.echo(f"interrupted: {note}", err=True)
         raise typer.Exit(130) from None
@@ -147,7 +145,7 @@ def _guarded(fn, *args) -> None:
         raise typer.Exit(1) from None
     if interrupts.requested() is not None:  # a stop a library swallowed, after the last check: not a success
         _REPORTED.append(True)
-        typer.echo("interrupted: the stop took effect after the last commit; what ran is committed", err=True)
+        typer.echo(f"interrupted: {interrupts.AFTER_LAST_COMMIT}", err=True)
         raise typer.Exit(130)
 
 
@@ -372,7 +370,7 @@ def main() -> None:
     # typer exits 130 silently on a Ctrl-C before the command's body; a stop may also escape the body
     if code == 130 and not _REPORTED and (escaped or interrupts.requested() is not None):
         typer.echo("interrupted: " + ("before the command started; nothing was changed" if not _STARTED else
-                                      "the stop took effect after the last commit; what ran is committed"), err=True)
+                                      interrupts.AFTER_LAST_COMMIT), err=True)
     for name in ("SIGINT", "SIGTERM", "SIGHUP"):  # ignored, not just quiet: teardown would restore the defaults
         signal.signal(getattr(signal, name), signal.SIG_IGN)
     # not under a profiler or tracer (cProfile, coverage): they write their results at interpreter exit

@@ -14,6 +14,14 @@ from __future__ import annotations
 
 _requested: list[int] = []
 
+#: what the CLI says when a stop took effect after the command's last commit
+AFTER_LAST_COMMIT = "the stop took effect after the last commit; what ran is committed"
+
+
+def not_committed(what: str) -> str:
+    """The interruption message for a stage (``what``) whose previous artifacts are untouched."""
+    return f"{what} was not committed; its previous artifacts (if any) are unchanged"
+
 
 def request(signum: int) -> None:
     """Record that signal ``signum`` asked the command to stop (called by the signal handler)."""

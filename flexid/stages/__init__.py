@@ -50,7 +50,7 @@ def run_stage(ctx: "StageContext", stage: str) -> None:
         importlib.import_module(f"flexid.stages.{stage}").run(ctx)
     except KeyboardInterrupt as exc:  # stopped before its output block: name the stage in the message
         if not hasattr(exc, "stage_note"):
-            exc.stage_note = f"{stage} was not committed; its previous artifacts (if any) are unchanged"  # type: ignore[attr-defined]
+            exc.stage_note = interrupts.not_committed(stage)  # type: ignore[attr-defined]
         raise
 
 
@@ -203,10 +203,7 @@ class StageContext:
             except BaseException as exc:
                 if self.plot_worker is not None:
                     self.plot_worker.abort()
-                out.discard()
-                if isinstance(exc, KeyboardInterrupt) and not hasattr(exc, "stage_note"):
-                    exc.stage_note = out.describe()  # type: ignore[attr-defined]
-                named = out.name_oserror(exc) if isinstance(exc, OSError) else None
+                named = out.failed(exc)
                 if named is not None:
                     raise named from exc
                 raise

@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import time
 
+from flexid import interrupts
 from flexid.settings import STAGES
 from flexid.stages import StageContext, run_stage
 from flexid.store.artifacts import UPSTREAM
@@ -60,8 +61,7 @@ def run(ctx: StageContext, force: bool = False) -> dict[str, float | None]:
         except Exception:
             flushed = []  # the stage's own failure is the one to report
         if flushed and isinstance(exc, KeyboardInterrupt):  # say what the stop still committed
-            note = getattr(exc, "stage_note", None) or (
-                "the stage that was running was not committed; its previous artifacts (if any) are unchanged")
+            note = getattr(exc, "stage_note", None) or interrupts.not_committed("the stage that was running")
             exc.stage_note = f"{', '.join(flushed)} had been computed and is committed; {note}"  # type: ignore[attr-defined]
         raise
     ctx.commit_pending()

@@ -40,6 +40,7 @@ import orjson
 
 from flexid import __version__
 from flexid.errors import UpstreamError, UserError
+from flexid.interrupts import not_committed
 
 #: artifact key -> file name, per stage (docs/contract.md §3)
 STAGE_FILES: dict[str, dict[str, str]] = {
@@ -614,6 +615,20 @@ class StageOutput:
             return None
         return OSError(exc.errno, f"{exc.strerror} (writing {self.folder / rel})")
 
+    def failed(self, exc: BaseException) -> OSError | None:
+        """Clean up after ``exc`` ended the stage before its commit: the temporary folder is removed.
+
+        A ``KeyboardInterrupt`` without a ``stage_note`` gets :meth:`describe`; for an ``OSError``
+        the error to raise instead is returned (:meth:`name_oserror`); otherwise ``None``.
+        """
+        self.discard()
+        if isinstance(exc, KeyboardInterrupt):
+            if not hasattr(exc, "stage_note"):
+                exc.stage_note = self.describe()  # type: ignore[attr-defined]
+        elif isinstance(exc, OSError):
+            return self.name_oserror(exc)
+        return None
+
     def discard(self) -> None:
         """Remove the temporary folder (unless it became the stage folder)."""
         if self.state != "committed" and self.building is not None:
@@ -627,7 +642,7 @@ class StageOutput:
         if self.state == "recoverable":
             return (f"{self.stage} was not committed; its previous artifacts are in {self.run.root}/.{self.stage}.old-* "
                     f"and the next flexid command on this run puts them back")
-        return f"{self.stage} was not committed; its previous artifacts (if any) are unchanged"
+        return not_committed(self.stage)
 
     def _user_files(self) -> list[Path]:
         """Files of the current stage folder that flexid did not write (kept across the swap)."""
@@ -730,11 +745,7 @@ def stage_output(
         else:
             out.commit(manifest)
     except BaseException as exc:
-        out.discard()
-        if isinstance(exc, KeyboardInterrupt):
-            exc.stage_note = out.describe()  # type: ignore[attr-defined]
-        elif isinstance(exc, OSError):
-            named = out.name_oserror(exc)
-            if named is not None:
-                raise named from exc
+        named = out.failed(exc)
+        if named is not None:
+            raise named from exc
         raise
