@@ -80,7 +80,12 @@ def _plot_process(stages=("simulate", "identify", "tune", "evaluate")):
     from flexid.plots.worker import PlotWorker, configured_processes, fork_available
 
     modules = tuple(f"flexid.plots.{stage}" for stage in stages)
-    worker = PlotWorker(processes=configured_processes(), modules=modules).start() if fork_available() else None
+    worker = _EARLY_WORKER.pop() if _EARLY_WORKER else None
+    if worker is not None and worker.modules != modules:  # not the command main() expected (cannot happen via main)
+        worker.abort()
+        worker = None
+    if worker is None and fork_available():
+        worker = PlotWorker(processes=configured_processes(), modules=modules).start()
     try:
         yield worker
     except BaseException:
@@ -349,6 +354,30 @@ def _exit_now(code) -> None:
     os._exit(code)
 
 
+#: the commands that draw figures, and the stages whose figure modules their plot processes import
+_FIGURE_COMMANDS = {stage: (stage,) for stage in ("simulate", "identify", "tune", "evaluate")}
+_FIGURE_COMMANDS["run"] = ("simulate", "identify", "tune", "evaluate")
+#: plot processes :func:`main` started before typer parsed the command line (taken by ``_plot_process``)
+_EARLY_WORKER: list = []
+
+
+def _start_plot_processes_early(argv: list[str]) -> None:
+    """Fork the plot processes now if ``argv`` names a command that draws figures.
+
+    Typer's parsing imports pydantic and click (~0.12 s); started before it, the first plot
+    process imports matplotlib while this one parses, imports numpy and computes
+    (docs/performance.md). Not for ``--help``; a command line typer then refuses leaves
+    them unused, and :func:`main` kills them.
+    """
+    if not argv or argv[0] not in _FIGURE_COMMANDS or "--help" in argv[1:]:
+        return
+    from flexid.plots.worker import PlotWorker, configured_processes, fork_available
+
+    if fork_available():
+        modules = tuple(f"flexid.plots.{stage}" for stage in _FIGURE_COMMANDS[argv[0]])
+        _EARLY_WORKER.append(PlotWorker(processes=configured_processes(), modules=modules).start())
+
+
 def main() -> None:
     single_threaded_blas()  # before numpy is imported (flexid/threads.py)
     signal.signal(signal.SIGTERM, _terminate)
@@ -358,15 +387,20 @@ def main() -> None:
     escaped = False
     try:
         try:
+            _start_plot_processes_early(sys.argv[1:])
             app()
             code = 0
         except SystemExit as exc:
             code = exc.code
         finally:
             _ENDED.append(True)  # from here a late signal is recorded, not raised: no traceback on the way out
+            while _EARLY_WORKER:  # typer refused the command line, or a signal came before the command began
+                _EARLY_WORKER.pop().abort()
     except KeyboardInterrupt:  # a signal after the command had ended (or was already ending), or before it began
         code, escaped = 130, True
         _ENDED.append(True)
+        while _EARLY_WORKER:
+            _EARLY_WORKER.pop().abort()
     # typer exits 130 silently on a Ctrl-C before the command's body; a stop may also escape the body
     if code == 130 and not _REPORTED and (escaped or interrupts.requested() is not None):
         typer.echo("interrupted: " + ("before the command started; nothing was changed" if not _STARTED else

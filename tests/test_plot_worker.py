@@ -373,3 +373,79 @@ def test_the_dispatcher_thread_leaves_ctrl_c_and_sigterm_to_the_main_thread(work
         time.sleep(0.01)  # the thread sets its mask as it starts
     assert [bool(blocked >> (s - 1) & 1) for s in want] == [True, True, True]
     assert not blocked_mask(threading.main_thread().native_id) >> (signal.SIGINT - 1) & 1  # the main thread takes Ctrl-C
+
+
+_EARLY_SCRIPT = (
+    "import sys\n"
+    "sys.path.insert(0, sys.argv[1])\n"
+    "import flexid.cli as cli\n"
+    "seen, take = [], sys.argv[2] == 'take'\n"
+    "def app():  # stands in for typer's parsing: which plot processes exist when it begins\n"
+    "    seen.append([(w.modules, w.alive) for w in cli._EARLY_WORKER])\n"
+    "    if take:  # then the command's body takes them, as a stage command does\n"
+    "        with cli._plot_process(cli._FIGURE_COMMANDS[sys.argv[1]]) as w:\n"
+    "            seen.append(w is not None and w.modules)\n"
+    "cli.app = app\n"
+    "sys.argv = ['flexid'] + sys.argv[3:]\n"
+    "try:\n"
+    "    cli.main()\n"
+    "except SystemExit:\n"
+    "    pass\n"
+    "print(repr((seen, cli._EARLY_WORKER)))\n"
+)
+
+
+def _early(*argv: str, take: bool = False, env: dict | None = None):
+    root = Path(__file__).resolve().parents[1]
+    proc = subprocess.run([sys.executable, "-c", _EARLY_SCRIPT, str(root), "take" if take else "-", *argv],
+                          capture_output=True, text=True, timeout=120,
+                          env=dict(os.environ, MPLBACKEND="Agg", **(env or {})))
+    assert proc.returncode == 0, proc.stderr
+    import ast
+
+    return ast.literal_eval(proc.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.parametrize("command, stages", [("simulate", ("simulate",)), ("evaluate", ("evaluate",)),
+                                             ("run", ("simulate", "identify", "tune", "evaluate"))])
+def test_a_figure_command_has_its_plot_processes_before_typer_parses(command, stages):
+    """main() forks them first (typer's parsing imports pydantic, ~0.1 s); the command then takes the same ones."""
+    modules = tuple(f"flexid.plots.{s}" for s in stages)
+    seen, left = _early(command, "c.yaml", take=True, env={"FLEXID_PLOT_PROCESS": "2"})
+    assert seen == [[(modules, True)], modules]
+    assert left == []
+
+
+@pytest.mark.parametrize("argv", [("simulate", "c.yaml", "--help"), ("runs",), ("export", "c.yaml"), ("--version",), ()])
+def test_no_early_plot_processes_for_help_or_commands_without_figures(argv):
+    seen, left = _early(*argv)
+    assert seen == [[]] and left == []
+
+
+def test_no_early_plot_processes_when_they_are_turned_off():
+    seen, left = _early("tune", "c.yaml", env={"FLEXID_PLOT_PROCESS": "0"})
+    assert seen == [[]] and left == []
+
+
+def test_plot_processes_started_for_a_refused_command_line_are_killed(tmp_path):
+    """A stage command typer refuses (an unknown option): exit 2, and no plot process outlives it."""
+    import uuid
+
+    mark = uuid.uuid4().hex
+    proc = subprocess.run([sys.executable, "-m", "flexid", "simulate", "c.yaml", "--no-such-option"],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=120,
+                          env=dict(os.environ, MPLBACKEND="Agg", FLEXID_TEST_MARK=mark))
+    assert proc.returncode == 2 and "--no-such-option" in proc.stderr
+
+    def marked() -> list[int]:
+        pids = []
+        for entry in Path("/proc").iterdir():
+            try:
+                if entry.name.isdigit() and f"FLEXID_TEST_MARK={mark}".encode() in (entry / "environ").read_bytes() \
+                        and not _gone(int(entry.name)):
+                    pids.append(int(entry.name))
+            except OSError:
+                pass
+        return pids
+
+    assert _wait_until(lambda: not marked(), timeout=10.0), marked()

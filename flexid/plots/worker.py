@@ -103,12 +103,14 @@ def _warm_up(modules: tuple[str, ...] = ()) -> None:
     from matplotlib.figure import Figure
 
     # the first text drawn loads the font and builds its cache, and the first mathtext label
-    # (log-axis ticks such as 10^-1 in cost_history) builds mathtext's parser (~65 ms): both
-    # here, in the first lane's idle time before any job, and inherited by the lanes forked after
+    # (log-axis ticks such as 10^-1 in cost_history) builds mathtext's parser (~50 ms): both
+    # here, in the first lane's idle time before any job, and inherited by the lanes forked after;
+    # mathtext only for a module that says its figures use it (MATHTEXT = True)
     fig = Figure(figsize=(1, 1), dpi=20)
     ax = fig.subplots()
     ax.set_title("0.5")
-    ax.set_xlabel(r"$\mathdefault{10^{-1}}$")
+    if any(getattr(sys.modules.get(name), "MATHTEXT", False) for name in modules):
+        ax.set_xlabel(r"$\mathdefault{10^{-1}}$")
     fig.savefig(io.BytesIO(), format="png")
 
 
