@@ -17,6 +17,7 @@ from pathlib import Path
 import typer
 
 from flexid import __version__, interrupts
+from flexid.deferred import defer_numpy_extras
 from flexid.errors import ConfigError, UpstreamError, UserError
 from flexid.plots.worker import PlotProcessDied
 from flexid.threads import single_threaded_blas
@@ -380,6 +381,7 @@ def _start_plot_processes_early(argv: list[str]) -> None:
 
 def main() -> None:
     single_threaded_blas()  # before numpy is imported (flexid/threads.py)
+    defer_numpy_extras()  # before scipy is imported (flexid/deferred.py)
     signal.signal(signal.SIGTERM, _terminate)
     signal.signal(signal.SIGHUP, _terminate)
     if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # not if started with Ctrl-C ignored (nohup, &)
