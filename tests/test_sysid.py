@@ -96,6 +96,14 @@ def test_cross_correlation_detects_input_left_in_the_residual():
     x, z = leaked - leaked.mean(), u - u.mean()
     ref = np.sum(x[3:] * z[:-3]) / np.sqrt((x @ x) * (z @ z))
     assert test.values[test.lags == 3][0] == pytest.approx(ref, rel=1e-10)
+    # every lag, negative ones included, against numpy.correlate: r(k) = Σ ε(t+k) u(t), so a
+    # residual holding u(t+3) peaks at k = −3
+    ahead = e + 0.3 * np.roll(u, -3)
+    test = sysid.cross_correlation(ahead, u)
+    assert int(test.lags[np.argmax(np.abs(test.values))]) == -3
+    x = ahead - ahead.mean()
+    full = np.correlate(x, z, "full") / np.sqrt((x @ x) * (z @ z))  # index n − 1 + k holds lag k
+    np.testing.assert_allclose(test.values, full[x.size - 1 - 25 : x.size + 25], rtol=1e-10, atol=1e-13)
     # a constant input (the paper's validation half, after the manoeuvre) leaves the test undefined
     undefined = sysid.cross_correlation(e, np.zeros(4000))
     assert undefined.passed is None and np.isnan(undefined.p_value)
