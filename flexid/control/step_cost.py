@@ -174,8 +174,9 @@ class StepCost:
     long double (:func:`_lifted_error_sums`, regressor coordinates, the reference); if the doubling
     is further than ``CHECK_TOLERANCE`` from it, every later cost is computed by that
     simulation in double precision instead (accurate where the doubling is not: coarse sample
-    times). ``method`` and ``check_error`` (the chosen method's worst relative error on the
-    checked candidates) record the outcome; the decision is a deterministic function of the
+    times). ``method`` and ``check_error`` (the chosen method's worst relative difference from
+    that reference on the checked candidates: an upper bound at the reference's own accuracy,
+    ~1e-12 on the paper's loop, docs/tuning.md) record the outcome; the decision is a deterministic function of the
     plant and the first population.
     """
 
