@@ -70,8 +70,12 @@ PlotFormatOpt = typer.Option(PlotFormat.png, "--plot-format", help="file format 
                              case_sensitive=False)
 
 
+#: the pipeline's stages in order (flexid.settings.STAGES, not imported here: --help stays light)
+_STAGES = ("simulate", "identify", "tune", "evaluate")
+
+
 @contextmanager
-def _plot_process(stages=("simulate", "identify", "tune", "evaluate")):
+def _plot_process(stages=_STAGES):
     """Plot processes started before anything heavy is imported (None where fork is unavailable).
 
     The first imports matplotlib and the figure modules of ``stages`` while this process
@@ -356,8 +360,7 @@ def _exit_now(code) -> None:
 
 
 #: the commands that draw figures, and the stages whose figure modules their plot processes import
-_FIGURE_COMMANDS = {stage: (stage,) for stage in ("simulate", "identify", "tune", "evaluate")}
-_FIGURE_COMMANDS["run"] = ("simulate", "identify", "tune", "evaluate")
+_FIGURE_COMMANDS = {**{stage: (stage,) for stage in _STAGES}, "run": _STAGES}
 #: plot processes :func:`main` started before typer parsed the command line (taken by ``_plot_process``)
 _EARLY_WORKER: list = []
 

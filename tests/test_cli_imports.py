@@ -80,3 +80,11 @@ def test_a_stage_leaves_matplotlib_to_the_plot_process(tmp_path):
     assert code == 0
     assert "numpy" in mods and "matplotlib" not in mods
     assert sorted(p.name for p in (tmp_path / "out" / "s" / "simulate" / "plots").iterdir())  # figures were drawn
+
+
+def test_the_cli_names_the_stages_of_the_settings():
+    """cli keeps its own copy of the stage names (importing flexid.settings would load pydantic for --help)."""
+    import flexid.cli
+    from flexid.settings import STAGES
+
+    assert flexid.cli._STAGES == STAGES
