@@ -85,13 +85,15 @@ def _plot_process(stages=_STAGES):
     from flexid.plots.worker import PlotWorker, configured_processes, fork_available
 
     modules = tuple(f"flexid.plots.{stage}" for stage in stages)
-    worker = _EARLY_WORKER.pop() if _EARLY_WORKER else None
-    if worker is not None and worker.modules != modules:  # not the command main() expected (cannot happen via main)
-        worker.abort()
-        worker = None
-    if worker is None and fork_available():
-        worker = PlotWorker(processes=configured_processes(), modules=modules).start()
+    worker = None
     try:
+        with interrupts.held():  # a stop cannot fall between taking (or forking) the lanes and holding them here
+            worker = _EARLY_WORKER.pop() if _EARLY_WORKER else None
+            if worker is not None and worker.modules != modules:  # not the command main() expected (cannot happen via main)
+                worker.abort()
+                worker = None
+            if worker is None and fork_available():
+                worker = PlotWorker(processes=configured_processes(), modules=modules).start()
         yield worker
     except BaseException:
         if worker is not None:
@@ -149,7 +151,11 @@ def _guarded(fn, *args) -> None:
         where = f": {exc.filename}" if exc.filename else ""
         typer.echo(f"error: {exc.strerror or exc}{where}", err=True)
         raise typer.Exit(2) from None
-    except Exception:
+    except Exception as exc:
+        if interrupts.caused_by_stop(exc):  # a library turned the stop into another error (pydantic, Python 3.11)
+            _REPORTED.append(True)
+            typer.echo(f"interrupted: {interrupts.not_committed('the stage that was running')}", err=True)
+            raise typer.Exit(130) from None
         typer.echo("internal error (a bug in flexid; please report it with this traceback):", err=True)
         traceback.print_exc(file=sys.stderr)
         raise typer.Exit(1) from None
@@ -379,16 +385,19 @@ def _start_plot_processes_early(argv: list[str]) -> None:
 
     if fork_available():
         modules = tuple(f"flexid.plots.{stage}" for stage in _FIGURE_COMMANDS[argv[0]])
-        _EARLY_WORKER.append(PlotWorker(processes=configured_processes(), modules=modules).start())
+        with interrupts.held():  # a stop during the fork arrives once main() can kill what it forked
+            _EARLY_WORKER.append(PlotWorker(processes=configured_processes(), modules=modules).start())
 
 
 def main() -> None:
     single_threaded_blas()  # before numpy is imported (flexid/threads.py)
     defer_numpy_extras()  # before scipy is imported (flexid/deferred.py)
-    signal.signal(signal.SIGTERM, _terminate)
-    signal.signal(signal.SIGHUP, _terminate)
+    for name in ("SIGTERM", "SIGHUP"):  # not one the command was started with ignored (nohup ignores SIGHUP)
+        if signal.getsignal(getattr(signal, name)) is not signal.SIG_IGN:
+            signal.signal(getattr(signal, name), _terminate)
     if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # not if started with Ctrl-C ignored (nohup, &)
         signal.signal(signal.SIGINT, _terminate)
+    sys.unraisablehook = interrupts.unraisable_hook(sys.unraisablehook)  # a stop fired in a __del__: not printed
     escaped = False
     try:
         try:

@@ -8,9 +8,19 @@ extension module), and the exception went no further. So the handler also record
 here, and the stages check it where stopping is safe: :func:`flexid.stages.run_stage` before a
 stage starts, :meth:`flexid.stages.StageContext.output` before a stage commits, and the CLI before
 it reports success. An interrupt can be delayed by a library, never lost.
+
+:func:`held` keeps the stop signals back for the few statements that must not be split (a fork
+and the line that takes the forked process); :func:`caused_by_stop` and :func:`unraisable_hook`
+recognise a stop that Python or a library turned into something else.
 """
 
 from __future__ import annotations
+
+import signal
+from contextlib import contextmanager
+
+#: the signals that ask the command to stop (Ctrl-C, SIGTERM, SIGHUP; those this platform has)
+STOP_SIGNALS = frozenset(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
 
 _requested: list[int] = []
 
@@ -37,3 +47,53 @@ def raise_if_requested() -> None:
     """Raise ``KeyboardInterrupt`` if a stop was requested (its first raise may have been swallowed)."""
     if _requested:
         raise KeyboardInterrupt
+
+
+@contextmanager
+def held():
+    """Block :data:`STOP_SIGNALS` in this thread for the ``with`` body; one sent meanwhile arrives after it.
+
+    A process forked inside the body starts with them blocked (the signal mask is inherited):
+    it unblocks them once its own handlers are set, so a Ctrl-C sent to the whole process group
+    in between cannot unwind it with this process's handler. Does nothing where signals cannot be
+    blocked (Windows).
+    """
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
+def caused_by_stop(exc: BaseException) -> bool:
+    """Whether ``exc`` came out of a requested stop: one was requested and a ``KeyboardInterrupt``
+    is in its chain of causes (Python 3.11 wraps what ``__set_name__`` raises in ``RuntimeError``,
+    so the handler firing while pydantic builds a class surfaces as that)."""
+    if not _requested:
+        return False
+    seen: set[int] = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
+
+
+def unraisable_hook(fallback):
+    """A ``sys.unraisablehook`` that drops a requested stop's ``KeyboardInterrupt`` and passes the rest to ``fallback``.
+
+    The handler may fire in a weakref callback or a ``__del__``, where Python can only print what
+    it raises ("Exception ignored in: …"); the stop is recorded (:func:`request`) and takes effect
+    at the next check, so the message says nothing the "interrupted:" line does not.
+    """
+
+    def hook(unraisable) -> None:
+        if _requested and isinstance(unraisable.exc_type, type) and issubclass(unraisable.exc_type, KeyboardInterrupt):
+            return
+        fallback(unraisable)
+
+    return hook

@@ -374,11 +374,18 @@ def test_8_leftovers_are_swept_when_current_and_user_files_survive_reruns(full_r
     assert "tune/plots/my_notes.txt" not in manifest["outputs"]  # not flexid's, so not hashed either
 
 
+def _hangups_default():
+    """In the child: SIGHUP's default disposition, as in a terminal, even when the tests run under nohup
+    (a command started with SIGHUP ignored keeps ignoring it)."""
+    signal.signal(signal.SIGHUP, signal.SIG_DFL)
+
+
 def test_8_sighup_unwinds_like_sigterm(tmp_path):
     (tmp_path / "hard.yaml").write_text(SMALL)
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     proc = subprocess.Popen([sys.executable, "-m", "flexid", "run", "hard.yaml", "--runs-dir", "out"], cwd=tmp_path,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                            preexec_fn=_hangups_default)
     assert proc.stdout.readline().startswith("simulate: running")
     proc.send_signal(signal.SIGHUP)
     _, err = proc.communicate(timeout=60)
@@ -481,7 +488,8 @@ def test_8_a_stop_that_a_library_swallows_still_stops_the_run(tmp_path, sig):
     (tmp_path / "hard.yaml").write_text(SMALL)
     (tmp_path / "probe.py").write_text(SWALLOWING.replace("{sig}", sig))
     proc = subprocess.run([sys.executable, "probe.py", "run", "hard.yaml", "--runs-dir", "out"], cwd=tmp_path,
-                          capture_output=True, text=True, timeout=120, env={**os.environ, "PYTHONPATH": str(REPO)})
+                          capture_output=True, text=True, timeout=120, env={**os.environ, "PYTHONPATH": str(REPO)},
+                          preexec_fn=_hangups_default)
     assert proc.returncode == 130, proc.stderr
     assert "interrupted:" in proc.stderr and "Traceback" not in proc.stderr
     root = tmp_path / "out" / "hard"
@@ -573,3 +581,103 @@ def test_8_the_interrupted_message_says_what_was_committed(tmp_path, mode, commi
     root = tmp_path / "out" / "hard"
     stages = sorted(p.name for p in root.iterdir() if p.is_dir()) if root.is_dir() else []
     assert stages == committed  # and no temporary folder is left
+
+
+def test_8_a_command_started_with_hangups_ignored_ignores_them(tmp_path):
+    """``nohup flexid run …``: the shell's SIGHUP to the job when the terminal closes must not stop it
+    (main() replaced the ignored disposition with its own handler: exit 130 at the first hangup, and
+    the plot processes, reset to the default, would have died of it). SIGHUP goes to the whole process
+    group every 20 ms for as long as the command runs."""
+    (tmp_path / "hard.yaml").write_text(SMALL)
+
+    def nohup():
+        signal.signal(signal.SIGHUP, signal.SIG_IGN)
+
+    proc = subprocess.Popen([sys.executable, "-m", "flexid", "simulate", "hard.yaml", "--runs-dir", "out"], cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=nohup,
+                            start_new_session=True, env={**os.environ, "PYTHONPATH": str(REPO), "MPLBACKEND": "Agg"})
+    hangups = 0
+    while proc.poll() is None:
+        try:
+            os.killpg(proc.pid, signal.SIGHUP)
+            hangups += 1
+        except ProcessLookupError:
+            break
+        time.sleep(0.02)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 0 and hangups > 5, (hangups, err)
+    assert (tmp_path / "out" / "hard" / "simulate" / "manifest.json").is_file()
+
+
+def test_8_a_stop_that_a_library_wraps_in_another_error_is_an_interruption(monkeypatch, capsys):
+    """Measured: 2 of 40 Ctrl-Cs sent to ``flexid simulate`` 0.1-0.75 s after its start ended in exit 1,
+    "internal error (a bug in flexid …)" and a traceback: the handler had fired in pydantic's
+    ``__set_name__`` while a settings class was created, and Python 3.11 wraps what that raises in
+    ``RuntimeError``. A failure caused by a requested stop is reported as the stop (exit 130)."""
+    import flexid.cli as cli
+    from flexid import interrupts
+
+    monkeypatch.setattr(interrupts, "_requested", [])
+    monkeypatch.setattr(cli, "_STARTED", [])
+    monkeypatch.setattr(cli, "_REPORTED", [])
+
+    class Field:
+        def __set_name__(self, owner, name):
+            interrupts.request(signal.SIGINT)  # what the handler does before it raises
+            raise KeyboardInterrupt
+
+    def body():
+        try:
+            type("Settings", (), {"field": Field()})
+        except KeyboardInterrupt:  # Python 3.12+ lets it through: wrap it as 3.11 does
+            raise RuntimeError("Error calling __set_name__") from KeyboardInterrupt()
+
+    with pytest.raises(typer.Exit) as exit_:
+        cli._guarded(body)
+    assert exit_.value.exit_code == 130
+    err = capsys.readouterr().err
+    assert err.startswith("interrupted:") and "internal error" not in err and "Traceback" not in err, err
+
+
+def test_8_an_unexpected_error_without_a_stop_is_still_an_internal_error(monkeypatch, capsys):
+    import flexid.cli as cli
+    from flexid import interrupts
+
+    monkeypatch.setattr(interrupts, "_requested", [])
+    monkeypatch.setattr(cli, "_STARTED", [])
+
+    def body():
+        raise RuntimeError("a bug") from KeyboardInterrupt()  # a KeyboardInterrupt no signal sent
+
+    with pytest.raises(typer.Exit) as exit_:
+        cli._guarded(body)
+    assert exit_.value.exit_code == 1
+    assert "internal error" in capsys.readouterr().err
+
+
+def test_8_a_stop_raised_where_python_can_only_print_it_is_not_printed(monkeypatch, capsys):
+    """The handler can fire in a weakref callback or a ``__del__`` (measured: 1 of 40 Ctrl-Cs to
+    ``flexid simulate`` 0.20-0.27 s after its start printed "Exception ignored in: <function
+    _get_module_lock.<locals>.cb …>" and a KeyboardInterrupt traceback above the "interrupted:" line);
+    Python cannot raise it there, the stop is recorded anyway, so the CLI's hook drops the message."""
+    import gc
+
+    from flexid import interrupts
+
+    monkeypatch.setattr(interrupts, "_requested", [])
+    monkeypatch.setattr(sys, "unraisablehook", interrupts.unraisable_hook(sys.__unraisablehook__))
+
+    class Dies:
+        def __init__(self, exc):
+            self.exc = exc
+
+        def __del__(self):
+            raise self.exc
+
+    Dies(ValueError("not a stop"))
+    gc.collect()
+    assert "ValueError: not a stop" in capsys.readouterr().err  # other errors are still printed
+    interrupts.request(signal.SIGINT)
+    Dies(KeyboardInterrupt())
+    gc.collect()
+    assert capsys.readouterr().err == ""

@@ -449,3 +449,78 @@ def test_plot_processes_started_for_a_refused_command_line_are_killed(tmp_path):
         return pids
 
     assert _wait_until(lambda: not marked(), timeout=10.0), marked()
+
+
+_FORK_WINDOW = (
+    "import os, signal, sys\n"
+    "sys.path.insert(0, sys.argv[1])\n"
+    "import multiprocessing.util\n"
+    "import flexid.cli as cli\n"
+    "from flexid.plots.worker import PlotWorker\n"
+    "for name in ('SIGINT', 'SIGTERM', 'SIGHUP'):\n"
+    "    signal.signal(getattr(signal, name), cli._terminate)  # as main() leaves them before the fork\n"
+    "real = multiprocessing.util._close_stdin\n"
+    "def close_stdin():  # runs in the lane just after the fork, before its own handlers are set\n"
+    "    os.kill(os.getpid(), signal.SIGINT)  # the Ctrl-C a terminal sends to the whole process group\n"
+    "    real()\n"
+    "multiprocessing.util._close_stdin = close_stdin\n"
+    "w = PlotWorker(processes=1).start()\n"
+    "w.submit('os', 'getpid', (), {})\n"
+    "w.wait()\n"
+    "print(w.alive)\n"
+    "w.close()\n"
+)
+
+
+def test_a_ctrl_c_that_reaches_a_lane_as_it_is_forked_is_left_to_the_command():
+    """Measured before: 3 of 34 Ctrl-Cs sent to the process group 60-110 ms after the start of
+    ``flexid simulate`` reached the first lane before it had set its own handlers; it unwound with
+    the command's handler and printed "Process flexid-plots:" and a traceback. The lane now starts
+    with the stop signals blocked and takes them only once they are ignored (SIGINT) or fatal."""
+    root = Path(__file__).resolve().parents[1]
+    proc = subprocess.run([sys.executable, "-c", _FORK_WINDOW, str(root)], capture_output=True, text=True,
+                          timeout=120, env=dict(os.environ, MPLBACKEND="Agg"))
+    assert proc.returncode == 0 and proc.stdout.strip() == "True", proc.stderr
+    assert "Traceback" not in proc.stderr and "flexid-plots" not in proc.stderr, proc.stderr
+
+
+_STARTED_THEN_STOPPED = (
+    "import os, signal, sys\n"
+    "sys.path.insert(0, sys.argv[1])\n"
+    "import flexid.cli as cli\n"
+    "import flexid.plots.worker as pw\n"
+    "signal.signal(signal.SIGINT, cli._terminate)\n"
+    "started = []\n"
+    "real = pw.PlotWorker.start\n"
+    "def start(self):  # a Ctrl-C the instant the lanes exist, before the caller holds the worker\n"
+    "    started.append(real(self))\n"
+    "    os.kill(os.getpid(), signal.SIGINT)\n"
+    "    return started[-1]\n"
+    "pw.PlotWorker.start = start\n"
+    "if sys.argv[2] == 'early':\n"
+    "    cli.app = lambda: None\n"
+    "    sys.argv = ['flexid', 'simulate', 'c.yaml']\n"
+    "    try:\n"
+    "        cli.main()\n"
+    "    except SystemExit as exc:\n"
+    "        print('exit', exc.code)\n"
+    "else:\n"
+    "    try:\n"
+    "        with cli._plot_process(('simulate',)):\n"
+    "            print('body ran')\n"
+    "    except KeyboardInterrupt:\n"
+    "        print('exit', 130)\n"
+    "print(len(started), [w._proc is None for w in started])\n"
+)
+
+
+@pytest.mark.parametrize("where", ["early", "body"])
+def test_lanes_started_just_before_a_stop_are_killed(where):
+    """A stop that lands between the fork and the moment main() or _plot_process holds the worker
+    used to leave its lanes running (the command then exits at once, without the interpreter's
+    teardown that would otherwise end them): they are now taken in one step the stop cannot split."""
+    root = Path(__file__).resolve().parents[1]
+    proc = subprocess.run([sys.executable, "-c", _STARTED_THEN_STOPPED, str(root), where], capture_output=True,
+                          text=True, timeout=120, env=dict(os.environ, MPLBACKEND="Agg", FLEXID_PLOT_PROCESS="1"))
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.splitlines()[-2:] == ["exit 130", "1 [True]"], (proc.stdout, proc.stderr)

@@ -29,11 +29,13 @@ import signal
 import sys
 from typing import Any
 
+from flexid import interrupts
+
 #: the environment variable that turns the plot processes off ("0") or sets how many there are ("1", "2", …)
 ENV_SWITCH = "FLEXID_PLOT_PROCESS"
 
 #: signals the dispatcher thread never receives (the main thread handles them)
-DISPATCHER_BLOCKED_SIGNALS = frozenset(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
+DISPATCHER_BLOCKED_SIGNALS = interrupts.STOP_SIGNALS
 
 #: modules the worker imports before its first job
 WARM_MODULES = ("matplotlib.figure", "matplotlib.backends.backend_agg")
@@ -165,11 +167,16 @@ def _lanes_main(lane_ends, all_ends, nice: int, modules: tuple[str, ...] = ()) -
     how the parent sees it.
     """
 
-    # the parent handles Ctrl-C, SIGTERM and SIGHUP and then kills the lanes; they must not unwind on their own
+    # the parent handles Ctrl-C, SIGTERM and SIGHUP and then kills the lanes; they must not unwind on their
+    # own. Forked with the three blocked (PlotWorker.start), the lane takes them only from here: a Ctrl-C
+    # to the process group just after the fork no longer meets the parent's handler. SIGTERM and SIGHUP
+    # end the lane unless the command was started with them ignored (nohup), which the lane keeps.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    if hasattr(signal, "SIGHUP"):
-        signal.signal(signal.SIGHUP, signal.SIG_DFL)
+    for name in ("SIGTERM", "SIGHUP"):
+        if hasattr(signal, name) and signal.getsignal(getattr(signal, name)) is not signal.SIG_IGN:
+            signal.signal(getattr(signal, name), signal.SIG_DFL)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, interrupts.STOP_SIGNALS)
     children = [end for pair in lane_ends[1:] for end in pair]
     _keep_only(all_ends, *lane_ends[0], *children)
     if nice:
@@ -270,33 +277,42 @@ class PlotWorker:
         return self._proc is not None and self._proc.is_alive() and not any(lane.dead for lane in self._lanes)
 
     def start(self) -> "PlotWorker":
-        if self._proc is None:
-            import collections
-            import multiprocessing
-            import queue
-            import threading
+        """Fork the first lane and start the dispatcher (once), with the stop signals held back meanwhile.
 
-            mp = multiprocessing.get_context("fork")
-            pipes = [(mp.Pipe(duplex=False), mp.Pipe(duplex=False)) for _ in range(self.processes)]
-            all_ends = [end for pair in pipes for pipe in pair for end in pipe]
-            lane_ends = [(job_r, res_w) for (job_r, _), (_, res_w) in pipes]
-            # daemon: killed at interpreter exit if the parent never calls close()
-            self._proc = mp.Process(target=_lanes_main, args=(lane_ends, all_ends, self.nice, self.modules),
-                                    name="flexid-plots", daemon=True)
-            self._proc.start()
-            for (job_r, job_w), (res_r, res_w) in pipes:
-                job_r.close()
-                res_w.close()
-                self._lanes.append(_Lane(job_w, res_r))
-            self._jobs = collections.deque()
-            self._lock = threading.Lock()
-            self._wake_r, self._wake_w = os.pipe()
-            self._results = queue.Queue()
-            self._stop = False
-            # started after the fork: the lane is never forked while this thread holds a lock
-            self._dispatcher = threading.Thread(target=self._dispatch, name="flexid-plot-dispatcher", daemon=True)
-            self._dispatcher.start()
+        A stop sent during the start takes effect when it returns, with the worker whole (the
+        caller holds :func:`flexid.interrupts.held` too if it must also take the worker first).
+        """
+        if self._proc is None:
+            with interrupts.held():
+                self._start()
         return self
+
+    def _start(self) -> None:
+        import collections
+        import multiprocessing
+        import queue
+        import threading
+
+        mp = multiprocessing.get_context("fork")
+        pipes = [(mp.Pipe(duplex=False), mp.Pipe(duplex=False)) for _ in range(self.processes)]
+        all_ends = [end for pair in pipes for pipe in pair for end in pipe]
+        lane_ends = [(job_r, res_w) for (job_r, _), (_, res_w) in pipes]
+        # daemon: killed at interpreter exit if the parent never calls close()
+        self._proc = mp.Process(target=_lanes_main, args=(lane_ends, all_ends, self.nice, self.modules),
+                                name="flexid-plots", daemon=True)
+        self._proc.start()
+        for (job_r, job_w), (res_r, res_w) in pipes:
+            job_r.close()
+            res_w.close()
+            self._lanes.append(_Lane(job_w, res_r))
+        self._jobs = collections.deque()
+        self._lock = threading.Lock()
+        self._wake_r, self._wake_w = os.pipe()
+        self._results = queue.Queue()
+        self._stop = False
+        # started after the fork: the lane is never forked while this thread holds a lock
+        self._dispatcher = threading.Thread(target=self._dispatch, name="flexid-plot-dispatcher", daemon=True)
+        self._dispatcher.start()
 
     def submit(self, module: str, func: str, args: tuple, kwargs: dict) -> None:
         import pickle

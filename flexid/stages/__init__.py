@@ -52,6 +52,12 @@ def run_stage(ctx: "StageContext", stage: str) -> None:
         if not hasattr(exc, "stage_note"):
             exc.stage_note = interrupts.not_committed(stage)  # type: ignore[attr-defined]
         raise
+    except Exception as exc:
+        if not interrupts.caused_by_stop(exc):
+            raise
+        stop = KeyboardInterrupt()  # a stop a library wrapped: reported as the stop, with what was committed
+        stop.stage_note = interrupts.not_committed(stage)  # type: ignore[attr-defined]
+        raise stop from exc
 
 
 @dataclass(frozen=True)
