@@ -26,7 +26,6 @@ import json
 import os
 import secrets
 import shutil
-import signal
 import socket
 import sys
 import time
@@ -40,7 +39,7 @@ import orjson
 
 from flexid import __version__
 from flexid.errors import UpstreamError, UserError
-from flexid.interrupts import not_committed
+from flexid.interrupts import held, not_committed
 
 #: artifact key -> file name, per stage (docs/contract.md §3)
 STAGE_FILES: dict[str, dict[str, str]] = {
@@ -522,9 +521,6 @@ def _ancestors(stage: str) -> list[str]:
     return seen
 
 
-_SWAP_SIGNALS = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
-
-
 def _fsync_dir(path: Path) -> None:
     try:
         fd = os.open(path, os.O_RDONLY)
@@ -680,8 +676,7 @@ class StageOutput:
 
     def _swap(self) -> None:
         old = self.run.root / f".{self.stage}.old-{secrets.token_hex(4)}"
-        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, _SWAP_SIGNALS)
-        try:
+        with held():  # a stop arrives after both renames, never between them
             had_old = self.folder.exists()
             if had_old:
                 os.rename(self.folder, old)
@@ -697,8 +692,6 @@ class StageOutput:
                 raise
             self.state = "committed"
             _fsync_dir(self.run.root)
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
         if had_old:
             shutil.rmtree(old, ignore_errors=True)
 
