@@ -52,6 +52,23 @@ def test_unknown_key_is_an_error_with_its_path():
     assert "simulate.beam.lenght: unknown key" in msg
 
 
+def test_unknown_key_lists_the_keys_allowed_there():
+    """The standard: a bad key's message says what is allowed. The allowed names are the
+    section's fields, written out here by hand from docs/contract.md §2, not read from the model."""
+    msg = _errors("simulate:\n  sectionz: 20\n")
+    assert "simulate.sectionz: unknown key (did you mean 'sections'?" in msg
+    assert ("allowed: beam, damping_ratio, duration, hub_angle_noise_std, hub_inertia, output_noise_std, "
+            "payload_mass, sections, time_step, torque, validation") in msg
+    msg = _errors("tune:\n  ga: {popsize: 50}\n")
+    assert "tune.ga.popsize: unknown key" in msg and "population" in msg and "generations" in msg
+    # a union member (the torque kind) lists that kind's keys, not every excitation's
+    msg = _errors("simulate:\n  torque: {kind: bang_bang, amplitde: 1.0}\n")
+    assert "simulate.torque.amplitde: unknown key (did you mean 'amplitude'?" in msg
+    assert "allowed: amplitude, kind, start, width" in msg  # bang_bang's keys; prbs's clock is not among them
+    msg = _errors("bogus: 1\n")
+    assert "bogus: unknown key" in msg and "allowed: evaluate, identify, name, seed, simulate, tune" in msg
+
+
 def test_out_of_range_names_key_value_and_bound():
     msg = _errors("simulate: {sections: 2}")
     assert "simulate.sections: must be ≥ 4, got 2" in msg

@@ -7,12 +7,15 @@ naming the file, the dotted key path, the bad value and what is allowed.
 
 from __future__ import annotations
 
+import difflib
 import re
+import types
+import typing
 from pathlib import Path
 from typing import Any
 
 import yaml
-from pydantic import Field, ValidationError, create_model, model_validator
+from pydantic import BaseModel, Field, ValidationError, create_model, model_validator
 
 from flexid.control.cost import COSTS
 from flexid.errors import ConfigError
@@ -229,6 +232,64 @@ _TAG_PREFIXES = ("function-", "tagged-union", "literal[", "lax-or-strict", "json
 _TAG_NAMES = {"int", "float", "str", "bool", "none", "list", "tuple", "dict", "set", "bytes"}
 
 
+def annotation_models(annotation: Any) -> list[type[BaseModel]] | None:
+    """The pydantic models a field's annotation can hold (unions, Optional, Annotated), or
+    ``None`` if it holds a mapping with free keys; ``[]`` for a leaf (number, list, literal...)."""
+    origin = typing.get_origin(annotation)
+    if origin is typing.Annotated:
+        return annotation_models(typing.get_args(annotation)[0])
+    if origin in (typing.Union, types.UnionType):
+        models: list[type[BaseModel]] = []
+        for arg in typing.get_args(annotation):
+            sub = annotation_models(arg)
+            if sub is None:
+                return None
+            models.extend(sub)
+        return models
+    if origin in (dict, typing.Mapping) or annotation is dict:
+        return None
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return [annotation]
+    return []
+
+
+def allowed_keys(loc: tuple) -> list[str] | None:
+    """The keys the config mapping at ``loc`` accepts, sorted; ``None`` if they cannot be told.
+
+    Parameters
+    ----------
+    loc : tuple
+        A pydantic error location up to the mapping (``("simulate", "torque", "bang_bang")``):
+        a union member's tag (an excitation's ``kind``) picks that member; a list index, a free
+        mapping or a leaf gives ``None``.
+    """
+    models: list[type[BaseModel]] = [config_model()]
+    for part in loc:
+        if isinstance(part, int):
+            return None
+        fields = {name: f for m in models for name, f in m.model_fields.items()}
+        if part in fields:
+            models = annotation_models(fields[part].annotation) or []
+            if not models:
+                return None
+            continue
+        branch = [m for m in models if "kind" in m.model_fields and m.model_fields["kind"].default == part]
+        if branch:
+            models = branch
+        elif not _is_tag(part):
+            return None
+    return sorted({name for m in models for name in m.model_fields})
+
+
+def _unknown_key(where: str, loc: tuple) -> str:
+    allowed = allowed_keys(tuple(loc[:-1]))
+    if not allowed:
+        return f"{where}: unknown key (check the spelling; see configs/paper.yaml for every key)"
+    close = difflib.get_close_matches(str(loc[-1]), allowed, n=1)
+    hint = f"did you mean '{close[0]}'? " if close else ""
+    return f"{where}: unknown key ({hint}allowed: {', '.join(allowed)})"
+
+
 def _is_tag(part: Any) -> bool:
     return isinstance(part, str) and (part in _TAG_NAMES or part.startswith(_TAG_PREFIXES) or "[" in part)
 
@@ -297,7 +358,7 @@ def _format_group(where: str, errs: list[dict]) -> str:
     value = errs[0].get("input")
     kind = errs[0]["type"]
     if kind == "extra_forbidden":
-        return f"{where}: unknown key (check the spelling; see configs/paper.yaml for every key)"
+        return _unknown_key(where, errs[0]["loc"])
     if kind == "missing":
         return f"{where}: required key is missing"
     kinds = {e["type"] for e in errs}

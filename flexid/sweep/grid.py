@@ -21,8 +21,6 @@ import copy
 import hashlib
 import itertools
 import re
-import types
-import typing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -35,6 +33,7 @@ from flexid.errors import ConfigError
 from flexid.settings import (
     NAME_MAX_LENGTH,
     NAME_PATTERN,
+    annotation_models,
     config_model,
     parse_yaml,
     read_text_file,
@@ -97,27 +96,6 @@ def one_line(message: str) -> str:
     return "; ".join(part.strip() for part in str(message).splitlines() if part.strip())
 
 
-def _model_of(annotation: Any) -> list[type[BaseModel]] | None:
-    """The pydantic models a field's annotation can hold (unions, Optional, Annotated), or
-    ``None`` if it holds a mapping with free keys; ``[]`` for a leaf (number, list, literal...)."""
-    origin = typing.get_origin(annotation)
-    if origin is typing.Annotated:
-        return _model_of(typing.get_args(annotation)[0])
-    if origin in (typing.Union, types.UnionType):
-        models: list[type[BaseModel]] = []
-        for arg in typing.get_args(annotation):
-            sub = _model_of(arg)
-            if sub is None:
-                return None
-            models.extend(sub)
-        return models
-    if origin in (dict, typing.Mapping) or annotation is dict:
-        return None
-    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
-        return [annotation]
-    return []
-
-
 def check_key(key: str, source: str, section: str = "grid") -> None:
     """Raise :class:`ConfigError` unless ``key`` (dotted) names a config key.
 
@@ -145,7 +123,7 @@ def check_key(key: str, source: str, section: str = "grid") -> None:
                 f"{source}: {section}.{key}: unknown config key '{part}' in {where} (allowed: {allowed})"
             )
         done.append(part)
-        models = _model_of(fields[part].annotation)
+        models = annotation_models(fields[part].annotation)
         if models == [] and len(done) < len(key.split(".")):
             raise ConfigError(f"{source}: {section}.{key}: '{'.'.join(done)}' is a value, not a section")
 
