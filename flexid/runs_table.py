@@ -232,7 +232,10 @@ def show_text(run: Run) -> str:
             entry = report["controllers"][name]
             for plant in ("model", "fd"):
                 m = entry.get(plant) if isinstance(entry, dict) else None
-                if isinstance(m, dict):
+                if isinstance(m, dict) and m.get("stable") is False:
+                    # a growing response's rise, overshoot and cost mean nothing (as in report.md)
+                    rows.append([name, plant, _fmt(False)] + ["diverges"] * 4)
+                elif isinstance(m, dict):
                     settling = m.get("settling_time")
                     if settling is None and m.get("settled") is False:
                         settling = "not settled"  # null beside settled: false (artifact format 2)

@@ -129,6 +129,23 @@ def test_show_prints_the_run_summary(small_run):
                              rf"{m['overshoot_percent']:.4g}\s", out, re.M)
 
 
+def test_show_prints_diverges_for_an_unstable_loop(small_run, tmp_path):
+    """An unstable loop's step metrics are those of a growing response (the paper run's FD loop: rise
+    0.015 s, overshoot 5e60 %): show says "diverges", as report.md and the README's table do."""
+    run = small_run.copy(tmp_path)
+    path = run.root / "evaluate" / "report.json"
+    report = _json(path)
+    fd = report["controllers"]["ga"]["fd"]
+    fd.update(stable=False, rise_time=0.01497, overshoot_percent=5.25e60, settling_time=None, settled=False,
+              cost=1.1e115)
+    path.write_text(json.dumps(report))
+    out = flexid_cli("show", run.config.name, cwd=run.cwd).stdout
+    assert re.search(r"^ga\s+fd\s+no\s+diverges\s+diverges\s+diverges\s+diverges$", out, re.M), out
+    assert "5.25e+60" not in out and "0.01497" not in out
+    m = report["controllers"]["ga"]["model"]  # the stable loop beside it keeps its numbers
+    assert re.search(rf"^ga\s+model\s+yes\s+{m['rise_time']:.4g}\s", out, re.M)
+
+
 def test_show_sees_a_changed_config_section_and_a_missing_run(small_run, tmp_path):
     run = small_run.copy(tmp_path)
     run.config.write_text(run.config.read_text().replace("horizon: 5.0", "horizon: 4.0"))
