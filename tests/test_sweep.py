@@ -174,6 +174,25 @@ def test_spread_matches_hand_computed_quartiles():
     assert agg.rate([True, False, None, True]) == {"n": 3, "true": 2, "rate": 2 / 3}
 
 
+def test_an_unstable_loops_step_metrics_are_not_samples_of_the_fd_spread():
+    """The paper config's FD loops diverge with finite numbers (overshoot ~1e36 %, cost ~1e37): the
+    FD spreads take only the stable points' metrics, counting the others as non-finite, and the
+    report prints "–" where no point has a value, not "– (–––)". Medians by hand."""
+    rows = [{"point": f"seed={i}", "seed": i, "status": "ok", "ga.cost": 0.1 * i, "ga.fd.stable": stable,
+             "ga.fd.overshoot_percent": ov, "ga.fd.settling_time": st, "ga.fd.cost": c}
+            for i, (stable, ov, st, c) in enumerate(
+                [(True, 1.0, 2.0, 0.3), (False, 6.3e36, None, 1e37), (True, 3.0, 4.0, 0.5)], start=1)]
+    (s,) = agg.statistics(rows, ["seed"])
+    assert (s["fd.overshoot_percent"]["median"], s["fd.overshoot_percent"]["non_finite"]) == (2.0, 1)
+    assert (s["fd.cost"]["median"], s["fd.cost"]["max"], s["fd.cost"]["non_finite"]) == (0.4, 0.5, 1)
+    assert s["fd.stable"] == {"n": 3, "true": 2, "rate": 2 / 3}
+    assert s["cost"]["median"] == pytest.approx(0.2)  # the tuned cost (on the model) is not filtered
+    for r in rows:
+        r.update({"ga.fd.stable": False})
+    md = agg.render_report("t", {"seed": [1, 2, 3]}, rows, agg.statistics(rows, ["seed"]), [])
+    assert "| 0/3 | – | – |" in md and "e+36" not in md
+
+
 def test_rows_read_whatever_optimisers_result_json_holds():
     result = {"bounds": {"kp": [0, 1], "ki": [0, 1], "kd": [0, 1]}, "a": [0.1], "b": [0.2],
               "de": {"kp": 1.0, "ki": 2.0, "kd": 3.0, "b": 0.5, "cost": None, "feasible": False},

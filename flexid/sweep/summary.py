@@ -170,7 +170,8 @@ def group_keys(grid_keys: list[str]) -> list[str]:
 
 def statistics(rows: list[Mapping], grid_keys: list[str]) -> list[dict]:
     """Per optimiser (and per combination of the non-seed grid values), over the ok points:
-    spread of the tuned cost and FD step metrics, feasible and stable rates.
+    spread of the tuned cost and FD step metrics, feasible and stable rates. An unstable loop's
+    step metrics (finite numbers of a growing response) count as non-finite, not as samples.
 
     Returns
     -------
@@ -190,6 +191,10 @@ def statistics(rows: list[Mapping], grid_keys: list[str]) -> list[dict]:
             entry: dict = {"optimizer": opt, "group": g, "points": len(members)}
             for suffix, kind in STATISTICS.items():
                 vals = [m.get(f"{opt}.{suffix}") for m in members]
+                if kind == "spread" and suffix.count(".") == 1:  # a step metric on a plant
+                    # an unstable loop's are those of a growing response: not samples (non-finite)
+                    plant = suffix.split(".")[0]
+                    vals = [None if m.get(f"{opt}.{plant}.stable") is False else v for m, v in zip(members, vals)]
                 entry[suffix] = spread(vals) if kind == "spread" else rate(vals)
             out.append(entry)
     return out
@@ -197,6 +202,12 @@ def statistics(rows: list[Mapping], grid_keys: list[str]) -> list[dict]:
 
 def _fmt(v: Any, spec: str = ".4g") -> str:
     return "–" if v is None else format(v, spec)
+
+
+def _median_iqr(s: Mapping) -> str:
+    if s["median"] is None:
+        return "–"
+    return f"{_fmt(s['median'], '.3g')} ({_fmt(s['q1'], '.3g')}–{_fmt(s['q3'], '.3g')})"
 
 
 def render_report(name: str, grid: Mapping, rows: list[Mapping], stats: list[dict],
@@ -208,7 +219,8 @@ def render_report(name: str, grid: Mapping, rows: list[Mapping], stats: list[dic
                  + " × ".join(f"`{k}` ({len(v)})" for k, v in grid.items()) + ".")
     lines += ["", "Spreads are over the ok points of each group: median, interquartile range "
               "(q1–q3, linear interpolation) and min–max of the finite values; `non-finite` counts "
-              "the others (null in the artifacts: e.g. an unstable loop's cost).", ""]
+              "the others (null in the artifacts, e.g. a response that never settles, and every step metric "
+              "of an unstable loop).", ""]
     gk = list(stats[0]["group"]) if stats else []
     head = ["optimizer", *gk, "points", "cost median", "cost q1–q3", "cost min–max", "non-finite",
             "feasible", "FD stable", "FD overshoot % median (q1–q3)", "FD settling s median (q1–q3)"]
@@ -221,8 +233,7 @@ def render_report(name: str, grid: Mapping, rows: list[Mapping], stats: list[dic
                  str(c["non_finite"]),
                  f"{feas['true']}/{feas['n']}" if feas["n"] else "–",
                  f"{fds['true']}/{fds['n']}" if fds["n"] else "–",
-                 f"{_fmt(os_['median'], '.3g')} ({_fmt(os_['q1'], '.3g')}–{_fmt(os_['q3'], '.3g')})",
-                 f"{_fmt(st['median'], '.3g')} ({_fmt(st['q1'], '.3g')}–{_fmt(st['q3'], '.3g')})"]
+                 _median_iqr(os_), _median_iqr(st)]
         lines.append("| " + " | ".join(cells) + " |")
     failed = [r for r in rows if r.get("status") != "ok"]
     if failed:
