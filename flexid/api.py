@@ -500,7 +500,7 @@ def open_run(path: str | Path, runs_dir: str | Path = "runs") -> Run:
     Raises
     ------
     FileNotFoundError
-        ``path`` does not exist, or is a folder that holds no stage folder.
+        ``path`` does not exist (a config file or a run folder), or is a folder that holds no stage folder.
     flexid.errors.ConfigError
         A config file that does not load.
     """
@@ -512,6 +512,8 @@ def open_run(path: str | Path, runs_dir: str | Path = "runs") -> Run:
         runs_dir = Path(runs_dir)
         return Run(RunFolder(runs_dir, config.name, path, default_runs_dir=(runs_dir == Path("runs"))), config)
     if not path.is_dir():
+        if path.suffix.lower() in (".yaml", ".yml"):
+            raise FileNotFoundError(f"{path}: config file not found")
         raise FileNotFoundError(f"{path}: no such run folder")
     if not any((path / stage).is_dir() for stage in STATUS_STAGES):
         raise FileNotFoundError(f"{path}: not a run folder (no {', '.join(s + '/' for s in STATUS_STAGES)})")

@@ -167,6 +167,9 @@ def test_open_run_refuses_a_folder_that_is_not_a_run(tmp_path):
         open_run(tmp_path)
     with pytest.raises(FileNotFoundError, match="no such run folder"):
         open_run(tmp_path / "nope")
+    # a config file name that does not exist is a missing config file, not a missing run folder
+    with pytest.raises(FileNotFoundError, match=r"nope\.yaml: config file not found"):
+        open_run(tmp_path / "nope.yaml")
 
 
 def test_readme_example_runs(small_run, capsys):
