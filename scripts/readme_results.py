@@ -125,9 +125,9 @@ def section(runs: Path, figures_dir: Path, readme_dir: Path, copy: bool = True) 
         for opt, plants in report.get("controllers", {}).items():
             fd, bounds = plants.get("fd"), result.get(opt, {}).get("at_bounds", [])
             if fd is not None and not fd["stable"]:
-                modes = ", ".join(fmt(f) for f in fd.get("unstable_modes_hz", [])[:2])
+                modes = ", ".join(fmt(f) for f in fd.get("unstable_modes_hz", []))
                 notes.append(f"{name} {opt.upper()}: stable on the model it was tuned on but unstable on the FD beam "
-                             f"(spectral radius {fd['spectral_radius']:.7f}, growing poles at {modes} Hz)")
+                             f"(spectral radius {fd['spectral_radius']:.7f}, growing poles at {modes} Hz, fastest first)")
             entry = result.get(opt, {})
             if entry.get("feasible") is False:
                 notes.append(f"{name} {opt.upper()}: NOT FEASIBLE — no candidate met every tuning constraint; the "
