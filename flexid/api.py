@@ -45,7 +45,7 @@ from flexid.store.artifacts import (
 )
 from flexid.store.documents import validate_document
 
-__all__ = ["Controller", "MissingStageError", "Model", "Run", "Signals", "open_run"]
+__all__ = ["Controller", "MissingStageError", "Model", "Run", "Signals", "is_run_folder", "open_run"]
 
 #: stages (and ``export``, made on request) whose status :meth:`Run.status` reports, in pipeline order
 STATUS_STAGES = tuple(STAGE_FILES)
@@ -485,6 +485,13 @@ class Run:
         return Signals(self.folder.path("simulate", "validation"), self.command("simulate"))
 
 
+def is_run_folder(path: Path) -> bool:
+    """Whether ``path`` holds a stage folder, or the temporary folder of a stage being built
+    (a new run's first stage: ``.simulate.tmp-*``, before anything was committed)."""
+    return any((path / stage).is_dir() or any(p.is_dir() for p in path.glob(f".{stage}.tmp-*"))
+               for stage in STATUS_STAGES)
+
+
 def open_run(path: str | Path, runs_dir: str | Path = "runs") -> Run:
     """Open a run folder for reading.
 
@@ -515,7 +522,7 @@ def open_run(path: str | Path, runs_dir: str | Path = "runs") -> Run:
         if path.suffix.lower() in (".yaml", ".yml"):
             raise FileNotFoundError(f"{path}: config file not found")
         raise FileNotFoundError(f"{path}: no such run folder")
-    if not any((path / stage).is_dir() for stage in STATUS_STAGES):
+    if not is_run_folder(path):
         raise FileNotFoundError(f"{path}: not a run folder (no {', '.join(s + '/' for s in STATUS_STAGES)})")
     path = path.resolve() if path.name in ("", ".", "..") else path
     return Run(RunFolder(path.parent, path.name, Path("CONFIG"), default_runs_dir=(path.parent == Path("runs"))))

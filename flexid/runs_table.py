@@ -13,7 +13,7 @@ import math
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
-from flexid.api import STATUS_STAGES, Run, open_run
+from flexid.api import STATUS_STAGES, Run, is_run_folder, open_run
 from flexid.errors import UserError
 from flexid.store.artifacts import from_json_float
 
@@ -26,7 +26,7 @@ BEAM_MODES_SHOWN = 4
 
 
 def find_runs(runs_dir: Path) -> list[Path]:
-    """Run folders under ``runs_dir`` (a folder holding a stage folder), sorted, up to :data:`MAX_DEPTH` deep."""
+    """Run folders under ``runs_dir`` (a folder holding a stage folder or one being built), sorted, up to :data:`MAX_DEPTH` deep."""
     found: list[Path] = []
 
     def visit(folder: Path, depth: int) -> None:
@@ -34,7 +34,7 @@ def find_runs(runs_dir: Path) -> list[Path]:
             children = sorted(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith("."))
         except OSError:
             return
-        if any((folder / s).is_dir() for s in STATUS_STAGES) and folder != runs_dir:
+        if folder != runs_dir and is_run_folder(folder):
             found.append(folder)
             return
         if depth < MAX_DEPTH:

@@ -249,6 +249,33 @@ def test_runs_has_no_feasible_column_without_constraints(small_run):
     assert "feasible" not in header and "infeasible" not in proc.stdout
 
 
+def test_a_new_run_folder_during_its_first_stage_is_listed_as_running(tmp_path):
+    """The first stage of a new run: only the lock and ``.simulate.tmp-*`` exist, no stage folder yet;
+    ``flexid runs`` lists the run (simulate running), as ``flexid show`` does, not "no run folders"."""
+    import subprocess
+
+    root = tmp_path / "runs" / "fresh"
+    (root / ".simulate.tmp-0a1b2c3d").mkdir(parents=True)
+    holder = subprocess.Popen(
+        [sys.executable, "-c",
+         "import sys; from pathlib import Path; from flexid.store.artifacts import RunFolder\n"
+         f"f = RunFolder(Path({str(tmp_path / 'runs')!r}), 'fresh', Path('fresh.yaml'))\n"
+         "with f.lock():\n    print('locked', flush=True); sys.stdin.read()"],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        proc = flexid_cli("runs", "--runs-dir", "runs", cwd=tmp_path)
+        assert proc.returncode == 0, proc.stderr
+        row = _rows(proc.stdout).get("fresh")
+        assert row is not None, proc.stdout
+        assert [row[s] for s in STAGE_COLUMNS] == ["running", "missing", "missing", "missing", "missing"]
+    finally:
+        holder.stdin.close()
+        holder.wait(timeout=30)
+    # the holder is gone: the same leftover is an interrupted first stage
+    assert _rows(flexid_cli("runs", "--runs-dir", "runs", cwd=tmp_path).stdout)["fresh"]["simulate"] == "failed"
+
+
 def test_a_stage_being_written_under_a_live_lock_is_running_not_failed(small_run, tmp_path):
     """A child process holds the run lock (flexid's own RunFolder.lock) while tune's temporary folder exists."""
     import subprocess
