@@ -188,7 +188,11 @@ def show_text(run: Run) -> str:
         if st.status == "running":
             line += f" ({st.reason})"
         elif st.status != "current":
-            line += f"  ({st.reason}; run: {run.command('run' if s != 'export' else 'export')})"
+            fix = run.command("run")
+            if s == "export":  # export refuses unless identify and tune are current
+                upstream_current = all(status[u].status == "current" for u in ("identify", "tune"))
+                fix = run.command("export") if upstream_current else f"{fix}, then {run.command('export')}"
+            line += f"  ({st.reason}; run: {fix})"
         out.append(line)
 
     summary = _safe(lambda: run.summary)

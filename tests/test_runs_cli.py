@@ -152,6 +152,8 @@ def test_show_sees_a_changed_config_section_and_a_missing_run(small_run, tmp_pat
     out = flexid_cli("show", run.config.name, cwd=run.cwd).stdout
     assert re.search(r"^  tune\s+stale  \(tune was run with a different 'tune' config section; run: flexid run small.yaml\)$", out, re.M)
     assert re.search(r"^  identify\s+current$", out, re.M)
+    # export needs a current tune: the fix is the pipeline first, not `flexid export` (which would refuse)
+    assert re.search(r"^  export\s+missing .*run: flexid run small.yaml, then flexid export small.yaml\)$", out, re.M), out
     (tmp_path / "other.yaml").write_text("name: other\n")
     proc = flexid_cli("show", "other.yaml", cwd=tmp_path)
     assert proc.returncode == 2 and "runs/other: no run folder" in proc.stderr and "flexid run other.yaml" in proc.stderr
