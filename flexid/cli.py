@@ -288,7 +288,7 @@ def show(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt) -> None:
 
 @app.command("sweep")
 def sweep(
-    sweep_file: Path = typer.Argument(..., help="sweep YAML: {name, base: CONFIG, grid: {dotted.key: [values]}} (docs/sweep.md)",
+    sweep_file: Path = typer.Argument(..., help="sweep YAML: {name, base: CONFIG, grid: {dotted.key: \\[values]}} (docs/sweep.md)",
                                       show_default=False),
     scheduler: str = typer.Option(None, "--scheduler", help="address of a running dask scheduler, e.g. tcp://host:8786 "
                                   "(default: a local cluster of worker processes)"),

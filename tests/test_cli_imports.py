@@ -88,3 +88,14 @@ def test_the_cli_names_the_stages_of_the_settings():
     from flexid.settings import STAGES
 
     assert flexid.cli._STAGES == STAGES
+
+
+def test_the_sweep_help_shows_the_grid_syntax_whole():
+    """rich reads [values] as markup and drops it unless escaped."""
+    import os
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "flexid", "sweep", "--help"], capture_output=True, text=True,
+                         env={**os.environ, "COLUMNS": "200"}, timeout=60).stdout
+    assert "{dotted.key: [values]}" in out

@@ -222,7 +222,8 @@ def _run_locked(sweep: Sweep, root: Path, scheduler: str | None, workers: int | 
             if tty:
                 say(f"sweep: dask dashboard {client.dashboard_link}")
             timings["workers"] = len(client.scheduler_info().get("workers", {}))
-            say(f"sweep {sweep.name}: {len(sweep.points)} points on {timings['workers']} workers -> {root}")
+            n, w = len(sweep.points), timings["workers"]
+            say(f"sweep {sweep.name}: {n} point{'s' * (n != 1)} on {w} worker{'s' * (w != 1)} -> {root}")
             t1 = time.perf_counter()
             futures = [client.submit(run_point, str(paths[p.id]), str(root), key=f"flexid-{sweep.name}-{p.id}", pure=False)
                        for p in todo]
