@@ -17,6 +17,7 @@ from flexid.store.mcap import (
     read_samples,
     sample_model,
     sample_time_ns,
+    signals_as_read,
     write_signals,
 )
 
@@ -42,6 +43,39 @@ def test_round_trip_per_sample_and_blocks_bit_exact(tmp_path):
         assert np.array_equal(blocks[key], value)  # shortest round-trip float repr: exact
         assert np.array_equal(samples[key], value)
     assert blocks["sample_time"] == 2e-5
+
+
+@pytest.mark.parametrize("dt, first", [(2e-5, 0), (1e-3, 17), (0.004, 0)])
+def test_signals_as_read_equals_what_the_file_gives_back(tmp_path, dt, first):
+    """flexid run hands these arrays to the next stage instead of the file: the same dict, bit for bit."""
+    rng = np.random.default_rng(3)
+    n = 3000
+    cols = {
+        "t": (first + np.arange(n)) * dt,
+        "wide": rng.standard_normal(n) * 10.0 ** rng.integers(-300, 300, n),  # every exponent, subnormals near 1e-300
+        "awkward": np.array([0.1, -0.0, 1 / 3, 5e-324, np.nan, np.inf, -np.inf, 1.7976931348623157e308] * (n // 8)),
+        "ints": np.arange(n, dtype=np.int64) - n // 2,
+        "f32": rng.standard_normal(n).astype(np.float32),
+    }
+    path = tmp_path / "s.mcap"
+    with open(path, "wb") as f:
+        art = McapArtifact(f, stage="simulate", config_text=CONFIG, config_sha256="abc")
+        write_signals(art, "/signals", "Signals", cols, dt, first_index=first)
+        art.finish()
+    read = read_blocks(McapSource(path), "/signals/blocks")
+    kept = signals_as_read(cols, dt)
+    assert list(kept) == list(read)
+    for key in cols:
+        assert kept[key].dtype == read[key].dtype == np.float64
+        assert np.array_equal(kept[key], read[key], equal_nan=True), key
+        assert np.array_equal(np.signbit(kept[key]), np.signbit(read[key])), key  # -0.0 stays -0.0
+    assert kept["sample_time"] == read["sample_time"]
+    assert kept["awkward"] is not cols["awkward"]  # copies: the next stage cannot change the writer's arrays
+
+
+def test_signals_as_read_declines_what_the_reader_refuses():
+    assert signals_as_read({"t": np.zeros(1)}, 1e-3) is None  # one sample: no sample time
+    assert signals_as_read({}, 1e-3) is None
 
 
 def test_log_time_is_integer_index_times_sample_time(tmp_path):

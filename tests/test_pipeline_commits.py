@@ -105,3 +105,22 @@ def test_a_figure_that_fails_discards_its_stage_when_the_next_one_opens(tmp_path
     assert ctx.run.staleness("simulate", ctx.config) is None
     assert not (root / "identify").exists() and not (root / "tune").exists()
     assert not [p for p in root.iterdir() if ".tmp-" in p.name]
+
+
+def test_run_hands_simulates_signals_to_identify_without_parsing_them_again(tmp_path, monkeypatch):
+    """In one process the signals simulate wrote go to identify from memory (the same bits, tested in
+    test_mcapio.py and by the run-against-stage-commands test above); a stage command reads the file."""
+    import flexid.stages as stages
+
+    parsed = []
+    real = stages.read_blocks
+    monkeypatch.setattr(stages, "read_blocks", lambda src, topic: parsed.append(src.path.name) or real(src, topic))
+    worker = PlotWorker().start()
+    try:
+        ctx = _context(tmp_path, worker)
+        pipeline.run(ctx)
+        assert parsed == [] and ctx.run.staleness("evaluate", ctx.config) is None
+        stages.run_stage(ctx, "identify")  # a stage on its own: from the file
+    finally:
+        worker.abort()
+    assert parsed == ["signals.mcap"]

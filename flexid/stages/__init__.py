@@ -22,7 +22,14 @@ from flexid.progress import Progress, progress
 from flexid.settings import Config
 from flexid.store.artifacts import RunFolder, StageOutput, sha256_bytes, stage_output
 from flexid.store.documents import validate_document
-from flexid.store.mcap import McapArtifact, McapSource
+from flexid.store.mcap import (
+    BLOCK_SUFFIX,
+    McapArtifact,
+    McapSource,
+    read_blocks,
+    signals_as_read,
+    write_signals,
+)
 
 #: file formats a stage can draw its figures in (``--plot-format``)
 PLOT_FORMATS = ("png", "svg", "pdf")
@@ -78,6 +85,8 @@ class StageContext:
     defer_commits: bool = False
     #: stage -> (its StageOutput, the function that commits it), for a stage whose figures are still drawn
     pending: dict = field(default_factory=dict)
+    #: ``flexid run``: (stage, artifact, topic) -> the signals a stage wrote, as the next stage would read them
+    written: dict = field(default_factory=dict)
 
     def plots(self, module: str) -> PlotCalls:
         """The figure functions of ``flexid.plots.<module>``; with a plot worker they draw in its process.
@@ -128,6 +137,28 @@ class StageContext:
     def source(self, stage: str, key: str) -> McapSource:
         """An upstream MCAP artifact with the command that recreates it."""
         return McapSource(self._read_path(stage, key), self.run.command(stage), shown=self.run.path(stage, key))
+
+    def write_signals(self, artifact: McapArtifact, stage: str, key: str, topic: str, name: str,
+                      columns: dict, sample_time: float, **options) -> None:
+        """:func:`flexid.store.mcap.write_signals` into ``stage``'s artifact ``key``.
+
+        In ``flexid run`` (:attr:`defer_commits`) the columns are also kept as
+        :meth:`read_signals` would read them back, for the next stage of the same process.
+        """
+        write_signals(artifact, topic, name, columns, sample_time, **options)
+        if self.defer_commits:
+            kept = signals_as_read(columns, sample_time)
+            if kept is not None:
+                self.written[(stage, key, topic)] = kept
+
+    def read_signals(self, stage: str, key: str, topic: str) -> dict:
+        """The per-sample signals on ``topic`` of ``stage``'s artifact ``key`` (:func:`flexid.store.mcap.read_blocks`).
+
+        Taken from memory when this process wrote them (``flexid run``): the same arrays, without
+        parsing 137 686 JSON messages again (0.24 s on the paper config).
+        """
+        kept = self.written.pop((stage, key, topic), None)
+        return kept if kept is not None else read_blocks(self.source(stage, key), topic + BLOCK_SUFFIX)
 
     def read_json(self, stage: str, key: str) -> dict:
         """An upstream JSON artifact, checked against :data:`flexid.store.documents.DOCUMENTS`.

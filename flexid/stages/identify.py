@@ -38,7 +38,7 @@ from flexid.ident.workflow import (
     sweep,
 )
 from flexid.stages import StageContext
-from flexid.store.mcap import read_blocks, sample_time_ns, write_signals
+from flexid.store.mcap import sample_time_ns, write_signals
 
 STAGE = "identify"
 PARAMETER_SNAPSHOTS = 1000
@@ -204,7 +204,7 @@ def run(ctx: StageContext) -> None:
     signals_path = ctx.run.path("simulate", "signals")
     summary_path = ctx.run.path("simulate", "summary")
     source = ctx.source("simulate", "signals")
-    signals = read_blocks(source, "/signals/blocks")
+    signals = ctx.read_signals("simulate", "signals", "/signals")
     for name in (cfg.input, cfg.output):
         if name not in signals:
             have = ", ".join(k for k in signals if k != "sample_time")
@@ -218,7 +218,7 @@ def run(ctx: StageContext) -> None:
         if not vsrc.path.is_file():
             raise vsrc.fail("missing: identify.validation is 'experiment' but simulate did not write the validation "
                             "experiment (set simulate.validation)")
-        vsig = read_blocks(vsrc, "/signals/blocks")
+        vsig = ctx.read_signals("simulate", "validation", "/signals")
         validation = (vsig[cfg.input], vsig[cfg.output])
         inputs.append(val_path)
     try:

@@ -26,7 +26,6 @@ from flexid.plant.excitation import (
     generate_excitation,
 )
 from flexid.stages import StageContext
-from flexid.store.mcap import write_signals
 
 STAGE = "simulate"
 SPECTRUM_MODES = 6  # natural frequencies drawn on the spectrum plot
@@ -146,15 +145,15 @@ def run(ctx: StageContext) -> None:
             bar.update()
             with open(out.artifact("signals"), "wb") as f:
                 m = ctx.mcap(f, STAGE)
-                write_signals(m, "/signals", "Signals", columns, dt,
-                              doc="one FD sample: t s, torque N m, hub_angle rad, tip_displacement m, tip_deflection m")
+                ctx.write_signals(m, STAGE, "signals", "/signals", "Signals", columns, dt,
+                                  doc="one FD sample: t s, torque N m, hub_angle rad, tip_displacement m, tip_deflection m")
                 m.finish()
             if val_columns is not None:
                 with open(out.artifact("validation"), "wb") as f:
                     m = ctx.mcap(f, STAGE)
-                    write_signals(m, "/signals", "Signals", val_columns, dt,
-                                  doc="validation experiment, one FD sample: t s, torque N m, hub_angle rad, "
-                                      "tip_displacement m, tip_deflection m")
+                    ctx.write_signals(m, STAGE, "validation", "/signals", "Signals", val_columns, dt,
+                                      doc="validation experiment, one FD sample: t s, torque N m, hub_angle rad, "
+                                          "tip_displacement m, tip_deflection m")
                     m.finish()
             bar.update()
             out.write_json("summary", summary)

@@ -341,6 +341,26 @@ def write_signals(
     artifact.write_samples(topic, sample_model(name, fields, doc, units), columns, dt_ns, first_index)
 
 
+def signals_as_read(columns: Mapping[str, np.ndarray], sample_time: float) -> dict | None:
+    """What :func:`read_blocks` returns from a file :func:`write_signals` wrote from ``columns``.
+
+    Float arrays (copies) with every non-finite value nan (the file's JSON null), and
+    ``sample_time`` from the whole nanoseconds of the log times, so that ``flexid run`` can hand
+    a stage's signals to the next stage without parsing the file again (the same bits:
+    :func:`encode_rows` writes each float64's shortest round-trip repr). ``None`` for fewer
+    than two samples, whose file the reader refuses (no sample time).
+    """
+    out = {}
+    for key, value in columns.items():
+        a = np.array(value, dtype=float)
+        a[~np.isfinite(a)] = np.nan
+        out[key] = a
+    if not out or min(a.size for a in out.values()) < 2:
+        return None
+    out["sample_time"] = sample_time_ns(sample_time) / 1e9
+    return out
+
+
 # --------------------------------------------------------------------------- reading
 
 
