@@ -23,6 +23,8 @@ from flexid.plots.worker import PlotProcessDied
 from flexid.threads import single_threaded_blas
 
 DEFAULT_RUNS_DIR = Path("runs")
+#: the options that print a command's help
+HELP_OPTIONS = ("-h", "--help")
 
 app = typer.Typer(
     name="flexid",
@@ -37,6 +39,7 @@ app = typer.Typer(
         "names the file, the key and the command to run first); 1 internal error; 130 interrupted. See README.md and docs/."
     ),
     no_args_is_help=True,
+    context_settings={"help_option_names": list(HELP_OPTIONS)},
     add_completion=True,
     pretty_exceptions_enable=False,
 )
@@ -376,10 +379,10 @@ def _start_plot_processes_early(argv: list[str]) -> None:
 
     Typer's parsing imports pydantic and click (~0.12 s); started before it, the first plot
     process imports matplotlib while this one parses, imports numpy and computes
-    (docs/performance.md). Not for ``--help``; a command line typer then refuses leaves
+    (docs/performance.md). Not for ``--help``/``-h``; a command line typer then refuses leaves
     them unused, and :func:`main` kills them.
     """
-    if not argv or argv[0] not in _FIGURE_COMMANDS or "--help" in argv[1:]:
+    if not argv or argv[0] not in _FIGURE_COMMANDS or any(a in HELP_OPTIONS for a in argv[1:]):
         return
     from flexid.plots.worker import PlotWorker, configured_processes, fork_available
 

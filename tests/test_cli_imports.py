@@ -99,3 +99,18 @@ def test_the_sweep_help_shows_the_grid_syntax_whole():
     out = subprocess.run([sys.executable, "-m", "flexid", "sweep", "--help"], capture_output=True, text=True,
                          env={**os.environ, "COLUMNS": "200"}, timeout=60).stdout
     assert "{dotted.key: [values]}" in out
+
+
+@pytest.mark.parametrize("argv", [["-h"], ["simulate", "-h"], ["run", "-h"]])
+def test_dash_h_prints_the_help_like_dash_dash_help(argv):
+    import os
+    import subprocess
+    import sys
+
+    def out(args):
+        p = subprocess.run([sys.executable, "-m", "flexid", *args], capture_output=True, text=True, timeout=60,
+                           env={**os.environ, "COLUMNS": "120"})
+        return p.returncode, p.stdout
+
+    assert out(argv) == out([a if a != "-h" else "--help" for a in argv])
+    assert out(argv)[0] == 0 and "Usage:" in out(argv)[1]

@@ -416,7 +416,8 @@ def test_a_figure_command_has_its_plot_processes_before_typer_parses(command, st
     assert left == []
 
 
-@pytest.mark.parametrize("argv", [("simulate", "c.yaml", "--help"), ("runs",), ("export", "c.yaml"), ("--version",), ()])
+@pytest.mark.parametrize("argv", [("simulate", "c.yaml", "--help"), ("run", "-h"), ("runs",), ("export", "c.yaml"),
+                                  ("--version",), ()])
 def test_no_early_plot_processes_for_help_or_commands_without_figures(argv):
     seen, left = _early(*argv)
     assert seen == [[]] and left == []
