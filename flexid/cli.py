@@ -398,7 +398,8 @@ def main() -> None:
     for name in ("SIGTERM", "SIGHUP"):  # not one the command was started with ignored (nohup ignores SIGHUP)
         if signal.getsignal(getattr(signal, name)) is not signal.SIG_IGN:
             signal.signal(getattr(signal, name), _terminate)
-    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # not if started with Ctrl-C ignored (nohup, &)
+    sigint = signal.getsignal(signal.SIGINT)
+    if sigint is signal.default_int_handler or interrupts.is_early_handler(sigint):  # not if started with it ignored (&)
         signal.signal(signal.SIGINT, _terminate)
     sys.unraisablehook = interrupts.unraisable_hook(sys.unraisablehook)  # a stop fired in a __del__: not printed
     escaped = False
@@ -420,7 +421,7 @@ def main() -> None:
             _EARLY_WORKER.pop().abort()
     # typer exits 130 silently on a Ctrl-C before the command's body; a stop may also escape the body
     if code == 130 and not _REPORTED and (escaped or interrupts.requested() is not None):
-        typer.echo("interrupted: " + ("before the command started; nothing was changed" if not _STARTED else
+        typer.echo("interrupted: " + (interrupts.BEFORE_START if not _STARTED else
                                       interrupts.AFTER_LAST_COMMIT), err=True)
     for name in ("SIGINT", "SIGTERM", "SIGHUP"):  # ignored, not just quiet: teardown would restore the defaults
         signal.signal(getattr(signal, name), signal.SIG_IGN)

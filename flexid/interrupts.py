@@ -26,6 +26,8 @@ _requested: list[int] = []
 
 #: what the CLI says when a stop took effect after the command's last commit
 AFTER_LAST_COMMIT = "the stop took effect after the last commit; what ran is committed"
+#: what the CLI says when a stop came before the command's body began
+BEFORE_START = "before the command started; nothing was changed"
 
 
 def not_committed(what: str) -> str:
@@ -97,3 +99,29 @@ def unraisable_hook(fallback):
         fallback(unraisable)
 
     return hook
+
+
+def _stop_now(signum, frame) -> None:
+    request(signum)
+    raise KeyboardInterrupt
+
+
+def handle_stops_early() -> None:
+    """Unwind on SIGINT, SIGTERM and SIGHUP from the first line of the command (``flexid.__main__``).
+
+    Until :func:`flexid.cli.main` installs its own handler (after typer and the CLI are imported,
+    ~50–90 ms), a stop is recorded and raised as ``KeyboardInterrupt``, which the entry point
+    turns into exit 130 and an "interrupted:" line, instead of Python's traceback (Ctrl-C) or
+    silent death (SIGTERM, SIGHUP). A signal the command was started with ignored (``nohup``,
+    a background job's Ctrl-C) stays ignored.
+    """
+    for sig in STOP_SIGNALS:
+        current = signal.getsignal(sig)
+        if current is signal.SIG_IGN or (sig == signal.SIGINT and current is not signal.default_int_handler):
+            continue
+        signal.signal(sig, _stop_now)
+
+
+def is_early_handler(handler) -> bool:
+    """Whether ``handler`` is the one :func:`handle_stops_early` installed."""
+    return handler is _stop_now

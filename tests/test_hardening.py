@@ -681,3 +681,39 @@ def test_8_a_stop_raised_where_python_can_only_print_it_is_not_printed(monkeypat
     Dies(KeyboardInterrupt())
     gc.collect()
     assert capsys.readouterr().err == ""
+
+
+#: delivers ``STOP`` to this process while flexid.cli (typer, click) is being imported
+STOP_WHILE_IMPORTING = """
+import importlib.abc, os, signal, sys
+
+
+class StopOnTyper(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path, target=None):
+        if name == "typer":
+            sys.meta_path.remove(self)
+            os.kill(os.getpid(), getattr(signal, os.environ["STOP"]))
+        return None
+
+
+sys.meta_path.insert(0, StopOnTyper())
+sys.argv = ["flexid", *sys.argv[1:]]
+from flexid.__main__ import main
+
+main()
+"""
+
+
+@pytest.mark.parametrize("stop", ["SIGINT", "SIGTERM", "SIGHUP"])
+def test_8_a_stop_while_the_cli_is_imported_exits_130_with_one_line(tmp_path, stop):
+    """The first ~50-90 ms, before cli.main() has installed its handler: Ctrl-C gave Python's traceback
+    out of `import typer`, SIGTERM and SIGHUP killed the process without a word."""
+    (tmp_path / "hard.yaml").write_text(SMALL)
+    (tmp_path / "probe.py").write_text(STOP_WHILE_IMPORTING)
+    proc = subprocess.run([sys.executable, "probe.py", "simulate", "hard.yaml", "--runs-dir", "out"], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=60,
+                          env={**os.environ, "PYTHONPATH": str(REPO), "STOP": stop})
+    assert proc.returncode == 130, (proc.returncode, proc.stderr)
+    assert "Traceback" not in proc.stderr
+    assert proc.stderr.strip() == "interrupted: before the command started; nothing was changed"
+    assert not (tmp_path / "out").exists()
