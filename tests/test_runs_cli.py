@@ -7,6 +7,7 @@ import re
 import shutil
 import sys
 import tomllib
+from contextlib import contextmanager
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -20,6 +21,25 @@ STAGE_COLUMNS = ("simulate", "identify", "tune", "evaluate", "export")
 
 def _json(path):
     return json.loads(path.read_text())
+
+
+@contextmanager
+def _lock_held(runs_dir: Path, name: str):
+    """Another process holding run ``name``'s lock (flexid's own RunFolder.lock) for the ``with`` body."""
+    import subprocess
+
+    holder = subprocess.Popen(
+        [sys.executable, "-c",
+         "import sys; from pathlib import Path; from flexid.store.artifacts import RunFolder\n"
+         f"f = RunFolder(Path({str(runs_dir)!r}), {name!r}, Path({name + '.yaml'!r}))\n"
+         "with f.lock():\n    print('locked', flush=True); sys.stdin.read()"],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        yield holder
+    finally:
+        holder.stdin.close()
+        holder.wait(timeout=30)
 
 
 def _rows(stdout: str) -> dict[str, dict[str, str]]:
@@ -254,53 +274,30 @@ def test_runs_has_no_feasible_column_without_constraints(small_run):
 def test_a_new_run_folder_during_its_first_stage_is_listed_as_running(tmp_path):
     """The first stage of a new run: only the lock and ``.simulate.tmp-*`` exist, no stage folder yet;
     ``flexid runs`` lists the run (simulate running), as ``flexid show`` does, not "no run folders"."""
-    import subprocess
-
     root = tmp_path / "runs" / "fresh"
     (root / ".simulate.tmp-0a1b2c3d").mkdir(parents=True)
-    holder = subprocess.Popen(
-        [sys.executable, "-c",
-         "import sys; from pathlib import Path; from flexid.store.artifacts import RunFolder\n"
-         f"f = RunFolder(Path({str(tmp_path / 'runs')!r}), 'fresh', Path('fresh.yaml'))\n"
-         "with f.lock():\n    print('locked', flush=True); sys.stdin.read()"],
-        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=ROOT)
-    try:
-        assert holder.stdout.readline().strip() == "locked"
+    with _lock_held(tmp_path / "runs", "fresh"):
         proc = flexid_cli("runs", "--runs-dir", "runs", cwd=tmp_path)
         assert proc.returncode == 0, proc.stderr
         row = _rows(proc.stdout).get("fresh")
         assert row is not None, proc.stdout
         assert [row[s] for s in STAGE_COLUMNS] == ["running", "missing", "missing", "missing", "missing"]
-    finally:
-        holder.stdin.close()
-        holder.wait(timeout=30)
     # the holder is gone: the same leftover is an interrupted first stage
     assert _rows(flexid_cli("runs", "--runs-dir", "runs", cwd=tmp_path).stdout)["fresh"]["simulate"] == "failed"
 
 
 def test_a_stage_being_written_under_a_live_lock_is_running_not_failed(small_run, tmp_path):
     """A child process holds the run lock (flexid's own RunFolder.lock) while tune's temporary folder exists."""
-    import subprocess
 
     run = small_run.copy(tmp_path)
     (run.root / ".tune.tmp-0a1b2c3d").mkdir()  # the folder a running tune builds beside tune/
-    holder = subprocess.Popen(
-        [sys.executable, "-c",
-         "import sys, time; from pathlib import Path; from flexid.store.artifacts import RunFolder\n"
-         f"f = RunFolder(Path({str(run.runs_dir)!r}), 'small', Path('small.yaml'))\n"
-         "with f.lock():\n    print('locked', flush=True); sys.stdin.read()"],
-        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=ROOT)
-    try:
-        assert holder.stdout.readline().strip() == "locked"
+    with _lock_held(run.runs_dir, "small") as holder:
         proc = flexid_cli("runs", "--runs-dir", run.runs_dir.name, cwd=run.cwd)
         assert proc.returncode == 0, proc.stderr
         assert _rows(proc.stdout)["small"]["tune"] == "running"
         assert f"small/tune: running: PID {holder.pid}" in proc.stdout and "small/tune: failed" not in proc.stdout
         show = flexid_cli("show", run.config.name, cwd=run.cwd).stdout
         assert re.search(rf"^  tune\s+running \(PID {holder.pid}\b", show, re.M), show
-    finally:
-        holder.stdin.close()
-        holder.wait(timeout=30)
     # the holder is gone: the same leftovers are an interrupted run again
     proc = flexid_cli("runs", "--runs-dir", run.runs_dir.name, cwd=run.cwd)
     assert _rows(proc.stdout)["small"]["tune"] == "failed"
