@@ -71,18 +71,17 @@ def held():
 
 
 def caused_by_stop(exc: BaseException) -> bool:
-    """Whether ``exc`` came out of a requested stop: one was requested and a ``KeyboardInterrupt``
-    is in its chain of causes (Python 3.11 wraps what ``__set_name__`` raises in ``RuntimeError``,
-    so the handler firing while pydantic builds a class surfaces as that)."""
-    if not _requested:
-        return False
-    seen: set[int] = set()
-    while exc is not None and id(exc) not in seen:
-        if isinstance(exc, KeyboardInterrupt):
-            return True
-        seen.add(id(exc))
-        exc = exc.__cause__ or exc.__context__
-    return False
+    """Whether ``exc`` is to be reported as the requested stop: a stop was requested before it surfaced.
+
+    Python and libraries do not always let the handler's ``KeyboardInterrupt`` through as itself:
+    Python 3.11 wraps what ``__set_name__`` raises in ``RuntimeError`` (the handler firing while
+    pydantic builds a class), and a stop inside the import system has surfaced as
+    ``TypeError: expected a message argument`` from an exception it was building, with no
+    ``KeyboardInterrupt`` left in the chain (a SIGHUP during ``import scipy``, seen once in CI). The
+    user asked to stop, and whatever broke on the way is a consequence, so every error after a
+    stop request counts as the stop; without one, an error is an error.
+    """
+    return bool(_requested)
 
 
 def unraisable_hook(fallback):

@@ -639,6 +639,28 @@ def test_8_a_stop_that_a_library_wraps_in_another_error_is_an_interruption(monke
     assert err.startswith("interrupted:") and "internal error" not in err and "Traceback" not in err, err
 
 
+def test_8_a_stop_the_import_system_turned_into_an_unrelated_error_is_an_interruption(monkeypatch, capsys):
+    """Seen once in CI (test_8_sighup_unwinds_like_sigterm): a SIGHUP while scipy imported its optional
+    ``_distributor_init_local`` surfaced as ``TypeError: expected a message argument`` with no
+    KeyboardInterrupt in the chain, and the command said "internal error" and exited 1."""
+    import flexid.cli as cli
+    from flexid import interrupts
+
+    monkeypatch.setattr(interrupts, "_requested", [])
+    monkeypatch.setattr(cli, "_STARTED", [])
+    monkeypatch.setattr(cli, "_REPORTED", [])
+
+    def body():
+        interrupts.request(signal.SIGHUP)  # what the handler did before its exception was lost
+        raise TypeError("expected a message argument")
+
+    with pytest.raises(typer.Exit) as exit_:
+        cli._guarded(body)
+    assert exit_.value.exit_code == 130
+    err = capsys.readouterr().err
+    assert err.startswith("interrupted:") and "internal error" not in err and "Traceback" not in err, err
+
+
 def test_8_an_unexpected_error_without_a_stop_is_still_an_internal_error(monkeypatch, capsys):
     import flexid.cli as cli
     from flexid import interrupts
