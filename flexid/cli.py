@@ -131,19 +131,24 @@ def _locked(ctx, wait: float, body) -> None:
             raise
 
 
+def _interrupted(note: str) -> typer.Exit:
+    """Say ``interrupted: note`` (once per command) and return the exit to raise (130)."""
+    _REPORTED.append(True)
+    typer.echo(f"interrupted: {note}", err=True)
+    return typer.Exit(130)
+
+
 def _guarded(fn, *args) -> None:
     """Run ``fn``; user errors become a message and exit 2, anything else exit 1."""
     _STARTED.append(True)
+    running = interrupts.not_committed("the stage that was running")
     try:
         fn(*args)
     except UserError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(exc.exit_code) from None
     except KeyboardInterrupt as exc:
-        note = getattr(exc, "stage_note", None) or interrupts.not_committed("the stage that was running")
-        _REPORTED.append(True)
-        typer.echo(f"interrupted: {note}", err=True)
-        raise typer.Exit(130) from None
+        raise _interrupted(getattr(exc, "stage_note", None) or running) from None
     except typer.Exit:
         raise
     except PlotProcessDied as exc:  # killed from outside (OOM killer, kill -9): not a bug in flexid
@@ -154,18 +159,14 @@ def _guarded(fn, *args) -> None:
         where = f": {exc.filename}" if exc.filename else ""
         typer.echo(f"error: {exc.strerror or exc}{where}", err=True)
         raise typer.Exit(2) from None
-    except Exception as exc:
-        if interrupts.caused_by_stop(exc):  # a library turned the stop into another error (pydantic, Python 3.11)
-            _REPORTED.append(True)
-            typer.echo(f"interrupted: {interrupts.not_committed('the stage that was running')}", err=True)
-            raise typer.Exit(130) from None
+    except Exception:
+        if interrupts.requested() is not None:  # the stop, turned into another error on its way (flexid/interrupts.py)
+            raise _interrupted(running) from None
         typer.echo("internal error (a bug in flexid; please report it with this traceback):", err=True)
         traceback.print_exc(file=sys.stderr)
         raise typer.Exit(1) from None
     if interrupts.requested() is not None:  # a stop a library swallowed, after the last check: not a success
-        _REPORTED.append(True)
-        typer.echo(f"interrupted: {interrupts.AFTER_LAST_COMMIT}", err=True)
-        raise typer.Exit(130)
+        raise _interrupted(interrupts.AFTER_LAST_COMMIT)
 
 
 def _stage_command(stage: str, summary: str):
@@ -392,6 +393,12 @@ def _start_plot_processes_early(argv: list[str]) -> None:
             _EARLY_WORKER.append(PlotWorker(processes=configured_processes(), modules=modules).start())
 
 
+def _kill_early_workers() -> None:
+    """Kill the plot processes :func:`_start_plot_processes_early` started that no command took."""
+    while _EARLY_WORKER:
+        _EARLY_WORKER.pop().abort()
+
+
 def main() -> None:
     single_threaded_blas()  # before numpy is imported (flexid/threads.py)
     defer_numpy_extras()  # before scipy is imported (flexid/deferred.py)
@@ -412,13 +419,11 @@ def main() -> None:
             code = exc.code
         finally:
             _ENDED.append(True)  # from here a late signal is recorded, not raised: no traceback on the way out
-            while _EARLY_WORKER:  # typer refused the command line, or a signal came before the command began
-                _EARLY_WORKER.pop().abort()
+            _kill_early_workers()  # typer refused the command line, or a signal came before the command began
     except KeyboardInterrupt:  # a signal after the command had ended (or was already ending), or before it began
         code, escaped = 130, True
         _ENDED.append(True)
-        while _EARLY_WORKER:
-            _EARLY_WORKER.pop().abort()
+        _kill_early_workers()
     # typer exits 130 silently on a Ctrl-C before the command's body; a stop may also escape the body
     if code == 130 and not _REPORTED and (escaped or interrupts.requested() is not None):
         typer.echo("interrupted: " + (interrupts.BEFORE_START if not _STARTED else

@@ -10,8 +10,8 @@ stage starts, :meth:`flexid.stages.StageContext.output` before a stage commits, 
 it reports success. An interrupt can be delayed by a library, never lost.
 
 :func:`held` keeps the stop signals back for the few statements that must not be split (a fork
-and the line that takes the forked process); :func:`caused_by_stop` and :func:`unraisable_hook`
-recognise a stop that Python or a library turned into something else.
+and the line that takes the forked process); after a :func:`requested` stop every error counts as
+the stop, and :func:`unraisable_hook` silences the one Python can only print.
 """
 
 from __future__ import annotations
@@ -41,7 +41,16 @@ def request(signum: int) -> None:
 
 
 def requested() -> int | None:
-    """The first signal that asked the command to stop, or ``None``."""
+    """The first signal that asked the command to stop, or ``None``.
+
+    Once a stop is requested, every error that surfaces is reported as the stop (exit 130): Python
+    and libraries do not always let the handler's ``KeyboardInterrupt`` through as itself. Python
+    3.11 wraps what ``__set_name__`` raises in ``RuntimeError`` (the handler firing while pydantic
+    builds a class), and a stop inside the import system has surfaced as ``TypeError: expected a
+    message argument`` with no ``KeyboardInterrupt`` left in the chain (a SIGHUP during
+    ``import scipy``, seen once in CI). The user asked to stop, and whatever broke on the way is a
+    consequence; without a request, an error is an error.
+    """
     return _requested[0] if _requested else None
 
 
@@ -68,20 +77,6 @@ def held():
         yield
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, previous)
-
-
-def caused_by_stop(exc: BaseException) -> bool:
-    """Whether ``exc`` is to be reported as the requested stop: a stop was requested before it surfaced.
-
-    Python and libraries do not always let the handler's ``KeyboardInterrupt`` through as itself:
-    Python 3.11 wraps what ``__set_name__`` raises in ``RuntimeError`` (the handler firing while
-    pydantic builds a class), and a stop inside the import system has surfaced as
-    ``TypeError: expected a message argument`` from an exception it was building, with no
-    ``KeyboardInterrupt`` left in the chain (a SIGHUP during ``import scipy``, seen once in CI). The
-    user asked to stop, and whatever broke on the way is a consequence, so every error after a
-    stop request counts as the stop; without one, an error is an error.
-    """
-    return bool(_requested)
 
 
 def unraisable_hook(fallback):

@@ -609,17 +609,25 @@ def test_8_a_command_started_with_hangups_ignored_ignores_them(tmp_path):
     assert (tmp_path / "out" / "hard" / "simulate" / "manifest.json").is_file()
 
 
-def test_8_a_stop_that_a_library_wraps_in_another_error_is_an_interruption(monkeypatch, capsys):
-    """Measured: 2 of 40 Ctrl-Cs sent to ``flexid simulate`` 0.1-0.75 s after its start ended in exit 1,
-    "internal error (a bug in flexid …)" and a traceback: the handler had fired in pydantic's
-    ``__set_name__`` while a settings class was created, and Python 3.11 wraps what that raises in
-    ``RuntimeError``. A failure caused by a requested stop is reported as the stop (exit 130)."""
+def _guarded_exit(monkeypatch, capsys, body) -> tuple[int, str]:
+    """Exit code and stderr of ``cli._guarded(body)``, with no stop requested and no command started before."""
     import flexid.cli as cli
     from flexid import interrupts
 
     monkeypatch.setattr(interrupts, "_requested", [])
     monkeypatch.setattr(cli, "_STARTED", [])
     monkeypatch.setattr(cli, "_REPORTED", [])
+    with pytest.raises(typer.Exit) as exit_:
+        cli._guarded(body)
+    return exit_.value.exit_code, capsys.readouterr().err
+
+
+def test_8_a_stop_that_a_library_wraps_in_another_error_is_an_interruption(monkeypatch, capsys):
+    """Measured: 2 of 40 Ctrl-Cs sent to ``flexid simulate`` 0.1-0.75 s after its start ended in exit 1,
+    "internal error (a bug in flexid …)" and a traceback: the handler had fired in pydantic's
+    ``__set_name__`` while a settings class was created, and Python 3.11 wraps what that raises in
+    ``RuntimeError``. A failure caused by a requested stop is reported as the stop (exit 130)."""
+    from flexid import interrupts
 
     class Field:
         def __set_name__(self, owner, name):
@@ -632,10 +640,8 @@ def test_8_a_stop_that_a_library_wraps_in_another_error_is_an_interruption(monke
         except KeyboardInterrupt:  # Python 3.12+ lets it through: wrap it as 3.11 does
             raise RuntimeError("Error calling __set_name__") from KeyboardInterrupt()
 
-    with pytest.raises(typer.Exit) as exit_:
-        cli._guarded(body)
-    assert exit_.value.exit_code == 130
-    err = capsys.readouterr().err
+    code, err = _guarded_exit(monkeypatch, capsys, body)
+    assert code == 130
     assert err.startswith("interrupted:") and "internal error" not in err and "Traceback" not in err, err
 
 
@@ -643,38 +649,24 @@ def test_8_a_stop_the_import_system_turned_into_an_unrelated_error_is_an_interru
     """Seen once in CI (test_8_sighup_unwinds_like_sigterm): a SIGHUP while scipy imported its optional
     ``_distributor_init_local`` surfaced as ``TypeError: expected a message argument`` with no
     KeyboardInterrupt in the chain, and the command said "internal error" and exited 1."""
-    import flexid.cli as cli
     from flexid import interrupts
-
-    monkeypatch.setattr(interrupts, "_requested", [])
-    monkeypatch.setattr(cli, "_STARTED", [])
-    monkeypatch.setattr(cli, "_REPORTED", [])
 
     def body():
         interrupts.request(signal.SIGHUP)  # what the handler did before its exception was lost
         raise TypeError("expected a message argument")
 
-    with pytest.raises(typer.Exit) as exit_:
-        cli._guarded(body)
-    assert exit_.value.exit_code == 130
-    err = capsys.readouterr().err
+    code, err = _guarded_exit(monkeypatch, capsys, body)
+    assert code == 130
     assert err.startswith("interrupted:") and "internal error" not in err and "Traceback" not in err, err
 
 
 def test_8_an_unexpected_error_without_a_stop_is_still_an_internal_error(monkeypatch, capsys):
-    import flexid.cli as cli
-    from flexid import interrupts
-
-    monkeypatch.setattr(interrupts, "_requested", [])
-    monkeypatch.setattr(cli, "_STARTED", [])
-
     def body():
         raise RuntimeError("a bug") from KeyboardInterrupt()  # a KeyboardInterrupt no signal sent
 
-    with pytest.raises(typer.Exit) as exit_:
-        cli._guarded(body)
-    assert exit_.value.exit_code == 1
-    assert "internal error" in capsys.readouterr().err
+    code, err = _guarded_exit(monkeypatch, capsys, body)
+    assert code == 1
+    assert "internal error" in err
 
 
 def test_8_a_stop_raised_where_python_can_only_print_it_is_not_printed(monkeypatch, capsys):

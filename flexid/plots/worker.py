@@ -34,9 +34,6 @@ from flexid import interrupts
 #: the environment variable that turns the plot processes off ("0") or sets how many there are ("1", "2", …)
 ENV_SWITCH = "FLEXID_PLOT_PROCESS"
 
-#: signals the dispatcher thread never receives (the main thread handles them)
-DISPATCHER_BLOCKED_SIGNALS = interrupts.STOP_SIGNALS
-
 #: modules the worker imports before its first job
 WARM_MODULES = ("matplotlib.figure", "matplotlib.backends.backend_agg")
 
@@ -337,7 +334,7 @@ class PlotWorker:
         # Ctrl-C, SIGTERM and SIGHUP go to the main thread only: there they interrupt a wait at
         # once, and the commit's brief signal block (StageOutput._swap) holds for the whole process
         if hasattr(signal, "pthread_sigmask"):
-            signal.pthread_sigmask(signal.SIG_BLOCK, DISPATCHER_BLOCKED_SIGNALS)
+            signal.pthread_sigmask(signal.SIG_BLOCK, interrupts.STOP_SIGNALS)
         closing = False
         lanes = list(self._lanes)
         try:

@@ -60,7 +60,7 @@ def run_stage(ctx: "StageContext", stage: str) -> None:
             exc.stage_note = interrupts.not_committed(stage)  # type: ignore[attr-defined]
         raise
     except Exception as exc:
-        if not interrupts.caused_by_stop(exc):
+        if interrupts.requested() is None:
             raise
         stop = KeyboardInterrupt()  # a stop a library wrapped: reported as the stop, with what was committed
         stop.stage_note = interrupts.not_committed(stage)  # type: ignore[attr-defined]
