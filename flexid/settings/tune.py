@@ -12,6 +12,7 @@ from typing import Literal, Optional
 from pydantic import Field, create_model, field_validator, model_validator
 
 from flexid.control.cost import COSTS
+from flexid.control.shaping import ShaperSettings
 from flexid.optim import OPTIMIZERS
 from flexid.settings.base import Section
 
@@ -120,6 +121,8 @@ class TuneBase(Section):
     variants: Variants = Field(default_factory=Variants)
     settling_band: float = Field(0.02, gt=0, lt=1, description="settling band of the settling_time constraint, fraction of the final value")
     on_bound: Literal["warn", "error"] = Field("warn", description="a tuned gain on a bound: warn, or error (exit 2)")
+    shaper: Optional[ShaperSettings] = Field(
+        None, description="input shaper on the reference of the loop (feedforward path), tuned in place (docs/shaping.md); unset: none")
     step_points: int = Field(
         2000, ge=10, le=100_000,
         description="largest number of samples of each stored step response in history.mcap (/step), evenly picked",
@@ -136,7 +139,7 @@ class TuneBase(Section):
     def paper_path(self) -> bool:
         """Eq. 24 tuned on the model alone by the step cost (the exact evaluator of 0.1)."""
         return (self.controller == "pid" and self.plants == ["model"] and not self.constraints.limits()
-                and not self.notch.enabled
+                and not self.notch.enabled and self.shaper is None
                 and (self.load_disturbance.weight == 0.0 or self.load_disturbance.amplitude == 0.0))
 
     @field_validator("plants")
