@@ -173,7 +173,7 @@ def _summarise(runs, poles, dc, margins, r0, cfg, Ts, cost_kind, fd: bool, y_sca
 
 def evaluate_controllers(*, a, b, nk: int, Ts: float, N: float, controller: str, gains: dict, r: np.ndarray,
                          d: np.ndarray, cfg, cost_kind: str, u_scale: float, y_scale: float, fd=None,
-                         progress=None, notch: Notch | None = None, on_plant=None) -> tuple[dict, dict]:
+                         progress=None, notch: Notch | None = None, on_plant=None, shaper=None) -> tuple[dict, dict]:
     """Every optimiser's controller on every plant of ``evaluate.plants``: both runs and their summary.
 
     Parameters
@@ -202,6 +202,10 @@ def evaluate_controllers(*, a, b, nk: int, Ts: float, N: float, controller: str,
         plants in ``evaluate.plants`` order), with that plant's ``{opt: summary}`` and
         ``{(opt, plant): runs}``; the stage queues a plant's figures from it while the next
         plant is simulated.
+    shaper : GridShaper, optional
+        The input shaper on the reference (tune.shaper, docs/shaping.md): then ``controllers[opt][plant]``
+        is the shaped loop with the unshaped one under ``unshaped``, both with ``residual_tip_deflection``
+        on the FD beam, and the runs gain an ``unshaped`` step record.
 
     Returns
     -------
@@ -233,6 +237,10 @@ def evaluate_controllers(*, a, b, nk: int, Ts: float, N: float, controller: str,
                                                                  G_fd)
             summaries[(opt, plant)] = _summarise(runs, poles, dc, mg, r0, cfg, Ts, cost_kind, plant == "fd", y_scale)
             records[(opt, plant)] = runs
+            if shaper is not None:
+                summaries[(opt, plant)], records[(opt, plant)] = _shaped_pair(
+                    runs, summaries[(opt, plant)], shaper, (poles, dc, mg, r0, cfg, Ts, cost_kind), plant == "fd",
+                    y_scale, hold if plant == "fd" else 1)
             if progress is not None:
                 progress.update()
         if on_plant is not None:
@@ -245,10 +253,28 @@ def evaluate_controllers(*, a, b, nk: int, Ts: float, N: float, controller: str,
     return controllers, signals
 
 
+def _shaped_pair(runs, unshaped: dict, shaper, args, fd: bool, y_scale: float, hold: int) -> tuple[dict, dict]:
+    """The shaped loop's summary (its runs by superposition) with the unshaped one under ``unshaped``."""
+    from flexid.control.shaped_loops import pair_residuals, shape_runs
+
+    poles, dc, mg, r0, cfg, Ts, cost_kind = args
+    shaped_runs = shape_runs(runs, shaper, r0, hold)
+    shaped = _summarise(shaped_runs, poles, dc, mg, r0, cfg, Ts, cost_kind, fd, y_scale)
+    if fd:
+        rs, ru, start = pair_residuals(shaped_runs["step"], runs["step"], shaped["settling_time"], unshaped["settling_time"])
+        shaped["residual_tip_deflection"], unshaped["residual_tip_deflection"] = rs, ru
+        shaped["residual_from"] = unshaped["residual_from"] = start
+    shaped["unshaped"] = unshaped
+    return shaped, {**shaped_runs, "unshaped": runs["step"]}
+
+
 def robustness_table(*, beam, variants, hold: int, Ts: float, N: float, controller: str, gains: dict, r: np.ndarray,
                      u_scale: float, y_scale: float, settling_band: float, rise_limits,
-                     notch: Notch | None = None) -> tuple[list, dict]:
+                     notch: Notch | None = None, shaper=None) -> tuple[list, dict]:
     """Every optimiser's controller on every FD variant (``report.json`` ``robustness``, docs/contract.md §3).
+
+    With ``shaper`` (tune.shaper) the entries are the shaped loop's, the unshaped loop's under ``unshaped``,
+    both with ``residual_tip_deflection`` (docs/shaping.md).
 
     Returns the entries (``optimizer``, ``damping_ratio``, ``payload_mass``, ``stable``,
     ``overshoot_percent``, ``settling_time``, ``peak_torque`` N m, ``peak_tip_deflection`` m,
@@ -287,4 +313,34 @@ def robustness_table(*, beam, variants, hold: int, Ts: float, N: float, controll
                 "sensitivity_peak": ms,
             })
             curves[(opt, z, m)] = (resp.t, resp.tip_displacement)
+            if shaper is not None:
+                entries[-1], curves[(opt, z, m)] = _shaped_variant(entries[-1], resp, shaper, hold, r0, settling_band,
+                                                                   rise_limits)
     return entries, curves
+
+
+def _shaped_variant(entry: dict, resp, shaper, hold: int, r0: float, settling_band: float, rise_limits):
+    """A robustness entry of the shaped loop (by superposition), the unshaped one under ``unshaped``."""
+    from flexid.control.shaped_loops import pair_residuals, shape_runs
+
+    fine = resp.tip_deflection_fine if hold > 1 else resp.tip_deflection
+    t_fine = resp.t_fine if hold > 1 else resp.t
+    step = {"t": resp.t, "y": resp.y, "torque": resp.torque, "tip_displacement": resp.tip_displacement,
+            "t_fine": t_fine, "tip_deflection_fine": fine}
+    shaped = shape_runs({"step": step, "disturbed": step}, shaper, r0, hold)["step"]
+    stable = entry["stable"]
+    dc = resp.dc_gain if stable and np.isfinite(resp.dc_gain) else 1.0
+    info = step_info(resp.t, shaped["y"], final_value=dc * r0, reference=r0, settling_band=settling_band,
+                     rise_limits=tuple(rise_limits))
+    out = {**entry,
+           "overshoot_percent": info.overshoot_percent if stable else float("nan"),
+           "settling_time": info.settling_time if stable else float("inf"),
+           "settled": bool(stable and info.settled),
+           "peak_torque": effort(shaped["torque"])["peak"],
+           "peak_tip_deflection": effort(shaped["tip_deflection_fine"])["peak"]}
+    rs, ru, start = pair_residuals(shaped, step, out["settling_time"], entry["settling_time"])
+    out["residual_tip_deflection"], out["residual_from"] = rs, start
+    out["unshaped"] = {k: entry[k] for k in ("overshoot_percent", "settling_time", "settled", "peak_torque",
+                                             "peak_tip_deflection")}
+    out["unshaped"]["residual_tip_deflection"] = ru
+    return out, (resp.t, shaped["tip_displacement"])

@@ -16,10 +16,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flexid.control.shaping import GridShaper
+from flexid.control.shaping import (
+    SHAPERS,
+    GridShaper,
+    design_shaper,
+    insensitivity_band,
+    residual_vibration,
+)
 
 __all__ = ["ResidualMetrics", "residual_metrics", "rigid_tip_motion", "open_loop_manoeuvre",
-           "closed_loop_residual"]
+           "closed_loop_residual", "analytic_curves", "measured_ratio_curve", "RATIOS"]
+
+#: ratios of the true to the design frequency of the robustness curves
+RATIOS = np.linspace(0.5, 1.5, 1001)
 
 
 @dataclass(frozen=True)
@@ -133,3 +142,42 @@ def open_loop_manoeuvre(fd_models: dict, torque: np.ndarray, shaper: GridShaper,
 def closed_loop_residual(t_fine, deflection_fine, start: float) -> float:
     """The largest |tip deflection| (m) of a closed-loop record from ``start`` (s) on (nan if none)."""
     return residual_metrics(t_fine, deflection_fine, start).residual_tip_deflection
+
+
+def analytic_curves(kinds, freqs, zetas, tolerance: float, time_step: float, timing: str,
+                    ratios: np.ndarray = RATIOS, level: float = 0.05) -> dict:
+    """Sensitivity curves (S1) against the ratio of the true to the design frequency, and their ±bands.
+
+    ``"configured"``: the configured shaper (every kind convolved, on the grid ``time_step``) at each
+    design mode, all modes' true frequencies scaled by the ratio, and the largest over the modes;
+    ``kind`` (each registered one): that kind alone at the first design mode, continuous times.
+    Each entry ``{"V": …, "band": (low, high)}`` (``band`` where V ≤ ``level``, ratios).
+    """
+    out: dict = {"ratios": ratios, "level": level, "kinds": {}}
+    grid = design_shaper(kinds, freqs, zetas, tolerance).on_grid(time_step, timing)
+    per_mode = [residual_vibration_of(grid, ratios * f, z) for f, z in zip(freqs, zetas)]
+    worst = np.max(per_mode, axis=0)
+    out["configured"] = {"per_mode": per_mode, "V": worst, "band": insensitivity_band(ratios, worst, level)}
+    for kind in SHAPERS.names():
+        s = design_shaper([kind], [freqs[0]], [zetas[0]], tolerance)
+        v = s.sensitivity(ratios)
+        out["kinds"][kind] = {"V": v, "band": insensitivity_band(ratios, v, level), "duration": s.duration}
+    return out
+
+
+def residual_vibration_of(grid: GridShaper, frequency_hz, zeta) -> np.ndarray:
+    """(S1) of a grid shaper's impulses at ``frequency_hz`` (Hz, any shape)."""
+    return residual_vibration(grid.times, grid.amplitudes, frequency_hz, zeta)
+
+
+def measured_ratio_curve(fd_model, torque: np.ndarray, settings, freqs, zetas, time_step: float,
+                         ratios) -> np.ndarray:
+    """Measured open-loop residual (shaped / unshaped) on ``fd_model`` with the shaper designed at
+    ``f_i / ratio`` for every ratio (the classic experiment: the true frequency is ``ratio`` × the design's)."""
+    out = []
+    for r in ratios:
+        g = design_shaper(settings.kinds, [f / r for f in freqs], zetas, settings.tolerance).on_grid(time_step,
+                                                                                                    settings.timing)
+        res = open_loop_manoeuvre({"fd": fd_model}, torque, g, fd_model.time_step)
+        out.append(res["fd"]["ratio"])
+    return np.array(out)

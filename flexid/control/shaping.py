@@ -30,7 +30,8 @@ from flexid.registry import Registry
 from flexid.schema import Section
 
 __all__ = ["SHAPERS", "ShaperKind", "register_shaper", "Shaper", "GridShaper", "ShaperSettings",
-           "design_shaper", "residual_vibration", "insensitivity_band", "shaper_modes"]
+           "design_shaper", "residual_vibration", "insensitivity_band", "shaper_modes", "build_shaper",
+           "grid_shaper_from_dict"]
 
 
 @dataclass(frozen=True)
@@ -290,6 +291,17 @@ class GridShaper:
             "design_amplitudes": [float(a) for a in self.design.amplitudes],
             "grid_residuals": self.residuals(),
         }
+
+
+def grid_shaper_from_dict(doc: dict) -> GridShaper:
+    """The inverse of :meth:`GridShaper.as_dict` (``KeyError``/``TypeError``/``ValueError`` on a malformed one)."""
+    modes = tuple((str(m["kind"]), float(m["frequency_hz"]), float(m["damping_ratio"])) for m in doc["modes"])
+    design = Shaper(np.asarray(doc["design_times"], dtype=float), np.asarray(doc["design_amplitudes"], dtype=float), modes)
+    samples = np.asarray(doc["samples"], dtype=np.int64)
+    amps = np.asarray(doc["amplitudes"], dtype=float)
+    if samples.ndim != 1 or samples.shape != amps.shape or samples.size == 0 or (samples < 0).any():
+        raise ValueError("shaper: samples and amplitudes must be equal-length lists, samples ≥ 0")
+    return GridShaper(samples, amps, float(doc["time_step"]), design)
 
 
 def _grid(idx, amps, time_step, design) -> GridShaper:

@@ -18,7 +18,7 @@ from typing import Callable
 
 import numpy as np
 
-from flexid.control.loops import closed_loop_poles, step_response_at
+from flexid.control.loops import closed_loop_poles, step_response, step_response_at
 from flexid.control.pid import Notch, PIDStructure, check_filter_coefficient
 from flexid.control.robust import (
     CONSTRAINTS,
@@ -28,6 +28,7 @@ from flexid.control.robust import (
     fd_plant,
     model_plant,
 )
+from flexid.control.shaped_loops import ShapedCost
 from flexid.control.step_cost import StepCost
 from flexid.errors import ConfigError, DataError
 from flexid.optim import OPTIMIZERS, OptimResult
@@ -104,6 +105,22 @@ def design_notch(cfg, modes, Ts: float) -> Notch:
     return Notch(f, float(cfg.zeta_zero), float(cfg.zeta_pole), float(Ts))
 
 
+def tune_shaper(cfg, modes, Ts: float, K: int):
+    """The shaper of ``tune.shaper`` on the controller grid (a :class:`~flexid.control.shaping.GridShaper`), or None.
+
+    ``ConfigError`` naming the key for a mode the model lacks, a frequency at or above Nyquist, or
+    impulses that do not fit the horizon.
+    """
+    if cfg.shaper is None:
+        return None
+    from flexid.control.shaping import build_shaper
+
+    try:
+        return build_shaper(cfg.shaper, modes, Ts, "tune.shaper", horizon_samples=K)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+
+
 def rank_to_cost(v: np.ndarray) -> np.ndarray:
     """The cost ``J`` of a ranked value ``J/(1 + J)`` (feasible); ``nan`` for an infeasible one (≥ 1)."""
     v = np.asarray(v, dtype=float)
@@ -170,6 +187,7 @@ def tune_controller(plant: dict, cfg, seed: int, *, normalization: dict | None =
     if K < 2:
         raise ConfigError(f"tune.horizon: {cfg.horizon:g} s is shorter than two samples of the model ({Ts:g} s)")
     notch = design_notch(cfg.notch, plant.get("modes"), Ts) if cfg.notch.enabled else None
+    shaper = tune_shaper(cfg, plant.get("modes"), Ts, K)
     structure = PIDStructure.named(cfg.controller, N, Ts, notch)
     names = structure.gain_names
     lo = np.array([getattr(cfg.bounds, g)[0] for g in names], dtype=float)
@@ -184,8 +202,10 @@ def tune_controller(plant: dict, cfg, seed: int, *, normalization: dict | None =
         if paper:
             return StepCost(a, b, N, Ts, K, cfg.reference, cfg.cost, nk)
         ld = cfg.load_disturbance
-        return RobustCost(plants, structure, K, cfg.reference, cfg.cost, load_amplitude=ld.amplitude,
-                          load_weight=ld.weight, constraints=limits, settling_band=cfg.settling_band)
+        kw = dict(load_amplitude=ld.amplitude, load_weight=ld.weight, constraints=limits, settling_band=cfg.settling_band)
+        if shaper is not None:  # the shaper on the reference (docs/shaping.md)
+            return ShapedCost(plants, structure, K, cfg.reference, cfg.cost, shaper=shaper, **kw)
+        return RobustCost(plants, structure, K, cfg.reference, cfg.cost, **kw)
 
     runs: dict[str, OptimResult] = {}
     walls: dict[str, float] = {}
@@ -243,6 +263,11 @@ def tune_controller(plant: dict, cfg, seed: int, *, normalization: dict | None =
         key = x.tobytes()
         if key not in cache:
             w = x[3] if structure.two_dof else 1.0
+            if shaper is not None:  # every sample, superposed by the shaper, then picked
+                out = step_response(a, b, x[0], x[1], x[2], N, Ts, K, cfg.reference, nk, structure=structure,
+                                    setpoint_weight=w)
+                cache[key] = (shaper.apply(out.y)[::stride], shaper.apply(out.u)[::stride])
+                return cache[key]
             out = step_response_at(a, b, x[0], x[1], x[2], N, Ts, stride, count, cfg.reference, nk,
                                    structure=structure, setpoint_weight=w)
             cache[key] = (out.y, out.u)
@@ -285,6 +310,8 @@ def tune_controller(plant: dict, cfg, seed: int, *, normalization: dict | None =
             "(V: total relative violation, S: total excess of the spectral radius over 1; docs/tuning.md)"
         ),
     }
+    if shaper is not None:
+        result["shaper"] = shaper.as_dict()
     if not paper:
         result["plants"] = [{"name": p.name, "damping_ratio": p.damping_ratio, "payload_mass": p.payload_mass}
                             for p in plants]

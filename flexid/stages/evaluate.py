@@ -19,8 +19,9 @@ import numpy as np
 
 from flexid.control.evaluation import evaluate_controllers, robustness_table
 from flexid.control.pid import CONTROLLERS, Notch
+from flexid.control.shaping import grid_shaper_from_dict
 from flexid.control.tuning import BeamSource, fd_hold, fd_variants
-from flexid.errors import DataError, UpstreamError
+from flexid.errors import ConfigError, DataError, UpstreamError
 from flexid.optim import OPTIMIZERS
 from flexid.plant.excitation import repeating_sequence
 from flexid.stages import StageContext
@@ -42,6 +43,123 @@ def _field(doc: dict, key: str, path, command: str):
 
 def _thin(n: int, most: int) -> int:
     return max(1, -(-n // most))
+
+
+def _open_loop(cfg, model: dict, beam, Ts: float, hold: int | None) -> dict:
+    """``evaluate.open_loop``: the manoeuvre on the FD beam and every FD variant, unshaped and shaped,
+    and the robustness curves (analytic, and measured on the nominal beam and the variants)."""
+    import dataclasses
+
+    from flexid.control import open_loop as ol_core
+    from flexid.control.shaping import build_shaper, shaper_modes
+    from flexid.plant.beam import build_fd_model
+    from flexid.plant.excitation import excitation_problems, generate_excitation
+
+    ol, key = cfg.open_loop, "evaluate.open_loop.shaper"
+    if beam is None or hold is None:
+        raise ConfigError("evaluate.open_loop: needs the simulated FD beam (simulate/summary.json) at a whole number "
+                          "of FD steps per controller sample")
+    dt = beam.time_step
+    n = int(round(ol.duration / dt))
+    for field, msg in excitation_problems(ol.torque, dt, ol.duration):
+        raise ConfigError(f"evaluate.open_loop.torque.{field}: {msg}")
+    try:
+        shaper = build_shaper(ol.shaper, model.get("modes"), Ts, key, horizon_samples=n // hold)
+        freqs, zetas = shaper_modes(ol.shaper, model.get("modes"), key)
+    except ValueError as exc:
+        raise ConfigError(f"{exc} (evaluate.open_loop.duration: {ol.duration:g} s)" if "horizon" in str(exc) else str(exc)) from None
+    torque = generate_excitation(ol.torque, n, dt, np.random.default_rng(np.random.SeedSequence(0)))
+
+    def fd(z, m):
+        return build_fd_model(dataclasses.replace(beam.props, payload_mass=float(m)), beam.sections, dt, float(z))
+
+    models = {"fd": fd(beam.damping_ratio, beam.props.payload_mass)}
+    for z, m in fd_variants(beam, cfg.variants):
+        models[f"fd:damping_ratio={z:g},payload_mass={m:g}"] = fd(z, m)
+    plants = ol_core.open_loop_manoeuvre(models, torque, shaper, dt)
+    records = plants.pop("_records")
+    for name, entry in plants.items():
+        f1 = float(models[name].natural_frequencies_hz[0])
+        entry.update({"first_mode_hz": f1, "frequency_ratio": f1 / freqs[0]})
+    analytic = ol_core.analytic_curves(ol.shaper.kinds, freqs, zetas, ol.shaper.tolerance, Ts, ol.shaper.timing)
+    ratios = np.round(np.linspace(0.5, 1.5, 11), 12)
+    measured = ol_core.measured_ratio_curve(models["fd"], torque, ol.shaper, freqs, zetas, Ts, ratios)
+    return {"plants": plants, "shaper": shaper, "records": records, "analytic": analytic,
+            "measured": (ratios, measured), "torque": torque, "time_step": dt}
+
+
+def _band(b) -> list:
+    return [from_json_float(b[0]), from_json_float(b[1])]
+
+
+def _shaping_entries(shaper, shaping) -> dict:
+    """report.json's shaping keys (docs/shaping.md); none when neither shaper is configured."""
+    out: dict = {}
+    if shaper is None and shaping is None:
+        return out
+    out["shaper"] = (shaper if shaper is not None else shaping["shaper"]).as_dict()
+    if shaping is not None:
+        a = shaping["analytic"]
+        ratios, measured = shaping["measured"]
+        out["open_loop"] = shaping["plants"]
+        out["open_loop_shaper"] = shaping["shaper"].as_dict()
+        out["shaper_robustness"] = {
+            "level": a["level"],
+            "band": _band(a["configured"]["band"]),
+            "kinds": {k: {"band": _band(v["band"]), "duration": v["duration"]} for k, v in a["kinds"].items()},
+            "measured": {"ratios": ratios.tolist(), "residual_ratio": measured.tolist()},
+            "definition": "band: frequency ratios (true/design) around 1 where the residual vibration (S1) is ≤ level; "
+                          "configured shaper: the largest over its design modes, all scaled by the ratio; kinds: "
+                          "each kind alone at the first design mode; measured: open-loop residual shaped/unshaped "
+                          "on the nominal FD beam with the shaper designed at f/ratio",
+        }
+    return out
+
+
+def _shaping_figures(ctx, out, shaper, shaping, signals, controllers) -> list[str]:
+    """Queue the shaping figures (flexid.plots.shaping); their file names."""
+    plots = ctx.plots("shaping")
+    names = []
+    if shaping is not None:
+        variants = {n: (e["frequency_ratio"], e["ratio"]) for n, e in shaping["plants"].items()}
+        plots.robustness_curves(out.plot("shaper_robustness.png"), shaping["analytic"], shaping["measured"], variants,
+                                "Residual vibration vs true/design frequency: analytic (S1) and measured (FD beams)")
+        plots.open_loop(out.plot("open_loop.png"), shaping["records"], shaping["plants"],
+                        "Open-loop manoeuvre: tip deflection unshaped and shaped")
+        names += ["shaper_robustness.png", "open_loop.png"]
+    if shaper is not None:
+        curves = {opt: (runs["unshaped"]["t_fine"], runs["unshaped"]["tip_deflection_fine"],
+                        runs["step"]["tip_deflection_fine"]) for (opt, plant), runs in signals.items() if plant == "fd"}
+        if curves:
+            plots.closed_loop(out.plot("shaped_loops.png"), curves, "Closed loop on the FD beam: tip deflection "
+                              "without and with the shaper on the reference")
+            names.append("shaped_loops.png")
+    return names
+
+
+def _echo_shaping(ctx, controllers: dict, robustness: list, shaping, shaper) -> None:
+    if shaping is not None:
+        for name, e in shaping["plants"].items():
+            ctx.echo(f"evaluate: open loop on {name}: residual tip deflection {e['unshaped']['residual_tip_deflection'] * 1e3:.4g} mm "
+                     f"unshaped, {e['shaped']['residual_tip_deflection'] * 1e3:.4g} mm shaped ({100 * e['ratio']:.3g} %)")
+        a = shaping["analytic"]
+        for kind, v in [("configured", a["configured"]), *a["kinds"].items()]:
+            lo, hi = v["band"]
+            ctx.echo(f"evaluate: shaper {kind}: residual ≤ {100 * a['level']:g} % for true/design frequency "
+                     f"{lo:.3f}–{hi:.3f} (−{100 * (1 - lo):.1f} %/+{100 * (hi - 1):.1f} %)")
+    if shaper is None:
+        return
+    for opt, per in controllers.items():
+        c = per.get("fd")
+        if isinstance(c, dict) and "unshaped" in c:
+            u = c["unshaped"]
+            ctx.echo(f"evaluate: {opt.upper():3s} on fd    shaped: residual tip deflection "
+                     f"{_mm(c.get('residual_tip_deflection'))} (unshaped {_mm(u.get('residual_tip_deflection'))}), "
+                     f"overshoot {c['overshoot_percent']:.3g} % (unshaped {u['overshoot_percent']:.3g} %)")
+
+
+def _mm(v) -> str:
+    return "–" if v is None or not np.isfinite(v) else f"{v * 1e3:.4g} mm"
 
 
 def run(ctx: StageContext) -> None:
@@ -76,6 +194,7 @@ def run(ctx: StageContext) -> None:
         nd = result.get("notch")
         notch = Notch(float(nd["frequency_hz"]), float(nd["zeta_zero"]), float(nd["zeta_pole"]), Ts) if nd else None
         gains = {o: tuple(float(result[o][g]) for g in gain_names) for o in optimizers}
+        shaper = grid_shaper_from_dict(result["shaper"]) if result.get("shaper") is not None else None
 
     t = np.arange(K) * Ts
     r = np.full(K, r0)
@@ -83,7 +202,7 @@ def run(ctx: StageContext) -> None:
     d = repeating_sequence(t, dcfg.times, dcfg.values, start=dcfg.start, gain=dcfg.gain)
 
     fd_ss = hold = fd_dt = beam = None
-    if "fd" in cfg.plants or cfg.variants.damping_ratio or cfg.variants.payload_mass:
+    if "fd" in cfg.plants or cfg.variants.damping_ratio or cfg.variants.payload_mass or cfg.open_loop is not None:
         with ctx.parsing("simulate", "summary"):
             beam = BeamSource.from_summary(summary)
         fd_dt = beam.time_step
@@ -115,7 +234,7 @@ def run(ctx: StageContext) -> None:
             runs_by_plant, signals = evaluate_controllers(
                 a=a, b=b, nk=nk, Ts=Ts, N=N, controller=controller, gains=gains, r=r, d=d, cfg=cfg, cost_kind=cost_kind,
                 u_scale=u_scale, y_scale=y_scale, fd=(fd_ss, hold, fd_dt) if "fd" in cfg.plants else None, progress=bar,
-                notch=notch, on_plant=model_figure)
+                notch=notch, on_plant=model_figure, shaper=shaper)
         controllers = {
             opt: {"gains": runs_by_plant[opt].pop("gains"), "tuned_cost": from_json_float(result[opt].get("cost")),
                   **runs_by_plant[opt]}
@@ -126,7 +245,8 @@ def run(ctx: StageContext) -> None:
             robustness, robust_curves = robustness_table(
                 beam=beam, variants=fd_variants(beam, cfg.variants), hold=hold, Ts=Ts, N=N, controller=controller,
                 gains=gains, r=r, u_scale=u_scale, y_scale=y_scale, settling_band=cfg.settling_band,
-                rise_limits=cfg.rise_limits, notch=notch)
+                rise_limits=cfg.rise_limits, notch=notch, shaper=shaper)
+        shaping = _open_loop(cfg, model, beam, Ts, hold) if cfg.open_loop is not None else None
 
         report = {
             "controllers": controllers,
@@ -149,6 +269,7 @@ def run(ctx: StageContext) -> None:
             "disturbance": {**dcfg.model_dump(mode="json"), "peak": float(np.max(np.abs(d))) if d.size else 0.0,
                             "peak_torque": float(u_scale * np.max(np.abs(d))) if d.size else 0.0},
             "robustness": robustness,
+            **_shaping_entries(shaper, shaping),
             "settling_band": cfg.settling_band,
             "rise_limits": list(cfg.rise_limits),
             "units": {
@@ -184,6 +305,7 @@ def run(ctx: StageContext) -> None:
             defl = {k: (signals[k]["step"]["t_fine"], signals[k]["step"]["tip_deflection_fine"]) for k in fd_keys}
             plots.fd_responses(out.plot("fd_responses.png"), tip, defl, r0 * y_scale, "The tuned PIDs on the FD beam", diverging)
             figures.append("fd_responses.png")
+        figures += _shaping_figures(ctx, out, shaper, shaping, signals, controllers)
         if robust_curves:
             plots.variant_responses(out.plot("fd_variants.png"), robust_curves, r0 * y_scale,
                                     "FD step responses across the beam variants")
@@ -195,7 +317,7 @@ def run(ctx: StageContext) -> None:
                 for label, run_ in runs.items():
                     cols = {
                         "t": run_["t"][::stride],
-                        "reference": r[::stride],
+                        "reference": (r if shaper is None or label == "unshaped" else r0 * shaper.step_levels(K))[::stride],
                         "output": run_["y"][::stride],
                         "control": run_["u"][::stride],
                         "torque": run_["torque"][::stride],
@@ -231,6 +353,7 @@ def run(ctx: StageContext) -> None:
         if result[opt].get("feasible") is False:
             ctx.echo(f"evaluate: {opt.upper():3s} is INFEASIBLE: tune found no candidate meeting every constraint; "
                      f"this is the least-violating one")
+    _echo_shaping(ctx, controllers, robustness, shaping, shaper)
     for e in robustness:
         ctx.echo(f"evaluate: {e['optimizer'].upper():3s} on FD ζ={e['damping_ratio']:g}, payload {e['payload_mass']:g} kg: "
                  + (f"stable, overshoot {e['overshoot_percent']:.3g} %, settling {e['settling_time']:.3g} s, "

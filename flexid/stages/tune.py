@@ -207,7 +207,10 @@ def run(ctx: StageContext) -> None:
 
     ctx.echo(f"tune: order-{plant['order']} ARX model, Ts = {Ts:g} s, horizon {K} samples, cost {cfg.cost}, "
              f"controller {cfg.controller}" + ("" if cfg.paper_path else f", {len(result['plants'])} tuning plants")
-             + (f", notch at {result['notch']['frequency_hz']:.4g} Hz" if result.get("notch") else ""))
+             + (f", notch at {result['notch']['frequency_hz']:.4g} Hz" if result.get("notch") else "")
+             + (f", shaper {'×'.join(m['kind'].upper() for m in result['shaper']['modes'])} "
+                f"({len(result['shaper']['samples'])} impulses over {result['shaper']['duration']:.4g} s)"
+                if result.get("shaper") else ""))
     for name, res in results.items():
         e = result[name]
         gains = " ".join(f"{g}={e[g]:.6g}" for g in names)

@@ -1,0 +1,84 @@
+"""The shaper in the loop's reference path (docs/shaping.md): the tuning evaluator with the shaped
+reference, and the shaped loops of the evaluate stage, both by superposition.
+
+Every loop here is linear and time-invariant and starts from rest, and the shaper only acts on the
+reference: the response to the shaped step ``r_k = R Σ_{n_i ≤ k} A_i`` is the same combination of
+delayed unit-step responses, ``y_k = Σ_i A_i y^{step}_{k − n_i}`` (and the same for the control
+signal, the torque and every beam output; at the FD step a controller sample's delay is ``hold``
+FD steps). So shaping costs a few vector additions per impulse, not a second simulation, and the
+feedback path (PID, notch: stability, Ms, margins) is the unshaped loop's. The error and the cost
+are those of the commanded step ``R − y``: the shaper's delay counts in the cost and the settling
+time, as the controller's own lag does.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from flexid.control.open_loop import closed_loop_residual
+from flexid.control.robust import RobustCost
+from flexid.control.shaping import GridShaper
+
+__all__ = ["ShapedCost", "shape_runs", "pair_residuals"]
+
+
+class ShapedCost(RobustCost):
+    """:class:`~flexid.control.robust.RobustCost` with ``shaper`` on the reference of every loop.
+
+    The step scenario's ``y`` and ``u`` are the unshaped ones superposed by the shaper (module
+    docstring); the load scenario (``r = 0``) is unchanged.
+    """
+
+    def __init__(self, *args, shaper: GridShaper, **kwargs):
+        super().__init__(*args, **kwargs)
+        if abs(shaper.time_step - self.Ts) > 1e-12 * self.Ts:
+            raise ValueError(f"the shaper's grid {shaper.time_step:g} s is not the loop's sample time {self.Ts:g} s")
+        self.shaper = shaper
+
+    def simulate(self, G) -> dict:
+        out = super().simulate(G)
+        out["y_step"] = self.shaper.apply(out["y_step"])
+        out["u_step"] = self.shaper.apply(out["u_step"])
+        return out
+
+
+def _fine(shaper: GridShaper, hold: int) -> GridShaper:
+    return GridShaper(shaper.samples * int(hold), shaper.amplitudes, shaper.time_step / int(hold), shaper.design)
+
+
+def shape_runs(runs: dict, shaper: GridShaper, reference: float, hold: int = 1) -> dict:
+    """The evaluate stage's ``{"step", "disturbed"}`` records of one loop, with the shaper on the reference.
+
+    ``step``: every signal superposed (the ``*_fine`` signals on the FD grid, ``hold`` FD steps per
+    sample); ``disturbed`` = shaped step + (disturbed − step) (the disturbance's part is unshaped);
+    ``e = reference − y`` in both.
+    """
+    step = runs["step"]
+    fine = _fine(shaper, hold)
+    out_step = {}
+    for k, v in step.items():
+        if k in ("t", "t_fine"):
+            out_step[k] = v
+        elif k.endswith("_fine"):
+            out_step[k] = fine.apply(v)
+        else:
+            out_step[k] = shaper.apply(v)
+    out_step["e"] = reference - out_step["y"]
+    dist = runs["disturbed"]
+    out_dist = {k: (v if k in ("t", "t_fine") else out_step[k] + (dist[k] - step[k])) for k, v in dist.items()}
+    out_dist["e"] = reference - out_dist["y"]
+    return {"step": out_step, "disturbed": out_dist}
+
+
+def pair_residuals(shaped: dict, unshaped: dict, t_shaped: float, t_unshaped: float) -> tuple[float, float, float]:
+    """Largest |tip deflection| (m) of the shaped and the unshaped step response after both have settled.
+
+    The window is common to both, from the later of the two settling times ``t_shaped``,
+    ``t_unshaped`` (s; inf: never settled, then both residuals are nan). Returns the two residuals
+    and the window's start.
+    """
+    start = max(float(t_shaped), float(t_unshaped))
+    if not np.isfinite(start):
+        return float("nan"), float("nan"), start
+    return (closed_loop_residual(shaped["t_fine"], shaped["tip_deflection_fine"], start),
+            closed_loop_residual(unshaped["t_fine"], unshaped["tip_deflection_fine"], start), start)
