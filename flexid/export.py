@@ -14,7 +14,9 @@ Contents (normalised units, as the gains were tuned; ``u_scale``, ``y_scale`` co
                                         (b = 1 for the eq. 24 PID, the set-point weight for pid2dof;
                                         feasible = 1 when every tune.constraints limit held on every
                                         tuning plant, 0 for the least-violating infeasible candidate;
-                                        notch_num, notch_den with a notch on the measurement)
+                                        notch_num, notch_den with a notch on the measurement;
+                                        shaper_times (s), shaper_amplitudes, shaper_fir with
+                                        tune.shaper on the reference, docs/shaping.md)
 
 In MATLAB (System Identification and Control System toolboxes)::
 
@@ -25,6 +27,7 @@ In MATLAB (System Identification and Control System toolboxes)::
              'IFormula', 'ForwardEuler', 'DFormula', 'ForwardEuler');  % eq. 24, on the measurement
     Cr = c.b*c.Kp + c.Ki*S.Ts/(z - 1);                % pid2dof (eq. 24: Cr = Cy before the notch)
     if isfield(c, 'notch_num'), Cy = Cy * tf(c.notch_num, c.notch_den, S.Ts); end
+    if isfield(c, 'shaper_fir'), Cr = Cr * tf(c.shaper_fir, [1 zeros(1, numel(c.shaper_fir) - 1)], S.Ts); end
     T  = ss(Cr) * feedback(G, ss(Cy));                % y/r, u = Cr r - Cy y (docs/contract.md §4)
 
 ``model.npz`` holds the same arrays, the structs flattened to ``ga.Kp``, ``ga.Ki``, …. Both files
@@ -85,9 +88,22 @@ def export_contents(run: Run) -> dict[str, Any]:
             nf = c.notch_polynomials()
             if nf is not None:  # F(z) on the measurement, descending powers of z
                 out[name]["notch_num"], out[name]["notch_den"] = nf
+            out[name].update(_shaper_fields(result.get("shaper")))
         return out
 
     return run.parsed("tune", "result", build)
+
+
+def _shaper_fields(doc) -> dict[str, Any]:
+    """tune.shaper on the reference (docs/shaping.md): impulse times (s), amplitudes, and the FIR
+    ``H(z) = Σ A_i z^(−n_i)`` as coefficients of z⁰, z⁻¹, … (``shaper_fir``); nothing without a shaper."""
+    if not doc:
+        return {}
+    samples = np.asarray(doc["samples"], dtype=np.int64)
+    amps = np.asarray(doc["amplitudes"], dtype=float)
+    fir = np.zeros(int(samples[-1]) + 1)
+    np.add.at(fir, samples, amps)
+    return {"shaper_times": np.asarray(doc["times"], dtype=float), "shaper_amplitudes": amps, "shaper_fir": fir}
 
 
 def infeasible_notes(run: Run) -> list[str]:

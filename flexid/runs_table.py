@@ -249,4 +249,36 @@ def show_text(run: Run) -> str:
             out.append("")
             out.append(_table(["controller", "plant", "stable", "rise (s)", "overshoot (%)", "settling (s)",
                                f"step {evaluate_cost_name(report, run)}"], rows))
+    if report:
+        out += _shaping_lines(report)
     return "\n".join(out)
+
+
+def _shaping_lines(report: dict) -> list[str]:
+    """``flexid show``'s input-shaping lines (docs/shaping.md): the shaper, open-loop and closed-loop residuals (mm)."""
+    sh = report.get("shaper")
+    if not isinstance(sh, dict):
+        return []
+
+    def mm(v) -> str:
+        return "–" if not isinstance(v, (int, float)) else _fmt(1e3 * v)
+
+    kinds = " x ".join(str(m.get("kind", "?")).upper() for m in sh.get("modes") or [])
+    out = ["", f"shaper: {kinds}, {len(sh.get('samples') or [])} impulses over {_fmt(sh.get('duration'))} s"]
+    ol = report.get("open_loop")
+    if isinstance(ol, dict) and ol:
+        out.append(_table(["open loop", "residual unshaped (mm)", "residual shaped (mm)", "shaped/unshaped (%)"], [
+            [name, mm(e.get("unshaped", {}).get("residual_tip_deflection")), mm(e.get("shaped", {}).get("residual_tip_deflection")),
+             _fmt(100 * e["ratio"]) if isinstance(e.get("ratio"), (int, float)) else "–"]
+            for name, e in ol.items() if isinstance(e, dict)]))
+    rows = []
+    for name, entry in (report.get("controllers") or {}).items():
+        m = entry.get("fd") if isinstance(entry, dict) else None
+        if isinstance(m, dict) and isinstance(m.get("unshaped"), dict):
+            u = m["unshaped"]
+            rows.append([name, mm(u.get("residual_tip_deflection")), mm(m.get("residual_tip_deflection")),
+                         _fmt(u.get("overshoot_percent")), _fmt(m.get("overshoot_percent"))])
+    if rows:
+        out.append(_table(["controller on fd", "residual unshaped (mm)", "residual shaped (mm)", "overshoot unshaped (%)",
+                           "overshoot shaped (%)"], rows))
+    return out

@@ -20,6 +20,7 @@ from flexid.control.shaping import (
     design_shaper,
     insensitivity_band,
 )
+from tests.small_config import SMALL_REST, flexid_cli
 
 F = 13.25  # Hz: the recommended beam's first mode
 
@@ -248,7 +249,7 @@ def test_build_shaper_names_the_key_for_a_missing_mode():
 
 
 def test_build_shaper_refuses_a_frequency_above_nyquist():
-    with pytest.raises(ValueError, match=r"tune\.shaper\.frequencies_hz: 130 Hz .* Nyquist frequency 125 Hz"):
+    with pytest.raises(ValueError, match=r"tune\.shaper\.frequencies_hz: 130 Hz is not below the Nyquist frequency 125 Hz"):
         build_shaper(ShaperSettings(kinds=["zv"], frequencies_hz=[130.0]), MODES, 0.004, "tune.shaper")
 
 
@@ -261,3 +262,244 @@ def test_build_shaper_uses_the_identified_modes_sorted_by_frequency():
     modes = list(reversed(MODES))
     g = build_shaper(ShaperSettings(kinds=["zv", "zv"], modes=[1, 2]), modes, 2e-5, "tune.shaper")
     assert [m[1] for m in g.design.modes] == [13.25, 34.8]
+
+
+# -- the shaper in the loop, against a literal loop driven by the shaped reference ----------------------
+
+def _small_beam(zeta=0.02, payload=0.0):
+    from flexid.plant.beam import BeamProperties, build_fd_model
+
+    props = BeamProperties(length=0.9, flexural_rigidity=71e9 * 0.019008 * 0.0032004**3 / 12,
+                           mass_per_length=2710 * 0.019008 * 0.0032004, hub_inertia=5.8598e-4, payload_mass=payload)
+    return build_fd_model(props, 6, 2e-4, zeta)
+
+
+def test_shaped_cost_and_evaluate_match_a_literal_loop_with_the_shaped_reference():
+    """ShapedCost (tune) and evaluate_controllers(shaper=...) against tests/references.literal_fd_loop fed
+    with r_k = R Σ_{n_i ≤ k} A_i: eq. 24's PID written sample by sample around the ZOH beam."""
+    from references import literal_fd_loop, zoh_hold
+
+    from flexid.control.evaluation import evaluate_controllers
+    from flexid.control.pid import PIDStructure
+    from flexid.control.robust import fd_plant
+    from flexid.control.shaped_loops import ShapedCost
+    from flexid.settings.evaluate import EvaluateConfig
+
+    fd = _small_beam()
+    ss = fd.state_space()
+    hold, Ts, K = 5, 1e-3, 1500
+    kp, ki, kd, N, us, ys, R = 2.0, 0.8, 0.3, 10.0, 0.2, 0.7, 0.9
+    f1 = float(fd.natural_frequencies_hz[0])
+    shaper = design_shaper(["zvd", "zv"], [f1, float(fd.natural_frequencies_hz[1])], [0.02, 0.02]).on_grid(Ts, "split")
+    r = R * shaper.step_levels(K)
+    Ad, Bd = zoh_hold(ss.A, ss.B, hold)
+    ref = literal_fd_loop(Ad, Bd, ss.C, 1, kp, ki, kd, N, Ts, us, ys, r)
+    scale = np.max(np.abs(ref["y"]))
+    # tolerance: the literal loop sums in another order; the loop is stable (no growth of rounding),
+    # measured differences ~1e-13 relative
+    plant = fd_plant(ss, hold, us, ys, damping_ratio=0.02, payload_mass=0.0)
+    cost = ShapedCost([plant], PIDStructure(N, Ts), K, R, "itae", shaper=shaper)
+    sim = cost.simulate(np.array([[kp, ki, kd]]))
+    np.testing.assert_allclose(sim["y_step"][0, 0], ref["y"], atol=1e-9 * scale)
+    np.testing.assert_allclose(sim["u_step"][0, 0] * us, ref["torque"], atol=1e-9 * np.max(np.abs(ref["torque"])))
+    cfg = EvaluateConfig(plants=["fd"])
+    controllers, signals = evaluate_controllers(
+        a=np.array([-1.0]), b=np.array([1.0]), nk=1, Ts=Ts, N=N, controller="pid", gains={"ga": (kp, ki, kd)},
+        r=np.full(K, R), d=np.zeros(K), cfg=cfg, cost_kind="itae", u_scale=us, y_scale=ys, fd=(ss, hold, ss.dt),
+        shaper=shaper)
+    run = signals[("ga", "fd")]
+    np.testing.assert_allclose(run["step"]["y"], ref["y"], atol=1e-9 * scale)
+    np.testing.assert_allclose(run["step"]["tip_deflection"], ref["outputs"][:, 2],
+                               atol=1e-9 * np.max(np.abs(ref["outputs"][:, 2])))
+    c = controllers["ga"]["fd"]
+    assert c["unshaped"]["overshoot_percent"] >= c["overshoot_percent"]
+    # the error is the commanded step's, R − y: the shaper's delay counts in the cost
+    np.testing.assert_allclose(run["step"]["e"], R - ref["y"], atol=1e-9 * scale)
+
+
+def test_open_loop_residual_is_measured_after_the_shaped_manoeuvre_on_both():
+    from flexid.control.open_loop import open_loop_manoeuvre, rigid_tip_motion
+    from flexid.plant.excitation import bang_bang_torque
+
+    fd = _small_beam()
+    dt = fd.time_step
+    tau = bang_bang_torque(int(round(3.0 / dt)), dt, 0.3, 0.1, 0.275)
+    f = fd.natural_frequencies_hz
+    shaper = design_shaper(["zvd", "zv"], [f[0], f[1]], [0.02, 0.02]).on_grid(dt, "split")
+    res = open_loop_manoeuvre({"fd": fd}, tau, shaper, dt)["fd"]
+    end = (0.1 + 2 * 0.275) + shaper.duration
+    assert res["shaped"]["start"] == res["unshaped"]["start"] == pytest.approx(end, abs=2 * dt)
+    # independent check of the unshaped residual: the simulated deflection itself after that time
+    resp = fd.simulate(tau)
+    t = np.arange(tau.size) * dt
+    assert res["unshaped"]["residual_tip_deflection"] == np.max(np.abs(resp.tip_deflection[t >= res["shaped"]["start"] - 1e-12]))
+    # the tip's rigid-body part: the bang-bang's zero net impulse leaves it at rest, at L·θ of the moment balance
+    rigid = rigid_tip_motion(fd, tau)
+    assert np.ptp(rigid[t > 0.66]) < 1e-12 * np.max(np.abs(rigid))
+    assert res["ratio"] < 0.1  # two of six modes shaped: the rest is mostly the unshaped third (measured 4.5 %)
+
+
+# -- the recommended beam, shaper from the identified modes (end to end) -------------------------------
+
+@pytest.fixture(scope="module")
+def recommended_identified(tmp_path_factory):
+    """simulate + identify of configs/recommended.yaml (its beam and identified modes)."""
+    import json
+    from pathlib import Path
+
+    from small_config import flexid_cli
+
+    tmp = tmp_path_factory.mktemp("shaping_recommended")
+    src = Path(__file__).resolve().parent.parent / "configs" / "recommended.yaml"
+    (tmp / "recommended.yaml").write_text(src.read_text())
+    for stage in ("simulate", "identify"):
+        proc = flexid_cli(stage, "recommended.yaml", "--runs-dir", "runs", "--quiet", cwd=tmp, timeout=600)
+        assert proc.returncode == 0, proc.stderr
+    root = tmp / "runs" / "recommended"
+    return (json.loads((root / "simulate" / "summary.json").read_text()),
+            json.loads((root / "identify" / "model.json").read_text()))
+
+
+#: gains tuned by configs/recommended.yaml without a shaper (its DE, seed 1): a controller to shape
+RECOMMENDED_DE = (3.3061414260021276, 2.9257255767561348, 1.1749744549856862, 0.5103506650446528)
+
+
+@pytest.mark.slow
+def test_recommended_beam_shaped_from_identified_modes(recommended_identified):
+    from flexid.control.evaluation import robustness_table
+    from flexid.control.open_loop import open_loop_manoeuvre
+    from flexid.control.pid import Notch
+    from flexid.control.tuning import BeamSource
+    from flexid.plant.beam import build_fd_model
+    from flexid.plant.excitation import bang_bang_torque
+
+    summary, model = recommended_identified
+    beam = BeamSource.from_summary(summary)
+    Ts = float(model["sample_time"])
+    hold = int(round(Ts / beam.time_step))
+    shaper = build_shaper(ShaperSettings(kinds=["zvd", "zv", "zv"], modes=[1, 2, 3]), model["modes"], Ts, "tune.shaper")
+    assert shaper.duration <= 0.1 + 1e-12
+    # open loop on the simulated beam: the paper's manoeuvre, residual ≤ 1 % of the unshaped
+    fd = build_fd_model(beam.props, beam.sections, beam.time_step, beam.damping_ratio)
+    tau = bang_bang_torque(int(round(3.0 / beam.time_step)), beam.time_step, 0.3, 0.1, 0.275)
+    res = open_loop_manoeuvre({"fd": fd}, tau, shaper, beam.time_step)["fd"]
+    assert res["ratio"] <= 0.01, res
+    # closed loop on every FD variant: the recommended controller with and without the shaper
+    u_scale, y_scale = model["normalization"]["u_scale"], model["normalization"]["y_scale"]
+    freqs = sorted(m["frequency_hz"] for m in model["modes"])
+    notch = Notch(freqs[0], 0.05, 0.5, Ts)
+    variants = [(z, m) for z in (0.002, 0.01) for m in (0.0, 0.02)]
+    K = int(round(8.0 / Ts))
+    entries, _ = robustness_table(beam=beam, variants=variants, hold=hold, Ts=Ts, N=10.0, controller="pid2dof",
+                                  gains={"de": RECOMMENDED_DE}, r=np.ones(K), u_scale=u_scale, y_scale=y_scale,
+                                  settling_band=0.02, rise_limits=(0.1, 0.9), notch=notch, shaper=shaper)
+    assert len(entries) == 4
+    for e in entries:
+        u = e["unshaped"]
+        assert e["stable"] and np.isfinite(e["residual_tip_deflection"]), e
+        assert e["residual_tip_deflection"] < u["residual_tip_deflection"], e
+        assert e["overshoot_percent"] < u["overshoot_percent"], e
+
+
+# -- the stages: keys, artifacts, bad input --------------------------------------------------------------
+
+def _with(run, tune_extra: str = "", evaluate_extra: str = "", horizon: str | None = None):
+    """The small run's config with lines added under tune: and evaluate:."""
+    text = run.config.read_text()
+    if tune_extra:
+        text = text.replace("tune:\n", "tune:\n" + tune_extra, 1)
+    if evaluate_extra:
+        text = text.replace("evaluate:\n", "evaluate:\n" + evaluate_extra, 1)
+    if horizon is not None:
+        text = text.replace("horizon: 5.0", f"horizon: {horizon}")
+    run.config.write_text(text)
+    return run
+
+
+def _cli(run, *args):
+    return flexid_cli(*args, run.config.name, "--runs-dir", "runs", "--quiet", cwd=run.cwd, timeout=600)
+
+
+@pytest.mark.parametrize("extra, message", [
+    ("  shaper: {kinds: [zv], modes: [7]}\n", "tune.shaper.modes: mode 7 is not in model.json"),
+    ("  shaper: {kinds: [zv], frequencies_hz: [600.0]}\n",
+     "tune.shaper.frequencies_hz: 600 Hz is not below the Nyquist frequency 500 Hz"),
+    ("  shaper: {kinds: [zvd], frequencies_hz: [0.15]}\n", "tune.shaper: the shaper lasts"),
+    ("  shaper: {kinds: [ei], frequencies_hz: [13.0], tolerance: 1.0}\n", "tune.shaper.tolerance"),
+])
+def test_bad_shaper_exits_2_naming_the_key_and_keeps_the_tune_artifacts(small_run, tmp_path, extra, message):
+    run = _with(small_run.copy(tmp_path), tune_extra=extra)
+    before = (run.root / "tune" / "result.json").read_bytes()
+    proc = _cli(run, "tune")
+    assert proc.returncode == 2, proc.stderr
+    assert message in proc.stderr and "Traceback" not in proc.stderr
+    assert (run.root / "tune" / "result.json").read_bytes() == before
+
+
+def test_open_loop_shaper_that_does_not_fit_the_duration_exits_2(small_run, tmp_path):
+    run = _with(small_run.copy(tmp_path),
+                evaluate_extra="  open_loop: {duration: 0.5, shaper: {kinds: [zvd], frequencies_hz: [1.5]}}\n")
+    proc = _cli(run, "evaluate")
+    assert proc.returncode == 2, proc.stderr
+    assert "evaluate.open_loop.shaper: the shaper lasts" in proc.stderr and "Traceback" not in proc.stderr
+
+
+@pytest.fixture(scope="module")
+def shaped_small_run(tmp_path_factory):
+    """The small run with tune.shaper and evaluate.open_loop on the beam's first two modes, tuned and evaluated."""
+    import shutil
+
+    from tests.small_config import small_config
+
+    tmp = tmp_path_factory.mktemp("shaped_small")
+    rest = SMALL_REST.replace("tune:\n", "tune:\n  controller: pid2dof\n"
+                              "  shaper: {kinds: [zvd, zv], frequencies_hz: [13.0, 40.0], damping: 0.02}\n", 1)
+    rest = rest.replace("evaluate:\n", "evaluate:\n  variants: {payload_mass: [0.0, 0.01]}\n  open_loop:\n"
+                        "    duration: 2.0\n    shaper: {kinds: [zvd, zv], frequencies_hz: [13.0, 40.0], damping: 0.02}\n", 1)
+    (tmp / "small.yaml").write_text(small_config("small", 5, rest))
+    proc = flexid_cli("run", "small.yaml", "--runs-dir", "runs", "--quiet", cwd=tmp, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    yield tmp
+    shutil.rmtree(tmp, ignore_errors=True)
+
+
+def test_shaped_run_writes_the_report_keys(shaped_small_run):
+    import json
+
+    report = json.loads((shaped_small_run / "runs" / "small" / "evaluate" / "report.json").read_text())
+    result = json.loads((shaped_small_run / "runs" / "small" / "tune" / "result.json").read_text())
+    sh = report["shaper"]
+    assert sh == result["shaper"]
+    assert sum(sh["amplitudes"]) == pytest.approx(1.0, abs=1e-12) and sh["duration"] == sh["times"][-1]
+    for plant in report["open_loop"]:
+        e = report["open_loop"][plant]
+        assert e["shaped"]["residual_tip_deflection"] < e["unshaped"]["residual_tip_deflection"]
+    assert set(report["open_loop"]) == {"fd", "fd:damping_ratio=0.02,payload_mass=0", "fd:damping_ratio=0.02,payload_mass=0.01"}
+    for opt in report["optimizers"]:
+        fd = report["controllers"][opt]["fd"]
+        assert "residual_tip_deflection" in fd and "residual_tip_deflection" in fd["unshaped"]
+        assert "unshaped" in report["controllers"][opt]["model"]
+    assert all("unshaped" in e and "residual_tip_deflection" in e for e in report["robustness"])
+    md = (shaped_small_run / "runs" / "small" / "evaluate" / "report.md").read_text()
+    assert "## Input shaping" in md
+    for png in ("shaper_robustness.png", "open_loop.png", "shaped_loops.png"):
+        assert (shaped_small_run / "runs" / "small" / "evaluate" / "plots" / png).stat().st_size > 0
+
+
+def test_show_and_export_carry_the_shaper(shaped_small_run):
+    from scipy.io import loadmat
+
+    proc = flexid_cli("show", "small.yaml", "--runs-dir", "runs", cwd=shaped_small_run)
+    assert proc.returncode == 0, proc.stderr
+    assert "shaper: ZVD x ZV" in proc.stdout and "residual shaped (mm)" in proc.stdout
+    proc = flexid_cli("export", "small.yaml", "--runs-dir", "runs", "--quiet", cwd=shaped_small_run)
+    assert proc.returncode == 0, proc.stderr
+    import json
+
+    sh = json.loads((shaped_small_run / "runs" / "small" / "tune" / "result.json").read_text())["shaper"]
+    mat = loadmat(shaped_small_run / "runs" / "small" / "export" / "model.mat", squeeze_me=True, struct_as_record=False)
+    ga = mat["ga"]
+    np.testing.assert_array_equal(np.atleast_1d(ga.shaper_amplitudes), sh["amplitudes"])
+    fir = np.atleast_1d(ga.shaper_fir)
+    assert fir.size == sh["samples"][-1] + 1 and fir.sum() == pytest.approx(1.0, abs=1e-12)
+    np.testing.assert_array_equal(fir[sh["samples"]], sh["amplitudes"])

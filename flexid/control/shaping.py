@@ -423,8 +423,8 @@ def build_shaper(settings: ShaperSettings, modes, time_step: float, key: str,
     nyq = 0.5 / float(time_step)
     for i, f in enumerate(freqs):
         if f >= nyq:
-            src = f"{key}.modes: mode {settings.modes[i]}" if settings.modes is not None else f"{key}.frequencies_hz: {f:g} Hz"
-            raise ValueError(f"{src} at {f:g} Hz is not below the Nyquist frequency {nyq:g} Hz of the "
+            src = f"{key}.modes: mode {settings.modes[i]} at" if settings.modes is not None else f"{key}.frequencies_hz:"
+            raise ValueError(f"{src} {f:g} Hz is not below the Nyquist frequency {nyq:g} Hz of the "
                              f"{time_step:g} s grid the shaper acts on")
     grid = design_shaper(settings.kinds, freqs, zetas, settings.tolerance).on_grid(time_step, settings.timing)
     if horizon_samples is not None and grid.samples[-1] >= horizon_samples:

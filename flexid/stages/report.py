@@ -352,6 +352,72 @@ def _robustness(report: dict) -> list[str]:
     return out
 
 
+def _mm(v: Any) -> str:
+    x = _f(v)
+    return "–" if not math.isfinite(x) else f"{x * 1e3:.4g}"
+
+
+def _band_cell(band) -> str:
+    lo, hi = (_f(b) for b in band)
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        return "–"
+    return f"{lo:.3f}–{hi:.3f} (−{100 * (1 - lo):.1f} / +{100 * (hi - 1):.1f} %)"
+
+
+def _shaping(report: dict) -> list[str]:
+    """Input shaping (docs/shaping.md): the shaper, the open-loop residuals, the shaped vs unshaped loops."""
+    sh = report.get("shaper")
+    if not sh:
+        return []
+    out = ["## Input shaping", ""]
+    kinds = " × ".join(f"{m['kind'].upper()} at {m['frequency_hz']:.4g} Hz (ζ {m['damping_ratio']:.3g})" for m in sh["modes"])
+    out.append(f"Shaper: {kinds}; {len(sh['samples'])} impulses on the {sh['time_step'] * 1e3:g} ms grid over "
+               f"{sh['duration']:.4g} s (the delay it adds). Residual vibration (S1) of the grid impulses at the design "
+               f"modes: {', '.join(f'{100 * v:.2g} %' for v in sh['grid_residuals'])} (0 for exact times).")
+    out.append("")
+    ol = report.get("open_loop")
+    if ol:
+        out.append("Open loop (no controller): the manoeuvre's largest tip deflection after the shaped manoeuvre ends, "
+                   "unshaped and shaped, on the same window:")
+        out.append("")
+        out.append(_table(["FD beam", "first mode (Hz)", "true/design", "unshaped (mm)", "shaped (mm)", "shaped/unshaped"],
+                          [[name, fmt(e["first_mode_hz"]), f"{e['frequency_ratio']:.3f}",
+                            _mm(e["unshaped"]["residual_tip_deflection"]), _mm(e["shaped"]["residual_tip_deflection"]),
+                            f"{100 * e['ratio']:.3g} %"] for name, e in ol.items()]))
+        out.append("")
+    rob = report.get("shaper_robustness")
+    if rob:
+        out.append(f"Band of true/design frequency within which the residual stays ≤ {100 * rob['level']:g} % (S1):")
+        out.append("")
+        rows = [["configured (worst design mode)", _band_cell(rob["band"]), f"{sh['duration']:.4g}"]]
+        rows += [[f"{k.upper()} alone", _band_cell(v["band"]), f"{v['duration']:.4g}"] for k, v in rob["kinds"].items()]
+        out.append(_table(["shaper", "band", "duration (s)"], rows))
+        out.append("")
+    rows = []
+    for opt, per in (report.get("controllers") or {}).items():
+        c = per.get("fd")
+        if isinstance(c, dict) and "unshaped" in c:
+            u = c["unshaped"]
+            rows.append([opt.upper(), "fd", _mm(u.get("residual_tip_deflection")), _mm(c.get("residual_tip_deflection")),
+                         metric_cell(u, "overshoot_percent"), metric_cell(c, "overshoot_percent"),
+                         metric_cell(u, "settling_time"), metric_cell(c, "settling_time")])
+    for e in report.get("robustness") or []:
+        if "unshaped" in e:
+            u = e["unshaped"]
+            rows.append([e["optimizer"].upper(), f"ζ {fmt(e['damping_ratio'])}, {fmt(e['payload_mass'])} kg",
+                         _mm(u["residual_tip_deflection"]), _mm(e["residual_tip_deflection"]),
+                         metric_cell(u, "overshoot_percent"), metric_cell(e, "overshoot_percent"),
+                         metric_cell(u, "settling_time"), metric_cell(e, "settling_time")])
+    if rows:
+        out.append("Closed loop, the tuned gains without and with the shaper on the reference (residual: the largest tip "
+                   "deflection after both loops have settled):")
+        out.append("")
+        out.append(_table(["optimiser", "FD beam", "residual unshaped (mm)", "residual shaped (mm)", "overshoot unshaped (%)",
+                           "overshoot shaped (%)", "settling unshaped (s)", "settling shaped (s)"], rows))
+        out.append("")
+    return out
+
+
 def _disturbance(report: dict) -> list[str]:
     d = report["disturbance"]
     out = ["## Disturbance test: Fig. 14", ""]
@@ -501,5 +567,6 @@ def render(report: dict, model: dict, result: dict, summary: dict, figures: list
     lines += _disturbance(report)
     lines += _fd(report)
     lines += _robustness(report)
+    lines += _shaping(report)
     lines += _figures(figures, root, plot_format)
     return "\n".join(lines).rstrip() + "\n"
