@@ -299,9 +299,11 @@ def test_shaped_cost_and_evaluate_match_a_literal_loop_with_the_shaped_reference
     # measured differences ~1e-13 relative
     plant = fd_plant(ss, hold, us, ys, damping_ratio=0.02, payload_mass=0.0)
     cost = ShapedCost([plant], PIDStructure(N, Ts), K, R, "itae", shaper=shaper)
-    sim = cost.simulate(np.array([[kp, ki, kd]]))
-    np.testing.assert_allclose(sim["y_step"][0, 0], ref["y"], atol=1e-9 * scale)
-    np.testing.assert_allclose(sim["u_step"][0, 0] * us, ref["torque"], atol=1e-9 * np.max(np.abs(ref["torque"])))
+    for P in (1, 40):  # one candidate (summed impulse by impulse) and a population (convolved by FFT)
+        sim = cost.simulate(np.tile([[kp, ki, kd]], (P, 1)))
+        np.testing.assert_allclose(sim["y_step"][0, -1], ref["y"], atol=1e-9 * scale)
+        np.testing.assert_allclose(sim["u_step"][0, -1] * us, ref["torque"], atol=1e-9 * np.max(np.abs(ref["torque"])))
+    assert 40 * K >= shaper.FFT_FROM
     cfg = EvaluateConfig(plants=["fd"])
     controllers, signals = evaluate_controllers(
         a=np.array([-1.0]), b=np.array([1.0]), nk=1, Ts=Ts, N=N, controller="pid", gains={"ga": (kp, ki, kd)},

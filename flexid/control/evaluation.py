@@ -327,7 +327,7 @@ def _shaped_variant(entry: dict, resp, shaper, hold: int, r0: float, settling_ba
     t_fine = resp.t_fine if hold > 1 else resp.t
     step = {"t": resp.t, "y": resp.y, "torque": resp.torque, "tip_displacement": resp.tip_displacement,
             "t_fine": t_fine, "tip_deflection_fine": fine}
-    shaped = shape_runs({"step": step, "disturbed": step}, shaper, r0, hold)["step"]
+    shaped = shape_runs({"step": step}, shaper, r0, hold)["step"]
     stable = entry["stable"]
     dc = resp.dc_gain if stable and np.isfinite(resp.dc_gain) else 1.0
     info = step_info(resp.t, shaped["y"], final_value=dc * r0, reference=r0, settling_band=settling_band,

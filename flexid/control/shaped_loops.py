@@ -50,21 +50,23 @@ def shape_runs(runs: dict, shaper: GridShaper, reference: float, hold: int = 1) 
     """The evaluate stage's ``{"step", "disturbed"}`` records of one loop, with the shaper on the reference.
 
     ``step``: every signal superposed (the ``*_fine`` signals on the FD grid, ``hold`` FD steps per
-    sample); ``disturbed`` = shaped step + (disturbed − step) (the disturbance's part is unshaped);
-    ``e = reference − y`` in both.
+    sample); ``disturbed`` (if given) = shaped step + (disturbed − step) (the disturbance's part is
+    unshaped); ``e = reference − y`` in both.
     """
     step = runs["step"]
     fine = _fine(shaper, hold)
     out_step = {}
     for k, v in step.items():
-        if k in ("t", "t_fine"):
+        if k in ("t", "t_fine", "e"):
             out_step[k] = v
         elif k.endswith("_fine"):
             out_step[k] = fine.apply(v)
         else:
             out_step[k] = shaper.apply(v)
     out_step["e"] = reference - out_step["y"]
-    dist = runs["disturbed"]
+    dist = runs.get("disturbed")
+    if dist is None:
+        return {"step": out_step}
     out_dist = {k: (v if k in ("t", "t_fine") else out_step[k] + (dist[k] - step[k])) for k, v in dist.items()}
     out_dist["e"] = reference - out_dist["y"]
     return {"step": out_step, "disturbed": out_dist}
