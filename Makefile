@@ -28,8 +28,18 @@ install: bytecode
 bytecode: $(STAMP)
 	$(BIN)/python -m compileall -q flexid
 
+# The numerical regression pin and the determinism tests (marker cpu_variant) run a second time on
+# the arithmetic of another x86-64 CPU: numpy without its AVX/FMA kernels and OpenBLAS' Prescott
+# (SSE3) kernels, so a test pinned to this machine's last bits fails here before it fails on a
+# user's machine (docs/testing.md). Only on x86-64, where these feature names exist.
+CPU_VARIANT := NPY_DISABLE_CPU_FEATURES="AVX2 FMA3 AVX F16C AVX512F AVX512CD AVX512_SKX" OPENBLAS_CORETYPE=Prescott
+
 test: bytecode
 	MPLBACKEND=Agg $(BIN)/python -m pytest -q
+	@if [ "$$(uname -m)" = x86_64 ]; then \
+		echo 'cpu_variant tests on an emulated older CPU: $(CPU_VARIANT)'; \
+		$(CPU_VARIANT) MPLBACKEND=Agg $(BIN)/python -m pytest -q -m cpu_variant; \
+	else echo "cpu_variant tests skipped: the emulated CPU is an x86-64 one, this machine is $$(uname -m)"; fi
 
 reproduce: bytecode
 	MPLBACKEND=Agg $(BIN)/flexid run configs/paper.yaml --runs-dir $(RUNS)

@@ -26,6 +26,7 @@ def direct(f, lo, hi, population, generations, seed):
     (rosenbrock, [-2.0] * 3, [2.0] * 3),
     (rastrigin, [-5.12] * 3, [5.12] * 3),
 ])
+@pytest.mark.cpu_variant
 def test_de_equals_direct_scipy_call(f, lo, hi):
     res = minimize_de(f, lo, hi, population=30, generations=150, rng=np.random.default_rng(7))
     x, fun, nfev = direct(f, lo, hi, 30, 150, 7)

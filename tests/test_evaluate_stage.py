@@ -237,6 +237,7 @@ def test_missing_tune_names_the_command(upstream, tmp_path):
     assert "flexid tune" in str(err.value)
 
 
+@pytest.mark.cpu_variant
 def test_rerun_is_bit_identical(evaluated):
     ctx, _, _ = evaluated
     files = [ctx.run.path("evaluate", k) for k in ("report", "report_md", "responses")]

@@ -88,6 +88,7 @@ def test_chirp_instantaneous_frequency_sweeps_the_band():
     assert np.max(np.abs(x)) == pytest.approx(0.3, rel=1e-3)
 
 
+@pytest.mark.cpu_variant
 @pytest.mark.parametrize("settings", [PrbsSettings(), MultisineSettings(), ChirpSettings()])
 def test_repeatable_per_seed_and_different_across_seeds(settings):
     n = 5000

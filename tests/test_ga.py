@@ -349,6 +349,7 @@ def test_callback_gets_each_generation_index():
     assert calls == [0, 1, 2, 3, 4]
 
 
+@pytest.mark.cpu_variant
 def test_same_seed_same_result_bit_for_bit():
     a = minimize_ga(rosenbrock, np.full(3, -2.0), np.full(3, 2.0), population=20, generations=30, rng=np.random.default_rng(11))
     b = minimize_ga(rosenbrock, np.full(3, -2.0), np.full(3, 2.0), population=20, generations=30, rng=np.random.default_rng(11))

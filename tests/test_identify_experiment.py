@@ -145,6 +145,7 @@ def test_validation_experiment_and_noise_streams(fd_run, tmp_path):
     assert abs(c) < 0.05
 
 
+@pytest.mark.cpu_variant
 def test_same_seed_same_bits_other_seed_other_record(fd_run, tmp_path):
     _, cfg, runs = fd_run
     assert _cli("simulate", cfg, "--runs-dir", tmp_path / "a", "--quiet").exit_code == 0

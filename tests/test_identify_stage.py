@@ -131,6 +131,7 @@ def test_high_orders_find_the_first_two_fd_modes_within_3_percent(run):
             assert abs(nearest - f) / f < 0.03, (entry["order"], f, found)
 
 
+@pytest.mark.cpu_variant
 def test_identify_is_deterministic(run):
     names = ["model.json", "fit.mcap", "plots/poles.png"]
     before = {n: (run["dir"] / n).read_bytes() for n in names}

@@ -166,6 +166,7 @@ def test_velocity_clamp_bounds_and_best_never_rises():
     assert r.cost == r.best[-1] == f(r.x[None])[0]
 
 
+@pytest.mark.cpu_variant
 def test_same_seed_same_result_bit_for_bit():
     run = lambda s: minimize_pso(rosenbrock, np.full(3, -2.0), np.full(3, 2.0), particles=15, iterations=40, rng=np.random.default_rng(s))  # noqa: E731
     a, b, c = run(5), run(5), run(6)

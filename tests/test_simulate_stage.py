@@ -108,6 +108,7 @@ def test_noise_statistics_and_seed(tmp_path, noisy):
     np.testing.assert_allclose(e, np.random.default_rng(7).standard_normal(5000) * 1e-4, rtol=0, atol=1e-15)
 
 
+@pytest.mark.cpu_variant
 def test_same_config_and_seed_is_bit_identical(tmp_path, noisy):
     result, again = _run(tmp_path, SMALL.format(seed=7, payload=0.05, noise=1e-4), runs="again")
     assert result.exit_code == 0, result.output

@@ -129,6 +129,7 @@ def test_history_mcap_and_plots(tuned):
     assert set(manifest["inputs"]) == {"identify/model.json"} and manifest["seed"] == 3
 
 
+@pytest.mark.cpu_variant
 def test_same_seed_identical_result_other_seed_differs(upstream, tuned):
     tmp, cfg, runs, res = tuned
     first = (runs / "small" / "tune" / "result.json").read_bytes()
