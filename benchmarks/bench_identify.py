@@ -119,9 +119,9 @@ def bench_rls(runs: Path) -> None:
 
     # the paper's data: 20 µs FD samples, normalised, first half (what the stage estimates on)
     from flexid.ident.arx import regressors
-    from flexid.store.mcap import McapSource, read_samples
+    from flexid.store.mcap import McapSource, read_signals
 
-    sig = read_samples(McapSource(runs / "paper" / "simulate" / "signals.mcap"), "/signals")
+    sig = read_signals(McapSource(runs / "paper" / "simulate" / "signals.mcap"), "/signals")
     u = sig["torque"] / np.max(np.abs(sig["torque"]))
     y = sig["tip_displacement"] / np.max(np.abs(sig["tip_displacement"]))
     n = y.size // 2

@@ -322,11 +322,11 @@ class Signals:
 
     def _load(self) -> dict:
         if self._data is None:
-            from flexid.store.mcap import McapSource, read_blocks
+            from flexid.store.mcap import McapSource, read_signals
 
             if not self._path.is_file():
                 raise MissingStageError(f"{self._path}: missing", self._command)
-            self._data = read_blocks(McapSource(self._path, self._command), "/signals/blocks")
+            self._data = read_signals(McapSource(self._path, self._command), "/signals")
         return self._data
 
     @property

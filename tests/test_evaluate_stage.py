@@ -23,7 +23,7 @@ from flexid.stages import evaluate as evaluate_stage
 from flexid.stages import identify as identify_stage
 from flexid.stages import simulate as simulate_stage
 from flexid.store.artifacts import RunFolder
-from flexid.store.mcap import McapSource, read_blocks
+from flexid.store.mcap import McapSource, read_signals
 from tests.references import literal_fd_loop, literal_loop, zoh_hold
 from tests.small_config import small_config
 
@@ -167,7 +167,7 @@ def test_responses_mcap(evaluated):
     for opt in GOOD:
         for plant in ("model", "fd"):
             for label in ("step", "disturbed"):
-                data = read_blocks(src, f"/{opt}/{plant}/{label}/blocks")
+                data = read_signals(src, f"/{opt}/{plant}/{label}")
                 assert len(data["t"]) == K  # 1 600 samples < response_samples: no thinning
                 assert {"reference", "output", "control", "disturbance", "torque"} <= set(data)
                 if label == "step":
@@ -252,7 +252,7 @@ def test_disturbed_steady_state_error_is_the_last_period_mean(evaluated):
     period = ctx.config.evaluate.disturbance.times[-1]
     src = McapSource(ctx.run.path("evaluate", "responses"))
     for opt in GOOD:
-        data = read_blocks(src, f"/{opt}/model/disturbed/blocks")
+        data = read_signals(src, f"/{opt}/model/disturbed")
         last = data["t"] >= data["t"][-1] - period
         expected = np.mean(data["reference"][last] - data["output"][last]) / res["reference"]
         got = report["controllers"][opt]["model"]["disturbed"]["steady_state_error"]
@@ -301,7 +301,7 @@ def test_disturbance_signal_is_the_configured_sawtooth(evaluated):
     K = int(round(res["horizon"] / res["sample_time"]))
     d = _sawtooth(K, res["sample_time"])
     src = McapSource(ctx.run.path("evaluate", "responses"))
-    data = read_blocks(src, "/ga/model/disturbed/blocks")
+    data = read_signals(src, "/ga/model/disturbed")
     # interpolation of exact breakpoints: only the rounding of t = k·Ts separates them
     np.testing.assert_allclose(data["disturbance"], d, rtol=0, atol=1e-12)
 
@@ -316,7 +316,7 @@ def test_model_disturbed_run_is_the_literal_loop_with_d_at_the_plant_input(evalu
     for opt, g in GOOD.items():
         y_step, _, _ = literal_loop(a, b, *g, N, Ts, r)
         y_dist, u_dist, e_dist = literal_loop(a, b, *g, N, Ts, r, d)
-        data = read_blocks(src, f"/{opt}/model/disturbed/blocks")
+        data = read_signals(src, f"/{opt}/model/disturbed")
         # regressor-form LTI simulation vs the per-sample recursion: float64 rounding over 8 000
         # steps, measured ≤ 2.3e-11 of max|y|; 1e-9 leaves room. d added to the reference instead
         # moves y by tenths (the reported peak deviation goes 0.17 -> 0.53 for GA).
@@ -345,7 +345,7 @@ def test_fd_disturbed_run_is_the_literal_loop_on_the_held_beam(evaluated):
         step = literal_fd_loop(Ad, Bd, C, 1, *g, N, Ts, us, ys, r)
         dist = literal_fd_loop(Ad, Bd, C, 1, *g, N, Ts, us, ys, r, d)
         for label, ref in (("step", step), ("disturbed", dist)):
-            data = read_blocks(src, f"/{opt}/fd/{label}/blocks")
+            data = read_signals(src, f"/{opt}/fd/{label}")
             np.testing.assert_allclose(data["t"], np.arange(K) * Ts, rtol=1e-12, atol=0)  # the metrics' time axis
             # the stage's augmented loop vs this recursion: same arithmetic in another order; the
             # beam's rigid mode integrates the rounding, measured ≤ 6e-13 of max|y|; 1e-8 leaves room

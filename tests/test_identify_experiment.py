@@ -19,7 +19,7 @@ import pytest
 from typer.testing import CliRunner
 
 from flexid.cli import app
-from flexid.store.mcap import McapSource, read_blocks
+from flexid.store.mcap import McapSource, read_signals
 
 runner = CliRunner()
 
@@ -102,7 +102,7 @@ def test_fd_prbs_estimation_bang_bang_validation_integrators_2(fd_run, filt):
     for png in ("validation_free_run.png", "residual_tests.png", "poles_modes.png", "frequency_response.png"):
         assert (runs / "fd" / "identify" / "plots" / png).is_file()
     # the free run in fit.mcap is the validation experiment, from t = 0
-    fit = read_blocks(McapSource(runs / "fd" / "identify" / "fit.mcap"), "/fit/blocks")
+    fit = read_signals(McapSource(runs / "fd" / "identify" / "fit.mcap"), "/fit")
     assert fit["t"][0] == 0.0 and fit["t"].size == 500
 
 
@@ -120,8 +120,8 @@ def test_tip_deflection_with_direct_term(fd_run):
 def test_validation_experiment_and_noise_streams(fd_run, tmp_path):
     root, _, runs = fd_run
     sim = runs / "fd" / "simulate"
-    est = read_blocks(McapSource(sim / "signals.mcap"), "/signals/blocks")
-    val = read_blocks(McapSource(sim / "validation.mcap"), "/signals/blocks")
+    est = read_signals(McapSource(sim / "signals.mcap"), "/signals")
+    val = read_signals(McapSource(sim / "validation.mcap"), "/signals")
     assert set(val) == set(est) and val["t"].size == 20_000
     summary = json.loads((sim / "summary.json").read_text())
     assert summary["validation"]["samples"] == 20_000
@@ -133,8 +133,8 @@ def test_validation_experiment_and_noise_streams(fd_run, tmp_path):
     # the hub angle differs by white noise of the configured std
     cfg = _config(tmp_path, hub=0.0)
     assert _cli("simulate", cfg, "--runs-dir", tmp_path / "runs", "--quiet").exit_code == 0
-    est0 = read_blocks(McapSource(tmp_path / "runs" / "fd" / "simulate" / "signals.mcap"), "/signals/blocks")
-    val0 = read_blocks(McapSource(tmp_path / "runs" / "fd" / "simulate" / "validation.mcap"), "/signals/blocks")
+    est0 = read_signals(McapSource(tmp_path / "runs" / "fd" / "simulate" / "signals.mcap"), "/signals")
+    val0 = read_signals(McapSource(tmp_path / "runs" / "fd" / "simulate" / "validation.mcap"), "/signals")
     np.testing.assert_array_equal(est0["tip_displacement"], est["tip_displacement"])
     np.testing.assert_array_equal(val0["tip_displacement"], val["tip_displacement"])
     enc = est["hub_angle"] - est0["hub_angle"]
@@ -151,14 +151,14 @@ def test_same_seed_same_bits_other_seed_other_record(fd_run, tmp_path):
     other = _config(tmp_path, seed=2, hub=1e-4)
     assert _cli("simulate", other, "--runs-dir", tmp_path / "b", "--quiet").exit_code == 0
     for name in ("signals.mcap", "validation.mcap"):
-        one = read_blocks(McapSource(runs / "fd" / "simulate" / name), "/signals/blocks")
-        two = read_blocks(McapSource(tmp_path / "a" / "fd" / "simulate" / name), "/signals/blocks")
-        three = read_blocks(McapSource(tmp_path / "b" / "fd" / "simulate" / name), "/signals/blocks")
+        one = read_signals(McapSource(runs / "fd" / "simulate" / name), "/signals")
+        two = read_signals(McapSource(tmp_path / "a" / "fd" / "simulate" / name), "/signals")
+        three = read_signals(McapSource(tmp_path / "b" / "fd" / "simulate" / name), "/signals")
         for key in one:
             np.testing.assert_array_equal(one[key], two[key])
         assert np.any(one["tip_displacement"] != three["tip_displacement"])
-    est = read_blocks(McapSource(runs / "fd" / "simulate" / "signals.mcap"), "/signals/blocks")
-    est2 = read_blocks(McapSource(tmp_path / "b" / "fd" / "simulate" / "signals.mcap"), "/signals/blocks")
+    est = read_signals(McapSource(runs / "fd" / "simulate" / "signals.mcap"), "/signals")
+    est2 = read_signals(McapSource(tmp_path / "b" / "fd" / "simulate" / "signals.mcap"), "/signals")
     assert np.any(est["torque"] != est2["torque"])  # the PRBS itself follows the seed
 
 

@@ -7,7 +7,7 @@ import pytest
 from typer.testing import CliRunner
 
 from flexid.cli import app
-from flexid.store.mcap import McapSource, read_blocks, read_samples
+from flexid.store.mcap import McapSource, read_signals, read_samples
 
 # 10 FD sections at 0.1 ms (λ² ≈ 0.003) for 3 s: 30 000 samples in about a second. Decimated
 # by 30 to 3 ms (Nyquist 167 Hz), the first three modes (≈ 13, 34, 60 Hz) are resolved.
@@ -79,18 +79,19 @@ def test_fit_mcap_agrees_with_model_json_and_the_signals(run):
     """Recompute the one-step prediction from model.json and the raw signals, independently."""
     model = _model(run)
     src = McapSource(run["dir"] / "fit.mcap")
-    fit = read_samples(src, "/fit")
-    blocks = read_blocks(src, "/fit/blocks")
+    plot = read_samples(src, "/fit/plot")  # per sample, at most one per 4 ms
+    fit = read_signals(src, "/fit")  # every sample
     assert set(fit) >= {"t", "y", "y_one_step", "y_simulated", "error"}
-    assert model["validation_samples"] == fit["t"].size == blocks["t"].size
-    np.testing.assert_array_equal(fit["y"], blocks["y"])
+    assert model["validation_samples"] == fit["t"].size
     dt_ns = round(model["sample_time"] * 1e9)
-    assert np.all(np.diff(fit["log_time"]) == dt_ns)
+    step = max(1, int(4e-3 / model["sample_time"] + 1e-9))
+    np.testing.assert_array_equal(plot["y"], fit["y"][::step])
+    assert np.all(np.diff(plot["log_time"]) == step * dt_ns)
     # logged at its index in the whole record, so /fit lines up with /signals in Foxglove
-    assert fit["log_time"][0] == model["estimation_samples"] * dt_ns
-    np.testing.assert_allclose(fit["log_time"] * 1e-9, fit["t"], rtol=0, atol=1e-9)
+    assert plot["log_time"][0] == model["estimation_samples"] * dt_ns
+    np.testing.assert_allclose(plot["log_time"] * 1e-9, plot["t"], rtol=0, atol=1e-9)
 
-    sig = read_blocks(McapSource(run["runs"] / "small" / "simulate" / "signals.mcap"), "/signals/blocks")
+    sig = read_signals(McapSource(run["runs"] / "small" / "simulate" / "signals.mcap"), "/signals")
     import scipy.signal
 
     q = model["decimate"]

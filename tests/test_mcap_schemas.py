@@ -17,7 +17,7 @@ from mcap.reader import make_reader
 from flexid.store.mcap import (
     McapArtifact,
     McapSource,
-    read_blocks,
+    read_signals,
     read_samples,
     sample_model,
     write_signals,
@@ -92,7 +92,8 @@ def test_one_schema_per_message_type_in_responses(run):
     model = {t: v for t, v in topics.items() if "/model/" in t}
     fd = {t: v for t, v in topics.items() if "/fd/" in t}
     assert model and fd
-    assert {v[0] for v in model.values()} == {"Response"} and {v[0] for v in fd.values()} == {"FdResponse"}
+    assert {v[0] for v in model.values()} == {"Response", "ResponseSample"}
+    assert {v[0] for v in fd.values()} == {"FdResponse", "FdResponseSample"}
     fd_props = next(iter(fd.values()))[1]["properties"]
     model_props = next(iter(model.values()))[1]["properties"]
     assert {"tip_displacement", "tip_deflection"} <= set(fd_props)
@@ -118,13 +119,13 @@ def test_fast_reader_agrees_with_the_mcap_library(run, rel):
                 assert list(got[key]) == ref
 
 
-def test_block_reads_fall_back_to_the_per_sample_topic(run):
+def test_the_plot_topic_is_every_kth_sample_of_the_record(run):
     src = McapSource(run / "simulate" / "signals.mcap")
-    blocks = read_blocks(src, "/signals/blocks")
-    samples = read_samples(src, "/signals")
-    assert blocks["sample_time"] == 2e-4  # the config's time step, from the integer log times
+    signals = read_signals(src, "/signals")
+    plot = read_samples(src, "/signals/plot")
+    assert signals["sample_time"] == 2e-4  # the config's time step
     for key in ("t", "torque", "tip_displacement"):
-        np.testing.assert_array_equal(blocks[key], samples[key])
+        np.testing.assert_array_equal(plot[key], signals[key][::20])  # 4 ms / 0.2 ms
 
 
 def test_a_schema_name_is_not_reused_for_other_fields(tmp_path):
@@ -160,4 +161,4 @@ def test_a_damaged_chunk_is_reported_as_corrupt(tmp_path):
     data[mid : mid + 8] = bytes(8)
     path.write_bytes(bytes(data))
     with pytest.raises(UpstreamError, match="corrupt"):
-        read_samples(McapSource(path, "cmd"), "/s")
+        read_signals(McapSource(path, "cmd"), "/s")

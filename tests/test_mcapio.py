@@ -12,7 +12,7 @@ from flexid.store.mcap import (
     McapArtifact,
     McapSource,
     read_attachment,
-    read_blocks,
+    read_signals,
     read_metadata,
     read_samples,
     sample_model,
@@ -34,15 +34,16 @@ def _write(path: Path, n: int = 2500, dt: float = 2e-5) -> dict:
     return cols
 
 
-def test_round_trip_per_sample_and_blocks_bit_exact(tmp_path):
+def test_round_trip_of_every_sample_bit_exact_and_a_plot_topic_every_4_ms(tmp_path):
     path = tmp_path / "s.mcap"
     cols = _write(path)
     src = McapSource(path, "flexid simulate demo.yaml")
-    blocks, samples = read_blocks(src, "/signals/blocks"), read_samples(src, "/signals")
+    signals, plot = read_signals(src, "/signals"), read_samples(src, "/signals/plot")
     for key, value in cols.items():
-        assert np.array_equal(blocks[key], value)  # shortest round-trip float repr: exact
-        assert np.array_equal(samples[key], value)
-    assert blocks["sample_time"] == 2e-5
+        assert np.array_equal(signals[key], value)  # shortest round-trip float repr: exact
+        assert np.array_equal(plot[key], value[::200])  # 4 ms / 20 µs
+    assert signals["sample_time"] == 2e-5
+    np.testing.assert_array_equal(plot["log_time"], np.arange(0, 2500, 200) * 20_000)
 
 
 @pytest.mark.parametrize("dt, first", [(2e-5, 0), (1e-3, 17), (0.004, 0)])
@@ -62,7 +63,7 @@ def test_signals_as_read_equals_what_the_file_gives_back(tmp_path, dt, first):
         art = McapArtifact(f, stage="simulate", config_text=CONFIG, config_sha256="abc")
         write_signals(art, "/signals", "Signals", cols, dt, first_index=first)
         art.finish()
-    read = read_blocks(McapSource(path), "/signals/blocks")
+    read = read_signals(McapSource(path), "/signals")
     kept = signals_as_read(cols, dt)
     assert list(kept) == list(read)
     for key in cols:
@@ -83,15 +84,17 @@ def test_log_time_is_integer_index_times_sample_time(tmp_path):
     _write(path, n=1234, dt=2e-5)
     with open(path, "rb") as f:
         reader = make_reader(f)
-        msgs = [(c.topic, m.log_time, m.publish_time) for _s, c, m in reader.iter_messages(topics=["/signals"])]
+        blocks = [(m.log_time, m.publish_time) for _s, c, m in reader.iter_messages(topics=["/signals"])]
+        msgs = [(m.log_time, m.publish_time) for _s, c, m in reader.iter_messages(topics=["/signals/plot"])]
         summary = reader.get_summary()
-    assert [lt for _t, lt, _p in msgs] == [k * 20_000 for k in range(1234)]  # never t*1e9 rounding
-    assert all(lt == pt for _t, lt, pt in msgs)
-    schema = next(iter(summary.schemas.values()))
-    assert schema.encoding == "jsonschema"
-    assert set(json.loads(schema.data)["properties"]) == {"t", "torque", "tip"}
-    channel = next(c for c in summary.channels.values() if c.topic == "/signals")
-    assert channel.message_encoding == "json"
+    assert [lt for lt, _p in msgs] == [k * 20_000 for k in range(0, 1234, 200)]  # never t*1e9 rounding
+    assert [lt for lt, _p in blocks] == [0, 1000 * 20_000]  # a block at its first sample
+    assert all(lt == pt for lt, pt in msgs + blocks)
+    schemas = {s.name: json.loads(s.data) for s in summary.schemas.values()}
+    assert {s.encoding for s in summary.schemas.values()} == {"jsonschema"}
+    assert set(schemas["SignalsSample"]["properties"]) == {"t", "torque", "tip"}
+    assert set(schemas["Signals"]["properties"]) == {"first_index", "sample_time", "t", "torque", "tip"}
+    assert {c.message_encoding for c in summary.channels.values()} == {"json"}
 
 
 def test_config_attachment_and_metadata(tmp_path):
@@ -117,7 +120,7 @@ def test_truncated_file_is_reported_with_the_command(tmp_path, cut):
     data = path.read_bytes()
     path.write_bytes(data[: int(len(data) * cut)])
     with pytest.raises(UpstreamError) as info:
-        read_blocks(McapSource(path, "flexid simulate demo.yaml"), "/signals/blocks")
+        read_signals(McapSource(path, "flexid simulate demo.yaml"), "/signals/blocks")
     msg = str(info.value)
     assert str(path) in msg and "truncated" in msg and "flexid simulate demo.yaml" in msg
 
@@ -130,46 +133,38 @@ def test_corrupt_and_missing_files(tmp_path):
     data[mid : mid + 64] = b"\x00" * 64  # damage inside a compressed chunk, magic intact
     path.write_bytes(bytes(data))
     with pytest.raises(UpstreamError, match="corrupt|truncated|gaps"):
-        read_blocks(McapSource(path, "cmd"), "/signals/blocks")
+        read_signals(McapSource(path, "cmd"), "/signals/blocks")
     (tmp_path / "text.mcap").write_text("hello, not mcap at all")
     with pytest.raises(UpstreamError, match="not an MCAP file"):
-        read_blocks(McapSource(tmp_path / "text.mcap", "cmd"), "/x")
+        read_signals(McapSource(tmp_path / "text.mcap", "cmd"), "/x")
     with pytest.raises(UpstreamError, match="missing"):
-        read_blocks(McapSource(tmp_path / "absent.mcap", "cmd"), "/x")
+        read_signals(McapSource(tmp_path / "absent.mcap", "cmd"), "/x")
 
 
-def test_batched_writer_is_byte_identical_to_add_message(tmp_path):
-    # the fast path packs records itself; the library's own add_message loop is the reference
+def test_non_finite_samples_are_null_and_read_back_as_nan(tmp_path):
     rng = np.random.default_rng(1)
-    n = 60_000  # several 4 MiB chunks, so chunk boundaries are exercised
+    n = 2_345  # not a multiple of the block size
     cols = {"t": np.arange(n) * 1e-3, "u": rng.standard_normal(n), "y": np.where(rng.random(n) < 0.01, np.nan, 1.0)}
-    files = []
-    for slow in (False, True):
-        path = tmp_path / f"{slow}.mcap"
-        with open(path, "wb") as f:
-            art = McapArtifact(f, stage="x", config_text=CONFIG, config_sha256="abc")
-            art._slow = slow
-            write_signals(art, "/s", "S", cols, 1e-3, first_index=7)
-            art.write_messages("/m", sample_model("M", ["a"]), [(k * 10, {"a": float(k)}) for k in range(5)])
-            art.finish()
-        files.append(path.read_bytes())
-    assert files[0] == files[1]
-    back = read_samples(McapSource(tmp_path / "False.mcap"), "/s")
-    assert back["log_time"][0] == 7 * 1_000_000  # first_index shifts the log time
-    assert np.isnan(back["y"]).sum() == np.isnan(cols["y"]).sum()  # non-finite -> null -> nan
+    cols["y"][5] = np.inf
+    path = tmp_path / "n.mcap"
+    with open(path, "wb") as f:
+        art = McapArtifact(f, stage="x", config_text=CONFIG, config_sha256="abc")
+        write_signals(art, "/s", "S", cols, 1e-3, first_index=7)
+        art.finish()
+    back = read_signals(McapSource(path), "/s")
+    plot = read_samples(McapSource(path), "/s/plot")
+    assert plot["log_time"][0] == 7 * 1_000_000  # first_index shifts the log time
+    assert np.isnan(back["y"]).sum() == (~np.isfinite(cols["y"])).sum()  # non-finite -> null -> nan
+    np.testing.assert_array_equal(back["u"], cols["u"])
 
 
-def test_encode_rows_matches_orjson_dicts():
-    import orjson
+def test_the_writer_uses_only_the_mcap_librarys_public_api():
+    import inspect
 
-    from flexid.store.mcap import encode_rows
+    import flexid.store.mcap as m
 
-    cols = [np.array([0.0, 1e-300, -2.5, np.inf]), np.array([1 / 3, 7.0, np.nan, 1e22])]
-    expected = [
-        orjson.dumps({"a": a if np.isfinite(a) else None, "b": b if np.isfinite(b) else None})
-        for a, b in zip(cols[0].tolist(), cols[1].tolist())
-    ]
-    assert encode_rows(["a", "b"], cols) == expected
+    text = inspect.getsource(m)
+    assert "_Writer__" not in text and "zstandard" not in text and "import struct" not in text
 
 
 def test_read_samples_with_array_fields(tmp_path):
@@ -192,5 +187,21 @@ def test_blocks_with_an_offset_first_index_read_back_whole(tmp_path):
         art = McapArtifact(f, stage="x", config_text=CONFIG, config_sha256="abc")
         write_signals(art, "/fit", "Fit", cols, 1e-3, first_index=1234)
         art.finish()
-    back = read_blocks(McapSource(path), "/fit/blocks")
+    back = read_signals(McapSource(path), "/fit")
     assert np.array_equal(back["y"], cols["y"])
+
+
+def test_messages_that_skip_samples_are_refused(tmp_path):
+    from mcap.writer import Writer
+
+    path = tmp_path / "g.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        cid = w.register_channel("/a", "json", w.register_schema("A", "jsonschema", b"{}"))
+        for first in (0, 1000, 3000):  # samples 2000..2999 are missing
+            msg = {"first_index": first, "sample_time": 0.001, "y": [float(first)] * 1000}
+            w.add_message(cid, first * 1_000_000, json.dumps(msg).encode(), first * 1_000_000)
+        w.finish()
+    with pytest.raises(UpstreamError, match="gaps"):
+        read_signals(McapSource(path, "cmd"), "/a")

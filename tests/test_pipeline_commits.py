@@ -113,8 +113,8 @@ def test_run_hands_simulates_signals_to_identify_without_parsing_them_again(tmp_
     import flexid.stages as stages
 
     parsed = []
-    real = stages.read_blocks
-    monkeypatch.setattr(stages, "read_blocks", lambda src, topic: parsed.append(src.path.name) or real(src, topic))
+    real = stages.read_signals
+    monkeypatch.setattr(stages, "read_signals", lambda src, topic: parsed.append(src.path.name) or real(src, topic))
     worker = PlotWorker().start()
     try:
         ctx = _context(tmp_path, worker)

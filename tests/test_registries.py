@@ -20,7 +20,7 @@ from flexid.control.cost import COSTS, Cost, register_cost
 from flexid.optim import OPTIMIZERS, History, box_bounds, register_optimizer
 from flexid.plant.excitation import EXCITATIONS, register_excitation
 from flexid.schema import Section
-from flexid.store.mcap import McapSource, read_samples
+from flexid.store.mcap import McapSource, read_signals
 from tests.small_config import small_config
 
 runner = CliRunner()
@@ -55,7 +55,7 @@ def test_toy_excitation_runs_through_simulate(toy_excitation, tmp_path):
     cfg.write_text(text)
     res = cli("simulate", cfg, "--runs-dir", tmp_path / "runs", "--quiet")
     assert res.exit_code == 0, res.output
-    data = read_samples(McapSource(tmp_path / "runs" / "toyexc" / "simulate" / "signals.mcap"), "/signals")
+    data = read_signals(McapSource(tmp_path / "runs" / "toyexc" / "simulate" / "signals.mcap"), "/signals")
     t, tau = np.asarray(data["t"]), np.asarray(data["torque"])
     np.testing.assert_array_equal(tau, np.where(t >= 0.5 - 1e-12, 0.07, 0.0))
 

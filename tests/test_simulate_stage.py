@@ -14,7 +14,7 @@ from flexid.cli import app
 from flexid.store.mcap import (
     McapSource,
     read_attachment,
-    read_blocks,
+    read_signals,
     read_metadata,
     read_samples,
 )
@@ -73,17 +73,17 @@ def test_artifacts_and_summary_keys(noisy):
 
 def test_signals_mcap_contract(noisy):
     src = McapSource(noisy / "signals.mcap", "flexid simulate c.yaml")
-    samples = read_samples(src, "/signals")
-    blocks = read_blocks(src, "/signals/blocks")
-    assert set(SIGNALS) <= set(samples)
+    samples = read_signals(src, "/signals")  # every sample, in blocks
+    plot = read_samples(src, "/signals/plot")  # one message per sample at most every 4 ms: every 20th at 0.2 ms
+    assert set(SIGNALS) <= set(samples) and set(SIGNALS) <= set(plot)
     n = 5000
     assert len(samples["t"]) == n
     # log_time = sample_index * 200 000 ns, integers
-    np.testing.assert_array_equal(samples["log_time"], np.arange(n, dtype=np.int64) * 200_000)
+    np.testing.assert_array_equal(plot["log_time"], np.arange(0, n, 20, dtype=np.int64) * 200_000)
     np.testing.assert_allclose(samples["t"], np.arange(n) * 2e-4, rtol=0, atol=1e-15)
     for k in SIGNALS:
-        np.testing.assert_array_equal(samples[k], blocks[k])  # a block read falls back to /signals (no copy is written)
-    assert blocks["sample_time"] == 2e-4
+        np.testing.assert_array_equal(plot[k], samples[k][::20])
+    assert samples["sample_time"] == 2e-4
     # torque: +0.3 on samples 250..749, −0.3 on 750..1249
     tau = samples["torque"]
     assert tau[250] == 0.3 and tau[749] == 0.3 and tau[750] == -0.3 and tau[1249] == -0.3
@@ -98,8 +98,8 @@ def test_noise_statistics_and_seed(tmp_path, noisy):
     clean_result, clean = _run(tmp_path, SMALL.format(seed=7, payload=0.05, noise=0.0), runs="clean")
     assert clean_result.exit_code == 0, clean_result.output
     src = lambda folder: McapSource(folder / "signals.mcap")  # noqa: E731
-    a = read_blocks(src(noisy), "/signals/blocks")
-    c = read_blocks(src(clean), "/signals/blocks")
+    a = read_signals(src(noisy), "/signals")
+    c = read_signals(src(clean), "/signals")
     e = a["tip_displacement"] - c["tip_displacement"]
     # 5000 draws of N(0, 1e-4²): the sample std is within 4 % (≈ 4 standard errors of 1/√(2·5000))
     assert e.std() == pytest.approx(1e-4, rel=0.04) and abs(e.mean()) < 4 * 1e-4 / math.sqrt(5000)
@@ -112,12 +112,12 @@ def test_same_config_and_seed_is_bit_identical(tmp_path, noisy):
     result, again = _run(tmp_path, SMALL.format(seed=7, payload=0.05, noise=1e-4), runs="again")
     assert result.exit_code == 0, result.output
     assert (again / "summary.json").read_bytes() == (noisy / "summary.json").read_bytes()
-    a = read_blocks(McapSource(again / "signals.mcap"), "/signals/blocks")
-    b = read_blocks(McapSource(noisy / "signals.mcap"), "/signals/blocks")
+    a = read_signals(McapSource(again / "signals.mcap"), "/signals")
+    b = read_signals(McapSource(noisy / "signals.mcap"), "/signals")
     for k in SIGNALS:
         np.testing.assert_array_equal(a[k], b[k])
     result, other = _run(tmp_path, SMALL.format(seed=8, payload=0.05, noise=1e-4), runs="other")
-    c = read_blocks(McapSource(other / "signals.mcap"), "/signals/blocks")
+    c = read_signals(McapSource(other / "signals.mcap"), "/signals")
     assert not np.array_equal(c["tip_displacement"], b["tip_displacement"])
 
 
@@ -147,6 +147,6 @@ def test_rerun_replaces_artifacts_and_manifest_lists_them(tmp_path):
     assert set(manifest["outputs"]) >= {"simulate/signals.mcap", "simulate/summary.json", "simulate/plots/torque.png"}
     assert manifest["config"]["simulate"]["torque"]["amplitude"] == 0.6
     assert json.loads((folder / "summary.json").read_text())["damping_ratio"] == 0.02
-    tau = read_blocks(McapSource(folder / "signals.mcap"), "/signals/blocks")["torque"]
+    tau = read_signals(McapSource(folder / "signals.mcap"), "/signals")["torque"]
     assert tau.max() == 0.6
     assert not list(folder.glob(".*tmp*")) and not list((folder / "plots").glob(".*tmp*"))

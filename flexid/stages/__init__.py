@@ -22,14 +22,7 @@ from flexid.progress import Progress, progress
 from flexid.settings import Config
 from flexid.store.artifacts import RunFolder, StageOutput, sha256_bytes, stage_output
 from flexid.store.documents import validate_document
-from flexid.store.mcap import (
-    BLOCK_SUFFIX,
-    McapArtifact,
-    McapSource,
-    read_blocks,
-    signals_as_read,
-    write_signals,
-)
+from flexid.store.mcap import McapArtifact, McapSource, read_signals, signals_as_read, write_signals
 
 #: file formats a stage can draw its figures in (``--plot-format``)
 PLOT_FORMATS = ("png", "svg", "pdf")
@@ -152,13 +145,13 @@ class StageContext:
                 self.written[(stage, key, topic)] = kept
 
     def read_signals(self, stage: str, key: str, topic: str) -> dict:
-        """The per-sample signals on ``topic`` of ``stage``'s artifact ``key`` (:func:`flexid.store.mcap.read_blocks`).
+        """The per-sample signals on ``topic`` of ``stage``'s artifact ``key`` (:func:`flexid.store.mcap.read_signals`).
 
         Taken from memory when this process wrote them (``flexid run``): the same arrays, without
-        parsing 137 686 JSON messages again (0.24 s on the paper config).
+        parsing the file again.
         """
         kept = self.written.pop((stage, key, topic), None)
-        return kept if kept is not None else read_blocks(self.source(stage, key), topic + BLOCK_SUFFIX)
+        return kept if kept is not None else read_signals(self.source(stage, key), topic)
 
     def read_json(self, stage: str, key: str) -> dict:
         """An upstream JSON artifact, checked against :data:`flexid.store.documents.DOCUMENTS`.

@@ -71,8 +71,9 @@ MANIFEST = "manifest.json"
 PLOTS = "plots"
 LOCK = ".flexid.lock"
 #: version of the artifact layout and JSON conventions; a manifest with another one is stale
-#: (2: non-finite numbers are null beside an explicit status, no longer the strings "inf"/"nan")
-ARTIFACT_FORMAT = 2
+#: (2: non-finite numbers are null beside an explicit status, no longer the strings "inf"/"nan";
+#: 3: MCAP records in blocks of samples on ``<topic>`` plus a per-sample ``<topic>/plot`` every 4 ms)
+ARTIFACT_FORMAT = 3
 
 
 def sha256_bytes(data: bytes) -> str:
