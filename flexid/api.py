@@ -36,19 +36,15 @@ from typing import Any
 import numpy as np
 
 from flexid.errors import UpstreamError
-from flexid.store.artifacts import (
-    STAGE_FILES,
-    RunFolder,
-    StageStatus,
-    from_json_float,
-    stage_status,
-)
+from flexid.store import catalog
 from flexid.store.documents import validate_document
+from flexid.store.encoding import from_json_float
+from flexid.store.folder import RunFolder, StageStatus, stage_status
 
 __all__ = ["Controller", "MissingStageError", "Model", "Run", "Signals", "is_run_folder", "open_run"]
 
 #: stages (and ``export``, made on request) whose status :meth:`Run.status` reports, in pipeline order
-STATUS_STAGES = tuple(STAGE_FILES)
+STATUS_STAGES = tuple(catalog.STAGES)
 
 CONTROL_EXTRA_MESSAGE = (
     "python-control is not installed; install the optional extra: pip install 'flexid[control]' "

@@ -20,6 +20,7 @@ from flexid import __version__, interrupts
 from flexid.deferred import defer_numpy_extras
 from flexid.errors import ConfigError, UpstreamError, UserError
 from flexid.plots.worker import PlotProcessDied
+from flexid.store import catalog
 from flexid.threads import single_threaded_blas
 
 DEFAULT_RUNS_DIR = Path("runs")
@@ -73,8 +74,8 @@ PlotFormatOpt = typer.Option(PlotFormat.png, "--plot-format", help="file format 
                              case_sensitive=False)
 
 
-#: the pipeline's stages in order (flexid.settings.STAGES, not imported here: --help stays light)
-_STAGES = ("simulate", "identify", "tune", "evaluate")
+#: the pipeline's stages in order (the catalog imports nothing: --help stays light)
+_STAGES = catalog.pipeline()
 
 
 @contextmanager

@@ -134,12 +134,12 @@ def test_1_two_concurrent_runs_of_one_config_both_finish_without_a_traceback(tmp
 def test_1_without_flock_the_holder_record_is_the_lock(tmp_path, monkeypatch):
     import socket
 
-    from flexid.store import artifacts
+    from flexid.store import lock
 
     def no_flock(fd, op):
         raise OSError(errno.ENOLCK, "No locks available")
 
-    monkeypatch.setattr(artifacts.fcntl, "flock", no_flock)
+    monkeypatch.setattr(lock.fcntl, "flock", no_flock)
     run = RunFolder(tmp_path, "x", Path("x.yaml"))
     run.root.mkdir()
     record = run.root / ".flexid.lock"
@@ -150,11 +150,11 @@ def test_1_without_flock_the_holder_record_is_the_lock(tmp_path, monkeypatch):
         assert json.loads(record.read_text())["pid"] == os.getpid()
     assert record.read_text() == ""  # released
     record.write_text(json.dumps({"pid": os.getppid(), "host": socket.gethostname(), "command": "flexid run a.yaml"}))
-    with pytest.raises(artifacts.RunLocked, match=f"in use by PID {os.getppid()} .*flexid run a.yaml"):
+    with pytest.raises(lock.RunLocked, match=f"in use by PID {os.getppid()} .*flexid run a.yaml"):
         with run.lock():
             pass
     record.write_text(json.dumps({"pid": 1, "host": "another-host"}))  # cannot be checked from here
-    with pytest.raises(artifacts.RunLocked, match="another-host.*delete"):
+    with pytest.raises(lock.RunLocked, match="another-host.*delete"):
         with run.lock():
             pass
 

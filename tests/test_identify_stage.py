@@ -7,7 +7,7 @@ import pytest
 from typer.testing import CliRunner
 
 from flexid.cli import app
-from flexid.store.mcap import McapSource, read_signals, read_samples
+from flexid.store.mcap import McapSource, read_samples, read_signals
 
 # 10 FD sections at 0.1 ms (λ² ≈ 0.003) for 3 s: 30 000 samples in about a second. Decimated
 # by 30 to 3 ms (Nyquist 167 Hz), the first three modes (≈ 13, 34, 60 Hz) are resolved.

@@ -17,8 +17,8 @@ from mcap.reader import make_reader
 from flexid.store.mcap import (
     McapArtifact,
     McapSource,
-    read_signals,
     read_samples,
+    read_signals,
     sample_model,
     write_signals,
 )

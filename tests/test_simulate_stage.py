@@ -14,9 +14,9 @@ from flexid.cli import app
 from flexid.store.mcap import (
     McapSource,
     read_attachment,
-    read_signals,
     read_metadata,
     read_samples,
+    read_signals,
 )
 
 SMALL = """\

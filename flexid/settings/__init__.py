@@ -26,8 +26,10 @@ from flexid.settings.evaluate import EvaluateConfig
 from flexid.settings.identify import IdentifyConfig
 from flexid.settings.simulate import SimulateConfig, simulate_model
 from flexid.settings.tune import TuneConfig, tune_model
+from flexid.store.catalog import pipeline as _pipeline
 
-STAGES = ("simulate", "identify", "tune", "evaluate")
+#: the stages of `flexid run`, in order (flexid.store.catalog)
+STAGES = _pipeline()
 
 #: a run name (and a config file stem used as one): no leading dot, so "." and ".." cannot leave the
 #: runs folder; "," "=" "+" for sweep point ids (seed=3,simulate.payload_mass=0.02)

@@ -20,9 +20,18 @@ from flexid.errors import UpstreamError
 from flexid.plots.worker import PlotCalls, PlotWorker
 from flexid.progress import Progress, progress
 from flexid.settings import Config
-from flexid.store.artifacts import RunFolder, StageOutput, sha256_bytes, stage_output
+from flexid.store import catalog
+from flexid.store.commit import StageOutput, stage_output
 from flexid.store.documents import validate_document
-from flexid.store.mcap import McapArtifact, McapSource, read_signals, signals_as_read, write_signals
+from flexid.store.encoding import sha256_bytes
+from flexid.store.folder import RunFolder
+from flexid.store.mcap import (
+    McapArtifact,
+    McapSource,
+    read_signals,
+    signals_as_read,
+    write_signals,
+)
 
 #: file formats a stage can draw its figures in (``--plot-format``)
 PLOT_FORMATS = ("png", "svg", "pdf")
@@ -32,7 +41,7 @@ PLOT_FORMATS = ("png", "svg", "pdf")
 _STDOUT_GONE: list[bool] = []
 
 
-def _warn(message: str) -> None:
+def _stderr(message: str) -> None:
     if sys.stderr is not None:
         try:
             print(message, file=sys.stderr, flush=True)
@@ -41,13 +50,13 @@ def _warn(message: str) -> None:
 
 
 def run_stage(ctx: "StageContext", stage: str) -> None:
-    """Run ``flexid.stages.<stage>.run(ctx)``; its manifest's wall time counts from here."""
+    """Run the catalog's ``flexid.stages.<stage>.run(ctx)``; its manifest's wall time counts from here."""
     import importlib
 
     interrupts.raise_if_requested()
-    ctx.stage_started[stage] = (time.time(), time.perf_counter())
+    ctx.session.started[stage] = (time.time(), time.perf_counter())
     try:
-        importlib.import_module(f"flexid.stages.{stage}").run(ctx)
+        importlib.import_module(catalog.STAGES[stage].module).run(ctx)
     except KeyboardInterrupt as exc:  # stopped before its output block: name the stage in the message
         if not hasattr(exc, "stage_note"):
             exc.stage_note = interrupts.not_committed(stage)  # type: ignore[attr-defined]
@@ -60,26 +69,41 @@ def run_stage(ctx: "StageContext", stage: str) -> None:
         raise stop from exc
 
 
+@dataclass
+class Session:
+    """What one command's stages share while it runs (the only mutable part of a :class:`StageContext`)."""
+
+    #: stage -> (epoch, perf_counter) when it started, so the manifest's wall time covers the whole stage
+    started: dict = field(default_factory=dict)
+    #: stage -> (its StageOutput, the function that commits it), for a stage whose figures are still drawn
+    pending: dict = field(default_factory=dict)
+    #: ``flexid run``: (stage, artifact, topic) -> the signals a stage wrote, as the next stage would read them
+    written: dict = field(default_factory=dict)
+    #: stage -> lines to print once it is committed (:meth:`StageContext.echo_committed`)
+    after_commit: dict = field(default_factory=dict)
+
+
 @dataclass(frozen=True)
 class StageContext:
-    """Everything a stage needs from the outside world."""
+    """Everything a stage needs from the outside world; :attr:`session` is what its stages share."""
 
     config: Config
     config_text: str
     run: RunFolder
     quiet: bool = False
-    #: stage -> (epoch, perf_counter) when it started, so the manifest's wall time covers the whole stage
-    stage_started: dict = field(default_factory=dict)
     #: the process that draws the figures (None: draw in this process)
     plot_worker: PlotWorker | None = None
     #: file format of the figures, one of :data:`PLOT_FORMATS`
     plot_format: str = "png"
     #: ``flexid run``: a stage's commit waits until the next stage starts writing (see :meth:`output`)
     defer_commits: bool = False
-    #: stage -> (its StageOutput, the function that commits it), for a stage whose figures are still drawn
-    pending: dict = field(default_factory=dict)
-    #: ``flexid run``: (stage, artifact, topic) -> the signals a stage wrote, as the next stage would read them
-    written: dict = field(default_factory=dict)
+    #: fresh for every context (``dataclasses.replace`` makes a new one)
+    session: Session = field(default_factory=Session, init=False, compare=False, repr=False)
+
+    @property
+    def pending(self) -> dict:
+        """Stage -> (output, commit) of the stage awaiting its commit (:attr:`Session.pending`)."""
+        return self.session.pending
 
     def plots(self, module: str) -> PlotCalls:
         """The figure functions of ``flexid.plots.<module>``; with a plot worker they draw in its process.
@@ -110,21 +134,37 @@ class StageContext:
             except OSError:
                 pass
             why = getattr(exc, "strerror", None) or type(exc).__name__
-            _warn(f"warning: stdout cannot be written ({why}); the command goes on without its terminal output")
+            _stderr(f"warning: stdout cannot be written ({why}); the command goes on without its terminal output")
+
+    def warn(self, message: str) -> None:
+        """``warning: <message>`` on stderr (suppressed by --quiet, like :meth:`echo`)."""
+        if not self.quiet:
+            _stderr(f"warning: {message}")
+
+    def echo_committed(self, stage: str, message: str) -> None:
+        """:meth:`echo` once ``stage`` is committed: now, or when ``flexid run`` commits it.
+
+        For the line that names the stage folder (``identify: … -> runs/x/identify``): it is never
+        printed for a stage that is still in its temporary folder (and never, if its commit fails).
+        """
+        if stage in self.session.pending:
+            self.session.after_commit.setdefault(stage, []).append(message)
+        else:
+            self.echo(message)
 
     def progress(self, total: int, label: str) -> "contextmanager[Progress]":
         return progress(total, label, self.quiet)
 
     def _read_path(self, stage: str, key: str) -> Path:
         """Where ``stage``'s artifact ``key`` is read from: its temporary folder while it awaits its commit."""
-        if stage in self.pending:
-            out = self.pending[stage][0]
+        if stage in self.session.pending:
+            out = self.session.pending[stage][0]
             return out.building / self.run.path(stage, key).relative_to(out.folder)
         return self.run.path(stage, key)
 
     def require_current(self, stage: str) -> None:
         """:meth:`RunFolder.require_current` for ``stage``; a stage this command just ran and has not committed yet is current."""
-        if stage not in self.pending:
+        if stage not in self.session.pending:
             self.run.require_current(stage, self.config)
 
     def source(self, stage: str, key: str) -> McapSource:
@@ -142,7 +182,7 @@ class StageContext:
         if self.defer_commits:
             kept = signals_as_read(columns, sample_time)
             if kept is not None:
-                self.written[(stage, key, topic)] = kept
+                self.session.written[(stage, key, topic)] = kept
 
     def read_signals(self, stage: str, key: str, topic: str) -> dict:
         """The per-sample signals on ``topic`` of ``stage``'s artifact ``key`` (:func:`flexid.store.mcap.read_signals`).
@@ -150,7 +190,7 @@ class StageContext:
         Taken from memory when this process wrote them (``flexid run``): the same arrays, without
         parsing the file again.
         """
-        kept = self.written.pop((stage, key, topic), None)
+        kept = self.session.written.pop((stage, key, topic), None)
         return kept if kept is not None else read_signals(self.source(stage, key), topic)
 
     def read_json(self, stage: str, key: str) -> dict:
@@ -203,7 +243,7 @@ class StageContext:
         """
         self.commit_pending()
         defer = self._defer if self.defer_commits and self.plot_worker is not None else None
-        with stage_output(self.run, stage, self.config, inputs, started=self.stage_started.get(stage),
+        with stage_output(self.run, stage, self.config, inputs, started=self.session.started.get(stage),
                           plot_format=self.plot_format, defer=defer) as out:
             try:
                 yield out
@@ -216,7 +256,7 @@ class StageContext:
                 raise
 
     def _defer(self, out: StageOutput, commit) -> None:
-        self.pending[out.stage] = (out, commit)
+        self.session.pending[out.stage] = (out, commit)
 
     def commit_pending(self) -> None:
         """Wait for the figures of the stage awaiting its commit and commit it (nothing if none is).
@@ -224,13 +264,14 @@ class StageContext:
         If a figure fails (or the wait is interrupted) the plot worker is killed and the stage's
         temporary folder removed; the previous artifacts of the stage stay.
         """
-        for stage in list(self.pending):
-            out, commit = self.pending[stage]
+        for stage in list(self.session.pending):
+            out, commit = self.session.pending[stage]
             try:
                 if self.plot_worker is not None:
                     self.plot_worker.wait()
                 commit()
             except BaseException as exc:
+                self.session.after_commit.pop(stage, None)
                 if self.plot_worker is not None:
                     self.plot_worker.abort()
                 named = out.failed(exc)
@@ -238,4 +279,6 @@ class StageContext:
                     raise named from exc
                 raise
             finally:
-                del self.pending[stage]
+                del self.session.pending[stage]
+            for line in self.session.after_commit.pop(stage, []):
+                self.echo(line)

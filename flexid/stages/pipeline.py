@@ -1,4 +1,4 @@
-"""``flexid run CONFIG``: the four stages in order, rerunning only what is stale.
+"""``flexid run CONFIG``: the catalog's pipeline stages in order, rerunning only what is stale.
 
 A stage is skipped when its manifest shows the same config section and the same input and
 output hashes (:meth:`flexid.artifacts.RunFolder.staleness` is ``None``) and no stage upstream
@@ -13,9 +13,8 @@ import dataclasses
 import time
 
 from flexid import interrupts
-from flexid.settings import STAGES
 from flexid.stages import StageContext, run_stage
-from flexid.store.artifacts import UPSTREAM
+from flexid.store import catalog
 
 
 def _figures_in_other_format(ctx: StageContext, stage: str) -> str | None:
@@ -32,18 +31,6 @@ def _staleness(ctx: StageContext, stage: str) -> str | None:
     return why if why is not None else _figures_in_other_format(ctx, stage)
 
 
-def plan(ctx: StageContext, force: bool = False) -> list[tuple[str, str | None]]:
-    """``(stage, reason)`` per stage as :func:`run` would decide before running anything.
-
-    ``reason`` is ``None`` for a stage that is current (it will be skipped unless an
-    upstream stage reruns).
-    """
-    out = []
-    for stage in STAGES:
-        out.append((stage, "--force" if force else _staleness(ctx, stage)))
-    return out
-
-
 def run(ctx: StageContext, force: bool = False) -> dict[str, float | None]:
     """Run the pipeline; return the wall time of each stage that ran (``None`` for a skipped one).
 
@@ -51,7 +38,7 @@ def run(ctx: StageContext, force: bool = False) -> dict[str, float | None]:
     its figures are drawn while the next stage reads and computes; the last is committed at the
     end. If a stage fails, the one before it is still committed first (as if each ran alone).
     """
-    ctx = dataclasses.replace(ctx, defer_commits=True, pending={}, written={})
+    ctx = dataclasses.replace(ctx, defer_commits=True)  # a fresh Session
     try:
         timings = _run(ctx, force)
     except BaseException as exc:
@@ -76,8 +63,8 @@ def run(ctx: StageContext, force: bool = False) -> dict[str, float | None]:
 def _run(ctx: StageContext, force: bool) -> dict[str, float | None]:
     ran: set[str] = set()
     timings: dict[str, float | None] = {}
-    for stage in STAGES:
-        upstream_ran = [up for up in UPSTREAM[stage] if up in ran]
+    for stage in catalog.pipeline(ctx.config):
+        upstream_ran = [up for up in catalog.upstream(stage) if up in ran]
         if force:
             why: str | None = "--force"
         elif upstream_ran:

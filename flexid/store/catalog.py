@@ -1,0 +1,113 @@
+"""The stage catalog: every stage's name, files, upstream stages, seed use and figure module, once.
+
+The CLI, ``flexid run`` (:data:`PIPELINE`), the settings, the store (paths, staleness,
+recovery) and the sweep read it. Adding a stage is one :func:`register_stage` call (for a
+built-in stage, one entry in :data:`STAGES` below) plus its module ``flexid.stages.<name>``
+with ``run(ctx)``::
+
+    register_stage(Stage("adapt", files={"report": "report.json", "runs": "runs.mcap"},
+                         upstream=("tune", "identify"), seeded=True))
+
+This module imports nothing of flexid (the CLI reads it before ``--help``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One stage of a run folder.
+
+    Attributes
+    ----------
+    name : str
+        The command (``flexid <name> CONFIG``), the folder ``<run>/<name>/`` and the config section.
+    files : dict
+        Artifact key -> file name in the stage folder (docs/contract.md §3).
+    upstream : tuple of str
+        The stages whose artifacts it reads (the pipeline's DAG); each must be registered first.
+    seeded : bool
+        Whether it draws random numbers, so that the run's ``seed`` is one of its parameters.
+    plots : str or None
+        Its figure module under ``flexid.plots`` (None: it draws none).
+    pipeline : bool
+        Whether ``flexid run`` runs it (``export`` is made on request only).
+    when : callable or None
+        ``when(config) -> bool``: whether ``flexid run`` runs it for that config (None: always),
+        e.g. a first stage chosen by the config.
+    """
+
+    name: str
+    files: dict[str, str]
+    upstream: tuple[str, ...] = ()
+    seeded: bool = False
+    plots: str | None = None
+    pipeline: bool = True
+    when: Callable[[Any], bool] | None = field(default=None, compare=False)
+
+    @property
+    def module(self) -> str:
+        """The module whose ``run(ctx)`` makes the stage."""
+        return f"flexid.stages.{self.name}"
+
+
+#: name -> stage, in pipeline order (registration order)
+STAGES: dict[str, Stage] = {}
+#: artifact key -> file name, per stage, and the upstream stages of each (kept by :func:`register_stage`)
+STAGE_FILES: dict[str, dict[str, str]] = {}
+UPSTREAM: dict[str, tuple[str, ...]] = {}
+
+
+def register_stage(stage: Stage) -> Stage:
+    """Add ``stage`` to the catalog (after its upstream stages); a name already taken is refused."""
+    if stage.name in STAGES:
+        raise ValueError(f"stage {stage.name!r} is already registered")
+    unknown = [up for up in stage.upstream if up not in STAGES]
+    if unknown:
+        raise ValueError(f"stage {stage.name!r}: upstream {', '.join(unknown)} not registered (register it first)")
+    STAGES[stage.name] = stage
+    STAGE_FILES[stage.name] = stage.files
+    UPSTREAM[stage.name] = stage.upstream
+    return stage
+
+
+for _stage in (
+    Stage("simulate", {"signals": "signals.mcap", "summary": "summary.json", "validation": "validation.mcap"},
+          seeded=True, plots="simulate"),
+    Stage("identify", {"model": "model.json", "fit": "fit.mcap"}, ("simulate",), plots="identify"),
+    Stage("tune", {"result": "result.json", "history": "history.mcap"}, ("identify",), seeded=True, plots="tune"),
+    Stage("evaluate", {"report": "report.json", "report_md": "report.md", "responses": "responses.mcap"},
+          ("tune", "identify", "simulate"), plots="evaluate"),
+    # made on request from current identify and tune (`flexid export`), not by `flexid run`
+    Stage("export", {"mat": "model.mat", "npz": "model.npz"}, ("tune", "identify"), pipeline=False),
+):
+    register_stage(_stage)
+
+
+def pipeline(config: Any = None) -> tuple[str, ...]:
+    """The stages ``flexid run`` runs for ``config``, in order (every pipeline stage for None)."""
+    return tuple(s.name for s in STAGES.values()
+                 if s.pipeline and (config is None or s.when is None or s.when(config)))
+
+
+def files(stage: str) -> dict[str, str]:
+    return STAGES[stage].files
+
+
+def upstream(stage: str) -> tuple[str, ...]:
+    return STAGES[stage].upstream
+
+
+def ancestors(stage: str) -> list[str]:
+    """Upstream stages of ``stage``, nearest first."""
+    seen: list[str] = []
+    todo = list(STAGES[stage].upstream)
+    while todo:
+        s = todo.pop(0)
+        if s not in seen:
+            seen.append(s)
+            todo.extend(STAGES[s].upstream)
+    return seen

@@ -1,0 +1,260 @@
+"""A stage's output, all or nothing: built in ``.<stage>.tmp-*`` and swapped in by two renames.
+
+:class:`StageOutput` builds the whole stage folder (artifacts, plots, manifest) in a sibling
+temporary folder ``.<stage>.tmp-*`` and swaps it in only when the stage has succeeded
+(docs/artifacts.md):
+
+1. ``<stage>`` → ``.<stage>.old-*`` (if there is a previous stage folder);
+2. ``.<stage>.tmp-*`` → ``<stage>``; then ``.<stage>.old-*`` is removed.
+
+Catchable signals are blocked during the swap. If step 2 fails, step 1 is undone; if the process
+is killed between the two, :meth:`flexid.store.folder.RunFolder.recover` (run by every command,
+under the run lock) renames the previous folder back.
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+import shutil
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Callable, Iterator
+
+from flexid import __version__
+from flexid.interrupts import held, not_committed
+from flexid.store import catalog
+from flexid.store.encoding import parameters_sha256, sha256_file, to_json_bytes
+from flexid.store.folder import (
+    ARTIFACT_FORMAT,
+    MANIFEST,
+    PLOTS,
+    RunFolder,
+    stage_parameters,
+)
+
+
+def _fsync_dir(path: Path) -> None:
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _carry(src: Path, dst: Path) -> None:
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        os.link(src, dst)  # the old folder keeps its link until the swap succeeded
+    except OSError:
+        shutil.copy2(src, dst)
+
+
+@dataclass
+class StageOutput:
+    """Builds a stage folder in ``.<stage>.tmp-*`` beside the real one; :meth:`commit` swaps it in.
+
+    Paths handed out (:meth:`artifact`, :meth:`plot`, :meth:`temp_path`) are inside the
+    temporary folder, under their final names. ``state`` is ``building``, then ``committed``;
+    or ``restored`` / ``recoverable`` after a failed swap (see the module docstring).
+    """
+
+    run: RunFolder
+    stage: str
+    building: Path | None = None
+    state: str = "building"
+    last_file: Path | None = None
+    _pending: list[Path] = field(default_factory=list)
+    #: file format of the figures: ``plot("torque.png")`` becomes ``plots/torque.<plot_format>``
+    plot_format: str = "png"
+
+    def __post_init__(self) -> None:
+        if self.building is None:
+            self.building = self.run.root / f".{self.stage}.tmp-{secrets.token_hex(4)}"
+
+    @property
+    def folder(self) -> Path:
+        return self.run.stage_dir(self.stage)
+
+    def temp_path(self, final: Path) -> Path:
+        """Where to write the file that becomes ``final`` (a path in the stage folder) on commit."""
+        rel = Path(final).relative_to(self.folder)
+        tmp = self.building / rel
+        tmp.parent.mkdir(parents=True, exist_ok=True)
+        self._pending.append(tmp)
+        self.last_file = Path(final)
+        return tmp
+
+    def artifact(self, key: str) -> Path:
+        """Temporary path for the stage artifact ``key`` of the catalog."""
+        return self.temp_path(self.run.path(self.stage, key))
+
+    def plot(self, name: str) -> Path:
+        """Temporary path for ``plots/<name>`` (e.g. ``"torque.png"``), in the stage's plot format."""
+        return self.temp_path((self.folder / PLOTS / name).with_suffix("." + self.plot_format))
+
+    def write_bytes(self, final: Path, data: bytes) -> None:
+        tmp = self.temp_path(final)
+        with open(tmp, "wb") as f:
+            f.write(data)
+
+    def write_json(self, key: str, obj: Any) -> None:
+        self.write_bytes(self.run.path(self.stage, key), to_json_bytes(obj))
+
+    def write_text(self, key: str, text: str) -> None:
+        self.write_bytes(self.run.path(self.stage, key), text.encode("utf-8"))
+
+    def name_oserror(self, exc: OSError) -> OSError | None:
+        """``exc`` naming the stage file it was writing by its final path (None: keep ``exc`` as it is).
+
+        A file system error on a file of the temporary folder is said with the file's final name
+        (the temporary folder is removed by the time anyone reads the message); one without a file
+        name (a full disk during a write) with the file being written.
+        """
+        if exc.filename is None:
+            return OSError(exc.errno, f"{exc.strerror} (writing {self.last_file})") if self.last_file is not None else None
+        try:
+            rel = Path(exc.filename).relative_to(self.building)
+        except ValueError:
+            return None
+        return OSError(exc.errno, f"{exc.strerror} (writing {self.folder / rel})")
+
+    def failed(self, exc: BaseException) -> OSError | None:
+        """Clean up after ``exc`` ended the stage before its commit: the temporary folder is removed.
+
+        A ``KeyboardInterrupt`` without a ``stage_note`` gets :meth:`describe`; for an ``OSError``
+        the error to raise instead is returned (:meth:`name_oserror`); otherwise ``None``.
+        """
+        self.discard()
+        if isinstance(exc, KeyboardInterrupt):
+            if not hasattr(exc, "stage_note"):
+                exc.stage_note = self.describe()  # type: ignore[attr-defined]
+        elif isinstance(exc, OSError):
+            return self.name_oserror(exc)
+        return None
+
+    def discard(self) -> None:
+        """Remove the temporary folder (unless it became the stage folder)."""
+        if self.state != "committed" and self.building is not None:
+            shutil.rmtree(self.building, ignore_errors=True)
+        self._pending.clear()
+
+    def describe(self) -> str:
+        """What an interruption left, true for the current ``state`` (printed by the CLI)."""
+        if self.state == "committed":
+            return f"{self.stage} had been committed just before the interruption"
+        if self.state == "recoverable":
+            return (f"{self.stage} was not committed; its previous artifacts are in {self.run.root}/.{self.stage}.old-* "
+                    f"and the next flexid command on this run puts them back")
+        return not_committed(self.stage)
+
+    def _user_files(self) -> list[Path]:
+        """Files of the current stage folder that flexid did not write (kept across the swap)."""
+        if not self.folder.is_dir():
+            return []
+        manifest, _ = self.run.load_manifest(self.stage)
+        written = {self.run.relative(self.run.manifest_path(self.stage))}
+        if manifest is not None and isinstance(manifest.get("outputs"), dict):
+            written |= set(manifest["outputs"])
+        else:  # no record of what flexid wrote: keep everything but the named artifacts
+            written |= {f"{self.stage}/{name}" for name in catalog.files(self.stage).values()}
+        return [p for p in self.folder.rglob("*")
+                if p.is_file() and ".tmp-" not in p.name and self.run.relative(p) not in written]
+
+    def commit(self, manifest: dict) -> None:
+        for tmp in self._pending:
+            if not tmp.is_file():
+                raise RuntimeError(f"stage {self.stage} reserved {tmp.name} but never wrote it")
+            with open(tmp, "rb") as f:
+                os.fsync(f.fileno())
+        outputs = {f"{self.stage}/{tmp.relative_to(self.building).as_posix()}": sha256_file(tmp) for tmp in self._pending}
+        self._pending.clear()
+        for user in self._user_files():
+            rel = user.relative_to(self.folder)
+            if f"{self.stage}/{rel.as_posix()}" not in outputs:
+                _carry(user, self.building / rel)
+        manifest["outputs"] = dict(sorted(outputs.items()))
+        with open(self.building / MANIFEST, "wb") as f:
+            f.write(to_json_bytes(manifest))
+            f.flush()
+            os.fsync(f.fileno())
+        for d in {self.building, *(p.parent for p in self.building.rglob("*") if p.is_file())}:
+            _fsync_dir(d)
+        self._swap()
+
+    def _swap(self) -> None:
+        old = self.run.root / f".{self.stage}.old-{secrets.token_hex(4)}"
+        with held():  # a stop arrives after both renames, never between them
+            had_old = self.folder.exists()
+            if had_old:
+                os.rename(self.folder, old)
+            try:
+                os.rename(self.building, self.folder)
+            except BaseException:
+                if had_old:
+                    try:
+                        os.rename(old, self.folder)
+                        self.state = "restored"
+                    except BaseException:
+                        self.state = "recoverable"
+                raise
+            self.state = "committed"
+            _fsync_dir(self.run.root)
+        if had_old:
+            shutil.rmtree(old, ignore_errors=True)
+
+
+@contextmanager
+def stage_output(
+    run: RunFolder, stage: str, config: Any, inputs: list[Path], started: tuple[float, float] | None = None,
+    plot_format: str = "png", defer: Callable[[StageOutput, Callable[[], None]], None] | None = None,
+) -> Iterator[StageOutput]:
+    """Write a stage's artifacts as one folder and record its manifest (all or nothing).
+
+    Inputs are hashed before the stage body runs, so the manifest records what was read.
+    On any exception the temporary folder is removed and the previous stage folder stays;
+    a ``KeyboardInterrupt`` gets a ``stage_note`` attribute saying so (see
+    :meth:`StageOutput.describe`), and an ``OSError`` without a file name (a full disk)
+    gets the file being written. ``started`` = (epoch s, perf_counter s) when the stage began,
+    if before this call (the manifest's start and wall time then cover the computation too).
+
+    With ``defer``, a body that ends without an exception is not committed here:
+    ``defer(out, commit)`` receives the output and a function that commits it (or raises), and the
+    caller commits it (or calls :meth:`StageOutput.discard`) later, e.g. once figures drawn
+    elsewhere are written. ``wall_time_s`` is then the body's time.
+    """
+    started, t0 = started if started is not None else (time.time(), time.perf_counter())
+    params = stage_parameters(config, stage)
+    manifest = {
+        "stage": stage,
+        "flexid_version": __version__,
+        "artifact_format": ARTIFACT_FORMAT,
+        "config": params,
+        "config_sha256": parameters_sha256(params),
+        "seed": config.seed,
+        "inputs": {run.relative(p): sha256_file(p) for p in sorted(inputs)},
+        "started_at": datetime.fromtimestamp(started, timezone.utc).isoformat(timespec="seconds"),
+    }
+    run.root.mkdir(parents=True, exist_ok=True)
+    out = StageOutput(run, stage, plot_format=plot_format)
+    out.building.mkdir()
+    try:
+        yield out
+        manifest["wall_time_s"] = round(time.perf_counter() - t0, 3)
+        if defer is not None:
+            defer(out, lambda: out.commit(manifest))
+        else:
+            out.commit(manifest)
+    except BaseException as exc:
+        named = out.failed(exc)
+        if named is not None:
+            raise named from exc
+        raise

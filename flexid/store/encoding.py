@@ -1,0 +1,97 @@
+"""Hashing and JSON encoding of artifacts: sha256 of files, canonical JSON, atomic small writes."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import secrets
+from pathlib import Path
+from typing import Any
+
+import orjson
+
+
+def sha256_bytes(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+_hash_cache: dict[tuple[str, int, int], str] = {}
+
+
+def sha256_file(path: Path) -> str:
+    """sha256 of a file's bytes, cached on (path, mtime, size) within the process."""
+    st = path.stat()
+    key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
+    cached = _hash_cache.get(key)
+    if cached is None:
+        h = hashlib.sha256()
+        with open(path, "rb") as f:
+            for chunk in iter(lambda: f.read(1 << 20), b""):
+                h.update(chunk)
+        cached = _hash_cache[key] = h.hexdigest()
+    return cached
+
+
+def to_json_bytes(obj: Any) -> bytes:
+    """Canonical JSON (sorted keys, indented) for artifacts people read and diff.
+
+    Non-finite floats are written as null (strings like "inf" would break numeric typing in
+    pandas and MATLAB's ``jsondecode``); every place that can produce one also writes an
+    explicit status beside it (``stable``, ``diverged``, ``settled`` ...).
+    """
+    return json.dumps(_json_safe(obj), indent=2, sort_keys=True, ensure_ascii=False).encode() + b"\n"
+
+
+def _json_safe(obj: Any) -> Any:
+    import numpy as np
+
+    if isinstance(obj, dict):
+        return {str(k): _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_json_safe(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _json_safe(obj.tolist())
+    if isinstance(obj, (np.floating, float)):
+        v = float(obj)
+        return v if v - v == 0 else None  # inf - inf and nan - nan are nan
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, complex):
+        return {"re": obj.real, "im": obj.imag}
+    return obj
+
+
+def from_json_float(v: Any) -> float:
+    """A JSON number of an artifact as a float; null (a non-finite value) becomes nan."""
+    return float("nan") if v is None else float(v)
+
+
+#: glob of the temporary names :func:`temp_name` makes
+TEMP_GLOB = ".*.tmp-*"
+
+
+def temp_name(final: Path) -> Path:
+    # same folder (so os.replace is atomic), suffix kept so tools infer the format
+    return final.with_name(f".{final.stem}.tmp-{secrets.token_hex(4)}{final.suffix}")
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file in the same folder."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = temp_name(path)
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def parameters_sha256(params: dict) -> str:
+    return sha256_bytes(orjson.dumps(params, option=orjson.OPT_SORT_KEYS))

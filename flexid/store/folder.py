@@ -1,0 +1,233 @@
+"""Run folders: paths from the catalog, manifests, staleness, status and recovery (docs/artifacts.md).
+
+A run folder is ``<runs_dir>/<name>/<stage>/<file>`` (:mod:`flexid.store.catalog` names the files).
+A stage is current when its manifest records this flexid version and artifact format, the same
+parameters, and the sha256 of every input and output it lists, and its upstream stages are current.
+:meth:`RunFolder.recover` repairs what an interrupted commit left (:mod:`flexid.store.commit`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterator
+
+from flexid import __version__
+from flexid.errors import UpstreamError
+from flexid.store import catalog, lock
+from flexid.store.encoding import TEMP_GLOB, parameters_sha256, sha256_file
+
+#: what :func:`stage_status` reports for a stage folder
+STATUSES = ("current", "stale", "missing", "failed", "running")
+
+MANIFEST = "manifest.json"
+PLOTS = "plots"
+#: version of the artifact layout and JSON conventions; a manifest with another one is stale
+#: (2: non-finite numbers are null beside an explicit status, no longer the strings "inf"/"nan";
+#: 3: MCAP records in blocks of samples on ``<topic>`` plus a per-sample ``<topic>/plot`` every 4 ms)
+ARTIFACT_FORMAT = 3
+
+
+def stage_parameters(config: Any, stage: str) -> dict:
+    """The part of the config a stage depends on: its own section, plus the seed if it draws random numbers.
+
+    An output without a config section of its own (``export``) depends on its inputs only: ``{stage: {}}``.
+    """
+    section = getattr(config, stage, None)
+    params = {stage: section.model_dump(mode="json") if section is not None else {}}
+    if catalog.STAGES[stage].seeded:
+        params["seed"] = config.seed
+    return params
+
+
+@dataclass(frozen=True)
+class RunFolder:
+    """``<runs_dir>/<name>/<stage>/<file>``, and the command that recreates each stage."""
+
+    runs_dir: Path
+    name: str
+    config_path: Path
+    default_runs_dir: bool = True
+
+    @property
+    def root(self) -> Path:
+        return self.runs_dir / self.name
+
+    def stage_dir(self, stage: str) -> Path:
+        return self.root / stage
+
+    def path(self, stage: str, key: str) -> Path:
+        return self.stage_dir(stage) / catalog.files(stage)[key]
+
+    def manifest_path(self, stage: str) -> Path:
+        return self.stage_dir(stage) / MANIFEST
+
+    def command(self, stage: str) -> str:
+        cmd = f"flexid {stage} {self.config_path}"
+        if not self.default_runs_dir:
+            cmd += f" --runs-dir {self.runs_dir}"
+        return cmd
+
+    def relative(self, path: Path) -> str:
+        return path.relative_to(self.root).as_posix()
+
+    def load_manifest(self, stage: str) -> tuple[dict | None, str | None]:
+        """``(manifest, problem)``: the parsed manifest, or None and why (None if it is just missing)."""
+        path = self.manifest_path(stage)
+        try:
+            doc = json.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            return None, None
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            return None, f"{self.relative(path)} is corrupt ({type(exc).__name__}: {str(exc)[:120]})"
+        if not isinstance(doc, dict):
+            return None, f"{self.relative(path)} is corrupt (a JSON {type(doc).__name__}, not an object)"
+        return doc, None
+
+    def read_manifest(self, stage: str) -> dict | None:
+        return self.load_manifest(stage)[0]
+
+    def staleness(self, stage: str, config: Any | None) -> str | None:
+        """Why the stage's artifacts are not current for ``config`` (None if they are).
+
+        Current means: a readable manifest exists, written by this flexid version in this
+        artifact format; it was made with the same parameters; every output and every input it
+        lists still has the recorded sha256; and every upstream stage is current too. With
+        ``config=None`` (a run folder looked at without its config file, as ``flexid runs``
+        does) the parameter check is skipped: the files must still agree with the manifests.
+        """
+        manifest, problem = self.load_manifest(stage)
+        if problem is not None:
+            return f"{stage}: {problem}"
+        if manifest is None:
+            return f"{stage} has not been run (no {self.relative(self.manifest_path(stage))})"
+        version = manifest.get("flexid_version")
+        if version != __version__:
+            return f"{stage} was written by flexid {version} (this is flexid {__version__})"
+        if manifest.get("artifact_format") != ARTIFACT_FORMAT:
+            return (f"{stage} was written in artifact format {manifest.get('artifact_format', 1)} "
+                    f"(this flexid writes format {ARTIFACT_FORMAT})")
+        if config is not None and manifest.get("config_sha256") != parameters_sha256(stage_parameters(config, stage)):
+            return f"{stage} was run with a different '{stage}' config section"
+        for kind in ("outputs", "inputs"):
+            entries = manifest.get(kind, {})
+            if not isinstance(entries, dict):
+                return f"{stage}: {self.relative(self.manifest_path(stage))} is corrupt ('{kind}' is not a mapping)"
+            for rel, digest in entries.items():
+                path = self.root / rel
+                if not path.is_file():
+                    return f"{stage}: {kind[:-1]} {rel} is missing"
+                if sha256_file(path) != digest:
+                    return f"{stage}: {kind[:-1]} {rel} changed since {stage} ran"
+        for up in catalog.upstream(stage):
+            why = self.staleness(up, config)
+            if why is not None:
+                return why
+        return None
+
+    def require_current(self, stage: str, config: Any) -> dict:
+        """Raise :class:`UpstreamError` naming the command to run unless ``stage`` is current."""
+        why = self.staleness(stage, config)
+        if why is not None:
+            # name the most upstream stale stage: that is the command to run first
+            first = stage
+            for up in catalog.ancestors(stage):
+                if self.staleness(up, config) is not None:
+                    first = up
+            raise UpstreamError(f"{self.root}: {why}", self.command(first))
+        return self.read_manifest(stage)  # type: ignore[return-value]
+
+    def leftovers(self, stage: str) -> list[Path]:
+        """What an interrupted write of ``stage`` left, sorted: temporary files (:func:`_temp_name`)
+        in its folder, and ``.<stage>.tmp-*`` / ``.<stage>.old-*`` beside it."""
+        folder = self.stage_dir(stage)
+        found = list(folder.rglob(TEMP_GLOB)) if folder.is_dir() else []
+        if self.root.is_dir():
+            found += [*self.root.glob(f".{stage}.tmp-*"), *self.root.glob(f".{stage}.old-*")]
+        return sorted(found)
+
+
+    # -- recovery and locking ------------------------------------------------------------
+
+    def recover(self) -> list[str]:
+        """Repair what an interrupted or killed command left; call it holding :meth:`lock`.
+
+        * a stage folder that is absent while ``.<stage>.old-*`` exists (killed between the two
+          renames of a commit) gets its previous folder back;
+        * every other ``.<stage>.old-*`` and ``.<stage>.tmp-*`` folder, and every temporary file
+          ``.*.tmp-*`` inside a stage folder, is removed, also when the stage is current.
+
+        Returns a line per repair (the caller may print them).
+        """
+        done: list[str] = []
+        if not self.root.is_dir():
+            return done
+        for stage in catalog.STAGES:
+            folder = self.stage_dir(stage)
+            olds = sorted(self.root.glob(f".{stage}.old-*"), key=lambda p: p.stat().st_mtime, reverse=True)
+            if olds and not folder.exists():
+                os.rename(olds[0], folder)
+                done.append(f"{stage}: restored the previous artifacts from {olds[0].name} (a commit was interrupted)")
+                olds = olds[1:]
+            for leftover in [*olds, *self.root.glob(f".{stage}.tmp-*")]:
+                shutil.rmtree(leftover, ignore_errors=True)
+                if leftover.exists() and not leftover.is_dir():
+                    leftover.unlink(missing_ok=True)
+            if folder.is_dir():
+                for leftover in folder.rglob(TEMP_GLOB):
+                    if leftover.is_file():
+                        leftover.unlink(missing_ok=True)
+        return done
+
+    @contextmanager
+    def lock(self, wait: float = 0.0, notify=None) -> Iterator[None]:
+        """:func:`flexid.store.lock.hold` on this run folder."""
+        with lock.hold(self.root, wait, notify):
+            yield
+
+
+@dataclass(frozen=True)
+class StageStatus:
+    """What :func:`stage_status` found: one of :data:`STATUSES`, and why (None when current)."""
+
+    status: str
+    reason: str | None = None
+
+
+def stage_status(run: RunFolder, stage: str, config: Any | None = None) -> StageStatus:
+    """The state of one stage folder of a run.
+
+    * ``missing``: no stage folder, or a folder without a manifest and without artifacts.
+    * ``running``: temporary files of a write are there and the run folder's lock is held by a
+      live process (:func:`live_lock_holder`): the stage is being made now.
+    * ``failed``: the last attempt did not finish cleanly: temporary files of an interrupted
+      write are left (a killed run), the manifest is not valid JSON, or artifacts lie there
+      without a manifest.
+    * ``stale``: :meth:`RunFolder.staleness` gives a reason (a file changed or is missing, an
+      upstream stage is not current, or, when ``config`` is given, its section changed).
+    * ``current``: otherwise.
+    """
+    folder = run.stage_dir(stage)
+    left = run.leftovers(stage)
+    if left:
+        holder = lock.live_lock_holder(run.root)
+        if holder is not None:
+            command = f": {holder['command']}" if holder.get("command") else ""
+            return StageStatus("running", f"PID {holder['pid']}{command}")
+        return StageStatus("failed", f"an interrupted run left {len(left)} temporary file(s), e.g. {run.relative(left[0])}")
+    if not folder.is_dir():
+        return StageStatus("missing", f"no {run.relative(folder)}/")
+    manifest, problem = run.load_manifest(stage)
+    if problem is not None:
+        return StageStatus("failed", problem)
+    if manifest is None:
+        mpath = run.manifest_path(stage)
+        if any((folder / name).exists() for name in catalog.files(stage).values()):
+            return StageStatus("failed", f"artifacts without {run.relative(mpath)} (the stage did not finish)")
+        return StageStatus("missing", f"no {run.relative(mpath)}")
+    why = run.staleness(stage, config)
+    return StageStatus("current") if why is None else StageStatus("stale", why)
