@@ -42,7 +42,8 @@ import numpy as np
 
 from flexid import __version__
 from flexid.api import Run
-from flexid.store.artifacts import RunFolder, stage_output
+from flexid.store.commit import stage_output
+from flexid.store.folder import RunFolder
 
 STAGE = "export"
 #: the 116-byte descriptive text at the start of a MAT 5 file; scipy writes the clock time there
@@ -137,11 +138,14 @@ def export_run(folder: RunFolder, config: Any) -> dict[str, Path]:
     Raises
     ------
     flexid.errors.UpstreamError
-        identify or tune is missing or stale (the message names the command to run first), or
-        their JSON is corrupt.
+        identify or tune is missing or stale (the message names the command to run first; their
+        figures are not checked), or their JSON is corrupt.
+    flexid.errors.UserError
+        ``<run>/export`` is a file, not a folder.
     """
-    folder.require_current("identify", config)
-    folder.require_current("tune", config)
+    # their numbers must be current; a deleted or edited figure does not change them
+    folder.require_current("identify", config, figures=False)
+    folder.require_current("tune", config, figures=False)
     run = Run(folder, config)
     contents = export_contents(run)
     inputs = [folder.path("identify", "model"), folder.path("tune", "result")]

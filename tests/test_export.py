@@ -138,3 +138,25 @@ def test_export_writes_feasible_and_notes_an_infeasible_controller(constrained_r
     assert proc.returncode == 0 and "infeasible" not in proc.stderr + proc.stdout
     S = _mat(plain)
     assert all(S[name].feasible == 1.0 for name in ("ga", "pso", "de"))
+
+
+def test_export_refuses_a_file_where_its_folder_goes(small_run, tmp_path):
+    run = small_run.copy(tmp_path)
+    (run.root / "export").write_text("my notes\n")
+    proc = _export(run)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert f"{run.runs_dir.name}/small/export: a file" in proc.stderr
+    assert (run.root / "export").read_text() == "my notes\n"  # kept where it was, visibly
+    assert not list(run.root.glob(".export.*"))
+
+
+def test_a_deleted_tune_figure_does_not_block_exporting_current_numbers(small_run, tmp_path):
+    run = small_run.copy(tmp_path)
+    figure = sorted((run.root / "tune" / "plots").glob("*.png"))[0]
+    figure.unlink()
+    proc = _export(run)
+    assert proc.returncode == 0, proc.stderr
+    assert (run.root / "export" / "model.mat").is_file()
+    # the tune stage itself is still stale (flexid run redraws the figure)
+    proc = flexid_cli("runs", "--runs-dir", run.runs_dir.name, cwd=run.cwd)
+    assert proc.stdout.splitlines()[2].split()[3] == "stale"

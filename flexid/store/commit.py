@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterator
 
 from flexid import __version__
+from flexid.errors import UserError
 from flexid.interrupts import held, not_committed
 from flexid.store import catalog
 from flexid.store.encoding import parameters_sha256, sha256_file, to_json_bytes
@@ -244,6 +245,9 @@ def stage_output(
         "started_at": datetime.fromtimestamp(started, timezone.utc).isoformat(timespec="seconds"),
     }
     run.root.mkdir(parents=True, exist_ok=True)
+    folder = run.stage_dir(stage)
+    if folder.exists() and not folder.is_dir():
+        raise UserError(f"{folder}: a file, where flexid writes the {stage} stage folder; move or delete it")
     out = StageOutput(run, stage, plot_format=plot_format)
     out.building.mkdir()
     try:

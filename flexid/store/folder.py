@@ -91,7 +91,7 @@ class RunFolder:
     def read_manifest(self, stage: str) -> dict | None:
         return self.load_manifest(stage)[0]
 
-    def staleness(self, stage: str, config: Any | None) -> str | None:
+    def staleness(self, stage: str, config: Any | None, figures: bool = True) -> str | None:
         """Why the stage's artifacts are not current for ``config`` (None if they are).
 
         Current means: a readable manifest exists, written by this flexid version in this
@@ -99,6 +99,8 @@ class RunFolder:
         lists still has the recorded sha256; and every upstream stage is current too. With
         ``config=None`` (a run folder looked at without its config file, as ``flexid runs``
         does) the parameter check is skipped: the files must still agree with the manifests.
+        With ``figures=False`` the stage's figures (``<stage>/plots/``) are not checked; they never
+        are for the upstream stages, whose numbers are what a stage reads.
         """
         manifest, problem = self.load_manifest(stage)
         if problem is not None:
@@ -118,20 +120,22 @@ class RunFolder:
             if not isinstance(entries, dict):
                 return f"{stage}: {self.relative(self.manifest_path(stage))} is corrupt ('{kind}' is not a mapping)"
             for rel, digest in entries.items():
+                if not figures and rel.startswith(f"{stage}/{PLOTS}/"):
+                    continue
                 path = self.root / rel
                 if not path.is_file():
                     return f"{stage}: {kind[:-1]} {rel} is missing"
                 if sha256_file(path) != digest:
                     return f"{stage}: {kind[:-1]} {rel} changed since {stage} ran"
         for up in catalog.upstream(stage):
-            why = self.staleness(up, config)
+            why = self.staleness(up, config, figures=False)
             if why is not None:
                 return why
         return None
 
-    def require_current(self, stage: str, config: Any) -> dict:
-        """Raise :class:`UpstreamError` naming the command to run unless ``stage`` is current."""
-        why = self.staleness(stage, config)
+    def require_current(self, stage: str, config: Any, figures: bool = True) -> dict:
+        """Raise :class:`UpstreamError` naming the command to run unless ``stage`` is current (see :meth:`staleness`)."""
+        why = self.staleness(stage, config, figures)
         if why is not None:
             # name the most upstream stale stage: that is the command to run first
             first = stage
