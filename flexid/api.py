@@ -15,9 +15,10 @@
 
 Everything is read lazily from the artifacts of docs/contract.md §3, so a run with only
 ``simulate`` done opens, and asking for ``run.model`` then raises :class:`MissingStageError`
-naming the command that makes it. Nothing here checks that a stage is *current*: that is
-:meth:`Run.status` (``stale`` when a file changed since its stage ran, or, if the run was
-opened from its config file, when the config section changed).
+naming the command that makes it. An artifact of a stage that is not current (:meth:`Run.status`:
+``stale`` when a file changed since its stage ran, or, if the run was opened from its config file,
+when the config section changed) is served with a :class:`StaleArtifactWarning`, or refused with
+an :class:`~flexid.errors.UpstreamError` by ``open_run(..., strict=True)``.
 
 Units: the model and the gains act on normalised signals ``u/u_scale`` (torque, N m) and
 ``y/y_scale`` (the identified output, m for the tip displacement), as the stages use them
@@ -27,7 +28,7 @@ physical controller (N m per m) is ``(u_scale/y_scale)·C``.
 
 from __future__ import annotations
 
-import json
+import warnings
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -36,12 +37,12 @@ from typing import Any
 import numpy as np
 
 from flexid.errors import UpstreamError
-from flexid.store import catalog
-from flexid.store.documents import validate_document
+from flexid.store import catalog, documents
 from flexid.store.encoding import from_json_float
 from flexid.store.folder import RunFolder, StageStatus, stage_status
 
-__all__ = ["Controller", "MissingStageError", "Model", "Run", "Signals", "is_run_folder", "open_run"]
+__all__ = ["Controller", "MissingStageError", "Model", "Run", "Signals", "StaleArtifactWarning", "is_run_folder",
+           "open_run"]
 
 #: stages (and ``export``, made on request) whose status :meth:`Run.status` reports, in pipeline order
 STATUS_STAGES = tuple(catalog.STAGES)
@@ -61,25 +62,16 @@ class MissingStageError(UpstreamError):
     """An artifact that a property needs has not been made (its stage has not run, or failed)."""
 
 
+class StaleArtifactWarning(UserWarning):
+    """An artifact was read from a stage that is not current (stale, or failed): rerun the command it names."""
+
+
 def _control():
     try:
         import control
     except ImportError as exc:
         raise ImportError(CONTROL_EXTRA_MESSAGE) from exc
     return control
-
-
-def _poles(entries) -> np.ndarray:
-    """model.json's ``poles`` (``[[re, im], …]`` or ``{"re", "im"}`` objects) as complex numbers."""
-    out = []
-    for p in entries:
-        if isinstance(p, dict):
-            out.append(complex(from_json_float(p["re"]), from_json_float(p["im"])))
-        elif isinstance(p, (list, tuple)):
-            out.append(complex(from_json_float(p[0]), from_json_float(p[1])))
-        else:
-            out.append(complex(from_json_float(p), 0.0))
-    return np.array(out, dtype=complex)
 
 
 @dataclass(frozen=True)
@@ -123,16 +115,19 @@ class Model:
     raw: dict = field(repr=False)
 
     @classmethod
+    def from_document(cls, doc: documents.Model, raw: dict | None = None) -> "Model":
+        """From the validated ``identify/model.json`` (:class:`flexid.store.documents.Model`); ``raw``: its dict."""
+        extra = doc.model_extra or {}
+        return cls(a=np.array(doc.a, dtype=float), b=np.array(doc.b, dtype=float), nk=doc.nk, Ts=doc.sample_time,
+                   na=doc.na, nb=doc.nb, order=doc.order, u_scale=doc.normalization.u_scale,
+                   y_scale=doc.normalization.y_scale, structure=extra.get("structure"),
+                   poles=np.array([complex(re, im) for re, im in doc.poles], dtype=complex),
+                   raw=raw if raw is not None else doc.model_dump(mode="json"))
+
+    @classmethod
     def from_json(cls, doc: dict) -> "Model":
-        a = np.array([from_json_float(v) for v in doc["a"]], dtype=float)
-        b = np.array([from_json_float(v) for v in doc["b"]], dtype=float)
-        norm = doc.get("normalization") or {}
-        return cls(
-            a=a, b=b, nk=int(doc.get("nk", 1)), Ts=float(doc["sample_time"]),
-            na=int(doc.get("na", a.size)), nb=int(doc.get("nb", b.size)), order=int(doc["order"]),
-            u_scale=float(norm.get("u_scale", 1.0)), y_scale=float(norm.get("y_scale", 1.0)),
-            structure=doc.get("structure"), poles=_poles(doc.get("poles", [])), raw=doc,
-        )
+        """From a parsed ``model.json`` dict (validated first: ``pydantic.ValidationError`` if it is not one)."""
+        return cls.from_document(documents.parse_document("identify", "model", doc), doc)
 
     @property
     def gain_scale(self) -> float:
@@ -311,9 +306,10 @@ class Signals:
     works too.
     """
 
-    def __init__(self, path: Path, command: str | None):
+    def __init__(self, path: Path, command: str | None, check=None):
         self._path = path
         self._command = command
+        self._check = check  # called before the file is read (Run: is simulate current?)
         self._data: dict | None = None
 
     def _load(self) -> dict:
@@ -322,6 +318,8 @@ class Signals:
 
             if not self._path.is_file():
                 raise MissingStageError(f"{self._path}: missing", self._command)
+            if self._check is not None:
+                self._check()
             self._data = read_signals(McapSource(self._path, self._command), "/signals")
         return self._data
 
@@ -352,11 +350,20 @@ class Signals:
 
 
 class Run:
-    """One run folder, ``<runs_dir>/<name>/``; see the module docstring. Made by :func:`open_run`."""
+    """One run folder, ``<runs_dir>/<name>/``; see the module docstring. Made by :func:`open_run`.
 
-    def __init__(self, folder: RunFolder, config: Any | None = None):
+    ``on_stale``: what reading an artifact of a stage that is not current does: ``"warn"``
+    (a :class:`StaleArtifactWarning`), ``"error"`` (an :class:`UpstreamError`) or ``"ignore"``
+    (``flexid runs`` and ``show``, which print the status themselves).
+    """
+
+    def __init__(self, folder: RunFolder, config: Any | None = None, on_stale: str = "ignore"):
+        if on_stale not in ("warn", "error", "ignore"):
+            raise ValueError(f"on_stale must be 'warn', 'error' or 'ignore', not {on_stale!r}")
         self.folder = folder
         self.config = config
+        self.on_stale = on_stale
+        self._checked: set[str] = set()
 
     @property
     def root(self) -> Path:
@@ -372,58 +379,54 @@ class Run:
     # ------------------------------------------------------------------ stage state
 
     def status(self) -> dict[str, StageStatus]:
-        """Each stage's :class:`~flexid.store.artifacts.StageStatus` (current / stale / missing / failed / running)."""
+        """Each stage's :class:`~flexid.store.folder.StageStatus` (current / stale / missing / failed / running)."""
         return {s: stage_status(self.folder, s, self.config) for s in STATUS_STAGES}
 
     def command(self, stage: str) -> str:
         """The command that (re)makes ``stage``."""
         return self.folder.command(stage)
 
-    def _json(self, stage: str, key: str) -> dict:
-        path = self.folder.path(stage, key)
-        try:
-            doc = json.loads(path.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise MissingStageError(f"{path}: missing ({stage} has not run)", self.command(stage)) from None
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise UpstreamError(f"{path}: corrupt JSON ({exc})", self.command(stage)) from None
-        if not isinstance(doc, dict):
-            raise UpstreamError(f"{path}: expected a JSON object, got {type(doc).__name__}", self.command(stage))
-        problems = validate_document(stage, key, doc)
-        if problems:
-            shown = problems[:10] + ([f"… and {len(problems) - 10} more"] if len(problems) > 10 else [])
-            raise UpstreamError(f"{path}: unexpected content\n  " + "\n  ".join(shown), self.command(stage))
-        return doc
+    def _check_current(self, stage: str) -> None:
+        """Warn about (or refuse) reading ``stage``'s artifacts when it is stale or failed (once per stage)."""
+        if self.on_stale == "ignore" or stage in self._checked:
+            return
+        st = stage_status(self.folder, stage, self.config)
+        if st.status in ("stale", "failed"):
+            message = f"{self.folder.stage_dir(stage)}: {stage} is {st.status} ({st.reason})"
+            if self.on_stale == "error":
+                raise UpstreamError(message, self.command("run"))
+            warnings.warn(f"{message}; its artifacts may not belong to this run: {self.command('run')}",
+                          StaleArtifactWarning, stacklevel=4)
+        self._checked.add(stage)
 
-    def parsed(self, stage: str, key: str, fn):
-        """``fn()``, with a malformed artifact (missing key, wrong type) as an :class:`UpstreamError` naming it."""
-        try:
-            return fn()
-        except (KeyError, TypeError, ValueError, IndexError) as exc:
-            what = f"missing key {exc}" if isinstance(exc, KeyError) else f"{type(exc).__name__}: {exc}"
-            raise UpstreamError(f"{self.folder.path(stage, key)}: unexpected content ({what})", self.command(stage)) from None
+    def document(self, stage: str, key: str):
+        """``(dict, model)`` of a JSON artifact (:func:`flexid.store.documents.read_document`)."""
+        path = self.folder.path(stage, key)
+        if path.is_file():
+            self._check_current(stage)
+        return documents.read_document(path, stage, key, self.command(stage), missing=MissingStageError)
 
     # ------------------------------------------------------------------ artifacts
 
     @cached_property
     def summary(self) -> dict:
         """``simulate/summary.json``."""
-        return self._json("simulate", "summary")
+        return self.document("simulate", "summary")[0]
 
     @cached_property
     def model_json(self) -> dict:
         """``identify/model.json`` as a dict."""
-        return self._json("identify", "model")
+        return self.model.raw
 
     @cached_property
     def result(self) -> dict:
         """``tune/result.json`` as a dict."""
-        return self._json("tune", "result")
+        return self.document("tune", "result")[0]
 
     @cached_property
     def report(self) -> dict:
         """``evaluate/report.json`` as a dict."""
-        return self._json("evaluate", "report")
+        return self.document("evaluate", "report")[0]
 
     @property
     def report_md(self) -> str:
@@ -431,54 +434,53 @@ class Run:
         path = self.folder.path("evaluate", "report_md")
         if not path.is_file():
             raise MissingStageError(f"{path}: missing (evaluate has not run)", self.command("evaluate"))
+        self._check_current("evaluate")
         return path.read_text(encoding="utf-8")
 
     @cached_property
     def model(self) -> Model:
         """The selected ARX model of ``identify/model.json``."""
-        doc = self.model_json
-        return self.parsed("identify", "model", lambda: Model.from_json(doc))
+        raw, doc = self.document("identify", "model")
+        return Model.from_document(doc, raw)
 
     @cached_property
     def controllers(self) -> dict[str, Controller]:
         """Optimiser name → :class:`Controller`, for every optimiser in ``tune/result.json``, in config order."""
-        doc = self.result
-
-        def build() -> dict[str, Controller]:
-            N, Ts = float(doc["filter_coefficient"]), float(doc["sample_time"])
-            out = {}
-            for name, entry in doc.items():
-                # an optimiser's entry: scalar gains (``bounds`` also has kp/ki/kd keys, as intervals)
-                if isinstance(entry, dict) and all(isinstance(entry.get(g), (int, float)) for g in ("kp", "ki", "kd")):
-                    out[name] = Controller(
-                        name=name, kp=float(entry["kp"]), ki=float(entry["ki"]), kd=float(entry["kd"]),
-                        b=None if entry.get("b") is None else float(entry["b"]), N=N, Ts=Ts,
-                        # null: no stable loop was found, whose cost is +inf (docs/contract.md §4)
-                        cost=float("inf") if entry.get("cost") is None else float(entry["cost"]), raw=entry,
-                        notch=doc.get("notch"), controller=str(doc.get("controller") or "pid"),
-                        # unconstrained runs record feasible: true too; here that is None (nothing to meet)
-                        feasible=(None if not doc.get("constraint_limits") or entry.get("feasible") is None
-                                  else bool(entry["feasible"])),
-                        constraints=entry.get("constraints") if isinstance(entry.get("constraints"), dict) else None,
-                        constraint_limits=doc.get("constraint_limits") or None,
-                    )
-            # in the order the config listed them (the tune manifest records it); result.json sorts its keys
-            manifest = self.folder.read_manifest("tune") or {}
-            listed = ((manifest.get("config") or {}).get("tune") or {}).get("optimizers") or []
-            order = [n for n in listed if n in out] + [n for n in out if n not in listed]
-            return {n: out[n] for n in order}
-
-        return self.parsed("tune", "result", build)
+        doc, result = self.document("tune", "result")
+        limits = doc.get("constraint_limits") or None
+        out = {}
+        for name, entry in doc.items():
+            c = getattr(result, name, None)
+            if not isinstance(c, documents.Controller):
+                continue
+            out[name] = Controller(
+                name=name, kp=c.kp, ki=c.ki, kd=c.kd, b=None if entry.get("b") is None else float(entry["b"]),
+                N=result.filter_coefficient, Ts=result.sample_time,
+                # null: no stable loop was found, whose cost is +inf (docs/contract.md §4)
+                cost=float("inf") if c.cost is None else c.cost, raw=entry,
+                notch=doc.get("notch"), controller=str(doc.get("controller") or "pid"),
+                # unconstrained runs record feasible: true too; here that is None (nothing to meet)
+                feasible=None if not limits or entry.get("feasible") is None else bool(entry["feasible"]),
+                constraints=entry.get("constraints") if isinstance(entry.get("constraints"), dict) else None,
+                constraint_limits=limits,
+            )
+        # in the order the config listed them (the tune manifest records it); result.json sorts its keys
+        manifest = self.folder.read_manifest("tune") or {}
+        listed = ((manifest.get("config") or {}).get("tune") or {}).get("optimizers") or []
+        order = [n for n in listed if n in out] + [n for n in out if n not in listed]
+        return {n: out[n] for n in order}
 
     @cached_property
     def signals(self) -> Signals:
         """The simulated signals (``simulate/signals.mcap``), loaded on first access of a column."""
-        return Signals(self.folder.path("simulate", "signals"), self.command("simulate"))
+        return Signals(self.folder.path("simulate", "signals"), self.command("simulate"),
+                       lambda: self._check_current("simulate"))
 
     @cached_property
     def validation_signals(self) -> Signals:
         """The validation experiment (``simulate/validation.mcap``, only when ``simulate.validation`` is set)."""
-        return Signals(self.folder.path("simulate", "validation"), self.command("simulate"))
+        return Signals(self.folder.path("simulate", "validation"), self.command("simulate"),
+                       lambda: self._check_current("simulate"))
 
 
 def is_run_folder(path: Path) -> bool:
@@ -488,7 +490,7 @@ def is_run_folder(path: Path) -> bool:
                for stage in STATUS_STAGES)
 
 
-def open_run(path: str | Path, runs_dir: str | Path = "runs") -> Run:
+def open_run(path: str | Path, runs_dir: str | Path = "runs", strict: bool = False, warn_stale: bool = True) -> Run:
     """Open a run folder for reading.
 
     Parameters
@@ -499,21 +501,32 @@ def open_run(path: str | Path, runs_dir: str | Path = "runs") -> Run:
         resolves it, and :meth:`Run.status` also checks each stage's config section.
     runs_dir : str or Path
         Only with a config file: the ``--runs-dir`` the run was made with.
+    strict : bool
+        Refuse (:class:`~flexid.errors.UpstreamError`) to read an artifact of a stage that is
+        stale or failed; by default it is read with a :class:`StaleArtifactWarning`.
+    warn_stale : bool
+        False: read such artifacts silently (``flexid runs`` shows the status beside them).
 
     Raises
     ------
     FileNotFoundError
-        ``path`` does not exist (a config file or a run folder), or is a folder that holds no stage folder.
+        ``path`` does not exist (a config file or a run folder), is a folder that holds no stage
+        folder, or is a config file whose run folder is not in ``runs_dir``.
     flexid.errors.ConfigError
         A config file that does not load.
     """
+    on_stale = "error" if strict else ("warn" if warn_stale else "ignore")
     path = Path(path)
     if path.is_file() and path.suffix.lower() in (".yaml", ".yml"):
         from flexid.settings import load_config
 
         config, _text = load_config(path)
         runs_dir = Path(runs_dir)
-        return Run(RunFolder(runs_dir, config.name, path, default_runs_dir=(runs_dir == Path("runs"))), config)
+        folder = RunFolder(runs_dir, config.name, path, default_runs_dir=(runs_dir == Path("runs")))
+        if not folder.root.is_dir():
+            raise FileNotFoundError(f"{folder.root}: no such run folder (the run of {path}; "
+                                    f"make it with: {folder.command('run')})")
+        return Run(folder, config, on_stale)
     if not path.is_dir():
         if path.suffix.lower() in (".yaml", ".yml"):
             raise FileNotFoundError(f"{path}: config file not found")
@@ -521,5 +534,5 @@ def open_run(path: str | Path, runs_dir: str | Path = "runs") -> Run:
     if not is_run_folder(path):
         raise FileNotFoundError(f"{path}: not a run folder (no {', '.join(s + '/' for s in STATUS_STAGES)})")
     path = path.resolve() if path.name in ("", ".", "..") else path
-    return Run(RunFolder(path.parent, path.name, Path("CONFIG"), default_runs_dir=(path.parent == Path("runs"))))
-
+    return Run(RunFolder(path.parent, path.name, Path("CONFIG"), default_runs_dir=(path.parent == Path("runs"))),
+               on_stale=on_stale)

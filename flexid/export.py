@@ -42,6 +42,7 @@ import numpy as np
 
 from flexid import __version__
 from flexid.api import Run
+from flexid.errors import UpstreamError
 from flexid.store.commit import stage_output
 from flexid.store.folder import RunFolder
 
@@ -58,37 +59,33 @@ def export_contents(run: Run) -> dict[str, Any]:
     The plant is the one in ``tune/result.json``, i.e. the model the gains were tuned on
     (identify's selected model unless ``tune.model_order`` picked another order).
     """
-    result = run.result
+    _raw, result = run.document("tune", "result")
     scales = run.model
-
-    def build() -> dict[str, Any]:
-        a = np.array([float(v) for v in result["a"]], dtype=float)
-        b = np.array([float(v) for v in result["b"]], dtype=float)
-        nk = int(result["nk"])
-        Ts = float(result["sample_time"])
-        out: dict[str, Any] = {
-            "A": np.concatenate([[1.0], a]),
-            "B": np.concatenate([np.zeros(nk), b]),
-            "Ts": Ts,
-            "nk": float(nk),
-            "na": float(a.size),
-            "nb": float(b.size),
-            "order": float(result.get("model_order", scales.order)),
-            "u_scale": scales.u_scale,
-            "y_scale": scales.y_scale,
+    if result.nk is None:
+        raise UpstreamError(f"{run.folder.path('tune', 'result')}: unexpected content\n  nk: required key is missing",
+                            run.command("tune"))
+    a, b = np.array(result.a, dtype=float), np.array(result.b, dtype=float)
+    out: dict[str, Any] = {
+        "A": np.concatenate([[1.0], a]),
+        "B": np.concatenate([np.zeros(result.nk), b]),
+        "Ts": result.sample_time,
+        "nk": float(result.nk),
+        "na": float(a.size),
+        "nb": float(b.size),
+        "order": float(scales.order if result.model_order is None else result.model_order),
+        "u_scale": scales.u_scale,
+        "y_scale": scales.y_scale,
+    }
+    for name, c in run.controllers.items():
+        out[name] = {
+            "Kp": c.kp, "Ki": c.ki, "Kd": c.kd, "b": 1.0 if c.b is None else c.b,
+            "N": c.N, "Tf": 1.0 / c.N, "Ts": c.Ts, "cost": c.cost,
+            "feasible": 0.0 if c.feasible is False else 1.0,
         }
-        for name, c in run.controllers.items():
-            out[name] = {
-                "Kp": c.kp, "Ki": c.ki, "Kd": c.kd, "b": 1.0 if c.b is None else c.b,
-                "N": c.N, "Tf": 1.0 / c.N, "Ts": c.Ts, "cost": c.cost,
-                "feasible": 0.0 if c.feasible is False else 1.0,
-            }
-            nf = c.notch_polynomials()
-            if nf is not None:  # F(z) on the measurement, descending powers of z
-                out[name]["notch_num"], out[name]["notch_den"] = nf
-        return out
-
-    return run.parsed("tune", "result", build)
+        nf = c.notch_polynomials()
+        if nf is not None:  # F(z) on the measurement, descending powers of z
+            out[name]["notch_num"], out[name]["notch_den"] = nf
+    return out
 
 
 def infeasible_notes(run: Run) -> list[str]:

@@ -136,7 +136,7 @@ def runs_table(runs_dir: Path) -> str:
     """
     if not runs_dir.is_dir():
         raise UserError(f"{runs_dir}: no such runs folder (pass --runs-dir, or make a run with: flexid run CONFIG)")
-    runs = [open_run(p) for p in find_runs(runs_dir)]
+    runs = [open_run(p, warn_stale=False) for p in find_runs(runs_dir)]
     if not runs:
         if any((runs_dir / s).is_dir() for s in STATUS_STAGES):
             return f"{runs_dir} is a run folder, not a folder of runs: --runs-dir {runs_dir.parent}, or flexid show CONFIG"

@@ -259,3 +259,34 @@ def test_to_control_2dof_puts_the_notch_on_the_measurement_only():
         # the notch's tf coefficients near z = 1 round at ~1e-9 relative: 1e-7
         assert complex(C_r(zi)) == pytest.approx(H[0], rel=1e-7)
         assert complex(C_y(zi)) == pytest.approx(-H[1], rel=1e-7)
+
+
+def test_open_run_of_a_config_whose_run_is_not_there_raises_like_a_missing_run(small_run, tmp_path):
+    empty = tmp_path / "elsewhere"
+    empty.mkdir()
+    with pytest.raises(FileNotFoundError, match="no such run folder") as from_config:
+        open_run(small_run.config, empty)
+    assert str(empty / "small") in str(from_config.value)
+    with pytest.raises(FileNotFoundError, match="no such run folder"):
+        open_run(empty / "small")
+
+
+def test_stale_artifacts_are_read_with_a_warning_or_refused_when_strict(small_run, tmp_path):
+    import warnings
+
+    from flexid.api import StaleArtifactWarning
+    from flexid.errors import UpstreamError
+
+    run = small_run.copy(tmp_path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a current run reads without a warning
+        assert open_run(run.root).model.order in (2, 4)
+    path = run.root / "identify" / "model.json"
+    path.write_text(path.read_text() + "\n")  # same content, another hash: identify is stale
+    with pytest.warns(StaleArtifactWarning, match=r"identify is stale .*model\.json changed"):
+        open_run(run.root).model
+    with pytest.warns(StaleArtifactWarning, match="tune is stale"):  # downstream of a stale stage
+        open_run(run.config, run.runs_dir).controllers
+    with pytest.raises(UpstreamError, match="identify is stale"):
+        open_run(run.root, strict=True).model
+    assert open_run(run.root, strict=True).summary["samples"] > 0  # simulate is still current

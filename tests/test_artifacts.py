@@ -161,10 +161,7 @@ def test_malformed_upstream_json_is_an_upstream_error(tmp_path):
     path.write_text('{"sample_time": "fast"}')
     with pytest.raises(UpstreamError, match="model.json: unexpected content\n(.*\n)*  sample_time: must be a number, got 'fast'"):
         ctx.read_json("identify", "model")
-    doc = {"sample_time": "fast"}
-    with pytest.raises(UpstreamError, match="model.json: unexpected content .*ValueError"):
-        with ctx.parsing("identify", "model"):
-            float(doc["sample_time"])
-    with pytest.raises(UpstreamError, match="missing key 'a'"):
-        with ctx.parsing("identify", "model"):
-            doc["a"]
+    # the stage gets the validated model, so a missing key is named before any field is used
+    path.write_text('{"sample_time": 0.001}')
+    with pytest.raises(UpstreamError, match=r"model.json: unexpected content\n(.*\n)*  a: required key is missing"):
+        ctx.read_document("identify", "model")

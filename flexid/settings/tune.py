@@ -14,13 +14,11 @@ from pydantic import Field, create_model, field_validator, model_validator
 from flexid.control.cost import COSTS
 from flexid.optim import OPTIMIZERS
 from flexid.settings.base import Section
+from flexid.store.documents import MAX_HORIZON_SAMPLES  # noqa: F401 - the one cap of a tuning horizon (result.json too)
 
 #: most cost evaluations one optimiser may spend (its ``evaluation_count``: population × generations);
 #: the paper's GA and PSO spend 5 000 each
 MAX_EVALUATIONS = 1_000_000
-#: most samples of the tuning horizon (horizon / Ts), checked when the model's Ts is known; the
-#: paper's is 500 000, and evaluate simulates every one of them on the model and the FD beam
-MAX_HORIZON_SAMPLES = 5_000_000
 
 Interval = tuple[float, float]
 

@@ -6,7 +6,6 @@ command line; the CLI builds the :class:`StageContext` and calls them.
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 import time
@@ -16,13 +15,12 @@ from pathlib import Path
 from typing import IO, Iterator
 
 from flexid import interrupts
-from flexid.errors import UpstreamError
 from flexid.plots.worker import PlotCalls, PlotWorker
 from flexid.progress import Progress, progress
 from flexid.settings import Config
 from flexid.store import catalog
 from flexid.store.commit import StageOutput, stage_output
-from flexid.store.documents import validate_document
+from flexid.store.documents import read_document
 from flexid.store.encoding import sha256_bytes
 from flexid.store.folder import RunFolder
 from flexid.store.mcap import (
@@ -137,9 +135,12 @@ class StageContext:
             _stderr(f"warning: stdout cannot be written ({why}); the command goes on without its terminal output")
 
     def warn(self, message: str) -> None:
-        """``warning: <message>`` on stderr (suppressed by --quiet, like :meth:`echo`)."""
-        if not self.quiet:
-            _stderr(f"warning: {message}")
+        """``warning: <message>`` on stderr, the one way a stage warns.
+
+        Also under --quiet, which silences progress and the result lines but not what a user must
+        act on (an unstable loop, a key that has no effect): 0.2 printed these under --quiet too.
+        """
+        _stderr(f"warning: {message}")
 
     def echo_committed(self, stage: str, message: str) -> None:
         """:meth:`echo` once ``stage`` is committed: now, or when ``flexid run`` commits it.
@@ -194,38 +195,20 @@ class StageContext:
         return kept if kept is not None else read_signals(self.source(stage, key), topic)
 
     def read_json(self, stage: str, key: str) -> dict:
-        """An upstream JSON artifact, checked against :data:`flexid.store.documents.DOCUMENTS`.
+        """An upstream JSON artifact as a dict, checked against its model (:meth:`read_document`)."""
+        return self._document(stage, key)[0]
+
+    def read_document(self, stage: str, key: str):
+        """An upstream JSON artifact as its pydantic model (:data:`flexid.store.documents.DOCUMENTS`).
 
         Missing, corrupt or invalid content is an :class:`UpstreamError` naming the file, the key
         and the command that recreates it.
         """
-        path = self.run.path(stage, key)  # the name messages give (the file may be read from the temporary folder)
-        try:
-            doc = json.loads(self._read_path(stage, key).read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise UpstreamError(f"{path}: missing", self.run.command(stage)) from None
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise UpstreamError(f"{path}: corrupt JSON ({exc})", self.run.command(stage)) from None
-        if not isinstance(doc, dict):
-            raise UpstreamError(f"{path}: expected a JSON object, got {type(doc).__name__}", self.run.command(stage))
-        problems = validate_document(stage, key, doc)
-        if problems:
-            shown = problems[:10] + ([f"… and {len(problems) - 10} more"] if len(problems) > 10 else [])
-            raise UpstreamError(f"{path}: unexpected content\n  " + "\n  ".join(shown), self.run.command(stage))
-        return doc
+        return self._document(stage, key)[1]
 
-    @contextmanager
-    def parsing(self, stage: str, key: str) -> Iterator[None]:
-        """Turn a malformed upstream document (missing key, wrong type) into an :class:`UpstreamError`.
-
-        Wrap only the code that picks fields out of the document: an artifact whose hash matches
-        its manifest can still be malformed if an older flexid or a person wrote it.
-        """
-        try:
-            yield
-        except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
-            what = f"missing key {exc}" if isinstance(exc, KeyError) else f"{type(exc).__name__}: {exc}"
-            raise UpstreamError(f"{self.run.path(stage, key)}: unexpected content ({what})", self.run.command(stage)) from None
+    def _document(self, stage: str, key: str) -> tuple:
+        return read_document(self._read_path(stage, key), stage, key, self.run.command(stage),
+                             shown=self.run.path(stage, key))
 
     def mcap(self, stream: IO[bytes], stage: str) -> McapArtifact:
         return McapArtifact(stream, stage=stage, config_text=self.config_text, config_sha256=self.config_sha256)

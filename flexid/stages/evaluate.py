@@ -15,6 +15,8 @@ disturbance (Fig. 14) over the tuning horizon and writes
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from flexid.control.evaluation import evaluate_controllers, robustness_table
@@ -24,7 +26,8 @@ from flexid.errors import DataError, UpstreamError
 from flexid.optim import OPTIMIZERS
 from flexid.plant.excitation import repeating_sequence
 from flexid.stages import StageContext
-from flexid.store.artifacts import from_json_float
+from flexid.store.documents import Controller as TunedController
+from flexid.store.encoding import from_json_float
 from flexid.store.mcap import write_signals
 
 STAGE = "evaluate"
@@ -33,197 +36,214 @@ RESPONSE_UNITS = {"reference": "1 (normalised output)", "output": "1 (normalised
                   "control": "1 (normalised control)", "disturbance": "1 (normalised control)"}
 
 
-def _field(doc: dict, key: str, path, command: str):
-    try:
-        return doc[key]
-    except KeyError:
-        raise UpstreamError(f"{path}: no '{key}' key (written by an older flexid?)", command) from None
-
-
 def _thin(n: int, most: int) -> int:
     return max(1, -(-n // most))
 
 
+@dataclass(frozen=True)
+class Loops:
+    """What evaluate simulates, from result.json and model.json (normalised units; Ts, horizon in s)."""
+
+    a: np.ndarray
+    b: np.ndarray
+    nk: int
+    order: int
+    Ts: float
+    N: float
+    K: int
+    horizon: float
+    r0: float
+    cost_kind: str
+    u_scale: float
+    y_scale: float
+    optimizers: list
+    controller: str
+    notch: Notch | None
+    gains: dict
+
+
+def _loops(ctx: StageContext, result, model) -> Loops:
+    """The tuned loops of ``result`` (typed result.json) on the model of ``model`` (typed model.json)."""
+    rpath, tcmd = ctx.run.path("tune", "result"), ctx.run.command("tune")
+    extra = result.model_extra or {}
+    Ts = result.sample_time
+    optimizers = [o for o in OPTIMIZERS if isinstance(getattr(result, o, None), TunedController)]  # registry order
+    if not optimizers:
+        raise UpstreamError(f"{rpath}: no tuned controller (none of {', '.join(OPTIMIZERS)})", tcmd)
+    controller = str(extra.get("controller") or "pid")
+    gain_names = CONTROLLERS.get(controller)
+    if gain_names is None:
+        raise UpstreamError(f"{rpath}: unknown controller {controller!r} (allowed: {', '.join(CONTROLLERS)})", tcmd)
+    nd = extra.get("notch")
+    return Loops(
+        a=np.asarray(result.a, dtype=float), b=np.asarray(result.b, dtype=float),
+        nk=result.nk if result.nk is not None else model.nk,
+        order=result.model_order if result.model_order is not None else model.order, Ts=Ts, N=result.filter_coefficient,
+        K=result.samples if result.samples is not None else int(round(result.horizon / Ts)), horizon=result.horizon,
+        r0=result.reference, cost_kind=result.cost, u_scale=model.normalization.u_scale,
+        y_scale=model.normalization.y_scale, optimizers=optimizers, controller=controller,
+        notch=Notch(float(nd["frequency_hz"]), float(nd["zeta_zero"]), float(nd["zeta_pole"]), Ts) if nd else None,
+        gains={o: tuple(float(getattr(getattr(result, o), g)) for g in gain_names) for o in optimizers})
+
+
+def _beam(cfg, summary: dict, Ts: float):
+    """``(beam, fd_ss, hold, fd_dt)`` of the FD beam when evaluate needs it, else Nones."""
+    if not ("fd" in cfg.plants or cfg.variants.damping_ratio or cfg.variants.payload_mass):
+        return None, None, None, None
+    beam = BeamSource.from_summary(summary)
+    try:
+        hold = fd_hold(Ts, beam.time_step)
+    except DataError as exc:
+        raise DataError(f"{exc} (evaluate.plants: drop 'fd' or re-identify)") from None
+    return beam, beam.state_space(beam.damping_ratio, beam.props.payload_mass), hold, beam.time_step
+
+
 def run(ctx: StageContext) -> None:
+    """Read tune, identify and simulate; simulate every loop; write report.json, report.md, responses.mcap."""
     cfg = ctx.config.evaluate
     ctx.require_current("tune")
     inputs = [ctx.run.path("tune", "result"), ctx.run.path("identify", "model"), ctx.run.path("simulate", "summary")]
-    result = ctx.read_json("tune", "result")
-    model = ctx.read_json("identify", "model")
-    summary = ctx.read_json("simulate", "summary")
-    rpath, tcmd = ctx.run.path("tune", "result"), ctx.run.command("tune")
-    mpath, icmd = ctx.run.path("identify", "model"), ctx.run.command("identify")
-
-    with ctx.parsing("tune", "result"):  # result.json and the model.json fields it relies on
-        a = np.asarray(_field(result, "a", rpath, tcmd), dtype=float)
-        b = np.asarray(_field(result, "b", rpath, tcmd), dtype=float)
-        Ts = float(_field(result, "sample_time", rpath, tcmd))
-        N = float(_field(result, "filter_coefficient", rpath, tcmd))
-        horizon = float(_field(result, "horizon", rpath, tcmd))
-        r0 = float(_field(result, "reference", rpath, tcmd))
-        cost_kind = str(result.get("cost", "mse"))
-        K = int(result.get("samples", int(round(horizon / Ts))))
-        norm = _field(model, "normalization", mpath, icmd)
-        u_scale, y_scale = float(norm["u_scale"]), float(norm["y_scale"])
-        optimizers = [o for o in OPTIMIZERS if o in result]  # registry order
-        if not optimizers:
-            raise UpstreamError(f"{rpath}: no tuned controller (none of {', '.join(OPTIMIZERS)})", tcmd)
-        controller = str(result.get("controller", "pid"))
-        gain_names = CONTROLLERS.get(controller)
-        if gain_names is None:
-            raise UpstreamError(f"{rpath}: unknown controller {controller!r} (allowed: {', '.join(CONTROLLERS)})", tcmd)
-        nk = int(result.get("nk", model.get("nk", 1)))
-        nd = result.get("notch")
-        notch = Notch(float(nd["frequency_hz"]), float(nd["zeta_zero"]), float(nd["zeta_pole"]), Ts) if nd else None
-        gains = {o: tuple(float(result[o][g]) for g in gain_names) for o in optimizers}
-
-    t = np.arange(K) * Ts
-    r = np.full(K, r0)
+    result, model = ctx.read_document("tune", "result"), ctx.read_document("identify", "model")
+    raw = {key: ctx.read_json(*key) for key in (("tune", "result"), ("identify", "model"), ("simulate", "summary"))}
+    summary = raw["simulate", "summary"]
+    L = _loops(ctx, result, model)
+    t = np.arange(L.K) * L.Ts
+    r = np.full(L.K, L.r0)
     dcfg = cfg.disturbance
     d = repeating_sequence(t, dcfg.times, dcfg.values, start=dcfg.start, gain=dcfg.gain)
-
-    fd_ss = hold = fd_dt = beam = None
-    if "fd" in cfg.plants or cfg.variants.damping_ratio or cfg.variants.payload_mass:
-        with ctx.parsing("simulate", "summary"):
-            beam = BeamSource.from_summary(summary)
-        fd_dt = beam.time_step
-        try:
-            hold = fd_hold(Ts, fd_dt)
-        except DataError as exc:
-            raise DataError(f"{exc} (evaluate.plants: drop 'fd' or re-identify)") from None
-        fd_ss = beam.state_space(beam.damping_ratio, beam.props.payload_mass)
+    beam, fd_ss, hold, fd_dt = _beam(cfg, summary, L.Ts)
 
     from flexid.stages import report as report_md
 
     plots = ctx.plots("evaluate")
-    y_unit = (model.get("units") or {}).get("output") or "m"
-    title_model = "Step responses on the identified model (Figs. 13, 15)"
-
+    y_unit = ((model.model_extra or {}).get("units") or {}).get("output") or "m"
     with ctx.output(STAGE, inputs) as out:
         # each figure is queued as soon as its data exist: the plot processes draw the disturbance
         # and the model's step responses while this process simulates the FD loops and encodes
         plots.disturbance(out.plot("disturbance.png"), t, d, "Repeating-sequence disturbance added after the controller (Fig. 14)",
-                          u_scale)
+                          L.u_scale)
 
         def model_figure(plant: str, summaries: dict, runs: dict) -> None:
             if plant == "model":
                 curves = {key: (rr["step"]["t"], rr["step"]["y"]) for key, rr in runs.items()}
                 unstable = {(opt, plant) for opt, c in summaries.items() if not c["stable"]}
-                plots.step_responses(out.plot("step_responses.png"), curves, r0, title_model, unstable, y_scale, y_unit)
+                plots.step_responses(out.plot("step_responses.png"), curves, L.r0,
+                                     "Step responses on the identified model (Figs. 13, 15)", unstable, L.y_scale, y_unit)
 
-        with ctx.progress(len(optimizers) * len(cfg.plants), "evaluate") as bar:
+        with ctx.progress(len(L.optimizers) * len(cfg.plants), "evaluate") as bar:
             runs_by_plant, signals = evaluate_controllers(
-                a=a, b=b, nk=nk, Ts=Ts, N=N, controller=controller, gains=gains, r=r, d=d, cfg=cfg, cost_kind=cost_kind,
-                u_scale=u_scale, y_scale=y_scale, fd=(fd_ss, hold, fd_dt) if "fd" in cfg.plants else None, progress=bar,
-                notch=notch, on_plant=model_figure)
-        controllers = {
-            opt: {"gains": runs_by_plant[opt].pop("gains"), "tuned_cost": from_json_float(result[opt].get("cost")),
-                  **runs_by_plant[opt]}
-            for opt in optimizers
-        }
+                a=L.a, b=L.b, nk=L.nk, Ts=L.Ts, N=L.N, controller=L.controller, gains=L.gains, r=r, d=d, cfg=cfg,
+                cost_kind=L.cost_kind, u_scale=L.u_scale, y_scale=L.y_scale,
+                fd=(fd_ss, hold, fd_dt) if "fd" in cfg.plants else None, progress=bar, notch=L.notch, on_plant=model_figure)
+        controllers = {opt: {"gains": runs_by_plant[opt].pop("gains"), "tuned_cost": from_json_float(getattr(result, opt).cost),
+                             **runs_by_plant[opt]} for opt in L.optimizers}
         robustness, robust_curves = [], {}
         if beam is not None and (cfg.variants.damping_ratio or cfg.variants.payload_mass):
             robustness, robust_curves = robustness_table(
-                beam=beam, variants=fd_variants(beam, cfg.variants), hold=hold, Ts=Ts, N=N, controller=controller,
-                gains=gains, r=r, u_scale=u_scale, y_scale=y_scale, settling_band=cfg.settling_band,
-                rise_limits=cfg.rise_limits, notch=notch)
-
-        report = {
-            "controllers": controllers,
-            "controller": controller,
-            "notch": notch.as_dict() if notch is not None else None,
-            "nk": nk,
-            "plants": list(cfg.plants),
-            "optimizers": optimizers,
-            "sample_time": Ts,
-            "samples": K,
-            "horizon": horizon,
-            "reference": r0,
-            "cost": cost_kind,
-            "filter_coefficient": N,
-            "normalization": {"u_scale": u_scale, "y_scale": y_scale},
-            "model": {"order": result.get("model_order", model.get("order")), "a": a.tolist(), "b": b.tolist()},
-            "fd": {"time_step": fd_dt, "hold": hold, "sections": summary.get("sections"),
-                   "damping_ratio": summary.get("damping_ratio"),
-                   "natural_frequencies_hz": summary.get("natural_frequencies_hz", [])[:5]} if fd_ss is not None else None,
-            "disturbance": {**dcfg.model_dump(mode="json"), "peak": float(np.max(np.abs(d))) if d.size else 0.0,
-                            "peak_torque": float(u_scale * np.max(np.abs(d))) if d.size else 0.0},
-            "robustness": robustness,
-            "settling_band": cfg.settling_band,
-            "rise_limits": list(cfg.rise_limits),
-            "units": {
-                "rise_time": "s", "settling_time": "s", "peak_time": "s", "overshoot_percent": "%",
-                "peak": "normalised output", "steady_state_error": "fraction of the reference",
-                "cost": f"{cost_kind} of the normalised error", "effort": "N m", "residual_vibration": "m (RMS elastic tip deflection after settling)",
-                "deviation": "normalised output (peak_m, rms_m: m)", "margins": "gain 1 (and dB), phase degrees, crossovers Hz",
-            },
-        }
-
-
-        step = {key: (runs["step"]["t"], runs["step"]["y"]) for key, runs in signals.items()}
-        diverging = {key for key in signals if not controllers[key[0]][key[1]]["stable"]}
-        stable_peaks = [controllers[o][p]["effort"]["peak_torque"] for (o, p) in signals if (o, p) not in diverging]
-        torque_limit = 3 * max(stable_peaks) if stable_peaks else 10 * u_scale
-        model_curves = {k: v for k, v in step.items() if k[1] == "model"}
-        figures = []
-        if model_curves:
-            figures.append("step_responses.png")  # queued by model_figure
-        plots.step_responses(out.plot("step_responses_all.png"), step, r0,
-                             "Step responses: model (solid) and FD beam (dashed)", diverging, y_scale, y_unit)
-        figures.append("step_responses_all.png")
-        figures.append("disturbance.png")  # queued first
-        dist = {key: (runs["disturbed"]["t"], runs["disturbed"]["y"]) for key, runs in signals.items()}
-        plots.step_responses(out.plot("disturbed.png"), dist, r0, "Step responses with the disturbance", diverging, y_scale, y_unit)
-        figures.append("disturbed.png")
-        plots.control_signals(out.plot("control.png"), {key: (runs["step"]["t"], runs["step"]["torque"]) for key, runs in signals.items()},
-                              "Hub torque of each loop (step)", torque_limit, diverging)
-        figures.append("control.png")
-        fd_keys = [k for k in signals if k[1] == "fd"]
-        if fd_keys:
-            tip = {k: (signals[k]["step"]["t"], signals[k]["step"]["tip_displacement"]) for k in fd_keys}
-            defl = {k: (signals[k]["step"]["t_fine"], signals[k]["step"]["tip_deflection_fine"]) for k in fd_keys}
-            plots.fd_responses(out.plot("fd_responses.png"), tip, defl, r0 * y_scale, "The tuned PIDs on the FD beam", diverging)
-            figures.append("fd_responses.png")
-        if robust_curves:
-            plots.variant_responses(out.plot("fd_variants.png"), robust_curves, r0 * y_scale,
-                                    "FD step responses across the beam variants")
-            figures.append("fd_variants.png")
-        stride = _thin(K, cfg.response_samples)
-        with open(out.artifact("responses"), "wb") as f:
-            m = ctx.mcap(f, STAGE)
-            for (opt, plant), runs in signals.items():
-                for label, run_ in runs.items():
-                    cols = {
-                        "t": run_["t"][::stride],
-                        "reference": r[::stride],
-                        "output": run_["y"][::stride],
-                        "control": run_["u"][::stride],
-                        "torque": run_["torque"][::stride],
-                        "disturbance": (d if label == "disturbed" else np.zeros(K))[::stride],
-                    }
-                    if plant == "fd":
-                        cols["tip_displacement"] = run_["tip_displacement"][::stride]
-                        cols["tip_deflection"] = run_["tip_deflection"][::stride]
-                    # one schema per message type: the FD messages also carry the beam's tip signals
-                    write_signals(m, f"/{opt}/{plant}/{label}", "Response" if plant == "model" else "FdResponse",
-                                  cols, Ts * stride, units=RESPONSE_UNITS,
-                                  doc="closed-loop sample: t s, reference/output normalised, control normalised, "
-                                      "torque N m, disturbance normalised"
-                                      + (", tip_displacement m, tip_deflection m" if plant == "fd" else ""))
-            m.finish()
+                beam=beam, variants=fd_variants(beam, cfg.variants), hold=hold, Ts=L.Ts, N=L.N, controller=L.controller,
+                gains=L.gains, r=r, u_scale=L.u_scale, y_scale=L.y_scale, settling_band=cfg.settling_band,
+                rise_limits=cfg.rise_limits, notch=L.notch)
+        report = _report(cfg, L, controllers, robustness, summary if fd_ss is not None else None, fd_dt, hold, d)
+        figures = _figures(plots, out, L, signals, controllers, robust_curves, y_unit)
+        _write_responses(ctx, out, signals, r, d, L, _thin(L.K, cfg.response_samples))
         out.write_json("report", report)
+        out.write_text("report_md", report_md.render(report, raw["identify", "model"], raw["tune", "result"], summary,
+                                                     figures, ctx.run.root, plot_format=ctx.plot_format))
+    _echo(ctx, cfg, L, controllers, robustness, raw["tune", "result"])
 
-        text = report_md.render(report, model, result, summary, figures, ctx.run.root, plot_format=ctx.plot_format)
-        out.write_text("report_md", text)
 
-    for opt in optimizers:
+def _report(cfg, L: Loops, controllers: dict, robustness: list, summary: dict | None, fd_dt, hold, d) -> dict:
+    """report.json (docs/contract.md §3)."""
+    return {
+        "controllers": controllers,
+        "controller": L.controller,
+        "notch": L.notch.as_dict() if L.notch is not None else None,
+        "nk": L.nk,
+        "plants": list(cfg.plants),
+        "optimizers": L.optimizers,
+        "sample_time": L.Ts,
+        "samples": L.K,
+        "horizon": L.horizon,
+        "reference": L.r0,
+        "cost": L.cost_kind,
+        "filter_coefficient": L.N,
+        "normalization": {"u_scale": L.u_scale, "y_scale": L.y_scale},
+        "model": {"order": L.order, "a": L.a.tolist(), "b": L.b.tolist()},
+        "fd": {"time_step": fd_dt, "hold": hold, "sections": summary.get("sections"),
+               "damping_ratio": summary.get("damping_ratio"),
+               "natural_frequencies_hz": summary.get("natural_frequencies_hz", [])[:5]} if summary is not None else None,
+        "disturbance": {**cfg.disturbance.model_dump(mode="json"), "peak": float(np.max(np.abs(d))) if d.size else 0.0,
+                        "peak_torque": float(L.u_scale * np.max(np.abs(d))) if d.size else 0.0},
+        "robustness": robustness,
+        "settling_band": cfg.settling_band,
+        "rise_limits": list(cfg.rise_limits),
+        "units": {
+            "rise_time": "s", "settling_time": "s", "peak_time": "s", "overshoot_percent": "%",
+            "peak": "normalised output", "steady_state_error": "fraction of the reference",
+            "cost": f"{L.cost_kind} of the normalised error", "effort": "N m", "residual_vibration": "m (RMS elastic tip deflection after settling)",
+            "deviation": "normalised output (peak_m, rms_m: m)", "margins": "gain 1 (and dB), phase degrees, crossovers Hz",
+        },
+    }
+
+
+def _figures(plots, out, L: Loops, signals: dict, controllers: dict, robust_curves: dict, y_unit: str) -> list[str]:
+    """Queue the figures of the simulated loops; the names report.md shows, in its order."""
+    step = {key: (runs["step"]["t"], runs["step"]["y"]) for key, runs in signals.items()}
+    diverging = {key for key in signals if not controllers[key[0]][key[1]]["stable"]}
+    stable_peaks = [controllers[o][p]["effort"]["peak_torque"] for (o, p) in signals if (o, p) not in diverging]
+    torque_limit = 3 * max(stable_peaks) if stable_peaks else 10 * L.u_scale
+    figures = ["step_responses.png"] if any(k[1] == "model" for k in step) else []  # queued by model_figure
+    plots.step_responses(out.plot("step_responses_all.png"), step, L.r0,
+                         "Step responses: model (solid) and FD beam (dashed)", diverging, L.y_scale, y_unit)
+    figures += ["step_responses_all.png", "disturbance.png"]  # the disturbance was queued first
+    dist = {key: (runs["disturbed"]["t"], runs["disturbed"]["y"]) for key, runs in signals.items()}
+    plots.step_responses(out.plot("disturbed.png"), dist, L.r0, "Step responses with the disturbance", diverging,
+                         L.y_scale, y_unit)
+    plots.control_signals(out.plot("control.png"), {key: (runs["step"]["t"], runs["step"]["torque"])
+                                                    for key, runs in signals.items()},
+                          "Hub torque of each loop (step)", torque_limit, diverging)
+    figures += ["disturbed.png", "control.png"]
+    fd_keys = [k for k in signals if k[1] == "fd"]
+    if fd_keys:
+        tip = {k: (signals[k]["step"]["t"], signals[k]["step"]["tip_displacement"]) for k in fd_keys}
+        defl = {k: (signals[k]["step"]["t_fine"], signals[k]["step"]["tip_deflection_fine"]) for k in fd_keys}
+        plots.fd_responses(out.plot("fd_responses.png"), tip, defl, L.r0 * L.y_scale, "The tuned PIDs on the FD beam",
+                           diverging)
+        figures.append("fd_responses.png")
+    if robust_curves:
+        plots.variant_responses(out.plot("fd_variants.png"), robust_curves, L.r0 * L.y_scale,
+                                "FD step responses across the beam variants")
+        figures.append("fd_variants.png")
+    return figures
+
+
+def _write_responses(ctx: StageContext, out, signals: dict, r, d, L: Loops, stride: int) -> None:
+    """responses.mcap: every loop's step and disturbed run, every ``stride``-th sample."""
+    with open(out.artifact("responses"), "wb") as f:
+        m = ctx.mcap(f, STAGE)
+        for (opt, plant), runs in signals.items():
+            for label, run_ in runs.items():
+                cols = {"t": run_["t"], "reference": r, "output": run_["y"], "control": run_["u"],
+                        "torque": run_["torque"], "disturbance": d if label == "disturbed" else np.zeros(L.K)}
+                if plant == "fd":
+                    cols["tip_displacement"] = run_["tip_displacement"]
+                    cols["tip_deflection"] = run_["tip_deflection"]
+                # one schema per message type: the FD messages also carry the beam's tip signals
+                write_signals(m, f"/{opt}/{plant}/{label}", "Response" if plant == "model" else "FdResponse",
+                              {k: v[::stride] for k, v in cols.items()}, L.Ts * stride, units=RESPONSE_UNITS,
+                              doc="closed-loop sample: t s, reference/output normalised, control normalised, "
+                                  "torque N m, disturbance normalised"
+                                  + (", tip_displacement m, tip_deflection m" if plant == "fd" else ""))
+        m.finish()
+
+
+def _echo(ctx: StageContext, cfg, L: Loops, controllers: dict, robustness: list, result: dict) -> None:
+    for opt in L.optimizers:
         for plant in cfg.plants:
             c = controllers[opt][plant]
             if c["stable"]:
-                detail = (
-                    f"stable    rise {c['rise_time']:.3g} s, overshoot {c['overshoot_percent']:.3g} %, "
-                    f"settling {c['settling_time']:.3g} s, {cost_kind} {c['cost']:.3g}"
-                )
+                detail = (f"stable    rise {c['rise_time']:.3g} s, overshoot {c['overshoot_percent']:.3g} %, "
+                          f"settling {c['settling_time']:.3g} s, {L.cost_kind} {c['cost']:.3g}")
             else:
                 modes = ", ".join(f"{f:.3g}" for f in c["unstable_modes_hz"]) or "-"
                 detail = f"UNSTABLE  spectral radius {c['spectral_radius']:.8g}, growing poles at {modes} Hz"
@@ -235,4 +255,4 @@ def run(ctx: StageContext) -> None:
         ctx.echo(f"evaluate: {e['optimizer'].upper():3s} on FD ζ={e['damping_ratio']:g}, payload {e['payload_mass']:g} kg: "
                  + (f"stable, overshoot {e['overshoot_percent']:.3g} %, settling {e['settling_time']:.3g} s, "
                     f"peak torque {e['peak_torque']:.3g} N m, Ms {e['sensitivity_peak']:.3g}" if e["stable"] else "UNSTABLE"))
-    ctx.echo(f"evaluate: -> {ctx.run.stage_dir(STAGE)}")
+    ctx.echo_committed(STAGE, f"evaluate: -> {ctx.run.stage_dir(STAGE)}")

@@ -21,8 +21,6 @@ Reads ``simulate/signals.mcap`` (``/signals``) and ``simulate/summary.json`` (an
 
 from __future__ import annotations
 
-import sys
-
 import numpy as np
 from pydantic import BaseModel
 
@@ -241,7 +239,7 @@ def run(ctx: StageContext) -> None:
             snapshots=PARAMETER_SNAPSHOTS, on_order=lambda _fit: bar.update(),
         )
     for w in result.warnings:
-        print(f"warning: {w}", file=sys.stderr, flush=True)
+        ctx.warn(w)
 
     best = result.best_fit
     ys = data.y_scale
@@ -251,8 +249,7 @@ def run(ctx: StageContext) -> None:
     y1 = best.y_one_step * ys
     ysim = best.y_simulated * ys
     unit = UNITS.get(cfg.output, "")
-    with ctx.parsing("simulate", "summary"):
-        natural = [float(f) for f in summary.get("natural_frequencies_hz", [])]
+    natural = [float(f) for f in summary.get("natural_frequencies_hz", [])]
 
     with ctx.output(STAGE, inputs) as out:
         # figures first: the plot processes draw them while this one encodes the MCAP and JSON files
@@ -273,8 +270,8 @@ def run(ctx: StageContext) -> None:
     ctx.echo(mode_lines(mode_table(best.modal_frequencies_hz, best.damping_ratios, natural)))
     modes = ", ".join(f"{x:.2f}" for x in lightly_damped_modes(best.modal_frequencies_hz, best.damping_ratios))
     modes = f"lightly damped modes at {modes} Hz" if modes else "no lightly damped modes"
-    ctx.echo(f"identify: {structure_label(best)}, validation fit {_fmt(best.fit_percent, '.2f')} % ({data.validation}) at Ts = {data.sample_time:g} s, {modes} "
-             f"-> {ctx.run.stage_dir(STAGE)}")
+    ctx.echo_committed(STAGE, f"identify: {structure_label(best)}, validation fit {_fmt(best.fit_percent, '.2f')} % "
+                              f"({data.validation}) at Ts = {data.sample_time:g} s, {modes} -> {ctx.run.stage_dir(STAGE)}")
 
 
 def _plots(plots, out, result: Sweep, t_val, y_val, y1, ysim, unit, natural, signals, cfg, summary) -> None:

@@ -158,5 +158,5 @@ def run(ctx: StageContext) -> None:
             bar.update()
             out.write_json("summary", summary)
     shown = ", ".join(f"{f:.2f}" for f in freqs[:4])
-    ctx.echo(f"simulate: {n} samples at {dt:g} s, λ² = {model.lambda_squared:.4g}, modes {shown} Hz "
-             f"-> {ctx.run.stage_dir(STAGE)}")
+    ctx.echo_committed(STAGE, f"simulate: {n} samples at {dt:g} s, λ² = {model.lambda_squared:.4g}, modes {shown} Hz "
+                              f"-> {ctx.run.stage_dir(STAGE)}")

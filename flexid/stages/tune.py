@@ -18,7 +18,6 @@ Reads ``identify/model.json``; writes ``tune/result.json``, ``tune/history.mcap`
 
 from __future__ import annotations
 
-import sys
 from typing import Optional
 
 import numpy as np
@@ -28,9 +27,9 @@ from flexid.control.pid import PIDStructure
 from flexid.control.tuning import BeamSource, tune_controller
 from flexid.errors import ConfigError, UpstreamError
 from flexid.optim import OPTIMIZERS
-from flexid.settings.tune import MAX_HORIZON_SAMPLES
 from flexid.stages import StageContext
 from flexid.store.artifacts import from_json_float
+from flexid.store.documents import MAX_HORIZON_SAMPLES
 
 #: log_time step between generations in history.mcap
 GENERATION_NS = 1_000_000_000
@@ -134,8 +133,7 @@ def run(ctx: StageContext) -> None:
     model_path = ctx.run.path("identify", "model")
     cmd = ctx.run.command("identify")
     model = ctx.read_json("identify", "model")
-    with ctx.parsing("identify", "model"):
-        plant = select_plant(model, cfg.model_order, model_path, cmd)
+    plant = select_plant(model, cfg.model_order, model_path, cmd)
     K = int(round(cfg.horizon / plant["sample_time"]))
     if K > MAX_HORIZON_SAMPLES:
         raise ConfigError(
@@ -144,15 +142,14 @@ def run(ctx: StageContext) -> None:
         )
     if cfg.controller != "pid2dof" and "b" in cfg.bounds.model_fields_set:
         # a warning, not an error: a sweep over tune.controller shares one bounds section
-        print(f"warning: tune.bounds.b is not used: it bounds the set-point weight of controller pid2dof, and "
-              f"tune.controller is {cfg.controller}", file=sys.stderr)
+        ctx.warn(f"tune.bounds.b is not used: it bounds the set-point weight of controller pid2dof, and "
+                 f"tune.controller is {cfg.controller}")
     inputs = [model_path]
     beam = None
     if "fd" in cfg.plants and not cfg.paper_path:
         summary = ctx.read_json("simulate", "summary")
         spath = ctx.run.path("simulate", "summary")
-        with ctx.parsing("simulate", "summary"):
-            beam = BeamSource.from_summary(summary)
+        beam = BeamSource.from_summary(summary)
         inputs.append(spath)
     outcome = tune_controller(plant, cfg, ctx.config.seed, normalization=model.get("normalization"), beam=beam,
                               progress=ctx.progress)
@@ -161,7 +158,7 @@ def run(ctx: StageContext) -> None:
     names = PIDStructure.named(cfg.controller, cfg.filter_coefficient, Ts).gain_names
     for w in outcome.warnings:
         if "check against a long-double" in w or "UNSTABLE" in w:
-            print(f"warning: {w}", file=sys.stderr)
+            ctx.warn(w)
 
     inputs = [model_path]
     with ctx.output("tune", inputs) as out:

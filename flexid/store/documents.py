@@ -1,7 +1,8 @@
 """What the JSON artifacts must contain to be read: a pydantic model per upstream document.
 
 A stage reads ``summary.json``, ``model.json``, ``result.json`` (and scripts ``report.json``)
-through :func:`validate_document` (via :meth:`flexid.stages.StageContext.read_json`), so a file
+through :func:`read_document` (via :meth:`flexid.stages.StageContext.read_document`; ``flexid.api``
+and ``flexid show`` too), which returns the validated model, so a file
 whose hash matches its manifest but whose content is wrong (edited by hand, written by another
 tool) is an error naming the file and the key, exit 2, and never a crash deep in the numerics.
 
@@ -13,13 +14,27 @@ are bounded by :data:`MAX_COEFFICIENT`.
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
 from typing import Annotated, Any, Optional
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    create_model,
+    model_validator,
+)
+
+from flexid.errors import UpstreamError
 
 #: largest |coefficient| or |gain| accepted: the largest coefficient of a degree-50 polynomial
 #: with every root in the unit disk is C(50, 25) ≈ 1.3e14; beyond that the loop simulations overflow
 MAX_COEFFICIENT = 1e15
+#: most samples of the tuning horizon (horizon / Ts); the paper's is 500 000, and evaluate simulates
+#: every one of them on the model and the FD beam (``tune.horizon`` is checked against it)
+MAX_HORIZON_SAMPLES = 5_000_000
 
 Coefficient = Annotated[float, Field(ge=-MAX_COEFFICIENT, le=MAX_COEFFICIENT)]
 Positive = Annotated[float, Field(gt=0)]
@@ -133,13 +148,11 @@ class Result(Document):
     samples: Optional[int] = Field(None, ge=2)
     reference: float
     cost: str = "mse"
-    # one Optional[Controller] per registered optimiser is added by validate_document
+    # one Optional[Controller] per optimiser entry is added by parse_document
 
     @model_validator(mode="after")
     def _consistent(self) -> "Result":
         _check_lengths(self)
-        from flexid.settings.tune import MAX_HORIZON_SAMPLES
-
         if self.samples is not None and self.samples > MAX_HORIZON_SAMPLES:
             raise ValueError(f"samples = {self.samples} exceeds the {MAX_HORIZON_SAMPLES} a horizon may have")
         if self.reference == 0:
@@ -184,22 +197,81 @@ DOCUMENTS: dict[tuple[str, str], type[Document]] = {
 }
 
 
-def validate_document(stage: str, key: str, doc: Any) -> list[str]:
-    """Problems of a parsed JSON artifact, one line per key (empty if it is valid or has no model)."""
+def _is_controller(value: Any) -> bool:
+    """An optimiser's entry of result.json: an object with a scalar ``kp`` (``bounds`` holds intervals)."""
+    return isinstance(value, dict) and "kp" in value and not isinstance(value["kp"], list)
+
+
+def parse_document(stage: str, key: str, doc: Any) -> BaseModel | None:
+    """``doc`` (a parsed JSON artifact) as its model; None for an artifact without one.
+
+    Raises
+    ------
+    pydantic.ValidationError
+        ``doc`` does not hold what its readers need.
+    """
     model = DOCUMENTS.get((stage, key))
     if model is None:
-        return []
-    if model is Result:  # one controller entry per registered optimiser, e.g. "de"
-        from pydantic import create_model
-
-        from flexid.optim import OPTIMIZERS
-
+        return None
+    if model is Result and isinstance(doc, dict):  # one controller entry per optimiser that tuned, e.g. "de"
         model = create_model("Result", __base__=Result, __module__=__name__,
-                             **{name: (Optional[Controller], None) for name in OPTIMIZERS.names()})
-    try:
-        model.model_validate(doc)
-    except ValidationError as exc:
-        from flexid.settings import format_errors
+                             **{name: (Optional[Controller], None) for name, v in doc.items() if _is_controller(v)})
+    return model.model_validate(doc)
 
-        return format_errors(exc.errors(include_url=False))
+
+def validate_document(stage: str, key: str, doc: Any) -> list[str]:
+    """Problems of a parsed JSON artifact, one line per key (empty if it is valid or has no model)."""
+    try:
+        parse_document(stage, key, doc)
+    except ValidationError as exc:
+        return describe_errors(exc)
     return []
+
+
+def _location(loc: tuple) -> str:
+    return "".join(f"[{p}]" if isinstance(p, int) else ("." if i else "") + str(p) for i, p in enumerate(loc)) or "<root>"
+
+
+_MUST = {"float_type": "a number", "int_type": "an integer", "int_from_float": "an integer", "bool_type": "true or false",
+         "list_type": "a list", "dict_type": "an object", "model_type": "an object", "string_type": "a string",
+         "greater_than_equal": "≥ {ge}", "greater_than": "> {gt}", "less_than_equal": "≤ {le}", "less_than": "< {lt}"}
+
+
+def describe_errors(exc: ValidationError) -> list[str]:
+    """One line per offending key: ``a[1]: must be ≤ 1e+15, got 1e+308``."""
+    lines = []
+    for err in exc.errors(include_url=False):
+        where, kind, ctx = _location(err["loc"]), err["type"], err.get("ctx") or {}
+        if kind == "missing":
+            lines.append(f"{where}: required key is missing")
+        elif kind in _MUST:
+            must = _MUST[kind].format(**{k: f"{v:g}" if isinstance(v, float) else v for k, v in ctx.items()})
+            lines.append(f"{where}: must be {must}, got {err.get('input')!r}")
+        else:
+            lines.append(f"{where}: {err['msg'].removeprefix('Value error, ')}")
+    return lines
+
+
+def read_document(path: Path, stage: str, key: str, command: str | None, shown: Path | None = None,
+                  missing: type[UpstreamError] = UpstreamError) -> tuple[dict, BaseModel | None]:
+    """``(doc, model)`` of the JSON artifact ``key`` of ``stage`` at ``path``: the parsed JSON and its model.
+
+    A missing file raises ``missing`` (an :class:`UpstreamError` subclass), unreadable, corrupt or
+    invalid content an :class:`UpstreamError`: each names the file (``shown``, default ``path``),
+    the key and ``command``, the command that recreates it.
+    """
+    shown = shown or path
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise missing(f"{shown}: missing ({stage} has not run)", command) from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise UpstreamError(f"{shown}: corrupt JSON ({exc})", command) from None
+    if not isinstance(doc, dict):
+        raise UpstreamError(f"{shown}: expected a JSON object, got {type(doc).__name__}", command)
+    try:
+        return doc, parse_document(stage, key, doc)
+    except ValidationError as exc:
+        problems = describe_errors(exc)
+        shown_lines = problems[:10] + ([f"… and {len(problems) - 10} more"] if len(problems) > 10 else [])
+        raise UpstreamError(f"{shown}: unexpected content\n  " + "\n  ".join(shown_lines), command) from None
