@@ -277,16 +277,19 @@ def runs(runs_dir: Path = RunsDirOpt) -> None:
 
 @app.command("show")
 def show(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt) -> None:
-    """Print one run's summary: stage status (config sections included), model and its modes, controllers, step metrics on the model and the FD beam."""
+    """Print one run's summary: stage status (config sections included), model and its modes, controllers, step metrics on the model and the FD beam. Exit status 3 when a stage is stale or failed (its lines end in [stale])."""
 
     def go():
         from flexid.api import Run
-        from flexid.runs_table import show_text
+        from flexid.runs_table import show as show_run
 
         ctx = _context(config, runs_dir, True)
         if not ctx.run.root.is_dir():
             raise UpstreamError(f"{ctx.run.root}: no run folder", ctx.run.command("run"))
-        typer.echo(show_text(Run(ctx.run, ctx.config)))
+        text, code = show_run(Run(ctx.run, ctx.config))
+        typer.echo(text)
+        if code:  # a stage is stale or failed: its lines end in [stale] / [failed]
+            raise typer.Exit(code)
 
     _guarded(go)
 

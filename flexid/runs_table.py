@@ -17,12 +17,16 @@ from flexid.api import STATUS_STAGES, Run, is_run_folder, open_run
 from flexid.errors import UserError
 from flexid.store.artifacts import from_json_float
 
-__all__ = ["cost_cell", "feasible_cell", "find_runs", "headline", "runs_table", "show_text"]
+__all__ = ["NOT_CURRENT_EXIT", "cost_cell", "feasible_cell", "find_runs", "headline", "runs_table", "show", "show_text"]
 
 #: how deep below --runs-dir run folders are looked for (``<sweep>/<point>/`` is two levels)
 MAX_DEPTH = 2
 #: FD beam modes listed by ``flexid show``
 BEAM_MODES_SHOWN = 4
+#: exit status of ``flexid show`` when a stage of the run is stale or failed (0: none is)
+NOT_CURRENT_EXIT = 3
+#: appended to every line ``flexid show`` prints from a stage that is stale or failed
+NOT_CURRENT_MARK = "  [{status}]"
 
 
 def find_runs(runs_dir: Path) -> list[Path]:
@@ -173,7 +177,24 @@ def runs_table(runs_dir: Path) -> str:
     return text + "\n\n" + ("\n".join(notes) + "\n" if notes else "") + legend
 
 
-def show_text(run: Run) -> str:
+def show(run: Run) -> tuple[str, int]:
+    """``(text, exit status)`` of ``flexid show``: :data:`NOT_CURRENT_EXIT` when a stage is stale or failed.
+
+    Every line that comes from such a stage ends in ``[stale]`` (or ``[failed]``).
+    """
+    status = run.status()
+    bad = {s: st.status for s, st in status.items() if st.status in ("stale", "failed")}
+    return show_text(run, status), NOT_CURRENT_EXIT if bad else 0
+
+
+def _marked(lines: list[str], status) -> list[str]:
+    """``lines`` of one stage, each marked when that stage is stale or failed."""
+    if status.status not in ("stale", "failed"):
+        return lines
+    return [line + NOT_CURRENT_MARK.format(status=status.status) if line else line for line in lines]
+
+
+def show_text(run: Run, status: dict | None = None) -> str:
     """The text of ``flexid show``: stage status, model, modes, controllers, step metrics on model and FD."""
     from flexid.ident.arx import (  # scipy.linalg: only here, not in `flexid runs`
         MODE_DAMPING_MAX,
@@ -181,7 +202,7 @@ def show_text(run: Run) -> str:
     )
 
     out = [f"run {run.root}"]
-    status = run.status()
+    status = status or run.status()
     for s in STATUS_STAGES:
         st = status[s]
         line = f"  {s:<9} {st.status}"
@@ -199,8 +220,8 @@ def show_text(run: Run) -> str:
     if summary:
         freqs = summary.get("natural_frequencies_hz", [])[:BEAM_MODES_SHOWN]
         out.append("")
-        out.append(f"FD beam: {_fmt(summary.get('samples'))} samples at {_fmt(summary.get('sample_time'))} s, "
-                   f"first modes {', '.join(_fmt(f) for f in freqs) or '–'} Hz")
+        out += _marked([f"FD beam: {_fmt(summary.get('samples'))} samples at {_fmt(summary.get('sample_time'))} s, "
+                        f"first modes {', '.join(_fmt(f) for f in freqs) or '–'} Hz"], status["simulate"])
 
     model = _safe(lambda: run.model)
     if model is not None:
@@ -210,22 +231,24 @@ def show_text(run: Run) -> str:
         out.append("")
         integrators = int((model.structure or {}).get("integrators") or 0)
         built_in = f", A = Δ{'²' if integrators == 2 else ''}A'" if integrators else ""
-        out.append(f"model: ARX order {model.order} (na {model.na}, nb {model.nb}, nk {model.nk}{built_in}), Ts {_fmt(model.Ts)} s, "
+        lines = []
+        lines.append(f"model: ARX order {model.order} (na {model.na}, nb {model.nb}, nk {model.nk}{built_in}), Ts {_fmt(model.Ts)} s, "
                    f"u_scale {_fmt(model.u_scale)} {units.get('input', '')}, y_scale {_fmt(model.y_scale)} {units.get('output', '')}")
-        out.append(f"  validation: fit {_fmt(_fit_percent(doc))} %, one-step MSE {_fmt(doc.get('mse_one_step'))}, "
+        lines.append(f"  validation: fit {_fmt(_fit_percent(doc))} %, one-step MSE {_fmt(doc.get('mse_one_step'))}, "
                    f"simulation MSE {_fmt(doc.get('mse_simulation'))}, stable {_fmt(doc.get('stable'))}")
-        out.append(f"  lightly damped modes (ζ < {MODE_DAMPING_MAX}): {', '.join(_fmt(f) for f in modes) + ' Hz' if modes else 'none'}")
+        lines.append(f"  lightly damped modes (ζ < {MODE_DAMPING_MAX}): {', '.join(_fmt(f) for f in modes) + ' Hz' if modes else 'none'}")
+        out += _marked(lines, status["identify"])
 
     controllers = _safe(lambda: run.controllers)
     if controllers:
         out.append("")
         constrained = any(c.feasible is not None for c in controllers.values())
-        out.append(_table(["controller", "Kp", "Ki", "Kd", "b", "N", "tuned cost", *(["feasible"] if constrained else []),
-                           "at bounds"], [
+        out += _marked(_table(["controller", "Kp", "Ki", "Kd", "b", "N", "tuned cost", *(["feasible"] if constrained else []),
+                               "at bounds"], [
             [name, _fmt(c.kp), _fmt(c.ki), _fmt(c.kd), _fmt(c.b), _fmt(c.N), cost_cell(c),
              *([feasible_cell(c)] if constrained else []), ", ".join(c.raw.get("at_bounds") or []) or "–"]
             for name, c in controllers.items()
-        ]))
+        ]).split("\n"), status["tune"])
 
     report = _safe(lambda: run.report)
     if report and isinstance(report.get("controllers"), dict):
@@ -247,6 +270,6 @@ def show_text(run: Run) -> str:
                                  _fmt(m.get("overshoot_percent")), _fmt(settling), _fmt(m.get("cost"))])
         if rows:
             out.append("")
-            out.append(_table(["controller", "plant", "stable", "rise (s)", "overshoot (%)", "settling (s)",
-                               f"step {evaluate_cost_name(report, run)}"], rows))
+            out += _marked(_table(["controller", "plant", "stable", "rise (s)", "overshoot (%)", "settling (s)",
+                                   f"step {evaluate_cost_name(report, run)}"], rows).split("\n"), status["evaluate"])
     return "\n".join(out)

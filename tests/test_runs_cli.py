@@ -160,7 +160,8 @@ def test_show_prints_diverges_for_an_unstable_loop(small_run, tmp_path):
               cost=1.1e115)
     path.write_text(json.dumps(report))
     out = flexid_cli("show", run.config.name, cwd=run.cwd).stdout
-    assert re.search(r"^ga\s+fd\s+no\s+diverges\s+diverges\s+diverges\s+diverges$", out, re.M), out
+    # the edited report.json makes evaluate stale: its lines say so
+    assert re.search(r"^ga\s+fd\s+no\s+diverges\s+diverges\s+diverges\s+diverges  \[stale\]$", out, re.M), out
     assert "5.25e+60" not in out and "0.01497" not in out
     m = report["controllers"]["ga"]["model"]  # the stable loop beside it keeps its numbers
     assert re.search(rf"^ga\s+model\s+yes\s+{m['rise_time']:.4g}\s", out, re.M)
@@ -204,7 +205,7 @@ def test_report_show_and_identify_table_list_every_lightly_damped_mode(small_run
     assert sentence.split(", ") == LIGHTLY_DAMPED
 
     out = flexid_cli("show", run.config.name, cwd=run.cwd).stdout
-    listed = re.search(r"lightly damped modes \(ζ < 0.1\): (.*) Hz$", out, re.M).group(1)
+    listed = re.search(r"lightly damped modes \(ζ < 0.1\): (.*) Hz  \[stale\]$", out, re.M).group(1)  # edited: stale
     assert listed.split(", ") == LIGHTLY_DAMPED
 
     from flexid.ident.arx import lightly_damped_modes
@@ -301,3 +302,19 @@ def test_a_stage_being_written_under_a_live_lock_is_running_not_failed(small_run
     # the holder is gone: the same leftovers are an interrupted run again
     proc = flexid_cli("runs", "--runs-dir", run.runs_dir.name, cwd=run.cwd)
     assert _rows(proc.stdout)["small"]["tune"] == "failed"
+
+
+def test_show_exits_3_and_marks_every_line_of_a_stale_stage(small_run, tmp_path):
+    proc = flexid_cli("show", small_run.config.name, cwd=small_run.cwd)
+    assert proc.returncode == 0 and "[stale]" not in proc.stdout
+    run = small_run.copy(tmp_path)
+    path = run.root / "tune" / "result.json"
+    path.write_text(path.read_text() + "\n")  # same numbers, another hash: tune (and evaluate after it) stale
+    proc = flexid_cli("show", run.config.name, cwd=run.cwd)
+    assert proc.returncode == 3, proc.stderr
+    lines = proc.stdout.splitlines()
+    table = lines[next(i for i, line in enumerate(lines) if line.startswith("controller  ")):]
+    table = table[:next(i for i, line in enumerate(table) if not line)]
+    assert len(table) >= 4 and all(line.endswith("  [stale]") for line in table), table  # header, rule, ga, pso
+    assert any(line.startswith("FD beam:") and not line.endswith("]") for line in lines)  # simulate is current
+    assert any(line.startswith("model: ARX") and not line.endswith("]") for line in lines)  # so is identify
