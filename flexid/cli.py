@@ -17,14 +17,11 @@ from pathlib import Path
 import typer
 
 from flexid import __version__, interrupts
-from flexid.deferred import defer_numpy_extras
 from flexid.errors import ConfigError, UpstreamError, UserError
 from flexid.plots.worker import PlotProcessDied
 from flexid.threads import single_threaded_blas
 
 DEFAULT_RUNS_DIR = Path("runs")
-#: the options that print a command's help
-HELP_OPTIONS = ("-h", "--help")
 
 app = typer.Typer(
     name="flexid",
@@ -39,7 +36,7 @@ app = typer.Typer(
         "names the file, the key and the command to run first); 1 internal error; 130 interrupted. See README.md and docs/."
     ),
     no_args_is_help=True,
-    context_settings={"help_option_names": list(HELP_OPTIONS)},
+    context_settings={"help_option_names": ["-h", "--help"]},
     add_completion=True,
     pretty_exceptions_enable=False,
 )
@@ -79,24 +76,15 @@ _STAGES = ("simulate", "identify", "tune", "evaluate")
 
 @contextmanager
 def _plot_process(stages=_STAGES):
-    """Plot processes started before anything heavy is imported (None where fork is unavailable).
-
-    The first imports matplotlib and the figure modules of ``stages`` while this process
-    imports numpy/scipy, reads the config and computes, then forks the others; they are
-    killed on any error (and on Ctrl-C/SIGTERM) and closed at the end.
-    """
+    """The command's plot processes (None where fork is unavailable), started now; they import
+    matplotlib and the figure modules of ``stages`` while this process imports numpy, reads the
+    config and computes. Killed on any error (and on Ctrl-C/SIGTERM), closed at the end."""
     from flexid.plots.worker import PlotWorker, configured_processes, fork_available
 
-    modules = tuple(f"flexid.plots.{stage}" for stage in stages)
-    worker = None
+    worker = PlotWorker(configured_processes(), tuple(f"flexid.plots.{s}" for s in stages)) if fork_available() else None
     try:
-        with interrupts.held():  # a stop cannot fall between taking (or forking) the lanes and holding them here
-            worker = _EARLY_WORKER.pop() if _EARLY_WORKER else None
-            if worker is not None and worker.modules != modules:  # not the command main() expected (cannot happen via main)
-                worker.abort()
-                worker = None
-            if worker is None and fork_available():
-                worker = PlotWorker(processes=configured_processes(), modules=modules).start()
+        if worker is not None:
+            worker.start()  # holds the stop signals back until the processes are forked and held here
         yield worker
     except BaseException:
         if worker is not None:
@@ -131,49 +119,52 @@ def _locked(ctx, wait: float, body) -> None:
             raise
 
 
-def _interrupted(note: str) -> typer.Exit:
-    """Say ``interrupted: note`` (once per command) and return the exit to raise (130)."""
-    _REPORTED.append(True)
-    typer.echo(f"interrupted: {note}", err=True)
-    return typer.Exit(130)
+def _guarded(fn, stop: interrupts.StopState = interrupts.STOP) -> None:
+    """Run ``fn``; user errors become a message and exit 2, anything else exit 1, a stop exit 130.
 
-
-def _guarded(fn, *args) -> None:
-    """Run ``fn``; user errors become a message and exit 2, anything else exit 1."""
-    _STARTED.append(True)
+    A stop's note (what it left) is kept in ``stop`` for :func:`main`'s one ``interrupted:`` line.
+    """
+    stop.began = True
     running = interrupts.not_committed("the stage that was running")
     try:
-        fn(*args)
+        fn()
     except UserError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(exc.exit_code) from None
     except KeyboardInterrupt as exc:
-        raise _interrupted(getattr(exc, "stage_note", None) or running) from None
+        stop.note = interrupts.noted(exc, running).note
+        raise typer.Exit(130) from None
     except typer.Exit:
         raise
-    except PlotProcessDied as exc:  # killed from outside (OOM killer, kill -9): not a bug in flexid
+    except Exception as exc:
+        if stop.requested:  # the stop, turned into another error on its way (flexid/interrupts.py)
+            stop.note = running
+            raise typer.Exit(130) from None
+        _failed(exc)
+    if stop.requested:  # a stop a library swallowed, after the last check: not a success
+        stop.note = interrupts.AFTER_LAST_COMMIT
+        raise typer.Exit(130)
+
+
+def _failed(exc: Exception) -> None:
+    """Say what ``exc`` (no stop asked for) means to the user and exit: 2 for the file system, 1 otherwise."""
+    if isinstance(exc, PlotProcessDied):  # killed from outside (OOM killer, kill -9): not a bug in flexid
         typer.echo(f"error: {exc}; the stage was not committed (its previous artifacts, if any, are unchanged)",
                    err=True)
         raise typer.Exit(1) from None
-    except OSError as exc:  # the file system refused (runs dir is a file, disk full, permissions)
+    if isinstance(exc, OSError):  # the file system refused (runs dir is a file, disk full, permissions)
         where = f": {exc.filename}" if exc.filename else ""
         typer.echo(f"error: {exc.strerror or exc}{where}", err=True)
         raise typer.Exit(2) from None
-    except Exception:
-        if interrupts.requested() is not None:  # the stop, turned into another error on its way (flexid/interrupts.py)
-            raise _interrupted(running) from None
-        typer.echo("internal error (a bug in flexid; please report it with this traceback):", err=True)
-        traceback.print_exc(file=sys.stderr)
-        raise typer.Exit(1) from None
-    if interrupts.requested() is not None:  # a stop a library swallowed, after the last check: not a success
-        raise _interrupted(interrupts.AFTER_LAST_COMMIT)
+    typer.echo("internal error (a bug in flexid; please report it with this traceback):", err=True)
+    traceback.print_exception(exc, file=sys.stderr)
+    raise typer.Exit(1) from None
 
 
 def _stage_command(stage: str, summary: str):
     def command(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt, quiet: bool = QuietOpt,
                 wait: float = WaitOpt, plot_format: PlotFormat = PlotFormatOpt) -> None:
         def go():
-            _FAST_EXIT.append(True)
             with _plot_process((stage,)) as worker:
                 from flexid.stages import run_stage
 
@@ -231,7 +222,6 @@ def run(
     """Run simulate, identify, tune and evaluate; a stage whose artifacts are current (same config section, same input hashes) is skipped, a stale one reruns with everything downstream."""
 
     def go():
-        _FAST_EXIT.append(True)
         with _plot_process() as worker:
             from flexid.stages import pipeline
 
@@ -327,27 +317,6 @@ def _main(
     pass
 
 
-def _terminate(signum, frame):
-    # SIGTERM (CI timeouts, kill) and SIGHUP (a closed terminal or ssh session) unwind like
-    # Ctrl-C, so a stage removes its temporary folder and the lock is released; the request is
-    # also recorded, so a library that swallows the exception only delays it (flexid/interrupts.py)
-    interrupts.request(signum)
-    if not _ENDED:
-        raise KeyboardInterrupt
-
-
-#: set by the stage commands and ``run``: end the process without the interpreter's teardown
-_FAST_EXIT: list[bool] = []
-#: set when a command's body starts, and once an "interrupted:" line is printed (a second
-#: signal while exiting prints no other)
-_STARTED: list[bool] = []
-_REPORTED: list[bool] = []
-
-
-#: set by ``main`` once the command has ended
-_ENDED: list[bool] = []
-
-
 def _exit_now(code) -> None:
     """Flush stdout and stderr and end the process with ``code`` (``SystemExit`` semantics).
 
@@ -369,68 +338,37 @@ def _exit_now(code) -> None:
     os._exit(code)
 
 
-#: the commands that draw figures, and the stages whose figure modules their plot processes import
-_FIGURE_COMMANDS = {**{stage: (stage,) for stage in _STAGES}, "run": _STAGES}
-#: plot processes :func:`main` started before typer parsed the command line (taken by ``_plot_process``)
-_EARLY_WORKER: list = []
-
-
-def _start_plot_processes_early(argv: list[str]) -> None:
-    """Fork the plot processes now if ``argv`` names a command that draws figures.
-
-    Typer's parsing imports pydantic and click (~0.12 s); started before it, the first plot
-    process imports matplotlib while this one parses, imports numpy and computes
-    (docs/performance.md). Not for ``--help``/``-h``; a command line typer then refuses leaves
-    them unused, and :func:`main` kills them.
-    """
-    if not argv or argv[0] not in _FIGURE_COMMANDS or any(a in HELP_OPTIONS for a in argv[1:]):
-        return
-    from flexid.plots.worker import PlotWorker, configured_processes, fork_available
-
-    if fork_available():
-        modules = tuple(f"flexid.plots.{stage}" for stage in _FIGURE_COMMANDS[argv[0]])
-        with interrupts.held():  # a stop during the fork arrives once main() can kill what it forked
-            _EARLY_WORKER.append(PlotWorker(processes=configured_processes(), modules=modules).start())
-
-
-def _kill_early_workers() -> None:
-    """Kill the plot processes :func:`_start_plot_processes_early` started that no command took."""
-    while _EARLY_WORKER:
-        _EARLY_WORKER.pop().abort()
+#: the commands that end without the interpreter's teardown (the others may leave it work: dask's cluster)
+FAST_EXIT_COMMANDS = frozenset(_STAGES) | {"run"}
 
 
 def main() -> None:
+    """The ``flexid`` command: :data:`app` with the stop signals handled (:mod:`flexid.interrupts`).
+
+    Exit 130 on a stop, with one ``interrupted:`` line saying what was committed.
+    """
     single_threaded_blas()  # before numpy is imported (flexid/threads.py)
-    defer_numpy_extras()  # before scipy is imported (flexid/deferred.py)
-    for name in ("SIGTERM", "SIGHUP"):  # not one the command was started with ignored (nohup ignores SIGHUP)
-        if signal.getsignal(getattr(signal, name)) is not signal.SIG_IGN:
-            signal.signal(getattr(signal, name), _terminate)
-    sigint = signal.getsignal(signal.SIGINT)
-    if sigint is signal.default_int_handler or interrupts.is_early_handler(sigint):  # not if started with it ignored (&)
-        signal.signal(signal.SIGINT, _terminate)
-    sys.unraisablehook = interrupts.unraisable_hook(sys.unraisablehook)  # a stop fired in a __del__: not printed
+    stop = interrupts.STOP
+    stop.install()  # again: also when main() is called without flexid.__main__
+    sys.unraisablehook = stop.unraisable_hook(sys.unraisablehook)  # a stop fired in a __del__: not printed
     escaped = False
     try:
         try:
-            _start_plot_processes_early(sys.argv[1:])
             app()
             code = 0
         except SystemExit as exc:
             code = exc.code
         finally:
-            _ENDED.append(True)  # from here a late signal is recorded, not raised: no traceback on the way out
-            _kill_early_workers()  # typer refused the command line, or a signal came before the command began
+            stop.ended = True  # from here a late signal is recorded, not raised: no traceback on the way out
     except KeyboardInterrupt:  # a signal after the command had ended (or was already ending), or before it began
         code, escaped = 130, True
-        _ENDED.append(True)
-        _kill_early_workers()
     # typer exits 130 silently on a Ctrl-C before the command's body; a stop may also escape the body
-    if code == 130 and not _REPORTED and (escaped or interrupts.requested() is not None):
-        typer.echo("interrupted: " + (interrupts.BEFORE_START if not _STARTED else
-                                      interrupts.AFTER_LAST_COMMIT), err=True)
-    for name in ("SIGINT", "SIGTERM", "SIGHUP"):  # ignored, not just quiet: teardown would restore the defaults
-        signal.signal(getattr(signal, name), signal.SIG_IGN)
+    if code == 130 and (escaped or stop.requested):
+        note = stop.note or (interrupts.AFTER_LAST_COMMIT if stop.began else interrupts.BEFORE_START)
+        typer.echo(f"interrupted: {note}", err=True)
+    for sig in interrupts.STOP_SIGNALS:  # ignored, not just quiet: teardown would restore the defaults
+        signal.signal(sig, signal.SIG_IGN)
     # not under a profiler or tracer (cProfile, coverage): they write their results at interpreter exit
-    if _FAST_EXIT and sys.getprofile() is None and sys.gettrace() is None:
+    if sys.argv[1:2] and sys.argv[1] in FAST_EXIT_COMMANDS and sys.getprofile() is None and sys.gettrace() is None:
         _exit_now(code)
     raise SystemExit(code)

@@ -1,17 +1,20 @@
-"""Ctrl-C, SIGTERM and SIGHUP that no library can swallow.
+"""Ctrl-C, SIGTERM and SIGHUP: one handler, one record of the stop, one exception that says what it left.
 
-The CLI's handler (:func:`flexid.cli.main`) raises ``KeyboardInterrupt`` wherever the main thread
-happens to be. Code that catches broadly can lose it there: in 1 of 40 to 60 trials a SIGHUP sent
-within 0.1 s after ``flexid run`` printed "simulate: running" ended in exit 0, the whole run done;
-the handler had fired while numpy imported ``numpy.random._generator`` (the initialisation of an
-extension module), and the exception went no further. So the handler also records the request
-here, and the stages check it where stopping is safe: :func:`flexid.stages.run_stage` before a
-stage starts, :meth:`flexid.stages.StageContext.output` before a stage commits, and the CLI before
-it reports success. An interrupt can be delayed by a library, never lost.
+:data:`STOP` is the command's :class:`StopState`. Its :meth:`~StopState.handler` (installed by
+:meth:`~StopState.install` from the entry point's first line) records the first signal and raises
+:class:`Stopped` wherever the main thread happens to be. Code that catches broadly can lose that
+exception: in 1 of 40 to 60 trials a SIGHUP sent within 0.1 s after ``flexid run`` printed
+"simulate: running" ended in exit 0, the whole run done; the handler had fired while numpy imported
+``numpy.random._generator`` (the initialisation of an extension module), and the exception went no
+further. So the stages also check the record where stopping is safe (:meth:`StopState.check`):
+:func:`flexid.stages.run_stage` before a stage starts, :meth:`flexid.stages.StageContext.output`
+before a stage commits, and the CLI before it reports success. A stop can be delayed by a
+library, never lost.
 
-:func:`held` keeps the stop signals back for the few statements that must not be split (a fork
-and the line that takes the forked process); after a :func:`requested` stop every error counts as
-the stop, and :func:`unraisable_hook` silences the one Python can only print.
+A :class:`Stopped` carries its :attr:`~Stopped.note`: what the interruption left, as the CLI's one
+``interrupted:`` line says it (the stage closest to the stop writes it; see :func:`noted`).
+:func:`held` keeps the stop signals back for the few statements that must not be split (two
+renames of a commit, a fork and the line that takes the forked processes).
 """
 
 from __future__ import annotations
@@ -21,8 +24,6 @@ from contextlib import contextmanager
 
 #: the signals that ask the command to stop (Ctrl-C, SIGTERM, SIGHUP; those this platform has)
 STOP_SIGNALS = frozenset(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
-
-_requested: list[int] = []
 
 #: what the CLI says when a stop took effect after the command's last commit
 AFTER_LAST_COMMIT = "the stop took effect after the last commit; what ran is committed"
@@ -35,39 +36,125 @@ def not_committed(what: str) -> str:
     return f"{what} was not committed; its previous artifacts (if any) are unchanged"
 
 
-def request(signum: int) -> None:
-    """Record that signal ``signum`` asked the command to stop (called by the signal handler)."""
-    _requested.append(int(signum))
+class Stopped(KeyboardInterrupt):
+    """A requested stop on its way out of the command.
 
-
-def requested() -> int | None:
-    """The first signal that asked the command to stop, or ``None``.
-
-    Once a stop is requested, every error that surfaces is reported as the stop (exit 130): Python
-    and libraries do not always let the handler's ``KeyboardInterrupt`` through as itself. Python
-    3.11 wraps what ``__set_name__`` raises in ``RuntimeError`` (the handler firing while pydantic
-    builds a class), and a stop inside the import system has surfaced as ``TypeError: expected a
-    message argument`` with no ``KeyboardInterrupt`` left in the chain (a SIGHUP during
-    ``import scipy``, seen once in CI). The user asked to stop, and whatever broke on the way is a
-    consequence; without a request, an error is an error.
+    Parameters
+    ----------
+    note : str, optional
+        What the interruption left, e.g. :func:`not_committed` of the stage that was running;
+        ``None`` until code that knows says it.
     """
-    return _requested[0] if _requested else None
+
+    def __init__(self, note: str | None = None) -> None:
+        super().__init__(note)
+        self.note = note
+
+
+def noted(exc: BaseException, note: str) -> Stopped:
+    """``exc`` (a ``KeyboardInterrupt``, or the error a stop became) as a :class:`Stopped` that says something.
+
+    A :class:`Stopped` that already has a note is returned as it is: the code nearest the stop
+    wrote it and knows best (a commit that happened just before, a folder left to recover).
+    """
+    if isinstance(exc, Stopped) and exc.note is not None:
+        return exc
+    return Stopped(note)
+
+
+class StopState:
+    """What the command knows of stops: the first signal that asked, and where the command is.
+
+    ``began`` is set when the command's body starts (a stop before it changed nothing),
+    ``ended`` once the command is over (a late signal is then recorded, not raised: no
+    traceback on the way out), ``note`` is what the CLI says in its ``interrupted:`` line.
+    """
+
+    def __init__(self) -> None:
+        self.signal: int | None = None
+        self.began = False
+        self.ended = False
+        self.note: str | None = None
+
+    def handler(self, signum, frame) -> None:
+        """The signal handler: record the stop and unwind (SIGTERM and SIGHUP like Ctrl-C)."""
+        self.request(signum)
+        if not self.ended:
+            raise Stopped()
+
+    def install(self) -> None:
+        """Make :meth:`handler` the handler of :data:`STOP_SIGNALS`, except those the command was started with ignored.
+
+        ``nohup`` ignores SIGHUP and a shell's background job SIGINT (Python then leaves SIGINT's
+        ignored disposition alone, so any handler but Python's default one means "not ours to take").
+        """
+        for sig in STOP_SIGNALS:
+            current = signal.getsignal(sig)
+            ours = current == self.handler
+            if current is signal.SIG_IGN or (sig == signal.SIGINT and current is not signal.default_int_handler
+                                             and not ours):
+                continue
+            signal.signal(sig, self.handler)
+
+    def request(self, signum: int) -> None:
+        """Record that signal ``signum`` asked the command to stop (the first one counts)."""
+        if self.signal is None:
+            self.signal = int(signum)
+
+    @property
+    def requested(self) -> bool:
+        """Whether a stop was asked for.
+
+        Once it was, every error that surfaces is reported as the stop (exit 130): Python and
+        libraries do not always let the handler's exception through as itself. Python 3.11 wraps
+        what ``__set_name__`` raises in ``RuntimeError`` (the handler firing while pydantic builds
+        a class), and a stop inside the import system has surfaced as ``TypeError: expected a
+        message argument`` with no ``KeyboardInterrupt`` left in the chain (a SIGHUP during
+        ``import scipy``, seen once in CI). The user asked to stop, and whatever broke on the way
+        is a consequence; without a request, an error is an error.
+        """
+        return self.signal is not None
+
+    def check(self) -> None:
+        """Raise :class:`Stopped` if a stop was asked for (its first raise may have been swallowed)."""
+        if self.signal is not None:
+            raise Stopped()
+
+    def unraisable_hook(self, fallback):
+        """A ``sys.unraisablehook`` that drops a requested stop's exception and passes the rest to ``fallback``.
+
+        The handler may fire in a weakref callback or a ``__del__``, where Python can only print
+        what it raises ("Exception ignored in: …"); the stop is recorded and takes effect at the
+        next check, so the message says nothing the ``interrupted:`` line does not.
+        """
+
+        def hook(unraisable) -> None:
+            if self.requested and isinstance(unraisable.exc_type, type) \
+                    and issubclass(unraisable.exc_type, KeyboardInterrupt):
+                return
+            fallback(unraisable)
+
+        return hook
+
+
+#: the stops of this process (a signal disposition is the process's, so is the record of it)
+STOP = StopState()
 
 
 def raise_if_requested() -> None:
-    """Raise ``KeyboardInterrupt`` if a stop was requested (its first raise may have been swallowed)."""
-    if _requested:
-        raise KeyboardInterrupt
+    """:meth:`StopState.check` of :data:`STOP`: where the stages may stop safely."""
+    STOP.check()
 
 
 @contextmanager
 def held():
     """Block :data:`STOP_SIGNALS` in this thread for the ``with`` body; one sent meanwhile arrives after it.
 
-    A process forked inside the body starts with them blocked (the signal mask is inherited):
-    it unblocks them once its own handlers are set, so a Ctrl-C sent to the whole process group
-    in between cannot unwind it with this process's handler. Does nothing where signals cannot be
-    blocked (Windows).
+    A process forked inside the body starts with them blocked (the signal mask is inherited), and
+    so does a thread started inside it: the plot processes unblock them once their own handlers
+    are set, and the threads of :class:`concurrent.futures.ProcessPoolExecutor` keep them blocked,
+    so a signal reaches the main thread only (and waits while it holds them). Does nothing where
+    signals cannot be blocked (Windows).
     """
     if not hasattr(signal, "pthread_sigmask"):
         yield
@@ -77,45 +164,3 @@ def held():
         yield
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, previous)
-
-
-def unraisable_hook(fallback):
-    """A ``sys.unraisablehook`` that drops a requested stop's ``KeyboardInterrupt`` and passes the rest to ``fallback``.
-
-    The handler may fire in a weakref callback or a ``__del__``, where Python can only print what
-    it raises ("Exception ignored in: …"); the stop is recorded (:func:`request`) and takes effect
-    at the next check, so the message says nothing the "interrupted:" line does not.
-    """
-
-    def hook(unraisable) -> None:
-        if _requested and isinstance(unraisable.exc_type, type) and issubclass(unraisable.exc_type, KeyboardInterrupt):
-            return
-        fallback(unraisable)
-
-    return hook
-
-
-def _stop_now(signum, frame) -> None:
-    request(signum)
-    raise KeyboardInterrupt
-
-
-def handle_stops_early() -> None:
-    """Unwind on SIGINT, SIGTERM and SIGHUP from the first line of the command (``flexid.__main__``).
-
-    Until :func:`flexid.cli.main` installs its own handler (after typer and the CLI are imported,
-    ~50–90 ms), a stop is recorded and raised as ``KeyboardInterrupt``, which the entry point
-    turns into exit 130 and an "interrupted:" line, instead of Python's traceback (Ctrl-C) or
-    silent death (SIGTERM, SIGHUP). A signal the command was started with ignored (``nohup``,
-    a background job's Ctrl-C) stays ignored.
-    """
-    for sig in STOP_SIGNALS:
-        current = signal.getsignal(sig)
-        if current is signal.SIG_IGN or (sig == signal.SIGINT and current is not signal.default_int_handler):
-            continue
-        signal.signal(sig, _stop_now)
-
-
-def is_early_handler(handler) -> bool:
-    """Whether ``handler`` is the one :func:`handle_stops_early` installed."""
-    return handler is _stop_now

@@ -1,5 +1,5 @@
-"""The plot process: same figures as drawing in-process, errors surface, a failed or interrupted
-stage commits nothing, and the process is gone after abort."""
+"""The plot processes: same figures as drawing in-process, errors surface, a failed or interrupted
+stage commits nothing, and the processes are gone after abort, and when the command is killed."""
 
 from __future__ import annotations
 
@@ -62,7 +62,7 @@ def test_a_dead_worker_is_reported_not_waited_for(worker):
     assert not worker.alive
 
 
-def test_a_lane_killed_from_outside_is_said_plainly_by_the_cli(tmp_path):
+def test_a_plot_process_killed_from_outside_is_said_plainly_by_the_cli(tmp_path):
     """kill -9 of a plot process (the OOM killer): exit 1, a one-line error, no traceback, nothing committed."""
     (tmp_path / "k.yaml").write_text(small_config("k", 1, ""))
     script = (
@@ -71,7 +71,7 @@ def test_a_lane_killed_from_outside_is_said_plainly_by_the_cli(tmp_path):
         "import flexid.plots.worker as w\n"
         "real = w.PlotWorker.wait\n"
         "def wait(self):\n"
-        "    os.kill(self._proc.pid, signal.SIGKILL)  # the first lane, and the others with it\n"
+        "    os.kill(self.pids[0], signal.SIGKILL)  # one of the plot processes\n"
         "    return real(self)\n"
         "w.PlotWorker.wait = wait\n"
         "sys.argv = ['flexid', 'simulate', 'k.yaml', '--runs-dir', 'out', '-q']\n"
@@ -86,11 +86,11 @@ def test_a_lane_killed_from_outside_is_said_plainly_by_the_cli(tmp_path):
     assert not (tmp_path / "out" / "k" / "simulate").exists()
 
 
-def test_abort_kills_the_process(worker):
-    proc = worker._proc
+def test_abort_kills_the_processes(worker):
+    pids = worker.pids
     worker.submit("time", "sleep", (30,), {})
     worker.abort()
-    assert not proc.is_alive() and proc.exitcode is not None
+    assert pids and all(_gone(pid) for pid in pids) and worker.pids == []
 
 
 def _ctx(tmp_path: Path, worker) -> StageContext:
@@ -114,13 +114,13 @@ def test_a_stage_whose_figure_fails_commits_nothing(worker, tmp_path):
 
 def test_an_interrupted_stage_kills_the_worker_before_removing_its_files(worker, tmp_path):
     ctx = _ctx(tmp_path, worker)
-    proc = worker._proc
+    pids = worker.pids
     with pytest.raises(KeyboardInterrupt):
         with ctx.output("simulate", []) as out:
             worker.submit("time", "sleep", (30,), {})
             ctx.plots("simulate").torque(out.plot("torque.png"), np.arange(10.0), np.ones(10))
             raise KeyboardInterrupt
-    assert not proc.is_alive()
+    assert all(_gone(pid) for pid in pids)
     assert not [p for p in (tmp_path / "runs").rglob("*") if p.is_file()]
 
 
@@ -168,19 +168,17 @@ def test_run_redraws_current_stages_in_a_new_plot_format(tmp_path):
 
 
 def test_close_without_jobs_does_not_wait_for_the_warm_up():
-    w = PlotWorker().start()
-    proc = w._proc
+    w = PlotWorker(processes=2).start()
     w.close()
-    assert proc.exitcode == -9  # killed (SIGKILL), not left to finish importing matplotlib
+    assert w.exitcodes == [-9, -9]  # killed (SIGKILL), not left to finish importing matplotlib
 
 
-def test_close_after_jobs_lets_the_process_exit_by_itself(tmp_path):
-    w = PlotWorker().start()
-    proc = w._proc
+def test_close_after_jobs_lets_the_processes_exit_by_themselves(tmp_path):
+    w = PlotWorker(processes=2).start()
     PlotCalls("flexid.plots.simulate", w).torque(tmp_path / "t.png", np.arange(10.0), np.ones(10))
     w.wait()
     w.close()
-    assert proc.exitcode == 0 and (tmp_path / "t.png").exists()
+    assert w.exitcodes == [0, 0] and (tmp_path / "t.png").exists()
 
 
 def test_result_objects_travel_as_plain_namespaces():
@@ -194,14 +192,15 @@ def test_result_objects_travel_as_plain_namespaces():
     assert np.array_equal(sent[0]["w"].lags, test.lags)
 
 
-def _record_pid(path: str, pause: float = 0.0, then: float = 0.0) -> None:
-    """A job: wait ``pause`` s, write the drawing process's pid to ``path``, then wait ``then`` s."""
+def _record_pid(path: str, until: str | None = None) -> None:
+    """A job: write the drawing process's pid to ``path``, then wait (at most 60 s) until file ``until`` exists."""
     import time
 
-    time.sleep(pause)
     Path(path + ".part").write_text(str(os.getpid()))
     os.replace(path + ".part", path)
-    time.sleep(then)
+    deadline = time.monotonic() + 60
+    while until is not None and not Path(until).exists() and time.monotonic() < deadline:
+        time.sleep(0.02)
 
 
 def _gone(pid: int) -> bool:
@@ -223,26 +222,26 @@ def _wait_until(predicate, timeout: float = 20.0) -> bool:
     return predicate()
 
 
-def test_two_lanes_draw_two_jobs_at_once_in_two_processes(tmp_path):
+def test_two_processes_draw_two_figures_at_once(tmp_path):
     w = PlotWorker(processes=2).start()
     try:
-        # the first lane is busy with the first job when the second arrives: the second lane takes it
-        w.submit("tests.test_plot_worker", "_record_pid", (str(tmp_path / "a"), 2.0), {})
-        w.submit("tests.test_plot_worker", "_record_pid", (str(tmp_path / "b"), 0.0), {})
+        # the first job holds its process until the second has been drawn: only a second process can draw it
+        w.submit("tests.test_plot_worker", "_record_pid", (str(tmp_path / "a"), str(tmp_path / "b")), {})
+        w.submit("tests.test_plot_worker", "_record_pid", (str(tmp_path / "b"),), {})
         w.wait()
         pids = {int((tmp_path / n).read_text()) for n in "ab"}
-        assert len(pids) == 2 and os.getpid() not in pids
-        assert w._proc.pid in pids  # one of them is the first lane, the other its fork
+        assert pids == set(w.pids) and len(pids) == 2 and os.getpid() not in pids
     finally:
         w.abort()
     assert all(_wait_until(lambda p=p: _gone(p)) for p in pids)
 
 
-def test_abort_ends_every_lane(tmp_path):
+def test_abort_ends_every_process(tmp_path):
     w = PlotWorker(processes=2).start()
-    # both lanes busy for a minute: only a kill ends them within the 20 s allowed below
-    w.submit("tests.test_plot_worker", "_record_pid", (str(tmp_path / "a"), 0.0, 60.0), {})
-    w.submit("tests.test_plot_worker", "_record_pid", (str(tmp_path / "b"), 0.0, 60.0), {})
+    # both processes busy for a minute: only a kill ends them within the 20 s allowed below
+    never = str(tmp_path / "never")
+    w.submit("tests.test_plot_worker", "_record_pid", (str(tmp_path / "a"), never), {})
+    w.submit("tests.test_plot_worker", "_record_pid", (str(tmp_path / "b"), never), {})
     assert _wait_until(lambda: (tmp_path / "a").exists() and (tmp_path / "b").exists())
     pids = {int((tmp_path / n).read_text()) for n in "ab"}
     assert len(pids) == 2
@@ -250,14 +249,14 @@ def test_abort_ends_every_lane(tmp_path):
     assert all(_wait_until(lambda p=p: _gone(p)) for p in pids)
 
 
-def test_lanes_end_when_the_command_is_killed(tmp_path):
+def test_plot_processes_end_when_the_command_is_killed(tmp_path):
     script = (
-        "import os, signal, sys, time\n"
+        "import os, signal, sys\n"
         "sys.path.insert(0, sys.argv[1])\n"
         "from flexid.plots.worker import PlotWorker\n"
         "w = PlotWorker(processes=2).start()\n"
-        "w.submit('tests.test_plot_worker', '_record_pid', (sys.argv[2] + '/a', 0.5), {})\n"
-        "w.submit('tests.test_plot_worker', '_record_pid', (sys.argv[2] + '/b', 0.0), {})\n"
+        "w.submit('tests.test_plot_worker', '_record_pid', (sys.argv[2] + '/a', sys.argv[2] + '/b'), {})\n"
+        "w.submit('tests.test_plot_worker', '_record_pid', (sys.argv[2] + '/b',), {})\n"
         "w.wait()\n"
         "print(open(sys.argv[2] + '/a').read(), open(sys.argv[2] + '/b').read(), flush=True)\n"
         "os.kill(os.getpid(), signal.SIGKILL)\n"
@@ -268,7 +267,7 @@ def test_lanes_end_when_the_command_is_killed(tmp_path):
     assert proc.returncode == -9, proc.stderr
     pids = [int(p) for p in proc.stdout.split()]
     assert len(set(pids)) == 2
-    # the lanes see EOF on their job pipes (the killed parent held the only write ends) and exit
+    # each finds its parent gone and exits
     assert all(_wait_until(lambda p=p: _gone(p)) for p in pids)
 
 
@@ -279,7 +278,7 @@ def _full_disk(path: str) -> None:
     raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), path)
 
 
-def test_a_full_disk_in_a_lane_is_a_file_system_error_naming_the_final_file(worker, tmp_path):
+def test_a_full_disk_in_a_plot_process_is_a_file_system_error_naming_the_final_file(worker, tmp_path):
     ctx = _ctx(tmp_path, worker)
     with pytest.raises(OSError) as caught:
         with ctx.output("simulate", []) as out:
@@ -304,7 +303,7 @@ def test_vector_figures_are_the_same_bytes_every_time(tmp_path, fmt):
 
 
 @pytest.mark.parametrize("value, expected", [("2", 2), (" 3 ", 3), ("0", None), ("", None)])
-def test_the_number_of_lanes_from_the_environment(monkeypatch, value, expected):
+def test_the_number_of_plot_processes_from_the_environment(monkeypatch, value, expected):
     from flexid.plots.worker import configured_processes
 
     monkeypatch.setenv("FLEXID_PLOT_PROCESS", value)
@@ -312,7 +311,7 @@ def test_the_number_of_lanes_from_the_environment(monkeypatch, value, expected):
 
 
 @pytest.mark.parametrize("value", ["abc", "-1", "600"])
-def test_a_bad_number_of_lanes_is_said_and_the_default_used(monkeypatch, capsys, value):
+def test_a_bad_number_of_plot_processes_is_said_and_the_default_used(monkeypatch, capsys, value):
     from flexid.plots.worker import configured_processes
 
     monkeypatch.setenv("FLEXID_PLOT_PROCESS", value)
@@ -320,7 +319,7 @@ def test_a_bad_number_of_lanes_is_said_and_the_default_used(monkeypatch, capsys,
     assert f"FLEXID_PLOT_PROCESS={value!r}" in capsys.readouterr().err
 
 
-def test_zero_lanes_with_spaces_still_draws_in_process(monkeypatch):
+def test_zero_plot_processes_with_spaces_still_draws_in_process(monkeypatch):
     monkeypatch.setenv("FLEXID_PLOT_PROCESS", " 0 ")
     assert not fork_available()
 
@@ -351,81 +350,32 @@ def test_a_command_started_with_stdout_or_stderr_closed_succeeds(tmp_path, fd):
     assert (tmp_path / "out" / "s" / "simulate" / "manifest.json").is_file()
 
 
-@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="reads the thread's signal mask from Linux's /proc")
-def test_the_dispatcher_thread_leaves_ctrl_c_and_sigterm_to_the_main_thread(worker):
-    """A signal sent to the process goes to a thread that does not block it; the dispatcher blocks
-    SIGINT, SIGTERM and SIGHUP, so they reach the main thread (which blocks them while it commits)."""
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="reads the threads' signal masks from Linux's /proc")
+def test_the_executors_threads_leave_ctrl_c_and_sigterm_to_the_main_thread(tmp_path):
+    """A signal sent to the process goes to a thread that does not block it; the executor's threads
+    block SIGINT, SIGTERM and SIGHUP, so they reach the main thread (which blocks them while it commits)."""
     import signal
     import threading
-    import time
+
+    def tids() -> set[int]:
+        return {int(t.name) for t in Path("/proc/self/task").iterdir()}
 
     def blocked_mask(tid: int) -> int:
         status = Path(f"/proc/self/task/{tid}/status").read_text()
         return int(next(ln for ln in status.splitlines() if ln.startswith("SigBlk:")).split()[1], 16)
 
-    tid = worker._dispatcher.native_id
-    deadline = time.monotonic() + 10
-    while True:
-        blocked = blocked_mask(tid)
+    before = tids()
+    w = PlotWorker(processes=1).start()
+    try:
+        PlotCalls("flexid.plots.simulate", w).torque(tmp_path / "t.png", np.arange(10.0), np.ones(10))
+        w.wait()  # the executor's manager thread and its queue's feeder thread both exist by now
+        threads = tids() - before
         want = [signal.SIGINT, signal.SIGTERM, signal.SIGHUP]
-        if all(blocked >> (s - 1) & 1 for s in want) or time.monotonic() > deadline:
-            break
-        time.sleep(0.01)  # the thread sets its mask as it starts
-    assert [bool(blocked >> (s - 1) & 1) for s in want] == [True, True, True]
-    assert not blocked_mask(threading.main_thread().native_id) >> (signal.SIGINT - 1) & 1  # the main thread takes Ctrl-C
-
-
-_EARLY_SCRIPT = (
-    "import sys\n"
-    "sys.path.insert(0, sys.argv[1])\n"
-    "import flexid.cli as cli\n"
-    "seen, take = [], sys.argv[2] == 'take'\n"
-    "def app():  # stands in for typer's parsing: which plot processes exist when it begins\n"
-    "    seen.append([(w.modules, w.alive) for w in cli._EARLY_WORKER])\n"
-    "    if take:  # then the command's body takes them, as a stage command does\n"
-    "        with cli._plot_process(cli._FIGURE_COMMANDS[sys.argv[1]]) as w:\n"
-    "            seen.append(w is not None and w.modules)\n"
-    "cli.app = app\n"
-    "sys.argv = ['flexid'] + sys.argv[3:]\n"
-    "try:\n"
-    "    cli.main()\n"
-    "except SystemExit:\n"
-    "    pass\n"
-    "print(repr((seen, cli._EARLY_WORKER)))\n"
-)
-
-
-def _early(*argv: str, take: bool = False, env: dict | None = None):
-    root = Path(__file__).resolve().parents[1]
-    proc = subprocess.run([sys.executable, "-c", _EARLY_SCRIPT, str(root), "take" if take else "-", *argv],
-                          capture_output=True, text=True, timeout=120,
-                          env=dict(os.environ, MPLBACKEND="Agg", **(env or {})))
-    assert proc.returncode == 0, proc.stderr
-    import ast
-
-    return ast.literal_eval(proc.stdout.strip().splitlines()[-1])
-
-
-@pytest.mark.parametrize("command, stages", [("simulate", ("simulate",)), ("evaluate", ("evaluate",)),
-                                             ("run", ("simulate", "identify", "tune", "evaluate"))])
-def test_a_figure_command_has_its_plot_processes_before_typer_parses(command, stages):
-    """main() forks them first (typer's parsing imports pydantic, ~0.1 s); the command then takes the same ones."""
-    modules = tuple(f"flexid.plots.{s}" for s in stages)
-    seen, left = _early(command, "c.yaml", take=True, env={"FLEXID_PLOT_PROCESS": "2"})
-    assert seen == [[(modules, True)], modules]
-    assert left == []
-
-
-@pytest.mark.parametrize("argv", [("simulate", "c.yaml", "--help"), ("run", "-h"), ("runs",), ("export", "c.yaml"),
-                                  ("--version",), ()])
-def test_no_early_plot_processes_for_help_or_commands_without_figures(argv):
-    seen, left = _early(*argv)
-    assert seen == [[]] and left == []
-
-
-def test_no_early_plot_processes_when_they_are_turned_off():
-    seen, left = _early("tune", "c.yaml", env={"FLEXID_PLOT_PROCESS": "0"})
-    assert seen == [[]] and left == []
+        assert len(threads) >= 2
+        assert all(blocked_mask(tid) >> (s - 1) & 1 for tid in threads for s in want)
+        assert not blocked_mask(threading.main_thread().native_id) >> (signal.SIGINT - 1) & 1  # the main thread takes Ctrl-C
+    finally:
+        w.abort()
 
 
 def test_plot_processes_started_for_a_refused_command_line_are_killed(tmp_path):
@@ -455,16 +405,12 @@ def test_plot_processes_started_for_a_refused_command_line_are_killed(tmp_path):
 _FORK_WINDOW = (
     "import os, signal, sys\n"
     "sys.path.insert(0, sys.argv[1])\n"
-    "import multiprocessing.util\n"
-    "import flexid.cli as cli\n"
+    "from flexid import interrupts\n"
     "from flexid.plots.worker import PlotWorker\n"
-    "for name in ('SIGINT', 'SIGTERM', 'SIGHUP'):\n"
-    "    signal.signal(getattr(signal, name), cli._terminate)  # as main() leaves them before the fork\n"
-    "real = multiprocessing.util._close_stdin\n"
-    "def close_stdin():  # runs in the lane just after the fork, before its own handlers are set\n"
-    "    os.kill(os.getpid(), signal.SIGINT)  # the Ctrl-C a terminal sends to the whole process group\n"
-    "    real()\n"
-    "multiprocessing.util._close_stdin = close_stdin\n"
+    "interrupts.STOP.install()  # as the command has them when it forks\n"
+    "# the Ctrl-C a terminal sends to the whole process group, arriving in the child just after the fork,\n"
+    "# before the executor's initializer has set its own handlers\n"
+    "os.register_at_fork(after_in_child=lambda: os.kill(os.getpid(), signal.SIGINT))\n"
     "w = PlotWorker(processes=1).start()\n"
     "w.submit('os', 'getpid', (), {})\n"
     "w.wait()\n"
@@ -473,55 +419,49 @@ _FORK_WINDOW = (
 )
 
 
-def test_a_ctrl_c_that_reaches_a_lane_as_it_is_forked_is_left_to_the_command():
+def test_a_ctrl_c_that_reaches_a_plot_process_as_it_is_forked_is_left_to_the_command():
     """Measured before: 3 of 34 Ctrl-Cs sent to the process group 60-110 ms after the start of
-    ``flexid simulate`` reached the first lane before it had set its own handlers; it unwound with
-    the command's handler and printed "Process flexid-plots:" and a traceback. The lane now starts
-    with the stop signals blocked and takes them only once they are ignored (SIGINT) or fatal."""
+    ``flexid simulate`` reached the first plot process before it had set its own handlers; it unwound
+    with the command's handler and printed "Process flexid-plots:" and a traceback. The processes now
+    start with the stop signals blocked and take them only once they are ignored (SIGINT) or fatal."""
     root = Path(__file__).resolve().parents[1]
     proc = subprocess.run([sys.executable, "-c", _FORK_WINDOW, str(root)], capture_output=True, text=True,
                           timeout=120, env=dict(os.environ, MPLBACKEND="Agg"))
     assert proc.returncode == 0 and proc.stdout.strip() == "True", proc.stderr
-    assert "Traceback" not in proc.stderr and "flexid-plots" not in proc.stderr, proc.stderr
+    assert "Traceback" not in proc.stderr and "Process" not in proc.stderr, proc.stderr
 
 
 _STARTED_THEN_STOPPED = (
     "import os, signal, sys\n"
     "sys.path.insert(0, sys.argv[1])\n"
+    "from flexid import interrupts\n"
     "import flexid.cli as cli\n"
     "import flexid.plots.worker as pw\n"
-    "signal.signal(signal.SIGINT, cli._terminate)\n"
+    "interrupts.STOP.install()\n"
     "started = []\n"
     "real = pw.PlotWorker.start\n"
-    "def start(self):  # a Ctrl-C the instant the lanes exist, before the caller holds the worker\n"
-    "    started.append(real(self))\n"
+    "def start(self):  # a Ctrl-C the instant the processes exist, before the caller holds the worker\n"
+    "    started.extend(real(self).pids)\n"
     "    os.kill(os.getpid(), signal.SIGINT)\n"
-    "    return started[-1]\n"
+    "    return self\n"
     "pw.PlotWorker.start = start\n"
-    "if sys.argv[2] == 'early':\n"
-    "    cli.app = lambda: None\n"
-    "    sys.argv = ['flexid', 'simulate', 'c.yaml']\n"
-    "    try:\n"
-    "        cli.main()\n"
-    "    except SystemExit as exc:\n"
-    "        print('exit', exc.code)\n"
-    "else:\n"
-    "    try:\n"
-    "        with cli._plot_process(('simulate',)):\n"
-    "            print('body ran')\n"
-    "    except KeyboardInterrupt:\n"
-    "        print('exit', 130)\n"
-    "print(len(started), [w._proc is None for w in started])\n"
+    "try:\n"
+    "    with cli._plot_process(('simulate',)):\n"
+    "        print('body ran')\n"
+    "except KeyboardInterrupt:\n"
+    "    print('stopped')\n"
+    "print(' '.join(map(str, started)))\n"
 )
 
 
-@pytest.mark.parametrize("where", ["early", "body"])
-def test_lanes_started_just_before_a_stop_are_killed(where):
-    """A stop that lands between the fork and the moment main() or _plot_process holds the worker
-    used to leave its lanes running (the command then exits at once, without the interpreter's
-    teardown that would otherwise end them): they are now taken in one step the stop cannot split."""
+def test_plot_processes_started_just_before_a_stop_are_killed():
+    """A stop that lands between the fork and the moment the command holds the worker used to leave
+    its processes running (the command then exits at once, without the interpreter's teardown that
+    would otherwise end them)."""
     root = Path(__file__).resolve().parents[1]
-    proc = subprocess.run([sys.executable, "-c", _STARTED_THEN_STOPPED, str(root), where], capture_output=True,
+    proc = subprocess.run([sys.executable, "-c", _STARTED_THEN_STOPPED, str(root)], capture_output=True,
                           text=True, timeout=120, env=dict(os.environ, MPLBACKEND="Agg", FLEXID_PLOT_PROCESS="1"))
     assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.splitlines()[-2:] == ["exit 130", "1 [True]"], (proc.stdout, proc.stderr)
+    lines = proc.stdout.splitlines()
+    assert lines[0] == "stopped" and len(lines[1].split()) == 1, (proc.stdout, proc.stderr)
+    assert _gone(int(lines[1]))

@@ -56,15 +56,11 @@ def run_stage(ctx: "StageContext", stage: str) -> None:
     try:
         importlib.import_module(f"flexid.stages.{stage}").run(ctx)
     except KeyboardInterrupt as exc:  # stopped before its output block: name the stage in the message
-        if not hasattr(exc, "stage_note"):
-            exc.stage_note = interrupts.not_committed(stage)  # type: ignore[attr-defined]
-        raise
+        raise interrupts.noted(exc, interrupts.not_committed(stage)) from None
     except Exception as exc:
-        if interrupts.requested() is None:
+        if not interrupts.STOP.requested:
             raise
-        stop = KeyboardInterrupt()  # a stop a library wrapped: reported as the stop, with what was committed
-        stop.stage_note = interrupts.not_committed(stage)  # type: ignore[attr-defined]
-        raise stop from exc
+        raise interrupts.Stopped(interrupts.not_committed(stage)) from exc  # a stop a library wrapped
 
 
 @dataclass(frozen=True)

@@ -61,8 +61,8 @@ def run(ctx: StageContext, force: bool = False) -> dict[str, float | None]:
         except Exception:
             flushed = []  # the stage's own failure is the one to report
         if flushed and isinstance(exc, KeyboardInterrupt):  # say what the stop still committed
-            note = getattr(exc, "stage_note", None) or interrupts.not_committed("the stage that was running")
-            exc.stage_note = f"{', '.join(flushed)} had been computed and is committed; {note}"  # type: ignore[attr-defined]
+            note = interrupts.noted(exc, interrupts.not_committed("the stage that was running")).note
+            raise interrupts.Stopped(f"{', '.join(flushed)} had been computed and is committed; {note}") from None
         raise
     ctx.commit_pending()
     done = {s: t for s, t in timings.items() if t is not None}

@@ -39,7 +39,7 @@ import orjson
 
 from flexid import __version__
 from flexid.errors import UpstreamError, UserError
-from flexid.interrupts import held, not_committed
+from flexid.interrupts import held, not_committed, noted
 
 #: artifact key -> file name, per stage (docs/contract.md §3)
 STAGE_FILES: dict[str, dict[str, str]] = {
@@ -611,16 +611,17 @@ class StageOutput:
             return None
         return OSError(exc.errno, f"{exc.strerror} (writing {self.folder / rel})")
 
-    def failed(self, exc: BaseException) -> OSError | None:
+    def failed(self, exc: BaseException) -> BaseException | None:
         """Clean up after ``exc`` ended the stage before its commit: the temporary folder is removed.
 
-        A ``KeyboardInterrupt`` without a ``stage_note`` gets :meth:`describe`; for an ``OSError``
-        the error to raise instead is returned (:meth:`name_oserror`); otherwise ``None``.
+        For a ``KeyboardInterrupt`` that says nothing yet, the :class:`~flexid.interrupts.Stopped` to
+        raise instead says :meth:`describe`; for an ``OSError`` the error to raise instead is
+        returned (:meth:`name_oserror`); otherwise ``None``.
         """
         self.discard()
         if isinstance(exc, KeyboardInterrupt):
-            if not hasattr(exc, "stage_note"):
-                exc.stage_note = self.describe()  # type: ignore[attr-defined]
+            stop = noted(exc, self.describe())
+            return None if stop is exc else stop
         elif isinstance(exc, OSError):
             return self.name_oserror(exc)
         return None
@@ -705,7 +706,7 @@ def stage_output(
 
     Inputs are hashed before the stage body runs, so the manifest records what was read.
     On any exception the temporary folder is removed and the previous stage folder stays;
-    a ``KeyboardInterrupt`` gets a ``stage_note`` attribute saying so (see
+    a ``KeyboardInterrupt`` becomes a :class:`~flexid.interrupts.Stopped` whose note says so (see
     :meth:`StageOutput.describe`), and an ``OSError`` without a file name (a full disk)
     gets the file being written. ``started`` = (epoch s, perf_counter s) when the stage began,
     if before this call (the manifest's start and wall time then cover the computation too).
