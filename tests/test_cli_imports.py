@@ -11,38 +11,30 @@ import pytest
 from flexid.plots.worker import fork_available
 from tests.small_config import small_config
 
+#: runs ``python -m flexid ARGS`` and notes, from an audit hook, which heavy libraries this process
+#: (not its plot processes, which inherit the hook) imported, and the BLAS thread count numpy saw; the
+#: CLI may end with ``os._exit``, so the notes are written to a file as they happen
 PROBE = """
-import runpy, sys
-import flexid.cli
+import os, runpy, sys
+me, notes = os.getpid(), open("probe.txt", "w", buffering=1)
+heavy = {"numpy", "scipy", "matplotlib", "pydantic", "mcap", "yaml"}
 
-def _exit(code):  # the CLI ends a stage command with os._exit; here the probe must go on to print
-    raise SystemExit(code)
+def note(event, args):
+    if event == "import" and os.getpid() == me and args[0] in heavy:
+        notes.write(f"{args[0]} {os.environ.get('OPENBLAS_NUM_THREADS')}\\n")
 
-flexid.cli._exit_now = _exit
-sys.argv = ["flexid", *{args!r}]
-try:
-    runpy.run_module("flexid", run_name="__main__")
-except SystemExit as exc:
-    code = exc.code
-else:
-    code = 0
-heavy = ("numpy", "scipy", "matplotlib", "pydantic", "mcap", "yaml")
-import os
-print("BLAS", os.environ.get("OPENBLAS_NUM_THREADS"))
-print("LOADED", code, sorted(m for m in heavy if m in sys.modules))
+sys.addaudithook(note)
+sys.argv = ["flexid", *ARGS]
+runpy.run_module("flexid", run_name="__main__", alter_sys=True)
 """
 
 
-def _probe(args, cwd, **env):
-    out = subprocess.run([sys.executable, "-c", PROBE.format(args=list(args))], cwd=cwd, capture_output=True, text=True,
+def _probe(args, cwd, **env) -> tuple[int, dict[str, str]]:
+    """Exit code of ``flexid ARGS`` and {heavy module it imported: OPENBLAS_NUM_THREADS when it did}."""
+    out = subprocess.run([sys.executable, "-c", PROBE.replace("ARGS", repr(list(args)))], cwd=cwd, capture_output=True, text=True,
                          timeout=300, env={"MPLBACKEND": "Agg", "PATH": "/usr/bin:/bin", **env})
-    return out.stdout.splitlines()
-
-
-def _loaded(args, cwd):
-    line = next(ln for ln in _probe(args, cwd) if ln.startswith("LOADED"))
-    _, code, mods = line.split(" ", 2)
-    return int(code), eval(mods)
+    lines = (cwd / "probe.txt").read_text().splitlines()
+    return out.returncode, dict(line.split(" ", 1) for line in lines)
 
 
 def test_the_cli_sets_one_blas_thread_before_numpy_is_loaded(tmp_path):
@@ -52,9 +44,9 @@ def test_the_cli_sets_one_blas_thread_before_numpy_is_loaded(tmp_path):
     out = subprocess.run([sys.executable, "-c", "import sys, flexid.cli; print(sorted(m for m in ('numpy', 'scipy') "
                           "if m in sys.modules))"], capture_output=True, text=True, timeout=60, cwd=tmp_path)
     assert out.stdout.strip() == "[]", out.stderr
-    assert "BLAS 1" in _probe(args, tmp_path)
-    assert "BLAS 3" in _probe(args, tmp_path, OPENBLAS_NUM_THREADS="3")
-    assert "BLAS None" in _probe(args, tmp_path, OMP_NUM_THREADS="2")  # a choice of the user's, left to OpenBLAS
+    assert _probe(args, tmp_path)[1]["numpy"] == "1"
+    assert _probe(args, tmp_path, OPENBLAS_NUM_THREADS="3")[1]["numpy"] == "3"
+    assert _probe(args, tmp_path, OMP_NUM_THREADS="2")[1]["numpy"] == "None"  # a choice of the user's, left to OpenBLAS
 
 
 def test_single_threaded_blas_leaves_a_users_choice_alone():
@@ -69,14 +61,14 @@ def test_single_threaded_blas_leaves_a_users_choice_alone():
 
 
 def test_help_imports_no_heavy_library(tmp_path):
-    code, mods = _loaded(["--help"], tmp_path)
-    assert code == 0 and mods == []
+    code, mods = _probe(["--help"], tmp_path)
+    assert code == 0 and mods == {}
 
 
 @pytest.mark.skipif(not fork_available(), reason="without fork the figures are drawn in-process")
 def test_a_stage_leaves_matplotlib_to_the_plot_process(tmp_path):
     (tmp_path / "s.yaml").write_text(small_config("s", 1, ""))
-    code, mods = _loaded(["simulate", "s.yaml", "--runs-dir", "out", "-q"], tmp_path)
+    code, mods = _probe(["simulate", "s.yaml", "--runs-dir", "out", "-q"], tmp_path)
     assert code == 0
     assert "numpy" in mods and "matplotlib" not in mods
     assert sorted(p.name for p in (tmp_path / "out" / "s" / "simulate" / "plots").iterdir())  # figures were drawn

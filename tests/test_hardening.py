@@ -207,7 +207,7 @@ def test_2_a_failing_second_rename_leaves_the_previous_stage_whole(tmp_path, mon
     with pytest.raises(KeyboardInterrupt) as err:
         _write_stage(run, new_cfg, b"new")
     monkeypatch.undo()
-    assert "not committed" in err.value.stage_note and "unchanged" in err.value.stage_note
+    assert "not committed" in err.value.note and "unchanged" in err.value.note
     assert _listing(run.stage_dir("simulate")) == before
 
     # the undo fails too (as if killed between the renames): the next command puts the old folder back
@@ -512,13 +512,9 @@ def ctrl_c():
 
 
 if mode == "parsing":  # a Ctrl-C inside typer, before the command's body (typer exits 130 silently)
-    real_guarded = flexid.cli._guarded
-
-    def guarded(*args):
+    @flexid.cli.app.callback()
+    def stop_while_typer_dispatches():  # typer calls the app's callback before the command
         ctrl_c()
-        real_guarded(*args)
-
-    flexid.cli._guarded = guarded
 elif mode in ("before", "after"):  # a Ctrl-C while typer builds the command, or after the command returned
     real_app = flexid.cli.app
 
@@ -609,64 +605,62 @@ def test_8_a_command_started_with_hangups_ignored_ignores_them(tmp_path):
     assert (tmp_path / "out" / "hard" / "simulate" / "manifest.json").is_file()
 
 
-def _guarded_exit(monkeypatch, capsys, body) -> tuple[int, str]:
-    """Exit code and stderr of ``cli._guarded(body)``, with no stop requested and no command started before."""
+def _guarded_exit(capsys, body) -> tuple[int, str, str | None]:
+    """Exit code, stderr and interruption note of ``cli._guarded(body)``, with a stop state of its own.
+
+    ``body`` receives the state; it calls ``stop.request(signum)`` where the handler would have.
+    """
     import flexid.cli as cli
     from flexid import interrupts
 
-    monkeypatch.setattr(interrupts, "_requested", [])
-    monkeypatch.setattr(cli, "_STARTED", [])
-    monkeypatch.setattr(cli, "_REPORTED", [])
+    stop = interrupts.StopState()
     with pytest.raises(typer.Exit) as exit_:
-        cli._guarded(body)
-    return exit_.value.exit_code, capsys.readouterr().err
+        cli._guarded(lambda: body(stop), stop)
+    return exit_.value.exit_code, capsys.readouterr().err, stop.note
 
 
-def test_8_a_stop_that_a_library_wraps_in_another_error_is_an_interruption(monkeypatch, capsys):
+def test_8_a_stop_that_a_library_wraps_in_another_error_is_an_interruption(capsys):
     """Measured: 2 of 40 Ctrl-Cs sent to ``flexid simulate`` 0.1-0.75 s after its start ended in exit 1,
     "internal error (a bug in flexid …)" and a traceback: the handler had fired in pydantic's
     ``__set_name__`` while a settings class was created, and Python 3.11 wraps what that raises in
     ``RuntimeError``. A failure caused by a requested stop is reported as the stop (exit 130)."""
-    from flexid import interrupts
+    def body(stop):
+        class Field:
+            def __set_name__(self, owner, name):
+                stop.request(signal.SIGINT)  # what the handler does before it raises
+                raise KeyboardInterrupt
 
-    class Field:
-        def __set_name__(self, owner, name):
-            interrupts.request(signal.SIGINT)  # what the handler does before it raises
-            raise KeyboardInterrupt
-
-    def body():
         try:
             type("Settings", (), {"field": Field()})
         except KeyboardInterrupt:  # Python 3.12+ lets it through: wrap it as 3.11 does
             raise RuntimeError("Error calling __set_name__") from KeyboardInterrupt()
 
-    code, err = _guarded_exit(monkeypatch, capsys, body)
-    assert code == 130
-    assert err.startswith("interrupted:") and "internal error" not in err and "Traceback" not in err, err
+    code, err, note = _guarded_exit(capsys, body)
+    assert code == 130 and note == "the stage that was running was not committed; its previous artifacts (if any) " \
+        "are unchanged"
+    assert "internal error" not in err and "Traceback" not in err, err
 
 
-def test_8_a_stop_the_import_system_turned_into_an_unrelated_error_is_an_interruption(monkeypatch, capsys):
+def test_8_a_stop_the_import_system_turned_into_an_unrelated_error_is_an_interruption(capsys):
     """Seen once in CI (test_8_sighup_unwinds_like_sigterm): a SIGHUP while scipy imported its optional
     ``_distributor_init_local`` surfaced as ``TypeError: expected a message argument`` with no
     KeyboardInterrupt in the chain, and the command said "internal error" and exited 1."""
-    from flexid import interrupts
-
-    def body():
-        interrupts.request(signal.SIGHUP)  # what the handler did before its exception was lost
+    def body(stop):
+        stop.request(signal.SIGHUP)  # what the handler did before its exception was lost
         raise TypeError("expected a message argument")
 
-    code, err = _guarded_exit(monkeypatch, capsys, body)
-    assert code == 130
-    assert err.startswith("interrupted:") and "internal error" not in err and "Traceback" not in err, err
+    code, err, note = _guarded_exit(capsys, body)
+    assert code == 130 and "was not committed" in note
+    assert "internal error" not in err and "Traceback" not in err, err
 
 
-def test_8_an_unexpected_error_without_a_stop_is_still_an_internal_error(monkeypatch, capsys):
-    def body():
+def test_8_an_unexpected_error_without_a_stop_is_still_an_internal_error(capsys):
+    def body(stop):
         raise RuntimeError("a bug") from KeyboardInterrupt()  # a KeyboardInterrupt no signal sent
 
-    code, err = _guarded_exit(monkeypatch, capsys, body)
-    assert code == 1
-    assert "internal error" in err
+    code, err, note = _guarded_exit(capsys, body)
+    assert code == 1 and note is None
+    assert "internal error" in err and "RuntimeError: a bug" in err
 
 
 def test_8_a_stop_raised_where_python_can_only_print_it_is_not_printed(monkeypatch, capsys):
@@ -678,8 +672,8 @@ def test_8_a_stop_raised_where_python_can_only_print_it_is_not_printed(monkeypat
 
     from flexid import interrupts
 
-    monkeypatch.setattr(interrupts, "_requested", [])
-    monkeypatch.setattr(sys, "unraisablehook", interrupts.unraisable_hook(sys.__unraisablehook__))
+    stop = interrupts.StopState()
+    monkeypatch.setattr(sys, "unraisablehook", stop.unraisable_hook(sys.__unraisablehook__))
 
     class Dies:
         def __init__(self, exc):
@@ -691,7 +685,7 @@ def test_8_a_stop_raised_where_python_can_only_print_it_is_not_printed(monkeypat
     Dies(ValueError("not a stop"))
     gc.collect()
     assert "ValueError: not a stop" in capsys.readouterr().err  # other errors are still printed
-    interrupts.request(signal.SIGINT)
+    stop.request(signal.SIGINT)
     Dies(KeyboardInterrupt())
     gc.collect()
     assert capsys.readouterr().err == ""
