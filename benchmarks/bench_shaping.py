@@ -120,8 +120,12 @@ def main() -> None:
     for what in ("tune", "evaluate"):
         ratio = cpu[f"{what} shaped"] / cpu[f"{what} unshaped"]
         wr = wall[f"{what} shaped"] / wall[f"{what} unshaped"]
-        print(f"{what}: shaped / unshaped = {ratio:.3f} CPU, {wr:.3f} wall  "
-              f"(target ≤ {TARGET:.2f}: {'met' if ratio <= TARGET else 'NOT met'})")
+        # per round, shaped right after unshaped: the paired ratios, whose median a load spike moves least
+        paired = sorted(s[0] / u[0] for s, u in zip(times[f"{what} shaped"], times[f"{what} unshaped"]))
+        med = paired[len(paired) // 2]
+        print(f"{what}: shaped / unshaped = {ratio:.3f} CPU (best of each), {med:.3f} CPU (median of the "
+              f"{len(paired)} paired rounds, range {paired[0]:.3f}-{paired[-1]:.3f}), {wr:.3f} wall  "
+              f"(target ≤ {TARGET:.2f}: {'met' if med <= TARGET else 'NOT met'})")
 
     from flexid.control import open_loop as ol
     from flexid.stages.evaluate import _open_loop

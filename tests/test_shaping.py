@@ -505,3 +505,14 @@ def test_show_and_export_carry_the_shaper(shaped_small_run):
     fir = np.atleast_1d(ga.shaper_fir)
     assert fir.size == sh["samples"][-1] + 1 and fir.sum() == pytest.approx(1.0, abs=1e-12)
     np.testing.assert_array_equal(fir[sh["samples"]], sh["amplitudes"])
+
+
+def test_closed_loop_residual_equals_the_masked_definition():
+    from flexid.control.open_loop import closed_loop_residual, residual_metrics
+
+    t = np.arange(100_000) * 2e-5
+    w = np.sin(2 * np.pi * 13.0 * t) * np.exp(-t)
+    for start in (0.0, 0.5, 1.23456, 1.99998, 2.5, float("inf")):
+        want = residual_metrics(t, w, start).residual_tip_deflection
+        got = closed_loop_residual(t, w, start)
+        assert (np.isnan(want) and np.isnan(got)) or got == want

@@ -140,8 +140,19 @@ def open_loop_manoeuvre(fd_models: dict, torque: np.ndarray, shaper: GridShaper,
 
 
 def closed_loop_residual(t_fine, deflection_fine, start: float) -> float:
-    """The largest |tip deflection| (m) of a closed-loop record from ``start`` (s) on (nan if none)."""
-    return residual_metrics(t_fine, deflection_fine, start).residual_tip_deflection
+    """The largest |tip deflection| (m) of a closed-loop record from ``start`` (s) on (nan if none, inf if not finite).
+
+    ``t_fine`` ascending (the FD steps); the samples with ``t ≥ start`` (to 1e-12 s), as
+    :func:`residual_metrics`, found by bisection rather than a mask over the record.
+    """
+    if not np.isfinite(start):
+        return float("nan")
+    i0 = int(np.searchsorted(np.asarray(t_fine), start - 1e-12, side="left"))
+    after = np.asarray(deflection_fine, dtype=float)[i0:]
+    if after.size == 0:
+        return float("nan")
+    peak = float(np.max(np.abs(after)))
+    return peak if np.isfinite(peak) else float("inf")
 
 
 def analytic_curves(kinds, freqs, zetas, tolerance: float, time_step: float, timing: str,
