@@ -480,7 +480,8 @@ def test_shaped_run_writes_the_report_keys(shaped_small_run):
     for opt in report["optimizers"]:
         fd = report["controllers"][opt]["fd"]
         assert "residual_tip_deflection" in fd and "residual_tip_deflection" in fd["unshaped"]
-        assert "unshaped" in report["controllers"][opt]["model"]
+        model = report["controllers"][opt]["model"]
+        assert model["residual_tip_deflection"] is None and model["unshaped"]["residual_tip_deflection"] is None
     assert all("unshaped" in e and "residual_tip_deflection" in e for e in report["robustness"])
     md = (shaped_small_run / "runs" / "small" / "evaluate" / "report.md").read_text()
     assert "## Input shaping" in md

@@ -264,6 +264,8 @@ def _shaped_pair(runs, unshaped: dict, shaper, args, fd: bool, y_scale: float, h
         rs, ru, start = pair_residuals(shaped_runs["step"], runs["step"], shaped["settling_time"], unshaped["settling_time"])
         shaped["residual_tip_deflection"], unshaped["residual_tip_deflection"] = rs, ru
         shaped["residual_from"] = unshaped["residual_from"] = start
+    else:  # the identified model has no tip deflection output
+        shaped["residual_tip_deflection"] = unshaped["residual_tip_deflection"] = None
     shaped["unshaped"] = unshaped
     return shaped, {**shaped_runs, "unshaped": runs["step"]}
 
