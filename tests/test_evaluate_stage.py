@@ -486,3 +486,4 @@ def test_evaluate_controllers_hands_each_plant_on_when_it_is_done_and_reports_by
     assert list(ctl) == ["ga", "pso", "de"] and all(list(c) == ["gains", "model", "fd"] for c in ctl.values())
     assert list(sig) == [(o, p) for o in gains for p in ("model", "fd")]
     assert sig[("ga", "fd")] is sig[("de", "fd")] and sig[("ga", "fd")] is not sig[("pso", "fd")]
+

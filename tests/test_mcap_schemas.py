@@ -162,3 +162,27 @@ def test_a_damaged_chunk_is_reported_as_corrupt(tmp_path):
     path.write_bytes(bytes(data))
     with pytest.raises(UpstreamError, match="corrupt"):
         read_signals(McapSource(path, "cmd"), "/s")
+
+
+def test_non_finite_samples_satisfy_their_own_schema(tmp_path):
+    """A diverging loop's overflowed samples (inf, nan) are null, which both schemas allow and describe."""
+    path = tmp_path / "d.mcap"
+    y = np.geomspace(1.0, 1e300, 3000) ** 2  # overflows to inf from about the middle on
+    y[-5:] = np.nan
+    with open(path, "wb") as f:
+        art = McapArtifact(f, stage="evaluate", config_text="", config_sha256="0")
+        write_signals(art, "/ga/model/step", "Response", {"t": np.arange(3000) * 1e-3, "output": y}, 1e-3)
+        art.finish()
+    topics = _library_messages(path)
+    assert set(topics) == {"/ga/model/step", "/ga/model/step/plot"}
+    nulls = 0
+    for _topic, (_name, schema, messages) in topics.items():
+        validator = jsonschema.Draft202012Validator(schema)
+        for _t, msg in messages:
+            validator.validate(msg)
+            out = msg["output"] if isinstance(msg["output"], list) else [msg["output"]]
+            nulls += sum(v is None for v in out)
+        assert "not finite" in schema["properties"]["output"]["description"]
+    assert nulls > 1500  # the precondition: null was written
+    back = read_signals(McapSource(path), "/ga/model/step")["output"]
+    assert np.isnan(back).sum() == (~np.isfinite(y)).sum()

@@ -124,3 +124,22 @@ def test_run_hands_simulates_signals_to_identify_without_parsing_them_again(tmp_
     finally:
         worker.abort()
     assert parsed == ["signals.mcap"]
+
+
+@pytest.mark.skipif(not fork_available(), reason="commits are deferred only with plot processes (fork)")
+def test_the_stage_folder_arrow_is_printed_once_the_stage_is_committed(small_run, tmp_path):
+    """``flexid run`` commits a stage when the next one opens its output: its "-> <folder>" line comes then."""
+    run = small_run.copy(tmp_path)
+    proc = flexid_cli("run", run.config.name, "--runs-dir", run.runs_dir.name, "--force", cwd=run.cwd)
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+
+    def where(predicate) -> list[int]:
+        return [i for i, line in enumerate(lines) if predicate(line)]
+
+    for stage, after in (("simulate", "identify"), ("identify", "tune"), ("evaluate", None)):
+        arrow = where(lambda line: line.startswith(f"{stage}: ") and line.endswith(f"-> {run.runs_dir.name}/small/{stage}"))
+        assert len(arrow) == 1, (stage, lines)
+        if after is not None:
+            nxt = where(lambda line: line.startswith(f"{after}: running"))
+            assert nxt and arrow[0] > nxt[0], (stage, lines)  # still in its temporary folder before that
