@@ -9,13 +9,12 @@ show CONFIG`` also compares each stage's config section.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
 from flexid.api import STATUS_STAGES, Run, is_run_folder, open_run
 from flexid.errors import UserError
-from flexid.store.artifacts import from_json_float
+from flexid.text import number
 
 __all__ = ["NOT_CURRENT_EXIT", "cost_cell", "feasible_cell", "find_runs", "headline", "runs_table", "show", "show_text"]
 
@@ -50,21 +49,12 @@ def find_runs(runs_dir: Path) -> list[Path]:
 
 
 def _fmt(v: Any, digits: int = 4) -> str:
-    if v is None:
-        return "–"
+    """A cell: ``yes``/``no`` for booleans, integers as they are, other numbers by :func:`flexid.text.number`."""
     if isinstance(v, bool):
         return "yes" if v else "no"
     if isinstance(v, int):
         return str(v)
-    try:
-        x = from_json_float(v)
-    except (TypeError, ValueError):
-        return str(v)
-    if math.isnan(x):
-        return "–"
-    if math.isinf(x):
-        return "inf" if x > 0 else "-inf"
-    return f"{x:.{digits}g}"
+    return number(v, f".{digits}g")
 
 
 def cost_cell(c) -> str:

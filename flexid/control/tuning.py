@@ -31,6 +31,7 @@ from flexid.control.robust import (
 from flexid.control.step_cost import StepCost
 from flexid.errors import ConfigError, DataError
 from flexid.optim import OPTIMIZERS, OptimResult
+from flexid.optim.base import at_bound
 
 __all__ = ["BeamSource", "TuneOutcome", "tune_controller", "tuning_plants", "rank_to_cost"]
 
@@ -136,8 +137,7 @@ BOUND_TOLERANCE = 1e-4
 
 
 def _at_bounds(names, x, lo, hi) -> list[str]:
-    tol = BOUND_TOLERANCE * (np.asarray(hi) - np.asarray(lo))
-    return [g for g, v, l, h, t in zip(names, x, lo, hi, tol) if v <= l + t or v >= h - t]
+    return [g for g, v, l, h in zip(names, x, lo, hi) if at_bound(v, l, h, BOUND_TOLERANCE)]  # flexid.optim.base
 
 
 def tune_controller(plant: dict, cfg, seed: int, *, normalization: dict | None = None, beam: BeamSource | None = None,

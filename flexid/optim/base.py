@@ -12,7 +12,8 @@ import numpy as np
 
 from flexid.schema import Section
 
-__all__ = ["Objective", "OptimResult", "History", "PopulationSettings", "box_bounds", "evaluate_batch", "unstable_from"]
+__all__ = ["BOUND_TOLERANCE", "Objective", "OptimResult", "History", "PopulationSettings", "at_bound", "box_bounds",
+           "evaluate_batch", "unstable_from"]
 
 Objective = Callable[[np.ndarray], np.ndarray]
 
@@ -84,6 +85,23 @@ class History:
             best=np.array(self.best), best_x=np.array(self.best_x), generation_best=np.array(self.gbest),
             mean=np.array(self.mean), worst=np.array(self.worst), unstable=np.array(self.unstable),
         )
+
+
+#: a parameter is on a bound of its search box within this fraction of the box's width
+BOUND_TOLERANCE = 1e-4
+
+
+def at_bound(value: float, lower: float, upper: float, tolerance: float = BOUND_TOLERANCE) -> str | None:
+    """``"lower"`` or ``"upper"`` when ``value`` lies within ``tolerance·(upper − lower)`` of that bound, else None.
+
+    The one "on the bound" rule: tune's ``at_bounds`` (result.json) and report.md use it.
+    """
+    tol = tolerance * (float(upper) - float(lower))
+    if value <= lower + tol:
+        return "lower"
+    if value >= upper - tol:
+        return "upper"
+    return None
 
 
 def box_bounds(lower, upper) -> tuple[np.ndarray, np.ndarray]:

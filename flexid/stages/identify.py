@@ -37,6 +37,7 @@ from flexid.ident.workflow import (
 )
 from flexid.stages import StageContext
 from flexid.store.mcap import sample_time_ns, write_signals
+from flexid.text import number
 
 STAGE = "identify"
 PARAMETER_SNAPSHOTS = 1000
@@ -160,8 +161,7 @@ def mode_lines(modes: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def _fmt(v: float, spec: str = ".4g") -> str:
-    return "inf" if v == np.inf else "-inf" if v == -np.inf else format(v, spec)
+_fmt = number  # one spelling of nan and ±inf (flexid.text)
 
 
 def sweep_table(result: Sweep) -> str:

@@ -17,7 +17,10 @@ from typing import Any, Iterable
 
 import numpy as np
 
+from flexid.control.robust import CONSTRAINTS
 from flexid.ident.arx import MODE_DAMPING_MAX, lightly_damped_modes
+from flexid.optim.base import at_bound
+from flexid.text import table_number
 
 #: Table 1 of the paper: one-step-ahead MSE on the validation half, per model order
 PAPER_TABLE1 = {2: 2.8546e-8, 4: 3.8546e-8, 6: 4.0289e-7, 8: 6.1127e-7}
@@ -39,18 +42,8 @@ def _f(v: Any) -> float:
         return float("nan")
 
 
-def fmt(v: Any, digits: int = 4) -> str:
-    """A number for a table: 4 significant digits, ``inf``/``nan`` spelled out, ``–`` for missing."""
-    if v is None:
-        return "–"
-    x = _f(v)
-    if math.isnan(x):
-        return "nan"
-    if math.isinf(x):
-        return "∞" if x > 0 else "−∞"
-    if x != 0 and (abs(x) < 1e-3 or abs(x) >= 1e5):
-        return f"{x:.{digits - 1}e}"
-    return f"{x:.{digits}g}"
+#: a number for a table (one spelling of missing, nan and ±inf: flexid.text)
+fmt = table_number
 
 
 def metric_cell(entry: dict, key: str) -> str:
@@ -234,8 +227,9 @@ def _controllers(report: dict, result: dict) -> list[str]:
         p = ref[0]
         rt, os_ = _f(m["rise_time"]), _f(m["overshoot_percent"])
         g = ctl[opt]["gains"]
-        at_upper = [k for k in ("kp", "ki", "kd") if k in bounds and abs(_f(g[k]) - _f(bounds[k][1])) <= 1e-6 * max(1.0, abs(_f(bounds[k][1])))]
-        at_lower = [k for k in ("kp", "ki", "kd") if k in bounds and abs(_f(g[k]) - _f(bounds[k][0])) <= 1e-6 * max(1.0, abs(_f(bounds[k][0])))]
+        side = {k: at_bound(_f(g[k]), _f(bounds[k][0]), _f(bounds[k][1])) for k in ("kp", "ki", "kd") if k in bounds}
+        at_upper = [k for k, where in side.items() if where == "upper"]
+        at_lower = [k for k, where in side.items() if where == "lower"]
         s = (f"- **{opt.upper()}** on the model: rise {fmt(rt)} s and overshoot {fmt(os_)} % against the paper's "
              f"{p['rise_time']} s and {p['overshoot_percent']} %")
         if math.isfinite(rt) and rt > 0:
@@ -314,7 +308,7 @@ def _feasibility(result: dict) -> list[str]:
     if nd:
         out += [f"The controller has a notch on the measurement at {fmt(nd['frequency_hz'])} Hz (the first identified "
                 f"mode; zeros damped {fmt(nd['zeta_zero'])}, poles {fmt(nd['zeta_pole'])}).", ""]
-    out += ["Constraints on every tuning plant: " + ", ".join(f"{k} {'≥' if k.endswith(('_db', '_deg')) else '≤'} {fmt(v)}"
+    out += ["Constraints on every tuning plant: " + ", ".join(f"{k} {'≥' if CONSTRAINTS.get(k, ('max',))[0] == 'min' else '≤'} {fmt(v)}"
                                                           for k, v in limits.items()) + ".", ""]
     for opt in result:
         e = result[opt]

@@ -67,6 +67,7 @@ def record(model, torque_settings, n: int, dt: float, length: float, output_nois
 
 
 def run(ctx: StageContext) -> None:
+    """Simulate the beam (and the validation experiment); write signals.mcap, validation.mcap, summary.json."""
     cfg = ctx.config.simulate
     seed = ctx.config.seed
     props = cfg.beam_properties()
@@ -74,10 +75,8 @@ def run(ctx: StageContext) -> None:
     val = cfg.validation
     with ctx.progress(4 + (val is not None), "simulate") as bar:
         model = build_fd_model(props, cfg.sections, dt, cfg.damping_ratio)
-        tq = cfg.torque
-        columns, response = record(model, tq, n, dt, props.length, cfg.output_noise_std, cfg.hub_angle_noise_std,
+        columns, response = record(model, cfg.torque, n, dt, props.length, cfg.output_noise_std, cfg.hub_angle_noise_std,
                                    _rng(seed, "excitation"), np.random.default_rng(seed), _rng(seed, "hub_angle_noise"))
-        t, torque, tip, deflection = columns["t"], columns["torque"], columns["tip_displacement"], columns["tip_deflection"]
         bar.update()
         val_columns = None
         if val is not None:
@@ -86,77 +85,88 @@ def run(ctx: StageContext) -> None:
                                     _rng(seed, "validation_excitation"), _rng(seed, "validation_output_noise"),
                                     _rng(seed, "validation_hub_angle_noise"))
             bar.update()
-
-        pulse_end = active_end(torque)
-        free = slice(pulse_end, None) if n - pulse_end >= 64 else slice(None)
-        freq, amp = amplitude_spectrum(deflection[free], dt)
-        freqs = model.natural_frequencies_hz
-        summary = {
-            "natural_frequencies_hz": freqs,
-            "natural_frequencies_discrete_time_hz": model.discrete_time_frequencies_hz,
-            "lambda_squared": model.lambda_squared,
-            "sample_time": dt,
-            "samples": n,
-            "duration": float(f"{n * dt:.12g}"),  # s, without the binary tail of n·Δt
-            "rigid_body_inertia": props.rigid_body_inertia,
-            "max_stable_time_step": max_stable_time_step(props, cfg.sections),
-            "sections": cfg.sections,
-            "section_length": model.dx,
-            "damping_ratio": cfg.damping_ratio,
-            "beam": {
-                "length": props.length,
-                "flexural_rigidity": props.flexural_rigidity,
-                "mass_per_length": props.mass_per_length,
-                "hub_inertia": props.hub_inertia,
-                "payload_mass": props.payload_mass,
-            },
-            "torque": excitation_summary(tq, torque, dt, props.rigid_body_inertia),
-            "noise": {"output_noise_std": cfg.output_noise_std, "hub_angle_noise_std": cfg.hub_angle_noise_std,
-                      "seed": seed, "applied_to": ["tip_displacement", "tip_deflection"]
-                      + (["hub_angle"] if cfg.hub_angle_noise_std > 0 else [])},
-            "peaks": {
-                "hub_angle": float(np.max(np.abs(response.hub_angle))),
-                "tip_displacement": float(np.max(np.abs(response.tip_displacement))),
-                "tip_deflection": float(np.max(np.abs(response.tip_deflection))),
-            },
-            "units": {"t": "s", "torque": "N m", "hub_angle": "rad", "tip_displacement": "m", "tip_deflection": "m"},
-        }
-        if val_columns is not None:
-            summary["validation"] = {
-                "samples": int(val_columns["t"].size),
-                "duration": float(f"{val_columns['t'].size * dt:.12g}"),
-                "torque": excitation_summary(val.torque, val_columns["torque"], dt, props.rigid_body_inertia),
-            }
-
+        summary = _summary(cfg, seed, model, columns, response, val_columns)
         with ctx.output(STAGE, []) as out:
-            # figures first: the plot processes draw them while this one encodes the MCAP files
-            plots = ctx.plots("simulate")
-            plots.torque(out.plot("torque.png"), t, torque)
-            plots.torque_spectrum(out.plot("torque_spectrum.png"), *amplitude_spectrum(torque, dt),
-                                  summary["torque"].get("band_hz"), freqs[:SPECTRUM_MODES], min(1.25 * freqs[min(SPECTRUM_MODES, len(freqs)) - 1], 0.5 / dt))
-            if val_columns is not None:
-                plots.torque(out.plot("validation_torque.png"), val_columns["t"], val_columns["torque"],
-                             title="Validation experiment: torque")
-            plots.tip_displacement(out.plot("tip_displacement.png"), t, tip)
-            plots.tip_deflection(out.plot("tip_deflection.png"), t, deflection)
-            bar.update()
-            fmax = 1.25 * freqs[min(SPECTRUM_MODES, len(freqs)) - 1]
-            plots.spectrum(out.plot("spectrum.png"), freq, amp, freqs[:SPECTRUM_MODES], min(fmax, 0.5 / dt))
-            bar.update()
-            with open(out.artifact("signals"), "wb") as f:
-                m = ctx.mcap(f, STAGE)
-                ctx.write_signals(m, STAGE, "signals", "/signals", "Signals", columns, dt,
-                                  doc="one FD sample: t s, torque N m, hub_angle rad, tip_displacement m, tip_deflection m")
-                m.finish()
-            if val_columns is not None:
-                with open(out.artifact("validation"), "wb") as f:
-                    m = ctx.mcap(f, STAGE)
-                    ctx.write_signals(m, STAGE, "validation", "/signals", "Signals", val_columns, dt,
-                                      doc="validation experiment, one FD sample: t s, torque N m, hub_angle rad, "
-                                          "tip_displacement m, tip_deflection m")
-                    m.finish()
+            _figures(ctx.plots("simulate"), out, cfg, columns, val_columns, model.natural_frequencies_hz,
+                     summary["torque"].get("band_hz"), bar)
+            _write_records(ctx, out, columns, val_columns, dt)
             bar.update()
             out.write_json("summary", summary)
-    shown = ", ".join(f"{f:.2f}" for f in freqs[:4])
+    shown = ", ".join(f"{f:.2f}" for f in model.natural_frequencies_hz[:4])
     ctx.echo_committed(STAGE, f"simulate: {n} samples at {dt:g} s, λ² = {model.lambda_squared:.4g}, modes {shown} Hz "
                               f"-> {ctx.run.stage_dir(STAGE)}")
+
+
+def _summary(cfg, seed: int, model, columns: dict, response, val_columns: dict | None) -> dict:
+    """summary.json (docs/contract.md §3)."""
+    props, dt, n = cfg.beam_properties(), cfg.time_step, cfg.samples
+    summary = {
+        "natural_frequencies_hz": model.natural_frequencies_hz,
+        "natural_frequencies_discrete_time_hz": model.discrete_time_frequencies_hz,
+        "lambda_squared": model.lambda_squared,
+        "sample_time": dt,
+        "samples": n,
+        "duration": float(f"{n * dt:.12g}"),  # s, without the binary tail of n·Δt
+        "rigid_body_inertia": props.rigid_body_inertia,
+        "max_stable_time_step": max_stable_time_step(props, cfg.sections),
+        "sections": cfg.sections,
+        "section_length": model.dx,
+        "damping_ratio": cfg.damping_ratio,
+        "beam": {
+            "length": props.length,
+            "flexural_rigidity": props.flexural_rigidity,
+            "mass_per_length": props.mass_per_length,
+            "hub_inertia": props.hub_inertia,
+            "payload_mass": props.payload_mass,
+        },
+        "torque": excitation_summary(cfg.torque, columns["torque"], dt, props.rigid_body_inertia),
+        "noise": {"output_noise_std": cfg.output_noise_std, "hub_angle_noise_std": cfg.hub_angle_noise_std,
+                  "seed": seed, "applied_to": ["tip_displacement", "tip_deflection"]
+                  + (["hub_angle"] if cfg.hub_angle_noise_std > 0 else [])},
+        "peaks": {
+            "hub_angle": float(np.max(np.abs(response.hub_angle))),
+            "tip_displacement": float(np.max(np.abs(response.tip_displacement))),
+            "tip_deflection": float(np.max(np.abs(response.tip_deflection))),
+        },
+        "units": {"t": "s", "torque": "N m", "hub_angle": "rad", "tip_displacement": "m", "tip_deflection": "m"},
+    }
+    if val_columns is not None:
+        summary["validation"] = {
+            "samples": int(val_columns["t"].size),
+            "duration": float(f"{val_columns['t'].size * dt:.12g}"),
+            "torque": excitation_summary(cfg.validation.torque, val_columns["torque"], dt, props.rigid_body_inertia),
+        }
+    return summary
+
+
+def _figures(plots, out, cfg, columns: dict, val_columns: dict | None, freqs, band_hz, bar) -> None:
+    """Queue the figures first: the plot processes draw them while this one encodes the MCAP files."""
+    dt, t, torque, deflection = cfg.time_step, columns["t"], columns["torque"], columns["tip_deflection"]
+    shown_max = 1.25 * freqs[min(SPECTRUM_MODES, len(freqs)) - 1]
+    plots.torque(out.plot("torque.png"), t, torque)
+    plots.torque_spectrum(out.plot("torque_spectrum.png"), *amplitude_spectrum(torque, dt),
+                          band_hz, freqs[:SPECTRUM_MODES], min(shown_max, 0.5 / dt))
+    if val_columns is not None:
+        plots.torque(out.plot("validation_torque.png"), val_columns["t"], val_columns["torque"],
+                     title="Validation experiment: torque")
+    plots.tip_displacement(out.plot("tip_displacement.png"), t, columns["tip_displacement"])
+    plots.tip_deflection(out.plot("tip_deflection.png"), t, deflection)
+    bar.update()
+    pulse_end = active_end(torque)
+    free = slice(pulse_end, None) if t.size - pulse_end >= 64 else slice(None)
+    freq, amp = amplitude_spectrum(deflection[free], dt)
+    plots.spectrum(out.plot("spectrum.png"), freq, amp, freqs[:SPECTRUM_MODES], min(shown_max, 0.5 / dt))
+    bar.update()
+
+
+def _write_records(ctx: StageContext, out, columns: dict, val_columns: dict | None, dt: float) -> None:
+    """signals.mcap and, with a validation experiment, validation.mcap (topic /signals)."""
+    for key, cols, what in (("signals", columns, "one FD sample"),
+                            ("validation", val_columns, "validation experiment, one FD sample")):
+        if cols is None:
+            continue
+        with open(out.artifact(key), "wb") as f:
+            m = ctx.mcap(f, STAGE)
+            ctx.write_signals(m, STAGE, key, "/signals", "Signals", cols, dt,
+                              doc=f"{what}: t s, torque N m, hub_angle rad, tip_displacement m, tip_deflection m")
+            m.finish()

@@ -1,0 +1,35 @@
+"""Numbers as people read them in tables and terminal lines: one spelling of missing, nan and ±inf."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+#: what a missing value (JSON null without a status, an absent key) is shown as
+MISSING = "–"
+
+
+def number(v: Any, spec: str = ".4g") -> str:
+    """``v`` formatted with ``spec``; ``–`` for None, ``nan``, ``inf`` and ``-inf`` for the non-finite."""
+    if v is None:
+        return MISSING
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        return str(v)
+    if math.isnan(x):
+        return "nan"
+    if math.isinf(x):
+        return "inf" if x > 0 else "-inf"
+    return format(x, spec)
+
+
+def table_number(v: Any, digits: int = 4) -> str:
+    """:func:`number` with ``digits`` significant digits, in e-notation below 1e-3 and from 1e5 on."""
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        return number(v)
+    if math.isfinite(x) and x != 0 and (abs(x) < 1e-3 or abs(x) >= 1e5):
+        return f"{x:.{digits - 1}e}"
+    return number(x, f".{digits}g")
