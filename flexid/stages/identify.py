@@ -241,37 +241,41 @@ def run(ctx: StageContext) -> None:
     for w in result.warnings:
         ctx.warn(w)
 
-    best = result.best_fit
-    ys = data.y_scale
-    n_first = data.n_estimation if data.validation == "split" else 0
-    t_val = data.t_validation
-    y_val = data.validation_signals[1] * ys
-    y1 = best.y_one_step * ys
-    ysim = best.y_simulated * ys
-    unit = UNITS.get(cfg.output, "")
     natural = [float(f) for f in summary.get("natural_frequencies_hz", [])]
-
     with ctx.output(STAGE, inputs) as out:
-        # figures first: the plot processes draw them while this one encodes the MCAP and JSON files
-        _plots(ctx.plots("identify"), out, result, t_val, y_val, y1, ysim, unit, natural, signals, cfg, summary)
-        with open(out.artifact("fit"), "wb") as f:
-            m = ctx.mcap(f, STAGE)
-            columns = {"t": t_val, "y": y_val, "y_one_step": y1, "y_simulated": ysim,
-                       "error": y_val - y1, "error_simulated": y_val - ysim}
-            write_signals(m, "/fit", "Fit", columns, data.sample_time, first_index=n_first,
-                          doc=f"validation sample ({data.validation}) of {structure_label(best)}: t s; y, predictions "
-                              f"and errors in {unit or 'output units'}",
-                          units={k: unit for k in columns if k != "t"} if unit else None)
-            m.write_messages("/parameters", ParameterSnapshot, _parameter_messages(result, sample_time_ns(data.sample_time)),
-                             units={"t": "s", "a": "1 (normalised)", "b": "1 (normalised)"})
-            m.finish()
-        out.write_json("model", model_dict(result, cfg, summary))
+        _write(ctx, out, result, cfg, summary, signals, natural)
+    best = result.best_fit
     ctx.echo(sweep_table(result))
     ctx.echo(mode_lines(mode_table(best.modal_frequencies_hz, best.damping_ratios, natural)))
     modes = ", ".join(f"{x:.2f}" for x in lightly_damped_modes(best.modal_frequencies_hz, best.damping_ratios))
     modes = f"lightly damped modes at {modes} Hz" if modes else "no lightly damped modes"
     ctx.echo_committed(STAGE, f"identify: {structure_label(best)}, validation fit {_fmt(best.fit_percent, '.2f')} % "
-                              f"({data.validation}) at Ts = {data.sample_time:g} s, {modes} -> {ctx.run.stage_dir(STAGE)}")
+                              f"({result.data.validation}) at Ts = {result.data.sample_time:g} s, {modes} "
+                              f"-> {ctx.run.stage_dir(STAGE)}")
+
+
+def _write(ctx: StageContext, out, result: Sweep, cfg, summary: dict, signals: dict, natural: list) -> None:
+    """The figures (queued first: drawn while this process encodes), fit.mcap and model.json."""
+    data, best = result.data, result.best_fit
+    ys = data.y_scale
+    t_val = data.t_validation
+    y_val = data.validation_signals[1] * ys
+    y1, ysim = best.y_one_step * ys, best.y_simulated * ys
+    unit = UNITS.get(cfg.output, "")
+    _plots(ctx.plots("identify"), out, result, t_val, y_val, y1, ysim, unit, natural, signals, cfg, summary)
+    with open(out.artifact("fit"), "wb") as f:
+        m = ctx.mcap(f, STAGE)
+        columns = {"t": t_val, "y": y_val, "y_one_step": y1, "y_simulated": ysim,
+                   "error": y_val - y1, "error_simulated": y_val - ysim}
+        write_signals(m, "/fit", "Fit", columns, data.sample_time,
+                      first_index=data.n_estimation if data.validation == "split" else 0,
+                      doc=f"validation sample ({data.validation}) of {structure_label(best)}: t s; y, predictions "
+                          f"and errors in {unit or 'output units'}",
+                      units={k: unit for k in columns if k != "t"} if unit else None)
+        m.write_messages("/parameters", ParameterSnapshot, _parameter_messages(result, sample_time_ns(data.sample_time)),
+                         units={"t": "s", "a": "1 (normalised)", "b": "1 (normalised)"})
+        m.finish()
+    out.write_json("model", model_dict(result, cfg, summary))
 
 
 def _plots(plots, out, result: Sweep, t_val, y_val, y1, ysim, unit, natural, signals, cfg, summary) -> None:

@@ -128,12 +128,12 @@ def _opt_list(a: np.ndarray) -> list:
 
 
 def run(ctx: StageContext) -> None:
+    """Read model.json (and summary.json for FD tuning plants); tune; write result.json and history.mcap."""
     ctx.require_current("identify")
     cfg = ctx.config.tune
     model_path = ctx.run.path("identify", "model")
-    cmd = ctx.run.command("identify")
     model = ctx.read_json("identify", "model")
-    plant = select_plant(model, cfg.model_order, model_path, cmd)
+    plant = select_plant(model, cfg.model_order, model_path, ctx.run.command("identify"))
     K = int(round(cfg.horizon / plant["sample_time"]))
     if K > MAX_HORIZON_SAMPLES:
         raise ConfigError(
@@ -144,64 +144,71 @@ def run(ctx: StageContext) -> None:
         # a warning, not an error: a sweep over tune.controller shares one bounds section
         ctx.warn(f"tune.bounds.b is not used: it bounds the set-point weight of controller pid2dof, and "
                  f"tune.controller is {cfg.controller}")
-    inputs = [model_path]
     beam = None
     if "fd" in cfg.plants and not cfg.paper_path:
-        summary = ctx.read_json("simulate", "summary")
-        spath = ctx.run.path("simulate", "summary")
-        beam = BeamSource.from_summary(summary)
-        inputs.append(spath)
+        beam = BeamSource.from_summary(ctx.read_json("simulate", "summary"))
     outcome = tune_controller(plant, cfg, ctx.config.seed, normalization=model.get("normalization"), beam=beam,
                               progress=ctx.progress)
-    result, results, steps, t_pick = outcome.result, outcome.runs, outcome.steps, outcome.t_pick
+    result = outcome.result
     Ts, K = plant["sample_time"], result["samples"]
     names = PIDStructure.named(cfg.controller, cfg.filter_coefficient, Ts).gain_names
     for w in outcome.warnings:
         if "check against a long-double" in w or "UNSTABLE" in w:
             ctx.warn(w)
-
-    inputs = [model_path]
-    with ctx.output("tune", inputs) as out:
-        # figures first: the plot processes draw them while this one encodes history.mcap
-        plots = ctx.plots("tune")
-        norm = model.get("normalization") or {}
-        physical = (norm["y_scale"], (model.get("units") or {}).get("output", "")) if "y_scale" in norm else None
-        cost_label = cfg.cost if cfg.paper_path else "rank value (J/(1+J) feasible, 1 + V/(1+V) infeasible, 2 + S/(1+S) unstable)"
-        plots.cost_history(out.plot("cost_ga_pso.png"),
-                           {n: {"best": res.best, "mean": res.mean} for n, res in results.items()}, cost_label)
-        paper_fig = {"ga": " (paper Fig. 13)", "pso": " (paper Fig. 15)"}
-        for name in results:
-            plots.step_generations(out.plot(f"step_generations_{name}.png"), t_pick, [s[0] for s in steps[name]],
-                                   cfg.reference, f"Best of every generation: {OPTIMIZERS[name].label}"
-                                   f"{paper_fig.get(name, '') if cfg.paper_path else ''}", physical=physical)
-        plots.step_final(out.plot("step_final.png"), t_pick, {n: steps[n][-1][0] for n in results}, cfg.reference,
-                         {n: f"{OPTIMIZERS[n].label}: " + ", ".join(f"{g}={result[n][g]:.4g}" for g in names)
-                          for n in results}, physical=physical)
+    with ctx.output("tune", [model_path]) as out:
+        _figures(ctx.plots("tune"), out, cfg, model, outcome, names)  # drawn while history.mcap is encoded
         with open(out.artifact("history"), "wb") as f:
             m = ctx.mcap(f, "tune")
-            for name, res in results.items():
-                m.write_messages("/generation", Generation, (
-                    (g * GENERATION_NS, Generation(
-                        optimizer=name, generation=g, best_cost=_opt(res.best[g]),
-                        population_best=_opt(res.generation_best[g]), population_mean=_opt(res.mean[g]),
-                        population_worst=_opt(res.worst[g]), unstable=int(res.unstable[g]),
-                        kp=float(res.best_x[g, 0]), ki=float(res.best_x[g, 1]), kd=float(res.best_x[g, 2]),
-                        b=float(res.best_x[g, 3]) if len(names) > 3 else None,
-                    ).model_dump())
-                    for g in range(len(res.best))
-                ), units=GENERATION_UNITS)
-                m.write_messages("/step", StepHistory, (
-                    (g * GENERATION_NS, {
-                        "optimizer": name, "generation": g, "kp": float(res.best_x[g, 0]), "ki": float(res.best_x[g, 1]),
-                        "kd": float(res.best_x[g, 2]), "b": float(res.best_x[g, 3]) if len(names) > 3 else None,
-                        "cost": _opt(res.best[g]), "t": t_pick.tolist(),
-                        "y": _opt_list(steps[name][g][0]), "u": _opt_list(steps[name][g][1]),
-                    })
-                    for g in range(len(res.best))
-                ), units=STEP_UNITS)
+            _write_history(m, outcome, names)
             m.finish()
         out.write_json("result", result)
+    _echo(ctx, cfg, plant, outcome, names, K)
 
+
+def _figures(plots, out, cfg, model: dict, outcome, names) -> None:
+    results, steps, t_pick, result = outcome.runs, outcome.steps, outcome.t_pick, outcome.result
+    norm = model.get("normalization") or {}
+    physical = (norm["y_scale"], (model.get("units") or {}).get("output", "")) if "y_scale" in norm else None
+    cost_label = cfg.cost if cfg.paper_path else "rank value (J/(1+J) feasible, 1 + V/(1+V) infeasible, 2 + S/(1+S) unstable)"
+    plots.cost_history(out.plot("cost_ga_pso.png"),
+                       {n: {"best": res.best, "mean": res.mean} for n, res in results.items()}, cost_label)
+    paper_fig = {"ga": " (paper Fig. 13)", "pso": " (paper Fig. 15)"}
+    for name in results:
+        plots.step_generations(out.plot(f"step_generations_{name}.png"), t_pick, [s[0] for s in steps[name]],
+                               cfg.reference, f"Best of every generation: {OPTIMIZERS[name].label}"
+                               f"{paper_fig.get(name, '') if cfg.paper_path else ''}", physical=physical)
+    plots.step_final(out.plot("step_final.png"), t_pick, {n: steps[n][-1][0] for n in results}, cfg.reference,
+                     {n: f"{OPTIMIZERS[n].label}: " + ", ".join(f"{g}={result[n][g]:.4g}" for g in names)
+                      for n in results}, physical=physical)
+
+
+def _write_history(m, outcome, names) -> None:
+    """history.mcap: per optimiser and generation, ``/generation`` (costs, gains) and ``/step`` (its step response)."""
+    steps, t_pick = outcome.steps, outcome.t_pick
+    for name, res in outcome.runs.items():
+        m.write_messages("/generation", Generation, (
+            (g * GENERATION_NS, Generation(
+                optimizer=name, generation=g, best_cost=_opt(res.best[g]),
+                population_best=_opt(res.generation_best[g]), population_mean=_opt(res.mean[g]),
+                population_worst=_opt(res.worst[g]), unstable=int(res.unstable[g]),
+                kp=float(res.best_x[g, 0]), ki=float(res.best_x[g, 1]), kd=float(res.best_x[g, 2]),
+                b=float(res.best_x[g, 3]) if len(names) > 3 else None,
+            ).model_dump())
+            for g in range(len(res.best))
+        ), units=GENERATION_UNITS)
+        m.write_messages("/step", StepHistory, (
+            (g * GENERATION_NS, {
+                "optimizer": name, "generation": g, "kp": float(res.best_x[g, 0]), "ki": float(res.best_x[g, 1]),
+                "kd": float(res.best_x[g, 2]), "b": float(res.best_x[g, 3]) if len(names) > 3 else None,
+                "cost": _opt(res.best[g]), "t": t_pick.tolist(),
+                "y": _opt_list(steps[name][g][0]), "u": _opt_list(steps[name][g][1]),
+            })
+            for g in range(len(res.best))
+        ), units=STEP_UNITS)
+
+
+def _echo(ctx: StageContext, cfg, plant: dict, outcome, names, K: int) -> None:
+    result, results, Ts = outcome.result, outcome.runs, plant["sample_time"]
     ctx.echo(f"tune: order-{plant['order']} ARX model, Ts = {Ts:g} s, horizon {K} samples, cost {cfg.cost}, "
              f"controller {cfg.controller}" + ("" if cfg.paper_path else f", {len(result['plants'])} tuning plants")
              + (f", notch at {result['notch']['frequency_hz']:.4g} Hz" if result.get("notch") else ""))
