@@ -188,8 +188,18 @@ def _structure_and_modes(model: dict) -> list[str]:
 
 
 def _controllers(report: dict, result: dict) -> list[str]:
+    """The controllers section: the metrics table, feasibility, the paper's responses, the tuned costs."""
     out = ["## Controllers: Figs. 13 and 15", ""]
-    ctl = report["controllers"]
+    out += _metrics_table(report)
+    out += _feasibility(result)
+    out += _against_the_paper(report["controllers"], result)
+    out += _tuned_costs(report["controllers"], result)
+    out.append("")
+    return out
+
+
+def _metrics_table(report: dict) -> list[str]:
+    out, ctl = [], report["controllers"]
     rows = []
     for opt, c in ctl.items():
         g = c["gains"]
@@ -206,14 +216,18 @@ def _controllers(report: dict, result: dict) -> list[str]:
     out.append(_table(["optimiser", "Kp / Ki / Kd (/ b)", "plant", "stable", "rise (s)", "overshoot (%)", "settling (s)",
                        "ss error", report.get("cost", "cost"), "GM (dB)", "PM (°)"], rows))
     out.append("")
-    out += _feasibility(result)
-    out.append(
+    return out
+
+
+def _against_the_paper(ctl: dict, result: dict) -> list[str]:
+    """Each optimiser's step on the model against the paper's Figs. 13 and 15, and whether the search box binds."""
+    out = [
         "Margins follow python-control's convention: of all crossovers, the gain margin nearest to 1 (0 dB) and the "
         "phase margin smallest in magnitude. Around a double integrator with an integrating PID the loop is "
         "conditionally stable, so a negative gain margin in dB (instability if the gain *drops* that much) is normal; "
         "lightly damped resonances make |L| cross 1 several times, and a negative phase margin at such a crossing "
-        "does not by itself mean instability — the closed-loop poles (the stable column) decide."
-    )
+        "does not by itself mean instability — the closed-loop poles (the stable column) decide.",
+    ]
     out.append("")
     out.append(_table(["paper", "rise (s)", "overshoot (%)"],
                       [["GA (Fig. 13, violet)", 2.5, 13.6], ["GA (Fig. 13, green)", 3.5, 1.0], ["PSO (Fig. 15)", 2.5, 12.0]]))
@@ -250,6 +264,12 @@ def _controllers(report: dict, result: dict) -> list[str]:
     if "ga" in ctl:
         out.append("- The paper shows two GA responses (13.6 % and 1 % overshoot, Fig. 13) as a trade-off to choose "
                    "from; with one cost, one seed and elitism the GA returns one optimum, reported above.")
+    return out
+
+
+def _tuned_costs(ctl: dict, result: dict) -> list[str]:
+    """How the optimisers' tuned costs compare (with each other and the paper), and what the cost measures."""
+    out = []
     tuned = {o: _f(ctl[o].get("tuned_cost")) for o in ctl}
     if len(tuned) > 1:
         vals = list(tuned.values())
@@ -294,7 +314,6 @@ def _controllers(report: dict, result: dict) -> list[str]:
         out.append(f"- The tuning cost is {what}" + ("; with constraints, the optimisers rank candidates by the rule in "
                    "docs/tuning.md (feasible first, then cost; infeasible by total violation)"
                    if result.get("constraint_limits") else "") + ".")
-    out.append("")
     return out
 
 
