@@ -122,26 +122,7 @@ def _identification(model: dict, summary: dict) -> list[str]:
             "validation half it means the higher orders generalise worse, which on noise-free simulated data points "
             "to ill-conditioned (or not converged) higher-order estimates rather than to over-fitting noise."
         )
-    o2 = sweep.get(2)
-    if o2 and len(o2.get("a", [])) >= 2 and len(o2.get("b", [])) >= 2:
-        a1, a2 = (_f(x) for x in o2["a"][:2])
-        b1, b2 = (_f(x) for x in o2["b"][:2])
-        poles = np.roots([1.0, a1, a2])
-        out.append("")
-        out.append(_table(["coefficient", "paper (eq. 16)", "run (order 2)"],
-                          [[k, fmt(PAPER_EQ16[k]), fmt(v)] for k, v in (("a1", a1), ("a2", a2), ("b1", b1), ("b2", b2))]))
-        out.append("")
-        pr = ", ".join(fmt(p.real, 6) if abs(p.imag) < 1e-12 else f"{p.real:.6f}{p.imag:+.6f}j" for p in poles)
-        out.append(
-            f"Eq. 16 has a1 = a2 = −0.5, i.e. poles at z = 1 and z = −0.5: a pole at −0.5 is an oscillation at the "
-            f"Nyquist frequency ({fmt(0.5 / 2e-5)} Hz at 20 µs), which no mode of the beam has. The run's order-2 "
-            f"poles are {pr}: "
-            + ("both near z = 1, the double integrator of the rigid-body rotation (torque → tip position), which is "
-               "what an order-2 ARX fit of this plant must find. " if np.all(np.abs(poles - 1) < 0.1) else
-               "see the pole list in model.json. ")
-            + "The b coefficients scale with the normalisation (u_scale, y_scale of model.json) and the sample time "
-            "(a double integrator's b ∝ Ts²), so their size is not comparable with the paper's unless the data are."
-        )
+    out += _eq16(sweep.get(2))
     freqs = summary.get("natural_frequencies_hz", [])[:3]
     mf = lightly_damped_modes(model.get("modal_frequencies_hz", []), model.get("damping_ratios", []))
     if freqs:
@@ -153,6 +134,32 @@ def _identification(model: dict, summary: dict) -> list[str]:
         )
     out.append("")
     out += _structure_and_modes(model)
+    return out
+
+
+def _eq16(o2: dict | None) -> list[str]:
+    """The run's order-2 model against the paper's eq. 16 (coefficients and poles)."""
+    out: list[str] = []
+    if not (o2 and len(o2.get("a", [])) >= 2 and len(o2.get("b", [])) >= 2):
+        return out
+    a1, a2 = (_f(x) for x in o2["a"][:2])
+    b1, b2 = (_f(x) for x in o2["b"][:2])
+    poles = np.roots([1.0, a1, a2])
+    out.append("")
+    out.append(_table(["coefficient", "paper (eq. 16)", "run (order 2)"],
+                      [[k, fmt(PAPER_EQ16[k]), fmt(v)] for k, v in (("a1", a1), ("a2", a2), ("b1", b1), ("b2", b2))]))
+    out.append("")
+    pr = ", ".join(fmt(p.real, 6) if abs(p.imag) < 1e-12 else f"{p.real:.6f}{p.imag:+.6f}j" for p in poles)
+    out.append(
+        f"Eq. 16 has a1 = a2 = −0.5, i.e. poles at z = 1 and z = −0.5: a pole at −0.5 is an oscillation at the "
+        f"Nyquist frequency ({fmt(0.5 / 2e-5)} Hz at 20 µs), which no mode of the beam has. The run's order-2 "
+        f"poles are {pr}: "
+        + ("both near z = 1, the double integrator of the rigid-body rotation (torque → tip position), which is "
+           "what an order-2 ARX fit of this plant must find. " if np.all(np.abs(poles - 1) < 0.1) else
+           "see the pole list in model.json. ")
+        + "The b coefficients scale with the normalisation (u_scale, y_scale of model.json) and the sample time "
+        "(a double integrator's b ∝ Ts²), so their size is not comparable with the paper's unless the data are."
+    )
     return out
 
 
