@@ -415,19 +415,7 @@ def _fd(report: dict) -> list[str]:
         f"at its own {fmt(fd['time_step'])} s ({fd['hold']} FD steps per controller step), {fd['sections']} sections, "
         f"damping ratio {fmt(fd['damping_ratio'])}; first modes {', '.join(fmt(f) for f in fd['natural_frequencies_hz'][:3])} Hz."
     )
-    out.append("")
-    rows = []
-    for opt, c in report["controllers"].items():
-        m = c.get("fd")
-        if not m:
-            continue
-        rows.append([opt.upper(), "yes" if m["stable"] else "**no**", fmt(m["spectral_radius"], 8),
-                     ", ".join(fmt(f) for f in m.get("unstable_modes_hz", [])) or "–",
-                     metric_cell(m, "final_tip_displacement"), fmt(m["reference_m"]), metric_cell(m, "residual_vibration"),
-                     metric_cell(m, "peak_tip_deflection"), fmt(m["effort"]["rms_torque"]) if m["stable"] else "diverges"])
-    out.append(_table(["optimiser", "stable", "spectral radius", "growing poles (Hz, fastest first)", "tip at horizon end (m)",
-                       "reference (m)", "residual vibration (m RMS)", "peak deflection (m)", "RMS torque (N m)"], rows))
-    out.append("")
+    out += ["", _fd_table(report), ""]
     for opt, c in report["controllers"].items():
         m, mm = c.get("fd"), c.get("model")
         if not m:
@@ -467,6 +455,20 @@ def _fd(report: dict) -> list[str]:
         out.append(s)
     out.append("")
     return out
+
+
+def _fd_table(report: dict) -> str:
+    rows = []
+    for opt, c in report["controllers"].items():
+        m = c.get("fd")
+        if not m:
+            continue
+        rows.append([opt.upper(), "yes" if m["stable"] else "**no**", fmt(m["spectral_radius"], 8),
+                     ", ".join(fmt(f) for f in m.get("unstable_modes_hz", [])) or "–",
+                     metric_cell(m, "final_tip_displacement"), fmt(m["reference_m"]), metric_cell(m, "residual_vibration"),
+                     metric_cell(m, "peak_tip_deflection"), fmt(m["effort"]["rms_torque"]) if m["stable"] else "diverges"])
+    return _table(["optimiser", "stable", "spectral radius", "growing poles (Hz, fastest first)", "tip at horizon end (m)",
+                  "reference (m)", "residual vibration (m RMS)", "peak deflection (m)", "RMS torque (N m)"], rows)
 
 
 def _figure_link(alt: str, target: str) -> str:
