@@ -1,4 +1,4 @@
-"""Named registries of the extension points (excitations, costs, optimisers, plants).
+"""Named registries of the extension points (excitations, costs, optimisers).
 
 A registry maps a name to an entry object. Settings derive their allowed values from the
 registries when a config is validated (:func:`flexid.settings.config_model`), so a new entry

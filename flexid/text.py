@@ -1,4 +1,5 @@
-"""Numbers as people read them in tables and terminal lines: one spelling of missing, nan and ±inf."""
+"""Values as people read them: numbers in tables and terminal lines (one spelling of missing, nan and ±inf),
+config values in sweep point ids."""
 
 from __future__ import annotations
 
@@ -33,3 +34,18 @@ def table_number(v: Any, digits: int = 4) -> str:
     if math.isfinite(x) and x != 0 and (abs(x) < 1e-3 or abs(x) >= 1e5):
         return f"{x:.{digits - 1}e}"
     return number(x, f".{digits}g")
+
+
+def format_value(value: Any) -> str:
+    """A config value as a sweep point id shows it: ``0.02``, ``true``, lists joined by ``+``."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if value is None:
+        return "null"
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, (list, tuple)):
+        return "+".join(format_value(v) for v in value)
+    if isinstance(value, dict):
+        return "+".join(f"{k}-{format_value(v)}" for k, v in value.items())
+    return str(value)

@@ -16,7 +16,7 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from flexid.plots.style import optimizer_color, optimizer_label  # noqa: E402
-from flexid.sweep.grid import format_value  # noqa: E402
+from flexid.text import format_value  # noqa: E402
 
 FIGSIZE = (6.4, 3.6)
 

@@ -39,6 +39,7 @@ from flexid.settings import (
     read_text_file,
     validate_config,
 )
+from flexid.text import format_value  # noqa: F401 - lives in flexid.text, so plots/sweep.py need not import sweep/
 
 SWEEP_KEYS = ("name", "base", "overrides", "grid", "cross_evaluate")
 #: characters a point id keeps; everything else becomes "_"
@@ -139,21 +140,6 @@ def set_dotted(data: dict, key: str, value: Any) -> dict:
         node = node[part]
     node[parts[-1]] = copy.deepcopy(value)
     return out
-
-
-def format_value(value: Any) -> str:
-    """A grid value as it appears in a point id: ``0.02``, ``true``, lists joined by ``+``."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if value is None:
-        return "null"
-    if isinstance(value, float):
-        return repr(value)
-    if isinstance(value, (list, tuple)):
-        return "+".join(format_value(v) for v in value)
-    if isinstance(value, dict):
-        return "+".join(f"{k}-{format_value(v)}" for k, v in value.items())
-    return str(value)
 
 
 def _digest(values: dict) -> str:
