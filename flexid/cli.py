@@ -82,7 +82,7 @@ def _plot_process(stages=_STAGES):
     config and computes. Killed on any error (and on Ctrl-C/SIGTERM), closed at the end."""
     from flexid.plots.worker import PlotWorker, configured_processes, fork_available
 
-    worker = PlotWorker(configured_processes(), tuple(f"flexid.plots.{s}" for s in stages)) if fork_available() else None
+    worker = PlotWorker(configured_processes(), catalog.plot_modules(stages)) if fork_available() else None
     try:
         if worker is not None:
             worker.start()  # holds the stop signals back until the processes are forked and held here
@@ -179,36 +179,8 @@ def _stage_command(stage: str, summary: str):
     return command
 
 
-app.command("simulate")(
-    _stage_command(
-        "simulate",
-        "Simulate the hub-beam-payload by finite differences under the simulate.torque excitation "
-        "(bang_bang, prbs, multisine, chirp), and the optional simulate.validation experiment. Writes "
-        "signals.mcap (topic /signals), validation.mcap, summary.json (natural frequencies, λ²) and plots.",
-    )
-)
-app.command("identify")(
-    _stage_command(
-        "identify",
-        "Fit ARX models of every order in identify.orders by recursive least squares on the "
-        "simulated torque and tip signals, validate them, and pick the best. Writes model.json, fit.mcap, plots.",
-    )
-)
-app.command("tune")(
-    _stage_command(
-        "tune",
-        "Tune a discrete PID (eq. 24, or 2-DOF with tune.controller: pid2dof) by the optimisers in "
-        "tune.optimizers (GA and PSO of the paper, DE) on the identified model and optionally FD beam "
-        "variants, with tune.cost (eq. 25's MSE by default) and tune.constraints. Writes result.json, history.mcap, plots.",
-    )
-)
-app.command("evaluate")(
-    _stage_command(
-        "evaluate",
-        "Test the tuned loops on the ARX model and on the FD beam, with and without the repeating-sequence "
-        "disturbance; step metrics, margins, report.json, report.md, responses.mcap, plots.",
-    )
-)
+for _stage in _STAGES:  # one command per stage of the catalog (flexid/store/catalog.py)
+    app.command(_stage)(_stage_command(_stage, catalog.STAGES[_stage].summary))
 
 
 @app.command("run")

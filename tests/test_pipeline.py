@@ -121,3 +121,32 @@ def test_tuned_and_evaluated_costs_equal_a_literal_loop(first_run):
         assert np.isfinite(literal)
         assert float(g["cost"]) == pytest.approx(literal, rel=1e-8)
         assert float(report["controllers"][opt]["model"]["cost"]) == pytest.approx(literal, rel=1e-8)
+
+
+def test_a_stage_registered_in_the_catalog_is_known_to_cli_settings_store_and_run(tmp_path):
+    """Adding a stage is one catalog entry (and its module): nothing else lists the stages."""
+    import subprocess
+    import sys
+
+    code = """
+from pathlib import Path
+from flexid.store.catalog import Stage, register_stage
+register_stage(Stage("toy", {"note": "note.json"}, ("tune",), seeded=True, summary="A toy stage."))
+from typer.testing import CliRunner
+from flexid.cli import app
+from flexid.settings import STAGES
+from flexid.store.folder import RunFolder, stage_status
+from flexid.settings import validate_config
+run = RunFolder(Path("runs"), "x", Path("x.yaml"))
+config = validate_config({})
+print(STAGES[-1], run.path("toy", "note").as_posix(), stage_status(run, "toy").status)
+from flexid.store.folder import stage_parameters
+print(sorted(stage_parameters(config, "toy")))
+print("A toy stage." in CliRunner().invoke(app, ["--help"]).output)
+"""
+    proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    assert lines[0] == "toy runs/x/toy/note.json missing"
+    assert lines[1] == "['seed', 'toy']"  # seeded: the run's seed is one of its parameters
+    assert lines[2] == "True"  # `flexid toy CONFIG` exists

@@ -2,11 +2,13 @@
 
 The CLI, ``flexid run`` (:data:`PIPELINE`), the settings, the store (paths, staleness,
 recovery) and the sweep read it. Adding a stage is one :func:`register_stage` call (for a
-built-in stage, one entry in :data:`STAGES` below) plus its module ``flexid.stages.<name>``
-with ``run(ctx)``::
+built-in stage, one entry in the list below) plus its module ``flexid.stages.<name>`` with
+``run(ctx)``; the CLI makes ``flexid <name> CONFIG`` of every pipeline stage registered before it
+builds its app (the built-in ones are)::
 
     register_stage(Stage("adapt", files={"report": "report.json", "runs": "runs.mcap"},
-                         upstream=("tune", "identify"), seeded=True))
+                         upstream=("tune", "identify"), seeded=True, plots="adapt",
+                         summary="Run the self-tuning loop ... Writes report.json, runs.mcap, plots."))
 
 This module imports nothing of flexid (the CLI reads it before ``--help``).
 """
@@ -38,6 +40,8 @@ class Stage:
     when : callable or None
         ``when(config) -> bool``: whether ``flexid run`` runs it for that config (None: always),
         e.g. a first stage chosen by the config.
+    summary : str
+        The help text of its command.
     """
 
     name: str
@@ -47,6 +51,7 @@ class Stage:
     plots: str | None = None
     pipeline: bool = True
     when: Callable[[Any], bool] | None = field(default=None, compare=False)
+    summary: str = ""
 
     @property
     def module(self) -> str:
@@ -76,11 +81,22 @@ def register_stage(stage: Stage) -> Stage:
 
 for _stage in (
     Stage("simulate", {"signals": "signals.mcap", "summary": "summary.json", "validation": "validation.mcap"},
-          seeded=True, plots="simulate"),
-    Stage("identify", {"model": "model.json", "fit": "fit.mcap"}, ("simulate",), plots="identify"),
-    Stage("tune", {"result": "result.json", "history": "history.mcap"}, ("identify",), seeded=True, plots="tune"),
+          seeded=True, plots="simulate", summary=(
+              "Simulate the hub-beam-payload by finite differences under the simulate.torque excitation "
+              "(bang_bang, prbs, multisine, chirp), and the optional simulate.validation experiment. Writes "
+              "signals.mcap (topic /signals), validation.mcap, summary.json (natural frequencies, λ²) and plots.")),
+    Stage("identify", {"model": "model.json", "fit": "fit.mcap"}, ("simulate",), plots="identify", summary=(
+        "Fit ARX models of every order in identify.orders by recursive least squares on the "
+        "simulated torque and tip signals, validate them, and pick the best. Writes model.json, fit.mcap, plots.")),
+    Stage("tune", {"result": "result.json", "history": "history.mcap"}, ("identify",), seeded=True, plots="tune",
+          summary=("Tune a discrete PID (eq. 24, or 2-DOF with tune.controller: pid2dof) by the optimisers in "
+                   "tune.optimizers (GA and PSO of the paper, DE) on the identified model and optionally FD beam "
+                   "variants, with tune.cost (eq. 25's MSE by default) and tune.constraints. Writes result.json, "
+                   "history.mcap, plots.")),
     Stage("evaluate", {"report": "report.json", "report_md": "report.md", "responses": "responses.mcap"},
-          ("tune", "identify", "simulate"), plots="evaluate"),
+          ("tune", "identify", "simulate"), plots="evaluate", summary=(
+              "Test the tuned loops on the ARX model and on the FD beam, with and without the repeating-sequence "
+              "disturbance; step metrics, margins, report.json, report.md, responses.mcap, plots.")),
     # made on request from current identify and tune (`flexid export`), not by `flexid run`
     Stage("export", {"mat": "model.mat", "npz": "model.npz"}, ("tune", "identify"), pipeline=False),
 ):
@@ -91,6 +107,11 @@ def pipeline(config: Any = None) -> tuple[str, ...]:
     """The stages ``flexid run`` runs for ``config``, in order (every pipeline stage for None)."""
     return tuple(s.name for s in STAGES.values()
                  if s.pipeline and (config is None or s.when is None or s.when(config)))
+
+
+def plot_modules(stages) -> tuple[str, ...]:
+    """The figure modules of ``stages`` (those that draw), for the plot processes to import."""
+    return tuple(f"flexid.plots.{STAGES[s].plots}" for s in stages if STAGES[s].plots)
 
 
 def files(stage: str) -> dict[str, str]:
