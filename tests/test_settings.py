@@ -36,8 +36,8 @@ def test_yaml_numbers_without_signed_exponent_are_floats(text):
 
 
 def test_yaml_keeps_strings_and_ints():
-    data = parse_yaml("a: best\nb: 3\nc: '1e6'\nd: 1_000")
-    assert data == {"a": "best", "b": 3, "c": "1e6", "d": 1000}
+    data = parse_yaml("a: best\nb: 3\nc: '1e6'\nd: 0o17\ne: 0x1F\nf: zero_phase")
+    assert data == {"a": "best", "b": 3, "c": "1e6", "d": 15, "e": 31, "f": "zero_phase"}
 
 
 def _errors(yaml_text: str) -> str:

@@ -15,6 +15,12 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from yaml.composer import Composer
+from yaml.constructor import ConstructorError, SafeConstructor
+from yaml.parser import Parser
+from yaml.reader import Reader
+from yaml.resolver import BaseResolver
+from yaml.scanner import Scanner
 from pydantic import BaseModel, Field, ValidationError, create_model, model_validator
 
 from flexid.control.cost import COSTS
@@ -92,18 +98,28 @@ MAX_VALUES = 1_000_000
 
 
 class _LimitError(yaml.YAMLError):
-    """A config that is valid YAML but too deep, too large, or ambiguous (a duplicate key)."""
+    """A config that is valid YAML but too deep, too large, or ambiguous (a duplicate key, a YAML 1.1 reading)."""
 
 
-class _Loader(yaml.SafeLoader):
-    """SafeLoader with bounded nesting and alias expansion, duplicate keys rejected, and YAML 1.2 floats.
+class _Loader(Reader, Scanner, Parser, Composer, SafeConstructor, BaseResolver):
+    """The config dialect: YAML 1.2's core schema (docs/contract.md §2), bounded, with duplicate keys rejected.
 
-    PyYAML follows YAML 1.1, where a float needs a dot and a signed exponent, so ``1e6``
-    would arrive as the string "1e6"; here ``71e9`` and ``1e6`` are floats.
+    Built from PyYAML's public parts as its own ``SafeLoader`` is, but with the resolvers of the
+    YAML 1.2 core schema instead of YAML 1.1's: ``true``/``false`` are the only booleans, an
+    integer is decimal (``020`` is 20), ``0o17`` or ``0x1F``; ``71e9`` and ``1e6`` are floats.
+    Plain scalars that YAML 1.1 reads otherwise (``020`` octal 16, ``1:30`` base-60 90, ``yes``,
+    ``no``, ``on``, ``off`` booleans, ``1_000``, ``0b101``) are refused by :func:`_check_dialect`
+    with the file, line and key, so that no file means one thing here and another in a YAML 1.1
+    tool. ``<<`` merge keys are kept.
     """
 
     def __init__(self, stream):
-        super().__init__(stream)
+        Reader.__init__(self, stream)
+        Scanner.__init__(self)
+        Parser.__init__(self)
+        Composer.__init__(self)
+        SafeConstructor.__init__(self)
+        BaseResolver.__init__(self)
         self._depth = 0
 
     def compose_node(self, parent, index):
@@ -117,8 +133,17 @@ class _Loader(yaml.SafeLoader):
             self._depth -= 1
 
     def compose_document(self):
+        self._plain: set[int] = set()
         node = super().compose_document()
         _check_expanded_size(node)
+        _check_dialect(node, self._plain)
+        return node
+
+    def compose_scalar_node(self, anchor):
+        event = self.peek_event()
+        node = super().compose_scalar_node(anchor)
+        if event.tag in (None, "!") and event.implicit[0]:  # plain and untagged: the resolvers chose its type
+            self._plain.add(id(node))
         return node
 
     def construct_mapping(self, node, deep=False):
@@ -128,16 +153,105 @@ class _Loader(yaml.SafeLoader):
                 if key_node.tag == "tag:yaml.org,2002:merge":
                     continue
                 key = self.construct_object(key_node, deep=True)
-                try:
-                    first = seen.setdefault(key, key_node.start_mark.line + 1)
-                except TypeError:  # an unhashable key; the constructor reports it
-                    continue
-                if first != key_node.start_mark.line + 1:
-                    raise _LimitError(
-                        f"duplicate key {_short(key)} on lines {first} and {key_node.start_mark.line + 1} "
-                        f"(a key may appear once per mapping)"
-                    )
+                line = key_node.start_mark.line + 1
+                if not isinstance(key, str):
+                    raise _LimitError(f"line {line}: the key {_short(key)} is not a name ({type(key).__name__}); "
+                                      f"config keys are words such as `sections` (quote it to mean the text)")
+                first = seen.setdefault(key, line)
+                if first != line:
+                    raise _LimitError(f"duplicate key {_short(key)} on lines {first} and {line} (a key may appear once per mapping)")
         return super().construct_mapping(node, deep=deep)
+
+    def construct_yaml_int(self, node):
+        """A YAML 1.2 core integer: decimal, ``0o`` octal or ``0x`` hexadecimal, optionally signed."""
+        text = self.construct_scalar(node)
+        match = _INT.fullmatch(text)
+        if match is None:
+            raise ConstructorError(None, None, f"{text!r} is not a YAML 1.2 integer", node.start_mark)
+        sign, digits = (-1 if text.startswith("-") else 1), text.lstrip("+-")
+        base = 8 if digits.startswith("0o") else 16 if digits.startswith("0x") else 10
+        return sign * int(digits[2:] if base != 10 else digits, base)
+
+
+_NULL = re.compile(r"~|null|Null|NULL|")
+_BOOL = re.compile(r"true|True|TRUE|false|False|FALSE")
+_INT = re.compile(r"[-+]?[0-9]+|0o[0-7]+|0x[0-9a-fA-F]+")
+_FLOAT = re.compile(r"[-+]?(?:\.[0-9]+|[0-9]+(?:\.[0-9]*)?)(?:[eE][-+]?[0-9]+)?|[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN)")
+for _tag, _pattern, _first in (
+    ("null", _NULL, ["~", "n", "N", ""]),
+    ("bool", _BOOL, list("tTfF")),
+    ("int", _INT, list("-+0123456789")),
+    ("float", _FLOAT, list("-+.0123456789")),
+    ("merge", re.compile(r"<<"), ["<"]),
+):
+    _Loader.add_implicit_resolver(f"tag:yaml.org,2002:{_tag}", re.compile(f"^(?:{_pattern.pattern})$"), _first)
+_Loader.add_constructor("tag:yaml.org,2002:int", _Loader.construct_yaml_int)
+
+#: plain scalars YAML 1.1 reads otherwise than YAML 1.2 (a pattern, what 1.1 makes of it, what to write)
+_YAML_1_1 = (
+    (re.compile(r"y|Y|yes|Yes|YES|n|N|no|No|NO|on|On|ON|off|Off|OFF"), "a boolean in YAML 1.1 and text in YAML 1.2",
+     "write true or false, or quote it for text"),
+    (re.compile(r"[-+]?[0-9][0-9_]*(?::[0-5]?[0-9])+(?:\.[0-9_]*)?"), "a base-60 number in YAML 1.1 ({sexagesimal}) and "
+     "text in YAML 1.2", "write the number in one unit (e.g. seconds), or quote it for text"),
+    (re.compile(r"[-+]?0b[01_]+"), "a binary integer in YAML 1.1 and text in YAML 1.2", "write it in decimal"),
+    (re.compile(r"[-+]?0[0-9_]+"), "a number with a leading zero: octal in YAML 1.1{octal}, decimal in YAML 1.2",
+     "write it without the leading zero, or with 0o (0o17) if you mean octal"),
+    (re.compile(r"[-+]?(?:0x)?[0-9a-fA-F_.]*_[0-9a-fA-F_.]*(?:[eE][-+]?[0-9]+)?"), "a number in YAML 1.1 and text in YAML 1.2",
+     "write it without underscores"),
+)
+
+
+def _sexagesimal(text: str) -> str:
+    sign = -1 if text.startswith("-") else 1
+    value = 0.0
+    for part in text.lstrip("+-").replace("_", "").split(":"):
+        value = value * 60 + float(part)
+    return f"{sign * value:g}"
+
+
+def _octal(text: str) -> str:
+    digits = text.lstrip("+-").replace("_", "")
+    if not digits or any(c not in "01234567" for c in digits):
+        return ""
+    return f" ({'-' if text.startswith('-') else ''}{int(digits, 8)})"
+
+
+def _number_text(text: str) -> bool:
+    """Whether ``text`` without its underscores is a YAML 1.2 number."""
+    bare = text.replace("_", "")
+    return bool(_INT.fullmatch(bare) or _FLOAT.fullmatch(bare))
+
+
+def _check_dialect(root, plain: set[int]) -> None:
+    """Raise :class:`_LimitError` at the first plain scalar that YAML 1.1 would read otherwise (line and key).
+
+    ``plain`` holds the ids of the untagged plain scalars (an explicit ``!!str yes`` is the user's choice).
+    """
+    seen: set[int] = set()
+
+    def walk(node, where: str) -> None:
+        if id(node) in seen:  # an alias: checked where its anchor is
+            return
+        seen.add(id(node))
+        if isinstance(node, yaml.ScalarNode):
+            if id(node) in plain:
+                for pattern, reading, advice in _YAML_1_1:
+                    if pattern.fullmatch(node.value) and (reading != _YAML_1_1[-1][1] or _number_text(node.value)):
+                        reading = reading.format(sexagesimal=_sexagesimal(node.value), octal=_octal(node.value))
+                        raise _LimitError(f"line {node.start_mark.line + 1}: {where or 'the top level'}: {node.value} "
+                                          f"is {reading}; flexid reads YAML 1.2 and refuses it: {advice}")
+        elif isinstance(node, yaml.SequenceNode):
+            for i, child in enumerate(node.value):
+                walk(child, f"{where}[{i}]")
+        elif isinstance(node, yaml.MappingNode):
+            for key, value in node.value:
+                name = key.value if isinstance(key, yaml.ScalarNode) else "?"
+                path = f"{where}.{name}" if where else name
+                walk(key, path)
+                walk(value, path)
+
+    if root is not None:
+        walk(root, "")
 
 
 def _check_expanded_size(root) -> None:
@@ -181,21 +295,10 @@ def _check_expanded_size(root) -> None:
         )
 
 
-_FLOAT = re.compile(
-    r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
-    |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
-    |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
-    |[-+]?\.(?:inf|Inf|INF)
-    |\.(?:nan|NaN|NAN))$""",
-    re.X,
-)
-_Loader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT, list("-+0123456789."))
-
-
 def parse_yaml(text: str, source: str = "<config>") -> Any:
     """Parse YAML text with the project's number rules and limits; errors name ``source``."""
     try:
-        return yaml.load(text, Loader=_Loader)  # noqa: S506 - _Loader is a SafeLoader
+        return yaml.load(text, Loader=_Loader)  # noqa: S506 - _Loader constructs as SafeLoader does
     except _LimitError as exc:
         raise ConfigError(f"{source}: {exc}") from None
     except yaml.YAMLError as exc:
