@@ -76,7 +76,7 @@ def test_out_of_range_names_key_value_and_bound():
 
 def test_negative_length_and_wrong_type_both_reported():
     msg = _errors("simulate: {beam: {length: -0.5}, hub_inertia: heavy}")
-    assert "simulate.beam.length: must be > 0" in msg and "-0.5" in msg
+    assert "simulate.beam.length: must be in [0.001, 100] m" in msg and "-0.5" in msg
     assert "simulate.hub_inertia" in msg and "'heavy'" in msg
 
 
@@ -141,7 +141,7 @@ runner = CliRunner()
     [
         ("simulate:\n  bogus_key: 1\n", "simulate.bogus_key: unknown key"),
         ("simulate:\n  sections: three\n", "simulate.sections"),
-        ("simulate:\n  beam: {length: -1}\n", "simulate.beam.length: must be > 0"),
+        ("simulate:\n  beam: {length: -1}\n", "simulate.beam.length: must be in [0.001, 100] m"),
         ("simulate:\n  time_step: 1e-3\n", "largest stable time_step"),
         ("simulate: [unclosed\n", "not valid YAML"),
     ],

@@ -63,6 +63,31 @@ class Config(Section):
                              "is not set (add simulate.validation {torque, duration}, or use identify.validation: split)")
         return self
 
+    @model_validator(mode="after")
+    def _tuning_budget(self) -> "Config":
+        ident = self.identify
+        order = max(ident.orders) if self.tune.model_order == "best" else int(self.tune.model_order)
+        problems = self.tune.budget_problems(
+            sample_time=self.simulate.time_step * ident.decimate, fd_states=2 * self.simulate.sections + 2,
+            model_states=2 * order + ident.integrators + ident.delay)
+        if problems:
+            raise ValueError("\n".join(f"tune.{key}: {msg}" for key, msg in problems))
+        return self
+
+    def warnings(self, stage: str) -> list[str]:
+        """Valid settings of ``stage`` that are probably not what was meant, each naming its key.
+
+        :func:`flexid.stages.run_stage` prints them as ``warning: ...`` lines on stderr when the stage runs.
+        """
+        if stage == "simulate":
+            return self.simulate.warnings()
+        section = getattr(self, stage, None)
+        variants, plants = getattr(section, "variants", None), getattr(section, "plants", None)
+        if variants is not None and plants is not None and "fd" not in plants and variants.count > 1:
+            return [f"{stage}.variants: ignored: {stage}.plants is {list(plants)}, and the variants are FD beams "
+                    f"(add fd to {stage}.plants to use them)"]
+        return []
+
 
 def _registry_key() -> tuple[int, int, int]:
     return (EXCITATIONS.version, COSTS.version, OPTIMIZERS.version)
@@ -237,7 +262,10 @@ def _check_dialect(root, plain: set[int]) -> None:
             if id(node) in plain:
                 for pattern, reading, advice in _YAML_1_1:
                     if pattern.fullmatch(node.value) and (reading != _YAML_1_1[-1][1] or _number_text(node.value)):
-                        reading = reading.format(sexagesimal=_sexagesimal(node.value), octal=_octal(node.value))
+                        if "{sexagesimal}" in reading:
+                            reading = reading.format(sexagesimal=_sexagesimal(node.value))
+                        elif "{octal}" in reading:
+                            reading = reading.format(octal=_octal(node.value))
                         raise _LimitError(f"line {node.start_mark.line + 1}: {where or 'the top level'}: {node.value} "
                                           f"is {reading}; flexid reads YAML 1.2 and refuses it: {advice}")
         elif isinstance(node, yaml.SequenceNode):
@@ -456,8 +484,25 @@ def _hint(value: Any, kinds: set[str]) -> str:
     return ""
 
 
-def _format_group(where: str, errs: list[dict]) -> str:
-    """One message for the errors pydantic reports at one user key (several for a union)."""
+#: a line of a section's check that names a key below the section: ``torque.clock: clock = ...``
+_KEYED = re.compile(r"([A-Za-z_]\w*(?:\.[A-Za-z_]\w*)*): (.+)", re.S)
+
+
+def _keyed_line(where: str, loc: tuple, line: str) -> str | None:
+    """``line`` as ``<where>.<key>: message`` if it starts with a key of the section at ``loc``, else None."""
+    match = _KEYED.fullmatch(line)
+    if match is None:
+        return None
+    allowed = allowed_keys(tuple(p for p in loc if not _is_tag(p))) or []
+    if match.group(1).split(".")[0] not in allowed:
+        return None
+    key = match.group(1) if where == "<root>" else f"{where}.{match.group(1)}"
+    return f"{key}: {match.group(2)}"
+
+
+def _format_group(where: str, errs: list[dict]) -> str | list[str]:
+    """One message for the errors pydantic reports at one user key (several for a union), or one
+    per key a section's check names."""
     value = errs[0].get("input")
     kind = errs[0]["type"]
     if kind == "extra_forbidden":
@@ -474,6 +519,9 @@ def _format_group(where: str, errs: list[dict]) -> str:
         msg = "must be " + " or ".join(reqs)
     elif errs[0]["msg"].startswith("Value error, "):
         msg = errs[0]["msg"][len("Value error, "):]
+        keyed = [_keyed_line(where, errs[0]["loc"], line) for line in msg.split("\n")]
+        if all(keyed):  # a check on a section that names its keys (one per line)
+            return keyed  # type: ignore[return-value]
     else:
         msg = "must be " + _requirement(errs[0])
     if kind in ("too_long", "too_short") and isinstance(value, (list, tuple)):
@@ -492,7 +540,10 @@ def format_errors(errors: list[dict]) -> list[str]:
         # the excitation union's branch tag (simulate.torque.<kind>.field): keep only the user's keys
         loc = tuple(p for i, p in enumerate(loc) if not (i and loc[i - 1] == "torque" and p in EXCITATIONS))
         groups.setdefault(_format_location(loc), []).append(err)
-    lines = [_format_group(where, errs) for where, errs in groups.items()]
+    lines = []
+    for where, errs in groups.items():
+        message = _format_group(where, errs)
+        lines.extend([message] if isinstance(message, str) else message)
     # a custom check may quote a long value itself: keep every line readable
     return [line if len(line) <= MAX_LINE else line[:MAX_LINE] + f"… ({len(line)} characters)" for line in lines]
 

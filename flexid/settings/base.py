@@ -2,6 +2,25 @@
 
 from __future__ import annotations
 
+from pydantic import AfterValidator
+
 from flexid.schema import Section, cap
 
-__all__ = ["Section", "cap"]
+__all__ = ["Section", "cap", "physical"]
+
+
+def physical(low: float, high: float, unit: str, what: str) -> AfterValidator:
+    """The range of values flexid accepts for a physical quantity, named in the message.
+
+    Use as ``Annotated[float, physical(1e-3, 100.0, "m", "a beam length")]``; the message reads
+    ``must be in [0.001, 100] m (the physical range flexid accepts for a beam length), got 1e+308``.
+    The ranges are wide (any laboratory or industrial beam fits) and keep every derived quantity
+    (EI, ρA, λ², the FD matrices) far from floating-point overflow.
+    """
+
+    def check(v):
+        if not low <= v <= high:
+            raise ValueError(f"must be in [{low:g}, {high:g}] {unit} (the physical range flexid accepts for {what})")
+        return v
+
+    return AfterValidator(check)

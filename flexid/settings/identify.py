@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal, Union
 
-from pydantic import Field, field_validator
+from pydantic import Field, ValidationInfo, field_validator
 
 from flexid.settings.base import Section, cap
 
@@ -41,6 +41,15 @@ class IdentifyConfig(Section):
     select: Literal["mse_one_step", "mse_simulation", "fit_percent", "aic", "fpe"] = Field(
         "mse_one_step", description="criterion that picks the best order (fit_percent: highest wins, others lowest)"
     )
+
+    @field_validator("output")
+    @classmethod
+    def _output_is_not_the_input(cls, v: str, info: ValidationInfo) -> str:
+        if info.data.get("input") == v:
+            raise ValueError(f"must differ from identify.input: an ARX model of {v} driven by {v} fits the signal "
+                             f"from itself (an exactly singular regression), which identifies nothing; use "
+                             f"identify.input: torque (the actuator), or another output")
+        return v
 
     @field_validator("orders")
     @classmethod

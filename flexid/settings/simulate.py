@@ -22,22 +22,28 @@ from flexid.plant.beam import (
     max_stable_time_step,
 )
 from flexid.plant.excitation import EXCITATIONS
-from flexid.settings.base import Section
+from flexid.settings.base import Section, physical
 
 #: samples a run may record: 1e7 one-message-per-sample MCAP records are ~1 GB and ~1 min to write
 MAX_SAMPLES = 10_000_000
 #: most FD node updates (samples × sections) of one simulation; the paper's run is 2.8e6
 MAX_NODE_UPDATES = 1_000_000_000
+#: heaviest tip payload, kg (simulate.payload_mass and the tune/evaluate variants)
+MAX_PAYLOAD = 1e6
 
 
 class BeamConfig(Section):
     """Uniform Euler–Bernoulli beam."""
 
-    length: float = Field(0.9, gt=0, description="beam length L, m")
-    width: float = Field(0.019008, gt=0, description="cross-section width, m")
-    thickness: float = Field(0.0032004, gt=0, description="cross-section thickness (bending direction), m")
-    youngs_modulus: float = Field(71.0e9, gt=0, description="Young's modulus E, Pa")
-    density: float = Field(2710.0, gt=0, description="material density, kg/m^3")
+    length: Annotated[float, physical(1e-3, 100.0, "m", "a beam length")] = Field(0.9, description="beam length L, m")
+    width: Annotated[float, physical(1e-5, 10.0, "m", "a cross-section width")] = Field(
+        0.019008, description="cross-section width, m")
+    thickness: Annotated[float, physical(1e-6, 10.0, "m", "a cross-section thickness")] = Field(
+        0.0032004, description="cross-section thickness (bending direction), m")
+    youngs_modulus: Annotated[float, physical(1e3, 1e13, "Pa", "a Young's modulus: gels to diamond")] = Field(
+        71.0e9, description="Young's modulus E, Pa")
+    density: Annotated[float, physical(1.0, 1e5, "kg/m^3", "a density: aerogels to osmium")] = Field(
+        2710.0, description="material density, kg/m^3")
 
     @property
     def flexural_rigidity(self) -> float:
@@ -54,17 +60,20 @@ class SimulateBase(Section):
     """The FD model of the hub–beam–payload system and the excitation."""
 
     beam: BeamConfig = Field(default_factory=BeamConfig)
-    hub_inertia: float = Field(5.8598e-4, gt=0, description="hub inertia I_h, kg m^2")
-    payload_mass: float = Field(0.0, ge=0, description="point mass at the tip M_p, kg")
+    hub_inertia: Annotated[float, physical(1e-12, 1e6, "kg m^2", "a hub inertia")] = Field(
+        5.8598e-4, description="hub inertia I_h, kg m^2")
+    payload_mass: Annotated[float, physical(0.0, MAX_PAYLOAD, "kg", "a tip payload")] = Field(
+        0.0, description="point mass at the tip M_p, kg")
     damping_ratio: float = Field(0.0, ge=0, lt=1, description="modal damping ratio of every flexible mode, 1")
     sections: int = Field(20, ge=4, le=2000, description="number of FD segments along the beam")
-    time_step: float = Field(2.0e-5, gt=0, description="FD time step = output sample time Δt, s")
+    time_step: Annotated[float, physical(1e-9, 1.0, "s", "an FD time step")] = Field(
+        2.0e-5, description="FD time step = output sample time Δt, s")
     duration: float = Field(2.75372, gt=0, description="simulated time, s (samples = round(duration/Δt))")
-    output_noise_std: float = Field(
-        0.0, ge=0, description="std of white noise added to the recorded tip displacement and deflection, m"
+    output_noise_std: Annotated[float, physical(0.0, 100.0, "m", "a sensor noise")] = Field(
+        0.0, description="std of white noise added to the recorded tip displacement and deflection, m"
     )
-    hub_angle_noise_std: float = Field(
-        0.0, ge=0, description="std of white noise on the recorded hub angle (encoder), rad; the recorded "
+    hub_angle_noise_std: Annotated[float, physical(0.0, 100.0, "rad", "an encoder noise")] = Field(
+        0.0, description="std of white noise on the recorded hub angle (encoder), rad; the recorded "
         "tip deflection is tip displacement − L·hub angle of the recorded signals"
     )
 
@@ -149,10 +158,64 @@ class SimulateBase(Section):
                                  f"time_step {self.time_step:g} s")
             experiments.append(("validation.torque", val.torque, val.duration))
         problems = [f"{where}.{key}: {msg}" for where, tq, dur in experiments if tq is not None
-                    for key, msg in excitation_problems(tq, self.time_step, dur)]
+                    for key, msg in [*_torque_level_problems(tq), *excitation_problems(tq, self.time_step, dur)]]
         if problems:
-            raise ValueError("; ".join(problems))
+            raise ValueError("\n".join(problems))  # one key per line (flexid.settings.format_errors)
         return self
+
+    def warnings(self) -> list[str]:
+        """Settings that are valid but probably not what was meant, each naming its key (the stage prints them)."""
+        experiments = [("simulate.torque", getattr(self, "torque", None), self.duration)]
+        val = getattr(self, "validation", None)
+        if val is not None:
+            experiments.append(("simulate.validation.torque", val.torque, val.duration))
+        return [f"{where}.{key}: {msg}" for where, tq, dur in experiments if tq is not None
+                for key, msg in _EXCITATION_WARNINGS.get(getattr(tq, "kind", ""), _no_warnings)(tq, dur)]
+
+
+#: the fields that set an excitation's level (bang_bang, prbs, chirp: amplitude; multisine: rms), N m
+TORQUE_LEVELS = ("amplitude", "rms")
+#: largest torque level, N m: an industrial robot joint's peak torque is a few kN m
+MAX_TORQUE = 1e5
+
+
+def _torque_level_problems(torque) -> list[tuple[str, str]]:
+    """A zero or unphysical torque level, named by its key (a zero torque excites nothing to identify)."""
+    out = []
+    for key in TORQUE_LEVELS:
+        v = getattr(torque, key, None)
+        if v is None:
+            continue
+        if v == 0:
+            out.append((key, "must be non-zero: a zero torque does not move the beam, so there is nothing to identify"))
+        elif abs(v) > MAX_TORQUE:
+            out.append((key, f"must be within ±{MAX_TORQUE:g} N m (the physical range flexid accepts for a hub "
+                             f"torque), got {v:g}"))
+    return out
+
+
+def _no_warnings(torque, duration: float) -> list[tuple[str, str]]:
+    return []
+
+
+def _prbs_warnings(torque, duration: float) -> list[tuple[str, str]]:
+    active = duration - torque.start
+    if torque.clock >= active:
+        return [("clock", f"{torque.clock:g} s is not shorter than the {active:g} s the sequence runs (duration "
+                          f"{duration:g} s from start {torque.start:g} s): the PRBS never switches, a single step")]
+    return []
+
+
+def _bang_bang_warnings(torque, duration: float) -> list[tuple[str, str]]:
+    if torque.start + 2 * torque.width > duration:
+        return [("width", f"two halves of {torque.width:g} s from start {torque.start:g} s end at "
+                          f"{torque.start + 2 * torque.width:g} s, after the {duration:g} s record: the pulse pair is cut "
+                          f"short (the negative half is incomplete or missing)")]
+    return []
+
+
+#: excitation kind -> the valid-but-suspicious settings it warns about, as (key, message)
+_EXCITATION_WARNINGS = {"prbs": _prbs_warnings, "bang_bang": _bang_bang_warnings}
 
 
 def _lambda_squared(beam: BeamConfig, sections: int, dt: float) -> float:

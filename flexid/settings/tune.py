@@ -22,6 +22,20 @@ MAX_EVALUATIONS = 1_000_000
 #: paper's is 500 000, and evaluate simulates every one of them on the model and the FD beam
 MAX_HORIZON_SAMPLES = 5_000_000
 
+#: most FD beams a ``variants`` section may describe (the product of its lists); each is simulated over the
+#: whole horizon for every candidate (tune) or every controller (evaluate); the recommended config uses 4
+MAX_VARIANTS = 100
+#: most closed-loop state updates one tuning off the paper path may spend: horizon samples × plants ×
+#: scenarios (step, and the load step if weighted) × states² × cost evaluations. The recommended config
+#: spends 1.7e11; the paper config with ``plants: [fd]`` would spend 8.8e12 (about 1.5 h)
+MAX_TUNE_WORK = 2e12
+#: state updates a second of the per-sample closed-loop simulation (flexid.control.robust.RobustCost.simulate,
+#: 42 states, 1 thread), measured on the 2-core development machine: for the estimate in the message only
+REFERENCE_RATE = 1.5e9
+#: most bytes the per-sample responses of one generation may take off the paper path: 16 × horizon samples ×
+#: plants × scenarios × candidates (outputs and controls, float64); the recommended config takes 10 MB
+MAX_TUNE_MEMORY = 2e9
+
 Interval = tuple[float, float]
 
 
@@ -95,6 +109,30 @@ class Variants(Section):
             raise ValueError(f"payload masses must be ≥ 0, got {v}")
         return v
 
+    @field_validator("payload_mass")
+    @classmethod
+    def _heavy(cls, v: list[float]) -> list[float]:
+        from flexid.settings.simulate import MAX_PAYLOAD
+
+        if any(m > MAX_PAYLOAD for m in v):
+            raise ValueError(f"payload masses must be ≤ {MAX_PAYLOAD:g} kg (the physical range flexid accepts for a tip "
+                             f"payload), got {[m for m in v if m > MAX_PAYLOAD][:5]}")
+        return v
+
+    @model_validator(mode="after")
+    def _count(self) -> "Variants":
+        count = self.count
+        if count > MAX_VARIANTS:
+            raise ValueError(
+                f"must describe at most {MAX_VARIANTS} FD beams (each one is simulated over the whole horizon for every "
+                f"candidate), got {len(self.damping_ratio)} damping ratios × {len(self.payload_mass)} payloads = {count}")
+        return self
+
+    @property
+    def count(self) -> int:
+        """FD beams of the product (1 when both lists are empty: the simulated beam)."""
+        return max(len(self.damping_ratio), 1) * max(len(self.payload_mass), 1)
+
     def product(self, damping_ratio: float, payload_mass: float) -> list[tuple[float, float]]:
         """``(ζ, payload)`` pairs, defaulting each empty list to the given value."""
         zs = self.damping_ratio or [float(damping_ratio)]
@@ -156,6 +194,52 @@ class TuneBase(Section):
                     f"{MAX_EVALUATIONS} are allowed (each is a closed-loop simulation over the horizon; the paper uses 5000)"
                 )
         return self
+
+    def budget_problems(self, sample_time: float, fd_states: int, model_states: int) -> list[tuple[str, str]]:
+        """Time and memory of the per-sample closed-loop search, estimated before anything runs.
+
+        Off the paper path each cost evaluation simulates every tuning plant over the horizon
+        (:class:`flexid.control.robust.RobustCost`): work = samples × plants × scenarios × n² ×
+        evaluations, memory = 16 B × samples × plants × scenarios × candidates of a generation.
+
+        Parameters
+        ----------
+        sample_time : float
+            The model's Ts, s (simulate.time_step × identify.decimate).
+        fd_states, model_states : int
+            State dimensions of an FD plant and of the ARX model.
+
+        Returns
+        -------
+        list of (key, message)
+            Empty when both fit under :data:`MAX_TUNE_WORK` and :data:`MAX_TUNE_MEMORY`.
+        """
+        if self.paper_path:
+            return []
+        K = int(round(self.horizon / sample_time))
+        fd = "fd" in self.plants
+        plants = ("model" in self.plants) + (self.variants.count if fd else 0)
+        scenarios = 2 if self.load_disturbance.amplitude != 0 and self.load_disturbance.weight != 0 else 1
+        n = max(fd_states if fd else 0, model_states if "model" in self.plants else 0)
+        opts = [(name, getattr(self, name)) for name in getattr(self, "optimizers", ())]
+        evaluations = sum(o.evaluation_count for _, o in opts)
+        candidates = max((getattr(o, o.SIZE, 1) for _, o in opts), default=1)
+        sizes = (f"{K} horizon samples (tune.horizon {self.horizon:g} s at Ts = {sample_time:g} s) × {plants} "
+                 f"plant{'s' * (plants != 1)} (tune.plants{', tune.variants' if fd else ''}) × {scenarios} "
+                 f"scenario{'s' * (scenarios != 1)}")
+        out = []
+        work = float(K) * plants * scenarios * n * n * evaluations
+        if work > MAX_TUNE_WORK:
+            out.append(("plants" if fd else "horizon", (
+                f"{sizes} × {n}² states × {evaluations} cost evaluations ({', '.join(f'tune.{name}' for name, _ in opts)}) "
+                f"= {work:.2g} closed-loop state updates (~{work / REFERENCE_RATE / 60:.0f} min at {REFERENCE_RATE:.2g}/s); at "
+                f"most {MAX_TUNE_WORK:.0e}: shorten tune.horizon, raise identify.decimate, or use fewer plants or evaluations")))
+        memory = 16.0 * K * plants * scenarios * candidates
+        if memory > MAX_TUNE_MEMORY:
+            out.append(("variants" if fd and self.variants.count > 1 else "horizon", (
+                f"{sizes} × {candidates} candidates per generation = {memory / 2**30:.3g} GiB of responses; at most "
+                f"{MAX_TUNE_MEMORY / 2**30:.3g} GiB: use fewer variants, a shorter tune.horizon or a larger identify.decimate")))
+        return out
 
     @field_validator("reference")
     @classmethod

@@ -53,6 +53,8 @@ def run_stage(ctx: "StageContext", stage: str) -> None:
 
     interrupts.raise_if_requested()
     ctx.stage_started[stage] = (time.time(), time.perf_counter())
+    for line in ctx.config.warnings(stage):  # valid settings that are probably not what was meant
+        _warn(f"warning: {line}")
     try:
         importlib.import_module(f"flexid.stages.{stage}").run(ctx)
     except KeyboardInterrupt as exc:  # stopped before its output block: name the stage in the message
