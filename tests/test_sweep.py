@@ -380,11 +380,11 @@ def test_a_point_with_an_invalid_value_fails_alone_with_its_message(swept, clust
                              catch_exceptions=False)
     assert res.exit_code == 2
     assert "Traceback" not in res.output
-    assert re.search(r"failed seed=1,simulate\.payload_mass=-0\.5: .*simulate\.payload_mass: must be ≥ 0", res.output)
+    assert re.search(r"failed seed=1,simulate\.payload_mass=-0\.5: .*simulate\.payload_mass: must be in \[0, ", res.output)
     rows = {r["point"]: r for r in json.loads((root / "summary.json").read_text())["rows"]}
     assert rows["seed=1,simulate.payload_mass=0.0"]["status"] == "ok"
     bad = rows["seed=1,simulate.payload_mass=-0.5"]
-    assert bad["status"] == "failed" and re.search(r"simulate\.payload_mass: must be ≥ 0(\.0)?, got -0\.5$", bad["error"])
+    assert bad["status"] == "failed" and re.search(r"simulate\.payload_mass: must be in \[0, .*, got -0\.5$", bad["error"])
     assert bad["ga.cost"] is None and not (root / bad["point"] / "simulate").exists()
     assert "## Failed points" in (root / "report.md").read_text()
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 import copy
 import hashlib
 import itertools
+import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -45,6 +46,9 @@ SWEEP_KEYS = ("name", "base", "overrides", "grid", "cross_evaluate")
 _UNSAFE = re.compile(r"[^A-Za-z0-9_.,=+-]")
 #: longest point id (it is the point's run name)
 MAX_ID = NAME_MAX_LENGTH
+#: most points a sweep may have: each is a full run (the recommended config's takes about a minute on one
+#: core), and every point's config is validated before the first one starts (about 1 ms each)
+MAX_POINTS = 1000
 
 
 @dataclass(frozen=True)
@@ -201,6 +205,11 @@ def _check_grid(grid: Any, source: str) -> dict:
             if canon in seen:
                 raise ConfigError(f"{source}: grid.{key}: the value {v!r} is listed twice")
             seen.add(canon)
+    count = math.prod(len(v) for v in grid.values())
+    if count > MAX_POINTS:
+        sizes = " × ".join(f"{len(v)} {k}" for k, v in grid.items())
+        raise ConfigError(f"{source}: grid: {sizes} = {count} points; at most {MAX_POINTS} are allowed (each point is a "
+                          f"full run: split the grid into several sweep files)")
     return grid
 
 

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 
+from flexid import interrupts
 from flexid.errors import UserError
 from flexid.store.artifacts import RunFolder, atomic_write_bytes, to_json_bytes
 from flexid.sweep import summary as agg
@@ -64,15 +65,18 @@ class SweepOutcome:
     timings: dict
 
 
-def run_point(config_path: str, runs_dir: str) -> PointOutcome:
+def run_point(config_path: str, runs_dir: str, config_text: str | None = None) -> PointOutcome:
     """Run one point's pipeline (on a dask worker); never raises for a failing point.
 
     Parameters
     ----------
     config_path : str
-        The point's materialised ``config.yaml``.
+        The point's ``config.yaml``.
     runs_dir : str
         The sweep folder (the point's run folder is ``runs_dir/<name>``).
+    config_text : str, optional
+        The point's config: written to ``config_path`` first (when it differs), so a point's
+        folder appears when the point starts, not when the sweep is submitted.
     """
     from flexid.settings import load_config
     from flexid.stages import StageContext, pipeline
@@ -84,6 +88,8 @@ def run_point(config_path: str, runs_dir: str) -> PointOutcome:
     kind = error = None
     pid = Path(config_path).parent.name
     try:
+        if config_text is not None:
+            write_config(Path(config_path), config_text)
         config, text = load_config(config_path)
         pid = config.name
         run = RunFolder(Path(runs_dir), config.name, Path(config_path), default_runs_dir=False)
@@ -110,16 +116,11 @@ def run_point(config_path: str, runs_dir: str) -> PointOutcome:
                         stages=stages, wall_time=wall, cpu_time=time.process_time() - c0)
 
 
-def materialise(sweep: Sweep, root: Path) -> dict[str, Path]:
-    """Write each point's ``config.yaml`` (only when its text changed); return id -> path."""
-    paths = {}
-    for p in sweep.points:
-        path = root / p.id / CONFIG
-        text = p.config_text.encode("utf-8")
-        if not (path.is_file() and path.read_bytes() == text):
-            atomic_write_bytes(path, text)
-        paths[p.id] = path
-    return paths
+def write_config(path: Path, text: str) -> None:
+    """Write a point's ``config.yaml`` (only when its text changed, so a current point stays current)."""
+    data = text.encode("utf-8")
+    if not (path.is_file() and path.read_bytes() == data):
+        atomic_write_bytes(path, data)
 
 
 def default_workers() -> int:
@@ -138,6 +139,9 @@ def _client(scheduler: str | None, workers: int | None, dashboard: bool):
             return Client(scheduler, timeout="10s"), None
         except (OSError, TimeoutError) as exc:
             raise UserError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+        except (ValueError, TypeError) as exc:  # distributed parses the address before connecting
+            raise UserError(f"--scheduler {scheduler!r}: not a dask scheduler address ({exc}); give one such as "
+                            f"tcp://host:8786") from None
     import dask
 
     # without the dashboard the scheduler still serves its health routes: on a free port, not 8787
@@ -194,21 +198,59 @@ def run_sweep(sweep: Sweep, runs_dir: Path, *, scheduler: str | None = None, wor
         raise UserError("--workers sizes the local cluster; with --scheduler the cluster's own workers run the points")
     say = (lambda *_: None) if quiet else echo
     root = (Path(runs_dir) / sweep.name).resolve()
-    # one sweep at a time in a sweep folder (the points' own folders are locked by their runs)
-    with RunFolder(root.parent, sweep.name, sweep.path, default_runs_dir=False).lock(0.0):
-        return _run_locked(sweep, root, scheduler, workers, quiet, say)
+    tally = Tally(len(sweep.points))
+    try:
+        # one sweep at a time in a sweep folder (the points' own folders are locked by their runs)
+        with RunFolder(root.parent, sweep.name, sweep.path, default_runs_dir=False).lock(0.0):
+            return _run_locked(sweep, root, scheduler, workers, quiet, say, tally)
+    except KeyboardInterrupt as exc:
+        exc.stage_note = tally.interrupted(sweep.name)  # type: ignore[attr-defined]
+        raise
+    except Exception as exc:
+        if interrupts.requested() is None:
+            raise
+        stop = KeyboardInterrupt()  # a stop dask turned into another error (a cancelled future, a closed comm)
+        stop.stage_note = tally.interrupted(sweep.name)  # type: ignore[attr-defined]
+        raise stop from exc
 
 
-def _run_locked(sweep: Sweep, root: Path, scheduler: str | None, workers: int | None, quiet: bool, say) -> SweepOutcome:
+@dataclass
+class Tally:
+    """How far a sweep got, for the message of an interruption."""
+
+    total: int
+    #: cluster (starting or connecting), points, cross, aggregate
+    phase: str = "cluster"
+    finished: int = 0
+    ok: int = 0
+
+    def interrupted(self, name: str) -> str:
+        """What an interruption left: which points are committed, and what to do."""
+        if self.phase in ("cross", "aggregate"):
+            return (f"sweep {name}: all {self.total} points had finished ({self.ok} ok) and are committed; the "
+                    f"{'cross-evaluation' if self.phase == 'cross' else 'summary'} was not finished and summary.csv "
+                    f"is not updated: rerun the sweep (its finished points are skipped)")
+        if self.finished == 0 and self.phase == "cluster":
+            return f"sweep {name}: no point had started (the dask cluster was starting); nothing was run"
+        return (f"sweep {name}: {self.finished} of {self.total} points had finished ({self.ok} ok) and are committed; "
+                f"the other {self.total - self.finished} had not started or not finished (a point keeps the stages it "
+                f"committed) and summary.csv is not updated: rerun the sweep to finish (finished points are skipped)")
+
+
+def _run_locked(sweep: Sweep, root: Path, scheduler: str | None, workers: int | None, quiet: bool, say,
+                tally: Tally) -> SweepOutcome:
     from flexid.progress import progress
 
-    paths = materialise(sweep, root)
     outcomes: dict[str, PointOutcome] = {}
-    for p in sweep.points:
+    for p in sweep.points:  # an invalid point fails at once: its folder holds its config and the message
         if p.error is not None:
             outcomes[p.id] = PointOutcome(p.id, "failed", "input", p.error, {}, 0.0)
+            write_config(root / p.id / CONFIG, p.config_text)
             atomic_write_bytes(root / p.id / LOG, f"sweep point {p.id}\nstatus: failed (input): {p.error}\n".encode())
+            tally.finished += 1
     todo = [p for p in sweep.points if p.error is None]
+    n = len(sweep.points)
+    say(f"sweep {sweep.name}: {n} point{'s' * (n != 1)} ({len(todo)} to run or check, {n - len(todo)} invalid) -> {root}")
     cross: list[dict] | None = None
     t0 = time.perf_counter()
     timings = {"cluster": 0.0, "points": 0.0, "cross": 0.0, "aggregate": 0.0, "workers": 0}
@@ -221,30 +263,36 @@ def _run_locked(sweep: Sweep, root: Path, scheduler: str | None, workers: int | 
         try:
             if tty:
                 say(f"sweep: dask dashboard {client.dashboard_link}")
-            timings["workers"] = len(client.scheduler_info().get("workers", {}))
-            n, w = len(sweep.points), timings["workers"]
-            say(f"sweep {sweep.name}: {n} point{'s' * (n != 1)} on {w} worker{'s' * (w != 1)} -> {root}")
+            timings["workers"] = w = len(client.scheduler_info().get("workers", {}))
+            say(f"sweep {sweep.name}: on {w} worker{'s' * (w != 1)}")
             t1 = time.perf_counter()
-            futures = [client.submit(run_point, str(paths[p.id]), str(root), key=f"flexid-{sweep.name}-{p.id}", pure=False)
-                       for p in todo]
+            tally.phase = "points"
+            futures = [client.submit(run_point, str(root / p.id / CONFIG), str(root), p.config_text,
+                                     key=f"flexid-{sweep.name}-{p.id}", pure=False) for p in todo]
             with progress(len(futures), "sweep points", quiet) as bar:
                 for fut in as_completed(futures):
                     try:
                         res = fut.result()
                     except Exception as exc:  # the worker died (KilledWorker) or could not unpickle
+                        if interrupts.requested() is not None:
+                            raise
                         pid = str(fut.key).removeprefix(f"flexid-{sweep.name}-")
                         res = PointOutcome(pid, "failed", "internal", one_line(f"{type(exc).__name__}: {exc}"), {}, 0.0)
                     outcomes[res.id] = res
+                    tally.finished += 1
+                    tally.ok += res.status == "ok"
                     bar.update(1)
             timings["points"] = time.perf_counter() - t1
             if sweep.cross_evaluate:
                 t3 = time.perf_counter()
+                tally.phase = "cross"
                 cross = _cross(client, sweep, root, outcomes)
                 timings["cross"] = time.perf_counter() - t3
         finally:
             client.close()
             if cluster is not None:
                 cluster.close()
+    tally.phase = "aggregate"
     ordered = [outcomes[p.id] for p in sweep.points]
     t2 = time.perf_counter()
     rows = aggregate(sweep, root, ordered, cross)
