@@ -55,8 +55,15 @@ def _runs_dir(value) -> Path:
 
 RunsDirOpt = typer.Option(str(DEFAULT_RUNS_DIR), "--runs-dir", help="folder that holds the run folders", parser=_runs_dir)
 QuietOpt = typer.Option(False, "--quiet", "-q", help="no progress bars or tables; errors are still printed")
+def _wait_seconds(value: float) -> float:
+    """``--wait``: a finite number of seconds from 0 to 86400 (NaN passes every comparison, so it is named)."""
+    if not 0.0 <= value <= 86400.0:  # also False for nan
+        raise typer.BadParameter(f"must be a number of seconds from 0 to 86400 (one day), got {value:g}")
+    return value
+
+
 WaitOpt = typer.Option(
-    0.0, "--wait", min=0.0, max=86400.0,
+    0.0, "--wait", callback=_wait_seconds,
     help="seconds to wait for a run folder another flexid process is working in (0: exit 2 at once, naming it)",
 )
 

@@ -8,6 +8,8 @@ flexid, so a bug in the package cannot leak into its own reference.
   the controller rate), in physical units.
 * :func:`zoh_hold` -- a discrete system seen every ``k`` steps with its input held (one matrix
   power of the augmented matrix).
+* :func:`sequential_exact_rls` -- RLS (eqs. 12–14) row by row from a batch least-squares start.
+* :func:`clock_grid` -- the sample indices where a clocked PRBS may switch.
 * :func:`pid_polynomials`, :func:`step_cost_lfilter` -- eq. 24 as z⁻¹ polynomials and the
   straightforward per-candidate cost evaluator (``np.roots`` + ``lfilter``), trustworthy only at
   coarse sample times (the closed-loop polynomial loses its digits near z = 1).
@@ -143,3 +145,62 @@ def step_cost_lfilter(a, b, gains, N: float, Ts: float, samples: int, reference:
         v = float(np.mean(e * e))
         out[i] = v if np.isfinite(v) else np.inf
     return out
+
+
+def sequential_exact_rls(phi, target, snapshot_rows, full_rank_ratio: float = 1e-13):
+    """The textbook RLS of eqs. 12–14 (γ = 1), started from batch least squares, one row at a time.
+
+    The recursion starts at the first snapshot (a row count of ``snapshot_rows``) whose rows have
+    full rank: smallest/largest singular value above ``full_rank_ratio``. There β is the batch
+    least-squares solution and P = (ΦᵀΦ)⁻¹; every later row applies K = Pφ/(1 + φᵀPφ),
+    β ← β + K(y − φᵀβ), P ← P − KφᵀP. Snapshots before the start hold the starting β.
+
+    Returns
+    -------
+    start : int
+        Rows solved in batch.
+    trajectory : ndarray, shape (len(snapshot_rows), p)
+        β after each snapshot's rows.
+    """
+    phi = np.asarray(phi, dtype=float)
+    target = np.asarray(target, dtype=float)
+    start_snapshot = None
+    for j, rows in enumerate(snapshot_rows):
+        s = np.linalg.svd(phi[:rows], compute_uv=False)
+        if s.size == phi.shape[1] and s[-1] > full_rank_ratio * s[0]:
+            start_snapshot = j
+            break
+    if start_snapshot is None:
+        raise ValueError("no snapshot has full rank")
+    start = int(snapshot_rows[start_snapshot])
+    beta = np.linalg.lstsq(phi[:start], target[:start], rcond=None)[0]
+    P = np.linalg.inv(phi[:start].T @ phi[:start])
+    trajectory = np.empty((len(snapshot_rows), phi.shape[1]))
+    trajectory[: start_snapshot + 1] = beta
+    row = start
+    for j in range(start_snapshot + 1, len(snapshot_rows)):
+        for t in range(row, int(snapshot_rows[j])):
+            f = phi[t]
+            K = P @ f / (1.0 + f @ P @ f)
+            beta = beta + K * (target[t] - f @ beta)
+            P = P - np.outer(K, f @ P)
+        row = int(snapshot_rows[j])
+        trajectory[j] = beta
+    return start, trajectory
+
+
+def clock_grid(n_samples: int, time_step: float, clock: float, start: float) -> list[int]:
+    """Sample indices where a PRBS on a clock may change sign (docs/contract.md §2.1).
+
+    The sequence begins at sample s = round(start/Δt) (zero before) and its j-th clock period
+    begins at s + ⌊j·clock/Δt + ½⌋ (the edge j·clock rounded to the nearest sample, half up).
+    """
+    s = int(round(start / time_step))
+    grid = [s]
+    j = 1
+    while True:
+        edge = s + int(np.floor(j * clock / time_step + 0.5))
+        if edge >= n_samples:
+            return grid
+        grid.append(edge)
+        j += 1

@@ -32,6 +32,8 @@ CRITERIA = ("mse_one_step", "mse_simulation", "fit_percent", "aic", "fpe")
 #: criteria where the highest value wins (the others: lowest)
 HIGHER_IS_BETTER = ("fit_percent",)
 
+#: the words that mark an order's warning about its P(0) prior (:func:`sweep` makes them one line)
+PRIOR_MARK = "the P(0) prior"
 #: a P(0) prior that moves β by more than this (relative to batch least squares) is warned about
 PRIOR_WARNING = 0.01
 
@@ -499,7 +501,14 @@ def sweep(
         if on_order is not None:
             on_order(fit)
     best = select_best(fits, select)
-    warnings = [w for f in fits for w in f.warnings]
+    warnings = [w for f in fits for w in f.warnings if PRIOR_MARK not in w]
+    moved = [f for f in fits if any(PRIOR_MARK in w for w in f.warnings)]
+    if moved:  # one line for every order the prior moved (the paper path: three orders on every run)
+        warnings.insert(0, (
+            f"order{'s' * (len(moved) > 1)} {', '.join(str(f.order) for f in moved)}: the P(0) prior (initial_covariance "
+            f"{initial_covariance:g}) moves the estimate by {', '.join(f'{100 * f.batch_ls_relative_difference:.3g}' for f in moved)} "
+            f"% from least squares (cond(Φ) up to {max(f.condition_number for f in moved):.3g}); "
+            "identify.initial_covariance: exact removes it"))
     if not np.isfinite(fits[best].criterion(select)):
         warnings.append(f"every order has {select} = {fits[best].criterion(select):g}; order {fits[best].order} "
                         "(the lowest) is reported as best")
