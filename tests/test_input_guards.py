@@ -230,7 +230,7 @@ def test_an_interrupted_sweep_start_leaves_no_point_folders_and_says_nothing_ran
     sweep = load_sweep(_sweep_file(tmp_path, "  seed: [1, 2, 3]\n"))
     with pytest.raises(KeyboardInterrupt) as stop:
         run_sweep(sweep, tmp_path / "runs", quiet=True)
-    assert stop.value.stage_note == "sweep grid: no point had started (the dask cluster was starting); nothing was run"
+    assert stop.value.note == "sweep grid: no point had started (the dask cluster was starting); nothing was run"
     assert [p.name for p in (tmp_path / "runs" / "grid").iterdir() if p.is_dir()] == []
 
 

@@ -15,13 +15,13 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from pydantic import BaseModel, Field, ValidationError, create_model, model_validator
 from yaml.composer import Composer
 from yaml.constructor import ConstructorError, SafeConstructor
 from yaml.parser import Parser
 from yaml.reader import Reader
 from yaml.resolver import BaseResolver
 from yaml.scanner import Scanner
-from pydantic import BaseModel, Field, ValidationError, create_model, model_validator
 
 from flexid.control.cost import COSTS
 from flexid.errors import ConfigError
@@ -32,8 +32,10 @@ from flexid.settings.evaluate import EvaluateConfig
 from flexid.settings.identify import IdentifyConfig
 from flexid.settings.simulate import SimulateConfig, simulate_model
 from flexid.settings.tune import TuneConfig, tune_model
+from flexid.store.catalog import pipeline as _pipeline
 
-STAGES = ("simulate", "identify", "tune", "evaluate")
+#: the stages of `flexid run`, in order (flexid.store.catalog)
+STAGES = _pipeline()
 
 #: a run name (and a config file stem used as one): no leading dot, so "." and ".." cannot leave the
 #: runs folder; "," "=" "+" for sweep point ids (seed=3,simulate.payload_mass=0.02)

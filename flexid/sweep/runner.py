@@ -203,15 +203,13 @@ def run_sweep(sweep: Sweep, runs_dir: Path, *, scheduler: str | None = None, wor
         # one sweep at a time in a sweep folder (the points' own folders are locked by their runs)
         with RunFolder(root.parent, sweep.name, sweep.path, default_runs_dir=False).lock(0.0):
             return _run_locked(sweep, root, scheduler, workers, quiet, say, tally)
-    except KeyboardInterrupt as exc:
-        exc.stage_note = tally.interrupted(sweep.name)  # type: ignore[attr-defined]
-        raise
+    except KeyboardInterrupt:
+        raise interrupts.Stopped(tally.interrupted(sweep.name)) from None
     except Exception as exc:
-        if interrupts.requested() is None:
+        if not interrupts.STOP.requested:
             raise
-        stop = KeyboardInterrupt()  # a stop dask turned into another error (a cancelled future, a closed comm)
-        stop.stage_note = tally.interrupted(sweep.name)  # type: ignore[attr-defined]
-        raise stop from exc
+        # a stop dask turned into another error (a cancelled future, a closed comm)
+        raise interrupts.Stopped(tally.interrupted(sweep.name)) from exc
 
 
 @dataclass
@@ -274,7 +272,7 @@ def _run_locked(sweep: Sweep, root: Path, scheduler: str | None, workers: int | 
                     try:
                         res = fut.result()
                     except Exception as exc:  # the worker died (KilledWorker) or could not unpickle
-                        if interrupts.requested() is not None:
+                        if interrupts.STOP.requested:
                             raise
                         pid = str(fut.key).removeprefix(f"flexid-{sweep.name}-")
                         res = PointOutcome(pid, "failed", "internal", one_line(f"{type(exc).__name__}: {exc}"), {}, 0.0)
