@@ -65,7 +65,7 @@ def test_yaml_1_2_numbers_load_as_numbers_and_quoted_words_as_text():
 
 def test_a_key_that_is_not_a_name_is_refused_with_its_line():
     msg = _refusal("seed: 1\nsimulate:\n  1: 2\n")
-    assert "x.yaml: line 3: the key 1 is not a name" in msg and "Keys should be strings" not in msg
+    assert "x.yaml: line 3: the key 1 is a number, not a name" in msg and "Keys should be strings" not in msg
 
 
 # ---------------------------------------------------------------- physical ranges
@@ -136,6 +136,11 @@ def test_the_memory_of_a_generation_is_bounded_naming_the_variants():
     with pytest.raises(ConfigError) as err:  # 500 000 samples × 101 plants × 50 candidates × 16 B = 37.6 GiB
         validate_config(_paper(plants=["model", "fd"], variants={"damping_ratio": values, "payload_mass": values}))
     assert re.search(r"tune\.variants: .* 101 plants .* 50 candidates per generation = 37\.6 GiB", str(err.value))
+
+
+def test_a_paper_path_horizon_of_too_many_samples_is_refused_at_load():
+    msg = _refusal("tune: {horizon: 1.0e+9}")
+    assert "tune.horizon: 1e+09 s is 50000000000000 samples of the model's Ts = 2e-05 s" in msg
 
 
 def test_the_recommended_config_fits_the_tuning_budget():

@@ -182,7 +182,9 @@ class _Loader(Reader, Scanner, Parser, Composer, SafeConstructor, BaseResolver):
                 key = self.construct_object(key_node, deep=True)
                 line = key_node.start_mark.line + 1
                 if not isinstance(key, str):
-                    raise _LimitError(f"line {line}: the key {_short(key)} is not a name ({type(key).__name__}); "
+                    what = "null" if key is None else _YAML_TYPES.get(type(key), "not text")
+                    shown = key_node.value if isinstance(key_node, yaml.ScalarNode) else _short(key)
+                    raise _LimitError(f"line {line}: the key {shown} is {what}, not a name; "
                                       f"config keys are words such as `sections` (quote it to mean the text)")
                 first = seen.setdefault(key, line)
                 if first != line:
@@ -199,6 +201,9 @@ class _Loader(Reader, Scanner, Parser, Composer, SafeConstructor, BaseResolver):
         base = 8 if digits.startswith("0o") else 16 if digits.startswith("0x") else 10
         return sign * int(digits[2:] if base != 10 else digits, base)
 
+
+#: what a YAML value that is not text is, in a message
+_YAML_TYPES = {int: "a number", float: "a number", bool: "a boolean", list: "a list", dict: "a mapping"}
 
 _NULL = re.compile(r"~|null|Null|NULL|")
 _BOOL = re.compile(r"true|True|TRUE|false|False|FALSE")

@@ -14,7 +14,9 @@ from pydantic import Field, create_model, field_validator, model_validator
 from flexid.control.cost import COSTS
 from flexid.optim import OPTIMIZERS
 from flexid.settings.base import Section
-from flexid.store.documents import MAX_HORIZON_SAMPLES  # noqa: F401 - the one cap of a tuning horizon (result.json too)
+from flexid.store.documents import (
+    MAX_HORIZON_SAMPLES,  # the one cap of a tuning horizon (result.json too)
+)
 
 #: most cost evaluations one optimiser may spend (its ``evaluation_count``: population × generations);
 #: the paper's GA and PSO spend 5 000 each
@@ -212,9 +214,13 @@ class TuneBase(Section):
         list of (key, message)
             Empty when both fit under :data:`MAX_TUNE_WORK` and :data:`MAX_TUNE_MEMORY`.
         """
+        K = int(round(self.horizon / sample_time))
+        if K > MAX_HORIZON_SAMPLES:  # also checked by the tune stage on the model's own Ts
+            return [("horizon", f"{self.horizon:g} s is {K} samples of the model's Ts = {sample_time:g} s (simulate.time_step "
+                                f"× identify.decimate); at most {MAX_HORIZON_SAMPLES} are allowed (evaluate simulates every "
+                                f"sample on the model and the FD beam)")]
         if self.paper_path:
             return []
-        K = int(round(self.horizon / sample_time))
         fd = "fd" in self.plants
         plants = ("model" in self.plants) + (self.variants.count if fd else 0)
         scenarios = 2 if self.load_disturbance.amplitude != 0 and self.load_disturbance.weight != 0 else 1
