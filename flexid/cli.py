@@ -305,9 +305,13 @@ def sweep(
     code = {}
 
     def go():
-        from flexid.sweep import load_sweep, run_sweep
+        try:
+            from flexid.sweep import load_sweep, run_sweep
 
-        code["exit"] = run_sweep(load_sweep(sweep_file), runs_dir, scheduler=scheduler, workers=workers, quiet=quiet,
+            loaded = load_sweep(sweep_file)
+        except KeyboardInterrupt as exc:  # no stage runs in this process: say what the stop left
+            raise interrupts.noted(exc, "while the sweep file was read; no point had started") from None
+        code["exit"] = run_sweep(loaded, runs_dir, scheduler=scheduler, workers=workers, quiet=quiet,
                                  echo=typer.echo).exit_code
 
     _guarded(go)

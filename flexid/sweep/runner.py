@@ -23,6 +23,7 @@ import contextlib
 import io
 import logging
 import os
+import signal
 import sys
 import time
 import traceback
@@ -144,13 +145,32 @@ def _client(scheduler: str | None, workers: int | None, dashboard: bool):
                             f"tcp://host:8786") from None
     import dask
 
+    _ignore_hangups_in_the_resource_tracker()
     # without the dashboard the scheduler still serves its health routes: on a free port, not 8787
     http = {"dashboard_address": ":8787"} if dashboard else {"scheduler_kwargs": {"dashboard": False, "dashboard_address": ":0"}}
     spawn = worker_environ(os.environ, dask.config.get("distributed.nanny.pre-spawn-environ", None) or {})
     with dask.config.set({"distributed.nanny.pre-spawn-environ": spawn}):
         cluster = LocalCluster(n_workers=workers or default_workers(), threads_per_worker=1, processes=True,
-                               silence_logs=logging.ERROR, **http)
+                               silence_logs=logging.CRITICAL, **http)
     return Client(cluster), cluster
+
+
+def _ignore_hangups_in_the_resource_tracker() -> None:
+    """Start multiprocessing's resource tracker with SIGHUP ignored (a disposition exec keeps).
+
+    The local cluster's processes share the tracker; Python starts it ignoring SIGINT and SIGTERM
+    only, so a terminal hang-up, which reaches the whole process group, killed it: its relaunch
+    then printed a ``KeyError`` traceback per shared-memory name (seen in a SIGHUP trial).
+    """
+    from multiprocessing import resource_tracker
+
+    if not hasattr(signal, "SIGHUP"):
+        return
+    previous = signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    try:
+        resource_tracker.ensure_running()
+    finally:
+        signal.signal(signal.SIGHUP, previous)
 
 
 def worker_environ(environ, pre_spawn: dict) -> dict:
@@ -198,7 +218,7 @@ def run_sweep(sweep: Sweep, runs_dir: Path, *, scheduler: str | None = None, wor
         raise UserError("--workers sizes the local cluster; with --scheduler the cluster's own workers run the points")
     say = (lambda *_: None) if quiet else echo
     root = (Path(runs_dir) / sweep.name).resolve()
-    tally = Tally(len(sweep.points))
+    tally = Tally(len(sweep.points), root=root, started=time.time() - 0.05, ids=tuple(p.id for p in sweep.points))
     try:
         # one sweep at a time in a sweep folder (the points' own folders are locked by their runs)
         with RunFolder(root.parent, sweep.name, sweep.path, default_runs_dir=False).lock(0.0):
@@ -221,9 +241,33 @@ class Tally:
     phase: str = "cluster"
     finished: int = 0
     ok: int = 0
+    #: the sweep folder and the time.time() the sweep started: a point whose sweep.log was written
+    #: since then has finished, even if its result had not reached this process when it stopped
+    root: Path | None = None
+    started: float = 0.0
+    ids: tuple = ()
+
+    def count_logs(self) -> None:
+        """Raise ``finished``/``ok`` to what the points' ``sweep.log`` files written since the start say."""
+        if self.root is None:
+            return
+        finished = ok = 0
+        for pid in self.ids:
+            log = self.root / pid / LOG
+            try:
+                if log.stat().st_mtime < self.started:
+                    continue
+                text = log.read_text(encoding="utf-8", errors="replace")
+            except OSError:
+                continue
+            finished += 1
+            ok += "\nstatus: ok\n" in text
+        if finished > self.finished:
+            self.finished, self.ok = finished, ok
 
     def interrupted(self, name: str) -> str:
         """What an interruption left: which points are committed, and what to do."""
+        self.count_logs()
         if self.phase in ("cross", "aggregate"):
             return (f"sweep {name}: all {self.total} points had finished ({self.ok} ok) and are committed; the "
                     f"{'cross-evaluation' if self.phase == 'cross' else 'summary'} was not finished and summary.csv "
