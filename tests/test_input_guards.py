@@ -246,3 +246,30 @@ def test_the_interruption_message_counts_the_finished_points():
     assert note.startswith("sweep grid: 3 of 10 points had finished (2 ok) and are committed; the other 7 had not "
                            "started or not finished")
     assert "stage that was running" not in note
+
+
+def test_points_whose_log_was_written_since_the_start_count_as_finished(tmp_path):
+    import os
+    import time
+
+    from flexid.sweep.runner import Tally
+
+    ids = ("seed=1", "seed=2", "seed=3", "seed=4")
+    for pid, status in zip(ids, ("ok", "failed (input): x", "ok")):
+        (tmp_path / pid).mkdir()
+        (tmp_path / pid / "sweep.log").write_text(f"sweep point {pid}\nstatus: {status}\n")
+    started = time.time() - 60
+    old = started - 3600  # seed=3's log is a previous sweep's: not finished in this one
+    os.utime(tmp_path / "seed=3" / "sweep.log", (old, old))
+    # the results of seed=1 and seed=2 had not reached the sweep process (finished = 0 in memory)
+    note = Tally(total=4, phase="points", root=tmp_path, started=started, ids=ids).interrupted("grid")
+    assert note.startswith("sweep grid: 2 of 4 points had finished (1 ok) and are committed; the other 2"), note
+
+
+def test_a_point_writes_its_own_config_when_it_starts(tmp_path):
+    from flexid.sweep.runner import run_point
+
+    path = tmp_path / "p" / "config.yaml"
+    out = run_point(str(path), str(tmp_path), "name: p\nsimulate: {sections: 2}\n")  # invalid: fails at once
+    assert path.read_text() == "name: p\nsimulate: {sections: 2}\n"
+    assert out.status == "failed" and out.kind == "input" and "simulate.sections" in out.error
