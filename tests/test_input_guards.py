@@ -171,6 +171,7 @@ def test_a_prbs_that_never_switches_warns_when_simulate_runs(tmp_path):
      "simulate.validation.torque.width"),
     ("tune: {plants: [model], variants: {payload_mass: [0.0, 0.02]}}", "tune", "tune.variants: ignored"),
     ("evaluate: {plants: [model], variants: {damping_ratio: [0.01, 0.02]}}", "evaluate", "evaluate.variants: ignored"),
+    ("tune: {plants: [model], variants: {payload_mass: [0.05]}}", "tune", "tune.variants: ignored"),
 ])
 def test_valid_but_ineffective_settings_warn_naming_the_key(text, stage, says):
     warnings = validate_config(parse_yaml(text)).warnings(stage)

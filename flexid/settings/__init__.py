@@ -85,7 +85,7 @@ class Config(Section):
             return self.simulate.warnings()
         section = getattr(self, stage, None)
         variants, plants = getattr(section, "variants", None), getattr(section, "plants", None)
-        if variants is not None and plants is not None and "fd" not in plants and variants.count > 1:
+        if variants is not None and plants is not None and "fd" not in plants and (variants.damping_ratio or variants.payload_mass):
             return [f"{stage}.variants: ignored: {stage}.plants is {list(plants)}, and the variants are FD beams "
                     f"(add fd to {stage}.plants to use them)"]
         return []
