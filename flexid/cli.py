@@ -53,8 +53,15 @@ def _runs_dir(value) -> Path:
 
 RunsDirOpt = typer.Option(str(DEFAULT_RUNS_DIR), "--runs-dir", help="folder that holds the run folders", parser=_runs_dir)
 QuietOpt = typer.Option(False, "--quiet", "-q", help="no progress bars or tables; errors are still printed")
+def _wait_seconds(value: float) -> float:
+    """``--wait``: a finite number of seconds from 0 to 86400 (NaN passes every comparison, so it is named)."""
+    if not 0.0 <= value <= 86400.0:  # also False for nan
+        raise typer.BadParameter(f"must be a number of seconds from 0 to 86400 (one day), got {value:g}")
+    return value
+
+
 WaitOpt = typer.Option(
-    0.0, "--wait", min=0.0, max=86400.0,
+    0.0, "--wait", callback=_wait_seconds,
     help="seconds to wait for a run folder another flexid process is working in (0: exit 2 at once, naming it)",
 )
 
@@ -270,9 +277,13 @@ def sweep(
     code = {}
 
     def go():
-        from flexid.sweep import load_sweep, run_sweep
+        try:
+            from flexid.sweep import load_sweep, run_sweep
 
-        code["exit"] = run_sweep(load_sweep(sweep_file), runs_dir, scheduler=scheduler, workers=workers, quiet=quiet,
+            loaded = load_sweep(sweep_file)
+        except KeyboardInterrupt as exc:  # no stage runs in this process: say what the stop left
+            raise interrupts.noted(exc, "while the sweep file was read; no point had started") from None
+        code["exit"] = run_sweep(loaded, runs_dir, scheduler=scheduler, workers=workers, quiet=quiet,
                                  echo=typer.echo).exit_code
 
     _guarded(go)
