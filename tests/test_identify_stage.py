@@ -185,7 +185,10 @@ def test_too_few_samples_and_constant_input_are_refused(run, tmp_path):
     assert res.exit_code == 2 and "too few samples for order 10" in res.output
 
     flat = tmp_path / "flat.yaml"
-    flat.write_text(SMALL.replace("duration: 3.0", "duration: 1.0\n  torque: {amplitude: 0.0}").replace("[2, 8, 10]", "[2]"))
+    # a zero amplitude is refused by the config (simulate.torque.amplitude); a pulse that starts after the
+    # estimation half leaves the torque exactly 0 where the model is fitted (no decimation filter to ring)
+    flat.write_text(SMALL.replace("duration: 3.0", "duration: 1.0\n  torque: {start: 0.9}").replace("[2, 8, 10]", "[2]")
+                    .replace("decimate: 30", "decimate: 1"))
     assert _cli("simulate", flat, "--runs-dir", tmp_path / "runs").exit_code == 0
     res = _cli("identify", flat, "--runs-dir", tmp_path / "runs")
     assert res.exit_code == 2

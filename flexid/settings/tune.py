@@ -226,8 +226,9 @@ class TuneBase(Section):
         scenarios = 2 if self.load_disturbance.amplitude != 0 and self.load_disturbance.weight != 0 else 1
         n = max(fd_states if fd else 0, model_states if "model" in self.plants else 0)
         opts = [(name, getattr(self, name)) for name in getattr(self, "optimizers", ())]
-        evaluations = sum(o.evaluation_count for _, o in opts)
-        candidates = max((getattr(o, o.SIZE, 1) for _, o in opts), default=1)
+        # an optimiser registered from outside may not say its budget: it is left out of the estimate
+        evaluations = sum(getattr(o, "evaluation_count", 0) for _, o in opts)
+        candidates = max((getattr(o, getattr(o, "SIZE", ""), 1) for _, o in opts), default=1)
         sizes = (f"{K} horizon samples (tune.horizon {self.horizon:g} s at Ts = {sample_time:g} s) × {plants} "
                  f"plant{'s' * (plants != 1)} (tune.plants{', tune.variants' if fd else ''}) × {scenarios} "
                  f"scenario{'s' * (scenarios != 1)}")
