@@ -76,15 +76,15 @@ _STAGES = ("simulate", "identify", "tune", "evaluate")
 
 @contextmanager
 def _plot_process(stages=_STAGES):
-    """The command's plot processes (None where fork is unavailable), started now; they import
-    matplotlib and the figure modules of ``stages`` while this process imports numpy, reads the
-    config and computes. Killed on any error (and on Ctrl-C/SIGTERM), closed at the end."""
+    """The command's plot processes, not started yet (None where fork is unavailable).
+
+    :func:`_context` starts them once the config is read; they are killed on any error (and on
+    Ctrl-C/SIGTERM) and closed at the end.
+    """
     from flexid.plots.worker import PlotWorker, configured_processes, fork_available
 
     worker = PlotWorker(configured_processes(), tuple(f"flexid.plots.{s}" for s in stages)) if fork_available() else None
     try:
-        if worker is not None:
-            worker.start()  # holds the stop signals back until the processes are forked and held here
         yield worker
     except BaseException:
         if worker is not None:
@@ -95,12 +95,20 @@ def _plot_process(stages=_STAGES):
 
 
 def _context(config_path: Path, runs_dir: Path, quiet: bool, plot_worker=None, plot_format: str = "png"):
+    """The StageContext of a command; its plot processes (if any) are started here.
+
+    Forked after numpy and pydantic are imported (by the config and the stage machinery), the
+    plot processes share them and import only matplotlib and the figure modules, while this
+    process reads its inputs and computes.
+    """
     from flexid.settings import load_config
     from flexid.stages import StageContext
     from flexid.store.artifacts import RunFolder
 
     config, text = load_config(config_path)
     run = RunFolder(runs_dir, config.name, config_path, default_runs_dir=(runs_dir == DEFAULT_RUNS_DIR))
+    if plot_worker is not None:
+        plot_worker.start()
     return StageContext(config=config, config_text=text, run=run, quiet=quiet, plot_worker=plot_worker,
                         plot_format=PlotFormat(plot_format).value)
 

@@ -20,6 +20,7 @@ else 2 when some failed for bad input (config value, stale or corrupt input).
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import io
 import logging
 import os
@@ -216,10 +217,12 @@ def _run_locked(sweep: Sweep, root: Path, scheduler: str | None, workers: int | 
         from distributed import as_completed
 
         tty = sys.stderr.isatty() and not quiet
-        client, cluster = _client(scheduler, workers, dashboard=tty)
+        # the dashboard's pages need bokeh (the "dashboard" extra); a remote scheduler serves its own
+        dashboard = tty and (scheduler is not None or importlib.util.find_spec("bokeh") is not None)
+        client, cluster = _client(scheduler, workers, dashboard=dashboard)
         timings["cluster"] = time.perf_counter() - t0
         try:
-            if tty:
+            if dashboard:
                 say(f"sweep: dask dashboard {client.dashboard_link}")
             timings["workers"] = len(client.scheduler_info().get("workers", {}))
             n, w = len(sweep.points), timings["workers"]
