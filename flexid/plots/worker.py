@@ -67,12 +67,17 @@ class PlotProcessDied(PlotError):
 
 
 def default_processes() -> int:
-    """Plot processes by default: one per available core, at most :data:`MAX_PROCESSES`."""
+    """Plot processes by default: one per available core beside the command's own, 1 to :data:`MAX_PROCESSES`.
+
+    The command's process is the critical path and keeps its core; each plot process imports
+    matplotlib itself (a second one on a 2-core machine cost 0.42 s of CPU per command, measured:
+    docs/performance.md).
+    """
     try:
         cores = len(os.sched_getaffinity(0))
     except (AttributeError, OSError):
         cores = os.cpu_count() or 1
-    return max(1, min(MAX_PROCESSES, cores))
+    return max(1, min(MAX_PROCESSES, cores - 1))
 
 
 def configured_processes() -> int | None:
