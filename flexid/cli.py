@@ -371,7 +371,7 @@ def main() -> None:
     except KeyboardInterrupt:  # a signal after the command had ended (or was already ending), or before it began
         code, escaped = 130, True
     # typer exits 130 silently on a Ctrl-C before the command's body; a stop may also escape the body
-    if code == 130 and (escaped or stop.requested):
+    if code == 130 and (escaped or stop.requested or stop.note is not None):
         note = stop.note or (interrupts.AFTER_LAST_COMMIT if stop.began else interrupts.BEFORE_START)
         typer.echo(f"interrupted: {note}", err=True)
     for sig in interrupts.STOP_SIGNALS:  # ignored, not just quiet: teardown would restore the defaults

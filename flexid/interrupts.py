@@ -1,20 +1,13 @@
 """Ctrl-C, SIGTERM and SIGHUP: one handler, one record of the stop, one exception that says what it left.
 
-:data:`STOP` is the command's :class:`StopState`. Its :meth:`~StopState.handler` (installed by
-:meth:`~StopState.install` from the entry point's first line) records the first signal and raises
-:class:`Stopped` wherever the main thread happens to be. Code that catches broadly can lose that
-exception: in 1 of 40 to 60 trials a SIGHUP sent within 0.1 s after ``flexid run`` printed
-"simulate: running" ended in exit 0, the whole run done; the handler had fired while numpy imported
-``numpy.random._generator`` (the initialisation of an extension module), and the exception went no
-further. So the stages also check the record where stopping is safe (:meth:`StopState.check`):
-:func:`flexid.stages.run_stage` before a stage starts, :meth:`flexid.stages.StageContext.output`
-before a stage commits, and the CLI before it reports success. A stop can be delayed by a
-library, never lost.
-
-A :class:`Stopped` carries its :attr:`~Stopped.note`: what the interruption left, as the CLI's one
-``interrupted:`` line says it (the stage closest to the stop writes it; see :func:`noted`).
-:func:`held` keeps the stop signals back for the few statements that must not be split (two
-renames of a commit, a fork and the line that takes the forked processes).
+:data:`STOP`'s :meth:`~StopState.handler` (installed from the entry point's first line) records the
+first signal and raises :class:`Stopped` wherever the main thread is. Code that catches broadly can
+lose that exception (1 in 40-60 SIGHUPs just after "simulate: running" was swallowed while numpy
+initialised an extension module, and the run ended with exit 0), so the stages also check the
+record where stopping is safe (:meth:`StopState.check`: before a stage starts, before it commits,
+before the CLI reports success): a stop can be delayed by a library, never lost. A
+:class:`Stopped` carries its note, what the interruption left, for the CLI's one ``interrupted:``
+line; :func:`held` keeps the signals back for the few statements that must not be split.
 """
 
 from __future__ import annotations
@@ -103,15 +96,11 @@ class StopState:
 
     @property
     def requested(self) -> bool:
-        """Whether a stop was asked for.
+        """Whether a stop was asked for: from then on every error is reported as the stop (exit 130).
 
-        Once it was, every error that surfaces is reported as the stop (exit 130): Python and
-        libraries do not always let the handler's exception through as itself. Python 3.11 wraps
-        what ``__set_name__`` raises in ``RuntimeError`` (the handler firing while pydantic builds
-        a class), and a stop inside the import system has surfaced as ``TypeError: expected a
-        message argument`` with no ``KeyboardInterrupt`` left in the chain (a SIGHUP during
-        ``import scipy``, seen once in CI). The user asked to stop, and whatever broke on the way
-        is a consequence; without a request, an error is an error.
+        Python and libraries do not always let the handler's exception through as itself: 3.11 wraps
+        what ``__set_name__`` raises in ``RuntimeError`` (pydantic building a class), and a SIGHUP
+        during ``import scipy`` once surfaced as ``TypeError: expected a message argument``.
         """
         return self.signal is not None
 

@@ -1,21 +1,18 @@
 """Draw a stage's figures in other processes while the stage writes its other artifacts.
 
-A stage asks :meth:`flexid.stages.StageContext.plots` for a :class:`PlotCalls` of one plot
-module (``flexid.plots.simulate`` …) and calls its functions as if they were local:
-``plots.torque(out.plot("torque.png"), t, tau)``. With a :class:`PlotWorker` behind it the call
-only submits the figure to a :class:`concurrent.futures.ProcessPoolExecutor` of forked processes
-(one per core, at most :data:`MAX_PROCESSES`), whose initializer imports matplotlib and the
-command's figure modules while the stage imports numpy and computes. :meth:`PlotWorker.wait`
-returns when every submitted figure is written and raises :class:`PlotError` (with the drawing
-process's traceback) if one failed; the stage commits its files only after that, so a figure is
-never half written under its real name. :meth:`PlotWorker.abort` kills the processes and waits
-until each is gone (Ctrl-C, SIGTERM, an error in the stage), after which the stage's temporary
-files can be removed safely; a process that finds its parent gone (killed) exits by itself.
+A stage calls ``ctx.plots("simulate").torque(out.plot("torque.png"), t, tau)`` (a :class:`PlotCalls`)
+as if the plot module were local. With a :class:`PlotWorker` behind it the call pickles the
+arguments and submits the figure to a :class:`concurrent.futures.ProcessPoolExecutor` over a fork
+context, whose initializer imports matplotlib and the command's figure modules while the stage
+computes. :meth:`PlotWorker.wait` returns once every figure is written, or raises
+:class:`PlotError` with the drawing process's traceback; the stage commits only after it, so a
+figure is never half written under its real name. :meth:`PlotWorker.abort` kills the processes and
+waits until each is gone before the stage's temporary files are removed; a process that finds its
+parent gone (killed) exits by itself.
 
-Where ``fork`` is unavailable (Windows, macOS' default), inside a daemonic process (dask,
-multiprocessing pools) or with ``FLEXID_PLOT_PROCESS=0`` in the environment, the same calls draw
-in the calling process: the figures are the same, only the overlap is lost.
-``FLEXID_PLOT_PROCESS=N`` (N ≥ 1) sets the number of processes.
+Without ``fork`` (Windows, macOS' default), in a daemonic process (dask, multiprocessing pools) or
+with ``FLEXID_PLOT_PROCESS=0`` the same calls draw in the calling process: the same figures, only
+the overlap is lost. ``FLEXID_PLOT_PROCESS=N`` (N ≥ 1) sets the number of processes.
 """
 
 from __future__ import annotations
@@ -163,7 +160,7 @@ class PlotWorker:
     Parameters
     ----------
     processes : int, optional
-        Plot processes (default :func:`default_processes`: one per core, at most 4).
+        Plot processes (default :func:`default_processes`).
     modules : tuple of str
         Figure modules every process imports before its first figure (``"flexid.plots.tune"``).
     """
@@ -189,12 +186,11 @@ class PlotWorker:
         return [child.pid for child in self._children]
 
     def start(self) -> "PlotWorker":
-        """Fork the plot processes now (once), with the stop signals held back meanwhile.
+        """Fork the plot processes now (once; the executor forks at its first submission, a no-op).
 
-        The executor forks its processes at the first submission: a no-op is submitted here, so they
-        import matplotlib while the command goes on. A stop sent during the start takes effect when
-        it returns, with the worker whole; the executor's threads, started inside, keep the stop
-        signals blocked (:func:`flexid.interrupts.held`).
+        With the stop signals held back (:func:`flexid.interrupts.held`): a stop sent meanwhile takes
+        effect when this returns, with the worker whole, and the executor's threads, started inside,
+        keep them blocked, so they reach the main thread only.
         """
         if self._executor is None:
             import multiprocessing
