@@ -19,6 +19,7 @@ import typer
 from flexid import __version__, interrupts
 from flexid.errors import ConfigError, UpstreamError, UserError
 from flexid.plots.worker import PlotProcessDied
+from flexid.store import catalog
 from flexid.threads import single_threaded_blas
 
 DEFAULT_RUNS_DIR = Path("runs")
@@ -52,8 +53,15 @@ def _runs_dir(value) -> Path:
 
 RunsDirOpt = typer.Option(str(DEFAULT_RUNS_DIR), "--runs-dir", help="folder that holds the run folders", parser=_runs_dir)
 QuietOpt = typer.Option(False, "--quiet", "-q", help="no progress bars or tables; errors are still printed")
+def _wait_seconds(value: float) -> float:
+    """``--wait``: a finite number of seconds from 0 to 86400 (NaN passes every comparison, so it is named)."""
+    if not 0.0 <= value <= 86400.0:  # also False for nan
+        raise typer.BadParameter(f"must be a number of seconds from 0 to 86400 (one day), got {value:g}")
+    return value
+
+
 WaitOpt = typer.Option(
-    0.0, "--wait", min=0.0, max=86400.0,
+    0.0, "--wait", callback=_wait_seconds,
     help="seconds to wait for a run folder another flexid process is working in (0: exit 2 at once, naming it)",
 )
 
@@ -70,8 +78,8 @@ PlotFormatOpt = typer.Option(PlotFormat.png, "--plot-format", help="file format 
                              case_sensitive=False)
 
 
-#: the pipeline's stages in order (flexid.settings.STAGES, not imported here: --help stays light)
-_STAGES = ("simulate", "identify", "tune", "evaluate")
+#: the pipeline's stages in order (the catalog imports nothing: --help stays light)
+_STAGES = catalog.pipeline()
 
 
 @contextmanager
@@ -83,7 +91,7 @@ def _plot_process(stages=_STAGES):
     """
     from flexid.plots.worker import PlotWorker, configured_processes, fork_available
 
-    worker = PlotWorker(configured_processes(), tuple(f"flexid.plots.{s}" for s in stages)) if fork_available() else None
+    worker = PlotWorker(configured_processes(), catalog.plot_modules(stages)) if fork_available() else None
     try:
         yield worker
     except BaseException:
@@ -186,36 +194,8 @@ def _stage_command(stage: str, summary: str):
     return command
 
 
-app.command("simulate")(
-    _stage_command(
-        "simulate",
-        "Simulate the hub-beam-payload by finite differences under the simulate.torque excitation "
-        "(bang_bang, prbs, multisine, chirp), and the optional simulate.validation experiment. Writes "
-        "signals.mcap (topic /signals), validation.mcap, summary.json (natural frequencies, λ²) and plots.",
-    )
-)
-app.command("identify")(
-    _stage_command(
-        "identify",
-        "Fit ARX models of every order in identify.orders by recursive least squares on the "
-        "simulated torque and tip signals, validate them, and pick the best. Writes model.json, fit.mcap, plots.",
-    )
-)
-app.command("tune")(
-    _stage_command(
-        "tune",
-        "Tune a discrete PID (eq. 24, or 2-DOF with tune.controller: pid2dof) by the optimisers in "
-        "tune.optimizers (GA and PSO of the paper, DE) on the identified model and optionally FD beam "
-        "variants, with tune.cost (eq. 25's MSE by default) and tune.constraints. Writes result.json, history.mcap, plots.",
-    )
-)
-app.command("evaluate")(
-    _stage_command(
-        "evaluate",
-        "Test the tuned loops on the ARX model and on the FD beam, with and without the repeating-sequence "
-        "disturbance; step metrics, margins, report.json, report.md, responses.mcap, plots.",
-    )
-)
+for _stage in _STAGES:  # one command per stage of the catalog (flexid/store/catalog.py)
+    app.command(_stage)(_stage_command(_stage, catalog.STAGES[_stage].summary))
 
 
 @app.command("run")
@@ -274,16 +254,19 @@ def runs(runs_dir: Path = RunsDirOpt) -> None:
 
 @app.command("show")
 def show(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt) -> None:
-    """Print one run's summary: stage status (config sections included), model and its modes, controllers, step metrics on the model and the FD beam."""
+    """Print one run's summary: stage status (config sections included), model and its modes, controllers, step metrics on the model and the FD beam. Exit status 3 when a stage is stale or failed (its lines end in [stale])."""
 
     def go():
         from flexid.api import Run
-        from flexid.runs_table import show_text
+        from flexid.runs_table import show as show_run
 
         ctx = _context(config, runs_dir, True)
         if not ctx.run.root.is_dir():
             raise UpstreamError(f"{ctx.run.root}: no run folder", ctx.run.command("run"))
-        typer.echo(show_text(Run(ctx.run, ctx.config)))
+        text, code = show_run(Run(ctx.run, ctx.config))
+        typer.echo(text)
+        if code:  # a stage is stale or failed: its lines end in [stale] / [failed]
+            raise typer.Exit(code)
 
     _guarded(go)
 
@@ -302,9 +285,13 @@ def sweep(
     code = {}
 
     def go():
-        from flexid.sweep import load_sweep, run_sweep
+        try:
+            from flexid.sweep import load_sweep, run_sweep
 
-        code["exit"] = run_sweep(load_sweep(sweep_file), runs_dir, scheduler=scheduler, workers=workers, quiet=quiet,
+            loaded = load_sweep(sweep_file)
+        except KeyboardInterrupt as exc:  # no stage runs in this process: say what the stop left
+            raise interrupts.noted(exc, "while the sweep file was read; no point had started") from None
+        code["exit"] = run_sweep(loaded, runs_dir, scheduler=scheduler, workers=workers, quiet=quiet,
                                  echo=typer.echo).exit_code
 
     _guarded(go)

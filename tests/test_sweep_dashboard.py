@@ -43,5 +43,5 @@ def _sweep_on_a_terminal(tmp_path: Path) -> tuple[int, str]:
 def test_a_sweep_on_a_terminal_prints_the_dashboard_address_only_when_bokeh_serves_it(tmp_path):
     code, err = _sweep_on_a_terminal(tmp_path)
     assert code == 0, err
-    assert "sweep one: 1 point" in err  # the terminal did get the sweep's lines
+    assert "sweep one: on 1 worker" in err  # the terminal did get the sweep's lines
     assert ("dask dashboard http" in err) == (importlib.util.find_spec("bokeh") is not None), err

@@ -17,7 +17,10 @@ from typing import Any, Iterable
 
 import numpy as np
 
+from flexid.control.robust import CONSTRAINTS
 from flexid.ident.arx import MODE_DAMPING_MAX, lightly_damped_modes
+from flexid.optim.base import at_bound
+from flexid.text import table_number
 
 #: Table 1 of the paper: one-step-ahead MSE on the validation half, per model order
 PAPER_TABLE1 = {2: 2.8546e-8, 4: 3.8546e-8, 6: 4.0289e-7, 8: 6.1127e-7}
@@ -39,18 +42,8 @@ def _f(v: Any) -> float:
         return float("nan")
 
 
-def fmt(v: Any, digits: int = 4) -> str:
-    """A number for a table: 4 significant digits, ``inf``/``nan`` spelled out, ``–`` for missing."""
-    if v is None:
-        return "–"
-    x = _f(v)
-    if math.isnan(x):
-        return "nan"
-    if math.isinf(x):
-        return "∞" if x > 0 else "−∞"
-    if x != 0 and (abs(x) < 1e-3 or abs(x) >= 1e5):
-        return f"{x:.{digits - 1}e}"
-    return f"{x:.{digits}g}"
+#: a number for a table (one spelling of missing, nan and ±inf: flexid.text)
+fmt = table_number
 
 
 def metric_cell(entry: dict, key: str) -> str:
@@ -129,26 +122,7 @@ def _identification(model: dict, summary: dict) -> list[str]:
             "validation half it means the higher orders generalise worse, which on noise-free simulated data points "
             "to ill-conditioned (or not converged) higher-order estimates rather than to over-fitting noise."
         )
-    o2 = sweep.get(2)
-    if o2 and len(o2.get("a", [])) >= 2 and len(o2.get("b", [])) >= 2:
-        a1, a2 = (_f(x) for x in o2["a"][:2])
-        b1, b2 = (_f(x) for x in o2["b"][:2])
-        poles = np.roots([1.0, a1, a2])
-        out.append("")
-        out.append(_table(["coefficient", "paper (eq. 16)", "run (order 2)"],
-                          [[k, fmt(PAPER_EQ16[k]), fmt(v)] for k, v in (("a1", a1), ("a2", a2), ("b1", b1), ("b2", b2))]))
-        out.append("")
-        pr = ", ".join(fmt(p.real, 6) if abs(p.imag) < 1e-12 else f"{p.real:.6f}{p.imag:+.6f}j" for p in poles)
-        out.append(
-            f"Eq. 16 has a1 = a2 = −0.5, i.e. poles at z = 1 and z = −0.5: a pole at −0.5 is an oscillation at the "
-            f"Nyquist frequency ({fmt(0.5 / 2e-5)} Hz at 20 µs), which no mode of the beam has. The run's order-2 "
-            f"poles are {pr}: "
-            + ("both near z = 1, the double integrator of the rigid-body rotation (torque → tip position), which is "
-               "what an order-2 ARX fit of this plant must find. " if np.all(np.abs(poles - 1) < 0.1) else
-               "see the pole list in model.json. ")
-            + "The b coefficients scale with the normalisation (u_scale, y_scale of model.json) and the sample time "
-            "(a double integrator's b ∝ Ts²), so their size is not comparable with the paper's unless the data are."
-        )
+    out += _eq16(sweep.get(2))
     freqs = summary.get("natural_frequencies_hz", [])[:3]
     mf = lightly_damped_modes(model.get("modal_frequencies_hz", []), model.get("damping_ratios", []))
     if freqs:
@@ -160,6 +134,32 @@ def _identification(model: dict, summary: dict) -> list[str]:
         )
     out.append("")
     out += _structure_and_modes(model)
+    return out
+
+
+def _eq16(o2: dict | None) -> list[str]:
+    """The run's order-2 model against the paper's eq. 16 (coefficients and poles)."""
+    out: list[str] = []
+    if not (o2 and len(o2.get("a", [])) >= 2 and len(o2.get("b", [])) >= 2):
+        return out
+    a1, a2 = (_f(x) for x in o2["a"][:2])
+    b1, b2 = (_f(x) for x in o2["b"][:2])
+    poles = np.roots([1.0, a1, a2])
+    out.append("")
+    out.append(_table(["coefficient", "paper (eq. 16)", "run (order 2)"],
+                      [[k, fmt(PAPER_EQ16[k]), fmt(v)] for k, v in (("a1", a1), ("a2", a2), ("b1", b1), ("b2", b2))]))
+    out.append("")
+    pr = ", ".join(fmt(p.real, 6) if abs(p.imag) < 1e-12 else f"{p.real:.6f}{p.imag:+.6f}j" for p in poles)
+    out.append(
+        f"Eq. 16 has a1 = a2 = −0.5, i.e. poles at z = 1 and z = −0.5: a pole at −0.5 is an oscillation at the "
+        f"Nyquist frequency ({fmt(0.5 / 2e-5)} Hz at 20 µs), which no mode of the beam has. The run's order-2 "
+        f"poles are {pr}: "
+        + ("both near z = 1, the double integrator of the rigid-body rotation (torque → tip position), which is "
+           "what an order-2 ARX fit of this plant must find. " if np.all(np.abs(poles - 1) < 0.1) else
+           "see the pole list in model.json. ")
+        + "The b coefficients scale with the normalisation (u_scale, y_scale of model.json) and the sample time "
+        "(a double integrator's b ∝ Ts²), so their size is not comparable with the paper's unless the data are."
+    )
     return out
 
 
@@ -195,8 +195,18 @@ def _structure_and_modes(model: dict) -> list[str]:
 
 
 def _controllers(report: dict, result: dict) -> list[str]:
+    """The controllers section: the metrics table, feasibility, the paper's responses, the tuned costs."""
     out = ["## Controllers: Figs. 13 and 15", ""]
-    ctl = report["controllers"]
+    out += _metrics_table(report)
+    out += _feasibility(result)
+    out += _against_the_paper(report["controllers"], result)
+    out += _tuned_costs(report["controllers"], result)
+    out.append("")
+    return out
+
+
+def _metrics_table(report: dict) -> list[str]:
+    out, ctl = [], report["controllers"]
     rows = []
     for opt, c in ctl.items():
         g = c["gains"]
@@ -213,14 +223,18 @@ def _controllers(report: dict, result: dict) -> list[str]:
     out.append(_table(["optimiser", "Kp / Ki / Kd (/ b)", "plant", "stable", "rise (s)", "overshoot (%)", "settling (s)",
                        "ss error", report.get("cost", "cost"), "GM (dB)", "PM (°)"], rows))
     out.append("")
-    out += _feasibility(result)
-    out.append(
+    return out
+
+
+def _against_the_paper(ctl: dict, result: dict) -> list[str]:
+    """Each optimiser's step on the model against the paper's Figs. 13 and 15, and whether the search box binds."""
+    out = [
         "Margins follow python-control's convention: of all crossovers, the gain margin nearest to 1 (0 dB) and the "
         "phase margin smallest in magnitude. Around a double integrator with an integrating PID the loop is "
         "conditionally stable, so a negative gain margin in dB (instability if the gain *drops* that much) is normal; "
         "lightly damped resonances make |L| cross 1 several times, and a negative phase margin at such a crossing "
-        "does not by itself mean instability — the closed-loop poles (the stable column) decide."
-    )
+        "does not by itself mean instability — the closed-loop poles (the stable column) decide.",
+    ]
     out.append("")
     out.append(_table(["paper", "rise (s)", "overshoot (%)"],
                       [["GA (Fig. 13, violet)", 2.5, 13.6], ["GA (Fig. 13, green)", 3.5, 1.0], ["PSO (Fig. 15)", 2.5, 12.0]]))
@@ -234,8 +248,9 @@ def _controllers(report: dict, result: dict) -> list[str]:
         p = ref[0]
         rt, os_ = _f(m["rise_time"]), _f(m["overshoot_percent"])
         g = ctl[opt]["gains"]
-        at_upper = [k for k in ("kp", "ki", "kd") if k in bounds and abs(_f(g[k]) - _f(bounds[k][1])) <= 1e-6 * max(1.0, abs(_f(bounds[k][1])))]
-        at_lower = [k for k in ("kp", "ki", "kd") if k in bounds and abs(_f(g[k]) - _f(bounds[k][0])) <= 1e-6 * max(1.0, abs(_f(bounds[k][0])))]
+        side = {k: at_bound(_f(g[k]), _f(bounds[k][0]), _f(bounds[k][1])) for k in ("kp", "ki", "kd") if k in bounds}
+        at_upper = [k for k, where in side.items() if where == "upper"]
+        at_lower = [k for k, where in side.items() if where == "lower"]
         s = (f"- **{opt.upper()}** on the model: rise {fmt(rt)} s and overshoot {fmt(os_)} % against the paper's "
              f"{p['rise_time']} s and {p['overshoot_percent']} %")
         if math.isfinite(rt) and rt > 0:
@@ -256,6 +271,12 @@ def _controllers(report: dict, result: dict) -> list[str]:
     if "ga" in ctl:
         out.append("- The paper shows two GA responses (13.6 % and 1 % overshoot, Fig. 13) as a trade-off to choose "
                    "from; with one cost, one seed and elitism the GA returns one optimum, reported above.")
+    return out
+
+
+def _tuned_costs(ctl: dict, result: dict) -> list[str]:
+    """How the optimisers' tuned costs compare (with each other and the paper), and what the cost measures."""
+    out = []
     tuned = {o: _f(ctl[o].get("tuned_cost")) for o in ctl}
     if len(tuned) > 1:
         vals = list(tuned.values())
@@ -300,7 +321,6 @@ def _controllers(report: dict, result: dict) -> list[str]:
         out.append(f"- The tuning cost is {what}" + ("; with constraints, the optimisers rank candidates by the rule in "
                    "docs/tuning.md (feasible first, then cost; infeasible by total violation)"
                    if result.get("constraint_limits") else "") + ".")
-    out.append("")
     return out
 
 
@@ -314,7 +334,7 @@ def _feasibility(result: dict) -> list[str]:
     if nd:
         out += [f"The controller has a notch on the measurement at {fmt(nd['frequency_hz'])} Hz (the first identified "
                 f"mode; zeros damped {fmt(nd['zeta_zero'])}, poles {fmt(nd['zeta_pole'])}).", ""]
-    out += ["Constraints on every tuning plant: " + ", ".join(f"{k} {'≥' if k.endswith(('_db', '_deg')) else '≤'} {fmt(v)}"
+    out += ["Constraints on every tuning plant: " + ", ".join(f"{k} {'≥' if CONSTRAINTS.get(k, ('max',))[0] == 'min' else '≤'} {fmt(v)}"
                                                           for k, v in limits.items()) + ".", ""]
     for opt in result:
         e = result[opt]
@@ -395,19 +415,7 @@ def _fd(report: dict) -> list[str]:
         f"at its own {fmt(fd['time_step'])} s ({fd['hold']} FD steps per controller step), {fd['sections']} sections, "
         f"damping ratio {fmt(fd['damping_ratio'])}; first modes {', '.join(fmt(f) for f in fd['natural_frequencies_hz'][:3])} Hz."
     )
-    out.append("")
-    rows = []
-    for opt, c in report["controllers"].items():
-        m = c.get("fd")
-        if not m:
-            continue
-        rows.append([opt.upper(), "yes" if m["stable"] else "**no**", fmt(m["spectral_radius"], 8),
-                     ", ".join(fmt(f) for f in m.get("unstable_modes_hz", [])) or "–",
-                     metric_cell(m, "final_tip_displacement"), fmt(m["reference_m"]), metric_cell(m, "residual_vibration"),
-                     metric_cell(m, "peak_tip_deflection"), fmt(m["effort"]["rms_torque"]) if m["stable"] else "diverges"])
-    out.append(_table(["optimiser", "stable", "spectral radius", "growing poles (Hz, fastest first)", "tip at horizon end (m)",
-                       "reference (m)", "residual vibration (m RMS)", "peak deflection (m)", "RMS torque (N m)"], rows))
-    out.append("")
+    out += ["", _fd_table(report), ""]
     for opt, c in report["controllers"].items():
         m, mm = c.get("fd"), c.get("model")
         if not m:
@@ -447,6 +455,20 @@ def _fd(report: dict) -> list[str]:
         out.append(s)
     out.append("")
     return out
+
+
+def _fd_table(report: dict) -> str:
+    rows = []
+    for opt, c in report["controllers"].items():
+        m = c.get("fd")
+        if not m:
+            continue
+        rows.append([opt.upper(), "yes" if m["stable"] else "**no**", fmt(m["spectral_radius"], 8),
+                     ", ".join(fmt(f) for f in m.get("unstable_modes_hz", [])) or "–",
+                     metric_cell(m, "final_tip_displacement"), fmt(m["reference_m"]), metric_cell(m, "residual_vibration"),
+                     metric_cell(m, "peak_tip_deflection"), fmt(m["effort"]["rms_torque"]) if m["stable"] else "diverges"])
+    return _table(["optimiser", "stable", "spectral radius", "growing poles (Hz, fastest first)", "tip at horizon end (m)",
+                  "reference (m)", "residual vibration (m RMS)", "peak deflection (m)", "RMS torque (N m)"], rows)
 
 
 def _figure_link(alt: str, target: str) -> str:
