@@ -380,7 +380,7 @@ def _hangups_default():
     signal.signal(signal.SIGHUP, signal.SIG_DFL)
 
 
-def test_8_sighup_unwinds_like_sigterm(tmp_path):
+def test_sighup_unwinds_like_sigterm(tmp_path):
     (tmp_path / "hard.yaml").write_text(SMALL)
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     proc = subprocess.Popen([sys.executable, "-m", "flexid", "run", "hard.yaml", "--runs-dir", "out"], cwd=tmp_path,
@@ -481,7 +481,7 @@ flexid.cli.main()
 
 
 @pytest.mark.parametrize("sig", ["SIGHUP", "SIGTERM", "SIGINT"])
-def test_8_a_stop_that_a_library_swallows_still_stops_the_run(tmp_path, sig):
+def test_a_stop_that_a_library_swallows_still_stops_the_run(tmp_path, sig):
     """Measured: 1 in 40-60 SIGHUPs sent just after "simulate: running" was swallowed while numpy
     initialised an extension module, and the run finished with exit 0. The stop is now recorded
     and checked before each commit and each stage: simulate is not committed, nothing after it runs."""
@@ -559,7 +559,7 @@ flexid.cli.main()
     ("identify", ["simulate"], "simulate had been computed and is committed; identify was not committed"),
     ("figures", [], "simulate was not committed"),
 ])
-def test_8_the_interrupted_message_says_what_was_committed(tmp_path, mode, committed, says):
+def test_the_interrupted_message_says_what_was_committed(tmp_path, mode, committed, says):
     """A Ctrl-C at four instants of ``flexid run``/``simulate``: exit 130, one "interrupted:" line
     that says truthfully which stages the command committed, no traceback (a Ctrl-C in the CLI's own
     exit path gave one, and a stop in the middle of a run said nothing of the stage it still
@@ -579,7 +579,7 @@ def test_8_the_interrupted_message_says_what_was_committed(tmp_path, mode, commi
     assert stages == committed  # and no temporary folder is left
 
 
-def test_8_a_command_started_with_hangups_ignored_ignores_them(tmp_path):
+def test_a_command_started_with_hangups_ignored_ignores_them(tmp_path):
     """``nohup flexid run …``: the shell's SIGHUP to the job when the terminal closes must not stop it
     (main() replaced the ignored disposition with its own handler: exit 130 at the first hangup, and
     the plot processes, reset to the default, would have died of it). SIGHUP goes to the whole process
@@ -619,7 +619,7 @@ def _guarded_exit(capsys, body) -> tuple[int, str, str | None]:
     return exit_.value.exit_code, capsys.readouterr().err, stop.note
 
 
-def test_8_a_stop_that_a_library_wraps_in_another_error_is_an_interruption(capsys):
+def test_a_stop_that_a_library_wraps_in_another_error_is_an_interruption(capsys):
     """Measured: 2 of 40 Ctrl-Cs sent to ``flexid simulate`` 0.1-0.75 s after its start ended in exit 1,
     "internal error (a bug in flexid …)" and a traceback: the handler had fired in pydantic's
     ``__set_name__`` while a settings class was created, and Python 3.11 wraps what that raises in
@@ -641,8 +641,8 @@ def test_8_a_stop_that_a_library_wraps_in_another_error_is_an_interruption(capsy
     assert "internal error" not in err and "Traceback" not in err, err
 
 
-def test_8_a_stop_the_import_system_turned_into_an_unrelated_error_is_an_interruption(capsys):
-    """Seen once in CI (test_8_sighup_unwinds_like_sigterm): a SIGHUP while scipy imported its optional
+def test_a_stop_the_import_system_turned_into_an_unrelated_error_is_an_interruption(capsys):
+    """Seen once in CI (test_sighup_unwinds_like_sigterm): a SIGHUP while scipy imported its optional
     ``_distributor_init_local`` surfaced as ``TypeError: expected a message argument`` with no
     KeyboardInterrupt in the chain, and the command said "internal error" and exited 1."""
     def body(stop):
@@ -654,7 +654,7 @@ def test_8_a_stop_the_import_system_turned_into_an_unrelated_error_is_an_interru
     assert "internal error" not in err and "Traceback" not in err, err
 
 
-def test_8_an_unexpected_error_without_a_stop_is_still_an_internal_error(capsys):
+def test_an_unexpected_error_without_a_stop_is_still_an_internal_error(capsys):
     def body(stop):
         raise RuntimeError("a bug") from KeyboardInterrupt()  # a KeyboardInterrupt no signal sent
 
@@ -663,7 +663,7 @@ def test_8_an_unexpected_error_without_a_stop_is_still_an_internal_error(capsys)
     assert "internal error" in err and "RuntimeError: a bug" in err
 
 
-def test_8_a_stop_raised_where_python_can_only_print_it_is_not_printed(monkeypatch, capsys):
+def test_a_stop_raised_where_python_can_only_print_it_is_not_printed(monkeypatch, capsys):
     """The handler can fire in a weakref callback or a ``__del__`` (measured: 1 of 40 Ctrl-Cs to
     ``flexid simulate`` 0.20-0.27 s after its start printed "Exception ignored in: <function
     _get_module_lock.<locals>.cb …>" and a KeyboardInterrupt traceback above the "interrupted:" line);
@@ -713,7 +713,7 @@ main()
 
 
 @pytest.mark.parametrize("stop", ["SIGINT", "SIGTERM", "SIGHUP"])
-def test_8_a_stop_while_the_cli_is_imported_exits_130_with_one_line(tmp_path, stop):
+def test_a_stop_while_the_cli_is_imported_exits_130_with_one_line(tmp_path, stop):
     """The first ~50-90 ms, before cli.main() has installed its handler: Ctrl-C gave Python's traceback
     out of `import typer`, SIGTERM and SIGHUP killed the process without a word."""
     (tmp_path / "hard.yaml").write_text(SMALL)
