@@ -35,10 +35,6 @@ from flexid.store.mcap import (
 PLOT_FORMATS = ("png", "svg", "pdf")
 
 
-#: set once stdout has refused a line (:meth:`StageContext.echo`)
-_STDOUT_GONE: list[bool] = []
-
-
 def _stderr(message: str) -> None:
     if sys.stderr is not None:
         try:
@@ -75,6 +71,8 @@ class Session:
     written: dict = field(default_factory=dict)
     #: stage -> lines to print once it is committed (:meth:`StageContext.echo_committed`)
     after_commit: dict = field(default_factory=dict)
+    #: stdout refused a line (:meth:`StageContext.echo`): the command goes on without its terminal output
+    stdout_gone: bool = False
 
 
 @dataclass(frozen=True)
@@ -117,14 +115,14 @@ class StageContext:
         If stdout cannot take it (a pager that quit, ``> /dev/full``, a closed stdout), that is
         said once on stderr and the stage goes on: the artifacts are the work, not the lines.
         """
-        if self.quiet or _STDOUT_GONE:
+        if self.quiet or self.session.stdout_gone:
             return
         try:
             print(message, file=sys.stdout, flush=True)
         except (OSError, ValueError, AttributeError) as exc:
-            _STDOUT_GONE.append(True)
+            self.session.stdout_gone = True
             try:
-                sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - for the rest of the process
+                sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - for the rest of the process (no second warning)
             except OSError:
                 pass
             why = getattr(exc, "strerror", None) or type(exc).__name__

@@ -41,6 +41,9 @@ SAMPLES_PER_MESSAGE = 1000
 #: the sample spacing of a record's ``/plot`` topic (s): every k-th sample, k = floor(PLOT_STEP / Ts) ≥ 1
 PLOT_STEP = 4e-3
 PLOT_SUFFIX = "/plot"
+#: chunk compression: lz4 writes the paper run's signals 2.4 × faster than zstd (the library's level 3)
+#: for a 1.7 × larger file (6.7 MB instead of 3.9 MB); Foxglove and every MCAP reader read both
+COMPRESSION = CompressionType.LZ4
 
 #: title and unit of the signal fields the stages write, by field name; a stage passes
 #: ``units`` to :func:`write_signals` for fields whose unit depends on the run (e.g. ``/fit``)
@@ -139,7 +142,7 @@ class McapArtifact:
     """
 
     def __init__(self, stream: IO[bytes], *, stage: str, config_text: str, config_sha256: str):
-        self._writer = Writer(stream, compression=CompressionType.ZSTD, chunk_size=4 * 1024 * 1024)
+        self._writer = Writer(stream, compression=COMPRESSION, chunk_size=4 * 1024 * 1024)
         self._writer.start(profile="", library=f"flexid {__version__}")
         self._schemas: dict[str, tuple[int, bytes]] = {}
         self._channels: dict[str, int] = {}
