@@ -49,6 +49,8 @@ def run_stage(ctx: "StageContext", stage: str) -> None:
 
     interrupts.raise_if_requested()
     ctx.session.started[stage] = (time.time(), time.perf_counter())
+    for line in ctx.config.warnings(stage):  # valid settings that are probably not what was meant
+        ctx.warn(line)
     try:
         importlib.import_module(catalog.STAGES[stage].module).run(ctx)
     except KeyboardInterrupt as exc:  # stopped before its output block: name the stage in the message
