@@ -176,8 +176,6 @@ def test_bad_order_values_are_config_errors(tmp_path, orders, needle):
 
 
 def test_too_few_samples_and_constant_input_are_refused(run, tmp_path):
-    import shutil
-
     runs = run["runs"]
     config = tmp_path / "small.yaml"
     config.write_text(SMALL.replace("decimate: 30", "decimate: 1000"))  # 30 samples left
@@ -186,11 +184,11 @@ def test_too_few_samples_and_constant_input_are_refused(run, tmp_path):
 
     flat = tmp_path / "flat.yaml"
     flat.write_text(SMALL.replace("duration: 3.0", "duration: 1.0\n  torque: {amplitude: 0.0}").replace("[2, 8, 10]", "[2]"))
-    assert _cli("simulate", flat, "--runs-dir", tmp_path / "runs").exit_code == 0
-    res = _cli("identify", flat, "--runs-dir", tmp_path / "runs")
-    assert res.exit_code == 2
-    assert "constant" in res.output and "signals.mcap" in res.output and "Traceback" not in res.output
-    shutil.rmtree(tmp_path / "runs")
+    # a constant (zero) input is refused where it is set, before anything is simulated (issue 21: it
+    # used to be found by identify, blamed on signals.mcap)
+    res = _cli("simulate", flat, "--runs-dir", tmp_path / "runs")
+    assert res.exit_code == 2 and "simulate.torque.amplitude: must be non-zero" in res.output
+    assert "Traceback" not in res.output and not (tmp_path / "runs" / "small" / "simulate").exists()
 
 
 def test_a_diverging_model_is_reported_with_null_and_status_not_a_crash():
