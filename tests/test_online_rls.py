@@ -1,0 +1,130 @@
+"""Online RLS (flexid.ident.online) against independent references.
+
+References: batch weighted least squares with weights λ^(N−k) solved here by numpy.linalg.lstsq
+on the weighted rows; a known ARX system (coefficients written here) simulated by a literal loop;
+the steady-state covariance of exponentially weighted least squares, σ²(1 − λ)/(1 + λ)·R⁻¹·… bounded
+through R = E[φφᵀ] measured on the data; the pole-sensitivity formula checked by finite differences.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flexid.ident.online import ArxRegressor, OnlineRls, modes_with_confidence
+
+
+def _arx_data(a_before, b_before, a_after, b_after, n, jump, sigma, seed):
+    """y(t) = −a1 y(t−1) − a2 y(t−2) + b1 u(t−1) + b2 u(t−2) + e(t), coefficients switching at ``jump``."""
+    rng = np.random.default_rng(seed)
+    u = rng.standard_normal(n)
+    e = sigma * rng.standard_normal(n)
+    y = np.zeros(n)
+    phis = np.zeros((n, 4))
+    for t in range(n):
+        a, b = (a_before, b_before) if t < jump else (a_after, b_after)
+        phi = np.array([-(y[t - 1] if t >= 1 else 0.0), -(y[t - 2] if t >= 2 else 0.0),
+                        u[t - 1] if t >= 1 else 0.0, u[t - 2] if t >= 2 else 0.0])
+        phis[t] = phi
+        y[t] = phi @ np.concatenate([a, b]) + e[t]
+    return phis, y
+
+
+def test_online_rls_equals_batch_weighted_least_squares():
+    lam = 0.99
+    phi, y = _arx_data([-1.5, 0.7], [1.0, 0.5], [-1.2, 0.5], [0.8, 0.3], 600, 300, 0.05, seed=1)
+    start = 20
+    est = OnlineRls.from_batch(phi[:start], y[:start], lam)
+    for t in range(start, len(y)):
+        est.update(phi[t], y[t])
+        if t in (start + 5, 299, 450, len(y) - 1):
+            w = np.sqrt(lam ** np.arange(t, -1, -1.0))
+            ref, *_ = np.linalg.lstsq(phi[: t + 1] * w[:, None], y[: t + 1] * w, rcond=None)
+            # two exact solutions of one least-squares problem (cond ~10): rounding ≪ 1e-9
+            np.testing.assert_allclose(est.theta, ref, rtol=0, atol=1e-9 * np.abs(ref).max())
+    assert est.forgot == len(y) - start  # the trace limit (inf) never suspended forgetting
+
+
+def test_online_rls_tracks_a_parameter_jump_within_its_bound():
+    lam, sigma, jump = 0.98, 0.02, 2000
+    before = ([-1.5, 0.7], [1.0, 0.5])
+    after = ([-1.2, 0.5], [0.8, 0.3])
+    phi, y = _arx_data(*before, *after, 4000, jump, sigma, seed=2)
+    est = OnlineRls(np.zeros(4), 1e4 * np.eye(4), lam)
+    errors = []
+    for t in range(len(y)):
+        est.update(phi[t], y[t])
+        errors.append(est.theta - np.array(after[0] + after[1]))
+    errors = np.array(errors)
+    R = phi[jump:].T @ phi[jump:] / (len(y) - jump)
+    # EWLS after n samples of the new system: bias ≈ λⁿ‖Δθ‖ (old rows' weight), noise covariance
+    # ≈ σ²(1 − λ)/(1 + λ) R⁻¹ (memory 1/(1 − λ)); 5 standard deviations and a factor 3 on the bias
+    dtheta = np.linalg.norm(np.subtract(before[0] + before[1], after[0] + after[1]))
+    noise = 5 * np.sqrt(sigma**2 * (1 - lam) / (1 + lam) * np.trace(np.linalg.inv(R)))
+    for n in (200, 500, 1000, 1999):
+        bound = 3 * lam**n * dtheta + noise
+        assert np.linalg.norm(errors[jump + n]) <= bound, (n, np.linalg.norm(errors[jump + n]), bound)
+    # and it did have to move: just after the jump the error is the jump itself
+    assert np.linalg.norm(errors[jump]) > 0.5 * dtheta
+
+
+def test_estimate_and_covariance_stay_bounded_without_excitation():
+    # 60 s at 4 ms of an arm at rest: regressors of sensor-noise size only (1e-6), λ = 0.999
+    lam, n = 0.999, 15000
+    rng = np.random.default_rng(4)
+    theta0 = np.array([-1.5, 0.7, 1.0, 0.5])
+    P0 = 1e-2 * np.eye(4)
+    limit = 1.0
+    limited = OnlineRls(theta0, P0, lam, trace_limit=limit)
+    plain = OnlineRls(theta0, P0, lam)
+    traces = []
+    for _ in range(n):
+        phi = 1e-6 * rng.standard_normal(4)
+        w = 1e-6 * rng.standard_normal()
+        limited.update(phi, w)
+        plain.update(phi, w)
+        traces.append(np.trace(limited.P))
+    assert max(traces) <= limit * (1 + 1e-12)
+    assert np.all(np.linalg.eigvalsh(limited.P) > 0)
+    assert np.linalg.norm(limited.theta - theta0) < 1e-3  # nothing informative arrived, nothing moved
+    # plain exponential forgetting winds up: P grows as λ^−n ≈ e^15
+    assert np.trace(plain.P) > 1e5 * np.trace(P0)
+
+
+def test_regressor_history_builds_the_differenced_arx_regressor():
+    s = ArxRegressor(na=2, nb=2, nk=1, integrators=2)
+    h = s.history()
+    rng = np.random.default_rng(0)
+    y = np.cumsum(np.cumsum(rng.standard_normal(12)))
+    u = rng.standard_normal(12)
+    w_ref = np.diff(np.concatenate([[0.0, 0.0], y]), n=2)  # rest before t = 0
+    for t in range(12):
+        phi = h.phi()
+        want = np.array([-(w_ref[t - 1] if t >= 1 else 0), -(w_ref[t - 2] if t >= 2 else 0),
+                         u[t - 1] if t >= 1 else 0, u[t - 2] if t >= 2 else 0])
+        np.testing.assert_allclose(phi, want, rtol=0, atol=1e-12)
+        w = h.difference(y[t])
+        assert w == pytest.approx(w_ref[t], abs=1e-12)
+        h.push(y[t], w, u[t])
+
+
+def test_mode_confidence_matches_finite_differences():
+    Ts = 0.004
+    f0, zeta = 13.25, 0.01
+    s = complex(-zeta * 2 * np.pi * f0, 2 * np.pi * f0 * np.sqrt(1 - zeta**2))
+    z = np.exp(s * Ts)
+    a = np.real(np.poly([z, z.conjugate(), 0.5]))[1:]
+    P = np.diag([1.0, 2.0, 0.5]) * 1e-8
+    modes = modes_with_confidence(a, P, 1.0, Ts)
+    # the damped frequency |Im s|/2π, as model.json reports modes (flexid.ident.arx.modal_frequencies)
+    assert len(modes) == 1 and modes[0].frequency_hz == pytest.approx(f0 * np.sqrt(1 - zeta**2), rel=1e-9)
+    # finite-difference gradient of the frequency in each coefficient
+    g = []
+    for k in range(3):
+        da = np.zeros(3)
+        da[k] = 1e-7
+        fp = modes_with_confidence(a + da, P, 1.0, Ts)[0].frequency_hz
+        fm = modes_with_confidence(a - da, P, 1.0, Ts)[0].frequency_hz
+        g.append((fp - fm) / 2e-7)
+    g = np.array(g)
+    assert modes[0].std_hz == pytest.approx(np.sqrt(g @ P @ g), rel=1e-5)
