@@ -218,6 +218,15 @@ app.command("evaluate")(
     )
 )
 
+app.command("adapt")(
+    _stage_command(
+        "adapt",
+        "After tune (optional, needs an adapt: section): the beam picks up adapt.payload_change while it makes "
+        "adapt.manoeuvres; the tuned controller fixed vs self-tuning (online RLS, tracked modes, notch/shaper "
+        "re-design, gain schedule or re-tune). Writes report.json, report.md, trace.mcap, plots.",
+    )
+)
+
 
 @app.command("run")
 def run(

@@ -143,3 +143,53 @@ def step_cost_lfilter(a, b, gains, N: float, Ts: float, samples: int, reference:
         v = float(np.mean(e * e))
         out[i] = v if np.isfinite(v) else np.inf
     return out
+
+
+def literal_payload_loop(A0, B0, A1, B1, C, tip_mass, hold, change_sample, gains, N, Ts, notch, shaper,
+                         u_scale, y_scale, r, load, noise, dither):
+    """The adapt scenario with a fixed controller, one FD step at a time, written out.
+
+    Beam: ``x = [q, q − q_prev]`` at Δt (physical state space, A0/B0 before the payload change, A1/B1
+    after); at ``change_sample`` the tip entry of the difference half is scaled by ``m_old/m_new``
+    (``tip_mass = (m_old, m_new)``, a pickup: the lumped momentum of the tip node kept). Each controller
+    sample holds the torque over ``hold`` FD steps. Measurement ``y = (C[1] x + noise)/y_scale``.
+    Shaper: ``ρ_j = Σ_i w_i r_{j−i}`` (r = r_0 before t = 0). Notch (biquad, coefficients
+    ``(g, c1, c2, d1, d2)``): ``y_f[j] = g (y_j + c1 y_{j−1} + c2 y_{j−2}) − d1 y_f[j−1] − d2 y_f[j−2]``.
+    2-DOF PID, gains ``(Kp, Ki, Kd, b)``: ``u = Kp (b ρ − y_f) + I + D`` with ``I ← I + Ki Ts (ρ − y_f)``
+    (after use) and ``D_j = p D_{j−1} − Kd N (y_f[j] − y_f[j−1])``, ``p = 1 − N Ts``.
+    Torque ``τ = u_scale (u + dither + load)``.
+
+    Returns a dict of per-sample arrays: ``y``, ``u``, ``torque``, ``tip_displacement``, ``tip_deflection``.
+    """
+    K = len(r)
+    kp, ki, kd, b = gains
+    g, c1, c2, d1, d2 = notch
+    w = np.asarray(shaper, dtype=float)
+    p = 1.0 - N * Ts
+    n = A0.shape[0] // 2
+    x = np.zeros(A0.shape[0])
+    A, B = A0, B0
+    yp = [0.0, 0.0]
+    yfp = [0.0, 0.0]
+    I = D = 0.0
+    out = {k: np.empty(K) for k in ("y", "u", "torque", "tip_displacement", "tip_deflection")}
+    for j in range(K):
+        if j == change_sample:
+            x = x.copy()
+            x[2 * n - 1] *= tip_mass[0] / tip_mass[1]
+            A, B = A1, B1
+        tip, defl = C[1] @ x, C[2] @ x
+        y = (tip + noise[j]) / y_scale
+        rho = sum(w[i] * (r[j - i] if j - i >= 0 else r[0]) for i in range(w.size))
+        yf = g * (y + c1 * yp[0] + c2 * yp[1]) - d1 * yfp[0] - d2 * yfp[1]
+        D = p * D - kd * N * (yf - yfp[0])
+        u = kp * (b * rho - yf) + I + D
+        I += ki * Ts * (rho - yf)
+        yp = [y, yp[0]]
+        yfp = [yf, yfp[0]]
+        tau = u_scale * (u + dither[j] + load[j])
+        for _ in range(hold):
+            x = A @ x + B * tau
+        out["y"][j], out["u"][j], out["torque"][j] = y, u, tau
+        out["tip_displacement"][j], out["tip_deflection"][j] = tip, defl
+    return out

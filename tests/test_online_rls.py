@@ -42,7 +42,6 @@ def test_online_rls_equals_batch_weighted_least_squares():
             ref, *_ = np.linalg.lstsq(phi[: t + 1] * w[:, None], y[: t + 1] * w, rcond=None)
             # two exact solutions of one least-squares problem (cond ~10): rounding ≪ 1e-9
             np.testing.assert_allclose(est.theta, ref, rtol=0, atol=1e-9 * np.abs(ref).max())
-    assert est.forgot == len(y) - start  # the trace limit (inf) never suspended forgetting
 
 
 def test_online_rls_tracks_a_parameter_jump_within_its_bound():
@@ -69,26 +68,40 @@ def test_online_rls_tracks_a_parameter_jump_within_its_bound():
 
 
 def test_estimate_and_covariance_stay_bounded_without_excitation():
-    # 60 s at 4 ms of an arm at rest: regressors of sensor-noise size only (1e-6), λ = 0.999
-    lam, n = 0.999, 15000
+    # 60 s at 4 ms of an arm at rest: regressors of sensor-noise size only (1e-6), λ = 0.995
+    lam, n = 0.995, 15000
     rng = np.random.default_rng(4)
     theta0 = np.array([-1.5, 0.7, 1.0, 0.5])
     P0 = 1e-2 * np.eye(4)
-    limit = 1.0
-    limited = OnlineRls(theta0, P0, lam, trace_limit=limit)
+    p_max = 1.0
+    regularised = OnlineRls(theta0, P0, lam, max_covariance=p_max)
     plain = OnlineRls(theta0, P0, lam)
-    traces = []
-    for _ in range(n):
+    worst = 0.0
+    for k in range(n):
         phi = 1e-6 * rng.standard_normal(4)
         w = 1e-6 * rng.standard_normal()
-        limited.update(phi, w)
+        regularised.update(phi, w)
         plain.update(phi, w)
-        traces.append(np.trace(limited.P))
-    assert max(traces) <= limit * (1 + 1e-12)
-    assert np.all(np.linalg.eigvalsh(limited.P) > 0)
-    assert np.linalg.norm(limited.theta - theta0) < 1e-3  # nothing informative arrived, nothing moved
-    # plain exponential forgetting winds up: P grows as λ^−n ≈ e^15
-    assert np.trace(plain.P) > 1e5 * np.trace(P0)
+        if k % 100 == 0 or k == n - 1:
+            worst = max(worst, np.linalg.eigvalsh(regularised.P).max())
+    # R_t ≥ λ^t R_0 + (1 − λ^t) I/p_max ≥ I/max(p_max, ‖P0‖): P never above p_max here
+    assert worst <= p_max * (1 + 1e-9)
+    assert np.all(np.linalg.eigvalsh(regularised.P) > 0)
+    assert np.linalg.norm(regularised.theta - theta0) < 1e-3  # nothing informative arrived, nothing moved
+    # plain exponential forgetting winds up: P grows as λ^−n ≈ e^75 (until rounding caps it)
+    assert np.trace(plain.P) > 1e10 * np.trace(P0)
+
+
+def test_regularised_forgetting_still_tracks_in_excited_directions():
+    # with p_max large against the data's information, the jump test's bound holds as for plain forgetting
+    lam, sigma, jump = 0.98, 0.02, 2000
+    phi, y = _arx_data([-1.5, 0.7], [1.0, 0.5], [-1.2, 0.5], [0.8, 0.3], 4000, jump, sigma, seed=2)
+    est = OnlineRls(np.zeros(4), 1e4 * np.eye(4), lam, max_covariance=1e3)
+    for t in range(len(y)):
+        est.update(phi[t], y[t])
+    R = phi[jump:].T @ phi[jump:] / (len(y) - jump)
+    noise = 5 * np.sqrt(sigma**2 * (1 - lam) / (1 + lam) * np.trace(np.linalg.inv(R)))
+    assert np.linalg.norm(est.theta - np.array([-1.2, 0.5, 0.8, 0.3])) <= noise
 
 
 def test_regressor_history_builds_the_differenced_arx_regressor():
@@ -128,3 +141,18 @@ def test_mode_confidence_matches_finite_differences():
         g.append((fp - fm) / 2e-7)
     g = np.array(g)
     assert modes[0].std_hz == pytest.approx(np.sqrt(g @ P @ g), rel=1e-5)
+
+
+def test_butterworth_prefilter_matches_scipy():
+    from scipy.signal import butter, sosfilt
+
+    from flexid.ident.online import SosFilter, butterworth_lowpass
+
+    Ts = 0.004
+    ours = butterworth_lowpass(4, 20.0, Ts)
+    ref = butter(4, 20.0, fs=1 / Ts, output="sos")
+    x = np.random.default_rng(5).standard_normal(500)
+    f = SosFilter(ours)
+    y = np.array([f(v) for v in x])
+    # one filter, two factorisations into sections: the outputs agree to rounding (1e-12 of the peak)
+    np.testing.assert_allclose(y, sosfilt(ref, x), rtol=0, atol=1e-12 * np.abs(y).max())

@@ -1,38 +1,41 @@
-"""Online identification in the loop: recursive least squares, one sample at a time, with forgetting and a
-covariance limit, on the ARX structure identify selected (built-in integrators), and the modes of the
-running model with a confidence from P.
+"""Online identification in the loop: recursive least squares, one sample at a time, with regularised
+exponential forgetting, on the ARX structure identify selected (built-in integrators), and the modes of
+the running model with a confidence from P.
 
 Pure numerical core: numpy only, no file I/O, no config objects.
 
-**The estimator** (eqs. 12–14 of the paper in their standard form, with a forgetting factor)::
+**The estimator**, in information form (R = P⁻¹), with the a-priori residual ``e``::
 
-    e = w(t) − φᵀθ,   K = Pφ/(λ + φᵀPφ),   θ ← θ + K e,   P ← (P − KφᵀP)/λ_t          (R1)
+    e = w(t) − φᵀθ,   R ← λR + (1 − λ)R∞ + φφᵀ,   θ ← θ + R⁻¹φ e                              (R1)
 
 on the structure of ``docs/contract.md`` §4: ``w = Δ^d y`` (``d`` built-in integrators),
 ``φ(t) = [−w(t−1) … −w(t−na'), u(t−nk) … u(t−nk−nb+1)]``, ``θ = [a'1 … a'_na', b_0 … b_{nb−1}]``.
+With ``R∞ = 0`` this is exactly the paper's RLS with forgetting factor λ (eqs. 12–14 in the form
+``K = Pφ/(λ + φᵀPφ)``, ``P ← (P − KφᵀP)/λ``): θ_N minimises ``Σ_k λ^{N−k}(w_k − φ_kᵀθ)²`` plus the
+decaying prior ``λ^N (θ − θ_0)ᵀR_0(θ − θ_0)``.
 
-**Which variant and why: exponential forgetting with a covariance (trace) limit.** Plain exponential
-forgetting (λ_t = λ < 1) divides P by λ every sample; without excitation (the arm at rest, φ ≈ 0)
-nothing reduces it again, so P grows as λ^−t — 15 000 samples at 4 ms and λ = 0.999 give e^15 — and
-the first burst of data afterwards throws θ about (covariance windup). Here the forgetting is
-switched off whenever it would take the trace of P above ``trace_limit``::
-
-    λ_t = λ   if tr(P − KφᵀP)/λ ≤ trace_limit,   else 1                                       (R2)
-
-(Fortescue/Åström-style covariance limiting). Two reasons for this choice over directional or
-regularised (EFRA) forgetting: (i) while the data excite the loop the trace stays below the limit and
-(R1) is *exactly* exponentially weighted least squares, ``θ_N = argmin Σ_k λ^{N−k}(w_k − φ_kᵀθ)²``
-plus the decaying prior, which is what the tracking bound and the test against batch weighted
-least squares rely on; (ii) at rest P is non-increasing once at the limit (λ_t = 1 makes (R1)
-plain RLS, ``P⁺ ≼ P``), so P and θ stay bounded for any length of rest. The price: at the limit,
-forgetting stops in the excited directions too, so tracking resumes only when excitation brings the
-trace down again (one manoeuvre, in the adapt scenario).
+**Which variant and why: regularised (stabilised) forgetting** (Kulhavý & Zarrop 1993; Milek &
+Kraus 1995), with the prior information ``R∞ = I/p_max`` centred on the running estimate. Plain
+exponential forgetting multiplies the information by λ every sample; in directions the data do not
+excite nothing restores it, so P grows as λ^−t (60 s at rest at 4 ms and λ = 0.995: e^75) and the
+first data afterwards throw θ about (covariance windup). Here the information in every direction
+decays towards ``R∞`` instead of 0: ``R_t ≥ (1 − λ^t) R∞``, so ``P_t ≤ p_max I/(1 − λ^t)`` for any
+length of rest, and θ moves only by ``R⁻¹φe`` with bounded R⁻¹. In the directions the data excite
+(information ≫ 1/p_max) it is plain exponential forgetting, which is what tracking needs. Two simpler
+remedies were tried on the adapt scenario and rejected: a limit on tr P (forgetting suspended above
+it) stops forgetting in *all* directions as soon as the unexcited ones reach the limit, and the
+tracked mode then did not move at all after a 40 g pickup (13.25 → 13.14 Hz in 40 s); directional
+forgetting (only along φ) would do as well here but is no longer a weighted least squares at all.
 
 **Confidence of a mode** (:func:`modes_with_confidence`): a pole ``z`` of ``A'(z)`` moves with the
 coefficients as ``∂z/∂a'_k = −z^{n−k}/A''(z)`` (``A''`` the derivative of the monic polynomial
 ``zⁿ + a'_1 z^{n−1} + …``), so with the parameter covariance ``σ² P`` (σ² the running residual
 variance) the frequency ``f = |arg z|/(2πTs)`` has the first-order standard deviation
 ``σ_f = sqrt(σ² gᵀ P_aa g)``, ``g = ∂f/∂a'`` (delta method).
+
+**Prefilter** (:func:`butterworth_lowpass`, :class:`SosFilter`): ``A'(q)(Lw) = B(q)(Lu) + Le`` holds
+for any filter L applied to w and u alike, with the same parameters; a low-pass L weights the fit
+towards the band of the modes, away from Δ²'s noise gain near Nyquist (Ljung 1999, §14.4).
 """
 
 from __future__ import annotations
@@ -42,65 +45,65 @@ from dataclasses import dataclass
 import numpy as np
 
 
-@dataclass
 class OnlineRls:
-    """Recursive least squares with forgetting and a covariance limit, updated one regressor at a time.
+    """Recursive least squares with regularised exponential forgetting (eq. R1), one regressor at a time.
 
     Parameters
     ----------
     theta : ndarray (p,)
         Initial estimate θ(0).
     P : ndarray (p, p)
-        Initial covariance P(0) (symmetric positive definite; the parameter covariance is σ²P).
+        Initial covariance P(0) = R(0)⁻¹ (symmetric positive definite; the parameter covariance is σ²P).
     forgetting_factor : float
         λ in (0, 1]; memory about 1/(1 − λ) samples.
-    trace_limit : float
-        Forgetting is suspended whenever it would take tr P above this (eq. R2); ``inf``: plain
-        exponential forgetting.
+    max_covariance : float
+        p_max: the prior information is ``R∞ = I/p_max``, which bounds P by ``p_max/(1 − λ^t)``;
+        ``inf``: plain exponential forgetting (R∞ = 0).
     noise_variance : float
-        Initial σ² of the equation error (updated with the same forgetting, a priori residuals).
+        Initial σ² of the equation error (a running mean of the normalised a-priori residuals).
     """
 
-    theta: np.ndarray
-    P: np.ndarray
-    forgetting_factor: float = 1.0
-    trace_limit: float = np.inf
-    noise_variance: float = 0.0
-    #: samples seen, and how many of them forgot (λ_t = λ < 1)
-    samples: int = 0
-    forgot: int = 0
-
-    def __post_init__(self) -> None:
-        self.theta = np.array(self.theta, dtype=float)
-        self.P = np.array(self.P, dtype=float)
-        lam = float(self.forgetting_factor)
+    def __init__(self, theta, P, forgetting_factor: float = 1.0, max_covariance: float = np.inf,
+                 noise_variance: float = 0.0):
+        self.theta = np.array(theta, dtype=float)
+        P = np.array(P, dtype=float)
+        lam = float(forgetting_factor)
         if not 0.0 < lam <= 1.0:
             raise ValueError(f"forgetting_factor must be in (0, 1], got {lam!r}")
-        if self.P.shape != (self.theta.size, self.theta.size):
-            raise ValueError(f"P has shape {self.P.shape}, theta {self.theta.shape}")
+        if P.shape != (self.theta.size, self.theta.size):
+            raise ValueError(f"P has shape {P.shape}, theta {self.theta.shape}")
+        if not max_covariance > 0:
+            raise ValueError(f"max_covariance must be > 0, got {max_covariance!r}")
+        self.forgetting_factor = lam
+        self.max_covariance = float(max_covariance)
+        self.noise_variance = float(noise_variance)
+        self.samples = 0
+        R = np.linalg.inv(P)
+        self.R = 0.5 * (R + R.T)  # the information P⁻¹
+        self._prior = (1.0 - lam) / self.max_covariance if np.isfinite(self.max_covariance) else 0.0
+        self._diag = np.diag_indices(self.theta.size)
+
+    @property
+    def P(self) -> np.ndarray:
+        """The current covariance P = R⁻¹ (the parameter covariance is σ²P)."""
+        return np.linalg.inv(self.R)
 
     def update(self, phi: np.ndarray, target: float) -> float:
-        """One step of (R1)–(R2); returns the a-priori residual ``w − φᵀθ``."""
-        P = self.P
-        Pphi = P @ phi
-        quad = float(phi @ Pphi)
-        e = float(target - phi @ self.theta)
+        """One step of (R1); returns the a-priori residual ``w − φᵀθ``."""
         lam = self.forgetting_factor
+        e = float(target - phi @ self.theta)
+        R = self.R
         if lam < 1.0:
-            # tr(P − PφφᵀP/(λ + φᵀPφ))/λ without forming the matrix first
-            if (np.trace(P) - (Pphi @ Pphi) / (lam + quad)) / lam > self.trace_limit:
-                lam = 1.0  # (R2): forgetting suspended for this sample
-            else:
-                self.forgot += 1
-        denom = lam + quad
-        K = Pphi / denom
-        self.theta = self.theta + K * e
-        P = (P - np.outer(K, Pphi)) / lam
-        self.P = 0.5 * (P + P.T)  # keep it symmetric against rounding
-        # residual variance: the normalised innovation e²/(1 + φᵀPφ/λ) averaged with memory
-        # 1/(1 − λ) (a plain running mean while fewer samples than that have been seen)
-        rate = max(1.0 - self.forgetting_factor, 1.0 / (self.samples + 1))
-        self.noise_variance += rate * (e * e * lam / denom - self.noise_variance)
+            R *= lam
+            if self._prior:
+                R[self._diag] += self._prior
+        R += np.outer(phi, phi)
+        g = np.linalg.solve(R, phi)  # = P_t φ, the gain of eq. 13
+        self.theta = self.theta + g * e
+        # residual variance: the normalised innovation e²/(1 + φᵀP_{t−1}φ/λ) = e²(1 − φᵀP_tφ) averaged
+        # with memory 1/(1 − λ) (a plain running mean while fewer samples than that have been seen)
+        rate = max(1.0 - lam, 1.0 / (self.samples + 1))
+        self.noise_variance += rate * (e * e * (1.0 - float(phi @ g)) - self.noise_variance)
         self.samples += 1
         return e
 
@@ -108,8 +111,8 @@ class OnlineRls:
     def from_batch(cls, phi: np.ndarray, target: np.ndarray, forgetting_factor: float, **kw) -> "OnlineRls":
         """Start from the weighted least-squares solution of the rows ``phi`` (no prior): P = (Φᵀ W Φ)⁻¹.
 
-        Continuing with :meth:`update` then gives, after every row, the weighted least squares of all
-        rows so far with weights λ^(N−k) (exactly, up to rounding).
+        Continuing with :meth:`update` (``max_covariance = inf``) then gives, after every row, the weighted
+        least squares of all rows so far with weights λ^(N−k) (exactly, up to rounding).
         """
         phi = np.asarray(phi, dtype=float)
         target = np.asarray(target, dtype=float)
@@ -228,3 +231,46 @@ def modes_with_confidence(a_prime: np.ndarray, P_aa: np.ndarray, noise_variance:
         out.append(TrackedMode(float(f), zeta, float(np.sqrt(max(var, 0.0)))))
     out.sort(key=lambda m: m.frequency_hz)
     return out
+
+
+# --------------------------------------------------------------------------- the data prefilter
+
+
+def butterworth_lowpass(order: int, cutoff_hz: float, sample_time: float) -> np.ndarray:
+    """Digital Butterworth low-pass as second-order sections ``[b0, b1, b2, 1, a1, a2]`` (bilinear, pre-warped).
+
+    The analog prototype's poles ``s_k = ω_c e^{jπ(2k + n − 1)/(2n)}`` (ω_c pre-warped,
+    ``ω_c = (2/Ts) tan(π f_c Ts)``) are mapped pairwise by ``z = (1 + sTs/2)/(1 − sTs/2)``; each section
+    has its zeros at z = −1 and unit gain at DC. ``order`` must be even.
+    """
+    n = int(order)
+    if n < 2 or n % 2:
+        raise ValueError(f"order must be an even number ≥ 2, got {order!r}")
+    if not 0 < cutoff_hz < 0.5 / sample_time:
+        raise ValueError(f"cutoff {cutoff_hz!r} Hz must be in (0, Nyquist = {0.5 / sample_time:g} Hz)")
+    k = 2.0 / sample_time
+    wc = k * np.tan(np.pi * cutoff_hz * sample_time)
+    sos = []
+    for i in range(n // 2):
+        s = wc * np.exp(1j * np.pi * (2 * i + n + 1) / (2 * n))  # upper-half-plane pole of a conjugate pair
+        z = (k + s) / (k - s)
+        a1, a2 = -2.0 * z.real, abs(z) ** 2
+        g = (1.0 + a1 + a2) / 4.0  # DC gain 1 with the double zero at z = −1
+        sos.append([g, 2 * g, g, 1.0, a1, a2])
+    return np.array(sos)
+
+
+class SosFilter:
+    """A cascade of second-order sections run one sample at a time (direct form II transposed)."""
+
+    def __init__(self, sos: np.ndarray):
+        self.sos = [tuple(float(v) for v in row) for row in np.atleast_2d(sos)]
+        self.state = [[0.0, 0.0] for _ in self.sos]
+
+    def __call__(self, x: float) -> float:
+        for (b0, b1, b2, _, a1, a2), st in zip(self.sos, self.state):
+            y = b0 * x + st[0]
+            st[0] = b1 * x - a1 * y + st[1]
+            st[1] = b2 * x - a2 * y
+            x = y
+        return x

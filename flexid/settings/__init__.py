@@ -21,6 +21,7 @@ from flexid.control.cost import COSTS
 from flexid.errors import ConfigError
 from flexid.optim import OPTIMIZERS
 from flexid.plant.excitation import EXCITATIONS
+from flexid.settings.adapt import AdaptConfig
 from flexid.settings.base import Section
 from flexid.settings.evaluate import EvaluateConfig
 from flexid.settings.identify import IdentifyConfig
@@ -49,6 +50,7 @@ class Config(Section):
     identify: IdentifyConfig = Field(default_factory=IdentifyConfig)
     tune: TuneConfig = Field(default_factory=TuneConfig)
     evaluate: EvaluateConfig = Field(default_factory=EvaluateConfig)
+    adapt: typing.Optional[AdaptConfig] = Field(None, description="optional: the payload pickup and the self-tuning loop (flexid adapt)")
 
     @model_validator(mode="after")
     def _validation_experiment(self) -> "Config":

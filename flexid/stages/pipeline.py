@@ -32,6 +32,11 @@ def _staleness(ctx: StageContext, stage: str) -> str | None:
     return why if why is not None else _figures_in_other_format(ctx, stage)
 
 
+def stages_of(config) -> tuple[str, ...]:
+    """The stages ``flexid run`` runs for ``config``: :data:`STAGES`, then ``adapt`` if it has an adapt section."""
+    return STAGES + (("adapt",) if getattr(config, "adapt", None) is not None else ())
+
+
 def plan(ctx: StageContext, force: bool = False) -> list[tuple[str, str | None]]:
     """``(stage, reason)`` per stage as :func:`run` would decide before running anything.
 
@@ -39,7 +44,7 @@ def plan(ctx: StageContext, force: bool = False) -> list[tuple[str, str | None]]
     upstream stage reruns).
     """
     out = []
-    for stage in STAGES:
+    for stage in stages_of(ctx.config):
         out.append((stage, "--force" if force else _staleness(ctx, stage)))
     return out
 
@@ -76,7 +81,7 @@ def run(ctx: StageContext, force: bool = False) -> dict[str, float | None]:
 def _run(ctx: StageContext, force: bool) -> dict[str, float | None]:
     ran: set[str] = set()
     timings: dict[str, float | None] = {}
-    for stage in STAGES:
+    for stage in stages_of(ctx.config):
         upstream_ran = [up for up in UPSTREAM[stage] if up in ran]
         if force:
             why: str | None = "--force"

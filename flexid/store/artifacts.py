@@ -47,6 +47,8 @@ STAGE_FILES: dict[str, dict[str, str]] = {
     "identify": {"model": "model.json", "fit": "fit.mcap"},
     "tune": {"result": "result.json", "history": "history.mcap"},
     "evaluate": {"report": "report.json", "report_md": "report.md", "responses": "responses.mcap"},
+    # optional (a config with an adapt: section): flexid adapt, and flexid run after evaluate
+    "adapt": {"report": "report.json", "report_md": "report.md", "trace": "trace.mcap"},
     # made on request from current identify and tune (`flexid export`), not by `flexid run`
     # (whose stages are flexid.settings.STAGES); manifest and staleness as for a stage
     "export": {"mat": "model.mat", "npz": "model.npz"},
@@ -59,13 +61,14 @@ UPSTREAM: dict[str, tuple[str, ...]] = {
     "tune": ("identify",),
     "evaluate": ("tune", "identify", "simulate"),
     "export": ("tune", "identify"),
+    "adapt": ("tune", "identify", "simulate"),
 }
 
 #: what :func:`stage_status` reports for a stage folder
 STATUSES = ("current", "stale", "missing", "failed", "running")
 
 #: stages that draw random numbers, so the run's seed is part of their parameters
-USES_SEED = {"simulate", "tune"}
+USES_SEED = {"simulate", "tune", "adapt"}
 
 MANIFEST = "manifest.json"
 PLOTS = "plots"

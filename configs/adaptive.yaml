@@ -1,0 +1,150 @@
+# configs/recommended.yaml's beam, model and controller, then (flexid adapt, docs/adaptive.md) the arm picks up a 40 g
+# tip payload after a few manoeuvres: the tuned controller kept fixed against the self-tuning loop (online RLS
+# in the loop, tracked first mode, notch and shaper re-designed there, gains from an offline schedule).
+name: adaptive
+seed: 1                          # one seed drives the excitation, the noise draws, GA and PSO
+
+simulate:
+  beam:                          # the same aluminium laboratory beam as configs/paper.yaml
+    length: 0.9                  # m
+    width: 0.019008              # m
+    thickness: 0.0032004         # m, bending direction
+    youngs_modulus: 71e9         # Pa, aluminium
+    density: 2710                # kg/m^3, aluminium
+  hub_inertia: 5.8598e-4         # kg m^2, the rig's motor hub
+  payload_mass: 0.0              # kg, no payload (as the paper)
+  damping_ratio: 0.01            # 1 % modal damping: a bare aluminium beam in air has ~0.5-2 %;
+                                 # zero damping makes the FD plant's modes ring forever in closed loop
+  sections: 20                   # 20 FD segments: the first three modes of the discretised beam are
+                                 # 13.25, 34.83 and 63.49 Hz (summary.json, this config)
+  time_step: 2.0e-5              # s: λ² ≈ 0.0022, far inside the explicit scheme's 0.25 limit, and
+                                 # a small time-discretisation error (ωΔt ≈ 0.008 at the third mode)
+  duration: 6.0                  # s of estimation experiment: 1 500 samples at 4 ms, 53 per parameter of
+                                 # the largest order below (A' and B of degree 14)
+  torque:                        # estimation input: a PRBS excites every mode up to 100 Hz about equally,
+    kind: prbs                   # where the bang-bang pulse has spectral zeros at k/width and little above 20 Hz
+    amplitude: 0.1               # N m: the rigid body random-walks, the tip moves ~1 m over the 6 s. Validation
+                                 # fit (order 14), seeds 1-4: 99.25, 96.29, 98.67, 95.37 %; at 0.2 N m (twice the
+                                 # signal-to-noise) seeds 1-5 give 99.84, 98.72, 99.50, 98.38, 99.29 %
+    clock: 0.004                 # s: on the 4 ms identification grid; flat within 3 dB to 0.4/clock = 100 Hz,
+                                 # past the third mode (63.5 Hz)
+    start: 0.1                   # s of rest, so the data start at equilibrium
+  output_noise_std: 0.0005       # m: 0.05-0.1 % of the tip swing, a good tip sensor (laser or camera)
+  hub_angle_noise_std: 3.0e-5    # rad: a 16-bit encoder's quantisation (2π/65536/√12); only the hub angle
+                                 # and the tip deflection carry it, not the identified tip displacement
+  validation:                    # a separate experiment from rest, its own noise draw: the paper's manoeuvre,
+    torque: {kind: bang_bang, amplitude: 0.3, start: 0.1, width: 0.275}   # the motion the controller must make
+    duration: 3.0                # s: the 0.65 s manoeuvre and 2.35 s of free vibration
+
+identify:
+  input: torque                  # u: hub torque
+  output: tip_displacement       # y: tip position, the controlled variable of the tune stage
+  decimate: 200                  # 20 µs x 200 = 4 ms: Nyquist 125 Hz is 2x the third mode (63.5 Hz), and
+                                 # 4 ms is a realistic controller rate
+  decimation_filter: causal      # the FIR applied causally to u and y alike (docs/contract.md §4: a zero-phase filter
+                                 # gave a spurious pole beyond -1 with integrators on a steel beam). Here both
+                                 # work: order 14 fits 99.25 % causal, 99.10 % zero-phase; plain subsampling
+                                 # aliases the noise: 82 % (docs/identification.md)
+  normalize: true                # u and y in [-1, 1] as the paper; scales go to model.json
+  validation: experiment         # free run from rest on simulate.validation: the manoeuvre the controller
+                                 # will make, on data the estimation never saw. (split would validate on
+                                 # the PRBS record's second half, a random walk far from rest.)
+  orders: [10, 12, 14]           # degree of A' and B (A has 2 more). Each flexible mode needs 2 poles; the
+                                 # truncated higher modes and the filter need spare ones: order 10 fits 87 %,
+                                 # 12 93 %, 14 99.25 % (16, 18: 99.45, 99.56 %). The sweep stops at 14 (na = 16):
+                                 # the tune stage's fast step cost (δ-form doubling) returns inf for stable
+                                 # loops at na ≥ 18 on this 4 ms model (step_cost_lfilter gives finite costs)
+  delay: 1                       # nk = 1: the PID loop needs a strictly proper plant (no b0)
+  integrators: 2                 # A = (1 - q^-1)^2 A': the rigid body's double integrator is built in, so it
+                                 # can't split into a pole above 1 (plain ARX, orders 10-14: |z| 1.0004-1.0008)
+  forgetting_factor: 1.0         # a time-invariant plant: no forgetting
+  initial_covariance: exact      # RLS from the batch solution of its first rows: least squares on all data.
+                                 # P(0) = 1e6 I moves them by 2.5 / 17 / 45 % at orders 10 / 12 / 14 (cond(Φ)
+                                 # 5.8e3 / 1.2e4 / 2.3e4)
+  select: fit_percent            # the order whose free run fits the validation experiment best: the
+                                 # controller is tuned on the model's simulated response
+
+tune:
+  # The engineering path for control (docs/contract.md: a constrained 2-DOF controller checked on FD
+  # beams that differ from the nominal one). docs/tuning.md gives the measured figures.
+  model_order: best              # the order picked by identify
+  controller: pid2dof            # set-point weight b on P, derivative on the measurement: no kick
+                                 # on the step, and integral action is kept for load rejection
+  filter_coefficient: 10.0       # N, 1/s: derivative filter corner 1.6 Hz, below the first mode
+                                 # (13.3 Hz). N·Ts = 0.04 < 2
+  notch:                         # at the first identified mode (model.json modes), in the feedback
+    enabled: true                # path: without it Ms peaks at that mode on the ζ = 0.002 beams
+    mode: 1                      # (reached through the derivative path) and no search met Ms ≤ 2
+    zeta_zero: 0.05              # with 3 s settling there (docs/tuning.md); zeros damped 0.05 (depth),
+    zeta_pole: 0.5               # poles 0.5 (width: covers the 20 g payload's lower first mode)
+  bounds:                        # normalised units (u_scale 0.177 N m, y_scale 1.06 m); wide enough
+    kp: [0, 8]                   # that no gain of the constrained optimum sits on an edge
+    ki: [0, 8]
+    kd: [0, 3]
+    b: [0, 2]
+  horizon: 8.0                   # s: well past the 3 s settling target, so a loop that has barely
+                                 # moved is not counted as settled (settling is measured around the
+                                 # steady-state value r, never around the last sample)
+  reference: 1.0                 # unit step in normalised output units
+  cost: itae                     # ITAE of the step error …
+  load_disturbance: {amplitude: 0.2, weight: 1.0}   # … + IAE of the tip after a 0.035 N m step load
+  constraints:                   # on every tuning plant
+    overshoot_percent: 5.0
+    settling_time: 3.0           # s, 2 % band (settling_band): the target; the cost makes it shorter
+    peak_torque: 1.0             # N m, physical hub torque of the step response
+    sensitivity_peak: 2.0        # Ms = max |1/(1 + C_fb G)|
+  settling_band: 0.02
+  plants: [model, fd]            # the identified model and the FD beams below (ZOH at 4 ms)
+  variants: {damping_ratio: [0.002, 0.01], payload_mass: [0.0, 0.02]}   # 4 FD beams (product)
+  on_bound: error                # a gain on the box's edge means the box, not the spec, chose it
+  optimizers: [ga, pso, de]
+  ga: {population: 30, generations: 80, crossover_rate: 0.8, mutation_rate: 0.25, elite: 1, selection: tournament,
+       crossover: sbx, mutation: polynomial, survival: plus}
+                                 # Deb's real-coded GA in place of the paper's operators: binary tournament (feasible
+                                 # first, then violation, then cost), simulated binary crossover (eta 15), bounded
+                                 # polynomial mutation (eta 20, rate 1/4 = one gene per child) and (mu + lambda)
+                                 # survival; twice PSO's and DE's generations. The feasible set is a thin sheet at
+                                 # Ms = 2, and its place in these normalised gains scales with y_scale/u_scale, which
+                                 # the random PRBS walk sets (0.37-11 over seeds 1-20): eq. 23's step, a fixed 10 % of
+                                 # the box, missed it on 11 of 20 seeds; these operators on all 20 (docs/tuning.md)
+  pso: {particles: 30, iterations: 40, c1: 2.0, c2: 2.0, inertia: [0.9, 0.4]}
+  de: {population: 30, generations: 40}
+
+evaluate:
+  # Fig. 14's repeating sequence: a sawtooth from 0 to 2 every 2 s (the Simulink default), here
+  # scaled by gain 0.1: up to 0.1996 normalised units (the last sample before each reset), i.e.
+  # 0.035 N m of hub torque at this config's u_scale 0.1766 N m (report.json disturbance.peak_torque),
+  # 12 % of the 0.3 N m manoeuvre - a realistic load or friction disturbance. The loops tuned here
+  # (ITAE + load IAE) deviate 0.026-0.031 units (27-33 mm of tip on the FD beam) at peak. The loop
+  # is linear: gain 1 (0.35 N m) scales that ten-fold. The disturbance is in normalised units, so
+  # its N m follow u_scale, i.e. the estimation excitation (simulate.torque).
+  disturbance: {kind: repeating_sequence, times: [0.0, 2.0], values: [0.0, 2.0], start: 0.0, gain: 0.1}
+  plants: [model, fd]            # both: a controller tuned on the model must also work on the beam
+  settling_band: 0.02            # MATLAB stepinfo's 2 %
+  rise_limits: [0.1, 0.9]        # MATLAB stepinfo's 10-90 %
+  variants: {damping_ratio: [0.002, 0.01], payload_mass: [0.0, 0.02]}   # robustness table: the tuning variants
+
+adapt:
+  payload_change: {time: 14.0, mass: 0.04}   # 40 g picked up at rest at 14 s, during the 3rd move's dwell: the
+                                 # first mode falls 13.25 -> 10.60 Hz (0.80 of the notch's design)
+  manoeuvres: 12                 # 0 -> 1 -> 0 ... normalised (1.06 m of tip), 5 s each: 3 before the pickup, 9 after
+  manoeuvre_duration: 5.0        # s: the 3 s settling target plus 2 s of dwell
+  forgetting_factor: 0.995       # RLS memory 1/(1 - 0.995) = 200 samples = 0.8 s at 4 ms: the tracked mode is within
+                                 # 2 % of 10.60 Hz in the second move after the pickup (0.998: 2.2 %, 0.999: no)
+  initial_covariance: 1.0e+6     # P(0) around model.json's parameters (the data's information per manoeuvre is ~1e-6)
+  max_covariance: 1.0e+9         # regularised forgetting: P <= 1e9/(1 - 0.995^t) at rest (no windup); 1e6 tracked too slowly
+  update: schedule               # gains interpolated from the offline schedule by the tracked frequency
+  schedule_payloads: [0.0, 0.02, 0.04, 0.08]   # kg: DE on the FD beams at each (tune's spec); 0 g is tune's controller
+  mode_every: 25                 # samples (0.1 s) between mode checks of the running model
+  confidence: 0.02               # accept a tracked mode when its std (delta method on P) is <= 2 % of it
+  shift_threshold: 0.03          # re-design when the accepted first mode is > 3 % from the active design
+  min_interval: 1.0              # s between updates
+  prefilter: {enabled: true, order: 4, cutoff_hz: 15.0}   # Butterworth on Δ²y and u alike: without it the sensor
+                                 # noise's Δ² (gain 16 at Nyquist) biases the 40 g mode to 11.0-11.2 Hz (docs/adaptive.md)
+  dither: 0.02                   # ±0.02 normalised (3.5 mN m) PRBS on the torque: keeps the RLS informed between moves
+  sensor_noise_std: null         # m at 4 ms: simulate.output_noise_std / √200 = 35 µm (the 0.5 mm FD-rate noise averaged
+                                 # over one controller period)
+  load: {amplitude: 0.0, start: 0.0}
+  shaper: true                   # ZVD on the reference at the first mode (fixed: 13.25 Hz; adaptive: the tracked one)
+  residual_after: 1.0            # s after each move's start: the residual vibration window (RMS tip deflection)
+  rest_duration: 60.0            # s of the no-excitation check (arm at rest, sensor noise only)

@@ -1,0 +1,378 @@
+"""``flexid adapt``: the beam picks up a payload while it runs; the fixed controller and the self-tuning one
+on the same scenario and noise draw (docs/adaptive.md).
+
+Reads ``simulate/summary.json``, ``identify/model.json`` and ``tune/result.json``; writes
+``adapt/report.json``, ``adapt/report.md``, ``adapt/trace.mcap`` (topic ``/adapt`` per sample of the
+adaptive run, ``/adapt/fixed`` of the fixed one, ``/adapt/tracked`` and ``/adapt/updates`` events) and
+figures. Optional: runs only for a config with an ``adapt:`` section.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from flexid.control.adaptive import (
+    Adaptation,
+    ControllerDesign,
+    GainSchedule,
+    Scenario,
+    active_design_at,
+    loop_metrics,
+    manoeuvre_metrics,
+    manoeuvre_reference,
+    run_scenario,
+    time_to_adapt,
+)
+from flexid.control.robust import fd_plant, frequency_grid
+from flexid.control.tuning import BeamSource, fd_hold, tune_controller
+from flexid.errors import ConfigError
+from flexid.ident.arx import ArxModel
+from flexid.ident.online import ArxRegressor, butterworth_lowpass
+from flexid.plant.beam import build_fd_model
+from flexid.plant.payload import PayloadChange, schedule
+from flexid.stages import StageContext
+from flexid.stages.adapt_report import must_show, render_markdown
+
+STAGE = "adapt"
+#: spawn key (under the run seed) of the scenario's sensor noise and dither, apart from every other stream
+NOISE_STREAM = 25
+
+
+@dataclass
+class Setup:
+    """Everything the runs share: the beam, scales, the model's structure and the initial controller."""
+
+    beam_source: BeamSource
+    hold: int
+    Ts: float
+    u_scale: float
+    y_scale: float
+    structure: ArxRegressor
+    theta0: np.ndarray
+    design0: ControllerDesign
+    targets: np.ndarray
+    starts: np.ndarray
+    scenario: Scenario
+
+
+def run(ctx: StageContext) -> None:
+    cfg = ctx.config.adapt
+    if cfg is None:
+        raise ConfigError(f"{ctx.run.config_path}: adapt: this config has no adapt section; add one "
+                          f"(see configs/adaptive.yaml) to run flexid adapt")
+    for up in ("simulate", "identify", "tune"):
+        ctx.require_current(up)
+    model, result, summary = (ctx.read_json("identify", "model"), ctx.read_json("tune", "result"),
+                              ctx.read_json("simulate", "summary"))
+    with ctx.parsing("identify", "model"):
+        setup = _setup(ctx, model, result, summary)
+    sched, table = _gain_schedule(ctx, setup, model, result)
+    adaptation = _adaptation(ctx, setup, sched)
+    t0 = time.perf_counter()
+    fixed = run_scenario(setup.scenario, setup.design0)
+    t1 = time.perf_counter()
+    adaptive = run_scenario(setup.scenario, setup.design0, adaptation)
+    t2 = time.perf_counter()
+    rest = _rest_check(ctx, setup, adaptation)
+    report = _report(ctx, setup, fixed, adaptive, rest, table, (t1 - t0, t2 - t1))
+    inputs = [ctx.run.path(s, k) for s, k in (("simulate", "summary"), ("identify", "model"), ("tune", "result"))]
+    with ctx.output(STAGE, inputs) as out:
+        plots = ctx.plots(STAGE)
+        _figures(out, plots, report, fixed, adaptive, setup)
+        _trace(ctx, out, setup, fixed, adaptive)
+        out.write_json("report", report)
+        out.write_text("report_md", render_markdown(report))
+    ms = report["must_show"]
+    ctx.echo(f"adapt: {len(adaptive.updates)} update(s); residual after the change {ms['residual_ratio_text']}; "
+             f"tracked first mode {ms['tracked_mode_text']}; time to adapt {report['time_to_adapt_manoeuvres']} move(s)")
+
+
+def _setup(ctx: StageContext, model: dict, result: dict, summary: dict) -> Setup:
+    cfg, tcfg = ctx.config.adapt, ctx.config.tune
+    src = BeamSource.from_summary(summary)
+    Ts = float(model["sample_time"])
+    hold = fd_hold(Ts, src.time_step)
+    norm = model["normalization"]
+    u_scale, y_scale = float(norm["u_scale"]), float(norm["y_scale"])
+    st = model["structure"]
+    structure = ArxRegressor(int(st["a_prime_degree"]), int(st["b_degree"]), int(st["delay"]), int(st["integrators"]))
+    arx = ArxModel(np.asarray(model["a"], float), np.asarray(model["b"], float), Ts, structure.nk, structure.integrators)
+    theta0 = np.concatenate([arx.a_prime, arx.b])
+    best = result.get("best_optimizer")
+    if best is None or result.get("controller") != "pid2dof":
+        raise ConfigError(f"{ctx.run.config_path}: adapt needs tune.controller: pid2dof with a stable tuned controller "
+                          f"(tune/result.json has controller {result.get('controller')!r}, best {best!r})")
+    g = result[best]
+    first = min(model["modes"], key=lambda m: m["frequency_hz"])
+    notch = result.get("notch")
+    design0 = ControllerDesign(
+        (float(g["kp"]), float(g["ki"]), float(g["kd"]), float(g["b"])), float(result["filter_coefficient"]), Ts,
+        None if notch is None else float(notch["frequency_hz"]),
+        (0.05, 0.5) if notch is None else (float(notch["zeta_zero"]), float(notch["zeta_pole"])),
+        float(first["frequency_hz"]) if cfg.shaper else None, float(first["damping_ratio"]))
+    if design0.notch_hz is None and design0.shaper_hz is None:
+        raise ConfigError(f"{ctx.run.config_path}: adapt: with neither tune.notch nor adapt.shaper there is no "
+                          f"mode-dependent element to re-design; enable one")
+    targets = (np.array([tcfg.reference if k % 2 == 0 else 0.0 for k in range(cfg.manoeuvres)])
+               if isinstance(cfg.manoeuvres, int) else np.asarray(cfg.manoeuvres, float))
+    r, starts = manoeuvre_reference(targets, cfg.manoeuvre_duration, Ts)
+    K = r.size
+    props = dataclasses.replace(src.props)
+    beam = schedule(props, src.sections, src.time_step, src.damping_ratio, hold,
+                    [PayloadChange(cfg.payload_change.time, cfg.payload_change.mass)])
+    rng = np.random.default_rng(np.random.SeedSequence(ctx.config.seed, spawn_key=(NOISE_STREAM,)))
+    sigma = (cfg.sensor_noise_std if cfg.sensor_noise_std is not None
+             else ctx.config.simulate.output_noise_std / np.sqrt(hold))
+    noise = sigma * rng.standard_normal(K)
+    dither = cfg.dither * np.sign(rng.standard_normal(K)) if cfg.dither > 0 else None
+    t = np.arange(K) * Ts
+    load = np.where(t >= cfg.load.start, cfg.load.amplitude, 0.0)
+    sc = Scenario(r, load, noise, beam, u_scale, y_scale, dither)
+    return Setup(src, hold, Ts, u_scale, y_scale, structure, theta0, design0, targets, starts, sc)
+
+
+def _first_mode_hz(src: BeamSource, payload: float) -> float:
+    props = dataclasses.replace(src.props, payload_mass=float(payload))
+    return float(build_fd_model(props, src.sections, src.time_step, src.damping_ratio).natural_frequencies_hz[0])
+
+
+def _gain_schedule(ctx: StageContext, setup: Setup, model: dict, result: dict) -> tuple[GainSchedule, list[dict]]:
+    """Gains tuned offline on the FD beams at each ``adapt.schedule_payloads`` (tune's spec, DE), by first mode."""
+    cfg, tcfg = ctx.config.adapt, ctx.config.tune
+    src, d0 = setup.beam_source, setup.design0
+    rows = []
+    for m in cfg.schedule_payloads:
+        f = _first_mode_hz(src, m)
+        if m == src.props.payload_mass:
+            rows.append({"payload_mass": m, "first_mode_hz": f, "gains": list(d0.gains), "source": "tune/result.json",
+                         "feasible": True})
+            continue
+        sub = tcfg.model_copy(update={
+            "plants": ["fd"], "optimizers": ["de"], "on_bound": "warn",
+            "variants": tcfg.variants.model_copy(update={"payload_mass": [m]}),
+            "notch": tcfg.notch.model_copy(update={"enabled": d0.notch_hz is not None, "mode": 1}),
+        })
+        plant = {"a": np.asarray(model["a"], float), "b": np.asarray(model["b"], float), "nk": setup.structure.nk,
+                 "order": model["order"], "sample_time": setup.Ts, "modes": [{"frequency_hz": f}]}
+        with ctx.progress(sub.de.generation_count, f"gain schedule {m * 1000:g} g") as bar:
+            outcome = tune_controller(plant, sub, ctx.config.seed, normalization=model["normalization"], beam=src,
+                                      progress=lambda total, label: _Quiet(bar))
+        de = outcome.result["de"]
+        rows.append({"payload_mass": m, "first_mode_hz": f, "gains": [de["kp"], de["ki"], de["kd"], de["b"]],
+                     "source": "DE on FD beams at this payload", "feasible": bool(de.get("feasible", True)),
+                     "binding": de.get("binding", [])})
+    rows.sort(key=lambda r: r["first_mode_hz"])
+    sched = GainSchedule(np.array([r["first_mode_hz"] for r in rows]), np.array([r["gains"] for r in rows], float),
+                         np.array([r["payload_mass"] for r in rows]))
+    return sched, rows
+
+
+class _Quiet:
+    """A progress context that forwards updates to the stage's bar."""
+
+    def __init__(self, bar):
+        self.bar = bar
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def update(self, n: int) -> None:
+        if self.bar is not None:
+            self.bar.update(n)
+
+
+def _adaptation(ctx: StageContext, setup: Setup, sched: GainSchedule) -> Adaptation:
+    cfg = ctx.config.adapt
+    limit = cfg.ms_limit or ctx.config.tune.constraints.sensitivity_peak or 2.0
+    pre = butterworth_lowpass(cfg.prefilter.order, cfg.prefilter.cutoff_hz, setup.Ts) if cfg.prefilter.enabled else None
+    p = setup.theta0.size
+    return Adaptation(
+        setup.structure, setup.theta0, cfg.initial_covariance * np.eye(p), cfg.forgetting_factor,
+        cfg.max_covariance if cfg.max_covariance is not None else np.inf, cfg.mode_every, cfg.confidence,
+        cfg.shift_threshold, float(limit), sched, min_interval=int(round(cfg.min_interval / setup.Ts)),
+        prefilter=pre, update=cfg.update, retune=_retuner(ctx, setup) if cfg.update != "schedule" else None)
+
+
+def _retuner(ctx: StageContext, setup: Setup):
+    """``retune(theta, f, design) → gains or None``: DE on the running model with tune's cost and constraints."""
+    from flexid.control.robust import RobustCost, model_plant
+    from flexid.ident.arx import expand_integrators
+    from flexid.optim import OPTIMIZERS
+
+    cfg, tcfg = ctx.config.adapt, ctx.config.tune
+    names = ("kp", "ki", "kd", "b")
+    lo = np.array([getattr(tcfg.bounds, g)[0] for g in names])
+    hi = np.array([getattr(tcfg.bounds, g)[1] for g in names])
+    settings = tcfg.de.model_copy(update={"population": cfg.retune.population, "generations": cfg.retune.generations})
+    s = setup.structure
+
+    def retune(theta, f, design):
+        a = expand_integrators(theta[: s.na], s.integrators)
+        plant = model_plant(a, theta[s.na:], s.nk, setup.Ts, setup.u_scale)
+        cand = design.retuned(f, design.gains)
+        ld = tcfg.load_disturbance
+        cost = RobustCost([plant], cand.structure, int(round(tcfg.horizon / setup.Ts)), tcfg.reference, tcfg.cost,
+                          load_amplitude=ld.amplitude, load_weight=ld.weight, constraints=tcfg.constraints.limits(),
+                          settling_band=tcfg.settling_band)
+        rng = np.random.default_rng(np.random.SeedSequence(ctx.config.seed, spawn_key=(NOISE_STREAM, 1)))
+        res = OPTIMIZERS["de"].run(cost, lo, hi, settings, rng)
+        return res.x if bool(cost.evaluate(res.x[None, :]).feasible[0]) else None
+
+    return retune
+
+
+def _rest_check(ctx: StageContext, setup: Setup, adaptation: Adaptation) -> dict:
+    """The adaptive loop with the arm at rest (r = 0, no load, no dither, sensor noise only) for ``rest_duration``."""
+    cfg = ctx.config.adapt
+    K = int(round(cfg.rest_duration / setup.Ts))
+    if K < 2:
+        return {"duration": cfg.rest_duration, "skipped": True}
+    beam = schedule(setup.beam_source.props, setup.beam_source.sections, setup.beam_source.time_step,
+        setup.beam_source.damping_ratio, setup.hold, [])
+    noise = np.resize(setup.scenario.noise, K)
+    sc = Scenario(np.zeros(K), np.zeros(K), noise, beam, setup.u_scale, setup.y_scale, None)
+    rec = run_scenario(sc, setup.design0, adaptation)
+    dtheta = np.linalg.norm(rec.theta - setup.theta0[None, :], axis=1) / np.linalg.norm(setup.theta0)
+    freqs = [m["frequency_hz"] for m in rec.tracked if m["frequency_hz"] is not None]
+    p_max = adaptation.max_covariance
+    return {
+        "duration": K * setup.Ts, "max_trace_P": float(np.max(rec.trace_P)), "initial_trace_P": float(np.trace(adaptation.P0)),
+        "trace_bound": float(p_max * setup.theta0.size / (1 - adaptation.forgetting_factor ** adaptation.mode_every))
+        if np.isfinite(p_max) else None,
+        "max_relative_parameter_change": float(np.max(dtheta)),
+        "tracked_first_mode_hz": {"min": float(min(freqs)) if freqs else None, "max": float(max(freqs)) if freqs else None},
+        "updates": len(rec.updates),
+        "bounded": bool(np.all(np.isfinite(rec.trace_P)) and np.isfinite(dtheta).all()),
+    }
+
+
+def _true_plant(setup: Setup, payload: float):
+    """The FD beam at ``payload`` as the controller sees it, with its frequency response on a grid."""
+    src = setup.beam_source
+    plant = fd_plant(src.state_space(src.damping_ratio, payload), setup.hold, setup.u_scale, setup.y_scale,
+                     damping_ratio=src.damping_ratio, payload_mass=payload)
+    w = frequency_grid([plant], setup.Ts)
+    return plant, w, plant.frequency_response(np.exp(1j * w * setup.Ts))
+
+
+def _true_checks(setup: Setup, designs_at: list[tuple[float, ControllerDesign]]) -> list[tuple[bool, float]]:
+    cache: dict[float, tuple] = {}
+    out = []
+    for m, d in designs_at:
+        if m not in cache:
+            cache[m] = _true_plant(setup, m)
+        plant, w, resp = cache[m]
+        out.append(loop_metrics(plant.A, plant.B, plant.C, resp, w, d))
+    return out
+
+
+def _per_move(setup: Setup, rec, cfg, band: float, initial: ControllerDesign) -> list[dict]:
+    moves = manoeuvre_metrics(rec, setup.starts, setup.targets, setup.y_scale, cfg.residual_after, band)
+    designs = [(float(rec.payload_mass[min(s, rec.t.size - 1)]), active_design_at(rec, initial, int(s)))
+               for s in setup.starts]
+    for mv, (m, d), (ok, ms) in zip(moves, designs, _true_checks(setup, designs)):
+        mv["controller"] = d.as_dict()
+        mv["payload_mass"] = m
+        mv["stable_on_true_plant"] = ok
+        mv["ms_true_plant"] = ms
+    return moves
+
+
+def _report(ctx: StageContext, setup: Setup, fixed, adaptive, rest: dict, table: list[dict], walls) -> dict:
+    cfg = ctx.config.adapt
+    band = ctx.config.tune.settling_band
+    fixed_moves = _per_move(setup, fixed, cfg, band, setup.design0)
+    adaptive_moves = _per_move(setup, adaptive, cfg, band, setup.design0)
+    src = setup.beam_source
+    m_after = cfg.payload_change.mass
+    updates = []
+    for u, (ok, ms) in zip(adaptive.updates, _true_checks(setup, [(float(adaptive.payload_mass[u["sample"]]), u["design"])
+                                                                   for u in adaptive.updates])):
+        updates.append({"t": u["t"], **u["design"].as_dict(), "ms_true_plant": ms, "stable_on_true_plant": ok,
+                        "ms_running_model": u["ms_model"], "kind": u["kind"]})
+    change_sample = setup.scenario.beam.change_samples()[0]
+    first_after = int(np.searchsorted(setup.starts, change_sample, side="left"))
+    before = [m["residual_tip_deflection"] for m in adaptive_moves[1:first_after]] or \
+        [m["residual_tip_deflection"] for m in adaptive_moves[:first_after]]
+    level = float(np.median(before)) if before else float("nan")
+    tta = time_to_adapt([m["residual_tip_deflection"] for m in adaptive_moves], first_after, level)
+    report = {
+        "scenario": {"manoeuvres": len(setup.targets), "manoeuvre_duration": cfg.manoeuvre_duration,
+                     "targets": setup.targets.tolist(), "payload_change": {"time": change_sample * setup.Ts,
+                                                                           "mass": m_after},
+                     "first_manoeuvre_after_change": first_after, "sample_time": setup.Ts,
+                     "sensor_noise_std": float(np.std(setup.scenario.noise)) if setup.scenario.noise.size else 0.0,
+                     "dither": cfg.dither, "load": cfg.load.model_dump(), "seed": ctx.config.seed},
+        "true_first_mode_hz": {"before": _first_mode_hz(src, src.props.payload_mass), "after": _first_mode_hz(src, m_after)},
+        "fixed": {"manoeuvres": fixed_moves, "controller": setup.design0.as_dict(),
+                  "stable_on_true_plant": all(m["stable_on_true_plant"] for m in fixed_moves)},
+        "adaptive": {"manoeuvres": adaptive_moves,
+                     "stable_on_true_plant": all(m["stable_on_true_plant"] for m in adaptive_moves)
+                     and all(u["stable_on_true_plant"] for u in updates),
+                     "tracked_modes": [{"t": m["t"], "frequency_hz": m["frequency_hz"], "std_hz": m["std_hz"],
+                                        "accepted": m["accepted"]} for m in adaptive.tracked],
+                     "updates": updates, "rejected": adaptive.rejected, "rest_check": rest,
+                     "forgetting_factor": cfg.forgetting_factor, "update": cfg.update},
+        "gain_schedule": table,
+        "residual_before_change": level,
+        "time_to_adapt_manoeuvres": tta,
+        "wall_time_s": {"fixed": walls[0], "adaptive": walls[1], "ratio": walls[1] / walls[0] if walls[0] > 0 else None},
+        "units": {"residual_tip_deflection": "m (RMS elastic tip deflection from adapt.residual_after s after the move's start)",
+                  "overshoot_percent": "% of the move", "settling_time": "s after the move's start (2 % band)",
+                  "peak_torque": "N m", "frequency_hz": "Hz", "t": "s", "kp, ki, kd, b": "normalised (tune.bounds)"},
+    }
+    report["must_show"] = must_show(report, ctx.config.tune.constraints)
+    return report
+
+
+def _figures(out, plots, report: dict, fixed, adaptive, setup: Setup) -> None:
+    tracked = [(m["t"], m["frequency_hz"], m["accepted"]) for m in report["adaptive"]["tracked_modes"]
+               if m["frequency_hz"] is not None]
+    change_t = report["scenario"]["payload_change"]["time"]
+    plots.tracked_mode(out.plot("tracked_mode.png"), tracked, report["true_first_mode_hz"], change_t,
+                       [u["t"] for u in report["adaptive"]["updates"]])
+    plots.residual_per_manoeuvre(out.plot("residual_per_manoeuvre.png"),
+                                 [m["residual_tip_deflection"] for m in report["fixed"]["manoeuvres"]],
+                                 [m["residual_tip_deflection"] for m in report["adaptive"]["manoeuvres"]],
+                                 report["scenario"]["first_manoeuvre_after_change"])
+    k0 = report["scenario"]["first_manoeuvre_after_change"]
+    picks = [i for i in (k0 - 2, k0, k0 + 2, len(setup.starts) - 2) if 0 <= i < len(setup.starts)]
+    per = int(setup.starts[1] - setup.starts[0]) if len(setup.starts) > 1 else fixed.t.size
+    curves = {}
+    for name, rec in (("fixed", fixed), ("adaptive", adaptive)):
+        curves[name] = [(i, rec.t[: per], rec.tip_deflection[setup.starts[i]: setup.starts[i] + per]) for i in picks]
+    plots.manoeuvres_overlaid(out.plot("manoeuvres.png"), curves, k0)
+
+
+def _trace(ctx: StageContext, out, setup: Setup, fixed, adaptive) -> None:
+    from flexid.store.mcap import write_signals
+
+    units = {"r": "normalised output", "u": "normalised control", "y": "normalised output (measured)",
+             "tip_deflection": "m", "payload_mass": "kg", "torque": "N m", "tip_displacement": "m",
+             "shaped_reference": "normalised output"}
+    with open(out.artifact("trace"), "wb") as f:
+        m = ctx.mcap(f, STAGE)
+        for topic, name, rec in (("/adapt", "AdaptSample", adaptive), ("/adapt/fixed", "AdaptSample", fixed)):
+            write_signals(m, topic, name, {
+                "t": rec.t, "r": rec.reference, "u": rec.u, "y": rec.y, "tip_deflection": rec.tip_deflection,
+                "payload_mass": rec.payload_mass, "shaped_reference": rec.shaped_reference, "torque": rec.torque,
+                "tip_displacement": rec.tip_displacement}, setup.Ts, units=units,
+                doc="closed-loop sample of the adapt scenario")
+        from flexid.store.mcap import sample_model
+
+        track = sample_model("TrackedMode", ["t", "frequency_hz", "std_hz", "accepted", "trace_P", "theta"])
+        m.write_messages("/adapt/tracked", track, (
+            (int(round(e["t"] * 1e9)), {**e, "trace_P": tp, "theta": th.tolist()})
+            for e, tp, th in zip(adaptive.tracked, adaptive.trace_P, adaptive.theta)))
+        upd = sample_model("ControllerUpdate", ["t", "kind", "kp", "ki", "kd", "b", "notch_hz", "shaper_hz", "ms_model"])
+        m.write_messages("/adapt/updates", upd, (
+            (int(round(u["t"] * 1e9)), {"t": u["t"], "kind": u["kind"], **u["design"].as_dict(), "ms_model": u["ms_model"]})
+            for u in adaptive.updates))
+        m.finish()

@@ -1,0 +1,105 @@
+"""The self-tuning loop (flexid.control.adaptive) against independent references.
+
+References: the literal per-FD-step scenario loop of ``tests/references.py`` (physical FD state space
+stepped at Δt, the pickup written out, the 2-DOF PID, notch and shaper as difference equations); for
+the bumpless switch, the same run without the switch (the control signal up to the switch is the
+same record, so u at the switch must be the old controller's); the ZVD shaper's closed form.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flexid.control.adaptive import ControllerDesign, GainSchedule, ReferenceShaper, Scenario, run_scenario
+from flexid.control.pid import Notch
+from flexid.plant.beam import BeamProperties, build_fd_model
+from flexid.plant.payload import PayloadChange, schedule
+from tests.references import literal_payload_loop
+
+L = 0.9
+EI = 71e9 * 0.019008 * 0.0032004**3 / 12
+RHOA = 2710 * 0.019008 * 0.0032004
+PROPS = BeamProperties(L, EI, RHOA, 5.8598e-4, 0.0)
+DT, HOLD, TS = 2e-5, 200, 0.004
+U_SCALE, Y_SCALE = 0.1766, 1.058
+GAINS = (3.306, 2.926, 1.175, 0.510)  # configs/recommended.yaml's DE controller (normalised)
+
+
+def _design(f=13.25):
+    return ControllerDesign(GAINS, 10.0, TS, f, (0.05, 0.5), f, 0.01)
+
+
+def _scenario(K, change_t, noise_std=3.5e-5, dither=0.02, load=0.05, seed=0):
+    rng = np.random.default_rng(seed)
+    beam = schedule(PROPS, 20, DT, 0.01, HOLD, [PayloadChange(change_t, 0.04)])
+    t = np.arange(K) * TS
+    r = np.where((t // 0.6) % 2 == 0, 1.0, 0.0)
+    return Scenario(r, np.where(t >= 0.3, load, 0.0), noise_std * rng.standard_normal(K), beam, U_SCALE, Y_SCALE,
+                    dither * np.sign(rng.standard_normal(K)))
+
+
+def test_scenario_loop_matches_the_literal_fd_step_loop():
+    K = 400
+    sc = _scenario(K, change_t=0.8)
+    d = _design()
+    rec = run_scenario(sc, d)
+    before = build_fd_model(PROPS, 20, DT, 0.01)
+    after = build_fd_model(BeamProperties(L, EI, RHOA, 5.8598e-4, 0.04), 20, DT, 0.01)
+    s0, s1 = before.state_space("physical"), after.state_space("physical")
+    ref = literal_payload_loop(s0.A, s0.B, s1.A, s1.B, s0.C, (before.mass[-1], after.mass[-1]), HOLD,
+                               sc.beam.change_samples()[0], GAINS, 10.0, TS,
+                               Notch(13.25, 0.05, 0.5, TS).coefficients(), ReferenceShaper.zvd(13.25, 0.01, TS).weights,
+                               U_SCALE, Y_SCALE, sc.reference, sc.load, sc.noise, sc.dither)
+    # the physical state space stepped 8·10⁴ FD steps drifts ~1e-9 of the peak against the modal
+    # recursion (docs/beam_fd.md §5); 1e-8 of each signal's peak
+    for key, ours in (("y", rec.y), ("u", rec.u), ("torque", rec.torque), ("tip_deflection", rec.tip_deflection),
+                      ("tip_displacement", rec.tip_displacement)):
+        peak = np.abs(ref[key]).max()
+        np.testing.assert_allclose(ours, ref[key], rtol=0, atol=1e-8 * peak, err_msg=key)
+
+
+def test_controller_update_is_bumpless():
+    K, j = 300, 180  # the switch in mid-move, with the beam ringing
+    sc = _scenario(K, change_t=0.2, noise_std=0.0, dither=0.0, load=0.0)
+    old = _design(13.25)
+    new = ControllerDesign((2.1, 1.7, 0.9, 0.7), 10.0, TS, 10.6, (0.05, 0.5), 10.6, 0.01)
+    base = run_scenario(sc, old)
+    switched = run_scenario(sc, old, forced={j: new})
+    np.testing.assert_array_equal(switched.u[:j], base.u[:j])
+    # u at the switch is the old controller's: rounding of a few sums of O(1) terms, 1e-12 relative
+    assert switched.u[j] == pytest.approx(base.u[j], rel=1e-12, abs=1e-12 * np.abs(base.u).max())
+    # and the new controller does act afterwards
+    assert np.abs(switched.u[j + 5:] - base.u[j + 5:]).max() > 1e-3 * np.abs(base.u).max()
+    assert switched.final_design is new
+
+
+def test_an_unbumped_switch_would_jump():
+    # the same switch without the state transfer (a fresh controller state) jumps: the test above can fail
+    from flexid.control.adaptive import bumpless_state
+
+    old, new = _design(13.25), ControllerDesign((2.1, 1.7, 0.9, 0.7), 10.0, TS, 10.6, (0.05, 0.5), 10.6, 0.01)
+    x_old = np.array([0.3, -0.2, 0.1, 0.05])
+    Mo, Mn = old.matrices(), new.matrices()
+    u_old = Mo.C[0] @ x_old + Mo.D[0] @ [0.8, 0.7]
+    naive = Mn.C[0] @ x_old + Mn.D[0] @ [0.8, 0.7]
+    assert abs(naive - u_old) > 1e-2
+    x = bumpless_state(old, x_old, new, 0.8, 0.8, 0.7)
+    assert Mn.C[0] @ x + Mn.D[0] @ [0.8, 0.7] == pytest.approx(u_old, rel=1e-12)
+
+
+def test_zvd_shaper_weights_are_the_closed_form():
+    f, z = 12.0, 0.02
+    sh = ReferenceShaper.zvd(f, z, TS)
+    K = np.exp(-z * np.pi / np.sqrt(1 - z * z))
+    Td = 1 / (f * np.sqrt(1 - z * z))
+    assert sh.weights.sum() == pytest.approx(1.0, rel=1e-14)
+    # impulses [1, 2K, K²]/(1+K)² at 0, Td/2, Td: the first moment of the split weights is exact
+    amps = np.array([1, 2 * K, K * K]) / (1 + K) ** 2
+    assert (np.arange(sh.weights.size) * sh.weights).sum() * TS == pytest.approx(amps @ [0, Td / 2, Td], rel=1e-12)
+
+
+def test_gain_schedule_interpolates_in_frequency():
+    s = GainSchedule(np.array([10.0, 12.0]), np.array([[1.0, 2.0, 3.0, 4.0], [3.0, 2.0, 1.0, 0.0]]), np.array([0.04, 0.0]))
+    np.testing.assert_allclose(s.at(11.0), [2.0, 2.0, 2.0, 2.0])
+    np.testing.assert_allclose(s.at(9.0), [1.0, 2.0, 3.0, 4.0])  # clamped at the ends
