@@ -84,8 +84,9 @@ def test_estimate_and_covariance_stay_bounded_without_excitation():
         plain.update(phi, w)
         if k % 100 == 0 or k == n - 1:
             worst = max(worst, np.linalg.eigvalsh(regularised.P).max())
-    # R_t ≥ λ^t R_0 + (1 − λ^t) I/p_max ≥ I/max(p_max, ‖P0‖): P never above p_max here
-    assert worst <= p_max * (1 + 1e-9)
+    # R_t ≥ λ^t R_0 + (1 − λ^t) I/p_max ≥ I/max(p_max, ‖P0‖) at every regularisation; between two
+    # (every M = regularise_every samples) P grows by at most λ^−M: P ≤ p_max λ^−M here
+    assert worst <= p_max * lam ** -regularised.regularise_every * (1 + 1e-9)
     assert np.all(np.linalg.eigvalsh(regularised.P) > 0)
     assert np.linalg.norm(regularised.theta - theta0) < 1e-3  # nothing informative arrived, nothing moved
     # plain exponential forgetting winds up: P grows as λ^−n ≈ e^75 (until rounding caps it)
@@ -156,3 +157,47 @@ def test_butterworth_prefilter_matches_scipy():
     y = np.array([f(v) for v in x])
     # one filter, two factorisations into sections: the outputs agree to rounding (1e-12 of the peak)
     np.testing.assert_allclose(y, sosfilt(ref, x), rtol=0, atol=1e-12 * np.abs(y).max())
+    # two signals at once (as the adapt loop filters w and u) = each alone
+    x2 = np.random.default_rng(6).standard_normal(500)
+    both = SosFilter(ours, signals=2)
+    yy = np.array([both(np.array([a, b])) for a, b in zip(x, x2)])
+    np.testing.assert_allclose(yy[:, 0], sosfilt(ref, x), rtol=0, atol=1e-12 * np.abs(y).max())
+    np.testing.assert_allclose(yy[:, 1], sosfilt(ref, x2), rtol=0, atol=1e-12 * np.abs(yy[:, 1]).max())
+
+
+def test_block_update_equals_sample_by_sample_updates():
+    lam = 0.99
+    phi, y = _arx_data([-1.5, 0.7], [1.0, 0.5], [-1.2, 0.5], [0.8, 0.3], 600, 300, 0.05, seed=3)
+    seq = OnlineRls.from_batch(phi[:20], y[:20], lam)
+    blk = OnlineRls.from_batch(phi[:20], y[:20], lam)
+    for t in range(20, 600):
+        seq.update(phi[t], y[t])
+    for a in range(20, 600, 50):
+        blk.update_block(phi[a : a + 50], y[a : a + 50])
+    # both are the EWLS of the same rows (cond ~10): rounding only
+    np.testing.assert_allclose(blk.theta, seq.theta, rtol=0, atol=1e-9 * np.abs(seq.theta).max())
+    np.testing.assert_allclose(blk.P, seq.P, rtol=1e-8, atol=0)
+
+
+def test_block_regressor_equals_the_per_sample_regressor_and_filter():
+    from flexid.ident.online import BlockRegressor, SosFilter, butterworth_lowpass
+
+    s = ArxRegressor(na=3, nb=4, nk=1, integrators=2)
+    sos = butterworth_lowpass(4, 15.0, 0.004)
+    rng = np.random.default_rng(8)
+    y = np.cumsum(np.cumsum(rng.standard_normal(200)))
+    u = rng.standard_normal(200)
+    h, fw, fu = s.history(), SosFilter(sos), SosFilter(sos)
+    rows_ref, w_ref = [], []
+    for t in range(200):
+        w = fw(h.difference(y[t]))
+        rows_ref.append(h.phi().copy())
+        w_ref.append(w)
+        h.push(y[t], w, fu(u[t]))
+    blocks = BlockRegressor(s, 50, sos)
+    got = [blocks.rows(y[a : a + 50], u[a : a + 50]) for a in range(0, 200, 50)]
+    phi = np.concatenate([g[0] for g in got])
+    w = np.concatenate([g[1] for g in got])
+    # the lifted filter is the recursion's closed form: rounding of sums of ≤ 50 terms
+    np.testing.assert_allclose(phi, np.array(rows_ref), rtol=0, atol=1e-12 * np.abs(rows_ref).max())
+    np.testing.assert_allclose(w, w_ref, rtol=0, atol=1e-12 * np.abs(w_ref).max())

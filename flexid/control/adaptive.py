@@ -38,7 +38,7 @@ from flexid.control.loops import arx_regressor_plant, close_loop
 from flexid.control.pid import ControllerMatrices, Notch, PIDStructure, controller_state_space
 from flexid.control.robust import frequency_grid, model_plant
 from flexid.ident.arx import expand_integrators
-from flexid.ident.online import ArxRegressor, OnlineRls, SosFilter, modes_with_confidence
+from flexid.ident.online import ArxRegressor, BlockRegressor, OnlineRls, modes_with_confidence
 from flexid.plant.payload import PayloadBeam, change_state
 
 #: samples of reference history kept for the shaper (a ZVD down to 1 Hz at 4 ms needs 250)
@@ -323,11 +323,11 @@ class _Tracker:
     def __init__(self, ad: Adaptation, design: ControllerDesign, Ts: float):
         self.ad = ad
         self.Ts = Ts
-        self.rls = OnlineRls(ad.theta0, ad.P0, ad.forgetting_factor, max_covariance=ad.max_covariance)
-        self.hist = ad.structure.history()
-        pre = ad.prefilter
-        self.fw = (lambda v: v) if pre is None else SosFilter(pre)
-        self.fu = (lambda v: v) if pre is None else SosFilter(pre)
+        self.rls = OnlineRls(ad.theta0, ad.P0, ad.forgetting_factor, max_covariance=ad.max_covariance,
+                             regularise_every=ad.mode_every)
+        self.rows = BlockRegressor(ad.structure, ad.mode_every, ad.prefilter)
+        self.buf_y: list[float] = []
+        self.buf_u: list[float] = []
         self.f_track = design.notch_hz or design.shaper_hz
         self.good: list[ControllerDesign] = [design]
         self.last_update = -10**9
@@ -339,20 +339,27 @@ class _Tracker:
         return ok and ms <= self.ad.ms_limit
 
     def observe(self, y: float, u: float) -> None:
-        # A'(q) L w = B(q) L u holds for any filter L applied to both: same parameters, the fit
-        # weighted towards L's pass band (where the modes are, away from Δ²'s noise gain at Nyquist)
-        w = self.fw(self.hist.difference(y))
-        self.rls.update(self.hist.phi(), w)
-        self.hist.push(y, w, self.fu(u))
+        """Keep the sample; the RLS takes the block at the next mode check (:meth:`identify`)."""
+        self.buf_y.append(y)
+        self.buf_u.append(u)
+
+    def identify(self) -> None:
+        """The RLS update with the samples since the last check (one block: the same estimate as sample by sample).
+
+        ``A'(q) L w = B(q) L u`` holds for any filter L applied to both: same parameters, the fit weighted
+        towards L's pass band (where the modes are, away from Δ²'s noise gain at Nyquist).
+        """
+        if self.buf_y:
+            phi, w = self.rows.rows(np.array(self.buf_y), np.array(self.buf_u))
+            self.rls.update_block(phi, w)
+            self.buf_y, self.buf_u = [], []
 
     def first_mode(self, P: np.ndarray):
+        """The tracked first mode: the lightly damped mode nearest the last accepted one, within the search band."""
         na = self.ad.structure.na
-        modes = modes_with_confidence(self.rls.theta[:na], P[:na, :na], self.rls.noise_variance,
-                                      self.Ts, self.ad.max_damping)
-        band = [m for m in modes if abs(m.frequency_hz - self.f_track) <= self.ad.search_band * self.f_track]
-        if not band:
-            return None
-        return min(band, key=lambda m: abs(m.frequency_hz - self.f_track))
+        modes = modes_with_confidence(self.rls.theta[:na], P[:na, :na], self.rls.noise_variance, self.Ts,
+                                      self.ad.max_damping, near=self.f_track, band=self.ad.search_band)
+        return modes[0] if modes else None
 
     def _candidate(self, f: float, active: ControllerDesign):
         """The first proposal (schedule, then retune, as ``update`` says) that passes on the running model."""
@@ -377,6 +384,7 @@ class _Tracker:
     def decide(self, j: int, active: ControllerDesign, rec: LoopRecord) -> ControllerDesign | None:
         """At a mode check: the design to switch to, or None."""
         t = j * self.Ts
+        self.identify()
         self.thetas.append(self.rls.theta.copy())
         P = self.rls.P
         self.traces.append(float(np.trace(P)))

@@ -64,7 +64,7 @@ class OnlineRls:
     """
 
     def __init__(self, theta, P, forgetting_factor: float = 1.0, max_covariance: float = np.inf,
-                 noise_variance: float = 0.0):
+                 noise_variance: float = 0.0, regularise_every: int = 25):
         self.theta = np.array(theta, dtype=float)
         P = np.array(P, dtype=float)
         lam = float(forgetting_factor)
@@ -78,33 +78,83 @@ class OnlineRls:
         self.max_covariance = float(max_covariance)
         self.noise_variance = float(noise_variance)
         self.samples = 0
-        R = np.linalg.inv(P)
-        self.R = 0.5 * (R + R.T)  # the information P⁻¹
+        self.P = 0.5 * (P + P.T)
+        self.regularise_every = int(regularise_every)
+        self._pending = 0.0  # (1 − λ)/p_max · Σ λ^i over the samples since the last regularisation
         self._prior = (1.0 - lam) / self.max_covariance if np.isfinite(self.max_covariance) else 0.0
-        self._diag = np.diag_indices(self.theta.size)
-
-    @property
-    def P(self) -> np.ndarray:
-        """The current covariance P = R⁻¹ (the parameter covariance is σ²P)."""
-        return np.linalg.inv(self.R)
 
     def update(self, phi: np.ndarray, target: float) -> float:
-        """One step of (R1); returns the a-priori residual ``w − φᵀθ``."""
+        """One step of (R1); returns the a-priori residual ``w − φᵀθ``.
+
+        The rank-one part runs in covariance form (``K = Pφ/(λ + φᵀPφ)``, ``P ← (P − KφᵀP)/λ``, the
+        paper's eqs. 12–14 with forgetting); the prior information ``(1 − λ)R∞`` each sample would add
+        is accumulated (decayed by λ like the rest) and added to ``R = P⁻¹`` every ``regularise_every``
+        samples (two 28×28 inversions there instead of a solve every sample; the bound on P is the same
+        up to the factor λ^−M between additions).
+        """
         lam = self.forgetting_factor
+        P = self.P
+        Pphi = P @ phi
+        denom = lam + float(phi @ Pphi)
         e = float(target - phi @ self.theta)
-        R = self.R
+        self.theta += Pphi * (e / denom)
+        # PφφᵀP/(λ + φᵀPφ) as outer(Pφ, Pφ)·c: bitwise symmetric, so P stays symmetric (an outer(K, Pφ)
+        # is not, and with forgetting the asymmetry grows until P loses definiteness)
+        P -= np.outer(Pphi, Pphi) * (1.0 / denom)
         if lam < 1.0:
-            R *= lam
-            if self._prior:
-                R[self._diag] += self._prior
-        R += np.outer(phi, phi)
-        g = np.linalg.solve(R, phi)  # = P_t φ, the gain of eq. 13
-        self.theta = self.theta + g * e
-        # residual variance: the normalised innovation e²/(1 + φᵀP_{t−1}φ/λ) = e²(1 − φᵀP_tφ) averaged
-        # with memory 1/(1 − λ) (a plain running mean while fewer samples than that have been seen)
+            P *= 1.0 / lam
+        # residual variance: the normalised innovation e²λ/(λ + φᵀPφ) averaged with memory 1/(1 − λ)
+        # (a plain running mean while fewer samples than that have been seen)
         rate = max(1.0 - lam, 1.0 / (self.samples + 1))
-        self.noise_variance += rate * (e * e * (1.0 - float(phi @ g)) - self.noise_variance)
+        self.noise_variance += rate * (e * e * lam / denom - self.noise_variance)
         self.samples += 1
+        if self._prior:
+            self._pending = lam * self._pending + self._prior
+            if self.samples % self.regularise_every == 0:
+                self.regularise()
+        return e
+
+    def regularise(self) -> None:
+        """Add the accumulated prior information to ``R = P⁻¹`` (eq. R1's ``(1 − λ)R∞`` term)."""
+        if self._pending:
+            R = np.linalg.inv(self.P)
+            R[np.diag_indices_from(R)] += self._pending
+            P = np.linalg.inv(R)
+            self.P = 0.5 * (P + P.T)
+            self._pending = 0.0
+
+    def update_block(self, phi: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """``M`` rows at once, in information form; returns the residuals ``w − Φθ`` at the block's start.
+
+        ``R ← λ^M R + Φᵀ W Φ + c I``, ``θ ← θ + R⁻¹ Φᵀ W (w − Φθ)`` with ``W = diag(λ^{M−1−i})`` and ``c``
+        the prior information the M samples add (eq. R1, centred on the running estimate, so it only
+        enters R). Without the prior (``max_covariance = inf``) this is exactly M calls of :meth:`update`
+        (both are the exponentially weighted least squares of all rows so far), at the cost of two
+        p×p factorisations per block instead of M rank-one updates. R is inverted in Jacobi-scaled form
+        (its diagonal spans ~10 decades here: Δ²y-rows ~1e-4, u-rows ~1).
+        """
+        phi = np.asarray(phi, dtype=float)
+        target = np.asarray(target, dtype=float)
+        M = target.size
+        if M == 0:
+            return target
+        lam = self.forgetting_factor
+        lm = lam**M
+        w = lam ** np.arange(M - 1, -1, -1.0)
+        e = target - phi @ self.theta
+        R = _inverse_spd(self.P) * lm + phi.T @ (phi * w[:, None])
+        if self._prior:
+            R[np.diag_indices_from(R)] += self._pending * lm + self._prior * (1.0 - lm) / (1.0 - lam)
+            self._pending = 0.0
+        P = _inverse_spd(R)
+        self.theta = self.theta + P @ (phi.T @ (w * e))
+        self.P = P
+        # residual variance with memory 1/(1 − λ): the mean square of the block's residuals after the
+        # update (the a-priori ones of a block just after a plant change measure the change, not the noise)
+        post = target - phi @ self.theta
+        rate = max(1.0 - lm, M / (self.samples + M))
+        self.noise_variance += rate * (float(np.mean(post * post)) - self.noise_variance)
+        self.samples += M
         return e
 
     @classmethod
@@ -121,6 +171,13 @@ class OnlineRls:
         P = np.linalg.inv(info)
         theta = P @ (phi.T @ (w * target))
         return cls(theta, 0.5 * (P + P.T), forgetting_factor, **kw)
+
+
+def _inverse_spd(A: np.ndarray) -> np.ndarray:
+    """Inverse of a symmetric positive definite matrix through its Jacobi scaling ``D A D``, symmetric."""
+    d = 1.0 / np.sqrt(np.abs(np.diag(A)))
+    inv = np.linalg.inv(A * d[:, None] * d[None, :]) * d[:, None] * d[None, :]
+    return 0.5 * (inv + inv.T)
 
 
 @dataclass(frozen=True)
@@ -144,38 +201,44 @@ class ArxRegressor:
 
 
 class RegressorHistory:
-    """Past samples of ``y`` (for the differences), ``w`` and ``u`` (all zero: the loop starts at rest)."""
+    """The regressor φ(t) kept up to date in place (the loop starts at rest: all past samples zero)."""
 
     def __init__(self, structure: ArxRegressor):
         self.s = structure
-        self.y_past = np.zeros(structure.integrators)  # y(t−1), …, y(t−d)
-        self.w_past = np.zeros(structure.na)  # w(t−1), …
-        self.u_past = np.zeros(structure.nk + structure.nb)  # u(t−1)… u(t−nk−nb) (index 0 = u(t−1))
+        d = structure.integrators
+        self.y_past = [0.0] * d  # y(t−1), …, y(t−d)
+        # (1 − q⁻¹)^d as binomial coefficients of y(t−1) … y(t−d)
+        self._coef = []
+        c = 1.0
+        for i in range(1, d + 1):
+            c = -c * (d - i + 1) / i
+            self._coef.append(c)
+        self._u = np.zeros(structure.nk + structure.nb)  # u(t−1), … (index 0 = u(t−1))
+        self._phi = np.zeros(structure.na + structure.nb)
+        self._start = structure.nk - 1 if structure.nk >= 1 else 0
 
     def phi(self) -> np.ndarray:
-        """φ(t) from the stored past."""
-        s = self.s
-        start = s.nk - 1 if s.nk >= 1 else 0
-        return np.concatenate([-self.w_past, self.u_past[start : start + s.nb]])
+        """φ(t) (a view: copy it to keep it)."""
+        return self._phi
 
     def difference(self, y: float) -> float:
         """``w(t) = Δ^d y(t)`` from y(t) and the stored past."""
         w = float(y)
-        past = self.y_past
-        # (1 − q⁻¹)^d as binomial coefficients
-        coef = 1.0
-        for i in range(1, self.s.integrators + 1):
-            coef = -coef * (self.s.integrators - i + 1) / i
-            w += coef * past[i - 1]
+        for c, v in zip(self._coef, self.y_past):
+            w += c * v
         return w
 
     def push(self, y: float, w: float, u: float) -> None:
         """Shift in the samples of time t (``u`` is the input applied at t)."""
-        if self.y_past.size:
-            self.y_past = np.concatenate([[y], self.y_past[:-1]])
-        if self.w_past.size:
-            self.w_past = np.concatenate([[w], self.w_past[:-1]])
-        self.u_past = np.concatenate([[u], self.u_past[:-1]])
+        if self.y_past:
+            self.y_past = [float(y)] + self.y_past[:-1]
+        s, ph = self.s, self._phi
+        if s.na:
+            ph[1 : s.na] = ph[0 : s.na - 1].copy()
+            ph[0] = -w
+        self._u[1:] = self._u[:-1].copy()
+        self._u[0] = u
+        ph[s.na :] = self._u[self._start : self._start + s.nb]
 
 
 @dataclass(frozen=True)
@@ -188,7 +251,8 @@ class TrackedMode:
 
 
 def modes_with_confidence(a_prime: np.ndarray, P_aa: np.ndarray, noise_variance: float, sample_time: float,
-                          max_damping: float = 0.3) -> list[TrackedMode]:
+                          max_damping: float = 0.3, near: float | None = None,
+                          band: float = np.inf) -> list[TrackedMode]:
     """The lightly damped oscillatory modes of ``A'(z)`` with first-order frequency uncertainty.
 
     Parameters
@@ -203,6 +267,8 @@ def modes_with_confidence(a_prime: np.ndarray, P_aa: np.ndarray, noise_variance:
         Ts, s.
     max_damping : float
         Modes with ζ above this are left out.
+    near, band : float, optional
+        Only the mode nearest ``near`` Hz within ``band · near`` (at most one; none if none is there).
 
     Returns
     -------
@@ -216,19 +282,26 @@ def modes_with_confidence(a_prime: np.ndarray, P_aa: np.ndarray, noise_variance:
     poly = np.concatenate([[1.0], a])
     z = np.roots(poly).astype(complex)
     z = z[z.imag > 1e-9]
+    s = np.log(z)
+    f = np.abs(s.imag) / (2 * np.pi * sample_time)
+    zeta = -s.real / np.abs(s)
+    keep = (zeta <= max_damping) & (f > 0)
+    if near is not None:
+        keep &= np.abs(f - near) <= band * near
+        if keep.any():
+            i = int(np.argmin(np.where(keep, np.abs(f - near), np.inf)))
+            keep = np.zeros_like(keep)
+            keep[i] = True
+    z, f, zeta = z[keep], f[keep], zeta[keep]
+    if z.size == 0:
+        return []
     dpoly = np.polyder(poly)
-    out = []
-    for zi in z:
-        s = np.log(zi)
-        f = abs(s.imag) / (2 * np.pi * sample_time)
-        zeta = float(-s.real / abs(s))
-        if zeta > max_damping or f <= 0:
-            continue
-        dz = -(zi ** np.arange(n - 1, -1, -1)) / np.polyval(dpoly, zi)  # ∂z/∂a'_k, k = 1..n
-        # f = arg(z)/(2πTs): ∂f/∂z along a real perturbation = Im(dz/z)/(2πTs)
-        g = np.imag(dz / zi) / (2 * np.pi * sample_time)
-        var = float(noise_variance * g @ P_aa @ g)
-        out.append(TrackedMode(float(f), zeta, float(np.sqrt(max(var, 0.0)))))
+    # ∂z/∂a'_k = −z^{n−k}/A''(z), k = 1..n; f = arg(z)/(2πTs): ∂f/∂a'_k = Im(∂z/∂a'_k / z)/(2πTs)
+    powers = z[:, None] ** np.arange(n - 1, -1, -1)[None, :]
+    dz = -powers / np.polyval(dpoly, z)[:, None]
+    g = np.imag(dz / z[:, None]) / (2 * np.pi * sample_time)
+    var = noise_variance * np.einsum("mi,ij,mj->m", g, P_aa, g)
+    out = [TrackedMode(float(fi), float(zi), float(np.sqrt(max(vi, 0.0)))) for fi, zi, vi in zip(f, zeta, var)]
     out.sort(key=lambda m: m.frequency_hz)
     return out
 
@@ -261,16 +334,111 @@ def butterworth_lowpass(order: int, cutoff_hz: float, sample_time: float) -> np.
 
 
 class SosFilter:
-    """A cascade of second-order sections run one sample at a time (direct form II transposed)."""
+    """A cascade of second-order sections run one sample at a time, on one or several signals at once.
 
-    def __init__(self, sos: np.ndarray):
-        self.sos = [tuple(float(v) for v in row) for row in np.atleast_2d(sos)]
-        self.state = [[0.0, 0.0] for _ in self.sos]
+    Realised as one state space (each section in direct form II transposed, sections in series), so a
+    sample of ``m`` signals is two small matrix products: ``y = C x + D v``, ``x ← A x + B v``.
+    """
 
-    def __call__(self, x: float) -> float:
-        for (b0, b1, b2, _, a1, a2), st in zip(self.sos, self.state):
-            y = b0 * x + st[0]
-            st[0] = b1 * x - a1 * y + st[1]
-            st[1] = b2 * x - a2 * y
-            x = y
-        return x
+    def __init__(self, sos: np.ndarray, signals: int = 1):
+        sos = np.atleast_2d(np.asarray(sos, dtype=float))
+        n = 2 * sos.shape[0]
+        A, B, C, D = np.zeros((n, n)), np.zeros(n), np.zeros(n), 1.0
+        for k, (b0, b1, b2, _, a1, a2) in enumerate(sos):
+            # section k: y = b0 v + s1; s1 ← b1 v − a1 y + s2; s2 ← b2 v − a2 y, its input v = the cascade so far
+            i = 2 * k
+            Ak = np.array([[-a1, 1.0], [-a2, 0.0]])
+            Bk = np.array([b1 - a1 * b0, b2 - a2 * b0])
+            # the cascade so far: v = C x_prev + D u; this section's output y = b0 v + x_i
+            A[i : i + 2, :i] = np.outer(Bk, C[:i])
+            A[i : i + 2, i : i + 2] = Ak
+            B[i : i + 2] = Bk * D
+            C = b0 * C
+            C[i] = 1.0
+            D = b0 * D
+        self.A, self.B, self.C, self.D = A, B, C, float(D)
+        self.x = np.zeros((n, signals)) if signals > 1 else np.zeros(n)
+
+    def __call__(self, v):
+        """Filter one sample (a float, or an array of ``signals`` values)."""
+        y = self.C @ self.x + self.D * v
+        if self.x.ndim == 2:
+            self.x = self.A @ self.x + np.outer(self.B, v)
+        else:
+            self.x = self.A @ self.x + self.B * v
+        return y
+
+
+class BlockRegressor:
+    """The regression rows (Φ, w) of blocks of samples: differencing, the prefilter and the lagged rows at once.
+
+    Feed it the measured ``y`` and the plant input ``u`` of consecutive blocks (the loop starts at rest);
+    :meth:`rows` returns what :class:`RegressorHistory` and :class:`SosFilter` would give sample by sample.
+    The prefilter over a block of M samples is its lifted form ``Y = O x₀ + T V``, ``x_M = A^M x₀ + Γ V``
+    (precomputed for ``block``; another length runs the filter per sample).
+    """
+
+    def __init__(self, structure: ArxRegressor, block: int, prefilter: np.ndarray | None = None):
+        self.s = structure
+        self.block = int(block)
+        self.y_tail = np.zeros(structure.integrators)
+        self.w_tail = np.zeros(structure.na)
+        self.u_tail = np.zeros(structure.nk + structure.nb - 1)
+        self.filter = None if prefilter is None else SosFilter(prefilter, signals=2)
+        if self.filter is not None:
+            A, B, C, D = self.filter.A, self.filter.B, self.filter.C, self.filter.D
+            n, M = A.shape[0], self.block
+            O = np.empty((M, n))
+            T = np.zeros((M, M))
+            h = np.empty(M)  # impulse response: h_0 = D, h_k = C A^{k−1} B
+            h[0] = D
+            Ak = np.eye(n)
+            for k in range(M):
+                O[k] = C @ Ak
+                if k:
+                    h[k] = C @ Ak_prev @ B
+                Ak_prev = Ak
+                Ak = A @ Ak
+            for k in range(M):
+                T[k, : k + 1] = h[k::-1]
+            G = np.empty((n, M))
+            Ai = np.eye(n)
+            for i in range(M - 1, -1, -1):
+                G[:, i] = Ai @ B
+                Ai = A @ Ai
+            self._lifted = (O, T, Ak, G)
+
+    def _filtered(self, V: np.ndarray) -> np.ndarray:
+        if self.filter is None:
+            return V
+        if V.shape[0] == self.block:
+            O, T, AM, G = self._lifted
+            X = self.filter.x
+            Y = O @ X + T @ V
+            self.filter.x = AM @ X + G @ V
+            return Y
+        return np.array([self.filter(v) for v in V]).reshape(V.shape)
+
+    def rows(self, y: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(Φ, w)`` of the samples ``y``, ``u`` (1-D, one block), row i = time i of the block."""
+        from numpy.lib.stride_tricks import sliding_window_view
+
+        s = self.s
+        y = np.asarray(y, dtype=float)
+        M = y.size
+        w = np.diff(np.concatenate([self.y_tail, y]), n=s.integrators) if s.integrators else y.copy()
+        if s.integrators:
+            self.y_tail = np.concatenate([self.y_tail, y])[-s.integrators:]
+        V = self._filtered(np.column_stack([w, np.asarray(u, dtype=float)]))
+        wf, uf = V[:, 0], V[:, 1]
+        wcat = np.concatenate([self.w_tail, wf])
+        ucat = np.concatenate([self.u_tail, uf])
+        phi = np.empty((M, s.na + s.nb))
+        if s.na:
+            phi[:, : s.na] = -sliding_window_view(wcat[:-1], s.na)[:, ::-1]
+            self.w_tail = wcat[-s.na:]
+        if s.nb:
+            phi[:, s.na :] = sliding_window_view(ucat[: M + s.nb - 1], s.nb)[:, ::-1]
+        if self.u_tail.size:
+            self.u_tail = ucat[-self.u_tail.size:]
+        return phi, wf

@@ -62,7 +62,7 @@ class AdaptConfig(Section):
     schedule_payloads: list[float] = Field(
         [0.0, 0.02, 0.04, 0.08], min_length=1, max_length=20,
         description="payloads (kg) of the offline gain schedule, tuned on FD beams (tune's constraints, DE budget)")
-    mode_every: int = Field(25, ge=1, le=100_000, description="samples between mode checks of the running model")
+    mode_every: int = Field(50, ge=1, le=100_000, description="samples between mode checks of the running model")
     confidence: float = Field(0.02, gt=0, description="a tracked first mode is accepted when its std / frequency ≤ this")
     shift_threshold: float = Field(0.03, ge=0, description="relative first-mode shift that proposes a new controller")
     min_interval: float = Field(1.0, ge=0, description="least time between two controller updates, s")

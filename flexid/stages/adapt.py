@@ -68,10 +68,7 @@ def run(ctx: StageContext) -> None:
         ctx.require_current(up)
     model, result, summary = (ctx.read_json("identify", "model"), ctx.read_json("tune", "result"),
                               ctx.read_json("simulate", "summary"))
-    with ctx.parsing("identify", "model"):
-        setup = _setup(ctx, model, result, summary)
-    sched, table = _gain_schedule(ctx, setup, model, result)
-    adaptation = _adaptation(ctx, setup, sched)
+    setup, adaptation, table = prepare(ctx, (model, result, summary))
     t0 = time.perf_counter()
     fixed = run_scenario(setup.scenario, setup.design0)
     t1 = time.perf_counter()
@@ -89,6 +86,20 @@ def run(ctx: StageContext) -> None:
     ms = report["must_show"]
     ctx.echo(f"adapt: {len(adaptive.updates)} update(s); residual after the change {ms['residual_ratio_text']}; "
              f"tracked first mode {ms['tracked_mode_text']}; time to adapt {report['time_to_adapt_manoeuvres']} move(s)")
+
+
+def prepare(ctx: StageContext, docs: tuple[dict, dict, dict] | None = None) -> tuple[Setup, Adaptation, list[dict]]:
+    """The scenario, the initial controller, the gain schedule (tuned here) and the adaptation's parameters.
+
+    ``docs``: (model.json, result.json, summary.json) if already read.
+    """
+    if docs is None:
+        docs = (ctx.read_json("identify", "model"), ctx.read_json("tune", "result"), ctx.read_json("simulate", "summary"))
+    model, result, summary = docs
+    with ctx.parsing("identify", "model"):
+        setup = _setup(ctx, model, result, summary)
+    sched, table = _gain_schedule(ctx, setup, model, result)
+    return setup, _adaptation(ctx, setup, sched), table
 
 
 def _setup(ctx: StageContext, model: dict, result: dict, summary: dict) -> Setup:
