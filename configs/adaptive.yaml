@@ -139,12 +139,16 @@ adapt:
   confidence: 0.02               # accept a tracked mode when its std (delta method on P) is <= 2 % of it
   shift_threshold: 0.03          # re-design when the accepted first mode is > 3 % from the active design
   min_interval: 1.0              # s between updates
-  prefilter: {enabled: true, order: 4, cutoff_hz: 15.0}   # Butterworth on Δ²y and u alike: without it the sensor
-                                 # noise's Δ² (gain 16 at Nyquist) biases the 40 g mode to 11.0-11.2 Hz (docs/adaptive.md)
+  prefilter: {enabled: true, order: 4, cutoff_hz: 15.0, highpass_hz: 2.0}
+                                 # Butterworth on Δ²y and u alike (same parameters, the fit weighted to 2-15 Hz): without
+                                 # the low-pass the sensor noise's Δ² (gain 16 at Nyquist) biases the 40 g mode to
+                                 # 11.0-11.2 Hz; without the high-pass the unmeasured load step below biases it to
+                                 # 10.8-11.0 Hz and the loop leaves the spec (6.2 % overshoot) (docs/adaptive.md)
   dither: 0.02                   # ±0.02 normalised (3.5 mN m) PRBS on the torque: keeps the RLS informed between moves
   sensor_noise_std: null         # m at 4 ms: simulate.output_noise_std / √200 = 35 µm (the 0.5 mm FD-rate noise averaged
                                  # over one controller period)
-  load: {amplitude: 0.0, start: 0.0}
+  load: {amplitude: 0.2, start: 2.5}   # tune.load_disturbance's step (0.2 normalised = 0.035 N m) at the plant input
+                                 # from 2.5 s on, unknown to the controller and to the RLS
   shaper: true                   # ZVD on the reference at the first mode (fixed: 13.25 Hz; adaptive: the tracked one)
   residual_after: 1.0            # s after each move's start: the residual vibration window (RMS tip deflection)
   rest_duration: 60.0            # s of the no-excitation check (arm at rest, sensor noise only)

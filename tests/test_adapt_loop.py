@@ -11,7 +11,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from flexid.control.adaptive import ControllerDesign, GainSchedule, ReferenceShaper, Scenario, run_scenario
+from flexid.control.adaptive import (
+    ControllerDesign,
+    GainSchedule,
+    ReferenceShaper,
+    Scenario,
+    run_scenario,
+)
 from flexid.control.pid import Notch
 from flexid.plant.beam import BeamProperties, build_fd_model
 from flexid.plant.payload import PayloadChange, schedule

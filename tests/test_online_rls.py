@@ -201,3 +201,16 @@ def test_block_regressor_equals_the_per_sample_regressor_and_filter():
     # the lifted filter is the recursion's closed form: rounding of sums of ≤ 50 terms
     np.testing.assert_allclose(phi, np.array(rows_ref), rtol=0, atol=1e-12 * np.abs(rows_ref).max())
     np.testing.assert_allclose(w, w_ref, rtol=0, atol=1e-12 * np.abs(w_ref).max())
+
+
+def test_butterworth_highpass_matches_scipy():
+    from scipy.signal import butter, sosfilt
+
+    from flexid.ident.online import SosFilter, butterworth_highpass
+
+    ours = butterworth_highpass(2, 2.0, 0.004)
+    ref = butter(2, 2.0, btype="highpass", fs=250.0, output="sos")
+    x = np.random.default_rng(9).standard_normal(800) + 3.0  # with a constant: removed
+    f = SosFilter(ours)
+    y = np.array([f(v) for v in x])
+    np.testing.assert_allclose(y, sosfilt(ref, x), rtol=0, atol=1e-12 * np.abs(y).max())

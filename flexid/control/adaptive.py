@@ -35,10 +35,20 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from flexid.control.loops import arx_regressor_plant, close_loop
-from flexid.control.pid import ControllerMatrices, Notch, PIDStructure, controller_state_space
+from flexid.control.pid import (
+    ControllerMatrices,
+    Notch,
+    PIDStructure,
+    controller_state_space,
+)
 from flexid.control.robust import frequency_grid, model_plant
 from flexid.ident.arx import expand_integrators
-from flexid.ident.online import ArxRegressor, BlockRegressor, OnlineRls, modes_with_confidence
+from flexid.ident.online import (
+    ArxRegressor,
+    BlockRegressor,
+    OnlineRls,
+    modes_with_confidence,
+)
 from flexid.plant.payload import PayloadBeam, change_state
 
 #: samples of reference history kept for the shaper (a ZVD down to 1 Hz at 4 ms needs 250)
@@ -191,9 +201,9 @@ def loop_metrics(plant_A, plant_B, plant_C, response, w, design: ControllerDesig
     G = [list(design.gains)]
     Acl, _, _ = close_loop(plant_A, plant_B, plant_C, controller_state_space(s, G))
     rho = float(np.max(np.abs(np.linalg.eigvals(Acl[0]))))
-    L = s.feedback_response(G, np.exp(1j * w * design.Ts))[0] * response
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ms = float(np.max(1.0 / np.abs(1.0 + L)))
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        L = s.feedback_response(G, np.exp(1j * w * design.Ts))[0] * response
+        ms = float(np.nanmax(1.0 / np.abs(1.0 + L)))
     return bool(rho < 1.0 and np.isfinite(ms)), ms
 
 
@@ -206,7 +216,8 @@ def model_check(theta: np.ndarray, structure: ArxRegressor, design: ControllerDe
     zm1 = np.exp(-1j * w * design.Ts)
     num = np.concatenate([np.zeros(structure.nk), b])
     den = np.concatenate([[1.0], a])
-    resp = np.polynomial.polynomial.polyval(zm1, num) / np.polynomial.polynomial.polyval(zm1, den)
+    with np.errstate(divide="ignore", invalid="ignore"):  # the integrators' pole at z = 1 may sit on the grid's end
+        resp = np.polynomial.polynomial.polyval(zm1, num) / np.polynomial.polynomial.polyval(zm1, den)
     A, B, C = arx_regressor_plant(a, b, structure.nk)
     return loop_metrics(A, B, C, resp, w, design)
 

@@ -309,6 +309,20 @@ def modes_with_confidence(a_prime: np.ndarray, P_aa: np.ndarray, noise_variance:
 # --------------------------------------------------------------------------- the data prefilter
 
 
+def butterworth_highpass(order: int, cutoff_hz: float, sample_time: float) -> np.ndarray:
+    """Digital Butterworth high-pass as second-order sections (bilinear, pre-warped), unit gain at Nyquist.
+
+    The analog high-pass ``s → ω_c²/s`` of the prototype has the same poles on the circle of radius ω_c,
+    so the sections are those of :func:`butterworth_lowpass` with the double zero moved to z = 1.
+    """
+    sos = butterworth_lowpass(order, cutoff_hz, sample_time)
+    for row in sos:
+        a1, a2 = row[4], row[5]
+        g = (1.0 - a1 + a2) / 4.0
+        row[:3] = (g, -2.0 * g, g)
+    return sos
+
+
 def butterworth_lowpass(order: int, cutoff_hz: float, sample_time: float) -> np.ndarray:
     """Digital Butterworth low-pass as second-order sections ``[b0, b1, b2, 1, a1, a2]`` (bilinear, pre-warped).
 
@@ -392,12 +406,11 @@ class BlockRegressor:
             T = np.zeros((M, M))
             h = np.empty(M)  # impulse response: h_0 = D, h_k = C A^{k−1} B
             h[0] = D
-            Ak = np.eye(n)
+            Ak = np.eye(n)  # A^k
             for k in range(M):
                 O[k] = C @ Ak
-                if k:
-                    h[k] = C @ Ak_prev @ B
-                Ak_prev = Ak
+                if k + 1 < M:
+                    h[k + 1] = C @ Ak @ B
                 Ak = A @ Ak
             for k in range(M):
                 T[k, : k + 1] = h[k::-1]

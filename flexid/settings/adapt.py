@@ -24,6 +24,9 @@ class PrefilterConfig(Section):
     enabled: bool = Field(True, description="prefilter the regression data")
     order: int = Field(4, ge=2, le=8, description="filter order (even)")
     cutoff_hz: float = Field(15.0, gt=0, description="cut-off frequency, Hz (below the controller's Nyquist)")
+    highpass_hz: Optional[float] = Field(
+        2.0, gt=0, description="corner of a 2nd-order Butterworth high-pass in series, Hz: removes what a constant "
+                               "unmeasured load puts into the equation error (null: none)")
 
     @field_validator("order")
     @classmethod

@@ -31,7 +31,7 @@ from flexid.control.robust import fd_plant, frequency_grid
 from flexid.control.tuning import BeamSource, fd_hold, tune_controller
 from flexid.errors import ConfigError
 from flexid.ident.arx import ArxModel
-from flexid.ident.online import ArxRegressor, butterworth_lowpass
+from flexid.ident.online import ArxRegressor, butterworth_highpass, butterworth_lowpass
 from flexid.plant.beam import build_fd_model
 from flexid.plant.payload import PayloadChange, schedule
 from flexid.stages import StageContext
@@ -202,7 +202,11 @@ class _Quiet:
 def _adaptation(ctx: StageContext, setup: Setup, sched: GainSchedule) -> Adaptation:
     cfg = ctx.config.adapt
     limit = cfg.ms_limit or ctx.config.tune.constraints.sensitivity_peak or 2.0
-    pre = butterworth_lowpass(cfg.prefilter.order, cfg.prefilter.cutoff_hz, setup.Ts) if cfg.prefilter.enabled else None
+    pre = None
+    if cfg.prefilter.enabled:
+        pre = butterworth_lowpass(cfg.prefilter.order, cfg.prefilter.cutoff_hz, setup.Ts)
+        if cfg.prefilter.highpass_hz is not None:
+            pre = np.vstack([pre, butterworth_highpass(2, cfg.prefilter.highpass_hz, setup.Ts)])
     p = setup.theta0.size
     return Adaptation(
         setup.structure, setup.theta0, cfg.initial_covariance * np.eye(p), cfg.forgetting_factor,
