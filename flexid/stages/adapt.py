@@ -118,7 +118,11 @@ def _setup(ctx: StageContext, model: dict, result: dict, summary: dict) -> Setup
         raise ConfigError(f"{ctx.run.config_path}: adapt needs tune.controller: pid2dof with a stable tuned controller "
                           f"(tune/result.json has controller {result.get('controller')!r}, best {best!r})")
     g = result[best]
-    first = min(model["modes"], key=lambda m: m["frequency_hz"])
+    modes = [m for m in model.get("modes") or [] if m.get("frequency_hz") is not None]
+    if not modes:
+        raise ConfigError(f"{ctx.run.config_path}: adapt: identify/model.json lists no lightly damped mode to track; "
+                          f"choose identify.orders (and identify.integrators) that resolve the beam's first mode")
+    first = min(modes, key=lambda m: m["frequency_hz"])
     notch = result.get("notch")
     design0 = ControllerDesign(
         (float(g["kp"]), float(g["ki"]), float(g["kd"]), float(g["b"])), float(result["filter_coefficient"]), Ts,

@@ -1,0 +1,96 @@
+"""The adapt stage end to end on the small run: the names the issue lists, the trace's topic, optional-ness.
+
+The numbers of the recommended scenario are in docs/adaptive.md (measured by the stage itself); here
+the stage's plumbing: the artifacts and their keys, exit code 2 without an adapt section, and that a
+config without one runs exactly the four stages it always did.
+"""
+
+from __future__ import annotations
+
+import json
+
+from flexid.store.mcap import McapSource, read_samples
+from tests.small_config import flexid_cli
+
+ADAPT_CONFIG = """name: small_adapt
+seed: 2
+simulate:
+  sections: 6
+  time_step: 2.0e-4
+  duration: 4.0
+  damping_ratio: 0.02
+  torque: {kind: prbs, amplitude: 0.1, clock: 0.002, start: 0.05}
+identify:
+  decimate: 5
+  orders: [6]
+  integrators: 2
+  initial_covariance: exact
+tune:
+  controller: pid2dof
+  filter_coefficient: 10.0
+  horizon: 5.0
+  bounds: {kp: [0, 5], ki: [0, 2], kd: [0, 1], b: [0, 1]}
+  optimizers: [de]
+  de: {population: 8, generations: 4}
+evaluate:
+  plants: [model]
+adapt:
+  payload_change: {time: 3.9, mass: 0.04}
+  manoeuvres: 4
+  manoeuvre_duration: 2.0
+  schedule_payloads: [0.0]
+  mode_every: 20
+  prefilter: {enabled: true, order: 2, cutoff_hz: 40.0, highpass_hz: 2.0}
+  rest_duration: 2.0
+"""
+
+MOVE_KEYS = {"start", "end", "residual_tip_deflection", "overshoot_percent", "settling_time", "peak_torque"}
+
+
+def test_adapt_stage_writes_the_named_artifacts(tmp_path):
+    (tmp_path / "a.yaml").write_text(ADAPT_CONFIG)
+    proc = flexid_cli("run", "a.yaml", "--runs-dir", "runs", "--quiet", cwd=tmp_path, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    folder = tmp_path / "runs" / "small_adapt" / "adapt"
+    report = json.loads((folder / "report.json").read_text())
+    for loop in ("fixed", "adaptive"):
+        assert isinstance(report[loop]["stable_on_true_plant"], bool)
+        assert len(report[loop]["manoeuvres"]) == 4
+        assert all(MOVE_KEYS <= set(m) for m in report[loop]["manoeuvres"])
+    assert all({"t", "frequency_hz", "accepted"} <= set(m) for m in report["adaptive"]["tracked_modes"])
+    assert report["adaptive"]["tracked_modes"]
+    for u in report["adaptive"]["updates"]:
+        assert {"t", "kp", "ki", "kd", "b", "notch_hz", "shaper_hz", "ms_true_plant"} <= set(u)
+    assert set(report["true_first_mode_hz"]) == {"before", "after"}
+    assert report["true_first_mode_hz"]["after"] < report["true_first_mode_hz"]["before"]
+    assert "time_to_adapt_manoeuvres" in report
+    src = McapSource(folder / "trace.mcap", "flexid adapt a.yaml")
+    cols = read_samples(src, "/adapt")
+    assert {"t", "r", "u", "y", "tip_deflection", "payload_mass"} <= set(cols)
+    assert cols["payload_mass"][0] == 0.0 and cols["payload_mass"][-1] == 0.04
+    assert (folder / "report.md").exists() and (folder / "plots" / "tracked_mode.png").exists()
+
+
+def test_adapt_without_its_section_is_a_clear_error(small_run, tmp_path):
+    run = small_run.copy(tmp_path / "r")
+    proc = flexid_cli("adapt", run.config.name, "--runs-dir", "runs", "--quiet", cwd=run.cwd)
+    assert proc.returncode == 2
+    assert "adapt" in proc.stderr and "Traceback" not in proc.stderr
+    assert not (run.root / "adapt").exists()
+
+
+def test_a_config_without_adapt_runs_the_four_stages(small_run):
+    from flexid.settings import STAGES, load_config
+    from flexid.stages.pipeline import stages_of
+
+    config, _ = load_config(small_run.config)
+    assert config.adapt is None
+    assert stages_of(config) == STAGES == ("simulate", "identify", "tune", "evaluate")
+    assert not (small_run.root / "adapt").exists()
+
+
+def test_an_unknown_adapt_key_names_the_section(tmp_path):
+    (tmp_path / "b.yaml").write_text(ADAPT_CONFIG.replace("  manoeuvres: 4", "  manoeuvers: 4"))
+    proc = flexid_cli("adapt", "b.yaml", "--runs-dir", "runs", cwd=tmp_path)
+    assert proc.returncode == 2
+    assert "adapt" in proc.stderr and "manoeuvers" in proc.stderr and "Traceback" not in proc.stderr
