@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 
-from flexid.store.mcap import McapSource, read_samples
+from flexid.store.mcap import McapSource, read_samples, read_signals
 from tests.small_config import flexid_cli
 
 ADAPT_CONFIG = """name: small_adapt
@@ -65,9 +65,11 @@ def test_adapt_stage_writes_the_named_artifacts(tmp_path):
     assert report["true_first_mode_hz"]["after"] < report["true_first_mode_hz"]["before"]
     assert "time_to_adapt_manoeuvres" in report
     src = McapSource(folder / "trace.mcap", "flexid adapt a.yaml")
-    cols = read_samples(src, "/adapt")
+    cols = read_signals(src, "/adapt")  # every sample (blocks of samples, the store's convention)
     assert {"t", "r", "u", "y", "tip_deflection", "payload_mass"} <= set(cols)
     assert cols["payload_mass"][0] == 0.0 and cols["payload_mass"][-1] == 0.04
+    per_sample = read_samples(src, "/adapt/plot")  # one message per sample (every 4 ms at most)
+    assert {"t", "r", "u", "y", "tip_deflection", "payload_mass"} <= set(per_sample)
     assert (folder / "report.md").exists() and (folder / "plots" / "tracked_mode.png").exists()
 
 
@@ -80,12 +82,12 @@ def test_adapt_without_its_section_is_a_clear_error(small_run, tmp_path):
 
 
 def test_a_config_without_adapt_runs_the_four_stages(small_run):
-    from flexid.settings import STAGES, load_config
-    from flexid.stages.pipeline import stages_of
+    from flexid.settings import load_config
+    from flexid.store import catalog
 
     config, _ = load_config(small_run.config)
     assert config.adapt is None
-    assert stages_of(config) == STAGES == ("simulate", "identify", "tune", "evaluate")
+    assert catalog.pipeline(config) == ("simulate", "identify", "tune", "evaluate")
     assert not (small_run.root / "adapt").exists()
 
 

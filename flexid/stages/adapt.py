@@ -29,7 +29,7 @@ from flexid.control.adaptive import (
 )
 from flexid.control.robust import fd_plant, frequency_grid
 from flexid.control.tuning import BeamSource, fd_hold, tune_controller
-from flexid.errors import ConfigError
+from flexid.errors import ConfigError, UpstreamError
 from flexid.ident.arx import ArxModel
 from flexid.ident.online import ArxRegressor, butterworth_highpass, butterworth_lowpass
 from flexid.plant.beam import build_fd_model
@@ -96,8 +96,12 @@ def prepare(ctx: StageContext, docs: tuple[dict, dict, dict] | None = None) -> t
     if docs is None:
         docs = (ctx.read_json("identify", "model"), ctx.read_json("tune", "result"), ctx.read_json("simulate", "summary"))
     model, result, summary = docs
-    with ctx.parsing("identify", "model"):
+    try:
         setup = _setup(ctx, model, result, summary)
+    except (KeyError, TypeError, IndexError) as exc:  # a document that validated but lacks what adapt needs
+        what = f"missing key {exc}" if isinstance(exc, KeyError) else f"{type(exc).__name__}: {exc}"
+        raise UpstreamError(f"{ctx.run.path('identify', 'model')} or {ctx.run.path('tune', 'result')}: unexpected "
+                            f"content ({what})", ctx.run.command("identify")) from None
     sched, table = _gain_schedule(ctx, setup, model, result)
     return setup, _adaptation(ctx, setup, sched), table
 
