@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from flexid.store.mcap import McapSource, read_samples, read_signals
 from tests.small_config import flexid_cli
 
@@ -47,8 +49,10 @@ adapt:
 MOVE_KEYS = {"start", "end", "residual_tip_deflection", "overshoot_percent", "settling_time", "peak_torque"}
 
 
-def test_adapt_stage_writes_the_named_artifacts(tmp_path):
-    (tmp_path / "a.yaml").write_text(ADAPT_CONFIG)
+@pytest.mark.parametrize("update", ["schedule", "retune"])
+def test_adapt_stage_writes_the_named_artifacts(tmp_path, update):
+    text = ADAPT_CONFIG + f"  update: {update}\n  retune: {{population: 5, generations: 2}}\n"
+    (tmp_path / "a.yaml").write_text(text)
     proc = flexid_cli("run", "a.yaml", "--runs-dir", "runs", "--quiet", cwd=tmp_path, timeout=300)
     assert proc.returncode == 0, proc.stderr
     folder = tmp_path / "runs" / "small_adapt" / "adapt"
@@ -71,6 +75,7 @@ def test_adapt_stage_writes_the_named_artifacts(tmp_path):
     per_sample = read_samples(src, "/adapt/plot")  # one message per sample (every 4 ms at most)
     assert {"t", "r", "u", "y", "tip_deflection", "payload_mass"} <= set(per_sample)
     assert (folder / "report.md").exists() and (folder / "plots" / "tracked_mode.png").exists()
+    assert report["adaptive"]["update"] == update
 
 
 def test_adapt_without_its_section_is_a_clear_error(small_run, tmp_path):

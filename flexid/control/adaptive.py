@@ -300,7 +300,7 @@ class Adaptation:
     search_band: float = 0.3
     max_damping: float = 0.1
     prefilter: np.ndarray | None = None  # second-order sections applied to w and u alike (docs/adaptive.md)
-    recheck_every: int = 10  # accepted mode checks between re-checks of the active controller on the running model
+    recheck_every: int = 25  # accepted mode checks between re-checks of the active controller on the running model (5 s at 0.2 s)
     #: "schedule" (gains from :attr:`schedule`), "retune" (``retune(theta, frequency_hz, design) → gains or
     #: None``, on the running model), "both" (the schedule's, and the retuned gains if those fail the check)
     update: str = "schedule"

@@ -46,7 +46,7 @@ class LoadConfig(Section):
 class RetuneConfig(Section):
     """Re-tuning on the running model (``update: retune | both``): DE with a small budget."""
 
-    population: int = Field(12, ge=4, le=200, description="DE population")
+    population: int = Field(12, ge=5, le=200, description="DE population (scipy needs ≥ 5)")
     generations: int = Field(10, ge=1, le=200, description="DE generations")
 
 

@@ -140,8 +140,7 @@ def _setup(ctx: StageContext, model: dict, result: dict, summary: dict) -> Setup
                if isinstance(cfg.manoeuvres, int) else np.asarray(cfg.manoeuvres, float))
     r, starts = manoeuvre_reference(targets, cfg.manoeuvre_duration, Ts)
     K = r.size
-    props = dataclasses.replace(src.props)
-    beam = schedule(props, src.sections, src.time_step, src.damping_ratio, hold,
+    beam = schedule(src.props, src.sections, src.time_step, src.damping_ratio, hold,
                     [PayloadChange(cfg.payload_change.time, cfg.payload_change.mass)])
     rng = np.random.default_rng(np.random.SeedSequence(ctx.config.seed, spawn_key=(NOISE_STREAM,)))
     sigma = (cfg.sensor_noise_std if cfg.sensor_noise_std is not None
@@ -177,9 +176,8 @@ def _gain_schedule(ctx: StageContext, setup: Setup, model: dict, result: dict) -
         })
         plant = {"a": np.asarray(model["a"], float), "b": np.asarray(model["b"], float), "nk": setup.structure.nk,
                  "order": model["order"], "sample_time": setup.Ts, "modes": [{"frequency_hz": f}]}
-        with ctx.progress(sub.de.generation_count, f"gain schedule {m * 1000:g} g") as bar:
-            outcome = tune_controller(plant, sub, ctx.config.seed, normalization=model["normalization"], beam=src,
-                                      progress=lambda total, label: _Quiet(bar))
+        outcome = tune_controller(plant, sub, ctx.config.seed, normalization=model["normalization"], beam=src,
+                                  progress=lambda total, label: ctx.progress(total, f"gain schedule {m * 1000:g} g: {label}"))
         de = outcome.result["de"]
         rows.append({"payload_mass": m, "first_mode_hz": f, "gains": [de["kp"], de["ki"], de["kd"], de["b"]],
                      "source": "DE on FD beams at this payload", "feasible": bool(de.get("feasible", True)),
@@ -188,23 +186,6 @@ def _gain_schedule(ctx: StageContext, setup: Setup, model: dict, result: dict) -
     sched = GainSchedule(np.array([r["first_mode_hz"] for r in rows]), np.array([r["gains"] for r in rows], float),
                          np.array([r["payload_mass"] for r in rows]))
     return sched, rows
-
-
-class _Quiet:
-    """A progress context that forwards updates to the stage's bar."""
-
-    def __init__(self, bar):
-        self.bar = bar
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
-
-    def update(self, n: int) -> None:
-        if self.bar is not None:
-            self.bar.update(n)
 
 
 def _adaptation(ctx: StageContext, setup: Setup, sched: GainSchedule) -> Adaptation:
@@ -233,7 +214,8 @@ def _retuner(ctx: StageContext, setup: Setup):
     names = ("kp", "ki", "kd", "b")
     lo = np.array([getattr(tcfg.bounds, g)[0] for g in names])
     hi = np.array([getattr(tcfg.bounds, g)[1] for g in names])
-    settings = tcfg.de.model_copy(update={"population": cfg.retune.population, "generations": cfg.retune.generations})
+    settings = type(tcfg.de).model_validate({**tcfg.de.model_dump(), "population": cfg.retune.population,
+                                             "generations": cfg.retune.generations})
     s = setup.structure
 
     def retune(theta, f, design):
