@@ -101,3 +101,14 @@ def test_an_unknown_adapt_key_names_the_section(tmp_path):
     proc = flexid_cli("adapt", "b.yaml", "--runs-dir", "runs", cwd=tmp_path)
     assert proc.returncode == 2
     assert "adapt" in proc.stderr and "manoeuvers" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_a_prefilter_above_nyquist_is_a_config_error(tmp_path):
+    # the small run's controller rate is 1 ms: Nyquist 500 Hz
+    text = ADAPT_CONFIG.replace("cutoff_hz: 40.0", "cutoff_hz: 600.0")
+    (tmp_path / "c.yaml").write_text(text)
+    proc = flexid_cli("run", "c.yaml", "--runs-dir", "runs", "--quiet", cwd=tmp_path, timeout=300)
+    assert proc.returncode == 2
+    assert "c.yaml" in proc.stderr and "adapt.prefilter" in proc.stderr and "Nyquist" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert not (tmp_path / "runs" / "small_adapt" / "adapt").exists()  # nothing half-written

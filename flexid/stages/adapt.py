@@ -140,6 +140,9 @@ def _setup(ctx: StageContext, model: dict, result: dict, summary: dict) -> Setup
                if isinstance(cfg.manoeuvres, int) else np.asarray(cfg.manoeuvres, float))
     r, starts = manoeuvre_reference(targets, cfg.manoeuvre_duration, Ts)
     K = r.size
+    if not cfg.payload_change.time < K * Ts:
+        raise ConfigError(f"{ctx.run.config_path}: adapt.payload_change.time: {cfg.payload_change.time:g} s is not within "
+                          f"the {K * Ts:g} s of the manoeuvres (adapt.manoeuvres × adapt.manoeuvre_duration)")
     beam = schedule(src.props, src.sections, src.time_step, src.damping_ratio, hold,
                     [PayloadChange(cfg.payload_change.time, cfg.payload_change.mass)])
     rng = np.random.default_rng(np.random.SeedSequence(ctx.config.seed, spawn_key=(NOISE_STREAM,)))
@@ -192,6 +195,11 @@ def _adaptation(ctx: StageContext, setup: Setup, sched: GainSchedule) -> Adaptat
     cfg = ctx.config.adapt
     limit = cfg.ms_limit or ctx.config.tune.constraints.sensitivity_peak or 2.0
     pre = None
+    nyquist = 0.5 / setup.Ts
+    pf = cfg.prefilter
+    if pf.enabled and not (pf.cutoff_hz < nyquist and (pf.highpass_hz is None or pf.highpass_hz < pf.cutoff_hz)):
+        raise ConfigError(f"{ctx.run.config_path}: adapt.prefilter: cutoff_hz {pf.cutoff_hz:g} must be below the controller's "
+                          f"Nyquist frequency {nyquist:g} Hz and above highpass_hz ({pf.highpass_hz})")
     if cfg.prefilter.enabled:
         pre = butterworth_lowpass(cfg.prefilter.order, cfg.prefilter.cutoff_hz, setup.Ts)
         if cfg.prefilter.highpass_hz is not None:

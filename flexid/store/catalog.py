@@ -81,20 +81,21 @@ for _stage in (
     Stage("tune", {"result": "result.json", "history": "history.mcap"}, ("identify",), seeded=True, plots="tune"),
     Stage("evaluate", {"report": "report.json", "report_md": "report.md", "responses": "responses.mcap"},
           ("tune", "identify", "simulate"), plots="evaluate"),
+    # made on request from current identify and tune (`flexid export`), not by `flexid run`
+    Stage("export", {"mat": "model.mat", "npz": "model.npz"}, ("tune", "identify"), pipeline=False),
     # optional: only for a config with an adapt: section (flexid adapt; flexid run after evaluate)
     Stage("adapt", {"report": "report.json", "report_md": "report.md", "trace": "trace.mcap"},
           ("tune", "identify", "simulate"), seeded=True, plots="adapt",
           when=lambda config: getattr(config, "adapt", None) is not None),
-    # made on request from current identify and tune (`flexid export`), not by `flexid run`
-    Stage("export", {"mat": "model.mat", "npz": "model.npz"}, ("tune", "identify"), pipeline=False),
 ):
     register_stage(_stage)
 
 
 def pipeline(config: Any = None) -> tuple[str, ...]:
-    """The stages ``flexid run`` runs for ``config``, in order (every pipeline stage for None)."""
+    """The stages ``flexid run`` runs for ``config``, in order (for None: the stages every config runs,
+    i.e. without the conditional ones such as ``adapt``)."""
     return tuple(s.name for s in STAGES.values()
-                 if s.pipeline and (config is None or s.when is None or s.when(config)))
+                 if s.pipeline and (s.when is None if config is None else (s.when is None or s.when(config))))
 
 
 def files(stage: str) -> dict[str, str]:
