@@ -197,6 +197,15 @@ def _stage_command(stage: str, summary: str):
 for _stage in _STAGES:  # one command per stage of the catalog (flexid/store/catalog.py)
     app.command(_stage)(_stage_command(_stage, catalog.STAGES[_stage].summary))
 
+app.command("adapt")(
+    _stage_command(
+        "adapt",
+        "After tune (optional, needs an adapt: section): the beam picks up adapt.payload_change while it makes "
+        "adapt.manoeuvres; the tuned controller fixed vs self-tuning (online RLS, tracked modes, notch/shaper "
+        "re-design, gain schedule or re-tune). Writes report.json, report.md, trace.mcap, plots.",
+    )
+)
+
 
 @app.command("run")
 def run(
