@@ -198,7 +198,6 @@ def test_too_few_samples_and_constant_input_are_refused(run, tmp_path):
     res = _cli("identify", flat, "--runs-dir", tmp_path / "runs")
     assert res.exit_code == 2
     assert "constant" in res.output and "signals.mcap" in res.output and "Traceback" not in res.output
-    shutil.rmtree(tmp_path / "runs")
 
 
 def test_a_diverging_model_is_reported_with_null_and_status_not_a_crash():
