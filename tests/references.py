@@ -143,3 +143,157 @@ def step_cost_lfilter(a, b, gains, N: float, Ts: float, samples: int, reference:
         v = float(np.mean(e * e))
         out[i] = v if np.isfinite(v) else np.inf
     return out
+
+
+def robust_responses(plants, gains, N, Ts, K, R, load_amplitude, two_dof, notch=None):
+    """The per-sample recursion of flexid 3c27dcf's ``RobustCost.simulate``, written out.
+
+    ``plants`` is a list of dense ``(A, B, C)`` (normalised units, ``x⁺ = A x + B v``,
+    ``y = C x``), padded to one state size and stepped for the whole population at once,
+    ``X ← X Aᵀ + v B``, in the same order of operations as that code. The controller is the
+    shift-operator PID with state ``[ξ, η]``: ``u = ξ − Kd N² Ts η + Dr r − Dy y_f``,
+    ``ξ⁺ = ξ + Ki Ts (r − y_f)``, ``η⁺ = p η + c r − y_f`` (``p = 1 − N Ts``; ``Dr = Kp b``,
+    ``c = 0`` for the 2-DOF form, ``Dr = Kp + Kd N``, ``c = 1`` for eq. 24; ``Dy = Kp + Kd N``).
+    ``notch = (frequency_hz, zeta_zero, zeta_pole)`` filters the measurement,
+    ``y_f = g (z² + c1 z + c2)/(z² + d1 z + d2) y`` in controllable canonical form.
+
+    Returns ``(y_step, u_step, y_load)``, each (nplants, P, K) (``y_load`` None without a load).
+    """
+    G = np.atleast_2d(np.asarray(gains, dtype=float))
+    P, m = G.shape[0], len(plants)
+    kp, ki, kd = G[:, 0], G[:, 1], G[:, 2]
+    b = G[:, 3] if two_dof else np.ones(P)
+    kdn = kd * N
+    dy_ = kp + kdn
+    dr_ = kp * b if two_dof else kp + kdn
+    k2_ = kd * N * N * Ts
+    ki_ = ki * Ts
+    cr = 0.0 if two_dof else 1.0
+    p = 1.0 - N * Ts
+    n = max(A.shape[0] for A, _, _ in plants)
+    Am = np.zeros((m, n, n))
+    Bm = np.zeros((m, n))
+    Cm = np.zeros((m, n))
+    for i, (A, B, C) in enumerate(plants):
+        k = A.shape[0]
+        Am[i, :k, :k], Bm[i, :k], Cm[i, :k] = A, B, C
+    AT = np.ascontiguousarray(Am.transpose(0, 2, 1))
+    load = load_amplitude != 0.0
+    S = 2 if load else 1
+    r = np.concatenate([np.full(P, R), np.zeros(P)])[: S * P]
+    d = np.concatenate([np.zeros(P), np.full(P, load_amplitude)])[: S * P]
+    dr, dy, kiT, k2 = (np.tile(v, S) for v in (dr_, dy_, ki_, k2_))
+    X = np.zeros((m, S * P, n))
+    xi = np.zeros((m, S * P))
+    eta = np.zeros((m, S * P))
+    Y = np.empty((K, m, S * P))
+    U = np.empty((K, m, S * P))
+    Bb = Bm[:, None, :]
+    Cc = Cm[:, :, None]
+    if notch is not None:
+        f0, zz, zp = notch
+        w = 2 * np.pi * f0
+
+        def quad(zeta):
+            rr = np.exp(-zeta * w * Ts)
+            wd = w * np.sqrt(max(0.0, 1.0 - zeta * zeta))
+            return -2.0 * rr * np.cos(wd * Ts), rr * rr
+
+        c1_, c2_ = quad(zz)
+        d1, d2 = quad(zp)
+        g = (1.0 + d1 + d2) / (1.0 + c1_ + c2_)
+        a11, a12, c1, c2, dn = -d1, -d2, g * (c1_ - d1), g * (c2_ - d2), g
+        n1 = np.zeros((m, S * P))
+        n2 = np.zeros((m, S * P))
+    with np.errstate(over="ignore", invalid="ignore"):
+        for k in range(K):
+            y = np.matmul(X, Cc)[..., 0]
+            if notch is None:
+                yf = y
+            else:
+                yf = c1 * n1 + c2 * n2 + dn * y
+                n1, n2 = a11 * n1 + a12 * n2 + y, n1
+            u = xi - k2 * eta + dr * r - dy * yf
+            Y[k] = y
+            U[k] = u
+            X = np.matmul(X, AT)
+            X += (u + d)[..., None] * Bb
+            xi += kiT * (r - yf)
+            eta = p * eta + cr * r - yf
+    Y = Y.transpose(1, 2, 0)
+    U = U.transpose(1, 2, 0)
+    return Y[:, :P], U[:, :P], (Y[:, P:] if load else None)
+
+
+def step_metrics(y, Ts, final, band):
+    """Overshoot (%), settling time (s) and the last sample's ``|y/final − 1|`` as 3c27dcf's
+    ``batch_step_metrics`` (MATLAB stepinfo: settling interpolated between the last sample outside
+    the band and the next one; inf if the last sample is outside)."""
+    y = np.asarray(y, dtype=float)
+    K = y.shape[-1]
+    final = np.asarray(final, dtype=float)[..., None]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = y / final
+        err = np.abs(s - 1.0)
+    overshoot = np.maximum(0.0, np.max(s, axis=-1) - 1.0) * 100.0
+    outside = err > band
+    any_out = outside.any(axis=-1)
+    last = K - 1 - np.argmax(outside[..., ::-1], axis=-1)
+    nxt = np.minimum(last + 1, K - 1)
+    e0 = np.take_along_axis(err, last[..., None], -1)[..., 0]
+    e1 = np.take_along_axis(err, nxt[..., None], -1)[..., 0]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        frac = np.where(e0 != e1, (e0 - band) / (e0 - e1), 1.0)
+    settling = np.where(any_out, (last + frac) * Ts, 0.0)
+    settling = np.where(any_out & (last == K - 1), np.inf, settling)
+    return overshoot, settling, err[..., -1]
+
+
+def closed_loop_radius(A, B, C, gains, N, Ts, two_dof, notch=None):
+    """Spectral radius of the PID (+ notch) closed around ``x⁺ = A x + B v``, ``y = C x``, per
+    gain vector, from the eigenvalues of the loop matrix built here (the idle integrator of a
+    ``Ki = 0`` controller, cancelled, parked at 0)."""
+    G = np.atleast_2d(np.asarray(gains, dtype=float))
+    n = A.shape[0]
+    out = []
+    for g in G:
+        kp, ki, kd = g[:3]
+        dy = kp + kd * N
+        # controller states [ξ, η, (n1, n2)] driven by y_f; u = ξ − k2 η − dy y_f (+ r terms)
+        Ac = [[1.0 if ki != 0 else 0.0, 0.0], [0.0, 1.0 - N * Ts]]
+        By = [-ki * Ts, -1.0]
+        Cc = [1.0 if ki != 0 else 0.0, -kd * N * N * Ts]
+        if notch is None:
+            nc = 2
+            M = np.zeros((n + nc, n + nc))
+            M[:n, :n] = A - dy * np.outer(B, C)
+            M[:n, n:] = np.outer(B, Cc)
+            M[n:, :n] = np.outer(By, C)
+            M[n:, n:] = Ac
+        else:
+            f0, zz, zp = notch
+            w = 2 * np.pi * f0
+
+            def quad(zeta):
+                rr = np.exp(-zeta * w * Ts)
+                wd = w * np.sqrt(max(0.0, 1.0 - zeta * zeta))
+                return -2.0 * rr * np.cos(wd * Ts), rr * rr
+
+            c1_, c2_ = quad(zz)
+            d1, d2 = quad(zp)
+            gg = (1.0 + d1 + d2) / (1.0 + c1_ + c2_)
+            An = np.array([[-d1, -d2], [1.0, 0.0]])
+            Cn = gg * np.array([c1_ - d1, c2_ - d2])
+            Dn = gg
+            # y_f = Cn xn + Dn y, xn⁺ = An xn + [1, 0] y
+            M = np.zeros((n + 4, n + 4))
+            M[:n, :n] = A - dy * Dn * np.outer(B, C)
+            M[:n, n:n + 2] = np.outer(B, Cc)
+            M[:n, n + 2:] = -dy * np.outer(B, Cn)
+            M[n:n + 2, :n] = np.outer(By, C) * Dn
+            M[n:n + 2, n:n + 2] = Ac
+            M[n:n + 2, n + 2:] = np.outer(By, Cn)
+            M[n + 2, :n] = C
+            M[n + 2:, n + 2:] = An
+        out.append(np.max(np.abs(np.linalg.eigvals(M))))
+    return np.array(out)

@@ -32,7 +32,7 @@ from typing import Mapping
 
 import numpy as np
 
-from flexid.control.cost import COSTS
+from flexid.control.cost import COSTS, ErrorSums
 from flexid.control.loops import arx_regressor_plant, close_loop
 from flexid.control.lti import state_space_frequency_response, zoh_discretise
 from flexid.control.pid import ControllerMatrices, PIDStructure
@@ -86,6 +86,18 @@ class LoopPlant:
     damping_ratio: float | None = None
     payload_mass: float | None = None
     resonances: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    arx: tuple | None = None
+
+    def kernel_plant(self):
+        """The plant as :mod:`flexid.control.kernel` steps it: the ARX difference equation when
+        ``arx = (a, b')`` is set (``b'`` with the delay's leading zeros), else the modal form."""
+        from flexid.control.kernel import KernelPlant
+        from flexid.control.modal import modal_plant
+
+        if self.arx is not None:
+            a, bb = self.arx
+            return KernelPlant("arx", a=np.ascontiguousarray(a, dtype=float), b=np.ascontiguousarray(bb, dtype=float))
+        return KernelPlant("block", modal=modal_plant(self.A, self.B, self.C))
 
     def frequency_response(self, z: np.ndarray) -> np.ndarray:
         """``G(z) = C (zI − A)⁻¹ B`` at the points ``z``."""
@@ -105,7 +117,9 @@ def _resonances(A: np.ndarray, Ts: float, zeta_max: float = 0.2) -> np.ndarray:
 def model_plant(a, b, nk: int, Ts: float, u_scale: float) -> LoopPlant:
     """The identified ARX model (normalised units) in regressor coordinates."""
     A, B, C = arx_regressor_plant(a, b, nk)
-    return LoopPlant("model", A, B, C, float(u_scale), resonances=_resonances(A, Ts))
+    bb = np.concatenate([np.zeros(int(nk) - 1), np.atleast_1d(np.asarray(b, dtype=float))])
+    return LoopPlant("model", A, B, C, float(u_scale), resonances=_resonances(A, Ts),
+                     arx=(np.atleast_1d(np.asarray(a, dtype=float)), bb))
 
 
 def fd_plant(fd_state_space, hold: int, u_scale: float, y_scale: float, *, damping_ratio: float,
@@ -310,7 +324,7 @@ class RobustCost:
 
     def __init__(self, plants, structure: PIDStructure, samples: int, reference: float = 1.0, cost: str = "mse",
                  load_amplitude: float = 0.0, load_weight: float = 0.0, constraints: Mapping[str, float] | None = None,
-                 settling_band: float = 0.02):
+                 settling_band: float = 0.02, reference_sequence=None):
         if cost not in COSTS:
             raise ValueError(f"unknown cost {cost!r}; allowed: {', '.join(COSTS)}")
         self.plants = list(plants)
@@ -323,18 +337,13 @@ class RobustCost:
                 raise ValueError(f"unknown constraint {k!r}; allowed: {', '.join(CONSTRAINTS)}")
         self.band = float(settling_band)
         self.Ts = structure.Ts
-        n = max(p.A.shape[0] for p in self.plants)
-        m = len(self.plants)
-        self._n = n
-        self._A = np.zeros((m, n, n))
-        self._B = np.zeros((m, n))
-        self._C = np.zeros((m, n))
-        for i, p in enumerate(self.plants):
-            k = p.A.shape[0]
-            self._A[i, :k, :k] = p.A
-            self._B[i, :k] = p.B
-            self._C[i, :k] = p.C
-        self._AT = np.ascontiguousarray(self._A.transpose(0, 2, 1))
+        if reference_sequence is None:
+            self._r_seq = np.full(self.K, self.R)
+        else:
+            self._r_seq = np.asarray(reference_sequence, dtype=float).ravel()
+            if self._r_seq.size != self.K or not np.isfinite(self._r_seq).all():
+                raise ValueError(f"reference_sequence must hold {self.K} finite samples, got {self._r_seq.size}")
+        self._kplants = None  # the kernel's plant forms, built on first use
         self._us = np.array([p.u_scale for p in self.plants])
         self._margins = any(k in self.constraints for k in ("gain_margin_db", "phase_margin_deg"))
         need_freq = self._margins or "sensitivity_peak" in self.constraints
@@ -344,59 +353,100 @@ class RobustCost:
         self.evaluations = 0
 
     # -- simulation -------------------------------------------------------------------------
+    def _rows(self, G, final: np.ndarray):
+        """The scenario rows of a population (:class:`flexid.control.kernel.LoopRows`): step rows
+        (``r`` = the reference sequence, ``d = 0``) then, with a load, load rows (``r = 0``, ``d`` = amplitude)."""
+        from flexid.control.kernel import LoopRows
+
+        s = self.structure
+        P = G.shape[0]
+        M = dataclasses.replace(s, notch=None).z_matrices(s.z_parameters(G))  # the PID part; the notch apart
+        S = 2 if self.load_amplitude != 0.0 else 1
+        K = self.K
+        r = np.zeros((S, K))
+        d = np.zeros((S, K))
+        r[0] = self._r_seq
+        if S == 2:
+            d[1] = self.load_amplitude
+        tile = lambda v: np.ascontiguousarray(np.tile(v, S))  # noqa: E731
+        if s.notch is not None:
+            (a11, a12), _ = s.notch.matrices()[0]
+            _, _, (c1, c2), dn = s.notch.matrices()
+            notch = np.array([a11, a12, c1, c2, dn], dtype=float)
+        else:
+            notch = np.zeros(5)
+        fin = np.ones(S * P)
+        fin[:P] = final
+        return LoopRows(dr=tile(M.D[:, 0]), dy=tile(-M.D[:, 1]), kiT=tile(M.B[:, 0, 0]), k2=tile(-M.C[:, 1]),
+                        cr=float(M.B[0, 1, 0]), pole=s.pole, notch=notch, has_notch=s.notch is not None,
+                        scenario=np.repeat(np.arange(S), P), r=r, d=d,
+                        target=np.array([self.R, 0.0])[:S], final=fin, band=self.band)
+
+    def _kernel_plants(self):
+        if self._kplants is None:
+            self._kplants = [p.kernel_plant() for p in self.plants]
+        return self._kplants
+
+    def _run(self, G, record: bool = False) -> list[dict]:
+        """:func:`flexid.control.kernel.run` on every plant (the step rows' final value from :meth:`dc_gain`)."""
+        from flexid.control import kernel
+
+        final = self.dc_gain(G) * self.R
+        return [kernel.run(kp, self._rows(G, final[i]), self.K, record=record)
+                for i, kp in enumerate(self._kernel_plants())]
+
     def simulate(self, G) -> dict:
         """Per-sample responses of every candidate on every plant: ``y_step``, ``u_step``, ``y_load`` (nplants, P, K)."""
-        s = self.structure
-        G = s.gains(G)
-        P, m, K, n = G.shape[0], len(self.plants), self.K, self._n
-        th = s.z_parameters(G)
-        M = dataclasses.replace(s, notch=None).z_matrices(th)  # the PID part; the notch below
-        load = self.load_amplitude != 0.0
-        S = 2 if load else 1
-        # scenario rows: [step (r = R, d = 0) | load (r = 0, d = amplitude)]
-        r = np.concatenate([np.full(P, self.R), np.zeros(P)])[: S * P]
-        d = np.concatenate([np.zeros(P), np.full(P, self.load_amplitude)])[: S * P]
-        tile = lambda v: np.tile(v, S)  # noqa: E731
-        dr, dy = tile(M.D[:, 0]), tile(-M.D[:, 1])
-        kiT, k2 = tile(M.B[:, 0, 0]), tile(-M.C[:, 1])
-        cr = M.B[0, 1, 0]
-        p = s.pole
-        X = np.zeros((m, S * P, n))
-        xi = np.zeros((m, S * P))
-        eta = np.zeros((m, S * P))
-        Y = np.empty((K, m, S * P))
-        U = np.empty((K, m, S * P))
-        Bm = self._B[:, None, :]
-        Cm = self._C[:, :, None]
-        rcr = cr * r
-        ur = dr * r
-        notch = s.notch
-        if notch is not None:
-            (a11, a12), _ = notch.matrices()[0]
-            _, _, (c1, c2), dn = notch.matrices()
-            n1 = np.zeros((m, S * P))
-            n2 = np.zeros((m, S * P))
-        with np.errstate(over="ignore", invalid="ignore"):
-            for k in range(K):
-                y = np.matmul(X, Cm)[..., 0]
-                if notch is None:
-                    yf = y
-                else:  # y_f = C x_n + D y, x_n⁺ = A x_n + [y, 0] (controllable canonical form)
-                    yf = c1 * n1 + c2 * n2 + dn * y
-                    n1, n2 = a11 * n1 + a12 * n2 + y, n1
-                u = xi - k2 * eta + ur - dy * yf
-                Y[k] = y
-                U[k] = u
-                X = np.matmul(X, self._AT)
-                X += (u + d)[..., None] * Bm
-                xi += kiT * (r - yf)
-                eta = p * eta + rcr - yf
-        Y = Y.transpose(1, 2, 0)
-        U = U.transpose(1, 2, 0)
+        G = self.structure.gains(G)
+        P = G.shape[0]
+        runs = self._run(G, record=True)
+        Y = np.array([r["y"] for r in runs])
+        U = np.array([r["u"] for r in runs])
         out = {"y_step": Y[:, :P], "u_step": U[:, :P]}
-        if load:
+        if self.load_amplitude != 0.0:
             out["y_load"] = Y[:, P:]
         return out
+
+    def _responses(self, G) -> dict:
+        """Per plant and candidate (nplants, P): ``cost``, ``finite`` and the step metrics, from the kernel's sums.
+
+        ``cost`` is the registered cost's ``from_sums`` of the error sums (``R = 1``: the sums are
+        those of ``e = R − y`` itself) plus the load term ``w Ts Σ|y_load|``; a cost without a
+        ``from_sums`` form is taken from the recorded error with its ``of_error``. A response that is
+        not finite has every metric (and its cost) ``inf``.
+        """
+        P, K, Ts = G.shape[0], self.K, self.Ts
+        cost = COSTS[self.cost]
+        record = cost.from_sums is None
+        runs = self._run(G, record=record)
+        pick = lambda key, sl: np.array([r[key][sl] for r in runs])  # noqa: E731
+        st, ld = slice(0, P), slice(P, 2 * P)
+        finite = pick("finite", st)
+        with np.errstate(over="ignore", invalid="ignore"):
+            if record:
+                pc = np.asarray(cost.of_error(self.R - pick("y", st), Ts), dtype=float)
+            else:
+                pc = np.asarray(cost.from_sums(ErrorSums(pick("sq", st), pick("ab", st), pick("kab", st)), K, Ts, 1.0),
+                                dtype=float)
+            if self.load_amplitude != 0.0:
+                pc = pc + self.load_weight * Ts * pick("ab", ld)
+                finite &= pick("finite", ld)
+        finite &= np.isfinite(pc)
+        last, e0, e1 = pick("last", st), pick("e0", st), pick("e1", st)
+        any_out = last >= 0
+        with np.errstate(invalid="ignore", divide="ignore"):
+            frac = np.where(e0 != e1, (e0 - self.band) / (e0 - e1), 1.0)
+        settling = np.where(any_out, (last + frac) * Ts, 0.0)
+        settling = np.where(any_out & (last == K - 1), np.inf, settling)
+        inf = np.inf
+        return {
+            "cost": np.where(finite, pc, inf),
+            "finite": finite,
+            "overshoot_percent": np.where(finite, np.maximum(0.0, pick("max_s", st) - 1.0) * 100.0, inf),
+            "settling_time": np.where(finite, settling, inf),
+            "end_error": np.where(finite, pick("end_err", st), inf),
+            "peak_torque": np.where(finite, pick("max_u", st) * self._us[:, None], inf),
+        }
 
     # -- stability --------------------------------------------------------------------------
     def spectral_radius(self, G, which: np.ndarray | None = None) -> np.ndarray:
@@ -468,26 +518,12 @@ class RobustCost:
         s = self.structure
         G = s.gains(G)
         P, Ts = G.shape[0], self.Ts
-        sim = self.simulate(G)
-        y, u = sim["y_step"], sim["u_step"]
-        e = self.R - y
-        with np.errstate(over="ignore", invalid="ignore"):
-            pc = np.asarray(COSTS[self.cost].of_error(e, Ts), dtype=float)
-            if "y_load" in sim:
-                pc = pc + self.load_weight * Ts * np.sum(np.abs(sim["y_load"]), axis=-1)
-        finite = np.isfinite(y).all(axis=-1) & np.isfinite(u).all(axis=-1) & np.isfinite(pc)
-        if "y_load" in sim:
-            finite &= np.isfinite(sim["y_load"]).all(axis=-1)
+        resp = self._responses(G)
+        pc, finite = resp["cost"], resp["finite"]
+        step = resp
         rho = self.spectral_radius(G)
         stable = finite & (rho < 1.0)
-        final = self.dc_gain(G) * self.R
-        step = batch_step_metrics(y, Ts, final, self.band)
-        with np.errstate(invalid="ignore"):
-            metrics = {
-                "overshoot_percent": step["overshoot_percent"],
-                "settling_time": step["settling_time"],
-                "peak_torque": np.max(np.abs(u), axis=-1) * self._us[:, None],
-            }
+        metrics = {k: resp[k] for k in ("overshoot_percent", "settling_time", "peak_torque")}
         if self._G is not None:
             metrics.update(self.frequency_metrics(G, margins=self._margins))
         viol = np.zeros(P)
