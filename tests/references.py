@@ -297,3 +297,62 @@ def closed_loop_radius(A, B, C, gains, N, Ts, two_dof, notch=None):
             M[n + 2:, n + 2:] = An
         out.append(np.max(np.abs(np.linalg.eigvals(M))))
     return np.array(out)
+
+
+def sensitivity_peak(A, B, C, gains, N, Ts, two_dof, notch=None, points=20000, local=601):
+    """Ms = max over the unit circle of ``|1/(1 + C_fb(z) F(z) G(z))|``, refined: per gain vector,
+    ``G(z) = C (zI − A)⁻¹ B`` by a direct solve at every point of a log grid (``points`` up to
+    Nyquist) plus ``local`` points within ±30 half-power bandwidths of every lightly damped pole of
+    ``A``; every local maximum on that grid is refined by ``scipy.optimize.minimize_scalar``
+    (bounded, between its neighbours, xatol 1e-13 relative). ``C_fb = Kp + Kd N + Ki Ts/(z − 1)
+    − Kd N² Ts/(z − p)`` (the feedback part of either PID form), ``F`` the notch of
+    :func:`robust_responses` (or 1)."""
+    from scipy.optimize import minimize_scalar
+
+    A = np.asarray(A, dtype=float)
+    n = A.shape[0]
+    wn = np.pi / Ts
+    w = [np.geomspace(wn * 1e-5, wn, points)]
+    for lam in np.linalg.eigvals(A):
+        if lam.imag > 0:
+            wr = np.angle(lam) / Ts
+            half = max(-np.log(abs(lam)) / Ts, 1e-6 * wr)
+            w.append(wr + half * np.linspace(-30, 30, local))
+    w = np.unique(np.concatenate(w))
+    w = w[(w > 0) & (w <= wn)]
+    p = 1.0 - N * Ts
+    if notch is not None:
+        f0, zz, zp = notch
+        ww = 2 * np.pi * f0
+
+        def quad(zeta):
+            rr = np.exp(-zeta * ww * Ts)
+            wd = ww * np.sqrt(max(0.0, 1.0 - zeta * zeta))
+            return -2.0 * rr * np.cos(wd * Ts), rr * rr
+
+        c1, c2 = quad(zz)
+        d1, d2 = quad(zp)
+        g = (1.0 + d1 + d2) / (1.0 + c1 + c2)
+
+    def plant(z):
+        return np.array([C @ np.linalg.solve(zi * np.eye(n) - A, B) for zi in np.atleast_1d(z)])
+
+    Gw = plant(np.exp(1j * w * Ts))
+    out = []
+    for kp, ki, kd in np.atleast_2d(gains)[:, :3]:
+        def S(wv, G=None):
+            z = np.exp(1j * np.atleast_1d(wv) * Ts)
+            G = plant(z) if G is None else G
+            c = kp + kd * N + ki * Ts / (z - 1.0) - kd * N * N * Ts / (z - p)
+            if notch is not None:
+                c = c * g * (z * z + c1 * z + c2) / (z * z + d1 * z + d2)
+            return np.abs(1.0 / (1.0 + c * G))
+
+        s = S(w, Gw)
+        best = s.max()
+        for j in np.flatnonzero((s[1:-1] >= s[:-2]) & (s[1:-1] >= s[2:])) + 1:
+            r = minimize_scalar(lambda x: -S(x)[0], bounds=(w[j - 1], w[j + 1]), method="bounded",
+                                options={"xatol": 1e-13 * w[j]})
+            best = max(best, -r.fun)
+        out.append(best)
+    return np.array(out)

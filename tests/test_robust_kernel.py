@@ -21,7 +21,7 @@ import pytest
 from flexid.control.pid import Notch, PIDStructure
 from flexid.control.robust import RobustCost, fd_plant, model_plant
 from flexid.control.tuning import BeamSource
-from tests.references import closed_loop_radius, robust_responses, step_metrics
+from tests.references import closed_loop_radius, robust_responses, sensitivity_peak, step_metrics
 
 DATA = json.loads((Path(__file__).parent / "data" / "recommended_model.json").read_text())
 TS = DATA["sample_time"]
@@ -125,3 +125,30 @@ def _reference_with_sequence(plants, G, s, rseq):
     out = rseq[0] * y
     out[..., delay:] += (rseq[-1] - rseq[0]) * y[..., : K - delay]
     return out
+
+
+def test_sensitivity_peak_is_the_refined_peak_on_a_lightly_damped_beam():
+    """ζ = 0.001: the grid (3 000 log points + 81 per resonance) misses the top of the sharp peaks of
+    |S|; Ms must be the refined peak (reference: a direct solve on a denser grid, every local maximum
+    refined by scipy's bounded scalar minimisation) to 1e-6 relative, and never below the grid value."""
+    beam = BeamSource.from_summary(DATA["summary"])
+    norm = DATA["normalization"]
+    hold = int(round(TS / beam.time_step))
+    p = fd_plant(beam.state_space(0.001, 0.0), hold, norm["u_scale"], norm["y_scale"], damping_ratio=0.001,
+                 payload_mass=0.0)
+    notch = _notch()
+    s = PIDStructure(N, TS, two_dof=True, notch=notch)
+    G = LO + (HI - LO) * np.random.default_rng(11).random((40, 4))
+    rc = RobustCost([p], s, 200, R, "iae", constraints={"sensitivity_peak": 2.0})
+    ev = rc.evaluate(G, radius=True)
+    sel = np.flatnonzero(ev.stable[0])[:12]
+    assert sel.size >= 8
+    nt = (notch.frequency_hz, notch.zeta_zero, notch.zeta_pole)
+    ref = sensitivity_peak(p.A, p.B, p.C, G[sel], N, TS, True, nt)
+    ms = ev.metrics["sensitivity_peak"][0, sel]
+    np.testing.assert_allclose(ms, ref, rtol=1e-6)
+    # never below the grid value of 3c27dcf (max of |S| on frequency_grid)
+    z = np.exp(1j * rc._w * TS)
+    grid = np.max(1.0 / np.abs(1.0 + s.feedback_response(G[sel], z) * p.frequency_response(z)[None, :]), axis=1)
+    assert np.all(ms >= grid * (1 - 1e-12))
+    assert np.max(ref / grid) > 1.001, "the refinement must matter on this beam (else the test cannot fail)"

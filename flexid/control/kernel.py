@@ -85,6 +85,14 @@ def _compiled():
     return kernel_loops.run_block, kernel_loops.run_arx
 
 
+def compiled_frequency():
+    """The numba loops of :mod:`flexid.control.frequency` (the Nyquist count and the Ms refinement)."""
+    os.environ.setdefault("NUMBA_CACHE_DIR", str(cache_dir()))
+    from flexid.control import kernel_loops
+
+    return kernel_loops.scan_contour, kernel_loops.refine_minima
+
+
 @dataclass(frozen=True)
 class KernelPlant:
     """A plant in the form the kernel steps: ``kind`` ``"block"`` (``modal``) or ``"arx"`` (``a``, ``b``)."""
@@ -114,7 +122,7 @@ def run(plant: KernelPlant, rows: LoopRows, K: int, record: bool = False) -> dic
     finite = np.ones(n, dtype=np.bool_)
     Y = np.empty((n, K if record else 0))
     U = np.empty((n, K if record else 0))
-    args = (int(K), n, rows.scenario, rows.r, rows.d, rows.dr, rows.dy, rows.kiT, rows.k2, float(rows.cr),
+    args = (int(K), n, int(rows.r.shape[0]), rows.r, rows.d, rows.dr, rows.dy, rows.kiT, rows.k2, float(rows.cr),
             float(rows.pole), rows.notch, bool(rows.has_notch), rows.target, rows.final, float(rows.band),
             out, last, finite, Y, U, bool(record))
     if plant.kind == "arx":

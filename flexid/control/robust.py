@@ -283,8 +283,10 @@ class Evaluation:
 
     @property
     def instability(self) -> np.ndarray:
-        """``S = Σ_plants max(0, ρ − 1)`` per candidate (nan if a spectral radius is not finite)."""
-        return np.sum(np.maximum(0.0, self.spectral_radius - 1.0), axis=0)
+        """``S = Σ_plants max(0, ρ − 1)`` per candidate (nan if a spectral radius is not finite; a
+        loop certified stable without its radius, ``nan`` there, counts 0)."""
+        rho = np.where(self.stable & np.isnan(self.spectral_radius), 0.0, self.spectral_radius)
+        return np.sum(np.maximum(0.0, rho - 1.0), axis=0)
 
 
 class RobustCost:
@@ -346,10 +348,11 @@ class RobustCost:
         self._kplants = None  # the kernel's plant forms, built on first use
         self._us = np.array([p.u_scale for p in self.plants])
         self._margins = any(k in self.constraints for k in ("gain_margin_db", "phase_margin_deg"))
-        need_freq = self._margins or "sensitivity_peak" in self.constraints
-        self._w = frequency_grid(self.plants, self.Ts) if need_freq else np.zeros(0)
+        self._need_freq = self._margins or "sensitivity_peak" in self.constraints
+        self._w = frequency_grid(self.plants, self.Ts)
         self._zw = np.exp(1j * self._w * self.Ts)
-        self._G = np.array([p.frequency_response(self._zw) for p in self.plants]) if need_freq else None
+        self._G = None  # G on the grid, for the margins (built on first use)
+        self._freq = None  # the LoopFrequency (Ms and the Nyquist count), built on first use
         self.evaluations = 0
 
     # -- simulation -------------------------------------------------------------------------
@@ -490,42 +493,56 @@ class RobustCost:
                     out[i, noint] = cff * g1 / (1.0 + cfb * g1)
         return out
 
-    def frequency_metrics(self, G, margins: bool = True) -> dict:
-        """Ms (and, with ``margins``, the gain and phase margins) per plant and candidate (nplants, P)."""
+    def _frequency(self):
+        if self._freq is None:
+            from flexid.control.frequency import LoopFrequency
+
+            self._freq = LoopFrequency(self.plants, self._kernel_plants(), self.structure, self._w)
+        return self._freq
+
+    def frequency_metrics(self, G, margins: bool = True, scan=None) -> dict:
+        """Ms (the refined peak, :mod:`flexid.control.frequency`) and, with ``margins``, the gain and
+        phase margins on the grid (:func:`batch_margins`), per plant and candidate (nplants, P)."""
         s = self.structure
         G = s.gains(G)
-        if self._G is None:
-            self._w = frequency_grid(self.plants, self.Ts)
-            self._zw = np.exp(1j * self._w * self.Ts)
-            self._G = np.array([p.frequency_response(self._zw) for p in self.plants])
-        cfb = s.feedback_response(G, self._zw)  # (P, W)
-        m, P = len(self.plants), G.shape[0]
-        out = {"sensitivity_peak": np.empty((m, P))}
+        scan = self._frequency().scan(G) if scan is None else scan
+        out = {"sensitivity_peak": scan.ms}
         if margins:
+            if self._G is None:
+                self._G = np.array([p.frequency_response(self._zw) for p in self.plants])
+            cfb = s.feedback_response(G, self._zw)  # (P, W)
+            m, P = len(self.plants), G.shape[0]
             out["gain_margin_db"] = np.empty((m, P))
             out["phase_margin_deg"] = np.empty((m, P))
-        for i in range(m):
-            L = cfb * self._G[i][None, :]
-            if margins:
-                for k, v in batch_margins(L, self._w).items():
-                    out[k][i] = v
-            else:
-                with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-                    out["sensitivity_peak"][i] = np.max(1.0 / np.abs(1.0 + L), axis=1)
+            for i in range(m):
+                mg = batch_margins(cfb * self._G[i][None, :], self._w)
+                out["gain_margin_db"][i] = mg["gain_margin_db"]
+                out["phase_margin_deg"][i] = mg["phase_margin_deg"]
         return out
 
-    def evaluate(self, G) -> Evaluation:
+    def evaluate(self, G, radius: bool = False) -> Evaluation:
+        """The :class:`Evaluation` of gains ``G`` (P, ·).
+
+        Stability: a loop the Nyquist count (:class:`flexid.control.frequency.LoopFrequency`)
+        certifies stable with a finite response is stable; every other loop (counted unstable,
+        count not trusted, or a non-finite response) is decided by its eigenvalues, whose spectral
+        radius grades the instability. ``radius``: compute the spectral radius of every loop
+        (else it is ``nan`` for the certified ones).
+        """
         s = self.structure
         G = s.gains(G)
         P, Ts = G.shape[0], self.Ts
         resp = self._responses(G)
         pc, finite = resp["cost"], resp["finite"]
         step = resp
-        rho = self.spectral_radius(G)
-        stable = finite & (rho < 1.0)
+        scan = self._frequency().scan(G)
+        certified = scan.valid & scan.stable & finite
+        eig = ~certified | bool(radius)
+        rho = self.spectral_radius(G, which=eig)
+        stable = finite & (certified | (eig & (rho < 1.0)))
         metrics = {k: resp[k] for k in ("overshoot_percent", "settling_time", "peak_torque")}
-        if self._G is not None:
-            metrics.update(self.frequency_metrics(G, margins=self._margins))
+        if self._need_freq:
+            metrics.update(self.frequency_metrics(G, margins=self._margins, scan=scan))
         viol = np.zeros(P)
         cons = {}
         for name, limit in self.constraints.items():
@@ -543,7 +560,7 @@ class RobustCost:
                     part = np.where(np.isinf(v) & (v > 0), 0.0, np.maximum(0.0, (limit - v) / abs(limit)))
             viol += np.sum(np.where(np.isfinite(part), part, 1e6), axis=0)
         worst = np.max(np.where(stable, pc, np.inf), axis=0)
-        instability = np.sum(np.maximum(0.0, rho - 1.0), axis=0)
+        instability = np.sum(np.where(certified & ~eig, 0.0, np.maximum(0.0, rho - 1.0)), axis=0)
         value = rank_value(worst, viol, stable.all(axis=0), instability)
         return Evaluation(value=value, cost=worst, plant_cost=pc, violation=viol, stable=stable,
                           spectral_radius=rho, constraints=cons, metrics=metrics)

@@ -220,7 +220,7 @@ def tune_controller(plant: dict, cfg, seed: int, *, normalization: dict | None =
                                 f"{cost.check_error:.2g} relative (> {StepCost.CHECK_TOLERANCE:g})")
         else:
             methods[name] = ("per-sample simulation", None, None)
-            final[name] = cost.evaluate(res.x[None, :])
+            final[name] = cost.evaluate(res.x[None, :], radius=True)
     cutoff = np.inf if paper else UNSTABLE_RANK  # ranked values from here on are unstable candidates
 
     def stable_value(v) -> bool:

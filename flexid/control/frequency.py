@@ -1,0 +1,179 @@
+"""Frequency-domain measures of a population of loops on the tuning plants (:class:`LoopFrequency`):
+the sensitivity peak Ms as the refined peak of ``|S| = 1/|1 + L|`` on the unit circle, and the
+closed loops' stability by the argument principle (the Nyquist count), both from one evaluation of
+``f = 1 + C_fb G`` on a frequency grid per population. ``docs/tuning.md`` ("Ms and stability").
+
+*Ms.* The grid (:func:`flexid.control.robust.frequency_grid`: 3 000 log points and 81 around each
+lightly damped plant pole) misses the top of sharp peaks. Every local maximum of ``|S|`` on the
+grid within :data:`REFINE_RATIO` of the grid's largest is refined by a golden-section search
+between its grid neighbours to :data:`REFINE_RTOL` in frequency, i.e. far below 1e-6 in ``|S|``;
+Ms is the largest of the grid values and the refined peaks (never below the grid value).
+
+*Stability.* With ``f = 1 + L = det(zI − A_cl)/det(zI − A_ol)`` (plant and controller realised
+together), the closed contour Γ — the unit circle, bulged outwards around ``z = 1`` by a half
+circle of radius δ ≈ 3e-9 so that the integrators' poles lie inside — satisfies
+``wind_Γ(f) = Z_in − P_in``. The closed loop has ``n_out − wind`` poles outside Γ, ``n_out`` the
+open-loop poles outside Γ (the plant's, counted once; the controller's are inside). The winding is
+counted on the upper half (the lower half mirrors it) by crossings of the negative real axis; it is
+trusted only where every step between contour points turns ``f`` by less than 90° (so no
+crossing can hide between two points) and ``f`` is finite: elsewhere the caller decides by
+eigenvalues. A closed-loop pole within δ of ``z = 1`` outside the unit circle would be missed (a
+drift slower than 1e-9 per sample).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: local maxima of |S| refined: those within this factor of the grid's largest (|S| ≥ ratio · Ms_grid)
+REFINE_RATIO = 0.8
+#: relative width in frequency at which a refinement stops
+REFINE_RTOL = 1e-9
+#: at most this many local maxima refined per loop and plant (the largest come first on the grid)
+MAX_PEAKS = 12
+#: log points below the grid's lowest frequency, down to π/Ts·1e-9, before the bulge around z = 1
+LOW_POINTS = 24
+BULGE_POINTS = 24
+
+
+@dataclass
+class Scan:
+    """Per plant and candidate (nplants, P): ``ms`` (refined), ``ms_grid``, ``stable`` (the Nyquist
+    count says so), ``valid`` (the count is trusted)."""
+
+    ms: np.ndarray
+    ms_grid: np.ndarray
+    stable: np.ndarray
+    valid: np.ndarray
+
+
+class LoopFrequency:
+    """The contour and the plants' responses on it, for :meth:`scan` of populations.
+
+    Parameters
+    ----------
+    plants : sequence of LoopPlant
+    kernel_plants : sequence of KernelPlant
+        The same plants as :mod:`flexid.control.kernel` steps them (modal blocks or ARX), for
+        evaluating ``G`` between grid points.
+    structure : PIDStructure
+    w : ndarray
+        The grid (rad/s, ascending, up to π/Ts).
+    """
+
+    def __init__(self, plants, kernel_plants, structure, w: np.ndarray):
+        self.structure = structure
+        Ts = structure.Ts
+        self.Ts = Ts
+        self.w = np.asarray(w, dtype=float)
+        wn = np.pi / Ts
+        # the bulge's radius: 1e-9 of Nyquist, or 100 times the spread of the plants' poles at
+        # z = 1 (a rigid body's double pole splits by rounding, ~4e-8 on the ZOH beam) if larger
+        near = [np.abs(lam - 1.0)[np.abs(lam - 1.0) < 1e-5] for lam in (np.linalg.eigvals(p.A) for p in plants)]
+        spread = max([float(v.max()) for v in near if v.size] + [0.0])
+        w_start = max(wn * 1e-9, 100.0 * spread / Ts)
+        if not w_start < 1e-3 * wn:
+            raise ValueError(f"the plants' poles at z = 1 spread by {spread:.3g}: not a pole at z = 1")
+        # the contour's points on the unit circle: a log run up to the grid, then the grid (its
+        # points inside the bulge, ω < w_start, are off the contour: |S| ≈ 0 there anyway)
+        w_low = np.geomspace(w_start, max(self.w[0], 10 * w_start), LOW_POINTS + 1)[:-1]
+        self.wc = np.concatenate([w_low, self.w[self.w > w_low[-1]]])
+        z0 = np.exp(1j * w_start * Ts)
+        delta = abs(z0 - 1.0)
+        phi = np.linspace(0.0, np.angle(z0 - 1.0), BULGE_POINTS)[:-1]
+        zc = np.concatenate([1.0 + delta * np.exp(1j * phi), np.exp(1j * self.wc * Ts)])
+        self.gstart = BULGE_POINTS - 1
+        self.zc = zc
+        with np.errstate(divide="ignore", invalid="ignore"):
+            self.a1 = 1.0 / (zc - 1.0)
+            self.a2 = 1.0 / (zc - structure.pole)
+            self.F = structure.notch.response(zc) if structure.notch is not None else np.ones(zc.size, dtype=complex)
+        Gc = np.array([p.frequency_response(zc) for p in plants])
+        H = np.stack([self.F * Gc, self.F * Gc * self.a1, self.F * Gc * self.a2], axis=1)  # (m, 3, W)
+        self.H = np.ascontiguousarray(np.stack([H.real, H.imag], axis=2).reshape(len(plants), 6, -1))
+        self.n_out = np.array([_outside(p.A, delta) for p in plants])
+        self.kernel_plants = list(kernel_plants)
+        self.plants = list(plants)
+        if structure.notch is not None:
+            g, c1, c2, d1, d2 = structure.notch.coefficients()
+            self.notch_c = np.array([g, c1, c2, d1, d2])
+        else:
+            self.notch_c = np.zeros(5)
+
+    def scan(self, G) -> Scan:
+        from flexid.control.kernel import compiled_frequency
+
+        scan_contour, refine_minima = compiled_frequency()
+        s = self.structure
+        dy, rI, rf = (np.ascontiguousarray(v, dtype=float) for v in s.feedback_residues(G))
+        m, P = len(self.plants), dy.size
+        minf2 = np.empty((m, P))
+        wind = np.empty((m, P))
+        valid = np.empty((m, P), dtype=np.bool_)
+        loc = np.zeros((m, P, MAX_PEAKS), dtype=np.int64)
+        nloc = np.zeros((m, P), dtype=np.int64)
+        ratio = 1.0 / (REFINE_RATIO * REFINE_RATIO)
+        scan_contour(dy, rI, rf, self.H, self.gstart, ratio, MAX_PEAKS, minf2, wind, valid, loc, nloc)
+        best = minf2.copy()
+        W = self.wc.size
+        for i, kp in enumerate(self.kernel_plants):
+            cand = np.repeat(np.arange(P), nloc[i])
+            if not cand.size:
+                continue
+            k = np.concatenate([loc[i, c, :nloc[i, c]] for c in range(P)]) - self.gstart
+            lo = self.wc[np.maximum(k - 1, 0)]
+            hi = self.wc[np.minimum(k + 1, W - 1)]
+            out = np.empty(cand.size)
+            if kp.kind == "arx":
+                args = (1, np.zeros((0, 2, 2)), np.zeros(0), np.zeros(0), kp.a, kp.b)
+            elif kp.modal.modal:
+                mp = kp.modal
+                args = (0, mp.pairs, mp.B, mp.C, np.zeros(0), np.zeros(0))
+            else:
+                out = _refine_numpy(self.plants[i], s, G, cand, lo, hi)
+                args = None
+            if args is not None:
+                refine_minima(lo, hi, cand, self.Ts, dy, rI, rf, s.pole, self.notch_c, s.notch is not None,
+                              *args, REFINE_RTOL, out)
+            np.minimum.at(best[i], cand, out)
+        with np.errstate(divide="ignore"):
+            ms_grid = 1.0 / np.sqrt(minf2)
+            ms = np.maximum(ms_grid, 1.0 / np.sqrt(best))
+        # closed-loop poles outside Γ: n_out − wind (``wind`` is Δ arg f / π on the upper half,
+        # i.e. the winding number of the whole contour)
+        stable = valid & (wind == self.n_out[:, None])
+        return Scan(ms=ms, ms_grid=ms_grid, stable=stable, valid=valid)
+
+
+def _outside(A: np.ndarray, delta: float) -> int:
+    """Open-loop poles outside the contour: ``|λ| > 1`` and not within the bulge around z = 1."""
+    lam = np.linalg.eigvals(A)
+    return int(np.sum((np.abs(lam) > 1.0) & (np.abs(lam - 1.0) > delta)))
+
+
+def _refine_numpy(plant, structure, G, cand, lo, hi, iterations: int = 60) -> np.ndarray:
+    """The golden-section refinement for a plant kept dense (vectorised over brackets, numpy)."""
+    Gf = plant.frequency_response
+
+    def f2(w, c):
+        z = np.exp(1j * w * structure.Ts)
+        cf = np.array([structure.feedback_response(G[ci:ci + 1], z[j:j + 1])[0, 0] for j, ci in enumerate(c)])
+        f = 1.0 + cf * Gf(z)
+        return np.abs(f) ** 2
+
+    g = 0.3819660112501051
+    x0, x3 = lo.copy(), hi.copy()
+    x1, x2 = x0 + g * (x3 - x0), x3 - g * (x3 - x0)
+    f1, f2_ = f2(x1, cand), f2(x2, cand)
+    for _ in range(iterations):
+        left = f1 < f2_
+        x3 = np.where(left, x2, x3)
+        x0 = np.where(left, x0, x1)
+        nx1 = np.where(left, x0 + g * (x3 - x0), x2)
+        nx2 = np.where(left, x1, x3 - g * (x3 - x0))
+        nf1 = np.where(left, f2(x0 + g * (x3 - x0), cand), f2_)
+        nf2 = np.where(left, f1, f2(x3 - g * (x3 - x0), cand))
+        x1, x2, f1, f2_ = nx1, nx2, nf1, nf2
+    return np.minimum(f1, f2_)
