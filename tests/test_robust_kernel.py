@@ -21,7 +21,12 @@ import pytest
 from flexid.control.pid import Notch, PIDStructure
 from flexid.control.robust import RobustCost, fd_plant, model_plant
 from flexid.control.tuning import BeamSource
-from tests.references import closed_loop_radius, robust_responses, sensitivity_peak, step_metrics
+from tests.references import (
+    closed_loop_radius,
+    robust_responses,
+    sensitivity_peak,
+    step_metrics,
+)
 
 DATA = json.loads((Path(__file__).parent / "data" / "recommended_model.json").read_text())
 TS = DATA["sample_time"]

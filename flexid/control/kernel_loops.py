@@ -187,12 +187,6 @@ def axpy(y, a, x):
 
 
 @jit
-def axpy(y, a, x):
-    for i in range(y.size):
-        y[i] += a * x[i]
-
-
-@jit
 def run_arx(a, b, K, rows, S, rr, dd, dr, dy, kiT, k2, cr, pole, notch, has_notch,
             target, final, band, out, last, finite, Y, U, record):
     na, nb = a.size, b.size
