@@ -71,3 +71,29 @@ def test_doubling_alone_is_not_trusted_on_this_plant():
     cost = checked(np.array([gains]))[0]
     assert checked.method != "doubling"
     assert cost == pytest.approx(ref, rel=1e-9)  # measured 1.6e-11
+
+
+@pytest.mark.parametrize("order", ["16", "18"])
+def test_recommended_model_at_orders_16_and_18_gets_finite_costs_for_stable_loops(order):
+    """The δ-form's powers lose every digit at na ≥ 18 on the recommended 4 ms model: StepCost judged
+    every loop unstable (inf). The regressor-coordinates second opinion simulates the stable ones:
+    the inf pattern must be the reference's (np.roots of the closed-loop polynomial, trustworthy at
+    4 ms) and the costs the literal loop's to 1e-9 (both simulate every sample in double; they
+    differ by rounding, measured ≤ 1e-11)."""
+    import json
+    from pathlib import Path
+
+    from tests.references import step_cost_lfilter
+
+    data = json.loads((Path(__file__).parent / "data" / "recommended_model.json").read_text())
+    entry = data["higher_orders"][order]
+    a, b, Ts = np.array(entry["a"]), np.array(entry["b"]), data["sample_time"]
+    K, N = 2000, 10.0
+    G = np.random.default_rng(1).uniform([0, 0, 0], [2, 2, 0.5], size=(24, 3))
+    cost = StepCost(a, b, N, Ts, K, 1.0, "mse", 1)(G)
+    ref = step_cost_lfilter(a, b, G, N, Ts, K)
+    np.testing.assert_array_equal(np.isfinite(cost), np.isfinite(ref))
+    assert np.isfinite(cost).sum() >= 8
+    for i in np.flatnonzero(np.isfinite(cost)):
+        _, _, e = literal_loop(a, b, *G[i], N, Ts, np.ones(K))
+        np.testing.assert_allclose(cost[i], np.mean(e * e), rtol=1e-9)

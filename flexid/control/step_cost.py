@@ -222,6 +222,7 @@ class StepCost:
         self.method: str | None = None  # fast_method or "simulation", fixed by the first call
         self.check_error = float("nan")
         self.simulation_block = 1
+        self.rescued = 0  # loops the δ-form judged unstable and the regressor form stable (_rescued)
 
     def simulated(self, gains: np.ndarray, dtype=np.float64, block: int | None = None) -> np.ndarray:
         """The cost of the given gains by simulating every sample (regressor coordinates); inf if not finite.
@@ -268,6 +269,41 @@ class StepCost:
         out[idx] = np.where(np.isfinite(val) & (val >= 0), val, np.inf)
         if self.method != self.fast_method:
             out = self._checked(G, out)
+        return self._rescued(G, out)
+
+    #: a loop the δ-form calls unstable is simulated instead when the eigenvalues of its
+    #: regressor-coordinates matrix put every pole this far inside the unit circle (docs/tuning.md)
+    RESCUE_MARGIN = 1e-6
+
+    def _rescued(self, G: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """Second opinion on the loops the δ-form judged unstable (or could not evaluate).
+
+        At a high order and a coarse sample time the δ-realisation's coefficients grow like
+        ``Ts^−order`` and its powers overflow or lose every digit, so stable loops are judged
+        unstable (order 16 and 18 of the recommended model at 4 ms: every loop). The regressor
+        coordinates are O(1) in every entry: where their closed loop's spectral radius is below
+        ``1 − RESCUE_MARGIN`` the cost is the per-sample simulation of :meth:`simulated`. A loop
+        the δ-form judges correctly unstable has a radius ≥ 1 there too, so this changes nothing
+        where the δ-form is accurate (the paper path: the regression pin).
+        """
+        bad = np.flatnonzero(~np.isfinite(out))
+        if not bad.size:
+            return out
+        A, _, _ = regressor_loop(self.a, self.b, self.nk, self.N, self.Ts, G[bad])
+        n = A.shape[1] - 2
+        idle = G[bad, 1] == 0.0  # the idle integrator's pole z = 1 is cancelled (unreachable from rest)
+        A[idle, n, :] = 0.0
+        A[idle, :, n] = 0.0
+        with np.errstate(over="ignore", invalid="ignore"):
+            ok = np.isfinite(A).all(axis=(1, 2))
+            rho = np.full(bad.size, np.inf)
+            if ok.any():
+                rho[ok] = np.max(np.abs(np.linalg.eigvals(A[ok])), axis=1)
+        keep = bad[rho < 1.0 - self.RESCUE_MARGIN]
+        if keep.size:
+            self.rescued += keep.size
+            out = out.copy()
+            out[keep] = self.simulated(G[keep])
         return out
 
     @property
