@@ -282,13 +282,15 @@ class StepCost:
         ``Ts^−order`` and its powers overflow or lose every digit, so stable loops are judged
         unstable (order 16 and 18 of the recommended model at 4 ms: every loop). The regressor
         coordinates are O(1) in every entry: where their closed loop's spectral radius is below
-        ``1 − RESCUE_MARGIN`` the cost is the per-sample simulation of :meth:`simulated`. A loop
-        the δ-form judges correctly unstable has a radius ≥ 1 there too, so this changes nothing
-        where the δ-form is accurate (the paper path: the regression pin).
+        ``1 − RESCUE_MARGIN`` the cost is the per-sample simulation of :meth:`simulated`. Only
+        while the δ-form has not passed its accuracy check (``method`` is not the fast method:
+        undecided, or ``simulation``): where it passed (the paper path, 20 µs, where the
+        regressor coordinates are the inaccurate ones near z = 1) its verdicts stand, and the
+        numbers are those of 0.2 (the regression pin).
         """
         bad = np.flatnonzero(~np.isfinite(out))
-        if not bad.size:
-            return out
+        if not bad.size or self.method == self.fast_method:
+            return out  # the δ-form passed its accuracy check: its verdicts stand
         A, _, _ = regressor_loop(self.a, self.b, self.nk, self.N, self.Ts, G[bad])
         n = A.shape[1] - 2
         idle = G[bad, 1] == 0.0  # the idle integrator's pole z = 1 is cancelled (unreachable from rest)

@@ -31,6 +31,7 @@ from flexid.control.robust import (
 from flexid.control.step_cost import StepCost
 from flexid.errors import ConfigError, DataError
 from flexid.optim import OPTIMIZERS, OptimResult
+from flexid.registry import Registry
 
 __all__ = ["BeamSource", "TuneOutcome", "tune_controller", "tuning_plants", "rank_to_cost"]
 
@@ -78,18 +79,42 @@ def fd_variants(beam: BeamSource, variants) -> list[tuple[float, float]]:
     return variants.product(beam.damping_ratio, beam.props.payload_mass)
 
 
+@dataclass(frozen=True)
+class PlantSource:
+    """What a plant kind is built from: the ARX model (normalised units), its normalisation and the beam."""
+
+    a: np.ndarray
+    b: np.ndarray
+    nk: int
+    Ts: float
+    u_scale: float
+    y_scale: float
+    beam: BeamSource | None
+
+
+def _model_plants(cfg, src: PlantSource) -> list[LoopPlant]:
+    return [model_plant(src.a, src.b, src.nk, src.Ts, src.u_scale)]
+
+
+def _fd_plants(cfg, src: PlantSource) -> list[LoopPlant]:
+    if src.beam is None:
+        raise ConfigError("tune.plants: 'fd' needs the simulated beam (simulate/summary.json)")
+    hold = fd_hold(src.Ts, src.beam.time_step)
+    return [fd_plant(src.beam.state_space(z, m), hold, src.u_scale, src.y_scale, damping_ratio=z, payload_mass=m)
+            for z, m in fd_variants(src.beam, cfg.variants)]
+
+
+#: the values of ``tune.plants``: name → ``builder(tune_cfg, PlantSource) -> [LoopPlant, …]``
+#: (a new kind registers here and in the ``tune.plants`` setting)
+PLANT_KINDS: Registry[Callable] = Registry("tune plant kind")
+PLANT_KINDS.register("model", _model_plants)
+PLANT_KINDS.register("fd", _fd_plants)
+
+
 def tuning_plants(cfg, a, b, nk: int, Ts: float, u_scale: float, y_scale: float, beam: BeamSource | None) -> list[LoopPlant]:
-    """The plants of ``tune.plants``: the model and/or the FD variants (ZOH at the controller rate)."""
-    plants = []
-    if "model" in cfg.plants:
-        plants.append(model_plant(a, b, nk, Ts, u_scale))
-    if "fd" in cfg.plants:
-        if beam is None:
-            raise ConfigError("tune.plants: 'fd' needs the simulated beam (simulate/summary.json)")
-        hold = fd_hold(Ts, beam.time_step)
-        for z, m in fd_variants(beam, cfg.variants):
-            plants.append(fd_plant(beam.state_space(z, m), hold, u_scale, y_scale, damping_ratio=z, payload_mass=m))
-    return plants
+    """The plants of ``tune.plants``, kind by kind in :data:`PLANT_KINDS` order (model, then the FD variants)."""
+    src = PlantSource(a, b, nk, Ts, u_scale, y_scale, beam)
+    return [p for kind in PLANT_KINDS if kind in cfg.plants for p in PLANT_KINDS[kind](cfg, src)]
 
 
 def design_notch(cfg, modes, Ts: float) -> Notch:
@@ -140,6 +165,245 @@ def _at_bounds(names, x, lo, hi) -> list[str]:
     return [g for g, v, l, h, t in zip(names, x, lo, hi, tol) if v <= l + t or v >= h - t]
 
 
+@dataclass(frozen=True)
+class TuneSetup:
+    """The problem every optimiser solves: the ARX model, the controller structure, the box, K."""
+
+    a: np.ndarray
+    b: np.ndarray
+    nk: int
+    Ts: float
+    K: int
+    structure: PIDStructure
+    notch: Notch | None
+    lo: np.ndarray
+    hi: np.ndarray
+    u_scale: float
+    y_scale: float
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return self.structure.gain_names
+
+
+def _setup(plant: dict, cfg, normalization: dict | None) -> TuneSetup:
+    a, b, nk, Ts = plant["a"], plant["b"], plant["nk"], plant["sample_time"]
+    check_filter_coefficient(cfg.filter_coefficient, Ts)
+    K = int(round(cfg.horizon / Ts))
+    if K < 2:
+        raise ConfigError(f"tune.horizon: {cfg.horizon:g} s is shorter than two samples of the model ({Ts:g} s)")
+    notch = design_notch(cfg.notch, plant.get("modes"), Ts) if cfg.notch.enabled else None
+    structure = PIDStructure.named(cfg.controller, cfg.filter_coefficient, Ts, notch)
+    names = structure.gain_names
+    lo = np.array([getattr(cfg.bounds, g)[0] for g in names], dtype=float)
+    hi = np.array([getattr(cfg.bounds, g)[1] for g in names], dtype=float)
+    norm = normalization or {}
+    return TuneSetup(a, b, nk, Ts, K, structure, notch, lo, hi, float(norm.get("u_scale", 1.0)),
+                     float(norm.get("y_scale", 1.0)))
+
+
+class PaperEvaluator:
+    """The paper path (eq. 24 on the model alone): one :class:`StepCost` shared by every optimiser,
+    its accuracy checked once on candidates of its own random stream, so the verdict (and every cost
+    after it) is the same whichever optimisers run. Unstable costs are ``inf``."""
+
+    cutoff = np.inf  # every finite ranked value is a stable candidate
+    description = ("doubling: exact finite-horizon sum of the delta-operator loop, O(log K); simulation: every sample, "
+                   "regressor coordinates; chosen per run by a check against a long-double simulation (docs/tuning.md)")
+
+    def __init__(self, cfg, setup: TuneSetup, seed: int, beam):
+        self.cfg, self.setup = cfg, setup
+        self.plants: list[LoopPlant] = []
+        self.cost = StepCost(setup.a, setup.b, cfg.filter_coefficient, setup.Ts, setup.K, cfg.reference, cfg.cost,
+                             setup.nk)
+        probes = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(CHECK_STREAM,)))
+        self.cost(setup.lo + (setup.hi - setup.lo) * probes.random((CHECK_CANDIDATES, setup.lo.size)))
+        self.methods: dict[str, tuple] = {}
+
+    def cost_for(self, name: str):
+        return self.cost
+
+    def finish(self, name: str, cost, res: OptimResult, warnings: list[str]) -> None:
+        block = cost.simulation_block if cost.method == "simulation" else None
+        self.methods[name] = (cost.method, cost.check_error, block)
+        if cost.check_error > StepCost.CHECK_TOLERANCE:
+            warnings.append(f"{name}: the cost evaluator's check against a long-double simulation is off by "
+                            f"{cost.check_error:.2g} relative (> {StepCost.CHECK_TOLERANCE:g})")
+
+    def header(self) -> dict:
+        return {}
+
+    def entry(self, name: str, res: OptimResult, warnings: list[str]) -> dict:
+        method, check, block = self.methods[name]
+        if not np.isfinite(res.cost):
+            warnings.append(f"{name}: the tuned controller is UNSTABLE on the model (no candidate "
+                            f"{OPTIMIZERS[name].label} tried gave a stable loop)")
+        return {"history": res.best, "cost_method": method, "cost_check_error": check, "cost_simulation_block": block}
+
+
+class RobustEvaluator:
+    """Every other configuration: a :class:`RobustCost` per optimiser on the plants of
+    ``tune.plants`` (worst plant, constraints, the feasibility ranking of ``docs/tuning.md``); the
+    tuned gains are evaluated once more with every spectral radius for the record."""
+
+    cutoff = UNSTABLE_RANK  # ranked values from here on are unstable candidates
+    description = ("per-sample batched simulation of every candidate on every tuning plant; worst plant's cost; "
+                   "feasibility ranking J/(1+J) feasible, 1 + V/(1+V) infeasible, 2 + S/(1+S) unstable "
+                   "(V: total relative violation, S: total excess of the spectral radius over 1; docs/tuning.md)")
+
+    def __init__(self, cfg, setup: TuneSetup, seed: int, beam):
+        self.cfg, self.setup = cfg, setup
+        self.plants = tuning_plants(cfg, setup.a, setup.b, setup.nk, setup.Ts, setup.u_scale, setup.y_scale, beam)
+        self.limits = cfg.constraints.limits()
+        self.final: dict[str, object] = {}
+
+    def cost_for(self, name: str):
+        ld, s = self.cfg.load_disturbance, self.setup
+        return RobustCost(self.plants, s.structure, s.K, self.cfg.reference, self.cfg.cost, load_amplitude=ld.amplitude,
+                          load_weight=ld.weight, constraints=self.limits, settling_band=self.cfg.settling_band)
+
+    def finish(self, name: str, cost, res: OptimResult, warnings: list[str]) -> None:
+        self.final[name] = cost.evaluate(res.x[None, :], radius=True)
+
+    def header(self) -> dict:
+        return {"plants": [{"name": p.name, "damping_ratio": p.damping_ratio, "payload_mass": p.payload_mass}
+                           for p in self.plants],
+                "load_disturbance": self.cfg.load_disturbance.model_dump(), "constraint_limits": self.limits,
+                "settling_band": self.cfg.settling_band}
+
+    def entry(self, name: str, res: OptimResult, warnings: list[str]) -> dict:
+        ev, plants = self.final[name], self.plants
+        out = {"history": rank_to_cost(res.best), "cost_method": "per-sample simulation", "cost_check_error": None,
+               "cost_simulation_block": None, "rank_value": float(ev.value[0]), "cost": float(ev.cost[0]),
+               "feasible": bool(ev.feasible[0]), "violation": float(ev.violation[0]),
+               "stable": bool(ev.stable[:, 0].all()), "history_rank": res.best,
+               "constraints": {c: {p.name: float(ev.constraints[c][i, 0]) for i, p in enumerate(plants)}
+                               for c in self.limits},
+               "per_plant": {p.name: {"cost": float(ev.plant_cost[i, 0]), "stable": bool(ev.stable[i, 0]),
+                                      "spectral_radius": float(ev.spectral_radius[i, 0]),
+                                      **{k: float(v[i, 0]) for k, v in ev.metrics.items()}}
+                             for i, p in enumerate(plants)},
+               "binding": binding_constraints(ev, self.limits, plants),
+               "unstable_on": [p.name for i, p in enumerate(plants) if not ev.stable[i, 0]]}
+        if out["unstable_on"]:
+            warnings.append(f"{name}: the tuned controller is UNSTABLE on {', '.join(out['unstable_on'])} "
+                            f"(no candidate {OPTIMIZERS[name].label} tried stabilised every tuning plant; this is the "
+                            f"least unstable one, total spectral-radius excess {float(ev.instability[0]):.3g})")
+        return out
+
+
+#: the cost evaluators of the tune workflow: ``paper`` when ``tune`` is the paper's problem
+#: (``TuneConfig.paper_path``), else ``robust``
+EVALUATORS: Registry[type] = Registry("tune evaluator")
+EVALUATORS.register("paper", PaperEvaluator)
+EVALUATORS.register("robust", RobustEvaluator)
+
+
+def _run_optimizers(cfg, evaluator, setup: TuneSetup, seed: int, progress, warnings: list[str]):
+    """Every optimiser of ``tune.optimizers`` on the evaluator's cost, each from its own random stream."""
+    runs: dict[str, OptimResult] = {}
+    walls: dict[str, float] = {}
+    counts: dict[str, int] = {}
+    for name in cfg.optimizers:
+        cost = evaluator.cost_for(name)
+        before = cost.evaluations
+        rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(OPTIMIZERS[name].stream,)))
+        opt, settings = OPTIMIZERS[name], getattr(cfg, name)
+        t0 = time.perf_counter()
+        with (progress(settings.generation_count, f"{opt.label} generations") if progress is not None
+              else nullcontext()) as bar:
+            res = opt.run(cost, setup.lo, setup.hi, settings, rng, None if bar is None else (lambda _i: bar.update(1)))
+        walls[name] = time.perf_counter() - t0
+        counts[name] = cost.evaluations - before
+        runs[name] = res
+        evaluator.finish(name, cost, res, warnings)
+    return runs, walls, counts
+
+
+def _require_a_stable_run(runs, cutoff: float, cfg, names) -> None:
+    if not any(np.isfinite(res.cost) and res.cost < cutoff for res in runs.values()):
+        bounds = ", ".join(f"{g} {list(getattr(cfg.bounds, g))}" for g in names)
+        raise ConfigError(
+            f"tune.bounds: no gain vector the optimisers tried stabilises the loop on every tuning plant "
+            f"({bounds}); widen or move the bounds, or change tune.filter_coefficient or tune.model_order"
+        )
+
+
+def _step_responses(runs, cfg, setup: TuneSetup, progress) -> tuple[dict, np.ndarray]:
+    """Step responses (model) of the best-so-far of every generation, distinct gains simulated once."""
+    K, Ts, s = setup.K, setup.Ts, setup.structure
+    stride = -(-K // cfg.step_points)
+    count = -(-K // stride)
+    cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+
+    def response(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        key = x.tobytes()
+        if key not in cache:
+            w = x[3] if s.two_dof else 1.0
+            out = step_response_at(setup.a, setup.b, x[0], x[1], x[2], cfg.filter_coefficient, Ts, stride, count,
+                                   cfg.reference, setup.nk, structure=s, setpoint_weight=w)
+            cache[key] = (out.y, out.u)
+        return cache[key]
+
+    steps: dict[str, list] = {}
+    total = sum(len(res.best) for res in runs.values())
+    with (progress(total, "step responses") if progress is not None else nullcontext()) as bar:
+        for name, res in runs.items():
+            steps[name] = []
+            for x in res.best_x:
+                steps[name].append(response(x))
+                if bar is not None:
+                    bar.update(1)
+    return steps, np.arange(count) * stride * Ts
+
+
+def _header(plant: dict, cfg, setup: TuneSetup, normalization, evaluator) -> dict:
+    names = setup.names
+    return {
+        "model_order": plant["order"], "model_order_setting": cfg.model_order,
+        "na": int(np.size(setup.a)), "nb": int(np.size(setup.b)), "nk": setup.nk, "a": setup.a, "b": setup.b,
+        "sample_time": setup.Ts, "normalization": normalization, "filter_coefficient": cfg.filter_coefficient,
+        "horizon": cfg.horizon, "samples": setup.K, "reference": cfg.reference, "cost": cfg.cost,
+        "controller": cfg.controller, "notch": setup.notch.as_dict() if setup.notch is not None else None,
+        "bounds": {g: list(getattr(cfg.bounds, g)) for g in names},
+        "cost_evaluator": evaluator.description,
+        **evaluator.header(),
+    }
+
+
+def _entry(name: str, res: OptimResult, count: int, seed: int, setup: TuneSetup, cfg, evaluator,
+           warnings: list[str]) -> dict:
+    """One optimiser's ``result.json`` entry; the evaluator adds (and may override) its own fields."""
+    x, s = res.x, setup.structure
+    poles = closed_loop_poles(setup.a, setup.b, x[0], x[1], x[2], cfg.filter_coefficient, setup.Ts, setup.nk,
+                              structure=s)
+    entry = {g: float(v) for g, v in zip(setup.names, x)}
+    entry.update({
+        "cost": res.cost, "evaluations": int(count), "history": None, "history_population_best": res.generation_best,
+        "history_mean": res.mean, "history_worst": res.worst, "history_unstable": res.unstable, "seed": seed,
+        "seed_stream": OPTIMIZERS[name].stream, "poles": [[float(z.real), float(z.imag)] for z in poles],
+        "spectral_radius": float(np.abs(poles).max()) if poles.size else 0.0, "stable": bool(np.isfinite(res.cost)),
+        "cost_method": None, "cost_check_error": None, "cost_simulation_block": None,
+        "at_bounds": _at_bounds(setup.names, x, setup.lo, setup.hi), "feasible": bool(np.isfinite(res.cost)),
+        "constraints": {},
+    })
+    entry.update(evaluator.entry(name, res, warnings))  # existing keys keep their place in result.json
+    return entry
+
+
+def _check_bounds(name: str, entry: dict, cfg, warnings: list[str]) -> None:
+    """``tune.on_bound``: a gain on the box's edge is an error (``error``) or a warning."""
+    if not entry["at_bounds"]:
+        return
+    if cfg.on_bound == "error":
+        bad = entry["at_bounds"][0]
+        raise ConfigError(
+            f"tune.on_bound: {name.upper()} ended with {bad} = {entry[bad]:g} on its bound "
+            f"tune.bounds.{bad} = {list(getattr(cfg.bounds, bad))}; widen the box (or set tune.on_bound: warn)"
+        )
+    warnings.append(f"{name}: {', '.join(entry['at_bounds'])} ended on a bound of the search box")
+
+
 def tune_controller(plant: dict, cfg, seed: int, *, normalization: dict | None = None, beam: BeamSource | None = None,
                     progress: Callable | None = None) -> TuneOutcome:
     """Tune the PID of ``tune.controller`` by every optimiser of ``tune.optimizers``.
@@ -163,196 +427,18 @@ def tune_controller(plant: dict, cfg, seed: int, *, normalization: dict | None =
     -------
     TuneOutcome
     """
-    a, b, nk, Ts = plant["a"], plant["b"], plant["nk"], plant["sample_time"]
-    N = cfg.filter_coefficient
-    check_filter_coefficient(N, Ts)
-    K = int(round(cfg.horizon / Ts))
-    if K < 2:
-        raise ConfigError(f"tune.horizon: {cfg.horizon:g} s is shorter than two samples of the model ({Ts:g} s)")
-    notch = design_notch(cfg.notch, plant.get("modes"), Ts) if cfg.notch.enabled else None
-    structure = PIDStructure.named(cfg.controller, N, Ts, notch)
-    names = structure.gain_names
-    lo = np.array([getattr(cfg.bounds, g)[0] for g in names], dtype=float)
-    hi = np.array([getattr(cfg.bounds, g)[1] for g in names], dtype=float)
-    norm = normalization or {}
-    u_scale, y_scale = float(norm.get("u_scale", 1.0)), float(norm.get("y_scale", 1.0))
-    paper = cfg.paper_path
-    plants: list[LoopPlant] = [] if paper else tuning_plants(cfg, a, b, nk, Ts, u_scale, y_scale, beam)
-    limits = cfg.constraints.limits()
-
-    def make_cost():
-        if paper:
-            return StepCost(a, b, N, Ts, K, cfg.reference, cfg.cost, nk)
-        ld = cfg.load_disturbance
-        return RobustCost(plants, structure, K, cfg.reference, cfg.cost, load_amplitude=ld.amplitude,
-                          load_weight=ld.weight, constraints=limits, settling_band=cfg.settling_band)
-
-    runs: dict[str, OptimResult] = {}
-    walls: dict[str, float] = {}
-    counts: dict[str, int] = {}
-    methods: dict[str, tuple] = {}
+    setup = _setup(plant, cfg, normalization)
+    evaluator = EVALUATORS["paper" if cfg.paper_path else "robust"](cfg, setup, seed, beam)
     warnings: list[str] = []
-    final: dict[str, object] = {}
-    # the paper path's evaluator checks its accuracy on this plant once, on candidates of its own
-    # random stream, so the verdict (and every cost after it) is the same whichever optimisers run
-    shared = None
-    if paper:
-        shared = make_cost()
-        probes = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(CHECK_STREAM,)))
-        shared(lo + (hi - lo) * probes.random((CHECK_CANDIDATES, lo.size)))
-    for name in cfg.optimizers:
-        cost = shared if paper else make_cost()
-        evaluations_before = cost.evaluations
-        rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(OPTIMIZERS[name].stream,)))
-        opt = OPTIMIZERS[name]
-        settings = getattr(cfg, name)
-        t0 = time.perf_counter()
-        with (progress(settings.generation_count, f"{opt.label} generations") if progress is not None
-              else nullcontext()) as bar:
-            res = opt.run(cost, lo, hi, settings, rng, None if bar is None else (lambda _i: bar.update(1)))
-        walls[name] = time.perf_counter() - t0
-        counts[name] = cost.evaluations - evaluations_before
-        runs[name] = res
-        if paper:
-            methods[name] = (cost.method, cost.check_error, cost.simulation_block if cost.method == "simulation" else None)
-            if cost.check_error > StepCost.CHECK_TOLERANCE:
-                warnings.append(f"{name}: the cost evaluator's check against a long-double simulation is off by "
-                                f"{cost.check_error:.2g} relative (> {StepCost.CHECK_TOLERANCE:g})")
-        else:
-            methods[name] = ("per-sample simulation", None, None)
-            final[name] = cost.evaluate(res.x[None, :], radius=True)
-    cutoff = np.inf if paper else UNSTABLE_RANK  # ranked values from here on are unstable candidates
-
-    def stable_value(v) -> bool:
-        return bool(np.isfinite(v) and v < cutoff)
-
-    if not any(stable_value(res.cost) for res in runs.values()):
-        bounds = ", ".join(f"{g} {list(getattr(cfg.bounds, g))}" for g in names)
-        raise ConfigError(
-            f"tune.bounds: no gain vector the optimisers tried stabilises the loop on every tuning plant "
-            f"({bounds}); widen or move the bounds, or change tune.filter_coefficient or tune.model_order"
-        )
-
-    # step responses (model) of the best-so-far of every generation (distinct gains simulated once)
-    stride = -(-K // cfg.step_points)
-    count = -(-K // stride)
-    t_pick = np.arange(count) * stride * Ts
-    cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
-
-    def response(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        key = x.tobytes()
-        if key not in cache:
-            w = x[3] if structure.two_dof else 1.0
-            out = step_response_at(a, b, x[0], x[1], x[2], N, Ts, stride, count, cfg.reference, nk,
-                                   structure=structure, setpoint_weight=w)
-            cache[key] = (out.y, out.u)
-        return cache[key]
-
-    steps: dict[str, list] = {}
-    total = sum(len(res.best) for res in runs.values())
-    with (progress(total, "step responses") if progress is not None else nullcontext()) as bar:
-        for name, res in runs.items():
-            steps[name] = []
-            for x in res.best_x:
-                steps[name].append(response(x))
-                if bar is not None:
-                    bar.update(1)
-
-    result: dict = {
-        "model_order": plant["order"],
-        "model_order_setting": cfg.model_order,
-        "na": int(np.size(a)),
-        "nb": int(np.size(b)),
-        "nk": nk,
-        "a": a,
-        "b": b,
-        "sample_time": Ts,
-        "normalization": normalization,
-        "filter_coefficient": N,
-        "horizon": cfg.horizon,
-        "samples": K,
-        "reference": cfg.reference,
-        "cost": cfg.cost,
-        "controller": cfg.controller,
-        "notch": notch.as_dict() if notch is not None else None,
-        "bounds": {g: list(getattr(cfg.bounds, g)) for g in names},
-        "cost_evaluator": (
-            "doubling: exact finite-horizon sum of the delta-operator loop, O(log K); simulation: every sample, "
-            "regressor coordinates; chosen per run by a check against a long-double simulation (docs/tuning.md)"
-            if paper else
-            "per-sample batched simulation of every candidate on every tuning plant; worst plant's cost; "
-            "feasibility ranking J/(1+J) feasible, 1 + V/(1+V) infeasible, 2 + S/(1+S) unstable "
-            "(V: total relative violation, S: total excess of the spectral radius over 1; docs/tuning.md)"
-        ),
-    }
-    if not paper:
-        result["plants"] = [{"name": p.name, "damping_ratio": p.damping_ratio, "payload_mass": p.payload_mass}
-                            for p in plants]
-        result["load_disturbance"] = cfg.load_disturbance.model_dump()
-        result["constraint_limits"] = limits
-        result["settling_band"] = cfg.settling_band
+    runs, walls, counts = _run_optimizers(cfg, evaluator, setup, seed, progress, warnings)
+    _require_a_stable_run(runs, evaluator.cutoff, cfg, setup.names)
+    steps, t_pick = _step_responses(runs, cfg, setup, progress)
+    result = _header(plant, cfg, setup, normalization, evaluator)
     for name, res in runs.items():
-        x = res.x
-        poles = closed_loop_poles(a, b, x[0], x[1], x[2], N, Ts, nk, structure=structure)
-        rho = float(np.abs(poles).max()) if poles.size else 0.0
-        entry = {g: float(v) for g, v in zip(names, x)}
-        hist = res.best
-        entry.update({
-            "cost": res.cost,
-            "evaluations": int(counts[name]),
-            "history": hist if paper else rank_to_cost(hist),
-            "history_population_best": res.generation_best,
-            "history_mean": res.mean,
-            "history_worst": res.worst,
-            "history_unstable": res.unstable,
-            "seed": seed,
-            "seed_stream": OPTIMIZERS[name].stream,
-            "poles": [[float(z.real), float(z.imag)] for z in poles],
-            "spectral_radius": rho,
-            "stable": bool(np.isfinite(res.cost)),
-            "cost_method": methods[name][0],
-            "cost_check_error": methods[name][1],
-            "cost_simulation_block": methods[name][2],
-            "at_bounds": _at_bounds(names, x, lo, hi),
-            "feasible": bool(np.isfinite(res.cost)),
-            "constraints": {},
-        })
-        if not paper:
-            ev = final[name]
-            entry["rank_value"] = float(ev.value[0])
-            entry["cost"] = float(ev.cost[0])
-            entry["feasible"] = bool(ev.feasible[0])
-            entry["violation"] = float(ev.violation[0])
-            entry["stable"] = bool(ev.stable[:, 0].all())
-            entry["history_rank"] = res.best
-            entry["constraints"] = {c: {p.name: float(ev.constraints[c][i, 0]) for i, p in enumerate(plants)} for c in limits}
-            entry["per_plant"] = {
-                p.name: {"cost": float(ev.plant_cost[i, 0]), "stable": bool(ev.stable[i, 0]),
-                         "spectral_radius": float(ev.spectral_radius[i, 0]),
-                         **{k: float(v[i, 0]) for k, v in ev.metrics.items()}}
-                for i, p in enumerate(plants)
-            }
-            entry["binding"] = binding_constraints(ev, limits, plants)
-            entry["unstable_on"] = [p.name for i, p in enumerate(plants) if not ev.stable[i, 0]]
-            if entry["unstable_on"]:
-                warnings.append(f"{name}: the tuned controller is UNSTABLE on {', '.join(entry['unstable_on'])} "
-                                f"(no candidate {OPTIMIZERS[name].label} tried stabilised every tuning plant; this is the "
-                                f"least unstable one, total spectral-radius excess {float(ev.instability[0]):.3g})")
-        elif not entry["stable"]:
-            warnings.append(f"{name}: the tuned controller is UNSTABLE on the model (no candidate "
-                            f"{OPTIMIZERS[name].label} tried gave a stable loop)")
-        result[name] = entry
-        if entry["at_bounds"]:
-            msg = f"{name}: {', '.join(entry['at_bounds'])} ended on a bound of the search box"
-            if cfg.on_bound == "error":
-                bad = entry["at_bounds"][0]
-                raise ConfigError(
-                    f"tune.on_bound: {name.upper()} ended with {bad} = {entry[bad]:g} on its bound "
-                    f"tune.bounds.{bad} = {list(getattr(cfg.bounds, bad))}; widen the box (or set tune.on_bound: warn)"
-                )
-            warnings.append(msg)
-    ranked = {n: (result[n].get("rank_value", runs[n].cost)) for n in runs}
-    finite = {n: v for n, v in ranked.items() if stable_value(v)}
+        result[name] = _entry(name, res, counts[name], seed, setup, cfg, evaluator, warnings)
+        _check_bounds(name, result[name], cfg, warnings)
+    ranked = {n: result[n].get("rank_value", runs[n].cost) for n in runs}
+    finite = {n: v for n, v in ranked.items() if np.isfinite(v) and v < evaluator.cutoff}
     result["best_optimizer"] = min(finite, key=finite.get) if finite else None
     return TuneOutcome(result=result, runs=runs, steps=steps, t_pick=t_pick, walls=walls, warnings=warnings)
 
