@@ -157,3 +157,22 @@ def test_sensitivity_peak_is_the_refined_peak_on_a_lightly_damped_beam():
     grid = np.max(1.0 / np.abs(1.0 + s.feedback_response(G[sel], z) * p.frequency_response(z)[None, :]), axis=1)
     assert np.all(ms >= grid * (1 - 1e-12))
     assert np.max(ref / grid) > 1.001, "the refinement must matter on this beam (else the test cannot fail)"
+
+
+def test_evaluate_stage_robustness_table_reports_the_refined_peak():
+    """The evaluate stage's robustness table gives the same refined Ms as the reference (1e-6)."""
+    from flexid.control.evaluation import robustness_table
+
+    beam = BeamSource.from_summary(DATA["summary"])
+    norm = DATA["normalization"]
+    hold = int(round(TS / beam.time_step))
+    notch = _notch()
+    gains = {"a": (0.9, 0.5, 0.05, 1.0), "b": (0.5, 0.3, 0.02, 0.8)}
+    entries, _ = robustness_table(beam=beam, variants=[(0.001, 0.0)], hold=hold, Ts=TS, N=N, controller="pid2dof",
+                                  gains=gains, r=np.ones(300), u_scale=norm["u_scale"], y_scale=norm["y_scale"],
+                                  settling_band=BAND, rise_limits=(0.1, 0.9), notch=notch)
+    p = fd_plant(beam.state_space(0.001, 0.0), hold, norm["u_scale"], norm["y_scale"], damping_ratio=0.001,
+                 payload_mass=0.0)
+    nt = (notch.frequency_hz, notch.zeta_zero, notch.zeta_pole)
+    ref = sensitivity_peak(p.A, p.B, p.C, np.array(list(gains.values())), N, TS, True, nt)
+    np.testing.assert_allclose([e["sensitivity_peak"] for e in entries], ref, rtol=1e-6)

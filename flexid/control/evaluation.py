@@ -245,6 +245,23 @@ def evaluate_controllers(*, a, b, nk: int, Ts: float, N: float, controller: str,
     return controllers, signals
 
 
+def _sensitivity_peak(structure: PIDStructure, gains, Gf, w, zw, Gw) -> float:
+    """Ms = max |1/(1 + C_fb G)|: the grid's largest, every local maximum near it refined
+    (:func:`flexid.control.frequency.refined_peak`, as the tune stage's Ms)."""
+    from flexid.control.frequency import refined_peak
+
+    g = [list(gains[:3])]
+
+    def S(wv):
+        z = np.exp(1j * np.asarray(wv, dtype=float) * structure.Ts)
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            return 1.0 / np.abs(1.0 + structure.feedback_response(g, z)[0] * Gf(z))
+
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        grid = 1.0 / np.abs(1.0 + structure.feedback_response(g, zw)[0] * Gw)
+    return refined_peak(S, w, grid)
+
+
 def robustness_table(*, beam, variants, hold: int, Ts: float, N: float, controller: str, gains: dict, r: np.ndarray,
                      u_scale: float, y_scale: float, settling_band: float, rise_limits,
                      notch: Notch | None = None) -> tuple[list, dict]:
@@ -262,7 +279,8 @@ def robustness_table(*, beam, variants, hold: int, Ts: float, N: float, controll
         plant = fd_plant(ss, hold, u_scale, y_scale, damping_ratio=z, payload_mass=m)
         w = frequency_grid([plant], Ts)
         zw = np.exp(1j * w * Ts)
-        Gw = plant.frequency_response(zw)
+        Gf = state_space_frequency_response(plant.A, plant.B, plant.C)  # G(z), one Schur form per variant
+        Gw = Gf(zw)
         for opt, g in gains.items():
             loop = build_fd_loop(ss.A, ss.B, ss.C, fd_time_step=ss.dt, hold=hold, kp=g[0], ki=g[1], kd=g[2], N=N,
                                  u_scale=u_scale, y_scale=y_scale, structure=structure,
@@ -274,8 +292,7 @@ def robustness_table(*, beam, variants, hold: int, Ts: float, N: float, controll
             info = step_info(resp.t, resp.y, final_value=dc * r0, reference=r0, settling_band=settling_band,
                              rise_limits=tuple(rise_limits))
             defl = resp.tip_deflection_fine if hold > 1 else resp.tip_deflection
-            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-                ms = float(np.max(1.0 / np.abs(1.0 + structure.feedback_response([list(g[:3])], zw)[0] * Gw)))
+            ms = _sensitivity_peak(structure, g, Gf, w, zw, Gw)
             entries.append({
                 "optimizer": opt, "damping_ratio": z, "payload_mass": m, "stable": stable,
                 "spectral_radius": float(resp.spectral_radius),

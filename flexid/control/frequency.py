@@ -177,3 +177,44 @@ def _refine_numpy(plant, structure, G, cand, lo, hi, iterations: int = 60) -> np
         nf2 = np.where(left, f1, f2(x3 - g * (x3 - x0), cand))
         x1, x2, f1, f2_ = nx1, nx2, nf1, nf2
     return np.minimum(f1, f2_)
+
+
+def refined_peak(magnitude, w: np.ndarray, values: np.ndarray, ratio: float = REFINE_RATIO,
+                 rtol: float = REFINE_RTOL, most: int = 4 * MAX_PEAKS) -> float:
+    """The largest value of ``magnitude(w)`` (a vectorised real function of frequency), refined.
+
+    ``values`` are its samples on the ascending grid ``w``; every local maximum within ``ratio``
+    of the largest sample (at most ``most``, the largest first) is refined by a golden-section
+    search between its grid neighbours, all brackets at once, to ``rtol`` in frequency. Never below
+    ``max(values)``. The numpy counterpart of the compiled refinement in :meth:`LoopFrequency.scan`,
+    for a few loops (the evaluate stage).
+    """
+    v = np.asarray(values, dtype=float)
+    ok = np.isfinite(v)
+    if not ok.any():
+        return float("nan")
+    top = float(np.max(v[ok]))
+    vv = np.where(ok, v, -np.inf)
+    left = np.r_[-np.inf, vv[:-1]]
+    right = np.r_[vv[1:], -np.inf]
+    idx = np.flatnonzero((vv >= left) & (vv >= right) & (vv >= ratio * top))
+    idx = idx[np.argsort(-vv[idx])][:most]
+    if not idx.size:
+        return top
+    x0 = w[np.maximum(idx - 1, 0)].astype(float)
+    x3 = w[np.minimum(idx + 1, w.size - 1)].astype(float)
+    g = 0.3819660112501051
+    x1, x2 = x0 + g * (x3 - x0), x3 - g * (x3 - x0)
+    f1, f2 = magnitude(x1), magnitude(x2)
+    while np.any(x3 - x0 > rtol * x1):
+        left = f1 > f2  # the maximum is in [x0, x2]
+        x3 = np.where(left, x2, x3)
+        x0 = np.where(left, x0, x1)
+        x1n = np.where(left, x0 + g * (x3 - x0), x2)
+        x2n = np.where(left, x1, x3 - g * (x3 - x0))
+        new = np.where(left, x1n, x2n)
+        fn = magnitude(new)
+        f1, f2 = np.where(left, fn, f2), np.where(left, f1, fn)
+        x1, x2 = x1n, x2n
+    best = np.nanmax(np.concatenate([f1, f2]))
+    return float(max(top, best))
