@@ -11,7 +11,17 @@
 3. scipy.optimize.differential_evolution (vectorized, same cost function, same budget as one of
    our optimisers, no polishing) beside GA and PSO: wall time and final cost.
 
+4. Issue 22, against the baseline commit 3c27dcf measured in the same run (``--against``; its tree
+   is exported with ``git archive`` into a temporary folder and run with this checkout's virtualenv,
+   as benchmarks/bench_overhead.py does): RobustCost candidates/s on the recommended plants (the
+   identified order-14 model of tests/data/recommended_model.json and the four FD variants, notch,
+   K = 2 000, population 30, step + load), ``flexid tune configs/recommended.yaml`` end to end
+   (alternating old/new, best of ``--repeat``; simulate and identify run once, untimed), its first
+   run with an empty numba cache (a fresh machine's compile), and with ``--sweep N`` an N-point
+   seed sweep of configs/sweeps/seeds.yaml on 2 workers.
+
 Usage: python benchmarks/bench_tune.py [CONFIG ...]
+       python benchmarks/bench_tune.py --against [3c27dcf] [--repeat 2] [--sweep N]
 """
 
 from __future__ import annotations
@@ -31,8 +41,8 @@ from scipy.signal import cont2discrete
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from flexid.optim.ga import minimize_ga  # noqa: E402
 from flexid.control.step_cost import StepCost  # noqa: E402
+from flexid.optim.ga import minimize_ga  # noqa: E402
 from flexid.optim.pso import minimize_pso  # noqa: E402
 from tests.references import step_cost_lfilter  # noqa: E402
 
@@ -58,6 +68,7 @@ def evaluations_per_second() -> None:
 
     def lfilter_only():
         from scipy.signal import lfilter
+
         from flexid.control.loops import closed_loop_polynomials
 
         r = np.ones(K)
@@ -192,7 +203,129 @@ def compare_with_de(res: dict, config: Path) -> None:
         print(f"  {label:30s} {wall:6.3f} s  {nfev:5d} evaluations  cost {c:.10g}  gains {np.array2string(np.asarray(x), precision=5)}")
 
 
+BASELINE = "3c27dcf"
+
+#: the RobustCost measurement, run by each tree's interpreter (same code, that tree's flexid)
+_ROBUST = r"""
+import json, sys, time
+import numpy as np
+from pathlib import Path
+t0 = time.perf_counter()
+from flexid.control.pid import Notch, PIDStructure
+from flexid.control.robust import RobustCost, fd_plant, model_plant
+from flexid.control.tuning import BeamSource
+data = json.loads(Path(sys.argv[1]).read_text())
+Ts, norm = data["sample_time"], data["normalization"]
+beam = BeamSource.from_summary(data["summary"])
+hold = int(round(Ts / beam.time_step))
+plants = [model_plant(data["a"], data["b"], data["nk"], Ts, norm["u_scale"])]
+plants += [fd_plant(beam.state_space(z, m), hold, norm["u_scale"], norm["y_scale"], damping_ratio=z, payload_mass=m)
+           for z in (0.002, 0.01) for m in (0.0, 0.02)]
+notch = Notch(sorted(m["frequency_hz"] for m in data["modes"])[0], 0.05, 0.5, Ts)
+rc = RobustCost(plants, PIDStructure(10.0, Ts, True, notch), 2000, 1.0, "itae", load_amplitude=0.2, load_weight=1.0,
+                constraints={"overshoot_percent": 5.0, "settling_time": 3.0, "peak_torque": 1.0, "sensitivity_peak": 2.0})
+rng = np.random.default_rng(1)
+pops = [np.array([0, 0, 0, 0.]) + np.array([8, 8, 3, 2.]) * rng.random((30, 4)) for _ in range(6)]
+t1 = time.perf_counter()
+rc(pops[0])
+first = time.perf_counter() - t1
+times = []
+for G in pops[1:]:
+    t = time.perf_counter()
+    rc(G)
+    times.append(time.perf_counter() - t)
+print(json.dumps({"setup": t1 - t0, "first": first, "best": min(times), "median": sorted(times)[len(times) // 2]}))
+"""
+
+
+def _export(commit: str, dest: Path) -> Path:
+    tree = dest / commit
+    tree.mkdir()
+    archive = subprocess.run(["git", "archive", commit], cwd=ROOT, check=True, capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(tree)], input=archive, check=True)
+    return tree
+
+
+def _in_tree(tree: Path, args: list[str], env: dict | None = None, **kw) -> subprocess.CompletedProcess:
+    e = dict(os.environ, MPLBACKEND="Agg", PYTHONPATH=str(tree), **(env or {}))
+    return subprocess.run([sys.executable, *args], cwd=tree, env=e, check=True, **kw)
+
+
+def against(commit: str, repeat: int, sweep_points: int) -> None:
+    """Issue 22's figures: this checkout against ``commit``, measured in this run (ratios old/new)."""
+    data = ROOT / "tests" / "data" / "recommended_model.json"
+    config = ROOT / "configs" / "recommended.yaml"
+    with tempfile.TemporaryDirectory(prefix="bench_tune_") as tmp:
+        tmp = Path(tmp)
+        trees = {"old": _export(commit, tmp), "new": ROOT}
+        cold = tmp / "numba-cold"
+        print(f"-- RobustCost on the recommended plants (5 plants, K = 2000, population 30, step + load), {commit} vs this tree")
+        rob = {}
+        for label in ("old", "new", "old", "new"):
+            out = json.loads(_in_tree(trees[label], ["-c", _ROBUST, str(data)], capture_output=True, text=True).stdout)
+            rob.setdefault(label, []).append(out)
+        for label in ("old", "new"):
+            b = min(r["best"] for r in rob[label])
+            print(f"   {label}: {b * 1e3:8.1f} ms/population = {30 / b:7.0f} candidates/s "
+                  f"(first population {min(r['first'] for r in rob[label]):.2f} s, incl. compile or cache load)")
+        ratio = min(r["best"] for r in rob["old"]) / min(r["best"] for r in rob["new"])
+        print(f"   candidates/s new / old: {ratio:.1f}x (target >= 15x)")
+        runs = tmp / "runs"
+        for stage in ("simulate", "identify"):
+            _in_tree(ROOT, ["-m", "flexid", stage, str(config), "--runs-dir", str(runs), "-q"], stdout=subprocess.DEVNULL)
+        print(f"-- flexid tune {config.name} end to end (CLI subprocess), alternating, best of {repeat}")
+        walls: dict[str, list[float]] = {"old": [], "new": []}
+        results = {}
+        for _ in range(repeat):
+            for label in ("old", "new"):
+                t0 = time.perf_counter()
+                _in_tree(trees[label], ["-m", "flexid", "tune", str(config), "--runs-dir", str(runs), "-q"],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                walls[label].append(time.perf_counter() - t0)
+                results[label] = json.loads((runs / "recommended" / "tune" / "result.json").read_text())
+        t0 = time.perf_counter()
+        _in_tree(ROOT, ["-m", "flexid", "tune", str(config), "--runs-dir", str(runs), "-q"],
+                 env={"NUMBA_CACHE_DIR": str(cold)}, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        fresh = time.perf_counter() - t0
+        for label in ("old", "new"):
+            print(f"   {label}: best {min(walls[label]):6.2f} s, all {', '.join(f'{w:.2f}' for w in walls[label])}")
+        print(f"   new with an empty numba cache (a fresh machine's first run, compile included): {fresh:.2f} s")
+        print(f"   speed-up old / new: {min(walls['old']) / min(walls['new']):.1f}x (target >= 8x)")
+        for alg in ("ga", "pso", "de"):
+            o, n = results["old"].get(alg), results["new"].get(alg)
+            if o and n:
+                print(f"   {alg.upper()}: cost {o['cost']:.6f} -> {n['cost']:.6f} ({(n['cost'] / o['cost'] - 1) * 100:+.2f} %), "
+                      f"feasible {o['feasible']} -> {n['feasible']}, max Ms {_max_ms(o):.4f} -> {_max_ms(n):.4f}")
+        if sweep_points:
+            _sweep(trees, tmp, sweep_points)
+
+
+def _max_ms(entry: dict) -> float:
+    return max(v.get("sensitivity_peak", float("nan")) for v in entry.get("per_plant", {}).values())
+
+
+def _sweep(trees: dict, tmp: Path, points: int) -> None:
+    print(f"-- flexid sweep: configs/sweeps/seeds.yaml's first {points} seeds, 2 workers")
+    sweep = tmp / "seeds.yaml"
+    sweep.write_text(f"name: seeds\nbase: {ROOT / 'configs' / 'recommended.yaml'}\n"
+                     f"overrides:\n  tune.optimizers: [ga, pso, de]\ngrid:\n  seed: {list(range(1, points + 1))}\n")
+    walls = {}
+    for label in ("old", "new"):
+        t0 = time.perf_counter()
+        _in_tree(trees[label], ["-m", "flexid", "sweep", str(sweep), "--runs-dir", str(tmp / f"sweep-{label}"),
+                                "--workers", "2", "-q"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        walls[label] = time.perf_counter() - t0
+        print(f"   {label}: {walls[label]:.1f} s")
+    print(f"   speed-up old / new: {walls['old'] / walls['new']:.1f}x (target >= 4x)")
+
+
 def main() -> None:
+    if sys.argv[1:2] == ["--against"]:
+        args = sys.argv[2:]
+        commit = args.pop(0) if args and not args[0].startswith("--") else BASELINE
+        opts = dict(zip(args[::2], args[1::2]))
+        against(commit, int(opts.get("--repeat", 2)), int(opts.get("--sweep", 0)))
+        return
     configs = [Path(c) for c in sys.argv[1:]] or [ROOT / "configs" / "recommended.yaml", ROOT / "configs" / "paper.yaml"]
     evaluations_per_second()
     robust_evaluations_per_second()
