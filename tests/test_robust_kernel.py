@@ -176,3 +176,15 @@ def test_evaluate_stage_robustness_table_reports_the_refined_peak():
     nt = (notch.frequency_hz, notch.zeta_zero, notch.zeta_pole)
     ref = sensitivity_peak(p.A, p.B, p.C, np.array(list(gains.values())), N, TS, True, nt)
     np.testing.assert_allclose([e["sensitivity_peak"] for e in entries], ref, rtol=1e-6)
+
+
+def test_lean_call_ranks_exactly_as_the_full_evaluation(plants):
+    """The optimisers' call skips the simulation of candidates unstable on some plant: their ranked
+    value depends on the spectral radii alone, so every value equals the full evaluation's."""
+    s = PIDStructure(N, TS, two_dof=True, notch=_notch())
+    G = _candidates(plants, s, 5)[::4]
+    rc = RobustCost(plants, s, K, R, "itae", load_amplitude=LOAD, load_weight=1.0,
+                    constraints={"overshoot_percent": 5.0, "sensitivity_peak": 2.0}, settling_band=BAND)
+    full = rc.evaluate(G)
+    assert (full.value >= 2.0).any() and (full.value < 2.0).any()
+    np.testing.assert_array_equal(rc(G), full.value)

@@ -410,7 +410,7 @@ class RobustCost:
             out["y_load"] = Y[:, P:]
         return out
 
-    def _responses(self, G) -> dict:
+    def _responses(self, G, sel: np.ndarray | None = None) -> dict:
         """Per plant and candidate (nplants, P): ``cost``, ``finite`` and the step metrics, from the kernel's sums.
 
         ``cost`` is the registered cost's ``from_sums`` of the error sums (``R = 1``: the sums are
@@ -418,6 +418,14 @@ class RobustCost:
         ``from_sums`` form is taken from the recorded error with its ``of_error``. A response that is
         not finite has every metric (and its cost) ``inf``.
         """
+        if sel is not None and sel.size < G.shape[0]:
+            full = {k: np.full((len(self.plants), G.shape[0]), np.inf) for k in
+                    ("cost", "overshoot_percent", "settling_time", "end_error", "peak_torque")}
+            full["finite"] = np.zeros((len(self.plants), G.shape[0]), dtype=bool)
+            if sel.size:
+                for k, v in self._responses(G[sel]).items():
+                    full[k][:, sel] = v
+            return full
         P, K, Ts = G.shape[0], self.K, self.Ts
         cost = COSTS[self.cost]
         record = cost.from_sums is None
@@ -520,26 +528,37 @@ class RobustCost:
                 out["phase_margin_deg"][i] = mg["phase_margin_deg"]
         return out
 
-    def evaluate(self, G, radius: bool = False) -> Evaluation:
+    def evaluate(self, G, radius: bool = False, lean: bool = False) -> Evaluation:
         """The :class:`Evaluation` of gains ``G`` (P, ·).
 
         Stability: a loop the Nyquist count (:class:`flexid.control.frequency.LoopFrequency`)
         certifies stable with a finite response is stable; every other loop (counted unstable,
         count not trusted, or a non-finite response) is decided by its eigenvalues, whose spectral
         radius grades the instability. ``radius``: compute the spectral radius of every loop
-        (else it is ``nan`` for the certified ones).
+        (else it is ``nan`` for the certified ones). ``lean`` (the optimisers' call): candidates
+        unstable on some plant are not simulated (their costs and step metrics are ``inf``; their
+        ranked value, which depends on the spectral radii alone, is the same).
         """
         s = self.structure
         G = s.gains(G)
         P, Ts = G.shape[0], self.Ts
-        resp = self._responses(G)
-        pc, finite = resp["cost"], resp["finite"]
-        step = resp
         scan = self._frequency().scan(G)
-        certified = scan.valid & scan.stable & finite
-        eig = ~certified | bool(radius)
+        nyquist = scan.valid & scan.stable
+        eig = ~nyquist | bool(radius)
         rho = self.spectral_radius(G, which=eig)
+        # lean: a candidate unstable on some plant ranks by its instability alone (2 + S/(1 + S)),
+        # so its responses are not simulated (their costs and metrics are inf)
+        simulate = ~(eig & ~(rho < 1.0)).any(axis=0) if lean else np.ones(P, dtype=bool)
+        resp = self._responses(G, np.flatnonzero(simulate))
+        pc = resp["cost"]
+        finite = resp["finite"] | ~simulate[None, :]
+        late = nyquist & ~finite & ~eig  # certified, but the response is not finite: ask the eigenvalues
+        if late.any():
+            rho = np.where(late, self.spectral_radius(G, which=late), rho)
+            eig = eig | late
+        certified = nyquist & finite & ~late
         stable = finite & (certified | (eig & (rho < 1.0)))
+        step = resp
         metrics = {k: resp[k] for k in ("overshoot_percent", "settling_time", "peak_torque")}
         if self._need_freq:
             metrics.update(self.frequency_metrics(G, margins=self._margins, scan=scan))
@@ -568,4 +587,4 @@ class RobustCost:
     def __call__(self, G) -> np.ndarray:
         G = np.atleast_2d(np.asarray(G, dtype=float))
         self.evaluations += G.shape[0]
-        return self.evaluate(G).value
+        return self.evaluate(G, lean=True).value
