@@ -270,21 +270,24 @@ def against(commit: str, repeat: int, sweep_points: int) -> None:
                   f"(first population {min(r['first'] for r in rob[label]):.2f} s, incl. compile or cache load)")
         ratio = min(r["best"] for r in rob["old"]) / min(r["best"] for r in rob["new"])
         print(f"   candidates/s new / old: {ratio:.1f}x (target >= 15x)")
-        runs = tmp / "runs"
-        for stage in ("simulate", "identify"):
-            _in_tree(ROOT, ["-m", "flexid", stage, str(config), "--runs-dir", str(runs), "-q"], stdout=subprocess.DEVNULL)
+        # each tree's own simulate and identify (same numbers; the artifact format may differ)
+        runs_of = {label: tmp / f"runs-{label}" for label in trees}
+        for label, tree in trees.items():
+            for stage in ("simulate", "identify"):
+                _in_tree(tree, ["-m", "flexid", stage, str(config), "--runs-dir", str(runs_of[label]), "-q"],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         print(f"-- flexid tune {config.name} end to end (CLI subprocess), alternating, best of {repeat}")
         walls: dict[str, list[float]] = {"old": [], "new": []}
         results = {}
         for _ in range(repeat):
             for label in ("old", "new"):
                 t0 = time.perf_counter()
-                _in_tree(trees[label], ["-m", "flexid", "tune", str(config), "--runs-dir", str(runs), "-q"],
+                _in_tree(trees[label], ["-m", "flexid", "tune", str(config), "--runs-dir", str(runs_of[label]), "-q"],
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
                 walls[label].append(time.perf_counter() - t0)
-                results[label] = json.loads((runs / "recommended" / "tune" / "result.json").read_text())
+                results[label] = json.loads((runs_of[label] / "recommended" / "tune" / "result.json").read_text())
         t0 = time.perf_counter()
-        _in_tree(ROOT, ["-m", "flexid", "tune", str(config), "--runs-dir", str(runs), "-q"],
+        _in_tree(ROOT, ["-m", "flexid", "tune", str(config), "--runs-dir", str(runs_of["new"]), "-q"],
                  env={"NUMBA_CACHE_DIR": str(cold)}, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         fresh = time.perf_counter() - t0
         for label in ("old", "new"):
