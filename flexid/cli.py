@@ -53,8 +53,15 @@ def _runs_dir(value) -> Path:
 
 RunsDirOpt = typer.Option(str(DEFAULT_RUNS_DIR), "--runs-dir", help="folder that holds the run folders", parser=_runs_dir)
 QuietOpt = typer.Option(False, "--quiet", "-q", help="no progress bars or tables; errors are still printed")
+def _wait_seconds(value: float) -> float:
+    """``--wait``: a finite number of seconds from 0 to 86400 (NaN passes every comparison, so it is named)."""
+    if not 0.0 <= value <= 86400.0:  # also False for nan
+        raise typer.BadParameter(f"must be a number of seconds from 0 to 86400 (one day), got {value:g}")
+    return value
+
+
 WaitOpt = typer.Option(
-    0.0, "--wait", min=0.0, max=86400.0,
+    0.0, "--wait", callback=_wait_seconds,
     help="seconds to wait for a run folder another flexid process is working in (0: exit 2 at once, naming it)",
 )
 
@@ -77,15 +84,15 @@ _STAGES = catalog.pipeline()
 
 @contextmanager
 def _plot_process(stages=_STAGES):
-    """The command's plot processes (None where fork is unavailable), started now; they import
-    matplotlib and the figure modules of ``stages`` while this process imports numpy, reads the
-    config and computes. Killed on any error (and on Ctrl-C/SIGTERM), closed at the end."""
+    """The command's plot processes, not started yet (None where fork is unavailable).
+
+    :func:`_context` starts them once the config is read; they are killed on any error (and on
+    Ctrl-C/SIGTERM) and closed at the end.
+    """
     from flexid.plots.worker import PlotWorker, configured_processes, fork_available
 
-    worker = PlotWorker(configured_processes(), tuple(f"flexid.plots.{s}" for s in stages)) if fork_available() else None
+    worker = PlotWorker(configured_processes(), catalog.plot_modules(stages)) if fork_available() else None
     try:
-        if worker is not None:
-            worker.start()  # holds the stop signals back until the processes are forked and held here
         yield worker
     except BaseException:
         if worker is not None:
@@ -96,12 +103,20 @@ def _plot_process(stages=_STAGES):
 
 
 def _context(config_path: Path, runs_dir: Path, quiet: bool, plot_worker=None, plot_format: str = "png"):
+    """The StageContext of a command; its plot processes (if any) are started here.
+
+    Forked after numpy and pydantic are imported (by the config and the stage machinery), the
+    plot processes share them and import only matplotlib and the figure modules, while this
+    process reads its inputs and computes.
+    """
     from flexid.settings import load_config
     from flexid.stages import StageContext
     from flexid.store.artifacts import RunFolder
 
     config, text = load_config(config_path)
     run = RunFolder(runs_dir, config.name, config_path, default_runs_dir=(runs_dir == DEFAULT_RUNS_DIR))
+    if plot_worker is not None:
+        plot_worker.start()
     return StageContext(config=config, config_text=text, run=run, quiet=quiet, plot_worker=plot_worker,
                         plot_format=PlotFormat(plot_format).value)
 
@@ -179,36 +194,8 @@ def _stage_command(stage: str, summary: str):
     return command
 
 
-app.command("simulate")(
-    _stage_command(
-        "simulate",
-        "Simulate the hub-beam-payload by finite differences under the simulate.torque excitation "
-        "(bang_bang, prbs, multisine, chirp), and the optional simulate.validation experiment. Writes "
-        "signals.mcap (topic /signals), validation.mcap, summary.json (natural frequencies, λ²) and plots.",
-    )
-)
-app.command("identify")(
-    _stage_command(
-        "identify",
-        "Fit ARX models of every order in identify.orders by recursive least squares on the "
-        "simulated torque and tip signals, validate them, and pick the best. Writes model.json, fit.mcap, plots.",
-    )
-)
-app.command("tune")(
-    _stage_command(
-        "tune",
-        "Tune a discrete PID (eq. 24, or 2-DOF with tune.controller: pid2dof) by the optimisers in "
-        "tune.optimizers (GA and PSO of the paper, DE) on the identified model and optionally FD beam "
-        "variants, with tune.cost (eq. 25's MSE by default) and tune.constraints. Writes result.json, history.mcap, plots.",
-    )
-)
-app.command("evaluate")(
-    _stage_command(
-        "evaluate",
-        "Test the tuned loops on the ARX model and on the FD beam, with and without the repeating-sequence "
-        "disturbance; step metrics, margins, report.json, report.md, responses.mcap, plots.",
-    )
-)
+for _stage in _STAGES:  # one command per stage of the catalog (flexid/store/catalog.py)
+    app.command(_stage)(_stage_command(_stage, catalog.STAGES[_stage].summary))
 
 
 @app.command("run")
@@ -298,9 +285,13 @@ def sweep(
     code = {}
 
     def go():
-        from flexid.sweep import load_sweep, run_sweep
+        try:
+            from flexid.sweep import load_sweep, run_sweep
 
-        code["exit"] = run_sweep(load_sweep(sweep_file), runs_dir, scheduler=scheduler, workers=workers, quiet=quiet,
+            loaded = load_sweep(sweep_file)
+        except KeyboardInterrupt as exc:  # no stage runs in this process: say what the stop left
+            raise interrupts.noted(exc, "while the sweep file was read; no point had started") from None
+        code["exit"] = run_sweep(loaded, runs_dir, scheduler=scheduler, workers=workers, quiet=quiet,
                                  echo=typer.echo).exit_code
 
     _guarded(go)
@@ -367,7 +358,7 @@ def main() -> None:
     except KeyboardInterrupt:  # a signal after the command had ended (or was already ending), or before it began
         code, escaped = 130, True
     # typer exits 130 silently on a Ctrl-C before the command's body; a stop may also escape the body
-    if code == 130 and (escaped or stop.requested):
+    if code == 130 and (escaped or stop.requested or stop.note is not None):
         note = stop.note or (interrupts.AFTER_LAST_COMMIT if stop.began else interrupts.BEFORE_START)
         typer.echo(f"interrupted: {note}", err=True)
     for sig in interrupts.STOP_SIGNALS:  # ignored, not just quiet: teardown would restore the defaults
