@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import pytest
@@ -125,11 +126,16 @@ def test_infeasible_is_said_plainly(tmp_path, run):
 
 
 class CornerSettings(Section):
+    SIZE: ClassVar[str] = "points"
     points: int = Field(2, ge=2)
 
     @property
     def generation_count(self) -> int:
         return 1
+
+    @property
+    def evaluation_count(self) -> int:  # the settings' budget check asks every optimiser (points ** gains)
+        return self.points ** 4
 
 
 def corner_search(f, lower, upper, s, rng, callback=None):
