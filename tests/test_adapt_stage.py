@@ -9,9 +9,10 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
-from flexid.store.mcap import McapSource, read_samples, read_signals
+from flexid.store.mcap import McapSource, read_samples
 from tests.small_config import flexid_cli
 
 ADAPT_CONFIG = """name: small_adapt
@@ -69,11 +70,11 @@ def test_adapt_stage_writes_the_named_artifacts(tmp_path, update):
     assert report["true_first_mode_hz"]["after"] < report["true_first_mode_hz"]["before"]
     assert "time_to_adapt_manoeuvres" in report
     src = McapSource(folder / "trace.mcap", "flexid adapt a.yaml")
-    cols = read_signals(src, "/adapt")  # every sample (blocks of samples, the store's convention)
+    cols = read_samples(src, "/adapt")  # one message per controller sample
     assert {"t", "r", "u", "y", "tip_deflection", "payload_mass"} <= set(cols)
     assert cols["payload_mass"][0] == 0.0 and cols["payload_mass"][-1] == 0.04
-    per_sample = read_samples(src, "/adapt/plot")  # one message per sample (every 4 ms at most)
-    assert {"t", "r", "u", "y", "tip_deflection", "payload_mass"} <= set(per_sample)
+    dt = np.diff(cols["t"])
+    assert np.allclose(dt, dt[0], rtol=1e-9) and np.array_equal(cols["log_time"], np.round(cols["t"] * 1e9))
     assert (folder / "report.md").exists() and (folder / "plots" / "tracked_mode.png").exists()
     assert report["adaptive"]["update"] == update
 

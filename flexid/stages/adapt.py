@@ -365,21 +365,22 @@ def _figures(out, plots, report: dict, fixed, adaptive, setup: Setup) -> None:
 
 
 def _trace(ctx: StageContext, out, setup: Setup, fixed, adaptive) -> None:
-    from flexid.store.mcap import write_signals
+    from flexid.store.mcap import sample_model
 
     units = {"r": "normalised output", "u": "normalised control", "y": "normalised output (measured)",
              "tip_deflection": "m", "payload_mass": "kg", "torque": "N m", "tip_displacement": "m",
              "shaped_reference": "normalised output"}
     with open(out.artifact("trace"), "wb") as f:
         m = ctx.mcap(f, STAGE)
-        for topic, name, rec in (("/adapt", "AdaptSample", adaptive), ("/adapt/fixed", "AdaptSample", fixed)):
-            write_signals(m, topic, name, {
-                "t": rec.t, "r": rec.reference, "u": rec.u, "y": rec.y, "tip_deflection": rec.tip_deflection,
-                "payload_mass": rec.payload_mass, "shaped_reference": rec.shaped_reference, "torque": rec.torque,
-                "tip_displacement": rec.tip_displacement}, setup.Ts, units=units,
-                doc="closed-loop sample of the adapt scenario")
-        from flexid.store.mcap import sample_model
-
+        # one message per controller sample (the scenario runs at the controller rate, ≤ 4 ms: what
+        # Foxglove plots and what the issue names), not the store's blocks of samples
+        for topic, rec in (("/adapt", adaptive), ("/adapt/fixed", fixed)):
+            cols = {"t": rec.t, "r": rec.reference, "u": rec.u, "y": rec.y, "tip_deflection": rec.tip_deflection,
+                    "payload_mass": rec.payload_mass, "shaped_reference": rec.shaped_reference,
+                    "torque": rec.torque, "tip_displacement": rec.tip_displacement}
+            model = sample_model("AdaptSample", list(cols), doc="closed-loop sample of the adapt scenario", units=units)
+            rows = np.column_stack([np.asarray(c, dtype=float) for c in cols.values()])
+            m.write_messages(topic, model, ((int(round(row[0] * 1e9)), dict(zip(cols, row.tolist()))) for row in rows))
         track = sample_model("TrackedMode", ["t", "frequency_hz", "std_hz", "accepted", "trace_P", "theta"])
         m.write_messages("/adapt/tracked", track, (
             (int(round(e["t"] * 1e9)), {**e, "trace_P": tp, "theta": th.tolist()})
