@@ -6,7 +6,9 @@ reference: the response to the shaped step ``r_k = R Σ_{n_i ≤ k} A_i`` is the
 delayed unit-step responses, ``y_k = Σ_i A_i y^{step}_{k − n_i}`` (and the same for the control
 signal, the torque and every beam output; at the FD step a controller sample's delay is ``hold``
 FD steps). So shaping costs a few vector additions per impulse, not a second simulation, and the
-feedback path (PID, notch: stability, Ms, margins) is the unshaped loop's. The error and the cost
+feedback path (PID, notch: stability, Ms, margins) is the unshaped loop's. The tuning evaluator
+(``RobustCost``) simulates the shaped reference sequence itself (its ``reference_sequence``); the
+evaluate stage superposes (:func:`shape_runs`). The error and the cost
 are those of the commanded step ``R − y``: the shaper's delay counts in the cost and the settling
 time, as the controller's own lag does.
 """
@@ -25,21 +27,19 @@ __all__ = ["ShapedCost", "shape_runs", "pair_residuals"]
 class ShapedCost(RobustCost):
     """:class:`~flexid.control.robust.RobustCost` with ``shaper`` on the reference of every loop.
 
-    The step scenario's ``y`` and ``u`` are the unshaped ones superposed by the shaper (module
-    docstring); the load scenario (``r = 0``) is unchanged.
+    The step scenario's reference is the shaped step ``R Σ_{n_i ≤ k} A_i`` (RobustCost's
+    ``reference_sequence``, simulated sample by sample); the error and the cost stay those of the
+    commanded step ``R − y``; the load scenario (``r = 0``) is unchanged. The tune workflow passes
+    the same sequence to RobustCost directly (:class:`flexid.control.tuning.RobustEvaluator`).
     """
 
-    def __init__(self, *args, shaper: GridShaper, **kwargs):
-        super().__init__(*args, **kwargs)
-        if abs(shaper.time_step - self.Ts) > 1e-12 * self.Ts:
-            raise ValueError(f"the shaper's grid {shaper.time_step:g} s is not the loop's sample time {self.Ts:g} s")
+    def __init__(self, plants, structure, samples: int, reference: float = 1.0, cost: str = "mse", *,
+                 shaper: GridShaper, **kwargs):
+        if abs(shaper.time_step - structure.Ts) > 1e-12 * structure.Ts:
+            raise ValueError(f"the shaper's grid {shaper.time_step:g} s is not the loop's sample time {structure.Ts:g} s")
+        super().__init__(plants, structure, samples, reference, cost,
+                         reference_sequence=float(reference) * shaper.step_levels(int(samples)), **kwargs)
         self.shaper = shaper
-
-    def simulate(self, G) -> dict:
-        out = super().simulate(G)
-        out["y_step"] = self.shaper.apply(out["y_step"])
-        out["u_step"] = self.shaper.apply(out["u_step"])
-        return out
 
 
 def _fine(shaper: GridShaper, hold: int) -> GridShaper:
