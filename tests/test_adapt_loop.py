@@ -3,7 +3,9 @@
 References: the literal per-FD-step scenario loop of ``tests/references.py`` (physical FD state space
 stepped at Δt, the pickup written out, the 2-DOF PID, notch and shaper as difference equations); for
 the bumpless switch, the same run without the switch (the control signal up to the switch is the
-same record, so u at the switch must be the old controller's); the ZVD shaper's closed form.
+same record, so u at the switch must be the old controller's). The shaper is flexid.control.shaping's
+(tested against the closed forms in tests/test_shaping.py); here, that the loop uses exactly that design
+at the frequency it re-designs at.
 """
 
 from __future__ import annotations
@@ -14,11 +16,11 @@ import pytest
 from flexid.control.adaptive import (
     ControllerDesign,
     GainSchedule,
-    ReferenceShaper,
     Scenario,
     run_scenario,
 )
 from flexid.control.pid import Notch
+from flexid.control.shaping import design_shaper
 from flexid.plant.beam import BeamProperties, build_fd_model
 from flexid.plant.payload import PayloadChange, schedule
 from tests.references import literal_payload_loop
@@ -34,6 +36,13 @@ GAINS = (3.306, 2.926, 1.175, 0.510)  # configs/recommended.yaml's DE controller
 
 def _design(f=13.25):
     return ControllerDesign(GAINS, 10.0, TS, f, (0.05, 0.5), f, 0.01)
+
+
+def _dense(grid):
+    """The grid shaper's impulses as weights ``w[n]`` (for the literal loop's ``Σ_i w_i r_{j−i}``)."""
+    w = np.zeros(int(grid.samples[-1]) + 1)
+    np.add.at(w, grid.samples, grid.amplitudes)
+    return w
 
 
 def _scenario(K, change_t, noise_std=3.5e-5, dither=0.02, load=0.05, seed=0):
@@ -55,7 +64,7 @@ def test_scenario_loop_matches_the_literal_fd_step_loop():
     s0, s1 = before.state_space("physical"), after.state_space("physical")
     ref = literal_payload_loop(s0.A, s0.B, s1.A, s1.B, s0.C, (before.mass[-1], after.mass[-1]), HOLD,
                                sc.beam.change_samples()[0], GAINS, 10.0, TS,
-                               Notch(13.25, 0.05, 0.5, TS).coefficients(), ReferenceShaper.zvd(13.25, 0.01, TS).weights,
+                               Notch(13.25, 0.05, 0.5, TS).coefficients(), _dense(design_shaper(["zvd"], [13.25], [0.01]).on_grid(TS, "split")),
                                U_SCALE, Y_SCALE, sc.reference, sc.load, sc.noise, sc.dither)
     # the physical state space stepped 8·10⁴ FD steps drifts ~1e-9 of the peak against the modal
     # recursion (docs/beam_fd.md §5); 1e-8 of each signal's peak
@@ -94,15 +103,26 @@ def test_an_unbumped_switch_would_jump():
     assert Mn.C[0] @ x + Mn.D[0] @ [0.8, 0.7] == pytest.approx(u_old, rel=1e-12)
 
 
-def test_zvd_shaper_weights_are_the_closed_form():
-    f, z = 12.0, 0.02
-    sh = ReferenceShaper.zvd(f, z, TS)
-    K = np.exp(-z * np.pi / np.sqrt(1 - z * z))
-    Td = 1 / (f * np.sqrt(1 - z * z))
-    assert sh.weights.sum() == pytest.approx(1.0, rel=1e-14)
-    # impulses [1, 2K, K²]/(1+K)² at 0, Td/2, Td: the first moment of the split weights is exact
-    amps = np.array([1, 2 * K, K * K]) / (1 + K) ** 2
-    assert (np.arange(sh.weights.size) * sh.weights).sum() * TS == pytest.approx(amps @ [0, Td / 2, Td], rel=1e-12)
+@pytest.mark.parametrize("kind", ["zvd", "ei"])
+def test_the_loops_shaper_is_shapings_design_at_the_tracked_frequency(kind):
+    # an update re-centres the design at the tracked frequency (ControllerDesign.retuned); the reference
+    # the loop then shapes is design_shaper([kind], [f], [ζ]).on_grid(Ts, "split") applied to r
+    K, j, f = 600, 150, 10.6
+    sc = _scenario(K, change_t=0.2, noise_std=0.0, dither=0.0, load=0.0)
+    old = ControllerDesign(GAINS, 10.0, TS, 13.25, (0.05, 0.5), 13.25, 0.01, kind, 0.05)
+    new = old.retuned(f, (2.1, 1.7, 0.9, 0.7))
+    want = design_shaper([kind], [f], [0.01], 0.05).on_grid(TS, "split")
+    got = new.shaper()
+    np.testing.assert_array_equal(got.samples, want.samples)
+    np.testing.assert_array_equal(got.amplitudes, want.amplitudes)
+    rec = run_scenario(sc, old, forced={j: new})
+    r0 = sc.reference[0]  # the loop's reference is at rest at r_0 before t = 0; apply() takes 0 there
+    shaped_new = want.apply(sc.reference - r0) + r0
+    shaped_old = design_shaper([kind], [13.25], [0.01], 0.05).on_grid(TS, "split").apply(sc.reference - r0) + r0
+    # sums of ≤ 6 terms of O(1) in another order: 1e-14
+    np.testing.assert_allclose(rec.shaped_reference[j:], shaped_new[j:], rtol=0, atol=1e-14)
+    np.testing.assert_allclose(rec.shaped_reference[:j], shaped_old[:j], rtol=0, atol=1e-14)
+    assert np.abs(shaped_new - shaped_old).max() > 1e-2  # the two designs differ: the check can fail
 
 
 def test_gain_schedule_interpolates_in_frequency():

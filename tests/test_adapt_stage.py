@@ -113,3 +113,10 @@ def test_a_prefilter_above_nyquist_is_a_config_error(tmp_path):
     assert "c.yaml" in proc.stderr and "adapt.prefilter" in proc.stderr and "Nyquist" in proc.stderr
     assert "Traceback" not in proc.stderr
     assert not (tmp_path / "runs" / "small_adapt" / "adapt").exists()  # nothing half-written
+
+
+def test_an_unknown_shaper_kind_names_the_key_and_the_registry(tmp_path):
+    (tmp_path / "k.yaml").write_text(ADAPT_CONFIG.replace("  rest_duration: 2.0", "  rest_duration: 2.0\n  shaper_kind: zvx"))
+    proc = flexid_cli("adapt", "k.yaml", "--runs-dir", "runs", cwd=tmp_path)
+    assert proc.returncode == 2
+    assert "shaper_kind" in proc.stderr and "zvd" in proc.stderr and "Traceback" not in proc.stderr

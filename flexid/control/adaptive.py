@@ -8,7 +8,8 @@ One sample ``j`` of the loop (:func:`run_scenario`), all signals normalised as t
 units of ``u_scale`` N m, ``y`` of ``y_scale`` m)::
 
     y_j   = (tip_j + n_j) / y_scale                 measured tip displacement (sensor noise n_j, m)
-    ρ_j   = Σ_i w_i r_{j−i}                         reference through the shaper (ZVD on the controller grid)
+    ρ_j   = Σ_i A_i r_{j−n_i}                       reference through the shaper (flexid.control.shaping on the
+                                                    controller grid, impulses split between samples)
     u_j   = C x_c + D [ρ_j, y_j]                    the PID (flexid.control.pid, shift form, notch on y)
     x_c  ← A x_c + B [ρ_j, y_j]
     τ_j   = u_scale (u_j + d_j)                     hub torque, N m (d: the load at the plant input)
@@ -29,7 +30,6 @@ falls back to the last controller that passed.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -42,6 +42,7 @@ from flexid.control.pid import (
     controller_state_space,
 )
 from flexid.control.robust import frequency_grid, model_plant
+from flexid.control.shaping import GridShaper, design_shaper
 from flexid.ident.arx import expand_integrators
 from flexid.ident.online import (
     ArxRegressor,
@@ -51,46 +52,9 @@ from flexid.ident.online import (
 )
 from flexid.plant.payload import PayloadBeam, change_state
 
-#: samples of reference history kept for the shaper (a ZVD down to 1 Hz at 4 ms needs 250)
+#: samples of reference history kept before t = 0 (the reference is at rest there, so a longer shaper
+#: reads the first of them: exact for any length)
 PAD = 1024
-
-# --------------------------------------------------------------------------- the reference shaper
-
-
-@dataclass(frozen=True)
-class ReferenceShaper:
-    """A ZVD shaper on the controller grid: ``ρ_j = Σ_i w_i r_{j−i}`` (weights sum to 1).
-
-    ZVD (Singer & Seering 1990): impulses ``[1, 2K, K²]/(1 + K)²`` at ``0, T_d/2, T_d`` with
-    ``K = exp(−ζπ/√(1 − ζ²))`` and the damped period ``T_d = 1/(f√(1 − ζ²))``; each impulse is split
-    between its two neighbouring samples (linear interpolation of the delay). This is a stand-in with
-    the interface of the shaping work (``flexid/control/shaping.py``, ``design_shaper(["zvd"], …)``
-    ``.on_grid(Ts, "split")``), which had not landed on main when this module was written.
-    """
-
-    frequency_hz: float
-    damping_ratio: float
-    weights: np.ndarray = field(repr=False)
-
-    @classmethod
-    def zvd(cls, frequency_hz: float, damping_ratio: float, Ts: float) -> "ReferenceShaper":
-        z = float(damping_ratio)
-        root = math.sqrt(1.0 - z * z)
-        K = math.exp(-z * math.pi / root)
-        Td = 1.0 / (float(frequency_hz) * root)
-        amps = np.array([1.0, 2.0 * K, K * K]) / (1.0 + K) ** 2
-        delays = np.array([0.0, Td / 2.0, Td]) / Ts
-        w = np.zeros(int(math.ceil(delays[-1])) + 2)
-        for a, dly in zip(amps, delays):
-            i = int(math.floor(dly))
-            frac = dly - i
-            w[i] += a * (1.0 - frac)
-            w[i + 1] += a * frac
-        return cls(float(frequency_hz), z, np.trim_zeros(w, "b"))
-
-    @property
-    def length(self) -> int:
-        return self.weights.size
 
 
 # --------------------------------------------------------------------------- one controller
@@ -106,6 +70,9 @@ class ControllerDesign:
         Normalised units (``tune.bounds``).
     notch_hz, shaper_hz : float or None
         Design frequencies, Hz (``None``: no notch / no shaper).
+    shaper_kind : str
+        The shaper, one of :data:`flexid.control.shaping.SHAPERS` (designed at ``shaper_hz``,
+        ``shaper_zeta``; ``shaper_tolerance`` is EI's vibration limit V).
     """
 
     gains: tuple[float, float, float, float]
@@ -115,6 +82,8 @@ class ControllerDesign:
     notch_zeta: tuple[float, float]
     shaper_hz: float | None
     shaper_zeta: float
+    shaper_kind: str = "zvd"
+    shaper_tolerance: float = 0.05
 
     @property
     def structure(self) -> PIDStructure:
@@ -124,8 +93,12 @@ class ControllerDesign:
     def matrices(self) -> ControllerMatrices:
         return controller_state_space(self.structure, [list(self.gains)])
 
-    def shaper(self) -> ReferenceShaper | None:
-        return None if self.shaper_hz is None else ReferenceShaper.zvd(self.shaper_hz, self.shaper_zeta, self.Ts)
+    def shaper(self) -> GridShaper | None:
+        """The reference shaper on the controller grid (docs/shaping.md): ``design_shaper(...).on_grid(Ts, "split")``."""
+        if self.shaper_hz is None:
+            return None
+        return design_shaper([self.shaper_kind], [self.shaper_hz], [self.shaper_zeta],
+                             self.shaper_tolerance).on_grid(self.Ts, "split")
 
     def retuned(self, frequency_hz: float, gains) -> "ControllerDesign":
         """The same design re-centred at ``frequency_hz`` (notch and shaper, where present) with ``gains``."""
@@ -147,13 +120,19 @@ class _Active:
     B: np.ndarray
     C: np.ndarray
     D: np.ndarray
-    shaper_w: np.ndarray
+    shaper_n: np.ndarray  # impulse samples
+    shaper_a: np.ndarray  # and amplitudes (no shaper: one unit impulse at 0)
 
     @classmethod
     def of(cls, design: ControllerDesign) -> "_Active":
         M = design.matrices()
         sh = design.shaper()
-        return cls(design, M.A[0], M.B[0], M.C[0], M.D[0], np.ones(1) if sh is None else sh.weights)
+        n, a = (np.zeros(1, dtype=np.int64), np.ones(1)) if sh is None else (sh.samples, sh.amplitudes)
+        return cls(design, M.A[0], M.B[0], M.C[0], M.D[0], n, a)
+
+    def shaped(self, r_pad: np.ndarray, j: int) -> float:
+        """``ρ_j = Σ_i A_i r_{j−n_i}`` on the padded reference (module docstring)."""
+        return float(self.shaper_a @ r_pad[np.maximum(PAD + j - self.shaper_n, 0)])
 
 
 def bumpless_state(old: ControllerDesign, x_old: np.ndarray, new: ControllerDesign, r_old: float, r_new: float,
@@ -465,14 +444,13 @@ def run_scenario(sc: Scenario, design: ControllerDesign, adaptation: Adaptation 
             lb, seg = beam.beams[nxt], nxt
         outs = lb.C @ x
         y = (outs[1] + sc.noise[j]) / ys
-        w = act.shaper_w
-        rs = float(w @ r_pad[PAD + j - np.arange(w.size)])
+        rs = act.shaped(r_pad, j)
         new = forced.get(j)
         if tracker is not None and every and j and j % every == 0:
             new = tracker.decide(j, act.design, rec) or new
         if new is not None and new is not act.design:
             nxt_act = _Active.of(new)
-            rs_new = float(nxt_act.shaper_w @ r_pad[PAD + j - np.arange(nxt_act.shaper_w.size)])
+            rs_new = nxt_act.shaped(r_pad, j)
             xc = bumpless_state(act.design, xc, new, rs, rs_new, y)
             act, rs = nxt_act, rs_new
         u = float(act.C @ xc + act.D[0] * rs + act.D[1] * y)

@@ -8,6 +8,7 @@ from typing import Literal, Optional, Union
 
 from pydantic import Field, field_validator
 
+from flexid.control.shaping import SHAPERS
 from flexid.settings.base import Section
 
 
@@ -76,7 +77,10 @@ class AdaptConfig(Section):
         None, ge=0, description="tip sensor noise at the controller rate, m (null: simulate.output_noise_std / √identify.decimate, "
                                 "the FD-rate noise averaged over one controller period)")
     load: LoadConfig = Field(default_factory=LoadConfig)
-    shaper: bool = Field(True, description="shape the reference with a ZVD at the first mode (fixed: the model's; adaptive: the tracked)")
+    shaper: bool = Field(True, description="shape the reference at the first mode (fixed: the model's; adaptive: the tracked), "
+                                           "designed by flexid.control.shaping (docs/shaping.md)")
+    shaper_kind: str = Field("zvd", description="the shaper, one of the SHAPERS registry (zv, zvd, zvdd, ei), impulses split between samples")
+    shaper_tolerance: float = Field(0.05, gt=0, lt=1, description="EI's vibration limit V at the design frequency (shaper_kind: ei)")
     residual_after: float = Field(1.0, ge=0, description="the residual vibration of a move is the RMS tip deflection from this long after its start, s")
     rest_duration: float = Field(60.0, ge=0, le=3600, description="length of the no-excitation check (arm at rest, noise only), s")
     retune: RetuneConfig = Field(default_factory=RetuneConfig)
@@ -89,6 +93,13 @@ class AdaptConfig(Section):
                 raise ValueError(f"manoeuvres must be between 1 and 10000 moves, got {v}")
         elif not 1 <= len(v) <= 10_000:
             raise ValueError(f"manoeuvres must list 1 to 10000 targets, got {len(v)}")
+        return v
+
+    @field_validator("shaper_kind")
+    @classmethod
+    def _shaper_kind(cls, v: str) -> str:
+        if v not in SHAPERS:
+            raise ValueError(f"unknown shaper {v!r}; allowed: {', '.join(SHAPERS.names())}")
         return v
 
     @field_validator("schedule_payloads")

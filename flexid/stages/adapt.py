@@ -132,7 +132,8 @@ def _setup(ctx: StageContext, model: dict, result: dict, summary: dict) -> Setup
         (float(g["kp"]), float(g["ki"]), float(g["kd"]), float(g["b"])), float(result["filter_coefficient"]), Ts,
         None if notch is None else float(notch["frequency_hz"]),
         (0.05, 0.5) if notch is None else (float(notch["zeta_zero"]), float(notch["zeta_pole"])),
-        float(first["frequency_hz"]) if cfg.shaper else None, float(first["damping_ratio"]))
+        float(first["frequency_hz"]) if cfg.shaper else None, float(first["damping_ratio"]), cfg.shaper_kind,
+        cfg.shaper_tolerance)
     if design0.notch_hz is None and design0.shaper_hz is None:
         raise ConfigError(f"{ctx.run.config_path}: adapt: with neither tune.notch nor adapt.shaper there is no "
                           f"mode-dependent element to re-design; enable one")
