@@ -169,6 +169,15 @@ def _guarded(fn, *args) -> None:
         raise _interrupted(interrupts.AFTER_LAST_COMMIT)
 
 
+def _prepare_before_lock(ctx, stages, force: bool = True) -> None:
+    """Read a recording before the run folder is locked (so a bad one leaves the runs folder as it was);
+    for ``run`` (``force=False``) only when ingest will run."""
+    if "ingest" in stages and ctx.config.ingest is not None and (force or ctx.run.staleness("ingest", ctx.config)):
+        from flexid.stages import ingest
+
+        ctx.prepared["ingest"] = ingest.prepare(ctx)
+
+
 def _stage_command(stage: str, summary: str):
     def command(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt, quiet: bool = QuietOpt,
                 wait: float = WaitOpt, plot_format: PlotFormat = PlotFormatOpt) -> None:
@@ -178,6 +187,7 @@ def _stage_command(stage: str, summary: str):
                 from flexid.stages import run_stage
 
                 ctx = _context(config, runs_dir, quiet, worker, plot_format)
+                _prepare_before_lock(ctx, (stage,))
                 _locked(ctx, wait, lambda: run_stage(ctx, stage))
 
         _guarded(go)
@@ -193,6 +203,14 @@ app.command("simulate")(
         "Simulate the hub-beam-payload by finite differences under the simulate.torque excitation "
         "(bang_bang, prbs, multisine, chirp), and the optional simulate.validation experiment. Writes "
         "signals.mcap (topic /signals), validation.mcap, summary.json (natural frequencies, λ²) and plots.",
+    )
+)
+app.command("ingest")(
+    _stage_command(
+        "ingest",
+        "Read the recordings of ingest.estimation (and ingest.validation) -- delimited text, .mat or MCAP "
+        "(JSON or ROS 2 CDR) -- check, trim, grid, scale and detrend them. Writes signals.mcap (/signals: t and "
+        "one field per channel), validation.mcap, summary.json (jitter, clipping, gaps, excited band) and plots.",
     )
 )
 app.command("identify")(
@@ -228,7 +246,7 @@ def run(
     wait: float = WaitOpt,
     plot_format: PlotFormat = PlotFormatOpt,
 ) -> None:
-    """Run simulate, identify, tune and evaluate; a stage whose artifacts are current (same config section, same input hashes) is skipped, a stale one reruns with everything downstream."""
+    """Run simulate (or ingest, for a config with an ingest section), identify, tune and evaluate; a stage whose artifacts are current (same config section, same input hashes) is skipped, a stale one reruns with everything downstream."""
 
     def go():
         _FAST_EXIT.append(True)
@@ -236,6 +254,7 @@ def run(
             from flexid.stages import pipeline
 
             ctx = _context(config, runs_dir, quiet, worker, plot_format)
+            _prepare_before_lock(ctx, ("ingest",), force)
             _locked(ctx, wait, lambda: pipeline.run(ctx, force=force))
 
     _guarded(go)
@@ -370,7 +389,7 @@ def _exit_now(code) -> None:
 
 
 #: the commands that draw figures, and the stages whose figure modules their plot processes import
-_FIGURE_COMMANDS = {**{stage: (stage,) for stage in _STAGES}, "run": _STAGES}
+_FIGURE_COMMANDS = {**{stage: (stage,) for stage in _STAGES}, "ingest": ("ingest",), "run": _STAGES}
 #: plot processes :func:`main` started before typer parsed the command line (taken by ``_plot_process``)
 _EARLY_WORKER: list = []
 

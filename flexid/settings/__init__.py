@@ -12,7 +12,7 @@ import re
 import types
 import typing
 from pathlib import Path
-from typing import Any
+from typing import Any, Optional
 
 import yaml
 from pydantic import BaseModel, Field, ValidationError, create_model, model_validator
@@ -23,11 +23,24 @@ from flexid.optim import OPTIMIZERS
 from flexid.plant.excitation import EXCITATIONS
 from flexid.settings.base import Section
 from flexid.settings.evaluate import EvaluateConfig
-from flexid.settings.identify import IdentifyConfig
+from flexid.settings.identify import SIMULATED_INPUTS, SIMULATED_OUTPUTS, IdentifyConfig
+from flexid.settings.ingest import IngestConfig
 from flexid.settings.simulate import SimulateConfig, simulate_model
 from flexid.settings.tune import TuneConfig, tune_model
 
 STAGES = ("simulate", "identify", "tune", "evaluate")
+#: the stages that can start a pipeline (make the signals identify reads): simulate, or ingest with an ``ingest`` section
+SOURCES = ("simulate", "ingest")
+
+
+def source_stage(config) -> str:
+    """The first stage of ``config``'s pipeline: ``ingest`` when it has an ``ingest`` section, else ``simulate``."""
+    return "ingest" if getattr(config, "ingest", None) is not None else "simulate"
+
+
+def pipeline_stages(config) -> tuple[str, ...]:
+    """The stages ``flexid run`` runs for ``config``, in order (:data:`STAGES` with its first stage)."""
+    return (source_stage(config),) + STAGES[1:]
 
 #: a run name (and a config file stem used as one): no leading dot, so "." and ".." cannot leave the
 #: runs folder; "," "=" "+" for sweep point ids (seed=3,simulate.payload_mass=0.02)
@@ -49,10 +62,47 @@ class Config(Section):
     identify: IdentifyConfig = Field(default_factory=IdentifyConfig)
     tune: TuneConfig = Field(default_factory=TuneConfig)
     evaluate: EvaluateConfig = Field(default_factory=EvaluateConfig)
+    ingest: Optional[IngestConfig] = Field(None, description="measured recordings: the pipeline starts with "
+                                           "`ingest` instead of `simulate` (docs/recordings.md)")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _recording_defaults(cls, data: Any) -> Any:
+        # a recording has no FD beam: evaluate.plants defaults to the model alone there
+        if isinstance(data, dict) and data.get("ingest") is not None:
+            ev = data.get("evaluate")
+            if ev is None or (isinstance(ev, dict) and "plants" not in ev):
+                data = {**data, "evaluate": {**(ev or {}), "plants": ["model"]}}
+        return data
+
+    @model_validator(mode="after")
+    def _signal_names(self) -> "Config":
+        idn = self.identify
+        if self.ingest is not None:
+            names = list(self.ingest.estimation.channels)
+            for key, name in (("input", idn.input), ("output", idn.output)):
+                if name not in names:
+                    raise ValueError(f"identify.{key}: {name!r} is not a channel of ingest.estimation.channels "
+                                     f"(they are: {', '.join(names)})")
+            if idn.input == idn.output:
+                raise ValueError(f"identify.input and identify.output are both {idn.input!r}")
+            fd = [k for k, plants in (("tune.plants", self.tune.plants), ("evaluate.plants", self.evaluate.plants))
+                  if "fd" in plants]
+            if fd or self.evaluate.variants.damping_ratio or self.evaluate.variants.payload_mass:
+                raise ValueError(f"{(fd or ['evaluate.variants'])[0]}: the FD beam variants need simulate; a recording "
+                                 f"(ingest) has no FD beam: use the model (and tune's model samples) instead")
+            if idn.validation == "experiment" and self.ingest.validation is None:
+                raise ValueError("identify.validation: 'experiment' needs ingest.validation (a split or a second recording)")
+            return self
+        for key, name, allowed in (("input", idn.input, SIMULATED_INPUTS), ("output", idn.output, SIMULATED_OUTPUTS)):
+            if name not in allowed:
+                raise ValueError(f"identify.{key}: {name!r} is not a simulated signal (allowed: {', '.join(allowed)}; "
+                                 f"channel names need an ingest section)")
+        return self
 
     @model_validator(mode="after")
     def _validation_experiment(self) -> "Config":
-        if self.identify.validation == "experiment" and self.simulate.validation is None:
+        if self.ingest is None and self.identify.validation == "experiment" and self.simulate.validation is None:
             raise ValueError("identify.validation: 'experiment' needs a validation experiment, but simulate.validation "
                              "is not set (add simulate.validation {torque, duration}, or use identify.validation: split)")
         return self
@@ -455,6 +505,10 @@ __all__ = [
     "SimulateConfig",
     "TuneConfig",
     "STAGES",
+    "SOURCES",
+    "IngestConfig",
+    "pipeline_stages",
+    "source_stage",
     "config_model",
     "NAME_PATTERN",
     "NAME_MAX_LENGTH",

@@ -8,13 +8,16 @@ from pydantic import Field, field_validator
 
 from flexid.settings.base import Section, cap
 
-Signal = Literal["torque", "hub_angle", "tip_displacement", "tip_deflection"]
-Output = Literal["tip_displacement", "tip_deflection", "hub_angle"]
+#: the signals of simulate/signals.mcap identify may use (with ``ingest``: the configured channel names)
+SIMULATED_INPUTS = ("torque", "hub_angle", "tip_displacement", "tip_deflection")
+SIMULATED_OUTPUTS = ("tip_displacement", "tip_deflection", "hub_angle")
+#: a signal name: one of the above, or a channel of ``ingest`` (checked by the root model)
+Signal = Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]*$", max_length=64)]
 
 
 class IdentifyConfig(Section):
-    input: Signal = Field("torque", description="signal of signals.mcap used as the ARX input u")
-    output: Output = Field("tip_displacement", description="signal of signals.mcap used as the ARX output y")
+    input: Signal = Field("torque", description="signal of signals.mcap used as the ARX input u (with ingest: a channel name)")
+    output: Signal = Field("tip_displacement", description="signal of signals.mcap used as the ARX output y (with ingest: a channel name)")
     decimate: Annotated[int, cap(10_000, "a larger factor leaves too few samples of any record flexid can simulate")] = Field(
         1, ge=1, description="keep every k-th sample after an anti-aliasing filter, 1 = none")
     decimation_filter: Literal["zero_phase", "causal"] = Field(

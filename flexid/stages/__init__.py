@@ -87,6 +87,15 @@ class StageContext:
     pending: dict = field(default_factory=dict)
     #: ``flexid run``: (stage, artifact, topic) -> the signals a stage wrote, as the next stage would read them
     written: dict = field(default_factory=dict)
+    #: stage -> what the CLI computed for it before taking the run folder's lock (ingest's recordings)
+    prepared: dict = field(default_factory=dict)
+
+    @property
+    def signals_stage(self) -> str:
+        """The stage whose signals identify reads: ``ingest`` with an ``ingest`` section, else ``simulate``."""
+        from flexid.store.artifacts import source_of
+
+        return source_of(self.config)
 
     def plots(self, module: str) -> PlotCalls:
         """The figure functions of ``flexid.plots.<module>``; with a plot worker they draw in its process.

@@ -47,10 +47,11 @@ def _thin(n: int, most: int) -> int:
 def run(ctx: StageContext) -> None:
     cfg = ctx.config.evaluate
     ctx.require_current("tune")
-    inputs = [ctx.run.path("tune", "result"), ctx.run.path("identify", "model"), ctx.run.path("simulate", "summary")]
+    src = ctx.signals_stage  # simulate, or ingest for a recording (no FD beam: the config allows no fd plant then)
+    inputs = [ctx.run.path("tune", "result"), ctx.run.path("identify", "model"), ctx.run.path(src, "summary")]
     result = ctx.read_json("tune", "result")
     model = ctx.read_json("identify", "model")
-    summary = ctx.read_json("simulate", "summary")
+    summary = ctx.read_json(src, "summary")
     rpath, tcmd = ctx.run.path("tune", "result"), ctx.run.command("tune")
     mpath, icmd = ctx.run.path("identify", "model"), ctx.run.command("identify")
 

@@ -1,7 +1,8 @@
 """``flexid identify CONFIG``: ARX models by RLS on the simulated data (paper Sec. 2.2–2.3).
 
 Reads ``simulate/signals.mcap`` (``/signals``) and ``simulate/summary.json`` (and
-``simulate/validation.mcap`` with ``identify.validation: experiment``); writes
+``simulate/validation.mcap`` with ``identify.validation: experiment``) -- or the same files of
+``ingest/`` for a config with an ``ingest`` section, whose channel names ``input``/``output`` name; writes
 ``identify/model.json``, ``identify/fit.mcap`` and ``identify/plots/``. The numerics are
 :mod:`flexid.ident.workflow`'s (structures, validation kinds: docs/identification.md §7).
 
@@ -101,7 +102,7 @@ def _entry(fit: OrderFit, data, natural=()) -> dict:
     }
 
 
-def model_dict(result: Sweep, cfg, summary: dict) -> dict:
+def model_dict(result: Sweep, cfg, summary: dict, units: dict = UNITS) -> dict:
     """model.json contents (docs/contract.md §3 keys plus the sweep details)."""
     data, best = result.data, result.best_fit
     natural = [float(f) for f in summary.get("natural_frequencies_hz", [])]
@@ -123,7 +124,7 @@ def model_dict(result: Sweep, cfg, summary: dict) -> dict:
             "normalization": {"u_scale": data.u_scale, "y_scale": data.y_scale, "enabled": cfg.normalize},
             "input": cfg.input,
             "output": cfg.output,
-            "units": {"input": UNITS.get(cfg.input, ""), "output": UNITS.get(cfg.output, ""),
+            "units": {"input": units.get(cfg.input, ""), "output": units.get(cfg.output, ""),
                       "metrics": "normalised output units (y / y_scale)"},
             "decimate": data.decimate,
             "decimation_filter": data.decimation_filter,
@@ -200,25 +201,27 @@ def _parameter_messages(result: Sweep, dt_ns: int):
 
 def run(ctx: StageContext) -> None:
     cfg = ctx.config.identify
-    ctx.require_current("simulate")
-    signals_path = ctx.run.path("simulate", "signals")
-    summary_path = ctx.run.path("simulate", "summary")
-    source = ctx.source("simulate", "signals")
-    signals = ctx.read_signals("simulate", "signals", "/signals")
+    src = ctx.signals_stage  # simulate, or ingest for a recording
+    ctx.require_current(src)
+    signals_path = ctx.run.path(src, "signals")
+    summary_path = ctx.run.path(src, "summary")
+    source = ctx.source(src, "signals")
+    signals = ctx.read_signals(src, "signals", "/signals")
     for name in (cfg.input, cfg.output):
         if name not in signals:
             have = ", ".join(k for k in signals if k != "sample_time")
             raise source.fail(f"no signal '{name}' on /signals (it has: {have})")
-    summary = ctx.read_json("simulate", "summary")
+    summary = ctx.read_json(src, "summary")
+    units = {**UNITS, **(summary.get("units") or {})} if src != "simulate" else UNITS
     inputs = [signals_path, summary_path]
     validation = None
     if cfg.validation == "experiment":
-        val_path = ctx.run.path("simulate", "validation")
-        vsrc = ctx.source("simulate", "validation")
+        val_path = ctx.run.path(src, "validation")
+        vsrc = ctx.source(src, "validation")
         if not vsrc.path.is_file():
-            raise vsrc.fail("missing: identify.validation is 'experiment' but simulate did not write the validation "
-                            "experiment (set simulate.validation)")
-        vsig = ctx.read_signals("simulate", "validation", "/signals")
+            raise vsrc.fail(f"missing: identify.validation is 'experiment' but {src} did not write the validation "
+                            f"experiment (set {src}.validation)")
+        vsig = ctx.read_signals(src, "validation", "/signals")
         validation = (vsig[cfg.input], vsig[cfg.output])
         inputs.append(val_path)
     try:
@@ -250,13 +253,13 @@ def run(ctx: StageContext) -> None:
     y_val = data.validation_signals[1] * ys
     y1 = best.y_one_step * ys
     ysim = best.y_simulated * ys
-    unit = UNITS.get(cfg.output, "")
-    with ctx.parsing("simulate", "summary"):
+    unit = units.get(cfg.output, "")
+    with ctx.parsing(src, "summary"):
         natural = [float(f) for f in summary.get("natural_frequencies_hz", [])]
 
     with ctx.output(STAGE, inputs) as out:
         # figures first: the plot processes draw them while this one encodes the MCAP and JSON files
-        _plots(ctx.plots("identify"), out, result, t_val, y_val, y1, ysim, unit, natural, signals, cfg, summary)
+        _plots(ctx.plots("identify"), out, result, t_val, y_val, y1, ysim, unit, natural, signals, cfg, summary, units)
         with open(out.artifact("fit"), "wb") as f:
             m = ctx.mcap(f, STAGE)
             columns = {"t": t_val, "y": y_val, "y_one_step": y1, "y_simulated": ysim,
@@ -268,7 +271,7 @@ def run(ctx: StageContext) -> None:
             m.write_messages("/parameters", ParameterSnapshot, _parameter_messages(result, sample_time_ns(data.sample_time)),
                              units={"t": "s", "a": "1 (normalised)", "b": "1 (normalised)"})
             m.finish()
-        out.write_json("model", model_dict(result, cfg, summary))
+        out.write_json("model", model_dict(result, cfg, summary, units))
     ctx.echo(sweep_table(result))
     ctx.echo(mode_lines(mode_table(best.modal_frequencies_hz, best.damping_ratios, natural)))
     modes = ", ".join(f"{x:.2f}" for x in lightly_damped_modes(best.modal_frequencies_hz, best.damping_ratios))
@@ -277,7 +280,7 @@ def run(ctx: StageContext) -> None:
              f"-> {ctx.run.stage_dir(STAGE)}")
 
 
-def _plots(plots, out, result: Sweep, t_val, y_val, y1, ysim, unit, natural, signals, cfg, summary) -> None:
+def _plots(plots, out, result: Sweep, t_val, y_val, y1, ysim, unit, natural, signals, cfg, summary, units=UNITS) -> None:
     data, best = result.data, result.best_fit
     ts = data.sample_time
     nyq = 0.5 / ts
@@ -291,7 +294,7 @@ def _plots(plots, out, result: Sweep, t_val, y_val, y1, ysim, unit, natural, sig
     fe, h, coh = sysid.empirical_frf(data.u * data.u_scale, data.y * data.y_scale, ts)
     f_model = np.geomspace(fe[1], fmax, 2000)  # dense, so the model's resonances are drawn in full
     h_model = best.model.scaled(data.u_scale, data.y_scale).frequency_response(f_model)
-    in_unit = UNITS.get(cfg.input, "")
+    in_unit = units.get(cfg.input, "")
     plots.frequency_response(out.plot("frequency_response.png"), fe, h, coh, f_model, h_model, natural, fmax,
                              f"{unit}/{in_unit}" if unit and in_unit else "")
     plots.pole_map(out.plot("poles.png"), [f.order for f in result.fits], [f.poles for f in result.fits], result.best)

@@ -1,4 +1,4 @@
-"""``flexid run CONFIG``: the four stages in order, rerunning only what is stale.
+"""``flexid run CONFIG``: the four stages in order (simulate or ingest first), rerunning only what is stale.
 
 A stage is skipped when its manifest shows the same config section and the same input and
 output hashes (:meth:`flexid.artifacts.RunFolder.staleness` is ``None``) and no stage upstream
@@ -13,9 +13,9 @@ import dataclasses
 import time
 
 from flexid import interrupts
-from flexid.settings import STAGES
+from flexid.settings import pipeline_stages
 from flexid.stages import StageContext, run_stage
-from flexid.store.artifacts import UPSTREAM
+from flexid.store.artifacts import upstream_of
 
 
 def _figures_in_other_format(ctx: StageContext, stage: str) -> str | None:
@@ -39,7 +39,7 @@ def plan(ctx: StageContext, force: bool = False) -> list[tuple[str, str | None]]
     upstream stage reruns).
     """
     out = []
-    for stage in STAGES:
+    for stage in pipeline_stages(ctx.config):
         out.append((stage, "--force" if force else _staleness(ctx, stage)))
     return out
 
@@ -76,8 +76,8 @@ def run(ctx: StageContext, force: bool = False) -> dict[str, float | None]:
 def _run(ctx: StageContext, force: bool) -> dict[str, float | None]:
     ran: set[str] = set()
     timings: dict[str, float | None] = {}
-    for stage in STAGES:
-        upstream_ran = [up for up in UPSTREAM[stage] if up in ran]
+    for stage in pipeline_stages(ctx.config):
+        upstream_ran = [up for up in upstream_of(stage, ctx.config) if up in ran]
         if force:
             why: str | None = "--force"
         elif upstream_ran:

@@ -461,7 +461,7 @@ def _figures(figures: list[str], root: Path | None, plot_format: str = "png") ->
         out.append(_figure_link(name, f"plots/{name}"))
         out.append("")
     if root is not None:
-        for stage in ("simulate", "identify", "tune"):
+        for stage in ("simulate", "ingest", "identify", "tune"):
             folder = Path(root) / stage / "plots"
             if folder.is_dir():
                 for p in sorted(q for q in folder.iterdir() if q.suffix in (".png", ".svg", ".pdf")):

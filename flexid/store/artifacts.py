@@ -44,6 +44,8 @@ from flexid.interrupts import held, not_committed
 #: artifact key -> file name, per stage (docs/contract.md §3)
 STAGE_FILES: dict[str, dict[str, str]] = {
     "simulate": {"signals": "signals.mcap", "summary": "summary.json", "validation": "validation.mcap"},
+    # the first stage of a config with an `ingest` section, in place of simulate (same artifact keys)
+    "ingest": {"signals": "signals.mcap", "summary": "summary.json", "validation": "validation.mcap"},
     "identify": {"model": "model.json", "fit": "fit.mcap"},
     "tune": {"result": "result.json", "history": "history.mcap"},
     "evaluate": {"report": "report.json", "report_md": "report.md", "responses": "responses.mcap"},
@@ -55,11 +57,43 @@ STAGE_FILES: dict[str, dict[str, str]] = {
 #: the stages whose artifacts each stage reads (the DAG of the pipeline)
 UPSTREAM: dict[str, tuple[str, ...]] = {
     "simulate": (),
+    "ingest": (),
     "identify": ("simulate",),
     "tune": ("identify",),
     "evaluate": ("tune", "identify", "simulate"),
     "export": ("tune", "identify"),
 }
+
+#: the stages that make a run's signals; UPSTREAM names simulate, a config with `ingest` reads ingest instead
+SOURCES = ("simulate", "ingest")
+
+
+def source_of(config: Any | None, root: Path | None = None) -> str:
+    """The stage that made the signals: ``ingest`` for a config with an ``ingest`` section, else ``simulate``.
+
+    Without a config (``flexid runs``) it is the source identify's manifest lists inputs of, else the
+    one whose folder exists (simulate when both or neither do).
+    """
+    if config is not None:
+        return "ingest" if getattr(config, "ingest", None) is not None else "simulate"
+    if root is not None:
+        try:
+            inputs = json.loads((root / "identify" / MANIFEST).read_text(encoding="utf-8")).get("inputs", {})
+            for rel in inputs:
+                if rel.split("/", 1)[0] in SOURCES:
+                    return rel.split("/", 1)[0]
+        except (OSError, ValueError, AttributeError):
+            pass
+        if (root / "ingest").is_dir() and not (root / "simulate").is_dir():
+            return "ingest"
+    return "simulate"
+
+
+def upstream_of(stage: str, config: Any | None, root: Path | None = None) -> tuple[str, ...]:
+    """:data:`UPSTREAM` of ``stage`` with simulate replaced by the config's source stage (:func:`source_of`)."""
+    source = source_of(config, root)
+    return tuple(source if up == "simulate" else up for up in UPSTREAM[stage])
+
 
 #: what :func:`stage_status` reports for a stage folder
 STATUSES = ("current", "stale", "missing", "failed", "running")
@@ -242,7 +276,11 @@ class RunFolder:
         return cmd
 
     def relative(self, path: Path) -> str:
-        return path.relative_to(self.root).as_posix()
+        """``path`` relative to the run folder; a file outside it (a recording) by its absolute path."""
+        try:
+            return path.relative_to(self.root).as_posix()
+        except ValueError:
+            return path.resolve().as_posix()
 
     def load_manifest(self, stage: str) -> tuple[dict | None, str | None]:
         """``(manifest, problem)``: the parsed manifest, or None and why (None if it is just missing)."""
@@ -292,7 +330,12 @@ class RunFolder:
                     return f"{stage}: {kind[:-1]} {rel} is missing"
                 if sha256_file(path) != digest:
                     return f"{stage}: {kind[:-1]} {rel} changed since {stage} ran"
-        for up in UPSTREAM[stage]:
+        ups = upstream_of(stage, config, self.root)
+        for rel in manifest.get("inputs", {}):
+            made_by = rel.split("/", 1)[0]
+            if made_by in SOURCES and made_by not in ups:
+                return f"{stage} read {rel}, but the run's signals now come from {source_of(config, self.root)}"
+        for up in ups:
             why = self.staleness(up, config)
             if why is not None:
                 return why
@@ -304,7 +347,7 @@ class RunFolder:
         if why is not None:
             # name the most upstream stale stage: that is the command to run first
             first = stage
-            for up in _ancestors(stage):
+            for up in _ancestors(stage, config, self.root):
                 if self.staleness(up, config) is not None:
                     first = up
             raise UpstreamError(f"{self.root}: {why}", self.command(first))
@@ -509,15 +552,15 @@ def stage_status(run: RunFolder, stage: str, config: Any | None = None) -> Stage
     return StageStatus("current") if why is None else StageStatus("stale", why)
 
 
-def _ancestors(stage: str) -> list[str]:
-    """Upstream stages of ``stage``, nearest first."""
+def _ancestors(stage: str, config: Any | None = None, root: Path | None = None) -> list[str]:
+    """Upstream stages of ``stage``, nearest first (:func:`upstream_of`)."""
     seen: list[str] = []
-    todo = list(UPSTREAM[stage])
+    todo = list(upstream_of(stage, config, root))
     while todo:
         s = todo.pop(0)
         if s not in seen:
             seen.append(s)
-            todo.extend(UPSTREAM[s])
+            todo.extend(upstream_of(s, config, root))
     return seen
 
 

@@ -1,0 +1,103 @@
+"""MATLAB ``.mat`` recordings: v5 (and v4/v6/v7) through ``scipy.io.loadmat``, v7.3 (HDF5) through h5py.
+
+A channel's ``variable`` names a variable (a vector), ``name[k]`` the k-th column (0-based) of a
+matrix with one row per sample (a row per channel is taken too when the matrix is wider than tall),
+or ``struct.field`` a field of a struct (Simulink's "structure with time": ``logsout.signals``).
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+
+from flexid.errors import DataError
+from flexid.ingest import RawRecording
+
+_PART = re.compile(r"([A-Za-z_]\w*)|\[(\d+)\]")
+
+
+def _parts(path: Path, spec: str) -> list:
+    out, pos = [], 0
+    for m in _PART.finditer(spec):
+        if m.start() != pos and spec[pos:m.start()] != ".":
+            break
+        out.append(m.group(1) if m.group(1) is not None else int(m.group(2)))
+        pos = m.end()
+    if pos != len(spec) or not out or not isinstance(out[0], str):
+        raise DataError(f"{path}: variable {spec!r} is not a name, name[k] or struct.field")
+    return out
+
+
+def _load(path: Path) -> tuple[dict, str]:
+    import scipy.io
+
+    try:
+        return scipy.io.loadmat(path, simplify_cells=True), "v5"
+    except NotImplementedError:  # v7.3: an HDF5 file
+        return _load_h5(path), "v7.3"
+    except (ValueError, TypeError, OSError) as exc:
+        raise DataError(f"{path}: not a readable MATLAB .mat file ({exc})") from None
+
+
+def _load_h5(path: Path) -> dict:
+    try:
+        import h5py
+    except ImportError:
+        raise DataError(f"{path}: a MATLAB v7.3 (HDF5) file needs h5py (pip install h5py), or save it with "
+                        f"save(..., '-v7')") from None
+
+    def walk(group) -> dict:
+        out = {}
+        for key, item in group.items():
+            if key.startswith("#"):
+                continue
+            out[key] = walk(item) if isinstance(item, h5py.Group) else np.asarray(item).T  # MATLAB is column-major
+        return out
+
+    with h5py.File(path, "r") as f:
+        return walk(f)
+
+
+def _pick(path: Path, data: dict, spec: str) -> np.ndarray:
+    node = data
+    parts = _parts(path, spec)
+    for i, p in enumerate(parts):
+        shown = spec if i == len(parts) - 1 else "".join(f".{q}" if isinstance(q, str) else f"[{q}]" for q in parts[:i + 1]).lstrip(".")
+        if isinstance(p, str):
+            if not isinstance(node, dict) or p not in node:
+                have = ", ".join(k for k in node if not k.startswith("__")) if isinstance(node, dict) else "none (not a struct)"
+                raise DataError(f"{path}: no variable {shown!r} (there is: {have})")
+            node = node[p]
+        else:
+            a = np.atleast_2d(np.asarray(node))
+            if a.shape[0] < a.shape[1]:  # a row per channel
+                a = a.T
+            if p >= a.shape[1]:
+                raise DataError(f"{path}: {shown!r}: column {p} does not exist (the matrix has {a.shape[1]} columns)")
+            node = a[:, p]
+    try:
+        a = np.asarray(node, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise DataError(f"{path}: variable {spec!r} is not numeric ({type(node).__name__})") from None
+    if a.ndim != 1:
+        a = np.squeeze(a)
+    if a.ndim != 1:
+        raise DataError(f"{path}: variable {spec!r} has shape {np.shape(node)}; a channel needs a vector "
+                        f"(pick a column with {spec}[k])")
+    return a
+
+
+def read_mat(path: Path, rec) -> RawRecording:
+    data, version = _load(path)
+    channels = {name: _pick(path, data, ch.variable) for name, ch in rec.channels.items()}
+    time = _pick(path, data, str(rec.time)) * rec.time_scale if rec.time is not None else None
+    sizes = {n: a.size for n, a in channels.items()} | ({"t": time.size} if time is not None else {})
+    if len(set(sizes.values())) > 1:
+        raise DataError(f"{path}: the variables differ in length: " + ", ".join(f"{n} {s}" for n, s in sizes.items()))
+    variables = {n: rec.channels[n].variable for n in channels} | ({"t": str(rec.time)} if time is not None else {})
+    return RawRecording(path, channels, time=time, time_source=f"variable {rec.time!r}" if time is not None else "sample_time",
+                        where=lambda name, k: f"variable {variables[name]!r}, element {k}",
+                        info={"format": "mat", "version": version})
+

@@ -1,0 +1,187 @@
+"""MCAP recordings: JSON messages (any schema) and ROS 2 messages in CDR (``mcap-ros2-support``).
+
+A channel is a ``topic`` and a ``field`` path into each message (``effort[0]``,
+``pose.position.x``, ``data``); every message on the topic gives one sample. The time of a
+sample is the message's log time (default), its publish time, its ``header.stamp`` (``timestamps:
+header``), or a field named by ``time`` (seconds), relative to the first sample of the recording.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flexid.errors import DataError
+from flexid.ingest import RawRecording
+
+_PART = re.compile(r"([A-Za-z_]\w*)|\[(\d+)\]")
+
+
+def field_path(spec: str) -> list:
+    """``"pose.position.x"`` → ``["pose", "position", "x"]``; ``"effort[0]"`` → ``["effort", 0]``."""
+    out, pos = [], 0
+    for m in _PART.finditer(spec):
+        if m.start() != pos and spec[pos:m.start()] != ".":
+            break
+        out.append(m.group(1) if m.group(1) is not None else int(m.group(2)))
+        pos = m.end()
+    if pos != len(spec) or not out:
+        raise ValueError(f"{spec!r} is not a field path (names separated by '.', indices as [k])")
+    return out
+
+
+def _get(message: Any, parts: list) -> Any:
+    node = message
+    for p in parts:
+        if isinstance(p, int):
+            node = node[p]
+        elif isinstance(node, dict):
+            node = node[p]
+        else:
+            node = getattr(node, p)
+    return node
+
+
+def _fields_of(message: Any) -> list[str]:
+    if isinstance(message, dict):
+        return list(message)
+    slots = getattr(message, "__slots__", None) or list(getattr(message, "__dict__", {}))
+    return [s for s in slots if not s.startswith("_")]
+
+
+class _JsonDecoders:
+    """``mcap.decoder.DecoderFactory`` for JSON channels (with ``mcap_ros2``'s for CDR)."""
+
+    def decoder_for(self, message_encoding, schema):
+        if message_encoding == "json":
+            import orjson
+
+            return orjson.loads
+        return None
+
+
+def _decoders() -> list:
+    from mcap.decoder import DecoderFactory
+
+    class Json(_JsonDecoders, DecoderFactory):
+        pass
+
+    factories = [Json()]
+    try:
+        from mcap_ros2.decoder import DecoderFactory as Ros2
+    except ImportError:  # JSON recordings still read
+        return factories
+    return factories + [Ros2()]
+
+
+def _stamp(message: Any) -> int:
+    stamp = _get(message, ["header", "stamp"])
+    sec = _get(stamp, ["sec"])
+    for name in ("nanosec", "nsec"):
+        try:
+            return int(sec) * 1_000_000_000 + int(_get(stamp, [name]))
+        except (KeyError, AttributeError):
+            continue
+    raise KeyError("nanosec")
+
+
+def _read_topics(path: Path, rec, topics: dict[str, list[tuple[str, list]]]):
+    """Per topic: (times in ns or s, {channel: values}); values are floats, NaN where not numeric."""
+    from mcap.exceptions import McapError
+    from mcap.reader import make_reader
+
+    values: dict[str, dict[str, list]] = {t: {n: [] for n, _ in chans} for t, chans in topics.items()}
+    stamps: dict[str, list] = {t: [] for t in topics}
+    time_parts = field_path(str(rec.time)) if rec.time is not None else None
+    seen_topics: dict[str, str] = {}
+    try:
+        with open(path, "rb") as f:
+            reader = make_reader(f, decoder_factories=_decoders())
+            summary = reader.get_summary()
+            if summary is not None:
+                seen_topics = {c.topic: c.message_encoding for c in summary.channels.values()}
+                missing = [t for t in topics if t not in seen_topics]
+                if missing:
+                    raise DataError(f"{path}: no topic {missing[0]!r} (the file has: {', '.join(sorted(seen_topics)) or 'none'})")
+            for _schema, channel, message, decoded in reader.iter_decoded_messages(topics=list(topics), log_time_order=True):
+                t = channel.topic
+                k = len(stamps[t])
+                stamps[t].append(_time_of(path, rec, t, k, message, decoded, time_parts))
+                for name, parts in topics[t]:
+                    values[t][name].append(_value(path, t, rec.channels[name].field, k, decoded, parts))
+    except DataError:
+        raise
+    except (McapError, ValueError, OSError, EOFError) as exc:
+        raise DataError(f"{path}: not a readable MCAP file ({type(exc).__name__}: {exc})") from None
+    except Exception as exc:  # a decoder's own error class (mcap_ros2's McapROS2DecodeError, a missing decoder)
+        if type(exc).__module__.startswith(("mcap", "mcap_ros2")):
+            raise DataError(f"{path}: cannot decode the messages ({type(exc).__name__}: {exc})") from None
+        raise
+    return stamps, values, seen_topics
+
+
+def _time_of(path, rec, topic, k, message, decoded, time_parts):
+    if time_parts is not None:
+        try:
+            return float(_get(decoded, time_parts))
+        except (KeyError, IndexError, AttributeError, TypeError, ValueError):
+            raise DataError(f"{path}: topic {topic!r}, message {k}: no numeric time field {rec.time!r} "
+                            f"(the message has: {', '.join(_fields_of(decoded))})") from None
+    if rec.timestamps == "header":
+        try:
+            return _stamp(decoded)
+        except (KeyError, IndexError, AttributeError, TypeError, ValueError):
+            raise DataError(f"{path}: topic {topic!r}, message {k}: no header.stamp (sec, nanosec) "
+                            f"(the message has: {', '.join(_fields_of(decoded))}); use timestamps: log_time") from None
+    return message.log_time if rec.timestamps == "log_time" else message.publish_time
+
+
+def _value(path, topic, spec, k, decoded, parts) -> float:
+    try:
+        v = _get(decoded, parts)
+    except (KeyError, AttributeError, TypeError):
+        raise DataError(f"{path}: topic {topic!r}, field {spec!r}: no such field in message {k} "
+                        f"(the message has: {', '.join(_fields_of(decoded))})") from None
+    except IndexError:
+        raise DataError(f"{path}: topic {topic!r}, field {spec!r}: index out of range in message {k}") from None
+    if v is None:  # JSON null: a gap
+        return float("nan")
+    if isinstance(v, bool) or not isinstance(v, (int, float, np.number)):
+        raise DataError(f"{path}: topic {topic!r}, field {spec!r}, message {k}: {str(v)[:40]!r} is not a number")
+    return float(v)
+
+
+def read_mcap(path: Path, rec) -> RawRecording:
+    topics: dict[str, list[tuple[str, list]]] = {}
+    for name, ch in rec.channels.items():
+        try:
+            parts = field_path(ch.field)
+        except ValueError as exc:
+            raise DataError(f"{path}: channel '{name}': field {exc}") from None
+        topics.setdefault(ch.topic, []).append((name, parts))
+    stamps, values, encodings = _read_topics(path, rec, topics)
+    for t in topics:
+        if not stamps[t]:
+            raise DataError(f"{path}: topic {t!r} has no messages")
+    seconds = rec.time is not None
+    origin = min(s[0] for s in stamps.values())
+    times = {t: (np.asarray(s, dtype=np.float64) - origin) * rec.time_scale if seconds
+             else (np.asarray(s, dtype=np.int64) - int(origin)) / 1e9 for t, s in stamps.items()}
+    channels = {name: np.asarray(values[t][name], dtype=np.float64) for t, chans in topics.items() for name, _ in chans}
+    topic_of = {name: ch.topic for name, ch in rec.channels.items()}
+    common = next(iter(times.values()))
+    shared = all(a.shape == common.shape and np.array_equal(a, common) for a in times.values())
+
+    def where(name: str, k: int) -> str:
+        if name == "t":
+            return f"message {k} (of the first topic)"
+        return f"topic {topic_of[name]!r}, field {rec.channels[name].field!r}, message {k}"
+
+    source = f"field {rec.time!r}" if seconds else rec.timestamps
+    return RawRecording(path, channels, time=common if shared else None,
+                        times={} if shared else {n: times[topic_of[n]] for n in channels}, where=where,
+                        time_source=source, info={"format": "mcap", "topics": {t: {"messages": len(stamps[t]),
+                        "encoding": encodings.get(t, "")} for t in topics}, "time_origin": int(origin) if not seconds else float(origin)})

@@ -1,0 +1,218 @@
+"""From a :class:`~flexid.ingest.RawRecording` to a uniform record: time checks, trimming, grid, gaps, scale, detrend.
+
+Order of the steps (docs/recordings.md):
+
+1. the times (a time column/field, or ``k · sample_time``) must be finite and strictly increasing
+   (a duplicate or a step back is an error naming both places);
+2. ``start``/``stop`` trim by record time;
+3. ``resample: none``: the times must be a uniform grid -- the largest step at most
+   ``max_gap_ratio`` × the median one (else an error naming the largest gap), and the jitter
+   (std of the times about their least-squares line t ≈ t₀ + k·Ts) at most ``jitter_tolerance`` · Ts;
+   the signals are then taken on the nominal grid t₀ + k·Ts. ``resample: linear``: every channel is
+   interpolated onto t₀ + k·sample_time (error ≤ max|x''|·h²/8 for a step h of the recorded times);
+4. NaN/inf in a channel: ``gaps: error`` names the first; ``interpolate`` fills linearly (recorded);
+5. value = scale · raw; 6. (:func:`detrended`) detrend (none, mean, linear least squares) per written record.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from flexid.errors import DataError
+from flexid.ingest import RawRecording
+
+#: NaN runs listed in summary.json per channel (the count is always given)
+GAPS_LISTED = 20
+
+
+@dataclass
+class Record:
+    """A recording on a uniform grid: ``t`` (s), channel name → values in SI (scaled), and what was done."""
+
+    t: np.ndarray
+    channels: dict[str, np.ndarray]
+    sample_time: float
+    time: dict = field(default_factory=dict)  # the time base: source, jitter, largest step, resampling
+    gaps: dict = field(default_factory=dict)  # channel -> {count, runs: [...], filled}
+    trend: dict = field(default_factory=dict)  # channel -> removed offset/slope
+
+
+def whole_ns(ts: float) -> float:
+    """``ts`` rounded to whole nanoseconds (MCAP log times are integer ns)."""
+    return round(ts * 1e9) / 1e9
+
+
+def _check_increasing(raw: RawRecording, t: np.ndarray, name: str = "t") -> None:
+    bad = np.flatnonzero(~np.isfinite(t))
+    if bad.size:
+        raise raw.fail(f"{raw.where(name, int(bad[0]))}: time {t[bad[0]]} is not finite ({bad.size} such times)")
+    d = np.diff(t)
+    back = np.flatnonzero(d <= 0)
+    if back.size:
+        k = int(back[0])
+        what = "duplicate timestamp" if d[k] == 0 else "timestamp goes back"
+        raise raw.fail(f"{raw.where(name, k + 1)}: {what}: {t[k + 1]!r} s after {t[k]!r} s at {raw.where(name, k)} "
+                       f"(times must increase strictly; {back.size} such step(s))")
+
+
+def _trim(t: np.ndarray, rec) -> slice:
+    lo = 0 if rec.start is None else int(np.searchsorted(t, rec.start, side="left"))
+    hi = t.size if rec.stop is None else int(np.searchsorted(t, rec.stop, side="right"))
+    return slice(lo, hi)
+
+
+def _grid_fit(t: np.ndarray) -> tuple[float, float, np.ndarray]:
+    """Least-squares line t ≈ t₀ + k·Ts; returns (t₀, Ts, residuals)."""
+    k = np.arange(t.size, dtype=np.float64)
+    km, tm = k.mean(), t.mean()
+    ts = float(np.dot(k - km, t - tm) / np.dot(k - km, k - km))
+    t0 = float(tm - ts * km)
+    return t0, ts, t - (t0 + ts * k)
+
+
+def _uniform(raw: RawRecording, t: np.ndarray, rec, offset: int) -> tuple[float, dict]:
+    """Sample time of a uniform time base (checked), and the time facts for summary.json."""
+    d = np.diff(t)
+    median = float(np.median(d))
+    k = int(np.argmax(d))
+    if d[k] > rec.max_gap_ratio * median:
+        raise raw.fail(f"the times are not a uniform grid: the largest gap is {d[k]:.6g} s ({d[k] / median:.3g} × the "
+                       f"median step {median:.6g} s) from {t[k]:.9g} s at {raw.where('t', offset + k)} to {t[k + 1]:.9g} s; "
+                       f"trim it away (start/stop) or set resample: linear with sample_time")
+    _, ts_fit, resid = _grid_fit(t)
+    jitter = float(np.std(resid))
+    ts = whole_ns(rec.sample_time if rec.sample_time is not None else ts_fit)
+    if jitter > rec.jitter_tolerance * ts:
+        raise raw.fail(f"the sample times jitter by {jitter:.3g} s (std about a uniform grid), more than "
+                       f"jitter_tolerance {rec.jitter_tolerance:g} × {ts:g} s; set resample: linear with sample_time")
+    if rec.sample_time is not None and abs(ts_fit - rec.sample_time) > rec.jitter_tolerance * rec.sample_time:
+        raise raw.fail(f"sample_time is {rec.sample_time:g} s but the times advance by {ts_fit:.9g} s per sample "
+                       f"(remove sample_time, correct it, or set resample: linear)")
+    facts = {"jitter_std": jitter, "jitter_max": float(np.max(np.abs(resid))), "step_median": median,
+             "step_max": float(d[k]), "step_min": float(np.min(d)), "step_std": float(np.std(d)),
+             "sample_time_fitted": ts_fit}
+    return ts, facts
+
+
+def _fill(raw: RawRecording, name: str, x: np.ndarray, t: np.ndarray, rec, offset: int) -> tuple[np.ndarray, dict]:
+    bad = ~np.isfinite(x)
+    if not bad.any():
+        return x, {"count": 0, "runs": [], "filled": False}
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], bad.view(np.int8), [0]))))
+    starts, ends = edges[::2], edges[1::2]
+    runs = [{"start": int(s), "samples": int(e - s), "time": float(t[s])} for s, e in zip(starts, ends)]
+    info = {"count": int(bad.sum()), "runs": runs[:GAPS_LISTED], "run_count": len(runs), "filled": False}
+    if rec.gaps == "error":
+        k = int(starts[0])
+        raise raw.fail(f"{raw.where(name, offset + k)}: channel '{name}' is {x[k]} at t = {t[k]:.9g} s ({info['count']} "
+                       f"non-finite samples in {len(runs)} gap(s)); clean the file, trim it (start/stop), or set "
+                       f"gaps: interpolate")
+    if bad.all():
+        raise raw.fail(f"channel '{name}' has no finite sample")
+    good = ~bad
+    out = x.copy()
+    out[bad] = np.interp(t[bad], t[good], x[good])
+    info["filled"] = True
+    return out, info
+
+
+def _detrend(x: np.ndarray, how: str) -> tuple[np.ndarray, dict]:
+    if how == "none":
+        return x, {}
+    if how == "mean":
+        m = float(np.mean(x))
+        return x - m, {"mean": m}
+    k = np.arange(x.size, dtype=np.float64)
+    slope, intercept = np.polyfit(k, x, 1)
+    return x - (intercept + slope * k), {"offset": float(intercept), "slope_per_sample": float(slope)}
+
+
+def to_record(raw: RawRecording, rec) -> Record:
+    """Check, trim, grid, fill and scale one recording (steps 1–5 of the module docstring)."""
+    if raw.time is None and not raw.times:
+        if rec.sample_time is None:
+            raise raw.fail("the file has no time column: set sample_time (s), or time: the column of times")
+        n = min(a.size for a in raw.channels.values())
+        t_raw = np.arange(n, dtype=np.float64) * whole_ns(rec.sample_time)
+    else:
+        t_raw = raw.time
+    if t_raw is not None:
+        _check_increasing(raw, t_raw)
+        return _on_common_times(raw, rec, t_raw)
+    for name, t in raw.times.items():
+        _check_increasing(raw, t, name)
+    if rec.resample != "linear":
+        topics = sorted({raw.where(n, 0).split(",")[0] for n in raw.channels})
+        raise raw.fail(f"the channels are logged at different instants ({', '.join(topics)}); "
+                       f"set resample: linear with sample_time to put them on one grid")
+    return _resampled(raw, rec, raw.times)
+
+
+def detrended(record: Record, how: str) -> Record:
+    """``record`` with each channel's mean or least-squares line removed (``how``: none, mean, linear)."""
+    channels, trend = {}, {}
+    for name, x in record.channels.items():
+        channels[name], trend[name] = _detrend(x, how)
+    return Record(record.t, channels, record.sample_time, record.time, record.gaps, trend)
+
+
+def _on_common_times(raw: RawRecording, rec, t_raw: np.ndarray) -> Record:
+    cut = _trim(t_raw, rec)
+    t = t_raw[cut]
+    if t.size < 2:
+        raise raw.fail(f"fewer than 2 samples between start {rec.start} s and stop {rec.stop} s")
+    if rec.resample == "linear":
+        return _resampled(raw, rec, {n: t_raw for n in raw.channels})
+    explicit = raw.time is not None
+    if explicit:
+        ts, facts = _uniform(raw, t, rec, cut.start)
+    else:
+        ts, facts = whole_ns(rec.sample_time), {"jitter_std": 0.0, "jitter_max": 0.0}
+    grid = t[0] + np.arange(t.size) * ts if explicit else t
+    channels, gaps = {}, {}
+    for name, x in raw.channels.items():
+        x, gaps[name] = _fill(raw, name, x[cut], grid, rec, cut.start)
+        channels[name] = x * rec.channels[name].scale if rec.channels[name].scale != 1.0 else x
+    time = {"source": raw.time_source, "resampled": False, "start": float(t[0]), "samples_dropped_by_trim":
+            int(t_raw.size - t.size), **facts}
+    return Record(grid, channels, ts, time, gaps)
+
+
+def _resampled(raw: RawRecording, rec, times: dict[str, np.ndarray]) -> Record:
+    ts = whole_ns(rec.sample_time)
+    lo = max(float(t[0]) for t in times.values())
+    hi = min(float(t[-1]) for t in times.values())
+    if rec.start is not None:
+        lo = max(lo, rec.start)
+    if rec.stop is not None:
+        hi = min(hi, rec.stop)
+    n = int(np.floor((hi - lo) / ts + 1e-9)) + 1
+    if n < 2:
+        raise raw.fail(f"fewer than 2 grid points of {ts:g} s between {lo:.9g} s and {hi:.9g} s")
+    grid = lo + np.arange(n) * ts
+    channels, gaps, steps = {}, {}, []
+    for name, x in raw.channels.items():
+        t = times[name]
+        x, gaps[name] = _fill(raw, name, x, t, rec, 0)
+        steps.append(np.diff(t))
+        channels[name] = np.interp(grid, t, x) * rec.channels[name].scale
+    d = np.concatenate(steps)
+    first = next(iter(times.values()))
+    _, ts_fit, resid = _grid_fit(first)
+    time = {"source": raw.time_source, "resampled": True, "method": "linear", "start": float(lo),
+            "jitter_std": float(np.std(resid)), "jitter_max": float(np.max(np.abs(resid))),
+            "step_median": float(np.median(d)), "step_max": float(np.max(d)), "step_min": float(np.min(d)),
+            "step_std": float(np.std(d)), "sample_time_fitted": ts_fit, "recorded_samples": int(first.size)}
+    return Record(grid, channels, ts, time, gaps)
+
+
+def split(record: Record, fraction: float) -> tuple[Record, Record]:
+    """The first ``floor(fraction · N)`` samples and the rest (each keeps its record time)."""
+    k = int(np.floor(fraction * record.t.size))
+    head = Record(record.t[:k], {n: x[:k] for n, x in record.channels.items()}, record.sample_time, record.time,
+                  record.gaps, record.trend)
+    tail = Record(record.t[k:], {n: x[k:] for n, x in record.channels.items()}, record.sample_time, record.time,
+                  record.gaps, record.trend)
+    return head, tail

@@ -1,0 +1,183 @@
+"""Delimited text recordings (CSV, TSV, whitespace columns) through pandas' C parser.
+
+Comma, tab, semicolon or whitespace separated; a header line or none; LF or CRLF line ends;
+comment lines (and trailing comments) starting with ``comment``; blank lines skipped. The
+delimiter and the header are detected from the first non-comment line unless configured. Values
+are parsed with ``float_precision="round_trip"`` (every value exactly as Python's ``float`` reads
+it, so a file written with 17 significant digits gives back the same doubles).
+
+Only the error path reads the file line by line, to name the line of a bad cell.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from flexid.errors import DataError
+from flexid.ingest import RawRecording
+
+#: bytes read to detect the delimiter and the header
+HEAD_BYTES = 1 << 16
+SEPARATORS = {"comma": ",", "tab": "\t", "semicolon": ";", "whitespace": r"\s+"}
+
+
+def _head_line(path: Path, comment: str) -> tuple[int, str]:
+    """(1-based line number, text) of the first line that is neither blank nor a comment."""
+    with open(path, "rb") as f:
+        head = f.read(HEAD_BYTES)
+    text = head.decode("utf-8", errors="replace")
+    for i, line in enumerate(text.splitlines(), 1):
+        s = line.strip()
+        if s and not s.startswith(comment):
+            return i, line.split(comment, 1)[0]
+    raise DataError(f"{path}: no data line in the first {HEAD_BYTES} bytes (only blank or '{comment}' comment lines)")
+
+
+def _delimiter(line: str, declared: str) -> str:
+    if declared != "auto":
+        return declared
+    for name in ("tab", "comma", "semicolon"):
+        if SEPARATORS[name] in line:
+            return name
+    return "whitespace"
+
+
+def _split(line: str, delimiter: str) -> list[str]:
+    parts = line.split() if delimiter == "whitespace" else line.split(SEPARATORS[delimiter])
+    return [p.strip().strip('"').strip("'") for p in parts]
+
+
+def _is_number(s: str) -> bool:
+    try:
+        float(s)
+    except ValueError:
+        return False
+    return True
+
+
+def _resolve(path: Path, names: list[str] | None, key, what: str) -> int:
+    """Column index of ``key`` (an index, or a header name)."""
+    n = len(names) if names is not None else None
+    if isinstance(key, int):
+        if n is not None and key >= n:
+            raise DataError(f"{path}: {what}: column {key} does not exist (the file has {n} columns, 0..{n - 1})")
+        return key
+    if names is None:
+        raise DataError(f"{path}: {what}: column {key!r} is a name but the file has no header line "
+                        f"(give the 0-based column index, or header: yes)")
+    if key not in names:
+        raise DataError(f"{path}: {what}: no column {key!r} in the header (it has: {', '.join(names)})")
+    return names.index(key)
+
+
+def _data_lines(path: Path, comment: str, header: bool, rows: set[int]) -> dict[int, tuple[int, str]]:
+    """Data row index → (1-based line number, text) for ``rows`` (error path only)."""
+    found: dict[int, tuple[int, str]] = {}
+    row = -1 - int(header)
+    with open(path, "rb") as f:
+        for lineno, raw in enumerate(f, 1):
+            s = raw.decode("utf-8", errors="replace").rstrip("\r\n")
+            if not s.strip() or s.lstrip().startswith(comment):
+                continue
+            row += 1
+            if row in rows:
+                found[row] = (lineno, s.split(comment, 1)[0])
+                if len(found) == len(rows):
+                    break
+    return found
+
+
+def read_text(path: Path, rec) -> RawRecording:
+    import pandas as pd
+
+    comment = rec.comment
+    first_lineno, first = _head_line(path, comment)
+    delimiter = _delimiter(first, rec.delimiter)
+    tokens = _split(first, delimiter)
+    header = {"yes": True, "no": False}.get(rec.header, not all(_is_number(t) for t in tokens))
+    names = tokens if header else None
+    wanted = {name: _resolve(path, names, ch.column, f"channel '{name}'") for name, ch in rec.channels.items()}
+    if rec.time is not None:
+        wanted["t"] = _resolve(path, names, rec.time, "time")
+    cols = sorted(set(wanted.values()))
+    try:
+        frame = pd.read_csv(path, sep=SEPARATORS[delimiter], header=0 if header else None, comment=comment,
+                            usecols=cols, dtype=np.float64, engine="c", float_precision="round_trip",
+                            skip_blank_lines=True, skipinitialspace=delimiter != "whitespace")
+    except pd.errors.ParserError as exc:
+        raise DataError(f"{path}: ragged rows: {_parser_message(exc)} (every row needs the same number of "
+                        f"{delimiter}-separated fields)") from None
+    except ValueError as exc:
+        raise _bad_cell(path, rec, delimiter, header, wanted, names, exc) from None
+    except UnicodeDecodeError as exc:
+        raise DataError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    by_index = {c: frame.iloc[:, i].to_numpy(dtype=np.float64) for i, c in enumerate(cols)}
+    channels = {name: by_index[c] for name, c in wanted.items() if name != "t"}
+    raw = RawRecording(path, channels, time=by_index[wanted["t"]] * rec.time_scale if "t" in wanted else None,
+                       time_source=f"column {rec.time!r}" if rec.time is not None else "sample_time",
+                       info={"format": "text", "delimiter": delimiter, "header": header, "rows": int(len(frame))})
+    raw.where = _locator(path, comment, header, delimiter, wanted, names)
+    _check_short_rows(raw, path, comment, header, delimiter, cols)
+    return raw
+
+
+def _parser_message(exc: Exception) -> str:
+    text = str(exc).strip()
+    return text.replace("Error tokenizing data. C error: ", "")
+
+
+def _column_label(c: int, names) -> str:
+    return f"column {c}" + (f" ('{names[c]}')" if names is not None and c < len(names) else "")
+
+
+def _locator(path, comment, header, delimiter, wanted, names):
+    def where(name: str, k: int) -> str:
+        found = _data_lines(path, comment, header, {k})
+        line = f"line {found[k][0]}" if k in found else f"data row {k}"
+        return f"{line}, {_column_label(wanted[name], names)}"
+    return where
+
+
+def _check_short_rows(raw: RawRecording, path, comment, header, delimiter, cols) -> None:
+    """A row with fewer fields than the file's columns (pandas fills them with NaN): ragged."""
+    arrays = [raw.channels[n] for n in raw.channels] + ([raw.time] if raw.time is not None else [])
+    bad = np.zeros(arrays[0].size, dtype=bool)
+    for a in arrays:
+        bad |= np.isnan(a)
+    if not bad.any():
+        return
+    need = max(cols) + 1
+    candidates = np.flatnonzero(bad)[:10_000]
+    lines = _data_lines(path, comment, header, set(int(k) for k in candidates))
+    for k in candidates:
+        lineno, text = lines.get(int(k), (None, ""))
+        if lineno is not None and len(_split(text, delimiter)) < need:
+            raise DataError(f"{path}: ragged rows: line {lineno} has {len(_split(text, delimiter))} fields, "
+                            f"the columns read need {need} (every row needs the same number of fields)")
+
+
+def _bad_cell(path, rec, delimiter, header, wanted, names, exc) -> DataError:
+    """The first cell that is not a number, named by line and column (read again as text)."""
+    import pandas as pd
+
+    cols = sorted(set(wanted.values()))
+    frame = pd.read_csv(path, sep=SEPARATORS[delimiter], header=0 if header else None, comment=rec.comment,
+                        usecols=cols, dtype=str, engine="c", skip_blank_lines=True, keep_default_na=True,
+                        skipinitialspace=delimiter != "whitespace")
+    first = None
+    for i, c in enumerate(cols):
+        text = frame.iloc[:, i]
+        bad = pd.to_numeric(text, errors="coerce").isna() & text.notna()
+        if bad.any():
+            k = int(np.flatnonzero(bad.to_numpy())[0])
+            if first is None or k < first[0]:
+                first = (k, c, text.iloc[k])
+    if first is None:
+        return DataError(f"{path}: cannot read the numbers ({exc})")
+    k, c, value = first
+    lines = _data_lines(path, rec.comment, header, {k})
+    line = f"line {lines[k][0]}" if k in lines else f"data row {k}"
+    return DataError(f"{path}: {line}, {_column_label(c, names)}: {value!r} is not a number "
+                     f"(cells must be decimal numbers; nan/NaN or an empty cell mark a gap)")

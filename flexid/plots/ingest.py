@@ -1,0 +1,72 @@
+"""Figures of the ingest stage: each channel against time, the channels' spectra, input→output coherence.
+
+Only draws: the stage computes every array (Welch PSDs and coherence by scipy.signal in
+:mod:`flexid.ingest.analysis`). Long records are drawn through their min/max envelope.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import numpy as np  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+from flexid.plots.lines import envelope, save_figure  # noqa: E402
+
+
+def _label(name: str, unit: str) -> str:
+    return f"{name} ({unit})" if unit else name
+
+
+def time_series(path: Path, t: np.ndarray, channels: dict, units: dict, title: str = "Recording") -> None:
+    """Every channel against time (s), one panel each, in its unit."""
+    n = len(channels)
+    fig = Figure(figsize=(6.4, 1.2 + 1.5 * n), dpi=100)
+    axes = fig.subplots(n, 1, sharex=True, squeeze=False)[:, 0]
+    for ax, (name, x) in zip(axes, channels.items()):
+        ax.plot(*envelope(t, x), lw=0.8)
+        ax.set_ylabel(_label(name, units.get(name, "")), fontsize=8)
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("time (s)")
+    axes[0].set_title(title)
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
+def spectra(path: Path, f: np.ndarray, psd: dict, units: dict, band: dict | None) -> None:
+    """Welch PSD of every channel (unit²/Hz, log scale), the input's excited band shaded."""
+    fig = Figure(figsize=(6.4, 4.0), dpi=100)
+    ax = fig.add_subplot()
+    for name, p in psd.items():
+        unit = units.get(name, "")
+        ax.semilogy(f[1:], np.maximum(p[1:], 1e-300), lw=0.8, label=f"{name} ({unit}²/Hz)" if unit else name)
+    if band and band.get("low_hz") is not None:
+        ax.axvspan(band["low_hz"], band["high_hz"], color="0.85", zorder=0, label=f"excited band (−{band['threshold_db']:g} dB)")
+    ax.set_xlabel("frequency (Hz)")
+    ax.set_ylabel("power spectral density")
+    ax.set_title("Spectra (Welch)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
+def coherence(path: Path, f: np.ndarray, curves: dict, input_name: str, band: dict | None) -> None:
+    """Magnitude-squared coherence between the input and each output, 0..1."""
+    fig = Figure(figsize=(6.4, 3.6), dpi=100)
+    ax = fig.add_subplot()
+    for name, c in curves.items():
+        ax.plot(f, c, lw=0.8, label=f"{input_name} → {name}")
+    if band and band.get("low_hz") is not None:
+        ax.axvspan(band["low_hz"], band["high_hz"], color="0.85", zorder=0, label="excited band")
+    ax.set_ylim(0, 1.02)
+    ax.set_xlabel("frequency (Hz)")
+    ax.set_ylabel("coherence γ²")
+    ax.set_title("Coherence input → outputs")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    save_figure(fig, path)

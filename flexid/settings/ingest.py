@@ -1,0 +1,125 @@
+"""``ingest:`` section: measured recordings in place of the simulator (docs/contract.md §4, docs/recordings.md).
+
+A config with an ``ingest`` section starts its pipeline with the ``ingest`` stage instead of
+``simulate``: the recording named by ``ingest.estimation`` (and ``ingest.validation``, a second
+recording or a split of the first) is read, checked, put on a uniform grid and written as
+``ingest/signals.mcap`` with one field per configured channel.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal, Optional, Union
+
+from pydantic import Discriminator, Field, Tag, field_validator, model_validator
+
+from flexid.settings.base import Section
+
+#: largest recording file read (bytes) unless ``ingest.max_file_bytes`` says otherwise
+DEFAULT_MAX_FILE_BYTES = 2_000_000_000
+
+
+class Channel(Section):
+    """Where one signal is in the file, its unit and the scale to SI (value = scale · raw).
+
+    Exactly one locator: ``column`` (delimited text: 0-based index or header name), ``variable``
+    (.mat: a variable, optionally ``name[k]`` for column k of a matrix, or ``struct.field``), or
+    ``topic`` + ``field`` (MCAP: a field path such as ``effort[0]`` or ``pose.position.x``).
+    """
+
+    column: Optional[Union[int, str]] = Field(None, description="delimited text: column index (0-based) or header name")
+    variable: Optional[str] = Field(None, description=".mat: variable name; `v[k]` for column k of a matrix, `s.f` for a struct field")
+    topic: Optional[str] = Field(None, description="MCAP: topic of the messages, e.g. /joint_states")
+    field: Optional[str] = Field(None, description="MCAP: field path in the message, e.g. effort[0]")
+    unit: str = Field("", max_length=40, description="unit of the scaled signal (for summary, plots and the model)")
+    scale: float = Field(1.0, description="value = scale · recorded value (e.g. counts → rad); must not be 0")
+
+    @model_validator(mode="after")
+    def _one_locator(self) -> "Channel":
+        given = [k for k in ("column", "variable", "topic") if getattr(self, k) is not None]
+        if len(given) != 1:
+            raise ValueError("give exactly one of column (text), variable (.mat), or topic + field (MCAP); "
+                             f"got {', '.join(given) or 'none'}")
+        if (self.topic is None) != (self.field is None):
+            raise ValueError("topic and field go together (MCAP: topic: /joint_states, field: \"effort[0]\")")
+        if isinstance(self.column, int) and self.column < 0:
+            raise ValueError(f"column must be ≥ 0 (0-based), got {self.column}")
+        if self.scale == 0:
+            raise ValueError("scale must not be 0")
+        return self
+
+
+class Recording(Section):
+    """One recording file and how to read it."""
+
+    path: str = Field(..., min_length=1, description="file, relative to the config file: .csv .tsv .txt .dat | .mat | .mcap")
+    format: Literal["auto", "text", "mat", "mcap"] = Field("auto", description="auto: from the file name's suffix")
+    sample_time: Optional[float] = Field(None, gt=0, description="s; required when the file has no time column; "
+                                         "with resample: linear, the grid's step")
+    time: Optional[Union[int, str]] = Field(None, description="column / variable / MCAP field path of the times in s "
+                                            "(MCAP default: the log time)")
+    time_scale: float = Field(1.0, gt=0, description="seconds per unit of the time column (e.g. 0.001 for ms)")
+    timestamps: Literal["log_time", "publish_time", "header"] = Field(
+        "log_time", description="MCAP without `time`: log time, publish time, or each message's header.stamp")
+    channels: dict[str, Channel] = Field(..., min_length=1, max_length=64, description="name -> where it is in the file")
+    delimiter: Literal["auto", "comma", "tab", "whitespace", "semicolon"] = Field(
+        "auto", description="delimited text: auto detects it from the first data line")
+    header: Literal["auto", "yes", "no"] = Field("auto", description="delimited text: auto: a header if the first "
+                                                 "non-comment line is not all numbers")
+    comment: str = Field("#", min_length=1, max_length=1, description="delimited text: lines starting with it are skipped")
+    start: Optional[float] = Field(None, description="s: drop samples before this time (record time)")
+    stop: Optional[float] = Field(None, description="s: drop samples after this time (record time)")
+    resample: Literal["none", "linear"] = Field("none", description="none: the times must be a uniform grid; "
+                                                "linear: interpolate onto a uniform grid at sample_time")
+    gaps: Literal["error", "interpolate"] = Field("error", description="NaN/inf in a channel: error (naming where) "
+                                                 "or linear interpolation across it")
+    max_gap_ratio: float = Field(1.5, gt=1, le=1000, description="uniform-grid check: the largest step may be at most "
+                                 "this times the median step (larger: an error naming it)")
+    jitter_tolerance: float = Field(0.01, gt=0, lt=0.5, description="uniform-grid check: steps may differ from the "
+                                    "sample time by at most this fraction (std); more needs resample: linear")
+
+    @field_validator("channels")
+    @classmethod
+    def _names(cls, v: dict) -> dict:
+        bad = [n for n in v if not n.isidentifier() or n in ("t", "sample_time")]
+        if bad:
+            raise ValueError(f"channel names must be identifiers other than 't' and 'sample_time', got {bad}")
+        return v
+
+    @model_validator(mode="after")
+    def _times(self) -> "Recording":
+        if self.resample == "linear" and self.sample_time is None:
+            raise ValueError("resample: linear needs sample_time (the step of the uniform grid, s)")
+        if self.start is not None and self.stop is not None and self.stop <= self.start:
+            raise ValueError(f"stop ({self.stop}) must be after start ({self.start})")
+        return self
+
+
+class Split(Section):
+    """The validation record is the tail of the estimation recording."""
+
+    split: float = Field(..., gt=0, lt=1, description="fraction of the recording that is estimation data; the rest validates")
+
+
+def _validation_kind(v) -> str:
+    if isinstance(v, dict):
+        return "split" if "split" in v else "recording"
+    return "split" if isinstance(v, Split) else "recording"
+
+
+class IngestConfig(Section):
+    estimation: Recording = Field(..., description="the recording the model is estimated on")
+    validation: Optional[Annotated[Union[Annotated[Split, Tag("split")], Annotated[Recording, Tag("recording")]],
+                                   Discriminator(_validation_kind)]] = Field(
+        None, description="{split: f} or a second recording with the same keys as estimation (written to validation.mcap)")
+    detrend: Literal["none", "mean", "linear"] = Field("none", description="subtract each channel's mean or "
+                                                       "least-squares line (estimated per record)")
+    max_file_bytes: int = Field(DEFAULT_MAX_FILE_BYTES, ge=1, le=50_000_000_000,
+                                description="largest recording file read, bytes")
+
+    @model_validator(mode="after")
+    def _same_channels(self) -> "IngestConfig":
+        v = self.validation
+        if isinstance(v, Recording) and set(v.channels) != set(self.estimation.channels):
+            raise ValueError(f"validation.channels must name the same channels as estimation.channels "
+                             f"({sorted(self.estimation.channels)}), got {sorted(v.channels)}")
+        return self

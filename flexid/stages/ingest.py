@@ -1,0 +1,171 @@
+"""``flexid ingest CONFIG``: a rig's recording in place of the simulator (docs/contract.md §4, docs/recordings.md).
+
+Reads ``ingest.estimation`` (and ``ingest.validation``: a second recording, or ``{split: f}`` of the
+first) through :mod:`flexid.ingest`, checks and grids it (:mod:`flexid.ingest.process`) and writes
+
+* ``signals.mcap`` -- topic ``/signals``: ``t`` (s) and one field per configured channel (its unit
+  in the schema), on the uniform grid; ``validation.mcap`` the same for the validation record;
+* ``summary.json`` -- sample time, samples, duration, per channel its unit, scale, source, range,
+  clipping and NaN gaps, the time base (source, jitter, steps, resampling), the excited band of
+  the input's spectrum and the input→output coherence over it;
+* ``plots/`` -- time series, spectra, coherence.
+
+Every problem with a recording is a :class:`~flexid.errors.DataError` (exit 2) naming the file and
+the place; it is raised before anything is written. :func:`prepare` does all the reading, so the
+CLI calls it before it takes the run folder's lock: a bad recording leaves the runs folder as it was.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from flexid.errors import ConfigError, DataError
+from flexid.ingest import analysis, read_recording
+from flexid.ingest.process import Record, detrended, split, to_record
+from flexid.settings.ingest import Recording
+from flexid.stages import StageContext
+
+STAGE = "ingest"
+
+
+@dataclass
+class Prepared:
+    """What ingest writes, computed before the run folder is touched."""
+
+    estimation: Record
+    validation: Record | None
+    paths: list[Path]
+    formats: dict = field(default_factory=dict)
+
+
+def _path(ctx: StageContext, rec: Recording) -> Path:
+    p = Path(rec.path).expanduser()
+    return p if p.is_absolute() else (ctx.run.config_path.parent / p)
+
+
+def _read(ctx: StageContext, rec: Recording, cap: int) -> tuple[Record, Path, dict]:
+    path = _path(ctx, rec)
+    raw = read_recording(path, rec, cap)
+    return to_record(raw, rec), path, raw.info
+
+
+def _check(path: Path, record: Record, cfg, what: str) -> None:
+    """The input must vary and there must be enough samples for the largest ARX order."""
+    from flexid.ident.workflow import ROWS_PER_PARAMETER
+
+    idn = cfg.identify
+    u = record.channels[idn.input]
+    if np.ptp(u) == 0:
+        raise DataError(f"{path}: the input channel '{idn.input}' is constant ({u[0]:g}) over the {what}: nothing is "
+                        f"excited (check the channel, or the trim start/stop)")
+    order = max(idn.orders) + idn.integrators
+    need = (ROWS_PER_PARAMETER * 2 * max(idn.orders) + order) * idn.decimate
+    if cfg.ingest.validation is None or idn.validation == "split":
+        need = int(np.ceil(need / min(idn.split, 1 - idn.split)))
+    if record.t.size < need:
+        raise DataError(f"{path}: the {what} has {record.t.size} samples; identify.orders up to {max(idn.orders)} "
+                        f"(decimate {idn.decimate}, split {idn.split:g}) need at least {need}: record longer, or lower "
+                        f"identify.orders")
+
+
+def prepare(ctx: StageContext) -> Prepared:
+    """Read, check, grid, split and detrend the recordings of ``ctx.config.ingest``."""
+    cfg = ctx.config.ingest
+    if cfg is None:
+        raise ConfigError(f"{ctx.run.config_path}: ingest: the config has no ingest section "
+                          f"(its signals come from flexid simulate)")
+    est, path, info = _read(ctx, cfg.estimation, cfg.max_file_bytes)
+    paths, val = [path], None
+    formats = {"estimation": info}
+    if isinstance(cfg.validation, Recording):
+        val, vpath, formats["validation"] = _read(ctx, cfg.validation, cfg.max_file_bytes)
+        if val.sample_time != est.sample_time:
+            raise DataError(f"{vpath}: sample time {val.sample_time:g} s, but the estimation recording's is "
+                            f"{est.sample_time:g} s (resample both to one sample_time)")
+        paths.append(vpath)
+    elif cfg.validation is not None:
+        est, val = split(est, cfg.validation.split)
+    est = detrended(est, cfg.detrend)
+    _check(path, est, ctx.config, "estimation record")
+    if val is not None:
+        val = detrended(val, cfg.detrend)
+        _check(paths[-1], val, ctx.config, "validation record")
+    return Prepared(est, val, paths, formats)
+
+
+def summary_of(ctx: StageContext, p: Prepared) -> tuple[dict, dict]:
+    """summary.json, and the spectra and coherence curves for the figures."""
+    cfg, idn = ctx.config.ingest, ctx.config.identify
+    rec = p.estimation
+    ts = rec.sample_time
+    u = rec.channels[idn.input]
+    band = analysis.excited_band(u, ts)
+    chans, psd, coh = {}, {}, {}
+    for name, x in rec.channels.items():
+        ch = cfg.estimation.channels[name]
+        chans[name] = {"unit": ch.unit, "scale": ch.scale, "source": _source(ch), **analysis.channel_stats(x, name == idn.input),
+                       "gaps": rec.gaps.get(name, {}), "trend_removed": rec.trend.get(name, {})}
+        f, psd[name] = analysis.welch(x - np.mean(x), ts)
+        if name != idn.input:
+            fc, coh[name] = analysis.coherence(u, x, ts)
+            chans[name]["coherence_in_band"] = analysis.band_mean(fc, coh[name], band)
+    summary = {
+        "source": "recording", "sample_time": ts, "samples": int(rec.t.size),
+        "duration": float(f"{rec.t.size * ts:.12g}"), "channels": chans,
+        "units": {"t": "s", **{n: c.unit for n, c in cfg.estimation.channels.items()}},
+        "input": idn.input, "excited_band_hz": band, "time": rec.time, "detrend": cfg.detrend,
+        "files": [str(q) for q in p.paths], "format": p.formats,
+        "natural_frequencies_hz": [],
+    }
+    if p.validation is not None:
+        v = p.validation
+        summary["validation"] = {"kind": "split" if len(p.paths) == 1 else "recording", "samples": int(v.t.size),
+                                 "duration": float(f"{v.t.size * ts:.12g}"), "start": float(v.t[0]),
+                                 "time": v.time, "gaps": v.gaps, "trend_removed": v.trend}
+    return summary, {"f": f, "psd": psd, "fc": fc if coh else f, "coherence": coh, "band": band}
+
+
+def _source(ch) -> str:
+    if ch.column is not None:
+        return f"column {ch.column!r}"
+    if ch.variable is not None:
+        return f"variable {ch.variable!r}"
+    return f"{ch.topic} {ch.field}"
+
+
+def _columns(rec: Record) -> dict:
+    return {"t": rec.t, **rec.channels}
+
+
+def run(ctx: StageContext) -> None:
+    p = ctx.prepared.pop(STAGE, None) or prepare(ctx)
+    summary, curves = summary_of(ctx, p)
+    units = summary["units"]
+    doc = "one recorded sample: t s, " + ", ".join(f"{n} {u}".strip() for n, u in units.items() if n != "t")
+    rec, ts = p.estimation, p.estimation.sample_time
+    with ctx.output(STAGE, p.paths) as out:
+        plots = ctx.plots("ingest")  # figures first: drawn while this process encodes the MCAP files
+        plots.time_series(out.plot("signals.png"), rec.t, rec.channels, units, "Estimation recording")
+        if p.validation is not None:
+            plots.time_series(out.plot("validation_signals.png"), p.validation.t, p.validation.channels, units,
+                              "Validation recording")
+        plots.spectra(out.plot("spectra.png"), curves["f"], curves["psd"], units, curves["band"])
+        if curves["coherence"]:
+            plots.coherence(out.plot("coherence.png"), curves["fc"], curves["coherence"], ctx.config.identify.input,
+                            curves["band"])
+        for key, r in (("signals", rec), ("validation", p.validation)):
+            if r is None:
+                continue
+            with open(out.artifact(key), "wb") as f:
+                m = ctx.mcap(f, STAGE)
+                ctx.write_signals(m, STAGE, key, "/signals", "Signals", _columns(r), ts, doc=doc,
+                                  units={n: u for n, u in units.items() if u})
+                m.finish()
+        out.write_json("summary", summary)
+    band = summary["excited_band_hz"]
+    shown = f"{band['low_hz']:.3g}–{band['high_hz']:.3g} Hz" if band.get("low_hz") is not None else "none"
+    ctx.echo(f"ingest: {rec.t.size} samples at {ts:g} s ({', '.join(rec.channels)}), jitter "
+             f"{rec.time.get('jitter_std', 0.0):.3g} s, excited band {shown} -> {ctx.run.stage_dir(STAGE)}")
