@@ -35,10 +35,20 @@ def _load(path: Path) -> tuple[dict, str]:
 
     try:
         return scipy.io.loadmat(path, simplify_cells=True), "v5"
-    except NotImplementedError:  # v7.3: an HDF5 file
+    except NotImplementedError:  # v7.3: an HDF5 file with MATLAB's 512-byte header
         return _load_h5(path), "v7.3"
     except (ValueError, TypeError, OSError) as exc:
+        if _is_hdf5(path):  # HDF5 without MATLAB's header (h5py, other tools)
+            return _load_h5(path), "v7.3"
         raise DataError(f"{path}: not a readable MATLAB .mat file ({exc})") from None
+
+
+def _is_hdf5(path: Path) -> bool:
+    try:
+        import h5py
+    except ImportError:
+        return False
+    return bool(h5py.is_hdf5(path))
 
 
 def _load_h5(path: Path) -> dict:

@@ -1,0 +1,105 @@
+"""One flexid simulation recorded in every format: ingest gives back the same arrays and identify the same model.
+
+The recordings are written by the formats' own libraries (tests/ingest_fixtures.py) from the
+simulated run's torque and tip displacement; the reference is those arrays (the files hold them to
+full double precision: repr() in text, float64 in .mat and MCAP), so the ingested signals must be
+equal bit for bit, and the model identified from them equal to the simulated run's to 1e-9
+(relative; the same arrays through the same code give the same bits, the tolerance only allows
+for a different summation order should one appear).
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from ingest_fixtures import (
+    IDENTIFY,
+    SIM_CONFIG,
+    write_json_mcap,
+    write_mat,
+    write_mat73,
+    write_ros2_mcap,
+    write_text,
+)
+from small_config import flexid_cli
+
+DT_NS = 1_000_000
+
+
+def _read_mcap_signals(path):
+    """/signals of an MCAP file as arrays, read with the mcap library and json (not flexid)."""
+    from mcap.reader import make_reader
+
+    rows = []
+    with open(path, "rb") as f:
+        for _s, _c, m in make_reader(f).iter_messages(topics=["/signals"]):
+            rows.append(json.loads(m.data))
+    return {k: np.array([r[k] for r in rows], dtype=float) for k in rows[0]}
+
+
+@pytest.fixture(scope="module")
+def simulated(tmp_path_factory):
+    cwd = tmp_path_factory.mktemp("sim")
+    (cwd / "sim.yaml").write_text(SIM_CONFIG)
+    for stage in ("simulate", "identify"):
+        r = flexid_cli(stage, "sim.yaml", "--quiet", cwd=cwd)
+        assert r.returncode == 0, r.stderr
+    sig = _read_mcap_signals(cwd / "runs/sim/simulate/signals.mcap")
+    model = json.loads((cwd / "runs/sim/identify/model.json").read_text())
+    return cwd, sig, model
+
+
+CHANNELS = {
+    "csv": ("rec.csv", "time: t\n    channels:\n      torque: {column: torque, unit: N m}\n      tip: {column: tip, unit: m}"),
+    "tsv_crlf": ("rec.tsv", "sample_time: 0.001\n    channels:\n      torque: {column: 0, unit: N m}\n      tip: {column: 1, unit: m}"),
+    "whitespace_crlf": ("rec.dat", "sample_time: 0.001\n    channels:\n      torque: {column: 0}\n      tip: {column: 1}"),
+    "mat": ("rec.mat", "time: t\n    channels:\n      torque: {variable: \"data[0]\"}\n      tip: {variable: \"data[1]\"}"),
+    "mat73": ("rec73.mat", "time: t\n    channels:\n      torque: {variable: u}\n      tip: {variable: y}"),
+    "json_mcap": ("rec.mcap", "channels:\n      torque: {topic: /joint_states, field: \"effort[0]\"}\n"
+                  "      tip: {topic: /joint_states, field: \"position[0]\"}"),
+    "ros2_mcap": ("ros2.mcap", "timestamps: header\n    channels:\n      torque: {topic: /joint_states, field: \"effort[0]\"}\n"
+                  "      tip: {topic: /joint_states, field: \"position[0]\"}"),
+}
+
+
+def _write(kind: str, path, sig) -> None:
+    t, u, y = sig["t"], sig["torque"], sig["tip_displacement"]
+    if kind == "csv":
+        write_text(path, t, u, y, comments=("recorded by flexid simulate", "t s, torque N m, tip m"))
+    elif kind == "tsv_crlf":
+        write_text(path, t, u, y, delimiter="\t", header=False, time=False, crlf=True)
+    elif kind == "whitespace_crlf":
+        write_text(path, t, u, y, delimiter="   ", header=False, time=False, crlf=True)
+    elif kind == "mat":
+        write_mat(path, t, u, y)
+    elif kind == "mat73":
+        pytest.importorskip("h5py", reason="h5py reads MATLAB v7.3 files")
+        write_mat73(path, t, u, y)
+    elif kind == "json_mcap":
+        write_json_mcap(path, t, u, y, DT_NS)
+    else:
+        pytest.importorskip("mcap_ros2", reason="mcap-ros2-support writes the ROS 2 bag")
+        write_ros2_mcap(path, t, u, y, DT_NS)
+
+
+@pytest.mark.parametrize("kind", list(CHANNELS))
+def test_every_format_gives_the_simulated_arrays_and_model(simulated, tmp_path, kind):
+    cwd, sig, model = simulated
+    name, spec = CHANNELS[kind]
+    _write(kind, tmp_path / name, sig)
+    (tmp_path / "rec.yaml").write_text(f"name: rec\ningest:\n  estimation:\n    path: {name}\n    {spec}\n{IDENTIFY}")
+    for stage in ("ingest", "identify"):
+        r = flexid_cli(stage, "rec.yaml", "--quiet", cwd=tmp_path)
+        assert r.returncode == 0, r.stderr
+    got = _read_mcap_signals(tmp_path / "runs/rec/ingest/signals.mcap")
+    assert list(got) == ["t", "torque", "tip"]
+    np.testing.assert_array_equal(got["torque"], sig["torque"])
+    np.testing.assert_array_equal(got["tip"], sig["tip_displacement"])
+    np.testing.assert_array_equal(got["t"], sig["t"])
+    rec_model = json.loads((tmp_path / "runs/rec/identify/model.json").read_text())
+    assert rec_model["order"] == model["order"]
+    for key in ("a", "b", "b_physical"):
+        np.testing.assert_allclose(rec_model[key], model[key], rtol=1e-9, atol=0)
+    assert rec_model["units"]["input"] == ("N m" if kind in ("csv", "tsv_crlf") else "")
