@@ -3,8 +3,8 @@
 Comma, tab, semicolon or whitespace separated; a header line or none; LF or CRLF line ends;
 comment lines (and trailing comments) starting with ``comment``; blank lines skipped. The
 delimiter and the header are detected from the first non-comment line unless configured. Values
-are parsed with ``float_precision="round_trip"`` (every value exactly as Python's ``float`` reads
-it, so a file written with 17 significant digits gives back the same doubles).
+are correctly rounded (pandas 3's parser; ``float_precision="round_trip"`` on pandas 2), so a file
+written with 17 significant digits gives back the same doubles.
 
 Only the error path reads the file line by line, to name the line of a bad cell.
 """
@@ -102,18 +102,21 @@ def read_text(path: Path, rec) -> RawRecording:
     if rec.time is not None:
         wanted["t"] = _resolve(path, names, rec.time, "time")
     cols = sorted(set(wanted.values()))
+    width = len(tokens)
     try:
-        frame = pd.read_csv(path, sep=SEPARATORS[delimiter], header=0 if header else None, comment=comment,
-                            usecols=cols, dtype=np.float64, engine="c", float_precision="round_trip",
-                            skip_blank_lines=True, skipinitialspace=delimiter != "whitespace")
+        # every column is tokenised (no usecols: pandas would drop a row's extra fields silently);
+        # names 0..width-1 so the columns read are addressed by index with or without a header
+        frame = pd.read_csv(path, sep=SEPARATORS[delimiter], header=0 if header else None, names=list(range(width)),
+                            comment=comment, index_col=False, dtype={c: np.float64 for c in cols}, engine="c",
+                            skip_blank_lines=True, skipinitialspace=delimiter != "whitespace", **_precision(pd))
     except pd.errors.ParserError as exc:
         raise DataError(f"{path}: ragged rows: {_parser_message(exc)} (every row needs the same number of "
-                        f"{delimiter}-separated fields)") from None
+                        f"{delimiter}-separated fields as line {first_lineno}: {width})") from None
     except ValueError as exc:
-        raise _bad_cell(path, rec, delimiter, header, wanted, names, exc) from None
+        raise _bad_cell(path, rec, delimiter, header, wanted, names, exc, width) from None
     except UnicodeDecodeError as exc:
         raise DataError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
-    by_index = {c: frame.iloc[:, i].to_numpy(dtype=np.float64) for i, c in enumerate(cols)}
+    by_index = {c: frame[c].to_numpy(dtype=np.float64) for c in cols}
     channels = {name: by_index[c] for name, c in wanted.items() if name != "t"}
     raw = RawRecording(path, channels, time=by_index[wanted["t"]] * rec.time_scale if "t" in wanted else None,
                        time_source=f"column {rec.time!r}" if rec.time is not None else "sample_time",
@@ -121,6 +124,11 @@ def read_text(path: Path, rec) -> RawRecording:
     raw.where = _locator(path, comment, header, delimiter, wanted, names)
     _check_short_rows(raw, path, comment, header, delimiter, cols)
     return raw
+
+
+def _precision(pd) -> dict:
+    """pandas < 3 needs float_precision="round_trip" for correctly rounded values (3's default is, and deprecates it)."""
+    return {} if int(pd.__version__.split(".")[0]) >= 3 else {"float_precision": "round_trip"}
 
 
 def _parser_message(exc: Exception) -> str:
@@ -158,17 +166,17 @@ def _check_short_rows(raw: RawRecording, path, comment, header, delimiter, cols)
                             f"the columns read need {need} (every row needs the same number of fields)")
 
 
-def _bad_cell(path, rec, delimiter, header, wanted, names, exc) -> DataError:
+def _bad_cell(path, rec, delimiter, header, wanted, names, exc, width) -> DataError:
     """The first cell that is not a number, named by line and column (read again as text)."""
     import pandas as pd
 
     cols = sorted(set(wanted.values()))
-    frame = pd.read_csv(path, sep=SEPARATORS[delimiter], header=0 if header else None, comment=rec.comment,
-                        usecols=cols, dtype=str, engine="c", skip_blank_lines=True, keep_default_na=True,
-                        skipinitialspace=delimiter != "whitespace")
+    frame = pd.read_csv(path, sep=SEPARATORS[delimiter], header=0 if header else None, names=list(range(width)),
+                        comment=rec.comment, index_col=False, dtype=str, engine="c", skip_blank_lines=True,
+                        keep_default_na=True, skipinitialspace=delimiter != "whitespace")
     first = None
-    for i, c in enumerate(cols):
-        text = frame.iloc[:, i]
+    for c in cols:
+        text = frame[c]
         bad = pd.to_numeric(text, errors="coerce").isna() & text.notna()
         if bad.any():
             k = int(np.flatnonzero(bad.to_numpy())[0])

@@ -1,0 +1,237 @@
+"""Every bad recording exits 2 naming the file and the place (line/column, variable, topic/field) and what
+is allowed, without a traceback, and leaves the runs folder as it was (a previous ingest stays; a
+first run creates nothing)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from flexid.cli import app
+
+runner = CliRunner()
+N = 800
+
+
+def _signals(n: int = N):
+    rng = np.random.default_rng(5)
+    u = np.repeat(rng.choice([-1.0, 1.0], size=n // 4 + 1), 4)[:n]
+    y = np.convolve(u, [0.0, 0.5, 0.3, 0.1])[:n] + 1e-3 * rng.standard_normal(n)
+    return (np.arange(n) * 0.01).tolist(), u.tolist(), y.tolist()
+
+
+def _csv(path: Path, rows: list[str], header: str = "t,u,y") -> None:
+    path.write_text("\n".join([header, *rows]) + "\n")
+
+
+def _rows(n: int = N) -> list[str]:
+    t, u, y = _signals(n)
+    return [f"{a!r},{b!r},{c!r}" for a, b, c in zip(t, u, y)]
+
+
+CONFIG = """name: rec
+ingest:
+  estimation:
+    path: {path}
+    {extra}
+    channels:
+      u: {{{u}}}
+      y: {{{y}}}
+identify:
+  input: u
+  output: y
+  orders: [2]
+"""
+
+
+def _config(tmp: Path, path: str = "rec.csv", extra: str = "time: t", u: str = "column: u", y: str = "column: y") -> Path:
+    cfg = tmp / "rec.yaml"
+    cfg.write_text(CONFIG.format(path=path, extra=extra, u=u, y=y))
+    return cfg
+
+
+def _snapshot(root: Path) -> dict:
+    if not root.exists():
+        return {}
+    return {p.relative_to(root).as_posix(): (p.stat().st_size, p.stat().st_mtime_ns) for p in sorted(root.rglob("*"))}
+
+
+def _ingest(tmp: Path):
+    return runner.invoke(app, ["ingest", str(tmp / "rec.yaml"), "--runs-dir", str(tmp / "runs"), "--quiet"])
+
+
+@pytest.fixture(params=["first run", "after a good ingest"])
+def workdir(request, tmp_path):
+    if request.param == "after a good ingest":
+        _csv(tmp_path / "rec.csv", _rows())
+        _config(tmp_path)
+        r = _ingest(tmp_path)
+        assert r.exit_code == 0, r.output
+    return tmp_path
+
+
+def _bad(tmp: Path, *expected: str) -> str:
+    before = _snapshot(tmp / "runs")
+    r = _ingest(tmp)
+    assert r.exit_code == 2, r.output
+    assert "Traceback" not in r.output
+    for part in expected:
+        assert part in r.output, r.output
+    assert _snapshot(tmp / "runs") == before
+    return r.output
+
+
+def test_missing_file(workdir):
+    _config(workdir, path="nothere.csv")
+    _bad(workdir, "nothere.csv", "recording not found")
+
+
+def test_unknown_column_name(workdir):
+    _csv(workdir / "bad.csv", _rows())
+    _config(workdir, path="bad.csv", y="column: tip")
+    _bad(workdir, "bad.csv", "no column 'tip' in the header", "it has: t, u, y")
+
+
+def test_column_index_beyond_the_file(workdir):
+    _csv(workdir / "bad.csv", _rows())
+    _config(workdir, path="bad.csv", y="column: 7")
+    _bad(workdir, "bad.csv", "column 7 does not exist", "0..2")
+
+
+def test_non_numeric_cell(workdir):
+    rows = _rows()
+    rows[99] = rows[99].rsplit(",", 1)[0] + ",abc"
+    _csv(workdir / "bad.csv", rows)
+    _config(workdir, path="bad.csv")
+    _bad(workdir, "bad.csv", "line 101", "column 2 ('y')", "'abc' is not a number")
+
+
+def test_ragged_row_with_too_many_fields(workdir):
+    rows = _rows()
+    rows[9] += ",1.0"
+    _csv(workdir / "bad.csv", rows)
+    _config(workdir, path="bad.csv")
+    _bad(workdir, "bad.csv", "ragged rows", "line 11")
+
+
+def test_ragged_row_with_too_few_fields(workdir):
+    rows = _rows()
+    rows[19] = rows[19].rsplit(",", 1)[0]
+    _csv(workdir / "bad.csv", rows)
+    _config(workdir, path="bad.csv")
+    _bad(workdir, "bad.csv", "ragged rows", "line 21 has 2 fields")
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", ""])
+def test_non_finite_value_in_a_channel(workdir, value):
+    rows = _rows()
+    rows[49] = rows[49].rsplit(",", 1)[0] + "," + value
+    _csv(workdir / "bad.csv", rows)
+    _config(workdir, path="bad.csv")
+    _bad(workdir, "bad.csv", "line 51", "column 2 ('y')", "gaps: interpolate")
+
+
+def test_gaps_interpolate_fills_a_nan_linearly(tmp_path):
+    rows = _rows()
+    rows[49] = rows[49].rsplit(",", 1)[0] + ",nan"
+    _csv(tmp_path / "rec.csv", rows)
+    _config(tmp_path, extra="time: t\n    gaps: interpolate")
+    r = _ingest(tmp_path)
+    assert r.exit_code == 0, r.output
+    import json
+    s = json.loads((tmp_path / "runs/rec/ingest/summary.json").read_text())
+    assert s["channels"]["y"]["gaps"]["count"] == 1 and s["channels"]["y"]["gaps"]["runs"][0]["start"] == 49
+
+
+@pytest.mark.parametrize("kind", ["duplicate", "back"])
+def test_timestamps_that_do_not_increase(workdir, kind):
+    t, u, y = _signals()
+    t[300] = t[299] if kind == "duplicate" else t[299] - 0.005
+    _csv(workdir / "bad.csv", [f"{a!r},{b!r},{c!r}" for a, b, c in zip(t, u, y)])
+    _config(workdir, path="bad.csv")
+    _bad(workdir, "bad.csv", "line 302", "duplicate timestamp" if kind == "duplicate" else "timestamp goes back")
+
+
+def test_a_gap_in_the_time_grid_names_the_largest(workdir):
+    t, u, y = _signals()
+    t = t[:400] + [v + 0.5 for v in t[400:]]
+    _csv(workdir / "bad.csv", [f"{a!r},{b!r},{c!r}" for a, b, c in zip(t, u, y)])
+    _config(workdir, path="bad.csv")
+    _bad(workdir, "bad.csv", "largest gap is 0.51 s", "line 401", "resample: linear")
+
+
+def test_constant_input(workdir):
+    t, u, y = _signals()
+    _csv(workdir / "bad.csv", [f"{a!r},0.5,{c!r}" for a, c in zip(t, y)])
+    _config(workdir, path="bad.csv")
+    _bad(workdir, "bad.csv", "input channel 'u' is constant", "nothing is excited")
+
+
+def test_fewer_samples_than_the_model_order_needs(workdir):
+    _csv(workdir / "bad.csv", _rows(40))
+    _config(workdir, path="bad.csv")
+    _bad(workdir, "bad.csv", "40 samples", "identify.orders")
+
+
+def test_file_over_the_size_cap(workdir):
+    _csv(workdir / "bad.csv", _rows())
+    cfg = _config(workdir, path="bad.csv")
+    cfg.write_text(cfg.read_text().replace("ingest:\n", "ingest:\n  max_file_bytes: 1000\n"))
+    _bad(workdir, "bad.csv", "more than ingest.max_file_bytes = 1000")
+
+
+def test_no_time_column_and_no_sample_time(workdir):
+    _csv(workdir / "bad.csv", [r.split(",", 1)[1] for r in _rows()], header="u,y")
+    _config(workdir, path="bad.csv", extra="format: text")
+    _bad(workdir, "bad.csv", "no time column", "sample_time")
+
+
+def test_unknown_mat_variable(workdir):
+    import scipy.io
+
+    t, u, y = _signals()
+    scipy.io.savemat(workdir / "bad.mat", {"t": t, "u": u, "y": y})
+    _config(workdir, path="bad.mat", u="variable: u", y="variable: tip")
+    _bad(workdir, "bad.mat", "no variable 'tip'", "there is: t, u, y")
+
+
+def _mcap(path: Path) -> None:
+    import json
+
+    from mcap.writer import Writer
+
+    t, u, y = _signals()
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        sid = w.register_schema("S", "jsonschema", b"{}")
+        cid = w.register_channel("/js", "json", sid)
+        for k, (a, b) in enumerate(zip(u, y)):
+            w.add_message(cid, log_time=k * 10_000_000, publish_time=k * 10_000_000,
+                          data=json.dumps({"effort": [a], "position": [b]}).encode())
+        w.finish()
+
+
+def test_unknown_mcap_topic(workdir):
+    _mcap(workdir / "bad.mcap")
+    _config(workdir, path="bad.mcap", extra="", u='topic: /js, field: "effort[0]"', y='topic: /nope, field: "position[0]"')
+    _bad(workdir, "bad.mcap", "no topic '/nope'", "the file has: /js")
+
+
+def test_unknown_mcap_field(workdir):
+    _mcap(workdir / "bad.mcap")
+    _config(workdir, path="bad.mcap", extra="", u='topic: /js, field: "effort[0]"', y='topic: /js, field: "velocity[0]"')
+    _bad(workdir, "bad.mcap", "topic '/js', field 'velocity[0]'", "the message has: effort, position")
+
+
+def test_run_with_a_bad_recording_leaves_the_runs_folder(workdir):
+    _config(workdir, path="nothere.csv")
+    before = _snapshot(workdir / "runs")
+    r = runner.invoke(app, ["run", str(workdir / "rec.yaml"), "--runs-dir", str(workdir / "runs"), "--quiet"])
+    assert r.exit_code == 2 and "recording not found" in r.output
+    assert _snapshot(workdir / "runs") == before
+    assert os.path.basename(str(workdir / "nothere.csv")) in r.output
