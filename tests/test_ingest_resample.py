@@ -1,0 +1,88 @@
+"""A jittered time base put back on a uniform grid: within the linear-interpolation error bound, jitter reported.
+
+References: x(t) = A sin(2πft) + B cos(2πgt) known in closed form; linear interpolation between
+samples h apart errs by at most max|x''|·h²/8 (the remainder of the linear interpolant), so the
+resampled values must lie within that of x on the grid. The injected jitter e_k ~ N(0, σ²) on
+t_k = k·Ts + e_k is what summary.json's ``time.jitter_std`` (std of the times about their
+least-squares line) estimates: its relative standard error is 1/sqrt(2N) = 1 % at N = 5 000,
+so 5 % is a 5-sigma tolerance.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+from typer.testing import CliRunner
+
+from flexid.cli import app
+
+TS, N, SIGMA = 0.002, 5000, 0.1 * 0.002
+A, F, B, G = 1.0, 3.0, 0.3, 11.0
+
+
+def _x(t):
+    return A * np.sin(2 * np.pi * F * t) + B * np.cos(2 * np.pi * G * t)
+
+
+def _run(tmp_path, t, extra: str):
+    rows = [f"{a!r},{b!r},{c!r}" for a, b, c in zip(t.tolist(), _x(t).tolist(), (0.5 * _x(t - 0.01)).tolist())]
+    (tmp_path / "j.csv").write_text("time,u,y\n" + "\n".join(rows) + "\n")
+    (tmp_path / "j.yaml").write_text(f"""name: j
+ingest:
+  estimation:
+    path: j.csv
+    time: time
+    {extra}
+    channels: {{u: {{column: u}}, y: {{column: y}}}}
+identify: {{input: u, output: y, orders: [2]}}
+""")
+    r = CliRunner().invoke(app, ["ingest", str(tmp_path / "j.yaml"), "--runs-dir", str(tmp_path / "runs"), "--quiet"])
+    return r
+
+
+def _signals(path):
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        rows = [json.loads(m.data) for _s, _c, m in make_reader(f).iter_messages(topics=["/signals"])]
+    return {k: np.array([r[k] for r in rows]) for k in rows[0]}
+
+
+def test_jittered_times_are_resampled_within_the_interpolation_bound(tmp_path):
+    rng = np.random.default_rng(11)
+    t = np.arange(N) * TS + 0.5 + SIGMA * rng.standard_normal(N)
+    r = _run(tmp_path, t, f"resample: linear\n    sample_time: {TS}")
+    assert r.exit_code == 0, r.output
+    sig = _signals(tmp_path / "runs/j/ingest/signals.mcap")
+    h = float(np.max(np.diff(t)))
+    bound = (A * (2 * np.pi * F) ** 2 + B * (2 * np.pi * G) ** 2) * h * h / 8
+    err = np.max(np.abs(sig["u"] - _x(sig["t"])))
+    assert err <= bound, (err, bound)
+    assert err > 0.01 * bound  # the check can fail: the values were interpolated, not copied
+    np.testing.assert_allclose(np.diff(sig["t"]), TS, rtol=1e-9)
+    s = json.loads((tmp_path / "runs/j/ingest/summary.json").read_text())
+    assert s["time"]["resampled"] is True and s["time"]["method"] == "linear"
+    assert abs(s["time"]["jitter_std"] / SIGMA - 1) < 0.05, s["time"]["jitter_std"]
+    assert s["sample_time"] == TS
+
+
+def test_jitter_beyond_the_tolerance_without_resampling_is_an_error(tmp_path):
+    rng = np.random.default_rng(12)
+    t = np.arange(N) * TS + SIGMA * rng.standard_normal(N)
+    r = _run(tmp_path, t, "")
+    assert r.exit_code == 2 and "jitter" in r.output and "resample: linear" in r.output, r.output
+    assert not (tmp_path / "runs").exists()
+
+
+def test_small_jitter_is_reported_and_the_grid_kept(tmp_path):
+    rng = np.random.default_rng(13)
+    sigma = 0.002 * TS  # below the default jitter_tolerance of 1 % of Ts
+    t = np.arange(N) * TS + sigma * rng.standard_normal(N)
+    r = _run(tmp_path, t, "")
+    assert r.exit_code == 0, r.output
+    s = json.loads((tmp_path / "runs/j/ingest/summary.json").read_text())
+    assert abs(s["time"]["jitter_std"] / sigma - 1) < 0.05
+    assert s["time"]["resampled"] is False and s["sample_time"] == TS
+    sig = _signals(tmp_path / "runs/j/ingest/signals.mcap")
+    np.testing.assert_array_equal(sig["u"], _x(t))  # on the nominal grid, the recorded values unchanged
