@@ -27,6 +27,9 @@ In MATLAB (System Identification and Control System toolboxes)::
     if isfield(c, 'notch_num'), Cy = Cy * tf(c.notch_num, c.notch_den, S.Ts); end
     T  = ss(Cr) * feedback(G, ss(Cy));                % y/r, u = Cr r - Cy y (docs/contract.md §4)
 
+``controller.json``, ``flexid_controller.h`` and ``flexid_controller.c``: the controllers as a
+realisation, difference equations and C99 code for a real-time target (:mod:`flexid.controller_c`).
+
 ``model.npz`` holds the same arrays, the structs flattened to ``ga.Kp``, ``ga.Ki``, …. Both files
 are byte-for-byte reproducible (fixed MAT header text, fixed zip timestamps).
 """
@@ -145,7 +148,15 @@ def export_run(folder: RunFolder, config: Any) -> dict[str, Path]:
     run = Run(folder, config)
     contents = export_contents(run)
     inputs = [folder.path("identify", "model"), folder.path("tune", "result")]
+    from flexid.controller_c import c_sources, controller_document
+
+    controller = controller_document(run)
+    header, source = c_sources(controller, __version__)
     with stage_output(folder, STAGE, config, inputs) as out:
         out.write_bytes(folder.path(STAGE, "mat"), mat_bytes(contents))
         out.write_bytes(folder.path(STAGE, "npz"), npz_bytes(contents))
-    return {"mat": folder.path(STAGE, "mat"), "npz": folder.path(STAGE, "npz")}
+        out.write_json("controller", controller)  # and the C99 controller (flexid/controller_c.py)
+        out.write_bytes(folder.path(STAGE, "c_header"), header.encode())
+        out.write_bytes(folder.path(STAGE, "c_source"), source.encode())
+    return {"mat": folder.path(STAGE, "mat"), "npz": folder.path(STAGE, "npz"),
+            "controller": folder.path(STAGE, "controller"), "c_source": folder.path(STAGE, "c_source")}

@@ -51,7 +51,8 @@ STAGE_FILES: dict[str, dict[str, str]] = {
     "evaluate": {"report": "report.json", "report_md": "report.md", "responses": "responses.mcap"},
     # made on request from current identify and tune (`flexid export`), not by `flexid run`
     # (whose stages are flexid.settings.STAGES); manifest and staleness as for a stage
-    "export": {"mat": "model.mat", "npz": "model.npz"},
+    "export": {"mat": "model.mat", "npz": "model.npz", "controller": "controller.json",
+               "c_header": "flexid_controller.h", "c_source": "flexid_controller.c"},
 }
 
 #: the stages whose artifacts each stage reads (the DAG of the pipeline)

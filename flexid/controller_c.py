@@ -1,0 +1,199 @@
+"""The tuned controllers for a real-time target: ``controller.json`` and dependency-free C99 (``flexid export``).
+
+Each optimiser's controller (eq. 24 or the 2-DOF PID, with the notch on the measurement when
+tuned with one) is the two-input realisation flexid's loops use
+(:func:`flexid.control.pid.controller_state_space`):
+
+    x[k+1] = A x[k] + B [r[k], y[k]]ᵀ,     u[k] = C x[k] + D [r[k], y[k]]ᵀ,     x[0] = 0
+
+in normalised units (r, y in output units / y_scale, u in control units / u_scale, as tuned);
+``flexid_controller_step_si`` takes r, y in the output's unit and returns the torque in N m
+(u_scale · u). ``controller.json`` also gives the difference equations
+``den(q⁻¹) u = num_r(q⁻¹) r + num_y(q⁻¹) y`` (ascending powers of q⁻¹, ``den[0] = 1``), the same
+transfer functions (scipy.signal.ss2tf of the realisation).
+
+The C code has no dependency beyond ``<math.h>``-free C99: ``FLEXID_REAL`` is ``double`` unless
+``FLEXID_CONTROLLER_FLOAT`` is defined; the output is clamped to ``[FLEXID_U_MIN, FLEXID_U_MAX]``
+(normalised; default ±1e300, i.e. none -- flexid's config has no actuator limit; define them for
+the rig's). The state update does not depend on u, so the clamp changes no state (add
+anti-windup on the target if the actuator saturates for long).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: states of the largest controller (PID 2 + notch 2)
+MAX_STATES = 4
+
+
+def realisation(c) -> dict:
+    """A, B, C, D of one :class:`flexid.api.Controller` (normalised units)."""
+    from flexid.control.pid import Notch, PIDStructure, controller_state_space
+
+    notch = (Notch(float(c.notch["frequency_hz"]), float(c.notch["zeta_zero"]), float(c.notch["zeta_pole"]), c.Ts)
+             if c.notch else None)
+    structure = PIDStructure.named(c.controller, c.N, c.Ts, notch)
+    gains = [c.kp, c.ki, c.kd] + ([1.0 if c.b is None else c.b] if c.controller == "pid2dof" else [])
+    M = controller_state_space(structure, np.array(gains, dtype=float))
+    return {"A": M.A[0], "B": M.B[0], "C": M.C[0], "D": M.D[0]}
+
+
+def difference_equation(m: dict) -> dict:
+    """``den``, ``num_r``, ``num_y`` in ascending powers of q⁻¹ (scipy.signal.ss2tf of each input)."""
+    from scipy.signal import ss2tf
+
+    out = {}
+    for j, key in enumerate(("num_r", "num_y")):
+        num, den = ss2tf(m["A"], m["B"][:, j:j + 1], m["C"][None, :], np.array([[m["D"][j]]]))
+        out[key] = num[0].tolist()
+        out["den"] = den.tolist()
+    return out
+
+
+def controller_document(run) -> dict:
+    """controller.json: per optimiser the gains, the realisation and the difference equations."""
+    scales = run.model
+    doc = {"units": {"r": "output / y_scale", "y": "output / y_scale", "u": "control / u_scale"},
+           "u_scale": scales.u_scale, "y_scale": scales.y_scale,
+           "equations": "x[k+1] = A x[k] + B [r y]; u[k] = C x[k] + D [r y]; x[0] = 0",
+           "controllers": {}, "c_ids": {}}
+    for name, c in run.controllers.items():
+        doc["c_ids"][name] = len(doc["c_ids"])  # flexid_controller_id FLEXID_CONTROLLER_<NAME> in the C code
+        m = realisation(c)
+        doc["controllers"][name] = {
+            "controller": c.controller, "kp": c.kp, "ki": c.ki, "kd": c.kd, "b": c.b, "N": c.N, "Ts": c.Ts,
+            "notch": c.notch, "feasible": c.feasible,
+            "state_space": {k: np.asarray(v).tolist() for k, v in m.items()},
+            "difference_equation": difference_equation(m),
+        }
+    return doc
+
+
+def _lit(v: float) -> str:
+    return repr(float(v))  # shortest round-trip: the C compiler reads back the same double
+
+
+def _matrix(name: str, a: np.ndarray, rows: int, cols: int) -> str:
+    full = np.zeros((rows, cols))
+    a = np.atleast_2d(a)
+    full[:a.shape[0], :a.shape[1]] = a
+    body = ", ".join("{" + ", ".join(_lit(v) for v in row) + "}" for row in full)
+    return f"    .{name} = {{{body}}},"
+
+
+HEADER = """/* flexid_controller.h -- the controllers tuned by flexid {version} (flexid export). Generated; do not edit.
+ *
+ * x[k+1] = A x[k] + B [r[k] y[k]]',  u[k] = C x[k] + D [r[k] y[k]]',  x[0] = 0
+ * r, y: normalised output (value / FLEXID_Y_SCALE); u: normalised control (torque / FLEXID_U_SCALE).
+ * Define FLEXID_CONTROLLER_FLOAT before including for float arithmetic; FLEXID_U_MIN / FLEXID_U_MAX
+ * clamp u (normalised). C99, no library calls.
+ */
+#ifndef FLEXID_CONTROLLER_H
+#define FLEXID_CONTROLLER_H
+
+#ifdef FLEXID_CONTROLLER_FLOAT
+typedef float FLEXID_REAL;
+#else
+typedef double FLEXID_REAL;
+#endif
+
+#define FLEXID_MAX_STATES {max_states}
+#define FLEXID_SAMPLE_TIME {ts}
+#define FLEXID_U_SCALE {u_scale}
+#define FLEXID_Y_SCALE {y_scale}
+
+typedef enum {{
+{ids}
+    FLEXID_CONTROLLER_COUNT
+}} flexid_controller_id;
+
+typedef struct {{
+    int n;                                   /* states used */
+    FLEXID_REAL A[FLEXID_MAX_STATES][FLEXID_MAX_STATES];
+    FLEXID_REAL B[FLEXID_MAX_STATES][2];     /* columns: r, y */
+    FLEXID_REAL C[FLEXID_MAX_STATES];
+    FLEXID_REAL D[2];
+}} flexid_controller_coefficients;
+
+typedef struct {{
+    const flexid_controller_coefficients *k;
+    FLEXID_REAL x[FLEXID_MAX_STATES];
+}} flexid_controller_state;
+
+/* The coefficients of each controller (FLEXID_CONTROLLER_GA, ...). */
+extern const flexid_controller_coefficients flexid_controllers[FLEXID_CONTROLLER_COUNT];
+
+/* Start from rest (x = 0) with controller id. */
+void flexid_controller_init(flexid_controller_state *s, flexid_controller_id id);
+/* One sample: u[k] from r[k], y[k] (normalised), then the state advances. */
+FLEXID_REAL flexid_controller_step(flexid_controller_state *s, FLEXID_REAL r, FLEXID_REAL y);
+/* The same in physical units: r, y in the output's unit, returns the torque (N m). */
+FLEXID_REAL flexid_controller_step_si(flexid_controller_state *s, FLEXID_REAL r, FLEXID_REAL y);
+
+#endif
+"""
+
+SOURCE = """/* flexid_controller.c -- generated by flexid {version} (flexid export); see flexid_controller.h. */
+#include "flexid_controller.h"
+
+#ifndef FLEXID_U_MIN
+#define FLEXID_U_MIN (-1e300)
+#endif
+#ifndef FLEXID_U_MAX
+#define FLEXID_U_MAX (1e300)
+#endif
+
+const flexid_controller_coefficients flexid_controllers[FLEXID_CONTROLLER_COUNT] = {{
+{blocks}
+}};
+
+void flexid_controller_init(flexid_controller_state *s, flexid_controller_id id)
+{{
+    int i;
+    s->k = &flexid_controllers[id];
+    for (i = 0; i < FLEXID_MAX_STATES; ++i) s->x[i] = 0;
+}}
+
+FLEXID_REAL flexid_controller_step(flexid_controller_state *s, FLEXID_REAL r, FLEXID_REAL y)
+{{
+    const flexid_controller_coefficients *k = s->k;
+    FLEXID_REAL next[FLEXID_MAX_STATES];
+    FLEXID_REAL u = k->D[0] * r + k->D[1] * y;
+    int i, j;
+    for (i = 0; i < k->n; ++i) u += k->C[i] * s->x[i];
+    for (i = 0; i < k->n; ++i) {{
+        FLEXID_REAL v = k->B[i][0] * r + k->B[i][1] * y;
+        for (j = 0; j < k->n; ++j) v += k->A[i][j] * s->x[j];
+        next[i] = v;
+    }}
+    for (i = 0; i < k->n; ++i) s->x[i] = next[i];
+    if (u < (FLEXID_REAL)FLEXID_U_MIN) u = (FLEXID_REAL)FLEXID_U_MIN;
+    if (u > (FLEXID_REAL)FLEXID_U_MAX) u = (FLEXID_REAL)FLEXID_U_MAX;
+    return u;
+}}
+
+FLEXID_REAL flexid_controller_step_si(flexid_controller_state *s, FLEXID_REAL r, FLEXID_REAL y)
+{{
+    return (FLEXID_REAL)FLEXID_U_SCALE * flexid_controller_step(s, r / (FLEXID_REAL)FLEXID_Y_SCALE,
+                                                                y / (FLEXID_REAL)FLEXID_Y_SCALE);
+}}
+"""
+
+
+def c_sources(doc: dict, version: str) -> tuple[str, str]:
+    """``(flexid_controller.h, flexid_controller.c)`` for the controllers of :func:`controller_document`."""
+    names = sorted(doc["c_ids"], key=doc["c_ids"].get)
+    ids = "\n".join(f"    FLEXID_CONTROLLER_{n.upper()} = {i}," for i, n in enumerate(names))
+    blocks = []
+    for n in names:
+        m = doc["controllers"][n]["state_space"]
+        k = len(m["C"])
+        blocks.append("\n".join([f"  {{ /* {n} */", f"    .n = {k},", _matrix("A", np.array(m["A"]), MAX_STATES, MAX_STATES),
+                                 _matrix("B", np.array(m["B"]), MAX_STATES, 2),
+                                 f"    .C = {{{', '.join(_lit(v) for v in list(m['C']) + [0.0] * (MAX_STATES - k))}}},",
+                                 f"    .D = {{{_lit(m['D'][0])}, {_lit(m['D'][1])}}},", "  },"]))
+    ts = doc["controllers"][names[0]]["Ts"] if names else 0.0
+    header = HEADER.format(version=version, max_states=MAX_STATES, ts=_lit(ts), u_scale=_lit(doc["u_scale"]),
+                           y_scale=_lit(doc["y_scale"]), ids=ids)
+    return header, SOURCE.format(version=version, blocks="\n".join(blocks))

@@ -1,0 +1,101 @@
+"""The exported C99 controller reproduces evaluate's control signal from its recorded r and y.
+
+``flexid export`` writes flexid_controller.h/.c; they are compiled here with the system C compiler
+(skipped with the reason when there is none) into a driver that reads r[k], y[k] and prints u[k]
+(%.17g). The reference is evaluate's ``responses.mcap`` (read with the mcap library): the control
+each loop applied, computed by flexid's closed-loop simulation (a different realisation: the loop's
+joint state space). Tolerances: double 1e-12 of max|u| (two realisations of the same recurrence
+round differently, ~1e-16 per operation over a few thousand samples); float 1e-5 of max|u|
+(float's 6e-8 per operation, accumulated by the integrator over the horizon).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+from small_config import flexid_cli
+
+CC = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
+pytestmark = pytest.mark.skipif(CC is None, reason="no C compiler (cc, gcc, clang) on PATH")
+
+DRIVER = r"""
+#include <stdio.h>
+#include "flexid_controller.h"
+int main(int argc, char **argv) {
+    flexid_controller_state s;
+    double r, y;
+    flexid_controller_init(&s, (flexid_controller_id)(argv[1][0] - '0'));
+    while (scanf("%lf %lf", &r, &y) == 2) printf("%.17g\n", (double)flexid_controller_step(&s, (FLEXID_REAL)r, (FLEXID_REAL)y));
+    return argc > 2;
+}
+"""
+
+
+def _responses(path, topic):
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        rows = [json.loads(m.data) for _s, _c, m in make_reader(f).iter_messages(topics=[topic])]
+    return {k: np.array([r[k] for r in rows], dtype=float) for k in ("reference", "output", "control")}
+
+
+def _compile(folder, out, *flags):
+    (folder / "driver.c").write_text(DRIVER)
+    cmd = [CC, "-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic", "-Werror", *flags, "-o", str(out),
+           str(folder / "driver.c"), str(folder / "flexid_controller.c"), "-I", str(folder)]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    return out
+
+
+def _drive(exe, index, r, y):
+    text = "\n".join(f"{a!r} {b!r}" for a, b in zip(r.tolist(), y.tolist())) + "\n"
+    proc = subprocess.run([str(exe), str(index)], input=text, capture_output=True, text=True, check=True)
+    return np.array([float(v) for v in proc.stdout.split()])
+
+
+@pytest.mark.parametrize("fixture", ["small_run", "constrained_run"])
+def test_c_controller_gives_evaluates_control(request, tmp_path, fixture):
+    run = request.getfixturevalue(fixture).copy(tmp_path / "run")
+    proc = flexid_cli("export", run.config.name, "--runs-dir", "runs", "--quiet", cwd=run.cwd)
+    assert proc.returncode == 0, proc.stderr
+    export = run.root / "export"
+    doc = json.loads((export / "controller.json").read_text())
+    names = list(doc["controllers"])
+    assert names and all(doc["controllers"][n]["difference_equation"]["den"][0] == 1.0 for n in names)
+    exe_d = _compile(export, tmp_path / "drv_double")
+    exe_f = _compile(export, tmp_path / "drv_float", "-DFLEXID_CONTROLLER_FLOAT")
+    plants = json.loads((run.root / "evaluate/report.json").read_text())["plants"]
+    for name in names:
+        i = doc["c_ids"][name]
+        for plant in plants:
+            for label in ("step", "disturbed"):
+                rec = _responses(run.root / "evaluate/responses.mcap", f"/{name}/{plant}/{label}")
+                u = rec["control"]
+                scale = np.max(np.abs(u))
+                np.testing.assert_allclose(_drive(exe_d, i, rec["reference"], rec["output"]), u, rtol=0, atol=1e-12 * scale)
+                np.testing.assert_allclose(_drive(exe_f, i, rec["reference"], rec["output"]), u, rtol=0, atol=1e-5 * scale)
+
+
+def test_difference_equations_match_the_realisation(small_run, tmp_path):
+    """controller.json's difference equations, run as a literal loop, give the C controller's u."""
+    run = small_run.copy(tmp_path / "run")
+    assert flexid_cli("export", run.config.name, "--runs-dir", "runs", "--quiet", cwd=run.cwd).returncode == 0
+    doc = json.loads((run.root / "export/controller.json").read_text())
+    rng = np.random.default_rng(2)
+    r, y = np.ones(400), np.cumsum(rng.standard_normal(400)) * 0.01
+    exe = _compile(run.root / "export", tmp_path / "drv")
+    for name, c in doc["controllers"].items():
+        i = doc["c_ids"][name]
+        de = c["difference_equation"]
+        den, nr, ny = (np.array(de[k], dtype=float) for k in ("den", "num_r", "num_y"))
+        u = np.zeros(r.size)
+        for k in range(r.size):  # den(q⁻¹) u = num_r(q⁻¹) r + num_y(q⁻¹) y, ascending powers of q⁻¹
+            acc = sum(nr[j] * r[k - j] + ny[j] * y[k - j] for j in range(len(nr)) if k - j >= 0)
+            acc -= sum(den[j] * u[k - j] for j in range(1, len(den)) if k - j >= 0)
+            u[k] = acc
+        np.testing.assert_allclose(_drive(exe, i, r, y), u, rtol=0, atol=1e-9 * np.max(np.abs(u)))
