@@ -288,3 +288,38 @@ def robustness_table(*, beam, variants, hold: int, Ts: float, N: float, controll
             })
             curves[(opt, z, m)] = (resp.t, resp.tip_displacement)
     return entries, curves
+
+
+def model_robustness_table(*, models: list, nk: int, Ts: float, N: float, controller: str, gains: dict, r: np.ndarray,
+                           u_scale: float, settling_band: float, rise_limits, notch: Notch | None = None) -> list:
+    """Every optimiser's controller on every model of tune's ``uncertainty_models`` (``report.json``
+    ``model_robustness``): the same entries as :func:`robustness_table` with the model's ``plant`` name
+    in place of the FD variant (no beam: no tip deflection)."""
+    from flexid.control.robust import model_plant
+
+    structure = PIDStructure.named(controller, N, Ts, notch)
+    entries = []
+    r0 = float(r[0])
+    for m in models:
+        a, b = np.asarray(m["a"], dtype=float), np.asarray(m["b"], dtype=float)
+        plant = model_plant(a, b, nk, Ts, u_scale)
+        zw = np.exp(1j * frequency_grid([plant], Ts) * Ts)
+        Gw = plant.frequency_response(zw)
+        for opt, g in gains.items():
+            loop = build_arx_loop(a, b, kp=g[0], ki=g[1], kd=g[2], N=N, Ts=Ts, u_scale=u_scale, nk=nk,
+                                  structure=structure, setpoint_weight=_setpoint(structure, g))
+            with np.errstate(over="ignore", invalid="ignore"):
+                resp = simulate_fd_loop(loop, r, None)
+            stable = bool(resp.spectral_radius < 1.0)
+            info = step_info(resp.t, resp.y, final_value=r0 if g[1] != 0 else (loop.dc_gain("y") * r0), reference=r0,
+                             settling_band=settling_band, rise_limits=tuple(rise_limits))
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+                ms = float(np.max(1.0 / np.abs(1.0 + structure.feedback_response([list(g[:3])], zw)[0] * Gw)))
+            entries.append({
+                "optimizer": opt, "plant": m["name"], "stable": stable, "spectral_radius": float(resp.spectral_radius),
+                "overshoot_percent": info.overshoot_percent if stable else float("nan"),
+                "settling_time": info.settling_time if stable else float("inf"),
+                "settled": bool(stable and info.settled), "peak_torque": effort(resp.torque)["peak"],
+                "sensitivity_peak": ms,
+            })
+    return entries

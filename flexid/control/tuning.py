@@ -78,11 +78,43 @@ def fd_variants(beam: BeamSource, variants) -> list[tuple[float, float]]:
     return variants.product(beam.damping_ratio, beam.props.payload_mass)
 
 
-def tuning_plants(cfg, a, b, nk: int, Ts: float, u_scale: float, y_scale: float, beam: BeamSource | None) -> list[LoopPlant]:
-    """The plants of ``tune.plants``: the model and/or the FD variants (ZOH at the controller rate)."""
+#: spawn key (under the run seed) of the model_samples draw, apart from every optimiser's stream
+SAMPLES_STREAM = 1 << 17
+
+
+def uncertainty_models(cfg, plant: dict, seed: int) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """``(name, a, b)`` of the ``model_samples`` and ``model_modes`` plants (:mod:`flexid.ident.uncertainty`).
+
+    ``plant`` is the tuned model with its ``a_prime``, ``integrators`` and ``parameter_covariance``
+    (model.json); the samples are drawn from ``default_rng((seed, SAMPLES_STREAM))``.
+    """
+    from flexid.ident.uncertainty import model_samples, perturbed_modes
+
+    u = cfg.uncertainty
+    out = []
+    if "model_samples" in cfg.plants:
+        cov = plant.get("parameter_covariance")
+        if cov is None or plant.get("a_prime") is None:
+            raise DataError("tune.plants: 'model_samples' needs the parameter covariance of the tuned order in "
+                            "identify/model.json (written by this flexid's identify: rerun it)")
+        draws = model_samples(plant["a_prime"], plant["b"], np.asarray(cov, dtype=float), int(plant.get("integrators", 0)),
+                              u.samples, np.random.default_rng((seed, SAMPLES_STREAM)))
+        out += [(f"model_sample:{i}", a_i, b_i) for i, (a_i, b_i) in enumerate(draws)]
+    if "model_modes" in cfg.plants:
+        out += [(f"model_modes:{label}", a_i, b_i) for label, a_i, b_i in
+                perturbed_modes(plant["a"], plant["b"], plant["sample_time"], u.frequency_percent / 100, u.damping_factor)]
+    return out
+
+
+def tuning_plants(cfg, a, b, nk: int, Ts: float, u_scale: float, y_scale: float, beam: BeamSource | None,
+                  uncertain: list | None = None) -> list[LoopPlant]:
+    """The plants of ``tune.plants``: the model, the FD variants (ZOH at the controller rate), and the
+    models of :func:`uncertainty_models` (``uncertain``)."""
     plants = []
     if "model" in cfg.plants:
         plants.append(model_plant(a, b, nk, Ts, u_scale))
+    for name, a_i, b_i in uncertain or ():
+        plants.append(dataclasses.replace(model_plant(a_i, b_i, nk, Ts, u_scale), name=name))
     if "fd" in cfg.plants:
         if beam is None:
             raise ConfigError("tune.plants: 'fd' needs the simulated beam (simulate/summary.json)")
@@ -177,7 +209,8 @@ def tune_controller(plant: dict, cfg, seed: int, *, normalization: dict | None =
     norm = normalization or {}
     u_scale, y_scale = float(norm.get("u_scale", 1.0)), float(norm.get("y_scale", 1.0))
     paper = cfg.paper_path
-    plants: list[LoopPlant] = [] if paper else tuning_plants(cfg, a, b, nk, Ts, u_scale, y_scale, beam)
+    uncertain = [] if paper else uncertainty_models(cfg, plant, seed)
+    plants: list[LoopPlant] = [] if paper else tuning_plants(cfg, a, b, nk, Ts, u_scale, y_scale, beam, uncertain)
     limits = cfg.constraints.limits()
 
     def make_cost():
@@ -288,6 +321,8 @@ def tune_controller(plant: dict, cfg, seed: int, *, normalization: dict | None =
     if not paper:
         result["plants"] = [{"name": p.name, "damping_ratio": p.damping_ratio, "payload_mass": p.payload_mass}
                             for p in plants]
+        if uncertain:  # the models themselves, so evaluate's robustness table uses the same ones
+            result["uncertainty_models"] = [{"name": n, "a": a_i, "b": b_i} for n, a_i, b_i in uncertain]
         result["load_disturbance"] = cfg.load_disturbance.model_dump()
         result["constraint_limits"] = limits
         result["settling_band"] = cfg.settling_band

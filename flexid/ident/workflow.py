@@ -27,6 +27,7 @@ from flexid.ident.arx import (
     rls,
     simulate,
 )
+from flexid.ident.uncertainty import parameter_covariance
 
 CRITERIA = ("mse_one_step", "mse_simulation", "fit_percent", "aic", "fpe")
 #: criteria where the highest value wins (the others: lowest)
@@ -224,6 +225,9 @@ class OrderFit:
     condition_number: float
     initial_state: str
     warnings: list[str] = field(default_factory=list)
+    #: σ̂²(ΦᵀΦ)⁻¹ of β = [a', b] on the estimation part, and σ̂² (flexid.ident.uncertainty; normalised units)
+    parameter_covariance: np.ndarray | None = None
+    noise_variance: float | None = None
 
     def criterion(self, name: str) -> float:
         return float(getattr(self, name))
@@ -274,6 +278,7 @@ def fit_order(
     denom = np.linalg.norm(theta_ls)
     ls_diff = float(np.linalg.norm(est.theta - theta_ls) / denom) if denom > 0 else 0.0
     resid_est = target - phi @ est.theta
+    cov, sigma2 = parameter_covariance(phi, resid_est)
     out = validate(data, model, max_lag=max_lag, label=f"order {order}", initial_state=initial_state,
                    estimation_residuals=resid_est, estimation_input=data.u[t0 : data.n_estimation])
     if ls_diff > PRIOR_WARNING and initial_covariance != "exact":
@@ -292,6 +297,8 @@ def fit_order(
         mse_one_step_estimation=sysid.loss(resid_est),
         batch_ls_relative_difference=ls_diff,
         condition_number=est.condition_number,
+        parameter_covariance=cov,
+        noise_variance=sigma2,
         **out,
     )
 

@@ -20,7 +20,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from flexid.errors import DataError
 from flexid.ingest import RawRecording
 
 #: NaN runs listed in summary.json per channel (the count is always given)

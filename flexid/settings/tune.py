@@ -102,6 +102,14 @@ class Variants(Section):
         return [(float(z), float(m)) for z in zs for m in ms]
 
 
+class Uncertainty(Section):
+    """Model-uncertainty tuning plants (flexid.ident.uncertainty), for a recording without an FD simulator."""
+
+    samples: int = Field(20, ge=1, le=1000, description="model_samples: models drawn from σ̂²(ΦᵀΦ)⁻¹ of the tuned order (seeded)")
+    frequency_percent: float = Field(10.0, ge=0, lt=100, description="model_modes: every lightly damped mode at f·(1 ± x/100)")
+    damping_factor: float = Field(2.0, ge=1, le=100, description="model_modes: and ζ·y, ζ/y")
+
+
 class TuneBase(Section):
     """The fields of ``tune:`` that do not depend on the registries."""
 
@@ -115,9 +123,11 @@ class TuneBase(Section):
     load_disturbance: LoadDisturbance = Field(default_factory=LoadDisturbance)
     constraints: Constraints = Field(default_factory=Constraints)
     notch: NotchConfig = Field(default_factory=NotchConfig)
-    plants: list[Literal["model", "fd"]] = Field(
-        ["model"], min_length=1, description="tuning plants: the ARX model and/or the FD beam variants; cost = worst plant")
+    plants: list[Literal["model", "fd", "model_samples", "model_modes"]] = Field(
+        ["model"], min_length=1, description="tuning plants: the ARX model, the FD beam variants, models drawn from the "
+        "parameter covariance (model_samples) and/or with the modes moved (model_modes); cost = worst plant")
     variants: Variants = Field(default_factory=Variants)
+    uncertainty: Uncertainty = Field(default_factory=Uncertainty, description="model_samples / model_modes settings")
     settling_band: float = Field(0.02, gt=0, lt=1, description="settling band of the settling_time constraint, fraction of the final value")
     on_bound: Literal["warn", "error"] = Field("warn", description="a tuned gain on a bound: warn, or error (exit 2)")
     step_points: int = Field(

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexid.control.evaluation import evaluate_controllers, robustness_table
+from flexid.control.evaluation import evaluate_controllers, model_robustness_table, robustness_table
 from flexid.control.pid import CONTROLLERS, Notch
 from flexid.control.tuning import BeamSource, fd_hold, fd_variants
 from flexid.errors import DataError, UpstreamError
@@ -129,6 +129,12 @@ def run(ctx: StageContext) -> None:
                 gains=gains, r=r, u_scale=u_scale, y_scale=y_scale, settling_band=cfg.settling_band,
                 rise_limits=cfg.rise_limits, notch=notch)
 
+        uncertain = result.get("uncertainty_models") or []  # tune's model_samples / model_modes, the same models
+        with ctx.parsing("tune", "result"):
+            model_robustness = model_robustness_table(
+                models=uncertain, nk=nk, Ts=Ts, N=N, controller=controller, gains=gains, r=r, u_scale=u_scale,
+                settling_band=cfg.settling_band, rise_limits=cfg.rise_limits, notch=notch) if uncertain else []
+
         report = {
             "controllers": controllers,
             "controller": controller,
@@ -150,6 +156,7 @@ def run(ctx: StageContext) -> None:
             "disturbance": {**dcfg.model_dump(mode="json"), "peak": float(np.max(np.abs(d))) if d.size else 0.0,
                             "peak_torque": float(u_scale * np.max(np.abs(d))) if d.size else 0.0},
             "robustness": robustness,
+            **({"model_robustness": model_robustness} if model_robustness else {}),
             "settling_band": cfg.settling_band,
             "rise_limits": list(cfg.rise_limits),
             "units": {
@@ -232,6 +239,12 @@ def run(ctx: StageContext) -> None:
         if result[opt].get("feasible") is False:
             ctx.echo(f"evaluate: {opt.upper():3s} is INFEASIBLE: tune found no candidate meeting every constraint; "
                      f"this is the least-violating one")
+    for opt in optimizers if model_robustness else ():
+        rows = [e for e in model_robustness if e["optimizer"] == opt]
+        stable = [e for e in rows if e["stable"]]
+        worst = max((e["overshoot_percent"] for e in stable), default=float("nan"))
+        ctx.echo(f"evaluate: {opt.upper():3s} on {len(rows)} uncertain models: {len(stable)} stable, worst overshoot "
+                 f"{worst:.3g} %, worst Ms {max((e['sensitivity_peak'] for e in rows), default=float('nan')):.3g}")
     for e in robustness:
         ctx.echo(f"evaluate: {e['optimizer'].upper():3s} on FD ζ={e['damping_ratio']:g}, payload {e['payload_mass']:g} kg: "
                  + (f"stable, overshoot {e['overshoot_percent']:.3g} %, settling {e['settling_time']:.3g} s, "

@@ -99,6 +99,9 @@ def _entry(fit: OrderFit, data, natural=()) -> dict:
         "cross_correlation": _test(fit.cross_correlation),
         "residual_record": fit.residual_record,
         "batch_ls_relative_difference": fit.batch_ls_relative_difference,
+        # σ̂²(ΦᵀΦ)⁻¹ of β = [a_prime, b] (normalised units), for tune.plants: model_samples
+        "parameter_covariance": fit.parameter_covariance,
+        "noise_variance": fit.noise_variance,
     }
 
 
@@ -109,7 +112,7 @@ def model_dict(result: Sweep, cfg, summary: dict, units: dict = UNITS) -> dict:
     entry = _entry(best, data, natural)
     out = {k: entry[k] for k in ("order", "na", "nb", "nk", "a", "b", "b_physical", "poles", "modal_frequencies_hz",
                                  "damping_ratios", "stable", "diverged", "mse_one_step", "mse_simulation", "fit_percent", "aic", "fpe",
-                                 "modes", "condition_number")}
+                                 "modes", "condition_number", "a_prime", "parameter_covariance", "noise_variance")}
     out.update(
         {
             "beam_modes": beam_mode_errors(entry["modes"], natural, 0.5 / data.sample_time),

@@ -114,7 +114,10 @@ def select_plant(model: dict, order, path, command) -> dict:
         raise UpstreamError(f"{path}: sample_time must be a positive number, got {Ts!r}", command)
     if nk < 1:
         raise UpstreamError(f"{path}: nk must be ≥ 1 for a PID loop, got {nk}", command)
-    return {"a": a, "b": b, "nk": nk, "order": sel_order, "sample_time": Ts, "modes": model.get("modes")}
+    return {"a": a, "b": b, "nk": nk, "order": sel_order, "sample_time": Ts, "modes": model.get("modes"),
+            # for tune.plants model_samples (flexid.ident.uncertainty)
+            "a_prime": entry.get("a_prime"), "parameter_covariance": entry.get("parameter_covariance"),
+            "integrators": int((model.get("structure") or {}).get("integrators", 0))}
 
 
 def _opt(v: float) -> Optional[float]:
