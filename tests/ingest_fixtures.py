@@ -7,6 +7,7 @@ stage is checked against the arrays put into them.
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -105,3 +106,60 @@ def write_ros2_mcap(path: Path, t, u, y, dt_ns: int) -> None:
                    "name": ["tip"], "position": [float(yk)], "velocity": [0.0], "effort": [float(uk)]}
             w.write_message("/joint_states", schema, msg, log_time=ns + (k * 7919 % 300_000), publish_time=ns)
         w.finish()
+
+
+#: the rig configs/recording.yaml stands for: flexid's FD beam, PRBS torque, encoder and tip sensor noise
+EXAMPLE_RIG = """name: example-rig
+seed: 11
+simulate:
+  sections: 6
+  time_step: 2.0e-4
+  duration: 6.0
+  damping_ratio: 0.01
+  torque: {kind: prbs, amplitude: 0.1, clock: 0.004, start: 0.1}
+  output_noise_std: 2.0e-5
+  hub_angle_noise_std: 0.0
+"""
+#: every 5th FD sample (1 kHz, as a DAQ would sample) goes into the CSV
+EXAMPLE_STRIDE = 5
+#: encoder resolution of the example (counts per revolution); configs/recording.yaml scales counts → rad
+ENCODER_COUNTS = 4096
+
+
+def write_example_recording(folder: Path) -> Path:
+    """Simulate the example rig with flexid and write ``folder/recordings/rig-prbs.csv`` (configs/recording.yaml's file).
+
+    Columns: time (s), torque (N m), encoder (counts, rounded), tip (m); a comment header, CRLF
+    line ends as a Windows DAQ writes them.
+    """
+    import subprocess
+    import sys
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        (Path(tmp) / "rig.yaml").write_text(EXAMPLE_RIG)
+        proc = subprocess.run([sys.executable, "-m", "flexid", "simulate", "rig.yaml", "--quiet"], cwd=tmp,
+                              capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise RuntimeError(proc.stderr)
+        import json
+
+        from mcap.reader import make_reader
+
+        with open(Path(tmp) / "runs/example-rig/simulate/signals.mcap", "rb") as f:
+            rows = [json.loads(m.data) for _s, _c, m in make_reader(f).iter_messages(topics=["/signals"])]
+    rows = rows[::EXAMPLE_STRIDE]
+    out = folder / "recordings" / "rig-prbs.csv"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    lines = ["# example rig: flexid FD beam, 6 sections, PRBS 0.1 N m, sampled at 1 kHz",
+             "# time s, torque N m, encoder counts (4096 per rev), tip displacement m",
+             "time,torque,encoder,tip"]
+    for r in rows:
+        counts = round(r["hub_angle"] * ENCODER_COUNTS / (2 * np.pi))
+        lines.append(f"{r['t']:.6f},{r['torque']!r},{counts},{r['tip_displacement']:.6e}")
+    out.write_bytes(("\r\n".join(lines) + "\r\n").encode())
+    return out
+
+
+if __name__ == "__main__":  # python tests/ingest_fixtures.py configs/  -> configs/recordings/rig-prbs.csv
+    print(write_example_recording(Path(sys.argv[1] if len(sys.argv) > 1 else ".")))
