@@ -15,7 +15,7 @@ from typing import Any, Callable, Iterable
 
 from flexid.api import STATUS_STAGES, Run, is_run_folder, open_run
 from flexid.errors import UserError
-from flexid.store.artifacts import from_json_float
+from flexid.store.artifacts import SOURCES, from_json_float, source_of
 
 __all__ = ["cost_cell", "feasible_cell", "find_runs", "headline", "runs_table", "show_text"]
 
@@ -142,13 +142,15 @@ def runs_table(runs_dir: Path) -> str:
             return f"{runs_dir} is a run folder, not a folder of runs: --runs-dir {runs_dir.parent}, or flexid show CONFIG"
         return f"{runs_dir}: no run folders"
     status = {r.root: r.status() for r in runs}
+    # the ingest column only when some run starts from a recording (simulate's runs read as before)
+    stages = [s for s in STATUS_STAGES if s != "ingest" or any((r.root / "ingest").is_dir() for r in runs)]
     heads = {r.root: headline(r) for r in runs}
     optimizers: list[str] = []
     for h in heads.values():
         optimizers += [o for o in h["cost"] if o not in optimizers]
     constrained = any(v is not None for h in heads.values() for v in h["feasible"].values())
     slash = f" ({'/'.join(optimizers)})" if optimizers else ""
-    header = ["run", *STATUS_STAGES, "order", "fit %", *(f"tuned cost {o}" for o in optimizers),
+    header = ["run", *stages, "order", "fit %", *(f"tuned cost {o}" for o in optimizers),
               *(["feasible" + slash] if constrained else []), "FD stable" + slash]
     rows = []
     for r in runs:
@@ -156,13 +158,13 @@ def runs_table(runs_dir: Path) -> str:
         stable = "/".join(_fmt(h["fd_stable"].get(o)) for o in optimizers) if h["fd_stable"] else "–"
         feasible = ["/".join(_fmt(h["feasible"].get(o)) for o in optimizers) if h["feasible"] else "–"] if constrained else []
         rows.append([
-            r.root.relative_to(runs_dir).as_posix(), *(status[r.root][s].status for s in STATUS_STAGES),
+            r.root.relative_to(runs_dir).as_posix(), *(status[r.root][s].status for s in stages),
             _fmt(h["order"]), _fmt(h["fit_percent"]), *(h["cost_cell"].get(o, "–") for o in optimizers),
             *feasible, stable,
         ])
     notes = []
     for r in runs:
-        for s in STATUS_STAGES:
+        for s in stages:
             st = status[r.root][s]
             if st.status in ("stale", "failed", "running"):
                 notes.append(f"  {r.root.relative_to(runs_dir).as_posix()}/{s}: {st.status}: {st.reason}")
@@ -182,7 +184,10 @@ def show_text(run: Run) -> str:
 
     out = [f"run {run.root}"]
     status = run.status()
+    source = source_of(run.config, run.root)
     for s in STATUS_STAGES:
+        if s in SOURCES and s != source:  # simulate or ingest: the one this run starts from
+            continue
         st = status[s]
         line = f"  {s:<9} {st.status}"
         if st.status == "running":

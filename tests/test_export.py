@@ -88,7 +88,8 @@ def test_npz_holds_the_same_content(exported):
 def test_export_is_a_stage_with_a_manifest_and_staleness(exported, tmp_path):
     manifest = _json(exported.root / "export" / "manifest.json")
     assert manifest["stage"] == "export"
-    assert set(manifest["outputs"]) == {"export/model.mat", "export/model.npz"}
+    assert set(manifest["outputs"]) == {"export/model.mat", "export/model.npz", "export/controller.json",
+                                        "export/flexid_controller.h", "export/flexid_controller.c"}
     assert set(manifest["inputs"]) == {"identify/model.json", "tune/result.json"}
     run = exported.copy(tmp_path / "c")
     before = (run.root / "export" / "model.mat").read_bytes()

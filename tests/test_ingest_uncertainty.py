@@ -11,7 +11,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexid.ident.uncertainty import model_samples, parameter_covariance, perturbed_modes, sample_parameters
+from flexid.ident.uncertainty import (
+    model_samples,
+    parameter_covariance,
+    perturbed_modes,
+    sample_parameters,
+)
 
 
 def _regression(noise: float, n: int = 3000, seed: int = 4):

@@ -7,7 +7,7 @@
 * **Excited band**: the frequencies where the input's Welch PSD is within :data:`BAND_DB` dB of
   its peak (lowest and highest such bin, and the fraction of the input power in between).
 * **Coherence**: magnitude-squared coherence γ²(f) = |P_uy|²/(P_uu P_yy) of the input and each
-  output (``scipy.signal.coherence``, Welch, Hann, :data:`SEGMENT` samples); its mean over the
+  output (``scipy.signal.coherence``, Welch, Hann, :data:`SEGMENT` samples, the record's mean removed); its mean over the
   excited band. γ² near 1: y is linear in u there; low: noise, nonlinearity or no excitation.
 """
 
@@ -45,11 +45,12 @@ def welch(x: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndarray]:
     """One-sided Welch PSD (Hann, :data:`SEGMENT` samples, 50 % overlap), units²/Hz."""
     from scipy.signal import welch as _welch
 
-    return _welch(x, fs=1.0 / ts, nperseg=min(SEGMENT, x.size))
+    x = np.asarray(x, dtype=float)
+    return _welch(x - np.mean(x), fs=1.0 / ts, nperseg=min(SEGMENT, x.size), detrend=False)
 
 
 def excited_band(u: np.ndarray, ts: float) -> dict:
-    f, p = welch(u - np.mean(u), ts)
+    f, p = welch(u, ts)
     if not np.any(p > 0):
         return {"low_hz": None, "high_hz": None, "power_fraction": 0.0, "threshold_db": BAND_DB}
     on = np.flatnonzero(p >= p.max() * 10 ** (-BAND_DB / 10))
@@ -62,7 +63,8 @@ def coherence(u: np.ndarray, y: np.ndarray, ts: float) -> tuple[np.ndarray, np.n
     """Magnitude-squared coherence of u and y (scipy.signal.coherence, Hann, :data:`SEGMENT` samples)."""
     from scipy.signal import coherence as _coherence
 
-    return _coherence(u, y, fs=1.0 / ts, nperseg=min(SEGMENT, u.size))
+    u, y = np.asarray(u, dtype=float), np.asarray(y, dtype=float)  # means removed once (detrend per segment is slow)
+    return _coherence(u - np.mean(u), y - np.mean(y), fs=1.0 / ts, nperseg=min(SEGMENT, u.size), detrend=False)
 
 
 def band_mean(f: np.ndarray, c: np.ndarray, band: dict) -> float | None:

@@ -17,7 +17,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexid.control.evaluation import evaluate_controllers, model_robustness_table, robustness_table
+from flexid.control.evaluation import (
+    evaluate_controllers,
+    model_robustness_table,
+    robustness_table,
+)
 from flexid.control.pid import CONTROLLERS, Notch
 from flexid.control.tuning import BeamSource, fd_hold, fd_variants
 from flexid.errors import DataError, UpstreamError

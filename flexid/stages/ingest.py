@@ -108,7 +108,7 @@ def summary_of(ctx: StageContext, p: Prepared) -> tuple[dict, dict]:
         ch = cfg.estimation.channels[name]
         chans[name] = {"unit": ch.unit, "scale": ch.scale, "source": _source(ch), **analysis.channel_stats(x, name == idn.input),
                        "gaps": rec.gaps.get(name, {}), "trend_removed": rec.trend.get(name, {})}
-        f, psd[name] = analysis.welch(x - np.mean(x), ts)
+        f, psd[name] = analysis.welch(x, ts)
         if name != idn.input:
             fc, coh[name] = analysis.coherence(u, x, ts)
             chans[name]["coherence_in_band"] = analysis.band_mean(fc, coh[name], band)
