@@ -142,12 +142,8 @@ def write_example_recording(folder: Path) -> Path:
                               capture_output=True, text=True)
         if proc.returncode != 0:
             raise RuntimeError(proc.stderr)
-        import json
-
-        from mcap.reader import make_reader
-
-        with open(Path(tmp) / "runs/example-rig/simulate/signals.mcap", "rb") as f:
-            rows = [json.loads(m.data) for _s, _c, m in make_reader(f).iter_messages(topics=["/signals"])]
+        rec = read_mcap_record(Path(tmp) / "runs/example-rig/simulate/signals.mcap")
+    rows = [dict(zip(rec, vals)) for vals in zip(*rec.values())]
     rows = rows[::EXAMPLE_STRIDE]
     out = folder / "recordings" / "rig-prbs.csv"
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -156,10 +152,26 @@ def write_example_recording(folder: Path) -> Path:
              "time,torque,encoder,tip"]
     for r in rows:
         counts = round(r["hub_angle"] * ENCODER_COUNTS / (2 * np.pi))
-        lines.append(f"{r['t']:.6f},{r['torque']!r},{counts},{r['tip_displacement']:.6e}")
+        lines.append(f"{r['t']:.6f},{float(r['torque'])!r},{counts},{r['tip_displacement']:.6e}")
     out.write_bytes(("\r\n".join(lines) + "\r\n").encode())
     return out
 
 
 if __name__ == "__main__":  # python tests/ingest_fixtures.py configs/  -> configs/recordings/rig-prbs.csv
     print(write_example_recording(Path(sys.argv[1] if len(sys.argv) > 1 else ".")))
+
+
+def read_mcap_record(path: Path, topic: str = "/signals") -> dict:
+    """The full-rate record of ``topic`` (blocks of samples: ``first_index``, ``sample_time`` and one array per
+    field, docs/artifacts.md) as arrays, read with the mcap library and json, not flexid; null → nan."""
+    import json
+
+    from mcap.reader import make_reader
+
+    blocks = []
+    with open(path, "rb") as f:
+        for _s, _c, m in make_reader(f).iter_messages(topics=[topic], log_time_order=True):
+            blocks.append(json.loads(m.data))
+    blocks.sort(key=lambda b: b["first_index"])
+    keys = [k for k in blocks[0] if k not in ("first_index", "sample_time")]
+    return {k: np.array([np.nan if v is None else v for b in blocks for v in b[k]], dtype=float) for k in keys}

@@ -17,6 +17,7 @@ import subprocess
 
 import numpy as np
 import pytest
+from ingest_fixtures import read_mcap_record
 from small_config import flexid_cli
 
 CC = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
@@ -36,11 +37,7 @@ int main(int argc, char **argv) {
 
 
 def _responses(path, topic):
-    from mcap.reader import make_reader
-
-    with open(path, "rb") as f:
-        rows = [json.loads(m.data) for _s, _c, m in make_reader(f).iter_messages(topics=[topic])]
-    return {k: np.array([r[k] for r in rows], dtype=float) for k in ("reference", "output", "control")}
+    return read_mcap_record(path, topic)
 
 
 def _compile(folder, out, *flags):

@@ -17,6 +17,7 @@ import pytest
 from ingest_fixtures import (
     IDENTIFY,
     SIM_CONFIG,
+    read_mcap_record,
     write_json_mcap,
     write_mat,
     write_mat73,
@@ -29,14 +30,7 @@ DT_NS = 1_000_000
 
 
 def _read_mcap_signals(path):
-    """/signals of an MCAP file as arrays, read with the mcap library and json (not flexid)."""
-    from mcap.reader import make_reader
-
-    rows = []
-    with open(path, "rb") as f:
-        for _s, _c, m in make_reader(f).iter_messages(topics=["/signals"]):
-            rows.append(json.loads(m.data))
-    return {k: np.array([r[k] for r in rows], dtype=float) for k in rows[0]}
+    return read_mcap_record(path, "/signals")
 
 
 @pytest.fixture(scope="module")

@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+from ingest_fixtures import read_mcap_record
 from typer.testing import CliRunner
 
 from flexid.cli import app
@@ -42,11 +43,7 @@ identify: {{input: u, output: y, orders: [2]}}
 
 
 def _signals(path):
-    from mcap.reader import make_reader
-
-    with open(path, "rb") as f:
-        rows = [json.loads(m.data) for _s, _c, m in make_reader(f).iter_messages(topics=["/signals"])]
-    return {k: np.array([r[k] for r in rows]) for k in rows[0]}
+    return read_mcap_record(path, "/signals")
 
 
 def test_jittered_times_are_resampled_within_the_interpolation_bound(tmp_path):

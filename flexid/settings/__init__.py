@@ -27,20 +27,10 @@ from flexid.settings.identify import SIMULATED_INPUTS, SIMULATED_OUTPUTS, Identi
 from flexid.settings.ingest import IngestConfig
 from flexid.settings.simulate import SimulateConfig, simulate_model
 from flexid.settings.tune import TuneConfig, tune_model
+from flexid.store.catalog import pipeline as _pipeline
 
-STAGES = ("simulate", "identify", "tune", "evaluate")
-#: the stages that can start a pipeline (make the signals identify reads): simulate, or ingest with an ``ingest`` section
-SOURCES = ("simulate", "ingest")
-
-
-def source_stage(config) -> str:
-    """The first stage of ``config``'s pipeline: ``ingest`` when it has an ``ingest`` section, else ``simulate``."""
-    return "ingest" if getattr(config, "ingest", None) is not None else "simulate"
-
-
-def pipeline_stages(config) -> tuple[str, ...]:
-    """The stages ``flexid run`` runs for ``config``, in order (:data:`STAGES` with its first stage)."""
-    return (source_stage(config),) + STAGES[1:]
+#: the stages of `flexid run`, in order (flexid.store.catalog)
+STAGES = _pipeline()
 
 #: a run name (and a config file stem used as one): no leading dot, so "." and ".." cannot leave the
 #: runs folder; "," "=" "+" for sweep point ids (seed=3,simulate.payload_mass=0.02)
@@ -505,10 +495,7 @@ __all__ = [
     "SimulateConfig",
     "TuneConfig",
     "STAGES",
-    "SOURCES",
     "IngestConfig",
-    "pipeline_stages",
-    "source_stage",
     "config_model",
     "NAME_PATTERN",
     "NAME_MAX_LENGTH",

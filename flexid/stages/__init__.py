@@ -6,7 +6,6 @@ command line; the CLI builds the :class:`StageContext` and calls them.
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 import time
@@ -16,17 +15,18 @@ from pathlib import Path
 from typing import IO, Iterator
 
 from flexid import interrupts
-from flexid.errors import UpstreamError
 from flexid.plots.worker import PlotCalls, PlotWorker
 from flexid.progress import Progress, progress
 from flexid.settings import Config
-from flexid.store.artifacts import RunFolder, StageOutput, sha256_bytes, stage_output
-from flexid.store.documents import validate_document
+from flexid.store import catalog
+from flexid.store.commit import StageOutput, stage_output
+from flexid.store.documents import read_document
+from flexid.store.encoding import sha256_bytes
+from flexid.store.folder import RunFolder
 from flexid.store.mcap import (
-    BLOCK_SUFFIX,
     McapArtifact,
     McapSource,
-    read_blocks,
+    read_signals,
     signals_as_read,
     write_signals,
 )
@@ -39,7 +39,7 @@ PLOT_FORMATS = ("png", "svg", "pdf")
 _STDOUT_GONE: list[bool] = []
 
 
-def _warn(message: str) -> None:
+def _stderr(message: str) -> None:
     if sys.stderr is not None:
         try:
             print(message, file=sys.stderr, flush=True)
@@ -48,54 +48,64 @@ def _warn(message: str) -> None:
 
 
 def run_stage(ctx: "StageContext", stage: str) -> None:
-    """Run ``flexid.stages.<stage>.run(ctx)``; its manifest's wall time counts from here."""
+    """Run the catalog's ``flexid.stages.<stage>.run(ctx)``; its manifest's wall time counts from here."""
     import importlib
 
     interrupts.raise_if_requested()
-    ctx.stage_started[stage] = (time.time(), time.perf_counter())
+    ctx.session.started[stage] = (time.time(), time.perf_counter())
     try:
-        importlib.import_module(f"flexid.stages.{stage}").run(ctx)
+        importlib.import_module(catalog.STAGES[stage].module).run(ctx)
     except KeyboardInterrupt as exc:  # stopped before its output block: name the stage in the message
-        if not hasattr(exc, "stage_note"):
-            exc.stage_note = interrupts.not_committed(stage)  # type: ignore[attr-defined]
-        raise
+        raise interrupts.noted(exc, interrupts.not_committed(stage)) from None
     except Exception as exc:
-        if interrupts.requested() is None:
+        if not interrupts.STOP.requested:
             raise
-        stop = KeyboardInterrupt()  # a stop a library wrapped: reported as the stop, with what was committed
-        stop.stage_note = interrupts.not_committed(stage)  # type: ignore[attr-defined]
-        raise stop from exc
+        raise interrupts.Stopped(interrupts.not_committed(stage)) from exc  # a stop a library wrapped
+
+
+@dataclass
+class Session:
+    """What one command's stages share while it runs (the only mutable part of a :class:`StageContext`)."""
+
+    #: stage -> (epoch, perf_counter) when it started, so the manifest's wall time covers the whole stage
+    started: dict = field(default_factory=dict)
+    #: stage -> (its StageOutput, the function that commits it), for a stage whose figures are still drawn
+    pending: dict = field(default_factory=dict)
+    #: ``flexid run``: (stage, artifact, topic) -> the signals a stage wrote, as the next stage would read them
+    written: dict = field(default_factory=dict)
+    #: stage -> lines to print once it is committed (:meth:`StageContext.echo_committed`)
+    after_commit: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
 class StageContext:
-    """Everything a stage needs from the outside world."""
+    """Everything a stage needs from the outside world; :attr:`session` is what its stages share."""
 
     config: Config
     config_text: str
     run: RunFolder
     quiet: bool = False
-    #: stage -> (epoch, perf_counter) when it started, so the manifest's wall time covers the whole stage
-    stage_started: dict = field(default_factory=dict)
     #: the process that draws the figures (None: draw in this process)
     plot_worker: PlotWorker | None = None
     #: file format of the figures, one of :data:`PLOT_FORMATS`
     plot_format: str = "png"
     #: ``flexid run``: a stage's commit waits until the next stage starts writing (see :meth:`output`)
     defer_commits: bool = False
-    #: stage -> (its StageOutput, the function that commits it), for a stage whose figures are still drawn
-    pending: dict = field(default_factory=dict)
-    #: ``flexid run``: (stage, artifact, topic) -> the signals a stage wrote, as the next stage would read them
-    written: dict = field(default_factory=dict)
-    #: stage -> what the CLI computed for it before taking the run folder's lock (ingest's recordings)
-    prepared: dict = field(default_factory=dict)
+    #: fresh for every context (``dataclasses.replace`` makes a new one)
+    session: Session = field(default_factory=Session, init=False, compare=False, repr=False)
+    #: stage -> what the CLI computed for it before taking the run folder's lock (ingest's recordings;
+    #: kept by ``dataclasses.replace``, so ``flexid run`` finds it)
+    prepared: dict = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def signals_stage(self) -> str:
         """The stage whose signals identify reads: ``ingest`` with an ``ingest`` section, else ``simulate``."""
-        from flexid.store.artifacts import source_of
+        return catalog.source_of(self.config)
 
-        return source_of(self.config)
+    @property
+    def pending(self) -> dict:
+        """Stage -> (output, commit) of the stage awaiting its commit (:attr:`Session.pending`)."""
+        return self.session.pending
 
     def plots(self, module: str) -> PlotCalls:
         """The figure functions of ``flexid.plots.<module>``; with a plot worker they draw in its process.
@@ -126,21 +136,40 @@ class StageContext:
             except OSError:
                 pass
             why = getattr(exc, "strerror", None) or type(exc).__name__
-            _warn(f"warning: stdout cannot be written ({why}); the command goes on without its terminal output")
+            _stderr(f"warning: stdout cannot be written ({why}); the command goes on without its terminal output")
+
+    def warn(self, message: str) -> None:
+        """``warning: <message>`` on stderr, the one way a stage warns.
+
+        Also under --quiet, which silences progress and the result lines but not what a user must
+        act on (an unstable loop, a key that has no effect): 0.2 printed these under --quiet too.
+        """
+        _stderr(f"warning: {message}")
+
+    def echo_committed(self, stage: str, message: str) -> None:
+        """:meth:`echo` once ``stage`` is committed: now, or when ``flexid run`` commits it.
+
+        For the line that names the stage folder (``identify: … -> runs/x/identify``): it is never
+        printed for a stage that is still in its temporary folder (and never, if its commit fails).
+        """
+        if stage in self.session.pending:
+            self.session.after_commit.setdefault(stage, []).append(message)
+        else:
+            self.echo(message)
 
     def progress(self, total: int, label: str) -> "contextmanager[Progress]":
         return progress(total, label, self.quiet)
 
     def _read_path(self, stage: str, key: str) -> Path:
         """Where ``stage``'s artifact ``key`` is read from: its temporary folder while it awaits its commit."""
-        if stage in self.pending:
-            out = self.pending[stage][0]
+        if stage in self.session.pending:
+            out = self.session.pending[stage][0]
             return out.building / self.run.path(stage, key).relative_to(out.folder)
         return self.run.path(stage, key)
 
     def require_current(self, stage: str) -> None:
         """:meth:`RunFolder.require_current` for ``stage``; a stage this command just ran and has not committed yet is current."""
-        if stage not in self.pending:
+        if stage not in self.session.pending:
             self.run.require_current(stage, self.config)
 
     def source(self, stage: str, key: str) -> McapSource:
@@ -158,50 +187,32 @@ class StageContext:
         if self.defer_commits:
             kept = signals_as_read(columns, sample_time)
             if kept is not None:
-                self.written[(stage, key, topic)] = kept
+                self.session.written[(stage, key, topic)] = kept
 
     def read_signals(self, stage: str, key: str, topic: str) -> dict:
-        """The per-sample signals on ``topic`` of ``stage``'s artifact ``key`` (:func:`flexid.store.mcap.read_blocks`).
+        """The per-sample signals on ``topic`` of ``stage``'s artifact ``key`` (:func:`flexid.store.mcap.read_signals`).
 
         Taken from memory when this process wrote them (``flexid run``): the same arrays, without
-        parsing 137 686 JSON messages again (0.24 s on the paper config).
+        parsing the file again.
         """
-        kept = self.written.pop((stage, key, topic), None)
-        return kept if kept is not None else read_blocks(self.source(stage, key), topic + BLOCK_SUFFIX)
+        kept = self.session.written.pop((stage, key, topic), None)
+        return kept if kept is not None else read_signals(self.source(stage, key), topic)
 
     def read_json(self, stage: str, key: str) -> dict:
-        """An upstream JSON artifact, checked against :data:`flexid.store.documents.DOCUMENTS`.
+        """An upstream JSON artifact as a dict, checked against its model (:meth:`read_document`)."""
+        return self._document(stage, key)[0]
+
+    def read_document(self, stage: str, key: str):
+        """An upstream JSON artifact as its pydantic model (:data:`flexid.store.documents.DOCUMENTS`).
 
         Missing, corrupt or invalid content is an :class:`UpstreamError` naming the file, the key
         and the command that recreates it.
         """
-        path = self.run.path(stage, key)  # the name messages give (the file may be read from the temporary folder)
-        try:
-            doc = json.loads(self._read_path(stage, key).read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise UpstreamError(f"{path}: missing", self.run.command(stage)) from None
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise UpstreamError(f"{path}: corrupt JSON ({exc})", self.run.command(stage)) from None
-        if not isinstance(doc, dict):
-            raise UpstreamError(f"{path}: expected a JSON object, got {type(doc).__name__}", self.run.command(stage))
-        problems = validate_document(stage, key, doc)
-        if problems:
-            shown = problems[:10] + ([f"… and {len(problems) - 10} more"] if len(problems) > 10 else [])
-            raise UpstreamError(f"{path}: unexpected content\n  " + "\n  ".join(shown), self.run.command(stage))
-        return doc
+        return self._document(stage, key)[1]
 
-    @contextmanager
-    def parsing(self, stage: str, key: str) -> Iterator[None]:
-        """Turn a malformed upstream document (missing key, wrong type) into an :class:`UpstreamError`.
-
-        Wrap only the code that picks fields out of the document: an artifact whose hash matches
-        its manifest can still be malformed if an older flexid or a person wrote it.
-        """
-        try:
-            yield
-        except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
-            what = f"missing key {exc}" if isinstance(exc, KeyError) else f"{type(exc).__name__}: {exc}"
-            raise UpstreamError(f"{self.run.path(stage, key)}: unexpected content ({what})", self.run.command(stage)) from None
+    def _document(self, stage: str, key: str) -> tuple:
+        return read_document(self._read_path(stage, key), stage, key, self.run.command(stage),
+                             shown=self.run.path(stage, key))
 
     def mcap(self, stream: IO[bytes], stage: str) -> McapArtifact:
         return McapArtifact(stream, stage=stage, config_text=self.config_text, config_sha256=self.config_sha256)
@@ -219,7 +230,7 @@ class StageContext:
         """
         self.commit_pending()
         defer = self._defer if self.defer_commits and self.plot_worker is not None else None
-        with stage_output(self.run, stage, self.config, inputs, started=self.stage_started.get(stage),
+        with stage_output(self.run, stage, self.config, inputs, started=self.session.started.get(stage),
                           plot_format=self.plot_format, defer=defer) as out:
             try:
                 yield out
@@ -232,7 +243,7 @@ class StageContext:
                 raise
 
     def _defer(self, out: StageOutput, commit) -> None:
-        self.pending[out.stage] = (out, commit)
+        self.session.pending[out.stage] = (out, commit)
 
     def commit_pending(self) -> None:
         """Wait for the figures of the stage awaiting its commit and commit it (nothing if none is).
@@ -240,13 +251,14 @@ class StageContext:
         If a figure fails (or the wait is interrupted) the plot worker is killed and the stage's
         temporary folder removed; the previous artifacts of the stage stay.
         """
-        for stage in list(self.pending):
-            out, commit = self.pending[stage]
+        for stage in list(self.session.pending):
+            out, commit = self.session.pending[stage]
             try:
                 if self.plot_worker is not None:
                     self.plot_worker.wait()
                 commit()
             except BaseException as exc:
+                self.session.after_commit.pop(stage, None)
                 if self.plot_worker is not None:
                     self.plot_worker.abort()
                 named = out.failed(exc)
@@ -254,4 +266,6 @@ class StageContext:
                     raise named from exc
                 raise
             finally:
-                del self.pending[stage]
+                del self.session.pending[stage]
+            for line in self.session.after_commit.pop(stage, []):
+                self.echo(line)
