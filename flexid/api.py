@@ -470,17 +470,22 @@ class Run:
         order = [n for n in listed if n in out] + [n for n in out if n not in listed]
         return {n: out[n] for n in order}
 
+    @property
+    def source(self) -> str:
+        """The stage that made the run's signals: ``simulate``, or ``ingest`` for a recording (issue 23)."""
+        return catalog.source_of(self.config, self.folder.root)
+
     @cached_property
     def signals(self) -> Signals:
-        """The simulated signals (``simulate/signals.mcap``), loaded on first access of a column."""
-        return Signals(self.folder.path("simulate", "signals"), self.command("simulate"),
-                       lambda: self._check_current("simulate"))
+        """The signals (``simulate/signals.mcap``, or ``ingest/`` for a recording), loaded on first access of a column."""
+        src = self.source
+        return Signals(self.folder.path(src, "signals"), self.command(src), lambda: self._check_current(src))
 
     @cached_property
     def validation_signals(self) -> Signals:
-        """The validation experiment (``simulate/validation.mcap``, only when ``simulate.validation`` is set)."""
-        return Signals(self.folder.path("simulate", "validation"), self.command("simulate"),
-                       lambda: self._check_current("simulate"))
+        """The validation experiment (``simulate/validation.mcap``, only when ``simulate.validation`` is set; or ingest's)."""
+        src = self.source
+        return Signals(self.folder.path(src, "validation"), self.command(src), lambda: self._check_current(src))
 
 
 def is_run_folder(path: Path) -> bool:

@@ -96,3 +96,35 @@ def test_difference_equations_match_the_realisation(small_run, tmp_path):
             acc -= sum(den[j] * u[k - j] for j in range(1, len(den)) if k - j >= 0)
             u[k] = acc
         np.testing.assert_allclose(_drive(exe, i, r, y), u, rtol=0, atol=1e-9 * np.max(np.abs(u)))
+
+
+@pytest.mark.parametrize("controller", ["pid", "pid2dof"])
+def test_c_controller_with_a_notch_matches_python_control(tmp_path, controller):
+    """With the notch on the measurement: the C code against python-control's simulation of
+    u = C_r r − C_y y (flexid.api.Controller.to_control_2dof, transfer functions built from eq. 24,
+    the notch polynomials and the set-point weight; tolerance 1e-9 of max|u|: two realisations of the
+    same rational functions over 600 samples)."""
+    control = pytest.importorskip("control")
+    from flexid.api import Controller
+    from flexid.controller_c import c_sources, difference_equation, realisation
+
+    c = Controller("ga", 1.3, 0.7, 0.05, 0.6 if controller == "pid2dof" else None, 40.0, 0.002, 0.1, raw={},
+                   notch={"frequency_hz": 13.0, "zeta_zero": 0.05, "zeta_pole": 0.5}, controller=controller)
+    m = realisation(c)
+    assert m["A"].shape == (4, 4)
+    doc = {"controllers": {"ga": {"state_space": {k: v.tolist() for k, v in m.items()}, "Ts": c.Ts,
+                                  "difference_equation": difference_equation(m)}},
+           "c_ids": {"ga": 0}, "u_scale": 1.0, "y_scale": 1.0}
+    header, source = c_sources(doc, "test")
+    (tmp_path / "flexid_controller.h").write_text(header)
+    (tmp_path / "flexid_controller.c").write_text(source)
+    exe = _compile(tmp_path, tmp_path / "drv")
+    rng = np.random.default_rng(8)
+    k = 600
+    r = np.where(np.arange(k) > 20, 1.0, 0.0)
+    y = np.cumsum(rng.standard_normal(k)) * 0.02
+    Cr, Cy = c.to_control_2dof()
+    t = np.arange(k) * c.Ts
+    u_ref = control.forced_response(Cr, t, r).outputs - control.forced_response(Cy, t, y).outputs
+    u = _drive(exe, 0, r, y)
+    np.testing.assert_allclose(u, u_ref, rtol=0, atol=1e-9 * np.max(np.abs(u_ref)))
