@@ -380,7 +380,8 @@ class Run:
 
     def status(self) -> dict[str, StageStatus]:
         """Each stage's :class:`~flexid.store.folder.StageStatus` (current / stale / missing / failed / running)."""
-        return {s: stage_status(self.folder, s, self.config) for s in STATUS_STAGES}
+        return {s: stage_status(self.folder, s, self.config) for s in STATUS_STAGES
+                if s not in catalog.SOURCES or s == self.source}  # simulate or ingest: the run's own first stage
 
     def command(self, stage: str) -> str:
         """The command that (re)makes ``stage``."""

@@ -163,14 +163,16 @@ def runs_table(runs_dir: Path) -> str:
         stable = "/".join(_fmt(h["fd_stable"].get(o)) for o in optimizers) if h["fd_stable"] else "–"
         feasible = ["/".join(_fmt(h["feasible"].get(o)) for o in optimizers) if h["feasible"] else "–"] if constrained else []
         rows.append([
-            r.root.relative_to(runs_dir).as_posix(), *(status[r.root][s].status for s in stages),
+            r.root.relative_to(runs_dir).as_posix(), *(status[r.root][s].status if s in status[r.root] else "–" for s in stages),
             _fmt(h["order"]), _fmt(h["fit_percent"]), *(h["cost_cell"].get(o, "–") for o in optimizers),
             *feasible, stable,
         ])
     notes = []
     for r in runs:
         for s in stages:
-            st = status[r.root][s]
+            st = status[r.root].get(s)
+            if st is None:  # the other first stage (simulate / ingest) of a run
+                continue
             if st.status in ("stale", "failed", "running"):
                 notes.append(f"  {r.root.relative_to(runs_dir).as_posix()}/{s}: {st.status}: {st.reason}")
     text = _table(header, rows)
@@ -223,7 +225,7 @@ def show_text(run: Run, status: dict | None = None) -> str:
         out.append(line)
 
     summary = _safe(lambda: run.summary)
-    if summary:
+    if summary and "simulate" in status:  # the FD beam's line (not for a recording)
         freqs = summary.get("natural_frequencies_hz", [])[:BEAM_MODES_SHOWN]
         out.append("")
         out += _marked([f"FD beam: {_fmt(summary.get('samples'))} samples at {_fmt(summary.get('sample_time'))} s, "
