@@ -29,8 +29,9 @@ from flexid.settings.simulate import SimulateConfig, simulate_model
 from flexid.settings.tune import TuneConfig, tune_model
 from flexid.store.catalog import pipeline as _pipeline
 
-#: the stages of `flexid run`, in order (flexid.store.catalog)
-STAGES = _pipeline()
+#: the stages of `flexid run` for a config without an ``ingest`` section, in order (flexid.store.catalog;
+#: ``_pipeline(config)`` gives any config's, with ingest in place of simulate for a recording)
+STAGES = _pipeline(types.SimpleNamespace(ingest=None))
 
 #: a run name (and a config file stem used as one): no leading dot, so "." and ".." cannot leave the
 #: runs folder; "," "=" "+" for sweep point ids (seed=3,simulate.payload_mass=0.02)
