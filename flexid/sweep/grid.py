@@ -20,6 +20,7 @@ from __future__ import annotations
 import copy
 import hashlib
 import itertools
+import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,12 +40,16 @@ from flexid.settings import (
     read_text_file,
     validate_config,
 )
+from flexid.text import format_value  # noqa: F401 - lives in flexid.text, so plots/sweep.py need not import sweep/
 
 SWEEP_KEYS = ("name", "base", "overrides", "grid", "cross_evaluate")
 #: characters a point id keeps; everything else becomes "_"
 _UNSAFE = re.compile(r"[^A-Za-z0-9_.,=+-]")
 #: longest point id (it is the point's run name)
 MAX_ID = NAME_MAX_LENGTH
+#: most points a sweep may have: each is a full run (the recommended config's takes about a minute on one
+#: core), and every point's config is validated before the first one starts (about 1 ms each)
+MAX_POINTS = 1000
 
 
 @dataclass(frozen=True)
@@ -141,21 +146,6 @@ def set_dotted(data: dict, key: str, value: Any) -> dict:
     return out
 
 
-def format_value(value: Any) -> str:
-    """A grid value as it appears in a point id: ``0.02``, ``true``, lists joined by ``+``."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if value is None:
-        return "null"
-    if isinstance(value, float):
-        return repr(value)
-    if isinstance(value, (list, tuple)):
-        return "+".join(format_value(v) for v in value)
-    if isinstance(value, dict):
-        return "+".join(f"{k}-{format_value(v)}" for k, v in value.items())
-    return str(value)
-
-
 def _digest(values: dict) -> str:
     return hashlib.sha256(orjson.dumps(values, option=orjson.OPT_SORT_KEYS)).hexdigest()[:8]
 
@@ -201,6 +191,11 @@ def _check_grid(grid: Any, source: str) -> dict:
             if canon in seen:
                 raise ConfigError(f"{source}: grid.{key}: the value {v!r} is listed twice")
             seen.add(canon)
+    count = math.prod(len(v) for v in grid.values())
+    if count > MAX_POINTS:
+        sizes = " × ".join(f"{len(v)} {k}" for k, v in grid.items())
+        raise ConfigError(f"{source}: grid: {sizes} = {count} points; at most {MAX_POINTS} are allowed (each point is a "
+                          f"full run: split the grid into several sweep files)")
     return grid
 
 
