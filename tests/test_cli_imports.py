@@ -78,8 +78,11 @@ def test_the_cli_names_the_stages_of_the_settings():
     """cli keeps its own copy of the stage names (importing flexid.settings would load pydantic for --help)."""
     import flexid.cli
     from flexid.settings import STAGES
+    from flexid.store import catalog
 
-    assert flexid.cli._STAGES == STAGES
+    # every pipeline stage of the catalog (ingest too: the first stage of a config with recordings)
+    assert flexid.cli._STAGES == catalog.pipeline()
+    assert [s for s in flexid.cli._STAGES if s in STAGES] == list(STAGES)
 
 
 def test_the_sweep_help_shows_the_grid_syntax_whole():
