@@ -40,15 +40,15 @@ ingest:
     {extra}
     channels:
       u: {{{u}}}
-      y: {{{y}}}
+      out: {{{y}}}
 identify:
   input: u
-  output: y
+  output: out
   orders: [2]
 """
 
 
-def _config(tmp: Path, path: str = "rec.csv", extra: str = "time: t", u: str = "column: u", y: str = "column: y") -> Path:
+def _config(tmp: Path, path: str = "rec.csv", extra: str = "time: t", u: str = "column: u", y: str = 'column: "y"') -> Path:
     cfg = tmp / "rec.yaml"
     cfg.write_text(CONFIG.format(path=path, extra=extra, u=u, y=y))
     return cfg
@@ -144,7 +144,7 @@ def test_gaps_interpolate_fills_a_nan_linearly(tmp_path):
     assert r.exit_code == 0, r.output
     import json
     s = json.loads((tmp_path / "runs/rec/ingest/summary.json").read_text())
-    assert s["channels"]["y"]["gaps"]["count"] == 1 and s["channels"]["y"]["gaps"]["runs"][0]["start"] == 49
+    assert s["channels"]["out"]["gaps"]["count"] == 1 and s["channels"]["out"]["gaps"]["runs"][0]["start"] == 49
 
 
 @pytest.mark.parametrize("kind", ["duplicate", "back"])

@@ -50,7 +50,7 @@ CHANNELS = {
     "tsv_crlf": ("rec.tsv", "sample_time: 0.001\n    channels:\n      torque: {column: 0, unit: N m}\n      tip: {column: 1, unit: m}"),
     "whitespace_crlf": ("rec.dat", "sample_time: 0.001\n    channels:\n      torque: {column: 0}\n      tip: {column: 1}"),
     "mat": ("rec.mat", "time: t\n    channels:\n      torque: {variable: \"data[0]\"}\n      tip: {variable: \"data[1]\"}"),
-    "mat73": ("rec73.mat", "time: t\n    channels:\n      torque: {variable: u}\n      tip: {variable: y}"),
+    "mat73": ("rec73.mat", "time: t\n    channels:\n      torque: {variable: u}\n      tip: {variable: \"y\"}"),
     "json_mcap": ("rec.mcap", "channels:\n      torque: {topic: /joint_states, field: \"effort[0]\"}\n"
                   "      tip: {topic: /joint_states, field: \"position[0]\"}"),
     "ros2_mcap": ("ros2.mcap", "timestamps: header\n    channels:\n      torque: {topic: /joint_states, field: \"effort[0]\"}\n"

@@ -35,8 +35,8 @@ ingest:
     path: j.csv
     time: time
     {extra}
-    channels: {{u: {{column: u}}, y: {{column: y}}}}
-identify: {{input: u, output: y, orders: [2]}}
+    channels: {{u: {{column: u}}, out: {{column: "y"}}}}
+identify: {{input: u, output: out, orders: [2]}}
 """)
     r = CliRunner().invoke(app, ["ingest", str(tmp_path / "j.yaml"), "--runs-dir", str(tmp_path / "runs"), "--quiet"])
     return r
