@@ -153,7 +153,8 @@ def test_open_run_from_config_checks_config_sections(small_run, tmp_path):
     r = small_run.copy(tmp_path)
     run = open_run(r.config, r.runs_dir)
     assert {s: st.status for s, st in run.status().items()} == {
-        "simulate": "current", "identify": "current", "tune": "current", "evaluate": "current", "export": "missing"}
+        "simulate": "current", "identify": "current", "tune": "current", "evaluate": "current", "adapt": "missing",
+        "export": "missing"}
     r.config.write_text(r.config.read_text().replace("generations: 4", "generations: 5"))
     status = open_run(r.config, r.runs_dir).status()
     assert [status[s].status for s in ("simulate", "identify", "tune", "evaluate")] == ["current", "current", "stale", "stale"]

@@ -134,14 +134,19 @@ for _stage in (
     Stage("export", {"mat": "model.mat", "npz": "model.npz", "controller": "controller.json",
                      "c_header": "flexid_controller.h", "c_source": "flexid_controller.c"}, ("tune", "identify"),
           pipeline=False),
+    # optional: only for a config with an adapt: section (flexid adapt; flexid run after evaluate)
+    Stage("adapt", {"report": "report.json", "report_md": "report.md", "trace": "trace.mcap"},
+          ("tune", "identify", "simulate"), seeded=True, plots="adapt",
+          when=lambda config: getattr(config, "adapt", None) is not None),
 ):
     register_stage(_stage)
 
 
 def pipeline(config: Any = None) -> tuple[str, ...]:
-    """The stages ``flexid run`` runs for ``config``, in order (every pipeline stage for None)."""
+    """The stages ``flexid run`` runs for ``config``, in order (for None: the stages every config runs,
+    i.e. without the conditional ones such as ``adapt``)."""
     return tuple(s.name for s in STAGES.values()
-                 if s.pipeline and (config is None or s.when is None or s.when(config)))
+                 if s.pipeline and (s.when is None if config is None else (s.when is None or s.when(config))))
 
 
 def plot_modules(stages) -> tuple[str, ...]:
