@@ -206,6 +206,8 @@ def _stage_command(stage: str, summary: str):
 
 for _stage in _STAGES:  # one command per stage of the catalog (flexid/store/catalog.py)
     app.command(_stage)(_stage_command(_stage, catalog.STAGES[_stage].summary))
+# the first stage of a config with an ingest section (in place of simulate; docs/recordings.md)
+app.command("ingest")(_stage_command("ingest", catalog.STAGES["ingest"].summary))
 
 app.command("adapt")(
     _stage_command(
@@ -354,7 +356,7 @@ def _exit_now(code) -> None:
 
 
 #: the commands that end without the interpreter's teardown (the others may leave it work: dask's cluster)
-FAST_EXIT_COMMANDS = frozenset(_STAGES) | {"run"}
+FAST_EXIT_COMMANDS = frozenset(_STAGES) | {"run", "ingest"}
 
 
 def main() -> None:

@@ -109,8 +109,7 @@ for _stage in (
           seeded=True, plots="simulate", summary=(
               "Simulate the hub-beam-payload by finite differences under the simulate.torque excitation "
               "(bang_bang, prbs, multisine, chirp), and the optional simulate.validation experiment. Writes "
-              "signals.mcap (topic /signals), validation.mcap, summary.json (natural frequencies, λ²) and plots."),
-          when=lambda config: not _records(config)),
+              "signals.mcap (topic /signals), validation.mcap, summary.json (natural frequencies, λ²) and plots.")),
     # a rig's recordings in place of simulate (issue 23; flexid/stages/ingest.py), same artifact keys
     Stage("ingest", {"signals": "signals.mcap", "summary": "summary.json", "validation": "validation.mcap"},
           plots="ingest", when=_records, summary=(
@@ -146,7 +145,8 @@ def pipeline(config: Any = None) -> tuple[str, ...]:
     """The stages ``flexid run`` runs for ``config``, in order (for None: the stages every config runs,
     i.e. without the conditional ones such as ``adapt``)."""
     return tuple(s.name for s in STAGES.values()
-                 if s.pipeline and (s.when is None if config is None else (s.when is None or s.when(config))))
+                 if s.pipeline and (s.when is None if config is None else (s.when is None or s.when(config)))
+                 and not (s.name == "simulate" and _records(config)))  # a recording's run starts with ingest
 
 
 def plot_modules(stages) -> tuple[str, ...]:
