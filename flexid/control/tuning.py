@@ -18,7 +18,7 @@ from typing import Callable
 
 import numpy as np
 
-from flexid.control.loops import closed_loop_poles, step_response_at
+from flexid.control.loops import closed_loop_poles, step_response, step_response_at
 from flexid.control.pid import Notch, PIDStructure, check_filter_coefficient
 from flexid.control.robust import (
     CONSTRAINTS,
@@ -171,6 +171,22 @@ def design_notch(cfg, modes, Ts: float) -> Notch:
     return Notch(f, float(cfg.zeta_zero), float(cfg.zeta_pole), float(Ts))
 
 
+def tune_shaper(cfg, modes, Ts: float, K: int):
+    """The shaper of ``tune.shaper`` on the controller grid (a :class:`~flexid.control.shaping.GridShaper`), or None.
+
+    ``ConfigError`` naming the key for a mode the model lacks, a frequency at or above Nyquist, or
+    impulses that do not fit the horizon.
+    """
+    if cfg.shaper is None:
+        return None
+    from flexid.control.shaping import build_shaper
+
+    try:
+        return build_shaper(cfg.shaper, modes, Ts, "tune.shaper", horizon_samples=K)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+
+
 def rank_to_cost(v: np.ndarray) -> np.ndarray:
     """The cost ``J`` of a ranked value ``J/(1 + J)`` (feasible); ``nan`` for an infeasible one (≥ 1)."""
     v = np.asarray(v, dtype=float)
@@ -223,6 +239,12 @@ class TuneSetup:
     y_scale: float
     #: ``(name, a, b)`` of the model_samples / model_modes plants (:func:`uncertainty_models`)
     uncertain: tuple = ()
+    shaper: object = None  # tune.shaper on the controller grid (flexid.control.shaping.GridShaper), docs/shaping.md
+
+    @property
+    def reference_sequence(self):
+        """The shaped reference step over the horizon, or None without a shaper."""
+        return None if self.shaper is None else self.shaper.step_levels(self.K)
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -242,7 +264,7 @@ def _setup(plant: dict, cfg, normalization: dict | None) -> TuneSetup:
     hi = np.array([getattr(cfg.bounds, g)[1] for g in names], dtype=float)
     norm = normalization or {}
     return TuneSetup(a, b, nk, Ts, K, structure, notch, lo, hi, float(norm.get("u_scale", 1.0)),
-                     float(norm.get("y_scale", 1.0)))
+                     float(norm.get("y_scale", 1.0)), tune_shaper(cfg, plant.get("modes"), Ts, K))
 
 
 class PaperEvaluator:
@@ -303,8 +325,10 @@ class RobustEvaluator:
 
     def cost_for(self, name: str):
         ld, s = self.cfg.load_disturbance, self.setup
+        seq = s.reference_sequence  # the shaper on the reference (docs/shaping.md); the error stays R − y
         return RobustCost(self.plants, s.structure, s.K, self.cfg.reference, self.cfg.cost, load_amplitude=ld.amplitude,
-                          load_weight=ld.weight, constraints=self.limits, settling_band=self.cfg.settling_band)
+                          load_weight=ld.weight, constraints=self.limits, settling_band=self.cfg.settling_band,
+                          reference_sequence=None if seq is None else self.cfg.reference * seq)
 
     def finish(self, name: str, cost, res: OptimResult, warnings: list[str]) -> None:
         self.final[name] = cost.evaluate(res.x[None, :], radius=True)
@@ -387,6 +411,11 @@ def _step_responses(runs, cfg, setup: TuneSetup, progress) -> tuple[dict, np.nda
         key = x.tobytes()
         if key not in cache:
             w = x[3] if s.two_dof else 1.0
+            if setup.shaper is not None:  # every sample, superposed by the shaper, then picked
+                out = step_response(setup.a, setup.b, x[0], x[1], x[2], cfg.filter_coefficient, Ts, K, cfg.reference,
+                                    setup.nk, structure=s, setpoint_weight=w)
+                cache[key] = (setup.shaper.apply(out.y)[::stride], setup.shaper.apply(out.u)[::stride])
+                return cache[key]
             out = step_response_at(setup.a, setup.b, x[0], x[1], x[2], cfg.filter_coefficient, Ts, stride, count,
                                    cfg.reference, setup.nk, structure=s, setpoint_weight=w)
             cache[key] = (out.y, out.u)
@@ -415,6 +444,7 @@ def _header(plant: dict, cfg, setup: TuneSetup, normalization, evaluator) -> dic
         "bounds": {g: list(getattr(cfg.bounds, g)) for g in names},
         "cost_evaluator": evaluator.description,
         **evaluator.header(),
+        **({"shaper": setup.shaper.as_dict()} if setup.shaper is not None else {}),
     }
 
 

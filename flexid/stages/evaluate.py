@@ -25,8 +25,9 @@ from flexid.control.evaluation import (
     robustness_table,
 )
 from flexid.control.pid import CONTROLLERS, Notch
+from flexid.control.shaping import GridShaper, grid_shaper_from_dict
 from flexid.control.tuning import BeamSource, fd_hold, fd_variants
-from flexid.errors import DataError, UpstreamError
+from flexid.errors import ConfigError, DataError, UpstreamError
 from flexid.optim import OPTIMIZERS
 from flexid.plant.excitation import repeating_sequence
 from flexid.stages import StageContext
@@ -64,6 +65,7 @@ class Loops:
     controller: str
     notch: Notch | None
     gains: dict
+    shaper: GridShaper | None = None  # tune.shaper on the reference (docs/shaping.md)
 
 
 def _loops(ctx: StageContext, result, model) -> Loops:
@@ -79,6 +81,10 @@ def _loops(ctx: StageContext, result, model) -> Loops:
     if gain_names is None:
         raise UpstreamError(f"{rpath}: unknown controller {controller!r} (allowed: {', '.join(CONTROLLERS)})", tcmd)
     nd = extra.get("notch")
+    try:
+        shaper = grid_shaper_from_dict(extra["shaper"]) if extra.get("shaper") is not None else None
+    except (KeyError, TypeError, ValueError) as exc:
+        raise UpstreamError(f"{rpath}: unexpected content\n  shaper: {exc}", tcmd) from None
     return Loops(
         a=np.asarray(result.a, dtype=float), b=np.asarray(result.b, dtype=float),
         nk=result.nk if result.nk is not None else model.nk,
@@ -87,12 +93,12 @@ def _loops(ctx: StageContext, result, model) -> Loops:
         r0=result.reference, cost_kind=result.cost, u_scale=model.normalization.u_scale,
         y_scale=model.normalization.y_scale, optimizers=optimizers, controller=controller,
         notch=Notch(float(nd["frequency_hz"]), float(nd["zeta_zero"]), float(nd["zeta_pole"]), Ts) if nd else None,
-        gains={o: tuple(float(getattr(getattr(result, o), g)) for g in gain_names) for o in optimizers})
+        gains={o: tuple(float(getattr(getattr(result, o), g)) for g in gain_names) for o in optimizers}, shaper=shaper)
 
 
 def _beam(cfg, summary: dict, Ts: float):
     """``(beam, fd_ss, hold, fd_dt)`` of the FD beam when evaluate needs it, else Nones."""
-    if not ("fd" in cfg.plants or cfg.variants.damping_ratio or cfg.variants.payload_mass):
+    if not ("fd" in cfg.plants or cfg.variants.damping_ratio or cfg.variants.payload_mass or cfg.open_loop is not None):
         return None, None, None, None
     beam = BeamSource.from_summary(summary)
     try:
@@ -100,6 +106,123 @@ def _beam(cfg, summary: dict, Ts: float):
     except DataError as exc:
         raise DataError(f"{exc} (evaluate.plants: drop 'fd' or re-identify)") from None
     return beam, beam.state_space(beam.damping_ratio, beam.props.payload_mass), hold, beam.time_step
+
+
+def _open_loop(cfg, model: dict, beam, Ts: float, hold: int | None) -> dict:
+    """``evaluate.open_loop``: the manoeuvre on the FD beam and every FD variant, unshaped and shaped,
+    and the robustness curves (analytic, and measured on the nominal beam and the variants)."""
+    import dataclasses
+
+    from flexid.control import open_loop as ol_core
+    from flexid.control.shaping import build_shaper, shaper_modes
+    from flexid.plant.beam import build_fd_model
+    from flexid.plant.excitation import excitation_problems, generate_excitation
+
+    ol, key = cfg.open_loop, "evaluate.open_loop.shaper"
+    if beam is None or hold is None:
+        raise ConfigError("evaluate.open_loop: needs the simulated FD beam (simulate/summary.json) at a whole number "
+                          "of FD steps per controller sample")
+    dt = beam.time_step
+    n = int(round(ol.duration / dt))
+    for field, msg in excitation_problems(ol.torque, dt, ol.duration):
+        raise ConfigError(f"evaluate.open_loop.torque.{field}: {msg}")
+    try:
+        shaper = build_shaper(ol.shaper, model.get("modes"), Ts, key, horizon_samples=n // hold)
+        freqs, zetas = shaper_modes(ol.shaper, model.get("modes"), key)
+    except ValueError as exc:
+        raise ConfigError(f"{exc} (evaluate.open_loop.duration: {ol.duration:g} s)" if "horizon" in str(exc) else str(exc)) from None
+    torque = generate_excitation(ol.torque, n, dt, np.random.default_rng(np.random.SeedSequence(0)))
+
+    def fd(z, m):
+        return build_fd_model(dataclasses.replace(beam.props, payload_mass=float(m)), beam.sections, dt, float(z))
+
+    models = {"fd": fd(beam.damping_ratio, beam.props.payload_mass)}
+    for z, m in fd_variants(beam, cfg.variants):
+        models[f"fd:damping_ratio={z:g},payload_mass={m:g}"] = fd(z, m)
+    plants = ol_core.open_loop_manoeuvre(models, torque, shaper, dt)
+    records = plants.pop("_records")
+    for name, entry in plants.items():
+        f1 = float(models[name].natural_frequencies_hz[0])
+        entry.update({"first_mode_hz": f1, "frequency_ratio": f1 / freqs[0]})
+    analytic = ol_core.analytic_curves(ol.shaper.kinds, freqs, zetas, ol.shaper.tolerance, Ts, ol.shaper.timing)
+    ratios = np.round(np.linspace(0.5, 1.5, 11), 12)
+    measured = ol_core.measured_ratio_curve(models["fd"], torque, ol.shaper, freqs, zetas, Ts, ratios)
+    return {"plants": plants, "shaper": shaper, "records": records, "analytic": analytic,
+            "measured": (ratios, measured), "torque": torque, "time_step": dt}
+
+
+def _band(b) -> list:
+    return [from_json_float(b[0]), from_json_float(b[1])]
+
+
+def _shaping_entries(shaper, shaping) -> dict:
+    """report.json's shaping keys (docs/shaping.md); none when neither shaper is configured."""
+    out: dict = {}
+    if shaper is None and shaping is None:
+        return out
+    out["shaper"] = (shaper if shaper is not None else shaping["shaper"]).as_dict()
+    if shaping is not None:
+        a = shaping["analytic"]
+        ratios, measured = shaping["measured"]
+        out["open_loop"] = shaping["plants"]
+        out["open_loop_shaper"] = shaping["shaper"].as_dict()
+        out["shaper_robustness"] = {
+            "level": a["level"],
+            "band": _band(a["configured"]["band"]),
+            "kinds": {k: {"band": _band(v["band"]), "duration": v["duration"]} for k, v in a["kinds"].items()},
+            "measured": {"ratios": ratios.tolist(), "residual_ratio": measured.tolist()},
+            "definition": "band: frequency ratios (true/design) around 1 where the residual vibration (S1) is ≤ level; "
+                          "configured shaper: the largest over its design modes, all scaled by the ratio; kinds: "
+                          "each kind alone at the first design mode; measured: open-loop residual shaped/unshaped "
+                          "on the nominal FD beam with the shaper designed at f/ratio",
+        }
+    return out
+
+
+def _shaping_figures(ctx, out, shaper, shaping, signals, controllers) -> list[str]:
+    """Queue the shaping figures (flexid.plots.shaping); their file names."""
+    plots = ctx.plots("shaping")
+    names = []
+    if shaping is not None:
+        variants = {n: (e["frequency_ratio"], e["ratio"]) for n, e in shaping["plants"].items()}
+        plots.robustness_curves(out.plot("shaper_robustness.png"), shaping["analytic"], shaping["measured"], variants,
+                                "Residual vibration vs true/design frequency: analytic (S1) and measured (FD beams)")
+        plots.open_loop(out.plot("open_loop.png"), shaping["records"], shaping["plants"],
+                        "Open-loop manoeuvre: tip deflection unshaped and shaped")
+        names += ["shaper_robustness.png", "open_loop.png"]
+    if shaper is not None:
+        curves = {opt: (runs["unshaped"]["t_fine"], runs["unshaped"]["tip_deflection_fine"],
+                        runs["step"]["tip_deflection_fine"]) for (opt, plant), runs in signals.items() if plant == "fd"}
+        if curves:
+            plots.closed_loop(out.plot("shaped_loops.png"), curves, "Closed loop on the FD beam: tip deflection "
+                              "without and with the shaper on the reference")
+            names.append("shaped_loops.png")
+    return names
+
+
+def _echo_shaping(ctx, controllers: dict, robustness: list, shaping, shaper) -> None:
+    if shaping is not None:
+        for name, e in shaping["plants"].items():
+            ctx.echo(f"evaluate: open loop on {name}: residual tip deflection {e['unshaped']['residual_tip_deflection'] * 1e3:.4g} mm "
+                     f"unshaped, {e['shaped']['residual_tip_deflection'] * 1e3:.4g} mm shaped ({100 * e['ratio']:.3g} %)")
+        a = shaping["analytic"]
+        for kind, v in [("configured", a["configured"]), *a["kinds"].items()]:
+            lo, hi = v["band"]
+            ctx.echo(f"evaluate: shaper {kind}: residual ≤ {100 * a['level']:g} % for true/design frequency "
+                     f"{lo:.3f}–{hi:.3f} (−{100 * (1 - lo):.1f} %/+{100 * (hi - 1):.1f} %)")
+    if shaper is None:
+        return
+    for opt, per in controllers.items():
+        c = per.get("fd")
+        if isinstance(c, dict) and "unshaped" in c:
+            u = c["unshaped"]
+            ctx.echo(f"evaluate: {opt.upper():3s} on fd    shaped: residual tip deflection "
+                     f"{_mm(c.get('residual_tip_deflection'))} (unshaped {_mm(u.get('residual_tip_deflection'))}), "
+                     f"overshoot {c['overshoot_percent']:.3g} % (unshaped {u['overshoot_percent']:.3g} %)")
+
+
+def _mm(v) -> str:
+    return "–" if v is None or not np.isfinite(v) else f"{v * 1e3:.4g} mm"
 
 
 def run(ctx: StageContext) -> None:
@@ -139,7 +262,8 @@ def run(ctx: StageContext) -> None:
             runs_by_plant, signals = evaluate_controllers(
                 a=L.a, b=L.b, nk=L.nk, Ts=L.Ts, N=L.N, controller=L.controller, gains=L.gains, r=r, d=d, cfg=cfg,
                 cost_kind=L.cost_kind, u_scale=L.u_scale, y_scale=L.y_scale,
-                fd=(fd_ss, hold, fd_dt) if "fd" in cfg.plants else None, progress=bar, notch=L.notch, on_plant=model_figure)
+                fd=(fd_ss, hold, fd_dt) if "fd" in cfg.plants else None, progress=bar, notch=L.notch, on_plant=model_figure,
+                shaper=L.shaper)
         controllers = {opt: {"gains": runs_by_plant[opt].pop("gains"), "tuned_cost": from_json_float(getattr(result, opt).cost),
                              **runs_by_plant[opt]} for opt in L.optimizers}
         robustness, robust_curves = [], {}
@@ -147,15 +271,18 @@ def run(ctx: StageContext) -> None:
             robustness, robust_curves = robustness_table(
                 beam=beam, variants=fd_variants(beam, cfg.variants), hold=hold, Ts=L.Ts, N=L.N, controller=L.controller,
                 gains=L.gains, r=r, u_scale=L.u_scale, y_scale=L.y_scale, settling_band=cfg.settling_band,
-                rise_limits=cfg.rise_limits, notch=L.notch)
+                rise_limits=cfg.rise_limits, notch=L.notch, shaper=L.shaper)
+        shaping = _open_loop(cfg, raw["identify", "model"], beam, L.Ts, hold) if cfg.open_loop is not None else None
         report = _report(cfg, L, controllers, robustness, summary if fd_ss is not None else None, fd_dt, hold, d)
         report.update(_model_robustness(cfg, L, r, raw["tune", "result"]))
+        report.update(_shaping_entries(L.shaper, shaping))
         figures = _figures(plots, out, L, signals, controllers, robust_curves, y_unit)
+        figures += _shaping_figures(ctx, out, L.shaper, shaping, signals, controllers)
         _write_responses(ctx, out, signals, r, d, L, _thin(L.K, cfg.response_samples))
         out.write_json("report", report)
         out.write_text("report_md", report_md.render(report, raw["identify", "model"], raw["tune", "result"], summary,
                                                      figures, ctx.run.root, plot_format=ctx.plot_format))
-    _echo(ctx, cfg, L, controllers, robustness, raw["tune", "result"])
+    _echo(ctx, cfg, L, controllers, robustness, raw["tune", "result"], shaping)
     _echo_model_robustness(ctx, L, report.get("model_robustness", []))
 
 
@@ -245,11 +372,13 @@ def _figures(plots, out, L: Loops, signals: dict, controllers: dict, robust_curv
 
 def _write_responses(ctx: StageContext, out, signals: dict, r, d, L: Loops, stride: int) -> None:
     """responses.mcap: every loop's step and disturbed run, every ``stride``-th sample."""
+    shaped_r = r if L.shaper is None else L.r0 * L.shaper.step_levels(L.K)  # the loop's reference (docs/shaping.md)
     with open(out.artifact("responses"), "wb") as f:
         m = ctx.mcap(f, STAGE)
         for (opt, plant), runs in signals.items():
             for label, run_ in runs.items():
-                cols = {"t": run_["t"], "reference": r, "output": run_["y"], "control": run_["u"],
+                ref = r if label == "unshaped" else shaped_r
+                cols = {"t": run_["t"], "reference": ref, "output": run_["y"], "control": run_["u"],
                         "torque": run_["torque"], "disturbance": d if label == "disturbed" else np.zeros(L.K)}
                 if plant == "fd":
                     cols["tip_displacement"] = run_["tip_displacement"]
@@ -263,7 +392,7 @@ def _write_responses(ctx: StageContext, out, signals: dict, r, d, L: Loops, stri
         m.finish()
 
 
-def _echo(ctx: StageContext, cfg, L: Loops, controllers: dict, robustness: list, result: dict) -> None:
+def _echo(ctx: StageContext, cfg, L: Loops, controllers: dict, robustness: list, result: dict, shaping=None) -> None:
     for opt in L.optimizers:
         for plant in cfg.plants:
             c = controllers[opt][plant]
@@ -277,6 +406,7 @@ def _echo(ctx: StageContext, cfg, L: Loops, controllers: dict, robustness: list,
         if result[opt].get("feasible") is False:
             ctx.echo(f"evaluate: {opt.upper():3s} is INFEASIBLE: tune found no candidate meeting every constraint; "
                      f"this is the least-violating one")
+    _echo_shaping(ctx, controllers, robustness, shaping, L.shaper)
     for e in robustness:
         ctx.echo(f"evaluate: {e['optimizer'].upper():3s} on FD ζ={e['damping_ratio']:g}, payload {e['payload_mass']:g} kg: "
                  + (f"stable, overshoot {e['overshoot_percent']:.3g} %, settling {e['settling_time']:.3g} s, "

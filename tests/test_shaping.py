@@ -1,0 +1,519 @@
+"""Input shapers (flexid.control.shaping) against the published closed forms, a direct evaluation of
+the residual-vibration formula, root-found insensitivity bands, and a lightly damped mode driven
+by a shaped step (closed form and scipy.signal.lsim)."""
+
+from __future__ import annotations
+
+import cmath
+import math
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+from scipy.optimize import brentq
+from scipy.signal import lsim
+
+from flexid.control.shaping import (
+    SHAPERS,
+    ShaperSettings,
+    build_shaper,
+    design_shaper,
+    insensitivity_band,
+)
+from tests.small_config import SMALL_REST, flexid_cli
+
+F = 13.25  # Hz: the recommended beam's first mode
+
+
+def _K_Td(f, z):
+    return math.exp(-z * math.pi / math.sqrt(1 - z * z)), 1.0 / (f * math.sqrt(1 - z * z))
+
+
+def direct_V(times, amps, f, z):
+    """V(ω) = e^{−ζωt_N} |Σ A_i e^{(ζω + jω_d) t_i}| / Σ A_i, written out term by term (Singer & Seering 1990).
+
+    (The sign of ζω in the exponent is the physical one: the same as |Σ A_i e^{(−ζω + jω_d)(t_N − t_i)}|,
+    the decay from each impulse to the last; with ζ = 0 both spellings agree.)
+    """
+    w = 2 * math.pi * f
+    wd = w * math.sqrt(1 - z * z)
+    s = 0j
+    for t, a in zip(times, amps):
+        s += a * cmath.exp(complex(-z * w * (times[-1] - t), wd * t))
+    return abs(s) / sum(amps)
+
+
+# -- closed forms -----------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("zeta", [0.0, 0.01, 0.1])
+def test_zv_zvd_zvdd_match_the_closed_forms(zeta):
+    K, Td = _K_Td(F, zeta)
+    expected = {
+        "zv": ([0, Td / 2], [1 / (1 + K), K / (1 + K)]),
+        "zvd": ([0, Td / 2, Td], [1 / (1 + K) ** 2, 2 * K / (1 + K) ** 2, K * K / (1 + K) ** 2]),
+        "zvdd": ([0, Td / 2, Td, 1.5 * Td], [1 / (1 + K) ** 3, 3 * K / (1 + K) ** 3, 3 * K * K / (1 + K) ** 3,
+                                               K**3 / (1 + K) ** 3]),
+    }
+    for kind, (t, a) in expected.items():
+        s = design_shaper([kind], [F], [zeta])
+        np.testing.assert_allclose(s.times, t, rtol=1e-14, atol=1e-15)  # formulas: rounding only
+        np.testing.assert_allclose(s.amplitudes, a, rtol=1e-14)
+        assert s.amplitudes.sum() == pytest.approx(1.0, abs=1e-15)
+
+
+def test_ei_matches_the_exact_undamped_form_within_the_fits_error():
+    V = 0.05
+    s = design_shaper(["ei"], [F], [0.0], tolerance=V)
+    Td = 1 / F
+    # the published damped fit at ζ = 0 differs from the exact undamped form by its own coefficients'
+    # rounding: at V = 0.05 A1 by 3.4e-4, A3 by 2.7e-4, A2 = 1 − A1 − A3 by their sum 6.1e-4 (t2: 0.4999 vs 0.5)
+    np.testing.assert_allclose(s.amplitudes, [(1 + V) / 4, (1 - V) / 2, (1 + V) / 4], atol=6.5e-4)
+    np.testing.assert_allclose(s.times, [0, Td / 2, Td], atol=1.1e-4 * Td)
+
+
+def test_ei_damped_matches_the_published_fit():
+    V, z = 0.05, 0.02
+    _, Td = _K_Td(F, z)
+    a1 = 0.24968 + 0.24961 * V + (0.80008 + 1.23328 * V) * z + (0.49599 + 3.17316 * V) * z**2
+    a3 = 0.25149 + 0.21474 * V + (-0.83249 + 1.41498 * V) * z + (0.85181 - 4.90094 * V) * z**2
+    t2 = 0.4999 + (0.46159 + 8.57843 * V) * V * z + (4.26169 - 108.644 * V) * V * z**2 + (1.75601 + 336.989 * V) * V * z**3
+    s = design_shaper(["ei"], [F], [z], tolerance=V)
+    np.testing.assert_allclose(s.amplitudes, [a1, 1 - a1 - a3, a3], rtol=1e-13)
+    np.testing.assert_allclose(s.times, [0, t2 * Td, Td], rtol=1e-13)
+    # the fit does what EI promises: V at the design frequency within 2 % of the limit
+    assert abs(direct_V(s.times, s.amplitudes, F, z) - V) < 0.02 * V
+
+
+def test_convolution_is_every_pair_of_impulses():
+    a = design_shaper(["zv"], [F], [0.01])
+    b = design_shaper(["zvd"], [34.8], [0.01])
+    ab = design_shaper(["zv", "zvd"], [F, 34.8], [0.01, 0.01])
+    t = sorted((ta + tb, aa * ab_) for ta, aa in zip(a.times, a.amplitudes) for tb, ab_ in zip(b.times, b.amplitudes))
+    np.testing.assert_allclose(ab.times, [x for x, _ in t], rtol=1e-14)
+    np.testing.assert_allclose(ab.amplitudes, [y for _, y in t], rtol=1e-13)
+    assert ab.duration == pytest.approx(a.duration + b.duration, rel=1e-14)
+    # a shaper of two modes cancels both
+    for f in (F, 34.8):
+        assert direct_V(ab.times, ab.amplitudes, f, 0.01) < 1e-9
+
+
+# -- sensitivity curves -----------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("kind", ["zv", "zvd", "zvdd", "ei"])
+@pytest.mark.parametrize("zeta", [0.0, 0.01])
+def test_sensitivity_curve_matches_a_direct_evaluation(kind, zeta):
+    s = design_shaper([kind], [F], [zeta])
+    ratios = np.linspace(0.5, 1.5, 41)
+    got = s.sensitivity(ratios)
+    want = [direct_V(list(s.times), list(s.amplitudes), r * F, zeta) for r in ratios]
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-14)
+
+
+def _root_band(s, level=0.05):
+    """Edges of the V ≤ level band around ratio 1 by root finding on the direct formula."""
+    f = lambda r: direct_V(list(s.times), list(s.amplitudes), r * F, 0.0) - level  # noqa: E731
+    grid = np.linspace(1.0, 1.5, 2001)
+    vals = np.array([f(r) for r in grid])
+    hi_i = np.flatnonzero((vals[:-1] <= 1e-12) & (vals[1:] > 0))[0]  # last crossing out of the band going up
+    hi = brentq(f, grid[hi_i], grid[hi_i + 1], xtol=1e-12)
+    grid = np.linspace(1.0, 0.5, 2001)
+    vals = np.array([f(r) for r in grid])
+    lo_i = np.flatnonzero((vals[:-1] <= 1e-12) & (vals[1:] > 0))[0]
+    lo = brentq(f, grid[lo_i + 1], grid[lo_i], xtol=1e-12)
+    return lo, hi
+
+
+@pytest.mark.parametrize("kind, half_width, tol", [("zv", 0.032, 5e-4), ("zvd", 0.144, 5e-4), ("ei", 0.20, 2e-3)])
+def test_undamped_insensitivity_bands_at_5_percent(kind, half_width, tol):
+    s = design_shaper([kind], [F], [0.0], tolerance=0.05)
+    lo, hi = _root_band(s)
+    # the literature's figures to their printed precision (±0.05 % of the ratio); EI by its damped fit,
+    # whose t2 = 0.4999 T_d (not 0.5) at ζ = 0 moves the edges by 1.4e-3: ±0.2 %
+    assert 1 - lo == pytest.approx(half_width, abs=tol)
+    assert hi - 1 == pytest.approx(half_width, abs=tol)
+    # flexid's band on a grid agrees with the roots within the grid's spacing
+    r = np.linspace(0.5, 1.5, 10001)
+    blo, bhi = insensitivity_band(r, s.sensitivity(r), 0.05)
+    assert blo == pytest.approx(lo, abs=1e-4) and bhi == pytest.approx(hi, abs=1e-4)
+
+
+def test_exact_undamped_ei_band_is_20_percent():
+    V = 0.05
+    Td = 1 / F
+
+    class Exact:
+        times = np.array([0, Td / 2, Td])
+        amplitudes = np.array([(1 + V) / 4, (1 - V) / 2, (1 + V) / 4])
+
+    lo, hi = _root_band(Exact)
+    assert 1 - lo == pytest.approx(0.20, abs=5e-4) and hi - 1 == pytest.approx(0.20, abs=5e-4)
+
+
+def test_undamped_zv_is_zero_at_the_design_frequency():
+    s = design_shaper(["zv"], [F], [0.0])
+    assert direct_V(list(s.times), list(s.amplitudes), F, 0.0) < 1e-15
+    assert float(s.sensitivity([1.0])[0]) < 1e-15
+
+
+# -- a lightly damped mode driven by a shaped step ---------------------------------------------------------
+
+def _step(t, f, z):
+    """Unit step response of ω²/(s² + 2ζωs + ω²), closed form; 0 for t < 0."""
+    w = 2 * np.pi * f
+    wd = w * np.sqrt(1 - z * z)
+    y = 1 - np.exp(-z * w * t) * (np.cos(wd * t) + z / np.sqrt(1 - z * z) * np.sin(wd * t))
+    return np.where(t >= 0, y, 0.0)
+
+
+@pytest.mark.parametrize("kind", ["zv", "zvd", "zvdd"])
+def test_shaped_step_leaves_no_residual_on_one_lightly_damped_mode(kind):
+    z = 0.01
+    s = design_shaper([kind], [F], [z])
+    t = np.linspace(s.duration, s.duration + 2.0, 20001)
+    shaped = sum(a * _step(t - ti, F, z) for ti, a in zip(s.times, s.amplitudes))
+    unshaped = _step(t, F, z)
+    res_s, res_u = np.max(np.abs(shaped - 1)), np.max(np.abs(unshaped - 1))
+    assert res_s < 1e-6 * res_u  # exact times: only rounding is left (measured ~1e-13)
+
+
+def test_shaped_step_on_a_grid_through_lsim():
+    """The grid shaper applied to a sampled step, through scipy's lsim, at a frequency whose half period
+    is a whole number of samples (exact times): residual < 1e-6 of the unshaped."""
+    z = 0.01
+    dt = 1e-4
+    # choose f so that T_d/2 = 400 dt exactly
+    f = 1.0 / (800 * dt * math.sqrt(1 - z * z))
+    s = design_shaper(["zvd"], [f], [z]).on_grid(dt, "round")
+    assert list(s.samples) == [0, 400, 800]
+    n = 30000
+    t = np.arange(n) * dt
+    u = np.ones(n)
+    u[0] = 0.0  # lsim interpolates linearly: every step of the shaped input a one-sample ramp alike
+    w = 2 * np.pi * f
+    sys = ([w * w], [1, 2 * z * w, w * w])
+    _, y_u, _ = lsim(sys, u, t)
+    _, y_s, _ = lsim(sys, s.apply(u), t)
+    after = t >= s.duration + dt
+    assert np.max(np.abs(y_s[after] - 1)) < 1e-6 * np.max(np.abs(y_u[after] - 1))
+
+
+# -- the grid ---------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("timing", ["split", "round"])
+def test_grid_shaper_keeps_unit_area_and_reports_its_residual(timing):
+    s = design_shaper(["zvd", "zv", "zv"], [13.25, 34.82, 63.52], [0.01, 0.01, 0.014])
+    g = s.on_grid(0.004, timing)
+    assert g.amplitudes.sum() == pytest.approx(1.0, abs=1e-15)
+    assert (g.amplitudes > 0).all() and (np.diff(g.samples) > 0).all() and g.samples[0] == 0
+    # the stated effect of the move is (S1) on the moved impulses
+    for (_, f, z), v in zip(s.modes, g.residuals()):
+        assert v == pytest.approx(direct_V(list(g.times), list(g.amplitudes), f, z), rel=1e-12)
+    if timing == "split":  # area and first moment (mean delay) of every impulse are kept
+        assert float(g.times @ g.amplitudes) == pytest.approx(float(s.times @ s.amplitudes), rel=1e-12)
+    levels = g.step_levels(40)
+    assert levels[-1] == 1.0 and np.all(np.diff(levels) >= 0)
+
+
+def test_grid_split_beats_rounding_on_the_first_mode_at_4_ms():
+    s = design_shaper(["zvd"], [13.25], [0.01])
+    split, rounded = s.on_grid(0.004, "split").residuals()[0], s.on_grid(0.004, "round").residuals()[0]
+    assert split < rounded
+
+
+# -- settings and bad input -------------------------------------------------------------------------------
+
+def test_registry_holds_the_four_kinds():
+    assert set(SHAPERS.names()) >= {"zv", "zvd", "zvdd", "ei"}
+
+
+@pytest.mark.parametrize("bad, key", [
+    ({"kinds": ["ei"], "modes": [1], "tolerance": 0.0}, "tolerance"),
+    ({"kinds": ["ei"], "modes": [1], "tolerance": 1.0}, "tolerance"),
+    ({"kinds": ["zz"], "modes": [1]}, "kinds"),
+    ({"kinds": ["zv"], "modes": [1, 2]}, "one kind per mode"),
+    ({"kinds": ["zv"], "modes": [0]}, "modes"),
+    ({"kinds": ["zv"], "modes": [1], "frequencies_hz": [3.0]}, "either modes"),
+    ({"kinds": ["zv"], "frequencies_hz": [3.0], "damping": 1.2}, "damping"),
+])
+def test_shaper_settings_refuse_bad_input(bad, key):
+    with pytest.raises(ValidationError, match=key):
+        ShaperSettings(**bad)
+
+
+MODES = [{"frequency_hz": 13.25, "damping_ratio": 0.01}, {"frequency_hz": 34.8, "damping_ratio": 0.01}]
+
+
+def test_build_shaper_names_the_key_for_a_missing_mode():
+    with pytest.raises(ValueError, match=r"tune\.shaper\.modes: mode 3 is not in model\.json, which lists 2"):
+        build_shaper(ShaperSettings(kinds=["zv"], modes=[3]), MODES, 0.004, "tune.shaper")
+
+
+def test_build_shaper_refuses_a_frequency_above_nyquist():
+    with pytest.raises(ValueError, match=r"tune\.shaper\.frequencies_hz: 130 Hz is not below the Nyquist frequency 125 Hz"):
+        build_shaper(ShaperSettings(kinds=["zv"], frequencies_hz=[130.0]), MODES, 0.004, "tune.shaper")
+
+
+def test_build_shaper_refuses_impulses_past_the_horizon():
+    with pytest.raises(ValueError, match=r"tune\.shaper: the shaper lasts .* does not fit"):
+        build_shaper(ShaperSettings(kinds=["zvd"], modes=[1]), MODES, 0.004, "tune.shaper", horizon_samples=10)
+
+
+def test_build_shaper_uses_the_identified_modes_sorted_by_frequency():
+    modes = list(reversed(MODES))
+    g = build_shaper(ShaperSettings(kinds=["zv", "zv"], modes=[1, 2]), modes, 2e-5, "tune.shaper")
+    assert [m[1] for m in g.design.modes] == [13.25, 34.8]
+
+
+# -- the shaper in the loop, against a literal loop driven by the shaped reference ----------------------
+
+def _small_beam(zeta=0.02, payload=0.0):
+    from flexid.plant.beam import BeamProperties, build_fd_model
+
+    props = BeamProperties(length=0.9, flexural_rigidity=71e9 * 0.019008 * 0.0032004**3 / 12,
+                           mass_per_length=2710 * 0.019008 * 0.0032004, hub_inertia=5.8598e-4, payload_mass=payload)
+    return build_fd_model(props, 6, 2e-4, zeta)
+
+
+def test_shaped_cost_and_evaluate_match_a_literal_loop_with_the_shaped_reference():
+    """ShapedCost (tune) and evaluate_controllers(shaper=...) against tests/references.literal_fd_loop fed
+    with r_k = R Σ_{n_i ≤ k} A_i: eq. 24's PID written sample by sample around the ZOH beam."""
+    from references import literal_fd_loop, zoh_hold
+
+    from flexid.control.evaluation import evaluate_controllers
+    from flexid.control.pid import PIDStructure
+    from flexid.control.robust import fd_plant
+    from flexid.control.shaped_loops import ShapedCost
+    from flexid.settings.evaluate import EvaluateConfig
+
+    fd = _small_beam()
+    ss = fd.state_space()
+    hold, Ts, K = 5, 1e-3, 1500
+    kp, ki, kd, N, us, ys, R = 2.0, 0.8, 0.3, 10.0, 0.2, 0.7, 0.9
+    f1 = float(fd.natural_frequencies_hz[0])
+    shaper = design_shaper(["zvd", "zv"], [f1, float(fd.natural_frequencies_hz[1])], [0.02, 0.02]).on_grid(Ts, "split")
+    r = R * shaper.step_levels(K)
+    Ad, Bd = zoh_hold(ss.A, ss.B, hold)
+    ref = literal_fd_loop(Ad, Bd, ss.C, 1, kp, ki, kd, N, Ts, us, ys, r)
+    scale = np.max(np.abs(ref["y"]))
+    # tolerance: the literal loop sums in another order; the loop is stable (no growth of rounding),
+    # measured differences ~1e-13 relative
+    plant = fd_plant(ss, hold, us, ys, damping_ratio=0.02, payload_mass=0.0)
+    cost = ShapedCost([plant], PIDStructure(N, Ts), K, R, "itae", shaper=shaper)
+    for P in (1, 40):  # one candidate (summed impulse by impulse) and a population (convolved by FFT)
+        sim = cost.simulate(np.tile([[kp, ki, kd]], (P, 1)))
+        np.testing.assert_allclose(sim["y_step"][0, -1], ref["y"], atol=1e-9 * scale)
+        np.testing.assert_allclose(sim["u_step"][0, -1] * us, ref["torque"], atol=1e-9 * np.max(np.abs(ref["torque"])))
+    assert 40 * K >= shaper.FFT_FROM
+    cfg = EvaluateConfig(plants=["fd"])
+    controllers, signals = evaluate_controllers(
+        a=np.array([-1.0]), b=np.array([1.0]), nk=1, Ts=Ts, N=N, controller="pid", gains={"ga": (kp, ki, kd)},
+        r=np.full(K, R), d=np.zeros(K), cfg=cfg, cost_kind="itae", u_scale=us, y_scale=ys, fd=(ss, hold, ss.dt),
+        shaper=shaper)
+    run = signals[("ga", "fd")]
+    np.testing.assert_allclose(run["step"]["y"], ref["y"], atol=1e-9 * scale)
+    np.testing.assert_allclose(run["step"]["tip_deflection"], ref["outputs"][:, 2],
+                               atol=1e-9 * np.max(np.abs(ref["outputs"][:, 2])))
+    c = controllers["ga"]["fd"]
+    assert c["unshaped"]["overshoot_percent"] >= c["overshoot_percent"]
+    # the error is the commanded step's, R − y: the shaper's delay counts in the cost
+    np.testing.assert_allclose(run["step"]["e"], R - ref["y"], atol=1e-9 * scale)
+
+
+def test_open_loop_residual_is_measured_after_the_shaped_manoeuvre_on_both():
+    from flexid.control.open_loop import open_loop_manoeuvre, rigid_tip_motion
+    from flexid.plant.excitation import bang_bang_torque
+
+    fd = _small_beam()
+    dt = fd.time_step
+    tau = bang_bang_torque(int(round(3.0 / dt)), dt, 0.3, 0.1, 0.275)
+    f = fd.natural_frequencies_hz
+    shaper = design_shaper(["zvd", "zv"], [f[0], f[1]], [0.02, 0.02]).on_grid(dt, "split")
+    res = open_loop_manoeuvre({"fd": fd}, tau, shaper, dt)["fd"]
+    end = (0.1 + 2 * 0.275) + shaper.duration
+    assert res["shaped"]["start"] == res["unshaped"]["start"] == pytest.approx(end, abs=2 * dt)
+    # independent check of the unshaped residual: the simulated deflection itself after that time
+    resp = fd.simulate(tau)
+    t = np.arange(tau.size) * dt
+    assert res["unshaped"]["residual_tip_deflection"] == np.max(np.abs(resp.tip_deflection[t >= res["shaped"]["start"] - 1e-12]))
+    # the tip's rigid-body part: the bang-bang's zero net impulse leaves it at rest, at L·θ of the moment balance
+    rigid = rigid_tip_motion(fd, tau)
+    assert np.ptp(rigid[t > 0.66]) < 1e-12 * np.max(np.abs(rigid))
+    assert res["ratio"] < 0.1  # two of six modes shaped: the rest is mostly the unshaped third (measured 4.5 %)
+
+
+# -- the recommended beam, shaper from the identified modes (end to end) -------------------------------
+
+@pytest.fixture(scope="module")
+def recommended_identified(tmp_path_factory):
+    """simulate + identify of configs/recommended.yaml (its beam and identified modes)."""
+    import json
+    from pathlib import Path
+
+    from small_config import flexid_cli
+
+    tmp = tmp_path_factory.mktemp("shaping_recommended")
+    src = Path(__file__).resolve().parent.parent / "configs" / "recommended.yaml"
+    (tmp / "recommended.yaml").write_text(src.read_text())
+    for stage in ("simulate", "identify"):
+        proc = flexid_cli(stage, "recommended.yaml", "--runs-dir", "runs", "--quiet", cwd=tmp, timeout=600)
+        assert proc.returncode == 0, proc.stderr
+    root = tmp / "runs" / "recommended"
+    return (json.loads((root / "simulate" / "summary.json").read_text()),
+            json.loads((root / "identify" / "model.json").read_text()))
+
+
+#: gains tuned by configs/recommended.yaml without a shaper (its DE, seed 1): a controller to shape
+RECOMMENDED_DE = (3.3061414260021276, 2.9257255767561348, 1.1749744549856862, 0.5103506650446528)
+
+
+@pytest.mark.slow
+def test_recommended_beam_shaped_from_identified_modes(recommended_identified):
+    from flexid.control.evaluation import robustness_table
+    from flexid.control.open_loop import open_loop_manoeuvre
+    from flexid.control.pid import Notch
+    from flexid.control.tuning import BeamSource
+    from flexid.plant.beam import build_fd_model
+    from flexid.plant.excitation import bang_bang_torque
+
+    summary, model = recommended_identified
+    beam = BeamSource.from_summary(summary)
+    Ts = float(model["sample_time"])
+    hold = int(round(Ts / beam.time_step))
+    shaper = build_shaper(ShaperSettings(kinds=["zvd", "zv", "zv"], modes=[1, 2, 3]), model["modes"], Ts, "tune.shaper")
+    assert shaper.duration <= 0.1 + 1e-12
+    # open loop on the simulated beam: the paper's manoeuvre, residual ≤ 1 % of the unshaped
+    fd = build_fd_model(beam.props, beam.sections, beam.time_step, beam.damping_ratio)
+    tau = bang_bang_torque(int(round(3.0 / beam.time_step)), beam.time_step, 0.3, 0.1, 0.275)
+    res = open_loop_manoeuvre({"fd": fd}, tau, shaper, beam.time_step)["fd"]
+    assert res["ratio"] <= 0.01, res
+    # closed loop on every FD variant: the recommended controller with and without the shaper
+    u_scale, y_scale = model["normalization"]["u_scale"], model["normalization"]["y_scale"]
+    freqs = sorted(m["frequency_hz"] for m in model["modes"])
+    notch = Notch(freqs[0], 0.05, 0.5, Ts)
+    variants = [(z, m) for z in (0.002, 0.01) for m in (0.0, 0.02)]
+    K = int(round(8.0 / Ts))
+    entries, _ = robustness_table(beam=beam, variants=variants, hold=hold, Ts=Ts, N=10.0, controller="pid2dof",
+                                  gains={"de": RECOMMENDED_DE}, r=np.ones(K), u_scale=u_scale, y_scale=y_scale,
+                                  settling_band=0.02, rise_limits=(0.1, 0.9), notch=notch, shaper=shaper)
+    assert len(entries) == 4
+    for e in entries:
+        u = e["unshaped"]
+        assert e["stable"] and np.isfinite(e["residual_tip_deflection"]), e
+        assert e["residual_tip_deflection"] < u["residual_tip_deflection"], e
+        assert e["overshoot_percent"] < u["overshoot_percent"], e
+
+
+# -- the stages: keys, artifacts, bad input --------------------------------------------------------------
+
+def _with(run, tune_extra: str = "", evaluate_extra: str = "", horizon: str | None = None):
+    """The small run's config with lines added under tune: and evaluate:."""
+    text = run.config.read_text()
+    if tune_extra:
+        text = text.replace("tune:\n", "tune:\n" + tune_extra, 1)
+    if evaluate_extra:
+        text = text.replace("evaluate:\n", "evaluate:\n" + evaluate_extra, 1)
+    if horizon is not None:
+        text = text.replace("horizon: 5.0", f"horizon: {horizon}")
+    run.config.write_text(text)
+    return run
+
+
+def _cli(run, *args):
+    return flexid_cli(*args, run.config.name, "--runs-dir", "runs", "--quiet", cwd=run.cwd, timeout=600)
+
+
+@pytest.mark.parametrize("extra, message", [
+    ("  shaper: {kinds: [zv], modes: [7]}\n", "tune.shaper.modes: mode 7 is not in model.json"),
+    ("  shaper: {kinds: [zv], frequencies_hz: [600.0]}\n",
+     "tune.shaper.frequencies_hz: 600 Hz is not below the Nyquist frequency 500 Hz"),
+    ("  shaper: {kinds: [zvd], frequencies_hz: [0.15]}\n", "tune.shaper: the shaper lasts"),
+    ("  shaper: {kinds: [ei], frequencies_hz: [13.0], tolerance: 1.0}\n", "tune.shaper.tolerance"),
+])
+def test_bad_shaper_exits_2_naming_the_key_and_keeps_the_tune_artifacts(small_run, tmp_path, extra, message):
+    run = _with(small_run.copy(tmp_path), tune_extra=extra)
+    before = (run.root / "tune" / "result.json").read_bytes()
+    proc = _cli(run, "tune")
+    assert proc.returncode == 2, proc.stderr
+    assert message in proc.stderr and "Traceback" not in proc.stderr
+    assert (run.root / "tune" / "result.json").read_bytes() == before
+
+
+def test_open_loop_shaper_that_does_not_fit_the_duration_exits_2(small_run, tmp_path):
+    run = _with(small_run.copy(tmp_path),
+                evaluate_extra="  open_loop: {duration: 0.5, shaper: {kinds: [zvd], frequencies_hz: [1.5]}}\n")
+    proc = _cli(run, "evaluate")
+    assert proc.returncode == 2, proc.stderr
+    assert "evaluate.open_loop.shaper: the shaper lasts" in proc.stderr and "Traceback" not in proc.stderr
+
+
+@pytest.fixture(scope="module")
+def shaped_small_run(tmp_path_factory):
+    """The small run with tune.shaper and evaluate.open_loop on the beam's first two modes, tuned and evaluated."""
+    import shutil
+
+    from tests.small_config import small_config
+
+    tmp = tmp_path_factory.mktemp("shaped_small")
+    rest = SMALL_REST.replace("tune:\n", "tune:\n  controller: pid2dof\n"
+                              "  shaper: {kinds: [zvd, zv], frequencies_hz: [13.0, 40.0], damping: 0.02}\n", 1)
+    rest = rest.replace("evaluate:\n", "evaluate:\n  variants: {payload_mass: [0.0, 0.01]}\n  open_loop:\n"
+                        "    duration: 2.0\n    shaper: {kinds: [zvd, zv], frequencies_hz: [13.0, 40.0], damping: 0.02}\n", 1)
+    (tmp / "small.yaml").write_text(small_config("small", 5, rest))
+    proc = flexid_cli("run", "small.yaml", "--runs-dir", "runs", "--quiet", cwd=tmp, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    yield tmp
+    shutil.rmtree(tmp, ignore_errors=True)
+
+
+def test_shaped_run_writes_the_report_keys(shaped_small_run):
+    import json
+
+    report = json.loads((shaped_small_run / "runs" / "small" / "evaluate" / "report.json").read_text())
+    result = json.loads((shaped_small_run / "runs" / "small" / "tune" / "result.json").read_text())
+    sh = report["shaper"]
+    assert sh == result["shaper"]
+    assert sum(sh["amplitudes"]) == pytest.approx(1.0, abs=1e-12) and sh["duration"] == sh["times"][-1]
+    for plant in report["open_loop"]:
+        e = report["open_loop"][plant]
+        assert e["shaped"]["residual_tip_deflection"] < e["unshaped"]["residual_tip_deflection"]
+    assert set(report["open_loop"]) == {"fd", "fd:damping_ratio=0.02,payload_mass=0", "fd:damping_ratio=0.02,payload_mass=0.01"}
+    for opt in report["optimizers"]:
+        fd = report["controllers"][opt]["fd"]
+        assert "residual_tip_deflection" in fd and "residual_tip_deflection" in fd["unshaped"]
+        model = report["controllers"][opt]["model"]
+        assert model["residual_tip_deflection"] is None and model["unshaped"]["residual_tip_deflection"] is None
+    assert all("unshaped" in e and "residual_tip_deflection" in e for e in report["robustness"])
+    md = (shaped_small_run / "runs" / "small" / "evaluate" / "report.md").read_text()
+    assert "## Input shaping" in md
+    for png in ("shaper_robustness.png", "open_loop.png", "shaped_loops.png"):
+        assert (shaped_small_run / "runs" / "small" / "evaluate" / "plots" / png).stat().st_size > 0
+
+
+def test_show_and_export_carry_the_shaper(shaped_small_run):
+    from scipy.io import loadmat
+
+    proc = flexid_cli("show", "small.yaml", "--runs-dir", "runs", cwd=shaped_small_run)
+    assert proc.returncode == 0, proc.stderr
+    assert "shaper: ZVD x ZV" in proc.stdout and "residual shaped (mm)" in proc.stdout
+    proc = flexid_cli("export", "small.yaml", "--runs-dir", "runs", "--quiet", cwd=shaped_small_run)
+    assert proc.returncode == 0, proc.stderr
+    import json
+
+    sh = json.loads((shaped_small_run / "runs" / "small" / "tune" / "result.json").read_text())["shaper"]
+    mat = loadmat(shaped_small_run / "runs" / "small" / "export" / "model.mat", squeeze_me=True, struct_as_record=False)
+    ga = mat["ga"]
+    np.testing.assert_array_equal(np.atleast_1d(ga.shaper_amplitudes), sh["amplitudes"])
+    fir = np.atleast_1d(ga.shaper_fir)
+    assert fir.size == sh["samples"][-1] + 1 and fir.sum() == pytest.approx(1.0, abs=1e-12)
+    np.testing.assert_array_equal(fir[sh["samples"]], sh["amplitudes"])
+
+
+def test_closed_loop_residual_equals_the_masked_definition():
+    from flexid.control.open_loop import closed_loop_residual, residual_metrics
+
+    t = np.arange(100_000) * 2e-5
+    w = np.sin(2 * np.pi * 13.0 * t) * np.exp(-t)
+    for start in (0.0, 0.5, 1.23456, 1.99998, 2.5, float("inf")):
+        want = residual_metrics(t, w, start).residual_tip_deflection
+        got = closed_loop_residual(t, w, start)
+        assert (np.isnan(want) and np.isnan(got)) or got == want
