@@ -177,6 +177,15 @@ def _failed(exc: Exception) -> None:
     raise typer.Exit(1) from None
 
 
+def _prepare_before_lock(ctx, stages, force: bool = True) -> None:
+    """Read a recording before the run folder is locked (so a bad one leaves the runs folder as it was);
+    for ``run`` (``force=False``) only when ingest will run."""
+    if "ingest" in stages and ctx.config.ingest is not None and (force or ctx.run.staleness("ingest", ctx.config)):
+        from flexid.stages import ingest
+
+        ctx.prepared["ingest"] = ingest.prepare(ctx)
+
+
 def _stage_command(stage: str, summary: str):
     def command(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt, quiet: bool = QuietOpt,
                 wait: float = WaitOpt, plot_format: PlotFormat = PlotFormatOpt) -> None:
@@ -185,6 +194,7 @@ def _stage_command(stage: str, summary: str):
                 from flexid.stages import run_stage
 
                 ctx = _context(config, runs_dir, quiet, worker, plot_format)
+                _prepare_before_lock(ctx, (stage,))
                 _locked(ctx, wait, lambda: run_stage(ctx, stage))
 
         _guarded(go)
@@ -196,6 +206,8 @@ def _stage_command(stage: str, summary: str):
 
 for _stage in _STAGES:  # one command per stage of the catalog (flexid/store/catalog.py)
     app.command(_stage)(_stage_command(_stage, catalog.STAGES[_stage].summary))
+# the first stage of a config with an ingest section (in place of simulate; docs/recordings.md)
+app.command("ingest")(_stage_command("ingest", catalog.STAGES["ingest"].summary))
 
 app.command("adapt")(
     _stage_command(
@@ -216,13 +228,14 @@ def run(
     wait: float = WaitOpt,
     plot_format: PlotFormat = PlotFormatOpt,
 ) -> None:
-    """Run simulate, identify, tune and evaluate; a stage whose artifacts are current (same config section, same input hashes) is skipped, a stale one reruns with everything downstream."""
+    """Run simulate (or ingest, for a config with an ingest section), identify, tune and evaluate; a stage whose artifacts are current (same config section, same input hashes) is skipped, a stale one reruns with everything downstream."""
 
     def go():
         with _plot_process() as worker:
             from flexid.stages import pipeline
 
             ctx = _context(config, runs_dir, quiet, worker, plot_format)
+            _prepare_before_lock(ctx, ("ingest",), force)
             _locked(ctx, wait, lambda: pipeline.run(ctx, force=force))
 
     _guarded(go)
@@ -343,7 +356,7 @@ def _exit_now(code) -> None:
 
 
 #: the commands that end without the interpreter's teardown (the others may leave it work: dask's cluster)
-FAST_EXIT_COMMANDS = frozenset(_STAGES) | {"run"}
+FAST_EXIT_COMMANDS = frozenset(_STAGES) | {"run", "ingest"}
 
 
 def main() -> None:

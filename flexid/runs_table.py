@@ -14,6 +14,7 @@ from typing import Any, Callable, Iterable
 
 from flexid.api import STATUS_STAGES, Run, is_run_folder, open_run
 from flexid.errors import UserError
+from flexid.store import catalog
 from flexid.text import number
 
 __all__ = ["NOT_CURRENT_EXIT", "cost_cell", "feasible_cell", "find_runs", "headline", "runs_table", "show", "show_text"]
@@ -136,13 +137,15 @@ def runs_table(runs_dir: Path) -> str:
             return f"{runs_dir} is a run folder, not a folder of runs: --runs-dir {runs_dir.parent}, or flexid show CONFIG"
         return f"{runs_dir}: no run folders"
     status = {r.root: r.status() for r in runs}
+    # the ingest column only when some run starts from a recording (simulate's runs read as before)
+    stages = [s for s in STATUS_STAGES if s != "ingest" or any((r.root / "ingest").is_dir() for r in runs)]
     heads = {r.root: headline(r) for r in runs}
     optimizers: list[str] = []
     for h in heads.values():
         optimizers += [o for o in h["cost"] if o not in optimizers]
     constrained = any(v is not None for h in heads.values() for v in h["feasible"].values())
     slash = f" ({'/'.join(optimizers)})" if optimizers else ""
-    header = ["run", *STATUS_STAGES, "order", "fit %", *(f"tuned cost {o}" for o in optimizers),
+    header = ["run", *stages, "order", "fit %", *(f"tuned cost {o}" for o in optimizers),
               *(["feasible" + slash] if constrained else []), "FD stable" + slash]
     rows = []
     for r in runs:
@@ -150,14 +153,16 @@ def runs_table(runs_dir: Path) -> str:
         stable = "/".join(_fmt(h["fd_stable"].get(o)) for o in optimizers) if h["fd_stable"] else "–"
         feasible = ["/".join(_fmt(h["feasible"].get(o)) for o in optimizers) if h["feasible"] else "–"] if constrained else []
         rows.append([
-            r.root.relative_to(runs_dir).as_posix(), *(status[r.root][s].status for s in STATUS_STAGES),
+            r.root.relative_to(runs_dir).as_posix(), *(status[r.root][s].status if s in status[r.root] else "–" for s in stages),
             _fmt(h["order"]), _fmt(h["fit_percent"]), *(h["cost_cell"].get(o, "–") for o in optimizers),
             *feasible, stable,
         ])
     notes = []
     for r in runs:
-        for s in STATUS_STAGES:
-            st = status[r.root][s]
+        for s in stages:
+            st = status[r.root].get(s)
+            if st is None:  # the other first stage (simulate / ingest) of a run
+                continue
             if st.status in ("stale", "failed", "running"):
                 notes.append(f"  {r.root.relative_to(runs_dir).as_posix()}/{s}: {st.status}: {st.reason}")
     text = _table(header, rows)
@@ -193,7 +198,10 @@ def show_text(run: Run, status: dict | None = None) -> str:
 
     out = [f"run {run.root}"]
     status = status or run.status()
+    source = catalog.source_of(run.config, run.root)
     for s in STATUS_STAGES:
+        if s in catalog.SOURCES and s != source:  # simulate or ingest: the one this run starts from
+            continue
         st = status[s]
         line = f"  {s:<9} {st.status}"
         if st.status == "running":
@@ -207,7 +215,7 @@ def show_text(run: Run, status: dict | None = None) -> str:
         out.append(line)
 
     summary = _safe(lambda: run.summary)
-    if summary:
+    if summary and "simulate" in status:  # the FD beam's line (not for a recording)
         freqs = summary.get("natural_frequencies_hz", [])[:BEAM_MODES_SHOWN]
         out.append("")
         out += _marked([f"FD beam: {_fmt(summary.get('samples'))} samples at {_fmt(summary.get('sample_time'))} s, "

@@ -91,6 +91,8 @@ class PlantSource:
     u_scale: float
     y_scale: float
     beam: BeamSource | None
+    #: ``(name, a, b)`` of :func:`uncertainty_models` (the model_samples / model_modes kinds)
+    uncertain: tuple = ()
 
 
 def _model_plants(cfg, src: PlantSource) -> list[LoopPlant]:
@@ -108,13 +110,52 @@ def _fd_plants(cfg, src: PlantSource) -> list[LoopPlant]:
 #: the values of ``tune.plants``: name → ``builder(tune_cfg, PlantSource) -> [LoopPlant, …]``
 #: (a new kind registers here and in the ``tune.plants`` setting)
 PLANT_KINDS: Registry[Callable] = Registry("tune plant kind")
+def _uncertain_plants(prefix: str):
+    def build(cfg, src: PlantSource) -> list[LoopPlant]:
+        return [dataclasses.replace(model_plant(a_i, b_i, src.nk, src.Ts, src.u_scale), name=n)
+                for n, a_i, b_i in src.uncertain if n.startswith(prefix)]
+    return build
+
+
 PLANT_KINDS.register("model", _model_plants)
 PLANT_KINDS.register("fd", _fd_plants)
+# issue 23: the identified model's uncertainty, for a recording without an FD simulator (flexid.ident.uncertainty)
+PLANT_KINDS.register("model_samples", _uncertain_plants("model_sample:"))
+PLANT_KINDS.register("model_modes", _uncertain_plants("model_modes:"))
+
+#: spawn key (under the run seed) of the model_samples draw, apart from every optimiser's stream
+SAMPLES_STREAM = 1 << 17
 
 
-def tuning_plants(cfg, a, b, nk: int, Ts: float, u_scale: float, y_scale: float, beam: BeamSource | None) -> list[LoopPlant]:
-    """The plants of ``tune.plants``, kind by kind in :data:`PLANT_KINDS` order (model, then the FD variants)."""
-    src = PlantSource(a, b, nk, Ts, u_scale, y_scale, beam)
+def uncertainty_models(cfg, plant: dict, seed: int) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """``(name, a, b)`` of the ``model_samples`` and ``model_modes`` plants (:mod:`flexid.ident.uncertainty`).
+
+    ``plant`` is the tuned model with its ``a_prime``, ``integrators`` and ``parameter_covariance``
+    (model.json); the samples are drawn from ``default_rng((seed, SAMPLES_STREAM))``.
+    """
+    from flexid.ident.uncertainty import model_samples, perturbed_modes
+
+    u = cfg.uncertainty
+    out = []
+    if "model_samples" in cfg.plants:
+        cov = plant.get("parameter_covariance")
+        if cov is None or plant.get("a_prime") is None:
+            raise DataError("tune.plants: 'model_samples' needs the parameter covariance of the tuned order in "
+                            "identify/model.json (written by this flexid's identify: rerun it)")
+        draws = model_samples(plant["a_prime"], plant["b"], np.asarray(cov, dtype=float), int(plant.get("integrators", 0)),
+                              u.samples, np.random.default_rng((seed, SAMPLES_STREAM)))
+        out += [(f"model_sample:{i}", a_i, b_i) for i, (a_i, b_i) in enumerate(draws)]
+    if "model_modes" in cfg.plants:
+        out += [(f"model_modes:{label}", a_i, b_i) for label, a_i, b_i in
+                perturbed_modes(plant["a"], plant["b"], plant["sample_time"], u.frequency_percent / 100, u.damping_factor)]
+    return out
+
+
+def tuning_plants(cfg, a, b, nk: int, Ts: float, u_scale: float, y_scale: float, beam: BeamSource | None,
+                  uncertain: tuple = ()) -> list[LoopPlant]:
+    """The plants of ``tune.plants``, kind by kind in :data:`PLANT_KINDS` order (model, the FD variants,
+    then the models of :func:`uncertainty_models`, ``uncertain``)."""
+    src = PlantSource(a, b, nk, Ts, u_scale, y_scale, beam, tuple(uncertain))
     return [p for kind in PLANT_KINDS if kind in cfg.plants for p in PLANT_KINDS[kind](cfg, src)]
 
 
@@ -196,6 +237,8 @@ class TuneSetup:
     hi: np.ndarray
     u_scale: float
     y_scale: float
+    #: ``(name, a, b)`` of the model_samples / model_modes plants (:func:`uncertainty_models`)
+    uncertain: tuple = ()
     shaper: object = None  # tune.shaper on the controller grid (flexid.control.shaping.GridShaper), docs/shaping.md
 
     @property
@@ -275,7 +318,8 @@ class RobustEvaluator:
 
     def __init__(self, cfg, setup: TuneSetup, seed: int, beam):
         self.cfg, self.setup = cfg, setup
-        self.plants = tuning_plants(cfg, setup.a, setup.b, setup.nk, setup.Ts, setup.u_scale, setup.y_scale, beam)
+        self.plants = tuning_plants(cfg, setup.a, setup.b, setup.nk, setup.Ts, setup.u_scale, setup.y_scale, beam,
+                                    setup.uncertain)
         self.limits = cfg.constraints.limits()
         self.final: dict[str, object] = {}
 
@@ -293,7 +337,10 @@ class RobustEvaluator:
         return {"plants": [{"name": p.name, "damping_ratio": p.damping_ratio, "payload_mass": p.payload_mass}
                            for p in self.plants],
                 "load_disturbance": self.cfg.load_disturbance.model_dump(), "constraint_limits": self.limits,
-                "settling_band": self.cfg.settling_band}
+                "settling_band": self.cfg.settling_band,
+                # the models themselves, so evaluate's robustness table uses the same ones
+                **({"uncertainty_models": [{"name": n, "a": a_i, "b": b_i} for n, a_i, b_i in self.setup.uncertain]}
+                   if self.setup.uncertain else {})}
 
     def entry(self, name: str, res: OptimResult, warnings: list[str]) -> dict:
         ev, plants = self.final[name], self.plants
@@ -458,6 +505,8 @@ def tune_controller(plant: dict, cfg, seed: int, *, normalization: dict | None =
     TuneOutcome
     """
     setup = _setup(plant, cfg, normalization)
+    if not cfg.paper_path:
+        setup = dataclasses.replace(setup, uncertain=tuple(uncertainty_models(cfg, plant, seed)))
     evaluator = EVALUATORS["paper" if cfg.paper_path else "robust"](cfg, setup, seed, beam)
     warnings: list[str] = []
     runs, walls, counts = _run_optimizers(cfg, evaluator, setup, seed, progress, warnings)

@@ -93,6 +93,14 @@ class StageContext:
     defer_commits: bool = False
     #: fresh for every context (``dataclasses.replace`` makes a new one)
     session: Session = field(default_factory=Session, init=False, compare=False, repr=False)
+    #: stage -> what the CLI computed for it before taking the run folder's lock (ingest's recordings;
+    #: kept by ``dataclasses.replace``, so ``flexid run`` finds it)
+    prepared: dict = field(default_factory=dict, compare=False, repr=False)
+
+    @property
+    def signals_stage(self) -> str:
+        """The stage whose signals identify reads: ``ingest`` with an ``ingest`` section, else ``simulate``."""
+        return catalog.source_of(self.config)
 
     @property
     def pending(self) -> dict:

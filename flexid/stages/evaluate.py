@@ -19,7 +19,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flexid.control.evaluation import evaluate_controllers, robustness_table
+from flexid.control.evaluation import (
+    evaluate_controllers,
+    model_robustness_table,
+    robustness_table,
+)
 from flexid.control.pid import CONTROLLERS, Notch
 from flexid.control.shaping import GridShaper, grid_shaper_from_dict
 from flexid.control.tuning import BeamSource, fd_hold, fd_variants
@@ -225,10 +229,11 @@ def run(ctx: StageContext) -> None:
     """Read tune, identify and simulate; simulate every loop; write report.json, report.md, responses.mcap."""
     cfg = ctx.config.evaluate
     ctx.require_current("tune")
-    inputs = [ctx.run.path("tune", "result"), ctx.run.path("identify", "model"), ctx.run.path("simulate", "summary")]
+    src = ctx.signals_stage  # simulate, or ingest for a recording (no FD beam: the config allows no fd plant then)
+    inputs = [ctx.run.path("tune", "result"), ctx.run.path("identify", "model"), ctx.run.path(src, "summary")]
     result, model = ctx.read_document("tune", "result"), ctx.read_document("identify", "model")
-    raw = {key: ctx.read_json(*key) for key in (("tune", "result"), ("identify", "model"), ("simulate", "summary"))}
-    summary = raw["simulate", "summary"]
+    raw = {key: ctx.read_json(*key) for key in (("tune", "result"), ("identify", "model"), (src, "summary"))}
+    summary = raw[src, "summary"]
     L = _loops(ctx, result, model)
     t = np.arange(L.K) * L.Ts
     r = np.full(L.K, L.r0)
@@ -269,6 +274,7 @@ def run(ctx: StageContext) -> None:
                 rise_limits=cfg.rise_limits, notch=L.notch, shaper=L.shaper)
         shaping = _open_loop(cfg, raw["identify", "model"], beam, L.Ts, hold) if cfg.open_loop is not None else None
         report = _report(cfg, L, controllers, robustness, summary if fd_ss is not None else None, fd_dt, hold, d)
+        report.update(_model_robustness(cfg, L, r, raw["tune", "result"]))
         report.update(_shaping_entries(L.shaper, shaping))
         figures = _figures(plots, out, L, signals, controllers, robust_curves, y_unit)
         figures += _shaping_figures(ctx, out, L.shaper, shaping, signals, controllers)
@@ -277,6 +283,26 @@ def run(ctx: StageContext) -> None:
         out.write_text("report_md", report_md.render(report, raw["identify", "model"], raw["tune", "result"], summary,
                                                      figures, ctx.run.root, plot_format=ctx.plot_format))
     _echo(ctx, cfg, L, controllers, robustness, raw["tune", "result"], shaping)
+    _echo_model_robustness(ctx, L, report.get("model_robustness", []))
+
+
+def _model_robustness(cfg, L: Loops, r, result: dict) -> dict:
+    """``{"model_robustness": [...]}``: every controller on tune's ``uncertainty_models`` (the same models), or {}."""
+    models = result.get("uncertainty_models") or []
+    if not models:
+        return {}
+    return {"model_robustness": model_robustness_table(
+        models=models, nk=L.nk, Ts=L.Ts, N=L.N, controller=L.controller, gains=L.gains, r=r, u_scale=L.u_scale,
+        settling_band=cfg.settling_band, rise_limits=cfg.rise_limits, notch=L.notch)}
+
+
+def _echo_model_robustness(ctx: StageContext, L: Loops, rows: list) -> None:
+    for opt in L.optimizers if rows else ():
+        mine = [e for e in rows if e["optimizer"] == opt]
+        stable = [e for e in mine if e["stable"]]
+        worst = max((e["overshoot_percent"] for e in stable), default=float("nan"))
+        ctx.echo(f"evaluate: {opt.upper():3s} on {len(mine)} uncertain models: {len(stable)} stable, worst overshoot "
+                 f"{worst:.3g} %, worst Ms {max((e['sensitivity_peak'] for e in mine), default=float('nan')):.3g}")
 
 
 def _report(cfg, L: Loops, controllers: dict, robustness: list, summary: dict | None, fd_dt, hold, d) -> dict:

@@ -64,7 +64,7 @@ def _run(ctx: StageContext, force: bool) -> dict[str, float | None]:
     ran: set[str] = set()
     timings: dict[str, float | None] = {}
     for stage in catalog.pipeline(ctx.config):
-        upstream_ran = [up for up in catalog.upstream(stage) if up in ran]
+        upstream_ran = [up for up in catalog.upstream_of(stage, ctx.config) if up in ran]
         if force:
             why: str | None = "--force"
         elif upstream_ran:

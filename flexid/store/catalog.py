@@ -79,12 +79,44 @@ def register_stage(stage: Stage) -> Stage:
     return stage
 
 
+#: the stages that make a run's signals; a config with an ``ingest`` section starts with ingest, others
+#: with simulate, and an ``upstream`` entry "simulate" stands for the config's one (:func:`upstream_of`)
+SOURCES = ("simulate", "ingest")
+
+
+def _records(config: Any) -> bool:
+    return getattr(config, "ingest", None) is not None
+
+
+def source_of(config: Any = None, root: Any = None) -> str:
+    """The stage that made the run's signals: ``ingest`` for a config with an ``ingest`` section, else
+    ``simulate``; without a config (``flexid runs``), ingest when only its folder exists under ``root``."""
+    if config is not None:
+        return "ingest" if _records(config) else "simulate"
+    if root is not None and (root / "ingest").is_dir() and not (root / "simulate").is_dir():
+        return "ingest"
+    return "simulate"
+
+
+def upstream_of(stage: str, config: Any = None, root: Any = None) -> tuple[str, ...]:
+    """:func:`upstream` with simulate replaced by the config's source stage (:func:`source_of`)."""
+    source = source_of(config, root)
+    return tuple(source if up == "simulate" else up for up in STAGES[stage].upstream)
+
+
 for _stage in (
     Stage("simulate", {"signals": "signals.mcap", "summary": "summary.json", "validation": "validation.mcap"},
           seeded=True, plots="simulate", summary=(
               "Simulate the hub-beam-payload by finite differences under the simulate.torque excitation "
               "(bang_bang, prbs, multisine, chirp), and the optional simulate.validation experiment. Writes "
               "signals.mcap (topic /signals), validation.mcap, summary.json (natural frequencies, λ²) and plots.")),
+    # a rig's recordings in place of simulate (issue 23; flexid/stages/ingest.py), same artifact keys
+    Stage("ingest", {"signals": "signals.mcap", "summary": "summary.json", "validation": "validation.mcap"},
+          plots="ingest", when=_records, summary=(
+              "Read the recordings of ingest.estimation (and ingest.validation) -- delimited text, .mat or MCAP "
+              "(JSON or ROS 2 CDR) -- check, trim, grid, scale and detrend them. Writes signals.mcap (/signals: t "
+              "and one field per channel), validation.mcap, summary.json (jitter, clipping, gaps, excited band) "
+              "and plots.")),
     Stage("identify", {"model": "model.json", "fit": "fit.mcap"}, ("simulate",), plots="identify", summary=(
         "Fit ARX models of every order in identify.orders by recursive least squares on the "
         "simulated torque and tip signals, validate them, and pick the best. Writes model.json, fit.mcap, plots.")),
@@ -98,7 +130,9 @@ for _stage in (
               "Test the tuned loops on the ARX model and on the FD beam, with and without the repeating-sequence "
               "disturbance; step metrics, margins, report.json, report.md, responses.mcap, plots.")),
     # made on request from current identify and tune (`flexid export`), not by `flexid run`
-    Stage("export", {"mat": "model.mat", "npz": "model.npz"}, ("tune", "identify"), pipeline=False),
+    Stage("export", {"mat": "model.mat", "npz": "model.npz", "controller": "controller.json",
+                     "c_header": "flexid_controller.h", "c_source": "flexid_controller.c"}, ("tune", "identify"),
+          pipeline=False),
     # optional: only for a config with an adapt: section (flexid adapt; flexid run after evaluate)
     Stage("adapt", {"report": "report.json", "report_md": "report.md", "trace": "trace.mcap"},
           ("tune", "identify", "simulate"), seeded=True, plots="adapt",
@@ -111,7 +145,8 @@ def pipeline(config: Any = None) -> tuple[str, ...]:
     """The stages ``flexid run`` runs for ``config``, in order (for None: the stages every config runs,
     i.e. without the conditional ones such as ``adapt``)."""
     return tuple(s.name for s in STAGES.values()
-                 if s.pipeline and (s.when is None if config is None else (s.when is None or s.when(config))))
+                 if s.pipeline and (s.when is None if config is None else (s.when is None or s.when(config)))
+                 and not (s.name == "simulate" and _records(config)))  # a recording's run starts with ingest
 
 
 def plot_modules(stages) -> tuple[str, ...]:
@@ -127,13 +162,13 @@ def upstream(stage: str) -> tuple[str, ...]:
     return STAGES[stage].upstream
 
 
-def ancestors(stage: str) -> list[str]:
-    """Upstream stages of ``stage``, nearest first."""
+def ancestors(stage: str, config: Any = None, root: Any = None) -> list[str]:
+    """Upstream stages of ``stage``, nearest first (:func:`upstream_of`)."""
     seen: list[str] = []
-    todo = list(STAGES[stage].upstream)
+    todo = list(upstream_of(stage, config, root))
     while todo:
         s = todo.pop(0)
         if s not in seen:
             seen.append(s)
-            todo.extend(STAGES[s].upstream)
+            todo.extend(upstream_of(s, config, root))
     return seen

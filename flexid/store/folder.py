@@ -73,7 +73,11 @@ class RunFolder:
         return cmd
 
     def relative(self, path: Path) -> str:
-        return path.relative_to(self.root).as_posix()
+        """``path`` relative to the run folder; a file outside it (a recording) by its absolute path."""
+        try:
+            return path.relative_to(self.root).as_posix()
+        except ValueError:
+            return path.resolve().as_posix()
 
     def load_manifest(self, stage: str) -> tuple[dict | None, str | None]:
         """``(manifest, problem)``: the parsed manifest, or None and why (None if it is just missing)."""
@@ -127,7 +131,12 @@ class RunFolder:
                     return f"{stage}: {kind[:-1]} {rel} is missing"
                 if sha256_file(path) != digest:
                     return f"{stage}: {kind[:-1]} {rel} changed since {stage} ran"
-        for up in catalog.upstream(stage):
+        ups = catalog.upstream_of(stage, config, self.root)
+        for rel in manifest.get("inputs", {}):
+            made_by = rel.split("/", 1)[0]
+            if made_by in catalog.SOURCES and made_by not in ups:
+                return f"{stage} read {rel}, but the run's signals now come from {catalog.source_of(config, self.root)}"
+        for up in ups:
             why = self.staleness(up, config, figures=False)
             if why is not None:
                 return why
@@ -139,7 +148,7 @@ class RunFolder:
         if why is not None:
             # name the most upstream stale stage: that is the command to run first
             first = stage
-            for up in catalog.ancestors(stage):
+            for up in catalog.ancestors(stage, config, self.root):
                 if self.staleness(up, config) is not None:
                     first = up
             raise UpstreamError(f"{self.root}: {why}", self.command(first))
