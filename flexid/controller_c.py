@@ -67,7 +67,29 @@ def controller_document(run) -> dict:
             "state_space": {k: np.asarray(v).tolist() for k, v in m.items()},
             "difference_equation": difference_equation(m),
         }
+    shaper = shaper_document(run.document("tune", "result")[0].get("shaper"))
+    if shaper:
+        doc["shaper"] = shaper
     return doc
+
+
+def shaper_document(raw) -> dict:
+    """controller.json's ``shaper`` (tune.shaper on the reference, docs/shaping.md); ``{}`` without one.
+
+    ``times`` (s), ``amplitudes`` A_i, ``samples`` n_i (delays on the controller grid), ``fir``
+    (coefficients of z⁰, z⁻¹, …): the controllers' r is ``r_shaped[k] = Σ A_i r[k − n_i]``.
+    """
+    from flexid.control.shaping import shaper_export_fields
+
+    fields = shaper_export_fields(raw)
+    if not fields:
+        return {}
+    out = {k: np.asarray(v).tolist() for k, v in fields.items()}
+    out.update({"time_step": float(raw["time_step"]), "duration": float(raw["duration"]),
+                "modes": raw.get("modes", []),
+                "equation": "r_shaped[k] = sum_i amplitudes[i] r[k - samples[i]]; the controllers take r_shaped "
+                            "as their r (r before the first sample: the initial reference, 0 from init)"})
+    return out
 
 
 def _lit(v: float) -> str:
@@ -102,7 +124,7 @@ typedef double FLEXID_REAL;
 #define FLEXID_SAMPLE_TIME {ts}
 #define FLEXID_U_SCALE {u_scale}
 #define FLEXID_Y_SCALE {y_scale}
-
+{shaper_defines}
 typedef enum {{
 {ids}
     FLEXID_CONTROLLER_COUNT
@@ -119,14 +141,14 @@ typedef struct {{
 typedef struct {{
     const flexid_controller_coefficients *k;
     FLEXID_REAL x[FLEXID_MAX_STATES];
-}} flexid_controller_state;
+{shaper_state}}} flexid_controller_state;
 
 /* The coefficients of each controller (FLEXID_CONTROLLER_GA, ...). */
 extern const flexid_controller_coefficients flexid_controllers[FLEXID_CONTROLLER_COUNT];
 
 /* Start from rest (x = 0) with controller id. */
 void flexid_controller_init(flexid_controller_state *s, flexid_controller_id id);
-/* One sample: u[k] from r[k], y[k] (normalised), then the state advances. */
+{shaper_prototypes}/* One sample: u[k] from r[k], y[k] (normalised), then the state advances. */
 FLEXID_REAL flexid_controller_step(flexid_controller_state *s, FLEXID_REAL r, FLEXID_REAL y);
 /* The same in physical units: r, y in the output's unit, returns the torque (N m). */
 FLEXID_REAL flexid_controller_step_si(flexid_controller_state *s, FLEXID_REAL r, FLEXID_REAL y);
@@ -153,11 +175,11 @@ void flexid_controller_init(flexid_controller_state *s, flexid_controller_id id)
     int i;
     s->k = &flexid_controllers[id];
     for (i = 0; i < FLEXID_MAX_STATES; ++i) s->x[i] = 0;
-}}
-
+{shaper_init}}}
+{shaper_functions}
 FLEXID_REAL flexid_controller_step(flexid_controller_state *s, FLEXID_REAL r, FLEXID_REAL y)
 {{
-    const flexid_controller_coefficients *k = s->k;
+{shaper_step}    const flexid_controller_coefficients *k = s->k;
     FLEXID_REAL next[FLEXID_MAX_STATES];
     FLEXID_REAL u = k->D[0] * r + k->D[1] * y;
     int i, j;
@@ -194,6 +216,77 @@ def c_sources(doc: dict, version: str) -> tuple[str, str]:
                                  f"    .C = {{{', '.join(_lit(v) for v in list(m['C']) + [0.0] * (MAX_STATES - k))}}},",
                                  f"    .D = {{{_lit(m['D'][0])}, {_lit(m['D'][1])}}},", "  },"]))
     ts = doc["controllers"][names[0]]["Ts"] if names else 0.0
+    parts = _shaper_parts(doc.get("shaper"))
     header = HEADER.format(version=version, max_states=MAX_STATES, ts=_lit(ts), u_scale=_lit(doc["u_scale"]),
-                           y_scale=_lit(doc["y_scale"]), ids=ids)
-    return header, SOURCE.format(version=version, blocks="\n".join(blocks))
+                           y_scale=_lit(doc["y_scale"]), ids=ids, **{k: parts[k] for k in HEADER_PARTS})
+    source = SOURCE.format(version=version, blocks="\n".join(blocks), **{k: parts[k] for k in SOURCE_PARTS})
+    return header, source
+
+
+HEADER_PARTS = ("shaper_defines", "shaper_state", "shaper_prototypes")
+SOURCE_PARTS = ("shaper_init", "shaper_functions", "shaper_step")
+
+SHAPER_DEFINES = """
+/* Input shaper on the reference (tune.shaper, docs/shaping.md): flexid_controller_step feeds the
+ * controller r_shaped[k] = sum_i A_i r[k - n_i], the last FLEXID_SHAPER_LENGTH references in a ring buffer. */
+#define FLEXID_SHAPER_IMPULSES {impulses}
+#define FLEXID_SHAPER_LENGTH {length}            /* n_last + 1 samples */
+extern const int flexid_shaper_delay[FLEXID_SHAPER_IMPULSES];         /* n_i, samples */
+extern const FLEXID_REAL flexid_shaper_amplitude[FLEXID_SHAPER_IMPULSES]; /* A_i, sum 1 */
+"""
+
+SHAPER_STATE = """    FLEXID_REAL r_past[FLEXID_SHAPER_LENGTH]; /* ring buffer of past references (normalised) */
+    int head;                                /* where r[k] goes */
+"""
+
+SHAPER_PROTOTYPES = """/* Start at rest at reference r0 (normalised): the shaper's buffer filled with r0, x = 0
+ * (flexid_controller_init is flexid_controller_init_at(s, id, 0), the loops of flexid evaluate). */
+void flexid_controller_init_at(flexid_controller_state *s, flexid_controller_id id, FLEXID_REAL r0);
+"""
+
+SHAPER_INIT = """    for (i = 0; i < FLEXID_SHAPER_LENGTH; ++i) s->r_past[i] = 0;
+    s->head = 0;
+"""
+
+SHAPER_FUNCTIONS = """
+const int flexid_shaper_delay[FLEXID_SHAPER_IMPULSES] = {{{delays}}};
+const FLEXID_REAL flexid_shaper_amplitude[FLEXID_SHAPER_IMPULSES] = {{{amplitudes}}};
+
+void flexid_controller_init_at(flexid_controller_state *s, flexid_controller_id id, FLEXID_REAL r0)
+{{
+    int i;
+    flexid_controller_init(s, id);
+    for (i = 0; i < FLEXID_SHAPER_LENGTH; ++i) s->r_past[i] = r0;
+}}
+
+/* r[k] into the ring buffer; returns sum_i A_i r[k - n_i]. */
+static FLEXID_REAL flexid_shape(flexid_controller_state *s, FLEXID_REAL r)
+{{
+    FLEXID_REAL acc = 0;
+    int i, j;
+    s->r_past[s->head] = r;
+    for (i = 0; i < FLEXID_SHAPER_IMPULSES; ++i) {{
+        j = s->head - flexid_shaper_delay[i];
+        if (j < 0) j += FLEXID_SHAPER_LENGTH;
+        acc += flexid_shaper_amplitude[i] * s->r_past[j];
+    }}
+    s->head = s->head + 1 == FLEXID_SHAPER_LENGTH ? 0 : s->head + 1;
+    return acc;
+}}
+"""
+
+SHAPER_STEP = "    r = flexid_shape(s, r);                  /* the shaped reference */\n"
+
+
+def _shaper_parts(shaper) -> dict:
+    """The C fragments of the input shaper (empty strings without one: the code is then unchanged)."""
+    if not shaper:
+        return {k: "" for k in HEADER_PARTS + SOURCE_PARTS}
+    delays, amps = shaper["samples"], shaper["amplitudes"]
+    return {
+        "shaper_defines": SHAPER_DEFINES.format(impulses=len(delays), length=int(delays[-1]) + 1),
+        "shaper_state": SHAPER_STATE, "shaper_prototypes": SHAPER_PROTOTYPES, "shaper_init": SHAPER_INIT,
+        "shaper_functions": SHAPER_FUNCTIONS.format(delays=", ".join(str(int(n)) for n in delays),
+                                                    amplitudes=", ".join(_lit(a) for a in amps)),
+        "shaper_step": SHAPER_STEP,
+    }

@@ -96,15 +96,12 @@ def export_contents(run: Run) -> dict[str, Any]:
 
 
 def _shaper_fields(doc) -> dict[str, Any]:
-    """tune.shaper on the reference (docs/shaping.md): impulse times (s), amplitudes, and the FIR
-    ``H(z) = Σ A_i z^(−n_i)`` as coefficients of z⁰, z⁻¹, … (``shaper_fir``); nothing without a shaper."""
-    if not doc:
-        return {}
-    samples = np.asarray(doc["samples"], dtype=np.int64)
-    amps = np.asarray(doc["amplitudes"], dtype=float)
-    fir = np.zeros(int(samples[-1]) + 1)
-    np.add.at(fir, samples, amps)
-    return {"shaper_times": np.asarray(doc["times"], dtype=float), "shaper_amplitudes": amps, "shaper_fir": fir}
+    """tune.shaper on the reference (docs/shaping.md): ``shaper_times`` (s), ``shaper_amplitudes`` and
+    ``shaper_fir`` (H(z) = Σ A_i z^(−n_i), coefficients of z⁰, z⁻¹, …) of
+    :func:`flexid.control.shaping.shaper_export_fields`; nothing without a shaper."""
+    from flexid.control.shaping import shaper_export_fields
+
+    return {f"shaper_{k}": v for k, v in shaper_export_fields(doc).items() if k != "samples"}
 
 
 def infeasible_notes(run: Run) -> list[str]:

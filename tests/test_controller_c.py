@@ -128,3 +128,150 @@ def test_c_controller_with_a_notch_matches_python_control(tmp_path, controller):
     u_ref = control.forced_response(Cr, t, r).outputs - control.forced_response(Cy, t, y).outputs
     u = _drive(exe, 0, r, y)
     np.testing.assert_allclose(u, u_ref, rtol=0, atol=1e-9 * np.max(np.abs(u_ref)))
+
+
+# -- with the input shaper on the reference (tune.shaper, docs/shaping.md) --------------------------------
+
+SHAPED_DRIVER = r"""
+#include <stdio.h>
+#include "flexid_controller.h"
+int main(int argc, char **argv) {
+    flexid_controller_state s;
+    double r, y;
+    flexid_controller_init(&s, (flexid_controller_id)(argv[1][0] - '0'));
+    if (argc > 2) {  /* "shape": print the shaped reference alone, from the ring buffer */
+        while (scanf("%lf %lf", &r, &y) == 2) {
+            FLEXID_REAL acc = 0;
+            int i, j;
+            s.r_past[s.head] = (FLEXID_REAL)r;
+            for (i = 0; i < FLEXID_SHAPER_IMPULSES; ++i) {
+                j = (s.head - flexid_shaper_delay[i] + FLEXID_SHAPER_LENGTH) % FLEXID_SHAPER_LENGTH;
+                acc += flexid_shaper_amplitude[i] * s.r_past[j];
+            }
+            s.head = (s.head + 1) % FLEXID_SHAPER_LENGTH;
+            printf("%.17g\n", (double)acc);
+        }
+        return 0;
+    }
+    while (scanf("%lf %lf", &r, &y) == 2) printf("%.17g\n", (double)flexid_controller_step(&s, (FLEXID_REAL)r, (FLEXID_REAL)y));
+    return 0;
+}
+"""
+
+AT_REST_DRIVER = r"""
+#include <stdio.h>
+#include "flexid_controller.h"
+int main(void) {
+    flexid_controller_state s;
+    int k;
+    flexid_controller_init_at(&s, (flexid_controller_id)0, (FLEXID_REAL)0.75);
+    for (k = 0; k < 3 * FLEXID_SHAPER_LENGTH; ++k) printf("%.17g\n", (double)flexid_controller_step(&s, (FLEXID_REAL)0.75, (FLEXID_REAL)0.75));
+    return 0;
+}
+"""
+
+
+@pytest.fixture(scope="module")
+def shaped_run(tmp_path_factory):
+    """The small run, pid2dof with a ZVD × ZV shaper on the reference (as tests/test_shaping.py), tuned and evaluated."""
+    from small_config import SMALL_REST, SmallRun, small_config
+
+    tmp = tmp_path_factory.mktemp("shaped_c")
+    rest = SMALL_REST.replace("tune:\n", "tune:\n  controller: pid2dof\n"
+                              "  shaper: {kinds: [zvd, zv], frequencies_hz: [13.0, 40.0], damping: 0.02}\n", 1)
+    (tmp / "small.yaml").write_text(small_config("small", 5, rest))
+    proc = flexid_cli("run", "small.yaml", "--runs-dir", "runs", "--quiet", cwd=tmp, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    proc = flexid_cli("export", "small.yaml", "--runs-dir", "runs", "--quiet", cwd=tmp)
+    assert proc.returncode == 0, proc.stderr
+    return SmallRun(tmp, tmp / "small.yaml", tmp / "runs")
+
+
+def _compile_with(folder, out, driver, *flags):
+    (folder / "driver.c").write_text(driver)
+    return _compile_driver(folder, out, *flags)
+
+
+def _compile_driver(folder, out, *flags):
+    cmd = [CC, "-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic", "-Werror", *flags, "-o", str(out),
+           str(folder / "driver.c"), str(folder / "flexid_controller.c"), "-I", str(folder)]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    return out
+
+
+def test_shaped_c_controller_gives_evaluates_control_from_the_unshaped_reference(shaped_run, tmp_path):
+    """The C step function, fed the commanded (unshaped) reference and the recorded y of the shaped
+    loops, shapes it itself and returns flexid's u (double 1e-12, float 1e-5 of max|u|, as above)."""
+    export = shaped_run.root / "export"
+    doc = json.loads((export / "controller.json").read_text())
+    result = json.loads((shaped_run.root / "tune/result.json").read_text())["shaper"]
+    sh = doc["shaper"]
+    assert sh["samples"] == result["samples"] and sh["amplitudes"] == result["amplitudes"]
+    assert sh["times"] == result["times"] and len(sh["fir"]) == result["samples"][-1] + 1
+    np.testing.assert_array_equal(np.array(sh["fir"])[result["samples"]], result["amplitudes"])
+    exe_d = _compile(export, tmp_path / "drv_double")
+    exe_f = _compile(export, tmp_path / "drv_float", "-DFLEXID_CONTROLLER_FLOAT")
+    plants = json.loads((shaped_run.root / "evaluate/report.json").read_text())["plants"]
+    responses = shaped_run.root / "evaluate/responses.mcap"
+    for name in doc["controllers"]:
+        i = doc["c_ids"][name]
+        for plant in plants:
+            r = _responses(responses, f"/{name}/{plant}/unshaped")["reference"]  # the commanded step
+            assert np.ptp(r) == 0 and r[0] != 0
+            for label in ("step", "disturbed"):
+                rec = _responses(responses, f"/{name}/{plant}/{label}")
+                assert r.size == rec["output"].size
+                # the loop was driven by the shaped step: the C code must shape it, not be given it
+                assert np.max(np.abs(rec["reference"] - r)) > 0.1 * abs(r[0])
+                u = rec["control"]
+                scale = np.max(np.abs(u))
+                np.testing.assert_allclose(_drive(exe_d, i, r, rec["output"]), u, rtol=0, atol=1e-12 * scale)
+                np.testing.assert_allclose(_drive(exe_f, i, r, rec["output"]), u, rtol=0, atol=1e-5 * scale)
+
+
+@pytest.mark.parametrize("flags, tol", [((), 1e-15), (("-DFLEXID_CONTROLLER_FLOAT",), 1e-6)])
+def test_c_shaper_is_the_sum_of_delayed_amplitudes(shaped_run, tmp_path, flags, tol):
+    """The ring buffer's output on a random reference against Σ A_i r[k − n_i] written out here (r = 0
+    before k = 0, as init leaves it); tolerance: double rounding of the ≤ 6-term sum (1e-15 of max|r|),
+    float's 6e-8 per term (1e-6)."""
+    export = shaped_run.root / "export"
+    sh = json.loads((export / "controller.json").read_text())["shaper"]
+    exe = _compile_with(export, tmp_path / "drv_shape", SHAPED_DRIVER, *flags)
+    rng = np.random.default_rng(11)
+    r = rng.standard_normal(3 * (sh["samples"][-1] + 1) + 7)
+    want = np.zeros(r.size)
+    for k in range(r.size):
+        for n, a in zip(sh["samples"], sh["amplitudes"]):
+            if k - n >= 0:
+                want[k] += a * r[k - n]
+    proc = subprocess.run([str(exe), "0", "shape"], input="\n".join(f"{v!r} 0" for v in r) + "\n",
+                          capture_output=True, text=True, check=True)
+    got = np.array([float(v) for v in proc.stdout.split()])
+    np.testing.assert_allclose(got, want, rtol=0, atol=tol * np.max(np.abs(r)))
+    # and the step function applies the same: the controller fed by the C shaper equals the unshaped
+    # build's controller fed by the Python-shaped reference (GridShaper.apply is that sum, tests/test_shaping.py)
+    from flexid.control.shaping import GridShaper, Shaper
+
+    g = GridShaper(np.array(sh["samples"]), np.array(sh["amplitudes"]), sh["time_step"], Shaper(np.zeros(1), np.ones(1)))
+    np.testing.assert_allclose(g.apply(r), want, rtol=0, atol=1e-15 * np.max(np.abs(r)))
+
+
+def test_shaped_loop_initialised_at_a_reference_stays_at_rest(shaped_run, tmp_path):
+    """init_at(r0) fills the buffer with r0: with r = y = r0 throughout, a P + I controller (x = 0)
+    sees zero error, so u is constant (b r0 Kp − Kp r0 ... : its value at k = 0) for every sample."""
+    export = shaped_run.root / "export"
+    exe = _compile_with(export, tmp_path / "drv_rest", AT_REST_DRIVER)
+    u = np.array([float(v) for v in subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout.split()])
+    doc = json.loads((export / "controller.json").read_text())
+    name = next(n for n, i in doc["c_ids"].items() if i == 0)
+    D = doc["controllers"][name]["state_space"]["D"]
+    # at rest with x = 0 the state never moves iff B [r0 r0] = 0; u = D [r0 r0] every sample
+    np.testing.assert_allclose(u, (D[0] + D[1]) * 0.75, rtol=0, atol=1e-12)
+
+
+def test_unshaped_export_has_no_shaper(small_run, tmp_path):
+    run = small_run.copy(tmp_path / "run")
+    assert flexid_cli("export", run.config.name, "--runs-dir", "runs", "--quiet", cwd=run.cwd).returncode == 0
+    assert "shaper" not in json.loads((run.root / "export/controller.json").read_text())
+    assert "SHAPER" not in (run.root / "export/flexid_controller.h").read_text()

@@ -31,7 +31,7 @@ from flexid.schema import Section
 
 __all__ = ["SHAPERS", "ShaperKind", "register_shaper", "Shaper", "GridShaper", "ShaperSettings",
            "design_shaper", "residual_vibration", "insensitivity_band", "shaper_modes", "build_shaper",
-           "grid_shaper_from_dict"]
+           "grid_shaper_from_dict", "shaper_export_fields"]
 
 
 @dataclass(frozen=True)
@@ -270,8 +270,7 @@ class GridShaper:
         x = np.moveaxis(np.asarray(signal, dtype=float), axis, -1)
         K = x.shape[-1]
         if x.ndim > 1 and x.size >= self.FFT_FROM and x.size > K:
-            h = np.zeros(int(self.samples[-1]) + 1)
-            np.add.at(h, self.samples, self.amplitudes)
+            h = self.fir()
             L = 1 << int(np.ceil(np.log2(K + h.size)))
             y = np.fft.irfft(np.fft.rfft(x, L, axis=-1) * np.fft.rfft(h, L), L, axis=-1)[..., :K]
             return np.moveaxis(np.ascontiguousarray(y), -1, axis)
@@ -283,6 +282,10 @@ class GridShaper:
                 np.multiply(x[..., : K - n], a, out=part)
                 y[..., n:] += part
         return np.moveaxis(y, -1, axis)
+
+    def fir(self) -> np.ndarray:
+        """``H(z) = Σ A_i z^(−n_i)`` as the coefficients of z⁰, z⁻¹, … z^(−n_last) (length ``n_last + 1``)."""
+        return _fir(self.samples, self.amplitudes)
 
     def step_levels(self, samples: int) -> np.ndarray:
         """The shaped unit step: ``Σ_{n_i ≤ k} A_i``, shape (samples,) (exactly 1.0 after the last impulse)."""
@@ -319,6 +322,28 @@ def grid_shaper_from_dict(doc: dict) -> GridShaper:
     if samples.ndim != 1 or samples.shape != amps.shape or samples.size == 0 or (samples < 0).any():
         raise ValueError("shaper: samples and amplitudes must be equal-length lists, samples ≥ 0")
     return GridShaper(samples, amps, float(doc["time_step"]), design)
+
+
+def shaper_export_fields(doc: dict | None) -> dict[str, np.ndarray]:
+    """The shaper of ``tune/result.json`` (``doc``: its ``shaper``, :meth:`GridShaper.as_dict`) for export.
+
+    ``times`` (s), ``samples`` (the delays ``n_i`` on the controller grid), ``amplitudes`` ``A_i`` and
+    ``fir`` (:meth:`GridShaper.fir`), so that the shaped reference is
+    ``r_shaped[k] = Σ A_i r[k − n_i] = Σ_j fir[j] r[k − j]``; ``{}`` without a shaper. The one
+    definition behind model.mat/npz's ``shaper_*`` and controller.json's ``shaper`` (flexid export).
+    """
+    if not doc:
+        return {}
+    samples = np.asarray(doc["samples"], dtype=np.int64)
+    amps = np.asarray(doc["amplitudes"], dtype=float)
+    return {"times": np.asarray(doc["times"], dtype=float), "samples": samples, "amplitudes": amps,
+            "fir": _fir(samples, amps)}
+
+
+def _fir(samples: np.ndarray, amplitudes: np.ndarray) -> np.ndarray:
+    h = np.zeros(int(samples[-1]) + 1)
+    np.add.at(h, samples, amplitudes)
+    return h
 
 
 def _grid(idx, amps, time_step, design) -> GridShaper:

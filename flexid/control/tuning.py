@@ -264,7 +264,7 @@ def _setup(plant: dict, cfg, normalization: dict | None) -> TuneSetup:
     hi = np.array([getattr(cfg.bounds, g)[1] for g in names], dtype=float)
     norm = normalization or {}
     return TuneSetup(a, b, nk, Ts, K, structure, notch, lo, hi, float(norm.get("u_scale", 1.0)),
-                     float(norm.get("y_scale", 1.0)), tune_shaper(cfg, plant.get("modes"), Ts, K))
+                     float(norm.get("y_scale", 1.0)), shaper=tune_shaper(cfg, plant.get("modes"), Ts, K))
 
 
 class PaperEvaluator:
