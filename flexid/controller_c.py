@@ -17,6 +17,12 @@ The C code has no dependency beyond ``<math.h>``-free C99: ``FLEXID_REAL`` is ``
 (normalised; default ±1e300, i.e. none -- flexid's config has no actuator limit; define them for
 the rig's). The state update does not depend on u, so the clamp changes no state (add
 anti-windup on the target if the actuator saturates for long).
+
+With ``tune.shaper`` (docs/shaping.md) controller.json has a ``shaper`` (times s, amplitudes A_i,
+delays n_i, FIR) and the C code shapes the commanded reference itself: a ring buffer of the last
+n_last + 1 references in the state, ``r_shaped[k] = Σ A_i r[k − n_i]`` fed to the controller;
+``flexid_controller_init`` fills the buffer with 0, ``flexid_controller_init_at(s, id, r0)`` with
+r0. Without a shaper the code is the same as before, byte for byte.
 """
 
 from __future__ import annotations
@@ -239,8 +245,8 @@ SHAPER_STATE = """    FLEXID_REAL r_past[FLEXID_SHAPER_LENGTH]; /* ring buffer o
     int head;                                /* where r[k] goes */
 """
 
-SHAPER_PROTOTYPES = """/* Start at rest at reference r0 (normalised): the shaper's buffer filled with r0, x = 0
- * (flexid_controller_init is flexid_controller_init_at(s, id, 0), the loops of flexid evaluate). */
+SHAPER_PROTOTYPES = """/* As init, with the shaper's buffer filled with r0 (normalised) instead of 0: a reference held at r0
+ * passes the shaper unchanged, no shaping transient (init: the buffer 0, as flexid evaluate's loops). */
 void flexid_controller_init_at(flexid_controller_state *s, flexid_controller_id id, FLEXID_REAL r0);
 """
 

@@ -132,43 +132,79 @@ def test_c_controller_with_a_notch_matches_python_control(tmp_path, controller):
 
 # -- with the input shaper on the reference (tune.shaper, docs/shaping.md) --------------------------------
 
-SHAPED_DRIVER = r"""
+AT_REST_DRIVER = r"""
 #include <stdio.h>
+#include <stdlib.h>
 #include "flexid_controller.h"
 int main(int argc, char **argv) {
     flexid_controller_state s;
     double r, y;
-    flexid_controller_init(&s, (flexid_controller_id)(argv[1][0] - '0'));
-    if (argc > 2) {  /* "shape": print the shaped reference alone, from the ring buffer */
-        while (scanf("%lf %lf", &r, &y) == 2) {
-            FLEXID_REAL acc = 0;
-            int i, j;
-            s.r_past[s.head] = (FLEXID_REAL)r;
-            for (i = 0; i < FLEXID_SHAPER_IMPULSES; ++i) {
-                j = (s.head - flexid_shaper_delay[i] + FLEXID_SHAPER_LENGTH) % FLEXID_SHAPER_LENGTH;
-                acc += flexid_shaper_amplitude[i] * s.r_past[j];
-            }
-            s.head = (s.head + 1) % FLEXID_SHAPER_LENGTH;
-            printf("%.17g\n", (double)acc);
-        }
-        return 0;
-    }
+    if (argc > 1) flexid_controller_init_at(&s, (flexid_controller_id)0, (FLEXID_REAL)atof(argv[1]));
+    else flexid_controller_init(&s, (flexid_controller_id)0);
     while (scanf("%lf %lf", &r, &y) == 2) printf("%.17g\n", (double)flexid_controller_step(&s, (FLEXID_REAL)r, (FLEXID_REAL)y));
     return 0;
 }
 """
 
-AT_REST_DRIVER = r"""
-#include <stdio.h>
-#include "flexid_controller.h"
-int main(void) {
-    flexid_controller_state s;
-    int k;
-    flexid_controller_init_at(&s, (flexid_controller_id)0, (FLEXID_REAL)0.75);
-    for (k = 0; k < 3 * FLEXID_SHAPER_LENGTH; ++k) printf("%.17g\n", (double)flexid_controller_step(&s, (FLEXID_REAL)0.75, (FLEXID_REAL)0.75));
-    return 0;
-}
-"""
+
+def _pass_through_export(folder, shaper):
+    """flexid_controller.h/.c of one controller u = r (A, B, C = 0, D = [1, 0]) behind ``shaper``
+    (a GridShaper): its u is the C shaper's output alone."""
+    from flexid.controller_c import c_sources, shaper_document
+
+    m = {"A": [[0.0]], "B": [[0.0, 0.0]], "C": [0.0], "D": [1.0, 0.0]}
+    doc = {"controllers": {"ga": {"state_space": m, "Ts": shaper.time_step}}, "c_ids": {"ga": 0},
+           "u_scale": 1.0, "y_scale": 1.0, "shaper": shaper_document(shaper.as_dict())}
+    header, source = c_sources(doc, "test")
+    (folder / "flexid_controller.h").write_text(header)
+    (folder / "flexid_controller.c").write_text(source)
+    (folder / "driver.c").write_text(AT_REST_DRIVER)
+    return doc["shaper"]
+
+
+def _run(exe, r, *args):
+    text = "\n".join(f"{v!r} 0" for v in np.asarray(r).tolist()) + "\n"
+    proc = subprocess.run([str(exe), *args], input=text, capture_output=True, text=True, check=True)
+    return np.array([float(v) for v in proc.stdout.split()])
+
+
+@pytest.mark.parametrize("flags, tol", [((), 1e-15), (("-DFLEXID_CONTROLLER_FLOAT",), 1e-6)])
+def test_c_shaper_is_the_sum_of_delayed_amplitudes(tmp_path, flags, tol):
+    """The C ring buffer (behind a pass-through controller) on a random reference against
+    Σ A_i r[k − n_i] written out here (r = 0 before k = 0, as init leaves it) and GridShaper.apply;
+    a ZVD × ZV × ZV shaper split between samples (10 impulses over 57 samples). Tolerances: double
+    rounding of the 10-term sum (1e-15 of max|r|), float's 6e-8 per term (1e-6 of max|r|)."""
+    from flexid.control.shaping import design_shaper
+
+    g = design_shaper(["zvd", "zv", "zv"], [13.0, 34.8, 63.5], [0.02, 0.01, 0.01]).on_grid(1e-3, "split")
+    sh = _pass_through_export(tmp_path, g)
+    assert sh["samples"] == g.samples.tolist() and len(sh["fir"]) == g.samples[-1] + 1
+    exe = _compile_driver(tmp_path, tmp_path / "drv", *flags)
+    rng = np.random.default_rng(11)
+    r = rng.standard_normal(3 * (g.samples[-1] + 1) + 7)
+    want = np.zeros(r.size)
+    for k in range(r.size):
+        for n, a in zip(sh["samples"], sh["amplitudes"]):
+            if k - n >= 0:
+                want[k] += a * r[k - n]
+    got = _run(exe, r)
+    np.testing.assert_allclose(got, want, rtol=0, atol=tol * np.max(np.abs(r)))
+    np.testing.assert_allclose(got, g.apply(r), rtol=0, atol=tol * np.max(np.abs(r)))
+
+
+def test_shaper_initialised_at_a_reference_stays_at_rest(tmp_path):
+    """init_at(r0) fills the buffer with r0: a constant r0 comes out as r0 at every sample, while plain
+    init (buffer 0) gives the shaped step r0 Σ_{n_i ≤ k} A_i (tolerance 1e-15: the sum of A_i r0 rounds)."""
+    from flexid.control.shaping import design_shaper
+
+    g = design_shaper(["zvd"], [13.0], [0.02]).on_grid(1e-3, "split")
+    _pass_through_export(tmp_path, g)
+    exe = _compile_driver(tmp_path, tmp_path / "drv")
+    r = np.full(3 * (g.samples[-1] + 1), 0.75)
+    np.testing.assert_allclose(_run(exe, r, "0.75"), r, rtol=0, atol=1e-15)
+    levels = np.array([sum(a for n, a in zip(g.samples, g.amplitudes) if n <= k) for k in range(r.size)])
+    np.testing.assert_allclose(_run(exe, r), 0.75 * levels, rtol=0, atol=1e-15)
+    assert np.ptp(_run(exe, r)) > 0.5  # the shaped step does move: the at-rest case is not vacuous
 
 
 @pytest.fixture(scope="module")
@@ -185,11 +221,6 @@ def shaped_run(tmp_path_factory):
     proc = flexid_cli("export", "small.yaml", "--runs-dir", "runs", "--quiet", cwd=tmp)
     assert proc.returncode == 0, proc.stderr
     return SmallRun(tmp, tmp / "small.yaml", tmp / "runs")
-
-
-def _compile_with(folder, out, driver, *flags):
-    (folder / "driver.c").write_text(driver)
-    return _compile_driver(folder, out, *flags)
 
 
 def _compile_driver(folder, out, *flags):
@@ -228,46 +259,6 @@ def test_shaped_c_controller_gives_evaluates_control_from_the_unshaped_reference
                 scale = np.max(np.abs(u))
                 np.testing.assert_allclose(_drive(exe_d, i, r, rec["output"]), u, rtol=0, atol=1e-12 * scale)
                 np.testing.assert_allclose(_drive(exe_f, i, r, rec["output"]), u, rtol=0, atol=1e-5 * scale)
-
-
-@pytest.mark.parametrize("flags, tol", [((), 1e-15), (("-DFLEXID_CONTROLLER_FLOAT",), 1e-6)])
-def test_c_shaper_is_the_sum_of_delayed_amplitudes(shaped_run, tmp_path, flags, tol):
-    """The ring buffer's output on a random reference against Σ A_i r[k − n_i] written out here (r = 0
-    before k = 0, as init leaves it); tolerance: double rounding of the ≤ 6-term sum (1e-15 of max|r|),
-    float's 6e-8 per term (1e-6)."""
-    export = shaped_run.root / "export"
-    sh = json.loads((export / "controller.json").read_text())["shaper"]
-    exe = _compile_with(export, tmp_path / "drv_shape", SHAPED_DRIVER, *flags)
-    rng = np.random.default_rng(11)
-    r = rng.standard_normal(3 * (sh["samples"][-1] + 1) + 7)
-    want = np.zeros(r.size)
-    for k in range(r.size):
-        for n, a in zip(sh["samples"], sh["amplitudes"]):
-            if k - n >= 0:
-                want[k] += a * r[k - n]
-    proc = subprocess.run([str(exe), "0", "shape"], input="\n".join(f"{v!r} 0" for v in r) + "\n",
-                          capture_output=True, text=True, check=True)
-    got = np.array([float(v) for v in proc.stdout.split()])
-    np.testing.assert_allclose(got, want, rtol=0, atol=tol * np.max(np.abs(r)))
-    # and the step function applies the same: the controller fed by the C shaper equals the unshaped
-    # build's controller fed by the Python-shaped reference (GridShaper.apply is that sum, tests/test_shaping.py)
-    from flexid.control.shaping import GridShaper, Shaper
-
-    g = GridShaper(np.array(sh["samples"]), np.array(sh["amplitudes"]), sh["time_step"], Shaper(np.zeros(1), np.ones(1)))
-    np.testing.assert_allclose(g.apply(r), want, rtol=0, atol=1e-15 * np.max(np.abs(r)))
-
-
-def test_shaped_loop_initialised_at_a_reference_stays_at_rest(shaped_run, tmp_path):
-    """init_at(r0) fills the buffer with r0: with r = y = r0 throughout, a P + I controller (x = 0)
-    sees zero error, so u is constant (b r0 Kp − Kp r0 ... : its value at k = 0) for every sample."""
-    export = shaped_run.root / "export"
-    exe = _compile_with(export, tmp_path / "drv_rest", AT_REST_DRIVER)
-    u = np.array([float(v) for v in subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout.split()])
-    doc = json.loads((export / "controller.json").read_text())
-    name = next(n for n, i in doc["c_ids"].items() if i == 0)
-    D = doc["controllers"][name]["state_space"]["D"]
-    # at rest with x = 0 the state never moves iff B [r0 r0] = 0; u = D [r0 r0] every sample
-    np.testing.assert_allclose(u, (D[0] + D[1]) * 0.75, rtol=0, atol=1e-12)
 
 
 def test_unshaped_export_has_no_shaper(small_run, tmp_path):
