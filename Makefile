@@ -34,8 +34,9 @@ bytecode: $(STAMP)
 # user's machine (docs/testing.md). Only on x86-64, where these feature names exist.
 CPU_VARIANT := NPY_DISABLE_CPU_FEATURES="AVX2 FMA3 AVX F16C AVX512F AVX512CD AVX512_SKX" OPENBLAS_CORETYPE=Prescott
 
+# the suite on every core (pytest-xdist); the cpu_variant pass below is short and runs serially
 test: bytecode
-	MPLBACKEND=Agg $(BIN)/python -m pytest -q
+	MPLBACKEND=Agg $(BIN)/python -m pytest -q -n auto
 	@if [ "$$(uname -m)" = x86_64 ]; then \
 		echo 'cpu_variant tests on an emulated older CPU: $(CPU_VARIANT)'; \
 		$(CPU_VARIANT) MPLBACKEND=Agg $(BIN)/python -m pytest -q -m cpu_variant; \
