@@ -14,6 +14,7 @@ Add a format::
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -59,6 +60,22 @@ class Format:
 
 
 FORMATS: Registry[Format] = Registry("recording format")
+
+
+_PART = re.compile(r"([A-Za-z_]\w*)|\[(\d+)\]")
+
+
+def field_path(spec: str) -> list:
+    """``"pose.position.x"`` → ``["pose", "position", "x"]``; ``"effort[0]"`` → ``["effort", 0]``."""
+    out, pos = [], 0
+    for m in _PART.finditer(spec):
+        if m.start() != pos and spec[pos:m.start()] != ".":
+            break
+        out.append(m.group(1) if m.group(1) is not None else int(m.group(2)))
+        pos = m.end()
+    if pos != len(spec) or not out:
+        raise ValueError(f"{spec!r} is not a field path (names separated by '.', indices as [k])")
+    return out
 
 
 def register_format(name: str, fmt: Format) -> None:

@@ -7,25 +7,21 @@ or ``struct.field`` a field of a struct (Simulink's "structure with time": ``log
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 import numpy as np
 
 from flexid.errors import DataError
-from flexid.ingest import RawRecording
-
-_PART = re.compile(r"([A-Za-z_]\w*)|\[(\d+)\]")
+from flexid.ingest import RawRecording, field_path
 
 
 def _parts(path: Path, spec: str) -> list:
-    out, pos = [], 0
-    for m in _PART.finditer(spec):
-        if m.start() != pos and spec[pos:m.start()] != ".":
-            break
-        out.append(m.group(1) if m.group(1) is not None else int(m.group(2)))
-        pos = m.end()
-    if pos != len(spec) or not out or not isinstance(out[0], str):
+    """``spec`` as a :func:`~flexid.ingest.field_path` whose first part is a variable name."""
+    try:
+        out = field_path(spec)
+    except ValueError:
+        out = []
+    if not out or not isinstance(out[0], str):
         raise DataError(f"{path}: variable {spec!r} is not a name, name[k] or struct.field")
     return out
 

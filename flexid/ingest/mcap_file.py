@@ -8,29 +8,13 @@ header``), or a field named by ``time`` (seconds), relative to the first sample 
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from flexid.errors import DataError
-from flexid.ingest import RawRecording
-
-_PART = re.compile(r"([A-Za-z_]\w*)|\[(\d+)\]")
-
-
-def field_path(spec: str) -> list:
-    """``"pose.position.x"`` → ``["pose", "position", "x"]``; ``"effort[0]"`` → ``["effort", 0]``."""
-    out, pos = [], 0
-    for m in _PART.finditer(spec):
-        if m.start() != pos and spec[pos:m.start()] != ".":
-            break
-        out.append(m.group(1) if m.group(1) is not None else int(m.group(2)))
-        pos = m.end()
-    if pos != len(spec) or not out:
-        raise ValueError(f"{spec!r} is not a field path (names separated by '.', indices as [k])")
-    return out
+from flexid.ingest import RawRecording, field_path
 
 
 def _get(message: Any, parts: list) -> Any:
