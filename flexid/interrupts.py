@@ -17,6 +17,8 @@ from contextlib import contextmanager
 
 #: the signals that ask the command to stop (Ctrl-C, SIGTERM, SIGHUP; those this platform has)
 STOP_SIGNALS = frozenset(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
+#: the stop signals a terminal sends to its whole foreground process group (Ctrl-C, a hang-up), child processes included
+TERMINAL_SIGNALS = frozenset(getattr(signal, n) for n in ("SIGINT", "SIGHUP") if hasattr(signal, n))
 
 #: what the CLI says when a stop took effect after the command's last commit
 AFTER_LAST_COMMIT = "the stop took effect after the last commit; what ran is committed"
@@ -68,11 +70,13 @@ class StopState:
         self.began = False
         self.ended = False
         self.note: str | None = None
+        #: how many :meth:`deferred` blocks the main thread is in (a stop is then recorded, not raised)
+        self.deferring = 0
 
     def handler(self, signum, frame) -> None:
         """The signal handler: record the stop and unwind (SIGTERM and SIGHUP like Ctrl-C)."""
         self.request(signum)
-        if not self.ended:
+        if not self.ended and not self.deferring:
             raise Stopped()
 
     def install(self) -> None:
@@ -109,6 +113,24 @@ class StopState:
         if self.signal is not None:
             raise Stopped()
 
+    @contextmanager
+    def deferred(self):
+        """Record a stop during the ``with`` body without raising it; raise it when the body ends.
+
+        For library calls that must not be split by an exception but may take seconds and start
+        processes (dask's ``LocalCluster`` starting or closing: a stop raised inside left a half-made
+        cluster to distributed's exit hook, which printed ``AssertionError: Status.init`` and left a
+        worker process behind). Unlike :func:`held`, the signals are not blocked, so the processes
+        started meanwhile get the normal mask; the stop takes effect when the library call returns.
+        """
+        self.deferring += 1
+        try:
+            yield
+        finally:
+            self.deferring -= 1
+        if not self.deferring:
+            self.check()
+
     def unraisable_hook(self, fallback):
         """A ``sys.unraisablehook`` that drops a requested stop's exception and passes the rest to ``fallback``.
 
@@ -136,8 +158,8 @@ def raise_if_requested() -> None:
 
 
 @contextmanager
-def held():
-    """Block :data:`STOP_SIGNALS` in this thread for the ``with`` body; one sent meanwhile arrives after it.
+def held(signals: frozenset = STOP_SIGNALS):
+    """Block ``signals`` (default :data:`STOP_SIGNALS`) in this thread for the ``with`` body; one sent meanwhile arrives after it.
 
     A process forked inside the body starts with them blocked (the signal mask is inherited), and
     so does a thread started inside it: the plot processes unblock them once their own handlers
@@ -148,7 +170,7 @@ def held():
     if not hasattr(signal, "pthread_sigmask"):
         yield
         return
-    previous = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, signals)
     try:
         yield
     finally:

@@ -157,10 +157,6 @@ def write_example_recording(folder: Path) -> Path:
     return out
 
 
-if __name__ == "__main__":  # python tests/ingest_fixtures.py configs/  -> configs/recordings/rig-prbs.csv
-    print(write_example_recording(Path(sys.argv[1] if len(sys.argv) > 1 else ".")))
-
-
 def read_mcap_record(path: Path, topic: str = "/signals") -> dict:
     """The full-rate record of ``topic`` (blocks of samples: ``first_index``, ``sample_time`` and one array per
     field, docs/artifacts.md) as arrays, read with the mcap library and json, not flexid; null → nan."""
@@ -175,3 +171,7 @@ def read_mcap_record(path: Path, topic: str = "/signals") -> dict:
     blocks.sort(key=lambda b: b["first_index"])
     keys = [k for k in blocks[0] if k not in ("first_index", "sample_time")]
     return {k: np.array([np.nan if v is None else v for b in blocks for v in b[k]], dtype=float) for k in keys}
+
+
+if __name__ == "__main__":  # python tests/ingest_fixtures.py configs/  -> configs/recordings/rig-prbs.csv
+    print(write_example_recording(Path(sys.argv[1] if len(sys.argv) > 1 else ".")))

@@ -35,6 +35,10 @@ HIGHER_IS_BETTER = ("fit_percent",)
 
 #: the words that mark an order's warning about its P(0) prior (:func:`sweep` makes them one line)
 PRIOR_MARK = "the P(0) prior"
+#: the words that mark an order's warning about a diverging free run (:func:`sweep` makes them one line)
+DIVERGED_MARK = "the free-run simulation diverges"
+#: the words that mark an order's warning about poles on or outside the unit circle (one line per sweep)
+UNSTABLE_MARK = "on or outside the unit circle"
 #: a P(0) prior that moves β by more than this (relative to batch least squares) is warned about
 PRIOR_WARNING = 0.01
 
@@ -419,6 +423,47 @@ def validate(data: Prepared, model: ArxModel, *, max_lag: int = 25, label: str =
     )
 
 
+def _orders(fits: list) -> str:
+    return f"order{'s' * (len(fits) > 1)} {', '.join(str(f.order) for f in fits)}"
+
+
+def _prior_line(fits: list, initial_covariance) -> str:
+    moved = ", ".join(f"{100 * f.batch_ls_relative_difference:.3g}" for f in fits)
+    return (f"{_orders(fits)}: the P(0) prior (initial_covariance {initial_covariance:g}) moves the estimate by {moved} "
+            f"% from least squares (cond(Φ) up to {max(f.condition_number for f in fits):.3g}); "
+            "identify.initial_covariance: exact removes it")
+
+
+def _diverged_line(fits: list, initial_covariance) -> str:
+    largest = ", ".join(f"{f.model.max_pole_magnitude:.6g}" for f in fits)
+    return f"{_orders(fits)}: the free-run simulation diverges (largest pole magnitude {largest}); mse_simulation reported as inf"
+
+
+def _unstable_line(fits: list, initial_covariance) -> str:
+    what = "poles other than the built-in integrators" if fits[0].model.integrators else "poles"
+    largest = ", ".join(f"{(f.model.max_free_pole_magnitude if f.model.integrators else f.model.max_pole_magnitude):.9g}"
+                        for f in fits)
+    return (f"{_orders(fits)}: {what} on or outside the unit circle (largest magnitude {largest}); "
+            "the free run stays bounded over the validation part")
+
+
+#: the per-order warnings an order sweep prints as one line for all the orders that have them (the paper
+#: path warned once per order, on every run): the words that mark it -> the line for those orders
+SWEEP_SUMMARIES = ((PRIOR_MARK, _prior_line), (DIVERGED_MARK, _diverged_line), (UNSTABLE_MARK, _unstable_line))
+
+
+def sweep_warnings(fits: list, initial_covariance) -> list[str]:
+    """The warnings of an order sweep: one line per kind of :data:`SWEEP_SUMMARIES` naming every order
+    that has it, then any other order's warnings as they are. Each order keeps its own in ``fit.warnings``."""
+    lines = []
+    for mark, line in SWEEP_SUMMARIES:
+        having = [f for f in fits if any(mark in w for w in f.warnings)]
+        if having:
+            lines.append(line(having, initial_covariance))
+    marks = [m for m, _ in SWEEP_SUMMARIES]
+    return lines + [w for f in fits for w in f.warnings if not any(m in w for m in marks)]
+
+
 def mode_table(freqs_hz, damping_ratios, beam_hz) -> list[dict]:
     """The identified lightly damped modes (ζ < MODE_DAMPING_MAX, f > MODE_FREQUENCY_MIN) against the beam's.
 
@@ -508,14 +553,7 @@ def sweep(
         if on_order is not None:
             on_order(fit)
     best = select_best(fits, select)
-    warnings = [w for f in fits for w in f.warnings if PRIOR_MARK not in w]
-    moved = [f for f in fits if any(PRIOR_MARK in w for w in f.warnings)]
-    if moved:  # one line for every order the prior moved (the paper path: three orders on every run)
-        warnings.insert(0, (
-            f"order{'s' * (len(moved) > 1)} {', '.join(str(f.order) for f in moved)}: the P(0) prior (initial_covariance "
-            f"{initial_covariance:g}) moves the estimate by {', '.join(f'{100 * f.batch_ls_relative_difference:.3g}' for f in moved)} "
-            f"% from least squares (cond(Φ) up to {max(f.condition_number for f in moved):.3g}); "
-            "identify.initial_covariance: exact removes it"))
+    warnings = sweep_warnings(fits, initial_covariance)
     if not np.isfinite(fits[best].criterion(select)):
         warnings.append(f"every order has {select} = {fits[best].criterion(select):g}; order {fits[best].order} "
                         "(the lowest) is reported as best")

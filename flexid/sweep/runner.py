@@ -146,7 +146,6 @@ def _client(scheduler: str | None, workers: int | None, dashboard: bool):
                             f"tcp://host:8786") from None
     import dask
 
-    _ignore_hangups_in_the_resource_tracker()
     # without the dashboard the scheduler still serves its health routes: on a free port, not 8787
     http = {"dashboard_address": ":8787"} if dashboard else {"scheduler_kwargs": {"dashboard": False, "dashboard_address": ":0"}}
     spawn = worker_environ(os.environ, dask.config.get("distributed.nanny.pre-spawn-environ", None) or {})
@@ -154,6 +153,38 @@ def _client(scheduler: str | None, workers: int | None, dashboard: bool):
         cluster = LocalCluster(n_workers=workers or default_workers(), threads_per_worker=1, processes=True,
                                silence_logs=logging.CRITICAL, **http)
     return Client(cluster), cluster
+
+
+@contextlib.contextmanager
+def _dask(scheduler: str | None, workers: int | None, dashboard: bool):
+    """The sweep's dask client (:func:`_client`), closed on the way out, client first, then the local cluster.
+
+    A stop signal while the cluster starts, or while client and cluster close, is held back
+    (:meth:`flexid.interrupts.StopState.deferred`) until that call returns: raised inside
+    ``LocalCluster(...)`` it left a half-started cluster to distributed's exit hook, which printed
+    an ``AssertionError: Status.init`` traceback after the ``interrupted:`` line and left a worker
+    process behind (4 in 6 SIGTERMs 2.9-3.5 s into a sweep). The stop then takes effect: a cluster
+    that had started is closed before the exception leaves. SIGTERM stays unblocked in the workers:
+    the nanny ends them with it.
+    """
+    stop = interrupts.STOP
+    client = cluster = None
+    try:
+        with stop.deferred():
+            if not scheduler:
+                _ignore_hangups_in_the_resource_tracker()  # first: starting it unblocks SIGINT in this thread
+            # the cluster's threads and worker processes start with the terminal's signals blocked (a mask
+            # threads and exec keep): Ctrl-C or a hang-up reaches the whole process group, and a worker that
+            # took it printed a KeyboardInterrupt traceback; the workers are stopped by closing the cluster
+            with interrupts.held(interrupts.TERMINAL_SIGNALS):
+                client, cluster = _client(scheduler, workers, dashboard=dashboard)
+        yield client
+    finally:
+        with stop.deferred():
+            if client is not None:
+                client.close()
+            if cluster is not None:
+                cluster.close()
 
 
 def _ignore_hangups_in_the_resource_tracker() -> None:
@@ -303,9 +334,8 @@ def _run_locked(sweep: Sweep, root: Path, scheduler: str | None, workers: int | 
         tty = sys.stderr.isatty() and not quiet
         # the dashboard's pages need bokeh (the "dashboard" extra); a remote scheduler serves its own
         dashboard = tty and (scheduler is not None or importlib.util.find_spec("bokeh") is not None)
-        client, cluster = _client(scheduler, workers, dashboard=dashboard)
-        timings["cluster"] = time.perf_counter() - t0
-        try:
+        with _dask(scheduler, workers, dashboard) as client:
+            timings["cluster"] = time.perf_counter() - t0
             if dashboard:
                 say(f"sweep: dask dashboard {client.dashboard_link}")
             timings["workers"] = w = len(client.scheduler_info().get("workers", {}))
@@ -333,10 +363,6 @@ def _run_locked(sweep: Sweep, root: Path, scheduler: str | None, workers: int | 
                 tally.phase = "cross"
                 cross = _cross(client, sweep, root, outcomes)
                 timings["cross"] = time.perf_counter() - t3
-        finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
     tally.phase = "aggregate"
     ordered = [outcomes[p.id] for p in sweep.points]
     t2 = time.perf_counter()
