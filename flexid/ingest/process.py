@@ -161,7 +161,11 @@ def _on_common_times(raw: RawRecording, rec, t_raw: np.ndarray) -> Record:
     cut = _trim(t_raw, rec)
     t = t_raw[cut]
     if t.size < 2:
-        raise raw.fail(f"fewer than 2 samples between start {rec.start} s and stop {rec.stop} s")
+        kept = " and ".join(f"{k}: {v:g} s" for k, v in (("start", rec.start), ("stop", rec.stop)) if v is not None)
+        span = f"{t_raw[0]:g} to {t_raw[-1]:g} s" if t_raw.size else "nowhere (no samples)"
+        raise raw.fail(f"fewer than 2 samples kept: the times run from {span} (time_scale: {rec.time_scale:g} s per "
+                       f"unit of the time column){', and ' + kept + ' keep' if kept else ''} fewer than 2 of them; "
+                       f"check start, stop and time_scale")
     if rec.resample == "linear":
         return _resampled(raw, rec, {n: t_raw for n in raw.channels})
     explicit = raw.time is not None

@@ -124,6 +124,9 @@ class Config(Section):
         """
         if stage == "simulate":
             return self.simulate.warnings()
+        if stage == "ingest" and "simulate" in self.model_fields_set:
+            return ["simulate: ignored: this config has an ingest section, so its signals are the recordings "
+                    "(remove the simulate section, or the ingest section to simulate the beam)"]
         section = getattr(self, stage, None)
         variants, plants = getattr(section, "variants", None), getattr(section, "plants", None)
         if variants is not None and plants is not None and "fd" not in plants and (variants.damping_ratio or variants.payload_mass):

@@ -25,6 +25,7 @@ from flexid.plant.excitation import (
     excitation_summary,
     generate_excitation,
 )
+from flexid.errors import ConfigError
 from flexid.stages import StageContext
 
 STAGE = "simulate"
@@ -68,6 +69,9 @@ def record(model, torque_settings, n: int, dt: float, length: float, output_nois
 
 def run(ctx: StageContext) -> None:
     """Simulate the beam (and the validation experiment); write signals.mcap, validation.mcap, summary.json."""
+    if ctx.config.ingest is not None:  # identify would read ingest's signals: a beam simulated here is used by nothing
+        raise ConfigError(f"{ctx.run.config_path}: ingest: this config reads recordings (an ingest section), so its first "
+                          f"stage is flexid ingest, not flexid simulate; remove the ingest section to simulate the beam")
     cfg = ctx.config.simulate
     seed = ctx.config.seed
     props = cfg.beam_properties()

@@ -1,0 +1,79 @@
+"""A recording config used the wrong way is told so, naming the key: found by the hostile pass on the
+ingest surface (a simulated beam nothing reads, a simulate section silently ignored, a trim message
+that said "stop None s", the documented command that writes configs/recording.yaml's CSV)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+from typer.testing import CliRunner
+
+from flexid.cli import app
+from flexid.settings import parse_yaml, validate_config
+
+REPO = Path(__file__).resolve().parents[1]
+runner = CliRunner()
+
+CONFIG = """name: rec
+ingest:
+  estimation:
+    path: rec.csv
+    time: t
+    {extra}
+    channels:
+      u: {{column: u}}
+      out: {{column: "y"}}
+identify:
+  input: u
+  output: out
+  orders: [2]
+"""
+
+
+def _recording(tmp: Path, extra: str = "") -> Path:
+    rng = np.random.default_rng(5)
+    u = np.repeat(rng.choice([-1.0, 1.0], size=201), 4)[:800]
+    y = np.convolve(u, [0.0, 0.5, 0.3, 0.1])[:800] + 1e-3 * rng.standard_normal(800)
+    rows = [f"{0.01 * k!r},{float(a)!r},{float(b)!r}" for k, (a, b) in enumerate(zip(u, y))]
+    (tmp / "rec.csv").write_text("\n".join(["t,u,y", *rows]) + "\n")
+    cfg = tmp / "rec.yaml"
+    cfg.write_text(CONFIG.format(extra=extra))
+    return cfg
+
+
+def test_simulate_on_a_recording_config_is_refused_and_writes_nothing(tmp_path):
+    cfg = _recording(tmp_path)
+    r = runner.invoke(app, ["simulate", str(cfg), "--runs-dir", str(tmp_path / "runs"), "--quiet"])
+    assert r.exit_code == 2, r.output
+    assert "rec.yaml" in r.output and "ingest" in r.output and "flexid ingest" in r.output
+    assert not (tmp_path / "runs" / "rec" / "simulate").exists()
+
+
+def test_a_simulate_section_beside_ingest_warns_that_it_is_ignored():
+    text = CONFIG.format(extra="").replace("path: rec.csv", "path: rec.csv") + "simulate: {sections: 6}\n"
+    config = validate_config(parse_yaml(text))
+    assert any(w.startswith("simulate: ignored") for w in config.warnings("ingest")), config.warnings("ingest")
+    # without a simulate section, nothing to say
+    assert not validate_config(parse_yaml(CONFIG.format(extra=""))).warnings("ingest")
+
+
+def test_a_trim_that_keeps_no_sample_names_start_and_time_scale_and_the_times(tmp_path):
+    # times in s read as ms (time_scale 0.001): the record spans 0-0.00799 s, start 0.5 s keeps nothing
+    _recording(tmp_path, extra="time_scale: 0.001\n    start: 0.5")
+    r = runner.invoke(app, ["ingest", str(tmp_path / "rec.yaml"), "--runs-dir", str(tmp_path / "runs"), "--quiet"])
+    assert r.exit_code == 2, r.output
+    assert "rec.csv" in r.output and "start: 0.5 s" in r.output and "time_scale: 0.001" in r.output, r.output
+    assert "0 to 0.00799 s" in r.output and "None" not in r.output, r.output
+
+
+def test_the_command_that_writes_the_example_recording_runs_as_documented(tmp_path):
+    """configs/recording.yaml says: python tests/ingest_fixtures.py configs/ writes its CSV."""
+    proc = subprocess.run([sys.executable, str(REPO / "tests" / "ingest_fixtures.py"), str(tmp_path)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    csv = tmp_path / "recordings" / "rig-prbs.csv"
+    assert proc.stdout.strip() == str(csv)
+    assert csv.read_bytes().split(b"\r\n")[2] == b"time,torque,encoder,tip"
