@@ -183,8 +183,8 @@ def tune_shaper(cfg, modes, Ts: float, K: int):
 
     try:
         return build_shaper(cfg.shaper, modes, Ts, "tune.shaper", horizon_samples=K)
-    except ValueError as exc:
-        raise ConfigError(str(exc)) from None
+    except ValueError as exc:  # the horizon is the key to change as much as the shaper (as evaluate.open_loop.duration)
+        raise ConfigError(f"{exc} (tune.horizon: {cfg.horizon:g} s)" if "horizon" in str(exc) else str(exc)) from None
 
 
 def rank_to_cost(v: np.ndarray) -> np.ndarray:
