@@ -183,7 +183,10 @@ def _prepare_before_lock(ctx, stages, force: bool = True) -> None:
     if "ingest" in stages and ctx.config.ingest is not None and (force or ctx.run.staleness("ingest", ctx.config)):
         from flexid.stages import ingest
 
-        ctx.prepared["ingest"] = ingest.prepare(ctx)
+        try:
+            ctx.prepared["ingest"] = ingest.prepare(ctx)
+        except KeyboardInterrupt as exc:  # no stage had started: say so, not "the stage that was running"
+            raise interrupts.noted(exc, "while the recordings were read, before any stage ran; nothing was changed") from None
 
 
 def _stage_command(stage: str, summary: str):

@@ -77,3 +77,53 @@ def test_the_command_that_writes_the_example_recording_runs_as_documented(tmp_pa
     csv = tmp_path / "recordings" / "rig-prbs.csv"
     assert proc.stdout.strip() == str(csv)
     assert csv.read_bytes().split(b"\r\n")[2] == b"time,torque,encoder,tip"
+
+
+def test_a_binary_file_read_as_text_gets_a_short_message(tmp_path):
+    _recording(tmp_path)
+    (tmp_path / "rec.csv").write_bytes(bytes(1_000_000))  # one 1 MB "header line" of NUL bytes
+    r = runner.invoke(app, ["ingest", str(tmp_path / "rec.yaml"), "--runs-dir", str(tmp_path / "runs"), "--quiet"])
+    assert r.exit_code == 2, r.output[:500]
+    assert "rec.csv" in r.output and "no column 'u' in the header" in r.output
+    assert len(r.output) < 400, f"{len(r.output)} characters"  # was the whole line: 4 MB of \x00 escapes
+    assert "characters)" in r.output  # the name cut, its length said
+
+
+def test_a_pipe_given_as_the_recording_is_refused_without_blocking(tmp_path):
+    import os
+
+    _recording(tmp_path)
+    (tmp_path / "rec.csv").unlink()
+    os.mkfifo(tmp_path / "rec.csv")  # opening it for reading would wait for a writer
+    r = runner.invoke(app, ["ingest", str(tmp_path / "rec.yaml"), "--runs-dir", str(tmp_path / "runs"), "--quiet"])
+    assert r.exit_code == 2 and "rec.csv: not a regular file" in r.output, r.output
+
+
+STOP_WHILE_READING = """
+import os, signal, sys
+import flexid.cli
+import flexid.stages.ingest as ingest
+
+real_prepare = ingest.prepare
+
+
+def prepare(ctx):  # the signal arrives while the recordings are read, before the run folder is locked
+    os.kill(os.getpid(), signal.SIGTERM)
+    return real_prepare(ctx)
+
+
+ingest.prepare = prepare
+sys.argv = ["flexid", *sys.argv[1:]]
+flexid.cli.main()
+"""
+
+
+def test_a_stop_while_the_recordings_are_read_says_no_stage_ran(tmp_path):
+    _recording(tmp_path)
+    (tmp_path / "probe.py").write_text(STOP_WHILE_READING)
+    proc = subprocess.run([sys.executable, "probe.py", "ingest", "rec.yaml", "--runs-dir", "runs"], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=120, env={**__import__("os").environ, "PYTHONPATH": str(REPO)})
+    assert proc.returncode == 130, proc.stderr
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert lines == ["interrupted: while the recordings were read, before any stage ran; nothing was changed"], proc.stderr
+    assert not (tmp_path / "runs").exists()

@@ -98,6 +98,8 @@ def format_of(path: Path, declared: str) -> str:
 def read_recording(path: Path, settings, max_bytes: int) -> RawRecording:
     """Read one recording after checking that it exists and is not larger than ``max_bytes``."""
     if not path.is_file():
+        if path.exists() and not path.is_dir():  # a pipe would block the read, a device never end
+            raise DataError(f"{path}: not a regular file (a device, pipe or socket); give the path of a recording file")
         raise DataError(f"{path}: recording not found" + (" (it is a folder)" if path.is_dir() else ""))
     size = path.stat().st_size
     if size > max_bytes:

@@ -57,6 +57,22 @@ def _is_number(s: str) -> bool:
     return True
 
 
+#: a header listed in a message: at most this many names, each cut to HEADER_NAME_CHARS (a binary file's
+#: "header" was one 200 MB line, printed whole)
+HEADER_NAMES_SHOWN = 20
+HEADER_NAME_CHARS = 40
+
+
+def header_listing(names: list[str]) -> str:
+    """``names`` for a message: the first HEADER_NAMES_SHOWN, each printable and at most HEADER_NAME_CHARS long."""
+    def short(n: str) -> str:
+        text = n if n.isprintable() else repr(n)[1:-1]
+        return text if len(text) <= HEADER_NAME_CHARS else text[:HEADER_NAME_CHARS] + f"... ({len(n)} characters)"
+
+    shown = ", ".join(short(n) for n in names[:HEADER_NAMES_SHOWN])
+    return shown + (f", ... ({len(names)} columns)" if len(names) > HEADER_NAMES_SHOWN else "")
+
+
 def _resolve(path: Path, names: list[str] | None, key, what: str) -> int:
     """Column index of ``key`` (an index, or a header name)."""
     n = len(names) if names is not None else None
@@ -68,7 +84,7 @@ def _resolve(path: Path, names: list[str] | None, key, what: str) -> int:
         raise DataError(f"{path}: {what}: column {key!r} is a name but the file has no header line "
                         f"(give the 0-based column index, or header: yes)")
     if key not in names:
-        raise DataError(f"{path}: {what}: no column {key!r} in the header (it has: {', '.join(names)})")
+        raise DataError(f"{path}: {what}: no column {key!r} in the header (it has: {header_listing(names)})")
     return names.index(key)
 
 
