@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from flexid.errors import ConfigError
 from flexid.plant.beam import build_fd_model, max_stable_time_step
 from flexid.plant.excitation import (
     active_end,
@@ -25,7 +26,6 @@ from flexid.plant.excitation import (
     excitation_summary,
     generate_excitation,
 )
-from flexid.errors import ConfigError
 from flexid.stages import StageContext
 
 STAGE = "simulate"
