@@ -126,3 +126,12 @@ def test_a_stop_at_any_moment_of_a_sweep_ends_with_one_line_and_no_process_left(
         point = tmp_path / "out" / "sw" / "seed=1"
         assert (point / "evaluate" / "report.json").is_file()
         assert not [p for p in point.rglob("*") if ".tmp-" in p.name]
+
+
+def test_a_stop_after_every_point_finished_says_so_without_an_other_0():
+    from flexid.sweep.runner import Tally
+
+    note = Tally(3, phase="points", finished=3, ok=2).interrupted("s")
+    assert note.startswith("sweep s: all 3 points had finished (2 ok) and are committed; summary.csv is not updated")
+    assert "the other 0" not in note
+    assert "1 of 3 points had finished (1 ok)" in Tally(3, phase="points", finished=1, ok=1).interrupted("s")

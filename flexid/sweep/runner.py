@@ -306,6 +306,9 @@ class Tally:
                     f"is not updated: rerun the sweep (its finished points are skipped)")
         if self.finished == 0 and self.phase == "cluster":
             return f"sweep {name}: no point had started (the dask cluster was starting); nothing was run"
+        if self.finished >= self.total:  # stopped while the cluster closed, before the summary
+            return (f"sweep {name}: all {self.total} points had finished ({self.ok} ok) and are committed; summary.csv "
+                    f"is not updated: rerun the sweep (its finished points are skipped)")
         return (f"sweep {name}: {self.finished} of {self.total} points had finished ({self.ok} ok) and are committed; "
                 f"the other {self.total - self.finished} had not started or not finished (a point keeps the stages it "
                 f"committed) and summary.csv is not updated: rerun the sweep to finish (finished points are skipped)")
