@@ -127,3 +127,13 @@ def test_a_stop_while_the_recordings_are_read_says_no_stage_ran(tmp_path):
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
     assert lines == ["interrupted: while the recordings were read, before any stage ran; nothing was changed"], proc.stderr
     assert not (tmp_path / "runs").exists()
+
+
+def test_an_adapt_section_on_a_recording_config_is_refused_naming_adapt(tmp_path):
+    """It sent the user to `flexid simulate`, which a recording config refuses: a loop with no way out."""
+    cfg = _recording(tmp_path)
+    cfg.write_text(cfg.read_text() + "adapt: {manoeuvres: 2}\n")
+    r = runner.invoke(app, ["adapt", str(cfg), "--runs-dir", str(tmp_path / "runs"), "--quiet"])
+    assert r.exit_code == 2, r.output
+    assert "rec.yaml" in r.output and "adapt: the payload pickup is simulated on the FD beam" in r.output, r.output
+    assert "flexid simulate" not in r.output

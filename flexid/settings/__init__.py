@@ -92,6 +92,9 @@ class Config(Section):
                                  f"(ingest) has no FD beam: use the model (and tune's model samples) instead")
             if idn.validation == "experiment" and self.ingest.validation is None:
                 raise ValueError("identify.validation: 'experiment' needs ingest.validation (a split or a second recording)")
+            if self.adapt is not None:  # it sent the user to flexid simulate, which a recording config refuses
+                raise ValueError("adapt: the payload pickup is simulated on the FD beam, and a recording (ingest) has "
+                                 "none: remove the adapt section (or the ingest section to simulate the beam)")
             return self
         for key, name, allowed in (("input", idn.input, SIMULATED_INPUTS), ("output", idn.output, SIMULATED_OUTPUTS)):
             if name not in allowed:
