@@ -375,9 +375,11 @@ def test_8_leftovers_are_swept_when_current_and_user_files_survive_reruns(full_r
 
 
 def _hangups_default():
-    """In the child: SIGHUP's default disposition, as in a terminal, even when the tests run under nohup
-    (a command started with SIGHUP ignored keeps ignoring it)."""
+    """In the child: SIGHUP's and SIGINT's default dispositions, as in a terminal, even when the tests run under
+    nohup or as a background job (which ignores SIGINT; a command started with a signal ignored keeps ignoring it,
+    and the SIGINT case of the swallowed-stop test then ran to exit 0)."""
     signal.signal(signal.SIGHUP, signal.SIG_DFL)
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def test_sighup_unwinds_like_sigterm(tmp_path):
