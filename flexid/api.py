@@ -124,11 +124,6 @@ class Model:
                    poles=np.array([complex(re, im) for re, im in doc.poles], dtype=complex),
                    raw=raw if raw is not None else doc.model_dump(mode="json"))
 
-    @classmethod
-    def from_json(cls, doc: dict) -> "Model":
-        """From a parsed ``model.json`` dict (validated first: ``pydantic.ValidationError`` if it is not one)."""
-        return cls.from_document(documents.parse_document("identify", "model", doc), doc)
-
     @property
     def gain_scale(self) -> float:
         """``y_scale/u_scale``: the physical plant is this times the normalised one (output unit per N m)."""

@@ -21,6 +21,7 @@ from flexid.control.pid import (
     gain_arrays,
     pid_transfer_function,
 )
+from flexid.plant.base import OUTPUTS
 
 
 def plant_polynomials(a, b, nk: int = 1) -> tuple[np.ndarray, np.ndarray]:
@@ -446,13 +447,12 @@ def regressor_loop(a, b, nk: int, N: float, Ts: float, G: np.ndarray,
     return A, coef @ R, np.concatenate([cy0, np.zeros(s.states)])
 
 
-#: output rows of the beam's C, as :data:`flexid.beam.OUTPUTS`
-BEAM_OUTPUTS = ("hub_angle", "tip_displacement", "tip_deflection")
-
-
 @dataclass(frozen=True)
-class FDLoop:
-    """The augmented closed loop at the controller rate: state ``[x; ξ; η]``, inputs ``[r, d]``.
+class AugmentedLoop:
+    """An augmented closed loop at the controller rate: state ``[x; ξ; η]`` (plant, controller), inputs ``[r, d]``.
+
+    Made by :func:`build_fd_loop` (around the FD beam) and :func:`build_arx_loop` (around the ARX model,
+    whose plant state is the regressor; no beam outputs, no fine rows, ``hold = 1``).
 
     Attributes
     ----------
@@ -517,7 +517,7 @@ def build_fd_loop(
     measured: int = 1,
     structure: PIDStructure | None = None,
     setpoint_weight: float = 1.0,
-) -> FDLoop:
+) -> AugmentedLoop:
     """Close the PID loop around the FD beam.
 
     Parameters
@@ -540,7 +540,7 @@ def build_fd_loop(
 
     Returns
     -------
-    FDLoop
+    AugmentedLoop
     """
     A = np.asarray(A, dtype=float)
     B = np.asarray(B, dtype=float).reshape(-1)
@@ -577,24 +577,24 @@ def build_fd_loop(
         "u": (np.concatenate([-Dy * Cy, Cc]), np.array([Dr, 0.0])),
         "torque": (tq_C, tq_D),
     }
-    for i, name in enumerate(BEAM_OUTPUTS[: C.shape[0]]):
+    for i, name in enumerate(OUTPUTS[: C.shape[0]]):
         outputs[name] = (np.concatenate([C[i], z2]), np.zeros(2))
     fine = {}
     for name in ("tip_displacement", "tip_deflection"):
         if name not in outputs:
             continue
-        c = C[BEAM_OUTPUTS.index(name)]
+        c = C[OUTPUTS.index(name)]
         rows_C, rows_D = [], []
         for P, SB in zip(powers, sums):
             g = float(c @ SB)  # response i steps in to the held torque, per N m
             rows_C.append(np.concatenate([c @ P, z2]) + g * tq_C)
             rows_D.append(g * tq_D)
         fine[name] = (np.array(rows_C), np.array(rows_D))
-    return FDLoop(A=Acl, B=Bcl, outputs=outputs, fine=fine, sample_time=Ts, fd_time_step=float(fd_time_step), hold=k)
+    return AugmentedLoop(A=Acl, B=Bcl, outputs=outputs, fine=fine, sample_time=Ts, fd_time_step=float(fd_time_step), hold=k)
 
 
 def build_arx_loop(a, b, *, kp: float, ki: float, kd: float, N: float, Ts: float, u_scale: float = 1.0, nk: int = 1,
-                   structure: PIDStructure | None = None, setpoint_weight: float = 1.0) -> FDLoop:
+                   structure: PIDStructure | None = None, setpoint_weight: float = 1.0) -> AugmentedLoop:
     """The PID around the ARX model, as an augmented LTI system for :func:`simulate_lti`.
 
     The state is the ARX regressor itself, ``[y(t−1) … y(t−na), v(t−1) … v(t−nb), ξ, η]`` with
@@ -618,7 +618,7 @@ def build_arx_loop(a, b, *, kp: float, ki: float, kd: float, N: float, Ts: float
 
     Returns
     -------
-    FDLoop
+    AugmentedLoop
         With outputs ``y``, ``u`` and ``torque`` (no beam outputs, ``hold = 1``).
     """
 
@@ -642,7 +642,7 @@ def build_arx_loop(a, b, *, kp: float, ki: float, kd: float, N: float, Ts: float
         "u": (u_C, np.array([Dc, 0.0])),
         "torque": (u_scale * u_C, u_scale * np.array([Dc, 1.0])),
     }
-    return FDLoop(A=A, B=B, outputs=outputs, fine={}, sample_time=float(Ts), fd_time_step=float(Ts), hold=1)
+    return AugmentedLoop(A=A, B=B, outputs=outputs, fine={}, sample_time=float(Ts), fd_time_step=float(Ts), hold=1)
 
 
 @dataclass(frozen=True)
@@ -686,13 +686,13 @@ class FDLoopResponse:
 
 
 def simulate_fd_loop(
-    loop: FDLoop, reference: np.ndarray, disturbance: np.ndarray | None = None, *, fine: bool = False
+    loop: AugmentedLoop, reference: np.ndarray, disturbance: np.ndarray | None = None, *, fine: bool = False
 ) -> FDLoopResponse:
-    """Simulate an :class:`FDLoop` from rest.
+    """Simulate an :class:`AugmentedLoop` (FD beam or ARX model) from rest.
 
     Parameters
     ----------
-    loop : FDLoop
+    loop : AugmentedLoop
     reference : ndarray (K,)
         ``r_j`` at the controller samples, normalised output units.
     disturbance : ndarray (K,), optional

@@ -405,23 +405,3 @@ def deviation(y_disturbed: np.ndarray, y_nominal: np.ndarray) -> dict:
         return {"peak": float("inf"), "rms": float("inf")}
     return {"peak": float(np.max(np.abs(d))), "rms": float(np.sqrt(np.mean(d * d)))}
 
-
-def closed_loop_dc_gain(kp: float, ki: float, plant_dc: float) -> float:
-    """Steady-state ``y/r`` of the unity-feedback PID loop of eq. 24 (meaningful for a stable loop).
-
-    With integral action (``Ki ≠ 0``) ``C(1) = ∞`` and the DC gain is exactly 1; without it
-    ``C(1) = Kp`` (the filtered derivative vanishes at z = 1) and the gain is
-    ``Kp G(1)/(1 + Kp G(1))``, which is 1 again if the plant itself integrates (``G(1) = ∞``).
-
-    Parameters
-    ----------
-    kp, ki : float
-        PID gains.
-    plant_dc : float
-        ``G(1)``, the plant's DC gain (``inf`` for an integrating plant).
-    """
-    if ki != 0 or not np.isfinite(plant_dc):
-        return 1.0
-    L1 = kp * plant_dc
-    return float(L1 / (1.0 + L1)) if L1 != -1.0 else float("inf")
-

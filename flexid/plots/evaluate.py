@@ -42,21 +42,6 @@ def _cut_index(y: np.ndarray, limit: float | None) -> int | None:
     return int(out[0]) if out.size else None
 
 
-def _cut(y: np.ndarray, limit: float | None) -> tuple[np.ndarray, bool]:
-    """``y`` up to its first excursion beyond ``±limit`` (nan after it), and whether it was cut.
-
-    A diverging loop would otherwise paint the whole axis; the cut curve ends where it leaves
-    the plotted range and is labelled as diverging.
-    """
-    y = _finite(y)
-    k = _cut_index(y, limit)
-    if k is None:
-        return y, False
-    y = y.copy()
-    y[k + 1 :] = np.nan
-    return y, True
-
-
 def _lines(ax, curves: Mapping[tuple[str, str], Curve], label_fmt: str = "{opt} on {plant}",
            limit: float | None = None, diverging: Collection = (), cut_times: Mapping | None = None) -> list[float]:
     """Draw the curves; if every curve diverges, zoom the time axis onto the divergence.

@@ -28,8 +28,6 @@ from flexid.plots.style import optimizer_color, optimizer_label, optimizer_style
 # ~50 ms per axes and moves nothing here (no ticks or offset text above these axes).
 
 FIGSIZE = (6.4, 3.6)
-#: cost_history's log axis labels its ticks with mathtext (10⁻¹): the plot process builds the parser while idle
-MATHTEXT = True
 
 
 def _finish(fig, ax, path: Path, right: float = 0.97) -> None:
