@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from flexid.control.constraints import holds
 from flexid.errors import UpstreamError
 from flexid.store import catalog, documents
 from flexid.store.encoding import from_json_float
@@ -225,14 +226,13 @@ class Controller:
     def violated(self) -> list[str]:
         """The constraints whose limit fails on at least one tuning plant (empty when feasible or unconstrained).
 
-        Limits ending in ``_db``/``_deg`` (margins) are lower limits, the others upper ones
-        (``flexid.control.robust.CONSTRAINTS``).
+        Each limit's sense (margins are lower limits, the others upper ones) is
+        :data:`flexid.control.constraints.CONSTRAINTS`'.
         """
         out = []
         for name, limit in (self.constraint_limits or {}).items():
             values = [from_json_float(v) for v in ((self.constraints or {}).get(name) or {}).values()]
-            lower = name.endswith(("_db", "_deg"))
-            if any(v != v or (v < float(limit) if lower else v > float(limit)) for v in values):
+            if not all(holds(name, v, float(limit)) for v in values):
                 out.append(name)
         return out
 

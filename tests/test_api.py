@@ -215,6 +215,21 @@ def test_controllers_carry_feasibility_constraints_and_kind(constrained_run, sma
         assert c.controller == "pid" and c.violated == [] and c.infeasibility is None
 
 
+def test_violated_reads_margins_as_lower_limits_and_the_rest_as_upper():
+    """A margin fails below its limit, overshoot above it; null (not finite) fails either (values written out by hand)."""
+    from flexid.api import Controller
+
+    limits = {"gain_margin_db": 6.0, "phase_margin_deg": 45.0, "overshoot_percent": 10.0, "peak_torque": 2.0}
+    values = {"gain_margin_db": {"model": 8.0, "fd": 5.9},        # 5.9 < 6 dB: violated
+              "phase_margin_deg": {"model": 60.0, "fd": 45.0},    # ≥ 45°: holds (at the limit)
+              "overshoot_percent": {"model": 9.0, "fd": 10.0},    # ≤ 10 %: holds (at the limit)
+              "peak_torque": {"model": 1.0, "fd": None}}          # null (not finite): violated
+    c = Controller(name="ga", kp=1.0, ki=0.0, kd=0.0, b=None, N=10.0, Ts=0.01, cost=1.0, raw={}, feasible=False,
+                   constraints=values, constraint_limits=limits)
+    assert c.violated == ["gain_margin_db", "peak_torque"]
+    assert c.infeasibility == "infeasible: GM, peak torque"
+
+
 def test_to_control_2dof_reproduces_evaluate_step_overshoot(constrained_run):
     """y/r = G C_r/(1 + G C_y) from python-control reproduces the evaluate stage's step overshoot.
 

@@ -32,6 +32,7 @@ from typing import Mapping
 
 import numpy as np
 
+from flexid.control.constraints import CONSTRAINTS
 from flexid.control.cost import COSTS, ErrorSums
 from flexid.control.loops import arx_regressor_plant, close_loop
 from flexid.control.lti import state_space_frequency_response, zoh_discretise
@@ -48,15 +49,6 @@ UNSTABLE_RANK = 2.0
 #: the rank of a candidate whose instability could not be measured (a non-finite spectral radius)
 NONFINITE_RANK = 3.0
 
-#: constraint name → (sense, unit); "max": value ≤ limit, "min": value ≥ limit
-CONSTRAINTS = {
-    "overshoot_percent": ("max", "%"),
-    "settling_time": ("max", "s"),
-    "peak_torque": ("max", "N m"),
-    "sensitivity_peak": ("max", "1"),
-    "gain_margin_db": ("min", "dB"),
-    "phase_margin_deg": ("min", "deg"),
-}
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,7 @@ from typing import Any, Iterable
 
 import numpy as np
 
-from flexid.control.robust import CONSTRAINTS
+from flexid.control.constraints import CONSTRAINTS
 from flexid.ident.arx import MODE_DAMPING_MAX, lightly_damped_modes
 from flexid.optim.base import at_bound
 from flexid.text import table_number
