@@ -34,6 +34,7 @@ from pathlib import Path
 
 from flexid import interrupts
 from flexid.errors import UserError
+from flexid.store import catalog
 from flexid.store.artifacts import RunFolder, atomic_write_bytes, to_json_bytes
 from flexid.sweep import summary as agg
 from flexid.sweep.cross import CROSS_METRICS
@@ -189,11 +190,12 @@ def worker_environ(environ, pre_spawn: dict) -> dict:
     return env
 
 
-def _read_json(path: Path):
+def _read_artifact(root: Path, pid: str, stage: str, key: str):
+    """Point ``pid``'s JSON artifact ``key`` of ``stage`` (its file name from :mod:`flexid.store.catalog`), or None."""
     import json
 
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
+        return json.loads((root / pid / stage / catalog.files(stage)[key]).read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return None
 
@@ -280,63 +282,82 @@ class Tally:
                 f"committed) and summary.csv is not updated: rerun the sweep to finish (finished points are skipped)")
 
 
-def _run_locked(sweep: Sweep, root: Path, scheduler: str | None, workers: int | None, quiet: bool, say,
-                tally: Tally) -> SweepOutcome:
-    from flexid.progress import progress
-
-    outcomes: dict[str, PointOutcome] = {}
-    for p in sweep.points:  # an invalid point fails at once: its folder holds its config and the message
+def _fail_invalid_points(sweep: Sweep, root: Path, outcomes: dict, tally: Tally) -> list[Point]:
+    """Fail every invalid point at once (its folder holds its config and the message); the valid points."""
+    for p in sweep.points:
         if p.error is not None:
             outcomes[p.id] = PointOutcome(p.id, "failed", "input", p.error, {}, 0.0)
             write_config(root / p.id / CONFIG, p.config_text)
             atomic_write_bytes(root / p.id / LOG, f"sweep point {p.id}\nstatus: failed (input): {p.error}\n".encode())
             tally.finished += 1
-    todo = [p for p in sweep.points if p.error is None]
+    return [p for p in sweep.points if p.error is None]
+
+
+def _run_points(client, sweep: Sweep, root: Path, todo: list[Point], quiet: bool, outcomes: dict, tally: Tally) -> None:
+    """Submit the points to the cluster and collect their outcomes as they finish (progress bar on a TTY)."""
+    from distributed import as_completed
+
+    from flexid.progress import progress
+
+    futures = [client.submit(run_point, str(root / p.id / CONFIG), str(root), p.config_text,
+                             key=f"flexid-{sweep.name}-{p.id}", pure=False) for p in todo]
+    with progress(len(futures), "sweep points", quiet) as bar:
+        for fut in as_completed(futures):
+            try:
+                res = fut.result()
+            except Exception as exc:  # the worker died (KilledWorker) or could not unpickle
+                if interrupts.STOP.requested:
+                    raise
+                pid = str(fut.key).removeprefix(f"flexid-{sweep.name}-")
+                res = PointOutcome(pid, "failed", "internal", one_line(f"{type(exc).__name__}: {exc}"), {}, 0.0)
+            outcomes[res.id] = res
+            tally.finished += 1
+            tally.ok += res.status == "ok"
+            bar.update(1)
+
+
+def _on_cluster(sweep: Sweep, root: Path, todo: list[Point], scheduler: str | None, workers: int | None, quiet: bool,
+                say, tally: Tally, outcomes: dict, timings: dict) -> list[dict] | None:
+    """Run ``todo`` (and the cross-evaluation) on a dask cluster; the cross entries (None without cross_evaluate)."""
+    t0 = time.perf_counter()
+    tty = sys.stderr.isatty() and not quiet
+    # the dashboard's pages need bokeh (the "dashboard" extra); a remote scheduler serves its own
+    dashboard = tty and (scheduler is not None or importlib.util.find_spec("bokeh") is not None)
+    client, cluster = _client(scheduler, workers, dashboard=dashboard)
+    timings["cluster"] = time.perf_counter() - t0
+    cross = None
+    try:
+        if dashboard:
+            say(f"sweep: dask dashboard {client.dashboard_link}")
+        timings["workers"] = w = len(client.scheduler_info().get("workers", {}))
+        say(f"sweep {sweep.name}: on {w} worker{'s' * (w != 1)}")
+        t1 = time.perf_counter()
+        tally.phase = "points"
+        _run_points(client, sweep, root, todo, quiet, outcomes, tally)
+        timings["points"] = time.perf_counter() - t1
+        if sweep.cross_evaluate:
+            t3 = time.perf_counter()
+            tally.phase = "cross"
+            cross = _cross(client, sweep, root, outcomes)
+            timings["cross"] = time.perf_counter() - t3
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    return cross
+
+
+def _run_locked(sweep: Sweep, root: Path, scheduler: str | None, workers: int | None, quiet: bool, say,
+                tally: Tally) -> SweepOutcome:
+    outcomes: dict[str, PointOutcome] = {}
+    todo = _fail_invalid_points(sweep, root, outcomes, tally)
     n = len(sweep.points)
     say(f"sweep {sweep.name}: {n} point{'s' * (n != 1)} ({len(todo)} to run or check, {n - len(todo)} invalid) -> {root}")
     cross: list[dict] | None = None
     t0 = time.perf_counter()
     timings = {"cluster": 0.0, "points": 0.0, "cross": 0.0, "aggregate": 0.0, "workers": 0}
     if todo:
-        from distributed import as_completed
-
-        tty = sys.stderr.isatty() and not quiet
-        # the dashboard's pages need bokeh (the "dashboard" extra); a remote scheduler serves its own
-        dashboard = tty and (scheduler is not None or importlib.util.find_spec("bokeh") is not None)
-        client, cluster = _client(scheduler, workers, dashboard=dashboard)
-        timings["cluster"] = time.perf_counter() - t0
-        try:
-            if dashboard:
-                say(f"sweep: dask dashboard {client.dashboard_link}")
-            timings["workers"] = w = len(client.scheduler_info().get("workers", {}))
-            say(f"sweep {sweep.name}: on {w} worker{'s' * (w != 1)}")
-            t1 = time.perf_counter()
-            tally.phase = "points"
-            futures = [client.submit(run_point, str(root / p.id / CONFIG), str(root), p.config_text,
-                                     key=f"flexid-{sweep.name}-{p.id}", pure=False) for p in todo]
-            with progress(len(futures), "sweep points", quiet) as bar:
-                for fut in as_completed(futures):
-                    try:
-                        res = fut.result()
-                    except Exception as exc:  # the worker died (KilledWorker) or could not unpickle
-                        if interrupts.STOP.requested:
-                            raise
-                        pid = str(fut.key).removeprefix(f"flexid-{sweep.name}-")
-                        res = PointOutcome(pid, "failed", "internal", one_line(f"{type(exc).__name__}: {exc}"), {}, 0.0)
-                    outcomes[res.id] = res
-                    tally.finished += 1
-                    tally.ok += res.status == "ok"
-                    bar.update(1)
-            timings["points"] = time.perf_counter() - t1
-            if sweep.cross_evaluate:
-                t3 = time.perf_counter()
-                tally.phase = "cross"
-                cross = _cross(client, sweep, root, outcomes)
-                timings["cross"] = time.perf_counter() - t3
-        finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
+        cross = _on_cluster(sweep, root, todo, scheduler, workers, quiet, say, tally, outcomes, timings)
     tally.phase = "aggregate"
     ordered = [outcomes[p.id] for p in sweep.points]
     t2 = time.perf_counter()
@@ -368,8 +389,8 @@ def _cross(client, sweep: Sweep, root: Path, outcomes: dict) -> list[dict]:
     label_of: dict[str, str] = {}
     reports: dict[str, dict] = {}
     for p in ok:
-        summary = _read_json(root / p.id / "simulate" / "summary.json")
-        report = _read_json(root / p.id / "evaluate" / "report.json")
+        summary = _read_artifact(root, p.id, "simulate", "summary")
+        report = _read_artifact(root, p.id, "evaluate", "report")
         if not isinstance(summary, dict) or not isinstance(report, dict):
             continue
         key = plant_key(summary)
@@ -395,9 +416,8 @@ def aggregate(sweep: Sweep, root: Path, outcomes: list[PointOutcome], cross: lis
     for p, o in zip(sweep.points, outcomes):
         docs = {"model": None, "result": None, "report": None}
         if o.status == "ok":
-            docs = {"model": _read_json(root / p.id / "identify" / "model.json"),
-                    "result": _read_json(root / p.id / "tune" / "result.json"),
-                    "report": _read_json(root / p.id / "evaluate" / "report.json")}
+            docs = {key: _read_artifact(root, p.id, stage, key)
+                    for stage, key in (("identify", "model"), ("tune", "result"), ("evaluate", "report"))}
         rows.append(agg.point_row(p.values, p.id, o.status, o.error, **docs))
     cols = agg.columns(rows, sweep.keys)
     rows = agg.complete(rows, cols)
