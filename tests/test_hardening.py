@@ -90,7 +90,7 @@ with run.lock():
 """
 
 
-def test_1_a_second_process_is_refused_or_waits_and_takes_over_a_dead_holder(full_run, tmp_path):
+def test_a_second_process_is_refused_or_waits_and_takes_over_a_dead_holder(full_run, tmp_path):
     tmp = _copy(full_run, tmp_path)
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     holder = subprocess.Popen([sys.executable, "-c", HOLDER, "out"], cwd=tmp, stdin=subprocess.PIPE,
@@ -117,7 +117,7 @@ def test_1_a_second_process_is_refused_or_waits_and_takes_over_a_dead_holder(ful
             holder.wait()
 
 
-def test_1_two_concurrent_runs_of_one_config_both_finish_without_a_traceback(tmp_path):
+def test_two_concurrent_runs_of_one_config_both_finish_without_a_traceback(tmp_path):
     (tmp_path / "hard.yaml").write_text(SMALL)
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     cmd = [sys.executable, "-m", "flexid", "run", "hard.yaml", "--runs-dir", "out", "-q", "--wait", "300"]
@@ -131,7 +131,7 @@ def test_1_two_concurrent_runs_of_one_config_both_finish_without_a_traceback(tmp
     assert all(run.staleness(s, config) is None for s in ("simulate", "identify", "tune", "evaluate"))
 
 
-def test_1_without_flock_the_holder_record_is_the_lock(tmp_path, monkeypatch):
+def test_without_flock_the_holder_record_is_the_lock(tmp_path, monkeypatch):
     import socket
 
     from flexid.store import lock
@@ -188,7 +188,7 @@ def _write_stage(run, config, version: bytes) -> None:
         out.write_bytes(run.stage_dir("simulate") / "plots" / "torque.png", b"png " + version)
 
 
-def test_2_a_failing_second_rename_leaves_the_previous_stage_whole(tmp_path, monkeypatch):
+def test_a_failing_second_rename_leaves_the_previous_stage_whole(tmp_path, monkeypatch):
     run = RunFolder(tmp_path / "runs", "demo", Path("demo.yaml"), default_runs_dir=False)
     old_cfg, new_cfg = validate_config({"seed": 1}), validate_config({"seed": 2})
     _write_stage(run, old_cfg, b"old")
@@ -229,7 +229,7 @@ def test_2_a_failing_second_rename_leaves_the_previous_stage_whole(tmp_path, mon
 
 
 @pytest.mark.parametrize("stem", ["..", ".", ".hidden"])
-def test_3_a_config_stem_that_is_not_a_run_name_is_refused(tmp_path, stem):
+def test_a_config_stem_that_is_not_a_run_name_is_refused(tmp_path, stem):
     path = tmp_path / f"{stem}.yaml"
     path.write_text("seed: 1\n")
     with pytest.raises(ConfigError, match="not a valid run name"):
@@ -248,7 +248,7 @@ BOMB = "".join(
     ("identify:\n  orders: " + "[" * 900 + "]" * 900 + "\n", "nested more than"),
     ("identify:\n  orders: &a [2, *a]\n", "recursive structures are not allowed"),
 ])
-def test_4_alias_bombs_and_deep_nesting_exit_2_at_once(tmp_path, text, message):
+def test_alias_bombs_and_deep_nesting_exit_2_at_once(tmp_path, text, message):
     path = tmp_path / "hostile.yaml"
     path.write_text(text)
     t0 = time.perf_counter()
@@ -279,13 +279,13 @@ def test_4_alias_bombs_and_deep_nesting_exit_2_at_once(tmp_path, text, message):
     ("# only a comment\n", "no keys"),
     ("seed: 1\nname: a\nseed: 2\n", "duplicate key 'seed' on lines 1 and 3"),
 ])
-def test_5_loose_types_empty_files_and_duplicate_keys_are_rejected(text, key):
+def test_loose_types_empty_files_and_duplicate_keys_are_rejected(text, key):
     with pytest.raises(ConfigError) as err:
         validate_config(parse_yaml(text, "x.yaml"), "x.yaml")
     assert key in str(err.value)
 
 
-def test_5_yaml_1_2_numbers_and_ints_for_floats_still_load():
+def test_yaml_1_2_numbers_and_ints_for_floats_still_load():
     c = validate_config(parse_yaml("simulate:\n  beam: {youngs_modulus: 71e9, density: 2710}\n"
                                    "identify: {initial_covariance: 1e6}\n"))
     assert c.simulate.beam.youngs_modulus == 71e9 and isinstance(c.simulate.beam.density, float)
@@ -312,7 +312,7 @@ def test_5_yaml_1_2_numbers_and_ints_for_floats_still_load():
      "evaluate.disturbance.times", "at most 10000 items"),
     ("name: " + "a" * 300, "name", "at most 100 characters"),
 ])
-def test_6_every_cost_driver_is_capped_with_a_reason(text, key, reason):
+def test_every_cost_driver_is_capped_with_a_reason(text, key, reason):
     with pytest.raises(ConfigError) as err:
         validate_config(parse_yaml(text, "x.yaml"), "x.yaml")
     msg = str(err.value)
@@ -320,7 +320,7 @@ def test_6_every_cost_driver_is_capped_with_a_reason(text, key, reason):
     assert len(msg) < 600  # the offending value is not echoed in full
 
 
-def test_6_a_horizon_of_too_many_samples_is_refused_before_tuning(full_run, tmp_path):
+def test_a_horizon_of_too_many_samples_is_refused_before_tuning(full_run, tmp_path):
     tmp = _copy(full_run, tmp_path)
     (tmp / "hard.yaml").write_text(SMALL.replace("horizon: 5.0", "horizon: 1.0e+9"))
     proc = _flexid("tune", "hard.yaml", "--runs-dir", "out", cwd=tmp, timeout=60)
@@ -341,7 +341,7 @@ def test_6_a_horizon_of_too_many_samples_is_refused_before_tuning(full_run, tmp_
     ("simulate", "summary.json", lambda d: d.__setitem__("sample_time", -1.0), "identify", "sample_time: must be > 0"),
     ("simulate", "summary.json", lambda d: d["beam"].__setitem__("length", "0.9"), "identify", "beam.length"),
 ])
-def test_7_a_corrupt_upstream_json_with_a_matching_hash_exits_2_naming_file_and_key(
+def test_a_corrupt_upstream_json_with_a_matching_hash_exits_2_naming_file_and_key(
         full_run, tmp_path, stage, file, change, command, expect):
     tmp = _copy(full_run, tmp_path)
     _rewrite(tmp, stage, file, change)
@@ -354,7 +354,7 @@ def test_7_a_corrupt_upstream_json_with_a_matching_hash_exits_2_naming_file_and_
 # -- 8. leftovers, SIGHUP, user files -----------------------------------------------------------
 
 
-def test_8_leftovers_are_swept_when_current_and_user_files_survive_reruns(full_run, tmp_path):
+def test_leftovers_are_swept_when_current_and_user_files_survive_reruns(full_run, tmp_path):
     tmp = _copy(full_run, tmp_path)
     root = tmp / "out" / "hard"
     (root / "simulate" / ".signals.tmp-dead.mcap").write_bytes(b"x" * 1000)  # a SIGKILLed run's temporaries
@@ -400,7 +400,7 @@ def test_sighup_unwinds_like_sigterm(tmp_path):
 # -- 9. messages ----------------------------------------------------------------------------------
 
 
-def test_9_disk_full_names_the_file(tmp_path, capsys):
+def test_disk_full_names_the_file(tmp_path, capsys):
     from flexid.cli import _guarded
 
     run, config = RunFolder(tmp_path / "runs", "demo", Path("demo.yaml"), False), validate_config({"seed": 1})
@@ -419,7 +419,7 @@ def test_9_disk_full_names_the_file(tmp_path, capsys):
     assert not run.root.exists() or not any(run.root.iterdir())
 
 
-def test_9_corrupt_and_foreign_manifests_are_named_as_such(full_run, tmp_path):
+def test_corrupt_and_foreign_manifests_are_named_as_such(full_run, tmp_path):
     tmp = _copy(full_run, tmp_path)
     config, _ = load_config(tmp / "hard.yaml")
     run = RunFolder(tmp / "out", "hard", tmp / "hard.yaml", False)
@@ -439,14 +439,14 @@ def test_9_corrupt_and_foreign_manifests_are_named_as_such(full_run, tmp_path):
     ("identify: {orders: [" + ", ".join(["0"] * 20000) + "]}", "got 20000 items", "0, " * 100),
     ("name: " + "b" * 100000, "(100000 characters)", "b" * 200),
 ])
-def test_9_messages_say_it_once_without_pydantic_internals_and_short(text, good, bad):
+def test_messages_say_it_once_without_pydantic_internals_and_short(text, good, bad):
     with pytest.raises(ConfigError) as err:
         validate_config(parse_yaml(text, "x.yaml"), "x.yaml")
     msg = str(err.value)
     assert good in msg and bad not in msg, msg[:500]
 
 
-def test_9_runtime_key_errors_name_the_config_file_and_empty_runs_dir_is_refused(full_run, tmp_path):
+def test_runtime_key_errors_name_the_config_file_and_empty_runs_dir_is_refused(full_run, tmp_path):
     tmp = _copy(full_run, tmp_path)
     (tmp / "hard.yaml").write_text(SMALL.replace("tune:\n", "tune:\n  model_order: 3\n"))
     proc = _flexid("tune", "hard.yaml", "--runs-dir", "out", cwd=tmp, timeout=60)
@@ -458,7 +458,7 @@ def test_9_runtime_key_errors_name_the_config_file_and_empty_runs_dir_is_refused
 
 
 SWALLOWING = """
-import os, signal, sys, time
+import signal, sys
 import flexid.cli
 import flexid.stages.simulate as simulate
 
@@ -467,8 +467,7 @@ real_run = simulate.run
 
 def run(ctx):  # simulate, then a library that catches everything while the signal arrives
     try:
-        os.kill(os.getpid(), signal.{sig})
-        time.sleep(0.5)
+        signal.raise_signal(signal.{sig})  # to this thread: its handler has run when this returns
     except BaseException:
         pass
     real_run(ctx)
@@ -498,7 +497,7 @@ def test_a_stop_that_a_library_swallows_still_stops_the_run(tmp_path, sig):
 
 
 STOP_AT = """
-import os, signal, sys, time
+import os, signal, sys
 import flexid.cli
 import flexid.plots.worker as worker
 import flexid.stages.identify as identify
@@ -507,8 +506,7 @@ mode = os.environ["STOP_AT"]
 
 
 def ctrl_c():
-    os.kill(os.getpid(), signal.SIGINT)
-    time.sleep(0.5)  # the handler raises here
+    signal.raise_signal(signal.SIGINT)  # to this thread: the handler raises before this returns
 
 
 if mode == "parsing":  # a Ctrl-C inside typer, before the command's body (typer exits 130 silently)
@@ -593,13 +591,17 @@ def test_a_command_started_with_hangups_ignored_ignores_them(tmp_path):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=nohup,
                             start_new_session=True, env={**os.environ, "PYTHONPATH": str(REPO), "MPLBACKEND": "Agg"})
     hangups = 0
-    while proc.poll() is None:
+    while True:
         try:
             os.killpg(proc.pid, signal.SIGHUP)
             hangups += 1
         except ProcessLookupError:
             break
-        time.sleep(0.02)
+        try:
+            proc.wait(timeout=0.02)  # the next hangup 20 ms later, unless the command has ended
+            break
+        except subprocess.TimeoutExpired:
+            pass
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 0 and hangups > 5, (hangups, err)
     assert (tmp_path / "out" / "hard" / "simulate" / "manifest.json").is_file()
