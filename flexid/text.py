@@ -10,8 +10,11 @@ from typing import Any
 MISSING = "–"
 
 
-def number(v: Any, spec: str = ".4g") -> str:
-    """``v`` formatted with ``spec``; ``–`` for None, ``nan``, ``inf`` and ``-inf`` for the non-finite."""
+def number(v: Any, spec: str = ".4g", scale: float = 1.0) -> str:
+    """``scale·v`` formatted with ``spec``; ``–`` for None, ``nan``, ``inf`` and ``-inf`` for the non-finite.
+
+    ``scale`` converts units for display (1e3: m shown in mm).
+    """
     if v is None:
         return MISSING
     try:
@@ -22,7 +25,7 @@ def number(v: Any, spec: str = ".4g") -> str:
         return "nan"
     if math.isinf(x):
         return "inf" if x > 0 else "-inf"
-    return format(x, spec)
+    return format(x * scale, spec)
 
 
 def table_number(v: Any, digits: int = 4) -> str:

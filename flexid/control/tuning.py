@@ -214,12 +214,9 @@ CHECK_STREAM = 1 << 16
 #: is stable the first population of the first optimiser decides, as StepCost does on its own
 CHECK_CANDIDATES = 64
 
-#: a gain within this fraction of the box width from a bound counts as on it (DE does not clip to the box)
-BOUND_TOLERANCE = 1e-4
-
-
 def _at_bounds(names, x, lo, hi) -> list[str]:
-    return [g for g, v, l, h in zip(names, x, lo, hi) if at_bound(v, l, h, BOUND_TOLERANCE)]  # flexid.optim.base
+    """The gains on a bound of the box (:func:`flexid.optim.base.at_bound`; DE does not clip to the box)."""
+    return [g for g, v, l, h in zip(names, x, lo, hi) if at_bound(v, l, h)]
 
 
 @dataclass(frozen=True)

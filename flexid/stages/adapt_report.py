@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-import math
+from flexid.text import number
 
 
 def _fmt(v, spec: str = ".3g") -> str:
-    return "–" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, spec)
+    """A figure of the adapt report: :func:`flexid.text.number` with 3 significant digits by default."""
+    return number(v, spec)
 
 
 def must_show(report: dict, constraints) -> dict:

@@ -20,7 +20,7 @@ import numpy as np
 from flexid.control.constraints import CONSTRAINTS
 from flexid.ident.arx import MODE_DAMPING_MAX, lightly_damped_modes
 from flexid.optim.base import at_bound
-from flexid.text import table_number
+from flexid.text import number, table_number
 
 #: Table 1 of the paper: one-step-ahead MSE on the validation half, per model order
 PAPER_TABLE1 = {2: 2.8546e-8, 4: 3.8546e-8, 6: 4.0289e-7, 8: 6.1127e-7}
@@ -373,8 +373,8 @@ def _robustness(report: dict) -> list[str]:
 
 
 def _mm(v: Any) -> str:
-    x = _f(v)
-    return "–" if not math.isfinite(x) else f"{x * 1e3:.4g}"
+    """A length in m shown in mm."""
+    return number(v, ".4g", scale=1e3)
 
 
 def _band_cell(band) -> str:

@@ -18,6 +18,7 @@ import numpy as np
 from flexid.optim import OPTIMIZERS
 from flexid.store.artifacts import from_json_float
 from flexid.sweep.grid import format_value
+from flexid.text import number
 
 #: gains in result.json, in column order (``b`` only for a 2-DOF controller)
 GAINS = ("kp", "ki", "kd", "b")
@@ -114,7 +115,7 @@ def _csv_cell(v: Any) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, float):
-        return repr(v) if np.isfinite(v) else ("nan" if v != v else ("inf" if v > 0 else "-inf"))
+        return repr(v) if np.isfinite(v) else number(v)  # full precision; nan and ±inf spelled as everywhere
     if isinstance(v, (list, tuple, dict)):
         return format_value(v)
     return str(v)
@@ -201,7 +202,7 @@ def statistics(rows: list[Mapping], grid_keys: list[str]) -> list[dict]:
 
 
 def _fmt(v: Any, spec: str = ".4g") -> str:
-    return "–" if v is None else format(v, spec)
+    return number(v, spec)
 
 
 def _median_iqr(s: Mapping) -> str:
