@@ -155,9 +155,8 @@ def run(ctx: StageContext) -> None:
     result = outcome.result
     Ts, K = plant["sample_time"], result["samples"]
     names = PIDStructure.named(cfg.controller, cfg.filter_coefficient, Ts).gain_names
-    for w in outcome.warnings:
-        if "check against a long-double" in w or "UNSTABLE" in w:
-            ctx.warn(w)
+    for w in outcome.warnings:  # every one, also under --quiet (docs/contract.md §1)
+        ctx.warn(w)
     with ctx.output("tune", [model_path]) as out:
         _figures(ctx.plots("tune"), out, cfg, model, outcome, names)  # drawn while history.mcap is encoded
         with open(out.artifact("history"), "wb") as f:
