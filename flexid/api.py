@@ -100,6 +100,8 @@ class Model:
         The poles model.json lists (roots of A).
     raw : dict
         The whole model.json.
+    document : flexid.store.documents.Model
+        The validated model.json (typed: ``document.validation.fit_percent``, ``document.units`` ...).
     """
 
     a: np.ndarray
@@ -114,16 +116,17 @@ class Model:
     structure: dict | None
     poles: np.ndarray
     raw: dict = field(repr=False)
+    document: documents.Model | None = field(default=None, repr=False, compare=False)
 
     @classmethod
     def from_document(cls, doc: documents.Model, raw: dict | None = None) -> "Model":
         """From the validated ``identify/model.json`` (:class:`flexid.store.documents.Model`); ``raw``: its dict."""
-        extra = doc.model_extra or {}
+        structure = None if doc.structure is None else doc.structure.model_dump(mode="json", exclude_unset=True)
         return cls(a=np.array(doc.a, dtype=float), b=np.array(doc.b, dtype=float), nk=doc.nk, Ts=doc.sample_time,
                    na=doc.na, nb=doc.nb, order=doc.order, u_scale=doc.normalization.u_scale,
-                   y_scale=doc.normalization.y_scale, structure=extra.get("structure"),
+                   y_scale=doc.normalization.y_scale, structure=structure,
                    poles=np.array([complex(re, im) for re, im in doc.poles], dtype=complex),
-                   raw=raw if raw is not None else doc.model_dump(mode="json"))
+                   raw=raw if raw is not None else doc.model_dump(mode="json"), document=doc)
 
     @property
     def gain_scale(self) -> float:
@@ -197,6 +200,8 @@ class Controller:
         ``constraint → limit`` (result.json's ``constraint_limits``).
     notch : dict or None
         The notch on the measurement (result.json ``notch``: frequency_hz, zeta_zero, zeta_pole).
+    at_bounds : tuple of str
+        The gains that ended on a bound of the search box (:func:`flexid.optim.base.at_bound`).
     """
 
     name: str
@@ -213,6 +218,7 @@ class Controller:
     feasible: bool | None = None
     constraints: dict | None = field(default=None, repr=False)
     constraint_limits: dict | None = field(default=None, repr=False)
+    at_bounds: tuple[str, ...] = ()
 
     @property
     def infeasibility(self) -> str | None:
@@ -407,7 +413,16 @@ class Run:
     @cached_property
     def summary(self) -> dict:
         """``simulate/summary.json``."""
-        return self.document("simulate", "summary")[0]
+        return self._summary[0]
+
+    @cached_property
+    def summary_document(self) -> documents.Summary:
+        """``simulate/summary.json``, validated and typed (:class:`flexid.store.documents.Summary`)."""
+        return self._summary[1]
+
+    @cached_property
+    def _summary(self) -> tuple:
+        return self.document("simulate", "summary")
 
     @cached_property
     def model_json(self) -> dict:
@@ -417,12 +432,30 @@ class Run:
     @cached_property
     def result(self) -> dict:
         """``tune/result.json`` as a dict."""
-        return self.document("tune", "result")[0]
+        return self._result[0]
+
+    @cached_property
+    def result_document(self) -> documents.Result:
+        """``tune/result.json``, validated and typed (:class:`flexid.store.documents.Result`, one field per optimiser)."""
+        return self._result[1]
+
+    @cached_property
+    def _result(self) -> tuple:
+        return self.document("tune", "result")
 
     @cached_property
     def report(self) -> dict:
         """``evaluate/report.json`` as a dict."""
-        return self.document("evaluate", "report")[0]
+        return self._report[0]
+
+    @cached_property
+    def report_document(self) -> documents.Report:
+        """``evaluate/report.json``, validated and typed (:class:`flexid.store.documents.Report`)."""
+        return self._report[1]
+
+    @cached_property
+    def _report(self) -> tuple:
+        return self.document("evaluate", "report")
 
     @property
     def report_md(self) -> str:
@@ -442,23 +475,21 @@ class Run:
     @cached_property
     def controllers(self) -> dict[str, Controller]:
         """Optimiser name → :class:`Controller`, for every optimiser in ``tune/result.json``, in config order."""
-        doc, result = self.document("tune", "result")
-        limits = doc.get("constraint_limits") or None
+        doc, result = self._result
+        limits = result.constraint_limits or None
+        notch = None if result.notch is None else result.notch.model_dump(mode="json", exclude_unset=True)
         out = {}
         for name, entry in doc.items():
             c = getattr(result, name, None)
             if not isinstance(c, documents.Controller):
                 continue
             out[name] = Controller(
-                name=name, kp=c.kp, ki=c.ki, kd=c.kd, b=None if entry.get("b") is None else float(entry["b"]),
-                N=result.filter_coefficient, Ts=result.sample_time,
+                name=name, kp=c.kp, ki=c.ki, kd=c.kd, b=c.b, N=result.filter_coefficient, Ts=result.sample_time,
                 # null: no stable loop was found, whose cost is +inf (docs/contract.md §4)
-                cost=float("inf") if c.cost is None else c.cost, raw=entry,
-                notch=doc.get("notch"), controller=str(doc.get("controller") or "pid"),
+                cost=float("inf") if c.cost is None else c.cost, raw=entry, notch=notch, controller=result.controller,
                 # unconstrained runs record feasible: true too; here that is None (nothing to meet)
-                feasible=None if not limits or entry.get("feasible") is None else bool(entry["feasible"]),
-                constraints=entry.get("constraints") if isinstance(entry.get("constraints"), dict) else None,
-                constraint_limits=limits,
+                feasible=None if not limits else c.feasible, constraints=c.constraints, constraint_limits=limits,
+                at_bounds=tuple(c.at_bounds),
             )
         # in the order the config listed them (the tune manifest records it); result.json sorts its keys
         manifest = self.folder.read_manifest("tune") or {}

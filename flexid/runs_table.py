@@ -14,7 +14,7 @@ from typing import Any, Callable, Iterable
 
 from flexid.api import STATUS_STAGES, Run, is_run_folder, open_run
 from flexid.errors import UserError
-from flexid.store import catalog
+from flexid.store import catalog, documents
 from flexid.text import number
 
 __all__ = ["NOT_CURRENT_EXIT", "cost_cell", "feasible_cell", "find_runs", "headline", "runs_table", "show", "show_text"]
@@ -77,19 +77,12 @@ def _safe(fn: Callable[[], Any]) -> Any:
         return None
 
 
-def evaluate_cost_name(report: dict, run: Run) -> str:
+def evaluate_cost_name(report, run: Run) -> str:
     """The name of the cost evaluate reports per loop (``ITAE``, ``MSE``…): report.json's, else tune's, else ``cost``."""
-    name = report.get("cost")
-    if not isinstance(name, str):
-        name = _safe(lambda: run.result.get("cost"))
+    name = report.cost if report is not None else None
+    if name is None:
+        name = _safe(lambda: run.result_document.cost)
     return name.upper() if isinstance(name, str) else "cost"
-
-
-def _fit_percent(model: dict) -> Any:
-    validation = model.get("validation")
-    if isinstance(validation, dict) and "fit_percent" in validation:
-        return validation["fit_percent"]
-    return model.get("fit_percent")
 
 
 def headline(run: Run) -> dict[str, Any]:
@@ -97,19 +90,16 @@ def headline(run: Run) -> dict[str, Any]:
 
     Values are None where the artifact is missing or does not hold them.
     """
-    model = _safe(lambda: run.model_json)
+    model = _safe(lambda: run.model)
     controllers = _safe(lambda: run.controllers) or {}
-    report = _safe(lambda: run.report) or {}
-    fd_stable = {}
-    for name in controllers:
-        fd_stable[name] = _safe(lambda: report["controllers"][name]["fd"]["stable"])
+    report = _safe(lambda: run.report_document)
     return {
-        "order": _safe(lambda: int(model["order"])) if model else None,
-        "fit_percent": _safe(lambda: _fit_percent(model)) if model else None,
+        "order": model.order if model else None,
+        "fit_percent": model.document.validation_fit if model else None,
         "cost": {name: c.cost for name, c in controllers.items()},
         "cost_cell": {name: cost_cell(c) for name, c in controllers.items()},
         "feasible": {name: c.feasible for name, c in controllers.items()},
-        "fd_stable": fd_stable,
+        "fd_stable": {name: _safe(lambda name=name: report.controllers[name].fd.stable) for name in controllers},
     }
 
 
@@ -191,13 +181,31 @@ def _marked(lines: list[str], status) -> list[str]:
 
 def show_text(run: Run, status: dict | None = None) -> str:
     """The text of ``flexid show``: stage status, model, modes, controllers, step metrics on model and FD."""
-    from flexid.ident.arx import (  # scipy.linalg: only here, not in `flexid runs`
-        MODE_DAMPING_MAX,
-        lightly_damped_modes,
-    )
-
-    out = [f"run {run.root}"]
     status = status or run.status()
+    out = [f"run {run.root}"] + _status_lines(run, status)
+    summary = _safe(lambda: run.summary_document)
+    if summary is not None and "simulate" in status:  # the FD beam's line (not for a recording)
+        out += ["", *_marked([_beam_line(summary)], status["simulate"])]
+    model = _safe(lambda: run.model)
+    if model is not None:
+        out += ["", *_marked(_model_lines(model), status["identify"])]
+    controllers = _safe(lambda: run.controllers)
+    if controllers:
+        out += ["", *_marked(_controller_lines(controllers), status["tune"])]
+    report = _safe(lambda: run.report_document)
+    if report is not None:
+        rows = _step_rows(report, controllers or {})
+        if rows:
+            out.append("")
+            out += _marked(_table(["controller", "plant", "stable", "rise (s)", "overshoot (%)", "settling (s)",
+                                   f"step {evaluate_cost_name(report, run)}"], rows).split("\n"), status["evaluate"])
+        out += _marked(_shaping_lines(run.report), status["evaluate"])
+    return "\n".join(out)
+
+
+def _status_lines(run: Run, status: dict) -> list[str]:
+    """One line per stage: its status, and for one that is not current the reason and the command that fixes it."""
+    out = []
     source = catalog.source_of(run.config, run.root)
     for s in STATUS_STAGES:
         if s in catalog.SOURCES and s != source:  # simulate or ingest: the one this run starts from
@@ -213,66 +221,65 @@ def show_text(run: Run, status: dict | None = None) -> str:
                 fix = run.command("export") if upstream_current else f"{fix}, then {run.command('export')}"
             line += f"  ({st.reason}; run: {fix})"
         out.append(line)
+    return out
 
-    summary = _safe(lambda: run.summary)
-    if summary and "simulate" in status:  # the FD beam's line (not for a recording)
-        freqs = summary.get("natural_frequencies_hz", [])[:BEAM_MODES_SHOWN]
-        out.append("")
-        out += _marked([f"FD beam: {_fmt(summary.get('samples'))} samples at {_fmt(summary.get('sample_time'))} s, "
-                        f"first modes {', '.join(_fmt(f) for f in freqs) or '–'} Hz"], status["simulate"])
 
-    model = _safe(lambda: run.model)
-    if model is not None:
-        doc = model.raw
-        modes = lightly_damped_modes(doc.get("modal_frequencies_hz", []), doc.get("damping_ratios", []))
-        units = doc.get("units") or {}
-        out.append("")
-        integrators = int((model.structure or {}).get("integrators") or 0)
-        built_in = f", A = Δ{'²' if integrators == 2 else ''}A'" if integrators else ""
-        lines = []
-        lines.append(f"model: ARX order {model.order} (na {model.na}, nb {model.nb}, nk {model.nk}{built_in}), Ts {_fmt(model.Ts)} s, "
-                   f"u_scale {_fmt(model.u_scale)} {units.get('input', '')}, y_scale {_fmt(model.y_scale)} {units.get('output', '')}")
-        lines.append(f"  validation: fit {_fmt(_fit_percent(doc))} %, one-step MSE {_fmt(doc.get('mse_one_step'))}, "
-                   f"simulation MSE {_fmt(doc.get('mse_simulation'))}, stable {_fmt(doc.get('stable'))}")
-        lines.append(f"  lightly damped modes (ζ < {MODE_DAMPING_MAX}): {', '.join(_fmt(f) for f in modes) + ' Hz' if modes else 'none'}")
-        out += _marked(lines, status["identify"])
+def _beam_line(summary) -> str:
+    freqs = summary.natural_frequencies_hz[:BEAM_MODES_SHOWN]
+    return (f"FD beam: {_fmt(summary.samples)} samples at {_fmt(summary.sample_time)} s, "
+            f"first modes {', '.join(_fmt(f) for f in freqs) or '–'} Hz")
 
-    controllers = _safe(lambda: run.controllers)
-    if controllers:
-        out.append("")
-        constrained = any(c.feasible is not None for c in controllers.values())
-        out += _marked(_table(["controller", "Kp", "Ki", "Kd", "b", "N", "tuned cost", *(["feasible"] if constrained else []),
-                               "at bounds"], [
-            [name, _fmt(c.kp), _fmt(c.ki), _fmt(c.kd), _fmt(c.b), _fmt(c.N), cost_cell(c),
-             *([feasible_cell(c)] if constrained else []), ", ".join(c.raw.get("at_bounds") or []) or "–"]
-            for name, c in controllers.items()
-        ]).split("\n"), status["tune"])
 
-    report = _safe(lambda: run.report)
-    if report and isinstance(report.get("controllers"), dict):
-        rows = []
-        names = [n for n in (controllers or {}) if n in report["controllers"]]
-        names += [n for n in report["controllers"] if n not in names]
-        for name in names:
-            entry = report["controllers"][name]
-            for plant in ("model", "fd"):
-                m = entry.get(plant) if isinstance(entry, dict) else None
-                if isinstance(m, dict) and m.get("stable") is False:
-                    # a growing response's rise, overshoot and cost mean nothing (as in report.md)
-                    rows.append([name, plant, _fmt(False)] + ["diverges"] * 4)
-                elif isinstance(m, dict):
-                    settling = m.get("settling_time")
-                    if settling is None and m.get("settled") is False:
-                        settling = "not settled"  # null beside settled: false (artifact format 2)
-                    rows.append([name, plant, _fmt(m.get("stable")), _fmt(m.get("rise_time")),
-                                 _fmt(m.get("overshoot_percent")), _fmt(settling), _fmt(m.get("cost"))])
-        if rows:
-            out.append("")
-            out += _marked(_table(["controller", "plant", "stable", "rise (s)", "overshoot (%)", "settling (s)",
-                                   f"step {evaluate_cost_name(report, run)}"], rows).split("\n"), status["evaluate"])
-    if report:
-        out += _marked(_shaping_lines(report), status["evaluate"])
-    return "\n".join(out)
+def _model_lines(model) -> list[str]:
+    """The selected ARX model: structure, scales, validation and its lightly damped modes."""
+    from flexid.ident.arx import (  # scipy.linalg: only here, not in `flexid runs`
+        MODE_DAMPING_MAX,
+        lightly_damped_modes,
+    )
+
+    doc = model.document
+    modes = lightly_damped_modes(doc.modal_frequencies_hz, doc.damping_ratios)
+    units = doc.units or documents.Units()
+    built_in = f", A = Δ{'²' if doc.integrators == 2 else ''}A'" if doc.integrators else ""
+    return [
+        f"model: ARX order {model.order} (na {model.na}, nb {model.nb}, nk {model.nk}{built_in}), Ts {_fmt(model.Ts)} s, "
+        f"u_scale {_fmt(model.u_scale)} {units.input}, y_scale {_fmt(model.y_scale)} {units.output}",
+        f"  validation: fit {_fmt(doc.validation_fit)} %, one-step MSE {_fmt(doc.mse_one_step)}, "
+        f"simulation MSE {_fmt(doc.mse_simulation)}, stable {_fmt(doc.stable)}",
+        f"  lightly damped modes (ζ < {MODE_DAMPING_MAX}): {', '.join(_fmt(f) for f in modes) + ' Hz' if modes else 'none'}",
+    ]
+
+
+def _controller_lines(controllers: dict) -> list[str]:
+    """The tuned controllers' table: gains, cost, feasibility (for a constrained run) and the gains on a bound."""
+    constrained = any(c.feasible is not None for c in controllers.values())
+    return _table(["controller", "Kp", "Ki", "Kd", "b", "N", "tuned cost", *(["feasible"] if constrained else []),
+                   "at bounds"], [
+        [name, _fmt(c.kp), _fmt(c.ki), _fmt(c.kd), _fmt(c.b), _fmt(c.N), cost_cell(c),
+         *([feasible_cell(c)] if constrained else []), ", ".join(c.at_bounds) or "–"]
+        for name, c in controllers.items()
+    ]).split("\n")
+
+
+def _step_rows(report, controllers: dict) -> list[list[str]]:
+    """One row per controller and plant of report.json: stable, rise, overshoot, settling, cost (tune's order first)."""
+    names = [n for n in controllers if n in report.controllers]
+    names += [n for n in report.controllers if n not in names]
+    rows = []
+    for name in names:
+        for plant in ("model", "fd"):
+            m = getattr(report.controllers[name], plant)
+            if m is None:
+                continue
+            if m.stable is False:  # a growing response's rise, overshoot and cost mean nothing (as in report.md)
+                rows.append([name, plant, _fmt(False)] + ["diverges"] * 4)
+                continue
+            settling = m.settling_time
+            if settling is None and m.settled is False:
+                settling = "not settled"  # null beside settled: false (artifact format 2)
+            rows.append([name, plant, _fmt(m.stable), _fmt(m.rise_time), _fmt(m.overshoot_percent), _fmt(settling),
+                         _fmt(m.cost)])
+    return rows
 
 
 def _shaping_lines(report: dict) -> list[str]:

@@ -34,6 +34,7 @@ from flexid.stages import StageContext
 from flexid.store.documents import Controller as TunedController
 from flexid.store.encoding import from_json_float
 from flexid.store.mcap import write_signals
+from flexid.text import number
 
 STAGE = "evaluate"
 #: units of the responses.mcap fields that are not in flexid.store.mcap.SIGNAL_FIELDS
@@ -76,11 +77,11 @@ def _loops(ctx: StageContext, result, model) -> Loops:
     optimizers = [o for o in OPTIMIZERS if isinstance(getattr(result, o, None), TunedController)]  # registry order
     if not optimizers:
         raise UpstreamError(f"{rpath}: no tuned controller (none of {', '.join(OPTIMIZERS)})", tcmd)
-    controller = str(extra.get("controller") or "pid")
+    controller = result.controller
     gain_names = CONTROLLERS.get(controller)
     if gain_names is None:
         raise UpstreamError(f"{rpath}: unknown controller {controller!r} (allowed: {', '.join(CONTROLLERS)})", tcmd)
-    nd = extra.get("notch")
+    nd = result.notch
     try:
         shaper = grid_shaper_from_dict(extra["shaper"]) if extra.get("shaper") is not None else None
     except (KeyError, TypeError, ValueError) as exc:
@@ -92,7 +93,7 @@ def _loops(ctx: StageContext, result, model) -> Loops:
         K=result.samples if result.samples is not None else int(round(result.horizon / Ts)), horizon=result.horizon,
         r0=result.reference, cost_kind=result.cost, u_scale=model.normalization.u_scale,
         y_scale=model.normalization.y_scale, optimizers=optimizers, controller=controller,
-        notch=Notch(float(nd["frequency_hz"]), float(nd["zeta_zero"]), float(nd["zeta_pole"]), Ts) if nd else None,
+        notch=Notch(nd.frequency_hz, nd.zeta_zero, nd.zeta_pole, Ts) if nd is not None else None,
         gains={o: tuple(float(getattr(getattr(result, o), g)) for g in gain_names) for o in optimizers}, shaper=shaper)
 
 
@@ -222,7 +223,8 @@ def _echo_shaping(ctx, controllers: dict, robustness: list, shaping, shaper) -> 
 
 
 def _mm(v) -> str:
-    return "–" if v is None or not np.isfinite(v) else f"{v * 1e3:.4g} mm"
+    """A length in m shown in mm (:func:`flexid.text.number`)."""
+    return number(v, ".4g", scale=1e3) + ("" if v is None else " mm")
 
 
 def run(ctx: StageContext) -> None:
@@ -244,7 +246,7 @@ def run(ctx: StageContext) -> None:
     from flexid.stages import report as report_md
 
     plots = ctx.plots("evaluate")
-    y_unit = ((model.model_extra or {}).get("units") or {}).get("output") or "m"
+    y_unit = (model.units.output if model.units is not None else "") or "m"
     with ctx.output(STAGE, inputs) as out:
         # each figure is queued as soon as its data exist: the plot processes draw the disturbance
         # and the model's step responses while this process simulates the FD loops and encodes

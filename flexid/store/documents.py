@@ -91,6 +91,29 @@ class SweepEntry(Document):
         return self
 
 
+class Structure(Document):
+    """``model.json`` ``structure``: the identified output, the input delay and the built-in integrators."""
+
+    output: Optional[str] = None
+    delay: Optional[int] = Field(None, ge=0)
+    integrators: int = Field(0, ge=0)
+
+
+class Validation(Document):
+    """``model.json`` ``validation``: how and on what the selected model was validated."""
+
+    kind: Optional[str] = None  # split (the rest of the record) or experiment (simulate.validation)
+    samples: Optional[int] = Field(None, ge=0)
+    initial_state: Optional[str] = None
+    fit_percent: Metric = None
+    mse_simulation: Metric = None
+
+
+class Units(Document):
+    input: str = ""
+    output: str = ""
+
+
 class Model(Document):
     """``identify/model.json``: the selected ARX model and the sweep."""
 
@@ -106,6 +129,26 @@ class Model(Document):
     decimate: int = Field(1, ge=1)
     poles: list[Annotated[list[float], Field(min_length=2, max_length=2)]]  # [re, im] of each pole of the selected model
     modal_frequencies_hz: list[Optional[float]]
+    damping_ratios: list[Optional[float]] = Field(default_factory=list)
+    structure: Optional[Structure] = None
+    validation: Optional[Validation] = None
+    units: Optional[Units] = None
+    mse_one_step: Metric = None
+    mse_simulation: Metric = None
+    fit_percent: Metric = None
+    stable: Optional[bool] = None
+
+    @property
+    def integrators(self) -> int:
+        """Integrators built into A (``A = Δ^d A'``), 0 without a structure."""
+        return self.structure.integrators if self.structure is not None else 0
+
+    @property
+    def validation_fit(self) -> Optional[float]:
+        """The fit %, of the validation when model.json has one (else the top-level ``fit_percent``)."""
+        if self.validation is not None and "fit_percent" in self.validation.model_fields_set:
+            return self.validation.fit_percent
+        return self.fit_percent
 
     @model_validator(mode="after")
     def _consistent(self) -> "Model":
@@ -127,10 +170,23 @@ class Controller(Document):
     kp: Coefficient
     ki: Coefficient
     kd: Coefficient
+    b: Optional[Coefficient] = None  # set-point weight of pid2dof
     cost: Optional[NonNegative]  # null: no stable loop was found
     evaluations: int = Field(ge=0)
     history: list[Optional[NonNegative]]
     seed: int = Field(ge=0)
+    at_bounds: list[str] = Field(default_factory=list)
+    feasible: Optional[bool] = None
+    #: constraint -> tuning plant -> value (null: not finite)
+    constraints: Optional[dict[str, dict[str, Optional[float]]]] = None
+
+
+class NotchDocument(Document):
+    """``result.json`` ``notch``: the notch on the measurement (:class:`flexid.control.pid.Notch`)."""
+
+    frequency_hz: Positive
+    zeta_zero: NonNegative
+    zeta_pole: NonNegative
 
 
 class Result(Document):
@@ -148,6 +204,9 @@ class Result(Document):
     samples: Optional[int] = Field(None, ge=2)
     reference: float
     cost: str = "mse"
+    controller: str = "pid"  # tune.controller: pid (eq. 24) or pid2dof
+    notch: Optional[NotchDocument] = None
+    constraint_limits: Optional[dict[str, float]] = None
     # one Optional[Controller] per optimiser entry is added by parse_document
 
     @model_validator(mode="after")
@@ -186,6 +245,7 @@ class Report(Document):
     plants: list[str]
     optimizers: list[str]
     sample_time: Positive
+    cost: Optional[str] = None  # the cost evaluate reports per loop (tune's)
 
 
 #: (stage, artifact key) -> its model
