@@ -197,6 +197,37 @@ def test_malformed_json_is_an_upstream_error_naming_file_and_key(small_run, tmp_
         open_run(run.root).model
 
 
+def test_typed_documents_hold_what_the_json_files_say(constrained_run):
+    """run.*_document and Model.document read the same values as json.loads of each file."""
+    root = constrained_run.root
+    model, result = _json(root / "identify" / "model.json"), _json(root / "tune" / "result.json")
+    summary, report = _json(root / "simulate" / "summary.json"), _json(root / "evaluate" / "report.json")
+    run = open_run(root)
+    doc = run.model.document
+    assert doc.validation.fit_percent == model["validation"]["fit_percent"] and doc.units.output == model["units"]["output"]
+    assert doc.structure.integrators == model["structure"]["integrators"] and doc.stable is model["stable"]
+    assert run.result_document.controller == result["controller"] == "pid2dof"
+    assert run.result_document.constraint_limits == result["constraint_limits"]
+    for name, c in run.controllers.items():
+        assert list(c.at_bounds) == result[name]["at_bounds"] and c.b == result[name]["b"]
+    assert run.summary_document.samples == summary["samples"]
+    assert run.report_document.cost == report["cost"]
+    for name, entry in report["controllers"].items():
+        assert run.report_document.controllers[name].model.stable is entry["model"]["stable"]
+
+
+def test_a_wrong_type_in_a_typed_key_is_an_upstream_error_naming_it(small_run, tmp_path):
+    from flexid.errors import UpstreamError
+
+    run = small_run.copy(tmp_path)
+    path = run.root / "identify" / "model.json"
+    doc = _json(path)
+    doc["structure"]["integrators"] = "two"
+    path.write_text(json.dumps(doc))
+    with pytest.raises(UpstreamError, match=r"model\.json: unexpected content\n  structure\.integrators: must be an integer"):
+        open_run(run.root, warn_stale=False).model
+
+
 def test_controllers_carry_feasibility_constraints_and_kind(constrained_run, small_run):
     result = _json(constrained_run.root / "tune" / "result.json")
     ctl = open_run(constrained_run.root).controllers
