@@ -85,6 +85,13 @@ def evaluate_cost_name(report, run: Run) -> str:
     return name.upper() if isinstance(name, str) else "cost"
 
 
+def _fit_percent(doc: documents.Model) -> float | None:
+    """The fit %, of the validation when model.json has one (else its top-level ``fit_percent``)."""
+    if doc.validation is not None and "fit_percent" in doc.validation.model_fields_set:
+        return doc.validation.fit_percent
+    return doc.fit_percent
+
+
 def headline(run: Run) -> dict[str, Any]:
     """The numbers ``flexid runs`` prints for a run: order, fit %, cost and feasibility per optimiser, FD stability.
 
@@ -95,7 +102,7 @@ def headline(run: Run) -> dict[str, Any]:
     report = _safe(lambda: run.report_document)
     return {
         "order": model.order if model else None,
-        "fit_percent": model.document.validation_fit if model else None,
+        "fit_percent": _fit_percent(model.document) if model else None,
         "cost": {name: c.cost for name, c in controllers.items()},
         "cost_cell": {name: cost_cell(c) for name, c in controllers.items()},
         "feasible": {name: c.feasible for name, c in controllers.items()},
@@ -240,11 +247,12 @@ def _model_lines(model) -> list[str]:
     doc = model.document
     modes = lightly_damped_modes(doc.modal_frequencies_hz, doc.damping_ratios)
     units = doc.units or documents.Units()
-    built_in = f", A = Δ{'²' if doc.integrators == 2 else ''}A'" if doc.integrators else ""
+    integrators = doc.structure.integrators if doc.structure is not None else 0
+    built_in = f", A = Δ{'²' if integrators == 2 else ''}A'" if integrators else ""
     return [
         f"model: ARX order {model.order} (na {model.na}, nb {model.nb}, nk {model.nk}{built_in}), Ts {_fmt(model.Ts)} s, "
         f"u_scale {_fmt(model.u_scale)} {units.input}, y_scale {_fmt(model.y_scale)} {units.output}",
-        f"  validation: fit {_fmt(doc.validation_fit)} %, one-step MSE {_fmt(doc.mse_one_step)}, "
+        f"  validation: fit {_fmt(_fit_percent(doc))} %, one-step MSE {_fmt(doc.mse_one_step)}, "
         f"simulation MSE {_fmt(doc.mse_simulation)}, stable {_fmt(doc.stable)}",
         f"  lightly damped modes (ζ < {MODE_DAMPING_MAX}): {', '.join(_fmt(f) for f in modes) + ' Hz' if modes else 'none'}",
     ]

@@ -91,18 +91,14 @@ class SweepEntry(Document):
         return self
 
 
-class Structure(Document):
-    """``model.json`` ``structure``: the identified output, the input delay and the built-in integrators."""
-
+class Structure(Document):  # model.json structure
     output: Optional[str] = None
     delay: Optional[int] = Field(None, ge=0)
     integrators: int = Field(0, ge=0)
 
 
-class Validation(Document):
-    """``model.json`` ``validation``: how and on what the selected model was validated."""
-
-    kind: Optional[str] = None  # split (the rest of the record) or experiment (simulate.validation)
+class Validation(Document):  # model.json validation; kind: split (rest of the record) or experiment
+    kind: Optional[str] = None
     samples: Optional[int] = Field(None, ge=0)
     initial_state: Optional[str] = None
     fit_percent: Metric = None
@@ -138,18 +134,6 @@ class Model(Document):
     fit_percent: Metric = None
     stable: Optional[bool] = None
 
-    @property
-    def integrators(self) -> int:
-        """Integrators built into A (``A = Δ^d A'``), 0 without a structure."""
-        return self.structure.integrators if self.structure is not None else 0
-
-    @property
-    def validation_fit(self) -> Optional[float]:
-        """The fit %, of the validation when model.json has one (else the top-level ``fit_percent``)."""
-        if self.validation is not None and "fit_percent" in self.validation.model_fields_set:
-            return self.validation.fit_percent
-        return self.fit_percent
-
     @model_validator(mode="after")
     def _consistent(self) -> "Model":
         _check_lengths(self)
@@ -181,9 +165,7 @@ class Controller(Document):
     constraints: Optional[dict[str, dict[str, Optional[float]]]] = None
 
 
-class NotchDocument(Document):
-    """``result.json`` ``notch``: the notch on the measurement (:class:`flexid.control.pid.Notch`)."""
-
+class NotchDocument(Document):  # result.json notch (flexid.control.pid.Notch)
     frequency_hz: Positive
     zeta_zero: NonNegative
     zeta_pole: NonNegative
