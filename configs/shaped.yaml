@@ -1,7 +1,7 @@
-# configs/recommended.yaml with input shaping from the identified modes (docs/shaping.md): a ZVD on the
-# first mode and a ZV on each of the second and third, convolved (22 impulses over 0.100 s on the 4 ms
-# controller grid), on the reference of the 2-DOF loop (tuned with it in place), and an open-loop check
-# of the same shaper on the paper's bang-bang manoeuvre on the FD beam and every FD variant.
+# configs/recommended.yaml with input shaping from the identified modes (docs/shaping.md): one
+# minimum-duration robust shaper for modes 1-3 that keeps their residual ≤ 1 % over the payload band of
+# the FD variants (16 impulses over 0.100 s on the 4 ms controller grid), on the reference of the
+# 2-DOF loop (tuned with it in place), and an open-loop check of the same shaper on the paper's bang-bang manoeuvre on the FD beam and every FD variant.
 # Everything else is the recommended config's, so the two runs compare loop for loop.
 name: shaped
 seed: 1                          # one seed drives the excitation, the noise draws, GA and PSO
@@ -97,12 +97,15 @@ tune:
     sensitivity_peak: 2.0        # Ms = max |1/(1 + C_fb G)|
   settling_band: 0.02
   shaper:                        # on the reference (feedforward path); the notch above stays in the feedback path
-    kinds: [zvd, zv, zv]         # ZVD on mode 1 (the largest residual; ±14.6 % band at 5 %: covers the 20 g
-                                 # payload's −14 % first mode only at its edge), ZV on modes 2 and 3 (their share
-                                 # of the residual is ~9 %; a ZVD there would take the delay from 0.100 to 0.122 s)
-    modes: [1, 2, 3]             # model.json's modes, lowest first: 13.25, 34.82, 63.52 Hz identified
-    timing: split                # an impulse between two 4 ms samples is split between them (area and mean
-                                 # delay kept): residual at the design modes 0.28 / 1.7 / 0.61 % (rounded: 3.6 / 9.0 / 0.5 %)
+    kinds: [lp, lp, lp]          # one minimum-duration shaper for modes 1-3 at once, on the 4 ms grid (a linear
+                                 # program, docs/shaping.md S6): residual vibration ≤ tolerance on each mode's band.
+                                 # 16 impulses over 0.100 s. (ZVD × ZV × ZV, also 0.100 s, leaves 4.6-4.9 % on the
+                                 # 20 g beams: their first mode is 0.859 of the design, the edge of ZVD's band)
+    modes: [1, 2, 3]             # model.json's modes, lowest first: 13.25, 34.83, 63.50 Hz identified
+    bands: [[0.85, 1.01], [0.90, 1.01], [0.90, 1.01]]   # true/design frequency per mode: the variants below (0 to
+                                 # 20 g payload) put modes 1-3 at 0.859 / 0.916 / 0.916 of the nominal beam's; the
+                                 # identified modes are within 0.03 % of it
+    tolerance: 0.01              # V ≤ 1 % on the bands (the shortest on this grid: 0.096 s leaves 1.3 %)
   plants: [model, fd]            # the identified model and the FD beams below (ZOH at 4 ms)
   variants: {damping_ratio: [0.002, 0.01], payload_mass: [0.0, 0.02]}   # 4 FD beams (product)
   on_bound: error                # a gain on the box's edge means the box, not the spec, chose it
@@ -135,4 +138,5 @@ evaluate:
   open_loop:                     # the manoeuvre without a controller, on the FD beam and every variant above
     torque: {kind: bang_bang, amplitude: 0.3, start: 0.1, width: 0.275}   # the paper's manoeuvre (simulate.validation)
     duration: 3.0                # s: the 0.75 s shaped manoeuvre and 2.25 s of free vibration
-    shaper: {kinds: [zvd, zv, zv], modes: [1, 2, 3]}                      # the loop's shaper, on the same grid
+    shaper: {kinds: [lp, lp, lp], modes: [1, 2, 3], bands: [[0.85, 1.01], [0.90, 1.01], [0.90, 1.01]],
+             tolerance: 0.01}    # the loop's shaper, on the same grid

@@ -17,8 +17,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from flexid.control.shaping import (
+    JOINT_SHAPERS,
     SHAPERS,
     GridShaper,
+    design_grid_shaper,
     design_shaper,
     insensitivity_band,
     residual_vibration,
@@ -156,16 +158,20 @@ def closed_loop_residual(t_fine, deflection_fine, start: float) -> float:
 
 
 def analytic_curves(kinds, freqs, zetas, tolerance: float, time_step: float, timing: str,
-                    ratios: np.ndarray = RATIOS, level: float = 0.05) -> dict:
+                    ratios: np.ndarray = RATIOS, level: float = 0.05, bands=None,
+                    grid: GridShaper | None = None) -> dict:
     """Sensitivity curves (S1) against the ratio of the true to the design frequency, and their ±bands.
 
-    ``"configured"``: the configured shaper (every kind convolved, on the grid ``time_step``) at each
-    design mode, all modes' true frequencies scaled by the ratio, and the largest over the modes;
-    ``kind`` (each registered one): that kind alone at the first design mode, continuous times.
+    ``"configured"``: the configured shaper (``grid``, or every kind designed by
+    :func:`~flexid.control.shaping.design_grid_shaper` on the grid ``time_step``) at each design mode,
+    all modes' true frequencies scaled by the ratio, and the largest over the modes; ``kind`` (each
+    registered one): that kind alone at the first design mode, continuous times (a joint kind, such as
+    ``lp``, on the grid with the first mode's band, when ``bands`` are given).
     Each entry ``{"V": …, "band": (low, high)}`` (``band`` where V ≤ ``level``, ratios).
     """
     out: dict = {"ratios": ratios, "level": level, "kinds": {}}
-    grid = design_shaper(kinds, freqs, zetas, tolerance).on_grid(time_step, timing)
+    if grid is None:
+        grid = design_grid_shaper(kinds, freqs, zetas, tolerance, time_step, timing, bands)
     per_mode = [residual_vibration_of(grid, ratios * f, z) for f, z in zip(freqs, zetas)]
     worst = np.max(per_mode, axis=0)
     out["configured"] = {"per_mode": per_mode, "V": worst, "band": insensitivity_band(ratios, worst, level)}
@@ -173,6 +179,10 @@ def analytic_curves(kinds, freqs, zetas, tolerance: float, time_step: float, tim
         s = design_shaper([kind], [freqs[0]], [zetas[0]], tolerance)
         v = s.sensitivity(ratios)
         out["kinds"][kind] = {"V": v, "band": insensitivity_band(ratios, v, level), "duration": s.duration}
+    for kind in JOINT_SHAPERS.names() if bands is not None else ():
+        g = design_grid_shaper([kind], [freqs[0]], [zetas[0]], tolerance, time_step, timing, [bands[0]])
+        v = residual_vibration_of(g, ratios * freqs[0], zetas[0])
+        out["kinds"][kind] = {"V": v, "band": insensitivity_band(ratios, v, level), "duration": g.duration}
     return out
 
 
@@ -187,8 +197,8 @@ def measured_ratio_curve(fd_model, torque: np.ndarray, settings, freqs, zetas, t
     ``f_i / ratio`` for every ratio (the classic experiment: the true frequency is ``ratio`` × the design's)."""
     out = []
     for r in ratios:
-        g = design_shaper(settings.kinds, [f / r for f in freqs], zetas, settings.tolerance).on_grid(time_step,
-                                                                                                    settings.timing)
+        g = design_grid_shaper(settings.kinds, [f / r for f in freqs], zetas, settings.tolerance, time_step,
+                               settings.timing, settings.bands)
         res = open_loop_manoeuvre({"fd": fd_model}, torque, g, fd_model.time_step)
         out.append(res["fd"]["ratio"])
     return np.array(out)

@@ -15,7 +15,10 @@ neighbouring samples (the linear-interpolation fractional delay), and the effect
 evaluating (S1) on the moved impulses (:meth:`GridShaper.residuals`).
 
 Adding a kind: ``register_shaper("name", ShaperKind(design, "one line"))`` with
-``design(frequency_hz, damping_ratio, tolerance) → (times s, amplitudes)``.
+``design(frequency_hz, damping_ratio, tolerance) → (times s, amplitudes)``. A kind of
+:data:`JOINT_SHAPERS` (``lp``, :mod:`flexid.control.shaper_lp`) is designed for all the modes that
+name it at once, directly on the controller grid, to hold (S1) ≤ ``tolerance`` on each mode's
+frequency band (``bands``); :func:`design_grid_shaper` convolves it with the closed-form kinds.
 """
 
 from __future__ import annotations
@@ -29,8 +32,8 @@ from pydantic import Field, field_validator, model_validator
 from flexid.registry import Registry
 from flexid.schema import Section
 
-__all__ = ["SHAPERS", "ShaperKind", "register_shaper", "Shaper", "GridShaper", "ShaperSettings",
-           "design_shaper", "residual_vibration", "insensitivity_band", "shaper_modes", "build_shaper",
+__all__ = ["SHAPERS", "ShaperKind", "register_shaper", "JOINT_SHAPERS", "JointShaperKind", "register_joint_shaper",
+           "Shaper", "GridShaper", "ShaperSettings", "design_shaper", "design_grid_shaper", "residual_vibration", "insensitivity_band", "shaper_modes", "build_shaper",
            "grid_shaper_from_dict", "shaper_export_fields"]
 
 
@@ -103,6 +106,36 @@ register_shaper("zv", ShaperKind(_binomial_shaper(1), "zero vibration: 2 impulse
 register_shaper("zvd", ShaperKind(_binomial_shaper(2), "zero vibration and derivative: 3 impulses over T_d"))
 register_shaper("zvdd", ShaperKind(_binomial_shaper(3), "ZVD with the second derivative: 4 impulses over 1.5 T_d"))
 register_shaper("ei", ShaperKind(_ei, "extra insensitive at vibration limit V (tolerance): 3 impulses over T_d"))
+
+
+@dataclass(frozen=True)
+class JointShaperKind:
+    """A shaper designed for several modes at once on the grid:
+    ``design(frequencies_hz, dampings, bands, tolerance, time_step, max_samples) → (samples, amplitudes)``
+    (``bands``: per mode the ratios ``(low, high)`` of the true to the design frequency)."""
+
+    design: Callable
+    description: str = ""
+
+
+JOINT_SHAPERS: Registry[JointShaperKind] = Registry("joint shaper")
+
+
+def register_joint_shaper(name: str, kind: JointShaperKind, *, replace: bool = False) -> JointShaperKind:
+    """Register a jointly designed kind under ``name`` (a value of ``tune.shaper.kinds``)."""
+    return JOINT_SHAPERS.register(name, kind, replace=replace)
+
+
+def _lp(frequencies_hz, dampings, bands, tolerance, time_step, max_samples):
+    """The minimum-duration robust shaper (S6) of :func:`flexid.control.shaper_lp.lp_shaper`."""
+    from flexid.control.shaper_lp import lp_shaper
+
+    out = lp_shaper(frequencies_hz, dampings, bands, tolerance, time_step, max_samples)
+    return out.samples, out.amplitudes
+
+
+register_joint_shaper("lp", JointShaperKind(
+    _lp, "minimum duration with V ≤ tolerance on each mode's band: a linear program on the controller grid"))
 
 
 def residual_vibration(times, amplitudes, frequency_hz, zeta) -> np.ndarray:
@@ -235,13 +268,16 @@ def _merge(times, amps, modes) -> Shaper:
 class GridShaper:
     """A shaper on a sample grid: ``samples`` (int, ascending, first ≥ 0), ``amplitudes`` (sum 1), ``time_step`` s.
 
-    ``design`` is the continuous shaper it was moved from (its modes give the design frequencies).
+    ``design`` is the continuous shaper it was moved from (its modes give the design frequencies);
+    ``bands``, if given (``tune.shaper.bands``), the ratios ``(low, high)`` of the true to the design
+    frequency each design mode must tolerate (:meth:`band_residuals`).
     """
 
     samples: np.ndarray
     amplitudes: np.ndarray
     time_step: float
     design: Shaper
+    bands: tuple = ()
 
     @property
     def times(self) -> np.ndarray:
@@ -255,6 +291,18 @@ class GridShaper:
     def residuals(self) -> list[float]:
         """(S1) of the grid impulses at each design mode: the effect of the rounding or the split."""
         return [float(residual_vibration(self.times, self.amplitudes, f, z)) for _, f, z in self.design.modes]
+
+    def band_residuals(self) -> list[float]:
+        """The largest (S1) of the grid impulses on each design mode's band (:attr:`bands`; [] without)."""
+        from flexid.control.shaper_lp import band_residual
+
+        return [band_residual(self.times, self.amplitudes, f, z, b) for (_, f, z), b in zip(self.design.modes, self.bands)]
+
+    def convolve(self, other: "GridShaper") -> "GridShaper":
+        """Both in series on the same grid: every pair of impulses, samples added, coincident ones merged."""
+        idx = (self.samples[:, None] + other.samples[None, :]).ravel()
+        amp = (self.amplitudes[:, None] * other.amplitudes[None, :]).ravel()
+        return _grid(idx, amp, self.time_step, self.design.convolve(other.design))
 
     #: records at least this many (all rows together) are convolved by FFT, fewer impulse by impulse
     FFT_FROM = 50_000
@@ -310,6 +358,8 @@ class GridShaper:
             "design_times": [float(t) for t in self.design.times],
             "design_amplitudes": [float(a) for a in self.design.amplitudes],
             "grid_residuals": self.residuals(),
+            **({"bands": [[float(lo), float(hi)] for lo, hi in self.bands], "band_residuals": self.band_residuals()}
+               if self.bands else {}),
         }
 
 
@@ -321,7 +371,8 @@ def grid_shaper_from_dict(doc: dict) -> GridShaper:
     amps = np.asarray(doc["amplitudes"], dtype=float)
     if samples.ndim != 1 or samples.shape != amps.shape or samples.size == 0 or (samples < 0).any():
         raise ValueError("shaper: samples and amplitudes must be equal-length lists, samples ≥ 0")
-    return GridShaper(samples, amps, float(doc["time_step"]), design)
+    bands = tuple((float(b[0]), float(b[1])) for b in doc.get("bands", ()))
+    return GridShaper(samples, amps, float(doc["time_step"]), design, bands)
 
 
 def shaper_export_fields(doc: dict | None) -> dict[str, np.ndarray]:
@@ -353,6 +404,13 @@ def _grid(idx, amps, time_step, design) -> GridShaper:
     return GridShaper(u, out / out.sum(), float(time_step), design)
 
 
+def _check_mode(f: float, z: float) -> None:
+    if not (np.isfinite(f) and f > 0):
+        raise ValueError(f"design frequency must be > 0 Hz, got {f}")
+    if not 0.0 <= z < 1.0:
+        raise ValueError(f"design damping must be in [0, 1), got {z}")
+
+
 def design_shaper(kinds, frequencies_hz, dampings, tolerance: float = 0.05) -> Shaper:
     """The convolution of ``SHAPERS[kinds[i]]`` designed at ``frequencies_hz[i]`` (Hz), ``dampings[i]``.
 
@@ -362,13 +420,46 @@ def design_shaper(kinds, frequencies_hz, dampings, tolerance: float = 0.05) -> S
         raise ValueError(f"the vibration tolerance V must be in (0, 1), got {tolerance}")
     out = Shaper(np.zeros(1), np.ones(1))
     for kind, f, z in zip(kinds, frequencies_hz, dampings):
-        if not (np.isfinite(f) and f > 0):
-            raise ValueError(f"design frequency must be > 0 Hz, got {f}")
-        if not 0.0 <= z < 1.0:
-            raise ValueError(f"design damping must be in [0, 1), got {z}")
+        _check_mode(f, z)
         t, a = SHAPERS[kind].design(float(f), float(z), float(tolerance))
         out = out.convolve(Shaper(np.asarray(t, float), np.asarray(a, float), ((kind, float(f), float(z)),)))
     return out
+
+
+def design_grid_shaper(kinds, frequencies_hz, dampings, tolerance: float, time_step: float,
+                       timing: Literal["split", "round"] = "split", bands=None,
+                       max_samples: int | None = None) -> GridShaper:
+    """The shaper of ``kinds`` on the grid ``time_step`` (s): the closed-form kinds (:data:`SHAPERS`) designed
+    per mode, convolved and moved to the grid by ``timing``, in series with each :data:`JOINT_SHAPERS` kind
+    designed on the grid for all the modes that name it (on their ``bands``, at most ``max_samples`` long).
+
+    ``bands``: one ``(low, high)`` ratio pair per kind, or None (then no joint kind may be named). The result's
+    ``design.modes`` follow ``kinds``' order; its ``bands`` are ``bands``.
+    """
+    for f, z in zip(frequencies_hz, dampings):
+        _check_mode(f, z)
+    closed = [i for i, k in enumerate(kinds) if k not in JOINT_SHAPERS]
+    out = design_shaper([kinds[i] for i in closed], [frequencies_hz[i] for i in closed], [dampings[i] for i in closed],
+                        tolerance).on_grid(time_step, timing)
+    for name in dict.fromkeys(k for k in kinds if k in JOINT_SHAPERS):
+        idx = [i for i, k in enumerate(kinds) if k == name]
+        if bands is None:
+            raise ValueError(f"the {name} shaper needs bands: the frequency ratios each mode must tolerate")
+        f, z, b = ([seq[i] for i in idx] for seq in (frequencies_hz, dampings, bands))
+        cap = int(np.ceil(_CAP_PERIODS / (min(fi * bi[0] for fi, bi in zip(f, b)) * time_step))) + 1
+        limit = cap if max_samples is None else min(cap, int(max_samples))
+        n, a = JOINT_SHAPERS[name].design(f, z, b, tolerance, time_step, limit)
+        modes = tuple((name, float(fi), float(zi)) for fi, zi in zip(f, z))
+        part = Shaper(np.asarray(n, dtype=float) * time_step, np.asarray(a, dtype=float), modes)
+        out = out.convolve(GridShaper(np.asarray(n, dtype=np.int64), np.asarray(a, dtype=float), float(time_step), part))
+    ordered = tuple((k, float(f), float(z)) for k, f, z in zip(kinds, frequencies_hz, dampings))
+    design = Shaper(out.design.times, out.design.amplitudes, ordered)
+    return GridShaper(out.samples, out.amplitudes, out.time_step, design,
+                      tuple((float(lo), float(hi)) for lo, hi in bands) if bands is not None else ())
+
+
+#: the longest jointly designed shaper tried, in periods of the lowest frequency of its bands
+_CAP_PERIODS = 4.0
 
 
 class ShaperSettings(Section):
@@ -378,20 +469,32 @@ class ShaperSettings(Section):
     ``modes``, its damping too) or given (``frequencies_hz`` and ``damping``).
     """
 
-    kinds: list[str] = Field(min_length=1, max_length=16, description="shaper per mode, each one of the SHAPERS registry (zv, zvd, zvdd, ei)")
+    kinds: list[str] = Field(min_length=1, max_length=16, description="shaper per mode, each one of the SHAPERS registry (zv, zvd, zvdd, ei) or of JOINT_SHAPERS (lp)")
     modes: Optional[list[int]] = Field(None, description="identified modes of model.json to shape (1 = lowest), one per kind")
     frequencies_hz: Optional[list[float]] = Field(None, description="design frequencies, Hz, one per kind (instead of modes)")
     damping: Optional[Union[float, list[float]]] = Field(None, description="design damping ratio(s) with frequencies_hz (default 0)")
-    tolerance: float = Field(0.05, description="EI's vibration limit V at the design frequency, in (0, 1)")
+    tolerance: float = Field(0.05, description="EI's vibration limit V at the design frequency; lp's on its bands; in (0, 1)")
+    bands: Optional[list[list[float]]] = Field(
+        None, description="per kind, [low, high]: the ratios of the true to the design frequency the mode must tolerate "
+                          "(lp holds V ≤ tolerance on them; the residual there is reported for every kind)")
     timing: Literal["split", "round"] = Field(
         "split", description="impulses between controller samples: split between the two neighbours, or round to the nearest")
 
     @field_validator("kinds")
     @classmethod
     def _kinds(cls, v: list[str]) -> list[str]:
-        bad = [k for k in v if k not in SHAPERS]
+        bad = [k for k in v if k not in SHAPERS and k not in JOINT_SHAPERS]
         if bad:
-            raise ValueError(f"unknown shaper {bad[0]!r}; allowed: {', '.join(SHAPERS.names())}")
+            raise ValueError(f"unknown shaper {bad[0]!r}; allowed: {', '.join(SHAPERS.names() + JOINT_SHAPERS.names())}")
+        return v
+
+    @field_validator("bands")
+    @classmethod
+    def _bands(cls, v):
+        for b in v or []:
+            if len(b) != 2 or not (np.isfinite(b).all() and 0.0 < b[0] <= b[1]):
+                raise ValueError(f"each band is [low, high] with 0 < low ≤ high (ratios of the true to the design "
+                                 f"frequency), got {b}")
         return v
 
     @field_validator("tolerance")
@@ -423,6 +526,12 @@ class ShaperSettings(Section):
         if len(given) != len(self.kinds):
             which = "modes" if self.modes is not None else "frequencies_hz"
             raise ValueError(f"kinds has {len(self.kinds)} entries and {which} {len(given)}: one kind per mode")
+        joint = [k for k in self.kinds if k in JOINT_SHAPERS]
+        if joint and self.bands is None:
+            raise ValueError(f"bands: the {joint[0]} shaper needs one [low, high] band per kind (the frequency ratios "
+                             f"each mode must tolerate)")
+        if self.bands is not None and len(self.bands) != len(self.kinds):
+            raise ValueError(f"bands has {len(self.bands)} entries and kinds {len(self.kinds)}: one band per kind")
         if self.damping is not None:
             if self.modes is not None:
                 raise ValueError("damping goes with frequencies_hz; identified modes carry their own damping")
@@ -468,7 +577,11 @@ def build_shaper(settings: ShaperSettings, modes, time_step: float, key: str,
             src = f"{key}.modes: mode {settings.modes[i]} at" if settings.modes is not None else f"{key}.frequencies_hz:"
             raise ValueError(f"{src} {f:g} Hz is not below the Nyquist frequency {nyq:g} Hz of the "
                              f"{time_step:g} s grid the shaper acts on")
-    grid = design_shaper(settings.kinds, freqs, zetas, settings.tolerance).on_grid(time_step, settings.timing)
+    try:
+        grid = design_grid_shaper(settings.kinds, freqs, zetas, settings.tolerance, time_step, settings.timing,
+                                  settings.bands, horizon_samples)
+    except ValueError as exc:
+        raise ValueError(f"{key}: {exc}") from None
     if horizon_samples is not None and grid.samples[-1] >= horizon_samples:
         raise ValueError(f"{key}: the shaper lasts {grid.duration:g} s, which does not fit the "
                          f"{horizon_samples * time_step:g} s horizon; lengthen the horizon or shape fewer modes")

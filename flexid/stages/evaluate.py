@@ -144,7 +144,8 @@ def _open_loop(cfg, model: dict, beam, Ts: float, hold: int | None) -> dict:
     for name, entry in plants.items():
         f1 = float(models[name].natural_frequencies_hz[0])
         entry.update({"first_mode_hz": f1, "frequency_ratio": f1 / freqs[0]})
-    analytic = ol_core.analytic_curves(ol.shaper.kinds, freqs, zetas, ol.shaper.tolerance, Ts, ol.shaper.timing)
+    analytic = ol_core.analytic_curves(ol.shaper.kinds, freqs, zetas, ol.shaper.tolerance, Ts, ol.shaper.timing,
+                                       bands=ol.shaper.bands, grid=shaper)
     ratios = np.round(np.linspace(0.5, 1.5, 11), 12)
     measured = ol_core.measured_ratio_curve(models["fd"], torque, ol.shaper, freqs, zetas, Ts, ratios)
     return {"plants": plants, "shaper": shaper, "records": records, "analytic": analytic,
