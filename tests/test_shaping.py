@@ -234,6 +234,11 @@ def test_registry_holds_the_four_kinds():
     ({"kinds": ["zv"], "modes": [0]}, "modes"),
     ({"kinds": ["zv"], "modes": [1], "frequencies_hz": [3.0]}, "either modes"),
     ({"kinds": ["zv"], "frequencies_hz": [3.0], "damping": 1.2}, "damping"),
+    ({"kinds": ["lp"], "modes": [1]}, "bands: the lp shaper needs"),
+    ({"kinds": ["lp", "zv"], "modes": [1, 2], "bands": [[0.9, 1.1]]}, "one band per kind"),
+    ({"kinds": ["lp"], "modes": [1], "bands": [[1.1, 0.9]]}, "bands"),
+    ({"kinds": ["lp"], "modes": [1], "bands": [[0.0, 1.0]]}, "bands"),
+    ({"kinds": ["lp"], "modes": [1], "bands": [[0.9]]}, "bands"),
 ])
 def test_shaper_settings_refuse_bad_input(bad, key):
     with pytest.raises(ValidationError, match=key):
@@ -241,6 +246,137 @@ def test_shaper_settings_refuse_bad_input(bad, key):
 
 
 MODES = [{"frequency_hz": 13.25, "damping_ratio": 0.01}, {"frequency_hz": 34.8, "damping_ratio": 0.01}]
+
+
+# -- the minimum-duration shaper by linear program (lp) ------------------------------------------------
+
+TS = 0.004  # s: the recommended controller grid
+
+
+@pytest.mark.parametrize("zeta", [0.0, 0.05])
+def test_lp_shaper_at_one_frequency_is_the_zv_shaper(zeta):
+    """At a single frequency the shortest positive shaper with V = 0 is ZV (two impulses half a damped
+    period apart, [1, K]/(1 + K)); with T_d/2 = 10 samples exactly, the LP on the grid must find it.
+    (Nine samples cannot: the impulses' phases would lie in an open half-plane.)"""
+    from flexid.control.shaper_lp import lp_shaper
+
+    f = 1.0 / (20 * TS * math.sqrt(1 - zeta * zeta))
+    K, _ = _K_Td(f, zeta)
+    out = lp_shaper([f], [zeta], [(1.0, 1.0)], 1e-7, TS, 200)
+    assert out.samples.tolist() == [0, 10]
+    # tolerance: V ≤ 1e-7 bounds the amplitudes' deviation from the closed form to ~1e-7
+    np.testing.assert_allclose(out.amplitudes, [1 / (1 + K), K / (1 + K)], atol=1e-6)
+
+
+@pytest.mark.parametrize("kind", ["ei", "zvd"])
+def test_lp_shaper_is_no_longer_than_a_closed_form_that_meets_the_same_band(kind):
+    """The undamped exact EI ``[(1+V)/4, (1−V)/2, (1+V)/4]`` (V = 4 %) and ZVD ``[1, 2, 1]/4`` at 0, T/2, T
+    (T = 20 samples) stay below 5 % inside their root-found 5 % bands, so the shortest shaper for that band
+    is at most 20 samples; the LP's must meet the limit there by a direct evaluation of (S1)."""
+    from flexid.control.shaper_lp import lp_shaper
+
+    f = 1.0 / (20 * TS)
+    t = [0.0, 10 * TS, 20 * TS]
+    a = [1.04 / 4, 0.96 / 2, 1.04 / 4] if kind == "ei" else [0.25, 0.5, 0.25]
+    g = lambda r: direct_V(t, a, r * f, 0.0) - 0.05  # noqa: E731
+    lo = brentq(g, 0.5, 1.0)
+    hi = brentq(g, 1.0, 1.5)
+    band = (lo + 1e-6, hi - 1e-6)  # just inside, so the closed form is strictly feasible
+    out = lp_shaper([f], [0.0], [band], 0.05, TS, 200)
+    assert out.samples[-1] <= 20
+    assert (out.amplitudes > 0).all() and abs(out.amplitudes.sum() - 1.0) < 1e-12
+    times = out.samples * TS
+    worst = max(direct_V(times, out.amplitudes, r * f, 0.0) for r in np.linspace(*band, 2001))
+    assert worst <= 0.05 + 5e-6  # the check grid's spacing bounds the excess between its points (shaper_lp)
+
+
+def test_lp_shaper_meets_its_limit_on_every_band_by_direct_evaluation():
+    """Three damped modes with bands as in configs/shaped.yaml: every mode's (S1), written out term by term,
+    stays ≤ tolerance on its whole band (4001 points), and one sample shorter cannot (the bisection's claim,
+    checked here by the closed-form bound: the design is not a padded shorter one)."""
+    from flexid.control.shaper_lp import band_residual, lp_shaper
+
+    freqs, zetas = [13.25, 34.83, 63.5], [0.01, 0.01, 0.01]
+    bands = [(0.85, 1.01), (0.9, 1.01), (0.9, 1.01)]
+    out = lp_shaper(freqs, zetas, bands, 0.01, TS, 2000)
+    assert out.samples[0] == 0 and (out.amplitudes > 0).all() and abs(out.amplitudes.sum() - 1.0) < 1e-12
+    times = out.samples * TS
+    for f, z, (lo, hi), reported in zip(freqs, zetas, bands, out.band_residuals):
+        v = [direct_V(times, out.amplitudes, r * f, z) for r in np.linspace(lo, hi, 4001)]
+        # tolerance: the check grid is 0.2/32 rad of ω·t_N apart; V's curvature bounds the excess between
+        # its points by ½ (Δω t_N / 2)² ≈ 5e-6
+        assert max(v) <= 0.01 + 5e-6
+        assert abs(max(v) - reported) <= 5e-6
+    # a positive shaper leaves V ≥ cos(ω t_N / 2) e^{−ζ ω t_N} while ω t_N < π (its phases in a half-plane):
+    # at the lowest band frequency that alone asks t_N ≥ 2 acos(V)/ω (undamped) — the LP's is longer
+    w = 2 * math.pi * freqs[0] * bands[0][0]
+    assert times[-1] >= 2 * math.acos(0.01) / w
+
+
+def test_closed_form_kinds_design_as_before_on_the_grid():
+    """Without lp or bands, design_grid_shaper is design_shaper(...).on_grid(...) bit for bit and as_dict
+    has no new keys (existing configs compute and write the same)."""
+    from flexid.control.shaping import design_grid_shaper
+
+    freqs, zetas = [13.25, 34.83, 63.5], [0.01, 0.011, 0.012]
+    for timing in ("split", "round"):
+        new = design_grid_shaper(["zvd", "zv", "ei"], freqs, zetas, 0.05, TS, timing)
+        old = design_shaper(["zvd", "zv", "ei"], freqs, zetas, 0.05).on_grid(TS, timing)
+        assert new.samples.tolist() == old.samples.tolist()
+        assert new.amplitudes.tobytes() == old.amplitudes.tobytes()
+        assert new.as_dict() == old.as_dict()
+        assert "bands" not in new.as_dict()
+
+
+def test_lp_and_closed_form_kinds_are_convolved_in_kinds_order():
+    """lp on mode 1 in series with ZV on mode 2: every pair of impulses (samples added), the modes listed
+    as configured, and the band residual of each mode stated."""
+    from flexid.control.shaper_lp import lp_shaper
+    from flexid.control.shaping import design_grid_shaper
+
+    g = design_grid_shaper(["zv", "lp"], [34.8, 13.25], [0.01, 0.01], 0.02, TS, "split", [(1.0, 1.0), (0.9, 1.05)])
+    lp = lp_shaper([13.25], [0.01], [(0.9, 1.05)], 0.02, TS, 200)
+    zv = design_shaper(["zv"], [34.8], [0.01]).on_grid(TS, "split")
+    want = np.zeros(lp.samples[-1] + zv.samples[-1] + 1)
+    for n1, a1 in zip(lp.samples, lp.amplitudes):
+        for n2, a2 in zip(zv.samples, zv.amplitudes):
+            want[n1 + n2] += a1 * a2
+    got = np.zeros_like(want)
+    got[g.samples] = g.amplitudes
+    np.testing.assert_allclose(got, want, atol=1e-15)
+    d = g.as_dict()
+    assert [m["kind"] for m in d["modes"]] == ["zv", "lp"]
+    assert d["bands"] == [[1.0, 1.0], [0.9, 1.05]]
+    assert d["band_residuals"][1] <= 0.02 + 1e-9
+    from flexid.control.shaping import grid_shaper_from_dict
+
+    assert grid_shaper_from_dict(d).bands == g.bands
+
+
+def test_build_shaper_names_the_key_when_no_lp_shaper_fits():
+    """A ZV at 0.09 Hz needs 5.6 s; within a 5 s horizon no positive shaper meets V ≤ 0.1 %."""
+    with pytest.raises(ValueError, match=r"tune\.shaper: no shaper of at most 5000 samples .* raise tolerance"):
+        build_shaper(ShaperSettings(kinds=["lp"], frequencies_hz=[0.09], bands=[[1.0, 1.0]], tolerance=0.001),
+                     None, 0.001, "tune.shaper", horizon_samples=5000)
+
+
+def test_shaping_on_the_fd_steps_equals_the_literal_impulse_sum():
+    """A controller-grid shaper moved to the FD steps (every delay a multiple of the hold: the banded-matrix
+    path) against Σ A_i x[k − n_i] written as a literal loop over the impulses."""
+    from flexid.control.shaping import GridShaper
+
+    g = design_shaper(["zvd", "zv"], [13.25, 34.8], [0.01, 0.01]).on_grid(TS, "split")
+    hold = 50
+    fine = GridShaper(g.samples * hold, g.amplitudes, TS / hold, g.design)
+    x = np.random.default_rng(3).standard_normal(40 * hold)
+    want = np.zeros_like(x)
+    for n, a in zip(fine.samples, fine.amplitudes):
+        for k in range(n, x.size):
+            want[k] += a * x[k - n]
+    # tolerance: the two sum the same products in another order, ≤ (impulses) ulp of max|x|
+    np.testing.assert_allclose(fine.apply(x), want, rtol=0, atol=len(fine.samples) * 2.3e-16 * np.max(np.abs(x)))
+    odd = x[:-7]  # a length that is no multiple of the hold: the impulse-by-impulse path, the same sum
+    np.testing.assert_allclose(fine.apply(odd), want[:-7], rtol=0, atol=len(fine.samples) * 2.3e-16 * np.max(np.abs(x)))
 
 
 def test_build_shaper_names_the_key_for_a_missing_mode():

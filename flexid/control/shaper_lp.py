@@ -33,7 +33,7 @@ DIRECTIONS = 16
 #: spacing of the sampled ω: Δω · t_N ≤ this (rad)
 PHASE_STEP = 0.2
 #: the check grid is this many times finer than the sampled ω
-REFINE = 8
+REFINE = 32
 #: cutting-plane rounds per LP (points of the finer grid above s added each round)
 ROUNDS = 6
 
@@ -103,8 +103,9 @@ def _solve(N: int, dt: float, modes, directions: int):
 
 
 def _trimmed(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Samples with a positive amplitude, shifted to start at 0, amplitudes renormalised to sum 1."""
-    n = np.flatnonzero(a > 0.0)
+    """Samples with an amplitude above 1e-12 of the largest (the solver's zeros), shifted to start at 0,
+    renormalised to sum 1 (V moves by ≤ 1e-12 per dropped impulse)."""
+    n = np.flatnonzero(a > 1e-12 * a.max())
     return (n - n[0]).astype(np.int64), a[n] / a[n].sum()
 
 
