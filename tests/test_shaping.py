@@ -511,22 +511,32 @@ def test_recommended_beam_shaped_from_identified_modes(recommended_identified):
     from flexid.plant.beam import build_fd_model
     from flexid.plant.excitation import bang_bang_torque
 
+    import dataclasses
+    from pathlib import Path
+
+    from flexid.settings import load_config
+
     summary, model = recommended_identified
     beam = BeamSource.from_summary(summary)
     Ts = float(model["sample_time"])
     hold = int(round(Ts / beam.time_step))
-    shaper = build_shaper(ShaperSettings(kinds=["zvd", "zv", "zv"], modes=[1, 2, 3]), model["modes"], Ts, "tune.shaper")
+    # the shipped design: configs/shaped.yaml's shaper (the same in the loop and open loop)
+    cfg, _ = load_config(Path(__file__).resolve().parent.parent / "configs" / "shaped.yaml")
+    assert cfg.tune.shaper == cfg.evaluate.open_loop.shaper
+    shaper = build_shaper(cfg.tune.shaper, model["modes"], Ts, "tune.shaper")
     assert shaper.duration <= 0.1 + 1e-12
-    # open loop on the simulated beam: the paper's manoeuvre, residual ≤ 1 % of the unshaped
-    fd = build_fd_model(beam.props, beam.sections, beam.time_step, beam.damping_ratio)
+    # open loop on the simulated beam and every FD variant: the paper's manoeuvre, residual ≤ 1 % of the unshaped
+    variants = [(z, m) for z in (0.002, 0.01) for m in (0.0, 0.02)]
+    fds = {(z, m): build_fd_model(dataclasses.replace(beam.props, payload_mass=m), beam.sections, beam.time_step, z)
+           for z, m in [(beam.damping_ratio, beam.props.payload_mass), *variants]}
     tau = bang_bang_torque(int(round(3.0 / beam.time_step)), beam.time_step, 0.3, 0.1, 0.275)
-    res = open_loop_manoeuvre({"fd": fd}, tau, shaper, beam.time_step)["fd"]
-    assert res["ratio"] <= 0.01, res
+    res = open_loop_manoeuvre(fds, tau, shaper, beam.time_step)
+    for key in fds:
+        assert res[key]["ratio"] <= 0.01, (key, res[key])
     # closed loop on every FD variant: the recommended controller with and without the shaper
     u_scale, y_scale = model["normalization"]["u_scale"], model["normalization"]["y_scale"]
     freqs = sorted(m["frequency_hz"] for m in model["modes"])
     notch = Notch(freqs[0], 0.05, 0.5, Ts)
-    variants = [(z, m) for z in (0.002, 0.01) for m in (0.0, 0.02)]
     K = int(round(8.0 / Ts))
     entries, _ = robustness_table(beam=beam, variants=variants, hold=hold, Ts=Ts, N=10.0, controller="pid2dof",
                                   gains={"de": RECOMMENDED_DE}, r=np.ones(K), u_scale=u_scale, y_scale=y_scale,
