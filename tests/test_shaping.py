@@ -601,9 +601,11 @@ def shaped_small_run(tmp_path_factory):
 
     tmp = tmp_path_factory.mktemp("shaped_small")
     rest = SMALL_REST.replace("tune:\n", "tune:\n  controller: pid2dof\n"
-                              "  shaper: {kinds: [zvd, zv], frequencies_hz: [13.0, 40.0], damping: 0.02}\n", 1)
+                              "  shaper: {kinds: [zvd, zv], frequencies_hz: [13.0, 40.0], damping: 0.02,\n"
+                              "           bands: [[0.9, 1.1], [1.0, 1.0]]}\n", 1)
     rest = rest.replace("evaluate:\n", "evaluate:\n  variants: {payload_mass: [0.0, 0.01]}\n  open_loop:\n"
-                        "    duration: 2.0\n    shaper: {kinds: [zvd, zv], frequencies_hz: [13.0, 40.0], damping: 0.02}\n", 1)
+                        "    duration: 2.0\n    shaper: {kinds: [lp, zv], frequencies_hz: [13.0, 40.0], damping: 0.02,\n"
+                        "             bands: [[0.9, 1.1], [1.0, 1.0]]}\n", 1)
     (tmp / "small.yaml").write_text(small_config("small", 5, rest))
     proc = flexid_cli("run", "small.yaml", "--runs-dir", "runs", "--quiet", cwd=tmp, timeout=600)
     assert proc.returncode == 0, proc.stderr
@@ -631,6 +633,15 @@ def test_shaped_run_writes_the_report_keys(shaped_small_run):
     assert all("unshaped" in e and "residual_tip_deflection" in e for e in report["robustness"])
     md = (shaped_small_run / "runs" / "small" / "evaluate" / "report.md").read_text()
     assert "## Input shaping" in md
+    # with bands: every kind's worst (S1) on its band, stated; checked against the direct evaluation
+    assert "on each mode's band" in md
+    assert sh["bands"] == [[0.9, 1.1], [1.0, 1.0]]
+    worst = max(direct_V(sh["times"], sh["amplitudes"], r * 13.0, 0.02) for r in np.linspace(0.9, 1.1, 2001))
+    assert sh["band_residuals"][0] == pytest.approx(worst, abs=5e-6)  # the check grid's bound (shaper_lp)
+    assert sh["band_residuals"][1] == pytest.approx(sh["grid_residuals"][1], abs=1e-15)  # a one-point band
+    ol_sh = report["open_loop_shaper"]
+    assert [m["kind"] for m in ol_sh["modes"]] == ["lp", "zv"] and max(ol_sh["band_residuals"][:1]) <= 0.05 + 1e-9
+    assert "lp" in report["shaper_robustness"]["kinds"]
     for png in ("shaper_robustness.png", "open_loop.png", "shaped_loops.png"):
         assert (shaped_small_run / "runs" / "small" / "evaluate" / "plots" / png).stat().st_size > 0
 

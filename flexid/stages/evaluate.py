@@ -202,6 +202,10 @@ def _shaping_figures(ctx, out, shaper, shaping, signals, controllers) -> list[st
 
 
 def _echo_shaping(ctx, controllers: dict, robustness: list, shaping, shaper) -> None:
+    sh = shaper if shaper is not None else (shaping or {}).get("shaper")
+    if sh is not None and sh.bands:
+        ctx.echo(f"evaluate: shaper: {len(sh.samples)} impulses over {sh.duration:.4g} s, residual vibration (S1) on the "
+                 "bands " + ", ".join(f"{lo:g}–{hi:g}: {100 * v:.3g} %" for (lo, hi), v in zip(sh.bands, sh.band_residuals())))
     if shaping is not None:
         for name, e in shaping["plants"].items():
             ctx.echo(f"evaluate: open loop on {name}: residual tip deflection {e['unshaped']['residual_tip_deflection'] * 1e3:.4g} mm "

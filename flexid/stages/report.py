@@ -394,6 +394,10 @@ def _shaping(report: dict) -> list[str]:
     out.append(f"Shaper: {kinds}; {len(sh['samples'])} impulses on the {sh['time_step'] * 1e3:g} ms grid over "
                f"{sh['duration']:.4g} s (the delay it adds). Residual vibration (S1) of the grid impulses at the design "
                f"modes: {', '.join(f'{100 * v:.2g} %' for v in sh['grid_residuals'])} (0 for exact times).")
+    if sh.get("bands"):
+        out.append("Largest residual vibration (S1) on each mode's band of true/design frequency: "
+                   + ", ".join(f"{100 * v:.3g} % on {lo:g}–{hi:g}" for (lo, hi), v in zip(sh["bands"], sh["band_residuals"]))
+                   + ".")
     out.append("")
     ol = report.get("open_loop")
     if ol:
