@@ -292,9 +292,9 @@ def test_lp_shaper_is_no_longer_than_a_closed_form_that_meets_the_same_band(kind
 
 def test_lp_shaper_meets_its_limit_on_every_band_by_direct_evaluation():
     """Three damped modes with bands as in configs/shaped.yaml: every mode's (S1), written out term by term,
-    stays ≤ tolerance on its whole band (4001 points), and one sample shorter cannot (the bisection's claim,
-    checked here by the closed-form bound: the design is not a padded shorter one)."""
-    from flexid.control.shaper_lp import band_residual, lp_shaper
+    stays ≤ tolerance on its whole band (4001 points), equals the reported band residual, and the duration
+    respects the closed-form lower bound of any positive shaper."""
+    from flexid.control.shaper_lp import lp_shaper
 
     freqs, zetas = [13.25, 34.83, 63.5], [0.01, 0.01, 0.01]
     bands = [(0.85, 1.01), (0.9, 1.01), (0.9, 1.01)]
@@ -504,16 +504,15 @@ RECOMMENDED_DE = (3.3061414260021276, 2.9257255767561348, 1.1749744549856862, 0.
 
 @pytest.mark.slow
 def test_recommended_beam_shaped_from_identified_modes(recommended_identified):
+    import dataclasses
+    from pathlib import Path
+
     from flexid.control.evaluation import robustness_table
     from flexid.control.open_loop import open_loop_manoeuvre
     from flexid.control.pid import Notch
     from flexid.control.tuning import BeamSource
     from flexid.plant.beam import build_fd_model
     from flexid.plant.excitation import bang_bang_torque
-
-    import dataclasses
-    from pathlib import Path
-
     from flexid.settings import load_config
 
     summary, model = recommended_identified

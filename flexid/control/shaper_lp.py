@@ -71,7 +71,8 @@ def band_residual(times, amplitudes, frequency_hz: float, zeta: float, band, ref
 
 def _solve(N: int, dt: float, modes, directions: int):
     """(S6) for N + 1 samples: ``(s, amplitudes)`` with the cutting planes, or ``(inf, None)``."""
-    from scipy.optimize import linprog  # here: scipy.optimize costs ~0.3 s to import, and most runs shape nothing
+    # imported here: scipy.optimize costs ~0.3 s to import, and most runs shape nothing
+    from scipy.optimize import linprog
 
     t = np.arange(N + 1) * dt
     theta = np.exp(-1j * 2.0 * np.pi * np.arange(directions) / directions)
