@@ -1,8 +1,9 @@
 """What input shaping costs (issue 24: a shaped tune or evaluate costs at most 10 % more than the unshaped one).
 
 On ``configs/recommended.yaml``'s identified model and FD beams (simulate + identify run once into a
-temporary folder), with ``configs/shaped.yaml``'s shaper (ZVD × ZV × ZV on the identified modes 1–3,
-22 impulses on the 4 ms grid), measured in one run, rounds alternating unshaped and shaped:
+temporary folder), with ``configs/shaped.yaml``'s shaper (``lp`` on the identified modes 1–3, 16 impulses
+on the 4 ms grid) and, for comparison, the closed-form ZVD × ZV × ZV on the same modes (22 impulses),
+measured in one run, rounds alternating unshaped and shaped:
 
 * tune: one population of 30 candidates through the tuning evaluator on all five tuning plants
   (the model and the four FD variants, pid2dof with the notch, 2000 samples): ``RobustCost`` vs
@@ -15,20 +16,29 @@ which the load of other processes changes much less than the wall time; wall pri
 (``evaluate.open_loop``: 5 beams × 2 runs of 150 000 FD steps, plus the 11-point measured curve) is
 extra work a config asks for by that key; its time is printed beside, not in the ratio.
 
-Run: ``.venv/bin/python benchmarks/bench_shaping.py [--repeats N]``.
+Run: ``.venv/bin/python benchmarks/bench_shaping.py [--repeats N]`` (one BLAS thread unless
+``OPENBLAS_NUM_THREADS`` / ``OMP_NUM_THREADS`` say otherwise, see below).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
+# One BLAS thread unless the caller says otherwise: with more, idle BLAS threads spin and bill CPU time
+# that depends on the machine's load (measured on the shared 2-core machine at load ~25: evaluate
+# unshaped 3.0-4.1 s CPU with the default threads, 0.93 s with one; the paired ratios' range 0.82-1.38
+# against 0.91-1.26). Set before numpy is imported.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 TARGET = 1.10
@@ -60,6 +70,7 @@ def main() -> None:
     from flexid.control.pid import PIDStructure
     from flexid.control.robust import RobustCost
     from flexid.control.shaped_loops import ShapedCost
+    from flexid.control.shaping import ShaperSettings, build_shaper
     from flexid.control.tuning import BeamSource, design_notch, fd_hold, fd_variants, tuning_plants
     from flexid.plant.excitation import repeating_sequence
     from flexid.settings import load_config
@@ -75,6 +86,7 @@ def main() -> None:
     from flexid.control.tuning import tune_shaper
 
     shaper = tune_shaper(tune, model["modes"], Ts, K)
+    closed = build_shaper(ShaperSettings(kinds=["zvd", "zv", "zv"], modes=[1, 2, 3]), model["modes"], Ts, "bench", K)
     notch = design_notch(tune.notch, model["modes"], Ts)
     structure = PIDStructure.named(tune.controller, tune.filter_coefficient, Ts, notch)
     plants = tuning_plants(tune, a, b, nk, Ts, us, ys, beam)
@@ -106,7 +118,8 @@ def main() -> None:
                          settling_band=ev.settling_band, rise_limits=ev.rise_limits, notch=notch, shaper=sh)
 
     runs = {"tune unshaped": lambda: plain.evaluate(pop), "tune shaped": lambda: shaped.evaluate(pop),
-            "evaluate unshaped": lambda: evaluate(None), "evaluate shaped": lambda: evaluate(shaper)}
+            "evaluate unshaped": lambda: evaluate(None), "evaluate shaped": lambda: evaluate(shaper),
+            "evaluate zvd×zv×zv": lambda: evaluate(closed)}
     times = {k: [] for k in runs}
     for _ in range(args.repeats):  # alternate, so both see the same load
         for k, f in runs.items():
@@ -117,11 +130,13 @@ def main() -> None:
         print(f"{k:18s} CPU {cpu[k]:8.3f} s, wall {wall[k]:8.3f} s (best of {args.repeats})")
     # the ratio of CPU times: the work done, which other processes on a shared machine change much
     # less than the wall time (the wall-time ratio is printed beside)
-    for what in ("tune", "evaluate"):
-        ratio = cpu[f"{what} shaped"] / cpu[f"{what} unshaped"]
-        wr = wall[f"{what} shaped"] / wall[f"{what} unshaped"]
+    for what, shaped_key in (("tune", "tune shaped"), ("evaluate", "evaluate shaped"),
+                             ("evaluate (zvd×zv×zv)", "evaluate zvd×zv×zv")):
+        base = what.split()[0] + " unshaped"
+        ratio = cpu[shaped_key] / cpu[base]
+        wr = wall[shaped_key] / wall[base]
         # per round, shaped right after unshaped: the paired ratios, whose median a load spike moves least
-        paired = sorted(s[0] / u[0] for s, u in zip(times[f"{what} shaped"], times[f"{what} unshaped"]))
+        paired = sorted(s[0] / u[0] for s, u in zip(times[shaped_key], times[base]))
         med = paired[len(paired) // 2]
         print(f"{what}: shaped / unshaped = {ratio:.3f} CPU (best of each), {med:.3f} CPU (median of the "
               f"{len(paired)} paired rounds, range {paired[0]:.3f}-{paired[-1]:.3f}), {wr:.3f} wall  "
