@@ -1,7 +1,8 @@
 # configs/recommended.yaml with input shaping from the identified modes (docs/shaping.md): one
 # minimum-duration robust shaper for modes 1-3 that keeps their residual ≤ 1 % over the payload band of
 # the FD variants (16 impulses over 0.100 s on the 4 ms controller grid), on the reference of the
-# 2-DOF loop (tuned with it in place), and an open-loop check of the same shaper on the paper's bang-bang manoeuvre on the FD beam and every FD variant.
+# 2-DOF loop (tuned with it in place), and an open-loop check of the same shaper on the paper's
+# bang-bang manoeuvre on the FD beam and every FD variant.
 # Everything else is the recommended config's, so the two runs compare loop for loop.
 name: shaped
 seed: 1                          # one seed drives the excitation, the noise draws, GA and PSO

@@ -69,8 +69,9 @@ def band_residual(times, amplitudes, frequency_hz: float, zeta: float, band, ref
     return float(np.max(np.abs(_terms(t, w, zeta) @ a)) / a.sum())
 
 
-def _solve(N: int, dt: float, modes, directions: int):
-    """(S6) for N + 1 samples: ``(s, amplitudes)`` with the cutting planes, or ``(inf, None)``."""
+def _solve(N: int, dt: float, modes, directions: int, limit: float):
+    """(S6) for N + 1 samples: ``(s, amplitudes)`` with the cutting planes, or ``(inf, None)`` if the LP
+    fails or ``s`` exceeds ``limit`` (more points can only raise it, so the rounds stop there)."""
     # imported here: scipy.optimize costs ~0.3 s to import, and most runs shape nothing
     from scipy.optimize import linprog
 
@@ -88,7 +89,7 @@ def _solve(N: int, dt: float, modes, directions: int):
         A_eq[0, -1] = 0.0
         res = linprog(c, A_ub=A_ub, b_ub=np.zeros(rows.shape[0]), A_eq=A_eq, b_eq=[1.0],
                       bounds=[(0.0, None)] * (N + 2), method="highs")
-        if res.status != 0:
+        if res.status != 0 or res.x[-1] > limit:
             return float("inf"), None
         s, a = float(res.x[-1]), np.clip(res.x[:-1], 0.0, None)
         added = False
@@ -134,7 +135,7 @@ def lp_shaper(frequencies_hz, dampings, bands, tolerance: float, time_step: floa
     modes = [(float(f), float(z), (float(b[0]), float(b[1]))) for f, z, b in zip(frequencies_hz, dampings, bands)]
 
     def check(N: int):
-        s, a = _solve(N, time_step, modes, DIRECTIONS)
+        s, a = _solve(N, time_step, modes, DIRECTIONS, tolerance)
         if a is None:
             return None
         n, amp = _trimmed(a)
