@@ -69,9 +69,13 @@ def band_residual(times, amplitudes, frequency_hz: float, zeta: float, band, ref
     return float(np.max(np.abs(_terms(t, w, zeta) @ a)) / a.sum())
 
 
-def _solve(N: int, dt: float, modes, directions: int, limit: float):
+def _solve(N: int, dt: float, modes, directions: int, limit: float, proof: bool = False):
     """(S6) for N + 1 samples: ``(s, amplitudes)`` with the cutting planes, or ``(inf, None)`` if the LP
-    fails or ``s`` exceeds ``limit`` (more points can only raise it, so the rounds stop there)."""
+    fails or ``s`` exceeds ``limit`` (more points can only raise it, so the rounds stop there).
+
+    ``proof``: stop as soon as the amplitudes' V on the check grid is ≤ ``limit`` (they show that N
+    samples suffice; the design itself is then solved to the end).
+    """
     # imported here: scipy.optimize costs ~0.3 s to import, and most runs shape nothing
     from scipy.optimize import linprog
 
@@ -92,14 +96,16 @@ def _solve(N: int, dt: float, modes, directions: int, limit: float):
         if res.status != 0 or res.x[-1] > limit:
             return float("inf"), None
         s, a = float(res.x[-1]), np.clip(res.x[:-1], 0.0, None)
-        added = False
+        added, worst = False, 0.0
         for i, (f, z, band) in enumerate(modes):
             fine = _omegas(f, band, t[-1], REFINE)
-            over = fine[np.abs(_terms(t, fine, z) @ a) / a.sum() > s * (1.0 + 1e-6)]
+            v = np.abs(_terms(t, fine, z) @ a) / a.sum()
+            worst = max(worst, float(v.max()))
+            over = fine[v > s * (1.0 + 1e-6)]
             if over.size:
                 points[i] = np.union1d(points[i], over)
                 added = True
-        if not added:
+        if not added or (proof and worst <= limit):
             break
     return s, a
 
@@ -134,8 +140,8 @@ def lp_shaper(frequencies_hz, dampings, bands, tolerance: float, time_step: floa
     """
     modes = [(float(f), float(z), (float(b[0]), float(b[1]))) for f, z, b in zip(frequencies_hz, dampings, bands)]
 
-    def check(N: int):
-        s, a = _solve(N, time_step, modes, DIRECTIONS, tolerance)
+    def check(N: int, proof: bool = True):
+        s, a = _solve(N, time_step, modes, DIRECTIONS, tolerance, proof)
         if a is None:
             return None
         n, amp = _trimmed(a)
@@ -160,4 +166,6 @@ def lp_shaper(frequencies_hz, dampings, bands, tolerance: float, time_step: floa
             lo = mid
         else:
             hi, best = mid, found
+    final = check(hi, proof=False)  # the design: the LP at the shortest N solved to the end
+    best = final if final is not None else best
     return LPShaper(best[0], best[1], best[2])
