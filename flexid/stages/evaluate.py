@@ -145,7 +145,8 @@ def _open_loop(cfg, model: dict, beam, Ts: float, hold: int | None) -> dict:
     for name, entry in plants.items():
         f1 = float(models[name].natural_frequencies_hz[0])
         entry.update({"first_mode_hz": f1, "frequency_ratio": f1 / freqs[0]})
-    analytic = ol_core.analytic_curves(ol.shaper.kinds, freqs, zetas, ol.shaper.tolerance, Ts, ol.shaper.timing)
+    analytic = ol_core.analytic_curves(ol.shaper.kinds, freqs, zetas, ol.shaper.tolerance, Ts, ol.shaper.timing,
+                                       bands=ol.shaper.bands, grid=shaper)
     ratios = np.round(np.linspace(0.5, 1.5, 11), 12)
     measured = ol_core.measured_ratio_curve(models["fd"], torque, ol.shaper, freqs, zetas, Ts, ratios)
     return {"plants": plants, "shaper": shaper, "records": records, "analytic": analytic,
@@ -202,6 +203,10 @@ def _shaping_figures(ctx, out, shaper, shaping, signals, controllers) -> list[st
 
 
 def _echo_shaping(ctx, controllers: dict, robustness: list, shaping, shaper) -> None:
+    sh = shaper if shaper is not None else (shaping or {}).get("shaper")
+    if sh is not None and sh.bands:
+        ctx.echo(f"evaluate: shaper: {len(sh.samples)} impulses over {sh.duration:.4g} s, residual vibration (S1) on the "
+                 "bands " + ", ".join(f"{lo:g}–{hi:g}: {100 * v:.3g} %" for (lo, hi), v in zip(sh.bands, sh.band_residuals())))
     if shaping is not None:
         for name, e in shaping["plants"].items():
             ctx.echo(f"evaluate: open loop on {name}: residual tip deflection {e['unshaped']['residual_tip_deflection'] * 1e3:.4g} mm "
