@@ -18,7 +18,9 @@
    K = 2 000, population 30, step + load), ``flexid tune configs/recommended.yaml`` end to end
    (alternating old/new, best of ``--repeat``; simulate and identify run once, untimed), its first
    run with an empty numba cache (a fresh machine's compile), and with ``--sweep N`` an N-point
-   seed sweep of configs/sweeps/seeds.yaml on 2 workers.
+   seed sweep of configs/sweeps/seeds.yaml on 2 workers. Each figure is printed as wall time and as
+   CPU time (user + system of the process and its children, the plot processes included), with
+   the machine's load averages: on a shared machine the CPU ratio is the steadier one.
 
 Usage: python benchmarks/bench_tune.py [CONFIG ...]
        python benchmarks/bench_tune.py --against [3c27dcf] [--repeat 2] [--sweep N]
@@ -229,12 +231,14 @@ pops = [np.array([0, 0, 0, 0.]) + np.array([8, 8, 3, 2.]) * rng.random((30, 4)) 
 t1 = time.perf_counter()
 rc(pops[0])
 first = time.perf_counter() - t1
-times = []
+times, cpus = [], []
 for G in pops[1:]:
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     rc(G)
     times.append(time.perf_counter() - t)
-print(json.dumps({"setup": t1 - t0, "first": first, "best": min(times), "median": sorted(times)[len(times) // 2]}))
+    cpus.append(time.process_time() - c)
+print(json.dumps({"setup": t1 - t0, "first": first, "best": min(times), "median": sorted(times)[len(times) // 2],
+                  "cpu": min(cpus)}))
 """
 
 
@@ -266,10 +270,12 @@ def against(commit: str, repeat: int, sweep_points: int) -> None:
             rob.setdefault(label, []).append(out)
         for label in ("old", "new"):
             b = min(r["best"] for r in rob[label])
-            print(f"   {label}: {b * 1e3:8.1f} ms/population = {30 / b:7.0f} candidates/s "
+            print(f"   {label}: {b * 1e3:8.1f} ms/population = {30 / b:7.0f} candidates/s, CPU "
+                  f"{min(r['cpu'] for r in rob[label]) * 1e3:.1f} ms/population "
                   f"(first population {min(r['first'] for r in rob[label]):.2f} s, incl. compile or cache load)")
         ratio = min(r["best"] for r in rob["old"]) / min(r["best"] for r in rob["new"])
-        print(f"   candidates/s new / old: {ratio:.1f}x (target >= 15x)")
+        cpu = min(r["cpu"] for r in rob["old"]) / min(r["cpu"] for r in rob["new"])
+        print(f"   candidates/s new / old: {ratio:.1f}x wall, {cpu:.1f}x CPU (target >= 15x); load {_load()}")
         # each tree's own simulate and identify (same numbers; the artifact format may differ)
         runs_of = {label: tmp / f"runs-{label}" for label in trees}
         for label, tree in trees.items():
@@ -278,22 +284,26 @@ def against(commit: str, repeat: int, sweep_points: int) -> None:
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         print(f"-- flexid tune {config.name} end to end (CLI subprocess), alternating, best of {repeat}")
         walls: dict[str, list[float]] = {"old": [], "new": []}
+        cpus: dict[str, list[float]] = {"old": [], "new": []}
         results = {}
         for _ in range(repeat):
             for label in ("old", "new"):
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), _children_cpu()
                 _in_tree(trees[label], ["-m", "flexid", "tune", str(config), "--runs-dir", str(runs_of[label]), "-q"],
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
                 walls[label].append(time.perf_counter() - t0)
+                cpus[label].append(_children_cpu() - c0)
                 results[label] = json.loads((runs_of[label] / "recommended" / "tune" / "result.json").read_text())
         t0 = time.perf_counter()
         _in_tree(ROOT, ["-m", "flexid", "tune", str(config), "--runs-dir", str(runs_of["new"]), "-q"],
                  env={"NUMBA_CACHE_DIR": str(cold)}, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         fresh = time.perf_counter() - t0
         for label in ("old", "new"):
-            print(f"   {label}: best {min(walls[label]):6.2f} s, all {', '.join(f'{w:.2f}' for w in walls[label])}")
+            print(f"   {label}: best {min(walls[label]):6.2f} s, all {', '.join(f'{w:.2f}' for w in walls[label])}; "
+                  f"CPU (user + sys, with the plot processes) best {min(cpus[label]):.2f} s")
         print(f"   new with an empty numba cache (a fresh machine's first run, compile included): {fresh:.2f} s")
-        print(f"   speed-up old / new: {min(walls['old']) / min(walls['new']):.1f}x (target >= 8x)")
+        print(f"   speed-up old / new: {min(walls['old']) / min(walls['new']):.1f}x wall, "
+              f"{min(cpus['old']) / min(cpus['new']):.1f}x CPU (target >= 8x); load {_load()}")
         for alg in ("ga", "pso", "de"):
             o, n = results["old"].get(alg), results["new"].get(alg)
             if o and n:
@@ -312,14 +322,29 @@ def _sweep(trees: dict, tmp: Path, points: int) -> None:
     sweep = tmp / "seeds.yaml"
     sweep.write_text(f"name: seeds\nbase: {ROOT / 'configs' / 'recommended.yaml'}\n"
                      f"overrides:\n  tune.optimizers: [ga, pso, de]\ngrid:\n  seed: {list(range(1, points + 1))}\n")
-    walls = {}
+    walls, cpus = {}, {}
     for label in ("old", "new"):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), _children_cpu()
         _in_tree(trees[label], ["-m", "flexid", "sweep", str(sweep), "--runs-dir", str(tmp / f"sweep-{label}"),
                                 "--workers", "2", "-q"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         walls[label] = time.perf_counter() - t0
-        print(f"   {label}: {walls[label]:.1f} s")
-    print(f"   speed-up old / new: {walls['old'] / walls['new']:.1f}x (target >= 4x)")
+        cpus[label] = _children_cpu() - c0
+        print(f"   {label}: {walls[label]:.1f} s, CPU {cpus[label]:.1f} s; load {_load()}")
+    print(f"   speed-up old / new: {walls['old'] / walls['new']:.1f}x wall, {cpus['old'] / cpus['new']:.1f}x CPU "
+          "(target >= 4x)")
+
+
+def _children_cpu() -> float:
+    """User + system CPU seconds of this process's finished children (and theirs)."""
+    import resource
+
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def _load() -> str:
+    """The 1, 5 and 15 minute load averages (a loaded machine stretches every wall time)."""
+    return ", ".join(f"{v:.1f}" for v in os.getloadavg())
 
 
 def main() -> None:

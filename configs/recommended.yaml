@@ -53,8 +53,10 @@ identify:
   orders: [10, 12, 14]           # degree of A' and B (A has 2 more). Each flexible mode needs 2 poles; the
                                  # truncated higher modes and the filter need spare ones: order 10 fits 87 %,
                                  # 12 93 %, 14 99.25 % (16, 18: 99.45, 99.56 %). The sweep stops at 14 (na = 16):
-                                 # the tune stage's fast step cost (δ-form doubling) returns inf for stable
-                                 # loops at na ≥ 18 on this 4 ms model (step_cost_lfilter gives finite costs)
+                                 # 16 and 18 add 0.2-0.3 points of fit for 4 more parameters each. Both can be
+                                 # tuned (the robust tuning simulates any order; the paper path's δ-form step
+                                 # cost, which called every loop unstable at na >= 18 on this 4 ms model, now
+                                 # simulates the loops its regressor form finds stable: docs/tuning.md)
   delay: 1                       # nk = 1: the PID loop needs a strictly proper plant (no b0)
   integrators: 2                 # A = (1 - q^-1)^2 A': the rigid body's double integrator is built in, so it
                                  # can't split into a pole above 1 (plain ARX, orders 10-14: |z| 1.0004-1.0008)

@@ -239,6 +239,24 @@ def test_step_response_at_chosen_samples_equals_literal_loop(Ts, K):
         np.testing.assert_allclose(s.u, u[idx].astype(float), atol=1e-10 * np.abs(u).max().astype(float))
 
 
+def test_step_responses_of_a_population_equal_literal_loops():
+    """The batched picked-sample responses (tune's /step history) of several gain vectors at once,
+    against the long-double literal loop of each: the same tolerance as one at a time (rounding)."""
+    from flexid.control.loops import step_responses_at
+
+    Ts, K = 1e-3, 5000
+    a, b = arx_plant(Ts, lag=0.1)
+    step = K // 250
+    idx = np.arange(250) * step
+    G = np.array([(2.0, 1.0, 0.1), (1.0, 0.0, 0.2), (0.5, 3.0, 0.0), (4.0, 2.0, 0.05)])
+    Y, U = step_responses_at(a, b, G, 100.0, Ts, step, 250, 0.5)
+    assert Y.shape == U.shape == (4, 250)
+    for i, g in enumerate(G):
+        y, u, _ = literal_loop(a, b, *g, 100.0, Ts, np.full(K, 0.5), dtype=np.longdouble)
+        np.testing.assert_allclose(Y[i], y[idx].astype(float), atol=1e-10)
+        np.testing.assert_allclose(U[i], u[idx].astype(float), atol=1e-10 * np.abs(u).max().astype(float))
+
+
 # the order-4 ARX model identify picked for configs/paper.yaml (20 µs): two poles near z = 1, a
 # resonance at z ≈ −0.7 (δ-eigenvalues from ~1 to ~8e4 1/s), and one pole just outside the unit circle
 PAPER_A = [-0.9973011015009206, -0.4987174398896853, -0.000707647120682013, 0.496726068668513]

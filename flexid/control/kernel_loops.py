@@ -8,11 +8,14 @@ import numpy as np
 # fastmath "contract" only: a·b + c may be one fused multiply-add (rounded once); no reassociation,
 # so every sum keeps its order (docs/performance.md)
 jit = numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+#: the per-sample helpers, inlined into their callers (numba IR inlining): a call per helper per
+#: sample (per block, for the plant's 2×2 blocks) cost as much as the arithmetic on 30-60 rows
+helper = numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"}, inline="always")
 
 
 # Rows are grouped by scenario (``scen`` = 0 … S−1 in blocks of equal size), so the loops below
 # run over each scenario's rows with its r, d and target as scalars (contiguous, vectorised).
-@jit
+@helper
 def controller_out(y, k, S, rr, dr, dy, k2, xi, eta, n1, n2, notch, has_notch, yf, u):
     """``y_f`` (the notch on ``y``, or ``y``) and ``u = ξ − k2 η + dr r − dy y_f`` for every row."""
     a11, a12, c1, c2, dn = notch[0], notch[1], notch[2], notch[3], notch[4]
@@ -33,7 +36,7 @@ def controller_out(y, k, S, rr, dr, dy, k2, xi, eta, n1, n2, notch, has_notch, y
             u[i] = xi[i] - k2[i] * eta[i] + dr[i] * r - dy[i] * yf[i]
 
 
-@jit
+@helper
 def controller_update(k, S, rr, kiT, cr, pole, xi, eta, yf):
     P = xi.size // S
     for sc in range(S):
@@ -43,19 +46,19 @@ def controller_update(k, S, rr, kiT, cr, pole, xi, eta, yf):
         filter_step(eta, pole, cr * r, yf, a, b)
 
 
-@jit
+@helper
 def integrate(xi, kiT, r, yf, a, b):
     for i in range(a, b):
         xi[i] += kiT[i] * (r - yf[i])
 
 
-@jit
+@helper
 def filter_step(eta, pole, c, yf, a, b):
     for i in range(a, b):
         eta[i] = pole * eta[i] + c - yf[i]
 
 
-@jit
+@helper
 def plant_input(k, S, dd, u, v):
     """``v = u + d`` per row."""
     P = u.size // S
@@ -65,7 +68,7 @@ def plant_input(k, S, dd, u, v):
             v[i] = u[i] + d
 
 
-@jit
+@helper
 def measure(k, y, u, S, target, final, band, out, last, finite, Y, U, record):
     """Accumulate the sums and extremes of sample ``k`` (simple loops over rows, each vectorised)."""
     if record:
@@ -81,7 +84,7 @@ def measure(k, y, u, S, target, final, band, out, last, finite, Y, U, record):
     peak(k, u, out[7])
 
 
-@jit
+@helper
 def error_sums(sq, ab, kab, tg, fk, y, a, b):
     for i in range(a, b):
         e = tg - y[i]
@@ -91,13 +94,13 @@ def error_sums(sq, ab, kab, tg, fk, y, a, b):
         kab[i] += fk * ae
 
 
-@jit
+@helper
 def check_finite(finite, y, u):
     for i in range(y.size):
         finite[i] = finite[i] & (y[i] - y[i] == 0.0) & (u[i] - u[i] == 0.0)
 
 
-@jit
+@helper
 def band_track(k, y, final, band, max_s, e0, e1, end_err, last):
     first = k == 0
     for i in range(y.size):
@@ -111,7 +114,7 @@ def band_track(k, y, final, band, max_s, e0, e1, end_err, last):
         end_err[i] = err
 
 
-@jit
+@helper
 def peak(k, u, max_u):
     first = k == 0
     for i in range(u.size):
@@ -119,7 +122,7 @@ def peak(k, u, max_u):
         max_u[i] = au if (first | (au > max_u[i])) else max_u[i]
 
 
-@jit
+@helper
 def block_step(p, q, v, yn, a00, a01, a10, a11, b0, b1, c0, c1):
     """One 2×2 block for every row: ``[p, q] ← Λ_j [p, q] + b v``, ``yn += c·[p, q]``."""
     for i in range(v.size):
@@ -180,7 +183,7 @@ def run_block(pairs, dense, B, C, K, rows, S, rr, dd, dr, dy, kiT, k2, cr, pole,
         y, yn = yn, y
 
 
-@jit
+@helper
 def axpy(y, a, x):
     for i in range(y.size):
         y[i] += a * x[i]
@@ -280,7 +283,7 @@ def scan_contour(dy, rI, rf, H, gstart, ratio, maxloc, minf2, wind, valid, loc, 
             nloc[i, c] = n
 
 
-@jit
+@helper
 def _f2(w, Ts, dy, rI, rf, pole, notch_c, has_notch, kind, pairs, B, C, a, bb):
     """``|1 + C_fb(z) G(z)|²`` at ``z = exp(j w Ts)`` (block plant or ARX plant)."""
     z = np.exp(1j * w * Ts)

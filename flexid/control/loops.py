@@ -391,6 +391,40 @@ def step_response_at(a, b, kp, ki, kd, N: float, Ts: float, step: int, count: in
     return ClosedLoopResponse(y=y, u=u, e=e)
 
 
+def step_responses_at(a, b, G, N: float, Ts: float, step: int, count: int, reference: float = 1.0, nk: int = 1,
+                      structure: PIDStructure | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`step_response_at` for a population of gains ``G`` (P, 3 or 4) at once: ``y``, ``u`` (P, count).
+
+    The same δ-plant (built once), loops and powers ``Fˢ − I`` as :func:`step_response_at`, stepped
+    for every loop together (a batched matrix-vector product per picked sample), so it agrees with
+    one call per gain vector to rounding.
+    """
+    step, count = int(step), int(count)
+    plant = plant_delta(a, b, Ts, nk)
+    n = plant.order
+    s = _structure(N, Ts, structure)
+    G = s.gains(G)
+    Acl, _, _ = _loop_delta(plant, G, N, with_reference_state=True, structure=s)
+    Es = power_minus_identity(Ts * Acl, step)
+    P, M = Es.shape[0], Es.shape[1]
+    X = np.zeros((P, count, M))
+    x = np.zeros((P, M, 1))
+    x[:, M - 1] = float(reference)
+    with np.errstate(over="ignore", invalid="ignore"):
+        for j in range(count):
+            X[:, j] = x[:, :, 0]
+            x = x + Es @ x
+        y = X[:, :, :n] @ plant.C
+        r = X[:, :, M - 1]
+        C = s.delta_matrices(s.delta_parameters(G))
+        u = np.einsum("pkc,pc->pk", X[:, :, n:M - 1], C.C)
+        if s.two_dof or s.notch is not None:
+            u = u + C.D[:, 0, None] * r + C.D[:, 1, None] * y
+        else:
+            u = C.D[:, 0, None] * (r - y) + u
+    return y, u
+
+
 def arx_regressor_plant(a, b, nk: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The ARX model in regressor coordinates: ``x⁺ = Ap x + Bp v``, ``y(t) = cy · x_t``.
 

@@ -395,7 +395,9 @@ class RobustCost:
         from flexid.control import kernel
 
         final = self.dc_gain(G) * self.R
-        return [kernel.run(kp, self._rows(G, final[i]), self.K, record=record)
+        rows = self._rows(G, final[0])  # built once; only the step rows' final value differs by plant
+        load = rows.final[G.shape[0]:]
+        return [kernel.run(kp, dataclasses.replace(rows, final=np.concatenate([final[i], load])), self.K, record=record)
                 for i, kp in enumerate(self._kernel_plants())]
 
     def simulate(self, G) -> dict:

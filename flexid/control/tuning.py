@@ -18,7 +18,7 @@ from typing import Callable
 
 import numpy as np
 
-from flexid.control.loops import closed_loop_poles, step_response, step_response_at
+from flexid.control.loops import closed_loop_poles, step_response, step_responses_at
 from flexid.control.pid import Notch, PIDStructure, check_filter_coefficient
 from flexid.control.robust import (
     CONSTRAINTS,
@@ -401,24 +401,26 @@ def _require_a_stable_run(runs, cutoff: float, cfg, names) -> None:
 
 
 def _step_responses(runs, cfg, setup: TuneSetup, progress) -> tuple[dict, np.ndarray]:
-    """Step responses (model) of the best-so-far of every generation, distinct gains simulated once."""
+    """Step responses (model) of the best-so-far of every generation, distinct gains simulated once
+    (all of them together by :func:`step_responses_at`; with a shaper, one by one on every sample)."""
     K, Ts, s = setup.K, setup.Ts, setup.structure
     stride = -(-K // cfg.step_points)
     count = -(-K // stride)
     cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+    distinct = {x.tobytes(): x for res in runs.values() for x in res.best_x}
+    if setup.shaper is None and distinct:
+        G = np.array(list(distinct.values()))
+        Y, U = step_responses_at(setup.a, setup.b, G, cfg.filter_coefficient, Ts, stride,
+                                 count, cfg.reference, setup.nk, structure=s)
+        cache = {key: (Y[i], U[i]) for i, key in enumerate(distinct)}
 
     def response(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         key = x.tobytes()
-        if key not in cache:
+        if key not in cache:  # every sample, superposed by the shaper, then picked
             w = x[3] if s.two_dof else 1.0
-            if setup.shaper is not None:  # every sample, superposed by the shaper, then picked
-                out = step_response(setup.a, setup.b, x[0], x[1], x[2], cfg.filter_coefficient, Ts, K, cfg.reference,
-                                    setup.nk, structure=s, setpoint_weight=w)
-                cache[key] = (setup.shaper.apply(out.y)[::stride], setup.shaper.apply(out.u)[::stride])
-                return cache[key]
-            out = step_response_at(setup.a, setup.b, x[0], x[1], x[2], cfg.filter_coefficient, Ts, stride, count,
-                                   cfg.reference, setup.nk, structure=s, setpoint_weight=w)
-            cache[key] = (out.y, out.u)
+            out = step_response(setup.a, setup.b, x[0], x[1], x[2], cfg.filter_coefficient, Ts, K, cfg.reference,
+                                setup.nk, structure=s, setpoint_weight=w)
+            cache[key] = (setup.shaper.apply(out.y)[::stride], setup.shaper.apply(out.u)[::stride])
         return cache[key]
 
     steps: dict[str, list] = {}
