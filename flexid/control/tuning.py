@@ -183,8 +183,8 @@ def tune_shaper(cfg, modes, Ts: float, K: int):
 
     try:
         return build_shaper(cfg.shaper, modes, Ts, "tune.shaper", horizon_samples=K)
-    except ValueError as exc:
-        raise ConfigError(str(exc)) from None
+    except ValueError as exc:  # the horizon is the key to change as much as the shaper (as evaluate.open_loop.duration)
+        raise ConfigError(f"{exc} (tune.horizon: {cfg.horizon:g} s)" if "horizon" in str(exc) else str(exc)) from None
 
 
 def rank_to_cost(v: np.ndarray) -> np.ndarray:
@@ -214,12 +214,9 @@ CHECK_STREAM = 1 << 16
 #: is stable the first population of the first optimiser decides, as StepCost does on its own
 CHECK_CANDIDATES = 64
 
-#: a gain within this fraction of the box width from a bound counts as on it (DE does not clip to the box)
-BOUND_TOLERANCE = 1e-4
-
-
 def _at_bounds(names, x, lo, hi) -> list[str]:
-    return [g for g, v, l, h in zip(names, x, lo, hi) if at_bound(v, l, h, BOUND_TOLERANCE)]  # flexid.optim.base
+    """The gains on a bound of the box (:func:`flexid.optim.base.at_bound`; DE does not clip to the box)."""
+    return [g for g, v, l, h in zip(names, x, lo, hi) if at_bound(v, l, h)]
 
 
 @dataclass(frozen=True)
