@@ -15,6 +15,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from flexid.errors import DataError
+from flexid.ident import ROWS_PER_PARAMETER
 from flexid.ident import validation as sysid
 from flexid.ident.arx import (
     ArxModel,
@@ -37,9 +38,6 @@ HIGHER_IS_BETTER = ("fit_percent",)
 PRIOR_MARK = "the P(0) prior"
 #: a P(0) prior that moves β by more than this (relative to batch least squares) is warned about
 PRIOR_WARNING = 0.01
-
-#: the estimation part must hold at least this many regressor rows per parameter
-ROWS_PER_PARAMETER = 10
 
 #: a free run whose |y| exceeds this multiple of max |y measured| has diverged
 DIVERGENCE_FACTOR = 1e6

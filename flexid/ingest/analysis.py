@@ -6,12 +6,24 @@
   (a saturated sensor or ADC). The input sits on its extremes by design (PRBS, bang-bang).
 * **Excited band**: the frequencies where the input's Welch PSD is within :data:`BAND_DB` dB of
   its peak (lowest and highest such bin, and the fraction of the input power in between).
+* **Spectra** (:func:`spectra`): Welch's averaged periodogram of every channel, the record's mean
+  removed, segments of :data:`SEGMENT` samples (fewer for a shorter record), periodic Hann window,
+  50 % overlap, the one-sided PSD in unit²/Hz (the conventions and numbers of
+  ``scipy.signal.welch``): frequency resolution fs/:data:`SEGMENT` (0.98 Hz at 1 kHz), and for N
+  samples ⌊(N − SEGMENT)/(SEGMENT/2)⌋ + 1 segments averaged. Each channel is transformed once
+  (numpy's FFT, :data:`BATCH` segments at a time) and the same segment spectra give every PSD and
+  cross-spectrum: 3 transforms for three channels, where scipy.signal's ``welch`` per channel and
+  ``coherence`` per output transform 10 times (and importing scipy.signal costs more than the
+  transforms of a 10⁶-sample record). The cost is linear in N, the memory bounded by BATCH segments.
 * **Coherence**: magnitude-squared coherence γ²(f) = |P_uy|²/(P_uu P_yy) of the input and each
-  output (``scipy.signal.coherence``, Welch, Hann, :data:`SEGMENT` samples, the record's mean removed); its mean over the
-  excited band. γ² near 1: y is linear in u there; low: noise, nonlinearity or no excitation.
+  output from the same averaged spectra (``scipy.signal.coherence``'s estimate; tests/test_ingest_analysis.py
+  compares both with scipy.signal); its mean over the excited band. γ² near 1: y is linear in u
+  there; low: noise, nonlinearity or no excitation.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -19,6 +31,8 @@ CLIP_FRACTION = 0.001
 CLIP_RUN = 3
 BAND_DB = 20.0
 SEGMENT = 1024
+#: segments transformed at once (bounds the memory: BATCH · SEGMENT complex values per channel)
+BATCH = 256
 
 
 def _longest_run(mask: np.ndarray) -> int:
@@ -41,30 +55,89 @@ def channel_stats(x: np.ndarray, is_input: bool) -> dict:
     }
 
 
-def welch(x: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndarray]:
-    """One-sided Welch PSD (Hann, :data:`SEGMENT` samples, 50 % overlap), units²/Hz."""
-    from scipy.signal import welch as _welch
+@dataclass
+class Spectra:
+    """Welch estimates of a record: ``f`` (Hz), ``psd[name]`` (unit²/Hz), ``coherence[output]`` (0..1)."""
 
-    x = np.asarray(x, dtype=float)
-    return _welch(x - np.mean(x), fs=1.0 / ts, nperseg=min(SEGMENT, x.size), detrend=False)
+    f: np.ndarray
+    psd: dict[str, np.ndarray]
+    coherence: dict[str, np.ndarray] = field(default_factory=dict)
+    #: how they were estimated (summary.json ``spectra``)
+    method: dict = field(default_factory=dict)
 
 
-def excited_band(u: np.ndarray, ts: float) -> dict:
-    f, p = welch(u, ts)
+def hann(n: int) -> np.ndarray:
+    """Periodic Hann window w[k] = 0.5 − 0.5 cos(2πk/n), k = 0..n−1 (``scipy.signal.get_window("hann", n)``)."""
+    return 0.5 - 0.5 * np.cos(2.0 * np.pi * np.arange(n) / n)
+
+
+def _segment_spectra(x: np.ndarray, mean: float, starts: np.ndarray, window: np.ndarray) -> np.ndarray:
+    """rfft of the windowed segments ``x[s : s + len(window)] − mean`` for ``s`` in ``starts`` (one row each)."""
+    view = np.lib.stride_tricks.sliding_window_view(x, window.size)  # a view: only the batch is copied
+    return np.fft.rfft((view[starts] - mean) * window, axis=1)
+
+
+def spectra(channels: dict[str, np.ndarray], input_name: str, ts: float, segment: int = SEGMENT) -> Spectra:
+    """PSD of every channel and the coherence of ``input_name`` with every other (module docstring).
+
+    Parameters
+    ----------
+    channels : dict of 1-D arrays
+        The record's channels, all of one length N ≥ 2.
+    input_name : str
+        The channel whose coherence with each other channel is estimated.
+    ts : float
+        Sample time (s); fs = 1/ts.
+    segment : int
+        Samples per Welch segment (``min(segment, N)`` are used).
+
+    Returns
+    -------
+    Spectra
+        ``P_xx(f) = c_f · mean_s |X_s(f)|² / (fs · Σ w²)`` (c_f = 2 except at 0 and fs/2), the
+        cross-spectra likewise with X_s* Y_s, γ² = |P_uy|² / (P_uu P_yy) (0 where P_uu P_yy = 0).
+    """
+    names = list(channels)
+    n = next(iter(channels.values())).size
+    nperseg = min(segment, n)
+    hop = max(1, nperseg // 2)
+    starts = np.arange(0, n - nperseg + 1, hop)
+    window = hann(nperseg)
+    arrays = {k: np.asarray(x, dtype=float) for k, x in channels.items()}
+    means = {k: float(np.mean(x)) for k, x in arrays.items()}
+    power = {k: np.zeros(nperseg // 2 + 1) for k in names}
+    cross = {k: np.zeros(nperseg // 2 + 1, dtype=complex) for k in names if k != input_name}
+    for lo in range(0, starts.size, BATCH):
+        part = starts[lo:lo + BATCH]
+        xu = _segment_spectra(arrays[input_name], means[input_name], part, window)
+        power[input_name] += np.sum(xu.real ** 2 + xu.imag ** 2, axis=0)
+        for k in cross:
+            xk = _segment_spectra(arrays[k], means[k], part, window)
+            power[k] += np.sum(xk.real ** 2 + xk.imag ** 2, axis=0)
+            cross[k] += np.sum(np.conj(xu) * xk, axis=0)
+    fs = 1.0 / ts
+    scale = np.full(nperseg // 2 + 1, 2.0 / (fs * np.sum(window ** 2) * starts.size))
+    scale[0] /= 2
+    if nperseg % 2 == 0:
+        scale[-1] /= 2
+    psd = {k: power[k] * scale for k in names}
+    coh = {}
+    for k in cross:  # γ² = 0 where a spectrum is 0 (a constant channel: nothing of it is linear in u)
+        den = psd[input_name] * psd[k]
+        coh[k] = np.divide(np.abs(cross[k] * scale) ** 2, den, out=np.zeros_like(den), where=den > 0)
+    method = {"method": "welch", "window": "hann", "segment_samples": int(nperseg), "overlap_samples": int(nperseg - hop),
+              "segments": int(starts.size), "resolution_hz": fs / nperseg, "mean_removed": True}
+    return Spectra(np.fft.rfftfreq(nperseg, ts), psd, coh, method)
+
+
+def excited_band(f: np.ndarray, p: np.ndarray) -> dict:
+    """Where the input's PSD ``p`` (over ``f``, Hz) is within :data:`BAND_DB` dB of its peak."""
     if not np.any(p > 0):
         return {"low_hz": None, "high_hz": None, "power_fraction": 0.0, "threshold_db": BAND_DB}
     on = np.flatnonzero(p >= p.max() * 10 ** (-BAND_DB / 10))
     lo, hi = int(on[0]), int(on[-1])
     return {"low_hz": float(f[lo]), "high_hz": float(f[hi]), "power_fraction": float(p[lo:hi + 1].sum() / p.sum()),
             "threshold_db": BAND_DB, "peak_hz": float(f[int(np.argmax(p))])}
-
-
-def coherence(u: np.ndarray, y: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndarray]:
-    """Magnitude-squared coherence of u and y (scipy.signal.coherence, Hann, :data:`SEGMENT` samples)."""
-    from scipy.signal import coherence as _coherence
-
-    u, y = np.asarray(u, dtype=float), np.asarray(y, dtype=float)  # means removed once (detrend per segment is slow)
-    return _coherence(u - np.mean(u), y - np.mean(y), fs=1.0 / ts, nperseg=min(SEGMENT, u.size), detrend=False)
 
 
 def band_mean(f: np.ndarray, c: np.ndarray, band: dict) -> float | None:

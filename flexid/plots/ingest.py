@@ -1,7 +1,9 @@
 """Figures of the ingest stage: each channel against time, the channels' spectra, input→output coherence.
 
-Only draws: the stage computes every array (Welch PSDs and coherence by scipy.signal in
-:mod:`flexid.ingest.analysis`). Long records are drawn through their min/max envelope.
+Only draws: the stage computes every array (Welch PSDs and coherence in
+:mod:`flexid.ingest.analysis`). Long records are drawn through their min/max envelope
+(:func:`flexid.plots.lines.envelope`: the extremes of each of 2000 groups of samples, about three
+per pixel column of a 640-pixel figure, so every peak stays visible).
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ matplotlib.use("Agg")
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from flexid.plots.lines import envelope, save_figure  # noqa: E402
+from flexid.plots.lines import envelope, plain_log_labels, save_figure  # noqa: E402
 
 
 def _label(name: str, unit: str) -> str:
@@ -45,6 +47,7 @@ def spectra(path: Path, f: np.ndarray, psd: dict, units: dict, band: dict | None
         ax.semilogy(f[1:], np.maximum(p[1:], 1e-300), lw=0.8, label=f"{name} ({unit}²/Hz)" if unit else name)
     if band and band.get("low_hz") is not None:
         ax.axvspan(band["low_hz"], band["high_hz"], color="0.85", zorder=0, label=f"excited band (−{band['threshold_db']:g} dB)")
+    plain_log_labels(ax)  # "1e-06" decade labels: mathtext's would cost ~0.3 s in the plot process
     ax.set_xlabel("frequency (Hz)")
     ax.set_ylabel("power spectral density")
     ax.set_title("Spectra (Welch)")

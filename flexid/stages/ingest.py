@@ -54,7 +54,7 @@ def _read(ctx: StageContext, rec: Recording, cap: int) -> tuple[Record, Path, di
 
 def _check(path: Path, record: Record, cfg, what: str) -> None:
     """The input must vary and there must be enough samples for the largest ARX order."""
-    from flexid.ident.workflow import ROWS_PER_PARAMETER
+    from flexid.ident import ROWS_PER_PARAMETER
 
     idn = cfg.identify
     u = record.channels[idn.input]
@@ -96,27 +96,25 @@ def prepare(ctx: StageContext) -> Prepared:
     return Prepared(est, val, paths, formats)
 
 
-def summary_of(ctx: StageContext, p: Prepared) -> tuple[dict, dict]:
-    """summary.json, and the spectra and coherence curves for the figures."""
+def summary_of(ctx: StageContext, p: Prepared) -> tuple[dict, analysis.Spectra, dict]:
+    """summary.json, the spectra and coherence curves for the figures, and the input's excited band."""
     cfg, idn = ctx.config.ingest, ctx.config.identify
     rec = p.estimation
     ts = rec.sample_time
-    u = rec.channels[idn.input]
-    band = analysis.excited_band(u, ts)
-    chans, psd, coh = {}, {}, {}
+    spec = analysis.spectra(rec.channels, idn.input, ts)
+    band = analysis.excited_band(spec.f, spec.psd[idn.input])
+    chans = {}
     for name, x in rec.channels.items():
         ch = cfg.estimation.channels[name]
         chans[name] = {"unit": ch.unit, "scale": ch.scale, "source": _source(ch), **analysis.channel_stats(x, name == idn.input),
                        "gaps": rec.gaps.get(name, {}), "trend_removed": rec.trend.get(name, {})}
-        f, psd[name] = analysis.welch(x, ts)
         if name != idn.input:
-            fc, coh[name] = analysis.coherence(u, x, ts)
-            chans[name]["coherence_in_band"] = analysis.band_mean(fc, coh[name], band)
+            chans[name]["coherence_in_band"] = analysis.band_mean(spec.f, spec.coherence[name], band)
     summary = {
         "source": "recording", "sample_time": ts, "samples": int(rec.t.size),
         "duration": float(f"{rec.t.size * ts:.12g}"), "channels": chans,
-        "units": {"t": "s", **{n: c.unit for n, c in cfg.estimation.channels.items()}},
-        "input": idn.input, "excited_band_hz": band, "time": rec.time, "detrend": cfg.detrend,
+        "units": _units(ctx),
+        "input": idn.input, "excited_band_hz": band, "spectra": spec.method, "time": rec.time, "detrend": cfg.detrend,
         "files": [str(q) for q in p.paths], "format": p.formats,
         "natural_frequencies_hz": [],
     }
@@ -125,7 +123,7 @@ def summary_of(ctx: StageContext, p: Prepared) -> tuple[dict, dict]:
         summary["validation"] = {"kind": "split" if len(p.paths) == 1 else "recording", "samples": int(v.t.size),
                                  "duration": float(f"{v.t.size * ts:.12g}"), "start": float(v.t[0]),
                                  "time": v.time, "gaps": v.gaps, "trend_removed": v.trend}
-    return summary, {"f": f, "psd": psd, "fc": fc if coh else f, "coherence": coh, "band": band}
+    return summary, spec, band
 
 
 def _source(ch) -> str:
@@ -140,22 +138,25 @@ def _columns(rec: Record) -> dict:
     return {"t": rec.t, **rec.channels}
 
 
+def _units(ctx: StageContext) -> dict:
+    return {"t": "s", **{n: c.unit for n, c in ctx.config.ingest.estimation.channels.items()}}
+
+
 def run(ctx: StageContext) -> None:
     p = ctx.prepared.pop(STAGE, None) or prepare(ctx)
-    summary, curves = summary_of(ctx, p)
-    units = summary["units"]
+    units = _units(ctx)
     doc = "one recorded sample: t s, " + ", ".join(f"{n} {u}".strip() for n, u in units.items() if n != "t")
     rec, ts = p.estimation, p.estimation.sample_time
     with ctx.output(STAGE, p.paths) as out:
-        plots = ctx.plots("ingest")  # figures first: drawn while this process encodes the MCAP files
+        plots = ctx.plots("ingest")  # figures first: drawn while this process computes and encodes the MCAP files
         plots.time_series(out.plot("signals.png"), rec.t, rec.channels, units, "Estimation recording")
         if p.validation is not None:
             plots.time_series(out.plot("validation_signals.png"), p.validation.t, p.validation.channels, units,
                               "Validation recording")
-        plots.spectra(out.plot("spectra.png"), curves["f"], curves["psd"], units, curves["band"])
-        if curves["coherence"]:
-            plots.coherence(out.plot("coherence.png"), curves["fc"], curves["coherence"], ctx.config.identify.input,
-                            curves["band"])
+        summary, spec, band = summary_of(ctx, p)
+        plots.spectra(out.plot("spectra.png"), spec.f, spec.psd, units, band)
+        if spec.coherence:
+            plots.coherence(out.plot("coherence.png"), spec.f, spec.coherence, ctx.config.identify.input, band)
         for key, r in (("signals", rec), ("validation", p.validation)):
             if r is None:
                 continue

@@ -10,10 +10,11 @@ A record of samples (:func:`write_signals`) is written twice (docs/artifacts.md,
 ``<topic>``
     every sample, :data:`SAMPLES_PER_MESSAGE` per message: ``first_index``, ``sample_time`` and
     one array per field. This is what the stages and :func:`read_signals` read, bit for bit
-    (orjson writes each float64's shortest round-trip repr).
+    (orjson writes each float64's shortest round-trip repr, from the numpy array itself).
 ``<topic>/plot``
-    one message per sample, at most one sample per :data:`PLOT_STEP` (4 ms): what Foxglove's
-    Plot panel draws as time series.
+    one message per sample for every k-th sample (:func:`plot_step`): at most one per
+    :data:`PLOT_STEP` (4 ms) and at most :data:`PLOT_MESSAGES` messages per topic, what
+    Foxglove's Plot panel draws as time series.
 
 A non-finite sample is JSON ``null`` (the schemas type every value ``["number", "null"]``);
 readers give it back as nan. A missing, truncated or corrupt file raises
@@ -40,6 +41,10 @@ MAGIC = b"\x89MCAP0\r\n"
 SAMPLES_PER_MESSAGE = 1000
 #: the sample spacing of a record's ``/plot`` topic (s): every k-th sample, k = floor(PLOT_STEP / Ts) ≥ 1
 PLOT_STEP = 4e-3
+#: the most messages on a record's ``/plot`` topic: a longer record is strided further, so that
+#: a 10⁶-sample recording writes 10 000 plot messages (~0.1 s) rather than 250 000 (~3 s, 75 % of
+#: ``flexid ingest``'s time) -- the Plot panel draws ~10⁴ points per series either way
+PLOT_MESSAGES = 10_000
 PLOT_SUFFIX = "/plot"
 #: chunk compression: lz4 writes the paper run's signals 2.4 × faster than zstd (the library's level 3)
 #: for a 1.7 × larger file (6.7 MB instead of 3.9 MB); Foxglove and every MCAP reader read both
@@ -113,7 +118,8 @@ def _signal_schema(name: str, fields: Sequence[str], doc: str, units: Mapping[st
         prop = {"type": "array", "items": value} if block else dict(value)
         prop.update(title=title, unit=unit or "1", description=(f"{title}, {unit}" if unit else title) + _NULLABLE)
         props[f] = prop
-    what = f"{SAMPLES_PER_MESSAGE} consecutive samples" if block else "one sample, at most one per 4 ms"
+    what = (f"{SAMPLES_PER_MESSAGE} consecutive samples" if block else
+            f"one sample, at most one per 4 ms and {PLOT_MESSAGES} in all; every sample is on the block topic")
     return {"title": name, "description": f"{doc or ', '.join(fields)} ({what})", "type": "object",
             "properties": props, "required": list(props), "additionalProperties": False}
 
@@ -124,6 +130,18 @@ def _finite_list(a) -> list:
     if np.isfinite(a).all():
         return a.tolist()
     return [x if np.isfinite(x) else None for x in a.tolist()]
+
+
+def plot_step(samples: int, sample_time: float) -> int:
+    """k of a record's plot topic: every k-th sample, k = max(⌊PLOT_STEP / Ts⌋, ⌈samples / PLOT_MESSAGES⌉, 1)."""
+    return max(1, int(PLOT_STEP / sample_time + 1e-9), -(-samples // PLOT_MESSAGES))
+
+
+def _block_bytes(first_index: int, sample_time: float, fields: Sequence[str], arrays: Sequence[np.ndarray], s: int) -> bytes:
+    """One block message: orjson writes the float64 slices directly (non-finite → null, as for floats)."""
+    return orjson.dumps({"first_index": first_index + s, "sample_time": sample_time,
+                         **{f: a[s : s + SAMPLES_PER_MESSAGE] for f, a in zip(fields, arrays)}},
+                        option=orjson.OPT_SERIALIZE_NUMPY)
 
 
 class McapArtifact:
@@ -186,7 +204,7 @@ class McapArtifact:
 
 def write_signals(artifact: McapArtifact, topic: str, name: str, columns: Mapping[str, np.ndarray], sample_time: float,
                   doc: str = "", first_index: int = 0, units: Mapping[str, str] | None = None) -> None:
-    """Write the record ``columns`` on ``topic`` (blocks of samples) and ``topic/plot`` (per sample, ≤ 4 ms).
+    """Write the record ``columns`` on ``topic`` (blocks of samples) and ``topic/plot`` (every :func:`plot_step`-th sample).
 
     ``first_index`` is the index of the first sample in the whole record (e.g. the first
     validation sample), so that its log time lines up with the record's other topics.
@@ -194,17 +212,16 @@ def write_signals(artifact: McapArtifact, topic: str, name: str, columns: Mappin
     schemas are ``name`` (blocks) and ``name + "Sample"`` (the plot topic).
     """
     fields = list(columns)
-    arrays = [np.asarray(columns[f], dtype=float) for f in fields]
+    arrays = [np.ascontiguousarray(columns[f], dtype=float) for f in fields]  # no copy of a float64 column
     n = len(arrays[0]) if arrays else 0
     if any(len(a) != n for a in arrays):
         raise ValueError("columns differ in length")
     dt_ns = sample_time_ns(sample_time)
     cid = artifact.channel(topic, name, _signal_schema(name, fields, doc, units, block=True))
     starts = range(0, n, SAMPLES_PER_MESSAGE)
-    artifact._add(cid, ((first_index + s) * dt_ns for s in starts), (orjson.dumps({
-        "first_index": first_index + s, "sample_time": dt_ns / 1e9,
-        **{f: _finite_list(a[s : s + SAMPLES_PER_MESSAGE]) for f, a in zip(fields, arrays)}}) for s in starts))
-    step = max(1, int(PLOT_STEP / sample_time + 1e-9))
+    artifact._add(cid, ((first_index + s) * dt_ns for s in starts),
+                  (_block_bytes(first_index, dt_ns / 1e9, fields, arrays, s) for s in starts))
+    step = plot_step(n, sample_time)
     picked = [_finite_list(a[::step]) for a in arrays]
     cid = artifact.channel(topic + PLOT_SUFFIX, name + "Sample", _signal_schema(name, fields, doc, units, block=False))
     artifact._add(cid, ((first_index + k) * dt_ns for k in range(0, n, step)),
