@@ -204,3 +204,23 @@ def test_messages_that_skip_samples_are_refused(tmp_path):
         w.finish()
     with pytest.raises(UpstreamError, match="gaps"):
         read_signals(McapSource(path, "cmd"), "/a")
+
+
+def test_a_long_record_s_plot_topic_is_strided_to_at_most_ten_thousand_messages(tmp_path):
+    # 100 000 samples at 1 ms: the 4 ms rule alone gives 25 000 messages; the bound strides by
+    # ceil(100 000 / 10 000) = 10 instead. /signals still holds every sample.
+    path = tmp_path / "long.mcap"
+    cols = _write(path, n=100_000, dt=1e-3)
+    src = McapSource(path)
+    signals, plot = read_signals(src, "/signals"), read_samples(src, "/signals/plot")
+    np.testing.assert_array_equal(plot["log_time"], np.arange(0, 100_000, 10, dtype=np.int64) * 1_000_000)
+    for key, value in cols.items():
+        np.testing.assert_array_equal(signals[key], value)
+        np.testing.assert_array_equal(plot[key], value[::10])
+
+
+def test_a_record_of_exactly_the_bound_keeps_the_4_ms_rule(tmp_path):
+    path = tmp_path / "edge.mcap"
+    cols = _write(path, n=40_000, dt=1e-3)  # every 4th sample: 10 000 messages, the bound itself
+    plot = read_samples(McapSource(path), "/signals/plot")
+    np.testing.assert_array_equal(plot["torque"], cols["torque"][::4])
