@@ -14,8 +14,11 @@ its own (typer, pydantic, mcap, matplotlib in the plot process). The two alterna
 ``REPEAT`` each. Printed for information, in-process and against an in-process read_csv: the
 reader alone (flexid.ingest.read_recording + to_record) and the stage's steps.
 
-The machine's load average is printed before and after: on a shared machine the plot process
-competes for the cores, and the ratio rises with the load.
+The machine's load average is printed before and after, and beside each wall time the CPU time
+(user + system) of the process and the processes it waited for (flexid's plot process): on an idle
+machine flexid's figures are drawn on the second core while it writes signals.mcap, so its wall
+time is below its CPU time; on a loaded one every process gets a share of a core and the wall
+ratio tends to the CPU ratio.
 
 Run: ``.venv/bin/python benchmarks/bench_ingest.py`` (writes a ~62 MB CSV under a temporary folder).
 """
@@ -24,6 +27,7 @@ from __future__ import annotations
 
 import io
 import os
+import resource
 import shutil
 import subprocess
 import sys
@@ -63,17 +67,23 @@ def _write(folder: Path) -> Path:
     return path
 
 
-def _timed(cmd: list[str], cwd: Path) -> float:
-    t0 = time.perf_counter()
+def _cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def _timed(cmd: list[str], cwd: Path) -> tuple[float, float]:
+    """(wall s, CPU s of the process and its waited-for children)."""
+    c0, t0 = _cpu(), time.perf_counter()
     subprocess.run(cmd, cwd=cwd, env=ENV, check=True)
-    return time.perf_counter() - t0
+    return time.perf_counter() - t0, _cpu() - c0
 
 
-def _pandas_process(path: Path) -> float:
+def _pandas_process(path: Path) -> tuple[float, float]:
     return _timed([sys.executable, "-c", f"import pandas; pandas.read_csv({str(path)!r}, engine='c')"], path.parent)
 
 
-def _cli(folder: Path) -> float:
+def _cli(folder: Path) -> tuple[float, float]:
     shutil.rmtree(folder / "runs", ignore_errors=True)
     return _timed([*FLEXID, "ingest", "bench.yaml", "--quiet"], folder)
 
@@ -129,10 +139,11 @@ def main() -> None:
             cli.append(_cli(folder))
             inproc.append(_pandas_in_process(path))
             steps.append(_steps(folder))
-        b, c, r = min(base), min(cli), min(inproc)
-        print("whole processes (the budget):")
-        print(f"  python -c 'import pandas; pandas.read_csv(...)': {b:.3f} s (best of {REPEAT})")
-        print(f"  flexid ingest (CLI, everything):              {c:.3f} s  ratio {c / b:.2f} (budget 2.00)")
+        (b, bc), (c, cc), r = min(base), min(cli), min(inproc)
+        print(f"whole processes (the budget), best of {REPEAT} by wall time:")
+        print(f"  python -c 'import pandas; pandas.read_csv(...)': {b:.3f} s (CPU {bc:.3f} s)")
+        print(f"  flexid ingest (CLI, everything):              {c:.3f} s (CPU {cc:.3f} s)  ratio {c / b:.2f} "
+              f"(budget 2.00; CPU ratio {cc / bc:.2f})")
         print(f"in this process, against pandas.read_csv alone ({r:.3f} s):")
         for key in steps[0]:
             s = min(run[key] for run in steps)
