@@ -12,6 +12,11 @@ A sweep file (docs/contract.md §2.1) is::
       simulate.payload_mass: [0.0, 0.02]
     cross_evaluate: false         # optional: every tuned controller on every point's FD beam
 
+A base config with an ``ingest`` section (a recording) sweeps like any other: its recordings'
+relative paths are made absolute against the base config's folder (overrides' and grid values'
+against the sweep file's), since each point's config is written into the sweep folder. It has no
+FD beam, so ``cross_evaluate: true`` is refused.
+
 Pure apart from :func:`load_sweep` reading the two files: no dask, no run folders.
 """
 
@@ -199,14 +204,40 @@ def _check_grid(grid: Any, source: str) -> dict:
     return grid
 
 
-def point_configs(base_data: dict, grid: dict, base_source: str) -> list[Point]:
-    """The grid's points with their configs; a point whose config does not validate carries the message."""
+#: the sections of ``ingest`` that may name a recording file (``path``)
+RECORDINGS = ("estimation", "validation")
+
+
+def recordings_resolved(data: dict, folder: Path) -> dict:
+    """``data`` with each relative ``ingest.<estimation|validation>.path`` made absolute against ``folder``.
+
+    A point's config is written into the sweep folder, where the base's relative paths would
+    name other files; an absolute path (or ``~/...``) is kept as written.
+    """
+    ingest = data.get("ingest")
+    if not isinstance(ingest, dict):
+        return data
+    ingest = dict(ingest)
+    for key in RECORDINGS:
+        rec = ingest.get(key)
+        if isinstance(rec, dict) and isinstance(rec.get("path"), str) and not Path(rec["path"]).expanduser().is_absolute():
+            ingest[key] = {**rec, "path": str((folder / rec["path"]).resolve())}
+    return {**data, "ingest": ingest}
+
+
+def point_configs(base_data: dict, grid: dict, base_source: str, folder: Path | None = None) -> list[Point]:
+    """The grid's points with their configs; a point whose config does not validate carries the message.
+
+    ``folder``: where relative recording paths among the grid values are resolved (the sweep file's).
+    """
     combos = expand(grid)
     points = []
     for values, pid in zip(combos, point_ids(combos)):
         data = dict(base_data)
         for key, value in values.items():
             data = set_dotted(data, key, value)
+        if folder is not None:
+            data = recordings_resolved(data, folder)
         data["name"] = pid
         data = {"name": pid, **{k: v for k, v in data.items() if k != "name"}}
         error = None
@@ -263,10 +294,15 @@ def load_sweep(path: str | Path) -> Sweep:
         base_data = {}
     if not isinstance(base_data, dict):
         raise ConfigError(f"{base}: the top level must be a mapping of keys, got {type(base_data).__name__}")
+    base_data = recordings_resolved(base_data, base.parent)
     for key, value in overrides.items():
         base_data = set_dotted(base_data, key, value)
+    base_data = recordings_resolved(base_data, path.parent)
     where = f"{base} with the overrides of {path}" if overrides else str(base)
     validate_config({**base_data, "name": name}, where)  # a broken base fails the sweep, not every point
-    points = point_configs(base_data, grid, where)
+    if cross and base_data.get("ingest") is not None:
+        raise ConfigError(f"{path}: cross_evaluate: true needs each point's FD beam (simulate), but {where} ingests a "
+                          f"recording (no FD beam); remove cross_evaluate, or sweep a simulate config")
+    points = point_configs(base_data, grid, where, path.parent)
     return Sweep(path=path, name=name, base=base, overrides=overrides, grid=grid, cross_evaluate=cross,
                  points=tuple(points))
