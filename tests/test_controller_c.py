@@ -266,3 +266,59 @@ def test_unshaped_export_has_no_shaper(small_run, tmp_path):
     assert flexid_cli("export", run.config.name, "--runs-dir", "runs", "--quiet", cwd=run.cwd).returncode == 0
     assert "shaper" not in json.loads((run.root / "export/controller.json").read_text())
     assert "SHAPER" not in (run.root / "export/flexid_controller.h").read_text()
+
+
+def _pass_through(folder, u_scale, saturation):
+    """flexid_controller.h/.c of one controller u = r (normalised) with ``saturation`` (controller.json's)."""
+    from flexid.controller_c import c_sources
+
+    m = {"A": [[0.0]], "B": [[0.0, 0.0]], "C": [0.0], "D": [1.0, 0.0]}
+    doc = {"controllers": {"ga": {"state_space": m, "Ts": 0.004}}, "c_ids": {"ga": 0}, "u_scale": u_scale,
+           "y_scale": 1.0, "saturation": saturation}
+    header, source = c_sources(doc, "test")
+    (folder / "flexid_controller.h").write_text(header)
+    (folder / "flexid_controller.c").write_text(source)
+
+
+@pytest.mark.parametrize("flags", [(), ("-DFLEXID_CONTROLLER_FLOAT",)])
+def test_configured_torque_limits_saturate_the_generated_step(tmp_path, flags):
+    from flexid.controller_c import saturation_document
+
+    sat = saturation_document((-1.0, 0.5), u_scale=2.0)  # N m -> u in [-0.5, 0.25]
+    assert (sat["u_min"], sat["u_max"]) == (-0.5, 0.25)
+    _pass_through(tmp_path, 2.0, sat)
+    exe = _compile(tmp_path, tmp_path / "drv", *flags)
+    r = np.arange(-64, 65) / 64.0  # multiples of 1/64: exact in float too
+    np.testing.assert_array_equal(_drive(exe, 0, r, np.zeros_like(r)), np.clip(r, -0.5, 0.25))
+
+
+def test_a_run_with_torque_limits_exports_a_clamped_controller(small_run, tmp_path):
+    run = small_run.copy(tmp_path / "run")
+    export = run.root / "export"
+    assert flexid_cli("export", run.config.name, "--runs-dir", "runs", "--quiet", cwd=run.cwd).returncode == 0
+    doc = json.loads((export / "controller.json").read_text())
+    assert "saturation" not in doc  # no export section: the clamp stays the optional macros
+    name = next(iter(doc["controllers"]))
+    rec = _responses(run.root / "evaluate/responses.mcap", f"/{name}/model/step")
+    u = rec["control"]
+    peak = float(np.max(np.abs(u))) * doc["u_scale"]
+    lo, hi = -0.5 * peak, 0.25 * peak  # N m; the step response reaches both
+    with open(run.config, "a") as f:
+        f.write(f"export:\n  torque_limits: [{lo!r}, {hi!r}]\n")
+    proc = flexid_cli("export", run.config.name, "--runs-dir", "runs", "--quiet", cwd=run.cwd)
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads((export / "controller.json").read_text())
+    assert doc["saturation"]["torque_min"] == lo and doc["saturation"]["torque_max"] == hi
+    exe = _compile(export, tmp_path / "drv")
+    clamped = np.clip(u, lo / doc["u_scale"], hi / doc["u_scale"])
+    assert np.any(clamped != u)
+    out = _drive(exe, doc["c_ids"][name], rec["reference"], rec["output"])
+    np.testing.assert_allclose(out, clamped, rtol=0, atol=1e-12 * np.max(np.abs(u)))
+
+
+def test_torque_limits_out_of_order_exit_2_naming_the_key(small_run, tmp_path):
+    run = small_run.copy(tmp_path / "run")
+    with open(run.config, "a") as f:
+        f.write("export:\n  torque_limits: [1.0, -1.0]\n")
+    proc = flexid_cli("export", run.config.name, "--runs-dir", "runs", "--quiet", cwd=run.cwd)
+    assert proc.returncode == 2 and "export.torque_limits" in proc.stderr and "Traceback" not in proc.stderr

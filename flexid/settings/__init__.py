@@ -30,6 +30,7 @@ from flexid.plant.excitation import EXCITATIONS
 from flexid.settings.adapt import AdaptConfig
 from flexid.settings.base import Section
 from flexid.settings.evaluate import EvaluateConfig
+from flexid.settings.export import ExportConfig
 from flexid.settings.identify import SIMULATED_INPUTS, SIMULATED_OUTPUTS, IdentifyConfig
 from flexid.settings.ingest import IngestConfig
 from flexid.settings.simulate import SimulateConfig, simulate_model
@@ -63,6 +64,8 @@ class Config(Section):
     adapt: typing.Optional[AdaptConfig] = Field(None, description="optional: the payload pickup and the self-tuning loop (flexid adapt)")
     ingest: Optional[IngestConfig] = Field(None, description="measured recordings: the pipeline starts with "
                                            "`ingest` instead of `simulate` (docs/recordings.md)")
+    export: Optional[ExportConfig] = Field(None, description="optional: the exported controller's actuator limits "
+                                           "(flexid export)")
 
     @model_validator(mode="before")
     @classmethod
