@@ -1,10 +1,12 @@
 """Figures of the ingest stage: each channel against time, the channels' spectra, input→output coherence.
 
 Only draws: the stage computes every array (Welch PSDs and coherence in
-:mod:`flexid.ingest.analysis`). Long records are drawn through their min/max envelope
-(:func:`flexid.plots.lines.envelope`: the minimum and maximum of each of :data:`PIXELS` groups of
-samples, at least one group per pixel column of the axes, so every peak stays visible; a
-10⁶-sample record is drawn from 1282 points per channel, 0.13 s less per figure than from 4002).
+:mod:`flexid.ingest.analysis`). Long records arrive as their min/max envelope
+(:func:`flexid.plots.lines.envelope_curves`, called by the stage so that 1282 points per channel are sent to the plot
+process instead of the whole record: the minimum and maximum of each of
+:data:`~flexid.plots.lines.FIGURE_PIXELS` groups of samples, at least one group per pixel column
+of the axes, so every peak stays visible; 0.13 s less drawing per figure than from 4002 points,
+and 32 MB less to pickle for a 10⁶-sample, three-channel record).
 """
 
 from __future__ import annotations
@@ -17,26 +19,28 @@ matplotlib.use("Agg")
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from flexid.plots.lines import envelope, plain_log_labels, save_figure  # noqa: E402
+from flexid.plots.lines import plain_log_labels, save_figure  # noqa: E402
 
 
-#: width (in) and resolution of the figures; the time series' envelope has one group per pixel of the figure's width
+#: width (in) and resolution of the figures: FIGURE_PIXELS columns
 WIDTH = 6.4
 DPI = 100
-PIXELS = int(WIDTH * DPI)
 
 
 def _label(name: str, unit: str) -> str:
     return f"{name} ({unit})" if unit else name
 
 
-def time_series(path: Path, t: np.ndarray, channels: dict, units: dict, title: str = "Recording") -> None:
-    """Every channel against time (s), one panel each, in its unit."""
-    n = len(channels)
+def time_series(path: Path, curves: dict, units: dict, title: str = "Recording") -> None:
+    """Every channel against time (s), one panel each, in its unit.
+
+    ``curves``: channel name → (t, x), e.g. from :func:`flexid.plots.lines.envelope_curves`.
+    """
+    n = len(curves)
     fig = Figure(figsize=(WIDTH, 1.2 + 1.5 * n), dpi=DPI)
     axes = fig.subplots(n, 1, sharex=True, squeeze=False)[:, 0]
-    for ax, (name, x) in zip(axes, channels.items()):
-        ax.plot(*envelope(t, x, bins=PIXELS), lw=0.8)
+    for ax, (name, (t, x)) in zip(axes, curves.items()):
+        ax.plot(t, x, lw=0.8)
         ax.set_ylabel(_label(name, units.get(name, "")), fontsize=8)
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("time (s)")

@@ -43,6 +43,9 @@ def save_figure(fig, path) -> None:
 
 #: groups per curve in :func:`envelope`: ~4× the ~530-pixel-wide axes of a 6.4-inch figure at 100 dpi
 DEFAULT_BINS = 2000
+#: pixel columns of a 6.4 in wide figure at 100 dpi: an envelope of this many groups has at least
+#: one group per pixel column of any axes in it
+FIGURE_PIXELS = 640
 
 def envelope(x: np.ndarray, y: np.ndarray, bins: int = DEFAULT_BINS) -> tuple[np.ndarray, np.ndarray]:
     """Min/max envelope of ``y`` over ``bins`` equal groups of consecutive samples.
@@ -81,6 +84,11 @@ def envelope(x: np.ndarray, y: np.ndarray, bins: int = DEFAULT_BINS) -> tuple[np
     idx = np.concatenate(([0], (start[:, None] + np.sort(np.stack([lo, hi], axis=1), axis=1)).ravel(), [n - 1]))
     idx = np.unique(np.minimum(idx, n - 1))
     return x[idx], y[idx]
+
+
+def envelope_curves(t: np.ndarray, channels: dict, bins: int = FIGURE_PIXELS) -> dict:
+    """``{name: envelope(t, x, bins)}`` for every channel: what a figure of a long record draws."""
+    return {name: envelope(t, x, bins) for name, x in channels.items()}
 
 
 def plain_log_labels(ax) -> None:

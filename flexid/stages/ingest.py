@@ -25,6 +25,7 @@ import numpy as np
 from flexid.errors import ConfigError, DataError
 from flexid.ingest import analysis, read_recording
 from flexid.ingest.process import Record, detrended, split, to_record
+from flexid.plots.lines import envelope_curves
 from flexid.settings.ingest import Recording
 from flexid.stages import StageContext
 
@@ -149,10 +150,11 @@ def run(ctx: StageContext) -> None:
     rec, ts = p.estimation, p.estimation.sample_time
     with ctx.output(STAGE, p.paths) as out:
         plots = ctx.plots("ingest")  # figures first: drawn while this process computes and encodes the MCAP files
-        plots.time_series(out.plot("signals.png"), rec.t, rec.channels, units, "Estimation recording")
+        # the envelope per pixel column, not 10⁶ samples, is sent to the plot process
+        plots.time_series(out.plot("signals.png"), envelope_curves(rec.t, rec.channels), units, "Estimation recording")
         if p.validation is not None:
-            plots.time_series(out.plot("validation_signals.png"), p.validation.t, p.validation.channels, units,
-                              "Validation recording")
+            plots.time_series(out.plot("validation_signals.png"), envelope_curves(p.validation.t, p.validation.channels),
+                              units, "Validation recording")
         summary, spec, band = summary_of(ctx, p)
         plots.spectra(out.plot("spectra.png"), spec.f, spec.psd, units, band)
         if spec.coherence:
