@@ -39,3 +39,6 @@ tune:
 
 evaluate:
   plants: [model]                   # the default for an ingest config; the robustness table uses tune's samples
+
+# export:
+#   torque_limits: [-0.5, 0.5]      # N m: your actuator's limits; the exported C step function clamps the torque

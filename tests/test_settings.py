@@ -66,7 +66,7 @@ def test_unknown_key_lists_the_keys_allowed_there():
     assert "simulate.torque.amplitde: unknown key (did you mean 'amplitude'?" in msg
     assert "allowed: amplitude, kind, start, width" in msg  # bang_bang's keys; prbs's clock is not among them
     msg = _errors("bogus: 1\n")
-    assert "bogus: unknown key" in msg and "allowed: adapt, evaluate, identify, ingest, name, seed, simulate, tune" in msg
+    assert "bogus: unknown key" in msg and "allowed: adapt, evaluate, export, identify, ingest, name, seed, simulate, tune" in msg
 
 
 def test_out_of_range_names_key_value_and_bound():

@@ -21,7 +21,6 @@ from matplotlib.figure import Figure  # noqa: E402
 
 from flexid.plots.lines import plain_log_labels, save_figure  # noqa: E402
 
-
 #: width (in) and resolution of the figures: FIGURE_PIXELS columns
 WIDTH = 6.4
 DPI = 100
