@@ -118,8 +118,8 @@ def _signal_schema(name: str, fields: Sequence[str], doc: str, units: Mapping[st
         prop = {"type": "array", "items": value} if block else dict(value)
         prop.update(title=title, unit=unit or "1", description=(f"{title}, {unit}" if unit else title) + _NULLABLE)
         props[f] = prop
-    what = (f"{SAMPLES_PER_MESSAGE} consecutive samples" if block else
-            f"one sample, at most one per 4 ms and {PLOT_MESSAGES} in all; every sample is on the block topic")
+    # the plot schema's text is 0.3's: files of records under the PLOT_MESSAGES bound stay byte-identical
+    what = f"{SAMPLES_PER_MESSAGE} consecutive samples" if block else "one sample, at most one per 4 ms"
     return {"title": name, "description": f"{doc or ', '.join(fields)} ({what})", "type": "object",
             "properties": props, "required": list(props), "additionalProperties": False}
 
