@@ -182,7 +182,7 @@ def literal_payload_loop(A0, B0, A1, B1, C, tip_mass, hold, change_sample, gains
             A, B = A1, B1
         tip, defl = C[1] @ x, C[2] @ x
         y = (tip + noise[j]) / y_scale
-        rho = sum(w[i] * (r[j - i] if j - i >= 0 else r[0]) for i in range(w.size))
+        rho = sum(w[i] * (r[j - i] if j - i >= 0 else 0.0) for i in range(w.size))  # the arm at rest at 0 before t = 0
         yf = g * (y + c1 * yp[0] + c2 * yp[1]) - d1 * yfp[0] - d2 * yfp[1]
         D = p * D - kd * N * (yf - yfp[0])
         u = kp * (b * rho - yf) + I + D

@@ -116,9 +116,9 @@ def test_the_loops_shaper_is_shapings_design_at_the_tracked_frequency(kind):
     np.testing.assert_array_equal(got.samples, want.samples)
     np.testing.assert_array_equal(got.amplitudes, want.amplitudes)
     rec = run_scenario(sc, old, forced={j: new})
-    r0 = sc.reference[0]  # the loop's reference is at rest at r_0 before t = 0; apply() takes 0 there
-    shaped_new = want.apply(sc.reference - r0) + r0
-    shaped_old = design_shaper([kind], [13.25], [0.01], 0.05).on_grid(TS, "split").apply(sc.reference - r0) + r0
+    # the arm is at rest at 0 before t = 0 (the first move, a step at t = 0, is shaped too); apply() takes 0 there
+    shaped_new = want.apply(sc.reference)
+    shaped_old = design_shaper([kind], [13.25], [0.01], 0.05).on_grid(TS, "split").apply(sc.reference)
     # sums of ≤ 6 terms of O(1) in another order: 1e-14
     np.testing.assert_allclose(rec.shaped_reference[j:], shaped_new[j:], rtol=0, atol=1e-14)
     np.testing.assert_allclose(rec.shaped_reference[:j], shaped_old[:j], rtol=0, atol=1e-14)

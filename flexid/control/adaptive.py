@@ -52,8 +52,8 @@ from flexid.ident.online import (
 )
 from flexid.plant.payload import PayloadBeam, change_state
 
-#: samples of reference history kept before t = 0 (the reference is at rest there, so a longer shaper
-#: reads the first of them: exact for any length)
+#: samples of reference history kept before t = 0 (the arm is at rest at zero tip displacement there, so the
+#: reference is 0 and a longer shaper reads the first of them: exact for any length)
 PAD = 1024
 
 
@@ -431,7 +431,7 @@ def run_scenario(sc: Scenario, design: ControllerDesign, adaptation: Adaptation 
     every = 0 if adaptation is None else int(adaptation.mode_every)
     forced = forced or {}
     r_raw = np.asarray(sc.reference, dtype=float)
-    r_pad = np.concatenate([np.full(PAD, r_raw[0] if K else 0.0), r_raw])  # at rest before t = 0
+    r_pad = np.concatenate([np.zeros(PAD), r_raw])  # the arm at rest at 0 before t = 0: the first move is shaped too
     out = {k: np.empty(K) for k in ("rs", "u", "tau", "y", "tip", "defl")}
     us, ys = float(sc.u_scale), float(sc.y_scale)
     dither = np.zeros(K) if sc.dither is None else np.asarray(sc.dither, dtype=float)

@@ -177,19 +177,34 @@ def _gain_schedule(ctx: StageContext, setup: Setup, model: dict, result: dict) -
             "plants": ["fd"], "optimizers": ["de"], "on_bound": "warn",
             "variants": tcfg.variants.model_copy(update={"payload_mass": [m]}),
             "notch": tcfg.notch.model_copy(update={"enabled": d0.notch_hz is not None, "mode": 1}),
+            "shaper": _schedule_shaper(d0, f),
         })
         plant = {"a": np.asarray(model["a"], float), "b": np.asarray(model["b"], float), "nk": setup.structure.nk,
                  "order": model["order"], "sample_time": setup.Ts, "modes": [{"frequency_hz": f}]}
         outcome = tune_controller(plant, sub, ctx.config.seed, normalization=model["normalization"], beam=src,
                                   progress=lambda total, label: ctx.progress(total, f"gain schedule {m * 1000:g} g: {label}"))
         de = outcome.result["de"]
+        source = "DE on FD beams at this payload" + ("" if sub.shaper is None else ", step through the loop's shaper")
         rows.append({"payload_mass": m, "first_mode_hz": f, "gains": [de["kp"], de["ki"], de["kd"], de["b"]],
-                     "source": "DE on FD beams at this payload", "feasible": bool(de.get("feasible", True)),
-                     "binding": de.get("binding", [])})
+                     "source": source, "feasible": bool(de.get("feasible", True)), "binding": de.get("binding", [])})
     rows.sort(key=lambda r: r["first_mode_hz"])
     sched = GainSchedule(np.array([r["first_mode_hz"] for r in rows]), np.array([r["gains"] for r in rows], float),
                          np.array([r["payload_mass"] for r in rows]))
     return sched, rows
+
+
+def _schedule_shaper(design: ControllerDesign, frequency_hz: float):
+    """``tune.shaper`` for a schedule point: the loop's shaper (kind, ζ, tolerance) at that point's first mode.
+
+    The adaptive loop re-designs the shaper at the tracked frequency and the scheduled gains then follow the
+    shaped step, so each point is tuned on that step (as tune tunes on tune.shaper's); None without a shaper.
+    """
+    if design.shaper_hz is None:
+        return None
+    from flexid.control.shaping import ShaperSettings
+
+    return ShaperSettings(kinds=[design.shaper_kind], frequencies_hz=[float(frequency_hz)], damping=design.shaper_zeta,
+                          tolerance=design.shaper_tolerance, timing="split")
 
 
 def _adaptation(ctx: StageContext, setup: Setup, sched: GainSchedule) -> Adaptation:
@@ -232,9 +247,12 @@ def _retuner(ctx: StageContext, setup: Setup):
         plant = model_plant(a, theta[s.na:], s.nk, setup.Ts, setup.u_scale)
         cand = design.retuned(f, design.gains)
         ld = tcfg.load_disturbance
-        cost = RobustCost([plant], cand.structure, int(round(tcfg.horizon / setup.Ts)), tcfg.reference, tcfg.cost,
+        K = int(round(tcfg.horizon / setup.Ts))
+        shaper = cand.shaper()  # the step the loop will follow: through the shaper re-designed at f (as tune.shaper)
+        seq = None if shaper is None else tcfg.reference * shaper.step_levels(K)
+        cost = RobustCost([plant], cand.structure, K, tcfg.reference, tcfg.cost,
                           load_amplitude=ld.amplitude, load_weight=ld.weight, constraints=tcfg.constraints.limits(),
-                          settling_band=tcfg.settling_band)
+                          settling_band=tcfg.settling_band, reference_sequence=seq)
         rng = np.random.default_rng(np.random.SeedSequence(ctx.config.seed, spawn_key=(NOISE_STREAM, 1)))
         res = OPTIMIZERS["de"].run(cost, lo, hi, settings, rng)
         return res.x if bool(cost.evaluate(res.x[None, :]).feasible[0]) else None
