@@ -129,3 +129,35 @@ def test_gain_schedule_interpolates_in_frequency():
     s = GainSchedule(np.array([10.0, 12.0]), np.array([[1.0, 2.0, 3.0, 4.0], [3.0, 2.0, 1.0, 0.0]]), np.array([0.04, 0.0]))
     np.testing.assert_allclose(s.at(11.0), [2.0, 2.0, 2.0, 2.0])
     np.testing.assert_allclose(s.at(9.0), [1.0, 2.0, 3.0, 4.0])  # clamped at the ends
+
+
+@pytest.mark.parametrize("kind", ["zvd", "ei"])
+def test_schedule_points_are_tuned_on_the_step_through_the_loops_shaper(kind):
+    # a schedule point at first mode f is tuned (tune.shaper) on the step the loop follows once it has
+    # re-designed the shaper there: the same impulses as ControllerDesign.retuned(f).shaper(), whose
+    # ZVD is the closed form 1/(1+K)², 2K/(1+K)², K²/(1+K)² at 0, T_d/2, T_d (K = exp(−ζπ/√(1−ζ²)))
+    from flexid.control.shaping import build_shaper
+    from flexid.stages.adapt import schedule_shaper
+
+    f = 10.6
+    d = ControllerDesign(GAINS, 10.0, TS, 13.25, (0.05, 0.5), 13.25, 0.01, kind, 0.05)
+    settings = schedule_shaper(d, f)
+    grid = build_shaper(settings, [], TS, "adapt")
+    loop = d.retuned(f, GAINS).shaper()
+    np.testing.assert_array_equal(grid.samples, loop.samples)
+    np.testing.assert_array_equal(grid.amplitudes, loop.amplitudes)
+    if kind == "zvd":
+        z = 0.01
+        K = np.exp(-z * np.pi / np.sqrt(1 - z * z))
+        Td = 1.0 / (f * np.sqrt(1 - z * z))
+        times, amps = np.array([0.0, Td / 2, Td]), np.array([1.0, 2 * K, K * K]) / (1 + K) ** 2
+        # split timing: each impulse shared between its two neighbouring samples in proportion (1e-12: sums of O(1))
+        want = np.zeros(int(np.ceil(Td / TS)) + 2)
+        for t, a in zip(times, amps):
+            n, frac = int(np.floor(t / TS)), t / TS - np.floor(t / TS)
+            want[n] += a * (1 - frac)
+            want[n + 1] += a * frac
+        got = _dense(grid)
+        n = max(got.size, want.size)
+        np.testing.assert_allclose(np.pad(got, (0, n - got.size)), np.pad(want, (0, n - want.size)), rtol=0, atol=1e-12)
+    assert schedule_shaper(ControllerDesign(GAINS, 10.0, TS, 13.25, (0.05, 0.5), None, 0.01), f) is None

@@ -102,7 +102,8 @@ def prepare(ctx: StageContext, docs: tuple[dict, dict, dict] | None = None) -> t
         what = f"missing key {exc}" if isinstance(exc, KeyError) else f"{type(exc).__name__}: {exc}"
         raise UpstreamError(f"{ctx.run.path('identify', 'model')} or {ctx.run.path('tune', 'result')}: unexpected "
                             f"content ({what})", ctx.run.command("identify")) from None
-    sched, table = _gain_schedule(ctx, setup, model, result)
+    # the schedule is tuned only where it is used (update: schedule | both); re-tuning alone needs none
+    sched, table = (None, []) if ctx.config.adapt.update == "retune" else _gain_schedule(ctx, setup, model, result)
     return setup, _adaptation(ctx, setup, sched), table
 
 
@@ -177,7 +178,7 @@ def _gain_schedule(ctx: StageContext, setup: Setup, model: dict, result: dict) -
             "plants": ["fd"], "optimizers": ["de"], "on_bound": "warn",
             "variants": tcfg.variants.model_copy(update={"payload_mass": [m]}),
             "notch": tcfg.notch.model_copy(update={"enabled": d0.notch_hz is not None, "mode": 1}),
-            "shaper": _schedule_shaper(d0, f),
+            "shaper": schedule_shaper(d0, f),
         })
         plant = {"a": np.asarray(model["a"], float), "b": np.asarray(model["b"], float), "nk": setup.structure.nk,
                  "order": model["order"], "sample_time": setup.Ts, "modes": [{"frequency_hz": f}]}
@@ -193,7 +194,7 @@ def _gain_schedule(ctx: StageContext, setup: Setup, model: dict, result: dict) -
     return sched, rows
 
 
-def _schedule_shaper(design: ControllerDesign, frequency_hz: float):
+def schedule_shaper(design: ControllerDesign, frequency_hz: float):
     """``tune.shaper`` for a schedule point: the loop's shaper (kind, ζ, tolerance) at that point's first mode.
 
     The adaptive loop re-designs the shaper at the tracked frequency and the scheduled gains then follow the
@@ -207,7 +208,7 @@ def _schedule_shaper(design: ControllerDesign, frequency_hz: float):
                           tolerance=design.shaper_tolerance, timing="split")
 
 
-def _adaptation(ctx: StageContext, setup: Setup, sched: GainSchedule) -> Adaptation:
+def _adaptation(ctx: StageContext, setup: Setup, sched: GainSchedule | None) -> Adaptation:
     cfg = ctx.config.adapt
     limit = cfg.ms_limit or ctx.config.tune.constraints.sensitivity_peak or 2.0
     pre = None
