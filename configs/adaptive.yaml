@@ -134,7 +134,8 @@ adapt:
   initial_covariance: 1.0e+6     # P(0) around model.json's parameters (the data's information per manoeuvre is ~1e-6)
   max_covariance: 1.0e+9         # regularised forgetting: P <= 1e9/(1 - 0.995^t) at rest (no windup); 1e6 tracked too slowly
   update: schedule               # gains interpolated from the offline schedule by the tracked frequency
-  schedule_payloads: [0.0, 0.02, 0.04, 0.08]   # kg: DE on the FD beams at each (tune's spec); 0 g is tune's controller
+  schedule_payloads: [0.0, 0.02, 0.04, 0.08]   # kg: DE on the FD beams at each (tune's spec, on the step through the
+                                 # loop's ZVD re-designed at that beam's first mode); 0 g is tune's controller
   mode_every: 50                 # samples (0.2 s) between mode checks of the running model
   confidence: 0.02               # accept a tracked mode when its std (delta method on P) is <= 2 % of it
   shift_threshold: 0.03          # re-design when the accepted first mode is > 3 % from the active design

@@ -161,3 +161,27 @@ def test_schedule_points_are_tuned_on_the_step_through_the_loops_shaper(kind):
         n = max(got.size, want.size)
         np.testing.assert_allclose(np.pad(got, (0, n - got.size)), np.pad(want, (0, n - want.size)), rtol=0, atol=1e-12)
     assert schedule_shaper(ControllerDesign(GAINS, 10.0, TS, 13.25, (0.05, 0.5), None, 0.01), f) is None
+
+
+def test_running_model_response_matches_scipy_freqz():
+    # G(z) = z^-nk B / ((1 - z^-1)^d A') in factored form against scipy.signal.freqz of the expanded
+    # polynomials, away from z = 1 where the expanded form keeps its digits (1e-9 relative: freqz's
+    # Horner sums of ~20 O(1) terms); and the plant's state space (C (zI - A)^-1 B) agrees too
+    from scipy.signal import freqz
+
+    from flexid.control.adaptive import RunningModelPlant, running_model_response
+    from flexid.ident.online import ArxRegressor
+
+    rng = np.random.default_rng(3)
+    s = ArxRegressor(6, 5, 1, 2)
+    roots = 0.9 * np.exp(1j * np.array([0.3, 1.1, 2.0]))
+    a_prime = np.real(np.poly(np.concatenate([roots, roots.conj()])))[1:]
+    theta = np.concatenate([a_prime, rng.normal(size=5)])
+    w = np.linspace(0.05, np.pi, 400)
+    a_full = np.convolve(np.convolve([1.0, -1.0], [1.0, -1.0]), np.concatenate([[1.0], a_prime]))
+    _, want = freqz(np.concatenate([[0.0], theta[6:]]), a_full, worN=w)
+    got = running_model_response(theta, s, np.exp(1j * w))
+    np.testing.assert_allclose(got, want, rtol=1e-9)
+    plant = RunningModelPlant.of(theta, s, 1.0, 1.0)
+    ss = np.array([plant.C @ np.linalg.solve(np.exp(1j * wi) * np.eye(plant.A.shape[0]) - plant.A, plant.B) for wi in w])
+    np.testing.assert_allclose(ss.ravel(), want, rtol=1e-7)

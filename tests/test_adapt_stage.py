@@ -50,9 +50,9 @@ adapt:
 MOVE_KEYS = {"start", "end", "residual_tip_deflection", "overshoot_percent", "settling_time", "peak_torque"}
 
 
-@pytest.mark.parametrize("update", ["schedule", "retune"])
-def test_adapt_stage_writes_the_named_artifacts(tmp_path, update):
-    text = ADAPT_CONFIG + f"  update: {update}\n  retune: {{population: 5, generations: 2}}\n"
+@pytest.mark.parametrize("update, update_at", [("schedule", "check"), ("retune", "check"), ("both", "manoeuvre_start")])
+def test_adapt_stage_writes_the_named_artifacts(tmp_path, update, update_at):
+    text = ADAPT_CONFIG + f"  update: {update}\n  update_at: {update_at}\n  retune: {{population: 5, generations: 2}}\n"
     (tmp_path / "a.yaml").write_text(text)
     proc = flexid_cli("run", "a.yaml", "--runs-dir", "runs", "--quiet", cwd=tmp_path, timeout=300)
     assert proc.returncode == 0, proc.stderr
@@ -77,6 +77,20 @@ def test_adapt_stage_writes_the_named_artifacts(tmp_path, update):
     assert np.allclose(dt, dt[0], rtol=1e-9) and np.array_equal(cols["log_time"], np.round(cols["t"] * 1e9))
     assert (folder / "report.md").exists() and (folder / "plots" / "tracked_mode.png").exists()
     assert report["adaptive"]["update"] == update
+    assert (report["gain_schedule"] == []) == (update == "retune")  # re-tuning alone tunes no schedule
+    if update_at == "manoeuvre_start":  # proposals only at the check at a move's start (2 s moves, 20 ms checks)
+        starts = {m["start"] for m in report["adaptive"]["manoeuvres"]}
+        for e in report["adaptive"]["updates"] + report["adaptive"]["rejected"]:
+            assert e.get("kind") == "fallback" or any(abs(e["t"] - s0) < 1e-9 for s0 in starts), e
+    # time to adapt as the issue defines it, written out: the level is the median residual of the moves
+    # before the change but the first; the first move after it within 1.2x that level, 1-based
+    k0 = report["scenario"]["first_manoeuvre_after_change"]
+    res = [m["residual_tip_deflection"] for m in report["adaptive"]["manoeuvres"]]
+    level = float(np.median(res[1:k0] or res[:k0]))
+    assert report["residual_before_change"] == pytest.approx(level, rel=1e-12)
+    assert report["residual_over_before_change"] == pytest.approx([r / level for r in res[k0:]], rel=1e-12)
+    within = [i + 1 for i, r in enumerate(res[k0:]) if r <= 1.2 * level]
+    assert report["time_to_adapt_manoeuvres"] == (within[0] if within else None)
 
 
 def test_adapt_without_its_section_is_a_clear_error(small_run, tmp_path):

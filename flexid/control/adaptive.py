@@ -25,23 +25,24 @@ interpolated in frequency (:class:`GainSchedule`). It is applied only if its loo
 model* is stable with Ms ≤ ``ms_limit``; the switch is bumpless (:func:`bumpless_state`: the
 controller state is chosen so that ``u_j`` is the old controller's). At every acceptance the active
 controller is re-checked on the running model; if it fails (unstable or Ms above the limit) the loop
-falls back to the last controller that passed.
+falls back to the last controller that passed. With ``proposal_samples`` (``adapt.update_at:
+manoeuvre_start``) new designs are proposed only at the mode check at or just after a manoeuvre's start.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
-from flexid.control.loops import arx_regressor_plant, close_loop
+from flexid.control.loops import close_loop
 from flexid.control.pid import (
     ControllerMatrices,
     Notch,
     PIDStructure,
     controller_state_space,
 )
-from flexid.control.robust import frequency_grid, model_plant
+from flexid.control.robust import LoopPlant, frequency_grid, model_plant
 from flexid.control.shaping import GridShaper, design_shaper
 from flexid.ident.arx import expand_integrators
 from flexid.ident.online import (
@@ -186,19 +187,45 @@ def loop_metrics(plant_A, plant_B, plant_C, response, w, design: ControllerDesig
     return bool(rho < 1.0 and np.isfinite(ms)), ms
 
 
+def running_model_response(theta: np.ndarray, structure: ArxRegressor, z: np.ndarray) -> np.ndarray:
+    """``G(z) = z^−nk B(z⁻¹) / ((1 − z⁻¹)^d A'(z⁻¹))`` of the running ARX model ``theta`` at the points ``z``.
+
+    Evaluated in factored form (A' and the d integrators apart): near z = 1 the expanded ``A`` loses every
+    digit to cancellation, the factors do not; and it is two polynomial evaluations per point, not a solve.
+    """
+    zi = 1.0 / np.asarray(z, dtype=complex)
+    poly = np.polynomial.polynomial.polyval
+    num = zi**structure.nk * poly(zi, theta[structure.na:])
+    den = (1.0 - zi) ** structure.integrators * poly(zi, np.concatenate([[1.0], theta[: structure.na]]))
+    with np.errstate(divide="ignore", invalid="ignore"):  # the integrators' pole at z = 1 may sit on a grid's end
+        return num / den
+
+
+@dataclass(frozen=True)
+class RunningModelPlant(LoopPlant):
+    """The running ARX model as a tuning plant (:func:`flexid.control.robust.model_plant`), its frequency
+    response from :func:`running_model_response` (the re-tuning's Ms on a few thousand points per call)."""
+
+    theta: np.ndarray | None = None
+    structure: ArxRegressor | None = None
+
+    @classmethod
+    def of(cls, theta: np.ndarray, structure: ArxRegressor, Ts: float, u_scale: float) -> "RunningModelPlant":
+        theta = np.array(theta, dtype=float)
+        base = model_plant(expand_integrators(theta[: structure.na], structure.integrators), theta[structure.na:],
+                           structure.nk, Ts, u_scale)
+        return cls(**{f.name: getattr(base, f.name) for f in fields(LoopPlant)}, theta=theta, structure=structure)
+
+    def frequency_response(self, z: np.ndarray) -> np.ndarray:
+        return running_model_response(self.theta, self.structure, z)
+
+
 def model_check(theta: np.ndarray, structure: ArxRegressor, design: ControllerDesign) -> tuple[bool, float]:
     """:func:`loop_metrics` of ``design`` on the running ARX model ``theta`` (normalised units)."""
-    a = expand_integrators(theta[: structure.na], structure.integrators)
-    b = theta[structure.na :]
-    plant = model_plant(a, b, structure.nk, design.Ts, 1.0)
+    plant = RunningModelPlant.of(theta, structure, design.Ts, 1.0)
     w = frequency_grid([plant], design.Ts, points=1500)
-    zm1 = np.exp(-1j * w * design.Ts)
-    num = np.concatenate([np.zeros(structure.nk), b])
-    den = np.concatenate([[1.0], a])
-    with np.errstate(divide="ignore", invalid="ignore"):  # the integrators' pole at z = 1 may sit on the grid's end
-        resp = np.polynomial.polynomial.polyval(zm1, num) / np.polynomial.polynomial.polyval(zm1, den)
-    A, B, C = arx_regressor_plant(a, b, structure.nk)
-    return loop_metrics(A, B, C, resp, w, design)
+    resp = plant.frequency_response(np.exp(1j * w * design.Ts))
+    return loop_metrics(plant.A, plant.B, plant.C, resp, w, design)
 
 
 @dataclass(frozen=True)
@@ -284,6 +311,9 @@ class Adaptation:
     #: None``, on the running model), "both" (the schedule's, and the retuned gains if those fail the check)
     update: str = "schedule"
     retune: object = None
+    #: samples at which a new controller may be proposed (the mode checks at or just after each manoeuvre's
+    #: start, so that a move runs with one controller from its first sample); None: at every accepted check
+    proposal_samples: frozenset | None = None
 
 
 @dataclass
@@ -400,6 +430,8 @@ class _Tracker:
         f0 = active.notch_hz or active.shaper_hz
         if abs(m.frequency_hz - f0) <= self.ad.shift_threshold * f0 or j - self.last_update < self.ad.min_interval:
             return None
+        if self.ad.proposal_samples is not None and j not in self.ad.proposal_samples:
+            return None  # tracking (and the fallback above) go on; a new design waits for the next move's start
         cand, ms, why = self._candidate(m.frequency_hz, active)
         if cand is None:
             rec.rejected.append({"t": t, "frequency_hz": m.frequency_hz, "ms_model": ms, "reason": why})

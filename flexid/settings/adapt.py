@@ -63,6 +63,9 @@ class AdaptConfig(Section):
         1e9, gt=0, description="p_max of the regularised forgetting (P ≤ p_max/(1 − λ^t)); null: plain forgetting")
     update: Literal["schedule", "retune", "both"] = Field(
         "schedule", description="new gains from the offline gain schedule, by re-tuning on the running model, or both")
+    update_at: Literal["check", "manoeuvre_start"] = Field(
+        "check", description="when a new controller may be proposed: at any accepted mode check, or only at the check at "
+                             "(or just after) a manoeuvre's start, so that each move runs with one controller")
     schedule_payloads: list[float] = Field(
         [0.0, 0.02, 0.04, 0.08], min_length=1, max_length=20,
         description="payloads (kg) of the offline gain schedule, tuned on FD beams (tune's constraints, DE budget)")

@@ -226,13 +226,19 @@ def _adaptation(ctx: StageContext, setup: Setup, sched: GainSchedule | None) -> 
         setup.structure, setup.theta0, cfg.initial_covariance * np.eye(p), cfg.forgetting_factor,
         cfg.max_covariance if cfg.max_covariance is not None else np.inf, cfg.mode_every, cfg.confidence,
         cfg.shift_threshold, float(limit), sched, min_interval=int(round(cfg.min_interval / setup.Ts)),
-        prefilter=pre, update=cfg.update, retune=_retuner(ctx, setup) if cfg.update != "schedule" else None)
+        prefilter=pre, update=cfg.update, retune=_retuner(ctx, setup) if cfg.update != "schedule" else None,
+        proposal_samples=_proposal_samples(setup.starts, cfg.mode_every) if cfg.update_at == "manoeuvre_start" else None)
+
+
+def _proposal_samples(starts: np.ndarray, every: int) -> frozenset:
+    """The mode checks (multiples of ``every`` samples) at or just after each manoeuvre's start sample."""
+    return frozenset(int(-(-int(s) // every) * every) for s in starts)
 
 
 def _retuner(ctx: StageContext, setup: Setup):
     """``retune(theta, f, design) → gains or None``: DE on the running model with tune's cost and constraints."""
-    from flexid.control.robust import RobustCost, model_plant
-    from flexid.ident.arx import expand_integrators
+    from flexid.control.adaptive import RunningModelPlant
+    from flexid.control.robust import RobustCost
     from flexid.optim import OPTIMIZERS
 
     cfg, tcfg = ctx.config.adapt, ctx.config.tune
@@ -244,8 +250,7 @@ def _retuner(ctx: StageContext, setup: Setup):
     s = setup.structure
 
     def retune(theta, f, design):
-        a = expand_integrators(theta[: s.na], s.integrators)
-        plant = model_plant(a, theta[s.na:], s.nk, setup.Ts, setup.u_scale)
+        plant = RunningModelPlant.of(theta, s, setup.Ts, setup.u_scale)
         cand = design.retuned(f, design.gains)
         ld = tcfg.load_disturbance
         K = int(round(tcfg.horizon / setup.Ts))
@@ -356,6 +361,9 @@ def _report(ctx: StageContext, setup: Setup, fixed, adaptive, rest: dict, table:
         "gain_schedule": table,
         "residual_before_change": level,
         "time_to_adapt_manoeuvres": tta,
+        # each move's residual over that level, from the first move after the change (time to adapt: the first ≤ 1.2)
+        "residual_over_before_change": [m["residual_tip_deflection"] / level if level > 0 else None
+                                        for m in adaptive_moves[first_after:]],
         "wall_time_s": {"fixed": walls[0], "adaptive": walls[1], "ratio": walls[1] / walls[0] if walls[0] > 0 else None},
         "units": {"residual_tip_deflection": "m (RMS elastic tip deflection from adapt.residual_after s after the move's start)",
                   "overshoot_percent": "% of the move", "settling_time": "s after the move's start (2 % band)",
