@@ -79,6 +79,7 @@ class OnlineRls:
         self.noise_variance = float(noise_variance)
         self.samples = 0
         self.P = 0.5 * (P + P.T)
+        self._R = None  # R = P⁻¹ as the last block left it (None: take it from P); kept only by update_block
         self.regularise_every = int(regularise_every)
         self._pending = 0.0  # (1 − λ)/p_max · Σ λ^i over the samples since the last regularisation
         self._prior = (1.0 - lam) / self.max_covariance if np.isfinite(self.max_covariance) else 0.0
@@ -94,6 +95,7 @@ class OnlineRls:
         """
         lam = self.forgetting_factor
         P = self.P
+        self._R = None  # P changes in place below
         Pphi = P @ phi
         denom = lam + float(phi @ Pphi)
         e = float(target - phi @ self.theta)
@@ -117,6 +119,7 @@ class OnlineRls:
     def regularise(self) -> None:
         """Add the accumulated prior information to ``R = P⁻¹`` (eq. R1's ``(1 − λ)R∞`` term)."""
         if self._pending:
+            self._R = None
             R = np.linalg.inv(self.P)
             R[np.diag_indices_from(R)] += self._pending
             P = np.linalg.inv(R)
@@ -130,7 +133,7 @@ class OnlineRls:
         the prior information the M samples add (eq. R1, centred on the running estimate, so it only
         enters R). Without the prior (``max_covariance = inf``) this is exactly M calls of :meth:`update`
         (both are the exponentially weighted least squares of all rows so far), at the cost of two
-        p×p factorisations per block instead of M rank-one updates. R is inverted in Jacobi-scaled form
+        p×p factorisations per block instead of M rank-one updates (one, when the previous block's R is kept). R is inverted in Jacobi-scaled form
         (its diagonal spans ~10 decades here: Δ²y-rows ~1e-4, u-rows ~1).
         """
         phi = np.asarray(phi, dtype=float)
@@ -142,13 +145,15 @@ class OnlineRls:
         lm = lam**M
         w = lam ** np.arange(M - 1, -1, -1.0)
         e = target - phi @ self.theta
-        R = _inverse_spd(self.P) * lm + phi.T @ (phi * w[:, None])
+        kept = self._R is not None and self._R[1] is self.P  # (R, the P it belongs to): a P set from outside is not
+        R = (self._R[0] if kept else _inverse_spd(self.P)) * lm + phi.T @ (phi * w[:, None])
         if self._prior:
             R[np.diag_indices_from(R)] += self._pending * lm + self._prior * (1.0 - lm) / (1.0 - lam)
             self._pending = 0.0
         P = _inverse_spd(R)
         self.theta = self.theta + P @ (phi.T @ (w * e))
         self.P = P
+        self._R = (R, P)  # the next block starts from it (one factorisation per block, not two)
         # residual variance with memory 1/(1 − λ): the mean square of the block's residuals after the
         # update (the a-priori ones of a block just after a plant change measure the change, not the noise)
         post = target - phi @ self.theta

@@ -69,6 +69,10 @@ def run(ctx: StageContext) -> None:
     model, result, summary = (ctx.read_json("identify", "model"), ctx.read_json("tune", "result"),
                               ctx.read_json("simulate", "summary"))
     setup, adaptation, table = prepare(ctx, (model, result, summary))
+    if adaptation.retune is not None:
+        # once per process, untimed: numba loads the re-tuning's compiled loops (~3 s here) at their first call; the
+        # result is dropped (each re-tune draws from its own fixed stream, so the runs below are unchanged)
+        adaptation.retune(setup.theta0, setup.design0.notch_hz or setup.design0.shaper_hz, setup.design0)
     t0 = time.perf_counter()
     fixed = run_scenario(setup.scenario, setup.design0)
     t1 = time.perf_counter()
