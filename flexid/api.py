@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from flexid.control.constraints import holds
 from flexid.errors import UpstreamError
 from flexid.store import catalog, documents
 from flexid.store.encoding import from_json_float
@@ -99,6 +100,8 @@ class Model:
         The poles model.json lists (roots of A).
     raw : dict
         The whole model.json.
+    document : flexid.store.documents.Model
+        The validated model.json (typed: ``document.validation.fit_percent``, ``document.units`` ...).
     """
 
     a: np.ndarray
@@ -113,21 +116,17 @@ class Model:
     structure: dict | None
     poles: np.ndarray
     raw: dict = field(repr=False)
+    document: documents.Model | None = field(default=None, repr=False, compare=False)
 
     @classmethod
     def from_document(cls, doc: documents.Model, raw: dict | None = None) -> "Model":
         """From the validated ``identify/model.json`` (:class:`flexid.store.documents.Model`); ``raw``: its dict."""
-        extra = doc.model_extra or {}
+        structure = None if doc.structure is None else doc.structure.model_dump(mode="json", exclude_unset=True)
         return cls(a=np.array(doc.a, dtype=float), b=np.array(doc.b, dtype=float), nk=doc.nk, Ts=doc.sample_time,
                    na=doc.na, nb=doc.nb, order=doc.order, u_scale=doc.normalization.u_scale,
-                   y_scale=doc.normalization.y_scale, structure=extra.get("structure"),
+                   y_scale=doc.normalization.y_scale, structure=structure,
                    poles=np.array([complex(re, im) for re, im in doc.poles], dtype=complex),
-                   raw=raw if raw is not None else doc.model_dump(mode="json"))
-
-    @classmethod
-    def from_json(cls, doc: dict) -> "Model":
-        """From a parsed ``model.json`` dict (validated first: ``pydantic.ValidationError`` if it is not one)."""
-        return cls.from_document(documents.parse_document("identify", "model", doc), doc)
+                   raw=raw if raw is not None else doc.model_dump(mode="json"), document=doc)
 
     @property
     def gain_scale(self) -> float:
@@ -201,6 +200,8 @@ class Controller:
         ``constraint → limit`` (result.json's ``constraint_limits``).
     notch : dict or None
         The notch on the measurement (result.json ``notch``: frequency_hz, zeta_zero, zeta_pole).
+    at_bounds : tuple of str
+        The gains that ended on a bound of the search box (:func:`flexid.optim.base.at_bound`).
     """
 
     name: str
@@ -217,6 +218,7 @@ class Controller:
     feasible: bool | None = None
     constraints: dict | None = field(default=None, repr=False)
     constraint_limits: dict | None = field(default=None, repr=False)
+    at_bounds: tuple[str, ...] = ()
 
     @property
     def infeasibility(self) -> str | None:
@@ -230,14 +232,13 @@ class Controller:
     def violated(self) -> list[str]:
         """The constraints whose limit fails on at least one tuning plant (empty when feasible or unconstrained).
 
-        Limits ending in ``_db``/``_deg`` (margins) are lower limits, the others upper ones
-        (``flexid.control.robust.CONSTRAINTS``).
+        Each limit's sense (margins are lower limits, the others upper ones) is
+        :data:`flexid.control.constraints.CONSTRAINTS`'.
         """
         out = []
         for name, limit in (self.constraint_limits or {}).items():
             values = [from_json_float(v) for v in ((self.constraints or {}).get(name) or {}).values()]
-            lower = name.endswith(("_db", "_deg"))
-            if any(v != v or (v < float(limit) if lower else v > float(limit)) for v in values):
+            if not all(holds(name, v, float(limit)) for v in values):
                 out.append(name)
         return out
 
@@ -412,7 +413,16 @@ class Run:
     @cached_property
     def summary(self) -> dict:
         """``simulate/summary.json``."""
-        return self.document("simulate", "summary")[0]
+        return self._summary[0]
+
+    @cached_property
+    def summary_document(self) -> documents.Summary:
+        """``simulate/summary.json``, validated and typed (:class:`flexid.store.documents.Summary`)."""
+        return self._summary[1]
+
+    @cached_property
+    def _summary(self) -> tuple:
+        return self.document("simulate", "summary")
 
     @cached_property
     def model_json(self) -> dict:
@@ -422,12 +432,30 @@ class Run:
     @cached_property
     def result(self) -> dict:
         """``tune/result.json`` as a dict."""
-        return self.document("tune", "result")[0]
+        return self._result[0]
+
+    @cached_property
+    def result_document(self) -> documents.Result:
+        """``tune/result.json``, validated and typed (:class:`flexid.store.documents.Result`, one field per optimiser)."""
+        return self._result[1]
+
+    @cached_property
+    def _result(self) -> tuple:
+        return self.document("tune", "result")
 
     @cached_property
     def report(self) -> dict:
         """``evaluate/report.json`` as a dict."""
-        return self.document("evaluate", "report")[0]
+        return self._report[0]
+
+    @cached_property
+    def report_document(self) -> documents.Report:
+        """``evaluate/report.json``, validated and typed (:class:`flexid.store.documents.Report`)."""
+        return self._report[1]
+
+    @cached_property
+    def _report(self) -> tuple:
+        return self.document("evaluate", "report")
 
     @property
     def report_md(self) -> str:
@@ -447,23 +475,21 @@ class Run:
     @cached_property
     def controllers(self) -> dict[str, Controller]:
         """Optimiser name → :class:`Controller`, for every optimiser in ``tune/result.json``, in config order."""
-        doc, result = self.document("tune", "result")
-        limits = doc.get("constraint_limits") or None
+        doc, result = self._result
+        limits = result.constraint_limits or None
+        notch = None if result.notch is None else result.notch.model_dump(mode="json", exclude_unset=True)
         out = {}
         for name, entry in doc.items():
             c = getattr(result, name, None)
             if not isinstance(c, documents.Controller):
                 continue
             out[name] = Controller(
-                name=name, kp=c.kp, ki=c.ki, kd=c.kd, b=None if entry.get("b") is None else float(entry["b"]),
-                N=result.filter_coefficient, Ts=result.sample_time,
+                name=name, kp=c.kp, ki=c.ki, kd=c.kd, b=c.b, N=result.filter_coefficient, Ts=result.sample_time,
                 # null: no stable loop was found, whose cost is +inf (docs/contract.md §4)
-                cost=float("inf") if c.cost is None else c.cost, raw=entry,
-                notch=doc.get("notch"), controller=str(doc.get("controller") or "pid"),
+                cost=float("inf") if c.cost is None else c.cost, raw=entry, notch=notch, controller=result.controller,
                 # unconstrained runs record feasible: true too; here that is None (nothing to meet)
-                feasible=None if not limits or entry.get("feasible") is None else bool(entry["feasible"]),
-                constraints=entry.get("constraints") if isinstance(entry.get("constraints"), dict) else None,
-                constraint_limits=limits,
+                feasible=None if not limits else c.feasible, constraints=c.constraints, constraint_limits=limits,
+                at_bounds=tuple(c.at_bounds),
             )
         # in the order the config listed them (the tune manifest records it); result.json sorts its keys
         manifest = self.folder.read_manifest("tune") or {}

@@ -34,6 +34,7 @@ from flexid.stages import StageContext
 from flexid.store.documents import Controller as TunedController
 from flexid.store.encoding import from_json_float
 from flexid.store.mcap import write_signals
+from flexid.text import number
 
 STAGE = "evaluate"
 #: units of the responses.mcap fields that are not in flexid.store.mcap.SIGNAL_FIELDS
@@ -76,11 +77,11 @@ def _loops(ctx: StageContext, result, model) -> Loops:
     optimizers = [o for o in OPTIMIZERS if isinstance(getattr(result, o, None), TunedController)]  # registry order
     if not optimizers:
         raise UpstreamError(f"{rpath}: no tuned controller (none of {', '.join(OPTIMIZERS)})", tcmd)
-    controller = str(extra.get("controller") or "pid")
+    controller = result.controller
     gain_names = CONTROLLERS.get(controller)
     if gain_names is None:
         raise UpstreamError(f"{rpath}: unknown controller {controller!r} (allowed: {', '.join(CONTROLLERS)})", tcmd)
-    nd = extra.get("notch")
+    nd = result.notch
     try:
         shaper = grid_shaper_from_dict(extra["shaper"]) if extra.get("shaper") is not None else None
     except (KeyError, TypeError, ValueError) as exc:
@@ -92,7 +93,7 @@ def _loops(ctx: StageContext, result, model) -> Loops:
         K=result.samples if result.samples is not None else int(round(result.horizon / Ts)), horizon=result.horizon,
         r0=result.reference, cost_kind=result.cost, u_scale=model.normalization.u_scale,
         y_scale=model.normalization.y_scale, optimizers=optimizers, controller=controller,
-        notch=Notch(float(nd["frequency_hz"]), float(nd["zeta_zero"]), float(nd["zeta_pole"]), Ts) if nd else None,
+        notch=Notch(nd.frequency_hz, nd.zeta_zero, nd.zeta_pole, Ts) if nd is not None else None,
         gains={o: tuple(float(getattr(getattr(result, o), g)) for g in gain_names) for o in optimizers}, shaper=shaper)
 
 
@@ -144,7 +145,8 @@ def _open_loop(cfg, model: dict, beam, Ts: float, hold: int | None) -> dict:
     for name, entry in plants.items():
         f1 = float(models[name].natural_frequencies_hz[0])
         entry.update({"first_mode_hz": f1, "frequency_ratio": f1 / freqs[0]})
-    analytic = ol_core.analytic_curves(ol.shaper.kinds, freqs, zetas, ol.shaper.tolerance, Ts, ol.shaper.timing)
+    analytic = ol_core.analytic_curves(ol.shaper.kinds, freqs, zetas, ol.shaper.tolerance, Ts, ol.shaper.timing,
+                                       bands=ol.shaper.bands, grid=shaper)
     ratios = np.round(np.linspace(0.5, 1.5, 11), 12)
     measured = ol_core.measured_ratio_curve(models["fd"], torque, ol.shaper, freqs, zetas, Ts, ratios)
     return {"plants": plants, "shaper": shaper, "records": records, "analytic": analytic,
@@ -201,6 +203,10 @@ def _shaping_figures(ctx, out, shaper, shaping, signals, controllers) -> list[st
 
 
 def _echo_shaping(ctx, controllers: dict, robustness: list, shaping, shaper) -> None:
+    sh = shaper if shaper is not None else (shaping or {}).get("shaper")
+    if sh is not None and sh.bands:
+        ctx.echo(f"evaluate: shaper: {len(sh.samples)} impulses over {sh.duration:.4g} s, residual vibration (S1) on the "
+                 "bands " + ", ".join(f"{lo:g}–{hi:g}: {100 * v:.3g} %" for (lo, hi), v in zip(sh.bands, sh.band_residuals())))
     if shaping is not None:
         for name, e in shaping["plants"].items():
             ctx.echo(f"evaluate: open loop on {name}: residual tip deflection {e['unshaped']['residual_tip_deflection'] * 1e3:.4g} mm "
@@ -222,7 +228,8 @@ def _echo_shaping(ctx, controllers: dict, robustness: list, shaping, shaper) -> 
 
 
 def _mm(v) -> str:
-    return "–" if v is None or not np.isfinite(v) else f"{v * 1e3:.4g} mm"
+    """A length in m shown in mm (:func:`flexid.text.number`)."""
+    return number(v, ".4g", scale=1e3) + ("" if v is None else " mm")
 
 
 def run(ctx: StageContext) -> None:
@@ -244,7 +251,7 @@ def run(ctx: StageContext) -> None:
     from flexid.stages import report as report_md
 
     plots = ctx.plots("evaluate")
-    y_unit = ((model.model_extra or {}).get("units") or {}).get("output") or "m"
+    y_unit = (model.units.output if model.units is not None else "") or "m"
     with ctx.output(STAGE, inputs) as out:
         # each figure is queued as soon as its data exist: the plot processes draw the disturbance
         # and the model's step responses while this process simulates the FD loops and encodes

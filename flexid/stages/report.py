@@ -17,10 +17,10 @@ from typing import Any, Iterable
 
 import numpy as np
 
-from flexid.control.robust import CONSTRAINTS
+from flexid.control.constraints import CONSTRAINTS
 from flexid.ident.arx import MODE_DAMPING_MAX, lightly_damped_modes
 from flexid.optim.base import at_bound
-from flexid.text import table_number
+from flexid.text import number, table_number
 
 #: Table 1 of the paper: one-step-ahead MSE on the validation half, per model order
 PAPER_TABLE1 = {2: 2.8546e-8, 4: 3.8546e-8, 6: 4.0289e-7, 8: 6.1127e-7}
@@ -373,8 +373,8 @@ def _robustness(report: dict) -> list[str]:
 
 
 def _mm(v: Any) -> str:
-    x = _f(v)
-    return "–" if not math.isfinite(x) else f"{x * 1e3:.4g}"
+    """A length in m shown in mm."""
+    return number(v, ".4g", scale=1e3)
 
 
 def _band_cell(band) -> str:
@@ -394,6 +394,10 @@ def _shaping(report: dict) -> list[str]:
     out.append(f"Shaper: {kinds}; {len(sh['samples'])} impulses on the {sh['time_step'] * 1e3:g} ms grid over "
                f"{sh['duration']:.4g} s (the delay it adds). Residual vibration (S1) of the grid impulses at the design "
                f"modes: {', '.join(f'{100 * v:.2g} %' for v in sh['grid_residuals'])} (0 for exact times).")
+    if sh.get("bands"):
+        out.append("Largest residual vibration (S1) on each mode's band of true/design frequency: "
+                   + ", ".join(f"{100 * v:.3g} % on {lo:g}–{hi:g}" for (lo, hi), v in zip(sh["bands"], sh["band_residuals"]))
+                   + ".")
     out.append("")
     ol = report.get("open_loop")
     if ol:
