@@ -116,9 +116,9 @@ def test_the_loops_shaper_is_shapings_design_at_the_tracked_frequency(kind):
     np.testing.assert_array_equal(got.samples, want.samples)
     np.testing.assert_array_equal(got.amplitudes, want.amplitudes)
     rec = run_scenario(sc, old, forced={j: new})
-    r0 = sc.reference[0]  # the loop's reference is at rest at r_0 before t = 0; apply() takes 0 there
-    shaped_new = want.apply(sc.reference - r0) + r0
-    shaped_old = design_shaper([kind], [13.25], [0.01], 0.05).on_grid(TS, "split").apply(sc.reference - r0) + r0
+    # the arm is at rest at 0 before t = 0 (the first move, a step at t = 0, is shaped too); apply() takes 0 there
+    shaped_new = want.apply(sc.reference)
+    shaped_old = design_shaper([kind], [13.25], [0.01], 0.05).on_grid(TS, "split").apply(sc.reference)
     # sums of ≤ 6 terms of O(1) in another order: 1e-14
     np.testing.assert_allclose(rec.shaped_reference[j:], shaped_new[j:], rtol=0, atol=1e-14)
     np.testing.assert_allclose(rec.shaped_reference[:j], shaped_old[:j], rtol=0, atol=1e-14)
@@ -129,3 +129,59 @@ def test_gain_schedule_interpolates_in_frequency():
     s = GainSchedule(np.array([10.0, 12.0]), np.array([[1.0, 2.0, 3.0, 4.0], [3.0, 2.0, 1.0, 0.0]]), np.array([0.04, 0.0]))
     np.testing.assert_allclose(s.at(11.0), [2.0, 2.0, 2.0, 2.0])
     np.testing.assert_allclose(s.at(9.0), [1.0, 2.0, 3.0, 4.0])  # clamped at the ends
+
+
+@pytest.mark.parametrize("kind", ["zvd", "ei"])
+def test_schedule_points_are_tuned_on_the_step_through_the_loops_shaper(kind):
+    # a schedule point at first mode f is tuned (tune.shaper) on the step the loop follows once it has
+    # re-designed the shaper there: the same impulses as ControllerDesign.retuned(f).shaper(), whose
+    # ZVD is the closed form 1/(1+K)², 2K/(1+K)², K²/(1+K)² at 0, T_d/2, T_d (K = exp(−ζπ/√(1−ζ²)))
+    from flexid.control.shaping import build_shaper
+    from flexid.stages.adapt import schedule_shaper
+
+    f = 10.6
+    d = ControllerDesign(GAINS, 10.0, TS, 13.25, (0.05, 0.5), 13.25, 0.01, kind, 0.05)
+    settings = schedule_shaper(d, f)
+    grid = build_shaper(settings, [], TS, "adapt")
+    loop = d.retuned(f, GAINS).shaper()
+    np.testing.assert_array_equal(grid.samples, loop.samples)
+    np.testing.assert_array_equal(grid.amplitudes, loop.amplitudes)
+    if kind == "zvd":
+        z = 0.01
+        K = np.exp(-z * np.pi / np.sqrt(1 - z * z))
+        Td = 1.0 / (f * np.sqrt(1 - z * z))
+        times, amps = np.array([0.0, Td / 2, Td]), np.array([1.0, 2 * K, K * K]) / (1 + K) ** 2
+        # split timing: each impulse shared between its two neighbouring samples in proportion (1e-12: sums of O(1))
+        want = np.zeros(int(np.ceil(Td / TS)) + 2)
+        for t, a in zip(times, amps):
+            n, frac = int(np.floor(t / TS)), t / TS - np.floor(t / TS)
+            want[n] += a * (1 - frac)
+            want[n + 1] += a * frac
+        got = _dense(grid)
+        n = max(got.size, want.size)
+        np.testing.assert_allclose(np.pad(got, (0, n - got.size)), np.pad(want, (0, n - want.size)), rtol=0, atol=1e-12)
+    assert schedule_shaper(ControllerDesign(GAINS, 10.0, TS, 13.25, (0.05, 0.5), None, 0.01), f) is None
+
+
+def test_running_model_response_matches_scipy_freqz():
+    # G(z) = z^-nk B / ((1 - z^-1)^d A') in factored form against scipy.signal.freqz of the expanded
+    # polynomials, away from z = 1 where the expanded form keeps its digits (1e-9 relative: freqz's
+    # Horner sums of ~20 O(1) terms); and the plant's state space (C (zI - A)^-1 B) agrees too
+    from scipy.signal import freqz
+
+    from flexid.control.adaptive import RunningModelPlant, running_model_response
+    from flexid.ident.online import ArxRegressor
+
+    rng = np.random.default_rng(3)
+    s = ArxRegressor(6, 5, 1, 2)
+    roots = 0.9 * np.exp(1j * np.array([0.3, 1.1, 2.0]))
+    a_prime = np.real(np.poly(np.concatenate([roots, roots.conj()])))[1:]
+    theta = np.concatenate([a_prime, rng.normal(size=5)])
+    w = np.linspace(0.05, np.pi, 400)
+    a_full = np.convolve(np.convolve([1.0, -1.0], [1.0, -1.0]), np.concatenate([[1.0], a_prime]))
+    _, want = freqz(np.concatenate([[0.0], theta[6:]]), a_full, worN=w)
+    got = running_model_response(theta, s, np.exp(1j * w))
+    np.testing.assert_allclose(got, want, rtol=1e-9)
+    plant = RunningModelPlant.of(theta, s, 1.0, 1.0)
+    ss = np.array([plant.C @ np.linalg.solve(np.exp(1j * wi) * np.eye(plant.A.shape[0]) - plant.A, plant.B) for wi in w])
+    np.testing.assert_allclose(ss.ravel(), want, rtol=1e-7)

@@ -69,6 +69,10 @@ def run(ctx: StageContext) -> None:
     model, result, summary = (ctx.read_json("identify", "model"), ctx.read_json("tune", "result"),
                               ctx.read_json("simulate", "summary"))
     setup, adaptation, table = prepare(ctx, (model, result, summary))
+    if adaptation.retune is not None:
+        # once per process, untimed: numba loads the re-tuning's compiled loops (~3 s here) at their first call; the
+        # result is dropped (each re-tune draws from its own fixed stream, so the runs below are unchanged)
+        adaptation.retune(setup.theta0, setup.design0.notch_hz or setup.design0.shaper_hz, setup.design0)
     t0 = time.perf_counter()
     fixed = run_scenario(setup.scenario, setup.design0)
     t1 = time.perf_counter()
@@ -102,7 +106,8 @@ def prepare(ctx: StageContext, docs: tuple[dict, dict, dict] | None = None) -> t
         what = f"missing key {exc}" if isinstance(exc, KeyError) else f"{type(exc).__name__}: {exc}"
         raise UpstreamError(f"{ctx.run.path('identify', 'model')} or {ctx.run.path('tune', 'result')}: unexpected "
                             f"content ({what})", ctx.run.command("identify")) from None
-    sched, table = _gain_schedule(ctx, setup, model, result)
+    # the schedule is tuned only where it is used (update: schedule | both); re-tuning alone needs none
+    sched, table = (None, []) if ctx.config.adapt.update == "retune" else _gain_schedule(ctx, setup, model, result)
     return setup, _adaptation(ctx, setup, sched), table
 
 
@@ -177,22 +182,37 @@ def _gain_schedule(ctx: StageContext, setup: Setup, model: dict, result: dict) -
             "plants": ["fd"], "optimizers": ["de"], "on_bound": "warn",
             "variants": tcfg.variants.model_copy(update={"payload_mass": [m]}),
             "notch": tcfg.notch.model_copy(update={"enabled": d0.notch_hz is not None, "mode": 1}),
+            "shaper": schedule_shaper(d0, f),
         })
         plant = {"a": np.asarray(model["a"], float), "b": np.asarray(model["b"], float), "nk": setup.structure.nk,
                  "order": model["order"], "sample_time": setup.Ts, "modes": [{"frequency_hz": f}]}
         outcome = tune_controller(plant, sub, ctx.config.seed, normalization=model["normalization"], beam=src,
                                   progress=lambda total, label: ctx.progress(total, f"gain schedule {m * 1000:g} g: {label}"))
         de = outcome.result["de"]
+        source = "DE on FD beams at this payload" + ("" if sub.shaper is None else ", step through the loop's shaper")
         rows.append({"payload_mass": m, "first_mode_hz": f, "gains": [de["kp"], de["ki"], de["kd"], de["b"]],
-                     "source": "DE on FD beams at this payload", "feasible": bool(de.get("feasible", True)),
-                     "binding": de.get("binding", [])})
+                     "source": source, "feasible": bool(de.get("feasible", True)), "binding": de.get("binding", [])})
     rows.sort(key=lambda r: r["first_mode_hz"])
     sched = GainSchedule(np.array([r["first_mode_hz"] for r in rows]), np.array([r["gains"] for r in rows], float),
                          np.array([r["payload_mass"] for r in rows]))
     return sched, rows
 
 
-def _adaptation(ctx: StageContext, setup: Setup, sched: GainSchedule) -> Adaptation:
+def schedule_shaper(design: ControllerDesign, frequency_hz: float):
+    """``tune.shaper`` for a schedule point: the loop's shaper (kind, ζ, tolerance) at that point's first mode.
+
+    The adaptive loop re-designs the shaper at the tracked frequency and the scheduled gains then follow the
+    shaped step, so each point is tuned on that step (as tune tunes on tune.shaper's); None without a shaper.
+    """
+    if design.shaper_hz is None:
+        return None
+    from flexid.control.shaping import ShaperSettings
+
+    return ShaperSettings(kinds=[design.shaper_kind], frequencies_hz=[float(frequency_hz)], damping=design.shaper_zeta,
+                          tolerance=design.shaper_tolerance, timing="split")
+
+
+def _adaptation(ctx: StageContext, setup: Setup, sched: GainSchedule | None) -> Adaptation:
     cfg = ctx.config.adapt
     limit = cfg.ms_limit or ctx.config.tune.constraints.sensitivity_peak or 2.0
     pre = None
@@ -210,13 +230,19 @@ def _adaptation(ctx: StageContext, setup: Setup, sched: GainSchedule) -> Adaptat
         setup.structure, setup.theta0, cfg.initial_covariance * np.eye(p), cfg.forgetting_factor,
         cfg.max_covariance if cfg.max_covariance is not None else np.inf, cfg.mode_every, cfg.confidence,
         cfg.shift_threshold, float(limit), sched, min_interval=int(round(cfg.min_interval / setup.Ts)),
-        prefilter=pre, update=cfg.update, retune=_retuner(ctx, setup) if cfg.update != "schedule" else None)
+        prefilter=pre, update=cfg.update, retune=_retuner(ctx, setup) if cfg.update != "schedule" else None,
+        proposal_samples=_proposal_samples(setup.starts, cfg.mode_every) if cfg.update_at == "manoeuvre_start" else None)
+
+
+def _proposal_samples(starts: np.ndarray, every: int) -> frozenset:
+    """The mode checks (multiples of ``every`` samples) at or just after each manoeuvre's start sample."""
+    return frozenset(int(-(-int(s) // every) * every) for s in starts)
 
 
 def _retuner(ctx: StageContext, setup: Setup):
     """``retune(theta, f, design) → gains or None``: DE on the running model with tune's cost and constraints."""
-    from flexid.control.robust import RobustCost, model_plant
-    from flexid.ident.arx import expand_integrators
+    from flexid.control.adaptive import RunningModelPlant
+    from flexid.control.robust import RobustCost
     from flexid.optim import OPTIMIZERS
 
     cfg, tcfg = ctx.config.adapt, ctx.config.tune
@@ -228,13 +254,15 @@ def _retuner(ctx: StageContext, setup: Setup):
     s = setup.structure
 
     def retune(theta, f, design):
-        a = expand_integrators(theta[: s.na], s.integrators)
-        plant = model_plant(a, theta[s.na:], s.nk, setup.Ts, setup.u_scale)
+        plant = RunningModelPlant.of(theta, s, setup.Ts, setup.u_scale)
         cand = design.retuned(f, design.gains)
         ld = tcfg.load_disturbance
-        cost = RobustCost([plant], cand.structure, int(round(tcfg.horizon / setup.Ts)), tcfg.reference, tcfg.cost,
+        K = int(round(tcfg.horizon / setup.Ts))
+        shaper = cand.shaper()  # the step the loop will follow: through the shaper re-designed at f (as tune.shaper)
+        seq = None if shaper is None else tcfg.reference * shaper.step_levels(K)
+        cost = RobustCost([plant], cand.structure, K, tcfg.reference, tcfg.cost,
                           load_amplitude=ld.amplitude, load_weight=ld.weight, constraints=tcfg.constraints.limits(),
-                          settling_band=tcfg.settling_band)
+                          settling_band=tcfg.settling_band, reference_sequence=seq)
         rng = np.random.default_rng(np.random.SeedSequence(ctx.config.seed, spawn_key=(NOISE_STREAM, 1)))
         res = OPTIMIZERS["de"].run(cost, lo, hi, settings, rng)
         return res.x if bool(cost.evaluate(res.x[None, :]).feasible[0]) else None
@@ -337,6 +365,9 @@ def _report(ctx: StageContext, setup: Setup, fixed, adaptive, rest: dict, table:
         "gain_schedule": table,
         "residual_before_change": level,
         "time_to_adapt_manoeuvres": tta,
+        # each move's residual over that level, from the first move after the change (time to adapt: the first ≤ 1.2)
+        "residual_over_before_change": [m["residual_tip_deflection"] / level if level > 0 else None
+                                        for m in adaptive_moves[first_after:]],
         "wall_time_s": {"fixed": walls[0], "adaptive": walls[1], "ratio": walls[1] / walls[0] if walls[0] > 0 else None},
         "units": {"residual_tip_deflection": "m (RMS elastic tip deflection from adapt.residual_after s after the move's start)",
                   "overshoot_percent": "% of the move", "settling_time": "s after the move's start (2 % band)",
