@@ -27,7 +27,7 @@ def main() -> None:
     from flexid.settings import load_config
     from flexid.stages import StageContext
     from flexid.stages.adapt import prepare
-    from flexid.store.artifacts import RunFolder
+    from flexid.store.folder import RunFolder
 
     if not (RUNS / "adaptive" / "tune" / "result.json").exists():
         subprocess.run([str(Path(sys.executable).with_name("flexid")), "run", str(CONFIG), "--runs-dir", str(RUNS),

@@ -58,8 +58,8 @@ def reproduce() -> None:
 
 
 def fd_loop() -> None:
-    from flexid.plant.beam import BeamProperties, build_fd_model
     from flexid.control.loops import build_fd_loop, simulate_fd_loop
+    from flexid.plant.beam import BeamProperties, build_fd_model
 
     E, W, TH, RHO, L = 71e9, 0.019008, 0.0032004, 2710.0, 0.9
     props = BeamProperties(L, E * W * TH**3 / 12, RHO * W * TH, 5.8598e-4)

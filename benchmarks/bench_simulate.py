@@ -38,8 +38,8 @@ def end_to_end(repeats: int = 3) -> list[float]:
 def core_vs_loop() -> None:
     import numpy as np
 
-    from flexid.plant.excitation import bang_bang_torque
     from flexid.plant.beam import build_fd_model
+    from flexid.plant.excitation import bang_bang_torque
     from flexid.settings import load_config
 
     cfg = load_config(CONFIG)[0].simulate
@@ -79,10 +79,10 @@ def phases() -> None:
     t0 = time.perf_counter()
     import numpy as np
 
-    from flexid.plant.excitation import bang_bang_torque
     from flexid.plant.beam import build_fd_model
-    from flexid.store.mcap import McapArtifact, write_signals
+    from flexid.plant.excitation import bang_bang_torque
     from flexid.settings import load_config
+    from flexid.store.mcap import McapArtifact, write_signals
 
     t1 = time.perf_counter()
     cfg = load_config(CONFIG)[0].simulate

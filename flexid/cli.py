@@ -1,16 +1,14 @@
-"""The ``flexid`` command line: one subcommand per stage, plus ``run`` for the pipeline.
-
-Exit codes: 0 success; 2 bad usage, bad config or missing/stale/corrupt input (a message,
-no traceback); 1 an unexpected internal failure.
-"""
+"""The ``flexid`` command line: one command per stage of the catalog, ``run`` (the pipeline), ``export``,
+``runs``, ``show`` and ``sweep``; the exit codes are the app's epilog."""
 
 from __future__ import annotations
 
+import functools
 import os
 import signal
 import sys
 import traceback
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from enum import Enum
 from pathlib import Path
 
@@ -53,6 +51,8 @@ def _runs_dir(value) -> Path:
 
 RunsDirOpt = typer.Option(str(DEFAULT_RUNS_DIR), "--runs-dir", help="folder that holds the run folders", parser=_runs_dir)
 QuietOpt = typer.Option(False, "--quiet", "-q", help="no progress bars or tables; errors are still printed")
+
+
 def _wait_seconds(value: float) -> float:
     """``--wait``: a finite number of seconds from 0 to 86400 (NaN passes every comparison, so it is named)."""
     if not 0.0 <= value <= 86400.0:  # also False for nan
@@ -64,19 +64,10 @@ WaitOpt = typer.Option(
     0.0, "--wait", callback=_wait_seconds,
     help="seconds to wait for a run folder another flexid process is working in (0: exit 2 at once, naming it)",
 )
-
-
-class PlotFormat(str, Enum):
-    """File format of the figures in <stage>/plots/ (the values of flexid.stages.PLOT_FORMATS)."""
-
-    png = "png"
-    svg = "svg"
-    pdf = "pdf"
-
-
+#: file format of the figures in <stage>/plots/
+PlotFormat = Enum("PlotFormat", {f: f for f in ("png", "svg", "pdf")}, type=str)
 PlotFormatOpt = typer.Option(PlotFormat.png, "--plot-format", help="file format of the figures in <stage>/plots/",
                              case_sensitive=False)
-
 
 #: the pipeline's stages in order (the catalog imports nothing: --help stays light)
 _STAGES = catalog.pipeline()
@@ -86,8 +77,8 @@ _STAGES = catalog.pipeline()
 def _plot_process(stages=_STAGES):
     """The command's plot processes, not started yet (None where fork is unavailable).
 
-    :func:`_context` starts them once the config is read; they are killed on any error (and on
-    Ctrl-C/SIGTERM) and closed at the end.
+    :func:`_context` starts them once the config is read; they are killed on any error (and on a
+    stop) and closed at the end.
     """
     from flexid.plots.worker import PlotWorker, configured_processes, fork_available
 
@@ -103,15 +94,11 @@ def _plot_process(stages=_STAGES):
 
 
 def _context(config_path: Path, runs_dir: Path, quiet: bool, plot_worker=None, plot_format: str = "png"):
-    """The StageContext of a command; its plot processes (if any) are started here.
-
-    Forked after numpy and pydantic are imported (by the config and the stage machinery), the
-    plot processes share them and import only matplotlib and the figure modules, while this
-    process reads its inputs and computes.
-    """
+    """The StageContext of a command; its plot processes (if any) are forked here, after numpy and
+    pydantic are imported (shared with this process, not imported again in each)."""
     from flexid.settings import load_config
     from flexid.stages import StageContext
-    from flexid.store.artifacts import RunFolder
+    from flexid.store.folder import RunFolder
 
     config, text = load_config(config_path)
     run = RunFolder(runs_dir, config.name, config_path, default_runs_dir=(runs_dir == DEFAULT_RUNS_DIR))
@@ -136,7 +123,7 @@ def _locked(ctx, wait: float, body) -> None:
 
 
 def _guarded(fn, stop: interrupts.StopState = interrupts.STOP) -> None:
-    """Run ``fn``; user errors become a message and exit 2, anything else exit 1, a stop exit 130.
+    """``fn()``; user errors become a message and exit 2, anything else exit 1, a stop exit 130.
 
     A stop's note (what it left) is kept in ``stop`` for :func:`main`'s one ``interrupted:`` line.
     """
@@ -177,49 +164,54 @@ def _failed(exc: Exception) -> None:
     raise typer.Exit(1) from None
 
 
-def _prepare_before_lock(ctx, stages, force: bool = True) -> None:
-    """Read a recording before the run folder is locked (so a bad one leaves the runs folder as it was);
-    for ``run`` (``force=False``) only when ingest will run."""
-    if "ingest" in stages and ctx.config.ingest is not None and (force or ctx.run.staleness("ingest", ctx.config)):
-        from flexid.stages import ingest
+def _command(name: str):
+    """``app.command(name)`` whose body runs under :func:`_guarded` (exit codes, the stop's note)."""
+    def register(fn):
+        @functools.wraps(fn)  # typer reads the options from the wrapped signature
+        def command(*args, **kwargs) -> None:
+            _guarded(lambda: fn(*args, **kwargs))
 
-        ctx.prepared["ingest"] = ingest.prepare(ctx)
+        return app.command(name)(command)
+
+    return register
+
+
+def _run_locked(config, runs_dir, quiet, wait, plot_format, plot_stages, body, ingest: bool, force: bool = True):
+    """A stage command's or ``run``'s body: plot processes, context, then ``body(ctx)`` under the lock.
+
+    With ``ingest``, a config's recordings are read before the lock (a bad one leaves the runs folder
+    as it was); without ``force`` (``run``) only when ingest will run.
+    """
+    with _plot_process(plot_stages) as worker:
+        ctx = _context(config, runs_dir, quiet, worker, plot_format)
+        if ingest and ctx.config.ingest is not None and (force or ctx.run.staleness("ingest", ctx.config)):
+            from flexid.stages import ingest as ingest_stage
+
+            ctx.prepared["ingest"] = ingest_stage.prepare(ctx)
+        _locked(ctx, wait, lambda: body(ctx))
 
 
 def _stage_command(stage: str, summary: str):
     def command(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt, quiet: bool = QuietOpt,
                 wait: float = WaitOpt, plot_format: PlotFormat = PlotFormatOpt) -> None:
-        def go():
-            with _plot_process((stage,)) as worker:
-                from flexid.stages import run_stage
+        def body(ctx):
+            from flexid.stages import run_stage
 
-                ctx = _context(config, runs_dir, quiet, worker, plot_format)
-                _prepare_before_lock(ctx, (stage,))
-                _locked(ctx, wait, lambda: run_stage(ctx, stage))
+            run_stage(ctx, stage)
 
-        _guarded(go)
+        _run_locked(config, runs_dir, quiet, wait, plot_format, (stage,), body, ingest=stage == "ingest")
 
     command.__doc__ = summary
     command.__name__ = stage
     return command
 
 
-for _stage in _STAGES:  # one command per stage of the catalog (flexid/store/catalog.py)
-    app.command(_stage)(_stage_command(_stage, catalog.STAGES[_stage].summary))
-# the first stage of a config with an ingest section (in place of simulate; docs/recordings.md)
-app.command("ingest")(_stage_command("ingest", catalog.STAGES["ingest"].summary))
-
-app.command("adapt")(
-    _stage_command(
-        "adapt",
-        "After tune (optional, needs an adapt: section): the beam picks up adapt.payload_change while it makes "
-        "adapt.manoeuvres; the tuned controller fixed vs self-tuning (online RLS, tracked modes, notch/shaper "
-        "re-design, gain schedule or re-tune). Writes report.json, report.md, trace.mcap, plots.",
-    )
-)
+for _stage in catalog.STAGES.values():  # one command per stage of the catalog with a summary (not export)
+    if _stage.summary:
+        _command(_stage.name)(_stage_command(_stage.name, _stage.summary))
 
 
-@app.command("run")
+@_command("run")
 def run(
     config: Path = ConfigArg,
     runs_dir: Path = RunsDirOpt,
@@ -230,70 +222,55 @@ def run(
 ) -> None:
     """Run simulate (or ingest, for a config with an ingest section), identify, tune and evaluate; a stage whose artifacts are current (same config section, same input hashes) is skipped, a stale one reruns with everything downstream."""
 
-    def go():
-        with _plot_process() as worker:
-            from flexid.stages import pipeline
+    def body(ctx):
+        from flexid.stages import pipeline
 
-            ctx = _context(config, runs_dir, quiet, worker, plot_format)
-            _prepare_before_lock(ctx, ("ingest",), force)
-            _locked(ctx, wait, lambda: pipeline.run(ctx, force=force))
+        pipeline.run(ctx, force=force)
 
-    _guarded(go)
+    _run_locked(config, runs_dir, quiet, wait, plot_format, _STAGES, body, ingest=True, force=force)
 
 
-@app.command("export")
+@_command("export")
 def export(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt, quiet: bool = QuietOpt, wait: float = WaitOpt) -> None:
     """Write RUNS_DIR/<name>/export/model.mat (MATLAB: A, B for idpoly(A, B, 1, 1, 1, 0, Ts), Ts, nk, u_scale, y_scale, a struct per optimiser with Kp, Ki, Kd, b, N, Ts, cost, feasible) and model.npz; notes an infeasible controller; identify and tune must be current."""
+    from flexid.api import Run
+    from flexid.export import export_run, infeasible_notes
 
-    def go():
-        from flexid.api import Run
-        from flexid.export import export_run, infeasible_notes
+    ctx = _context(config, runs_dir, quiet)
 
-        ctx = _context(config, runs_dir, quiet)
+    def body():
+        paths = export_run(ctx.run, ctx.config)
+        ctx.echo(f"export: {paths['mat']}, {paths['npz'].name}")
+        for note in infeasible_notes(Run(ctx.run, ctx.config)):
+            typer.echo(note, err=True)
 
-        def body():
-            paths = export_run(ctx.run, ctx.config)
-            ctx.echo(f"export: {paths['mat']}, {paths['npz'].name}")
-            for note in infeasible_notes(Run(ctx.run, ctx.config)):
-                typer.echo(note, err=True)
-
-        _locked(ctx, wait, body)
-
-    _guarded(go)
+    _locked(ctx, wait, body)
 
 
-@app.command("runs")
+@_command("runs")
 def runs(runs_dir: Path = RunsDirOpt) -> None:
     """List every run folder under RUNS_DIR with each stage's status (current / stale / missing / failed / running) and its headline numbers (order, fit %, cost per optimiser, FD stability)."""
+    from flexid.runs_table import runs_table
 
-    def go():
-        from flexid.runs_table import runs_table
-
-        typer.echo(runs_table(runs_dir))
-
-    _guarded(go)
+    typer.echo(runs_table(runs_dir))
 
 
-@app.command("show")
+@_command("show")
 def show(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt) -> None:
     """Print one run's summary: stage status (config sections included), model and its modes, controllers, step metrics on the model and the FD beam. Exit status 3 when a stage is stale or failed (its lines end in [stale])."""
+    from flexid.api import Run
+    from flexid.runs_table import show as show_run
 
-    def go():
-        from flexid.api import Run
-        from flexid.runs_table import show as show_run
-
-        ctx = _context(config, runs_dir, True)
-        if not ctx.run.root.is_dir():
-            raise UpstreamError(f"{ctx.run.root}: no run folder", ctx.run.command("run"))
-        text, code = show_run(Run(ctx.run, ctx.config))
-        typer.echo(text)
-        if code:  # a stage is stale or failed: its lines end in [stale] / [failed]
-            raise typer.Exit(code)
-
-    _guarded(go)
+    ctx = _context(config, runs_dir, True)
+    if not ctx.run.root.is_dir():
+        raise UpstreamError(f"{ctx.run.root}: no run folder", ctx.run.command("run"))
+    text, code = show_run(Run(ctx.run, ctx.config))
+    typer.echo(text)
+    if code:  # a stage is stale or failed: its lines end in [stale] / [failed]
+        raise typer.Exit(code)
 
 
-@app.command("sweep")
+@_command("sweep")
 def sweep(
     sweep_file: Path = typer.Argument(..., help="sweep YAML: {name, base: CONFIG, grid: {dotted.key: \\[values]}} (docs/sweep.md)",
                                       show_default=False),
@@ -304,21 +281,15 @@ def sweep(
     quiet: bool = QuietOpt,
 ) -> None:
     """Run every point of a grid of configs as a full run in RUNS_DIR/<sweep>/<point id>/ on dask.distributed (current points are skipped), then write summary.csv, summary.json, report.md and plots. Exit 0 when every point ran, 2 when some failed for bad input, 1 when one failed internally."""
-    code = {}
+    try:
+        from flexid.sweep import load_sweep, run_sweep
 
-    def go():
-        try:
-            from flexid.sweep import load_sweep, run_sweep
-
-            loaded = load_sweep(sweep_file)
-        except KeyboardInterrupt as exc:  # no stage runs in this process: say what the stop left
-            raise interrupts.noted(exc, "while the sweep file was read; no point had started") from None
-        code["exit"] = run_sweep(loaded, runs_dir, scheduler=scheduler, workers=workers, quiet=quiet,
-                                 echo=typer.echo).exit_code
-
-    _guarded(go)
-    if code.get("exit"):
-        raise typer.Exit(code["exit"])
+        loaded = load_sweep(sweep_file)
+    except KeyboardInterrupt as exc:  # no stage runs in this process: say what the stop left
+        raise interrupts.noted(exc, "while the sweep file was read; no point had started") from None
+    code = run_sweep(loaded, runs_dir, scheduler=scheduler, workers=workers, quiet=quiet, echo=typer.echo).exit_code
+    if code:
+        raise typer.Exit(code)
 
 
 def _version(value: bool) -> None:
@@ -335,23 +306,16 @@ def _main(
 
 
 def _exit_now(code) -> None:
-    """Flush stdout and stderr and end the process with ``code`` (``SystemExit`` semantics).
-
-    The interpreter's teardown (every module's objects collected one by one) costs ~0.1 s
-    after a stage; there is nothing left for it to do: artifacts are closed and committed, the
-    lock is released and the plot processes have ended when a command returns.
-    """
-    if code is None:
-        code = 0
-    elif not isinstance(code, int):
-        print(code, file=sys.stderr)
-        code = 1
+    """Flush stdout and stderr and end the process with ``code`` (``SystemExit`` semantics), skipping the
+    interpreter's teardown (~0.1 s after a stage, with nothing left to do: the artifacts are committed,
+    the lock released and the plot processes ended when a command returns)."""
+    if not isinstance(code, int):
+        if code is not None:
+            print(code, file=sys.stderr)
+        code = 0 if code is None else 1
     for stream in (sys.stdout, sys.stderr):
-        try:
-            if stream is not None:  # None: the command was started with the stream closed
-                stream.flush()
-        except (OSError, ValueError):
-            pass
+        with suppress(OSError, ValueError, AttributeError):  # None: started with the stream closed
+            stream.flush()
     os._exit(code)
 
 

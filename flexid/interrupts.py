@@ -1,13 +1,12 @@
 """Ctrl-C, SIGTERM and SIGHUP: one handler, one record of the stop, one exception that says what it left.
 
-:data:`STOP`'s :meth:`~StopState.handler` (installed from the entry point's first line) records the
-first signal and raises :class:`Stopped` wherever the main thread is. Code that catches broadly can
-lose that exception (1 in 40-60 SIGHUPs just after "simulate: running" was swallowed while numpy
-initialised an extension module, and the run ended with exit 0), so the stages also check the
-record where stopping is safe (:meth:`StopState.check`: before a stage starts, before it commits,
-before the CLI reports success): a stop can be delayed by a library, never lost. A
-:class:`Stopped` carries its note, what the interruption left, for the CLI's one ``interrupted:``
-line; :func:`held` keeps the signals back for the few statements that must not be split.
+:data:`STOP`'s handler (installed from the entry point's first line) records the first signal and
+raises :class:`Stopped` wherever the main thread is. Code that catches broadly can lose that
+exception (1 in 40-60 SIGHUPs just after "simulate: running" was swallowed while numpy initialised
+an extension module, and the run ended with exit 0), so the record is also checked where stopping
+is safe (:meth:`StopState.check`: before a stage starts, before it commits, before the CLI reports
+success): a stop can be delayed by a library, never lost. :func:`held` keeps the signals back for
+the few statements that must not be split.
 """
 
 from __future__ import annotations
@@ -30,14 +29,7 @@ def not_committed(what: str) -> str:
 
 
 class Stopped(KeyboardInterrupt):
-    """A requested stop on its way out of the command.
-
-    Parameters
-    ----------
-    note : str, optional
-        What the interruption left, e.g. :func:`not_committed` of the stage that was running;
-        ``None`` until code that knows says it.
-    """
+    """A requested stop on its way out of the command; ``note`` says what it left (``None``: not known yet)."""
 
     def __init__(self, note: str | None = None) -> None:
         super().__init__(note)
@@ -45,22 +37,19 @@ class Stopped(KeyboardInterrupt):
 
 
 def noted(exc: BaseException, note: str) -> Stopped:
-    """``exc`` (a ``KeyboardInterrupt``, or the error a stop became) as a :class:`Stopped` that says something.
-
-    A :class:`Stopped` that already has a note is returned as it is: the code nearest the stop
-    wrote it and knows best (a commit that happened just before, a folder left to recover).
-    """
+    """``exc`` (a ``KeyboardInterrupt``, or the error a stop became) as a :class:`Stopped` saying ``note``,
+    unless it is one that already has a note (the code nearest the stop wrote it and knows best)."""
     if isinstance(exc, Stopped) and exc.note is not None:
         return exc
     return Stopped(note)
 
 
 class StopState:
-    """What the command knows of stops: the first signal that asked, and where the command is.
+    """The first signal that asked the command to stop, and where the command is.
 
-    ``began`` is set when the command's body starts (a stop before it changed nothing),
-    ``ended`` once the command is over (a late signal is then recorded, not raised: no
-    traceback on the way out), ``note`` is what the CLI says in its ``interrupted:`` line.
+    ``began``: the command's body started (a stop before it changed nothing); ``ended``: the command
+    is over (a late signal is then recorded, not raised: no traceback on the way out); ``note``: what
+    the CLI says in its ``interrupted:`` line.
     """
 
     def __init__(self) -> None:
@@ -83,9 +72,8 @@ class StopState:
         """
         for sig in STOP_SIGNALS:
             current = signal.getsignal(sig)
-            ours = current == self.handler
-            if current is signal.SIG_IGN or (sig == signal.SIGINT and current is not signal.default_int_handler
-                                             and not ours):
+            if current is signal.SIG_IGN or (sig == signal.SIGINT and current not in (signal.default_int_handler,
+                                                                                      self.handler)):
                 continue
             signal.signal(sig, self.handler)
 
@@ -112,16 +100,14 @@ class StopState:
     def unraisable_hook(self, fallback):
         """A ``sys.unraisablehook`` that drops a requested stop's exception and passes the rest to ``fallback``.
 
-        The handler may fire in a weakref callback or a ``__del__``, where Python can only print
-        what it raises ("Exception ignored in: …"); the stop is recorded and takes effect at the
-        next check, so the message says nothing the ``interrupted:`` line does not.
+        The handler may fire in a weakref callback or a ``__del__``, where Python can only print what
+        it raises; the stop is recorded and takes effect at the next check.
         """
 
         def hook(unraisable) -> None:
-            if self.requested and isinstance(unraisable.exc_type, type) \
-                    and issubclass(unraisable.exc_type, KeyboardInterrupt):
-                return
-            fallback(unraisable)
+            if not (self.requested and isinstance(unraisable.exc_type, type)
+                    and issubclass(unraisable.exc_type, KeyboardInterrupt)):
+                fallback(unraisable)
 
         return hook
 
@@ -130,20 +116,13 @@ class StopState:
 STOP = StopState()
 
 
-def raise_if_requested() -> None:
-    """:meth:`StopState.check` of :data:`STOP`: where the stages may stop safely."""
-    STOP.check()
-
-
 @contextmanager
 def held():
     """Block :data:`STOP_SIGNALS` in this thread for the ``with`` body; one sent meanwhile arrives after it.
 
-    A process forked inside the body starts with them blocked (the signal mask is inherited), and
-    so does a thread started inside it: the plot processes unblock them once their own handlers
-    are set, and the threads of :class:`concurrent.futures.ProcessPoolExecutor` keep them blocked,
-    so a signal reaches the main thread only (and waits while it holds them). Does nothing where
-    signals cannot be blocked (Windows).
+    A process or thread started inside the body starts with them blocked (the mask is inherited): the
+    plot processes unblock them once their own handlers are set, the executor's threads keep them
+    blocked, so a signal reaches the main thread only. Does nothing where signals cannot be blocked.
     """
     if not hasattr(signal, "pthread_sigmask"):
         yield

@@ -2,7 +2,7 @@
 
 Both read only JSON artifacts and manifests (and hash the files the manifests list), never
 MCAP messages, and import no matplotlib (``flexid runs`` no scipy either), so they stay quick. Stage status is
-:func:`flexid.store.artifacts.stage_status`: ``flexid runs`` looks at folders without their config
+:func:`flexid.store.folder.stage_status`: ``flexid runs`` looks at folders without their config
 files, so there ``stale`` means a file changed or an upstream stage is not current; ``flexid
 show CONFIG`` also compares each stage's config section.
 """

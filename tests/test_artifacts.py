@@ -8,13 +8,9 @@ import pytest
 
 from flexid.errors import UpstreamError
 from flexid.settings import validate_config
-from flexid.store.artifacts import (
-    RunFolder,
-    atomic_write_bytes,
-    sha256_file,
-    stage_output,
-    to_json_bytes,
-)
+from flexid.store.commit import stage_output
+from flexid.store.encoding import atomic_write_bytes, sha256_file, to_json_bytes
+from flexid.store.folder import RunFolder
 
 
 def _run(tmp_path) -> RunFolder:

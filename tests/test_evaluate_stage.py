@@ -22,7 +22,7 @@ from flexid.stages import StageContext
 from flexid.stages import evaluate as evaluate_stage
 from flexid.stages import identify as identify_stage
 from flexid.stages import simulate as simulate_stage
-from flexid.store.artifacts import RunFolder
+from flexid.store.folder import RunFolder
 from flexid.store.mcap import McapSource, read_signals
 from tests.references import literal_fd_loop, literal_loop, zoh_hold
 from tests.small_config import small_config

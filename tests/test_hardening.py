@@ -22,7 +22,9 @@ import typer
 
 from flexid.errors import ConfigError
 from flexid.settings import load_config, parse_yaml, validate_config
-from flexid.store.artifacts import RunFolder, sha256_file, stage_output
+from flexid.store.commit import stage_output
+from flexid.store.encoding import sha256_file
+from flexid.store.folder import RunFolder
 from tests.small_config import small_config
 
 REPO = Path(__file__).resolve().parents[1]
@@ -82,7 +84,7 @@ def _rewrite(tmp: Path, stage: str, file: str, change) -> None:
 HOLDER = """
 import sys
 from pathlib import Path
-from flexid.store.artifacts import RunFolder
+from flexid.store.folder import RunFolder
 run = RunFolder(Path(sys.argv[1]), "hard", Path("hard.yaml"))
 with run.lock():
     print("locked", flush=True)

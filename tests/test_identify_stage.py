@@ -207,7 +207,7 @@ def test_a_diverging_model_is_reported_with_null_and_status_not_a_crash():
     from flexid.ident.workflow import Sweep, fit_order, prepare, select_best, validate
     from flexid.settings import IdentifyConfig
     from flexid.stages.identify import model_dict, sweep_table
-    from flexid.store.artifacts import to_json_bytes
+    from flexid.store.encoding import to_json_bytes
 
     rng = np.random.default_rng(0)
     u = rng.standard_normal(3000)

@@ -11,7 +11,9 @@ import numpy as np
 import pytest
 
 from flexid.settings import STAGES, load_config
-from flexid.store.artifacts import STAGE_FILES, RunFolder, sha256_file
+from flexid.store import catalog
+from flexid.store.encoding import sha256_file
+from flexid.store.folder import RunFolder
 from tests.references import literal_loop
 from tests.small_config import GA_PSO_REST, small_config
 
@@ -42,7 +44,7 @@ def test_first_run_writes_every_artifact_with_consistent_manifests(first_run):
     root = tmp / "out" / "tiny"
     config, _ = load_config(tmp / "tiny.yaml")
     for stage in STAGES:  # export is made by `flexid export`, not by `flexid run`
-        for key, name in STAGE_FILES[stage].items():
+        for key, name in catalog.STAGES[stage].files.items():
             if (stage, key) == ("simulate", "validation") and config.simulate.validation is None:
                 assert not (root / stage / name).exists()  # written only for a validation experiment
                 continue

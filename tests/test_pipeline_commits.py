@@ -12,7 +12,7 @@ import pytest
 from flexid.plots.worker import PlotWorker, fork_available
 from flexid.settings import load_config
 from flexid.stages import StageContext, pipeline
-from flexid.store.artifacts import RunFolder
+from flexid.store.folder import RunFolder
 from tests.small_config import SMALL_REST, flexid_cli, small_config
 
 pytestmark = pytest.mark.skipif(not fork_available(), reason="commits are deferred only with plot processes")

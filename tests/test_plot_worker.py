@@ -21,7 +21,7 @@ from flexid.plots.worker import (
 )
 from flexid.settings import load_config
 from flexid.stages import StageContext
-from flexid.store.artifacts import RunFolder
+from flexid.store.folder import RunFolder
 from tests.small_config import small_config
 
 pytestmark = pytest.mark.skipif(not fork_available(), reason="the plot process needs fork (Linux)")

@@ -30,7 +30,7 @@ def _lock_held(runs_dir: Path, name: str):
 
     holder = subprocess.Popen(
         [sys.executable, "-c",
-         "import sys; from pathlib import Path; from flexid.store.artifacts import RunFolder\n"
+         "import sys; from pathlib import Path; from flexid.store.folder import RunFolder\n"
          f"f = RunFolder(Path({str(runs_dir)!r}), {name!r}, Path({name + '.yaml'!r}))\n"
          "with f.lock():\n    print('locked', flush=True); sys.stdin.read()"],
         stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=ROOT)

@@ -116,7 +116,7 @@ def test_workers_with_a_scheduler_is_a_usage_error(tmp_path):
 
 
 def test_a_sweep_folder_in_use_exits_2_before_anything_runs(tmp_path):
-    from flexid.store.artifacts import RunFolder
+    from flexid.store.folder import RunFolder
 
     path = _write(tmp_path)
     with RunFolder(tmp_path / "out", "tiny2x2", path, default_runs_dir=False).lock(0.0):  # another sweep

@@ -1,15 +1,12 @@
-"""Stage modules: load config and upstream artifacts, call the numerical core, write artifacts.
-
-Each stage module exposes ``run(ctx: StageContext) -> None``. Stages never parse the
-command line; the CLI builds the :class:`StageContext` and calls them.
-"""
+"""Stage modules (``run(ctx: StageContext) -> None``): read upstream artifacts, call the numerical core,
+write artifacts. The CLI builds the :class:`StageContext` and calls them through :func:`run_stage`."""
 
 from __future__ import annotations
 
 import os
 import sys
 import time
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Iterator
@@ -31,23 +28,17 @@ from flexid.store.mcap import (
     write_signals,
 )
 
-#: file formats a stage can draw its figures in (``--plot-format``)
-PLOT_FORMATS = ("png", "svg", "pdf")
-
 
 def _stderr(message: str) -> None:
-    if sys.stderr is not None:
-        try:
-            print(message, file=sys.stderr, flush=True)
-        except (OSError, ValueError):
-            pass
+    with suppress(OSError, ValueError, AttributeError):  # None: started with stderr closed
+        print(message, file=sys.stderr, flush=True)
 
 
 def run_stage(ctx: "StageContext", stage: str) -> None:
     """Run the catalog's ``flexid.stages.<stage>.run(ctx)``; its manifest's wall time counts from here."""
     import importlib
 
-    interrupts.raise_if_requested()
+    interrupts.STOP.check()
     ctx.session.started[stage] = (time.time(), time.perf_counter())
     for line in ctx.config.warnings(stage):  # valid settings that are probably not what was meant
         ctx.warn(line)
@@ -67,7 +58,7 @@ class Session:
 
     #: stage -> (epoch, perf_counter) when it started, so the manifest's wall time covers the whole stage
     started: dict = field(default_factory=dict)
-    #: stage -> (its StageOutput, the function that commits it), for a stage whose figures are still drawn
+    #: stage -> its StageOutput, for a stage whose figures are still drawn (:meth:`StageContext.commit_pending`)
     pending: dict = field(default_factory=dict)
     #: ``flexid run``: (stage, artifact, topic) -> the signals a stage wrote, as the next stage would read them
     written: dict = field(default_factory=dict)
@@ -87,7 +78,7 @@ class StageContext:
     quiet: bool = False
     #: the process that draws the figures (None: draw in this process)
     plot_worker: PlotWorker | None = None
-    #: file format of the figures, one of :data:`PLOT_FORMATS`
+    #: file format of the figures (``--plot-format``: png, svg or pdf)
     plot_format: str = "png"
     #: ``flexid run``: a stage's commit waits until the next stage starts writing (see :meth:`output`)
     defer_commits: bool = False
@@ -99,59 +90,36 @@ class StageContext:
 
     @property
     def signals_stage(self) -> str:
-        """The stage whose signals identify reads: ``ingest`` with an ``ingest`` section, else ``simulate``."""
+        """The stage that made the run's signals (:func:`flexid.store.catalog.source_of`)."""
         return catalog.source_of(self.config)
 
-    @property
-    def pending(self) -> dict:
-        """Stage -> (output, commit) of the stage awaiting its commit (:attr:`Session.pending`)."""
-        return self.session.pending
-
     def plots(self, module: str) -> PlotCalls:
-        """The figure functions of ``flexid.plots.<module>``; with a plot worker they draw in its process.
-
-        Call them inside :meth:`output` with paths from ``out.plot(...)``: the output block
-        waits for every figure before it commits the stage.
-        """
+        """The figure functions of ``flexid.plots.<module>``, drawn by the plot worker (if any); call them
+        inside :meth:`output` with paths from ``out.plot(...)`` (it waits for every figure before the commit)."""
         return PlotCalls(f"flexid.plots.{module}", self.plot_worker)
 
-    @property
-    def config_sha256(self) -> str:
-        return sha256_bytes(self.config_text.encode("utf-8"))
-
     def echo(self, message: str = "") -> None:
-        """A line of human-facing output on stdout (suppressed by --quiet).
-
-        If stdout cannot take it (a pager that quit, ``> /dev/full``, a closed stdout), that is
-        said once on stderr and the stage goes on: the artifacts are the work, not the lines.
-        """
+        """A line on stdout (not under --quiet); if stdout cannot take it (a pager that quit, a closed
+        stdout), that is said once on stderr and the stage goes on: the artifacts are the work, not the lines."""
         if self.quiet or self.session.stdout_gone:
             return
         try:
             print(message, file=sys.stdout, flush=True)
         except (OSError, ValueError, AttributeError) as exc:
             self.session.stdout_gone = True
-            try:
+            with suppress(OSError):
                 sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - for the rest of the process (no second warning)
-            except OSError:
-                pass
             why = getattr(exc, "strerror", None) or type(exc).__name__
             _stderr(f"warning: stdout cannot be written ({why}); the command goes on without its terminal output")
 
     def warn(self, message: str) -> None:
-        """``warning: <message>`` on stderr, the one way a stage warns.
-
-        Also under --quiet, which silences progress and the result lines but not what a user must
-        act on (an unstable loop, a key that has no effect): 0.2 printed these under --quiet too.
-        """
+        """``warning: <message>`` on stderr, the one way a stage warns (also under --quiet, as in 0.2:
+        what a user must act on, e.g. an unstable loop or a key that has no effect)."""
         _stderr(f"warning: {message}")
 
     def echo_committed(self, stage: str, message: str) -> None:
-        """:meth:`echo` once ``stage`` is committed: now, or when ``flexid run`` commits it.
-
-        For the line that names the stage folder (``identify: … -> runs/x/identify``): it is never
-        printed for a stage that is still in its temporary folder (and never, if its commit fails).
-        """
+        """:meth:`echo` once ``stage`` is committed (now, or when ``flexid run`` commits it): for the line
+        naming the stage folder, never printed while the stage is in its temporary folder or if its commit fails."""
         if stage in self.session.pending:
             self.session.after_commit.setdefault(stage, []).append(message)
         else:
@@ -163,7 +131,7 @@ class StageContext:
     def _read_path(self, stage: str, key: str) -> Path:
         """Where ``stage``'s artifact ``key`` is read from: its temporary folder while it awaits its commit."""
         if stage in self.session.pending:
-            out = self.session.pending[stage][0]
+            out = self.session.pending[stage]
             return out.building / self.run.path(stage, key).relative_to(out.folder)
         return self.run.path(stage, key)
 
@@ -178,11 +146,8 @@ class StageContext:
 
     def write_signals(self, artifact: McapArtifact, stage: str, key: str, topic: str, name: str,
                       columns: dict, sample_time: float, **options) -> None:
-        """:func:`flexid.store.mcap.write_signals` into ``stage``'s artifact ``key``.
-
-        In ``flexid run`` (:attr:`defer_commits`) the columns are also kept as
-        :meth:`read_signals` would read them back, for the next stage of the same process.
-        """
+        """:func:`flexid.store.mcap.write_signals` into ``stage``'s artifact ``key``; in ``flexid run`` the
+        columns are also kept as :meth:`read_signals` would read them back, for the next stage."""
         write_signals(artifact, topic, name, columns, sample_time, **options)
         if self.defer_commits:
             kept = signals_as_read(columns, sample_time)
@@ -190,11 +155,8 @@ class StageContext:
                 self.session.written[(stage, key, topic)] = kept
 
     def read_signals(self, stage: str, key: str, topic: str) -> dict:
-        """The per-sample signals on ``topic`` of ``stage``'s artifact ``key`` (:func:`flexid.store.mcap.read_signals`).
-
-        Taken from memory when this process wrote them (``flexid run``): the same arrays, without
-        parsing the file again.
-        """
+        """The signals on ``topic`` of ``stage``'s artifact ``key`` (:func:`flexid.store.mcap.read_signals`),
+        from memory when this process wrote them (``flexid run``): the same arrays, not parsed again."""
         kept = self.session.written.pop((stage, key, topic), None)
         return kept if kept is not None else read_signals(self.source(stage, key), topic)
 
@@ -203,11 +165,8 @@ class StageContext:
         return self._document(stage, key)[0]
 
     def read_document(self, stage: str, key: str):
-        """An upstream JSON artifact as its pydantic model (:data:`flexid.store.documents.DOCUMENTS`).
-
-        Missing, corrupt or invalid content is an :class:`UpstreamError` naming the file, the key
-        and the command that recreates it.
-        """
+        """An upstream JSON artifact as its pydantic model (:func:`flexid.store.documents.read_document`:
+        missing, corrupt or invalid content is an :class:`UpstreamError` naming the file, key and command)."""
         return self._document(stage, key)[1]
 
     def _document(self, stage: str, key: str) -> tuple:
@@ -215,56 +174,46 @@ class StageContext:
                              shown=self.run.path(stage, key))
 
     def mcap(self, stream: IO[bytes], stage: str) -> McapArtifact:
-        return McapArtifact(stream, stage=stage, config_text=self.config_text, config_sha256=self.config_sha256)
+        return McapArtifact(stream, stage=stage, config_text=self.config_text,
+                            config_sha256=sha256_bytes(self.config_text.encode("utf-8")))
 
     @contextmanager
     def output(self, stage: str, inputs: list[Path]) -> Iterator[StageOutput]:
-        """Atomic writer for ``stage``'s artifacts; see :func:`flexid.store.artifacts.stage_output`.
+        """Atomic writer for ``stage``'s artifacts (:func:`flexid.store.commit.stage_output`).
 
-        Figures queued with :meth:`plots` are waited for before the stage commits; on any
-        error (or Ctrl-C) the plot worker is killed first, so it writes nothing after the
-        stage's temporary files are removed. With :attr:`defer_commits` (``flexid run``) the
-        stage is committed when the next stage's output block opens (or by
-        :meth:`commit_pending`): its figures are drawn while the next stage reads and computes,
-        which reads its files from the temporary folder meanwhile.
+        Figures queued with :meth:`plots` are waited for before the stage commits; on any error (or
+        stop) the plot worker is killed first, so it writes nothing after the stage's temporary files
+        are removed. With :attr:`defer_commits` (``flexid run``) the stage is committed when the next
+        stage's output opens (or by :meth:`commit_pending`): its figures are drawn while the next stage
+        reads (from the temporary folder) and computes.
         """
         self.commit_pending()
-        defer = self._defer if self.defer_commits and self.plot_worker is not None else None
+        defer = self.defer_commits and self.plot_worker is not None
         with stage_output(self.run, stage, self.config, inputs, started=self.session.started.get(stage),
                           plot_format=self.plot_format, defer=defer) as out:
             try:
                 yield out
-                interrupts.raise_if_requested()  # stopped meanwhile: commit nothing
-                if self.plot_worker is not None and defer is None:
+                interrupts.STOP.check()  # stopped meanwhile: commit nothing
+                if self.plot_worker is not None and not defer:
                     self.plot_worker.wait()
             except BaseException:
                 if self.plot_worker is not None:
                     self.plot_worker.abort()
                 raise
-
-    def _defer(self, out: StageOutput, commit) -> None:
-        self.session.pending[out.stage] = (out, commit)
+        if defer:
+            self.session.pending[stage] = out
 
     def commit_pending(self) -> None:
-        """Wait for the figures of the stage awaiting its commit and commit it (nothing if none is).
-
-        If a figure fails (or the wait is interrupted) the plot worker is killed and the stage's
-        temporary folder removed; the previous artifacts of the stage stay.
-        """
-        for stage in list(self.session.pending):
-            out, commit = self.session.pending[stage]
+        """Wait for the figures of the stage awaiting its commit and commit it (nothing if none is); if a
+        figure fails (or the wait is stopped) the plot worker is killed and the temporary folder removed."""
+        for stage, out in list(self.session.pending.items()):
             try:
-                if self.plot_worker is not None:
-                    self.plot_worker.wait()
-                commit()
+                self.plot_worker.wait()
+                out.commit()
             except BaseException as exc:
                 self.session.after_commit.pop(stage, None)
-                if self.plot_worker is not None:
-                    self.plot_worker.abort()
-                named = out.failed(exc)
-                if named is not None:
-                    raise named from exc
-                raise
+                self.plot_worker.abort()
+                out.fail(exc)
             finally:
                 del self.session.pending[stage]
             for line in self.session.after_commit.pop(stage, []):

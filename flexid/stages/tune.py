@@ -28,8 +28,8 @@ from flexid.control.tuning import BeamSource, tune_controller
 from flexid.errors import ConfigError, UpstreamError
 from flexid.optim import OPTIMIZERS
 from flexid.stages import StageContext
-from flexid.store.artifacts import from_json_float
 from flexid.store.documents import MAX_HORIZON_SAMPLES
+from flexid.store.encoding import from_json_float
 
 #: log_time step between generations in history.mcap
 GENERATION_NS = 1_000_000_000

@@ -1,15 +1,9 @@
 """The stage catalog: every stage's name, files, upstream stages, seed use and figure module, once.
 
-The CLI, ``flexid run`` (:data:`PIPELINE`), the settings, the store (paths, staleness,
-recovery) and the sweep read it. Adding a stage is one :func:`register_stage` call (for a
-built-in stage, one entry in the list below) plus its module ``flexid.stages.<name>`` with
-``run(ctx)``; the CLI makes ``flexid <name> CONFIG`` of every pipeline stage registered before it
-builds its app (the built-in ones are)::
-
-    register_stage(Stage("adapt", files={"report": "report.json", "runs": "runs.mcap"},
-                         upstream=("tune", "identify"), seeded=True, plots="adapt",
-                         summary="Run the self-tuning loop ... Writes report.json, runs.mcap, plots."))
-
+The CLI, ``flexid run`` (:func:`pipeline`), the settings, the store (paths, staleness, recovery)
+and the sweep read it. Adding a stage is one :func:`register_stage` call (a built-in stage: one
+entry in the list below) plus its module ``flexid.stages.<name>`` with ``run(ctx)``; the CLI makes
+``flexid <name> CONFIG`` of every stage with a ``summary`` registered before it builds its app.
 This module imports nothing of flexid (the CLI reads it before ``--help``).
 """
 
@@ -61,9 +55,6 @@ class Stage:
 
 #: name -> stage, in pipeline order (registration order)
 STAGES: dict[str, Stage] = {}
-#: artifact key -> file name, per stage, and the upstream stages of each (kept by :func:`register_stage`)
-STAGE_FILES: dict[str, dict[str, str]] = {}
-UPSTREAM: dict[str, tuple[str, ...]] = {}
 
 
 def register_stage(stage: Stage) -> Stage:
@@ -74,8 +65,6 @@ def register_stage(stage: Stage) -> Stage:
     if unknown:
         raise ValueError(f"stage {stage.name!r}: upstream {', '.join(unknown)} not registered (register it first)")
     STAGES[stage.name] = stage
-    STAGE_FILES[stage.name] = stage.files
-    UPSTREAM[stage.name] = stage.upstream
     return stage
 
 
@@ -99,7 +88,7 @@ def source_of(config: Any = None, root: Any = None) -> str:
 
 
 def upstream_of(stage: str, config: Any = None, root: Any = None) -> tuple[str, ...]:
-    """:func:`upstream` with simulate replaced by the config's source stage (:func:`source_of`)."""
+    """The stage's upstream stages, simulate replaced by the config's source stage (:func:`source_of`)."""
     source = source_of(config, root)
     return tuple(source if up == "simulate" else up for up in STAGES[stage].upstream)
 
@@ -136,7 +125,10 @@ for _stage in (
     # optional: only for a config with an adapt: section (flexid adapt; flexid run after evaluate)
     Stage("adapt", {"report": "report.json", "report_md": "report.md", "trace": "trace.mcap"},
           ("tune", "identify", "simulate"), seeded=True, plots="adapt",
-          when=lambda config: getattr(config, "adapt", None) is not None),
+          when=lambda config: getattr(config, "adapt", None) is not None, summary=(
+              "After tune (optional, needs an adapt: section): the beam picks up adapt.payload_change while it "
+              "makes adapt.manoeuvres; the tuned controller fixed vs self-tuning (online RLS, tracked modes, "
+              "notch/shaper re-design, gain schedule or re-tune). Writes report.json, report.md, trace.mcap, plots.")),
 ):
     register_stage(_stage)
 
@@ -152,14 +144,6 @@ def pipeline(config: Any = None) -> tuple[str, ...]:
 def plot_modules(stages) -> tuple[str, ...]:
     """The figure modules of ``stages`` (those that draw), for the plot processes to import."""
     return tuple(f"flexid.plots.{STAGES[s].plots}" for s in stages if STAGES[s].plots)
-
-
-def files(stage: str) -> dict[str, str]:
-    return STAGES[stage].files
-
-
-def upstream(stage: str) -> tuple[str, ...]:
-    return STAGES[stage].upstream
 
 
 def ancestors(stage: str, config: Any = None, root: Any = None) -> list[str]:

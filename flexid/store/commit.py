@@ -18,11 +18,11 @@ import os
 import secrets
 import shutil
 import time
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any, Iterator, NoReturn
 
 from flexid import __version__
 from flexid.errors import UserError
@@ -39,16 +39,12 @@ from flexid.store.folder import (
 
 
 def _fsync_dir(path: Path) -> None:
-    try:
+    with suppress(OSError):
         fd = os.open(path, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
 
 
 def _carry(src: Path, dst: Path) -> None:
@@ -63,23 +59,23 @@ def _carry(src: Path, dst: Path) -> None:
 class StageOutput:
     """Builds a stage folder in ``.<stage>.tmp-*`` beside the real one; :meth:`commit` swaps it in.
 
-    Paths handed out (:meth:`artifact`, :meth:`plot`, :meth:`temp_path`) are inside the
-    temporary folder, under their final names. ``state`` is ``building``, then ``committed``;
-    or ``restored`` / ``recoverable`` after a failed swap (see the module docstring).
+    Paths handed out (:meth:`artifact`, :meth:`plot`, :meth:`temp_path`) are inside the temporary
+    folder, under their final names. ``state`` is ``building``, then ``committed``; or ``restored`` /
+    ``recoverable`` after a failed swap (see the module docstring).
     """
 
     run: RunFolder
     stage: str
-    building: Path | None = None
-    state: str = "building"
-    last_file: Path | None = None
-    _pending: list[Path] = field(default_factory=list)
+    #: the manifest written on commit (:func:`stage_output` fills it in)
+    manifest: dict = field(default_factory=dict)
     #: file format of the figures: ``plot("torque.png")`` becomes ``plots/torque.<plot_format>``
     plot_format: str = "png"
+    state: str = field(default="building", init=False)
+    last_file: Path | None = field(default=None, init=False)
+    _pending: list[Path] = field(default_factory=list, init=False)
 
     def __post_init__(self) -> None:
-        if self.building is None:
-            self.building = self.run.root / f".{self.stage}.tmp-{secrets.token_hex(4)}"
+        self.building = self.run.root / f".{self.stage}.tmp-{secrets.token_hex(4)}"
 
     @property
     def folder(self) -> Path:
@@ -87,8 +83,7 @@ class StageOutput:
 
     def temp_path(self, final: Path) -> Path:
         """Where to write the file that becomes ``final`` (a path in the stage folder) on commit."""
-        rel = Path(final).relative_to(self.folder)
-        tmp = self.building / rel
+        tmp = self.building / Path(final).relative_to(self.folder)
         tmp.parent.mkdir(parents=True, exist_ok=True)
         self._pending.append(tmp)
         self.last_file = Path(final)
@@ -103,9 +98,7 @@ class StageOutput:
         return self.temp_path((self.folder / PLOTS / name).with_suffix("." + self.plot_format))
 
     def write_bytes(self, final: Path, data: bytes) -> None:
-        tmp = self.temp_path(final)
-        with open(tmp, "wb") as f:
-            f.write(data)
+        self.temp_path(final).write_bytes(data)
 
     def write_json(self, key: str, obj: Any) -> None:
         self.write_bytes(self.run.path(self.stage, key), to_json_bytes(obj))
@@ -113,43 +106,30 @@ class StageOutput:
     def write_text(self, key: str, text: str) -> None:
         self.write_bytes(self.run.path(self.stage, key), text.encode("utf-8"))
 
-    def name_oserror(self, exc: OSError) -> OSError | None:
-        """``exc`` naming the stage file it was writing by its final path (None: keep ``exc`` as it is).
+    def fail(self, exc: BaseException) -> NoReturn:
+        """Remove the temporary folder after ``exc`` ended the stage before its commit, and raise what says it.
 
-        A file system error on a file of the temporary folder is said with the file's final name
-        (the temporary folder is removed by the time anyone reads the message); one without a file
-        name (a full disk during a write) with the file being written.
+        A ``KeyboardInterrupt`` that says nothing yet becomes a :class:`~flexid.interrupts.Stopped` saying
+        what is true for ``state``; a file system error on a temporary file is said with the file's final
+        name (the temporary folder is gone by the time anyone reads it), one without a file name (a full
+        disk) with the file being written.
         """
-        if exc.filename is None:
-            return OSError(exc.errno, f"{exc.strerror} (writing {self.last_file})") if self.last_file is not None else None
-        try:
-            rel = Path(exc.filename).relative_to(self.building)
-        except ValueError:
-            return None
-        return OSError(exc.errno, f"{exc.strerror} (writing {self.folder / rel})")
-
-    def failed(self, exc: BaseException) -> BaseException | None:
-        """Clean up after ``exc`` ended the stage before its commit: the temporary folder is removed.
-
-        For a ``KeyboardInterrupt`` that says nothing yet, the :class:`~flexid.interrupts.Stopped` to
-        raise instead says :meth:`describe`; for an ``OSError`` the error to raise instead is
-        returned (:meth:`name_oserror`); otherwise ``None``.
-        """
-        self.discard()
-        if isinstance(exc, KeyboardInterrupt):
-            stop = noted(exc, self.describe())
-            return None if stop is exc else stop
-        elif isinstance(exc, OSError):
-            return self.name_oserror(exc)
-        return None
-
-    def discard(self) -> None:
-        """Remove the temporary folder (unless it became the stage folder)."""
-        if self.state != "committed" and self.building is not None:
+        if self.state != "committed":
             shutil.rmtree(self.building, ignore_errors=True)
         self._pending.clear()
+        named = None
+        if isinstance(exc, KeyboardInterrupt):
+            named = noted(exc, self._interrupted())
+        elif isinstance(exc, OSError) and exc.filename is None and self.last_file is not None:
+            named = OSError(exc.errno, f"{exc.strerror} (writing {self.last_file})")
+        elif isinstance(exc, OSError) and exc.filename is not None and Path(exc.filename).is_relative_to(self.building):
+            rel = Path(exc.filename).relative_to(self.building)
+            named = OSError(exc.errno, f"{exc.strerror} (writing {self.folder / rel})")
+        if named is None or named is exc:
+            raise exc
+        raise named from exc
 
-    def describe(self) -> str:
+    def _interrupted(self) -> str:
         """What an interruption left, true for the current ``state`` (printed by the CLI)."""
         if self.state == "committed":
             return f"{self.stage} had been committed just before the interruption"
@@ -167,11 +147,12 @@ class StageOutput:
         if manifest is not None and isinstance(manifest.get("outputs"), dict):
             written |= set(manifest["outputs"])
         else:  # no record of what flexid wrote: keep everything but the named artifacts
-            written |= {f"{self.stage}/{name}" for name in catalog.files(self.stage).values()}
+            written |= {f"{self.stage}/{name}" for name in catalog.STAGES[self.stage].files.values()}
         return [p for p in self.folder.rglob("*")
                 if p.is_file() and ".tmp-" not in p.name and self.run.relative(p) not in written]
 
-    def commit(self, manifest: dict) -> None:
+    def commit(self) -> None:
+        """Record every file's sha256 in the manifest, sync them and swap the folder in (two renames)."""
         for tmp in self._pending:
             if not tmp.is_file():
                 raise RuntimeError(f"stage {self.stage} reserved {tmp.name} but never wrote it")
@@ -183,9 +164,9 @@ class StageOutput:
             rel = user.relative_to(self.folder)
             if f"{self.stage}/{rel.as_posix()}" not in outputs:
                 _carry(user, self.building / rel)
-        manifest["outputs"] = dict(sorted(outputs.items()))
+        self.manifest["outputs"] = dict(sorted(outputs.items()))
         with open(self.building / MANIFEST, "wb") as f:
-            f.write(to_json_bytes(manifest))
+            f.write(to_json_bytes(self.manifest))
             f.flush()
             os.fsync(f.fileno())
         for d in {self.building, *(p.parent for p in self.building.rglob("*") if p.is_file())}:
@@ -215,23 +196,16 @@ class StageOutput:
 
 
 @contextmanager
-def stage_output(
-    run: RunFolder, stage: str, config: Any, inputs: list[Path], started: tuple[float, float] | None = None,
-    plot_format: str = "png", defer: Callable[[StageOutput, Callable[[], None]], None] | None = None,
-) -> Iterator[StageOutput]:
+def stage_output(run: RunFolder, stage: str, config: Any, inputs: list[Path], started: tuple[float, float] | None = None,
+                 plot_format: str = "png", defer: bool = False) -> Iterator[StageOutput]:
     """Write a stage's artifacts as one folder and record its manifest (all or nothing).
 
-    Inputs are hashed before the stage body runs, so the manifest records what was read.
-    On any exception the temporary folder is removed and the previous stage folder stays;
-    a ``KeyboardInterrupt`` becomes a :class:`~flexid.interrupts.Stopped` whose note says so (see
-    :meth:`StageOutput.describe`), and an ``OSError`` without a file name (a full disk)
-    gets the file being written. ``started`` = (epoch s, perf_counter s) when the stage began,
-    if before this call (the manifest's start and wall time then cover the computation too).
-
-    With ``defer``, a body that ends without an exception is not committed here:
-    ``defer(out, commit)`` receives the output and a function that commits it (or raises), and the
-    caller commits it (or calls :meth:`StageOutput.discard`) later, e.g. once figures drawn
-    elsewhere are written. ``wall_time_s`` is then the body's time.
+    Inputs are hashed before the stage body runs, so the manifest records what was read. On any
+    exception the temporary folder is removed and the previous stage folder stays
+    (:meth:`StageOutput.fail`). ``started`` = (epoch s, perf_counter s) when the stage began, if before
+    this call (the manifest's start and wall time then cover the computation too). With ``defer`` a
+    body that ends without an exception is not committed here: the caller calls ``out.commit()`` (or
+    ``out.fail(exc)``) later, e.g. once figures drawn elsewhere are written.
     """
     started, t0 = started if started is not None else (time.time(), time.perf_counter())
     params = stage_parameters(config, stage)
@@ -249,17 +223,12 @@ def stage_output(
     folder = run.stage_dir(stage)
     if folder.exists() and not folder.is_dir():
         raise UserError(f"{folder}: a file, where flexid writes the {stage} stage folder; move or delete it")
-    out = StageOutput(run, stage, plot_format=plot_format)
+    out = StageOutput(run, stage, manifest, plot_format=plot_format)
     out.building.mkdir()
     try:
         yield out
         manifest["wall_time_s"] = round(time.perf_counter() - t0, 3)
-        if defer is not None:
-            defer(out, lambda: out.commit(manifest))
-        else:
-            out.commit(manifest)
+        if not defer:
+            out.commit()
     except BaseException as exc:
-        named = out.failed(exc)
-        if named is not None:
-            raise named from exc
-        raise
+        out.fail(exc)

@@ -61,7 +61,7 @@ class RunFolder:
         return self.root / stage
 
     def path(self, stage: str, key: str) -> Path:
-        return self.stage_dir(stage) / catalog.files(stage)[key]
+        return self.stage_dir(stage) / catalog.STAGES[stage].files[key]
 
     def manifest_path(self, stage: str) -> Path:
         return self.stage_dir(stage) / MANIFEST
@@ -239,7 +239,7 @@ def stage_status(run: RunFolder, stage: str, config: Any | None = None) -> Stage
         return StageStatus("failed", problem)
     if manifest is None:
         mpath = run.manifest_path(stage)
-        if any((folder / name).exists() for name in catalog.files(stage).values()):
+        if any((folder / name).exists() for name in catalog.STAGES[stage].files.values()):
             return StageStatus("failed", f"artifacts without {run.relative(mpath)} (the stage did not finish)")
         return StageStatus("missing", f"no {run.relative(mpath)}")
     why = run.staleness(stage, config)

@@ -34,7 +34,8 @@ from pathlib import Path
 
 from flexid import interrupts
 from flexid.errors import UserError
-from flexid.store.artifacts import RunFolder, atomic_write_bytes, to_json_bytes
+from flexid.store.encoding import atomic_write_bytes, to_json_bytes
+from flexid.store.folder import RunFolder
 from flexid.sweep import summary as agg
 from flexid.sweep.cross import CROSS_METRICS
 from flexid.sweep.grid import Point, Sweep, format_value, one_line

@@ -16,7 +16,7 @@ from typing import Any, Iterable, Mapping
 import numpy as np
 
 from flexid.optim import OPTIMIZERS
-from flexid.store.artifacts import from_json_float
+from flexid.store.encoding import from_json_float
 from flexid.sweep.grid import format_value
 
 #: gains in result.json, in column order (``b`` only for a 2-DOF controller)
