@@ -36,8 +36,10 @@ from typing import Any
 
 import numpy as np
 
+from flexid import documents
 from flexid.errors import UpstreamError
-from flexid.store import catalog, documents
+from flexid.store import catalog
+from flexid.store.documents import read_document
 from flexid.store.encoding import from_json_float
 from flexid.store.folder import RunFolder, StageStatus, stage_status
 
@@ -116,7 +118,7 @@ class Model:
 
     @classmethod
     def from_document(cls, doc: documents.Model, raw: dict | None = None) -> "Model":
-        """From the validated ``identify/model.json`` (:class:`flexid.store.documents.Model`); ``raw``: its dict."""
+        """From the validated ``identify/model.json`` (:class:`flexid.documents.Model`); ``raw``: its dict."""
         extra = doc.model_extra or {}
         return cls(a=np.array(doc.a, dtype=float), b=np.array(doc.b, dtype=float), nk=doc.nk, Ts=doc.sample_time,
                    na=doc.na, nb=doc.nb, order=doc.order, u_scale=doc.normalization.u_scale,
@@ -405,7 +407,7 @@ class Run:
         path = self.folder.path(stage, key)
         if path.is_file():
             self._check_current(stage)
-        return documents.read_document(path, stage, key, self.command(stage), missing=MissingStageError)
+        return read_document(path, stage, key, self.command(stage), missing=MissingStageError)
 
     # ------------------------------------------------------------------ artifacts
 

@@ -206,7 +206,8 @@ def _strings(doc, path=""):
 
 def test_non_finite_values_are_null_beside_a_status(upstream, tmp_path):
     """Issue 10 item 14: no "inf"/"nan" strings (pandas and MATLAB's jsondecode type them as text)."""
-    from flexid.store.documents import Report, validate_document
+    from flexid.documents import Report
+    from flexid.store.documents import validate_document
 
     shutil.copytree(upstream / "runs", tmp_path / "runs")
     ctx = _ctx(tmp_path, SMALL)

@@ -1,18 +1,15 @@
 """Draw a stage's figures in other processes while the stage writes its other artifacts.
 
 A stage calls ``ctx.plots("simulate").torque(out.plot("torque.png"), t, tau)`` (a :class:`PlotCalls`)
-as if the plot module were local. With a :class:`PlotWorker` behind it the call pickles the
-arguments and submits the figure to a :class:`concurrent.futures.ProcessPoolExecutor` over a fork
-context, whose initializer imports matplotlib and the command's figure modules while the stage
-computes. :meth:`PlotWorker.wait` returns once every figure is written, or raises
-:class:`PlotError` with the drawing process's traceback; the stage commits only after it, so a
-figure is never half written under its real name. :meth:`PlotWorker.abort` kills the processes and
-waits until each is gone before the stage's temporary files are removed; a process that finds its
-parent gone (killed) exits by itself.
+as if the plot module were local. With a :class:`PlotWorker` behind it the arguments are pickled and
+the figure submitted to a :class:`concurrent.futures.ProcessPoolExecutor` over fork, whose initializer
+imports matplotlib and the command's figure modules while the stage computes. The stage commits only
+after :meth:`PlotWorker.wait`, so a figure is never half written under its real name; a process that
+finds its parent gone (killed) exits by itself.
 
 Without ``fork`` (Windows, macOS' default), in a daemonic process (dask, multiprocessing pools) or
-with ``FLEXID_PLOT_PROCESS=0`` the same calls draw in the calling process: the same figures, only
-the overlap is lost. ``FLEXID_PLOT_PROCESS=N`` (N ≥ 1) sets the number of processes.
+with ``FLEXID_PLOT_PROCESS=0`` the same calls draw in the calling process: the same figures, only the
+overlap is lost. ``FLEXID_PLOT_PROCESS=N`` (N ≥ 1) sets the number of processes.
 """
 
 from __future__ import annotations
@@ -30,18 +27,16 @@ ENV_SWITCH = "FLEXID_PLOT_PROCESS"
 #: modules every plot process imports before its first figure, with the command's figure modules
 WARM_MODULES = ("matplotlib.figure", "matplotlib.backends.backend_agg")
 #: most plot processes a command starts by default, and most :data:`ENV_SWITCH` may ask for
-MAX_PROCESSES = 4
-MAX_CONFIGURED = 32
+MAX_PROCESSES, MAX_CONFIGURED = 4, 32
 #: seconds between a plot process's checks that the command is still there
 ORPHAN_CHECK_S = 0.5
 
 
 def plain(value: Any) -> Any:
-    """``value`` with every dataclass instance replaced by a ``SimpleNamespace`` of its fields.
+    """``value`` with every dataclass instance (in tuples, lists, dicts) a ``SimpleNamespace`` of its fields.
 
-    Figure functions read result objects by attribute only; sent as namespaces, unpickling
-    them does not import the module that defines them (``flexid.ident.validation`` pulls in
-    scipy, half a second in the plot process). Containers (tuple, list, dict) are walked.
+    Figure functions read result objects by attribute only; unpickling a namespace does not import the
+    module that defines the class (``flexid.ident.validation`` pulls in scipy: half a second).
     """
     import dataclasses
     from types import SimpleNamespace
@@ -64,12 +59,8 @@ class PlotProcessDied(PlotError):
 
 
 def default_processes() -> int:
-    """Plot processes by default: one per available core beside the command's own, 1 to :data:`MAX_PROCESSES`.
-
-    The command's process is the critical path and keeps its core; each plot process imports
-    matplotlib itself (a second one on a 2-core machine cost 0.42 s of CPU per command, measured:
-    docs/performance.md).
-    """
+    """One plot process per available core beside the command's own, 1 to :data:`MAX_PROCESSES` (each
+    imports matplotlib itself: a second one on a 2-core machine cost 0.42 s of CPU, docs/performance.md)."""
     try:
         cores = len(os.sched_getaffinity(0))
     except (AttributeError, OSError):
@@ -78,17 +69,14 @@ def default_processes() -> int:
 
 
 def configured_processes() -> int | None:
-    """Processes asked for by :data:`ENV_SWITCH` (1 to :data:`MAX_CONFIGURED`), else ``None`` (the default).
-
-    Any other value (``abc``, ``-1``, ``600``) is said on stderr and the default is used.
-    """
+    """Processes asked for by :data:`ENV_SWITCH` (1 to :data:`MAX_CONFIGURED`), else ``None`` (the default);
+    any other value (``abc``, ``-1``, ``600``) is said on stderr."""
     value = os.environ.get(ENV_SWITCH, "").strip()
-    if not value or value == "0":
-        return None
     if value.isdigit() and 1 <= int(value) <= MAX_CONFIGURED:
         return int(value)
-    print(f"warning: {ENV_SWITCH}={value!r} is not 0 (no plot processes) or a number of plot processes from 1 to "
-          f"{MAX_CONFIGURED}; using the default ({default_processes()})", file=sys.stderr)
+    if value not in ("", "0"):
+        print(f"warning: {ENV_SWITCH}={value!r} is not 0 (no plot processes) or a number of plot processes from 1 "
+              f"to {MAX_CONFIGURED}; using the default ({default_processes()})", file=sys.stderr)
     return None
 
 
@@ -112,10 +100,9 @@ def _exit_when_orphaned(parent: int) -> None:
 def _start_process(parent: int, modules: tuple[str, ...]) -> None:
     """The executor's initializer: take the signals, watch the parent, import what the figures need.
 
-    The command handles Ctrl-C, SIGTERM and SIGHUP and then kills its plot processes; they must
-    not unwind on their own. Forked with the three blocked (:meth:`PlotWorker.start`), the process
-    takes them only from here: Ctrl-C is ignored, SIGTERM and SIGHUP end it unless the command was
-    started with them ignored (``nohup``), which it keeps.
+    The command handles the stops and kills its plot processes; forked with the signals blocked
+    (:meth:`PlotWorker.start`), a process ignores Ctrl-C and dies of SIGTERM and SIGHUP (unless the
+    command was started with them ignored, ``nohup``) only from here.
     """
     import threading
 
@@ -135,10 +122,8 @@ def _start_process(parent: int, modules: tuple[str, ...]) -> None:
 
 
 def _draw(job: bytes) -> None:
-    """Draw one pickled ``(module, function, args, kwargs)``; an error comes back with this process's traceback.
-
-    An ``OSError`` (a full disk) comes back as itself: the command reports it as a file system error.
-    """
+    """Draw one pickled ``(module, function, args, kwargs)``; an error comes back with this process's
+    traceback, an ``OSError`` (a full disk) as itself (the command reports it as a file system error)."""
     import pickle
     import traceback
 
@@ -152,10 +137,8 @@ def _draw(job: bytes) -> None:
 
 
 class PlotWorker:
-    """Plot processes of one command: each figure goes to the first idle one.
-
-    Use :meth:`start` early; :meth:`submit` queues, :meth:`wait` collects, :meth:`abort` kills,
-    :meth:`close` ends. Which process draws a figure does not change its bytes.
+    """The plot processes of one command: :meth:`start` forks them, :meth:`submit` queues a figure (for
+    the first idle one), :meth:`wait` collects, :meth:`abort` kills, :meth:`close` ends.
 
     Parameters
     ----------
@@ -186,12 +169,8 @@ class PlotWorker:
         return [child.pid for child in self._children]
 
     def start(self) -> "PlotWorker":
-        """Fork the plot processes now (once; the executor forks at its first submission, a no-op).
-
-        With the stop signals held back (:func:`flexid.interrupts.held`): a stop sent meanwhile takes
-        effect when this returns, with the worker whole, and the executor's threads, started inside,
-        keep them blocked, so they reach the main thread only.
-        """
+        """Fork the plot processes now (once), with the stop signals held back (:func:`flexid.interrupts.held`):
+        a stop sent meanwhile takes effect with the worker whole, and the executor's threads keep them blocked."""
         if self._executor is None:
             import multiprocessing
             from concurrent.futures import ProcessPoolExecutor
@@ -201,7 +180,7 @@ class PlotWorker:
                 self._executor = ProcessPoolExecutor(
                     max_workers=self.processes, mp_context=multiprocessing.get_context("fork"),
                     initializer=_start_process, initargs=(os.getpid(), self.modules))
-                self._executor.submit(os.getpid)
+                self._executor.submit(os.getpid)  # the executor forks at its first submission
                 self._children = [p for p in multiprocessing.active_children() if p not in before]
         return self
 
@@ -247,11 +226,10 @@ class PlotWorker:
         """How the first plot process that ended by itself ended (the executor terminates the others with SIGTERM)."""
         from multiprocessing.connection import wait
 
-        ended = wait([child.sentinel for child in self._children], timeout=5.0)
+        wait([child.sentinel for child in self._children], timeout=5.0)
         for child in self._children:
-            if child.sentinel in ended:
-                child.join()  # ended: its status is there to collect
-        codes = [child.exitcode for child in self._children if child.exitcode not in (None, -signal.SIGTERM)]
+            child.join(timeout=0)  # one that ended: its status is there to collect
+        codes = [c.exitcode for c in self._children if c.exitcode not in (None, -signal.SIGTERM)]
         if not codes:
             return "killed or crashed"
         return f"killed by signal {-codes[0]}" if codes[0] < 0 else f"exit code {codes[0]}"
@@ -265,11 +243,9 @@ class PlotWorker:
         self._end(cancel=True)
 
     def close(self) -> None:
-        """Let the processes finish their figures and exit (call :meth:`wait` first to see errors).
-
-        Processes that were never given a figure are killed instead: they may still be importing
-        matplotlib, and nothing of them is needed (``flexid run`` with every stage current).
-        """
+        """Let the processes finish their figures and exit (call :meth:`wait` first to see errors); processes
+        never given a figure are killed (they may still be importing matplotlib: ``flexid run`` with every
+        stage current)."""
         if not self._submitted:
             self.abort()
         else:
@@ -283,15 +259,8 @@ class PlotWorker:
 
 
 class PlotCalls:
-    """``plots.<function>(...)`` of one plot module, drawn by ``worker`` or, without one, right here.
-
-    Parameters
-    ----------
-    module : str
-        Dotted name of the plot module, e.g. ``"flexid.plots.tune"``.
-    worker : PlotWorker or None
-        Where to draw; ``None`` draws in this process.
-    """
+    """``plots.<function>(...)`` of the plot ``module`` (``"flexid.plots.tune"``), submitted to ``worker``
+    or, without one (``None``), drawn right here."""
 
     def __init__(self, module: str, worker: PlotWorker | None):
         self.module = module

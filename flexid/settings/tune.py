@@ -13,11 +13,11 @@ from pydantic import Field, create_model, field_validator, model_validator
 
 from flexid.control.cost import COSTS
 from flexid.control.shaping import ShaperSettings
-from flexid.optim import OPTIMIZERS
-from flexid.settings.base import Section
-from flexid.store.documents import (
+from flexid.documents import (
     MAX_HORIZON_SAMPLES,  # the one cap of a tuning horizon (result.json too)
 )
+from flexid.optim import OPTIMIZERS
+from flexid.settings.base import Section
 
 #: most cost evaluations one optimiser may spend (its ``evaluation_count``: population × generations);
 #: the paper's GA and PSO spend 5 000 each

@@ -27,11 +27,11 @@ from flexid.control.evaluation import (
 from flexid.control.pid import CONTROLLERS, Notch
 from flexid.control.shaping import GridShaper, grid_shaper_from_dict
 from flexid.control.tuning import BeamSource, fd_hold, fd_variants
+from flexid.documents import Controller as TunedController
 from flexid.errors import ConfigError, DataError, UpstreamError
 from flexid.optim import OPTIMIZERS
 from flexid.plant.excitation import repeating_sequence
 from flexid.stages import StageContext
-from flexid.store.documents import Controller as TunedController
 from flexid.store.encoding import from_json_float
 from flexid.store.mcap import write_signals
 

@@ -25,10 +25,10 @@ from pydantic import BaseModel
 
 from flexid.control.pid import PIDStructure
 from flexid.control.tuning import BeamSource, tune_controller
+from flexid.documents import MAX_HORIZON_SAMPLES
 from flexid.errors import ConfigError, UpstreamError
 from flexid.optim import OPTIMIZERS
 from flexid.stages import StageContext
-from flexid.store.documents import MAX_HORIZON_SAMPLES
 from flexid.store.encoding import from_json_float
 
 #: log_time step between generations in history.mcap

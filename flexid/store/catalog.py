@@ -146,6 +146,11 @@ def plot_modules(stages) -> tuple[str, ...]:
     return tuple(f"flexid.plots.{STAGES[s].plots}" for s in stages if STAGES[s].plots)
 
 
+def files(stage: str) -> dict[str, str]:
+    """Artifact key -> file name of ``stage``."""
+    return STAGES[stage].files
+
+
 def ancestors(stage: str, config: Any = None, root: Any = None) -> list[str]:
     """Upstream stages of ``stage``, nearest first (:func:`upstream_of`)."""
     seen: list[str] = []

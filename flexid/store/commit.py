@@ -147,7 +147,7 @@ class StageOutput:
         if manifest is not None and isinstance(manifest.get("outputs"), dict):
             written |= set(manifest["outputs"])
         else:  # no record of what flexid wrote: keep everything but the named artifacts
-            written |= {f"{self.stage}/{name}" for name in catalog.STAGES[self.stage].files.values()}
+            written |= {f"{self.stage}/{name}" for name in catalog.files(self.stage).values()}
         return [p for p in self.folder.rglob("*")
                 if p.is_file() and ".tmp-" not in p.name and self.run.relative(p) not in written]
 

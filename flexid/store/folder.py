@@ -11,10 +11,9 @@ from __future__ import annotations
 import json
 import os
 import shutil
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 from flexid import __version__
 from flexid.errors import UpstreamError
@@ -33,10 +32,8 @@ ARTIFACT_FORMAT = 3
 
 
 def stage_parameters(config: Any, stage: str) -> dict:
-    """The part of the config a stage depends on: its own section, plus the seed if it draws random numbers.
-
-    An output without a config section of its own (``export``) depends on its inputs only: ``{stage: {}}``.
-    """
+    """The part of the config a stage depends on: its own section (``{}`` for ``export``, which has none),
+    plus the seed if it draws random numbers."""
     section = getattr(config, stage, None)
     params = {stage: section.model_dump(mode="json") if section is not None else {}}
     if catalog.STAGES[stage].seeded:
@@ -61,7 +58,7 @@ class RunFolder:
         return self.root / stage
 
     def path(self, stage: str, key: str) -> Path:
-        return self.stage_dir(stage) / catalog.STAGES[stage].files[key]
+        return self.stage_dir(stage) / catalog.files(stage)[key]
 
     def manifest_path(self, stage: str) -> Path:
         return self.stage_dir(stage) / MANIFEST
@@ -96,15 +93,10 @@ class RunFolder:
         return self.load_manifest(stage)[0]
 
     def staleness(self, stage: str, config: Any | None, figures: bool = True) -> str | None:
-        """Why the stage's artifacts are not current for ``config`` (None if they are).
+        """Why the stage's artifacts are not current for ``config`` (None if they are; module docstring).
 
-        Current means: a readable manifest exists, written by this flexid version in this
-        artifact format; it was made with the same parameters; every output and every input it
-        lists still has the recorded sha256; and every upstream stage is current too. With
-        ``config=None`` (a run folder looked at without its config file, as ``flexid runs``
-        does) the parameter check is skipped: the files must still agree with the manifests.
-        With ``figures=False`` the stage's figures (``<stage>/plots/``) are not checked; they never
-        are for the upstream stages, whose numbers are what a stage reads.
+        ``config=None`` (``flexid runs``, without the config file) skips the parameter check;
+        ``figures=False`` skips the stage's figures, which are never checked for upstream stages.
         """
         manifest, problem = self.load_manifest(stage)
         if problem is not None:
@@ -155,26 +147,20 @@ class RunFolder:
         return self.read_manifest(stage)  # type: ignore[return-value]
 
     def leftovers(self, stage: str) -> list[Path]:
-        """What an interrupted write of ``stage`` left, sorted: temporary files (:func:`_temp_name`)
-        in its folder, and ``.<stage>.tmp-*`` / ``.<stage>.old-*`` beside it."""
+        """What an interrupted write of ``stage`` left, sorted: temporary files in its folder, and
+        ``.<stage>.tmp-*`` / ``.<stage>.old-*`` beside it."""
         folder = self.stage_dir(stage)
         found = list(folder.rglob(TEMP_GLOB)) if folder.is_dir() else []
         if self.root.is_dir():
             found += [*self.root.glob(f".{stage}.tmp-*"), *self.root.glob(f".{stage}.old-*")]
         return sorted(found)
 
-
-    # -- recovery and locking ------------------------------------------------------------
-
     def recover(self) -> list[str]:
-        """Repair what an interrupted or killed command left; call it holding :meth:`lock`.
+        """Repair what an interrupted or killed command left (call it holding :meth:`lock`); a line per repair.
 
-        * a stage folder that is absent while ``.<stage>.old-*`` exists (killed between the two
-          renames of a commit) gets its previous folder back;
-        * every other ``.<stage>.old-*`` and ``.<stage>.tmp-*`` folder, and every temporary file
-          ``.*.tmp-*`` inside a stage folder, is removed, also when the stage is current.
-
-        Returns a line per repair (the caller may print them).
+        A stage folder absent while ``.<stage>.old-*`` exists (killed between the two renames of a
+        commit) gets its previous folder back; every other ``.<stage>.old-*`` and ``.<stage>.tmp-*``
+        folder, and every temporary file ``.*.tmp-*`` in a stage folder, is removed.
         """
         done: list[str] = []
         if not self.root.is_dir():
@@ -196,11 +182,9 @@ class RunFolder:
                         leftover.unlink(missing_ok=True)
         return done
 
-    @contextmanager
-    def lock(self, wait: float = 0.0, notify=None) -> Iterator[None]:
+    def lock(self, wait: float = 0.0, notify=None):
         """:func:`flexid.store.lock.hold` on this run folder."""
-        with lock.hold(self.root, wait, notify):
-            yield
+        return lock.hold(self.root, wait, notify)
 
 
 @dataclass(frozen=True)
@@ -212,18 +196,10 @@ class StageStatus:
 
 
 def stage_status(run: RunFolder, stage: str, config: Any | None = None) -> StageStatus:
-    """The state of one stage folder of a run.
-
-    * ``missing``: no stage folder, or a folder without a manifest and without artifacts.
-    * ``running``: temporary files of a write are there and the run folder's lock is held by a
-      live process (:func:`live_lock_holder`): the stage is being made now.
-    * ``failed``: the last attempt did not finish cleanly: temporary files of an interrupted
-      write are left (a killed run), the manifest is not valid JSON, or artifacts lie there
-      without a manifest.
-    * ``stale``: :meth:`RunFolder.staleness` gives a reason (a file changed or is missing, an
-      upstream stage is not current, or, when ``config`` is given, its section changed).
-    * ``current``: otherwise.
-    """
+    """The state of one stage folder of a run: ``missing`` (no folder, or one without manifest and
+    artifacts), ``running`` (temporary files of a write, and the run folder's lock held by a live
+    process), ``failed`` (temporary files of an interrupted write, a corrupt manifest, or artifacts
+    without one), ``stale`` (:meth:`RunFolder.staleness` gives a reason) or ``current``."""
     folder = run.stage_dir(stage)
     left = run.leftovers(stage)
     if left:
@@ -239,7 +215,7 @@ def stage_status(run: RunFolder, stage: str, config: Any | None = None) -> Stage
         return StageStatus("failed", problem)
     if manifest is None:
         mpath = run.manifest_path(stage)
-        if any((folder / name).exists() for name in catalog.STAGES[stage].files.values()):
+        if any((folder / name).exists() for name in catalog.files(stage).values()):
             return StageStatus("failed", f"artifacts without {run.relative(mpath)} (the stage did not finish)")
         return StageStatus("missing", f"no {run.relative(mpath)}")
     why = run.staleness(stage, config)

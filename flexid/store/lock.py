@@ -24,29 +24,11 @@ class RunLocked(UserError):
 
 
 def _holder_record() -> dict:
-    return {
-        "pid": os.getpid(),
-        "host": socket.gethostname(),
-        "command": _command_line()[:300],
-        "since": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-    }
-
-
-def _command_line() -> str:
     prog = os.path.basename(sys.argv[0]) if sys.argv and sys.argv[0] else "python"
     if prog in ("__main__.py", "flexid"):  # python -m flexid, or the console script
         prog = "flexid"
-    return " ".join([prog, *sys.argv[1:]])
-
-
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # exists, owned by someone else
-        return True
-    return True
+    return {"pid": os.getpid(), "host": socket.gethostname(), "command": " ".join([prog, *sys.argv[1:]])[:300],
+            "since": datetime.now(timezone.utc).isoformat(timespec="seconds")}
 
 
 def _describe_holder(holder: dict | None) -> str:
@@ -60,16 +42,31 @@ def _describe_holder(holder: dict | None) -> str:
     return text
 
 
+def _holder_alive(holder: dict | None) -> bool | None:
+    """Whether the process of a lock record lives: False for no (or a broken) record, None for one of
+    another host (its processes cannot be checked from here)."""
+    if not holder:
+        return False
+    if holder.get("host") != socket.gethostname():
+        return None
+    try:
+        os.kill(int(holder["pid"]), 0)
+    except (KeyError, TypeError, ValueError, ProcessLookupError):
+        return False
+    except PermissionError:  # exists, owned by someone else
+        return True
+    return True
+
+
 @contextmanager
 def hold(root: Path, wait: float = 0.0, notify=None) -> Iterator[None]:
     """Hold the run folder for this process (``flock`` on ``<run>/.flexid.lock``).
 
-    The lock belongs to the open file, so the kernel releases it when the process ends in
-    any way (SIGKILL included) and the next process takes it over; that also holds for
-    processes in other PID namespaces on the same machine, whose PIDs mean nothing here.
-    The file records the holder (PID, host, command, start) for the message a second
-    process prints. Where the file system refuses ``flock``, the record alone is the lock:
-    it is taken over when its holder was on this host and its PID is gone.
+    The lock belongs to the open file, so the kernel releases it when the process ends in any way
+    (SIGKILL included), also for processes in other PID namespaces. The file records the holder
+    (PID, host, command, start) for the message a second process prints. Where the file system
+    refuses ``flock``, the record alone is the lock: it is taken over when its holder was on this
+    host and its PID is gone.
 
     Parameters
     ----------
@@ -87,9 +84,8 @@ def hold(root: Path, wait: float = 0.0, notify=None) -> Iterator[None]:
     path = root / LOCK
     fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
     try:
-        use_flock = True
+        use_flock, told = True, False
         deadline = time.monotonic() + max(0.0, wait)
-        told = False
         while True:
             if use_flock:
                 try:
@@ -103,14 +99,13 @@ def hold(root: Path, wait: float = 0.0, notify=None) -> Iterator[None]:
                     use_flock = False
                     continue
             holder = _read_holder(path)
-            if not use_flock and _record_is_stale(holder):
+            if not use_flock and _holder_alive(holder) is False:
                 break
             if time.monotonic() >= deadline:
                 hint = "wait for it to finish, or pass --wait SECONDS" if wait <= 0 else f"waited {wait:g} s"
-                extra = ""
                 if not use_flock and holder and holder.get("host") != socket.gethostname():
-                    extra = f"; if that process is gone, delete {path}"
-                raise RunLocked(f"{root}: the run folder is in use by {_describe_holder(holder)}; {hint}{extra}")
+                    hint += f"; if that process is gone, delete {path}"
+                raise RunLocked(f"{root}: the run folder is in use by {_describe_holder(holder)}; {hint}")
             if not told and notify is not None:
                 notify(f"{root}: in use by {_describe_holder(holder)}; waiting up to {wait:g} s")
                 told = True
@@ -143,32 +138,12 @@ def _read_holder(path: Path) -> dict | None:
     return None
 
 
-def _record_is_stale(holder: dict | None) -> bool:
-    """Without ``flock``: a missing record, or one of a dead process on this host, is free."""
-    if not holder:
-        return True
-    if holder.get("host") != socket.gethostname():
-        return False  # cannot check another machine's process
-    try:
-        return not _pid_alive(int(holder["pid"]))
-    except (KeyError, TypeError, ValueError):
-        return True
-
-
 def live_lock_holder(root: Path) -> dict | None:
     """The lock record of ``<run>/.flexid.lock`` when its holder is a live process on this host, else None.
 
-    A holder empties the record when it releases the lock, so a record left behind is one of a
-    killed process, whose PID is gone (or, rarely, reused: then a killed run reads as running
-    until the next command on the folder repairs it).
+    A holder empties the record when it releases the lock, so a record left behind is one of a killed
+    process, whose PID is gone (or, rarely, reused: then a killed run reads as running until the next
+    command on the folder repairs it).
     """
-    path = root / LOCK
-    if not path.is_file():
-        return None
-    holder = _read_holder(path)
-    if not holder or holder.get("host") != socket.gethostname():
-        return None
-    try:
-        return holder if _pid_alive(int(holder["pid"])) else None
-    except (KeyError, TypeError, ValueError):
-        return None
+    holder = _read_holder(root / LOCK) if (root / LOCK).is_file() else None
+    return holder if _holder_alive(holder) else None
