@@ -109,13 +109,13 @@ def _context(config_path: Path, runs_dir: Path, quiet: bool, plot_worker=None, p
 
 
 def _locked(ctx, wait: float, body) -> None:
-    """Run ``body()`` holding the run folder's lock, after repairing what a killed run left."""
+    """Run ``body(ctx)`` holding the run folder's lock, after repairing what a killed run left."""
     config_path = ctx.run.config_path
     with ctx.run.lock(wait, notify=lambda msg: typer.echo(f"waiting: {msg}", err=True)):
         for line in ctx.run.recover():
             typer.echo(f"note: {line}", err=True)
         try:
-            body()
+            body(ctx)
         except ConfigError as exc:  # raised while running (a key that only the artifacts can check)
             if not str(exc).startswith(str(config_path)):
                 raise ConfigError(f"{config_path}: {exc}") from None
@@ -176,33 +176,28 @@ def _command(name: str):
     return register
 
 
-def _run_locked(config, runs_dir, quiet, wait, plot_format, plot_stages, body, ingest: bool, force: bool = True):
-    """A stage command's or ``run``'s body: plot processes, context, then ``body(ctx)`` under the lock.
+def _run_locked(config, runs_dir, quiet, wait, plot_format, stage: str | None, force: bool = True) -> None:
+    """``flexid <stage>``, or ``flexid run`` for ``stage=None``: plot processes, context, then the stage or
+    the pipeline under the lock. A config's recordings are read before the lock (a bad one leaves the runs
+    folder as it was); by ``run`` without ``force`` only when ingest will run."""
+    from flexid.stages import pipeline, run_stage
 
-    With ``ingest``, a config's recordings are read before the lock (a bad one leaves the runs folder
-    as it was); without ``force`` (``run``) only when ingest will run.
-    """
-    with _plot_process(plot_stages) as worker:
+    with _plot_process(_STAGES if stage is None else (stage,)) as worker:
         ctx = _context(config, runs_dir, quiet, worker, plot_format)
-        if ingest and ctx.config.ingest is not None and (force or ctx.run.staleness("ingest", ctx.config)):
-            from flexid.stages import ingest as ingest_stage
+        if stage in (None, "ingest") and ctx.config.ingest is not None and (
+                force or ctx.run.staleness("ingest", ctx.config)):
+            from flexid.stages import ingest
 
-            ctx.prepared["ingest"] = ingest_stage.prepare(ctx)
-        _locked(ctx, wait, lambda: body(ctx))
+            ctx.prepared["ingest"] = ingest.prepare(ctx)
+        _locked(ctx, wait, lambda ctx: pipeline.run(ctx, force=force) if stage is None else run_stage(ctx, stage))
 
 
 def _stage_command(stage: str, summary: str):
     def command(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt, quiet: bool = QuietOpt,
                 wait: float = WaitOpt, plot_format: PlotFormat = PlotFormatOpt) -> None:
-        def body(ctx):
-            from flexid.stages import run_stage
+        _run_locked(config, runs_dir, quiet, wait, plot_format, stage)
 
-            run_stage(ctx, stage)
-
-        _run_locked(config, runs_dir, quiet, wait, plot_format, (stage,), body, ingest=stage == "ingest")
-
-    command.__doc__ = summary
-    command.__name__ = stage
+    command.__doc__, command.__name__ = summary, stage
     return command
 
 
@@ -221,13 +216,7 @@ def run(
     plot_format: PlotFormat = PlotFormatOpt,
 ) -> None:
     """Run simulate (or ingest, for a config with an ingest section), identify, tune and evaluate; a stage whose artifacts are current (same config section, same input hashes) is skipped, a stale one reruns with everything downstream."""
-
-    def body(ctx):
-        from flexid.stages import pipeline
-
-        pipeline.run(ctx, force=force)
-
-    _run_locked(config, runs_dir, quiet, wait, plot_format, _STAGES, body, ingest=True, force=force)
+    _run_locked(config, runs_dir, quiet, wait, plot_format, None, force)
 
 
 @_command("export")
@@ -236,15 +225,13 @@ def export(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt, quiet: bool = 
     from flexid.api import Run
     from flexid.export import export_run, infeasible_notes
 
-    ctx = _context(config, runs_dir, quiet)
-
-    def body():
+    def body(ctx):
         paths = export_run(ctx.run, ctx.config)
         ctx.echo(f"export: {paths['mat']}, {paths['npz'].name}")
         for note in infeasible_notes(Run(ctx.run, ctx.config)):
             typer.echo(note, err=True)
 
-    _locked(ctx, wait, body)
+    _locked(_context(config, runs_dir, quiet), wait, body)
 
 
 @_command("runs")

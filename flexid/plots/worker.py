@@ -226,9 +226,10 @@ class PlotWorker:
         """How the first plot process that ended by itself ended (the executor terminates the others with SIGTERM)."""
         from multiprocessing.connection import wait
 
-        wait([child.sentinel for child in self._children], timeout=5.0)
+        ended = wait([child.sentinel for child in self._children], timeout=5.0)
         for child in self._children:
-            child.join(timeout=0)  # one that ended: its status is there to collect
+            if child.sentinel in ended:
+                child.join()  # ended: its status is there to collect (a blocking wait: join(0) can be too early)
         codes = [c.exitcode for c in self._children if c.exitcode not in (None, -signal.SIGTERM)]
         if not codes:
             return "killed or crashed"

@@ -1,23 +1,14 @@
-"""MCAP artifacts through the mcap library's public API: JSON messages with JSON Schemas.
+"""MCAP artifacts through the mcap library's public API: JSON messages with JSON Schemas (docs/artifacts.md).
 
-Every file gets the run config attached as ``config.yaml`` and a ``flexid`` metadata record
-(version, config sha256, stage); ``log_time = publish_time = sample_index * sample_time_ns``
-(integers, never ``t * 1e9``). Every property of every schema has a ``title``, a
-``description`` and a ``unit``.
-
-A record of samples (:func:`write_signals`) is written twice (docs/artifacts.md, "MCAP"):
-
-``<topic>``
-    every sample, :data:`SAMPLES_PER_MESSAGE` per message: ``first_index``, ``sample_time`` and
-    one array per field. This is what the stages and :func:`read_signals` read, bit for bit
-    (orjson writes each float64's shortest round-trip repr).
-``<topic>/plot``
-    one message per sample, at most one sample per :data:`PLOT_STEP` (4 ms): what Foxglove's
-    Plot panel draws as time series.
-
-A non-finite sample is JSON ``null`` (the schemas type every value ``["number", "null"]``);
-readers give it back as nan. A missing, truncated or corrupt file raises
-:class:`~flexid.errors.UpstreamError` naming the file and the command that recreates it.
+Every file gets the run config attached as ``config.yaml`` and a ``flexid`` metadata record (version,
+config sha256, stage); ``log_time = publish_time = sample_index * sample_time_ns`` (integers, never
+``t * 1e9``); every schema property has a ``title``, a ``description`` and a ``unit``. A record of
+samples (:func:`write_signals`) is written twice: on ``<topic>`` every sample, :data:`SAMPLES_PER_MESSAGE`
+per message (``first_index``, ``sample_time``, an array per field: what :func:`read_signals` reads, bit for
+bit, as orjson writes each float64's shortest round-trip repr), and on ``<topic>/plot`` one message per
+sample every :data:`PLOT_STEP` (what Foxglove's Plot panel draws). A non-finite sample is JSON ``null``,
+read back as nan. A missing, truncated or corrupt file raises :class:`~flexid.errors.UpstreamError`
+naming the file and the command that recreates it.
 """
 
 from __future__ import annotations
@@ -127,19 +118,8 @@ def _finite_list(a) -> list:
 
 
 class McapArtifact:
-    """An MCAP file being written through :class:`mcap.writer.Writer` (call :meth:`finish` on success).
-
-    Parameters
-    ----------
-    stream : binary file
-        Where to write (normally a temporary path of :class:`~flexid.store.commit.StageOutput`).
-    stage : str
-        Name of the stage writing the file, for the metadata record.
-    config_text : str
-        The run's config file, attached verbatim as ``config.yaml``.
-    config_sha256 : str
-        sha256 of ``config_text``.
-    """
+    """An MCAP file written to ``stream`` through :class:`mcap.writer.Writer` (call :meth:`finish` on
+    success), with the writing ``stage`` and ``config_sha256`` in its metadata and ``config_text`` attached."""
 
     def __init__(self, stream: IO[bytes], *, stage: str, config_text: str, config_sha256: str):
         self._writer = Writer(stream, compression=COMPRESSION, chunk_size=4 * 1024 * 1024)
@@ -323,25 +303,23 @@ def read_signals(src: McapSource, topic: str) -> dict:
     return out
 
 
-def _records(src: McapSource, kind: str):
+def _record(src: McapSource, kind: str, name: str, what: str):
     _check_file(src)
     try:
         with open(src.path, "rb") as f:
             reader = make_reader(f)
-            return list(reader.iter_attachments() if kind == "attachment" else reader.iter_metadata())
+            found = [r for r in (reader.iter_attachments() if kind == "attachment" else reader.iter_metadata())
+                     if r.name == name]
     except Exception as exc:
         raise src.fail(f"corrupt MCAP file ({type(exc).__name__}: {exc})") from None
+    if not found:
+        raise src.fail(f"no {what} named {name}")
+    return found[0]
 
 
 def read_attachment(src: McapSource, name: str) -> bytes:
-    for att in _records(src, "attachment"):
-        if att.name == name:
-            return att.data
-    raise src.fail(f"no attachment named {name}")
+    return _record(src, "attachment", name, "attachment").data
 
 
 def read_metadata(src: McapSource, name: str = "flexid") -> dict[str, str]:
-    for md in _records(src, "metadata"):
-        if md.name == name:
-            return dict(md.metadata)
-    raise src.fail(f"no metadata record named {name}")
+    return dict(_record(src, "metadata", name, "metadata record").metadata)
