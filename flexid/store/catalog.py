@@ -15,36 +15,22 @@ from typing import Any, Callable
 
 @dataclass(frozen=True)
 class Stage:
-    """One stage of a run folder.
-
-    Attributes
-    ----------
-    name : str
-        The command (``flexid <name> CONFIG``), the folder ``<run>/<name>/`` and the config section.
-    files : dict
-        Artifact key -> file name in the stage folder (docs/contract.md §3).
-    upstream : tuple of str
-        The stages whose artifacts it reads (the pipeline's DAG); each must be registered first.
-    seeded : bool
-        Whether it draws random numbers, so that the run's ``seed`` is one of its parameters.
-    plots : str or None
-        Its figure module under ``flexid.plots`` (None: it draws none).
-    pipeline : bool
-        Whether ``flexid run`` runs it (``export`` is made on request only).
-    when : callable or None
-        ``when(config) -> bool``: whether ``flexid run`` runs it for that config (None: always),
-        e.g. a first stage chosen by the config.
-    summary : str
-        The help text of its command.
-    """
+    """One stage: the command ``flexid <name> CONFIG``, the folder ``<run>/<name>/`` and the config section."""
 
     name: str
+    #: artifact key -> file name in the stage folder (docs/contract.md §3)
     files: dict[str, str]
+    #: the stages whose artifacts it reads (the pipeline's DAG), each registered before it
     upstream: tuple[str, ...] = ()
+    #: whether it draws random numbers (the run's ``seed`` is then one of its parameters)
     seeded: bool = False
+    #: its figure module under ``flexid.plots`` (None: it draws none)
     plots: str | None = None
+    #: whether ``flexid run`` runs it (``export`` is made on request only)
     pipeline: bool = True
+    #: ``when(config) -> bool``: whether ``flexid run`` runs it for that config (None: always)
     when: Callable[[Any], bool] | None = field(default=None, compare=False)
+    #: the help text of its command (the CLI makes a command of every stage that has one)
     summary: str = ""
 
     @property

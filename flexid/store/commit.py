@@ -1,15 +1,12 @@
-"""A stage's output, all or nothing: built in ``.<stage>.tmp-*`` and swapped in by two renames.
-
-:class:`StageOutput` builds the whole stage folder (artifacts, plots, manifest) in a sibling
-temporary folder ``.<stage>.tmp-*`` and swaps it in only when the stage has succeeded
-(docs/artifacts.md):
+"""A stage's output, all or nothing (docs/artifacts.md): :class:`StageOutput` builds the whole stage folder
+(artifacts, plots, manifest) in a sibling ``.<stage>.tmp-*`` and, once the stage has succeeded, swaps it in:
 
 1. ``<stage>`` → ``.<stage>.old-*`` (if there is a previous stage folder);
 2. ``.<stage>.tmp-*`` → ``<stage>``; then ``.<stage>.old-*`` is removed.
 
-Catchable signals are blocked during the swap. If step 2 fails, step 1 is undone; if the process
-is killed between the two, :meth:`flexid.store.folder.RunFolder.recover` (run by every command,
-under the run lock) renames the previous folder back.
+The stop signals are held during the swap. If step 2 fails, step 1 is undone; if the process is
+killed between the two, :meth:`flexid.store.folder.RunFolder.recover` (run by every command, under the
+run lock) renames the previous folder back.
 """
 
 from __future__ import annotations
@@ -57,12 +54,9 @@ def _carry(src: Path, dst: Path) -> None:
 
 @dataclass
 class StageOutput:
-    """Builds a stage folder in ``.<stage>.tmp-*`` beside the real one; :meth:`commit` swaps it in.
-
-    Paths handed out (:meth:`artifact`, :meth:`plot`, :meth:`temp_path`) are inside the temporary
-    folder, under their final names. ``state`` is ``building``, then ``committed``; or ``restored`` /
-    ``recoverable`` after a failed swap (see the module docstring).
-    """
+    """Builds a stage folder in ``.<stage>.tmp-*``; the paths it hands out (:meth:`artifact`, :meth:`plot`,
+    :meth:`temp_path`) are in there under their final names. ``state``: ``building``, then ``committed``;
+    or ``restored`` / ``recoverable`` after a failed swap."""
 
     run: RunFolder
     stage: str

@@ -34,12 +34,9 @@ def sha256_file(path: Path) -> str:
 
 
 def to_json_bytes(obj: Any) -> bytes:
-    """Canonical JSON (sorted keys, indented) for artifacts people read and diff.
-
-    Non-finite floats are written as null (strings like "inf" would break numeric typing in
-    pandas and MATLAB's ``jsondecode``); every place that can produce one also writes an
-    explicit status beside it (``stable``, ``diverged``, ``settled`` ...).
-    """
+    """Canonical JSON (sorted keys, indented) for artifacts people read and diff; a non-finite float is
+    null ("inf" strings would break numeric typing in pandas and MATLAB's ``jsondecode``), with an
+    explicit status beside it (``stable``, ``diverged``, ``settled`` ...)."""
     return json.dumps(_json_safe(obj), indent=2, sort_keys=True, ensure_ascii=False).encode() + b"\n"
 
 
@@ -69,19 +66,15 @@ def from_json_float(v: Any) -> float:
     return float("nan") if v is None else float(v)
 
 
-#: glob of the temporary names :func:`temp_name` makes
+#: glob of the temporary names :func:`atomic_write_bytes` writes through
 TEMP_GLOB = ".*.tmp-*"
 
 
-def temp_name(final: Path) -> Path:
-    # same folder (so os.replace is atomic), suffix kept so tools infer the format
-    return final.with_name(f".{final.stem}.tmp-{secrets.token_hex(4)}{final.suffix}")
-
-
 def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder."""
+    """Write ``data`` to ``path`` through a temporary file in the same folder (so os.replace is atomic;
+    the suffix kept so tools infer the format)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = temp_name(path)
+    tmp = path.with_name(f".{path.stem}.tmp-{secrets.token_hex(4)}{path.suffix}")
     try:
         with open(tmp, "wb") as f:
             f.write(data)

@@ -166,20 +166,15 @@ class RunFolder:
         if not self.root.is_dir():
             return done
         for stage in catalog.STAGES:
-            folder = self.stage_dir(stage)
-            olds = sorted(self.root.glob(f".{stage}.old-*"), key=lambda p: p.stat().st_mtime, reverse=True)
-            if olds and not folder.exists():
-                os.rename(olds[0], folder)
-                done.append(f"{stage}: restored the previous artifacts from {olds[0].name} (a commit was interrupted)")
-                olds = olds[1:]
-            for leftover in [*olds, *self.root.glob(f".{stage}.tmp-*")]:
-                shutil.rmtree(leftover, ignore_errors=True)
-                if leftover.exists() and not leftover.is_dir():
+            olds = sorted(self.root.glob(f".{stage}.old-*"), key=lambda p: p.stat().st_mtime)
+            if olds and not self.stage_dir(stage).exists():
+                os.rename(olds[-1], self.stage_dir(stage))
+                done.append(f"{stage}: restored the previous artifacts from {olds[-1].name} (a commit was interrupted)")
+            for leftover in self.leftovers(stage):
+                if leftover.is_dir():
+                    shutil.rmtree(leftover, ignore_errors=True)
+                else:
                     leftover.unlink(missing_ok=True)
-            if folder.is_dir():
-                for leftover in folder.rglob(TEMP_GLOB):
-                    if leftover.is_file():
-                        leftover.unlink(missing_ok=True)
         return done
 
     def lock(self, wait: float = 0.0, notify=None):

@@ -62,11 +62,8 @@ def _title_unit(field: str, units: Mapping[str, str] | None) -> tuple[str, str]:
 
 
 def sample_model(name: str, fields: Sequence[str], doc: str = "", units: Mapping[str, str] | None = None) -> type[BaseModel]:
-    """A pydantic model with one number-or-null field per signal (for :meth:`McapArtifact.write_messages`).
-
-    Each property gets a ``title`` (from :data:`SIGNAL_FIELDS` or the field name), a
-    ``description`` and a ``unit`` (``units[field]``, else :data:`SIGNAL_FIELDS`, else none).
-    """
+    """A pydantic model with one number-or-null field per signal (for :meth:`McapArtifact.write_messages`),
+    each with a ``title`` and a ``unit`` (``units[field]``, else :data:`SIGNAL_FIELDS`, else none)."""
     spec = {}
     for f in fields:
         title, unit = _title_unit(f, units)
@@ -130,11 +127,8 @@ class McapArtifact:
         self._writer.add_attachment(0, 0, "config.yaml", "application/yaml", config_text.encode("utf-8"))
 
     def channel(self, topic: str, name: str, schema: dict) -> int:
-        """Register ``topic`` with the JSON Schema ``schema`` named ``name`` (idempotent).
-
-        One schema per message type: a second schema under a name already registered with
-        other content is refused (give it its own name).
-        """
+        """Register ``topic`` with the JSON Schema ``schema`` named ``name`` (idempotent); a second schema
+        under a name already registered with other content is refused (one schema per message type)."""
         if topic not in self._channels:
             data = orjson.dumps(schema, option=orjson.OPT_SORT_KEYS)
             if name not in self._schemas:
@@ -151,14 +145,11 @@ class McapArtifact:
 
     def write_messages(self, topic: str, model: type[BaseModel], messages: Iterable[tuple[int, dict]],
                        units: Mapping[str, str] | None = None) -> None:
-        """Messages ``(log_time_ns, payload)``; payloads should validate against ``model``.
-
-        ``units`` maps field names to their unit, recorded in the schema.
-        """
+        """Messages ``(log_time_ns, payload)`` whose payloads validate against ``model``; ``units`` (field ->
+        unit) are recorded in the schema."""
         cid = self.channel(topic, model.__name__, _model_schema(model, units))
-        messages = list(messages)
-        self._add(cid, (t for t, _ in messages),
-                  (orjson.dumps(p, option=orjson.OPT_SERIALIZE_NUMPY) for _, p in messages))
+        for t, payload in messages:
+            self._writer.add_message(cid, int(t), orjson.dumps(payload, option=orjson.OPT_SERIALIZE_NUMPY), int(t))
 
     def finish(self) -> None:
         self._writer.finish()
@@ -166,12 +157,12 @@ class McapArtifact:
 
 def write_signals(artifact: McapArtifact, topic: str, name: str, columns: Mapping[str, np.ndarray], sample_time: float,
                   doc: str = "", first_index: int = 0, units: Mapping[str, str] | None = None) -> None:
-    """Write the record ``columns`` on ``topic`` (blocks of samples) and ``topic/plot`` (per sample, ≤ 4 ms).
+    """Write the record ``columns`` on ``topic`` (blocks of samples, schema ``name``) and ``topic/plot`` (per
+    sample every 4 ms, schema ``name + "Sample"``).
 
-    ``first_index`` is the index of the first sample in the whole record (e.g. the first
-    validation sample), so that its log time lines up with the record's other topics.
-    ``units`` gives the unit of fields not in :data:`SIGNAL_FIELDS` (or overrides it). The
-    schemas are ``name`` (blocks) and ``name + "Sample"`` (the plot topic).
+    ``first_index`` is the index of the first sample in the whole record (e.g. the first validation
+    sample), so that its log times line up with the record's other topics; ``units`` gives the unit of
+    fields not in :data:`SIGNAL_FIELDS` (or overrides it).
     """
     fields = list(columns)
     arrays = [np.asarray(columns[f], dtype=float) for f in fields]
@@ -192,13 +183,9 @@ def write_signals(artifact: McapArtifact, topic: str, name: str, columns: Mappin
 
 
 def signals_as_read(columns: Mapping[str, np.ndarray], sample_time: float) -> dict | None:
-    """What :func:`read_signals` returns from a file :func:`write_signals` wrote from ``columns``.
-
-    Float arrays (copies) with every non-finite value nan (the file's JSON null), and
-    ``sample_time`` from the whole nanoseconds of the log times, so that ``flexid run`` can hand
-    a stage's signals to the next stage without parsing the file again (the same bits).
-    ``None`` for fewer than two samples, whose file the reader refuses (no sample time).
-    """
+    """What :func:`read_signals` returns from a file :func:`write_signals` wrote from ``columns`` (copies,
+    non-finite values nan, ``sample_time`` from whole nanoseconds): ``flexid run`` hands them to the next
+    stage without parsing the file again. ``None`` for fewer than two samples (the reader refuses those)."""
     out = {}
     for key, value in columns.items():
         a = np.array(value, dtype=float)
@@ -240,14 +227,19 @@ def _check_file(src: McapSource) -> None:
             raise src.fail("truncated MCAP file (no end magic; the writer was interrupted or the file was cut)")
 
 
-def _payloads(src: McapSource, topic: str) -> tuple[list[int], list[dict]]:
-    """Log times and decoded JSON objects of the messages on ``topic``, in log-time order."""
+def _read(src: McapSource, read):
+    """``read(reader)`` of the file of ``src``, once its magic bytes are checked; any error of mcap's is "corrupt"."""
     _check_file(src)
     try:
         with open(src.path, "rb") as f:
-            pairs = [(m.log_time, m.data) for _s, _c, m in make_reader(f).iter_messages(topics=[topic], log_time_order=False)]
-    except Exception as exc:  # McapError, zstd and struct errors come from deep inside mcap
+            return read(make_reader(f))
+    except Exception as exc:  # McapError, lz4/zstd and struct errors come from deep inside mcap
         raise src.fail(f"corrupt MCAP file ({type(exc).__name__}: {exc})") from None
+
+
+def _payloads(src: McapSource, topic: str) -> tuple[list[int], list[dict]]:
+    """Log times and decoded JSON objects of the messages on ``topic``, in log-time order."""
+    pairs = _read(src, lambda r: [(m.log_time, m.data) for _, _, m in r.iter_messages(topics=[topic], log_time_order=False)])
     if not pairs:
         raise src.fail(f"no messages on topic {topic}")
     try:
@@ -303,23 +295,15 @@ def read_signals(src: McapSource, topic: str) -> dict:
     return out
 
 
-def _record(src: McapSource, kind: str, name: str, what: str):
-    _check_file(src)
-    try:
-        with open(src.path, "rb") as f:
-            reader = make_reader(f)
-            found = [r for r in (reader.iter_attachments() if kind == "attachment" else reader.iter_metadata())
-                     if r.name == name]
-    except Exception as exc:
-        raise src.fail(f"corrupt MCAP file ({type(exc).__name__}: {exc})") from None
+def read_attachment(src: McapSource, name: str) -> bytes:
+    found = _read(src, lambda r: [a.data for a in r.iter_attachments() if a.name == name])
     if not found:
-        raise src.fail(f"no {what} named {name}")
+        raise src.fail(f"no attachment named {name}")
     return found[0]
 
 
-def read_attachment(src: McapSource, name: str) -> bytes:
-    return _record(src, "attachment", name, "attachment").data
-
-
 def read_metadata(src: McapSource, name: str = "flexid") -> dict[str, str]:
-    return dict(_record(src, "metadata", name, "metadata record").metadata)
+    found = _read(src, lambda r: [dict(m.metadata) for m in r.iter_metadata() if m.name == name])
+    if not found:
+        raise src.fail(f"no metadata record named {name}")
+    return found[0]
