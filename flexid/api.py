@@ -36,9 +36,11 @@ from typing import Any
 
 import numpy as np
 
+from flexid import documents
 from flexid.control.constraints import holds
 from flexid.errors import UpstreamError
-from flexid.store import catalog, documents
+from flexid.store import catalog
+from flexid.store.documents import read_document
 from flexid.store.encoding import from_json_float
 from flexid.store.folder import RunFolder, StageStatus, stage_status
 
@@ -100,7 +102,7 @@ class Model:
         The poles model.json lists (roots of A).
     raw : dict
         The whole model.json.
-    document : flexid.store.documents.Model
+    document : flexid.documents.Model
         The validated model.json (typed: ``document.validation.fit_percent``, ``document.units`` ...).
     """
 
@@ -120,7 +122,7 @@ class Model:
 
     @classmethod
     def from_document(cls, doc: documents.Model, raw: dict | None = None) -> "Model":
-        """From the validated ``identify/model.json`` (:class:`flexid.store.documents.Model`); ``raw``: its dict."""
+        """From the validated ``identify/model.json`` (:class:`flexid.documents.Model`); ``raw``: its dict."""
         structure = None if doc.structure is None else doc.structure.model_dump(mode="json", exclude_unset=True)
         return cls(a=np.array(doc.a, dtype=float), b=np.array(doc.b, dtype=float), nk=doc.nk, Ts=doc.sample_time,
                    na=doc.na, nb=doc.nb, order=doc.order, u_scale=doc.normalization.u_scale,
@@ -406,7 +408,7 @@ class Run:
         path = self.folder.path(stage, key)
         if path.is_file():
             self._check_current(stage)
-        return documents.read_document(path, stage, key, self.command(stage), missing=MissingStageError)
+        return read_document(path, stage, key, self.command(stage), missing=MissingStageError)
 
     # ------------------------------------------------------------------ artifacts
 
@@ -417,7 +419,7 @@ class Run:
 
     @cached_property
     def summary_document(self) -> documents.Summary:
-        """``simulate/summary.json``, validated and typed (:class:`flexid.store.documents.Summary`)."""
+        """``simulate/summary.json``, validated and typed (:class:`flexid.documents.Summary`)."""
         return self._summary[1]
 
     @cached_property
@@ -436,7 +438,7 @@ class Run:
 
     @cached_property
     def result_document(self) -> documents.Result:
-        """``tune/result.json``, validated and typed (:class:`flexid.store.documents.Result`, one field per optimiser)."""
+        """``tune/result.json``, validated and typed (:class:`flexid.documents.Result`, one field per optimiser)."""
         return self._result[1]
 
     @cached_property
@@ -450,7 +452,7 @@ class Run:
 
     @cached_property
     def report_document(self) -> documents.Report:
-        """``evaluate/report.json``, validated and typed (:class:`flexid.store.documents.Report`)."""
+        """``evaluate/report.json``, validated and typed (:class:`flexid.documents.Report`)."""
         return self._report[1]
 
     @cached_property

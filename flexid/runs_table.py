@@ -2,7 +2,7 @@
 
 Both read only JSON artifacts and manifests (and hash the files the manifests list), never
 MCAP messages, and import no matplotlib (``flexid runs`` no scipy either), so they stay quick. Stage status is
-:func:`flexid.store.artifacts.stage_status`: ``flexid runs`` looks at folders without their config
+:func:`flexid.store.folder.stage_status`: ``flexid runs`` looks at folders without their config
 files, so there ``stale`` means a file changed or an upstream stage is not current; ``flexid
 show CONFIG`` also compares each stage's config section.
 """
@@ -12,9 +12,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Callable, Iterable
 
+from flexid import documents
 from flexid.api import STATUS_STAGES, Run, is_run_folder, open_run
 from flexid.errors import UserError
-from flexid.store import catalog, documents
+from flexid.store import catalog
 from flexid.text import number
 
 __all__ = ["NOT_CURRENT_EXIT", "cost_cell", "feasible_cell", "find_runs", "headline", "runs_table", "show", "show_text"]

@@ -22,7 +22,7 @@ from flexid.stages import StageContext
 from flexid.stages import evaluate as evaluate_stage
 from flexid.stages import identify as identify_stage
 from flexid.stages import simulate as simulate_stage
-from flexid.store.artifacts import RunFolder
+from flexid.store.folder import RunFolder
 from flexid.store.mcap import McapSource, read_signals
 from tests.references import literal_fd_loop, literal_loop, zoh_hold
 from tests.small_config import small_config
@@ -206,7 +206,8 @@ def _strings(doc, path=""):
 
 def test_non_finite_values_are_null_beside_a_status(upstream, tmp_path):
     """Issue 10 item 14: no "inf"/"nan" strings (pandas and MATLAB's jsondecode type them as text)."""
-    from flexid.store.documents import Report, validate_document
+    from flexid.documents import Report
+    from flexid.store.documents import validate_document
 
     shutil.copytree(upstream / "runs", tmp_path / "runs")
     ctx = _ctx(tmp_path, SMALL)

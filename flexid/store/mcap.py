@@ -1,24 +1,15 @@
-"""MCAP artifacts through the mcap library's public API: JSON messages with JSON Schemas.
+"""MCAP artifacts through the mcap library's public API: JSON messages with JSON Schemas (docs/artifacts.md).
 
-Every file gets the run config attached as ``config.yaml`` and a ``flexid`` metadata record
-(version, config sha256, stage); ``log_time = publish_time = sample_index * sample_time_ns``
-(integers, never ``t * 1e9``). Every property of every schema has a ``title``, a
-``description`` and a ``unit``.
-
-A record of samples (:func:`write_signals`) is written twice (docs/artifacts.md, "MCAP"):
-
-``<topic>``
-    every sample, :data:`SAMPLES_PER_MESSAGE` per message: ``first_index``, ``sample_time`` and
-    one array per field. This is what the stages and :func:`read_signals` read, bit for bit
-    (orjson writes each float64's shortest round-trip repr, from the numpy array itself).
-``<topic>/plot``
-    one message per sample for every k-th sample (:func:`plot_step`): at most one per
-    :data:`PLOT_STEP` (4 ms) and at most :data:`PLOT_MESSAGES` messages per topic, what
-    Foxglove's Plot panel draws as time series.
-
-A non-finite sample is JSON ``null`` (the schemas type every value ``["number", "null"]``);
-readers give it back as nan. A missing, truncated or corrupt file raises
-:class:`~flexid.errors.UpstreamError` naming the file and the command that recreates it.
+Every file gets the run config attached as ``config.yaml`` and a ``flexid`` metadata record (version,
+config sha256, stage); ``log_time = publish_time = sample_index * sample_time_ns`` (integers, never
+``t * 1e9``); every schema property has a ``title``, a ``description`` and a ``unit``. A record of
+samples (:func:`write_signals`) is written twice: on ``<topic>`` every sample, :data:`SAMPLES_PER_MESSAGE`
+per message (``first_index``, ``sample_time``, an array per field: what :func:`read_signals` reads, bit for
+bit, as orjson writes each float64's shortest round-trip repr), and on ``<topic>/plot`` one message per
+sample for every :func:`plot_step`-th sample (at most one per :data:`PLOT_STEP`, at most :data:`PLOT_MESSAGES`
+messages: what Foxglove's Plot panel draws). A non-finite sample is JSON ``null``,
+read back as nan. A missing, truncated or corrupt file raises :class:`~flexid.errors.UpstreamError`
+naming the file and the command that recreates it.
 """
 
 from __future__ import annotations
@@ -76,11 +67,8 @@ def _title_unit(field: str, units: Mapping[str, str] | None) -> tuple[str, str]:
 
 
 def sample_model(name: str, fields: Sequence[str], doc: str = "", units: Mapping[str, str] | None = None) -> type[BaseModel]:
-    """A pydantic model with one number-or-null field per signal (for :meth:`McapArtifact.write_messages`).
-
-    Each property gets a ``title`` (from :data:`SIGNAL_FIELDS` or the field name), a
-    ``description`` and a ``unit`` (``units[field]``, else :data:`SIGNAL_FIELDS`, else none).
-    """
+    """A pydantic model with one number-or-null field per signal (for :meth:`McapArtifact.write_messages`),
+    each with a ``title`` and a ``unit`` (``units[field]``, else :data:`SIGNAL_FIELDS`, else none)."""
     spec = {}
     for f in fields:
         title, unit = _title_unit(f, units)
@@ -145,19 +133,8 @@ def _block_bytes(first_index: int, sample_time: float, fields: Sequence[str], ar
 
 
 class McapArtifact:
-    """An MCAP file being written through :class:`mcap.writer.Writer` (call :meth:`finish` on success).
-
-    Parameters
-    ----------
-    stream : binary file
-        Where to write (normally a temporary path of :class:`~flexid.store.commit.StageOutput`).
-    stage : str
-        Name of the stage writing the file, for the metadata record.
-    config_text : str
-        The run's config file, attached verbatim as ``config.yaml``.
-    config_sha256 : str
-        sha256 of ``config_text``.
-    """
+    """An MCAP file written to ``stream`` through :class:`mcap.writer.Writer` (call :meth:`finish` on
+    success), with the writing ``stage`` and ``config_sha256`` in its metadata and ``config_text`` attached."""
 
     def __init__(self, stream: IO[bytes], *, stage: str, config_text: str, config_sha256: str):
         self._writer = Writer(stream, compression=COMPRESSION, chunk_size=4 * 1024 * 1024)
@@ -168,11 +145,8 @@ class McapArtifact:
         self._writer.add_attachment(0, 0, "config.yaml", "application/yaml", config_text.encode("utf-8"))
 
     def channel(self, topic: str, name: str, schema: dict) -> int:
-        """Register ``topic`` with the JSON Schema ``schema`` named ``name`` (idempotent).
-
-        One schema per message type: a second schema under a name already registered with
-        other content is refused (give it its own name).
-        """
+        """Register ``topic`` with the JSON Schema ``schema`` named ``name`` (idempotent); a second schema
+        under a name already registered with other content is refused (one schema per message type)."""
         if topic not in self._channels:
             data = orjson.dumps(schema, option=orjson.OPT_SORT_KEYS)
             if name not in self._schemas:
@@ -189,14 +163,11 @@ class McapArtifact:
 
     def write_messages(self, topic: str, model: type[BaseModel], messages: Iterable[tuple[int, dict]],
                        units: Mapping[str, str] | None = None) -> None:
-        """Messages ``(log_time_ns, payload)``; payloads should validate against ``model``.
-
-        ``units`` maps field names to their unit, recorded in the schema.
-        """
+        """Messages ``(log_time_ns, payload)`` whose payloads validate against ``model``; ``units`` (field ->
+        unit) are recorded in the schema."""
         cid = self.channel(topic, model.__name__, _model_schema(model, units))
-        messages = list(messages)
-        self._add(cid, (t for t, _ in messages),
-                  (orjson.dumps(p, option=orjson.OPT_SERIALIZE_NUMPY) for _, p in messages))
+        for t, payload in messages:
+            self._writer.add_message(cid, int(t), orjson.dumps(payload, option=orjson.OPT_SERIALIZE_NUMPY), int(t))
 
     def finish(self) -> None:
         self._writer.finish()
@@ -204,12 +175,12 @@ class McapArtifact:
 
 def write_signals(artifact: McapArtifact, topic: str, name: str, columns: Mapping[str, np.ndarray], sample_time: float,
                   doc: str = "", first_index: int = 0, units: Mapping[str, str] | None = None) -> None:
-    """Write the record ``columns`` on ``topic`` (blocks of samples) and ``topic/plot`` (every :func:`plot_step`-th sample).
+    """Write the record ``columns`` on ``topic`` (blocks of samples, schema ``name``) and ``topic/plot`` (every
+    :func:`plot_step`-th sample, schema ``name + "Sample"``).
 
-    ``first_index`` is the index of the first sample in the whole record (e.g. the first
-    validation sample), so that its log time lines up with the record's other topics.
-    ``units`` gives the unit of fields not in :data:`SIGNAL_FIELDS` (or overrides it). The
-    schemas are ``name`` (blocks) and ``name + "Sample"`` (the plot topic).
+    ``first_index`` is the index of the first sample in the whole record (e.g. the first validation
+    sample), so that its log times line up with the record's other topics; ``units`` gives the unit of
+    fields not in :data:`SIGNAL_FIELDS` (or overrides it).
     """
     fields = list(columns)
     arrays = [np.ascontiguousarray(columns[f], dtype=float) for f in fields]  # no copy of a float64 column
@@ -229,13 +200,9 @@ def write_signals(artifact: McapArtifact, topic: str, name: str, columns: Mappin
 
 
 def signals_as_read(columns: Mapping[str, np.ndarray], sample_time: float) -> dict | None:
-    """What :func:`read_signals` returns from a file :func:`write_signals` wrote from ``columns``.
-
-    Float arrays (copies) with every non-finite value nan (the file's JSON null), and
-    ``sample_time`` from the whole nanoseconds of the log times, so that ``flexid run`` can hand
-    a stage's signals to the next stage without parsing the file again (the same bits).
-    ``None`` for fewer than two samples, whose file the reader refuses (no sample time).
-    """
+    """What :func:`read_signals` returns from a file :func:`write_signals` wrote from ``columns`` (copies,
+    non-finite values nan, ``sample_time`` from whole nanoseconds): ``flexid run`` hands them to the next
+    stage without parsing the file again. ``None`` for fewer than two samples (the reader refuses those)."""
     out = {}
     for key, value in columns.items():
         a = np.array(value, dtype=float)
@@ -277,14 +244,19 @@ def _check_file(src: McapSource) -> None:
             raise src.fail("truncated MCAP file (no end magic; the writer was interrupted or the file was cut)")
 
 
-def _payloads(src: McapSource, topic: str) -> tuple[list[int], list[dict]]:
-    """Log times and decoded JSON objects of the messages on ``topic``, in log-time order."""
+def _read(src: McapSource, read):
+    """``read(reader)`` of the file of ``src``, once its magic bytes are checked; any error of mcap's is "corrupt"."""
     _check_file(src)
     try:
         with open(src.path, "rb") as f:
-            pairs = [(m.log_time, m.data) for _s, _c, m in make_reader(f).iter_messages(topics=[topic], log_time_order=False)]
-    except Exception as exc:  # McapError, zstd and struct errors come from deep inside mcap
+            return read(make_reader(f))
+    except Exception as exc:  # McapError, lz4/zstd and struct errors come from deep inside mcap
         raise src.fail(f"corrupt MCAP file ({type(exc).__name__}: {exc})") from None
+
+
+def _payloads(src: McapSource, topic: str) -> tuple[list[int], list[dict]]:
+    """Log times and decoded JSON objects of the messages on ``topic``, in log-time order."""
+    pairs = _read(src, lambda r: [(m.log_time, m.data) for _, _, m in r.iter_messages(topics=[topic], log_time_order=False)])
     if not pairs:
         raise src.fail(f"no messages on topic {topic}")
     try:
@@ -340,25 +312,15 @@ def read_signals(src: McapSource, topic: str) -> dict:
     return out
 
 
-def _records(src: McapSource, kind: str):
-    _check_file(src)
-    try:
-        with open(src.path, "rb") as f:
-            reader = make_reader(f)
-            return list(reader.iter_attachments() if kind == "attachment" else reader.iter_metadata())
-    except Exception as exc:
-        raise src.fail(f"corrupt MCAP file ({type(exc).__name__}: {exc})") from None
-
-
 def read_attachment(src: McapSource, name: str) -> bytes:
-    for att in _records(src, "attachment"):
-        if att.name == name:
-            return att.data
-    raise src.fail(f"no attachment named {name}")
+    found = _read(src, lambda r: [a.data for a in r.iter_attachments() if a.name == name])
+    if not found:
+        raise src.fail(f"no attachment named {name}")
+    return found[0]
 
 
 def read_metadata(src: McapSource, name: str = "flexid") -> dict[str, str]:
-    for md in _records(src, "metadata"):
-        if md.name == name:
-            return dict(md.metadata)
-    raise src.fail(f"no metadata record named {name}")
+    found = _read(src, lambda r: [dict(m.metadata) for m in r.iter_metadata() if m.name == name])
+    if not found:
+        raise src.fail(f"no metadata record named {name}")
+    return found[0]
