@@ -239,6 +239,10 @@ def test_registry_holds_the_four_kinds():
     ({"kinds": ["lp"], "modes": [1], "bands": [[1.1, 0.9]]}, "bands"),
     ({"kinds": ["lp"], "modes": [1], "bands": [[0.0, 1.0]]}, "bands"),
     ({"kinds": ["lp"], "modes": [1], "bands": [[0.9]]}, "bands"),
+    # wider than 0.5-2: the lp design would run for minutes (a hostile [0.01, 100] ran past 8 min)
+    ({"kinds": ["lp"], "modes": [1], "bands": [[0.01, 100.0]]}, r"0\.5 ≤ low ≤ high ≤ 2"),
+    ({"kinds": ["lp"], "modes": [1], "bands": [[0.49, 1.0]]}, r"0\.5 ≤ low ≤ high ≤ 2"),
+    ({"kinds": ["lp"], "modes": [1], "bands": [[1.0, 2.01]]}, r"0\.5 ≤ low ≤ high ≤ 2"),
 ])
 def test_shaper_settings_refuse_bad_input(bad, key):
     with pytest.raises(ValidationError, match=key):
@@ -358,6 +362,16 @@ def test_build_shaper_names_the_key_when_no_lp_shaper_fits():
     with pytest.raises(ValueError, match=r"tune\.shaper: no shaper of at most 5000 samples .* raise tolerance"):
         build_shaper(ShaperSettings(kinds=["lp"], frequencies_hz=[0.09], bands=[[1.0, 1.0]], tolerance=0.001),
                      None, 0.001, "tune.shaper", horizon_samples=5000)
+
+
+def test_build_shaper_names_the_band_whose_top_is_above_nyquist():
+    """Mode 2 at 100 Hz on a 4 ms grid (Nyquist 125 Hz): a band up to 1.3 asks V ≤ tol at 130 Hz, which the
+    grid cannot represent; the band up to 1.2 (120 Hz) is accepted by the check."""
+    settings = ShaperSettings(kinds=["zv", "lp"], frequencies_hz=[13.0, 100.0], bands=[[1.0, 1.0], [0.9, 1.3]])
+    with pytest.raises(ValueError, match=r"tune\.shaper\.bands\[1\]: the band's top 130 Hz .* Nyquist frequency 125 Hz"):
+        build_shaper(settings, None, 0.004, "tune.shaper")
+    ok = ShaperSettings(kinds=["zv", "lp"], frequencies_hz=[13.0, 100.0], bands=[[1.0, 1.0], [0.9, 1.2]], tolerance=0.05)
+    assert build_shaper(ok, None, 0.004, "tune.shaper").amplitudes.sum() == pytest.approx(1.0, abs=1e-12)
 
 
 def test_shaping_on_the_fd_steps_equals_the_literal_impulse_sum():

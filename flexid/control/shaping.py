@@ -482,6 +482,9 @@ def design_grid_shaper(kinds, frequencies_hz, dampings, tolerance: float, time_s
 
 #: the longest jointly designed shaper tried, in periods of the lowest frequency of its bands
 _CAP_PERIODS = 4.0
+#: the widest band a ``bands`` entry may give, as ratios of the true to the design frequency; the lp design
+#: time grows with the band (3 modes at 1 %: 1.6 s for the shipped bands, 28 s for [0.5, 2] on this machine)
+BAND_RATIOS = (0.5, 2.0)
 
 
 class ShaperSettings(Section):
@@ -513,17 +516,19 @@ class ShaperSettings(Section):
     @field_validator("bands")
     @classmethod
     def _bands(cls, v):
+        lo, hi = BAND_RATIOS
         for b in v or []:
-            if len(b) != 2 or not (np.isfinite(b).all() and 0.0 < b[0] <= b[1]):
-                raise ValueError(f"each band is [low, high] with 0 < low ≤ high (ratios of the true to the design "
-                                 f"frequency), got {b}")
+            if len(b) != 2 or not (np.isfinite(b).all() and lo <= b[0] <= b[1] <= hi):
+                raise ValueError(f"each band is [low, high] with {lo:g} ≤ low ≤ high ≤ {hi:g} (ratios of the true to "
+                                 f"the design frequency; a mode that moves further needs re-identifying, and a wider "
+                                 f"band an lp design of minutes), got {b}")
         return v
 
     @field_validator("tolerance")
     @classmethod
     def _tolerance(cls, v: float) -> float:
         if not 0.0 < v < 1.0:
-            raise ValueError(f"tolerance (EI's V) must be in (0, 1), got {v}")
+            raise ValueError(f"tolerance (EI's V at the design frequency, lp's on its bands) must be in (0, 1), got {v}")
         return v
 
     @field_validator("modes")
@@ -599,6 +604,10 @@ def build_shaper(settings: ShaperSettings, modes, time_step: float, key: str,
             src = f"{key}.modes: mode {settings.modes[i]} at" if settings.modes is not None else f"{key}.frequencies_hz:"
             raise ValueError(f"{src} {f:g} Hz is not below the Nyquist frequency {nyq:g} Hz of the "
                              f"{time_step:g} s grid the shaper acts on")
+        if settings.bands is not None and f * settings.bands[i][1] >= nyq:
+            raise ValueError(f"{key}.bands[{i}]: the band's top {f * settings.bands[i][1]:g} Hz "
+                             f"({settings.bands[i][1]:g} × {f:g} Hz) is not below the Nyquist frequency {nyq:g} Hz "
+                             f"of the {time_step:g} s grid the shaper acts on")
     try:
         grid = design_grid_shaper(settings.kinds, freqs, zetas, settings.tolerance, time_step, settings.timing,
                                   settings.bands, horizon_samples)
