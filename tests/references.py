@@ -197,6 +197,15 @@ def literal_payload_loop(A0, B0, A1, B1, C, tip_mass, hold, change_sample, gains
     return out
 
 
+
+def _notch_quadratic(f0, zeta, Ts):
+    """(c1, c2) of z² + c1 z + c2 with the roots exp((−ζω ± jω√(1−ζ²)) Ts), ω = 2π f0: the notch's
+    zeros (ζ = ζz) or poles (ζ = ζp), as 3c27dcf wrote them."""
+    w = 2 * np.pi * f0
+    rr = np.exp(-zeta * w * Ts)
+    wd = w * np.sqrt(max(0.0, 1.0 - zeta * zeta))
+    return -2.0 * rr * np.cos(wd * Ts), rr * rr
+
 def robust_responses(plants, gains, N, Ts, K, R, load_amplitude, two_dof, notch=None):
     """The per-sample recursion of flexid 3c27dcf's ``RobustCost.simulate``, written out.
 
@@ -244,15 +253,8 @@ def robust_responses(plants, gains, N, Ts, K, R, load_amplitude, two_dof, notch=
     Cc = Cm[:, :, None]
     if notch is not None:
         f0, zz, zp = notch
-        w = 2 * np.pi * f0
-
-        def quad(zeta):
-            rr = np.exp(-zeta * w * Ts)
-            wd = w * np.sqrt(max(0.0, 1.0 - zeta * zeta))
-            return -2.0 * rr * np.cos(wd * Ts), rr * rr
-
-        c1_, c2_ = quad(zz)
-        d1, d2 = quad(zp)
+        c1_, c2_ = _notch_quadratic(f0, zz, Ts)
+        d1, d2 = _notch_quadratic(f0, zp, Ts)
         g = (1.0 + d1 + d2) / (1.0 + c1_ + c2_)
         a11, a12, c1, c2, dn = -d1, -d2, g * (c1_ - d1), g * (c2_ - d2), g
         n1 = np.zeros((m, S * P))
@@ -324,15 +326,8 @@ def closed_loop_radius(A, B, C, gains, N, Ts, two_dof, notch=None):
             M[n:, n:] = Ac
         else:
             f0, zz, zp = notch
-            w = 2 * np.pi * f0
-
-            def quad(zeta):
-                rr = np.exp(-zeta * w * Ts)
-                wd = w * np.sqrt(max(0.0, 1.0 - zeta * zeta))
-                return -2.0 * rr * np.cos(wd * Ts), rr * rr
-
-            c1_, c2_ = quad(zz)
-            d1, d2 = quad(zp)
+            c1_, c2_ = _notch_quadratic(f0, zz, Ts)
+            d1, d2 = _notch_quadratic(f0, zp, Ts)
             gg = (1.0 + d1 + d2) / (1.0 + c1_ + c2_)
             An = np.array([[-d1, -d2], [1.0, 0.0]])
             Cn = gg * np.array([c1_ - d1, c2_ - d2])
@@ -375,15 +370,8 @@ def sensitivity_peak(A, B, C, gains, N, Ts, two_dof, notch=None, points=20000, l
     p = 1.0 - N * Ts
     if notch is not None:
         f0, zz, zp = notch
-        ww = 2 * np.pi * f0
-
-        def quad(zeta):
-            rr = np.exp(-zeta * ww * Ts)
-            wd = ww * np.sqrt(max(0.0, 1.0 - zeta * zeta))
-            return -2.0 * rr * np.cos(wd * Ts), rr * rr
-
-        c1, c2 = quad(zz)
-        d1, d2 = quad(zp)
+        c1, c2 = _notch_quadratic(f0, zz, Ts)
+        d1, d2 = _notch_quadratic(f0, zp, Ts)
         g = (1.0 + d1 + d2) / (1.0 + c1 + c2)
 
     def plant(z):
