@@ -33,3 +33,74 @@ def single_threaded_blas(environ: MutableMapping[str, str] = os.environ) -> bool
     for name in BLAS_THREAD_VARIABLES:
         environ[name] = "1"
     return True
+
+
+#: the variable that sets how many threads :class:`flexid.control.robust.RobustCost` runs its
+#: plants on (a positive integer; unset: the CPUs this process may run on). docs/performance.md
+PLANT_THREADS_VARIABLE = "FLEXID_PLANT_THREADS"
+
+
+def available_cpus() -> int:
+    """The CPUs this process may run on (its affinity mask; ``os.cpu_count()`` where there is none)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def plant_threads(tasks: int, environ: MutableMapping[str, str] = os.environ) -> int:
+    """Threads for ``tasks`` independent per-plant computations: :data:`PLANT_THREADS_VARIABLE` if
+    set, else :func:`available_cpus`; at most ``tasks``, at least 1.
+
+    Raises
+    ------
+    UserError
+        If the variable is set to anything but a positive integer.
+    """
+    value = environ.get(PLANT_THREADS_VARIABLE, "").strip()
+    if not value:
+        wanted = available_cpus()
+    else:
+        wanted = int(value) if value.isdigit() else 0
+        if wanted < 1:
+            from flexid.errors import UserError
+
+            raise UserError(f"{PLANT_THREADS_VARIABLE}={environ[PLANT_THREADS_VARIABLE]!r}: must be a positive integer "
+                            f"(the threads the tuning cost runs its plants on), or unset for the CPUs this process may use")
+    return max(1, min(wanted, int(tasks)))
+
+
+def _block_stop_signals() -> None:
+    """A task thread's first act: keep the stop signals for the main thread (:mod:`flexid.interrupts`)."""
+    import signal
+
+    from flexid.interrupts import STOP_SIGNALS
+
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+
+
+class TaskThreads:
+    """Independent tasks side by side on up to ``threads`` threads (a ``ThreadPoolExecutor``, started
+    on first use), results in the order of the tasks.
+
+    Meant for compiled loops that release the GIL (numba ``nogil``): each task must write only its
+    own arrays, so the results are the same, bit for bit, whatever the number of threads. With one
+    thread, or one task, the tasks run in the calling thread, in order.
+    """
+
+    def __init__(self, threads: int):
+        self.threads = max(1, int(threads))
+        self._pool = None
+
+    def map(self, fn, items) -> list:
+        """``[fn(x) for x in items]``, the calls spread over the threads."""
+        items = list(items)
+        if self.threads == 1 or len(items) < 2:
+            return [fn(x) for x in items]
+        if self._pool is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._pool = ThreadPoolExecutor(self.threads, thread_name_prefix="flexid-plants",
+                                            initializer=_block_stop_signals)
+        return list(self._pool.map(fn, items))

@@ -40,13 +40,20 @@ BULGE_POINTS = 24
 
 @dataclass
 class Scan:
-    """Per plant and candidate (nplants, P): ``ms`` (refined), ``ms_grid``, ``stable`` (the Nyquist
-    count says so), ``valid`` (the count is trusted)."""
+    """Per plant and candidate (nplants, P): ``ms`` (refined, or the grid's before :meth:`LoopFrequency.refine`),
+    ``ms_grid``, ``stable`` (the Nyquist count says so), ``valid`` (the count is trusted); for the
+    refinement, ``minf2`` (least ``|1 + L|²`` on the grid), the grid indices ``loc`` (nplants, P,
+    :data:`MAX_PEAKS`) of the ``nloc`` local maxima of |S| to refine, and the controller's
+    ``residues`` (``dy, rI, rf`` of :meth:`flexid.control.pid.PIDStructure.feedback_residues`)."""
 
     ms: np.ndarray
     ms_grid: np.ndarray
     stable: np.ndarray
     valid: np.ndarray
+    minf2: np.ndarray
+    loc: np.ndarray
+    nloc: np.ndarray
+    residues: tuple
 
 
 class LoopFrequency:
@@ -102,27 +109,55 @@ class LoopFrequency:
         else:
             self.notch_c = np.zeros(5)
 
-    def scan(self, G) -> Scan:
+    def scan(self, G, refine: bool = True, tasks=None) -> Scan:
+        """The Nyquist count and Ms of gains ``G`` (P, ·) on every plant; with ``refine``, Ms is the
+        refined peak of every loop (:meth:`refine`), else the grid's (``ms = ms_grid``).
+
+        ``tasks``: a :class:`flexid.threads.TaskThreads` running the plants side by side (each
+        plant's loops are independent, so the result is the same whatever its threads).
+        """
         from flexid.control.kernel import compiled_frequency
 
-        scan_contour, refine_minima = compiled_frequency()
-        s = self.structure
-        dy, rI, rf = (np.ascontiguousarray(v, dtype=float) for v in s.feedback_residues(G))
-        m, P = len(self.plants), dy.size
-        minf2 = np.empty((m, P))
-        wind = np.empty((m, P))
-        valid = np.empty((m, P), dtype=np.bool_)
-        loc = np.zeros((m, P, MAX_PEAKS), dtype=np.int64)
-        nloc = np.zeros((m, P), dtype=np.int64)
+        scan_contour, _ = compiled_frequency()
+        res = tuple(np.ascontiguousarray(v, dtype=float) for v in self.structure.feedback_residues(G))
+        P = res[0].size
         ratio = 1.0 / (REFINE_RATIO * REFINE_RATIO)
-        scan_contour(dy, rI, rf, self.H, self.gstart, ratio, MAX_PEAKS, minf2, wind, valid, loc, nloc)
-        best = minf2.copy()
-        W = self.wc.size
-        for i, kp in enumerate(self.kernel_plants):
-            cand = np.repeat(np.arange(P), nloc[i])
-            if not cand.size:
-                continue
-            k = np.concatenate([loc[i, c, :nloc[i, c]] for c in range(P)]) - self.gstart
+
+        def contour(i):
+            minf2, wind = np.empty((1, P)), np.empty((1, P))
+            valid = np.empty((1, P), dtype=np.bool_)
+            loc = np.zeros((1, P, MAX_PEAKS), dtype=np.int64)
+            nloc = np.zeros((1, P), dtype=np.int64)
+            scan_contour(*res, self.H[i:i + 1], self.gstart, ratio, MAX_PEAKS, minf2, wind, valid, loc, nloc)
+            return minf2[0], wind[0], valid[0], loc[0], nloc[0]
+
+        parts = _map(tasks, contour, range(len(self.plants)))
+        minf2, wind, valid, loc, nloc = (np.array([p[j] for p in parts]) for j in range(5))
+        with np.errstate(divide="ignore"):
+            ms_grid = 1.0 / np.sqrt(minf2)
+        # closed-loop poles outside Γ: n_out − wind (``wind`` is Δ arg f / π on the upper half,
+        # i.e. the winding number of the whole contour)
+        stable = valid & (wind == self.n_out[:, None])
+        out = Scan(ms=ms_grid, ms_grid=ms_grid, stable=stable, valid=valid, minf2=minf2, loc=loc, nloc=nloc, residues=res)
+        if refine:
+            every = np.ones(P, dtype=bool)
+            out.ms = np.array(_map(tasks, lambda i: self.refine(i, G, out, every), range(len(self.plants))))
+        return out
+
+    def refine(self, i: int, G, scan: Scan, which: np.ndarray) -> np.ndarray:
+        """Ms on plant ``i`` (P,): the refined peak for the candidates ``which`` (P,) of bool, the
+        grid's for the others. Each local maximum of |S| that :meth:`scan` kept is refined between
+        its grid neighbours (golden section to :data:`REFINE_RTOL`, compiled)."""
+        from flexid.control.kernel import compiled_frequency
+
+        _, refine_minima = compiled_frequency()
+        s, kp = self.structure, self.kernel_plants[i]
+        nloc = np.where(which, scan.nloc[i], 0)
+        best = scan.minf2[i].copy()
+        cand = np.repeat(np.arange(nloc.size), nloc)
+        if cand.size:
+            W = self.wc.size
+            k = scan.loc[i][np.arange(MAX_PEAKS)[None, :] < nloc[:, None]] - self.gstart  # candidate by candidate
             lo = self.wc[np.maximum(k - 1, 0)]
             hi = self.wc[np.minimum(k + 1, W - 1)]
             out = np.empty(cand.size)
@@ -135,16 +170,15 @@ class LoopFrequency:
                 out = _refine_numpy(self.plants[i], s, G, cand, lo, hi)
                 args = None
             if args is not None:
-                refine_minima(lo, hi, cand, self.Ts, dy, rI, rf, s.pole, self.notch_c, s.notch is not None,
+                refine_minima(lo, hi, cand, self.Ts, *scan.residues, s.pole, self.notch_c, s.notch is not None,
                               *args, REFINE_RTOL, out)
-            np.minimum.at(best[i], cand, out)
+            np.minimum.at(best, cand, out)
         with np.errstate(divide="ignore"):
-            ms_grid = 1.0 / np.sqrt(minf2)
-            ms = np.maximum(ms_grid, 1.0 / np.sqrt(best))
-        # closed-loop poles outside Γ: n_out − wind (``wind`` is Δ arg f / π on the upper half,
-        # i.e. the winding number of the whole contour)
-        stable = valid & (wind == self.n_out[:, None])
-        return Scan(ms=ms, ms_grid=ms_grid, stable=stable, valid=valid)
+            return np.maximum(scan.ms_grid[i], 1.0 / np.sqrt(best))
+
+
+def _map(tasks, fn, items) -> list:
+    return [fn(x) for x in items] if tasks is None else tasks.map(fn, items)
 
 
 def _outside(A: np.ndarray, delta: float) -> int:

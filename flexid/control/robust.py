@@ -37,6 +37,7 @@ from flexid.control.cost import COSTS, ErrorSums
 from flexid.control.loops import arx_regressor_plant, close_loop
 from flexid.control.lti import state_space_frequency_response, zoh_discretise
 from flexid.control.pid import ControllerMatrices, PIDStructure
+from flexid.threads import TaskThreads, plant_threads
 
 __all__ = ["CONSTRAINTS", "LoopPlant", "RobustCost", "Evaluation", "model_plant", "fd_plant", "rank_value",
            "INFEASIBLE_RANK", "UNSTABLE_RANK", "NONFINITE_RANK",
@@ -338,6 +339,8 @@ class RobustCost:
             if self._r_seq.size != self.K or not np.isfinite(self._r_seq).all():
                 raise ValueError(f"reference_sequence must hold {self.K} finite samples, got {self._r_seq.size}")
         self._kplants = None  # the kernel's plant forms, built on first use
+        # the plants side by side (flexid.threads: the CPUs this process may use, FLEXID_PLANT_THREADS)
+        self._tasks = TaskThreads(plant_threads(len(self.plants)))
         self._us = np.array([p.u_scale for p in self.plants])
         self._margins = any(k in self.constraints for k in ("gain_margin_db", "phase_margin_deg"))
         self._need_freq = self._margins or "sensitivity_peak" in self.constraints
@@ -383,14 +386,20 @@ class RobustCost:
         return self._kplants
 
     def _run(self, G, record: bool = False) -> list[dict]:
-        """:func:`flexid.control.kernel.run` on every plant (the step rows' final value from :meth:`dc_gain`)."""
+        """:func:`flexid.control.kernel.run` on every plant (the step rows' final value from :meth:`dc_gain`),
+        the plants side by side on the plant threads."""
         from flexid.control import kernel
 
         final = self.dc_gain(G) * self.R
         rows = self._rows(G, final[0])  # built once; only the step rows' final value differs by plant
         load = rows.final[G.shape[0]:]
-        return [kernel.run(kp, dataclasses.replace(rows, final=np.concatenate([final[i], load])), self.K, record=record)
-                for i, kp in enumerate(self._kernel_plants())]
+        kps = self._kernel_plants()
+
+        def one(i):
+            return kernel.run(kps[i], dataclasses.replace(rows, final=np.concatenate([final[i], load])), self.K,
+                              record=record)
+
+        return self._tasks.map(one, range(len(kps)))
 
     def simulate(self, G) -> dict:
         """Per-sample responses of every candidate on every plant: ``y_step``, ``u_step``, ``y_load`` (nplants, P, K)."""
@@ -507,7 +516,7 @@ class RobustCost:
         phase margins on the grid (:func:`batch_margins`), per plant and candidate (nplants, P)."""
         s = self.structure
         G = s.gains(G)
-        scan = self._frequency().scan(G) if scan is None else scan
+        scan = self._frequency().scan(G, tasks=self._tasks) if scan is None else scan
         out = {"sensitivity_peak": scan.ms}
         if margins:
             if self._G is None:
@@ -531,12 +540,14 @@ class RobustCost:
         radius grades the instability. ``radius``: compute the spectral radius of every loop
         (else it is ``nan`` for the certified ones). ``lean`` (the optimisers' call): candidates
         unstable on some plant are not simulated (their costs and step metrics are ``inf``; their
-        ranked value, which depends on the spectral radii alone, is the same).
+        ranked value, which depends on the spectral radii alone, is the same), nor is their Ms
+        refined (``inf``).
         """
         s = self.structure
         G = s.gains(G)
         P, Ts = G.shape[0], self.Ts
-        scan = self._frequency().scan(G)
+        freq = self._frequency()
+        scan = freq.scan(G, refine=False, tasks=self._tasks)
         nyquist = scan.valid & scan.stable
         eig = ~nyquist | bool(radius)
         rho = self.spectral_radius(G, which=eig)
@@ -544,6 +555,9 @@ class RobustCost:
         # so its responses are not simulated (their costs and metrics are inf)
         simulate = ~(eig & ~(rho < 1.0)).any(axis=0) if lean else np.ones(P, dtype=bool)
         resp = self._responses(G, np.flatnonzero(simulate))
+        if self._need_freq:  # Ms refined where it can matter: the simulated candidates (lean: the others are inf)
+            ms = self._tasks.map(lambda i: freq.refine(i, G, scan, simulate), range(len(self.plants)))
+            scan.ms = np.where(simulate[None, :], np.array(ms), np.inf)
         pc = resp["cost"]
         finite = resp["finite"] | ~simulate[None, :]
         late = nyquist & ~finite & ~eig  # certified, but the response is not finite: ask the eigenvalues

@@ -148,11 +148,16 @@ def _client(scheduler: str | None, workers: int | None, dashboard: bool):
                             f"tcp://host:8786") from None
     import dask
 
+    from flexid.threads import PLANT_THREADS_VARIABLE, available_cpus
+
     # without the dashboard the scheduler still serves its health routes: on a free port, not 8787
     http = {"dashboard_address": ":8787"} if dashboard else {"scheduler_kwargs": {"dashboard": False, "dashboard_address": ":0"}}
     spawn = worker_environ(os.environ, dask.config.get("distributed.nanny.pre-spawn-environ", None) or {})
+    workers = workers or default_workers()
+    # each worker's share of the cores for RobustCost's plant threads, unless the user chose (flexid.threads)
+    spawn[PLANT_THREADS_VARIABLE] = os.environ.get(PLANT_THREADS_VARIABLE, str(max(1, available_cpus() // workers)))
     with dask.config.set({"distributed.nanny.pre-spawn-environ": spawn}):
-        cluster = LocalCluster(n_workers=workers or default_workers(), threads_per_worker=1, processes=True,
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                silence_logs=logging.CRITICAL, **http)
     return Client(cluster), cluster
 
