@@ -470,16 +470,19 @@ class RobustCost:
         P = G.shape[0]
         rho = np.full((len(self.plants), P), np.nan)
         ctrl = s.z_matrices(s.z_parameters(G))
-        for i, p in enumerate(self.plants):
+
+        def one(i):  # plant i's loops (the plants side by side: LAPACK runs without the GIL)
+            p = self.plants[i]
             sel = np.arange(P) if which is None else np.flatnonzero(which[i])
-            if not sel.size:
-                continue
-            sub = ControllerMatrices(ctrl.A[sel].copy(), ctrl.B[sel], ctrl.C[sel].copy(), ctrl.D[sel])
-            noint = G[sel, 1] == 0.0  # the idle integrator's pole z = 1 is cancelled: park it at 0
-            sub.A[noint, 0, 0] = 0.0
-            sub.C[noint, 0] = 0.0
-            Acl, _, _ = close_loop(p.A, p.B, p.C, sub)
-            rho[i, sel] = np.max(np.abs(np.linalg.eigvals(Acl)), axis=1)
+            if sel.size:
+                sub = ControllerMatrices(ctrl.A[sel].copy(), ctrl.B[sel], ctrl.C[sel].copy(), ctrl.D[sel])
+                noint = G[sel, 1] == 0.0  # the idle integrator's pole z = 1 is cancelled: park it at 0
+                sub.A[noint, 0, 0] = 0.0
+                sub.C[noint, 0] = 0.0
+                Acl, _, _ = close_loop(p.A, p.B, p.C, sub)
+                rho[i, sel] = np.max(np.abs(np.linalg.eigvals(Acl)), axis=1)
+
+        self._tasks.map(one, range(len(self.plants)))
         return rho
 
     # -- the cost ---------------------------------------------------------------------------
