@@ -14,112 +14,63 @@ helper = numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"cont
 
 
 # Rows are grouped by scenario (``scen`` = 0 … S−1 in blocks of equal size), so the loops below
-# run over each scenario's rows with its r, d and target as scalars (contiguous, vectorised).
+# run over each scenario's rows with its r, d and target as scalars.
 @helper
-def controller_out(y, k, S, rr, dr, dy, k2, xi, eta, n1, n2, notch, has_notch, yf, u):
-    """``y_f`` (the notch on ``y``, or ``y``) and ``u = ξ − k2 η + dr r − dy y_f`` for every row."""
+def sample_rows(k, y, S, rr, dd, dr, dy, kiT, k2, cr, pole, xi, eta, n1, n2, notch, has_notch, target, final, band,
+                out, last, finite, v, Y, U, record):
+    """Sample ``k`` of every row, given ``y``: the notch (``y_f``), ``u = ξ − k2 η + dr r − dy y_f``,
+    the sums and extremes of the measures, the plant input ``v = u + d`` and the controller's
+    update ``ξ⁺ = ξ + kiT (r − y_f)``, ``η⁺ = pole η + cr r − y_f``.
+
+    One pass over the rows (each row's operations in the order of the loop body; nothing is summed
+    across rows): a pass per operation cost more in loop overhead on 30-60 rows than the
+    arithmetic itself (docs/performance.md).
+    """
     a11, a12, c1, c2, dn = notch[0], notch[1], notch[2], notch[3], notch[4]
-    if has_notch:
-        for i in range(y.size):
-            f = c1 * n1[i] + c2 * n2[i] + dn * y[i]
-            t = a11 * n1[i] + a12 * n2[i] + y[i]
-            n2[i] = n1[i]
-            n1[i] = t
-            yf[i] = f
-    else:
-        for i in range(y.size):
-            yf[i] = y[i]
+    sq, ab, kab, max_s, e0, e1, end_err, max_u = out[0], out[1], out[2], out[3], out[4], out[5], out[6], out[7]
     P = y.size // S
+    fk = float(k)
+    first = k == 0
     for sc in range(S):
         r = rr[sc, k]
-        for i in range(sc * P, (sc + 1) * P):
-            u[i] = xi[i] - k2[i] * eta[i] + dr[i] * r - dy[i] * yf[i]
-
-
-@helper
-def controller_update(k, S, rr, kiT, cr, pole, xi, eta, yf):
-    P = xi.size // S
-    for sc in range(S):
-        r = rr[sc, k]
-        a, b = sc * P, (sc + 1) * P
-        integrate(xi, kiT, r, yf, a, b)
-        filter_step(eta, pole, cr * r, yf, a, b)
-
-
-@helper
-def integrate(xi, kiT, r, yf, a, b):
-    for i in range(a, b):
-        xi[i] += kiT[i] * (r - yf[i])
-
-
-@helper
-def filter_step(eta, pole, c, yf, a, b):
-    for i in range(a, b):
-        eta[i] = pole * eta[i] + c - yf[i]
-
-
-@helper
-def plant_input(k, S, dd, u, v):
-    """``v = u + d`` per row."""
-    P = u.size // S
-    for sc in range(S):
         d = dd[sc, k]
+        tg = target[sc]
+        c = cr * r
         for i in range(sc * P, (sc + 1) * P):
-            v[i] = u[i] + d
-
-
-@helper
-def measure(k, y, u, S, target, final, band, out, last, finite, Y, U, record):
-    """Accumulate the sums and extremes of sample ``k`` (simple loops over rows, each vectorised)."""
-    if record:
-        for i in range(y.size):
-            Y[i, k] = y[i]
-            U[i, k] = u[i]
-    P = y.size // S
-    for sc in range(S):
-        a, b = sc * P, (sc + 1) * P
-        error_sums(out[0], out[1], out[2], target[sc], float(k), y, a, b)
-    check_finite(finite, y, u)
-    band_track(k, y, final, band, out[3], out[4], out[5], out[6], last)
-    peak(k, u, out[7])
-
-
-@helper
-def error_sums(sq, ab, kab, tg, fk, y, a, b):
-    for i in range(a, b):
-        e = tg - y[i]
-        sq[i] += e * e
-        ae = abs(e)
-        ab[i] += ae
-        kab[i] += fk * ae
-
-
-@helper
-def check_finite(finite, y, u):
-    for i in range(y.size):
-        finite[i] = finite[i] & (y[i] - y[i] == 0.0) & (u[i] - u[i] == 0.0)
-
-
-@helper
-def band_track(k, y, final, band, max_s, e0, e1, end_err, last):
-    first = k == 0
-    for i in range(y.size):
-        s = y[i] / final[i]
-        max_s[i] = s if (first | (s > max_s[i])) else max_s[i]
-        err = abs(s - 1.0)
-        o = err > band
-        e1[i] = err if (o | (last[i] == k - 1)) else e1[i]
-        e0[i] = err if o else e0[i]
-        last[i] = k if o else last[i]
-        end_err[i] = err
-
-
-@helper
-def peak(k, u, max_u):
-    first = k == 0
-    for i in range(u.size):
-        au = abs(u[i])
-        max_u[i] = au if (first | (au > max_u[i])) else max_u[i]
+            yi = y[i]
+            if has_notch:
+                f = c1 * n1[i] + c2 * n2[i] + dn * yi
+                t = a11 * n1[i] + a12 * n2[i] + yi
+                n2[i] = n1[i]
+                n1[i] = t
+                yf = f
+            else:
+                yf = yi
+            ui = xi[i] - k2[i] * eta[i] + dr[i] * r - dy[i] * yf
+            if record:
+                Y[i, k] = yi
+                U[i, k] = ui
+            # the error e = target − y: Σ e², Σ |e|, Σ k |e|
+            e = tg - yi
+            sq[i] += e * e
+            ae = abs(e)
+            ab[i] += ae
+            kab[i] += fk * ae
+            finite[i] = finite[i] & (yi - yi == 0.0) & (ui - ui == 0.0)
+            # y/final: its largest value, and the last sample outside the band (with the next one's error)
+            s = yi / final[i]
+            max_s[i] = s if (first | (s > max_s[i])) else max_s[i]
+            err = abs(s - 1.0)
+            o = err > band
+            e1[i] = err if (o | (last[i] == k - 1)) else e1[i]
+            e0[i] = err if o else e0[i]
+            last[i] = k if o else last[i]
+            end_err[i] = err
+            au = abs(ui)
+            max_u[i] = au if (first | (au > max_u[i])) else max_u[i]
+            v[i] = ui + d
+            xi[i] += kiT[i] * (r - yf)
+            eta[i] = pole * eta[i] + c - yf
 
 
 @helper
@@ -149,13 +100,10 @@ def run_block(pairs, dense, B, C, K, rows, S, rr, dd, dr, dy, kiT, k2, cr, pole,
     n2 = np.zeros(rows)
     y = np.zeros(rows)  # y_k = C x_k (x_0 = 0)
     yn = np.zeros(rows)
-    yf = np.zeros(rows)
-    u = np.zeros(rows)
     v = np.zeros(rows)
     for k in range(K):
-        controller_out(y, k, S, rr, dr, dy, k2, xi, eta, n1, n2, notch, has_notch, yf, u)
-        measure(k, y, u, S, target, final, band, out, last, finite, Y, U, record)
-        plant_input(k, S, dd, u, v)
+        sample_rows(k, y, S, rr, dd, dr, dy, kiT, k2, cr, pole, xi, eta, n1, n2, notch, has_notch, target, final, band,
+                    out, last, finite, v, Y, U, record)
         yn[:] = 0.0
         # x⁺ = Λ x + B v block by block, and y⁺ = C x⁺ accumulated in the same pass
         for j in range(m):
@@ -179,7 +127,6 @@ def run_block(pairs, dense, B, C, K, rows, S, rr, dd, dr, dy, kiT, k2, cr, pole,
                 for i in range(rows):
                     xd[j, i] = xt[j, i]
                     yn[i] += cj * xt[j, i]
-        controller_update(k, S, rr, kiT, cr, pole, xi, eta, yf)
         y, yn = yn, y
 
 
@@ -187,6 +134,27 @@ def run_block(pairs, dense, B, C, K, rows, S, rr, dd, dr, dy, kiT, k2, cr, pole,
 def axpy(y, a, x):
     for i in range(y.size):
         y[i] += a * x[i]
+
+
+@helper
+def axpy4(y, a0, x0, a1, x1, a2, x2, a3, x3):
+    """Four :func:`axpy` in one pass, in their order (the same sums, a quarter of the passes)."""
+    for i in range(y.size):
+        y[i] = y[i] + a0 * x0[i] + a1 * x1[i] + a2 * x2[i] + a3 * x3[i]
+
+
+@helper
+def history_sum(y, c, h, k, sign):
+    """``y += Σ_j (sign c_j) h[(k − 1 − j) mod n]`` over the circular history ``h`` (n, rows), j in order."""
+    n = c.size
+    j = 0
+    while j + 4 <= n:
+        axpy4(y, sign * c[j], h[(k - 1 - j) % n], sign * c[j + 1], h[(k - 2 - j) % n],
+              sign * c[j + 2], h[(k - 3 - j) % n], sign * c[j + 3], h[(k - 4 - j) % n])
+        j += 4
+    while j < n:
+        axpy(y, sign * c[j], h[(k - 1 - j) % n])
+        j += 1
 
 
 @jit
@@ -200,24 +168,21 @@ def run_arx(a, b, K, rows, S, rr, dd, dr, dy, kiT, k2, cr, pole, notch, has_notc
     n1 = np.zeros(rows)
     n2 = np.zeros(rows)
     y = np.zeros(rows)
-    yf = np.zeros(rows)
-    u = np.zeros(rows)
+    v = np.zeros(rows)
     for k in range(K):
         y[:] = 0.0
-        for j in range(na):
-            axpy(y, -a[j], yh[(k - 1 - j) % na])
-        for j in range(nb):
-            axpy(y, b[j], vh[(k - 1 - j) % nb])
-        controller_out(y, k, S, rr, dr, dy, k2, xi, eta, n1, n2, notch, has_notch, yf, u)
-        measure(k, y, u, S, target, final, band, out, last, finite, Y, U, record)
+        history_sum(y, a, yh, k, -1.0)
+        history_sum(y, b, vh, k, 1.0)
+        sample_rows(k, y, S, rr, dd, dr, dy, kiT, k2, cr, pole, xi, eta, n1, n2, notch, has_notch, target, final, band,
+                    out, last, finite, v, Y, U, record)
         if na:
             h = k % na
             for i in range(rows):
                 yh[h, i] = y[i]
         if nb:
             h = k % nb
-            plant_input(k, S, dd, u, vh[h])
-        controller_update(k, S, rr, kiT, cr, pole, xi, eta, yf)
+            for i in range(rows):
+                vh[h, i] = v[i]
 
 
 # -- frequency domain: the Nyquist count, Ms on the grid and its refinement -----------------------
@@ -232,41 +197,49 @@ def scan_contour(dy, rI, rf, H, gstart, ratio, maxloc, minf2, wind, valid, loc, 
     negative real axis), ``valid`` (every step turns by less than 90°, so the count is
     unambiguous) and the indices of the local minima of ``|f|`` with ``|f|² ≤ ratio · minf2``
     (at most ``maxloc``).
+
+    One pass along the contour computes ``f`` and counts the turns and crossings (the previous
+    point's ``f`` kept in registers), then two over ``|f|²`` find its least value and local minima.
     """
     nplants = H.shape[0]
     W = H.shape[2]
     P = dy.size
-    fr = np.empty(W)
-    fi = np.empty(W)
     f2 = np.empty(W)
     for i in range(nplants):
         hr0, hi0, hr1, hi1, hr2, hi2 = H[i, 0], H[i, 1], H[i, 2], H[i, 3], H[i, 4], H[i, 5]
         for c in range(P):
             a, b, e = dy[c], rI[c], rf[c]
-            for k in range(W):
+            turn = 0
+            cross = 0
+            xp = 1.0 + a * hr0[0] + b * hr1[0] + e * hr2[0]  # f at the previous point
+            yp = a * hi0[0] + b * hi1[0] + e * hi2[0]
+            f2[0] = xp * xp + yp * yp
+            x0, y0 = xp, yp
+            y1 = 0.0
+            ym = yp  # Im f two points back
+            for k in range(1, W):
                 x = 1.0 + a * hr0[k] + b * hr1[k] + e * hr2[k]
                 y = a * hi0[k] + b * hi1[k] + e * hi2[k]
-                fr[k] = x
-                fi[k] = y
                 f2[k] = x * x + y * y
+                turn += x * xp + y * yp <= 0.0
+                neg = xp < 0.0
+                cross += neg and yp > 0.0 and y < 0.0
+                cross -= neg and yp < 0.0 and y > 0.0
+                turn += k > 1 and neg and yp == 0.0  # exactly on the negative real axis: not counted
+                if k == 1:
+                    y1 = y
+                ym = yp
+                xp, yp = x, y
             m = np.inf
             for k in range(gstart, W):
                 if f2[k] < m:
                     m = f2[k]
             minf2[i, c] = m
-            turn = 0
-            cross = 0
-            for k in range(W - 1):
-                turn += fr[k + 1] * fr[k] + fi[k + 1] * fi[k] <= 0.0
-                neg = fr[k] < 0.0
-                cross += neg and fi[k] > 0.0 and fi[k + 1] < 0.0
-                cross -= neg and fi[k] < 0.0 and fi[k + 1] > 0.0
-                turn += k > 0 and neg and fi[k] == 0.0  # exactly on the negative real axis: not counted
             # the ends are real: take the sign of Im from the neighbour
-            s0 = fi[1] if fi[0] == 0.0 else fi[0]
-            s1 = fi[W - 2] if fi[W - 1] == 0.0 else fi[W - 1]
-            t0 = 0.0 if fr[0] > 0.0 else (1.0 if s0 >= 0.0 else -1.0)
-            t1 = 0.0 if fr[W - 1] > 0.0 else (1.0 if s1 >= 0.0 else -1.0)
+            s0 = y1 if y0 == 0.0 else y0
+            s1 = ym if yp == 0.0 else yp
+            t0 = 0.0 if x0 > 0.0 else (1.0 if s0 >= 0.0 else -1.0)
+            t1 = 0.0 if xp > 0.0 else (1.0 if s1 >= 0.0 else -1.0)
             wind[i, c] = t1 - t0 + 2 * cross
             valid[i, c] = turn == 0 and np.isfinite(m)
             n = 0
