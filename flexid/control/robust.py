@@ -27,6 +27,7 @@ a search whose first population holds no stable candidate still moves towards st
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass, field
 from typing import Mapping
 
@@ -385,21 +386,21 @@ class RobustCost:
             self._kplants = [p.kernel_plant() for p in self.plants]
         return self._kplants
 
-    def _run(self, G, record: bool = False) -> list[dict]:
-        """:func:`flexid.control.kernel.run` on every plant (the step rows' final value from :meth:`dc_gain`),
-        the plants side by side on the plant threads."""
+    def _run_jobs(self, G, record: bool = False) -> list:
+        """One job per plant (a callable without arguments): :func:`flexid.control.kernel.run` of
+        ``G``'s rows on it (the step rows' final value from :meth:`dc_gain`)."""
         from flexid.control import kernel
 
         final = self.dc_gain(G) * self.R
         rows = self._rows(G, final[0])  # built once; only the step rows' final value differs by plant
         load = rows.final[G.shape[0]:]
-        kps = self._kernel_plants()
+        return [functools.partial(kernel.run, kp, dataclasses.replace(rows, final=np.concatenate([final[i], load])),
+                                  self.K, record=record)
+                for i, kp in enumerate(self._kernel_plants())]
 
-        def one(i):
-            return kernel.run(kps[i], dataclasses.replace(rows, final=np.concatenate([final[i], load])), self.K,
-                              record=record)
-
-        return self._tasks.map(one, range(len(kps)))
+    def _run(self, G, record: bool = False) -> list[dict]:
+        """:meth:`_run_jobs`, the plants side by side on the plant threads."""
+        return self._tasks.map(_call, self._run_jobs(G, record))
 
     def simulate(self, G) -> dict:
         """Per-sample responses of every candidate on every plant: ``y_step``, ``u_step``, ``y_load`` (nplants, P, K)."""
@@ -413,26 +414,28 @@ class RobustCost:
             out["y_load"] = Y[:, P:]
         return out
 
-    def _responses(self, G, sel: np.ndarray | None = None) -> dict:
+    def _responses(self, G, sel: np.ndarray | None = None, runs: list | None = None) -> dict:
         """Per plant and candidate (nplants, P): ``cost``, ``finite`` and the step metrics, from the kernel's sums.
 
         ``cost`` is the registered cost's ``from_sums`` of the error sums (``R = 1``: the sums are
         those of ``e = R − y`` itself) plus the load term ``w Ts Σ|y_load|``; a cost without a
         ``from_sums`` form is taken from the recorded error with its ``of_error``. A response that is
-        not finite has every metric (and its cost) ``inf``.
+        not finite has every metric (and its cost) ``inf``. ``sel``: only those candidates are
+        simulated (the others' values are ``inf``); ``runs``: their kernel results, already computed
+        (:meth:`_run_jobs` of ``G[sel]`` with ``record=`` :meth:`_records`).
         """
         if sel is not None and sel.size < G.shape[0]:
             full = {k: np.full((len(self.plants), G.shape[0]), np.inf) for k in
                     ("cost", "overshoot_percent", "settling_time", "end_error", "peak_torque")}
             full["finite"] = np.zeros((len(self.plants), G.shape[0]), dtype=bool)
             if sel.size:
-                for k, v in self._responses(G[sel]).items():
+                for k, v in self._responses(G[sel], runs=runs).items():
                     full[k][:, sel] = v
             return full
         P, K, Ts = G.shape[0], self.K, self.Ts
         cost = COSTS[self.cost]
-        record = cost.from_sums is None
-        runs = self._run(G, record=record)
+        record = self._records()
+        runs = self._run(G, record=record) if runs is None else runs
         pick = lambda key, sl: np.array([r[key][sl] for r in runs])  # noqa: E731
         st, ld = slice(0, P), slice(P, 2 * P)
         finite = pick("finite", st)
@@ -462,28 +465,36 @@ class RobustCost:
             "peak_torque": np.where(finite, pick("max_u", st) * self._us[:, None], inf),
         }
 
+    def _records(self) -> bool:
+        """Whether the kernel must record the responses (a cost without a ``from_sums`` form)."""
+        return COSTS[self.cost].from_sums is None
+
     # -- stability --------------------------------------------------------------------------
     def spectral_radius(self, G, which: np.ndarray | None = None) -> np.ndarray:
         """Largest closed-loop pole modulus per plant and candidate (nplants, P); ``nan`` where ``which`` is False."""
+        G = self.structure.gains(G)
+        rho = np.full((len(self.plants), G.shape[0]), np.nan)
+        self._tasks.map(_call, self._radius_jobs(G, which, rho))
+        return rho
+
+    def _radius_jobs(self, G, which: np.ndarray | None, rho: np.ndarray) -> list:
+        """One job per plant with loops to decide: the closed loops' eigenvalues of the candidates
+        ``which[i]`` (all if ``None``), their largest modulus written into ``rho[i]``."""
         s = self.structure
-        G = s.gains(G)
         P = G.shape[0]
-        rho = np.full((len(self.plants), P), np.nan)
         ctrl = s.z_matrices(s.z_parameters(G))
 
-        def one(i):  # plant i's loops (the plants side by side: LAPACK runs without the GIL)
+        def one(i, sel):
             p = self.plants[i]
-            sel = np.arange(P) if which is None else np.flatnonzero(which[i])
-            if sel.size:
-                sub = ControllerMatrices(ctrl.A[sel].copy(), ctrl.B[sel], ctrl.C[sel].copy(), ctrl.D[sel])
-                noint = G[sel, 1] == 0.0  # the idle integrator's pole z = 1 is cancelled: park it at 0
-                sub.A[noint, 0, 0] = 0.0
-                sub.C[noint, 0] = 0.0
-                Acl, _, _ = close_loop(p.A, p.B, p.C, sub)
-                rho[i, sel] = np.max(np.abs(np.linalg.eigvals(Acl)), axis=1)
+            sub = ControllerMatrices(ctrl.A[sel].copy(), ctrl.B[sel], ctrl.C[sel].copy(), ctrl.D[sel])
+            noint = G[sel, 1] == 0.0  # the idle integrator's pole z = 1 is cancelled: park it at 0
+            sub.A[noint, 0, 0] = 0.0
+            sub.C[noint, 0] = 0.0
+            Acl, _, _ = close_loop(p.A, p.B, p.C, sub)
+            rho[i, sel] = np.max(np.abs(np.linalg.eigvals(Acl)), axis=1)
 
-        self._tasks.map(one, range(len(self.plants)))
-        return rho
+        sels = [np.arange(P) if which is None else np.flatnonzero(which[i]) for i in range(len(self.plants))]
+        return [functools.partial(one, i, sel) for i, sel in enumerate(sels) if sel.size]
 
     # -- the cost ---------------------------------------------------------------------------
     def dc_gain(self, G) -> np.ndarray:
@@ -534,6 +545,26 @@ class RobustCost:
                 out["phase_margin_deg"][i] = mg["phase_margin_deg"]
         return out
 
+    def _simulated(self, G, sel: np.ndarray, scan, extra=()) -> tuple[dict, np.ndarray | None]:
+        """:meth:`_responses` of the candidates ``sel`` (P,) of bool and, when Ms is constrained,
+        their refined Ms on every plant (nplants, P; the grid's for the others), computed with the
+        jobs ``extra`` side by side on the plant threads, the longest first: the block plants'
+        kernels, ``extra`` (the eigenvalue problems), the ARX kernels, the refinements."""
+        idx = np.flatnonzero(sel)
+        kinds = [kp.kind for kp in self._kernel_plants()]
+        runs = list(enumerate(self._run_jobs(G[idx], self._records()))) if idx.size else []
+        freq = self._frequency()
+        refine = [functools.partial(freq.refine, i, G, scan, sel) for i in range(len(self.plants))] \
+            if self._need_freq and idx.size else []
+        keyed = ([(("run", i), job) for i, job in runs if kinds[i] == "block"]
+                 + [(("extra", i), job) for i, job in enumerate(extra)]
+                 + [(("run", i), job) for i, job in runs if kinds[i] != "block"]
+                 + [(("ms", i), job) for i, job in enumerate(refine)])
+        done = dict(zip([key for key, _ in keyed], self._tasks.map(_call, [job for _, job in keyed])))
+        resp = self._responses(G, idx, runs=[done[("run", i)] for i, _ in runs])
+        ms = np.array([done[("ms", i)] for i in range(len(refine))]) if refine else None
+        return resp, ms
+
     def evaluate(self, G, radius: bool = False, lean: bool = False) -> Evaluation:
         """The :class:`Evaluation` of gains ``G`` (P, ·).
 
@@ -553,14 +584,22 @@ class RobustCost:
         scan = freq.scan(G, refine=False, tasks=self._tasks)
         nyquist = scan.valid & scan.stable
         eig = ~nyquist | bool(radius)
-        rho = self.spectral_radius(G, which=eig)
+        rho = np.full((len(self.plants), P), np.nan)
         # lean: a candidate unstable on some plant ranks by its instability alone (2 + S/(1 + S)),
-        # so its responses are not simulated (their costs and metrics are inf)
-        simulate = ~(eig & ~(rho < 1.0)).any(axis=0) if lean else np.ones(P, dtype=bool)
-        resp = self._responses(G, np.flatnonzero(simulate))
-        if self._need_freq:  # Ms refined where it can matter: the simulated candidates (lean: the others are inf)
-            ms = self._tasks.map(lambda i: freq.refine(i, G, scan, simulate), range(len(self.plants)))
-            scan.ms = np.where(simulate[None, :], np.array(ms), np.inf)
+        # so its responses are not simulated (their costs and metrics are inf). Those certified
+        # stable on every plant are simulated whatever the eigenvalues say: their kernel runs
+        # beside the eigenvalue problems; the others once these show them stable.
+        first = (~eig).all(axis=0) if lean else np.ones(P, dtype=bool)
+        resp, ms = self._simulated(G, first, scan, extra=self._radius_jobs(G, eig, rho))
+        simulate = ~(eig & ~(rho < 1.0)).any(axis=0) if lean else first
+        rest = simulate & ~first
+        if rest.any():
+            more, ms_more = self._simulated(G, rest, scan)
+            resp = {k: np.where(rest[None, :], more[k], v) for k, v in resp.items()}
+            if ms_more is not None:
+                ms = np.where(rest[None, :], ms_more, np.inf if ms is None else ms)
+        if ms is not None:  # Ms refined where it can matter: the simulated candidates (lean: the others are inf)
+            scan.ms = np.where(simulate[None, :], ms, np.inf)
         pc = resp["cost"]
         finite = resp["finite"] | ~simulate[None, :]
         late = nyquist & ~finite & ~eig  # certified, but the response is not finite: ask the eigenvalues
@@ -599,3 +638,8 @@ class RobustCost:
         G = np.atleast_2d(np.asarray(G, dtype=float))
         self.evaluations += G.shape[0]
         return self.evaluate(G, lean=True).value
+
+
+def _call(job):
+    """A job of the plant threads (a callable without arguments) run."""
+    return job()
