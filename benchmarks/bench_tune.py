@@ -20,7 +20,11 @@
    run with an empty numba cache (a fresh machine's compile), and with ``--sweep N`` an N-point
    seed sweep of configs/sweeps/seeds.yaml on 2 workers. Each figure is printed as wall time and as
    CPU time (user + system of the process and its children, the plot processes included), with
-   the machine's load averages: on a shared machine the CPU ratio is the steadier one.
+   the machine's load averages: on a shared machine the CPU ratio is the steadier one. Every
+   process runs with one BLAS thread, as the CLI runs flexid (flexid/threads.py; an idle OpenBLAS
+   thread spinning beside the measurement took CPU from it), and this tree is measured twice: with
+   its plant threads (``FLEXID_PLANT_THREADS`` unset: the CPUs available) and with one
+   (``new, 1 thread``), so the ratio of the two is the threads' own gain in the same run.
 
 Usage: python benchmarks/bench_tune.py [CONFIG ...]
        python benchmarks/bench_tune.py --against [3c27dcf] [--repeat 2] [--sweep N]
@@ -250,8 +254,15 @@ def _export(commit: str, dest: Path) -> Path:
     return tree
 
 
+#: the environment of the "new, 1 thread" variant: the plants one after the other
+_ONE_THREAD = {"FLEXID_PLANT_THREADS": "1"}
+
+
 def _in_tree(tree: Path, args: list[str], env: dict | None = None, **kw) -> subprocess.CompletedProcess:
-    e = dict(os.environ, MPLBACKEND="Agg", PYTHONPATH=str(tree), **(env or {}))
+    from flexid.threads import BLAS_THREAD_VARIABLES, PLANT_THREADS_VARIABLE
+
+    e = {k: v for k, v in os.environ.items() if k != PLANT_THREADS_VARIABLE}
+    e.update({name: "1" for name in BLAS_THREAD_VARIABLES}, MPLBACKEND="Agg", PYTHONPATH=str(tree), **(env or {}))
     return subprocess.run([sys.executable, *args], cwd=tree, env=e, check=True, **kw)
 
 
@@ -261,49 +272,59 @@ def against(commit: str, repeat: int, sweep_points: int) -> None:
     config = ROOT / "configs" / "recommended.yaml"
     with tempfile.TemporaryDirectory(prefix="bench_tune_") as tmp:
         tmp = Path(tmp)
-        trees = {"old": _export(commit, tmp), "new": ROOT}
+        trees = {"old": _export(commit, tmp), "new": ROOT, "new, 1 thread": ROOT}
+        envs = {"new, 1 thread": _ONE_THREAD}
         cold = tmp / "numba-cold"
         print(f"-- RobustCost on the recommended plants (5 plants, K = 2000, population 30, step + load), {commit} vs this tree")
         rob = {}
-        for label in ("old", "new", "old", "new"):
-            out = json.loads(_in_tree(trees[label], ["-c", _ROBUST, str(data)], capture_output=True, text=True).stdout)
+        for label in list(trees) * 2:
+            out = json.loads(_in_tree(trees[label], ["-c", _ROBUST, str(data)], env=envs.get(label), capture_output=True,
+                                      text=True).stdout)
             rob.setdefault(label, []).append(out)
-        for label in ("old", "new"):
+        for label in trees:
             b = min(r["best"] for r in rob[label])
-            print(f"   {label}: {b * 1e3:8.1f} ms/population = {30 / b:7.0f} candidates/s, CPU "
+            print(f"   {label:13s}: {b * 1e3:8.1f} ms/population = {30 / b:7.0f} candidates/s, CPU "
                   f"{min(r['cpu'] for r in rob[label]) * 1e3:.1f} ms/population "
                   f"(first population {min(r['first'] for r in rob[label]):.2f} s, incl. compile or cache load)")
         ratio = min(r["best"] for r in rob["old"]) / min(r["best"] for r in rob["new"])
         cpu = min(r["cpu"] for r in rob["old"]) / min(r["cpu"] for r in rob["new"])
         print(f"   candidates/s new / old: {ratio:.1f}x wall, {cpu:.1f}x CPU (target >= 15x); load {_load()}")
+        serial = min(r["best"] for r in rob["new, 1 thread"])
+        print(f"   new, 1 thread / old: {min(r['best'] for r in rob['old']) / serial:.1f}x wall; "
+              f"the plant threads' own gain: {serial / min(r['best'] for r in rob['new']):.2f}x wall")
         # each tree's own simulate and identify (same numbers; the artifact format may differ)
-        runs_of = {label: tmp / f"runs-{label}" for label in trees}
-        for label, tree in trees.items():
+        runs_of = {label: tmp / f"runs-{label}" for label in ("old", "new")}
+        runs_of["new, 1 thread"] = runs_of["new"]
+        for label, tree in (("old", trees["old"]), ("new", ROOT)):
             for stage in ("simulate", "identify"):
                 _in_tree(tree, ["-m", "flexid", stage, str(config), "--runs-dir", str(runs_of[label]), "-q"],
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         print(f"-- flexid tune {config.name} end to end (CLI subprocess), alternating, best of {repeat}")
-        walls: dict[str, list[float]] = {"old": [], "new": []}
-        cpus: dict[str, list[float]] = {"old": [], "new": []}
+        walls: dict[str, list[float]] = {label: [] for label in trees}
+        cpus: dict[str, list[float]] = {label: [] for label in trees}
         results = {}
         for _ in range(repeat):
-            for label in ("old", "new"):
+            for label in trees:
                 t0, c0 = time.perf_counter(), _children_cpu()
                 _in_tree(trees[label], ["-m", "flexid", "tune", str(config), "--runs-dir", str(runs_of[label]), "-q"],
-                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                         env=envs.get(label), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
                 walls[label].append(time.perf_counter() - t0)
                 cpus[label].append(_children_cpu() - c0)
-                results[label] = json.loads((runs_of[label] / "recommended" / "tune" / "result.json").read_text())
+                results.setdefault(label, []).append((runs_of[label] / "recommended" / "tune" / "result.json").read_bytes())
         t0 = time.perf_counter()
         _in_tree(ROOT, ["-m", "flexid", "tune", str(config), "--runs-dir", str(runs_of["new"]), "-q"],
                  env={"NUMBA_CACHE_DIR": str(cold)}, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         fresh = time.perf_counter() - t0
-        for label in ("old", "new"):
-            print(f"   {label}: best {min(walls[label]):6.2f} s, all {', '.join(f'{w:.2f}' for w in walls[label])}; "
+        for label in trees:
+            print(f"   {label:13s}: best {min(walls[label]):6.2f} s, all {', '.join(f'{w:.2f}' for w in walls[label])}; "
                   f"CPU (user + sys, with the plot processes) best {min(cpus[label]):.2f} s")
         print(f"   new with an empty numba cache (a fresh machine's first run, compile included): {fresh:.2f} s")
         print(f"   speed-up old / new: {min(walls['old']) / min(walls['new']):.1f}x wall, "
               f"{min(cpus['old']) / min(cpus['new']):.1f}x CPU (target >= 8x); load {_load()}")
+        print(f"   new, 1 thread / new: {min(walls['new, 1 thread']) / min(walls['new']):.2f}x wall; this tree's "
+              f"result.json the same bytes with and without threads, every run: "
+              f"{len(set(results['new'] + results['new, 1 thread'])) == 1}")
+        results = {label: json.loads(results[label][-1]) for label in ("old", "new")}
         for alg in ("ga", "pso", "de"):
             o, n = results["old"].get(alg), results["new"].get(alg)
             if o and n:

@@ -16,7 +16,12 @@ from flexid.control.pid import Notch, PIDStructure
 from flexid.control.robust import RobustCost, fd_plant, model_plant
 from flexid.control.tuning import BeamSource
 from flexid.errors import UserError
-from flexid.threads import PLANT_THREADS_VARIABLE, TaskThreads, available_cpus, plant_threads
+from flexid.threads import (
+    PLANT_THREADS_VARIABLE,
+    TaskThreads,
+    available_cpus,
+    plant_threads,
+)
 
 DATA = json.loads((Path(__file__).parent / "data" / "recommended_model.json").read_text())
 TS = DATA["sample_time"]
