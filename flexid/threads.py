@@ -1,4 +1,5 @@
-"""One BLAS thread per flexid process, unless the user has chosen a number.
+"""Threads: one BLAS thread per flexid process, unless the user has chosen a number; and the
+threads :class:`flexid.control.robust.RobustCost` runs its plants on (:class:`TaskThreads`).
 
 OpenBLAS (numpy's and scipy's wheels) splits long dot products and matrix products across
 threads, and the order in which the partial sums are added depends on the number of threads,
@@ -11,6 +12,14 @@ thread each for the same reason, so ``flexid sweep`` and ``flexid run`` now agre
 :func:`single_threaded_blas` must run before numpy is first imported: the libraries read the
 variables once, when they are loaded. The CLI calls it first thing; API users who want the
 same bits set the variables themselves.
+
+The plant threads are another matter: the tuning cost's plants are independent (each one's
+compiled kernel, Nyquist scan, Ms refinement and eigenvalue problems read shared inputs and write
+only their own arrays), so running them side by side changes when each is computed, never what;
+the numbers are the same bit for bit whatever their count (``tests/test_plant_threads.py``). Their
+count is :data:`PLANT_THREADS_VARIABLE` (``FLEXID_PLANT_THREADS``) if set, else the CPUs this
+process may run on, at most the number of plants; a sweep's worker processes get their share of
+the cores (``flexid/sweep/runner.py``: 1 each with as many workers as cores). docs/performance.md.
 """
 
 from __future__ import annotations
