@@ -34,6 +34,13 @@ def cache_dir() -> Path:
     return Path(os.environ.get("NUMBA_CACHE_DIR") or Path.home() / ".cache" / "flexid" / "numba")
 
 
+def _use_cache_dir() -> None:
+    """``NUMBA_CACHE_DIR`` = :func:`cache_dir` unless set (checked first: building the path on every
+    kernel call cost ~0.1 ms, i.e. ~1.5 ms of a population's 15 calls)."""
+    if "NUMBA_CACHE_DIR" not in os.environ:
+        os.environ["NUMBA_CACHE_DIR"] = str(cache_dir())
+
+
 @dataclass(frozen=True)
 class LoopRows:
     """The controller of every scenario row and its inputs.
@@ -79,7 +86,7 @@ class LoopRows:
 
 def _compiled():
     """The numba loops (:mod:`flexid.control.kernel_loops`, compiled or loaded from the cache on first use)."""
-    os.environ.setdefault("NUMBA_CACHE_DIR", str(cache_dir()))
+    _use_cache_dir()
     from flexid.control import kernel_loops
 
     return kernel_loops.run_block, kernel_loops.run_arx
@@ -87,7 +94,7 @@ def _compiled():
 
 def compiled_frequency():
     """The numba loops of :mod:`flexid.control.frequency` (the Nyquist count and the Ms refinement)."""
-    os.environ.setdefault("NUMBA_CACHE_DIR", str(cache_dir()))
+    _use_cache_dir()
     from flexid.control import kernel_loops
 
     return kernel_loops.scan_contour, kernel_loops.refine_minima
