@@ -188,3 +188,20 @@ def test_lean_call_ranks_exactly_as_the_full_evaluation(plants):
     full = rc.evaluate(G)
     assert (full.value >= 2.0).any() and (full.value < 2.0).any()
     np.testing.assert_array_equal(rc(G), full.value)
+
+
+def test_a_gain_vector_seen_before_gets_the_value_a_fresh_evaluation_gives(plants):
+    """The optimisers' call remembers the ranked value of every gain vector it evaluated (the GA's
+    elite comes back each generation): a population mixing seen, repeated and new vectors gets, bit
+    for bit, what a fresh RobustCost gives it, and every candidate is counted."""
+    s = PIDStructure(N, TS, two_dof=True, notch=_notch())
+    G = _candidates(plants, s, 6)[:24]
+    make = lambda: RobustCost(plants, s, K, R, "itae", load_amplitude=LOAD, load_weight=1.0,  # noqa: E731
+                              constraints={"overshoot_percent": 5.0, "sensitivity_peak": 2.0}, settling_band=BAND)
+    rc = make()
+    first = rc(G[:12])
+    mixed = np.vstack([G[12:18], G[3:9], G[12:14], G[18:]])  # new, seen, repeated within the call, new
+    np.testing.assert_array_equal(rc(mixed), make()(mixed))
+    np.testing.assert_array_equal(first, make()(G[:12]))
+    assert rc.evaluations == 12 + mixed.shape[0]
+    assert len(set(rc(mixed).tolist())) > 10, "distinct values (else the test cannot tell them apart)"
