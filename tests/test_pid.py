@@ -257,6 +257,30 @@ def test_step_responses_of_a_population_equal_literal_loops():
         np.testing.assert_allclose(U[i], u[idx].astype(float), atol=1e-10 * np.abs(u).max().astype(float))
 
 
+def test_shaped_step_responses_of_a_population_equal_literal_loops_with_the_shaped_reference():
+    """tune's /step history with tune.shaper: the batched responses to the shaped step, against the
+    long-double literal loop of each gain vector fed with r_k = R Σ_{n_i ≤ k} A_i (ZVD × ZV, split
+    impulses). Same tolerance as the unshaped batch: the literal loop sums in another order and the
+    shaper's FFT convolution adds ≤ 1e-15 of max |y| per impulse (docs/shaping.md)."""
+    from flexid.control.loops import step_responses_at
+    from flexid.control.shaping import design_shaper
+
+    Ts, K = 1e-3, 3000
+    a, b = arx_plant(Ts, lag=0.1)
+    shaper = design_shaper(["zvd", "zv"], [3.1, 11.0], [0.02, 0.01]).on_grid(Ts, "split")
+    step = K // 150
+    idx = np.arange(150) * step
+    G = np.array([(2.0, 1.0, 0.1), (1.0, 0.0, 0.2), (0.5, 3.0, 0.0), (4.0, 2.0, 0.05)])
+    Y, U = step_responses_at(a, b, G, 100.0, Ts, step, 150, 0.5, shaper=shaper)
+    assert Y.shape == U.shape == (4, 150)
+    r = 0.5 * shaper.step_levels(K)
+    assert r[idx[3]] < 0.5 == r[-1]  # the shaped step is still rising at the 4th picked sample
+    for i, g in enumerate(G):
+        y, u, _ = literal_loop(a, b, *g, 100.0, Ts, r, dtype=np.longdouble)
+        np.testing.assert_allclose(Y[i], y[idx].astype(float), atol=1e-10)
+        np.testing.assert_allclose(U[i], u[idx].astype(float), atol=1e-10 * np.abs(u).max().astype(float))
+
+
 # the order-4 ARX model identify picked for configs/paper.yaml (20 µs): two poles near z = 1, a
 # resonance at z ≈ −0.7 (δ-eigenvalues from ~1 to ~8e4 1/s), and one pole just outside the unit circle
 PAPER_A = [-0.9973011015009206, -0.4987174398896853, -0.000707647120682013, 0.496726068668513]

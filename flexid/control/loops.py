@@ -393,14 +393,22 @@ def step_response_at(a, b, kp, ki, kd, N: float, Ts: float, step: int, count: in
 
 
 def step_responses_at(a, b, G, N: float, Ts: float, step: int, count: int, reference: float = 1.0, nk: int = 1,
-                      structure: PIDStructure | None = None) -> tuple[np.ndarray, np.ndarray]:
+                      structure: PIDStructure | None = None, shaper=None) -> tuple[np.ndarray, np.ndarray]:
     """:func:`step_response_at` for a population of gains ``G`` (P, 3 or 4) at once: ``y``, ``u`` (P, count).
 
     The same δ-plant (built once), loops and powers ``Fˢ − I`` as :func:`step_response_at`, stepped
     for every loop together (a batched matrix-vector product per picked sample), so it agrees with
     one call per gain vector to rounding.
+
+    With ``shaper`` (a :class:`~flexid.control.shaping.GridShaper` on the loop's grid) the responses
+    to the shaped step ``R Σ_{n_i ≤ k} A_i``: the loops start from rest and are linear, so these are
+    the shaper applied to the unit-step responses on every sample (``y_k = Σ_i A_i y^{step}_{k − n_i}``,
+    docs/shaping.md), then picked.
     """
     step, count = int(step), int(count)
+    if shaper is not None:
+        Y, U = step_responses_at(a, b, G, N, Ts, 1, (count - 1) * step + 1, reference, nk, structure)
+        return shaper.apply(Y)[:, ::step], shaper.apply(U)[:, ::step]
     plant = plant_delta(a, b, Ts, nk)
     n = plant.order
     s = _structure(N, Ts, structure)

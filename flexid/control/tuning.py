@@ -18,7 +18,7 @@ from typing import Callable
 
 import numpy as np
 
-from flexid.control.loops import closed_loop_poles, step_response, step_responses_at
+from flexid.control.loops import closed_loop_poles, step_responses_at
 from flexid.control.pid import Notch, PIDStructure, check_filter_coefficient
 from flexid.control.robust import (
     CONSTRAINTS,
@@ -397,38 +397,20 @@ def _require_a_stable_run(runs, cutoff: float, cfg, names) -> None:
         )
 
 
-def _step_responses(runs, cfg, setup: TuneSetup, progress) -> tuple[dict, np.ndarray]:
-    """Step responses (model) of the best-so-far of every generation, distinct gains simulated once
-    (all of them together by :func:`step_responses_at`; with a shaper, one by one on every sample)."""
+def _step_responses(runs, cfg, setup: TuneSetup) -> tuple[dict, np.ndarray]:
+    """Step responses (model) of the best-so-far of every generation (through the shaper, if any),
+    distinct gains simulated once, all of them together by :func:`step_responses_at`."""
     K, Ts, s = setup.K, setup.Ts, setup.structure
     stride = -(-K // cfg.step_points)
     count = -(-K // stride)
-    cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
     distinct = {x.tobytes(): x for res in runs.values() for x in res.best_x}
-    if setup.shaper is None and distinct:
+    cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+    if distinct:
         G = np.array(list(distinct.values()))
-        Y, U = step_responses_at(setup.a, setup.b, G, cfg.filter_coefficient, Ts, stride,
-                                 count, cfg.reference, setup.nk, structure=s)
+        Y, U = step_responses_at(setup.a, setup.b, G, cfg.filter_coefficient, Ts, stride, count, cfg.reference,
+                                 setup.nk, structure=s, shaper=setup.shaper)
         cache = {key: (Y[i], U[i]) for i, key in enumerate(distinct)}
-
-    def response(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        key = x.tobytes()
-        if key not in cache:  # every sample, superposed by the shaper, then picked
-            w = x[3] if s.two_dof else 1.0
-            out = step_response(setup.a, setup.b, x[0], x[1], x[2], cfg.filter_coefficient, Ts, K, cfg.reference,
-                                setup.nk, structure=s, setpoint_weight=w)
-            cache[key] = (setup.shaper.apply(out.y)[::stride], setup.shaper.apply(out.u)[::stride])
-        return cache[key]
-
-    steps: dict[str, list] = {}
-    total = sum(len(res.best) for res in runs.values())
-    with (progress(total, "step responses") if progress is not None else nullcontext()) as bar:
-        for name, res in runs.items():
-            steps[name] = []
-            for x in res.best_x:
-                steps[name].append(response(x))
-                if bar is not None:
-                    bar.update(1)
+    steps = {name: [cache[x.tobytes()] for x in res.best_x] for name, res in runs.items()}
     return steps, np.arange(count) * stride * Ts
 
 
@@ -510,7 +492,7 @@ def tune_controller(plant: dict, cfg, seed: int, *, normalization: dict | None =
     warnings: list[str] = []
     runs, walls, counts = _run_optimizers(cfg, evaluator, setup, seed, progress, warnings)
     _require_a_stable_run(runs, evaluator.cutoff, cfg, setup.names)
-    steps, t_pick = _step_responses(runs, cfg, setup, progress)
+    steps, t_pick = _step_responses(runs, cfg, setup)
     result = _header(plant, cfg, setup, normalization, evaluator)
     for name, res in runs.items():
         result[name] = _entry(name, res, counts[name], seed, setup, cfg, evaluator, warnings)
