@@ -82,6 +82,8 @@ def _solve(N: int, dt: float, modes, directions: int, limit: float, proof: bool 
     t = np.arange(N + 1) * dt
     theta = np.exp(-1j * 2.0 * np.pi * np.arange(directions) / directions)
     points = [_omegas(f, band, t[-1]) for f, _, band in modes]
+    fine = [_omegas(f, band, t[-1], REFINE) for f, _, band in modes]  # the check grid: fixed for this N
+    fine_terms = [_terms(t, w, z) for w, (_, z, _) in zip(fine, modes)]
     a = None
     for _ in range(ROUNDS):
         rows = np.concatenate([(theta[:, None, None] * _terms(t, w, z)[None]).real.reshape(-1, N + 1)
@@ -97,11 +99,10 @@ def _solve(N: int, dt: float, modes, directions: int, limit: float, proof: bool 
             return float("inf"), None
         s, a = float(res.x[-1]), np.clip(res.x[:-1], 0.0, None)
         added, worst = False, 0.0
-        for i, (f, z, band) in enumerate(modes):
-            fine = _omegas(f, band, t[-1], REFINE)
-            v = np.abs(_terms(t, fine, z) @ a) / a.sum()
+        for i in range(len(modes)):
+            v = np.abs(fine_terms[i] @ a) / a.sum()
             worst = max(worst, float(v.max()))
-            over = fine[v > s * (1.0 + 1e-6)]
+            over = fine[i][v > s * (1.0 + 1e-6)]
             if over.size:
                 points[i] = np.union1d(points[i], over)
                 added = True
