@@ -18,7 +18,8 @@ compiled kernel, Nyquist scan, Ms refinement and eigenvalue problems read shared
 only their own arrays), so running them side by side changes when each is computed, never what;
 the numbers are the same bit for bit whatever their count (``tests/test_plant_threads.py``). Their
 count is :data:`PLANT_THREADS_VARIABLE` (``FLEXID_PLANT_THREADS``) if set, else the CPUs this
-process may run on, at most the number of plants; a sweep's worker processes get their share of
+process may run on less those busy with other work (the load average), at most the number of
+plants; a sweep's worker processes get their share of
 the cores (``flexid/sweep/runner.py``: 1 each with as many workers as cores). docs/performance.md.
 """
 
@@ -57,9 +58,15 @@ def available_cpus() -> int:
         return os.cpu_count() or 1
 
 
-def plant_threads(tasks: int, environ: MutableMapping[str, str] = os.environ) -> int:
+def plant_threads(tasks: int, environ: MutableMapping[str, str] = os.environ, load: float | None = None) -> int:
     """Threads for ``tasks`` independent per-plant computations: :data:`PLANT_THREADS_VARIABLE` if
-    set, else :func:`available_cpus`; at most ``tasks``, at least 1.
+    set, else the CPUs not busy with other work: :func:`available_cpus` less the others' share of
+    the 1-minute load average (``load``, default ``os.getloadavg()[0]``; this process counts 1),
+    rounded; at most ``tasks``, at least 1.
+
+    Threads gain only on idle cores: each population waits for its slowest plant, and on a busy
+    machine a thread that loses its core holds the others up (measured at load 7-8 on 2 cores:
+    0.73x the one-thread speed). The thread count changes no number (module docstring).
 
     Raises
     ------
@@ -68,7 +75,12 @@ def plant_threads(tasks: int, environ: MutableMapping[str, str] = os.environ) ->
     """
     value = environ.get(PLANT_THREADS_VARIABLE, "").strip()
     if not value:
-        wanted = available_cpus()
+        if load is None:
+            try:
+                load = os.getloadavg()[0]
+            except (AttributeError, OSError):  # not available on this platform
+                load = 0.0
+        wanted = available_cpus() - max(0, round(load - 1.0))
     else:
         wanted = int(value) if value.isdigit() else 0
         if wanted < 1:

@@ -90,12 +90,16 @@ def test_task_threads_pass_on_a_tasks_exception():
         TaskThreads(2).map(fail, range(4))
 
 
-def test_plant_threads_default_to_the_available_cpus_capped_by_the_plants():
-    assert plant_threads(5, {}) == min(5, available_cpus())
-    assert plant_threads(1, {}) == 1
-    assert plant_threads(5, {PLANT_THREADS_VARIABLE: "3"}) == 3
+def test_plant_threads_default_to_the_idle_cpus_capped_by_the_plants():
+    cpus = available_cpus()
+    assert plant_threads(5, {}, load=1.0) == min(5, cpus)  # this process alone
+    assert plant_threads(5, {}, load=0.2) == min(5, cpus)
+    assert plant_threads(5, {}, load=cpus + 4.0) == 1  # every core busy with other work
+    assert plant_threads(5, {}, load=2.0) == max(1, min(5, cpus - 1))
+    assert plant_threads(1, {}, load=0.0) == 1
+    assert plant_threads(5, {PLANT_THREADS_VARIABLE: "3"}, load=50.0) == 3  # the user's choice, whatever the load
     assert plant_threads(2, {PLANT_THREADS_VARIABLE: "8"}) == 2
-    assert plant_threads(5, {PLANT_THREADS_VARIABLE: " "}) == min(5, available_cpus())
+    assert plant_threads(5, {PLANT_THREADS_VARIABLE: " "}, load=1.0) == min(5, cpus)
 
 
 @pytest.mark.parametrize("value", ["0", "-1", "two", "1.5"])
