@@ -22,9 +22,9 @@
    CPU time (user + system of the process and its children, the plot processes included), with
    the machine's load averages: on a shared machine the CPU ratio is the steadier one. Every
    process runs with one BLAS thread, as the CLI runs flexid (flexid/threads.py; an idle OpenBLAS
-   thread spinning beside the measurement took CPU from it), and this tree is measured twice: with
-   its plant threads (``FLEXID_PLANT_THREADS`` unset: the CPUs available) and with one
-   (``new, 1 thread``), so the ratio of the two is the threads' own gain in the same run.
+   thread spinning beside the measurement took CPU from it), and this tree is measured three
+   times: as it chooses its plant threads (``FLEXID_PLANT_THREADS`` unset: the idle CPUs), on one
+   and on every CPU, so the threads' own gain is a ratio in the same run, whatever the load.
 
 Usage: python benchmarks/bench_tune.py [CONFIG ...]
        python benchmarks/bench_tune.py --against [3c27dcf] [--repeat 2] [--sweep N]
@@ -254,8 +254,6 @@ def _export(commit: str, dest: Path) -> Path:
     return tree
 
 
-#: the environment of the "new, 1 thread" variant: the plants one after the other
-_ONE_THREAD = {"FLEXID_PLANT_THREADS": "1"}
 
 
 def _in_tree(tree: Path, args: list[str], env: dict | None = None, **kw) -> subprocess.CompletedProcess:
@@ -272,8 +270,12 @@ def against(commit: str, repeat: int, sweep_points: int) -> None:
     config = ROOT / "configs" / "recommended.yaml"
     with tempfile.TemporaryDirectory(prefix="bench_tune_") as tmp:
         tmp = Path(tmp)
-        trees = {"old": _export(commit, tmp), "new": ROOT, "new, 1 thread": ROOT}
-        envs = {"new, 1 thread": _ONE_THREAD}
+        from flexid.threads import available_cpus
+
+        cpus = available_cpus()
+        # this tree as it chooses (threads on idle cores only), on one thread and on every CPU
+        trees = {"old": _export(commit, tmp), "new": ROOT, "new, 1 thread": ROOT, f"new, {cpus} threads": ROOT}
+        envs = {"new, 1 thread": {"FLEXID_PLANT_THREADS": "1"}, f"new, {cpus} threads": {"FLEXID_PLANT_THREADS": str(cpus)}}
         cold = tmp / "numba-cold"
         print(f"-- RobustCost on the recommended plants (5 plants, K = 2000, population 30, step + load), {commit} vs this tree")
         rob = {}
@@ -283,18 +285,19 @@ def against(commit: str, repeat: int, sweep_points: int) -> None:
             rob.setdefault(label, []).append(out)
         for label in trees:
             b = min(r["best"] for r in rob[label])
-            print(f"   {label:13s}: {b * 1e3:8.1f} ms/population = {30 / b:7.0f} candidates/s, CPU "
+            print(f"   {label:14s}: {b * 1e3:8.1f} ms/population = {30 / b:7.0f} candidates/s, CPU "
                   f"{min(r['cpu'] for r in rob[label]) * 1e3:.1f} ms/population "
                   f"(first population {min(r['first'] for r in rob[label]):.2f} s, incl. compile or cache load)")
         ratio = min(r["best"] for r in rob["old"]) / min(r["best"] for r in rob["new"])
         cpu = min(r["cpu"] for r in rob["old"]) / min(r["cpu"] for r in rob["new"])
         print(f"   candidates/s new / old: {ratio:.1f}x wall, {cpu:.1f}x CPU (target >= 15x); load {_load()}")
         serial = min(r["best"] for r in rob["new, 1 thread"])
-        print(f"   new, 1 thread / old: {min(r['best'] for r in rob['old']) / serial:.1f}x wall; "
-              f"the plant threads' own gain: {serial / min(r['best'] for r in rob['new']):.2f}x wall")
+        forced = min(r["best"] for r in rob[f"new, {cpus} threads"])
+        print(f"   new, 1 thread / old: {min(r['best'] for r in rob['old']) / serial:.1f}x wall; new, {cpus} threads / old: "
+              f"{min(r['best'] for r in rob['old']) / forced:.1f}x wall; the {cpus} threads' own gain: {serial / forced:.2f}x")
         # each tree's own simulate and identify (same numbers; the artifact format may differ)
         runs_of = {label: tmp / f"runs-{label}" for label in ("old", "new")}
-        runs_of["new, 1 thread"] = runs_of["new"]
+        runs_of["new, 1 thread"] = runs_of[f"new, {cpus} threads"] = runs_of["new"]
         for label, tree in (("old", trees["old"]), ("new", ROOT)):
             for stage in ("simulate", "identify"):
                 _in_tree(tree, ["-m", "flexid", stage, str(config), "--runs-dir", str(runs_of[label]), "-q"],
@@ -316,14 +319,15 @@ def against(commit: str, repeat: int, sweep_points: int) -> None:
                  env={"NUMBA_CACHE_DIR": str(cold)}, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         fresh = time.perf_counter() - t0
         for label in trees:
-            print(f"   {label:13s}: best {min(walls[label]):6.2f} s, all {', '.join(f'{w:.2f}' for w in walls[label])}; "
+            print(f"   {label:14s}: best {min(walls[label]):6.2f} s, all {', '.join(f'{w:.2f}' for w in walls[label])}; "
                   f"CPU (user + sys, with the plot processes) best {min(cpus[label]):.2f} s")
         print(f"   new with an empty numba cache (a fresh machine's first run, compile included): {fresh:.2f} s")
         print(f"   speed-up old / new: {min(walls['old']) / min(walls['new']):.1f}x wall, "
               f"{min(cpus['old']) / min(cpus['new']):.1f}x CPU (target >= 8x); load {_load()}")
-        print(f"   new, 1 thread / new: {min(walls['new, 1 thread']) / min(walls['new']):.2f}x wall; this tree's "
-              f"result.json the same bytes with and without threads, every run: "
-              f"{len(set(results['new'] + results['new, 1 thread'])) == 1}")
+        print(f"   the {cpus} threads' own gain (new, 1 thread / new, {cpus} threads): "
+              f"{min(walls['new, 1 thread']) / min(walls[f'new, {cpus} threads']):.2f}x wall; this tree's result.json "
+              f"the same bytes on 1 and {cpus} threads, every run: "
+              f"{len(set(results['new'] + results['new, 1 thread'] + results[f'new, {cpus} threads'])) == 1}")
         results = {label: json.loads(results[label][-1]) for label in ("old", "new")}
         for alg in ("ga", "pso", "de"):
             o, n = results["old"].get(alg), results["new"].get(alg)
