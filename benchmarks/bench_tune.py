@@ -272,10 +272,10 @@ def against(commit: str, repeat: int, sweep_points: int) -> None:
         tmp = Path(tmp)
         from flexid.threads import available_cpus
 
-        cpus = available_cpus()
+        ncpu = available_cpus()
         # this tree as it chooses (threads on idle cores only), on one thread and on every CPU
-        trees = {"old": _export(commit, tmp), "new": ROOT, "new, 1 thread": ROOT, f"new, {cpus} threads": ROOT}
-        envs = {"new, 1 thread": {"FLEXID_PLANT_THREADS": "1"}, f"new, {cpus} threads": {"FLEXID_PLANT_THREADS": str(cpus)}}
+        trees = {"old": _export(commit, tmp), "new": ROOT, "new, 1 thread": ROOT, f"new, {ncpu} threads": ROOT}
+        envs = {"new, 1 thread": {"FLEXID_PLANT_THREADS": "1"}, f"new, {ncpu} threads": {"FLEXID_PLANT_THREADS": str(ncpu)}}
         cold = tmp / "numba-cold"
         print(f"-- RobustCost on the recommended plants (5 plants, K = 2000, population 30, step + load), {commit} vs this tree")
         rob = {}
@@ -292,12 +292,12 @@ def against(commit: str, repeat: int, sweep_points: int) -> None:
         cpu = min(r["cpu"] for r in rob["old"]) / min(r["cpu"] for r in rob["new"])
         print(f"   candidates/s new / old: {ratio:.1f}x wall, {cpu:.1f}x CPU (target >= 15x); load {_load()}")
         serial = min(r["best"] for r in rob["new, 1 thread"])
-        forced = min(r["best"] for r in rob[f"new, {cpus} threads"])
-        print(f"   new, 1 thread / old: {min(r['best'] for r in rob['old']) / serial:.1f}x wall; new, {cpus} threads / old: "
-              f"{min(r['best'] for r in rob['old']) / forced:.1f}x wall; the {cpus} threads' own gain: {serial / forced:.2f}x")
+        forced = min(r["best"] for r in rob[f"new, {ncpu} threads"])
+        print(f"   new, 1 thread / old: {min(r['best'] for r in rob['old']) / serial:.1f}x wall; new, {ncpu} threads / old: "
+              f"{min(r['best'] for r in rob['old']) / forced:.1f}x wall; the {ncpu} threads' own gain: {serial / forced:.2f}x")
         # each tree's own simulate and identify (same numbers; the artifact format may differ)
         runs_of = {label: tmp / f"runs-{label}" for label in ("old", "new")}
-        runs_of["new, 1 thread"] = runs_of[f"new, {cpus} threads"] = runs_of["new"]
+        runs_of["new, 1 thread"] = runs_of[f"new, {ncpu} threads"] = runs_of["new"]
         for label, tree in (("old", trees["old"]), ("new", ROOT)):
             for stage in ("simulate", "identify"):
                 _in_tree(tree, ["-m", "flexid", stage, str(config), "--runs-dir", str(runs_of[label]), "-q"],
@@ -324,10 +324,10 @@ def against(commit: str, repeat: int, sweep_points: int) -> None:
         print(f"   new with an empty numba cache (a fresh machine's first run, compile included): {fresh:.2f} s")
         print(f"   speed-up old / new: {min(walls['old']) / min(walls['new']):.1f}x wall, "
               f"{min(cpus['old']) / min(cpus['new']):.1f}x CPU (target >= 8x); load {_load()}")
-        print(f"   the {cpus} threads' own gain (new, 1 thread / new, {cpus} threads): "
-              f"{min(walls['new, 1 thread']) / min(walls[f'new, {cpus} threads']):.2f}x wall; this tree's result.json "
-              f"the same bytes on 1 and {cpus} threads, every run: "
-              f"{len(set(results['new'] + results['new, 1 thread'] + results[f'new, {cpus} threads'])) == 1}")
+        print(f"   the {ncpu} threads' own gain (new, 1 thread / new, {ncpu} threads): "
+              f"{min(walls['new, 1 thread']) / min(walls[f'new, {ncpu} threads']):.2f}x wall; this tree's result.json "
+              f"the same bytes on 1 and {ncpu} threads, every run: "
+              f"{len(set(results['new'] + results['new, 1 thread'] + results[f'new, {ncpu} threads'])) == 1}")
         results = {label: json.loads(results[label][-1]) for label in ("old", "new")}
         for alg in ("ga", "pso", "de"):
             o, n = results["old"].get(alg), results["new"].get(alg)
