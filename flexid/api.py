@@ -494,7 +494,7 @@ class Run:
                 at_bounds=tuple(c.at_bounds),
             )
         # in the order the config listed them (the tune manifest records it); result.json sorts its keys
-        manifest = self.folder.read_manifest("tune") or {}
+        manifest = self.folder.load_manifest("tune")[0] or {}
         listed = ((manifest.get("config") or {}).get("tune") or {}).get("optimizers") or []
         order = [n for n in listed if n in out] + [n for n in out if n not in listed]
         return {n: out[n] for n in order}

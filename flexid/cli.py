@@ -8,7 +8,7 @@ import os
 import signal
 import sys
 import traceback
-from contextlib import contextmanager, suppress
+from contextlib import suppress
 from enum import Enum
 from pathlib import Path
 
@@ -71,26 +71,6 @@ PlotFormatOpt = typer.Option(PlotFormat.png, "--plot-format", help="file format 
 
 #: the pipeline's stages in order (the catalog imports nothing: --help stays light)
 _STAGES = catalog.pipeline()
-
-
-@contextmanager
-def _plot_process(stages=_STAGES):
-    """The command's plot processes, not started yet (None where fork is unavailable).
-
-    :func:`_context` starts them once the config is read; they are killed on any error (and on a
-    stop) and closed at the end.
-    """
-    from flexid.plots.worker import PlotWorker, configured_processes, fork_available
-
-    worker = PlotWorker(configured_processes(), catalog.plot_modules(stages)) if fork_available() else None
-    try:
-        yield worker
-    except BaseException:
-        if worker is not None:
-            worker.abort()
-        raise
-    if worker is not None:
-        worker.close()
 
 
 def _context(config_path: Path, runs_dir: Path, quiet: bool, plot_worker=None, plot_format: str = "png"):
@@ -180,9 +160,11 @@ def _run_locked(config, runs_dir, quiet, wait, plot_format, stage: str | None, f
     """``flexid <stage>``, or ``flexid run`` for ``stage=None``: plot processes, context, then the stage or
     the pipeline under the lock. A config's recordings are read before the lock (a bad one leaves the runs
     folder as it was); by ``run`` without ``force`` only when ingest will run."""
+    from flexid.plots.worker import plot_worker
     from flexid.stages import pipeline, run_stage
 
-    with _plot_process(_STAGES if stage is None else (stage,)) as worker:
+    drawn = [catalog.STAGES[s].plots for s in (_STAGES if stage is None else (stage,))]
+    with plot_worker(tuple(f"flexid.plots.{m}" for m in drawn if m)) as worker:
         ctx = _context(config, runs_dir, quiet, worker, plot_format)
         if stage in (None, "ingest") and ctx.config.ingest is not None and (
                 force or ctx.run.staleness("ingest", ctx.config)):

@@ -23,6 +23,8 @@ Coefficient = Annotated[float, Field(ge=-MAX_COEFFICIENT, le=MAX_COEFFICIENT)]
 Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
 Metric = Optional[float]  # null: not finite (see the status key beside it)
+#: a metric evaluate computed: may be non-finite in memory (report.md shows inf, nan), null in the file
+Computed = Optional[Annotated[float, Field(allow_inf_nan=True)]]
 
 
 class Document(BaseModel):
@@ -57,6 +59,7 @@ class Normalization(Document):
 
 class SweepEntry(Document):
     order: int = Field(ge=1)
+    stable: Optional[bool] = None
     na: int = Field(ge=0)
     nb: int = Field(ge=1)
     nk: int = Field(ge=0)
@@ -88,6 +91,14 @@ class Validation(Document):  # model.json validation; kind: split (rest of the r
     mse_simulation: Metric = None
 
 
+class Mode(Document):  # model.json modes: an identified lightly damped mode against the FD beam's nearest
+    frequency_hz: Metric  # Hz
+    damping_ratio: Metric
+    beam_frequency_hz: Metric = None  # Hz
+    relative_error: Metric = None
+    matched: bool = False
+
+
 class Units(Document):
     input: str = ""
     output: str = ""
@@ -116,6 +127,8 @@ class Model(Document):
     mse_simulation: Metric = None
     fit_percent: Metric = None
     stable: Optional[bool] = None
+    modes: Optional[list[Mode]] = None
+    condition_number: Metric = None  # cond(Φ) of the selected fit
 
     @model_validator(mode="after")
     def _consistent(self) -> "Model":
@@ -146,12 +159,50 @@ class Controller(Document):
     feasible: Optional[bool] = None
     #: constraint -> tuning plant -> value (null: not finite)
     constraints: Optional[dict[str, dict[str, Optional[float]]]] = None
+    stable: Optional[bool] = None  # stable on every tuning plant
+    unstable_on: list[str] = Field(default_factory=list)
+    violation: Metric = None  # total relative violation of tune.constraints
+    binding: list[str] = Field(default_factory=list)
 
 
-class NotchDocument(Document):  # result.json notch (flexid.control.pid.Notch)
+class NotchDocument(Document):  # result.json / report.json notch (flexid.control.pid.Notch)
     frequency_hz: Positive
     zeta_zero: NonNegative
     zeta_pole: NonNegative
+
+
+class ShaperMode(Document):
+    kind: str
+    frequency_hz: Positive
+    damping_ratio: NonNegative
+
+
+class ShaperDocument(Document):
+    """tune.shaper or evaluate.open_loop.shaper on the controller grid (:meth:`flexid.control.shaping.GridShaper.as_dict`)."""
+
+    times: list[float]  # s
+    samples: list[int] = Field(min_length=1)  # delays on the controller grid
+    amplitudes: list[float] = Field(min_length=1)
+    duration: NonNegative  # s
+    time_step: Positive  # s
+    modes: list[ShaperMode]
+    design_times: list[float]  # s
+    design_amplitudes: list[float]
+    grid_residuals: list[Computed]  # residual vibration (S1) at each design mode
+    bands: Optional[list[Annotated[list[float], Field(min_length=2, max_length=2)]]] = None  # true/design frequency
+    band_residuals: Optional[list[Computed]] = None
+
+    @model_validator(mode="after")
+    def _lengths(self) -> "ShaperDocument":
+        if len(self.samples) != len(self.amplitudes) or min(self.samples) < 0:
+            raise ValueError("samples and amplitudes must be equal-length lists, samples ≥ 0")
+        return self
+
+
+class UncertainModel(Document):  # result.json uncertainty_models (tune.plants model_samples)
+    name: str
+    a: list[Coefficient]
+    b: list[Coefficient]
 
 
 class Result(Document):
@@ -172,6 +223,10 @@ class Result(Document):
     controller: str = "pid"  # tune.controller: pid (eq. 24) or pid2dof
     notch: Optional[NotchDocument] = None
     constraint_limits: Optional[dict[str, float]] = None
+    bounds: dict[str, Annotated[list[float], Field(min_length=2, max_length=2)]] = Field(default_factory=dict)
+    load_disturbance: Optional[dict] = None  # tune.load_disturbance
+    shaper: Optional[ShaperDocument] = None  # tune.shaper on the reference
+    uncertainty_models: list[UncertainModel] = Field(default_factory=list)
     # one Optional[Controller] per optimiser entry is added by parse_document
 
     @model_validator(mode="after")
@@ -183,24 +238,163 @@ class Result(Document):
             raise ValueError("reference must be non-zero")
         return self
 
+    def controllers(self) -> dict[str, Controller]:
+        """Optimiser -> its tuned controller, in the document's order."""
+        return {name: getattr(self, name) for name in type(self).model_fields if isinstance(getattr(self, name), Controller)}
 
-class Loop(Document):
-    rise_time: Metric
-    overshoot_percent: Metric
-    settling_time: Metric
-    peak: Metric
-    peak_time: Metric
-    steady_state_error: Metric
-    cost: Metric
-    stable: bool
+
+# report.json (evaluate): a null metric is not finite (its status key says why: stable, settled, rose); the
+# stage builds the document with the numbers it computed (Computed: inf and nan too) and writes them null
+
+class Effort(Document):
+    peak_torque: Computed  # N m
+    rms_torque: Computed  # N m
+
+
+class Deviation(Document):  # disturbed minus undisturbed output
+    peak: Computed  # normalised output
+    rms: Computed
+    peak_m: Computed = None  # m (FD beam)
+    rms_m: Computed = None
+
+
+class Margins(Document):
+    gain_margin: Computed = None  # 1
+    gain_margin_db: Computed = None  # dB
+    phase_margin_deg: Computed = None  # degrees
+    gain_crossover_hz: Computed = None  # Hz
+    phase_crossover_hz: Computed = None  # Hz
+    stability_margin: Computed = None
+    gain_crossover: Optional[bool] = None
+    phase_crossover: Optional[bool] = None
+
+
+class StepMetrics(Document):
+    """One simulated response's metrics (docs/contract.md §4); the FD beam's carry the tip's too (m)."""
+
+    rise_time: Computed  # s
+    overshoot_percent: Computed  # %
+    settling_time: Computed  # s
+    peak: Computed  # normalised output
+    peak_time: Computed  # s
+    steady_state_error: Computed  # fraction of the reference
+    cost: Computed
     settled: bool
-    disturbed: dict
+    rose: Optional[bool] = None
+    effort: Optional[Effort] = None
+    residual_vibration: Computed = None  # m RMS after settling (FD beam)
+    final_tip_displacement: Computed = None  # m
+    peak_tip_deflection: Computed = None  # m
+    residual_tip_deflection: Computed = None  # m (with a shaper)
+
+
+class Disturbed(StepMetrics):
+    deviation: Deviation
+
+
+class Loop(StepMetrics):
+    """A controller on one plant of evaluate.plants: the step and the disturbed step."""
+
+    stable: bool
+    disturbed: Disturbed
+    spectral_radius: Computed = None
+    unstable_modes_hz: list[float] = Field(default_factory=list)  # fastest-growing first
+    margins: Optional[Margins] = None
+    reference_m: Computed = None  # m (FD beam)
+    unshaped: Optional["Loop"] = None  # the same gains without the shaper (tune.shaper)
 
 
 class ControllerReport(Document):
     gains: dict[str, float]
+    tuned_cost: Computed = None
     model: Optional[Loop] = None
     fd: Optional[Loop] = None
+
+
+class VariantLoop(Document):  # a controller's step on an FD beam variant (without the shaper: unshaped)
+    overshoot_percent: Computed  # %
+    settling_time: Computed  # s
+    settled: bool
+    peak_torque: Computed  # N m
+    peak_tip_deflection: Computed = None  # m
+    residual_tip_deflection: Computed = None  # m
+
+
+class Robustness(VariantLoop):  # report.json robustness: one row per controller and FD beam variant
+    optimizer: str
+    damping_ratio: NonNegative
+    payload_mass: NonNegative  # kg
+    stable: bool
+    spectral_radius: Computed
+    sensitivity_peak: Computed  # Ms
+    residual_from: Computed = None  # s
+    unshaped: Optional[VariantLoop] = None
+
+
+class ModelRobustness(Document):  # report.json model_robustness: one row per controller and uncertain model
+    optimizer: str
+    plant: str
+    stable: bool
+    spectral_radius: Computed
+    overshoot_percent: Computed
+    settling_time: Computed
+    settled: bool
+    peak_torque: Computed
+    sensitivity_peak: Computed
+
+
+class FdReport(Document):
+    time_step: Positive  # s
+    hold: int = Field(ge=1)  # FD steps per controller step
+    sections: Optional[int] = None
+    damping_ratio: Optional[float] = None
+    natural_frequencies_hz: list[float] = Field(default_factory=list)
+
+
+class DisturbanceReport(Document):  # evaluate.disturbance with its peak
+    times: list[float]  # s
+    values: list[float]
+    start: float  # s
+    gain: float
+    peak: float  # normalised control
+    peak_torque: float  # N m
+
+
+class ReportModel(Document):
+    order: int
+    a: list[float]
+    b: list[float]
+
+
+class Residuals(Document):  # the open-loop manoeuvre's tip after it ends
+    residual_tip_deflection: Computed  # m
+    peak_tip_deflection: Computed = None  # m
+
+
+class OpenLoop(Document):  # report.json open_loop: one entry per FD beam
+    unshaped: Residuals
+    shaped: Residuals
+    ratio: Computed  # shaped / unshaped residual
+    first_mode_hz: float
+    frequency_ratio: float  # true / design
+
+
+class Band(Document):
+    band: list[Metric]  # true/design frequency, low and high
+    duration: float  # s
+
+
+class Measured(Document):
+    ratios: list[float]
+    residual_ratio: list[Metric]
+
+
+class ShaperRobustness(Document):
+    level: float
+    band: list[Metric]
+    kinds: dict[str, Band]
+    measured: Measured
+    definition: str
 
 
 class Report(Document):
@@ -211,6 +405,26 @@ class Report(Document):
     optimizers: list[str]
     sample_time: Positive
     cost: Optional[str] = None  # the cost evaluate reports per loop (tune's)
+    controller: str = "pid"
+    notch: Optional[NotchDocument] = None
+    nk: Optional[int] = None
+    samples: Optional[int] = None
+    horizon: Optional[float] = None  # s
+    reference: Optional[float] = None
+    filter_coefficient: Optional[float] = None
+    normalization: Optional[Normalization] = None
+    model: Optional[ReportModel] = None
+    fd: Optional[FdReport] = None
+    disturbance: Optional[DisturbanceReport] = None
+    robustness: list[Robustness] = Field(default_factory=list)
+    model_robustness: list[ModelRobustness] = Field(default_factory=list)
+    settling_band: Optional[float] = None
+    rise_limits: list[float] = Field(default_factory=list)
+    units: dict[str, str] = Field(default_factory=dict)
+    shaper: Optional[ShaperDocument] = None
+    open_loop: Optional[dict[str, OpenLoop]] = None
+    open_loop_shaper: Optional[ShaperDocument] = None
+    shaper_robustness: Optional[ShaperRobustness] = None
 
 
 #: (stage, artifact key) -> its model

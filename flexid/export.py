@@ -48,6 +48,7 @@ import numpy as np
 
 from flexid import __version__
 from flexid.api import Run
+from flexid.documents import ShaperDocument
 from flexid.errors import UpstreamError
 from flexid.store.commit import stage_output
 from flexid.store.folder import RunFolder
@@ -65,7 +66,7 @@ def export_contents(run: Run) -> dict[str, Any]:
     The plant is the one in ``tune/result.json``, i.e. the model the gains were tuned on
     (identify's selected model unless ``tune.model_order`` picked another order).
     """
-    _raw, result = run.document("tune", "result")
+    result = run.document("tune", "result")[1]
     scales = run.model
     if result.nk is None:
         raise UpstreamError(f"{run.folder.path('tune', 'result')}: unexpected content\n  nk: required key is missing",
@@ -91,17 +92,18 @@ def export_contents(run: Run) -> dict[str, Any]:
         nf = c.notch_polynomials()
         if nf is not None:  # F(z) on the measurement, descending powers of z
             out[name]["notch_num"], out[name]["notch_den"] = nf
-        out[name].update(_shaper_fields(_raw.get("shaper")))
+        out[name].update(_shaper_fields(result.shaper))
     return out
 
 
-def _shaper_fields(doc) -> dict[str, Any]:
-    """tune.shaper on the reference (docs/shaping.md): ``shaper_times`` (s), ``shaper_amplitudes`` and
-    ``shaper_fir`` (H(z) = Σ A_i z^(−n_i), coefficients of z⁰, z⁻¹, …) of
+def _shaper_fields(shaper: ShaperDocument | None) -> dict[str, Any]:
+    """tune.shaper on the reference (docs/shaping.md; result.json's typed ``shaper``): ``shaper_times`` (s),
+    ``shaper_amplitudes`` and ``shaper_fir`` (H(z) = Σ A_i z^(−n_i), coefficients of z⁰, z⁻¹, …) of
     :func:`flexid.control.shaping.shaper_export_fields`; nothing without a shaper."""
     from flexid.control.shaping import shaper_export_fields
 
-    return {f"shaper_{k}": v for k, v in shaper_export_fields(doc).items() if k != "samples"}
+    fields = shaper_export_fields(shaper.model_dump(exclude_unset=True) if shaper is not None else None)
+    return {f"shaper_{k}": v for k, v in fields.items() if k != "samples"}
 
 
 def infeasible_notes(run: Run) -> list[str]:

@@ -1,12 +1,9 @@
 """Ctrl-C, SIGTERM and SIGHUP: one handler, one record of the stop, one exception that says what it left.
 
-:data:`STOP`'s handler (installed from the entry point's first line) records the first signal and
-raises :class:`Stopped` wherever the main thread is. Code that catches broadly can lose that
-exception (1 in 40-60 SIGHUPs just after "simulate: running" was swallowed while numpy initialised
-an extension module, and the run ended with exit 0), so the record is also checked where stopping
-is safe (:meth:`StopState.check`: before a stage starts, before it commits, before the CLI reports
-success): a stop can be delayed by a library, never lost. :func:`held` keeps the signals back for
-the few statements that must not be split.
+:data:`STOP`'s handler records the first signal and raises :class:`Stopped` in the main thread. Code
+that catches broadly can swallow it (numpy initialising an extension module once did, and the run
+exited 0), so the record is checked again where stopping is safe (:meth:`StopState.check`): a stop
+can be delayed by a library, never lost. :func:`held` keeps the signals back where nothing may split.
 """
 
 from __future__ import annotations
@@ -41,9 +38,7 @@ class Stopped(KeyboardInterrupt):
 def noted(exc: BaseException, note: str) -> Stopped:
     """``exc`` (a ``KeyboardInterrupt``, or the error a stop became) as a :class:`Stopped` saying ``note``,
     unless it is one that already has a note (the code nearest the stop wrote it and knows best)."""
-    if isinstance(exc, Stopped) and exc.note is not None:
-        return exc
-    return Stopped(note)
+    return exc if isinstance(exc, Stopped) and exc.note is not None else Stopped(note)
 
 
 class StopState:
@@ -56,11 +51,9 @@ class StopState:
 
     def __init__(self) -> None:
         self.signal: int | None = None
-        self.began = False
-        self.ended = False
+        self.began = self.ended = False
         self.note: str | None = None
-        #: how many :meth:`deferred` blocks the main thread is in (a stop is then recorded, not raised)
-        self.deferring = 0
+        self.deferring = 0  # how many deferred() blocks the main thread is in (a stop is recorded, not raised)
 
     def handler(self, signum, frame) -> None:
         """The signal handler: record the stop and unwind (SIGTERM and SIGHUP like Ctrl-C)."""
@@ -88,28 +81,22 @@ class StopState:
 
     @property
     def requested(self) -> bool:
-        """Whether a stop was asked for: from then on every error is reported as the stop (exit 130).
-
-        Python and libraries do not always let the handler's exception through as itself: 3.11 wraps
-        what ``__set_name__`` raises in ``RuntimeError`` (pydantic building a class), and a SIGHUP
-        during ``import scipy`` once surfaced as ``TypeError: expected a message argument``.
-        """
+        """Whether a stop was asked for: from then on every error is the stop (exit 130); a library may
+        turn the handler's exception into another one (pydantic's class creation wraps it in ``RuntimeError``)."""
         return self.signal is not None
 
     def check(self) -> None:
         """Raise :class:`Stopped` if a stop was asked for (its first raise may have been swallowed)."""
-        if self.signal is not None:
+        if self.requested:
             raise Stopped()
 
     @contextmanager
     def deferred(self):
         """Record a stop during the ``with`` body without raising it; raise it when the body ends.
 
-        For library calls that must not be split by an exception but may take seconds and start
-        processes (dask's ``LocalCluster`` starting or closing: a stop raised inside left a half-made
-        cluster to distributed's exit hook, which printed ``AssertionError: Status.init`` and left a
-        worker process behind). Unlike :func:`held`, the signals are not blocked, so the processes
-        started meanwhile get the normal mask; the stop takes effect when the library call returns.
+        For library calls that must not be split but may take seconds and start processes (dask's
+        ``LocalCluster`` starting or closing left a worker process behind when stopped inside). Unlike
+        :func:`held` the signals are not blocked, so the processes started meanwhile get the normal mask.
         """
         self.deferring += 1
         try:
@@ -120,11 +107,8 @@ class StopState:
             self.check()
 
     def unraisable_hook(self, fallback):
-        """A ``sys.unraisablehook`` that drops a requested stop's exception and passes the rest to ``fallback``.
-
-        The handler may fire in a weakref callback or a ``__del__``, where Python can only print what
-        it raises; the stop is recorded and takes effect at the next check.
-        """
+        """A ``sys.unraisablehook`` that drops a requested stop's exception (the handler fired in a ``__del__``
+        or a weakref callback, where Python can only print it; the next check raises it) and passes on the rest."""
 
         def hook(unraisable) -> None:
             if not (self.requested and isinstance(unraisable.exc_type, type)
@@ -140,11 +124,10 @@ STOP = StopState()
 
 @contextmanager
 def held(signals: frozenset = STOP_SIGNALS):
-    """Block ``signals`` (default :data:`STOP_SIGNALS`) in this thread for the ``with`` body; one sent meanwhile arrives after it.
+    """Block ``signals`` in this thread for the ``with`` body; one sent meanwhile arrives after it.
 
-    A process or thread started inside the body starts with them blocked (the mask is inherited): the
-    plot processes unblock them once their own handlers are set, the executor's threads keep them
-    blocked, so a signal reaches the main thread only. Does nothing where signals cannot be blocked.
+    A process or thread started inside inherits the mask: the plot processes unblock them once their
+    handlers are set, the executor's threads keep them blocked (a signal reaches the main thread only).
     """
     if not hasattr(signal, "pthread_sigmask"):
         yield

@@ -207,7 +207,7 @@ def _strings(doc, path=""):
 def test_non_finite_values_are_null_beside_a_status(upstream, tmp_path):
     """Issue 10 item 14: no "inf"/"nan" strings (pandas and MATLAB's jsondecode type them as text)."""
     from flexid.documents import Report
-    from flexid.store.documents import validate_document
+    from flexid.store.documents import read_document
 
     shutil.copytree(upstream / "runs", tmp_path / "runs")
     ctx = _ctx(tmp_path, SMALL)
@@ -217,7 +217,7 @@ def test_non_finite_values_are_null_beside_a_status(upstream, tmp_path):
         doc = json.loads(ctx.run.path(stage, key).read_text())
         bad = [(where, v) for where, v in _strings(doc) if v.lower().lstrip("+-") in ("inf", "nan", "infinity")]
         assert not bad, f"{stage}/{key}: {bad[:5]}"
-        assert validate_document(stage, key, doc) == []  # the docs/contract.md §3 keys are all there
+        read_document(ctx.run.path(stage, key), stage, key, None)  # the docs/contract.md §3 keys: no UpstreamError
     report = json.loads(ctx.run.path("evaluate", "report").read_text())
     Report.model_validate(report)  # docs/contract.md §3 keys present (null allowed for a non-finite metric)
     ga = report["controllers"]["ga"]["model"]

@@ -197,10 +197,12 @@ def test_report_show_and_identify_table_list_every_lightly_damped_mode(small_run
     model.update(modal_frequencies_hz=SIX_MODES, damping_ratios=SIX_ZETAS)
     model_path.write_text(json.dumps(model))
 
+    from flexid.documents import parse_document
     from flexid.stages.report import render
 
-    md = render(_json(run.root / "evaluate" / "report.json"), model, _json(run.root / "tune" / "result.json"),
-                _json(run.root / "simulate" / "summary.json"), [])
+    md = render(*(parse_document(stage, key, doc) for stage, key, doc in (
+        ("evaluate", "report", _json(run.root / "evaluate" / "report.json")), ("identify", "model", model),
+        ("tune", "result", _json(run.root / "tune" / "result.json")))), _json(run.root / "simulate" / "summary.json"), [])
     sentence = re.search(r"lightly damped poles \(ζ < 0.1\) map to ([^H]*) Hz", md).group(1)
     assert sentence.split(", ") == LIGHTLY_DAMPED
 

@@ -1,15 +1,11 @@
 """Draw a stage's figures in other processes while the stage writes its other artifacts.
 
 A stage calls ``ctx.plots("simulate").torque(out.plot("torque.png"), t, tau)`` (a :class:`PlotCalls`)
-as if the plot module were local. With a :class:`PlotWorker` behind it the arguments are pickled and
-the figure submitted to a :class:`concurrent.futures.ProcessPoolExecutor` over fork, whose initializer
-imports matplotlib and the command's figure modules while the stage computes. The stage commits only
-after :meth:`PlotWorker.wait`, so a figure is never half written under its real name; a process that
-finds its parent gone (killed) exits by itself.
-
-Without ``fork`` (Windows, macOS' default), in a daemonic process (dask, multiprocessing pools) or
-with ``FLEXID_PLOT_PROCESS=0`` the same calls draw in the calling process: the same figures, only the
-overlap is lost. ``FLEXID_PLOT_PROCESS=N`` (N ≥ 1) sets the number of processes.
+as if the plot module were local; with a :class:`PlotWorker` the call is pickled and submitted to a
+:class:`concurrent.futures.ProcessPoolExecutor` over fork, whose initializer imports matplotlib while
+the stage computes. The stage commits after :meth:`PlotWorker.wait`, so no figure is half written.
+Without ``fork``, in a daemonic process (dask) or with ``FLEXID_PLOT_PROCESS=0`` the same calls draw in
+the calling process; ``FLEXID_PLOT_PROCESS=N`` (N ≥ 1) sets the number of processes.
 """
 
 from __future__ import annotations
@@ -18,6 +14,7 @@ import importlib
 import os
 import signal
 import sys
+from contextlib import nullcontext
 from typing import Any
 
 from flexid import interrupts
@@ -28,8 +25,6 @@ ENV_SWITCH = "FLEXID_PLOT_PROCESS"
 WARM_MODULES = ("matplotlib.figure", "matplotlib.backends.backend_agg")
 #: most plot processes a command starts by default, and most :data:`ENV_SWITCH` may ask for
 MAX_PROCESSES, MAX_CONFIGURED = 4, 32
-#: seconds between a plot process's checks that the command is still there
-ORPHAN_CHECK_S = 0.5
 
 
 def plain(value: Any) -> Any:
@@ -92,17 +87,16 @@ def fork_available() -> bool:
 def _exit_when_orphaned(parent: int) -> None:
     import time
 
-    while os.getppid() == parent:
-        time.sleep(ORPHAN_CHECK_S)
+    while os.getppid() == parent:  # checked every 0.5 s
+        time.sleep(0.5)
     os._exit(0)  # the command is gone (killed): nobody will collect a figure
 
 
 def _start_process(parent: int, modules: tuple[str, ...]) -> None:
     """The executor's initializer: take the signals, watch the parent, import what the figures need.
 
-    The command handles the stops and kills its plot processes; forked with the signals blocked
-    (:meth:`PlotWorker.start`), a process ignores Ctrl-C and dies of SIGTERM and SIGHUP (unless the
-    command was started with them ignored, ``nohup``) only from here.
+    Forked with the signals blocked (:meth:`PlotWorker.start`), a process ignores Ctrl-C (the command
+    handles the stops and kills it) and dies of SIGTERM and SIGHUP (unless ignored: ``nohup``) from here.
     """
     import threading
 
@@ -138,7 +132,8 @@ def _draw(job: bytes) -> None:
 
 class PlotWorker:
     """The plot processes of one command: :meth:`start` forks them, :meth:`submit` queues a figure (for
-    the first idle one), :meth:`wait` collects, :meth:`abort` kills, :meth:`close` ends.
+    the first idle one), :meth:`wait` collects, :meth:`abort` kills, :meth:`close` ends; as a context,
+    it aborts on an error and closes otherwise.
 
     Parameters
     ----------
@@ -252,11 +247,26 @@ class PlotWorker:
         else:
             self._end(cancel=False)
 
+    def __enter__(self) -> "PlotWorker":
+        return self
+
+    def __exit__(self, kind, value, traceback) -> None:
+        if kind is None:
+            self.close()
+        else:
+            self.abort()
+
     def _end(self, cancel: bool) -> None:
         if self._executor is not None:
             self._executor.shutdown(wait=True, cancel_futures=cancel)
             self.exitcodes = [child.exitcode for child in self._children]
         self._executor, self._children, self._pending = None, [], []
+
+
+def plot_worker(modules: tuple[str, ...] = ()):
+    """The command's plot processes (not started yet) as a context, importing ``modules``; where
+    :func:`fork_available` is false a context that gives None (the figures are drawn in this process)."""
+    return PlotWorker(configured_processes(), modules) if fork_available() else nullcontext()
 
 
 class PlotCalls:

@@ -84,8 +84,7 @@ class StageContext:
     defer_commits: bool = False
     #: fresh for every context (``dataclasses.replace`` makes a new one)
     session: Session = field(default_factory=Session, init=False, compare=False, repr=False)
-    #: stage -> what the CLI computed for it before taking the run folder's lock (ingest's recordings;
-    #: kept by ``dataclasses.replace``, so ``flexid run`` finds it)
+    #: stage -> what the CLI computed for it before taking the lock (ingest's recordings; kept by ``replace``)
     prepared: dict = field(default_factory=dict, compare=False, repr=False)
 
     @property
@@ -99,8 +98,8 @@ class StageContext:
         return PlotCalls(f"flexid.plots.{module}", self.plot_worker)
 
     def echo(self, message: str = "") -> None:
-        """A line on stdout (not under --quiet); if stdout cannot take it (a pager that quit, a closed
-        stdout), that is said once on stderr and the stage goes on: the artifacts are the work, not the lines."""
+        """A line on stdout (not under --quiet); if stdout cannot take it (a pager that quit), that is said
+        once on stderr and the stage goes on."""
         if self.quiet or self.session.stdout_gone:
             return
         try:
@@ -113,13 +112,11 @@ class StageContext:
             _stderr(f"warning: stdout cannot be written ({why}); the command goes on without its terminal output")
 
     def warn(self, message: str) -> None:
-        """``warning: <message>`` on stderr, the one way a stage warns (also under --quiet, as in 0.2:
-        what a user must act on, e.g. an unstable loop or a key that has no effect)."""
+        """``warning: <message>`` on stderr, the one way a stage warns (also under --quiet, as in 0.2)."""
         _stderr(f"warning: {message}")
 
     def echo_committed(self, stage: str, message: str) -> None:
-        """:meth:`echo` once ``stage`` is committed (now, or when ``flexid run`` commits it): for the line
-        naming the stage folder, never printed while the stage is in its temporary folder or if its commit fails."""
+        """:meth:`echo` once ``stage`` is committed (now, or when ``flexid run`` commits it; never if that fails)."""
         if stage in self.session.pending:
             self.session.after_commit.setdefault(stage, []).append(message)
         else:
@@ -165,8 +162,7 @@ class StageContext:
         return self._document(stage, key)[0]
 
     def read_document(self, stage: str, key: str):
-        """An upstream JSON artifact as its pydantic model (:func:`flexid.store.documents.read_document`:
-        missing, corrupt or invalid content is an :class:`UpstreamError` naming the file, key and command)."""
+        """An upstream JSON artifact as its pydantic model (:func:`flexid.store.documents.read_document`)."""
         return self._document(stage, key)[1]
 
     def _document(self, stage: str, key: str) -> tuple:
@@ -181,11 +177,10 @@ class StageContext:
     def output(self, stage: str, inputs: list[Path]) -> Iterator[StageOutput]:
         """Atomic writer for ``stage``'s artifacts (:func:`flexid.store.commit.stage_output`).
 
-        Figures queued with :meth:`plots` are waited for before the stage commits; on any error (or
-        stop) the plot worker is killed first, so it writes nothing after the stage's temporary files
-        are removed. With :attr:`defer_commits` (``flexid run``) the stage is committed when the next
-        stage's output opens (or by :meth:`commit_pending`): its figures are drawn while the next stage
-        reads (from the temporary folder) and computes.
+        Figures queued with :meth:`plots` are waited for before the commit; on any error (or stop) the
+        plot worker is killed first, so it writes nothing after the temporary files are removed. With
+        :attr:`defer_commits` (``flexid run``) the stage is committed when the next stage's output opens
+        (or by :meth:`commit_pending`): its figures are drawn while the next stage reads and computes.
         """
         self.commit_pending()
         defer = self.defer_commits and self.plot_worker is not None
@@ -204,8 +199,8 @@ class StageContext:
             self.session.pending[stage] = out
 
     def commit_pending(self) -> None:
-        """Wait for the figures of the stage awaiting its commit and commit it (nothing if none is); if a
-        figure fails (or the wait is stopped) the plot worker is killed and the temporary folder removed."""
+        """Wait for the figures of the stage awaiting its commit and commit it; if a figure fails (or the
+        wait is stopped) the plot worker is killed and the temporary folder removed."""
         for stage, out in list(self.session.pending.items()):
             try:
                 self.plot_worker.wait()

@@ -27,7 +27,7 @@ from flexid.control.evaluation import (
 from flexid.control.pid import CONTROLLERS, Notch
 from flexid.control.shaping import GridShaper, grid_shaper_from_dict
 from flexid.control.tuning import BeamSource, fd_hold, fd_variants
-from flexid.documents import Controller as TunedController
+from flexid.documents import Report
 from flexid.errors import ConfigError, DataError, UpstreamError
 from flexid.optim import OPTIMIZERS
 from flexid.plant.excitation import repeating_sequence
@@ -72,9 +72,8 @@ class Loops:
 def _loops(ctx: StageContext, result, model) -> Loops:
     """The tuned loops of ``result`` (typed result.json) on the model of ``model`` (typed model.json)."""
     rpath, tcmd = ctx.run.path("tune", "result"), ctx.run.command("tune")
-    extra = result.model_extra or {}
     Ts = result.sample_time
-    optimizers = [o for o in OPTIMIZERS if isinstance(getattr(result, o, None), TunedController)]  # registry order
+    optimizers = [o for o in OPTIMIZERS if o in result.controllers()]  # registry order
     if not optimizers:
         raise UpstreamError(f"{rpath}: no tuned controller (none of {', '.join(OPTIMIZERS)})", tcmd)
     controller = result.controller
@@ -82,10 +81,7 @@ def _loops(ctx: StageContext, result, model) -> Loops:
     if gain_names is None:
         raise UpstreamError(f"{rpath}: unknown controller {controller!r} (allowed: {', '.join(CONTROLLERS)})", tcmd)
     nd = result.notch
-    try:
-        shaper = grid_shaper_from_dict(extra["shaper"]) if extra.get("shaper") is not None else None
-    except (KeyError, TypeError, ValueError) as exc:
-        raise UpstreamError(f"{rpath}: unexpected content\n  shaper: {exc}", tcmd) from None
+    shaper = grid_shaper_from_dict(result.shaper.model_dump(exclude_unset=True)) if result.shaper is not None else None
     return Loops(
         a=np.asarray(result.a, dtype=float), b=np.asarray(result.b, dtype=float),
         nk=result.nk if result.nk is not None else model.nk,
@@ -109,7 +105,7 @@ def _beam(cfg, summary: dict, Ts: float):
     return beam, beam.state_space(beam.damping_ratio, beam.props.payload_mass), hold, beam.time_step
 
 
-def _open_loop(cfg, model: dict, beam, Ts: float, hold: int | None) -> dict:
+def _open_loop(cfg, modes: list | None, beam, Ts: float, hold: int | None) -> dict:
     """``evaluate.open_loop``: the manoeuvre on the FD beam and every FD variant, unshaped and shaped,
     and the robustness curves (analytic, and measured on the nominal beam and the variants)."""
     import dataclasses
@@ -128,8 +124,8 @@ def _open_loop(cfg, model: dict, beam, Ts: float, hold: int | None) -> dict:
     for field, msg in excitation_problems(ol.torque, dt, ol.duration):
         raise ConfigError(f"evaluate.open_loop.torque.{field}: {msg}")
     try:
-        shaper = build_shaper(ol.shaper, model.get("modes"), Ts, key, horizon_samples=n // hold)
-        freqs, zetas = shaper_modes(ol.shaper, model.get("modes"), key)
+        shaper = build_shaper(ol.shaper, modes, Ts, key, horizon_samples=n // hold)
+        freqs, zetas = shaper_modes(ol.shaper, modes, key)
     except ValueError as exc:
         raise ConfigError(f"{exc} (evaluate.open_loop.duration: {ol.duration:g} s)" if "horizon" in str(exc) else str(exc)) from None
     torque = generate_excitation(ol.torque, n, dt, np.random.default_rng(np.random.SeedSequence(0)))
@@ -239,8 +235,7 @@ def run(ctx: StageContext) -> None:
     src = ctx.signals_stage  # simulate, or ingest for a recording (no FD beam: the config allows no fd plant then)
     inputs = [ctx.run.path("tune", "result"), ctx.run.path("identify", "model"), ctx.run.path(src, "summary")]
     result, model = ctx.read_document("tune", "result"), ctx.read_document("identify", "model")
-    raw = {key: ctx.read_json(*key) for key in (("tune", "result"), ("identify", "model"), (src, "summary"))}
-    summary = raw[src, "summary"]
+    summary = ctx.read_json(src, "summary")  # as a dict: a recording's summary has no FD beam
     L = _loops(ctx, result, model)
     t = np.arange(L.K) * L.Ts
     r = np.full(L.K, L.r0)
@@ -279,28 +274,29 @@ def run(ctx: StageContext) -> None:
                 beam=beam, variants=fd_variants(beam, cfg.variants), hold=hold, Ts=L.Ts, N=L.N, controller=L.controller,
                 gains=L.gains, r=r, u_scale=L.u_scale, y_scale=L.y_scale, settling_band=cfg.settling_band,
                 rise_limits=cfg.rise_limits, notch=L.notch, shaper=L.shaper)
-        shaping = _open_loop(cfg, raw["identify", "model"], beam, L.Ts, hold) if cfg.open_loop is not None else None
-        report = _report(cfg, L, controllers, robustness, summary if fd_ss is not None else None, fd_dt, hold, d)
-        report.update(_model_robustness(cfg, L, r, raw["tune", "result"]))
-        report.update(_shaping_entries(L.shaper, shaping))
+        modes = None if model.modes is None else [m.model_dump() for m in model.modes]  # the open-loop shaper's
+        shaping = _open_loop(cfg, modes, beam, L.Ts, hold) if cfg.open_loop is not None else None
+        rows = _model_robustness(cfg, L, r, result)
+        report = _report(cfg, L, controllers, robustness, rows, summary if fd_ss is not None else None, fd_dt, hold, d,
+                         shaping)
         figures = _figures(plots, out, L, signals, controllers, robust_curves, y_unit)
         figures += _shaping_figures(ctx, out, L.shaper, shaping, signals, controllers)
         _write_responses(ctx, out, signals, r, d, L, _thin(L.K, cfg.response_samples))
         out.write_json("report", report)
-        out.write_text("report_md", report_md.render(report, raw["identify", "model"], raw["tune", "result"], summary,
-                                                     figures, ctx.run.root, plot_format=ctx.plot_format))
-    _echo(ctx, cfg, L, controllers, robustness, raw["tune", "result"], shaping)
-    _echo_model_robustness(ctx, L, report.get("model_robustness", []))
+        out.write_text("report_md", report_md.render(report, model, result, summary, figures, ctx.run.root,
+                                                     plot_format=ctx.plot_format))
+    _echo(ctx, cfg, L, controllers, robustness, result, shaping)
+    _echo_model_robustness(ctx, L, rows)
 
 
-def _model_robustness(cfg, L: Loops, r, result: dict) -> dict:
-    """``{"model_robustness": [...]}``: every controller on tune's ``uncertainty_models`` (the same models), or {}."""
-    models = result.get("uncertainty_models") or []
-    if not models:
-        return {}
-    return {"model_robustness": model_robustness_table(
-        models=models, nk=L.nk, Ts=L.Ts, N=L.N, controller=L.controller, gains=L.gains, r=r, u_scale=L.u_scale,
-        settling_band=cfg.settling_band, rise_limits=cfg.rise_limits, notch=L.notch)}
+def _model_robustness(cfg, L: Loops, r, result) -> list:
+    """Every controller on tune's ``uncertainty_models`` (the same models): report.json's ``model_robustness``."""
+    if not result.uncertainty_models:
+        return []
+    return model_robustness_table(
+        models=[m.model_dump() for m in result.uncertainty_models], nk=L.nk, Ts=L.Ts, N=L.N, controller=L.controller,
+        gains=L.gains, r=r, u_scale=L.u_scale, settling_band=cfg.settling_band, rise_limits=cfg.rise_limits,
+        notch=L.notch)
 
 
 def _echo_model_robustness(ctx: StageContext, L: Loops, rows: list) -> None:
@@ -312,9 +308,10 @@ def _echo_model_robustness(ctx: StageContext, L: Loops, rows: list) -> None:
                  f"{worst:.3g} %, worst Ms {max((e['sensitivity_peak'] for e in mine), default=float('nan')):.3g}")
 
 
-def _report(cfg, L: Loops, controllers: dict, robustness: list, summary: dict | None, fd_dt, hold, d) -> dict:
-    """report.json (docs/contract.md §3)."""
-    return {
+def _report(cfg, L: Loops, controllers: dict, robustness: list, model_rows: list, summary: dict | None, fd_dt, hold, d,
+            shaping) -> Report:
+    """report.json (docs/contract.md §3) as its document (written with its non-finite numbers null)."""
+    return Report.model_validate({
         "controllers": controllers,
         "controller": L.controller,
         "notch": L.notch.as_dict() if L.notch is not None else None,
@@ -343,7 +340,9 @@ def _report(cfg, L: Loops, controllers: dict, robustness: list, summary: dict | 
             "cost": f"{L.cost_kind} of the normalised error", "effort": "N m", "residual_vibration": "m (RMS elastic tip deflection after settling)",
             "deviation": "normalised output (peak_m, rms_m: m)", "margins": "gain 1 (and dB), phase degrees, crossovers Hz",
         },
-    }
+        **({"model_robustness": model_rows} if model_rows else {}),
+        **_shaping_entries(L.shaper, shaping),
+    })
 
 
 def _figures(plots, out, L: Loops, signals: dict, controllers: dict, robust_curves: dict, y_unit: str) -> list[str]:
@@ -399,7 +398,7 @@ def _write_responses(ctx: StageContext, out, signals: dict, r, d, L: Loops, stri
         m.finish()
 
 
-def _echo(ctx: StageContext, cfg, L: Loops, controllers: dict, robustness: list, result: dict, shaping=None) -> None:
+def _echo(ctx: StageContext, cfg, L: Loops, controllers: dict, robustness: list, result, shaping=None) -> None:
     for opt in L.optimizers:
         for plant in cfg.plants:
             c = controllers[opt][plant]
@@ -410,7 +409,7 @@ def _echo(ctx: StageContext, cfg, L: Loops, controllers: dict, robustness: list,
                 modes = ", ".join(f"{f:.3g}" for f in c["unstable_modes_hz"]) or "-"
                 detail = f"UNSTABLE  spectral radius {c['spectral_radius']:.8g}, growing poles at {modes} Hz"
             ctx.echo(f"evaluate: {opt.upper():3s} on {plant:5s}: {detail}")
-        if result[opt].get("feasible") is False:
+        if result.controllers()[opt].feasible is False:
             ctx.echo(f"evaluate: {opt.upper():3s} is INFEASIBLE: tune found no candidate meeting every constraint; "
                      f"this is the least-violating one")
     _echo_shaping(ctx, controllers, robustness, shaping, L.shaper)

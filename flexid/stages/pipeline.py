@@ -22,7 +22,7 @@ def _why_run(ctx: StageContext, stage: str, ran: set[str], force: bool) -> str |
     if force or upstream_ran:
         return "--force" if force else f"upstream {', '.join(upstream_ran)} reran"
     why = ctx.run.staleness(stage, ctx.config)
-    figures = [rel for rel in (ctx.run.read_manifest(stage) or {}).get("outputs", {}) if "/plots/" in rel]
+    figures = [rel for rel in (ctx.run.load_manifest(stage)[0] or {}).get("outputs", {}) if "/plots/" in rel]
     if why is None and not all(rel.endswith("." + ctx.plot_format) for rel in figures):
         why = f"its figures are not in the requested format ({ctx.plot_format})"
     return why

@@ -1,8 +1,8 @@
 """``report.md`` of the evaluate stage: the run's numbers beside the paper's, with reasons.
 
-Pure text generation from the already computed artifacts (``report.json`` as a dict, the
-identify stage's ``model.json``, the tune stage's ``result.json``, the simulate stage's
-``summary.json``); no numerics beyond formatting and simple ratios.
+Pure text generation from the already computed documents (:mod:`flexid.documents`: ``report.json``
+as written, the identify stage's ``model.json``, the tune stage's ``result.json``) and the simulate
+stage's ``summary.json``; no numerics beyond formatting and simple ratios.
 
 Paper values (Gol Zardian, Mat Darus & Miveh): Table 1 (one-step MSE per ARX order), eq. 16
 (the order-2 model), and the step-response figures quoted in Sec. 4 (GA: rise 2.5 s with
@@ -18,6 +18,7 @@ from typing import Any, Iterable
 import numpy as np
 
 from flexid.control.constraints import CONSTRAINTS
+from flexid.documents import Model, Report, Result
 from flexid.ident.arx import MODE_DAMPING_MAX, lightly_damped_modes
 from flexid.optim.base import at_bound
 from flexid.text import number, table_number
@@ -46,18 +47,18 @@ def _f(v: Any) -> float:
 fmt = table_number
 
 
-def metric_cell(entry: dict, key: str) -> str:
-    """A metric of a loop for a table; an unstable loop's growing response has no meaningful value.
-
-    A non-finite metric is null in the JSON artifacts; its status key says why.
+def metric_cell(entry, key: str) -> str:
+    """A metric of a loop (a :class:`flexid.documents.StepMetrics` or a robustness row) for a table; an
+    unstable loop's growing response has no meaningful value. A non-finite metric is null in
+    report.json; its status key says why.
     """
-    if not entry.get("stable", True):
+    if getattr(entry, "stable", True) is False:  # the unshaped rows of a variant have no stable key
         return "diverges"
-    if key == "settling_time" and entry.get("settled") is False:
+    if key == "settling_time" and entry.settled is False:
         return "not settled"
-    if key == "rise_time" and entry.get("rose") is False:
+    if key == "rise_time" and getattr(entry, "rose", None) is False:
         return "does not rise"
-    return fmt(entry.get(key))
+    return fmt(getattr(entry, key))
 
 
 def _table(header: Iterable[str], rows: Iterable[Iterable[Any]]) -> str:
@@ -68,50 +69,51 @@ def _table(header: Iterable[str], rows: Iterable[Iterable[Any]]) -> str:
     return "\n".join(lines)
 
 
-def _sweep(model: dict) -> dict[int, dict]:
-    return {int(e["order"]): e for e in model.get("sweep", []) if "order" in e}
+def _loop(c, plant: str):
+    """The controller report ``c``'s loop on ``plant`` (``model`` or ``fd``), None if not evaluated there."""
+    return getattr(c, plant, None)
 
 
-def _summary(report: dict, model: dict) -> list[str]:
+def _summary(report: Report, model: Model) -> list[str]:
     out = ["## Summary", ""]
-    out.append(f"- Identified ARX order {model.get('order')} at Ts = {fmt(model.get('sample_time'))} s.")
-    for opt, c in report["controllers"].items():
+    out.append(f"- Identified ARX order {model.order} at Ts = {fmt(model.sample_time)} s.")
+    for opt, c in report.controllers.items():
         parts = []
-        for plant in report["plants"]:
-            m = c.get(plant)
+        for plant in report.plants:
+            m = _loop(c, plant)
             if not m:
                 continue
-            if m["stable"]:
-                parts.append(f"{plant}: stable, rise {fmt(m['rise_time'])} s, overshoot {fmt(m['overshoot_percent'])} %")
+            if m.stable:
+                parts.append(f"{plant}: stable, rise {fmt(m.rise_time)} s, overshoot {fmt(m.overshoot_percent)} %")
             else:
                 parts.append(f"{plant}: **unstable**")
-        g = c["gains"]
+        g = c.gains
         out.append(f"- {opt.upper()} (Kp {fmt(g['kp'])}, Ki {fmt(g['ki'])}, Kd {fmt(g['kd'])}): " + "; ".join(parts) + ".")
     out.append("")
     return out
 
 
-def _identification(model: dict, summary: dict) -> list[str]:
+def _identification(model: Model, summary: dict) -> list[str]:
     out = ["## Identification: Table 1 and eq. 16", ""]
-    sweep = _sweep(model)
-    Ts = _f(model.get("sample_time"))
-    dec = model.get("decimate", 1)
+    sweep = {e.order: e for e in model.sweep}
+    Ts = model.sample_time
+    dec = model.decimate
     rows = []
     for order in sorted(set(sweep) | set(PAPER_TABLE1)):
-        e = sweep.get(order, {})
-        rows.append([order, fmt(PAPER_TABLE1.get(order)), fmt(e.get("mse_one_step")), fmt(e.get("mse_simulation")),
-                     fmt(e.get("fit_percent")), fmt(e.get("aic")),
-                     "–" if "stable" not in e else ("yes" if e["stable"] else "no")])
+        e = sweep.get(order)
+        rows.append([order, fmt(PAPER_TABLE1.get(order))] + (["–"] * 5 if e is None else [
+            fmt(e.mse_one_step), fmt(e.mse_simulation), fmt(e.fit_percent), fmt(e.aic),
+            "–" if e.stable is None else ("yes" if e.stable else "no")]))
     out.append(_table(["order", "paper MSE (Table 1)", "run one-step MSE", "run simulation MSE", "fit %", "AIC", "stable"], rows))
     out.append("")
-    best = model.get("order")
+    best = model.order
     out.append(
         f"The run identified at Ts = {fmt(Ts)} s (decimation {dec}) and selected order **{best}**; the paper "
         f"selected order 2 by the one-step MSE of 2.8546e-8."
     )
-    common = [o for o in PAPER_TABLE1 if o in sweep and math.isfinite(_f(sweep[o].get("mse_one_step")))]
+    common = [o for o in PAPER_TABLE1 if o in sweep and math.isfinite(_f(sweep[o].mse_one_step))]
     if common:
-        ratios = [(_f(sweep[o]["mse_one_step"]) / PAPER_TABLE1[o]) for o in common]
+        ratios = [(_f(sweep[o].mse_one_step) / PAPER_TABLE1[o]) for o in common]
         out.append(
             f"Against Table 1 the run's one-step MSEs are {fmt(min(ratios), 2)}× to {fmt(max(ratios), 2)}× the paper's. "
             "The paper gives neither the beam's parameters, the torque amplitude nor the noise, so its numbers cannot be "
@@ -124,7 +126,7 @@ def _identification(model: dict, summary: dict) -> list[str]:
         )
     out += _eq16(sweep.get(2))
     freqs = summary.get("natural_frequencies_hz", [])[:3]
-    mf = lightly_damped_modes(model.get("modal_frequencies_hz", []), model.get("damping_ratios", []))
+    mf = lightly_damped_modes(model.modal_frequencies_hz, model.damping_ratios)
     if freqs:
         out.append("")
         out.append(
@@ -137,13 +139,13 @@ def _identification(model: dict, summary: dict) -> list[str]:
     return out
 
 
-def _eq16(o2: dict | None) -> list[str]:
-    """The run's order-2 model against the paper's eq. 16 (coefficients and poles)."""
+def _eq16(o2) -> list[str]:
+    """The run's order-2 model (a sweep entry of model.json) against the paper's eq. 16 (coefficients and poles)."""
     out: list[str] = []
-    if not (o2 and len(o2.get("a", [])) >= 2 and len(o2.get("b", [])) >= 2):
+    if not (o2 and len(o2.a) >= 2 and len(o2.b) >= 2):
         return out
-    a1, a2 = (_f(x) for x in o2["a"][:2])
-    b1, b2 = (_f(x) for x in o2["b"][:2])
+    a1, a2 = (_f(x) for x in o2.a[:2])
+    b1, b2 = (_f(x) for x in o2.b[:2])
     poles = np.roots([1.0, a1, a2])
     out.append("")
     out.append(_table(["coefficient", "paper (eq. 16)", "run (order 2)"],
@@ -163,28 +165,28 @@ def _eq16(o2: dict | None) -> list[str]:
     return out
 
 
-def _structure_and_modes(model: dict) -> list[str]:
+def _structure_and_modes(model: Model) -> list[str]:
     """The 0.2 structure, the validation it was judged on, and the mode table (identified vs FD beam)."""
-    st, val = model.get("structure"), model.get("validation")
+    st, val = model.structure, model.validation
     if not st or not val:
         return []
     out = ["### Structure, validation and modes", ""]
-    d = int(st.get("integrators", 0))
-    where = ("the separate validation experiment, free run from rest" if val.get("kind") == "experiment" else
-             f"the rest of the record, free run from the {val.get('initial_state', 'measured')} state")
+    d = st.integrators
+    where = ("the separate validation experiment, free run from rest" if val.kind == "experiment" else
+             f"the rest of the record, free run from the {val.initial_state or 'measured'} state")
     out.append(
-        f"Output `{st.get('output')}`, delay nk = {st.get('delay')}, "
+        f"Output `{st.output}`, delay nk = {st.delay}, "
         + (f"A = (1 − q⁻¹)^{d}·A′ ({d} built-in integrator{'s' if d > 1 else ''} at z = 1), " if d else "plain ARX, ")
-        + f"na = {model.get('na')}, nb = {model.get('nb')}. Validated on {where} ({val.get('samples')} samples): "
-        f"fit **{fmt(val.get('fit_percent'))} %**, simulation MSE {fmt(val.get('mse_simulation'))}"
-        + (f"; cond(Φ) = {fmt(model.get('condition_number'), 3)}." if model.get("condition_number") is not None else ".")
+        + f"na = {model.na}, nb = {model.nb}. Validated on {where} ({val.samples} samples): "
+        f"fit **{fmt(val.fit_percent)} %**, simulation MSE {fmt(val.mse_simulation)}"
+        + (f"; cond(Φ) = {fmt(model.condition_number, 3)}." if model.condition_number is not None else ".")
     )
-    modes = model.get("modes") or []
+    modes = model.modes or []
     if modes:
         out.append("")
-        rows = [[i, fmt(m.get("frequency_hz")), fmt(m.get("damping_ratio"), 3), fmt(m.get("beam_frequency_hz")),
-                 "–" if m.get("relative_error") is None else f"{100 * _f(m['relative_error']):+.3f}",
-                 "yes" if m.get("matched") else "no (extra pole pair)"]
+        rows = [[i, fmt(m.frequency_hz), fmt(m.damping_ratio, 3), fmt(m.beam_frequency_hz),
+                 "–" if m.relative_error is None else f"{100 * m.relative_error:+.3f}",
+                 "yes" if m.matched else "no (extra pole pair)"]
                 for i, m in enumerate(modes, 1)]
         out.append(_table(["mode", "identified f (Hz)", "ζ", "nearest FD f (Hz)", "error (%)", "matched"], rows))
         out.append("")
@@ -194,39 +196,39 @@ def _structure_and_modes(model: dict) -> list[str]:
     return out
 
 
-def _controllers(report: dict, result: dict) -> list[str]:
+def _controllers(report: Report, result: Result) -> list[str]:
     """The controllers section: the metrics table, feasibility, the paper's responses, the tuned costs."""
     out = ["## Controllers: Figs. 13 and 15", ""]
     out += _metrics_table(report)
     out += _feasibility(result)
-    out += _against_the_paper(report["controllers"], result)
-    out += _tuned_costs(report["controllers"], result)
+    out += _against_the_paper(report.controllers, result)
+    out += _tuned_costs(report.controllers, result)
     out.append("")
     return out
 
 
-def _metrics_table(report: dict) -> list[str]:
-    out, ctl = [], report["controllers"]
+def _metrics_table(report: Report) -> list[str]:
+    out = []
     rows = []
-    for opt, c in ctl.items():
-        g = c["gains"]
-        for plant in report["plants"]:
-            m = c.get(plant)
+    for opt, c in report.controllers.items():
+        g = c.gains
+        for plant in report.plants:
+            m = _loop(c, plant)
             if not m:
                 continue
-            mg = m.get("margins", {})
+            mg = m.margins
             gains = f"{fmt(g['kp'])} / {fmt(g['ki'])} / {fmt(g['kd'])}" + (f" / b {fmt(g['b'])}" if "b" in g else "")
             rows.append([opt.upper(), gains, plant,
-                         "yes" if m["stable"] else "**no**", metric_cell(m, "rise_time"), metric_cell(m, "overshoot_percent"),
+                         "yes" if m.stable else "**no**", metric_cell(m, "rise_time"), metric_cell(m, "overshoot_percent"),
                          metric_cell(m, "settling_time"), metric_cell(m, "steady_state_error"), metric_cell(m, "cost"),
-                         fmt(mg.get("gain_margin_db")), fmt(mg.get("phase_margin_deg"))])
+                         fmt(mg.gain_margin_db if mg else None), fmt(mg.phase_margin_deg if mg else None)])
     out.append(_table(["optimiser", "Kp / Ki / Kd (/ b)", "plant", "stable", "rise (s)", "overshoot (%)", "settling (s)",
-                       "ss error", report.get("cost", "cost"), "GM (dB)", "PM (°)"], rows))
+                       "ss error", report.cost or "cost", "GM (dB)", "PM (°)"], rows))
     out.append("")
     return out
 
 
-def _against_the_paper(ctl: dict, result: dict) -> list[str]:
+def _against_the_paper(ctl: dict, result: Result) -> list[str]:
     """Each optimiser's step on the model against the paper's Figs. 13 and 15, and whether the search box binds."""
     out = [
         "Margins follow python-control's convention: of all crossovers, the gain margin nearest to 1 (0 dB) and the "
@@ -239,15 +241,15 @@ def _against_the_paper(ctl: dict, result: dict) -> list[str]:
     out.append(_table(["paper", "rise (s)", "overshoot (%)"],
                       [["GA (Fig. 13, violet)", 2.5, 13.6], ["GA (Fig. 13, green)", 3.5, 1.0], ["PSO (Fig. 15)", 2.5, 12.0]]))
     out.append("")
-    bounds = result.get("bounds", {})
+    bounds = result.bounds
     for opt in ctl:
-        m = ctl[opt].get("model")
+        m = ctl[opt].model
         ref = PAPER_STEPS.get(opt, [])
         if not m or not ref:
             continue
         p = ref[0]
-        rt, os_ = _f(m["rise_time"]), _f(m["overshoot_percent"])
-        g = ctl[opt]["gains"]
+        rt, os_ = _f(m.rise_time), _f(m.overshoot_percent)
+        g = ctl[opt].gains
         side = {k: at_bound(_f(g[k]), _f(bounds[k][0]), _f(bounds[k][1])) for k in ("kp", "ki", "kd") if k in bounds}
         at_upper = [k for k, where in side.items() if where == "upper"]
         at_lower = [k for k, where in side.items() if where == "lower"]
@@ -274,22 +276,23 @@ def _against_the_paper(ctl: dict, result: dict) -> list[str]:
     return out
 
 
-def _tuned_costs(ctl: dict, result: dict) -> list[str]:
+def _tuned_costs(ctl: dict, result: Result) -> list[str]:
     """How the optimisers' tuned costs compare (with each other and the paper), and what the cost measures."""
     out = []
-    tuned = {o: _f(ctl[o].get("tuned_cost")) for o in ctl}
+    tuned = {o: _f(ctl[o].tuned_cost) for o in ctl}
+    tuned_controllers = result.controllers()
     if len(tuned) > 1:
         vals = list(tuned.values())
         same = all(math.isfinite(v) for v in vals) and max(vals) - min(vals) <= 1e-3 * max(abs(min(vals)), 1e-300)
         listed = ", ".join(f"{fmt(v) if math.isfinite(v) else 'none'} ({o.upper()})" for o, v in tuned.items())
-        feas = {o: result.get(o, {}).get("feasible") for o in ctl}
-        unstable = [o for o in ctl if result.get(o, {}).get("stable") is False]
+        feas = {o: tuned_controllers[o].feasible if o in tuned_controllers else None for o in ctl}
+        unstable = [o for o in ctl if o in tuned_controllers and tuned_controllers[o].stable is False]
         infeasible = [o for o, f in feas.items() if f is False and o not in unstable]
         if unstable:
             out.append(
                 f"- The tuned costs are {listed}. "
                 + "; ".join(f"{o.upper()} ends UNSTABLE on "
-                            + (", ".join(result[o].get("unstable_on") or []) or "the model") for o in unstable)
+                            + (", ".join(tuned_controllers[o].unstable_on) or "the model") for o in unstable)
                 + ": no candidate of that search stabilised every tuning plant, so its controller is the least "
                 "unstable one found, not a tuned one, and its cost is not comparable"
                 + (("; " + ", ".join(o.upper() for o in infeasible) + " ended infeasible (its value ranks the least "
@@ -307,64 +310,63 @@ def _tuned_costs(ctl: dict, result: dict) -> list[str]:
                       + " ended infeasible (its value ranks the least violation, not the cost)"
                       if infeasible else "") + ".")
             )
-    cost_name = str(result.get("cost", "mse"))
+    cost_name = result.cost
     what = {"mse": "the mean squared step error over the horizon (eq. 25), so it is dominated by the rise (the error "
                    "is ~1 until the output moves) and scales with how fast the loop can be",
             "ise": "the integral of the squared step error", "iae": "the integral of the absolute step error",
             "itae": "the time-weighted integral of the absolute step error"}.get(cost_name, f"the {cost_name} cost")
-    load = (result.get("load_disturbance") or {})
+    load = result.load_disturbance or {}
     if _f(load.get("weight", 0.0)) > 0:
         what += f", plus {fmt(load['weight'])} × the IAE of the output after a load step at the plant input"
-    if ctl and cost_name == "mse" and not result.get("constraint_limits"):
+    if ctl and cost_name == "mse" and not result.constraint_limits:
         out.append(f"- The tuned costs compare with the paper's best GA cost of {PAPER_GA_COST}; the cost is {what}.")
     elif ctl:
         out.append(f"- The tuning cost is {what}" + ("; with constraints, the optimisers rank candidates by the rule in "
                    "docs/tuning.md (feasible first, then cost; infeasible by total violation)"
-                   if result.get("constraint_limits") else "") + ".")
+                   if result.constraint_limits else "") + ".")
     return out
 
 
-def _feasibility(result: dict) -> list[str]:
+def _feasibility(result: Result) -> list[str]:
     """What the constrained tuning achieved: feasible or, plainly, not (with the binding constraints)."""
-    limits = result.get("constraint_limits")
+    limits = result.constraint_limits
     if not limits:
         return []
     out = []
-    nd = result.get("notch")
+    nd = result.notch
     if nd:
-        out += [f"The controller has a notch on the measurement at {fmt(nd['frequency_hz'])} Hz (the first identified "
-                f"mode; zeros damped {fmt(nd['zeta_zero'])}, poles {fmt(nd['zeta_pole'])}).", ""]
+        out += [f"The controller has a notch on the measurement at {fmt(nd.frequency_hz)} Hz (the first identified "
+                f"mode; zeros damped {fmt(nd.zeta_zero)}, poles {fmt(nd.zeta_pole)}).", ""]
     out += ["Constraints on every tuning plant: " + ", ".join(f"{k} {'≥' if CONSTRAINTS.get(k, ('max',))[0] == 'min' else '≤'} {fmt(v)}"
                                                           for k, v in limits.items()) + ".", ""]
-    for opt in result:
-        e = result[opt]
-        if not isinstance(e, dict) or "feasible" not in e:
+    for opt, e in result.controllers().items():
+        if e.feasible is None:
             continue
-        if e.get("stable") is False:
-            out.append(f"- **{opt.upper()}: UNSTABLE** on {', '.join(e.get('unstable_on') or []) or 'a tuning plant'}. No "
+        if e.stable is False:
+            out.append(f"- **{opt.upper()}: UNSTABLE** on {', '.join(e.unstable_on) or 'a tuning plant'}. No "
                        "candidate of this search stabilised every tuning plant; the controller reported is the least "
                        "unstable one (smallest total excess of the closed-loop spectral radius over 1), not a tuned one.")
-        elif e["feasible"]:
-            out.append(f"- **{opt.upper()}**: feasible (every constraint holds on every tuning plant); worst-plant cost {fmt(e.get('cost'))}.")
+        elif e.feasible:
+            out.append(f"- **{opt.upper()}**: feasible (every constraint holds on every tuning plant); worst-plant cost {fmt(e.cost)}.")
         else:
             out.append(f"- **{opt.upper()}: NOT FEASIBLE.** No candidate met every constraint; the controller reported is the "
-                       f"least-violating one (total relative violation {fmt(e.get('violation'))}; binding: "
-                       f"{', '.join(e.get('binding', [])) or '–'}).")
+                       f"least-violating one (total relative violation {fmt(e.violation)}; binding: "
+                       f"{', '.join(e.binding) or '–'}).")
     out.append("")
     return out
 
 
-def _robustness(report: dict) -> list[str]:
-    rows = report.get("robustness") or []
+def _robustness(report: Report) -> list[str]:
+    rows = report.robustness
     if not rows:
         return []
     out = ["## Robustness: the controllers on FD beam variants", ""]
     out.append(_table(["optimiser", "ζ", "payload (kg)", "stable", "overshoot (%)", "settling (s)", "peak torque (N m)",
                        "peak tip deflection (m)", "Ms"],
-                      [[e["optimizer"].upper(), fmt(e["damping_ratio"]), fmt(e["payload_mass"]),
-                        "yes" if e["stable"] else "**no**", metric_cell(e, "overshoot_percent"),
-                        metric_cell(e, "settling_time"), fmt(e["peak_torque"]), fmt(e["peak_tip_deflection"]),
-                        fmt(e["sensitivity_peak"])] for e in rows]))
+                      [[e.optimizer.upper(), fmt(e.damping_ratio), fmt(e.payload_mass),
+                        "yes" if e.stable else "**no**", metric_cell(e, "overshoot_percent"),
+                        metric_cell(e, "settling_time"), fmt(e.peak_torque), fmt(e.peak_tip_deflection),
+                        fmt(e.sensitivity_peak)] for e in rows]))
     out.append("")
     out.append("Settling is MATLAB's: the 2 % band around the loop's steady-state value (the reference, with integral "
                "action), never around the last sample; Ms = max |1/(1 + C_fb G)| on the unit circle.")
@@ -384,52 +386,52 @@ def _band_cell(band) -> str:
     return f"{lo:.3f}–{hi:.3f} (−{100 * (1 - lo):.1f} / +{100 * (hi - 1):.1f} %)"
 
 
-def _shaping(report: dict) -> list[str]:
+def _shaping(report: Report) -> list[str]:
     """Input shaping (docs/shaping.md): the shaper, the open-loop residuals, the shaped vs unshaped loops."""
-    sh = report.get("shaper")
+    sh = report.shaper
     if not sh:
         return []
     out = ["## Input shaping", ""]
-    kinds = " × ".join(f"{m['kind'].upper()} at {m['frequency_hz']:.4g} Hz (ζ {m['damping_ratio']:.3g})" for m in sh["modes"])
-    out.append(f"Shaper: {kinds}; {len(sh['samples'])} impulses on the {sh['time_step'] * 1e3:g} ms grid over "
-               f"{sh['duration']:.4g} s (the delay it adds). Residual vibration (S1) of the grid impulses at the design "
-               f"modes: {', '.join(f'{100 * v:.2g} %' for v in sh['grid_residuals'])} (0 for exact times).")
-    if sh.get("bands"):
+    kinds = " × ".join(f"{m.kind.upper()} at {m.frequency_hz:.4g} Hz (ζ {m.damping_ratio:.3g})" for m in sh.modes)
+    out.append(f"Shaper: {kinds}; {len(sh.samples)} impulses on the {sh.time_step * 1e3:g} ms grid over "
+               f"{sh.duration:.4g} s (the delay it adds). Residual vibration (S1) of the grid impulses at the design "
+               f"modes: {', '.join(f'{100 * v:.2g} %' for v in sh.grid_residuals)} (0 for exact times).")
+    if sh.bands:
         out.append("Largest residual vibration (S1) on each mode's band of true/design frequency: "
-                   + ", ".join(f"{100 * v:.3g} % on {lo:g}–{hi:g}" for (lo, hi), v in zip(sh["bands"], sh["band_residuals"]))
+                   + ", ".join(f"{100 * v:.3g} % on {lo:g}–{hi:g}" for (lo, hi), v in zip(sh.bands, sh.band_residuals))
                    + ".")
     out.append("")
-    ol = report.get("open_loop")
+    ol = report.open_loop
     if ol:
         out.append("Open loop (no controller): the manoeuvre's largest tip deflection after the shaped manoeuvre ends, "
                    "unshaped and shaped, on the same window:")
         out.append("")
         out.append(_table(["FD beam", "first mode (Hz)", "true/design", "unshaped (mm)", "shaped (mm)", "shaped/unshaped"],
-                          [[name, fmt(e["first_mode_hz"]), f"{e['frequency_ratio']:.3f}",
-                            _mm(e["unshaped"]["residual_tip_deflection"]), _mm(e["shaped"]["residual_tip_deflection"]),
-                            f"{100 * e['ratio']:.3g} %"] for name, e in ol.items()]))
+                          [[name, fmt(e.first_mode_hz), f"{e.frequency_ratio:.3f}",
+                            _mm(e.unshaped.residual_tip_deflection), _mm(e.shaped.residual_tip_deflection),
+                            f"{100 * _f(e.ratio):.3g} %"] for name, e in ol.items()]))
         out.append("")
-    rob = report.get("shaper_robustness")
+    rob = report.shaper_robustness
     if rob:
-        out.append(f"Band of true/design frequency within which the residual stays ≤ {100 * rob['level']:g} % (S1):")
+        out.append(f"Band of true/design frequency within which the residual stays ≤ {100 * rob.level:g} % (S1):")
         out.append("")
-        rows = [["configured (worst design mode)", _band_cell(rob["band"]), f"{sh['duration']:.4g}"]]
-        rows += [[f"{k.upper()} alone", _band_cell(v["band"]), f"{v['duration']:.4g}"] for k, v in rob["kinds"].items()]
+        rows = [["configured (worst design mode)", _band_cell(rob.band), f"{sh.duration:.4g}"]]
+        rows += [[f"{k.upper()} alone", _band_cell(v.band), f"{v.duration:.4g}"] for k, v in rob.kinds.items()]
         out.append(_table(["shaper", "band", "duration (s)"], rows))
         out.append("")
     rows = []
-    for opt, per in (report.get("controllers") or {}).items():
-        c = per.get("fd")
-        if isinstance(c, dict) and "unshaped" in c:
-            u = c["unshaped"]
-            rows.append([opt.upper(), "fd", _mm(u.get("residual_tip_deflection")), _mm(c.get("residual_tip_deflection")),
+    for opt, per in report.controllers.items():
+        c = per.fd
+        if c is not None and c.unshaped is not None:
+            u = c.unshaped
+            rows.append([opt.upper(), "fd", _mm(u.residual_tip_deflection), _mm(c.residual_tip_deflection),
                          metric_cell(u, "overshoot_percent"), metric_cell(c, "overshoot_percent"),
                          metric_cell(u, "settling_time"), metric_cell(c, "settling_time")])
-    for e in report.get("robustness") or []:
-        if "unshaped" in e:
-            u = e["unshaped"]
-            rows.append([e["optimizer"].upper(), f"ζ {fmt(e['damping_ratio'])}, {fmt(e['payload_mass'])} kg",
-                         _mm(u["residual_tip_deflection"]), _mm(e["residual_tip_deflection"]),
+    for e in report.robustness:
+        if e.unshaped is not None:
+            u = e.unshaped
+            rows.append([e.optimizer.upper(), f"ζ {fmt(e.damping_ratio)}, {fmt(e.payload_mass)} kg",
+                         _mm(u.residual_tip_deflection), _mm(e.residual_tip_deflection),
                          metric_cell(u, "overshoot_percent"), metric_cell(e, "overshoot_percent"),
                          metric_cell(u, "settling_time"), metric_cell(e, "settling_time")])
     if rows:
@@ -442,28 +444,27 @@ def _shaping(report: dict) -> list[str]:
     return out
 
 
-def _disturbance(report: dict) -> list[str]:
-    d = report["disturbance"]
+def _disturbance(report: Report) -> list[str]:
+    d = report.disturbance
     out = ["## Disturbance test: Fig. 14", ""]
     out.append(
-        f"A repeating sequence (times {d['times']}, values {d['values']}, from {d['start']} s, gain {d['gain']}; "
-        f"peak {fmt(d['peak'])} in control units = {fmt(d['peak_torque'])} N m of hub torque) is added to the "
+        f"A repeating sequence (times {d.times}, values {d.values}, from {d.start} s, gain {d.gain}; "
+        f"peak {fmt(d.peak)} in control units = {fmt(d.peak_torque)} N m of hub torque) is added to the "
         "controller's output."
     )
     out.append("")
     rows = []
-    for opt, c in report["controllers"].items():
-        for plant in report["plants"]:
-            m = c.get(plant)
+    for opt, c in report.controllers.items():
+        for plant in report.plants:
+            m = _loop(c, plant)
             if not m:
                 continue
-            dm = m["disturbed"]
-            ok = m["stable"]
-            rows.append([opt.upper(), plant] + [fmt(v) if ok else "diverges" for v in (
-                dm["deviation"]["peak"], dm["deviation"]["rms"], dm["overshoot_percent"], dm["settling_time"],
-                dm["cost"], dm["effort"]["peak_torque"])])
+            dm = m.disturbed
+            rows.append([opt.upper(), plant] + [fmt(v) if m.stable else "diverges" for v in (
+                dm.deviation.peak, dm.deviation.rms, dm.overshoot_percent, dm.settling_time,
+                dm.cost, dm.effort.peak_torque if dm.effort else None)])
     out.append(_table(["optimiser", "plant", "peak deviation", "RMS deviation", "overshoot (%)", "settling (s)",
-                       report.get("cost", "cost"), "peak torque (N m)"], rows))
+                       report.cost or "cost", "peak torque (N m)"], rows))
     out.append("")
     out.append(
         "The paper shows the disturbance (Fig. 14) but no disturbed response or number; the deviation above is the "
@@ -475,31 +476,31 @@ def _disturbance(report: dict) -> list[str]:
     return out
 
 
-def _fd(report: dict) -> list[str]:
-    if "fd" not in report["plants"] or not report.get("fd"):
+def _fd(report: Report) -> list[str]:
+    if "fd" not in report.plants or not report.fd:
         return []
-    fd = report["fd"]
+    fd = report.fd
     out = ["## The check the paper skipped: the controllers on the FD beam", ""]
     out.append(
-        f"The PID runs at the model's Ts = {fmt(report['sample_time'])} s with zero-order-hold torque; the beam runs "
-        f"at its own {fmt(fd['time_step'])} s ({fd['hold']} FD steps per controller step), {fd['sections']} sections, "
-        f"damping ratio {fmt(fd['damping_ratio'])}; first modes {', '.join(fmt(f) for f in fd['natural_frequencies_hz'][:3])} Hz."
+        f"The PID runs at the model's Ts = {fmt(report.sample_time)} s with zero-order-hold torque; the beam runs "
+        f"at its own {fmt(fd.time_step)} s ({fd.hold} FD steps per controller step), {fd.sections} sections, "
+        f"damping ratio {fmt(fd.damping_ratio)}; first modes {', '.join(fmt(f) for f in fd.natural_frequencies_hz[:3])} Hz."
     )
     out += ["", _fd_table(report), ""]
-    for opt, c in report["controllers"].items():
-        m, mm = c.get("fd"), c.get("model")
+    for opt, c in report.controllers.items():
+        m, mm = c.fd, c.model
         if not m:
             continue
-        if m["stable"]:
-            s = (f"- **{opt.upper()}** is stable on the FD beam (spectral radius {fmt(m['spectral_radius'], 8)}); rise "
-                 f"{fmt(m['rise_time'])} s and overshoot {fmt(m['overshoot_percent'])} % there")
+        if m.stable:
+            s = (f"- **{opt.upper()}** is stable on the FD beam (spectral radius {fmt(m.spectral_radius, 8)}); rise "
+                 f"{fmt(m.rise_time)} s and overshoot {fmt(m.overshoot_percent)} % there")
             if mm:
-                s += f", against {fmt(mm['rise_time'])} s and {fmt(mm['overshoot_percent'])} % on the model"
+                s += f", against {fmt(mm.rise_time)} s and {fmt(mm.overshoot_percent)} % on the model"
             s += (". Differences come from the flexible modes the model does not capture (or captures only "
                   "approximately) and from the model's fit of the rigid-body gain.")
         else:
-            modes = m.get("unstable_modes_hz", [])
-            beam = [_f(f) for f in fd.get("natural_frequencies_hz", [])]
+            modes = m.unstable_modes_hz
+            beam = [_f(f) for f in fd.natural_frequencies_hz]
             near = ""
             if modes and beam:
                 f0 = modes[0]
@@ -508,35 +509,35 @@ def _fd(report: dict) -> list[str]:
                     near = f" — flexible mode {k + 1} of the beam ({fmt(beam[k])} Hz)"
                 elif f0 < 0.5 * beam[0]:
                     near = " — a slow rigid-body (hub rotation) pole, below every flexible mode"
-            s = (f"- **{opt.upper()}** is **unstable** on the FD beam (spectral radius {fmt(m['spectral_radius'], 8)} ≥ 1; "
+            s = (f"- **{opt.upper()}** is **unstable** on the FD beam (spectral radius {fmt(m.spectral_radius, 8)} ≥ 1; "
                  f"fastest-growing closed-loop pole{'s' if len(modes) > 1 else ''} at {', '.join(fmt(f) for f in modes) or '?'} Hz{near})")
-            if mm and not mm["stable"]:
+            if mm and not mm.stable:
                 out.append(s + ", and on the model it was tuned on: the search found no stabilising gains (see the "
                            "controllers section), so this is not a model-mismatch effect.")
                 continue
             s += (", although it is "
-                 + ("stable" if mm and mm["stable"] else "evaluated")
+                 + ("stable" if mm and mm.stable else "evaluated")
                  + " on the model it was tuned on. The model misses or misplaces the lightly damped flexible modes, so "
                  "the optimiser never saw what the loop's gain and phase there — the derivative term with its filter N, "
-                 f"N = {fmt(report.get('filter_coefficient'))} 1/s here — do to them"
+                 f"N = {fmt(report.filter_coefficient)} 1/s here — do to them"
                  + (" (with zero structural damping any phase shift at a mode moves it off the unit circle)"
-                    if _f(fd.get("damping_ratio")) == 0 else "")
+                    if _f(fd.damping_ratio) == 0 else "")
                  + ". A controller tuned on an identified model must be checked on the system.")
         out.append(s)
     out.append("")
     return out
 
 
-def _fd_table(report: dict) -> str:
+def _fd_table(report: Report) -> str:
     rows = []
-    for opt, c in report["controllers"].items():
-        m = c.get("fd")
+    for opt, c in report.controllers.items():
+        m = c.fd
         if not m:
             continue
-        rows.append([opt.upper(), "yes" if m["stable"] else "**no**", fmt(m["spectral_radius"], 8),
-                     ", ".join(fmt(f) for f in m.get("unstable_modes_hz", [])) or "–",
-                     metric_cell(m, "final_tip_displacement"), fmt(m["reference_m"]), metric_cell(m, "residual_vibration"),
-                     metric_cell(m, "peak_tip_deflection"), fmt(m["effort"]["rms_torque"]) if m["stable"] else "diverges"])
+        rows.append([opt.upper(), "yes" if m.stable else "**no**", fmt(m.spectral_radius, 8),
+                     ", ".join(fmt(f) for f in m.unstable_modes_hz) or "–",
+                     metric_cell(m, "final_tip_displacement"), fmt(m.reference_m), metric_cell(m, "residual_vibration"),
+                     metric_cell(m, "peak_tip_deflection"), fmt(m.effort.rms_torque) if m.stable else "diverges"])
     return _table(["optimiser", "stable", "spectral radius", "growing poles (Hz, fastest first)", "tip at horizon end (m)",
                   "reference (m)", "residual vibration (m RMS)", "peak deflection (m)", "RMS torque (N m)"], rows)
 
@@ -562,16 +563,18 @@ def _figures(figures: list[str], root: Path | None, plot_format: str = "png") ->
     return out
 
 
-def render(report: dict, model: dict, result: dict, summary: dict, figures: list[str], root: Path | None = None,
+def render(report: Report, model: Model, result: Result, summary: dict, figures: list[str], root: Path | None = None,
            plot_format: str = "png") -> str:
     """The Markdown report of one run.
 
     Parameters
     ----------
-    report : dict
-        The evaluate stage's ``report.json`` content.
-    model, result, summary : dict
-        ``identify/model.json``, ``tune/result.json``, ``simulate/summary.json``.
+    report : Report
+        The evaluate stage's ``report.json`` document.
+    model, result : Model, Result
+        ``identify/model.json`` and ``tune/result.json`` (:mod:`flexid.documents`).
+    summary : dict
+        ``simulate/summary.json`` (or ingest's, which has no FD beam).
     figures : list of str
         File names under ``evaluate/plots/`` to embed.
     root : Path, optional

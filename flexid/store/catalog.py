@@ -125,25 +125,3 @@ def pipeline(config: Any = None) -> tuple[str, ...]:
     return tuple(s.name for s in STAGES.values()
                  if s.pipeline and (s.when is None if config is None else (s.when is None or s.when(config)))
                  and not (s.name == "simulate" and _records(config)))  # a recording's run starts with ingest
-
-
-def plot_modules(stages) -> tuple[str, ...]:
-    """The figure modules of ``stages`` (those that draw), for the plot processes to import."""
-    return tuple(f"flexid.plots.{STAGES[s].plots}" for s in stages if STAGES[s].plots)
-
-
-def files(stage: str) -> dict[str, str]:
-    """Artifact key -> file name of ``stage``."""
-    return STAGES[stage].files
-
-
-def ancestors(stage: str, config: Any = None, root: Any = None) -> list[str]:
-    """Upstream stages of ``stage``, nearest first (:func:`upstream_of`)."""
-    seen: list[str] = []
-    todo = list(upstream_of(stage, config, root))
-    while todo:
-        s = todo.pop(0)
-        if s not in seen:
-            seen.append(s)
-            todo.extend(upstream_of(s, config, root))
-    return seen

@@ -95,10 +95,10 @@ class StageOutput:
         self.temp_path(final).write_bytes(data)
 
     def write_json(self, key: str, obj: Any) -> None:
-        self.write_bytes(self.run.path(self.stage, key), to_json_bytes(obj))
+        self.artifact(key).write_bytes(to_json_bytes(obj))
 
     def write_text(self, key: str, text: str) -> None:
-        self.write_bytes(self.run.path(self.stage, key), text.encode("utf-8"))
+        self.artifact(key).write_bytes(text.encode("utf-8"))
 
     def fail(self, exc: BaseException) -> NoReturn:
         """Remove the temporary folder after ``exc`` ended the stage before its commit, and raise what says it.
@@ -111,7 +111,7 @@ class StageOutput:
         if self.state != "committed":
             shutil.rmtree(self.building, ignore_errors=True)
         self._pending.clear()
-        named = None
+        named = exc
         if isinstance(exc, KeyboardInterrupt):
             named = noted(exc, self._interrupted())
         elif isinstance(exc, OSError) and exc.filename is None and self.last_file is not None:
@@ -119,7 +119,7 @@ class StageOutput:
         elif isinstance(exc, OSError) and exc.filename is not None and Path(exc.filename).is_relative_to(self.building):
             rel = Path(exc.filename).relative_to(self.building)
             named = OSError(exc.errno, f"{exc.strerror} (writing {self.folder / rel})")
-        if named is None or named is exc:
+        if named is exc:
             raise exc
         raise named from exc
 
@@ -141,7 +141,7 @@ class StageOutput:
         if manifest is not None and isinstance(manifest.get("outputs"), dict):
             written |= set(manifest["outputs"])
         else:  # no record of what flexid wrote: keep everything but the named artifacts
-            written |= {f"{self.stage}/{name}" for name in catalog.files(self.stage).values()}
+            written |= {f"{self.stage}/{name}" for name in catalog.STAGES[self.stage].files.values()}
         return [p for p in self.folder.rglob("*")
                 if p.is_file() and ".tmp-" not in p.name and self.run.relative(p) not in written]
 

@@ -8,21 +8,11 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
 
 from pydantic import BaseModel, ValidationError
 
 from flexid.documents import parse_document
 from flexid.errors import UpstreamError
-
-
-def validate_document(stage: str, key: str, doc: Any) -> list[str]:
-    """Problems of a parsed JSON artifact, one line per key (empty if it is valid or has no model)."""
-    try:
-        parse_document(stage, key, doc)
-    except ValidationError as exc:
-        return describe_errors(exc)
-    return []
 
 
 def _location(loc: tuple) -> str:

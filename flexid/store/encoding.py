@@ -36,19 +36,25 @@ def sha256_file(path: Path) -> str:
 def to_json_bytes(obj: Any) -> bytes:
     """Canonical JSON (sorted keys, indented) for artifacts people read and diff; a non-finite float is
     null ("inf" strings would break numeric typing in pandas and MATLAB's ``jsondecode``), with an
-    explicit status beside it (``stable``, ``diverged``, ``settled`` ...)."""
-    return json.dumps(_json_safe(obj), indent=2, sort_keys=True, ensure_ascii=False).encode() + b"\n"
+    explicit status beside it (``stable``, ``diverged``, ``settled`` ...). A document
+    (:mod:`flexid.documents`) is written with the keys it was built with."""
+    from pydantic import BaseModel
+
+    if isinstance(obj, BaseModel):
+        obj = obj.model_dump(exclude_unset=True)
+    return json.dumps(json_safe(obj), indent=2, sort_keys=True, ensure_ascii=False).encode() + b"\n"
 
 
-def _json_safe(obj: Any) -> Any:
+def json_safe(obj: Any) -> Any:
+    """``obj`` as JSON types: arrays as lists, numpy scalars as Python ones, a non-finite float as None."""
     import numpy as np
 
     if isinstance(obj, dict):
-        return {str(k): _json_safe(v) for k, v in obj.items()}
+        return {str(k): json_safe(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_json_safe(v) for v in obj]
+        return [json_safe(v) for v in obj]
     if isinstance(obj, np.ndarray):
-        return _json_safe(obj.tolist())
+        return json_safe(obj.tolist())
     if isinstance(obj, (np.floating, float)):
         v = float(obj)
         return v if v - v == 0 else None  # inf - inf and nan - nan are nan

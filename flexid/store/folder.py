@@ -58,7 +58,7 @@ class RunFolder:
         return self.root / stage
 
     def path(self, stage: str, key: str) -> Path:
-        return self.stage_dir(stage) / catalog.files(stage)[key]
+        return self.stage_dir(stage) / catalog.STAGES[stage].files[key]
 
     def manifest_path(self, stage: str) -> Path:
         return self.stage_dir(stage) / MANIFEST
@@ -88,9 +88,6 @@ class RunFolder:
         if not isinstance(doc, dict):
             return None, f"{self.relative(path)} is corrupt (a JSON {type(doc).__name__}, not an object)"
         return doc, None
-
-    def read_manifest(self, stage: str) -> dict | None:
-        return self.load_manifest(stage)[0]
 
     def staleness(self, stage: str, config: Any | None, figures: bool = True) -> str | None:
         """Why the stage's artifacts are not current for ``config`` (None if they are; module docstring).
@@ -134,17 +131,17 @@ class RunFolder:
                 return why
         return None
 
-    def require_current(self, stage: str, config: Any, figures: bool = True) -> dict:
+    def require_current(self, stage: str, config: Any, figures: bool = True) -> None:
         """Raise :class:`UpstreamError` naming the command to run unless ``stage`` is current (see :meth:`staleness`)."""
         why = self.staleness(stage, config, figures)
-        if why is not None:
-            # name the most upstream stale stage: that is the command to run first
-            first = stage
-            for up in catalog.ancestors(stage, config, self.root):
-                if self.staleness(up, config) is not None:
-                    first = up
-            raise UpstreamError(f"{self.root}: {why}", self.command(first))
-        return self.read_manifest(stage)  # type: ignore[return-value]
+        if why is not None:  # name the most upstream stale stage: that is the command to run first
+            raise UpstreamError(f"{self.root}: {why}", self.command(self._first_stale(stage, config)))
+
+    def _first_stale(self, stage: str, config: Any) -> str:
+        for up in reversed(catalog.upstream_of(stage, config, self.root)):  # the farthest first
+            if self.staleness(up, config) is not None:
+                return self._first_stale(up, config)
+        return stage
 
     def leftovers(self, stage: str) -> list[Path]:
         """What an interrupted write of ``stage`` left, sorted: temporary files in its folder, and
@@ -210,7 +207,7 @@ def stage_status(run: RunFolder, stage: str, config: Any | None = None) -> Stage
         return StageStatus("failed", problem)
     if manifest is None:
         mpath = run.manifest_path(stage)
-        if any((folder / name).exists() for name in catalog.files(stage).values()):
+        if any((folder / name).exists() for name in catalog.STAGES[stage].files.values()):
             return StageStatus("failed", f"artifacts without {run.relative(mpath)} (the stage did not finish)")
         return StageStatus("missing", f"no {run.relative(mpath)}")
     why = run.staleness(stage, config)

@@ -34,12 +34,8 @@ def _holder_record() -> dict:
 def _describe_holder(holder: dict | None) -> str:
     if not holder:
         return "another process (it has not recorded itself yet)"
-    text = f"PID {holder.get('pid')} on host {holder.get('host')}"
-    if holder.get("command"):
-        text += f" ({holder['command']})"
-    if holder.get("since"):
-        text += f", since {holder['since']}"
-    return text
+    command, since = f" ({holder['command']})" if holder.get("command") else "", holder.get("since")
+    return f"PID {holder.get('pid')} on host {holder.get('host')}{command}" + (f", since {since}" if since else "")
 
 
 def _holder_alive(holder: dict | None) -> bool | None:
@@ -54,7 +50,7 @@ def _holder_alive(holder: dict | None) -> bool | None:
     except (KeyError, TypeError, ValueError, ProcessLookupError):
         return False
     except PermissionError:  # exists, owned by someone else
-        return True
+        pass
     return True
 
 
@@ -62,11 +58,9 @@ def _holder_alive(holder: dict | None) -> bool | None:
 def hold(root: Path, wait: float = 0.0, notify=None) -> Iterator[None]:
     """Hold the run folder for this process (``flock`` on ``<run>/.flexid.lock``).
 
-    The lock belongs to the open file, so the kernel releases it when the process ends in any way
-    (SIGKILL included), also for processes in other PID namespaces. The file records the holder
-    (PID, host, command, start) for the message a second process prints. Where the file system
-    refuses ``flock``, the record alone is the lock: it is taken over when its holder was on this
-    host and its PID is gone.
+    The kernel releases the lock when the process ends in any way (SIGKILL included). The file records
+    the holder (PID, host, command, start) for the message a second process prints. Where the file
+    system refuses ``flock`` the record alone is the lock, taken over when its holder's PID is gone.
 
     Parameters
     ----------
@@ -139,11 +133,7 @@ def _read_holder(path: Path) -> dict | None:
 
 
 def live_lock_holder(root: Path) -> dict | None:
-    """The lock record of ``<run>/.flexid.lock`` when its holder is a live process on this host, else None.
-
-    A holder empties the record when it releases the lock, so a record left behind is one of a killed
-    process, whose PID is gone (or, rarely, reused: then a killed run reads as running until the next
-    command on the folder repairs it).
-    """
+    """The lock record of ``<run>/.flexid.lock`` when its holder is a live process on this host, else None
+    (a holder empties the record on release: one left behind is a killed process's, whose PID is gone)."""
     holder = _read_holder(root / LOCK) if (root / LOCK).is_file() else None
     return holder if _holder_alive(holder) else None

@@ -227,7 +227,7 @@ def _read_artifact(root: Path, pid: str, stage: str, key: str):
     import json
 
     try:
-        return json.loads((root / pid / stage / catalog.files(stage)[key]).read_text(encoding="utf-8"))
+        return json.loads((root / pid / stage / catalog.STAGES[stage].files[key]).read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return None
 
