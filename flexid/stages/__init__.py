@@ -43,7 +43,7 @@ def run_stage(ctx: "StageContext", stage: str) -> None:
     for line in ctx.config.warnings(stage):  # valid settings that are probably not what was meant
         ctx.warn(line)
     try:
-        importlib.import_module(catalog.STAGES[stage].module).run(ctx)
+        importlib.import_module(f"flexid.stages.{stage}").run(ctx)  # the catalog's stage, its module
     except KeyboardInterrupt as exc:  # stopped before its output block: name the stage in the message
         raise interrupts.noted(exc, interrupts.not_committed(stage)) from None
     except Exception as exc:
@@ -86,11 +86,6 @@ class StageContext:
     session: Session = field(default_factory=Session, init=False, compare=False, repr=False)
     #: stage -> what the CLI computed for it before taking the lock (ingest's recordings; kept by ``replace``)
     prepared: dict = field(default_factory=dict, compare=False, repr=False)
-
-    @property
-    def signals_stage(self) -> str:
-        """The stage that made the run's signals (:func:`flexid.store.catalog.source_of`)."""
-        return catalog.source_of(self.config)
 
     def plots(self, module: str) -> PlotCalls:
         """The figure functions of ``flexid.plots.<module>``, drawn by the plot worker (if any); call them

@@ -32,6 +32,7 @@ from flexid.errors import ConfigError, DataError, UpstreamError
 from flexid.optim import OPTIMIZERS
 from flexid.plant.excitation import repeating_sequence
 from flexid.stages import StageContext
+from flexid.store import catalog
 from flexid.store.encoding import from_json_float
 from flexid.store.mcap import write_signals
 from flexid.text import number
@@ -232,7 +233,7 @@ def run(ctx: StageContext) -> None:
     """Read tune, identify and simulate; simulate every loop; write report.json, report.md, responses.mcap."""
     cfg = ctx.config.evaluate
     ctx.require_current("tune")
-    src = ctx.signals_stage  # simulate, or ingest for a recording (no FD beam: the config allows no fd plant then)
+    src = catalog.source_of(ctx.config)  # simulate, or ingest for a recording (no FD beam: the config allows no fd plant then)
     inputs = [ctx.run.path("tune", "result"), ctx.run.path("identify", "model"), ctx.run.path(src, "summary")]
     result, model = ctx.read_document("tune", "result"), ctx.read_document("identify", "model")
     summary = ctx.read_json(src, "summary")  # as a dict: a recording's summary has no FD beam

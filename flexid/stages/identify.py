@@ -37,6 +37,7 @@ from flexid.ident.workflow import (
     sweep,
 )
 from flexid.stages import StageContext
+from flexid.store import catalog
 from flexid.store.mcap import sample_time_ns, write_signals
 from flexid.text import number
 
@@ -202,7 +203,7 @@ def _parameter_messages(result: Sweep, dt_ns: int):
 
 def run(ctx: StageContext) -> None:
     cfg = ctx.config.identify
-    src = ctx.signals_stage  # simulate, or ingest for a recording
+    src = catalog.source_of(ctx.config)  # simulate, or ingest for a recording
     ctx.require_current(src)
     signals_path = ctx.run.path(src, "signals")
     summary_path = ctx.run.path(src, "summary")

@@ -33,11 +33,6 @@ class Stage:
     #: the help text of its command (the CLI makes a command of every stage that has one)
     summary: str = ""
 
-    @property
-    def module(self) -> str:
-        """The module whose ``run(ctx)`` makes the stage."""
-        return f"flexid.stages.{self.name}"
-
 
 #: name -> stage, in pipeline order (registration order)
 STAGES: dict[str, Stage] = {}
