@@ -15,7 +15,6 @@ from flexid import interrupts
 from flexid.plots.worker import PlotCalls, PlotWorker
 from flexid.progress import Progress, progress
 from flexid.settings import Config
-from flexid.store import catalog
 from flexid.store.commit import StageOutput, stage_output
 from flexid.store.documents import read_document
 from flexid.store.encoding import sha256_bytes
