@@ -207,7 +207,7 @@ def show_text(run: Run, status: dict | None = None) -> str:
             out.append("")
             out += _marked(_table(["controller", "plant", "stable", "rise (s)", "overshoot (%)", "settling (s)",
                                    f"step {evaluate_cost_name(report, run)}"], rows).split("\n"), status["evaluate"])
-        out += _marked(_shaping_lines(run.report), status["evaluate"])
+        out += _marked(_shaping_lines(report), status["evaluate"])
     return "\n".join(out)
 
 
@@ -291,30 +291,25 @@ def _step_rows(report, controllers: dict) -> list[list[str]]:
     return rows
 
 
-def _shaping_lines(report: dict) -> list[str]:
-    """``flexid show``'s input-shaping lines (docs/shaping.md): the shaper, open-loop and closed-loop residuals (mm)."""
-    sh = report.get("shaper")
-    if not isinstance(sh, dict):
+def _shaping_lines(report) -> list[str]:
+    """``flexid show``'s input-shaping lines (docs/shaping.md) from the typed report.json (:class:`flexid.documents.Report`):
+    the shaper, open-loop and closed-loop residuals (mm)."""
+    sh = report.shaper
+    if sh is None:
         return []
 
     def mm(v) -> str:
-        return "–" if not isinstance(v, (int, float)) else _fmt(1e3 * v)
+        return "–" if v is None else _fmt(1e3 * v)
 
-    kinds = " x ".join(str(m.get("kind", "?")).upper() for m in sh.get("modes") or [])
-    out = ["", f"shaper: {kinds}, {len(sh.get('samples') or [])} impulses over {_fmt(sh.get('duration'))} s"]
-    ol = report.get("open_loop")
-    if isinstance(ol, dict) and ol:
+    kinds = " x ".join(m.kind.upper() for m in sh.modes)
+    out = ["", f"shaper: {kinds}, {len(sh.samples)} impulses over {_fmt(sh.duration)} s"]
+    if report.open_loop:
         out += (_table(["open loop", "residual unshaped (mm)", "residual shaped (mm)", "shaped/unshaped (%)"], [
-            [name, mm(e.get("unshaped", {}).get("residual_tip_deflection")), mm(e.get("shaped", {}).get("residual_tip_deflection")),
-             _fmt(100 * e["ratio"]) if isinstance(e.get("ratio"), (int, float)) else "–"]
-            for name, e in ol.items() if isinstance(e, dict)]).split("\n"))
-    rows = []
-    for name, entry in (report.get("controllers") or {}).items():
-        m = entry.get("fd") if isinstance(entry, dict) else None
-        if isinstance(m, dict) and isinstance(m.get("unshaped"), dict):
-            u = m["unshaped"]
-            rows.append([name, mm(u.get("residual_tip_deflection")), mm(m.get("residual_tip_deflection")),
-                         _fmt(u.get("overshoot_percent")), _fmt(m.get("overshoot_percent"))])
+            [name, mm(e.unshaped.residual_tip_deflection), mm(e.shaped.residual_tip_deflection),
+             "–" if e.ratio is None else _fmt(100 * e.ratio)] for name, e in report.open_loop.items()]).split("\n"))
+    rows = [[name, mm(entry.fd.unshaped.residual_tip_deflection), mm(entry.fd.residual_tip_deflection),
+             _fmt(entry.fd.unshaped.overshoot_percent), _fmt(entry.fd.overshoot_percent)]
+            for name, entry in report.controllers.items() if entry.fd is not None and entry.fd.unshaped is not None]
     if rows:
         out += _table(["controller on fd", "residual unshaped (mm)", "residual shaped (mm)", "overshoot unshaped (%)",
                        "overshoot shaped (%)"], rows).split("\n")
