@@ -626,6 +626,27 @@ def shaped_small_run(tmp_path_factory):
     shutil.rmtree(tmp, ignore_errors=True)
 
 
+def test_the_shaped_report_is_one_typed_document_written_with_its_keys(shaped_small_run):
+    """report.json is the evaluate stage's documents.Report: every part typed (loops with margins and the
+    unshaped loop, robustness rows, shaper, open loop, shaper robustness), and writing the parsed document
+    again gives the file byte for byte (no key lost, none added, the same number spelling)."""
+    import json
+
+    from flexid.documents import Loop, OpenLoop, Report, Robustness, ShaperDocument, ShaperRobustness, parse_document
+    from flexid.store.encoding import to_json_bytes
+
+    path = shaped_small_run / "runs" / "small" / "evaluate" / "report.json"
+    report = parse_document("evaluate", "report", json.loads(path.read_text()))
+    assert isinstance(report, Report) and to_json_bytes(report) == path.read_bytes()
+    assert isinstance(report.shaper, ShaperDocument) and isinstance(report.open_loop_shaper, ShaperDocument)
+    assert isinstance(report.shaper_robustness, ShaperRobustness) and report.open_loop
+    assert all(isinstance(e, OpenLoop) and e.shaped.residual_tip_deflection is not None for e in report.open_loop.values())
+    assert report.robustness and all(isinstance(e, Robustness) and e.unshaped is not None for e in report.robustness)
+    for name, c in report.controllers.items():
+        assert isinstance(c.fd, Loop) and isinstance(c.fd.unshaped, Loop), name
+        assert c.fd.margins is not None and c.fd.disturbed.deviation.peak_m is not None, name
+
+
 def test_shaped_run_writes_the_report_keys(shaped_small_run):
     import json
 
