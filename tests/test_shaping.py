@@ -632,7 +632,15 @@ def test_the_shaped_report_is_one_typed_document_written_with_its_keys(shaped_sm
     again gives the file byte for byte (no key lost, none added, the same number spelling)."""
     import json
 
-    from flexid.documents import Loop, OpenLoop, Report, Robustness, ShaperDocument, ShaperRobustness, parse_document
+    from flexid.documents import (
+        Loop,
+        OpenLoop,
+        Report,
+        Robustness,
+        ShaperDocument,
+        ShaperRobustness,
+        parse_document,
+    )
     from flexid.store.encoding import to_json_bytes
 
     path = shaped_small_run / "runs" / "small" / "evaluate" / "report.json"
