@@ -292,6 +292,17 @@ def test_configured_torque_limits_saturate_the_generated_step(tmp_path, flags):
     np.testing.assert_array_equal(_drive(exe, 0, r, np.zeros_like(r)), np.clip(r, -0.5, 0.25))
 
 
+def test_limits_defined_when_compiling_take_precedence_over_the_configured_ones(tmp_path):
+    """export.torque_limits' clamp is a default: -DFLEXID_U_MAX=... wins (the source redefined it: with
+    -Werror a compile error, without it the configured 0.25 clamp stayed)."""
+    from flexid.controller_c import saturation_document
+
+    _pass_through(tmp_path, 2.0, saturation_document((-1.0, 0.5), u_scale=2.0))  # u in [-0.5, 0.25]
+    exe = _compile(tmp_path, tmp_path / "drv", "-DFLEXID_U_MAX=0.125")
+    r = np.arange(-64, 65) / 64.0
+    np.testing.assert_array_equal(_drive(exe, 0, r, np.zeros_like(r)), np.clip(r, -0.5, 0.125))
+
+
 def test_a_run_with_torque_limits_exports_a_clamped_controller(small_run, tmp_path):
     run = small_run.copy(tmp_path / "run")
     export = run.root / "export"

@@ -95,12 +95,17 @@ def format_of(path: Path, declared: str) -> str:
                     f"or set format: {' | '.join(FORMATS.names())})")
 
 
-def read_recording(path: Path, settings, max_bytes: int) -> RawRecording:
-    """Read one recording after checking that it exists and is not larger than ``max_bytes``."""
+def read_recording(path: Path, settings, max_bytes: int, key: str = "path") -> RawRecording:
+    """Read one recording after checking that it exists and is not larger than ``max_bytes``.
+
+    ``key``: the config key that names the file (e.g. ``ingest.estimation.path``), for the messages.
+    """
     if not path.is_file():
         if path.exists() and not path.is_dir():  # a pipe would block the read, a device never end
-            raise DataError(f"{path}: not a regular file (a device, pipe or socket); give the path of a recording file")
-        raise DataError(f"{path}: recording not found" + (" (it is a folder)" if path.is_dir() else ""))
+            raise DataError(f"{path}: not a regular file (a device, pipe or socket); {key}: give the path of a "
+                            f"recording file")
+        raise DataError(f"{path}: recording not found" + (" (it is a folder)" if path.is_dir() else "") +
+                        f"; {key}: the recording file, relative to the config file or absolute")
     size = path.stat().st_size
     if size > max_bytes:
         raise DataError(f"{path}: {size} bytes, more than ingest.max_file_bytes = {max_bytes}; "

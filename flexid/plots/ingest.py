@@ -24,6 +24,14 @@ from flexid.plots.lines import plain_log_labels, save_figure  # noqa: E402
 #: width (in) and resolution of the figures: FIGURE_PIXELS columns
 WIDTH = 6.4
 DPI = 100
+#: fixed margins (in) instead of tight_layout, whose layout pass drew every label once more: 0.25 s
+#: of the plot process's 0.6 s for the three figures of a recording (docs/performance.md)
+LEFT, RIGHT, BOTTOM, TOP = 0.9, 0.2, 0.5, 0.35
+
+
+def _margins(fig: Figure, height: float, hspace: float = 0.2) -> None:
+    fig.subplots_adjust(left=LEFT / WIDTH, right=1 - RIGHT / WIDTH, bottom=BOTTOM / height, top=1 - TOP / height,
+                        hspace=hspace)
 
 
 def _label(name: str, unit: str) -> str:
@@ -36,15 +44,16 @@ def time_series(path: Path, curves: dict, units: dict, title: str = "Recording")
     ``curves``: channel name → (t, x), e.g. from :func:`flexid.plots.lines.envelope_curves`.
     """
     n = len(curves)
-    fig = Figure(figsize=(WIDTH, 1.2 + 1.5 * n), dpi=DPI)
+    height = 1.2 + 1.5 * n
+    fig = Figure(figsize=(WIDTH, height), dpi=DPI)
     axes = fig.subplots(n, 1, sharex=True, squeeze=False)[:, 0]
     for ax, (name, (t, x)) in zip(axes, curves.items()):
         ax.plot(t, x, lw=0.8)
         ax.set_ylabel(_label(name, units.get(name, "")), fontsize=8)
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("time (s)")
-    axes[0].set_title(title)
-    fig.tight_layout()
+    axes[0].set_title(title, y=1.0)  # an explicit y skips the automatic title placement (its own layout pass)
+    _margins(fig, height)
     save_figure(fig, path)
 
 
@@ -60,10 +69,10 @@ def spectra(path: Path, f: np.ndarray, psd: dict, units: dict, band: dict | None
     plain_log_labels(ax)  # "1e-06" decade labels: mathtext's would cost ~0.3 s in the plot process
     ax.set_xlabel("frequency (Hz)")
     ax.set_ylabel("power spectral density")
-    ax.set_title("Spectra (Welch)")
+    ax.set_title("Spectra (Welch)", y=1.0)
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
+    ax.legend(fontsize=7, loc="upper right", framealpha=0.8)  # a fixed place: "best" searched every curve's points
+    _margins(fig, 4.0)
     save_figure(fig, path)
 
 
@@ -78,8 +87,8 @@ def coherence(path: Path, f: np.ndarray, curves: dict, input_name: str, band: di
     ax.set_ylim(0, 1.02)
     ax.set_xlabel("frequency (Hz)")
     ax.set_ylabel("coherence γ²")
-    ax.set_title("Coherence input → outputs")
+    ax.set_title("Coherence input → outputs", y=1.0)
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
+    ax.legend(fontsize=7, loc="center right", framealpha=0.8)  # a fixed place: "best" searched every curve's points
+    _margins(fig, 3.6)
     save_figure(fig, path)

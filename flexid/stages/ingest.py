@@ -47,9 +47,9 @@ def _path(ctx: StageContext, rec: Recording) -> Path:
     return p if p.is_absolute() else (ctx.run.config_path.parent / p)
 
 
-def _read(ctx: StageContext, rec: Recording, cap: int) -> tuple[Record, Path, dict]:
+def _read(ctx: StageContext, rec: Recording, cap: int, key: str) -> tuple[Record, Path, dict]:
     path = _path(ctx, rec)
-    raw = read_recording(path, rec, cap)
+    raw = read_recording(path, rec, cap, f"ingest.{key}.path")
     return to_record(raw, rec), path, raw.info
 
 
@@ -78,11 +78,11 @@ def prepare(ctx: StageContext) -> Prepared:
     if cfg is None:
         raise ConfigError(f"{ctx.run.config_path}: ingest: the config has no ingest section "
                           f"(its signals come from flexid simulate)")
-    est, path, info = _read(ctx, cfg.estimation, cfg.max_file_bytes)
+    est, path, info = _read(ctx, cfg.estimation, cfg.max_file_bytes, "estimation")
     paths, val = [path], None
     formats = {"estimation": info}
     if isinstance(cfg.validation, Recording):
-        val, vpath, formats["validation"] = _read(ctx, cfg.validation, cfg.max_file_bytes)
+        val, vpath, formats["validation"] = _read(ctx, cfg.validation, cfg.max_file_bytes, "validation")
         if val.sample_time != est.sample_time:
             raise DataError(f"{vpath}: sample time {val.sample_time:g} s, but the estimation recording's is "
                             f"{est.sample_time:g} s (resample both to one sample_time)")
