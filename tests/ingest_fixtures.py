@@ -7,6 +7,7 @@ stage is checked against the arrays put into them.
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
@@ -78,8 +79,6 @@ def write_mat73(path: Path, t, u, y) -> None:
 
 
 def write_json_mcap(path: Path, t, u, y, dt_ns: int) -> None:
-    import json
-
     from mcap.writer import Writer
 
     with open(path, "wb") as f:
@@ -108,29 +107,40 @@ def write_ros2_mcap(path: Path, t, u, y, dt_ns: int) -> None:
         w.finish()
 
 
-#: the rig configs/recording.yaml stands for: flexid's FD beam, PRBS torque, encoder and tip sensor noise
+#: the rig configs/recording.yaml stands for: configs/recommended.yaml's aluminium beam (first modes 13.25,
+#: 34.83, 63.49 Hz), a PRBS experiment and a separate bang-bang manoeuvre from rest, a laser tip sensor
+#: (0.1 mm noise, ~0.01 % of the tip's swing) and a 4096-count encoder (the rounding is the CSV writer's)
 EXAMPLE_RIG = """name: example-rig
 seed: 11
 simulate:
-  sections: 6
-  time_step: 2.0e-4
-  duration: 6.0
+  beam: {length: 0.9, width: 0.019008, thickness: 0.0032004, youngs_modulus: 71e9, density: 2710}
+  hub_inertia: 5.8598e-4
   damping_ratio: 0.01
+  sections: 20
+  time_step: 2.0e-5
+  duration: 6.0
   torque: {kind: prbs, amplitude: 0.1, clock: 0.004, start: 0.1}
-  output_noise_std: 2.0e-5
+  output_noise_std: 1.0e-4
   hub_angle_noise_std: 0.0
+  validation:
+    torque: {kind: bang_bang, amplitude: 0.3, start: 0.1, width: 0.275}
+    duration: 3.0
 """
-#: every 5th FD sample (1 kHz, as a DAQ would sample) goes into the CSV
-EXAMPLE_STRIDE = 5
+#: every 50th FD sample (1 kHz, as a DAQ would sample) goes into the CSV
+EXAMPLE_STRIDE = 50
 #: encoder resolution of the example (counts per revolution); configs/recording.yaml scales counts → rad
 ENCODER_COUNTS = 4096
+#: the two recordings of the example: the PRBS estimation experiment and the bang-bang manoeuvre
+EXAMPLE_FILES = {"signals": "rig-prbs.csv", "validation": "rig-manoeuvre.csv"}
 
 
-def write_example_recording(folder: Path) -> Path:
-    """Simulate the example rig with flexid and write ``folder/recordings/rig-prbs.csv`` (configs/recording.yaml's file).
+def write_example_recording(folder: Path, simulated: dict | None = None) -> Path:
+    """Simulate the example rig with flexid and write ``folder/recordings/rig-prbs.csv`` (configs/recording.yaml's
+    estimation recording) and ``rig-manoeuvre.csv`` beside it (its validation recording); returns the first.
+    ``simulated`` (a dict), if given, receives the simulation's summary.json (the FD beam's natural frequencies).
 
-    Columns: time (s), torque (N m), encoder (counts, rounded), tip (m); a comment header, CRLF
-    line ends as a Windows DAQ writes them.
+    Columns: time (s, to the ms), torque (N m), encoder (counts, rounded), tip (m, 7 digits); a comment
+    header, CRLF line ends as a Windows DAQ writes them.
     """
     import subprocess
     import sys
@@ -142,26 +152,27 @@ def write_example_recording(folder: Path) -> Path:
                               capture_output=True, text=True)
         if proc.returncode != 0:
             raise RuntimeError(proc.stderr)
-        rec = read_mcap_record(Path(tmp) / "runs/example-rig/simulate/signals.mcap")
-    rows = [dict(zip(rec, vals)) for vals in zip(*rec.values())]
-    rows = rows[::EXAMPLE_STRIDE]
-    out = folder / "recordings" / "rig-prbs.csv"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    lines = ["# example rig: flexid FD beam, 6 sections, PRBS 0.1 N m, sampled at 1 kHz",
-             "# time s, torque N m, encoder counts (4096 per rev), tip displacement m",
-             "time,torque,encoder,tip"]
-    for r in rows:
-        counts = round(r["hub_angle"] * ENCODER_COUNTS / (2 * np.pi))
-        lines.append(f"{r['t']:.6f},{float(r['torque'])!r},{counts},{r['tip_displacement']:.6e}")
-    out.write_bytes(("\r\n".join(lines) + "\r\n").encode())
-    return out
+        recs = {key: read_mcap_record(Path(tmp) / f"runs/example-rig/simulate/{key}.mcap") for key in EXAMPLE_FILES}
+        if simulated is not None:
+            simulated.update(json.loads((Path(tmp) / "runs/example-rig/simulate/summary.json").read_text()))
+    out = folder / "recordings"
+    out.mkdir(parents=True, exist_ok=True)
+    for key, name in EXAMPLE_FILES.items():
+        rec = recs[key]
+        lines = [f"# example rig: flexid FD beam (configs/recommended.yaml's), 20 sections, "
+                 f"{'PRBS 0.1 N m' if key == 'signals' else 'bang-bang 0.3 N m manoeuvre'}, sampled at 1 kHz",
+                 "# time s, torque N m, encoder counts (4096 per rev), tip displacement m",
+                 "time,torque,encoder,tip"]
+        for k in range(0, rec["t"].size, EXAMPLE_STRIDE):
+            counts = round(rec["hub_angle"][k] * ENCODER_COUNTS / (2 * np.pi))
+            lines.append(f"{rec['t'][k]:.3f},{float(rec['torque'][k])!r},{counts},{rec['tip_displacement'][k]:.6e}")
+        (out / name).write_bytes(("\r\n".join(lines) + "\r\n").encode())
+    return out / EXAMPLE_FILES["signals"]
 
 
 def read_mcap_record(path: Path, topic: str = "/signals") -> dict:
     """The full-rate record of ``topic`` (blocks of samples: ``first_index``, ``sample_time`` and one array per
     field, docs/artifacts.md) as arrays, read with the mcap library and json, not flexid; null → nan."""
-    import json
-
     from mcap.reader import make_reader
 
     blocks = []

@@ -67,6 +67,7 @@ def test_a_sweep_of_the_recording_config_runs_every_point_from_the_csv(tmp_path)
         root = tmp_path / "runs" / "rec" / f"tune.optimizers={opt}"
         summary = json.loads((root / "ingest" / "summary.json").read_text())
         assert summary["samples"] == 5950 and summary["source"] == "recording"
-        assert summary["files"] == [str((tmp_path / "configs" / "recordings" / "rig-prbs.csv").resolve())]
+        assert summary["files"] == [str((tmp_path / "configs" / "recordings" / name).resolve())
+                                    for name in ("rig-prbs.csv", "rig-manoeuvre.csv")]
         result = json.loads((root / "tune" / "result.json").read_text())
         assert opt in json.dumps(result) and (root / "evaluate" / "report.json").is_file()

@@ -485,9 +485,10 @@ def mode_table(freqs_hz, damping_ratios, beam_hz) -> list[dict]:
         else:
             out.append({"frequency_hz": float(f), "damping_ratio": float(z), "beam_frequency_hz": None,
                         "relative_error": None})
-    for m in out:
-        rivals = [abs(o["frequency_hz"] - m["beam_frequency_hz"]) for o in out if o["beam_frequency_hz"] == m["beam_frequency_hz"]]
-        m["matched"] = m["beam_frequency_hz"] is not None and abs(m["frequency_hz"] - m["beam_frequency_hz"]) <= min(rivals)
+    for m in out:  # without beam modes (a recording) nothing is matched
+        fb = m["beam_frequency_hz"]
+        rivals = [abs(o["frequency_hz"] - fb) for o in out if fb is not None and o["beam_frequency_hz"] == fb]
+        m["matched"] = fb is not None and abs(m["frequency_hz"] - fb) <= min(rivals)
     return out
 
 
