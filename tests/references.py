@@ -455,3 +455,16 @@ def clock_grid(n_samples: int, time_step: float, clock: float, start: float) -> 
             return grid
         grid.append(edge)
         j += 1
+
+
+def clipping_literal(x) -> dict:
+    """summary.json's clipping figures of one channel by a literal loop over the samples: the fraction of
+    samples at the channel's maximum and at its minimum, and the longest run of consecutive samples at either."""
+    hi, lo = max(x), min(x)
+    best = run_hi = run_lo = 0
+    for v in x:
+        run_hi = run_hi + 1 if v == hi else 0
+        run_lo = run_lo + 1 if v == lo else 0
+        best = max(best, run_hi, run_lo)
+    return {"fraction_at_max": sum(1 for v in x if v == hi) / len(x), "fraction_at_min": sum(1 for v in x if v == lo) / len(x),
+            "longest_run_at_extreme": best}

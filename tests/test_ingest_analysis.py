@@ -18,7 +18,9 @@ from ingest_fixtures import write_text
 from scipy import signal
 from small_config import flexid_cli
 
+from flexid.ingest import analysis
 from flexid.ingest.analysis import SEGMENT, excited_band, spectra
+from tests.references import clipping_literal
 
 RTOL = 1e-10
 
@@ -93,3 +95,16 @@ def test_the_ingest_summary_states_the_estimator_and_its_coherence_matches_scipy
     sel = (f >= f[on[0]]) & (f <= f[on[-1]])
     # the CSV holds 17 significant digits: the values read back are the same doubles
     assert summary["channels"]["tip"]["coherence_in_band"] == pytest.approx(float(np.mean(c[sel])), abs=RTOL)
+
+
+@pytest.mark.parametrize("kind", ["prbs", "clipped", "single_peak", "constant"])
+def test_clipping_figures_equal_a_literal_loop(kind):
+    """fraction at max/min and the longest run at an extreme, exactly (counts and their ratios)."""
+    rng = np.random.default_rng(7)
+    x = {"prbs": np.repeat(rng.choice([-1.0, 1.0], size=500), rng.integers(1, 9, size=500)),
+         "clipped": np.clip(rng.standard_normal(3000), -1.5, 1.2),
+         "single_peak": rng.standard_normal(2000),
+         "constant": np.full(50, 0.25)}[kind]
+    got = analysis.channel_stats(x, is_input=False)["clipping"]
+    want = clipping_literal(x.tolist())
+    assert {k: got[k] for k in want} == want

@@ -36,20 +36,26 @@ BATCH = 256
 
 
 def _longest_run(mask: np.ndarray) -> int:
-    if not mask.any():
+    """The longest run of consecutive True in ``mask``, from the indices of its True samples only (a channel
+    has few samples at its extremes: no pass over an int64 copy of the whole mask, 10 ms per channel of 10⁶)."""
+    idx = np.flatnonzero(mask)
+    if idx.size == 0:
         return 0
-    edges = np.flatnonzero(np.diff(np.concatenate(([0], mask.view(np.int8), [0]))))
-    return int(np.max(edges[1::2] - edges[::2]))
+    breaks = np.flatnonzero(np.diff(idx) != 1)  # a run ends where the next True index is not adjacent
+    starts = np.concatenate(([0], breaks + 1))
+    ends = np.concatenate((breaks, [idx.size - 1]))
+    return int(np.max(ends - starts)) + 1
 
 
 def channel_stats(x: np.ndarray, is_input: bool) -> dict:
     lo, hi = float(np.min(x)), float(np.max(x))
     at_hi, at_lo = x == hi, x == lo
     run = max(_longest_run(at_hi), _longest_run(at_lo))
-    frac = max(float(at_hi.mean()), float(at_lo.mean()))
+    f_hi, f_lo = np.count_nonzero(at_hi) / x.size, np.count_nonzero(at_lo) / x.size  # = the bool masks' mean
+    frac = max(f_hi, f_lo)
     return {
         "min": lo, "max": hi, "mean": float(np.mean(x)), "std": float(np.std(x)), "rms": float(np.sqrt(np.mean(x * x))),
-        "clipping": {"fraction_at_max": float(at_hi.mean()), "fraction_at_min": float(at_lo.mean()),
+        "clipping": {"fraction_at_max": f_hi, "fraction_at_min": f_lo,
                      "longest_run_at_extreme": run,
                      "suspected": bool(not is_input and hi > lo and frac > CLIP_FRACTION and run >= CLIP_RUN)},
     }
