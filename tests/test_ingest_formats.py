@@ -97,3 +97,24 @@ def test_every_format_gives_the_simulated_arrays_and_model(simulated, tmp_path, 
     for key in ("a", "b", "b_physical"):
         np.testing.assert_allclose(rec_model[key], model[key], rtol=1e-9, atol=0)
     assert rec_model["units"]["input"] == ("N m" if kind in ("csv", "tsv_crlf") else "")
+
+
+def test_blanks_around_cells_give_the_same_numbers_as_clean_cells(tmp_path):
+    """Blanks around a number, a blank-only cell (a gap) and a blank before a quoted number: read as the
+    clean file's values (the parser's fast path without skipinitialspace, then the padded retry)."""
+    from flexid.ingest.text import read_text
+    from flexid.settings.ingest import Recording
+
+    clean = ["t,u,y", "0,1.5,2", "0.001,-2.25e-3,3", "0.002,4.0,5", "0.003,,6", "0.004,8.5,9"]
+    cases = {"around": ["t, u ,y", "0, 1.5,2", "0.001 ,  -2.25e-3 , 3", "0.002,\t4.0,  5", "0.003,,6", "0.004,8.5 ,9"],
+             "blank_cell": ["t,u,y", "0,1.5,2", "0.001,-2.25e-3,3", "0.002,4.0,5", "0.003,  ,6", "0.004,8.5,9"],
+             "quoted": ["t,u,y", "0,1.5,2", "0.001,-2.25e-3,3", "0.002, \"4.0\",5", "0.003,,6", "0.004,8.5,9"]}
+    rec = Recording(path="x.csv", time=0, channels={"u": {"column": 1}, "y": {"column": 2}})
+    (tmp_path / "clean.csv").write_text("\n".join(clean) + "\n")
+    want = read_text(tmp_path / "clean.csv", rec)
+    for name, lines in cases.items():
+        (tmp_path / f"{name}.csv").write_text("\n".join(lines) + "\n")
+        got = read_text(tmp_path / f"{name}.csv", rec)
+        np.testing.assert_array_equal(got.time, want.time)
+        for ch in ("u", "y"):
+            np.testing.assert_array_equal(got.channels[ch], want.channels[ch], err_msg=f"{name} {ch}")

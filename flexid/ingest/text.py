@@ -120,11 +120,12 @@ def read_text(path: Path, rec) -> RawRecording:
     cols = sorted(set(wanted.values()))
     width = len(tokens)
     try:
-        # every column is tokenised (no usecols: pandas would drop a row's extra fields silently);
-        # names 0..width-1 so the columns read are addressed by index with or without a header
-        frame = pd.read_csv(path, sep=SEPARATORS[delimiter], header=0 if header else None, names=list(range(width)),
-                            comment=comment, index_col=False, dtype={c: np.float64 for c in cols}, engine="c",
-                            skip_blank_lines=True, skipinitialspace=delimiter != "whitespace", **_precision(pd))
+        try:
+            frame = _frame(pd, path, delimiter, header, width, comment, cols, padded=False)
+        except ValueError:
+            if delimiter == "whitespace":
+                raise
+            frame = _frame(pd, path, delimiter, header, width, comment, cols, padded=True)
     except pd.errors.ParserError as exc:
         raise DataError(f"{path}: ragged rows: {_parser_message(exc)} (every row needs the same number of "
                         f"{delimiter}-separated fields as line {first_lineno}: {width})") from None
@@ -140,6 +141,20 @@ def read_text(path: Path, rec) -> RawRecording:
     raw.where = _locator(path, comment, header, delimiter, wanted, names)
     _check_short_rows(raw, path, comment, header, delimiter, cols)
     return raw
+
+
+def _frame(pd, path: Path, delimiter: str, header: bool, width: int, comment: str, cols: list[int], padded: bool):
+    """The file through pandas' C parser, the columns ``cols`` as float64.
+
+    Every column is tokenised (no usecols: pandas would drop a row's extra fields silently); names
+    0..width-1, so the columns read are addressed by index with or without a header. The parser
+    skips blanks around a number itself; ``padded`` (skipinitialspace, 20 % slower on a 10⁶-row
+    file) is needed only where a cell is blanks alone (a gap) or a blank precedes a quote, so it is
+    the second try after a cell that did not convert.
+    """
+    return pd.read_csv(path, sep=SEPARATORS[delimiter], header=0 if header else None, names=list(range(width)),
+                       comment=comment, index_col=False, dtype={c: np.float64 for c in cols}, engine="c",
+                       skip_blank_lines=True, skipinitialspace=padded, **_precision(pd))
 
 
 def _precision(pd) -> dict:
