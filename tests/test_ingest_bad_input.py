@@ -87,7 +87,7 @@ def _bad(tmp: Path, *expected: str) -> str:
 
 def test_missing_file(workdir):
     _config(workdir, path="nothere.csv")
-    _bad(workdir, "nothere.csv", "recording not found")
+    _bad(workdir, "nothere.csv", "recording not found", "ingest.estimation.path")
 
 
 def test_unknown_column_name(workdir):

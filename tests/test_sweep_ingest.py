@@ -71,3 +71,15 @@ def test_a_sweep_of_the_recording_config_runs_every_point_from_the_csv(tmp_path)
                                     for name in ("rig-prbs.csv", "rig-manoeuvre.csv")]
         result = json.loads((root / "tune" / "result.json").read_text())
         assert opt in json.dumps(result) and (root / "evaluate" / "report.json").is_file()
+
+
+def test_a_point_whose_recording_is_missing_fails_naming_the_key_and_the_file(tmp_path):
+    path = _layout(tmp_path, "name: rec\nbase: ../configs/recording.yaml\ngrid:\n  ingest.validation:\n"
+                             "    - {path: nothere.csv, time: time, channels: {torque: {column: torque}, "
+                             "hub: {column: encoder}, tip: {column: tip}}}\n")
+    write_example_recording(tmp_path / "configs")
+    out = run_sweep(load_sweep(path), tmp_path / "runs", workers=1, quiet=True)
+    assert out.exit_code != 0
+    (point,) = out.points
+    missing = str((tmp_path / "sweeps" / "nothere.csv").resolve())
+    assert missing in point.error and "recording not found" in point.error and "ingest.validation.path" in point.error, point.error
