@@ -21,9 +21,12 @@ from flexid.sweep import load_sweep, run_sweep
 
 CONFIG = Path(__file__).resolve().parents[1] / "configs" / "recording.yaml"
 
-#: fewer model samples than the shipped 10: the sweep's machinery is under test here, not the tuning
+#: fewer model samples and evaluations than the shipped 10 and 30 x 80: the sweep's machinery is under
+#: test here, not the tuning
 OVERRIDES = """overrides:
   tune.uncertainty: {samples: 2, frequency_percent: 10.0, damping_factor: 2.0}
+  tune.ga: {population: 8, generations: 5}
+  tune.pso: {particles: 8, iterations: 5}
 """
 
 
@@ -74,12 +77,9 @@ def test_a_sweep_of_the_recording_config_runs_every_point_from_the_csv(tmp_path)
 
 
 def test_a_point_whose_recording_is_missing_fails_naming_the_key_and_the_file(tmp_path):
-    path = _layout(tmp_path, "name: rec\nbase: ../configs/recording.yaml\ngrid:\n  ingest.validation:\n"
-                             "    - {path: nothere.csv, time: time, channels: {torque: {column: torque}, "
-                             "hub: {column: encoder}, tip: {column: tip}}}\n")
-    write_example_recording(tmp_path / "configs")
+    path = _layout(tmp_path, "name: rec\nbase: ../configs/recording.yaml\ngrid:\n  ingest.estimation.path: [nothere.csv]\n")
     out = run_sweep(load_sweep(path), tmp_path / "runs", workers=1, quiet=True)
     assert out.exit_code != 0
     (point,) = out.points
     missing = str((tmp_path / "sweeps" / "nothere.csv").resolve())
-    assert missing in point.error and "recording not found" in point.error and "ingest.validation.path" in point.error, point.error
+    assert missing in point.error and "recording not found" in point.error and "ingest.estimation.path" in point.error, point.error
