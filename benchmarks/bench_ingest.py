@@ -21,14 +21,19 @@ time is below its CPU time; on a loaded one every process gets a share of a core
 ratio tends to the CPU ratio.
 
 Run: ``.venv/bin/python benchmarks/bench_ingest.py`` (writes a ~62 MB CSV under a temporary folder).
+``--against PYTHON`` (e.g. another checkout's ``.venv/bin/python``) times that interpreter's
+``flexid ingest`` too, alternating with this one's in the same rounds: an A/B of two versions
+against the same pandas processes, medians beside the best (a loaded machine spreads the runs).
 """
 
 from __future__ import annotations
 
+import argparse
 import io
 import os
 import resource
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -39,7 +44,6 @@ import numpy as np
 
 N = 1_000_000
 REPEAT = 3
-FLEXID = [sys.executable, "-m", "flexid"]
 ENV = dict(os.environ, MPLBACKEND="Agg")
 
 CONFIG = """name: bench
@@ -83,9 +87,9 @@ def _pandas_process(path: Path) -> tuple[float, float]:
     return _timed([sys.executable, "-c", f"import pandas; pandas.read_csv({str(path)!r}, engine='c')"], path.parent)
 
 
-def _cli(folder: Path) -> tuple[float, float]:
+def _cli(folder: Path, python: str = sys.executable) -> tuple[float, float]:
     shutil.rmtree(folder / "runs", ignore_errors=True)
-    return _timed([*FLEXID, "ingest", "bench.yaml", "--quiet"], folder)
+    return _timed([python, "-m", "flexid", "ingest", "bench.yaml", "--quiet"], folder)
 
 
 def _pandas_in_process(path: Path) -> float:
@@ -127,23 +131,38 @@ def _load() -> str:
     return " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
+def _line(label: str, runs: list[tuple[float, float]], base: list[tuple[float, float]]) -> str:
+    (w, c), (bw, bc) = min(runs), min(base)
+    mw, mc = statistics.median(r[0] for r in runs), statistics.median(r[1] for r in runs)
+    mbw, mbc = statistics.median(r[0] for r in base), statistics.median(r[1] for r in base)
+    return (f"  {label:46s} {w:.3f} s (CPU {c:.3f} s)  ratio {w / bw:.2f} (budget 2.00; CPU ratio {c / bc:.2f}); "
+            f"medians: ratio {mw / mbw:.2f}, CPU ratio {mc / mbc:.2f}")
+
+
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--against", metavar="PYTHON", help="another interpreter whose flexid to time alternately")
+    args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         path = _write(folder)
         print(f"{path.stat().st_size / 1e6:.1f} MB, {N} rows x 4 columns (t + 3 channels); {os.cpu_count()} cores; "
               f"load average {_load()} (1, 5, 15 min)")
-        base, cli, inproc, steps = [], [], [], []
+        base, cli, other, inproc, steps = [], [], [], [], []
         for _ in range(REPEAT):
             base.append(_pandas_process(path))
             cli.append(_cli(folder))
+            if args.against:
+                other.append(_cli(folder, args.against))
             inproc.append(_pandas_in_process(path))
             steps.append(_steps(folder))
-        (b, bc), (c, cc), r = min(base), min(cli), min(inproc)
+        b, bc = min(base)
+        r = min(inproc)
         print(f"whole processes (the budget), best of {REPEAT} by wall time:")
         print(f"  python -c 'import pandas; pandas.read_csv(...)': {b:.3f} s (CPU {bc:.3f} s)")
-        print(f"  flexid ingest (CLI, everything):              {c:.3f} s (CPU {cc:.3f} s)  ratio {c / b:.2f} "
-              f"(budget 2.00; CPU ratio {cc / bc:.2f})")
+        print(_line("flexid ingest (CLI, everything):", cli, base))
+        if args.against:
+            print(_line(f"flexid ingest of {args.against}:", other, base))
         print(f"in this process, against pandas.read_csv alone ({r:.3f} s):")
         for key in steps[0]:
             s = min(run[key] for run in steps)
