@@ -184,5 +184,5 @@ def read_mcap_record(path: Path, topic: str = "/signals") -> dict:
     return {k: np.array([np.nan if v is None else v for b in blocks for v in b[k]], dtype=float) for k in keys}
 
 
-if __name__ == "__main__":  # python tests/ingest_fixtures.py configs/  -> configs/recordings/rig-prbs.csv
+if __name__ == "__main__":  # python tests/ingest_fixtures.py configs/  -> configs/recordings/rig-prbs.csv, rig-manoeuvre.csv
     print(write_example_recording(Path(sys.argv[1] if len(sys.argv) > 1 else ".")))
