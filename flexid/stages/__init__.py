@@ -15,7 +15,6 @@ from flexid import interrupts
 from flexid.plots.worker import PlotCalls, PlotWorker
 from flexid.progress import Progress, progress
 from flexid.settings import Config
-from flexid.store import catalog
 from flexid.store.commit import StageOutput, stage_output
 from flexid.store.documents import read_document
 from flexid.store.encoding import sha256_bytes
@@ -43,7 +42,7 @@ def run_stage(ctx: "StageContext", stage: str) -> None:
     for line in ctx.config.warnings(stage):  # valid settings that are probably not what was meant
         ctx.warn(line)
     try:
-        importlib.import_module(catalog.STAGES[stage].module).run(ctx)
+        importlib.import_module(f"flexid.stages.{stage}").run(ctx)  # the catalog's stage, its module
     except KeyboardInterrupt as exc:  # stopped before its output block: name the stage in the message
         raise interrupts.noted(exc, interrupts.not_committed(stage)) from None
     except Exception as exc:
@@ -84,14 +83,8 @@ class StageContext:
     defer_commits: bool = False
     #: fresh for every context (``dataclasses.replace`` makes a new one)
     session: Session = field(default_factory=Session, init=False, compare=False, repr=False)
-    #: stage -> what the CLI computed for it before taking the run folder's lock (ingest's recordings;
-    #: kept by ``dataclasses.replace``, so ``flexid run`` finds it)
+    #: stage -> what the CLI computed for it before taking the lock (ingest's recordings; kept by ``replace``)
     prepared: dict = field(default_factory=dict, compare=False, repr=False)
-
-    @property
-    def signals_stage(self) -> str:
-        """The stage that made the run's signals (:func:`flexid.store.catalog.source_of`)."""
-        return catalog.source_of(self.config)
 
     def plots(self, module: str) -> PlotCalls:
         """The figure functions of ``flexid.plots.<module>``, drawn by the plot worker (if any); call them
@@ -99,8 +92,8 @@ class StageContext:
         return PlotCalls(f"flexid.plots.{module}", self.plot_worker)
 
     def echo(self, message: str = "") -> None:
-        """A line on stdout (not under --quiet); if stdout cannot take it (a pager that quit, a closed
-        stdout), that is said once on stderr and the stage goes on: the artifacts are the work, not the lines."""
+        """A line on stdout (not under --quiet); if stdout cannot take it (a pager that quit), that is said
+        once on stderr and the stage goes on."""
         if self.quiet or self.session.stdout_gone:
             return
         try:
@@ -113,13 +106,11 @@ class StageContext:
             _stderr(f"warning: stdout cannot be written ({why}); the command goes on without its terminal output")
 
     def warn(self, message: str) -> None:
-        """``warning: <message>`` on stderr, the one way a stage warns (also under --quiet, as in 0.2:
-        what a user must act on, e.g. an unstable loop or a key that has no effect)."""
+        """``warning: <message>`` on stderr, the one way a stage warns (also under --quiet, as in 0.2)."""
         _stderr(f"warning: {message}")
 
     def echo_committed(self, stage: str, message: str) -> None:
-        """:meth:`echo` once ``stage`` is committed (now, or when ``flexid run`` commits it): for the line
-        naming the stage folder, never printed while the stage is in its temporary folder or if its commit fails."""
+        """:meth:`echo` once ``stage`` is committed (now, or when ``flexid run`` commits it; never if that fails)."""
         if stage in self.session.pending:
             self.session.after_commit.setdefault(stage, []).append(message)
         else:
@@ -165,8 +156,7 @@ class StageContext:
         return self._document(stage, key)[0]
 
     def read_document(self, stage: str, key: str):
-        """An upstream JSON artifact as its pydantic model (:func:`flexid.store.documents.read_document`:
-        missing, corrupt or invalid content is an :class:`UpstreamError` naming the file, key and command)."""
+        """An upstream JSON artifact as its pydantic model (:func:`flexid.store.documents.read_document`)."""
         return self._document(stage, key)[1]
 
     def _document(self, stage: str, key: str) -> tuple:
@@ -181,11 +171,10 @@ class StageContext:
     def output(self, stage: str, inputs: list[Path]) -> Iterator[StageOutput]:
         """Atomic writer for ``stage``'s artifacts (:func:`flexid.store.commit.stage_output`).
 
-        Figures queued with :meth:`plots` are waited for before the stage commits; on any error (or
-        stop) the plot worker is killed first, so it writes nothing after the stage's temporary files
-        are removed. With :attr:`defer_commits` (``flexid run``) the stage is committed when the next
-        stage's output opens (or by :meth:`commit_pending`): its figures are drawn while the next stage
-        reads (from the temporary folder) and computes.
+        Figures queued with :meth:`plots` are waited for before the commit; on any error (or stop) the
+        plot worker is killed first, so it writes nothing after the temporary files are removed. With
+        :attr:`defer_commits` (``flexid run``) the stage is committed when the next stage's output opens
+        (or by :meth:`commit_pending`): its figures are drawn while the next stage reads and computes.
         """
         self.commit_pending()
         defer = self.defer_commits and self.plot_worker is not None
@@ -204,8 +193,8 @@ class StageContext:
             self.session.pending[stage] = out
 
     def commit_pending(self) -> None:
-        """Wait for the figures of the stage awaiting its commit and commit it (nothing if none is); if a
-        figure fails (or the wait is stopped) the plot worker is killed and the temporary folder removed."""
+        """Wait for the figures of the stage awaiting its commit and commit it; if a figure fails (or the
+        wait is stopped) the plot worker is killed and the temporary folder removed."""
         for stage, out in list(self.session.pending.items()):
             try:
                 self.plot_worker.wait()
