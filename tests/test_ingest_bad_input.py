@@ -235,3 +235,12 @@ def test_run_with_a_bad_recording_leaves_the_runs_folder(workdir):
     assert r.exit_code == 2 and "recording not found" in r.output
     assert _snapshot(workdir / "runs") == before
     assert os.path.basename(str(workdir / "nothere.csv")) in r.output
+
+
+def test_a_cell_that_is_not_utf8_names_the_line(workdir):
+    """A Latin-1 byte in a cell (a DAQ's locale): exit 2 naming the line, not an internal error."""
+    rows = _rows()
+    rows[40] = rows[40] + "\xe9"
+    (workdir / "bad.csv").write_bytes(("\n".join(["t,u,y", *rows]) + "\n").encode("latin-1"))
+    _config(workdir, path="bad.csv")
+    _bad(workdir, "bad.csv", "line 42 is not UTF-8 text", "0xe9")

@@ -122,6 +122,8 @@ def read_text(path: Path, rec) -> RawRecording:
     try:
         try:
             frame = _frame(pd, path, delimiter, header, width, comment, cols, padded=False)
+        except UnicodeDecodeError:
+            raise
         except ValueError:
             if delimiter == "whitespace":
                 raise
@@ -129,10 +131,10 @@ def read_text(path: Path, rec) -> RawRecording:
     except pd.errors.ParserError as exc:
         raise DataError(f"{path}: ragged rows: {_parser_message(exc)} (every row needs the same number of "
                         f"{delimiter}-separated fields as line {first_lineno}: {width})") from None
+    except UnicodeDecodeError:  # a ValueError too: before the bad-cell branch, which would read the file again
+        raise _not_utf8(path) from None
     except ValueError as exc:
         raise _bad_cell(path, rec, delimiter, header, wanted, names, exc, width) from None
-    except UnicodeDecodeError as exc:
-        raise DataError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
     by_index = {c: frame[c].to_numpy(dtype=np.float64) for c in cols}
     channels = {name: by_index[c] for name, c in wanted.items() if name != "t"}
     raw = RawRecording(path, channels, time=by_index[wanted["t"]] * rec.time_scale if "t" in wanted else None,
@@ -155,6 +157,18 @@ def _frame(pd, path: Path, delimiter: str, header: bool, width: int, comment: st
     return pd.read_csv(path, sep=SEPARATORS[delimiter], header=0 if header else None, names=list(range(width)),
                        comment=comment, index_col=False, dtype={c: np.float64 for c in cols}, engine="c",
                        skip_blank_lines=True, skipinitialspace=padded, **_precision(pd))
+
+
+def _not_utf8(path: Path) -> DataError:
+    """The first line that is not UTF-8, named with the offending byte (error path only)."""
+    with open(path, "rb") as f:
+        for lineno, raw in enumerate(f, 1):
+            try:
+                raw.decode("utf-8")
+            except UnicodeDecodeError as exc:
+                return DataError(f"{path}: line {lineno} is not UTF-8 text (byte 0x{raw[exc.start]:02x} at "
+                                 f"character {exc.start + 1}); save the recording as UTF-8 or ASCII")
+    return DataError(f"{path}: not UTF-8 text; save the recording as UTF-8 or ASCII")
 
 
 def _precision(pd) -> dict:
