@@ -21,9 +21,12 @@ from flexid.sweep import load_sweep, run_sweep
 
 CONFIG = Path(__file__).resolve().parents[1] / "configs" / "recording.yaml"
 
-#: fewer model samples than the shipped 10: the sweep's machinery is under test here, not the tuning
+#: fewer model samples and evaluations than the shipped 10 and 30 x 80: the sweep's machinery is under
+#: test here, not the tuning
 OVERRIDES = """overrides:
   tune.uncertainty: {samples: 2, frequency_percent: 10.0, damping_factor: 2.0}
+  tune.ga: {population: 8, generations: 5}
+  tune.pso: {particles: 8, iterations: 5}
 """
 
 
@@ -67,6 +70,16 @@ def test_a_sweep_of_the_recording_config_runs_every_point_from_the_csv(tmp_path)
         root = tmp_path / "runs" / "rec" / f"tune.optimizers={opt}"
         summary = json.loads((root / "ingest" / "summary.json").read_text())
         assert summary["samples"] == 5950 and summary["source"] == "recording"
-        assert summary["files"] == [str((tmp_path / "configs" / "recordings" / "rig-prbs.csv").resolve())]
+        assert summary["files"] == [str((tmp_path / "configs" / "recordings" / name).resolve())
+                                    for name in ("rig-prbs.csv", "rig-manoeuvre.csv")]
         result = json.loads((root / "tune" / "result.json").read_text())
         assert opt in json.dumps(result) and (root / "evaluate" / "report.json").is_file()
+
+
+def test_a_point_whose_recording_is_missing_fails_naming_the_key_and_the_file(tmp_path):
+    path = _layout(tmp_path, "name: rec\nbase: ../configs/recording.yaml\ngrid:\n  ingest.estimation.path: [nothere.csv]\n")
+    out = run_sweep(load_sweep(path), tmp_path / "runs", workers=1, quiet=True)
+    assert out.exit_code != 0
+    (point,) = out.points
+    missing = str((tmp_path / "sweeps" / "nothere.csv").resolve())
+    assert missing in point.error and "recording not found" in point.error and "ingest.estimation.path" in point.error, point.error
