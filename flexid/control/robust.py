@@ -27,6 +27,7 @@ a search whose first population holds no stable candidate still moves towards st
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass, field
 from typing import Mapping
 
@@ -37,6 +38,7 @@ from flexid.control.cost import COSTS, ErrorSums
 from flexid.control.loops import arx_regressor_plant, close_loop
 from flexid.control.lti import state_space_frequency_response, zoh_discretise
 from flexid.control.pid import ControllerMatrices, PIDStructure
+from flexid.threads import TaskThreads, plant_threads
 
 __all__ = ["CONSTRAINTS", "LoopPlant", "RobustCost", "Evaluation", "model_plant", "fd_plant", "rank_value",
            "INFEASIBLE_RANK", "UNSTABLE_RANK", "NONFINITE_RANK",
@@ -338,6 +340,8 @@ class RobustCost:
             if self._r_seq.size != self.K or not np.isfinite(self._r_seq).all():
                 raise ValueError(f"reference_sequence must hold {self.K} finite samples, got {self._r_seq.size}")
         self._kplants = None  # the kernel's plant forms, built on first use
+        # the plants side by side (flexid.threads: the CPUs this process may use, FLEXID_PLANT_THREADS)
+        self._tasks = TaskThreads(plant_threads(len(self.plants)))
         self._us = np.array([p.u_scale for p in self.plants])
         self._margins = any(k in self.constraints for k in ("gain_margin_db", "phase_margin_deg"))
         self._need_freq = self._margins or "sensitivity_peak" in self.constraints
@@ -346,6 +350,7 @@ class RobustCost:
         self._G = None  # G on the grid, for the margins (built on first use)
         self._freq = None  # the LoopFrequency (Ms and the Nyquist count), built on first use
         self.evaluations = 0
+        self._ranked: dict[bytes, float] = {}  # gain vector (its bytes) -> ranked value, see __call__
 
     # -- simulation -------------------------------------------------------------------------
     def _rows(self, G, final: np.ndarray):
@@ -382,15 +387,21 @@ class RobustCost:
             self._kplants = [p.kernel_plant() for p in self.plants]
         return self._kplants
 
-    def _run(self, G, record: bool = False) -> list[dict]:
-        """:func:`flexid.control.kernel.run` on every plant (the step rows' final value from :meth:`dc_gain`)."""
+    def _run_jobs(self, G, record: bool = False) -> list:
+        """One job per plant (a callable without arguments): :func:`flexid.control.kernel.run` of
+        ``G``'s rows on it (the step rows' final value from :meth:`dc_gain`)."""
         from flexid.control import kernel
 
         final = self.dc_gain(G) * self.R
         rows = self._rows(G, final[0])  # built once; only the step rows' final value differs by plant
         load = rows.final[G.shape[0]:]
-        return [kernel.run(kp, dataclasses.replace(rows, final=np.concatenate([final[i], load])), self.K, record=record)
+        return [functools.partial(kernel.run, kp, dataclasses.replace(rows, final=np.concatenate([final[i], load])),
+                                  self.K, record=record)
                 for i, kp in enumerate(self._kernel_plants())]
+
+    def _run(self, G, record: bool = False) -> list[dict]:
+        """:meth:`_run_jobs`, the plants side by side on the plant threads."""
+        return self._tasks.map(_call, self._run_jobs(G, record))
 
     def simulate(self, G) -> dict:
         """Per-sample responses of every candidate on every plant: ``y_step``, ``u_step``, ``y_load`` (nplants, P, K)."""
@@ -404,26 +415,28 @@ class RobustCost:
             out["y_load"] = Y[:, P:]
         return out
 
-    def _responses(self, G, sel: np.ndarray | None = None) -> dict:
+    def _responses(self, G, sel: np.ndarray | None = None, runs: list | None = None) -> dict:
         """Per plant and candidate (nplants, P): ``cost``, ``finite`` and the step metrics, from the kernel's sums.
 
         ``cost`` is the registered cost's ``from_sums`` of the error sums (``R = 1``: the sums are
         those of ``e = R − y`` itself) plus the load term ``w Ts Σ|y_load|``; a cost without a
         ``from_sums`` form is taken from the recorded error with its ``of_error``. A response that is
-        not finite has every metric (and its cost) ``inf``.
+        not finite has every metric (and its cost) ``inf``. ``sel``: only those candidates are
+        simulated (the others' values are ``inf``); ``runs``: their kernel results, already computed
+        (:meth:`_run_jobs` of ``G[sel]`` with ``record=`` :meth:`_records`).
         """
         if sel is not None and sel.size < G.shape[0]:
             full = {k: np.full((len(self.plants), G.shape[0]), np.inf) for k in
                     ("cost", "overshoot_percent", "settling_time", "end_error", "peak_torque")}
             full["finite"] = np.zeros((len(self.plants), G.shape[0]), dtype=bool)
             if sel.size:
-                for k, v in self._responses(G[sel]).items():
+                for k, v in self._responses(G[sel], runs=runs).items():
                     full[k][:, sel] = v
             return full
         P, K, Ts = G.shape[0], self.K, self.Ts
         cost = COSTS[self.cost]
-        record = cost.from_sums is None
-        runs = self._run(G, record=record)
+        record = self._records()
+        runs = self._run(G, record=record) if runs is None else runs
         pick = lambda key, sl: np.array([r[key][sl] for r in runs])  # noqa: E731
         st, ld = slice(0, P), slice(P, 2 * P)
         finite = pick("finite", st)
@@ -453,25 +466,36 @@ class RobustCost:
             "peak_torque": np.where(finite, pick("max_u", st) * self._us[:, None], inf),
         }
 
+    def _records(self) -> bool:
+        """Whether the kernel must record the responses (a cost without a ``from_sums`` form)."""
+        return COSTS[self.cost].from_sums is None
+
     # -- stability --------------------------------------------------------------------------
     def spectral_radius(self, G, which: np.ndarray | None = None) -> np.ndarray:
         """Largest closed-loop pole modulus per plant and candidate (nplants, P); ``nan`` where ``which`` is False."""
+        G = self.structure.gains(G)
+        rho = np.full((len(self.plants), G.shape[0]), np.nan)
+        self._tasks.map(_call, self._radius_jobs(G, which, rho))
+        return rho
+
+    def _radius_jobs(self, G, which: np.ndarray | None, rho: np.ndarray) -> list:
+        """One job per plant with loops to decide: the closed loops' eigenvalues of the candidates
+        ``which[i]`` (all if ``None``), their largest modulus written into ``rho[i]``."""
         s = self.structure
-        G = s.gains(G)
         P = G.shape[0]
-        rho = np.full((len(self.plants), P), np.nan)
         ctrl = s.z_matrices(s.z_parameters(G))
-        for i, p in enumerate(self.plants):
-            sel = np.arange(P) if which is None else np.flatnonzero(which[i])
-            if not sel.size:
-                continue
+
+        def one(i, sel):
+            p = self.plants[i]
             sub = ControllerMatrices(ctrl.A[sel].copy(), ctrl.B[sel], ctrl.C[sel].copy(), ctrl.D[sel])
             noint = G[sel, 1] == 0.0  # the idle integrator's pole z = 1 is cancelled: park it at 0
             sub.A[noint, 0, 0] = 0.0
             sub.C[noint, 0] = 0.0
             Acl, _, _ = close_loop(p.A, p.B, p.C, sub)
             rho[i, sel] = np.max(np.abs(np.linalg.eigvals(Acl)), axis=1)
-        return rho
+
+        sels = [np.arange(P) if which is None else np.flatnonzero(which[i]) for i in range(len(self.plants))]
+        return [functools.partial(one, i, sel) for i, sel in enumerate(sels) if sel.size]
 
     # -- the cost ---------------------------------------------------------------------------
     def dc_gain(self, G) -> np.ndarray:
@@ -507,7 +531,7 @@ class RobustCost:
         phase margins on the grid (:func:`batch_margins`), per plant and candidate (nplants, P)."""
         s = self.structure
         G = s.gains(G)
-        scan = self._frequency().scan(G) if scan is None else scan
+        scan = self._frequency().scan(G, tasks=self._tasks) if scan is None else scan
         out = {"sensitivity_peak": scan.ms}
         if margins:
             if self._G is None:
@@ -522,6 +546,26 @@ class RobustCost:
                 out["phase_margin_deg"][i] = mg["phase_margin_deg"]
         return out
 
+    def _simulated(self, G, sel: np.ndarray, scan, extra=()) -> tuple[dict, np.ndarray | None]:
+        """:meth:`_responses` of the candidates ``sel`` (P,) of bool and, when Ms is constrained,
+        their refined Ms on every plant (nplants, P; the grid's for the others), computed with the
+        jobs ``extra`` side by side on the plant threads, the longest first: the block plants'
+        kernels, ``extra`` (the eigenvalue problems), the ARX kernels, the refinements."""
+        idx = np.flatnonzero(sel)
+        kinds = [kp.kind for kp in self._kernel_plants()]
+        runs = list(enumerate(self._run_jobs(G[idx], self._records()))) if idx.size else []
+        freq = self._frequency()
+        refine = [functools.partial(freq.refine, i, G, scan, sel) for i in range(len(self.plants))] \
+            if self._need_freq and idx.size else []
+        keyed = ([(("run", i), job) for i, job in runs if kinds[i] == "block"]
+                 + [(("extra", i), job) for i, job in enumerate(extra)]
+                 + [(("run", i), job) for i, job in runs if kinds[i] != "block"]
+                 + [(("ms", i), job) for i, job in enumerate(refine)])
+        done = dict(zip([key for key, _ in keyed], self._tasks.map(_call, [job for _, job in keyed])))
+        resp = self._responses(G, idx, runs=[done[("run", i)] for i, _ in runs])
+        ms = np.array([done[("ms", i)] for i in range(len(refine))]) if refine else None
+        return resp, ms
+
     def evaluate(self, G, radius: bool = False, lean: bool = False) -> Evaluation:
         """The :class:`Evaluation` of gains ``G`` (P, ·).
 
@@ -531,19 +575,32 @@ class RobustCost:
         radius grades the instability. ``radius``: compute the spectral radius of every loop
         (else it is ``nan`` for the certified ones). ``lean`` (the optimisers' call): candidates
         unstable on some plant are not simulated (their costs and step metrics are ``inf``; their
-        ranked value, which depends on the spectral radii alone, is the same).
+        ranked value, which depends on the spectral radii alone, is the same), nor is their Ms
+        refined (``inf``).
         """
         s = self.structure
         G = s.gains(G)
         P, Ts = G.shape[0], self.Ts
-        scan = self._frequency().scan(G)
+        freq = self._frequency()
+        scan = freq.scan(G, refine=False, tasks=self._tasks)
         nyquist = scan.valid & scan.stable
         eig = ~nyquist | bool(radius)
-        rho = self.spectral_radius(G, which=eig)
+        rho = np.full((len(self.plants), P), np.nan)
         # lean: a candidate unstable on some plant ranks by its instability alone (2 + S/(1 + S)),
-        # so its responses are not simulated (their costs and metrics are inf)
-        simulate = ~(eig & ~(rho < 1.0)).any(axis=0) if lean else np.ones(P, dtype=bool)
-        resp = self._responses(G, np.flatnonzero(simulate))
+        # so its responses are not simulated (their costs and metrics are inf). Those certified
+        # stable on every plant are simulated whatever the eigenvalues say: their kernel runs
+        # beside the eigenvalue problems; the others once these show them stable.
+        first = (~eig).all(axis=0) if lean else np.ones(P, dtype=bool)
+        resp, ms = self._simulated(G, first, scan, extra=self._radius_jobs(G, eig, rho))
+        simulate = ~(eig & ~(rho < 1.0)).any(axis=0) if lean else first
+        rest = simulate & ~first
+        if rest.any():
+            more, ms_more = self._simulated(G, rest, scan)
+            resp = {k: np.where(rest[None, :], more[k], v) for k, v in resp.items()}
+            if ms_more is not None:
+                ms = np.where(rest[None, :], ms_more, np.inf if ms is None else ms)
+        if ms is not None:  # Ms refined where it can matter: the simulated candidates (lean: the others are inf)
+            scan.ms = np.where(simulate[None, :], ms, np.inf)
         pc = resp["cost"]
         finite = resp["finite"] | ~simulate[None, :]
         late = nyquist & ~finite & ~eig  # certified, but the response is not finite: ask the eigenvalues
@@ -579,6 +636,23 @@ class RobustCost:
                           spectral_radius=rho, constraints=cons, metrics=metrics)
 
     def __call__(self, G) -> np.ndarray:
+        """The ranked values of gains ``G`` (P, ·): :meth:`evaluate` (``lean``) of the gain vectors not
+        seen before, once each; a vector seen before gets its value again (a candidate's value does
+        not depend on the others evaluated with it). The GA's elite and its children left unchanged
+        come back: 212 of its 2 400 candidates on configs/recommended.yaml."""
         G = np.atleast_2d(np.asarray(G, dtype=float))
         self.evaluations += G.shape[0]
-        return self.evaluate(G, lean=True).value
+        keys = [row.tobytes() for row in G]
+        todo: dict[bytes, int] = {}
+        for i, key in enumerate(keys):
+            if key not in self._ranked and key not in todo:
+                todo[key] = i
+        if todo:
+            value = self.evaluate(G[list(todo.values())], lean=True).value
+            self._ranked.update(zip(todo, value.tolist()))
+        return np.array([self._ranked[key] for key in keys])
+
+
+def _call(job):
+    """A job of the plant threads (a callable without arguments) run."""
+    return job()
