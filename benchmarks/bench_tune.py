@@ -346,7 +346,8 @@ def _sweep(trees: dict, tmp: Path, points: int) -> None:
     print(f"-- flexid sweep: configs/sweeps/seeds.yaml's first {points} seeds, 2 workers")
     sweep = tmp / "seeds.yaml"
     sweep.write_text(f"name: seeds\nbase: {ROOT / 'configs' / 'recommended.yaml'}\n"
-                     f"overrides:\n  tune.optimizers: [ga, pso, de]\ngrid:\n  seed: {list(range(1, points + 1))}\n")
+                     f"overrides:\n  tune.optimizers: [ga, pso, de]\n  tune.on_bound: warn\n"  # as seeds.yaml (seed 17)
+                     f"grid:\n  seed: {list(range(1, points + 1))}\n")
     walls, cpus = {}, {}
     for label in ("old", "new"):
         t0, c0 = time.perf_counter(), _children_cpu()
