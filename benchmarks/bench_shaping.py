@@ -146,7 +146,7 @@ def main() -> None:
     from flexid.stages.evaluate import _open_loop
 
     t0 = time.perf_counter()
-    _open_loop(ev, model, beam, Ts, hold)
+    _open_loop(ev, model.get("modes"), beam, Ts, hold)
     print(f"evaluate.open_loop (extra, asked for by its key): {time.perf_counter() - t0:.2f} s "
           f"({len(variants) + 1} FD beams, {ol.RATIOS.size}-point analytic curves, 11-point measured curve)")
 
