@@ -218,7 +218,10 @@ def _status_lines(run: Run, status: dict) -> list[str]:
     for s in STATUS_STAGES:
         if s in catalog.SOURCES and s != source:  # simulate or ingest: the one this run starts from
             continue
-        st = status[s]
+        st, when = status[s], catalog.STAGES[s].when
+        if st.status == "missing" and when is not None and not when(run.config):  # e.g. adapt without adapt:
+            out.append(f"  {s:<9} not configured (the config has no {s}: section)")
+            continue
         line = f"  {s:<9} {st.status}"
         if st.status == "running":
             line += f" ({st.reason})"

@@ -140,6 +140,8 @@ def test_show_prints_the_run_summary(small_run):
     for stage in ("simulate", "identify", "tune", "evaluate"):
         assert re.search(rf"^  {stage}\s+current$", out, re.M)
     assert re.search(r"^  export\s+missing .*run: flexid export small.yaml\)$", out, re.M)
+    # an optional stage the config does not ask for is not "missing" with a command that would not make it
+    assert re.search(r"^  adapt\s+not configured \(the config has no adapt: section\)$", out, re.M)
     assert f"ARX order {model['order']} (na {model['na']}, nb {model['nb']}, nk {model['nk']})" in out
     for opt in ("ga", "pso", "de"):
         assert re.search(rf"^{opt}\s+{result[opt]['kp']:.4g}\s+{result[opt]['ki']:.4g}\s+{result[opt]['kd']:.4g}\s", out, re.M)
