@@ -171,17 +171,19 @@ def write_example_recording(folder: Path, simulated: dict | None = None) -> Path
 
 
 def read_mcap_record(path: Path, topic: str = "/signals") -> dict:
-    """The full-rate record of ``topic`` (blocks of samples: ``first_index``, ``sample_time`` and one array per
-    field, docs/artifacts.md) as arrays, read with the mcap library and json, not flexid; null → nan."""
+    """The full-rate record of ``topic`` (CDR blocks of samples: ``first_index``, ``sample_time`` and one float64[]
+    per field, docs/artifacts.md) as arrays, read with the mcap library and mcap-ros2-support's decoder, not flexid."""
     from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
 
-    blocks = []
+    blocks, keys = [], []
     with open(path, "rb") as f:
-        for _s, _c, m in make_reader(f).iter_messages(topics=[topic], log_time_order=True):
-            blocks.append(json.loads(m.data))
-    blocks.sort(key=lambda b: b["first_index"])
-    keys = [k for k in blocks[0] if k not in ("first_index", "sample_time")]
-    return {k: np.array([np.nan if v is None else v for b in blocks for v in b[k]], dtype=float) for k in keys}
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for schema, _c, _m, msg in reader.iter_decoded_messages(topics=[topic], log_time_order=True):
+            keys = [line.split()[1] for line in schema.data.decode().splitlines() if line.startswith("float64[] ")]
+            blocks.append(msg)
+    blocks.sort(key=lambda b: b.first_index)
+    return {k: np.concatenate([np.asarray(getattr(b, k), dtype=float) for b in blocks]) for k in keys}
 
 
 if __name__ == "__main__":  # python tests/ingest_fixtures.py configs/  -> configs/recordings/rig-prbs.csv, rig-manoeuvre.csv

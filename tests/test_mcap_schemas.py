@@ -10,7 +10,6 @@ import sys
 
 import jsonschema
 import numpy as np
-import orjson
 import pytest
 from mcap.reader import make_reader
 
@@ -46,13 +45,37 @@ def run(tmp_path_factory):
     return tmp / "out" / "schemas"
 
 
-def _library_messages(path):
-    """topic -> (schema name, schema dict, [(log_time, message dict)]) through the mcap library."""
+def _ros2_fields(text: str) -> dict:
+    """field -> {"type", "title", "unit"} of a ros2msg definition whose lines read ``type name  # title [unit]``."""
+    fields = {}
+    for line in text.splitlines():
+        if line and not line.startswith("#"):
+            decl, _, comment = line.partition("#")
+            kind, name = decl.split()
+            title, _, unit = comment.strip().rpartition(" [")
+            fields[name] = {"type": kind, "title": title, "unit": unit.rstrip("]")}
+    return fields
+
+
+def _library_messages(path, json_only: bool = False):
+    """topic -> (schema name, schema dict, [(log_time, message dict)]) through the mcap library (JSON topics)
+    and mcap-ros2-support's decoder (the CDR blocks of a record; their schema as :func:`_ros2_fields`)."""
+    from mcap_ros2.decoder import DecoderFactory
+
     out: dict = {}
+    factory = DecoderFactory()
     with open(path, "rb") as f:
         for schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
-            entry = out.setdefault(channel.topic, (schema.name, json.loads(schema.data), []))
-            entry[2].append((message.log_time, orjson.loads(message.data)))
+            ros2 = channel.message_encoding == "cdr"
+            if ros2 and json_only:
+                continue
+            entry = out.setdefault(channel.topic, (schema.name, _ros2_fields(schema.data.decode()) if ros2 else
+                                                   json.loads(schema.data), []))
+            if ros2:
+                decoded = factory.decoder_for(channel.message_encoding, schema)(message.data)
+                entry[2].append((message.log_time, {k: getattr(decoded, k) for k in entry[1]}))
+            else:
+                entry[2].append((message.log_time, json.loads(message.data)))
     return out
 
 
@@ -61,7 +84,7 @@ FILES = ["simulate/signals.mcap", "identify/fit.mcap", "tune/history.mcap", "eva
 
 @pytest.mark.parametrize("rel", FILES)
 def test_every_message_validates_against_its_topics_schema(run, rel):
-    topics = _library_messages(run / rel)
+    topics = _library_messages(run / rel, json_only=True)
     assert topics
     for topic, (name, schema, messages) in topics.items():
         assert not topic.endswith("/blocks")  # the block copies are no longer written
@@ -82,9 +105,31 @@ def test_every_message_validates_against_its_topics_schema(run, rel):
 ])
 def test_numeric_fields_carry_a_unit(run, rel, unitless):
     for topic, (_name, schema, _m) in _library_messages(run / rel).items():
-        for field, prop in schema["properties"].items():
+        for field, prop in schema.get("properties", schema).items():
             if field not in unitless:
                 assert prop.get("unit"), f"{rel} {topic}.{field}: no unit"
+                assert prop.get("title"), f"{rel} {topic}.{field}: no title"
+
+
+@pytest.mark.parametrize("rel", ["simulate/signals.mcap", "identify/fit.mcap", "evaluate/responses.mcap"])
+def test_every_record_is_cdr_blocks_of_float64_arrays_and_the_same_samples_on_its_plot_topic(run, rel):
+    """A record's full-rate topic, decoded by mcap-ros2-support: consecutive blocks of at most 1000 samples,
+    ``first_index`` and ``sample_time`` then one float64[] per field; its plot topic holds the same fields."""
+    topics = _library_messages(run / rel)
+    records = {t: v for t, v in topics.items() if v[0].startswith("flexid/msg/")}
+    assert records
+    for topic, (name, fields, messages) in records.items():
+        assert list(fields)[:2] == ["first_index", "sample_time"]
+        assert {f["type"] for k, f in fields.items() if k not in ("first_index", "sample_time")} == {"float64[]"}
+        assert set(topics[topic + "/plot"][1]["properties"]) == set(fields) - {"first_index", "sample_time"}
+        messages = sorted(messages, key=lambda m: m[0])
+        firsts = [m["first_index"] for _t, m in messages]
+        lengths = [len(m["t"]) for _t, m in messages]
+        assert firsts[1:] == [a + b for a, b in zip(firsts[:-1], lengths)] and max(lengths) <= 1000
+        got = read_signals(McapSource(run / rel), topic)
+        for key in set(fields) - {"first_index", "sample_time"}:
+            ref = np.concatenate([np.asarray(m[key], dtype=float) for _t, m in messages])
+            assert ref.tobytes() == got[key].tobytes(), (rel, topic, key)  # flexid's reader: bit for bit
 
 
 def test_one_schema_per_message_type_in_responses(run):
@@ -92,10 +137,10 @@ def test_one_schema_per_message_type_in_responses(run):
     model = {t: v for t, v in topics.items() if "/model/" in t}
     fd = {t: v for t, v in topics.items() if "/fd/" in t}
     assert model and fd
-    assert {v[0] for v in model.values()} == {"Response", "ResponseSample"}
-    assert {v[0] for v in fd.values()} == {"FdResponse", "FdResponseSample"}
-    fd_props = next(iter(fd.values()))[1]["properties"]
-    model_props = next(iter(model.values()))[1]["properties"]
+    assert {v[0] for v in model.values()} == {"flexid/msg/Response", "ResponseSample"}
+    assert {v[0] for v in fd.values()} == {"flexid/msg/FdResponse", "FdResponseSample"}
+    fd_props = next(v for v in fd.values() if v[0] == "FdResponseSample")[1]["properties"]
+    model_props = next(v for v in model.values() if v[0] == "ResponseSample")[1]["properties"]
     assert {"tip_displacement", "tip_deflection"} <= set(fd_props)
     assert not {"tip_displacement", "tip_deflection"} & set(model_props)
     for _t, (_n, _s, messages) in fd.items():
@@ -105,7 +150,7 @@ def test_one_schema_per_message_type_in_responses(run):
 @pytest.mark.parametrize("rel", FILES)
 def test_fast_reader_agrees_with_the_mcap_library(run, rel):
     src = McapSource(run / rel)
-    for topic, (_name, _schema, messages) in _library_messages(run / rel).items():
+    for topic, (_name, _schema, messages) in _library_messages(run / rel, json_only=True).items():
         got = read_samples(src, topic)
         messages = sorted(messages, key=lambda m: m[0])
         assert got["log_time"].tolist() == [t for t, _ in messages]
@@ -165,7 +210,8 @@ def test_a_damaged_chunk_is_reported_as_corrupt(tmp_path):
 
 
 def test_non_finite_samples_satisfy_their_own_schema(tmp_path):
-    """A diverging loop's overflowed samples (inf, nan) are null, which both schemas allow and describe."""
+    """A diverging loop's overflowed samples (inf, nan): null on the plot topic, which its JSON Schema allows and
+    describes; NaN in the CDR blocks, which their definition states; nan read back from both."""
     path = tmp_path / "d.mcap"
     y = np.geomspace(1.0, 1e300, 3000) ** 2  # overflows to inf from about the middle on
     y[-5:] = np.nan
@@ -175,14 +221,16 @@ def test_non_finite_samples_satisfy_their_own_schema(tmp_path):
         art.finish()
     topics = _library_messages(path)
     assert set(topics) == {"/ga/model/step", "/ga/model/step/plot"}
-    nulls = 0
-    for _topic, (_name, schema, messages) in topics.items():
-        validator = jsonschema.Draft202012Validator(schema)
-        for _t, msg in messages:
-            validator.validate(msg)
-            out = msg["output"] if isinstance(msg["output"], list) else [msg["output"]]
-            nulls += sum(v is None for v in out)
-        assert "not finite" in schema["properties"]["output"]["description"]
-    assert nulls > 1500  # the precondition: null was written
+    _name, schema, messages = topics["/ga/model/step/plot"]
+    validator = jsonschema.Draft202012Validator(schema)
+    for _t, msg in messages:
+        validator.validate(msg)
+    assert sum(msg["output"] is None for _t, msg in messages) > 100  # the precondition: null was written
+    assert "not finite" in schema["properties"]["output"]["description"]
+    with open(path, "rb") as f:
+        definition = [s.data.decode() for s in make_reader(f).get_summary().schemas.values() if s.encoding == "ros2msg"]
+    assert "NaN: not finite" in definition[0]
+    blocks = np.concatenate([m["output"] for _t, m in topics["/ga/model/step"][2]])  # decoded by mcap-ros2-support
+    assert np.isnan(blocks).sum() == (~np.isfinite(y)).sum() and not np.isinf(blocks).any()
     back = read_signals(McapSource(path), "/ga/model/step")["output"]
     assert np.isnan(back).sum() == (~np.isfinite(y)).sum()

@@ -89,11 +89,40 @@ def test_log_time_is_integer_index_times_sample_time(tmp_path):
     assert [lt for lt, _p in msgs] == [k * 20_000 for k in range(0, 1234, 200)]  # never t*1e9 rounding
     assert [lt for lt, _p in blocks] == [0, 1000 * 20_000]  # a block at its first sample
     assert all(lt == pt for lt, pt in msgs + blocks)
-    schemas = {s.name: json.loads(s.data) for s in summary.schemas.values()}
-    assert {s.encoding for s in summary.schemas.values()} == {"jsonschema"}
-    assert set(schemas["SignalsSample"]["properties"]) == {"t", "torque", "tip"}
-    assert set(schemas["Signals"]["properties"]) == {"first_index", "sample_time", "t", "torque", "tip"}
-    assert {c.message_encoding for c in summary.channels.values()} == {"json"}
+    schemas = {s.name: s for s in summary.schemas.values()}
+    assert {(s.name, s.encoding) for s in summary.schemas.values()} == {("SignalsSample", "jsonschema"),
+                                                                      ("flexid/msg/Signals", "ros2msg")}
+    assert set(json.loads(schemas["SignalsSample"].data)["properties"]) == {"t", "torque", "tip"}
+    assert schemas["flexid/msg/Signals"].data.decode().splitlines()[1:] == [
+        "uint64 first_index  # index of the message's first sample in the record [1 (sample index)]",
+        "float64 sample_time  # time between two samples [s]",
+        "float64[] t  # time [s]", "float64[] torque  # hub torque [N m]", "float64[] tip  # tip [1]"]
+    assert {c.topic: c.message_encoding for c in summary.channels.values()} == {"/signals": "cdr", "/signals/plot": "json"}
+
+
+def test_the_full_rate_topic_decodes_with_the_ros2_library_to_every_sample(tmp_path):
+    """mcap-ros2-support's decoder (a strict ROS 2 .msg parser and CDR reader, not flexid's) reads the blocks:
+    the same doubles bit for bit, non-finite as NaN, first_index and sample_time per block."""
+    from mcap_ros2.decoder import DecoderFactory
+
+    rng = np.random.default_rng(4)
+    n = 2345  # not a multiple of the block size
+    cols = {"t": (17 + np.arange(n)) * 1e-3, "torque": rng.standard_normal(n) * 10.0 ** rng.integers(-300, 300, n),
+            "tip": np.r_[np.nan, np.inf, -np.inf, -0.0, 5e-324, rng.standard_normal(n - 5)]}
+    path = tmp_path / "r.mcap"
+    with open(path, "wb") as f:
+        art = McapArtifact(f, stage="x", config_text=CONFIG, config_sha256="abc")
+        write_signals(art, "/signals", "Signals", cols, 1e-3, first_index=17, units={"tip": "m"})
+        art.finish()
+    with open(path, "rb") as f:
+        decoded = [m for _s, _c, _m, m in make_reader(f, decoder_factories=[DecoderFactory()])
+                   .iter_decoded_messages(topics=["/signals"])]
+    assert [m.first_index for m in decoded] == [17, 1017, 2017] and {m.sample_time for m in decoded} == {1e-3}
+    ours = read_signals(McapSource(path), "/signals")
+    for key, value in cols.items():
+        ref = np.concatenate([np.array(getattr(m, key), dtype=float) for m in decoded])
+        assert ref.tobytes() == ours[key].tobytes(), key  # bit for bit, -0.0 and the subnormal included
+        np.testing.assert_array_equal(ref, np.where(np.isfinite(value), value, np.nan))  # inf -> NaN
 
 
 def test_config_attachment_and_metadata(tmp_path):
@@ -140,7 +169,7 @@ def test_corrupt_and_missing_files(tmp_path):
         read_signals(McapSource(tmp_path / "absent.mcap", "cmd"), "/x")
 
 
-def test_non_finite_samples_are_null_and_read_back_as_nan(tmp_path):
+def test_non_finite_samples_are_read_back_as_nan(tmp_path):
     rng = np.random.default_rng(1)
     n = 2_345  # not a multiple of the block size
     cols = {"t": np.arange(n) * 1e-3, "u": rng.standard_normal(n), "y": np.where(rng.random(n) < 0.01, np.nan, 1.0)}
@@ -153,7 +182,7 @@ def test_non_finite_samples_are_null_and_read_back_as_nan(tmp_path):
     back = read_signals(McapSource(path), "/s")
     plot = read_samples(McapSource(path), "/s/plot")
     assert plot["log_time"][0] == 7 * 1_000_000  # first_index shifts the log time
-    assert np.isnan(back["y"]).sum() == (~np.isfinite(cols["y"])).sum()  # non-finite -> null -> nan
+    assert np.isnan(back["y"]).sum() == (~np.isfinite(cols["y"])).sum()  # non-finite -> NaN (plot: null)
     np.testing.assert_array_equal(back["u"], cols["u"])
 
 
@@ -191,18 +220,43 @@ def test_blocks_with_an_offset_first_index_read_back_whole(tmp_path):
 
 
 def test_messages_that_skip_samples_are_refused(tmp_path):
+    path = tmp_path / "g.mcap"
+    with open(path, "wb") as f:
+        art = McapArtifact(f, stage="x", config_text=CONFIG, config_sha256="abc")
+        for first in (0, 3000):  # samples 0..1999, then 3000..4999: 2000..2999 are missing
+            write_signals(art, "/a", "A", {"y": np.arange(2000.0)}, 1e-3, first_index=first)
+        art.finish()
+    with pytest.raises(UpstreamError, match="gaps"):
+        read_signals(McapSource(path, "cmd"), "/a")
+
+
+def test_blocks_in_another_encoding_are_refused_by_name(tmp_path):
     from mcap.writer import Writer
 
-    path = tmp_path / "g.mcap"
+    path = tmp_path / "j.mcap"
     with open(path, "wb") as f:
         w = Writer(f)
         w.start()
         cid = w.register_channel("/a", "json", w.register_schema("A", "jsonschema", b"{}"))
-        for first in (0, 1000, 3000):  # samples 2000..2999 are missing
-            msg = {"first_index": first, "sample_time": 0.001, "y": [float(first)] * 1000}
-            w.add_message(cid, first * 1_000_000, json.dumps(msg).encode(), first * 1_000_000)
+        msg = {"first_index": 0, "sample_time": 0.001, "y": [0.0] * 1000}  # the JSON blocks of flexid 0.3
+        w.add_message(cid, 0, json.dumps(msg).encode(), 0)
         w.finish()
-    with pytest.raises(UpstreamError, match="gaps"):
+    with pytest.raises(UpstreamError, match="does not hold CDR blocks of samples"):
+        read_signals(McapSource(path, "cmd"), "/a")
+
+
+def test_a_cut_cdr_block_is_reported_as_corrupt(tmp_path):
+    from mcap.writer import Writer
+
+    path = tmp_path / "c.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        cid = w.register_channel("/a", "cdr", w.register_schema("flexid/msg/A", "ros2msg", b"float64[] y\n"))
+        block = b"\x00\x01\x00\x00" + np.array([0], "<u8").tobytes() + np.array([1e-3], "<f8").tobytes()
+        w.add_message(cid, 0, block + np.array([1000], "<u8").tobytes() + np.zeros(999).tobytes(), 0)  # one value short
+        w.finish()
+    with pytest.raises(UpstreamError, match="corrupt message on /a"):
         read_signals(McapSource(path, "cmd"), "/a")
 
 

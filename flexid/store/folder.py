@@ -28,7 +28,7 @@ PLOTS = "plots"
 #: version of the artifact layout and JSON conventions; a manifest with another one is stale
 #: (2: non-finite numbers are null beside an explicit status, no longer the strings "inf"/"nan";
 #: 3: MCAP records in blocks of samples on ``<topic>`` plus a per-sample ``<topic>/plot`` every 4 ms)
-ARTIFACT_FORMAT = 3
+ARTIFACT_FORMAT = 4
 
 
 def stage_parameters(config: Any, stage: str) -> dict:

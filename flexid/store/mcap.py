@@ -1,15 +1,13 @@
-"""MCAP artifacts through the mcap library's public API: JSON messages with JSON Schemas (docs/artifacts.md).
+"""MCAP artifacts through the mcap library's public API (docs/artifacts.md).
 
 Every file gets the run config attached as ``config.yaml`` and a ``flexid`` metadata record (version,
 config sha256, stage); ``log_time = publish_time = sample_index * sample_time_ns`` (integers, never
-``t * 1e9``); every schema property has a ``title``, a ``description`` and a ``unit``. A record of
-samples (:func:`write_signals`) is written twice: on ``<topic>`` every sample, :data:`SAMPLES_PER_MESSAGE`
-per message (``first_index``, ``sample_time``, an array per field: what :func:`read_signals` reads, bit for
-bit, as orjson writes each float64's shortest round-trip repr), and on ``<topic>/plot`` one message per
-sample for every :func:`plot_step`-th sample (at most one per :data:`PLOT_STEP`, at most :data:`PLOT_MESSAGES`
-messages: what Foxglove's Plot panel draws). A non-finite sample is JSON ``null``,
-read back as nan. A missing, truncated or corrupt file raises :class:`~flexid.errors.UpstreamError`
-naming the file and the command that recreates it.
+``t * 1e9``); every field has a title and a unit. A record of samples (:func:`write_signals`) is written
+twice: on ``<topic>`` every sample, :data:`SAMPLES_PER_MESSAGE` per ROS 2 message (``ros2msg`` schema, CDR:
+``first_index``, ``sample_time``, a ``float64[]`` per field; what :func:`read_signals` reads, bit for bit), and
+on ``<topic>/plot`` one JSON message per :func:`plot_step`-th sample (what Foxglove's Plot panel draws). A
+non-finite sample is NaN on ``<topic>``, JSON ``null`` on the plot topic; both read back as nan. A missing,
+truncated or corrupt file raises :class:`~flexid.errors.UpstreamError` naming the file and the command that recreates it.
 """
 
 from __future__ import annotations
@@ -28,15 +26,15 @@ from flexid import __version__
 from flexid.errors import UpstreamError
 
 MAGIC = b"\x89MCAP0\r\n"
+#: the 4-byte header of a CDR message: plain CDR, little-endian (OMG DDS-XTypes 1.3, 7.6.3.1.2)
+CDR_LE = b"\x00\x01\x00\x00"
 #: samples per message of a record's full-rate topic
 SAMPLES_PER_MESSAGE = 1000
 #: the sample spacing of a record's ``/plot`` topic (s): every k-th sample, k = floor(PLOT_STEP / Ts) ≥ 1
 PLOT_STEP = 4e-3
-#: the most messages on a record's ``/plot`` topic: a longer record is strided further, so that
-#: a 10⁶-sample recording writes 10 000 plot messages (~0.1 s) rather than 250 000 (~3 s, 75 % of
-#: ``flexid ingest``'s time) -- the Plot panel draws ~10⁴ points per series either way
+#: the most messages on a record's ``/plot`` topic: a longer record is strided further (a 10⁶-sample recording:
+#: 10 000 messages, ~0.1 s, not 250 000, ~3 s); the Plot panel draws ~10⁴ points per series either way
 PLOT_MESSAGES = 10_000
-PLOT_SUFFIX = "/plot"
 #: chunk compression: lz4 writes the paper run's signals 2.4 × faster than zstd (the library's level 3)
 #: for a 1.7 × larger file (6.7 MB instead of 3.9 MB); Foxglove and every MCAP reader read both
 COMPRESSION = CompressionType.LZ4
@@ -44,13 +42,8 @@ COMPRESSION = CompressionType.LZ4
 #: title and unit of the signal fields the stages write, by field name; a stage passes
 #: ``units`` to :func:`write_signals` for fields whose unit depends on the run (e.g. ``/fit``)
 SIGNAL_FIELDS: dict[str, tuple[str, str]] = {
-    "t": ("time", "s"),
-    "torque": ("hub torque", "N m"),
-    "hub_angle": ("hub angle", "rad"),
-    "tip_displacement": ("tip displacement y(L, t)", "m"),
-    "tip_deflection": ("elastic tip deflection w(L, t)", "m"),
-}
-_NULLABLE = " (null: not finite, e.g. a diverging loop)"
+    "t": ("time", "s"), "torque": ("hub torque", "N m"), "hub_angle": ("hub angle", "rad"),
+    "tip_displacement": ("tip displacement y(L, t)", "m"), "tip_deflection": ("elastic tip deflection w(L, t)", "m")}
 
 
 def sample_time_ns(sample_time: float) -> int:
@@ -92,32 +85,30 @@ def _model_schema(model: type[BaseModel], units: Mapping[str, str] | None = None
     return schema
 
 
-def _signal_schema(name: str, fields: Sequence[str], doc: str, units: Mapping[str, str] | None, block: bool) -> dict:
-    """The JSON Schema of a record's messages: arrays of ``block`` samples, or one sample."""
+def _signal_schema(name: str, fields: Sequence[str], doc: str, units: Mapping[str, str] | None) -> dict:
+    """The JSON Schema of a record's plot messages: one sample, every field a number or null."""
     props: dict = {}
-    if block:
-        props["first_index"] = {"type": "integer", "minimum": 0, "unit": "1 (sample index)", "title": "first sample",
-                                "description": "index of the message's first sample in the record"}
-        props["sample_time"] = {"type": "number", "exclusiveMinimum": 0, "unit": "s", "title": "sample time",
-                                "description": "time between two samples, s"}
     for f in fields:
         title, unit = _title_unit(f, units)
-        value = {"type": ["number", "null"]}
-        prop = {"type": "array", "items": value} if block else dict(value)
-        prop.update(title=title, unit=unit or "1", description=(f"{title}, {unit}" if unit else title) + _NULLABLE)
-        props[f] = prop
-    # the plot schema's text is 0.3's: files of records under the PLOT_MESSAGES bound stay byte-identical
-    what = f"{SAMPLES_PER_MESSAGE} consecutive samples" if block else "one sample, at most one per 4 ms"
-    return {"title": name, "description": f"{doc or ', '.join(fields)} ({what})", "type": "object",
-            "properties": props, "required": list(props), "additionalProperties": False}
+        props[f] = {"type": ["number", "null"], "title": title, "unit": unit or "1",
+                    "description": (f"{title}, {unit}" if unit else title) + " (null: not finite, e.g. a diverging loop)"}
+    # the plot schema's text is 0.3's: files of records under the PLOT_MESSAGES bound keep their plot topic
+    return {"title": name, "description": f"{doc or ', '.join(fields)} (one sample, at most one per 4 ms)",
+            "type": "object", "properties": props, "required": list(props), "additionalProperties": False}
 
 
-def _finite_list(a) -> list:
-    """``a`` as a list of floats, None (JSON null) where not finite."""
-    a = np.asarray(a, dtype=float)
-    if np.isfinite(a).all():
-        return a.tolist()
-    return [x if np.isfinite(x) else None for x in a.tolist()]
+def _block_schema(name: str, fields: Sequence[str], doc: str, units: Mapping[str, str] | None) -> bytes:
+    """The ``ros2msg`` definition of a record's messages: a ``float64[]`` per field, ``# title [unit]`` beside it."""
+    lines = [f"# {doc or ', '.join(fields)} ({SAMPLES_PER_MESSAGE} consecutive samples; NaN: not finite)",
+             "uint64 first_index  # index of the message's first sample in the record [1 (sample index)]",
+             "float64 sample_time  # time between two samples [s]"]
+    lines += [f"float64[] {f}  # {title} [{unit or '1'}]" for f in fields for title, unit in [_title_unit(f, units)]]
+    return "\n".join(lines).encode() + b"\n"
+
+
+def _finite_list(a: np.ndarray) -> list:
+    """The float array ``a`` as a list of floats, None (JSON null) where not finite."""
+    return a.tolist() if np.isfinite(a).all() else [x if np.isfinite(x) else None for x in a.tolist()]
 
 
 def plot_step(samples: int, sample_time: float) -> int:
@@ -125,11 +116,13 @@ def plot_step(samples: int, sample_time: float) -> int:
     return max(1, int(PLOT_STEP / sample_time + 1e-9), -(-samples // PLOT_MESSAGES))
 
 
-def _block_bytes(first_index: int, sample_time: float, fields: Sequence[str], arrays: Sequence[np.ndarray], s: int) -> bytes:
-    """One block message: orjson writes the float64 slices directly (non-finite → null, as for floats)."""
-    return orjson.dumps({"first_index": first_index + s, "sample_time": sample_time,
-                         **{f: a[s : s + SAMPLES_PER_MESSAGE] for f, a in zip(fields, arrays)}},
-                        option=orjson.OPT_SERIALIZE_NUMPY)
+def _block_bytes(first_index: int, sample_time: float, arrays: Sequence[np.ndarray], s: int) -> bytes:
+    """One CDR message (little-endian, offsets aligned from after the 4-byte header): ``first_index`` uint64,
+    ``sample_time`` float64, then per field a uint32 length, 4 bytes of padding and the float64 values."""
+    words = np.zeros((len(arrays), 1 + len(arrays[0][s : s + SAMPLES_PER_MESSAGE])), dtype="<f8")
+    words[:, 1:] = [a[s : s + SAMPLES_PER_MESSAGE] for a in arrays]
+    words.view("<u8")[:, 0] = words.shape[1] - 1  # the length in the low 4 bytes, zero padding in the high 4
+    return CDR_LE + np.array([first_index + s], "<u8").tobytes() + np.array([sample_time], "<f8").tobytes() + words.tobytes()
 
 
 class McapArtifact:
@@ -139,22 +132,23 @@ class McapArtifact:
     def __init__(self, stream: IO[bytes], *, stage: str, config_text: str, config_sha256: str):
         self._writer = Writer(stream, compression=COMPRESSION, chunk_size=4 * 1024 * 1024)
         self._writer.start(profile="", library=f"flexid {__version__}")
-        self._schemas: dict[str, tuple[int, bytes]] = {}
+        self._schemas: dict[str, tuple[int, bytes]] = {}  # name -> (id, data)
         self._channels: dict[str, int] = {}
         self._writer.add_metadata("flexid", {"version": __version__, "config_sha256": config_sha256, "stage": stage})
         self._writer.add_attachment(0, 0, "config.yaml", "application/yaml", config_text.encode("utf-8"))
 
-    def channel(self, topic: str, name: str, schema: dict) -> int:
-        """Register ``topic`` with the JSON Schema ``schema`` named ``name`` (idempotent); a second schema
-        under a name already registered with other content is refused (one schema per message type)."""
+    def channel(self, topic: str, name: str, schema: dict | bytes) -> int:
+        """Register ``topic`` with the JSON Schema (dict: JSON messages) or ``ros2msg`` definition (bytes: CDR) ``schema``
+        named ``name`` (idempotent); another schema under a name already registered is refused (one per message type)."""
         if topic not in self._channels:
-            data = orjson.dumps(schema, option=orjson.OPT_SORT_KEYS)
+            ros2 = isinstance(schema, bytes)
+            data = schema if ros2 else orjson.dumps(schema, option=orjson.OPT_SORT_KEYS)
             if name not in self._schemas:
-                self._schemas[name] = (self._writer.register_schema(name, "jsonschema", data), data)
+                self._schemas[name] = (self._writer.register_schema(name, "ros2msg" if ros2 else "jsonschema", data), data)
             elif self._schemas[name][1] != data:
                 raise ValueError(f"schema {name!r} is already registered with other fields; "
                                  f"name the message type of {topic} differently")
-            self._channels[topic] = self._writer.register_channel(topic, "json", self._schemas[name][0])
+            self._channels[topic] = self._writer.register_channel(topic, "cdr" if ros2 else "json", self._schemas[name][0])
         return self._channels[topic]
 
     def _add(self, cid: int, times: Iterable[int], datas: Iterable[bytes]) -> None:
@@ -163,8 +157,7 @@ class McapArtifact:
 
     def write_messages(self, topic: str, model: type[BaseModel], messages: Iterable[tuple[int, dict]],
                        units: Mapping[str, str] | None = None) -> None:
-        """Messages ``(log_time_ns, payload)`` whose payloads validate against ``model``; ``units`` (field ->
-        unit) are recorded in the schema."""
+        """Messages ``(log_time_ns, payload)`` that validate against ``model``; ``units`` (field -> unit) go in its schema."""
         cid = self.channel(topic, model.__name__, _model_schema(model, units))
         for t, payload in messages:
             self._writer.add_message(cid, int(t), orjson.dumps(payload, option=orjson.OPT_SERIALIZE_NUMPY), int(t))
@@ -175,26 +168,24 @@ class McapArtifact:
 
 def write_signals(artifact: McapArtifact, topic: str, name: str, columns: Mapping[str, np.ndarray], sample_time: float,
                   doc: str = "", first_index: int = 0, units: Mapping[str, str] | None = None) -> None:
-    """Write the record ``columns`` on ``topic`` (blocks of samples, schema ``name``) and ``topic/plot`` (every
-    :func:`plot_step`-th sample, schema ``name + "Sample"``).
-
-    ``first_index`` is the index of the first sample in the whole record (e.g. the first validation
-    sample), so that its log times line up with the record's other topics; ``units`` gives the unit of
-    fields not in :data:`SIGNAL_FIELDS` (or overrides it).
-    """
+    """Write the record ``columns`` on ``topic`` (blocks of samples, schema ``flexid/msg/<name>``) and ``topic/plot``
+    (every :func:`plot_step`-th sample, schema ``name + "Sample"``). ``first_index``: the index of the first sample in
+    the whole record (e.g. the first validation sample: its log times line up with the record's other topics);
+    ``units``: the unit of fields not in :data:`SIGNAL_FIELDS` (or overriding it)."""
     fields = list(columns)
     arrays = [np.ascontiguousarray(columns[f], dtype=float) for f in fields]  # no copy of a float64 column
     n = len(arrays[0]) if arrays else 0
     if any(len(a) != n for a in arrays):
         raise ValueError("columns differ in length")
     dt_ns = sample_time_ns(sample_time)
-    cid = artifact.channel(topic, name, _signal_schema(name, fields, doc, units, block=True))
+    cid = artifact.channel(topic, f"flexid/msg/{name}", _block_schema(name, fields, doc, units))
     starts = range(0, n, SAMPLES_PER_MESSAGE)
+    finite = [a if np.isfinite(a).all() else np.where(np.isfinite(a), a, np.nan) for a in arrays]  # inf -> NaN
     artifact._add(cid, ((first_index + s) * dt_ns for s in starts),
-                  (_block_bytes(first_index, dt_ns / 1e9, fields, arrays, s) for s in starts))
+                  (_block_bytes(first_index, dt_ns / 1e9, finite, s) for s in starts))
     step = plot_step(n, sample_time)
     picked = [_finite_list(a[::step]) for a in arrays]
-    cid = artifact.channel(topic + PLOT_SUFFIX, name + "Sample", _signal_schema(name, fields, doc, units, block=False))
+    cid = artifact.channel(topic + "/plot", name + "Sample", _signal_schema(name, fields, doc, units))
     artifact._add(cid, ((first_index + k) * dt_ns for k in range(0, n, step)),
                   (orjson.dumps(dict(zip(fields, row))) for row in zip(*picked)))
 
@@ -203,18 +194,12 @@ def signals_as_read(columns: Mapping[str, np.ndarray], sample_time: float) -> di
     """What :func:`read_signals` returns from a file :func:`write_signals` wrote from ``columns`` (copies,
     non-finite values nan, ``sample_time`` from whole nanoseconds): ``flexid run`` hands them to the next
     stage without parsing the file again. ``None`` for fewer than two samples (the reader refuses those)."""
-    out = {}
-    for key, value in columns.items():
-        a = np.array(value, dtype=float)
-        a[~np.isfinite(a)] = np.nan
-        out[key] = a
+    arrays = {key: np.asarray(value, dtype=float) for key, value in columns.items()}
+    out = {key: np.where(np.isfinite(a), a, np.nan) for key, a in arrays.items()}  # copies
     if not out or min(a.size for a in out.values()) < 2:
         return None
     out["sample_time"] = sample_time_ns(sample_time) / 1e9
     return out
-
-
-# --------------------------------------------------------------------------- reading
 
 
 @dataclass(frozen=True)
@@ -223,8 +208,7 @@ class McapSource:
 
     path: Path
     command: str | None = None
-    #: the name messages give the file (default ``path``; the final name of a file read from a
-    #: stage's temporary folder while that stage awaits its commit)
+    #: the name messages give the file (default ``path``; a stage's final name while it reads its temporary folder)
     shown: Path | None = None
 
     def fail(self, what: str) -> UpstreamError:
@@ -249,24 +233,29 @@ def _read(src: McapSource, read):
     _check_file(src)
     try:
         with open(src.path, "rb") as f:
-            return read(make_reader(f))
+            return read(make_reader(f, validate_crcs=True))  # binary blocks: a damaged chunk fails its CRC
     except Exception as exc:  # McapError, lz4/zstd and struct errors come from deep inside mcap
         raise src.fail(f"corrupt MCAP file ({type(exc).__name__}: {exc})") from None
 
 
+def _messages(src: McapSource, topic: str) -> list[tuple]:
+    """``(schema, channel, log_time, data)`` of the messages on ``topic``, in log-time order (stable: file order)."""
+    found = _read(src, lambda r: [(s, c, m.log_time, m.data) for s, c, m in r.iter_messages(topics=[topic], log_time_order=False)])
+    if not found:
+        raise src.fail(f"no messages on topic {topic}")
+    return sorted(found, key=lambda m: m[2])
+
+
 def _payloads(src: McapSource, topic: str) -> tuple[list[int], list[dict]]:
     """Log times and decoded JSON objects of the messages on ``topic``, in log-time order."""
-    pairs = _read(src, lambda r: [(m.log_time, m.data) for _, _, m in r.iter_messages(topics=[topic], log_time_order=False)])
-    if not pairs:
-        raise src.fail(f"no messages on topic {topic}")
+    found = _messages(src, topic)
     try:
-        rows = orjson.loads(b"[" + b",".join(d for _t, d in pairs) + b"]")
+        rows = orjson.loads(b"[" + b",".join(m[3] for m in found) + b"]")
     except orjson.JSONDecodeError as exc:
         raise src.fail(f"corrupt message on {topic} ({exc})") from None
     if not all(isinstance(r, dict) for r in rows):
         raise src.fail(f"corrupt message on {topic} (not a JSON object)")
-    order = sorted(range(len(rows)), key=lambda i: pairs[i][0])  # stable: file order among equal log times
-    return [pairs[i][0] for i in order], [rows[i] for i in order]
+    return [m[2] for m in found], rows
 
 
 def _as_array(values: list):
@@ -288,27 +277,37 @@ def read_samples(src: McapSource, topic: str) -> dict:
     return out
 
 
-def read_signals(src: McapSource, topic: str) -> dict:
-    """The record :func:`write_signals` wrote on ``topic``: ``{field: 1-D array}`` plus ``sample_time`` (s).
+def _cdr_block(data: bytes, fields: Sequence[str]) -> tuple[int, float, list[np.ndarray]]:
+    """``first_index``, ``sample_time`` and the arrays of one message :func:`_block_bytes` wrote."""
+    if data[:4] != CDR_LE:
+        raise ValueError(f"CDR header {data[:4].hex()}, not {CDR_LE.hex()} (plain CDR, little-endian)")
+    pos, arrays = 20, []  # after the header, first_index and sample_time
+    for _f in fields:  # each length at a multiple of 8 from the header's end: its values 8 bytes further
+        arrays.append(np.frombuffer(data, "<f8", int(np.frombuffer(data, "<u4", 1, pos)[0]), pos + 8))
+        pos += 8 + arrays[-1].nbytes
+    if pos != len(data):
+        raise ValueError(f"{len(data) - pos} bytes after the last field")
+    return int(np.frombuffer(data, "<u8", 1, 4)[0]), float(np.frombuffer(data, "<f8", 1, 12)[0]), arrays
 
-    Every sample, bit for bit (null -> nan). Messages that skip or repeat samples are refused.
-    """
-    _times, rows = _payloads(src, topic)
-    if "first_index" not in rows[0]:
-        raise src.fail(f"topic {topic} does not hold blocks of samples (written by flexid < 0.3?)")
+
+def read_signals(src: McapSource, topic: str) -> dict:
+    """The record :func:`write_signals` wrote on ``topic``: ``{field: 1-D array}`` plus ``sample_time`` (s); every
+    sample, bit for bit (not finite -> nan). Messages that skip or repeat samples are refused."""
+    found = _messages(src, topic)
+    if found[0][0] is None or found[0][0].encoding != "ros2msg" or found[0][1].message_encoding != "cdr":
+        raise src.fail(f"topic {topic} does not hold CDR blocks of samples (written by flexid < 0.4?)")
+    fields = [line.split()[1] for line in found[0][0].data.decode().splitlines() if line.startswith("float64[] ")]
     try:
-        fields = [k for k in rows[0] if k not in ("first_index", "sample_time")]
-        out: dict = {f: np.array([x for r in rows for x in r[f]], dtype=float) for f in fields}
-        firsts = np.array([r["first_index"] for r in rows], dtype=np.int64)
-        lengths = np.array([len(r[fields[0]]) for r in rows], dtype=np.int64)
-        sample_time = float(rows[0]["sample_time"])
-    except (KeyError, TypeError, ValueError, IndexError) as exc:
-        raise src.fail(f"corrupt message on {topic} ({type(exc).__name__}: {exc})") from None
-    if np.any(firsts[1:] != firsts[:-1] + lengths[:-1]) or any(a.size != out[fields[0]].size for a in out.values()):
+        blocks = [_cdr_block(m[3], fields) for m in found]
+    except ValueError as exc:
+        raise src.fail(f"corrupt message on {topic} ({exc})") from None
+    firsts, lengths = (np.array([b[0] for b in blocks]), np.array([len(b[2][0]) if fields else 0 for b in blocks]))
+    out: dict = {f: np.concatenate([b[2][k] for b in blocks], dtype=float) for k, f in enumerate(fields)}
+    if not fields or np.any(firsts[1:] != firsts[:-1] + lengths[:-1]) or any(a.size != out[fields[0]].size for a in out.values()):
         raise src.fail(f"topic {topic} has gaps (messages do not hold consecutive samples)")
     if out[fields[0]].size < 2:
         raise src.fail(f"topic {topic} has fewer than two samples: no sample time")
-    out["sample_time"] = sample_time
+    out["sample_time"] = blocks[0][1]
     return out
 
 
