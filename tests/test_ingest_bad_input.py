@@ -244,3 +244,12 @@ def test_a_cell_that_is_not_utf8_names_the_line(workdir):
     (workdir / "bad.csv").write_bytes(("\n".join(["t,u,y", *rows]) + "\n").encode("latin-1"))
     _config(workdir, path="bad.csv")
     _bad(workdir, "bad.csv", "line 42 is not UTF-8 text", "0xe9")
+
+
+@pytest.mark.parametrize("name", ["Out", "out_", "o__t", "first_index"])
+def test_a_channel_name_that_is_not_a_ros2_field_name(workdir, name):
+    """The channel names are the fields of signals.mcap's ROS 2 messages: a strict ROS 2 parser refuses others."""
+    _csv(workdir / "rec.csv", _rows())
+    cfg = _config(workdir)
+    cfg.write_text(cfg.read_text().replace("  out: {", f"  {name}: {{").replace("output: out", f"output: {name}"))
+    _bad(workdir, "rec.yaml", "ingest.estimation.channels", "channel names must be lowercase identifiers", repr(name))

@@ -8,11 +8,15 @@ recording or a split of the first) is read, checked, put on a uniform grid and w
 
 from __future__ import annotations
 
+import re
 from typing import Annotated, Literal, Optional, Union
 
 from pydantic import Discriminator, Field, Tag, field_validator, model_validator
 
 from flexid.settings.base import Section
+
+#: a ROS 2 message field name (rosidl): the channel names are the fields of ``/signals`` (docs/artifacts.md)
+_FIELD_NAME = re.compile(r"(?!.*__)[a-z][a-z0-9_]*(?<!_)")
 
 #: largest recording file read (bytes) unless ``ingest.max_file_bytes`` says otherwise
 DEFAULT_MAX_FILE_BYTES = 2_000_000_000
@@ -80,9 +84,11 @@ class Recording(Section):
     @field_validator("channels")
     @classmethod
     def _names(cls, v: dict) -> dict:
-        bad = [n for n in v if not n.isidentifier() or n in ("t", "sample_time")]
+        bad = [n for n in v if not _FIELD_NAME.fullmatch(n) or n in ("t", "sample_time", "first_index")]
         if bad:
-            raise ValueError(f"channel names must be identifiers other than 't' and 'sample_time', got {bad}")
+            raise ValueError(f"channel names must be lowercase identifiers (letters a-z, digits, single underscores; "
+                             f"a letter first, no underscore last: the field names of signals.mcap's ROS 2 messages) "
+                             f"other than 't', 'sample_time' and 'first_index', got {bad}")
         return v
 
     @model_validator(mode="after")
