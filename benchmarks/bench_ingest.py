@@ -29,7 +29,6 @@ against the same pandas processes, medians beside the best (a loaded machine spr
 from __future__ import annotations
 
 import argparse
-import io
 import os
 import resource
 import shutil
@@ -101,11 +100,12 @@ def _pandas_in_process(path: Path) -> float:
 
 
 def _steps(folder: Path) -> dict[str, float]:
-    """The stage's steps in this process (no plot process): reader, checks, summary and spectra, MCAP."""
+    """The stage's steps in this process (no plot process): reader, checks, summary and spectra, MCAP, and
+    the MCAP's record read back as identify reads it (``read_signals``)."""
     from flexid.ingest import analysis, read_recording
     from flexid.ingest.process import detrended, to_record
     from flexid.settings import load_config
-    from flexid.store.mcap import McapArtifact, write_signals
+    from flexid.store.mcap import McapArtifact, McapSource, read_signals, write_signals
 
     cfg, _ = load_config(folder / "bench.yaml")
     rec = cfg.ingest.estimation
@@ -119,11 +119,15 @@ def _steps(folder: Path) -> dict[str, float]:
     spec = analysis.spectra(record.channels, "u", record.sample_time)
     analysis.excited_band(spec.f, spec.psd["u"])
     marks.append(time.perf_counter())
-    artifact = McapArtifact(io.BytesIO(), stage="ingest", config_text=CONFIG, config_sha256="0" * 64)
-    write_signals(artifact, "/signals", "Signals", {"t": record.t, **record.channels}, record.sample_time)
-    artifact.finish()
+    with open(folder / "steps.mcap", "wb") as f:
+        artifact = McapArtifact(f, stage="ingest", config_text=CONFIG, config_sha256="0" * 64)
+        write_signals(artifact, "/signals", "Signals", {"t": record.t, **record.channels}, record.sample_time)
+        artifact.finish()
     marks.append(time.perf_counter())
-    names = ("read_recording (pandas)", "to_record + detrend", "stats + spectra", "signals.mcap (blocks + plot)")
+    read_signals(McapSource(folder / "steps.mcap"), "/signals")
+    marks.append(time.perf_counter())
+    names = ("read_recording (pandas)", "to_record + detrend", "stats + spectra", "signals.mcap (blocks + plot)",
+             "read_signals (identify's read)")
     return {k: b - a for k, a, b in zip(names, marks, marks[1:])}
 
 
