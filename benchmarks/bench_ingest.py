@@ -146,6 +146,7 @@ def _line(label: str, runs: list[tuple[float, float]], base: list[tuple[float, f
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--against", metavar="PYTHON", help="another interpreter whose flexid to time alternately")
+    parser.add_argument("--repeat", type=int, default=REPEAT, help=f"rounds (default {REPEAT}; more on a loaded machine)")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
@@ -153,7 +154,7 @@ def main() -> None:
         print(f"{path.stat().st_size / 1e6:.1f} MB, {N} rows x 4 columns (t + 3 channels); {os.cpu_count()} cores; "
               f"load average {_load()} (1, 5, 15 min)")
         base, cli, other, inproc, steps = [], [], [], [], []
-        for _ in range(REPEAT):
+        for _ in range(args.repeat):
             base.append(_pandas_process(path))
             cli.append(_cli(folder))
             if args.against:
@@ -162,7 +163,7 @@ def main() -> None:
             steps.append(_steps(folder))
         b, bc = min(base)
         r = min(inproc)
-        print(f"whole processes (the budget), best of {REPEAT} by wall time:")
+        print(f"whole processes (the budget), best of {args.repeat} by wall time:")
         print(f"  python -c 'import pandas; pandas.read_csv(...)': {b:.3f} s (CPU {bc:.3f} s)")
         print(_line("flexid ingest (CLI, everything):", cli, base))
         if args.against:
