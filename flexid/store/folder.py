@@ -27,7 +27,8 @@ MANIFEST = "manifest.json"
 PLOTS = "plots"
 #: version of the artifact layout and JSON conventions; a manifest with another one is stale
 #: (2: non-finite numbers are null beside an explicit status, no longer the strings "inf"/"nan";
-#: 3: MCAP records in blocks of samples on ``<topic>`` plus a per-sample ``<topic>/plot`` every 4 ms)
+#: 3: MCAP records in blocks of samples on ``<topic>`` plus a per-sample ``<topic>/plot`` every 4 ms;
+#: 4: those blocks as ROS 2 CDR messages, ``ros2msg`` schemas)
 ARTIFACT_FORMAT = 4
 
 

@@ -26,7 +26,7 @@ from flexid import __version__
 from flexid.errors import UpstreamError
 
 MAGIC = b"\x89MCAP0\r\n"
-#: the 4-byte header of a CDR message: plain CDR, little-endian (OMG DDS-XTypes 1.3, 7.6.3.1.2)
+#: the 4-byte header of a CDR message: the RTPS encapsulation kind CDR_LE (0x0001: plain CDR, little-endian), no options
 CDR_LE = b"\x00\x01\x00\x00"
 #: samples per message of a record's full-rate topic
 SAMPLES_PER_MESSAGE = 1000
@@ -35,8 +35,8 @@ PLOT_STEP = 4e-3
 #: the most messages on a record's ``/plot`` topic: a longer record is strided further (a 10⁶-sample recording:
 #: 10 000 messages, ~0.1 s, not 250 000, ~3 s); the Plot panel draws ~10⁴ points per series either way
 PLOT_MESSAGES = 10_000
-#: chunk compression: lz4 writes the paper run's signals 2.4 × faster than zstd (the library's level 3)
-#: for a 1.7 × larger file (6.7 MB instead of 3.9 MB); Foxglove and every MCAP reader read both
+#: chunk compression: lz4 wrote the paper run's JSON signals 2.4 × faster than zstd (level 3); on the CDR blocks of a
+#: 10⁶-sample record it takes ~0.03 s for 33 → 22 MB; Foxglove and every MCAP reader read both
 COMPRESSION = CompressionType.LZ4
 
 #: title and unit of the signal fields the stages write, by field name; a stage passes
