@@ -75,12 +75,17 @@ def evaluations_per_second() -> None:
     def lfilter_only():
         from scipy.signal import lfilter
 
-        from flexid.control.loops import closed_loop_polynomials
+        from flexid.control.loops import plant_polynomials
+        from flexid.control.pid import pid_transfer_function
 
         r = np.ones(K)
-        for kp, ki, kd in G:
-            pol = closed_loop_polynomials(a, b, kp, ki, kd, N, Ts)
-            e = lfilter(np.convolve(pol["Dc"], pol["A"]), pol["Q"], r)
+        A, B = plant_polynomials(a, b)
+        for kp, ki, kd in G:  # e = Dc A r / Q with Q = Dc A + Nc B (in z⁻¹; loses digits near z = 1)
+            Nc, Dc = pid_transfer_function(kp, ki, kd, N, Ts)
+            DA, NB = np.convolve(Dc, A), np.convolve(Nc, B)
+            L = max(DA.size, NB.size)
+            Q = np.pad(DA, (0, L - DA.size)) + np.pad(NB, (0, L - NB.size))
+            e = lfilter(DA, Q, r)
             float(np.mean(e * e))
 
     t_ours = best_of(lambda: ours(G), 20)

@@ -108,22 +108,18 @@ def _guarded(fn, stop: interrupts.StopState = interrupts.STOP) -> None:
     A stop's note (what it left) is kept in ``stop`` for :func:`main`'s one ``interrupted:`` line.
     """
     stop.began = True
-    running = interrupts.not_committed("the stage that was running")
     try:
         fn()
     except UserError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(exc.exit_code) from None
-    except KeyboardInterrupt as exc:
-        stop.note = interrupts.noted(exc, running).note
-        raise typer.Exit(130) from None
     except typer.Exit:
         raise
-    except Exception as exc:
-        if stop.requested:  # the stop, turned into another error on its way (flexid/interrupts.py)
-            stop.note = running
-            raise typer.Exit(130) from None
-        _failed(exc)
+    except (KeyboardInterrupt, Exception) as exc:  # a stop, or once one was asked for any error (flexid/interrupts.py)
+        if not (isinstance(exc, KeyboardInterrupt) or stop.requested):
+            _failed(exc)
+        stop.note = interrupts.noted(exc, interrupts.not_committed("the stage that was running")).note
+        raise typer.Exit(130) from None
     if stop.requested:  # a stop a library swallowed, after the last check: not a success
         stop.note = interrupts.AFTER_LAST_COMMIT
         raise typer.Exit(130)
@@ -277,14 +273,10 @@ def _main(
     pass
 
 
-def _exit_now(code) -> None:
-    """Flush stdout and stderr and end the process with ``code`` (``SystemExit`` semantics), skipping the
+def _exit_now(code: int) -> None:
+    """Flush stdout and stderr and end the process with exit status ``code``, skipping the
     interpreter's teardown (~0.1 s after a stage, with nothing left to do: the artifacts are committed,
     the lock released and the plot processes ended when a command returns)."""
-    if not isinstance(code, int):
-        if code is not None:
-            print(code, file=sys.stderr)
-        code = 0 if code is None else 1
     for stream in (sys.stdout, sys.stderr):
         with suppress(OSError, ValueError, AttributeError):  # None: started with the stream closed
             stream.flush()
@@ -322,6 +314,8 @@ def main() -> None:
     for sig in interrupts.STOP_SIGNALS:  # ignored, not just quiet: teardown would restore the defaults
         signal.signal(sig, signal.SIG_IGN)
     # not under a profiler or tracer (cProfile, coverage): they write their results at interpreter exit
-    if sys.argv[1:2] and sys.argv[1] in FAST_EXIT_COMMANDS and sys.getprofile() is None and sys.gettrace() is None:
+    # (and a code that is not a number: SystemExit prints it)
+    if isinstance(code, int) and sys.argv[1:2] and sys.argv[1] in FAST_EXIT_COMMANDS and sys.getprofile() is None \
+            and sys.gettrace() is None:
         _exit_now(code)
     raise SystemExit(code)

@@ -31,6 +31,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from flexid.documents import ShaperDocument
+
 #: states of the largest controller (PID 2 + notch 2)
 MAX_STATES = 4
 
@@ -75,7 +77,7 @@ def controller_document(run) -> dict:
             "state_space": {k: np.asarray(v).tolist() for k, v in m.items()},
             "difference_equation": difference_equation(m),
         }
-    shaper = shaper_document(run.document("tune", "result")[0].get("shaper"))
+    shaper = shaper_document(run.result_document.shaper)
     if shaper:
         doc["shaper"] = shaper
     limits = getattr(getattr(run.config, "export", None), "torque_limits", None)
@@ -91,20 +93,21 @@ def saturation_document(limits: tuple[float, float], u_scale: float) -> dict:
             "equation": "u = min(max(u, u_min), u_max) (normalised; torque = u_scale * u), after the state update"}
 
 
-def shaper_document(raw) -> dict:
-    """controller.json's ``shaper`` (tune.shaper on the reference, docs/shaping.md); ``{}`` without one.
+def shaper_document(shaper: ShaperDocument | None) -> dict:
+    """controller.json's ``shaper`` (tune.shaper on the reference, docs/shaping.md; result.json's typed
+    ``shaper``); ``{}`` without one.
 
     ``times`` (s), ``amplitudes`` A_i, ``samples`` n_i (delays on the controller grid), ``fir``
     (coefficients of z⁰, z⁻¹, …): the controllers' r is ``r_shaped[k] = Σ A_i r[k − n_i]``.
     """
     from flexid.control.shaping import shaper_export_fields
 
-    fields = shaper_export_fields(raw)
+    fields = shaper_export_fields(shaper.model_dump(exclude_unset=True) if shaper is not None else None)
     if not fields:
         return {}
     out = {k: np.asarray(v).tolist() for k, v in fields.items()}
-    out.update({"time_step": float(raw["time_step"]), "duration": float(raw["duration"]),
-                "modes": raw.get("modes", []),
+    out.update({"time_step": shaper.time_step, "duration": shaper.duration,
+                "modes": [m.model_dump(exclude_unset=True) for m in shaper.modes],
                 "equation": "r_shaped[k] = sum_i amplitudes[i] r[k - samples[i]]; the controllers take r_shaped "
                             "as their r (r before the first sample: the initial reference, 0 from init)"})
     return out

@@ -52,6 +52,16 @@ class Summary(Document):
     beam: Beam
 
 
+class Recording(Document):
+    """``ingest/summary.json``: the keys identify and evaluate read (a recording has no FD beam)."""
+
+    sample_time: Positive
+    samples: int = Field(ge=2)
+    units: dict[str, str] = Field(default_factory=dict)  # channel -> unit
+    natural_frequencies_hz: list[NonNegative] = Field(default_factory=list)  # none known for a rig
+    damping_ratio: float = Field(0.0, ge=0, lt=1)
+
+
 class Normalization(Document):
     u_scale: Positive
     y_scale: Positive
@@ -430,6 +440,7 @@ class Report(Document):
 #: (stage, artifact key) -> its model
 DOCUMENTS: dict[tuple[str, str], type[Document]] = {
     ("simulate", "summary"): Summary,
+    ("ingest", "summary"): Recording,
     ("identify", "model"): Model,
     ("tune", "result"): Result,
     ("evaluate", "report"): Report,

@@ -11,10 +11,10 @@ from __future__ import annotations
 import signal
 from contextlib import contextmanager
 
-#: the signals that ask the command to stop (Ctrl-C, SIGTERM, SIGHUP; those this platform has)
-STOP_SIGNALS = frozenset(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
+#: the signals that ask the command to stop (Ctrl-C, SIGTERM, SIGHUP)
+STOP_SIGNALS = frozenset({signal.SIGINT, signal.SIGTERM, signal.SIGHUP})
 #: the stop signals a terminal sends to its whole foreground process group (Ctrl-C, a hang-up), child processes included
-TERMINAL_SIGNALS = frozenset(getattr(signal, n) for n in ("SIGINT", "SIGHUP") if hasattr(signal, n))
+TERMINAL_SIGNALS = frozenset({signal.SIGINT, signal.SIGHUP})
 
 #: what the CLI says when a stop took effect after the command's last commit
 AFTER_LAST_COMMIT = "the stop took effect after the last commit; what ran is committed"
@@ -69,10 +69,9 @@ class StopState:
         """
         for sig in STOP_SIGNALS:
             current = signal.getsignal(sig)
-            if current is signal.SIG_IGN or (sig == signal.SIGINT and current not in (signal.default_int_handler,
+            if current is not signal.SIG_IGN and (sig != signal.SIGINT or current in (signal.default_int_handler,
                                                                                       self.handler)):
-                continue
-            signal.signal(sig, self.handler)
+                signal.signal(sig, self.handler)
 
     def request(self, signum: int) -> None:
         """Record that signal ``signum`` asked the command to stop (the first one counts)."""
@@ -129,9 +128,6 @@ def held(signals: frozenset = STOP_SIGNALS):
     A process or thread started inside inherits the mask: the plot processes unblock them once their
     handlers are set, the executor's threads keep them blocked (a signal reaches the main thread only).
     """
-    if not hasattr(signal, "pthread_sigmask"):
-        yield
-        return
     previous = signal.pthread_sigmask(signal.SIG_BLOCK, signals)
     try:
         yield

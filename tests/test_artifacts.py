@@ -153,10 +153,10 @@ def test_malformed_upstream_json_is_an_upstream_error(tmp_path):
     path.parent.mkdir(parents=True)
     path.write_text("[1, 2]")
     with pytest.raises(UpstreamError, match="expected a JSON object.*\n.*flexid identify"):
-        ctx.read_json("identify", "model")
+        ctx.read_document("identify", "model")
     path.write_text('{"sample_time": "fast"}')
     with pytest.raises(UpstreamError, match="model.json: unexpected content\n(.*\n)*  sample_time: must be a number, got 'fast'"):
-        ctx.read_json("identify", "model")
+        ctx.read_document("identify", "model")
     # the stage gets the validated model, so a missing key is named before any field is used
     path.write_text('{"sample_time": 0.001}')
     with pytest.raises(UpstreamError, match=r"model.json: unexpected content\n(.*\n)*  a: required key is missing"):

@@ -151,10 +151,11 @@ def _pass_through_export(folder, shaper):
     """flexid_controller.h/.c of one controller u = r (A, B, C = 0, D = [1, 0]) behind ``shaper``
     (a GridShaper): its u is the C shaper's output alone."""
     from flexid.controller_c import c_sources, shaper_document
+    from flexid.documents import ShaperDocument
 
     m = {"A": [[0.0]], "B": [[0.0, 0.0]], "C": [0.0], "D": [1.0, 0.0]}
     doc = {"controllers": {"ga": {"state_space": m, "Ts": shaper.time_step}}, "c_ids": {"ga": 0},
-           "u_scale": 1.0, "y_scale": 1.0, "shaper": shaper_document(shaper.as_dict())}
+           "u_scale": 1.0, "y_scale": 1.0, "shaper": shaper_document(ShaperDocument.model_validate(shaper.as_dict()))}
     header, source = c_sources(doc, "test")
     (folder / "flexid_controller.h").write_text(header)
     (folder / "flexid_controller.c").write_text(source)

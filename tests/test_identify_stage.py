@@ -218,7 +218,7 @@ def test_a_diverging_model_is_reported_with_null_and_status_not_a_crash():
     fits = [good, bad]
     result = Sweep(data, fits, select_best(fits, "mse_simulation"), "mse_simulation", bad.warnings)
     assert result.best_fit is good
-    model = json.loads(to_json_bytes(model_dict(result, IdentifyConfig(orders=[2, 3]), {})))
+    model = json.loads(to_json_bytes(model_dict(result, IdentifyConfig(orders=[2, 3]), [])))
     entry = model["sweep"][1]
     # non-finite metrics are null beside an explicit status
     assert entry["mse_simulation"] is None and entry["fit_percent"] is None

@@ -65,7 +65,7 @@ def test_a_stage_that_fails_before_writing_leaves_the_one_before_committed(tmp_p
     def fail(ctx):
         # identify is not committed yet (its figures may still be drawn); tune reads its model from
         # the temporary folder, then fails before opening its own output
-        assert "identify" in ctx.session.pending and ctx.read_json("identify", "model")["order"] in (2, 4)
+        assert "identify" in ctx.session.pending and ctx.read_document("identify", "model").order in (2, 4)
         # read from the temporary folder, but named by the final path (which is where it will be)
         src = ctx.source("identify", "fit")
         assert ".identify.tmp-" in str(src.path) and ".tmp-" not in str(src.fail("probe"))

@@ -204,7 +204,8 @@ def test_report_show_and_identify_table_list_every_lightly_damped_mode(small_run
 
     md = render(*(parse_document(stage, key, doc) for stage, key, doc in (
         ("evaluate", "report", _json(run.root / "evaluate" / "report.json")), ("identify", "model", model),
-        ("tune", "result", _json(run.root / "tune" / "result.json")))), _json(run.root / "simulate" / "summary.json"), [])
+        ("tune", "result", _json(run.root / "tune" / "result.json")),
+        ("simulate", "summary", _json(run.root / "simulate" / "summary.json")))), [])
     sentence = re.search(r"lightly damped poles \(ζ < 0.1\) map to ([^H]*) Hz", md).group(1)
     assert sentence.split(", ") == LIGHTLY_DAMPED
 

@@ -182,11 +182,16 @@ def test_missing_identify_names_the_command(tmp_path):
 
 
 def test_select_plant_refuses_a_diverged_sweep_entry_written_as_null():
+    from flexid.documents import Model
     from flexid.errors import ConfigError
     from flexid.stages.tune import select_plant
 
-    model = {"order": 2, "nk": 1, "a": [-1.5, 0.6], "b": [0.1, 0.05], "sample_time": 0.01,
-             "sweep": [{"order": 2, "a": [-1.5, 0.6], "b": [0.1, 0.05]}, {"order": 4, "a": [None, 0, 0, 0], "b": [1, 1, 1, 1]}]}
+    metrics = dict.fromkeys(("mse_one_step", "mse_simulation", "fit_percent", "aic", "fpe"))
+    model = Model.model_validate({
+        "order": 2, "na": 2, "nb": 2, "nk": 1, "a": [-1.5, 0.6], "b": [0.1, 0.05], "sample_time": 0.01,
+        "normalization": {"u_scale": 1.0, "y_scale": 1.0}, "poles": [], "modal_frequencies_hz": [],
+        "sweep": [{"order": 2, "na": 2, "nb": 2, "nk": 1, "a": [-1.5, 0.6], "b": [0.1, 0.05], **metrics},
+                  {"order": 4, "na": 4, "nb": 4, "nk": 1, "a": [None, 0.0, 0.0, 0.0], "b": [1.0, 1.0, 1.0, 1.0], **metrics}]})
     p = select_plant(model, 2, "model.json", "flexid identify x")
     assert p["order"] == 2 and p["a"].tolist() == [-1.5, 0.6] and p["sample_time"] == 0.01
     with pytest.raises(ConfigError, match="tune.model_order"):

@@ -19,7 +19,6 @@ from flexid.control.pid import (
     PIDStructure,
     controller_state_space,
     gain_arrays,
-    pid_transfer_function,
 )
 from flexid.plant.base import OUTPUTS
 
@@ -31,21 +30,6 @@ def plant_polynomials(a, b, nk: int = 1) -> tuple[np.ndarray, np.ndarray]:
     if nk < 1:
         raise ValueError(f"nk must be ≥ 1 (the loop needs a strictly causal plant), got {nk}")
     return np.concatenate([[1.0], a]), np.concatenate([np.zeros(nk), b])
-
-
-def closed_loop_polynomials(a, b, kp: float, ki: float, kd: float, N: float, Ts: float, nk: int = 1) -> dict[str, np.ndarray]:
-    """Closed-loop transfer functions in ``z⁻¹`` (for references and coarse sample times only).
-
-    With ``Q = Dc·A + Nc·B``: ``y = (Nc B r + Dc B d)/Q``, ``u = Nc (A r − B d)/Q``,
-    ``e = Dc (A r − B d)/Q``. Forming ``Q`` loses all significant digits when the poles are
-    within ~1e-4 of z = 1 (20 µs sampling); the functions of this module do not use it.
-    """
-    A, B = plant_polynomials(a, b, nk)
-    Nc, Dc = pid_transfer_function(kp, ki, kd, N, Ts)
-    DA, NB = np.convolve(Dc, A), np.convolve(Nc, B)
-    L = max(DA.size, NB.size)
-    Q = np.pad(DA, (0, L - DA.size)) + np.pad(NB, (0, L - NB.size))
-    return {"Q": Q, "Nc": Nc, "Dc": Dc, "A": A, "B": B}
 
 
 @dataclass(frozen=True)

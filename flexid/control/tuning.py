@@ -29,6 +29,7 @@ from flexid.control.robust import (
     model_plant,
 )
 from flexid.control.step_cost import StepCost
+from flexid.documents import Summary
 from flexid.errors import ConfigError, DataError
 from flexid.optim import OPTIMIZERS, OptimResult
 from flexid.optim.base import at_bound
@@ -47,10 +48,13 @@ class BeamSource:
     damping_ratio: float
 
     @classmethod
-    def from_summary(cls, summary: dict) -> "BeamSource":
-        """From ``simulate/summary.json`` (``KeyError``/``TypeError`` on a malformed document)."""
+    def from_summary(cls, summary) -> "BeamSource":
+        """From ``simulate/summary.json``: its :class:`flexid.documents.Summary`, or the parsed JSON (a dict;
+        ``KeyError``/``TypeError`` on a malformed one)."""
         from flexid.plant.beam import BeamProperties
 
+        if isinstance(summary, Summary):
+            summary = summary.model_dump()
         beam = summary["beam"]
         props = BeamProperties(**{k: float(beam[k]) for k in ("length", "flexural_rigidity", "mass_per_length",
                                                                "hub_inertia", "payload_mass")})

@@ -14,7 +14,7 @@ import importlib
 import os
 import signal
 import sys
-from contextlib import nullcontext
+from contextlib import AbstractContextManager, nullcontext
 from typing import Any
 
 from flexid import interrupts
@@ -56,11 +56,7 @@ class PlotProcessDied(PlotError):
 def default_processes() -> int:
     """One plot process per available core beside the command's own, 1 to :data:`MAX_PROCESSES` (each
     imports matplotlib itself: a second one on a 2-core machine cost 0.42 s of CPU, docs/performance.md)."""
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        cores = os.cpu_count() or 1
-    return max(1, min(MAX_PROCESSES, cores - 1))
+    return max(1, min(MAX_PROCESSES, len(os.sched_getaffinity(0)) - 1))  # Linux: fork_available()
 
 
 def configured_processes() -> int | None:
@@ -77,11 +73,10 @@ def configured_processes() -> int | None:
 
 def fork_available() -> bool:
     """Whether figures can be drawn in forked processes here (Linux, not a daemonic process, not turned off)."""
-    if os.environ.get(ENV_SWITCH, "1").strip() == "0" or not sys.platform.startswith("linux"):
-        return False
     import multiprocessing
 
-    return "fork" in multiprocessing.get_all_start_methods() and not multiprocessing.current_process().daemon
+    return (os.environ.get(ENV_SWITCH, "1").strip() != "0" and sys.platform.startswith("linux")
+            and not multiprocessing.current_process().daemon)
 
 
 def _exit_when_orphaned(parent: int) -> None:
@@ -104,8 +99,7 @@ def _start_process(parent: int, modules: tuple[str, ...]) -> None:
     for sig in interrupts.STOP_SIGNALS - {signal.SIGINT}:
         if signal.getsignal(sig) is not signal.SIG_IGN:
             signal.signal(sig, signal.SIG_DFL)
-    if hasattr(signal, "pthread_sigmask"):
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, interrupts.STOP_SIGNALS)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, interrupts.STOP_SIGNALS)
     threading.Thread(target=_exit_when_orphaned, args=(parent,), name="flexid-orphan-check", daemon=True).start()
     os.environ.setdefault("MPLBACKEND", "Agg")
     for name in WARM_MODULES + modules:
@@ -130,7 +124,7 @@ def _draw(job: bytes) -> None:
         raise PlotError(f"{module}.{func}:\n{traceback.format_exc()}") from None
 
 
-class PlotWorker:
+class PlotWorker(AbstractContextManager):
     """The plot processes of one command: :meth:`start` forks them, :meth:`submit` queues a figure (for
     the first idle one), :meth:`wait` collects, :meth:`abort` kills, :meth:`close` ends; as a context,
     it aborts on an error and closes otherwise.
@@ -247,9 +241,6 @@ class PlotWorker:
         else:
             self._end(cancel=False)
 
-    def __enter__(self) -> "PlotWorker":
-        return self
-
     def __exit__(self, kind, value, traceback) -> None:
         if kind is None:
             self.close()
@@ -282,9 +273,4 @@ class PlotCalls:
             raise AttributeError(func)
         if self.worker is None:
             return getattr(importlib.import_module(self.module), func)
-
-        def submit(*args, **kwargs):
-            self.worker.submit(self.module, func, args, kwargs)
-
-        submit.__name__ = func
-        return submit
+        return lambda *args, **kwargs: self.worker.submit(self.module, func, args, kwargs)

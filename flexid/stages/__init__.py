@@ -63,8 +63,6 @@ class Session:
     written: dict = field(default_factory=dict)
     #: stage -> lines to print once it is committed (:meth:`StageContext.echo_committed`)
     after_commit: dict = field(default_factory=dict)
-    #: stdout refused a line (:meth:`StageContext.echo`): the command goes on without its terminal output
-    stdout_gone: bool = False
 
 
 @dataclass(frozen=True)
@@ -94,12 +92,11 @@ class StageContext:
     def echo(self, message: str = "") -> None:
         """A line on stdout (not under --quiet); if stdout cannot take it (a pager that quit), that is said
         once on stderr and the stage goes on."""
-        if self.quiet or self.session.stdout_gone:
+        if self.quiet:
             return
         try:
             print(message, file=sys.stdout, flush=True)
         except (OSError, ValueError, AttributeError) as exc:
-            self.session.stdout_gone = True
             with suppress(OSError):
                 sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - for the rest of the process (no second warning)
             why = getattr(exc, "strerror", None) or type(exc).__name__
@@ -151,17 +148,10 @@ class StageContext:
         kept = self.session.written.pop((stage, key, topic), None)
         return kept if kept is not None else read_signals(self.source(stage, key), topic)
 
-    def read_json(self, stage: str, key: str) -> dict:
-        """An upstream JSON artifact as a dict, checked against its model (:meth:`read_document`)."""
-        return self._document(stage, key)[0]
-
     def read_document(self, stage: str, key: str):
         """An upstream JSON artifact as its pydantic model (:func:`flexid.store.documents.read_document`)."""
-        return self._document(stage, key)[1]
-
-    def _document(self, stage: str, key: str) -> tuple:
         return read_document(self._read_path(stage, key), stage, key, self.run.command(stage),
-                             shown=self.run.path(stage, key))
+                             shown=self.run.path(stage, key))[1]
 
     def mcap(self, stream: IO[bytes], stage: str) -> McapArtifact:
         return McapArtifact(stream, stage=stage, config_text=self.config_text,

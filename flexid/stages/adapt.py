@@ -29,6 +29,7 @@ from flexid.control.adaptive import (
 )
 from flexid.control.robust import fd_plant, frequency_grid
 from flexid.control.tuning import BeamSource, fd_hold, tune_controller
+from flexid.documents import Model, Result, Summary
 from flexid.errors import ConfigError, UpstreamError
 from flexid.ident.arx import ArxModel
 from flexid.ident.online import ArxRegressor, butterworth_highpass, butterworth_lowpass
@@ -66,9 +67,7 @@ def run(ctx: StageContext) -> None:
                           f"(see configs/adaptive.yaml) to run flexid adapt")
     for up in ("simulate", "identify", "tune"):
         ctx.require_current(up)
-    model, result, summary = (ctx.read_json("identify", "model"), ctx.read_json("tune", "result"),
-                              ctx.read_json("simulate", "summary"))
-    setup, adaptation, table = prepare(ctx, (model, result, summary))
+    setup, adaptation, table = prepare(ctx)
     if adaptation.retune is not None:
         # once per process, untimed: numba loads the re-tuning's compiled loops (~3 s here) at their first call; the
         # result is dropped (each re-tune draws from its own fixed stream, so the runs below are unchanged)
@@ -92,52 +91,48 @@ def run(ctx: StageContext) -> None:
              f"tracked first mode {ms['tracked_mode_text']}; time to adapt {report['time_to_adapt_manoeuvres']} move(s)")
 
 
-def prepare(ctx: StageContext, docs: tuple[dict, dict, dict] | None = None) -> tuple[Setup, Adaptation, list[dict]]:
-    """The scenario, the initial controller, the gain schedule (tuned here) and the adaptation's parameters.
-
-    ``docs``: (model.json, result.json, summary.json) if already read.
-    """
-    if docs is None:
-        docs = (ctx.read_json("identify", "model"), ctx.read_json("tune", "result"), ctx.read_json("simulate", "summary"))
-    model, result, summary = docs
+def prepare(ctx: StageContext) -> tuple[Setup, Adaptation, list[dict]]:
+    """The scenario, the initial controller, the gain schedule (tuned here) and the adaptation's parameters,
+    from the documents of identify, tune and simulate."""
+    model, result = ctx.read_document("identify", "model"), ctx.read_document("tune", "result")
     try:
-        setup = _setup(ctx, model, result, summary)
-    except (KeyError, TypeError, IndexError) as exc:  # a document that validated but lacks what adapt needs
-        what = f"missing key {exc}" if isinstance(exc, KeyError) else f"{type(exc).__name__}: {exc}"
+        setup = _setup(ctx, model, result, ctx.read_document("simulate", "summary"))
+    except (AttributeError, KeyError, TypeError, IndexError) as exc:  # a document that validated but lacks what adapt needs
+        what = (f"missing key {exc.name!r}" if isinstance(exc, AttributeError) else f"missing key {exc}"
+                if isinstance(exc, KeyError) else f"{type(exc).__name__}: {exc}")
         raise UpstreamError(f"{ctx.run.path('identify', 'model')} or {ctx.run.path('tune', 'result')}: unexpected "
                             f"content ({what})", ctx.run.command("identify")) from None
     # the schedule is tuned only where it is used (update: schedule | both); re-tuning alone needs none
-    sched, table = (None, []) if ctx.config.adapt.update == "retune" else _gain_schedule(ctx, setup, model, result)
+    sched, table = (None, []) if ctx.config.adapt.update == "retune" else _gain_schedule(ctx, setup, model)
     return setup, _adaptation(ctx, setup, sched), table
 
 
-def _setup(ctx: StageContext, model: dict, result: dict, summary: dict) -> Setup:
+def _setup(ctx: StageContext, model: Model, result: Result, summary: Summary) -> Setup:
     cfg, tcfg = ctx.config.adapt, ctx.config.tune
     src = BeamSource.from_summary(summary)
-    Ts = float(model["sample_time"])
+    Ts = model.sample_time
     hold = fd_hold(Ts, src.time_step)
-    norm = model["normalization"]
-    u_scale, y_scale = float(norm["u_scale"]), float(norm["y_scale"])
-    st = model["structure"]
-    structure = ArxRegressor(int(st["a_prime_degree"]), int(st["b_degree"]), int(st["delay"]), int(st["integrators"]))
-    arx = ArxModel(np.asarray(model["a"], float), np.asarray(model["b"], float), Ts, structure.nk, structure.integrators)
+    u_scale, y_scale = model.normalization.u_scale, model.normalization.y_scale
+    st = model.structure  # a_prime_degree and b_degree: keys of identify's own beside the declared ones
+    structure = ArxRegressor(int(st.a_prime_degree), int(st.b_degree), int(st.delay), int(st.integrators))
+    arx = ArxModel(np.asarray(model.a, float), np.asarray(model.b, float), Ts, structure.nk, structure.integrators)
     theta0 = np.concatenate([arx.a_prime, arx.b])
-    best = result.get("best_optimizer")
-    if best is None or result.get("controller") != "pid2dof":
+    best = getattr(result, "best_optimizer", None)
+    g = result.controllers().get(best)
+    if g is None or result.controller != "pid2dof":
         raise ConfigError(f"{ctx.run.config_path}: adapt needs tune.controller: pid2dof with a stable tuned controller "
-                          f"(tune/result.json has controller {result.get('controller')!r}, best {best!r})")
-    g = result[best]
-    modes = [m for m in model.get("modes") or [] if m.get("frequency_hz") is not None]
+                          f"(tune/result.json has controller {result.controller!r}, best {best!r})")
+    modes = [m for m in model.modes or [] if m.frequency_hz is not None]
     if not modes:
         raise ConfigError(f"{ctx.run.config_path}: adapt: identify/model.json lists no lightly damped mode to track; "
                           f"choose identify.orders (and identify.integrators) that resolve the beam's first mode")
-    first = min(modes, key=lambda m: m["frequency_hz"])
-    notch = result.get("notch")
+    first = min(modes, key=lambda m: m.frequency_hz)
+    notch = result.notch
     design0 = ControllerDesign(
-        (float(g["kp"]), float(g["ki"]), float(g["kd"]), float(g["b"])), float(result["filter_coefficient"]), Ts,
-        None if notch is None else float(notch["frequency_hz"]),
-        (0.05, 0.5) if notch is None else (float(notch["zeta_zero"]), float(notch["zeta_pole"])),
-        float(first["frequency_hz"]) if cfg.shaper else None, float(first["damping_ratio"]), cfg.shaper_kind,
+        (g.kp, g.ki, g.kd, float(g.b)), result.filter_coefficient, Ts,
+        None if notch is None else notch.frequency_hz,
+        (0.05, 0.5) if notch is None else (notch.zeta_zero, notch.zeta_pole),
+        first.frequency_hz if cfg.shaper else None, float(first.damping_ratio), cfg.shaper_kind,
         cfg.shaper_tolerance)
     if design0.notch_hz is None and design0.shaper_hz is None:
         raise ConfigError(f"{ctx.run.config_path}: adapt: with neither tune.notch nor adapt.shaper there is no "
@@ -167,7 +162,7 @@ def _first_mode_hz(src: BeamSource, payload: float) -> float:
     return float(build_fd_model(props, src.sections, src.time_step, src.damping_ratio).natural_frequencies_hz[0])
 
 
-def _gain_schedule(ctx: StageContext, setup: Setup, model: dict, result: dict) -> tuple[GainSchedule, list[dict]]:
+def _gain_schedule(ctx: StageContext, setup: Setup, model: Model) -> tuple[GainSchedule, list[dict]]:
     """Gains tuned offline on the FD beams at each ``adapt.schedule_payloads`` (tune's spec, DE), by first mode."""
     cfg, tcfg = ctx.config.adapt, ctx.config.tune
     src, d0 = setup.beam_source, setup.design0
@@ -184,9 +179,9 @@ def _gain_schedule(ctx: StageContext, setup: Setup, model: dict, result: dict) -
             "notch": tcfg.notch.model_copy(update={"enabled": d0.notch_hz is not None, "mode": 1}),
             "shaper": schedule_shaper(d0, f),
         })
-        plant = {"a": np.asarray(model["a"], float), "b": np.asarray(model["b"], float), "nk": setup.structure.nk,
-                 "order": model["order"], "sample_time": setup.Ts, "modes": [{"frequency_hz": f}]}
-        outcome = tune_controller(plant, sub, ctx.config.seed, normalization=model["normalization"], beam=src,
+        plant = {"a": np.asarray(model.a, float), "b": np.asarray(model.b, float), "nk": setup.structure.nk,
+                 "order": model.order, "sample_time": setup.Ts, "modes": [{"frequency_hz": f}]}
+        outcome = tune_controller(plant, sub, ctx.config.seed, normalization=model.normalization.model_dump(), beam=src,
                                   progress=lambda total, label: ctx.progress(total, f"gain schedule {m * 1000:g} g: {label}"))
         de = outcome.result["de"]
         source = "DE on FD beams at this payload" + ("" if sub.shaper is None else ", step through the loop's shaper")

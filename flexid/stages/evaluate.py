@@ -27,7 +27,7 @@ from flexid.control.evaluation import (
 from flexid.control.pid import CONTROLLERS, Notch
 from flexid.control.shaping import GridShaper, grid_shaper_from_dict
 from flexid.control.tuning import BeamSource, fd_hold, fd_variants
-from flexid.documents import Report
+from flexid.documents import Report, Summary
 from flexid.errors import ConfigError, DataError, UpstreamError
 from flexid.optim import OPTIMIZERS
 from flexid.plant.excitation import repeating_sequence
@@ -94,7 +94,7 @@ def _loops(ctx: StageContext, result, model) -> Loops:
         gains={o: tuple(float(getattr(getattr(result, o), g)) for g in gain_names) for o in optimizers}, shaper=shaper)
 
 
-def _beam(cfg, summary: dict, Ts: float):
+def _beam(cfg, summary: Summary, Ts: float):
     """``(beam, fd_ss, hold, fd_dt)`` of the FD beam when evaluate needs it, else Nones."""
     if not ("fd" in cfg.plants or cfg.variants.damping_ratio or cfg.variants.payload_mass or cfg.open_loop is not None):
         return None, None, None, None
@@ -236,7 +236,7 @@ def run(ctx: StageContext) -> None:
     src = catalog.source_of(ctx.config)  # simulate, or ingest for a recording (no FD beam: the config allows no fd plant then)
     inputs = [ctx.run.path("tune", "result"), ctx.run.path("identify", "model"), ctx.run.path(src, "summary")]
     result, model = ctx.read_document("tune", "result"), ctx.read_document("identify", "model")
-    summary = ctx.read_json(src, "summary")  # as a dict: a recording's summary has no FD beam
+    summary = ctx.read_document(src, "summary")  # a Summary, or a Recording (no FD beam: the config allows no fd plant)
     L = _loops(ctx, result, model)
     t = np.arange(L.K) * L.Ts
     r = np.full(L.K, L.r0)
@@ -309,7 +309,7 @@ def _echo_model_robustness(ctx: StageContext, L: Loops, rows: list) -> None:
                  f"{worst:.3g} %, worst Ms {max((e['sensitivity_peak'] for e in mine), default=float('nan')):.3g}")
 
 
-def _report(cfg, L: Loops, controllers: dict, robustness: list, model_rows: list, summary: dict | None, fd_dt, hold, d,
+def _report(cfg, L: Loops, controllers: dict, robustness: list, model_rows: list, summary: Summary | None, fd_dt, hold, d,
             shaping) -> Report:
     """report.json (docs/contract.md §3) as its document (written with its non-finite numbers null)."""
     return Report.model_validate({
@@ -327,9 +327,8 @@ def _report(cfg, L: Loops, controllers: dict, robustness: list, model_rows: list
         "filter_coefficient": L.N,
         "normalization": {"u_scale": L.u_scale, "y_scale": L.y_scale},
         "model": {"order": L.order, "a": L.a.tolist(), "b": L.b.tolist()},
-        "fd": {"time_step": fd_dt, "hold": hold, "sections": summary.get("sections"),
-               "damping_ratio": summary.get("damping_ratio"),
-               "natural_frequencies_hz": summary.get("natural_frequencies_hz", [])[:5]} if summary is not None else None,
+        "fd": {"time_step": fd_dt, "hold": hold, "sections": summary.sections, "damping_ratio": summary.damping_ratio,
+               "natural_frequencies_hz": summary.natural_frequencies_hz[:5]} if summary is not None else None,
         "disturbance": {**cfg.disturbance.model_dump(mode="json"), "peak": float(np.max(np.abs(d))) if d.size else 0.0,
                         "peak_torque": float(L.u_scale * np.max(np.abs(d))) if d.size else 0.0},
         "robustness": robustness,

@@ -25,6 +25,7 @@ from __future__ import annotations
 import numpy as np
 from pydantic import BaseModel
 
+from flexid.documents import Recording, Summary
 from flexid.errors import ConfigError, DataError
 from flexid.ident import validation as sysid
 from flexid.ident.arx import MODE_DAMPING_MAX, lightly_damped_modes
@@ -105,10 +106,10 @@ def _entry(fit: OrderFit, data, natural=()) -> dict:
     }
 
 
-def model_dict(result: Sweep, cfg, summary: dict, units: dict = UNITS) -> dict:
-    """model.json contents (docs/contract.md §3 keys plus the sweep details)."""
+def model_dict(result: Sweep, cfg, natural: list[float], units: dict = UNITS) -> dict:
+    """model.json contents (docs/contract.md §3 keys plus the sweep details); ``natural``: the FD beam's
+    natural frequencies (Hz) of the source's summary.json (none for a recording)."""
     data, best = result.data, result.best_fit
-    natural = [float(f) for f in summary.get("natural_frequencies_hz", [])]
     entry = _entry(best, data, natural)
     out = {k: entry[k] for k in ("order", "na", "nb", "nk", "a", "b", "b_physical", "poles", "modal_frequencies_hz",
                                  "damping_ratios", "stable", "diverged", "mse_one_step", "mse_simulation", "fit_percent", "aic", "fpe",
@@ -138,7 +139,7 @@ def model_dict(result: Sweep, cfg, summary: dict, units: dict = UNITS) -> dict:
             "samples": int(data.y.size),
             "estimation_samples": int(data.n_estimation),
             "validation_samples": int(data.n_validation),
-            "natural_frequencies_hz": summary.get("natural_frequencies_hz", []),
+            "natural_frequencies_hz": natural,
             "sweep": [_entry(f, data, natural) for f in result.fits],
             "warnings": result.warnings,
         }
@@ -213,8 +214,8 @@ def run(ctx: StageContext) -> None:
         if name not in signals:
             have = ", ".join(k for k in signals if k != "sample_time")
             raise source.fail(f"no signal '{name}' on /signals (it has: {have})")
-    summary = ctx.read_json(src, "summary")
-    units = {**UNITS, **(summary.get("units") or {})} if src != "simulate" else UNITS
+    summary = ctx.read_document(src, "summary")  # a Summary, or a recording's (its channels' units)
+    units = {**UNITS, **summary.units} if src != "simulate" else UNITS
     inputs = [signals_path, summary_path]
     validation = None
     if cfg.validation == "experiment":
@@ -248,7 +249,7 @@ def run(ctx: StageContext) -> None:
     for w in result.warnings:
         ctx.warn(w)
 
-    natural = [float(f) for f in summary.get("natural_frequencies_hz", [])]
+    natural = summary.natural_frequencies_hz
     with ctx.output(STAGE, inputs) as out:
         _write(ctx, out, result, cfg, summary, signals, natural, units)
     best = result.best_fit
@@ -261,7 +262,7 @@ def run(ctx: StageContext) -> None:
                               f"-> {ctx.run.stage_dir(STAGE)}")
 
 
-def _write(ctx: StageContext, out, result: Sweep, cfg, summary: dict, signals: dict, natural: list,
+def _write(ctx: StageContext, out, result: Sweep, cfg, summary: Summary | Recording, signals: dict, natural: list,
            units: dict = UNITS) -> None:
     """The figures (queued first: drawn while this process encodes), fit.mcap and model.json."""
     data, best = result.data, result.best_fit
@@ -283,7 +284,7 @@ def _write(ctx: StageContext, out, result: Sweep, cfg, summary: dict, signals: d
         m.write_messages("/parameters", ParameterSnapshot, _parameter_messages(result, sample_time_ns(data.sample_time)),
                          units={"t": "s", "a": "1 (normalised)", "b": "1 (normalised)"})
         m.finish()
-    out.write_json("model", model_dict(result, cfg, summary, units))
+    out.write_json("model", model_dict(result, cfg, natural, units))
 
 
 def _plots(plots, out, result: Sweep, t_val, y_val, y1, ysim, unit, natural, signals, cfg, summary, units) -> None:
@@ -316,5 +317,5 @@ def _plots(plots, out, result: Sweep, t_val, y_val, y1, ysim, unit, natural, sig
     plots.residual_tests_on(out.plot("residual_tests.png"), best.whiteness, best.cross_correlation,
                             f"Residual tests, {label}, {best.residual_record} record")
     plots.pole_map_modes(out.plot("poles_modes.png"), best.poles, best.model.integrators, natural, ts,
-                         float(summary.get("damping_ratio", 0.0)), f"{label}: poles and FD beam modes")
+                         summary.damping_ratio, f"{label}: poles and FD beam modes")
     # the RLS trajectory is in fit.mcap /parameters (plot it in Foxglove); no PNG, to keep the stage fast

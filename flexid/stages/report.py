@@ -18,7 +18,7 @@ from typing import Any, Iterable
 import numpy as np
 
 from flexid.control.constraints import CONSTRAINTS
-from flexid.documents import Model, Report, Result
+from flexid.documents import Model, Recording, Report, Result, Summary
 from flexid.ident.arx import MODE_DAMPING_MAX, lightly_damped_modes
 from flexid.optim.base import at_bound
 from flexid.text import number, table_number
@@ -93,7 +93,7 @@ def _summary(report: Report, model: Model) -> list[str]:
     return out
 
 
-def _identification(model: Model, summary: dict) -> list[str]:
+def _identification(model: Model, summary: Summary | Recording) -> list[str]:
     out = ["## Identification: Table 1 and eq. 16", ""]
     sweep = {e.order: e for e in model.sweep}
     Ts = model.sample_time
@@ -125,7 +125,7 @@ def _identification(model: Model, summary: dict) -> list[str]:
             "to ill-conditioned (or not converged) higher-order estimates rather than to over-fitting noise."
         )
     out += _eq16(sweep.get(2))
-    freqs = summary.get("natural_frequencies_hz", [])[:3]
+    freqs = summary.natural_frequencies_hz[:3]
     mf = lightly_damped_modes(model.modal_frequencies_hz, model.damping_ratios)
     if freqs:
         out.append("")
@@ -563,7 +563,7 @@ def _figures(figures: list[str], root: Path | None, plot_format: str = "png") ->
     return out
 
 
-def render(report: Report, model: Model, result: Result, summary: dict, figures: list[str], root: Path | None = None,
+def render(report: Report, model: Model, result: Result, summary: Summary | Recording, figures: list[str], root: Path | None = None,
            plot_format: str = "png") -> str:
     """The Markdown report of one run.
 
@@ -573,7 +573,7 @@ def render(report: Report, model: Model, result: Result, summary: dict, figures:
         The evaluate stage's ``report.json`` document.
     model, result : Model, Result
         ``identify/model.json`` and ``tune/result.json`` (:mod:`flexid.documents`).
-    summary : dict
+    summary : Summary or Recording
         ``simulate/summary.json`` (or ingest's, which has no FD beam).
     figures : list of str
         File names under ``evaluate/plots/`` to embed.

@@ -25,11 +25,10 @@ from pydantic import BaseModel
 
 from flexid.control.pid import PIDStructure
 from flexid.control.tuning import BeamSource, tune_controller
-from flexid.documents import MAX_HORIZON_SAMPLES
+from flexid.documents import MAX_HORIZON_SAMPLES, Model
 from flexid.errors import ConfigError, UpstreamError
 from flexid.optim import OPTIMIZERS
 from flexid.stages import StageContext
-from flexid.store.encoding import from_json_float
 
 #: log_time step between generations in history.mcap
 GENERATION_NS = 1_000_000_000
@@ -74,49 +73,31 @@ class StepHistory(BaseModel):
     u: list[Optional[float]]
 
 
-def _floats(values, what: str, path, command) -> np.ndarray:
-    try:
-        arr = np.array([from_json_float(v) for v in values], dtype=float)
-    except (TypeError, ValueError):
-        raise UpstreamError(f"{path}: {what} is not a list of numbers", command) from None
-    return arr
-
-
-def select_plant(model: dict, order, path, command) -> dict:
+def select_plant(model: Model, order, path, command) -> dict:
     """The ARX coefficients to tune on: the selected model (``best``) or the sweep entry of ``order``."""
-    try:
-        if order == "best":
-            entry = model
-        else:
-            sweep = model.get("sweep", [])
-            matches = [e for e in sweep if int(e.get("order", -1)) == int(order)]
-            if not matches:
-                have = sorted(int(e["order"]) for e in sweep if "order" in e)
-                raise ConfigError(
-                    f"tune.model_order: order {order} is not in the identify sweep of {path} "
-                    f"(available: {', '.join(map(str, have)) or 'none'}; or 'best')"
-                )
-            entry = matches[0]
-        a = _floats(entry["a"], "a", path, command)
-        b = _floats(entry["b"], "b", path, command)
-        nk = int(entry.get("nk", model.get("nk", 1)))
-        sel_order = int(entry.get("order", model.get("order")))
-        Ts = float(model["sample_time"])
-    except KeyError as exc:
-        raise UpstreamError(f"{path}: missing key {exc}", command) from None
+    if order == "best":
+        entry = model
+    else:
+        matches = [e for e in model.sweep if e.order == int(order)]
+        if not matches:
+            raise ConfigError(
+                f"tune.model_order: order {order} is not in the identify sweep of {path} "
+                f"(available: {', '.join(map(str, sorted(e.order for e in model.sweep)))}; or 'best')"
+            )
+        entry = matches[0]
+    a, b = np.asarray(entry.a, dtype=float), np.asarray(entry.b, dtype=float)  # null (a diverged RLS): nan
     if not (np.isfinite(a).all() and np.isfinite(b).all()):
         raise ConfigError(
-            f"tune.model_order: the order-{sel_order} model in {path} has non-finite coefficients "
+            f"tune.model_order: the order-{entry.order} model in {path} has non-finite coefficients "
             f"(its RLS diverged); choose another order"
         )
-    if not (np.isfinite(Ts) and Ts > 0):
-        raise UpstreamError(f"{path}: sample_time must be a positive number, got {Ts!r}", command)
-    if nk < 1:
-        raise UpstreamError(f"{path}: nk must be ≥ 1 for a PID loop, got {nk}", command)
-    return {"a": a, "b": b, "nk": nk, "order": sel_order, "sample_time": Ts, "modes": model.get("modes"),
-            # for tune.plants model_samples (flexid.ident.uncertainty)
-            "a_prime": entry.get("a_prime"), "parameter_covariance": entry.get("parameter_covariance"),
-            "integrators": int((model.get("structure") or {}).get("integrators", 0))}
+    if entry.nk < 1:
+        raise UpstreamError(f"{path}: nk must be ≥ 1 for a PID loop, got {entry.nk}", command)
+    return {"a": a, "b": b, "nk": entry.nk, "order": entry.order, "sample_time": model.sample_time,
+            "modes": None if model.modes is None else [m.model_dump(exclude_unset=True) for m in model.modes],
+            # for tune.plants model_samples (flexid.ident.uncertainty): extra keys of model.json
+            "a_prime": getattr(entry, "a_prime", None), "parameter_covariance": getattr(entry, "parameter_covariance", None),
+            "integrators": model.structure.integrators if model.structure is not None else 0}
 
 
 def _opt(v: float) -> Optional[float]:
@@ -135,7 +116,7 @@ def run(ctx: StageContext) -> None:
     ctx.require_current("identify")
     cfg = ctx.config.tune
     model_path = ctx.run.path("identify", "model")
-    model = ctx.read_json("identify", "model")
+    model = ctx.read_document("identify", "model")
     plant = select_plant(model, cfg.model_order, model_path, ctx.run.command("identify"))
     K = int(round(cfg.horizon / plant["sample_time"]))
     if K > MAX_HORIZON_SAMPLES:
@@ -149,9 +130,9 @@ def run(ctx: StageContext) -> None:
                  f"tune.controller is {cfg.controller}")
     beam = None
     if "fd" in cfg.plants and not cfg.paper_path:
-        beam = BeamSource.from_summary(ctx.read_json("simulate", "summary"))
-    outcome = tune_controller(plant, cfg, ctx.config.seed, normalization=model.get("normalization"), beam=beam,
-                              progress=ctx.progress)
+        beam = BeamSource.from_summary(ctx.read_document("simulate", "summary"))
+    normalization = model.normalization.model_dump(exclude_unset=True)  # as model.json has it (result.json repeats it)
+    outcome = tune_controller(plant, cfg, ctx.config.seed, normalization=normalization, beam=beam, progress=ctx.progress)
     result = outcome.result
     Ts, K = plant["sample_time"], result["samples"]
     names = PIDStructure.named(cfg.controller, cfg.filter_coefficient, Ts).gain_names
@@ -167,10 +148,9 @@ def run(ctx: StageContext) -> None:
     _echo(ctx, cfg, plant, outcome, names, K)
 
 
-def _figures(plots, out, cfg, model: dict, outcome, names) -> None:
+def _figures(plots, out, cfg, model: Model, outcome, names) -> None:
     results, steps, t_pick, result = outcome.runs, outcome.steps, outcome.t_pick, outcome.result
-    norm = model.get("normalization") or {}
-    physical = (norm["y_scale"], (model.get("units") or {}).get("output", "")) if "y_scale" in norm else None
+    physical = (model.normalization.y_scale, model.units.output if model.units is not None else "")
     cost_label = cfg.cost if cfg.paper_path else "rank value (J/(1+J) feasible, 1 + V/(1+V) infeasible, 2 + S/(1+S) unstable)"
     plots.cost_history(out.plot("cost_ga_pso.png"),
                        {n: {"best": res.best, "mean": res.mean} for n, res in results.items()}, cost_label)
