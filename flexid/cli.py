@@ -60,10 +60,8 @@ def _wait_seconds(value: float) -> float:
     return value
 
 
-WaitOpt = typer.Option(
-    0.0, "--wait", callback=_wait_seconds,
-    help="seconds to wait for a run folder another flexid process is working in (0: exit 2 at once, naming it)",
-)
+WaitOpt = typer.Option(0.0, "--wait", callback=_wait_seconds, help="seconds to wait for a run folder another flexid "
+                       "process is working in (0: exit 2 at once, naming it)")
 #: file format of the figures in <stage>/plots/
 PlotFormat = Enum("PlotFormat", {f: f for f in ("png", "svg", "pdf")}, type=str)
 PlotFormatOpt = typer.Option(PlotFormat.png, "--plot-format", help="file format of the figures in <stage>/plots/",

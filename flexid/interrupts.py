@@ -110,8 +110,7 @@ class StopState:
         or a weakref callback, where Python can only print it; the next check raises it) and passes on the rest."""
 
         def hook(unraisable) -> None:
-            if not (self.requested and isinstance(unraisable.exc_type, type)
-                    and issubclass(unraisable.exc_type, KeyboardInterrupt)):
+            if not (self.requested and isinstance(unraisable.exc_value, KeyboardInterrupt)):
                 fallback(unraisable)
 
         return hook

@@ -14,7 +14,7 @@ import importlib
 import os
 import signal
 import sys
-from contextlib import AbstractContextManager, nullcontext
+from contextlib import AbstractContextManager, nullcontext, suppress
 from typing import Any
 
 from flexid import interrupts
@@ -103,10 +103,8 @@ def _start_process(parent: int, modules: tuple[str, ...]) -> None:
     threading.Thread(target=_exit_when_orphaned, args=(parent,), name="flexid-orphan-check", daemon=True).start()
     os.environ.setdefault("MPLBACKEND", "Agg")
     for name in WARM_MODULES + modules:
-        try:
+        with suppress(Exception):  # the figure that needs it imports it again and reports the error itself
             importlib.import_module(name)
-        except Exception:
-            pass  # the figure that needs it imports it again and reports the error itself
 
 
 def _draw(job: bytes) -> None:

@@ -58,10 +58,8 @@ def json_safe(obj: Any) -> Any:
     if isinstance(obj, (np.floating, float)):
         v = float(obj)
         return v if v - v == 0 else None  # inf - inf and nan - nan are nan
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, np.bool_):
-        return bool(obj)
+    if isinstance(obj, (np.integer, np.bool_)):
+        return obj.item()  # int, bool
     if isinstance(obj, complex):
         return {"re": obj.real, "im": obj.imag}
     return obj

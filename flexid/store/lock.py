@@ -25,8 +25,7 @@ class RunLocked(UserError):
 
 def _holder_record() -> dict:
     prog = os.path.basename(sys.argv[0]) if sys.argv and sys.argv[0] else "python"
-    if prog in ("__main__.py", "flexid"):  # python -m flexid, or the console script
-        prog = "flexid"
+    prog = "flexid" if prog == "__main__.py" else prog  # python -m flexid (the console script is flexid)
     return {"pid": os.getpid(), "host": socket.gethostname(), "command": " ".join([prog, *sys.argv[1:]])[:300],
             "since": datetime.now(timezone.utc).isoformat(timespec="seconds")}
 
@@ -117,23 +116,19 @@ def hold(root: Path, wait: float = 0.0, notify=None) -> Iterator[None]:
 
 
 def _read_holder(path: Path) -> dict | None:
-    for _ in range(3):  # a holder may be between truncating the file and writing its record
+    for _ in range(3):
         try:
-            text = path.read_text(encoding="utf-8")
-        except OSError:
+            doc = json.loads(path.read_text(encoding="utf-8"))
+            return doc if isinstance(doc, dict) else None
+        except OSError:  # no lock file (or an unreadable one): no record
             return None
-        if text.strip():
-            try:
-                doc = json.loads(text)
-                return doc if isinstance(doc, dict) else None
-            except json.JSONDecodeError:
-                pass
-        time.sleep(0.02)
+        except ValueError:  # empty or half written: a holder between truncating the file and writing its record
+            time.sleep(0.02)
     return None
 
 
 def live_lock_holder(root: Path) -> dict | None:
     """The lock record of ``<run>/.flexid.lock`` when its holder is a live process on this host, else None
     (a holder empties the record on release: one left behind is a killed process's, whose PID is gone)."""
-    holder = _read_holder(root / LOCK) if (root / LOCK).is_file() else None
+    holder = _read_holder(root / LOCK)
     return holder if _holder_alive(holder) else None
