@@ -91,6 +91,8 @@ class Structure(Document):  # model.json structure
     output: Optional[str] = None
     delay: Optional[int] = Field(None, ge=0)
     integrators: int = Field(0, ge=0)
+    a_prime_degree: Optional[int] = Field(None, ge=0)  # A = Δ^integrators A'(z⁻¹) (adapt rebuilds the regressor)
+    b_degree: Optional[int] = Field(None, ge=0)
 
 
 class Validation(Document):  # model.json validation; kind: split (rest of the record) or experiment
@@ -237,6 +239,7 @@ class Result(Document):
     load_disturbance: Optional[dict] = None  # tune.load_disturbance
     shaper: Optional[ShaperDocument] = None  # tune.shaper on the reference
     uncertainty_models: list[UncertainModel] = Field(default_factory=list)
+    best_optimizer: Optional[str] = None  # null: no optimiser found a stable loop
     # one Optional[Controller] per optimiser entry is added by parse_document
 
     @model_validator(mode="after")

@@ -97,9 +97,8 @@ def prepare(ctx: StageContext) -> tuple[Setup, Adaptation, list[dict]]:
     model, result = ctx.read_document("identify", "model"), ctx.read_document("tune", "result")
     try:
         setup = _setup(ctx, model, result, ctx.read_document("simulate", "summary"))
-    except (AttributeError, KeyError, TypeError, IndexError) as exc:  # a document that validated but lacks what adapt needs
-        what = (f"missing key {exc.name!r}" if isinstance(exc, AttributeError) else f"missing key {exc}"
-                if isinstance(exc, KeyError) else f"{type(exc).__name__}: {exc}")
+    except (KeyError, TypeError, IndexError) as exc:  # a document that validated but lacks what adapt needs
+        what = f"missing key {exc}" if isinstance(exc, KeyError) else f"{type(exc).__name__}: {exc}"
         raise UpstreamError(f"{ctx.run.path('identify', 'model')} or {ctx.run.path('tune', 'result')}: unexpected "
                             f"content ({what})", ctx.run.command("identify")) from None
     # the schedule is tuned only where it is used (update: schedule | both); re-tuning alone needs none
@@ -113,11 +112,14 @@ def _setup(ctx: StageContext, model: Model, result: Result, summary: Summary) ->
     Ts = model.sample_time
     hold = fd_hold(Ts, src.time_step)
     u_scale, y_scale = model.normalization.u_scale, model.normalization.y_scale
-    st = model.structure  # a_prime_degree and b_degree: keys of identify's own beside the declared ones
-    structure = ArxRegressor(int(st.a_prime_degree), int(st.b_degree), int(st.delay), int(st.integrators))
+    st = model.structure
+    if st is None or None in (st.a_prime_degree, st.b_degree, st.delay):
+        raise UpstreamError(f"{ctx.run.path('identify', 'model')}: structure needs a_prime_degree, b_degree and delay "
+                            f"(adapt rebuilds the model's regressor from them)", ctx.run.command("identify"))
+    structure = ArxRegressor(st.a_prime_degree, st.b_degree, st.delay, st.integrators)
     arx = ArxModel(np.asarray(model.a, float), np.asarray(model.b, float), Ts, structure.nk, structure.integrators)
     theta0 = np.concatenate([arx.a_prime, arx.b])
-    best = getattr(result, "best_optimizer", None)
+    best = result.best_optimizer
     g = result.controllers().get(best)
     if g is None or result.controller != "pid2dof":
         raise ConfigError(f"{ctx.run.config_path}: adapt needs tune.controller: pid2dof with a stable tuned controller "

@@ -25,11 +25,8 @@ def sha256_file(path: Path) -> str:
     key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
     cached = _hash_cache.get(key)
     if cached is None:
-        h = hashlib.sha256()
         with open(path, "rb") as f:
-            for chunk in iter(lambda: f.read(1 << 20), b""):
-                h.update(chunk)
-        cached = _hash_cache[key] = h.hexdigest()
+            cached = _hash_cache[key] = hashlib.file_digest(f, "sha256").hexdigest()
     return cached
 
 
