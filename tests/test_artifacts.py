@@ -161,3 +161,25 @@ def test_malformed_upstream_json_is_an_upstream_error(tmp_path):
     path.write_text('{"sample_time": 0.001}')
     with pytest.raises(UpstreamError, match=r"model.json: unexpected content\n(.*\n)*  a: required key is missing"):
         ctx.read_document("identify", "model")
+
+
+def test_a_recordings_summary_is_read_as_its_document_and_a_bad_one_names_file_and_key(tmp_path):
+    """identify and evaluate read ingest/summary.json as a Recording: the units identify uses are a mapping
+    of strings, the sample time positive (a list of units was a TypeError deep in identify: exit 1)."""
+    from flexid.documents import Recording
+    from flexid.stages import StageContext
+
+    run, config = _run(tmp_path), validate_config({})
+    ctx = StageContext(config=config, config_text="", run=run, quiet=True)
+    path = run.path("ingest", "summary")
+    path.parent.mkdir(parents=True)
+    path.write_text('{"source": "recording", "sample_time": 0.001, "samples": 10, "units": {"t": "s", "tau": "N m"}}')
+    doc = ctx.read_document("ingest", "summary")
+    assert isinstance(doc, Recording) and doc.units["tau"] == "N m" and doc.natural_frequencies_hz == []
+    path.write_text('{"sample_time": 0.001, "samples": 10, "units": ["N m"]}')
+    with pytest.raises(UpstreamError, match=r"ingest/summary.json: unexpected content\n  units: must be an object, got \['N m'\]"
+                                            r"\n.*flexid ingest"):
+        ctx.read_document("ingest", "summary")
+    path.write_text('{"sample_time": -0.001, "samples": 10}')
+    with pytest.raises(UpstreamError, match=r"sample_time: must be > 0, got -0.001"):
+        ctx.read_document("ingest", "summary")
