@@ -52,6 +52,16 @@ class Summary(Document):
     beam: Beam
 
 
+class Recording(Document):
+    """``ingest/summary.json``: the keys identify and evaluate read (a recording has no FD beam)."""
+
+    sample_time: Positive
+    samples: int = Field(ge=2)
+    units: dict[str, str] = Field(default_factory=dict)  # channel -> unit
+    natural_frequencies_hz: list[NonNegative] = Field(default_factory=list)  # none known for a rig
+    damping_ratio: float = Field(0.0, ge=0, lt=1)
+
+
 class Normalization(Document):
     u_scale: Positive
     y_scale: Positive
@@ -81,6 +91,8 @@ class Structure(Document):  # model.json structure
     output: Optional[str] = None
     delay: Optional[int] = Field(None, ge=0)
     integrators: int = Field(0, ge=0)
+    a_prime_degree: Optional[int] = Field(None, ge=0)  # A = Δ^integrators A'(z⁻¹) (adapt rebuilds the regressor)
+    b_degree: Optional[int] = Field(None, ge=0)
 
 
 class Validation(Document):  # model.json validation; kind: split (rest of the record) or experiment
@@ -227,6 +239,7 @@ class Result(Document):
     load_disturbance: Optional[dict] = None  # tune.load_disturbance
     shaper: Optional[ShaperDocument] = None  # tune.shaper on the reference
     uncertainty_models: list[UncertainModel] = Field(default_factory=list)
+    best_optimizer: Optional[str] = None  # null: no optimiser found a stable loop
     # one Optional[Controller] per optimiser entry is added by parse_document
 
     @model_validator(mode="after")
@@ -430,6 +443,7 @@ class Report(Document):
 #: (stage, artifact key) -> its model
 DOCUMENTS: dict[tuple[str, str], type[Document]] = {
     ("simulate", "summary"): Summary,
+    ("ingest", "summary"): Recording,
     ("identify", "model"): Model,
     ("tune", "result"): Result,
     ("evaluate", "report"): Report,
