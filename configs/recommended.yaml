@@ -110,8 +110,18 @@ tune:
                                  # Ms = 2, and its place in these normalised gains scales with y_scale/u_scale, which
                                  # the random PRBS walk sets (0.37-11 over seeds 1-20): eq. 23's step, a fixed 10 % of
                                  # the box, missed it on 11 of 20 seeds; these operators on all 20 (docs/tuning.md)
-  pso: {particles: 30, iterations: 40, c1: 2.0, c2: 2.0, inertia: [0.9, 0.4]}
-  de: {population: 30, generations: 40}
+  pso: {particles: 30, iterations: 40, c1: 1.49618, c2: 1.49618, inertia: [0.7298, 0.4]}
+                                 # Clerc & Kennedy's (2002) coefficients, the inertia falling from their 0.7298 to 0.4:
+                                 # inside the swarm's order-2 stability region c1 + c2 < 24(1 - w^2)/(7 - 5w) (Poli
+                                 # 2009) at every update. The paper's c1 = c2 = 2, w 0.9 -> 0.4 is outside it for 31 of
+                                 # its 39 updates (w > 0.49), so 40 iterations end before the swarm settles on the sheet:
+                                 # over seeds 1-20 feasible 20/20 (was 16/20), median 1.8 % above the best known cost
+                                 # (was 22 %), no gain on a bound (docs/tuning.md)
+  de: {population: 30, generations: 40, recombination: 0.9}
+                                 # CR 0.9 (Storn & Price's choice for non-separable problems) in place of scipy's
+                                 # 0.7: the mutant's direction survives the binomial crossover, and the Ms sheet is
+                                 # not aligned with the gain axes. Seeds 1-20: median 1.4 % above the best known cost
+                                 # (was 6.7 %), largest 6.8 % (was 116 %)
 
 evaluate:
   # Fig. 14's repeating sequence: a sawtooth from 0 to 2 every 2 s (the Simulink default), here
