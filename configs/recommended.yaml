@@ -116,7 +116,7 @@ tune:
                                  # 2009) at every update. The paper's c1 = c2 = 2, w 0.9 -> 0.4 is outside it for 31 of
                                  # its 39 updates (w > 0.49), so 40 iterations end before the swarm settles on the sheet:
                                  # over seeds 1-20 feasible 20/20 (was 16/20), median 1.8 % above the best known cost
-                                 # (was 22 %), no gain on a bound (docs/tuning.md)
+                                 # (was 7.0 % over the 16), no gain on a bound (was 1) (docs/tuning.md)
   de: {population: 30, generations: 40, recombination: 0.9}
                                  # CR 0.9 (Storn & Price's choice for non-separable problems) in place of scipy's
                                  # 0.7: the mutant's direction survives the binomial crossover, and the Ms sheet is
