@@ -6,6 +6,12 @@ for ``generations`` generations, the random initial population included, so it s
 ``population × generations`` evaluations like the others. No local polishing and no early stop
 (``tol = atol = 0``), so the budget is exact; strategy ``best1bin`` with dithered mutation
 ``[0.5, 1)`` and recombination 0.7 (scipy's defaults).
+
+scipy keeps a trial when its value is not above its target's, so on a ranked objective
+(:func:`flexid.control.robust.rank_value`) the selection follows Deb's (2000) feasibility rules.
+``configs/recommended.yaml`` sets recombination 0.9 (Storn & Price's value for non-separable
+problems): with 0.7 most trials change only some of the gains, i.e. move along the axes, and the
+thin Ms ≤ 2 sheet of that problem is not aligned with them (``docs/tuning.md`` §11).
 """
 
 from __future__ import annotations

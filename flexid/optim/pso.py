@@ -9,6 +9,14 @@ Velocity and position updates (the paper's eqs. 25 and 24 of Sec. 3.2.1)::
 each velocity component is clamped to ``±velocity_clamp·(upper − lower)``; a position that
 leaves the box is put back on the wall and that velocity component set to zero (an
 absorbing wall), so every evaluated point lies inside the bounds.
+
+A personal or global best is replaced only by a strictly lower value, so on a ranked objective
+(:func:`flexid.control.robust.rank_value`: feasible below infeasible, infeasible by violation,
+feasible by cost) the bests follow Deb's (2000) feasibility rules. The defaults are the paper's
+(``c1 = c2 = 2``, ``w`` 0.9 → 0.4); those lie outside the swarm's order-2 stability region
+``c1 + c2 < 24 (1 − w²)/(7 − 5w)`` (Poli 2009) while ``w > 0.49``. Clerc & Kennedy's (2002)
+``c1 = c2 = 1.49618`` with ``w`` from 0.7298 down to 0.4 stay inside it at every update, which
+``configs/recommended.yaml`` uses (``docs/tuning.md`` §11 gives the measurements).
 """
 
 from __future__ import annotations
