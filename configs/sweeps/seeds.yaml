@@ -11,7 +11,8 @@ overrides:
   tune.optimizers: [ga, pso, de]
   # A seed comparison reports every point: a gain that ends on its box edge is a warning in the point's
   # sweep.log, not a failed point (recommended.yaml's own `error` is for a single run). With the refined
-  # Ms (issue 22) seed 17's PSO ends with b = 0 on tune.bounds.b = [0, 2], which stopped `make sweep`.
+  # Ms (issue 22) seed 17's PSO ends with b = 0 on tune.bounds.b = [0, 2], which stopped `make sweep`
+  # (the PSO settings of then; with recommended.yaml's current ones no gain of the 20 points ends on a bound).
   tune.on_bound: warn
 grid:
   seed: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20]
