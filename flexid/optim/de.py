@@ -9,8 +9,8 @@ for ``generations`` generations, the random initial population included, so it s
 
 scipy keeps a trial when its value is not above its target's, so on a ranked objective
 (:func:`flexid.control.robust.rank_value`) the selection follows Deb's (2000) feasibility rules.
-``configs/recommended.yaml`` sets recombination 0.9 (Storn & Price's value for non-separable
-problems): with 0.7 most trials change only some of the gains, i.e. move along the axes, and the
+``configs/recommended.yaml`` sets recombination 0.9 (the high CR advised for non-separable
+problems, Rönkkönen, Kukkonen & Price 2005): with 0.7 most trials change only some of the gains, i.e. move along the axes, and the
 thin Ms ≤ 2 sheet of that problem is not aligned with them (``docs/tuning.md`` §11).
 """
 
