@@ -118,10 +118,10 @@ tune:
                                  # over seeds 1-20 feasible 20/20 (was 16/20), median 1.8 % above the best known cost
                                  # (was 7.0 % over the 16), no gain on a bound (was 1) (docs/tuning.md)
   de: {population: 30, generations: 40, recombination: 0.9}
-                                 # CR 0.9 (high CR for non-separable problems: Ronkkonen, Kukkonen & Price 2005) for scipy's
-                                 # 0.7: the mutant's direction survives the binomial crossover, and the Ms sheet is
-                                 # not aligned with the gain axes. Seeds 1-20: median 1.4 % above the best known cost
-                                 # (was 6.7 %), largest 6.8 % (was 116 %)
+                                 # CR 0.9, a high CR as advised for non-separable problems (Ronkkonen, Kukkonen &
+                                 # Price 2005), for scipy's 0.7: the mutant's direction survives the binomial
+                                 # crossover, and the Ms sheet is not aligned with the gain axes. Seeds 1-20: median
+                                 # 1.4 % above the best known cost (was 6.7 %), largest 6.8 % (was 116 %)
 
 evaluate:
   # Fig. 14's repeating sequence: a sawtooth from 0 to 2 every 2 s (the Simulink default), here
