@@ -114,7 +114,7 @@ tune:
                                  # Clerc & Kennedy's (2002) coefficients, the inertia falling from their 0.7298 to 0.4:
                                  # inside the swarm's order-2 stability region c1 + c2 < 24(1 - w^2)/(7 - 5w) (Poli
                                  # 2009) at every update. The paper's c1 = c2 = 2, w 0.9 -> 0.4 is outside it for 31 of
-                                 # its 39 updates (w > 0.49), so 40 iterations end before the swarm settles on the sheet:
+                                 # its 39 updates (w > 0.49), so 40 iterations end before the swarm settles:
                                  # over seeds 1-20 feasible 20/20 (was 16/20), median 1.8 % above the best known cost
                                  # (was 7.0 % over the 16), no gain on a bound (was 1) (docs/tuning.md)
   de: {population: 30, generations: 40, recombination: 0.9}
