@@ -22,6 +22,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from flexid.documents import Report  # noqa: E402
 from flexid.ident.arx import lightly_damped_modes  # noqa: E402
 from flexid.stages.report import fmt, metric_cell  # noqa: E402
 
@@ -36,6 +37,14 @@ def _load(path: Path) -> dict | None:
     try:
         return json.loads(path.read_text(encoding="utf-8"))
     except (FileNotFoundError, json.JSONDecodeError):
+        return None
+
+
+def _report(path: Path) -> Report | None:
+    """``evaluate/report.json`` as the evaluate stage's typed document (None if absent or unreadable)."""
+    try:
+        return Report.model_validate_json(path.read_bytes())
+    except (FileNotFoundError, ValueError):
         return None
 
 
@@ -92,56 +101,55 @@ def section(runs: Path, figures_dir: Path, readme_dir: Path, copy: bool = True) 
                        "settling (s)", "cost", "peak deviation (disturbed)"]))
     lines.append("|---" * 10 + "|")
     for name in CONFIGS:
-        rep = _load(runs / name / "evaluate" / "report.json")
+        rep = _report(runs / name / "evaluate" / "report.json")
         if rep is None:
             lines.append(_row([name, "not run"] + [""] * 8))
             continue
-        for opt, c in rep["controllers"].items():
-            g = c["gains"]
-            for plant in rep["plants"]:
-                m = c.get(plant)
-                if not m:
+        for opt, c in rep.controllers.items():
+            g = c.gains
+            for plant in rep.plants:
+                m = getattr(c, plant, None)
+                if m is None:
                     continue
                 lines.append(_row([
                     name, opt.upper(), f"{fmt(g['kp'])} / {fmt(g['ki'])} / {fmt(g['kd'])}"
                     + (f" / b {fmt(g['b'])}" if "b" in g else ""), plant,
-                    "yes" if m["stable"] else "**no**", metric_cell(m, "rise_time"), metric_cell(m, "overshoot_percent"),
+                    "yes" if m.stable else "**no**", metric_cell(m, "rise_time"), metric_cell(m, "overshoot_percent"),
                     metric_cell(m, "settling_time"), metric_cell(m, "cost"),
-                    fmt(m["disturbed"]["deviation"]["peak"]) if m["stable"] else "diverges",
+                    fmt(m.disturbed.deviation.peak) if m.stable else "diverges",
                 ]))
     lines.append("")
     notes = []
-    for name in CONFIGS:
-        cfg_report = _load(runs / name / "evaluate" / "report.json") or {}
-        gain = (cfg_report.get("disturbance") or {}).get("gain")
-        if gain is not None:
+    reports = {name: _report(runs / name / "evaluate" / "report.json") for name in CONFIGS}
+    for name, report in reports.items():
+        if report is not None and report.disturbance is not None and report.disturbance.gain is not None:
             notes.append(f"{name}: peak deviation is the disturbed minus the undisturbed output (normalised) "
-                         f"under Fig. 14's sawtooth scaled by {fmt(gain)}")
-    for name in CONFIGS:
-        report = _load(runs / name / "evaluate" / "report.json")
+                         f"under Fig. 14's sawtooth scaled by {fmt(report.disturbance.gain)}")
+    for name, report in reports.items():
         result = _load(runs / name / "tune" / "result.json") or {}
         if report is None:
             continue
-        for opt, plants in report.get("controllers", {}).items():
-            fd, bounds = plants.get("fd"), result.get(opt, {}).get("at_bounds", [])
-            if fd is not None and not fd["stable"]:
-                modes = ", ".join(fmt(f) for f in fd.get("unstable_modes_hz", []))
+        for opt, c in report.controllers.items():
+            fd, entry = c.fd, result.get(opt, {})
+            if fd is not None and not fd.stable:
+                modes = ", ".join(fmt(f) for f in fd.unstable_modes_hz)
                 notes.append(f"{name} {opt.upper()}: stable on the model it was tuned on but unstable on the FD beam "
-                             f"(spectral radius {fd['spectral_radius']:.7f}, growing poles at {modes} Hz, fastest first)")
-            entry = result.get(opt, {})
+                             f"(spectral radius {fd.spectral_radius:.7f}, growing poles at {modes} Hz, fastest first)")
             if entry.get("feasible") is False:
                 notes.append(f"{name} {opt.upper()}: NOT FEASIBLE — no candidate met every tuning constraint; the "
                              f"least-violating one is shown (binding: {', '.join(entry.get('binding', [])) or '–'})")
-            rows = [e for e in report.get("robustness") or [] if e["optimizer"] == opt]
+            rows = [e for e in report.robustness if e.optimizer == opt]
             if rows:
-                worst = lambda k: max((e[k] for e in rows if e.get(k) is not None), default=None)  # noqa: E731
+                def worst(key: str):
+                    return max((getattr(e, key) for e in rows if getattr(e, key) is not None), default=None)
+
                 notes.append(f"{name} {opt.upper()} on {len(rows)} FD variants: "
-                             f"{'all stable' if all(e['stable'] for e in rows) else '**not all stable**'}, worst overshoot "
+                             f"{'all stable' if all(e.stable for e in rows) else '**not all stable**'}, worst overshoot "
                              f"{fmt(worst('overshoot_percent'))} %, settling {fmt(worst('settling_time'))} s, peak torque "
                              f"{fmt(worst('peak_torque'))} N m, Ms {fmt(worst('sensitivity_peak'))}")
-            if bounds:
-                notes.append(f"{name} {opt.upper()}: {', '.join(bounds)} ended on the search bounds (the MSE keeps "
-                             f"falling as the loop gets faster, so the box decides)")
+            if entry.get("at_bounds"):
+                notes.append(f"{name} {opt.upper()}: {', '.join(entry['at_bounds'])} ended on the search bounds (the MSE "
+                             f"keeps falling as the loop gets faster, so the box decides)")
     if notes:
         lines.extend(f"- {n}" for n in notes)
         lines.append("")
