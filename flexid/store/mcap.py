@@ -295,7 +295,7 @@ def read_signals(src: McapSource, topic: str) -> dict:
     sample, bit for bit (not finite -> nan). Messages that skip or repeat samples are refused."""
     found = _messages(src, topic)
     if found[0][0] is None or found[0][0].encoding != "ros2msg" or found[0][1].message_encoding != "cdr":
-        raise src.fail(f"topic {topic} does not hold CDR blocks of samples (written by flexid < 0.4?)")
+        raise src.fail(f"topic {topic} does not hold CDR blocks of samples (an artifact format before 4)")
     fields = [line.split()[1] for line in found[0][0].data.decode().splitlines() if line.startswith("float64[] ")]
     try:
         blocks = [_cdr_block(m[3], fields) for m in found]
