@@ -496,6 +496,8 @@ class Run:
         # in the order the config listed them (the tune manifest records it); result.json sorts its keys
         manifest = self.folder.load_manifest("tune")[0] or {}
         listed = ((manifest.get("config") or {}).get("tune") or {}).get("optimizers") or []
+        if (why := result.missing(listed)) is not None:
+            raise UpstreamError(f"{self.folder.path('tune', 'result')}: {why}", self.command("tune"))
         order = [n for n in listed if n in out] + [n for n in out if n not in listed]
         return {n: out[n] for n in order}
 

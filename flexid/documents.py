@@ -255,6 +255,12 @@ class Result(Document):
         """Optimiser -> its tuned controller, in the document's order."""
         return {name: getattr(self, name) for name in type(self).model_fields if isinstance(getattr(self, name), Controller)}
 
+    def missing(self, optimizers) -> str | None:
+        """What is wrong when an optimiser of ``optimizers`` (the config's ``tune.optimizers``, which wrote this
+        document) has no entry here, else None."""
+        absent = [name for name in optimizers if name not in self.controllers()]
+        return f"no tuned controller '{absent[0]}', though tune.optimizers lists it" if absent else None
+
 
 # report.json (evaluate): a null metric is not finite (its status key says why: stable, settled, rose); the
 # stage builds the document with the numbers it computed (Computed: inf and nan too) and writes them null
@@ -451,8 +457,9 @@ DOCUMENTS: dict[tuple[str, str], type[Document]] = {
 
 
 def _is_controller(value: Any) -> bool:
-    """An optimiser's entry of result.json: an object with a scalar ``kp`` (``bounds`` holds intervals)."""
-    return isinstance(value, dict) and "kp" in value and not isinstance(value["kp"], list)
+    """An optimiser's entry of result.json: an object with a scalar ``kp`` (``bounds`` holds intervals) or an
+    ``evaluations`` count (an entry that lost its gains is then refused by name, not taken for an extra key)."""
+    return isinstance(value, dict) and ("kp" in value and not isinstance(value["kp"], list) or "evaluations" in value)
 
 
 def parse_document(stage: str, key: str, doc: Any) -> BaseModel | None:

@@ -179,7 +179,7 @@ def test_responses_mcap(evaluated):
 def test_unstable_controller_is_reported_not_a_crash(upstream, tmp_path):
     shutil.copytree(upstream / "runs", tmp_path / "runs")
     ctx = _ctx(tmp_path, SMALL)
-    _fake_tune(ctx, {"ga": (0.5, 10.0, 0.0)})  # far too much integral action, no derivative
+    _fake_tune(ctx, {"ga": (0.5, 10.0, 0.0), "pso": GOOD["pso"]})  # ga: far too much integral action, no derivative
     evaluate_stage.run(ctx)
     text = ctx.run.path("evaluate", "report").read_text()
     report = json.loads(text)

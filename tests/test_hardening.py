@@ -340,6 +340,10 @@ def test_a_horizon_of_too_many_samples_is_refused_before_tuning(full_run, tmp_pa
     ("identify", "model.json", lambda d: d["normalization"].__setitem__("y_scale", 0), "tune", "normalization.y_scale"),
     ("tune", "result.json", lambda d: d["ga"].__setitem__("kp", "nan"), "evaluate", "ga.kp: must be a number, got 'nan'"),
     ("tune", "result.json", lambda d: d.__setitem__("a", [1e300] * len(d["a"])), "evaluate", "a[0]"),
+    # an optimiser's entry that lost its gains, or the whole entry: named, not read as one optimiser fewer
+    ("tune", "result.json", lambda d: d["ga"].pop("kp"), "evaluate", "ga.kp: required"),
+    ("tune", "result.json", lambda d: d.pop("ga"), "evaluate", "no tuned controller 'ga', though tune.optimizers lists it"),
+    ("tune", "result.json", lambda d: d.pop("ga"), "export", "no tuned controller 'ga', though tune.optimizers lists it"),
     ("simulate", "summary.json", lambda d: d.__setitem__("sample_time", -1.0), "identify", "sample_time: must be > 0"),
     ("simulate", "summary.json", lambda d: d["beam"].__setitem__("length", "0.9"), "identify", "beam.length"),
 ])

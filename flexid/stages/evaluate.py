@@ -77,6 +77,8 @@ def _loops(ctx: StageContext, result, model) -> Loops:
     optimizers = [o for o in OPTIMIZERS if o in result.controllers()]  # registry order
     if not optimizers:
         raise UpstreamError(f"{rpath}: no tuned controller (none of {', '.join(OPTIMIZERS)})", tcmd)
+    if (why := result.missing(ctx.config.tune.optimizers)) is not None:
+        raise UpstreamError(f"{rpath}: {why}", tcmd)
     controller = result.controller
     gain_names = CONTROLLERS.get(controller)
     if gain_names is None:
