@@ -253,3 +253,11 @@ def test_a_channel_name_that_is_not_a_ros2_field_name(workdir, name):
     cfg = _config(workdir)
     cfg.write_text(cfg.read_text().replace("  out: {", f"  {name}: {{").replace("output: out", f"output: {name}"))
     _bad(workdir, "rec.yaml", "ingest.estimation.channels", "channel names must be lowercase identifiers", repr(name))
+
+
+@pytest.mark.parametrize("unit", ["m\\nfloat64[] evil", "m\\r", "N\\tm"])
+def test_a_unit_that_is_not_one_printable_line_is_refused(workdir, unit):
+    """A unit goes into signals.mcap's ROS 2 schema as a comment: a newline would write schema lines of its own."""
+    _csv(workdir / "rec.csv", _rows())
+    _config(workdir, y=f'column: "y", unit: "{unit}"')
+    _bad(workdir, "rec.yaml", "ingest.estimation.channels.out.unit", "one line of printable text")

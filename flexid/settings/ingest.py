@@ -37,6 +37,14 @@ class Channel(Section):
     unit: str = Field("", max_length=40, description="unit of the scaled signal (for summary, plots and the model)")
     scale: float = Field(1.0, description="value = scale · recorded value (e.g. counts → rad); must not be 0")
 
+    @field_validator("unit")
+    @classmethod
+    def _printable_unit(cls, unit: str) -> str:
+        """One line of printable text: the unit goes into the MCAP schemas' text (a ``# title [unit]`` comment)."""
+        if not unit.isprintable():
+            raise ValueError(f"a unit is one line of printable text (no newline, tab or control character), got {unit!r}")
+        return unit
+
     @model_validator(mode="after")
     def _one_locator(self) -> "Channel":
         given = [k for k in ("column", "variable", "topic") if getattr(self, k) is not None]
