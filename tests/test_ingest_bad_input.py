@@ -261,3 +261,10 @@ def test_a_unit_that_is_not_one_printable_line_is_refused(workdir, unit):
     _csv(workdir / "rec.csv", _rows())
     _config(workdir, y=f'column: "y", unit: "{unit}"')
     _bad(workdir, "rec.yaml", "ingest.estimation.channels.out.unit", "one line of printable text")
+
+
+def test_a_sample_time_below_a_microsecond_is_refused_by_key(workdir):
+    """The log times are whole nanoseconds: 1e-10 s would round every generated time to the same one."""
+    _csv(workdir / "rec.csv", _rows())
+    _config(workdir, extra="sample_time: 1.0e-10")
+    _bad(workdir, "rec.yaml", "ingest.estimation.sample_time", "1e-06")

@@ -52,7 +52,7 @@ def _check_increasing(raw: RawRecording, t: np.ndarray, name: str = "t") -> None
     if back.size:
         k = int(back[0])
         what = "duplicate timestamp" if d[k] == 0 else "timestamp goes back"
-        raise raw.fail(f"{raw.where(name, k + 1)}: {what}: {t[k + 1]!r} s after {t[k]!r} s at {raw.where(name, k)} "
+        raise raw.fail(f"{raw.where(name, k + 1)}: {what}: {float(t[k + 1])!r} s after {float(t[k])!r} s at {raw.where(name, k)} "
                        f"(times must increase strictly; {back.size} such step(s))")
 
 
