@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable
 
 from flexid import documents
-from flexid.api import STATUS_STAGES, Run, is_run_folder, open_run
+from flexid.api import STATUS_STAGES, MissingStageError, Run, is_run_folder, open_run
 from flexid.errors import UserError
 from flexid.store import catalog
 from flexid.text import number
@@ -70,11 +70,16 @@ def feasible_cell(c) -> str:
     return _fmt(c.feasible)
 
 
-def _safe(fn: Callable[[], Any]) -> Any:
-    """``fn()``, or None when the artifact behind it is missing or malformed (a table cell shows '–')."""
+def _safe(fn: Callable[[], Any], problems: list[str] | None = None) -> Any:
+    """``fn()``, or None when the artifact behind it is missing or malformed (a table cell shows '–'); what
+    makes a present artifact unreadable is appended to ``problems`` (``flexid show`` prints it)."""
     try:
         return fn()
-    except (UserError, OSError, KeyError, TypeError, ValueError, IndexError, AttributeError):
+    except MissingStageError:
+        return None
+    except (UserError, OSError, KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
+        if problems is not None:  # one line: the reason, then the command that rewrites the artifact
+            problems.append("; ".join(line.strip() for line in str(exc).splitlines() if line.strip()))
         return None
 
 
@@ -171,13 +176,16 @@ def runs_table(runs_dir: Path) -> str:
 
 
 def show(run: Run) -> tuple[str, int]:
-    """``(text, exit status)`` of ``flexid show``: :data:`NOT_CURRENT_EXIT` when a stage is stale or failed.
+    """``(text, exit status)`` of ``flexid show``: :data:`NOT_CURRENT_EXIT` when a stage is stale or failed, or
+    an artifact is there but unreadable (a last ``unreadable:`` line says which and why).
 
     Every line that comes from such a stage ends in ``[stale]`` (or ``[failed]``).
     """
     status = run.status()
     bad = {s: st.status for s, st in status.items() if st.status in ("stale", "failed")}
-    return show_text(run, status), NOT_CURRENT_EXIT if bad else 0
+    problems: list[str] = []
+    text = show_text(run, status, problems)
+    return text, NOT_CURRENT_EXIT if bad or problems else 0
 
 
 def _marked(lines: list[str], status) -> list[str]:
@@ -187,20 +195,22 @@ def _marked(lines: list[str], status) -> list[str]:
     return [line + NOT_CURRENT_MARK.format(status=status.status) if line else line for line in lines]
 
 
-def show_text(run: Run, status: dict | None = None) -> str:
-    """The text of ``flexid show``: stage status, model, modes, controllers, step metrics on model and FD."""
+def show_text(run: Run, status: dict | None = None, problems: list[str] | None = None) -> str:
+    """The text of ``flexid show``: stage status, model, modes, controllers, step metrics on model and FD; an
+    artifact that is there but cannot be read is said at the end (and appended to ``problems``)."""
     status = status or run.status()
+    problems = [] if problems is None else problems
     out = [f"run {run.root}"] + _status_lines(run, status)
-    summary = _safe(lambda: run.summary_document)
+    summary = _safe(lambda: run.summary_document, problems)
     if summary is not None and "simulate" in status:  # the FD beam's line (not for a recording)
         out += ["", *_marked([_beam_line(summary)], status["simulate"])]
-    model = _safe(lambda: run.model)
+    model = _safe(lambda: run.model, problems)
     if model is not None:
         out += ["", *_marked(_model_lines(model), status["identify"])]
-    controllers = _safe(lambda: run.controllers)
+    controllers = _safe(lambda: run.controllers, problems)
     if controllers:
         out += ["", *_marked(_controller_lines(controllers), status["tune"])]
-    report = _safe(lambda: run.report_document)
+    report = _safe(lambda: run.report_document, problems)
     if report is not None:
         rows = _step_rows(report, controllers or {})
         if rows:
@@ -208,6 +218,7 @@ def show_text(run: Run, status: dict | None = None) -> str:
             out += _marked(_table(["controller", "plant", "stable", "rise (s)", "overshoot (%)", "settling (s)",
                                    f"step {evaluate_cost_name(report, run)}"], rows).split("\n"), status["evaluate"])
         out += _marked(_shaping_lines(report), status["evaluate"])
+    out += [f"unreadable: {p}" for p in dict.fromkeys(problems)]
     return "\n".join(out)
 
 

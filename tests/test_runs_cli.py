@@ -323,3 +323,25 @@ def test_show_exits_3_and_marks_every_line_of_a_stale_stage(small_run, tmp_path)
     assert len(table) >= 4 and all(line.endswith("  [stale]") for line in table), table  # header, rule, ga, pso
     assert any(line.startswith("FD beam:") and not line.endswith("]") for line in lines)  # simulate is current
     assert any(line.startswith("model: ARX") and not line.endswith("]") for line in lines)  # so is identify
+
+
+def test_show_names_a_present_but_unreadable_document_and_exits_3(small_run, tmp_path):
+    """report.json that is not its document (a controller entry lost its loops' stability) under a manifest
+    that matches it: the step table is left out, a last line names the file and key, and the exit status is
+    3, not 0 as for a run whose every stage is current and readable."""
+    from flexid.store.encoding import sha256_file
+
+    run = small_run.copy(tmp_path)
+    path = run.root / "evaluate" / "report.json"
+    report = json.loads(path.read_text())
+    del report["controllers"]["ga"]["model"]["stable"]
+    path.write_text(json.dumps(report))
+    manifest_path = path.parent / "manifest.json"
+    manifest = json.loads(manifest_path.read_text())
+    manifest["outputs"]["evaluate/report.json"] = sha256_file(path)
+    manifest_path.write_text(json.dumps(manifest))
+    proc = flexid_cli("show", run.config.name, cwd=run.cwd)
+    assert proc.returncode == 3, proc.stdout + proc.stderr
+    last = proc.stdout.splitlines()[-1]
+    assert last.startswith("unreadable: ") and "report.json" in last and "controllers.ga.model.stable" in last, last
+    assert "overshoot (%)" not in proc.stdout  # the step table's header: its section is left out
