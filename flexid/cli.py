@@ -271,16 +271,6 @@ def _main(
     pass
 
 
-def _exit_now(code: int) -> None:
-    """Flush stdout and stderr and end the process with exit status ``code``, skipping the
-    interpreter's teardown (~0.1 s after a stage, with nothing left to do: the artifacts are committed,
-    the lock released and the plot processes ended when a command returns)."""
-    for stream in (sys.stdout, sys.stderr):
-        with suppress(OSError, ValueError, AttributeError):  # None: started with the stream closed
-            stream.flush()
-    os._exit(code)
-
-
 #: the commands that end without the interpreter's teardown (the others may leave it work: dask's cluster)
 FAST_EXIT_COMMANDS = frozenset(_STAGES) | {"run", "ingest"}
 
@@ -315,5 +305,10 @@ def main() -> None:
     # (and a code that is not a number: SystemExit prints it)
     if isinstance(code, int) and sys.argv[1:2] and sys.argv[1] in FAST_EXIT_COMMANDS and sys.getprofile() is None \
             and sys.gettrace() is None:
-        _exit_now(code)
+        # end without the interpreter's teardown (~0.1 s after a stage, with nothing left to do: the artifacts
+        # are committed, the lock released and the plot processes ended when a command returns)
+        for stream in (sys.stdout, sys.stderr):
+            with suppress(OSError, ValueError, AttributeError):  # None: started with the stream closed
+                stream.flush()
+        os._exit(code)
     raise SystemExit(code)

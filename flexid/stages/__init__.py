@@ -3,6 +3,8 @@ write artifacts. The CLI builds the :class:`StageContext` and calls them through
 
 from __future__ import annotations
 
+import hashlib
+import importlib
 import os
 import sys
 import time
@@ -17,7 +19,6 @@ from flexid.progress import Progress, progress
 from flexid.settings import Config
 from flexid.store.commit import StageOutput, stage_output
 from flexid.store.documents import read_document
-from flexid.store.encoding import sha256_bytes
 from flexid.store.folder import RunFolder
 from flexid.store.mcap import (
     McapArtifact,
@@ -35,8 +36,6 @@ def _stderr(message: str) -> None:
 
 def run_stage(ctx: "StageContext", stage: str) -> None:
     """Run the catalog's ``flexid.stages.<stage>.run(ctx)``; its manifest's wall time counts from here."""
-    import importlib
-
     interrupts.STOP.check()
     ctx.session.started[stage] = (time.time(), time.perf_counter())
     for line in ctx.config.warnings(stage):  # valid settings that are probably not what was meant
@@ -155,7 +154,7 @@ class StageContext:
 
     def mcap(self, stream: IO[bytes], stage: str) -> McapArtifact:
         return McapArtifact(stream, stage=stage, config_text=self.config_text,
-                            config_sha256=sha256_bytes(self.config_text.encode("utf-8")))
+                            config_sha256=hashlib.sha256(self.config_text.encode("utf-8")).hexdigest())
 
     @contextmanager
     def output(self, stage: str, inputs: list[Path]) -> Iterator[StageOutput]:

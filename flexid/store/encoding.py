@@ -12,10 +12,6 @@ from typing import Any
 import orjson
 
 
-def sha256_bytes(data: bytes) -> str:
-    return hashlib.sha256(data).hexdigest()
-
-
 _hash_cache: dict[tuple[str, int, int], str] = {}
 
 
@@ -88,4 +84,4 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
 
 
 def parameters_sha256(params: dict) -> str:
-    return sha256_bytes(orjson.dumps(params, option=orjson.OPT_SORT_KEYS))
+    return hashlib.sha256(orjson.dumps(params, option=orjson.OPT_SORT_KEYS)).hexdigest()
