@@ -44,14 +44,6 @@ def _fsync_dir(path: Path) -> None:
             os.close(fd)
 
 
-def _carry(src: Path, dst: Path) -> None:
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        os.link(src, dst)  # the old folder keeps its link until the swap succeeded
-    except OSError:
-        shutil.copy2(src, dst)
-
-
 @dataclass
 class StageOutput:
     """Builds a stage folder in ``.<stage>.tmp-*``; the paths it hands out (:meth:`artifact`, :meth:`plot`,
@@ -132,12 +124,12 @@ class StageOutput:
                     f"and the next flexid command on this run puts them back")
         return not_committed(self.stage)
 
-    def _user_files(self) -> list[Path]:
-        """Files of the current stage folder that flexid did not write (kept across the swap)."""
+    def _user_files(self, outputs: dict[str, str]) -> list[Path]:
+        """Files of the current stage folder that flexid did not write, then or now (``outputs``): kept across the swap."""
         if not self.folder.is_dir():
             return []
         manifest, _ = self.run.load_manifest(self.stage)
-        written = {self.run.relative(self.run.manifest_path(self.stage))}
+        written = {self.run.relative(self.run.manifest_path(self.stage)), *outputs}
         if manifest is not None and isinstance(manifest.get("outputs"), dict):
             written |= set(manifest["outputs"])
         else:  # no record of what flexid wrote: keep everything but the named artifacts
@@ -154,10 +146,13 @@ class StageOutput:
                 os.fsync(f.fileno())
         outputs = {f"{self.stage}/{tmp.relative_to(self.building).as_posix()}": sha256_file(tmp) for tmp in self._pending}
         self._pending.clear()
-        for user in self._user_files():
-            rel = user.relative_to(self.folder)
-            if f"{self.stage}/{rel.as_posix()}" not in outputs:
-                _carry(user, self.building / rel)
+        for user in self._user_files(outputs):
+            kept = self.building / user.relative_to(self.folder)
+            kept.parent.mkdir(parents=True, exist_ok=True)
+            try:
+                os.link(user, kept)  # the old folder keeps its link until the swap succeeded
+            except OSError:
+                shutil.copy2(user, kept)
         self.manifest["outputs"] = dict(sorted(outputs.items()))
         with open(self.building / MANIFEST, "wb") as f:
             f.write(to_json_bytes(self.manifest))
