@@ -10,11 +10,16 @@ the calling process; ``FLEXID_PLOT_PROCESS=N`` (N ≥ 1) sets the number of proc
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import os
 import signal
 import sys
+import threading
+import time
+import traceback
 from contextlib import AbstractContextManager, nullcontext, suppress
+from types import SimpleNamespace
 from typing import Any
 
 from flexid import interrupts
@@ -33,9 +38,6 @@ def plain(value: Any) -> Any:
     Figure functions read result objects by attribute only; unpickling a namespace does not import the
     module that defines the class (``flexid.ident.validation`` pulls in scipy: half a second).
     """
-    import dataclasses
-    from types import SimpleNamespace
-
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
         return SimpleNamespace(**{f.name: plain(getattr(value, f.name)) for f in dataclasses.fields(value)})
     if isinstance(value, (list, tuple)) and not hasattr(value, "_fields"):
@@ -80,8 +82,6 @@ def fork_available() -> bool:
 
 
 def _exit_when_orphaned(parent: int) -> None:
-    import time
-
     while os.getppid() == parent:  # checked every 0.5 s
         time.sleep(0.5)
     os._exit(0)  # the command is gone (killed): nobody will collect a figure
@@ -93,8 +93,6 @@ def _start_process(parent: int, modules: tuple[str, ...]) -> None:
     Forked with the signals blocked (:meth:`PlotWorker.start`), a process ignores Ctrl-C (the command
     handles the stops and kills it) and dies of SIGTERM and SIGHUP (unless ignored: ``nohup``) from here.
     """
-    import threading
-
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     for sig in interrupts.STOP_SIGNALS - {signal.SIGINT}:
         if signal.getsignal(sig) is not signal.SIG_IGN:
@@ -111,7 +109,6 @@ def _draw(job: bytes) -> None:
     """Draw one pickled ``(module, function, args, kwargs)``; an error comes back with this process's
     traceback, an ``OSError`` (a full disk) as itself (the command reports it as a file system error)."""
     import pickle
-    import traceback
 
     module, func, args, kwargs = pickle.loads(job)
     try:

@@ -11,7 +11,6 @@ from typing import Any
 
 import orjson
 
-
 _hash_cache: dict[tuple[str, int, int], str] = {}
 
 
