@@ -9,8 +9,8 @@ import signal
 import sys
 import traceback
 from contextlib import suppress
-from enum import Enum
 from pathlib import Path
+from typing import Literal
 
 import typer
 
@@ -62,9 +62,8 @@ def _wait_seconds(value: float) -> float:
 
 WaitOpt = typer.Option(0.0, "--wait", callback=_wait_seconds, help="seconds to wait for a run folder another flexid "
                        "process is working in (0: exit 2 at once, naming it)")
-#: file format of the figures in <stage>/plots/
-PlotFormat = Enum("PlotFormat", {f: f for f in ("png", "svg", "pdf")}, type=str)
-PlotFormatOpt = typer.Option(PlotFormat.png, "--plot-format", help="file format of the figures in <stage>/plots/",
+PlotFormat = Literal["png", "svg", "pdf"]
+PlotFormatOpt = typer.Option("png", "--plot-format", help="file format of the figures in <stage>/plots/",
                              case_sensitive=False)
 
 #: the pipeline's stages in order (the catalog imports nothing: --help stays light)
@@ -83,7 +82,7 @@ def _context(config_path: Path, runs_dir: Path, quiet: bool, plot_worker=None, p
     if plot_worker is not None:
         plot_worker.start()
     return StageContext(config=config, config_text=text, run=run, quiet=quiet, plot_worker=plot_worker,
-                        plot_format=PlotFormat(plot_format).value)
+                        plot_format=plot_format)
 
 
 def _locked(ctx, wait: float, body) -> None:

@@ -13,15 +13,12 @@ import os
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from flexid import __version__
 from flexid.errors import UpstreamError
 from flexid.store import catalog, lock
 from flexid.store.encoding import TEMP_GLOB, parameters_sha256, sha256_file
-
-#: what :func:`stage_status` reports for a stage folder
-STATUSES = ("current", "stale", "missing", "failed", "running")
 
 MANIFEST = "manifest.json"
 PLOTS = "plots"
@@ -181,9 +178,9 @@ class RunFolder:
 
 @dataclass(frozen=True)
 class StageStatus:
-    """What :func:`stage_status` found: one of :data:`STATUSES`, and why (None when current)."""
+    """What :func:`stage_status` found, and why (None when current)."""
 
-    status: str
+    status: Literal["current", "stale", "missing", "failed", "running"]
     reason: str | None = None
 
 
