@@ -87,15 +87,14 @@ def _context(config_path: Path, runs_dir: Path, quiet: bool, plot_worker=None, p
 
 def _locked(ctx, wait: float, body) -> None:
     """Run ``body(ctx)`` holding the run folder's lock, after repairing what a killed run left."""
-    config_path = ctx.run.config_path
     with ctx.run.lock(wait, notify=lambda msg: typer.echo(f"waiting: {msg}", err=True)):
         for line in ctx.run.recover():
             typer.echo(f"note: {line}", err=True)
         try:
             body(ctx)
         except ConfigError as exc:  # raised while running (a key that only the artifacts can check)
-            if not str(exc).startswith(str(config_path)):
-                raise ConfigError(f"{config_path}: {exc}") from None
+            if not str(exc).startswith(str(ctx.run.config_path)):
+                raise ConfigError(f"{ctx.run.config_path}: {exc}") from None
             raise
 
 

@@ -189,12 +189,10 @@ class PlotWorker(AbstractContextManager):
         PlotError
             A figure failed (each failure's traceback in the message).
         """
-        from concurrent.futures import wait
         from concurrent.futures.process import BrokenProcessPool
 
         pending, self._pending = self._pending, []
-        wait([future for _, future in pending])
-        errors = [(name, future.exception()) for name, future in pending if future.exception() is not None]
+        errors = [(name, future.exception()) for name, future in pending if future.exception() is not None]  # each waits
         died = [name for name, exc in errors if isinstance(exc, BrokenProcessPool)]
         if died:
             how = self._how_one_ended()
