@@ -194,8 +194,7 @@ def stage_status(run: RunFolder, stage: str, config: Any | None = None) -> Stage
     if left:
         holder = lock.live_lock_holder(run.root)
         if holder is not None:
-            command = f": {holder['command']}" if holder.get("command") else ""
-            return StageStatus("running", f"PID {holder['pid']}{command}")
+            return StageStatus("running", lock.describe_holder(holder))
         return StageStatus("failed", f"an interrupted run left {len(left)} temporary file(s), e.g. {run.relative(left[0])}")
     if not folder.is_dir():
         return StageStatus("missing", f"no {run.relative(folder)}/")

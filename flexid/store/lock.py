@@ -30,7 +30,8 @@ def _holder_record() -> dict:
             "since": datetime.now(timezone.utc).isoformat(timespec="seconds")}
 
 
-def _describe_holder(holder: dict | None) -> str:
+def describe_holder(holder: dict | None) -> str:
+    """A lock record as a person reads it: ``PID 4242 on host lab1 (flexid run paper.yaml), since …``."""
     if not holder:
         return "another process (it has not recorded itself yet)"
     command, since = f" ({holder['command']})" if holder.get("command") else "", holder.get("since")
@@ -98,9 +99,9 @@ def hold(root: Path, wait: float = 0.0, notify=None) -> Iterator[None]:
                 hint = "wait for it to finish, or pass --wait SECONDS" if wait <= 0 else f"waited {wait:g} s"
                 if not use_flock and holder and holder.get("host") != socket.gethostname():
                     hint += f"; if that process is gone, delete {path}"
-                raise RunLocked(f"{root}: the run folder is in use by {_describe_holder(holder)}; {hint}")
+                raise RunLocked(f"{root}: the run folder is in use by {describe_holder(holder)}; {hint}")
             if not told and notify is not None:
-                notify(f"{root}: in use by {_describe_holder(holder)}; waiting up to {wait:g} s")
+                notify(f"{root}: in use by {describe_holder(holder)}; waiting up to {wait:g} s")
                 told = True
             time.sleep(0.1)
         os.ftruncate(fd, 0)
