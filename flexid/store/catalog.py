@@ -38,7 +38,7 @@ class Stage:
 STAGES: dict[str, Stage] = {}
 
 
-def register_stage(stage: Stage) -> Stage:
+def register_stage(stage: Stage) -> None:
     """Add ``stage`` to the catalog (after its upstream stages); a name already taken is refused."""
     if stage.name in STAGES:
         raise ValueError(f"stage {stage.name!r} is already registered")
@@ -46,7 +46,6 @@ def register_stage(stage: Stage) -> Stage:
     if unknown:
         raise ValueError(f"stage {stage.name!r}: upstream {', '.join(unknown)} not registered (register it first)")
     STAGES[stage.name] = stage
-    return stage
 
 
 #: the stages that make a run's signals; a config with an ``ingest`` section starts with ingest, others
