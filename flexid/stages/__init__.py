@@ -42,12 +42,10 @@ def run_stage(ctx: "StageContext", stage: str) -> None:
         ctx.warn(line)
     try:
         importlib.import_module(f"flexid.stages.{stage}").run(ctx)  # the catalog's stage, its module
-    except KeyboardInterrupt as exc:  # stopped before its output block: name the stage in the message
-        raise interrupts.noted(exc, interrupts.not_committed(stage)) from None
-    except Exception as exc:
-        if not interrupts.STOP.requested:
+    except (KeyboardInterrupt, Exception) as exc:  # a stop (or the error a library made of it): name the stage
+        if not (isinstance(exc, KeyboardInterrupt) or interrupts.STOP.requested):
             raise
-        raise interrupts.Stopped(interrupts.not_committed(stage)) from exc  # a stop a library wrapped
+        raise interrupts.noted(exc, interrupts.not_committed(stage)) from None
 
 
 @dataclass
