@@ -136,14 +136,14 @@ def _failed(exc: Exception) -> None:
     raise typer.Exit(1) from None
 
 
-def _command(name: str):
-    """``app.command(name)`` whose body runs under :func:`_guarded` (exit codes, the stop's note)."""
+def _command(name: str, **options):
+    """``app.command(name, **options)`` whose body runs under :func:`_guarded` (exit codes, the stop's note)."""
     def register(fn):
         @functools.wraps(fn)  # typer reads the options from the wrapped signature
         def command(*args, **kwargs) -> None:
             _guarded(lambda: fn(*args, **kwargs))
 
-        return app.command(name)(command)
+        return app.command(name, **options)(command)
 
     return register
 
@@ -169,18 +169,17 @@ def _run_locked(config, runs_dir, quiet, wait, plot_format, stage: str | None, f
         _locked(ctx, wait, lambda ctx: pipeline.run(ctx, force=force) if stage is None else run_stage(ctx, stage))
 
 
-def _stage_command(stage: str, summary: str):
+def _stage_command(stage: str):
     def command(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt, quiet: bool = QuietOpt,
                 wait: float = WaitOpt, plot_format: PlotFormat = PlotFormatOpt) -> None:
         _run_locked(config, runs_dir, quiet, wait, plot_format, stage)
 
-    command.__doc__, command.__name__ = summary, stage
     return command
 
 
 for _stage in catalog.STAGES.values():  # one command per stage of the catalog with a summary (not export)
     if _stage.summary:
-        _command(_stage.name)(_stage_command(_stage.name, _stage.summary))
+        _command(_stage.name, help=_stage.summary)(_stage_command(_stage.name))
 
 
 @_command("run")
