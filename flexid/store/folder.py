@@ -143,11 +143,8 @@ class RunFolder:
     def leftovers(self, stage: str) -> list[Path]:
         """What an interrupted write of ``stage`` left, sorted: temporary files in its folder, and
         ``.<stage>.tmp-*`` / ``.<stage>.old-*`` beside it."""
-        folder = self.stage_dir(stage)
-        found = list(folder.rglob(TEMP_GLOB)) if folder.is_dir() else []
-        if self.root.is_dir():
-            found += [*self.root.glob(f".{stage}.tmp-*"), *self.root.glob(f".{stage}.old-*")]
-        return sorted(found)
+        return sorted([*self.stage_dir(stage).rglob(TEMP_GLOB), *self.root.glob(f".{stage}.tmp-*"),
+                       *self.root.glob(f".{stage}.old-*")])  # pathlib finds nothing in a missing folder
 
     def recover(self) -> list[str]:
         """Repair what an interrupted or killed command left (call it holding :meth:`lock`); a line per repair.
@@ -157,8 +154,6 @@ class RunFolder:
         folder, and every temporary file ``.*.tmp-*`` in a stage folder, is removed.
         """
         done: list[str] = []
-        if not self.root.is_dir():
-            return done
         for stage in catalog.STAGES:
             olds = sorted(self.root.glob(f".{stage}.old-*"), key=lambda p: p.stat().st_mtime)
             if olds and not self.stage_dir(stage).exists():
