@@ -29,7 +29,6 @@ against the same pandas processes, medians beside the best (a loaded machine spr
 from __future__ import annotations
 
 import argparse
-import io
 import os
 import resource
 import shutil
@@ -101,11 +100,12 @@ def _pandas_in_process(path: Path) -> float:
 
 
 def _steps(folder: Path) -> dict[str, float]:
-    """The stage's steps in this process (no plot process): reader, checks, summary and spectra, MCAP."""
+    """The stage's steps in this process (no plot process): reader, checks, summary and spectra, MCAP, and
+    the MCAP's record read back as identify reads it (``read_signals``)."""
     from flexid.ingest import analysis, read_recording
     from flexid.ingest.process import detrended, to_record
     from flexid.settings import load_config
-    from flexid.store.mcap import McapArtifact, write_signals
+    from flexid.store.mcap import McapArtifact, McapSource, read_signals, write_signals
 
     cfg, _ = load_config(folder / "bench.yaml")
     rec = cfg.ingest.estimation
@@ -119,11 +119,15 @@ def _steps(folder: Path) -> dict[str, float]:
     spec = analysis.spectra(record.channels, "u", record.sample_time)
     analysis.excited_band(spec.f, spec.psd["u"])
     marks.append(time.perf_counter())
-    artifact = McapArtifact(io.BytesIO(), stage="ingest", config_text=CONFIG, config_sha256="0" * 64)
-    write_signals(artifact, "/signals", "Signals", {"t": record.t, **record.channels}, record.sample_time)
-    artifact.finish()
+    with open(folder / "steps.mcap", "wb") as f:
+        artifact = McapArtifact(f, stage="ingest", config_text=CONFIG, config_sha256="0" * 64)
+        write_signals(artifact, "/signals", "Signals", {"t": record.t, **record.channels}, record.sample_time)
+        artifact.finish()
     marks.append(time.perf_counter())
-    names = ("read_recording (pandas)", "to_record + detrend", "stats + spectra", "signals.mcap (blocks + plot)")
+    read_signals(McapSource(folder / "steps.mcap"), "/signals")
+    marks.append(time.perf_counter())
+    names = ("read_recording (pandas)", "to_record + detrend", "stats + spectra", "signals.mcap (blocks + plot)",
+             "read_signals (identify's read)")
     return {k: b - a for k, a, b in zip(names, marks, marks[1:])}
 
 
@@ -142,6 +146,7 @@ def _line(label: str, runs: list[tuple[float, float]], base: list[tuple[float, f
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--against", metavar="PYTHON", help="another interpreter whose flexid to time alternately")
+    parser.add_argument("--repeat", type=int, default=REPEAT, help=f"rounds (default {REPEAT}; more on a loaded machine)")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
@@ -149,7 +154,7 @@ def main() -> None:
         print(f"{path.stat().st_size / 1e6:.1f} MB, {N} rows x 4 columns (t + 3 channels); {os.cpu_count()} cores; "
               f"load average {_load()} (1, 5, 15 min)")
         base, cli, other, inproc, steps = [], [], [], [], []
-        for _ in range(REPEAT):
+        for _ in range(args.repeat):
             base.append(_pandas_process(path))
             cli.append(_cli(folder))
             if args.against:
@@ -158,7 +163,7 @@ def main() -> None:
             steps.append(_steps(folder))
         b, bc = min(base)
         r = min(inproc)
-        print(f"whole processes (the budget), best of {REPEAT} by wall time:")
+        print(f"whole processes (the budget), best of {args.repeat} by wall time:")
         print(f"  python -c 'import pandas; pandas.read_csv(...)': {b:.3f} s (CPU {bc:.3f} s)")
         print(_line("flexid ingest (CLI, everything):", cli, base))
         if args.against:
