@@ -9,8 +9,8 @@ import signal
 import sys
 import traceback
 from contextlib import suppress
-from enum import Enum
 from pathlib import Path
+from typing import Literal
 
 import typer
 
@@ -62,9 +62,8 @@ def _wait_seconds(value: float) -> float:
 
 WaitOpt = typer.Option(0.0, "--wait", callback=_wait_seconds, help="seconds to wait for a run folder another flexid "
                        "process is working in (0: exit 2 at once, naming it)")
-#: file format of the figures in <stage>/plots/
-PlotFormat = Enum("PlotFormat", {f: f for f in ("png", "svg", "pdf")}, type=str)
-PlotFormatOpt = typer.Option(PlotFormat.png, "--plot-format", help="file format of the figures in <stage>/plots/",
+PlotFormat = Literal["png", "svg", "pdf"]
+PlotFormatOpt = typer.Option("png", "--plot-format", help="file format of the figures in <stage>/plots/",
                              case_sensitive=False)
 
 #: the pipeline's stages in order (the catalog imports nothing: --help stays light)
@@ -83,20 +82,19 @@ def _context(config_path: Path, runs_dir: Path, quiet: bool, plot_worker=None, p
     if plot_worker is not None:
         plot_worker.start()
     return StageContext(config=config, config_text=text, run=run, quiet=quiet, plot_worker=plot_worker,
-                        plot_format=PlotFormat(plot_format).value)
+                        plot_format=plot_format)
 
 
 def _locked(ctx, wait: float, body) -> None:
     """Run ``body(ctx)`` holding the run folder's lock, after repairing what a killed run left."""
-    config_path = ctx.run.config_path
     with ctx.run.lock(wait, notify=lambda msg: typer.echo(f"waiting: {msg}", err=True)):
         for line in ctx.run.recover():
             typer.echo(f"note: {line}", err=True)
         try:
             body(ctx)
         except ConfigError as exc:  # raised while running (a key that only the artifacts can check)
-            if not str(exc).startswith(str(config_path)):
-                raise ConfigError(f"{config_path}: {exc}") from None
+            if not str(exc).startswith(str(ctx.run.config_path)):
+                raise ConfigError(f"{ctx.run.config_path}: {exc}") from None
             raise
 
 
@@ -138,14 +136,14 @@ def _failed(exc: Exception) -> None:
     raise typer.Exit(1) from None
 
 
-def _command(name: str):
-    """``app.command(name)`` whose body runs under :func:`_guarded` (exit codes, the stop's note)."""
+def _command(name: str, **options):
+    """``app.command(name, **options)`` whose body runs under :func:`_guarded` (exit codes, the stop's note)."""
     def register(fn):
         @functools.wraps(fn)  # typer reads the options from the wrapped signature
         def command(*args, **kwargs) -> None:
             _guarded(lambda: fn(*args, **kwargs))
 
-        return app.command(name)(command)
+        return app.command(name, **options)(command)
 
     return register
 
@@ -171,18 +169,17 @@ def _run_locked(config, runs_dir, quiet, wait, plot_format, stage: str | None, f
         _locked(ctx, wait, lambda ctx: pipeline.run(ctx, force=force) if stage is None else run_stage(ctx, stage))
 
 
-def _stage_command(stage: str, summary: str):
+def _stage_command(stage: str):
     def command(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt, quiet: bool = QuietOpt,
                 wait: float = WaitOpt, plot_format: PlotFormat = PlotFormatOpt) -> None:
         _run_locked(config, runs_dir, quiet, wait, plot_format, stage)
 
-    command.__doc__, command.__name__ = summary, stage
     return command
 
 
 for _stage in catalog.STAGES.values():  # one command per stage of the catalog with a summary (not export)
     if _stage.summary:
-        _command(_stage.name)(_stage_command(_stage.name, _stage.summary))
+        _command(_stage.name, help=_stage.summary)(_stage_command(_stage.name))
 
 
 @_command("run")
@@ -271,16 +268,6 @@ def _main(
     pass
 
 
-def _exit_now(code: int) -> None:
-    """Flush stdout and stderr and end the process with exit status ``code``, skipping the
-    interpreter's teardown (~0.1 s after a stage, with nothing left to do: the artifacts are committed,
-    the lock released and the plot processes ended when a command returns)."""
-    for stream in (sys.stdout, sys.stderr):
-        with suppress(OSError, ValueError, AttributeError):  # None: started with the stream closed
-            stream.flush()
-    os._exit(code)
-
-
 #: the commands that end without the interpreter's teardown (the others may leave it work: dask's cluster)
 FAST_EXIT_COMMANDS = frozenset(_STAGES) | {"run", "ingest"}
 
@@ -315,5 +302,10 @@ def main() -> None:
     # (and a code that is not a number: SystemExit prints it)
     if isinstance(code, int) and sys.argv[1:2] and sys.argv[1] in FAST_EXIT_COMMANDS and sys.getprofile() is None \
             and sys.gettrace() is None:
-        _exit_now(code)
+        # end without the interpreter's teardown (~0.1 s after a stage, with nothing left to do: the artifacts
+        # are committed, the lock released and the plot processes ended when a command returns)
+        for stream in (sys.stdout, sys.stderr):
+            with suppress(OSError, ValueError, AttributeError):  # None: started with the stream closed
+                stream.flush()
+        os._exit(code)
     raise SystemExit(code)

@@ -13,15 +13,12 @@ import os
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from flexid import __version__
 from flexid.errors import UpstreamError
 from flexid.store import catalog, lock
 from flexid.store.encoding import TEMP_GLOB, parameters_sha256, sha256_file
-
-#: what :func:`stage_status` reports for a stage folder
-STATUSES = ("current", "stale", "missing", "failed", "running")
 
 MANIFEST = "manifest.json"
 PLOTS = "plots"
@@ -147,11 +144,8 @@ class RunFolder:
     def leftovers(self, stage: str) -> list[Path]:
         """What an interrupted write of ``stage`` left, sorted: temporary files in its folder, and
         ``.<stage>.tmp-*`` / ``.<stage>.old-*`` beside it."""
-        folder = self.stage_dir(stage)
-        found = list(folder.rglob(TEMP_GLOB)) if folder.is_dir() else []
-        if self.root.is_dir():
-            found += [*self.root.glob(f".{stage}.tmp-*"), *self.root.glob(f".{stage}.old-*")]
-        return sorted(found)
+        return sorted([*self.stage_dir(stage).rglob(TEMP_GLOB), *self.root.glob(f".{stage}.tmp-*"),
+                       *self.root.glob(f".{stage}.old-*")])  # pathlib finds nothing in a missing folder
 
     def recover(self) -> list[str]:
         """Repair what an interrupted or killed command left (call it holding :meth:`lock`); a line per repair.
@@ -161,8 +155,6 @@ class RunFolder:
         folder, and every temporary file ``.*.tmp-*`` in a stage folder, is removed.
         """
         done: list[str] = []
-        if not self.root.is_dir():
-            return done
         for stage in catalog.STAGES:
             olds = sorted(self.root.glob(f".{stage}.old-*"), key=lambda p: p.stat().st_mtime)
             if olds and not self.stage_dir(stage).exists():
@@ -182,9 +174,9 @@ class RunFolder:
 
 @dataclass(frozen=True)
 class StageStatus:
-    """What :func:`stage_status` found: one of :data:`STATUSES`, and why (None when current)."""
+    """What :func:`stage_status` found, and why (None when current)."""
 
-    status: str
+    status: Literal["current", "stale", "missing", "failed", "running"]
     reason: str | None = None
 
 
@@ -198,8 +190,7 @@ def stage_status(run: RunFolder, stage: str, config: Any | None = None) -> Stage
     if left:
         holder = lock.live_lock_holder(run.root)
         if holder is not None:
-            command = f": {holder['command']}" if holder.get("command") else ""
-            return StageStatus("running", f"PID {holder['pid']}{command}")
+            return StageStatus("running", lock.describe_holder(holder))
         return StageStatus("failed", f"an interrupted run left {len(left)} temporary file(s), e.g. {run.relative(left[0])}")
     if not folder.is_dir():
         return StageStatus("missing", f"no {run.relative(folder)}/")
