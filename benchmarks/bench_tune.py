@@ -215,6 +215,8 @@ def compare_with_de(res: dict, config: Path) -> None:
 
 
 BASELINE = "3c27dcf"
+#: the tuned costs of configs/recommended.yaml at 3c27dcf on 3c27dcf's own config, seed 1 (issue 22: "within 3 %")
+ISSUE_COSTS = {"ga": 0.342183, "pso": 0.347057, "de": 0.341603}
 
 #: the RobustCost measurement, run by each tree's interpreter (same code, that tree's flexid)
 _ROBUST = r"""
@@ -334,11 +336,13 @@ def against(commit: str, repeat: int, sweep_points: int) -> None:
               f"the same bytes on 1 and {ncpu} threads, every run: "
               f"{len(set(results['new'] + results['new, 1 thread'] + results[f'new, {ncpu} threads'])) == 1}")
         results = {label: json.loads(results[label][-1]) for label in ("old", "new")}
+        print("   costs: the old tree on this tree's config (its grid Ms), then issue 22's figures of 3c27dcf on its own config:")
         for alg in ("ga", "pso", "de"):
             o, n = results["old"].get(alg), results["new"].get(alg)
             if o and n:
                 print(f"   {alg.upper()}: cost {o['cost']:.6f} -> {n['cost']:.6f} ({(n['cost'] / o['cost'] - 1) * 100:+.2f} %), "
-                      f"feasible {o['feasible']} -> {n['feasible']}, max Ms {_max_ms(o):.4f} -> {_max_ms(n):.4f}")
+                      f"feasible {o['feasible']} -> {n['feasible']}, max Ms {_max_ms(o):.4f} -> {_max_ms(n):.4f}; "
+                      f"vs {ISSUE_COSTS[alg]:.6f}: {(n['cost'] / ISSUE_COSTS[alg] - 1) * 100:+.2f} % (limit +3 %)")
         if sweep_points:
             _sweep(trees, tmp, sweep_points)
 

@@ -209,9 +209,13 @@ class PlotWorker(AbstractContextManager):
         from multiprocessing.connection import wait
 
         ended = wait([child.sentinel for child in self._children], timeout=5.0)
+        deadline = time.monotonic() + 1.0
         for child in self._children:
             if child.sentinel in ended:
                 child.join()  # ended: its status is there to collect (a blocking wait: join(0) can be too early)
+            # the executor's thread may have reaped it first (our wait then returns at once) and be storing its status
+            while child.sentinel in ended and child.exitcode is None and time.monotonic() < deadline:
+                time.sleep(0.01)
         codes = [c.exitcode for c in self._children if c.exitcode not in (None, -signal.SIGTERM)]
         if not codes:
             return "killed or crashed"
