@@ -258,7 +258,8 @@ class Result(Document):
     def missing(self, optimizers) -> str | None:
         """What is wrong when an optimiser of ``optimizers`` (the config's ``tune.optimizers``, which wrote this
         document) has no entry here, else None."""
-        absent = [name for name in optimizers if name not in self.controllers()]
+        tuned = self.controllers()
+        absent = [name for name in optimizers if name not in tuned]
         return f"no tuned controller '{absent[0]}', though tune.optimizers lists it" if absent else None
 
 

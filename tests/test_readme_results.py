@@ -23,9 +23,10 @@ def test_results_section_lists_each_controllers_gains_and_infeasibility_as_repor
     shutil.copytree(constrained_run.root, runs / "recommended")
     report = json.loads((runs / "recommended" / "evaluate" / "report.json").read_text())
     result = json.loads((runs / "recommended" / "tune" / "result.json").read_text())
-    text = _script().section(runs, tmp_path / "figures", tmp_path, copy=False)
+    script = _script()
+    text = script.section(runs, tmp_path / "figures", tmp_path, copy=False)
 
-    fmt = _script().fmt
+    fmt = script.fmt
     assert "| paper | not run |" in text
     for opt, entry in report["controllers"].items():
         g = entry["gains"]

@@ -42,8 +42,12 @@ COMPRESSION = CompressionType.LZ4
 #: title and unit of the signal fields the stages write, by field name; a stage passes
 #: ``units`` to :func:`write_signals` for fields whose unit depends on the run (e.g. ``/fit``)
 SIGNAL_FIELDS: dict[str, tuple[str, str]] = {
-    "t": ("time", "s"), "torque": ("hub torque", "N m"), "hub_angle": ("hub angle", "rad"),
-    "tip_displacement": ("tip displacement y(L, t)", "m"), "tip_deflection": ("elastic tip deflection w(L, t)", "m")}
+    "t": ("time", "s"),
+    "torque": ("hub torque", "N m"),
+    "hub_angle": ("hub angle", "rad"),
+    "tip_displacement": ("tip displacement y(L, t)", "m"),
+    "tip_deflection": ("elastic tip deflection w(L, t)", "m"),
+}
 
 
 def sample_time_ns(sample_time: float) -> int:
@@ -102,7 +106,9 @@ def _block_schema(name: str, fields: Sequence[str], doc: str, units: Mapping[str
     lines = [f"# {doc or ', '.join(fields)} ({SAMPLES_PER_MESSAGE} consecutive samples; NaN: not finite)",
              "uint64 first_index  # index of the message's first sample in the record [1 (sample index)]",
              "float64 sample_time  # time between two samples [s]"]
-    lines += [f"float64[] {f}  # {title} [{unit or '1'}]" for f in fields for title, unit in [_title_unit(f, units)]]
+    for f in fields:
+        title, unit = _title_unit(f, units)
+        lines.append(f"float64[] {f}  # {title} [{unit or '1'}]")
     return "\n".join(lines).encode() + b"\n"
 
 
