@@ -71,16 +71,16 @@ _STAGES = catalog.pipeline()
 
 
 def _context(config_path: Path, runs_dir: Path, quiet: bool, plot_worker=None, plot_format: str = "png"):
-    """The StageContext of a command; its plot processes (if any) are forked here, after numpy and
-    pydantic are imported (shared with this process, not imported again in each)."""
+    """The StageContext of a command; its plot processes (if any) are forked first: they import matplotlib
+    while this process imports and builds the settings (0.3 s), not after."""
+    if plot_worker is not None:
+        plot_worker.start()
     from flexid.settings import load_config
     from flexid.stages import StageContext
     from flexid.store.folder import RunFolder
 
     config, text = load_config(config_path)
     run = RunFolder(runs_dir, config.name, config_path, default_runs_dir=(runs_dir == DEFAULT_RUNS_DIR))
-    if plot_worker is not None:
-        plot_worker.start()
     return StageContext(config=config, config_text=text, run=run, quiet=quiet, plot_worker=plot_worker,
                         plot_format=plot_format)
 
@@ -153,11 +153,11 @@ def _run_locked(config, runs_dir, quiet, wait, plot_format, stage: str | None, f
     the pipeline under the lock. A config's recordings are read before the lock (a bad one leaves the runs
     folder as it was); by ``run`` without ``force`` only when ingest will run."""
     from flexid.plots.worker import plot_worker
-    from flexid.stages import pipeline, run_stage
 
     drawn = [catalog.STAGES[s].plots for s in (_STAGES if stage is None else (stage,))]
     with plot_worker(tuple(f"flexid.plots.{m}" for m in drawn if m)) as worker:
-        ctx = _context(config, runs_dir, quiet, worker, plot_format)
+        ctx = _context(config, runs_dir, quiet, worker, plot_format)  # forks the plot processes first
+        from flexid.stages import pipeline, run_stage
         if stage in (None, "ingest") and ctx.config.ingest is not None and (
                 force or ctx.run.staleness("ingest", ctx.config)):
             from flexid.stages import ingest

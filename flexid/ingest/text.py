@@ -6,11 +6,15 @@ delimiter and the header are detected from the first non-comment line unless con
 are correctly rounded (pandas 3's parser; ``float_precision="round_trip"`` on pandas 2), so a file
 written with 17 significant digits gives back the same doubles.
 
-Only the error path reads the file line by line, to name the line of a bad cell.
+Only the error path reads the file line by line, to name the line of a bad cell. The parser is
+given the comment character only if the file holds it: pandas' C tokenizer takes twice as long
+with a comment character set (0.16 s instead of 0.08 s for a 62 MB, 10⁶-row file), and finding
+that no byte is one takes ~0.01 s (docs/performance.md).
 """
 
 from __future__ import annotations
 
+import mmap
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +37,12 @@ def _head_line(path: Path, comment: str) -> tuple[int, str]:
         if s and not s.startswith(comment):
             return i, line.split(comment, 1)[0]
     raise DataError(f"{path}: no data line in the first {HEAD_BYTES} bytes (only blank or '{comment}' comment lines)")
+
+
+def _holds(path: Path, text: str) -> bool:
+    """Whether the (non-empty) file holds ``text``: one memchr-speed search over its pages, not a copy."""
+    with open(path, "rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as m:
+        return m.find(text.encode("utf-8")) != -1
 
 
 def _delimiter(line: str, declared: str) -> str:
@@ -119,15 +129,16 @@ def read_text(path: Path, rec) -> RawRecording:
         wanted["t"] = _resolve(path, names, rec.time, "time")
     cols = sorted(set(wanted.values()))
     width = len(tokens)
+    parsed_comment = comment if _holds(path, comment) else None
     try:
         try:
-            frame = _frame(pd, path, delimiter, header, width, comment, cols, padded=False)
+            frame = _frame(pd, path, delimiter, header, width, parsed_comment, cols, padded=False)
         except UnicodeDecodeError:
             raise
         except ValueError:
             if delimiter == "whitespace":
                 raise
-            frame = _frame(pd, path, delimiter, header, width, comment, cols, padded=True)
+            frame = _frame(pd, path, delimiter, header, width, parsed_comment, cols, padded=True)
     except pd.errors.ParserError as exc:
         raise DataError(f"{path}: ragged rows: {_parser_message(exc)} (every row needs the same number of "
                         f"{delimiter}-separated fields as line {first_lineno}: {width})") from None
@@ -145,8 +156,8 @@ def read_text(path: Path, rec) -> RawRecording:
     return raw
 
 
-def _frame(pd, path: Path, delimiter: str, header: bool, width: int, comment: str, cols: list[int], padded: bool):
-    """The file through pandas' C parser, the columns ``cols`` as float64.
+def _frame(pd, path: Path, delimiter: str, header: bool, width: int, comment: str | None, cols: list[int], padded: bool):
+    """The file through pandas' C parser, the columns ``cols`` as float64 (``comment``: None where the file has none).
 
     Every column is tokenised (no usecols: pandas would drop a row's extra fields silently); names
     0..width-1, so the columns read are addressed by index with or without a header. The parser

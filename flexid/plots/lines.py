@@ -74,12 +74,17 @@ def envelope(x: np.ndarray, y: np.ndarray, bins: int = DEFAULT_BINS) -> tuple[np
         return x, y
     per = -(-n // bins)
     groups = -(-n // per)
-    padded = np.full(groups * per, np.nan)
+    padded = np.empty(groups * per)
     padded[:n] = y
     block = padded.reshape(groups, per)
-    finite = np.isfinite(block)
-    lo = np.where(finite, block, np.inf).argmin(axis=1)
-    hi = np.where(finite, block, -np.inf).argmax(axis=1)
+    if np.isfinite(y).all():  # the usual case, without the masked copies (half the time)
+        padded[n:] = y[-1]  # a tie goes to the first index: never to a padding sample
+        lo, hi = block.argmin(axis=1), block.argmax(axis=1)
+    else:
+        padded[n:] = np.nan
+        finite = np.isfinite(block)
+        lo = np.where(finite, block, np.inf).argmin(axis=1)
+        hi = np.where(finite, block, -np.inf).argmax(axis=1)
     start = np.arange(groups) * per
     idx = np.concatenate(([0], (start[:, None] + np.sort(np.stack([lo, hi], axis=1), axis=1)).ravel(), [n - 1]))
     idx = np.unique(np.minimum(idx, n - 1))

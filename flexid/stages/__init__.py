@@ -155,7 +155,7 @@ class StageContext:
                             config_sha256=hashlib.sha256(self.config_text.encode("utf-8")).hexdigest())
 
     @contextmanager
-    def output(self, stage: str, inputs: list[Path]) -> Iterator[StageOutput]:
+    def output(self, stage: str, inputs: list[Path] | dict[Path, str]) -> Iterator[StageOutput]:
         """Atomic writer for ``stage``'s artifacts (:func:`flexid.store.commit.stage_output`).
 
         Figures queued with :meth:`plots` are waited for before the commit; on any error (or stop) the

@@ -13,10 +13,13 @@ first) through :mod:`flexid.ingest`, checks and grids it (:mod:`flexid.ingest.pr
 Every problem with a recording is a :class:`~flexid.errors.DataError` (exit 2) naming the file and
 the place; it is raised before anything is written. :func:`prepare` does all the reading, so the
 CLI calls it before it takes the run folder's lock: a bad recording leaves the runs folder as it was.
+It also hashes each recording for the manifest, in a thread while the record is checked (hashlib
+releases the GIL: the 0.04 s of a 62 MB file's sha256 are off the path, docs/performance.md).
 """
 
 from __future__ import annotations
 
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -28,6 +31,7 @@ from flexid.ingest.process import Record, detrended, split, to_record
 from flexid.plots.lines import envelope_curves
 from flexid.settings.ingest import Recording
 from flexid.stages import StageContext
+from flexid.store.encoding import sha256_file
 
 STAGE = "ingest"
 
@@ -40,6 +44,12 @@ class Prepared:
     validation: Record | None
     paths: list[Path]
     formats: dict = field(default_factory=dict)
+    #: recording -> its sha256 for the manifest, being computed (:meth:`input_hashes` waits for them)
+    hashing: dict[Path, Future] = field(default_factory=dict)
+
+    def input_hashes(self) -> dict[Path, str]:
+        """Each recording's sha256 (hex), as :func:`flexid.store.commit.stage_output` records its inputs."""
+        return {path: future.result() for path, future in self.hashing.items()}
 
 
 def _path(ctx: StageContext, rec: Recording) -> Path:
@@ -47,9 +57,12 @@ def _path(ctx: StageContext, rec: Recording) -> Path:
     return p if p.is_absolute() else (ctx.run.config_path.parent / p)
 
 
-def _read(ctx: StageContext, rec: Recording, cap: int, key: str) -> tuple[Record, Path, dict]:
+def _read(ctx: StageContext, rec: Recording, cap: int, key: str, hashing: dict, pool: ThreadPoolExecutor) \
+        -> tuple[Record, Path, dict]:
+    """The recording's record, its path and format facts; its sha256 is started in ``pool`` once it is read."""
     path = _path(ctx, rec)
     raw = read_recording(path, rec, cap, f"ingest.{key}.path")
+    hashing[path] = pool.submit(sha256_file, path)
     return to_record(raw, rec), path, raw.info
 
 
@@ -78,23 +91,28 @@ def prepare(ctx: StageContext) -> Prepared:
     if cfg is None:
         raise ConfigError(f"{ctx.run.config_path}: ingest: the config has no ingest section "
                           f"(its signals come from flexid simulate)")
-    est, path, info = _read(ctx, cfg.estimation, cfg.max_file_bytes, "estimation")
-    paths, val = [path], None
-    formats = {"estimation": info}
-    if isinstance(cfg.validation, Recording):
-        val, vpath, formats["validation"] = _read(ctx, cfg.validation, cfg.max_file_bytes, "validation")
-        if val.sample_time != est.sample_time:
-            raise DataError(f"{vpath}: sample time {val.sample_time:g} s, but the estimation recording's is "
-                            f"{est.sample_time:g} s (resample both to one sample_time)")
-        paths.append(vpath)
-    elif cfg.validation is not None:
-        est, val = split(est, cfg.validation.split)
-    est = detrended(est, cfg.detrend)
-    _check(path, est, ctx.config, "estimation record")
-    if val is not None:
-        val = detrended(val, cfg.detrend)
-        _check(paths[-1], val, ctx.config, "validation record")
-    return Prepared(est, val, paths, formats)
+    hashing: dict[Path, Future] = {}
+    pool = ThreadPoolExecutor(1, thread_name_prefix="flexid-sha256")
+    try:
+        est, path, info = _read(ctx, cfg.estimation, cfg.max_file_bytes, "estimation", hashing, pool)
+        paths, val = [path], None
+        formats = {"estimation": info}
+        if isinstance(cfg.validation, Recording):
+            val, vpath, formats["validation"] = _read(ctx, cfg.validation, cfg.max_file_bytes, "validation", hashing, pool)
+            if val.sample_time != est.sample_time:
+                raise DataError(f"{vpath}: sample time {val.sample_time:g} s, but the estimation recording's is "
+                                f"{est.sample_time:g} s (resample both to one sample_time)")
+            paths.append(vpath)
+        elif cfg.validation is not None:
+            est, val = split(est, cfg.validation.split)
+        est = detrended(est, cfg.detrend)
+        _check(path, est, ctx.config, "estimation record")
+        if val is not None:
+            val = detrended(val, cfg.detrend)
+            _check(paths[-1], val, ctx.config, "validation record")
+    finally:
+        pool.shutdown(wait=False)  # the hashes go on; Prepared.input_hashes waits for them
+    return Prepared(est, val, paths, formats, hashing)
 
 
 def summary_of(ctx: StageContext, p: Prepared) -> tuple[dict, analysis.Spectra, dict]:
@@ -148,7 +166,7 @@ def run(ctx: StageContext) -> None:
     units = _units(ctx)
     doc = "one recorded sample: t s, " + ", ".join(f"{n} {u}".strip() for n, u in units.items() if n != "t")
     rec, ts = p.estimation, p.estimation.sample_time
-    with ctx.output(STAGE, p.paths) as out:
+    with ctx.output(STAGE, p.input_hashes()) as out:
         plots = ctx.plots("ingest")  # figures first: drawn while this process computes and encodes the MCAP files
         # the envelope per pixel column, not 10⁶ samples, is sent to the plot process
         plots.time_series(out.plot("signals.png"), envelope_curves(rec.t, rec.channels), units, "Estimation recording")

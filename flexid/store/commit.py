@@ -185,11 +185,12 @@ class StageOutput:
 
 
 @contextmanager
-def stage_output(run: RunFolder, stage: str, config: Any, inputs: list[Path], started: tuple[float, float] | None = None,
-                 plot_format: str = "png", defer: bool = False) -> Iterator[StageOutput]:
+def stage_output(run: RunFolder, stage: str, config: Any, inputs: list[Path] | dict[Path, str],
+                 started: tuple[float, float] | None = None, plot_format: str = "png", defer: bool = False) -> Iterator[StageOutput]:
     """Write a stage's artifacts as one folder and record its manifest (all or nothing).
 
-    Inputs are hashed before the stage body runs, so the manifest records what was read. On any
+    Inputs are hashed before the stage body runs, so the manifest records what was read; ``inputs``
+    as path → sha256 (hex) gives hashes the stage computed itself while it read them. On any
     exception the temporary folder is removed and the previous stage folder stays
     (:meth:`StageOutput.fail`). ``started`` = (epoch s, perf_counter s) when the stage began, if before
     this call (the manifest's start and wall time then cover the computation too). With ``defer`` a
@@ -205,7 +206,7 @@ def stage_output(run: RunFolder, stage: str, config: Any, inputs: list[Path], st
         "config": params,
         "config_sha256": parameters_sha256(params),
         "seed": config.seed,
-        "inputs": {run.relative(p): sha256_file(p) for p in sorted(inputs)},
+        "inputs": {run.relative(p): inputs[p] if isinstance(inputs, dict) else sha256_file(p) for p in sorted(inputs)},
         "started_at": datetime.fromtimestamp(started, timezone.utc).isoformat(timespec="seconds"),
     }
     run.root.mkdir(parents=True, exist_ok=True)
