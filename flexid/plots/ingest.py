@@ -18,6 +18,7 @@ import matplotlib
 matplotlib.use("Agg")
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from flexid.plots.lines import plain_log_labels, save_figure  # noqa: E402
 
@@ -27,6 +28,9 @@ DPI = 100
 #: fixed margins (in) instead of tight_layout, whose layout pass drew every label once more: 0.25 s
 #: of the plot process's 0.6 s for the three figures of a recording (docs/performance.md)
 LEFT, RIGHT, BOTTOM, TOP = 0.9, 0.2, 0.5, 0.35
+#: y intervals at most of a time-series panel (1.3 in tall), at matplotlib's automatic steps: its own choice
+#: is 5-7 ticks there, each a Tick of four artists to build and draw (~0.01 s of a three-panel figure)
+PANEL_Y_BINS = 4
 
 
 def _margins(fig: Figure, height: float, hspace: float = 0.2) -> None:
@@ -50,6 +54,7 @@ def time_series(path: Path, curves: dict, units: dict, title: str = "Recording")
     for ax, (name, (t, x)) in zip(axes, curves.items()):
         ax.plot(t, x, lw=0.8)
         ax.set_ylabel(_label(name, units.get(name, "")), fontsize=8)
+        ax.yaxis.set_major_locator(MaxNLocator(PANEL_Y_BINS, steps=[1, 2, 2.5, 5, 10]))
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("time (s)")
     axes[0].set_title(title, y=1.0)  # an explicit y skips the automatic title placement (its own layout pass)

@@ -180,11 +180,13 @@ def run(ctx: StageContext) -> None:
         for key, r in (("signals", rec), ("validation", p.validation)):
             if r is None:
                 continue
-            with open(out.artifact(key), "wb") as f:
+            path = out.artifact(key)
+            with open(path, "wb") as f:
                 m = ctx.mcap(f, STAGE)
                 ctx.write_signals(m, STAGE, key, "/signals", "Signals", _columns(r), ts, doc=doc,
                                   units={n: u for n, u in units.items() if u})
                 m.finish()
+            out.seal(path)  # its fsync and sha256 (0.05 s) while the plot process still draws
         out.write_json("summary", summary)
     band = summary["excited_band_hz"]
     shown = f"{band['low_hz']:.3g}–{band['high_hz']:.3g} Hz" if band.get("low_hz") is not None else "none"

@@ -83,6 +83,13 @@ class StageOutput:
         """Temporary path for ``plots/<name>`` (e.g. ``"torque.png"``), in the stage's plot format."""
         return self.temp_path((self.folder / PLOTS / name).with_suffix("." + self.plot_format))
 
+    def seal(self, tmp: Path) -> None:
+        """Sync and hash ``tmp`` (a path from this object, written in full) now, e.g. while the figures are drawn:
+        :meth:`commit` then finds it synced and its sha256 in :func:`sha256_file`'s cache (recomputed if it changed)."""
+        with open(tmp, "rb") as f:
+            os.fsync(f.fileno())
+        sha256_file(tmp)
+
     def write_bytes(self, final: Path, data: bytes) -> None:
         self.temp_path(final).write_bytes(data)
 
