@@ -1,5 +1,6 @@
 """Atomic writes, manifests and staleness (docs/contract.md §3)."""
 
+import hashlib
 import json
 import os
 from pathlib import Path
@@ -183,3 +184,35 @@ def test_a_recordings_summary_is_read_as_its_document_and_a_bad_one_names_file_a
     path.write_text('{"sample_time": -0.001, "samples": 10}')
     with pytest.raises(UpstreamError, match=r"sample_time: must be > 0, got -0.001"):
         ctx.read_document("ingest", "summary")
+
+
+def test_inputs_given_with_their_hashes_are_recorded_as_given(tmp_path):
+    """A stage that hashed its inputs while reading them passes path -> sha256; the manifest holds those."""
+    run, config = _run(tmp_path), validate_config({})
+    recording = tmp_path / "rec.csv"
+    recording.write_bytes(b"t,u\n0,1\n")
+    given = hashlib.sha256(b"t,u\n0,1\n").hexdigest()
+    with stage_output(run, "ingest", config, {recording: given}) as out:
+        out.write_json("summary", {})
+    assert json.loads(run.manifest_path("ingest").read_text())["inputs"] == {str(recording): given}
+
+
+def test_a_sealed_file_is_committed_with_the_hash_of_its_final_bytes(tmp_path):
+    """seal() syncs and hashes a finished file before the commit; a file written again after it (another size)
+    is committed with the hash of what it holds then (hashlib on the bytes, not flexid's hash)."""
+    run, config = _run(tmp_path), validate_config({})
+    with stage_output(run, "simulate", config, []) as out:
+        out.write_json("summary", {})
+        signals = out.artifact("signals")
+        signals.write_bytes(b"first")
+        out.seal(signals)
+    manifest = json.loads(run.manifest_path("simulate").read_text())
+    assert manifest["outputs"]["simulate/signals.mcap"] == hashlib.sha256(b"first").hexdigest()
+    with stage_output(run, "simulate", config, []) as out:
+        out.write_json("summary", {})
+        signals = out.artifact("signals")
+        signals.write_bytes(b"first")
+        out.seal(signals)
+        signals.write_bytes(b"second, longer")
+    manifest = json.loads(run.manifest_path("simulate").read_text())
+    assert manifest["outputs"]["simulate/signals.mcap"] == hashlib.sha256(b"second, longer").hexdigest()

@@ -118,3 +118,43 @@ def test_blanks_around_cells_give_the_same_numbers_as_clean_cells(tmp_path):
         np.testing.assert_array_equal(got.time, want.time)
         for ch in ("u", "y"):
             np.testing.assert_array_equal(got.channels[ch], want.channels[ch], err_msg=f"{name} {ch}")
+
+
+def test_a_comment_line_past_the_head_is_skipped(tmp_path):
+    """The comment character is looked for in the whole file, not only in the head the delimiter comes from: a
+    comment line (and a trailing comment) after 100 000 clean rows reads as the file without them."""
+    from flexid.ingest.text import HEAD_BYTES, read_text
+    from flexid.settings.ingest import Recording
+
+    rows = [f"{k * 0.001!r},{float(np.sin(k * 0.01))!r}" for k in range(100_000)]
+    assert len("\n".join(rows[:-2])) > HEAD_BYTES
+    (tmp_path / "clean.csv").write_text("\n".join(["t,u", *rows]) + "\n")
+    commented = ["t,u", *rows[:-2], "# the rig paused here", rows[-2] + "  # last two", rows[-1]]
+    (tmp_path / "commented.csv").write_text("\n".join(commented) + "\n")
+    rec = Recording(path="x.csv", time="t", channels={"u": {"column": "u"}})
+    want, got = read_text(tmp_path / "clean.csv", rec), read_text(tmp_path / "commented.csv", rec)
+    assert got.info["rows"] == want.info["rows"] == 100_000
+    np.testing.assert_array_equal(got.time, want.time)
+    np.testing.assert_array_equal(got.channels["u"], want.channels["u"])
+
+
+def test_the_manifest_records_each_recordings_sha256(tmp_path):
+    """The recordings are hashed in a thread while they are checked: the manifest's inputs are the sha256 of the
+    files' bytes (hashlib on the bytes read here), the estimation and the validation recording each."""
+    import hashlib
+
+    n = 3000
+    rng = np.random.default_rng(3)
+    u = np.repeat(rng.choice([-1.0, 1.0], size=n // 4), 4)
+    y = np.convolve(u, [0.0, 0.5, 0.2])[:n]
+    t = np.arange(n) * 1e-3
+    write_text(tmp_path / "est.csv", t, u, y)
+    write_text(tmp_path / "val.csv", t, -u, -y)
+    rec = "path: {}\n    time: t\n    channels:\n      torque: {{column: torque}}\n      tip: {{column: tip}}"
+    (tmp_path / "rec.yaml").write_text(f"name: rec\ningest:\n  estimation:\n    {rec.format('est.csv')}\n"
+                                       f"  validation:\n    {rec.format('val.csv')}\n{IDENTIFY}")
+    r = flexid_cli("ingest", "rec.yaml", "--quiet", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    inputs = json.loads((tmp_path / "runs/rec/ingest/manifest.json").read_text())["inputs"]
+    assert inputs == {str(tmp_path / name): hashlib.sha256((tmp_path / name).read_bytes()).hexdigest()
+                      for name in ("est.csv", "val.csv")}
