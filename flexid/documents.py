@@ -12,12 +12,11 @@ from typing import Annotated, Any, Optional
 
 from pydantic import BaseModel, ConfigDict, Field, create_model, model_validator
 
+from flexid.limits import MAX_HORIZON_SAMPLES
+
 #: largest |coefficient| or |gain| accepted: the largest coefficient of a degree-50 polynomial
 #: with every root in the unit disk is C(50, 25) ≈ 1.3e14; beyond that the loop simulations overflow
 MAX_COEFFICIENT = 1e15
-#: most samples of the tuning horizon (horizon / Ts); the paper's is 500 000, and evaluate simulates
-#: every one of them on the model and the FD beam (``tune.horizon`` is checked against it)
-MAX_HORIZON_SAMPLES = 5_000_000
 
 Coefficient = Annotated[float, Field(ge=-MAX_COEFFICIENT, le=MAX_COEFFICIENT)]
 Positive = Annotated[float, Field(gt=0)]

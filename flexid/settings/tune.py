@@ -13,7 +13,7 @@ from pydantic import Field, create_model, field_validator, model_validator
 
 from flexid.control.cost import COSTS
 from flexid.control.shaping import ShaperSettings
-from flexid.documents import (
+from flexid.limits import (
     MAX_HORIZON_SAMPLES,  # the one cap of a tuning horizon (result.json too)
 )
 from flexid.optim import OPTIMIZERS

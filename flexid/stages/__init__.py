@@ -18,7 +18,6 @@ from flexid.plots.worker import PlotCalls, PlotWorker
 from flexid.progress import Progress, progress
 from flexid.settings import Config
 from flexid.store.commit import StageOutput, stage_output
-from flexid.store.documents import read_document
 from flexid.store.folder import RunFolder
 from flexid.store.mcap import (
     McapArtifact,
@@ -147,6 +146,10 @@ class StageContext:
 
     def read_document(self, stage: str, key: str):
         """An upstream JSON artifact as its pydantic model (:func:`flexid.store.documents.read_document`)."""
+        from flexid.store.documents import (
+            read_document,  # the models: 0.07 s of imports that ingest never uses
+        )
+
         return read_document(self._read_path(stage, key), stage, key, self.run.command(stage),
                              shown=self.run.path(stage, key))[1]
 

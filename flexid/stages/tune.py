@@ -25,8 +25,9 @@ from pydantic import BaseModel
 
 from flexid.control.pid import PIDStructure
 from flexid.control.tuning import BeamSource, tune_controller
-from flexid.documents import MAX_HORIZON_SAMPLES, Model
+from flexid.documents import Model
 from flexid.errors import ConfigError, UpstreamError
+from flexid.limits import MAX_HORIZON_SAMPLES
 from flexid.optim import OPTIMIZERS
 from flexid.stages import StageContext
 
