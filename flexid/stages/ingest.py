@@ -166,13 +166,14 @@ def run(ctx: StageContext) -> None:
     units = _units(ctx)
     doc = "one recorded sample: t s, " + ", ".join(f"{n} {u}".strip() for n, u in units.items() if n != "t")
     rec, ts = p.estimation, p.estimation.sample_time
+    # the time series go to the plot process as their envelope per pixel column, not 10⁶ samples (computed
+    # while the recordings' sha256 finish)
+    records = {"signals": (rec, "Estimation recording"), "validation_signals": (p.validation, "Validation recording")}
+    curves = {name: (envelope_curves(r.t, r.channels), title) for name, (r, title) in records.items() if r is not None}
     with ctx.output(STAGE, p.input_hashes()) as out:
         plots = ctx.plots("ingest")  # figures first: drawn while this process computes and encodes the MCAP files
-        # the envelope per pixel column, not 10⁶ samples, is sent to the plot process
-        plots.time_series(out.plot("signals.png"), envelope_curves(rec.t, rec.channels), units, "Estimation recording")
-        if p.validation is not None:
-            plots.time_series(out.plot("validation_signals.png"), envelope_curves(p.validation.t, p.validation.channels),
-                              units, "Validation recording")
+        for name, (envelopes, title) in curves.items():
+            plots.time_series(out.plot(f"{name}.png"), envelopes, units, title)
         summary, spec, band = summary_of(ctx, p)
         plots.spectra(out.plot("spectra.png"), spec.f, spec.psd, units, band)
         if spec.coherence:
