@@ -146,9 +146,8 @@ class StageContext:
 
     def read_document(self, stage: str, key: str):
         """An upstream JSON artifact as its pydantic model (:func:`flexid.store.documents.read_document`)."""
-        from flexid.store.documents import (
-            read_document,  # the models: 0.07 s of imports that ingest never uses
-        )
+        # here, not at the top: the documents' models are 0.04 s of imports that flexid ingest never uses
+        from flexid.store.documents import read_document
 
         return read_document(self._read_path(stage, key), stage, key, self.run.command(stage),
                              shown=self.run.path(stage, key))[1]

@@ -57,8 +57,8 @@ def _path(ctx: StageContext, rec: Recording) -> Path:
     return p if p.is_absolute() else (ctx.run.config_path.parent / p)
 
 
-def _read(ctx: StageContext, rec: Recording, cap: int, key: str, hashing: dict, pool: ThreadPoolExecutor) \
-        -> tuple[Record, Path, dict]:
+def _read(ctx: StageContext, rec: Recording, cap: int, key: str, hashing: dict,
+          pool: ThreadPoolExecutor) -> tuple[Record, Path, dict]:
     """The recording's record, its path and format facts; its sha256 is started in ``pool`` once it is read."""
     path = _path(ctx, rec)
     raw = read_recording(path, rec, cap, f"ingest.{key}.path")
