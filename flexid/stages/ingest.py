@@ -98,7 +98,8 @@ def prepare(ctx: StageContext) -> Prepared:
         paths, val = [path], None
         formats = {"estimation": info}
         if isinstance(cfg.validation, Recording):
-            val, vpath, formats["validation"] = _read(ctx, cfg.validation, cfg.max_file_bytes, "validation", hashing, pool)
+            val, vpath, formats["validation"] = _read(ctx, cfg.validation, cfg.max_file_bytes, "validation",
+                                                      hashing, pool)
             if val.sample_time != est.sample_time:
                 raise DataError(f"{vpath}: sample time {val.sample_time:g} s, but the estimation recording's is "
                                 f"{est.sample_time:g} s (resample both to one sample_time)")

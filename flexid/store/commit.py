@@ -193,7 +193,8 @@ class StageOutput:
 
 @contextmanager
 def stage_output(run: RunFolder, stage: str, config: Any, inputs: list[Path] | dict[Path, str],
-                 started: tuple[float, float] | None = None, plot_format: str = "png", defer: bool = False) -> Iterator[StageOutput]:
+                 started: tuple[float, float] | None = None, plot_format: str = "png",
+                 defer: bool = False) -> Iterator[StageOutput]:
     """Write a stage's artifacts as one folder and record its manifest (all or nothing).
 
     Inputs are hashed before the stage body runs, so the manifest records what was read; ``inputs``
