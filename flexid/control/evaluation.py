@@ -13,6 +13,7 @@ from flexid.control.loops import (
     build_arx_loop,
     build_fd_loop,
     closed_loop_poles,
+    plant_polynomials,
     simulate_fd_loop,
 )
 from flexid.control.lti import state_space_frequency_response, zoh_discretise
@@ -51,27 +52,17 @@ def loop_frequency_response(structure: PIDStructure, gains, plant_response):
     return L
 
 
-def _step_metrics(t, y, e, final_value, reference, cfg, Ts, cost_kind) -> dict:
-    info = step_info(
-        t, y, final_value=final_value, reference=reference,
-        settling_band=cfg.settling_band, rise_limits=tuple(cfg.rise_limits),
-    ).as_dict()
-    info["cost"] = loop_cost(e, Ts, cost_kind)
-    return info
-
-
 def _model_plant(a, b, nk, structure, gains, N, Ts, r, d, cfg, cost_kind, u_scale):
     """Both runs (step, disturbed) of one controller on the ARX model."""
     kp, ki, kd = gains[:3]
     poles = closed_loop_poles(a, b, kp, ki, kd, N, Ts, nk, structure=structure)
-    A_ = np.concatenate([[1.0], a])  # A(z^-1) = 1 + a1 z^-1 + ..., B(z^-1) = z^-nk (b1 + b2 z^-1 + ...)
-    B_ = np.concatenate([np.zeros(int(nk)), b])
+    A_, B_ = plant_polynomials(a, b, nk)  # A(z^-1) = 1 + a1 z^-1 + ..., B(z^-1) = z^-nk (b1 + b2 z^-1 + ...)
     K = r.size
     t = np.arange(K) * Ts
     runs = {}
     loop_ss = build_arx_loop(a, b, kp=kp, ki=ki, kd=kd, N=N, Ts=Ts, u_scale=u_scale, nk=nk, structure=structure,
                              setpoint_weight=_setpoint(structure, gains))
-    dc = _dc_gain(loop_ss, ki)
+    dc = 1.0 if ki != 0 else loop_ss.dc_gain("y")  # with integral action 1 (docs/contract.md §4)
     for label, dist in (("step", None), ("disturbed", d)):
         with np.errstate(over="ignore", invalid="ignore"):
             resp = simulate_fd_loop(loop_ss, r, dist)
@@ -85,11 +76,6 @@ def _model_plant(a, b, nk, structure, gains, N, Ts, r, d, cfg, cost_kind, u_scal
     return runs, poles, dc, stability_margins(loop_frequency_response(structure, gains, G), Ts)
 
 
-def _dc_gain(loop, ki: float) -> float:
-    """Steady-state ``y/r`` of a stable loop: 1 with integral action (docs/contract.md §4), else from the loop."""
-    return 1.0 if ki != 0 else loop.dc_gain("y")
-
-
 def _fd_plant(ss, hold, fd_dt, structure, gains, N, u_scale, y_scale, r, d, G_fd):
     kp, ki, kd = gains[:3]
     loop = build_fd_loop(ss.A, ss.B, ss.C, fd_time_step=fd_dt, hold=hold, kp=kp, ki=ki, kd=kd, N=N,
@@ -98,19 +84,30 @@ def _fd_plant(ss, hold, fd_dt, structure, gains, N, u_scale, y_scale, r, d, G_fd
     runs = {}
     for label, dist in (("step", None), ("disturbed", d)):
         with np.errstate(over="ignore", invalid="ignore"):
-            resp = simulate_fd_loop(loop, r, dist, fine=hold > 1)
-        runs[label] = {
-            "t": resp.t, "y": resp.y, "e": r - resp.y, "u": resp.u, "torque": resp.torque,
-            "tip_displacement": resp.tip_displacement, "tip_deflection": resp.tip_deflection,
-            "t_fine": resp.t_fine if hold > 1 else resp.t,
-            "tip_deflection_fine": resp.tip_deflection_fine if hold > 1 else resp.tip_deflection,
-        }
+            runs[label] = _fd_run(simulate_fd_loop(loop, r, dist, fine=hold > 1), r, hold)
     Ts = hold * fd_dt
 
     def G(z):
         return G_fd(z) * (u_scale / y_scale)
 
     return runs, loop.poles(), loop.dc_gain("y"), stability_margins(loop_frequency_response(structure, gains, G), Ts)
+
+
+def _fd_run(resp, r: np.ndarray, hold: int) -> dict:
+    """The record of one FD run (``*_fine`` at every FD step; the controller samples when ``hold = 1``)."""
+    return {
+        "t": resp.t, "y": resp.y, "e": r - resp.y, "u": resp.u, "torque": resp.torque,
+        "tip_displacement": resp.tip_displacement, "tip_deflection": resp.tip_deflection,
+        "t_fine": resp.t_fine if hold > 1 else resp.t,
+        "tip_deflection_fine": resp.tip_deflection_fine if hold > 1 else resp.tip_deflection,
+    }
+
+
+def _step_entry(info, stable: bool) -> dict:
+    """A robustness entry's step metrics: those of ``info`` for a stable loop, else nan and inf."""
+    return {"overshoot_percent": info.overshoot_percent if stable else float("nan"),
+            "settling_time": info.settling_time if stable else float("inf"),
+            "settled": bool(stable and info.settled)}
 
 
 def _unstable_modes_hz(poles: np.ndarray, Ts: float, most: int = 4) -> list[float]:
@@ -132,7 +129,9 @@ def _summarise(runs, poles, dc, margins, r0, cfg, Ts, cost_kind, fd: bool, y_sca
     final = dc * r0 if stable and np.isfinite(dc) else r0
     out = {}
     for label, run in runs.items():
-        m = _step_metrics(run["t"], run["y"], run["e"], final, r0, cfg, Ts, cost_kind)
+        m = step_info(run["t"], run["y"], final_value=final, reference=r0, settling_band=cfg.settling_band,
+                      rise_limits=tuple(cfg.rise_limits)).as_dict()
+        m["cost"] = loop_cost(run["e"], Ts, cost_kind)
         eff = effort(run["torque"])
         m["effort"] = {"peak_torque": eff["peak"], "rms_torque": eff["rms"]}
         if fd:
@@ -323,17 +322,14 @@ def robustness_table(*, beam, variants, hold: int, Ts: float, N: float, controll
             ms = _sensitivity_peak(structure, g, Gf, w, zw, Gw)
             entries.append({
                 "optimizer": opt, "damping_ratio": z, "payload_mass": m, "stable": stable,
-                "spectral_radius": float(resp.spectral_radius),
-                "overshoot_percent": info.overshoot_percent if stable else float("nan"),
-                "settling_time": info.settling_time if stable else float("inf"),
-                "settled": bool(stable and info.settled),
+                "spectral_radius": float(resp.spectral_radius), **_step_entry(info, stable),
                 "peak_torque": effort(resp.torque)["peak"],
                 "peak_tip_deflection": effort(defl)["peak"],
                 "sensitivity_peak": ms,
             })
             curves[(opt, z, m)] = (resp.t, resp.tip_displacement)
             if shaper is not None:
-                entries[-1], curves[(opt, z, m)] = _shaped_variant(entries[-1], resp, shaper, hold, r0, settling_band,
+                entries[-1], curves[(opt, z, m)] = _shaped_variant(entries[-1], resp, r, shaper, hold, settling_band,
                                                                    rise_limits)
     return entries, curves
 
@@ -365,31 +361,24 @@ def model_robustness_table(*, models: list, nk: int, Ts: float, N: float, contro
                 ms = float(np.max(1.0 / np.abs(1.0 + structure.feedback_response([list(g[:3])], zw)[0] * Gw)))
             entries.append({
                 "optimizer": opt, "plant": m["name"], "stable": stable, "spectral_radius": float(resp.spectral_radius),
-                "overshoot_percent": info.overshoot_percent if stable else float("nan"),
-                "settling_time": info.settling_time if stable else float("inf"),
-                "settled": bool(stable and info.settled), "peak_torque": effort(resp.torque)["peak"],
+                **_step_entry(info, stable), "peak_torque": effort(resp.torque)["peak"],
                 "sensitivity_peak": ms,
             })
     return entries
 
 
-def _shaped_variant(entry: dict, resp, shaper, hold: int, r0: float, settling_band: float, rise_limits):
+def _shaped_variant(entry: dict, resp, r: np.ndarray, shaper, hold: int, settling_band: float, rise_limits):
     """A robustness entry of the shaped loop (by superposition), the unshaped one under ``unshaped``."""
     from flexid.control.shaped_loops import pair_residuals, shape_runs
 
-    fine = resp.tip_deflection_fine if hold > 1 else resp.tip_deflection
-    t_fine = resp.t_fine if hold > 1 else resp.t
-    step = {"t": resp.t, "y": resp.y, "torque": resp.torque, "tip_displacement": resp.tip_displacement,
-            "t_fine": t_fine, "tip_deflection_fine": fine}
+    r0 = float(r[0])
+    step = _fd_run(resp, r, hold)
     shaped = shape_runs({"step": step}, shaper, r0, hold)["step"]
     stable = entry["stable"]
     dc = resp.dc_gain if stable and np.isfinite(resp.dc_gain) else 1.0
     info = step_info(resp.t, shaped["y"], final_value=dc * r0, reference=r0, settling_band=settling_band,
                      rise_limits=tuple(rise_limits))
-    out = {**entry,
-           "overshoot_percent": info.overshoot_percent if stable else float("nan"),
-           "settling_time": info.settling_time if stable else float("inf"),
-           "settled": bool(stable and info.settled),
+    out = {**entry, **_step_entry(info, stable),
            "peak_torque": effort(shaped["torque"])["peak"],
            "peak_tip_deflection": effort(shaped["tip_deflection_fine"])["peak"]}
     rs, ru, start = pair_residuals(shaped, step, out["settling_time"], entry["settling_time"])

@@ -299,7 +299,7 @@ def stability_margins(
     missed; the grid resolves a resonance with damping ratio down to ~1e-3.
     """
     wn = np.pi / sample_time
-    w = np.concatenate([np.geomspace(wn * 10.0**-decades, wn, points)])
+    w = np.geomspace(wn * 10.0**-decades, wn, points)
     w[-1] = wn
 
     def L(wv):
@@ -399,9 +399,6 @@ def residual_vibration(t: np.ndarray, deflection: np.ndarray, settling_time: flo
 
 
 def deviation(y_disturbed: np.ndarray, y_nominal: np.ndarray) -> dict:
-    """Peak and RMS of the deviation a disturbance causes, ``y_disturbed - y_nominal``."""
-    d = np.asarray(y_disturbed, dtype=float) - np.asarray(y_nominal, dtype=float)
-    if not np.isfinite(d).all():
-        return {"peak": float("inf"), "rms": float("inf")}
-    return {"peak": float(np.max(np.abs(d))), "rms": float(np.sqrt(np.mean(d * d)))}
+    """Peak and RMS (:func:`effort`) of the deviation a disturbance causes, ``y_disturbed - y_nominal``."""
+    return effort(np.asarray(y_disturbed, dtype=float) - np.asarray(y_nominal, dtype=float))
 

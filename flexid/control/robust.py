@@ -42,7 +42,7 @@ from flexid.threads import TaskThreads, plant_threads
 
 __all__ = ["CONSTRAINTS", "LoopPlant", "RobustCost", "Evaluation", "model_plant", "fd_plant", "rank_value",
            "INFEASIBLE_RANK", "UNSTABLE_RANK", "NONFINITE_RANK",
-           "frequency_grid", "batch_step_metrics", "batch_margins"]
+           "frequency_grid", "batch_margins"]
 
 #: ranked values from here on are infeasible (stable) candidates, see :func:`rank_value`
 INFEASIBLE_RANK = 1.0
@@ -50,7 +50,6 @@ INFEASIBLE_RANK = 1.0
 UNSTABLE_RANK = 2.0
 #: the rank of a candidate whose instability could not be measured (a non-finite spectral radius)
 NONFINITE_RANK = 3.0
-
 
 
 @dataclass(frozen=True)
@@ -178,37 +177,6 @@ def rank_value(cost: np.ndarray, violation: np.ndarray, stable: np.ndarray,
             bad = np.where(np.isfinite(s), UNSTABLE_RANK + s / (1.0 + s), NONFINITE_RANK)
     ok = np.asarray(stable, bool) & np.isfinite(val) & np.isfinite(cost)
     return np.where(ok, val, bad)
-
-
-def batch_step_metrics(y: np.ndarray, Ts: float, final: np.ndarray, band: float = 0.02) -> dict:
-    """Overshoot (%) and settling time (s) of step responses from rest, as MATLAB's ``stepinfo``.
-
-    ``y`` (..., K) starts at 0 (``y[..., 0]`` is the response at t = 0); ``final`` (...) the
-    steady-state value. Settling: the first time after which ``|y − final| ≤ band·|final|``,
-    interpolated between the last sample outside the band and the next one; ``inf`` if the last
-    sample is outside. ``settled_error`` is the last sample's ``|y/final − 1|``.
-    """
-    y = np.asarray(y, dtype=float)
-    K = y.shape[-1]
-    final = np.asarray(final, dtype=float)[..., None]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        s = y / final
-        err = np.abs(s - 1.0)
-    overshoot = np.maximum(0.0, np.max(s, axis=-1) - 1.0) * 100.0
-    outside = err > band
-    any_out = outside.any(axis=-1)
-    last = K - 1 - np.argmax(outside[..., ::-1], axis=-1)  # last index outside (valid where any_out)
-    nxt = np.minimum(last + 1, K - 1)
-    e0 = np.take_along_axis(err, last[..., None], -1)[..., 0]
-    e1 = np.take_along_axis(err, nxt[..., None], -1)[..., 0]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        frac = np.where(e0 != e1, (e0 - band) / (e0 - e1), 1.0)
-    settling = np.where(any_out, (last + frac) * Ts, 0.0)
-    settling = np.where(any_out & (last == K - 1), np.inf, settling)
-    finite = np.isfinite(y).all(axis=-1)
-    return {"overshoot_percent": np.where(finite, overshoot, np.inf),
-            "settling_time": np.where(finite, settling, np.inf),
-            "end_error": np.where(finite, err[..., -1], np.inf)}
 
 
 def batch_margins(L: np.ndarray, w: np.ndarray) -> dict:
@@ -370,9 +338,8 @@ class RobustCost:
             d[1] = self.load_amplitude
         tile = lambda v: np.ascontiguousarray(np.tile(v, S))  # noqa: E731
         if s.notch is not None:
-            (a11, a12), _ = s.notch.matrices()[0]
-            _, _, (c1, c2), dn = s.notch.matrices()
-            notch = np.array([a11, a12, c1, c2, dn], dtype=float)
+            An, _, Cn, dn = s.notch.matrices()
+            notch = np.array([An[0, 0], An[0, 1], Cn[0], Cn[1], dn], dtype=float)
         else:
             notch = np.zeros(5)
         fin = np.ones(S * P)
@@ -609,7 +576,6 @@ class RobustCost:
             eig = eig | late
         certified = nyquist & finite & ~late
         stable = finite & (certified | (eig & (rho < 1.0)))
-        step = resp
         metrics = {k: resp[k] for k in ("overshoot_percent", "settling_time", "peak_torque")}
         if self._need_freq:
             metrics.update(self.frequency_metrics(G, margins=self._margins, scan=scan))
@@ -622,7 +588,7 @@ class RobustCost:
             with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
                 if name == "settling_time":
                     horizon = self.K * Ts
-                    vv = np.where(np.isfinite(v), v, horizon + horizon * step["end_error"] / self.band)
+                    vv = np.where(np.isfinite(v), v, horizon + horizon * resp["end_error"] / self.band)
                     part = np.maximum(0.0, vv / limit - 1.0)
                 elif sense == "max":
                     part = np.maximum(0.0, v / limit - 1.0)
