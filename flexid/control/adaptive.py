@@ -454,7 +454,6 @@ def run_scenario(sc: Scenario, design: ControllerDesign, adaptation: Adaptation 
     changes = {}
     for s, seg in zip(beam.change_samples(), range(1, len(beam.changes) + 1)):
         changes.setdefault(s, []).append(seg)
-    seg = 0
     lb = beam.beams[0]
     x = np.zeros(lb.Ad.shape[0])
     act = _Active.of(design)
@@ -473,7 +472,7 @@ def run_scenario(sc: Scenario, design: ControllerDesign, adaptation: Adaptation 
     for j in range(K):
         for nxt in changes.get(j, ()):
             x = change_state(lb, beam.beams[nxt], x)
-            lb, seg = beam.beams[nxt], nxt
+            lb = beam.beams[nxt]
         outs = lb.C @ x
         y = (outs[1] + sc.noise[j]) / ys
         rs = act.shaped(r_pad, j)

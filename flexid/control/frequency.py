@@ -116,9 +116,9 @@ class LoopFrequency:
         ``tasks``: a :class:`flexid.threads.TaskThreads` running the plants side by side (each
         plant's loops are independent, so the result is the same whatever its threads).
         """
-        from flexid.control.kernel import compiled_frequency
+        from flexid.control.kernel import compiled
 
-        scan_contour, _ = compiled_frequency()
+        scan_contour = compiled().scan_contour
         res = tuple(np.ascontiguousarray(v, dtype=float) for v in self.structure.feedback_residues(G))
         P = res[0].size
         ratio = 1.0 / (REFINE_RATIO * REFINE_RATIO)
@@ -148,9 +148,9 @@ class LoopFrequency:
         """Ms on plant ``i`` (P,): the refined peak for the candidates ``which`` (P,) of bool, the
         grid's for the others. Each local maximum of |S| that :meth:`scan` kept is refined between
         its grid neighbours (golden section to :data:`REFINE_RTOL`, compiled)."""
-        from flexid.control.kernel import compiled_frequency
+        from flexid.control.kernel import compiled
 
-        _, refine_minima = compiled_frequency()
+        refine_minima = compiled().refine_minima
         s, kp = self.structure, self.kernel_plants[i]
         nloc = np.where(which, scan.nloc[i], 0)
         best = scan.minf2[i].copy()

@@ -29,18 +29,6 @@ import numpy as np
 FIELDS = ("sq", "ab", "kab", "max_s", "e0", "e1", "end_err", "max_u")
 
 
-def cache_dir() -> Path:
-    """Where numba keeps the compiled kernel (``NUMBA_CACHE_DIR`` or ``~/.cache/flexid/numba``)."""
-    return Path(os.environ.get("NUMBA_CACHE_DIR") or Path.home() / ".cache" / "flexid" / "numba")
-
-
-def _use_cache_dir() -> None:
-    """``NUMBA_CACHE_DIR`` = :func:`cache_dir` unless set (checked first: building the path on every
-    kernel call cost ~0.1 ms, i.e. ~1.5 ms of a population's 15 calls)."""
-    if "NUMBA_CACHE_DIR" not in os.environ:
-        os.environ["NUMBA_CACHE_DIR"] = str(cache_dir())
-
-
 @dataclass(frozen=True)
 class LoopRows:
     """The controller of every scenario row and its inputs.
@@ -84,20 +72,17 @@ class LoopRows:
     band: float
 
 
-def _compiled():
-    """The numba loops (:mod:`flexid.control.kernel_loops`, compiled or loaded from the cache on first use)."""
-    _use_cache_dir()
+def compiled():
+    """The numba loops, :mod:`flexid.control.kernel_loops` (compiled or loaded from the cache on first use).
+
+    Their cache is ``NUMBA_CACHE_DIR``, set to ``~/.cache/flexid/numba`` unless it is set (checked
+    first: building the path on every kernel call cost ~0.1 ms, i.e. ~1.5 ms of a population's 15 calls).
+    """
+    if "NUMBA_CACHE_DIR" not in os.environ:
+        os.environ["NUMBA_CACHE_DIR"] = str(Path.home() / ".cache" / "flexid" / "numba")
     from flexid.control import kernel_loops
 
-    return kernel_loops.run_block, kernel_loops.run_arx
-
-
-def compiled_frequency():
-    """The numba loops of :mod:`flexid.control.frequency` (the Nyquist count and the Ms refinement)."""
-    _use_cache_dir()
-    from flexid.control import kernel_loops
-
-    return kernel_loops.scan_contour, kernel_loops.refine_minima
+    return kernel_loops
 
 
 @dataclass(frozen=True)
@@ -122,7 +107,7 @@ def run(plant: KernelPlant, rows: LoopRows, K: int, record: bool = False) -> dic
         ``max_u`` (max |u|), ``finite`` (y and u finite at every sample), each (rows,); with
         ``record``, ``y`` and ``u`` (rows, K).
     """
-    run_block, run_arx = _compiled()
+    loops = compiled()
     n = rows.dr.size
     out = np.zeros((len(FIELDS), n))
     last = np.full(n, -1, dtype=np.int64)
@@ -133,10 +118,10 @@ def run(plant: KernelPlant, rows: LoopRows, K: int, record: bool = False) -> dic
             float(rows.pole), rows.notch, bool(rows.has_notch), rows.target, rows.final, float(rows.band),
             out, last, finite, Y, U, bool(record))
     if plant.kind == "arx":
-        run_arx(plant.a, plant.b, *args)
+        loops.run_arx(plant.a, plant.b, *args)
     else:
         mp = plant.modal
-        run_block(mp.pairs, mp.dense, mp.B, mp.C, *args)
+        loops.run_block(mp.pairs, mp.dense, mp.B, mp.C, *args)
     res = {f: out[i] for i, f in enumerate(FIELDS)}
     res.update(last=last, finite=finite)
     if record:

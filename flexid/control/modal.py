@@ -96,13 +96,15 @@ def _cluster_basis(A: np.ndarray, center: complex, size: int) -> np.ndarray:
 
 def modal_plant(A, B, C) -> ModalPlant:
     """The real block-diagonal form of ``(A, B, C)``, or :func:`dense_plant` when it is not accurate."""
+    from scipy.linalg import block_diag
+
     A = np.asarray(A, dtype=float)
     B = np.asarray(B, dtype=float).ravel()
     C = np.asarray(C, dtype=float).ravel()
     n = A.shape[0]
     try:
         lam, V = np.linalg.eig(A)
-        cols, blocks, singles = [], [], []
+        blocks, singles = [], []
         for group in _clusters(lam):
             l0 = lam[group[0]]
             if len(group) > 1:
@@ -118,8 +120,7 @@ def modal_plant(A, B, C) -> ModalPlant:
                 theta = 0.5 * np.angle(np.sum(v * v))
                 v = v * np.exp(-1j * theta)
                 blocks.append(np.column_stack([v.real, v.imag]) / np.linalg.norm(v))
-        for blk in blocks:
-            cols.append(blk)
+        cols = list(blocks)
         if len(singles) % 2:
             singles.append(None)
         pad = []
@@ -145,9 +146,7 @@ def modal_plant(A, B, C) -> ModalPlant:
         Lam[np.ix_(keep, keep)] = Lk
         pairs = np.array([Lam[2 * i:2 * i + 2, 2 * i:2 * i + 2] for i in range(m)]).reshape(m, 2, 2)
         # reconstruction check of the block-diagonal part alone
-        bd = np.zeros_like(Lam)
-        for i in range(m):
-            bd[2 * i:2 * i + 2, 2 * i:2 * i + 2] = pairs[i]
+        bd = block_diag(*pairs)
         Ar = Tk @ bd[np.ix_(keep, keep)] @ np.linalg.inv(Tk)
         if np.linalg.norm(Ar - A) > RECONSTRUCTION_TOLERANCE * np.linalg.norm(A):
             raise np.linalg.LinAlgError("block-diagonal form does not reproduce A")

@@ -32,7 +32,7 @@ from pydantic import Field, field_validator, model_validator
 from flexid.registry import Registry
 from flexid.schema import Section
 
-__all__ = ["SHAPERS", "ShaperKind", "register_shaper", "JOINT_SHAPERS", "JointShaperKind", "register_joint_shaper",
+__all__ = ["SHAPERS", "ShaperKind", "register_shaper", "JOINT_SHAPERS", "JointShaperKind",
            "Shaper", "GridShaper", "ShaperSettings", "design_shaper", "design_grid_shaper", "residual_vibration", "insensitivity_band", "shaper_modes", "build_shaper",
            "grid_shaper_from_dict", "shaper_export_fields"]
 
@@ -121,11 +121,6 @@ class JointShaperKind:
 JOINT_SHAPERS: Registry[JointShaperKind] = Registry("joint shaper")
 
 
-def register_joint_shaper(name: str, kind: JointShaperKind, *, replace: bool = False) -> JointShaperKind:
-    """Register a jointly designed kind under ``name`` (a value of ``tune.shaper.kinds``)."""
-    return JOINT_SHAPERS.register(name, kind, replace=replace)
-
-
 def _lp(frequencies_hz, dampings, bands, tolerance, time_step, max_samples):
     """The minimum-duration robust shaper (S6) of :func:`flexid.control.shaper_lp.lp_shaper`."""
     from flexid.control.shaper_lp import lp_shaper
@@ -134,7 +129,7 @@ def _lp(frequencies_hz, dampings, bands, tolerance, time_step, max_samples):
     return out.samples, out.amplitudes
 
 
-register_joint_shaper("lp", JointShaperKind(
+JOINT_SHAPERS.register("lp", JointShaperKind(
     _lp, "minimum duration with V ≤ tolerance on each mode's band: a linear program on the controller grid"))
 
 

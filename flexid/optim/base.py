@@ -116,9 +116,7 @@ def box_bounds(lower, upper) -> tuple[np.ndarray, np.ndarray]:
 def evaluate_batch(f: Objective, X: np.ndarray) -> np.ndarray:
     """``f(X)`` as P floats, NaN replaced by ``+inf`` (NaN is never a valid cost)."""
     c = np.asarray(f(X), dtype=float).reshape(X.shape[0])
-    return np.where(np.isnan(c), np.inf, c)  # NaN is never a valid cost
-
-
+    return np.where(np.isnan(c), np.inf, c)
 
 
 class PopulationSettings(Section):
