@@ -102,7 +102,7 @@ def shaper_document(shaper: ShaperDocument | None) -> dict:
     """
     from flexid.control.shaping import shaper_export_fields
 
-    fields = shaper_export_fields(shaper.model_dump(exclude_unset=True) if shaper is not None else None)
+    fields = shaper_export_fields(shaper)
     if not fields:
         return {}
     out = {k: np.asarray(v).tolist() for k, v in fields.items()}

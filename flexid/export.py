@@ -102,8 +102,7 @@ def _shaper_fields(shaper: ShaperDocument | None) -> dict[str, Any]:
     :func:`flexid.control.shaping.shaper_export_fields`; nothing without a shaper."""
     from flexid.control.shaping import shaper_export_fields
 
-    fields = shaper_export_fields(shaper.model_dump(exclude_unset=True) if shaper is not None else None)
-    return {f"shaper_{k}": v for k, v in fields.items() if k != "samples"}
+    return {f"shaper_{k}": v for k, v in shaper_export_fields(shaper).items() if k != "samples"}
 
 
 def infeasible_notes(run: Run) -> list[str]:

@@ -157,9 +157,7 @@ def _loop_delta(plant: DeltaPlant, G, N: float, with_reference_state: bool,
         Aug = np.zeros((P, M0 + 1, M0 + 1))
         Aug[:, :M0, :M0] = Acl
         Aug[:, :M0, M0] = Br
-        Br = np.zeros((P, M0 + 1))
-        Br[:, :M0] = Aug[:, :M0, M0]
-        Acl, Bd = Aug, np.append(Bd, 0.0)
+        Acl, Br, Bd = Aug, np.pad(Br, ((0, 0), (0, 1))), np.append(Bd, 0.0)
     return Acl, Br, Bd
 
 

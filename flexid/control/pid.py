@@ -248,16 +248,7 @@ class PIDStructure:
 
     def delta_matrices(self, theta) -> ControllerMatrices:
         """The controller in δ, state ``[x_I, f]`` (module docstring), for parameters ``θ`` (P, ·)."""
-        dr, dy, kdn, ki = self._split(theta)
-        P, N, c = dr.size, self.N, 0.0 if self.two_dof else 1.0
-        A = np.zeros((P, 2, 2))
-        A[:, 1, 1] = -N
-        B = np.zeros((P, 2, 2))
-        B[:, 0, 0], B[:, 0, 1] = ki, -ki
-        B[:, 1, 0], B[:, 1, 1] = c * N, -N
-        C = np.column_stack([np.ones(P), -kdn])
-        D = np.column_stack([dr, -dy])
-        return _with_notch(ControllerMatrices(A, B, C, D), self.notch, True, self.Ts)
+        return self._matrices(theta, delta=True)
 
     def z_matrices(self, theta) -> ControllerMatrices:
         """The controller in the shift operator, state ``[ξ, η] = [x_I, f/(N Ts)]``, for z-parameters ``θ``.
@@ -265,16 +256,22 @@ class PIDStructure:
         ``ξ⁺ = ξ + Ki Ts (r − y)``, ``η⁺ = p η + (c r − y)``, ``u = ξ − Kd N² Ts η + Dr r − Dy y``:
         the δ form's ``I + Ts A_δ`` after the state scaling ``f = N Ts η``.
         """
-        dr, dy, kdn2, kits = self._split(theta)
+        return self._matrices(theta, delta=False)
+
+    def _matrices(self, theta, delta: bool) -> ControllerMatrices:
+        """Both forms: θ's last two entries are ``Kd N, Ki`` (δ) or ``Kd N² Ts, Ki Ts`` (shift);
+        the integrator's diagonal is 0 or 1, the filter's −N or p, its inputs ``N (c r − y)`` or ``c r − y``."""
+        dr, dy, kd, ki = self._split(theta)
         P, c = dr.size, 0.0 if self.two_dof else 1.0
+        a_int, a_filter, f = (0.0, -self.N, self.N) if delta else (1.0, self.pole, 1.0)
         A = np.zeros((P, 2, 2))
-        A[:, 0, 0], A[:, 1, 1] = 1.0, self.pole
+        A[:, 0, 0], A[:, 1, 1] = a_int, a_filter
         B = np.zeros((P, 2, 2))
-        B[:, 0, 0], B[:, 0, 1] = kits, -kits
-        B[:, 1, 0], B[:, 1, 1] = c, -1.0
-        C = np.column_stack([np.ones(P), -kdn2])
+        B[:, 0, 0], B[:, 0, 1] = ki, -ki
+        B[:, 1, 0], B[:, 1, 1] = c * f, -f
+        C = np.column_stack([np.ones(P), -kd])
         D = np.column_stack([dr, -dy])
-        return _with_notch(ControllerMatrices(A, B, C, D), self.notch, False, self.Ts)
+        return _with_notch(ControllerMatrices(A, B, C, D), self.notch, delta, self.Ts)
 
     def delta_basis(self) -> list[ControllerMatrices]:
         """``[M(0), M(e_1) − M(0), …]``: the constant part and the derivative in each δ-parameter."""

@@ -392,19 +392,19 @@ def grid_shaper_from_dict(doc: dict) -> GridShaper:
     return GridShaper(samples, amps, float(doc["time_step"]), design, bands)
 
 
-def shaper_export_fields(doc: dict | None) -> dict[str, np.ndarray]:
-    """The shaper of ``tune/result.json`` (``doc``: its ``shaper``, :meth:`GridShaper.as_dict`) for export.
+def shaper_export_fields(doc) -> dict[str, np.ndarray]:
+    """The shaper of ``tune/result.json`` (its typed ``shaper``, :class:`flexid.documents.ShaperDocument`) for export.
 
     ``times`` (s), ``samples`` (the delays ``n_i`` on the controller grid), ``amplitudes`` ``A_i`` and
     ``fir`` (:meth:`GridShaper.fir`), so that the shaped reference is
     ``r_shaped[k] = Σ A_i r[k − n_i] = Σ_j fir[j] r[k − j]``; ``{}`` without a shaper. The one
     definition behind model.mat/npz's ``shaper_*`` and controller.json's ``shaper`` (flexid export).
     """
-    if not doc:
+    if doc is None:
         return {}
-    samples = np.asarray(doc["samples"], dtype=np.int64)
-    amps = np.asarray(doc["amplitudes"], dtype=float)
-    return {"times": np.asarray(doc["times"], dtype=float), "samples": samples, "amplitudes": amps,
+    samples = np.asarray(doc.samples, dtype=np.int64)
+    amps = np.asarray(doc.amplitudes, dtype=float)
+    return {"times": np.asarray(doc.times, dtype=float), "samples": samples, "amplitudes": amps,
             "fir": _fir(samples, amps)}
 
 
