@@ -347,40 +347,22 @@ def step_response(a, b, kp, ki, kd, N: float, Ts: float, samples: int, reference
 
 def step_response_at(a, b, kp, ki, kd, N: float, Ts: float, step: int, count: int, reference: float = 1.0, nk: int = 1,
                      structure: PIDStructure | None = None, setpoint_weight: float = 1.0) -> ClosedLoopResponse:
-    """Step response at the evenly spaced samples ``k = 0, step, 2·step, …`` (``count`` of them), without stepping.
-
-    With the reference as a constant state the loop is ``X_{k+1} = F X_k``; ``Fˢ − I`` is formed
-    once by binary powers and ``X_{(j+1)s} = X_{js} + (Fˢ − I) X_{js}``, so a 500 000-sample
-    horizon costs ``count`` small matrix-vector products. Exact up to rounding.
-    """
-    step, count = int(step), int(count)
-    plant = plant_delta(a, b, Ts, nk)
-    n = plant.order
-    s = _structure(N, Ts, structure)
-    G = [[kp, ki, kd, setpoint_weight]] if s.two_dof else [[kp, ki, kd]]
-    Acl, _, _ = _loop_delta(plant, G, N, with_reference_state=True, structure=s)
-    Es = power_minus_identity(Ts * Acl[0], step)
-    M = Es.shape[0]
-    X = np.zeros((count, M))
-    x = np.zeros(M)
-    x[M - 1] = float(reference)
-    with np.errstate(over="ignore", invalid="ignore"):
-        for j in range(count):
-            X[j] = x
-            x = x + Es @ x
-        y = X[:, :n] @ plant.C
-        e = X[:, M - 1] - y
-        u = _control_output(s, G, X[:, n : M - 1], X[:, M - 1], y, e)
-    return ClosedLoopResponse(y=y, u=u, e=e)
+    """Step response at the evenly spaced samples ``k = 0, step, 2·step, …`` (``count`` of them), without
+    stepping: :func:`step_responses_at` of one gain vector, with ``e = reference − y``."""
+    G = [[kp, ki, kd, setpoint_weight]] if _structure(N, Ts, structure).two_dof else [[kp, ki, kd]]
+    y, u = step_responses_at(a, b, G, N, Ts, step, count, reference, nk, structure)
+    return ClosedLoopResponse(y=y[0], u=u[0], e=float(reference) - y[0])
 
 
 def step_responses_at(a, b, G, N: float, Ts: float, step: int, count: int, reference: float = 1.0, nk: int = 1,
                       structure: PIDStructure | None = None, shaper=None) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`step_response_at` for a population of gains ``G`` (P, 3 or 4) at once: ``y``, ``u`` (P, count).
+    """Step responses at the evenly spaced samples ``k = 0, step, 2·step, …`` (``count`` of them) for a
+    population of gains ``G`` (P, 3 or 4) at once, without stepping: ``y``, ``u`` (P, count).
 
-    The same δ-plant (built once), loops and powers ``Fˢ − I`` as :func:`step_response_at`, stepped
-    for every loop together (a batched matrix-vector product per picked sample), so it agrees with
-    one call per gain vector to rounding.
+    With the reference as a constant state each loop is ``X_{k+1} = F X_k``; ``Fˢ − I`` is formed
+    once by binary powers and ``X_{(j+1)s} = X_{js} + (Fˢ − I) X_{js}``, so a 500 000-sample
+    horizon costs ``count`` small matrix-vector products, batched over the loops (one δ-plant built
+    once). Exact up to rounding.
 
     With ``shaper`` (a :class:`~flexid.control.shaping.GridShaper` on the loop's grid) the responses
     to the shaped step ``R Σ_{n_i ≤ k} A_i``: the loops start from rest and are linear, so these are

@@ -37,19 +37,14 @@ class ModalPlant:
     dense : ndarray (d, d)
         A dense block after the pairs (the whole plant when no modal basis was accepted).
     B, C : ndarray (2m + d,)
-        Input and output vectors in the new coordinates.
-    T : ndarray (n, 2m + d)
-        ``x = T z`` (padding states have zero columns).
-    condition : float
-        Condition number of the basis (1 for the dense fallback).
+        Input and output vectors in the new coordinates ``z`` (``x = T z``; padding states have zero
+        columns of ``T``).
     """
 
     pairs: np.ndarray
     dense: np.ndarray
     B: np.ndarray
     C: np.ndarray
-    T: np.ndarray
-    condition: float
 
     @property
     def modal(self) -> bool:
@@ -58,10 +53,8 @@ class ModalPlant:
 
 def dense_plant(A, B, C) -> ModalPlant:
     """The plant as one dense block (no change of basis)."""
-    A = np.asarray(A, dtype=float)
-    n = A.shape[0]
-    return ModalPlant(np.zeros((0, 2, 2)), A.copy(), np.asarray(B, float).ravel().copy(),
-                      np.asarray(C, float).ravel().copy(), np.eye(n), 1.0)
+    return ModalPlant(np.zeros((0, 2, 2)), np.array(A, dtype=float), np.asarray(B, float).ravel().copy(),
+                      np.asarray(C, float).ravel().copy())
 
 
 def _clusters(lam: np.ndarray) -> list[list[int]]:
@@ -153,6 +146,6 @@ def modal_plant(A, B, C) -> ModalPlant:
         Bz = np.zeros(2 * m)
         Bz[keep] = Bk
         Cz = C @ T
-        return ModalPlant(pairs, np.zeros((0, 0)), Bz, Cz, T, cond)
+        return ModalPlant(pairs, np.zeros((0, 0)), Bz, Cz)
     except np.linalg.LinAlgError:
         return dense_plant(A, B, C)

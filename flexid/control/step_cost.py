@@ -222,7 +222,6 @@ class StepCost:
         self.method: str | None = None  # fast_method or "simulation", fixed by the first call
         self.check_error = float("nan")
         self.simulation_block = 1
-        self.rescued = 0  # loops the δ-form judged unstable and the regressor form stable (_rescued)
 
     def simulated(self, gains: np.ndarray, dtype=np.float64, block: int | None = None) -> np.ndarray:
         """The cost of the given gains by simulating every sample (regressor coordinates); inf if not finite.
@@ -303,7 +302,6 @@ class StepCost:
                 rho[ok] = np.max(np.abs(np.linalg.eigvals(A[ok])), axis=1)
         keep = bad[rho < 1.0 - self.RESCUE_MARGIN]
         if keep.size:
-            self.rescued += keep.size
             out = out.copy()
             out[keep] = self.simulated(G[keep])
         return out
