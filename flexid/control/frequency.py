@@ -74,7 +74,7 @@ class LoopFrequency:
         self.structure = structure
         Ts = structure.Ts
         self.Ts = Ts
-        self.w = np.asarray(w, dtype=float)
+        w = np.asarray(w, dtype=float)
         wn = np.pi / Ts
         # the bulge's radius: 1e-9 of Nyquist, or 100 times the spread of the plants' poles at
         # z = 1 (a rigid body's double pole splits by rounding, ~4e-8 on the ZOH beam) if larger
@@ -85,20 +85,19 @@ class LoopFrequency:
             raise ValueError(f"the plants' poles at z = 1 spread by {spread:.3g}: not a pole at z = 1")
         # the contour's points on the unit circle: a log run up to the grid, then the grid (its
         # points inside the bulge, ω < w_start, are off the contour: |S| ≈ 0 there anyway)
-        w_low = np.geomspace(w_start, max(self.w[0], 10 * w_start), LOW_POINTS + 1)[:-1]
-        self.wc = np.concatenate([w_low, self.w[self.w > w_low[-1]]])
+        w_low = np.geomspace(w_start, max(w[0], 10 * w_start), LOW_POINTS + 1)[:-1]
+        self.wc = np.concatenate([w_low, w[w > w_low[-1]]])
         z0 = np.exp(1j * w_start * Ts)
         delta = abs(z0 - 1.0)
         phi = np.linspace(0.0, np.angle(z0 - 1.0), BULGE_POINTS)[:-1]
         zc = np.concatenate([1.0 + delta * np.exp(1j * phi), np.exp(1j * self.wc * Ts)])
         self.gstart = BULGE_POINTS - 1
-        self.zc = zc
         with np.errstate(divide="ignore", invalid="ignore"):
-            self.a1 = 1.0 / (zc - 1.0)
-            self.a2 = 1.0 / (zc - structure.pole)
-            self.F = structure.notch.response(zc) if structure.notch is not None else np.ones(zc.size, dtype=complex)
+            a1 = 1.0 / (zc - 1.0)
+            a2 = 1.0 / (zc - structure.pole)
+            F = structure.notch.response(zc) if structure.notch is not None else np.ones(zc.size, dtype=complex)
         Gc = np.array([p.frequency_response(zc) for p in plants])
-        H = np.stack([self.F * Gc, self.F * Gc * self.a1, self.F * Gc * self.a2], axis=1)  # (m, 3, W)
+        H = np.stack([F * Gc, F * Gc * a1, F * Gc * a2], axis=1)  # (m, 3, W)
         self.H = np.ascontiguousarray(np.stack([H.real, H.imag], axis=2).reshape(len(plants), 6, -1))
         self.n_out = np.array([_outside(p.A, delta) for p in plants])
         self.kernel_plants = list(kernel_plants)

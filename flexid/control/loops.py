@@ -89,8 +89,7 @@ def plant_delta(a, b, Ts: float, nk: int = 1) -> DeltaPlant:
     # controllable canonical form in δ, state [ξ^(n-1), …, ξ]
     Am = np.zeros((n, n))
     Am[0, :] = -d[::-1]
-    if n > 1:
-        Am[np.arange(1, n), np.arange(n - 1)] = 1.0
+    Am[np.arange(1, n), np.arange(n - 1)] = 1.0
     Bv = np.zeros(n)
     Bv[0] = 1.0
     Cv = beta[::-1].copy()
@@ -411,10 +410,8 @@ def arx_regressor_plant(a, b, nk: int = 1) -> tuple[np.ndarray, np.ndarray, np.n
     cy = np.concatenate([-a, bb])
     Ap = np.zeros((n, n))
     Ap[0] = cy
-    for i in range(1, na):
-        Ap[i, i - 1] = 1.0
-    for i in range(1, nb):
-        Ap[na + i, na + i - 1] = 1.0
+    Ap[np.arange(1, na), np.arange(na - 1)] = 1.0  # shift the past outputs and the past inputs
+    Ap[na + np.arange(1, nb), na + np.arange(nb - 1)] = 1.0
     Bp = np.zeros(n)
     Bp[na] = 1.0
     return Ap, Bp, cy

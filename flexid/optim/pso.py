@@ -41,10 +41,8 @@ __all__ = ["PSOSettings", "inertia_schedule", "minimize_pso", "run_pso"]
 
 
 def inertia_schedule(w_start: float, w_end: float, updates: int) -> np.ndarray:
-    """Inertia weight of each of ``updates`` velocity updates, linear from ``w_start`` to ``w_end``."""
-    if updates <= 1:
-        return np.full(max(updates, 0), float(w_start))
-    return np.linspace(float(w_start), float(w_end), updates)
+    """Inertia weight of each of ``updates`` velocity updates, linear from ``w_start`` to ``w_end`` (one: ``w_start``)."""
+    return np.linspace(float(w_start), float(w_end), max(updates, 0))
 
 
 def minimize_pso(
