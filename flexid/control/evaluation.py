@@ -52,13 +52,11 @@ def loop_frequency_response(structure: PIDStructure, gains, plant_response):
     return L
 
 
-def _model_plant(a, b, nk, structure, gains, N, Ts, r, d, cfg, cost_kind, u_scale):
+def _model_plant(a, b, nk, structure, gains, N, Ts, r, d, u_scale):
     """Both runs (step, disturbed) of one controller on the ARX model."""
     kp, ki, kd = gains[:3]
     poles = closed_loop_poles(a, b, kp, ki, kd, N, Ts, nk, structure=structure)
     A_, B_ = plant_polynomials(a, b, nk)  # A(z^-1) = 1 + a1 z^-1 + ..., B(z^-1) = z^-nk (b1 + b2 z^-1 + ...)
-    K = r.size
-    t = np.arange(K) * Ts
     runs = {}
     loop_ss = build_arx_loop(a, b, kp=kp, ki=ki, kd=kd, N=N, Ts=Ts, u_scale=u_scale, nk=nk, structure=structure,
                              setpoint_weight=_setpoint(structure, gains))
@@ -66,7 +64,7 @@ def _model_plant(a, b, nk, structure, gains, N, Ts, r, d, cfg, cost_kind, u_scal
     for label, dist in (("step", None), ("disturbed", d)):
         with np.errstate(over="ignore", invalid="ignore"):
             resp = simulate_fd_loop(loop_ss, r, dist)
-        runs[label] = {"t": t, "y": resp.y, "e": r - resp.y, "u": resp.u, "torque": resp.torque}
+        runs[label] = {"t": resp.t, "y": resp.y, "e": r - resp.y, "u": resp.u, "torque": resp.torque}
 
     def G(z):  # inf at the model's integrators (A = 0 at z = 1): see loop_frequency_response
         zi = 1.0 / z
@@ -229,8 +227,7 @@ def evaluate_controllers(*, a, b, nk: int, Ts: float, N: float, controller: str,
             if key in simulated:
                 runs, poles, dc, mg = simulated[key]
             elif plant == "model":
-                runs, poles, dc, mg = simulated[key] = _model_plant(a, b, nk, structure, g, N, Ts, r, d, cfg, cost_kind,
-                                                                    u_scale)
+                runs, poles, dc, mg = simulated[key] = _model_plant(a, b, nk, structure, g, N, Ts, r, d, u_scale)
             else:
                 runs, poles, dc, mg = simulated[key] = _fd_plant(ss, hold, fd_dt, structure, g, N, u_scale, y_scale, r, d,
                                                                  G_fd)
@@ -274,16 +271,13 @@ def _sensitivity_peak(structure: PIDStructure, gains, Gf, w, zw, Gw) -> float:
     (:func:`flexid.control.frequency.refined_peak`, as the tune stage's Ms)."""
     from flexid.control.frequency import refined_peak
 
-    g = [list(gains[:3])]
+    L = loop_frequency_response(structure, gains, Gf)
 
     def S(wv):
-        z = np.exp(1j * np.asarray(wv, dtype=float) * structure.Ts)
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            return 1.0 / np.abs(1.0 + structure.feedback_response(g, z)[0] * Gf(z))
+        return 1.0 / np.abs(1.0 + L(np.exp(1j * np.asarray(wv, dtype=float) * structure.Ts)))
 
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        grid = 1.0 / np.abs(1.0 + structure.feedback_response(g, zw)[0] * Gw)
-    return refined_peak(S, w, grid)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # the grid's G is Gw = Gf(zw)
+        return refined_peak(S, w, 1.0 / np.abs(1.0 + structure.feedback_response([list(gains[:3])], zw)[0] * Gw))
 
 
 def robustness_table(*, beam, variants, hold: int, Ts: float, N: float, controller: str, gains: dict, r: np.ndarray,

@@ -218,10 +218,6 @@ CHECK_STREAM = 1 << 16
 #: is stable the first population of the first optimiser decides, as StepCost does on its own
 CHECK_CANDIDATES = 64
 
-def _at_bounds(names, x, lo, hi) -> list[str]:
-    """The gains on a bound of the box (:func:`flexid.optim.base.at_bound`; DE does not clip to the box)."""
-    return [g for g, v, l, h in zip(names, x, lo, hi) if at_bound(v, l, h)]
-
 
 @dataclass(frozen=True)
 class TuneSetup:
@@ -446,7 +442,9 @@ def _entry(name: str, res: OptimResult, count: int, seed: int, setup: TuneSetup,
         "seed_stream": OPTIMIZERS[name].stream, "poles": [[float(z.real), float(z.imag)] for z in poles],
         "spectral_radius": float(np.abs(poles).max()) if poles.size else 0.0, "stable": bool(np.isfinite(res.cost)),
         "cost_method": None, "cost_check_error": None, "cost_simulation_block": None,
-        "at_bounds": _at_bounds(setup.names, x, setup.lo, setup.hi), "feasible": bool(np.isfinite(res.cost)),
+        # the gains on a bound of the box (flexid.optim.base.at_bound; DE does not clip to the box)
+        "at_bounds": [g for g, v, lo, hi in zip(setup.names, x, setup.lo, setup.hi) if at_bound(v, lo, hi)],
+        "feasible": bool(np.isfinite(res.cost)),
         "constraints": {},
     })
     entry.update(evaluator.entry(name, res, warnings))  # existing keys keep their place in result.json
