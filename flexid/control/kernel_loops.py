@@ -111,22 +111,21 @@ def run_block(pairs, dense, B, C, K, rows, S, rr, dd, dr, dy, kiT, k2, cr, pole,
             b0, b1 = B[2 * j], B[2 * j + 1]
             c0, c1 = C[2 * j], C[2 * j + 1]
             block_step(x0[j], x1[j], v, yn, a00, a01, a10, a11, b0, b1, c0, c1)
-        if nd:
-            for j in range(nd):
+        for j in range(nd):  # the dense remainder (none for a modal plant)
+            for i in range(rows):
+                xt[j, i] = 0.0
+            for l in range(nd):
+                ajl = dense[j, l]
                 for i in range(rows):
-                    xt[j, i] = 0.0
-                for l in range(nd):
-                    ajl = dense[j, l]
-                    for i in range(rows):
-                        xt[j, i] += ajl * xd[l, i]
-                bj = B[2 * m + j]
-                for i in range(rows):
-                    xt[j, i] += bj * v[i]
-            for j in range(nd):
-                cj = C[2 * m + j]
-                for i in range(rows):
-                    xd[j, i] = xt[j, i]
-                    yn[i] += cj * xt[j, i]
+                    xt[j, i] += ajl * xd[l, i]
+            bj = B[2 * m + j]
+            for i in range(rows):
+                xt[j, i] += bj * v[i]
+        for j in range(nd):
+            cj = C[2 * m + j]
+            for i in range(rows):
+                xd[j, i] = xt[j, i]
+                yn[i] += cj * xt[j, i]
         y, yn = yn, y
 
 

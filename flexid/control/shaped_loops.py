@@ -42,10 +42,6 @@ class ShapedCost(RobustCost):
         self.shaper = shaper
 
 
-def _fine(shaper: GridShaper, hold: int) -> GridShaper:
-    return GridShaper(shaper.samples * int(hold), shaper.amplitudes, shaper.time_step / int(hold), shaper.design)
-
-
 def shape_runs(runs: dict, shaper: GridShaper, reference: float, hold: int = 1) -> dict:
     """The evaluate stage's ``{"step", "disturbed"}`` records of one loop, with the shaper on the reference.
 
@@ -54,7 +50,7 @@ def shape_runs(runs: dict, shaper: GridShaper, reference: float, hold: int = 1) 
     unshaped); ``e = reference − y`` in both.
     """
     step = runs["step"]
-    fine = _fine(shaper, hold)
+    fine = GridShaper(shaper.samples * int(hold), shaper.amplitudes, shaper.time_step / int(hold), shaper.design)
     out_step = {}
     for k, v in step.items():
         if k in ("t", "t_fine", "e"):

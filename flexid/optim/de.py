@@ -98,7 +98,7 @@ def minimize_de(
     kwargs = de_arguments(lower, upper, population=population, generations=generations, rng=rng,
                           mutation=mutation, recombination=recombination, strategy=strategy)
     hist = History(unstable_from(f))
-    state = {"x": None, "c": np.inf, "g": 0, "evals": 0}
+    state = {"x": None, "c": np.inf, "evals": 0}
 
     def objective(xt: np.ndarray) -> np.ndarray:
         X = np.ascontiguousarray(np.atleast_2d(xt.T))
@@ -109,8 +109,7 @@ def minimize_de(
             state["x"], state["c"] = X[i].copy(), float(c[i])
         hist.record(c, state["c"], state["x"])
         if callback is not None:
-            callback(state["g"])
-        state["g"] += 1
+            callback(len(hist.best) - 1)  # the generation just recorded
         # scipy ranks by these energies; +inf is a valid (worst) energy for it
         return c
 
