@@ -186,30 +186,35 @@ def _outside(A: np.ndarray, delta: float) -> int:
     return int(np.sum((np.abs(lam) > 1.0) & (np.abs(lam - 1.0) > delta)))
 
 
-def _refine_numpy(plant, structure, G, cand, lo, hi, iterations: int = 60) -> np.ndarray:
-    """The golden-section refinement for a plant kept dense (vectorised over brackets, numpy)."""
+def _refine_numpy(plant, structure, G, cand, lo, hi) -> np.ndarray:
+    """The refinement for a plant kept dense: least ``|1 + C_fb G|²`` in each bracket, candidate ``cand_b``
+    (:func:`_golden_max` of its negative, numpy, to :data:`REFINE_RTOL` as the compiled search)."""
     Gf = plant.frequency_response
 
-    def f2(w, c):
+    def neg_f2(w):
         z = np.exp(1j * w * structure.Ts)
-        cf = np.array([structure.feedback_response(G[ci:ci + 1], z[j:j + 1])[0, 0] for j, ci in enumerate(c)])
-        f = 1.0 + cf * Gf(z)
-        return np.abs(f) ** 2
+        cf = np.array([structure.feedback_response(G[ci:ci + 1], z[j:j + 1])[0, 0] for j, ci in enumerate(cand)])
+        return -np.abs(1.0 + cf * Gf(z)) ** 2
 
+    return -np.maximum(*_golden_max(neg_f2, lo, hi, REFINE_RTOL))
+
+
+def _golden_max(f, x0: np.ndarray, x3: np.ndarray, rtol: float) -> tuple[np.ndarray, np.ndarray]:
+    """Golden-section search for the maximum of the vectorised ``f`` in every bracket ``[x0, x3]`` at once,
+    until each is narrower than ``rtol`` times its lower inner point; ``f`` at the last two inner points."""
     g = 0.3819660112501051
-    x0, x3 = lo.copy(), hi.copy()
     x1, x2 = x0 + g * (x3 - x0), x3 - g * (x3 - x0)
-    f1, f2_ = f2(x1, cand), f2(x2, cand)
-    for _ in range(iterations):
-        left = f1 < f2_
+    f1, f2 = f(x1), f(x2)
+    while np.any(x3 - x0 > rtol * x1):
+        left = f1 > f2  # the maximum is in [x0, x2]
         x3 = np.where(left, x2, x3)
         x0 = np.where(left, x0, x1)
-        nx1 = np.where(left, x0 + g * (x3 - x0), x2)
-        nx2 = np.where(left, x1, x3 - g * (x3 - x0))
-        nf1 = np.where(left, f2(x0 + g * (x3 - x0), cand), f2_)
-        nf2 = np.where(left, f1, f2(x3 - g * (x3 - x0), cand))
-        x1, x2, f1, f2_ = nx1, nx2, nf1, nf2
-    return np.minimum(f1, f2_)
+        x1n = np.where(left, x0 + g * (x3 - x0), x2)
+        x2n = np.where(left, x1, x3 - g * (x3 - x0))
+        fn = f(np.where(left, x1n, x2n))
+        f1, f2 = np.where(left, fn, f2), np.where(left, f1, fn)
+        x1, x2 = x1n, x2n
+    return f1, f2
 
 
 def refined_peak(magnitude, w: np.ndarray, values: np.ndarray, ratio: float = REFINE_RATIO,
@@ -236,18 +241,5 @@ def refined_peak(magnitude, w: np.ndarray, values: np.ndarray, ratio: float = RE
         return top
     x0 = w[np.maximum(idx - 1, 0)].astype(float)
     x3 = w[np.minimum(idx + 1, w.size - 1)].astype(float)
-    g = 0.3819660112501051
-    x1, x2 = x0 + g * (x3 - x0), x3 - g * (x3 - x0)
-    f1, f2 = magnitude(x1), magnitude(x2)
-    while np.any(x3 - x0 > rtol * x1):
-        left = f1 > f2  # the maximum is in [x0, x2]
-        x3 = np.where(left, x2, x3)
-        x0 = np.where(left, x0, x1)
-        x1n = np.where(left, x0 + g * (x3 - x0), x2)
-        x2n = np.where(left, x1, x3 - g * (x3 - x0))
-        new = np.where(left, x1n, x2n)
-        fn = magnitude(new)
-        f1, f2 = np.where(left, fn, f2), np.where(left, f1, fn)
-        x1, x2 = x1n, x2n
-    best = np.nanmax(np.concatenate([f1, f2]))
+    best = np.nanmax(np.concatenate(_golden_max(magnitude, x0, x3, rtol)))
     return float(max(top, best))

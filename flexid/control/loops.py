@@ -18,7 +18,6 @@ from flexid.control.pid import (
     ControllerMatrices,
     PIDStructure,
     controller_state_space,
-    gain_arrays,
 )
 from flexid.plant.base import OUTPUTS
 
@@ -197,7 +196,7 @@ def closed_loop_poles(a, b, kp, ki, kd, N: float, Ts: float, nk: int = 1, struct
 
 
 def _loop_eigenvalues(plant: DeltaPlant, kp, ki, kd, N: float, structure: PIDStructure | None = None) -> np.ndarray:
-    kp, ki, kd = gain_arrays(kp, ki, kd)
+    kp, ki, kd = np.broadcast_arrays(*(np.atleast_1d(np.asarray(g, dtype=float)) for g in (kp, ki, kd)))
     # the poles depend on the feedback path only (eq. 24's, times the notch if any) for both structures
     s = PIDStructure(float(N), plant.Ts, False, None if structure is None else structure.notch)
     Acl, _, _ = _loop_delta(plant, np.column_stack([kp, ki, kd]), N, with_reference_state=False, structure=s)

@@ -163,11 +163,7 @@ def step_info(
         ih = int(above[0])
         t_high = _crossing_time(tr, s, ih, hi)
         below = np.nonzero(s[: ih + 1] < lo)[0]
-        if below.size == 0:
-            t_low = _crossing_time(tr, s, 0, lo)
-        else:
-            il = int(below[-1]) + 1
-            t_low = _crossing_time(tr, s, il, lo)
+        t_low = _crossing_time(tr, s, int(below[-1]) + 1 if below.size else 0, lo)
         rise, rose = t_high - t_low, True
 
     # settling time

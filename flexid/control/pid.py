@@ -61,12 +61,6 @@ def check_filter_coefficient(N: float, Ts: float) -> None:
         )
 
 
-def gain_arrays(kp, ki, kd) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The three gains as broadcast 1-D float arrays."""
-    kp, ki, kd = np.broadcast_arrays(*(np.atleast_1d(np.asarray(g, dtype=float)) for g in (kp, ki, kd)))
-    return kp, ki, kd
-
-
 @dataclass(frozen=True)
 class ControllerMatrices:
     """A batch of controllers with inputs ``[r, y]`` and output ``u``: ``x⁺ = A x + B [r, y]``
