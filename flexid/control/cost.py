@@ -68,10 +68,6 @@ def register_cost(name: str, cost: Cost, *, replace: bool = False) -> Cost:
     return COSTS.register(name, cost, replace=replace)
 
 
-def _time(e: np.ndarray, Ts: float) -> np.ndarray:
-    return np.arange(e.shape[-1]) * Ts
-
-
 register_cost("mse", Cost(
     of_error=lambda e, Ts: np.mean(e * e, axis=-1),
     from_sums=lambda s, K, Ts, R: R * R * s.square / K,
@@ -85,7 +81,7 @@ register_cost("iae", Cost(
     from_sums=lambda s, K, Ts, R: Ts * abs(R) * s.absolute,
     description="Ts Σ |e_k|"))
 register_cost("itae", Cost(
-    of_error=lambda e, Ts: Ts * np.sum(_time(e, Ts) * np.abs(e), axis=-1),
+    of_error=lambda e, Ts: Ts * np.sum(np.arange(e.shape[-1]) * Ts * np.abs(e), axis=-1),
     from_sums=lambda s, K, Ts, R: Ts * abs(R) * (Ts * s.time_absolute),
     description="Ts Σ t_k |e_k|"))
 

@@ -172,7 +172,7 @@ def analytic_curves(kinds, freqs, zetas, tolerance: float, time_step: float, tim
     out: dict = {"ratios": ratios, "level": level, "kinds": {}}
     if grid is None:
         grid = design_grid_shaper(kinds, freqs, zetas, tolerance, time_step, timing, bands)
-    per_mode = [residual_vibration_of(grid, ratios * f, z) for f, z in zip(freqs, zetas)]
+    per_mode = [residual_vibration(grid.times, grid.amplitudes, ratios * f, z) for f, z in zip(freqs, zetas)]
     worst = np.max(per_mode, axis=0)
     out["configured"] = {"per_mode": per_mode, "V": worst, "band": insensitivity_band(ratios, worst, level)}
     for kind in SHAPERS.names():
@@ -181,14 +181,9 @@ def analytic_curves(kinds, freqs, zetas, tolerance: float, time_step: float, tim
         out["kinds"][kind] = {"V": v, "band": insensitivity_band(ratios, v, level), "duration": s.duration}
     for kind in JOINT_SHAPERS.names() if bands is not None else ():
         g = design_grid_shaper([kind], [freqs[0]], [zetas[0]], tolerance, time_step, timing, [bands[0]])
-        v = residual_vibration_of(g, ratios * freqs[0], zetas[0])
+        v = residual_vibration(g.times, g.amplitudes, ratios * freqs[0], zetas[0])
         out["kinds"][kind] = {"V": v, "band": insensitivity_band(ratios, v, level), "duration": g.duration}
     return out
-
-
-def residual_vibration_of(grid: GridShaper, frequency_hz, zeta) -> np.ndarray:
-    """(S1) of a grid shaper's impulses at ``frequency_hz`` (Hz, any shape)."""
-    return residual_vibration(grid.times, grid.amplitudes, frequency_hz, zeta)
 
 
 def measured_ratio_curve(fd_model, torque: np.ndarray, settings, freqs, zetas, time_step: float,

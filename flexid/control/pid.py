@@ -280,9 +280,7 @@ class PIDStructure:
         zero = make(np.zeros((1, m)))
         out = [zero]
         for i in range(m):
-            e = np.zeros((1, m))
-            e[0, i] = 1.0
-            Mi = make(e)
+            Mi = make(np.eye(m)[i:i + 1])
             out.append(ControllerMatrices(Mi.A - zero.A, Mi.B - zero.B, Mi.C - zero.C, Mi.D - zero.D))
         return out
 

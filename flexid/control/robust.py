@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import operator
 from dataclasses import dataclass, field
 from typing import Mapping
 
@@ -368,7 +369,7 @@ class RobustCost:
 
     def _run(self, G, record: bool = False) -> list[dict]:
         """:meth:`_run_jobs`, the plants side by side on the plant threads."""
-        return self._tasks.map(_call, self._run_jobs(G, record))
+        return self._tasks.map(operator.call, self._run_jobs(G, record))
 
     def simulate(self, G) -> dict:
         """Per-sample responses of every candidate on every plant: ``y_step``, ``u_step``, ``y_load`` (nplants, P, K)."""
@@ -442,7 +443,7 @@ class RobustCost:
         """Largest closed-loop pole modulus per plant and candidate (nplants, P); ``nan`` where ``which`` is False."""
         G = self.structure.gains(G)
         rho = np.full((len(self.plants), G.shape[0]), np.nan)
-        self._tasks.map(_call, self._radius_jobs(G, which, rho))
+        self._tasks.map(operator.call, self._radius_jobs(G, which, rho))
         return rho
 
     def _radius_jobs(self, G, which: np.ndarray | None, rho: np.ndarray) -> list:
@@ -493,24 +494,16 @@ class RobustCost:
             self._freq = LoopFrequency(self.plants, self._kernel_plants(), self.structure, self._w)
         return self._freq
 
-    def frequency_metrics(self, G, margins: bool = True, scan=None) -> dict:
-        """Ms (the refined peak, :mod:`flexid.control.frequency`) and, with ``margins``, the gain and
-        phase margins on the grid (:func:`batch_margins`), per plant and candidate (nplants, P)."""
-        s = self.structure
-        G = s.gains(G)
-        scan = self._frequency().scan(G, tasks=self._tasks) if scan is None else scan
+    def frequency_metrics(self, G, scan) -> dict:
+        """Ms (``scan``'s refined peak, :mod:`flexid.control.frequency`) and, when a margin is constrained, the
+        gain and phase margins on the grid (:func:`batch_margins`), per plant and candidate (nplants, P)."""
         out = {"sensitivity_peak": scan.ms}
-        if margins:
+        if self._margins:
             if self._G is None:
                 self._G = np.array([p.frequency_response(self._zw) for p in self.plants])
-            cfb = s.feedback_response(G, self._zw)  # (P, W)
-            m, P = len(self.plants), G.shape[0]
-            out["gain_margin_db"] = np.empty((m, P))
-            out["phase_margin_deg"] = np.empty((m, P))
-            for i in range(m):
-                mg = batch_margins(cfb * self._G[i][None, :], self._w)
-                out["gain_margin_db"][i] = mg["gain_margin_db"]
-                out["phase_margin_deg"][i] = mg["phase_margin_deg"]
+            cfb = self.structure.feedback_response(G, self._zw)  # (P, W)
+            mgs = [batch_margins(cfb * Gi[None, :], self._w) for Gi in self._G]
+            out.update({k: np.array([mg[k] for mg in mgs]) for k in ("gain_margin_db", "phase_margin_deg")})
         return out
 
     def _simulated(self, G, sel: np.ndarray, scan, extra=()) -> tuple[dict, np.ndarray | None]:
@@ -528,7 +521,7 @@ class RobustCost:
                  + [(("extra", i), job) for i, job in enumerate(extra)]
                  + [(("run", i), job) for i, job in runs if kinds[i] != "block"]
                  + [(("ms", i), job) for i, job in enumerate(refine)])
-        done = dict(zip([key for key, _ in keyed], self._tasks.map(_call, [job for _, job in keyed])))
+        done = dict(zip([key for key, _ in keyed], self._tasks.map(operator.call, [job for _, job in keyed])))
         resp = self._responses(G, idx, runs=[done[("run", i)] for i, _ in runs])
         ms = np.array([done[("ms", i)] for i in range(len(refine))]) if refine else None
         return resp, ms
@@ -578,7 +571,7 @@ class RobustCost:
         stable = finite & (certified | (eig & (rho < 1.0)))
         metrics = {k: resp[k] for k in ("overshoot_percent", "settling_time", "peak_torque")}
         if self._need_freq:
-            metrics.update(self.frequency_metrics(G, margins=self._margins, scan=scan))
+            metrics.update(self.frequency_metrics(G, scan))
         viol = np.zeros(P)
         cons = {}
         for name, limit in self.constraints.items():
@@ -617,8 +610,3 @@ class RobustCost:
             value = self.evaluate(G[list(todo.values())], lean=True).value
             self._ranked.update(zip(todo, value.tolist()))
         return np.array([self._ranked[key] for key in keys])
-
-
-def _call(job):
-    """A job of the plant threads (a callable without arguments) run."""
-    return job()
