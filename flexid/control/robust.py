@@ -308,7 +308,6 @@ class RobustCost:
             self._r_seq = np.asarray(reference_sequence, dtype=float).ravel()
             if self._r_seq.size != self.K or not np.isfinite(self._r_seq).all():
                 raise ValueError(f"reference_sequence must hold {self.K} finite samples, got {self._r_seq.size}")
-        self._kplants = None  # the kernel's plant forms, built on first use
         # the plants side by side (flexid.threads: the CPUs this process may use, FLEXID_PLANT_THREADS)
         self._tasks = TaskThreads(plant_threads(len(self.plants)))
         self._us = np.array([p.u_scale for p in self.plants])
@@ -316,8 +315,6 @@ class RobustCost:
         self._need_freq = self._margins or "sensitivity_peak" in self.constraints
         self._w = frequency_grid(self.plants, self.Ts)
         self._zw = np.exp(1j * self._w * self.Ts)
-        self._G = None  # G on the grid, for the margins (built on first use)
-        self._freq = None  # the LoopFrequency (Ms and the Nyquist count), built on first use
         self.evaluations = 0
         self._ranked: dict[bytes, float] = {}  # gain vector (its bytes) -> ranked value, see __call__
 
@@ -338,11 +335,9 @@ class RobustCost:
         if S == 2:
             d[1] = self.load_amplitude
         tile = lambda v: np.ascontiguousarray(np.tile(v, S))  # noqa: E731
-        if s.notch is not None:
-            An, _, Cn, dn = s.notch.matrices()
-            notch = np.array([An[0, 0], An[0, 1], Cn[0], Cn[1], dn], dtype=float)
-        else:
-            notch = np.zeros(5)
+        # the notch's [a11, a12, c1, c2, dn] (zeros without one)
+        An, _, Cn, dn = s.notch.matrices() if s.notch is not None else (np.zeros((2, 2)), None, np.zeros(2), 0.0)
+        notch = np.array([An[0, 0], An[0, 1], Cn[0], Cn[1], dn], dtype=float)
         fin = np.ones(S * P)
         fin[:P] = final
         return LoopRows(dr=tile(M.D[:, 0]), dy=tile(-M.D[:, 1]), kiT=tile(M.B[:, 0, 0]), k2=tile(-M.C[:, 1]),
@@ -350,10 +345,9 @@ class RobustCost:
                         scenario=np.repeat(np.arange(S), P), r=r, d=d,
                         target=np.array([self.R, 0.0])[:S], final=fin, band=self.band)
 
-    def _kernel_plants(self):
-        if self._kplants is None:
-            self._kplants = [p.kernel_plant() for p in self.plants]
-        return self._kplants
+    @functools.cached_property
+    def _kernel_plants(self) -> list:  # the plants as the kernel steps them, built on first use
+        return [p.kernel_plant() for p in self.plants]
 
     def _run_jobs(self, G, record: bool = False) -> list:
         """One job per plant (a callable without arguments): :func:`flexid.control.kernel.run` of
@@ -365,7 +359,7 @@ class RobustCost:
         load = rows.final[G.shape[0]:]
         return [functools.partial(kernel.run, kp, dataclasses.replace(rows, final=np.concatenate([final[i], load])),
                                   self.K, record=record)
-                for i, kp in enumerate(self._kernel_plants())]
+                for i, kp in enumerate(self._kernel_plants)]
 
     def _run(self, G, record: bool = False) -> list[dict]:
         """:meth:`_run_jobs`, the plants side by side on the plant threads."""
@@ -487,22 +481,23 @@ class RobustCost:
                     out[i, noint] = cff * g1 / (1.0 + cfb * g1)
         return out
 
-    def _frequency(self):
-        if self._freq is None:
-            from flexid.control.frequency import LoopFrequency
+    @functools.cached_property
+    def _frequency(self):  # Ms and the Nyquist count, built on first use
+        from flexid.control.frequency import LoopFrequency
 
-            self._freq = LoopFrequency(self.plants, self._kernel_plants(), self.structure, self._w)
-        return self._freq
+        return LoopFrequency(self.plants, self._kernel_plants, self.structure, self._w)
+
+    @functools.cached_property
+    def _plants_on_grid(self) -> np.ndarray:  # G of every plant on the grid (nplants, W), for the margins
+        return np.array([p.frequency_response(self._zw) for p in self.plants])
 
     def frequency_metrics(self, G, scan) -> dict:
         """Ms (``scan``'s refined peak, :mod:`flexid.control.frequency`) and, when a margin is constrained, the
         gain and phase margins on the grid (:func:`batch_margins`), per plant and candidate (nplants, P)."""
         out = {"sensitivity_peak": scan.ms}
         if self._margins:
-            if self._G is None:
-                self._G = np.array([p.frequency_response(self._zw) for p in self.plants])
             cfb = self.structure.feedback_response(G, self._zw)  # (P, W)
-            mgs = [batch_margins(cfb * Gi[None, :], self._w) for Gi in self._G]
+            mgs = [batch_margins(cfb * Gi[None, :], self._w) for Gi in self._plants_on_grid]
             out.update({k: np.array([mg[k] for mg in mgs]) for k in ("gain_margin_db", "phase_margin_deg")})
         return out
 
@@ -512,9 +507,9 @@ class RobustCost:
         jobs ``extra`` side by side on the plant threads, the longest first: the block plants'
         kernels, ``extra`` (the eigenvalue problems), the ARX kernels, the refinements."""
         idx = np.flatnonzero(sel)
-        kinds = [kp.kind for kp in self._kernel_plants()]
+        kinds = [kp.kind for kp in self._kernel_plants]
         runs = list(enumerate(self._run_jobs(G[idx], self._records()))) if idx.size else []
-        freq = self._frequency()
+        freq = self._frequency
         refine = [functools.partial(freq.refine, i, G, scan, sel) for i in range(len(self.plants))] \
             if self._need_freq and idx.size else []
         keyed = ([(("run", i), job) for i, job in runs if kinds[i] == "block"]
@@ -541,7 +536,7 @@ class RobustCost:
         s = self.structure
         G = s.gains(G)
         P, Ts = G.shape[0], self.Ts
-        freq = self._frequency()
+        freq = self._frequency
         scan = freq.scan(G, refine=False, tasks=self._tasks)
         nyquist = scan.valid & scan.stable
         eig = ~nyquist | bool(radius)
