@@ -436,12 +436,8 @@ def regressor_loop(a, b, nk: int, N: float, Ts: float, G: np.ndarray,
     s = _structure(N, Ts, structure)
     Ap, Bp, cy0 = arx_regressor_plant(a, b, nk)
     basis = s.z_basis()
-    T, R = [], []
-    for i, ctrl in enumerate(basis):
-        Acl, Br, _ = close_loop(Ap, Bp, cy0, ctrl, plant_dynamics=(i == 0))
-        T.append(Acl[0])
-        R.append(Br[0])
-    T, R = np.array(T), np.array(R)
+    parts = [close_loop(Ap, Bp, cy0, ctrl, plant_dynamics=(i == 0)) for i, ctrl in enumerate(basis)]
+    T, R = np.array([Acl[0] for Acl, _, _ in parts]), np.array([Br[0] for _, Br, _ in parts])
     G = s.gains(G)
     coef = np.column_stack([np.ones(len(G)), s.z_parameters(G)])
     n = T.shape[1]
@@ -717,12 +713,8 @@ def simulate_fd_loop(
         Ds.extend(loop.fine[nm][1])
     Y = simulate_lti(loop.A, loop.B, np.array(Cs), np.array(Ds), U)
     out = {nm: Y[:, i] for i, nm in enumerate(names)}
-    k = loop.hold
-    col = len(names)
-    fine_out = {}
-    for nm in fine_names:
-        fine_out[nm] = Y[:, col : col + k].reshape(-1)
-        col += k
+    k, col = loop.hold, len(names)  # then k columns per fine output
+    fine_out = {nm: Y[:, col + j * k : col + (j + 1) * k].reshape(-1) for j, nm in enumerate(fine_names)}
     empty = np.zeros(0)
     return FDLoopResponse(
         t=np.arange(K) * loop.sample_time,
