@@ -246,18 +246,14 @@ def c_sources(doc: dict, version: str) -> tuple[str, str]:
     ts = doc["controllers"][names[0]]["Ts"] if names else 0.0
     parts = _shaper_parts(doc.get("shaper"))
     header = HEADER.format(version=version, max_states=MAX_STATES, ts=_lit(ts), u_scale=_lit(doc["u_scale"]),
-                           y_scale=_lit(doc["y_scale"]), ids=ids, **{k: parts[k] for k in HEADER_PARTS})
+                           y_scale=_lit(doc["y_scale"]), ids=ids, **parts)
     sat = doc.get("saturation")
     limits = LIMITS.format(u_min="-1e300", u_max="1e300") if not sat else (
         LIMITS_NOTE.format(lo=_lit(sat["torque_min"]), hi=_lit(sat["torque_max"]))
         + LIMITS.format(u_min=_lit(sat["u_min"]), u_max=_lit(sat["u_max"])))
-    source = SOURCE.format(version=version, blocks="\n".join(blocks), limits=limits,
-                           **{k: parts[k] for k in SOURCE_PARTS})
+    source = SOURCE.format(version=version, blocks="\n".join(blocks), limits=limits, **parts)
     return header, source
 
-
-HEADER_PARTS = ("shaper_defines", "shaper_state", "shaper_prototypes")
-SOURCE_PARTS = ("shaper_init", "shaper_functions", "shaper_step")
 
 SHAPER_DEFINES = """
 /* Input shaper on the reference (tune.shaper, docs/shaping.md): flexid_controller_step feeds the
@@ -312,9 +308,11 @@ SHAPER_STEP = "    r = flexid_shape(s, r);                  /* the shaped refere
 
 
 def _shaper_parts(shaper) -> dict:
-    """The C fragments of the input shaper (empty strings without one: the code is then unchanged)."""
+    """The C fragments of the input shaper (empty strings without one: the code is then unchanged);
+    the header's and the source's templates each take theirs (str.format ignores the others)."""
     if not shaper:
-        return {k: "" for k in HEADER_PARTS + SOURCE_PARTS}
+        return dict.fromkeys(("shaper_defines", "shaper_state", "shaper_prototypes", "shaper_init", "shaper_functions",
+                              "shaper_step"), "")
     delays, amps = shaper["samples"], shaper["amplitudes"]
     return {
         "shaper_defines": SHAPER_DEFINES.format(impulses=len(delays), length=int(delays[-1]) + 1),

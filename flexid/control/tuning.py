@@ -243,10 +243,6 @@ class TuneSetup:
         """The shaped reference step over the horizon, or None without a shaper."""
         return None if self.shaper is None else self.shaper.step_levels(self.K)
 
-    @property
-    def names(self) -> tuple[str, ...]:
-        return self.structure.gain_names
-
 
 def _setup(plant: dict, cfg, normalization: dict | None) -> TuneSetup:
     a, b, nk, Ts = plant["a"], plant["b"], plant["nk"], plant["sample_time"]
@@ -415,7 +411,7 @@ def _step_responses(runs, cfg, setup: TuneSetup) -> tuple[dict, np.ndarray]:
 
 
 def _header(plant: dict, cfg, setup: TuneSetup, normalization, evaluator) -> dict:
-    names = setup.names
+    names = setup.structure.gain_names
     return {
         "model_order": plant["order"], "model_order_setting": cfg.model_order,
         "na": int(np.size(setup.a)), "nb": int(np.size(setup.b)), "nk": setup.nk, "a": setup.a, "b": setup.b,
@@ -435,7 +431,7 @@ def _entry(name: str, res: OptimResult, count: int, seed: int, setup: TuneSetup,
     x, s = res.x, setup.structure
     poles = closed_loop_poles(setup.a, setup.b, x[0], x[1], x[2], cfg.filter_coefficient, setup.Ts, setup.nk,
                               structure=s)
-    entry = {g: float(v) for g, v in zip(setup.names, x)}
+    entry = {g: float(v) for g, v in zip(s.gain_names, x)}
     entry.update({
         "cost": res.cost, "evaluations": int(count), "history": None, "history_population_best": res.generation_best,
         "history_mean": res.mean, "history_worst": res.worst, "history_unstable": res.unstable, "seed": seed,
@@ -443,7 +439,7 @@ def _entry(name: str, res: OptimResult, count: int, seed: int, setup: TuneSetup,
         "spectral_radius": float(np.abs(poles).max()) if poles.size else 0.0, "stable": bool(np.isfinite(res.cost)),
         "cost_method": None, "cost_check_error": None, "cost_simulation_block": None,
         # the gains on a bound of the box (flexid.optim.base.at_bound; DE does not clip to the box)
-        "at_bounds": [g for g, v, lo, hi in zip(setup.names, x, setup.lo, setup.hi) if at_bound(v, lo, hi)],
+        "at_bounds": [g for g, v, lo, hi in zip(s.gain_names, x, setup.lo, setup.hi) if at_bound(v, lo, hi)],
         "feasible": bool(np.isfinite(res.cost)),
         "constraints": {},
     })
@@ -493,7 +489,7 @@ def tune_controller(plant: dict, cfg, seed: int, *, normalization: dict | None =
     evaluator = EVALUATORS["paper" if cfg.paper_path else "robust"](cfg, setup, seed, beam)
     warnings: list[str] = []
     runs, walls, counts = _run_optimizers(cfg, evaluator, setup, seed, progress, warnings)
-    _require_a_stable_run(runs, evaluator.cutoff, cfg, setup.names)
+    _require_a_stable_run(runs, evaluator.cutoff, cfg, setup.structure.gain_names)
     steps, t_pick = _step_responses(runs, cfg, setup)
     result = _header(plant, cfg, setup, normalization, evaluator)
     for name, res in runs.items():
