@@ -461,8 +461,8 @@ class AugmentedLoop:
         output), ``torque`` (N m), and the beam outputs ``hub_angle`` (rad),
         ``tip_displacement`` (m), ``tip_deflection`` (m).
     fine : dict of name -> (C, D)
-        For ``tip_displacement`` and ``tip_deflection``: ``k`` rows each, the value ``i`` FD
-        steps into the hold interval (row 0 = the sample itself).
+        For ``tip_deflection``: ``k`` rows, the value ``i`` FD steps into the hold interval (row 0 =
+        the sample itself).
     sample_time, fd_time_step : float
         Ts and Δt, s.
     hold : int
@@ -578,16 +578,14 @@ def build_fd_loop(
     for i, name in enumerate(OUTPUTS[: C.shape[0]]):
         outputs[name] = (np.concatenate([C[i], z2]), np.zeros(2))
     fine = {}
-    for name in ("tip_displacement", "tip_deflection"):
-        if name not in outputs:
-            continue
-        c = C[OUTPUTS.index(name)]
+    if "tip_deflection" in outputs:
+        c = C[OUTPUTS.index("tip_deflection")]
         rows_C, rows_D = [], []
         for P, SB in zip(powers, sums):
             g = float(c @ SB)  # response i steps in to the held torque, per N m
             rows_C.append(np.concatenate([c @ P, z2]) + g * tq_C)
             rows_D.append(g * tq_D)
-        fine[name] = (np.array(rows_C), np.array(rows_D))
+        fine["tip_deflection"] = (np.array(rows_C), np.array(rows_D))
     return AugmentedLoop(A=Acl, B=Bcl, outputs=outputs, fine=fine, sample_time=Ts, fd_time_step=float(fd_time_step), hold=k)
 
 
@@ -661,8 +659,8 @@ class FDLoopResponse:
         Beam outputs at the controller samples (rad, m, m).
     t_fine : ndarray
         FD sample times ``i Δt``, s (only if requested, else empty).
-    tip_displacement_fine, tip_deflection_fine : ndarray
-        The beam at every FD step (m), including between controller samples.
+    tip_deflection_fine : ndarray
+        The tip deflection at every FD step (m), including between controller samples.
     spectral_radius : float
         Of the closed-loop matrix; < 1 is asymptotically stable.
     dc_gain : float
@@ -677,7 +675,6 @@ class FDLoopResponse:
     tip_displacement: np.ndarray
     tip_deflection: np.ndarray
     t_fine: np.ndarray
-    tip_displacement_fine: np.ndarray
     tip_deflection_fine: np.ndarray
     spectral_radius: float
     dc_gain: float
@@ -696,7 +693,7 @@ def simulate_fd_loop(
     disturbance : ndarray (K,), optional
         ``d_j`` added to the PID output (normalised control units).
     fine : bool
-        Also return the tip displacement and deflection at every FD step.
+        Also return the tip deflection at every FD step.
     """
     r = np.asarray(reference, dtype=float)
     K = r.size
@@ -725,7 +722,6 @@ def simulate_fd_loop(
         tip_displacement=out.get("tip_displacement", empty),
         tip_deflection=out.get("tip_deflection", empty),
         t_fine=np.arange(K * k) * loop.fd_time_step if fine else empty,
-        tip_displacement_fine=fine_out.get("tip_displacement", empty),
         tip_deflection_fine=fine_out.get("tip_deflection", empty),
         spectral_radius=loop.spectral_radius,
         dc_gain=loop.dc_gain("y"),

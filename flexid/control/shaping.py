@@ -216,14 +216,10 @@ class Shaper:
         a = (self.amplitudes[:, None] * other.amplitudes[None, :]).ravel()
         return _merge(t, a, self.modes + other.modes)
 
-    def residual(self, frequency_hz, zeta) -> np.ndarray:
-        """(S1) at ``frequency_hz`` (Hz) and ``zeta``."""
-        return residual_vibration(self.times, self.amplitudes, frequency_hz, zeta)
-
     def sensitivity(self, ratios, mode: int = 0) -> np.ndarray:
         """(S1) of design mode ``mode`` (0-based) at ``ratio × its design frequency``, its design damping."""
         _, f, z = self.modes[mode]
-        return self.residual(np.asarray(ratios, dtype=float) * f, z)
+        return residual_vibration(self.times, self.amplitudes, np.asarray(ratios, dtype=float) * f, z)
 
     def on_grid(self, time_step: float, timing: Literal["split", "round"] = "split") -> "GridShaper":
         """The impulses moved to the samples ``n Δt`` of a discrete command.
