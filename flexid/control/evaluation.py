@@ -82,7 +82,7 @@ def _fd_plant(ss, hold, fd_dt, structure, gains, N, u_scale, y_scale, r, d, G_fd
     runs = {}
     for label, dist in (("step", None), ("disturbed", d)):
         with np.errstate(over="ignore", invalid="ignore"):
-            runs[label] = _fd_run(simulate_fd_loop(loop, r, dist, fine=hold > 1), r, hold)
+            runs[label] = _fd_run(simulate_fd_loop(loop, r, dist, fine=True), r)
     Ts = hold * fd_dt
 
     def G(z):
@@ -91,13 +91,12 @@ def _fd_plant(ss, hold, fd_dt, structure, gains, N, u_scale, y_scale, r, d, G_fd
     return runs, loop.poles(), loop.dc_gain("y"), stability_margins(loop_frequency_response(structure, gains, G), Ts)
 
 
-def _fd_run(resp, r: np.ndarray, hold: int) -> dict:
-    """The record of one FD run (``*_fine`` at every FD step; the controller samples when ``hold = 1``)."""
+def _fd_run(resp, r: np.ndarray) -> dict:
+    """The record of one FD run (``*_fine`` at every FD step: the controller samples when ``hold = 1``)."""
     return {
         "t": resp.t, "y": resp.y, "e": r - resp.y, "u": resp.u, "torque": resp.torque,
         "tip_displacement": resp.tip_displacement, "tip_deflection": resp.tip_deflection,
-        "t_fine": resp.t_fine if hold > 1 else resp.t,
-        "tip_deflection_fine": resp.tip_deflection_fine if hold > 1 else resp.tip_deflection,
+        "t_fine": resp.t_fine, "tip_deflection_fine": resp.tip_deflection_fine,
     }
 
 
@@ -307,18 +306,17 @@ def robustness_table(*, beam, variants, hold: int, Ts: float, N: float, controll
                                  u_scale=u_scale, y_scale=y_scale, structure=structure,
                                  setpoint_weight=_setpoint(structure, g))
             with np.errstate(over="ignore", invalid="ignore"):
-                resp = simulate_fd_loop(loop, r, None, fine=hold > 1)
+                resp = simulate_fd_loop(loop, r, None, fine=True)
             stable = bool(resp.spectral_radius < 1.0)
             dc = resp.dc_gain if stable and np.isfinite(resp.dc_gain) else 1.0
             info = step_info(resp.t, resp.y, final_value=dc * r0, reference=r0, settling_band=settling_band,
                              rise_limits=tuple(rise_limits))
-            defl = resp.tip_deflection_fine if hold > 1 else resp.tip_deflection
             ms = _sensitivity_peak(structure, g, Gf, w, zw, Gw)
             entries.append({
                 "optimizer": opt, "damping_ratio": z, "payload_mass": m, "stable": stable,
                 "spectral_radius": float(resp.spectral_radius), **_step_entry(info, stable),
                 "peak_torque": effort(resp.torque)["peak"],
-                "peak_tip_deflection": effort(defl)["peak"],
+                "peak_tip_deflection": effort(resp.tip_deflection_fine)["peak"],
                 "sensitivity_peak": ms,
             })
             curves[(opt, z, m)] = (resp.t, resp.tip_displacement)
@@ -366,7 +364,7 @@ def _shaped_variant(entry: dict, resp, r: np.ndarray, shaper, hold: int, settlin
     from flexid.control.shaped_loops import pair_residuals, shape_runs
 
     r0 = float(r[0])
-    step = _fd_run(resp, r, hold)
+    step = _fd_run(resp, r)
     shaped = shape_runs({"step": step}, shaper, r0, hold)["step"]
     stable = entry["stable"]
     dc = resp.dc_gain if stable and np.isfinite(resp.dc_gain) else 1.0
