@@ -158,10 +158,9 @@ def _summarise(runs, poles, dc, margins, r0, cfg, Ts, cost_kind, fd: bool, y_sca
     report["unstable_modes_hz"] = _unstable_modes_hz(poles, Ts)
     report["spectral_radius"] = rho
     report["dc_gain"] = dc
-    report["margins"] = margins.as_dict()
     # an infinite margin (no crossover) is written as null: say which crossovers exist
-    report["margins"]["phase_crossover"] = bool(np.isfinite(margins.phase_crossover_hz))
-    report["margins"]["gain_crossover"] = bool(np.isfinite(margins.gain_crossover_hz))
+    report["margins"] = {**margins.as_dict(), "phase_crossover": bool(np.isfinite(margins.phase_crossover_hz)),
+                         "gain_crossover": bool(np.isfinite(margins.gain_crossover_hz))}
     if fd:
         report["reference_m"] = r0 * y_scale
     return report

@@ -155,22 +155,18 @@ class LoopFrequency:
         best = scan.minf2[i].copy()
         cand = np.repeat(np.arange(nloc.size), nloc)
         if cand.size:
-            W = self.wc.size
             k = scan.loc[i][np.arange(MAX_PEAKS)[None, :] < nloc[:, None]] - self.gstart  # candidate by candidate
             lo = self.wc[np.maximum(k - 1, 0)]
-            hi = self.wc[np.minimum(k + 1, W - 1)]
-            out = np.empty(cand.size)
-            if kp.kind == "arx":
-                args = (1, np.zeros((0, 2, 2)), np.zeros(0), np.zeros(0), kp.a, kp.b)
-            elif kp.modal.modal:
-                mp = kp.modal
-                args = (0, mp.pairs, mp.B, mp.C, np.zeros(0), np.zeros(0))
-            else:
-                out = _refine_numpy(self.plants[i], s, G, cand, lo, hi)
-                args = None
-            if args is not None:
+            hi = self.wc[np.minimum(k + 1, self.wc.size - 1)]
+            if kp.kind == "arx" or kp.modal.modal:
+                empty, mp = np.zeros(0), kp.modal
+                args = ((1, np.zeros((0, 2, 2)), empty, empty, kp.a, kp.b) if kp.kind == "arx"
+                        else (0, mp.pairs, mp.B, mp.C, empty, empty))
+                out = np.empty(cand.size)
                 refine_minima(lo, hi, cand, self.Ts, *scan.residues, s.pole, self.notch_c, s.notch is not None,
                               *args, REFINE_RTOL, out)
+            else:  # a plant kept dense
+                out = _refine_numpy(self.plants[i], s, G, cand, lo, hi)
             np.minimum.at(best, cand, out)
         with np.errstate(divide="ignore"):
             return np.maximum(scan.ms_grid[i], 1.0 / np.sqrt(best))
