@@ -418,14 +418,13 @@ class RobustCost:
             frac = np.where(e0 != e1, (e0 - self.band) / (e0 - e1), 1.0)
         settling = np.where(any_out, (last + frac) * Ts, 0.0)
         settling = np.where(any_out & (last == K - 1), np.inf, settling)
-        inf = np.inf
         return {
-            "cost": np.where(finite, pc, inf),
+            "cost": np.where(finite, pc, np.inf),
             "finite": finite,
-            "overshoot_percent": np.where(finite, np.maximum(0.0, pick("max_s", st) - 1.0) * 100.0, inf),
-            "settling_time": np.where(finite, settling, inf),
-            "end_error": np.where(finite, pick("end_err", st), inf),
-            "peak_torque": np.where(finite, pick("max_u", st) * self._us[:, None], inf),
+            "overshoot_percent": np.where(finite, np.maximum(0.0, pick("max_s", st) - 1.0) * 100.0, np.inf),
+            "settling_time": np.where(finite, settling, np.inf),
+            "end_error": np.where(finite, pick("end_err", st), np.inf),
+            "peak_torque": np.where(finite, pick("max_u", st) * self._us[:, None], np.inf),
         }
 
     def _records(self) -> bool:
