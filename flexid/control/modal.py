@@ -113,20 +113,15 @@ def modal_plant(A, B, C) -> ModalPlant:
                 theta = 0.5 * np.angle(np.sum(v * v))
                 v = v * np.exp(-1j * theta)
                 blocks.append(np.column_stack([v.real, v.imag]) / np.linalg.norm(v))
-        cols = list(blocks)
-        if len(singles) % 2:
-            singles.append(None)
-        pad = []
-        for i in range(0, len(singles), 2):
-            a, b = singles[i], singles[i + 1]
-            cols.append(np.column_stack([a, a * 0.0 if b is None else b]))
-            pad.append(b is None)
+        pad = len(singles) % 2 == 1  # the odd real eigenvalue out gets a padding state (a zero column of T)
+        if pad:
+            singles.append(singles[-1] * 0.0)
+        cols = blocks + [np.column_stack(singles[i:i + 2]) for i in range(0, len(singles), 2)]
         T = np.concatenate(cols, axis=1) if cols else np.zeros((n, 0))
         m = T.shape[1] // 2
         keep = np.ones(T.shape[1], dtype=bool)
-        for i, is_pad in enumerate(pad):
-            if is_pad:
-                keep[2 * (len(blocks) + i) + 1] = False
+        if pad:  # the last column
+            keep[-1] = False
         Tk = T[:, keep]
         if Tk.shape[1] != n:
             raise np.linalg.LinAlgError("basis does not span the state space")
