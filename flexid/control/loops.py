@@ -624,7 +624,7 @@ def build_arx_loop(a, b, *, kp: float, ki: float, kd: float, N: float, Ts: float
     A3, Br, Cy = regressor_loop(a, b, nk, N, Ts, np.array(G, dtype=float), structure=s)
     A = A3[0]
     xi = na + nb
-    if ki == 0.0:  # no integrator: park ξ at z = 0 with no output (see pid_state_space)
+    if ki == 0.0:  # no integrator: park ξ at z = 0 with no output (as controller_state_space)
         A[xi, xi] = 0.0
         A[na, xi] = 0.0
     # v(t) = Cc xc + Dr r − Dy y(t) + d: row na of A is the controller output u as a function of x

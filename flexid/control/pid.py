@@ -356,14 +356,10 @@ def pid_state_space(kp: float, ki: float, kd: float, N: float, Ts: float) -> tup
     :meth:`PIDStructure.state_space` with the reference and measurement columns merged (``e = r − y``):
     ``ξ⁺ = ξ + Ki Ts e``, ``η⁺ = p η + e``, ``u = ξ − Kd N² Ts η + (Kp + Kd N) e``. With ``Ki = 0``
     the integrator would be an uncontrollable pole at exactly z = 1 (every loop would look
-    marginally unstable); it is parked at z = 0 with no output: the same transfer function.
+    marginally unstable); :func:`controller_state_space` parks it at z = 0 with no output: the same transfer function.
     """
-    M = PIDStructure(float(N), float(Ts)).state_space([[kp, ki, kd]])
-    Ac, Bc, Cc = M.A[0].copy(), M.B[0, :, 0].copy(), M.C[0].copy()
-    if ki == 0.0:
-        Ac[0, 0] = 0.0
-        Cc[0] = 0.0
-    return Ac, Bc, Cc, float(M.D[0, 0])
+    M = controller_state_space(PIDStructure(float(N), float(Ts)), [[kp, ki, kd]])
+    return M.A[0], M.B[0, :, 0], M.C[0], float(M.D[0, 0])
 
 
 def controller_state_space(structure: PIDStructure, gains) -> ControllerMatrices:
