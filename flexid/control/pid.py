@@ -363,11 +363,13 @@ def pid_state_space(kp: float, ki: float, kd: float, N: float, Ts: float) -> tup
 
 
 def controller_state_space(structure: PIDStructure, gains) -> ControllerMatrices:
-    """Two-input realisation of one controller (P = 1), with the idle integrator of ``Ki = 0`` parked at z = 0."""
+    """Two-input realisation of controllers (P, ·), the idle integrator of those with ``Ki = 0`` parked at z = 0
+    (its pole z = 1 is cancelled: unreachable from r and y, invisible in u)."""
     M = structure.state_space(gains)
-    if structure.gains(gains)[0, 1] == 0.0:
+    idle = structure.gains(gains)[:, 1] == 0.0
+    if idle.any():
         A, C = M.A.copy(), M.C.copy()
-        A[:, 0, 0] = 0.0
-        C[:, 0] = 0.0
+        A[idle, 0, 0] = 0.0
+        C[idle, 0] = 0.0
         M = ControllerMatrices(A, M.B, C, M.D)
     return M

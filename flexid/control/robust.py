@@ -38,7 +38,7 @@ from flexid.control.constraints import CONSTRAINTS
 from flexid.control.cost import COSTS, ErrorSums
 from flexid.control.loops import arx_regressor_plant, close_loop
 from flexid.control.lti import state_space_frequency_response, zoh_discretise
-from flexid.control.pid import ControllerMatrices, PIDStructure
+from flexid.control.pid import ControllerMatrices, PIDStructure, controller_state_space
 from flexid.threads import TaskThreads, plant_threads
 
 __all__ = ["CONSTRAINTS", "LoopPlant", "RobustCost", "Evaluation", "model_plant", "fd_plant", "rank_value",
@@ -444,14 +444,11 @@ class RobustCost:
         ``which[i]`` (all if ``None``), their largest modulus written into ``rho[i]``."""
         s = self.structure
         P = G.shape[0]
-        ctrl = s.z_matrices(s.z_parameters(G))
+        ctrl = controller_state_space(s, G)  # the idle integrators parked at z = 0
 
         def one(i, sel):
             p = self.plants[i]
-            sub = ControllerMatrices(ctrl.A[sel].copy(), ctrl.B[sel], ctrl.C[sel].copy(), ctrl.D[sel])
-            noint = G[sel, 1] == 0.0  # the idle integrator's pole z = 1 is cancelled: park it at 0
-            sub.A[noint, 0, 0] = 0.0
-            sub.C[noint, 0] = 0.0
+            sub = ControllerMatrices(ctrl.A[sel], ctrl.B[sel], ctrl.C[sel], ctrl.D[sel])
             Acl, _, _ = close_loop(p.A, p.B, p.C, sub)
             rho[i, sel] = np.max(np.abs(np.linalg.eigvals(Acl)), axis=1)
 
