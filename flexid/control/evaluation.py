@@ -83,12 +83,8 @@ def _fd_plant(ss, hold, fd_dt, structure, gains, N, u_scale, y_scale, r, d, G_fd
     for label, dist in (("step", None), ("disturbed", d)):
         with np.errstate(over="ignore", invalid="ignore"):
             runs[label] = _fd_run(simulate_fd_loop(loop, r, dist, fine=True), r)
-    Ts = hold * fd_dt
-
-    def G(z):
-        return G_fd(z) * (u_scale / y_scale)
-
-    return runs, loop.poles(), loop.dc_gain("y"), stability_margins(loop_frequency_response(structure, gains, G), Ts)
+    L = loop_frequency_response(structure, gains, lambda z: G_fd(z) * (u_scale / y_scale))  # G in normalised units
+    return runs, loop.poles(), loop.dc_gain("y"), stability_margins(L, loop.sample_time)
 
 
 def _fd_run(resp, r: np.ndarray) -> dict:

@@ -270,8 +270,6 @@ class PaperEvaluator:
                    "regressor coordinates; chosen per run by a check against a long-double simulation (docs/tuning.md)")
 
     def __init__(self, cfg, setup: TuneSetup, seed: int, beam):
-        self.cfg, self.setup = cfg, setup
-        self.plants: list[LoopPlant] = []
         self.cost = StepCost(setup.a, setup.b, cfg.filter_coefficient, setup.Ts, setup.K, cfg.reference, cfg.cost,
                              setup.nk)
         probes = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(CHECK_STREAM,)))
