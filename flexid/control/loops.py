@@ -189,10 +189,7 @@ def closed_loop_poles(a, b, kp, ki, kd, N: float, Ts: float, nk: int = 1, struct
     scalar = np.ndim(kp) == 0 and np.ndim(ki) == 0 and np.ndim(kd) == 0
     lam = _loop_eigenvalues(plant_delta(a, b, Ts, nk), kp, ki, kd, N, structure)
     z = 1.0 + Ts * lam
-    if scalar:
-        row = z[0]
-        return row[~np.isnan(row)]
-    return z
+    return z[0][~np.isnan(z[0])] if scalar else z
 
 
 def _loop_eigenvalues(plant: DeltaPlant, kp, ki, kd, N: float, structure: PIDStructure | None = None) -> np.ndarray:

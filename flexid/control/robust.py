@@ -564,17 +564,15 @@ class RobustCost:
         if self._need_freq:
             metrics.update(self.frequency_metrics(G, scan))
         viol = np.zeros(P)
-        cons = {}
+        cons = {name: metrics[name] for name in self.constraints}
         for name, limit in self.constraints.items():
             v = metrics[name]
-            cons[name] = v
-            sense = CONSTRAINTS[name][0]
             with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
                 if name == "settling_time":
                     horizon = self.K * Ts
                     vv = np.where(np.isfinite(v), v, horizon + horizon * resp["end_error"] / self.band)
                     part = np.maximum(0.0, vv / limit - 1.0)
-                elif sense == "max":
+                elif CONSTRAINTS[name][0] == "max":
                     part = np.maximum(0.0, v / limit - 1.0)
                 else:
                     part = np.where(np.isinf(v) & (v > 0), 0.0, np.maximum(0.0, (limit - v) / abs(limit)))

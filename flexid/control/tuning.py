@@ -409,14 +409,13 @@ def _step_responses(runs, cfg, setup: TuneSetup) -> tuple[dict, np.ndarray]:
 
 
 def _header(plant: dict, cfg, setup: TuneSetup, normalization, evaluator) -> dict:
-    names = setup.structure.gain_names
     return {
         "model_order": plant["order"], "model_order_setting": cfg.model_order,
         "na": int(np.size(setup.a)), "nb": int(np.size(setup.b)), "nk": setup.nk, "a": setup.a, "b": setup.b,
         "sample_time": setup.Ts, "normalization": normalization, "filter_coefficient": cfg.filter_coefficient,
         "horizon": cfg.horizon, "samples": setup.K, "reference": cfg.reference, "cost": cfg.cost,
         "controller": cfg.controller, "notch": setup.notch.as_dict() if setup.notch is not None else None,
-        "bounds": {g: list(getattr(cfg.bounds, g)) for g in names},
+        "bounds": {g: list(getattr(cfg.bounds, g)) for g in setup.structure.gain_names},
         "cost_evaluator": evaluator.description,
         **evaluator.header(),
         **({"shaper": setup.shaper.as_dict()} if setup.shaper is not None else {}),
