@@ -377,13 +377,11 @@ class GridShaper:
 
 
 def grid_shaper_from_dict(doc: dict) -> GridShaper:
-    """The inverse of :meth:`GridShaper.as_dict` (``KeyError``/``TypeError``/``ValueError`` on a malformed one)."""
+    """The inverse of :meth:`GridShaper.as_dict` (of result.json's shaper, checked by :class:`~flexid.documents.ShaperDocument`)."""
     modes = tuple((str(m["kind"]), float(m["frequency_hz"]), float(m["damping_ratio"])) for m in doc["modes"])
     design = Shaper(np.asarray(doc["design_times"], dtype=float), np.asarray(doc["design_amplitudes"], dtype=float), modes)
     samples = np.asarray(doc["samples"], dtype=np.int64)
     amps = np.asarray(doc["amplitudes"], dtype=float)
-    if samples.ndim != 1 or samples.shape != amps.shape or samples.size == 0 or (samples < 0).any():
-        raise ValueError("shaper: samples and amplitudes must be equal-length lists, samples ≥ 0")
     bands = tuple((float(b[0]), float(b[1])) for b in doc.get("bands", ()))
     return GridShaper(samples, amps, float(doc["time_step"]), design, bands)
 
