@@ -48,6 +48,7 @@ import numpy as np
 
 from flexid import __version__
 from flexid.api import Run
+from flexid.controller_c import c_sources, controller_document
 from flexid.documents import ShaperDocument
 from flexid.errors import UpstreamError
 from flexid.store.commit import stage_output
@@ -163,8 +164,6 @@ def export_run(folder: RunFolder, config: Any) -> dict[str, Path]:
     run = Run(folder, config)
     contents = export_contents(run)
     inputs = [folder.path("identify", "model"), folder.path("tune", "result")]
-    from flexid.controller_c import c_sources, controller_document
-
     controller = controller_document(run)
     header, source = c_sources(controller, __version__)
     with stage_output(folder, STAGE, config, inputs) as out:

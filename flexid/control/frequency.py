@@ -102,11 +102,8 @@ class LoopFrequency:
         self.n_out = np.array([_outside(p.A, delta) for p in plants])
         self.kernel_plants = list(kernel_plants)
         self.plants = list(plants)
-        if structure.notch is not None:
-            g, c1, c2, d1, d2 = structure.notch.coefficients()
-            self.notch_c = np.array([g, c1, c2, d1, d2])
-        else:
-            self.notch_c = np.zeros(5)
+        # the notch's (g, c1, c2, d1, d2) for the compiled refinement (zeros without one)
+        self.notch_c = np.array(structure.notch.coefficients()) if structure.notch is not None else np.zeros(5)
 
     def scan(self, G, refine: bool = True, tasks=None) -> Scan:
         """The Nyquist count and Ms of gains ``G`` (P, ·) on every plant; with ``refine``, Ms is the
