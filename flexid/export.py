@@ -48,8 +48,8 @@ import numpy as np
 
 from flexid import __version__
 from flexid.api import Run
+from flexid.control.shaping import shaper_export_fields
 from flexid.controller_c import c_sources, controller_document
-from flexid.documents import ShaperDocument
 from flexid.errors import UpstreamError
 from flexid.store.commit import stage_output
 from flexid.store.folder import RunFolder
@@ -84,6 +84,9 @@ def export_contents(run: Run) -> dict[str, Any]:
         "u_scale": scales.u_scale,
         "y_scale": scales.y_scale,
     }
+    # tune.shaper on the reference (docs/shaping.md): shaper_times (s), shaper_amplitudes and shaper_fir
+    # (H(z) = Σ A_i z^(−n_i), coefficients of z⁰, z⁻¹, …); nothing without a shaper
+    shaper = {f"shaper_{k}": v for k, v in shaper_export_fields(result.shaper).items() if k != "samples"}
     for name, c in run.controllers.items():
         out[name] = {
             "Kp": c.kp, "Ki": c.ki, "Kd": c.kd, "b": 1.0 if c.b is None else c.b,
@@ -93,17 +96,8 @@ def export_contents(run: Run) -> dict[str, Any]:
         nf = c.notch_polynomials()
         if nf is not None:  # F(z) on the measurement, descending powers of z
             out[name]["notch_num"], out[name]["notch_den"] = nf
-        out[name].update(_shaper_fields(result.shaper))
+        out[name].update(shaper)
     return out
-
-
-def _shaper_fields(shaper: ShaperDocument | None) -> dict[str, Any]:
-    """tune.shaper on the reference (docs/shaping.md; result.json's typed ``shaper``): ``shaper_times`` (s),
-    ``shaper_amplitudes`` and ``shaper_fir`` (H(z) = Σ A_i z^(−n_i), coefficients of z⁰, z⁻¹, …) of
-    :func:`flexid.control.shaping.shaper_export_fields`; nothing without a shaper."""
-    from flexid.control.shaping import shaper_export_fields
-
-    return {f"shaper_{k}": v for k, v in shaper_export_fields(shaper).items() if k != "samples"}
 
 
 def infeasible_notes(run: Run) -> list[str]:
