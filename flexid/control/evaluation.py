@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from flexid.control.cost import loop_cost
+from flexid.control.frequency import refined_peak
 from flexid.control.loops import (
     build_arx_loop,
     build_fd_loop,
@@ -25,7 +26,8 @@ from flexid.control.metrics import (
     step_info,
 )
 from flexid.control.pid import Notch, PIDStructure
-from flexid.control.robust import fd_plant, frequency_grid
+from flexid.control.robust import fd_plant, frequency_grid, model_plant
+from flexid.control.shaped_loops import pair_residuals, shape_runs
 
 __all__ = ["evaluate_controllers", "robustness_table", "loop_frequency_response"]
 
@@ -245,8 +247,6 @@ def evaluate_controllers(*, a, b, nk: int, Ts: float, N: float, controller: str,
 
 def _shaped_pair(runs, unshaped: dict, shaper, args, fd: bool, y_scale: float, hold: int) -> tuple[dict, dict]:
     """The shaped loop's summary (its runs by superposition) with the unshaped one under ``unshaped``."""
-    from flexid.control.shaped_loops import pair_residuals, shape_runs
-
     poles, dc, mg, r0, cfg, Ts, cost_kind = args
     shaped_runs = shape_runs(runs, shaper, r0, hold)
     shaped = _summarise(shaped_runs, poles, dc, mg, r0, cfg, Ts, cost_kind, fd, y_scale)
@@ -263,8 +263,6 @@ def _shaped_pair(runs, unshaped: dict, shaper, args, fd: bool, y_scale: float, h
 def _sensitivity_peak(structure: PIDStructure, gains, Gf, w, zw, Gw) -> float:
     """Ms = max |1/(1 + C_fb G)|: the grid's largest, every local maximum near it refined
     (:func:`flexid.control.frequency.refined_peak`, as the tune stage's Ms)."""
-    from flexid.control.frequency import refined_peak
-
     L = loop_frequency_response(structure, gains, Gf)
 
     def S(wv):
@@ -326,8 +324,6 @@ def model_robustness_table(*, models: list, nk: int, Ts: float, N: float, contro
     """Every optimiser's controller on every model of tune's ``uncertainty_models`` (``report.json``
     ``model_robustness``): the same entries as :func:`robustness_table` with the model's ``plant`` name
     in place of the FD variant (no beam: no tip deflection)."""
-    from flexid.control.robust import model_plant
-
     structure = PIDStructure.named(controller, N, Ts, notch)
     entries = []
     r0 = float(r[0])
@@ -356,8 +352,6 @@ def model_robustness_table(*, models: list, nk: int, Ts: float, N: float, contro
 
 def _shaped_variant(entry: dict, resp, r: np.ndarray, shaper, hold: int, settling_band: float, rise_limits):
     """A robustness entry of the shaped loop (by superposition), the unshaped one under ``unshaped``."""
-    from flexid.control.shaped_loops import pair_residuals, shape_runs
-
     r0 = float(r[0])
     step = _fd_run(resp, r)
     shaped = shape_runs({"step": step}, shaper, r0, hold)["step"]

@@ -442,9 +442,8 @@ class RobustCost:
     def _radius_jobs(self, G, which: np.ndarray | None, rho: np.ndarray) -> list:
         """One job per plant with loops to decide: the closed loops' eigenvalues of the candidates
         ``which[i]`` (all if ``None``), their largest modulus written into ``rho[i]``."""
-        s = self.structure
         P = G.shape[0]
-        ctrl = controller_state_space(s, G)  # the idle integrators parked at z = 0
+        ctrl = controller_state_space(self.structure, G)  # the idle integrators parked at z = 0
 
         def one(i, sel):
             p = self.plants[i]
