@@ -77,8 +77,7 @@ def _model_plant(a, b, nk, structure, gains, N, Ts, r, d, u_scale):
 
 
 def _fd_plant(ss, hold, fd_dt, structure, gains, N, u_scale, y_scale, r, d, G_fd):
-    kp, ki, kd = gains[:3]
-    loop = build_fd_loop(ss.A, ss.B, ss.C, fd_time_step=fd_dt, hold=hold, kp=kp, ki=ki, kd=kd, N=N,
+    loop = build_fd_loop(ss.A, ss.B, ss.C, fd_time_step=fd_dt, hold=hold, kp=gains[0], ki=gains[1], kd=gains[2], N=N,
                          u_scale=u_scale, y_scale=y_scale, structure=structure,
                          setpoint_weight=_setpoint(structure, gains))
     runs = {}

@@ -528,11 +528,9 @@ class RobustCost:
         ranked value, which depends on the spectral radii alone, is the same), nor is their Ms
         refined (``inf``).
         """
-        s = self.structure
-        G = s.gains(G)
-        P, Ts = G.shape[0], self.Ts
-        freq = self._frequency
-        scan = freq.scan(G, refine=False, tasks=self._tasks)
+        G = self.structure.gains(G)
+        P = G.shape[0]
+        scan = self._frequency.scan(G, refine=False, tasks=self._tasks)
         nyquist = scan.valid & scan.stable
         eig = ~nyquist | bool(radius)
         rho = np.full((len(self.plants), P), np.nan)
@@ -568,7 +566,7 @@ class RobustCost:
             v = metrics[name]
             with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
                 if name == "settling_time":
-                    horizon = self.K * Ts
+                    horizon = self.K * self.Ts
                     vv = np.where(np.isfinite(v), v, horizon + horizon * resp["end_error"] / self.band)
                     part = np.maximum(0.0, vv / limit - 1.0)
                 elif CONSTRAINTS[name][0] == "max":

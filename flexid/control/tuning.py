@@ -123,7 +123,7 @@ def _uncertain_plants(prefix: str):
 
 PLANT_KINDS.register("model", _model_plants)
 PLANT_KINDS.register("fd", _fd_plants)
-# issue 23: the identified model's uncertainty, for a recording without an FD simulator (flexid.ident.uncertainty)
+# the identified model's uncertainty, for a recording without an FD simulator (flexid.ident.uncertainty)
 PLANT_KINDS.register("model_samples", _uncertain_plants("model_sample:"))
 PLANT_KINDS.register("model_modes", _uncertain_plants("model_modes:"))
 
