@@ -1,10 +1,14 @@
-"""Exceptions that carry a user-facing message and an exit code.
+"""Exceptions that carry a user-facing message and an exit code, and the wording of a pydantic error in them.
 
 A :class:`UserError` is printed without a traceback and exits with code 2 (bad usage,
 bad config, missing/stale/corrupt input). Anything else is an internal failure (exit 1).
+:func:`error_location` and :func:`requirement` say a pydantic error without pydantic's vocabulary,
+for a config (:mod:`flexid.settings`) and an artifact (:mod:`flexid.store.documents`) alike.
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 
 class UserError(Exception):
@@ -37,3 +41,52 @@ class UpstreamError(UserError):
 
 class DataError(UserError):
     """Input data that the numerical core refuses (NaN, too short, constant...)."""
+
+
+def error_location(loc: tuple) -> str:
+    """A pydantic error location as the key path a user reads: ``simulate.torque[1]`` (``<root>``: the top)."""
+    parts: list[str] = []
+    for item in loc:
+        if isinstance(item, int):
+            parts.append(f"[{item}]")
+        else:
+            parts.append(("." if parts else "") + str(item))
+    return "".join(parts) or "<root>"
+
+
+_BOUNDS = {"greater_than_equal": "≥ {ge}", "greater_than": "> {gt}", "less_than_equal": "≤ {le}", "less_than": "< {lt}"}
+_KINDS = {"int_type": "an integer", "int_from_float": "an integer", "float_type": "a number", "string_type": "a string",
+          "bool_type": "true or false", "list_type": "a list", "tuple_type": "a list", "dict_type": "a mapping",
+          "model_type": "a mapping", "model_attributes_type": "a mapping", "none_required": "null"}
+
+
+def _number(v: Any) -> str:
+    return f"{v:g}" if isinstance(v, float) else str(v)
+
+
+def requirement(err: dict, mapping: str = "a mapping") -> str:
+    """What the value of a pydantic error ``err`` must be, as a phrase after "must be" (no pydantic vocabulary).
+
+    ``mapping``: the word for a mapping (YAML's "a mapping"; a JSON artifact's "an object").
+    """
+    kind, ctx = err["type"], err.get("ctx") or {}
+    if kind in _BOUNDS:
+        return _BOUNDS[kind].format(**{k: _number(v) for k, v in ctx.items()})
+    if kind in _KINDS:
+        return mapping if _KINDS[kind] == "a mapping" else _KINDS[kind]
+    if kind == "string_too_long":
+        return f"at most {ctx.get('max_length')} characters"
+    if kind == "string_pattern_mismatch":
+        return f"a string matching {ctx.get('pattern')}"
+    if kind == "too_long":
+        return f"a list of at most {ctx.get('max_length')} items"
+    if kind == "too_short":
+        return f"a list of at least {ctx.get('min_length')} items"
+    if kind == "literal_error":
+        expected = str(ctx.get("expected", ""))
+        return ("one of " + expected) if " or " in expected else expected
+    msg = err["msg"]
+    for prefix in ("Value error, ", "Input should be "):
+        if msg.startswith(prefix):
+            msg = msg[len(prefix):]
+    return msg

@@ -24,7 +24,7 @@ from yaml.resolver import BaseResolver
 from yaml.scanner import Scanner
 
 from flexid.control.cost import COSTS
-from flexid.errors import ConfigError
+from flexid.errors import ConfigError, error_location, requirement
 from flexid.optim import OPTIMIZERS
 from flexid.plant.excitation import EXCITATIONS
 from flexid.settings.adapt import AdaptConfig
@@ -482,51 +482,6 @@ def _is_tag(part: Any) -> bool:
     return isinstance(part, str) and (part in _TAG_NAMES or part.startswith(_TAG_PREFIXES) or "[" in part)
 
 
-def _format_location(loc: tuple) -> str:
-    parts: list[str] = []
-    for item in loc:
-        if isinstance(item, int):
-            parts.append(f"[{item}]")
-        else:
-            parts.append(("." if parts else "") + str(item))
-    return "".join(parts) or "<root>"
-
-
-_BOUNDS = {"greater_than_equal": "≥ {ge}", "greater_than": "> {gt}", "less_than_equal": "≤ {le}", "less_than": "< {lt}"}
-_KINDS = {"int_type": "an integer", "int_from_float": "an integer", "float_type": "a number", "string_type": "a string",
-          "bool_type": "true or false", "list_type": "a list", "tuple_type": "a list", "dict_type": "a mapping",
-          "model_type": "a mapping", "model_attributes_type": "a mapping", "none_required": "null"}
-
-
-def _number(v: Any) -> str:
-    return f"{v:g}" if isinstance(v, float) else str(v)
-
-
-def _requirement(err: dict) -> str:
-    """What the value must be, as a phrase after "must be" (no pydantic vocabulary)."""
-    kind, ctx = err["type"], err.get("ctx") or {}
-    if kind in _BOUNDS:
-        return _BOUNDS[kind].format(**{k: _number(v) for k, v in ctx.items()})
-    if kind in _KINDS:
-        return _KINDS[kind]
-    if kind == "string_too_long":
-        return f"at most {ctx.get('max_length')} characters"
-    if kind == "string_pattern_mismatch":
-        return f"a string matching {ctx.get('pattern')}"
-    if kind == "too_long":
-        return f"a list of at most {ctx.get('max_length')} items"
-    if kind == "too_short":
-        return f"a list of at least {ctx.get('min_length')} items"
-    if kind == "literal_error":
-        expected = str(ctx.get("expected", ""))
-        return ("one of " + expected) if " or " in expected else expected
-    msg = err["msg"]
-    for prefix in ("Value error, ", "Input should be "):
-        if msg.startswith(prefix):
-            msg = msg[len(prefix):]
-    return msg
-
-
 def _hint(value: Any, kinds: set[str]) -> str:
     if isinstance(value, bool) and kinds & {"int_type", "float_type"}:
         return " (true/false is not a number)"
@@ -570,7 +525,7 @@ def _format_group(where: str, errs: list[dict]) -> str | list[str]:
     if len(errs) > 1:  # a union: say every accepted form once
         reqs: list[str] = []
         for e in errs:
-            r = _requirement(e)
+            r = requirement(e)
             if r not in reqs:
                 reqs.append(r)
         msg = "must be " + " or ".join(reqs)
@@ -580,7 +535,7 @@ def _format_group(where: str, errs: list[dict]) -> str | list[str]:
         if all(keyed):  # a check on a section that names its keys (one per line)
             return keyed  # type: ignore[return-value]
     else:
-        msg = "must be " + _requirement(errs[0])
+        msg = "must be " + requirement(errs[0])
     if kind in ("too_long", "too_short") and isinstance(value, (list, tuple)):
         return f"{where}: {msg}, got {len(value)} items"
     if isinstance(value, dict) or " got " in msg or msg.endswith(" got"):
@@ -596,7 +551,7 @@ def format_errors(errors: list[dict]) -> list[str]:
         loc = tuple(p for p in err["loc"] if not _is_tag(p))
         # the excitation union's branch tag (simulate.torque.<kind>.field): keep only the user's keys
         loc = tuple(p for i, p in enumerate(loc) if not (i and loc[i - 1] == "torque" and p in EXCITATIONS))
-        groups.setdefault(_format_location(loc), []).append(err)
+        groups.setdefault(error_location(loc), []).append(err)
     lines = []
     for where, errs in groups.items():
         message = _format_group(where, errs)

@@ -12,30 +12,20 @@ from pathlib import Path
 from pydantic import BaseModel, ValidationError
 
 from flexid.documents import parse_document
-from flexid.errors import UpstreamError
-
-
-def _location(loc: tuple) -> str:
-    return "".join(f"[{p}]" if isinstance(p, int) else ("." if i else "") + str(p) for i, p in enumerate(loc)) or "<root>"
-
-
-_MUST = {"float_type": "a number", "int_type": "an integer", "int_from_float": "an integer", "bool_type": "true or false",
-         "list_type": "a list", "dict_type": "an object", "model_type": "an object", "string_type": "a string",
-         "greater_than_equal": "≥ {ge}", "greater_than": "> {gt}", "less_than_equal": "≤ {le}", "less_than": "< {lt}"}
+from flexid.errors import UpstreamError, error_location, requirement
 
 
 def describe_errors(exc: ValidationError) -> list[str]:
-    """One line per offending key: ``a[1]: must be ≤ 1e+15, got 1e+308``."""
+    """One line per offending key: ``a[1]: must be ≤ 1e+15, got 1e+308`` (the config's words, :mod:`flexid.errors`)."""
     lines = []
     for err in exc.errors(include_url=False):
-        where, kind, ctx = _location(err["loc"]), err["type"], err.get("ctx") or {}
-        if kind == "missing":
+        where = error_location(err["loc"])
+        if err["type"] == "missing":
             lines.append(f"{where}: required key is missing")
-        elif kind in _MUST:
-            must = _MUST[kind].format(**{k: f"{v:g}" if isinstance(v, float) else v for k, v in ctx.items()})
-            lines.append(f"{where}: must be {must}, got {err.get('input')!r}")
-        else:
+        elif err["type"] == "value_error":
             lines.append(f"{where}: {err['msg'].removeprefix('Value error, ')}")
+        else:
+            lines.append(f"{where}: must be {requirement(err, mapping='an object')}, got {err.get('input')!r}")
     return lines
 
 
