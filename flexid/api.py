@@ -367,6 +367,7 @@ class Run:
         self.config = config
         self.on_stale = on_stale
         self._checked: set[str] = set()
+        self._documents: dict[tuple[str, str], tuple] = {}  # (stage, key) -> (dict, model), read once
 
     @property
     def root(self) -> Path:
@@ -404,60 +405,50 @@ class Run:
         self._checked.add(stage)
 
     def document(self, stage: str, key: str):
-        """``(dict, model)`` of a JSON artifact (:func:`flexid.store.documents.read_document`)."""
-        path = self.folder.path(stage, key)
-        if path.is_file():
-            self._check_current(stage)
-        return read_document(path, stage, key, self.command(stage), missing=MissingStageError)
+        """``(dict, model)`` of a JSON artifact (:func:`flexid.store.documents.read_document`), read once."""
+        if (stage, key) not in self._documents:
+            path = self.folder.path(stage, key)
+            if path.is_file():
+                self._check_current(stage)
+            self._documents[stage, key] = read_document(path, stage, key, self.command(stage), missing=MissingStageError)
+        return self._documents[stage, key]
 
     # ------------------------------------------------------------------ artifacts
 
-    @cached_property
+    @property
     def summary(self) -> dict:
         """``simulate/summary.json``."""
-        return self._summary[0]
+        return self.document("simulate", "summary")[0]
 
-    @cached_property
+    @property
     def summary_document(self) -> documents.Summary:
         """``simulate/summary.json``, validated and typed (:class:`flexid.documents.Summary`)."""
-        return self._summary[1]
-
-    @cached_property
-    def _summary(self) -> tuple:
-        return self.document("simulate", "summary")
+        return self.document("simulate", "summary")[1]
 
     @cached_property
     def model_json(self) -> dict:
         """``identify/model.json`` as a dict."""
         return self.model.raw
 
-    @cached_property
+    @property
     def result(self) -> dict:
         """``tune/result.json`` as a dict."""
-        return self._result[0]
+        return self.document("tune", "result")[0]
 
-    @cached_property
+    @property
     def result_document(self) -> documents.Result:
         """``tune/result.json``, validated and typed (:class:`flexid.documents.Result`, one field per optimiser)."""
-        return self._result[1]
+        return self.document("tune", "result")[1]
 
-    @cached_property
-    def _result(self) -> tuple:
-        return self.document("tune", "result")
-
-    @cached_property
+    @property
     def report(self) -> dict:
         """``evaluate/report.json`` as a dict."""
-        return self._report[0]
+        return self.document("evaluate", "report")[0]
 
-    @cached_property
+    @property
     def report_document(self) -> documents.Report:
         """``evaluate/report.json``, validated and typed (:class:`flexid.documents.Report`)."""
-        return self._report[1]
-
-    @cached_property
-    def _report(self) -> tuple:
-        return self.document("evaluate", "report")
+        return self.document("evaluate", "report")[1]
 
     @property
     def report_md(self) -> str:
@@ -477,7 +468,7 @@ class Run:
     @cached_property
     def controllers(self) -> dict[str, Controller]:
         """Optimiser name → :class:`Controller`, for every optimiser in ``tune/result.json``, in config order."""
-        doc, result = self._result
+        doc, result = self.document("tune", "result")
         limits = result.constraint_limits or None
         notch = None if result.notch is None else result.notch.model_dump(mode="json", exclude_unset=True)
         out = {}
