@@ -6,7 +6,7 @@ from pydantic import AfterValidator
 
 from flexid.schema import Section, cap
 
-__all__ = ["Section", "cap", "physical"]
+__all__ = ["Section", "cap", "distinct", "physical"]
 
 
 def physical(low: float, high: float, unit: str, what: str) -> AfterValidator:
@@ -21,6 +21,18 @@ def physical(low: float, high: float, unit: str, what: str) -> AfterValidator:
     def check(v):
         if not low <= v <= high:
             raise ValueError(f"must be in [{low:g}, {high:g}] {unit} (the physical range flexid accepts for {what})")
+        return v
+
+    return AfterValidator(check)
+
+
+def distinct(key: str) -> AfterValidator:
+    """A list whose items must not repeat: ``Annotated[list[str], distinct("plants")]``; the message reads
+    ``plants must not repeat, got ['fd', 'fd']``."""
+
+    def check(v):
+        if len(set(v)) != len(v):
+            raise ValueError(f"{key} must not repeat, got {v}")
         return v
 
     return AfterValidator(check)

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-from typing import Literal, Optional
+from typing import Annotated, Literal, Optional
 
 from pydantic import Field, field_validator, model_validator
 
 from flexid.control.shaping import ShaperSettings
 from flexid.plant.excitation import BangBangSettings
-from flexid.settings.base import Section
+from flexid.settings.base import Section, distinct
 from flexid.settings.simulate import excitation_type
 from flexid.settings.tune import Variants
 
@@ -46,7 +46,7 @@ class OpenLoopConfig(Section):
 
 class EvaluateConfig(Section):
     disturbance: DisturbanceConfig = Field(default_factory=DisturbanceConfig)
-    plants: list[Literal["model", "fd"]] = Field(["model", "fd"], min_length=1, description="plants the tuned loops are tested on")
+    plants: Annotated[list[Literal["model", "fd"]], distinct("plants")] = Field(["model", "fd"], min_length=1, description="plants the tuned loops are tested on")
     settling_band: float = Field(0.02, gt=0, lt=1, description="settling band as a fraction of the final value")
     rise_limits: tuple[float, float] = Field((0.1, 0.9), description="rise time from the first to the second fraction of the final value")
     variants: Variants = Field(default_factory=Variants, description="FD beams of the robustness table (product), as tune.variants")
@@ -61,11 +61,4 @@ class EvaluateConfig(Section):
     def _rise(cls, v: tuple[float, float]) -> tuple[float, float]:
         if not 0 <= v[0] < v[1] <= 1:
             raise ValueError(f"rise_limits must satisfy 0 ≤ low < high ≤ 1, got {list(v)}")
-        return v
-
-    @field_validator("plants")
-    @classmethod
-    def _unique(cls, v: list[str]) -> list[str]:
-        if len(set(v)) != len(v):
-            raise ValueError(f"plants must not repeat, got {v}")
         return v

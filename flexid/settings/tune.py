@@ -7,7 +7,7 @@ registered optimiser come from the registries (:data:`flexid.control.cost.COSTS`
 
 from __future__ import annotations
 
-from typing import Literal, Optional
+from typing import Annotated, Literal, Optional
 
 from pydantic import Field, create_model, field_validator, model_validator
 
@@ -17,7 +17,7 @@ from flexid.documents import (
     MAX_HORIZON_SAMPLES,  # the one cap of a tuning horizon (result.json too)
 )
 from flexid.optim import OPTIMIZERS
-from flexid.settings.base import Section
+from flexid.settings.base import Section, distinct
 
 #: most cost evaluations one optimiser may spend (its ``evaluation_count``: population × generations);
 #: the paper's GA and PSO spend 5 000 each
@@ -106,15 +106,10 @@ class Variants(Section):
     @field_validator("payload_mass")
     @classmethod
     def _mass(cls, v: list[float]) -> list[float]:
-        if any(m < 0 for m in v):
-            raise ValueError(f"payload masses must be ≥ 0, got {v}")
-        return v
-
-    @field_validator("payload_mass")
-    @classmethod
-    def _heavy(cls, v: list[float]) -> list[float]:
         from flexid.settings.simulate import MAX_PAYLOAD
 
+        if any(m < 0 for m in v):
+            raise ValueError(f"payload masses must be ≥ 0, got {v}")
         if any(m > MAX_PAYLOAD for m in v):
             raise ValueError(f"payload masses must be ≤ {MAX_PAYLOAD:g} kg (the physical range flexid accepts for a tip "
                              f"payload), got {[m for m in v if m > MAX_PAYLOAD][:5]}")
@@ -162,7 +157,7 @@ class TuneBase(Section):
     load_disturbance: LoadDisturbance = Field(default_factory=LoadDisturbance)
     constraints: Constraints = Field(default_factory=Constraints)
     notch: NotchConfig = Field(default_factory=NotchConfig)
-    plants: list[Literal["model", "fd", "model_samples", "model_modes"]] = Field(
+    plants: Annotated[list[Literal["model", "fd", "model_samples", "model_modes"]], distinct("plants")] = Field(
         ["model"], min_length=1, description="tuning plants: the ARX model, the FD beam variants, models drawn from the "
         "parameter covariance (model_samples) and/or with the modes moved (model_modes); cost = worst plant")
     variants: Variants = Field(default_factory=Variants)
@@ -176,26 +171,12 @@ class TuneBase(Section):
         description="largest number of samples of each stored step response in history.mcap (/step), evenly picked",
     )
 
-    @field_validator("optimizers", check_fields=False)
-    @classmethod
-    def _unique(cls, v: list[str]) -> list[str]:
-        if len(set(v)) != len(v):
-            raise ValueError(f"optimizers must not repeat, got {v}")
-        return v
-
     @property
     def paper_path(self) -> bool:
         """Eq. 24 tuned on the model alone by the step cost (the exact evaluator of 0.1)."""
         return (self.controller == "pid" and self.plants == ["model"] and not self.constraints.limits()
                 and not self.notch.enabled and self.shaper is None
                 and (self.load_disturbance.weight == 0.0 or self.load_disturbance.amplitude == 0.0))
-
-    @field_validator("plants")
-    @classmethod
-    def _unique_plants(cls, v: list[str]) -> list[str]:
-        if len(set(v)) != len(v):
-            raise ValueError(f"plants must not repeat, got {v}")
-        return v
 
     @model_validator(mode="after")
     def _budget(self) -> "TuneBase":
@@ -273,7 +254,7 @@ def tune_model() -> type[TuneBase]:
     names = tuple(OPTIMIZERS.names())
     fields = {
         "cost": (Literal[costs], Field("mse", description=f"cost of the error over the horizon (eq. 25: mse); one of {', '.join(costs)}")),
-        "optimizers": (list[Literal[names]], Field(["ga", "pso"], min_length=1, description=f"optimisers to run, any of {', '.join(names)}")),
+        "optimizers": (Annotated[list[Literal[names]], distinct("optimizers")], Field(["ga", "pso"], min_length=1, description=f"optimisers to run, any of {', '.join(names)}")),
     }
     for name, opt in OPTIMIZERS.items():
         fields[name] = (opt.settings, Field(default_factory=opt.settings, description=f"settings of {opt.label}"))
