@@ -29,6 +29,8 @@ from flexid.documents import MAX_HORIZON_SAMPLES, Model
 from flexid.errors import ConfigError, UpstreamError
 from flexid.optim import OPTIMIZERS
 from flexid.stages import StageContext
+from flexid.store.encoding import json_safe
+from flexid.store.mcap import finite_list
 
 #: log_time step between generations in history.mcap
 GENERATION_NS = 1_000_000_000
@@ -100,17 +102,6 @@ def select_plant(model: Model, order, path, command) -> dict:
             "integrators": model.structure.integrators if model.structure is not None else 0}
 
 
-def _opt(v: float) -> Optional[float]:
-    return float(v) if np.isfinite(v) else None
-
-
-def _opt_list(a: np.ndarray) -> list:
-    a = np.asarray(a, dtype=float)
-    if np.isfinite(a).all():
-        return a.tolist()
-    return [x if np.isfinite(x) else None for x in a.tolist()]
-
-
 def run(ctx: StageContext) -> None:
     """Read model.json (and summary.json for FD tuning plants); tune; write result.json and history.mcap."""
     ctx.require_current("identify")
@@ -170,9 +161,9 @@ def _write_history(m, outcome, names) -> None:
     for name, res in outcome.runs.items():
         m.write_messages("/generation", Generation, (
             (g * GENERATION_NS, Generation(
-                optimizer=name, generation=g, best_cost=_opt(res.best[g]),
-                population_best=_opt(res.generation_best[g]), population_mean=_opt(res.mean[g]),
-                population_worst=_opt(res.worst[g]), unstable=int(res.unstable[g]),
+                optimizer=name, generation=g, best_cost=json_safe(res.best[g]),
+                population_best=json_safe(res.generation_best[g]), population_mean=json_safe(res.mean[g]),
+                population_worst=json_safe(res.worst[g]), unstable=int(res.unstable[g]),
                 kp=float(res.best_x[g, 0]), ki=float(res.best_x[g, 1]), kd=float(res.best_x[g, 2]),
                 b=float(res.best_x[g, 3]) if len(names) > 3 else None,
             ).model_dump())
@@ -182,8 +173,8 @@ def _write_history(m, outcome, names) -> None:
             (g * GENERATION_NS, {
                 "optimizer": name, "generation": g, "kp": float(res.best_x[g, 0]), "ki": float(res.best_x[g, 1]),
                 "kd": float(res.best_x[g, 2]), "b": float(res.best_x[g, 3]) if len(names) > 3 else None,
-                "cost": _opt(res.best[g]), "t": t_pick.tolist(),
-                "y": _opt_list(steps[name][g][0]), "u": _opt_list(steps[name][g][1]),
+                "cost": json_safe(res.best[g]), "t": t_pick.tolist(),
+                "y": finite_list(steps[name][g][0]), "u": finite_list(steps[name][g][1]),
             })
             for g in range(len(res.best))
         ), units=STEP_UNITS)

@@ -112,7 +112,7 @@ def _block_schema(name: str, fields: Sequence[str], doc: str, units: Mapping[str
     return "\n".join(lines).encode() + b"\n"
 
 
-def _finite_list(a: np.ndarray) -> list:
+def finite_list(a: np.ndarray) -> list:
     """The float array ``a`` as a list of floats, None (JSON null) where not finite."""
     return a.tolist() if np.isfinite(a).all() else [x if np.isfinite(x) else None for x in a.tolist()]
 
@@ -190,7 +190,7 @@ def write_signals(artifact: McapArtifact, topic: str, name: str, columns: Mappin
     artifact._add(cid, ((first_index + s) * dt_ns for s in starts),
                   (_block_bytes(first_index, dt_ns / 1e9, finite, s) for s in starts))
     step = plot_step(n, sample_time)
-    picked = [_finite_list(a[::step]) for a in arrays]
+    picked = [finite_list(a[::step]) for a in arrays]
     cid = artifact.channel(topic + "/plot", name + "Sample", _signal_schema(name, fields, doc, units))
     artifact._add(cid, ((first_index + k) * dt_ns for k in range(0, n, step)),
                   (orjson.dumps(dict(zip(fields, row))) for row in zip(*picked)))
