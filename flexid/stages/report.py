@@ -69,19 +69,14 @@ def _table(header: Iterable[str], rows: Iterable[Iterable[Any]]) -> str:
     return "\n".join(lines)
 
 
-def _loop(c, plant: str):
-    """The controller report ``c``'s loop on ``plant`` (``model`` or ``fd``), None if not evaluated there."""
-    return getattr(c, plant, None)
-
-
 def _summary(report: Report, model: Model) -> list[str]:
     out = ["## Summary", ""]
     out.append(f"- Identified ARX order {model.order} at Ts = {fmt(model.sample_time)} s.")
     for opt, c in report.controllers.items():
         parts = []
         for plant in report.plants:
-            m = _loop(c, plant)
-            if not m:
+            m = getattr(c, plant)  # None: not evaluated on that plant
+            if m is None:
                 continue
             if m.stable:
                 parts.append(f"{plant}: stable, rise {fmt(m.rise_time)} s, overshoot {fmt(m.overshoot_percent)} %")
@@ -213,8 +208,8 @@ def _metrics_table(report: Report) -> list[str]:
     for opt, c in report.controllers.items():
         g = c.gains
         for plant in report.plants:
-            m = _loop(c, plant)
-            if not m:
+            m = getattr(c, plant)  # None: not evaluated on that plant
+            if m is None:
                 continue
             mg = m.margins
             gains = f"{fmt(g['kp'])} / {fmt(g['ki'])} / {fmt(g['kd'])}" + (f" / b {fmt(g['b'])}" if "b" in g else "")
@@ -419,21 +414,13 @@ def _shaping(report: Report) -> list[str]:
         rows += [[f"{k.upper()} alone", _band_cell(v.band), f"{v.duration:.4g}"] for k, v in rob.kinds.items()]
         out.append(_table(["shaper", "band", "duration (s)"], rows))
         out.append("")
-    rows = []
-    for opt, per in report.controllers.items():
-        c = per.fd
-        if c is not None and c.unshaped is not None:
-            u = c.unshaped
-            rows.append([opt.upper(), "fd", _mm(u.residual_tip_deflection), _mm(c.residual_tip_deflection),
-                         metric_cell(u, "overshoot_percent"), metric_cell(c, "overshoot_percent"),
-                         metric_cell(u, "settling_time"), metric_cell(c, "settling_time")])
-    for e in report.robustness:
-        if e.unshaped is not None:
-            u = e.unshaped
-            rows.append([e.optimizer.upper(), f"ζ {fmt(e.damping_ratio)}, {fmt(e.payload_mass)} kg",
-                         _mm(u.residual_tip_deflection), _mm(e.residual_tip_deflection),
-                         metric_cell(u, "overshoot_percent"), metric_cell(e, "overshoot_percent"),
-                         metric_cell(u, "settling_time"), metric_cell(e, "settling_time")])
+    # (optimiser, FD beam, loop): the nominal beam's loops, then the variants'
+    shaped = [(opt, "fd", per.fd) for opt, per in report.controllers.items() if per.fd is not None]
+    shaped += [(e.optimizer, f"ζ {fmt(e.damping_ratio)}, {fmt(e.payload_mass)} kg", e) for e in report.robustness]
+    rows = [[opt.upper(), beam, _mm(e.unshaped.residual_tip_deflection), _mm(e.residual_tip_deflection),
+             metric_cell(e.unshaped, "overshoot_percent"), metric_cell(e, "overshoot_percent"),
+             metric_cell(e.unshaped, "settling_time"), metric_cell(e, "settling_time")]
+            for opt, beam, e in shaped if e.unshaped is not None]
     if rows:
         out.append("Closed loop, the tuned gains without and with the shaper on the reference (residual: the largest tip "
                    "deflection after both loops have settled):")
@@ -456,8 +443,8 @@ def _disturbance(report: Report) -> list[str]:
     rows = []
     for opt, c in report.controllers.items():
         for plant in report.plants:
-            m = _loop(c, plant)
-            if not m:
+            m = getattr(c, plant)  # None: not evaluated on that plant
+            if m is None:
                 continue
             dm = m.disturbed
             rows.append([opt.upper(), plant] + [fmt(v) if m.stable else "diverges" for v in (
