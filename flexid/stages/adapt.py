@@ -95,12 +95,7 @@ def prepare(ctx: StageContext) -> tuple[Setup, Adaptation, list[dict]]:
     """The scenario, the initial controller, the gain schedule (tuned here) and the adaptation's parameters,
     from the documents of identify, tune and simulate."""
     model, result = ctx.read_document("identify", "model"), ctx.read_document("tune", "result")
-    try:
-        setup = _setup(ctx, model, result, ctx.read_document("simulate", "summary"))
-    except (KeyError, TypeError, IndexError) as exc:  # a document that validated but lacks what adapt needs
-        what = f"missing key {exc}" if isinstance(exc, KeyError) else f"{type(exc).__name__}: {exc}"
-        raise UpstreamError(f"{ctx.run.path('identify', 'model')} or {ctx.run.path('tune', 'result')}: unexpected "
-                            f"content ({what})", ctx.run.command("identify")) from None
+    setup = _setup(ctx, model, result, ctx.read_document("simulate", "summary"))
     # the schedule is tuned only where it is used (update: schedule | both); re-tuning alone needs none
     sched, table = (None, []) if ctx.config.adapt.update == "retune" else _gain_schedule(ctx, setup, model)
     return setup, _adaptation(ctx, setup, sched), table
@@ -121,7 +116,7 @@ def _setup(ctx: StageContext, model: Model, result: Result, summary: Summary) ->
     theta0 = np.concatenate([arx.a_prime, arx.b])
     best = result.best_optimizer
     g = result.controllers().get(best)
-    if g is None or result.controller != "pid2dof":
+    if g is None or result.controller != "pid2dof" or g.b is None:
         raise ConfigError(f"{ctx.run.config_path}: adapt needs tune.controller: pid2dof with a stable tuned controller "
                           f"(tune/result.json has controller {result.controller!r}, best {best!r})")
     modes = [m for m in model.modes or [] if m.frequency_hz is not None]

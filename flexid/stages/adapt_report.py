@@ -27,11 +27,13 @@ def must_show(report: dict, constraints) -> dict:
     st_lim = constraints.settling_time or 3.0
     ms_lim = constraints.sensitivity_peak or 2.0
 
-    def in_spec(m):
-        return (m["overshoot_percent"] <= os_lim and m["settling_time"] <= st_lim and m["ms_true_plant"] <= ms_lim
-                and m["stable_on_true_plant"])
+    def in_spec(moves) -> dict:
+        return {"met": bool(moves) and all(m["overshoot_percent"] <= os_lim and m["settling_time"] <= st_lim
+                                           and m["ms_true_plant"] <= ms_lim and m["stable_on_true_plant"] for m in moves),
+                "worst_overshoot_percent": max((m["overshoot_percent"] for m in moves), default=None),
+                "worst_settling_time": max((m["settling_time"] for m in moves), default=None),
+                "worst_ms_true_plant": max((m["ms_true_plant"] for m in moves), default=None)}
 
-    later_a, later_f = ad[k0 + 2:], fx[k0 + 2:]
     rest = report["adaptive"]["rest_check"]
     return {
         "residual_ratio_after_change": ratios,
@@ -43,14 +45,7 @@ def must_show(report: dict, constraints) -> dict:
         "tracked_mode_end_of_second_move": {"t": end2, "frequency_hz": last, "true_hz": f_true, "relative_error": err,
                                             "met": err is not None and abs(err) <= 0.02},
         "in_spec_from_third_move": {
-            "adaptive": {"met": bool(later_a) and all(in_spec(m) for m in later_a),
-                         "worst_overshoot_percent": max((m["overshoot_percent"] for m in later_a), default=None),
-                         "worst_settling_time": max((m["settling_time"] for m in later_a), default=None),
-                         "worst_ms_true_plant": max((m["ms_true_plant"] for m in later_a), default=None)},
-            "fixed": {"met": bool(later_f) and all(in_spec(m) for m in later_f),
-                      "worst_overshoot_percent": max((m["overshoot_percent"] for m in later_f), default=None),
-                      "worst_settling_time": max((m["settling_time"] for m in later_f), default=None),
-                      "worst_ms_true_plant": max((m["ms_true_plant"] for m in later_f), default=None)},
+            "adaptive": in_spec(ad[k0 + 2:]), "fixed": in_spec(fx[k0 + 2:]),
             "limits": {"overshoot_percent": os_lim, "settling_time": st_lim, "sensitivity_peak": ms_lim}},
         "bounded_at_rest": {"met": bool(rest.get("bounded", False)), "duration": rest.get("duration"),
                             "max_trace_P": rest.get("max_trace_P"),
