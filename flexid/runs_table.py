@@ -18,7 +18,7 @@ from flexid.errors import UserError
 from flexid.store import catalog
 from flexid.text import number
 
-__all__ = ["NOT_CURRENT_EXIT", "cost_cell", "feasible_cell", "find_runs", "headline", "runs_table", "show", "show_text"]
+__all__ = ["NOT_CURRENT_EXIT", "cost_cell", "find_runs", "headline", "runs_table", "show"]
 
 #: how deep below --runs-dir run folders are looked for (``<sweep>/<point>/`` is two levels)
 MAX_DEPTH = 2
@@ -63,11 +63,6 @@ def cost_cell(c) -> str:
     """A controller's tuned cost, with ``(infeasible: Ms)`` when its constraints were not met."""
     note = c.infeasibility
     return _fmt(c.cost) + (f" ({note})" if note else "")
-
-
-def feasible_cell(c) -> str:
-    """``yes`` / ``no`` / ``–`` (no constraints in the run)."""
-    return _fmt(c.feasible)
 
 
 def _safe(fn: Callable[[], Any], problems: list[str] | None = None) -> Any:
@@ -175,19 +170,6 @@ def runs_table(runs_dir: Path) -> str:
     return text + "\n\n" + ("\n".join(notes) + "\n" if notes else "") + legend
 
 
-def show(run: Run) -> tuple[str, int]:
-    """``(text, exit status)`` of ``flexid show``: :data:`NOT_CURRENT_EXIT` when a stage is stale or failed, or
-    an artifact is there but unreadable (a last ``unreadable:`` line says which and why).
-
-    Every line that comes from such a stage ends in ``[stale]`` (or ``[failed]``).
-    """
-    status = run.status()
-    bad = {s: st.status for s, st in status.items() if st.status in ("stale", "failed")}
-    problems: list[str] = []
-    text = show_text(run, status, problems)
-    return text, NOT_CURRENT_EXIT if bad or problems else 0
-
-
 def _marked(lines: list[str], status) -> list[str]:
     """``lines`` of one stage, each marked when that stage is stale or failed."""
     if status.status not in ("stale", "failed"):
@@ -195,11 +177,15 @@ def _marked(lines: list[str], status) -> list[str]:
     return [line + NOT_CURRENT_MARK.format(status=status.status) if line else line for line in lines]
 
 
-def show_text(run: Run, status: dict | None = None, problems: list[str] | None = None) -> str:
-    """The text of ``flexid show``: stage status, model, modes, controllers, step metrics on model and FD; an
-    artifact that is there but cannot be read is said at the end (and appended to ``problems``)."""
-    status = status or run.status()
-    problems = [] if problems is None else problems
+def show(run: Run) -> tuple[str, int]:
+    """``(text, exit status)`` of ``flexid show``: stage status, model, modes, controllers, step metrics on model and
+    FD; exit status :data:`NOT_CURRENT_EXIT` when a stage is stale or failed, or an artifact is there but unreadable
+    (a last ``unreadable:`` line says which and why).
+
+    Every line that comes from such a stage ends in ``[stale]`` (or ``[failed]``).
+    """
+    status = run.status()
+    problems: list[str] = []
     out = [f"run {run.root}"] + _status_lines(run, status)
     summary = _safe(lambda: run.summary_document, problems)
     if summary is not None and "simulate" in status:  # the FD beam's line (not for a recording)
@@ -219,7 +205,8 @@ def show_text(run: Run, status: dict | None = None, problems: list[str] | None =
                                    f"step {evaluate_cost_name(report, run)}"], rows).split("\n"), status["evaluate"])
         out += _marked(_shaping_lines(report), status["evaluate"])
     out += [f"unreadable: {p}" for p in dict.fromkeys(problems)]
-    return "\n".join(out)
+    bad = any(st.status in ("stale", "failed") for st in status.values())
+    return "\n".join(out), NOT_CURRENT_EXIT if bad or problems else 0
 
 
 def _status_lines(run: Run, status: dict) -> list[str]:
@@ -279,7 +266,7 @@ def _controller_lines(controllers: dict) -> list[str]:
     return _table(["controller", "Kp", "Ki", "Kd", "b", "N", "tuned cost", *(["feasible"] if constrained else []),
                    "at bounds"], [
         [name, _fmt(c.kp), _fmt(c.ki), _fmt(c.kd), _fmt(c.b), _fmt(c.N), cost_cell(c),
-         *([feasible_cell(c)] if constrained else []), ", ".join(c.at_bounds) or "–"]
+         *([_fmt(c.feasible)] if constrained else []), ", ".join(c.at_bounds) or "–"]
         for name, c in controllers.items()
     ]).split("\n")
 

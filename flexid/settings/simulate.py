@@ -92,19 +92,13 @@ class SimulateBase(Section):
         return _beam_properties(self.beam, self.hub_inertia, self.payload_mass)
 
     @property
-    def lambda_squared_time_step(self) -> float:
-        """Largest Δt with λ² ≤ 1/4, s (the interior-row bound of the explicit scheme)."""
-        return _lambda_time_step(self.beam, self.sections)
-
-    @property
     def max_stable_time_step(self) -> float:
         """Largest stable Δt, s: λ² ≤ 1/4 and Δt·ω_max < 2 (see :func:`flexid.beam.max_stable_time_step`).
 
         For ordinary beams this is the λ² bound; the spectral bound is smaller only when the hub
         row is stiffer than the interior (I_h below about ρAΔx³/8).
         """
-
-        return min(self.lambda_squared_time_step, max_stable_time_step(self.beam_properties(), self.sections))
+        return _max_stable(self.beam, self.sections, self.hub_inertia, self.payload_mass)
 
     @field_validator("time_step")
     @classmethod
@@ -112,25 +106,24 @@ class SimulateBase(Section):
         d = info.data
         if not all(k in d for k in ("beam", "sections", "hub_inertia", "payload_mass")):
             return dt  # an earlier field is invalid and already reported
-        beam, sections = d["beam"], d["sections"]
+        beam, sections, hub, payload = d["beam"], d["sections"], d["hub_inertia"], d["payload_mass"]
         lam = _lambda_squared(beam, sections, dt)
         if lam > LAMBDA_SQUARED_LIMIT:
             raise ValueError(
                 f"λ² = {lam:.4g} > {LAMBDA_SQUARED_LIMIT} makes the explicit FD scheme unstable; the largest "
-                f"stable time_step for {sections} sections is {_max_stable(beam, sections, d):.6g} s"
+                f"stable time_step for {sections} sections is {_max_stable(beam, sections, hub, payload):.6g} s"
             )
         dx = beam.length / sections
         # the hub row can out-stiffen the interior only for a light hub (docs/beam_fd.md); skip the
         # eigensolver (and its scipy import, paid by every command) when the hub is far heavier
-        if d["hub_inertia"] < beam.mass_per_length * dx**3:
-
-            w_max = max_omega(_beam_properties(beam, d["hub_inertia"], d["payload_mass"]), sections)
+        if hub < beam.mass_per_length * dx**3:
+            w_max = max_omega(_beam_properties(beam, hub, payload), sections)
             if dt * w_max >= 2.0:
                 raise ValueError(
                     f"Δt·ω_max = {dt * w_max:.4g} ≥ 2 makes the explicit FD scheme unstable although "
-                    f"λ² = {lam:.4g} ≤ {LAMBDA_SQUARED_LIMIT} (the hub row, with hub_inertia {d['hub_inertia']:g} "
+                    f"λ² = {lam:.4g} ≤ {LAMBDA_SQUARED_LIMIT} (the hub row, with hub_inertia {hub:g} "
                     f"kg m^2, is stiffer than the interior); the largest stable time_step for {sections} sections "
-                    f"is {_max_stable(beam, sections, d):.6g} s"
+                    f"is {_max_stable(beam, sections, hub, payload):.6g} s"
                 )
         return dt
 
@@ -150,26 +143,28 @@ class SimulateBase(Section):
             raise ValueError(f"duration {self.duration:g} s is shorter than two time steps of {self.time_step:g} s")
         from flexid.plant.excitation import excitation_problems
 
-        experiments = [("torque", getattr(self, "torque", None), self.duration)]
         val = getattr(self, "validation", None)
         if val is not None:
             if val.duration / self.time_step > MAX_SAMPLES or int(round(val.duration / self.time_step)) < 2:
                 raise ValueError(f"validation.duration {val.duration:g} s must hold 2 to {MAX_SAMPLES:.0e} samples of "
                                  f"time_step {self.time_step:g} s")
-            experiments.append(("validation.torque", val.torque, val.duration))
-        problems = [f"{where}.{key}: {msg}" for where, tq, dur in experiments if tq is not None
+        problems = [f"{where}.{key}: {msg}" for where, tq, dur in self._experiments("")
                     for key, msg in [*_torque_level_problems(tq), *excitation_problems(tq, self.time_step, dur)]]
         if problems:
             raise ValueError("\n".join(problems))  # one key per line (flexid.settings.format_errors)
         return self
 
-    def warnings(self) -> list[str]:
-        """Settings that are valid but probably not what was meant, each naming its key (the stage prints them)."""
-        experiments = [("simulate.torque", getattr(self, "torque", None), self.duration)]
+    def _experiments(self, prefix: str) -> list[tuple]:
+        """``(key, torque, duration)`` of the estimation experiment and the validation one, keys after ``prefix``."""
+        out = [(f"{prefix}torque", getattr(self, "torque", None), self.duration)]
         val = getattr(self, "validation", None)
         if val is not None:
-            experiments.append(("simulate.validation.torque", val.torque, val.duration))
-        return [f"{where}.{key}: {msg}" for where, tq, dur in experiments if tq is not None
+            out.append((f"{prefix}validation.torque", val.torque, val.duration))
+        return [e for e in out if e[1] is not None]
+
+    def warnings(self) -> list[str]:
+        """Settings that are valid but probably not what was meant, each naming its key (the stage prints them)."""
+        return [f"{where}.{key}: {msg}" for where, tq, dur in self._experiments("simulate.")
                 for key, msg in _EXCITATION_WARNINGS.get(getattr(tq, "kind", ""), _no_warnings)(tq, dur)]
 
 
@@ -223,6 +218,7 @@ def _lambda_squared(beam: BeamConfig, sections: int, dt: float) -> float:
 
 
 def _lambda_time_step(beam: BeamConfig, sections: int) -> float:
+    """Largest Δt with λ² ≤ 1/4, s (the interior-row bound of the explicit scheme)."""
     dx = beam.length / sections
     return (LAMBDA_SQUARED_LIMIT * beam.mass_per_length * dx**4 / beam.flexural_rigidity) ** 0.5
 
@@ -237,10 +233,8 @@ def _beam_properties(beam: BeamConfig, hub_inertia: float, payload_mass: float) 
     )
 
 
-def _max_stable(beam: BeamConfig, sections: int, d: dict) -> float:
-    from flexid.plant.beam import max_stable_time_step
-
-    props = _beam_properties(beam, d["hub_inertia"], d["payload_mass"])
+def _max_stable(beam: BeamConfig, sections: int, hub_inertia: float, payload_mass: float) -> float:
+    props = _beam_properties(beam, hub_inertia, payload_mass)
     return min(_lambda_time_step(beam, sections), max_stable_time_step(props, sections))
 
 

@@ -167,9 +167,6 @@ def mode_lines(modes: list[dict]) -> str:
     return "\n".join(lines)
 
 
-_fmt = number  # one spelling of nan and ±inf (flexid.text)
-
-
 def sweep_table(result: Sweep) -> str:
     """The sweep as a fixed-width text table (the paper's Table 1 plus the other criteria)."""
     head = (f"{'order':>5}  {'MSE 1-step':>11}  {'MSE sim':>11}  {'fit %':>9}  {'nAIC':>9}  {'FPE':>11}  {'stable':>6}  "
@@ -179,8 +176,8 @@ def sweep_table(result: Sweep) -> str:
         modes = ", ".join(f"{x:.2f}" for x in lightly_damped_modes(f.modal_frequencies_hz, f.damping_ratios)) or "-"
         mark = "*" if i == result.best else " "
         lines.append(
-            f"{f.order:>4}{mark}  {_fmt(f.mse_one_step, '11.4e')}  {_fmt(f.mse_simulation, '11.4e'):>11}  "
-            f"{_fmt(f.fit_percent, '9.3f'):>9}  {_fmt(f.aic, '9.3f'):>9}  {_fmt(f.fpe, '11.4e'):>11}  "
+            f"{f.order:>4}{mark}  {number(f.mse_one_step, '11.4e')}  {number(f.mse_simulation, '11.4e'):>11}  "
+            f"{number(f.fit_percent, '9.3f'):>9}  {number(f.aic, '9.3f'):>9}  {number(f.fpe, '11.4e'):>11}  "
             f"{'yes' if f.stable else 'no':>6}  {modes}"
         )
     where = "validation experiment" if result.data.validation == "experiment" else "validation part"
@@ -257,7 +254,7 @@ def run(ctx: StageContext) -> None:
     ctx.echo(mode_lines(mode_table(best.modal_frequencies_hz, best.damping_ratios, natural)))
     modes = ", ".join(f"{x:.2f}" for x in lightly_damped_modes(best.modal_frequencies_hz, best.damping_ratios))
     modes = f"lightly damped modes at {modes} Hz" if modes else "no lightly damped modes"
-    ctx.echo_committed(STAGE, f"identify: {structure_label(best)}, validation fit {_fmt(best.fit_percent, '.2f')} % "
+    ctx.echo_committed(STAGE, f"identify: {structure_label(best)}, validation fit {number(best.fit_percent, '.2f')} % "
                               f"({result.data.validation}) at Ts = {result.data.sample_time:g} s, {modes} "
                               f"-> {ctx.run.stage_dir(STAGE)}")
 
@@ -313,7 +310,7 @@ def _plots(plots, out, result: Sweep, t_val, y_val, y1, ysim, unit, natural, sig
     where = "validation experiment, from rest" if data.validation == "experiment" else (
         f"validation part, {best.initial_state} start")
     plots.free_run_validation(out.plot("validation_free_run.png"), t_val, y_val, ysim,
-                              f"{label}, free run on the {where}: fit {_fmt(best.fit_percent, '.2f')} %", unit)
+                              f"{label}, free run on the {where}: fit {number(best.fit_percent, '.2f')} %", unit)
     plots.residual_tests_on(out.plot("residual_tests.png"), best.whiteness, best.cross_correlation,
                             f"Residual tests, {label}, {best.residual_record} record")
     plots.pole_map_modes(out.plot("poles_modes.png"), best.poles, best.model.integrators, natural, ts,
