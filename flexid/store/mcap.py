@@ -71,9 +71,7 @@ def sample_model(name: str, fields: Sequence[str], doc: str = "", units: Mapping
         title, unit = _title_unit(f, units)
         spec[f] = (Optional[float], Field(..., title=title, description=f"{title}, {unit}" if unit else title,
                                           json_schema_extra={"unit": unit} if unit else None))
-    model = create_model(name, **spec)
-    model.__doc__ = doc or f"one sample of {', '.join(fields)}"
-    return model
+    return create_model(name, __doc__=doc or f"one sample of {', '.join(fields)}", **spec)
 
 
 def _model_schema(model: type[BaseModel], units: Mapping[str, str] | None = None) -> dict:
@@ -252,18 +250,6 @@ def _messages(src: McapSource, topic: str) -> list[tuple]:
     return sorted(found, key=lambda m: m[2])
 
 
-def _payloads(src: McapSource, topic: str) -> tuple[list[int], list[dict]]:
-    """Log times and decoded JSON objects of the messages on ``topic``, in log-time order."""
-    found = _messages(src, topic)
-    try:
-        rows = orjson.loads(b"[" + b",".join(m[3] for m in found) + b"]")
-    except orjson.JSONDecodeError as exc:
-        raise src.fail(f"corrupt message on {topic} ({exc})") from None
-    if not all(isinstance(r, dict) for r in rows):
-        raise src.fail(f"corrupt message on {topic} (not a JSON object)")
-    return [m[2] for m in found], rows
-
-
 def _as_array(values: list):
     try:
         return np.array(values, dtype=float)  # null -> nan; equal-length lists -> 2-D
@@ -277,9 +263,15 @@ def read_samples(src: McapSource, topic: str) -> dict:
     Scalar fields become 1-D float arrays (null -> nan); array fields of equal length become
     2-D arrays (one row per message), ragged ones lists.
     """
-    times, rows = _payloads(src, topic)
+    found = _messages(src, topic)
+    try:
+        rows = orjson.loads(b"[" + b",".join(m[3] for m in found) + b"]")
+    except orjson.JSONDecodeError as exc:
+        raise src.fail(f"corrupt message on {topic} ({exc})") from None
+    if not all(isinstance(r, dict) for r in rows):
+        raise src.fail(f"corrupt message on {topic} (not a JSON object)")
     out = {key: _as_array([r.get(key) for r in rows]) for key in rows[0]}
-    out["log_time"] = np.array(times, dtype=np.int64)
+    out["log_time"] = np.array([m[2] for m in found], dtype=np.int64)
     return out
 
 
