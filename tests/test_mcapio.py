@@ -16,7 +16,6 @@ from flexid.store.mcap import (
     read_samples,
     read_signals,
     sample_time_ns,
-    signals_as_read,
     write_signals,
 )
 
@@ -46,8 +45,8 @@ def test_round_trip_of_every_sample_bit_exact_and_a_plot_topic_every_4_ms(tmp_pa
 
 
 @pytest.mark.parametrize("dt, first", [(2e-5, 0), (1e-3, 17), (0.004, 0)])
-def test_signals_as_read_equals_what_the_file_gives_back(tmp_path, dt, first):
-    """flexid run hands these arrays to the next stage instead of the file: the same dict, bit for bit."""
+def test_every_float_class_reads_back_bit_for_bit(tmp_path, dt, first):
+    """What a later stage reads is what the writer had, as float64 (a non-finite sample as nan), bit for bit."""
     rng = np.random.default_rng(3)
     n = 3000
     cols = {
@@ -63,19 +62,14 @@ def test_signals_as_read_equals_what_the_file_gives_back(tmp_path, dt, first):
         write_signals(art, "/signals", "Signals", cols, dt, first_index=first)
         art.finish()
     read = read_signals(McapSource(path), "/signals")
-    kept = signals_as_read(cols, dt)
-    assert list(kept) == list(read)
-    for key in cols:
-        assert kept[key].dtype == read[key].dtype == np.float64
-        assert np.array_equal(kept[key], read[key], equal_nan=True), key
-        assert np.array_equal(np.signbit(kept[key]), np.signbit(read[key])), key  # -0.0 stays -0.0
-    assert kept["sample_time"] == read["sample_time"]
-    assert kept["awkward"] is not cols["awkward"]  # copies: the next stage cannot change the writer's arrays
-
-
-def test_signals_as_read_declines_what_the_reader_refuses():
-    assert signals_as_read({"t": np.zeros(1)}, 1e-3) is None  # one sample: no sample time
-    assert signals_as_read({}, 1e-3) is None
+    assert list(read) == [*cols, "sample_time"]
+    for key, value in cols.items():
+        expected = np.asarray(value, dtype=np.float64)
+        expected = np.where(np.isfinite(expected), expected, np.nan)
+        assert read[key].dtype == np.float64
+        assert np.array_equal(read[key], expected, equal_nan=True), key
+        assert np.array_equal(np.signbit(read[key]), np.signbit(expected)), key  # -0.0 stays -0.0
+    assert read["sample_time"] == round(dt * 1e9) / 1e9
 
 
 def test_log_time_is_integer_index_times_sample_time(tmp_path):

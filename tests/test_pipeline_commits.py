@@ -107,25 +107,6 @@ def test_a_figure_that_fails_discards_its_stage_when_the_next_one_opens(tmp_path
     assert not [p for p in root.iterdir() if ".tmp-" in p.name]
 
 
-def test_run_hands_simulates_signals_to_identify_without_parsing_them_again(tmp_path, monkeypatch):
-    """In one process the signals simulate wrote go to identify from memory (the same bits, tested in
-    test_mcapio.py and by the run-against-stage-commands test above); a stage command reads the file."""
-    import flexid.stages as stages
-
-    parsed = []
-    real = stages.read_signals
-    monkeypatch.setattr(stages, "read_signals", lambda src, topic: parsed.append(src.path.name) or real(src, topic))
-    worker = PlotWorker().start()
-    try:
-        ctx = _context(tmp_path, worker)
-        pipeline.run(ctx)
-        assert parsed == [] and ctx.run.staleness("evaluate", ctx.config) is None
-        stages.run_stage(ctx, "identify")  # a stage on its own: from the file
-    finally:
-        worker.abort()
-    assert parsed == ["signals.mcap"]
-
-
 @pytest.mark.skipif(not fork_available(), reason="commits are deferred only with plot processes (fork)")
 def test_the_stage_folder_arrow_is_printed_once_the_stage_is_committed(small_run, tmp_path):
     """``flexid run`` commits a stage when the next one opens its output: its "-> <folder>" line comes then."""

@@ -20,13 +20,7 @@ from flexid.settings import Config
 from flexid.store.commit import StageOutput, stage_output
 from flexid.store.documents import read_document
 from flexid.store.folder import RunFolder
-from flexid.store.mcap import (
-    McapArtifact,
-    McapSource,
-    read_signals,
-    signals_as_read,
-    write_signals,
-)
+from flexid.store.mcap import McapArtifact, McapSource, read_signals
 
 
 def _stderr(message: str) -> None:
@@ -56,8 +50,6 @@ class Session:
     started: dict = field(default_factory=dict)
     #: stage -> its StageOutput, for a stage whose figures are still drawn (:meth:`StageContext.commit_pending`)
     pending: dict = field(default_factory=dict)
-    #: ``flexid run``: (stage, artifact, topic) -> the signals a stage wrote, as the next stage would read them
-    written: dict = field(default_factory=dict)
     #: stage -> lines to print once it is committed (:meth:`StageContext.echo_committed`)
     after_commit: dict = field(default_factory=dict)
 
@@ -129,21 +121,9 @@ class StageContext:
         """An upstream MCAP artifact with the command that recreates it."""
         return McapSource(self._read_path(stage, key), self.run.command(stage), shown=self.run.path(stage, key))
 
-    def write_signals(self, artifact: McapArtifact, stage: str, key: str, topic: str, name: str,
-                      columns: dict, sample_time: float, **options) -> None:
-        """:func:`flexid.store.mcap.write_signals` into ``stage``'s artifact ``key``; in ``flexid run`` the
-        columns are also kept as :meth:`read_signals` would read them back, for the next stage."""
-        write_signals(artifact, topic, name, columns, sample_time, **options)
-        if self.defer_commits:
-            kept = signals_as_read(columns, sample_time)
-            if kept is not None:
-                self.session.written[(stage, key, topic)] = kept
-
     def read_signals(self, stage: str, key: str, topic: str) -> dict:
-        """The signals on ``topic`` of ``stage``'s artifact ``key`` (:func:`flexid.store.mcap.read_signals`),
-        from memory when this process wrote them (``flexid run``): the same arrays, not parsed again."""
-        kept = self.session.written.pop((stage, key, topic), None)
-        return kept if kept is not None else read_signals(self.source(stage, key), topic)
+        """The signals on ``topic`` of ``stage``'s artifact ``key`` (:func:`flexid.store.mcap.read_signals`)."""
+        return read_signals(self.source(stage, key), topic)
 
     def read_document(self, stage: str, key: str):
         """An upstream JSON artifact as its pydantic model (:func:`flexid.store.documents.read_document`)."""

@@ -28,6 +28,7 @@ from flexid.ingest.process import Record, detrended, split, to_record
 from flexid.plots.lines import envelope_curves
 from flexid.settings.ingest import Recording
 from flexid.stages import StageContext
+from flexid.store.mcap import write_signals
 
 STAGE = "ingest"
 
@@ -164,8 +165,8 @@ def run(ctx: StageContext) -> None:
                 continue
             with open(out.artifact(key), "wb") as f:
                 m = ctx.mcap(f, STAGE)
-                ctx.write_signals(m, STAGE, key, "/signals", "Signals", _columns(r), ts, doc=doc,
-                                  units={n: u for n, u in units.items() if u})
+                write_signals(m, "/signals", "Signals", _columns(r), ts, doc=doc,
+                              units={n: u for n, u in units.items() if u})
                 m.finish()
         out.write_json("summary", summary)
     band = summary["excited_band_hz"]

@@ -27,6 +27,7 @@ from flexid.plant.excitation import (
     generate_excitation,
 )
 from flexid.stages import StageContext
+from flexid.store.mcap import write_signals
 
 STAGE = "simulate"
 SPECTRUM_MODES = 6  # natural frequencies drawn on the spectrum plot
@@ -171,6 +172,6 @@ def _write_records(ctx: StageContext, out, columns: dict, val_columns: dict | No
             continue
         with open(out.artifact(key), "wb") as f:
             m = ctx.mcap(f, STAGE)
-            ctx.write_signals(m, STAGE, key, "/signals", "Signals", cols, dt,
-                              doc=f"{what}: t s, torque N m, hub_angle rad, tip_displacement m, tip_deflection m")
+            write_signals(m, "/signals", "Signals", cols, dt,
+                          doc=f"{what}: t s, torque N m, hub_angle rad, tip_displacement m, tip_deflection m")
             m.finish()

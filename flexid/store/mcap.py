@@ -194,18 +194,6 @@ def write_signals(artifact: McapArtifact, topic: str, name: str, columns: Mappin
                   (orjson.dumps(dict(zip(fields, row))) for row in zip(*picked)))
 
 
-def signals_as_read(columns: Mapping[str, np.ndarray], sample_time: float) -> dict | None:
-    """What :func:`read_signals` returns from a file :func:`write_signals` wrote from ``columns`` (copies,
-    non-finite values nan, ``sample_time`` from whole nanoseconds): ``flexid run`` hands them to the next
-    stage without parsing the file again. ``None`` for fewer than two samples (the reader refuses those)."""
-    arrays = {key: np.asarray(value, dtype=float) for key, value in columns.items()}
-    out = {key: np.where(np.isfinite(a), a, np.nan) for key, a in arrays.items()}  # copies
-    if not out or min(a.size for a in out.values()) < 2:
-        return None
-    out["sample_time"] = sample_time_ns(sample_time) / 1e9
-    return out
-
-
 @dataclass(frozen=True)
 class McapSource:
     """An MCAP file to read and the command that recreates it (for error messages)."""
