@@ -20,7 +20,7 @@ from flexid.settings import Config
 from flexid.store.commit import StageOutput, stage_output
 from flexid.store.documents import read_document
 from flexid.store.folder import RunFolder
-from flexid.store.mcap import McapArtifact, McapSource, read_signals
+from flexid.store.mcap import McapArtifact, McapSource
 
 
 def _stderr(message: str) -> None:
@@ -120,10 +120,6 @@ class StageContext:
     def source(self, stage: str, key: str) -> McapSource:
         """An upstream MCAP artifact with the command that recreates it."""
         return McapSource(self._read_path(stage, key), self.run.command(stage), shown=self.run.path(stage, key))
-
-    def read_signals(self, stage: str, key: str, topic: str) -> dict:
-        """The signals on ``topic`` of ``stage``'s artifact ``key`` (:func:`flexid.store.mcap.read_signals`)."""
-        return read_signals(self.source(stage, key), topic)
 
     def read_document(self, stage: str, key: str):
         """An upstream JSON artifact as its pydantic model (:func:`flexid.store.documents.read_document`)."""

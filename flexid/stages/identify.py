@@ -39,7 +39,7 @@ from flexid.ident.workflow import (
 )
 from flexid.stages import StageContext
 from flexid.store import catalog
-from flexid.store.mcap import sample_time_ns, write_signals
+from flexid.store.mcap import read_signals, sample_time_ns, write_signals
 from flexid.text import number
 
 STAGE = "identify"
@@ -206,7 +206,7 @@ def run(ctx: StageContext) -> None:
     signals_path = ctx.run.path(src, "signals")
     summary_path = ctx.run.path(src, "summary")
     source = ctx.source(src, "signals")
-    signals = ctx.read_signals(src, "signals", "/signals")
+    signals = read_signals(source, "/signals")
     for name in (cfg.input, cfg.output):
         if name not in signals:
             have = ", ".join(k for k in signals if k != "sample_time")
@@ -221,7 +221,7 @@ def run(ctx: StageContext) -> None:
         if not vsrc.path.is_file():
             raise vsrc.fail(f"missing: identify.validation is 'experiment' but {src} did not write the validation "
                             f"experiment (set {src}.validation)")
-        vsig = ctx.read_signals(src, "validation", "/signals")
+        vsig = read_signals(vsrc, "/signals")
         validation = (vsig[cfg.input], vsig[cfg.output])
         inputs.append(val_path)
     try:

@@ -22,10 +22,8 @@ from flexid.store.encoding import TEMP_GLOB, parameters_sha256, sha256_file
 
 MANIFEST = "manifest.json"
 PLOTS = "plots"
-#: version of the artifact layout and JSON conventions; a manifest with another one is stale
-#: (2: non-finite numbers are null beside an explicit status, no longer the strings "inf"/"nan";
-#: 3: MCAP records in blocks of samples on ``<topic>`` plus a per-sample ``<topic>/plot`` every 4 ms;
-#: 4: those blocks as ROS 2 CDR messages, ``ros2msg`` schemas)
+#: version of the artifact layout and JSON conventions (docs/artifacts.md says what each changed); a manifest
+#: with another one is stale
 ARTIFACT_FORMAT = 4
 
 
