@@ -207,27 +207,22 @@ class McapSource:
         return UpstreamError(f"{self.shown or self.path}: {what}", self.command)
 
 
-def _check_file(src: McapSource) -> None:
-    path = src.path
-    if not path.is_file():
+def _read(src: McapSource, read):
+    """``read(reader)`` of the file of ``src``, once its magic bytes are checked; any error of mcap's is "corrupt"."""
+    if not src.path.is_file():
         raise src.fail("missing")
-    size = path.stat().st_size
-    with open(path, "rb") as f:
+    size = src.path.stat().st_size
+    with open(src.path, "rb") as f:
         if f.read(len(MAGIC)) != MAGIC:
             raise src.fail("not an MCAP file (bad magic bytes)")
         f.seek(max(0, size - len(MAGIC)))
         if size < 2 * len(MAGIC) or f.read(len(MAGIC)) != MAGIC:
             raise src.fail("truncated MCAP file (no end magic; the writer was interrupted or the file was cut)")
-
-
-def _read(src: McapSource, read):
-    """``read(reader)`` of the file of ``src``, once its magic bytes are checked; any error of mcap's is "corrupt"."""
-    _check_file(src)
-    try:
-        with open(src.path, "rb") as f:
+        f.seek(0)
+        try:
             return read(make_reader(f, validate_crcs=True))  # binary blocks: a damaged chunk fails its CRC
-    except Exception as exc:  # McapError, lz4/zstd and struct errors come from deep inside mcap
-        raise src.fail(f"corrupt MCAP file ({type(exc).__name__}: {exc})") from None
+        except Exception as exc:  # McapError, lz4/zstd and struct errors come from deep inside mcap
+            raise src.fail(f"corrupt MCAP file ({type(exc).__name__}: {exc})") from None
 
 
 def _messages(src: McapSource, topic: str) -> list[tuple]:
