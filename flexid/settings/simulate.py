@@ -165,7 +165,7 @@ class SimulateBase(Section):
     def warnings(self) -> list[str]:
         """Settings that are valid but probably not what was meant, each naming its key (the stage prints them)."""
         return [f"{where}.{key}: {msg}" for where, tq, dur in self._experiments("simulate.")
-                for key, msg in _EXCITATION_WARNINGS.get(getattr(tq, "kind", ""), _no_warnings)(tq, dur)]
+                if getattr(tq, "kind", "") in _EXCITATION_WARNINGS for key, msg in _EXCITATION_WARNINGS[tq.kind](tq, dur)]
 
 
 #: the fields that set an excitation's level (bang_bang, prbs, chirp: amplitude; multisine: rms), N m
@@ -187,10 +187,6 @@ def _torque_level_problems(torque) -> list[tuple[str, str]]:
             out.append((key, f"must be within ±{MAX_TORQUE:g} N m (the physical range flexid accepts for a hub "
                              f"torque), got {v:g}"))
     return out
-
-
-def _no_warnings(torque, duration: float) -> list[tuple[str, str]]:
-    return []
 
 
 def _prbs_warnings(torque, duration: float) -> list[tuple[str, str]]:

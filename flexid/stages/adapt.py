@@ -83,7 +83,7 @@ def run(ctx: StageContext) -> None:
     with ctx.output(STAGE, inputs) as out:
         plots = ctx.plots(STAGE)
         _figures(out, plots, report, fixed, adaptive, setup)
-        _trace(ctx, out, setup, fixed, adaptive)
+        _trace(ctx, out, fixed, adaptive)
         out.write_json("report", report)
         out.write_text("report_md", render_markdown(report))
     ms = report["must_show"]
@@ -388,7 +388,7 @@ def _figures(out, plots, report: dict, fixed, adaptive, setup: Setup) -> None:
     plots.manoeuvres_overlaid(out.plot("manoeuvres.png"), curves, k0)
 
 
-def _trace(ctx: StageContext, out, setup: Setup, fixed, adaptive) -> None:
+def _trace(ctx: StageContext, out, fixed, adaptive) -> None:
     from flexid.store.mcap import sample_model
 
     units = {"r": "normalised output", "u": "normalised control", "y": "normalised output (measured)",

@@ -180,7 +180,7 @@ def _shaping_entries(shaper, shaping) -> dict:
     return out
 
 
-def _shaping_figures(ctx, out, shaper, shaping, signals, controllers) -> list[str]:
+def _shaping_figures(ctx, out, shaper, shaping, signals) -> list[str]:
     """Queue the shaping figures (flexid.plots.shaping); their file names."""
     plots = ctx.plots("shaping")
     names = []
@@ -201,7 +201,7 @@ def _shaping_figures(ctx, out, shaper, shaping, signals, controllers) -> list[st
     return names
 
 
-def _echo_shaping(ctx, controllers: dict, robustness: list, shaping, shaper) -> None:
+def _echo_shaping(ctx, controllers: dict, shaping, shaper) -> None:
     sh = shaper if shaper is not None else (shaping or {}).get("shaper")
     if sh is not None and sh.bands:
         ctx.echo(f"evaluate: shaper: {len(sh.samples)} impulses over {sh.duration:.4g} s, residual vibration (S1) on the "
@@ -283,7 +283,7 @@ def run(ctx: StageContext) -> None:
         report = _report(cfg, L, controllers, robustness, rows, summary if fd_ss is not None else None, fd_dt, hold, d,
                          shaping)
         figures = _figures(plots, out, L, signals, controllers, robust_curves, y_unit)
-        figures += _shaping_figures(ctx, out, L.shaper, shaping, signals, controllers)
+        figures += _shaping_figures(ctx, out, L.shaper, shaping, signals)
         _write_responses(ctx, out, signals, r, d, L, _thin(L.K, cfg.response_samples))
         out.write_json("report", report)
         out.write_text("report_md", report_md.render(report, model, result, summary, figures, ctx.run.root,
@@ -414,7 +414,7 @@ def _echo(ctx: StageContext, cfg, L: Loops, controllers: dict, robustness: list,
         if result.controllers()[opt].feasible is False:
             ctx.echo(f"evaluate: {opt.upper():3s} is INFEASIBLE: tune found no candidate meeting every constraint; "
                      f"this is the least-violating one")
-    _echo_shaping(ctx, controllers, robustness, shaping, L.shaper)
+    _echo_shaping(ctx, controllers, shaping, L.shaper)
     for e in robustness:
         ctx.echo(f"evaluate: {e['optimizer'].upper():3s} on FD ζ={e['damping_ratio']:g}, payload {e['payload_mass']:g} kg: "
                  + (f"stable, overshoot {e['overshoot_percent']:.3g} %, settling {e['settling_time']:.3g} s, "

@@ -248,7 +248,7 @@ def run(ctx: StageContext) -> None:
 
     natural = summary.natural_frequencies_hz
     with ctx.output(STAGE, inputs) as out:
-        _write(ctx, out, result, cfg, summary, signals, natural, units)
+        _write(ctx, out, result, cfg, summary, natural, units)
     best = result.best_fit
     ctx.echo(sweep_table(result))
     ctx.echo(mode_lines(mode_table(best.modal_frequencies_hz, best.damping_ratios, natural)))
@@ -259,8 +259,8 @@ def run(ctx: StageContext) -> None:
                               f"-> {ctx.run.stage_dir(STAGE)}")
 
 
-def _write(ctx: StageContext, out, result: Sweep, cfg, summary: Summary | Recording, signals: dict, natural: list,
-           units: dict = UNITS) -> None:
+def _write(ctx: StageContext, out, result: Sweep, cfg, summary: Summary | Recording, natural: list,
+           units: dict) -> None:
     """The figures (queued first: drawn while this process encodes), fit.mcap and model.json."""
     data, best = result.data, result.best_fit
     ys = data.y_scale
@@ -268,7 +268,7 @@ def _write(ctx: StageContext, out, result: Sweep, cfg, summary: Summary | Record
     y_val = data.validation_signals[1] * ys
     y1, ysim = best.y_one_step * ys, best.y_simulated * ys
     unit = units.get(cfg.output, "")
-    _plots(ctx.plots("identify"), out, result, t_val, y_val, y1, ysim, unit, natural, signals, cfg, summary, units)
+    _plots(ctx.plots("identify"), out, result, t_val, y_val, y1, ysim, unit, natural, cfg, summary, units)
     with open(out.artifact("fit"), "wb") as f:
         m = ctx.mcap(f, STAGE)
         columns = {"t": t_val, "y": y_val, "y_one_step": y1, "y_simulated": ysim,
@@ -284,7 +284,7 @@ def _write(ctx: StageContext, out, result: Sweep, cfg, summary: Summary | Record
     out.write_json("model", model_dict(result, cfg, natural, units))
 
 
-def _plots(plots, out, result: Sweep, t_val, y_val, y1, ysim, unit, natural, signals, cfg, summary, units) -> None:
+def _plots(plots, out, result: Sweep, t_val, y_val, y1, ysim, unit, natural, cfg, summary, units) -> None:
     data, best = result.data, result.best_fit
     ts = data.sample_time
     nyq = 0.5 / ts

@@ -99,7 +99,7 @@ def _signal_schema(name: str, fields: Sequence[str], doc: str, units: Mapping[st
             "type": "object", "properties": props, "required": list(props), "additionalProperties": False}
 
 
-def _block_schema(name: str, fields: Sequence[str], doc: str, units: Mapping[str, str] | None) -> bytes:
+def _block_schema(fields: Sequence[str], doc: str, units: Mapping[str, str] | None) -> bytes:
     """The ``ros2msg`` definition of a record's messages: a ``float64[]`` per field, ``# title [unit]`` beside it."""
     lines = [f"# {doc or ', '.join(fields)} ({SAMPLES_PER_MESSAGE} consecutive samples; NaN: not finite)",
              "uint64 first_index  # index of the message's first sample in the record [1 (sample index)]",
@@ -182,7 +182,7 @@ def write_signals(artifact: McapArtifact, topic: str, name: str, columns: Mappin
     if any(len(a) != n for a in arrays):
         raise ValueError("columns differ in length")
     dt_ns = sample_time_ns(sample_time)
-    cid = artifact.channel(topic, f"flexid/msg/{name}", _block_schema(name, fields, doc, units))
+    cid = artifact.channel(topic, f"flexid/msg/{name}", _block_schema(fields, doc, units))
     starts = range(0, n, SAMPLES_PER_MESSAGE)
     finite = [a if np.isfinite(a).all() else np.where(np.isfinite(a), a, np.nan) for a in arrays]  # inf -> NaN
     artifact._add(cid, ((first_index + s) * dt_ns for s in starts),
