@@ -472,14 +472,11 @@ class Run:
         limits = result.constraint_limits or None
         notch = None if result.notch is None else result.notch.model_dump(mode="json", exclude_unset=True)
         out = {}
-        for name, entry in doc.items():
-            c = getattr(result, name, None)
-            if not isinstance(c, documents.Controller):
-                continue
+        for name, c in result.controllers().items():
             out[name] = Controller(
                 name=name, kp=c.kp, ki=c.ki, kd=c.kd, b=c.b, N=result.filter_coefficient, Ts=result.sample_time,
                 # null: no stable loop was found, whose cost is +inf (docs/contract.md §4)
-                cost=float("inf") if c.cost is None else c.cost, raw=entry, notch=notch, controller=result.controller,
+                cost=float("inf") if c.cost is None else c.cost, raw=doc[name], notch=notch, controller=result.controller,
                 # unconstrained runs record feasible: true too; here that is None (nothing to meet)
                 feasible=None if not limits else c.feasible, constraints=c.constraints, constraint_limits=limits,
                 at_bounds=tuple(c.at_bounds),

@@ -40,13 +40,6 @@ MAX_TUNE_MEMORY = 2e9
 Interval = tuple[float, float]
 
 
-def _check_interval(name: str, v: Interval) -> Interval:
-    lo, hi = v
-    if not lo < hi:
-        raise ValueError(f"{name} bounds must be [low, high] with low < high, got [{lo}, {hi}]")
-    return v
-
-
 class GainBounds(Section):
     kp: Interval = Field((0.0, 10.0), description="search interval of the proportional gain Kp, 1")
     ki: Interval = Field((0.0, 10.0), description="search interval of the integral gain Ki, 1/s")
@@ -56,7 +49,9 @@ class GainBounds(Section):
     @model_validator(mode="after")
     def _ordered(self) -> "GainBounds":
         for name in ("kp", "ki", "kd", "b"):
-            _check_interval(name, getattr(self, name))
+            lo, hi = getattr(self, name)
+            if not lo < hi:
+                raise ValueError(f"{name} bounds must be [low, high] with low < high, got [{lo}, {hi}]")
         return self
 
 
