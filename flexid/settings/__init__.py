@@ -522,13 +522,8 @@ def _format_group(where: str, errs: list[dict]) -> str | list[str]:
     if kind == "missing":
         return f"{where}: required key is missing"
     kinds = {e["type"] for e in errs}
-    if len(errs) > 1:  # a union: say every accepted form once
-        reqs: list[str] = []
-        for e in errs:
-            r = requirement(e)
-            if r not in reqs:
-                reqs.append(r)
-        msg = "must be " + " or ".join(reqs)
+    if len(errs) > 1:  # a union: say every accepted form once, in pydantic's order
+        msg = "must be " + " or ".join(dict.fromkeys(requirement(e) for e in errs))
     elif errs[0]["msg"].startswith("Value error, "):
         msg = errs[0]["msg"][len("Value error, "):]
         keyed = [_keyed_line(where, errs[0]["loc"], line) for line in msg.split("\n")]
