@@ -16,7 +16,7 @@ from flexid import documents
 from flexid.api import STATUS_STAGES, MissingStageError, Run, is_run_folder, open_run
 from flexid.errors import UserError
 from flexid.store import catalog
-from flexid.text import number
+from flexid.text import mm, number
 
 __all__ = ["NOT_CURRENT_EXIT", "cost_cell", "find_runs", "headline", "runs_table", "show"]
 
@@ -298,10 +298,6 @@ def _shaping_lines(report) -> list[str]:
     sh = report.shaper
     if sh is None:
         return []
-
-    def mm(v) -> str:
-        return "–" if v is None else _fmt(1e3 * v)
-
     kinds = " x ".join(m.kind.upper() for m in sh.modes)
     out = ["", f"shaper: {kinds}, {len(sh.samples)} impulses over {_fmt(sh.duration)} s"]
     if report.open_loop:

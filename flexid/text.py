@@ -28,6 +28,11 @@ def number(v: Any, spec: str = ".4g", scale: float = 1.0) -> str:
     return format(x * scale, spec)
 
 
+def mm(v: Any) -> str:
+    """A length ``v`` in m shown in mm, 4 significant digits (:func:`number`: ``–`` for None)."""
+    return number(v, ".4g", scale=1e3)
+
+
 def table_number(v: Any, digits: int = 4) -> str:
     """:func:`number` with ``digits`` significant digits, in e-notation below 1e-3 and from 1e5 on."""
     try:

@@ -21,7 +21,7 @@ from flexid.control.constraints import CONSTRAINTS
 from flexid.documents import Model, Recording, Report, Result, Summary
 from flexid.ident.arx import MODE_DAMPING_MAX, lightly_damped_modes
 from flexid.optim.base import at_bound
-from flexid.text import number, table_number
+from flexid.text import mm, table_number
 
 #: Table 1 of the paper: one-step-ahead MSE on the validation half, per model order
 PAPER_TABLE1 = {2: 2.8546e-8, 4: 3.8546e-8, 6: 4.0289e-7, 8: 6.1127e-7}
@@ -369,11 +369,6 @@ def _robustness(report: Report) -> list[str]:
     return out
 
 
-def _mm(v: Any) -> str:
-    """A length in m shown in mm."""
-    return number(v, ".4g", scale=1e3)
-
-
 def _band_cell(band) -> str:
     lo, hi = (_f(b) for b in band)
     if not (math.isfinite(lo) and math.isfinite(hi)):
@@ -403,7 +398,7 @@ def _shaping(report: Report) -> list[str]:
         out.append("")
         out.append(_table(["FD beam", "first mode (Hz)", "true/design", "unshaped (mm)", "shaped (mm)", "shaped/unshaped"],
                           [[name, fmt(e.first_mode_hz), f"{e.frequency_ratio:.3f}",
-                            _mm(e.unshaped.residual_tip_deflection), _mm(e.shaped.residual_tip_deflection),
+                            mm(e.unshaped.residual_tip_deflection), mm(e.shaped.residual_tip_deflection),
                             f"{100 * _f(e.ratio):.3g} %"] for name, e in ol.items()]))
         out.append("")
     rob = report.shaper_robustness
@@ -417,7 +412,7 @@ def _shaping(report: Report) -> list[str]:
     # (optimiser, FD beam, loop): the nominal beam's loops, then the variants'
     shaped = [(opt, "fd", per.fd) for opt, per in report.controllers.items() if per.fd is not None]
     shaped += [(e.optimizer, f"ζ {fmt(e.damping_ratio)}, {fmt(e.payload_mass)} kg", e) for e in report.robustness]
-    rows = [[opt.upper(), beam, _mm(e.unshaped.residual_tip_deflection), _mm(e.residual_tip_deflection),
+    rows = [[opt.upper(), beam, mm(e.unshaped.residual_tip_deflection), mm(e.residual_tip_deflection),
              metric_cell(e.unshaped, "overshoot_percent"), metric_cell(e, "overshoot_percent"),
              metric_cell(e.unshaped, "settling_time"), metric_cell(e, "settling_time")]
             for opt, beam, e in shaped if e.unshaped is not None]
