@@ -155,14 +155,9 @@ def runs_table(runs_dir: Path) -> str:
             _fmt(h["order"]), _fmt(h["fit_percent"]), *(h["cost_cell"].get(o, "–") for o in optimizers),
             *feasible, stable,
         ])
-    notes = []
-    for r in runs:
-        for s in stages:
-            st = status[r.root].get(s)
-            if st is None:  # the other first stage (simulate / ingest) of a run
-                continue
-            if st.status in ("stale", "failed", "running"):
-                notes.append(f"  {r.root.relative_to(runs_dir).as_posix()}/{s}: {st.status}: {st.reason}")
+    # a run's status has its own first stage only (simulate or ingest)
+    notes = [f"  {r.root.relative_to(runs_dir).as_posix()}/{s}: {st.status}: {st.reason}"
+             for r in runs for s, st in status[r.root].items() if s in stages and st.status in ("stale", "failed", "running")]
     text = _table(header, rows)
     legend = ("without the config files, stale = a file changed since its stage ran or an upstream stage is not current\n"
               "(`flexid show CONFIG` also compares the config); failed = an interrupted write or an unreadable manifest;\n"
