@@ -16,12 +16,7 @@ from typing import Any, Optional
 
 import yaml
 from pydantic import BaseModel, Field, ValidationError, create_model, model_validator
-from yaml.composer import Composer
-from yaml.constructor import ConstructorError, SafeConstructor
-from yaml.parser import Parser
-from yaml.reader import Reader
-from yaml.resolver import BaseResolver
-from yaml.scanner import Scanner
+from yaml.constructor import ConstructorError
 
 from flexid.control.cost import COSTS
 from flexid.errors import ConfigError, error_location, requirement
@@ -178,11 +173,11 @@ class _LimitError(yaml.YAMLError):
     """A config that is valid YAML but too deep, too large, or ambiguous (a duplicate key, a YAML 1.1 reading)."""
 
 
-class _Loader(Reader, Scanner, Parser, Composer, SafeConstructor, BaseResolver):
+class _Loader(yaml.SafeLoader):
     """The config dialect: YAML 1.2's core schema (docs/contract.md §2), bounded, with duplicate keys rejected.
 
-    Built from PyYAML's public parts as its own ``SafeLoader`` is, but with the resolvers of the
-    YAML 1.2 core schema instead of YAML 1.1's: ``true``/``false`` are the only booleans, an
+    PyYAML's ``SafeLoader`` with the resolvers of the YAML 1.2 core schema in place of its
+    YAML 1.1 ones: ``true``/``false`` are the only booleans, an
     integer is decimal (``020`` is 20), ``0o17`` or ``0x1F``; ``71e9`` and ``1e6`` are floats.
     Plain scalars that YAML 1.1 reads otherwise (``020`` octal 16, ``1:30`` base-60 90, ``yes``,
     ``no``, ``on``, ``off`` booleans, ``1_000``, ``0b101``) are refused by :func:`_check_dialect`
@@ -190,13 +185,10 @@ class _Loader(Reader, Scanner, Parser, Composer, SafeConstructor, BaseResolver):
     tool. ``<<`` merge keys are kept.
     """
 
+    yaml_implicit_resolvers: dict = {}  # none of SafeLoader's YAML 1.1 ones: the 1.2 core schema's are added below
+
     def __init__(self, stream):
-        Reader.__init__(self, stream)
-        Scanner.__init__(self)
-        Parser.__init__(self)
-        Composer.__init__(self)
-        SafeConstructor.__init__(self)
-        BaseResolver.__init__(self)
+        super().__init__(stream)
         self._depth = 0
 
     def compose_node(self, parent, index):
