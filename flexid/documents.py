@@ -351,15 +351,11 @@ class Robustness(VariantLoop):  # report.json robustness: one row per controller
     unshaped: Optional[VariantLoop] = None
 
 
-class ModelRobustness(Document):  # report.json model_robustness: one row per controller and uncertain model
+class ModelRobustness(VariantLoop):  # report.json model_robustness: one row per controller and uncertain model
     optimizer: str
     plant: str
     stable: bool
     spectral_radius: Computed
-    overshoot_percent: Computed
-    settling_time: Computed
-    settled: bool
-    peak_torque: Computed
     sensitivity_peak: Computed
 
 
