@@ -43,10 +43,6 @@ RESPONSE_UNITS = {"reference": "1 (normalised output)", "output": "1 (normalised
                   "control": "1 (normalised control)", "disturbance": "1 (normalised control)"}
 
 
-def _thin(n: int, most: int) -> int:
-    return max(1, -(-n // most))
-
-
 @dataclass(frozen=True)
 class Loops:
     """What evaluate simulates, from result.json and model.json (normalised units; Ts, horizon in s)."""
@@ -284,7 +280,7 @@ def run(ctx: StageContext) -> None:
                          shaping)
         figures = _figures(plots, out, L, signals, controllers, robust_curves, y_unit)
         figures += _shaping_figures(ctx, out, L.shaper, shaping, signals)
-        _write_responses(ctx, out, signals, r, d, L, _thin(L.K, cfg.response_samples))
+        _write_responses(ctx, out, signals, r, d, L, cfg.response_samples)
         out.write_json("report", report)
         out.write_text("report_md", report_md.render(report, model, result, summary, figures, ctx.run.root,
                                                      plot_format=ctx.plot_format))
@@ -378,8 +374,9 @@ def _figures(plots, out, L: Loops, signals: dict, controllers: dict, robust_curv
     return figures
 
 
-def _write_responses(ctx: StageContext, out, signals: dict, r, d, L: Loops, stride: int) -> None:
-    """responses.mcap: every loop's step and disturbed run, every ``stride``-th sample."""
+def _write_responses(ctx: StageContext, out, signals: dict, r, d, L: Loops, most: int) -> None:
+    """responses.mcap: every loop's step and disturbed run, every stride-th sample, stride = ⌈K / ``most``⌉."""
+    stride = max(1, -(-L.K // most))
     shaped_r = r if L.shaper is None else L.r0 * L.shaper.step_levels(L.K)  # the loop's reference (docs/shaping.md)
     with open(out.artifact("responses"), "wb") as f:
         m = ctx.mcap(f, STAGE)
