@@ -21,6 +21,7 @@ from flexid.control.constraints import CONSTRAINTS
 from flexid.documents import Model, Recording, Report, Result, Summary
 from flexid.ident.arx import MODE_DAMPING_MAX, lightly_damped_modes
 from flexid.optim.base import at_bound
+from flexid.store.encoding import from_json_float as _f  # null (not finite) -> nan
 from flexid.text import mm, table_number
 
 #: Table 1 of the paper: one-step-ahead MSE on the validation half, per model order
@@ -34,13 +35,6 @@ PAPER_STEPS = {
 }
 #: Sec. 4.1: best GA cost
 PAPER_GA_COST = 0.015
-
-
-def _f(v: Any) -> float:
-    try:
-        return float(v)
-    except (TypeError, ValueError):
-        return float("nan")
 
 
 #: a number for a table (one spelling of missing, nan and ±inf: flexid.text)
@@ -245,7 +239,7 @@ def _against_the_paper(ctl: dict, result: Result) -> list[str]:
         p = ref[0]
         rt, os_ = _f(m.rise_time), _f(m.overshoot_percent)
         g = ctl[opt].gains
-        side = {k: at_bound(_f(g[k]), _f(bounds[k][0]), _f(bounds[k][1])) for k in ("kp", "ki", "kd") if k in bounds}
+        side = {k: at_bound(g[k], bounds[k][0], bounds[k][1]) for k in ("kp", "ki", "kd") if k in bounds}
         at_upper = [k for k, where in side.items() if where == "upper"]
         at_lower = [k for k, where in side.items() if where == "lower"]
         s = (f"- **{opt.upper()}** on the model: rise {fmt(rt)} s and overshoot {fmt(os_)} % against the paper's "
@@ -482,7 +476,7 @@ def _fd(report: Report) -> list[str]:
                   "approximately) and from the model's fit of the rigid-body gain.")
         else:
             modes = m.unstable_modes_hz
-            beam = [_f(f) for f in fd.natural_frequencies_hz]
+            beam = fd.natural_frequencies_hz
             near = ""
             if modes and beam:
                 f0 = modes[0]
@@ -503,7 +497,7 @@ def _fd(report: Report) -> list[str]:
                  "the optimiser never saw what the loop's gain and phase there — the derivative term with its filter N, "
                  f"N = {fmt(report.filter_coefficient)} 1/s here — do to them"
                  + (" (with zero structural damping any phase shift at a mode moves it off the unit circle)"
-                    if _f(fd.damping_ratio) == 0 else "")
+                    if fd.damping_ratio == 0 else "")
                  + ". A controller tuned on an identified model must be checked on the system.")
         out.append(s)
     out.append("")
