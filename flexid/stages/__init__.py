@@ -48,10 +48,9 @@ class Session:
 
     #: stage -> (epoch, perf_counter) when it started, so the manifest's wall time covers the whole stage
     started: dict = field(default_factory=dict)
-    #: stage -> its StageOutput, for a stage whose figures are still drawn (:meth:`StageContext.commit_pending`)
+    #: stage -> (its StageOutput, lines to print once it is committed) for a stage whose figures are still drawn
+    #: (:meth:`StageContext.commit_pending`, :meth:`StageContext.echo_committed`)
     pending: dict = field(default_factory=dict)
-    #: stage -> lines to print once it is committed (:meth:`StageContext.echo_committed`)
-    after_commit: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -98,7 +97,7 @@ class StageContext:
     def echo_committed(self, stage: str, message: str) -> None:
         """:meth:`echo` once ``stage`` is committed (now, or when ``flexid run`` commits it; never if that fails)."""
         if stage in self.session.pending:
-            self.session.after_commit.setdefault(stage, []).append(message)
+            self.session.pending[stage][1].append(message)
         else:
             self.echo(message)
 
@@ -108,7 +107,7 @@ class StageContext:
     def _read_path(self, stage: str, key: str) -> Path:
         """Where ``stage``'s artifact ``key`` is read from: its temporary folder while it awaits its commit."""
         if stage in self.session.pending:
-            out = self.session.pending[stage]
+            out = self.session.pending[stage][0]
             return out.building / self.run.path(stage, key).relative_to(out.folder)
         return self.run.path(stage, key)
 
@@ -153,20 +152,19 @@ class StageContext:
                     self.plot_worker.abort()
                 raise
         if defer:
-            self.session.pending[stage] = out
+            self.session.pending[stage] = (out, [])
 
     def commit_pending(self) -> None:
         """Wait for the figures of the stage awaiting its commit and commit it; if a figure fails (or the
         wait is stopped) the plot worker is killed and the temporary folder removed."""
-        for stage, out in list(self.session.pending.items()):
+        for stage, (out, lines) in list(self.session.pending.items()):
             try:
                 self.plot_worker.wait()
                 out.commit()
             except BaseException as exc:
-                self.session.after_commit.pop(stage, None)
                 self.plot_worker.abort()
                 out.fail(exc)
             finally:
                 del self.session.pending[stage]
-            for line in self.session.after_commit.pop(stage, []):
+            for line in lines:  # only once committed
                 self.echo(line)
