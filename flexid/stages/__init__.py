@@ -48,8 +48,7 @@ class Session:
 
     #: stage -> (epoch, perf_counter) when it started, so the manifest's wall time covers the whole stage
     started: dict = field(default_factory=dict)
-    #: stage -> (its StageOutput, lines to print once it is committed) for a stage whose figures are still drawn
-    #: (:meth:`StageContext.commit_pending`, :meth:`StageContext.echo_committed`)
+    #: stage -> (its StageOutput, lines to echo once committed) while its figures are drawn (:meth:`StageContext.output`)
     pending: dict = field(default_factory=dict)
 
 

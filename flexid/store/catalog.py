@@ -98,7 +98,6 @@ for _stage in (
           ("tune", "identify", "simulate"), plots="evaluate", summary=(
               "Test the tuned loops on the ARX model and on the FD beam, with and without the repeating-sequence "
               "disturbance; step metrics, margins, report.json, report.md, responses.mcap, plots.")),
-    # made on request from current identify and tune (`flexid export`), not by `flexid run`
     Stage("export", {"mat": "model.mat", "npz": "model.npz", "controller": "controller.json",
                      "c_header": "flexid_controller.h", "c_source": "flexid_controller.c"}, ("tune", "identify"),
           pipeline=False),
