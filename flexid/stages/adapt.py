@@ -382,9 +382,8 @@ def _figures(out, plots, report: dict, fixed, adaptive, setup: Setup) -> None:
     k0 = report["scenario"]["first_manoeuvre_after_change"]
     picks = [i for i in (k0 - 2, k0, k0 + 2, len(setup.starts) - 2) if 0 <= i < len(setup.starts)]
     per = int(setup.starts[1] - setup.starts[0]) if len(setup.starts) > 1 else fixed.t.size
-    curves = {}
-    for name, rec in (("fixed", fixed), ("adaptive", adaptive)):
-        curves[name] = [(i, rec.t[: per], rec.tip_deflection[setup.starts[i]: setup.starts[i] + per]) for i in picks]
+    curves = {name: [(i, rec.t[: per], rec.tip_deflection[setup.starts[i]: setup.starts[i] + per]) for i in picks]
+              for name, rec in (("fixed", fixed), ("adaptive", adaptive))}
     plots.manoeuvres_overlaid(out.plot("manoeuvres.png"), curves, k0)
 
 
