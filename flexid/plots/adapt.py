@@ -8,27 +8,17 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
+from flexid.plots.style import figure, finish
 
-from flexid.plots.lines import save_figure  # noqa: E402
-
-FIGSIZE = (6.4, 3.6)
-
-
-def _finish(fig, ax, path: Path) -> None:
-    ax.grid(True, which="major", alpha=0.3)
-    fig.subplots_adjust(left=0.13, right=0.97, bottom=0.14, top=0.9)
-    save_figure(fig, path)
+#: the fixed margins of the one-panel figures
+MARGINS = {"left": 0.13, "right": 0.97, "bottom": 0.14, "top": 0.9}
 
 
 def tracked_mode(path: Path, tracked, true_hz: dict, change_t: float, update_times) -> None:
     """``tracked``: ``(t, frequency_hz, accepted)`` per mode check; the true FD first mode before/after the change."""
-    fig = Figure(figsize=FIGSIZE)
-    ax = fig.add_subplot()
+    fig, ax = figure()
     if tracked:
         t, f, acc = (np.array(v) for v in zip(*tracked))
         acc = acc.astype(bool)
@@ -45,13 +35,12 @@ def tracked_mode(path: Path, tracked, true_hz: dict, change_t: float, update_tim
     ax.set_ylabel("first mode (Hz)")
     ax.set_title("Tracked first mode vs the true FD beam", y=1.0)
     ax.legend(fontsize=7, loc="best")
-    _finish(fig, ax, path)
+    finish(fig, path, ax, **MARGINS)
 
 
 def residual_per_manoeuvre(path: Path, fixed, adaptive, first_after: int) -> None:
     """Residual vibration (RMS tip deflection, m) of each move, both loops; the change before move ``first_after``."""
-    fig = Figure(figsize=FIGSIZE)
-    ax = fig.add_subplot()
+    fig, ax = figure()
     k = np.arange(1, len(fixed) + 1)
     ax.bar(k - 0.2, np.asarray(fixed) * 1e3, width=0.4, label="fixed", color="0.55")
     ax.bar(k + 0.2, np.asarray(adaptive) * 1e3, width=0.4, label="adaptive", color="C0")
@@ -60,13 +49,12 @@ def residual_per_manoeuvre(path: Path, fixed, adaptive, first_after: int) -> Non
     ax.set_ylabel("residual tip deflection, RMS (mm)")
     ax.set_title("Residual vibration per move: fixed vs adaptive", y=1.0)
     ax.legend(fontsize=7)
-    _finish(fig, ax, path)
+    finish(fig, path, ax, **MARGINS)
 
 
 def manoeuvres_overlaid(path: Path, curves: dict, first_after: int) -> None:
     """``curves[name] = [(move index, t, tip deflection m), …]``; one panel per loop."""
-    fig = Figure(figsize=(6.4, 5.0))
-    axes = fig.subplots(len(curves), 1, sharex=True)
+    fig, axes = figure((6.4, 5.0), len(curves), 1, sharex=True)
     axes = np.atleast_1d(axes)
     for ax, (name, items) in zip(axes, curves.items()):
         for idx, t, w in items:
@@ -75,8 +63,6 @@ def manoeuvres_overlaid(path: Path, curves: dict, first_after: int) -> None:
                     label=f"move {idx + 1} ({when} the pickup)")
         ax.set_ylabel("tip deflection (mm)")
         ax.set_title(name, y=1.0, fontsize=9)
-        ax.grid(True, alpha=0.3)
         ax.legend(fontsize=6, loc="upper right")
     axes[-1].set_xlabel("time in the move (s)")
-    fig.subplots_adjust(left=0.13, right=0.97, bottom=0.1, top=0.93, hspace=0.3)
-    save_figure(fig, path)
+    finish(fig, path, axes, left=0.13, right=0.97, bottom=0.1, top=0.93, hspace=0.3)

@@ -14,14 +14,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Collection, Mapping
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-
-from flexid.plots.lines import envelope, physical_axis, save_figure  # noqa: E402
-from flexid.plots.style import optimizer_style  # noqa: E402
+from flexid.plots.lines import envelope, physical_axis
+from flexid.plots.style import figure, finish, optimizer_style
 
 #: one line style per plant (the look per optimiser: flexid.plots.style)
 STYLES = {"model": "-", "fd": "--"}
@@ -75,23 +71,14 @@ def _lines(ax, curves: Mapping[tuple[str, str], Curve], label_fmt: str = "{opt} 
     return ends
 
 
-def _figure(figsize, nrows: int = 1, **kw):
-    fig = Figure(figsize=figsize, dpi=100)
-    return fig, fig.subplots(nrows, 1, **kw)
-
-
 def _finish(fig, ax, path: Path, xlabel: str, ylabel: str, title: str, legend: bool = True, **margins) -> None:
-    # fixed margins instead of tight_layout (its layout pass cost as much as drawing); titles at an
-    # explicit y = 1.0 skip matplotlib's automatic title placement
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title, y=1.0)
-    ax.grid(True, alpha=0.3)
     if legend:
         ax.legend(loc="best", fontsize=8)
     right = 0.89 if any(a.get_ylabel() for a in ax.child_axes) else 0.97
-    fig.subplots_adjust(**({"left": 0.1, "right": right, "bottom": 0.12, "top": 0.92} | margins))
-    save_figure(fig, path)
+    finish(fig, path, ax, **({"left": 0.1, "right": right, "bottom": 0.12, "top": 0.92} | margins))
 
 
 def step_responses(path: Path, curves: Mapping[tuple[str, str], Curve], reference: float, title: str,
@@ -101,7 +88,7 @@ def step_responses(path: Path, curves: Mapping[tuple[str, str], Curve], referenc
     Curves whose key is in ``diverging`` (unstable loops) are cut where they leave ±3 × reference.
     With ``y_scale`` a right-hand axis reads the output in ``unit`` (output × y_scale).
     """
-    fig, ax = _figure((7.0, 4.0))
+    fig, ax = figure((7.0, 4.0))
     t_end = max(float(t[-1]) for t, _ in curves.values())
     ax.plot([0, t_end], [reference, reference], ":", color="k", lw=1.0, label="reference")
     _lines(ax, curves, limit=3 * abs(reference), diverging=diverging)
@@ -113,7 +100,7 @@ def step_responses(path: Path, curves: Mapping[tuple[str, str], Curve], referenc
 def disturbance(path: Path, t: np.ndarray, d: np.ndarray, title: str, u_scale: float | None = None) -> None:
     """The repeating-sequence disturbance added to the control signal (Fig. 14); with ``u_scale``
     a right-hand axis reads it as hub torque, N m."""
-    fig, ax = _figure((7.0, 3.2))
+    fig, ax = figure((7.0, 3.2))
     ax.plot(*envelope(t, d), color="tab:red", lw=1.2)
     if u_scale is not None:
         physical_axis(ax, u_scale, "hub torque (N m)")
@@ -133,7 +120,7 @@ def fd_responses(
     An unstable loop (key in ``diverging``) is cut in both panels at the same instant: the first
     time either its tip displacement or its deflection leaves ±3 × reference.
     """
-    fig, (a1, a2) = _figure((7.0, 5.6), nrows=2, sharex=True)
+    fig, (a1, a2) = figure((7.0, 5.6), 2, sharex=True)
     limit = 3e3 * abs(reference_m)
     cuts = {}
     for key in diverging:
@@ -164,7 +151,7 @@ def fd_responses(
 def control_signals(path: Path, curves: Mapping[tuple[str, str], Curve], title: str, limit: float | None = None,
                     diverging: Collection = ()) -> None:
     """Hub torque commanded by each loop, N m (unstable loops cut where they leave ``±limit``)."""
-    fig, ax = _figure((7.0, 3.6))
+    fig, ax = figure((7.0, 3.6))
     _lines(ax, curves, limit=limit, diverging=diverging)
     _finish(fig, ax, path, "time (s)", "hub torque (N m)", title)
 
@@ -173,7 +160,7 @@ def variant_responses(path: Path, curves: Mapping[tuple, Curve], reference_m: fl
     """FD tip displacement (m) of each optimiser's loop on each beam variant ``(opt, ζ, payload)``."""
     from flexid.plots.style import optimizer_color, optimizer_label
 
-    fig, ax = _figure((7.0, 4.2))
+    fig, ax = figure((7.0, 4.2))
     t_end = max(float(t[-1]) for t, _ in curves.values())
     ax.plot([0, t_end], [reference_m, reference_m], ":", color="k", lw=1.0, label="reference")
     styles = {}

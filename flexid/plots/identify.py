@@ -12,23 +12,13 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Sequence
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
+from flexid.plots.lines import envelope, plain_log_labels
+from flexid.plots.style import figure, finish
 
-from flexid.plots.lines import envelope, plain_log_labels, save_figure  # noqa: E402
-
-FIGSIZE = (6.4, 3.6)
 #: a free run whose peak exceeds this multiple of the measured range is drawn clipped, not scaled to
 FREE_RUN_RANGE = 1.5
-
-
-def _subplots(nrows: int = 1, ncols: int = 1, *, figsize, dpi: int = 100, **kw):
-    # a bare Figure (no pyplot figure manager): cheaper, and nothing to close
-    fig = Figure(figsize=figsize, dpi=dpi)
-    return fig, fig.subplots(nrows, ncols, **kw)
 
 
 def _legend_outside(ax, fontsize: float = 8, **kw) -> None:
@@ -37,15 +27,9 @@ def _legend_outside(ax, fontsize: float = 8, **kw) -> None:
 
 
 def _finish(fig, ax, path: Path, **margins) -> None:
-    # titles are set with an explicit y = 1.0 (matplotlib's default height): that turns off the
-    # automatic title placement, whose tight-bbox pass over the tick labels costs ~15 ms per axes
-    # and moves nothing here (no ticks or offset text at the top of these axes)
-    # fixed margins instead of tight_layout: the layout pass costs as much as drawing
     for a in np.atleast_1d(ax):
-        a.grid(True, which="major", alpha=0.3)
         plain_log_labels(a)
-    fig.subplots_adjust(**({"left": 0.15, "right": 0.97, "bottom": 0.13, "top": 0.91} | margins))
-    save_figure(fig, path)
+    finish(fig, path, ax, **({"left": 0.15, "right": 0.97, "bottom": 0.13, "top": 0.91} | margins))
 
 
 def _modes(ax, natural_hz: Sequence[float], fmax: float) -> None:
@@ -59,7 +43,7 @@ def output_fit(path: Path, t, y, y_one_step, y_simulated, order: int, unit: str)
     The y range is set by the measured output and the one-step prediction; a free run that
     leaves it (a diverging model) is drawn clipped at the axes and labelled so.
     """
-    fig, ax = _subplots(figsize=FIGSIZE, dpi=100)
+    fig, ax = figure()
     ax.plot(*envelope(t, y), color="C3", lw=1.4, label="actual")
     ax.plot(*envelope(t, y_one_step), color="C0", lw=1.0, ls="--", label="one-step prediction")
     ref = np.concatenate([np.asarray(y, float), np.asarray(y_one_step, float)])
@@ -84,7 +68,7 @@ def output_fit(path: Path, t, y, y_one_step, y_simulated, order: int, unit: str)
 
 def absolute_error(path: Path, t, error_one_step, error_simulated, unit: str) -> None:
     """|y − ŷ| of the one-step prediction and of the free run, log scale (Fig. 7)."""
-    fig, ax = _subplots(figsize=FIGSIZE, dpi=100)
+    fig, ax = figure()
     tiny = np.finfo(float).tiny
     te, e1 = envelope(t, np.abs(np.asarray(error_one_step, float)))
     ax.semilogy(te, np.maximum(e1, tiny), color="C0", lw=0.8, label="one-step")
@@ -101,7 +85,7 @@ def absolute_error(path: Path, t, error_one_step, error_simulated, unit: str) ->
 def output_spectrum(path: Path, f, p_actual, p_simulated, natural_hz, fmax: float, unit: str) -> None:
     """Welch PSD of the actual and the simulated validation output (Fig. 8)."""
     keep = (f > 0) & (f <= fmax)
-    fig, ax = _subplots(figsize=FIGSIZE, dpi=100)
+    fig, ax = figure()
     ax.loglog(f[keep], p_actual[keep], color="C0", lw=1.0, label="actual")
     if p_simulated is not None and np.all(np.isfinite(p_simulated)):
         ax.loglog(f[keep], p_simulated[keep], color="C2", lw=1.0, ls="--", label="simulated (free run)")
@@ -117,7 +101,7 @@ def frequency_response(path: Path, f, h_empirical, coherence, f_model, h_model, 
     """|G| and phase of the identified model (on its own grid ``f_model``) against the Welch H1 estimate, with coherence."""
     keep = (f > 0) & (f <= fmax)
     km = (f_model > 0) & (f_model <= fmax)
-    fig, axes = _subplots(3, 1, figsize=(6.4, 6.4), dpi=100, sharex=True, height_ratios=[2, 1.3, 1])
+    fig, axes = figure((6.4, 6.4), 3, 1, sharex=True, height_ratios=[2, 1.3, 1])
     tiny = np.finfo(float).tiny
     axes[0].loglog(f[keep], np.maximum(np.abs(h_empirical[keep]), tiny), color="C0", lw=1.0, label="empirical H1 (Welch)")
     axes[0].loglog(f_model[km], np.maximum(np.abs(h_model[km]), tiny), color="C3", lw=1.0, ls="--", label="ARX model")
@@ -137,7 +121,7 @@ def frequency_response(path: Path, f, h_empirical, coherence, f_model, h_model, 
 
 def pole_map(path: Path, orders: Sequence[int], poles: Sequence[np.ndarray], best: int) -> None:
     """Poles of every swept order in the z-plane, with the unit circle and a zoom near z = 1."""
-    fig, axes = _subplots(1, 2, figsize=(8.0, 4.0), dpi=100)
+    fig, axes = figure((8.0, 4.0), 1, 2)
     th = np.linspace(0, 2 * np.pi, 400)
     d = np.concatenate([np.abs(np.asarray(p) - 1) for p in poles]) if len(poles) else np.zeros(0)
     d = d[d < 0.3]
@@ -163,7 +147,7 @@ def pole_map(path: Path, orders: Sequence[int], poles: Sequence[np.ndarray], bes
 
 def mse_vs_order(path: Path, orders, mse_one_step, mse_simulation, best: int, criterion: str) -> None:
     """Validation MSE of the one-step prediction (the paper's Table 1) and of the free run, vs order."""
-    fig, ax = _subplots(figsize=FIGSIZE, dpi=100)
+    fig, ax = figure()
     o = np.asarray(orders)
     m1, ms = np.asarray(mse_one_step, float), np.asarray(mse_simulation, float)
     ax.semilogy(o, np.where(m1 > 0, m1, np.nan), "o-", color="C0", label="one-step MSE (Table 1)")
@@ -187,7 +171,7 @@ def residual_tests(path: Path, whiteness, cross, order: int) -> None:
 
 def free_run_validation(path: Path, t, y, y_simulated, title: str, unit: str) -> None:
     """Measured output against the model's free run on the validation samples, with the error beneath."""
-    fig, axes = _subplots(2, 1, figsize=(6.4, 5.0), dpi=100, sharex=True, height_ratios=[2, 1])
+    fig, axes = figure((6.4, 5.0), 2, 1, sharex=True, height_ratios=[2, 1])
     axes[0].plot(*envelope(t, y), color="C3", lw=1.4, label="measured")
     finite = np.all(np.isfinite(y_simulated)) and np.max(np.abs(y_simulated)) < 1e3 * max(np.max(np.abs(y)), 1e-300)
     if finite:
@@ -203,7 +187,7 @@ def free_run_validation(path: Path, t, y, y_simulated, title: str, unit: str) ->
 
 def residual_tests_on(path: Path, whiteness, cross, title: str) -> None:
     """Residual autocorrelation and residual–input cross-correlation with their 95 % bands, titled by the record used."""
-    fig, axes = _subplots(2, 1, figsize=(6.4, 5.0), dpi=100)
+    fig, axes = figure((6.4, 5.0), 2, 1)
     for ax, test, name in (
         (axes[0], whiteness, f"autocorrelation of the one-step residual (Ljung–Box p = {whiteness.p_value:.3g})"),
         (axes[1], cross, "residual–input cross-correlation " + (
@@ -225,7 +209,7 @@ def pole_map_modes(path: Path, poles: np.ndarray, integrators: int, natural_hz: 
     A beam mode of frequency f and damping ζ maps to z = exp(s Ts), s = −ζω ± jω√(1 − ζ²), ω = 2πf;
     the built-in integrators (z = 1) are drawn apart from the estimated poles.
     """
-    fig, axes = _subplots(1, 2, figsize=(8.0, 4.0), dpi=100)
+    fig, axes = figure((8.0, 4.0), 1, 2)
     th = np.linspace(0, 2 * np.pi, 400)
     p = np.asarray(poles, dtype=complex)
     if integrators:

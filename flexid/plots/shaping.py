@@ -10,14 +10,18 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Mapping
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
+from flexid.plots.lines import envelope
+from flexid.plots.style import figure, finish, optimizer_color, optimizer_label
 
-from flexid.plots.lines import envelope, save_figure  # noqa: E402
-from flexid.plots.style import optimizer_color, optimizer_label  # noqa: E402
+
+def _finish(fig, ax, path: Path, xlabel: str, ylabel: str, title: str, legend_loc: str) -> None:
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, y=1.0, fontsize=10)
+    ax.legend(loc=legend_loc, fontsize=7)
+    finish(fig, path, ax, left=0.1, right=0.97, bottom=0.11, top=0.92)
 
 
 def _pct_band(band) -> str:
@@ -35,8 +39,7 @@ def robustness_curves(path: Path, analytic: dict, measured, variants: Mapping[st
     ratios)`` on the nominal FD beam; ``variants``: ``name → (first-mode ratio, residual ratio)`` of the FD
     variants' open-loop manoeuvre.
     """
-    fig = Figure(figsize=(8, 5), dpi=100)
-    ax = fig.subplots()
+    fig, ax = figure((8, 5))
     r = analytic["ratios"]
     for kind, v in analytic["kinds"].items():
         ax.plot(r, 100 * v["V"], lw=1.0, alpha=0.8, label=f"{kind.upper()} alone (mode 1): {_pct_band(v['band'])}")
@@ -50,20 +53,14 @@ def robustness_curves(path: Path, analytic: dict, measured, variants: Mapping[st
     ax.axhline(level, color="0.4", ls=":", lw=1.0)
     ax.set_xlim(float(r[0]), float(r[-1]))
     ax.set_ylim(0, 100)
-    ax.set_xlabel("true / design frequency")
-    ax.set_ylabel("residual vibration, % of unshaped")
-    ax.set_title(title, y=1.0, fontsize=10)
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="upper center", fontsize=7)
-    fig.subplots_adjust(left=0.1, right=0.97, bottom=0.11, top=0.92)
-    save_figure(fig, path)
+    _finish(fig, ax, path, "true / design frequency", "residual vibration, % of unshaped", title, "upper center")
 
 
 def open_loop(path: Path, records: Mapping[str, tuple], entries: Mapping[str, dict], title: str) -> None:
     """Tip deflection (mm) of the open-loop manoeuvre, unshaped and shaped, one panel per FD beam."""
     names = list(records)
-    fig = Figure(figsize=(8, 1.8 + 1.6 * len(names)), dpi=100)
-    axes = np.atleast_1d(fig.subplots(len(names), 1, sharex=True))
+    fig, axes = figure((8, 1.8 + 1.6 * len(names)), len(names), 1, sharex=True)
+    axes = np.atleast_1d(axes)
     for ax, name in zip(axes, names):
         t, un, sh = records[name]
         e = entries[name]
@@ -74,27 +71,18 @@ def open_loop(path: Path, records: Mapping[str, tuple], entries: Mapping[str, di
         ax.axvline(e["shaped"]["start"], color="k", ls=":", lw=0.8)
         ax.set_ylabel("mm", fontsize=8)
         ax.set_title(name, fontsize=8, y=1.0)
-        ax.grid(True, alpha=0.3)
         ax.legend(loc="upper right", fontsize=7)
-    axes[0].figure.suptitle(title, fontsize=10)
+    fig.suptitle(title, fontsize=10)
     axes[-1].set_xlabel("time, s (dotted: end of the shaped manoeuvre, where the residual is measured from)")
-    fig.subplots_adjust(left=0.09, right=0.97, bottom=0.08, top=0.92, hspace=0.45)
-    save_figure(fig, path)
+    finish(fig, path, axes, left=0.09, right=0.97, bottom=0.08, top=0.92, hspace=0.45)
 
 
 def closed_loop(path: Path, curves: Mapping[str, tuple], title: str) -> None:
     """Tip deflection (mm) of each optimiser's loop on the FD beam: ``opt → (t, unshaped, shaped)``."""
-    fig = Figure(figsize=(8, 4.5), dpi=100)
-    ax = fig.subplots()
+    fig, ax = figure((8, 4.5))
     for opt, (t, un, sh) in curves.items():
         c = optimizer_color(opt)
         ax.plot(*envelope(t, 1e3 * np.asarray(un)), color=c, lw=0.7, ls="--", alpha=0.7,
                 label=f"{optimizer_label(opt)} unshaped")
         ax.plot(*envelope(t, 1e3 * np.asarray(sh)), color=c, lw=1.2, label=f"{optimizer_label(opt)} shaped")
-    ax.set_xlabel("time, s")
-    ax.set_ylabel("tip deflection, mm")
-    ax.set_title(title, y=1.0, fontsize=10)
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="upper right", fontsize=7)
-    fig.subplots_adjust(left=0.1, right=0.97, bottom=0.11, top=0.92)
-    save_figure(fig, path)
+    _finish(fig, ax, path, "time, s", "tip deflection, mm", title, "upper right")

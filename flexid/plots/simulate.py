@@ -9,31 +9,22 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
+from flexid.plots.lines import envelope, plain_log_labels
+from flexid.plots.style import figure, finish
 
-from flexid.plots.lines import envelope, plain_log_labels, save_figure  # noqa: E402
-
-
-def _figure() -> tuple[Figure, object]:
-    # a bare Figure (no pyplot state) with fixed margins: no tight_layout pass, ~25 % cheaper per PNG
-    fig = Figure(figsize=(6.4, 3.6), dpi=100)
-    ax = fig.add_subplot()
-    fig.subplots_adjust(left=0.14, right=0.97, bottom=0.14, top=0.91)
-    return fig, ax
+#: the fixed margins of every figure here
+MARGINS = {"left": 0.14, "right": 0.97, "bottom": 0.14, "top": 0.91}
 
 
 def _time_plot(path: Path, t: np.ndarray, y: np.ndarray, ylabel: str, title: str, steps: bool = False) -> None:
-    fig, ax = _figure()
+    fig, ax = figure()
     ax.plot(*envelope(t, y), lw=1.0, drawstyle="steps-post" if steps else "default")
     ax.set_xlabel("time (s)")
     ax.set_ylabel(ylabel)
     ax.set_title(title)
-    ax.grid(True, alpha=0.3)
-    save_figure(fig, path)
+    finish(fig, path, ax, **MARGINS)
 
 
 def torque(path: Path, t: np.ndarray, tau: np.ndarray, title: str = "Input: hub torque") -> None:
@@ -90,7 +81,7 @@ def _spectrum(path: Path, freq_hz: np.ndarray, amplitude: np.ndarray, natural_hz
               label: str, unit: str, title: str, lw: float, band_hz=None, reduce: bool = False) -> None:
     """One amplitude spectrum up to ``fmax`` Hz on a log axis, the FD modes dashed, an optional shaded band."""
     keep = (freq_hz > 0) & (freq_hz <= fmax)
-    fig, ax = _figure()
+    fig, ax = figure()
     amp = amplitude[keep]
     if np.any(amp > 0):
         ax.semilogy(*(envelope(freq_hz[keep], amp) if reduce else (freq_hz[keep], amp)), lw=lw, label=label)
@@ -104,6 +95,5 @@ def _spectrum(path: Path, freq_hz: np.ndarray, amplitude: np.ndarray, natural_hz
     ax.set_ylabel(f"amplitude ({unit})")
     ax.set_title(title)
     plain_log_labels(ax)
-    ax.grid(True, which="both", alpha=0.3)
     ax.legend(loc="upper right")
-    save_figure(fig, path)
+    finish(fig, path, ax, **MARGINS)

@@ -9,16 +9,11 @@ from __future__ import annotations
 
 from typing import Mapping, Sequence
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-
-from flexid.plots.style import optimizer_color, optimizer_label  # noqa: E402
-from flexid.text import format_value  # noqa: E402
-
-FIGSIZE = (6.4, 3.6)
+from flexid.plots.style import FIGSIZE, figure, optimizer_color, optimizer_label
+from flexid.text import format_value
 
 
 def _short(labels: Sequence[str]) -> tuple[list[str], str]:
@@ -49,8 +44,7 @@ def cost_boxplot(rows: Sequence[Mapping], optimizers: Sequence[str], group_keys:
             colors.append(optimizer_color(opt))
     if not any(data):
         return None
-    fig = Figure(figsize=(max(FIGSIZE[0], 0.9 * len(data)), FIGSIZE[1]))
-    ax = fig.subplots()
+    fig, ax = figure((max(FIGSIZE[0], 0.9 * len(data)), FIGSIZE[1]))
     parts = ax.boxplot([d if d else [np.nan] for d in data], showfliers=True)
     for box, median, c in zip(parts["boxes"], parts["medians"], colors):
         box.set_color(c)
@@ -84,8 +78,7 @@ def feasible_rate(rows: Sequence[Mapping], optimizers: Sequence[str]) -> Figure 
             colors.append(optimizer_color(opt))
     if not rates:
         return None
-    fig = Figure(figsize=FIGSIZE)
-    ax = fig.subplots()
+    fig, ax = figure()
     ax.bar(range(len(rates)), rates, color=colors)
     ax.set_xticks(range(len(rates)), labels, fontsize=8)
     ax.set_ylim(0, 1.05)
@@ -105,8 +98,7 @@ def metrics_against(rows: Sequence[Mapping], optimizers: Sequence[str], key: str
     xs = sorted({r[key] for r in rows if isinstance(r.get(key), (int, float))})
     if not xs:
         return None
-    fig = Figure(figsize=(FIGSIZE[0], 2.4 * len(AGAINST)))
-    axes = fig.subplots(len(AGAINST), 1, sharex=True)
+    fig, axes = figure((FIGSIZE[0], 2.4 * len(AGAINST)), len(AGAINST), 1, sharex=True)
     for ax, (suffix, label) in zip(axes, AGAINST.items()):
         for i, opt in enumerate(optimizers):
             med, lo, hi, xv = [], [], [], []
@@ -134,8 +126,7 @@ def cross_heatmap(tuned: Sequence[str], run: Sequence[str], median: np.ndarray, 
     each cell is annotated with the share of stable loops."""
     if not tuned or not run:
         return None
-    fig = Figure(figsize=(max(5.5, 1.2 * len(run) + 3.0), max(3.4, 0.5 * len(tuned) + 2.0)))
-    ax = fig.subplots()
+    fig, ax = figure((max(5.5, 1.2 * len(run) + 3.0), max(3.4, 0.5 * len(tuned) + 2.0)))
     shown = np.where(np.isfinite(median) & (median > 0), median, np.nan)
     with np.errstate(divide="ignore", invalid="ignore"):
         im = ax.imshow(np.log10(shown), cmap="viridis", aspect="auto")

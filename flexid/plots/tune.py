@@ -9,31 +9,20 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Mapping, Sequence
 
-import matplotlib
+import numpy as np
+from matplotlib import colormaps
+from matplotlib.cm import ScalarMappable
+from matplotlib.collections import LineCollection
+from matplotlib.colors import Normalize
 
-matplotlib.use("Agg")
-import numpy as np  # noqa: E402
-from matplotlib import colormaps  # noqa: E402
-from matplotlib.cm import ScalarMappable  # noqa: E402
-from matplotlib.collections import LineCollection  # noqa: E402
-from matplotlib.colors import Normalize  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-
-from flexid.plots.lines import physical_axis, save_figure  # noqa: E402
-from flexid.plots.style import optimizer_color, optimizer_label, optimizer_style  # noqa: E402
-
-# Bare Figure objects (no pyplot: its import and figure manager cost ~0.1 s per process, and
-# nothing needs closing). Titles are set at an explicit y = 1.0, matplotlib's default height:
-# that turns off its automatic title placement, whose tight-bbox pass over the tick labels costs
-# ~50 ms per axes and moves nothing here (no ticks or offset text above these axes).
-
-FIGSIZE = (6.4, 3.6)
-
-
-def _finish(fig, ax, path: Path, right: float = 0.97) -> None:
-    ax.grid(True, which="major", alpha=0.3)
-    fig.subplots_adjust(left=0.15, right=right, bottom=0.13, top=0.91)
-    save_figure(fig, path)
+from flexid.plots.lines import physical_axis
+from flexid.plots.style import (
+    figure,
+    finish,
+    optimizer_color,
+    optimizer_label,
+    optimizer_style,
+)
 
 
 def _physical(ax, physical) -> float:
@@ -43,17 +32,12 @@ def _physical(ax, physical) -> float:
     return 0.85
 
 
-def _subplots(figsize):
-    fig = Figure(figsize=figsize)
-    return fig, fig.subplots()
-
-
 def cost_history(path: Path, histories: Mapping[str, Mapping[str, np.ndarray]], cost_name: str = "mse") -> None:
     """Best-so-far (solid) and population mean (dashed) cost per generation, log scale.
 
     ``histories[name]`` holds ``best`` and ``mean`` arrays (one value per generation; inf allowed).
     """
-    fig, ax = _subplots(FIGSIZE)
+    fig, ax = figure()
     for name, h in histories.items():
         g = np.arange(1, len(h["best"]) + 1)
         best = np.where(np.isfinite(h["best"]), h["best"], np.nan)
@@ -67,7 +51,7 @@ def cost_history(path: Path, histories: Mapping[str, Mapping[str, np.ndarray]], 
     ax.set_ylabel(f"cost ({cost_name}, eq. 25)")
     ax.set_title("Cost vs iteration (paper Figs. 12 and 16)", y=1.0)
     ax.legend(fontsize=8)
-    _finish(fig, ax, path)
+    finish(fig, path, ax, left=0.15, right=0.97, bottom=0.13, top=0.91)
 
 
 def step_generations(path: Path, t: np.ndarray, responses: Sequence[np.ndarray], reference: float, title: str,
@@ -76,7 +60,7 @@ def step_generations(path: Path, t: np.ndarray, responses: Sequence[np.ndarray],
 
     ``physical = (y_scale, unit)`` adds a right-hand axis in physical units (output × y_scale).
     """
-    fig, ax = _subplots(FIGSIZE)
+    fig, ax = figure()
     cmap = colormaps["viridis"]
     n = max(len(responses) - 1, 1)
     # one LineCollection for all generations: one artist to draw instead of one per generation
@@ -92,9 +76,7 @@ def step_generations(path: Path, t: np.ndarray, responses: Sequence[np.ndarray],
     ax.set_xlabel("time (s)")
     ax.set_ylabel("output (normalised)")
     ax.set_title(title, y=1.0)
-    ax.grid(True, alpha=0.3)
-    fig.subplots_adjust(left=0.12, right=0.98, bottom=0.13, top=0.91)
-    save_figure(fig, path)
+    finish(fig, path, ax, left=0.12, right=0.98, bottom=0.13, top=0.91)
 
 
 def step_final(path: Path, t: np.ndarray, responses: Mapping[str, np.ndarray], reference: float, labels: Mapping[str, str],
@@ -103,7 +85,7 @@ def step_final(path: Path, t: np.ndarray, responses: Mapping[str, np.ndarray], r
 
     ``physical = (y_scale, unit)`` adds a right-hand axis in physical units (output × y_scale).
     """
-    fig, ax = _subplots(FIGSIZE)
+    fig, ax = figure()
     for name, y in responses.items():
         ax.plot(t, np.where(np.isfinite(y), y, np.nan), label=labels.get(name, name),
                 **optimizer_style(name, points=len(t)))
@@ -112,4 +94,4 @@ def step_final(path: Path, t: np.ndarray, responses: Mapping[str, np.ndarray], r
     ax.set_ylabel("output (normalised)")
     ax.set_title("Tuned PIDs on the identified model", y=1.0)
     ax.legend(fontsize=8)
-    _finish(fig, ax, path, right=_physical(ax, physical))
+    finish(fig, path, ax, left=0.15, right=_physical(ax, physical), bottom=0.13, top=0.91)
