@@ -11,10 +11,10 @@ then accepts the name.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Literal, Sequence
+from typing import Annotated, Callable, Literal, Sequence
 
 import numpy as np
-from pydantic import Field, field_validator
+from pydantic import AfterValidator, Field
 
 from flexid.registry import Registry
 from flexid.schema import Section
@@ -238,6 +238,10 @@ def _check_band(band: tuple[float, float]) -> tuple[float, float]:
     return band
 
 
+#: [f_lo, f_hi], Hz, checked 0 ≤ f_lo < f_hi (the Nyquist limit by the excitation's ``check``)
+Band = Annotated[tuple[float, float], AfterValidator(_check_band)]
+
+
 def _nyquist_problem(band: tuple[float, float], time_step: float) -> list[tuple[str, str]]:
     nyq = 0.5 / time_step
     if band[1] > nyq:
@@ -301,13 +305,8 @@ class MultisineSettings(Section):
 
     kind: Literal["multisine"] = Field("multisine", description="torque profile")
     rms: float = Field(0.05, gt=0, description="RMS torque, N m")
-    band: tuple[float, float] = _band_field((1.0, 100.0), "excited band")
+    band: Band = _band_field((1.0, 100.0), "excited band")
     start: float = Field(0.1, ge=0, description="time the signal begins (zero before), s")
-
-    @field_validator("band")
-    @classmethod
-    def _band(cls, v: tuple[float, float]) -> tuple[float, float]:
-        return _check_band(v)
 
 
 def multisine_lines(n_active: int, time_step: float, band: tuple[float, float]) -> np.ndarray:
@@ -373,14 +372,9 @@ class ChirpSettings(Section):
 
     kind: Literal["chirp"] = Field("chirp", description="torque profile")
     amplitude: float = Field(0.1, gt=0, description="torque amplitude, N m")
-    band: tuple[float, float] = _band_field((1.0, 100.0), "swept band")
+    band: Band = _band_field((1.0, 100.0), "swept band")
     start: float = Field(0.1, ge=0, description="time the first sweep begins (zero before), s")
     sweep_time: float = Field(2.0, gt=0, description="duration of one sweep from f0 to f1, s")
-
-    @field_validator("band")
-    @classmethod
-    def _band(cls, v: tuple[float, float]) -> tuple[float, float]:
-        return _check_band(v)
 
 
 def chirp_torque(n_samples: int, time_step: float, amplitude: float, band: tuple[float, float], start: float,
