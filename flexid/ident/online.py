@@ -68,12 +68,6 @@ class OnlineRls:
         self.theta = np.array(theta, dtype=float)
         P = np.array(P, dtype=float)
         lam = float(forgetting_factor)
-        if not 0.0 < lam <= 1.0:
-            raise ValueError(f"forgetting_factor must be in (0, 1], got {lam!r}")
-        if P.shape != (self.theta.size, self.theta.size):
-            raise ValueError(f"P has shape {P.shape}, theta {self.theta.shape}")
-        if not max_covariance > 0:
-            raise ValueError(f"max_covariance must be > 0, got {max_covariance!r}")
         self.forgetting_factor = lam
         self.max_covariance = float(max_covariance)
         self.noise_variance = float(noise_variance)
