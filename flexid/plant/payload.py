@@ -208,7 +208,7 @@ class PayloadBeam:
             Hub angle (rad), tip displacement (m), tip deflection (m) at samples ``0..K``.
         states : ndarray (K + 1, 2(n+1))
             The modal state at each sample, in the coordinates of the beam active *after* that
-            sample's change (if any); :meth:`beam_index` says which.
+            sample's change (if any).
         """
         tau = np.asarray(torque, dtype=float)
         K = tau.size
@@ -228,10 +228,6 @@ class PayloadBeam:
             if j < K:
                 x = beam.Ad @ x + beam.Bd * tau[j]
         return out, states
-
-    def beam_index(self, sample: int) -> int:
-        """Index into :attr:`beams` of the beam active over ``sample`` (after any change at that sample)."""
-        return sum(1 for s in self.change_samples() if s <= sample)
 
 
 def schedule(props: BeamProperties, sections: int, time_step: float, damping_ratio: float, hold: int,
