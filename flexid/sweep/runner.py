@@ -39,7 +39,8 @@ from flexid.store.encoding import atomic_write_bytes, to_json_bytes
 from flexid.store.folder import RunFolder
 from flexid.sweep import summary as agg
 from flexid.sweep.cross import CROSS_METRICS
-from flexid.sweep.grid import Point, Sweep, format_value, one_line
+from flexid.sweep.grid import Point, Sweep, one_line
+from flexid.text import format_value
 
 CONFIG = "config.yaml"
 LOG = "sweep.log"
@@ -127,13 +128,6 @@ def write_config(path: Path, text: str) -> None:
         atomic_write_bytes(path, data)
 
 
-def default_workers() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
-
-
 def _client(scheduler: str | None, workers: int | None, dashboard: bool):
     """A dask client: to ``scheduler`` if given, else to a new LocalCluster of worker processes."""
     from distributed import Client, LocalCluster
@@ -153,7 +147,7 @@ def _client(scheduler: str | None, workers: int | None, dashboard: bool):
     # without the dashboard the scheduler still serves its health routes: on a free port, not 8787
     http = {"dashboard_address": ":8787"} if dashboard else {"scheduler_kwargs": {"dashboard": False, "dashboard_address": ":0"}}
     spawn = worker_environ(os.environ, dask.config.get("distributed.nanny.pre-spawn-environ", None) or {})
-    workers = workers or default_workers()
+    workers = workers or available_cpus()
     # each worker's share of the cores for RobustCost's plant threads, unless the user chose (flexid.threads)
     spawn[PLANT_THREADS_VARIABLE] = os.environ.get(PLANT_THREADS_VARIABLE, str(max(1, available_cpus() // workers)))
     with dask.config.set({"distributed.nanny.pre-spawn-environ": spawn}):
