@@ -27,6 +27,7 @@ import hashlib
 import itertools
 import math
 import re
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -45,7 +46,7 @@ from flexid.settings import (
     read_text_file,
     validate_config,
 )
-from flexid.text import format_value  # noqa: F401 - lives in flexid.text, so plots/sweep.py need not import sweep/
+from flexid.text import format_value
 
 SWEEP_KEYS = ("name", "base", "overrides", "grid", "cross_evaluate")
 #: characters a point id keeps; everything else becomes "_"
@@ -164,9 +165,7 @@ def point_ids(points: list[dict]) -> list[str]:
     sha256 of the exact values appended, so every id is unique and the same on every run.
     """
     raw = [_UNSAFE.sub("_", ",".join(f"{k}={format_value(v)}" for k, v in p.items())) for p in points]
-    counts: dict[str, int] = {}
-    for r in raw:
-        counts[r] = counts.get(r, 0) + 1
+    counts = Counter(raw)
     ids = []
     for r, p in zip(raw, points):
         if counts[r] > 1 or len(r) > MAX_ID:
@@ -238,7 +237,6 @@ def point_configs(base_data: dict, grid: dict, base_source: str, folder: Path | 
             data = set_dotted(data, key, value)
         if folder is not None:
             data = recordings_resolved(data, folder)
-        data["name"] = pid
         data = {"name": pid, **{k: v for k, v in data.items() if k != "name"}}
         error = None
         try:

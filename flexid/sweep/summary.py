@@ -17,8 +17,7 @@ import numpy as np
 
 from flexid.optim import OPTIMIZERS
 from flexid.store.encoding import from_json_float
-from flexid.sweep.grid import format_value
-from flexid.text import number
+from flexid.text import format_value, number
 
 #: gains in result.json, in column order (``b`` only for a 2-DOF controller)
 GAINS = ("kp", "ki", "kd", "b")
@@ -201,14 +200,10 @@ def statistics(rows: list[Mapping], grid_keys: list[str]) -> list[dict]:
     return out
 
 
-def _fmt(v: Any, spec: str = ".4g") -> str:
-    return number(v, spec)
-
-
 def _median_iqr(s: Mapping) -> str:
     if s["median"] is None:
         return "–"
-    return f"{_fmt(s['median'], '.3g')} ({_fmt(s['q1'], '.3g')}–{_fmt(s['q3'], '.3g')})"
+    return f"{number(s['median'], '.3g')} ({number(s['q1'], '.3g')}–{number(s['q3'], '.3g')})"
 
 
 def render_report(name: str, grid: Mapping, rows: list[Mapping], stats: list[dict],
@@ -230,7 +225,7 @@ def render_report(name: str, grid: Mapping, rows: list[Mapping], stats: list[dic
         c, os_, st = s["cost"], s["fd.overshoot_percent"], s["fd.settling_time"]
         feas, fds = s["feasible"], s["fd.stable"]
         cells = [s["optimizer"].upper(), *(format_value(v) for v in s["group"].values()), str(s["points"]),
-                 _fmt(c["median"]), f"{_fmt(c['q1'])}–{_fmt(c['q3'])}", f"{_fmt(c['min'])}–{_fmt(c['max'])}",
+                 number(c["median"]), f"{number(c['q1'])}–{number(c['q3'])}", f"{number(c['min'])}–{number(c['max'])}",
                  str(c["non_finite"]),
                  f"{feas['true']}/{feas['n']}" if feas["n"] else "–",
                  f"{fds['true']}/{fds['n']}" if fds["n"] else "–",
@@ -288,7 +283,7 @@ def cross_table_md(cross: list[Mapping]) -> list[str]:
         lines += [f"**{opt.upper()}** (stable share, median cost)", "",
                   "| tuned on \\ runs on | " + " | ".join(f"`{p}`" for p in run) + " |", "|" + "---|" * (len(run) + 1)]
         for i, t in enumerate(tuned):
-            cells = [("–" if np.isnan(stab[i, j]) else f"{stab[i, j]:.0%}, {_fmt(None if np.isnan(med[i, j]) else med[i, j])}")
+            cells = [("–" if np.isnan(stab[i, j]) else f"{stab[i, j]:.0%}, {number(None if np.isnan(med[i, j]) else med[i, j])}")
                      for j in range(len(run))]
             lines.append(f"| `{t}` | " + " | ".join(cells) + " |")
         lines.append("")
