@@ -147,17 +147,6 @@ class CorrelationTest:
     p_value: float
     passed: bool | None
 
-    def as_dict(self) -> dict:
-        return {
-            "lags": self.lags.tolist(),
-            "values": self.values.tolist(),
-            "bound": self.bound,
-            "fraction_outside": self.fraction_outside,
-            "statistic": self.statistic,
-            "p_value": self.p_value,
-            "passed": self.passed,
-        }
-
 
 def _xcorr(a: np.ndarray, b: np.ndarray, max_lag: int) -> np.ndarray:
     """c[k] = Σ_t a(t+k) b(t) for k = −max_lag..max_lag, each lag summed directly (pairwise).
