@@ -269,8 +269,6 @@ class RlsResult:
         Number of rows processed at each snapshot (the last one is the number of rows).
     trajectory : ndarray, shape (k, p)
         β after ``samples[j]`` rows.
-    loss : float
-        Minimum of the weighted regularised cost V_t (see module docstring).
     theta_without_prior : ndarray, shape (p,)
         The minimiser of the same weighted cost without the P(0) term (for γ = 1: the
         batch least-squares solution, minimum-norm if Φ is rank deficient). Its distance
@@ -285,7 +283,6 @@ class RlsResult:
     theta: np.ndarray
     samples: np.ndarray
     trajectory: np.ndarray
-    loss: float
     theta_without_prior: np.ndarray
     condition_number: float = float("nan")
     start: int = 0
@@ -346,8 +343,8 @@ def rls(
     w_k [φ_kᵀ | y_k]. The rows are cut into ``snapshots`` blocks, each block is reduced to
     a (p+1)×(p+1) triangular factor by one batched Householder QR, and the running factor
     is updated once per block by the QR of [γ^{L/2}·running; block factor] (L = rows in
-    the block). β at each snapshot follows by back substitution; the cost's minimum is
-    the squared last diagonal entry. Work: one QR of the data plus k small QRs.
+    the block). β at each snapshot follows by back substitution. Work: one QR of the data
+    plus k small QRs.
     """
     phi = np.asarray(phi, dtype=float)
     target = np.asarray(target, dtype=float).ravel()
@@ -402,11 +399,9 @@ def rls(
         stack[q:] = factors[i]
         running = np.where(upper, _dgeqrf(stack)[0][:q], 0.0)
         out[i] = running
-    factors = np.concatenate([np.zeros((1, q, q)), out])
-    ends = np.concatenate([[0], ends])
 
-    r = factors[1:, :p, :p]
-    z = factors[1:, :p, p:]
+    r = out[:, :p, :p]
+    z = out[:, :p, p:]
     start = 0
     if exact:
         # the recursion starts at the first snapshot whose rows determine β (full-rank factor)
@@ -414,18 +409,16 @@ def rls(
         full = diag.min(axis=1) > 1e-13 * np.maximum(diag.max(axis=1), np.finfo(float).tiny)
         if not full.any():
             trajectory = np.repeat(theta_np[None, :], k, axis=0)
-            return RlsResult(theta=theta_np.copy(), samples=ends[1:].astype(int), trajectory=trajectory,
-                             loss=float(factors[-1, p, p] ** 2), theta_without_prior=theta_np,
-                             condition_number=float("inf"), start=int(m))
+            return RlsResult(theta=theta_np.copy(), samples=ends.astype(int), trajectory=trajectory,
+                             theta_without_prior=theta_np, condition_number=float("inf"), start=int(m))
         j0 = int(np.argmax(full))
         trajectory = np.empty((k, p))
         trajectory[j0:] = np.linalg.solve(r[j0:], z[j0:])[..., 0]
         trajectory[:j0] = trajectory[j0]
-        start = int(ends[j0 + 1])
+        start = int(ends[j0])
     else:
         trajectory = np.linalg.solve(r, z)[..., 0]
-    loss = float(factors[-1, p, p] ** 2)
-    return RlsResult(theta=trajectory[-1].copy(), samples=ends[1:].astype(int), trajectory=trajectory, loss=loss,
+    return RlsResult(theta=trajectory[-1].copy(), samples=ends.astype(int), trajectory=trajectory,
                      theta_without_prior=theta_np, condition_number=cond, start=start)
 
 
@@ -466,36 +459,6 @@ def _fir(b: np.ndarray, x: np.ndarray) -> np.ndarray:
     return np.convolve(x, b)[: x.size]
 
 
-def _iir(num: np.ndarray, den: np.ndarray, u: np.ndarray, u_past: np.ndarray, y_past: np.ndarray) -> np.ndarray:
-    """Output of ``A(q) y = B(q) u`` (``den[0] = 1``) over the span of ``u``, exact up to rounding.
-
-    The difference equation over the span is the banded unit lower-triangular Toeplitz system
-    ``T_A y = B(q) u − (terms of A in the past outputs)``, solved by forward substitution
-    (LAPACK ``dtbtrs``, O(N·na)) — the same recursion as ``scipy.signal.lfilter`` with the state
-    of ``lfiltic``, with the products summed in another order. ``u_past``/``y_past`` are the
-    values just before the span, oldest first, zero-padded on the left as needed.
-    """
-    n, na = u.size, den.size - 1
-    nb = num.size - 1
-    up = np.concatenate([np.zeros(max(0, nb - u_past.size)), u_past[max(0, u_past.size - nb):] if nb else u_past[:0]])
-    rhs = np.convolve(np.concatenate([up, u]), num)[nb : nb + n] if num.size else np.zeros(n)
-    if na == 0 or n == 0:
-        return rhs
-    yp = np.concatenate([np.zeros(max(0, na - y_past.size)), y_past[max(0, y_past.size - na):]])
-    if np.any(yp):
-        m = min(na, n)  # rows t < na see past outputs: Σ_{i>t} a_i y(t − i)
-        past = np.convolve(np.concatenate([yp, np.zeros(m)]), den)[na : na + m]
-        rhs = rhs.copy()
-        rhs[:m] -= past
-    ab = np.empty((na + 1, n))
-    ab[0] = 1.0
-    ab[1:] = den[1:, None]
-    y, info = _dtbtrs(ab, rhs[:, None], uplo="L", trans="N", diag="U")
-    if info < 0:  # pragma: no cover - an argument error is a bug here
-        raise RuntimeError(f"dtbtrs argument {-info} invalid")
-    return y[:, 0]
-
-
 def simulate(
     model: ArxModel,
     u: np.ndarray,
@@ -511,23 +474,46 @@ def simulate(
         Input over the simulated span.
     u_past, y_past : ndarray, optional
         Measured input and output immediately before the span, oldest first (at least
-        na and nk+nb−1 values are used). The filter state is initialised from them
-        (as scipy.signal.lfiltic would), so the simulation starts from the measured state;
-        without them the system starts at rest.
+        na and nk+nb−1 values are used; fewer are zero-padded on the left). The filter state
+        is initialised from them (as scipy.signal.lfiltic would), so the simulation starts
+        from the measured state; without them the system starts at rest.
 
     Returns
     -------
     ndarray, shape (N,)
-        y_s(t), the recursion of scipy.signal.lfilter(num, den, u) (solved by :func:`_iir`,
-        equal up to rounding). An unstable model gives growing,
-        possibly non-finite values (no exception).
+        y_s(t), the recursion of scipy.signal.lfilter(num, den, u), equal up to rounding. An
+        unstable model gives growing, possibly non-finite values (no exception).
+
+    Notes
+    -----
+    The difference equation over the span is the banded unit lower-triangular Toeplitz system
+    ``T_A y = B(q) u − (terms of A in the past outputs)``, solved by forward substitution
+    (LAPACK ``dtbtrs``, O(N·na)) — the same recursion as ``scipy.signal.lfilter`` with the state
+    of ``lfiltic``, with the products summed in another order.
     """
     u = np.asarray(u, dtype=float)
+    y_past = np.zeros(0) if y_past is None else np.asarray(y_past, dtype=float)
+    u_past = np.zeros(0) if u_past is None else np.asarray(u_past, dtype=float)
     num, den = model.num, model.den
-    yp = np.zeros(0) if y_past is None else np.asarray(y_past, dtype=float)
-    up = np.zeros(0) if u_past is None else np.asarray(u_past, dtype=float)
+    n, na, nb = u.size, den.size - 1, num.size - 1
     with np.errstate(all="ignore"):
-        return _iir(num, den, u, up, yp)
+        up = np.concatenate([np.zeros(max(0, nb - u_past.size)), u_past[max(0, u_past.size - nb):]])
+        rhs = np.convolve(np.concatenate([up, u]), num)[nb : nb + n] if num.size else np.zeros(n)
+        if na == 0 or n == 0:
+            return rhs
+        yp = np.concatenate([np.zeros(max(0, na - y_past.size)), y_past[max(0, y_past.size - na):]])
+        if np.any(yp):
+            m = min(na, n)  # rows t < na see past outputs: Σ_{i>t} a_i y(t − i)
+            past = np.convolve(np.concatenate([yp, np.zeros(m)]), den)[na : na + m]
+            rhs = rhs.copy()
+            rhs[:m] -= past
+        ab = np.empty((na + 1, n))
+        ab[0] = 1.0
+        ab[1:] = den[1:, None]
+        y, info = _dtbtrs(ab, rhs[:, None], uplo="L", trans="N", diag="U")
+    if info < 0:  # pragma: no cover - an argument error is a bug here
+        raise RuntimeError(f"dtbtrs argument {-info} invalid")
+    return y[:, 0]
 
 
 #: poles reported as structural modes: lightly damped, and not the (split) rigid-body pair
