@@ -456,10 +456,6 @@ def build_fd_model(props: BeamProperties, sections: int, time_step: float, dampi
     UnstableTimeStepError
         If λ² > 1/4 or Δt·ω_max ≥ 2 (the message gives the largest stable step).
     """
-    if not (math.isfinite(time_step) and time_step > 0):
-        raise ValueError(f"time_step must be finite and > 0, got {time_step!r}")
-    if not 0.0 <= damping_ratio < 1.0:
-        raise ValueError(f"damping_ratio must be in [0, 1), got {damping_ratio!r}")
     mass, K, force = fd_matrices(props, sections)
     lam2 = lambda_squared(props, sections, time_step)
     if lam2 > LAMBDA_SQUARED_LIMIT:

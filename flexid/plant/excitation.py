@@ -159,10 +159,6 @@ def bang_bang_torque(n_samples: int, time_step: float, amplitude: float, start: 
     width : float
         Duration of each half, s (> 0).
     """
-    if n_samples < 0:
-        raise ValueError(f"n_samples must be ≥ 0, got {n_samples}")
-    if not time_step > 0 or not width > 0 or not start >= 0:
-        raise ValueError(f"need time_step > 0, width > 0, start ≥ 0; got {time_step}, {width}, {start}")
     s = int(round(start / time_step))
     m = max(1, int(round(width / time_step)))
     tau = np.zeros(int(n_samples))

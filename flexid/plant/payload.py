@@ -27,7 +27,6 @@ sample (its time is rounded to the nearest one, :meth:`PayloadBeam.change_sample
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, field
 from typing import Sequence
 
@@ -42,12 +41,6 @@ class PayloadChange:
 
     time: float
     mass: float
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.time) and self.time >= 0):
-            raise ValueError(f"payload change time must be finite and ≥ 0, got {self.time!r}")
-        if not (math.isfinite(self.mass) and self.mass >= 0):
-            raise ValueError(f"payload change mass must be finite and ≥ 0, got {self.mass!r}")
 
 
 @dataclass(frozen=True, eq=False)
