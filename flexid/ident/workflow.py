@@ -478,13 +478,9 @@ def mode_table(freqs_hz, damping_ratios, beam_hz) -> list[dict]:
     for f, z in zip(freqs_hz, damping_ratios):
         if not is_lightly_damped(f, z):
             continue
-        if beam.size:
-            fb = float(beam[np.argmin(np.abs(beam - f))])
-            out.append({"frequency_hz": float(f), "damping_ratio": float(z), "beam_frequency_hz": fb,
-                        "relative_error": float((f - fb) / fb)})
-        else:
-            out.append({"frequency_hz": float(f), "damping_ratio": float(z), "beam_frequency_hz": None,
-                        "relative_error": None})
+        fb = float(beam[np.argmin(np.abs(beam - f))]) if beam.size else None
+        out.append({"frequency_hz": float(f), "damping_ratio": float(z), "beam_frequency_hz": fb,
+                    "relative_error": None if fb is None else float((f - fb) / fb)})
     for m in out:  # without beam modes (a recording) nothing is matched
         fb = m["beam_frequency_hz"]
         rivals = [abs(o["frequency_hz"] - fb) for o in out if fb is not None and o["beam_frequency_hz"] == fb]
@@ -499,10 +495,9 @@ def beam_mode_errors(modes: list[dict], beam_hz, nyquist_hz: float) -> list[dict
     """
     out = []
     for fb in [float(f) for f in beam_hz if f < nyquist_hz]:
-        hit = [m for m in modes if m.get("matched") and m["beam_frequency_hz"] == fb]
-        out.append({"beam_frequency_hz": fb, "frequency_hz": hit[0]["frequency_hz"] if hit else None,
-                    "damping_ratio": hit[0]["damping_ratio"] if hit else None,
-                    "relative_error": hit[0]["relative_error"] if hit else None})
+        hit = next((m for m in modes if m.get("matched") and m["beam_frequency_hz"] == fb), {})
+        out.append({"beam_frequency_hz": fb,
+                    **{k: hit.get(k) for k in ("frequency_hz", "damping_ratio", "relative_error")}})
     return out
 
 
