@@ -244,17 +244,15 @@ def decimation_filter(q: int) -> np.ndarray:
     return scipy.signal.firwin(20 * q + 1, 1.0 / q, window="hamming")
 
 
-DECIMATION_FILTERS = ("zero_phase", "causal", "none")
+DECIMATION_FILTERS = ("zero_phase", "causal")
 
 
 def decimate(x: np.ndarray, q: int, filter: str = "zero_phase") -> np.ndarray:
     """Anti-aliased decimation by an integer factor ``q``.
 
-    ``filter`` picks how: ``zero_phase`` (below, 0.1's behaviour), ``causal`` — the same FIR
+    ``filter`` picks how: ``zero_phase`` (below, 0.1's behaviour) or ``causal`` — the same FIR
     applied causally, output k = Σ_j h_j x(kq − j) (``scipy.signal.upfirdn``, zeros before the
-    record), so the filter's delay of 10q input samples stays in both u and y — or ``none``:
-    plain subsampling x(kq), exact for an input held on the kq grid but aliasing the noise.
-    Why offer the causal one: a zero-phase filter is non-causal, and equation-error ARX with
+    record), so the filter's delay of 10q input samples stays in both u and y. Why offer the causal one: a zero-phase filter is non-causal, and equation-error ARX with
     built-in integrators fitted to zero-phase-filtered data gets a spurious real pole beyond −1
     (docs/contract.md §4, docs/identification.md, tests/test_identify_structures.py).
 
@@ -276,8 +274,6 @@ def decimate(x: np.ndarray, q: int, filter: str = "zero_phase") -> np.ndarray:
         raise ValueError(f"unknown decimation filter {filter!r}; allowed: {', '.join(DECIMATION_FILTERS)}")
     if q == 1:
         return x.copy()
-    if filter == "none":
-        return x[::q].copy()
     import scipy.signal
 
     if filter == "causal":
