@@ -191,10 +191,6 @@ class ArxRegressor:
     nk: int = 1
     integrators: int = 0
 
-    @property
-    def size(self) -> int:
-        return self.na + self.nb
-
     def history(self) -> "RegressorHistory":
         return RegressorHistory(self)
 
