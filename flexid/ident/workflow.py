@@ -30,7 +30,6 @@ from flexid.ident.arx import (
 )
 from flexid.ident.uncertainty import parameter_covariance
 
-CRITERIA = ("mse_one_step", "mse_simulation", "fit_percent", "aic", "fpe")
 #: criteria where the highest value wins (the others: lowest)
 HIGHER_IS_BETTER = ("fit_percent",)
 
@@ -515,9 +514,8 @@ class Sweep:
 
 
 def select_best(fits: Sequence[OrderFit], criterion: str) -> int:
-    """Index of the best ``criterion``: lowest, or highest for fit_percent (ties and all-inf: the lowest order)."""
-    if criterion not in CRITERIA:
-        raise ValueError(f"unknown criterion {criterion!r}; allowed: {', '.join(CRITERIA)}")
+    """Index of the best ``criterion`` (an :class:`OrderFit` metric: identify.select): lowest, or highest for
+    fit_percent (ties and all-inf: the lowest order)."""
     values = np.array([f.criterion(criterion) for f in fits], dtype=float)
     if criterion in HIGHER_IS_BETTER:
         values = -values

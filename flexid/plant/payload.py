@@ -81,15 +81,13 @@ class LiftedBeam:
 
 
 def lifted_modal(model: FDModel, hold: int) -> LiftedBeam:
-    """The modal state space of ``model`` with the torque held over ``hold`` FD steps.
+    """The modal state space of ``model`` with the torque held over ``hold`` ≥ 1 FD steps.
 
     Each mode's block ``[[1 − β, c2], [−β, c2]]`` (:meth:`FDModel.state_space`, ``"modal"``) is raised
     to the power ``k`` by ``k`` products of 2×2 matrices, all modes at once; the rigid block
     ``[[1, 1], [0, 1]]`` is exact in floating point.
     """
     k = int(hold)
-    if k < 1:
-        raise ValueError(f"hold must be a positive integer, got {hold!r}")
     ss = model.state_space("modal")
     n1 = model.sections + 1
     i = np.arange(n1)
