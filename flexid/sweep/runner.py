@@ -404,7 +404,7 @@ def _run_locked(sweep: Sweep, root: Path, scheduler: str | None, workers: int | 
     return SweepOutcome(root=root, points=ordered, rows=rows, exit_code=code, timings=timings)
 
 
-def _plant_label(sweep: Sweep, p: Point) -> str:
+def _plant_label(p: Point) -> str:
     sim = {k: v for k, v in p.values.items() if k.startswith("simulate.")}
     return ",".join(f"{k}={format_value(v)}" for k, v in sim.items()) or p.id
 
@@ -424,7 +424,7 @@ def _cross(client, sweep: Sweep, root: Path, outcomes: dict) -> list[dict]:
             continue
         key = plant_key(summary)
         if key not in plants:
-            plants[key] = (_plant_label(sweep, p), summary)
+            plants[key] = (_plant_label(p), summary)
         label_of[p.id] = plants[key][0]
         reports[p.id] = report
     plant_list = list(plants.values())
