@@ -401,19 +401,16 @@ class BlockRegressor:
             T = np.zeros((M, M))
             h = np.empty(M)  # impulse response: h_0 = D, h_k = C A^{k−1} B
             h[0] = D
+            G = np.empty((n, M))  # column i: A^{M−1−i} B
             Ak = np.eye(n)  # A^k
             for k in range(M):
                 O[k] = C @ Ak
+                G[:, M - 1 - k] = Ak @ B
                 if k + 1 < M:
                     h[k + 1] = C @ Ak @ B
                 Ak = A @ Ak
             for k in range(M):
                 T[k, : k + 1] = h[k::-1]
-            G = np.empty((n, M))
-            Ai = np.eye(n)
-            for i in range(M - 1, -1, -1):
-                G[:, i] = Ai @ B
-                Ai = A @ Ai
             self._lifted = (O, T, Ak, G)
 
     def _filtered(self, V: np.ndarray) -> np.ndarray:
