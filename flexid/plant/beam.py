@@ -145,24 +145,18 @@ def fd_matrices(props: BeamProperties, sections: int) -> tuple[np.ndarray, np.nd
     return mass, K, force
 
 
-def _banded_scaled(mass: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """Upper banded storage (bandwidth 2) of M^{-1/2} K M^{-1/2}."""
-    d = 1.0 / np.sqrt(mass)
-    ks = K * d[:, None] * d[None, :]
-    n1 = len(mass)
-    ab = np.zeros((3, n1))
-    for u in range(3):
-        ab[2 - u, u:] = np.diagonal(ks, u)
-    return ab
-
-
 def max_omega(props: BeamProperties, sections: int) -> float:
     """Largest natural angular frequency of the semi-discrete model, rad/s (banded eigensolver, O(n))."""
     mass, K, _ = fd_matrices(props, sections)
     n1 = len(mass)
     import scipy.linalg  # imported where used: settings validation imports this module
 
-    top = scipy.linalg.eigvals_banded(_banded_scaled(mass, K), select="i", select_range=(n1 - 1, n1 - 1))
+    d = 1.0 / np.sqrt(mass)
+    ks = K * d[:, None] * d[None, :]  # M^{-1/2} K M^{-1/2}, in upper banded storage (bandwidth 2) below
+    ab = np.zeros((3, n1))
+    for u in range(3):
+        ab[2 - u, u:] = np.diagonal(ks, u)
+    top = scipy.linalg.eigvals_banded(ab, select="i", select_range=(n1 - 1, n1 - 1))
     return float(np.sqrt(max(top[-1], 0.0)))
 
 
