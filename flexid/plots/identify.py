@@ -164,11 +164,6 @@ def mse_vs_order(path: Path, orders, mse_one_step, mse_simulation, best: int, cr
     _finish(fig, ax, path, left=0.13, right=0.72)
 
 
-def residual_tests(path: Path, whiteness, cross, order: int) -> None:
-    """Residual autocorrelation and residual–input cross-correlation with their 95 % bands (validation data)."""
-    residual_tests_on(path, whiteness, cross, f"Residual tests, ARX({order},{order}), validation data")
-
-
 def free_run_validation(path: Path, t, y, y_simulated, title: str, unit: str) -> None:
     """Measured output against the model's free run on the validation samples, with the error beneath."""
     fig, axes = figure((6.4, 5.0), 2, 1, sharex=True, height_ratios=[2, 1])

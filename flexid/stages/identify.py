@@ -308,7 +308,8 @@ def _plots(plots, out, result: Sweep, t_val, y_val, y1, ysim, unit, natural, sig
     plots.mse_vs_order(out.plot("mse_vs_order.png"), [f.order for f in result.fits],
                        [f.mse_one_step for f in result.fits], [f.mse_simulation for f in result.fits],
                        result.best, result.select)
-    plots.residual_tests(out.plot("residuals.png"), best.whiteness, best.cross_correlation, best.order)
+    plots.residual_tests_on(out.plot("residuals.png"), best.whiteness, best.cross_correlation,
+                            f"Residual tests, ARX({best.order},{best.order}), validation data")
     label = structure_label(best)
     where = "validation experiment, from rest" if data.validation == "experiment" else (
         f"validation part, {best.initial_state} start")

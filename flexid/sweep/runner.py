@@ -113,10 +113,8 @@ def run_point(config_path: str, runs_dir: str, config_text: str | None = None) -
     head = [f"sweep point {pid}, started {started}, {wall:.2f} s"]
     head += [f"{s}: " + ("skipped (up to date)" if t is None else f"ran in {t:.2f} s") for s, t in stages.items()]
     head.append("status: ok" if error is None else f"status: failed ({kind}): {error}")
-    try:
+    with contextlib.suppress(OSError):
         atomic_write_bytes(Path(config_path).parent / LOG, ("\n".join(head) + "\n" + log.getvalue()).encode())
-    except OSError:
-        pass
     return PointOutcome(id=pid, status="ok" if error is None else "failed", kind=kind, error=error,
                         stages=stages, wall_time=wall, cpu_time=time.process_time() - c0)
 
