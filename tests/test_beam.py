@@ -435,16 +435,6 @@ def test_zero_torque_stays_at_rest_and_outputs_are_consistent():
     assert r.hub_angle[0] == 0.0 and r.hub_angle[1] == pytest.approx(DT**2 * 0.3 / IH, rel=1e-12)
 
 
-def test_fd_model_is_a_plant():
-    from flexid.plant.base import OUTPUTS, Plant
-
-    model = build_fd_model(BeamProperties(length=0.9, flexural_rigidity=3.7, mass_per_length=0.165,
-                                          hub_inertia=5.86e-4, payload_mass=0.0), 6, 1e-4)
-    assert isinstance(model, Plant)
-    ss = model.state_space()
-    assert ss.outputs == OUTPUTS and ss.dt == model.time_step
-
-
 def test_time_step_beyond_the_stiffest_boundary_row_is_refused():
     # with a very light hub the hub row is the stiffest: Δt·ω_max reaches 2 (the centred scheme's
     # limit) long before λ² reaches 1/4, and that check must refuse the step. ω_max here from a dense

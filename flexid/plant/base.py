@@ -1,9 +1,8 @@
-"""The plant interface: the :class:`Plant` protocol, its output names and the discrete state-space type."""
+"""What the loops take of a plant: its output names and the discrete state-space type."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -29,26 +28,3 @@ class DiscreteStateSpace:
     dt: float
     outputs: tuple[str, ...] = OUTPUTS
 
-
-
-@runtime_checkable
-class Plant(Protocol):
-    """What the rest of flexid asks of a plant (the FD beam, :class:`flexid.plant.beam.FDModel`, is one).
-
-    A plant is a discrete LTI system at its own step ``time_step`` driven by the hub torque
-    (N m, held over each step) with the outputs named in :data:`OUTPUTS`. The controller's
-    zero-order hold at a multiple of ``time_step`` is formed from :meth:`state_space` by
-    :func:`flexid.control.lti.zoh_discretise`, so a new plant needs only these members.
-    """
-
-    time_step: float
-
-    @property
-    def natural_frequencies_hz(self) -> np.ndarray:
-        """Flexible-mode frequencies, Hz, ascending (the rigid-body mode excluded)."""
-
-    def simulate(self, torque: np.ndarray):
-        """Response from rest to a torque record: an object with one array attribute per :data:`OUTPUTS` name."""
-
-    def state_space(self) -> DiscreteStateSpace:
-        """The plant as ``x_{j+1} = A x_j + B τ_j``, ``outputs_j = C x_j`` at ``time_step``."""
