@@ -116,7 +116,11 @@ def check_key(key: str, source: str, section: str = "grid") -> None:
         E.g. ``simulate.payload_mass`` or ``tune.ga.population``.
     source : str
         The sweep file, for the message.
+    section : str
+        The sweep file's section that holds the key (``grid`` or ``overrides``), for the message.
     """
+    if not isinstance(key, str):
+        raise ConfigError(f"{source}: {section}: keys must be dotted config keys, got {key!r}")
     if key == "name":
         raise ConfigError(f"{source}: {section}.name: the sweep names each point's run itself; 'name' cannot be set")
     models: list[type[BaseModel]] | None = [config_model()]
@@ -184,8 +188,6 @@ def _check_grid(grid: Any, source: str) -> dict:
     if not isinstance(grid, dict) or not grid:
         raise ConfigError(f"{source}: grid: must be a non-empty mapping of dotted config keys to lists of values")
     for key, values in grid.items():
-        if not isinstance(key, str):
-            raise ConfigError(f"{source}: grid: keys must be dotted config keys, got {key!r}")
         check_key(key, source)
         if not isinstance(values, list) or not values:
             raise ConfigError(f"{source}: grid.{key}: must be a non-empty list of values, got {values!r}")
@@ -275,8 +277,6 @@ def load_sweep(path: str | Path) -> Sweep:
     if not isinstance(overrides, dict):
         raise ConfigError(f"{path}: overrides: must be a mapping of dotted config keys to one value each")
     for key in overrides:
-        if not isinstance(key, str):
-            raise ConfigError(f"{path}: overrides: keys must be dotted config keys, got {key!r}")
         check_key(key, str(path), "overrides")
         if key in grid:
             raise ConfigError(f"{path}: overrides.{key}: also a grid key; give it in one place")
