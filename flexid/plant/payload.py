@@ -115,7 +115,6 @@ def change_state(before: LiftedBeam, after: LiftedBeam, x: np.ndarray) -> np.nda
     """
     q, d = before.physical(np.asarray(x, dtype=float))
     m_old, m_new = before.model.mass[-1], after.model.mass[-1]
-    d = d.copy()
     if m_new > m_old:
         d[-1] = d[-1] * (m_old / m_new)
     return after.modal(q, d)

@@ -15,14 +15,8 @@ from matplotlib.cm import ScalarMappable
 from matplotlib.collections import LineCollection
 from matplotlib.colors import Normalize
 
+from flexid.plots import style
 from flexid.plots.lines import physical_axis
-from flexid.plots.style import (
-    figure,
-    finish,
-    optimizer_color,
-    optimizer_label,
-    optimizer_style,
-)
 
 
 def _physical(ax, physical) -> float:
@@ -37,21 +31,21 @@ def cost_history(path: Path, histories: Mapping[str, Mapping[str, np.ndarray]], 
 
     ``histories[name]`` holds ``best`` and ``mean`` arrays (one value per generation; inf allowed).
     """
-    fig, ax = figure()
+    fig, ax = style.figure()
     for name, h in histories.items():
         g = np.arange(1, len(h["best"]) + 1)
         best = np.where(np.isfinite(h["best"]), h["best"], np.nan)
         mean = np.where(np.isfinite(h["mean"]), h["mean"], np.nan)
-        c = optimizer_color(name)
-        ax.plot(g, best, color=c, lw=1.6, label=f"{optimizer_label(name)} best")
-        ax.plot(g, mean, color=c, lw=0.9, ls="--", alpha=0.7, label=f"{optimizer_label(name)} population mean")
+        c = style.optimizer_color(name)
+        ax.plot(g, best, color=c, lw=1.6, label=f"{style.optimizer_label(name)} best")
+        ax.plot(g, mean, color=c, lw=0.9, ls="--", alpha=0.7, label=f"{style.optimizer_label(name)} population mean")
     if np.any(np.isfinite([np.nanmax(np.r_[h["best"], np.nan]) for h in histories.values()])):
         ax.set_yscale("log")  # default labels: a range within one decade still gets minor-tick labels
     ax.set_xlabel("generation / iteration")
     ax.set_ylabel(f"cost ({cost_name}, eq. 25)")
     ax.set_title("Cost vs iteration (paper Figs. 12 and 16)", y=1.0)
     ax.legend(fontsize=8)
-    finish(fig, path, ax, left=0.15, right=0.97, bottom=0.13, top=0.91)
+    style.finish(fig, path, ax, left=0.15, right=0.97, bottom=0.13, top=0.91)
 
 
 def step_generations(path: Path, t: np.ndarray, responses: Sequence[np.ndarray], reference: float, title: str,
@@ -60,7 +54,7 @@ def step_generations(path: Path, t: np.ndarray, responses: Sequence[np.ndarray],
 
     ``physical = (y_scale, unit)`` adds a right-hand axis in physical units (output × y_scale).
     """
-    fig, ax = figure()
+    fig, ax = style.figure()
     cmap = colormaps["viridis"]
     n = max(len(responses) - 1, 1)
     # one LineCollection for all generations: one artist to draw instead of one per generation
@@ -76,7 +70,7 @@ def step_generations(path: Path, t: np.ndarray, responses: Sequence[np.ndarray],
     ax.set_xlabel("time (s)")
     ax.set_ylabel("output (normalised)")
     ax.set_title(title, y=1.0)
-    finish(fig, path, ax, left=0.12, right=0.98, bottom=0.13, top=0.91)
+    style.finish(fig, path, ax, left=0.12, right=0.98, bottom=0.13, top=0.91)
 
 
 def step_final(path: Path, t: np.ndarray, responses: Mapping[str, np.ndarray], reference: float, labels: Mapping[str, str],
@@ -85,13 +79,13 @@ def step_final(path: Path, t: np.ndarray, responses: Mapping[str, np.ndarray], r
 
     ``physical = (y_scale, unit)`` adds a right-hand axis in physical units (output × y_scale).
     """
-    fig, ax = figure()
+    fig, ax = style.figure()
     for name, y in responses.items():
         ax.plot(t, np.where(np.isfinite(y), y, np.nan), label=labels.get(name, name),
-                **optimizer_style(name, points=len(t)))
+                **style.optimizer_style(name, points=len(t)))
     ax.axhline(reference, color="k", lw=0.8, ls=":", label="reference")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("output (normalised)")
     ax.set_title("Tuned PIDs on the identified model", y=1.0)
     ax.legend(fontsize=8)
-    finish(fig, path, ax, left=0.15, right=_physical(ax, physical), bottom=0.13, top=0.91)
+    style.finish(fig, path, ax, left=0.15, right=_physical(ax, physical), bottom=0.13, top=0.91)
