@@ -4,7 +4,7 @@ with the elastic tip deflection.
 
 Only draws: every array comes from the stage. Long signals are drawn through their min/max
 envelope (:func:`flexid.plots.lines.envelope`). Optimisers differ in colour, width and
-marker (:func:`flexid.plots.lines.optimizer_style`), plants in line style, so coinciding GA
+marker (:func:`flexid.plots.style.optimizer_style`), plants in line style, so coinciding GA
 and PSO curves stay visible. Normalised axes carry a second axis in physical units when the
 stage passes the scale.
 """
@@ -16,8 +16,8 @@ from typing import Collection, Mapping
 
 import numpy as np
 
+from flexid.plots import style
 from flexid.plots.lines import envelope, physical_axis
-from flexid.plots.style import figure, finish, optimizer_style
 
 #: one line style per plant (the look per optimiser: flexid.plots.style)
 STYLES = {"model": "-", "fd": "--"}
@@ -65,7 +65,7 @@ def _lines(ax, curves: Mapping[tuple[str, str], Curve], label_fmt: str = "{opt} 
             ends.append(float(t[n - 1]))
         label = label_fmt.format(opt=opt.upper(), plant=plant) + (" (diverges)" if cut else "")
         tt, yy = envelope(t[:n], y[:n])
-        ax.plot(tt, yy, STYLES.get(plant, "-"), label=label, **optimizer_style(opt, points=len(tt)))
+        ax.plot(tt, yy, STYLES.get(plant, "-"), label=label, **style.optimizer_style(opt, points=len(tt)))
     if ends and len(ends) == len(curves):
         ax.set_xlim(0, 1.05 * max(ends) if max(ends) > 0 else 1.0)
     return ends
@@ -78,7 +78,7 @@ def _finish(fig, ax, path: Path, xlabel: str, ylabel: str, title: str, legend: b
     if legend:
         ax.legend(loc="best", fontsize=8)
     right = 0.89 if any(a.get_ylabel() for a in ax.child_axes) else 0.97
-    finish(fig, path, ax, **({"left": 0.1, "right": right, "bottom": 0.12, "top": 0.92} | margins))
+    style.finish(fig, path, ax, **({"left": 0.1, "right": right, "bottom": 0.12, "top": 0.92} | margins))
 
 
 def step_responses(path: Path, curves: Mapping[tuple[str, str], Curve], reference: float, title: str,
@@ -88,7 +88,7 @@ def step_responses(path: Path, curves: Mapping[tuple[str, str], Curve], referenc
     Curves whose key is in ``diverging`` (unstable loops) are cut where they leave ±3 × reference.
     With ``y_scale`` a right-hand axis reads the output in ``unit`` (output × y_scale).
     """
-    fig, ax = figure((7.0, 4.0))
+    fig, ax = style.figure((7.0, 4.0))
     t_end = max(float(t[-1]) for t, _ in curves.values())
     ax.plot([0, t_end], [reference, reference], ":", color="k", lw=1.0, label="reference")
     _lines(ax, curves, limit=3 * abs(reference), diverging=diverging)
@@ -100,7 +100,7 @@ def step_responses(path: Path, curves: Mapping[tuple[str, str], Curve], referenc
 def disturbance(path: Path, t: np.ndarray, d: np.ndarray, title: str, u_scale: float | None = None) -> None:
     """The repeating-sequence disturbance added to the control signal (Fig. 14); with ``u_scale``
     a right-hand axis reads it as hub torque, N m."""
-    fig, ax = figure((7.0, 3.2))
+    fig, ax = style.figure((7.0, 3.2))
     ax.plot(*envelope(t, d), color="tab:red", lw=1.2)
     if u_scale is not None:
         physical_axis(ax, u_scale, "hub torque (N m)")
@@ -120,7 +120,7 @@ def fd_responses(
     An unstable loop (key in ``diverging``) is cut in both panels at the same instant: the first
     time either its tip displacement or its deflection leaves ±3 × reference.
     """
-    fig, (a1, a2) = figure((7.0, 5.6), 2, sharex=True)
+    fig, (a1, a2) = style.figure((7.0, 5.6), 2, sharex=True)
     limit = 3e3 * abs(reference_m)
     cuts = {}
     for key in diverging:
@@ -151,16 +151,14 @@ def fd_responses(
 def control_signals(path: Path, curves: Mapping[tuple[str, str], Curve], title: str, limit: float | None = None,
                     diverging: Collection = ()) -> None:
     """Hub torque commanded by each loop, N m (unstable loops cut where they leave ``±limit``)."""
-    fig, ax = figure((7.0, 3.6))
+    fig, ax = style.figure((7.0, 3.6))
     _lines(ax, curves, limit=limit, diverging=diverging)
     _finish(fig, ax, path, "time (s)", "hub torque (N m)", title)
 
 
 def variant_responses(path: Path, curves: Mapping[tuple, Curve], reference_m: float, title: str) -> None:
     """FD tip displacement (m) of each optimiser's loop on each beam variant ``(opt, ζ, payload)``."""
-    from flexid.plots.style import optimizer_color, optimizer_label
-
-    fig, ax = figure((7.0, 4.2))
+    fig, ax = style.figure((7.0, 4.2))
     t_end = max(float(t[-1]) for t, _ in curves.values())
     ax.plot([0, t_end], [reference_m, reference_m], ":", color="k", lw=1.0, label="reference")
     styles = {}
@@ -168,6 +166,6 @@ def variant_responses(path: Path, curves: Mapping[tuple, Curve], reference_m: fl
         ls = styles.setdefault((z, m), ["-", "--", "-.", ":"][len(styles) % 4])
         y = np.asarray(y, dtype=float)
         y = np.where(np.abs(y) <= 3 * abs(reference_m), y, np.nan)
-        ax.plot(*envelope(np.asarray(t, dtype=float), y), ls, color=optimizer_color(opt), lw=1.1,
-                label=f"{optimizer_label(opt)}, ζ={z:g}, {1e3 * m:g} g")
+        ax.plot(*envelope(np.asarray(t, dtype=float), y), ls, color=style.optimizer_color(opt), lw=1.1,
+                label=f"{style.optimizer_label(opt)}, ζ={z:g}, {1e3 * m:g} g")
     _finish(fig, ax, path, "time (s)", "tip displacement (m)", title)
