@@ -441,10 +441,8 @@ def aggregate(sweep: Sweep, root: Path, outcomes: list[PointOutcome], cross: lis
     """Read the points' artifacts, write summary.csv/json, report.md, plots (and the cross table)."""
     rows = []
     for p, o in zip(sweep.points, outcomes):
-        docs = {"model": None, "result": None, "report": None}
-        if o.status == "ok":
-            docs = {key: _read_artifact(root, p.id, stage, key)
-                    for stage, key in (("identify", "model"), ("tune", "result"), ("evaluate", "report"))}
+        docs = {key: _read_artifact(root, p.id, stage, key) if o.status == "ok" else None
+                for stage, key in (("identify", "model"), ("tune", "result"), ("evaluate", "report"))}
         rows.append(agg.point_row(p.values, p.id, o.status, o.error, **docs))
     cols = agg.columns(rows, sweep.keys)
     rows = agg.complete(rows, cols)

@@ -90,8 +90,7 @@ def point_row(values: Mapping, point: str, status: str, error: str | None,
 def columns(rows: Iterable[Mapping], grid_keys: list[str]) -> list[str]:
     """Column order: point, grid keys, status, error, order, fit %, then per optimiser (registry order)
     gains, cost, feasible and the step metrics per plant (model, fd, then others sorted)."""
-    rows = list(rows)
-    present = set().union(*(r.keys() for r in rows)) if rows else set()
+    present = set().union(*(r.keys() for r in rows))
     cols = ["point", *grid_keys, "status", "error", "order", "fit_percent"]
     opts = optimizers_of([dict.fromkeys(present)])
     for opt in opts:
