@@ -40,6 +40,7 @@ towards the band of the modes, away from Δ²'s noise gain near Nyquist (Ljung 1
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -203,11 +204,7 @@ class RegressorHistory:
         d = structure.integrators
         self.y_past = [0.0] * d  # y(t−1), …, y(t−d)
         # (1 − q⁻¹)^d as binomial coefficients of y(t−1) … y(t−d)
-        self._coef = []
-        c = 1.0
-        for i in range(1, d + 1):
-            c = -c * (d - i + 1) / i
-            self._coef.append(c)
+        self._coef = [(-1.0) ** i * math.comb(d, i) for i in range(1, d + 1)]
         self._u = np.zeros(structure.nk + structure.nb)  # u(t−1), … (index 0 = u(t−1))
         self._phi = np.zeros(structure.na + structure.nb)
         self._start = structure.nk - 1 if structure.nk >= 1 else 0

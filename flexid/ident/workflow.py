@@ -444,8 +444,7 @@ def _unstable_line(fits: list, initial_covariance) -> str:
             "the free run stays bounded over the validation part")
 
 
-#: the per-order warnings an order sweep prints as one line for all the orders that have them (the paper
-#: path warned once per order, on every run): the words that mark it -> the line for those orders
+#: the per-order warnings an order sweep prints as one line for all the orders that have them: mark -> line
 SWEEP_SUMMARIES = ((PRIOR_MARK, _prior_line), (DIVERGED_MARK, _diverged_line), (UNSTABLE_MARK, _unstable_line))
 
 
