@@ -252,8 +252,9 @@ def decimate(x: np.ndarray, q: int, filter: str = "zero_phase") -> np.ndarray:
 
     ``filter`` picks how: ``zero_phase`` (below, 0.1's behaviour) or ``causal`` — the same FIR
     applied causally, output k = Σ_j h_j x(kq − j) (``scipy.signal.upfirdn``, zeros before the
-    record), so the filter's delay of 10q input samples stays in both u and y. Why offer the causal one: a zero-phase filter is non-causal, and equation-error ARX with
-    built-in integrators fitted to zero-phase-filtered data gets a spurious real pole beyond −1
+    record), so the filter's delay of 10q input samples stays in both u and y. Why offer the
+    causal one: a zero-phase filter is non-causal, and equation-error ARX with built-in
+    integrators fitted to zero-phase-filtered data gets a spurious real pole beyond −1
     (docs/contract.md §4, docs/identification.md, tests/test_identify_structures.py).
 
     Output sample k is the filtered signal at input sample k·q, so times stay aligned

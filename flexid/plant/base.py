@@ -27,4 +27,3 @@ class DiscreteStateSpace:
     C: np.ndarray
     dt: float
     outputs: tuple[str, ...] = OUTPUTS
-
