@@ -145,24 +145,18 @@ def fd_matrices(props: BeamProperties, sections: int) -> tuple[np.ndarray, np.nd
     return mass, K, force
 
 
-def _banded_scaled(mass: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """Upper banded storage (bandwidth 2) of M^{-1/2} K M^{-1/2}."""
-    d = 1.0 / np.sqrt(mass)
-    ks = K * d[:, None] * d[None, :]
-    n1 = len(mass)
-    ab = np.zeros((3, n1))
-    for u in range(3):
-        ab[2 - u, u:] = np.diagonal(ks, u)
-    return ab
-
-
 def max_omega(props: BeamProperties, sections: int) -> float:
     """Largest natural angular frequency of the semi-discrete model, rad/s (banded eigensolver, O(n))."""
     mass, K, _ = fd_matrices(props, sections)
     n1 = len(mass)
     import scipy.linalg  # imported where used: settings validation imports this module
 
-    top = scipy.linalg.eigvals_banded(_banded_scaled(mass, K), select="i", select_range=(n1 - 1, n1 - 1))
+    d = 1.0 / np.sqrt(mass)
+    ks = K * d[:, None] * d[None, :]  # M^{-1/2} K M^{-1/2}, in upper banded storage (bandwidth 2) below
+    ab = np.zeros((3, n1))
+    for u in range(3):
+        ab[2 - u, u:] = np.diagonal(ks, u)
+    top = scipy.linalg.eigvals_banded(ab, select="i", select_range=(n1 - 1, n1 - 1))
     return float(np.sqrt(max(top[-1], 0.0)))
 
 
@@ -456,10 +450,6 @@ def build_fd_model(props: BeamProperties, sections: int, time_step: float, dampi
     UnstableTimeStepError
         If λ² > 1/4 or Δt·ω_max ≥ 2 (the message gives the largest stable step).
     """
-    if not (math.isfinite(time_step) and time_step > 0):
-        raise ValueError(f"time_step must be finite and > 0, got {time_step!r}")
-    if not 0.0 <= damping_ratio < 1.0:
-        raise ValueError(f"damping_ratio must be in [0, 1), got {damping_ratio!r}")
     mass, K, force = fd_matrices(props, sections)
     lam2 = lambda_squared(props, sections, time_step)
     if lam2 > LAMBDA_SQUARED_LIMIT:

@@ -27,7 +27,6 @@ sample (its time is rounded to the nearest one, :meth:`PayloadBeam.change_sample
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass, field
 from typing import Sequence
 
@@ -42,12 +41,6 @@ class PayloadChange:
 
     time: float
     mass: float
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.time) and self.time >= 0):
-            raise ValueError(f"payload change time must be finite and ≥ 0, got {self.time!r}")
-        if not (math.isfinite(self.mass) and self.mass >= 0):
-            raise ValueError(f"payload change mass must be finite and ≥ 0, got {self.mass!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -88,15 +81,13 @@ class LiftedBeam:
 
 
 def lifted_modal(model: FDModel, hold: int) -> LiftedBeam:
-    """The modal state space of ``model`` with the torque held over ``hold`` FD steps.
+    """The modal state space of ``model`` with the torque held over ``hold`` ≥ 1 FD steps.
 
     Each mode's block ``[[1 − β, c2], [−β, c2]]`` (:meth:`FDModel.state_space`, ``"modal"``) is raised
     to the power ``k`` by ``k`` products of 2×2 matrices, all modes at once; the rigid block
     ``[[1, 1], [0, 1]]`` is exact in floating point.
     """
     k = int(hold)
-    if k < 1:
-        raise ValueError(f"hold must be a positive integer, got {hold!r}")
     ss = model.state_space("modal")
     n1 = model.sections + 1
     i = np.arange(n1)
@@ -124,7 +115,6 @@ def change_state(before: LiftedBeam, after: LiftedBeam, x: np.ndarray) -> np.nda
     """
     q, d = before.physical(np.asarray(x, dtype=float))
     m_old, m_new = before.model.mass[-1], after.model.mass[-1]
-    d = d.copy()
     if m_new > m_old:
         d[-1] = d[-1] * (m_old / m_new)
     return after.modal(q, d)
@@ -208,7 +198,7 @@ class PayloadBeam:
             Hub angle (rad), tip displacement (m), tip deflection (m) at samples ``0..K``.
         states : ndarray (K + 1, 2(n+1))
             The modal state at each sample, in the coordinates of the beam active *after* that
-            sample's change (if any); :meth:`beam_index` says which.
+            sample's change (if any).
         """
         tau = np.asarray(torque, dtype=float)
         K = tau.size
@@ -228,10 +218,6 @@ class PayloadBeam:
             if j < K:
                 x = beam.Ad @ x + beam.Bd * tau[j]
         return out, states
-
-    def beam_index(self, sample: int) -> int:
-        """Index into :attr:`beams` of the beam active over ``sample`` (after any change at that sample)."""
-        return sum(1 for s in self.change_samples() if s <= sample)
 
 
 def schedule(props: BeamProperties, sections: int, time_step: float, damping_ratio: float, hold: int,

@@ -39,7 +39,8 @@ from flexid.store.encoding import atomic_write_bytes, to_json_bytes
 from flexid.store.folder import RunFolder
 from flexid.sweep import summary as agg
 from flexid.sweep.cross import CROSS_METRICS
-from flexid.sweep.grid import Point, Sweep, format_value, one_line
+from flexid.sweep.grid import Point, Sweep, one_line
+from flexid.text import format_value
 
 CONFIG = "config.yaml"
 LOG = "sweep.log"
@@ -112,10 +113,8 @@ def run_point(config_path: str, runs_dir: str, config_text: str | None = None) -
     head = [f"sweep point {pid}, started {started}, {wall:.2f} s"]
     head += [f"{s}: " + ("skipped (up to date)" if t is None else f"ran in {t:.2f} s") for s, t in stages.items()]
     head.append("status: ok" if error is None else f"status: failed ({kind}): {error}")
-    try:
+    with contextlib.suppress(OSError):
         atomic_write_bytes(Path(config_path).parent / LOG, ("\n".join(head) + "\n" + log.getvalue()).encode())
-    except OSError:
-        pass
     return PointOutcome(id=pid, status="ok" if error is None else "failed", kind=kind, error=error,
                         stages=stages, wall_time=wall, cpu_time=time.process_time() - c0)
 
@@ -125,13 +124,6 @@ def write_config(path: Path, text: str) -> None:
     data = text.encode("utf-8")
     if not (path.is_file() and path.read_bytes() == data):
         atomic_write_bytes(path, data)
-
-
-def default_workers() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
 
 
 def _client(scheduler: str | None, workers: int | None, dashboard: bool):
@@ -153,7 +145,7 @@ def _client(scheduler: str | None, workers: int | None, dashboard: bool):
     # without the dashboard the scheduler still serves its health routes: on a free port, not 8787
     http = {"dashboard_address": ":8787"} if dashboard else {"scheduler_kwargs": {"dashboard": False, "dashboard_address": ":0"}}
     spawn = worker_environ(os.environ, dask.config.get("distributed.nanny.pre-spawn-environ", None) or {})
-    workers = workers or default_workers()
+    workers = workers or available_cpus()
     # each worker's share of the cores for RobustCost's plant threads, unless the user chose (flexid.threads)
     spawn[PLANT_THREADS_VARIABLE] = os.environ.get(PLANT_THREADS_VARIABLE, str(max(1, available_cpus() // workers)))
     with dask.config.set({"distributed.nanny.pre-spawn-environ": spawn}):
@@ -410,7 +402,7 @@ def _run_locked(sweep: Sweep, root: Path, scheduler: str | None, workers: int | 
     return SweepOutcome(root=root, points=ordered, rows=rows, exit_code=code, timings=timings)
 
 
-def _plant_label(sweep: Sweep, p: Point) -> str:
+def _plant_label(p: Point) -> str:
     sim = {k: v for k, v in p.values.items() if k.startswith("simulate.")}
     return ",".join(f"{k}={format_value(v)}" for k, v in sim.items()) or p.id
 
@@ -430,7 +422,7 @@ def _cross(client, sweep: Sweep, root: Path, outcomes: dict) -> list[dict]:
             continue
         key = plant_key(summary)
         if key not in plants:
-            plants[key] = (_plant_label(sweep, p), summary)
+            plants[key] = (_plant_label(p), summary)
         label_of[p.id] = plants[key][0]
         reports[p.id] = report
     plant_list = list(plants.values())
@@ -449,10 +441,8 @@ def aggregate(sweep: Sweep, root: Path, outcomes: list[PointOutcome], cross: lis
     """Read the points' artifacts, write summary.csv/json, report.md, plots (and the cross table)."""
     rows = []
     for p, o in zip(sweep.points, outcomes):
-        docs = {"model": None, "result": None, "report": None}
-        if o.status == "ok":
-            docs = {key: _read_artifact(root, p.id, stage, key)
-                    for stage, key in (("identify", "model"), ("tune", "result"), ("evaluate", "report"))}
+        docs = {key: _read_artifact(root, p.id, stage, key) if o.status == "ok" else None
+                for stage, key in (("identify", "model"), ("tune", "result"), ("evaluate", "report"))}
         rows.append(agg.point_row(p.values, p.id, o.status, o.error, **docs))
     cols = agg.columns(rows, sweep.keys)
     rows = agg.complete(rows, cols)
