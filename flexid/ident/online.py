@@ -40,6 +40,7 @@ towards the band of the modes, away from Δ²'s noise gain near Nyquist (Ljung 1
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -68,12 +69,6 @@ class OnlineRls:
         self.theta = np.array(theta, dtype=float)
         P = np.array(P, dtype=float)
         lam = float(forgetting_factor)
-        if not 0.0 < lam <= 1.0:
-            raise ValueError(f"forgetting_factor must be in (0, 1], got {lam!r}")
-        if P.shape != (self.theta.size, self.theta.size):
-            raise ValueError(f"P has shape {P.shape}, theta {self.theta.shape}")
-        if not max_covariance > 0:
-            raise ValueError(f"max_covariance must be > 0, got {max_covariance!r}")
         self.forgetting_factor = lam
         self.max_covariance = float(max_covariance)
         self.noise_variance = float(noise_variance)
@@ -197,10 +192,6 @@ class ArxRegressor:
     nk: int = 1
     integrators: int = 0
 
-    @property
-    def size(self) -> int:
-        return self.na + self.nb
-
     def history(self) -> "RegressorHistory":
         return RegressorHistory(self)
 
@@ -213,11 +204,7 @@ class RegressorHistory:
         d = structure.integrators
         self.y_past = [0.0] * d  # y(t−1), …, y(t−d)
         # (1 − q⁻¹)^d as binomial coefficients of y(t−1) … y(t−d)
-        self._coef = []
-        c = 1.0
-        for i in range(1, d + 1):
-            c = -c * (d - i + 1) / i
-            self._coef.append(c)
+        self._coef = [(-1.0) ** i * math.comb(d, i) for i in range(1, d + 1)]
         self._u = np.zeros(structure.nk + structure.nb)  # u(t−1), … (index 0 = u(t−1))
         self._phi = np.zeros(structure.na + structure.nb)
         self._start = structure.nk - 1 if structure.nk >= 1 else 0
@@ -411,19 +398,16 @@ class BlockRegressor:
             T = np.zeros((M, M))
             h = np.empty(M)  # impulse response: h_0 = D, h_k = C A^{k−1} B
             h[0] = D
+            G = np.empty((n, M))  # column i: A^{M−1−i} B
             Ak = np.eye(n)  # A^k
             for k in range(M):
                 O[k] = C @ Ak
+                G[:, M - 1 - k] = Ak @ B
                 if k + 1 < M:
                     h[k + 1] = C @ Ak @ B
                 Ak = A @ Ak
             for k in range(M):
                 T[k, : k + 1] = h[k::-1]
-            G = np.empty((n, M))
-            Ai = np.eye(n)
-            for i in range(M - 1, -1, -1):
-                G[:, i] = Ai @ B
-                Ai = A @ Ai
             self._lifted = (O, T, Ak, G)
 
     def _filtered(self, V: np.ndarray) -> np.ndarray:

@@ -147,17 +147,6 @@ class CorrelationTest:
     p_value: float
     passed: bool | None
 
-    def as_dict(self) -> dict:
-        return {
-            "lags": self.lags.tolist(),
-            "values": self.values.tolist(),
-            "bound": self.bound,
-            "fraction_outside": self.fraction_outside,
-            "statistic": self.statistic,
-            "p_value": self.p_value,
-            "passed": self.passed,
-        }
-
 
 def _xcorr(a: np.ndarray, b: np.ndarray, max_lag: int) -> np.ndarray:
     """c[k] = Σ_t a(t+k) b(t) for k = −max_lag..max_lag, each lag summed directly (pairwise).
@@ -255,18 +244,17 @@ def decimation_filter(q: int) -> np.ndarray:
     return scipy.signal.firwin(20 * q + 1, 1.0 / q, window="hamming")
 
 
-DECIMATION_FILTERS = ("zero_phase", "causal", "none")
+DECIMATION_FILTERS = ("zero_phase", "causal")
 
 
 def decimate(x: np.ndarray, q: int, filter: str = "zero_phase") -> np.ndarray:
     """Anti-aliased decimation by an integer factor ``q``.
 
-    ``filter`` picks how: ``zero_phase`` (below, 0.1's behaviour), ``causal`` — the same FIR
+    ``filter`` picks how: ``zero_phase`` (below, 0.1's behaviour) or ``causal`` — the same FIR
     applied causally, output k = Σ_j h_j x(kq − j) (``scipy.signal.upfirdn``, zeros before the
-    record), so the filter's delay of 10q input samples stays in both u and y — or ``none``:
-    plain subsampling x(kq), exact for an input held on the kq grid but aliasing the noise.
-    Why offer the causal one: a zero-phase filter is non-causal, and equation-error ARX with
-    built-in integrators fitted to zero-phase-filtered data gets a spurious real pole beyond −1
+    record), so the filter's delay of 10q input samples stays in both u and y. Why offer the
+    causal one: a zero-phase filter is non-causal, and equation-error ARX with built-in
+    integrators fitted to zero-phase-filtered data gets a spurious real pole beyond −1
     (docs/contract.md §4, docs/identification.md, tests/test_identify_structures.py).
 
     Output sample k is the filtered signal at input sample k·q, so times stay aligned
@@ -287,8 +275,6 @@ def decimate(x: np.ndarray, q: int, filter: str = "zero_phase") -> np.ndarray:
         raise ValueError(f"unknown decimation filter {filter!r}; allowed: {', '.join(DECIMATION_FILTERS)}")
     if q == 1:
         return x.copy()
-    if filter == "none":
-        return x[::q].copy()
     import scipy.signal
 
     if filter == "causal":

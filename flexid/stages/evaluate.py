@@ -43,10 +43,6 @@ RESPONSE_UNITS = {"reference": "1 (normalised output)", "output": "1 (normalised
                   "control": "1 (normalised control)", "disturbance": "1 (normalised control)"}
 
 
-def _thin(n: int, most: int) -> int:
-    return max(1, -(-n // most))
-
-
 @dataclass(frozen=True)
 class Loops:
     """What evaluate simulates, from result.json and model.json (normalised units; Ts, horizon in s)."""
@@ -180,7 +176,7 @@ def _shaping_entries(shaper, shaping) -> dict:
     return out
 
 
-def _shaping_figures(ctx, out, shaper, shaping, signals, controllers) -> list[str]:
+def _shaping_figures(ctx, out, shaper, shaping, signals) -> list[str]:
     """Queue the shaping figures (flexid.plots.shaping); their file names."""
     plots = ctx.plots("shaping")
     names = []
@@ -201,7 +197,7 @@ def _shaping_figures(ctx, out, shaper, shaping, signals, controllers) -> list[st
     return names
 
 
-def _echo_shaping(ctx, controllers: dict, robustness: list, shaping, shaper) -> None:
+def _echo_shaping(ctx, controllers: dict, shaping, shaper) -> None:
     sh = shaper if shaper is not None else (shaping or {}).get("shaper")
     if sh is not None and sh.bands:
         ctx.echo(f"evaluate: shaper: {len(sh.samples)} impulses over {sh.duration:.4g} s, residual vibration (S1) on the "
@@ -283,8 +279,8 @@ def run(ctx: StageContext) -> None:
         report = _report(cfg, L, controllers, robustness, rows, summary if fd_ss is not None else None, fd_dt, hold, d,
                          shaping)
         figures = _figures(plots, out, L, signals, controllers, robust_curves, y_unit)
-        figures += _shaping_figures(ctx, out, L.shaper, shaping, signals, controllers)
-        _write_responses(ctx, out, signals, r, d, L, _thin(L.K, cfg.response_samples))
+        figures += _shaping_figures(ctx, out, L.shaper, shaping, signals)
+        _write_responses(ctx, out, signals, r, d, L, cfg.response_samples)
         out.write_json("report", report)
         out.write_text("report_md", report_md.render(report, model, result, summary, figures, ctx.run.root,
                                                      plot_format=ctx.plot_format))
@@ -378,8 +374,9 @@ def _figures(plots, out, L: Loops, signals: dict, controllers: dict, robust_curv
     return figures
 
 
-def _write_responses(ctx: StageContext, out, signals: dict, r, d, L: Loops, stride: int) -> None:
-    """responses.mcap: every loop's step and disturbed run, every ``stride``-th sample."""
+def _write_responses(ctx: StageContext, out, signals: dict, r, d, L: Loops, most: int) -> None:
+    """responses.mcap: every loop's step and disturbed run, every stride-th sample, stride = ⌈K / ``most``⌉."""
+    stride = max(1, -(-L.K // most))
     shaped_r = r if L.shaper is None else L.r0 * L.shaper.step_levels(L.K)  # the loop's reference (docs/shaping.md)
     with open(out.artifact("responses"), "wb") as f:
         m = ctx.mcap(f, STAGE)
@@ -414,7 +411,7 @@ def _echo(ctx: StageContext, cfg, L: Loops, controllers: dict, robustness: list,
         if result.controllers()[opt].feasible is False:
             ctx.echo(f"evaluate: {opt.upper():3s} is INFEASIBLE: tune found no candidate meeting every constraint; "
                      f"this is the least-violating one")
-    _echo_shaping(ctx, controllers, robustness, shaping, L.shaper)
+    _echo_shaping(ctx, controllers, shaping, L.shaper)
     for e in robustness:
         ctx.echo(f"evaluate: {e['optimizer'].upper():3s} on FD ζ={e['damping_ratio']:g}, payload {e['payload_mass']:g} kg: "
                  + (f"stable, overshoot {e['overshoot_percent']:.3g} %, settling {e['settling_time']:.3g} s, "

@@ -39,7 +39,7 @@ from flexid.ident.workflow import (
 )
 from flexid.stages import StageContext
 from flexid.store import catalog
-from flexid.store.mcap import sample_time_ns, write_signals
+from flexid.store.mcap import read_signals, sample_time_ns, write_signals
 from flexid.text import number
 
 STAGE = "identify"
@@ -167,9 +167,6 @@ def mode_lines(modes: list[dict]) -> str:
     return "\n".join(lines)
 
 
-_fmt = number  # one spelling of nan and ±inf (flexid.text)
-
-
 def sweep_table(result: Sweep) -> str:
     """The sweep as a fixed-width text table (the paper's Table 1 plus the other criteria)."""
     head = (f"{'order':>5}  {'MSE 1-step':>11}  {'MSE sim':>11}  {'fit %':>9}  {'nAIC':>9}  {'FPE':>11}  {'stable':>6}  "
@@ -179,8 +176,8 @@ def sweep_table(result: Sweep) -> str:
         modes = ", ".join(f"{x:.2f}" for x in lightly_damped_modes(f.modal_frequencies_hz, f.damping_ratios)) or "-"
         mark = "*" if i == result.best else " "
         lines.append(
-            f"{f.order:>4}{mark}  {_fmt(f.mse_one_step, '11.4e')}  {_fmt(f.mse_simulation, '11.4e'):>11}  "
-            f"{_fmt(f.fit_percent, '9.3f'):>9}  {_fmt(f.aic, '9.3f'):>9}  {_fmt(f.fpe, '11.4e'):>11}  "
+            f"{f.order:>4}{mark}  {number(f.mse_one_step, '11.4e')}  {number(f.mse_simulation, '11.4e'):>11}  "
+            f"{number(f.fit_percent, '9.3f'):>9}  {number(f.aic, '9.3f'):>9}  {number(f.fpe, '11.4e'):>11}  "
             f"{'yes' if f.stable else 'no':>6}  {modes}"
         )
     where = "validation experiment" if result.data.validation == "experiment" else "validation part"
@@ -209,7 +206,7 @@ def run(ctx: StageContext) -> None:
     signals_path = ctx.run.path(src, "signals")
     summary_path = ctx.run.path(src, "summary")
     source = ctx.source(src, "signals")
-    signals = ctx.read_signals(src, "signals", "/signals")
+    signals = read_signals(source, "/signals")
     for name in (cfg.input, cfg.output):
         if name not in signals:
             have = ", ".join(k for k in signals if k != "sample_time")
@@ -224,7 +221,7 @@ def run(ctx: StageContext) -> None:
         if not vsrc.path.is_file():
             raise vsrc.fail(f"missing: identify.validation is 'experiment' but {src} did not write the validation "
                             f"experiment (set {src}.validation)")
-        vsig = ctx.read_signals(src, "validation", "/signals")
+        vsig = read_signals(vsrc, "/signals")
         validation = (vsig[cfg.input], vsig[cfg.output])
         inputs.append(val_path)
     try:
@@ -251,19 +248,19 @@ def run(ctx: StageContext) -> None:
 
     natural = summary.natural_frequencies_hz
     with ctx.output(STAGE, inputs) as out:
-        _write(ctx, out, result, cfg, summary, signals, natural, units)
+        _write(ctx, out, result, cfg, summary, natural, units)
     best = result.best_fit
     ctx.echo(sweep_table(result))
     ctx.echo(mode_lines(mode_table(best.modal_frequencies_hz, best.damping_ratios, natural)))
     modes = ", ".join(f"{x:.2f}" for x in lightly_damped_modes(best.modal_frequencies_hz, best.damping_ratios))
     modes = f"lightly damped modes at {modes} Hz" if modes else "no lightly damped modes"
-    ctx.echo_committed(STAGE, f"identify: {structure_label(best)}, validation fit {_fmt(best.fit_percent, '.2f')} % "
+    ctx.echo_committed(STAGE, f"identify: {structure_label(best)}, validation fit {number(best.fit_percent, '.2f')} % "
                               f"({result.data.validation}) at Ts = {result.data.sample_time:g} s, {modes} "
                               f"-> {ctx.run.stage_dir(STAGE)}")
 
 
-def _write(ctx: StageContext, out, result: Sweep, cfg, summary: Summary | Recording, signals: dict, natural: list,
-           units: dict = UNITS) -> None:
+def _write(ctx: StageContext, out, result: Sweep, cfg, summary: Summary | Recording, natural: list,
+           units: dict) -> None:
     """The figures (queued first: drawn while this process encodes), fit.mcap and model.json."""
     data, best = result.data, result.best_fit
     ys = data.y_scale
@@ -271,7 +268,7 @@ def _write(ctx: StageContext, out, result: Sweep, cfg, summary: Summary | Record
     y_val = data.validation_signals[1] * ys
     y1, ysim = best.y_one_step * ys, best.y_simulated * ys
     unit = units.get(cfg.output, "")
-    _plots(ctx.plots("identify"), out, result, t_val, y_val, y1, ysim, unit, natural, signals, cfg, summary, units)
+    _plots(ctx.plots("identify"), out, result, t_val, y_val, y1, ysim, unit, natural, cfg, summary, units)
     with open(out.artifact("fit"), "wb") as f:
         m = ctx.mcap(f, STAGE)
         columns = {"t": t_val, "y": y_val, "y_one_step": y1, "y_simulated": ysim,
@@ -287,7 +284,7 @@ def _write(ctx: StageContext, out, result: Sweep, cfg, summary: Summary | Record
     out.write_json("model", model_dict(result, cfg, natural, units))
 
 
-def _plots(plots, out, result: Sweep, t_val, y_val, y1, ysim, unit, natural, signals, cfg, summary, units) -> None:
+def _plots(plots, out, result: Sweep, t_val, y_val, y1, ysim, unit, natural, cfg, summary, units) -> None:
     data, best = result.data, result.best_fit
     ts = data.sample_time
     nyq = 0.5 / ts
@@ -308,12 +305,13 @@ def _plots(plots, out, result: Sweep, t_val, y_val, y1, ysim, unit, natural, sig
     plots.mse_vs_order(out.plot("mse_vs_order.png"), [f.order for f in result.fits],
                        [f.mse_one_step for f in result.fits], [f.mse_simulation for f in result.fits],
                        result.best, result.select)
-    plots.residual_tests(out.plot("residuals.png"), best.whiteness, best.cross_correlation, best.order)
+    plots.residual_tests_on(out.plot("residuals.png"), best.whiteness, best.cross_correlation,
+                            f"Residual tests, ARX({best.order},{best.order}), validation data")
     label = structure_label(best)
     where = "validation experiment, from rest" if data.validation == "experiment" else (
         f"validation part, {best.initial_state} start")
     plots.free_run_validation(out.plot("validation_free_run.png"), t_val, y_val, ysim,
-                              f"{label}, free run on the {where}: fit {_fmt(best.fit_percent, '.2f')} %", unit)
+                              f"{label}, free run on the {where}: fit {number(best.fit_percent, '.2f')} %", unit)
     plots.residual_tests_on(out.plot("residual_tests.png"), best.whiteness, best.cross_correlation,
                             f"Residual tests, {label}, {best.residual_record} record")
     plots.pole_map_modes(out.plot("poles_modes.png"), best.poles, best.model.integrators, natural, ts,

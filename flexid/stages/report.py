@@ -21,7 +21,8 @@ from flexid.control.constraints import CONSTRAINTS
 from flexid.documents import Model, Recording, Report, Result, Summary
 from flexid.ident.arx import MODE_DAMPING_MAX, lightly_damped_modes
 from flexid.optim.base import at_bound
-from flexid.text import number, table_number
+from flexid.store.encoding import from_json_float as _f  # null (not finite) -> nan
+from flexid.text import mm, table_number
 
 #: Table 1 of the paper: one-step-ahead MSE on the validation half, per model order
 PAPER_TABLE1 = {2: 2.8546e-8, 4: 3.8546e-8, 6: 4.0289e-7, 8: 6.1127e-7}
@@ -34,13 +35,6 @@ PAPER_STEPS = {
 }
 #: Sec. 4.1: best GA cost
 PAPER_GA_COST = 0.015
-
-
-def _f(v: Any) -> float:
-    try:
-        return float(v)
-    except (TypeError, ValueError):
-        return float("nan")
 
 
 #: a number for a table (one spelling of missing, nan and ±inf: flexid.text)
@@ -69,19 +63,14 @@ def _table(header: Iterable[str], rows: Iterable[Iterable[Any]]) -> str:
     return "\n".join(lines)
 
 
-def _loop(c, plant: str):
-    """The controller report ``c``'s loop on ``plant`` (``model`` or ``fd``), None if not evaluated there."""
-    return getattr(c, plant, None)
-
-
 def _summary(report: Report, model: Model) -> list[str]:
     out = ["## Summary", ""]
     out.append(f"- Identified ARX order {model.order} at Ts = {fmt(model.sample_time)} s.")
     for opt, c in report.controllers.items():
         parts = []
         for plant in report.plants:
-            m = _loop(c, plant)
-            if not m:
+            m = getattr(c, plant)  # None: not evaluated on that plant
+            if m is None:
                 continue
             if m.stable:
                 parts.append(f"{plant}: stable, rise {fmt(m.rise_time)} s, overshoot {fmt(m.overshoot_percent)} %")
@@ -213,8 +202,8 @@ def _metrics_table(report: Report) -> list[str]:
     for opt, c in report.controllers.items():
         g = c.gains
         for plant in report.plants:
-            m = _loop(c, plant)
-            if not m:
+            m = getattr(c, plant)  # None: not evaluated on that plant
+            if m is None:
                 continue
             mg = m.margins
             gains = f"{fmt(g['kp'])} / {fmt(g['ki'])} / {fmt(g['kd'])}" + (f" / b {fmt(g['b'])}" if "b" in g else "")
@@ -250,7 +239,7 @@ def _against_the_paper(ctl: dict, result: Result) -> list[str]:
         p = ref[0]
         rt, os_ = _f(m.rise_time), _f(m.overshoot_percent)
         g = ctl[opt].gains
-        side = {k: at_bound(_f(g[k]), _f(bounds[k][0]), _f(bounds[k][1])) for k in ("kp", "ki", "kd") if k in bounds}
+        side = {k: at_bound(g[k], bounds[k][0], bounds[k][1]) for k in ("kp", "ki", "kd") if k in bounds}
         at_upper = [k for k, where in side.items() if where == "upper"]
         at_lower = [k for k, where in side.items() if where == "lower"]
         s = (f"- **{opt.upper()}** on the model: rise {fmt(rt)} s and overshoot {fmt(os_)} % against the paper's "
@@ -374,11 +363,6 @@ def _robustness(report: Report) -> list[str]:
     return out
 
 
-def _mm(v: Any) -> str:
-    """A length in m shown in mm."""
-    return number(v, ".4g", scale=1e3)
-
-
 def _band_cell(band) -> str:
     lo, hi = (_f(b) for b in band)
     if not (math.isfinite(lo) and math.isfinite(hi)):
@@ -408,7 +392,7 @@ def _shaping(report: Report) -> list[str]:
         out.append("")
         out.append(_table(["FD beam", "first mode (Hz)", "true/design", "unshaped (mm)", "shaped (mm)", "shaped/unshaped"],
                           [[name, fmt(e.first_mode_hz), f"{e.frequency_ratio:.3f}",
-                            _mm(e.unshaped.residual_tip_deflection), _mm(e.shaped.residual_tip_deflection),
+                            mm(e.unshaped.residual_tip_deflection), mm(e.shaped.residual_tip_deflection),
                             f"{100 * _f(e.ratio):.3g} %"] for name, e in ol.items()]))
         out.append("")
     rob = report.shaper_robustness
@@ -419,21 +403,13 @@ def _shaping(report: Report) -> list[str]:
         rows += [[f"{k.upper()} alone", _band_cell(v.band), f"{v.duration:.4g}"] for k, v in rob.kinds.items()]
         out.append(_table(["shaper", "band", "duration (s)"], rows))
         out.append("")
-    rows = []
-    for opt, per in report.controllers.items():
-        c = per.fd
-        if c is not None and c.unshaped is not None:
-            u = c.unshaped
-            rows.append([opt.upper(), "fd", _mm(u.residual_tip_deflection), _mm(c.residual_tip_deflection),
-                         metric_cell(u, "overshoot_percent"), metric_cell(c, "overshoot_percent"),
-                         metric_cell(u, "settling_time"), metric_cell(c, "settling_time")])
-    for e in report.robustness:
-        if e.unshaped is not None:
-            u = e.unshaped
-            rows.append([e.optimizer.upper(), f"ζ {fmt(e.damping_ratio)}, {fmt(e.payload_mass)} kg",
-                         _mm(u.residual_tip_deflection), _mm(e.residual_tip_deflection),
-                         metric_cell(u, "overshoot_percent"), metric_cell(e, "overshoot_percent"),
-                         metric_cell(u, "settling_time"), metric_cell(e, "settling_time")])
+    # (optimiser, FD beam, loop): the nominal beam's loops, then the variants'
+    shaped = [(opt, "fd", per.fd) for opt, per in report.controllers.items() if per.fd is not None]
+    shaped += [(e.optimizer, f"ζ {fmt(e.damping_ratio)}, {fmt(e.payload_mass)} kg", e) for e in report.robustness]
+    rows = [[opt.upper(), beam, mm(e.unshaped.residual_tip_deflection), mm(e.residual_tip_deflection),
+             metric_cell(e.unshaped, "overshoot_percent"), metric_cell(e, "overshoot_percent"),
+             metric_cell(e.unshaped, "settling_time"), metric_cell(e, "settling_time")]
+            for opt, beam, e in shaped if e.unshaped is not None]
     if rows:
         out.append("Closed loop, the tuned gains without and with the shaper on the reference (residual: the largest tip "
                    "deflection after both loops have settled):")
@@ -456,8 +432,8 @@ def _disturbance(report: Report) -> list[str]:
     rows = []
     for opt, c in report.controllers.items():
         for plant in report.plants:
-            m = _loop(c, plant)
-            if not m:
+            m = getattr(c, plant)  # None: not evaluated on that plant
+            if m is None:
                 continue
             dm = m.disturbed
             rows.append([opt.upper(), plant] + [fmt(v) if m.stable else "diverges" for v in (
@@ -500,7 +476,7 @@ def _fd(report: Report) -> list[str]:
                   "approximately) and from the model's fit of the rigid-body gain.")
         else:
             modes = m.unstable_modes_hz
-            beam = [_f(f) for f in fd.natural_frequencies_hz]
+            beam = fd.natural_frequencies_hz
             near = ""
             if modes and beam:
                 f0 = modes[0]
@@ -521,7 +497,7 @@ def _fd(report: Report) -> list[str]:
                  "the optimiser never saw what the loop's gain and phase there — the derivative term with its filter N, "
                  f"N = {fmt(report.filter_coefficient)} 1/s here — do to them"
                  + (" (with zero structural damping any phase shift at a mode moves it off the unit circle)"
-                    if _f(fd.damping_ratio) == 0 else "")
+                    if fd.damping_ratio == 0 else "")
                  + ". A controller tuned on an identified model must be checked on the system.")
         out.append(s)
     out.append("")

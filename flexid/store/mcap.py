@@ -71,9 +71,7 @@ def sample_model(name: str, fields: Sequence[str], doc: str = "", units: Mapping
         title, unit = _title_unit(f, units)
         spec[f] = (Optional[float], Field(..., title=title, description=f"{title}, {unit}" if unit else title,
                                           json_schema_extra={"unit": unit} if unit else None))
-    model = create_model(name, **spec)
-    model.__doc__ = doc or f"one sample of {', '.join(fields)}"
-    return model
+    return create_model(name, __doc__=doc or f"one sample of {', '.join(fields)}", **spec)
 
 
 def _model_schema(model: type[BaseModel], units: Mapping[str, str] | None = None) -> dict:
@@ -101,7 +99,7 @@ def _signal_schema(name: str, fields: Sequence[str], doc: str, units: Mapping[st
             "type": "object", "properties": props, "required": list(props), "additionalProperties": False}
 
 
-def _block_schema(name: str, fields: Sequence[str], doc: str, units: Mapping[str, str] | None) -> bytes:
+def _block_schema(fields: Sequence[str], doc: str, units: Mapping[str, str] | None) -> bytes:
     """The ``ros2msg`` definition of a record's messages: a ``float64[]`` per field, ``# title [unit]`` beside it."""
     lines = [f"# {doc or ', '.join(fields)} ({SAMPLES_PER_MESSAGE} consecutive samples; NaN: not finite)",
              "uint64 first_index  # index of the message's first sample in the record [1 (sample index)]",
@@ -112,7 +110,7 @@ def _block_schema(name: str, fields: Sequence[str], doc: str, units: Mapping[str
     return "\n".join(lines).encode() + b"\n"
 
 
-def _finite_list(a: np.ndarray) -> list:
+def finite_list(a: np.ndarray) -> list:
     """The float array ``a`` as a list of floats, None (JSON null) where not finite."""
     return a.tolist() if np.isfinite(a).all() else [x if np.isfinite(x) else None for x in a.tolist()]
 
@@ -184,28 +182,16 @@ def write_signals(artifact: McapArtifact, topic: str, name: str, columns: Mappin
     if any(len(a) != n for a in arrays):
         raise ValueError("columns differ in length")
     dt_ns = sample_time_ns(sample_time)
-    cid = artifact.channel(topic, f"flexid/msg/{name}", _block_schema(name, fields, doc, units))
+    cid = artifact.channel(topic, f"flexid/msg/{name}", _block_schema(fields, doc, units))
     starts = range(0, n, SAMPLES_PER_MESSAGE)
     finite = [a if np.isfinite(a).all() else np.where(np.isfinite(a), a, np.nan) for a in arrays]  # inf -> NaN
     artifact._add(cid, ((first_index + s) * dt_ns for s in starts),
                   (_block_bytes(first_index, dt_ns / 1e9, finite, s) for s in starts))
     step = plot_step(n, sample_time)
-    picked = [_finite_list(a[::step]) for a in arrays]
+    picked = [finite_list(a[::step]) for a in arrays]
     cid = artifact.channel(topic + "/plot", name + "Sample", _signal_schema(name, fields, doc, units))
     artifact._add(cid, ((first_index + k) * dt_ns for k in range(0, n, step)),
                   (orjson.dumps(dict(zip(fields, row))) for row in zip(*picked)))
-
-
-def signals_as_read(columns: Mapping[str, np.ndarray], sample_time: float) -> dict | None:
-    """What :func:`read_signals` returns from a file :func:`write_signals` wrote from ``columns`` (copies,
-    non-finite values nan, ``sample_time`` from whole nanoseconds): ``flexid run`` hands them to the next
-    stage without parsing the file again. ``None`` for fewer than two samples (the reader refuses those)."""
-    arrays = {key: np.asarray(value, dtype=float) for key, value in columns.items()}
-    out = {key: np.where(np.isfinite(a), a, np.nan) for key, a in arrays.items()}  # copies
-    if not out or min(a.size for a in out.values()) < 2:
-        return None
-    out["sample_time"] = sample_time_ns(sample_time) / 1e9
-    return out
 
 
 @dataclass(frozen=True)
@@ -221,27 +207,22 @@ class McapSource:
         return UpstreamError(f"{self.shown or self.path}: {what}", self.command)
 
 
-def _check_file(src: McapSource) -> None:
-    path = src.path
-    if not path.is_file():
+def _read(src: McapSource, read):
+    """``read(reader)`` of the file of ``src``, once its magic bytes are checked; any error of mcap's is "corrupt"."""
+    if not src.path.is_file():
         raise src.fail("missing")
-    size = path.stat().st_size
-    with open(path, "rb") as f:
+    size = src.path.stat().st_size
+    with open(src.path, "rb") as f:
         if f.read(len(MAGIC)) != MAGIC:
             raise src.fail("not an MCAP file (bad magic bytes)")
         f.seek(max(0, size - len(MAGIC)))
         if size < 2 * len(MAGIC) or f.read(len(MAGIC)) != MAGIC:
             raise src.fail("truncated MCAP file (no end magic; the writer was interrupted or the file was cut)")
-
-
-def _read(src: McapSource, read):
-    """``read(reader)`` of the file of ``src``, once its magic bytes are checked; any error of mcap's is "corrupt"."""
-    _check_file(src)
-    try:
-        with open(src.path, "rb") as f:
+        f.seek(0)
+        try:
             return read(make_reader(f, validate_crcs=True))  # binary blocks: a damaged chunk fails its CRC
-    except Exception as exc:  # McapError, lz4/zstd and struct errors come from deep inside mcap
-        raise src.fail(f"corrupt MCAP file ({type(exc).__name__}: {exc})") from None
+        except Exception as exc:  # McapError, lz4/zstd and struct errors come from deep inside mcap
+            raise src.fail(f"corrupt MCAP file ({type(exc).__name__}: {exc})") from None
 
 
 def _messages(src: McapSource, topic: str) -> list[tuple]:
@@ -250,18 +231,6 @@ def _messages(src: McapSource, topic: str) -> list[tuple]:
     if not found:
         raise src.fail(f"no messages on topic {topic}")
     return sorted(found, key=lambda m: m[2])
-
-
-def _payloads(src: McapSource, topic: str) -> tuple[list[int], list[dict]]:
-    """Log times and decoded JSON objects of the messages on ``topic``, in log-time order."""
-    found = _messages(src, topic)
-    try:
-        rows = orjson.loads(b"[" + b",".join(m[3] for m in found) + b"]")
-    except orjson.JSONDecodeError as exc:
-        raise src.fail(f"corrupt message on {topic} ({exc})") from None
-    if not all(isinstance(r, dict) for r in rows):
-        raise src.fail(f"corrupt message on {topic} (not a JSON object)")
-    return [m[2] for m in found], rows
 
 
 def _as_array(values: list):
@@ -277,9 +246,15 @@ def read_samples(src: McapSource, topic: str) -> dict:
     Scalar fields become 1-D float arrays (null -> nan); array fields of equal length become
     2-D arrays (one row per message), ragged ones lists.
     """
-    times, rows = _payloads(src, topic)
+    found = _messages(src, topic)
+    try:
+        rows = orjson.loads(b"[" + b",".join(m[3] for m in found) + b"]")
+    except orjson.JSONDecodeError as exc:
+        raise src.fail(f"corrupt message on {topic} ({exc})") from None
+    if not all(isinstance(r, dict) for r in rows):
+        raise src.fail(f"corrupt message on {topic} (not a JSON object)")
     out = {key: _as_array([r.get(key) for r in rows]) for key in rows[0]}
-    out["log_time"] = np.array(times, dtype=np.int64)
+    out["log_time"] = np.array([m[2] for m in found], dtype=np.int64)
     return out
 
 

@@ -27,6 +27,7 @@ import hashlib
 import itertools
 import math
 import re
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -45,7 +46,7 @@ from flexid.settings import (
     read_text_file,
     validate_config,
 )
-from flexid.text import format_value  # noqa: F401 - lives in flexid.text, so plots/sweep.py need not import sweep/
+from flexid.text import format_value
 
 SWEEP_KEYS = ("name", "base", "overrides", "grid", "cross_evaluate")
 #: characters a point id keeps; everything else becomes "_"
@@ -115,7 +116,11 @@ def check_key(key: str, source: str, section: str = "grid") -> None:
         E.g. ``simulate.payload_mass`` or ``tune.ga.population``.
     source : str
         The sweep file, for the message.
+    section : str
+        The sweep file's section that holds the key (``grid`` or ``overrides``), for the message.
     """
+    if not isinstance(key, str):
+        raise ConfigError(f"{source}: {section}: keys must be dotted config keys, got {key!r}")
     if key == "name":
         raise ConfigError(f"{source}: {section}.name: the sweep names each point's run itself; 'name' cannot be set")
     models: list[type[BaseModel]] | None = [config_model()]
@@ -164,9 +169,7 @@ def point_ids(points: list[dict]) -> list[str]:
     sha256 of the exact values appended, so every id is unique and the same on every run.
     """
     raw = [_UNSAFE.sub("_", ",".join(f"{k}={format_value(v)}" for k, v in p.items())) for p in points]
-    counts: dict[str, int] = {}
-    for r in raw:
-        counts[r] = counts.get(r, 0) + 1
+    counts = Counter(raw)
     ids = []
     for r, p in zip(raw, points):
         if counts[r] > 1 or len(r) > MAX_ID:
@@ -185,8 +188,6 @@ def _check_grid(grid: Any, source: str) -> dict:
     if not isinstance(grid, dict) or not grid:
         raise ConfigError(f"{source}: grid: must be a non-empty mapping of dotted config keys to lists of values")
     for key, values in grid.items():
-        if not isinstance(key, str):
-            raise ConfigError(f"{source}: grid: keys must be dotted config keys, got {key!r}")
         check_key(key, source)
         if not isinstance(values, list) or not values:
             raise ConfigError(f"{source}: grid.{key}: must be a non-empty list of values, got {values!r}")
@@ -238,7 +239,6 @@ def point_configs(base_data: dict, grid: dict, base_source: str, folder: Path | 
             data = set_dotted(data, key, value)
         if folder is not None:
             data = recordings_resolved(data, folder)
-        data["name"] = pid
         data = {"name": pid, **{k: v for k, v in data.items() if k != "name"}}
         error = None
         try:
@@ -277,8 +277,6 @@ def load_sweep(path: str | Path) -> Sweep:
     if not isinstance(overrides, dict):
         raise ConfigError(f"{path}: overrides: must be a mapping of dotted config keys to one value each")
     for key in overrides:
-        if not isinstance(key, str):
-            raise ConfigError(f"{path}: overrides: keys must be dotted config keys, got {key!r}")
         check_key(key, str(path), "overrides")
         if key in grid:
             raise ConfigError(f"{path}: overrides.{key}: also a grid key; give it in one place")
