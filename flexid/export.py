@@ -48,7 +48,8 @@ import numpy as np
 
 from flexid import __version__
 from flexid.api import Run
-from flexid.documents import ShaperDocument
+from flexid.control.shaping import shaper_export_fields
+from flexid.controller_c import c_sources, controller_document
 from flexid.errors import UpstreamError
 from flexid.store.commit import stage_output
 from flexid.store.folder import RunFolder
@@ -83,6 +84,9 @@ def export_contents(run: Run) -> dict[str, Any]:
         "u_scale": scales.u_scale,
         "y_scale": scales.y_scale,
     }
+    # tune.shaper on the reference (docs/shaping.md): shaper_times (s), shaper_amplitudes and shaper_fir
+    # (H(z) = Σ A_i z^(−n_i), coefficients of z⁰, z⁻¹, …); nothing without a shaper
+    shaper = {f"shaper_{k}": v for k, v in shaper_export_fields(result.shaper).items() if k != "samples"}
     for name, c in run.controllers.items():
         out[name] = {
             "Kp": c.kp, "Ki": c.ki, "Kd": c.kd, "b": 1.0 if c.b is None else c.b,
@@ -92,18 +96,8 @@ def export_contents(run: Run) -> dict[str, Any]:
         nf = c.notch_polynomials()
         if nf is not None:  # F(z) on the measurement, descending powers of z
             out[name]["notch_num"], out[name]["notch_den"] = nf
-        out[name].update(_shaper_fields(result.shaper))
+        out[name].update(shaper)
     return out
-
-
-def _shaper_fields(shaper: ShaperDocument | None) -> dict[str, Any]:
-    """tune.shaper on the reference (docs/shaping.md; result.json's typed ``shaper``): ``shaper_times`` (s),
-    ``shaper_amplitudes`` and ``shaper_fir`` (H(z) = Σ A_i z^(−n_i), coefficients of z⁰, z⁻¹, …) of
-    :func:`flexid.control.shaping.shaper_export_fields`; nothing without a shaper."""
-    from flexid.control.shaping import shaper_export_fields
-
-    fields = shaper_export_fields(shaper.model_dump(exclude_unset=True) if shaper is not None else None)
-    return {f"shaper_{k}": v for k, v in fields.items() if k != "samples"}
 
 
 def infeasible_notes(run: Run) -> list[str]:
@@ -164,8 +158,6 @@ def export_run(folder: RunFolder, config: Any) -> dict[str, Path]:
     run = Run(folder, config)
     contents = export_contents(run)
     inputs = [folder.path("identify", "model"), folder.path("tune", "result")]
-    from flexid.controller_c import c_sources, controller_document
-
     controller = controller_document(run)
     header, source = c_sources(controller, __version__)
     with stage_output(folder, STAGE, config, inputs) as out:

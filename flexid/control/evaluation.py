@@ -9,10 +9,12 @@ from __future__ import annotations
 import numpy as np
 
 from flexid.control.cost import loop_cost
+from flexid.control.frequency import refined_peak
 from flexid.control.loops import (
     build_arx_loop,
     build_fd_loop,
     closed_loop_poles,
+    plant_polynomials,
     simulate_fd_loop,
 )
 from flexid.control.lti import state_space_frequency_response, zoh_discretise
@@ -24,7 +26,8 @@ from flexid.control.metrics import (
     step_info,
 )
 from flexid.control.pid import Notch, PIDStructure
-from flexid.control.robust import fd_plant, frequency_grid
+from flexid.control.robust import fd_plant, frequency_grid, model_plant
+from flexid.control.shaped_loops import pair_residuals, shape_runs
 
 __all__ = ["evaluate_controllers", "robustness_table", "loop_frequency_response"]
 
@@ -51,31 +54,19 @@ def loop_frequency_response(structure: PIDStructure, gains, plant_response):
     return L
 
 
-def _step_metrics(t, y, e, final_value, reference, cfg, Ts, cost_kind) -> dict:
-    info = step_info(
-        t, y, final_value=final_value, reference=reference,
-        settling_band=cfg.settling_band, rise_limits=tuple(cfg.rise_limits),
-    ).as_dict()
-    info["cost"] = loop_cost(e, Ts, cost_kind)
-    return info
-
-
-def _model_plant(a, b, nk, structure, gains, N, Ts, r, d, cfg, cost_kind, u_scale):
+def _model_plant(a, b, nk, structure, gains, N, Ts, r, d, u_scale):
     """Both runs (step, disturbed) of one controller on the ARX model."""
     kp, ki, kd = gains[:3]
     poles = closed_loop_poles(a, b, kp, ki, kd, N, Ts, nk, structure=structure)
-    A_ = np.concatenate([[1.0], a])  # A(z^-1) = 1 + a1 z^-1 + ..., B(z^-1) = z^-nk (b1 + b2 z^-1 + ...)
-    B_ = np.concatenate([np.zeros(int(nk)), b])
-    K = r.size
-    t = np.arange(K) * Ts
+    A_, B_ = plant_polynomials(a, b, nk)  # A(z^-1) = 1 + a1 z^-1 + ..., B(z^-1) = z^-nk (b1 + b2 z^-1 + ...)
     runs = {}
     loop_ss = build_arx_loop(a, b, kp=kp, ki=ki, kd=kd, N=N, Ts=Ts, u_scale=u_scale, nk=nk, structure=structure,
                              setpoint_weight=_setpoint(structure, gains))
-    dc = _dc_gain(loop_ss, ki)
+    dc = 1.0 if ki != 0 else loop_ss.dc_gain("y")  # with integral action 1 (docs/contract.md §4)
     for label, dist in (("step", None), ("disturbed", d)):
         with np.errstate(over="ignore", invalid="ignore"):
             resp = simulate_fd_loop(loop_ss, r, dist)
-        runs[label] = {"t": t, "y": resp.y, "e": r - resp.y, "u": resp.u, "torque": resp.torque}
+        runs[label] = {"t": resp.t, "y": resp.y, "e": r - resp.y, "u": resp.u, "torque": resp.torque}
 
     def G(z):  # inf at the model's integrators (A = 0 at z = 1): see loop_frequency_response
         zi = 1.0 / z
@@ -85,32 +76,32 @@ def _model_plant(a, b, nk, structure, gains, N, Ts, r, d, cfg, cost_kind, u_scal
     return runs, poles, dc, stability_margins(loop_frequency_response(structure, gains, G), Ts)
 
 
-def _dc_gain(loop, ki: float) -> float:
-    """Steady-state ``y/r`` of a stable loop: 1 with integral action (docs/contract.md §4), else from the loop."""
-    return 1.0 if ki != 0 else loop.dc_gain("y")
-
-
 def _fd_plant(ss, hold, fd_dt, structure, gains, N, u_scale, y_scale, r, d, G_fd):
-    kp, ki, kd = gains[:3]
-    loop = build_fd_loop(ss.A, ss.B, ss.C, fd_time_step=fd_dt, hold=hold, kp=kp, ki=ki, kd=kd, N=N,
+    loop = build_fd_loop(ss.A, ss.B, ss.C, fd_time_step=fd_dt, hold=hold, kp=gains[0], ki=gains[1], kd=gains[2], N=N,
                          u_scale=u_scale, y_scale=y_scale, structure=structure,
                          setpoint_weight=_setpoint(structure, gains))
     runs = {}
     for label, dist in (("step", None), ("disturbed", d)):
         with np.errstate(over="ignore", invalid="ignore"):
-            resp = simulate_fd_loop(loop, r, dist, fine=hold > 1)
-        runs[label] = {
-            "t": resp.t, "y": resp.y, "e": r - resp.y, "u": resp.u, "torque": resp.torque,
-            "tip_displacement": resp.tip_displacement, "tip_deflection": resp.tip_deflection,
-            "t_fine": resp.t_fine if hold > 1 else resp.t,
-            "tip_deflection_fine": resp.tip_deflection_fine if hold > 1 else resp.tip_deflection,
-        }
-    Ts = hold * fd_dt
+            runs[label] = _fd_run(simulate_fd_loop(loop, r, dist, fine=True), r)
+    L = loop_frequency_response(structure, gains, lambda z: G_fd(z) * (u_scale / y_scale))  # G in normalised units
+    return runs, loop.poles(), loop.dc_gain("y"), stability_margins(L, loop.sample_time)
 
-    def G(z):
-        return G_fd(z) * (u_scale / y_scale)
 
-    return runs, loop.poles(), loop.dc_gain("y"), stability_margins(loop_frequency_response(structure, gains, G), Ts)
+def _fd_run(resp, r: np.ndarray) -> dict:
+    """The record of one FD run (``*_fine`` at every FD step: the controller samples when ``hold = 1``)."""
+    return {
+        "t": resp.t, "y": resp.y, "e": r - resp.y, "u": resp.u, "torque": resp.torque,
+        "tip_displacement": resp.tip_displacement, "tip_deflection": resp.tip_deflection,
+        "t_fine": resp.t_fine, "tip_deflection_fine": resp.tip_deflection_fine,
+    }
+
+
+def _step_entry(info, stable: bool) -> dict:
+    """A robustness entry's step metrics: those of ``info`` for a stable loop, else nan and inf."""
+    return {"overshoot_percent": info.overshoot_percent if stable else float("nan"),
+            "settling_time": info.settling_time if stable else float("inf"),
+            "settled": bool(stable and info.settled)}
 
 
 def _unstable_modes_hz(poles: np.ndarray, Ts: float, most: int = 4) -> list[float]:
@@ -132,7 +123,9 @@ def _summarise(runs, poles, dc, margins, r0, cfg, Ts, cost_kind, fd: bool, y_sca
     final = dc * r0 if stable and np.isfinite(dc) else r0
     out = {}
     for label, run in runs.items():
-        m = _step_metrics(run["t"], run["y"], run["e"], final, r0, cfg, Ts, cost_kind)
+        m = step_info(run["t"], run["y"], final_value=final, reference=r0, settling_band=cfg.settling_band,
+                      rise_limits=tuple(cfg.rise_limits)).as_dict()
+        m["cost"] = loop_cost(run["e"], Ts, cost_kind)
         eff = effort(run["torque"])
         m["effort"] = {"peak_torque": eff["peak"], "rms_torque": eff["rms"]}
         if fd:
@@ -162,10 +155,9 @@ def _summarise(runs, poles, dc, margins, r0, cfg, Ts, cost_kind, fd: bool, y_sca
     report["unstable_modes_hz"] = _unstable_modes_hz(poles, Ts)
     report["spectral_radius"] = rho
     report["dc_gain"] = dc
-    report["margins"] = margins.as_dict()
     # an infinite margin (no crossover) is written as null: say which crossovers exist
-    report["margins"]["phase_crossover"] = bool(np.isfinite(margins.phase_crossover_hz))
-    report["margins"]["gain_crossover"] = bool(np.isfinite(margins.gain_crossover_hz))
+    report["margins"] = {**margins.as_dict(), "phase_crossover": bool(np.isfinite(margins.phase_crossover_hz)),
+                         "gain_crossover": bool(np.isfinite(margins.gain_crossover_hz))}
     if fd:
         report["reference_m"] = r0 * y_scale
     return report
@@ -230,8 +222,7 @@ def evaluate_controllers(*, a, b, nk: int, Ts: float, N: float, controller: str,
             if key in simulated:
                 runs, poles, dc, mg = simulated[key]
             elif plant == "model":
-                runs, poles, dc, mg = simulated[key] = _model_plant(a, b, nk, structure, g, N, Ts, r, d, cfg, cost_kind,
-                                                                    u_scale)
+                runs, poles, dc, mg = simulated[key] = _model_plant(a, b, nk, structure, g, N, Ts, r, d, u_scale)
             else:
                 runs, poles, dc, mg = simulated[key] = _fd_plant(ss, hold, fd_dt, structure, g, N, u_scale, y_scale, r, d,
                                                                  G_fd)
@@ -255,8 +246,6 @@ def evaluate_controllers(*, a, b, nk: int, Ts: float, N: float, controller: str,
 
 def _shaped_pair(runs, unshaped: dict, shaper, args, fd: bool, y_scale: float, hold: int) -> tuple[dict, dict]:
     """The shaped loop's summary (its runs by superposition) with the unshaped one under ``unshaped``."""
-    from flexid.control.shaped_loops import pair_residuals, shape_runs
-
     poles, dc, mg, r0, cfg, Ts, cost_kind = args
     shaped_runs = shape_runs(runs, shaper, r0, hold)
     shaped = _summarise(shaped_runs, poles, dc, mg, r0, cfg, Ts, cost_kind, fd, y_scale)
@@ -273,18 +262,13 @@ def _shaped_pair(runs, unshaped: dict, shaper, args, fd: bool, y_scale: float, h
 def _sensitivity_peak(structure: PIDStructure, gains, Gf, w, zw, Gw) -> float:
     """Ms = max |1/(1 + C_fb G)|: the grid's largest, every local maximum near it refined
     (:func:`flexid.control.frequency.refined_peak`, as the tune stage's Ms)."""
-    from flexid.control.frequency import refined_peak
-
-    g = [list(gains[:3])]
+    L = loop_frequency_response(structure, gains, Gf)
 
     def S(wv):
-        z = np.exp(1j * np.asarray(wv, dtype=float) * structure.Ts)
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            return 1.0 / np.abs(1.0 + structure.feedback_response(g, z)[0] * Gf(z))
+        return 1.0 / np.abs(1.0 + L(np.exp(1j * np.asarray(wv, dtype=float) * structure.Ts)))
 
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        grid = 1.0 / np.abs(1.0 + structure.feedback_response(g, zw)[0] * Gw)
-    return refined_peak(S, w, grid)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # the grid's G is Gw = Gf(zw)
+        return refined_peak(S, w, 1.0 / np.abs(1.0 + structure.feedback_response([list(gains[:3])], zw)[0] * Gw))
 
 
 def robustness_table(*, beam, variants, hold: int, Ts: float, N: float, controller: str, gains: dict, r: np.ndarray,
@@ -314,26 +298,22 @@ def robustness_table(*, beam, variants, hold: int, Ts: float, N: float, controll
                                  u_scale=u_scale, y_scale=y_scale, structure=structure,
                                  setpoint_weight=_setpoint(structure, g))
             with np.errstate(over="ignore", invalid="ignore"):
-                resp = simulate_fd_loop(loop, r, None, fine=hold > 1)
+                resp = simulate_fd_loop(loop, r, None, fine=True)
             stable = bool(resp.spectral_radius < 1.0)
             dc = resp.dc_gain if stable and np.isfinite(resp.dc_gain) else 1.0
             info = step_info(resp.t, resp.y, final_value=dc * r0, reference=r0, settling_band=settling_band,
                              rise_limits=tuple(rise_limits))
-            defl = resp.tip_deflection_fine if hold > 1 else resp.tip_deflection
             ms = _sensitivity_peak(structure, g, Gf, w, zw, Gw)
             entries.append({
                 "optimizer": opt, "damping_ratio": z, "payload_mass": m, "stable": stable,
-                "spectral_radius": float(resp.spectral_radius),
-                "overshoot_percent": info.overshoot_percent if stable else float("nan"),
-                "settling_time": info.settling_time if stable else float("inf"),
-                "settled": bool(stable and info.settled),
+                "spectral_radius": float(resp.spectral_radius), **_step_entry(info, stable),
                 "peak_torque": effort(resp.torque)["peak"],
-                "peak_tip_deflection": effort(defl)["peak"],
+                "peak_tip_deflection": effort(resp.tip_deflection_fine)["peak"],
                 "sensitivity_peak": ms,
             })
             curves[(opt, z, m)] = (resp.t, resp.tip_displacement)
             if shaper is not None:
-                entries[-1], curves[(opt, z, m)] = _shaped_variant(entries[-1], resp, shaper, hold, r0, settling_band,
+                entries[-1], curves[(opt, z, m)] = _shaped_variant(entries[-1], resp, r, shaper, hold, settling_band,
                                                                    rise_limits)
     return entries, curves
 
@@ -343,8 +323,6 @@ def model_robustness_table(*, models: list, nk: int, Ts: float, N: float, contro
     """Every optimiser's controller on every model of tune's ``uncertainty_models`` (``report.json``
     ``model_robustness``): the same entries as :func:`robustness_table` with the model's ``plant`` name
     in place of the FD variant (no beam: no tip deflection)."""
-    from flexid.control.robust import model_plant
-
     structure = PIDStructure.named(controller, N, Ts, notch)
     entries = []
     r0 = float(r[0])
@@ -365,31 +343,22 @@ def model_robustness_table(*, models: list, nk: int, Ts: float, N: float, contro
                 ms = float(np.max(1.0 / np.abs(1.0 + structure.feedback_response([list(g[:3])], zw)[0] * Gw)))
             entries.append({
                 "optimizer": opt, "plant": m["name"], "stable": stable, "spectral_radius": float(resp.spectral_radius),
-                "overshoot_percent": info.overshoot_percent if stable else float("nan"),
-                "settling_time": info.settling_time if stable else float("inf"),
-                "settled": bool(stable and info.settled), "peak_torque": effort(resp.torque)["peak"],
+                **_step_entry(info, stable), "peak_torque": effort(resp.torque)["peak"],
                 "sensitivity_peak": ms,
             })
     return entries
 
 
-def _shaped_variant(entry: dict, resp, shaper, hold: int, r0: float, settling_band: float, rise_limits):
+def _shaped_variant(entry: dict, resp, r: np.ndarray, shaper, hold: int, settling_band: float, rise_limits):
     """A robustness entry of the shaped loop (by superposition), the unshaped one under ``unshaped``."""
-    from flexid.control.shaped_loops import pair_residuals, shape_runs
-
-    fine = resp.tip_deflection_fine if hold > 1 else resp.tip_deflection
-    t_fine = resp.t_fine if hold > 1 else resp.t
-    step = {"t": resp.t, "y": resp.y, "torque": resp.torque, "tip_displacement": resp.tip_displacement,
-            "t_fine": t_fine, "tip_deflection_fine": fine}
+    r0 = float(r[0])
+    step = _fd_run(resp, r)
     shaped = shape_runs({"step": step}, shaper, r0, hold)["step"]
     stable = entry["stable"]
     dc = resp.dc_gain if stable and np.isfinite(resp.dc_gain) else 1.0
     info = step_info(resp.t, shaped["y"], final_value=dc * r0, reference=r0, settling_band=settling_band,
                      rise_limits=tuple(rise_limits))
-    out = {**entry,
-           "overshoot_percent": info.overshoot_percent if stable else float("nan"),
-           "settling_time": info.settling_time if stable else float("inf"),
-           "settled": bool(stable and info.settled),
+    out = {**entry, **_step_entry(info, stable),
            "peak_torque": effort(shaped["torque"])["peak"],
            "peak_tip_deflection": effort(shaped["tip_deflection_fine"])["peak"]}
     rs, ru, start = pair_residuals(shaped, step, out["settling_time"], entry["settling_time"])

@@ -74,7 +74,7 @@ class LoopFrequency:
         self.structure = structure
         Ts = structure.Ts
         self.Ts = Ts
-        self.w = np.asarray(w, dtype=float)
+        w = np.asarray(w, dtype=float)
         wn = np.pi / Ts
         # the bulge's radius: 1e-9 of Nyquist, or 100 times the spread of the plants' poles at
         # z = 1 (a rigid body's double pole splits by rounding, ~4e-8 on the ZOH beam) if larger
@@ -85,29 +85,25 @@ class LoopFrequency:
             raise ValueError(f"the plants' poles at z = 1 spread by {spread:.3g}: not a pole at z = 1")
         # the contour's points on the unit circle: a log run up to the grid, then the grid (its
         # points inside the bulge, ω < w_start, are off the contour: |S| ≈ 0 there anyway)
-        w_low = np.geomspace(w_start, max(self.w[0], 10 * w_start), LOW_POINTS + 1)[:-1]
-        self.wc = np.concatenate([w_low, self.w[self.w > w_low[-1]]])
+        w_low = np.geomspace(w_start, max(w[0], 10 * w_start), LOW_POINTS + 1)[:-1]
+        self.wc = np.concatenate([w_low, w[w > w_low[-1]]])
         z0 = np.exp(1j * w_start * Ts)
         delta = abs(z0 - 1.0)
         phi = np.linspace(0.0, np.angle(z0 - 1.0), BULGE_POINTS)[:-1]
         zc = np.concatenate([1.0 + delta * np.exp(1j * phi), np.exp(1j * self.wc * Ts)])
         self.gstart = BULGE_POINTS - 1
-        self.zc = zc
         with np.errstate(divide="ignore", invalid="ignore"):
-            self.a1 = 1.0 / (zc - 1.0)
-            self.a2 = 1.0 / (zc - structure.pole)
-            self.F = structure.notch.response(zc) if structure.notch is not None else np.ones(zc.size, dtype=complex)
+            a1 = 1.0 / (zc - 1.0)
+            a2 = 1.0 / (zc - structure.pole)
+            F = structure.notch.response(zc) if structure.notch is not None else np.ones(zc.size, dtype=complex)
         Gc = np.array([p.frequency_response(zc) for p in plants])
-        H = np.stack([self.F * Gc, self.F * Gc * self.a1, self.F * Gc * self.a2], axis=1)  # (m, 3, W)
+        H = np.stack([F * Gc, F * Gc * a1, F * Gc * a2], axis=1)  # (m, 3, W)
         self.H = np.ascontiguousarray(np.stack([H.real, H.imag], axis=2).reshape(len(plants), 6, -1))
         self.n_out = np.array([_outside(p.A, delta) for p in plants])
         self.kernel_plants = list(kernel_plants)
         self.plants = list(plants)
-        if structure.notch is not None:
-            g, c1, c2, d1, d2 = structure.notch.coefficients()
-            self.notch_c = np.array([g, c1, c2, d1, d2])
-        else:
-            self.notch_c = np.zeros(5)
+        # the notch's (g, c1, c2, d1, d2) for the compiled refinement (zeros without one)
+        self.notch_c = np.array(structure.notch.coefficients()) if structure.notch is not None else np.zeros(5)
 
     def scan(self, G, refine: bool = True, tasks=None) -> Scan:
         """The Nyquist count and Ms of gains ``G`` (P, ·) on every plant; with ``refine``, Ms is the
@@ -116,9 +112,9 @@ class LoopFrequency:
         ``tasks``: a :class:`flexid.threads.TaskThreads` running the plants side by side (each
         plant's loops are independent, so the result is the same whatever its threads).
         """
-        from flexid.control.kernel import compiled_frequency
+        from flexid.control.kernel import compiled
 
-        scan_contour, _ = compiled_frequency()
+        scan_contour = compiled().scan_contour
         res = tuple(np.ascontiguousarray(v, dtype=float) for v in self.structure.feedback_residues(G))
         P = res[0].size
         ratio = 1.0 / (REFINE_RATIO * REFINE_RATIO)
@@ -148,30 +144,26 @@ class LoopFrequency:
         """Ms on plant ``i`` (P,): the refined peak for the candidates ``which`` (P,) of bool, the
         grid's for the others. Each local maximum of |S| that :meth:`scan` kept is refined between
         its grid neighbours (golden section to :data:`REFINE_RTOL`, compiled)."""
-        from flexid.control.kernel import compiled_frequency
+        from flexid.control.kernel import compiled
 
-        _, refine_minima = compiled_frequency()
+        refine_minima = compiled().refine_minima
         s, kp = self.structure, self.kernel_plants[i]
         nloc = np.where(which, scan.nloc[i], 0)
         best = scan.minf2[i].copy()
         cand = np.repeat(np.arange(nloc.size), nloc)
         if cand.size:
-            W = self.wc.size
             k = scan.loc[i][np.arange(MAX_PEAKS)[None, :] < nloc[:, None]] - self.gstart  # candidate by candidate
             lo = self.wc[np.maximum(k - 1, 0)]
-            hi = self.wc[np.minimum(k + 1, W - 1)]
-            out = np.empty(cand.size)
-            if kp.kind == "arx":
-                args = (1, np.zeros((0, 2, 2)), np.zeros(0), np.zeros(0), kp.a, kp.b)
-            elif kp.modal.modal:
-                mp = kp.modal
-                args = (0, mp.pairs, mp.B, mp.C, np.zeros(0), np.zeros(0))
-            else:
-                out = _refine_numpy(self.plants[i], s, G, cand, lo, hi)
-                args = None
-            if args is not None:
+            hi = self.wc[np.minimum(k + 1, self.wc.size - 1)]
+            if kp.kind == "arx" or kp.modal.modal:
+                empty, mp = np.zeros(0), kp.modal
+                args = ((1, np.zeros((0, 2, 2)), empty, empty, kp.a, kp.b) if kp.kind == "arx"
+                        else (0, mp.pairs, mp.B, mp.C, empty, empty))
+                out = np.empty(cand.size)
                 refine_minima(lo, hi, cand, self.Ts, *scan.residues, s.pole, self.notch_c, s.notch is not None,
                               *args, REFINE_RTOL, out)
+            else:  # a plant kept dense
+                out = _refine_numpy(self.plants[i], s, G, cand, lo, hi)
             np.minimum.at(best, cand, out)
         with np.errstate(divide="ignore"):
             return np.maximum(scan.ms_grid[i], 1.0 / np.sqrt(best))
@@ -187,30 +179,35 @@ def _outside(A: np.ndarray, delta: float) -> int:
     return int(np.sum((np.abs(lam) > 1.0) & (np.abs(lam - 1.0) > delta)))
 
 
-def _refine_numpy(plant, structure, G, cand, lo, hi, iterations: int = 60) -> np.ndarray:
-    """The golden-section refinement for a plant kept dense (vectorised over brackets, numpy)."""
+def _refine_numpy(plant, structure, G, cand, lo, hi) -> np.ndarray:
+    """The refinement for a plant kept dense: least ``|1 + C_fb G|²`` in each bracket, candidate ``cand_b``
+    (:func:`_golden_max` of its negative, numpy, to :data:`REFINE_RTOL` as the compiled search)."""
     Gf = plant.frequency_response
 
-    def f2(w, c):
+    def neg_f2(w):
         z = np.exp(1j * w * structure.Ts)
-        cf = np.array([structure.feedback_response(G[ci:ci + 1], z[j:j + 1])[0, 0] for j, ci in enumerate(c)])
-        f = 1.0 + cf * Gf(z)
-        return np.abs(f) ** 2
+        cf = np.array([structure.feedback_response(G[ci:ci + 1], z[j:j + 1])[0, 0] for j, ci in enumerate(cand)])
+        return -np.abs(1.0 + cf * Gf(z)) ** 2
 
+    return -np.maximum(*_golden_max(neg_f2, lo, hi, REFINE_RTOL))
+
+
+def _golden_max(f, x0: np.ndarray, x3: np.ndarray, rtol: float) -> tuple[np.ndarray, np.ndarray]:
+    """Golden-section search for the maximum of the vectorised ``f`` in every bracket ``[x0, x3]`` at once,
+    until each is narrower than ``rtol`` times its lower inner point; ``f`` at the last two inner points."""
     g = 0.3819660112501051
-    x0, x3 = lo.copy(), hi.copy()
     x1, x2 = x0 + g * (x3 - x0), x3 - g * (x3 - x0)
-    f1, f2_ = f2(x1, cand), f2(x2, cand)
-    for _ in range(iterations):
-        left = f1 < f2_
+    f1, f2 = f(x1), f(x2)
+    while np.any(x3 - x0 > rtol * x1):
+        left = f1 > f2  # the maximum is in [x0, x2]
         x3 = np.where(left, x2, x3)
         x0 = np.where(left, x0, x1)
-        nx1 = np.where(left, x0 + g * (x3 - x0), x2)
-        nx2 = np.where(left, x1, x3 - g * (x3 - x0))
-        nf1 = np.where(left, f2(x0 + g * (x3 - x0), cand), f2_)
-        nf2 = np.where(left, f1, f2(x3 - g * (x3 - x0), cand))
-        x1, x2, f1, f2_ = nx1, nx2, nf1, nf2
-    return np.minimum(f1, f2_)
+        x1n = np.where(left, x0 + g * (x3 - x0), x2)
+        x2n = np.where(left, x1, x3 - g * (x3 - x0))
+        fn = f(np.where(left, x1n, x2n))
+        f1, f2 = np.where(left, fn, f2), np.where(left, f1, fn)
+        x1, x2 = x1n, x2n
+    return f1, f2
 
 
 def refined_peak(magnitude, w: np.ndarray, values: np.ndarray, ratio: float = REFINE_RATIO,
@@ -237,18 +234,5 @@ def refined_peak(magnitude, w: np.ndarray, values: np.ndarray, ratio: float = RE
         return top
     x0 = w[np.maximum(idx - 1, 0)].astype(float)
     x3 = w[np.minimum(idx + 1, w.size - 1)].astype(float)
-    g = 0.3819660112501051
-    x1, x2 = x0 + g * (x3 - x0), x3 - g * (x3 - x0)
-    f1, f2 = magnitude(x1), magnitude(x2)
-    while np.any(x3 - x0 > rtol * x1):
-        left = f1 > f2  # the maximum is in [x0, x2]
-        x3 = np.where(left, x2, x3)
-        x0 = np.where(left, x0, x1)
-        x1n = np.where(left, x0 + g * (x3 - x0), x2)
-        x2n = np.where(left, x1, x3 - g * (x3 - x0))
-        new = np.where(left, x1n, x2n)
-        fn = magnitude(new)
-        f1, f2 = np.where(left, fn, f2), np.where(left, f1, fn)
-        x1, x2 = x1n, x2n
-    best = np.nanmax(np.concatenate([f1, f2]))
+    best = np.nanmax(np.concatenate(_golden_max(magnitude, x0, x3, rtol)))
     return float(max(top, best))

@@ -18,7 +18,6 @@ from flexid.control.pid import (
     ControllerMatrices,
     PIDStructure,
     controller_state_space,
-    gain_arrays,
 )
 from flexid.plant.base import OUTPUTS
 
@@ -89,8 +88,7 @@ def plant_delta(a, b, Ts: float, nk: int = 1) -> DeltaPlant:
     # controllable canonical form in δ, state [ξ^(n-1), …, ξ]
     Am = np.zeros((n, n))
     Am[0, :] = -d[::-1]
-    if n > 1:
-        Am[np.arange(1, n), np.arange(n - 1)] = 1.0
+    Am[np.arange(1, n), np.arange(n - 1)] = 1.0
     Bv = np.zeros(n)
     Bv[0] = 1.0
     Cv = beta[::-1].copy()
@@ -157,9 +155,7 @@ def _loop_delta(plant: DeltaPlant, G, N: float, with_reference_state: bool,
         Aug = np.zeros((P, M0 + 1, M0 + 1))
         Aug[:, :M0, :M0] = Acl
         Aug[:, :M0, M0] = Br
-        Br = np.zeros((P, M0 + 1))
-        Br[:, :M0] = Aug[:, :M0, M0]
-        Acl, Bd = Aug, np.append(Bd, 0.0)
+        Acl, Br, Bd = Aug, np.pad(Br, ((0, 0), (0, 1))), np.append(Bd, 0.0)
     return Acl, Br, Bd
 
 
@@ -193,14 +189,11 @@ def closed_loop_poles(a, b, kp, ki, kd, N: float, Ts: float, nk: int = 1, struct
     scalar = np.ndim(kp) == 0 and np.ndim(ki) == 0 and np.ndim(kd) == 0
     lam = _loop_eigenvalues(plant_delta(a, b, Ts, nk), kp, ki, kd, N, structure)
     z = 1.0 + Ts * lam
-    if scalar:
-        row = z[0]
-        return row[~np.isnan(row)]
-    return z
+    return z[0][~np.isnan(z[0])] if scalar else z
 
 
 def _loop_eigenvalues(plant: DeltaPlant, kp, ki, kd, N: float, structure: PIDStructure | None = None) -> np.ndarray:
-    kp, ki, kd = gain_arrays(kp, ki, kd)
+    kp, ki, kd = np.broadcast_arrays(*(np.atleast_1d(np.asarray(g, dtype=float)) for g in (kp, ki, kd)))
     # the poles depend on the feedback path only (eq. 24's, times the notch if any) for both structures
     s = PIDStructure(float(N), plant.Ts, False, None if structure is None else structure.notch)
     Acl, _, _ = _loop_delta(plant, np.column_stack([kp, ki, kd]), N, with_reference_state=False, structure=s)
@@ -349,40 +342,22 @@ def step_response(a, b, kp, ki, kd, N: float, Ts: float, samples: int, reference
 
 def step_response_at(a, b, kp, ki, kd, N: float, Ts: float, step: int, count: int, reference: float = 1.0, nk: int = 1,
                      structure: PIDStructure | None = None, setpoint_weight: float = 1.0) -> ClosedLoopResponse:
-    """Step response at the evenly spaced samples ``k = 0, step, 2·step, …`` (``count`` of them), without stepping.
-
-    With the reference as a constant state the loop is ``X_{k+1} = F X_k``; ``Fˢ − I`` is formed
-    once by binary powers and ``X_{(j+1)s} = X_{js} + (Fˢ − I) X_{js}``, so a 500 000-sample
-    horizon costs ``count`` small matrix-vector products. Exact up to rounding.
-    """
-    step, count = int(step), int(count)
-    plant = plant_delta(a, b, Ts, nk)
-    n = plant.order
-    s = _structure(N, Ts, structure)
-    G = [[kp, ki, kd, setpoint_weight]] if s.two_dof else [[kp, ki, kd]]
-    Acl, _, _ = _loop_delta(plant, G, N, with_reference_state=True, structure=s)
-    Es = power_minus_identity(Ts * Acl[0], step)
-    M = Es.shape[0]
-    X = np.zeros((count, M))
-    x = np.zeros(M)
-    x[M - 1] = float(reference)
-    with np.errstate(over="ignore", invalid="ignore"):
-        for j in range(count):
-            X[j] = x
-            x = x + Es @ x
-        y = X[:, :n] @ plant.C
-        e = X[:, M - 1] - y
-        u = _control_output(s, G, X[:, n : M - 1], X[:, M - 1], y, e)
-    return ClosedLoopResponse(y=y, u=u, e=e)
+    """Step response at the evenly spaced samples ``k = 0, step, 2·step, …`` (``count`` of them), without
+    stepping: :func:`step_responses_at` of one gain vector, with ``e = reference − y``."""
+    G = [[kp, ki, kd, setpoint_weight]] if _structure(N, Ts, structure).two_dof else [[kp, ki, kd]]
+    y, u = step_responses_at(a, b, G, N, Ts, step, count, reference, nk, structure)
+    return ClosedLoopResponse(y=y[0], u=u[0], e=float(reference) - y[0])
 
 
 def step_responses_at(a, b, G, N: float, Ts: float, step: int, count: int, reference: float = 1.0, nk: int = 1,
                       structure: PIDStructure | None = None, shaper=None) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`step_response_at` for a population of gains ``G`` (P, 3 or 4) at once: ``y``, ``u`` (P, count).
+    """Step responses at the evenly spaced samples ``k = 0, step, 2·step, …`` (``count`` of them) for a
+    population of gains ``G`` (P, 3 or 4) at once, without stepping: ``y``, ``u`` (P, count).
 
-    The same δ-plant (built once), loops and powers ``Fˢ − I`` as :func:`step_response_at`, stepped
-    for every loop together (a batched matrix-vector product per picked sample), so it agrees with
-    one call per gain vector to rounding.
+    With the reference as a constant state each loop is ``X_{k+1} = F X_k``; ``Fˢ − I`` is formed
+    once by binary powers and ``X_{(j+1)s} = X_{js} + (Fˢ − I) X_{js}``, so a 500 000-sample
+    horizon costs ``count`` small matrix-vector products, batched over the loops (one δ-plant built
+    once). Exact up to rounding.
 
     With ``shaper`` (a :class:`~flexid.control.shaping.GridShaper` on the loop's grid) the responses
     to the shaped step ``R Σ_{n_i ≤ k} A_i``: the loops start from rest and are linear, so these are
@@ -431,10 +406,8 @@ def arx_regressor_plant(a, b, nk: int = 1) -> tuple[np.ndarray, np.ndarray, np.n
     cy = np.concatenate([-a, bb])
     Ap = np.zeros((n, n))
     Ap[0] = cy
-    for i in range(1, na):
-        Ap[i, i - 1] = 1.0
-    for i in range(1, nb):
-        Ap[na + i, na + i - 1] = 1.0
+    Ap[np.arange(1, na), np.arange(na - 1)] = 1.0  # shift the past outputs and the past inputs
+    Ap[na + np.arange(1, nb), na + np.arange(nb - 1)] = 1.0
     Bp = np.zeros(n)
     Bp[na] = 1.0
     return Ap, Bp, cy
@@ -460,12 +433,8 @@ def regressor_loop(a, b, nk: int, N: float, Ts: float, G: np.ndarray,
     s = _structure(N, Ts, structure)
     Ap, Bp, cy0 = arx_regressor_plant(a, b, nk)
     basis = s.z_basis()
-    T, R = [], []
-    for i, ctrl in enumerate(basis):
-        Acl, Br, _ = close_loop(Ap, Bp, cy0, ctrl, plant_dynamics=(i == 0))
-        T.append(Acl[0])
-        R.append(Br[0])
-    T, R = np.array(T), np.array(R)
+    parts = [close_loop(Ap, Bp, cy0, ctrl, plant_dynamics=(i == 0)) for i, ctrl in enumerate(basis)]
+    T, R = np.array([Acl[0] for Acl, _, _ in parts]), np.array([Br[0] for _, Br, _ in parts])
     G = s.gains(G)
     coef = np.column_stack([np.ones(len(G)), s.z_parameters(G)])
     n = T.shape[1]
@@ -489,8 +458,8 @@ class AugmentedLoop:
         output), ``torque`` (N m), and the beam outputs ``hub_angle`` (rad),
         ``tip_displacement`` (m), ``tip_deflection`` (m).
     fine : dict of name -> (C, D)
-        For ``tip_displacement`` and ``tip_deflection``: ``k`` rows each, the value ``i`` FD
-        steps into the hold interval (row 0 = the sample itself).
+        For ``tip_deflection``: ``k`` rows, the value ``i`` FD steps into the hold interval (row 0 =
+        the sample itself).
     sample_time, fd_time_step : float
         Ts and Δt, s.
     hold : int
@@ -606,16 +575,14 @@ def build_fd_loop(
     for i, name in enumerate(OUTPUTS[: C.shape[0]]):
         outputs[name] = (np.concatenate([C[i], z2]), np.zeros(2))
     fine = {}
-    for name in ("tip_displacement", "tip_deflection"):
-        if name not in outputs:
-            continue
-        c = C[OUTPUTS.index(name)]
+    if "tip_deflection" in outputs:
+        c = C[OUTPUTS.index("tip_deflection")]
         rows_C, rows_D = [], []
         for P, SB in zip(powers, sums):
             g = float(c @ SB)  # response i steps in to the held torque, per N m
             rows_C.append(np.concatenate([c @ P, z2]) + g * tq_C)
             rows_D.append(g * tq_D)
-        fine[name] = (np.array(rows_C), np.array(rows_D))
+        fine["tip_deflection"] = (np.array(rows_C), np.array(rows_D))
     return AugmentedLoop(A=Acl, B=Bcl, outputs=outputs, fine=fine, sample_time=Ts, fd_time_step=float(fd_time_step), hold=k)
 
 
@@ -654,7 +621,7 @@ def build_arx_loop(a, b, *, kp: float, ki: float, kd: float, N: float, Ts: float
     A3, Br, Cy = regressor_loop(a, b, nk, N, Ts, np.array(G, dtype=float), structure=s)
     A = A3[0]
     xi = na + nb
-    if ki == 0.0:  # no integrator: park ξ at z = 0 with no output (see pid_state_space)
+    if ki == 0.0:  # no integrator: park ξ at z = 0 with no output (as controller_state_space)
         A[xi, xi] = 0.0
         A[na, xi] = 0.0
     # v(t) = Cc xc + Dr r − Dy y(t) + d: row na of A is the controller output u as a function of x
@@ -689,8 +656,8 @@ class FDLoopResponse:
         Beam outputs at the controller samples (rad, m, m).
     t_fine : ndarray
         FD sample times ``i Δt``, s (only if requested, else empty).
-    tip_displacement_fine, tip_deflection_fine : ndarray
-        The beam at every FD step (m), including between controller samples.
+    tip_deflection_fine : ndarray
+        The tip deflection at every FD step (m), including between controller samples.
     spectral_radius : float
         Of the closed-loop matrix; < 1 is asymptotically stable.
     dc_gain : float
@@ -705,7 +672,6 @@ class FDLoopResponse:
     tip_displacement: np.ndarray
     tip_deflection: np.ndarray
     t_fine: np.ndarray
-    tip_displacement_fine: np.ndarray
     tip_deflection_fine: np.ndarray
     spectral_radius: float
     dc_gain: float
@@ -724,7 +690,7 @@ def simulate_fd_loop(
     disturbance : ndarray (K,), optional
         ``d_j`` added to the PID output (normalised control units).
     fine : bool
-        Also return the tip displacement and deflection at every FD step.
+        Also return the tip deflection at every FD step.
     """
     r = np.asarray(reference, dtype=float)
     K = r.size
@@ -741,12 +707,8 @@ def simulate_fd_loop(
         Ds.extend(loop.fine[nm][1])
     Y = simulate_lti(loop.A, loop.B, np.array(Cs), np.array(Ds), U)
     out = {nm: Y[:, i] for i, nm in enumerate(names)}
-    k = loop.hold
-    col = len(names)
-    fine_out = {}
-    for nm in fine_names:
-        fine_out[nm] = Y[:, col : col + k].reshape(-1)
-        col += k
+    k, col = loop.hold, len(names)  # then k columns per fine output
+    fine_out = {nm: Y[:, col + j * k : col + (j + 1) * k].reshape(-1) for j, nm in enumerate(fine_names)}
     empty = np.zeros(0)
     return FDLoopResponse(
         t=np.arange(K) * loop.sample_time,
@@ -757,7 +719,6 @@ def simulate_fd_loop(
         tip_displacement=out.get("tip_displacement", empty),
         tip_deflection=out.get("tip_deflection", empty),
         t_fine=np.arange(K * k) * loop.fd_time_step if fine else empty,
-        tip_displacement_fine=fine_out.get("tip_displacement", empty),
         tip_deflection_fine=fine_out.get("tip_deflection", empty),
         spectral_radius=loop.spectral_radius,
         dc_gain=loop.dc_gain("y"),

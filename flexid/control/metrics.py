@@ -163,11 +163,7 @@ def step_info(
         ih = int(above[0])
         t_high = _crossing_time(tr, s, ih, hi)
         below = np.nonzero(s[: ih + 1] < lo)[0]
-        if below.size == 0:
-            t_low = _crossing_time(tr, s, 0, lo)
-        else:
-            il = int(below[-1]) + 1
-            t_low = _crossing_time(tr, s, il, lo)
+        t_low = _crossing_time(tr, s, int(below[-1]) + 1 if below.size else 0, lo)
         rise, rose = t_high - t_low, True
 
     # settling time
@@ -299,7 +295,7 @@ def stability_margins(
     missed; the grid resolves a resonance with damping ratio down to ~1e-3.
     """
     wn = np.pi / sample_time
-    w = np.concatenate([np.geomspace(wn * 10.0**-decades, wn, points)])
+    w = np.geomspace(wn * 10.0**-decades, wn, points)
     w[-1] = wn
 
     def L(wv):
@@ -399,9 +395,6 @@ def residual_vibration(t: np.ndarray, deflection: np.ndarray, settling_time: flo
 
 
 def deviation(y_disturbed: np.ndarray, y_nominal: np.ndarray) -> dict:
-    """Peak and RMS of the deviation a disturbance causes, ``y_disturbed - y_nominal``."""
-    d = np.asarray(y_disturbed, dtype=float) - np.asarray(y_nominal, dtype=float)
-    if not np.isfinite(d).all():
-        return {"peak": float("inf"), "rms": float("inf")}
-    return {"peak": float(np.max(np.abs(d))), "rms": float(np.sqrt(np.mean(d * d)))}
+    """Peak and RMS (:func:`effort`) of the deviation a disturbance causes, ``y_disturbed - y_nominal``."""
+    return effort(np.asarray(y_disturbed, dtype=float) - np.asarray(y_nominal, dtype=float))
 

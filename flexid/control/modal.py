@@ -37,19 +37,14 @@ class ModalPlant:
     dense : ndarray (d, d)
         A dense block after the pairs (the whole plant when no modal basis was accepted).
     B, C : ndarray (2m + d,)
-        Input and output vectors in the new coordinates.
-    T : ndarray (n, 2m + d)
-        ``x = T z`` (padding states have zero columns).
-    condition : float
-        Condition number of the basis (1 for the dense fallback).
+        Input and output vectors in the new coordinates ``z`` (``x = T z``; padding states have zero
+        columns of ``T``).
     """
 
     pairs: np.ndarray
     dense: np.ndarray
     B: np.ndarray
     C: np.ndarray
-    T: np.ndarray
-    condition: float
 
     @property
     def modal(self) -> bool:
@@ -58,10 +53,8 @@ class ModalPlant:
 
 def dense_plant(A, B, C) -> ModalPlant:
     """The plant as one dense block (no change of basis)."""
-    A = np.asarray(A, dtype=float)
-    n = A.shape[0]
-    return ModalPlant(np.zeros((0, 2, 2)), A.copy(), np.asarray(B, float).ravel().copy(),
-                      np.asarray(C, float).ravel().copy(), np.eye(n), 1.0)
+    return ModalPlant(np.zeros((0, 2, 2)), np.array(A, dtype=float), np.asarray(B, float).ravel().copy(),
+                      np.asarray(C, float).ravel().copy())
 
 
 def _clusters(lam: np.ndarray) -> list[list[int]]:
@@ -96,13 +89,15 @@ def _cluster_basis(A: np.ndarray, center: complex, size: int) -> np.ndarray:
 
 def modal_plant(A, B, C) -> ModalPlant:
     """The real block-diagonal form of ``(A, B, C)``, or :func:`dense_plant` when it is not accurate."""
+    from scipy.linalg import block_diag
+
     A = np.asarray(A, dtype=float)
     B = np.asarray(B, dtype=float).ravel()
     C = np.asarray(C, dtype=float).ravel()
     n = A.shape[0]
     try:
         lam, V = np.linalg.eig(A)
-        cols, blocks, singles = [], [], []
+        blocks, singles = [], []
         for group in _clusters(lam):
             l0 = lam[group[0]]
             if len(group) > 1:
@@ -118,21 +113,15 @@ def modal_plant(A, B, C) -> ModalPlant:
                 theta = 0.5 * np.angle(np.sum(v * v))
                 v = v * np.exp(-1j * theta)
                 blocks.append(np.column_stack([v.real, v.imag]) / np.linalg.norm(v))
-        for blk in blocks:
-            cols.append(blk)
-        if len(singles) % 2:
-            singles.append(None)
-        pad = []
-        for i in range(0, len(singles), 2):
-            a, b = singles[i], singles[i + 1]
-            cols.append(np.column_stack([a, a * 0.0 if b is None else b]))
-            pad.append(b is None)
+        pad = len(singles) % 2 == 1  # the odd real eigenvalue out gets a padding state (a zero column of T)
+        if pad:
+            singles.append(singles[-1] * 0.0)
+        cols = blocks + [np.column_stack(singles[i:i + 2]) for i in range(0, len(singles), 2)]
         T = np.concatenate(cols, axis=1) if cols else np.zeros((n, 0))
         m = T.shape[1] // 2
         keep = np.ones(T.shape[1], dtype=bool)
-        for i, is_pad in enumerate(pad):
-            if is_pad:
-                keep[2 * (len(blocks) + i) + 1] = False
+        if pad:  # the last column
+            keep[-1] = False
         Tk = T[:, keep]
         if Tk.shape[1] != n:
             raise np.linalg.LinAlgError("basis does not span the state space")
@@ -145,15 +134,13 @@ def modal_plant(A, B, C) -> ModalPlant:
         Lam[np.ix_(keep, keep)] = Lk
         pairs = np.array([Lam[2 * i:2 * i + 2, 2 * i:2 * i + 2] for i in range(m)]).reshape(m, 2, 2)
         # reconstruction check of the block-diagonal part alone
-        bd = np.zeros_like(Lam)
-        for i in range(m):
-            bd[2 * i:2 * i + 2, 2 * i:2 * i + 2] = pairs[i]
+        bd = block_diag(*pairs)
         Ar = Tk @ bd[np.ix_(keep, keep)] @ np.linalg.inv(Tk)
         if np.linalg.norm(Ar - A) > RECONSTRUCTION_TOLERANCE * np.linalg.norm(A):
             raise np.linalg.LinAlgError("block-diagonal form does not reproduce A")
         Bz = np.zeros(2 * m)
         Bz[keep] = Bk
         Cz = C @ T
-        return ModalPlant(pairs, np.zeros((0, 0)), Bz, Cz, T, cond)
+        return ModalPlant(pairs, np.zeros((0, 0)), Bz, Cz)
     except np.linalg.LinAlgError:
         return dense_plant(A, B, C)

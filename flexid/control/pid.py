@@ -61,12 +61,6 @@ def check_filter_coefficient(N: float, Ts: float) -> None:
         )
 
 
-def gain_arrays(kp, ki, kd) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The three gains as broadcast 1-D float arrays."""
-    kp, ki, kd = np.broadcast_arrays(*(np.atleast_1d(np.asarray(g, dtype=float)) for g in (kp, ki, kd)))
-    return kp, ki, kd
-
-
 @dataclass(frozen=True)
 class ControllerMatrices:
     """A batch of controllers with inputs ``[r, y]`` and output ``u``: ``x⁺ = A x + B [r, y]``
@@ -248,16 +242,7 @@ class PIDStructure:
 
     def delta_matrices(self, theta) -> ControllerMatrices:
         """The controller in δ, state ``[x_I, f]`` (module docstring), for parameters ``θ`` (P, ·)."""
-        dr, dy, kdn, ki = self._split(theta)
-        P, N, c = dr.size, self.N, 0.0 if self.two_dof else 1.0
-        A = np.zeros((P, 2, 2))
-        A[:, 1, 1] = -N
-        B = np.zeros((P, 2, 2))
-        B[:, 0, 0], B[:, 0, 1] = ki, -ki
-        B[:, 1, 0], B[:, 1, 1] = c * N, -N
-        C = np.column_stack([np.ones(P), -kdn])
-        D = np.column_stack([dr, -dy])
-        return _with_notch(ControllerMatrices(A, B, C, D), self.notch, True, self.Ts)
+        return self._matrices(theta, delta=True)
 
     def z_matrices(self, theta) -> ControllerMatrices:
         """The controller in the shift operator, state ``[ξ, η] = [x_I, f/(N Ts)]``, for z-parameters ``θ``.
@@ -265,16 +250,22 @@ class PIDStructure:
         ``ξ⁺ = ξ + Ki Ts (r − y)``, ``η⁺ = p η + (c r − y)``, ``u = ξ − Kd N² Ts η + Dr r − Dy y``:
         the δ form's ``I + Ts A_δ`` after the state scaling ``f = N Ts η``.
         """
-        dr, dy, kdn2, kits = self._split(theta)
+        return self._matrices(theta, delta=False)
+
+    def _matrices(self, theta, delta: bool) -> ControllerMatrices:
+        """Both forms: θ's last two entries are ``Kd N, Ki`` (δ) or ``Kd N² Ts, Ki Ts`` (shift);
+        the integrator's diagonal is 0 or 1, the filter's −N or p, its inputs ``N (c r − y)`` or ``c r − y``."""
+        dr, dy, kd, ki = self._split(theta)
         P, c = dr.size, 0.0 if self.two_dof else 1.0
+        a_int, a_filter, f = (0.0, -self.N, self.N) if delta else (1.0, self.pole, 1.0)
         A = np.zeros((P, 2, 2))
-        A[:, 0, 0], A[:, 1, 1] = 1.0, self.pole
+        A[:, 0, 0], A[:, 1, 1] = a_int, a_filter
         B = np.zeros((P, 2, 2))
-        B[:, 0, 0], B[:, 0, 1] = kits, -kits
-        B[:, 1, 0], B[:, 1, 1] = c, -1.0
-        C = np.column_stack([np.ones(P), -kdn2])
+        B[:, 0, 0], B[:, 0, 1] = ki, -ki
+        B[:, 1, 0], B[:, 1, 1] = c * f, -f
+        C = np.column_stack([np.ones(P), -kd])
         D = np.column_stack([dr, -dy])
-        return _with_notch(ControllerMatrices(A, B, C, D), self.notch, False, self.Ts)
+        return _with_notch(ControllerMatrices(A, B, C, D), self.notch, delta, self.Ts)
 
     def delta_basis(self) -> list[ControllerMatrices]:
         """``[M(0), M(e_1) − M(0), …]``: the constant part and the derivative in each δ-parameter."""
@@ -289,9 +280,7 @@ class PIDStructure:
         zero = make(np.zeros((1, m)))
         out = [zero]
         for i in range(m):
-            e = np.zeros((1, m))
-            e[0, i] = 1.0
-            Mi = make(e)
+            Mi = make(np.eye(m)[i:i + 1])
             out.append(ControllerMatrices(Mi.A - zero.A, Mi.B - zero.B, Mi.C - zero.C, Mi.D - zero.D))
         return out
 
@@ -367,22 +356,20 @@ def pid_state_space(kp: float, ki: float, kd: float, N: float, Ts: float) -> tup
     :meth:`PIDStructure.state_space` with the reference and measurement columns merged (``e = r − y``):
     ``ξ⁺ = ξ + Ki Ts e``, ``η⁺ = p η + e``, ``u = ξ − Kd N² Ts η + (Kp + Kd N) e``. With ``Ki = 0``
     the integrator would be an uncontrollable pole at exactly z = 1 (every loop would look
-    marginally unstable); it is parked at z = 0 with no output: the same transfer function.
+    marginally unstable); :func:`controller_state_space` parks it at z = 0 with no output: the same transfer function.
     """
-    M = PIDStructure(float(N), float(Ts)).state_space([[kp, ki, kd]])
-    Ac, Bc, Cc = M.A[0].copy(), M.B[0, :, 0].copy(), M.C[0].copy()
-    if ki == 0.0:
-        Ac[0, 0] = 0.0
-        Cc[0] = 0.0
-    return Ac, Bc, Cc, float(M.D[0, 0])
+    M = controller_state_space(PIDStructure(float(N), float(Ts)), [[kp, ki, kd]])
+    return M.A[0], M.B[0, :, 0], M.C[0], float(M.D[0, 0])
 
 
 def controller_state_space(structure: PIDStructure, gains) -> ControllerMatrices:
-    """Two-input realisation of one controller (P = 1), with the idle integrator of ``Ki = 0`` parked at z = 0."""
+    """Two-input realisation of controllers (P, ·), the idle integrator of those with ``Ki = 0`` parked at z = 0
+    (its pole z = 1 is cancelled: unreachable from r and y, invisible in u)."""
     M = structure.state_space(gains)
-    if structure.gains(gains)[0, 1] == 0.0:
+    idle = structure.gains(gains)[:, 1] == 0.0
+    if idle.any():
         A, C = M.A.copy(), M.C.copy()
-        A[:, 0, 0] = 0.0
-        C[:, 0] = 0.0
+        A[idle, 0, 0] = 0.0
+        C[idle, 0] = 0.0
         M = ControllerMatrices(A, M.B, C, M.D)
     return M

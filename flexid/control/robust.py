@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import operator
 from dataclasses import dataclass, field
 from typing import Mapping
 
@@ -37,12 +38,12 @@ from flexid.control.constraints import CONSTRAINTS
 from flexid.control.cost import COSTS, ErrorSums
 from flexid.control.loops import arx_regressor_plant, close_loop
 from flexid.control.lti import state_space_frequency_response, zoh_discretise
-from flexid.control.pid import ControllerMatrices, PIDStructure
+from flexid.control.pid import ControllerMatrices, PIDStructure, controller_state_space
 from flexid.threads import TaskThreads, plant_threads
 
 __all__ = ["CONSTRAINTS", "LoopPlant", "RobustCost", "Evaluation", "model_plant", "fd_plant", "rank_value",
            "INFEASIBLE_RANK", "UNSTABLE_RANK", "NONFINITE_RANK",
-           "frequency_grid", "batch_step_metrics", "batch_margins"]
+           "frequency_grid", "batch_margins"]
 
 #: ranked values from here on are infeasible (stable) candidates, see :func:`rank_value`
 INFEASIBLE_RANK = 1.0
@@ -50,7 +51,6 @@ INFEASIBLE_RANK = 1.0
 UNSTABLE_RANK = 2.0
 #: the rank of a candidate whose instability could not be measured (a non-finite spectral radius)
 NONFINITE_RANK = 3.0
-
 
 
 @dataclass(frozen=True)
@@ -178,37 +178,6 @@ def rank_value(cost: np.ndarray, violation: np.ndarray, stable: np.ndarray,
             bad = np.where(np.isfinite(s), UNSTABLE_RANK + s / (1.0 + s), NONFINITE_RANK)
     ok = np.asarray(stable, bool) & np.isfinite(val) & np.isfinite(cost)
     return np.where(ok, val, bad)
-
-
-def batch_step_metrics(y: np.ndarray, Ts: float, final: np.ndarray, band: float = 0.02) -> dict:
-    """Overshoot (%) and settling time (s) of step responses from rest, as MATLAB's ``stepinfo``.
-
-    ``y`` (..., K) starts at 0 (``y[..., 0]`` is the response at t = 0); ``final`` (...) the
-    steady-state value. Settling: the first time after which ``|y − final| ≤ band·|final|``,
-    interpolated between the last sample outside the band and the next one; ``inf`` if the last
-    sample is outside. ``settled_error`` is the last sample's ``|y/final − 1|``.
-    """
-    y = np.asarray(y, dtype=float)
-    K = y.shape[-1]
-    final = np.asarray(final, dtype=float)[..., None]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        s = y / final
-        err = np.abs(s - 1.0)
-    overshoot = np.maximum(0.0, np.max(s, axis=-1) - 1.0) * 100.0
-    outside = err > band
-    any_out = outside.any(axis=-1)
-    last = K - 1 - np.argmax(outside[..., ::-1], axis=-1)  # last index outside (valid where any_out)
-    nxt = np.minimum(last + 1, K - 1)
-    e0 = np.take_along_axis(err, last[..., None], -1)[..., 0]
-    e1 = np.take_along_axis(err, nxt[..., None], -1)[..., 0]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        frac = np.where(e0 != e1, (e0 - band) / (e0 - e1), 1.0)
-    settling = np.where(any_out, (last + frac) * Ts, 0.0)
-    settling = np.where(any_out & (last == K - 1), np.inf, settling)
-    finite = np.isfinite(y).all(axis=-1)
-    return {"overshoot_percent": np.where(finite, overshoot, np.inf),
-            "settling_time": np.where(finite, settling, np.inf),
-            "end_error": np.where(finite, err[..., -1], np.inf)}
 
 
 def batch_margins(L: np.ndarray, w: np.ndarray) -> dict:
@@ -339,7 +308,6 @@ class RobustCost:
             self._r_seq = np.asarray(reference_sequence, dtype=float).ravel()
             if self._r_seq.size != self.K or not np.isfinite(self._r_seq).all():
                 raise ValueError(f"reference_sequence must hold {self.K} finite samples, got {self._r_seq.size}")
-        self._kplants = None  # the kernel's plant forms, built on first use
         # the plants side by side (flexid.threads: the CPUs this process may use, FLEXID_PLANT_THREADS)
         self._tasks = TaskThreads(plant_threads(len(self.plants)))
         self._us = np.array([p.u_scale for p in self.plants])
@@ -347,8 +315,6 @@ class RobustCost:
         self._need_freq = self._margins or "sensitivity_peak" in self.constraints
         self._w = frequency_grid(self.plants, self.Ts)
         self._zw = np.exp(1j * self._w * self.Ts)
-        self._G = None  # G on the grid, for the margins (built on first use)
-        self._freq = None  # the LoopFrequency (Ms and the Nyquist count), built on first use
         self.evaluations = 0
         self._ranked: dict[bytes, float] = {}  # gain vector (its bytes) -> ranked value, see __call__
 
@@ -369,12 +335,9 @@ class RobustCost:
         if S == 2:
             d[1] = self.load_amplitude
         tile = lambda v: np.ascontiguousarray(np.tile(v, S))  # noqa: E731
-        if s.notch is not None:
-            (a11, a12), _ = s.notch.matrices()[0]
-            _, _, (c1, c2), dn = s.notch.matrices()
-            notch = np.array([a11, a12, c1, c2, dn], dtype=float)
-        else:
-            notch = np.zeros(5)
+        # the notch's [a11, a12, c1, c2, dn] (zeros without one)
+        An, _, Cn, dn = s.notch.matrices() if s.notch is not None else (np.zeros((2, 2)), None, np.zeros(2), 0.0)
+        notch = np.array([An[0, 0], An[0, 1], Cn[0], Cn[1], dn], dtype=float)
         fin = np.ones(S * P)
         fin[:P] = final
         return LoopRows(dr=tile(M.D[:, 0]), dy=tile(-M.D[:, 1]), kiT=tile(M.B[:, 0, 0]), k2=tile(-M.C[:, 1]),
@@ -382,10 +345,9 @@ class RobustCost:
                         scenario=np.repeat(np.arange(S), P), r=r, d=d,
                         target=np.array([self.R, 0.0])[:S], final=fin, band=self.band)
 
-    def _kernel_plants(self):
-        if self._kplants is None:
-            self._kplants = [p.kernel_plant() for p in self.plants]
-        return self._kplants
+    @functools.cached_property
+    def _kernel_plants(self) -> list:  # the plants as the kernel steps them, built on first use
+        return [p.kernel_plant() for p in self.plants]
 
     def _run_jobs(self, G, record: bool = False) -> list:
         """One job per plant (a callable without arguments): :func:`flexid.control.kernel.run` of
@@ -397,11 +359,11 @@ class RobustCost:
         load = rows.final[G.shape[0]:]
         return [functools.partial(kernel.run, kp, dataclasses.replace(rows, final=np.concatenate([final[i], load])),
                                   self.K, record=record)
-                for i, kp in enumerate(self._kernel_plants())]
+                for i, kp in enumerate(self._kernel_plants)]
 
     def _run(self, G, record: bool = False) -> list[dict]:
         """:meth:`_run_jobs`, the plants side by side on the plant threads."""
-        return self._tasks.map(_call, self._run_jobs(G, record))
+        return self._tasks.map(operator.call, self._run_jobs(G, record))
 
     def simulate(self, G) -> dict:
         """Per-sample responses of every candidate on every plant: ``y_step``, ``u_step``, ``y_load`` (nplants, P, K)."""
@@ -456,14 +418,13 @@ class RobustCost:
             frac = np.where(e0 != e1, (e0 - self.band) / (e0 - e1), 1.0)
         settling = np.where(any_out, (last + frac) * Ts, 0.0)
         settling = np.where(any_out & (last == K - 1), np.inf, settling)
-        inf = np.inf
         return {
-            "cost": np.where(finite, pc, inf),
+            "cost": np.where(finite, pc, np.inf),
             "finite": finite,
-            "overshoot_percent": np.where(finite, np.maximum(0.0, pick("max_s", st) - 1.0) * 100.0, inf),
-            "settling_time": np.where(finite, settling, inf),
-            "end_error": np.where(finite, pick("end_err", st), inf),
-            "peak_torque": np.where(finite, pick("max_u", st) * self._us[:, None], inf),
+            "overshoot_percent": np.where(finite, np.maximum(0.0, pick("max_s", st) - 1.0) * 100.0, np.inf),
+            "settling_time": np.where(finite, settling, np.inf),
+            "end_error": np.where(finite, pick("end_err", st), np.inf),
+            "peak_torque": np.where(finite, pick("max_u", st) * self._us[:, None], np.inf),
         }
 
     def _records(self) -> bool:
@@ -475,22 +436,18 @@ class RobustCost:
         """Largest closed-loop pole modulus per plant and candidate (nplants, P); ``nan`` where ``which`` is False."""
         G = self.structure.gains(G)
         rho = np.full((len(self.plants), G.shape[0]), np.nan)
-        self._tasks.map(_call, self._radius_jobs(G, which, rho))
+        self._tasks.map(operator.call, self._radius_jobs(G, which, rho))
         return rho
 
     def _radius_jobs(self, G, which: np.ndarray | None, rho: np.ndarray) -> list:
         """One job per plant with loops to decide: the closed loops' eigenvalues of the candidates
         ``which[i]`` (all if ``None``), their largest modulus written into ``rho[i]``."""
-        s = self.structure
         P = G.shape[0]
-        ctrl = s.z_matrices(s.z_parameters(G))
+        ctrl = controller_state_space(self.structure, G)  # the idle integrators parked at z = 0
 
         def one(i, sel):
             p = self.plants[i]
-            sub = ControllerMatrices(ctrl.A[sel].copy(), ctrl.B[sel], ctrl.C[sel].copy(), ctrl.D[sel])
-            noint = G[sel, 1] == 0.0  # the idle integrator's pole z = 1 is cancelled: park it at 0
-            sub.A[noint, 0, 0] = 0.0
-            sub.C[noint, 0] = 0.0
+            sub = ControllerMatrices(ctrl.A[sel], ctrl.B[sel], ctrl.C[sel], ctrl.D[sel])
             Acl, _, _ = close_loop(p.A, p.B, p.C, sub)
             rho[i, sel] = np.max(np.abs(np.linalg.eigvals(Acl)), axis=1)
 
@@ -519,31 +476,24 @@ class RobustCost:
                     out[i, noint] = cff * g1 / (1.0 + cfb * g1)
         return out
 
-    def _frequency(self):
-        if self._freq is None:
-            from flexid.control.frequency import LoopFrequency
+    @functools.cached_property
+    def _frequency(self):  # Ms and the Nyquist count, built on first use
+        from flexid.control.frequency import LoopFrequency
 
-            self._freq = LoopFrequency(self.plants, self._kernel_plants(), self.structure, self._w)
-        return self._freq
+        return LoopFrequency(self.plants, self._kernel_plants, self.structure, self._w)
 
-    def frequency_metrics(self, G, margins: bool = True, scan=None) -> dict:
-        """Ms (the refined peak, :mod:`flexid.control.frequency`) and, with ``margins``, the gain and
-        phase margins on the grid (:func:`batch_margins`), per plant and candidate (nplants, P)."""
-        s = self.structure
-        G = s.gains(G)
-        scan = self._frequency().scan(G, tasks=self._tasks) if scan is None else scan
+    @functools.cached_property
+    def _plants_on_grid(self) -> np.ndarray:  # G of every plant on the grid (nplants, W), for the margins
+        return np.array([p.frequency_response(self._zw) for p in self.plants])
+
+    def frequency_metrics(self, G, scan) -> dict:
+        """Ms (``scan``'s refined peak, :mod:`flexid.control.frequency`) and, when a margin is constrained, the
+        gain and phase margins on the grid (:func:`batch_margins`), per plant and candidate (nplants, P)."""
         out = {"sensitivity_peak": scan.ms}
-        if margins:
-            if self._G is None:
-                self._G = np.array([p.frequency_response(self._zw) for p in self.plants])
-            cfb = s.feedback_response(G, self._zw)  # (P, W)
-            m, P = len(self.plants), G.shape[0]
-            out["gain_margin_db"] = np.empty((m, P))
-            out["phase_margin_deg"] = np.empty((m, P))
-            for i in range(m):
-                mg = batch_margins(cfb * self._G[i][None, :], self._w)
-                out["gain_margin_db"][i] = mg["gain_margin_db"]
-                out["phase_margin_deg"][i] = mg["phase_margin_deg"]
+        if self._margins:
+            cfb = self.structure.feedback_response(G, self._zw)  # (P, W)
+            mgs = [batch_margins(cfb * Gi[None, :], self._w) for Gi in self._plants_on_grid]
+            out.update({k: np.array([mg[k] for mg in mgs]) for k in ("gain_margin_db", "phase_margin_deg")})
         return out
 
     def _simulated(self, G, sel: np.ndarray, scan, extra=()) -> tuple[dict, np.ndarray | None]:
@@ -552,16 +502,16 @@ class RobustCost:
         jobs ``extra`` side by side on the plant threads, the longest first: the block plants'
         kernels, ``extra`` (the eigenvalue problems), the ARX kernels, the refinements."""
         idx = np.flatnonzero(sel)
-        kinds = [kp.kind for kp in self._kernel_plants()]
+        kinds = [kp.kind for kp in self._kernel_plants]
         runs = list(enumerate(self._run_jobs(G[idx], self._records()))) if idx.size else []
-        freq = self._frequency()
+        freq = self._frequency
         refine = [functools.partial(freq.refine, i, G, scan, sel) for i in range(len(self.plants))] \
             if self._need_freq and idx.size else []
         keyed = ([(("run", i), job) for i, job in runs if kinds[i] == "block"]
                  + [(("extra", i), job) for i, job in enumerate(extra)]
                  + [(("run", i), job) for i, job in runs if kinds[i] != "block"]
                  + [(("ms", i), job) for i, job in enumerate(refine)])
-        done = dict(zip([key for key, _ in keyed], self._tasks.map(_call, [job for _, job in keyed])))
+        done = dict(zip([key for key, _ in keyed], self._tasks.map(operator.call, [job for _, job in keyed])))
         resp = self._responses(G, idx, runs=[done[("run", i)] for i, _ in runs])
         ms = np.array([done[("ms", i)] for i in range(len(refine))]) if refine else None
         return resp, ms
@@ -578,11 +528,9 @@ class RobustCost:
         ranked value, which depends on the spectral radii alone, is the same), nor is their Ms
         refined (``inf``).
         """
-        s = self.structure
-        G = s.gains(G)
-        P, Ts = G.shape[0], self.Ts
-        freq = self._frequency()
-        scan = freq.scan(G, refine=False, tasks=self._tasks)
+        G = self.structure.gains(G)
+        P = G.shape[0]
+        scan = self._frequency.scan(G, refine=False, tasks=self._tasks)
         nyquist = scan.valid & scan.stable
         eig = ~nyquist | bool(radius)
         rho = np.full((len(self.plants), P), np.nan)
@@ -609,22 +557,19 @@ class RobustCost:
             eig = eig | late
         certified = nyquist & finite & ~late
         stable = finite & (certified | (eig & (rho < 1.0)))
-        step = resp
         metrics = {k: resp[k] for k in ("overshoot_percent", "settling_time", "peak_torque")}
         if self._need_freq:
-            metrics.update(self.frequency_metrics(G, margins=self._margins, scan=scan))
+            metrics.update(self.frequency_metrics(G, scan))
         viol = np.zeros(P)
-        cons = {}
+        cons = {name: metrics[name] for name in self.constraints}
         for name, limit in self.constraints.items():
             v = metrics[name]
-            cons[name] = v
-            sense = CONSTRAINTS[name][0]
             with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
                 if name == "settling_time":
-                    horizon = self.K * Ts
-                    vv = np.where(np.isfinite(v), v, horizon + horizon * step["end_error"] / self.band)
+                    horizon = self.K * self.Ts
+                    vv = np.where(np.isfinite(v), v, horizon + horizon * resp["end_error"] / self.band)
                     part = np.maximum(0.0, vv / limit - 1.0)
-                elif sense == "max":
+                elif CONSTRAINTS[name][0] == "max":
                     part = np.maximum(0.0, v / limit - 1.0)
                 else:
                     part = np.where(np.isinf(v) & (v > 0), 0.0, np.maximum(0.0, (limit - v) / abs(limit)))
@@ -651,8 +596,3 @@ class RobustCost:
             value = self.evaluate(G[list(todo.values())], lean=True).value
             self._ranked.update(zip(todo, value.tolist()))
         return np.array([self._ranked[key] for key in keys])
-
-
-def _call(job):
-    """A job of the plant threads (a callable without arguments) run."""
-    return job()

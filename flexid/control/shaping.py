@@ -32,7 +32,7 @@ from pydantic import Field, field_validator, model_validator
 from flexid.registry import Registry
 from flexid.schema import Section
 
-__all__ = ["SHAPERS", "ShaperKind", "register_shaper", "JOINT_SHAPERS", "JointShaperKind", "register_joint_shaper",
+__all__ = ["SHAPERS", "ShaperKind", "register_shaper", "JOINT_SHAPERS", "JointShaperKind",
            "Shaper", "GridShaper", "ShaperSettings", "design_shaper", "design_grid_shaper", "residual_vibration", "insensitivity_band", "shaper_modes", "build_shaper",
            "grid_shaper_from_dict", "shaper_export_fields"]
 
@@ -121,11 +121,6 @@ class JointShaperKind:
 JOINT_SHAPERS: Registry[JointShaperKind] = Registry("joint shaper")
 
 
-def register_joint_shaper(name: str, kind: JointShaperKind, *, replace: bool = False) -> JointShaperKind:
-    """Register a jointly designed kind under ``name`` (a value of ``tune.shaper.kinds``)."""
-    return JOINT_SHAPERS.register(name, kind, replace=replace)
-
-
 def _lp(frequencies_hz, dampings, bands, tolerance, time_step, max_samples):
     """The minimum-duration robust shaper (S6) of :func:`flexid.control.shaper_lp.lp_shaper`."""
     from flexid.control.shaper_lp import lp_shaper
@@ -134,7 +129,7 @@ def _lp(frequencies_hz, dampings, bands, tolerance, time_step, max_samples):
     return out.samples, out.amplitudes
 
 
-register_joint_shaper("lp", JointShaperKind(
+JOINT_SHAPERS.register("lp", JointShaperKind(
     _lp, "minimum duration with V ≤ tolerance on each mode's band: a linear program on the controller grid"))
 
 
@@ -221,14 +216,10 @@ class Shaper:
         a = (self.amplitudes[:, None] * other.amplitudes[None, :]).ravel()
         return _merge(t, a, self.modes + other.modes)
 
-    def residual(self, frequency_hz, zeta) -> np.ndarray:
-        """(S1) at ``frequency_hz`` (Hz) and ``zeta``."""
-        return residual_vibration(self.times, self.amplitudes, frequency_hz, zeta)
-
     def sensitivity(self, ratios, mode: int = 0) -> np.ndarray:
         """(S1) of design mode ``mode`` (0-based) at ``ratio × its design frequency``, its design damping."""
         _, f, z = self.modes[mode]
-        return self.residual(np.asarray(ratios, dtype=float) * f, z)
+        return residual_vibration(self.times, self.amplitudes, np.asarray(ratios, dtype=float) * f, z)
 
     def on_grid(self, time_step: float, timing: Literal["split", "round"] = "split") -> "GridShaper":
         """The impulses moved to the samples ``n Δt`` of a discrete command.
@@ -386,30 +377,28 @@ class GridShaper:
 
 
 def grid_shaper_from_dict(doc: dict) -> GridShaper:
-    """The inverse of :meth:`GridShaper.as_dict` (``KeyError``/``TypeError``/``ValueError`` on a malformed one)."""
+    """The inverse of :meth:`GridShaper.as_dict` (of result.json's shaper, checked by :class:`~flexid.documents.ShaperDocument`)."""
     modes = tuple((str(m["kind"]), float(m["frequency_hz"]), float(m["damping_ratio"])) for m in doc["modes"])
     design = Shaper(np.asarray(doc["design_times"], dtype=float), np.asarray(doc["design_amplitudes"], dtype=float), modes)
     samples = np.asarray(doc["samples"], dtype=np.int64)
     amps = np.asarray(doc["amplitudes"], dtype=float)
-    if samples.ndim != 1 or samples.shape != amps.shape or samples.size == 0 or (samples < 0).any():
-        raise ValueError("shaper: samples and amplitudes must be equal-length lists, samples ≥ 0")
     bands = tuple((float(b[0]), float(b[1])) for b in doc.get("bands", ()))
     return GridShaper(samples, amps, float(doc["time_step"]), design, bands)
 
 
-def shaper_export_fields(doc: dict | None) -> dict[str, np.ndarray]:
-    """The shaper of ``tune/result.json`` (``doc``: its ``shaper``, :meth:`GridShaper.as_dict`) for export.
+def shaper_export_fields(doc) -> dict[str, np.ndarray]:
+    """The shaper of ``tune/result.json`` (its typed ``shaper``, :class:`flexid.documents.ShaperDocument`) for export.
 
     ``times`` (s), ``samples`` (the delays ``n_i`` on the controller grid), ``amplitudes`` ``A_i`` and
     ``fir`` (:meth:`GridShaper.fir`), so that the shaped reference is
     ``r_shaped[k] = Σ A_i r[k − n_i] = Σ_j fir[j] r[k − j]``; ``{}`` without a shaper. The one
     definition behind model.mat/npz's ``shaper_*`` and controller.json's ``shaper`` (flexid export).
     """
-    if not doc:
+    if doc is None:
         return {}
-    samples = np.asarray(doc["samples"], dtype=np.int64)
-    amps = np.asarray(doc["amplitudes"], dtype=float)
-    return {"times": np.asarray(doc["times"], dtype=float), "samples": samples, "amplitudes": amps,
+    samples = np.asarray(doc.samples, dtype=np.int64)
+    amps = np.asarray(doc.amplitudes, dtype=float)
+    return {"times": np.asarray(doc.times, dtype=float), "samples": samples, "amplitudes": amps,
             "fir": _fir(samples, amps)}
 
 

@@ -123,7 +123,7 @@ def _uncertain_plants(prefix: str):
 
 PLANT_KINDS.register("model", _model_plants)
 PLANT_KINDS.register("fd", _fd_plants)
-# issue 23: the identified model's uncertainty, for a recording without an FD simulator (flexid.ident.uncertainty)
+# the identified model's uncertainty, for a recording without an FD simulator (flexid.ident.uncertainty)
 PLANT_KINDS.register("model_samples", _uncertain_plants("model_sample:"))
 PLANT_KINDS.register("model_modes", _uncertain_plants("model_modes:"))
 
@@ -218,10 +218,6 @@ CHECK_STREAM = 1 << 16
 #: is stable the first population of the first optimiser decides, as StepCost does on its own
 CHECK_CANDIDATES = 64
 
-def _at_bounds(names, x, lo, hi) -> list[str]:
-    """The gains on a bound of the box (:func:`flexid.optim.base.at_bound`; DE does not clip to the box)."""
-    return [g for g, v, l, h in zip(names, x, lo, hi) if at_bound(v, l, h)]
-
 
 @dataclass(frozen=True)
 class TuneSetup:
@@ -246,10 +242,6 @@ class TuneSetup:
     def reference_sequence(self):
         """The shaped reference step over the horizon, or None without a shaper."""
         return None if self.shaper is None else self.shaper.step_levels(self.K)
-
-    @property
-    def names(self) -> tuple[str, ...]:
-        return self.structure.gain_names
 
 
 def _setup(plant: dict, cfg, normalization: dict | None) -> TuneSetup:
@@ -278,8 +270,6 @@ class PaperEvaluator:
                    "regressor coordinates; chosen per run by a check against a long-double simulation (docs/tuning.md)")
 
     def __init__(self, cfg, setup: TuneSetup, seed: int, beam):
-        self.cfg, self.setup = cfg, setup
-        self.plants: list[LoopPlant] = []
         self.cost = StepCost(setup.a, setup.b, cfg.filter_coefficient, setup.Ts, setup.K, cfg.reference, cfg.cost,
                              setup.nk)
         probes = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(CHECK_STREAM,)))
@@ -419,14 +409,13 @@ def _step_responses(runs, cfg, setup: TuneSetup) -> tuple[dict, np.ndarray]:
 
 
 def _header(plant: dict, cfg, setup: TuneSetup, normalization, evaluator) -> dict:
-    names = setup.names
     return {
         "model_order": plant["order"], "model_order_setting": cfg.model_order,
         "na": int(np.size(setup.a)), "nb": int(np.size(setup.b)), "nk": setup.nk, "a": setup.a, "b": setup.b,
         "sample_time": setup.Ts, "normalization": normalization, "filter_coefficient": cfg.filter_coefficient,
         "horizon": cfg.horizon, "samples": setup.K, "reference": cfg.reference, "cost": cfg.cost,
         "controller": cfg.controller, "notch": setup.notch.as_dict() if setup.notch is not None else None,
-        "bounds": {g: list(getattr(cfg.bounds, g)) for g in names},
+        "bounds": {g: list(getattr(cfg.bounds, g)) for g in setup.structure.gain_names},
         "cost_evaluator": evaluator.description,
         **evaluator.header(),
         **({"shaper": setup.shaper.as_dict()} if setup.shaper is not None else {}),
@@ -439,14 +428,16 @@ def _entry(name: str, res: OptimResult, count: int, seed: int, setup: TuneSetup,
     x, s = res.x, setup.structure
     poles = closed_loop_poles(setup.a, setup.b, x[0], x[1], x[2], cfg.filter_coefficient, setup.Ts, setup.nk,
                               structure=s)
-    entry = {g: float(v) for g, v in zip(setup.names, x)}
+    entry = {g: float(v) for g, v in zip(s.gain_names, x)}
     entry.update({
         "cost": res.cost, "evaluations": int(count), "history": None, "history_population_best": res.generation_best,
         "history_mean": res.mean, "history_worst": res.worst, "history_unstable": res.unstable, "seed": seed,
         "seed_stream": OPTIMIZERS[name].stream, "poles": [[float(z.real), float(z.imag)] for z in poles],
         "spectral_radius": float(np.abs(poles).max()) if poles.size else 0.0, "stable": bool(np.isfinite(res.cost)),
         "cost_method": None, "cost_check_error": None, "cost_simulation_block": None,
-        "at_bounds": _at_bounds(setup.names, x, setup.lo, setup.hi), "feasible": bool(np.isfinite(res.cost)),
+        # the gains on a bound of the box (flexid.optim.base.at_bound; DE does not clip to the box)
+        "at_bounds": [g for g, v, lo, hi in zip(s.gain_names, x, setup.lo, setup.hi) if at_bound(v, lo, hi)],
+        "feasible": bool(np.isfinite(res.cost)),
         "constraints": {},
     })
     entry.update(evaluator.entry(name, res, warnings))  # existing keys keep their place in result.json
@@ -495,7 +486,7 @@ def tune_controller(plant: dict, cfg, seed: int, *, normalization: dict | None =
     evaluator = EVALUATORS["paper" if cfg.paper_path else "robust"](cfg, setup, seed, beam)
     warnings: list[str] = []
     runs, walls, counts = _run_optimizers(cfg, evaluator, setup, seed, progress, warnings)
-    _require_a_stable_run(runs, evaluator.cutoff, cfg, setup.names)
+    _require_a_stable_run(runs, evaluator.cutoff, cfg, setup.structure.gain_names)
     steps, t_pick = _step_responses(runs, cfg, setup)
     result = _header(plant, cfg, setup, normalization, evaluator)
     for name, res in runs.items():

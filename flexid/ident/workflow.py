@@ -30,7 +30,6 @@ from flexid.ident.arx import (
 )
 from flexid.ident.uncertainty import parameter_covariance
 
-CRITERIA = ("mse_one_step", "mse_simulation", "fit_percent", "aic", "fpe")
 #: criteria where the highest value wins (the others: lowest)
 HIGHER_IS_BETTER = ("fit_percent",)
 
@@ -445,8 +444,7 @@ def _unstable_line(fits: list, initial_covariance) -> str:
             "the free run stays bounded over the validation part")
 
 
-#: the per-order warnings an order sweep prints as one line for all the orders that have them (the paper
-#: path warned once per order, on every run): the words that mark it -> the line for those orders
+#: the per-order warnings an order sweep prints as one line for all the orders that have them: mark -> line
 SWEEP_SUMMARIES = ((PRIOR_MARK, _prior_line), (DIVERGED_MARK, _diverged_line), (UNSTABLE_MARK, _unstable_line))
 
 
@@ -478,13 +476,9 @@ def mode_table(freqs_hz, damping_ratios, beam_hz) -> list[dict]:
     for f, z in zip(freqs_hz, damping_ratios):
         if not is_lightly_damped(f, z):
             continue
-        if beam.size:
-            fb = float(beam[np.argmin(np.abs(beam - f))])
-            out.append({"frequency_hz": float(f), "damping_ratio": float(z), "beam_frequency_hz": fb,
-                        "relative_error": float((f - fb) / fb)})
-        else:
-            out.append({"frequency_hz": float(f), "damping_ratio": float(z), "beam_frequency_hz": None,
-                        "relative_error": None})
+        fb = float(beam[np.argmin(np.abs(beam - f))]) if beam.size else None
+        out.append({"frequency_hz": float(f), "damping_ratio": float(z), "beam_frequency_hz": fb,
+                    "relative_error": None if fb is None else float((f - fb) / fb)})
     for m in out:  # without beam modes (a recording) nothing is matched
         fb = m["beam_frequency_hz"]
         rivals = [abs(o["frequency_hz"] - fb) for o in out if fb is not None and o["beam_frequency_hz"] == fb]
@@ -499,10 +493,9 @@ def beam_mode_errors(modes: list[dict], beam_hz, nyquist_hz: float) -> list[dict
     """
     out = []
     for fb in [float(f) for f in beam_hz if f < nyquist_hz]:
-        hit = [m for m in modes if m.get("matched") and m["beam_frequency_hz"] == fb]
-        out.append({"beam_frequency_hz": fb, "frequency_hz": hit[0]["frequency_hz"] if hit else None,
-                    "damping_ratio": hit[0]["damping_ratio"] if hit else None,
-                    "relative_error": hit[0]["relative_error"] if hit else None})
+        hit = next((m for m in modes if m.get("matched") and m["beam_frequency_hz"] == fb), {})
+        out.append({"beam_frequency_hz": fb,
+                    **{k: hit.get(k) for k in ("frequency_hz", "damping_ratio", "relative_error")}})
     return out
 
 
@@ -520,9 +513,8 @@ class Sweep:
 
 
 def select_best(fits: Sequence[OrderFit], criterion: str) -> int:
-    """Index of the best ``criterion``: lowest, or highest for fit_percent (ties and all-inf: the lowest order)."""
-    if criterion not in CRITERIA:
-        raise ValueError(f"unknown criterion {criterion!r}; allowed: {', '.join(CRITERIA)}")
+    """Index of the best ``criterion`` (an :class:`OrderFit` metric: identify.select): lowest, or highest for
+    fit_percent (ties and all-inf: the lowest order)."""
     values = np.array([f.criterion(criterion) for f in fits], dtype=float)
     if criterion in HIGHER_IS_BETTER:
         values = -values

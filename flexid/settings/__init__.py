@@ -16,15 +16,10 @@ from typing import Any, Optional
 
 import yaml
 from pydantic import BaseModel, Field, ValidationError, create_model, model_validator
-from yaml.composer import Composer
-from yaml.constructor import ConstructorError, SafeConstructor
-from yaml.parser import Parser
-from yaml.reader import Reader
-from yaml.resolver import BaseResolver
-from yaml.scanner import Scanner
+from yaml.constructor import ConstructorError
 
 from flexid.control.cost import COSTS
-from flexid.errors import ConfigError
+from flexid.errors import ConfigError, error_location, requirement
 from flexid.optim import OPTIMIZERS
 from flexid.plant.excitation import EXCITATIONS
 from flexid.settings.adapt import AdaptConfig
@@ -178,11 +173,11 @@ class _LimitError(yaml.YAMLError):
     """A config that is valid YAML but too deep, too large, or ambiguous (a duplicate key, a YAML 1.1 reading)."""
 
 
-class _Loader(Reader, Scanner, Parser, Composer, SafeConstructor, BaseResolver):
+class _Loader(yaml.SafeLoader):
     """The config dialect: YAML 1.2's core schema (docs/contract.md §2), bounded, with duplicate keys rejected.
 
-    Built from PyYAML's public parts as its own ``SafeLoader`` is, but with the resolvers of the
-    YAML 1.2 core schema instead of YAML 1.1's: ``true``/``false`` are the only booleans, an
+    PyYAML's ``SafeLoader`` with the resolvers of the YAML 1.2 core schema in place of its
+    YAML 1.1 ones: ``true``/``false`` are the only booleans, an
     integer is decimal (``020`` is 20), ``0o17`` or ``0x1F``; ``71e9`` and ``1e6`` are floats.
     Plain scalars that YAML 1.1 reads otherwise (``020`` octal 16, ``1:30`` base-60 90, ``yes``,
     ``no``, ``on``, ``off`` booleans, ``1_000``, ``0b101``) are refused by :func:`_check_dialect`
@@ -190,13 +185,10 @@ class _Loader(Reader, Scanner, Parser, Composer, SafeConstructor, BaseResolver):
     tool. ``<<`` merge keys are kept.
     """
 
+    yaml_implicit_resolvers: dict = {}  # none of SafeLoader's YAML 1.1 ones: the 1.2 core schema's are added below
+
     def __init__(self, stream):
-        Reader.__init__(self, stream)
-        Scanner.__init__(self)
-        Parser.__init__(self)
-        Composer.__init__(self)
-        SafeConstructor.__init__(self)
-        BaseResolver.__init__(self)
+        super().__init__(stream)
         self._depth = 0
 
     def compose_node(self, parent, index):
@@ -482,51 +474,6 @@ def _is_tag(part: Any) -> bool:
     return isinstance(part, str) and (part in _TAG_NAMES or part.startswith(_TAG_PREFIXES) or "[" in part)
 
 
-def _format_location(loc: tuple) -> str:
-    parts: list[str] = []
-    for item in loc:
-        if isinstance(item, int):
-            parts.append(f"[{item}]")
-        else:
-            parts.append(("." if parts else "") + str(item))
-    return "".join(parts) or "<root>"
-
-
-_BOUNDS = {"greater_than_equal": "≥ {ge}", "greater_than": "> {gt}", "less_than_equal": "≤ {le}", "less_than": "< {lt}"}
-_KINDS = {"int_type": "an integer", "int_from_float": "an integer", "float_type": "a number", "string_type": "a string",
-          "bool_type": "true or false", "list_type": "a list", "tuple_type": "a list", "dict_type": "a mapping",
-          "model_type": "a mapping", "model_attributes_type": "a mapping", "none_required": "null"}
-
-
-def _number(v: Any) -> str:
-    return f"{v:g}" if isinstance(v, float) else str(v)
-
-
-def _requirement(err: dict) -> str:
-    """What the value must be, as a phrase after "must be" (no pydantic vocabulary)."""
-    kind, ctx = err["type"], err.get("ctx") or {}
-    if kind in _BOUNDS:
-        return _BOUNDS[kind].format(**{k: _number(v) for k, v in ctx.items()})
-    if kind in _KINDS:
-        return _KINDS[kind]
-    if kind == "string_too_long":
-        return f"at most {ctx.get('max_length')} characters"
-    if kind == "string_pattern_mismatch":
-        return f"a string matching {ctx.get('pattern')}"
-    if kind == "too_long":
-        return f"a list of at most {ctx.get('max_length')} items"
-    if kind == "too_short":
-        return f"a list of at least {ctx.get('min_length')} items"
-    if kind == "literal_error":
-        expected = str(ctx.get("expected", ""))
-        return ("one of " + expected) if " or " in expected else expected
-    msg = err["msg"]
-    for prefix in ("Value error, ", "Input should be "):
-        if msg.startswith(prefix):
-            msg = msg[len(prefix):]
-    return msg
-
-
 def _hint(value: Any, kinds: set[str]) -> str:
     if isinstance(value, bool) and kinds & {"int_type", "float_type"}:
         return " (true/false is not a number)"
@@ -567,20 +514,15 @@ def _format_group(where: str, errs: list[dict]) -> str | list[str]:
     if kind == "missing":
         return f"{where}: required key is missing"
     kinds = {e["type"] for e in errs}
-    if len(errs) > 1:  # a union: say every accepted form once
-        reqs: list[str] = []
-        for e in errs:
-            r = _requirement(e)
-            if r not in reqs:
-                reqs.append(r)
-        msg = "must be " + " or ".join(reqs)
+    if len(errs) > 1:  # a union: say every accepted form once, in pydantic's order
+        msg = "must be " + " or ".join(dict.fromkeys(requirement(e) for e in errs))
     elif errs[0]["msg"].startswith("Value error, "):
         msg = errs[0]["msg"][len("Value error, "):]
         keyed = [_keyed_line(where, errs[0]["loc"], line) for line in msg.split("\n")]
         if all(keyed):  # a check on a section that names its keys (one per line)
             return keyed  # type: ignore[return-value]
     else:
-        msg = "must be " + _requirement(errs[0])
+        msg = "must be " + requirement(errs[0])
     if kind in ("too_long", "too_short") and isinstance(value, (list, tuple)):
         return f"{where}: {msg}, got {len(value)} items"
     if isinstance(value, dict) or " got " in msg or msg.endswith(" got"):
@@ -596,7 +538,7 @@ def format_errors(errors: list[dict]) -> list[str]:
         loc = tuple(p for p in err["loc"] if not _is_tag(p))
         # the excitation union's branch tag (simulate.torque.<kind>.field): keep only the user's keys
         loc = tuple(p for i, p in enumerate(loc) if not (i and loc[i - 1] == "torque" and p in EXCITATIONS))
-        groups.setdefault(_format_location(loc), []).append(err)
+        groups.setdefault(error_location(loc), []).append(err)
     lines = []
     for where, errs in groups.items():
         message = _format_group(where, errs)

@@ -19,13 +19,7 @@ from flexid.progress import Progress, progress
 from flexid.settings import Config
 from flexid.store.commit import StageOutput, stage_output
 from flexid.store.folder import RunFolder
-from flexid.store.mcap import (
-    McapArtifact,
-    McapSource,
-    read_signals,
-    signals_as_read,
-    write_signals,
-)
+from flexid.store.mcap import McapArtifact, McapSource
 
 
 def _stderr(message: str) -> None:
@@ -53,12 +47,8 @@ class Session:
 
     #: stage -> (epoch, perf_counter) when it started, so the manifest's wall time covers the whole stage
     started: dict = field(default_factory=dict)
-    #: stage -> its StageOutput, for a stage whose figures are still drawn (:meth:`StageContext.commit_pending`)
+    #: stage -> (its StageOutput, lines to echo once committed) while its figures are drawn (:meth:`StageContext.output`)
     pending: dict = field(default_factory=dict)
-    #: ``flexid run``: (stage, artifact, topic) -> the signals a stage wrote, as the next stage would read them
-    written: dict = field(default_factory=dict)
-    #: stage -> lines to print once it is committed (:meth:`StageContext.echo_committed`)
-    after_commit: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -105,7 +95,7 @@ class StageContext:
     def echo_committed(self, stage: str, message: str) -> None:
         """:meth:`echo` once ``stage`` is committed (now, or when ``flexid run`` commits it; never if that fails)."""
         if stage in self.session.pending:
-            self.session.after_commit.setdefault(stage, []).append(message)
+            self.session.pending[stage][1].append(message)
         else:
             self.echo(message)
 
@@ -115,7 +105,7 @@ class StageContext:
     def _read_path(self, stage: str, key: str) -> Path:
         """Where ``stage``'s artifact ``key`` is read from: its temporary folder while it awaits its commit."""
         if stage in self.session.pending:
-            out = self.session.pending[stage]
+            out = self.session.pending[stage][0]
             return out.building / self.run.path(stage, key).relative_to(out.folder)
         return self.run.path(stage, key)
 
@@ -127,22 +117,6 @@ class StageContext:
     def source(self, stage: str, key: str) -> McapSource:
         """An upstream MCAP artifact with the command that recreates it."""
         return McapSource(self._read_path(stage, key), self.run.command(stage), shown=self.run.path(stage, key))
-
-    def write_signals(self, artifact: McapArtifact, stage: str, key: str, topic: str, name: str,
-                      columns: dict, sample_time: float, **options) -> None:
-        """:func:`flexid.store.mcap.write_signals` into ``stage``'s artifact ``key``; in ``flexid run`` the
-        columns are also kept as :meth:`read_signals` would read them back, for the next stage."""
-        write_signals(artifact, topic, name, columns, sample_time, **options)
-        if self.defer_commits:
-            kept = signals_as_read(columns, sample_time)
-            if kept is not None:
-                self.session.written[(stage, key, topic)] = kept
-
-    def read_signals(self, stage: str, key: str, topic: str) -> dict:
-        """The signals on ``topic`` of ``stage``'s artifact ``key`` (:func:`flexid.store.mcap.read_signals`),
-        from memory when this process wrote them (``flexid run``): the same arrays, not parsed again."""
-        kept = self.session.written.pop((stage, key, topic), None)
-        return kept if kept is not None else read_signals(self.source(stage, key), topic)
 
     def read_document(self, stage: str, key: str):
         """An upstream JSON artifact as its pydantic model (:func:`flexid.store.documents.read_document`)."""
@@ -179,20 +153,19 @@ class StageContext:
                     self.plot_worker.abort()
                 raise
         if defer:
-            self.session.pending[stage] = out
+            self.session.pending[stage] = (out, [])
 
     def commit_pending(self) -> None:
         """Wait for the figures of the stage awaiting its commit and commit it; if a figure fails (or the
         wait is stopped) the plot worker is killed and the temporary folder removed."""
-        for stage, out in list(self.session.pending.items()):
+        for stage, (out, lines) in list(self.session.pending.items()):
             try:
                 self.plot_worker.wait()
                 out.commit()
             except BaseException as exc:
-                self.session.after_commit.pop(stage, None)
                 self.plot_worker.abort()
                 out.fail(exc)
             finally:
                 del self.session.pending[stage]
-            for line in self.session.after_commit.pop(stage, []):
+            for line in lines:  # only once committed
                 self.echo(line)

@@ -83,7 +83,7 @@ def run(ctx: StageContext) -> None:
     with ctx.output(STAGE, inputs) as out:
         plots = ctx.plots(STAGE)
         _figures(out, plots, report, fixed, adaptive, setup)
-        _trace(ctx, out, setup, fixed, adaptive)
+        _trace(ctx, out, fixed, adaptive)
         out.write_json("report", report)
         out.write_text("report_md", render_markdown(report))
     ms = report["must_show"]
@@ -95,12 +95,7 @@ def prepare(ctx: StageContext) -> tuple[Setup, Adaptation, list[dict]]:
     """The scenario, the initial controller, the gain schedule (tuned here) and the adaptation's parameters,
     from the documents of identify, tune and simulate."""
     model, result = ctx.read_document("identify", "model"), ctx.read_document("tune", "result")
-    try:
-        setup = _setup(ctx, model, result, ctx.read_document("simulate", "summary"))
-    except (KeyError, TypeError, IndexError) as exc:  # a document that validated but lacks what adapt needs
-        what = f"missing key {exc}" if isinstance(exc, KeyError) else f"{type(exc).__name__}: {exc}"
-        raise UpstreamError(f"{ctx.run.path('identify', 'model')} or {ctx.run.path('tune', 'result')}: unexpected "
-                            f"content ({what})", ctx.run.command("identify")) from None
+    setup = _setup(ctx, model, result, ctx.read_document("simulate", "summary"))
     # the schedule is tuned only where it is used (update: schedule | both); re-tuning alone needs none
     sched, table = (None, []) if ctx.config.adapt.update == "retune" else _gain_schedule(ctx, setup, model)
     return setup, _adaptation(ctx, setup, sched), table
@@ -121,7 +116,7 @@ def _setup(ctx: StageContext, model: Model, result: Result, summary: Summary) ->
     theta0 = np.concatenate([arx.a_prime, arx.b])
     best = result.best_optimizer
     g = result.controllers().get(best)
-    if g is None or result.controller != "pid2dof":
+    if g is None or result.controller != "pid2dof" or g.b is None:
         raise ConfigError(f"{ctx.run.config_path}: adapt needs tune.controller: pid2dof with a stable tuned controller "
                           f"(tune/result.json has controller {result.controller!r}, best {best!r})")
     modes = [m for m in model.modes or [] if m.frequency_hz is not None]
@@ -387,13 +382,12 @@ def _figures(out, plots, report: dict, fixed, adaptive, setup: Setup) -> None:
     k0 = report["scenario"]["first_manoeuvre_after_change"]
     picks = [i for i in (k0 - 2, k0, k0 + 2, len(setup.starts) - 2) if 0 <= i < len(setup.starts)]
     per = int(setup.starts[1] - setup.starts[0]) if len(setup.starts) > 1 else fixed.t.size
-    curves = {}
-    for name, rec in (("fixed", fixed), ("adaptive", adaptive)):
-        curves[name] = [(i, rec.t[: per], rec.tip_deflection[setup.starts[i]: setup.starts[i] + per]) for i in picks]
+    curves = {name: [(i, rec.t[: per], rec.tip_deflection[setup.starts[i]: setup.starts[i] + per]) for i in picks]
+              for name, rec in (("fixed", fixed), ("adaptive", adaptive))}
     plots.manoeuvres_overlaid(out.plot("manoeuvres.png"), curves, k0)
 
 
-def _trace(ctx: StageContext, out, setup: Setup, fixed, adaptive) -> None:
+def _trace(ctx: StageContext, out, fixed, adaptive) -> None:
     from flexid.store.mcap import sample_model
 
     units = {"r": "normalised output", "u": "normalised control", "y": "normalised output (measured)",

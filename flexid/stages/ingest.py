@@ -32,6 +32,7 @@ from flexid.plots.lines import envelope_curves
 from flexid.settings.ingest import Recording
 from flexid.stages import StageContext
 from flexid.store.encoding import sha256_file
+from flexid.store.mcap import write_signals
 
 STAGE = "ingest"
 
@@ -185,8 +186,8 @@ def run(ctx: StageContext) -> None:
             path = out.artifact(key)
             with open(path, "wb") as f:
                 m = ctx.mcap(f, STAGE)
-                ctx.write_signals(m, STAGE, key, "/signals", "Signals", _columns(r), ts, doc=doc,
-                                  units={n: u for n, u in units.items() if u})
+                write_signals(m, "/signals", "Signals", _columns(r), ts, doc=doc,
+                              units={n: u for n, u in units.items() if u})
                 m.finish()
             out.seal(path)  # its fsync and sha256 (0.05 s) while the plot process still draws
         out.write_json("summary", summary)
