@@ -16,7 +16,7 @@ Order of the steps (docs/recordings.md):
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -71,17 +71,24 @@ def _grid_fit(t: np.ndarray) -> tuple[float, float, np.ndarray]:
     return t0, ts, t - (t0 + ts * k)
 
 
+def _step_facts(d: np.ndarray, resid: np.ndarray, ts_fit: float) -> dict:
+    """summary.json's facts of a time base: ``resid`` about the fitted grid of step ``ts_fit`` and the steps ``d`` (s)."""
+    return {"jitter_std": float(np.std(resid)), "jitter_max": float(np.max(np.abs(resid))),
+            "step_median": float(np.median(d)), "step_max": float(np.max(d)), "step_min": float(np.min(d)),
+            "step_std": float(np.std(d)), "sample_time_fitted": ts_fit}
+
+
 def _uniform(raw: RawRecording, t: np.ndarray, rec, offset: int) -> tuple[float, dict]:
     """Sample time of a uniform time base (checked), and the time facts for summary.json."""
     d = np.diff(t)
-    median = float(np.median(d))
-    k = int(np.argmax(d))
+    _, ts_fit, resid = _grid_fit(t)
+    facts = _step_facts(d, resid, ts_fit)
+    median, k = facts["step_median"], int(np.argmax(d))
     if d[k] > rec.max_gap_ratio * median:
         raise raw.fail(f"the times are not a uniform grid: the largest gap is {d[k]:.6g} s ({d[k] / median:.3g} × the "
                        f"median step {median:.6g} s) from {t[k]:.9g} s at {raw.where('t', offset + k)} to {t[k + 1]:.9g} s; "
                        f"trim it away (start/stop) or set resample: linear with sample_time")
-    _, ts_fit, resid = _grid_fit(t)
-    jitter = float(np.std(resid))
+    jitter = facts["jitter_std"]
     ts = whole_ns(rec.sample_time if rec.sample_time is not None else ts_fit)
     if jitter > rec.jitter_tolerance * ts:
         raise raw.fail(f"the sample times jitter by {jitter:.3g} s (std about a uniform grid), more than "
@@ -89,9 +96,6 @@ def _uniform(raw: RawRecording, t: np.ndarray, rec, offset: int) -> tuple[float,
     if rec.sample_time is not None and abs(ts_fit - rec.sample_time) > rec.jitter_tolerance * rec.sample_time:
         raise raw.fail(f"sample_time is {rec.sample_time:g} s but the times advance by {ts_fit:.9g} s per sample "
                        f"(remove sample_time, correct it, or set resample: linear)")
-    facts = {"jitter_std": jitter, "jitter_max": float(np.max(np.abs(resid))), "step_median": median,
-             "step_max": float(d[k]), "step_min": float(np.min(d)), "step_std": float(np.std(d)),
-             "sample_time_fitted": ts_fit}
     return ts, facts
 
 
@@ -154,7 +158,7 @@ def detrended(record: Record, how: str) -> Record:
     channels, trend = {}, {}
     for name, x in record.channels.items():
         channels[name], trend[name] = _detrend(x, how)
-    return Record(record.t, channels, record.sample_time, record.time, record.gaps, trend)
+    return replace(record, channels=channels, trend=trend)
 
 
 def _on_common_times(raw: RawRecording, rec, t_raw: np.ndarray) -> Record:
@@ -201,21 +205,18 @@ def _resampled(raw: RawRecording, rec, times: dict[str, np.ndarray]) -> Record:
         x, gaps[name] = _fill(raw, name, x, t, rec, 0)
         steps.append(np.diff(t))
         channels[name] = np.interp(grid, t, x) * rec.channels[name].scale
-    d = np.concatenate(steps)
     first = next(iter(times.values()))
     _, ts_fit, resid = _grid_fit(first)
     time = {"source": raw.time_source, "resampled": True, "method": "linear", "start": float(lo),
-            "jitter_std": float(np.std(resid)), "jitter_max": float(np.max(np.abs(resid))),
-            "step_median": float(np.median(d)), "step_max": float(np.max(d)), "step_min": float(np.min(d)),
-            "step_std": float(np.std(d)), "sample_time_fitted": ts_fit, "recorded_samples": int(first.size)}
+            **_step_facts(np.concatenate(steps), resid, ts_fit), "recorded_samples": int(first.size)}
     return Record(grid, channels, ts, time, gaps)
 
 
 def split(record: Record, fraction: float) -> tuple[Record, Record]:
     """The first ``floor(fraction · N)`` samples and the rest (each keeps its record time)."""
     k = int(np.floor(fraction * record.t.size))
-    head = Record(record.t[:k], {n: x[:k] for n, x in record.channels.items()}, record.sample_time, record.time,
-                  record.gaps, record.trend)
-    tail = Record(record.t[k:], {n: x[k:] for n, x in record.channels.items()}, record.sample_time, record.time,
-                  record.gaps, record.trend)
-    return head, tail
+
+    def part(s: slice) -> Record:
+        return replace(record, t=record.t[s], channels={n: x[s] for n, x in record.channels.items()})
+
+    return part(slice(None, k)), part(slice(k, None))
