@@ -66,7 +66,19 @@ class Normalization(Document):
     y_scale: Positive
 
 
-class SweepEntry(Document):
+class Arx(Document):
+    """A document with ARX coefficients: ``a`` holds ``na`` of them and ``b`` holds ``nb`` (where given)."""
+
+    @model_validator(mode="after")
+    def _lengths(self) -> "Arx":
+        if self.na is not None and len(self.a) != self.na:
+            raise ValueError(f"a has {len(self.a)} coefficients but na = {self.na}")
+        if self.nb is not None and len(self.b) != self.nb:
+            raise ValueError(f"b has {len(self.b)} coefficients but nb = {self.nb}")
+        return self
+
+
+class SweepEntry(Arx):
     order: int = Field(ge=1)
     stable: Optional[bool] = None
     na: int = Field(ge=0)
@@ -79,11 +91,6 @@ class SweepEntry(Document):
     fit_percent: Metric
     aic: Metric
     fpe: Metric
-
-    @model_validator(mode="after")
-    def _lengths(self) -> "SweepEntry":
-        _check_lengths(self)
-        return self
 
 
 class Structure(Document):  # model.json structure
@@ -115,7 +122,7 @@ class Units(Document):
     output: str = ""
 
 
-class Model(Document):
+class Model(Arx):
     """``identify/model.json``: the selected ARX model and the sweep."""
 
     order: int = Field(ge=1)
@@ -143,18 +150,10 @@ class Model(Document):
 
     @model_validator(mode="after")
     def _consistent(self) -> "Model":
-        _check_lengths(self)
         orders = [e.order for e in self.sweep]
         if self.order not in orders:
             raise ValueError(f"order {self.order} is not one of the sweep's orders {orders}")
         return self
-
-
-def _check_lengths(doc) -> None:
-    if doc.na is not None and len(doc.a) != doc.na:
-        raise ValueError(f"a has {len(doc.a)} coefficients but na = {doc.na}")
-    if doc.nb is not None and len(doc.b) != doc.nb:
-        raise ValueError(f"b has {len(doc.b)} coefficients but nb = {doc.nb}")
 
 
 class Controller(Document):
@@ -216,7 +215,7 @@ class UncertainModel(Document):  # result.json uncertainty_models (tune.plants m
     b: list[Coefficient]
 
 
-class Result(Document):
+class Result(Arx):
     """``tune/result.json``: the tuned controllers and the plant they were tuned on."""
 
     model_order: Optional[int] = Field(None, ge=1)
@@ -243,7 +242,6 @@ class Result(Document):
 
     @model_validator(mode="after")
     def _consistent(self) -> "Result":
-        _check_lengths(self)
         if self.samples is not None and self.samples > MAX_HORIZON_SAMPLES:
             raise ValueError(f"samples = {self.samples} exceeds the {MAX_HORIZON_SAMPLES} a horizon may have")
         if self.reference == 0:

@@ -20,9 +20,7 @@ from flexid.ingest import RawRecording, field_path
 def _get(message: Any, parts: list) -> Any:
     node = message
     for p in parts:
-        if isinstance(p, int):
-            node = node[p]
-        elif isinstance(node, dict):
+        if isinstance(p, int) or isinstance(node, dict):
             node = node[p]
         else:
             node = getattr(node, p)
@@ -36,22 +34,18 @@ def _fields_of(message: Any) -> list[str]:
     return [s for s in slots if not s.startswith("_")]
 
 
-class _JsonDecoders:
-    """``mcap.decoder.DecoderFactory`` for JSON channels (with ``mcap_ros2``'s for CDR)."""
-
-    def decoder_for(self, message_encoding, schema):
-        if message_encoding == "json":
-            import orjson
-
-            return orjson.loads
-        return None
-
-
 def _decoders() -> list:
     from mcap.decoder import DecoderFactory
 
-    class Json(_JsonDecoders, DecoderFactory):
-        pass
+    class Json(DecoderFactory):
+        """The decoder factory for JSON channels (with ``mcap_ros2``'s for CDR)."""
+
+        def decoder_for(self, message_encoding, schema):
+            if message_encoding == "json":
+                import orjson
+
+                return orjson.loads
+            return None
 
     factories = [Json()]
     try:
