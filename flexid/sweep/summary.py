@@ -16,7 +16,6 @@ from typing import Any, Iterable, Mapping
 import numpy as np
 
 from flexid.optim import OPTIMIZERS
-from flexid.store.encoding import from_json_float
 from flexid.text import format_value, number
 
 #: gains in result.json, in column order (``b`` only for a 2-DOF controller)
@@ -47,10 +46,10 @@ def optimizers_of(rows: Iterable[Mapping]) -> list[str]:
 
 
 def _num(v: Any) -> float | None:
-    """A JSON number of an artifact as float; null (a non-finite value, or absent) stays None."""
+    """A JSON number of an artifact as float; null (a non-finite value, or absent) and a boolean stay as they are."""
     if v is None or isinstance(v, bool):
         return v
-    return from_json_float(v)
+    return float(v)
 
 
 def point_row(values: Mapping, point: str, status: str, error: str | None,
@@ -82,8 +81,7 @@ def point_row(values: Mapping, point: str, status: str, error: str | None,
         for plant, m in controllers.get(opt, {}).items():
             if isinstance(m, Mapping) and "rise_time" in m:
                 for metric in METRICS:
-                    v = m.get(metric)
-                    row[f"{opt}.{plant}.{metric}"] = v if isinstance(v, bool) else _num(v)
+                    row[f"{opt}.{plant}.{metric}"] = _num(m.get(metric))
     return row
 
 
