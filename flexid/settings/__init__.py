@@ -73,7 +73,7 @@ class Config(Section):
         return data
 
     @model_validator(mode="after")
-    def _signal_names(self) -> "Config":
+    def _signal_sources(self) -> "Config":
         idn = self.identify
         if self.ingest is not None:
             names = list(self.ingest.estimation.channels)
@@ -98,11 +98,7 @@ class Config(Section):
             if name not in allowed:
                 raise ValueError(f"identify.{key}: {name!r} is not a simulated signal (allowed: {', '.join(allowed)}; "
                                  f"channel names need an ingest section)")
-        return self
-
-    @model_validator(mode="after")
-    def _validation_experiment(self) -> "Config":
-        if self.ingest is None and self.identify.validation == "experiment" and self.simulate.validation is None:
+        if idn.validation == "experiment" and self.simulate.validation is None:
             raise ValueError("identify.validation: 'experiment' needs a validation experiment, but simulate.validation "
                              "is not set (add simulate.validation {torque, duration}, or use identify.validation: split)")
         return self
