@@ -81,8 +81,6 @@ class Config(Section):
                 if name not in names:
                     raise ValueError(f"identify.{key}: {name!r} is not a channel of ingest.estimation.channels "
                                      f"(they are: {', '.join(names)})")
-            if idn.input == idn.output:
-                raise ValueError(f"identify.input and identify.output are both {idn.input!r}")
             fd = [k for k, plants in (("tune.plants", self.tune.plants), ("evaluate.plants", self.evaluate.plants))
                   if "fd" in plants]
             if fd or self.evaluate.variants.damping_ratio or self.evaluate.variants.payload_mass:
