@@ -145,7 +145,7 @@ def read_text(path: Path, rec) -> RawRecording:
     except UnicodeDecodeError:  # a ValueError too: before the bad-cell branch, which would read the file again
         raise _not_utf8(path) from None
     except ValueError as exc:
-        raise _bad_cell(path, rec, delimiter, header, wanted, names, exc, width) from None
+        raise _bad_cell(path, rec, delimiter, header, cols, names, exc, width) from None
     by_index = {c: frame[c].to_numpy(dtype=np.float64) for c in cols}
     channels = {name: by_index[c] for name, c in wanted.items() if name != "t"}
     raw = RawRecording(path, channels, time=by_index[wanted["t"]] * rec.time_scale if "t" in wanted else None,
@@ -222,11 +222,10 @@ def _check_short_rows(raw: RawRecording, path, comment, header, delimiter, cols)
                             f"the columns read need {need} (every row needs the same number of fields)")
 
 
-def _bad_cell(path, rec, delimiter, header, wanted, names, exc, width) -> DataError:
-    """The first cell that is not a number, named by line and column (read again as text)."""
+def _bad_cell(path, rec, delimiter, header, cols, names, exc, width) -> DataError:
+    """The first cell of the columns ``cols`` that is not a number, named by line and column (read again as text)."""
     import pandas as pd
 
-    cols = sorted(set(wanted.values()))
     frame = pd.read_csv(path, sep=SEPARATORS[delimiter], header=0 if header else None, names=list(range(width)),
                         comment=rec.comment, index_col=False, dtype=str, engine="c", skip_blank_lines=True,
                         keep_default_na=True, skipinitialspace=delimiter != "whitespace")
