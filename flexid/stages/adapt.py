@@ -85,7 +85,7 @@ def run(ctx: StageContext) -> None:
         _figures(out, plots, report, fixed, adaptive, setup)
         _trace(ctx, out, fixed, adaptive)
         out.write_json("report", report)
-        out.write_text("report_md", render_markdown(report))
+        out.artifact("report_md").write_text(render_markdown(report), encoding="utf-8")
     ms = report["must_show"]
     ctx.echo(f"adapt: {len(adaptive.updates)} update(s); residual after the change {ms['residual_ratio_text']}; "
              f"tracked first mode {ms['tracked_mode_text']}; time to adapt {report['time_to_adapt_manoeuvres']} move(s)")

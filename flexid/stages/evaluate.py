@@ -282,8 +282,8 @@ def run(ctx: StageContext) -> None:
         figures += _shaping_figures(ctx, out, L.shaper, shaping, signals)
         _write_responses(ctx, out, signals, r, d, L, cfg.response_samples)
         out.write_json("report", report)
-        out.write_text("report_md", report_md.render(report, model, result, summary, figures, ctx.run.root,
-                                                     plot_format=ctx.plot_format))
+        out.artifact("report_md").write_text(report_md.render(report, model, result, summary, figures, ctx.run.root,
+                                                              plot_format=ctx.plot_format), encoding="utf-8")
     _echo(ctx, cfg, L, controllers, robustness, result, shaping)
     _echo_model_robustness(ctx, L, rows)
 

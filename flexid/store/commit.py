@@ -96,9 +96,6 @@ class StageOutput:
     def write_json(self, key: str, obj: Any) -> None:
         self.artifact(key).write_bytes(to_json_bytes(obj))
 
-    def write_text(self, key: str, text: str) -> None:
-        self.artifact(key).write_bytes(text.encode("utf-8"))
-
     def fail(self, exc: BaseException) -> NoReturn:
         """Remove the temporary folder after ``exc`` ended the stage before its commit, and raise what says it.
 
@@ -149,8 +146,7 @@ class StageOutput:
         for tmp in self._pending:
             if not tmp.is_file():
                 raise RuntimeError(f"stage {self.stage} reserved {tmp.name} but never wrote it")
-            with open(tmp, "rb") as f:
-                os.fsync(f.fileno())
+            self.seal(tmp)
         outputs = {f"{self.stage}/{tmp.relative_to(self.building).as_posix()}": sha256_file(tmp) for tmp in self._pending}
         self._pending.clear()
         for user in self._user_files(outputs):
