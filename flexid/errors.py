@@ -54,7 +54,10 @@ def error_location(loc: tuple) -> str:
     return "".join(parts) or "<root>"
 
 
-_BOUNDS = {"greater_than_equal": "≥ {ge}", "greater_than": "> {gt}", "less_than_equal": "≤ {le}", "less_than": "< {lt}"}
+#: the phrase of each pydantic error type whose limit is in the error's ``ctx`` (its numbers as ``%g``)
+_LIMITS = {"greater_than_equal": "≥ {ge}", "greater_than": "> {gt}", "less_than_equal": "≤ {le}", "less_than": "< {lt}",
+           "string_too_long": "at most {max_length} characters", "string_pattern_mismatch": "a string matching {pattern}",
+           "too_long": "a list of at most {max_length} items", "too_short": "a list of at least {min_length} items"}
 _KINDS = {"int_type": "an integer", "int_from_float": "an integer", "float_type": "a number", "string_type": "a string",
           "bool_type": "true or false", "list_type": "a list", "tuple_type": "a list", "dict_type": "a mapping",
           "model_type": "a mapping", "model_attributes_type": "a mapping", "none_required": "null"}
@@ -70,23 +73,11 @@ def requirement(err: dict, mapping: str = "a mapping") -> str:
     ``mapping``: the word for a mapping (YAML's "a mapping"; a JSON artifact's "an object").
     """
     kind, ctx = err["type"], err.get("ctx") or {}
-    if kind in _BOUNDS:
-        return _BOUNDS[kind].format(**{k: _number(v) for k, v in ctx.items()})
+    if kind in _LIMITS:
+        return _LIMITS[kind].format(**{k: _number(v) for k, v in ctx.items()})
     if kind in _KINDS:
         return mapping if _KINDS[kind] == "a mapping" else _KINDS[kind]
-    if kind == "string_too_long":
-        return f"at most {ctx.get('max_length')} characters"
-    if kind == "string_pattern_mismatch":
-        return f"a string matching {ctx.get('pattern')}"
-    if kind == "too_long":
-        return f"a list of at most {ctx.get('max_length')} items"
-    if kind == "too_short":
-        return f"a list of at least {ctx.get('min_length')} items"
     if kind == "literal_error":
         expected = str(ctx.get("expected", ""))
         return ("one of " + expected) if " or " in expected else expected
-    msg = err["msg"]
-    for prefix in ("Value error, ", "Input should be "):
-        if msg.startswith(prefix):
-            msg = msg[len(prefix):]
-    return msg
+    return err["msg"].removeprefix("Value error, ").removeprefix("Input should be ")
