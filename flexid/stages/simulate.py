@@ -117,22 +117,13 @@ def _summary(cfg, seed: int, model, columns: dict, response, val_columns: dict |
         "sections": cfg.sections,
         "section_length": model.dx,
         "damping_ratio": cfg.damping_ratio,
-        "beam": {
-            "length": props.length,
-            "flexural_rigidity": props.flexural_rigidity,
-            "mass_per_length": props.mass_per_length,
-            "hub_inertia": props.hub_inertia,
-            "payload_mass": props.payload_mass,
-        },
+        "beam": {k: getattr(props, k) for k in ("length", "flexural_rigidity", "mass_per_length", "hub_inertia",
+                                                 "payload_mass")},
         "torque": excitation_summary(cfg.torque, columns["torque"], dt, props.rigid_body_inertia),
         "noise": {"output_noise_std": cfg.output_noise_std, "hub_angle_noise_std": cfg.hub_angle_noise_std,
                   "seed": seed, "applied_to": ["tip_displacement", "tip_deflection"]
                   + (["hub_angle"] if cfg.hub_angle_noise_std > 0 else [])},
-        "peaks": {
-            "hub_angle": float(np.max(np.abs(response.hub_angle))),
-            "tip_displacement": float(np.max(np.abs(response.tip_displacement))),
-            "tip_deflection": float(np.max(np.abs(response.tip_deflection))),
-        },
+        "peaks": {k: float(np.max(np.abs(getattr(response, k)))) for k in ("hub_angle", "tip_displacement", "tip_deflection")},
         "units": {"t": "s", "torque": "N m", "hub_angle": "rad", "tip_displacement": "m", "tip_deflection": "m"},
     }
     if val_columns is not None:
