@@ -67,42 +67,24 @@ def _test(t: sysid.CorrelationTest) -> dict:
             "statistic": t.statistic, "max_lag": int(np.max(np.abs(t.lags)))}
 
 
+#: the fields of the ARX model and of its fit that a sweep entry of model.json holds as they are
+MODEL_FIELDS = ("na", "nb", "nk", "a", "b", "a_prime", "max_pole_magnitude", "max_free_pole_magnitude")
+FIT_FIELDS = ("order", "condition_number", "modal_frequencies_hz", "damping_ratios", "stable", "diverged", "mse_one_step",
+              "mse_simulation", "fit_percent", "fit_percent_one_step", "aic", "fpe", "mse_one_step_estimation",
+              "aic_estimation", "fpe_estimation", "residual_record", "batch_ls_relative_difference",
+              # σ̂²(ΦᵀΦ)⁻¹ of β = [a_prime, b] (normalised units), for tune.plants: model_samples
+              "parameter_covariance", "noise_variance")
+
+
 def _entry(fit: OrderFit, data, natural=()) -> dict:
-    m = fit.model
     return {
-        "order": fit.order,
-        "na": m.na,
-        "nb": m.nb,
-        "nk": m.nk,
-        "a": m.a,
-        "b": m.b,
-        "a_prime": m.a_prime,
-        "b_physical": m.b * (data.y_scale / data.u_scale),
+        **{k: getattr(fit.model, k) for k in MODEL_FIELDS},
+        **{k: getattr(fit, k) for k in FIT_FIELDS},
+        "b_physical": fit.model.b * (data.y_scale / data.u_scale),
         "poles": _poles(fit.poles),
-        "max_pole_magnitude": m.max_pole_magnitude,
-        "max_free_pole_magnitude": m.max_free_pole_magnitude,
         "modes": mode_table(fit.modal_frequencies_hz, fit.damping_ratios, natural),
-        "condition_number": fit.condition_number,
-        "modal_frequencies_hz": fit.modal_frequencies_hz,
-        "damping_ratios": fit.damping_ratios,
-        "stable": fit.stable,
-        "diverged": fit.diverged,
-        "mse_one_step": fit.mse_one_step,
-        "mse_simulation": fit.mse_simulation,
-        "fit_percent": fit.fit_percent,
-        "fit_percent_one_step": fit.fit_percent_one_step,
-        "aic": fit.aic,
-        "fpe": fit.fpe,
-        "mse_one_step_estimation": fit.mse_one_step_estimation,
-        "aic_estimation": fit.aic_estimation,
-        "fpe_estimation": fit.fpe_estimation,
         "whiteness": _test(fit.whiteness),
         "cross_correlation": _test(fit.cross_correlation),
-        "residual_record": fit.residual_record,
-        "batch_ls_relative_difference": fit.batch_ls_relative_difference,
-        # σ̂²(ΦᵀΦ)⁻¹ of β = [a_prime, b] (normalised units), for tune.plants: model_samples
-        "parameter_covariance": fit.parameter_covariance,
-        "noise_variance": fit.noise_variance,
     }
 
 
