@@ -155,10 +155,6 @@ def _source(ch) -> str:
     return f"{ch.topic} {ch.field}"
 
 
-def _columns(rec: Record) -> dict:
-    return {"t": rec.t, **rec.channels}
-
-
 def _units(ctx: StageContext) -> dict:
     return {"t": "s", **{n: c.unit for n, c in ctx.config.ingest.estimation.channels.items()}}
 
@@ -186,7 +182,7 @@ def run(ctx: StageContext) -> None:
             path = out.artifact(key)
             with open(path, "wb") as f:
                 m = ctx.mcap(f, STAGE)
-                write_signals(m, "/signals", "Signals", _columns(r), ts, doc=doc,
+                write_signals(m, "/signals", "Signals", {"t": r.t, **r.channels}, ts, doc=doc,
                               units={n: u for n, u in units.items() if u})
                 m.finish()
             out.seal(path)  # its fsync and sha256 (0.05 s) while the plot process still draws
