@@ -157,10 +157,8 @@ class StageOutput:
             except OSError:
                 shutil.copy2(user, kept)
         self.manifest["outputs"] = dict(sorted(outputs.items()))
-        with open(self.building / MANIFEST, "wb") as f:
-            f.write(to_json_bytes(self.manifest))
-            f.flush()
-            os.fsync(f.fileno())
+        (self.building / MANIFEST).write_bytes(to_json_bytes(self.manifest))
+        self.seal(self.building / MANIFEST)
         for d in {self.building, *(p.parent for p in self.building.rglob("*") if p.is_file())}:
             _fsync_dir(d)
         self._swap()
