@@ -9,6 +9,7 @@ flexid, so a bug in the package cannot leak into its own reference.
 * :func:`zoh_hold` -- a discrete system seen every ``k`` steps with its input held (one matrix
   power of the augmented matrix).
 * :func:`sequential_exact_rls` -- RLS (eqs. 12–14) row by row from a batch least-squares start.
+* :func:`arx_regressor_rows` -- the ARX regressor φ(t) of each sample, lag by lag.
 * :func:`clock_grid` -- the sample indices where a clocked PRBS may switch.
 * :func:`pid_polynomials`, :func:`step_cost_lfilter` -- eq. 24 as z⁻¹ polynomials and the
   straightforward per-candidate cost evaluator (``np.roots`` + ``lfilter``), trustworthy only at
@@ -438,6 +439,19 @@ def sequential_exact_rls(phi, target, snapshot_rows, full_rank_ratio: float = 1e
         row = int(snapshot_rows[j])
         trajectory[j] = beta
     return start, trajectory
+
+
+def arx_regressor_rows(w, u, na: int, nb: int, nk: int) -> np.ndarray:
+    """Row t: ``φ(t) = [−w(t−1) … −w(t−na), u(t−nk) … u(t−nk−nb+1)]``, samples before t = 0 zero (at rest)."""
+    w = np.asarray(w, dtype=float)
+    u = np.asarray(u, dtype=float)
+    rows = np.zeros((w.size, na + nb))
+    for t in range(w.size):
+        for i in range(1, na + 1):
+            rows[t, i - 1] = -w[t - i] if t - i >= 0 else 0.0
+        for j in range(nb):
+            rows[t, na + j] = u[t - nk - j] if t - nk - j >= 0 else 0.0
+    return rows
 
 
 def clock_grid(n_samples: int, time_step: float, clock: float, start: float) -> list[int]:

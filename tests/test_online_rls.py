@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from flexid.ident.online import ArxRegressor, OnlineRls, modes_with_confidence
+from tests.references import arx_regressor_rows
 
 
 def _arx_data(a_before, b_before, a_after, b_after, n, jump, sigma, seed):
@@ -105,21 +106,21 @@ def test_regularised_forgetting_still_tracks_in_excited_directions():
     assert np.linalg.norm(est.theta - np.array([-1.2, 0.5, 0.8, 0.3])) <= noise
 
 
-def test_regressor_history_builds_the_differenced_arx_regressor():
+def test_block_regressor_builds_the_differenced_arx_regressor():
+    from flexid.ident.online import BlockRegressor
+
     s = ArxRegressor(na=2, nb=2, nk=1, integrators=2)
-    h = s.history()
+    blocks = BlockRegressor(s, 5)
     rng = np.random.default_rng(0)
     y = np.cumsum(np.cumsum(rng.standard_normal(12)))
     u = rng.standard_normal(12)
     w_ref = np.diff(np.concatenate([[0.0, 0.0], y]), n=2)  # rest before t = 0
+    got = [blocks.rows(y[a:b], u[a:b]) for a, b in ((0, 5), (5, 12))]  # the second block is not 5 long
     for t in range(12):
-        phi = h.phi()
         want = np.array([-(w_ref[t - 1] if t >= 1 else 0), -(w_ref[t - 2] if t >= 2 else 0),
                          u[t - 1] if t >= 1 else 0, u[t - 2] if t >= 2 else 0])
-        np.testing.assert_allclose(phi, want, rtol=0, atol=1e-12)
-        w = h.difference(y[t])
-        assert w == pytest.approx(w_ref[t], abs=1e-12)
-        h.push(y[t], w, u[t])
+        np.testing.assert_allclose(np.concatenate([g[0] for g in got])[t], want, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.concatenate([g[1] for g in got]), w_ref, rtol=0, atol=1e-12)
 
 
 def test_mode_confidence_matches_finite_differences():
@@ -179,7 +180,7 @@ def test_block_update_equals_sample_by_sample_updates():
     np.testing.assert_allclose(blk.P, seq.P, rtol=1e-8, atol=0)
 
 
-def test_block_regressor_equals_the_per_sample_regressor_and_filter():
+def test_block_regressor_equals_the_per_sample_filter_and_literal_regressor():
     from flexid.ident.online import BlockRegressor, SosFilter, butterworth_lowpass
 
     s = ArxRegressor(na=3, nb=4, nk=1, integrators=2)
@@ -187,13 +188,9 @@ def test_block_regressor_equals_the_per_sample_regressor_and_filter():
     rng = np.random.default_rng(8)
     y = np.cumsum(np.cumsum(rng.standard_normal(200)))
     u = rng.standard_normal(200)
-    h, fw, fu = s.history(), SosFilter(sos), SosFilter(sos)
-    rows_ref, w_ref = [], []
-    for t in range(200):
-        w = fw(h.difference(y[t]))
-        rows_ref.append(h.phi().copy())
-        w_ref.append(w)
-        h.push(y[t], w, fu(u[t]))
+    fw, fu = SosFilter(sos), SosFilter(sos)
+    w_ref = [fw(w) for w in np.diff(np.concatenate([[0.0, 0.0], y]), n=2)]  # rest before t = 0
+    rows_ref = arx_regressor_rows(w_ref, [fu(v) for v in u], s.na, s.nb, s.nk)
     blocks = BlockRegressor(s, 50, sos)
     got = [blocks.rows(y[a : a + 50], u[a : a + 50]) for a in range(0, 200, 50)]
     phi = np.concatenate([g[0] for g in got])

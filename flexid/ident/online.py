@@ -40,7 +40,6 @@ towards the band of the modes, away from Δ²'s noise gain near Nyquist (Ljung 1
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -182,7 +181,7 @@ def _inverse_spd(A: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class ArxRegressor:
-    """The regressor of the identified structure, kept up to date sample by sample.
+    """The regressor of the identified structure.
 
     ``w = Δ^d y``; ``φ(t) = [−w(t−1) … −w(t−na), u(t−nk) … u(t−nk−nb+1)]``.
     """
@@ -191,46 +190,6 @@ class ArxRegressor:
     nb: int
     nk: int = 1
     integrators: int = 0
-
-    def history(self) -> "RegressorHistory":
-        return RegressorHistory(self)
-
-
-class RegressorHistory:
-    """The regressor φ(t) kept up to date in place (the loop starts at rest: all past samples zero)."""
-
-    def __init__(self, structure: ArxRegressor):
-        self.s = structure
-        d = structure.integrators
-        self.y_past = [0.0] * d  # y(t−1), …, y(t−d)
-        # (1 − q⁻¹)^d as binomial coefficients of y(t−1) … y(t−d)
-        self._coef = [(-1.0) ** i * math.comb(d, i) for i in range(1, d + 1)]
-        self._u = np.zeros(structure.nk + structure.nb)  # u(t−1), … (index 0 = u(t−1))
-        self._phi = np.zeros(structure.na + structure.nb)
-        self._start = structure.nk - 1 if structure.nk >= 1 else 0
-
-    def phi(self) -> np.ndarray:
-        """φ(t) (a view: copy it to keep it)."""
-        return self._phi
-
-    def difference(self, y: float) -> float:
-        """``w(t) = Δ^d y(t)`` from y(t) and the stored past."""
-        w = float(y)
-        for c, v in zip(self._coef, self.y_past):
-            w += c * v
-        return w
-
-    def push(self, y: float, w: float, u: float) -> None:
-        """Shift in the samples of time t (``u`` is the input applied at t)."""
-        if self.y_past:
-            self.y_past = [float(y)] + self.y_past[:-1]
-        s, ph = self.s, self._phi
-        if s.na:
-            ph[1 : s.na] = ph[0 : s.na - 1].copy()
-            ph[0] = -w
-        self._u[1:] = self._u[:-1].copy()
-        self._u[0] = u
-        ph[s.na :] = self._u[self._start : self._start + s.nb]
 
 
 @dataclass(frozen=True)
@@ -379,7 +338,7 @@ class BlockRegressor:
     """The regression rows (Φ, w) of blocks of samples: differencing, the prefilter and the lagged rows at once.
 
     Feed it the measured ``y`` and the plant input ``u`` of consecutive blocks (the loop starts at rest);
-    :meth:`rows` returns what :class:`RegressorHistory` and :class:`SosFilter` would give sample by sample.
+    :meth:`rows` returns the regressor of each sample of ``Δ^d y`` and ``u``, each through :class:`SosFilter`.
     The prefilter over a block of M samples is its lifted form ``Y = O x₀ + T V``, ``x_M = A^M x₀ + Γ V``
     (precomputed for ``block``; another length runs the filter per sample).
     """
