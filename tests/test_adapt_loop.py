@@ -126,7 +126,7 @@ def test_the_loops_shaper_is_shapings_design_at_the_tracked_frequency(kind):
 
 
 def test_gain_schedule_interpolates_in_frequency():
-    s = GainSchedule(np.array([10.0, 12.0]), np.array([[1.0, 2.0, 3.0, 4.0], [3.0, 2.0, 1.0, 0.0]]), np.array([0.04, 0.0]))
+    s = GainSchedule(np.array([10.0, 12.0]), np.array([[1.0, 2.0, 3.0, 4.0], [3.0, 2.0, 1.0, 0.0]]))
     np.testing.assert_allclose(s.at(11.0), [2.0, 2.0, 2.0, 2.0])
     np.testing.assert_allclose(s.at(9.0), [1.0, 2.0, 3.0, 4.0])  # clamped at the ends
 

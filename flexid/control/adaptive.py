@@ -238,13 +238,10 @@ class GainSchedule:
         The FD first mode of each grid payload, ascending.
     gains : ndarray (m, 4)
         ``[kp, ki, kd, b]`` tuned there.
-    payloads : ndarray (m,)
-        The grid payloads, kg (for the report).
     """
 
     frequencies_hz: np.ndarray
     gains: np.ndarray
-    payloads: np.ndarray
 
     def at(self, frequency_hz: float) -> np.ndarray:
         """Gains at ``frequency_hz`` (clamped to the grid's ends)."""

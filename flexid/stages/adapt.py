@@ -185,8 +185,7 @@ def _gain_schedule(ctx: StageContext, setup: Setup, model: Model) -> tuple[GainS
         rows.append({"payload_mass": m, "first_mode_hz": f, "gains": [de["kp"], de["ki"], de["kd"], de["b"]],
                      "source": source, "feasible": bool(de.get("feasible", True)), "binding": de.get("binding", [])})
     rows.sort(key=lambda r: r["first_mode_hz"])
-    sched = GainSchedule(np.array([r["first_mode_hz"] for r in rows]), np.array([r["gains"] for r in rows], float),
-                         np.array([r["payload_mass"] for r in rows]))
+    sched = GainSchedule(np.array([r["first_mode_hz"] for r in rows]), np.array([r["gains"] for r in rows], float))
     return sched, rows
 
 
