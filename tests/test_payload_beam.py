@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from flexid.plant.beam import BeamProperties, build_fd_model
-from flexid.plant.payload import PayloadChange, angular_momentum, schedule
+from flexid.plant.payload import PayloadChange, schedule
 
 # the recommended beam (configs/recommended.yaml): 900 x 19.008 x 3.2004 mm aluminium
 L = 0.9
@@ -53,8 +53,6 @@ def test_pickup_conserves_angular_momentum_without_torque(hold, damping):
     assert h_before != 0.0
     assert abs(h_after - h_before) <= 1e-9 * abs(h_before)
     assert abs(h_later - h_before) <= 1e-9 * abs(h_before)  # conserved by the scheme afterwards (τ = 0)
-    # the module's own H agrees with the one written here
-    assert angular_momentum(after, states[s]) == pytest.approx(h_after, rel=1e-12)
     # and the pickup changed the velocity field (the test would pass vacuously otherwise)
     assert after.physical(states[s])[1][-1] != pytest.approx(before.physical(x_minus)[1][-1], rel=1e-3)
 

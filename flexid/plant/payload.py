@@ -120,14 +120,6 @@ def change_state(before: LiftedBeam, after: LiftedBeam, x: np.ndarray) -> np.nda
     return after.modal(q, d)
 
 
-def angular_momentum(beam: LiftedBeam, x: np.ndarray) -> float:
-    """Discrete angular momentum about the hub ``H = rᵀ M d / Δt``, kg m²/s (eq. P1), of the beam and its payload."""
-    q, d = beam.physical(x)
-    n = beam.model.sections
-    r = np.concatenate(([1.0], np.arange(1, n + 1) * beam.model.dx))
-    return float(r @ (beam.model.mass * d)) / beam.model.time_step
-
-
 @dataclass(frozen=True, eq=False)
 class PayloadBeam:
     """The FD beam with a schedule of payload changes, at the controller rate ``Ts = hold·Δt``.
