@@ -31,16 +31,22 @@ def _arx_data(a_before, b_before, a_after, b_after, n, jump, sigma, seed):
     return phis, y
 
 
+def _ewls(phi, y, lam):
+    """The least squares of all rows weighted λ^(N−1−k) (lstsq), and its P = (Φᵀ W Φ)⁻¹."""
+    w = np.sqrt(lam ** np.arange(len(y) - 1, -1, -1.0))
+    theta, *_ = np.linalg.lstsq(phi * w[:, None], y * w, rcond=None)
+    return theta, np.linalg.inv((phi * w[:, None]).T @ (phi * w[:, None]))
+
+
 def test_online_rls_equals_batch_weighted_least_squares():
     lam = 0.99
     phi, y = _arx_data([-1.5, 0.7], [1.0, 0.5], [-1.2, 0.5], [0.8, 0.3], 600, 300, 0.05, seed=1)
     start = 20
-    est = OnlineRls.from_batch(phi[:start], y[:start], lam)
+    est = OnlineRls(*_ewls(phi[:start], y[:start], lam), lam)
     for t in range(start, len(y)):
-        est.update(phi[t], y[t])
+        est.update_block(phi[t : t + 1], y[t : t + 1])  # one sample at a time
         if t in (start + 5, 299, 450, len(y) - 1):
-            w = np.sqrt(lam ** np.arange(t, -1, -1.0))
-            ref, *_ = np.linalg.lstsq(phi[: t + 1] * w[:, None], y[: t + 1] * w, rcond=None)
+            ref, _ = _ewls(phi[: t + 1], y[: t + 1], lam)
             # two exact solutions of one least-squares problem (cond ~10): rounding ≪ 1e-9
             np.testing.assert_allclose(est.theta, ref, rtol=0, atol=1e-9 * np.abs(ref).max())
 
@@ -53,7 +59,7 @@ def test_online_rls_tracks_a_parameter_jump_within_its_bound():
     est = OnlineRls(np.zeros(4), 1e4 * np.eye(4), lam)
     errors = []
     for t in range(len(y)):
-        est.update(phi[t], y[t])
+        est.update_block(phi[t : t + 1], y[t : t + 1])
         errors.append(est.theta - np.array(after[0] + after[1]))
     errors = np.array(errors)
     R = phi[jump:].T @ phi[jump:] / (len(y) - jump)
@@ -81,13 +87,12 @@ def test_estimate_and_covariance_stay_bounded_without_excitation():
     for k in range(n):
         phi = 1e-6 * rng.standard_normal(4)
         w = 1e-6 * rng.standard_normal()
-        regularised.update(phi, w)
-        plain.update(phi, w)
+        regularised.update_block(phi[None], np.array([w]))
+        plain.update_block(phi[None], np.array([w]))
         if k % 100 == 0 or k == n - 1:
             worst = max(worst, np.linalg.eigvalsh(regularised.P).max())
-    # R_t ≥ λ^t R_0 + (1 − λ^t) I/p_max ≥ I/max(p_max, ‖P0‖) at every regularisation; between two
-    # (every M = regularise_every samples) P grows by at most λ^−M: P ≤ p_max λ^−M here
-    assert worst <= p_max * lam ** -regularised.regularise_every * (1 + 1e-9)
+    # R_t ≥ λ^t R_0 + (1 − λ^t) I/p_max ≥ I/max(p_max, ‖P0‖) after every sample: P ≤ p_max here
+    assert worst <= p_max * (1 + 1e-9)
     assert np.all(np.linalg.eigvalsh(regularised.P) > 0)
     assert np.linalg.norm(regularised.theta - theta0) < 1e-3  # nothing informative arrived, nothing moved
     # plain exponential forgetting winds up: P grows as λ^−n ≈ e^75 (until rounding caps it)
@@ -100,7 +105,7 @@ def test_regularised_forgetting_still_tracks_in_excited_directions():
     phi, y = _arx_data([-1.5, 0.7], [1.0, 0.5], [-1.2, 0.5], [0.8, 0.3], 4000, jump, sigma, seed=2)
     est = OnlineRls(np.zeros(4), 1e4 * np.eye(4), lam, max_covariance=1e3)
     for t in range(len(y)):
-        est.update(phi[t], y[t])
+        est.update_block(phi[t : t + 1], y[t : t + 1])
     R = phi[jump:].T @ phi[jump:] / (len(y) - jump)
     noise = 5 * np.sqrt(sigma**2 * (1 - lam) / (1 + lam) * np.trace(np.linalg.inv(R)))
     assert np.linalg.norm(est.theta - np.array([-1.2, 0.5, 0.8, 0.3])) <= noise
@@ -166,18 +171,16 @@ def test_butterworth_prefilter_matches_scipy():
     np.testing.assert_allclose(yy[:, 1], sosfilt(ref, x2), rtol=0, atol=1e-12 * np.abs(yy[:, 1]).max())
 
 
-def test_block_update_equals_sample_by_sample_updates():
+def test_block_updates_equal_the_weighted_least_squares_of_all_rows():
     lam = 0.99
     phi, y = _arx_data([-1.5, 0.7], [1.0, 0.5], [-1.2, 0.5], [0.8, 0.3], 600, 300, 0.05, seed=3)
-    seq = OnlineRls.from_batch(phi[:20], y[:20], lam)
-    blk = OnlineRls.from_batch(phi[:20], y[:20], lam)
-    for t in range(20, 600):
-        seq.update(phi[t], y[t])
-    for a in range(20, 600, 50):
+    blk = OnlineRls(*_ewls(phi[:20], y[:20], lam), lam)
+    for a in range(20, 600, 50):  # the last block is 30 rows
         blk.update_block(phi[a : a + 50], y[a : a + 50])
-    # both are the EWLS of the same rows (cond ~10): rounding only
-    np.testing.assert_allclose(blk.theta, seq.theta, rtol=0, atol=1e-9 * np.abs(seq.theta).max())
-    np.testing.assert_allclose(blk.P, seq.P, rtol=1e-8, atol=0)
+    theta, P = _ewls(phi, y, lam)
+    # two exact solutions of one least-squares problem (cond ~10): rounding only
+    np.testing.assert_allclose(blk.theta, theta, rtol=0, atol=1e-9 * np.abs(theta).max())
+    np.testing.assert_allclose(blk.P, P, rtol=1e-8, atol=0)
 
 
 def test_block_regressor_equals_the_per_sample_filter_and_literal_regressor():

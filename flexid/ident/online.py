@@ -1,4 +1,4 @@
-"""Online identification in the loop: recursive least squares, one sample at a time, with regularised
+"""Online identification in the loop: recursive least squares, a block of samples at a time, with regularised
 exponential forgetting, on the ARX structure identify selected (built-in integrators), and the modes of
 the running model with a confidence from P.
 
@@ -46,7 +46,7 @@ import numpy as np
 
 
 class OnlineRls:
-    """Recursive least squares with regularised exponential forgetting (eq. R1), one regressor at a time.
+    """Recursive least squares with regularised exponential forgetting (eq. R1), a block of regressors at a time.
 
     Parameters
     ----------
@@ -64,7 +64,7 @@ class OnlineRls:
     """
 
     def __init__(self, theta, P, forgetting_factor: float = 1.0, max_covariance: float = np.inf,
-                 noise_variance: float = 0.0, regularise_every: int = 25):
+                 noise_variance: float = 0.0):
         self.theta = np.array(theta, dtype=float)
         P = np.array(P, dtype=float)
         lam = float(forgetting_factor)
@@ -73,62 +73,18 @@ class OnlineRls:
         self.noise_variance = float(noise_variance)
         self.samples = 0
         self.P = 0.5 * (P + P.T)
-        self._R = None  # R = P⁻¹ as the last block left it (None: take it from P); kept only by update_block
-        self.regularise_every = int(regularise_every)
-        self._pending = 0.0  # (1 − λ)/p_max · Σ λ^i over the samples since the last regularisation
+        self._R = None  # R = P⁻¹ as the last block left it (None: take it from P)
         self._prior = (1.0 - lam) / self.max_covariance if np.isfinite(self.max_covariance) else 0.0
-
-    def update(self, phi: np.ndarray, target: float) -> float:
-        """One step of (R1); returns the a-priori residual ``w − φᵀθ``.
-
-        The rank-one part runs in covariance form (``K = Pφ/(λ + φᵀPφ)``, ``P ← (P − KφᵀP)/λ``, the
-        paper's eqs. 12–14 with forgetting); the prior information ``(1 − λ)R∞`` each sample would add
-        is accumulated (decayed by λ like the rest) and added to ``R = P⁻¹`` every ``regularise_every``
-        samples (two 28×28 inversions there instead of a solve every sample; the bound on P is the same
-        up to the factor λ^−M between additions).
-        """
-        lam = self.forgetting_factor
-        P = self.P
-        self._R = None  # P changes in place below
-        Pphi = P @ phi
-        denom = lam + float(phi @ Pphi)
-        e = float(target - phi @ self.theta)
-        self.theta += Pphi * (e / denom)
-        # PφφᵀP/(λ + φᵀPφ) as outer(Pφ, Pφ)·c: bitwise symmetric, so P stays symmetric (an outer(K, Pφ)
-        # is not, and with forgetting the asymmetry grows until P loses definiteness)
-        P -= np.outer(Pphi, Pphi) * (1.0 / denom)
-        if lam < 1.0:
-            P *= 1.0 / lam
-        # residual variance: the normalised innovation e²λ/(λ + φᵀPφ) averaged with memory 1/(1 − λ)
-        # (a plain running mean while fewer samples than that have been seen)
-        rate = max(1.0 - lam, 1.0 / (self.samples + 1))
-        self.noise_variance += rate * (e * e * lam / denom - self.noise_variance)
-        self.samples += 1
-        if self._prior:
-            self._pending = lam * self._pending + self._prior
-            if self.samples % self.regularise_every == 0:
-                self.regularise()
-        return e
-
-    def regularise(self) -> None:
-        """Add the accumulated prior information to ``R = P⁻¹`` (eq. R1's ``(1 − λ)R∞`` term)."""
-        if self._pending:
-            self._R = None
-            R = np.linalg.inv(self.P)
-            R[np.diag_indices_from(R)] += self._pending
-            P = np.linalg.inv(R)
-            self.P = 0.5 * (P + P.T)
-            self._pending = 0.0
 
     def update_block(self, phi: np.ndarray, target: np.ndarray) -> np.ndarray:
         """``M`` rows at once, in information form; returns the residuals ``w − Φθ`` at the block's start.
 
         ``R ← λ^M R + Φᵀ W Φ + c I``, ``θ ← θ + R⁻¹ Φᵀ W (w − Φθ)`` with ``W = diag(λ^{M−1−i})`` and ``c``
         the prior information the M samples add (eq. R1, centred on the running estimate, so it only
-        enters R). Without the prior (``max_covariance = inf``) this is exactly M calls of :meth:`update`
-        (both are the exponentially weighted least squares of all rows so far), at the cost of two
-        p×p factorisations per block instead of M rank-one updates (one, when the previous block's R is kept). R is inverted in Jacobi-scaled form
-        (its diagonal spans ~10 decades here: Δ²y-rows ~1e-4, u-rows ~1).
+        enters R). Without the prior (``max_covariance = inf``) θ is the exponentially weighted least squares
+        of all rows so far, as M rank-one updates of eqs. 12–14 would give, at the cost of two p×p
+        factorisations per block (one, when the previous block's R is kept). R is inverted in Jacobi-scaled
+        form (its diagonal spans ~10 decades here: Δ²y-rows ~1e-4, u-rows ~1).
         """
         phi = np.asarray(phi, dtype=float)
         target = np.asarray(target, dtype=float)
@@ -142,8 +98,7 @@ class OnlineRls:
         kept = self._R is not None and self._R[1] is self.P  # (R, the P it belongs to): a P set from outside is not
         R = (self._R[0] if kept else _inverse_spd(self.P)) * lm + phi.T @ (phi * w[:, None])
         if self._prior:
-            R[np.diag_indices_from(R)] += self._pending * lm + self._prior * (1.0 - lm) / (1.0 - lam)
-            self._pending = 0.0
+            R[np.diag_indices_from(R)] += self._prior * (1.0 - lm) / (1.0 - lam)
         P = _inverse_spd(R)
         self.theta = self.theta + P @ (phi.T @ (w * e))
         self.P = P
@@ -155,21 +110,6 @@ class OnlineRls:
         self.noise_variance += rate * (float(np.mean(post * post)) - self.noise_variance)
         self.samples += M
         return e
-
-    @classmethod
-    def from_batch(cls, phi: np.ndarray, target: np.ndarray, forgetting_factor: float, **kw) -> "OnlineRls":
-        """Start from the weighted least-squares solution of the rows ``phi`` (no prior): P = (Φᵀ W Φ)⁻¹.
-
-        Continuing with :meth:`update` (``max_covariance = inf``) then gives, after every row, the weighted
-        least squares of all rows so far with weights λ^(N−k) (exactly, up to rounding).
-        """
-        phi = np.asarray(phi, dtype=float)
-        target = np.asarray(target, dtype=float)
-        w = float(forgetting_factor) ** np.arange(phi.shape[0] - 1, -1, -1)
-        info = phi.T @ (phi * w[:, None])
-        P = np.linalg.inv(info)
-        theta = P @ (phi.T @ (w * target))
-        return cls(theta, 0.5 * (P + P.T), forgetting_factor, **kw)
 
 
 def _inverse_spd(A: np.ndarray) -> np.ndarray:
