@@ -18,7 +18,7 @@ from flexid.control.lti import (
     state_space_frequency_response,
     zoh_discretise,
 )
-from flexid.control.pid import pid_state_space
+from flexid.control.pid import PIDStructure, controller_state_space
 from flexid.plant.beam import BeamProperties, build_fd_model
 
 # the paper's aluminium beam, coarse (6 sections) so that the straightforward loop is quick
@@ -58,9 +58,15 @@ def test_simulate_lti_equals_recursion():
         np.testing.assert_allclose(simulate_lti(A, B, C, D, U, block=block), Y, rtol=0, atol=1e-11 * np.abs(Y).max())
 
 
-def test_pid_state_space_is_eq_24():
+def _error_realisation(kp, ki, kd, N, Ts):
+    """eq. 24's realisation with e = r − y as the input: its reference column (the measurement's is −it)."""
+    M = controller_state_space(PIDStructure(N, Ts), [[kp, ki, kd]])
+    return M.A[0], M.B[0, :, 0], M.C[0], float(M.D[0, 0])
+
+
+def test_controller_state_space_is_eq_24():
     kp, ki, kd, N, Ts = 2.0, 0.7, 0.3, 20.0, 1e-3
-    Ac, Bc, Cc, Dc = pid_state_space(kp, ki, kd, N, Ts)
+    Ac, Bc, Cc, Dc = _error_realisation(kp, ki, kd, N, Ts)
     e = np.random.default_rng(0).standard_normal(400)
     # eq. 24 term by term in z^-1: Kp + Ki Ts z^-1/(1 - z^-1) + Kd N (1 - z^-1)/(1 - (1 - N Ts) z^-1)
     ref = kp * e + lfilter([0, ki * Ts], [1, -1], e) + lfilter([kd * N, -kd * N], [1, -(1 - N * Ts)], e)
@@ -251,7 +257,7 @@ def test_pd_without_integrator_has_no_spurious_pole_at_one():
     # Ki = 0: eq. 24 reduces to PD with the derivative filter; its realisation must not carry a
     # marginal integrator pole (which would flag every PD loop "unstable")
     Ts, N = 1e-3, 10.0
-    Ac, Bc, Cc, Dc = pid_state_space(2.0, 0.0, 0.1, N, Ts)
+    Ac, Bc, Cc, Dc = _error_realisation(2.0, 0.0, 0.1, N, Ts)
     assert np.max(np.abs(np.linalg.eigvals(Ac))) < 1.0
     # same transfer function as eq. 24 with Ki = 0, checked at a few points of the unit circle
     for z in np.exp(1j * np.array([0.3, 1.0, 2.5])):

@@ -350,18 +350,6 @@ def pid_transfer_function(kp: float, ki: float, kd: float, N: float, Ts: float) 
     return num.reshape(3), den
 
 
-def pid_state_space(kp: float, ki: float, kd: float, N: float, Ts: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    """Single-input realisation ``(Ac, Bc, Cc, Dc)`` of the feedback path (error in, control out) of eq. 24.
-
-    :meth:`PIDStructure.state_space` with the reference and measurement columns merged (``e = r − y``):
-    ``ξ⁺ = ξ + Ki Ts e``, ``η⁺ = p η + e``, ``u = ξ − Kd N² Ts η + (Kp + Kd N) e``. With ``Ki = 0``
-    the integrator would be an uncontrollable pole at exactly z = 1 (every loop would look
-    marginally unstable); :func:`controller_state_space` parks it at z = 0 with no output: the same transfer function.
-    """
-    M = controller_state_space(PIDStructure(float(N), float(Ts)), [[kp, ki, kd]])
-    return M.A[0], M.B[0, :, 0], M.C[0], float(M.D[0, 0])
-
-
 def controller_state_space(structure: PIDStructure, gains) -> ControllerMatrices:
     """Two-input realisation of controllers (P, ·), the idle integrator of those with ``Ki = 0`` parked at z = 0
     (its pole z = 1 is cancelled: unreachable from r and y, invisible in u)."""
