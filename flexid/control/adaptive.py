@@ -340,8 +340,7 @@ class _Tracker:
     def __init__(self, ad: Adaptation, design: ControllerDesign, Ts: float):
         self.ad = ad
         self.Ts = Ts
-        self.rls = OnlineRls(ad.theta0, ad.P0, ad.forgetting_factor, max_covariance=ad.max_covariance,
-                             regularise_every=ad.mode_every)
+        self.rls = OnlineRls(ad.theta0, ad.P0, ad.forgetting_factor, max_covariance=ad.max_covariance)
         self.rows = BlockRegressor(ad.structure, ad.mode_every, ad.prefilter)
         self.buf_y: list[float] = []
         self.buf_u: list[float] = []
