@@ -12,7 +12,6 @@ import pytest
 
 from flexid.ident.arx import (
     ArxModel,
-    least_squares,
     modal_frequencies,
     predict_one_step,
     regressors,
@@ -158,14 +157,14 @@ def test_rls_with_unit_forgetting_and_large_p0_equals_batch_least_squares():
     # 1e-6 (the bound): the prior's ridge term shifts β by ~‖(ΦᵀΦ)⁻¹‖·‖β‖/P0 ≈ 1e-12
     rel = np.linalg.norm(est.theta - ref) / np.linalg.norm(ref)
     assert rel < 1e-6, rel
-    # least_squares against the normal equations ΦᵀΦ β = Φᵀy formed and solved in 80-bit long double
+    # numpy's lstsq against the normal equations ΦᵀΦ β = Φᵀy formed and solved in 80-bit long double
     # (no LAPACK, no SVD): cond(ΦᵀΦ) ≈ 7e2 here, so the reference is good to ~1e-16; the SVD
     # solution carries ~cond(Φ)·eps ≈ 1e-14 (measured 9e-15), 1e-11 leaves room
-    np.testing.assert_allclose(least_squares(phi, target), normal_equations_long_double(phi, target), rtol=1e-11)
+    np.testing.assert_allclose(ref, normal_equations_long_double(phi, target), rtol=1e-11)
     # and on noise-free data the known coefficients themselves (rounding of the simulation only)
     y0 = simulate(true, u)
     phi0, target0, _ = regressors(u, y0, 4, 4)
-    np.testing.assert_allclose(least_squares(phi0, target0), np.r_[true.a, true.b], rtol=0, atol=1e-10)
+    np.testing.assert_allclose(np.linalg.lstsq(phi0, target0, rcond=None)[0], np.r_[true.a, true.b], rtol=0, atol=1e-10)
     # the prior-free solution from the same QR factors is the batch least squares itself
     np.testing.assert_allclose(est.theta_without_prior, ref, rtol=1e-10)
 

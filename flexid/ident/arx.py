@@ -44,7 +44,6 @@ __all__ = [
     "RlsResult",
     "regressors",
     "rls",
-    "least_squares",
     "predict_one_step",
     "simulate",
     "modal_frequencies",
@@ -420,11 +419,6 @@ def rls(
         trajectory = np.linalg.solve(r, z)[..., 0]
     return RlsResult(theta=trajectory[-1].copy(), samples=ends.astype(int), trajectory=trajectory,
                      theta_without_prior=theta_np, condition_number=cond, start=start)
-
-
-def least_squares(phi: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """Unregularised batch least squares min ‖Φβ − y‖ (numpy.linalg.lstsq, SVD based)."""
-    return np.linalg.lstsq(np.asarray(phi, float), np.asarray(target, float), rcond=None)[0]
 
 
 # --------------------------------------------------------------------------- prediction
