@@ -238,13 +238,10 @@ class GainSchedule:
         The FD first mode of each grid payload, ascending.
     gains : ndarray (m, 4)
         ``[kp, ki, kd, b]`` tuned there.
-    payloads : ndarray (m,)
-        The grid payloads, kg (for the report).
     """
 
     frequencies_hz: np.ndarray
     gains: np.ndarray
-    payloads: np.ndarray
 
     def at(self, frequency_hz: float) -> np.ndarray:
         """Gains at ``frequency_hz`` (clamped to the grid's ends)."""
@@ -343,8 +340,7 @@ class _Tracker:
     def __init__(self, ad: Adaptation, design: ControllerDesign, Ts: float):
         self.ad = ad
         self.Ts = Ts
-        self.rls = OnlineRls(ad.theta0, ad.P0, ad.forgetting_factor, max_covariance=ad.max_covariance,
-                             regularise_every=ad.mode_every)
+        self.rls = OnlineRls(ad.theta0, ad.P0, ad.forgetting_factor, max_covariance=ad.max_covariance)
         self.rows = BlockRegressor(ad.structure, ad.mode_every, ad.prefilter)
         self.buf_y: list[float] = []
         self.buf_u: list[float] = []

@@ -85,7 +85,7 @@ def run(ctx: StageContext) -> None:
         _figures(out, plots, report, fixed, adaptive, setup)
         _trace(ctx, out, fixed, adaptive)
         out.write_json("report", report)
-        out.write_text("report_md", render_markdown(report))
+        out.artifact("report_md").write_text(render_markdown(report), encoding="utf-8")
     ms = report["must_show"]
     ctx.echo(f"adapt: {len(adaptive.updates)} update(s); residual after the change {ms['residual_ratio_text']}; "
              f"tracked first mode {ms['tracked_mode_text']}; time to adapt {report['time_to_adapt_manoeuvres']} move(s)")
@@ -185,8 +185,7 @@ def _gain_schedule(ctx: StageContext, setup: Setup, model: Model) -> tuple[GainS
         rows.append({"payload_mass": m, "first_mode_hz": f, "gains": [de["kp"], de["ki"], de["kd"], de["b"]],
                      "source": source, "feasible": bool(de.get("feasible", True)), "binding": de.get("binding", [])})
     rows.sort(key=lambda r: r["first_mode_hz"])
-    sched = GainSchedule(np.array([r["first_mode_hz"] for r in rows]), np.array([r["gains"] for r in rows], float),
-                         np.array([r["payload_mass"] for r in rows]))
+    sched = GainSchedule(np.array([r["first_mode_hz"] for r in rows]), np.array([r["gains"] for r in rows], float))
     return sched, rows
 
 
