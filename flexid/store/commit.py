@@ -83,12 +83,12 @@ class StageOutput:
         """Temporary path for ``plots/<name>`` (e.g. ``"torque.png"``), in the stage's plot format."""
         return self.temp_path((self.folder / PLOTS / name).with_suffix("." + self.plot_format))
 
-    def seal(self, tmp: Path) -> None:
-        """Sync and hash ``tmp`` (a path from this object, written in full) now, e.g. while the figures are drawn:
-        :meth:`commit` then finds it synced and its sha256 in :func:`sha256_file`'s cache (recomputed if it changed)."""
+    def seal(self, tmp: Path) -> str:
+        """Sync ``tmp`` (a path from this object, written in full) and return its sha256 (hex); called early
+        (e.g. while the figures are drawn), :meth:`commit` finds the hash in :func:`sha256_file`'s cache."""
         with open(tmp, "rb") as f:
             os.fsync(f.fileno())
-        sha256_file(tmp)
+        return sha256_file(tmp)
 
     def write_bytes(self, final: Path, data: bytes) -> None:
         self.temp_path(final).write_bytes(data)
@@ -143,11 +143,11 @@ class StageOutput:
 
     def commit(self) -> None:
         """Record every file's sha256 in the manifest, sync them and swap the folder in (two renames)."""
+        outputs = {}
         for tmp in self._pending:
             if not tmp.is_file():
                 raise RuntimeError(f"stage {self.stage} reserved {tmp.name} but never wrote it")
-            self.seal(tmp)
-        outputs = {f"{self.stage}/{tmp.relative_to(self.building).as_posix()}": sha256_file(tmp) for tmp in self._pending}
+            outputs[f"{self.stage}/{tmp.relative_to(self.building).as_posix()}"] = self.seal(tmp)
         self._pending.clear()
         for user in self._user_files(outputs):
             kept = self.building / user.relative_to(self.folder)
