@@ -71,11 +71,9 @@ _STAGES = catalog.pipeline()
 
 
 def _context(config_path: Path, runs_dir: Path, quiet: bool, plot_worker=None, plot_format: str = "png"):
-    """The StageContext of a command; its plot processes (if any) are forked first, once numpy is imported (they
-    share it): they import matplotlib while this process imports and builds the settings (0.3 s), not after."""
+    """The StageContext of a command; its plot processes' fork server (if any) is started first: it imports
+    matplotlib while this process imports and builds the settings (0.3 s), not after."""
     if plot_worker is not None:
-        import numpy  # noqa: F401
-
         plot_worker.start()
     from flexid.settings import load_config
     from flexid.stages import StageContext

@@ -87,8 +87,8 @@ def test_a_plot_process_killed_from_outside_is_said_plainly_by_the_cli(tmp_path)
 
 
 def test_abort_kills_the_processes(worker):
-    pids = worker.pids
     worker.submit("time", "sleep", (30,), {})
+    pids = worker.pids  # forked at the first figure
     worker.abort()
     assert pids and all(_gone(pid) for pid in pids) and worker.pids == []
 
@@ -114,13 +114,14 @@ def test_a_stage_whose_figure_fails_commits_nothing(worker, tmp_path):
 
 def test_an_interrupted_stage_kills_the_worker_before_removing_its_files(worker, tmp_path):
     ctx = _ctx(tmp_path, worker)
-    pids = worker.pids
+    pids = []
     with pytest.raises(KeyboardInterrupt):
         with ctx.output("simulate", []) as out:
             worker.submit("time", "sleep", (30,), {})
             ctx.plots("simulate").torque(out.plot("torque.png"), np.arange(10.0), np.ones(10))
+            pids = worker.pids
             raise KeyboardInterrupt
-    assert all(_gone(pid) for pid in pids)
+    assert pids and all(_gone(pid) for pid in pids)
     assert not [p for p in (tmp_path / "runs").rglob("*") if p.is_file()]
 
 
@@ -167,18 +168,20 @@ def test_run_redraws_current_stages_in_a_new_plot_format(tmp_path):
     assert "up to date" in flexid("--plot-format", "svg").stdout
 
 
-def test_close_without_jobs_does_not_wait_for_the_warm_up():
+def test_a_worker_given_no_figure_forks_no_drawing_process():
+    """``flexid run`` with every stage current: nothing to draw, so nothing to fork or to wait for."""
     w = PlotWorker(processes=2).start()
     w.close()
-    assert w.exitcodes == [-9, -9]  # killed (SIGKILL), not left to finish importing matplotlib
+    assert w.exitcodes == [] and w.pids == []
 
 
 def test_close_after_jobs_lets_the_processes_exit_by_themselves(tmp_path):
     w = PlotWorker(processes=2).start()
     PlotCalls("flexid.plots.simulate", w).torque(tmp_path / "t.png", np.arange(10.0), np.ones(10))
+    PlotCalls("flexid.plots.simulate", w).torque(tmp_path / "u.png", np.arange(10.0), np.ones(10))
     w.wait()
     w.close()
-    assert w.exitcodes == [0, 0] and (tmp_path / "t.png").exists()
+    assert w.exitcodes and all(code == 0 for code in w.exitcodes) and (tmp_path / "t.png").exists()
 
 
 def test_result_objects_travel_as_plain_namespaces():
@@ -209,6 +212,19 @@ def _gone(pid: int) -> bool:
         return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] in ("Z", "X")
     except (FileNotFoundError, ProcessLookupError):
         return True
+
+
+def _marked(mark: str) -> list[int]:
+    """Running processes whose environment holds ``FLEXID_TEST_MARK=<mark>`` (a command and all it started)."""
+    pids = []
+    for entry in Path("/proc").iterdir():
+        try:
+            if entry.name.isdigit() and f"FLEXID_TEST_MARK={mark}".encode() in (entry / "environ").read_bytes() \
+                    and not _gone(int(entry.name)):
+                pids.append(int(entry.name))
+        except OSError:
+            pass
+    return pids
 
 
 def _wait_until(predicate, timeout: float = 20.0) -> bool:
@@ -387,31 +403,16 @@ def test_plot_processes_started_for_a_refused_command_line_are_killed(tmp_path):
                           cwd=tmp_path, capture_output=True, text=True, timeout=120,
                           env=dict(os.environ, MPLBACKEND="Agg", FLEXID_TEST_MARK=mark))
     assert proc.returncode == 2 and "--no-such-option" in proc.stderr
-
-    def marked() -> list[int]:
-        pids = []
-        for entry in Path("/proc").iterdir():
-            try:
-                if entry.name.isdigit() and f"FLEXID_TEST_MARK={mark}".encode() in (entry / "environ").read_bytes() \
-                        and not _gone(int(entry.name)):
-                    pids.append(int(entry.name))
-            except OSError:
-                pass
-        return pids
-
-    assert _wait_until(lambda: not marked(), timeout=10.0), marked()
+    assert _wait_until(lambda: not _marked(mark), timeout=10.0), _marked(mark)
 
 
 _FORK_WINDOW = (
-    "import os, signal, sys\n"
+    "import os, sys\n"
     "sys.path.insert(0, sys.argv[1])\n"
     "from flexid import interrupts\n"
     "from flexid.plots.worker import PlotWorker\n"
-    "interrupts.STOP.install()  # as the command has them when it forks\n"
-    "# the Ctrl-C a terminal sends to the whole process group, arriving in the child just after the fork,\n"
-    "# before the executor's initializer has set its own handlers\n"
-    "os.register_at_fork(after_in_child=lambda: os.kill(os.getpid(), signal.SIGINT))\n"
-    "w = PlotWorker(processes=1).start()\n"
+    "interrupts.STOP.install()  # as the command has them when it starts the plot processes\n"
+    "w = PlotWorker(processes=1, modules=('tests.plot_fork_probe',)).start()\n"
     "w.submit('os', 'getpid', (), {})\n"
     "w.wait()\n"
     "print(w.alive)\n"
@@ -419,16 +420,20 @@ _FORK_WINDOW = (
 )
 
 
-def test_a_ctrl_c_that_reaches_a_plot_process_as_it_is_forked_is_left_to_the_command():
+def test_a_ctrl_c_that_reaches_the_plot_processes_as_they_start_is_left_to_the_command(tmp_path):
     """Measured before: 3 of 34 Ctrl-Cs sent to the process group 60-110 ms after the start of
     ``flexid simulate`` reached the first plot process before it had set its own handlers; it unwound
-    with the command's handler and printed "Process flexid-plots:" and a traceback. The processes now
-    start with the stop signals blocked and take them only once they are ignored (SIGINT) or fatal."""
+    with the command's handler and printed "Process flexid-plots:" and a traceback. The fork server
+    starts with the stop signals blocked (it ignores SIGINT from then on), and so does every process
+    forked from it until it ignores SIGINT and takes SIGTERM and SIGHUP as fatal
+    (tests/plot_fork_probe.py sends both Ctrl-Cs)."""
     root = Path(__file__).resolve().parents[1]
     proc = subprocess.run([sys.executable, "-c", _FORK_WINDOW, str(root)], capture_output=True, text=True,
-                          timeout=120, env=dict(os.environ, MPLBACKEND="Agg"))
+                          timeout=120, env=dict(os.environ, MPLBACKEND="Agg", PYTHONPATH=str(root),
+                                                FLEXID_PROBE_DIR=str(tmp_path)))
     assert proc.returncode == 0 and proc.stdout.strip() == "True", proc.stderr
     assert "Traceback" not in proc.stderr and "Process" not in proc.stderr, proc.stderr
+    assert (tmp_path / "imported").is_file()  # the server did import the probe
 
 
 _STARTED_THEN_STOPPED = (
@@ -439,8 +444,12 @@ _STARTED_THEN_STOPPED = (
     "interrupts.STOP.install()\n"
     "started = []\n"
     "real = pw.PlotWorker.start\n"
-    "def start(self):  # a Ctrl-C the instant the processes exist, before the caller holds the worker\n"
-    "    started.extend(real(self).pids)\n"
+    "def start(self):  # a Ctrl-C the instant a drawing process exists, before the caller holds the worker\n"
+    "    if started:  # submit() starts the worker too\n"
+    "        return real(self)\n"
+    "    started.append('probe')\n"
+    "    real(self).submit('time', 'sleep', (60,), {})\n"
+    "    started[:] = self.pids\n"
     "    os.kill(os.getpid(), signal.SIGINT)\n"
     "    return self\n"
     "pw.PlotWorker.start = start\n"
@@ -455,13 +464,18 @@ _STARTED_THEN_STOPPED = (
 
 
 def test_plot_processes_started_just_before_a_stop_are_killed():
-    """A stop that lands between the fork and the moment the command holds the worker used to leave
+    """A stop that lands between the start and the moment the command holds the worker used to leave
     its processes running (the command then exits at once, without the interpreter's teardown that
-    would otherwise end them)."""
+    would otherwise end them); the fork server ends with the command."""
+    import uuid
+
+    mark = uuid.uuid4().hex
     root = Path(__file__).resolve().parents[1]
     proc = subprocess.run([sys.executable, "-c", _STARTED_THEN_STOPPED, str(root)], capture_output=True,
-                          text=True, timeout=120, env=dict(os.environ, MPLBACKEND="Agg", FLEXID_PLOT_PROCESS="1"))
+                          text=True, timeout=120, env=dict(os.environ, MPLBACKEND="Agg", FLEXID_PLOT_PROCESS="1",
+                                                           FLEXID_TEST_MARK=mark))
     assert proc.returncode == 0, proc.stderr
     lines = proc.stdout.splitlines()
     assert lines[0] == "stopped" and len(lines[1].split()) == 1, (proc.stdout, proc.stderr)
     assert _gone(int(lines[1]))
+    assert _wait_until(lambda: not _marked(mark), timeout=10.0), _marked(mark)

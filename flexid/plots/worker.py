@@ -2,10 +2,12 @@
 
 A stage calls ``ctx.plots("simulate").torque(out.plot("torque.png"), t, tau)`` (a :class:`PlotCalls`)
 as if the plot module were local; with a :class:`PlotWorker` the call is pickled and submitted to a
-:class:`concurrent.futures.ProcessPoolExecutor` over fork, whose initializer imports matplotlib while
-the stage computes. The stage commits after :meth:`PlotWorker.wait`, so no figure is half written.
-Without ``fork``, in a daemonic process (dask) or with ``FLEXID_PLOT_PROCESS=0`` the same calls draw in
-the calling process; ``FLEXID_PLOT_PROCESS=N`` (N ≥ 1) sets the number of processes.
+:class:`concurrent.futures.ProcessPoolExecutor` over multiprocessing's ``forkserver``: one server process
+imports matplotlib and the command's figure modules while the stage computes, and every drawing process
+is forked from it warm (a second one costs a fork, not a second import of matplotlib). The stage commits
+after :meth:`PlotWorker.wait`, so no figure is half written. Without ``forkserver`` (not Linux), in a
+daemonic process (dask) or with ``FLEXID_PLOT_PROCESS=0`` the same calls draw in the calling process;
+``FLEXID_PLOT_PROCESS=N`` (N ≥ 1) sets the number of drawing processes.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import os
+import select
 import signal
 import sys
 import threading
@@ -26,9 +29,9 @@ from flexid import interrupts
 
 #: the environment variable that turns the plot processes off ("0") or sets how many there are ("1", "2", …)
 ENV_SWITCH = "FLEXID_PLOT_PROCESS"
-#: modules every plot process imports before its first figure, with the command's figure modules
+#: modules the fork server imports before it forks a drawing process, with the command's figure modules
 WARM_MODULES = ("matplotlib.figure", "matplotlib.backends.backend_agg")
-#: most plot processes a command starts by default, and most :data:`ENV_SWITCH` may ask for
+#: most drawing processes a command starts by default, and most :data:`ENV_SWITCH` may ask for
 MAX_PROCESSES, MAX_CONFIGURED = 4, 32
 
 
@@ -56,9 +59,9 @@ class PlotProcessDied(PlotError):
 
 
 def default_processes() -> int:
-    """One plot process per available core beside the command's own, 1 to :data:`MAX_PROCESSES` (each
-    imports matplotlib itself: a second one on a 2-core machine cost 0.42 s of CPU, docs/performance.md)."""
-    return max(1, min(MAX_PROCESSES, len(os.sched_getaffinity(0)) - 1))  # Linux: fork_available()
+    """One drawing process per available core, 1 to :data:`MAX_PROCESSES`: the command itself only waits
+    while they draw its last figures, and each is a fork of the warm server (docs/performance.md)."""
+    return max(1, min(MAX_PROCESSES, len(os.sched_getaffinity(0))))  # Linux: fork_available()
 
 
 def configured_processes() -> int | None:
@@ -74,35 +77,47 @@ def configured_processes() -> int | None:
 
 
 def fork_available() -> bool:
-    """Whether figures can be drawn in forked processes here (Linux, not a daemonic process, not turned off)."""
+    """Whether figures can be drawn in plot processes here (Linux, not a daemonic process, not turned off)."""
     import multiprocessing
 
     return (os.environ.get(ENV_SWITCH, "1").strip() != "0" and sys.platform.startswith("linux")
             and not multiprocessing.current_process().daemon)
 
 
-def _exit_when_orphaned(parent: int) -> None:
-    while os.getppid() == parent:  # checked every 0.5 s
-        time.sleep(0.5)
-    os._exit(0)  # the command is gone (killed): nobody will collect a figure
+def _exit_when_orphaned(command: int) -> None:
+    """End this process once process ``command`` has ended (killed: nobody will collect a figure).
+
+    The command is not this process's parent: the fork server is, and it lives while this process does.
+    """
+    try:
+        select.select([os.pidfd_open(command)], [], [])  # readable once the command has ended
+    except OSError:  # a kernel without pidfd (before Linux 5.3): ask every 0.5 s
+        while _exists(command):
+            time.sleep(0.5)
+    os._exit(0)
 
 
-def _start_process(parent: int, modules: tuple[str, ...]) -> None:
-    """The executor's initializer: take the signals, watch the parent, import what the figures need.
+def _exists(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
 
-    Forked with the signals blocked (:meth:`PlotWorker.start`), a process ignores Ctrl-C (the command
-    handles the stops and kills it) and dies of SIGTERM and SIGHUP (unless ignored: ``nohup``) from here.
+
+def _start_process(command: int) -> None:
+    """The executor's initializer: take the signals and watch the command.
+
+    Forked from a server started with the signals blocked (:meth:`PlotWorker.start`), a process ignores
+    Ctrl-C (the command handles the stops and kills it) and dies of SIGTERM and SIGHUP (unless ignored:
+    ``nohup``) from here.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     for sig in interrupts.STOP_SIGNALS - {signal.SIGINT}:
         if signal.getsignal(sig) is not signal.SIG_IGN:
             signal.signal(sig, signal.SIG_DFL)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, interrupts.STOP_SIGNALS)
-    threading.Thread(target=_exit_when_orphaned, args=(parent,), name="flexid-orphan-check", daemon=True).start()
-    os.environ.setdefault("MPLBACKEND", "Agg")
-    for name in WARM_MODULES + modules:
-        with suppress(Exception):  # the figure that needs it imports it again and reports the error itself
-            importlib.import_module(name)
+    threading.Thread(target=_exit_when_orphaned, args=(command,), name="flexid-orphan-check", daemon=True).start()
 
 
 def _draw(job: bytes) -> None:
@@ -120,16 +135,16 @@ def _draw(job: bytes) -> None:
 
 
 class PlotWorker(AbstractContextManager):
-    """The plot processes of one command: :meth:`start` forks them, :meth:`submit` queues a figure (for
-    the first idle one), :meth:`wait` collects, :meth:`abort` kills, :meth:`close` ends; as a context,
-    it aborts on an error and closes otherwise.
+    """The plot processes of one command: :meth:`start` starts their fork server, :meth:`submit` queues a
+    figure (for the first idle drawing process), :meth:`wait` collects, :meth:`abort` kills, :meth:`close`
+    ends; as a context, it aborts on an error and closes otherwise.
 
     Parameters
     ----------
     processes : int, optional
-        Plot processes (default :func:`default_processes`).
+        Drawing processes at most (default :func:`default_processes`).
     modules : tuple of str
-        Figure modules every process imports before its first figure (``"flexid.plots.tune"``).
+        Figure modules the fork server imports before it forks the first (``"flexid.plots.tune"``).
     """
 
     def __init__(self, processes: int | None = None, modules: tuple[str, ...] = ()) -> None:
@@ -137,8 +152,8 @@ class PlotWorker(AbstractContextManager):
         self.modules = tuple(modules)
         self._executor = None
         self._children: list = []  # the executor's processes (multiprocessing.Process), to kill them
+        self._known: set = set()  # this process's multiprocessing children not to count as plot processes
         self._pending: list = []  # (name, future) of each figure not yet collected by wait()
-        self._submitted = 0
         #: exit code of each plot process once they have ended (negative: killed by that signal)
         self.exitcodes: list[int | None] = []
 
@@ -149,33 +164,44 @@ class PlotWorker(AbstractContextManager):
 
     @property
     def pids(self) -> list[int]:
-        """Process ids of the plot processes (empty before :meth:`start` and after :meth:`abort`/:meth:`close`)."""
+        """Process ids of the drawing processes forked so far (none before the first :meth:`submit`, and after
+        :meth:`abort`/:meth:`close`)."""
         return [child.pid for child in self._children]
 
     def start(self) -> "PlotWorker":
-        """Fork the plot processes now (once), with the stop signals held back (:func:`flexid.interrupts.held`):
-        a stop sent meanwhile takes effect with the worker whole, and the executor's threads keep them blocked."""
+        """Start the fork server now (once), with the stop signals held back (:func:`flexid.interrupts.held`):
+        it inherits them blocked and ignores Ctrl-C from its first instruction, while it imports matplotlib and
+        the figure modules; the drawing processes are forked from it at the first figures (:meth:`submit`)."""
         if self._executor is None:
             import multiprocessing
             from concurrent.futures import ProcessPoolExecutor
+            from multiprocessing import forkserver, resource_tracker
 
+            context = multiprocessing.get_context("forkserver")
+            context.set_forkserver_preload(list(WARM_MODULES + self.modules))
+            resource_tracker.ensure_running()  # first: starting it unblocks SIGINT and SIGTERM afterwards
             with interrupts.held():
-                before = set(multiprocessing.active_children())
-                self._executor = ProcessPoolExecutor(
-                    max_workers=self.processes, mp_context=multiprocessing.get_context("fork"),
-                    initializer=_start_process, initargs=(os.getpid(), self.modules))
-                self._executor.submit(os.getpid)  # the executor forks at its first submission
-                self._children = [p for p in multiprocessing.active_children() if p not in before]
+                forkserver.ensure_running()  # returns at once; the server imports on the other core
+                self._known = set(multiprocessing.active_children())
+                self._executor = ProcessPoolExecutor(max_workers=self.processes, mp_context=context,
+                                                     initializer=_start_process, initargs=(os.getpid(),))
         return self
 
     def submit(self, module: str, func: str, args: tuple, kwargs: dict) -> None:
-        """Queue ``module.func(*args, **kwargs)``; the arguments are pickled now (later changes cannot reach the figure)."""
+        """Queue ``module.func(*args, **kwargs)``; the arguments are pickled now (later changes cannot reach the figure).
+
+        The executor forks a drawing process here while none is idle (up to :attr:`processes`; the first waits
+        until the server has imported matplotlib); its threads start here, with the stop signals blocked.
+        """
+        import multiprocessing
         import pickle
 
         self.start()
         job = pickle.dumps((module, func, plain(args), plain(kwargs)), protocol=pickle.HIGHEST_PROTOCOL)
-        self._pending.append((f"{module}.{func}", self._executor.submit(_draw, job)))
-        self._submitted += 1
+        with interrupts.held():
+            self._pending.append((f"{module}.{func}", self._executor.submit(_draw, job)))
+        self._children += [p for p in multiprocessing.active_children() if p not in self._known]
+        self._known.update(self._children)
 
     def wait(self) -> None:
         """Block until every submitted figure is drawn.
@@ -230,13 +256,10 @@ class PlotWorker(AbstractContextManager):
         self._end(cancel=True)
 
     def close(self) -> None:
-        """Let the processes finish their figures and exit (call :meth:`wait` first to see errors); processes
-        never given a figure are killed (they may still be importing matplotlib: ``flexid run`` with every
-        stage current)."""
-        if not self._submitted:
-            self.abort()
-        else:
-            self._end(cancel=False)
+        """Let the processes finish their figures and exit (call :meth:`wait` first to see errors). Without a
+        figure (``flexid run`` with every stage current) there is none: the fork server, maybe still importing,
+        ends by itself once this process has ended."""
+        self._end(cancel=False)
 
     def __exit__(self, kind, value, traceback) -> None:
         if kind is None:
