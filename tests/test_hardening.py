@@ -482,8 +482,9 @@ def run(ctx):  # simulate, then a library that catches everything while the sign
 
 
 simulate.run = run
-sys.argv = ["flexid", *sys.argv[1:]]
-flexid.cli.main()
+if __name__ == "__main__":  # not in the plot processes, which import the main module
+    sys.argv = ["flexid", *sys.argv[1:]]
+    flexid.cli.main()
 """
 
 
@@ -553,8 +554,9 @@ elif mode == "figures":  # while identify waits for simulate's figures before co
         real_wait(self)
 
     worker.PlotWorker.wait = wait
-sys.argv = ["flexid", *sys.argv[1:]]
-flexid.cli.main()
+if __name__ == "__main__":  # not in the plot processes, which import the main module
+    sys.argv = ["flexid", *sys.argv[1:]]
+    flexid.cli.main()
 """
 
 
@@ -718,7 +720,8 @@ sys.meta_path.insert(0, StopOnTyper())
 sys.argv = ["flexid", *sys.argv[1:]]
 from flexid.__main__ import main
 
-main()
+if __name__ == "__main__":  # not in the plot processes, which import the main module
+    main()
 """
 
 

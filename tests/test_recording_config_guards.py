@@ -113,8 +113,9 @@ def prepare(ctx):  # the signal arrives while the recordings are read, before th
 
 
 ingest.prepare = prepare
-sys.argv = ["flexid", *sys.argv[1:]]
-flexid.cli.main()
+if __name__ == "__main__":  # not in the plot processes, which import the main module
+    sys.argv = ["flexid", *sys.argv[1:]]
+    flexid.cli.main()
 """
 
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from flexid.plots.style import figure, finish
+from flexid.plots.lines import figure, finish
 
 #: the fixed margins of the one-panel figures
 MARGINS = {"left": 0.13, "right": 0.97, "bottom": 0.14, "top": 0.9}

@@ -17,7 +17,7 @@ from typing import Collection, Mapping
 import numpy as np
 
 from flexid.plots import style
-from flexid.plots.lines import envelope, physical_axis
+from flexid.plots.lines import envelope, figure, finish, physical_axis
 
 #: one line style per plant (the look per optimiser: flexid.plots.style)
 STYLES = {"model": "-", "fd": "--"}
@@ -78,7 +78,7 @@ def _finish(fig, ax, path: Path, xlabel: str, ylabel: str, title: str, legend: b
     if legend:
         ax.legend(loc="best", fontsize=8)
     right = 0.89 if any(a.get_ylabel() for a in ax.child_axes) else 0.97
-    style.finish(fig, path, ax, **({"left": 0.1, "right": right, "bottom": 0.12, "top": 0.92} | margins))
+    finish(fig, path, ax, **({"left": 0.1, "right": right, "bottom": 0.12, "top": 0.92} | margins))
 
 
 def step_responses(path: Path, curves: Mapping[tuple[str, str], Curve], reference: float, title: str,
@@ -88,7 +88,7 @@ def step_responses(path: Path, curves: Mapping[tuple[str, str], Curve], referenc
     Curves whose key is in ``diverging`` (unstable loops) are cut where they leave ±3 × reference.
     With ``y_scale`` a right-hand axis reads the output in ``unit`` (output × y_scale).
     """
-    fig, ax = style.figure((7.0, 4.0))
+    fig, ax = figure((7.0, 4.0))
     t_end = max(float(t[-1]) for t, _ in curves.values())
     ax.plot([0, t_end], [reference, reference], ":", color="k", lw=1.0, label="reference")
     _lines(ax, curves, limit=3 * abs(reference), diverging=diverging)
@@ -100,7 +100,7 @@ def step_responses(path: Path, curves: Mapping[tuple[str, str], Curve], referenc
 def disturbance(path: Path, t: np.ndarray, d: np.ndarray, title: str, u_scale: float | None = None) -> None:
     """The repeating-sequence disturbance added to the control signal (Fig. 14); with ``u_scale``
     a right-hand axis reads it as hub torque, N m."""
-    fig, ax = style.figure((7.0, 3.2))
+    fig, ax = figure((7.0, 3.2))
     ax.plot(*envelope(t, d), color="tab:red", lw=1.2)
     if u_scale is not None:
         physical_axis(ax, u_scale, "hub torque (N m)")
@@ -120,7 +120,7 @@ def fd_responses(
     An unstable loop (key in ``diverging``) is cut in both panels at the same instant: the first
     time either its tip displacement or its deflection leaves ±3 × reference.
     """
-    fig, (a1, a2) = style.figure((7.0, 5.6), 2, sharex=True)
+    fig, (a1, a2) = figure((7.0, 5.6), 2, sharex=True)
     limit = 3e3 * abs(reference_m)
     cuts = {}
     for key in diverging:
@@ -151,14 +151,14 @@ def fd_responses(
 def control_signals(path: Path, curves: Mapping[tuple[str, str], Curve], title: str, limit: float | None = None,
                     diverging: Collection = ()) -> None:
     """Hub torque commanded by each loop, N m (unstable loops cut where they leave ``±limit``)."""
-    fig, ax = style.figure((7.0, 3.6))
+    fig, ax = figure((7.0, 3.6))
     _lines(ax, curves, limit=limit, diverging=diverging)
     _finish(fig, ax, path, "time (s)", "hub torque (N m)", title)
 
 
 def variant_responses(path: Path, curves: Mapping[tuple, Curve], reference_m: float, title: str) -> None:
     """FD tip displacement (m) of each optimiser's loop on each beam variant ``(opt, ζ, payload)``."""
-    fig, ax = style.figure((7.0, 4.2))
+    fig, ax = figure((7.0, 4.2))
     t_end = max(float(t[-1]) for t, _ in curves.values())
     ax.plot([0, t_end], [reference_m, reference_m], ":", color="k", lw=1.0, label="reference")
     styles = {}

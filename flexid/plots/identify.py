@@ -14,8 +14,7 @@ from typing import Sequence
 
 import numpy as np
 
-from flexid.plots.lines import envelope, plain_log_labels
-from flexid.plots.style import figure, finish
+from flexid.plots.lines import envelope, figure, finish, plain_log_labels
 
 #: a free run whose peak exceeds this multiple of the measured range is drawn clipped, not scaled to
 FREE_RUN_RANGE = 1.5

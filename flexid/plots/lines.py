@@ -1,5 +1,9 @@
-"""Helpers every figure module shares: what a screen can show of a long signal, plain log
-labels, and a second axis in physical units (the look per optimiser is in :mod:`flexid.plots.style`).
+"""Helpers every figure module shares: a figure's scaffolding, what a screen can show of a long
+signal, plain log labels, and a second axis in physical units (the look per optimiser is in
+:mod:`flexid.plots.style`).
+
+:func:`figure`, :func:`finish`
+    A bare figure at 100 dpi and its axes; grid, fixed margins and :func:`save_figure`.
 
 :func:`envelope`
     A long evenly sampled signal reduced to the minimum and the maximum of each of ``bins``
@@ -40,6 +44,36 @@ def save_figure(fig, path) -> None:
     else:
         fig.savefig(path)
 
+
+#: the figure size most figures use, inches (640 × 360 pixels at 100 dpi)
+FIGSIZE = (6.4, 3.6)
+
+
+def figure(figsize: tuple[float, float] = FIGSIZE, nrows: int = 1, ncols: int = 1, **kw):
+    """A bare :class:`~matplotlib.figure.Figure` at 100 dpi and its axes (``kw``: :meth:`Figure.subplots`'s).
+
+    No pyplot: its import and figure manager cost ~0.1 s per process, and a bare figure needs no closing.
+    """
+    from matplotlib.figure import (
+        Figure,  # here: the stages import this module for envelope(), not matplotlib
+    )
+
+    fig = Figure(figsize=figsize, dpi=100)
+    return fig, fig.subplots(nrows, ncols, **kw)
+
+
+def finish(fig, path, axes, **margins) -> None:
+    """Grid every axes of ``axes``, set the figure's fixed ``margins`` and save it to ``path``.
+
+    Fixed margins instead of ``tight_layout``: its layout pass costs as much as drawing. Titles are
+    set at an explicit ``y = 1.0`` (matplotlib's default height), which turns off the automatic
+    title placement, whose tight-bbox pass over the tick labels costs ~15-50 ms per axes and moves
+    nothing here (no ticks or offset text above these axes).
+    """
+    for ax in np.atleast_1d(axes):
+        ax.grid(True, alpha=0.3)
+    fig.subplots_adjust(**margins)
+    save_figure(fig, path)
 
 #: groups per curve in :func:`envelope`: ~4× the ~530-pixel-wide axes of a 6.4-inch figure at 100 dpi
 DEFAULT_BINS = 2000

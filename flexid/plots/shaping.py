@@ -12,8 +12,8 @@ from typing import Mapping
 
 import numpy as np
 
-from flexid.plots.lines import envelope
-from flexid.plots.style import figure, finish, optimizer_color, optimizer_label
+from flexid.plots.lines import envelope, figure, finish
+from flexid.plots.style import optimizer_color, optimizer_label
 
 
 def _finish(fig, ax, path: Path, xlabel: str, ylabel: str, title: str, legend_loc: str) -> None:

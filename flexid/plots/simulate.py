@@ -11,8 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from flexid.plots.lines import envelope, plain_log_labels
-from flexid.plots.style import figure, finish
+from flexid.plots.lines import envelope, figure, finish, plain_log_labels
 
 #: the fixed margins of every figure here
 MARGINS = {"left": 0.14, "right": 0.97, "bottom": 0.14, "top": 0.91}

@@ -1,5 +1,5 @@
-"""One look per optimiser across every figure, derived from the optimiser registry, and the
-scaffolding every figure module shares (:func:`figure`, :func:`finish`).
+"""One look per optimiser across every figure, derived from the optimiser registry (which imports
+pydantic: the figure modules that draw no optimiser take their scaffolding from :mod:`flexid.plots.lines`).
 
 Colour, line style and label by registry position; :func:`optimizer_style` adds width, marker
 and drawing order so that curves of two optimisers that coincide stay visible: the first (GA)
@@ -9,37 +9,7 @@ spread along the curve and shifted per optimiser so the markers do not sit on ea
 
 from __future__ import annotations
 
-import numpy as np
-from matplotlib.figure import Figure
-
 from flexid.optim import OPTIMIZERS
-from flexid.plots.lines import save_figure
-
-#: the figure size most figures use, inches (640 × 360 pixels at 100 dpi)
-FIGSIZE = (6.4, 3.6)
-
-
-def figure(figsize: tuple[float, float] = FIGSIZE, nrows: int = 1, ncols: int = 1, **kw):
-    """A bare :class:`~matplotlib.figure.Figure` at 100 dpi and its axes (``kw``: :meth:`Figure.subplots`'s).
-
-    No pyplot: its import and figure manager cost ~0.1 s per process, and a bare figure needs no closing.
-    """
-    fig = Figure(figsize=figsize, dpi=100)
-    return fig, fig.subplots(nrows, ncols, **kw)
-
-
-def finish(fig, path, axes, **margins) -> None:
-    """Grid every axes of ``axes``, set the figure's fixed ``margins`` and save it to ``path``.
-
-    Fixed margins instead of ``tight_layout``: its layout pass costs as much as drawing. Titles are
-    set at an explicit ``y = 1.0`` (matplotlib's default height), which turns off the automatic
-    title placement, whose tight-bbox pass over the tick labels costs ~15-50 ms per axes and moves
-    nothing here (no ticks or offset text above these axes).
-    """
-    for ax in np.atleast_1d(axes):
-        ax.grid(True, alpha=0.3)
-    fig.subplots_adjust(**margins)
-    save_figure(fig, path)
 
 #: colours by registry position (GA, PSO, DE, then any registered later)
 _COLORS = ("tab:purple", "tab:green", "tab:orange", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")

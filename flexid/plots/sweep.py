@@ -12,7 +12,8 @@ from typing import Mapping, Sequence
 import numpy as np
 from matplotlib.figure import Figure
 
-from flexid.plots.style import FIGSIZE, figure, optimizer_color, optimizer_label
+from flexid.plots.lines import FIGSIZE, figure
+from flexid.plots.style import optimizer_color, optimizer_label
 from flexid.text import format_value
 
 

@@ -16,7 +16,7 @@ from matplotlib.collections import LineCollection
 from matplotlib.colors import Normalize
 
 from flexid.plots import style
-from flexid.plots.lines import physical_axis
+from flexid.plots.lines import figure, finish, physical_axis
 
 
 def _physical(ax, physical) -> float:
@@ -31,7 +31,7 @@ def cost_history(path: Path, histories: Mapping[str, Mapping[str, np.ndarray]], 
 
     ``histories[name]`` holds ``best`` and ``mean`` arrays (one value per generation; inf allowed).
     """
-    fig, ax = style.figure()
+    fig, ax = figure()
     for name, h in histories.items():
         g = np.arange(1, len(h["best"]) + 1)
         best = np.where(np.isfinite(h["best"]), h["best"], np.nan)
@@ -45,7 +45,7 @@ def cost_history(path: Path, histories: Mapping[str, Mapping[str, np.ndarray]], 
     ax.set_ylabel(f"cost ({cost_name}, eq. 25)")
     ax.set_title("Cost vs iteration (paper Figs. 12 and 16)", y=1.0)
     ax.legend(fontsize=8)
-    style.finish(fig, path, ax, left=0.15, right=0.97, bottom=0.13, top=0.91)
+    finish(fig, path, ax, left=0.15, right=0.97, bottom=0.13, top=0.91)
 
 
 def step_generations(path: Path, t: np.ndarray, responses: Sequence[np.ndarray], reference: float, title: str,
@@ -54,7 +54,7 @@ def step_generations(path: Path, t: np.ndarray, responses: Sequence[np.ndarray],
 
     ``physical = (y_scale, unit)`` adds a right-hand axis in physical units (output × y_scale).
     """
-    fig, ax = style.figure()
+    fig, ax = figure()
     cmap = colormaps["viridis"]
     n = max(len(responses) - 1, 1)
     # one LineCollection for all generations: one artist to draw instead of one per generation
@@ -70,7 +70,7 @@ def step_generations(path: Path, t: np.ndarray, responses: Sequence[np.ndarray],
     ax.set_xlabel("time (s)")
     ax.set_ylabel("output (normalised)")
     ax.set_title(title, y=1.0)
-    style.finish(fig, path, ax, left=0.12, right=0.98, bottom=0.13, top=0.91)
+    finish(fig, path, ax, left=0.12, right=0.98, bottom=0.13, top=0.91)
 
 
 def step_final(path: Path, t: np.ndarray, responses: Mapping[str, np.ndarray], reference: float, labels: Mapping[str, str],
@@ -79,7 +79,7 @@ def step_final(path: Path, t: np.ndarray, responses: Mapping[str, np.ndarray], r
 
     ``physical = (y_scale, unit)`` adds a right-hand axis in physical units (output × y_scale).
     """
-    fig, ax = style.figure()
+    fig, ax = figure()
     for name, y in responses.items():
         ax.plot(t, np.where(np.isfinite(y), y, np.nan), label=labels.get(name, name),
                 **style.optimizer_style(name, points=len(t)))
@@ -88,4 +88,4 @@ def step_final(path: Path, t: np.ndarray, responses: Mapping[str, np.ndarray], r
     ax.set_ylabel("output (normalised)")
     ax.set_title("Tuned PIDs on the identified model", y=1.0)
     ax.legend(fontsize=8)
-    style.finish(fig, path, ax, left=0.15, right=_physical(ax, physical), bottom=0.13, top=0.91)
+    finish(fig, path, ax, left=0.15, right=_physical(ax, physical), bottom=0.13, top=0.91)
