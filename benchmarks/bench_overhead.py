@@ -15,7 +15,7 @@ exported with ``git archive`` into a temporary folder and run with this checkout
 see the same interpreter, libraries and machine load. Rounds alternate reference, baseline
 and HEAD; each figure is the best of ``--repeats`` rounds (default 3), the least disturbed by
 other load. Wall time is what the targets are about; CPU time (user + system of the command and
-of every child it waited for, the plot process included) is printed beside it: the work done,
+of every process it started, the plot processes and their fork server included) is printed beside it: the work done,
 which the load of other processes changes much less than the wall time. Targets of the issue: simulate, identify, tune ≤ 1.5 × reference; evaluate ≤ 2 ×;
 ``--help`` ≤ 0.3 s; ``run --force`` ≥ 2 × faster than the baseline. Both trees are byte-compiled
 (``compileall``) before the first round, as an installed package is, so neither pays for compiling
@@ -34,6 +34,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from contextlib import suppress
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -44,12 +45,26 @@ HELP_TARGET_S = 0.3
 RUN_SPEEDUP_TARGET = 2.0
 
 
+def _adopt_orphans() -> None:
+    """Make this process the child subreaper (Linux ``prctl(PR_SET_CHILD_SUBREAPER)``): a process a command
+    leaves behind (the plot processes' fork server ends just after the command) becomes this process's
+    child, so that :func:`_wall` waits for it and counts its CPU; elsewhere a no-op (its CPU goes uncounted)."""
+    import ctypes
+
+    with suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(36, 1, 0, 0, 0)  # 36: PR_SET_CHILD_SUBREAPER
+
+
 def _wall(cmd: list[str], cwd: Path, env: dict) -> tuple[float, float]:
-    """Wall time and CPU time (user + system of the process and every child it waited for, e.g. the plot process)."""
+    """Wall time of the command, and CPU time (user + system) of the command and of every process it started
+    (the plot processes and their fork server: :func:`_adopt_orphans`), each waited for before the next command."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     done = subprocess.run(cmd, cwd=cwd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     wall = time.perf_counter() - t
+    with suppress(ChildProcessError):
+        while True:  # what the command left (adopted): its CPU is counted once it is reaped
+            os.waitpid(-1, 0)
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if done.returncode != 0:
         raise SystemExit(f"{' '.join(cmd)} (in {cwd}) exited {done.returncode}:\n{done.stderr.decode()[-2000:]}")
@@ -95,6 +110,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--baseline", default=BASELINE)
     args = ap.parse_args()
+    _adopt_orphans()
     print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores (figures are noisy above ~1)")
     with tempfile.TemporaryDirectory(prefix="flexid-bench-") as tmp_:
         tmp = Path(tmp_)
@@ -115,7 +131,7 @@ def main() -> None:
     ref, ref_cpu = best["reference"]
     print(f"\nreference process (numpy + per-sample FD loop, 137 686 steps): {ref:.2f} s wall, {ref_cpu:.2f} s CPU, "
           f"best of {args.repeats}")
-    print("wall: the figure the targets are about; CPU (user + system, plot process included): the work done, which "
+    print("wall: the figure the targets are about; CPU (user + system, plot processes included): the work done, which "
           "load changes less")
     names = [v["name"] for v in versions]
     head = "| command | " + " | ".join(f"{n}: wall s (× ref) | CPU s (× ref)" for n in names) + " | target |"
