@@ -31,6 +31,8 @@ from flexid import interrupts
 ENV_SWITCH = "FLEXID_PLOT_PROCESS"
 #: modules the fork server imports before it forks a drawing process, with the command's figure modules
 WARM_MODULES = ("matplotlib.figure", "matplotlib.backends.backend_agg")
+#: niceness increment of the drawing processes: while the stage still computes, its work comes first
+NICE = 5
 #: most drawing processes a command starts by default, and most :data:`ENV_SWITCH` may ask for
 MAX_PROCESSES, MAX_CONFIGURED = 4, 32
 
@@ -106,12 +108,13 @@ def _exists(pid: int) -> bool:
 
 
 def _start_process(command: int) -> None:
-    """The executor's initializer: take the signals and watch the command.
+    """The executor's initializer: take the signals, watch the command, yield the CPU to it (:data:`NICE`).
 
     Forked from a server started with the signals blocked (:meth:`PlotWorker.start`), a process ignores
     Ctrl-C (the command handles the stops and kills it) and dies of SIGTERM and SIGHUP (unless ignored:
     ``nohup``) from here.
     """
+    os.nice(NICE)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     for sig in interrupts.STOP_SIGNALS - {signal.SIGINT}:
         if signal.getsignal(sig) is not signal.SIG_IGN:
