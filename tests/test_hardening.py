@@ -576,7 +576,7 @@ def test_the_interrupted_message_says_what_was_committed(tmp_path, mode, committ
     (tmp_path / "probe.py").write_text(STOP_AT)
     command = "simulate" if mode == "after" else "run"
     proc = subprocess.run([sys.executable, "probe.py", command, "hard.yaml", "--runs-dir", "out"], cwd=tmp_path,
-                          capture_output=True, text=True, timeout=120,
+                          capture_output=True, text=True, timeout=120, preexec_fn=_hangups_default,
                           env={**os.environ, "PYTHONPATH": str(REPO), "STOP_AT": mode, "FLEXID_PLOT_PROCESS": "1"})
     assert proc.returncode == 130, proc.stderr
     assert "Traceback" not in proc.stderr
@@ -732,7 +732,7 @@ def test_a_stop_while_the_cli_is_imported_exits_130_with_one_line(tmp_path, stop
     (tmp_path / "hard.yaml").write_text(SMALL)
     (tmp_path / "probe.py").write_text(STOP_WHILE_IMPORTING)
     proc = subprocess.run([sys.executable, "probe.py", "simulate", "hard.yaml", "--runs-dir", "out"], cwd=tmp_path,
-                          capture_output=True, text=True, timeout=60,
+                          capture_output=True, text=True, timeout=60, preexec_fn=_hangups_default,
                           env={**os.environ, "PYTHONPATH": str(REPO), "STOP": stop})
     assert proc.returncode == 130, (proc.returncode, proc.stderr)
     assert "Traceback" not in proc.stderr

@@ -87,14 +87,15 @@ def test_a_stage_that_fails_before_writing_leaves_the_one_before_committed(tmp_p
 
 
 def test_a_figure_that_fails_discards_its_stage_when_the_next_one_opens(tmp_path, monkeypatch):
-    import flexid.plots.identify as identify_plots
-    from flexid.plots.worker import PlotError
+    from flexid.plots.worker import PlotCalls, PlotError
 
-    def broken(*args, **kwargs):
-        raise ValueError("a broken figure")
+    real = StageContext.plots
 
-    monkeypatch.setattr(identify_plots, "pole_map", broken)
-    worker = PlotWorker().start()  # forked after the patch: the lanes draw the broken figure
+    def plots(self, module):  # identify's figures from tests/broken_figures.py: its pole map fails
+        return PlotCalls("tests.broken_figures", self.plot_worker) if module == "identify" else real(self, module)
+
+    monkeypatch.setattr(StageContext, "plots", plots)
+    worker = PlotWorker().start()
     try:
         ctx = _context(tmp_path, worker)
         with pytest.raises(PlotError, match="a broken figure"):

@@ -214,6 +214,14 @@ def _gone(pid: int) -> bool:
         return True
 
 
+def _terminal_dispositions() -> None:
+    """In the child: SIGINT at its default, as under a terminal, also when the tests run as a background job
+    (which ignores SIGINT; a command started with a signal ignored keeps ignoring it)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _marked(mark: str) -> list[int]:
     """Running processes whose environment holds ``FLEXID_TEST_MARK=<mark>`` (a command and all it started)."""
     pids = []
@@ -429,7 +437,7 @@ def test_a_ctrl_c_that_reaches_the_plot_processes_as_they_start_is_left_to_the_c
     (tests/plot_fork_probe.py sends both Ctrl-Cs)."""
     root = Path(__file__).resolve().parents[1]
     proc = subprocess.run([sys.executable, "-c", _FORK_WINDOW, str(root)], capture_output=True, text=True,
-                          timeout=120, env=dict(os.environ, MPLBACKEND="Agg", PYTHONPATH=str(root),
+                          timeout=120, preexec_fn=_terminal_dispositions, env=dict(os.environ, MPLBACKEND="Agg", PYTHONPATH=str(root),
                                                 FLEXID_PROBE_DIR=str(tmp_path)))
     assert proc.returncode == 0 and proc.stdout.strip() == "True", proc.stderr
     assert "Traceback" not in proc.stderr and "Process" not in proc.stderr, proc.stderr
@@ -472,7 +480,7 @@ def test_plot_processes_started_just_before_a_stop_are_killed():
     mark = uuid.uuid4().hex
     root = Path(__file__).resolve().parents[1]
     proc = subprocess.run([sys.executable, "-c", _STARTED_THEN_STOPPED, str(root)], capture_output=True,
-                          text=True, timeout=120, env=dict(os.environ, MPLBACKEND="Agg", FLEXID_PLOT_PROCESS="1",
+                          text=True, timeout=120, preexec_fn=_terminal_dispositions, env=dict(os.environ, MPLBACKEND="Agg", FLEXID_PLOT_PROCESS="1",
                                                            FLEXID_TEST_MARK=mark))
     assert proc.returncode == 0, proc.stderr
     lines = proc.stdout.splitlines()
