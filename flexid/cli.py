@@ -40,7 +40,20 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 
-ConfigArg = typer.Argument(..., help="YAML config file (see configs/paper.yaml for every key).", show_default=False)
+ConfigArg = typer.Argument(..., help="YAML config file (see configs/paper.yaml for every key).", show_default=False,
+                           metavar="CONFIG")
+
+
+class _Command(typer.core.TyperCommand):
+    """A command whose usage line names a required argument by its metavar, as README.md and the docs write it
+    (``flexid ingest [OPTIONS] CONFIG``): typer writes one as ``{metavar}``, which reads like a set of values."""
+
+    def collect_usage_pieces(self, ctx) -> list[str]:
+        pieces = [self.options_metavar] if self.options_metavar else []
+        for param in self.get_params(ctx):
+            plain = param.param_type_name == "argument" and param.required and param.metavar and param.nargs == 1
+            pieces.extend([param.metavar] if plain else param.get_usage_pieces(ctx))
+        return pieces
 
 
 def _runs_dir(value) -> Path:
@@ -145,7 +158,7 @@ def _command(name: str, **options):
         def command(*args, **kwargs) -> None:
             _guarded(lambda: fn(*args, **kwargs))
 
-        return app.command(name, **options)(command)
+        return app.command(name, cls=_Command, **options)(command)
 
     return register
 
@@ -238,7 +251,7 @@ def show(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt) -> None:
 @_command("sweep")
 def sweep(
     sweep_file: Path = typer.Argument(..., help="sweep YAML: {name, base: CONFIG, grid: {dotted.key: \\[values]}} (docs/sweep.md)",
-                                      show_default=False),
+                                      show_default=False, metavar="SWEEP_FILE"),
     scheduler: str = typer.Option(None, "--scheduler", help="address of a running dask scheduler, e.g. tcp://host:8786 "
                                   "(default: a local cluster of worker processes)"),
     workers: int = typer.Option(None, "--workers", min=1, help="worker processes of the local cluster (default: one per core)"),

@@ -109,3 +109,30 @@ def test_dash_h_prints_the_help_like_dash_dash_help(argv):
 
     assert out(argv) == out([a if a != "-h" else "--help" for a in argv])
     assert out(argv)[0] == 0 and "Usage:" in out(argv)[1]
+
+
+def _usage_line(text: str) -> str:
+    return next(line.strip() for line in text.splitlines() if "Usage:" in line)
+
+
+def test_every_usage_line_names_the_argument_as_the_docs_do():
+    """``flexid ingest [OPTIONS] CONFIG`` as README.md writes it, in the help and when the argument is missing
+    (not typer's ``{config}``, which reads like a set of allowed values)."""
+    import typer
+    from typer.testing import CliRunner
+
+    from flexid.cli import app
+
+    runner = CliRunner()
+    commands = typer.main.get_command(app).commands
+    arguments = {"sweep": "SWEEP_FILE", "runs": None}
+    assert {"ingest", "simulate", "identify", "run", "export", "show", "sweep"} <= set(commands)
+    for name in commands:
+        arg = arguments.get(name, "CONFIG")
+        expected = f"Usage: flexid {name} [OPTIONS]" + (f" {arg}" if arg else "")
+        helped = runner.invoke(app, [name, "--help"], env={"COLUMNS": "120"})
+        assert helped.exit_code == 0 and _usage_line(helped.output) == expected, helped.output
+        if arg:
+            missing = runner.invoke(app, [name], env={"COLUMNS": "120"})
+            assert missing.exit_code == 2 and _usage_line(missing.output) == expected, missing.output
+            assert f"Missing argument '{arg}'" in missing.output
