@@ -239,3 +239,27 @@ def test_the_closing_line_lists_the_lightly_damped_modes_or_says_there_are_none(
     else:
         assert "no lightly damped modes" in line
     assert "none Hz" not in line
+
+
+def test_a_recordings_mode_table_says_no_fd_modes_were_compared():
+    """A recording has no FD beam: identify's table lists its modes and says nothing was compared, never
+    "extra pole pair" (which claims a comparison that found no beam mode for it)."""
+    from flexid.ident.workflow import mode_table
+    from flexid.stages.identify import mode_lines
+
+    text = mode_lines(mode_table([0.01, 13.25, 34.8, 90.0], [0.5, 0.01, 0.02, 0.3], []))
+    assert "extra pole pair" not in text and "FD f" not in text and "matched" not in text
+    assert "no FD or analytic modes to compare with" in text
+    rows = [line.split() for line in text.splitlines()[1:-1]]
+    assert rows == [["1", "13.250", "0.0100"], ["2", "34.800", "0.0200"]]
+
+
+def test_a_simulated_runs_mode_table_still_compares_with_the_fd_modes(run):
+    """With the FD beam's natural frequencies the table keeps its columns and its matched / extra wording."""
+    from flexid.ident.workflow import mode_table
+    from flexid.stages.identify import mode_lines
+
+    assert "FD f (Hz)" in run["output"] and "no FD or analytic modes" not in run["output"]
+    text = mode_lines(mode_table([13.3, 13.9, 34.8], [0.01, 0.02, 0.01], [13.25, 34.8, 63.5]))
+    assert [line.split()[-1] for line in text.splitlines()[1:]] == ["yes", "pair)", "yes"]
+    assert "no (extra pole pair)" in text.splitlines()[2]

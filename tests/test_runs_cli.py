@@ -345,3 +345,27 @@ def test_show_names_a_present_but_unreadable_document_and_exits_3(small_run, tmp
     last = proc.stdout.splitlines()[-1]
     assert last.startswith("unreadable: ") and "report.json" in last and "controllers.ga.model.stable" in last, last
     assert "overshoot (%)" not in proc.stdout  # the step table's header: its section is left out
+
+
+def test_the_reports_mode_table_of_a_recording_says_no_fd_modes_were_compared(small_run):
+    """report.md: a recording's modes (no beam frequency: nothing compared) are listed without the FD columns and
+    without "extra pole pair"; a simulated run's table keeps them."""
+    from flexid.documents import parse_document
+    from flexid.ident.workflow import mode_table
+    from flexid.stages.report import render
+
+    def rendered(beam_hz) -> str:
+        model = _json(small_run.root / "identify" / "model.json")
+        model["modes"] = mode_table(SIX_MODES, SIX_ZETAS, beam_hz)
+        return render(*(parse_document(stage, key, doc) for stage, key, doc in (
+            ("evaluate", "report", _json(small_run.root / "evaluate" / "report.json")), ("identify", "model", model),
+            ("tune", "result", _json(small_run.root / "tune" / "result.json")),
+            ("simulate", "summary", _json(small_run.root / "simulate" / "summary.json")))), [])
+
+    recorded = rendered([])
+    assert "extra pole pair" not in recorded and "nearest FD f" not in recorded
+    assert "there are no FD or analytic beam modes to compare these with" in recorded
+    assert "| mode | identified f (Hz) | ζ |" in recorded and "| 1 | 13.25 | 0.0101 |" in recorded
+    simulated = rendered([13.2, 34.8, 63.5, 111.5])
+    assert "nearest FD f (Hz)" in simulated and "no (extra pole pair)" in simulated
+    assert "no FD or analytic beam modes" not in simulated

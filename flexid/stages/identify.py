@@ -136,10 +136,20 @@ def structure_label(fit: OrderFit) -> str:
     return label + (f", A = Δ{'²' if m.integrators == 2 else ''}A'" if m.integrators else "")
 
 
+#: the mode table's last line when no mode has an FD beam mode to compare with (a recording)
+UNCOMPARED = ("no FD or analytic modes to compare with (the signals are a recording): these are the model's "
+              "lightly damped pole pairs, none checked against a beam model")
+
+
 def mode_lines(modes: list[dict]) -> str:
-    """The mode table of the selected model as text (identified vs FD beam)."""
+    """The mode table of the selected model as text: identified vs FD beam, or (a recording, no beam
+    frequency for any mode) the identified modes alone and :data:`UNCOMPARED`."""
     if not modes:
         return "no lightly damped mode identified"
+    if all(m["beam_frequency_hz"] is None for m in modes):
+        lines = [f"{'mode':>4}  {'f (Hz)':>9}  {'ζ':>7}"]
+        lines += [f"{i:>4}  {m['frequency_hz']:9.3f}  {m['damping_ratio']:7.4f}" for i, m in enumerate(modes, 1)]
+        return "\n".join(lines + [UNCOMPARED])
     lines = [f"{'mode':>4}  {'f (Hz)':>9}  {'ζ':>7}  {'FD f (Hz)':>9}  {'error %':>8}  matched"]
     for i, m in enumerate(modes, 1):
         fb = "-" if m["beam_frequency_hz"] is None else f"{m['beam_frequency_hz']:.3f}"

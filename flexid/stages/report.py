@@ -170,19 +170,29 @@ def _structure_and_modes(model: Model) -> list[str]:
         f"fit **{fmt(val.fit_percent)} %**, simulation MSE {fmt(val.mse_simulation)}"
         + (f"; cond(Φ) = {fmt(model.condition_number, 3)}." if model.condition_number is not None else ".")
     )
-    modes = model.modes or []
-    if modes:
-        out.append("")
-        rows = [[i, fmt(m.frequency_hz), fmt(m.damping_ratio, 3), fmt(m.beam_frequency_hz),
-                 "–" if m.relative_error is None else f"{100 * m.relative_error:+.3f}",
-                 "yes" if m.matched else "no (extra pole pair)"]
-                for i, m in enumerate(modes, 1)]
-        out.append(_table(["mode", "identified f (Hz)", "ζ", "nearest FD f (Hz)", "error (%)", "matched"], rows))
-        out.append("")
-        out.append("A matched mode is the identified one nearest to its FD mode; the others are pole pairs the fit "
-                   "uses for the truncated higher modes, the decimation filter and the noise (ζ of a few %).")
+    out += _mode_table(model.modes or [])
     out.append("")
     return out
+
+
+def _mode_table(modes: list) -> list[str]:
+    """The identified lightly damped modes against the FD beam's; a recording's (no beam frequency for any
+    mode: nothing was compared) alone, saying so."""
+    if not modes:
+        return []
+    if all(m.beam_frequency_hz is None for m in modes):
+        rows = [[i, fmt(m.frequency_hz), fmt(m.damping_ratio, 3)] for i, m in enumerate(modes, 1)]
+        return ["", _table(["mode", "identified f (Hz)", "ζ"], rows), "",
+                f"The signals are a recording: there are no FD or analytic beam modes to compare these with. They are "
+                f"the model's lightly damped pole pairs (ζ < {MODE_DAMPING_MAX}): the rig's modes where the model fits "
+                f"them, and possibly pairs the fit uses for unmodelled dynamics, the decimation filter or the noise."]
+    rows = [[i, fmt(m.frequency_hz), fmt(m.damping_ratio, 3), fmt(m.beam_frequency_hz),
+             "–" if m.relative_error is None else f"{100 * m.relative_error:+.3f}",
+             "yes" if m.matched else "no (extra pole pair)"]
+            for i, m in enumerate(modes, 1)]
+    return ["", _table(["mode", "identified f (Hz)", "ζ", "nearest FD f (Hz)", "error (%)", "matched"], rows), "",
+            "A matched mode is the identified one nearest to its FD mode; the others are pole pairs the fit "
+            "uses for the truncated higher modes, the decimation filter and the noise (ζ of a few %)."]
 
 
 def _controllers(report: Report, result: Result) -> list[str]:
