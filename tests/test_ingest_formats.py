@@ -158,3 +158,30 @@ def test_the_manifest_records_each_recordings_sha256(tmp_path):
     inputs = json.loads((tmp_path / "runs/rec/ingest/manifest.json").read_text())["inputs"]
     assert inputs == {str(tmp_path / name): hashlib.sha256((tmp_path / name).read_bytes()).hexdigest()
                       for name in ("est.csv", "val.csv")}
+
+
+def test_a_channel_named_like_a_simulated_field_is_titled_by_its_configured_name_and_unit(tmp_path):
+    """signals.mcap's schemas (the ros2msg comments and the plot topic's JSON Schema, read with the mcap library):
+    a recorded channel named ``torque`` or ``tip_displacement`` has its configured name as title and its configured
+    unit (none: "1"), not the simulator's "hub torque [N m]" or "tip displacement y(L, t) [m]"."""
+    from mcap.reader import make_reader
+
+    n = 3000
+    rng = np.random.default_rng(3)
+    u = np.repeat(rng.choice([-1.0, 1.0], size=n // 4), 4)
+    write_text(tmp_path / "rec.csv", np.arange(n) * 1e-3, u, np.convolve(u, [0.0, 0.5, 0.2])[:n])
+    (tmp_path / "rec.yaml").write_text(
+        "name: rec\ningest:\n  estimation:\n    path: rec.csv\n    time: t\n    channels:\n"
+        "      torque: {column: torque, unit: V}\n      tip_displacement: {column: tip}\n"
+        "identify:\n  input: torque\n  output: tip_displacement\n  orders: [2]\n")
+    r = flexid_cli("ingest", "rec.yaml", "--quiet", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    with open(tmp_path / "runs/rec/ingest/signals.mcap", "rb") as f:
+        schemas = {s.name: s.data.decode() for s in make_reader(f).get_summary().schemas.values()}
+    block = [line for line in schemas["flexid/msg/Signals"].splitlines() if line.startswith("float64[] ")]
+    assert block == ["float64[] t  # time [s]", "float64[] torque  # torque [V]",
+                     "float64[] tip_displacement  # tip_displacement [1]"]
+    props = json.loads(schemas["SignalsSample"])["properties"]
+    assert {k: (p["title"], p["unit"]) for k, p in props.items()} == {
+        "t": ("time", "s"), "torque": ("torque", "V"), "tip_displacement": ("tip_displacement", "1")}
+    assert "hub torque" not in props["torque"]["description"] and "N m" not in schemas["SignalsSample"]

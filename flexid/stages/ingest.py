@@ -159,6 +159,12 @@ def _units(ctx: StageContext) -> dict:
     return {"t": "s", **{n: c.unit for n, c in ctx.config.ingest.estimation.channels.items()}}
 
 
+def _fields(units: dict) -> dict[str, tuple[str, str]]:
+    """signals.mcap's title and unit of each field: the time, and each channel by its configured name and unit only
+    (not the simulator's title and unit of a field of the same name, :data:`flexid.store.mcap.SIGNAL_FIELDS`)."""
+    return {n: ("time" if n == "t" else n, u) for n, u in units.items()}
+
+
 def run(ctx: StageContext) -> None:
     p = ctx.prepared.pop(STAGE, None) or prepare(ctx)
     units = _units(ctx)
@@ -182,8 +188,7 @@ def run(ctx: StageContext) -> None:
             path = out.artifact(key)
             with open(path, "wb") as f:
                 m = ctx.mcap(f, STAGE)
-                write_signals(m, "/signals", "Signals", {"t": r.t, **r.channels}, ts, doc=doc,
-                              units={n: u for n, u in units.items() if u})
+                write_signals(m, "/signals", "Signals", {"t": r.t, **r.channels}, ts, doc=doc, known=_fields(units))
                 m.finish()
             out.seal(path)  # its fsync and sha256 (0.05 s) while the plot process still draws
         out.write_json("summary", summary)

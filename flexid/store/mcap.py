@@ -58,8 +58,9 @@ def sample_time_ns(sample_time: float) -> int:
     return int(ns)
 
 
-def _title_unit(field: str, units: Mapping[str, str] | None) -> tuple[str, str]:
-    title, unit = SIGNAL_FIELDS.get(field, (field.replace("_", " "), ""))
+def _title_unit(field: str, units: Mapping[str, str] | None,
+                known: Mapping[str, tuple[str, str]] = SIGNAL_FIELDS) -> tuple[str, str]:
+    title, unit = known.get(field, (field.replace("_", " "), ""))
     return title, (units or {}).get(field, unit)
 
 
@@ -87,11 +88,12 @@ def _model_schema(model: type[BaseModel], units: Mapping[str, str] | None = None
     return schema
 
 
-def _signal_schema(name: str, fields: Sequence[str], doc: str, units: Mapping[str, str] | None) -> dict:
+def _signal_schema(name: str, fields: Sequence[str], doc: str, units: Mapping[str, str] | None,
+                   known: Mapping[str, tuple[str, str]] = SIGNAL_FIELDS) -> dict:
     """The JSON Schema of a record's plot messages: one sample, every field a number or null."""
     props: dict = {}
     for f in fields:
-        title, unit = _title_unit(f, units)
+        title, unit = _title_unit(f, units, known)
         props[f] = {"type": ["number", "null"], "title": title, "unit": unit or "1",
                     "description": (f"{title}, {unit}" if unit else title) + " (null: not finite, e.g. a diverging loop)"}
     # the plot schema's text is 0.3's: files of records under the PLOT_MESSAGES bound keep their plot topic
@@ -99,13 +101,14 @@ def _signal_schema(name: str, fields: Sequence[str], doc: str, units: Mapping[st
             "type": "object", "properties": props, "required": list(props), "additionalProperties": False}
 
 
-def _block_schema(fields: Sequence[str], doc: str, units: Mapping[str, str] | None) -> bytes:
+def _block_schema(fields: Sequence[str], doc: str, units: Mapping[str, str] | None,
+                  known: Mapping[str, tuple[str, str]] = SIGNAL_FIELDS) -> bytes:
     """The ``ros2msg`` definition of a record's messages: a ``float64[]`` per field, ``# title [unit]`` beside it."""
     lines = [f"# {doc or ', '.join(fields)} ({SAMPLES_PER_MESSAGE} consecutive samples; NaN: not finite)",
              "uint64 first_index  # index of the message's first sample in the record [1 (sample index)]",
              "float64 sample_time  # time between two samples [s]"]
     for f in fields:
-        title, unit = _title_unit(f, units)
+        title, unit = _title_unit(f, units, known)
         lines.append(f"float64[] {f}  # {title} [{unit or '1'}]")
     return "\n".join(lines).encode() + b"\n"
 
@@ -171,25 +174,27 @@ class McapArtifact:
 
 
 def write_signals(artifact: McapArtifact, topic: str, name: str, columns: Mapping[str, np.ndarray], sample_time: float,
-                  doc: str = "", first_index: int = 0, units: Mapping[str, str] | None = None) -> None:
+                  doc: str = "", first_index: int = 0, units: Mapping[str, str] | None = None,
+                  known: Mapping[str, tuple[str, str]] = SIGNAL_FIELDS) -> None:
     """Write the record ``columns`` on ``topic`` (blocks of samples, schema ``flexid/msg/<name>``) and ``topic/plot``
     (every :func:`plot_step`-th sample, schema ``name + "Sample"``). ``first_index``: the index of the first sample in
     the whole record (e.g. the first validation sample: its log times line up with the record's other topics);
-    ``units``: the unit of fields not in :data:`SIGNAL_FIELDS` (or overriding it)."""
+    ``units``: the unit of fields not in :data:`SIGNAL_FIELDS` (or overriding it); ``known``: the title and unit by
+    field name in place of :data:`SIGNAL_FIELDS` (a recording's channels: their configured name and unit only)."""
     fields = list(columns)
     arrays = [np.ascontiguousarray(columns[f], dtype=float) for f in fields]  # no copy of a float64 column
     n = len(arrays[0]) if arrays else 0
     if any(len(a) != n for a in arrays):
         raise ValueError("columns differ in length")
     dt_ns = sample_time_ns(sample_time)
-    cid = artifact.channel(topic, f"flexid/msg/{name}", _block_schema(fields, doc, units))
+    cid = artifact.channel(topic, f"flexid/msg/{name}", _block_schema(fields, doc, units, known))
     starts = range(0, n, SAMPLES_PER_MESSAGE)
     finite = [a if np.isfinite(a).all() else np.where(np.isfinite(a), a, np.nan) for a in arrays]  # inf -> NaN
     artifact._add(cid, ((first_index + s) * dt_ns for s in starts),
                   (_block_bytes(first_index, dt_ns / 1e9, finite, s) for s in starts))
     step = plot_step(n, sample_time)
     picked = [finite_list(a[::step]) for a in arrays]
-    cid = artifact.channel(topic + "/plot", name + "Sample", _signal_schema(name, fields, doc, units))
+    cid = artifact.channel(topic + "/plot", name + "Sample", _signal_schema(name, fields, doc, units, known))
     artifact._add(cid, ((first_index + k) * dt_ns for k in range(0, n, step)),
                   (orjson.dumps(dict(zip(fields, row))) for row in zip(*picked)))
 
