@@ -268,3 +268,82 @@ def test_a_sample_time_below_a_microsecond_is_refused_by_key(workdir):
     _csv(workdir / "rec.csv", _rows())
     _config(workdir, extra="sample_time: 1.0e-10")
     _bad(workdir, "rec.yaml", "ingest.estimation.sample_time", "1e-06")
+
+
+@pytest.mark.parametrize("value", ["1e308", "-3e60", "1.0e51"])
+def test_a_value_beyond_the_magnitude_bound_names_the_cell(workdir, value):
+    """A finite cell whose square (or the spectra's fourth powers) would overflow: exit 2 naming the line, the
+    column and the bound, not numpy's RuntimeWarnings and a failed figure (it exited 1 with a traceback)."""
+    rows = _rows()
+    rows[99] = rows[99].rsplit(",", 1)[0] + "," + value
+    _csv(workdir / "bad.csv", rows)
+    _config(workdir, path="bad.csv")
+    _bad(workdir, "bad.csv", "line 101", "column 2 ('y')", f"channel 'out' is {float(value)!r}", "within ±1e+50")
+
+
+def test_a_scale_that_overflows_names_the_channel_and_its_scale(workdir):
+    _csv(workdir / "bad.csv", _rows())
+    _config(workdir, path="bad.csv", y='column: "y", scale: 1.0e300')
+    _bad(workdir, "bad.csv", "line 2, column 2 ('y')", "× scale 1e+300 =", "within ±1e+50", "channels.out")
+
+
+@pytest.mark.parametrize("case", ["a time cell", "time_scale"])
+def test_a_time_beyond_317_years_names_the_cell(workdir, case):
+    """1e308 s in the time column (or a time_scale that takes the times there): exit 2 naming the cell, not
+    overflowing least-squares sums and an internal error from the sample time's rounding."""
+    t, u, y = _signals()
+    if case == "a time cell":
+        t[-1] = 1e308
+    _csv(workdir / "bad.csv", [f"{a!r},{b!r},{c!r}" for a, b, c in zip(t, u, y)])
+    _config(workdir, path="bad.csv", extra="time: t" if case == "a time cell" else "time: t\n    time_scale: 1.0e300")
+    line = "line 801" if case == "a time cell" else "line 3"  # line 2 holds t = 0, which any scale keeps
+    _bad(workdir, "bad.csv", line, "column 0 ('t')", "beyond ±1e+10 s", "time_scale")
+
+
+def test_a_sample_time_over_a_million_seconds_is_refused_by_key(workdir):
+    _csv(workdir / "rec.csv", _rows())
+    _config(workdir, extra="sample_time: 1.0e300\n    resample: linear")
+    _bad(workdir, "rec.yaml", "ingest.estimation.sample_time", "1e+06")
+
+
+def test_sample_times_spanning_more_than_317_years_are_refused(workdir):
+    _csv(workdir / "bad.csv", [r.split(",", 1)[1] for r in _rows(20_001)], header="u,y")
+    _config(workdir, path="bad.csv", extra="format: text\n    sample_time: 1.0e6")
+    _bad(workdir, "bad.csv", "20001 samples at sample_time 1e+06 s", "check sample_time")
+
+
+def test_values_up_to_the_bound_give_finite_results_and_no_warning(tmp_path):
+    """Values (× scale) up to 1e50 with a linear detrend: exit 0, nothing on stderr (no RuntimeWarning from
+    numpy or the plot process), every number of summary.json finite, and the record scaled exactly:
+    signals.mcap's output is scale · raw − the least-squares line of it (numpy.polyfit here, tolerance
+    1e-12 relative to the bound: the line's rounding, ~1e-16 of |x|, times the 800 samples' condition)."""
+    import json
+    import math
+
+    from ingest_fixtures import read_mcap_record
+    from small_config import flexid_cli
+
+    t, u, y = _signals()
+    y[99] = 0.9e50 / 1e49  # with scale 1e49: 9e49, within the bound
+    _csv(tmp_path / "rec.csv", [f"{a!r},{b!r},{c!r}" for a, b, c in zip(t, u, y)])
+    _config(tmp_path, y='column: "y", scale: 1.0e49')
+    cfg = tmp_path / "rec.yaml"
+    cfg.write_text(cfg.read_text().replace("identify:", "  detrend: linear\nidentify:"))
+    r = flexid_cli("ingest", "rec.yaml", "--quiet", cwd=tmp_path)
+    assert r.returncode == 0 and r.stderr == "", r.stderr
+    summary = json.loads((tmp_path / "runs/rec/ingest/summary.json").read_text())
+
+    def numbers(v):
+        if isinstance(v, dict):
+            return [x for w in v.values() for x in numbers(w)]
+        if isinstance(v, list):
+            return [x for w in v for x in numbers(w)]
+        return [v] if isinstance(v, float) else []
+
+    out = summary["channels"]["out"]
+    assert all(math.isfinite(x) for x in numbers(out)) and out["std"] > 0 and 0 <= out["coherence_in_band"] <= 1
+    scaled = np.asarray(y) * 1e49
+    k = np.arange(scaled.size, dtype=float)
+    want = scaled - np.polyval(np.polyfit(k, scaled, 1), k)
+    got = read_mcap_record(tmp_path / "runs/rec/ingest/signals.mcap")["out"]
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * 1e50)

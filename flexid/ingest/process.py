@@ -11,7 +11,8 @@ Order of the steps (docs/recordings.md):
    the signals are then taken on the nominal grid t₀ + k·Ts. ``resample: linear``: every channel is
    interpolated onto t₀ + k·sample_time (error ≤ max|x''|·h²/8 for a step h of the recorded times);
 4. NaN/inf in a channel: ``gaps: error`` names the first; ``interpolate`` fills linearly (recorded);
-5. value = scale · raw; 6. (:func:`detrended`) detrend (none, mean, linear least squares) per written record.
+5. value = scale · raw, which must lie within ±:data:`MAX_MAGNITUDE` (else an error naming the first sample
+   beyond); 6. (:func:`detrended`) detrend (none, mean, linear least squares) per written record.
 """
 
 from __future__ import annotations
@@ -24,6 +25,16 @@ from flexid.ingest import RawRecording
 
 #: NaN runs listed in summary.json per channel (the count is always given)
 GAPS_LISTED = 20
+#: largest |scale · raw| of a channel (its unit). Finite is not enough: summary.json's spectra take fourth powers
+#: (the coherence |P_uy|²/(P_uu P_yy), a PSD up to (4/3)·1024·(2x)²/fs for Welch segments of 1024), which overflow
+#: from |x| ≈ 1e75 at fs = 1 Hz; at 1e50 a PSD is at most 5.5e103/fs and its square 3e207/fs², finite for every
+#: sample time below 1e40 s. No measured signal comes near 1e50 (a 64-bit counter: 1.8e19), so a value beyond is a
+#: corrupt cell or a wrong scale.
+MAX_MAGNITUDE = 1e50
+#: largest |record time| (s, after time_scale), 317 years: the grid's fit and steps stay exact to well below a
+#: nanosecond step's rounding, and a record's MCAP log times (whole ns from 0, uint64) fit (MCAP topics' times
+#: are taken from their first message, a time column is the rig's clock: seconds since 1970 are 1.7e9 s)
+MAX_TIME = 1e10
 
 
 @dataclass
@@ -47,6 +58,10 @@ def _check_increasing(raw: RawRecording, t: np.ndarray, name: str = "t") -> None
     bad = np.flatnonzero(~np.isfinite(t))
     if bad.size:
         raise raw.fail(f"{raw.where(name, int(bad[0]))}: time {t[bad[0]]} is not finite ({bad.size} such times)")
+    if t.size and (t.max() > MAX_TIME or t.min() < -MAX_TIME):
+        k = int(np.flatnonzero(np.abs(t) > MAX_TIME)[0])
+        raise raw.fail(f"{raw.where(name, k)}: time {float(t[k])!r} s is beyond ±{MAX_TIME:g} s (317 years; the times "
+                       f"are the time column × time_scale): check the cell and time_scale")
     d = np.diff(t)
     back = np.flatnonzero(d <= 0)
     if back.size:
@@ -121,6 +136,19 @@ def _fill(raw: RawRecording, name: str, x: np.ndarray, t: np.ndarray, rec, offse
     return out, info
 
 
+def _check_magnitude(raw: RawRecording, name: str, x: np.ndarray, scale: float, offset: int) -> None:
+    """``scale · x`` (``x``: a channel's finite raw values, sample 0 at ``offset`` in the file) must lie within
+    ±:data:`MAX_MAGNITUDE`; else an error naming the first sample beyond, its place and the scale."""
+    limit = MAX_MAGNITUDE / abs(scale)  # x.max() and x.min(): two passes, no temporary (0.5 ms per 10⁶ samples)
+    if x.size and (x.max() > limit or x.min() < -limit):
+        k = int(np.flatnonzero(np.abs(x) > limit)[0])
+        value = float(x[k])
+        times = f" × scale {scale:g} = {value * scale:.3g}" if scale != 1.0 else ""
+        raise raw.fail(f"{raw.where(name, offset + k)}: channel '{name}' is {value!r}{times}; a channel's values "
+                       f"(× its scale) must lie within ±{MAX_MAGNITUDE:g} (check the cell, and the channel's scale "
+                       f"and unit in channels.{name})")
+
+
 def _detrend(x: np.ndarray, how: str) -> tuple[np.ndarray, dict]:
     if how == "none":
         return x, {}
@@ -138,6 +166,9 @@ def to_record(raw: RawRecording, rec) -> Record:
         if rec.sample_time is None:
             raise raw.fail("the file has no time column: set sample_time (s), or time: the column of times")
         n = min(a.size for a in raw.channels.values())
+        if (n - 1) * rec.sample_time > MAX_TIME:
+            raise raw.fail(f"{n} samples at sample_time {rec.sample_time:g} s span {(n - 1) * rec.sample_time:.3g} s, "
+                           f"more than {MAX_TIME:g} s (317 years): check sample_time")
         t_raw = np.arange(n, dtype=np.float64) * whole_ns(rec.sample_time)
     else:
         t_raw = raw.time
@@ -181,6 +212,7 @@ def _on_common_times(raw: RawRecording, rec, t_raw: np.ndarray) -> Record:
     channels, gaps = {}, {}
     for name, x in raw.channels.items():
         x, gaps[name] = _fill(raw, name, x[cut], grid, rec, cut.start)
+        _check_magnitude(raw, name, x, rec.channels[name].scale, cut.start)
         channels[name] = x * rec.channels[name].scale if rec.channels[name].scale != 1.0 else x
     time = {"source": raw.time_source, "resampled": False, "start": float(t[0]), "samples_dropped_by_trim":
             int(t_raw.size - t.size), **facts}
@@ -204,6 +236,7 @@ def _resampled(raw: RawRecording, rec, times: dict[str, np.ndarray]) -> Record:
         t = times[name]
         x, gaps[name] = _fill(raw, name, x, t, rec, 0)
         steps.append(np.diff(t))
+        _check_magnitude(raw, name, x, rec.channels[name].scale, 0)
         channels[name] = np.interp(grid, t, x) * rec.channels[name].scale
     first = next(iter(times.values()))
     _, ts_fit, resid = _grid_fit(first)

@@ -65,9 +65,10 @@ class Recording(Section):
 
     path: str = Field(..., min_length=1, description="file, relative to the config file: .csv .tsv .txt .dat | .mat | .mcap")
     format: Literal["auto", "text", "mat", "mcap"] = Field("auto", description="auto: from the file name's suffix")
-    sample_time: Optional[float] = Field(None, ge=1e-6, description="s; required when the file has no time column; "
-                                         "with resample: linear, the grid's step. At least 1 µs: the MCAP log times are "
-                                         "whole nanoseconds, so a shorter step would be rounded by more than 0.05 %")
+    sample_time: Optional[float] = Field(None, ge=1e-6, le=1e6, description="s; required when the file has no time "
+                                         "column; with resample: linear, the grid's step. At least 1 µs: the MCAP log "
+                                         "times are whole nanoseconds, so a shorter step would be rounded by more than "
+                                         "0.05 %; at most 10⁶ s (11.6 days): the record's times stay within 1e10 s")
     time: Optional[Union[int, str]] = Field(None, description="column / variable / MCAP field path of the times in s "
                                             "(MCAP default: the log time)")
     time_scale: float = Field(1.0, gt=0, description="seconds per unit of the time column (e.g. 0.001 for ms)")
