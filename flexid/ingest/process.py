@@ -145,7 +145,7 @@ def _check_magnitude(raw: RawRecording, name: str, x: np.ndarray, scale: float, 
         value = float(x[k])
         times = f" × scale {scale:g} = {value * scale:.3g}" if scale != 1.0 else ""
         raise raw.fail(f"{raw.where(name, offset + k)}: channel '{name}' is {value!r}{times}; a channel's values "
-                       f"(× its scale) must lie within ±{MAX_MAGNITUDE:g} (check the cell, and the channel's scale "
+                       f"(× its scale) must lie within ±{MAX_MAGNITUDE:g} (check that sample, and the channel's scale "
                        f"and unit in channels.{name})")
 
 
