@@ -281,6 +281,15 @@ def test_a_value_beyond_the_magnitude_bound_names_the_cell(workdir, value):
     _bad(workdir, "bad.csv", "line 101", "column 2 ('y')", f"channel 'out' is {float(value)!r}", "within ±1e+50")
 
 
+def test_a_value_beyond_the_magnitude_bound_is_refused_before_resampling(workdir):
+    """resample: linear interpolates the recorded values: they are checked where they are in the file."""
+    rows = _rows()
+    rows[99] = rows[99].rsplit(",", 1)[0] + ",1e308"
+    _csv(workdir / "bad.csv", rows)
+    _config(workdir, path="bad.csv", extra="time: t\n    resample: linear\n    sample_time: 0.005")
+    _bad(workdir, "bad.csv", "line 101", "column 2 ('y')", "channel 'out' is 1e+308", "within ±1e+50")
+
+
 def test_a_scale_that_overflows_names_the_channel_and_its_scale(workdir):
     _csv(workdir / "bad.csv", _rows())
     _config(workdir, path="bad.csv", y='column: "y", scale: 1.0e300')
