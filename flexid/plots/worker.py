@@ -93,18 +93,10 @@ def _exit_when_orphaned(command: int) -> None:
     """
     try:
         select.select([os.pidfd_open(command)], [], [])  # readable once the command has ended
-    except OSError:  # a kernel without pidfd (before Linux 5.3): ask every 0.5 s
-        while _exists(command):
+    except OSError:  # a kernel without pidfd (before Linux 5.3): look every 0.5 s
+        while os.path.exists(f"/proc/{command}"):
             time.sleep(0.5)
     os._exit(0)
-
-
-def _exists(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    return True
 
 
 def _start_process(command: int) -> None:
