@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Literal
 
 import typer
+from typer.core import TyperCommand
 
 from flexid import __version__, interrupts
 from flexid.errors import ConfigError, UpstreamError, UserError
@@ -138,16 +139,11 @@ def _failed(exc: Exception) -> None:
     raise typer.Exit(1) from None
 
 
-def _command(name: str, **options):
-    """``app.command(name, **options)`` whose body runs under :func:`_guarded` (exit codes, the stop's note)."""
-    def register(fn):
-        @functools.wraps(fn)  # typer reads the options from the wrapped signature
-        def command(*args, **kwargs) -> None:
-            _guarded(lambda: fn(*args, **kwargs))
+class _Guarded(TyperCommand):
+    """The class of every command: its body runs under :func:`_guarded` (exit codes, the stop's note)."""
 
-        return app.command(name, **options)(command)
-
-    return register
+    def invoke(self, ctx) -> None:
+        _guarded(functools.partial(super().invoke, ctx))
 
 
 def _run_locked(config, runs_dir, quiet, wait, plot_format, stage: str | None, force: bool = True) -> None:
@@ -171,20 +167,17 @@ def _run_locked(config, runs_dir, quiet, wait, plot_format, stage: str | None, f
         _locked(ctx, wait, lambda ctx: pipeline.run(ctx, force=force) if stage is None else run_stage(ctx, stage))
 
 
-def _stage_command(stage: str):
-    def command(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt, quiet: bool = QuietOpt,
-                wait: float = WaitOpt, plot_format: PlotFormat = PlotFormatOpt) -> None:
-        _run_locked(config, runs_dir, quiet, wait, plot_format, stage)
-
-    return command
+def _stage(command: typer.Context, config: Path = ConfigArg, runs_dir: Path = RunsDirOpt, quiet: bool = QuietOpt,
+           wait: float = WaitOpt, plot_format: PlotFormat = PlotFormatOpt) -> None:
+    _run_locked(config, runs_dir, quiet, wait, plot_format, command.info_name)  # the stage the command is named after
 
 
-for _stage in catalog.STAGES.values():  # one command per stage of the catalog with a summary (not export)
-    if _stage.summary:
-        _command(_stage.name, help=_stage.summary)(_stage_command(_stage.name))
+for _s in catalog.STAGES.values():  # one command per stage of the catalog with a summary (not export)
+    if _s.summary:
+        app.command(_s.name, help=_s.summary, cls=_Guarded)(_stage)
 
 
-@_command("run")
+@app.command("run", cls=_Guarded)
 def run(
     config: Path = ConfigArg,
     runs_dir: Path = RunsDirOpt,
@@ -197,7 +190,7 @@ def run(
     _run_locked(config, runs_dir, quiet, wait, plot_format, None, force)
 
 
-@_command("export")
+@app.command("export", cls=_Guarded)
 def export(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt, quiet: bool = QuietOpt, wait: float = WaitOpt) -> None:
     """Write RUNS_DIR/<name>/export/model.mat (MATLAB: A, B for idpoly(A, B, 1, 1, 1, 0, Ts), Ts, nk, u_scale, y_scale, a struct per optimiser with Kp, Ki, Kd, b, N, Ts, cost, feasible), model.npz, controller.json (each controller's state-space and difference equations) and flexid_controller.h/.c (C99: init and step with the saturation); notes an infeasible controller; identify and tune must be current."""
     from flexid.api import Run
@@ -212,7 +205,7 @@ def export(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt, quiet: bool = 
     _locked(_context(config, runs_dir, quiet), wait, body)
 
 
-@_command("runs")
+@app.command("runs", cls=_Guarded)
 def runs(runs_dir: Path = RunsDirOpt) -> None:
     """List every run folder under RUNS_DIR with each stage's status (current / stale / missing / failed / running) and its headline numbers (order, fit %, cost per optimiser, FD stability)."""
     from flexid.runs_table import runs_table
@@ -220,7 +213,7 @@ def runs(runs_dir: Path = RunsDirOpt) -> None:
     typer.echo(runs_table(runs_dir))
 
 
-@_command("show")
+@app.command("show", cls=_Guarded)
 def show(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt) -> None:
     """Print one run's summary: stage status (config sections included), model and its modes, controllers, step metrics on the model and the FD beam. Exit status 3 when a stage is stale or failed (its lines end in [stale]) or an artifact is unreadable (a last unreadable: line names it)."""
     from flexid.api import Run
@@ -235,7 +228,7 @@ def show(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt) -> None:
         raise typer.Exit(code)
 
 
-@_command("sweep")
+@app.command("sweep", cls=_Guarded)
 def sweep(
     sweep_file: Path = typer.Argument(..., help="sweep YAML: {name, base: CONFIG, grid: {dotted.key: \\[values]}} (docs/sweep.md)",
                                       show_default=False),
