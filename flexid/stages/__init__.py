@@ -102,29 +102,27 @@ class StageContext:
     def progress(self, total: int, label: str) -> "contextmanager[Progress]":
         return progress(total, label, self.quiet)
 
-    def _read_path(self, stage: str, key: str) -> Path:
-        """Where ``stage``'s artifact ``key`` is read from: its temporary folder while it awaits its commit."""
-        if stage in self.session.pending:
-            out = self.session.pending[stage][0]
-            return out.building / self.run.path(stage, key).relative_to(out.folder)
-        return self.run.path(stage, key)
-
     def require_current(self, stage: str) -> None:
         """:meth:`RunFolder.require_current` for ``stage``; a stage this command just ran and has not committed yet is current."""
         if stage not in self.session.pending:
             self.run.require_current(stage, self.config)
 
     def source(self, stage: str, key: str) -> McapSource:
-        """An upstream MCAP artifact with the command that recreates it."""
-        return McapSource(self._read_path(stage, key), self.run.command(stage), shown=self.run.path(stage, key))
+        """An upstream artifact with the command that recreates it, named by its final path; read from the
+        stage's temporary folder while it awaits its commit."""
+        final = path = self.run.path(stage, key)
+        if stage in self.session.pending:
+            out = self.session.pending[stage][0]
+            path = out.building / final.relative_to(out.folder)
+        return McapSource(path, self.run.command(stage), shown=final)
 
     def read_document(self, stage: str, key: str):
         """An upstream JSON artifact as its pydantic model (:func:`flexid.store.documents.read_document`)."""
         # here, not at the top: the documents' models are 0.04 s of imports that flexid ingest never uses
         from flexid.store.documents import read_document
 
-        return read_document(self._read_path(stage, key), stage, key, self.run.command(stage),
-                             shown=self.run.path(stage, key))[1]
+        src = self.source(stage, key)
+        return read_document(src.path, stage, key, src.command, shown=src.shown)[1]
 
     def mcap(self, stream: IO[bytes], stage: str) -> McapArtifact:
         return McapArtifact(stream, stage=stage, config_text=self.config_text,

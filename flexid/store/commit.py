@@ -48,7 +48,7 @@ def _fsync_dir(path: Path) -> None:
 class StageOutput:
     """Builds a stage folder in ``.<stage>.tmp-*``; the paths it hands out (:meth:`artifact`, :meth:`plot`,
     :meth:`temp_path`) are in there under their final names. ``state``: ``building``, then ``committed``;
-    or ``restored`` / ``recoverable`` after a failed swap."""
+    ``recoverable`` when a failed swap could not put the previous folder back."""
 
     run: RunFolder
     stage: str
@@ -130,9 +130,7 @@ class StageOutput:
 
     def _user_files(self, outputs: dict[str, str]) -> list[Path]:
         """Files of the current stage folder that flexid did not write, then or now (``outputs``): kept across the swap."""
-        if not self.folder.is_dir():
-            return []
-        manifest, _ = self.run.load_manifest(self.stage)
+        manifest, _ = self.run.load_manifest(self.stage)  # none, and no files, for a folder not written yet
         written = {self.run.relative(self.run.manifest_path(self.stage)), *outputs}
         if manifest is not None and isinstance(manifest.get("outputs"), dict):
             written |= set(manifest["outputs"])
@@ -175,7 +173,6 @@ class StageOutput:
                 if had_old:
                     try:
                         os.rename(old, self.folder)
-                        self.state = "restored"
                     except BaseException:
                         self.state = "recoverable"
                 raise

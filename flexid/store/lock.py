@@ -90,8 +90,7 @@ def hold(root: Path, wait: float = 0.0, notify=None) -> Iterator[None]:
                 except OSError as exc:
                     if exc.errno not in (errno.ENOLCK, errno.EOPNOTSUPP, errno.EINVAL):
                         raise
-                    use_flock = False
-                    continue
+                    use_flock = False  # the record alone is the lock from here
             holder = _read_holder(path)
             if not use_flock and _holder_alive(holder) is False:
                 break

@@ -196,7 +196,7 @@ def write_signals(artifact: McapArtifact, topic: str, name: str, columns: Mappin
 
 @dataclass(frozen=True)
 class McapSource:
-    """An MCAP file to read and the command that recreates it (for error messages)."""
+    """An artifact file to read (MCAP or JSON) and the command that recreates it (for error messages)."""
 
     path: Path
     command: str | None = None
