@@ -45,13 +45,10 @@ def json_safe(obj: Any) -> Any:
         return {str(k): json_safe(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
         return [json_safe(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return json_safe(obj.tolist())
-    if isinstance(obj, (np.floating, float)):
-        v = float(obj)
-        return v if v - v == 0 else None  # inf - inf and nan - nan are nan
-    if isinstance(obj, (np.integer, np.bool_)):
-        return obj.item()  # int, bool
+    if isinstance(obj, (np.ndarray, np.generic)):
+        return json_safe(obj.tolist())  # a list of Python numbers, or a Python scalar (float, int, bool, complex)
+    if isinstance(obj, float):
+        return obj if obj - obj == 0 else None  # inf - inf and nan - nan are nan
     if isinstance(obj, complex):
         return {"re": obj.real, "im": obj.imag}
     return obj
