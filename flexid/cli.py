@@ -37,7 +37,6 @@ app = typer.Typer(
     ),
     no_args_is_help=True,
     context_settings={"help_option_names": ["-h", "--help"]},
-    add_completion=True,
     pretty_exceptions_enable=False,
 )
 

@@ -156,14 +156,13 @@ class StageContext:
     def commit_pending(self) -> None:
         """Wait for the figures of the stage awaiting its commit and commit it; if a figure fails (or the
         wait is stopped) the plot worker is killed and the temporary folder removed."""
-        for stage, (out, lines) in list(self.session.pending.items()):
+        while self.session.pending:  # one stage at most: output() commits the last before it opens the next
+            _, (out, lines) = self.session.pending.popitem()
             try:
                 self.plot_worker.wait()
                 out.commit()
             except BaseException as exc:
                 self.plot_worker.abort()
                 out.fail(exc)
-            finally:
-                del self.session.pending[stage]
             for line in lines:  # only once committed
                 self.echo(line)

@@ -101,7 +101,6 @@ for _stage in (
     Stage("export", {"mat": "model.mat", "npz": "model.npz", "controller": "controller.json",
                      "c_header": "flexid_controller.h", "c_source": "flexid_controller.c"}, ("tune", "identify"),
           pipeline=False),
-    # optional: only for a config with an adapt: section (flexid adapt; flexid run after evaluate)
     Stage("adapt", {"report": "report.json", "report_md": "report.md", "trace": "trace.mcap"},
           ("tune", "identify", "simulate"), seeded=True, plots="adapt",
           when=lambda config: getattr(config, "adapt", None) is not None, summary=(
@@ -116,5 +115,5 @@ def pipeline(config: Any = None) -> tuple[str, ...]:
     """The stages ``flexid run`` runs for ``config``, in order (for None: the stages every config runs,
     i.e. without the conditional ones such as ``adapt``)."""
     return tuple(s.name for s in STAGES.values()
-                 if s.pipeline and (s.when is None if config is None else (s.when is None or s.when(config)))
+                 if s.pipeline and (s.when is None or (config is not None and s.when(config)))
                  and not (s.name == "simulate" and _records(config)))  # a recording's run starts with ingest
