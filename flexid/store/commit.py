@@ -107,17 +107,14 @@ class StageOutput:
         if self.state != "committed":
             shutil.rmtree(self.building, ignore_errors=True)
         self._pending.clear()
-        named = exc
         if isinstance(exc, KeyboardInterrupt):
-            named = noted(exc, self._interrupted())
-        elif isinstance(exc, OSError) and exc.filename is None and self.last_file is not None:
-            named = OSError(exc.errno, f"{exc.strerror} (writing {self.last_file})")
-        elif isinstance(exc, OSError) and exc.filename is not None and Path(exc.filename).is_relative_to(self.building):
+            raise noted(exc, self._interrupted())
+        if isinstance(exc, OSError) and exc.filename is None and self.last_file is not None:
+            raise OSError(exc.errno, f"{exc.strerror} (writing {self.last_file})") from exc
+        if isinstance(exc, OSError) and exc.filename is not None and Path(exc.filename).is_relative_to(self.building):
             rel = Path(exc.filename).relative_to(self.building)
-            named = OSError(exc.errno, f"{exc.strerror} (writing {self.folder / rel})")
-        if named is exc:
-            raise exc
-        raise named from exc
+            raise OSError(exc.errno, f"{exc.strerror} (writing {self.folder / rel})") from exc
+        raise exc
 
     def _interrupted(self) -> str:
         """What an interruption left, true for the current ``state`` (printed by the CLI)."""
