@@ -106,7 +106,6 @@ class StageOutput:
         """
         if self.state != "committed":
             shutil.rmtree(self.building, ignore_errors=True)
-        self._pending.clear()
         if isinstance(exc, KeyboardInterrupt):
             raise noted(exc, self._interrupted())
         if isinstance(exc, OSError) and exc.filename is None and self.last_file is not None:
@@ -143,7 +142,6 @@ class StageOutput:
             if not tmp.is_file():
                 raise RuntimeError(f"stage {self.stage} reserved {tmp.name} but never wrote it")
             outputs[f"{self.stage}/{tmp.relative_to(self.building).as_posix()}"] = self.seal(tmp)
-        self._pending.clear()
         for user in self._user_files(outputs):
             kept = self.building / user.relative_to(self.folder)
             kept.parent.mkdir(parents=True, exist_ok=True)
