@@ -104,8 +104,7 @@ class StageOutput:
         name (the temporary folder is gone by the time anyone reads it), one without a file name (a full
         disk) with the file being written.
         """
-        if self.state != "committed":
-            shutil.rmtree(self.building, ignore_errors=True)
+        shutil.rmtree(self.building, ignore_errors=True)  # nothing there once committed (it is the stage folder)
         if isinstance(exc, KeyboardInterrupt):
             raise noted(exc, self._interrupted())
         if isinstance(exc, OSError) and exc.filename is None and self.last_file is not None:
@@ -173,8 +172,7 @@ class StageOutput:
                 raise
             self.state = "committed"
             _fsync_dir(self.run.root)
-        if had_old:
-            shutil.rmtree(old, ignore_errors=True)
+        shutil.rmtree(old, ignore_errors=True)  # the previous folder, if there was one
 
 
 @contextmanager
