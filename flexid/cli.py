@@ -249,17 +249,13 @@ def sweep(
         raise typer.Exit(code)
 
 
-def _version(value: bool) -> None:
-    if value:
+@app.callback(invoke_without_command=True)  # flexid --version alone
+def _main(
+    version: bool = typer.Option(False, "--version", "-V", help="print the version and exit"),
+) -> None:
+    if version:
         typer.echo(f"flexid {__version__}")
         raise typer.Exit()
-
-
-@app.callback()
-def _main(
-    version: bool = typer.Option(False, "--version", "-V", callback=_version, is_eager=True, help="print the version and exit"),
-) -> None:
-    pass
 
 
 #: the commands that end without the interpreter's teardown (the others may leave it work: dask's cluster)
