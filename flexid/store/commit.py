@@ -46,9 +46,9 @@ def _fsync_dir(path: Path) -> None:
 
 @dataclass
 class StageOutput:
-    """Builds a stage folder in ``.<stage>.tmp-*``; the paths it hands out (:meth:`artifact`, :meth:`plot`,
-    :meth:`temp_path`) are in there under their final names. ``state``: ``building``, then ``committed``;
-    ``recoverable`` when a failed swap could not put the previous folder back."""
+    """Builds the stage folder ``folder`` in ``building`` (``.<stage>.tmp-*``); the paths it hands out
+    (:meth:`artifact`, :meth:`plot`, :meth:`temp_path`) are in there under their final names. ``state``:
+    ``building``, then ``committed``; ``recoverable`` when a failed swap could not put the previous folder back."""
 
     run: RunFolder
     stage: str
@@ -61,11 +61,8 @@ class StageOutput:
     _pending: list[Path] = field(default_factory=list, init=False)
 
     def __post_init__(self) -> None:
+        self.folder = self.run.stage_dir(self.stage)
         self.building = self.run.root / f".{self.stage}.tmp-{secrets.token_hex(4)}"
-
-    @property
-    def folder(self) -> Path:
-        return self.run.stage_dir(self.stage)
 
     def temp_path(self, final: Path) -> Path:
         """Where to write the file that becomes ``final`` (a path in the stage folder) on commit."""
