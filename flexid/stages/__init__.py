@@ -22,11 +22,6 @@ from flexid.store.folder import RunFolder
 from flexid.store.mcap import McapArtifact, McapSource
 
 
-def _stderr(message: str) -> None:
-    with suppress(OSError, ValueError, AttributeError):  # None: started with stderr closed
-        print(message, file=sys.stderr, flush=True)
-
-
 def run_stage(ctx: "StageContext", stage: str) -> None:
     """Run the catalog's ``flexid.stages.<stage>.run(ctx)``; its manifest's wall time counts from here."""
     interrupts.STOP.check()
@@ -86,11 +81,12 @@ class StageContext:
             with suppress(OSError):
                 sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - for the rest of the process (no second warning)
             why = getattr(exc, "strerror", None) or type(exc).__name__
-            _stderr(f"warning: stdout cannot be written ({why}); the command goes on without its terminal output")
+            self.warn(f"stdout cannot be written ({why}); the command goes on without its terminal output")
 
     def warn(self, message: str) -> None:
         """``warning: <message>`` on stderr, the one way a stage warns (also under --quiet, as in 0.2)."""
-        _stderr(f"warning: {message}")
+        with suppress(OSError, ValueError, AttributeError):  # None: started with stderr closed
+            print(f"warning: {message}", file=sys.stderr, flush=True)
 
     def echo_committed(self, stage: str, message: str) -> None:
         """:meth:`echo` once ``stage`` is committed (now, or when ``flexid run`` commits it; never if that fails)."""
