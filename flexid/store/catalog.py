@@ -79,7 +79,6 @@ for _stage in (
               "Simulate the hub-beam-payload by finite differences under the simulate.torque excitation "
               "(bang_bang, prbs, multisine, chirp), and the optional simulate.validation experiment. Writes "
               "signals.mcap (topic /signals), validation.mcap, summary.json (natural frequencies, λ²) and plots.")),
-    # a rig's recordings in place of simulate (issue 23; flexid/stages/ingest.py), same artifact keys
     Stage("ingest", {"signals": "signals.mcap", "summary": "summary.json", "validation": "validation.mcap"},
           plots="ingest", when=_records, summary=(
               "Read the recordings of ingest.estimation (and ingest.validation) -- delimited text, .mat or MCAP "
