@@ -13,7 +13,6 @@ from pathlib import Path
 from typing import Literal
 
 import typer
-from typer.core import TyperCommand
 
 from flexid import __version__, interrupts
 from flexid.errors import ConfigError, UpstreamError, UserError
@@ -40,7 +39,24 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 
-ConfigArg = typer.Argument(..., help="YAML config file (see configs/paper.yaml for every key).", show_default=False)
+ConfigArg = typer.Argument(..., help="YAML config file (see configs/paper.yaml for every key).", show_default=False,
+                           metavar="CONFIG")
+
+
+class _Command(typer.core.TyperCommand):
+    """The class of every command: its body runs under :func:`_guarded` (exit codes, the stop's note), and its
+    usage line names a required argument by its metavar, as README.md and the docs write it
+    (``flexid ingest [OPTIONS] CONFIG``): typer writes one as ``{metavar}``, which reads like a set of values."""
+
+    def invoke(self, ctx) -> None:
+        _guarded(functools.partial(super().invoke, ctx))
+
+    def collect_usage_pieces(self, ctx) -> list[str]:
+        pieces = [self.options_metavar] if self.options_metavar else []
+        for param in self.get_params(ctx):
+            plain = param.param_type_name == "argument" and param.required and param.metavar and param.nargs == 1
+            pieces.extend([param.metavar] if plain else param.get_usage_pieces(ctx))
+        return pieces
 
 
 def _runs_dir(value) -> Path:
@@ -138,13 +154,6 @@ def _failed(exc: Exception) -> None:
     raise typer.Exit(1) from None
 
 
-class _Guarded(TyperCommand):
-    """The class of every command: its body runs under :func:`_guarded` (exit codes, the stop's note)."""
-
-    def invoke(self, ctx) -> None:
-        _guarded(functools.partial(super().invoke, ctx))
-
-
 def _run_locked(config, runs_dir, quiet, wait, plot_format, stage: str | None, force: bool = True) -> None:
     """``flexid <stage>``, or ``flexid run`` for ``stage=None``: plot processes, context, then the stage or
     the pipeline under the lock. A config's recordings are read before the lock (a bad one leaves the runs
@@ -173,10 +182,10 @@ def _stage(command: typer.Context, config: Path = ConfigArg, runs_dir: Path = Ru
 
 for _s in catalog.STAGES.values():  # one command per stage of the catalog with a summary (not export)
     if _s.summary:
-        app.command(_s.name, help=_s.summary, cls=_Guarded)(_stage)
+        app.command(_s.name, help=_s.summary, cls=_Command)(_stage)
 
 
-@app.command("run", cls=_Guarded)
+@app.command("run", cls=_Command)
 def run(
     config: Path = ConfigArg,
     runs_dir: Path = RunsDirOpt,
@@ -189,7 +198,7 @@ def run(
     _run_locked(config, runs_dir, quiet, wait, plot_format, None, force)
 
 
-@app.command("export", cls=_Guarded)
+@app.command("export", cls=_Command)
 def export(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt, quiet: bool = QuietOpt, wait: float = WaitOpt) -> None:
     """Write RUNS_DIR/<name>/export/model.mat (MATLAB: A, B for idpoly(A, B, 1, 1, 1, 0, Ts), Ts, nk, u_scale, y_scale, a struct per optimiser with Kp, Ki, Kd, b, N, Ts, cost, feasible), model.npz, controller.json (each controller's state-space and difference equations) and flexid_controller.h/.c (C99: init and step with the saturation); notes an infeasible controller; identify and tune must be current."""
     from flexid.api import Run
@@ -204,7 +213,7 @@ def export(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt, quiet: bool = 
     _locked(_context(config, runs_dir, quiet), wait, body)
 
 
-@app.command("runs", cls=_Guarded)
+@app.command("runs", cls=_Command)
 def runs(runs_dir: Path = RunsDirOpt) -> None:
     """List every run folder under RUNS_DIR with each stage's status (current / stale / missing / failed / running) and its headline numbers (order, fit %, cost per optimiser, FD stability)."""
     from flexid.runs_table import runs_table
@@ -212,7 +221,7 @@ def runs(runs_dir: Path = RunsDirOpt) -> None:
     typer.echo(runs_table(runs_dir))
 
 
-@app.command("show", cls=_Guarded)
+@app.command("show", cls=_Command)
 def show(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt) -> None:
     """Print one run's summary: stage status (config sections included), model and its modes, controllers, step metrics on the model and the FD beam. Exit status 3 when a stage is stale or failed (its lines end in [stale]) or an artifact is unreadable (a last unreadable: line names it)."""
     from flexid.api import Run
@@ -227,10 +236,10 @@ def show(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt) -> None:
         raise typer.Exit(code)
 
 
-@app.command("sweep", cls=_Guarded)
+@app.command("sweep", cls=_Command)
 def sweep(
     sweep_file: Path = typer.Argument(..., help="sweep YAML: {name, base: CONFIG, grid: {dotted.key: \\[values]}} (docs/sweep.md)",
-                                      show_default=False),
+                                      show_default=False, metavar="SWEEP_FILE"),
     scheduler: str = typer.Option(None, "--scheduler", help="address of a running dask scheduler, e.g. tcp://host:8786 "
                                   "(default: a local cluster of worker processes)"),
     workers: int = typer.Option(None, "--workers", min=1, help="worker processes of the local cluster (default: one per core)"),
