@@ -88,27 +88,23 @@ def _model_schema(model: type[BaseModel], units: Mapping[str, str] | None = None
     return schema
 
 
-def _signal_schema(name: str, fields: Sequence[str], doc: str, units: Mapping[str, str] | None,
-                   known: Mapping[str, tuple[str, str]] = SIGNAL_FIELDS) -> dict:
-    """The JSON Schema of a record's plot messages: one sample, every field a number or null."""
+def _signal_schema(name: str, titles: Mapping[str, tuple[str, str]], doc: str) -> dict:
+    """The JSON Schema of a record's plot messages: one sample, each field of ``titles`` (title, unit) a number or null."""
     props: dict = {}
-    for f in fields:
-        title, unit = _title_unit(f, units, known)
+    for f, (title, unit) in titles.items():
         props[f] = {"type": ["number", "null"], "title": title, "unit": unit or "1",
                     "description": (f"{title}, {unit}" if unit else title) + " (null: not finite, e.g. a diverging loop)"}
     # the plot schema's text is 0.3's: files of records under the PLOT_MESSAGES bound keep their plot topic
-    return {"title": name, "description": f"{doc or ', '.join(fields)} (one sample, at most one per 4 ms)",
+    return {"title": name, "description": f"{doc or ', '.join(titles)} (one sample, at most one per 4 ms)",
             "type": "object", "properties": props, "required": list(props), "additionalProperties": False}
 
 
-def _block_schema(fields: Sequence[str], doc: str, units: Mapping[str, str] | None,
-                  known: Mapping[str, tuple[str, str]] = SIGNAL_FIELDS) -> bytes:
+def _block_schema(titles: Mapping[str, tuple[str, str]], doc: str) -> bytes:
     """The ``ros2msg`` definition of a record's messages: a ``float64[]`` per field, ``# title [unit]`` beside it."""
-    lines = [f"# {doc or ', '.join(fields)} ({SAMPLES_PER_MESSAGE} consecutive samples; NaN: not finite)",
+    lines = [f"# {doc or ', '.join(titles)} ({SAMPLES_PER_MESSAGE} consecutive samples; NaN: not finite)",
              "uint64 first_index  # index of the message's first sample in the record [1 (sample index)]",
              "float64 sample_time  # time between two samples [s]"]
-    for f in fields:
-        title, unit = _title_unit(f, units, known)
+    for f, (title, unit) in titles.items():
         lines.append(f"float64[] {f}  # {title} [{unit or '1'}]")
     return "\n".join(lines).encode() + b"\n"
 
@@ -187,14 +183,15 @@ def write_signals(artifact: McapArtifact, topic: str, name: str, columns: Mappin
     if any(len(a) != n for a in arrays):
         raise ValueError("columns differ in length")
     dt_ns = sample_time_ns(sample_time)
-    cid = artifact.channel(topic, f"flexid/msg/{name}", _block_schema(fields, doc, units, known))
+    titles = {f: _title_unit(f, units, known) for f in fields}
+    cid = artifact.channel(topic, f"flexid/msg/{name}", _block_schema(titles, doc))
     starts = range(0, n, SAMPLES_PER_MESSAGE)
     finite = [a if np.isfinite(a).all() else np.where(np.isfinite(a), a, np.nan) for a in arrays]  # inf -> NaN
     artifact._add(cid, ((first_index + s) * dt_ns for s in starts),
                   (_block_bytes(first_index, dt_ns / 1e9, finite, s) for s in starts))
     step = plot_step(n, sample_time)
     picked = [finite_list(a[::step]) for a in arrays]
-    cid = artifact.channel(topic + "/plot", name + "Sample", _signal_schema(name, fields, doc, units, known))
+    cid = artifact.channel(topic + "/plot", name + "Sample", _signal_schema(name, titles, doc))
     artifact._add(cid, ((first_index + k) * dt_ns for k in range(0, n, step)),
                   (orjson.dumps(dict(zip(fields, row))) for row in zip(*picked)))
 
