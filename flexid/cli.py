@@ -117,7 +117,8 @@ def _locked(ctx, wait: float, body) -> None:
 
 
 def _guarded(fn, stop: interrupts.StopState = interrupts.STOP) -> None:
-    """``fn()``; user errors become a message and exit 2, anything else exit 1, a stop exit 130.
+    """``fn()``; a user error or the file system's becomes a message and exit 2, a stop exit 130, anything else
+    exit 1 (with the traceback, unless a plot process was killed from outside).
 
     A stop's note (what it left) is kept in ``stop`` for :func:`main`'s one ``interrupted:`` line.
     """
@@ -130,28 +131,23 @@ def _guarded(fn, stop: interrupts.StopState = interrupts.STOP) -> None:
     except typer.Exit:
         raise
     except (KeyboardInterrupt, Exception) as exc:  # a stop, or once one was asked for any error (flexid/interrupts.py)
-        if not (isinstance(exc, KeyboardInterrupt) or stop.requested):
-            _failed(exc)
-        stop.note = interrupts.noted(exc, interrupts.not_committed("the stage that was running")).note
-        raise typer.Exit(130) from None
+        if isinstance(exc, KeyboardInterrupt) or stop.requested:
+            stop.note = interrupts.noted(exc, interrupts.not_committed("the stage that was running")).note
+            raise typer.Exit(130) from None
+        if isinstance(exc, PlotProcessDied):  # killed from outside (OOM killer, kill -9): not a bug in flexid
+            typer.echo(f"error: {exc}; the stage was not committed (its previous artifacts, if any, are unchanged)",
+                       err=True)
+            raise typer.Exit(1) from None
+        if isinstance(exc, OSError):  # the file system refused (runs dir is a file, disk full, permissions)
+            where = f": {exc.filename}" if exc.filename else ""
+            typer.echo(f"error: {exc.strerror or exc}{where}", err=True)
+            raise typer.Exit(2) from None
+        typer.echo("internal error (a bug in flexid; please report it with this traceback):", err=True)
+        traceback.print_exception(exc, file=sys.stderr)
+        raise typer.Exit(1) from None
     if stop.requested:  # a stop a library swallowed, after the last check: not a success
         stop.note = interrupts.AFTER_LAST_COMMIT
         raise typer.Exit(130)
-
-
-def _failed(exc: Exception) -> None:
-    """Say what ``exc`` (no stop asked for) means to the user and exit: 2 for the file system, 1 otherwise."""
-    if isinstance(exc, PlotProcessDied):  # killed from outside (OOM killer, kill -9): not a bug in flexid
-        typer.echo(f"error: {exc}; the stage was not committed (its previous artifacts, if any, are unchanged)",
-                   err=True)
-        raise typer.Exit(1) from None
-    if isinstance(exc, OSError):  # the file system refused (runs dir is a file, disk full, permissions)
-        where = f": {exc.filename}" if exc.filename else ""
-        typer.echo(f"error: {exc.strerror or exc}{where}", err=True)
-        raise typer.Exit(2) from None
-    typer.echo("internal error (a bug in flexid; please report it with this traceback):", err=True)
-    traceback.print_exception(exc, file=sys.stderr)
-    raise typer.Exit(1) from None
 
 
 def _run_locked(config, runs_dir, quiet, wait, plot_format, stage: str | None, force: bool = True) -> None:
