@@ -132,7 +132,7 @@ class StageOutput:
                 if p.is_file() and ".tmp-" not in p.name and self.run.relative(p) not in written]
 
     def commit(self) -> None:
-        """Record every file's sha256 in the manifest, sync them and swap the folder in (two renames)."""
+        """Record every file's sha256 in the manifest, sync them and swap the folder in (the module's two renames)."""
         outputs = {}
         for tmp in self._pending:
             if not tmp.is_file():
@@ -150,9 +150,6 @@ class StageOutput:
         self.seal(self.building / MANIFEST)
         for d in {self.building, *(p.parent for p in self.building.rglob("*") if p.is_file())}:
             _fsync_dir(d)
-        self._swap()
-
-    def _swap(self) -> None:
         old = self.run.root / f".{self.stage}.old-{secrets.token_hex(4)}"
         with held():  # a stop arrives after both renames, never between them
             had_old = self.folder.exists()
