@@ -36,7 +36,6 @@ app = typer.Typer(
     ),
     no_args_is_help=True,
     context_settings={"help_option_names": ["-h", "--help"]},
-    add_completion=True,
     pretty_exceptions_enable=False,
 )
 
@@ -45,8 +44,12 @@ ConfigArg = typer.Argument(..., help="YAML config file (see configs/paper.yaml f
 
 
 class _Command(typer.core.TyperCommand):
-    """A command whose usage line names a required argument by its metavar, as README.md and the docs write it
+    """The class of every command: its body runs under :func:`_guarded` (exit codes, the stop's note), and its
+    usage line names a required argument by its metavar, as README.md and the docs write it
     (``flexid ingest [OPTIONS] CONFIG``): typer writes one as ``{metavar}``, which reads like a set of values."""
+
+    def invoke(self, ctx) -> None:
+        _guarded(functools.partial(super().invoke, ctx))
 
     def collect_usage_pieces(self, ctx) -> list[str]:
         pieces = [self.options_metavar] if self.options_metavar else []
@@ -112,7 +115,8 @@ def _locked(ctx, wait: float, body) -> None:
 
 
 def _guarded(fn, stop: interrupts.StopState = interrupts.STOP) -> None:
-    """``fn()``; user errors become a message and exit 2, anything else exit 1, a stop exit 130.
+    """``fn()``; a user error or the file system's becomes a message and exit 2, a stop exit 130, anything else
+    exit 1 (with the traceback, unless a plot process was killed from outside).
 
     A stop's note (what it left) is kept in ``stop`` for :func:`main`'s one ``interrupted:`` line.
     """
@@ -125,40 +129,23 @@ def _guarded(fn, stop: interrupts.StopState = interrupts.STOP) -> None:
     except typer.Exit:
         raise
     except (KeyboardInterrupt, Exception) as exc:  # a stop, or once one was asked for any error (flexid/interrupts.py)
-        if not (isinstance(exc, KeyboardInterrupt) or stop.requested):
-            _failed(exc)
-        stop.note = interrupts.noted(exc, interrupts.not_committed("the stage that was running")).note
-        raise typer.Exit(130) from None
+        if isinstance(exc, KeyboardInterrupt) or stop.requested:
+            stop.note = interrupts.noted(exc, interrupts.not_committed("the stage that was running")).note
+            raise typer.Exit(130) from None
+        if isinstance(exc, PlotProcessDied):  # killed from outside (OOM killer, kill -9): not a bug in flexid
+            typer.echo(f"error: {exc}; the stage was not committed (its previous artifacts, if any, are unchanged)",
+                       err=True)
+            raise typer.Exit(1) from None
+        if isinstance(exc, OSError):  # the file system refused (runs dir is a file, disk full, permissions)
+            where = f": {exc.filename}" if exc.filename else ""
+            typer.echo(f"error: {exc.strerror or exc}{where}", err=True)
+            raise typer.Exit(2) from None
+        typer.echo("internal error (a bug in flexid; please report it with this traceback):", err=True)
+        traceback.print_exception(exc, file=sys.stderr)
+        raise typer.Exit(1) from None
     if stop.requested:  # a stop a library swallowed, after the last check: not a success
         stop.note = interrupts.AFTER_LAST_COMMIT
         raise typer.Exit(130)
-
-
-def _failed(exc: Exception) -> None:
-    """Say what ``exc`` (no stop asked for) means to the user and exit: 2 for the file system, 1 otherwise."""
-    if isinstance(exc, PlotProcessDied):  # killed from outside (OOM killer, kill -9): not a bug in flexid
-        typer.echo(f"error: {exc}; the stage was not committed (its previous artifacts, if any, are unchanged)",
-                   err=True)
-        raise typer.Exit(1) from None
-    if isinstance(exc, OSError):  # the file system refused (runs dir is a file, disk full, permissions)
-        where = f": {exc.filename}" if exc.filename else ""
-        typer.echo(f"error: {exc.strerror or exc}{where}", err=True)
-        raise typer.Exit(2) from None
-    typer.echo("internal error (a bug in flexid; please report it with this traceback):", err=True)
-    traceback.print_exception(exc, file=sys.stderr)
-    raise typer.Exit(1) from None
-
-
-def _command(name: str, **options):
-    """``app.command(name, **options)`` whose body runs under :func:`_guarded` (exit codes, the stop's note)."""
-    def register(fn):
-        @functools.wraps(fn)  # typer reads the options from the wrapped signature
-        def command(*args, **kwargs) -> None:
-            _guarded(lambda: fn(*args, **kwargs))
-
-        return app.command(name, cls=_Command, **options)(command)
-
-    return register
 
 
 def _run_locked(config, runs_dir, quiet, wait, plot_format, stage: str | None, force: bool = True) -> None:
@@ -182,20 +169,17 @@ def _run_locked(config, runs_dir, quiet, wait, plot_format, stage: str | None, f
         _locked(ctx, wait, lambda ctx: pipeline.run(ctx, force=force) if stage is None else run_stage(ctx, stage))
 
 
-def _stage_command(stage: str):
-    def command(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt, quiet: bool = QuietOpt,
-                wait: float = WaitOpt, plot_format: PlotFormat = PlotFormatOpt) -> None:
-        _run_locked(config, runs_dir, quiet, wait, plot_format, stage)
-
-    return command
+def _stage(command: typer.Context, config: Path = ConfigArg, runs_dir: Path = RunsDirOpt, quiet: bool = QuietOpt,
+           wait: float = WaitOpt, plot_format: PlotFormat = PlotFormatOpt) -> None:
+    _run_locked(config, runs_dir, quiet, wait, plot_format, command.info_name)  # the stage the command is named after
 
 
-for _stage in catalog.STAGES.values():  # one command per stage of the catalog with a summary (not export)
-    if _stage.summary:
-        _command(_stage.name, help=_stage.summary)(_stage_command(_stage.name))
+for _s in catalog.STAGES.values():  # one command per stage of the catalog with a summary (not export)
+    if _s.summary:
+        app.command(_s.name, help=_s.summary, cls=_Command)(_stage)
 
 
-@_command("run")
+@app.command("run", cls=_Command)
 def run(
     config: Path = ConfigArg,
     runs_dir: Path = RunsDirOpt,
@@ -208,7 +192,7 @@ def run(
     _run_locked(config, runs_dir, quiet, wait, plot_format, None, force)
 
 
-@_command("export")
+@app.command("export", cls=_Command)
 def export(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt, quiet: bool = QuietOpt, wait: float = WaitOpt) -> None:
     """Write RUNS_DIR/<name>/export/model.mat (MATLAB: A, B for idpoly(A, B, 1, 1, 1, 0, Ts), Ts, nk, u_scale, y_scale, a struct per optimiser with Kp, Ki, Kd, b, N, Ts, cost, feasible), model.npz, controller.json (each controller's state-space and difference equations) and flexid_controller.h/.c (C99: init and step with the saturation); notes an infeasible controller; identify and tune must be current."""
     from flexid.api import Run
@@ -223,7 +207,7 @@ def export(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt, quiet: bool = 
     _locked(_context(config, runs_dir, quiet), wait, body)
 
 
-@_command("runs")
+@app.command("runs", cls=_Command)
 def runs(runs_dir: Path = RunsDirOpt) -> None:
     """List every run folder under RUNS_DIR with each stage's status (current / stale / missing / failed / running) and its headline numbers (order, fit %, cost per optimiser, FD stability)."""
     from flexid.runs_table import runs_table
@@ -231,7 +215,7 @@ def runs(runs_dir: Path = RunsDirOpt) -> None:
     typer.echo(runs_table(runs_dir))
 
 
-@_command("show")
+@app.command("show", cls=_Command)
 def show(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt) -> None:
     """Print one run's summary: stage status (config sections included), model and its modes, controllers, step metrics on the model and the FD beam. Exit status 3 when a stage is stale or failed (its lines end in [stale]) or an artifact is unreadable (a last unreadable: line names it)."""
     from flexid.api import Run
@@ -246,7 +230,7 @@ def show(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt) -> None:
         raise typer.Exit(code)
 
 
-@_command("sweep")
+@app.command("sweep", cls=_Command)
 def sweep(
     sweep_file: Path = typer.Argument(..., help="sweep YAML: {name, base: CONFIG, grid: {dotted.key: \\[values]}} (docs/sweep.md)",
                                       show_default=False, metavar="SWEEP_FILE"),
@@ -268,17 +252,13 @@ def sweep(
         raise typer.Exit(code)
 
 
-def _version(value: bool) -> None:
-    if value:
+@app.callback(invoke_without_command=True)  # flexid --version alone
+def _main(
+    version: bool = typer.Option(False, "--version", "-V", help="print the version and exit"),
+) -> None:
+    if version:
         typer.echo(f"flexid {__version__}")
         raise typer.Exit()
-
-
-@app.callback()
-def _main(
-    version: bool = typer.Option(False, "--version", "-V", callback=_version, is_eager=True, help="print the version and exit"),
-) -> None:
-    pass
 
 
 #: the commands that end without the interpreter's teardown (the others may leave it work: dask's cluster)

@@ -22,11 +22,6 @@ from flexid.store.folder import RunFolder
 from flexid.store.mcap import McapArtifact, McapSource
 
 
-def _stderr(message: str) -> None:
-    with suppress(OSError, ValueError, AttributeError):  # None: started with stderr closed
-        print(message, file=sys.stderr, flush=True)
-
-
 def run_stage(ctx: "StageContext", stage: str) -> None:
     """Run the catalog's ``flexid.stages.<stage>.run(ctx)``; its manifest's wall time counts from here."""
     interrupts.STOP.check()
@@ -86,11 +81,12 @@ class StageContext:
             with suppress(OSError):
                 sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - for the rest of the process (no second warning)
             why = getattr(exc, "strerror", None) or type(exc).__name__
-            _stderr(f"warning: stdout cannot be written ({why}); the command goes on without its terminal output")
+            self.warn(f"stdout cannot be written ({why}); the command goes on without its terminal output")
 
     def warn(self, message: str) -> None:
         """``warning: <message>`` on stderr, the one way a stage warns (also under --quiet, as in 0.2)."""
-        _stderr(f"warning: {message}")
+        with suppress(OSError, ValueError, AttributeError):  # None: started with stderr closed
+            print(f"warning: {message}", file=sys.stderr, flush=True)
 
     def echo_committed(self, stage: str, message: str) -> None:
         """:meth:`echo` once ``stage`` is committed (now, or when ``flexid run`` commits it; never if that fails)."""
@@ -102,29 +98,27 @@ class StageContext:
     def progress(self, total: int, label: str) -> "contextmanager[Progress]":
         return progress(total, label, self.quiet)
 
-    def _read_path(self, stage: str, key: str) -> Path:
-        """Where ``stage``'s artifact ``key`` is read from: its temporary folder while it awaits its commit."""
-        if stage in self.session.pending:
-            out = self.session.pending[stage][0]
-            return out.building / self.run.path(stage, key).relative_to(out.folder)
-        return self.run.path(stage, key)
-
     def require_current(self, stage: str) -> None:
         """:meth:`RunFolder.require_current` for ``stage``; a stage this command just ran and has not committed yet is current."""
         if stage not in self.session.pending:
             self.run.require_current(stage, self.config)
 
     def source(self, stage: str, key: str) -> McapSource:
-        """An upstream MCAP artifact with the command that recreates it."""
-        return McapSource(self._read_path(stage, key), self.run.command(stage), shown=self.run.path(stage, key))
+        """An upstream artifact with the command that recreates it, named by its final path; read from the
+        stage's temporary folder while it awaits its commit."""
+        final = path = self.run.path(stage, key)
+        if stage in self.session.pending:
+            out = self.session.pending[stage][0]
+            path = out.building / final.relative_to(out.folder)
+        return McapSource(path, self.run.command(stage), shown=final)
 
     def read_document(self, stage: str, key: str):
         """An upstream JSON artifact as its pydantic model (:func:`flexid.store.documents.read_document`)."""
         # here, not at the top: the documents' models are 0.04 s of imports that flexid ingest never uses
         from flexid.store.documents import read_document
 
-        return read_document(self._read_path(stage, key), stage, key, self.run.command(stage),
-                             shown=self.run.path(stage, key))[1]
+        src = self.source(stage, key)
+        return read_document(src.path, stage, key, src.command, shown=src.shown)[1]
 
     def mcap(self, stream: IO[bytes], stage: str) -> McapArtifact:
         return McapArtifact(stream, stage=stage, config_text=self.config_text,
@@ -158,14 +152,13 @@ class StageContext:
     def commit_pending(self) -> None:
         """Wait for the figures of the stage awaiting its commit and commit it; if a figure fails (or the
         wait is stopped) the plot worker is killed and the temporary folder removed."""
-        for stage, (out, lines) in list(self.session.pending.items()):
+        while self.session.pending:  # one stage at most: output() commits the last before it opens the next
+            _, (out, lines) = self.session.pending.popitem()
             try:
                 self.plot_worker.wait()
                 out.commit()
             except BaseException as exc:
                 self.plot_worker.abort()
                 out.fail(exc)
-            finally:
-                del self.session.pending[stage]
             for line in lines:  # only once committed
                 self.echo(line)

@@ -46,9 +46,9 @@ def _fsync_dir(path: Path) -> None:
 
 @dataclass
 class StageOutput:
-    """Builds a stage folder in ``.<stage>.tmp-*``; the paths it hands out (:meth:`artifact`, :meth:`plot`,
-    :meth:`temp_path`) are in there under their final names. ``state``: ``building``, then ``committed``;
-    or ``restored`` / ``recoverable`` after a failed swap."""
+    """Builds the stage folder ``folder`` in ``building`` (``.<stage>.tmp-*``); the paths it hands out
+    (:meth:`artifact`, :meth:`plot`, :meth:`temp_path`) are in there under their final names. ``state``:
+    ``building``, then ``committed``; ``recoverable`` when a failed swap could not put the previous folder back."""
 
     run: RunFolder
     stage: str
@@ -61,11 +61,8 @@ class StageOutput:
     _pending: list[Path] = field(default_factory=list, init=False)
 
     def __post_init__(self) -> None:
+        self.folder = self.run.stage_dir(self.stage)
         self.building = self.run.root / f".{self.stage}.tmp-{secrets.token_hex(4)}"
-
-    @property
-    def folder(self) -> Path:
-        return self.run.stage_dir(self.stage)
 
     def temp_path(self, final: Path) -> Path:
         """Where to write the file that becomes ``final`` (a path in the stage folder) on commit."""
@@ -104,20 +101,15 @@ class StageOutput:
         name (the temporary folder is gone by the time anyone reads it), one without a file name (a full
         disk) with the file being written.
         """
-        if self.state != "committed":
-            shutil.rmtree(self.building, ignore_errors=True)
-        self._pending.clear()
-        named = exc
+        shutil.rmtree(self.building, ignore_errors=True)  # nothing there once committed (it is the stage folder)
         if isinstance(exc, KeyboardInterrupt):
-            named = noted(exc, self._interrupted())
-        elif isinstance(exc, OSError) and exc.filename is None and self.last_file is not None:
-            named = OSError(exc.errno, f"{exc.strerror} (writing {self.last_file})")
-        elif isinstance(exc, OSError) and exc.filename is not None and Path(exc.filename).is_relative_to(self.building):
+            raise noted(exc, self._interrupted())
+        if isinstance(exc, OSError) and exc.filename is None and self.last_file is not None:
+            raise OSError(exc.errno, f"{exc.strerror} (writing {self.last_file})") from exc
+        if isinstance(exc, OSError) and exc.filename is not None and Path(exc.filename).is_relative_to(self.building):
             rel = Path(exc.filename).relative_to(self.building)
-            named = OSError(exc.errno, f"{exc.strerror} (writing {self.folder / rel})")
-        if named is exc:
-            raise exc
-        raise named from exc
+            raise OSError(exc.errno, f"{exc.strerror} (writing {self.folder / rel})") from exc
+        raise exc
 
     def _interrupted(self) -> str:
         """What an interruption left, true for the current ``state`` (printed by the CLI)."""
@@ -130,9 +122,7 @@ class StageOutput:
 
     def _user_files(self, outputs: dict[str, str]) -> list[Path]:
         """Files of the current stage folder that flexid did not write, then or now (``outputs``): kept across the swap."""
-        if not self.folder.is_dir():
-            return []
-        manifest, _ = self.run.load_manifest(self.stage)
+        manifest, _ = self.run.load_manifest(self.stage)  # none, and no files, for a folder not written yet
         written = {self.run.relative(self.run.manifest_path(self.stage)), *outputs}
         if manifest is not None and isinstance(manifest.get("outputs"), dict):
             written |= set(manifest["outputs"])
@@ -142,13 +132,12 @@ class StageOutput:
                 if p.is_file() and ".tmp-" not in p.name and self.run.relative(p) not in written]
 
     def commit(self) -> None:
-        """Record every file's sha256 in the manifest, sync them and swap the folder in (two renames)."""
+        """Record every file's sha256 in the manifest, sync them and swap the folder in (the module's two renames)."""
         outputs = {}
         for tmp in self._pending:
             if not tmp.is_file():
                 raise RuntimeError(f"stage {self.stage} reserved {tmp.name} but never wrote it")
             outputs[f"{self.stage}/{tmp.relative_to(self.building).as_posix()}"] = self.seal(tmp)
-        self._pending.clear()
         for user in self._user_files(outputs):
             kept = self.building / user.relative_to(self.folder)
             kept.parent.mkdir(parents=True, exist_ok=True)
@@ -161,9 +150,6 @@ class StageOutput:
         self.seal(self.building / MANIFEST)
         for d in {self.building, *(p.parent for p in self.building.rglob("*") if p.is_file())}:
             _fsync_dir(d)
-        self._swap()
-
-    def _swap(self) -> None:
         old = self.run.root / f".{self.stage}.old-{secrets.token_hex(4)}"
         with held():  # a stop arrives after both renames, never between them
             had_old = self.folder.exists()
@@ -175,14 +161,12 @@ class StageOutput:
                 if had_old:
                     try:
                         os.rename(old, self.folder)
-                        self.state = "restored"
                     except BaseException:
                         self.state = "recoverable"
                 raise
             self.state = "committed"
             _fsync_dir(self.run.root)
-        if had_old:
-            shutil.rmtree(old, ignore_errors=True)
+        shutil.rmtree(old, ignore_errors=True)  # the previous folder, if there was one
 
 
 @contextmanager
