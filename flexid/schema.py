@@ -30,8 +30,12 @@ def _is_tuple_type(annotation: Any) -> bool:
 
 
 class Section(BaseModel):
-    # allow_inf_nan=False: YAML's .inf/.nan would otherwise pass every bound check
-    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True, allow_inf_nan=False, strict=True)
+    # allow_inf_nan=False: YAML's .inf/.nan would otherwise pass every bound check.
+    # defer_build: a section's own validator is built on its first direct use; a config is validated by the
+    # root model (flexid.settings.Config, built at import with every section's schema in it), so a command
+    # does not compile each section's validator once more on its own (0.02 s, docs/performance.md)
+    model_config = ConfigDict(defer_build=True, extra="forbid", frozen=True, validate_default=True,
+                              allow_inf_nan=False, strict=True)
 
     @model_validator(mode="before")
     @classmethod

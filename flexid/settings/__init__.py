@@ -15,7 +15,14 @@ from pathlib import Path
 from typing import Any, Optional
 
 import yaml
-from pydantic import BaseModel, Field, ValidationError, create_model, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    create_model,
+    model_validator,
+)
 from yaml.constructor import ConstructorError
 
 from flexid.control.cost import COSTS
@@ -43,7 +50,15 @@ NAME_MAX_LENGTH = 100
 
 
 class Config(Section):
-    """The whole run: a name, one seed, and a section per stage."""
+    """The whole run: a name, one seed, and a section per stage.
+
+    Built at import, with the schema of every section in it (the sections themselves are built on
+    their first direct use: :class:`~flexid.schema.Section`); an absent section's default is ``{}``
+    validated by this model's own schema (``validate_default``), the same value as ``SimulateConfig()``
+    without building SimulateConfig's validator as well (docs/performance.md).
+    """
+
+    model_config = ConfigDict(defer_build=False)
 
     name: str | None = Field(
         None,
@@ -52,10 +67,10 @@ class Config(Section):
         description="run folder name under --runs-dir; defaults to the config file's stem",
     )
     seed: int = Field(1, ge=0, le=2**32 - 1, description="one seed drives every random choice of the run")
-    simulate: SimulateConfig = Field(default_factory=SimulateConfig)
-    identify: IdentifyConfig = Field(default_factory=IdentifyConfig)
-    tune: TuneConfig = Field(default_factory=TuneConfig)
-    evaluate: EvaluateConfig = Field(default_factory=EvaluateConfig)
+    simulate: SimulateConfig = Field(default_factory=dict)
+    identify: IdentifyConfig = Field(default_factory=dict)
+    tune: TuneConfig = Field(default_factory=dict)
+    evaluate: EvaluateConfig = Field(default_factory=dict)
     adapt: typing.Optional[AdaptConfig] = Field(None, description="optional: the payload pickup and the self-tuning loop (flexid adapt)")
     ingest: Optional[IngestConfig] = Field(None, description="measured recordings: the pipeline starts with "
                                            "`ingest` instead of `simulate` (docs/recordings.md)")
@@ -149,7 +164,7 @@ def config_model() -> type[Config]:
         sim, tune = simulate_model(), tune_model()
         _MODEL["model"] = create_model(
             "Config", __base__=Config, __module__=__name__,
-            simulate=(sim, Field(default_factory=sim)), tune=(tune, Field(default_factory=tune)),
+            simulate=(sim, Field(default_factory=dict)), tune=(tune, Field(default_factory=dict)),
         )
         _MODEL["key"] = key
     return _MODEL["model"]  # type: ignore[return-value]

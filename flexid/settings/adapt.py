@@ -52,7 +52,7 @@ class RetuneConfig(Section):
 
 
 class AdaptConfig(Section):
-    payload_change: PayloadChangeConfig = Field(default_factory=PayloadChangeConfig)
+    payload_change: PayloadChangeConfig = Field(default_factory=dict)
     manoeuvres: Union[int, list[float]] = Field(
         12, description="number of point-to-point moves (alternating 0 ↔ tune.reference), or the list of their "
                         "targets in normalised output units")
@@ -74,19 +74,19 @@ class AdaptConfig(Section):
     shift_threshold: float = Field(0.03, ge=0, description="relative first-mode shift that proposes a new controller")
     min_interval: float = Field(1.0, ge=0, description="least time between two controller updates, s")
     ms_limit: Optional[float] = Field(None, gt=1, description="Ms an update must meet on the running model (null: tune.constraints.sensitivity_peak, else 2)")
-    prefilter: PrefilterConfig = Field(default_factory=PrefilterConfig)
+    prefilter: PrefilterConfig = Field(default_factory=dict)
     dither: float = Field(0.02, ge=0, description="amplitude of a ±dither PRBS (4 ms clock) added to the controller output, normalised control units")
     sensor_noise_std: Optional[float] = Field(
         None, ge=0, description="tip sensor noise at the controller rate, m (null: simulate.output_noise_std / √identify.decimate, "
                                 "the FD-rate noise averaged over one controller period)")
-    load: LoadConfig = Field(default_factory=LoadConfig)
+    load: LoadConfig = Field(default_factory=dict)
     shaper: bool = Field(True, description="shape the reference at the first mode (fixed: the model's; adaptive: the tracked), "
                                            "designed by flexid.control.shaping (docs/shaping.md)")
     shaper_kind: str = Field("zvd", description="the shaper, one of the SHAPERS registry (zv, zvd, zvdd, ei), impulses split between samples")
     shaper_tolerance: float = Field(0.05, gt=0, lt=1, description="EI's vibration limit V at the design frequency (shaper_kind: ei)")
     residual_after: float = Field(1.0, ge=0, description="the residual vibration of a move is the RMS tip deflection from this long after its start, s")
     rest_duration: float = Field(60.0, ge=0, le=3600, description="length of the no-excitation check (arm at rest, noise only), s")
-    retune: RetuneConfig = Field(default_factory=RetuneConfig)
+    retune: RetuneConfig = Field(default_factory=dict)
 
     @field_validator("manoeuvres")
     @classmethod

@@ -7,7 +7,6 @@ from typing import Annotated, Literal, Optional
 from pydantic import Field, field_validator, model_validator
 
 from flexid.control.shaping import ShaperSettings
-from flexid.plant.excitation import BangBangSettings
 from flexid.settings.base import Section, distinct
 from flexid.settings.simulate import excitation_type
 from flexid.settings.tune import Variants
@@ -38,18 +37,18 @@ class DisturbanceConfig(Section):
 class OpenLoopConfig(Section):
     """``evaluate.open_loop``: a torque manoeuvre on the FD beam and every FD variant, unshaped and shaped."""
 
-    torque: excitation_type() = Field(default_factory=BangBangSettings,
+    torque: excitation_type() = Field(default_factory=dict,  # {}: no kind, so bang_bang
                                       description="the manoeuvre's hub torque (an excitation kind, N m)")
     duration: float = Field(3.0, gt=0, le=600, description="simulated time of the manoeuvre and the free vibration after it, s")
     shaper: ShaperSettings = Field(description="the shaper applied to the torque (docs/shaping.md)")
 
 
 class EvaluateConfig(Section):
-    disturbance: DisturbanceConfig = Field(default_factory=DisturbanceConfig)
+    disturbance: DisturbanceConfig = Field(default_factory=dict)
     plants: Annotated[list[Literal["model", "fd"]], distinct("plants")] = Field(["model", "fd"], min_length=1, description="plants the tuned loops are tested on")
     settling_band: float = Field(0.02, gt=0, lt=1, description="settling band as a fraction of the final value")
     rise_limits: tuple[float, float] = Field((0.1, 0.9), description="rise time from the first to the second fraction of the final value")
-    variants: Variants = Field(default_factory=Variants, description="FD beams of the robustness table (product), as tune.variants")
+    variants: Variants = Field(default_factory=dict, description="FD beams of the robustness table (product), as tune.variants")
     open_loop: Optional[OpenLoopConfig] = Field(
         None, description="open-loop manoeuvre, unshaped and shaped, on the FD beam and variants (docs/shaping.md); unset: none")
     response_samples: int = Field(

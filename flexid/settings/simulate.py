@@ -59,7 +59,7 @@ class BeamConfig(Section):
 class SimulateBase(Section):
     """The FD model of the hub–beam–payload system and the excitation."""
 
-    beam: BeamConfig = Field(default_factory=BeamConfig)
+    beam: BeamConfig = Field(default_factory=dict)
     hub_inertia: Annotated[float, physical(1e-12, 1e6, "kg m^2", "a hub inertia")] = Field(
         5.8598e-4, description="hub inertia I_h, kg m^2")
     payload_mass: Annotated[float, physical(0.0, MAX_PAYLOAD, "kg", "a tip payload")] = Field(
@@ -263,10 +263,10 @@ class ValidationBase(Section):
 
 
 def simulate_model() -> type[SimulateBase]:
-    """The ``simulate:`` model for the excitations registered now (default: the first, bang_bang)."""
-    first = next(iter(EXCITATIONS.items()))[1].settings
-    torque = (excitation_type(), Field(default_factory=first, description="estimation torque; kind picks the excitation"))
-    val_torque = (excitation_type(), Field(default_factory=first, description="validation torque; kind picks the excitation"))
+    """The ``simulate:`` model for the excitations registered now (default ``{}``: a mapping without ``kind``
+    is the first, bang_bang)."""
+    torque = (excitation_type(), Field(default_factory=dict, description="estimation torque; kind picks the excitation"))
+    val_torque = (excitation_type(), Field(default_factory=dict, description="validation torque; kind picks the excitation"))
     validation = create_model("ValidationConfig", __base__=ValidationBase, __module__=__name__, torque=val_torque)
     return create_model(
         "SimulateConfig", __base__=SimulateBase, __module__=__name__, torque=torque,

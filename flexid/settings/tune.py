@@ -82,7 +82,9 @@ class Constraints(Section):
     phase_margin_deg: Optional[float] = Field(None, description="smallest phase margin, degrees")
 
     def limits(self) -> dict[str, float]:
-        return {k: float(v) for k, v in self.model_dump().items() if v is not None}
+        """The set limits by key (the fields are plain numbers: no serializer needed to list them)."""
+        values = {k: getattr(self, k) for k in type(self).model_fields}
+        return {k: float(v) for k, v in values.items() if v is not None}
 
 
 class Variants(Section):
@@ -144,19 +146,19 @@ class TuneBase(Section):
 
     model_order: int | Literal["best"] = Field("best", description="ARX order to tune on: 'best' or an order of the sweep")
     filter_coefficient: float = Field(100.0, gt=0, description="derivative filter coefficient N, 1/s; needs 0 < N·Ts < 2")
-    bounds: GainBounds = Field(default_factory=GainBounds)
+    bounds: GainBounds = Field(default_factory=dict)
     horizon: float = Field(10.0, gt=0, description="length of the closed-loop step response the cost is computed on, s")
     reference: float = Field(1.0, description="step amplitude, normalised output units")
     controller: Literal["pid", "pid2dof"] = Field(
         "pid", description="pid: eq. 24; pid2dof: set-point weight b, derivative on the measurement (b tuned in bounds.b)")
-    load_disturbance: LoadDisturbance = Field(default_factory=LoadDisturbance)
-    constraints: Constraints = Field(default_factory=Constraints)
-    notch: NotchConfig = Field(default_factory=NotchConfig)
+    load_disturbance: LoadDisturbance = Field(default_factory=dict)
+    constraints: Constraints = Field(default_factory=dict)
+    notch: NotchConfig = Field(default_factory=dict)
     plants: Annotated[list[Literal["model", "fd", "model_samples", "model_modes"]], distinct("plants")] = Field(
         ["model"], min_length=1, description="tuning plants: the ARX model, the FD beam variants, models drawn from the "
         "parameter covariance (model_samples) and/or with the modes moved (model_modes); cost = worst plant")
-    variants: Variants = Field(default_factory=Variants)
-    uncertainty: Uncertainty = Field(default_factory=Uncertainty, description="model_samples / model_modes settings")
+    variants: Variants = Field(default_factory=dict)
+    uncertainty: Uncertainty = Field(default_factory=dict, description="model_samples / model_modes settings")
     settling_band: float = Field(0.02, gt=0, lt=1, description="settling band of the settling_time constraint, fraction of the final value")
     on_bound: Literal["warn", "error"] = Field("warn", description="a tuned gain on a bound: warn, or error (exit 2)")
     shaper: Optional[ShaperSettings] = Field(
@@ -252,7 +254,7 @@ def tune_model() -> type[TuneBase]:
         "optimizers": (Annotated[list[Literal[names]], distinct("optimizers")], Field(["ga", "pso"], min_length=1, description=f"optimisers to run, any of {', '.join(names)}")),
     }
     for name, opt in OPTIMIZERS.items():
-        fields[name] = (opt.settings, Field(default_factory=opt.settings, description=f"settings of {opt.label}"))
+        fields[name] = (opt.settings, Field(default_factory=dict, description=f"settings of {opt.label}"))
     return create_model("TuneConfig", __base__=TuneBase, __module__=__name__, **fields)
 
 
