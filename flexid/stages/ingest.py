@@ -181,6 +181,12 @@ def _units(ctx: StageContext) -> dict:
     return {"t": "s", **{n: c.unit for n, c in ctx.config.ingest.estimation.channels.items()}}
 
 
+def _fields(units: dict) -> dict[str, tuple[str, str]]:
+    """signals.mcap's title and unit of each field: the time, and each channel by its configured name and unit only
+    (not the simulator's title and unit of a field of the same name, :data:`flexid.store.mcap.SIGNAL_FIELDS`)."""
+    return {n: ("time" if n == "t" else n, u) for n, u in units.items()}
+
+
 def run(ctx: StageContext) -> None:
     p = ctx.prepared.pop(STAGE, None) or prepare(ctx)
     units = _units(ctx)
@@ -205,8 +211,7 @@ def run(ctx: StageContext) -> None:
             path = out.artifact(key)
             with open(path, "wb") as f:
                 m = ctx.mcap(f, STAGE)
-                write_signals(m, "/signals", "Signals", {"t": r.t, **r.channels}, ts, doc=doc,
-                              units={n: u for n, u in units.items() if u})
+                write_signals(m, "/signals", "Signals", {"t": r.t, **r.channels}, ts, doc=doc, known=_fields(units))
                 m.finish()
             # its fsync (an I/O wait) and sha256 (0.04 s, 0.03 s) in a thread, while this process goes on and the
             # plot processes draw
