@@ -170,3 +170,26 @@ def test_a_yaml_syntax_error_points_into_the_file_by_its_name(tmp_path):
     assert result.exit_code == 2
     assert f'in "{path}", line 2, column 7' in result.output  # where the parser stopped, in the user's file
     assert "<unicode string>" not in result.output
+
+
+def test_absent_sections_default_to_their_models_own_defaults():
+    """An absent section (and sub-section) is ``{}`` validated by the root model's schema: the same value, of
+    the same class, as the section model's own default instance."""
+    from flexid.settings import (
+        EvaluateConfig,
+        IdentifyConfig,
+        SimulateConfig,
+        TuneConfig,
+    )
+    from flexid.settings.evaluate import OpenLoopConfig
+
+    cfg = validate_config({"seed": 3})
+    for section, model in (("simulate", SimulateConfig), ("identify", IdentifyConfig), ("tune", TuneConfig),
+                           ("evaluate", EvaluateConfig)):
+        value = getattr(cfg, section)
+        assert type(value) is model and value == model()
+        assert value.model_dump() == model().model_dump()
+    assert type(cfg.simulate.torque).__name__ == "BangBangSettings" and cfg.simulate.torque.kind == "bang_bang"
+    assert type(cfg.tune.ga).__name__ == "GASettings" and cfg.tune.ga == type(cfg.tune.ga)()
+    loop = validate_config({"evaluate": {"open_loop": {"shaper": {"kinds": ["zv"], "modes": [1]}}}}).evaluate.open_loop
+    assert type(loop) is OpenLoopConfig and loop.torque.kind == "bang_bang"
