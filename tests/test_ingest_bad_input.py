@@ -356,3 +356,54 @@ def test_values_up_to_the_bound_give_finite_results_and_no_warning(tmp_path):
     want = scaled - np.polyval(np.polyfit(k, scaled, 1), k)
     got = read_mcap_record(tmp_path / "runs/rec/ingest/signals.mcap")["out"]
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * 1e50)
+
+
+def test_ingest_leaves_the_garbage_collectors_frozen_objects_as_they_were(tmp_path):
+    """The reading runs with the objects alive before it frozen (gc.freeze): a good and a bad recording both unfreeze
+    them, and a caller's own frozen objects stay frozen."""
+    import gc
+
+    _csv(tmp_path / "rec.csv", _rows())
+    _config(tmp_path)
+    assert gc.get_freeze_count() == 0
+    assert _ingest(tmp_path).exit_code == 0
+    assert gc.get_freeze_count() == 0
+    _csv(tmp_path / "rec.csv", _rows()[:5] + ["0.05,oops,1.0"] + _rows()[6:])
+    assert _ingest(tmp_path).exit_code == 2
+    assert gc.get_freeze_count() == 0
+    gc.freeze()
+    try:
+        frozen = gc.get_freeze_count()
+        assert frozen > 0
+        _csv(tmp_path / "rec.csv", _rows())
+        assert _ingest(tmp_path).exit_code == 0
+        assert gc.get_freeze_count() > 0  # not unfrozen by ingest (a frozen object freed meanwhile leaves the count)
+    finally:
+        gc.unfreeze()
+
+
+def test_a_full_disk_while_signals_mcap_is_synced_fails_the_ingest(tmp_path, monkeypatch):
+    """signals.mcap is synced and hashed in a thread while the figures are drawn: its error still ends the stage
+    (exit 2, the file named) before the commit, and the runs folder keeps no stage folder."""
+    import errno
+
+    from flexid.store.commit import StageOutput
+
+    calls = []
+    sync = StageOutput.seal
+
+    def full(self, tmp):  # the first sync of signals.mcap fails (the commit would sync it again)
+        calls.append(tmp.name)
+        if calls.count("signals.mcap") == 1 and tmp.name == "signals.mcap":
+            raise OSError(errno.ENOSPC, "No space left on device", str(tmp))
+        return sync(self, tmp)
+
+    _csv(tmp_path / "rec.csv", _rows())
+    _config(tmp_path)
+    monkeypatch.setattr(StageOutput, "seal", full)
+    r = _ingest(tmp_path)
+    assert r.exit_code == 2, r.output
+    assert "No space left on device" in r.output and "signals.mcap" in r.output and "Traceback" not in r.output
+    run = tmp_path / "runs" / "rec"
+    assert not (run / "ingest").exists()
+    assert not [p for p in run.rglob("*") if ".tmp-" in p.name]

@@ -19,9 +19,12 @@ releases the GIL: the 0.04 s of a 62 MB file's sha256 are off the path, docs/per
 
 from __future__ import annotations
 
+import gc
 from concurrent.futures import Future, ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 
@@ -58,11 +61,30 @@ def _path(ctx: StageContext, rec: Recording) -> Path:
     return p if p.is_absolute() else (ctx.run.config_path.parent / p)
 
 
+@contextmanager
+def _long_lived_frozen() -> Iterator[None]:
+    """The objects alive now (the imports, the config) left alone by the garbage collector in the block (``gc.freeze``).
+
+    The reader's imports (pandas) and parse allocate enough to start a full collection, which walked
+    every one of them (0.03-0.04 s, docs/performance.md); they are unfrozen after. Nothing is frozen if
+    something already is (a caller's choice: unfreezing would release its objects too).
+    """
+    if gc.get_freeze_count():
+        yield
+        return
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+
+
 def _read(ctx: StageContext, rec: Recording, cap: int, key: str, hashing: dict,
           pool: ThreadPoolExecutor) -> tuple[Record, Path, dict]:
     """The recording's record, its path and format facts; its sha256 is started in ``pool`` once it is read."""
     path = _path(ctx, rec)
-    raw = read_recording(path, rec, cap, f"ingest.{key}.path")
+    with _long_lived_frozen():
+        raw = read_recording(path, rec, cap, f"ingest.{key}.path")
     hashing[path] = pool.submit(sha256_file, path)
     return to_record(raw, rec), path, raw.info
 
@@ -174,8 +196,9 @@ def run(ctx: StageContext) -> None:
     # while the recordings' sha256 finish)
     records = {"signals": (rec, "Estimation recording"), "validation_signals": (p.validation, "Validation recording")}
     curves = {name: (envelope_curves(r.t, r.channels), title) for name, (r, title) in records.items() if r is not None}
-    with ctx.output(STAGE, p.input_hashes()) as out:
+    with ctx.output(STAGE, p.input_hashes()) as out, ThreadPoolExecutor(1, thread_name_prefix="flexid-seal") as sealer:
         plots = ctx.plots("ingest")  # figures first: drawn while this process computes and encodes the MCAP files
+        sealed = []
         for name, (envelopes, title) in curves.items():
             plots.time_series(out.plot(f"{name}.png"), envelopes, units, title)
         summary, spec, band = summary_of(ctx, p)
@@ -190,8 +213,12 @@ def run(ctx: StageContext) -> None:
                 m = ctx.mcap(f, STAGE)
                 write_signals(m, "/signals", "Signals", {"t": r.t, **r.channels}, ts, doc=doc, known=_fields(units))
                 m.finish()
-            out.seal(path)  # its fsync and sha256 (0.05 s) while the plot process still draws
+            # its fsync (an I/O wait) and sha256 (0.04 s, 0.03 s) in a thread, while this process goes on and the
+            # plot processes draw
+            sealed.append(sealer.submit(out.seal, path))
         out.write_json("summary", summary)
+        for future in sealed:
+            future.result()  # an error (a full disk) fails the stage here, before the commit
     band = summary["excited_band_hz"]
     shown = f"{band['low_hz']:.3g}–{band['high_hz']:.3g} Hz" if band.get("low_hz") is not None else "none"
     ctx.echo(f"ingest: {rec.t.size} samples at {ts:g} s ({', '.join(rec.channels)}), jitter "
