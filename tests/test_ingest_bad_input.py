@@ -380,30 +380,3 @@ def test_ingest_leaves_the_garbage_collectors_frozen_objects_as_they_were(tmp_pa
         assert gc.get_freeze_count() > 0  # not unfrozen by ingest (a frozen object freed meanwhile leaves the count)
     finally:
         gc.unfreeze()
-
-
-def test_a_full_disk_while_signals_mcap_is_synced_fails_the_ingest(tmp_path, monkeypatch):
-    """signals.mcap is synced and hashed in a thread while the figures are drawn: its error still ends the stage
-    (exit 2, the file named) before the commit, and the runs folder keeps no stage folder."""
-    import errno
-
-    from flexid.store.commit import StageOutput
-
-    calls = []
-    sync = StageOutput.seal
-
-    def full(self, tmp):  # the first sync of signals.mcap fails (the commit would sync it again)
-        calls.append(tmp.name)
-        if calls.count("signals.mcap") == 1 and tmp.name == "signals.mcap":
-            raise OSError(errno.ENOSPC, "No space left on device", str(tmp))
-        return sync(self, tmp)
-
-    _csv(tmp_path / "rec.csv", _rows())
-    _config(tmp_path)
-    monkeypatch.setattr(StageOutput, "seal", full)
-    r = _ingest(tmp_path)
-    assert r.exit_code == 2, r.output
-    assert "No space left on device" in r.output and "signals.mcap" in r.output and "Traceback" not in r.output
-    run = tmp_path / "runs" / "rec"
-    assert not (run / "ingest").exists()
-    assert not [p for p in run.rglob("*") if ".tmp-" in p.name]

@@ -196,9 +196,8 @@ def run(ctx: StageContext) -> None:
     # while the recordings' sha256 finish)
     records = {"signals": (rec, "Estimation recording"), "validation_signals": (p.validation, "Validation recording")}
     curves = {name: (envelope_curves(r.t, r.channels), title) for name, (r, title) in records.items() if r is not None}
-    with ctx.output(STAGE, p.input_hashes()) as out, ThreadPoolExecutor(1, thread_name_prefix="flexid-seal") as sealer:
+    with ctx.output(STAGE, p.input_hashes()) as out:
         plots = ctx.plots("ingest")  # figures first: drawn while this process computes and encodes the MCAP files
-        sealed = []
         for name, (envelopes, title) in curves.items():
             plots.time_series(out.plot(f"{name}.png"), envelopes, units, title)
         summary, spec, band = summary_of(ctx, p)
@@ -213,12 +212,8 @@ def run(ctx: StageContext) -> None:
                 m = ctx.mcap(f, STAGE)
                 write_signals(m, "/signals", "Signals", {"t": r.t, **r.channels}, ts, doc=doc, known=_fields(units))
                 m.finish()
-            # its fsync (an I/O wait) and sha256 (0.04 s, 0.03 s) in a thread, while this process goes on and the
-            # plot processes draw
-            sealed.append(sealer.submit(out.seal, path))
+            out.seal(path)  # its fsync and sha256 (0.05 s) while the plot process still draws
         out.write_json("summary", summary)
-        for future in sealed:
-            future.result()  # an error (a full disk) fails the stage here, before the commit
     band = summary["excited_band_hz"]
     shown = f"{band['low_hz']:.3g}–{band['high_hz']:.3g} Hz" if band.get("low_hz") is not None else "none"
     ctx.echo(f"ingest: {rec.t.size} samples at {ts:g} s ({', '.join(rec.channels)}), jitter "
