@@ -356,27 +356,3 @@ def test_values_up_to_the_bound_give_finite_results_and_no_warning(tmp_path):
     want = scaled - np.polyval(np.polyfit(k, scaled, 1), k)
     got = read_mcap_record(tmp_path / "runs/rec/ingest/signals.mcap")["out"]
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * 1e50)
-
-
-def test_ingest_leaves_the_garbage_collectors_frozen_objects_as_they_were(tmp_path):
-    """The reading runs with the objects alive before it frozen (gc.freeze): a good and a bad recording both unfreeze
-    them, and a caller's own frozen objects stay frozen."""
-    import gc
-
-    _csv(tmp_path / "rec.csv", _rows())
-    _config(tmp_path)
-    assert gc.get_freeze_count() == 0
-    assert _ingest(tmp_path).exit_code == 0
-    assert gc.get_freeze_count() == 0
-    _csv(tmp_path / "rec.csv", _rows()[:5] + ["0.05,oops,1.0"] + _rows()[6:])
-    assert _ingest(tmp_path).exit_code == 2
-    assert gc.get_freeze_count() == 0
-    gc.freeze()
-    try:
-        frozen = gc.get_freeze_count()
-        assert frozen > 0
-        _csv(tmp_path / "rec.csv", _rows())
-        assert _ingest(tmp_path).exit_code == 0
-        assert gc.get_freeze_count() > 0  # not unfrozen by ingest (a frozen object freed meanwhile leaves the count)
-    finally:
-        gc.unfreeze()

@@ -19,12 +19,9 @@ releases the GIL: the 0.04 s of a 62 MB file's sha256 are off the path, docs/per
 
 from __future__ import annotations
 
-import gc
 from concurrent.futures import Future, ThreadPoolExecutor
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 
@@ -61,30 +58,11 @@ def _path(ctx: StageContext, rec: Recording) -> Path:
     return p if p.is_absolute() else (ctx.run.config_path.parent / p)
 
 
-@contextmanager
-def _long_lived_frozen() -> Iterator[None]:
-    """The objects alive now (the imports, the config) left alone by the garbage collector in the block (``gc.freeze``).
-
-    The reader's imports (pandas) and parse allocate enough to start a full collection, which walked
-    every one of them (0.03-0.04 s, docs/performance.md); they are unfrozen after. Nothing is frozen if
-    something already is (a caller's choice: unfreezing would release its objects too).
-    """
-    if gc.get_freeze_count():
-        yield
-        return
-    gc.freeze()
-    try:
-        yield
-    finally:
-        gc.unfreeze()
-
-
 def _read(ctx: StageContext, rec: Recording, cap: int, key: str, hashing: dict,
           pool: ThreadPoolExecutor) -> tuple[Record, Path, dict]:
     """The recording's record, its path and format facts; its sha256 is started in ``pool`` once it is read."""
     path = _path(ctx, rec)
-    with _long_lived_frozen():
-        raw = read_recording(path, rec, cap, f"ingest.{key}.path")
+    raw = read_recording(path, rec, cap, f"ingest.{key}.path")
     hashing[path] = pool.submit(sha256_file, path)
     return to_record(raw, rec), path, raw.info
 
