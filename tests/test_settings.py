@@ -187,7 +187,8 @@ def test_absent_sections_default_to_their_models_own_defaults():
     for section, model in (("simulate", SimulateConfig), ("identify", IdentifyConfig), ("tune", TuneConfig),
                            ("evaluate", EvaluateConfig)):
         value = getattr(cfg, section)
-        assert type(value) is model and value == model()
+        # the class the root model uses now (config_model() rebuilds simulate's and tune's when a registry changed)
+        assert type(value).__name__ == model.__name__ and value == type(value)()
         assert value.model_dump() == model().model_dump()
     assert type(cfg.simulate.torque).__name__ == "BangBangSettings" and cfg.simulate.torque.kind == "bang_bang"
     assert type(cfg.tune.ga).__name__ == "GASettings" and cfg.tune.ga == type(cfg.tune.ga)()
