@@ -156,7 +156,7 @@ def _run_locked(config, runs_dir, quiet, wait, plot_format, stage: str | None, f
 
     drawn = [catalog.STAGES[s].plots for s in (_STAGES if stage is None else (stage,))]
     with plot_worker(tuple(f"flexid.plots.{m}" for m in drawn if m)) as worker:
-        ctx = _context(config, runs_dir, quiet, worker, plot_format)  # forks the plot processes first
+        ctx = _context(config, runs_dir, quiet, worker, plot_format)  # starts the plot processes' server first
         from flexid.stages import pipeline, run_stage
         if stage in (None, "ingest") and ctx.config.ingest is not None and (
                 force or ctx.run.staleness("ingest", ctx.config)):

@@ -147,7 +147,7 @@ class PlotWorker(AbstractContextManager):
         self.modules = tuple(modules)
         self._executor = None
         self._children: list = []  # the executor's processes (multiprocessing.Process), to kill them
-        self._known: set = set()  # this process's multiprocessing children not to count as plot processes
+        self._known: set = set()  # multiprocessing children seen: the command's own at start, then ours
         self._pending: list = []  # (name, future) of each figure not yet collected by wait()
         #: exit code of each plot process once they have ended (negative: killed by that signal)
         self.exitcodes: list[int | None] = []
@@ -165,8 +165,8 @@ class PlotWorker(AbstractContextManager):
 
     def start(self) -> "PlotWorker":
         """Start the fork server now (once), with the stop signals held back (:func:`flexid.interrupts.held`):
-        it inherits them blocked and ignores Ctrl-C from its first instruction, while it imports matplotlib and
-        the figure modules; the drawing processes are forked from it at the first figures (:meth:`submit`)."""
+        it inherits them blocked while it imports matplotlib and the figure modules, and ignores SIGINT from
+        then on; the drawing processes are forked from it at the first figures (:meth:`submit`)."""
         if self._executor is None:
             import multiprocessing
             from concurrent.futures import ProcessPoolExecutor
