@@ -226,17 +226,10 @@ class PlotWorker(AbstractContextManager):
             raise PlotError("drawing a figure failed in the plotting process:\n" + "\n".join(str(e) for _, e in errors))
 
     def _how_one_ended(self) -> str:
-        """How the first plot process that ended by itself ended (the executor terminates the others with SIGTERM)."""
-        from multiprocessing.connection import wait
-
-        ended = wait([child.sentinel for child in self._children], timeout=5.0)
-        deadline = time.monotonic() + 1.0
-        for child in self._children:
-            if child.sentinel in ended:
-                child.join()  # ended: its status is there to collect (a blocking wait: join(0) can be too early)
-            # the executor's thread may have reaped it first (our wait then returns at once) and be storing its status
-            while child.sentinel in ended and child.exitcode is None and time.monotonic() < deadline:
-                time.sleep(0.01)
+        """How the first plot process that ended by itself ended. The broken executor terminates the others
+        (SIGTERM) and collects every status; its shutdown waits for that, so this reads each status after it
+        (a second reader of a fork-server child's status gets none: CPython then records 255)."""
+        self._executor.shutdown(wait=True)
         codes = [c.exitcode for c in self._children if c.exitcode not in (None, -signal.SIGTERM)]
         if not codes:
             return "killed or crashed"
