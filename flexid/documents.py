@@ -8,6 +8,7 @@ status key (``stable``, ``diverged``, ``settled`` ...). Coefficients and gains a
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Annotated, Any, Optional
 
 from pydantic import BaseModel, ConfigDict, Field, create_model, model_validator
@@ -141,6 +142,8 @@ class Model(Arx):
     structure: Optional[Structure] = None
     validation: Optional[Validation] = None
     units: Optional[Units] = None
+    input: Optional[str] = None  # the signal names identify was given (a recording's channel names)
+    output: Optional[str] = None
     mse_one_step: Metric = None
     mse_simulation: Metric = None
     fit_percent: Metric = None
@@ -148,12 +151,43 @@ class Model(Arx):
     modes: Optional[list[Mode]] = None
     condition_number: Metric = None  # cond(Φ) of the selected fit
 
+    def plant_signals(self, recorded: bool) -> "PlantSignals":
+        """The plant's input and output as evaluate's figures, responses.mcap and report.md name them: the simulated
+        beam's hub torque (N m) and tip displacement, or a recording's channels by their configured names and units."""
+        units = self.units or Units()
+        if not recorded:
+            return PlantSignals(output_unit=units.output or "m")
+        return PlantSignals(input=self.input or "input", input_unit=units.input, output=self.output or "output",
+                            output_unit=units.output, recorded=True)
+
     @model_validator(mode="after")
     def _consistent(self) -> "Model":
         orders = [e.order for e in self.sweep]
         if self.order not in orders:
             raise ValueError(f"order {self.order} is not one of the sweep's orders {orders}")
         return self
+
+
+@dataclass(frozen=True)
+class PlantSignals:
+    """Title and unit of the plant's input (the control signal in physical units) and output."""
+
+    input: str = "hub torque"
+    input_unit: str = "N m"
+    output: str = "tip displacement"
+    output_unit: str = "m"
+    recorded: bool = False  # a recording's channels (not the simulated beam's signals)
+
+    def input_label(self) -> str:
+        """``"hub torque (N m)"``; the name alone for a unitless channel."""
+        return f"{self.input} ({self.input_unit})" if self.input_unit else self.input
+
+    def output_label(self) -> str:
+        return f"{self.output} ({self.output_unit})" if self.output_unit else self.output
+
+    def peak_header(self) -> str:
+        """A table's header of the largest |input| (report.json's ``peak_torque``)."""
+        return f"peak {self.input_label()}" if self.recorded else "peak torque (N m)"
 
 
 class Controller(Document):

@@ -82,28 +82,31 @@ def _finish(fig, ax, path: Path, xlabel: str, ylabel: str, title: str, legend: b
 
 
 def step_responses(path: Path, curves: Mapping[tuple[str, str], Curve], reference: float, title: str,
-                   diverging: Collection = (), y_scale: float | None = None, unit: str = "m") -> None:
+                   diverging: Collection = (), y_scale: float | None = None, unit: str = "m",
+                   output: str = "tip displacement") -> None:
     """Closed-loop step responses, normalised output, per (optimiser, plant) (Figs. 13 and 15).
 
     Curves whose key is in ``diverging`` (unstable loops) are cut where they leave ±3 × reference.
-    With ``y_scale`` a right-hand axis reads the output in ``unit`` (output × y_scale).
+    With ``y_scale`` a right-hand axis reads the output in ``unit`` (output × y_scale). ``output``: what the
+    output is (a recording's output channel name).
     """
     fig, ax = figure((7.0, 4.0))
     t_end = max(float(t[-1]) for t, _ in curves.values())
     ax.plot([0, t_end], [reference, reference], ":", color="k", lw=1.0, label="reference")
     _lines(ax, curves, limit=3 * abs(reference), diverging=diverging)
     if y_scale is not None:
-        physical_axis(ax, y_scale, f"tip displacement ({unit})")
-    _finish(fig, ax, path, "time (s)", "tip displacement (normalised)", title)
+        physical_axis(ax, y_scale, f"{output} ({unit})" if unit else output)
+    _finish(fig, ax, path, "time (s)", f"{output} (normalised)", title)
 
 
-def disturbance(path: Path, t: np.ndarray, d: np.ndarray, title: str, u_scale: float | None = None) -> None:
+def disturbance(path: Path, t: np.ndarray, d: np.ndarray, title: str, u_scale: float | None = None,
+                physical: str = "hub torque (N m)") -> None:
     """The repeating-sequence disturbance added to the control signal (Fig. 14); with ``u_scale``
-    a right-hand axis reads it as hub torque, N m."""
+    a right-hand axis reads it in physical units, labelled ``physical`` (the plant input and its unit)."""
     fig, ax = figure((7.0, 3.2))
     ax.plot(*envelope(t, d), color="tab:red", lw=1.2)
     if u_scale is not None:
-        physical_axis(ax, u_scale, "hub torque (N m)")
+        physical_axis(ax, u_scale, physical)
     _finish(fig, ax, path, "time (s)", "disturbance (normalised control)", title, legend=False, bottom=0.15, top=0.9)
 
 
@@ -149,11 +152,12 @@ def fd_responses(
 
 
 def control_signals(path: Path, curves: Mapping[tuple[str, str], Curve], title: str, limit: float | None = None,
-                    diverging: Collection = ()) -> None:
-    """Hub torque commanded by each loop, N m (unstable loops cut where they leave ``±limit``)."""
+                    diverging: Collection = (), ylabel: str = "hub torque (N m)") -> None:
+    """The plant input (hub torque, N m; a recording's input channel in its unit) commanded by each loop
+    (unstable loops cut where they leave ``±limit``)."""
     fig, ax = figure((7.0, 3.6))
     _lines(ax, curves, limit=limit, diverging=diverging)
-    _finish(fig, ax, path, "time (s)", "hub torque (N m)", title)
+    _finish(fig, ax, path, "time (s)", ylabel, title, left=0.12)  # room for a tick label such as "−0.10"
 
 
 def variant_responses(path: Path, curves: Mapping[tuple, Curve], reference_m: float, title: str) -> None:

@@ -27,14 +27,14 @@ from flexid.control.evaluation import (
 from flexid.control.pid import CONTROLLERS, Notch
 from flexid.control.shaping import GridShaper, grid_shaper_from_dict
 from flexid.control.tuning import BeamSource, fd_hold, fd_variants
-from flexid.documents import Report, Summary
+from flexid.documents import PlantSignals, Report, Summary
 from flexid.errors import ConfigError, DataError, UpstreamError
 from flexid.optim import OPTIMIZERS
 from flexid.plant.excitation import repeating_sequence
 from flexid.stages import StageContext
 from flexid.store import catalog
 from flexid.store.encoding import from_json_float
-from flexid.store.mcap import write_signals
+from flexid.store.mcap import SIGNAL_FIELDS, write_signals
 from flexid.text import number
 
 STAGE = "evaluate"
@@ -64,6 +64,8 @@ class Loops:
     notch: Notch | None
     gains: dict
     shaper: GridShaper | None = None  # tune.shaper on the reference (docs/shaping.md)
+    #: the plant's input and output as the figures, responses.mcap and report.md name them (a recording's channels)
+    signals: PlantSignals = PlantSignals()
 
 
 def _loops(ctx: StageContext, result, model) -> Loops:
@@ -89,7 +91,8 @@ def _loops(ctx: StageContext, result, model) -> Loops:
         r0=result.reference, cost_kind=result.cost, u_scale=model.normalization.u_scale,
         y_scale=model.normalization.y_scale, optimizers=optimizers, controller=controller,
         notch=Notch(nd.frequency_hz, nd.zeta_zero, nd.zeta_pole, Ts) if nd is not None else None,
-        gains={o: tuple(float(getattr(getattr(result, o), g)) for g in gain_names) for o in optimizers}, shaper=shaper)
+        gains={o: tuple(float(getattr(getattr(result, o), g)) for g in gain_names) for o in optimizers}, shaper=shaper,
+        signals=model.plant_signals(recorded=catalog.source_of(ctx.config) != "simulate"))
 
 
 def _beam(cfg, summary: Summary, Ts: float):
@@ -245,19 +248,20 @@ def run(ctx: StageContext) -> None:
     from flexid.stages import report as report_md
 
     plots = ctx.plots("evaluate")
-    y_unit = (model.units.output if model.units is not None else "") or "m"
+    ps = L.signals
     with ctx.output(STAGE, inputs) as out:
         # each figure is queued as soon as its data exist: the plot processes draw the disturbance
         # and the model's step responses while this process simulates the FD loops and encodes
         plots.disturbance(out.plot("disturbance.png"), t, d, "Repeating-sequence disturbance added after the controller (Fig. 14)",
-                          L.u_scale)
+                          L.u_scale, ps.input_label())
 
         def model_figure(plant: str, summaries: dict, runs: dict) -> None:
             if plant == "model":
                 curves = {key: (rr["step"]["t"], rr["step"]["y"]) for key, rr in runs.items()}
                 unstable = {(opt, plant) for opt, c in summaries.items() if not c["stable"]}
                 plots.step_responses(out.plot("step_responses.png"), curves, L.r0,
-                                     "Step responses on the identified model (Figs. 13, 15)", unstable, L.y_scale, y_unit)
+                                     "Step responses on the identified model (Figs. 13, 15)", unstable, L.y_scale,
+                                     ps.output_unit, ps.output)
 
         with ctx.progress(len(L.optimizers) * len(cfg.plants), "evaluate") as bar:
             runs_by_plant, signals = evaluate_controllers(
@@ -278,12 +282,12 @@ def run(ctx: StageContext) -> None:
         rows = _model_robustness(cfg, L, r, result)
         report = _report(cfg, L, controllers, robustness, rows, summary if fd_ss is not None else None, fd_dt, hold, d,
                          shaping)
-        figures = _figures(plots, out, L, signals, controllers, robust_curves, y_unit)
+        figures = _figures(plots, out, L, signals, controllers, robust_curves)
         figures += _shaping_figures(ctx, out, L.shaper, shaping, signals)
         _write_responses(ctx, out, signals, r, d, L, cfg.response_samples)
         out.write_json("report", report)
         out.artifact("report_md").write_text(report_md.render(report, model, result, summary, figures, ctx.run.root,
-                                                              plot_format=ctx.plot_format), encoding="utf-8")
+                                                              plot_format=ctx.plot_format, signals=ps), encoding="utf-8")
     _echo(ctx, cfg, L, controllers, robustness, result, shaping)
     _echo_model_robustness(ctx, L, rows)
 
@@ -335,30 +339,36 @@ def _report(cfg, L: Loops, controllers: dict, robustness: list, model_rows: list
         "units": {
             "rise_time": "s", "settling_time": "s", "peak_time": "s", "overshoot_percent": "%",
             "peak": "normalised output", "steady_state_error": "fraction of the reference",
-            "cost": f"{L.cost_kind} of the normalised error", "effort": "N m", "residual_vibration": "m (RMS elastic tip deflection after settling)",
-            "deviation": "normalised output (peak_m, rms_m: m)", "margins": "gain 1 (and dB), phase degrees, crossovers Hz",
+            "cost": f"{L.cost_kind} of the normalised error", "effort": L.signals.input_unit or "1",
+            "residual_vibration": "m (RMS elastic tip deflection after settling)",
+            "deviation": f"normalised output (peak_m, rms_m: {L.signals.output_unit or '1'})",
+            "margins": "gain 1 (and dB), phase degrees, crossovers Hz",
         },
         **({"model_robustness": model_rows} if model_rows else {}),
         **_shaping_entries(L.shaper, shaping),
     })
 
 
-def _figures(plots, out, L: Loops, signals: dict, controllers: dict, robust_curves: dict, y_unit: str) -> list[str]:
+def _figures(plots, out, L: Loops, signals: dict, controllers: dict, robust_curves: dict) -> list[str]:
     """Queue the figures of the simulated loops; the names report.md shows, in its order."""
+    ps = L.signals
     step = {key: (runs["step"]["t"], runs["step"]["y"]) for key, runs in signals.items()}
     diverging = {key for key in signals if not controllers[key[0]][key[1]]["stable"]}
     stable_peaks = [controllers[o][p]["effort"]["peak_torque"] for (o, p) in signals if (o, p) not in diverging]
     torque_limit = 3 * max(stable_peaks) if stable_peaks else 10 * L.u_scale
     figures = ["step_responses.png"] if any(k[1] == "model" for k in step) else []  # queued by model_figure
     plots.step_responses(out.plot("step_responses_all.png"), step, L.r0,
-                         "Step responses: model (solid) and FD beam (dashed)", diverging, L.y_scale, y_unit)
+                         "Step responses: model (solid) and FD beam (dashed)" if any(k[1] == "fd" for k in step) else
+                         "Step responses on the identified model", diverging, L.y_scale, ps.output_unit, ps.output)
     figures += ["step_responses_all.png", "disturbance.png"]  # the disturbance was queued first
     dist = {key: (runs["disturbed"]["t"], runs["disturbed"]["y"]) for key, runs in signals.items()}
     plots.step_responses(out.plot("disturbed.png"), dist, L.r0, "Step responses with the disturbance", diverging,
-                         L.y_scale, y_unit)
+                         L.y_scale, ps.output_unit, ps.output)
     plots.control_signals(out.plot("control.png"), {key: (runs["step"]["t"], runs["step"]["torque"])
                                                     for key, runs in signals.items()},
-                          "Hub torque of each loop (step)", torque_limit, diverging)
+                          f"The input {ps.input} of each loop (step)" if ps.recorded else "Hub torque of each loop (step)",
+                          torque_limit, diverging,
+                          ps.input_label())
     figures += ["disturbed.png", "control.png"]
     fd_keys = [k for k in signals if k[1] == "fd"]
     if fd_keys:
@@ -378,6 +388,10 @@ def _write_responses(ctx: StageContext, out, signals: dict, r, d, L: Loops, most
     """responses.mcap: every loop's step and disturbed run, every stride-th sample, stride = ⌈K / ``most``⌉."""
     stride = max(1, -(-L.K // most))
     shaped_r = r if L.shaper is None else L.r0 * L.shaper.step_levels(L.K)  # the loop's reference (docs/shaping.md)
+    ps = L.signals  # a recording's torque field is its input channel: titled by its name, in its unit
+    known = {"t": SIGNAL_FIELDS["t"], "output": (f"{ps.output} (normalised)", ""), "torque": (ps.input, ps.input_unit)
+             } if ps.recorded else SIGNAL_FIELDS
+    torque = f"torque {ps.input_unit or '1'} (the input {ps.input})" if ps.recorded else "torque N m"
     with open(out.artifact("responses"), "wb") as f:
         m = ctx.mcap(f, STAGE)
         for (opt, plant), runs in signals.items():
@@ -391,9 +405,9 @@ def _write_responses(ctx: StageContext, out, signals: dict, r, d, L: Loops, most
                 # one schema per message type: the FD messages also carry the beam's tip signals
                 write_signals(m, f"/{opt}/{plant}/{label}", "Response" if plant == "model" else "FdResponse",
                               {k: v[::stride] for k, v in cols.items()}, L.Ts * stride, units=RESPONSE_UNITS,
-                              doc="closed-loop sample: t s, reference/output normalised, control normalised, "
-                                  "torque N m, disturbance normalised"
-                                  + (", tip_displacement m, tip_deflection m" if plant == "fd" else ""))
+                              doc=f"closed-loop sample: t s, reference/output normalised, control normalised, "
+                                  f"{torque}, disturbance normalised"
+                                  + (", tip_displacement m, tip_deflection m" if plant == "fd" else ""), known=known)
         m.finish()
 
 

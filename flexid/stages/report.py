@@ -18,7 +18,7 @@ from typing import Any, Iterable
 import numpy as np
 
 from flexid.control.constraints import CONSTRAINTS
-from flexid.documents import Model, Recording, Report, Result, Summary
+from flexid.documents import Model, PlantSignals, Recording, Report, Result, Summary
 from flexid.ident.arx import MODE_DAMPING_MAX, lightly_damped_modes
 from flexid.optim.base import at_bound
 from flexid.store.encoding import from_json_float as _f  # null (not finite) -> nan
@@ -373,6 +373,24 @@ def _robustness(report: Report) -> list[str]:
     return out
 
 
+def _model_robustness(report: Report, signals: PlantSignals) -> list[str]:
+    """The controllers on tune's uncertainty models (``model_robustness``: parameter samples, perturbed modes)."""
+    rows = report.model_robustness
+    if not rows:
+        return []
+    out = ["## Robustness: the controllers on the model's uncertainty", ""]
+    out.append("Every controller on each of tune's uncertainty models (`tune.plants`: `model_samples` drawn from the "
+               "parameter covariance σ̂²(ΦᵀΦ)⁻¹, `model_modes` with every identified mode moved), the same models it "
+               "was tuned on:")
+    out.append("")
+    out.append(_table(["optimiser", "model", "stable", "overshoot (%)", "settling (s)", signals.peak_header(), "Ms"],
+                      [[e.optimizer.upper(), e.plant, "yes" if e.stable else "**no**",
+                        metric_cell(e, "overshoot_percent"), metric_cell(e, "settling_time"),
+                        fmt(e.peak_torque) if e.stable else "diverges", fmt(e.sensitivity_peak)] for e in rows]))
+    out.append("")
+    return out
+
+
 def _band_cell(band) -> str:
     lo, hi = (_f(b) for b in band)
     if not (math.isfinite(lo) and math.isfinite(hi)):
@@ -430,12 +448,13 @@ def _shaping(report: Report) -> list[str]:
     return out
 
 
-def _disturbance(report: Report) -> list[str]:
+def _disturbance(report: Report, signals: PlantSignals) -> list[str]:
     d = report.disturbance
     out = ["## Disturbance test: Fig. 14", ""]
+    unit = f" {signals.input_unit}" if signals.input_unit else ""
     out.append(
         f"A repeating sequence (times {d.times}, values {d.values}, from {d.start} s, gain {d.gain}; "
-        f"peak {fmt(d.peak)} in control units = {fmt(d.peak_torque)} N m of hub torque) is added to the "
+        f"peak {fmt(d.peak)} in control units = {fmt(d.peak_torque)}{unit} of {signals.input}) is added to the "
         "controller's output."
     )
     out.append("")
@@ -450,7 +469,7 @@ def _disturbance(report: Report) -> list[str]:
                 dm.deviation.peak, dm.deviation.rms, dm.overshoot_percent, dm.settling_time,
                 dm.cost, dm.effort.peak_torque if dm.effort else None)])
     out.append(_table(["optimiser", "plant", "peak deviation", "RMS deviation", "overshoot (%)", "settling (s)",
-                       report.cost or "cost", "peak torque (N m)"], rows))
+                       report.cost or "cost", signals.peak_header()], rows))
     out.append("")
     out.append(
         "The paper shows the disturbance (Fig. 14) but no disturbed response or number; the deviation above is the "
@@ -550,7 +569,7 @@ def _figures(figures: list[str], root: Path | None, plot_format: str = "png") ->
 
 
 def render(report: Report, model: Model, result: Result, summary: Summary | Recording, figures: list[str], root: Path | None = None,
-           plot_format: str = "png") -> str:
+           plot_format: str = "png", signals: PlantSignals = PlantSignals()) -> str:
     """The Markdown report of one run.
 
     Parameters
@@ -567,6 +586,8 @@ def render(report: Report, model: Model, result: Result, summary: Summary | Reco
         The run folder; upstream stages' figures found there are embedded too.
     plot_format : str
         File format of this stage's figures (``figures`` are named ``*.png`` and get this suffix).
+    signals : PlantSignals
+        What the plant's input and output are called, in which unit (:meth:`flexid.documents.Model.plant_signals`).
     """
     name = Path(root).name if root is not None else "run"
     lines = [f"# flexid report: {name}", ""]
@@ -579,9 +600,10 @@ def render(report: Report, model: Model, result: Result, summary: Summary | Reco
     lines += _summary(report, model)
     lines += _identification(model, summary)
     lines += _controllers(report, result)
-    lines += _disturbance(report)
+    lines += _disturbance(report, signals)
     lines += _fd(report)
     lines += _robustness(report)
+    lines += _model_robustness(report, signals)
     lines += _shaping(report)
     lines += _figures(figures, root, plot_format)
     return "\n".join(lines).rstrip() + "\n"
