@@ -262,7 +262,7 @@ def _main(
 
 
 #: the commands that end without the interpreter's teardown (the others may leave it work: dask's cluster)
-FAST_EXIT_COMMANDS = frozenset(_STAGES) | {"run", "ingest"}
+FAST_EXIT_COMMANDS = frozenset(s.name for s in catalog.STAGES.values() if s.summary) | {"run"}  # every stage command
 
 
 def main() -> None:
