@@ -73,13 +73,16 @@ def upstream_of(stage: str, config: Any = None, root: Any = None) -> tuple[str, 
     return tuple(source if up == "simulate" else up for up in STAGES[stage].upstream)
 
 
+#: the files of a source stage (simulate's or ingest's): identify and evaluate read either by these names
+_SIGNAL_FILES = {"signals": "signals.mcap", "summary": "summary.json", "validation": "validation.mcap"}
+
 for _stage in (
-    Stage("simulate", {"signals": "signals.mcap", "summary": "summary.json", "validation": "validation.mcap"},
+    Stage("simulate", _SIGNAL_FILES,
           seeded=True, plots="simulate", summary=(
               "Simulate the hub-beam-payload by finite differences under the simulate.torque excitation "
               "(bang_bang, prbs, multisine, chirp), and the optional simulate.validation experiment. Writes "
               "signals.mcap (topic /signals), validation.mcap, summary.json (natural frequencies, λ²) and plots.")),
-    Stage("ingest", {"signals": "signals.mcap", "summary": "summary.json", "validation": "validation.mcap"},
+    Stage("ingest", _SIGNAL_FILES,
           plots="ingest", when=_records, summary=(
               "Read the recordings of ingest.estimation (and ingest.validation) -- delimited text, .mat or MCAP "
               "(JSON or ROS 2 CDR) -- check, trim, grid, scale and detrend them. Writes signals.mcap (/signals: t "
