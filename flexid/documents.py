@@ -28,7 +28,7 @@ Computed = Optional[Annotated[float, Field(allow_inf_nan=True)]]
 
 
 class Document(BaseModel):
-    model_config = ConfigDict(extra="allow", strict=True, allow_inf_nan=False, frozen=True)
+    model_config = ConfigDict(extra="allow", strict=True, allow_inf_nan=False, frozen=True, defer_build=True)
 
 
 class Beam(Document):
