@@ -19,6 +19,11 @@
   output from the same averaged spectra (``scipy.signal.coherence``'s estimate; tests/test_ingest_analysis.py
   compares both with scipy.signal); its mean over the excited band. γ² near 1: y is linear in u
   there; low: noise, nonlinearity or no excitation.
+* **Tiny channels**: a channel whose values are all below :data:`flexid.decades.TINY` in magnitude (legal: 1e-250 V)
+  has squares below double precision's range (~1e-308: its PSD, std and rms would be 0 and its
+  coherence 0/0). It is analysed as x / 10^e (:func:`flexid.decades.decade`): std and rms are scaled back, the PSD
+  stays in (10^e unit)²/Hz (``Spectra.decades``, the figure's label says so), coherence and the
+  excited band are ratios and need no scaling back.
 """
 
 from __future__ import annotations
@@ -27,14 +32,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from flexid.decades import decade, from_decades, in_decades
+
 CLIP_FRACTION = 0.001
 CLIP_RUN = 3
 BAND_DB = 20.0
 SEGMENT = 1024
 #: segments transformed at once (bounds the memory: BATCH · SEGMENT complex values per channel)
 BATCH = 256
-
-
 def _longest_run(mask: np.ndarray) -> int:
     """The longest run of consecutive True in ``mask``, from the indices of its True samples only (a channel
     has few samples at its extremes: no pass over an int64 copy of the whole mask, 10 ms per channel of 10⁶)."""
@@ -53,8 +58,11 @@ def channel_stats(x: np.ndarray, is_input: bool) -> dict:
     run = max(_longest_run(at_hi), _longest_run(at_lo))
     f_hi, f_lo = np.count_nonzero(at_hi) / x.size, np.count_nonzero(at_lo) / x.size  # = the bool masks' mean
     frac = max(f_hi, f_lo)
+    e = decade(x)
+    xs = in_decades(x, e) if e else x  # a tiny channel's squares in range (module docstring)
+    std, rms = float(from_decades(np.std(xs), e)), float(from_decades(np.sqrt(np.mean(xs * xs)), e))
     return {
-        "min": lo, "max": hi, "mean": float(np.mean(x)), "std": float(np.std(x)), "rms": float(np.sqrt(np.mean(x * x))),
+        "min": lo, "max": hi, "mean": float(np.mean(x)), "std": std, "rms": rms,
         "clipping": {"fraction_at_max": f_hi, "fraction_at_min": f_lo,
                      "longest_run_at_extreme": run,
                      "suspected": bool(not is_input and hi > lo and frac > CLIP_FRACTION and run >= CLIP_RUN)},
@@ -70,6 +78,8 @@ class Spectra:
     coherence: dict[str, np.ndarray] = field(default_factory=dict)
     #: how they were estimated (summary.json ``spectra``)
     method: dict = field(default_factory=dict)
+    #: channel -> e of a tiny channel (:func:`flexid.decades.decade`), whose ``psd`` is in (10^e unit)²/Hz
+    decades: dict[str, int] = field(default_factory=dict)
 
 
 def hann(n: int) -> np.ndarray:
@@ -101,7 +111,8 @@ def spectra(channels: dict[str, np.ndarray], input_name: str, ts: float, segment
     -------
     Spectra
         ``P_xx(f) = c_f · mean_s |X_s(f)|² / (fs · Σ w²)`` (c_f = 2 except at 0 and fs/2), the
-        cross-spectra likewise with X_s* Y_s, γ² = |P_uy|² / (P_uu P_yy) (0 where P_uu P_yy = 0).
+        cross-spectra likewise with X_s* Y_s, γ² = |P_uy|² / (P_uu P_yy) (0 where P_uu P_yy = 0); a tiny
+        channel's PSD in (10^e unit)²/Hz, e in ``decades``.
     """
     names = list(channels)
     n = next(iter(channels.values())).size
@@ -110,6 +121,8 @@ def spectra(channels: dict[str, np.ndarray], input_name: str, ts: float, segment
     starts = np.arange(0, n - nperseg + 1, hop)
     window = hann(nperseg)
     arrays = {k: np.asarray(x, dtype=float) for k, x in channels.items()}
+    decades = {k: e for k, x in arrays.items() if (e := decade(x))}
+    arrays.update({k: in_decades(arrays[k], e) for k, e in decades.items()})
     means = {k: float(np.mean(x)) for k, x in arrays.items()}
     power = {k: np.zeros(nperseg // 2 + 1) for k in names}
     cross = {k: np.zeros(nperseg // 2 + 1, dtype=complex) for k in names if k != input_name}
@@ -133,7 +146,7 @@ def spectra(channels: dict[str, np.ndarray], input_name: str, ts: float, segment
         coh[k] = np.divide(np.abs(cross[k] * scale) ** 2, den, out=np.zeros_like(den), where=den > 0)
     method = {"method": "welch", "window": "hann", "segment_samples": int(nperseg), "overlap_samples": int(nperseg - hop),
               "segments": int(starts.size), "resolution_hz": fs / nperseg, "mean_removed": True}
-    return Spectra(np.fft.rfftfreq(nperseg, ts), psd, coh, method)
+    return Spectra(np.fft.rfftfreq(nperseg, ts), psd, coh, method, decades)
 
 
 def excited_band(f: np.ndarray, p: np.ndarray) -> dict:

@@ -25,6 +25,7 @@ from __future__ import annotations
 import numpy as np
 from pydantic import BaseModel
 
+from flexid.decades import decade, in_decades
 from flexid.documents import Recording, Summary
 from flexid.errors import ConfigError, DataError
 from flexid.ident import validation as sysid
@@ -283,11 +284,18 @@ def _plots(plots, out, result: Sweep, t_val, y_val, y1, ysim, unit, natural, cfg
     fmax = min(nyq, 1.5 * natural[min(SPECTRUM_MODES, len(natural)) - 1]) if natural else nyq
     plots.output_fit(out.plot("output_fit.png"), t_val, y_val, y1, ysim, best.order, unit)
     plots.absolute_error(out.plot("absolute_error.png"), t_val, y_val - y1, y_val - ysim, unit)
-    f, p_act = sysid.spectrum(y_val, ts)
-    p_sim = sysid.spectrum(ysim, ts)[1] if np.all(np.isfinite(ysim)) else None
-    plots.output_spectrum(out.plot("output_spectrum.png"), f, p_act, p_sim, natural, fmax, unit)
-    # frequency response in physical units over the whole record
-    fe, h, coh = sysid.empirical_frf(data.u * data.u_scale, data.y * data.y_scale, ts)
+    e = decade(y_val)  # a tiny output (squares below double precision's range): its PSD in (10^e unit)²/Hz
+    f, p_act = sysid.spectrum(in_decades(y_val, e) if e else y_val, ts)
+    p_sim = sysid.spectrum(in_decades(ysim, e) if e else ysim, ts)[1] if np.all(np.isfinite(ysim)) else None
+    plots.output_spectrum(out.plot("output_spectrum.png"), f, p_act, p_sim, natural, fmax,
+                          f"(1e{e} {unit})" if e and unit else (f"(1e{e})" if e else unit))
+    # frequency response in physical units over the whole record (of a tiny channel: from the normalised record)
+    u, y = data.u * data.u_scale, data.y * data.y_scale
+    if decade(u) or decade(y):
+        fe, h, coh = sysid.empirical_frf(data.u, data.y, ts)
+        h = h * (data.y_scale / data.u_scale)
+    else:
+        fe, h, coh = sysid.empirical_frf(u, y, ts)
     f_model = np.geomspace(fe[1], fmax, 2000)  # dense, so the model's resonances are drawn in full
     h_model = best.model.scaled(data.u_scale, data.y_scale).frequency_response(f_model)
     in_unit = units.get(cfg.input, "")

@@ -179,7 +179,7 @@ def run(ctx: StageContext) -> None:
         for name, (envelopes, title) in curves.items():
             plots.time_series(out.plot(f"{name}.png"), envelopes, units, title)
         summary, spec, band = summary_of(ctx, p)
-        plots.spectra(out.plot("spectra.png"), spec.f, spec.psd, units, band)
+        plots.spectra(out.plot("spectra.png"), spec.f, spec.psd, units, band, spec.decades)
         if spec.coherence:
             plots.coherence(out.plot("coherence.png"), spec.f, spec.coherence, ctx.config.identify.input, band)
         for key, r in (("signals", rec), ("validation", p.validation)):
