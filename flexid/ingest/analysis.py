@@ -19,9 +19,9 @@
   output from the same averaged spectra (``scipy.signal.coherence``'s estimate; tests/test_ingest_analysis.py
   compares both with scipy.signal); its mean over the excited band. γ² near 1: y is linear in u
   there; low: noise, nonlinearity or no excitation.
-* **Tiny channels**: a channel whose values are all below :data:`flexid.decades.TINY` in magnitude (legal: 1e-250 V)
-  has squares below double precision's range (~1e-308: its PSD, std and rms would be 0 and its
-  coherence 0/0). It is analysed as x / 10^e (:func:`flexid.decades.decade`): std and rms are scaled back, the PSD
+* **Tiny channels**: a channel whose values are all below :data:`flexid.decades.TINY` (1e-50) in magnitude (legal:
+  1e-250 V) has squares or fourth powers below double precision's range (~1e-308: its PSD, std and rms would
+  be 0 and its coherence 0/0). It is analysed as x / 10^e (:func:`flexid.decades.decade`): std and rms are scaled back, the PSD
   stays in (10^e unit)²/Hz (``Spectra.decades``, the figure's label says so), coherence and the
   excited band are ratios and need no scaling back.
 """
@@ -40,6 +40,8 @@ BAND_DB = 20.0
 SEGMENT = 1024
 #: segments transformed at once (bounds the memory: BATCH · SEGMENT complex values per channel)
 BATCH = 256
+
+
 def _longest_run(mask: np.ndarray) -> int:
     """The longest run of consecutive True in ``mask``, from the indices of its True samples only (a channel
     has few samples at its extremes: no pass over an int64 copy of the whole mask, 10 ms per channel of 10⁶)."""
@@ -59,7 +61,7 @@ def channel_stats(x: np.ndarray, is_input: bool) -> dict:
     f_hi, f_lo = np.count_nonzero(at_hi) / x.size, np.count_nonzero(at_lo) / x.size  # = the bool masks' mean
     frac = max(f_hi, f_lo)
     e = decade(x)
-    xs = in_decades(x, e) if e else x  # a tiny channel's squares in range (module docstring)
+    xs = in_decades(x, e)  # a tiny channel's squares in range (module docstring)
     std, rms = float(from_decades(np.std(xs), e)), float(from_decades(np.sqrt(np.mean(xs * xs)), e))
     return {
         "min": lo, "max": hi, "mean": float(np.mean(x)), "std": std, "rms": rms,

@@ -157,7 +157,7 @@ def control_signals(path: Path, curves: Mapping[tuple[str, str], Curve], title: 
     (unstable loops cut where they leave ``±limit``)."""
     fig, ax = figure((7.0, 3.6))
     _lines(ax, curves, limit=limit, diverging=diverging)
-    _finish(fig, ax, path, "time (s)", ylabel, title)
+    _finish(fig, ax, path, "time (s)", ylabel, title, left=0.12)  # room for a tick label such as "−0.10"
 
 
 def variant_responses(path: Path, curves: Mapping[tuple, Curve], reference_m: float, title: str) -> None:

@@ -20,6 +20,7 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
+from flexid.decades import decade_unit  # noqa: E402
 from flexid.plots.lines import plain_log_labels, save_figure  # noqa: E402
 
 #: width (in) and resolution of the figures: FIGURE_PIXELS columns
@@ -62,21 +63,14 @@ def time_series(path: Path, curves: dict, units: dict, title: str = "Recording")
     save_figure(fig, path)
 
 
-def _psd_label(name: str, unit: str, decade: int) -> str:
-    """``"tip (m²/Hz)"``; a tiny channel's PSD, in (10^e unit)²/Hz (:func:`flexid.ingest.analysis.decade`), says so."""
-    if decade:
-        return f"{name} ((1e{decade} {unit})²/Hz)" if unit else f"{name} ((1e{decade})²/Hz)"
-    return f"{name} ({unit}²/Hz)" if unit else name
-
-
 def spectra(path: Path, f: np.ndarray, psd: dict, units: dict, band: dict | None, decades: dict | None = None) -> None:
     """Welch PSD of every channel (unit²/Hz, log scale), the input's excited band shaded; ``decades``: channel → e of
-    a channel whose PSD is in (10^e unit)²/Hz (its values' squares are below double precision's range)."""
+    a tiny channel, whose PSD is in (10^e unit)²/Hz (:mod:`flexid.decades`)."""
     fig = Figure(figsize=(WIDTH, 4.0), dpi=DPI)
     ax = fig.add_subplot()
     for name, p in psd.items():
-        ax.semilogy(f[1:], np.maximum(p[1:], 1e-300), lw=0.8, label=_psd_label(name, units.get(name, ""),
-                                                                               (decades or {}).get(name, 0)))
+        unit = decade_unit(units.get(name, ""), (decades or {}).get(name, 0))
+        ax.semilogy(f[1:], np.maximum(p[1:], 1e-300), lw=0.8, label=f"{name} ({unit}²/Hz)" if unit else name)
     if band and band.get("low_hz") is not None:
         ax.axvspan(band["low_hz"], band["high_hz"], color="0.85", zorder=0, label=f"excited band (−{band['threshold_db']:g} dB)")
     plain_log_labels(ax)  # "1e-06" decade labels: mathtext's would cost ~0.3 s in the plot process

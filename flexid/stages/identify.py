@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 from pydantic import BaseModel
 
-from flexid.decades import decade, in_decades
+from flexid.decades import decade, decade_unit, in_decades
 from flexid.documents import Recording, Summary
 from flexid.errors import ConfigError, DataError
 from flexid.ident import validation as sysid
@@ -285,10 +285,9 @@ def _plots(plots, out, result: Sweep, t_val, y_val, y1, ysim, unit, natural, cfg
     plots.output_fit(out.plot("output_fit.png"), t_val, y_val, y1, ysim, best.order, unit)
     plots.absolute_error(out.plot("absolute_error.png"), t_val, y_val - y1, y_val - ysim, unit)
     e = decade(y_val)  # a tiny output (squares below double precision's range): its PSD in (10^e unit)²/Hz
-    f, p_act = sysid.spectrum(in_decades(y_val, e) if e else y_val, ts)
-    p_sim = sysid.spectrum(in_decades(ysim, e) if e else ysim, ts)[1] if np.all(np.isfinite(ysim)) else None
-    plots.output_spectrum(out.plot("output_spectrum.png"), f, p_act, p_sim, natural, fmax,
-                          f"(1e{e} {unit})" if e and unit else (f"(1e{e})" if e else unit))
+    f, p_act = sysid.spectrum(in_decades(y_val, e), ts)
+    p_sim = sysid.spectrum(in_decades(ysim, e), ts)[1] if np.all(np.isfinite(ysim)) else None
+    plots.output_spectrum(out.plot("output_spectrum.png"), f, p_act, p_sim, natural, fmax, decade_unit(unit, e))
     # frequency response in physical units over the whole record (of a tiny channel: from the normalised record)
     u, y = data.u * data.u_scale, data.y * data.y_scale
     if decade(u) or decade(y):
