@@ -108,3 +108,74 @@ def test_clipping_figures_equal_a_literal_loop(kind):
     got = analysis.channel_stats(x, is_input=False)["clipping"]
     want = clipping_literal(x.tolist())
     assert {k: got[k] for k in want} == want
+
+
+#: the recorded channels of _record are 1.3 (u) and ~3.1 (y) at most: x · 10^e with e = -250, -90, -310 is a
+#: channel whose largest value lies in [10^e, 10^(e+1)), analysed in units of 10^e (flexid.decades)
+TINY_SCALES = [1e-250, 1e-90, 1e-310]
+
+
+@pytest.mark.parametrize("scale", [1e-250, 1e-310])
+def test_a_tiny_channels_std_and_rms_are_numpys_of_the_unscaled_channel_times_the_scale(scale):
+    """std and rms of x · 1e-250 (squares below double precision's range: 0 before) = numpy's of x × 1e-250.
+    Tolerance 1e-12 relative: x · scale and its return from 10^-e are each rounded once (~1e-16); of a subnormal
+    channel (1e-310, ~2.6e13 levels below its peak) the values themselves are off by up to 4e-14 of the peak."""
+    x = _record(6000)["y"]
+    got = analysis.channel_stats(x * scale, is_input=False)
+    assert got["std"] == pytest.approx(float(np.std(x)) * scale, rel=1e-12 if scale > 1e-300 else 1e-10, abs=0)
+    assert got["rms"] == pytest.approx(float(np.sqrt(np.mean(x * x))) * scale, rel=1e-12 if scale > 1e-300 else 1e-10,
+                                       abs=0)
+
+
+@pytest.mark.parametrize("scale", TINY_SCALES)
+@pytest.mark.parametrize("tiny", [("u", "y"), ("y",)])
+def test_a_tiny_channels_coherence_is_the_unscaled_ones_and_its_psd_is_in_units_of_its_decade(scale, tiny):
+    """Coherence is scale-free: that of the channels × scale equals scipy.signal.coherence of the channels as
+    recorded (1e-90 on both: fourth powers of 1e-360, a coherence of 0 without the scaling); the PSD of a tiny
+    channel is in (10^e unit)²/Hz, e = log10(scale) here: scipy.signal.welch of the unscaled channel."""
+    ts, n = 1e-3, 20_000
+    rec = {k: v for k, v in _record(n).items() if k in ("u", "y")}
+    s = spectra({k: x * scale if k in tiny else x for k, x in rec.items()}, "u", ts)
+    u, y = rec["u"] - rec["u"].mean(), rec["y"] - rec["y"].mean()
+    _, c = signal.coherence(u, y, fs=1 / ts, window="hann", nperseg=SEGMENT, noverlap=SEGMENT // 2, detrend=False)
+    np.testing.assert_allclose(s.coherence["y"], c, rtol=0, atol=RTOL)
+    for k in tiny:
+        _, p = signal.welch(rec[k] - rec[k].mean(), fs=1 / ts, window="hann", nperseg=SEGMENT, detrend=False)
+        np.testing.assert_allclose(s.psd[k], p, rtol=0, atol=RTOL * p.max())
+    assert s.decades == {k: round(np.log10(scale)) for k in tiny}  # the unit spectra.png's label names
+
+
+@pytest.mark.parametrize("scale", [1.0, 1e-50, 1e50])
+def test_a_channel_of_1e_50_or_more_is_analysed_as_it_is(scale):
+    """No scaling below the threshold's other side: std and rms are numpy's of the channel, to the bit, and
+    no channel is in units of a decade (summary.json and spectra.png as before tiny channels were handled)."""
+    x = _record(6000)["y"] * scale / np.max(np.abs(_record(6000)["y"]))  # largest |value| exactly scale
+    assert np.max(np.abs(x)) == scale
+    got = analysis.channel_stats(x, is_input=False)
+    assert got["std"] == float(np.std(x)) and got["rms"] == float(np.sqrt(np.mean(x * x)))
+    assert spectra({"u": _record(6000)["u"], "y": x}, "u", 1e-3).decades == {}
+
+
+def test_ingest_and_identify_of_a_channel_scaled_by_1e_250_exit_0_without_a_warning(tmp_path):
+    """A legal tip channel × 1e-250 (scale in the config): both stages exit 0 with nothing on stderr (no
+    RuntimeWarning, no matplotlib log-axis warning from a PSD of zeros), and summary.json's std of the tip is
+    numpy's of the CSV column × 1e-250 (1e-12 relative, as above) with a coherence in the band of the
+    unscaled channels' (scipy.signal.coherence, the band from the input's PSD, as the test above)."""
+    n, ts = 6000, 1e-3
+    rec = _record(n, seed=9)
+    write_text(tmp_path / "rec.csv", np.arange(n) * ts, rec["u"], rec["y"])
+    (tmp_path / "c.yaml").write_text(
+        "name: c\ningest:\n  estimation:\n    path: rec.csv\n    time: t\n    channels:\n"
+        "      u: {column: torque, unit: N m}\n      tip: {column: tip, unit: m, scale: 1.0e-250}\n"
+        "identify: {input: u, output: tip, orders: [2, 4]}\n")
+    for stage in ("ingest", "identify"):
+        r = flexid_cli(stage, "c.yaml", "--quiet", cwd=tmp_path)
+        assert r.returncode == 0, r.stderr
+        assert "warning" not in r.stderr.lower(), r.stderr
+    tip = json.loads((tmp_path / "runs/c/ingest/summary.json").read_text())["channels"]["tip"]
+    assert tip["std"] == pytest.approx(float(np.std(rec["y"])) * 1e-250, rel=1e-12, abs=0)
+    u, y = rec["u"], rec["y"]
+    _, pu = signal.welch(u - u.mean(), fs=1 / ts, nperseg=SEGMENT, detrend=False)
+    _, c = signal.coherence(u - u.mean(), y - y.mean(), fs=1 / ts, nperseg=SEGMENT, detrend=False)
+    on = np.flatnonzero(pu >= pu.max() * 10 ** (-20 / 10))
+    assert tip["coherence_in_band"] == pytest.approx(float(np.mean(c[on[0]:on[-1] + 1])), abs=RTOL)

@@ -142,3 +142,17 @@ def test_physical_units_beside_normalised(figures, tmp_path):
         lo, hi = ax.get_ylim()
         slo, shi = sec[0].get_ylim()
         assert slo == pytest.approx(lo * scale, rel=1e-12, abs=1e-12) and shi == pytest.approx(hi * scale, rel=1e-12)
+
+
+def test_control_signals_y_label_and_ticks_lie_inside_the_figure(figures, tmp_path):
+    """control.png: a torque of ±0.1 N m has tick labels such as "−0.100"; they and the y label "hub torque (N m)"
+    start right of the figure's left edge (at the default left margin of 0.1 the label started 11.6 px left of it)."""
+    t = np.linspace(0, 5, 2000)
+    curves = {("ga", "model"): (t, -0.1 * np.sin(t)), ("pso", "model"): (t, 0.1 * np.cos(t))}
+    ev.control_signals(tmp_path / "c.png", curves, "control")
+    fig = figures[0]
+    ax = fig.axes[0]
+    ticks = [tl for tl in ax.get_yticklabels() if tl.get_text()]
+    assert any(tl.get_text().startswith("−0.1") for tl in ticks)
+    for text in [ax.yaxis.label, *ticks]:
+        assert text.get_window_extent().x0 >= 0, f"{text.get_text()!r} starts left of the figure"
