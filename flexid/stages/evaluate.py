@@ -285,7 +285,7 @@ def run(ctx: StageContext) -> None:
         figures = _figures(plots, out, L, signals, controllers, robust_curves)
         figures += _shaping_figures(ctx, out, L.shaper, shaping, signals)
         _write_responses(ctx, out, signals, r, d, L, cfg.response_samples)
-        out.write_json("report", report)
+        out.write_document("report", report)
         out.artifact("report_md").write_text(report_md.render(report, model, result, summary, figures, ctx.run.root,
                                                               plot_format=ctx.plot_format, signals=ps), encoding="utf-8")
     _echo(ctx, cfg, L, controllers, robustness, result, shaping)

@@ -274,7 +274,7 @@ def _write(ctx: StageContext, out, result: Sweep, cfg, summary: Summary | Record
         m.write_messages("/parameters", ParameterSnapshot, _parameter_messages(result, sample_time_ns(data.sample_time)),
                          units={"t": "s", "a": "1 (normalised)", "b": "1 (normalised)"})
         m.finish()
-    out.write_json("model", model_dict(result, cfg, natural, units))
+    out.write_document("model", model_dict(result, cfg, natural, units))
 
 
 def _plots(plots, out, result: Sweep, t_val, y_val, y1, ysim, unit, natural, cfg, summary, units) -> None:

@@ -191,7 +191,7 @@ def run(ctx: StageContext) -> None:
                 write_signals(m, "/signals", "Signals", {"t": r.t, **r.channels}, ts, doc=doc, known=_fields(units))
                 m.finish()
             out.seal(path)  # its fsync and sha256 (0.05 s) while the plot process still draws
-        out.write_json("summary", summary)
+        out.write_document("summary", summary)
     band = summary["excited_band_hz"]
     shown = f"{band['low_hz']:.3g}–{band['high_hz']:.3g} Hz" if band.get("low_hz") is not None else "none"
     ctx.echo(f"ingest: {rec.t.size} samples at {ts:g} s ({', '.join(rec.channels)}), jitter "

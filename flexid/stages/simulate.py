@@ -96,7 +96,7 @@ def run(ctx: StageContext) -> None:
                      summary["torque"].get("band_hz"), bar)
             _write_records(ctx, out, columns, val_columns, dt)
             bar.update()
-            out.write_json("summary", summary)
+            out.write_document("summary", summary)
     shown = ", ".join(f"{f:.2f}" for f in model.natural_frequencies_hz[:4])
     ctx.echo_committed(STAGE, f"simulate: {n} samples at {dt:g} s, λ² = {model.lambda_squared:.4g}, modes {shown} Hz "
                               f"-> {ctx.run.stage_dir(STAGE)}")

@@ -136,7 +136,7 @@ def run(ctx: StageContext) -> None:
             m = ctx.mcap(f, "tune")
             _write_history(m, outcome, names)
             m.finish()
-        out.write_json("result", result)
+        out.write_document("result", result)
     _echo(ctx, cfg, plant, outcome, names, K)
 
 
