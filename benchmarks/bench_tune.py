@@ -167,14 +167,15 @@ def tune_end_to_end(config: Path) -> None:
 
 
 def check_against_simulation(res: dict) -> None:
-    """The tuned costs against a per-sample simulation of the same loops (flexid.pid.step_response, Schur form)."""
-    from flexid.control.loops import step_response
+    """The tuned costs against a per-sample simulation of the same loops (loops.simulate_closed_loop of a step)."""
+    from flexid.control.loops import simulate_closed_loop
 
     a, b, Ts, K = np.array(res["a"]), np.array(res["b"]), res["sample_time"], res["samples"]
     for alg in ("ga", "pso"):
         g = res[alg]
         gains = [g["kp"], g["ki"], g["kd"]] if "kp" in g else list(g["gains"])
-        e = step_response(a, b, *gains, res["filter_coefficient"], Ts, K, res["reference"], res.get("nk", 1)).e
+        e = simulate_closed_loop(a, b, *gains, res["filter_coefficient"], Ts, np.full(int(K), float(res["reference"])),
+                                 nk=res.get("nk", 1)).e
         sim = float(np.mean(e * e)) if res["cost"] == "mse" else float("nan")
         print(f"  {alg.upper()} tuned cost {g['cost']:.12g} vs per-sample simulation {sim:.12g}: "
               f"relative difference {(g['cost'] - sim) / sim:+.2e}")

@@ -229,14 +229,14 @@ def test_step_response_at_chosen_samples_equals_literal_loop(Ts, K):
     a, b = arx_plant(Ts, lag=0.1)
     step = K // 300
     idx = np.arange(300) * step
-    from flexid.control.loops import step_response_at
+    from flexid.control.loops import step_responses_at
 
     for g in [(2.0, 1.0, 0.1), (1.0, 0.0, 0.2)]:
         y, u, _ = literal_loop(a, b, *g, 100.0, Ts, np.full(K, 0.5), dtype=np.longdouble)
-        s = step_response_at(a, b, *g, 100.0, Ts, step, 300, 0.5)
+        sy, su = step_responses_at(a, b, [g], 100.0, Ts, step, 300, 0.5)
         # powers of F in the E = F − I form: agrees with the long-double loop to rounding
-        np.testing.assert_allclose(s.y, y[idx].astype(float), atol=1e-10)
-        np.testing.assert_allclose(s.u, u[idx].astype(float), atol=1e-10 * np.abs(u).max().astype(float))
+        np.testing.assert_allclose(sy[0], y[idx].astype(float), atol=1e-10)
+        np.testing.assert_allclose(su[0], u[idx].astype(float), atol=1e-10 * np.abs(u).max().astype(float))
 
 
 def test_step_responses_of_a_population_equal_literal_loops():

@@ -333,22 +333,6 @@ def _control_output(s: PIDStructure, G, xc: np.ndarray, r: np.ndarray, y: np.nda
     return M.D[0, 0] * e + u
 
 
-def step_response(a, b, kp, ki, kd, N: float, Ts: float, samples: int, reference: float = 1.0, nk: int = 1,
-                  structure: PIDStructure | None = None, setpoint_weight: float = 1.0) -> ClosedLoopResponse:
-    """Closed-loop response to a step of height ``reference`` at ``k = 0``, ``samples`` long."""
-    return simulate_closed_loop(a, b, kp, ki, kd, N, Ts, np.full(int(samples), float(reference)), nk=nk,
-                                structure=structure, setpoint_weight=setpoint_weight)
-
-
-def step_response_at(a, b, kp, ki, kd, N: float, Ts: float, step: int, count: int, reference: float = 1.0, nk: int = 1,
-                     structure: PIDStructure | None = None, setpoint_weight: float = 1.0) -> ClosedLoopResponse:
-    """Step response at the evenly spaced samples ``k = 0, step, 2·step, …`` (``count`` of them), without
-    stepping: :func:`step_responses_at` of one gain vector, with ``e = reference − y``."""
-    G = [[kp, ki, kd, setpoint_weight]] if _structure(N, Ts, structure).two_dof else [[kp, ki, kd]]
-    y, u = step_responses_at(a, b, G, N, Ts, step, count, reference, nk, structure)
-    return ClosedLoopResponse(y=y[0], u=u[0], e=float(reference) - y[0])
-
-
 def step_responses_at(a, b, G, N: float, Ts: float, step: int, count: int, reference: float = 1.0, nk: int = 1,
                       structure: PIDStructure | None = None, shaper=None) -> tuple[np.ndarray, np.ndarray]:
     """Step responses at the evenly spaced samples ``k = 0, step, 2·step, …`` (``count`` of them) for a
