@@ -7,7 +7,7 @@ measured in one run, rounds alternating unshaped and shaped:
 
 * tune: one population of 30 candidates through the tuning evaluator on all five tuning plants
   (the model and the four FD variants, pid2dof with the notch, 2000 samples): ``RobustCost`` vs
-  ``ShapedCost`` (the optimisers' whole cost is this call, 40-80 times per optimiser);
+  ``RobustCost`` with the shaped step as its ``reference_sequence`` (the optimisers' whole cost is this call, 40-80 times per optimiser);
 * evaluate: the evaluate stage's numerics, ``evaluate_controllers`` (three controllers on the model
   and the FD beam) and ``robustness_table`` (four FD variants), without and with ``shaper=``.
 
@@ -69,7 +69,6 @@ def main() -> None:
     from flexid.control.evaluation import evaluate_controllers, robustness_table
     from flexid.control.pid import PIDStructure
     from flexid.control.robust import RobustCost
-    from flexid.control.shaped_loops import ShapedCost
     from flexid.control.shaping import ShaperSettings, build_shaper
     from flexid.control.tuning import BeamSource, design_notch, fd_hold, fd_variants, tuning_plants
     from flexid.plant.excitation import repeating_sequence
@@ -94,7 +93,8 @@ def main() -> None:
     kw = dict(load_amplitude=ld.amplitude, load_weight=ld.weight, constraints=tune.constraints.limits(),
               settling_band=tune.settling_band)
     plain = RobustCost(plants, structure, K, tune.reference, tune.cost, **kw)
-    shaped = ShapedCost(plants, structure, K, tune.reference, tune.cost, shaper=shaper, **kw)
+    shaped = RobustCost(plants, structure, K, tune.reference, tune.cost,
+                        reference_sequence=tune.reference * shaper.step_levels(K), **kw)
     rng = np.random.default_rng(1)
     lo = np.array([tune.bounds.kp[0], tune.bounds.ki[0], tune.bounds.kd[0], tune.bounds.b[0]])
     hi = np.array([tune.bounds.kp[1], tune.bounds.ki[1], tune.bounds.kd[1], tune.bounds.b[1]])

@@ -425,14 +425,13 @@ def _small_beam(zeta=0.02, payload=0.0):
 
 
 def test_shaped_cost_and_evaluate_match_a_literal_loop_with_the_shaped_reference():
-    """ShapedCost (tune) and evaluate_controllers(shaper=...) against tests/references.literal_fd_loop fed
+    """Tune's RobustCost with the shaped step as its reference sequence and evaluate_controllers(shaper=...) against tests/references.literal_fd_loop fed
     with r_k = R Σ_{n_i ≤ k} A_i: eq. 24's PID written sample by sample around the ZOH beam."""
     from references import literal_fd_loop, zoh_hold
 
     from flexid.control.evaluation import evaluate_controllers
     from flexid.control.pid import PIDStructure
-    from flexid.control.robust import fd_plant
-    from flexid.control.shaped_loops import ShapedCost
+    from flexid.control.robust import RobustCost, fd_plant
     from flexid.settings.evaluate import EvaluateConfig
 
     fd = _small_beam()
@@ -448,7 +447,7 @@ def test_shaped_cost_and_evaluate_match_a_literal_loop_with_the_shaped_reference
     # tolerance: the literal loop sums in another order; the loop is stable (no growth of rounding),
     # measured differences ~1e-13 relative
     plant = fd_plant(ss, hold, us, ys, damping_ratio=0.02, payload_mass=0.0)
-    cost = ShapedCost([plant], PIDStructure(N, Ts), K, R, "itae", shaper=shaper)
+    cost = RobustCost([plant], PIDStructure(N, Ts), K, R, "itae", reference_sequence=r)  # as tuning.cost_for builds it
     for P in (1, 40):  # one candidate (summed impulse by impulse) and a population (convolved by FFT)
         sim = cost.simulate(np.tile([[kp, ki, kd]], (P, 1)))
         np.testing.assert_allclose(sim["y_step"][0, -1], ref["y"], atol=1e-9 * scale)

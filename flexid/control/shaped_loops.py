@@ -1,5 +1,5 @@
-"""The shaper in the loop's reference path (docs/shaping.md): the tuning evaluator with the shaped
-reference, and the shaped loops of the evaluate stage, both by superposition.
+"""The shaper in the loop's reference path (docs/shaping.md): the shaped loops of the evaluate stage,
+by superposition.
 
 Every loop here is linear and time-invariant and starts from rest, and the shaper only acts on the
 reference: the response to the shaped step ``r_k = R Σ_{n_i ≤ k} A_i`` is the same combination of
@@ -18,28 +18,9 @@ from __future__ import annotations
 import numpy as np
 
 from flexid.control.open_loop import closed_loop_residual
-from flexid.control.robust import RobustCost
 from flexid.control.shaping import GridShaper
 
-__all__ = ["ShapedCost", "shape_runs", "pair_residuals"]
-
-
-class ShapedCost(RobustCost):
-    """:class:`~flexid.control.robust.RobustCost` with ``shaper`` on the reference of every loop.
-
-    The step scenario's reference is the shaped step ``R Σ_{n_i ≤ k} A_i`` (RobustCost's
-    ``reference_sequence``, simulated sample by sample); the error and the cost stay those of the
-    commanded step ``R − y``; the load scenario (``r = 0``) is unchanged. The tune workflow passes
-    the same sequence to RobustCost directly (:class:`flexid.control.tuning.RobustEvaluator`).
-    """
-
-    def __init__(self, plants, structure, samples: int, reference: float = 1.0, cost: str = "mse", *,
-                 shaper: GridShaper, **kwargs):
-        if abs(shaper.time_step - structure.Ts) > 1e-12 * structure.Ts:
-            raise ValueError(f"the shaper's grid {shaper.time_step:g} s is not the loop's sample time {structure.Ts:g} s")
-        super().__init__(plants, structure, samples, reference, cost,
-                         reference_sequence=float(reference) * shaper.step_levels(int(samples)), **kwargs)
-        self.shaper = shaper
+__all__ = ["shape_runs", "pair_residuals"]
 
 
 def shape_runs(runs: dict, shaper: GridShaper, reference: float, hold: int = 1) -> dict:
