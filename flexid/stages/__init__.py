@@ -38,7 +38,7 @@ def run_stage(ctx: "StageContext", stage: str) -> None:
 
 @dataclass
 class Session:
-    """What one command's stages share while it runs (the only mutable part of a :class:`StageContext`)."""
+    """What one command's stages share while it runs (mutable, as is :attr:`StageContext.prepared`)."""
 
     #: stage -> (epoch, perf_counter) when it started, so the manifest's wall time covers the whole stage
     started: dict = field(default_factory=dict)
