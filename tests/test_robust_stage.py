@@ -298,3 +298,4 @@ def test_an_unstable_tuned_controller_is_said_plainly(tmp_path, run, worst_optim
     assert f"warning: worst: the tuned controller is UNSTABLE on {w['unstable_on'][0]}" in r.output
     assert "**WORST: UNSTABLE**" in md and "WORST ends UNSTABLE on" in md
     assert "where each search stopped" not in md
+    assert "– (WORST)" in md and "none (WORST)" not in md  # its null cost spelled as every missing number is

@@ -283,7 +283,7 @@ def _tuned_costs(ctl: dict, result: Result) -> list[str]:
     if len(tuned) > 1:
         vals = list(tuned.values())
         same = all(math.isfinite(v) for v in vals) and max(vals) - min(vals) <= 1e-3 * max(abs(min(vals)), 1e-300)
-        listed = ", ".join(f"{fmt(v) if math.isfinite(v) else 'none'} ({o.upper()})" for o, v in tuned.items())
+        listed = ", ".join(f"{fmt(v if math.isfinite(v) else None)} ({o.upper()})" for o, v in tuned.items())
         feas = {o: tuned_controllers[o].feasible if o in tuned_controllers else None for o in ctl}
         unstable = [o for o in ctl if o in tuned_controllers and tuned_controllers[o].stable is False]
         infeasible = [o for o, f in feas.items() if f is False and o not in unstable]

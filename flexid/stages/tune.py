@@ -32,6 +32,7 @@ from flexid.optim import OPTIMIZERS
 from flexid.stages import StageContext
 from flexid.store.encoding import json_safe
 from flexid.store.mcap import finite_list
+from flexid.text import MISSING
 
 #: log_time step between generations in history.mcap
 GENERATION_NS = 1_000_000_000
@@ -198,7 +199,7 @@ def _echo(ctx: StageContext, cfg, plant: dict, outcome, names, K: int) -> None:
                 f"  UNSTABLE on {', '.join(e['unstable_on'])}: no candidate stabilised every tuning plant; "
                 f"this is the least unstable one") if e.get("unstable_on") else (
                 f"  INFEASIBLE: no candidate met every constraint; this is the least-violating one "
-                f"(violation {e['violation']:.3g}; binding: {', '.join(e['binding']) or '-'})")
+                f"(violation {e['violation']:.3g}; binding: {', '.join(e['binding']) or MISSING})")
         ctx.echo(f"  {name.upper():3s} {gains}  cost={e['cost']:.6g}  "
                  f"({e['evaluations']} evaluations in {outcome.walls[name]:.2f} s, {e['cost_method']} evaluator)"
                  + (f"  at bounds: {', '.join(e['at_bounds'])}" if e["at_bounds"] else "") + verdict)
