@@ -221,7 +221,7 @@ def _status_lines(run: Run, status: dict) -> list[str]:
         elif st.status != "current":
             fix = run.command("run")
             if s == "export":  # export refuses unless identify and tune are current
-                upstream_current = all(status[u].status == "current" for u in ("identify", "tune"))
+                upstream_current = all(status[u].status == "current" for u in catalog.STAGES["export"].upstream)
                 fix = run.command("export") if upstream_current else f"{fix}, then {run.command('export')}"
             line += f"  ({st.reason}; run: {fix})"
         out.append(line)

@@ -37,6 +37,7 @@ from flexid.plant.beam import build_fd_model
 from flexid.plant.payload import PayloadChange, schedule
 from flexid.stages import StageContext
 from flexid.stages.adapt_report import must_show, render_markdown
+from flexid.store.catalog import STAGES
 
 STAGE = "adapt"
 #: spawn key (under the run seed) of the scenario's sensor noise and dither, apart from every other stream
@@ -65,7 +66,7 @@ def run(ctx: StageContext) -> None:
     if cfg is None:
         raise ConfigError(f"{ctx.run.config_path}: adapt: this config has no adapt section; add one "
                           f"(see configs/adaptive.yaml) to run flexid adapt")
-    for up in ("simulate", "identify", "tune"):
+    for up in reversed(STAGES[STAGE].upstream):  # the catalog's, the farthest first
         ctx.require_current(up)
     setup, adaptation, table = prepare(ctx)
     if adaptation.retune is not None:
