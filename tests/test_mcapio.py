@@ -11,8 +11,6 @@ from flexid.errors import UpstreamError
 from flexid.store.mcap import (
     McapArtifact,
     McapSource,
-    read_attachment,
-    read_metadata,
     read_samples,
     read_signals,
     sample_time_ns,
@@ -122,9 +120,11 @@ def test_the_full_rate_topic_decodes_with_the_ros2_library_to_every_sample(tmp_p
 def test_config_attachment_and_metadata(tmp_path):
     path = tmp_path / "s.mcap"
     _write(path)
-    src = McapSource(path)
-    assert read_attachment(src, "config.yaml").decode() == CONFIG
-    meta = read_metadata(src)
+    with open(path, "rb") as f:  # read by the mcap library itself
+        reader = make_reader(f)
+        attachments = {a.name: a.data for a in reader.iter_attachments()}
+        meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}["flexid"]
+    assert attachments["config.yaml"].decode() == CONFIG
     assert meta["stage"] == "simulate" and meta["config_sha256"] == "abc" and "version" in meta
 
 

@@ -8,13 +8,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mcap.reader import make_reader
 from typer.testing import CliRunner
 
 from flexid.cli import app
 from flexid.store.mcap import (
     McapSource,
-    read_attachment,
-    read_metadata,
     read_samples,
     read_signals,
 )
@@ -91,7 +90,11 @@ def test_signals_mcap_contract(noisy):
     # the noise is on the tip measurement; deflection = displacement − Lθ holds on the record
     np.testing.assert_allclose(samples["tip_deflection"], samples["tip_displacement"] - 0.9 * samples["hub_angle"],
                                rtol=0, atol=1e-12)
-    assert "simulate" in read_attachment(src, "config.yaml").decode() and read_metadata(src)["stage"] == "simulate"
+    with open(src.path, "rb") as f:  # read by the mcap library itself
+        reader = make_reader(f)
+        config = [a.data for a in reader.iter_attachments() if a.name == "config.yaml"]
+        meta = [dict(m.metadata) for m in reader.iter_metadata() if m.name == "flexid"]
+    assert "simulate" in config[0].decode() and meta[0]["stage"] == "simulate"
 
 
 def test_noise_statistics_and_seed(tmp_path, noisy):

@@ -293,16 +293,3 @@ def read_signals(src: McapSource, topic: str) -> dict:
     out["sample_time"] = blocks[0][1]
     return out
 
-
-def read_attachment(src: McapSource, name: str) -> bytes:
-    found = _read(src, lambda r: [a.data for a in r.iter_attachments() if a.name == name])
-    if not found:
-        raise src.fail(f"no attachment named {name}")
-    return found[0]
-
-
-def read_metadata(src: McapSource, name: str = "flexid") -> dict[str, str]:
-    found = _read(src, lambda r: [dict(m.metadata) for m in r.iter_metadata() if m.name == name])
-    if not found:
-        raise src.fail(f"no metadata record named {name}")
-    return found[0]
