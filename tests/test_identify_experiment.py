@@ -72,7 +72,7 @@ def fd_run(tmp_path_factory):
 
 
 @pytest.mark.parametrize("filt", ["causal", "zero_phase"])
-def test_fd_prbs_estimation_bang_bang_validation_integrators_2(fd_run, filt):
+def test_a_prbs_fitted_double_integrator_model_predicts_the_validation_experiment_and_finds_two_fd_modes(fd_run, filt):
     root, _, runs = fd_run
     cfg = _config(root, filt=filt)
     res = _cli("identify", cfg, "--runs-dir", runs, "--quiet")
