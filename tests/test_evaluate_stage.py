@@ -91,6 +91,11 @@ def test_artifacts_and_manifest(evaluated):
     assert ctx.run.staleness("evaluate", ctx.config) is None
     md = (folder / "report.md").read_text()
     assert "Table 1" in md and "eq. 16" in md and "](plots/step_responses.png)" in md
+    upstream_figures = sorted(ctx.run.root.glob("*/plots/*.png"))  # every upstream stage's figure, linked
+    assert {p.parent.parent.name for p in upstream_figures} >= {"simulate", "identify"}
+    for p in upstream_figures:
+        if p.parent.parent.name != "evaluate":
+            assert f"](../{p.parent.parent.name}/plots/{p.name})" in md, p
 
 
 def test_report_keys(evaluated):

@@ -21,6 +21,7 @@ from flexid.control.constraints import CONSTRAINTS
 from flexid.documents import Model, PlantSignals, Recording, Report, Result, Summary
 from flexid.ident.arx import MODE_DAMPING_MAX, lightly_damped_modes
 from flexid.optim.base import at_bound
+from flexid.store import catalog
 from flexid.store.encoding import from_json_float as _f  # null (not finite) -> nan
 from flexid.text import mm, table_number
 
@@ -559,7 +560,8 @@ def _figures(figures: list[str], root: Path | None, plot_format: str = "png") ->
         out.append(_figure_link(name, f"plots/{name}"))
         out.append("")
     if root is not None:
-        for stage in ("simulate", "ingest", "identify", "tune"):
+        upstream = catalog.STAGES["evaluate"].upstream  # with either source stage, in the catalog's order
+        for stage in (s for s in catalog.STAGES if s in upstream or s in catalog.SOURCES):
             folder = Path(root) / stage / "plots"
             if folder.is_dir():
                 for p in sorted(q for q in folder.iterdir() if q.suffix in (".png", ".svg", ".pdf")):
