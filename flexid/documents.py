@@ -182,9 +182,6 @@ class PlantSignals:
         """``"hub torque (N m)"``; the name alone for a unitless channel."""
         return f"{self.input} ({self.input_unit})" if self.input_unit else self.input
 
-    def output_label(self) -> str:
-        return f"{self.output} ({self.output_unit})" if self.output_unit else self.output
-
     def peak_header(self) -> str:
         """A table's header of the largest |input| (report.json's ``peak_torque``)."""
         return f"peak {self.input_label()}" if self.recorded else "peak torque (N m)"
