@@ -165,7 +165,7 @@ def test_margins_on_a_direct_grid():
     zz = np.exp(1j * w)
     for k in (0.2, 0.4):
         L = k / (zz * (zz - 0.5))
-        got = batch_margins(L[None, :], w)
+        got = batch_margins(L[None, :])
         sys = control.tf([k], [1, -0.5, 0], Ts)
         gm, pm, *_ = control.stability_margins(sys)
         assert got["gain_margin_db"][0] == pytest.approx(20 * np.log10(gm), abs=1e-3)

@@ -180,8 +180,8 @@ def rank_value(cost: np.ndarray, violation: np.ndarray, stable: np.ndarray,
     return np.where(ok, val, bad)
 
 
-def batch_margins(L: np.ndarray, w: np.ndarray) -> dict:
-    """Ms, gain margin (dB) and phase margin (deg) of loops ``L`` (P, W) on the grid ``w`` (ascending).
+def batch_margins(L: np.ndarray) -> dict:
+    """Ms, gain margin (dB) and phase margin (deg) of loops ``L`` (P, W), sampled on an ascending frequency grid.
 
     Ms = max |1/(1 + L)| over the grid. Crossovers are located between grid points by linear
     interpolation (of ``Im L`` for the phase crossover, of ``log|L|`` for the gain crossover),
@@ -492,7 +492,7 @@ class RobustCost:
         out = {"sensitivity_peak": scan.ms}
         if self._margins:
             cfb = self.structure.feedback_response(G, self._zw)  # (P, W)
-            mgs = [batch_margins(cfb * Gi[None, :], self._w) for Gi in self._plants_on_grid]
+            mgs = [batch_margins(cfb * Gi[None, :]) for Gi in self._plants_on_grid]
             out.update({k: np.array([mg[k] for mg in mgs]) for k in ("gain_margin_db", "phase_margin_deg")})
         return out
 
