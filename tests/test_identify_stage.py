@@ -263,3 +263,15 @@ def test_a_simulated_runs_mode_table_still_compares_with_the_fd_modes(run):
     text = mode_lines(mode_table([13.3, 13.9, 34.8], [0.01, 0.02, 0.01], [13.25, 34.8, 63.5]))
     assert [line.split()[-1] for line in text.splitlines()[1:]] == ["yes", "pair)", "yes"]
     assert "no (extra pole pair)" in text.splitlines()[2]
+
+
+def test_the_terminal_mode_table_spells_a_missing_figure_as_report_md_does():
+    """A mode with no FD mode near it has no beam frequency and no error: printed as text.MISSING ("–"), the
+    spelling of report.md's same table and of flexid show, not a hyphen."""
+    from flexid.stages.identify import mode_lines
+    from flexid.text import MISSING
+
+    modes = [{"frequency_hz": 3.1, "damping_ratio": 0.01, "beam_frequency_hz": 3.0, "relative_error": 0.03, "matched": True},
+             {"frequency_hz": 9.0, "damping_ratio": 0.02, "beam_frequency_hz": None, "relative_error": None, "matched": False}]
+    extra = mode_lines(modes).splitlines()[2].split()
+    assert extra[:3] == ["2", "9.000", "0.0200"] and extra[3:5] == [MISSING, MISSING]

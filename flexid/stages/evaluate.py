@@ -35,7 +35,7 @@ from flexid.stages import StageContext
 from flexid.store import catalog
 from flexid.store.encoding import from_json_float
 from flexid.store.mcap import SIGNAL_FIELDS, write_signals
-from flexid.text import number
+from flexid.text import MISSING, number
 
 STAGE = "evaluate"
 #: units of the responses.mcap fields that are not in flexid.store.mcap.SIGNAL_FIELDS
@@ -419,7 +419,7 @@ def _echo(ctx: StageContext, cfg, L: Loops, controllers: dict, robustness: list,
                 detail = (f"stable    rise {c['rise_time']:.3g} s, overshoot {c['overshoot_percent']:.3g} %, "
                           f"settling {c['settling_time']:.3g} s, {L.cost_kind} {c['cost']:.3g}")
             else:
-                modes = ", ".join(f"{f:.3g}" for f in c["unstable_modes_hz"]) or "-"
+                modes = ", ".join(f"{f:.3g}" for f in c["unstable_modes_hz"]) or MISSING
                 detail = f"UNSTABLE  spectral radius {c['spectral_radius']:.8g}, growing poles at {modes} Hz"
             ctx.echo(f"evaluate: {opt.upper():3s} on {plant:5s}: {detail}")
         if result.controllers()[opt].feasible is False:

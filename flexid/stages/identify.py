@@ -41,7 +41,7 @@ from flexid.ident.workflow import (
 from flexid.stages import StageContext
 from flexid.store import catalog
 from flexid.store.mcap import read_signals, sample_time_ns, write_signals
-from flexid.text import number
+from flexid.text import MISSING, number
 
 STAGE = "identify"
 PARAMETER_SNAPSHOTS = 1000
@@ -153,8 +153,8 @@ def mode_lines(modes: list[dict]) -> str:
         return "\n".join(lines + [UNCOMPARED])
     lines = [f"{'mode':>4}  {'f (Hz)':>9}  {'ζ':>7}  {'FD f (Hz)':>9}  {'error %':>8}  matched"]
     for i, m in enumerate(modes, 1):
-        fb = "-" if m["beam_frequency_hz"] is None else f"{m['beam_frequency_hz']:.3f}"
-        err = "-" if m["relative_error"] is None else f"{100 * m['relative_error']:+.3f}"
+        fb = MISSING if m["beam_frequency_hz"] is None else f"{m['beam_frequency_hz']:.3f}"
+        err = MISSING if m["relative_error"] is None else f"{100 * m['relative_error']:+.3f}"
         lines.append(f"{i:>4}  {m['frequency_hz']:9.3f}  {m['damping_ratio']:7.4f}  {fb:>9}  {err:>8}  "
                      f"{'yes' if m.get('matched') else 'no (extra pole pair)'}")
     return "\n".join(lines)
@@ -166,7 +166,7 @@ def sweep_table(result: Sweep) -> str:
             f"modes, ζ < {MODE_DAMPING_MAX} (Hz)")
     lines = [head, "-" * len(head)]
     for i, f in enumerate(result.fits):
-        modes = ", ".join(f"{x:.2f}" for x in lightly_damped_modes(f.modal_frequencies_hz, f.damping_ratios)) or "-"
+        modes = ", ".join(f"{x:.2f}" for x in lightly_damped_modes(f.modal_frequencies_hz, f.damping_ratios)) or MISSING
         mark = "*" if i == result.best else " "
         lines.append(
             f"{f.order:>4}{mark}  {number(f.mse_one_step, '11.4e')}  {number(f.mse_simulation, '11.4e'):>11}  "
