@@ -52,6 +52,17 @@ def test_psd_and_coherence_equal_scipy_signal(n):
     assert s.method["segments"] == (n - nperseg) // (nperseg // 2) + 1
     assert s.method["resolution_hz"] == pytest.approx(1 / (ts * nperseg), rel=1e-15)
 
+def _recording(tmp_path, tip: str = "", orders: str = "2", n: int = 6000, ts: float = 1e-3) -> dict:
+    """rec.csv (t, torque, tip: :func:`_record`, seed 9) and c.yaml ingesting it (``tip``: more keys of the tip channel)."""
+    rec = _record(n, seed=9)
+    write_text(tmp_path / "rec.csv", np.arange(n) * ts, rec["u"], rec["y"])
+    (tmp_path / "c.yaml").write_text(
+        "name: c\ningest:\n  estimation:\n    path: rec.csv\n    time: t\n    channels:\n"
+        f"      u: {{column: torque, unit: N m}}\n      tip: {{column: tip, unit: m{tip}}}\n"
+        f"identify: {{input: u, output: tip, orders: [{orders}]}}\n")
+    return rec
+
+
 
 def test_a_constant_output_has_zero_coherence_not_nan():
     rec = _record(5000)
@@ -74,12 +85,7 @@ def test_the_excited_band_of_a_sine_is_its_bin():
 
 def test_the_ingest_summary_states_the_estimator_and_its_coherence_matches_scipy(tmp_path):
     n, ts = 6000, 1e-3
-    rec = _record(n, seed=9)
-    write_text(tmp_path / "rec.csv", np.arange(n) * ts, rec["u"], rec["y"])
-    (tmp_path / "c.yaml").write_text(
-        "name: c\ningest:\n  estimation:\n    path: rec.csv\n    time: t\n    channels:\n"
-        "      u: {column: torque, unit: N m}\n      tip: {column: tip, unit: m}\n"
-        "identify: {input: u, output: tip, orders: [2]}\n")
+    rec = _recording(tmp_path, n=n, ts=ts)
     r = flexid_cli("ingest", "c.yaml", "--quiet", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     summary = json.loads((tmp_path / "runs/c/ingest/summary.json").read_text())
@@ -161,13 +167,8 @@ def test_ingest_and_identify_of_a_channel_scaled_by_1e_250_exit_0_without_a_warn
     RuntimeWarning, no matplotlib log-axis warning from a PSD of zeros), and summary.json's std of the tip is
     numpy's of the CSV column × 1e-250 (1e-12 relative, as above) with a coherence in the band of the
     unscaled channels' (scipy.signal.coherence, the band from the input's PSD, as the test above)."""
-    n, ts = 6000, 1e-3
-    rec = _record(n, seed=9)
-    write_text(tmp_path / "rec.csv", np.arange(n) * ts, rec["u"], rec["y"])
-    (tmp_path / "c.yaml").write_text(
-        "name: c\ningest:\n  estimation:\n    path: rec.csv\n    time: t\n    channels:\n"
-        "      u: {column: torque, unit: N m}\n      tip: {column: tip, unit: m, scale: 1.0e-250}\n"
-        "identify: {input: u, output: tip, orders: [2, 4]}\n")
+    ts = 1e-3
+    rec = _recording(tmp_path, tip=", scale: 1.0e-250", orders="2, 4", ts=ts)
     for stage in ("ingest", "identify"):
         r = flexid_cli(stage, "c.yaml", "--quiet", cwd=tmp_path)
         assert r.returncode == 0, r.stderr
