@@ -85,7 +85,7 @@ class Recording(Section):
     resample: Literal["none", "linear"] = Field("none", description="none: the times must be a uniform grid; "
                                                 "linear: interpolate onto a uniform grid at sample_time")
     gaps: Literal["error", "interpolate"] = Field("error", description="NaN/inf in a channel: error (naming where) "
-                                                 "or linear interpolation across it")
+                                                 "or linear interpolation across it (at the record's start or end: the nearest finite value)")
     max_gap_ratio: float = Field(1.5, gt=1, le=1000, description="uniform-grid check: the largest step may be at most "
                                  "this times the median step (larger: an error naming it)")
     jitter_tolerance: float = Field(0.01, gt=0, lt=0.5, description="uniform-grid check: steps may differ from the "
