@@ -167,15 +167,17 @@ def tune_end_to_end(config: Path) -> None:
 
 
 def check_against_simulation(res: dict) -> None:
-    """The tuned costs against a per-sample simulation of the same loops (loops.simulate_closed_loop of a step)."""
-    from flexid.control.loops import simulate_closed_loop
+    """The tuned costs against a per-sample simulation of the same loops (the δ-loop of loops.step_responses_at
+    stepped on every sample: another realisation than StepCost's regressor coordinates)."""
+    from flexid.control.loops import step_responses_at
 
     a, b, Ts, K = np.array(res["a"]), np.array(res["b"]), res["sample_time"], res["samples"]
     for alg in ("ga", "pso"):
         g = res[alg]
         gains = [g["kp"], g["ki"], g["kd"]] if "kp" in g else list(g["gains"])
-        e = simulate_closed_loop(a, b, *gains, res["filter_coefficient"], Ts, np.full(int(K), float(res["reference"])),
-                                 nk=res.get("nk", 1)).e
+        y, _ = step_responses_at(a, b, [gains], res["filter_coefficient"], Ts, 1, int(K), float(res["reference"]),
+                                 nk=res.get("nk", 1))
+        e = float(res["reference"]) - y[0]
         sim = float(np.mean(e * e)) if res["cost"] == "mse" else float("nan")
         print(f"  {alg.upper()} tuned cost {g['cost']:.12g} vs per-sample simulation {sim:.12g}: "
               f"relative difference {(g['cost'] - sim) / sim:+.2e}")

@@ -15,10 +15,12 @@ from scipy.signal import cont2discrete
 control = pytest.importorskip("control")
 
 from flexid.control.loops import (  # noqa: E402
+    build_arx_loop,
     closed_loop_poles,
     plant_delta,
-    simulate_closed_loop,
+    simulate_fd_loop,
     spectral_radius,
+    step_responses_at,
 )
 from flexid.control.pid import check_filter_coefficient, pid_transfer_function  # noqa: E402
 from flexid.control.step_cost import StepCost, step_cost  # noqa: E402
@@ -84,9 +86,12 @@ def test_closed_loop_equals_python_control_feedback(gains):
     T = control.feedback(C * G, 1)
     t = np.arange(K) * Ts
     ref = control.forced_response(T, t, np.ones(K)).outputs
-    ours = simulate_closed_loop(a, b, kp, ki, kd, N, Ts, np.ones(K))
+    # the evaluate stage's loop (regressor realisation, build_arx_loop) and tune's (δ-loop, step_responses_at)
+    ours = simulate_fd_loop(build_arx_loop(a, b, kp=kp, ki=ki, kd=kd, N=N, Ts=Ts), np.ones(K))
+    y_step, _ = step_responses_at(a, b, [gains], N, Ts, 1, K)
     # same LTI system by two routes (polynomial algebra + state space vs ours); errors are rounding, O(1e-12)
     np.testing.assert_allclose(ours.y, ref, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(y_step[0], ref, rtol=0, atol=1e-9)
     dc = control.dcgain(control.minreal(T, verbose=False))  # minreal: Ki = 0 leaves a 0/0 at z = 1
     # slowest time constant of these loops ≈ 3 s, so after 50 s the response is within e^-16 of its final value
     assert ours.y[-1] == pytest.approx(dc, abs=1e-6)
@@ -106,13 +111,16 @@ def test_closed_loop_with_disturbance_matches_literal_loop():
     r = np.where(np.arange(K) > 200, 1.0, 0.0)
     d = 0.3 * np.sin(np.arange(K) * Ts * 7.0) + 0.05 * rng.standard_normal(K)
     for kp, ki, kd in [(1.5, 0.7, 0.05), (0.9, 0.0, 0.1)]:
-        y, u, e = literal_loop(a, b, kp, ki, kd, N, Ts, r, d)
-        out = simulate_closed_loop(a, b, kp, ki, kd, N, Ts, r, d)
-        # float64 loop vs modal state space: both accumulate rounding over 4 000 steps; 1e-10 of |y| ~ 1
+        y, u, e = (v.astype(float) for v in literal_loop(a, b, kp, ki, kd, N, Ts, r, d, dtype=np.longdouble))
+        out = simulate_fd_loop(build_arx_loop(a, b, kp=kp, ki=ki, kd=kd, N=N, Ts=Ts), r, d)  # evaluate's loop
+        # 1e-6 of the peak: the regressor coordinates of this triple pole cluster near z = 1 cancel
+        # (‖A¹⁶‖∞ ≈ 2.5e3) and simulate_lti's 16-sample lifting carries that: measured 9.3e-8 (y) and
+        # 4.1e-8 (u) relative, 2e-10 when the same matrices are stepped sample by sample. The loop
+        # algebra itself is pinned to 1e-12 on a better conditioned plant (test_pid2dof_robust.py).
         scale = np.abs(y).max()
-        np.testing.assert_allclose(out.y, y, atol=1e-10 * scale)
-        np.testing.assert_allclose(out.u, u, atol=1e-10 * np.abs(u).max())  # u before the disturbance
-        np.testing.assert_allclose(out.e, r - out.y, atol=0)
+        np.testing.assert_allclose(out.y, y, atol=1e-6 * scale)
+        np.testing.assert_allclose(out.u, u, atol=1e-6 * np.abs(u).max())  # u before the disturbance
+        np.testing.assert_allclose(r - out.y, e, atol=1e-6 * scale)  # the error evaluate records (r − y)
 
 
 def test_delta_plant_has_the_arx_transfer_function():
@@ -291,9 +299,14 @@ def test_stiff_paper_model_simulation_and_cost_match_long_double_loop():
     Ts, N, K = 2e-5, 100.0, 40000
     g = (10.0, 10.0, 1.0)
     y, u, e = literal_loop(PAPER_A, PAPER_B, *g, N, Ts, np.ones(K), dtype=np.longdouble)
-    sim = simulate_closed_loop(PAPER_A, PAPER_B, *g, N, Ts, np.ones(K))
-    # unbalanced Schur form was off by 5e-6 here; balanced it matches to ~1e-13 (float64 loop: ~4e-12)
-    np.testing.assert_allclose(sim.y, y.astype(float), atol=1e-10)
-    np.testing.assert_allclose(sim.u, u.astype(float), atol=1e-10 * float(np.abs(u).max()))
+    Y, U = step_responses_at(PAPER_A, PAPER_B, [g], N, Ts, 1, K)  # tune's δ-loop, every sample
+    # the δ-loop matches to ~1e-14 (the float64 literal loop: ~2e-12)
+    np.testing.assert_allclose(Y[0], y.astype(float), atol=1e-10)
+    np.testing.assert_allclose(U[0], u.astype(float), atol=1e-10 * float(np.abs(u).max()))
+    # evaluate's loop (regressor coordinates, block-lifted by 16): 1.2e-10 measured, its slowest poles
+    # 3e-5 from z = 1 (time constant ~0.7 s = 35 000 samples) accumulating the rounding of the steps
+    out = simulate_fd_loop(build_arx_loop(PAPER_A, PAPER_B, kp=g[0], ki=g[1], kd=g[2], N=N, Ts=Ts), np.ones(K))
+    np.testing.assert_allclose(out.y, y.astype(float), atol=1e-9)
+    np.testing.assert_allclose(out.u, u.astype(float), atol=1e-9 * float(np.abs(u).max()))
     c = step_cost(PAPER_A, PAPER_B, np.array([g]), N, Ts, K)[0]
     assert c == pytest.approx(float(np.mean(e**2)), rel=1e-9)

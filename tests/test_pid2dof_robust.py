@@ -13,7 +13,7 @@ import pytest
 from scipy.signal import cont2discrete
 
 from flexid.control.cost import loop_cost
-from flexid.control.loops import build_arx_loop, simulate_closed_loop, simulate_fd_loop
+from flexid.control.loops import build_arx_loop, simulate_fd_loop, step_responses_at
 from flexid.control.pid import PIDStructure, pid_polynomials
 from flexid.control.robust import RobustCost, batch_margins, model_plant, rank_value
 from flexid.optim import OPTIMIZERS
@@ -73,10 +73,7 @@ def test_pid2dof_equals_literal_loop(gains):
     d = np.where(np.arange(K) >= 300, 0.3, 0.0)
     y_ref, u_ref = literal_loop(a, b, kp, ki, kd, N, TS, r, d, bw)
     s = PIDStructure(N, TS, two_dof=True)
-    out = simulate_closed_loop(a, b, kp, ki, kd, N, TS, r, d, structure=s, setpoint_weight=bw)
     scale = max(np.abs(y_ref).max(), 1.0)
-    assert np.max(np.abs(out.y - y_ref)) <= 1e-12 * scale  # the δ-realisation (loops.py)
-    assert np.max(np.abs(out.u - u_ref)) <= 1e-12 * max(np.abs(u_ref).max(), 1.0)
     loop = build_arx_loop(a, b, kp=kp, ki=ki, kd=kd, N=N, Ts=TS, structure=s, setpoint_weight=bw)
     resp = simulate_fd_loop(loop, r, d)  # the regressor realisation (evaluate stage)
     assert np.max(np.abs(resp.y - y_ref)) <= 1e-12 * scale
@@ -84,9 +81,12 @@ def test_pid2dof_equals_literal_loop(gains):
     # the tuning simulator (step with r = 1; load with r = 0), the same law
     rc = RobustCost([model_plant(a, b, 1, TS, 1.0)], s, K, 1.0, "iae", load_amplitude=0.3, load_weight=1.0)
     sim = rc.simulate([[kp, ki, kd, bw]])
-    y_step, _ = literal_loop(a, b, kp, ki, kd, N, TS, r, np.zeros(K), bw)
+    y_step, u_step = literal_loop(a, b, kp, ki, kd, N, TS, r, np.zeros(K), bw)
     y_load, _ = literal_loop(a, b, kp, ki, kd, N, TS, np.zeros(K), np.full(K, 0.3), bw)
     assert np.max(np.abs(sim["y_step"][0, 0] - y_step)) <= 1e-12 * scale
+    Y, U = step_responses_at(a, b, [[kp, ki, kd, bw]], N, TS, 1, K, structure=s)  # the δ-realisation (tune's plots)
+    assert np.max(np.abs(Y[0] - y_step)) <= 1e-12 * scale
+    assert np.max(np.abs(U[0] - u_step)) <= 1e-12 * max(np.abs(u_step).max(), 1.0)
     assert np.max(np.abs(sim["y_load"][0, 0] - y_load)) <= 1e-12 * max(np.abs(y_load).max(), 1.0)
 
 
@@ -96,7 +96,7 @@ def test_b1_with_derivative_on_error_is_eq24():
     r = np.ones(K)
     d = np.zeros(K)
     y_ref, u_ref = literal_loop(a, b, kp, ki, kd, N, TS, r, d, derivative_on_error=True)
-    out = simulate_closed_loop(a, b, kp, ki, kd, N, TS, r, d)  # eq. 24
+    out = simulate_fd_loop(build_arx_loop(a, b, kp=kp, ki=ki, kd=kd, N=N, Ts=TS), r, d)  # eq. 24, evaluate's loop
     assert np.max(np.abs(out.y - y_ref)) <= 1e-12 * np.abs(y_ref).max()
     assert np.max(np.abs(out.u - u_ref)) <= 1e-12 * np.abs(u_ref).max()
     # eq. 24's C(z) in closed form against the structure's feedback response and polynomials
@@ -316,11 +316,14 @@ def test_notch_in_the_feedback_path_equals_a_literal_filter():
         integ += ki * TS * (r[k] - yf[k])
         v[k] = u_ref[k] + d[k]
     s = PIDStructure(N, TS, True, notch)
-    out = simulate_closed_loop(a, b, kp, ki, kd, N, TS, r, d, structure=s, setpoint_weight=bw)
-    assert np.max(np.abs(out.y - y)) <= 1e-11 * np.abs(y).max()
-    assert np.max(np.abs(out.u - u_ref)) <= 1e-11 * np.abs(u_ref).max()
     loop = build_arx_loop(a, b, kp=kp, ki=ki, kd=kd, N=N, Ts=TS, structure=s, setpoint_weight=bw)
-    assert np.max(np.abs(simulate_fd_loop(loop, r, d).y - y)) <= 1e-12 * np.abs(y).max()
+    out = simulate_fd_loop(loop, r, d)  # evaluate's loop
+    assert np.max(np.abs(out.y - y)) <= 1e-12 * np.abs(y).max()
+    assert np.max(np.abs(out.u - u_ref)) <= 1e-11 * np.abs(u_ref).max()
+    # tune's δ-loop: the step response, which the literal run is until the load enters at sample 250
+    Y, U = step_responses_at(a, b, [[kp, ki, kd, bw]], N, TS, 1, 250, structure=s)
+    assert np.max(np.abs(Y[0] - y[:250])) <= 1e-11 * np.abs(y).max()
+    assert np.max(np.abs(U[0] - u_ref[:250])) <= 1e-11 * np.abs(u_ref).max()
     rc = RobustCost([model_plant(a, b, 1, TS, 1.0)], s, K, 1.0, "iae")
     y_step = rc.simulate([[kp, ki, kd, bw]])["y_step"][0, 0]
     loop_step = simulate_fd_loop(loop, r).y

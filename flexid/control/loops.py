@@ -11,7 +11,7 @@ from fractions import Fraction
 from math import comb
 
 import numpy as np
-from scipy.linalg import matrix_balance, schur
+from scipy.linalg import matrix_balance
 
 from flexid.control.lti import power_minus_identity, simulate_lti, zoh_discretise
 from flexid.control.pid import (
@@ -218,119 +218,6 @@ def spectral_radius(a, b, kp, ki, kd, N: float, Ts: float, nk: int = 1) -> np.nd
     with np.errstate(invalid="ignore"):
         g = Ts * (2.0 * lam.real + Ts * np.abs(lam) ** 2)
         return np.sqrt(1.0 + np.nanmax(g, axis=1))
-
-
-@dataclass(frozen=True)
-class ClosedLoopResponse:
-    """Signals of the loop at samples ``k = 0 … K−1``.
-
-    Attributes
-    ----------
-    y : ndarray
-        Plant output (the ARX model's output units).
-    u : ndarray
-        Controller output, before the disturbance is added.
-    e : ndarray
-        Error ``r − y``.
-    """
-
-    y: np.ndarray
-    u: np.ndarray
-    e: np.ndarray
-
-
-def _simulate_delta(Acl: np.ndarray, Bw: np.ndarray, Ts: float, w: np.ndarray) -> np.ndarray:
-    """States of ``X_{k+1} = X_k + Ts (Acl X_k + Bw w_k)``, ``X_0 = 0``, shape (K, M).
-
-    Complex Schur form ``D⁻¹ Acl D = U T Uᴴ`` of the balanced matrix (``D`` diagonal, powers of
-    two; ``U`` unitary, so well conditioned even for a nearly defective loop, unlike an
-    eigenvector basis): the triangular recursion is solved from the
-    last state up, each one a first-order recursion with pole ``1 + Ts T_ii`` filtered exactly
-    by :func:`scipy.signal.lfilter`, its input the drive plus the already computed states.
-    """
-    from scipy.signal import lfilter
-
-    K = w.shape[0]
-    M = Acl.shape[0]
-    # balance first (exact diagonal scaling by powers of two): at 20 µs the δ-loop mixes modes
-    # near λ = −1 with modes near λ = −1e5, and an unbalanced Schur form moves the slow
-    # eigenvalues by ~1e-5 relative (measured on the paper's order-4 model)
-    Ab, (scale, _perm) = matrix_balance(Acl, permute=False, separate=True)
-    T, U = schur(Ab.astype(complex), output="complex")
-    drive = Ts * (w @ (U.conj().T @ (Bw / scale[:, None]).astype(complex)).T)  # (K, M)
-    xi = np.empty((K, M), dtype=complex)
-    for i in range(M - 1, -1, -1):
-        s = drive[:, i]
-        if i < M - 1:
-            s = s + Ts * (xi[:, i + 1 :] @ T[i, i + 1 :])
-        xi[:, i] = lfilter([0.0, 1.0], [1.0, -(1.0 + Ts * T[i, i])], s)
-    return (xi @ U.T).real * scale[None, :]
-
-
-def simulate_closed_loop(
-    a, b, kp: float, ki: float, kd: float, N: float, Ts: float,
-    reference: np.ndarray, disturbance: np.ndarray | None = None, nk: int = 1,
-    structure: PIDStructure | None = None, setpoint_weight: float = 1.0,
-) -> ClosedLoopResponse:
-    """Simulate the unity-feedback loop of eq. 24 around the ARX plant from rest.
-
-    Parameters
-    ----------
-    a, b : array_like
-        ARX coefficients ``a1…a_na`` and ``b1…b_nb`` (plant ``B/A`` with ``nk`` samples of delay).
-    kp, ki, kd : float
-        PID gains (eq. 24): 1, 1/s, s.
-    N : float
-        Derivative filter coefficient, 1/s (``0 < N·Ts < 2`` for a stable filter).
-    Ts : float
-        Sample time, s.
-    reference : ndarray, shape (K,)
-        Reference ``r_k``.
-    disturbance : ndarray, shape (K,), optional
-        Added to the controller output at the plant input: plant input ``= u + d``.
-    nk : int
-        Plant input delay, samples.
-    structure : PIDStructure, optional
-        Default eq. 24 (``PIDStructure(N, Ts)``); a 2-DOF structure uses ``setpoint_weight`` (b).
-
-    Returns
-    -------
-    ClosedLoopResponse
-        ``y``, ``u`` (controller output, before ``d``) and ``e = r − y``; sample ``k`` of each
-        equals the per-sample difference equations of plant and controller.
-    """
-    r = np.asarray(reference, dtype=float)
-    K = r.size
-    d = np.zeros(K) if disturbance is None else np.asarray(disturbance, dtype=float)
-    if d.shape != r.shape:
-        raise ValueError(f"disturbance has shape {d.shape}, reference {r.shape}")
-    plant = plant_delta(a, b, Ts, nk)
-    n = plant.order
-    s = _structure(N, Ts, structure)
-    G = [[kp, ki, kd, setpoint_weight]] if s.two_dof else [[kp, ki, kd]]
-    Acl, Br, Bd = _loop_delta(plant, G, N, with_reference_state=False, structure=s)
-    Acl, Br = Acl[0], Br[0]
-    nx = n + s.states
-    keep = np.arange(nx) if ki != 0 else np.r_[np.arange(n), np.arange(n + 1, nx)]  # Ki = 0: x_I ≡ 0
-    A_ = Acl[np.ix_(keep, keep)]
-    Bw = np.stack([Br[keep], Bd[keep]], axis=1)
-    with np.errstate(over="ignore", invalid="ignore"):
-        Xk = _simulate_delta(A_, Bw, Ts, np.stack([r, d], axis=1))
-        X = np.zeros((K, nx))
-        X[:, keep] = Xk
-        y = X[:, :n] @ plant.C
-        e = r - y
-        u = _control_output(s, G, X[:, n:], r, y, e)
-    return ClosedLoopResponse(y=y, u=u, e=e)
-
-
-def _control_output(s: PIDStructure, G, xc: np.ndarray, r: np.ndarray, y: np.ndarray, e: np.ndarray) -> np.ndarray:
-    """``u = C_δ [x_I, f] + Dr r − Dy y`` of one controller (eq. 24: ``D·e``), records along axis 0."""
-    M = s.delta_matrices(s.delta_parameters(G))
-    u = xc @ M.C[0]
-    if s.two_dof or s.notch is not None:
-        return u + M.D[0, 0] * r + M.D[0, 1] * y
-    return M.D[0, 0] * e + u
 
 
 def step_responses_at(a, b, G, N: float, Ts: float, step: int, count: int, reference: float = 1.0, nk: int = 1,
