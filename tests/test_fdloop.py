@@ -18,8 +18,9 @@ from flexid.control.lti import (
     state_space_frequency_response,
     zoh_discretise,
 )
-from flexid.control.pid import PIDStructure, controller_state_space
+from flexid.control.pid import Notch, PIDStructure, controller_state_space
 from flexid.plant.beam import BeamProperties, build_fd_model
+from tests.references import _notch_quadratic, closed_loop_radius, zoh_hold
 
 # the paper's aluminium beam, coarse (6 sections) so that the straightforward loop is quick
 E, W, TH, RHO, L = 71e9, 0.019008, 0.0032004, 2710.0, 0.9
@@ -85,31 +86,47 @@ def test_zoh_discretisation_is_k_fd_steps(beam):
     np.testing.assert_allclose(Ad @ x + Bd * 0.2, y, rtol=0, atol=1e-12 * np.abs(y).max())
 
 
-def _straightforward(beam, kp, ki, kd, r, d):
-    """Per-sample loop: measure, PID difference equations, hold the torque for HOLD FD steps."""
+def _straightforward(beam, kp, ki, kd, r, d, hold=HOLD, two_dof=False, b=1.0, notch=None):
+    """Per-sample loop: measure, notch, PID difference equations, hold the torque for ``hold`` FD steps.
+
+    The PID of eq. 24 (derivative on the error) or, with ``two_dof``, ``u = Kp (b r − y) + I − D``
+    with the derivative on the measurement; ``notch = (f0, ζz, ζp)`` filters the measurement
+    first, ``y_f = g (y + c1 y(−1) + c2 y(−2)) − d1 y_f(−1) − d2 y_f(−2)`` (docs/contract.md §4).
+    Returns the controller-sample signals and ``defl_fine``, the tip deflection at every FD step.
+    """
     ss = beam.state_space()
-    Ts = HOLD * DT
+    Ts = hold * DT
     p = 1 - N_FILT * Ts
+    if notch is not None:
+        c1, c2 = _notch_quadratic(notch[0], notch[1], Ts)
+        d1, d2 = _notch_quadratic(notch[0], notch[2], Ts)
+        g = (1.0 + d1 + d2) / (1.0 + c1 + c2)
     x = np.zeros(ss.A.shape[0])
     integ = 0.0  # Ki Ts Σ e (forward Euler)
-    e_prev = 0.0
+    x_prev = 0.0  # the derivative's previous input
     ud_prev = 0.0
-    y, tq, defl_fine = [], [], []
+    ym = [0.0, 0.0]  # y(−1), y(−2)
+    yfm = [0.0, 0.0]  # y_f(−1), y_f(−2)
+    out = {name: [] for name in ("y", "u", "torque", "hub_angle", "tip_displacement", "tip_deflection", "defl_fine")}
     for j in range(r.size):
         yn = ss.C[1] @ x / Y_SCALE
-        e = r[j] - yn
-        # derivative filter of eq. 24: u_D = p u_D(-1) + Kd N (e - e(-1))
-        ud = p * ud_prev + kd * N_FILT * (e - e_prev)
-        u = kp * e + integ + ud
+        yf = yn if notch is None else g * (yn + c1 * ym[0] + c2 * ym[1]) - d1 * yfm[0] - d2 * yfm[1]
+        ym, yfm = [yn, ym[0]], [yf, yfm[0]]
+        e = r[j] - yf
+        xd = -yf if two_dof else e
+        # derivative filter of eq. 24: u_D = p u_D(-1) + Kd N (x - x(-1))
+        ud = p * ud_prev + kd * N_FILT * (xd - x_prev)
+        u = kp * ((b * r[j] - yf) if two_dof else e) + integ + ud
         integ += ki * Ts * e
-        e_prev, ud_prev = e, ud
+        x_prev, ud_prev = xd, ud
         tau = U_SCALE * (u + d[j])
-        y.append(yn)
-        tq.append(tau)
-        for _ in range(HOLD):
-            defl_fine.append(ss.C[2] @ x)
+        for name, v in zip(("y", "u", "torque", "hub_angle", "tip_displacement", "tip_deflection"),
+                           (yn, u, tau, ss.C[0] @ x, ss.C[1] @ x, ss.C[2] @ x)):
+            out[name].append(v)
+        for _ in range(hold):
+            out["defl_fine"].append(ss.C[2] @ x)
             x = ss.A @ x + ss.B * tau
-    return np.array(y), np.array(tq), np.array(defl_fine)
+    return {name: np.array(v) for name, v in out.items()}
 
 
 def test_closed_loop_equals_straightforward_loop(beam):
@@ -117,13 +134,51 @@ def test_closed_loop_equals_straightforward_loop(beam):
     r = np.ones(K)
     d = 0.3 * np.sin(np.arange(K) * 0.02)
     kp, ki, kd = 2.0, 1.0, 0.5
-    y, tq, defl = _straightforward(beam, kp, ki, kd, r, d)
+    ref = _straightforward(beam, kp, ki, kd, r, d)
+    y, tq, defl = ref["y"], ref["torque"], ref["defl_fine"]
     resp = simulate_fd_loop(_loop(beam, kp, ki, kd), r, d, fine=True)
     # exact LTI reformulation of the same recursion: agreement to rounding
     np.testing.assert_allclose(resp.y, y, rtol=0, atol=1e-10)
     np.testing.assert_allclose(resp.torque, tq, rtol=0, atol=1e-10)
     np.testing.assert_allclose(resp.tip_deflection_fine, defl, rtol=0, atol=1e-12)
     np.testing.assert_allclose(resp.tip_deflection, defl[::HOLD], rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("hold", [1, HOLD])
+@pytest.mark.parametrize("controller, gains, notch", [
+    ("pid", (2.0, 1.0, 0.5, 1.0), None),
+    ("pid", (1.2, 0.0, 0.3, 1.0), (12.7, 0.05, 0.5)),  # Ki = 0: the idle integrator parked
+    ("pid2dof", (2.0, 1.0, 0.5, 0.6), None),
+    ("pid2dof", (2.0, 1.0, 0.5, 0.6), (12.7, 0.05, 0.5)),  # notch near the first mode (12.7 Hz)
+])
+def test_every_structure_equals_straightforward_loop(beam, hold, controller, gains, notch):
+    """Both PID forms, with and without the notch, the hold 1 and 10: every output of the loop, its
+    poles (a loop matrix built in tests/references.py around tests' own ZOH) and its DC gain."""
+    K = 3000 if hold == 1 else 600
+    r = np.ones(K)
+    d = 0.3 * np.sin(np.arange(K) * 0.02 * hold)
+    kp, ki, kd, bw = gains
+    Ts = hold * DT
+    nt = None if notch is None else Notch(*notch, Ts)
+    ss = beam.state_space()
+    loop = build_fd_loop(ss.A, ss.B, ss.C, fd_time_step=DT, hold=hold, kp=kp, ki=ki, kd=kd, N=N_FILT, u_scale=U_SCALE,
+                         y_scale=Y_SCALE, structure=PIDStructure.named(controller, N_FILT, Ts, nt), setpoint_weight=bw)
+    ref = _straightforward(beam, kp, ki, kd, r, d, hold, controller == "pid2dof", bw, notch)
+    resp = simulate_fd_loop(loop, r, d, fine=True)
+    # the same recursion, reordered (ZOH matrix powers, block lifting): rounding, 1e-10 of each signal's peak
+    for name in ("y", "u", "torque", "hub_angle", "tip_displacement", "tip_deflection"):
+        np.testing.assert_allclose(getattr(resp, name), ref[name], rtol=0, atol=1e-10 * np.abs(ref[name]).max())
+    np.testing.assert_allclose(resp.tip_deflection_fine, ref["defl_fine"], rtol=0,
+                               atol=1e-10 * np.abs(ref["defl_fine"]).max())
+    Ad, Bd = zoh_hold(ss.A, ss.B, hold)
+    two_dof = controller == "pid2dof"
+    rho = closed_loop_radius(Ad, U_SCALE * Bd, ss.C[1] / Y_SCALE, [gains], N_FILT, Ts, two_dof, notch)[0]
+    # hold 1: ≤ 2.4e-14 apart; hold 10: 2.7e-12, the two A¹⁰ (repeated products, one power of the augmented
+    # matrix) rounding differently and the slowest pole pair (|z| ≈ 0.9994, the rigid body's) sensitive to that
+    assert rho < 1.0 and loop.spectral_radius == pytest.approx(rho, abs=1e-10)
+    # DC gain r -> y: 1 (integral action, or Kp e = 0 without it: the beam is a free rigid body, no torque at rest)
+    assert loop.dc_gain("y") == pytest.approx(1.0, abs=1e-9)
+    assert loop.dc_gain("tip_displacement") == pytest.approx(Y_SCALE, rel=1e-9)
 
 
 def test_closed_loop_torque_replayed_through_modal_beam(beam):

@@ -367,24 +367,12 @@ class AugmentedLoop:
         return float(C @ x + D[0])
 
 
-def build_fd_loop(
-    A: np.ndarray,
-    B: np.ndarray,
-    C: np.ndarray,
-    *,
-    fd_time_step: float,
-    hold: int,
-    kp: float,
-    ki: float,
-    kd: float,
-    N: float,
-    u_scale: float,
-    y_scale: float,
-    measured: int = 1,
-    structure: PIDStructure | None = None,
-    setpoint_weight: float = 1.0,
-) -> AugmentedLoop:
-    """Close the PID loop around the FD beam.
+def build_fd_loop(A: np.ndarray, B: np.ndarray, C: np.ndarray, *, fd_time_step: float, hold: int, kp: float, ki: float,
+                  kd: float, N: float, u_scale: float, y_scale: float, measured: int = 1,
+                  structure: PIDStructure | None = None, setpoint_weight: float = 1.0) -> AugmentedLoop:
+    """Close the PID loop around the FD beam: :func:`close_loop` of the beam seen at the controller rate
+    (:func:`~flexid.control.lti.zoh_discretise`, input ``u + d`` in normalised units) and the controller
+    of :func:`~flexid.control.pid.controller_state_space`.
 
     Parameters
     ----------
@@ -409,7 +397,6 @@ def build_fd_loop(
     AugmentedLoop
     """
     A = np.asarray(A, dtype=float)
-    B = np.asarray(B, dtype=float).reshape(-1)
     C = np.atleast_2d(np.asarray(C, dtype=float))
     if not (u_scale > 0 and y_scale > 0):
         raise ValueError(f"u_scale and y_scale must be > 0, got {u_scale}, {y_scale}")
@@ -418,43 +405,22 @@ def build_fd_loop(
     Ad, Bd, powers, sums = zoh_discretise(A, B, k)
     s = _structure(N, Ts, structure)
     ctrl = controller_state_space(s, [[kp, ki, kd, setpoint_weight]] if s.two_dof else [[kp, ki, kd]])
-    Ac, Bc_r, Bc_y, Cc = ctrl.A[0], ctrl.B[0, :, 0], ctrl.B[0, :, 1], ctrl.C[0]
-    Dr, Dy = float(ctrl.D[0, 0]), float(-ctrl.D[0, 1])
-    n = A.shape[0]
-    Cy = C[measured] / y_scale  # normalised measurement row, 1/m
-    us = float(u_scale)
-
-    # torque τ = us (u + d), u = Cc xc + Dr r − Dy Cy x
-    tq_C = np.concatenate([-us * Dy * Cy, us * Cc])
-    tq_D = np.array([us * Dr, us])
-    nc = Ac.shape[0]
-    z2 = np.zeros(nc)
-    Acl = np.zeros((n + nc, n + nc))
-    Acl[:n, :n] = Ad
-    Acl += np.outer(np.concatenate([Bd, z2]), tq_C)
-    Acl[n:, :n] = np.outer(Bc_y, Cy)
-    Acl[n:, n:] = Ac
-    Bcl = np.zeros((n + nc, 2))
-    Bcl[:n] = np.outer(Bd, tq_D)
-    Bcl[n:, 0] = Bc_r
-
-    outputs = {
-        "y": (np.concatenate([Cy, z2]), np.zeros(2)),
-        "u": (np.concatenate([-Dy * Cy, Cc]), np.array([Dr, 0.0])),
-        "torque": (tq_C, tq_D),
-    }
+    us, Cy = float(u_scale), C[measured] / y_scale  # τ = us (u + d); normalised measurement row, 1/m
+    Acl, Br, Bdist = close_loop(Ad, us * Bd, Cy, ctrl)  # plant input u + d in normalised units
+    z2 = np.zeros(ctrl.A.shape[1])
+    u_C, u_D = np.concatenate([ctrl.D[0, 1] * Cy, ctrl.C[0]]), np.array([ctrl.D[0, 0], 0.0])
+    tq_C, tq_D = us * u_C, us * (u_D + [0.0, 1.0])
+    outputs = {"y": (np.concatenate([Cy, z2]), np.zeros(2)), "u": (u_C, u_D), "torque": (tq_C, tq_D)}
     for i, name in enumerate(OUTPUTS[: C.shape[0]]):
         outputs[name] = (np.concatenate([C[i], z2]), np.zeros(2))
     fine = {}
-    if "tip_deflection" in outputs:
+    if "tip_deflection" in outputs:  # i FD steps into the hold: c Aⁱ x_j + (c Sᵢ B) τ_j, per N m of held torque
         c = C[OUTPUTS.index("tip_deflection")]
-        rows_C, rows_D = [], []
-        for P, SB in zip(powers, sums):
-            g = float(c @ SB)  # response i steps in to the held torque, per N m
-            rows_C.append(np.concatenate([c @ P, z2]) + g * tq_C)
-            rows_D.append(g * tq_D)
-        fine["tip_deflection"] = (np.array(rows_C), np.array(rows_D))
-    return AugmentedLoop(A=Acl, B=Bcl, outputs=outputs, fine=fine, sample_time=Ts, fd_time_step=float(fd_time_step), hold=k)
+        g = np.array([c @ SB for SB in sums])
+        fine["tip_deflection"] = (np.array([np.concatenate([c @ P, z2]) for P in powers]) + np.outer(g, tq_C),
+                                  np.outer(g, tq_D))
+    return AugmentedLoop(A=Acl[0], B=np.column_stack([Br[0], Bdist]), outputs=outputs, fine=fine, sample_time=Ts,
+                         fd_time_step=float(fd_time_step), hold=k)
 
 
 def build_arx_loop(a, b, *, kp: float, ki: float, kd: float, N: float, Ts: float, u_scale: float = 1.0, nk: int = 1,
