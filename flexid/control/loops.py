@@ -11,7 +11,7 @@ from fractions import Fraction
 from math import comb
 
 import numpy as np
-from scipy.linalg import matrix_balance, schur
+from scipy.linalg import matrix_balance
 
 from flexid.control.lti import power_minus_identity, simulate_lti, zoh_discretise
 from flexid.control.pid import (
@@ -220,119 +220,6 @@ def spectral_radius(a, b, kp, ki, kd, N: float, Ts: float, nk: int = 1) -> np.nd
         return np.sqrt(1.0 + np.nanmax(g, axis=1))
 
 
-@dataclass(frozen=True)
-class ClosedLoopResponse:
-    """Signals of the loop at samples ``k = 0 … K−1``.
-
-    Attributes
-    ----------
-    y : ndarray
-        Plant output (the ARX model's output units).
-    u : ndarray
-        Controller output, before the disturbance is added.
-    e : ndarray
-        Error ``r − y``.
-    """
-
-    y: np.ndarray
-    u: np.ndarray
-    e: np.ndarray
-
-
-def _simulate_delta(Acl: np.ndarray, Bw: np.ndarray, Ts: float, w: np.ndarray) -> np.ndarray:
-    """States of ``X_{k+1} = X_k + Ts (Acl X_k + Bw w_k)``, ``X_0 = 0``, shape (K, M).
-
-    Complex Schur form ``D⁻¹ Acl D = U T Uᴴ`` of the balanced matrix (``D`` diagonal, powers of
-    two; ``U`` unitary, so well conditioned even for a nearly defective loop, unlike an
-    eigenvector basis): the triangular recursion is solved from the
-    last state up, each one a first-order recursion with pole ``1 + Ts T_ii`` filtered exactly
-    by :func:`scipy.signal.lfilter`, its input the drive plus the already computed states.
-    """
-    from scipy.signal import lfilter
-
-    K = w.shape[0]
-    M = Acl.shape[0]
-    # balance first (exact diagonal scaling by powers of two): at 20 µs the δ-loop mixes modes
-    # near λ = −1 with modes near λ = −1e5, and an unbalanced Schur form moves the slow
-    # eigenvalues by ~1e-5 relative (measured on the paper's order-4 model)
-    Ab, (scale, _perm) = matrix_balance(Acl, permute=False, separate=True)
-    T, U = schur(Ab.astype(complex), output="complex")
-    drive = Ts * (w @ (U.conj().T @ (Bw / scale[:, None]).astype(complex)).T)  # (K, M)
-    xi = np.empty((K, M), dtype=complex)
-    for i in range(M - 1, -1, -1):
-        s = drive[:, i]
-        if i < M - 1:
-            s = s + Ts * (xi[:, i + 1 :] @ T[i, i + 1 :])
-        xi[:, i] = lfilter([0.0, 1.0], [1.0, -(1.0 + Ts * T[i, i])], s)
-    return (xi @ U.T).real * scale[None, :]
-
-
-def simulate_closed_loop(
-    a, b, kp: float, ki: float, kd: float, N: float, Ts: float,
-    reference: np.ndarray, disturbance: np.ndarray | None = None, nk: int = 1,
-    structure: PIDStructure | None = None, setpoint_weight: float = 1.0,
-) -> ClosedLoopResponse:
-    """Simulate the unity-feedback loop of eq. 24 around the ARX plant from rest.
-
-    Parameters
-    ----------
-    a, b : array_like
-        ARX coefficients ``a1…a_na`` and ``b1…b_nb`` (plant ``B/A`` with ``nk`` samples of delay).
-    kp, ki, kd : float
-        PID gains (eq. 24): 1, 1/s, s.
-    N : float
-        Derivative filter coefficient, 1/s (``0 < N·Ts < 2`` for a stable filter).
-    Ts : float
-        Sample time, s.
-    reference : ndarray, shape (K,)
-        Reference ``r_k``.
-    disturbance : ndarray, shape (K,), optional
-        Added to the controller output at the plant input: plant input ``= u + d``.
-    nk : int
-        Plant input delay, samples.
-    structure : PIDStructure, optional
-        Default eq. 24 (``PIDStructure(N, Ts)``); a 2-DOF structure uses ``setpoint_weight`` (b).
-
-    Returns
-    -------
-    ClosedLoopResponse
-        ``y``, ``u`` (controller output, before ``d``) and ``e = r − y``; sample ``k`` of each
-        equals the per-sample difference equations of plant and controller.
-    """
-    r = np.asarray(reference, dtype=float)
-    K = r.size
-    d = np.zeros(K) if disturbance is None else np.asarray(disturbance, dtype=float)
-    if d.shape != r.shape:
-        raise ValueError(f"disturbance has shape {d.shape}, reference {r.shape}")
-    plant = plant_delta(a, b, Ts, nk)
-    n = plant.order
-    s = _structure(N, Ts, structure)
-    G = [[kp, ki, kd, setpoint_weight]] if s.two_dof else [[kp, ki, kd]]
-    Acl, Br, Bd = _loop_delta(plant, G, N, with_reference_state=False, structure=s)
-    Acl, Br = Acl[0], Br[0]
-    nx = n + s.states
-    keep = np.arange(nx) if ki != 0 else np.r_[np.arange(n), np.arange(n + 1, nx)]  # Ki = 0: x_I ≡ 0
-    A_ = Acl[np.ix_(keep, keep)]
-    Bw = np.stack([Br[keep], Bd[keep]], axis=1)
-    with np.errstate(over="ignore", invalid="ignore"):
-        Xk = _simulate_delta(A_, Bw, Ts, np.stack([r, d], axis=1))
-        X = np.zeros((K, nx))
-        X[:, keep] = Xk
-        y = X[:, :n] @ plant.C
-        e = r - y
-        u = _control_output(s, G, X[:, n:], r, y, e)
-    return ClosedLoopResponse(y=y, u=u, e=e)
-
-
-def _control_output(s: PIDStructure, G, xc: np.ndarray, r: np.ndarray, y: np.ndarray, e: np.ndarray) -> np.ndarray:
-    """``u = C_δ [x_I, f] + Dr r − Dy y`` of one controller (eq. 24: ``D·e``), records along axis 0."""
-    M = s.delta_matrices(s.delta_parameters(G))
-    u = xc @ M.C[0]
-    if s.two_dof or s.notch is not None:
-        return u + M.D[0, 0] * r + M.D[0, 1] * y
-    return M.D[0, 0] * e + u
-
-
 def step_responses_at(a, b, G, N: float, Ts: float, step: int, count: int, reference: float = 1.0, nk: int = 1,
                       structure: PIDStructure | None = None, shaper=None) -> tuple[np.ndarray, np.ndarray]:
     """Step responses at the evenly spaced samples ``k = 0, step, 2·step, …`` (``count`` of them) for a
@@ -480,24 +367,12 @@ class AugmentedLoop:
         return float(C @ x + D[0])
 
 
-def build_fd_loop(
-    A: np.ndarray,
-    B: np.ndarray,
-    C: np.ndarray,
-    *,
-    fd_time_step: float,
-    hold: int,
-    kp: float,
-    ki: float,
-    kd: float,
-    N: float,
-    u_scale: float,
-    y_scale: float,
-    measured: int = 1,
-    structure: PIDStructure | None = None,
-    setpoint_weight: float = 1.0,
-) -> AugmentedLoop:
-    """Close the PID loop around the FD beam.
+def build_fd_loop(A: np.ndarray, B: np.ndarray, C: np.ndarray, *, fd_time_step: float, hold: int, kp: float, ki: float,
+                  kd: float, N: float, u_scale: float, y_scale: float, measured: int = 1,
+                  structure: PIDStructure | None = None, setpoint_weight: float = 1.0) -> AugmentedLoop:
+    """Close the PID loop around the FD beam: :func:`close_loop` of the beam seen at the controller rate
+    (:func:`~flexid.control.lti.zoh_discretise`, input ``u + d`` in normalised units) and the controller
+    of :func:`~flexid.control.pid.controller_state_space`.
 
     Parameters
     ----------
@@ -522,7 +397,6 @@ def build_fd_loop(
     AugmentedLoop
     """
     A = np.asarray(A, dtype=float)
-    B = np.asarray(B, dtype=float).reshape(-1)
     C = np.atleast_2d(np.asarray(C, dtype=float))
     if not (u_scale > 0 and y_scale > 0):
         raise ValueError(f"u_scale and y_scale must be > 0, got {u_scale}, {y_scale}")
@@ -531,43 +405,22 @@ def build_fd_loop(
     Ad, Bd, powers, sums = zoh_discretise(A, B, k)
     s = _structure(N, Ts, structure)
     ctrl = controller_state_space(s, [[kp, ki, kd, setpoint_weight]] if s.two_dof else [[kp, ki, kd]])
-    Ac, Bc_r, Bc_y, Cc = ctrl.A[0], ctrl.B[0, :, 0], ctrl.B[0, :, 1], ctrl.C[0]
-    Dr, Dy = float(ctrl.D[0, 0]), float(-ctrl.D[0, 1])
-    n = A.shape[0]
-    Cy = C[measured] / y_scale  # normalised measurement row, 1/m
-    us = float(u_scale)
-
-    # torque τ = us (u + d), u = Cc xc + Dr r − Dy Cy x
-    tq_C = np.concatenate([-us * Dy * Cy, us * Cc])
-    tq_D = np.array([us * Dr, us])
-    nc = Ac.shape[0]
-    z2 = np.zeros(nc)
-    Acl = np.zeros((n + nc, n + nc))
-    Acl[:n, :n] = Ad
-    Acl += np.outer(np.concatenate([Bd, z2]), tq_C)
-    Acl[n:, :n] = np.outer(Bc_y, Cy)
-    Acl[n:, n:] = Ac
-    Bcl = np.zeros((n + nc, 2))
-    Bcl[:n] = np.outer(Bd, tq_D)
-    Bcl[n:, 0] = Bc_r
-
-    outputs = {
-        "y": (np.concatenate([Cy, z2]), np.zeros(2)),
-        "u": (np.concatenate([-Dy * Cy, Cc]), np.array([Dr, 0.0])),
-        "torque": (tq_C, tq_D),
-    }
+    us, Cy = float(u_scale), C[measured] / y_scale  # τ = us (u + d); normalised measurement row, 1/m
+    Acl, Br, Bdist = close_loop(Ad, us * Bd, Cy, ctrl)  # plant input u + d in normalised units
+    z2 = np.zeros(ctrl.A.shape[1])
+    u_C, u_D = np.concatenate([ctrl.D[0, 1] * Cy, ctrl.C[0]]), np.array([ctrl.D[0, 0], 0.0])
+    tq_C, tq_D = us * u_C, us * (u_D + [0.0, 1.0])
+    outputs = {"y": (np.concatenate([Cy, z2]), np.zeros(2)), "u": (u_C, u_D), "torque": (tq_C, tq_D)}
     for i, name in enumerate(OUTPUTS[: C.shape[0]]):
         outputs[name] = (np.concatenate([C[i], z2]), np.zeros(2))
     fine = {}
-    if "tip_deflection" in outputs:
+    if "tip_deflection" in outputs:  # i FD steps into the hold: c Aⁱ x_j + (c Sᵢ B) τ_j, per N m of held torque
         c = C[OUTPUTS.index("tip_deflection")]
-        rows_C, rows_D = [], []
-        for P, SB in zip(powers, sums):
-            g = float(c @ SB)  # response i steps in to the held torque, per N m
-            rows_C.append(np.concatenate([c @ P, z2]) + g * tq_C)
-            rows_D.append(g * tq_D)
-        fine["tip_deflection"] = (np.array(rows_C), np.array(rows_D))
-    return AugmentedLoop(A=Acl, B=Bcl, outputs=outputs, fine=fine, sample_time=Ts, fd_time_step=float(fd_time_step), hold=k)
+        g = np.array([c @ SB for SB in sums])
+        fine["tip_deflection"] = (np.array([np.concatenate([c @ P, z2]) for P in powers]) + np.outer(g, tq_C),
+                                  np.outer(g, tq_D))
+    return AugmentedLoop(A=Acl[0], B=np.column_stack([Br[0], Bdist]), outputs=outputs, fine=fine, sample_time=Ts,
+                         fd_time_step=float(fd_time_step), hold=k)
 
 
 def build_arx_loop(a, b, *, kp: float, ki: float, kd: float, N: float, Ts: float, u_scale: float = 1.0, nk: int = 1,
