@@ -200,7 +200,8 @@ def export(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt, quiet: bool = 
 
     def body(ctx):
         paths = export_run(ctx.run, ctx.config)
-        ctx.echo(f"export: {paths['mat']}, {paths['npz'].name}")
+        first, *rest = paths.values()
+        ctx.echo(f"export: {first}, {', '.join(p.name for p in rest)}")
         for note in infeasible_notes(Run(ctx.run, ctx.config)):
             typer.echo(note, err=True)
 

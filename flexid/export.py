@@ -142,7 +142,8 @@ def npz_bytes(contents: dict[str, Any]) -> bytes:
 
 
 def export_run(folder: RunFolder, config: Any) -> dict[str, Path]:
-    """Write ``export/model.mat`` and ``export/model.npz`` of a run whose identify and tune are current.
+    """Write ``export/model.mat``, ``model.npz``, ``controller.json`` and ``flexid_controller.h/.c`` of a run
+    whose identify and tune are current; returns their paths by catalogue key.
 
     Raises
     ------
@@ -166,5 +167,4 @@ def export_run(folder: RunFolder, config: Any) -> dict[str, Path]:
         out.write_json("controller", controller)  # and the C99 controller (flexid/controller_c.py)
         out.write_bytes(folder.path(STAGE, "c_header"), header.encode())
         out.write_bytes(folder.path(STAGE, "c_source"), source.encode())
-    return {"mat": folder.path(STAGE, "mat"), "npz": folder.path(STAGE, "npz"),
-            "controller": folder.path(STAGE, "controller"), "c_source": folder.path(STAGE, "c_source")}
+    return {key: folder.path(STAGE, key) for key in ("mat", "npz", "controller", "c_header", "c_source")}

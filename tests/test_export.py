@@ -161,3 +161,16 @@ def test_a_deleted_tune_figure_does_not_block_exporting_current_numbers(small_ru
     # the tune stage itself is still stale (flexid run redraws the figure)
     proc = flexid_cli("runs", "--runs-dir", run.runs_dir.name, cwd=run.cwd)
     assert proc.stdout.splitlines()[2].split()[3] == "stale"
+
+
+def test_export_line_names_every_file_it_writes(small_run, tmp_path):
+    """The one line export prints names the controller files too, not only model.mat and model.npz."""
+    run = small_run.copy(tmp_path)
+    proc = _export(run)
+    assert proc.returncode == 0, proc.stderr
+    written = sorted(p.name for p in (run.root / "export").iterdir() if p.name != "manifest.json")
+    assert written == ["controller.json", "flexid_controller.c", "flexid_controller.h", "model.mat", "model.npz"]
+    line = proc.stdout.strip().splitlines()[-1]
+    assert line.startswith("export: ")
+    for name in written:
+        assert name in line, (name, line)
