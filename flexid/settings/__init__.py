@@ -120,9 +120,14 @@ class Config(Section):
     def _tuning_budget(self) -> "Config":
         ident = self.identify
         order = max(ident.orders) if self.tune.model_order == "best" else int(self.tune.model_order)
+        ts, source = self.simulate.time_step, "simulate.time_step × identify.decimate"
+        if self.ingest is not None:  # simulate is ignored: the recording's sample time, if the config gives it
+            ts, source = self.ingest.estimation.sample_time, "ingest.estimation.sample_time × identify.decimate"
+            if ts is None:  # a time column's step is known once read: the tune stage checks on the model's Ts
+                return self
         problems = self.tune.budget_problems(
-            sample_time=self.simulate.time_step * ident.decimate, fd_states=2 * self.simulate.sections + 2,
-            model_states=2 * order + ident.integrators + ident.delay)
+            sample_time=ts * ident.decimate, fd_states=2 * self.simulate.sections + 2,
+            model_states=2 * order + ident.integrators + ident.delay, ts_source=source)
         if problems:
             raise ValueError("\n".join(f"tune.{key}: {msg}" for key, msg in problems))
         return self

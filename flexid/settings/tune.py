@@ -133,6 +133,10 @@ class Variants(Section):
         return [(float(z), float(m)) for z in zs for m in ms]
 
 
+#: models of ``tune.plants: model_modes`` (flexid.ident.uncertainty.perturbed_modes): f·(1 ± x) × ζ·y^±1
+MODE_MODELS = 4
+
+
 class Uncertainty(Section):
     """Model-uncertainty tuning plants (flexid.ident.uncertainty), for a recording without an FD simulator."""
 
@@ -186,7 +190,14 @@ class TuneBase(Section):
                 )
         return self
 
-    def budget_problems(self, sample_time: float, fd_states: int, model_states: int) -> list[tuple[str, str]]:
+    @property
+    def model_plant_count(self) -> int:
+        """Tuning plants that are ARX models: the model, its ``model_samples`` and its ``model_modes``."""
+        return (("model" in self.plants) + (self.uncertainty.samples if "model_samples" in self.plants else 0)
+                + (MODE_MODELS if "model_modes" in self.plants else 0))
+
+    def budget_problems(self, sample_time: float, fd_states: int, model_states: int,
+                        ts_source: str = "simulate.time_step × identify.decimate") -> list[tuple[str, str]]:
         """Time and memory of the per-sample closed-loop search, estimated before anything runs.
 
         Off the paper path each cost evaluation simulates every tuning plant over the horizon
@@ -196,9 +207,11 @@ class TuneBase(Section):
         Parameters
         ----------
         sample_time : float
-            The model's Ts, s (simulate.time_step × identify.decimate).
+            The model's Ts, s (simulate.time_step × identify.decimate, or a recording's sample time × decimate).
         fd_states, model_states : int
-            State dimensions of an FD plant and of the ARX model.
+            State dimensions of an FD plant and of the ARX model (each model sample and mode-shifted model too).
+        ts_source : str
+            Where ``sample_time`` comes from, for the horizon's message.
 
         Returns
         -------
@@ -207,34 +220,36 @@ class TuneBase(Section):
         """
         K = int(round(self.horizon / sample_time))
         if K > MAX_HORIZON_SAMPLES:  # also checked by the tune stage on the model's own Ts
-            return [("horizon", f"{self.horizon:g} s is {K} samples of the model's Ts = {sample_time:g} s (simulate.time_step "
-                                f"× identify.decimate); at most {MAX_HORIZON_SAMPLES} are allowed (evaluate simulates every "
+            return [("horizon", f"{self.horizon:g} s is {K} samples of the model's Ts = {sample_time:g} s ({ts_source}); "
+                                f"at most {MAX_HORIZON_SAMPLES} are allowed (evaluate simulates every "
                                 f"sample on the model and the FD beam)")]
         if self.paper_path:
             return []
         fd = "fd" in self.plants
-        plants = ("model" in self.plants) + (self.variants.count if fd else 0)
+        models = self.model_plant_count
+        plants = models + (self.variants.count if fd else 0)
         scenarios = 2 if self.load_disturbance.amplitude != 0 and self.load_disturbance.weight != 0 else 1
-        n = max(fd_states if fd else 0, model_states if "model" in self.plants else 0)
+        n = max(fd_states if fd else 0, model_states if models else 0)
         opts = [(name, getattr(self, name)) for name in getattr(self, "optimizers", ())]
         # an optimiser registered from outside may not say its budget: it is left out of the estimate
         evaluations = sum(getattr(o, "evaluation_count", 0) for _, o in opts)
         candidates = max((getattr(o, getattr(o, "SIZE", ""), 1) for _, o in opts), default=1)
+        counted = ", tune.variants" * fd + ", tune.uncertainty.samples" * ("model_samples" in self.plants)
         sizes = (f"{K} horizon samples (tune.horizon {self.horizon:g} s at Ts = {sample_time:g} s) × {plants} "
-                 f"plant{'s' * (plants != 1)} (tune.plants{', tune.variants' if fd else ''}) × {scenarios} "
+                 f"plant{'s' * (plants != 1)} (tune.plants{counted}) × {scenarios} "
                  f"scenario{'s' * (scenarios != 1)}")
         out = []
         work = float(K) * plants * scenarios * n * n * evaluations
         if work > MAX_TUNE_WORK:
-            out.append(("plants" if fd else "horizon", (
+            out.append(("plants" if fd or models > 1 else "horizon", (
                 f"{sizes} × {n}² states × {evaluations} cost evaluations ({', '.join(f'tune.{name}' for name, _ in opts)}) "
                 f"= {work:.2g} closed-loop state updates (~{work / REFERENCE_RATE / 60:.0f} min at {REFERENCE_RATE:.2g}/s); at "
                 f"most {MAX_TUNE_WORK:.0e}: shorten tune.horizon, raise identify.decimate, or use fewer plants or evaluations")))
         memory = 16.0 * K * plants * scenarios * candidates
         if memory > MAX_TUNE_MEMORY:
-            out.append(("variants" if fd and self.variants.count > 1 else "horizon", (
+            out.append(("variants" if fd and self.variants.count > 1 else "uncertainty" if models > 1 else "horizon", (
                 f"{sizes} × {candidates} candidates per generation = {memory / 2**30:.3g} GiB of responses; at most "
-                f"{MAX_TUNE_MEMORY / 2**30:.3g} GiB: use fewer variants, a shorter tune.horizon or a larger identify.decimate")))
+                f"{MAX_TUNE_MEMORY / 2**30:.3g} GiB: use fewer variants or model samples, a shorter tune.horizon or a larger identify.decimate")))
         return out
 
     @field_validator("reference")

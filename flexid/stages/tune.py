@@ -27,7 +27,6 @@ from flexid.control.pid import PIDStructure
 from flexid.control.tuning import BeamSource, tune_controller
 from flexid.documents import Model
 from flexid.errors import ConfigError, UpstreamError
-from flexid.limits import MAX_HORIZON_SAMPLES
 from flexid.optim import OPTIMIZERS
 from flexid.stages import StageContext
 from flexid.store.encoding import json_safe
@@ -104,6 +103,20 @@ def select_plant(model: Model, order, path, command) -> dict:
             "integrators": model.structure.integrators if model.structure is not None else 0}
 
 
+def _check_budget(ctx: StageContext, plant: dict) -> None:
+    """The tuning budget (:meth:`flexid.settings.tune.TuneBase.budget_problems`) on the model's own Ts.
+
+    The config check used simulate.time_step or ingest's sample_time; a recording's time column gives
+    its step only once read, so this is the one check of such a config.
+    """
+    cfg = ctx.config.tune
+    problems = cfg.budget_problems(
+        sample_time=plant["sample_time"], fd_states=2 * ctx.config.simulate.sections + 2,
+        model_states=len(plant["a"]) + len(plant["b"]) + plant["nk"], ts_source="identify/model.json sample_time")
+    if problems:
+        raise ConfigError("\n".join(f"tune.{key}: {msg}" for key, msg in problems))
+
+
 def run(ctx: StageContext) -> None:
     """Read model.json (and summary.json for FD tuning plants); tune; write result.json and history.mcap."""
     ctx.require_current("identify")
@@ -111,12 +124,7 @@ def run(ctx: StageContext) -> None:
     model_path = ctx.run.path("identify", "model")
     model = ctx.read_document("identify", "model")
     plant = select_plant(model, cfg.model_order, model_path, ctx.run.command("identify"))
-    K = int(round(cfg.horizon / plant["sample_time"]))
-    if K > MAX_HORIZON_SAMPLES:
-        raise ConfigError(
-            f"tune.horizon: {cfg.horizon:g} s is {K} samples of the model's Ts = {plant['sample_time']:g} s; at most "
-            f"{MAX_HORIZON_SAMPLES} are allowed (evaluate simulates every sample on the model and the FD beam)"
-        )
+    _check_budget(ctx, plant)
     if cfg.controller != "pid2dof" and "b" in cfg.bounds.model_fields_set:
         # a warning, not an error: a sweep over tune.controller shares one bounds section
         ctx.warn(f"tune.bounds.b is not used: it bounds the set-point weight of controller pid2dof, and "
