@@ -96,6 +96,13 @@ def test_unknown_column_name(workdir):
     _bad(workdir, "bad.csv", "no column 'tip' in the header", "it has: t, u, y")
 
 
+def test_a_header_name_that_appears_twice_is_ambiguous(workdir):
+    # "t,u,u": which 'u' is the input? Not the first one silently; the time column 't' (unique) is fine
+    _csv(workdir / "bad.csv", _rows(), header="t,u,u")
+    _config(workdir, path="bad.csv", y="column: 2")
+    _bad(workdir, "bad.csv", "channel 'u'", "column 'u' is ambiguous", "columns 1 and 2", "0-based column index")
+
+
 def test_column_index_beyond_the_file(workdir):
     _csv(workdir / "bad.csv", _rows())
     _config(workdir, path="bad.csv", y="column: 7")

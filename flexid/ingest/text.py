@@ -95,7 +95,11 @@ def _resolve(path: Path, names: list[str] | None, key, what: str) -> int:
                         f"(give the 0-based column index, or header: yes)")
     if key not in names:
         raise DataError(f"{path}: {what}: no column {key!r} in the header (it has: {header_listing(names)})")
-    return names.index(key)
+    found = [i for i, n in enumerate(names) if n == key]
+    if len(found) > 1:
+        raise DataError(f"{path}: {what}: column {key!r} is ambiguous: the header names columns "
+                        f"{', '.join(map(str, found[:-1]))} and {found[-1]} so; give the 0-based column index")
+    return found[0]
 
 
 def _data_lines(path: Path, comment: str, header: bool, rows: set[int]) -> dict[int, tuple[int, str]]:
