@@ -103,6 +103,14 @@ def test_a_header_name_that_appears_twice_is_ambiguous(workdir):
     _bad(workdir, "bad.csv", "channel 'u'", "column 'u' is ambiguous", "columns 1 and 2", "0-based column index")
 
 
+@pytest.mark.parametrize("rows", [[], ["0.0,1.0,0.5"]], ids=["header only", "one row"])
+def test_a_file_with_fewer_than_two_data_rows_says_so(workdir, rows):
+    _csv(workdir / "bad.csv", rows)
+    _config(workdir, path="bad.csv")
+    out = _bad(workdir, "bad.csv", f"holds {len(rows)} sample", "at least 2 are needed")
+    assert "nowhere" not in out and "fewer than 2 of them" not in out
+
+
 def test_column_index_beyond_the_file(workdir):
     _csv(workdir / "bad.csv", _rows())
     _config(workdir, path="bad.csv", y="column: 7")

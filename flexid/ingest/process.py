@@ -193,11 +193,14 @@ def detrended(record: Record, how: str) -> Record:
 
 
 def _on_common_times(raw: RawRecording, rec, t_raw: np.ndarray) -> Record:
+    if t_raw.size < 2:  # before any trim: the file itself holds too little (a header or comments alone)
+        raise raw.fail(f"the recording holds {t_raw.size} sample{'s' * (t_raw.size != 1)} (data rows, elements or "
+                       f"messages); at least 2 are needed")
     cut = _trim(t_raw, rec)
     t = t_raw[cut]
     if t.size < 2:
         kept = " and ".join(f"{k}: {v:g} s" for k, v in (("start", rec.start), ("stop", rec.stop)) if v is not None)
-        span = f"{t_raw[0]:g} to {t_raw[-1]:g} s" if t_raw.size else "nowhere (no samples)"
+        span = f"{t_raw[0]:g} to {t_raw[-1]:g} s"
         raise raw.fail(f"fewer than 2 samples kept: the times run from {span} (time_scale: {rec.time_scale:g} s per "
                        f"unit of the time column){', and ' + kept + ' keep' if kept else ''} fewer than 2 of them; "
                        f"check start, stop and time_scale")
