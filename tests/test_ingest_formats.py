@@ -185,3 +185,32 @@ def test_a_channel_named_like_a_simulated_field_is_titled_by_its_configured_name
     assert {k: (p["title"], p["unit"]) for k, p in props.items()} == {
         "t": ("time", "s"), "torque": ("torque", "V"), "tip_displacement": ("tip_displacement", "1")}
     assert "hub torque" not in props["torque"]["description"] and "N m" not in schemas["SignalsSample"]
+
+
+@pytest.mark.parametrize("head", [["t,u,y"], [], ["# logged by the DAQ", "t,u,y"], ["# logged by the DAQ"]],
+                         ids=["header", "no header", "comment then header", "comment, no header"])
+def test_a_utf8_byte_order_mark_reads_as_the_file_without_it(tmp_path, head):
+    """Excel's "CSV UTF-8" starts the file with a byte order mark (EF BB BF): the same samples, names and
+    line numbers as without it (it turned the header 't' into '\\ufefft', and made a first data row the header)."""
+    from flexid.errors import DataError
+    from flexid.ingest.text import read_text
+    from flexid.settings.ingest import Recording
+
+    rows = [f"{0.01 * k!r},{float(np.sin(k))!r},{float(np.cos(k))!r}" for k in range(50)]
+    rec = Recording(path="x.csv", time=0, channels={"u": {"column": 1}, "y": {"column": 2}})
+    if head and head[-1] == "t,u,y":
+        rec = Recording(path="x.csv", time="t", channels={"u": {"column": "u"}, "y": {"column": "y"}})
+    text = "\n".join([*head, *rows]) + "\n"
+    (tmp_path / "plain.csv").write_text(text, encoding="utf-8")
+    (tmp_path / "bom.csv").write_text(text, encoding="utf-8-sig")
+    assert (tmp_path / "bom.csv").read_bytes()[:3] == b"\xef\xbb\xbf"
+    want, got = read_text(tmp_path / "plain.csv", rec), read_text(tmp_path / "bom.csv", rec)
+    assert got.info["rows"] == want.info["rows"] == 50
+    np.testing.assert_array_equal(got.time, np.array([0.01 * k for k in range(50)]))
+    for ch in ("u", "y"):
+        np.testing.assert_array_equal(got.channels[ch], want.channels[ch])
+    # a bad cell is named by its line in the file: the BOM does not shift the count
+    bad = [*head, *rows[:9], "0.09,ovfl,1.0", *rows[10:]]
+    (tmp_path / "bad.csv").write_text("\n".join(bad) + "\n", encoding="utf-8-sig")
+    with pytest.raises(DataError, match=rf"line {len(head) + 10}, column 1"):
+        read_text(tmp_path / "bad.csv", rec)

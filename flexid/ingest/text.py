@@ -1,6 +1,7 @@
 """Delimited text recordings (CSV, TSV, whitespace columns) through pandas' C parser.
 
-Comma, tab, semicolon or whitespace separated; a header line or none; LF or CRLF line ends;
+Comma, tab, semicolon or whitespace separated; a header line or none; LF or CRLF line ends; UTF-8
+with or without a byte order mark;
 comment lines (and trailing comments) starting with ``comment``; blank lines skipped. The
 delimiter and the header are detected from the first non-comment line unless configured. Values
 are correctly rounded (pandas 3's parser; ``float_precision="round_trip"`` on pandas 2), so a file
@@ -27,11 +28,15 @@ HEAD_BYTES = 1 << 16
 SEPARATORS = {"comma": ",", "tab": "\t", "semicolon": ";", "whitespace": r"\s+"}
 
 
+#: the UTF-8 byte order mark Excel's "CSV UTF-8" starts a file with; pandas skips it, and so do the line readers here
+BOM = "\ufeff"
+
+
 def _head_line(path: Path, comment: str) -> tuple[int, str]:
     """(1-based line number, text) of the first line that is neither blank nor a comment."""
     with open(path, "rb") as f:
         head = f.read(HEAD_BYTES)
-    text = head.decode("utf-8", errors="replace")
+    text = head.decode("utf-8", errors="replace").removeprefix(BOM)
     for i, line in enumerate(text.splitlines(), 1):
         s = line.strip()
         if s and not s.startswith(comment):
@@ -109,6 +114,7 @@ def _data_lines(path: Path, comment: str, header: bool, rows: set[int]) -> dict[
     with open(path, "rb") as f:
         for lineno, raw in enumerate(f, 1):
             s = raw.decode("utf-8", errors="replace").rstrip("\r\n")
+            s = s.removeprefix(BOM) if lineno == 1 else s
             if not s.strip() or s.lstrip().startswith(comment):
                 continue
             row += 1
