@@ -111,6 +111,15 @@ def test_a_file_with_fewer_than_two_data_rows_says_so(workdir, rows):
     assert "nowhere" not in out and "fewer than 2 of them" not in out
 
 
+@pytest.mark.parametrize("encoding", ["utf-16", "utf-16-be"])
+def test_a_utf16_file_is_named_as_such(workdir, encoding):
+    text = "\n".join(["t,u,y", *_rows()]) + "\n"
+    data = text.encode(encoding) if encoding == "utf-16" else b"\xfe\xff" + text.encode(encoding)
+    (workdir / "bad.csv").write_bytes(data)
+    _config(workdir, path="bad.csv")
+    _bad(workdir, "bad.csv", "line 1 is UTF-16 text", "save the recording as UTF-8 or ASCII")
+
+
 def test_column_index_beyond_the_file(workdir):
     _csv(workdir / "bad.csv", _rows())
     _config(workdir, path="bad.csv", y="column: 7")

@@ -36,6 +36,9 @@ def _head_line(path: Path, comment: str) -> tuple[int, str]:
     """(1-based line number, text) of the first line that is neither blank nor a comment."""
     with open(path, "rb") as f:
         head = f.read(HEAD_BYTES)
+    if head[:2] in (b"\xff\xfe", b"\xfe\xff"):  # Windows' "Unicode" text (PowerShell 5's Out-File default)
+        raise DataError(f"{path}: line 1 is UTF-16 text (byte order mark 0x{head[0]:02x} 0x{head[1]:02x}); save the "
+                        f"recording as UTF-8 or ASCII")
     text = head.decode("utf-8", errors="replace").removeprefix(BOM)
     for i, line in enumerate(text.splitlines(), 1):
         s = line.strip()
