@@ -214,3 +214,33 @@ def test_a_utf8_byte_order_mark_reads_as_the_file_without_it(tmp_path, head):
     (tmp_path / "bad.csv").write_text("\n".join(bad) + "\n", encoding="utf-8-sig")
     with pytest.raises(DataError, match=rf"line {len(head) + 10}, column 1"):
         read_text(tmp_path / "bad.csv", rec)
+
+
+def test_json_mcap_keys_that_are_not_ascii_identifiers_are_addressed(tmp_path):
+    """JSON keys such as 'µ' (a Unicode name), 'tip pos' and 'motor-current' (quoted: ["tip pos"]), on topics with
+    blanks and non-ASCII letters, written by the mcap library's public Writer: read back as written."""
+    from mcap.writer import Writer
+
+    from flexid.ingest.mcap_file import read_mcap
+    from flexid.settings.ingest import Recording
+
+    n = 40
+    u = [float(np.sin(0.3 * k)) for k in range(n)]
+    with open(tmp_path / "rig.mcap", "wb") as f:
+        w = Writer(f)
+        w.start()
+        sid = w.register_schema(name="any", encoding="jsonschema", data=b'{"type": "object"}')
+        cid = w.register_channel(topic="/Spitze Δ", message_encoding="json", schema_id=sid)
+        for k in range(n):
+            msg = {"µ": 2.0 * u[k], "tip pos": {"x": 3.0 * u[k]}, "motor-current": [0.0, 4.0 * u[k]]}
+            w.add_message(channel_id=cid, log_time=k * 1_000_000, publish_time=k * 1_000_000,
+                          data=json.dumps(msg).encode())
+        w.finish()
+    rec = Recording(path="rig.mcap", channels={
+        "a": {"topic": "/Spitze Δ", "field": "µ"},
+        "b": {"topic": "/Spitze Δ", "field": '["tip pos"].x'},
+        "c": {"topic": "/Spitze Δ", "field": "['motor-current'][1]"}})
+    raw = read_mcap(tmp_path / "rig.mcap", rec)
+    np.testing.assert_array_equal(raw.time, np.arange(n) * 1_000_000 / 1e9)  # whole ns / 1e9
+    for name, factor in (("a", 2.0), ("b", 3.0), ("c", 4.0)):
+        np.testing.assert_array_equal(raw.channels[name], [factor * v for v in u])

@@ -62,19 +62,26 @@ class Format:
 FORMATS: Registry[Format] = Registry("recording format")
 
 
-_PART = re.compile(r"([A-Za-z_]\w*)|\[(\d+)\]")
+#: a name (a Unicode identifier: ``effort``, ``µ``), an index ``[k]``, or a quoted key ``["tip pos"]`` / ``['a-b']``
+_PART = re.compile(r"""([^\W\d]\w*)|\[(\d+)\]|\["([^"]*)"\]|\['([^']*)'\]""")
 
 
 def field_path(spec: str) -> list:
-    """``"pose.position.x"`` → ``["pose", "position", "x"]``; ``"effort[0]"`` → ``["effort", 0]``."""
+    """``"pose.position.x"`` → ``["pose", "position", "x"]``; ``"effort[0]"`` → ``["effort", 0]``.
+
+    A JSON key that is not an identifier (a blank, a hyphen) is quoted in brackets:
+    ``'pose["tip pos"].x'`` → ``["pose", "tip pos", "x"]``.
+    """
     out, pos = [], 0
     for m in _PART.finditer(spec):
         if m.start() != pos and spec[pos:m.start()] != ".":
             break
-        out.append(m.group(1) if m.group(1) is not None else int(m.group(2)))
+        name, index, dq, sq = m.groups()
+        out.append(int(index) if index is not None else next(g for g in (name, dq, sq) if g is not None))
         pos = m.end()
     if pos != len(spec) or not out:
-        raise ValueError(f"{spec!r} is not a field path (names separated by '.', indices as [k])")
+        raise ValueError(f"{spec!r} is not a field path (names separated by '.', indices as [k], a key that is not "
+                         f"a name quoted as [\"tip pos\"])")
     return out
 
 
