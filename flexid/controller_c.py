@@ -8,13 +8,14 @@ tuned with one) is the two-input realisation flexid's loops use
 
 in normalised units (r, y in output units / y_scale, u in control units / u_scale, as tuned);
 ``flexid_controller_step_si`` takes r, y in the output's unit and returns the torque in N m
-(u_scale · u). ``controller.json`` also gives the difference equations
+(u_scale · u); on a recording the input channel in its unit, and the header's comments and
+controller.json's ``signals`` and ``saturation.unit`` name the channels (a beam's files are unchanged). ``controller.json`` also gives the difference equations
 ``den(q⁻¹) u = num_r(q⁻¹) r + num_y(q⁻¹) y`` (ascending powers of q⁻¹, ``den[0] = 1``), the same
 transfer functions (scipy.signal.ss2tf of the realisation).
 
 The C code has no dependency beyond ``<math.h>``-free C99: ``FLEXID_REAL`` is ``double`` unless
 ``FLEXID_CONTROLLER_FLOAT`` is defined; the output is clamped to ``[FLEXID_U_MIN, FLEXID_U_MAX]``
-(normalised). With ``export.torque_limits: [min, max]`` (N m) in the config, the source defines them
+(normalised). With ``export.torque_limits: [min, max]`` (N m, or the input channel's unit) in the config, the source defines them
 as min / u_scale and max / u_scale, so ``flexid_controller_step`` saturates at the actuator's limits
 as generated (controller.json ``saturation``); without it they default to ±1e300 (no clamp). Either
 way a ``-DFLEXID_U_MIN=...`` / ``-DFLEXID_U_MAX=...`` when compiling takes precedence (``#ifndef``). The state update does not depend on u, so the clamp changes no state (add
@@ -80,16 +81,30 @@ def controller_document(run) -> dict:
     shaper = shaper_document(run.result_document.shaper)
     if shaper:
         doc["shaper"] = shaper
+    signals = recorded_signals(run)
+    if signals is not None:  # a recording's channels name u and y (a simulated beam's files are unchanged)
+        doc["signals"] = signals
     limits = getattr(getattr(run.config, "export", None), "torque_limits", None)
     if limits is not None:
-        doc["saturation"] = saturation_document(limits, scales.u_scale)
+        doc["saturation"] = saturation_document(limits, scales.u_scale, signals["input_unit"] if signals else "N m")
     return doc
 
 
-def saturation_document(limits: tuple[float, float], u_scale: float) -> dict:
-    """controller.json's ``saturation``: the torque limits (N m) and the normalised clamp of u."""
+def recorded_signals(run) -> dict | None:
+    """A recording's input and output channels with their units (identify/model.json), or None when simulated."""
+    from flexid.store import catalog
+
+    if catalog.source_of(run.config) == "simulate":
+        return None
+    ps = run.document("identify", "model")[1].plant_signals(recorded=True)
+    return {"input": ps.input, "input_unit": ps.input_unit, "output": ps.output, "output_unit": ps.output_unit}
+
+
+def saturation_document(limits: tuple[float, float], u_scale: float, unit: str = "N m") -> dict:
+    """controller.json's ``saturation``: the limits of u in the input's unit (the torque, N m, on the beam) and the
+    normalised clamp of u."""
     lo, hi = float(limits[0]), float(limits[1])
-    return {"torque_min": lo, "torque_max": hi, "unit": "N m", "u_min": lo / u_scale, "u_max": hi / u_scale,
+    return {"torque_min": lo, "torque_max": hi, "unit": unit, "u_min": lo / u_scale, "u_max": hi / u_scale,
             "equation": "u = min(max(u, u_min), u_max) (normalised; torque = u_scale * u), after the state update"}
 
 
@@ -128,7 +143,7 @@ def _matrix(name: str, a: np.ndarray, rows: int, cols: int) -> str:
 HEADER = """/* flexid_controller.h -- the controllers tuned by flexid {version} (flexid export). Generated; do not edit.
  *
  * x[k+1] = A x[k] + B [r[k] y[k]]',  u[k] = C x[k] + D [r[k] y[k]]',  x[0] = 0
- * r, y: normalised output (value / FLEXID_Y_SCALE); u: normalised control (torque / FLEXID_U_SCALE).
+ * r, y: normalised output (value / FLEXID_Y_SCALE); u: normalised control ({control} / FLEXID_U_SCALE).
  * Define FLEXID_CONTROLLER_FLOAT before including for float arithmetic; FLEXID_U_MIN / FLEXID_U_MAX
  * clamp u (normalised). C99, no library calls.
  */
@@ -171,7 +186,7 @@ extern const flexid_controller_coefficients flexid_controllers[FLEXID_CONTROLLER
 void flexid_controller_init(flexid_controller_state *s, flexid_controller_id id);
 {shaper_prototypes}/* One sample: u[k] from r[k], y[k] (normalised), then the state advances. */
 FLEXID_REAL flexid_controller_step(flexid_controller_state *s, FLEXID_REAL r, FLEXID_REAL y);
-/* The same in physical units: r, y in the output's unit, returns the torque (N m). */
+/* The same in physical units: {si_units}. */
 FLEXID_REAL flexid_controller_step_si(flexid_controller_state *s, FLEXID_REAL r, FLEXID_REAL y);
 
 #endif
@@ -186,7 +201,7 @@ LIMITS = """#ifndef FLEXID_U_MIN
 #endif
 """
 
-LIMITS_NOTE = """/* The actuator's limits (export.torque_limits: [{lo}, {hi}] N m), normalised by FLEXID_U_SCALE:
+LIMITS_NOTE = """/* The actuator's limits (export.torque_limits: [{lo}, {hi}]{unit}), normalised by FLEXID_U_SCALE:
  * flexid_controller_step clamps u to them (a -DFLEXID_U_MIN=... / -DFLEXID_U_MAX=... when compiling wins). */
 """
 
@@ -231,6 +246,18 @@ FLEXID_REAL flexid_controller_step_si(flexid_controller_state *s, FLEXID_REAL r,
 """
 
 
+def _signal_words(signals: dict | None) -> dict:
+    """The header's names of u and of the physical units: the beam's torque, or a recording's channels."""
+    if signals is None:
+        return {"control": "torque", "si_units": "r, y in the output's unit, returns the torque (N m)"}
+
+    def named(name: str, unit: str) -> str:
+        return f"{name} ({unit})" if unit else name
+
+    return {"control": signals["input"], "si_units": f"r, y: {named(signals['output'], signals['output_unit'])}; "
+                                                    f"returns {named(signals['input'], signals['input_unit'])}"}
+
+
 def c_sources(doc: dict, version: str) -> tuple[str, str]:
     """``(flexid_controller.h, flexid_controller.c)`` for the controllers of :func:`controller_document`."""
     names = sorted(doc["c_ids"], key=doc["c_ids"].get)
@@ -246,10 +273,11 @@ def c_sources(doc: dict, version: str) -> tuple[str, str]:
     ts = doc["controllers"][names[0]]["Ts"] if names else 0.0
     parts = _shaper_parts(doc.get("shaper"))
     header = HEADER.format(version=version, max_states=MAX_STATES, ts=_lit(ts), u_scale=_lit(doc["u_scale"]),
-                           y_scale=_lit(doc["y_scale"]), ids=ids, **parts)
+                           y_scale=_lit(doc["y_scale"]), ids=ids, **_signal_words(doc.get("signals")), **parts)
     sat = doc.get("saturation")
+    unit = (sat or {}).get("unit", "N m")
     limits = LIMITS.format(u_min="-1e300", u_max="1e300") if not sat else (
-        LIMITS_NOTE.format(lo=_lit(sat["torque_min"]), hi=_lit(sat["torque_max"]))
+        LIMITS_NOTE.format(lo=_lit(sat["torque_min"]), hi=_lit(sat["torque_max"]), unit=f" {unit}" if unit else "")
         + LIMITS.format(u_min=_lit(sat["u_min"]), u_max=_lit(sat["u_max"])))
     source = SOURCE.format(version=version, blocks="\n".join(blocks), limits=limits, **parts)
     return header, source

@@ -133,3 +133,27 @@ def test_report_json_and_report_md_state_the_recordings_units(evaluated):
     assert "## Robustness: the controllers on the model's uncertainty" in md
     for row in report["model_robustness"]:
         assert f"| {row['optimizer'].upper()} | {row['plant']} |" in md
+
+
+def test_the_exported_controller_names_the_recordings_channels_and_units(evaluated, tmp_path):
+    """flexid export of a recording: flexid_controller.h/.c and controller.json's saturation call the control
+    signal by the input channel and its unit (drive, V) and the measurement by the output's (laser, mm), not
+    "the torque (N m)"; the limits of export.torque_limits are in the input channel's unit."""
+    import shutil
+
+    root, _ = evaluated
+    cwd = tmp_path / "rec"
+    shutil.copytree(root.parents[1], cwd)
+    with open(cwd / "rec.yaml", "a") as f:
+        f.write("export:\n  torque_limits: [-0.5, 0.5]\n")
+    r = flexid_cli("export", "rec.yaml", "--quiet", cwd=cwd)
+    assert r.returncode == 0, r.stderr
+    export = cwd / "runs/rec/export"
+    header, source = (export / "flexid_controller.h").read_text(), (export / "flexid_controller.c").read_text()
+    assert "r, y: laser (mm); returns drive (V)" in header, header
+    assert "u: normalised control (drive / FLEXID_U_SCALE)" in header, header
+    assert "[-0.5, 0.5] V" in source, source
+    for text in (header, source):
+        assert not any(s in text for s in SIMULATED) and "torque (" not in text
+    saturation = json.loads((export / "controller.json").read_text())["saturation"]
+    assert saturation["unit"] == "V"
