@@ -39,7 +39,8 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 
-ConfigArg = typer.Argument(..., help="YAML config file (see configs/paper.yaml for every key).", show_default=False,
+ConfigArg = typer.Argument(..., help="YAML config file (see configs/paper.yaml for every key; configs/recording.yaml "
+                           "and docs/recordings.md for a rig's recording).", show_default=False,
                            metavar="CONFIG")
 
 

@@ -138,3 +138,19 @@ def test_an_adapt_section_on_a_recording_config_is_refused_naming_adapt(tmp_path
     assert r.exit_code == 2, r.output
     assert "rec.yaml" in r.output and "adapt: the payload pickup is simulated on the FD beam" in r.output, r.output
     assert "flexid simulate" not in r.output
+
+
+def test_the_stage_helps_tell_a_recording_user_what_they_do():
+    """--help of identify, tune and evaluate speaks of a recording's channels and its model uncertainty, not only
+    of the simulated torque/tip and the FD beam; CONFIG points to the recording example too."""
+    def helped(name: str) -> str:
+        r = runner.invoke(app, [name, "--help"], env={"COLUMNS": "400"})
+        assert r.exit_code == 0, r.output
+        return " ".join(r.output.split())
+
+    identify = helped("identify")
+    assert "identify.input" in identify and "identify.output" in identify and "ingest" in identify, identify
+    assert "model_samples" in helped("tune") and "model_modes" in helped("tune")
+    assert "model_robustness" in helped("evaluate")
+    for name in ("ingest", "identify", "run", "export"):
+        assert "configs/recording.yaml" in helped(name), name

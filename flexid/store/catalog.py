@@ -89,16 +89,19 @@ for _stage in (
               "and one field per channel), validation.mcap, summary.json (jitter, clipping, gaps, excited band) "
               "and plots.")),
     Stage("identify", {"model": "model.json", "fit": "fit.mcap"}, ("simulate",), plots="identify", summary=(
-        "Fit ARX models of every order in identify.orders by recursive least squares on the "
-        "simulated torque and tip signals, validate them, and pick the best. Writes model.json, fit.mcap, plots.")),
+        "Fit ARX models of every order in identify.orders by recursive least squares on the signals "
+        "identify.input and identify.output (simulate's torque and tip, or ingest's channels), validate them, and pick "
+        "the best. Writes model.json (with the parameter covariance), fit.mcap, plots.")),
     Stage("tune", {"result": "result.json", "history": "history.mcap"}, ("identify",), seeded=True, plots="tune",
           summary=("Tune a discrete PID (eq. 24, or 2-DOF with tune.controller: pid2dof) by the optimisers in "
                    "tune.optimizers (GA and PSO of the paper, DE) on the identified model and optionally FD beam "
-                   "variants, with tune.cost (eq. 25's MSE by default) and tune.constraints. Writes result.json, "
+                   "variants or, for a recording, the model's uncertainty (tune.plants: model_samples, model_modes), "
+                   "with tune.cost (eq. 25's MSE by default) and tune.constraints. Writes result.json, "
                    "history.mcap, plots.")),
     Stage("evaluate", {"report": "report.json", "report_md": "report.md", "responses": "responses.mcap"},
           ("tune", "identify", "simulate"), plots="evaluate", summary=(
-              "Test the tuned loops on the ARX model and on the FD beam, with and without the repeating-sequence "
+              "Test the tuned loops on the ARX model and on the FD beam (a recording: the model, and tune's "
+              "uncertain models as model_robustness), with and without the repeating-sequence "
               "disturbance; step metrics, margins, report.json, report.md, responses.mcap, plots.")),
     Stage("export", {"mat": "model.mat", "npz": "model.npz", "controller": "controller.json",
                      "c_header": "flexid_controller.h", "c_source": "flexid_controller.c"}, ("tune", "identify"),
