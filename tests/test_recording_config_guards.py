@@ -154,3 +154,30 @@ def test_the_stage_helps_tell_a_recording_user_what_they_do():
     assert "model_robustness" in helped("evaluate")
     for name in ("ingest", "identify", "run", "export"):
         assert "configs/recording.yaml" in helped(name), name
+
+
+def _split_recording(tmp: Path, identify_validation: str) -> Path:
+    """800 samples; ingest.validation {split: 0.95} leaves 40 for validation (ARX(2): 2·2 parameters × 10 rows
+    + 2 initial samples = 42 needed to validate on them)."""
+    cfg = _recording(tmp)
+    text = cfg.read_text().replace("identify:\n", "  validation: {split: 0.95}\nidentify:\n")
+    cfg.write_text(text + f"  validation: {identify_validation}\n")
+    return cfg
+
+
+def test_a_validation_split_identify_does_not_read_is_said_and_not_checked(tmp_path):
+    cfg = _split_recording(tmp_path, "split")
+    r = runner.invoke(app, ["ingest", str(cfg), "--runs-dir", str(tmp_path / "runs"), "--quiet"])
+    assert r.exit_code == 0, r.output
+    assert "warning: ingest.validation: not used by identify" in r.output, r.output
+    assert "identify.validation: experiment" in r.output
+    assert (tmp_path / "runs/rec/ingest/validation.mcap").is_file()
+
+
+def test_a_validation_record_too_short_to_validate_on_names_what_it_needs(tmp_path):
+    cfg = _split_recording(tmp_path, "experiment")
+    r = runner.invoke(app, ["ingest", str(cfg), "--runs-dir", str(tmp_path / "runs"), "--quiet"])
+    assert r.exit_code == 2, r.output
+    assert "the validation record has 40 samples" in r.output and "need at least 42" in r.output, r.output
+    assert "split" not in r.output.split("need at least")[0].split("the validation record")[1], r.output
+    assert "warning" not in r.output

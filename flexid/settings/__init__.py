@@ -139,9 +139,16 @@ class Config(Section):
         """
         if stage == "simulate":
             return self.simulate.warnings()
-        if stage == "ingest" and "simulate" in self.model_fields_set:
-            return ["simulate: ignored: this config has an ingest section, so its signals are the recordings "
-                    "(remove the simulate section, or the ingest section to simulate the beam)"]
+        if stage == "ingest":
+            out = []
+            if "simulate" in self.model_fields_set:
+                out.append("simulate: ignored: this config has an ingest section, so its signals are the recordings "
+                           "(remove the simulate section, or the ingest section to simulate the beam)")
+            if self.ingest is not None and self.ingest.validation is not None and self.identify.validation == "split":
+                out.append("ingest.validation: not used by identify: identify.validation is split, so identify "
+                           f"splits signals.mcap itself ({self.identify.split:g} of it to estimate); set "
+                           "identify.validation: experiment to validate on ingest's validation.mcap")
+            return out
         section = getattr(self, stage, None)
         variants, plants = getattr(section, "variants", None), getattr(section, "plants", None)
         if variants is not None and plants is not None and "fd" not in plants and (variants.damping_ratio or variants.payload_mass):

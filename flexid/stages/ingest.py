@@ -78,12 +78,13 @@ def _check(path: Path, record: Record, cfg, what: str) -> None:
                         f"excited (check the channel, or the trim start/stop)")
     order = max(idn.orders) + idn.integrators
     need = (ROWS_PER_PARAMETER * 2 * max(idn.orders) + order) * idn.decimate
-    if cfg.ingest.validation is None or idn.validation == "split":
+    split = cfg.ingest.validation is None or idn.validation == "split"  # identify splits this record itself
+    if split:
         need = int(np.ceil(need / min(idn.split, 1 - idn.split)))
     if record.t.size < need:
         raise DataError(f"{path}: the {what} has {record.t.size} samples; identify.orders up to {max(idn.orders)} "
-                        f"(decimate {idn.decimate}, split {idn.split:g}) need at least {need}: record longer, or lower "
-                        f"identify.orders")
+                        f"(decimate {idn.decimate}{f', identify.split {idn.split:g}' if split else ''}) need at least "
+                        f"{need}: record longer, or lower identify.orders")
 
 
 def prepare(ctx: StageContext) -> Prepared:
@@ -111,7 +112,8 @@ def prepare(ctx: StageContext) -> Prepared:
         _check(path, est, ctx.config, "estimation record")
         if val is not None:
             val = detrended(val, cfg.detrend)
-            _check(paths[-1], val, ctx.config, "validation record")
+            if ctx.config.identify.validation == "experiment":  # else identify does not read it (Config.warnings)
+                _check(paths[-1], val, ctx.config, "validation record")
     finally:
         pool.shutdown(wait=False)  # the hashes go on; Prepared.input_hashes waits for them
     return Prepared(est, val, paths, formats, hashing)
