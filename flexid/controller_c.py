@@ -150,6 +150,10 @@ HEADER = """/* flexid_controller.h -- the controllers tuned by flexid {version} 
 #ifndef FLEXID_CONTROLLER_H
 #define FLEXID_CONTROLLER_H
 
+#ifdef __cplusplus
+extern "C" {{  /* C linkage when included from C++ (the source is compiled as C) */
+#endif
+
 #ifdef FLEXID_CONTROLLER_FLOAT
 typedef float FLEXID_REAL;
 #else
@@ -189,6 +193,9 @@ FLEXID_REAL flexid_controller_step(flexid_controller_state *s, FLEXID_REAL r, FL
 /* The same in physical units: {si_units}. */
 FLEXID_REAL flexid_controller_step_si(flexid_controller_state *s, FLEXID_REAL r, FLEXID_REAL y);
 
+#ifdef __cplusplus
+}}
+#endif
 #endif
 """
 

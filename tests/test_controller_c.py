@@ -334,3 +334,25 @@ def test_torque_limits_out_of_order_exit_2_naming_the_key(small_run, tmp_path):
         f.write("export:\n  torque_limits: [1.0, -1.0]\n")
     proc = flexid_cli("export", run.config.name, "--runs-dir", "runs", "--quiet", cwd=run.cwd)
     assert proc.returncode == 2 and "export.torque_limits" in proc.stderr and "Traceback" not in proc.stderr
+
+
+CXX = shutil.which("c++") or shutil.which("g++") or shutil.which("clang++")
+
+
+@pytest.mark.skipif(CXX is None, reason="no C++ compiler (c++, g++, clang++) on PATH")
+def test_the_header_links_from_cpp(tmp_path):
+    """C++ firmware (an Arduino sketch, a ros2_control hardware interface) includes flexid_controller.h and links
+    the C-compiled flexid_controller.c: the header gives its declarations C linkage (extern "C" under
+    __cplusplus), else the link fails on the C++-mangled names."""
+    _pass_through(tmp_path, 2.0, None)
+    obj = tmp_path / "flexid_controller.o"
+    c = subprocess.run([CC, "-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror", "-c", "-o", str(obj),
+                        str(tmp_path / "flexid_controller.c"), "-I", str(tmp_path)], capture_output=True, text=True)
+    assert c.returncode == 0, c.stderr
+    (tmp_path / "driver.cpp").write_text(DRIVER.replace("<stdio.h>", "<cstdio>"))
+    exe = tmp_path / "drv_cpp"
+    cpp = subprocess.run([CXX, "-std=c++11", "-Wall", "-Wextra", "-Werror", "-o", str(exe), str(tmp_path / "driver.cpp"),
+                          str(obj), "-I", str(tmp_path)], capture_output=True, text=True)
+    assert cpp.returncode == 0, cpp.stderr
+    r = np.arange(-8, 9) / 8.0
+    np.testing.assert_array_equal(_drive(exe, 0, r, np.zeros_like(r)), r)  # u = r, no clamp
