@@ -206,3 +206,15 @@ def test_margins_agree_with_python_control(num, den, dt):
         assert np.all(v.real < 0) and v.imag.min() < 0 < v.imag.max()
     # stability margin: ours is the grid minimum (20 000 points), theirs is refined
     assert m.stability_margin == pytest.approx(sm, rel=1e-3)
+
+
+def test_the_deviation_of_two_diverged_responses_is_infinite_without_a_runtime_warning():
+    import warnings
+
+    from flexid.control.metrics import deviation
+
+    y = np.array([0.0, 1e308, np.inf, -np.inf])  # an unstable loop's response, overflowed
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # numpy's "invalid value encountered in subtract" reached the user's terminal
+        assert deviation(y, y) == {"peak": float("inf"), "rms": float("inf")}
+    assert deviation(np.array([1.0, -3.0]), np.array([0.0, 1.0])) == {"peak": 4.0, "rms": float(np.sqrt(8.5))}

@@ -395,6 +395,11 @@ def residual_vibration(t: np.ndarray, deflection: np.ndarray, settling_time: flo
 
 
 def deviation(y_disturbed: np.ndarray, y_nominal: np.ndarray) -> dict:
-    """Peak and RMS (:func:`effort`) of the deviation a disturbance causes, ``y_disturbed - y_nominal``."""
-    return effort(np.asarray(y_disturbed, dtype=float) - np.asarray(y_nominal, dtype=float))
+    """Peak and RMS (:func:`effort`) of the deviation a disturbance causes, ``y_disturbed - y_nominal``.
+
+    Two diverged responses (inf − inf) give an infinite deviation, without numpy's RuntimeWarning on stderr.
+    """
+    with np.errstate(invalid="ignore", over="ignore"):
+        d = np.asarray(y_disturbed, dtype=float) - np.asarray(y_nominal, dtype=float)
+    return effort(d)
 
