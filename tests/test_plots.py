@@ -164,3 +164,16 @@ def test_output_spectrum_y_label_names_the_unit_squared_per_hertz(figures, tmp_p
     f = np.linspace(0.0, 50.0, 200)
     idp.output_spectrum(tmp_path / "s.png", f, 1.0 / (1.0 + f), None, [], 40.0, unit)
     assert figures[0].axes[0].get_ylabel() == label
+
+
+def test_a_diverged_step_with_a_physical_axis_is_drawn_without_it(figures, tmp_path):
+    """An unstable GA loop's step responses grow to ~1e307 (normalised); × y_scale 13.8 that overflows, and the
+    physical axis made matplotlib raise ("Axis limits cannot be NaN or Inf"), ending flexid run with exit 1.
+    The figure is drawn, without the physical axis; a bounded response keeps it."""
+    t = np.linspace(0, 1, 50)
+    diverged = np.exp(np.linspace(0, 709, 50))  # up to 8.2e307
+    tp.step_generations(tmp_path / "g.png", t, [1 - np.exp(-t), diverged], 1.0, "gens", physical=(13.8, "m"))
+    tp.step_generations(tmp_path / "h.png", t, [1 - np.exp(-t)], 1.0, "gens", physical=(13.8, "m"))
+    assert len(figures) == 2
+    assert figures[0].axes[0].child_axes == [] and figures[0].axes[0].get_ylim()[1] > 1e306
+    assert [c.get_ylabel() for c in figures[1].axes[0].child_axes] == ["output (m)"]

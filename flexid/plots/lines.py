@@ -144,13 +144,26 @@ def plain_log_labels(ax) -> None:
             axis.set_minor_locator(NullLocator())
 
 
+#: largest |limit| a physical axis is drawn for (either side, value or value × scale): matplotlib's tick
+#: locator multiplies the limits by its steps, which overflows near 1e308 ("Axis limits cannot be NaN or Inf")
+PHYSICAL_AXIS_MAX = 1e300
+
+
 def physical_axis(ax, scale: float, label: str, side: str = "right"):
-    """A secondary y axis showing ``value * scale`` (e.g. normalised output -> m); None if ``scale`` is unusable."""
+    """A secondary y axis showing ``value * scale`` (e.g. normalised output -> m), added after the data.
+
+    None if ``scale`` is unusable, or if the data's limits in either unit exceed :data:`PHYSICAL_AXIS_MAX`
+    (a diverged response: its physical values would overflow the tick locator, and mean nothing).
+    """
     try:
         s = float(scale)
     except (TypeError, ValueError):
         return None
     if not np.isfinite(s) or s == 0:
+        return None
+    with np.errstate(over="ignore", invalid="ignore"):
+        reach = max(abs(v) for v in ax.get_ylim()) * max(1.0, abs(s), 1.0 / abs(s))
+    if not reach <= PHYSICAL_AXIS_MAX:
         return None
     sec = ax.secondary_yaxis(side, functions=(lambda v: v * s, lambda v: v / s))
     sec.set_ylabel(label)
