@@ -166,14 +166,24 @@ def test_output_spectrum_y_label_names_the_unit_squared_per_hertz(figures, tmp_p
     assert figures[0].axes[0].get_ylabel() == label
 
 
-def test_a_diverged_step_with_a_physical_axis_is_drawn_without_it(figures, tmp_path):
-    """An unstable GA loop's step responses grow to ~1e307 (normalised); × y_scale 13.8 that overflows, and the
-    physical axis made matplotlib raise ("Axis limits cannot be NaN or Inf"), ending flexid run with exit 1.
-    The figure is drawn, without the physical axis; a bounded response keeps it."""
+def test_a_physical_axis_of_values_near_the_float_limit_is_left_out(figures, tmp_path):
+    """Values near 1e308 (normalised) × a scale of 13.8 overflow: the physical axis made matplotlib raise ("Axis
+    limits cannot be NaN or Inf"), ending flexid run with exit 1. The figure is drawn without it; bounded values
+    keep it."""
     t = np.linspace(0, 1, 50)
-    diverged = np.exp(np.linspace(0, 709, 50))  # up to 8.2e307
-    tp.step_generations(tmp_path / "g.png", t, [1 - np.exp(-t), diverged], 1.0, "gens", physical=(13.8, "m"))
-    tp.step_generations(tmp_path / "h.png", t, [1 - np.exp(-t)], 1.0, "gens", physical=(13.8, "m"))
+    ev.disturbance(tmp_path / "d.png", t, np.exp(np.linspace(0, 709, 50)), "d", u_scale=13.8)  # up to 8.2e307
+    ev.disturbance(tmp_path / "e.png", t, np.sin(t), "e", u_scale=13.8, physical="drive (V)")
     assert len(figures) == 2
     assert figures[0].axes[0].child_axes == [] and figures[0].axes[0].get_ylim()[1] > 1e306
-    assert [c.get_ylabel() for c in figures[1].axes[0].child_axes] == ["output (m)"]
+    assert [c.get_ylabel() for c in figures[1].axes[0].child_axes] == ["drive (V)"]
+
+
+def test_generations_that_diverge_to_the_float_limit_are_cut_and_drawn(figures, tmp_path):
+    """GA's best step of every generation when no candidate was stable: values up to 1.8e308 and inf made
+    matplotlib's tick formatter raise (OverflowError), ending flexid run with exit 1. The curves are cut where
+    they leave ±10 × |reference|; the figure is drawn with a y range the bounded curves set."""
+    t = np.linspace(0, 1, 200)
+    huge = np.concatenate([np.exp(np.linspace(0, 709.7, 150)), [np.inf] * 50])  # to 1.7e308, then inf
+    tp.step_generations(tmp_path / "g.png", t, [huge, -huge, 1 - np.exp(-5 * t)], 1.0, "gens", physical=(13.8, "m"))
+    lo, hi = figures[0].axes[0].get_ylim()
+    assert -10.5 < lo < 0 and 1.0 < hi < 10.5, (lo, hi)

@@ -48,6 +48,20 @@ def cost_history(path: Path, histories: Mapping[str, Mapping[str, np.ndarray]], 
     finish(fig, path, ax, left=0.15, right=0.97, bottom=0.13, top=0.91)
 
 
+#: step_generations draws a response until it leaves ±this × |reference| (it diverges: the rest says nothing)
+DIVERGED_REACH = 10.0
+
+
+def _cut_diverged(y: np.ndarray, reference: float) -> np.ndarray:
+    """``y`` as float, NaN where not finite and from its first sample beyond ±DIVERGED_REACH·|reference| on."""
+    y = np.array(y, dtype=float)
+    with np.errstate(invalid="ignore"):
+        out = ~(np.abs(y) <= DIVERGED_REACH * max(abs(float(reference)), np.finfo(float).tiny))
+    if out.any():
+        y[int(np.argmax(out)):] = np.nan
+    return y
+
+
 def step_generations(path: Path, t: np.ndarray, responses: Sequence[np.ndarray], reference: float, title: str,
                      physical: tuple[float, str] | None = None) -> None:
     """Step response of the best controller of every generation, coloured from first to last.
@@ -57,8 +71,9 @@ def step_generations(path: Path, t: np.ndarray, responses: Sequence[np.ndarray],
     fig, ax = figure()
     cmap = colormaps["viridis"]
     n = max(len(responses) - 1, 1)
-    # one LineCollection for all generations: one artist to draw instead of one per generation
-    segments = [np.column_stack([t, np.where(np.isfinite(y), y, np.nan)]) for y in responses]
+    # one LineCollection for all generations: one artist to draw instead of one per generation; a response is
+    # cut where it leaves ±DIVERGED_REACH·|reference| (a diverged loop near 1e308 overflowed matplotlib's ticker)
+    segments = [np.column_stack([t, _cut_diverged(y, reference)]) for y in responses]
     ax.add_collection(LineCollection(segments, colors=[cmap(i / n) for i in range(len(responses))], linewidths=0.7,
                                      alpha=0.8))
     ax.autoscale_view()
