@@ -94,3 +94,36 @@ def test_model_modes_are_the_four_models_the_budget_counts():
     s = 2 * np.pi * 5 * (-0.02 + 1j * np.sqrt(1 - 0.02 ** 2))
     a = np.poly([np.exp(s * 0.01), np.exp(np.conj(s) * 0.01)]).real[1:]
     assert len(perturbed_modes(a, np.array([0.1]), 0.01, 0.1, 2.0)) == MODE_MODELS == 4
+
+
+def _sign_run(tmp_path: Path, sign: float):
+    """ingest, identify and tune of y = sign · (0.5 u[k-1] + 0.3 u[k-2] + 0.1 u[k-3]); tune's process and the
+    identified model's static gain B(1)/A(1) (model.json's a, b)."""
+    import json
+
+    rng = np.random.default_rng(4)
+    u = np.repeat(rng.choice([-1.0, 1.0], size=200), 4)
+    y = sign * np.convolve(u, [0.0, 0.5, 0.3, 0.1])[:u.size] + 1e-3 * rng.standard_normal(u.size)
+    rows = [f"{0.002 * k!r},{float(a)!r},{float(b)!r}" for k, (a, b) in enumerate(zip(u, y))]
+    (tmp_path / "rec.csv").write_text("t,u,y\n" + "\n".join(rows) + "\n")
+    (tmp_path / "rec.yaml").write_text(_config(timing="time: 0", particles=6, iterations=3))
+    for stage in ("ingest", "identify"):
+        proc = flexid_cli(stage, "rec.yaml", "--runs-dir", "runs", "--quiet", cwd=tmp_path)
+        assert proc.returncode == 0, proc.stderr
+    model = json.loads((tmp_path / "runs/rec/identify/model.json").read_text())
+    gain = sum(model["b"]) / (1.0 + sum(model["a"]))
+    return flexid_cli("tune", "rec.yaml", "--runs-dir", "runs", "--quiet", cwd=tmp_path), gain
+
+
+def test_a_model_whose_output_falls_when_its_input_rises_is_warned_about(tmp_path):
+    # gains >= 0 cannot close a loop of negative static gain: tune ends without a stable candidate (exit 2),
+    # and the warning before says why
+    proc, gain = _sign_run(tmp_path, -1.0)
+    assert -1.1 < gain < -0.8, gain
+    assert f"warning: tune: the identified model's static gain is {gain:.3g} (out falls when u rises)" in proc.stderr
+    assert "channels.out.scale" in proc.stderr and "negative tune.bounds" in proc.stderr, proc.stderr
+
+
+def test_a_model_with_a_positive_static_gain_gets_no_such_warning(tmp_path):
+    proc, gain = _sign_run(tmp_path, 1.0)
+    assert 0.8 < gain < 1.1 and "static gain" not in proc.stderr, proc.stderr

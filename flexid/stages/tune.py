@@ -117,6 +117,27 @@ def _check_budget(ctx: StageContext, plant: dict) -> None:
         raise ConfigError("\n".join(f"tune.{key}: {msg}" for key, msg in problems))
 
 
+def _warn_negative_gain(ctx: StageContext, plant: dict) -> None:
+    """Warn when the model's output moves against its input and tune.bounds keep every gain ≥ 0.
+
+    The sign is that of the static gain B(1)/A'(1) (of the model without its integrators): negative, a
+    PID with gains ≥ 0 feeds back positively, so the tuning ends unstable or at zero gains. A recording's
+    sensor mounted the other way round (or a negative ``scale``) gives such a model.
+    """
+    a_prime = plant.get("a_prime")
+    den = 1.0 + float(np.sum(plant["a"] if a_prime is None else a_prime))
+    gain = float(np.sum(plant["b"])) / den if den != 0 else float("nan")
+    bounds = ctx.config.tune.bounds
+    if not gain < 0 or min(bounds.kp[0], bounds.ki[0], bounds.kd[0]) < 0:
+        return
+    idn = ctx.config.identify
+    fix = (f"ingest's channels.{idn.output}.scale with the other sign" if ctx.config.ingest is not None
+           else "the other sign of the output")
+    ctx.warn(f"tune: the identified model's static gain is {gain:.3g} ({idn.output} falls when {idn.input} rises), "
+             f"and tune.bounds keep kp, ki, kd ≥ 0: the loop feeds back positively, so the tuned controller is unstable "
+             f"or does nothing; use {fix}, or negative tune.bounds")
+
+
 def run(ctx: StageContext) -> None:
     """Read model.json (and summary.json for FD tuning plants); tune; write result.json and history.mcap."""
     ctx.require_current("identify")
@@ -125,6 +146,7 @@ def run(ctx: StageContext) -> None:
     model = ctx.read_document("identify", "model")
     plant = select_plant(model, cfg.model_order, model_path, ctx.run.command("identify"))
     _check_budget(ctx, plant)
+    _warn_negative_gain(ctx, plant)
     if cfg.controller != "pid2dof" and "b" in cfg.bounds.model_fields_set:
         # a warning, not an error: a sweep over tune.controller shares one bounds section
         ctx.warn(f"tune.bounds.b is not used: it bounds the set-point weight of controller pid2dof, and "
