@@ -223,6 +223,16 @@ def test_unknown_mat_variable(workdir):
     _bad(workdir, "bad.mat", "no variable 'tip'", "there is: t, u, y")
 
 
+def test_a_complex_mat_variable_is_refused_not_cut_to_its_real_part(workdir):
+    import scipy.io
+
+    t, u, y = _signals()
+    scipy.io.savemat(workdir / "bad.mat", {"t": t, "u": u, "y": np.asarray(y) * (1 + 1j)})
+    _config(workdir, path="bad.mat", u="variable: u", y='variable: "y"')
+    out = _bad(workdir, "bad.mat", "variable 'y' is complex", "real(y)")
+    assert "ComplexWarning" not in out
+
+
 def _mcap(path: Path) -> None:
     import json
 

@@ -83,6 +83,9 @@ def _pick(path: Path, data: dict, spec: str) -> np.ndarray:
             if p >= a.shape[1]:
                 raise DataError(f"{path}: {shown!r}: column {p} does not exist (the matrix has {a.shape[1]} columns)")
             node = a[:, p]
+    if np.iscomplexobj(node):  # numpy's cast would drop the imaginary part (with a ComplexWarning on stderr)
+        raise DataError(f"{path}: variable {spec!r} is complex; a channel is real: save real({spec}) or abs({spec}) "
+                        f"as a variable of its own")
     try:
         a = np.asarray(node, dtype=np.float64)
     except (TypeError, ValueError):
