@@ -132,11 +132,17 @@ def _lit(v: float) -> str:
     return repr(float(v))  # shortest round-trip: the C compiler reads back the same double
 
 
+def _coef(v: float) -> str:
+    """A table coefficient: the double literal converted explicitly to FLEXID_REAL (FLEXID_K), so a float build
+    rounds it as before and -Wconversion / -Wfloat-conversion have no implicit conversion to warn about."""
+    return f"FLEXID_K({_lit(v)})"
+
+
 def _matrix(name: str, a: np.ndarray, rows: int, cols: int) -> str:
     full = np.zeros((rows, cols))
     a = np.atleast_2d(a)
     full[:a.shape[0], :a.shape[1]] = a
-    body = ", ".join("{" + ", ".join(_lit(v) for v in row) + "}" for row in full)
+    body = ", ".join("{" + ", ".join(_coef(v) for v in row) + "}" for row in full)
     return f"    .{name} = {{{body}}},"
 
 
@@ -159,6 +165,7 @@ typedef float FLEXID_REAL;
 #else
 typedef double FLEXID_REAL;
 #endif
+#define FLEXID_K(x) ((FLEXID_REAL)(x)) /* a coefficient (a double literal) as FLEXID_REAL */
 
 #define FLEXID_MAX_STATES {max_states}
 #define FLEXID_SAMPLE_TIME {ts}
@@ -275,8 +282,8 @@ def c_sources(doc: dict, version: str) -> tuple[str, str]:
         k = len(m["C"])
         blocks.append("\n".join([f"  {{ /* {n} */", f"    .n = {k},", _matrix("A", np.array(m["A"]), MAX_STATES, MAX_STATES),
                                  _matrix("B", np.array(m["B"]), MAX_STATES, 2),
-                                 f"    .C = {{{', '.join(_lit(v) for v in list(m['C']) + [0.0] * (MAX_STATES - k))}}},",
-                                 f"    .D = {{{_lit(m['D'][0])}, {_lit(m['D'][1])}}},", "  },"]))
+                                 f"    .C = {{{', '.join(_coef(v) for v in list(m['C']) + [0.0] * (MAX_STATES - k))}}},",
+                                 f"    .D = {{{_coef(m['D'][0])}, {_coef(m['D'][1])}}},", "  },"]))
     ts = doc["controllers"][names[0]]["Ts"] if names else 0.0
     parts = _shaper_parts(doc.get("shaper"))
     header = HEADER.format(version=version, max_states=MAX_STATES, ts=_lit(ts), u_scale=_lit(doc["u_scale"]),
@@ -353,6 +360,6 @@ def _shaper_parts(shaper) -> dict:
         "shaper_defines": SHAPER_DEFINES.format(impulses=len(delays), length=int(delays[-1]) + 1),
         "shaper_state": SHAPER_STATE, "shaper_prototypes": SHAPER_PROTOTYPES, "shaper_init": SHAPER_INIT,
         "shaper_functions": SHAPER_FUNCTIONS.format(delays=", ".join(str(int(n)) for n in delays),
-                                                    amplitudes=", ".join(_lit(a) for a in amps)),
+                                                    amplitudes=", ".join(_coef(a) for a in amps)),
         "shaper_step": SHAPER_STEP,
     }

@@ -356,3 +356,29 @@ def test_the_header_links_from_cpp(tmp_path):
     assert cpp.returncode == 0, cpp.stderr
     r = np.arange(-8, 9) / 8.0
     np.testing.assert_array_equal(_drive(exe, 0, r, np.zeros_like(r)), r)  # u = r, no clamp
+
+
+STRICT = ("-Wconversion", "-Wfloat-conversion", "-Wdouble-promotion", "-Wshadow", "-Wstrict-prototypes")
+
+
+@pytest.mark.parametrize("flags", [(), ("-DFLEXID_CONTROLLER_FLOAT",)])
+def test_the_source_compiles_under_an_embedded_builds_warnings(tmp_path, flags):
+    """A float build for a microcontroller commonly adds -Wconversion / -Wdouble-promotion with -Werror: every
+    double coefficient literal initialising a float table warned (31 errors for configs/recording.yaml's two
+    controllers). Coefficients that are not exact in float (0.1, 1/3), a shaper and a saturation, compiled -c."""
+    from flexid.control.shaping import design_shaper
+    from flexid.controller_c import c_sources, saturation_document, shaper_document
+    from flexid.documents import ShaperDocument
+
+    g = design_shaper(["zv"], [13.0], [0.02]).on_grid(1e-3, "split")
+    m = {"A": [[0.1, 1 / 3], [0.0, 0.7]], "B": [[0.2, -0.3], [1.0, 0.0]], "C": [0.3, -1 / 7], "D": [0.11, -2.2]}
+    doc = {"controllers": {"ga": {"state_space": m, "Ts": 1e-3}}, "c_ids": {"ga": 0}, "u_scale": 0.123,
+           "y_scale": 0.456, "saturation": saturation_document((-0.5, 0.5), 0.123),
+           "shaper": shaper_document(ShaperDocument.model_validate(g.as_dict()))}
+    header, source = c_sources(doc, "test")
+    (tmp_path / "flexid_controller.h").write_text(header)
+    (tmp_path / "flexid_controller.c").write_text(source)
+    cmd = [CC, "-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror", *STRICT, *flags, "-c", "-o",
+           str(tmp_path / "fc.o"), str(tmp_path / "flexid_controller.c"), "-I", str(tmp_path)]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[:3000]
