@@ -181,3 +181,26 @@ def test_a_validation_record_too_short_to_validate_on_names_what_it_needs(tmp_pa
     assert "the validation record has 40 samples" in r.output and "need at least 42" in r.output, r.output
     assert "split" not in r.output.split("need at least")[0].split("the validation record")[1], r.output
     assert "warning" not in r.output
+
+
+def _config_error(validation: str) -> str:
+    from flexid.errors import ConfigError
+
+    text = CONFIG.format(extra="").replace("identify:\n", f"  validation: {validation}\nidentify:\n")
+    try:
+        validate_config(parse_yaml(text))
+    except ConfigError as exc:
+        return str(exc)
+    raise AssertionError("accepted")
+
+
+def test_an_ingest_validation_error_names_the_key_the_user_wrote():
+    """pydantic's branch tag of ingest.validation ('split' / 'recording') stays out of the key path: it said
+    ingest.validation.split.split, and for a path beside split 'did you mean path? allowed: ... path ...'."""
+    assert "  ingest.validation.split: must be < 1, got 1.0" in _config_error("{split: 1.0}").splitlines()
+    msg = _config_error("{split: 0.5, path: rec.csv}")
+    assert "ingest.validation.path: unknown key beside split" in msg and "did you mean" not in msg, msg
+    assert "ingest.validation.spilt: unknown key (did you mean 'split'? allowed: split)" in _config_error(
+        "{split: 0.5, spilt: 3}")
+    msg = _config_error("{path: rec.csv, tme: t, channels: {u: {column: u}, out: {column: 'y'}}}")
+    assert "ingest.validation.tme: unknown key (did you mean 'time'?" in msg and "split" not in msg, msg

@@ -482,8 +482,16 @@ def allowed_keys(loc: tuple) -> list[str] | None:
     return sorted({name for m in models for name in m.model_fields})
 
 
-def _unknown_key(where: str, loc: tuple) -> str:
+def _unknown_key(where: str, loc: tuple, raw_loc: tuple | None = None) -> str:
     allowed = allowed_keys(tuple(loc[:-1]))
+    if raw_loc is not None and raw_loc != loc:  # ingest.validation: the keys of the branch written (split or a recording)
+        from flexid.settings.ingest import Recording, Split
+
+        branch = Split if raw_loc[2] == "split" else Recording
+        allowed = sorted(branch.model_fields)
+        if loc[-1] in Recording.model_fields and branch is Split:
+            return (f"{where}: unknown key beside split (ingest.validation is either {{split: f}} or a second "
+                    f"recording with path, channels, ...: not both)")
     if not allowed:
         return f"{where}: unknown key (check the spelling; see configs/paper.yaml for every key)"
     close = difflib.get_close_matches(str(loc[-1]), allowed, n=1)
@@ -531,7 +539,7 @@ def _format_group(where: str, errs: list[dict]) -> str | list[str]:
     value = errs[0].get("input")
     kind = errs[0]["type"]
     if kind == "extra_forbidden":
-        return _unknown_key(where, errs[0]["loc"])
+        return _unknown_key(where, errs[0]["loc"], errs[0].get("raw_loc"))
     if kind == "missing":
         return f"{where}: required key is missing"
     kinds = {e["type"] for e in errs}
@@ -552,10 +560,19 @@ def _format_group(where: str, errs: list[dict]) -> str | list[str]:
     return f"{where}: {msg}, got {_short(value)}{_hint(value, kinds)}"
 
 
+def _without_validation_tag(loc: tuple) -> tuple:
+    """``loc`` without the branch tag of ``ingest.validation`` (``split`` / ``recording``): the user wrote
+    ``ingest.validation.split``, not ``ingest.validation.split.split``."""
+    if len(loc) > 3 and loc[:2] == ("ingest", "validation") and loc[2] in ("split", "recording"):
+        return loc[:2] + loc[3:]
+    return loc
+
+
 def format_errors(errors: list[dict]) -> list[str]:
     """pydantic errors as one line per offending key, in order, union branches merged."""
     groups: dict[str, list[dict]] = {}
     for err in errors:
+        err = {**err, "loc": _without_validation_tag(tuple(err["loc"])), "raw_loc": tuple(err["loc"])}
         loc = tuple(p for p in err["loc"] if not _is_tag(p))
         # the excitation union's branch tag (simulate.torque.<kind>.field): keep only the user's keys
         loc = tuple(p for i, p in enumerate(loc) if not (i and loc[i - 1] == "torque" and p in EXCITATIONS))
