@@ -188,6 +188,14 @@ def test_a_gap_in_the_time_grid_names_the_largest(workdir):
     _bad(workdir, "bad.csv", "largest gap is 0.51 s", "line 401", "resample: linear")
 
 
+def test_constant_output(workdir):
+    # a disconnected sensor: identify refused it only after ingest had written signals.mcap, naming that file
+    t, u, y = _signals()
+    _csv(workdir / "bad.csv", [f"{a!r},{b!r},0.25" for a, b in zip(t, u)])
+    _config(workdir, path="bad.csv")
+    _bad(workdir, "bad.csv", "output channel 'out' is constant (0.25)", "nothing to identify")
+
+
 def test_constant_input(workdir):
     t, u, y = _signals()
     _csv(workdir / "bad.csv", [f"{a!r},0.5,{c!r}" for a, c in zip(t, y)])

@@ -68,7 +68,7 @@ def _read(ctx: StageContext, rec: Recording, cap: int, key: str, hashing: dict,
 
 
 def _check(path: Path, record: Record, cfg, what: str) -> None:
-    """The input must vary and there must be enough samples for the largest ARX order."""
+    """The input and the output must vary and there must be enough samples for the largest ARX order."""
     from flexid.ident import ROWS_PER_PARAMETER
 
     idn = cfg.identify
@@ -76,6 +76,10 @@ def _check(path: Path, record: Record, cfg, what: str) -> None:
     if np.ptp(u) == 0:
         raise DataError(f"{path}: the input channel '{idn.input}' is constant ({u[0]:g}) over the {what}: nothing is "
                         f"excited (check the channel, or the trim start/stop)")
+    y = record.channels[idn.output]
+    if np.ptp(y) == 0:  # identify would refuse it, naming signals.mcap after ingest had written it
+        raise DataError(f"{path}: the output channel '{idn.output}' is constant ({y[0]:g}) over the {what}: nothing "
+                        f"to identify (a disconnected or saturated sensor? check the channel, or the trim start/stop)")
     order = max(idn.orders) + idn.integrators
     need = (ROWS_PER_PARAMETER * 2 * max(idn.orders) + order) * idn.decimate
     split = cfg.ingest.validation is None or idn.validation == "split"  # identify splits this record itself
