@@ -108,3 +108,22 @@ def test_perturbed_modes_move_frequency_and_damping_only():
         real = np.roots(np.concatenate([[1.0], a]))
         assert np.min(np.abs(real - 0.9)) < 1e-9
         np.testing.assert_array_equal(b2, b)
+
+
+def test_model_modes_of_a_model_without_a_lightly_damped_mode_are_warned_about():
+    """The 4 model_modes models of a model with real poles only (or with frequency_percent 0 and damping_factor 1)
+    are the model itself: tune says so instead of tuning on 4 copies as if they were robustness."""
+    from flexid.control.tuning import _idle_mode_models
+    from flexid.ident.uncertainty import perturbed_modes
+
+    b = np.array([0.1, 0.05])
+    real = np.poly([0.2, 0.3])[1:]  # two real poles: no mode
+    r, theta = 0.999, 2 * np.pi * 5 * 0.002  # a 5 Hz pair, ζ ≈ 0.016 at Ts = 2 ms
+    resonant = np.poly([r * np.exp(1j * theta), r * np.exp(-1j * theta)]).real[1:]
+    for a, fraction, factor, idle in ((real, 0.1, 2.0, True), (resonant, 0.1, 2.0, False), (resonant, 0.0, 1.0, True)):
+        moved = [(f"model_modes:{lab}", a_i, b_i) for lab, a_i, b_i in perturbed_modes(a, b, 0.002, fraction, factor)]
+        warned = _idle_mode_models(moved, a)
+        assert bool(warned) == idle, (a, fraction, factor, warned)
+        if idle:
+            assert "model_modes: its 4 models equal the tuned model" in warned[0]
+    assert _idle_mode_models([("model_sample:0", real, b)], real) == []  # samples are not model_modes

@@ -155,6 +155,19 @@ def uncertainty_models(cfg, plant: dict, seed: int) -> list[tuple[str, np.ndarra
     return out
 
 
+def _idle_mode_models(uncertain, a) -> list[str]:
+    """A warning when every ``model_modes`` model is the model itself (nothing moved: a tuning plant that adds cost
+    and no robustness)."""
+    modes = [a_i for name, a_i, _ in uncertain if name.startswith("model_modes:")]
+    a = np.asarray(a, dtype=float)
+    # equal to the rounding of dividing out and multiplying back a pole pair (frequency_percent 0, damping_factor 1)
+    if not modes or not all(a_i.shape == a.shape and np.allclose(a_i, a, rtol=1e-12, atol=1e-12) for a_i in modes):
+        return []
+    return [f"tune.plants: model_modes: its {len(modes)} models equal the tuned model (it has no lightly damped mode "
+            f"to move, or tune.uncertainty moves none: frequency_percent 0 with damping_factor 1); they add no "
+            f"robustness (use model_samples for the model's uncertainty)"]
+
+
 def tuning_plants(cfg, a, b, nk: int, Ts: float, u_scale: float, y_scale: float, beam: BeamSource | None,
                   uncertain: tuple = ()) -> list[LoopPlant]:
     """The plants of ``tune.plants``, kind by kind in :data:`PLANT_KINDS` order (model, the FD variants,
@@ -481,10 +494,11 @@ def tune_controller(plant: dict, cfg, seed: int, *, normalization: dict | None =
     TuneOutcome
     """
     setup = _setup(plant, cfg, normalization)
+    warnings: list[str] = []
     if not cfg.paper_path:
         setup = dataclasses.replace(setup, uncertain=tuple(uncertainty_models(cfg, plant, seed)))
+        warnings += _idle_mode_models(setup.uncertain, plant["a"])
     evaluator = EVALUATORS["paper" if cfg.paper_path else "robust"](cfg, setup, seed, beam)
-    warnings: list[str] = []
     runs, walls, counts = _run_optimizers(cfg, evaluator, setup, seed, progress, warnings)
     _require_a_stable_run(runs, evaluator.cutoff, cfg, setup.structure.gain_names)
     steps, t_pick = _step_responses(runs, cfg, setup)
