@@ -305,6 +305,21 @@ def test_a_unit_that_is_not_one_printable_line_is_refused(workdir, unit):
     _bad(workdir, "rec.yaml", "ingest.estimation.channels.out.unit", "one line of printable text")
 
 
+def test_a_unit_that_matplotlib_cannot_draw_is_refused_by_key(workdir):
+    """The figures label axes with the unit, and matplotlib reads $...$ pairs as mathtext: a malformed one made the
+    plot process fail, and ingest ended with an internal error (exit 1) after reading the recording."""
+    _csv(workdir / "rec.csv", _rows())
+    _config(workdir, y="column: \"y\", unit: '$\\frac{a$'")
+    _bad(workdir, "rec.yaml", "ingest.estimation.channels.out.unit", "valid matplotlib mathtext", "\\$")
+
+
+@pytest.mark.parametrize("unit", ["m$^2$", "USD$ per $h", "$", "100 % FS", "°/s"])
+def test_units_that_matplotlib_draws_are_accepted(unit):
+    from flexid.settings.ingest import Channel
+
+    assert Channel(column=0, unit=unit).unit == unit
+
+
 def test_a_sample_time_below_a_microsecond_is_refused_by_key(workdir):
     """The log times are whole nanoseconds: 1e-10 s would round every generated time to the same one."""
     _csv(workdir / "rec.csv", _rows())

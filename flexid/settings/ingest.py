@@ -43,6 +43,16 @@ class Channel(Section):
         """One line of printable text: the unit goes into the MCAP schemas' text (a ``# title [unit]`` comment)."""
         if not unit.isprintable():
             raise ValueError(f"a unit is one line of printable text (no newline, tab or control character), got {unit!r}")
+        if "$" in unit:  # the figures label axes with it: matplotlib reads $...$ pairs as mathtext
+            from matplotlib.cbook import is_math_text
+            from matplotlib.mathtext import MathTextParser
+
+            if is_math_text(unit):
+                try:
+                    MathTextParser("path").parse(unit)
+                except ValueError:
+                    raise ValueError(f"a unit with $...$ pairs must be valid matplotlib mathtext (the figures' labels "
+                                     f"read them as math; write a literal dollar as \\$), got {unit!r}") from None
         return unit
 
     @model_validator(mode="after")
