@@ -83,3 +83,24 @@ def test_small_jitter_is_reported_and_the_grid_kept(tmp_path):
     assert s["time"]["resampled"] is False and s["sample_time"] == TS
     sig = _signals(tmp_path / "runs/j/ingest/signals.mcap")
     np.testing.assert_array_equal(sig["u"], _x(t))  # on the nominal grid, the recorded values unchanged
+
+
+def test_resampling_onto_a_coarser_grid_than_recorded_warns_about_aliasing(tmp_path):
+    """resample: linear at 4 ms of a 1 ms record interpolates without filtering: a 300 Hz component (above the new
+    Nyquist 125 Hz) aliases into the band. ingest says so; resampling at the recorded step says nothing."""
+    t = np.arange(4000) * 1e-3
+    rng = np.random.default_rng(2)
+    u = np.repeat(rng.choice([-1.0, 1.0], size=1000), 4)
+    y = np.convolve(u, [0.0, 0.5, 0.3])[:u.size] + 0.1 * np.sin(2 * np.pi * 300 * t)
+    rows = [f"{float(a)!r},{float(b)!r},{float(c)!r}" for a, b, c in zip(t, u, y)]
+    (tmp_path / "rec.csv").write_text("t,u,y\n" + "\n".join(rows) + "\n")
+    for ts, warned in ((0.004, True), (0.001, False)):
+        (tmp_path / "rec.yaml").write_text(
+            "name: rec\ningest:\n  estimation:\n    path: rec.csv\n    time: t\n    resample: linear\n"
+            f"    sample_time: {ts}\n    channels: {{u: {{column: u}}, out: {{column: 'y'}}}}\n"
+            "identify: {input: u, output: out, orders: [2]}\n")
+        r = CliRunner().invoke(app, ["ingest", str(tmp_path / "rec.yaml"), "--runs-dir", str(tmp_path / "runs"), "-q"])
+        assert r.exit_code == 0, r.output
+        assert ("warning: ingest.estimation.sample_time: resample: linear onto 0.004 s, coarser than the recorded "
+                "step (0.001 s median)" in r.output) == warned, r.output
+        assert ("aliases above 125 Hz" in r.output) == warned

@@ -171,8 +171,28 @@ def _fields(units: dict) -> dict[str, tuple[str, str]]:
     return {n: ("time" if n == "t" else n, u) for n, u in units.items()}
 
 
+#: resample: linear onto a grid coarser than this × the recorded median step is warned about (no anti-alias filter)
+COARSE_RESAMPLE = 1.5
+
+
+def _coarse_resampling(p: Prepared) -> list[str]:
+    """A warning per record resampled onto a grid coarser than its recorded steps: linear interpolation does not
+    filter, so what the rig recorded above the new Nyquist frequency aliases into the band."""
+    out = []
+    for key, r in (("estimation", p.estimation), ("validation", p.validation)):
+        step = (r.time or {}).get("step_median") if r is not None else None
+        if r is not None and r.time.get("resampled") and step and r.sample_time > COARSE_RESAMPLE * step:
+            out.append(f"ingest.{key}.sample_time: resample: linear onto {r.sample_time:g} s, coarser than the "
+                       f"recorded step ({step:.3g} s median): interpolation does not filter, so the record aliases "
+                       f"above {0.5 / r.sample_time:.3g} Hz; resample at the recorded step and let identify.decimate "
+                       f"filter and decimate")
+    return out
+
+
 def run(ctx: StageContext) -> None:
     p = ctx.prepared.pop(STAGE, None) or prepare(ctx)
+    for warning in _coarse_resampling(p):
+        ctx.warn(warning)
     units = _units(ctx)
     doc = "one recorded sample: t s, " + ", ".join(f"{n} {u}".strip() for n, u in units.items() if n != "t")
     rec, ts = p.estimation, p.estimation.sample_time
