@@ -218,3 +218,14 @@ def test_the_deviation_of_two_diverged_responses_is_infinite_without_a_runtime_w
         warnings.simplefilter("error")  # numpy's "invalid value encountered in subtract" reached the user's terminal
         assert deviation(y, y) == {"peak": float("inf"), "rms": float("inf")}
     assert deviation(np.array([1.0, -3.0]), np.array([0.0, 1.0])) == {"peak": 4.0, "rms": float(np.sqrt(8.5))}
+
+
+def test_the_effort_of_a_diverging_signal_is_infinite_rms_without_a_runtime_warning():
+    import warnings
+
+    from flexid.control.metrics import effort
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # numpy's "overflow encountered in multiply" reached the user's terminal
+        assert effort(np.array([0.0, -1e200, 3.0])) == {"peak": 1e200, "rms": float("inf")}
+    assert effort(np.array([3.0, -4.0])) == {"peak": 4.0, "rms": float(np.sqrt(12.5))}

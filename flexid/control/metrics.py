@@ -373,7 +373,9 @@ def effort(torque: np.ndarray) -> dict:
     x = np.asarray(torque, dtype=float)
     if not np.isfinite(x).all():
         return {"peak": float("inf"), "rms": float("inf")}
-    return {"peak": float(np.max(np.abs(x))), "rms": float(np.sqrt(np.mean(x * x)))}
+    with np.errstate(over="ignore"):  # a diverging loop's 1e200: its square is inf, said without a RuntimeWarning
+        rms = float(np.sqrt(np.mean(x * x)))
+    return {"peak": float(np.max(np.abs(x))), "rms": rms}
 
 
 def residual_vibration(t: np.ndarray, deflection: np.ndarray, settling_time: float) -> float:
