@@ -77,13 +77,11 @@ def upstream_of(stage: str, config: Any = None, root: Any = None) -> tuple[str, 
 _SIGNAL_FILES = {"signals": "signals.mcap", "summary": "summary.json", "validation": "validation.mcap"}
 
 for _stage in (
-    Stage("simulate", _SIGNAL_FILES,
-          seeded=True, plots="simulate", summary=(
+    Stage("simulate", _SIGNAL_FILES, seeded=True, plots="simulate", summary=(
               "Simulate the hub-beam-payload by finite differences under the simulate.torque excitation "
               "(bang_bang, prbs, multisine, chirp), and the optional simulate.validation experiment. Writes "
               "signals.mcap (topic /signals), validation.mcap, summary.json (natural frequencies, λ²) and plots.")),
-    Stage("ingest", _SIGNAL_FILES,
-          plots="ingest", when=_records, summary=(
+    Stage("ingest", _SIGNAL_FILES, plots="ingest", when=_records, summary=(
               "Read the recordings of ingest.estimation (and ingest.validation) -- delimited text, .mat or MCAP "
               "(JSON or ROS 2 CDR) -- check, trim, grid, scale and detrend them. Writes signals.mcap (/signals: t "
               "and one field per channel), validation.mcap, summary.json (jitter, clipping, gaps, excited band) "
@@ -100,9 +98,9 @@ for _stage in (
                    "history.mcap, plots.")),
     Stage("evaluate", {"report": "report.json", "report_md": "report.md", "responses": "responses.mcap"},
           ("tune", "identify", "simulate"), plots="evaluate", summary=(
-              "Test the tuned loops on the ARX model and on the FD beam (a recording: the model, and tune's "
-              "uncertain models as model_robustness), with and without the repeating-sequence "
-              "disturbance; step metrics, margins, report.json, report.md, responses.mcap, plots.")),
+              "Test the tuned loops on the ARX model and on the FD beam (a recording: the model, and tune's uncertain "
+              "models as model_robustness), with and without the repeating-sequence disturbance; step metrics, "
+              "margins, report.json, report.md, responses.mcap, plots.")),
     Stage("export", {"mat": "model.mat", "npz": "model.npz", "controller": "controller.json",
                      "c_header": "flexid_controller.h", "c_source": "flexid_controller.c"}, ("tune", "identify"),
           pipeline=False),
