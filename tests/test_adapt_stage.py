@@ -134,3 +134,18 @@ def test_an_unknown_shaper_kind_names_the_key_and_the_registry(tmp_path):
     proc = flexid_cli("adapt", "k.yaml", "--runs-dir", "runs", cwd=tmp_path)
     assert proc.returncode == 2
     assert "shaper_kind" in proc.stderr and "zvd" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_no_forgetting_runs_and_bounds_the_rest_check_by_the_initial_covariance(tmp_path):
+    # λ = 1 is allowed (adapt.forgetting_factor ≤ 1): without forgetting the information only grows, so
+    # tr P ≤ tr P(0) = initial_covariance · (number of parameters); the p_max/(1 − λ^t) bound divided by zero
+    (tmp_path / "f.yaml").write_text(ADAPT_CONFIG + "  forgetting_factor: 1.0\n  initial_covariance: 1000.0\n")
+    proc = flexid_cli("run", "f.yaml", "--runs-dir", "runs", "--quiet", cwd=tmp_path, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert "Traceback" not in proc.stderr
+    root = tmp_path / "runs" / "small_adapt"
+    model = json.loads((root / "identify" / "model.json").read_text())
+    n = model["na"] - model["structure"]["integrators"] + model["nb"]  # RLS on A' and B
+    rest = json.loads((root / "adapt" / "report.json").read_text())["adaptive"]["rest_check"]
+    assert rest["trace_bound"] == pytest.approx(1000.0 * n, rel=1e-12)
+    assert rest["max_trace_P"] <= rest["trace_bound"]

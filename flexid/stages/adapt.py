@@ -276,10 +276,14 @@ def _rest_check(ctx: StageContext, setup: Setup, adaptation: Adaptation) -> dict
     dtheta = np.linalg.norm(rec.theta - setup.theta0[None, :], axis=1) / np.linalg.norm(setup.theta0)
     freqs = [m["frequency_hz"] for m in rec.tracked if m["frequency_hz"] is not None]
     p_max = adaptation.max_covariance
+    lam = adaptation.forgetting_factor
+    p0_trace = float(np.trace(adaptation.P0))
+    # P ≤ p_max/(1 − λ^t) under regularised forgetting; without forgetting (λ = 1) P only shrinks: tr P ≤ tr P(0)
+    bound = p0_trace if lam == 1.0 else (float(p_max * setup.theta0.size / (1 - lam ** adaptation.mode_every))
+                                         if np.isfinite(p_max) else None)
     return {
-        "duration": K * setup.Ts, "max_trace_P": float(np.max(rec.trace_P)), "initial_trace_P": float(np.trace(adaptation.P0)),
-        "trace_bound": float(p_max * setup.theta0.size / (1 - adaptation.forgetting_factor ** adaptation.mode_every))
-        if np.isfinite(p_max) else None,
+        "duration": K * setup.Ts, "max_trace_P": float(np.max(rec.trace_P)), "initial_trace_P": p0_trace,
+        "trace_bound": bound,
         "max_relative_parameter_change": float(np.max(dtheta)),
         "tracked_first_mode_hz": {"min": float(min(freqs)) if freqs else None, "max": float(max(freqs)) if freqs else None},
         "updates": len(rec.updates),
