@@ -149,3 +149,13 @@ def test_no_forgetting_runs_and_bounds_the_rest_check_by_the_initial_covariance(
     rest = json.loads((root / "adapt" / "report.json").read_text())["adaptive"]["rest_check"]
     assert rest["trace_bound"] == pytest.approx(1000.0 * n, rel=1e-12)
     assert rest["max_trace_P"] <= rest["trace_bound"]
+
+
+def test_a_residual_window_past_the_move_is_a_config_error(tmp_path):
+    # 2 s moves at the 1 ms controller rate: the last sample of a move is 1.999 s after its start, so a
+    # residual from 2.5 s after it would average no sample (every residual null, every ratio "–")
+    (tmp_path / "w.yaml").write_text(ADAPT_CONFIG + "  residual_after: 2.5\n")
+    proc = flexid_cli("run", "w.yaml", "--runs-dir", "runs", "--quiet", cwd=tmp_path, timeout=300)
+    assert proc.returncode == 2, proc.stderr
+    assert "w.yaml" in proc.stderr and "adapt.residual_after" in proc.stderr and "Traceback" not in proc.stderr
+    assert not (tmp_path / "runs" / "small_adapt" / "adapt").exists()  # nothing half-written
