@@ -204,6 +204,9 @@ class Controller:
         The notch on the measurement (result.json ``notch``: frequency_hz, zeta_zero, zeta_pole).
     at_bounds : tuple of str
         The gains that ended on a bound of the search box (:func:`flexid.optim.base.at_bound`).
+    shaper : dict or None
+        The input shaper on the reference (result.json ``shaper``, ``tune.shaper``): ``samples`` (delays on
+        the controller grid) and ``amplitudes``; None without one. See :meth:`to_control_shaper`.
     """
 
     name: str
@@ -221,6 +224,7 @@ class Controller:
     constraints: dict | None = field(default=None, repr=False)
     constraint_limits: dict | None = field(default=None, repr=False)
     at_bounds: tuple[str, ...] = ()
+    shaper: dict | None = field(default=None, repr=False)
 
     @property
     def infeasibility(self) -> str | None:
@@ -288,13 +292,39 @@ class Controller:
         b = 1.0 if self.b is None else self.b
         return np.array([self.kp * b, self.ki * self.Ts - self.kp * b]), np.array([1.0, -1.0])
 
+    def shaper_polynomials(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """``(num, den)`` of the shaper ``S(z) = Σ A_i z^−n_i`` in descending powers of z (None without one).
+
+        ``num[n_i] = A_i`` (a FIR of length ``max n_i + 1``), ``den = [1, 0, …, 0]`` of the same length.
+        """
+        if not self.shaper:
+            return None
+        samples = np.asarray(self.shaper["samples"], dtype=np.int64)
+        num = np.zeros(int(samples.max()) + 1)
+        np.add.at(num, samples, np.asarray(self.shaper["amplitudes"], dtype=float))
+        den = np.zeros_like(num)
+        den[0] = 1.0
+        return num, den
+
+    def to_control_shaper(self):
+        """The reference shaper ``S(z)`` as python-control ``TransferFunction`` (None without ``tune.shaper``).
+
+        With a shaper the stages close ``u = C_r S r − C_y y``: the step response is
+        ``S C_r G / (1 + G C_y)``, in python-control ``S * C_r * control.feedback(G, C_y)`` (report.json's
+        step metrics; its ``unshaped`` entry is the loop without ``S``). Needs ``flexid[control]``.
+        """
+        control = _control()
+        poly = self.shaper_polynomials()
+        return None if poly is None else control.tf(poly[0], poly[1], self.Ts)
+
     def to_control_2dof(self):
         """``(C_r, C_y)`` as python-control ``TransferFunction`` s: ``u = C_r r − C_y y``.
 
         ``C_y`` is :meth:`to_control` (``C(z)``, times the notch ``F(z)`` when there is one: the
         notch filters the measurement only); ``C_r`` is :meth:`reference_polynomials`. The
         closed loop from ``r`` to ``y`` around a plant ``G`` is ``G C_r / (1 + G C_y)``, in
-        python-control ``C_r * control.feedback(G, C_y)``. Needs ``flexid[control]``.
+        python-control ``C_r * control.feedback(G, C_y)``; with ``tune.shaper`` the reference is shaped
+        first (:meth:`to_control_shaper`). Needs ``flexid[control]``.
         """
         control = _control()
         num, den = self.reference_polynomials()
@@ -471,6 +501,7 @@ class Run:
         doc, result = self.document("tune", "result")
         limits = result.constraint_limits or None
         notch = None if result.notch is None else result.notch.model_dump(mode="json", exclude_unset=True)
+        shaper = None if result.shaper is None else result.shaper.model_dump(mode="json")
         out = {}
         for name, c in result.controllers().items():
             out[name] = Controller(
@@ -479,7 +510,7 @@ class Run:
                 cost=float("inf") if c.cost is None else c.cost, raw=doc[name], notch=notch, controller=result.controller,
                 # unconstrained runs record feasible: true too; here that is None (nothing to meet)
                 feasible=None if not limits else c.feasible, constraints=c.constraints, constraint_limits=limits,
-                at_bounds=tuple(c.at_bounds),
+                at_bounds=tuple(c.at_bounds), shaper=shaper,
             )
         # in the order the config listed them (the tune manifest records it); result.json sorts its keys
         manifest = self.folder.load_manifest("tune")[0] or {}

@@ -715,3 +715,31 @@ def test_closed_loop_residual_equals_the_masked_definition():
         want = residual_metrics(t, w, start).residual_tip_deflection
         got = closed_loop_residual(t, w, start)
         assert (np.isnan(want) and np.isnan(got)) or got == want
+
+
+def test_api_shaper_closes_the_loop_evaluate_reports(shaped_small_run):
+    """flexid.api on a shaped run: S(z) is result.json's impulses (Σ A_i z^−n_i, written out), and
+    S·C_r·feedback(G, C_y) reproduces report.json's shaped step (peak, overshoot), C_r·feedback(G, C_y) its unshaped one."""
+    import control
+
+    from flexid.api import open_run
+
+    run = open_run(shaped_small_run / "runs" / "small")
+    report = run.report
+    sh = run.result["shaper"]
+    G = control.ss(run.model.to_control())
+    t = np.arange(report["samples"]) * run.model.Ts
+    for name, c in run.controllers.items():
+        S = c.to_control_shaper()
+        for zi in np.exp(1j * np.array([0.01, 0.3, 1.0, 3.0])):
+            want = sum(a * zi ** (-n) for a, n in zip(sh["amplitudes"], sh["samples"]))
+            assert complex(S(zi)) == pytest.approx(want, rel=1e-12)
+        C_r, C_y = c.to_control_2dof()
+        loop = control.ss(C_r) * control.feedback(G, control.ss(C_y))
+        model = report["controllers"][name]["model"]
+        for T, entry in ((control.ss(S) * loop, model), (loop, model["unshaped"])):
+            y = control.forced_response(T, t, np.full_like(t, report["reference"])).outputs
+            assert y.max() == pytest.approx(entry["peak"], rel=1e-6)
+            assert max(0.0, (y.max() / report["reference"] - 1) * 100) == pytest.approx(entry["overshoot_percent"],
+                                                                                        rel=1e-6, abs=1e-9)
+        assert model["peak"] != pytest.approx(model["unshaped"]["peak"], rel=1e-6)  # the shaper changes the step
