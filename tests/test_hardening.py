@@ -543,6 +543,15 @@ elif mode == "identify":  # while identify computes: simulate awaits its commit 
         real_identify(ctx)
 
     identify.run = run
+elif mode == "tune":  # while tune computes: simulate was committed earlier, identify awaits its commit
+    import flexid.stages.tune as tune
+    real_tune = tune.run
+
+    def run(ctx):
+        ctrl_c()
+        real_tune(ctx)
+
+    tune.run = run
 elif mode == "figures":  # while identify waits for simulate's figures before committing simulate
     real_wait = worker.PlotWorker.wait
     calls = []
@@ -565,6 +574,8 @@ if __name__ == "__main__":  # not in the plot processes, which import the main m
     ("parsing", [], "before the command started; nothing was changed"),
     ("after", ["simulate"], "what ran is committed"),
     ("identify", ["simulate"], "simulate had been computed and is committed; identify was not committed"),
+    # every stage this run committed is named, not only the one whose commit the stop still made
+    ("tune", ["identify", "simulate"], "simulate, identify had been computed and are committed; tune was not committed"),
     ("figures", [], "simulate was not committed"),
 ])
 def test_the_interrupted_message_says_what_was_committed(tmp_path, mode, committed, says):

@@ -44,6 +44,8 @@ class Session:
     started: dict = field(default_factory=dict)
     #: stage -> (its StageOutput, lines to echo once committed) while its figures are drawn (:meth:`StageContext.output`)
     pending: dict = field(default_factory=dict)
+    #: the stages this command committed, in order (what an interruption says it kept)
+    committed: list = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -148,15 +150,18 @@ class StageContext:
                 raise
         if defer:
             self.session.pending[stage] = (out, [])
+        else:
+            self.session.committed.append(stage)
 
     def commit_pending(self) -> None:
         """Wait for the figures of the stage awaiting its commit and commit it; if a figure fails (or the
         wait is stopped) the plot worker is killed and the temporary folder removed."""
         while self.session.pending:  # one stage at most: output() commits the last before it opens the next
-            _, (out, lines) = self.session.pending.popitem()
+            stage, (out, lines) = self.session.pending.popitem()
             try:
                 self.plot_worker.wait()
                 out.commit()
+                self.session.committed.append(stage)
             except BaseException as exc:
                 self.plot_worker.abort()
                 out.fail(exc)

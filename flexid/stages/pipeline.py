@@ -46,14 +46,15 @@ def run(ctx: StageContext, force: bool = False) -> dict[str, float | None]:
                 run_stage(ctx, stage)
             timings[stage] = None if why is None else time.perf_counter() - t0
     except BaseException as exc:
-        flushed = list(ctx.session.pending)
         try:
             ctx.commit_pending()
         except Exception:
-            flushed = []  # the stage's own failure is the one to report
-        if flushed and isinstance(exc, KeyboardInterrupt):  # say what the stop still committed
+            pass  # the stage's own failure is the one to report
+        committed = ctx.session.committed  # by this run: as the next stage opened its output, or just now
+        if committed and isinstance(exc, KeyboardInterrupt):  # say what the stop still committed
             note = interrupts.noted(exc, interrupts.not_committed("the stage that was running")).note
-            raise interrupts.Stopped(f"{', '.join(flushed)} had been computed and is committed; {note}") from None
+            verb = "is" if len(committed) == 1 else "are"
+            raise interrupts.Stopped(f"{', '.join(committed)} had been computed and {verb} committed; {note}") from None
         raise
     ctx.commit_pending()
     done = {s: t for s, t in timings.items() if t is not None}
