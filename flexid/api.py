@@ -447,13 +447,14 @@ class Run:
 
     @property
     def summary(self) -> dict:
-        """``simulate/summary.json``."""
-        return self.document("simulate", "summary")[0]
+        """``simulate/summary.json``, or ``ingest/summary.json`` for a recording (:attr:`source`)."""
+        return self.document(self.source, "summary")[0]
 
     @property
-    def summary_document(self) -> documents.Summary:
-        """``simulate/summary.json``, validated and typed (:class:`flexid.documents.Summary`)."""
-        return self.document("simulate", "summary")[1]
+    def summary_document(self) -> documents.Summary | documents.Recording:
+        """:attr:`summary` validated and typed: :class:`flexid.documents.Summary` (simulate) or
+        :class:`flexid.documents.Recording` (ingest)."""
+        return self.document(self.source, "summary")[1]
 
     @cached_property
     def model_json(self) -> dict:

@@ -337,3 +337,24 @@ def test_stale_artifacts_are_read_with_a_warning_or_refused_when_strict(small_ru
     with pytest.raises(UpstreamError, match="identify is stale"):
         open_run(run.root, strict=True).model
     assert open_run(run.root, strict=True).summary["samples"] > 0  # simulate is still current
+
+
+def test_a_recording_runs_summary_is_ingests(tmp_path):
+    """On a recording's run (ingest, no simulate/) run.summary is ingest/summary.json, as run.signals is
+    ingest's: it raised MissingStageError naming simulate/summary.json and 'flexid simulate'."""
+    from ingest_fixtures import write_example_recording
+
+    from flexid.documents import Recording
+    from tests.small_config import flexid_cli
+
+    write_example_recording(tmp_path)
+    (tmp_path / "rec.yaml").write_text(
+        "name: rec\ningest:\n  estimation:\n    path: recordings/rig-prbs.csv\n    time: time\n"
+        "    channels: {torque: {column: torque, unit: N m}, tip: {column: tip, unit: m}}\n"
+        "identify: {input: torque, output: tip}\n")
+    proc = flexid_cli("ingest", "rec.yaml", "--quiet", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    for run in (open_run(tmp_path / "runs" / "rec"), open_run(tmp_path / "rec.yaml", runs_dir=tmp_path / "runs")):
+        assert run.summary == _json(tmp_path / "runs" / "rec" / "ingest" / "summary.json")
+        assert isinstance(run.summary_document, Recording)
+        assert run.summary_document.samples == run.signals.t.size
