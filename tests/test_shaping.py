@@ -743,3 +743,26 @@ def test_api_shaper_closes_the_loop_evaluate_reports(shaped_small_run):
             assert max(0.0, (y.max() / report["reference"] - 1) * 100) == pytest.approx(entry["overshoot_percent"],
                                                                                         rel=1e-6, abs=1e-9)
         assert model["peak"] != pytest.approx(model["unshaped"]["peak"], rel=1e-6)  # the shaper changes the step
+
+
+def test_cross_evaluation_of_a_shaped_point_on_its_own_beam_is_its_reported_fd_step(shaped_small_run):
+    """flexid sweep's cross table runs each controller as evaluate does, shaper on the reference included:
+    on its own beam it gives the point's report.json fd entry (it gave the ``unshaped`` one)."""
+    import json
+
+    from flexid.sweep.cross import CROSS_METRICS, cross_point
+
+    root = shaped_small_run / "runs" / "small"
+    report = json.loads((root / "evaluate" / "report.json").read_text())
+    summary = json.loads((root / "simulate" / "summary.json").read_text())
+    shaper = json.loads((root / "tune" / "result.json").read_text())["shaper"]
+    rows = cross_point("p", "p", report, str(shaped_small_run / "small.yaml"), [("p", summary)], shaper)
+    assert {r["optimizer"] for r in rows} == set(report["optimizers"]) and all(r["error"] is None for r in rows)
+    for row in rows:
+        fd = report["controllers"][row["optimizer"]]["fd"]
+        for k in CROSS_METRICS:
+            if fd[k] is None:  # JSON null: a non-finite value (never settled), as the cross table's float
+                assert row[k] is None or not np.isfinite(row[k]), k
+            else:
+                assert row[k] == pytest.approx(fd[k], rel=1e-12, abs=1e-15), k
+        assert row["peak"] != pytest.approx(fd["unshaped"]["peak"], rel=1e-9)

@@ -3,14 +3,15 @@
 A controller tuned at one payload (or damping, or beam) is run on the FD beam of every other
 point by the evaluate stage's own numerics, :func:`flexid.control.evaluation.evaluate_controllers`
 with the ``fd`` plant only: the beam at its FD step under a zero-order hold at the controller's
-sample time, the controller as tuned (PID or 2-DOF PID, notch included), the step and the
+sample time, the controller as tuned (PID or 2-DOF PID, notch and ``tune.shaper`` included), the step and the
 disturbed run of the controller's own ``evaluate`` section, and the same step metrics
 (docs/contract.md §3–4). On its own beam a controller therefore reproduces its point's
 ``report.json`` FD entry exactly.
 
 Pure numerical core on already-read documents: the controller point's ``report.json`` (model,
 controller, gains, N, Ts, reference, horizon samples, normalisation, cost) and its validated
-``evaluate`` section, and the plant point's ``simulate/summary.json`` (the beam).
+``evaluate`` section, its ``tune/result.json`` shaper (when it has one), and the plant point's
+``simulate/summary.json`` (the beam).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import orjson
 
 from flexid.control.evaluation import evaluate_controllers
 from flexid.control.pid import CONTROLLERS, Notch
+from flexid.control.shaping import grid_shaper_from_dict
 from flexid.control.tuning import BeamSource, fd_hold
 from flexid.errors import DataError
 from flexid.plant.excitation import repeating_sequence
@@ -37,7 +39,7 @@ def plant_key(summary: Mapping) -> bytes:
     return orjson.dumps({k: summary.get(k) for k in PLANT_KEYS}, option=orjson.OPT_SORT_KEYS)
 
 
-def fd_entries(report: Mapping, evaluate_cfg, summary: Mapping) -> dict:
+def fd_entries(report: Mapping, evaluate_cfg, summary: Mapping, shaper: Mapping | None = None) -> dict:
     """Every controller of one point's ``report.json`` on the FD beam of one ``summary.json``.
 
     Parameters
@@ -48,6 +50,9 @@ def fd_entries(report: Mapping, evaluate_cfg, summary: Mapping) -> dict:
         That point's ``evaluate`` section (disturbance, settling band, rise limits).
     summary : mapping
         The plant's point's ``simulate/summary.json``.
+    shaper : mapping, optional
+        The controller point's ``tune/result.json`` ``shaper`` (``tune.shaper``, on the reference), as
+        the evaluate stage applies it; None without one.
 
     Returns
     -------
@@ -73,15 +78,17 @@ def fd_entries(report: Mapping, evaluate_cfg, summary: Mapping) -> dict:
         a=np.asarray(report["model"]["a"], dtype=float), b=np.asarray(report["model"]["b"], dtype=float),
         nk=int(report.get("nk", 1)), Ts=Ts, N=float(report["filter_coefficient"]), controller=controller, gains=gains,
         r=r, d=d, cfg=evaluate_cfg.model_copy(update={"plants": ["fd"]}), cost_kind=str(report.get("cost", "mse")),
-        u_scale=float(norm["u_scale"]), y_scale=float(norm["y_scale"]), fd=(ss, hold, beam.time_step), notch=notch)
+        u_scale=float(norm["u_scale"]), y_scale=float(norm["y_scale"]), fd=(ss, hold, beam.time_step), notch=notch,
+        shaper=None if shaper is None else grid_shaper_from_dict(shaper))
     return {opt: controllers[opt]["fd"] for opt in gains}
 
 
 def cross_point(point: str, tuned_on: str, report: Mapping, config_path: str,
-                plants: list[tuple[str, Mapping]]) -> list[dict]:
+                plants: list[tuple[str, Mapping]], shaper: Mapping | None = None) -> list[dict]:
     """Every controller of one point on every plant ``(label, summary.json)``: rows of the cross table.
 
-    ``config_path`` is the point's materialised config (its ``evaluate`` section is used).
+    ``config_path`` is the point's materialised config (its ``evaluate`` section is used); ``shaper`` its
+    ``tune/result.json`` shaper (None without ``tune.shaper``).
     """
     from flexid.settings import load_config
 
@@ -89,7 +96,7 @@ def cross_point(point: str, tuned_on: str, report: Mapping, config_path: str,
     out = []
     for label, summary in plants:
         try:
-            fd = fd_entries(report, evaluate_cfg, summary)
+            fd = fd_entries(report, evaluate_cfg, summary, shaper)
             error = None
         except DataError as exc:  # e.g. a controller sample time that is not a whole number of FD steps
             fd, error = {}, str(exc)

@@ -415,6 +415,7 @@ def _cross(client, sweep: Sweep, root: Path, outcomes: dict) -> list[dict]:
     plants: dict[bytes, tuple[str, dict]] = {}
     label_of: dict[str, str] = {}
     reports: dict[str, dict] = {}
+    shapers: dict[str, dict | None] = {}  # tune.shaper, on the reference of the controller as evaluated
     for p in ok:
         summary = _read_artifact(root, p.id, "simulate", "summary")
         report = _read_artifact(root, p.id, "evaluate", "report")
@@ -425,8 +426,11 @@ def _cross(client, sweep: Sweep, root: Path, outcomes: dict) -> list[dict]:
             plants[key] = (_plant_label(p), summary)
         label_of[p.id] = plants[key][0]
         reports[p.id] = report
+        result = _read_artifact(root, p.id, "tune", "result")
+        shapers[p.id] = result.get("shaper") if isinstance(result, dict) else None
     plant_list = list(plants.values())
-    futures = {pid: client.submit(cross_point, pid, label_of[pid], report, str(root / pid / CONFIG), plant_list, pure=False)
+    futures = {pid: client.submit(cross_point, pid, label_of[pid], report, str(root / pid / CONFIG), plant_list,
+                                  shapers[pid], pure=False)
                for pid, report in reports.items()}
     entries: list[dict] = []
     for pid, fut in futures.items():
