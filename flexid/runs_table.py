@@ -200,8 +200,16 @@ def show(run: Run) -> tuple[str, int]:
                                    f"step {evaluate_cost_name(report, run)}"], rows).split("\n"), status["evaluate"])
         out += _marked(_shaping_lines(report), status["evaluate"])
     out += [f"unreadable: {p}" for p in dict.fromkeys(problems)]
-    bad = any(st.status in ("stale", "failed") for st in status.values())
+    skip = _unconfigured(run, status)
+    bad = any(st.status in ("stale", "failed") for s, st in status.items() if s not in skip)
     return "\n".join(out), NOT_CURRENT_EXIT if bad or problems else 0
+
+
+def _unconfigured(run: Run, status: dict) -> set[str]:
+    """The optional stages (``adapt``) that the run's config does not ask for."""
+    if run.config is None:
+        return set()
+    return {s for s in status if (when := catalog.STAGES[s].when) is not None and not when(run.config)}
 
 
 def _status_lines(run: Run, status: dict) -> list[str]:
@@ -211,9 +219,10 @@ def _status_lines(run: Run, status: dict) -> list[str]:
     for s in STATUS_STAGES:
         if s in catalog.SOURCES and s != source:  # simulate or ingest: the one this run starts from
             continue
-        st, when = status[s], catalog.STAGES[s].when
-        if st.status == "missing" and when is not None and not when(run.config):  # e.g. adapt without adapt:
-            out.append(f"  {s:<9} not configured (the config has no {s}: section)")
+        st = status[s]
+        if s in _unconfigured(run, status):  # e.g. adapt without adapt: (flexid run would not make or remake it)
+            left = "" if st.status == "missing" else f"; {s}/ is left from an earlier config"
+            out.append(f"  {s:<9} not configured (the config has no {s}: section{left})")
             continue
         line = f"  {s:<9} {st.status}"
         if st.status == "running":

@@ -369,3 +369,22 @@ def test_the_reports_mode_table_of_a_recording_says_no_fd_modes_were_compared(sm
     simulated = rendered([13.2, 34.8, 63.5, 111.5])
     assert "nearest FD f (Hz)" in simulated and "no (extra pole pair)" in simulated
     assert "no FD or analytic beam modes" not in simulated
+
+
+def test_show_of_an_adapt_folder_the_config_no_longer_asks_for(tmp_path):
+    """A run whose config dropped its adapt: section: `flexid run` neither reruns nor reads adapt/, so show
+    says it is not configured (not 'stale; run: flexid run', which would leave it stale forever) and exits 0."""
+    from tests.test_adapt_stage import ADAPT_CONFIG
+
+    (tmp_path / "a.yaml").write_text(ADAPT_CONFIG)
+    proc = flexid_cli("run", "a.yaml", "--runs-dir", "runs", "--quiet", cwd=tmp_path, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    (tmp_path / "a.yaml").write_text(ADAPT_CONFIG[:ADAPT_CONFIG.index("adapt:\n")])
+    proc = flexid_cli("run", "a.yaml", "--runs-dir", "runs", "--quiet", cwd=tmp_path, timeout=300)
+    assert proc.returncode == 0, proc.stderr  # every configured stage is current: nothing reruns
+    proc = flexid_cli("show", "a.yaml", "--runs-dir", "runs", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert re.search(r"^  adapt\s+not configured \(the config has no adapt: section; adapt/ is left from an earlier config\)$",
+                     proc.stdout, re.M), proc.stdout
+    for stage in ("simulate", "identify", "tune", "evaluate"):
+        assert re.search(rf"^  {stage}\s+current$", proc.stdout, re.M)
