@@ -604,6 +604,20 @@ def test_open_loop_shaper_that_does_not_fit_the_duration_exits_2(small_run, tmp_
     assert "evaluate.open_loop.shaper: the shaper lasts" in proc.stderr and "Traceback" not in proc.stderr
 
 
+def test_an_open_loop_that_ends_before_the_shaped_manoeuvre_exits_2(small_run, tmp_path):
+    """The paper's bang-bang (0.1 s + 2 × 0.275 s) in a 0.4 s record: no free vibration after it, so every
+    residual was nan and report.json's validation failed with a traceback (exit 1)."""
+    run = _with(small_run.copy(tmp_path), evaluate_extra=(
+        "  open_loop: {duration: 0.4, torque: {kind: bang_bang, amplitude: 0.3, start: 0.1, width: 0.275},\n"
+        "              shaper: {kinds: [zv], frequencies_hz: [13.0]}}\n"))
+    before = (run.root / "evaluate" / "report.json").read_bytes()
+    proc = _cli(run, "evaluate")
+    assert proc.returncode == 2, proc.stderr
+    assert "evaluate.open_loop.duration: 0.4 s leaves no free vibration" in proc.stderr, proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert (run.root / "evaluate" / "report.json").read_bytes() == before
+
+
 @pytest.fixture(scope="module")
 def shaped_small_run(tmp_path_factory):
     """The small run with tune.shaper and evaluate.open_loop on the beam's first two modes, tuned and evaluated."""

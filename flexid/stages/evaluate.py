@@ -131,6 +131,13 @@ def _open_loop(cfg, modes: list | None, beam, Ts: float, hold: int | None) -> di
     except ValueError as exc:
         raise ConfigError(f"{exc} (evaluate.open_loop.duration: {ol.duration:g} s)" if "horizon" in str(exc) else str(exc)) from None
     torque = generate_excitation(ol.torque, n, dt, np.random.default_rng(np.random.SeedSequence(0)))
+    ratios = np.round(np.linspace(0.5, 1.5, 11), 12)  # true/design frequency ratios of the measured curve
+    last = (int(np.flatnonzero(torque)[-1]) + 1) * dt if torque.any() else 0.0  # s: the torque's end
+    # the shaped manoeuvre's end, with the longest shaper of the curve (designed at f/1.5), and a sample
+    if last + ratios[-1] * shaper.duration + Ts >= (n - 1) * dt:
+        raise ConfigError(f"evaluate.open_loop.duration: {ol.duration:g} s leaves no free vibration after the shaped "
+                          f"manoeuvre (torque {'cut off at' if last >= n * dt else 'until'} {last:.4g} s, then up to "
+                          f"{ratios[-1] * shaper.duration:.4g} s of shaper) to measure the residual on; lengthen it")
 
     def fd(z, m):
         return build_fd_model(dataclasses.replace(beam.props, payload_mass=float(m)), beam.sections, dt, float(z))
@@ -145,7 +152,6 @@ def _open_loop(cfg, modes: list | None, beam, Ts: float, hold: int | None) -> di
         entry.update({"first_mode_hz": f1, "frequency_ratio": f1 / freqs[0]})
     analytic = ol_core.analytic_curves(ol.shaper.kinds, freqs, zetas, ol.shaper.tolerance, Ts, ol.shaper.timing,
                                        bands=ol.shaper.bands, grid=shaper)
-    ratios = np.round(np.linspace(0.5, 1.5, 11), 12)
     measured = ol_core.measured_ratio_curve(models["fd"], torque, ol.shaper, freqs, zetas, Ts, ratios)
     return {"plants": plants, "shaper": shaper, "records": records, "analytic": analytic,
             "measured": (ratios, measured), "torque": torque, "time_step": dt}
