@@ -91,6 +91,10 @@ def test_adapt_stage_writes_the_named_artifacts(tmp_path, update, update_at):
     assert report["residual_over_before_change"] == pytest.approx([r / level for r in res[k0:]], rel=1e-12)
     within = [i + 1 for i, r in enumerate(res[k0:]) if r <= 1.2 * level]
     assert report["time_to_adapt_manoeuvres"] == (within[0] if within else None)
+    # the terminal/report.md text names the moves its ratios cover (it said "moves 1-4" for any number)
+    n = min(4, len(res) - k0)
+    assert report["must_show"]["residual_ratio_text"].endswith(
+        f"(adaptive/fixed, {'move 1' if n == 1 else f'moves 1-{n}'} after it)")
 
 
 def test_adapt_without_its_section_is_a_clear_error(small_run, tmp_path):

@@ -50,10 +50,16 @@ def must_show(report: dict, constraints) -> dict:
         "bounded_at_rest": {"met": bool(rest.get("bounded", False)), "duration": rest.get("duration"),
                             "max_trace_P": rest.get("max_trace_P"),
                             "max_relative_parameter_change": rest.get("max_relative_parameter_change")},
-        "residual_ratio_text": ", ".join(_fmt(r, ".2f") for r in ratios[:4]) + " (adaptive/fixed, moves 1-4 after it)",
+        "residual_ratio_text": ", ".join(_fmt(r, ".2f") for r in ratios[:4])
+                               + f" (adaptive/fixed, {_moves_label(len(ratios[:4]))} after it)",
         "tracked_mode_text": f"{_fmt(last, '.3f')} Hz vs true {f_true:.3f} Hz ({_fmt(None if err is None else 100 * err, '+.2f')} %) "
                              f"at the end of the 2nd move after the change",
     }
+
+
+def _moves_label(n: int) -> str:
+    """``moves 1-4``, ``move 1``, ``no move``: the moves a list of ``n`` per-move values covers."""
+    return "no move" if n == 0 else ("move 1" if n == 1 else f"moves 1-{n}")
 
 
 def render_markdown(report: dict) -> str:
