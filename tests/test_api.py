@@ -358,3 +358,16 @@ def test_a_recording_runs_summary_is_ingests(tmp_path):
         assert run.summary == _json(tmp_path / "runs" / "rec" / "ingest" / "summary.json")
         assert isinstance(run.summary_document, Recording)
         assert run.summary_document.samples == run.signals.t.size
+
+
+def test_a_removed_artifact_says_it_was_removed_not_that_its_stage_never_ran(small_run, tmp_path):
+    root = tmp_path / "runs" / "removed"
+    root.mkdir(parents=True)
+    for stage in ("simulate", "identify"):
+        shutil.copytree(small_run.root / stage, root / stage)
+    (root / "identify" / "model.json").unlink()  # identify/manifest.json stays: identify ran
+    run = open_run(root, warn_stale=False)
+    with pytest.raises(MissingStageError, match=r"model\.json: missing \(removed since identify ran\)"):
+        run.model
+    with pytest.raises(MissingStageError, match=r"result\.json: missing \(tune has not run\)"):
+        run.controllers

@@ -43,7 +43,9 @@ def read_document(path: Path, stage: str, key: str, command: str | None, shown: 
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
-        raise missing(f"{shown}: missing ({stage} has not run)", command) from None
+        ran = (path.parent / "manifest.json").is_file()  # the stage ran and the file went later
+        raise missing(f"{shown}: missing ({f'removed since {stage} ran' if ran else f'{stage} has not run'})",
+                      command) from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise UpstreamError(f"{shown}: corrupt JSON ({exc})", command) from None
     if not isinstance(doc, dict):
