@@ -388,3 +388,12 @@ def test_show_of_an_adapt_folder_the_config_no_longer_asks_for(tmp_path):
                      proc.stdout, re.M), proc.stdout
     for stage in ("simulate", "identify", "tune", "evaluate"):
         assert re.search(rf"^  {stage}\s+current$", proc.stdout, re.M)
+
+
+def test_show_of_a_run_folder_says_it_wants_the_config(small_run):
+    """`flexid show runs/<name>` (the folder, not its config): exit 2 naming both, not '[Errno 21] Is a directory'."""
+    rel = small_run.root.relative_to(small_run.cwd)
+    proc = flexid_cli("show", str(rel), cwd=small_run.cwd)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert f"{rel}: is a folder, not a config file (a run folder: flexid runs --runs-dir {rel.parent}" in proc.stderr
+    assert "Errno" not in proc.stderr and "Traceback" not in proc.stderr

@@ -580,6 +580,10 @@ def read_text_file(path: Path, kind: str) -> str:
         return path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise ConfigError(f"{path}: {kind} not found") from None
+    except IsADirectoryError:
+        run = any((path / stage).is_dir() for stage in ("simulate", "ingest"))  # a run folder, given for its config
+        hint = f" (a run folder: flexid runs --runs-dir {path.parent} lists it; give its config file)" if run else ""
+        raise ConfigError(f"{path}: is a folder, not a {kind}{hint}") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{path}: cannot read {kind}: {exc}") from None
 
