@@ -62,6 +62,8 @@ class _Command(typer.core.TyperCommand):
 def _runs_dir(value) -> Path:
     if not str(value).strip():
         raise typer.BadParameter("must name a folder (an empty value would write into the current folder; use '.' for that)")
+    if Path(value).exists() and not Path(value).is_dir():
+        raise typer.BadParameter(f"{value} is a file, not a folder of runs")
     return Path(value)
 
 

@@ -397,3 +397,13 @@ def test_show_of_a_run_folder_says_it_wants_the_config(small_run):
     assert proc.returncode == 2, proc.stdout + proc.stderr
     assert f"{rel}: is a folder, not a config file (a run folder: flexid runs --runs-dir {rel.parent}" in proc.stderr
     assert "Errno" not in proc.stderr and "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize("command", [["runs"], ["run", "x.yaml"], ["show", "x.yaml"]])
+def test_a_runs_dir_that_is_a_file_is_refused_naming_the_option(tmp_path, command):
+    (tmp_path / "notes.txt").write_text("not a folder\n")
+    (tmp_path / "x.yaml").write_text("name: x\n")
+    proc = flexid_cli(*command, "--runs-dir", "notes.txt", cwd=tmp_path)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert "--runs-dir" in proc.stderr and "notes.txt is a file, not a folder of runs" in proc.stderr
+    assert "Traceback" not in proc.stderr and (tmp_path / "notes.txt").read_text() == "not a folder\n"
