@@ -91,6 +91,10 @@ def test_adapt_stage_writes_the_named_artifacts(tmp_path, update, update_at):
     assert report["residual_over_before_change"] == pytest.approx([r / level for r in res[k0:]], rel=1e-12)
     within = [i + 1 for i, r in enumerate(res[k0:]) if r <= 1.2 * level]
     assert report["time_to_adapt_manoeuvres"] == (within[0] if within else None)
+    # the terminal/report.md text names the moves its ratios cover (it said "moves 1-4" for any number)
+    n = min(4, len(res) - k0)
+    assert report["must_show"]["residual_ratio_text"].endswith(
+        f"(adaptive/fixed, {'move 1' if n == 1 else f'moves 1-{n}'} after it)")
 
 
 def test_adapt_without_its_section_is_a_clear_error(small_run, tmp_path):
@@ -134,3 +138,28 @@ def test_an_unknown_shaper_kind_names_the_key_and_the_registry(tmp_path):
     proc = flexid_cli("adapt", "k.yaml", "--runs-dir", "runs", cwd=tmp_path)
     assert proc.returncode == 2
     assert "shaper_kind" in proc.stderr and "zvd" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_no_forgetting_runs_and_bounds_the_rest_check_by_the_initial_covariance(tmp_path):
+    # λ = 1 is allowed (adapt.forgetting_factor ≤ 1): without forgetting the information only grows, so
+    # tr P ≤ tr P(0) = initial_covariance · (number of parameters); the p_max/(1 − λ^t) bound divided by zero
+    (tmp_path / "f.yaml").write_text(ADAPT_CONFIG + "  forgetting_factor: 1.0\n  initial_covariance: 1000.0\n")
+    proc = flexid_cli("run", "f.yaml", "--runs-dir", "runs", "--quiet", cwd=tmp_path, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert "Traceback" not in proc.stderr
+    root = tmp_path / "runs" / "small_adapt"
+    model = json.loads((root / "identify" / "model.json").read_text())
+    n = model["na"] - model["structure"]["integrators"] + model["nb"]  # RLS on A' and B
+    rest = json.loads((root / "adapt" / "report.json").read_text())["adaptive"]["rest_check"]
+    assert rest["trace_bound"] == pytest.approx(1000.0 * n, rel=1e-12)
+    assert rest["max_trace_P"] <= rest["trace_bound"]
+
+
+def test_a_residual_window_past_the_move_is_a_config_error(tmp_path):
+    # 2 s moves at the 1 ms controller rate: the last sample of a move is 1.999 s after its start, so a
+    # residual from 2.5 s after it would average no sample (every residual null, every ratio "–")
+    (tmp_path / "w.yaml").write_text(ADAPT_CONFIG + "  residual_after: 2.5\n")
+    proc = flexid_cli("run", "w.yaml", "--runs-dir", "runs", "--quiet", cwd=tmp_path, timeout=300)
+    assert proc.returncode == 2, proc.stderr
+    assert "w.yaml" in proc.stderr and "adapt.residual_after" in proc.stderr and "Traceback" not in proc.stderr
+    assert not (tmp_path / "runs" / "small_adapt" / "adapt").exists()  # nothing half-written

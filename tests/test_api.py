@@ -337,3 +337,37 @@ def test_stale_artifacts_are_read_with_a_warning_or_refused_when_strict(small_ru
     with pytest.raises(UpstreamError, match="identify is stale"):
         open_run(run.root, strict=True).model
     assert open_run(run.root, strict=True).summary["samples"] > 0  # simulate is still current
+
+
+def test_a_recording_runs_summary_is_ingests(tmp_path):
+    """On a recording's run (ingest, no simulate/) run.summary is ingest/summary.json, as run.signals is
+    ingest's: it raised MissingStageError naming simulate/summary.json and 'flexid simulate'."""
+    from ingest_fixtures import write_example_recording
+
+    from flexid.documents import Recording
+    from tests.small_config import flexid_cli
+
+    write_example_recording(tmp_path)
+    (tmp_path / "rec.yaml").write_text(
+        "name: rec\ningest:\n  estimation:\n    path: recordings/rig-prbs.csv\n    time: time\n"
+        "    channels: {torque: {column: torque, unit: N m}, tip: {column: tip, unit: m}}\n"
+        "identify: {input: torque, output: tip}\n")
+    proc = flexid_cli("ingest", "rec.yaml", "--quiet", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    for run in (open_run(tmp_path / "runs" / "rec"), open_run(tmp_path / "rec.yaml", runs_dir=tmp_path / "runs")):
+        assert run.summary == _json(tmp_path / "runs" / "rec" / "ingest" / "summary.json")
+        assert isinstance(run.summary_document, Recording)
+        assert run.summary_document.samples == run.signals.t.size
+
+
+def test_a_removed_artifact_says_it_was_removed_not_that_its_stage_never_ran(small_run, tmp_path):
+    root = tmp_path / "runs" / "removed"
+    root.mkdir(parents=True)
+    for stage in ("simulate", "identify"):
+        shutil.copytree(small_run.root / stage, root / stage)
+    (root / "identify" / "model.json").unlink()  # identify/manifest.json stays: identify ran
+    run = open_run(root, warn_stale=False)
+    with pytest.raises(MissingStageError, match=r"model\.json: missing \(removed since identify ran\)"):
+        run.model
+    with pytest.raises(MissingStageError, match=r"result\.json: missing \(tune has not run\)"):
+        run.controllers

@@ -369,3 +369,41 @@ def test_the_reports_mode_table_of_a_recording_says_no_fd_modes_were_compared(sm
     simulated = rendered([13.2, 34.8, 63.5, 111.5])
     assert "nearest FD f (Hz)" in simulated and "no (extra pole pair)" in simulated
     assert "no FD or analytic beam modes" not in simulated
+
+
+def test_show_of_an_adapt_folder_the_config_no_longer_asks_for(tmp_path):
+    """A run whose config dropped its adapt: section: `flexid run` neither reruns nor reads adapt/, so show
+    says it is not configured (not 'stale; run: flexid run', which would leave it stale forever) and exits 0."""
+    from tests.test_adapt_stage import ADAPT_CONFIG
+
+    (tmp_path / "a.yaml").write_text(ADAPT_CONFIG)
+    proc = flexid_cli("run", "a.yaml", "--runs-dir", "runs", "--quiet", cwd=tmp_path, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    (tmp_path / "a.yaml").write_text(ADAPT_CONFIG[:ADAPT_CONFIG.index("adapt:\n")])
+    proc = flexid_cli("run", "a.yaml", "--runs-dir", "runs", "--quiet", cwd=tmp_path, timeout=300)
+    assert proc.returncode == 0, proc.stderr  # every configured stage is current: nothing reruns
+    proc = flexid_cli("show", "a.yaml", "--runs-dir", "runs", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert re.search(r"^  adapt\s+not configured \(the config has no adapt: section; adapt/ is left from an earlier config\)$",
+                     proc.stdout, re.M), proc.stdout
+    for stage in ("simulate", "identify", "tune", "evaluate"):
+        assert re.search(rf"^  {stage}\s+current$", proc.stdout, re.M)
+
+
+def test_show_of_a_run_folder_says_it_wants_the_config(small_run):
+    """`flexid show runs/<name>` (the folder, not its config): exit 2 naming both, not '[Errno 21] Is a directory'."""
+    rel = small_run.root.relative_to(small_run.cwd)
+    proc = flexid_cli("show", str(rel), cwd=small_run.cwd)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert f"{rel}: is a folder, not a config file (a run folder: flexid runs --runs-dir {rel.parent}" in proc.stderr
+    assert "Errno" not in proc.stderr and "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize("command", [["runs"], ["run", "x.yaml"], ["show", "x.yaml"]])
+def test_a_runs_dir_that_is_a_file_is_refused_naming_the_option(tmp_path, command):
+    (tmp_path / "notes.txt").write_text("not a folder\n")
+    (tmp_path / "x.yaml").write_text("name: x\n")
+    proc = flexid_cli(*command, "--runs-dir", "notes.txt", cwd=tmp_path)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert "--runs-dir" in proc.stderr and "notes.txt is a file, not a folder of runs" in proc.stderr
+    assert "Traceback" not in proc.stderr and (tmp_path / "notes.txt").read_text() == "not a folder\n"

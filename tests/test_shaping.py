@@ -604,6 +604,20 @@ def test_open_loop_shaper_that_does_not_fit_the_duration_exits_2(small_run, tmp_
     assert "evaluate.open_loop.shaper: the shaper lasts" in proc.stderr and "Traceback" not in proc.stderr
 
 
+def test_an_open_loop_that_ends_before_the_shaped_manoeuvre_exits_2(small_run, tmp_path):
+    """The paper's bang-bang (0.1 s + 2 × 0.275 s) in a 0.4 s record: no free vibration after it, so every
+    residual was nan and report.json's validation failed with a traceback (exit 1)."""
+    run = _with(small_run.copy(tmp_path), evaluate_extra=(
+        "  open_loop: {duration: 0.4, torque: {kind: bang_bang, amplitude: 0.3, start: 0.1, width: 0.275},\n"
+        "              shaper: {kinds: [zv], frequencies_hz: [13.0]}}\n"))
+    before = (run.root / "evaluate" / "report.json").read_bytes()
+    proc = _cli(run, "evaluate")
+    assert proc.returncode == 2, proc.stderr
+    assert "evaluate.open_loop.duration: 0.4 s leaves no free vibration" in proc.stderr, proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert (run.root / "evaluate" / "report.json").read_bytes() == before
+
+
 @pytest.fixture(scope="module")
 def shaped_small_run(tmp_path_factory):
     """The small run with tune.shaper and evaluate.open_loop on the beam's first two modes, tuned and evaluated."""
@@ -715,3 +729,54 @@ def test_closed_loop_residual_equals_the_masked_definition():
         want = residual_metrics(t, w, start).residual_tip_deflection
         got = closed_loop_residual(t, w, start)
         assert (np.isnan(want) and np.isnan(got)) or got == want
+
+
+def test_api_shaper_closes_the_loop_evaluate_reports(shaped_small_run):
+    """flexid.api on a shaped run: S(z) is result.json's impulses (Σ A_i z^−n_i, written out), and
+    S·C_r·feedback(G, C_y) reproduces report.json's shaped step (peak, overshoot), C_r·feedback(G, C_y) its unshaped one."""
+    import control
+
+    from flexid.api import open_run
+
+    run = open_run(shaped_small_run / "runs" / "small")
+    report = run.report
+    sh = run.result["shaper"]
+    G = control.ss(run.model.to_control())
+    t = np.arange(report["samples"]) * run.model.Ts
+    for name, c in run.controllers.items():
+        S = c.to_control_shaper()
+        for zi in np.exp(1j * np.array([0.01, 0.3, 1.0, 3.0])):
+            want = sum(a * zi ** (-n) for a, n in zip(sh["amplitudes"], sh["samples"]))
+            assert complex(S(zi)) == pytest.approx(want, rel=1e-12)
+        C_r, C_y = c.to_control_2dof()
+        loop = control.ss(C_r) * control.feedback(G, control.ss(C_y))
+        model = report["controllers"][name]["model"]
+        for T, entry in ((control.ss(S) * loop, model), (loop, model["unshaped"])):
+            y = control.forced_response(T, t, np.full_like(t, report["reference"])).outputs
+            assert y.max() == pytest.approx(entry["peak"], rel=1e-6)
+            assert max(0.0, (y.max() / report["reference"] - 1) * 100) == pytest.approx(entry["overshoot_percent"],
+                                                                                        rel=1e-6, abs=1e-9)
+        assert model["peak"] != pytest.approx(model["unshaped"]["peak"], rel=1e-6)  # the shaper changes the step
+
+
+def test_cross_evaluation_of_a_shaped_point_on_its_own_beam_is_its_reported_fd_step(shaped_small_run):
+    """flexid sweep's cross table runs each controller as evaluate does, shaper on the reference included:
+    on its own beam it gives the point's report.json fd entry (it gave the ``unshaped`` one)."""
+    import json
+
+    from flexid.sweep.cross import CROSS_METRICS, cross_point
+
+    root = shaped_small_run / "runs" / "small"
+    report = json.loads((root / "evaluate" / "report.json").read_text())
+    summary = json.loads((root / "simulate" / "summary.json").read_text())
+    shaper = json.loads((root / "tune" / "result.json").read_text())["shaper"]
+    rows = cross_point("p", "p", report, str(shaped_small_run / "small.yaml"), [("p", summary)], shaper)
+    assert {r["optimizer"] for r in rows} == set(report["optimizers"]) and all(r["error"] is None for r in rows)
+    for row in rows:
+        fd = report["controllers"][row["optimizer"]]["fd"]
+        for k in CROSS_METRICS:
+            if fd[k] is None:  # JSON null: a non-finite value (never settled), as the cross table's float
+                assert row[k] is None or not np.isfinite(row[k]), k
+            else:
+                assert row[k] == pytest.approx(fd[k], rel=1e-12, abs=1e-15), k
+        assert row["peak"] != pytest.approx(fd["unshaped"]["peak"], rel=1e-9)

@@ -142,6 +142,11 @@ def _setup(ctx: StageContext, model: Model, result: Result, summary: Summary) ->
     if not cfg.payload_change.time < K * Ts:
         raise ConfigError(f"{ctx.run.config_path}: adapt.payload_change.time: {cfg.payload_change.time:g} s is not within "
                           f"the {K * Ts:g} s of the manoeuvres (adapt.manoeuvres × adapt.manoeuvre_duration)")
+    last = (int(round(cfg.manoeuvre_duration / Ts)) - 1) * Ts  # s: a move's last sample after its start
+    if cfg.residual_after > last:
+        raise ConfigError(f"{ctx.run.config_path}: adapt.residual_after: {cfg.residual_after:g} s leaves no sample of "
+                          f"a move for its residual vibration (its last sample is {last:g} s after its start: "
+                          f"adapt.manoeuvre_duration {cfg.manoeuvre_duration:g} s at {Ts:g} s)")
     beam = schedule(src.props, src.sections, src.time_step, src.damping_ratio, hold,
                     [PayloadChange(cfg.payload_change.time, cfg.payload_change.mass)])
     rng = np.random.default_rng(np.random.SeedSequence(ctx.config.seed, spawn_key=(NOISE_STREAM,)))
@@ -276,10 +281,14 @@ def _rest_check(ctx: StageContext, setup: Setup, adaptation: Adaptation) -> dict
     dtheta = np.linalg.norm(rec.theta - setup.theta0[None, :], axis=1) / np.linalg.norm(setup.theta0)
     freqs = [m["frequency_hz"] for m in rec.tracked if m["frequency_hz"] is not None]
     p_max = adaptation.max_covariance
+    lam = adaptation.forgetting_factor
+    p0_trace = float(np.trace(adaptation.P0))
+    # P ≤ p_max/(1 − λ^t) under regularised forgetting; without forgetting (λ = 1) P only shrinks: tr P ≤ tr P(0)
+    bound = p0_trace if lam == 1.0 else (float(p_max * setup.theta0.size / (1 - lam ** adaptation.mode_every))
+                                         if np.isfinite(p_max) else None)
     return {
-        "duration": K * setup.Ts, "max_trace_P": float(np.max(rec.trace_P)), "initial_trace_P": float(np.trace(adaptation.P0)),
-        "trace_bound": float(p_max * setup.theta0.size / (1 - adaptation.forgetting_factor ** adaptation.mode_every))
-        if np.isfinite(p_max) else None,
+        "duration": K * setup.Ts, "max_trace_P": float(np.max(rec.trace_P)), "initial_trace_P": p0_trace,
+        "trace_bound": bound,
         "max_relative_parameter_change": float(np.max(dtheta)),
         "tracked_first_mode_hz": {"min": float(min(freqs)) if freqs else None, "max": float(max(freqs)) if freqs else None},
         "updates": len(rec.updates),
