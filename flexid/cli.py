@@ -40,8 +40,7 @@ app = typer.Typer(
 )
 
 ConfigArg = typer.Argument(..., help="YAML config file (see configs/paper.yaml for every key; configs/recording.yaml "
-                           "and docs/recordings.md for a rig's recording).", show_default=False,
-                           metavar="CONFIG")
+                           "and docs/recordings.md for a rig's recording).", show_default=False, metavar="CONFIG")
 
 
 class _Command(typer.core.TyperCommand):

@@ -8,10 +8,18 @@ status key (``stable``, ``diverged``, ``settled`` ...). Coefficients and gains a
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from typing import Annotated, Any, Optional
 
-from pydantic import BaseModel, ConfigDict, Field, create_model, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    create_model,
+    model_validator,
+)
 
 from flexid.limits import MAX_HORIZON_SAMPLES
 
@@ -502,3 +510,16 @@ def parse_document(stage: str, key: str, doc: Any) -> BaseModel | None:
         model = create_model("Result", __base__=Result, __module__=__name__,
                              **{name: (Optional[Controller], None) for name, v in doc.items() if _is_controller(v)})
     return model.model_validate(doc)
+
+
+def check_written(stage: str, key: str, data: bytes) -> bytes:
+    """``data``, the JSON artifact ``key`` of ``stage`` about to be written (``StageOutput.write_document``), once
+    it is valid as its readers read it (:func:`parse_document`): a stage never commits a file they would refuse
+    (a defect of flexid's, hence a ``RuntimeError`` in pydantic's words, exit 1)."""
+    if (stage, key) not in DOCUMENTS:
+        raise ValueError(f"{stage} {key}: no document describes it (DOCUMENTS); write it with write_json")
+    try:
+        parse_document(stage, key, json.loads(data))
+    except ValidationError as exc:
+        raise RuntimeError(f"{stage} would write a {key} document its readers refuse: {exc}") from None
+    return data

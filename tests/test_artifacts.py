@@ -222,7 +222,7 @@ def test_a_document_its_readers_would_refuse_is_never_written(tmp_path):
     """write_document validates as read_document reads: a model.json without its coefficients (a flexid defect)
     raises naming the keys, and the stage commits nothing; an artifact without a document is refused by name."""
     run, config = _run(tmp_path), validate_config({})
-    with pytest.raises(RuntimeError, match=r"identify would write a model document its readers refuse:\n(  .*\n)*  a: required key is missing"):
+    with pytest.raises(RuntimeError, match=r"identify would write a model document its readers refuse: \d+ validation errors[\s\S]*\na\n  Field required"):
         with stage_output(run, "identify", config, []) as out:
             out.write_document("model", {"order": 2, "sample_time": 0.01, "b": [0.1, 0.2]})
     assert not (tmp_path / "runs").exists() or _listing(tmp_path / "runs") == []

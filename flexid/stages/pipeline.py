@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from contextlib import suppress
 
 from flexid import interrupts
 from flexid.stages import StageContext, run_stage
@@ -46,15 +47,13 @@ def run(ctx: StageContext, force: bool = False) -> dict[str, float | None]:
                 run_stage(ctx, stage)
             timings[stage] = None if why is None else time.perf_counter() - t0
     except BaseException as exc:
-        try:
+        with suppress(Exception):  # the stage's own failure is the one to report
             ctx.commit_pending()
-        except Exception:
-            pass  # the stage's own failure is the one to report
         committed = ctx.session.committed  # by this run: as the next stage opened its output, or just now
         if committed and isinstance(exc, KeyboardInterrupt):  # say what the stop still committed
             note = interrupts.noted(exc, interrupts.not_committed("the stage that was running")).note
-            verb = "is" if len(committed) == 1 else "are"
-            raise interrupts.Stopped(f"{', '.join(committed)} had been computed and {verb} committed; {note}") from None
+            raise interrupts.Stopped(f"{', '.join(committed)} had been computed and {'is' if len(committed) == 1 else 'are'} "
+                                     f"committed; {note}") from None
         raise
     ctx.commit_pending()
     done = {s: t for s, t in timings.items() if t is not None}

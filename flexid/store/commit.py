@@ -22,10 +22,10 @@ from pathlib import Path
 from typing import Any, Iterator, NoReturn
 
 from flexid import __version__
+from flexid.documents import check_written
 from flexid.errors import UserError
 from flexid.interrupts import held, not_committed, noted
 from flexid.store import catalog
-from flexid.store.documents import check_written
 from flexid.store.encoding import parameters_sha256, sha256_file, to_json_bytes
 from flexid.store.folder import (
     ARTIFACT_FORMAT,
@@ -95,11 +95,8 @@ class StageOutput:
         self.artifact(key).write_bytes(to_json_bytes(obj))
 
     def write_document(self, key: str, obj: Any) -> None:
-        """Write ``obj`` as the JSON artifact ``key`` once it has passed its document's validation, as its readers
-        will read it (:func:`~flexid.store.documents.check_written`; :data:`flexid.documents.DOCUMENTS`)."""
-        data = to_json_bytes(obj)
-        check_written(self.stage, key, data)
-        self.artifact(key).write_bytes(data)
+        """Write ``obj`` as the JSON artifact ``key`` once it is valid as its readers read it (:func:`check_written`)."""
+        self.artifact(key).write_bytes(check_written(self.stage, key, to_json_bytes(obj)))
 
     def fail(self, exc: BaseException) -> NoReturn:
         """Remove the temporary folder after ``exc`` ended the stage before its commit, and raise what says it.

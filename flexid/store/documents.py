@@ -1,9 +1,7 @@
 """Reading a JSON artifact as its document (:mod:`flexid.documents`): :func:`read_document` returns the
 parsed JSON and its validated model, so a file whose hash matches its manifest but whose content is wrong
 (edited by hand, written by another tool) is an error naming the file and the key, exit 2, and never a
-crash deep in the numerics. The stages (``ctx.read_document``), ``flexid.api`` and ``flexid show`` read so;
-every stage writes its documents through :func:`check_written` (``StageOutput.write_document``), the same
-validation before the file exists.
+crash deep in the numerics. The stages (``ctx.read_document``), ``flexid.api`` and ``flexid show`` read so.
 """
 
 from __future__ import annotations
@@ -13,7 +11,7 @@ from pathlib import Path
 
 from pydantic import BaseModel, ValidationError
 
-from flexid.documents import DOCUMENTS, parse_document
+from flexid.documents import parse_document
 from flexid.errors import UpstreamError, error_location, requirement
 
 
@@ -43,9 +41,8 @@ def read_document(path: Path, stage: str, key: str, command: str | None, shown: 
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
-        ran = (path.parent / "manifest.json").is_file()  # the stage ran and the file went later
-        raise missing(f"{shown}: missing ({f'removed since {stage} ran' if ran else f'{stage} has not run'})",
-                      command) from None
+        why = f"removed since {stage} ran" if (path.parent / "manifest.json").is_file() else f"{stage} has not run"
+        raise missing(f"{shown}: missing ({why})", command) from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise UpstreamError(f"{shown}: corrupt JSON ({exc})", command) from None
     if not isinstance(doc, dict):
@@ -56,15 +53,3 @@ def read_document(path: Path, stage: str, key: str, command: str | None, shown: 
         problems = describe_errors(exc)
         shown_lines = problems[:10] + ([f"… and {len(problems) - 10} more"] if len(problems) > 10 else [])
         raise UpstreamError(f"{shown}: unexpected content\n  " + "\n  ".join(shown_lines), command) from None
-
-
-def check_written(stage: str, key: str, data: bytes) -> None:
-    """Validate ``data``, the JSON artifact ``key`` of ``stage`` about to be written, against its document: a stage
-    never commits a file its own readers would refuse (a defect of flexid's, so a ``RuntimeError``, exit 1)."""
-    if (stage, key) not in DOCUMENTS:
-        raise ValueError(f"{stage} {key}: no document describes it (flexid.documents.DOCUMENTS); write it with write_json")
-    try:
-        parse_document(stage, key, json.loads(data))
-    except ValidationError as exc:
-        raise RuntimeError(f"{stage} would write a {key} document its readers refuse:\n  "
-                           + "\n  ".join(describe_errors(exc))) from None
