@@ -780,3 +780,17 @@ def test_cross_evaluation_of_a_shaped_point_on_its_own_beam_is_its_reported_fd_s
             else:
                 assert row[k] == pytest.approx(fd[k], rel=1e-12, abs=1e-15), k
         assert row["peak"] != pytest.approx(fd["unshaped"]["peak"], rel=1e-9)
+
+
+def test_a_mode_listed_twice_in_tune_shaper_is_warned_about_by_its_key():
+    """tune.shaper.modes [1, 1, 3] is valid (two shapers convolved on mode 1) but shapes no mode 2: a warning names
+    tune.shaper.modes and the repeated mode; a list of distinct modes gives none."""
+    from flexid.settings import validate_config
+
+    def warnings(modes):
+        cfg = validate_config({"tune": {"shaper": {"kinds": ["zv"] * len(modes), "modes": modes}}})
+        return cfg.warnings("tune")
+
+    found = warnings([1, 1, 3])
+    assert len(found) == 1 and found[0].startswith("tune.shaper.modes: mode 1 listed more than once, got [1, 1, 3]")
+    assert warnings([1, 2, 3]) == []

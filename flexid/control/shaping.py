@@ -534,6 +534,14 @@ class ShaperSettings(Section):
             raise ValueError(f"frequencies_hz must be > 0, got {v}")
         return v
 
+    def warnings(self, key: str) -> list[str]:
+        """Valid settings that are probably not what was meant (``key``: where this section is, ``tune.shaper``)."""
+        twice = sorted({m for m in self.modes or () if self.modes.count(m) > 1})
+        if not twice:
+            return []
+        return [f"{key}.modes: mode {', '.join(map(str, twice))} listed more than once, got {self.modes}: its shapers are "
+                f"convolved on it (more robust, and longer), and a mode left out of the list is not shaped"]
+
     @model_validator(mode="after")
     def _source(self) -> "ShaperSettings":
         if (self.modes is None) == (self.frequencies_hz is None):
