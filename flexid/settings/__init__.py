@@ -150,8 +150,7 @@ class Config(Section):
                            "identify.validation: experiment to validate on ingest's validation.mcap")
             return out
         section = getattr(self, stage, None)
-        shaper = getattr(section, "shaper", None)
-        out = shaper.warnings(f"{stage}.shaper") if shaper is not None else []
+        out = self.tune.shaper.warnings("tune.shaper") if stage == "tune" and self.tune.shaper is not None else []
         variants, plants = getattr(section, "variants", None), getattr(section, "plants", None)
         if variants is not None and plants is not None and "fd" not in plants and (variants.damping_ratio or variants.payload_mass):
             out.append(f"{stage}.variants: ignored: {stage}.plants is {list(plants)}, and the variants are FD beams "
