@@ -196,6 +196,19 @@ def test_constant_output(workdir):
     _bad(workdir, "bad.csv", "output channel 'out' is constant (0.25)", "nothing to identify")
 
 
+def test_a_constant_third_channel_is_warned_about_by_its_key(tmp_path):
+    """A channel that is neither identify's input nor its output and holds one value throughout (a disconnected hub
+    encoder) is legal: ingest exits 0 and warns naming the channel's key and the value; a varying one is not named."""
+    t, u, y = _signals()
+    _csv(tmp_path / "rec.csv", [f"{a!r},{b!r},{c!r},0.5,{a!r}" for a, b, c in zip(t, u, y)], header="t,u,y,hub,ramp")
+    cfg = _config(tmp_path)
+    cfg.write_text(cfg.read_text().replace("      out:", "      hub: {column: hub}\n      ramp: {column: ramp}\n      out:"))
+    r = _ingest(tmp_path)
+    assert r.exit_code == 0, r.output
+    assert "warning: ingest.estimation.channels.hub: constant (0.5) over the whole record" in r.output
+    assert "channels.ramp" not in r.output and "channels.out" not in r.output
+
+
 def test_constant_input(workdir):
     t, u, y = _signals()
     _csv(workdir / "bad.csv", [f"{a!r},0.5,{c!r}" for a, c in zip(t, y)])

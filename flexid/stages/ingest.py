@@ -189,9 +189,18 @@ def _coarse_resampling(p: Prepared) -> list[str]:
     return out
 
 
+def _constant_channels(ctx: StageContext, p: Prepared) -> list[str]:
+    """A channel beside identify's input and output that holds one value over the whole estimation record (a
+    disconnected or saturated sensor; a constant input or output is an error, :func:`_check`)."""
+    idn = ctx.config.identify
+    return [f"ingest.estimation.channels.{name}: constant ({x[0]:g}) over the whole record: a disconnected or "
+            f"saturated sensor? (it is written to signals.mcap as it is)"
+            for name, x in p.estimation.channels.items() if name not in (idn.input, idn.output) and np.ptp(x) == 0]
+
+
 def run(ctx: StageContext) -> None:
     p = ctx.prepared.pop(STAGE, None) or prepare(ctx)
-    for warning in _coarse_resampling(p):
+    for warning in _coarse_resampling(p) + _constant_channels(ctx, p):
         ctx.warn(warning)
     units = _units(ctx)
     doc = "one recorded sample: t s, " + ", ".join(f"{n} {u}".strip() for n, u in units.items() if n != "t")
