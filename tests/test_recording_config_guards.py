@@ -204,3 +204,17 @@ def test_an_ingest_validation_error_names_the_key_the_user_wrote():
         "{split: 0.5, spilt: 3}")
     msg = _config_error("{path: rec.csv, tme: t, channels: {u: {column: u}, out: {column: 'y'}}}")
     assert "ingest.validation.tme: unknown key (did you mean 'time'?" in msg and "split" not in msg, msg
+
+
+def test_a_misspelt_key_inside_a_validation_channel_is_not_given_the_recordings_keys():
+    """A key nested below ingest.validation (a channel's) is not said to be one of the recording's keys: it listed
+    "allowed: channels, comment, ... path, ... time" for a channel's key; now it says what ingest.estimation says."""
+    msg = _config_error("{path: rec.csv, time: t, channels: {u: {colum: u}, out: {column: 'y'}}}")
+    line = next(s for s in msg.splitlines() if "ingest.validation.channels.u.colum" in s)
+    assert "path" not in line and "jitter_tolerance" not in line, msg
+    est = CONFIG.format(extra="").replace("u: {column: u}", "u: {colum: u}")
+    try:
+        validate_config(parse_yaml(est))
+    except Exception as exc:  # the same key under estimation: the same allowed keys
+        want = next(s for s in str(exc).splitlines() if "colum" in s).split(": ", 1)[1]
+    assert line.split(": ", 1)[1] == want, (line, want)

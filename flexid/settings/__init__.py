@@ -485,7 +485,9 @@ def allowed_keys(loc: tuple) -> list[str] | None:
 
 def _unknown_key(where: str, loc: tuple, raw_loc: tuple | None = None) -> str:
     allowed = allowed_keys(tuple(loc[:-1]))
-    if raw_loc is not None and raw_loc != loc:  # ingest.validation: the keys of the branch written (split or a recording)
+    # a key directly under ingest.validation: the keys of the branch written (split or a recording); a key nested
+    # deeper (a channel's) is checked against the keys of where it is, as allowed_keys finds them
+    if raw_loc is not None and raw_loc != loc and len(raw_loc) == 4:
         from flexid.settings.ingest import Recording, Split
 
         branch = Split if raw_loc[2] == "split" else Recording
