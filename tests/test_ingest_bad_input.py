@@ -196,6 +196,17 @@ def test_constant_output(workdir):
     _bad(workdir, "bad.csv", "output channel 'out' is constant (0.25)", "nothing to identify")
 
 
+@pytest.mark.parametrize("detrend", ["mean", "linear"])
+def test_a_constant_channel_is_refused_whatever_the_detrend_naming_its_recorded_value(workdir, detrend):
+    # the check ran on the detrended record: 'constant (0)' under mean, and under linear the fit's rounding
+    # (ptp 4e-15) passed a constant sensor on to identify, which fitted an ARX model to that rounding (exit 0)
+    t, u, y = _signals()
+    _csv(workdir / "bad.csv", [f"{a!r},{b!r},2.5" for a, b in zip(t, u)])
+    cfg = _config(workdir, path="bad.csv")
+    cfg.write_text(cfg.read_text().replace("identify:\n", f"  detrend: {detrend}\nidentify:\n"))
+    _bad(workdir, "bad.csv", "output channel 'out' is constant (2.5)", "nothing to identify")
+
+
 def test_constant_input(workdir):
     t, u, y = _signals()
     _csv(workdir / "bad.csv", [f"{a!r},0.5,{c!r}" for a, c in zip(t, y)])

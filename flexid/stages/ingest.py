@@ -112,12 +112,13 @@ def prepare(ctx: StageContext) -> Prepared:
             paths.append(vpath)
         elif cfg.validation is not None:
             est, val = split(est, cfg.validation.split)
-        est = detrended(est, cfg.detrend)
+        # checked as recorded: a detrended constant is 0 (mean) or the fit's rounding, ~1e-15, that varies (linear)
         _check(path, est, ctx.config, "estimation record")
+        est = detrended(est, cfg.detrend)
         if val is not None:
-            val = detrended(val, cfg.detrend)
             if ctx.config.identify.validation == "experiment":  # else identify does not read it (Config.warnings)
                 _check(paths[-1], val, ctx.config, "validation record")
+            val = detrended(val, cfg.detrend)
     finally:
         pool.shutdown(wait=False)  # the hashes go on; Prepared.input_hashes waits for them
     return Prepared(est, val, paths, formats, hashing)
