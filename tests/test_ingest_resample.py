@@ -104,3 +104,22 @@ def test_resampling_onto_a_coarser_grid_than_recorded_warns_about_aliasing(tmp_p
         assert ("warning: ingest.estimation.sample_time: resample: linear onto 0.004 s, coarser than the recorded "
                 "step (0.001 s median)" in r.output) == warned, r.output
         assert ("aliases above 125 Hz" in r.output) == warned
+
+
+def test_a_coarse_resampling_split_for_validation_is_warned_about_once_by_the_key_written(tmp_path):
+    """ingest.validation: {split: f} halves the estimation record: its coarse grid is the estimation's, warned
+    about as ingest.estimation.sample_time (a second warning named ingest.validation.sample_time, no such key)."""
+    t = np.arange(4000) * 1e-3
+    u = np.repeat(np.random.default_rng(2).choice([-1.0, 1.0], size=1000), 4)
+    y = np.convolve(u, [0.0, 0.5, 0.3])[:u.size]
+    rows = [f"{float(a)!r},{float(b)!r},{float(c)!r}" for a, b, c in zip(t, u, y)]
+    (tmp_path / "rec.csv").write_text("t,u,y\n" + "\n".join(rows) + "\n")
+    (tmp_path / "rec.yaml").write_text(
+        "name: rec\ningest:\n  estimation:\n    path: rec.csv\n    time: t\n    resample: linear\n"
+        "    sample_time: 0.004\n    channels: {u: {column: u}, out: {column: 'y'}}\n  validation: {split: 0.7}\n"
+        "identify: {input: u, output: out, orders: [2], validation: experiment}\n")
+    r = CliRunner().invoke(app, ["ingest", str(tmp_path / "rec.yaml"), "--runs-dir", str(tmp_path / "runs"), "-q"])
+    assert r.exit_code == 0, r.output
+    assert r.output.count("coarser than the recorded step") == 1, r.output
+    assert "warning: ingest.estimation.sample_time: resample: linear onto 0.004 s" in r.output
+    assert "ingest.validation.sample_time" not in r.output

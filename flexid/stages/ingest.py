@@ -176,11 +176,13 @@ def _fields(units: dict) -> dict[str, tuple[str, str]]:
 COARSE_RESAMPLE = 1.5
 
 
-def _coarse_resampling(p: Prepared) -> list[str]:
-    """A warning per record resampled onto a grid coarser than its recorded steps: linear interpolation does not
-    filter, so what the rig recorded above the new Nyquist frequency aliases into the band."""
+def _coarse_resampling(p: Prepared, cfg) -> list[str]:
+    """A warning per recording resampled onto a grid coarser than its recorded steps: linear interpolation does not
+    filter, so what the rig recorded above the new Nyquist frequency aliases into the band. ``cfg``: the ingest
+    section (a validation split is part of the estimation recording: warned about as that)."""
     out = []
-    for key, r in (("estimation", p.estimation), ("validation", p.validation)):
+    records = (("estimation", p.estimation), ("validation", p.validation if isinstance(cfg.validation, Recording) else None))
+    for key, r in records:
         step = (r.time or {}).get("step_median") if r is not None else None
         if r is not None and r.time.get("resampled") and step and r.sample_time > COARSE_RESAMPLE * step:
             out.append(f"ingest.{key}.sample_time: resample: linear onto {r.sample_time:g} s, coarser than the "
@@ -192,7 +194,7 @@ def _coarse_resampling(p: Prepared) -> list[str]:
 
 def run(ctx: StageContext) -> None:
     p = ctx.prepared.pop(STAGE, None) or prepare(ctx)
-    for warning in _coarse_resampling(p):
+    for warning in _coarse_resampling(p, ctx.config.ingest):
         ctx.warn(warning)
     units = _units(ctx)
     doc = "one recorded sample: t s, " + ", ".join(f"{n} {u}".strip() for n, u in units.items() if n != "t")
