@@ -185,3 +185,20 @@ def test_running_model_response_matches_scipy_freqz():
     plant = RunningModelPlant.of(theta, s, 1.0, 1.0)
     ss = np.array([plant.C @ np.linalg.solve(np.exp(1j * wi) * np.eye(plant.A.shape[0]) - plant.A, plant.B) for wi in w])
     np.testing.assert_allclose(ss.ravel(), want, rtol=1e-7)
+
+
+def test_a_residual_window_from_a_moves_last_sample_holds_that_sample_in_every_move():
+    """adapt.residual_after at a move's last sample ((per − 1) Ts, which the adapt stage accepts since 1ec6817) leaves
+    that one sample in every move: t[a + k] − t[a] rounds below k Ts in some moves (moves 16-20 at Ts = 4 ms, 1 s
+    moves), whose residual was nan. Reference: the RMS of the one sample, |deflection|."""
+    from flexid.control.adaptive import LoopRecord, manoeuvre_metrics
+
+    Ts, per, moves = 0.004, 250, 24
+    K = per * moves
+    defl = np.sin(np.arange(K) * 0.37) + 2.0  # no zero: the RMS of one sample is its |value|
+    z = np.zeros(K)
+    rec = LoopRecord(t=np.arange(K) * Ts, reference=z, shaped_reference=z, u=z, torque=z, y=z, tip_displacement=z,
+                     tip_deflection=defl, payload_mass=z)
+    starts = np.arange(moves) * per
+    out = manoeuvre_metrics(rec, starts, np.ones(moves), 1.0, residual_after=(per - 1) * Ts)
+    assert [m["residual_tip_deflection"] for m in out] == pytest.approx(np.abs(defl[starts + per - 1]), rel=1e-15)

@@ -508,6 +508,12 @@ def manoeuvre_reference(targets, duration: float, Ts: float) -> tuple[np.ndarray
     return np.repeat(targets, per), np.arange(targets.size) * per
 
 
+def residual_start(residual_after: float, Ts: float) -> int:
+    """The first sample of a move's residual window: the first k with k·Ts ≥ ``residual_after`` (s), to a
+    billionth of a sample (k·Ts and t[a + k] − t[a] round either side of a window set at a sample)."""
+    return max(0, int(np.ceil(residual_after / Ts - 1e-9)))
+
+
 def manoeuvre_metrics(rec: LoopRecord, starts: np.ndarray, targets, y_scale: float, residual_after: float,
                       band: float = 0.02) -> list[dict]:
     """Per move: residual tip deflection (RMS from ``residual_after`` s after its start, m), overshoot (%),
@@ -527,7 +533,7 @@ def manoeuvre_metrics(rec: LoopRecord, starts: np.ndarray, targets, y_scale: flo
         y = rec.tip_displacement[a:b] / y_scale
         step = float(target) - float(before)
         defl = rec.tip_deflection[a:b]
-        late = defl[tt >= residual_after]
+        late = defl[residual_start(residual_after, t[1] - t[0]):] if K > 1 else defl[tt >= residual_after]
         res = float(np.sqrt(np.mean(late * late))) if late.size else float("nan")
         if step != 0.0:
             os = max(0.0, float(np.max((y - target) * np.sign(step)))) / abs(step) * 100.0

@@ -24,6 +24,7 @@ from flexid.control.adaptive import (
     loop_metrics,
     manoeuvre_metrics,
     manoeuvre_reference,
+    residual_start,
     run_scenario,
     time_to_adapt,
 )
@@ -143,7 +144,7 @@ def _setup(ctx: StageContext, model: Model, result: Result, summary: Summary) ->
         raise ConfigError(f"{ctx.run.config_path}: adapt.payload_change.time: {cfg.payload_change.time:g} s is not within "
                           f"the {K * Ts:g} s of the manoeuvres (adapt.manoeuvres × adapt.manoeuvre_duration)")
     last = (int(round(cfg.manoeuvre_duration / Ts)) - 1) * Ts  # s: a move's last sample after its start
-    if cfg.residual_after > last:
+    if residual_start(cfg.residual_after, Ts) > int(round(cfg.manoeuvre_duration / Ts)) - 1:
         raise ConfigError(f"{ctx.run.config_path}: adapt.residual_after: {cfg.residual_after:g} s leaves no sample of "
                           f"a move for its residual vibration (its last sample is {last:g} s after its start: "
                           f"adapt.manoeuvre_duration {cfg.manoeuvre_duration:g} s at {Ts:g} s)")
