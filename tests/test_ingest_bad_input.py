@@ -196,17 +196,31 @@ def test_constant_output(workdir):
     _bad(workdir, "bad.csv", "output channel 'out' is constant (0.25)", "nothing to identify")
 
 
-def test_a_constant_third_channel_is_warned_about_by_its_key(tmp_path):
+@pytest.mark.parametrize("detrend", ["none", "linear"])
+def test_a_constant_third_channel_is_warned_about_by_its_key(tmp_path, detrend):
     """A channel that is neither identify's input nor its output and holds one value throughout (a disconnected hub
-    encoder) is legal: ingest exits 0 and warns naming the channel's key and the value; a varying one is not named."""
+    encoder) is legal: ingest exits 0 and warns naming the channel's key and its recorded value (also when the
+    record is detrended: a linear fit's rounding would vary); a varying one is not named."""
     t, u, y = _signals()
     _csv(tmp_path / "rec.csv", [f"{a!r},{b!r},{c!r},0.5,{a!r}" for a, b, c in zip(t, u, y)], header="t,u,y,hub,ramp")
     cfg = _config(tmp_path)
-    cfg.write_text(cfg.read_text().replace("      out:", "      hub: {column: hub}\n      ramp: {column: ramp}\n      out:"))
+    cfg.write_text(cfg.read_text().replace("      out:", "      hub: {column: hub}\n      ramp: {column: ramp}\n      out:")
+                   .replace("identify:\n", f"  detrend: {detrend}\nidentify:\n"))
     r = _ingest(tmp_path)
     assert r.exit_code == 0, r.output
     assert "warning: ingest.estimation.channels.hub: constant (0.5) over the whole record" in r.output
     assert "channels.ramp" not in r.output and "channels.out" not in r.output
+
+
+@pytest.mark.parametrize("detrend", ["mean", "linear"])
+def test_a_constant_channel_is_refused_whatever_the_detrend_naming_its_recorded_value(workdir, detrend):
+    # the check ran on the detrended record: 'constant (0)' under mean, and under linear the fit's rounding
+    # (ptp 4e-15) passed a constant sensor on to identify, which fitted an ARX model to that rounding (exit 0)
+    t, u, y = _signals()
+    _csv(workdir / "bad.csv", [f"{a!r},{b!r},2.5" for a, b in zip(t, u)])
+    cfg = _config(workdir, path="bad.csv")
+    cfg.write_text(cfg.read_text().replace("identify:\n", f"  detrend: {detrend}\nidentify:\n"))
+    _bad(workdir, "bad.csv", "output channel 'out' is constant (2.5)", "nothing to identify")
 
 
 def test_constant_input(workdir):

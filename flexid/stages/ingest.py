@@ -47,6 +47,8 @@ class Prepared:
     formats: dict = field(default_factory=dict)
     #: recording -> its sha256 for the manifest, being computed (:meth:`input_hashes` waits for them)
     hashing: dict[Path, Future] = field(default_factory=dict)
+    #: warnings about the recordings as recorded (before detrending), printed when the stage runs
+    notes: list[str] = field(default_factory=list)
 
     def input_hashes(self) -> dict[Path, str]:
         """Each recording's sha256 (hex), as :func:`flexid.store.commit.stage_output` records its inputs."""
@@ -65,6 +67,15 @@ def _read(ctx: StageContext, rec: Recording, cap: int, key: str, hashing: dict,
     raw = read_recording(path, rec, cap, f"ingest.{key}.path")
     hashing[path] = pool.submit(sha256_file, path)
     return to_record(raw, rec), path, raw.info
+
+
+def _constant_channels(record: Record, cfg) -> list[str]:
+    """A channel beside identify's input and output that holds one value over the whole record as recorded (a
+    disconnected or saturated sensor; a constant input or output is an error, :func:`_check`)."""
+    idn = cfg.identify
+    return [f"ingest.estimation.channels.{name}: constant ({x[0]:g}) over the whole record: a disconnected or "
+            f"saturated sensor? (it is written to signals.mcap as it is)"
+            for name, x in record.channels.items() if name not in (idn.input, idn.output) and np.ptp(x) == 0]
 
 
 def _check(path: Path, record: Record, cfg, what: str) -> None:
@@ -112,15 +123,17 @@ def prepare(ctx: StageContext) -> Prepared:
             paths.append(vpath)
         elif cfg.validation is not None:
             est, val = split(est, cfg.validation.split)
-        est = detrended(est, cfg.detrend)
+        # checked as recorded: a detrended constant is 0 (mean) or the fit's rounding, ~1e-15, that varies (linear)
         _check(path, est, ctx.config, "estimation record")
+        notes = _constant_channels(est, ctx.config)
+        est = detrended(est, cfg.detrend)
         if val is not None:
-            val = detrended(val, cfg.detrend)
             if ctx.config.identify.validation == "experiment":  # else identify does not read it (Config.warnings)
                 _check(paths[-1], val, ctx.config, "validation record")
+            val = detrended(val, cfg.detrend)
     finally:
         pool.shutdown(wait=False)  # the hashes go on; Prepared.input_hashes waits for them
-    return Prepared(est, val, paths, formats, hashing)
+    return Prepared(est, val, paths, formats, hashing, notes)
 
 
 def summary_of(ctx: StageContext, p: Prepared) -> tuple[dict, analysis.Spectra, dict]:
@@ -175,11 +188,13 @@ def _fields(units: dict) -> dict[str, tuple[str, str]]:
 COARSE_RESAMPLE = 1.5
 
 
-def _coarse_resampling(p: Prepared) -> list[str]:
-    """A warning per record resampled onto a grid coarser than its recorded steps: linear interpolation does not
-    filter, so what the rig recorded above the new Nyquist frequency aliases into the band."""
+def _coarse_resampling(p: Prepared, cfg) -> list[str]:
+    """A warning per recording resampled onto a grid coarser than its recorded steps: linear interpolation does not
+    filter, so what the rig recorded above the new Nyquist frequency aliases into the band. ``cfg``: the ingest
+    section (a validation split is part of the estimation recording: warned about as that)."""
     out = []
-    for key, r in (("estimation", p.estimation), ("validation", p.validation)):
+    records = (("estimation", p.estimation), ("validation", p.validation if isinstance(cfg.validation, Recording) else None))
+    for key, r in records:
         step = (r.time or {}).get("step_median") if r is not None else None
         if r is not None and r.time.get("resampled") and step and r.sample_time > COARSE_RESAMPLE * step:
             out.append(f"ingest.{key}.sample_time: resample: linear onto {r.sample_time:g} s, coarser than the "
@@ -189,18 +204,9 @@ def _coarse_resampling(p: Prepared) -> list[str]:
     return out
 
 
-def _constant_channels(ctx: StageContext, p: Prepared) -> list[str]:
-    """A channel beside identify's input and output that holds one value over the whole estimation record (a
-    disconnected or saturated sensor; a constant input or output is an error, :func:`_check`)."""
-    idn = ctx.config.identify
-    return [f"ingest.estimation.channels.{name}: constant ({x[0]:g}) over the whole record: a disconnected or "
-            f"saturated sensor? (it is written to signals.mcap as it is)"
-            for name, x in p.estimation.channels.items() if name not in (idn.input, idn.output) and np.ptp(x) == 0]
-
-
 def run(ctx: StageContext) -> None:
     p = ctx.prepared.pop(STAGE, None) or prepare(ctx)
-    for warning in _coarse_resampling(p) + _constant_channels(ctx, p):
+    for warning in _coarse_resampling(p, ctx.config.ingest) + p.notes:
         ctx.warn(warning)
     units = _units(ctx)
     doc = "one recorded sample: t s, " + ", ".join(f"{n} {u}".strip() for n, u in units.items() if n != "t")
