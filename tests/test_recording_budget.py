@@ -96,7 +96,7 @@ def test_model_modes_are_the_four_models_the_budget_counts():
     assert len(perturbed_modes(a, np.array([0.1]), 0.01, 0.1, 2.0)) == MODE_MODELS == 4
 
 
-def _sign_run(tmp_path: Path, sign: float):
+def _sign_run(tmp_path: Path, sign: float, tune_extra: str = ""):
     """ingest, identify and tune of y = sign · (0.5 u[k-1] + 0.3 u[k-2] + 0.1 u[k-3]); tune's process and the
     identified model's static gain B(1)/A(1) (model.json's a, b)."""
     import json
@@ -106,7 +106,7 @@ def _sign_run(tmp_path: Path, sign: float):
     y = sign * np.convolve(u, [0.0, 0.5, 0.3, 0.1])[:u.size] + 1e-3 * rng.standard_normal(u.size)
     rows = [f"{0.002 * k!r},{float(a)!r},{float(b)!r}" for k, (a, b) in enumerate(zip(u, y))]
     (tmp_path / "rec.csv").write_text("t,u,y\n" + "\n".join(rows) + "\n")
-    (tmp_path / "rec.yaml").write_text(_config(timing="time: 0", particles=6, iterations=3))
+    (tmp_path / "rec.yaml").write_text(_config(timing="time: 0", particles=6, iterations=3) + tune_extra)
     for stage in ("ingest", "identify"):
         proc = flexid_cli(stage, "rec.yaml", "--runs-dir", "runs", "--quiet", cwd=tmp_path)
         assert proc.returncode == 0, proc.stderr
@@ -122,6 +122,12 @@ def test_a_model_whose_output_falls_when_its_input_rises_is_warned_about(tmp_pat
     assert -1.1 < gain < -0.8, gain
     assert f"warning: tune: the identified model's static gain is {gain:.3g} (out falls when u rises)" in proc.stderr
     assert "channels.out.scale" in proc.stderr and "negative tune.bounds" in proc.stderr, proc.stderr
+
+
+def test_a_negative_kd_bound_does_not_silence_the_warning(tmp_path):
+    # the derivative term does not act at low frequency: with kp, ki >= 0 the loop still feeds back positively
+    proc, gain = _sign_run(tmp_path, -1.0, tune_extra="  bounds: {kd: [-0.1, 0.1]}\n")
+    assert gain < 0 and "tune.bounds keep kp, ki ≥ 0" in proc.stderr, proc.stderr
 
 
 def test_a_model_with_a_positive_static_gain_gets_no_such_warning(tmp_path):

@@ -118,23 +118,24 @@ def _check_budget(ctx: StageContext, plant: dict) -> None:
 
 
 def _warn_negative_gain(ctx: StageContext, plant: dict) -> None:
-    """Warn when the model's output moves against its input and tune.bounds keep every gain ≥ 0.
+    """Warn when the model's output moves against its input and tune.bounds keep kp and ki ≥ 0.
 
     The sign is that of the static gain B(1)/A'(1) (of the model without its integrators): negative, a
     PID with gains ≥ 0 feeds back positively, so the tuning ends unstable or at zero gains. A recording's
-    sensor mounted the other way round (or a negative ``scale``) gives such a model.
+    sensor mounted the other way round (or a negative ``scale``) gives such a model. kd's bound does not
+    count: the derivative term does not act at low frequency, where the sign decides.
     """
     a_prime = plant.get("a_prime")
     den = 1.0 + float(np.sum(plant["a"] if a_prime is None else a_prime))
     gain = float(np.sum(plant["b"])) / den if den != 0 else float("nan")
     bounds = ctx.config.tune.bounds
-    if not gain < 0 or min(bounds.kp[0], bounds.ki[0], bounds.kd[0]) < 0:
+    if not gain < 0 or min(bounds.kp[0], bounds.ki[0]) < 0:
         return
     idn = ctx.config.identify
     fix = (f"ingest's channels.{idn.output}.scale with the other sign" if ctx.config.ingest is not None
            else "the other sign of the output")
     ctx.warn(f"tune: the identified model's static gain is {gain:.3g} ({idn.output} falls when {idn.input} rises), "
-             f"and tune.bounds keep kp, ki, kd ≥ 0: the loop feeds back positively, so the tuned controller is unstable "
+             f"and tune.bounds keep kp, ki ≥ 0: the loop feeds back positively, so the tuned controller is unstable "
              f"or does nothing; use {fix}, or negative tune.bounds")
 
 
