@@ -126,7 +126,7 @@ class Config(Section):
             if ts is None:  # a time column's step is known once read: the tune stage checks on the model's Ts
                 return self
         problems = self.tune.budget_problems(
-            sample_time=ts * ident.decimate, fd_states=2 * self.simulate.sections + 2,
+            sample_time=ts * ident.decimate, fd_states=self.simulate.fd_states,
             model_states=2 * order + ident.integrators + ident.delay, ts_source=source)
         if problems:
             raise ValueError("\n".join(f"tune.{key}: {msg}" for key, msg in problems))

@@ -83,6 +83,11 @@ class SimulateBase(Section):
         return int(round(self.duration / self.time_step))
 
     @property
+    def fd_states(self) -> int:
+        """State dimension of the FD beam, 2 (sections + 1): the n of the tuning budget's n² per update."""
+        return 2 * self.sections + 2
+
+    @property
     def lambda_squared(self) -> float:
         """λ² = EIΔt²/(ρAΔx⁴) of the explicit scheme."""
         return _lambda_squared(self.beam, self.sections, self.time_step)

@@ -18,6 +18,7 @@ from flexid.plots.worker import PlotCalls, PlotWorker
 from flexid.progress import Progress, progress
 from flexid.settings import Config
 from flexid.store.commit import StageOutput, stage_output
+from flexid.store.documents import read_document
 from flexid.store.folder import RunFolder
 from flexid.store.mcap import McapArtifact, McapSource
 
@@ -116,9 +117,6 @@ class StageContext:
 
     def read_document(self, stage: str, key: str):
         """An upstream JSON artifact as its pydantic model (:func:`flexid.store.documents.read_document`)."""
-        # here, not at the top: the documents' models are 0.04 s of imports that flexid ingest never uses
-        from flexid.store.documents import read_document
-
         src = self.source(stage, key)
         return read_document(src.path, stage, key, src.command, shown=src.shown)[1]
 

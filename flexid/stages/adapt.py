@@ -143,10 +143,10 @@ def _setup(ctx: StageContext, model: Model, result: Result, summary: Summary) ->
     if not cfg.payload_change.time < K * Ts:
         raise ConfigError(f"{ctx.run.config_path}: adapt.payload_change.time: {cfg.payload_change.time:g} s is not within "
                           f"the {K * Ts:g} s of the manoeuvres (adapt.manoeuvres × adapt.manoeuvre_duration)")
-    last = (int(round(cfg.manoeuvre_duration / Ts)) - 1) * Ts  # s: a move's last sample after its start
-    if residual_start(cfg.residual_after, Ts) > int(round(cfg.manoeuvre_duration / Ts)) - 1:
+    last = int(round(cfg.manoeuvre_duration / Ts)) - 1  # a move's last sample, counted from its start
+    if residual_start(cfg.residual_after, Ts) > last:
         raise ConfigError(f"{ctx.run.config_path}: adapt.residual_after: {cfg.residual_after:g} s leaves no sample of "
-                          f"a move for its residual vibration (its last sample is {last:g} s after its start: "
+                          f"a move for its residual vibration (its last sample is {last * Ts:g} s after its start: "
                           f"adapt.manoeuvre_duration {cfg.manoeuvre_duration:g} s at {Ts:g} s)")
     beam = schedule(src.props, src.sections, src.time_step, src.damping_ratio, hold,
                     [PayloadChange(cfg.payload_change.time, cfg.payload_change.mass)])

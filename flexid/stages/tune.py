@@ -111,7 +111,7 @@ def _check_budget(ctx: StageContext, plant: dict) -> None:
     """
     cfg = ctx.config.tune
     problems = cfg.budget_problems(
-        sample_time=plant["sample_time"], fd_states=2 * ctx.config.simulate.sections + 2,
+        sample_time=plant["sample_time"], fd_states=ctx.config.simulate.fd_states,
         model_states=len(plant["a"]) + len(plant["b"]) + plant["nk"], ts_source="identify/model.json sample_time")
     if problems:
         raise ConfigError("\n".join(f"tune.{key}: {msg}" for key, msg in problems))
