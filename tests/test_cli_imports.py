@@ -136,3 +136,19 @@ def test_every_usage_line_names_the_argument_as_the_docs_do():
             missing = runner.invoke(app, [name], env={"COLUMNS": "120"})
             assert missing.exit_code == 2 and _usage_line(missing.output) == expected, missing.output
             assert f"Missing argument '{arg}'" in missing.output
+
+
+def test_the_figure_modules_leave_the_optimiser_registry_to_the_stage():
+    """The plot processes' fork server imports every figure module; none imports pydantic (the optimiser registry,
+    ~40 ms of the server's start): a stage passes its optimisers' look (:class:`flexid.plots.style.Palette`)."""
+    import pkgutil
+
+    import flexid.plots
+
+    modules = [f"flexid.plots.{m.name}" for m in pkgutil.iter_modules(flexid.plots.__path__)]
+    assert {"flexid.plots.tune", "flexid.plots.evaluate", "flexid.plots.shaping"} <= set(modules)
+    out = subprocess.run([sys.executable, "-c", f"import importlib, sys\nfor m in {modules!r}: importlib.import_module(m)\n"
+                          "print(sorted(m for m in ('pydantic', 'flexid.optim', 'scipy') if m in sys.modules))"],
+                         capture_output=True, text=True, timeout=120, env={"MPLBACKEND": "Agg", "PATH": "/usr/bin:/bin"})
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"

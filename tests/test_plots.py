@@ -98,6 +98,24 @@ def test_ga_stays_visible_under_pso(figures, tmp_path):
         assert ga.get_markevery() != pso.get_markevery()  # markers interleave, not overlap
 
 
+def test_the_palette_passed_with_the_data_decides_each_optimisers_look(figures, tmp_path):
+    """A figure drawn in a plot process knows the optimisers only from the palette the stage passes: a name in
+    its first place gets the first look (wide, underneath) and its label; a name it lacks, a look of its own."""
+    from flexid.plots.style import Palette
+
+    look = Palette(("mine", "ga"), {"mine": "Mine", "ga": "GA"})
+    t = np.linspace(0, 10, 1000)
+    y = 1 - np.exp(-t)
+    ev.step_responses(tmp_path / "s.png", {("mine", "model"): (t, y), ("ga", "model"): (t, y),
+                                           ("other", "model"): (t, y)}, 1.0, "x", palette=look)
+    lines = {ln.get_label(): ln for ln in figures[0].axes[0].get_lines()}
+    mine, ga, other = lines["MINE on model"], lines["GA on model"], lines["OTHER on model"]
+    assert mine.get_linewidth() > ga.get_linewidth() and mine.get_zorder() < ga.get_zorder()
+    assert len({mine.get_color(), ga.get_color(), other.get_color()}) == 3
+    assert look.label("mine") == "Mine" and look.label("other") == "other"
+    assert Palette.of_registry().names[:3] == ("ga", "pso", "de")  # the built-in registry's order
+
+
 def test_fd_panels_share_time_axis_and_unit_and_cut_together(figures, tmp_path):
     t = np.linspace(0, 1, 20_000)
     grow = np.exp(40 * t) * 1e-6

@@ -4,7 +4,7 @@ with the elastic tip deflection.
 
 Only draws: every array comes from the stage. Long signals are drawn through their min/max
 envelope (:func:`flexid.plots.lines.envelope`). Optimisers differ in colour, width and
-marker (:func:`flexid.plots.style.optimizer_style`), plants in line style, so coinciding GA
+marker (:meth:`flexid.plots.style.Palette.style`), plants in line style, so coinciding GA
 and PSO curves stay visible. Normalised axes carry a second axis in physical units when the
 stage passes the scale.
 """
@@ -38,7 +38,7 @@ def _cut_index(y: np.ndarray, limit: float | None) -> int | None:
     return int(out[0]) if out.size else None
 
 
-def _lines(ax, curves: Mapping[tuple[str, str], Curve], label_fmt: str = "{opt} on {plant}",
+def _lines(ax, curves: Mapping[tuple[str, str], Curve], palette: style.Palette | None, label_fmt: str = "{opt} on {plant}",
            limit: float | None = None, diverging: Collection = (), cut_times: Mapping | None = None) -> list[float]:
     """Draw the curves; if every curve diverges, zoom the time axis onto the divergence.
 
@@ -46,6 +46,7 @@ def _lines(ax, curves: Mapping[tuple[str, str], Curve], label_fmt: str = "{opt} 
     beyond ``limit``), so that two panels of one loop end at one instant. Returns the end times
     of the cut curves.
     """
+    look = style.palette(palette)
     ends = []
     for (opt, plant), (t, y) in curves.items():
         t = np.asarray(t, dtype=float)
@@ -65,7 +66,7 @@ def _lines(ax, curves: Mapping[tuple[str, str], Curve], label_fmt: str = "{opt} 
             ends.append(float(t[n - 1]))
         label = label_fmt.format(opt=opt.upper(), plant=plant) + (" (diverges)" if cut else "")
         tt, yy = envelope(t[:n], y[:n])
-        ax.plot(tt, yy, STYLES.get(plant, "-"), label=label, **style.optimizer_style(opt, points=len(tt)))
+        ax.plot(tt, yy, STYLES.get(plant, "-"), label=label, **look.style(opt, points=len(tt)))
     if ends and len(ends) == len(curves):
         ax.set_xlim(0, 1.05 * max(ends) if max(ends) > 0 else 1.0)
     return ends
@@ -83,7 +84,7 @@ def _finish(fig, ax, path: Path, xlabel: str, ylabel: str, title: str, legend: b
 
 def step_responses(path: Path, curves: Mapping[tuple[str, str], Curve], reference: float, title: str,
                    diverging: Collection = (), y_scale: float | None = None, unit: str = "m",
-                   output: str = "tip displacement") -> None:
+                   output: str = "tip displacement", palette: style.Palette | None = None) -> None:
     """Closed-loop step responses, normalised output, per (optimiser, plant) (Figs. 13 and 15).
 
     Curves whose key is in ``diverging`` (unstable loops) are cut where they leave ±3 × reference.
@@ -93,7 +94,7 @@ def step_responses(path: Path, curves: Mapping[tuple[str, str], Curve], referenc
     fig, ax = figure((7.0, 4.0))
     t_end = max(float(t[-1]) for t, _ in curves.values())
     ax.plot([0, t_end], [reference, reference], ":", color="k", lw=1.0, label="reference")
-    _lines(ax, curves, limit=3 * abs(reference), diverging=diverging)
+    _lines(ax, curves, palette, limit=3 * abs(reference), diverging=diverging)
     if y_scale is not None:
         physical_axis(ax, y_scale, f"{output} ({unit})" if unit else output)
     _finish(fig, ax, path, "time (s)", f"{output} (normalised)", title)
@@ -117,6 +118,7 @@ def fd_responses(
     reference_m: float,
     title: str,
     diverging: Collection = (),
+    palette: style.Palette | None = None,
 ) -> None:
     """FD-plant responses: tip displacement and elastic tip deflection, both in mm, one time axis.
 
@@ -139,8 +141,8 @@ def fd_responses(
     mm_tip = {key: (t, 1e3 * np.asarray(y, dtype=float)) for key, (t, y) in tip.items()}
     mm_defl = {key: (t, 1e3 * np.asarray(y, dtype=float)) for key, (t, y) in deflection.items()}
     a1.plot([0, t_end], [1e3 * reference_m] * 2, ":", color="k", lw=1.0, label="reference")
-    _lines(a1, mm_tip, "{opt} on the FD beam", cut_times=cuts)
-    _lines(a2, mm_defl, "{opt}", cut_times=cuts)
+    _lines(a1, mm_tip, palette, "{opt} on the FD beam", cut_times=cuts)
+    _lines(a2, mm_defl, palette, "{opt}", cut_times=cuts)
     if cuts and len(cuts) == len(tip):
         a1.set_xlim(0, 1.05 * max(cuts.values()) if max(cuts.values()) > 0 else 1.0)
     a1.set_ylabel("tip displacement (mm)")
@@ -152,16 +154,19 @@ def fd_responses(
 
 
 def control_signals(path: Path, curves: Mapping[tuple[str, str], Curve], title: str, limit: float | None = None,
-                    diverging: Collection = (), ylabel: str = "hub torque (N m)") -> None:
+                    diverging: Collection = (), ylabel: str = "hub torque (N m)",
+                    palette: style.Palette | None = None) -> None:
     """The plant input (hub torque, N m; a recording's input channel in its unit) commanded by each loop
     (unstable loops cut where they leave ``±limit``)."""
     fig, ax = figure((7.0, 3.6))
-    _lines(ax, curves, limit=limit, diverging=diverging)
+    _lines(ax, curves, palette, limit=limit, diverging=diverging)
     _finish(fig, ax, path, "time (s)", ylabel, title, left=0.12)  # room for a tick label such as "−0.10"
 
 
-def variant_responses(path: Path, curves: Mapping[tuple, Curve], reference_m: float, title: str) -> None:
+def variant_responses(path: Path, curves: Mapping[tuple, Curve], reference_m: float, title: str,
+                      palette: style.Palette | None = None) -> None:
     """FD tip displacement (m) of each optimiser's loop on each beam variant ``(opt, ζ, payload)``."""
+    look = style.palette(palette)
     fig, ax = figure((7.0, 4.2))
     t_end = max(float(t[-1]) for t, _ in curves.values())
     ax.plot([0, t_end], [reference_m, reference_m], ":", color="k", lw=1.0, label="reference")
@@ -170,6 +175,6 @@ def variant_responses(path: Path, curves: Mapping[tuple, Curve], reference_m: fl
         ls = styles.setdefault((z, m), ["-", "--", "-.", ":"][len(styles) % 4])
         y = np.asarray(y, dtype=float)
         y = np.where(np.abs(y) <= 3 * abs(reference_m), y, np.nan)
-        ax.plot(*envelope(np.asarray(t, dtype=float), y), ls, color=style.optimizer_color(opt), lw=1.1,
-                label=f"{style.optimizer_label(opt)}, ζ={z:g}, {1e3 * m:g} g")
+        ax.plot(*envelope(np.asarray(t, dtype=float), y), ls, color=look.color(opt), lw=1.1,
+                label=f"{look.label(opt)}, ζ={z:g}, {1e3 * m:g} g")
     _finish(fig, ax, path, "time (s)", "tip displacement (m)", title)

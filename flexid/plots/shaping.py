@@ -13,7 +13,7 @@ from typing import Mapping
 import numpy as np
 
 from flexid.plots.lines import envelope, figure, finish
-from flexid.plots.style import optimizer_color, optimizer_label
+from flexid.plots import style
 
 
 def _finish(fig, ax, path: Path, xlabel: str, ylabel: str, title: str, legend_loc: str) -> None:
@@ -77,12 +77,13 @@ def open_loop(path: Path, records: Mapping[str, tuple], entries: Mapping[str, di
     finish(fig, path, axes, left=0.09, right=0.97, bottom=0.08, top=0.92, hspace=0.45)
 
 
-def closed_loop(path: Path, curves: Mapping[str, tuple], title: str) -> None:
+def closed_loop(path: Path, curves: Mapping[str, tuple], title: str, palette: style.Palette | None = None) -> None:
     """Tip deflection (mm) of each optimiser's loop on the FD beam: ``opt → (t, unshaped, shaped)``."""
+    look = style.palette(palette)
     fig, ax = figure((8, 4.5))
     for opt, (t, un, sh) in curves.items():
-        c = optimizer_color(opt)
+        c = look.color(opt)
         ax.plot(*envelope(t, 1e3 * np.asarray(un)), color=c, lw=0.7, ls="--", alpha=0.7,
-                label=f"{optimizer_label(opt)} unshaped")
-        ax.plot(*envelope(t, 1e3 * np.asarray(sh)), color=c, lw=1.2, label=f"{optimizer_label(opt)} shaped")
+                label=f"{look.label(opt)} unshaped")
+        ax.plot(*envelope(t, 1e3 * np.asarray(sh)), color=c, lw=1.2, label=f"{look.label(opt)} shaped")
     _finish(fig, ax, path, "time, s", "tip deflection, mm", title, "upper right")

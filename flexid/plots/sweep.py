@@ -13,7 +13,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from flexid.plots.lines import FIGSIZE, figure
-from flexid.plots.style import optimizer_color, optimizer_label
+from flexid.plots.style import Palette
 from flexid.text import format_value
 
 
@@ -33,6 +33,7 @@ def _finite(values) -> list[float]:
 
 def cost_boxplot(rows: Sequence[Mapping], optimizers: Sequence[str], group_keys: Sequence[str]) -> Figure | None:
     """Box plot of each optimiser's tuned cost over the points (one box per optimiser and group)."""
+    look = Palette.of_registry()
     groups: dict[str, list[Mapping]] = {}
     for r in rows:
         groups.setdefault(",".join(f"{k}={format_value(r.get(k))}" for k in group_keys), []).append(r)
@@ -41,8 +42,8 @@ def cost_boxplot(rows: Sequence[Mapping], optimizers: Sequence[str], group_keys:
     for g, members in zip(short, groups.values()):
         for opt in optimizers:
             data.append(_finite(m.get(f"{opt}.cost") for m in members))
-            labels.append(optimizer_label(opt) + (f"\n{g}" if g else ""))
-            colors.append(optimizer_color(opt))
+            labels.append(look.label(opt) + (f"\n{g}" if g else ""))
+            colors.append(look.color(opt))
     if not any(data):
         return None
     fig, ax = figure((max(FIGSIZE[0], 0.9 * len(data)), FIGSIZE[1]))
@@ -66,6 +67,7 @@ def cost_boxplot(rows: Sequence[Mapping], optimizers: Sequence[str], group_keys:
 def feasible_rate(rows: Sequence[Mapping], optimizers: Sequence[str]) -> Figure | None:
     """Share of points with a feasible controller per optimiser (``feasible`` of result.json);
     where no point records feasibility, the share stable on the FD beam instead (the bar says which)."""
+    look = Palette.of_registry()
     rates, labels, colors = [], [], []
     for opt in optimizers:
         feas = [r.get(f"{opt}.feasible") for r in rows if isinstance(r.get(f"{opt}.feasible"), bool)]
@@ -75,8 +77,8 @@ def feasible_rate(rows: Sequence[Mapping], optimizers: Sequence[str]) -> Figure 
             what = "stable on FD"
         if feas:
             rates.append(sum(feas) / len(feas))
-            labels.append(f"{optimizer_label(opt)}\n{what} ({sum(feas)}/{len(feas)})")
-            colors.append(optimizer_color(opt))
+            labels.append(f"{look.label(opt)}\n{what} ({sum(feas)}/{len(feas)})")
+            colors.append(look.color(opt))
     if not rates:
         return None
     fig, ax = figure()
@@ -96,6 +98,7 @@ AGAINST = {"fd.overshoot_percent": "FD overshoot, %", "fd.settling_time": "FD se
 
 def metrics_against(rows: Sequence[Mapping], optimizers: Sequence[str], key: str, xlabel: str) -> Figure | None:
     """Median (markers) and min–max (bars) of FD metrics over the points at each value of ``key``."""
+    look = Palette.of_registry()
     xs = sorted({r[key] for r in rows if isinstance(r.get(key), (int, float))})
     if not xs:
         return None
@@ -111,8 +114,8 @@ def metrics_against(rows: Sequence[Mapping], optimizers: Sequence[str], key: str
                     lo.append(np.median(v) - min(v))
                     hi.append(max(v) - np.median(v))
             if xv:
-                ax.errorbar(xv, med, yerr=[lo, hi], marker="o", capsize=3, label=optimizer_label(opt),
-                            color=optimizer_color(opt))
+                ax.errorbar(xv, med, yerr=[lo, hi], marker="o", capsize=3, label=look.label(opt),
+                            color=look.color(opt))
         ax.set_ylabel(label, fontsize=8)
         ax.grid(True, alpha=0.3)
     axes[0].legend(fontsize=8)
@@ -125,6 +128,7 @@ def metrics_against(rows: Sequence[Mapping], optimizers: Sequence[str], key: str
 def cross_heatmap(tuned: Sequence[str], run: Sequence[str], median: np.ndarray, stable: np.ndarray, optimizer: str) -> Figure | None:
     """Median cost of the controllers tuned on each plant (rows) run on each plant (columns);
     each cell is annotated with the share of stable loops."""
+    look = Palette.of_registry()
     if not tuned or not run:
         return None
     fig, ax = figure((max(5.5, 1.2 * len(run) + 3.0), max(3.4, 0.5 * len(tuned) + 2.0)))
@@ -142,6 +146,6 @@ def cross_heatmap(tuned: Sequence[str], run: Sequence[str], median: np.ndarray, 
     ax.set_yticks(range(len(tuned)), tuned_s, fontsize=8)
     ax.set_xlabel("runs on (FD beam)" + (f": {run_k}" if run_k else ""))
     ax.set_ylabel("tuned on" + (f": {tuned_k}" if tuned_k else ""))
-    ax.set_title(f"{optimizer_label(optimizer)}: cross-evaluation (text: stable share)", y=1.0)
+    ax.set_title(f"{look.label(optimizer)}: cross-evaluation (text: stable share)", y=1.0)
     fig.subplots_adjust(left=0.2, right=0.88, bottom=0.2, top=0.9)
     return fig

@@ -26,19 +26,21 @@ def _physical(ax, physical) -> float:
     return 0.85
 
 
-def cost_history(path: Path, histories: Mapping[str, Mapping[str, np.ndarray]], cost_name: str = "mse") -> None:
+def cost_history(path: Path, histories: Mapping[str, Mapping[str, np.ndarray]], cost_name: str = "mse",
+                 palette: style.Palette | None = None) -> None:
     """Best-so-far (solid) and population mean (dashed) cost per generation, log scale.
 
     ``histories[name]`` holds ``best`` and ``mean`` arrays (one value per generation; inf allowed).
     """
+    look = style.palette(palette)
     fig, ax = figure()
     for name, h in histories.items():
         g = np.arange(1, len(h["best"]) + 1)
         best = np.where(np.isfinite(h["best"]), h["best"], np.nan)
         mean = np.where(np.isfinite(h["mean"]), h["mean"], np.nan)
-        c = style.optimizer_color(name)
-        ax.plot(g, best, color=c, lw=1.6, label=f"{style.optimizer_label(name)} best")
-        ax.plot(g, mean, color=c, lw=0.9, ls="--", alpha=0.7, label=f"{style.optimizer_label(name)} population mean")
+        c = look.color(name)
+        ax.plot(g, best, color=c, lw=1.6, label=f"{look.label(name)} best")
+        ax.plot(g, mean, color=c, lw=0.9, ls="--", alpha=0.7, label=f"{look.label(name)} population mean")
     if np.any(np.isfinite([np.nanmax(np.r_[h["best"], np.nan]) for h in histories.values()])):
         ax.set_yscale("log")  # default labels: a range within one decade still gets minor-tick labels
     ax.set_xlabel("generation / iteration")
@@ -89,15 +91,16 @@ def step_generations(path: Path, t: np.ndarray, responses: Sequence[np.ndarray],
 
 
 def step_final(path: Path, t: np.ndarray, responses: Mapping[str, np.ndarray], reference: float, labels: Mapping[str, str],
-               physical: tuple[float, str] | None = None) -> None:
+               physical: tuple[float, str] | None = None, palette: style.Palette | None = None) -> None:
     """The final step responses of every optimiser with the reference (GA wide and pale under PSO).
 
     ``physical = (y_scale, unit)`` adds a right-hand axis in physical units (output × y_scale).
     """
+    look = style.palette(palette)
     fig, ax = figure()
     for name, y in responses.items():
         ax.plot(t, np.where(np.isfinite(y), y, np.nan), label=labels.get(name, name),
-                **style.optimizer_style(name, points=len(t)))
+                **look.style(name, points=len(t)))
     ax.axhline(reference, color="k", lw=0.8, ls=":", label="reference")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("output (normalised)")

@@ -31,6 +31,7 @@ from flexid.documents import PlantSignals, Report, Summary
 from flexid.errors import ConfigError, DataError, UpstreamError
 from flexid.optim import OPTIMIZERS
 from flexid.plant.excitation import repeating_sequence
+from flexid.plots.style import Palette
 from flexid.stages import StageContext
 from flexid.store import catalog
 from flexid.store.encoding import from_json_float
@@ -201,7 +202,7 @@ def _shaping_figures(ctx, out, shaper, shaping, signals) -> list[str]:
                         runs["step"]["tip_deflection_fine"]) for (opt, plant), runs in signals.items() if plant == "fd"}
         if curves:
             plots.closed_loop(out.plot("shaped_loops.png"), curves, "Closed loop on the FD beam: tip deflection "
-                              "without and with the shaper on the reference")
+                              "without and with the shaper on the reference", Palette.of_registry())
             names.append("shaped_loops.png")
     return names
 
@@ -267,7 +268,7 @@ def run(ctx: StageContext) -> None:
                 unstable = {(opt, plant) for opt, c in summaries.items() if not c["stable"]}
                 plots.step_responses(out.plot("step_responses.png"), curves, L.r0,
                                      "Step responses on the identified model (Figs. 13, 15)", unstable, L.y_scale,
-                                     ps.output_unit, ps.output)
+                                     ps.output_unit, ps.output, Palette.of_registry())
 
         with ctx.progress(len(L.optimizers) * len(cfg.plants), "evaluate") as bar:
             runs_by_plant, signals = evaluate_controllers(
@@ -363,29 +364,30 @@ def _figures(plots, out, L: Loops, signals: dict, controllers: dict, robust_curv
     stable_peaks = [controllers[o][p]["effort"]["peak_torque"] for (o, p) in signals if (o, p) not in diverging]
     torque_limit = 3 * max(stable_peaks) if stable_peaks else 10 * L.u_scale
     figures = ["step_responses.png"] if any(k[1] == "model" for k in step) else []  # queued by model_figure
+    look = Palette.of_registry()
     plots.step_responses(out.plot("step_responses_all.png"), step, L.r0,
                          "Step responses: model (solid) and FD beam (dashed)" if any(k[1] == "fd" for k in step) else
-                         "Step responses on the identified model", diverging, L.y_scale, ps.output_unit, ps.output)
+                         "Step responses on the identified model", diverging, L.y_scale, ps.output_unit, ps.output,
+                         look)
     figures += ["step_responses_all.png", "disturbance.png"]  # the disturbance was queued first
     dist = {key: (runs["disturbed"]["t"], runs["disturbed"]["y"]) for key, runs in signals.items()}
     plots.step_responses(out.plot("disturbed.png"), dist, L.r0, "Step responses with the disturbance", diverging,
-                         L.y_scale, ps.output_unit, ps.output)
+                         L.y_scale, ps.output_unit, ps.output, look)
     plots.control_signals(out.plot("control.png"), {key: (runs["step"]["t"], runs["step"]["torque"])
                                                     for key, runs in signals.items()},
                           f"The input {ps.input} of each loop (step)" if ps.recorded else "Hub torque of each loop (step)",
-                          torque_limit, diverging,
-                          ps.input_label())
+                          torque_limit, diverging, ps.input_label(), look)
     figures += ["disturbed.png", "control.png"]
     fd_keys = [k for k in signals if k[1] == "fd"]
     if fd_keys:
         tip = {k: (signals[k]["step"]["t"], signals[k]["step"]["tip_displacement"]) for k in fd_keys}
         defl = {k: (signals[k]["step"]["t_fine"], signals[k]["step"]["tip_deflection_fine"]) for k in fd_keys}
         plots.fd_responses(out.plot("fd_responses.png"), tip, defl, L.r0 * L.y_scale, "The tuned PIDs on the FD beam",
-                           diverging)
+                           diverging, look)
         figures.append("fd_responses.png")
     if robust_curves:
         plots.variant_responses(out.plot("fd_variants.png"), robust_curves, L.r0 * L.y_scale,
-                                "FD step responses across the beam variants")
+                                "FD step responses across the beam variants", look)
         figures.append("fd_variants.png")
     return figures
 

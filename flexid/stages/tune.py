@@ -28,6 +28,7 @@ from flexid.control.tuning import BeamSource, tune_controller
 from flexid.documents import Model
 from flexid.errors import ConfigError, UpstreamError
 from flexid.optim import OPTIMIZERS
+from flexid.plots.style import Palette
 from flexid.stages import StageContext
 from flexid.store.encoding import json_safe
 from flexid.store.mcap import finite_list
@@ -176,8 +177,9 @@ def _figures(plots, out, cfg, model: Model, outcome, names) -> None:
     results, steps, t_pick, result = outcome.runs, outcome.steps, outcome.t_pick, outcome.result
     physical = (model.normalization.y_scale, model.units.output if model.units is not None else "")
     cost_label = cfg.cost if cfg.paper_path else "rank value (J/(1+J) feasible, 1 + V/(1+V) infeasible, 2 + S/(1+S) unstable)"
+    look = Palette.of_registry()
     plots.cost_history(out.plot("cost_ga_pso.png"),
-                       {n: {"best": res.best, "mean": res.mean} for n, res in results.items()}, cost_label)
+                       {n: {"best": res.best, "mean": res.mean} for n, res in results.items()}, cost_label, look)
     paper_fig = {"ga": " (paper Fig. 13)", "pso": " (paper Fig. 15)"}
     for name in results:
         plots.step_generations(out.plot(f"step_generations_{name}.png"), t_pick, [s[0] for s in steps[name]],
@@ -185,7 +187,7 @@ def _figures(plots, out, cfg, model: Model, outcome, names) -> None:
                                f"{paper_fig.get(name, '') if cfg.paper_path else ''}", physical=physical)
     plots.step_final(out.plot("step_final.png"), t_pick, {n: steps[n][-1][0] for n in results}, cfg.reference,
                      {n: f"{OPTIMIZERS[n].label}: " + ", ".join(f"{g}={result[n][g]:.4g}" for g in names)
-                      for n in results}, physical=physical)
+                      for n in results}, physical=physical, palette=look)
 
 
 def _write_history(m, outcome, names) -> None:
