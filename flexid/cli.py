@@ -84,9 +84,6 @@ PlotFormat = Literal["png", "svg", "pdf"]
 PlotFormatOpt = typer.Option("png", "--plot-format", help="file format of the figures in <stage>/plots/",
                              case_sensitive=False)
 
-#: the pipeline's stages in order (the catalog imports nothing: --help stays light)
-_STAGES = catalog.pipeline()
-
 
 def _context(config_path: Path, runs_dir: Path, quiet: bool, plot_worker=None, plot_format: str = "png"):
     """The StageContext of a command; its plot processes' fork server (if any) is started first: it imports
@@ -156,8 +153,9 @@ def _run_locked(config, runs_dir, quiet, wait, plot_format, stage: str | None, f
     folder as it was); by ``run`` without ``force`` only when ingest will run."""
     from flexid.plots.worker import plot_worker
 
-    drawn = [catalog.STAGES[s].plots for s in (_STAGES if stage is None else (stage,))]
-    with plot_worker(tuple(f"flexid.plots.{m}" for m in drawn if m)) as worker:
+    # run: every stage it may run (ingest, adapt: the config is read once the fork server has started)
+    stages = [s for s in catalog.STAGES.values() if s.pipeline] if stage is None else [catalog.STAGES[stage]]
+    with plot_worker(tuple(f"flexid.plots.{s.plots}" for s in stages if s.plots)) as worker:
         ctx = _context(config, runs_dir, quiet, worker, plot_format)  # starts the plot processes' server first
         from flexid.stages import pipeline, run_stage
         if stage in (None, "ingest") and ctx.config.ingest is not None and (

@@ -74,15 +74,11 @@ def test_a_stage_leaves_matplotlib_to_the_plot_process(tmp_path):
     assert sorted(p.name for p in (tmp_path / "out" / "s" / "simulate" / "plots").iterdir())  # figures were drawn
 
 
-def test_the_cli_names_the_stages_of_the_settings():
-    """cli keeps its own copy of the stage names (importing flexid.settings would load pydantic for --help)."""
-    import flexid.cli
+def test_the_settings_name_the_stages_of_the_catalog_in_its_order():
     from flexid.settings import STAGES
     from flexid.store import catalog
 
-    # every pipeline stage of the catalog (ingest too: the first stage of a config with recordings)
-    assert flexid.cli._STAGES == catalog.pipeline()
-    assert [s for s in flexid.cli._STAGES if s in STAGES] == list(STAGES)
+    assert [s for s in catalog.STAGES if s in STAGES] == list(STAGES)
 
 
 def test_the_sweep_help_shows_the_grid_syntax_whole():
