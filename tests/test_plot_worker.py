@@ -487,3 +487,60 @@ def test_plot_processes_started_just_before_a_stop_are_killed():
     assert lines[0] == "stopped" and len(lines[1].split()) == 1, (proc.stdout, proc.stderr)
     assert _gone(int(lines[1]))
     assert _wait_until(lambda: not _marked(mark), timeout=10.0), _marked(mark)
+
+
+def test_a_package_in_the_current_folder_does_not_draw_the_figures(tmp_path):
+    """The fork server and the resource tracker start with ``python -c``, which would put the current folder first
+    on their import path: a ``matplotlib/`` there (an old checkout, a user's own module) must not be imported."""
+    shadow = tmp_path / "work" / "matplotlib"
+    shadow.mkdir(parents=True)
+    (shadow / "__init__.py").write_text("open(__file__ + '.imported', 'w').close()\nraise ImportError('shadowed')\n")
+    (tmp_path / "work" / "s.yaml").write_text(small_config("s", 1, ""))
+    runner = tmp_path / "bin" / "flexid_cli.py"  # a script outside the folder: as the console script, no -m
+    runner.parent.mkdir()
+    runner.write_text("import sys\nfrom flexid.cli import main\nif __name__ == '__main__':\n    sys.argv[0] = 'flexid'\n    main()\n")
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONSAFEPATH"}
+    proc = subprocess.run([sys.executable, str(runner), "simulate", "s.yaml", "--runs-dir", "out", "-q"],
+                          cwd=tmp_path / "work", capture_output=True, text=True, timeout=120, env=env | {"MPLBACKEND": "Agg"})
+    assert proc.returncode == 0, proc.stderr
+    assert not (shadow / "__init__.py.imported").exists()
+    assert (tmp_path / "work" / "out" / "s" / "simulate" / "plots" / "torque.png").is_file()
+    assert "PYTHONSAFEPATH" not in env and os.environ.get("PYTHONSAFEPATH") == env.get("PYTHONSAFEPATH")
+
+
+_TRACKER = (
+    "import sys\n"
+    "sys.path.insert(0, sys.argv[1])\n"
+    "from flexid import interrupts\n"
+    "from flexid.plots.worker import PlotWorker\n"
+    "interrupts.STOP.install()\n"
+    "w = PlotWorker(processes=1).start()\n"
+    "print('started', flush=True)\n"
+    "sys.stdin.readline()\n"
+    "w.close()\n"
+)
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").is_file(), reason="reads the signal masks from Linux's /proc")
+def test_the_resource_tracker_holds_a_hang_up_sent_to_the_process_group():
+    """A hang-up reaches the whole process group (a closed terminal, ``timeout -s HUP``): the command stops (130),
+    and the resource tracker it started must not die of it (the command would restart it, warning that resources
+    might leak). Measured before: ``timeout -s HUP 2.5 flexid run`` printed that warning; the tracker had only
+    SIGINT and SIGTERM blocked."""
+    import re
+    import signal
+    import uuid
+
+    mark = uuid.uuid4().hex
+    root = Path(__file__).resolve().parents[1]
+    proc = subprocess.Popen([sys.executable, "-c", _TRACKER, str(root)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=dict(os.environ, MPLBACKEND="Agg", FLEXID_TEST_MARK=mark))
+    try:
+        assert proc.stdout.readline().strip() == "started"
+        trackers = [pid for pid in _marked(mark) if b"resource_tracker" in Path(f"/proc/{pid}/cmdline").read_bytes()]
+        masks = [int(re.search(r"SigBlk:\s*([0-9a-f]+)", Path(f"/proc/{pid}/status").read_text()).group(1), 16)
+                 for pid in trackers]
+    finally:
+        _, err = proc.communicate("\n", timeout=60)
+    assert proc.returncode == 0, err
+    assert len(masks) == 1 and masks[0] & (1 << (signal.SIGHUP - 1)), (trackers, masks)

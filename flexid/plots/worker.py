@@ -21,7 +21,7 @@ import sys
 import threading
 import time
 import traceback
-from contextlib import AbstractContextManager, nullcontext
+from contextlib import AbstractContextManager, contextmanager, nullcontext
 from types import SimpleNamespace
 from typing import Any
 
@@ -84,6 +84,22 @@ def fork_available() -> bool:
 
     return (os.environ.get(ENV_SWITCH, "1").strip() != "0" and sys.platform.startswith("linux")
             and not multiprocessing.current_process().daemon)
+
+
+@contextmanager
+def _safe_path():
+    """``PYTHONSAFEPATH=1`` for the interpreters multiprocessing starts in the body (its resource tracker, the fork
+    server): started with ``python -c``, each would put the current folder first on its import path, and a
+    ``flexid/`` or ``matplotlib/`` folder there, not the installed package, would draw the figures."""
+    previous = os.environ.get("PYTHONSAFEPATH")
+    os.environ["PYTHONSAFEPATH"] = "1"
+    try:
+        yield
+    finally:
+        if previous is None:
+            del os.environ["PYTHONSAFEPATH"]
+        else:
+            os.environ["PYTHONSAFEPATH"] = previous
 
 
 def _exit_when_orphaned(command: int) -> None:
@@ -174,8 +190,9 @@ class PlotWorker(AbstractContextManager):
 
             context = multiprocessing.get_context("forkserver")
             context.set_forkserver_preload(list(WARM_MODULES + self.modules))
-            resource_tracker.ensure_running()  # first: starting it unblocks SIGINT and SIGTERM afterwards
-            with interrupts.held():
+            with _safe_path(), interrupts.held():  # the tracker: SIGHUP held too (a hang-up must not kill it)
+                resource_tracker.ensure_running()  # it blocks SIGINT and SIGTERM itself, and unblocks them here
+            with _safe_path(), interrupts.held():
                 forkserver.ensure_running()  # returns at once; the server imports on the other core
                 self._known = set(multiprocessing.active_children())
                 self._executor = ProcessPoolExecutor(max_workers=self.processes, mp_context=context,
