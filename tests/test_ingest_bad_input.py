@@ -268,7 +268,8 @@ def test_a_complex_mat_variable_is_refused_not_cut_to_its_real_part(workdir):
     assert "ComplexWarning" not in out
 
 
-def _mcap(path: Path) -> None:
+def _mcap(path: Path, broken: int | None = None) -> None:
+    """A JSON MCAP of the signals on /js (message ``broken``, if given, cut in the middle of its JSON)."""
     import json
 
     from mcap.writer import Writer
@@ -280,9 +281,33 @@ def _mcap(path: Path) -> None:
         sid = w.register_schema("S", "jsonschema", b"{}")
         cid = w.register_channel("/js", "json", sid)
         for k, (a, b) in enumerate(zip(u, y)):
+            data = json.dumps({"effort": [a], "position": [b]}).encode()
             w.add_message(cid, log_time=k * 10_000_000, publish_time=k * 10_000_000,
-                          data=json.dumps({"effort": [a], "position": [b]}).encode())
+                          data=data[:len(data) // 2] if k == broken else data)
         w.finish()
+
+
+def test_a_message_that_is_not_json_is_named_by_topic_and_index(workdir):
+    _mcap(workdir / "bad.mcap", broken=77)
+    _config(workdir, path="bad.mcap", extra="", u='topic: /js, field: "effort[0]"', y='topic: /js, field: "position[0]"')
+    out = _bad(workdir, "bad.mcap", "topic '/js', message 77: not JSON")
+    assert "not a readable MCAP file" not in out
+
+
+def test_a_file_that_is_not_a_mat_file_is_refused_as_such(workdir):
+    """scipy.io's own errors for garbage (MatReadError, an IndexError on random bytes) are the file's fault."""
+    (workdir / "bad.mat").write_bytes(b"garbage\n")
+    _config(workdir, path="bad.mat", extra="sample_time: 0.01", u="variable: u", y='variable: "y"')
+    _bad(workdir, "bad.mat", "not a readable MATLAB .mat file")
+    (workdir / "bad.mat").write_bytes(np.random.default_rng(3).bytes(120))
+    _bad(workdir, "bad.mat", "not a readable MATLAB .mat file")
+
+
+def test_a_bad_cell_is_named_when_a_later_line_is_not_utf8(workdir):
+    """The bad cell's second read met the Latin-1 byte further down: an internal error; now the first fault found."""
+    (workdir / "bad.csv").write_bytes(b"t,u,y\nabc,1,2\n0.01,2,3\n0.02,1,\xb5\n" + "\n".join(_rows()[3:]).encode() + b"\n")
+    _config(workdir, path="bad.csv")
+    _bad(workdir, "bad.csv", "line")
 
 
 def test_unknown_mcap_topic(workdir):

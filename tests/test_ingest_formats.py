@@ -216,6 +216,34 @@ def test_a_utf8_byte_order_mark_reads_as_the_file_without_it(tmp_path, head):
         read_text(tmp_path / "bad.csv", rec)
 
 
+def test_an_mcap_time_field_keeps_its_values_as_a_csv_time_column_does(tmp_path):
+    """``time: stamp`` in s from 100 s on: start/stop trim in those values (they were shifted to 0 before, so that
+    ``start: 101`` kept nothing); a log time stays relative to the first message (ns since an epoch)."""
+    from mcap.writer import Writer
+
+    from flexid.ingest.mcap_file import read_mcap
+    from flexid.ingest.process import to_record
+    from flexid.settings.ingest import Recording
+
+    n = 400
+    with open(tmp_path / "rig.mcap", "wb") as f:
+        w = Writer(f)
+        w.start()
+        sid = w.register_schema(name="any", encoding="jsonschema", data=b'{"type": "object"}')
+        cid = w.register_channel(topic="/rig", message_encoding="json", schema_id=sid)
+        for k in range(n):
+            w.add_message(channel_id=cid, log_time=1_700_000_000_000_000_000 + k * 10_000_000,
+                          publish_time=0, data=json.dumps({"stamp": 100 + 0.01 * k, "u": float(np.sin(k))}).encode())
+        w.finish()
+    rec = Recording(path="rig.mcap", time="stamp", start=101.0, channels={"u": {"topic": "/rig", "field": "u"}})
+    raw = read_mcap(tmp_path / "rig.mcap", rec)
+    np.testing.assert_allclose(raw.time, 100 + 0.01 * np.arange(n), rtol=0, atol=1e-12)
+    record = to_record(raw, rec)
+    assert record.t[0] >= 101.0 - 1e-9 and record.t.size == n - 100
+    by_log = read_mcap(tmp_path / "rig.mcap", Recording(path="rig.mcap", channels={"u": {"topic": "/rig", "field": "u"}}))
+    np.testing.assert_array_equal(by_log.time, np.arange(n) * 10_000_000 / 1e9)
+
+
 def test_json_mcap_keys_that_are_not_ascii_identifiers_are_addressed(tmp_path):
     """JSON keys such as 'µ' (a Unicode name), 'tip pos' and 'motor-current' (quoted: ["tip pos"]), on topics with
     blanks and non-ASCII letters, written by the mcap library's public Writer: read back as written."""

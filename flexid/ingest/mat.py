@@ -33,10 +33,10 @@ def _load(path: Path) -> tuple[dict, str]:
         return scipy.io.loadmat(path, simplify_cells=True), "v5"
     except NotImplementedError:  # v7.3: an HDF5 file with MATLAB's 512-byte header
         return _load_h5(path), "v7.3"
-    except (ValueError, TypeError, OSError) as exc:
+    except Exception as exc:  # scipy's MatReadError, and what garbage makes its parser raise (IndexError, ...)
         if _is_hdf5(path):  # HDF5 without MATLAB's header (h5py, other tools)
             return _load_h5(path), "v7.3"
-        raise DataError(f"{path}: not a readable MATLAB .mat file ({exc})") from None
+        raise DataError(f"{path}: not a readable MATLAB .mat file ({type(exc).__name__}: {exc})") from None
 
 
 def _is_hdf5(path: Path) -> bool:

@@ -2,8 +2,9 @@
 
 A channel is a ``topic`` and a ``field`` path into each message (``effort[0]``,
 ``pose.position.x``, ``data``); every message on the topic gives one sample. The time of a
-sample is the message's log time (default), its publish time, its ``header.stamp`` (``timestamps:
-header``), or a field named by ``time`` (seconds), relative to the first sample of the recording.
+sample is the message's log time (default), its publish time or its ``header.stamp`` (``timestamps:
+header``), each in s after the recording's first message; or a field named by ``time``, in s as
+recorded (× ``time_scale``), as a text file's time column.
 """
 
 from __future__ import annotations
@@ -44,7 +45,13 @@ def _decoders() -> list:
             if message_encoding == "json":
                 import orjson
 
-                return orjson.loads
+                def decode(data: bytes):
+                    try:
+                        return orjson.loads(data)
+                    except orjson.JSONDecodeError as exc:  # named with its topic and message by the reader
+                        return NotJson(str(exc))
+
+                return decode
             return None
 
     factories = [Json()]
@@ -53,6 +60,10 @@ def _decoders() -> list:
     except ImportError:  # JSON recordings still read
         return factories
     return factories + [Ros2()]
+
+
+class NotJson(str):
+    """What the JSON decoder gives for a message that is not JSON: the parser's message."""
 
 
 def _stamp(message: Any) -> int:
@@ -87,6 +98,8 @@ def _read_topics(path: Path, rec, topics: dict[str, list[tuple[str, list]]]):
             for _schema, channel, message, decoded in reader.iter_decoded_messages(topics=list(topics), log_time_order=True):
                 t = channel.topic
                 k = len(stamps[t])
+                if isinstance(decoded, NotJson):
+                    raise DataError(f"{path}: topic {t!r}, message {k}: not JSON ({decoded})")
                 stamps[t].append(_time_of(path, rec, t, k, message, decoded, time_parts))
                 for name, parts in topics[t]:
                     values[t][name].append(_value(path, t, rec.channels[name].field, k, decoded, parts))
@@ -144,9 +157,9 @@ def read_mcap(path: Path, rec) -> RawRecording:
     for t in topics:
         if not stamps[t]:
             raise DataError(f"{path}: topic {t!r} has no messages")
-    seconds = rec.time is not None
-    origin = min(s[0] for s in stamps.values())
-    times = {t: (np.asarray(s, dtype=np.float64) - origin) * rec.time_scale if seconds
+    seconds = rec.time is not None  # a time field: as recorded; the ns of a log, publish or header time: from the first
+    origin = 0 if seconds else min(s[0] for s in stamps.values())
+    times = {t: np.asarray(s, dtype=np.float64) * rec.time_scale if seconds
              else (np.asarray(s, dtype=np.int64) - int(origin)) / 1e9 for t, s in stamps.items()}
     channels = {name: np.asarray(values[t][name], dtype=np.float64) for t, chans in topics.items() for name, _ in chans}
     topic_of = {name: ch.topic for name, ch in rec.channels.items()}
@@ -162,4 +175,4 @@ def read_mcap(path: Path, rec) -> RawRecording:
     return RawRecording(path, channels, time=common if shared else None,
                         times={} if shared else {n: times[topic_of[n]] for n in channels}, where=where,
                         time_source=source, info={"format": "mcap", "topics": {t: {"messages": len(stamps[t]),
-                        "encoding": encodings.get(t, "")} for t in topics}, "time_origin": int(origin) if not seconds else float(origin)})
+                        "encoding": encodings.get(t, "")} for t in topics}, "time_origin": int(origin)})

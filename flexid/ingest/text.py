@@ -241,7 +241,8 @@ def _bad_cell(path, rec, delimiter, header, cols, names, exc, width) -> DataErro
 
     frame = pd.read_csv(path, sep=SEPARATORS[delimiter], header=0 if header else None, names=list(range(width)),
                         comment=rec.comment, index_col=False, dtype=str, engine="c", skip_blank_lines=True,
-                        keep_default_na=True, skipinitialspace=delimiter != "whitespace")
+                        keep_default_na=True, skipinitialspace=delimiter != "whitespace",
+                        encoding_errors="replace")  # a later byte that is not UTF-8: still the first bad cell
     first = None
     for c in cols:
         text = frame[c]
