@@ -123,3 +123,37 @@ def test_a_coarse_resampling_split_for_validation_is_warned_about_once_by_the_ke
     assert r.output.count("coarser than the recorded step") == 1, r.output
     assert "warning: ingest.estimation.sample_time: resample: linear onto 0.004 s" in r.output
     assert "ingest.validation.sample_time" not in r.output
+
+
+def test_resampling_checks_and_describes_only_the_trimmed_record(tmp_path):
+    """With resample: linear, start/stop trim before the checks: a NaN before ``start`` is neither an error (gaps:
+    error) nor listed as a filled gap, and the jitter facts describe the kept part (its jitter 10× the rest's)."""
+    rng = np.random.default_rng(4)
+    t = np.arange(N) * TS + SIGMA * rng.standard_normal(N)
+    t[:500] = np.arange(500) * TS + 5 * SIGMA * rng.uniform(-1, 1, 500)  # before start: jittered far more
+    t = np.sort(t)
+    x = _x(t)
+    x[100] = np.nan  # at ~0.2 s, before start
+    rows = [f"{a!r},{b!r},{c!r}" for a, b, c in zip(t.tolist(), x.tolist(), (0.5 * x).tolist())]
+    (tmp_path / "j.csv").write_text("time,u,y\n" + "\n".join(rows) + "\n")
+    for gaps in ("error", "interpolate"):
+        (tmp_path / "j.yaml").write_text(f"""name: j
+ingest:
+  estimation:
+    path: j.csv
+    time: time
+    resample: linear
+    sample_time: {TS}
+    start: 2.0
+    stop: 9.0
+    gaps: {gaps}
+    channels: {{u: {{column: u}}, out: {{column: "y"}}}}
+identify: {{input: u, output: out, orders: [2]}}
+""")
+        r = CliRunner().invoke(app, ["ingest", str(tmp_path / "j.yaml"), "--runs-dir", str(tmp_path / "runs"), "--quiet"])
+        assert r.exit_code == 0, r.output
+        summary = json.loads((tmp_path / "runs/j/ingest/summary.json").read_text())
+        assert summary["channels"]["u"]["gaps"]["count"] == 0
+        time = summary["time"]
+        assert time["jitter_std"] < 1.5 * SIGMA and time["samples_dropped_by_trim"] > 4000 - 3600
+        assert time["start"] == 2.0 and summary["samples"] == int(round(7.0 / TS)) + 1

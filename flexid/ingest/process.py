@@ -234,18 +234,27 @@ def _resampled(raw: RawRecording, rec, times: dict[str, np.ndarray]) -> Record:
     if n < 2:
         raise raw.fail(f"fewer than 2 grid points of {ts:g} s between {lo:.9g} s and {hi:.9g} s")
     grid = lo + np.arange(n) * ts
-    channels, gaps, steps = {}, {}, []
+    channels, gaps, steps, used = {}, {}, [], {}
     for name, x in raw.channels.items():
-        t = times[name]
-        x, gaps[name] = _fill(raw, name, x, t, rec, 0)
+        s = _window(times[name], lo, grid[-1])  # a gap, a huge value or jitter outside start/stop is trimmed away
+        t, used[name] = times[name][s], s
+        x, gaps[name] = _fill(raw, name, x[s], t, rec, s.start)
         steps.append(np.diff(t))
-        _check_magnitude(raw, name, x, rec.channels[name].scale, 0)
+        _check_magnitude(raw, name, x, rec.channels[name].scale, s.start)
         channels[name] = np.interp(grid, t, x) * rec.channels[name].scale
-    first = next(iter(times.values()))
-    _, ts_fit, resid = _grid_fit(first)
+    name, first = next(iter(times.items()))
+    _, ts_fit, resid = _grid_fit(first[used[name]])
     time = {"source": raw.time_source, "resampled": True, "method": "linear", "start": float(lo),
-            **_step_facts(np.concatenate(steps), resid, ts_fit), "recorded_samples": int(first.size)}
+            **_step_facts(np.concatenate(steps), resid, ts_fit), "recorded_samples": int(first.size),
+            "samples_dropped_by_trim": int(first.size - first[used[name]].size)}
     return Record(grid, channels, ts, time, gaps)
+
+
+def _window(t: np.ndarray, lo: float, hi: float) -> slice:
+    """The samples of the times ``t`` that linear interpolation onto ``[lo, hi]`` reads: those inside, and the
+    nearest either side."""
+    return slice(max(0, int(np.searchsorted(t, lo, side="right")) - 1),
+                 min(t.size, int(np.searchsorted(t, hi, side="left")) + 1))
 
 
 def split(record: Record, fraction: float) -> tuple[Record, Record]:
