@@ -32,12 +32,15 @@ def _record(n: int, seed: int = 4) -> dict:
     return {"u": u, "y": y, "z": np.cumsum(u) * 1e-3 + rng.standard_normal(n)}
 
 
-@pytest.mark.parametrize("n", [50_000, 1024, 777])  # many segments; exactly one; a short, odd record
-def test_psd_and_coherence_equal_scipy_signal(n):
+# many segments; the shortest record of 8 full segments; one sample less (half the segment: 16 of them); a
+# 1024-sample record (128-sample segments: 15); a short, odd one (128: 11)
+@pytest.mark.parametrize("n, nperseg", [(50_000, 1024), (4608, 1024), (4607, 512), (1024, 128), (777, 128)])
+def test_psd_and_coherence_equal_scipy_signal(n, nperseg):
+    """A record shorter than 8 half-overlapping segments of 1024 samples is cut into the largest power-of-two
+    segments that give 8 (one segment gives γ² ≡ 1): the estimates are scipy.signal's with that nperseg."""
     ts = 1e-3
     rec = _record(n)
     s = spectra(rec, "u", ts)
-    nperseg = min(SEGMENT, n)
     for name, x in rec.items():
         f, p = signal.welch(x - x.mean(), fs=1 / ts, window="hann", nperseg=nperseg, noverlap=nperseg // 2,
                             detrend=False)
@@ -98,9 +101,43 @@ def test_the_ingest_summary_states_the_estimator_and_its_coherence_matches_scipy
     on = np.flatnonzero(pu >= pu.max() * 10 ** (-20 / 10))
     band = summary["excited_band_hz"]
     assert band["low_hz"] == pytest.approx(f[on[0]]) and band["high_hz"] == pytest.approx(f[on[-1]])
-    sel = (f >= f[on[0]]) & (f <= f[on[-1]])
-    # the CSV holds 17 significant digits: the values read back are the same doubles
-    assert summary["channels"]["tip"]["coherence_in_band"] == pytest.approx(float(np.mean(c[sel])), abs=RTOL)
+    # the CSV holds 17 significant digits: the values read back are the same doubles; the mean over the excited bins
+    assert summary["channels"]["tip"]["coherence_in_band"] == pytest.approx(float(np.mean(c[on])), abs=RTOL)
+
+
+def test_a_prbs_null_inside_the_band_is_listed_and_left_out_of_the_coherence_mean():
+    """A PRBS held for 4 samples has sinc² nulls at fs/4 = 250 Hz (and fs/2): the band runs from 0 to above the
+    null's side lobe, with the bins below −20 dB around 250 Hz listed as unexcited (scipy.signal.welch's PSD and
+    the same threshold), and the coherence's mean is over the excited bins only."""
+    ts, n = 1e-3, 40 * SEGMENT
+    rec = _record(n, seed=2)
+    s = spectra(rec, "u", ts)
+    band = excited_band(s.f, s.psd["u"])
+    f, pu = signal.welch(rec["u"] - rec["u"].mean(), fs=1 / ts, window="hann", nperseg=SEGMENT, detrend=False)
+    excited = pu >= pu.max() * 10 ** (-20 / 10)
+    inside = (f >= band["low_hz"]) & (f <= band["high_hz"])
+    cold = f[inside & ~excited]
+    assert cold.size and 200 < cold.min() and cold.max() < 300  # around the 250 Hz null, nothing else
+    runs, start = [], None  # the stretches of unexcited bins, by a plain loop
+    for k in np.flatnonzero(inside):
+        if not excited[k] and start is None:
+            start = k
+        if excited[k] and start is not None:
+            runs.append([float(f[start]), float(f[k - 1])])
+            start = None
+    assert band["unexcited_hz"] == runs and band["unexcited_count"] == len(runs)
+    _, c = signal.coherence(rec["u"] - rec["u"].mean(), rec["y"] - rec["y"].mean(), fs=1 / ts, window="hann",
+                            nperseg=SEGMENT, detrend=False)
+    assert analysis.band_mean(s.f, s.coherence["y"], band, s.method["segments"]) == pytest.approx(
+        float(np.mean(c[inside & excited])), abs=RTOL)
+
+
+def test_a_single_segment_gives_no_coherence_mean():
+    """γ² from one segment is 1 at every frequency (nothing averaged): its mean is None, not a perfect 1."""
+    rec = _record(20)
+    s = spectra(rec, "u", 1e-3)
+    assert s.method["segments"] == 1 and np.allclose(s.coherence["y"][s.psd["u"] > 0], 1.0)
+    assert analysis.band_mean(s.f, s.coherence["y"], excited_band(s.f, s.psd["u"]), s.method["segments"]) is None
 
 
 @pytest.mark.parametrize("kind", ["prbs", "clipped", "single_peak", "constant"])
@@ -179,4 +216,4 @@ def test_ingest_and_identify_of_a_channel_scaled_by_1e_250_exit_0_without_a_warn
     _, pu = signal.welch(u - u.mean(), fs=1 / ts, nperseg=SEGMENT, detrend=False)
     _, c = signal.coherence(u - u.mean(), y - y.mean(), fs=1 / ts, nperseg=SEGMENT, detrend=False)
     on = np.flatnonzero(pu >= pu.max() * 10 ** (-20 / 10))
-    assert tip["coherence_in_band"] == pytest.approx(float(np.mean(c[on[0]:on[-1] + 1])), abs=RTOL)
+    assert tip["coherence_in_band"] == pytest.approx(float(np.mean(c[on])), abs=RTOL)

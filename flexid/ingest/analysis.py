@@ -5,9 +5,10 @@
   more than :data:`CLIP_FRACTION` of its samples on one extreme in runs of ≥ :data:`CLIP_RUN`
   (a saturated sensor or ADC). The input sits on its extremes by design (PRBS, bang-bang).
 * **Excited band**: the frequencies where the input's Welch PSD is within :data:`BAND_DB` dB of
-  its peak (lowest and highest such bin, and the fraction of the input power in between).
+  its peak (lowest and highest such bin, the fraction of the input power in between, and the
+  stretches in between that are not: a PRBS's spectral nulls).
 * **Spectra** (:func:`spectra`): Welch's averaged periodogram of every channel, the record's mean
-  removed, segments of :data:`SEGMENT` samples (fewer for a shorter record), periodic Hann window,
+  removed, segments of :data:`SEGMENT` samples (fewer for a short record: :func:`segment_length`), periodic Hann window,
   50 % overlap, the one-sided PSD in unit²/Hz (the conventions and numbers of
   ``scipy.signal.welch``): frequency resolution fs/:data:`SEGMENT` (0.98 Hz at 1 kHz), and for N
   samples ⌊(N − SEGMENT)/(SEGMENT/2)⌋ + 1 segments averaged. Each channel is transformed once
@@ -18,7 +19,8 @@
 * **Coherence**: magnitude-squared coherence γ²(f) = |P_uy|²/(P_uu P_yy) of the input and each
   output from the same averaged spectra (``scipy.signal.coherence``'s estimate; tests/test_ingest_analysis.py
   compares both with scipy.signal); its mean over the excited band. γ² near 1: y is linear in u
-  there; low: noise, nonlinearity or no excitation.
+  there; low: noise, nonlinearity or no excitation. Its mean is taken over the excited bins only (not a null's),
+  and is None from a single segment (γ² ≡ 1 there: nothing was averaged).
 * **Tiny channels**: a channel whose values are all below :data:`flexid.decades.TINY` (1e-50) in magnitude (legal:
   1e-250 V) has squares or fourth powers below double precision's range (~1e-308: its PSD, std and rms would
   be 0 and its coherence 0/0). It is analysed as x / 10^e (:func:`flexid.decades.decade`): std and rms are scaled back, the PSD
@@ -38,6 +40,12 @@ CLIP_FRACTION = 0.001
 CLIP_RUN = 3
 BAND_DB = 20.0
 SEGMENT = 1024
+#: segments a short record is cut into at least (half-overlapping), when it is long enough (:func:`segment_length`)
+MIN_SEGMENTS = 8
+#: the shortest segment, samples
+MIN_SEGMENT = 16
+#: unexcited stretches listed in the excited band, at most
+UNEXCITED_LISTED = 20
 #: segments transformed at once (bounds the memory: BATCH · SEGMENT complex values per channel)
 BATCH = 256
 
@@ -118,7 +126,7 @@ def spectra(channels: dict[str, np.ndarray], input_name: str, ts: float, segment
     """
     names = list(channels)
     n = next(iter(channels.values())).size
-    nperseg = min(segment, n)
+    nperseg = segment_length(n, segment)
     hop = max(1, nperseg // 2)
     starts = np.arange(0, n - nperseg + 1, hop)
     window = hann(nperseg)
@@ -151,18 +159,38 @@ def spectra(channels: dict[str, np.ndarray], input_name: str, ts: float, segment
     return Spectra(np.fft.rfftfreq(nperseg, ts), psd, coh, method, decades)
 
 
+def segment_length(n: int, segment: int = SEGMENT) -> int:
+    """Samples per Welch segment of an ``n``-sample record: ``segment``; for a record too short for
+    :data:`MIN_SEGMENTS` half-overlapping segments of it, the largest power of two that gives that many (at
+    least :data:`MIN_SEGMENT`, at most ``n``): one segment of a short record would give γ² ≡ 1."""
+    if 2 * n >= (MIN_SEGMENTS + 1) * segment:
+        return segment
+    fitting = 2 ** int(np.floor(np.log2(max(2 * n / (MIN_SEGMENTS + 1), 1.0))))
+    return min(max(fitting, MIN_SEGMENT), segment, n)
+
+
 def excited_band(f: np.ndarray, p: np.ndarray) -> dict:
-    """Where the input's PSD ``p`` (over ``f``, Hz) is within :data:`BAND_DB` dB of its peak."""
+    """Where the input's PSD ``p`` (over ``f``, Hz) is within :data:`BAND_DB` dB of its peak: the lowest and highest
+    such frequency, and ``unexcited_hz``, the stretches ``[from, to]`` in between where it is not (at most
+    :data:`UNEXCITED_LISTED`; ``unexcited_count`` of them in all)."""
     if not np.any(p > 0):
         return {"low_hz": None, "high_hz": None, "power_fraction": 0.0, "threshold_db": BAND_DB}
-    on = np.flatnonzero(p >= p.max() * 10 ** (-BAND_DB / 10))
+    excited = p >= p.max() * 10 ** (-BAND_DB / 10)
+    on = np.flatnonzero(excited)
     lo, hi = int(on[0]), int(on[-1])
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], (~excited[lo:hi + 1]).view(np.int8), [0])))) + lo
+    gaps = [[float(f[a]), float(f[b - 1])] for a, b in zip(edges[::2], edges[1::2])]
     return {"low_hz": float(f[lo]), "high_hz": float(f[hi]), "power_fraction": float(p[lo:hi + 1].sum() / p.sum()),
-            "threshold_db": BAND_DB, "peak_hz": float(f[int(np.argmax(p))])}
+            "threshold_db": BAND_DB, "peak_hz": float(f[int(np.argmax(p))]),
+            "unexcited_hz": gaps[:UNEXCITED_LISTED], "unexcited_count": len(gaps)}
 
 
-def band_mean(f: np.ndarray, c: np.ndarray, band: dict) -> float | None:
-    if band.get("low_hz") is None:
+def band_mean(f: np.ndarray, c: np.ndarray, band: dict, segments: int) -> float | None:
+    """The mean of ``c`` (a coherence over ``f``) over the band's excited frequencies; None without a band, or from
+    ``segments`` < 2 (a single segment's γ² is 1 at every frequency)."""
+    if band.get("low_hz") is None or segments < 2:
         return None
     sel = (f >= band["low_hz"]) & (f <= band["high_hz"])
+    for a, b in band.get("unexcited_hz", []) if band.get("unexcited_count", 0) <= UNEXCITED_LISTED else []:
+        sel &= ~((f >= a) & (f <= b))
     return float(np.mean(c[sel])) if sel.any() else None

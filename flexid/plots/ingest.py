@@ -63,6 +63,14 @@ def time_series(path: Path, curves: dict, units: dict, title: str = "Recording")
     save_figure(fig, path)
 
 
+def _shade_band(ax, band: dict | None, label: str) -> None:
+    """The input's excited band shaded grey, the stretches inside it that are not excited (a PRBS's nulls) left white."""
+    if band and band.get("low_hz") is not None:
+        ax.axvspan(band["low_hz"], band["high_hz"], color="0.85", zorder=0, label=label)
+        for a, b in band.get("unexcited_hz", []):
+            ax.axvspan(a, b, color="white", zorder=0.5, lw=0)
+
+
 def spectra(path: Path, f: np.ndarray, psd: dict, units: dict, band: dict | None, decades: dict | None = None) -> None:
     """Welch PSD of every channel (unit²/Hz, log scale), the input's excited band shaded; ``decades``: channel → e of
     a tiny channel, whose PSD is in (10^e unit)²/Hz (:mod:`flexid.decades`)."""
@@ -71,8 +79,7 @@ def spectra(path: Path, f: np.ndarray, psd: dict, units: dict, band: dict | None
     for name, p in psd.items():
         unit = decade_unit(units.get(name, ""), (decades or {}).get(name, 0))
         ax.semilogy(f[1:], np.maximum(p[1:], 1e-300), lw=0.8, label=f"{name} ({unit}²/Hz)" if unit else name)
-    if band and band.get("low_hz") is not None:
-        ax.axvspan(band["low_hz"], band["high_hz"], color="0.85", zorder=0, label=f"excited band (−{band['threshold_db']:g} dB)")
+    _shade_band(ax, band, f"excited band (−{band['threshold_db']:g} dB)" if band else "")
     plain_log_labels(ax)  # "1e-06" decade labels: mathtext's would cost ~0.3 s in the plot process
     ax.set_xlabel("frequency (Hz)")
     ax.set_ylabel("power spectral density")
@@ -89,8 +96,7 @@ def coherence(path: Path, f: np.ndarray, curves: dict, input_name: str, band: di
     ax = fig.add_subplot()
     for name, c in curves.items():
         ax.plot(f, c, lw=0.8, label=f"{input_name} → {name}")
-    if band and band.get("low_hz") is not None:
-        ax.axvspan(band["low_hz"], band["high_hz"], color="0.85", zorder=0, label="excited band")
+    _shade_band(ax, band, "excited band")
     ax.set_ylim(0, 1.02)
     ax.set_xlabel("frequency (Hz)")
     ax.set_ylabel("coherence γ²")

@@ -149,7 +149,8 @@ def summary_of(ctx: StageContext, p: Prepared) -> tuple[dict, analysis.Spectra, 
         chans[name] = {"unit": ch.unit, "scale": ch.scale, "source": _source(ch), **analysis.channel_stats(x, name == idn.input),
                        "gaps": rec.gaps.get(name, {}), "trend_removed": rec.trend.get(name, {})}
         if name != idn.input:
-            chans[name]["coherence_in_band"] = analysis.band_mean(spec.f, spec.coherence[name], band)
+            chans[name]["coherence_in_band"] = analysis.band_mean(spec.f, spec.coherence[name], band,
+                                                                  spec.method["segments"])
     summary = {
         "source": "recording", "sample_time": ts, "samples": int(rec.t.size),
         "duration": float(f"{rec.t.size * ts:.12g}"), "channels": chans,
