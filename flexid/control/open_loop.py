@@ -25,6 +25,7 @@ from flexid.control.shaping import (
     insensitivity_band,
     residual_vibration,
 )
+from flexid.plant.excitation import active_end
 
 __all__ = ["ResidualMetrics", "residual_metrics", "rigid_tip_motion", "open_loop_manoeuvre",
            "closed_loop_residual", "analytic_curves", "measured_ratio_curve", "RATIOS"]
@@ -88,11 +89,6 @@ def rigid_tip_motion(fd_model, torque: np.ndarray) -> np.ndarray:
     return c * g * np.cumsum(np.cumsum(rhs))
 
 
-def _active_end(x: np.ndarray) -> int:
-    nz = np.flatnonzero(x)
-    return int(nz[-1] + 1) if nz.size else 0
-
-
 def open_loop_manoeuvre(fd_models: dict, torque: np.ndarray, shaper: GridShaper, time_step: float) -> dict:
     """The torque manoeuvre on every FD beam, unshaped and shaped, and its residual metrics.
 
@@ -120,7 +116,7 @@ def open_loop_manoeuvre(fd_models: dict, torque: np.ndarray, shaper: GridShaper,
     fine = GridShaper(shaper.samples * hold, shaper.amplitudes, time_step, shaper.design)
     tau = np.asarray(torque, dtype=float)
     shaped_tau = fine.apply(tau)
-    start = _active_end(shaped_tau) * time_step
+    start = active_end(shaped_tau) * time_step
     t = np.arange(tau.size) * time_step
     out: dict = {"_records": {}}
     for name, model in fd_models.items():
@@ -131,7 +127,7 @@ def open_loop_manoeuvre(fd_models: dict, torque: np.ndarray, shaper: GridShaper,
             flex = resp.tip_displacement - rigid_tip_motion(model, u)
             m = residual_metrics(t, resp.tip_deflection, start, flex).as_dict()
             m["peak_tip_deflection"] = float(np.max(np.abs(resp.tip_deflection)))
-            m["manoeuvre_end"] = _active_end(u) * time_step
+            m["manoeuvre_end"] = active_end(u) * time_step
             entry[label] = m
             curves.append(resp.tip_deflection)
         un = entry["unshaped"]["residual_tip_deflection"]
