@@ -218,12 +218,6 @@ def _lambda_squared(beam: BeamConfig, sections: int, dt: float) -> float:
     return lambda_squared(_beam_properties(beam, 1.0, 0.0), sections, dt)  # λ² involves neither hub nor payload
 
 
-def _lambda_time_step(beam: BeamConfig, sections: int) -> float:
-    """Largest Δt with λ² ≤ 1/4, s (the interior-row bound of the explicit scheme)."""
-    dx = beam.length / sections
-    return (LAMBDA_SQUARED_LIMIT * beam.mass_per_length * dx**4 / beam.flexural_rigidity) ** 0.5
-
-
 def _beam_properties(beam: BeamConfig, hub_inertia: float, payload_mass: float) -> BeamProperties:
     return BeamProperties(
         length=beam.length,
@@ -235,8 +229,7 @@ def _beam_properties(beam: BeamConfig, hub_inertia: float, payload_mass: float) 
 
 
 def _max_stable(beam: BeamConfig, sections: int, hub_inertia: float, payload_mass: float) -> float:
-    props = _beam_properties(beam, hub_inertia, payload_mass)
-    return min(_lambda_time_step(beam, sections), max_stable_time_step(props, sections))
+    return max_stable_time_step(_beam_properties(beam, hub_inertia, payload_mass), sections)  # the λ² and spectral bounds
 
 
 def excitation_type():
