@@ -56,6 +56,12 @@ def metric_cell(entry, key: str) -> str:
     return fmt(getattr(entry, key))
 
 
+def _loops(report: Report, controller) -> list[tuple[str, Any]]:
+    """``(plant, Loop)`` of ``controller`` (a :class:`flexid.documents.ControllerReport`) on each plant of
+    ``report.plants`` it was evaluated on (its entry is None on the others)."""
+    return [(plant, getattr(controller, plant)) for plant in report.plants if getattr(controller, plant) is not None]
+
+
 def _table(header: Iterable[str], rows: Iterable[Iterable[Any]]) -> str:
     header = list(header)
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
@@ -69,10 +75,7 @@ def _summary(report: Report, model: Model) -> list[str]:
     out.append(f"- Identified ARX order {model.order} at Ts = {fmt(model.sample_time)} s.")
     for opt, c in report.controllers.items():
         parts = []
-        for plant in report.plants:
-            m = getattr(c, plant)  # None: not evaluated on that plant
-            if m is None:
-                continue
+        for plant, m in _loops(report, c):
             if m.stable:
                 parts.append(f"{plant}: stable, rise {fmt(m.rise_time)} s, overshoot {fmt(m.overshoot_percent)} %")
             else:
@@ -212,10 +215,7 @@ def _metrics_table(report: Report) -> list[str]:
     rows = []
     for opt, c in report.controllers.items():
         g = c.gains
-        for plant in report.plants:
-            m = getattr(c, plant)  # None: not evaluated on that plant
-            if m is None:
-                continue
+        for plant, m in _loops(report, c):
             mg = m.margins
             gains = f"{fmt(g['kp'])} / {fmt(g['ki'])} / {fmt(g['kd'])}" + (f" / b {fmt(g['b'])}" if "b" in g else "")
             rows.append([opt.upper(), gains, plant,
@@ -461,10 +461,7 @@ def _disturbance(report: Report, signals: PlantSignals) -> list[str]:
     out.append("")
     rows = []
     for opt, c in report.controllers.items():
-        for plant in report.plants:
-            m = getattr(c, plant)  # None: not evaluated on that plant
-            if m is None:
-                continue
+        for plant, m in _loops(report, c):
             dm = m.disturbed
             rows.append([opt.upper(), plant] + [fmt(v) if m.stable else "diverges" for v in (
                 dm.deviation.peak, dm.deviation.rms, dm.overshoot_percent, dm.settling_time,
