@@ -9,7 +9,6 @@ from __future__ import annotations
 import numpy as np
 
 from flexid.control.cost import loop_cost
-from flexid.control.frequency import refined_peak
 from flexid.control.loops import (
     build_arx_loop,
     build_fd_loop,
@@ -22,6 +21,7 @@ from flexid.control.metrics import (
     deviation,
     effort,
     residual_vibration,
+    sensitivity_peak,
     stability_margins,
     step_info,
 )
@@ -260,15 +260,12 @@ def _shaped_pair(runs, unshaped: dict, shaper, args, fd: bool, y_scale: float, h
 
 
 def _sensitivity_peak(structure: PIDStructure, gains, Gf, w, zw, Gw) -> float:
-    """Ms = max |1/(1 + C_fb G)|: the grid's largest, every local maximum near it refined
-    (:func:`flexid.control.frequency.refined_peak`, as the tune stage's Ms)."""
+    """Ms = max |1/(1 + C_fb G)| (:func:`flexid.control.metrics.sensitivity_peak`, refined as the tune stage's Ms);
+    the grid's G is ``Gw = Gf(zw)``."""
     L = loop_frequency_response(structure, gains, Gf)
-
-    def S(wv):
-        return 1.0 / np.abs(1.0 + L(np.exp(1j * np.asarray(wv, dtype=float) * structure.Ts)))
-
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # the grid's G is Gw = Gf(zw)
-        return refined_peak(S, w, 1.0 / np.abs(1.0 + structure.feedback_response([list(gains[:3])], zw)[0] * Gw))
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        Lw = structure.feedback_response([list(gains[:3])], zw)[0] * Gw
+    return sensitivity_peak(lambda wv: L(np.exp(1j * np.asarray(wv, dtype=float) * structure.Ts)), w, Lw)
 
 
 def robustness_table(*, beam, variants, hold: int, Ts: float, N: float, controller: str, gains: dict, r: np.ndarray,

@@ -348,24 +348,27 @@ def stability_margins(
         pm, wgc = float(pms[pick]), float(wc[pick])
     else:
         pm, wgc = inf, nan
-    sm = _refined_stability_margin(L, w[ok], Lw[ok]) if ok.any() else nan
+    sm = nan
+    if ok.any():  # min |1 + L| on the circle = 1/Ms
+        peak = sensitivity_peak(L, w[ok], Lw[ok])
+        sm = float(1.0 / peak) if peak > 0 else inf
     with np.errstate(divide="ignore"):
         gm_db = float(20 * np.log10(gm)) if gm > 0 else -inf
     return Margins(gm, gm_db, pm, sm, wpc / (2 * np.pi), wgc / (2 * np.pi))
 
 
-def _refined_stability_margin(L, w: np.ndarray, Lw: np.ndarray) -> float:
-    """``min |1 + L|`` on the circle = 1/Ms, with every local maximum of ``|S|`` near the largest refined
-    (:func:`flexid.control.frequency.refined_peak`): the grid alone misses the top of sharp peaks."""
+def sensitivity_peak(L: Callable[[np.ndarray], np.ndarray], w: np.ndarray, Lw: np.ndarray) -> float:
+    """Ms = max |1/(1 + L)| on the unit circle: ``L(ω)`` the loop at ``exp(jωTs)`` (vectorised, ω in rad/s),
+    ``Lw`` its values on the ascending grid ``w`` (rad/s), every local maximum of ``|S|`` near the grid's largest
+    refined (:func:`flexid.control.frequency.refined_peak`): the grid alone misses the top of sharp peaks."""
     from flexid.control.frequency import refined_peak
 
     def S(x):
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             return 1.0 / np.abs(1.0 + L(x))
 
-    with np.errstate(divide="ignore"):
-        peak = refined_peak(S, w, 1.0 / np.abs(1.0 + Lw))
-    return float(1.0 / peak) if peak > 0 else float("inf")
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        return refined_peak(S, w, 1.0 / np.abs(1.0 + Lw))
 
 
 def effort(torque: np.ndarray) -> dict:
