@@ -419,10 +419,7 @@ class _Tracker:
             for old in reversed(self.good[:-1]):
                 ok_o, ms_o = model_check(self.rls.theta, self.ad.structure, old)
                 if ok_o and ms_o <= self.ad.ms_limit:
-                    rec.updates.append({"t": t, "sample": j, "design": old, "ms_model": ms_o, "kind": "fallback"})
-                    self.good.append(old)
-                    self.last_update = j
-                    return old
+                    return self._switch(rec, j, old, ms_o, "fallback")
         f0 = active.notch_hz or active.shaper_hz
         if abs(m.frequency_hz - f0) <= self.ad.shift_threshold * f0 or j - self.last_update < self.ad.min_interval:
             return None
@@ -433,10 +430,14 @@ class _Tracker:
             rec.rejected.append({"t": t, "frequency_hz": m.frequency_hz, "ms_model": ms, "reason": why})
             self.last_update = j  # the next attempt waits min_interval as after an update
             return None
-        rec.updates.append({"t": t, "sample": j, "design": cand, "ms_model": ms, "kind": "update"})
-        self.good.append(cand)
+        return self._switch(rec, j, cand, ms, "update")
+
+    def _switch(self, rec: LoopRecord, j: int, design: ControllerDesign, ms: float, kind: str) -> ControllerDesign:
+        """``design``, recorded as the switch (``kind``: update or fallback) at sample ``j``, Ms ``ms`` on the running model."""
+        rec.updates.append({"t": j * self.Ts, "sample": j, "design": design, "ms_model": ms, "kind": kind})
+        self.good.append(design)
         self.last_update = j
-        return cand
+        return design
 
 
 def run_scenario(sc: Scenario, design: ControllerDesign, adaptation: Adaptation | None = None,
