@@ -265,7 +265,6 @@ def fit_order(
     initial_covariance: float | str = 1.0e6,
     initial_state: str = "measured",
     snapshots: int = 1000,
-    max_lag: int = 25,
 ) -> OrderFit:
     """Estimate ARX with A = (1 − q⁻¹)^d A′, deg A′ = deg B = order, delay nk, by :func:`flexid.ident.arx.rls`.
 
@@ -282,7 +281,7 @@ def fit_order(
     ls_diff = float(np.linalg.norm(est.theta - theta_ls) / denom) if denom > 0 else 0.0
     resid_est = target - phi @ est.theta
     cov, sigma2 = parameter_covariance(phi, resid_est)
-    out = validate(data, model, max_lag=max_lag, label=f"order {order}", initial_state=initial_state,
+    out = validate(data, model, label=f"order {order}", initial_state=initial_state,
                    estimation_residuals=resid_est, estimation_input=data.u[t0 : data.n_estimation])
     if ls_diff > PRIOR_WARNING and initial_covariance != "exact":
         out["warnings"].append(
@@ -337,7 +336,7 @@ def estimated_free_run(model: ArxModel, u: np.ndarray, y: np.ndarray, u_past: np
     return forced + basis @ c
 
 
-def validate(data: Prepared, model: ArxModel, *, max_lag: int = 25, label: str = "model",
+def validate(data: Prepared, model: ArxModel, *, label: str = "model",
              initial_state: str = "measured", estimation_residuals: np.ndarray | None = None,
              estimation_input: np.ndarray | None = None) -> dict:
     """Validation quantities of ``model`` on the validation samples of ``data`` (OrderFit fields).
@@ -407,8 +406,8 @@ def validate(data: Prepared, model: ArxModel, *, max_lag: int = 25, label: str =
         fit_percent_one_step=sysid.fit_percent(y_val, y1),
         aic=sysid.aic(resid, p),
         fpe=sysid.fpe(resid, p),
-        whiteness=sysid.whiteness(r_resid, max_lag),
-        cross_correlation=sysid.cross_correlation(r_resid, r_input, max_lag),
+        whiteness=sysid.whiteness(r_resid),
+        cross_correlation=sysid.cross_correlation(r_resid, r_input),
         residual_record=record,
         poles=poles,
         modal_frequencies_hz=freqs,
