@@ -110,10 +110,9 @@ def _resonances(A: np.ndarray, Ts: float, zeta_max: float = 0.2) -> np.ndarray:
 
 def model_plant(a, b, nk: int, Ts: float, u_scale: float) -> LoopPlant:
     """The identified ARX model (normalised units) in regressor coordinates."""
-    A, B, C = arx_regressor_plant(a, b, nk)
-    bb = np.concatenate([np.zeros(int(nk) - 1), np.atleast_1d(np.asarray(b, dtype=float))])
-    return LoopPlant("model", A, B, C, float(u_scale), resonances=_resonances(A, Ts),
-                     arx=(np.atleast_1d(np.asarray(a, dtype=float)), bb))
+    A, B, C = arx_regressor_plant(a, b, nk)  # C = [−a, b′], b′ = b after the delay's leading zeros
+    na = np.size(a)
+    return LoopPlant("model", A, B, C, float(u_scale), resonances=_resonances(A, Ts), arx=(-C[:na], C[na:]))
 
 
 def fd_plant(fd_state_space, hold: int, u_scale: float, y_scale: float, *, damping_ratio: float,
