@@ -349,13 +349,10 @@ class GridShaper:
         return _fir(self.samples, self.amplitudes)
 
     def step_levels(self, samples: int) -> np.ndarray:
-        """The shaped unit step: ``Σ_{n_i ≤ k} A_i``, shape (samples,) (exactly 1.0 after the last impulse)."""
-        out = np.zeros(int(samples))
-        for n, a in zip(self.samples, self.amplitudes):
-            if n < out.size:
-                out[n:] += a
-        if self.samples[-1] < out.size:
-            out[self.samples[-1]:] = 1.0
+        """The shaped unit step: ``Σ_{n_i ≤ k} A_i``, shape (samples,) (exactly 1.0 from the last impulse on)."""
+        out = np.ones(int(samples))
+        k = min(out.size, int(self.samples[-1]))
+        out[:k] = np.cumsum(self.fir()[:k])  # the impulses' running sum, in their order
         return out
 
     def as_dict(self) -> dict:
