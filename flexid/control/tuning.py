@@ -33,7 +33,6 @@ from flexid.documents import Summary
 from flexid.errors import ConfigError, DataError
 from flexid.optim import OPTIMIZERS, OptimResult
 from flexid.optim.base import at_bound
-from flexid.registry import Registry
 
 __all__ = ["BeamSource", "TuneOutcome", "tune_controller", "tuning_plants", "rank_to_cost"]
 
@@ -111,9 +110,6 @@ def _fd_plants(cfg, src: PlantSource) -> list[LoopPlant]:
             for z, m in fd_variants(src.beam, cfg.variants)]
 
 
-#: the values of ``tune.plants``: name → ``builder(tune_cfg, PlantSource) -> [LoopPlant, …]``
-#: (a new kind registers here and in the ``tune.plants`` setting)
-PLANT_KINDS: Registry[Callable] = Registry("tune plant kind")
 def _uncertain_plants(prefix: str):
     def build(cfg, src: PlantSource) -> list[LoopPlant]:
         return [dataclasses.replace(model_plant(a_i, b_i, src.nk, src.Ts, src.u_scale), name=n)
@@ -121,11 +117,12 @@ def _uncertain_plants(prefix: str):
     return build
 
 
-PLANT_KINDS.register("model", _model_plants)
-PLANT_KINDS.register("fd", _fd_plants)
-# the identified model's uncertainty, for a recording without an FD simulator (flexid.ident.uncertainty)
-PLANT_KINDS.register("model_samples", _uncertain_plants("model_sample:"))
-PLANT_KINDS.register("model_modes", _uncertain_plants("model_modes:"))
+#: the values of ``tune.plants``, in the order their plants are listed: name → ``builder(tune_cfg, PlantSource) ->
+#: [LoopPlant, …]`` (a new kind goes here and in the ``tune.plants`` setting); model_samples and model_modes are the
+#: identified model's uncertainty, for a recording without an FD simulator (flexid.ident.uncertainty)
+PLANT_KINDS: dict[str, Callable] = {"model": _model_plants, "fd": _fd_plants,
+                                    "model_samples": _uncertain_plants("model_sample:"),
+                                    "model_modes": _uncertain_plants("model_modes:")}
 
 #: spawn key (under the run seed) of the model_samples draw, apart from every optimiser's stream
 SAMPLES_STREAM = 1 << 17
@@ -367,13 +364,6 @@ class RobustEvaluator:
         return out
 
 
-#: the cost evaluators of the tune workflow: ``paper`` when ``tune`` is the paper's problem
-#: (``TuneConfig.paper_path``), else ``robust``
-EVALUATORS: Registry[type] = Registry("tune evaluator")
-EVALUATORS.register("paper", PaperEvaluator)
-EVALUATORS.register("robust", RobustEvaluator)
-
-
 def _run_optimizers(cfg, evaluator, setup: TuneSetup, seed: int, progress, warnings: list[str]):
     """Every optimiser of ``tune.optimizers`` on the evaluator's cost, each from its own random stream."""
     runs: dict[str, OptimResult] = {}
@@ -498,7 +488,8 @@ def tune_controller(plant: dict, cfg, seed: int, *, normalization: dict | None =
     if not cfg.paper_path:
         setup = dataclasses.replace(setup, uncertain=tuple(uncertainty_models(cfg, plant, seed)))
         warnings += _idle_mode_models(setup.uncertain, plant["a"])
-    evaluator = EVALUATORS["paper" if cfg.paper_path else "robust"](cfg, setup, seed, beam)
+    # the cost evaluator: PaperEvaluator when tune is the paper's problem (TuneConfig.paper_path), else RobustEvaluator
+    evaluator = (PaperEvaluator if cfg.paper_path else RobustEvaluator)(cfg, setup, seed, beam)
     runs, walls, counts = _run_optimizers(cfg, evaluator, setup, seed, progress, warnings)
     _require_a_stable_run(runs, evaluator.cutoff, cfg, setup.structure.gain_names)
     steps, t_pick = _step_responses(runs, cfg, setup)
