@@ -6,6 +6,8 @@ variants. The evaluate stage reads the artifacts, calls :func:`evaluate_controll
 
 from __future__ import annotations
 
+from dataclasses import asdict
+
 import numpy as np
 
 from flexid.control.cost import loop_cost
@@ -123,8 +125,8 @@ def _summarise(runs, poles, dc, margins, r0, cfg, Ts, cost_kind, fd: bool, y_sca
     final = dc * r0 if stable and np.isfinite(dc) else r0
     out = {}
     for label, run in runs.items():
-        m = step_info(run["t"], run["y"], final_value=final, reference=r0, settling_band=cfg.settling_band,
-                      rise_limits=tuple(cfg.rise_limits)).as_dict()
+        m = asdict(step_info(run["t"], run["y"], final_value=final, reference=r0, settling_band=cfg.settling_band,
+                             rise_limits=tuple(cfg.rise_limits)))
         m["cost"] = loop_cost(run["e"], Ts, cost_kind)
         eff = effort(run["torque"])
         m["effort"] = {"peak_torque": eff["peak"], "rms_torque": eff["rms"]}
@@ -156,7 +158,7 @@ def _summarise(runs, poles, dc, margins, r0, cfg, Ts, cost_kind, fd: bool, y_sca
     report["spectral_radius"] = rho
     report["dc_gain"] = dc
     # an infinite margin (no crossover) is written as null: say which crossovers exist
-    report["margins"] = {**margins.as_dict(), "phase_crossover": bool(np.isfinite(margins.phase_crossover_hz)),
+    report["margins"] = {**asdict(margins), "phase_crossover": bool(np.isfinite(margins.phase_crossover_hz)),
                          "gain_crossover": bool(np.isfinite(margins.gain_crossover_hz))}
     if fd:
         report["reference_m"] = r0 * y_scale

@@ -14,7 +14,7 @@ Pure numerical core: numpy/scipy only, no file I/O, no config objects.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -65,9 +65,6 @@ class StepInfo:
     rose: bool
     settled: bool
     finite: bool
-
-    def as_dict(self) -> dict:
-        return asdict(self)
 
 
 def _crossing_time(t: np.ndarray, y: np.ndarray, i: int, level: float) -> float:
@@ -212,9 +209,6 @@ class Margins:
     stability_margin: float
     phase_crossover_hz: float
     gain_crossover_hz: float
-
-    def as_dict(self) -> dict:
-        return asdict(self)
 
 
 def bisect_roots(f: Callable[[np.ndarray], np.ndarray], lo: np.ndarray, hi: np.ndarray, sign_lo: np.ndarray,

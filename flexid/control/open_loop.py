@@ -44,9 +44,6 @@ class ResidualMetrics:
     rms_tip_deflection: float
     start: float
 
-    def as_dict(self) -> dict:
-        return dataclasses.asdict(self)
-
 
 def residual_metrics(t, tip_deflection, start: float, flexible_tip_displacement=None) -> ResidualMetrics:
     """Residual metrics of records at times ``t`` (s) from ``start`` (s) on.
@@ -107,7 +104,7 @@ def open_loop_manoeuvre(fd_models: dict, torque: np.ndarray, shaper: GridShaper,
     Returns
     -------
     dict
-        ``name → {"unshaped": ResidualMetrics.as_dict() + peak, "shaped": …, "ratio": shaped/unshaped
+        ``name → {"unshaped": the ResidualMetrics fields + peak, "shaped": …, "ratio": shaped/unshaped
         residual tip deflection}`` and ``"_records"``: ``name → (t, deflection unshaped, shaped)``.
     """
     hold = int(round(shaper.time_step / time_step))
@@ -125,7 +122,7 @@ def open_loop_manoeuvre(fd_models: dict, torque: np.ndarray, shaper: GridShaper,
         for label, u in (("unshaped", tau), ("shaped", shaped_tau)):
             resp = model.simulate(u)
             flex = resp.tip_displacement - rigid_tip_motion(model, u)
-            m = residual_metrics(t, resp.tip_deflection, start, flex).as_dict()
+            m = dataclasses.asdict(residual_metrics(t, resp.tip_deflection, start, flex))
             m["peak_tip_deflection"] = float(np.max(np.abs(resp.tip_deflection)))
             m["manoeuvre_end"] = active_end(u) * time_step
             entry[label] = m
