@@ -37,7 +37,7 @@ class LoopRows:
     ----------
     dr, dy, kiT, k2 : ndarray (rows,)
         ``u = ξ − k2 η + dr r − dy y_f``, ``ξ⁺ = ξ + kiT (r − y_f)`` (shift-operator PID of
-        :meth:`flexid.control.pid.PIDStructure.z_matrices`).
+        :meth:`flexid.control.pid.PIDStructure.matrices`).
     cr, pole : float
         ``η⁺ = pole η + cr r − y_f``.
     notch : ndarray (5,)

@@ -107,7 +107,7 @@ def close_loop(Ap: np.ndarray, Bp: np.ndarray, Cp: np.ndarray, ctrl: ControllerM
         xc⁺ = Bc_y Cp x + Ac xc + Bc_r r
 
     It is linear in the controller's matrices, so closing the loop with the parameter basis of
-    :meth:`~flexid.control.pid.PIDStructure.delta_basis` (``plant_dynamics=False`` for all but the
+    :meth:`~flexid.control.pid.PIDStructure.basis` (``plant_dynamics=False`` for all but the
     constant part) gives the templates of a population's loops.
 
     Returns
@@ -148,7 +148,7 @@ def _loop_delta(plant: DeltaPlant, G, N: float, with_reference_state: bool,
     Acl : (P, M, M), Br : (P, M) input matrix of r, Bd : (M,) input matrix of d
     """
     s = _structure(N, plant.Ts, structure)
-    ctrl = s.delta_matrices(s.delta_parameters(G))
+    ctrl = s.matrices(s.delta_parameters(G), delta=True)
     Acl, Br, Bd = close_loop(plant.A, plant.B, plant.C, ctrl)
     if with_reference_state:
         P, M0, _ = Acl.shape
@@ -169,7 +169,7 @@ def loop_templates(plant: DeltaPlant, N: float, structure: PIDStructure | None =
     s = _structure(N, plant.Ts, structure)
     n = plant.order
     M = n + s.states + 1
-    basis = s.delta_basis()
+    basis = s.basis(delta=True)
     T = np.zeros((len(basis), M, M))
     for i, ctrl in enumerate(basis):
         Acl, Br, _ = close_loop(plant.A, plant.B, plant.C, ctrl, plant_dynamics=(i == 0))
@@ -255,7 +255,7 @@ def step_responses_at(a, b, G, N: float, Ts: float, step: int, count: int, refer
             x = x + Es @ x
         y = X[:, :, :n] @ plant.C
         r = X[:, :, M - 1]
-        C = s.delta_matrices(s.delta_parameters(G))
+        C = s.matrices(s.delta_parameters(G), delta=True)
         u = np.einsum("pkc,pc->pk", X[:, :, n:M - 1], C.C)
         if s.two_dof or s.notch is not None:
             u = u + C.D[:, 0, None] * r + C.D[:, 1, None] * y
@@ -303,7 +303,7 @@ def regressor_loop(a, b, nk: int, N: float, Ts: float, G: np.ndarray,
     """
     s = _structure(N, Ts, structure)
     Ap, Bp, cy0 = arx_regressor_plant(a, b, nk)
-    basis = s.z_basis()
+    basis = s.basis(delta=False)
     parts = [close_loop(Ap, Bp, cy0, ctrl, plant_dynamics=(i == 0)) for i, ctrl in enumerate(basis)]
     T, R = np.array([Acl[0] for Acl, _, _ in parts]), np.array([Br[0] for _, Br, _ in parts])
     G = s.gains(G)

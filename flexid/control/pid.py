@@ -170,7 +170,7 @@ class PIDStructure:
     eq. 24 has ``θ = [D, Kd N, Ki]`` (``D = Dr = Dy = Kp + Kd N``); ``pid2dof`` has
     ``θ = [Dr, Dy, Kd N, Ki]`` (``Dr = Kp b``). The matrices are affine in ``θ``, so a closed loop
     around any strictly proper plant is ``T0 + Σ θ_i T_i`` with templates ``T_i`` obtained by
-    closing the loop with :meth:`delta_basis` (``flexid.control.loops``). The shift-operator
+    closing the loop with :meth:`basis` (``flexid.control.loops``). The shift-operator
     parameters (:meth:`z_parameters`) are those of the state ``η = f/(N Ts)``:
     ``[D, Kd N² Ts, Ki Ts]`` (resp. ``[Dr, Dy, Kd N² Ts, Ki Ts]``).
     """
@@ -240,21 +240,15 @@ class PIDStructure:
             dy = dr
         return dr, dy, kd, ki
 
-    def delta_matrices(self, theta) -> ControllerMatrices:
-        """The controller in δ, state ``[x_I, f]`` (module docstring), for parameters ``θ`` (P, ·)."""
-        return self._matrices(theta, delta=True)
+    def matrices(self, theta, delta: bool) -> ControllerMatrices:
+        """The controller for parameters ``θ`` (P, ·): in δ (``delta``), state ``[x_I, f]`` (module docstring); else
+        in the shift operator, state ``[ξ, η] = [x_I, f/(N Ts)]``, for z-parameters ``θ``.
 
-    def z_matrices(self, theta) -> ControllerMatrices:
-        """The controller in the shift operator, state ``[ξ, η] = [x_I, f/(N Ts)]``, for z-parameters ``θ``.
-
-        ``ξ⁺ = ξ + Ki Ts (r − y)``, ``η⁺ = p η + (c r − y)``, ``u = ξ − Kd N² Ts η + Dr r − Dy y``:
-        the δ form's ``I + Ts A_δ`` after the state scaling ``f = N Ts η``.
+        Shift form: ``ξ⁺ = ξ + Ki Ts (r − y)``, ``η⁺ = p η + (c r − y)``, ``u = ξ − Kd N² Ts η + Dr r − Dy y``:
+        the δ form's ``I + Ts A_δ`` after the state scaling ``f = N Ts η``. θ's last two entries are ``Kd N, Ki``
+        (δ) or ``Kd N² Ts, Ki Ts`` (shift); the integrator's diagonal is 0 or 1, the filter's −N or p, its
+        inputs ``N (c r − y)`` or ``c r − y``.
         """
-        return self._matrices(theta, delta=False)
-
-    def _matrices(self, theta, delta: bool) -> ControllerMatrices:
-        """Both forms: θ's last two entries are ``Kd N, Ki`` (δ) or ``Kd N² Ts, Ki Ts`` (shift);
-        the integrator's diagonal is 0 or 1, the filter's −N or p, its inputs ``N (c r − y)`` or ``c r − y``."""
         dr, dy, kd, ki = self._split(theta)
         P, c = dr.size, 0.0 if self.two_dof else 1.0
         a_int, a_filter, f = (0.0, -self.N, self.N) if delta else (1.0, self.pole, 1.0)
@@ -267,26 +261,20 @@ class PIDStructure:
         D = np.column_stack([dr, -dy])
         return _with_notch(ControllerMatrices(A, B, C, D), self.notch, delta, self.Ts)
 
-    def delta_basis(self) -> list[ControllerMatrices]:
-        """``[M(0), M(e_1) − M(0), …]``: the constant part and the derivative in each δ-parameter."""
-        return self._basis(self.delta_matrices)
-
-    def z_basis(self) -> list[ControllerMatrices]:
-        """As :meth:`delta_basis` for the shift-operator form."""
-        return self._basis(self.z_matrices)
-
-    def _basis(self, make) -> list[ControllerMatrices]:
+    def basis(self, delta: bool) -> list[ControllerMatrices]:
+        """``[M(0), M(e_1) − M(0), …]`` of :meth:`matrices`: the constant part and the derivative in each
+        δ-parameter (``delta``) or z-parameter."""
         m = 4 if self.two_dof else 3
-        zero = make(np.zeros((1, m)))
+        zero = self.matrices(np.zeros((1, m)), delta)
         out = [zero]
         for i in range(m):
-            Mi = make(np.eye(m)[i:i + 1])
+            Mi = self.matrices(np.eye(m)[i:i + 1], delta)
             out.append(ControllerMatrices(Mi.A - zero.A, Mi.B - zero.B, Mi.C - zero.C, Mi.D - zero.D))
         return out
 
     def state_space(self, G) -> ControllerMatrices:
-        """The shift-operator realisation for gains ``G`` (:meth:`z_matrices` of :meth:`z_parameters`)."""
-        return self.z_matrices(self.z_parameters(G))
+        """The shift-operator realisation for gains ``G`` (:meth:`matrices` of :meth:`z_parameters`)."""
+        return self.matrices(self.z_parameters(G), delta=False)
 
     def feedback_residues(self, G) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``C_fb(z) = Dy + r_I/(z − 1) + r_f/(z − p)`` (``u`` from ``−y``) from :meth:`state_space`.

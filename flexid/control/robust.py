@@ -325,7 +325,7 @@ class RobustCost:
 
         s = self.structure
         P = G.shape[0]
-        M = dataclasses.replace(s, notch=None).z_matrices(s.z_parameters(G))  # the PID part; the notch apart
+        M = dataclasses.replace(s, notch=None).matrices(s.z_parameters(G), delta=False)  # the PID part; the notch apart
         S = 2 if self.load_amplitude != 0.0 else 1
         K = self.K
         r = np.zeros((S, K))
