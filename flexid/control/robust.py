@@ -199,30 +199,23 @@ def batch_margins(L: np.ndarray) -> dict:
         # phase crossovers
         s = np.sign(im[i])
         idx = np.nonzero(s[:-1] * s[1:] < 0)[0]
-        best = None
+        margins = []
         for j in idx:
             f = im[i, j] / (im[i, j] - im[i, j + 1])
             Lc = L[i, j] + f * (L[i, j + 1] - L[i, j])
             if Lc.real < 0 and abs(L[i, j + 1] - L[i, j]) < 0.5 * abs(Lc) + 1e-300:
-                g = -20.0 * np.log10(abs(Lc.real))
-                if best is None or abs(g) < abs(best):
-                    best = g
-        if best is not None:
-            gm_db[i] = best
+                margins.append(-20.0 * np.log10(abs(Lc.real)))
+        gm_db[i] = min(margins, key=abs, default=np.inf)  # the first of the smallest |margin|
         # gain crossovers
         s = np.sign(lm[i])
         idx = np.nonzero((s[:-1] * s[1:] < 0) & np.isfinite(lm[i, :-1]) & np.isfinite(lm[i, 1:]))[0]
-        bestp = None
+        margins = []
         for j in idx:
             f = lm[i, j] / (lm[i, j] - lm[i, j + 1])
             ph0, ph1 = np.angle(L[i, j]), np.angle(L[i, j + 1])
             dph = np.remainder(ph1 - ph0 + np.pi, 2 * np.pi) - np.pi
-            ph = ph0 + f * dph
-            m = np.remainder(np.degrees(ph), 360.0) - 180.0
-            if bestp is None or abs(m) < abs(bestp):
-                bestp = m
-        if bestp is not None:
-            pm[i] = bestp
+            margins.append(np.remainder(np.degrees(ph0 + f * dph), 360.0) - 180.0)
+        pm[i] = min(margins, key=abs, default=np.inf)
     return {"sensitivity_peak": ms, "gain_margin_db": gm_db, "phase_margin_deg": pm}
 
 
