@@ -110,7 +110,7 @@ def _resonances(A: np.ndarray, Ts: float, zeta_max: float = 0.2) -> np.ndarray:
 
 def model_plant(a, b, nk: int, Ts: float, u_scale: float) -> LoopPlant:
     """The identified ARX model (normalised units) in regressor coordinates."""
-    A, B, C = arx_regressor_plant(a, b, nk)  # C = [−a, b′], b′ = b after the delay's leading zeros
+    A, B, C = arx_regressor_plant(a, b, nk)  # C = [−a, b′]: b′ is b behind the delay's nk − 1 leading zeros
     na = np.size(a)
     return LoopPlant("model", A, B, C, float(u_scale), resonances=_resonances(A, Ts), arx=(-C[:na], C[na:]))
 
