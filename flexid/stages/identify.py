@@ -59,10 +59,6 @@ class ParameterSnapshot(BaseModel):
     b: list[float]
 
 
-def _poles(p: np.ndarray) -> list[list[float]]:
-    return [[float(z.real), float(z.imag)] for z in p]
-
-
 def _test(t: sysid.CorrelationTest) -> dict:
     return {"p_value": t.p_value, "passed": t.passed, "fraction_outside": t.fraction_outside, "bound": t.bound,
             "statistic": t.statistic, "max_lag": int(np.max(np.abs(t.lags)))}
@@ -82,7 +78,7 @@ def _entry(fit: OrderFit, data, natural=()) -> dict:
         **{k: getattr(fit.model, k) for k in MODEL_FIELDS},
         **{k: getattr(fit, k) for k in FIT_FIELDS},
         "b_physical": fit.model.b * (data.y_scale / data.u_scale),
-        "poles": _poles(fit.poles),
+        "poles": [[float(z.real), float(z.imag)] for z in fit.poles],  # [re, im], as result.json's
         "modes": mode_table(fit.modal_frequencies_hz, fit.damping_ratios, natural),
         "whiteness": _test(fit.whiteness),
         "cross_correlation": _test(fit.cross_correlation),
