@@ -6,10 +6,11 @@ variants. The evaluate stage reads the artifacts, calls :func:`evaluate_controll
 
 from __future__ import annotations
 
+from dataclasses import asdict
+
 import numpy as np
 
 from flexid.control.cost import loop_cost
-from flexid.control.frequency import refined_peak
 from flexid.control.loops import (
     build_arx_loop,
     build_fd_loop,
@@ -22,6 +23,7 @@ from flexid.control.metrics import (
     deviation,
     effort,
     residual_vibration,
+    sensitivity_peak,
     stability_margins,
     step_info,
 )
@@ -123,8 +125,8 @@ def _summarise(runs, poles, dc, margins, r0, cfg, Ts, cost_kind, fd: bool, y_sca
     final = dc * r0 if stable and np.isfinite(dc) else r0
     out = {}
     for label, run in runs.items():
-        m = step_info(run["t"], run["y"], final_value=final, reference=r0, settling_band=cfg.settling_band,
-                      rise_limits=tuple(cfg.rise_limits)).as_dict()
+        m = asdict(step_info(run["t"], run["y"], final_value=final, reference=r0, settling_band=cfg.settling_band,
+                             rise_limits=tuple(cfg.rise_limits)))
         m["cost"] = loop_cost(run["e"], Ts, cost_kind)
         eff = effort(run["torque"])
         m["effort"] = {"peak_torque": eff["peak"], "rms_torque": eff["rms"]}
@@ -156,7 +158,7 @@ def _summarise(runs, poles, dc, margins, r0, cfg, Ts, cost_kind, fd: bool, y_sca
     report["spectral_radius"] = rho
     report["dc_gain"] = dc
     # an infinite margin (no crossover) is written as null: say which crossovers exist
-    report["margins"] = {**margins.as_dict(), "phase_crossover": bool(np.isfinite(margins.phase_crossover_hz)),
+    report["margins"] = {**asdict(margins), "phase_crossover": bool(np.isfinite(margins.phase_crossover_hz)),
                          "gain_crossover": bool(np.isfinite(margins.gain_crossover_hz))}
     if fd:
         report["reference_m"] = r0 * y_scale
@@ -260,15 +262,12 @@ def _shaped_pair(runs, unshaped: dict, shaper, args, fd: bool, y_scale: float, h
 
 
 def _sensitivity_peak(structure: PIDStructure, gains, Gf, w, zw, Gw) -> float:
-    """Ms = max |1/(1 + C_fb G)|: the grid's largest, every local maximum near it refined
-    (:func:`flexid.control.frequency.refined_peak`, as the tune stage's Ms)."""
+    """Ms = max |1/(1 + C_fb G)| (:func:`flexid.control.metrics.sensitivity_peak`, refined as the tune stage's Ms);
+    the grid's G is ``Gw = Gf(zw)``."""
     L = loop_frequency_response(structure, gains, Gf)
-
-    def S(wv):
-        return 1.0 / np.abs(1.0 + L(np.exp(1j * np.asarray(wv, dtype=float) * structure.Ts)))
-
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # the grid's G is Gw = Gf(zw)
-        return refined_peak(S, w, 1.0 / np.abs(1.0 + structure.feedback_response([list(gains[:3])], zw)[0] * Gw))
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        Lw = structure.feedback_response([list(gains[:3])], zw)[0] * Gw
+    return sensitivity_peak(lambda wv: L(np.exp(1j * np.asarray(wv, dtype=float) * structure.Ts)), w, Lw)
 
 
 def robustness_table(*, beam, variants, hold: int, Ts: float, N: float, controller: str, gains: dict, r: np.ndarray,

@@ -25,6 +25,7 @@ from flexid.control.shaping import (
     insensitivity_band,
     residual_vibration,
 )
+from flexid.plant.excitation import active_end
 
 __all__ = ["ResidualMetrics", "residual_metrics", "rigid_tip_motion", "open_loop_manoeuvre",
            "closed_loop_residual", "analytic_curves", "measured_ratio_curve", "RATIOS"]
@@ -42,9 +43,6 @@ class ResidualMetrics:
     residual_tip_displacement: float
     rms_tip_deflection: float
     start: float
-
-    def as_dict(self) -> dict:
-        return dataclasses.asdict(self)
 
 
 def residual_metrics(t, tip_deflection, start: float, flexible_tip_displacement=None) -> ResidualMetrics:
@@ -88,11 +86,6 @@ def rigid_tip_motion(fd_model, torque: np.ndarray) -> np.ndarray:
     return c * g * np.cumsum(np.cumsum(rhs))
 
 
-def _active_end(x: np.ndarray) -> int:
-    nz = np.flatnonzero(x)
-    return int(nz[-1] + 1) if nz.size else 0
-
-
 def open_loop_manoeuvre(fd_models: dict, torque: np.ndarray, shaper: GridShaper, time_step: float) -> dict:
     """The torque manoeuvre on every FD beam, unshaped and shaped, and its residual metrics.
 
@@ -111,7 +104,7 @@ def open_loop_manoeuvre(fd_models: dict, torque: np.ndarray, shaper: GridShaper,
     Returns
     -------
     dict
-        ``name → {"unshaped": ResidualMetrics.as_dict() + peak, "shaped": …, "ratio": shaped/unshaped
+        ``name → {"unshaped": the ResidualMetrics fields + peak, "shaped": …, "ratio": shaped/unshaped
         residual tip deflection}`` and ``"_records"``: ``name → (t, deflection unshaped, shaped)``.
     """
     hold = int(round(shaper.time_step / time_step))
@@ -120,7 +113,7 @@ def open_loop_manoeuvre(fd_models: dict, torque: np.ndarray, shaper: GridShaper,
     fine = GridShaper(shaper.samples * hold, shaper.amplitudes, time_step, shaper.design)
     tau = np.asarray(torque, dtype=float)
     shaped_tau = fine.apply(tau)
-    start = _active_end(shaped_tau) * time_step
+    start = active_end(shaped_tau) * time_step
     t = np.arange(tau.size) * time_step
     out: dict = {"_records": {}}
     for name, model in fd_models.items():
@@ -129,9 +122,9 @@ def open_loop_manoeuvre(fd_models: dict, torque: np.ndarray, shaper: GridShaper,
         for label, u in (("unshaped", tau), ("shaped", shaped_tau)):
             resp = model.simulate(u)
             flex = resp.tip_displacement - rigid_tip_motion(model, u)
-            m = residual_metrics(t, resp.tip_deflection, start, flex).as_dict()
+            m = dataclasses.asdict(residual_metrics(t, resp.tip_deflection, start, flex))
             m["peak_tip_deflection"] = float(np.max(np.abs(resp.tip_deflection)))
-            m["manoeuvre_end"] = _active_end(u) * time_step
+            m["manoeuvre_end"] = active_end(u) * time_step
             entry[label] = m
             curves.append(resp.tip_deflection)
         un = entry["unshaped"]["residual_tip_deflection"]

@@ -110,10 +110,9 @@ def _resonances(A: np.ndarray, Ts: float, zeta_max: float = 0.2) -> np.ndarray:
 
 def model_plant(a, b, nk: int, Ts: float, u_scale: float) -> LoopPlant:
     """The identified ARX model (normalised units) in regressor coordinates."""
-    A, B, C = arx_regressor_plant(a, b, nk)
-    bb = np.concatenate([np.zeros(int(nk) - 1), np.atleast_1d(np.asarray(b, dtype=float))])
-    return LoopPlant("model", A, B, C, float(u_scale), resonances=_resonances(A, Ts),
-                     arx=(np.atleast_1d(np.asarray(a, dtype=float)), bb))
+    A, B, C = arx_regressor_plant(a, b, nk)  # C = [−a, b′]: b′ is b behind the delay's nk − 1 leading zeros
+    na = np.size(a)
+    return LoopPlant("model", A, B, C, float(u_scale), resonances=_resonances(A, Ts), arx=(-C[:na], C[na:]))
 
 
 def fd_plant(fd_state_space, hold: int, u_scale: float, y_scale: float, *, damping_ratio: float,
@@ -200,30 +199,23 @@ def batch_margins(L: np.ndarray) -> dict:
         # phase crossovers
         s = np.sign(im[i])
         idx = np.nonzero(s[:-1] * s[1:] < 0)[0]
-        best = None
+        margins = []
         for j in idx:
             f = im[i, j] / (im[i, j] - im[i, j + 1])
             Lc = L[i, j] + f * (L[i, j + 1] - L[i, j])
             if Lc.real < 0 and abs(L[i, j + 1] - L[i, j]) < 0.5 * abs(Lc) + 1e-300:
-                g = -20.0 * np.log10(abs(Lc.real))
-                if best is None or abs(g) < abs(best):
-                    best = g
-        if best is not None:
-            gm_db[i] = best
+                margins.append(-20.0 * np.log10(abs(Lc.real)))
+        gm_db[i] = min(margins, key=abs, default=np.inf)  # the first of the smallest |margin|
         # gain crossovers
         s = np.sign(lm[i])
         idx = np.nonzero((s[:-1] * s[1:] < 0) & np.isfinite(lm[i, :-1]) & np.isfinite(lm[i, 1:]))[0]
-        bestp = None
+        margins = []
         for j in idx:
             f = lm[i, j] / (lm[i, j] - lm[i, j + 1])
             ph0, ph1 = np.angle(L[i, j]), np.angle(L[i, j + 1])
             dph = np.remainder(ph1 - ph0 + np.pi, 2 * np.pi) - np.pi
-            ph = ph0 + f * dph
-            m = np.remainder(np.degrees(ph), 360.0) - 180.0
-            if bestp is None or abs(m) < abs(bestp):
-                bestp = m
-        if bestp is not None:
-            pm[i] = bestp
+            margins.append(np.remainder(np.degrees(ph0 + f * dph), 360.0) - 180.0)
+        pm[i] = min(margins, key=abs, default=np.inf)
     return {"sensitivity_peak": ms, "gain_margin_db": gm_db, "phase_margin_deg": pm}
 
 
@@ -326,7 +318,7 @@ class RobustCost:
 
         s = self.structure
         P = G.shape[0]
-        M = dataclasses.replace(s, notch=None).z_matrices(s.z_parameters(G))  # the PID part; the notch apart
+        M = dataclasses.replace(s, notch=None).matrices(s.z_parameters(G), delta=False)  # the PID part; the notch apart
         S = 2 if self.load_amplitude != 0.0 else 1
         K = self.K
         r = np.zeros((S, K))
