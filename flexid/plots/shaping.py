@@ -12,8 +12,8 @@ from typing import Mapping
 
 import numpy as np
 
-from flexid.plots.lines import envelope, figure, finish
 from flexid.plots import style
+from flexid.plots.lines import envelope, figure, finish
 
 
 def _finish(fig, ax, path: Path, xlabel: str, ylabel: str, title: str, legend_loc: str) -> None:
