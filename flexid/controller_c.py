@@ -260,13 +260,19 @@ FLEXID_REAL flexid_controller_step_si(flexid_controller_state *s, FLEXID_REAL r,
 """
 
 
+def comment_text(text: str) -> str:
+    """``text`` (a unit from the config: any printable line) safe inside a C comment: a ``*/`` would end the comment
+    and the rest compile as code, a ``/*`` draw -Wcomment's warning."""
+    return text.replace("*/", "* /").replace("/*", "/ *")
+
+
 def _signal_words(signals: dict | None) -> dict:
     """The header's names of u and of the physical units: the beam's torque, or a recording's channels."""
     if signals is None:
         return {"control": "torque", "si_units": "r, y in the output's unit, returns the torque (N m)"}
 
     def named(name: str, unit: str) -> str:
-        return f"{name} ({unit})" if unit else name
+        return f"{name} ({comment_text(unit)})" if unit else name
 
     return {"control": signals["input"], "si_units": f"r, y: {named(signals['output'], signals['output_unit'])}; "
                                                     f"returns {named(signals['input'], signals['input_unit'])}"}
@@ -289,7 +295,7 @@ def c_sources(doc: dict, version: str) -> tuple[str, str]:
     header = HEADER.format(version=version, max_states=MAX_STATES, ts=_lit(ts), u_scale=_lit(doc["u_scale"]),
                            y_scale=_lit(doc["y_scale"]), ids=ids, **_signal_words(doc.get("signals")), **parts)
     sat = doc.get("saturation")
-    unit = (sat or {}).get("unit", "N m")
+    unit = comment_text((sat or {}).get("unit", "N m"))
     limits = LIMITS.format(u_min="-1e300", u_max="1e300") if not sat else (
         LIMITS_NOTE.format(lo=_lit(sat["torque_min"]), hi=_lit(sat["torque_max"]), unit=f" {unit}" if unit else "")
         + LIMITS.format(u_min=_lit(sat["u_min"]), u_max=_lit(sat["u_max"])))

@@ -382,3 +382,24 @@ def test_the_source_compiles_under_an_embedded_builds_warnings(tmp_path, flags):
            str(tmp_path / "fc.o"), str(tmp_path / "flexid_controller.c"), "-I", str(tmp_path)]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr[:3000]
+
+
+@pytest.mark.parametrize("unit", ["V */ int oops; /*", "V */ oops /*", "m/*s"])
+def test_a_unit_that_closes_a_c_comment_stays_inside_it(tmp_path, unit):
+    """A channel's unit (any printable line in the config) is written into the header's comments: ``*/`` ended the
+    comment and the rest compiled as code (``int oops;`` became a global, ``oops`` a syntax error)."""
+    from flexid.controller_c import c_sources, saturation_document
+
+    m = {"A": [[0.0]], "B": [[0.0, 0.0]], "C": [0.0], "D": [1.0, 0.0]}
+    signals = {"input": "u", "input_unit": unit, "output": "tip", "output_unit": unit}
+    doc = {"controllers": {"ga": {"state_space": m, "Ts": 0.004}}, "c_ids": {"ga": 0}, "u_scale": 1.0,
+           "y_scale": 1.0, "signals": signals, "saturation": saturation_document((-1.0, 1.0), 1.0, unit)}
+    header, source = c_sources(doc, "test")
+    (tmp_path / "flexid_controller.h").write_text(header)
+    (tmp_path / "flexid_controller.c").write_text(source)
+    proc = subprocess.run([CC, "-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror", "-c", "-o", str(tmp_path / "fc.o"),
+                           str(tmp_path / "flexid_controller.c"), "-I", str(tmp_path)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[:2000]
+    symbols = subprocess.run(["nm", str(tmp_path / "fc.o")], capture_output=True, text=True).stdout
+    assert "oops" not in symbols
+    assert ("oops" in header) == ("oops" in unit)  # the unit is still said, inside its comment
