@@ -123,6 +123,7 @@ def test_infeasible_is_said_plainly(tmp_path, run):
             assert f"{opt.upper()} is INFEASIBLE" in r.output or "INFEASIBLE" in r.output
             assert f"**{opt.upper()}: NOT FEASIBLE.**" in md
     assert not all(result[o]["feasible"] for o in ("ga", "pso", "de"))  # 0 % overshoot on 3 plants
+    assert "MSE of eq. 25" not in md.split("## Controllers")[-1]  # the cost is itae: the report says so, not "MSE"
 
 
 class CornerSettings(Section):

@@ -107,15 +107,19 @@ def _identification(model: Model, summary: Summary | Recording) -> list[str]:
     common = [o for o in PAPER_TABLE1 if o in sweep and math.isfinite(_f(sweep[o].mse_one_step))]
     if common:
         ratios = [(_f(sweep[o].mse_one_step) / PAPER_TABLE1[o]) for o in common]
+        span = (f"MSE is {fmt(ratios[0], 2)}×" if len(ratios) == 1 else
+                f"MSEs are {fmt(min(ratios), 2)}× to {fmt(max(ratios), 2)}×")
+        why = ("which on a recording may be over-fitting its noise as well as ill-conditioned (or not converged) "
+               "higher-order estimates" if isinstance(summary, Recording) else "which on noise-free simulated data "
+               "points to ill-conditioned (or not converged) higher-order estimates rather than to over-fitting noise")
         out.append(
-            f"Against Table 1 the run's one-step MSEs are {fmt(min(ratios), 2)}× to {fmt(max(ratios), 2)}× the paper's. "
+            f"Against Table 1 the run's one-step {span} the paper's. "
             "The paper gives neither the beam's parameters, the torque amplitude nor the noise, so its numbers cannot be "
             "matched exactly; more importantly a one-step MSE on finely sampled, normalised data is tiny for almost any "
             "model (consecutive samples barely differ), so it hardly separates the orders — the free-run simulation MSE "
             "and the fit % show the real differences. The paper's MSE *rising* with the order (2.85e-8 at order 2 to "
             "6.11e-7 at order 8) could not happen on the estimation data for nested least-squares fits; on the "
-            "validation half it means the higher orders generalise worse, which on noise-free simulated data points "
-            "to ill-conditioned (or not converged) higher-order estimates rather than to over-fitting noise."
+            f"validation half it means the higher orders generalise worse, {why}."
         )
     out += _eq16(sweep.get(2))
     freqs = summary.natural_frequencies_hz[:3]
@@ -264,8 +268,9 @@ def _against_the_paper(ctl: dict, result: Result) -> list[str]:
             s += (f"{names} sit{'s' if len(at_upper + at_lower) == 1 else ''} on the search box "
                   f"({', '.join(f'{k} ≤ {fmt(bounds[k][1])}' for k in at_upper)}"
                   + (", " if at_upper and at_lower else "")
-                  + f"{', '.join(f'{k} ≥ {fmt(bounds[k][0])}' for k in at_lower)}): the MSE of eq. 25 keeps falling as the "
-                  "loop gets faster, so the box, not the cost, sets the response. ")
+                  + f"{', '.join(f'{k} ≥ {fmt(bounds[k][0])}' for k in at_lower)}): the cost "
+                  + ("(the MSE of eq. 25) " if result.cost == "mse" else f"({result.cost}) ")
+                  + "keeps falling as the loop gets faster, so the box, not the cost, sets the response. ")
         s += ("The paper states neither its box nor the derivative filter N nor the plant gain in normalised units "
               "(u_scale/y_scale, set by the unstated torque amplitude and beam), which fix the speed of the optimum; "
               "its slower rise points to a tighter box or a smaller normalised gain.")
