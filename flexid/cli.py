@@ -188,7 +188,7 @@ def run(
     wait: float = WaitOpt,
     plot_format: PlotFormat = PlotFormatOpt,
 ) -> None:
-    """Run simulate (or ingest, for a config with an ingest section), identify, tune and evaluate; a stage whose artifacts are current (same config section, same input hashes) is skipped, a stale one reruns with everything downstream."""
+    """Run simulate (or ingest, for a config with an ingest section), identify, tune and evaluate (and adapt, for a config with an adapt section); a stage whose artifacts are current (same config section, same input hashes) is skipped, a stale one reruns with everything downstream."""
     _run_locked(config, runs_dir, quiet, wait, plot_format, None, force)
 
 

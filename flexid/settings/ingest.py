@@ -98,8 +98,9 @@ class Recording(Section):
                                                  "or linear interpolation across it (at the record's start or end: the nearest finite value)")
     max_gap_ratio: float = Field(1.5, gt=1, le=1000, description="uniform-grid check: the largest step may be at most "
                                  "this times the median step (larger: an error naming it)")
-    jitter_tolerance: float = Field(0.01, gt=0, lt=0.5, description="uniform-grid check: steps may differ from the "
-                                    "sample time by at most this fraction (std); more needs resample: linear")
+    jitter_tolerance: float = Field(0.01, gt=0, lt=0.5, description="uniform-grid check: the std of the times about "
+                                    "their least-squares grid at most this fraction of the sample time; more needs "
+                                    "resample: linear")
 
     @field_validator("channels")
     @classmethod
