@@ -465,3 +465,52 @@ def test_values_up_to_the_bound_give_finite_results_and_no_warning(tmp_path):
     want = scaled - np.polyval(np.polyfit(k, scaled, 1), k)
     got = read_mcap_record(tmp_path / "runs/rec/ingest/signals.mcap")["out"]
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * 1e50)
+
+
+def _json_mcap(path: Path, messages: list[dict]) -> None:
+    import json
+
+    from mcap.writer import Writer
+
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        cid = w.register_channel("/rig", "json", w.register_schema("S", "jsonschema", b"{}"))
+        for k, m in enumerate(messages):
+            w.add_message(cid, log_time=k * 10_000_000, publish_time=k * 10_000_000, data=json.dumps(m).encode())
+        w.finish()
+
+
+def test_a_missing_nested_field_lists_the_fields_where_the_path_stops(workdir):
+    t, u, y = _signals()
+    _json_mcap(workdir / "bad.mcap", [{"u": a, "tip pos": {"x": b, "z": 0.0}} for a, b in zip(u, y)])
+    _config(workdir, path="bad.mcap", extra="", u='topic: /rig, field: "u"', y="topic: /rig, field: '[\"tip pos\"].y'")
+    _bad(workdir, "bad.mcap", "no such field in message 0", "'tip pos' has: x, z")
+
+
+def test_a_json_boolean_is_named_as_json_writes_it(workdir):
+    t, u, y = _signals()
+    _json_mcap(workdir / "bad.mcap", [{"u": a, "y": True} for a in u])
+    _config(workdir, path="bad.mcap", extra="", u='topic: /rig, field: "u"', y='topic: /rig, field: "y"')
+    _bad(workdir, "bad.mcap", "'true' is not a number")
+
+
+def test_an_index_into_a_mat_struct_says_it_is_a_struct(workdir):
+    import scipy.io
+
+    t, u, y = _signals()
+    scipy.io.savemat(workdir / "bad.mat", {"u": u, "logsout": {"tip": y, "hub": y}})
+    _config(workdir, path="bad.mat", extra="sample_time: 0.01", u="variable: u", y='variable: "logsout[1]"')
+    _bad(workdir, "bad.mat", "'logsout[1]': a struct, not a matrix", "tip, hub")
+
+
+def test_times_in_ms_read_as_seconds_are_warned_about(tmp_path):
+    """A time column in ms with time_scale left at 1: Ts = 10 s is legal but implausible for a rig; it is said,
+    naming time_scale (and not said for the same record in seconds)."""
+    t, u, y = _signals()
+    for scale, warned in ((1000.0, True), (1.0, False)):
+        _csv(tmp_path / "rec.csv", [f"{a * scale!r},{b!r},{c!r}" for a, b, c in zip(t, u, y)])
+        _config(tmp_path)
+        r = runner.invoke(app, ["ingest", str(tmp_path / "rec.yaml"), "--runs-dir", str(tmp_path / "runs"), "--quiet"])
+        assert r.exit_code == 0, r.output
+        assert ("time_scale: 0.001" in r.output) == warned, r.output

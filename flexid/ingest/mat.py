@@ -77,6 +77,9 @@ def _pick(path: Path, data: dict, spec: str) -> np.ndarray:
                 raise DataError(f"{path}: no variable {shown!r} (there is: {have})")
             node = node[p]
         else:
+            if isinstance(node, dict):
+                raise DataError(f"{path}: {shown!r}: a struct, not a matrix (its fields: "
+                                f"{', '.join(k for k in node if not k.startswith('__'))}); name a field: name.field")
             a = np.atleast_2d(np.asarray(node))
             if a.shape[0] < a.shape[1]:  # a row per channel
                 a = a.T

@@ -35,6 +35,23 @@ def _fields_of(message: Any) -> list[str]:
     return [s for s in slots if not s.startswith("_")]
 
 
+def _where_missing(message: Any, parts: list) -> str:
+    """What a field path that is not in ``message`` finds: the fields of the deepest node it reaches ("the message
+    has: ..." or "'tip pos' has: x, z")."""
+    node, reached = message, []
+    for p in parts:
+        try:
+            node = _get(node, [p])
+        except (KeyError, IndexError, AttributeError, TypeError):
+            break
+        reached.append(p)
+    if not reached:
+        return f"the message has: {', '.join(_fields_of(message))}"
+    name = "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in reached).lstrip(".")
+    fields = _fields_of(node)
+    return f"{name!r} has: {', '.join(fields)}" if fields else f"{name!r} is {type(node).__name__}, not a message"
+
+
 def _decoders() -> list:
     from mcap.decoder import DecoderFactory
 
@@ -135,13 +152,14 @@ def _value(path, topic, spec, k, decoded, parts) -> float:
         v = _get(decoded, parts)
     except (KeyError, AttributeError, TypeError):
         raise DataError(f"{path}: topic {topic!r}, field {spec!r}: no such field in message {k} "
-                        f"(the message has: {', '.join(_fields_of(decoded))})") from None
+                        f"({_where_missing(decoded, parts)})") from None
     except IndexError:
         raise DataError(f"{path}: topic {topic!r}, field {spec!r}: index out of range in message {k}") from None
     if v is None:  # JSON null: a gap
         return float("nan")
     if isinstance(v, bool) or not isinstance(v, (int, float, np.number)):
-        raise DataError(f"{path}: topic {topic!r}, field {spec!r}, message {k}: {str(v)[:40]!r} is not a number")
+        shown = ("true" if v else "false") if isinstance(v, bool) else str(v)[:40]  # a JSON true, not Python's True
+        raise DataError(f"{path}: topic {topic!r}, field {spec!r}, message {k}: {shown!r} is not a number")
     return float(v)
 
 

@@ -205,9 +205,23 @@ def _coarse_resampling(p: Prepared, cfg) -> list[str]:
     return out
 
 
+#: a recording's samples this far apart or more (s) are warned about: a flexible link is sampled at hundreds of Hz
+SLOW_SAMPLES = 1.0
+
+
+def _slow_samples(p: Prepared, cfg) -> list[str]:
+    """A warning when the recorded times put the samples :data:`SLOW_SAMPLES` or more apart: times in ms or µs read
+    as seconds (``time_scale`` left at 1) give a sample time 10³ or 10⁶ too large, and every frequency as much too low."""
+    ts = p.estimation.sample_time
+    if cfg.estimation.time is None or ts < SLOW_SAMPLES:
+        return []
+    return [f"ingest.estimation.time_scale: the samples are {ts:g} s apart ({cfg.estimation.time_scale:g} s per unit of "
+            f"the time column {cfg.estimation.time!r}); if its times are in ms or µs, set time_scale: 0.001 or 1e-6"]
+
+
 def run(ctx: StageContext) -> None:
     p = ctx.prepared.pop(STAGE, None) or prepare(ctx)
-    for warning in _coarse_resampling(p, ctx.config.ingest) + p.notes:
+    for warning in _coarse_resampling(p, ctx.config.ingest) + _slow_samples(p, ctx.config.ingest) + p.notes:
         ctx.warn(warning)
     units = _units(ctx)
     doc = "one recorded sample: t s, " + ", ".join(f"{n} {u}".strip() for n, u in units.items() if n != "t")
