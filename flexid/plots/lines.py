@@ -45,6 +45,9 @@ def save_figure(fig, path) -> None:
         fig.savefig(path)
 
 
+#: natural frequencies marked on a spectrum figure (simulate's and identify's)
+SPECTRUM_MODES = 6
+
 #: the figure size most figures use, inches (640 × 360 pixels at 100 dpi)
 FIGSIZE = (6.4, 3.6)
 

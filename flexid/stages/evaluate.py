@@ -116,7 +116,11 @@ def _open_loop(cfg, modes: list | None, beam, Ts: float, hold: int | None) -> di
     from flexid.control import open_loop as ol_core
     from flexid.control.shaping import build_shaper, shaper_modes
     from flexid.plant.beam import build_fd_model
-    from flexid.plant.excitation import excitation_problems, generate_excitation
+    from flexid.plant.excitation import (
+        active_end,
+        excitation_problems,
+        generate_excitation,
+    )
 
     ol, key = cfg.open_loop, "evaluate.open_loop.shaper"
     if beam is None or hold is None:
@@ -133,7 +137,7 @@ def _open_loop(cfg, modes: list | None, beam, Ts: float, hold: int | None) -> di
         raise ConfigError(f"{exc} (evaluate.open_loop.duration: {ol.duration:g} s)" if "horizon" in str(exc) else str(exc)) from None
     torque = generate_excitation(ol.torque, n, dt, np.random.default_rng(np.random.SeedSequence(0)))
     ratios = np.round(np.linspace(0.5, 1.5, 11), 12)  # true/design frequency ratios of the measured curve
-    last = (int(np.flatnonzero(torque)[-1]) + 1) * dt if torque.any() else 0.0  # s: the torque's end
+    last = active_end(torque) * dt  # s: the torque's end
     # the shaped manoeuvre's end, with the longest shaper of the curve (designed at f/1.5), and a sample
     if last + ratios[-1] * shaper.duration + Ts >= (n - 1) * dt:
         raise ConfigError(f"evaluate.open_loop.duration: {ol.duration:g} s leaves no free vibration after the shaped "

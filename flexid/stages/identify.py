@@ -38,15 +38,16 @@ from flexid.ident.workflow import (
     prepare,
     sweep,
 )
+from flexid.plots.lines import SPECTRUM_MODES
 from flexid.stages import StageContext
 from flexid.store import catalog
-from flexid.store.mcap import read_signals, sample_time_ns, write_signals
+from flexid.store.mcap import SIGNAL_FIELDS, read_signals, sample_time_ns, write_signals
 from flexid.text import MISSING, number
 
 STAGE = "identify"
 PARAMETER_SNAPSHOTS = 1000
-UNITS = {"torque": "N m", "hub_angle": "rad", "tip_displacement": "m", "tip_deflection": "m"}
-SPECTRUM_MODES = 6
+#: the simulated beam's signals and their units (a recording's channels add theirs)
+UNITS = {k: unit for k, (_, unit) in SIGNAL_FIELDS.items() if k != "t"}
 
 
 class ParameterSnapshot(BaseModel):

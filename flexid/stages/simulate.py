@@ -26,11 +26,11 @@ from flexid.plant.excitation import (
     excitation_summary,
     generate_excitation,
 )
+from flexid.plots.lines import SPECTRUM_MODES
 from flexid.stages import StageContext
-from flexid.store.mcap import write_signals
+from flexid.store.mcap import SIGNAL_FIELDS, write_signals
 
 STAGE = "simulate"
-SPECTRUM_MODES = 6  # natural frequencies drawn on the spectrum plot
 
 
 #: independent random streams of one run, ``default_rng((seed, k))``; the estimation output noise keeps
@@ -124,7 +124,7 @@ def _summary(cfg, seed: int, model, columns: dict, response, val_columns: dict |
                   "seed": seed, "applied_to": ["tip_displacement", "tip_deflection"]
                   + (["hub_angle"] if cfg.hub_angle_noise_std > 0 else [])},
         "peaks": {k: float(np.max(np.abs(getattr(response, k)))) for k in ("hub_angle", "tip_displacement", "tip_deflection")},
-        "units": {"t": "s", "torque": "N m", "hub_angle": "rad", "tip_displacement": "m", "tip_deflection": "m"},
+        "units": {k: unit for k, (_, unit) in SIGNAL_FIELDS.items()},
     }
     if val_columns is not None:
         summary["validation"] = {
