@@ -128,8 +128,27 @@ def test_a_prbs_null_inside_the_band_is_listed_and_left_out_of_the_coherence_mea
     assert band["unexcited_hz"] == runs and band["unexcited_count"] == len(runs)
     _, c = signal.coherence(rec["u"] - rec["u"].mean(), rec["y"] - rec["y"].mean(), fs=1 / ts, window="hann",
                             nperseg=SEGMENT, detrend=False)
-    assert analysis.band_mean(s.f, s.coherence["y"], band, s.method["segments"]) == pytest.approx(
+    assert analysis.band_mean(s.coherence["y"], s.psd["u"], s.method["segments"]) == pytest.approx(
         float(np.mean(c[inside & excited])), abs=RTOL)
+
+
+def test_the_coherence_mean_leaves_out_every_null_of_a_periodic_input_however_many(tmp_path):
+    """A 127-sample PRBS period repeated has a line spectrum: with Hann leakage the bins between the lines fall below
+    −20 dB, dozens of stretches (more than summary.json lists): the mean is still over the excited bins only (the
+    excited bins from scipy.signal.welch's PSD, the coherence scipy.signal.coherence's)."""
+    ts, n = 1e-3, 20 * SEGMENT
+    rng = np.random.default_rng(8)
+    period = rng.choice([-1.0, 1.0], size=127)
+    u = np.resize(period, n)
+    y = signal.lfilter([0.0, 0.2, 0.1], [1.0, -1.5, 0.7], u) + 0.05 * rng.standard_normal(n)
+    s = spectra({"u": u, "y": y}, "u", ts)
+    band = excited_band(s.f, s.psd["u"])
+    assert band["unexcited_count"] > analysis.UNEXCITED_LISTED
+    _, pu = signal.welch(u - u.mean(), fs=1 / ts, window="hann", nperseg=SEGMENT, detrend=False)
+    _, c = signal.coherence(u - u.mean(), y - y.mean(), fs=1 / ts, window="hann", nperseg=SEGMENT, detrend=False)
+    on = pu >= pu.max() * 10 ** (-20 / 10)
+    assert analysis.band_mean(s.coherence["y"], s.psd["u"], s.method["segments"]) == pytest.approx(
+        float(np.mean(c[on])), abs=RTOL)
 
 
 def test_a_single_segment_gives_no_coherence_mean():
@@ -137,7 +156,7 @@ def test_a_single_segment_gives_no_coherence_mean():
     rec = _record(20)
     s = spectra(rec, "u", 1e-3)
     assert s.method["segments"] == 1 and np.allclose(s.coherence["y"][s.psd["u"] > 0], 1.0)
-    assert analysis.band_mean(s.f, s.coherence["y"], excited_band(s.f, s.psd["u"]), s.method["segments"]) is None
+    assert analysis.band_mean(s.coherence["y"], s.psd["u"], s.method["segments"]) is None
 
 
 @pytest.mark.parametrize("kind", ["prbs", "clipped", "single_peak", "constant"])

@@ -505,7 +505,22 @@ def test_a_package_in_the_current_folder_does_not_draw_the_figures(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert not (shadow / "__init__.py.imported").exists()
     assert (tmp_path / "work" / "out" / "s" / "simulate" / "plots" / "torque.png").is_file()
-    assert "PYTHONSAFEPATH" not in env and os.environ.get("PYTHONSAFEPATH") == env.get("PYTHONSAFEPATH")
+
+
+@pytest.mark.parametrize("value", [None, "", "0", "1"])
+def test_starting_the_plot_processes_leaves_the_environment_as_it_was(monkeypatch, value):
+    """The fork server and the tracker start with PYTHONSAFEPATH=1; the command's own environment (what its other
+    children get) is as it was: unset, or the user's value."""
+    if value is None:
+        monkeypatch.delenv("PYTHONSAFEPATH", raising=False)
+    else:
+        monkeypatch.setenv("PYTHONSAFEPATH", value)
+    before = dict(os.environ)
+    w = PlotWorker(processes=1).start()
+    try:
+        assert dict(os.environ) == before
+    finally:
+        w.abort()
 
 
 _TRACKER = (

@@ -169,28 +169,28 @@ def segment_length(n: int, segment: int = SEGMENT) -> int:
     return min(max(fitting, MIN_SEGMENT), segment, n)
 
 
+def excited(p: np.ndarray) -> np.ndarray:
+    """Whether each bin of the input's PSD ``p`` is within :data:`BAND_DB` dB of its peak (all False for p ≡ 0)."""
+    return (p >= p.max() * 10 ** (-BAND_DB / 10)) & (p > 0)
+
+
 def excited_band(f: np.ndarray, p: np.ndarray) -> dict:
-    """Where the input's PSD ``p`` (over ``f``, Hz) is within :data:`BAND_DB` dB of its peak: the lowest and highest
-    such frequency, and ``unexcited_hz``, the stretches ``[from, to]`` in between where it is not (at most
-    :data:`UNEXCITED_LISTED`; ``unexcited_count`` of them in all)."""
-    if not np.any(p > 0):
+    """Where the input's PSD ``p`` (over ``f``, Hz) is within :data:`BAND_DB` dB of its peak (:func:`excited`): the
+    lowest and highest such frequency, and ``unexcited_hz``, every stretch ``[from, to]`` in between where it is not
+    (summary.json lists :data:`UNEXCITED_LISTED` of them, ``unexcited_count`` in all)."""
+    on = np.flatnonzero(excited(p))
+    if on.size == 0:
         return {"low_hz": None, "high_hz": None, "power_fraction": 0.0, "threshold_db": BAND_DB}
-    excited = p >= p.max() * 10 ** (-BAND_DB / 10)
-    on = np.flatnonzero(excited)
     lo, hi = int(on[0]), int(on[-1])
-    edges = np.flatnonzero(np.diff(np.concatenate(([0], (~excited[lo:hi + 1]).view(np.int8), [0])))) + lo
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], (~excited(p)[lo:hi + 1]).view(np.int8), [0])))) + lo
     gaps = [[float(f[a]), float(f[b - 1])] for a, b in zip(edges[::2], edges[1::2])]
     return {"low_hz": float(f[lo]), "high_hz": float(f[hi]), "power_fraction": float(p[lo:hi + 1].sum() / p.sum()),
-            "threshold_db": BAND_DB, "peak_hz": float(f[int(np.argmax(p))]),
-            "unexcited_hz": gaps[:UNEXCITED_LISTED], "unexcited_count": len(gaps)}
+            "threshold_db": BAND_DB, "peak_hz": float(f[int(np.argmax(p))]), "unexcited_hz": gaps,
+            "unexcited_count": len(gaps)}
 
 
-def band_mean(f: np.ndarray, c: np.ndarray, band: dict, segments: int) -> float | None:
-    """The mean of ``c`` (a coherence over ``f``) over the band's excited frequencies; None without a band, or from
-    ``segments`` < 2 (a single segment's γ² is 1 at every frequency)."""
-    if band.get("low_hz") is None or segments < 2:
-        return None
-    sel = (f >= band["low_hz"]) & (f <= band["high_hz"])
-    for a, b in band.get("unexcited_hz", []) if band.get("unexcited_count", 0) <= UNEXCITED_LISTED else []:
-        sel &= ~((f >= a) & (f <= b))
-    return float(np.mean(c[sel])) if sel.any() else None
+def band_mean(c: np.ndarray, p: np.ndarray, segments: int) -> float | None:
+    """The mean of ``c`` (a coherence) over the bins the input's PSD ``p`` excites (:func:`excited`); None where it
+    excites none, or from ``segments`` < 2 (a single segment's γ² is 1 at every frequency)."""
+    sel = excited(p)
+    return float(np.mean(c[sel])) if sel.any() and segments >= 2 else None

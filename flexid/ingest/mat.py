@@ -7,6 +7,7 @@ or ``struct.field`` a field of a struct (Simulink's "structure with time": ``log
 
 from __future__ import annotations
 
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -32,11 +33,20 @@ def _load(path: Path) -> tuple[dict, str]:
     try:
         return scipy.io.loadmat(path, simplify_cells=True), "v5"
     except NotImplementedError:  # v7.3: an HDF5 file with MATLAB's 512-byte header
+        if not _is_hdf5(path) and _h5py_installed():
+            raise DataError(f"{path}: not a readable MATLAB .mat file (its header says v7.3, but it is not HDF5)") from None
         return _load_h5(path), "v7.3"
-    except Exception as exc:  # scipy's MatReadError, and what garbage makes its parser raise (IndexError, ...)
+    except (scipy.io.matlab.MatReadError, ValueError, TypeError, OSError, IndexError, KeyError, struct.error) as exc:
+        # scipy's own error, and what garbage makes its parser raise (random bytes: IndexError)
         if _is_hdf5(path):  # HDF5 without MATLAB's header (h5py, other tools)
             return _load_h5(path), "v7.3"
         raise DataError(f"{path}: not a readable MATLAB .mat file ({type(exc).__name__}: {exc})") from None
+
+
+def _h5py_installed() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("h5py") is not None
 
 
 def _is_hdf5(path: Path) -> bool:

@@ -193,4 +193,5 @@ def read_mcap(path: Path, rec) -> RawRecording:
     return RawRecording(path, channels, time=common if shared else None,
                         times={} if shared else {n: times[topic_of[n]] for n in channels}, where=where,
                         time_source=source, info={"format": "mcap", "topics": {t: {"messages": len(stamps[t]),
-                        "encoding": encodings.get(t, "")} for t in topics}, "time_origin": int(origin)})
+                        "encoding": encodings.get(t, "")} for t in topics},
+                        **({} if seconds else {"time_origin": int(origin)})})  # ns subtracted from every stamp

@@ -246,7 +246,7 @@ def _resampled(raw: RawRecording, rec, times: dict[str, np.ndarray]) -> Record:
     _, ts_fit, resid = _grid_fit(first[used[name]])
     time = {"source": raw.time_source, "resampled": True, "method": "linear", "start": float(lo),
             **_step_facts(np.concatenate(steps), resid, ts_fit), "recorded_samples": int(first.size),
-            "samples_dropped_by_trim": int(first.size - first[used[name]].size)}
+            "samples_dropped_by_trim": int(first.size - first[_trim(first, rec)].size)}  # as without resampling
     return Record(grid, channels, ts, time, gaps)
 
 

@@ -87,19 +87,31 @@ def fork_available() -> bool:
 
 
 @contextmanager
-def _safe_path():
-    """``PYTHONSAFEPATH=1`` for the interpreters multiprocessing starts in the body (its resource tracker, the fork
-    server): started with ``python -c``, each would put the current folder first on its import path, and a
-    ``flexid/`` or ``matplotlib/`` folder there, not the installed package, would draw the figures."""
+def _child_interpreter():
+    """For the body, the stop signals held (:func:`flexid.interrupts.held`) and ``PYTHONSAFEPATH=1``: an interpreter
+    multiprocessing starts in it (its resource tracker, the fork server) inherits the mask, and is started with
+    ``python -c``, which would put the current folder first on its import path (a ``flexid/`` or ``matplotlib/``
+    folder there, not the installed package, would draw the figures)."""
     previous = os.environ.get("PYTHONSAFEPATH")
     os.environ["PYTHONSAFEPATH"] = "1"
     try:
-        yield
+        with interrupts.held():
+            yield
     finally:
         if previous is None:
             del os.environ["PYTHONSAFEPATH"]
         else:
             os.environ["PYTHONSAFEPATH"] = previous
+
+
+def start_resource_tracker() -> None:
+    """Start multiprocessing's resource tracker (once) as :func:`_child_interpreter` says: with SIGHUP blocked in it
+    too, a hang-up sent to the process group (a closed terminal) does not kill it (whoever shares it, the plot
+    processes or a dask cluster, restarted it with a warning or a traceback per shared-memory name)."""
+    from multiprocessing import resource_tracker
+
+    with _child_interpreter():  # it blocks SIGINT and SIGTERM itself, and unblocks them here
+        resource_tracker.ensure_running()
 
 
 def _exit_when_orphaned(command: int) -> None:
@@ -186,13 +198,12 @@ class PlotWorker(AbstractContextManager):
         if self._executor is None:
             import multiprocessing
             from concurrent.futures import ProcessPoolExecutor
-            from multiprocessing import forkserver, resource_tracker
+            from multiprocessing import forkserver
 
             context = multiprocessing.get_context("forkserver")
             context.set_forkserver_preload(list(WARM_MODULES + self.modules))
-            with _safe_path(), interrupts.held():  # the tracker: SIGHUP held too (a hang-up must not kill it)
-                resource_tracker.ensure_running()  # it blocks SIGINT and SIGTERM itself, and unblocks them here
-            with _safe_path(), interrupts.held():
+            start_resource_tracker()  # first: its start unblocks SIGINT and SIGTERM
+            with _child_interpreter():
                 forkserver.ensure_running()  # returns at once; the server imports on the other core
                 self._known = set(multiprocessing.active_children())
                 self._executor = ProcessPoolExecutor(max_workers=self.processes, mp_context=context,

@@ -149,13 +149,16 @@ def summary_of(ctx: StageContext, p: Prepared) -> tuple[dict, analysis.Spectra, 
         chans[name] = {"unit": ch.unit, "scale": ch.scale, "source": _source(ch), **analysis.channel_stats(x, name == idn.input),
                        "gaps": rec.gaps.get(name, {}), "trend_removed": rec.trend.get(name, {})}
         if name != idn.input:
-            chans[name]["coherence_in_band"] = analysis.band_mean(spec.f, spec.coherence[name], band,
+            chans[name]["coherence_in_band"] = analysis.band_mean(spec.coherence[name], spec.psd[idn.input],
                                                                   spec.method["segments"])
     summary = {
         "source": "recording", "sample_time": ts, "samples": int(rec.t.size),
         "duration": float(f"{rec.t.size * ts:.12g}"), "channels": chans,
         "units": _units(ctx),
-        "input": idn.input, "excited_band_hz": band, "spectra": spec.method, "time": rec.time, "detrend": cfg.detrend,
+        "input": idn.input, "spectra": spec.method,
+        "excited_band_hz": {**band, "unexcited_hz": band["unexcited_hz"][:analysis.UNEXCITED_LISTED]}
+        if "unexcited_hz" in band else band,  # the figures get every stretch
+        "time": rec.time, "detrend": cfg.detrend,
         "files": [str(q) for q in p.paths], "format": p.formats,
         "natural_frequencies_hz": [],
     }
@@ -205,18 +208,23 @@ def _coarse_resampling(p: Prepared, cfg) -> list[str]:
     return out
 
 
-#: a recording's samples this far apart or more (s) are warned about: a flexible link is sampled at hundreds of Hz
-SLOW_SAMPLES = 1.0
+#: recorded times this far apart or more (s) are warned about: a flexible link is sampled at hundreds of Hz
+SLOW_SAMPLES = 0.1
 
 
 def _slow_samples(p: Prepared, cfg) -> list[str]:
-    """A warning when the recorded times put the samples :data:`SLOW_SAMPLES` or more apart: times in ms or µs read
-    as seconds (``time_scale`` left at 1) give a sample time 10³ or 10⁶ too large, and every frequency as much too low."""
-    ts = p.estimation.sample_time
-    if cfg.estimation.time is None or ts < SLOW_SAMPLES:
-        return []
-    return [f"ingest.estimation.time_scale: the samples are {ts:g} s apart ({cfg.estimation.time_scale:g} s per unit of "
-            f"the time column {cfg.estimation.time!r}); if its times are in ms or µs, set time_scale: 0.001 or 1e-6"]
+    """A warning per recording whose time column puts its samples :data:`SLOW_SAMPLES` or more apart (the recorded
+    median step, also when resampled): times in ms or µs read as seconds (``time_scale`` left at 1) make the
+    sample time 10³ or 10⁶ too large, and every frequency as much too low."""
+    out = []
+    for key, r in (("estimation", p.estimation), ("validation", p.validation if isinstance(cfg.validation, Recording) else None)):
+        rec = getattr(cfg, key)
+        step = (r.time or {}).get("step_median") if r is not None else None
+        if r is not None and rec.time is not None and step is not None and step >= SLOW_SAMPLES:
+            out.append(f"ingest.{key}.time_scale: the recorded samples are {step:g} s apart ({rec.time_scale:g} s per "
+                       f"unit of the time column {rec.time!r}); if its times are in ms or µs, set time_scale: 0.001 "
+                       f"or 1e-6")
+    return out
 
 
 def run(ctx: StageContext) -> None:

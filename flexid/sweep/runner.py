@@ -24,7 +24,6 @@ import importlib.util
 import io
 import logging
 import os
-import signal
 import sys
 import time
 import traceback
@@ -34,6 +33,7 @@ from pathlib import Path
 
 from flexid import interrupts
 from flexid.errors import UserError
+from flexid.plots.worker import start_resource_tracker
 from flexid.store import catalog
 from flexid.store.encoding import atomic_write_bytes, to_json_bytes
 from flexid.store.folder import RunFolder
@@ -171,7 +171,7 @@ def _dask(scheduler: str | None, workers: int | None, dashboard: bool):
     try:
         with stop.deferred():
             if not scheduler:
-                _ignore_hangups_in_the_resource_tracker()  # first: starting it unblocks SIGINT in this thread
+                start_resource_tracker()  # first: its start unblocks SIGINT in this thread; SIGHUP stays blocked in it
             # the cluster's threads and worker processes start with the terminal's signals blocked (a mask
             # threads and exec keep): Ctrl-C or a hang-up reaches the whole process group, and a worker that
             # took it printed a KeyboardInterrupt traceback; the workers are stopped by closing the cluster
@@ -184,24 +184,6 @@ def _dask(scheduler: str | None, workers: int | None, dashboard: bool):
                 client.close()
             if cluster is not None:
                 cluster.close()
-
-
-def _ignore_hangups_in_the_resource_tracker() -> None:
-    """Start multiprocessing's resource tracker with SIGHUP ignored (a disposition exec keeps).
-
-    The local cluster's processes share the tracker; Python starts it ignoring SIGINT and SIGTERM
-    only, so a terminal hang-up, which reaches the whole process group, killed it: its relaunch
-    then printed a ``KeyError`` traceback per shared-memory name (seen in a SIGHUP trial).
-    """
-    from multiprocessing import resource_tracker
-
-    if not hasattr(signal, "SIGHUP"):
-        return
-    previous = signal.signal(signal.SIGHUP, signal.SIG_IGN)
-    try:
-        resource_tracker.ensure_running()
-    finally:
-        signal.signal(signal.SIGHUP, previous)
 
 
 def worker_environ(environ, pre_spawn: dict) -> dict:
