@@ -135,8 +135,9 @@ def runs_table(runs_dir: Path) -> str:
             return f"{runs_dir} is a run folder, not a folder of runs: --runs-dir {runs_dir.parent}, or flexid show CONFIG"
         return f"{runs_dir}: no run folders"
     status = {r.root: r.status() for r in runs}
-    # the ingest column only when some run starts from a recording (simulate's runs read as before)
-    stages = [s for s in STATUS_STAGES if s != "ingest" or any((r.root / "ingest").is_dir() for r in runs)]
+    # a stage run for some configs only (ingest: a recording's; adapt: with an adapt section): a column only when
+    # some run has its folder (simulate's runs read as before)
+    stages = [s for s in STATUS_STAGES if catalog.STAGES[s].when is None or any((r.root / s).is_dir() for r in runs)]
     heads = {r.root: headline(r) for r in runs}
     optimizers: list[str] = []
     for h in heads.values():

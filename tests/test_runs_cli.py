@@ -97,6 +97,20 @@ def test_runs_lists_every_run_with_stage_status(runs_folder):
     assert "corrupt/evaluate: failed: evaluate/manifest.json is corrupt (JSONDecodeError" in proc.stdout
 
 
+def test_runs_shows_an_optional_stage_only_where_some_run_has_it(runs_folder, tmp_path):
+    """adapt runs for a config with an adapt section only, ingest for a recording only: a column of "missing" for
+    every run said nothing; the column comes once one run has the stage's folder."""
+    tmp, base = runs_folder
+    proc = flexid_cli("runs", "--runs-dir", "runs", cwd=tmp)
+    header = re.split(r"\s{2,}", proc.stdout.splitlines()[0].strip())
+    assert "adapt" not in header and "ingest" not in header and "simulate" in header
+    shutil.copytree(base.root, tmp_path / "runs" / "with-adapt")
+    (tmp_path / "runs" / "with-adapt" / "adapt").mkdir()
+    shutil.copytree(base.root, tmp_path / "runs" / "without")
+    rows = _rows(flexid_cli("runs", "--runs-dir", "runs", cwd=tmp_path).stdout)
+    assert "adapt" in rows["with-adapt"] and rows["without"]["adapt"] == "missing"
+
+
 def test_runs_headline_numbers_are_the_artifacts(runs_folder):
     tmp, base = runs_folder
     rows = _rows(flexid_cli("runs", "--runs-dir", "runs", cwd=tmp).stdout)
