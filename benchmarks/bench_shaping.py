@@ -70,7 +70,13 @@ def main() -> None:
     from flexid.control.pid import PIDStructure
     from flexid.control.robust import RobustCost
     from flexid.control.shaping import ShaperSettings, build_shaper
-    from flexid.control.tuning import BeamSource, design_notch, fd_hold, fd_variants, tuning_plants
+    from flexid.control.tuning import (
+        BeamSource,
+        design_notch,
+        fd_hold,
+        fd_variants,
+        tuning_plants,
+    )
     from flexid.plant.excitation import repeating_sequence
     from flexid.settings import load_config
 

@@ -23,6 +23,6 @@ def _ruff() -> list[str] | None:
 
 @pytest.mark.skipif(_ruff() is None, reason="ruff is not installed (pip install -e '.[dev]')")
 def test_no_unused_or_unsorted_imports():
-    proc = subprocess.run([*_ruff(), "check", "--select", "F,I", "--no-cache", "flexid", "tests"], cwd=ROOT,
-                          capture_output=True, text=True, timeout=120)
+    proc = subprocess.run([*_ruff(), "check", "--select", "F,I", "--no-cache", "flexid", "tests", "benchmarks", "scripts"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stdout + proc.stderr
