@@ -78,6 +78,21 @@ def write_mat73(path: Path, t, u, y) -> None:
         f.write(head.ljust(116, b" ") + b"\0" * 8 + b"\x00\x02" + b"IM")
 
 
+def write_json_messages(path: Path, topic: str, messages: list, log_times_ns=None) -> None:
+    """An MCAP of JSON ``messages`` on ``topic`` (a dict is serialised, bytes are written as they are), by the mcap
+    library's public Writer; log and publish time of message k: ``log_times_ns[k]`` (default k · 10 ms)."""
+    from mcap.writer import Writer
+
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        cid = w.register_channel(topic, "json", w.register_schema("any", "jsonschema", b'{"type": "object"}'))
+        for k, m in enumerate(messages):
+            t = k * 10_000_000 if log_times_ns is None else int(log_times_ns[k])
+            w.add_message(cid, log_time=t, publish_time=t, data=m if isinstance(m, bytes) else json.dumps(m).encode())
+        w.finish()
+
+
 def write_json_mcap(path: Path, t, u, y, dt_ns: int) -> None:
     from mcap.writer import Writer
 

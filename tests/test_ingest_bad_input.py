@@ -4,11 +4,13 @@ first run creates nothing)."""
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 
 import numpy as np
 import pytest
+from ingest_fixtures import write_json_messages
 from typer.testing import CliRunner
 
 from flexid.cli import app
@@ -270,21 +272,11 @@ def test_a_complex_mat_variable_is_refused_not_cut_to_its_real_part(workdir):
 
 def _mcap(path: Path, broken: int | None = None) -> None:
     """A JSON MCAP of the signals on /js (message ``broken``, if given, cut in the middle of its JSON)."""
-    import json
-
-    from mcap.writer import Writer
-
     t, u, y = _signals()
-    with open(path, "wb") as f:
-        w = Writer(f)
-        w.start()
-        sid = w.register_schema("S", "jsonschema", b"{}")
-        cid = w.register_channel("/js", "json", sid)
-        for k, (a, b) in enumerate(zip(u, y)):
-            data = json.dumps({"effort": [a], "position": [b]}).encode()
-            w.add_message(cid, log_time=k * 10_000_000, publish_time=k * 10_000_000,
-                          data=data[:len(data) // 2] if k == broken else data)
-        w.finish()
+    messages = [json.dumps({"effort": [a], "position": [b]}).encode() for a, b in zip(u, y)]
+    if broken is not None:
+        messages[broken] = messages[broken][:len(messages[broken]) // 2]
+    write_json_messages(path, "/js", messages)
 
 
 def test_a_message_that_is_not_json_is_named_by_topic_and_index(workdir):
@@ -301,6 +293,9 @@ def test_a_file_that_is_not_a_mat_file_is_refused_as_such(workdir):
     _bad(workdir, "bad.mat", "not a readable MATLAB .mat file")
     (workdir / "bad.mat").write_bytes(np.random.default_rng(3).bytes(120))
     _bad(workdir, "bad.mat", "not a readable MATLAB .mat file")
+    pytest.importorskip("h5py")  # a v7.3 header (MATLAB's, as ingest_fixtures.write_mat73 writes it) on a file not HDF5
+    (workdir / "bad.mat").write_bytes(b"MATLAB 7.3 MAT-file".ljust(116, b" ") + b"\0" * 8 + b"\x00\x02IM" + b"x" * 64)
+    _bad(workdir, "bad.mat", "not a readable MATLAB .mat file (v7.3 is HDF5")
 
 
 def test_a_bad_cell_is_named_when_a_later_line_is_not_utf8(workdir):
@@ -467,30 +462,16 @@ def test_values_up_to_the_bound_give_finite_results_and_no_warning(tmp_path):
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * 1e50)
 
 
-def _json_mcap(path: Path, messages: list[dict]) -> None:
-    import json
-
-    from mcap.writer import Writer
-
-    with open(path, "wb") as f:
-        w = Writer(f)
-        w.start()
-        cid = w.register_channel("/rig", "json", w.register_schema("S", "jsonschema", b"{}"))
-        for k, m in enumerate(messages):
-            w.add_message(cid, log_time=k * 10_000_000, publish_time=k * 10_000_000, data=json.dumps(m).encode())
-        w.finish()
-
-
 def test_a_missing_nested_field_lists_the_fields_where_the_path_stops(workdir):
     t, u, y = _signals()
-    _json_mcap(workdir / "bad.mcap", [{"u": a, "tip pos": {"x": b, "z": 0.0}} for a, b in zip(u, y)])
+    write_json_messages(workdir / "bad.mcap", "/rig", [{"u": a, "tip pos": {"x": b, "z": 0.0}} for a, b in zip(u, y)])
     _config(workdir, path="bad.mcap", extra="", u='topic: /rig, field: "u"', y="topic: /rig, field: '[\"tip pos\"].y'")
     _bad(workdir, "bad.mcap", "no such field in message 0", "'tip pos' has: x, z")
 
 
 def test_a_json_boolean_is_named_as_json_writes_it(workdir):
     t, u, y = _signals()
-    _json_mcap(workdir / "bad.mcap", [{"u": a, "y": True} for a in u])
+    write_json_messages(workdir / "bad.mcap", "/rig", [{"u": a, "y": True} for a in u])
     _config(workdir, path="bad.mcap", extra="", u='topic: /rig, field: "u"', y='topic: /rig, field: "y"')
     _bad(workdir, "bad.mcap", "'true' is not a number")
 

@@ -19,6 +19,7 @@ from ingest_fixtures import (
     SIM_CONFIG,
     read_mcap_record,
     write_json_mcap,
+    write_json_messages,
     write_mat,
     write_mat73,
     write_ros2_mcap,
@@ -219,22 +220,13 @@ def test_a_utf8_byte_order_mark_reads_as_the_file_without_it(tmp_path, head):
 def test_an_mcap_time_field_keeps_its_values_as_a_csv_time_column_does(tmp_path):
     """``time: stamp`` in s from 100 s on: start/stop trim in those values (they were shifted to 0 before, so that
     ``start: 101`` kept nothing); a log time stays relative to the first message (ns since an epoch)."""
-    from mcap.writer import Writer
-
     from flexid.ingest.mcap_file import read_mcap
     from flexid.ingest.process import to_record
     from flexid.settings.ingest import Recording
 
     n = 400
-    with open(tmp_path / "rig.mcap", "wb") as f:
-        w = Writer(f)
-        w.start()
-        sid = w.register_schema(name="any", encoding="jsonschema", data=b'{"type": "object"}')
-        cid = w.register_channel(topic="/rig", message_encoding="json", schema_id=sid)
-        for k in range(n):
-            w.add_message(channel_id=cid, log_time=1_700_000_000_000_000_000 + k * 10_000_000,
-                          publish_time=0, data=json.dumps({"stamp": 100 + 0.01 * k, "u": float(np.sin(k))}).encode())
-        w.finish()
+    write_json_messages(tmp_path / "rig.mcap", "/rig", [{"stamp": 100 + 0.01 * k, "u": float(np.sin(k))} for k in range(n)],
+                        [1_700_000_000_000_000_000 + k * 10_000_000 for k in range(n)])
     rec = Recording(path="rig.mcap", time="stamp", start=101.0, channels={"u": {"topic": "/rig", "field": "u"}})
     raw = read_mcap(tmp_path / "rig.mcap", rec)
     np.testing.assert_allclose(raw.time, 100 + 0.01 * np.arange(n), rtol=0, atol=1e-12)
@@ -247,23 +239,14 @@ def test_an_mcap_time_field_keeps_its_values_as_a_csv_time_column_does(tmp_path)
 def test_json_mcap_keys_that_are_not_ascii_identifiers_are_addressed(tmp_path):
     """JSON keys such as 'µ' (a Unicode name), 'tip pos' and 'motor-current' (quoted: ["tip pos"]), on topics with
     blanks and non-ASCII letters, written by the mcap library's public Writer: read back as written."""
-    from mcap.writer import Writer
-
     from flexid.ingest.mcap_file import read_mcap
     from flexid.settings.ingest import Recording
 
     n = 40
     u = [float(np.sin(0.3 * k)) for k in range(n)]
-    with open(tmp_path / "rig.mcap", "wb") as f:
-        w = Writer(f)
-        w.start()
-        sid = w.register_schema(name="any", encoding="jsonschema", data=b'{"type": "object"}')
-        cid = w.register_channel(topic="/Spitze Δ", message_encoding="json", schema_id=sid)
-        for k in range(n):
-            msg = {"µ": 2.0 * u[k], "tip pos": {"x": 3.0 * u[k]}, "motor-current": [0.0, 4.0 * u[k]]}
-            w.add_message(channel_id=cid, log_time=k * 1_000_000, publish_time=k * 1_000_000,
-                          data=json.dumps(msg).encode())
-        w.finish()
+    write_json_messages(tmp_path / "rig.mcap", "/Spitze Δ",
+                        [{"µ": 2.0 * u[k], "tip pos": {"x": 3.0 * u[k]}, "motor-current": [0.0, 4.0 * u[k]]} for k in range(n)],
+                        [k * 1_000_000 for k in range(n)])
     rec = Recording(path="rig.mcap", channels={
         "a": {"topic": "/Spitze Δ", "field": "µ"},
         "b": {"topic": "/Spitze Δ", "field": '["tip pos"].x'},

@@ -178,11 +178,12 @@ def excited_band(f: np.ndarray, p: np.ndarray) -> dict:
     """Where the input's PSD ``p`` (over ``f``, Hz) is within :data:`BAND_DB` dB of its peak (:func:`excited`): the
     lowest and highest such frequency, and ``unexcited_hz``, every stretch ``[from, to]`` in between where it is not
     (summary.json lists :data:`UNEXCITED_LISTED` of them, ``unexcited_count`` in all)."""
-    on = np.flatnonzero(excited(p))
+    mask = excited(p)
+    on = np.flatnonzero(mask)
     if on.size == 0:
         return {"low_hz": None, "high_hz": None, "power_fraction": 0.0, "threshold_db": BAND_DB}
     lo, hi = int(on[0]), int(on[-1])
-    edges = np.flatnonzero(np.diff(np.concatenate(([0], (~excited(p)[lo:hi + 1]).view(np.int8), [0])))) + lo
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], (~mask[lo:hi + 1]).view(np.int8), [0])))) + lo
     gaps = [[float(f[a]), float(f[b - 1])] for a, b in zip(edges[::2], edges[1::2])]
     return {"low_hz": float(f[lo]), "high_hz": float(f[hi]), "power_fraction": float(p[lo:hi + 1].sum() / p.sum()),
             "threshold_db": BAND_DB, "peak_hz": float(f[int(np.argmax(p))]), "unexcited_hz": gaps,

@@ -33,20 +33,12 @@ def _load(path: Path) -> tuple[dict, str]:
     try:
         return scipy.io.loadmat(path, simplify_cells=True), "v5"
     except NotImplementedError:  # v7.3: an HDF5 file with MATLAB's 512-byte header
-        if not _is_hdf5(path) and _h5py_installed():
-            raise DataError(f"{path}: not a readable MATLAB .mat file (its header says v7.3, but it is not HDF5)") from None
         return _load_h5(path), "v7.3"
     except (scipy.io.matlab.MatReadError, ValueError, TypeError, OSError, IndexError, KeyError, struct.error) as exc:
         # scipy's own error, and what garbage makes its parser raise (random bytes: IndexError)
         if _is_hdf5(path):  # HDF5 without MATLAB's header (h5py, other tools)
             return _load_h5(path), "v7.3"
         raise DataError(f"{path}: not a readable MATLAB .mat file ({type(exc).__name__}: {exc})") from None
-
-
-def _h5py_installed() -> bool:
-    import importlib.util
-
-    return importlib.util.find_spec("h5py") is not None
 
 
 def _is_hdf5(path: Path) -> bool:
@@ -72,7 +64,11 @@ def _load_h5(path: Path) -> dict:
             out[key] = walk(item) if isinstance(item, h5py.Group) else np.asarray(item).T  # MATLAB is column-major
         return out
 
-    with h5py.File(path, "r") as f:
+    try:
+        f = h5py.File(path, "r")
+    except OSError as exc:  # a header that says v7.3 on a file that is not HDF5
+        raise DataError(f"{path}: not a readable MATLAB .mat file (v7.3 is HDF5: {exc})") from None
+    with f:
         return walk(f)
 
 

@@ -234,16 +234,18 @@ def _resampled(raw: RawRecording, rec, times: dict[str, np.ndarray]) -> Record:
     if n < 2:
         raise raw.fail(f"fewer than 2 grid points of {ts:g} s between {lo:.9g} s and {hi:.9g} s")
     grid = lo + np.arange(n) * ts
-    channels, gaps, steps, used = {}, {}, [], {}
+    # the samples each channel's interpolation reads: a gap, a huge value or jitter outside start/stop is trimmed away
+    windows = {name: _window(t, lo, grid[-1]) for name, t in times.items()}
+    channels, gaps, steps = {}, {}, []
     for name, x in raw.channels.items():
-        s = _window(times[name], lo, grid[-1])  # a gap, a huge value or jitter outside start/stop is trimmed away
-        t, used[name] = times[name][s], s
+        s = windows[name]
+        t = times[name][s]
         x, gaps[name] = _fill(raw, name, x[s], t, rec, s.start)
         steps.append(np.diff(t))
         _check_magnitude(raw, name, x, rec.channels[name].scale, s.start)
         channels[name] = np.interp(grid, t, x) * rec.channels[name].scale
     name, first = next(iter(times.items()))
-    _, ts_fit, resid = _grid_fit(first[used[name]])
+    _, ts_fit, resid = _grid_fit(first[windows[name]])
     time = {"source": raw.time_source, "resampled": True, "method": "linear", "start": float(lo),
             **_step_facts(np.concatenate(steps), resid, ts_fit), "recorded_samples": int(first.size),
             "samples_dropped_by_trim": int(first.size - first[_trim(first, rec)].size)}  # as without resampling

@@ -192,20 +192,21 @@ def _fields(units: dict) -> dict[str, tuple[str, str]]:
 COARSE_RESAMPLE = 1.5
 
 
+def _recorded_steps(p: Prepared, cfg):
+    """``(key, record, median recorded step in s or None)`` of each recording (``cfg``: the ingest section; a
+    validation split is part of the estimation recording: named as that)."""
+    records = (("estimation", p.estimation), ("validation", p.validation if isinstance(cfg.validation, Recording) else None))
+    return [(key, r, (r.time or {}).get("step_median")) for key, r in records if r is not None]
+
+
 def _coarse_resampling(p: Prepared, cfg) -> list[str]:
     """A warning per recording resampled onto a grid coarser than its recorded steps: linear interpolation does not
-    filter, so what the rig recorded above the new Nyquist frequency aliases into the band. ``cfg``: the ingest
-    section (a validation split is part of the estimation recording: warned about as that)."""
-    out = []
-    records = (("estimation", p.estimation), ("validation", p.validation if isinstance(cfg.validation, Recording) else None))
-    for key, r in records:
-        step = (r.time or {}).get("step_median") if r is not None else None
-        if r is not None and r.time.get("resampled") and step and r.sample_time > COARSE_RESAMPLE * step:
-            out.append(f"ingest.{key}.sample_time: resample: linear onto {r.sample_time:g} s, coarser than the "
-                       f"recorded step ({step:.3g} s median): interpolation does not filter, so the record aliases "
-                       f"above {0.5 / r.sample_time:.3g} Hz; resample at the recorded step and let identify.decimate "
-                       f"filter and decimate")
-    return out
+    filter, so what the rig recorded above the new Nyquist frequency aliases into the band."""
+    return [f"ingest.{key}.sample_time: resample: linear onto {r.sample_time:g} s, coarser than the recorded step "
+            f"({step:.3g} s median): interpolation does not filter, so the record aliases above "
+            f"{0.5 / r.sample_time:.3g} Hz; resample at the recorded step and let identify.decimate filter and decimate"
+            for key, r, step in _recorded_steps(p, cfg)
+            if r.time.get("resampled") and step and r.sample_time > COARSE_RESAMPLE * step]
 
 
 #: recorded times this far apart or more (s) are warned about: a flexible link is sampled at hundreds of Hz
@@ -216,15 +217,11 @@ def _slow_samples(p: Prepared, cfg) -> list[str]:
     """A warning per recording whose time column puts its samples :data:`SLOW_SAMPLES` or more apart (the recorded
     median step, also when resampled): times in ms or µs read as seconds (``time_scale`` left at 1) make the
     sample time 10³ or 10⁶ too large, and every frequency as much too low."""
-    out = []
-    for key, r in (("estimation", p.estimation), ("validation", p.validation if isinstance(cfg.validation, Recording) else None)):
-        rec = getattr(cfg, key)
-        step = (r.time or {}).get("step_median") if r is not None else None
-        if r is not None and rec.time is not None and step is not None and step >= SLOW_SAMPLES:
-            out.append(f"ingest.{key}.time_scale: the recorded samples are {step:g} s apart ({rec.time_scale:g} s per "
-                       f"unit of the time column {rec.time!r}); if its times are in ms or µs, set time_scale: 0.001 "
-                       f"or 1e-6")
-    return out
+    return [f"ingest.{key}.time_scale: the recorded samples are {step:g} s apart ({getattr(cfg, key).time_scale:g} s "
+            f"per unit of the time column {getattr(cfg, key).time!r}); if its times are in ms or µs, set time_scale: "
+            f"0.001 or 1e-6"
+            for key, r, step in _recorded_steps(p, cfg)
+            if getattr(cfg, key).time is not None and step is not None and step >= SLOW_SAMPLES]
 
 
 def run(ctx: StageContext) -> None:
