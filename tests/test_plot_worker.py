@@ -326,20 +326,21 @@ def test_vector_figures_are_the_same_bytes_every_time(tmp_path, fmt):
     assert {"svg": b"<dc:date>", "pdf": b"/CreationDate"}[fmt] not in (tmp_path / f"a.{fmt}").read_bytes()
 
 
-@pytest.mark.parametrize("value, expected", [("2", 2), (" 3 ", 3), ("0", None), ("", None)])
+@pytest.mark.parametrize("value, expected", [("2", 2), (" 3 ", 3), ("32", 32), ("0", None), ("", None)])
 def test_the_number_of_plot_processes_from_the_environment(monkeypatch, value, expected):
-    from flexid.plots.worker import configured_processes
+    from flexid.plots.worker import drawing_processes
 
     monkeypatch.setenv("FLEXID_PLOT_PROCESS", value)
-    assert configured_processes() == expected
+    one_per_core = min(4, len(os.sched_getaffinity(0)))  # the default: a process per core, at most 4
+    assert drawing_processes() == (one_per_core if expected is None else expected)
 
 
 @pytest.mark.parametrize("value", ["abc", "-1", "600"])
 def test_a_bad_number_of_plot_processes_is_said_and_the_default_used(monkeypatch, capsys, value):
-    from flexid.plots.worker import configured_processes
+    from flexid.plots.worker import drawing_processes
 
     monkeypatch.setenv("FLEXID_PLOT_PROCESS", value)
-    assert configured_processes() is None
+    assert drawing_processes() == min(4, len(os.sched_getaffinity(0)))
     assert f"FLEXID_PLOT_PROCESS={value!r}" in capsys.readouterr().err
 
 

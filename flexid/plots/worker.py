@@ -60,22 +60,18 @@ class PlotProcessDied(PlotError):
     """A plot process ended before drawing its figures (killed from outside, e.g. by the OOM killer)."""
 
 
-def default_processes() -> int:
-    """One drawing process per available core, 1 to :data:`MAX_PROCESSES`: the command itself only waits
-    while they draw its last figures, and each is a fork of the warm server (docs/performance.md)."""
-    return max(1, min(MAX_PROCESSES, len(os.sched_getaffinity(0))))  # Linux: fork_available()
-
-
-def configured_processes() -> int | None:
-    """Processes asked for by :data:`ENV_SWITCH` (1 to :data:`MAX_CONFIGURED`), else ``None`` (the default);
-    any other value (``abc``, ``-1``, ``600``) is said on stderr."""
+def drawing_processes() -> int:
+    """Drawing processes of a command: :data:`ENV_SWITCH` (1 to :data:`MAX_CONFIGURED`), else one per available core,
+    1 to :data:`MAX_PROCESSES` (each a fork of the warm server: docs/performance.md); any other value of
+    :data:`ENV_SWITCH` (``abc``, ``-1``, ``600``) is said on stderr and the default used."""
     value = os.environ.get(ENV_SWITCH, "").strip()
     if value.isdigit() and 1 <= int(value) <= MAX_CONFIGURED:
         return int(value)
+    default = max(1, min(MAX_PROCESSES, len(os.sched_getaffinity(0))))  # Linux: fork_available()
     if value not in ("", "0"):
         print(f"warning: {ENV_SWITCH}={value!r} is not 0 (no plot processes) or a number of plot processes from 1 "
-              f"to {MAX_CONFIGURED}; using the default ({default_processes()})", file=sys.stderr)
-    return None
+              f"to {MAX_CONFIGURED}; using the default ({default})", file=sys.stderr)
+    return default
 
 
 def fork_available() -> bool:
@@ -165,13 +161,13 @@ class PlotWorker(AbstractContextManager):
     Parameters
     ----------
     processes : int, optional
-        Drawing processes at most (default :func:`default_processes`).
+        Drawing processes at most (default :func:`drawing_processes`).
     modules : tuple of str
         Figure modules the fork server imports before it forks the first (``"flexid.plots.tune"``).
     """
 
     def __init__(self, processes: int | None = None, modules: tuple[str, ...] = ()) -> None:
-        self.processes = default_processes() if processes is None else max(1, int(processes))
+        self.processes = drawing_processes() if processes is None else max(1, int(processes))
         self.modules = tuple(modules)
         self._executor = None
         self._children: list = []  # the executor's processes (multiprocessing.Process), to kill them
@@ -293,7 +289,7 @@ class PlotWorker(AbstractContextManager):
 def plot_worker(modules: tuple[str, ...] = ()):
     """The command's plot processes (not started yet) as a context, importing ``modules``; where
     :func:`fork_available` is false a context that gives None (the figures are drawn in this process)."""
-    return PlotWorker(configured_processes(), modules) if fork_available() else nullcontext()
+    return PlotWorker(modules=modules) if fork_available() else nullcontext()
 
 
 class PlotCalls:
