@@ -25,7 +25,14 @@ With ``tune.shaper`` (docs/shaping.md) controller.json has a ``shaper`` (times s
 delays n_i, FIR) and the C code shapes the commanded reference itself: a ring buffer of the last
 n_last + 1 references in the state, ``r_shaped[k] = Σ A_i r[k − n_i]`` fed to the controller;
 ``flexid_controller_init`` fills the buffer with 0, ``flexid_controller_init_at(s, id, r0)`` with
-r0. Without a shaper the code is the same as before, byte for byte.
+r0.
+
+``flexid_controller_init_at(s, id, r0)`` (and ``_si``, r0 in the output's unit) starts a loop at rest at
+the reference r0 with the measurement there too, for a bumpless start where the arm is: the state is
+``r0 · rest_state`` (controller.json), the rest of the controller at r = y = 1, :func:`rest_state`: stationary,
+and with u = 0 where an integrator leaves the state free (the beam's free hub needs no torque to stay).
+``flexid_controller_init`` (x = 0) is the start of flexid evaluate's loops, from rest at r = y = 0: started at
+r0 ≠ 0 a 2-DOF PID (b ≠ 1) or a notch would kick the arm by their r0 terms first.
 """
 
 from __future__ import annotations
@@ -50,6 +57,24 @@ def realisation(c) -> dict:
     return {"A": M.A[0], "B": M.B[0], "C": M.C[0], "D": M.D[0]}
 
 
+def rest_state(m: dict) -> np.ndarray:
+    """The controller's state at rest at r = y = 1 (normalised): stationary, x = A x + B [1 1]ᵀ, and among
+    those states (an integrator adds a free direction, the null space of I − A) the one with the least
+    |u| = |C x + D [1 1]ᵀ| — u = 0 for a PID, whose integrator makes up its proportional term's Kp (b − 1).
+
+    Linear in the reference: at r = y = r0 the state is r0 times this one (``flexid_controller_init_at``).
+    """
+    A, B, C, D = (np.asarray(m[k], dtype=float) for k in ("A", "B", "C", "D"))
+    w = np.ones(2)
+    M = np.eye(len(A)) - A
+    x = np.linalg.lstsq(M, B @ w, rcond=None)[0]  # stationary (the minimum-norm such state)
+    _, sv, Vt = np.linalg.svd(M)
+    free = Vt[sv <= len(A) * np.finfo(float).eps * max(1.0, sv[0])].T  # the integrators' directions
+    if free.size:
+        x = x + free @ np.linalg.lstsq((C @ free)[None, :], [-(C @ x + D @ w)], rcond=None)[0]
+    return x
+
+
 def difference_equation(m: dict) -> dict:
     """``den``, ``num_r``, ``num_y`` in ascending powers of q⁻¹ (scipy.signal.ss2tf of each input)."""
     from scipy.signal import ss2tf
@@ -67,7 +92,8 @@ def controller_document(run) -> dict:
     scales = run.model
     doc = {"units": {"r": "output / y_scale", "y": "output / y_scale", "u": "control / u_scale"},
            "u_scale": scales.u_scale, "y_scale": scales.y_scale,
-           "equations": "x[k+1] = A x[k] + B [r y]; u[k] = C x[k] + D [r y]; x[0] = 0",
+           "equations": "x[k+1] = A x[k] + B [r y]; u[k] = C x[k] + D [r y]; x[0] = 0, or r0 * rest_state "
+                        "to start at rest at r = y = r0",
            "controllers": {}, "c_ids": {}}
     for name, c in run.controllers.items():
         doc["c_ids"][name] = len(doc["c_ids"])  # flexid_controller_id FLEXID_CONTROLLER_<NAME> in the C code
@@ -76,6 +102,7 @@ def controller_document(run) -> dict:
             "controller": c.controller, "kp": c.kp, "ki": c.ki, "kd": c.kd, "b": c.b, "N": c.N, "Ts": c.Ts,
             "notch": c.notch, "feasible": c.feasible,
             "state_space": {k: np.asarray(v).tolist() for k, v in m.items()},
+            "rest_state": rest_state(m).tolist(),
             "difference_equation": difference_equation(m),
         }
     shaper = shaper_document(run.result_document.shaper)
@@ -148,7 +175,7 @@ def _matrix(name: str, a: np.ndarray, rows: int, cols: int) -> str:
 
 HEADER = """/* flexid_controller.h -- the controllers tuned by flexid {version} (flexid export). Generated; do not edit.
  *
- * x[k+1] = A x[k] + B [r[k] y[k]]',  u[k] = C x[k] + D [r[k] y[k]]',  x[0] = 0
+ * x[k+1] = A x[k] + B [r[k] y[k]]',  u[k] = C x[k] + D [r[k] y[k]]',  x[0] = 0 (init) or r0 rest (init_at)
  * r, y: normalised output (value / FLEXID_Y_SCALE); u: normalised control ({control} / FLEXID_U_SCALE).
  * Define FLEXID_CONTROLLER_FLOAT before including for float arithmetic; FLEXID_U_MIN / FLEXID_U_MAX
  * clamp u (normalised). C99, no library calls.
@@ -183,6 +210,7 @@ typedef struct {{
     FLEXID_REAL B[FLEXID_MAX_STATES][2];     /* columns: r, y */
     FLEXID_REAL C[FLEXID_MAX_STATES];
     FLEXID_REAL D[2];
+    FLEXID_REAL rest[FLEXID_MAX_STATES];    /* x at rest at r = y = 1 (u = 0 with an integrator): init_at */
 }} flexid_controller_coefficients;
 
 typedef struct {{
@@ -193,9 +221,14 @@ typedef struct {{
 /* The coefficients of each controller (FLEXID_CONTROLLER_GA, ...). */
 extern const flexid_controller_coefficients flexid_controllers[FLEXID_CONTROLLER_COUNT];
 
-/* Start from rest (x = 0) with controller id. */
+/* Start from rest at r = y = 0 (x = 0) with controller id, as flexid evaluate's simulations start. */
 void flexid_controller_init(flexid_controller_state *s, flexid_controller_id id);
-{shaper_prototypes}/* One sample: u[k] from r[k], y[k] (normalised), then the state advances. */
+/* Start at rest at the reference r0 with y = r0 (normalised): x = r0 rest, the state that stays there (u = 0 for a PID
+ * with an integrator: a bumpless start where the arm is; init at r0 != 0 would kick it by a 2-DOF or notch controller's r0 terms){shaper_note}. */
+void flexid_controller_init_at(flexid_controller_state *s, flexid_controller_id id, FLEXID_REAL r0);
+/* The same with r0 in the output's unit. */
+void flexid_controller_init_at_si(flexid_controller_state *s, flexid_controller_id id, FLEXID_REAL r0);
+/* One sample: u[k] from r[k], y[k] (normalised), then the state advances. */
 FLEXID_REAL flexid_controller_step(flexid_controller_state *s, FLEXID_REAL r, FLEXID_REAL y);
 /* The same in physical units: {si_units}. */
 FLEXID_REAL flexid_controller_step_si(flexid_controller_state *s, FLEXID_REAL r, FLEXID_REAL y);
@@ -233,6 +266,18 @@ void flexid_controller_init(flexid_controller_state *s, flexid_controller_id id)
     s->k = &flexid_controllers[id];
     for (i = 0; i < FLEXID_MAX_STATES; ++i) s->x[i] = 0;
 {shaper_init}}}
+
+void flexid_controller_init_at(flexid_controller_state *s, flexid_controller_id id, FLEXID_REAL r0)
+{{
+    int i;
+    flexid_controller_init(s, id);
+    for (i = 0; i < FLEXID_MAX_STATES; ++i) s->x[i] = r0 * s->k->rest[i];
+{shaper_init_at}}}
+
+void flexid_controller_init_at_si(flexid_controller_state *s, flexid_controller_id id, FLEXID_REAL r0)
+{{
+    flexid_controller_init_at(s, id, r0 / (FLEXID_REAL)FLEXID_Y_SCALE);
+}}
 {shaper_functions}
 FLEXID_REAL flexid_controller_step(flexid_controller_state *s, FLEXID_REAL r, FLEXID_REAL y)
 {{
@@ -286,10 +331,13 @@ def c_sources(doc: dict, version: str) -> tuple[str, str]:
     for n in names:
         m = doc["controllers"][n]["state_space"]
         k = len(m["C"])
+        rest = doc["controllers"][n].get("rest_state") or rest_state(m)
         blocks.append("\n".join([f"  {{ /* {n} */", f"    .n = {k},", _matrix("A", np.array(m["A"]), MAX_STATES, MAX_STATES),
                                  _matrix("B", np.array(m["B"]), MAX_STATES, 2),
                                  f"    .C = {{{', '.join(_coef(v) for v in list(m['C']) + [0.0] * (MAX_STATES - k))}}},",
-                                 f"    .D = {{{_coef(m['D'][0])}, {_coef(m['D'][1])}}},", "  },"]))
+                                 f"    .D = {{{_coef(m['D'][0])}, {_coef(m['D'][1])}}},",
+                                 f"    .rest = {{{', '.join(_coef(v) for v in list(rest) + [0.0] * (MAX_STATES - k))}}},",
+                                 "  },"]))
     ts = doc["controllers"][names[0]]["Ts"] if names else 0.0
     parts = _shaper_parts(doc.get("shaper"))
     header = HEADER.format(version=version, max_states=MAX_STATES, ts=_lit(ts), u_scale=_lit(doc["u_scale"]),
@@ -316,25 +364,18 @@ SHAPER_STATE = """    FLEXID_REAL r_past[FLEXID_SHAPER_LENGTH]; /* ring buffer o
     int head;                                /* where r[k] goes */
 """
 
-SHAPER_PROTOTYPES = """/* As init, with the shaper's buffer filled with r0 (normalised) instead of 0: a reference held at r0
- * passes the shaper unchanged, no shaping transient (init: the buffer 0, as flexid evaluate's loops). */
-void flexid_controller_init_at(flexid_controller_state *s, flexid_controller_id id, FLEXID_REAL r0);
-"""
+#: init_at's words on the shaper's buffer
+SHAPER_NOTE = ",\n * and the shaper's buffer filled with r0: a reference held at r0 passes it unchanged (init: the buffer 0)"
 
 SHAPER_INIT = """    for (i = 0; i < FLEXID_SHAPER_LENGTH; ++i) s->r_past[i] = 0;
     s->head = 0;
 """
 
+SHAPER_INIT_AT = "    for (i = 0; i < FLEXID_SHAPER_LENGTH; ++i) s->r_past[i] = r0;\n"
+
 SHAPER_FUNCTIONS = """
 const int flexid_shaper_delay[FLEXID_SHAPER_IMPULSES] = {{{delays}}};
 const FLEXID_REAL flexid_shaper_amplitude[FLEXID_SHAPER_IMPULSES] = {{{amplitudes}}};
-
-void flexid_controller_init_at(flexid_controller_state *s, flexid_controller_id id, FLEXID_REAL r0)
-{{
-    int i;
-    flexid_controller_init(s, id);
-    for (i = 0; i < FLEXID_SHAPER_LENGTH; ++i) s->r_past[i] = r0;
-}}
 
 /* r[k] into the ring buffer; returns sum_i A_i r[k - n_i]. */
 static FLEXID_REAL flexid_shape(flexid_controller_state *s, FLEXID_REAL r)
@@ -359,12 +400,13 @@ def _shaper_parts(shaper) -> dict:
     """The C fragments of the input shaper (empty strings without one: the code is then unchanged);
     the header's and the source's templates each take theirs (str.format ignores the others)."""
     if not shaper:
-        return dict.fromkeys(("shaper_defines", "shaper_state", "shaper_prototypes", "shaper_init", "shaper_functions",
-                              "shaper_step"), "")
+        return dict.fromkeys(("shaper_defines", "shaper_state", "shaper_note", "shaper_init", "shaper_init_at",
+                              "shaper_functions", "shaper_step"), "")
     delays, amps = shaper["samples"], shaper["amplitudes"]
     return {
         "shaper_defines": SHAPER_DEFINES.format(impulses=len(delays), length=int(delays[-1]) + 1),
-        "shaper_state": SHAPER_STATE, "shaper_prototypes": SHAPER_PROTOTYPES, "shaper_init": SHAPER_INIT,
+        "shaper_state": SHAPER_STATE, "shaper_note": SHAPER_NOTE, "shaper_init": SHAPER_INIT,
+        "shaper_init_at": SHAPER_INIT_AT,
         "shaper_functions": SHAPER_FUNCTIONS.format(delays=", ".join(str(int(n)) for n in delays),
                                                     amplitudes=", ".join(_coef(a) for a in amps)),
         "shaper_step": SHAPER_STEP,

@@ -403,3 +403,102 @@ def test_a_unit_that_closes_a_c_comment_stays_inside_it(tmp_path, unit):
     symbols = subprocess.run(["nm", str(tmp_path / "fc.o")], capture_output=True, text=True).stdout
     assert "oops" not in symbols
     assert ("oops" in header) == ("oops" in unit)  # the unit is still said, inside its comment
+
+
+def _exported(folder, controllers: dict, shaper=None):
+    """flexid_controller.h/.c of ``controllers`` (name -> SimpleNamespace of a :class:`flexid.api.Controller`'s
+    fields), as controller_document writes them (realisation and rest_state), with the AT_REST_DRIVER."""
+    from flexid.controller_c import c_sources, realisation, rest_state
+
+    doc = {"controllers": {}, "c_ids": {}, "u_scale": 1.0, "y_scale": 0.5}
+    for i, (name, c) in enumerate(controllers.items()):
+        m = realisation(c)
+        doc["c_ids"][name] = i
+        doc["controllers"][name] = {"state_space": {k: np.asarray(v).tolist() for k, v in m.items()}, "Ts": c.Ts,
+                                    "rest_state": rest_state(m).tolist()}
+    if shaper is not None:
+        from flexid.controller_c import shaper_document
+        from flexid.documents import ShaperDocument
+
+        doc["shaper"] = shaper_document(ShaperDocument.model_validate(shaper.as_dict()))
+    header, source = c_sources(doc, "test")
+    (folder / "flexid_controller.h").write_text(header)
+    (folder / "flexid_controller.c").write_text(source)
+    (folder / "driver.c").write_text(INIT_AT_DRIVER)
+    return doc
+
+
+#: ``drv R0 ID``: init_at(R0) (``-``: plain init) of controller ID, then u[k] of every "r y" line on stdin
+INIT_AT_DRIVER = r"""
+#include <stdio.h>
+#include <stdlib.h>
+#include "flexid_controller.h"
+int main(int argc, char **argv) {
+    flexid_controller_state s;
+    double r, y;
+    flexid_controller_id id = (flexid_controller_id)atoi(argv[2]);
+    if (argv[1][0] == '-') flexid_controller_init(&s, id);
+    else flexid_controller_init_at(&s, id, (FLEXID_REAL)atof(argv[1]));
+    while (scanf("%lf %lf", &r, &y) == 2) printf("%.17g\n", (double)flexid_controller_step(&s, (FLEXID_REAL)r, (FLEXID_REAL)y));
+    return argc != 3;
+}
+"""
+
+
+def _pid(controller="pid2dof", kp=3.0, ki=2.5, kd=0.2, b=0.3, notch=None, Ts=0.004):
+    from types import SimpleNamespace
+
+    return SimpleNamespace(controller=controller, kp=kp, ki=ki, kd=kd, b=b if controller == "pid2dof" else None,
+                           N=20.0, Ts=Ts, notch=notch)
+
+
+@pytest.mark.parametrize("flags, tol", [((), 1e-12), (("-DFLEXID_CONTROLLER_FLOAT",), 1e-5)])
+def test_a_loop_started_at_rest_at_a_reference_stays_at_rest(tmp_path, flags, tol):
+    """init_at(r0) then r = y = r0 at every sample: u = 0 throughout (the arm is held where it is: no torque on
+    the free hub), for eq. 24, a 2-DOF PID (b = 0.3: its proportional term Kp (b − 1) r0 ≠ 0, made up by the
+    integrator's state) and a 2-DOF PID with a notch on the measurement (its states at the notch's DC point);
+    with a shaper too. Plain init at the same r0 kicks the 2-DOF controllers by ≈ Kp (b − 1) r0 (the test
+    is not vacuous). Tolerance: the state r0·rest rounds to 1e-16 (double) / 6e-8 (float) relative, and the
+    integrator accumulates it over 2 000 samples: 1e-12 / 1e-5 of Kp·|r0|."""
+    from flexid.control.shaping import design_shaper
+
+    notch = {"frequency_hz": 12.0, "zeta_zero": 0.05, "zeta_pole": 0.5}
+    controllers = {"ga": _pid("pid", b=None), "pso": _pid(), "de": _pid(notch=notch)}
+    for shaper in (None, design_shaper(["zvd"], [13.0], [0.02]).on_grid(0.004, "split")):
+        _exported(tmp_path, controllers, shaper)
+        exe = _compile_driver(tmp_path, tmp_path / "drv", *flags)
+        r0 = 0.37
+        r = np.full(2000, r0)
+        for i, c in enumerate(controllers.values()):
+            text = "\n".join(f"{v!r} {v!r}" for v in r.tolist()) + "\n"
+            at_rest = subprocess.run([str(exe), repr(r0), str(i)], input=text, capture_output=True, text=True, check=True)
+            u = np.array([float(v) for v in at_rest.stdout.split()])
+            assert u.size == r.size
+            np.testing.assert_allclose(u, 0.0, rtol=0, atol=tol * c.kp * r0)
+            kicked = subprocess.run([str(exe), "-", str(i)], input=text, capture_output=True, text=True, check=True)
+            u0 = float(kicked.stdout.split()[0])
+            if c.controller == "pid2dof":
+                assert abs(u0) > 0.5 * c.kp * (1 - c.b) * r0
+
+
+def test_the_rest_state_is_stationary_with_no_control(tmp_path):
+    """rest_state against its definition, with the controller's matrices from python-control's realisation of the
+    same transfer functions' DC: x = A x + B [1 1]ᵀ, and u = C x + D [1 1]ᵀ = 0 for a PID with an integrator;
+    without one (Ki = 0, b = 0.3: u's DC path is not free) the stationary state, with u = its DC gain
+    Kp (b − 1) (python-control's dcgain of the 2-DOF controller's C_r minus C_y, to 1e-12)."""
+    control = pytest.importorskip("control")
+    from flexid.controller_c import realisation, rest_state
+
+    for c in (_pid(), _pid(notch={"frequency_hz": 12.0, "zeta_zero": 0.05, "zeta_pole": 0.5}), _pid("pid", b=None)):
+        m = realisation(c)
+        x = rest_state(m)
+        np.testing.assert_allclose(m["A"] @ x + m["B"] @ np.ones(2), x, rtol=0, atol=1e-12)
+        assert abs(m["C"] @ x + m["D"] @ np.ones(2)) < 1e-12 * c.kp
+    c = _pid(ki=0.0)
+    m = realisation(c)
+    x = rest_state(m)
+    np.testing.assert_allclose(m["A"] @ x + m["B"] @ np.ones(2), x, rtol=0, atol=1e-12)
+    ss = control.ss(m["A"], m["B"], m["C"][None, :], m["D"][None, :], c.Ts)
+    dc = np.asarray(control.dcgain(ss)).ravel()  # [u/r, u/y] at z = 1
+    assert abs(m["C"] @ x + m["D"] @ np.ones(2) - dc.sum()) < 1e-12 * c.kp
+    assert abs(dc.sum() - c.kp * (c.b - 1)) < 1e-9 * c.kp
