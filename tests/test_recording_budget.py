@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from flexid.errors import ConfigError
 from flexid.settings import parse_yaml, validate_config
@@ -133,3 +134,23 @@ def test_a_negative_kd_bound_does_not_silence_the_warning(tmp_path):
 def test_a_model_with_a_positive_static_gain_gets_no_such_warning(tmp_path):
     proc, gain = _sign_run(tmp_path, 1.0)
     assert 0.8 < gain < 1.1 and "static gain" not in proc.stderr, proc.stderr
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_the_warning_s_gain_has_the_sign_of_the_step_response(sign):
+    """moving_gain's sign against the model's step response (scipy.signal.lfilter, 20 000 samples): a rigid-body
+    pole identified just outside the unit circle (1.0000114, beside 0.9977 and a 0.7: the paper path's model)
+    makes B(1)/A(1) negative while the response rises; a stable model's moving gain is its static gain."""
+    from scipy.signal import lfilter
+
+    from flexid.stages.tune import moving_gain
+
+    b = sign * np.array([2e-8, 1.5e-8])
+    for poles in ([1.0000114, 0.9977, 0.7], [0.95, 0.5 + 0.3j, 0.5 - 0.3j]):
+        a = np.poly(poles).real[1:]
+        step = lfilter(np.r_[0.0, b], np.r_[1.0, a], np.ones(20_000))
+        assert np.sign(moving_gain(a, b)) == np.sign(step[-1]) == np.sign(step[100]) == sign
+        if max(abs(np.array(poles))) < 1:
+            assert moving_gain(a, b) == pytest.approx(b.sum() / (1 + a.sum()), rel=1e-12)
+        else:
+            assert np.sign(b.sum() / (1 + a.sum())) == -sign  # the static gain has the other sign

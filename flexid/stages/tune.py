@@ -118,17 +118,30 @@ def _check_budget(ctx: StageContext, plant: dict) -> None:
         raise ConfigError("\n".join(f"tune.{key}: {msg}" for key, msg in problems))
 
 
-def _warn_negative_gain(ctx: StageContext, plant: dict) -> None:
-    """Warn when the model's output moves against its input and tune.bounds keep kp and ki ≥ 0.
+def moving_gain(a, b) -> float:
+    """The gain whose sign is the direction the model's output moves under a sustained positive input:
+    B(1)/A₊(1), A₊ the denominator A(q⁻¹) = Π (1 − p_i q⁻¹) without its real poles outside the unit circle.
 
-    The sign is that of the static gain B(1)/A'(1) (of the model without its integrators): negative, a
-    PID with gains ≥ 0 feeds back positively, so the tuning ends unstable or at zero gains. A recording's
-    sensor mounted the other way round (or a negative ``scale``) gives such a model. kd's bound does not
-    count: the derivative term does not act at low frequency, where the sign decides.
+    A stable model's static gain B(1)/A(1). A real pole p > 1 (a rigid-body integrator identified just
+    outside, 1.0000114 on the paper path) flips the sign of A(1) by its factor 1 − p < 0, while its step
+    response moves, and diverges, in the direction of the rest of the gain: such a pole counts as the
+    integrator it stands for. ``a``: a1 … an of A (without built-in integrators), ``b``: B's coefficients.
+    """
+    poles = np.roots(np.r_[1.0, np.asarray(a, dtype=float)])
+    outside = np.isreal(poles) & (poles.real > 1.0)
+    den = float(np.prod(1.0 - poles[~outside]).real)
+    return float(np.sum(b)) / den if den != 0 else float("nan")
+
+
+def _warn_negative_gain(ctx: StageContext, plant: dict) -> None:
+    """Warn when the model's output moves against its input (:func:`moving_gain` < 0) and tune.bounds keep kp
+    and ki ≥ 0: a PID with gains ≥ 0 then feeds back positively, so the tuning ends unstable or at zero gains.
+    A recording's sensor mounted the other way round (or a negative ``scale``) gives such a model. The gain is
+    that of the model without its integrators (``a_prime``). kd's bound does not count: the derivative term
+    does not act at low frequency, where the sign decides.
     """
     a_prime = plant.get("a_prime")
-    den = 1.0 + float(np.sum(plant["a"] if a_prime is None else a_prime))
-    gain = float(np.sum(plant["b"])) / den if den != 0 else float("nan")
+    gain = moving_gain(plant["a"] if a_prime is None else a_prime, plant["b"])
     bounds = ctx.config.tune.bounds
     if not gain < 0 or min(bounds.kp[0], bounds.ki[0]) < 0:
         return
