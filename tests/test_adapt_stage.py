@@ -163,3 +163,38 @@ def test_a_residual_window_past_the_move_is_a_config_error(tmp_path):
     assert proc.returncode == 2, proc.stderr
     assert "w.yaml" in proc.stderr and "adapt.residual_after" in proc.stderr and "Traceback" not in proc.stderr
     assert not (tmp_path / "runs" / "small_adapt" / "adapt").exists()  # nothing half-written
+
+
+def test_adapt_settings_that_cannot_run_are_config_errors_naming_their_key(tmp_path):
+    """Valid alone, wrong for this run's sample time (1 ms) or beam: each exits 2 naming the adapt key, no traceback,
+    no adapt folder. A rest check shorter than one mode check (0.01 s: 10 samples < mode_every 20) recorded no
+    covariance (a numpy error, exit 1); moves shorter than two samples; a schedule point whose FD beam no gain
+    vector stabilises (1000 kg: tune's words, about tune.bounds, said of adapt.schedule_payloads); and a
+    prefiltered block too large to lift (mode_every 100 000: a 74.5 GiB matrix), refused with the config."""
+    (tmp_path / "r.yaml").write_text(ADAPT_CONFIG.replace("  rest_duration: 2.0", "  rest_duration: 0.01"))
+    proc = flexid_cli("run", "r.yaml", "--runs-dir", "runs", "--quiet", cwd=tmp_path, timeout=300)
+    assert proc.returncode == 2, proc.stderr
+    assert "r.yaml: adapt.rest_duration: 0.01 s is 10 samples" in proc.stderr and "mode_every: 20" in proc.stderr
+    cases = {"  manoeuvre_duration: 2.0": ("  manoeuvre_duration: 0.0004", "adapt.manoeuvre_duration: manoeuvre duration 0.0004 s is shorter than two samples"),
+             "  schedule_payloads: [0.0]": ("  schedule_payloads: [0.0, 1000.0]", "adapt.schedule_payloads: the point at 1000 kg"),
+             "  mode_every: 20": ("  mode_every: 100000", "adapt.mode_every: at most 4096 samples with adapt.prefilter")}
+    for old, (new, said) in cases.items():
+        (tmp_path / "r.yaml").write_text(ADAPT_CONFIG.replace(old, new))
+        proc = flexid_cli("adapt", "r.yaml", "--runs-dir", "runs", cwd=tmp_path, timeout=300)
+        assert proc.returncode == 2 and said in proc.stderr and "Traceback" not in proc.stderr, (new, proc.stderr)
+        assert not (tmp_path / "runs" / "small_adapt" / "adapt").exists()  # nothing half-written
+
+
+def test_an_infeasible_tuned_controller_is_said_and_reported_so(tmp_path):
+    """tune's controller, where both loops start, is the schedule's point at the tuned payload: its feasibility is
+    tune's (an unmeetable settling time of 1 ms), said on stderr, not a hard-coded true."""
+    text = ADAPT_CONFIG.replace("  de: {population: 8, generations: 4}\n",
+                                "  de: {population: 8, generations: 4}\n  constraints: {settling_time: 0.001}\n")
+    (tmp_path / "i.yaml").write_text(text)
+    proc = flexid_cli("run", "i.yaml", "--runs-dir", "runs", "--quiet", cwd=tmp_path, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    root = tmp_path / "runs" / "small_adapt"
+    assert json.loads((root / "tune" / "result.json").read_text())["de"]["feasible"] is False
+    row = json.loads((root / "adapt" / "report.json").read_text())["gain_schedule"][0]
+    assert row["source"] == "tune/result.json" and row["feasible"] is False
+    assert "warning: adapt: tune's de controller, where the fixed and the adaptive loops start, does not meet" in proc.stderr

@@ -6,10 +6,14 @@ from __future__ import annotations
 
 from typing import Literal, Optional, Union
 
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 
 from flexid.control.shaping import SHAPERS
 from flexid.settings.base import Section
+
+#: most samples per mode check with the prefilter: its lifted form over a block is a matrix of that many squared
+#: doubles (128 MiB at 4096)
+MAX_PREFILTERED_BLOCK = 4096
 
 
 class PayloadChangeConfig(Section):
@@ -97,6 +101,15 @@ class AdaptConfig(Section):
         elif not 1 <= len(v) <= 10_000:
             raise ValueError(f"manoeuvres must list 1 to 10000 targets, got {len(v)}")
         return v
+
+    @model_validator(mode="after")
+    def _block(self):
+        # the prefilter's lifted form over a block of mode_every samples is a mode_every² matrix (flexid/ident/online.py)
+        if self.prefilter.enabled and self.mode_every > MAX_PREFILTERED_BLOCK:
+            raise ValueError(f"mode_every: at most {MAX_PREFILTERED_BLOCK} samples with adapt.prefilter enabled (the "
+                             f"prefilter over a block is a mode_every² matrix: {8 * self.mode_every ** 2 / 2 ** 30:.3g} GiB "
+                             f"at {self.mode_every}), got {self.mode_every}")
+        return self
 
     @field_validator("shaper_kind")
     @classmethod

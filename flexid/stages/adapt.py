@@ -31,7 +31,7 @@ from flexid.control.adaptive import (
 from flexid.control.robust import fd_plant, frequency_grid
 from flexid.control.tuning import BeamSource, fd_hold, tune_controller
 from flexid.documents import Model, Result, Summary
-from flexid.errors import ConfigError, UpstreamError
+from flexid.errors import ConfigError, DataError, UpstreamError
 from flexid.ident.arx import ArxModel
 from flexid.ident.online import ArxRegressor, butterworth_highpass, butterworth_lowpass
 from flexid.plant.beam import build_fd_model
@@ -57,6 +57,8 @@ class Setup:
     structure: ArxRegressor
     theta0: np.ndarray
     design0: ControllerDesign
+    #: whether tune's controller the runs start from meets tune.constraints (true without constraints)
+    feasible0: bool
     targets: np.ndarray
     starts: np.ndarray
     scenario: Scenario
@@ -138,7 +140,18 @@ def _setup(ctx: StageContext, model: Model, result: Result, summary: Summary) ->
                           f"mode-dependent element to re-design; enable one")
     targets = (np.array([tcfg.reference if k % 2 == 0 else 0.0 for k in range(cfg.manoeuvres)])
                if isinstance(cfg.manoeuvres, int) else np.asarray(cfg.manoeuvres, float))
-    r, starts = manoeuvre_reference(targets, cfg.manoeuvre_duration, Ts)
+    try:
+        r, starts = manoeuvre_reference(targets, cfg.manoeuvre_duration, Ts)
+    except ValueError as exc:
+        raise ConfigError(f"{ctx.run.config_path}: adapt.manoeuvre_duration: {exc}") from None
+    rest = round(cfg.rest_duration / Ts)
+    if 2 <= rest < cfg.mode_every:
+        raise ConfigError(f"{ctx.run.config_path}: adapt.rest_duration: {cfg.rest_duration:g} s is {rest} samples of Ts = "
+                          f"{Ts:g} s, fewer than one mode check (adapt.mode_every: {cfg.mode_every}); use at least "
+                          f"{cfg.mode_every * Ts:g} s, or 0 for no rest check")
+    if g.feasible is False:
+        ctx.warn(f"adapt: tune's {best} controller, where the fixed and the adaptive loops start, does not meet "
+                 f"tune.constraints ({', '.join(g.binding) or 'see tune/result.json'})")
     K = r.size
     if not cfg.payload_change.time < K * Ts:
         raise ConfigError(f"{ctx.run.config_path}: adapt.payload_change.time: {cfg.payload_change.time:g} s is not within "
@@ -158,7 +171,7 @@ def _setup(ctx: StageContext, model: Model, result: Result, summary: Summary) ->
     t = np.arange(K) * Ts
     load = np.where(t >= cfg.load.start, cfg.load.amplitude, 0.0)
     sc = Scenario(r, load, noise, beam, u_scale, y_scale, dither)
-    return Setup(src, hold, Ts, u_scale, y_scale, structure, theta0, design0, targets, starts, sc)
+    return Setup(src, hold, Ts, u_scale, y_scale, structure, theta0, design0, g.feasible is not False, targets, starts, sc)
 
 
 def _first_mode_hz(src: BeamSource, payload: float) -> float:
@@ -175,7 +188,7 @@ def _gain_schedule(ctx: StageContext, setup: Setup, model: Model) -> tuple[GainS
         f = _first_mode_hz(src, m)
         if m == src.props.payload_mass:
             rows.append({"payload_mass": m, "first_mode_hz": f, "gains": list(d0.gains), "source": "tune/result.json",
-                         "feasible": True})
+                         "feasible": setup.feasible0})
             continue
         sub = tcfg.model_copy(update={
             "plants": ["fd"], "optimizers": ["de"], "on_bound": "warn",
@@ -185,8 +198,12 @@ def _gain_schedule(ctx: StageContext, setup: Setup, model: Model) -> tuple[GainS
         })
         plant = {"a": np.asarray(model.a, float), "b": np.asarray(model.b, float), "nk": setup.structure.nk,
                  "order": model.order, "sample_time": setup.Ts, "modes": [{"frequency_hz": f}]}
-        outcome = tune_controller(plant, sub, ctx.config.seed, normalization=model.normalization.model_dump(), beam=src,
-                                  progress=lambda total, label: ctx.progress(total, f"gain schedule {m * 1000:g} g: {label}"))
+        try:
+            outcome = tune_controller(plant, sub, ctx.config.seed, normalization=model.normalization.model_dump(),
+                                      beam=src, progress=lambda total, label: ctx.progress(total, f"gain schedule {m * 1000:g} g: {label}"))
+        except (ConfigError, DataError) as exc:  # tune's words name tune's keys: say which schedule point they are about
+            raise ConfigError(f"{ctx.run.config_path}: adapt.schedule_payloads: the point at {m:g} kg (tuned on its FD "
+                              f"beam with tune's settings): {exc}") from None
         de = outcome.result["de"]
         source = "DE on FD beams at this payload" + ("" if sub.shaper is None else ", step through the loop's shaper")
         rows.append({"payload_mass": m, "first_mode_hz": f, "gains": [de["kp"], de["ki"], de["kd"], de["b"]],
