@@ -52,7 +52,7 @@ from flexid.control.shaping import shaper_export_fields
 from flexid.controller_c import c_sources, controller_document
 from flexid.errors import UpstreamError
 from flexid.store.commit import stage_output
-from flexid.store.folder import RunFolder
+from flexid.store.folder import RunFolder, stage_status
 
 STAGE = "export"
 #: the 116-byte descriptive text at the start of a MAT 5 file; scipy writes the clock time there
@@ -105,6 +105,22 @@ def infeasible_notes(run: Run) -> list[str]:
     return [f"note: {name.upper()} is infeasible (violates {', '.join(c.violated) or 'a constraint'}; "
             f"exported as the least-violating candidate, feasible = 0)"
             for name, c in run.controllers.items() if c.feasible is False]
+
+
+def unstable_notes(run: Run) -> list[str]:
+    """One line per exported controller whose loop evaluate found unstable (on the model or the FD beam), when
+    evaluate is current for this tune (the CLI prints them); none when evaluate has not run or is stale."""
+    if stage_status(run.folder, "evaluate", run.config).status != "current":
+        return []
+    report = run.document("evaluate", "report")[1]
+    notes = []
+    for name in run.controllers:
+        for plant, loop in (("the identified model", report.controllers[name].model), ("the FD beam", report.controllers[name].fd)):
+            if loop is not None and not loop.stable:
+                rho = "" if loop.spectral_radius is None else f", spectral radius {loop.spectral_radius:.8g}"
+                notes.append(f"note: {name.upper()}'s loop is unstable on {plant} (evaluate/report.json{rho}): "
+                             f"check it before it drives the rig")
+    return notes
 
 
 def mat_bytes(contents: dict[str, Any]) -> bytes:

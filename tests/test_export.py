@@ -174,3 +174,28 @@ def test_export_line_names_every_file_it_writes(small_run, tmp_path):
     assert line.startswith("export: ")
     for name in written:
         assert name in line, (name, line)
+
+
+def test_export_notes_a_controller_evaluate_found_unstable(small_run, tmp_path):
+    """A loop evaluate found unstable is said at export (a controller for a rig), when evaluate is current: here
+    report.json says GA's FD loop diverged, its manifest hash updated as evaluate would have written it; edited
+    without the manifest (evaluate stale: it may be about other gains) nothing is said."""
+    import hashlib
+
+    run = small_run.copy(tmp_path / "run")
+    report_path = run.root / "evaluate" / "report.json"
+    report = _json(report_path)
+    plant = "fd" if report["controllers"]["ga"].get("fd") else "model"
+    report["controllers"]["ga"][plant].update(stable=False, spectral_radius=1.0000936)
+    report_path.write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")
+    stale = _export(run)
+    assert stale.returncode == 0 and "unstable" not in stale.stderr, stale.stderr
+    manifest_path = run.root / "evaluate" / "manifest.json"
+    manifest = _json(manifest_path)
+    manifest["outputs"]["evaluate/report.json"] = hashlib.sha256(report_path.read_bytes()).hexdigest()
+    manifest_path.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+    proc = _export(run)
+    where = "the FD beam" if plant == "fd" else "the identified model"
+    assert proc.returncode == 0 and (f"note: GA's loop is unstable on {where} (evaluate/report.json, spectral radius "
+                                     "1.0000936): check it before it drives the rig") in proc.stderr, proc.stderr
+    assert "PSO's loop" not in proc.stderr and "DE's loop" not in proc.stderr
