@@ -284,11 +284,8 @@ def fit_order(
     out = validate(data, model, label=f"order {order}", initial_state=initial_state,
                    estimation_residuals=resid_est, estimation_input=data.u[t0 : data.n_estimation])
     if ls_diff > PRIOR_WARNING and initial_covariance != "exact":
-        out["warnings"].append(
-            f"order {order}: the P(0) prior (initial_covariance {initial_covariance:g}) moves the estimate by "
-            f"{100 * ls_diff:.3g} % from least squares (cond(Φ) = {est.condition_number:.3g}); "
-            "identify.initial_covariance: exact removes it"
-        )
+        out["warnings"].append(_prior_warning(f"order {order}", initial_covariance, f"{100 * ls_diff:.3g}",
+                                              f"= {est.condition_number:.3g}"))
     return OrderFit(
         order=int(order),
         model=model,
@@ -376,22 +373,14 @@ def validate(data: Prepared, model: ArxModel, *, label: str = "model",
     if diverged:
         mse_sim = float("inf")
         fit = float("-inf")
-        warnings.append(
-            f"{label}: the free-run simulation diverges (largest pole magnitude "
-            f"{model.max_pole_magnitude:.6g}); mse_simulation reported as inf"
-        )
+        warnings.append(_diverged_warning(label, [model]))
     else:
         mse_sim = sysid.mse(y_val, ysim)
         fit = sysid.fit_percent(y_val, ysim)
     poles = model.poles
-    largest = model.max_free_pole_magnitude if model.integrators else model.max_pole_magnitude
-    stable = bool(largest < 1.0)
+    stable = bool(model.max_free_pole_magnitude < 1.0)
     if not stable and not diverged:
-        what = "poles other than the built-in integrators" if model.integrators else "poles"
-        warnings.append(
-            f"{label}: {what} on or outside the unit circle (largest magnitude {largest:.9g}); "
-            "the free run stays bounded over the validation part"
-        )
+        warnings.append(_unstable_warning(label, [model]))
     freqs, zeta = modal_frequencies(poles, data.sample_time)
     record, r_resid, r_input = "validation", resid, u_val
     if np.ptp(u_val) == 0.0 and estimation_residuals is not None and np.ptp(estimation_input) > 0.0:
@@ -419,28 +408,41 @@ def validate(data: Prepared, model: ArxModel, *, label: str = "model",
     )
 
 
+def _prior_warning(label: str, initial_covariance, moved: str, condition: str) -> str:
+    """The warning of a P(0) prior that moves the estimate by ``moved`` %, ``condition`` its cond(Φ) (``= …``, ``up to …``)."""
+    return (f"{label}: {PRIOR_MARK} (initial_covariance {initial_covariance:g}) moves the estimate by {moved} % "
+            f"from least squares (cond(Φ) {condition}); identify.initial_covariance: exact removes it")
+
+
+def _diverged_warning(label: str, models: list[ArxModel]) -> str:
+    """The warning of free runs that diverge, with each model's largest pole magnitude."""
+    largest = ", ".join(f"{m.max_pole_magnitude:.6g}" for m in models)
+    return f"{label}: {DIVERGED_MARK} (largest pole magnitude {largest}); mse_simulation reported as inf"
+
+
+def _unstable_warning(label: str, models: list[ArxModel]) -> str:
+    """The warning of poles on or outside the unit circle, with each model's largest (its integrators left out)."""
+    what = "poles other than the built-in integrators" if models[0].integrators else "poles"
+    largest = ", ".join(f"{m.max_free_pole_magnitude:.9g}" for m in models)
+    return (f"{label}: {what} {UNSTABLE_MARK} (largest magnitude {largest}); "
+            "the free run stays bounded over the validation part")
+
+
 def _orders(fits: list) -> str:
     return f"order{'s' * (len(fits) > 1)} {', '.join(str(f.order) for f in fits)}"
 
 
 def _prior_line(fits: list, initial_covariance) -> str:
     moved = ", ".join(f"{100 * f.batch_ls_relative_difference:.3g}" for f in fits)
-    return (f"{_orders(fits)}: the P(0) prior (initial_covariance {initial_covariance:g}) moves the estimate by {moved} "
-            f"% from least squares (cond(Φ) up to {max(f.condition_number for f in fits):.3g}); "
-            "identify.initial_covariance: exact removes it")
+    return _prior_warning(_orders(fits), initial_covariance, moved, f"up to {max(f.condition_number for f in fits):.3g}")
 
 
 def _diverged_line(fits: list, initial_covariance) -> str:
-    largest = ", ".join(f"{f.model.max_pole_magnitude:.6g}" for f in fits)
-    return f"{_orders(fits)}: the free-run simulation diverges (largest pole magnitude {largest}); mse_simulation reported as inf"
+    return _diverged_warning(_orders(fits), [f.model for f in fits])
 
 
 def _unstable_line(fits: list, initial_covariance) -> str:
-    what = "poles other than the built-in integrators" if fits[0].model.integrators else "poles"
-    largest = ", ".join(f"{(f.model.max_free_pole_magnitude if f.model.integrators else f.model.max_pole_magnitude):.9g}"
-                        for f in fits)
-    return (f"{_orders(fits)}: {what} on or outside the unit circle (largest magnitude {largest}); "
-            "the free run stays bounded over the validation part")
+    return _unstable_warning(_orders(fits), [f.model for f in fits])
 
 
 #: the per-order warnings an order sweep prints as one line for all the orders that have them: mark -> line
