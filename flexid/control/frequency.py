@@ -105,9 +105,9 @@ class LoopFrequency:
         # the notch's (g, c1, c2, d1, d2) for the compiled refinement (zeros without one)
         self.notch_c = np.array(structure.notch.coefficients()) if structure.notch is not None else np.zeros(5)
 
-    def scan(self, G, refine: bool = True, tasks=None) -> Scan:
-        """The Nyquist count and Ms of gains ``G`` (P, ·) on every plant; with ``refine``, Ms is the
-        refined peak of every loop (:meth:`refine`), else the grid's (``ms = ms_grid``).
+    def scan(self, G, tasks) -> Scan:
+        """The Nyquist count and the grid's Ms (``ms = ms_grid``; :meth:`refine` refines it) of gains ``G`` (P, ·)
+        on every plant.
 
         ``tasks``: a :class:`flexid.threads.TaskThreads` running the plants side by side (each
         plant's loops are independent, so the result is the same whatever its threads).
@@ -127,18 +127,14 @@ class LoopFrequency:
             scan_contour(*res, self.H[i:i + 1], self.gstart, ratio, MAX_PEAKS, minf2, wind, valid, loc, nloc)
             return minf2[0], wind[0], valid[0], loc[0], nloc[0]
 
-        parts = _map(tasks, contour, range(len(self.plants)))
+        parts = tasks.map(contour, range(len(self.plants)))
         minf2, wind, valid, loc, nloc = (np.array([p[j] for p in parts]) for j in range(5))
         with np.errstate(divide="ignore"):
             ms_grid = 1.0 / np.sqrt(minf2)
         # closed-loop poles outside Γ: n_out − wind (``wind`` is Δ arg f / π on the upper half,
         # i.e. the winding number of the whole contour)
         stable = valid & (wind == self.n_out[:, None])
-        out = Scan(ms=ms_grid, ms_grid=ms_grid, stable=stable, valid=valid, minf2=minf2, loc=loc, nloc=nloc, residues=res)
-        if refine:
-            every = np.ones(P, dtype=bool)
-            out.ms = np.array(_map(tasks, lambda i: self.refine(i, G, out, every), range(len(self.plants))))
-        return out
+        return Scan(ms=ms_grid, ms_grid=ms_grid, stable=stable, valid=valid, minf2=minf2, loc=loc, nloc=nloc, residues=res)
 
     def refine(self, i: int, G, scan: Scan, which: np.ndarray) -> np.ndarray:
         """Ms on plant ``i`` (P,): the refined peak for the candidates ``which`` (P,) of bool, the
@@ -167,10 +163,6 @@ class LoopFrequency:
             np.minimum.at(best, cand, out)
         with np.errstate(divide="ignore"):
             return np.maximum(scan.ms_grid[i], 1.0 / np.sqrt(best))
-
-
-def _map(tasks, fn, items) -> list:
-    return [fn(x) for x in items] if tasks is None else tasks.map(fn, items)
 
 
 def _outside(A: np.ndarray, delta: float) -> int:

@@ -522,7 +522,7 @@ class RobustCost:
         """
         G = self.structure.gains(G)
         P = G.shape[0]
-        scan = self._frequency.scan(G, refine=False, tasks=self._tasks)
+        scan = self._frequency.scan(G, self._tasks)
         nyquist = scan.valid & scan.stable
         eig = ~nyquist | bool(radius)
         rho = np.full((len(self.plants), P), np.nan)
