@@ -368,7 +368,7 @@ class AugmentedLoop:
 
 
 def build_fd_loop(A: np.ndarray, B: np.ndarray, C: np.ndarray, *, fd_time_step: float, hold: int, kp: float, ki: float,
-                  kd: float, N: float, u_scale: float, y_scale: float, measured: int = 1,
+                  kd: float, N: float, u_scale: float, y_scale: float,
                   structure: PIDStructure | None = None, setpoint_weight: float = 1.0) -> AugmentedLoop:
     """Close the PID loop around the FD beam: :func:`close_loop` of the beam seen at the controller rate
     (:func:`~flexid.control.lti.zoh_discretise`, input ``u + d`` in normalised units) and the controller
@@ -378,7 +378,7 @@ def build_fd_loop(A: np.ndarray, B: np.ndarray, C: np.ndarray, *, fd_time_step: 
     ----------
     A, B, C : ndarray
         The FD beam at Δt: ``x⁺ = A x + B τ`` (τ in N m), rows of ``C`` = hub angle (rad), tip
-        displacement (m), tip deflection (m).
+        displacement (m, the measured one), tip deflection (m).
     fd_time_step : float
         Δt, s.
     hold : int
@@ -387,8 +387,6 @@ def build_fd_loop(A: np.ndarray, B: np.ndarray, C: np.ndarray, *, fd_time_step: 
         PID gains (normalised units) and derivative filter coefficient, 1/s.
     u_scale, y_scale : float
         Normalisation (physical = normalised × scale): ``τ = u_scale (u + d)``, ``y_n = y / y_scale``.
-    measured : int
-        Row of ``C`` the controller measures (1 = tip displacement).
     structure : PIDStructure, optional
         Default eq. 24; a 2-DOF structure uses ``setpoint_weight`` (b).
 
@@ -405,7 +403,8 @@ def build_fd_loop(A: np.ndarray, B: np.ndarray, C: np.ndarray, *, fd_time_step: 
     Ad, Bd, powers, sums = zoh_discretise(A, B, k)
     s = _structure(N, Ts, structure)
     ctrl = controller_state_space(s, [[kp, ki, kd, setpoint_weight]] if s.two_dof else [[kp, ki, kd]])
-    us, Cy = float(u_scale), C[measured] / y_scale  # τ = us (u + d); normalised measurement row, 1/m
+    us = float(u_scale)  # τ = us (u + d)
+    Cy = C[OUTPUTS.index("tip_displacement")] / y_scale  # the normalised measurement row, 1/m
     Acl, Br, Bdist = close_loop(Ad, us * Bd, Cy, ctrl)  # plant input u + d in normalised units
     z2 = np.zeros(ctrl.A.shape[1])
     u_C, u_D = np.concatenate([ctrl.D[0, 1] * Cy, ctrl.C[0]]), np.array([ctrl.D[0, 0], 0.0])

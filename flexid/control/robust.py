@@ -116,26 +116,25 @@ def model_plant(a, b, nk: int, Ts: float, u_scale: float) -> LoopPlant:
 
 
 def fd_plant(fd_state_space, hold: int, u_scale: float, y_scale: float, *, damping_ratio: float,
-             payload_mass: float, measured: int = 1) -> LoopPlant:
+             payload_mass: float) -> LoopPlant:
     """The FD beam seen by the controller: ZOH over ``hold`` FD steps (:func:`zoh_discretise`), normalised.
 
     Parameters
     ----------
     fd_state_space : DiscreteStateSpace
-        :meth:`flexid.plant.beam.FDModel.state_space` at Δt (torque in N m, outputs in rad/m).
+        :meth:`flexid.plant.beam.FDModel.state_space` at Δt (torque in N m, outputs in rad/m; the tip
+        displacement, row 1 of its C, is measured).
     hold : int
         FD steps per controller sample.
     u_scale, y_scale : float
         Normalisation: ``τ = u_scale v``, ``y = tip / y_scale``.
     damping_ratio, payload_mass : float
         The variant, for the plant's name and the tables.
-    measured : int
-        Row of the beam's C that is measured (1: tip displacement).
     """
     Ad, Bd, _, _ = zoh_discretise(fd_state_space.A, fd_state_space.B, hold)
     Ts = hold * fd_state_space.dt
     name = f"fd:damping_ratio={damping_ratio:g},payload_mass={payload_mass:g}"
-    return LoopPlant(name, Ad, Bd * float(u_scale), fd_state_space.C[measured] / float(y_scale), float(u_scale),
+    return LoopPlant(name, Ad, Bd * float(u_scale), fd_state_space.C[1] / float(y_scale), float(u_scale),
                      float(damping_ratio), float(payload_mass), resonances=_resonances(Ad, Ts))
 
 
