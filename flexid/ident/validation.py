@@ -42,14 +42,10 @@ __all__ = [
 ]
 
 
-def _finite(a: np.ndarray) -> bool:
-    return bool(np.isfinite(a).all())
-
-
 def mse(y: np.ndarray, y_hat: np.ndarray) -> float:
     """Mean squared error (1/N) Σ (y − ŷ)² (eq. 11), in squared units of y; +inf if ŷ is not finite."""
     y, y_hat = np.asarray(y, float), np.asarray(y_hat, float)
-    if not _finite(y_hat):
+    if not np.isfinite(y_hat).all():
         return float("inf")
     with np.errstate(over="ignore"):
         return float(np.mean((y - y_hat) ** 2))
@@ -62,7 +58,7 @@ def fit_percent(y: np.ndarray, y_hat: np.ndarray) -> float:
     −inf if ŷ is not finite, nan if y is constant.
     """
     y, y_hat = np.asarray(y, float), np.asarray(y_hat, float)
-    if not _finite(y_hat):
+    if not np.isfinite(y_hat).all():
         return float("-inf")
     den = np.linalg.norm(y - y.mean())
     if den == 0.0:
@@ -74,7 +70,7 @@ def fit_percent(y: np.ndarray, y_hat: np.ndarray) -> float:
 def loss(residuals: np.ndarray) -> float:
     """Loss function V = (1/N) Σ ε² (MATLAB ``LossFcn`` for one output)."""
     e = np.asarray(residuals, float)
-    if not _finite(e):
+    if not np.isfinite(e).all():
         return float("inf")
     return float(np.mean(e**2))
 
