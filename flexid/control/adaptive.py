@@ -555,11 +555,7 @@ def manoeuvre_metrics(rec: LoopRecord, starts: np.ndarray, targets, y_scale: flo
 
 def active_design_at(rec: LoopRecord, initial: ControllerDesign, sample: int) -> ControllerDesign:
     """The controller active at ``sample`` (the last update at or before it)."""
-    d = initial
-    for u in rec.updates:
-        if u["sample"] <= sample:
-            d = u["design"]
-    return d
+    return next((u["design"] for u in reversed(rec.updates) if u["sample"] <= sample), initial)
 
 
 def time_to_adapt(residuals: list[float], first_after: int, before_level: float, factor: float = 1.2) -> int | None:
