@@ -28,7 +28,7 @@ class StepInfo:
     ----------
     rise_time : float
         Time from the low to the high rise limit (default 10 % to 90 %) of the step
-        ``final_value - initial_value``, s; ``inf`` if the high limit is never reached.
+        ``final_value - y[0]``, s; ``inf`` if the high limit is never reached.
     settling_time : float
         Time after which ``|y - final_value|`` stays within ``settling_band`` times the step, s
         (measured from the first sample); ``inf`` if the response is still outside the band
@@ -83,7 +83,6 @@ def step_info(
     y: np.ndarray,
     *,
     final_value: float | None = None,
-    initial_value: float | None = None,
     reference: float | None = None,
     settling_band: float = 0.02,
     rise_limits: tuple[float, float] = (0.1, 0.9),
@@ -93,14 +92,12 @@ def step_info(
     Parameters
     ----------
     t : array_like, shape (n,)
-        Sample times, s, increasing (t[0] is the time of the step).
+        Sample times, s, increasing (t[0] is the time of the step, y[0] the value before it).
     y : array_like, shape (n,)
         Response, output units.
     final_value : float, optional
         Steady-state value ``yfinal``; default ``y[-1]``. Pass the DC gain times the
         reference for a stable loop (docs/contract.md §4).
-    initial_value : float, optional
-        Value before the step; default ``y[0]``.
     reference : float, optional
         Step amplitude, for the relative steady-state error.
     settling_band : float
@@ -135,7 +132,7 @@ def step_info(
     if not finite:
         return StepInfo(inf, inf, nan, nan, inf, inf, nan, nan, nan, False, False, False)
 
-    y0 = float(y[0]) if initial_value is None else float(initial_value)
+    y0 = float(y[0])
     yf = float(y[-1]) if final_value is None else float(final_value)
     end_error = (r - float(y[-1])) / r if reference is not None else nan
     sse = (r - yf) / r if reference is not None and np.isfinite(yf) else nan
