@@ -55,10 +55,8 @@ def residual_metrics(t, tip_deflection, start: float, flexible_tip_displacement=
     t = np.asarray(t, dtype=float)
     w = np.asarray(tip_deflection, dtype=float)
     nan = float("nan")
-    if not np.isfinite(start):
-        return ResidualMetrics(nan, nan, nan, float(start))
     sel = t >= start - 1e-12
-    if not sel.any():
+    if not (np.isfinite(start) and sel.any()):
         return ResidualMetrics(nan, nan, nan, float(start))
     after = w[sel]
     if not np.isfinite(after).all():
@@ -140,11 +138,9 @@ def closed_loop_residual(t_fine, deflection_fine, start: float) -> float:
     ``t_fine`` ascending (the FD steps); the samples with ``t ≥ start`` (to 1e-12 s), as
     :func:`residual_metrics`, found by bisection rather than a mask over the record.
     """
-    if not np.isfinite(start):
-        return float("nan")
     i0 = int(np.searchsorted(np.asarray(t_fine), start - 1e-12, side="left"))
     after = np.asarray(deflection_fine, dtype=float)[i0:]
-    if after.size == 0:
+    if not np.isfinite(start) or after.size == 0:
         return float("nan")
     peak = float(np.max(np.abs(after)))
     return peak if np.isfinite(peak) else float("inf")
