@@ -382,10 +382,8 @@ def residual_vibration(t: np.ndarray, deflection: np.ndarray, settling_time: flo
     w = np.asarray(deflection, dtype=float)
     if not np.isfinite(w).all():
         return float("inf")
-    if not np.isfinite(settling_time):
-        return float("nan")
     after = w[(t - t[0]) >= settling_time]
-    if after.size == 0:
+    if not np.isfinite(settling_time) or after.size == 0:
         return float("nan")
     return float(np.sqrt(np.mean(after * after)))
 
