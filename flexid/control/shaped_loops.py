@@ -15,8 +15,6 @@ time, as the controller's own lag does.
 
 from __future__ import annotations
 
-import numpy as np
-
 from flexid.control.open_loop import closed_loop_residual
 from flexid.control.shaping import GridShaper
 
@@ -56,8 +54,6 @@ def pair_residuals(shaped: dict, unshaped: dict, t_shaped: float, t_unshaped: fl
     ``t_unshaped`` (s; inf: never settled, then both residuals are nan). Returns the two residuals
     and the window's start.
     """
-    start = max(float(t_shaped), float(t_unshaped))
-    if not np.isfinite(start):
-        return float("nan"), float("nan"), start
+    start = max(float(t_shaped), float(t_unshaped))  # closed_loop_residual: nan from a start that is not finite
     return (closed_loop_residual(shaped["t_fine"], shaped["tip_deflection_fine"], start),
             closed_loop_residual(unshaped["t_fine"], unshaped["tip_deflection_fine"], start), start)
