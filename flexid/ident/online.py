@@ -168,8 +168,6 @@ def modes_with_confidence(a_prime: np.ndarray, P_aa: np.ndarray, noise_variance:
     """
     a = np.asarray(a_prime, dtype=float)
     n = a.size
-    if n == 0:
-        return []
     poly = np.concatenate([[1.0], a])
     z = np.roots(poly).astype(complex)
     z = z[z.imag > 1e-9]
