@@ -137,8 +137,7 @@ def _summarise(runs, poles, dc, margins, r0, cfg, Ts, cost_kind, fd: bool, y_sca
         out[label] = m
     report = out["step"]
     dist = out["disturbed"]
-    dev = deviation(runs["disturbed"]["y"], runs["step"]["y"])
-    dist["deviation"] = {"peak": dev["peak"], "rms": dev["rms"]}
+    dist["deviation"] = deviation(runs["disturbed"]["y"], runs["step"]["y"])  # peak and rms
     if fd:
         dev_m = deviation(runs["disturbed"]["tip_displacement"], runs["step"]["tip_displacement"])
         dist["deviation"].update({"peak_m": dev_m["peak"], "rms_m": dev_m["rms"]})
