@@ -40,8 +40,7 @@ def single_threaded_blas(environ: MutableMapping[str, str] = os.environ) -> bool
     """
     if any(name in environ for name in BLAS_THREAD_VARIABLES):
         return False
-    for name in BLAS_THREAD_VARIABLES:
-        environ[name] = "1"
+    environ.update(dict.fromkeys(BLAS_THREAD_VARIABLES, "1"))
     return True
 
 
