@@ -556,11 +556,10 @@ class RobustCost:
         for name, limit in self.constraints.items():
             v = metrics[name]
             with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-                if name == "settling_time":
+                if name == "settling_time":  # never settled: past the horizon by the end error (in bands)
                     horizon = self.K * self.Ts
-                    vv = np.where(np.isfinite(v), v, horizon + horizon * resp["end_error"] / self.band)
-                    part = np.maximum(0.0, vv / limit - 1.0)
-                elif CONSTRAINTS[name][0] == "max":
+                    v = np.where(np.isfinite(v), v, horizon + horizon * resp["end_error"] / self.band)
+                if CONSTRAINTS[name][0] == "max":
                     part = np.maximum(0.0, v / limit - 1.0)
                 else:
                     part = np.where(np.isinf(v) & (v > 0), 0.0, np.maximum(0.0, (limit - v) / abs(limit)))
