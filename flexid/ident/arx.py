@@ -205,8 +205,6 @@ def modal_frequencies(poles: np.ndarray, sample_time: float, imag_tol: float = 1
     """
     z = np.asarray(poles, dtype=complex)
     z = z[z.imag > imag_tol * np.maximum(1.0, np.abs(z))]
-    if z.size == 0:
-        return np.zeros(0), np.zeros(0)
     s = np.log(z)  # principal branch: arg in (-π, π]
     f = np.abs(s.imag) / (2 * np.pi * sample_time)
     zeta = -s.real / np.abs(s)

@@ -182,8 +182,6 @@ def modes_with_confidence(a_prime: np.ndarray, P_aa: np.ndarray, noise_variance:
             keep = np.zeros_like(keep)
             keep[i] = True
     z, f, zeta = z[keep], f[keep], zeta[keep]
-    if z.size == 0:
-        return []
     dpoly = np.polyder(poly)
     # ∂z/∂a'_k = −z^{n−k}/A''(z), k = 1..n; f = arg(z)/(2πTs): ∂f/∂a'_k = Im(∂z/∂a'_k / z)/(2πTs)
     powers = z[:, None] ** np.arange(n - 1, -1, -1)[None, :]
