@@ -298,8 +298,8 @@ class GridShaper:
     #: records at least this many (all rows together) are convolved by FFT, fewer impulse by impulse
     FFT_FROM = 50_000
 
-    def apply(self, signal: np.ndarray, axis: int = -1) -> np.ndarray:
-        """``y[k] = Σ_i A_i x[k − n_i]`` (``x`` = 0 before its first sample), the same length as ``x``.
+    def apply(self, signal: np.ndarray) -> np.ndarray:
+        """``y[k] = Σ_i A_i x[k − n_i]`` along the last axis (``x`` = 0 before its first sample), the shape of ``x``.
 
         A batch of records (``x`` with more than one row and ≥ :attr:`FFT_FROM` samples in all) is
         convolved by FFT, which is ~2× faster there and differs from the sum by rounding (≤ 1e-15 of
@@ -311,13 +311,13 @@ class GridShaper:
         FD steps of an 8 s horizon, equal to the impulse-by-impulse sum to rounding (≤ 1e-15 of
         max |x|). Otherwise the record is summed impulse by impulse.
         """
-        x = np.moveaxis(np.asarray(signal, dtype=float), axis, -1)
+        x = np.asarray(signal, dtype=float)
         K = x.shape[-1]
         if x.ndim > 1 and x.size >= self.FFT_FROM and x.size > K:
             h = self.fir()
             L = 1 << int(np.ceil(np.log2(K + h.size)))
             y = np.fft.irfft(np.fft.rfft(x, L, axis=-1) * np.fft.rfft(h, L), L, axis=-1)[..., :K]
-            return np.moveaxis(np.ascontiguousarray(y), -1, axis)
+            return np.ascontiguousarray(y)
         step = int(np.gcd.reduce(self.samples)) if self.samples[-1] > 0 else 0
         if x.ndim == 1 and step > 1 and K % step == 0:
             return self._apply_rows(x, step)
@@ -328,7 +328,7 @@ class GridShaper:
                 part = tmp[..., : K - n]
                 np.multiply(x[..., : K - n], a, out=part)
                 y[..., n:] += part
-        return np.moveaxis(y, -1, axis)
+        return y
 
     def _apply_rows(self, x: np.ndarray, step: int) -> np.ndarray:
         """:meth:`apply` of a record ``x`` (1-D, length a multiple of ``step``, every ``n_i`` one of it):
