@@ -220,13 +220,10 @@ def evaluate_controllers(*, a, b, nk: int, Ts: float, N: float, controller: str,
     for plant in cfg.plants:  # plant by plant, so on_plant can hand the model's runs on early
         for opt, g in gains.items():
             key = (plant, tuple(np.asarray(g, dtype=float).tolist()))
-            if key in simulated:
-                runs, poles, dc, mg = simulated[key]
-            elif plant == "model":
-                runs, poles, dc, mg = simulated[key] = _model_plant(a, b, nk, structure, g, N, Ts, r, d, u_scale)
-            else:
-                runs, poles, dc, mg = simulated[key] = _fd_plant(ss, hold, fd_dt, structure, g, N, u_scale, y_scale, r, d,
-                                                                 G_fd)
+            if key not in simulated:
+                simulated[key] = (_model_plant(a, b, nk, structure, g, N, Ts, r, d, u_scale) if plant == "model"
+                                  else _fd_plant(ss, hold, fd_dt, structure, g, N, u_scale, y_scale, r, d, G_fd))
+            runs, poles, dc, mg = simulated[key]
             summaries[(opt, plant)] = _summarise(runs, poles, dc, mg, r0, cfg, Ts, cost_kind, plant == "fd", y_scale)
             records[(opt, plant)] = runs
             if shaper is not None:
