@@ -437,16 +437,10 @@ def _prior_line(fits: list, initial_covariance) -> str:
     return _prior_warning(_orders(fits), initial_covariance, moved, f"up to {max(f.condition_number for f in fits):.3g}")
 
 
-def _diverged_line(fits: list, initial_covariance) -> str:
-    return _diverged_warning(_orders(fits), [f.model for f in fits])
-
-
-def _unstable_line(fits: list, initial_covariance) -> str:
-    return _unstable_warning(_orders(fits), [f.model for f in fits])
-
-
 #: the per-order warnings an order sweep prints as one line for all the orders that have them: mark -> line
-SWEEP_SUMMARIES = ((PRIOR_MARK, _prior_line), (DIVERGED_MARK, _diverged_line), (UNSTABLE_MARK, _unstable_line))
+SWEEP_SUMMARIES = ((PRIOR_MARK, _prior_line),
+                   (DIVERGED_MARK, lambda fits, _: _diverged_warning(_orders(fits), [f.model for f in fits])),
+                   (UNSTABLE_MARK, lambda fits, _: _unstable_warning(_orders(fits), [f.model for f in fits])))
 
 
 def sweep_warnings(fits: list, initial_covariance) -> list[str]:
