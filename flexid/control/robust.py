@@ -423,17 +423,16 @@ class RobustCost:
         return COSTS[self.cost].from_sums is None
 
     # -- stability --------------------------------------------------------------------------
-    def spectral_radius(self, G, which: np.ndarray | None = None) -> np.ndarray:
+    def spectral_radius(self, G, which: np.ndarray) -> np.ndarray:
         """Largest closed-loop pole modulus per plant and candidate (nplants, P); ``nan`` where ``which`` is False."""
         G = self.structure.gains(G)
         rho = np.full((len(self.plants), G.shape[0]), np.nan)
         self._tasks.map(operator.call, self._radius_jobs(G, which, rho))
         return rho
 
-    def _radius_jobs(self, G, which: np.ndarray | None, rho: np.ndarray) -> list:
+    def _radius_jobs(self, G, which: np.ndarray, rho: np.ndarray) -> list:
         """One job per plant with loops to decide: the closed loops' eigenvalues of the candidates
-        ``which[i]`` (all if ``None``), their largest modulus written into ``rho[i]``."""
-        P = G.shape[0]
+        ``which[i]`` (``which`` of bool, nplants × P), their largest modulus written into ``rho[i]``."""
         ctrl = controller_state_space(self.structure, G)  # the idle integrators parked at z = 0
 
         def one(i, sel):
@@ -442,7 +441,7 @@ class RobustCost:
             Acl, _, _ = close_loop(p.A, p.B, p.C, sub)
             rho[i, sel] = np.max(np.abs(np.linalg.eigvals(Acl)), axis=1)
 
-        sels = [np.arange(P) if which is None else np.flatnonzero(which[i]) for i in range(len(self.plants))]
+        sels = [np.flatnonzero(w) for w in which]
         return [functools.partial(one, i, sel) for i, sel in enumerate(sels) if sel.size]
 
     # -- the cost ---------------------------------------------------------------------------
