@@ -368,7 +368,7 @@ class RobustCost:
             out["y_load"] = Y[:, P:]
         return out
 
-    def _responses(self, G, sel: np.ndarray | None = None, runs: list | None = None) -> dict:
+    def _responses(self, G, runs: list, sel: np.ndarray | None = None) -> dict:
         """Per plant and candidate (nplants, P): ``cost``, ``finite`` and the step metrics, from the kernel's sums.
 
         ``cost`` is the registered cost's ``from_sums`` of the error sums (``R = 1``: the sums are
@@ -383,13 +383,12 @@ class RobustCost:
                     ("cost", "overshoot_percent", "settling_time", "end_error", "peak_torque")}
             full["finite"] = np.zeros((len(self.plants), G.shape[0]), dtype=bool)
             if sel.size:
-                for k, v in self._responses(G[sel], runs=runs).items():
+                for k, v in self._responses(G[sel], runs).items():
                     full[k][:, sel] = v
             return full
         P, K, Ts = G.shape[0], self.K, self.Ts
         cost = COSTS[self.cost]
         record = self._records()
-        runs = self._run(G, record=record) if runs is None else runs
         pick = lambda key, sl: np.array([r[key][sl] for r in runs])  # noqa: E731
         st, ld = slice(0, P), slice(P, 2 * P)
         finite = pick("finite", st)
@@ -502,7 +501,7 @@ class RobustCost:
                  + [(("run", i), job) for i, job in runs if kinds[i] != "block"]
                  + [(("ms", i), job) for i, job in enumerate(refine)])
         done = dict(zip([key for key, _ in keyed], self._tasks.map(operator.call, [job for _, job in keyed])))
-        resp = self._responses(G, idx, runs=[done[("run", i)] for i, _ in runs])
+        resp = self._responses(G, [done[("run", i)] for i, _ in runs], idx)
         ms = np.array([done[("ms", i)] for i in range(len(refine))]) if refine else None
         return resp, ms
 
