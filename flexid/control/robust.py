@@ -340,7 +340,7 @@ class RobustCost:
     def _kernel_plants(self) -> list:  # the plants as the kernel steps them, built on first use
         return [p.kernel_plant() for p in self.plants]
 
-    def _run_jobs(self, G, record: bool = False) -> list:
+    def _run_jobs(self, G, record: bool) -> list:
         """One job per plant (a callable without arguments): :func:`flexid.control.kernel.run` of
         ``G``'s rows on it (the step rows' final value from :meth:`dc_gain`)."""
         from flexid.control import kernel
@@ -352,15 +352,11 @@ class RobustCost:
                                   self.K, record=record)
                 for i, kp in enumerate(self._kernel_plants)]
 
-    def _run(self, G, record: bool = False) -> list[dict]:
-        """:meth:`_run_jobs`, the plants side by side on the plant threads."""
-        return self._tasks.map(operator.call, self._run_jobs(G, record))
-
     def simulate(self, G) -> dict:
         """Per-sample responses of every candidate on every plant: ``y_step``, ``u_step``, ``y_load`` (nplants, P, K)."""
         G = self.structure.gains(G)
         P = G.shape[0]
-        runs = self._run(G, record=True)
+        runs = self._tasks.map(operator.call, self._run_jobs(G, record=True))  # the plants side by side
         Y = np.array([r["y"] for r in runs])
         U = np.array([r["u"] for r in runs])
         out = {"y_step": Y[:, :P], "u_step": U[:, :P]}
