@@ -163,20 +163,13 @@ def prepare(
     n_est = int(np.floor(split * n)) if uv is None else n
     p = 2 * int(max_order) if n_parameters is None else int(n_parameters)
     need = ROWS_PER_PARAMETER * p + max_order
-    if uv is not None:
-        if n < need or uv.size < need:
-            raise DataError(
-                f"too few samples for order {max_order}: {n} estimation and {uv.size} validation samples after "
-                f"decimate {q}, but {p} parameters need at least {need} in each ({ROWS_PER_PARAMETER} per parameter); "
-                f"lower identify.orders or identify.decimate, or simulate longer"
-            )
-    elif n_est < need or n - n_est < need:
-        raise DataError(
-            f"too few samples for order {max_order}: {n} samples after decimate {q} give {n_est} for estimation "
-            f"and {n - n_est} for validation (split {split:g}), but order {max_order} ({p} parameters) needs at least "
-            f"{need} in each ({ROWS_PER_PARAMETER} per parameter); lower identify.orders or identify.decimate, "
-            f"or simulate longer"
-        )
+    n_val = n - n_est if uv is None else uv.size
+    if n_est < need or n_val < need:
+        have = (f"{n} samples after decimate {q} give {n_est} for estimation and {n_val} for validation (split "
+                f"{split:g}), but order {max_order} ({p} parameters) needs" if uv is None
+                else f"{n} estimation and {n_val} validation samples after decimate {q}, but {p} parameters need")
+        raise DataError(f"too few samples for order {max_order}: {have} at least {need} in each ({ROWS_PER_PARAMETER} "
+                        f"per parameter); lower identify.orders or identify.decimate, or simulate longer")
     for name, x, part in ((input_name, u[:n_est], "estimation part"), (output_name, y, "record")):
         if np.ptp(x) == 0.0:
             raise DataError(f"{name} is constant ({x[0]:g}) over the {part}: there is nothing to identify")
