@@ -593,15 +593,14 @@ def build_shaper(settings: ShaperSettings, modes, time_step: float, key: str,
     """
     freqs, zetas = shaper_modes(settings, modes, key)
     nyq = 0.5 / float(time_step)
+    above = f"is not below the Nyquist frequency {nyq:g} Hz of the {time_step:g} s grid the shaper acts on"
     for i, f in enumerate(freqs):
         if f >= nyq:
             src = f"{key}.modes: mode {settings.modes[i]} at" if settings.modes is not None else f"{key}.frequencies_hz:"
-            raise ValueError(f"{src} {f:g} Hz is not below the Nyquist frequency {nyq:g} Hz of the "
-                             f"{time_step:g} s grid the shaper acts on")
+            raise ValueError(f"{src} {f:g} Hz {above}")
         if settings.bands is not None and f * settings.bands[i][1] >= nyq:
             raise ValueError(f"{key}.bands[{i}]: the band's top {f * settings.bands[i][1]:g} Hz "
-                             f"({settings.bands[i][1]:g} × {f:g} Hz) is not below the Nyquist frequency {nyq:g} Hz "
-                             f"of the {time_step:g} s grid the shaper acts on")
+                             f"({settings.bands[i][1]:g} × {f:g} Hz) {above}")
     try:
         grid = design_grid_shaper(settings.kinds, freqs, zetas, settings.tolerance, time_step, settings.timing,
                                   settings.bands, horizon_samples)
