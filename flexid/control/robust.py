@@ -116,26 +116,25 @@ def model_plant(a, b, nk: int, Ts: float, u_scale: float) -> LoopPlant:
 
 
 def fd_plant(fd_state_space, hold: int, u_scale: float, y_scale: float, *, damping_ratio: float,
-             payload_mass: float, measured: int = 1) -> LoopPlant:
+             payload_mass: float) -> LoopPlant:
     """The FD beam seen by the controller: ZOH over ``hold`` FD steps (:func:`zoh_discretise`), normalised.
 
     Parameters
     ----------
     fd_state_space : DiscreteStateSpace
-        :meth:`flexid.plant.beam.FDModel.state_space` at Δt (torque in N m, outputs in rad/m).
+        :meth:`flexid.plant.beam.FDModel.state_space` at Δt (torque in N m, outputs in rad/m; the tip
+        displacement, row 1 of its C, is measured).
     hold : int
         FD steps per controller sample.
     u_scale, y_scale : float
         Normalisation: ``τ = u_scale v``, ``y = tip / y_scale``.
     damping_ratio, payload_mass : float
         The variant, for the plant's name and the tables.
-    measured : int
-        Row of the beam's C that is measured (1: tip displacement).
     """
     Ad, Bd, _, _ = zoh_discretise(fd_state_space.A, fd_state_space.B, hold)
     Ts = hold * fd_state_space.dt
     name = f"fd:damping_ratio={damping_ratio:g},payload_mass={payload_mass:g}"
-    return LoopPlant(name, Ad, Bd * float(u_scale), fd_state_space.C[measured] / float(y_scale), float(u_scale),
+    return LoopPlant(name, Ad, Bd * float(u_scale), fd_state_space.C[1] / float(y_scale), float(u_scale),
                      float(damping_ratio), float(payload_mass), resonances=_resonances(Ad, Ts))
 
 
@@ -341,7 +340,7 @@ class RobustCost:
     def _kernel_plants(self) -> list:  # the plants as the kernel steps them, built on first use
         return [p.kernel_plant() for p in self.plants]
 
-    def _run_jobs(self, G, record: bool = False) -> list:
+    def _run_jobs(self, G, record: bool) -> list:
         """One job per plant (a callable without arguments): :func:`flexid.control.kernel.run` of
         ``G``'s rows on it (the step rows' final value from :meth:`dc_gain`)."""
         from flexid.control import kernel
@@ -353,15 +352,11 @@ class RobustCost:
                                   self.K, record=record)
                 for i, kp in enumerate(self._kernel_plants)]
 
-    def _run(self, G, record: bool = False) -> list[dict]:
-        """:meth:`_run_jobs`, the plants side by side on the plant threads."""
-        return self._tasks.map(operator.call, self._run_jobs(G, record))
-
     def simulate(self, G) -> dict:
         """Per-sample responses of every candidate on every plant: ``y_step``, ``u_step``, ``y_load`` (nplants, P, K)."""
         G = self.structure.gains(G)
         P = G.shape[0]
-        runs = self._run(G, record=True)
+        runs = self._tasks.map(operator.call, self._run_jobs(G, record=True))  # the plants side by side
         Y = np.array([r["y"] for r in runs])
         U = np.array([r["u"] for r in runs])
         out = {"y_step": Y[:, :P], "u_step": U[:, :P]}
@@ -369,7 +364,7 @@ class RobustCost:
             out["y_load"] = Y[:, P:]
         return out
 
-    def _responses(self, G, sel: np.ndarray | None = None, runs: list | None = None) -> dict:
+    def _responses(self, G, runs: list, sel: np.ndarray | None = None) -> dict:
         """Per plant and candidate (nplants, P): ``cost``, ``finite`` and the step metrics, from the kernel's sums.
 
         ``cost`` is the registered cost's ``from_sums`` of the error sums (``R = 1``: the sums are
@@ -384,13 +379,12 @@ class RobustCost:
                     ("cost", "overshoot_percent", "settling_time", "end_error", "peak_torque")}
             full["finite"] = np.zeros((len(self.plants), G.shape[0]), dtype=bool)
             if sel.size:
-                for k, v in self._responses(G[sel], runs=runs).items():
+                for k, v in self._responses(G[sel], runs).items():
                     full[k][:, sel] = v
             return full
         P, K, Ts = G.shape[0], self.K, self.Ts
         cost = COSTS[self.cost]
         record = self._records()
-        runs = self._run(G, record=record) if runs is None else runs
         pick = lambda key, sl: np.array([r[key][sl] for r in runs])  # noqa: E731
         st, ld = slice(0, P), slice(P, 2 * P)
         finite = pick("finite", st)
@@ -424,17 +418,16 @@ class RobustCost:
         return COSTS[self.cost].from_sums is None
 
     # -- stability --------------------------------------------------------------------------
-    def spectral_radius(self, G, which: np.ndarray | None = None) -> np.ndarray:
+    def spectral_radius(self, G, which: np.ndarray) -> np.ndarray:
         """Largest closed-loop pole modulus per plant and candidate (nplants, P); ``nan`` where ``which`` is False."""
         G = self.structure.gains(G)
         rho = np.full((len(self.plants), G.shape[0]), np.nan)
         self._tasks.map(operator.call, self._radius_jobs(G, which, rho))
         return rho
 
-    def _radius_jobs(self, G, which: np.ndarray | None, rho: np.ndarray) -> list:
+    def _radius_jobs(self, G, which: np.ndarray, rho: np.ndarray) -> list:
         """One job per plant with loops to decide: the closed loops' eigenvalues of the candidates
-        ``which[i]`` (all if ``None``), their largest modulus written into ``rho[i]``."""
-        P = G.shape[0]
+        ``which[i]`` (``which`` of bool, nplants × P), their largest modulus written into ``rho[i]``."""
         ctrl = controller_state_space(self.structure, G)  # the idle integrators parked at z = 0
 
         def one(i, sel):
@@ -443,7 +436,7 @@ class RobustCost:
             Acl, _, _ = close_loop(p.A, p.B, p.C, sub)
             rho[i, sel] = np.max(np.abs(np.linalg.eigvals(Acl)), axis=1)
 
-        sels = [np.arange(P) if which is None else np.flatnonzero(which[i]) for i in range(len(self.plants))]
+        sels = [np.flatnonzero(w) for w in which]
         return [functools.partial(one, i, sel) for i, sel in enumerate(sels) if sel.size]
 
     # -- the cost ---------------------------------------------------------------------------
@@ -504,7 +497,7 @@ class RobustCost:
                  + [(("run", i), job) for i, job in runs if kinds[i] != "block"]
                  + [(("ms", i), job) for i, job in enumerate(refine)])
         done = dict(zip([key for key, _ in keyed], self._tasks.map(operator.call, [job for _, job in keyed])))
-        resp = self._responses(G, idx, runs=[done[("run", i)] for i, _ in runs])
+        resp = self._responses(G, [done[("run", i)] for i, _ in runs], idx)
         ms = np.array([done[("ms", i)] for i in range(len(refine))]) if refine else None
         return resp, ms
 
@@ -522,7 +515,7 @@ class RobustCost:
         """
         G = self.structure.gains(G)
         P = G.shape[0]
-        scan = self._frequency.scan(G, refine=False, tasks=self._tasks)
+        scan = self._frequency.scan(G, self._tasks)
         nyquist = scan.valid & scan.stable
         eig = ~nyquist | bool(radius)
         rho = np.full((len(self.plants), P), np.nan)
@@ -557,11 +550,10 @@ class RobustCost:
         for name, limit in self.constraints.items():
             v = metrics[name]
             with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-                if name == "settling_time":
+                if name == "settling_time":  # never settled: past the horizon by the end error (in bands)
                     horizon = self.K * self.Ts
-                    vv = np.where(np.isfinite(v), v, horizon + horizon * resp["end_error"] / self.band)
-                    part = np.maximum(0.0, vv / limit - 1.0)
-                elif CONSTRAINTS[name][0] == "max":
+                    v = np.where(np.isfinite(v), v, horizon + horizon * resp["end_error"] / self.band)
+                if CONSTRAINTS[name][0] == "max":
                     part = np.maximum(0.0, v / limit - 1.0)
                 else:
                     part = np.where(np.isinf(v) & (v > 0), 0.0, np.maximum(0.0, (limit - v) / abs(limit)))
