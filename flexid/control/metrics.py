@@ -1,4 +1,4 @@
-"""Closed-loop metrics and test signals (docs/contract.md §4 "Step metrics"; paper Sec. 4, Figs. 13-15).
+"""Closed-loop metrics (docs/contract.md §4 "Step metrics"; paper Sec. 4, Figs. 13-15).
 
 Pure numerical core: numpy/scipy only, no file I/O, no config objects.
 
@@ -6,7 +6,6 @@ Pure numerical core: numpy/scipy only, no file I/O, no config objects.
   fractions of the final value (interpolated between samples), settling time (interpolated),
   overshoot, undershoot, peak and peak time; well defined (``inf``/``nan`` with flags) for a
   response that never rises, never settles or diverges.
-* :func:`repeating_sequence` -- Simulink's *Repeating Sequence* block (the disturbance of Fig. 14).
 * :func:`stability_margins` -- gain, phase and stability margins of a discrete loop transfer
   function evaluated on the unit circle (the conventions of python-control's ``stability_margins``).
 * :func:`effort` and :func:`residual_vibration` -- peak/RMS summaries used by the evaluate stage.
