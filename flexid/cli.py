@@ -129,7 +129,7 @@ def _guarded(fn, stop: interrupts.StopState = interrupts.STOP) -> None:
         raise
     except (KeyboardInterrupt, Exception) as exc:  # a stop, or once one was asked for any error (flexid/interrupts.py)
         if isinstance(exc, KeyboardInterrupt) or stop.requested:
-            stop.note = interrupts.noted(exc, interrupts.not_committed("the stage that was running")).note
+            stop.note = interrupts.noted(exc, interrupts.BEFORE_STAGES).note
             raise typer.Exit(130) from None
         if isinstance(exc, PlotProcessDied):  # killed from outside (OOM killer, kill -9): not a bug in flexid
             typer.echo(f"error: {exc}; the stage was not committed (its previous artifacts, if any, are unchanged)",

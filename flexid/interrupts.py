@@ -20,6 +20,8 @@ TERMINAL_SIGNALS = frozenset({signal.SIGINT, signal.SIGHUP})
 AFTER_LAST_COMMIT = "the stop took effect after the last commit; what ran is committed"
 #: what the CLI says when a stop came before the command's body began
 BEFORE_START = "before the command started; nothing was changed"
+#: what the CLI says of a stop no stage named (a stage's stop says what it left: :func:`noted`): before a stage or after a commit
+BEFORE_STAGES = "no stage was running; the artifacts are as last committed"
 
 
 def not_committed(what: str) -> str:

@@ -659,8 +659,7 @@ def test_a_stop_that_a_library_wraps_in_another_error_is_an_interruption(capsys)
             raise RuntimeError("Error calling __set_name__") from KeyboardInterrupt()
 
     code, err, note = _guarded_exit(capsys, body)
-    assert code == 130 and note == "the stage that was running was not committed; its previous artifacts (if any) " \
-        "are unchanged"
+    assert code == 130 and note == "no stage was running; the artifacts are as last committed"  # no stage noted it
     assert "internal error" not in err and "Traceback" not in err, err
 
 
@@ -673,7 +672,7 @@ def test_a_stop_the_import_system_turned_into_an_unrelated_error_is_an_interrupt
         raise TypeError("expected a message argument")
 
     code, err, note = _guarded_exit(capsys, body)
-    assert code == 130 and "was not committed" in note
+    assert code == 130 and note == "no stage was running; the artifacts are as last committed"  # no stage noted it
     assert "internal error" not in err and "Traceback" not in err, err
 
 
