@@ -173,6 +173,23 @@ def test_gaps_interpolate_fills_a_nan_linearly(tmp_path):
     assert s["channels"]["out"]["gaps"]["count"] == 1 and s["channels"]["out"]["gaps"]["runs"][0]["start"] == 49
 
 
+@pytest.mark.parametrize("where, warned", [([49], False), (list(range(100, 112)), True), (list(range(1, N, 2)), True)])
+def test_gaps_interpolate_warns_of_a_long_or_large_fill(tmp_path, where, warned):
+    """One NaN filled: said in summary.json only; a 12-sample gap (≥ 10) or every other sample (50 % ≥ 5 %): also a
+    warning naming the channel, the count, the share of the record and the longest gap."""
+    rows = _rows()
+    for k in where:
+        rows[k] = rows[k].rsplit(",", 1)[0] + ",nan"
+    _csv(tmp_path / "rec.csv", rows)
+    _config(tmp_path, extra="time: t\n    gaps: interpolate")
+    r = _ingest(tmp_path)
+    assert r.exit_code == 0, r.output
+    said = (f"warning: ingest.estimation: channel 'out': {len(where)} non-finite samples "
+            f"({100 * len(where) / N:.3g} % of the record, in {1 if len(where) in (1, 12) else len(where)} gap(s), "
+            f"the longest {12 if len(where) == 12 else 1} samples) filled by linear interpolation")
+    assert (said in r.output) == warned, r.output
+
+
 @pytest.mark.parametrize("kind", ["duplicate", "back"])
 def test_timestamps_that_do_not_increase(workdir, kind):
     t, u, y = _signals()

@@ -121,7 +121,8 @@ def _fill(raw: RawRecording, name: str, x: np.ndarray, t: np.ndarray, rec, offse
     edges = np.flatnonzero(np.diff(np.concatenate(([0], bad.view(np.int8), [0]))))
     starts, ends = edges[::2], edges[1::2]
     runs = [{"start": int(s), "samples": int(e - s), "time": float(t[s])} for s, e in zip(starts, ends)]
-    info = {"count": int(bad.sum()), "runs": runs[:GAPS_LISTED], "run_count": len(runs), "filled": False}
+    info = {"count": int(bad.sum()), "runs": runs[:GAPS_LISTED], "run_count": len(runs), "filled": False,
+            "longest": int(np.max(ends - starts))}
     if rec.gaps == "error":
         k = int(starts[0])
         raise raw.fail(f"{raw.where(name, offset + k)}: channel '{name}' is {x[k]} at t = {t[k]:.9g} s ({info['count']} "

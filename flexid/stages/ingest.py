@@ -224,9 +224,25 @@ def _slow_samples(p: Prepared, cfg) -> list[str]:
             if getattr(cfg, key).time is not None and step is not None and step >= SLOW_SAMPLES]
 
 
+#: gaps: interpolate filling a gap this many samples long, or this fraction of a channel, is warned about
+LONG_GAP, FILLED_FRACTION = 10, 0.05
+
+
+def _filled_gaps(p: Prepared, cfg) -> list[str]:
+    """A warning per channel whose non-finite samples ``gaps: interpolate`` filled over a long stretch
+    (:data:`LONG_GAP` samples in one gap, or :data:`FILLED_FRACTION` of the channel): identify then fits
+    straight lines as if the rig had recorded them."""
+    return [f"ingest.{key}: channel '{name}': {g['count']} non-finite samples ({100 * g['count'] / r.t.size:.3g} % of "
+            f"the record, in {g['run_count']} gap(s), the longest {g['longest']} samples) filled by linear interpolation "
+            f"(gaps: interpolate); identify fits them as recorded: trim the record around long gaps (start/stop)"
+            for key, r, _ in _recorded_steps(p, cfg) for name, g in r.gaps.items()
+            if g.get("filled") and (g["longest"] >= LONG_GAP or g["count"] >= FILLED_FRACTION * r.t.size)]
+
+
 def run(ctx: StageContext) -> None:
     p = ctx.prepared.pop(STAGE, None) or prepare(ctx)
-    for warning in _coarse_resampling(p, ctx.config.ingest) + _slow_samples(p, ctx.config.ingest) + p.notes:
+    cfg = ctx.config.ingest
+    for warning in _coarse_resampling(p, cfg) + _slow_samples(p, cfg) + _filled_gaps(p, cfg) + p.notes:
         ctx.warn(warning)
     units = _units(ctx)
     doc = "one recorded sample: t s, " + ", ".join(f"{n} {u}".strip() for n, u in units.items() if n != "t")
