@@ -36,7 +36,7 @@ from flexid.stages import StageContext
 from flexid.store import catalog
 from flexid.store.encoding import from_json_float
 from flexid.store.mcap import SIGNAL_FIELDS, write_signals
-from flexid.text import MISSING, number
+from flexid.text import MISSING, mm
 
 STAGE = "evaluate"
 #: units of the responses.mcap fields that are not in flexid.store.mcap.SIGNAL_FIELDS
@@ -218,8 +218,8 @@ def _echo_shaping(ctx, controllers: dict, shaping, shaper) -> None:
                  "bands " + ", ".join(f"{lo:g}–{hi:g}: {100 * v:.3g} %" for (lo, hi), v in zip(sh.bands, sh.band_residuals())))
     if shaping is not None:
         for name, e in shaping["plants"].items():
-            ctx.echo(f"evaluate: open loop on {name}: residual tip deflection {e['unshaped']['residual_tip_deflection'] * 1e3:.4g} mm "
-                     f"unshaped, {e['shaped']['residual_tip_deflection'] * 1e3:.4g} mm shaped ({100 * e['ratio']:.3g} %)")
+            ctx.echo(f"evaluate: open loop on {name}: residual tip deflection {_mm(e['unshaped']['residual_tip_deflection'])} "
+                     f"unshaped, {_mm(e['shaped']['residual_tip_deflection'])} shaped ({100 * e['ratio']:.3g} %)")
         a = shaping["analytic"]
         for kind, v in [("configured", a["configured"]), *a["kinds"].items()]:
             lo, hi = v["band"]
@@ -237,8 +237,8 @@ def _echo_shaping(ctx, controllers: dict, shaping, shaper) -> None:
 
 
 def _mm(v) -> str:
-    """A length in m shown in mm (:func:`flexid.text.number`)."""
-    return number(v, ".4g", scale=1e3) + ("" if v is None else " mm")
+    """A length in m shown in mm (:func:`flexid.text.mm`), with its unit."""
+    return mm(v) + ("" if v is None else " mm")
 
 
 def run(ctx: StageContext) -> None:
