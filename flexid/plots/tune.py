@@ -81,8 +81,7 @@ def step_generations(path: Path, t: np.ndarray, responses: Sequence[np.ndarray],
     ax.autoscale_view()
     ax.axhline(reference, color="k", lw=0.8, ls=":")
     sm = ScalarMappable(cmap=cmap, norm=Normalize(1, len(responses)))
-    if physical is not None:
-        physical_axis(ax, physical[0], f"output ({physical[1] or 'physical units'})")
+    _physical(ax, physical)
     fig.colorbar(sm, ax=ax, label="generation", pad=0.16 if physical is not None else 0.05)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("output (normalised)")
