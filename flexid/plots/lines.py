@@ -128,9 +128,9 @@ def envelope(x: np.ndarray, y: np.ndarray, bins: int = DEFAULT_BINS) -> tuple[np
     return x[idx], y[idx]
 
 
-def envelope_curves(t: np.ndarray, channels: dict, bins: int = FIGURE_PIXELS) -> dict:
-    """``{name: envelope(t, x, bins)}`` for every channel: what a figure of a long record draws."""
-    return {name: envelope(t, x, bins) for name, x in channels.items()}
+def envelope_curves(t: np.ndarray, channels: dict) -> dict:
+    """``{name: envelope(t, x, FIGURE_PIXELS)}`` for every channel: what a figure of a long record draws."""
+    return {name: envelope(t, x, FIGURE_PIXELS) for name, x in channels.items()}
 
 
 def plain_log_labels(ax) -> None:
@@ -152,8 +152,8 @@ def plain_log_labels(ax) -> None:
 PHYSICAL_AXIS_MAX = 1e300
 
 
-def physical_axis(ax, scale: float, label: str, side: str = "right"):
-    """A secondary y axis showing ``value * scale`` (e.g. normalised output -> m), added after the data.
+def physical_axis(ax, scale: float, label: str):
+    """A secondary right-hand y axis showing ``value * scale`` (e.g. normalised output -> m), added after the data.
 
     None if ``scale`` is unusable, or if the data's limits in either unit exceed :data:`PHYSICAL_AXIS_MAX`
     (a diverged response: its physical values would overflow the tick locator, and mean nothing).
@@ -168,6 +168,6 @@ def physical_axis(ax, scale: float, label: str, side: str = "right"):
         reach = max(abs(v) for v in ax.get_ylim()) * max(1.0, abs(s), 1.0 / abs(s))
     if not reach <= PHYSICAL_AXIS_MAX:
         return None
-    sec = ax.secondary_yaxis(side, functions=(lambda v: v * s, lambda v: v / s))
+    sec = ax.secondary_yaxis("right", functions=(lambda v: v * s, lambda v: v / s))
     sec.set_ylabel(label)
     return sec
