@@ -39,12 +39,11 @@ def _cut_index(y: np.ndarray, limit: float | None) -> int | None:
 
 
 def _lines(ax, curves: Mapping[tuple[str, str], Curve], palette: style.Palette | None, label_fmt: str = "{opt} on {plant}",
-           limit: float | None = None, diverging: Collection = (), cut_times: Mapping | None = None) -> list[float]:
+           limit: float | None = None, diverging: Collection = (), cut_times: Mapping | None = None) -> None:
     """Draw the curves; if every curve diverges, zoom the time axis onto the divergence.
 
     ``cut_times`` maps a curve to the time at which to end it (instead of its own excursion
-    beyond ``limit``), so that two panels of one loop end at one instant. Returns the end times
-    of the cut curves.
+    beyond ``limit``), so that two panels of one loop end at one instant.
     """
     look = style.palette(palette)
     ends = []
@@ -69,7 +68,6 @@ def _lines(ax, curves: Mapping[tuple[str, str], Curve], palette: style.Palette |
         ax.plot(tt, yy, STYLES.get(plant, "-"), label=label, **look.style(opt, points=len(tt)))
     if ends and len(ends) == len(curves):
         ax.set_xlim(0, 1.05 * max(ends) if max(ends) > 0 else 1.0)
-    return ends
 
 
 def _finish(fig, ax, path: Path, xlabel: str, ylabel: str, title: str, legend: bool = True, **margins) -> None:
