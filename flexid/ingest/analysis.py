@@ -103,7 +103,7 @@ def _segment_spectra(x: np.ndarray, mean: float, starts: np.ndarray, window: np.
     return np.fft.rfft((view[starts] - mean) * window, axis=1)
 
 
-def spectra(channels: dict[str, np.ndarray], input_name: str, ts: float, segment: int = SEGMENT) -> Spectra:
+def spectra(channels: dict[str, np.ndarray], input_name: str, ts: float) -> Spectra:
     """PSD of every channel and the coherence of ``input_name`` with every other (module docstring).
 
     Parameters
@@ -114,8 +114,6 @@ def spectra(channels: dict[str, np.ndarray], input_name: str, ts: float, segment
         The channel whose coherence with each other channel is estimated.
     ts : float
         Sample time (s); fs = 1/ts.
-    segment : int
-        Samples per Welch segment (``min(segment, N)`` are used).
 
     Returns
     -------
@@ -126,7 +124,7 @@ def spectra(channels: dict[str, np.ndarray], input_name: str, ts: float, segment
     """
     names = list(channels)
     n = next(iter(channels.values())).size
-    nperseg = segment_length(n, segment)
+    nperseg = segment_length(n)
     hop = max(1, nperseg // 2)
     starts = np.arange(0, n - nperseg + 1, hop)
     window = hann(nperseg)
@@ -159,14 +157,14 @@ def spectra(channels: dict[str, np.ndarray], input_name: str, ts: float, segment
     return Spectra(np.fft.rfftfreq(nperseg, ts), psd, coh, method, decades)
 
 
-def segment_length(n: int, segment: int = SEGMENT) -> int:
-    """Samples per Welch segment of an ``n``-sample record: ``segment``; for a record too short for
+def segment_length(n: int) -> int:
+    """Samples per Welch segment of an ``n``-sample record: :data:`SEGMENT`; for a record too short for
     :data:`MIN_SEGMENTS` half-overlapping segments of it, the largest power of two that gives that many (at
     least :data:`MIN_SEGMENT`, at most ``n``): one segment of a short record would give γ² ≡ 1."""
-    if 2 * n >= (MIN_SEGMENTS + 1) * segment:
-        return segment
+    if 2 * n >= (MIN_SEGMENTS + 1) * SEGMENT:
+        return SEGMENT
     fitting = 2 ** int(np.floor(np.log2(max(2 * n / (MIN_SEGMENTS + 1), 1.0))))
-    return min(max(fitting, MIN_SEGMENT), segment, n)
+    return min(max(fitting, MIN_SEGMENT), SEGMENT, n)
 
 
 def excited(p: np.ndarray) -> np.ndarray:
