@@ -20,9 +20,9 @@ from flexid.plots.lines import envelope, figure, finish, plain_log_labels
 FREE_RUN_RANGE = 1.5
 
 
-def _legend_outside(ax, fontsize: float = 8, **kw) -> None:
+def _legend_outside(ax) -> None:
     # beside the axes (the right margin of the figure is widened for it): never over a curve
-    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0, fontsize=fontsize, **kw)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0, fontsize=8)
 
 
 def _finish(fig, ax, path: Path, **margins) -> None:

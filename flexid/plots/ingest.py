@@ -34,9 +34,9 @@ LEFT, RIGHT, BOTTOM, TOP = 0.9, 0.2, 0.5, 0.35
 PANEL_Y_BINS = 4
 
 
-def _margins(fig: Figure, height: float, hspace: float = 0.2) -> None:
+def _margins(fig: Figure, height: float) -> None:
     fig.subplots_adjust(left=LEFT / WIDTH, right=1 - RIGHT / WIDTH, bottom=BOTTOM / height, top=1 - TOP / height,
-                        hspace=hspace)
+                        hspace=0.2)
 
 
 def _label(name: str, unit: str) -> str:
