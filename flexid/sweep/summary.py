@@ -244,8 +244,8 @@ def render_report(name: str, grid: Mapping, rows: list[Mapping], stats: list[dic
     return "\n".join(lines) + "\n"
 
 
-def cross_matrix(cross: list[Mapping], optimizer: str, value: str = "cost") -> tuple[list[str], list[str], np.ndarray, np.ndarray]:
-    """Median of ``value`` over controllers by (tuned-on plant, run-on plant), and the stable share.
+def cross_matrix(cross: list[Mapping], optimizer: str) -> tuple[list[str], list[str], np.ndarray, np.ndarray]:
+    """Median cost over controllers by (tuned-on plant, run-on plant), and the stable share.
 
     Returns
     -------
@@ -267,7 +267,7 @@ def cross_matrix(cross: list[Mapping], optimizer: str, value: str = "cost") -> t
             if not cell:
                 continue
             stab[i, j] = np.mean([bool(c["stable"]) for c in cell])
-            vals = [c[value] for c in cell if c[value] is not None and np.isfinite(c[value])]
+            vals = [c["cost"] for c in cell if c["cost"] is not None and np.isfinite(c["cost"])]
             if vals:
                 med[i, j] = float(np.median(vals))
     return tuned, run, med, stab
