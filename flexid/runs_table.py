@@ -50,13 +50,13 @@ def find_runs(runs_dir: Path) -> list[Path]:
     return found
 
 
-def _fmt(v: Any, digits: int = 4) -> str:
+def _fmt(v: Any) -> str:
     """A cell: ``yes``/``no`` for booleans, integers as they are, other numbers by :func:`flexid.text.number`."""
     if isinstance(v, bool):
         return "yes" if v else "no"
     if isinstance(v, int):
         return str(v)
-    return number(v, f".{digits}g")
+    return number(v)
 
 
 def cost_cell(c) -> str:
