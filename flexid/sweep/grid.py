@@ -226,7 +226,7 @@ def recordings_resolved(data: dict, folder: Path) -> dict:
     return {**data, "ingest": ingest}
 
 
-def point_configs(base_data: dict, grid: dict, base_source: str, folder: Path | None = None) -> list[Point]:
+def point_configs(base_data: dict, grid: dict, base_source: str, folder: Path) -> list[Point]:
     """The grid's points with their configs; a point whose config does not validate carries the message.
 
     ``folder``: where relative recording paths among the grid values are resolved (the sweep file's).
@@ -237,8 +237,7 @@ def point_configs(base_data: dict, grid: dict, base_source: str, folder: Path | 
         data = dict(base_data)
         for key, value in values.items():
             data = set_dotted(data, key, value)
-        if folder is not None:
-            data = recordings_resolved(data, folder)
+        data = recordings_resolved(data, folder)
         data = {"name": pid, **{k: v for k, v in data.items() if k != "name"}}
         error = None
         try:
