@@ -164,7 +164,7 @@ def read_text(path: Path, rec) -> RawRecording:
     raw = RawRecording(path, channels, time=by_index[wanted["t"]] * rec.time_scale if "t" in wanted else None,
                        time_source=f"column {rec.time!r}" if rec.time is not None else "sample_time",
                        info={"format": "text", "delimiter": delimiter, "header": header, "rows": int(len(frame))})
-    raw.where = _locator(path, comment, header, delimiter, wanted, names)
+    raw.where = lambda name, k: f"{_line(path, comment, header, k)}, {_column_label(wanted[name], names)}"
     _check_short_rows(raw, path, comment, header, delimiter, cols)
     return raw
 
@@ -209,12 +209,10 @@ def _column_label(c: int, names) -> str:
     return f"column {c}" + (f" ('{names[c]}')" if names is not None and c < len(names) else "")
 
 
-def _locator(path, comment, header, delimiter, wanted, names):
-    def where(name: str, k: int) -> str:
-        found = _data_lines(path, comment, header, {k})
-        line = f"line {found[k][0]}" if k in found else f"data row {k}"
-        return f"{line}, {_column_label(wanted[name], names)}"
-    return where
+def _line(path: Path, comment: str, header: bool, k: int) -> str:
+    """``line N``, the file's line of data row ``k`` (``data row k`` where the file ends before it; error path only)."""
+    found = _data_lines(path, comment, header, {k})
+    return f"line {found[k][0]}" if k in found else f"data row {k}"
 
 
 def _check_short_rows(raw: RawRecording, path, comment, header, delimiter, cols) -> None:
@@ -254,7 +252,5 @@ def _bad_cell(path, rec, delimiter, header, cols, names, exc, width) -> DataErro
     if first is None:
         return DataError(f"{path}: cannot read the numbers ({exc})")
     k, c, value = first
-    lines = _data_lines(path, rec.comment, header, {k})
-    line = f"line {lines[k][0]}" if k in lines else f"data row {k}"
-    return DataError(f"{path}: {line}, {_column_label(c, names)}: {value!r} is not a number "
+    return DataError(f"{path}: {_line(path, rec.comment, header, k)}, {_column_label(c, names)}: {value!r} is not a number "
                      f"(cells must be decimal numbers; nan/NaN or an empty cell mark a gap)")
