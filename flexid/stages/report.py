@@ -293,6 +293,7 @@ def _tuned_costs(ctl: dict, result: Result) -> list[str]:
         feas = {o: tuned_controllers[o].feasible if o in tuned_controllers else None for o in ctl}
         unstable = [o for o in ctl if o in tuned_controllers and tuned_controllers[o].stable is False]
         infeasible = [o for o, f in feas.items() if f is False and o not in unstable]
+        ended = ", ".join(o.upper() for o in infeasible) + " ended infeasible (its value ranks the least violation, not the cost)"
         if unstable:
             out.append(
                 f"- The tuned costs are {listed}. "
@@ -300,8 +301,7 @@ def _tuned_costs(ctl: dict, result: Result) -> list[str]:
                             + (", ".join(tuned_controllers[o].unstable_on) or "the model") for o in unstable)
                 + ": no candidate of that search stabilised every tuning plant, so its controller is the least "
                 "unstable one found, not a tuned one, and its cost is not comparable"
-                + (("; " + ", ".join(o.upper() for o in infeasible) + " ended infeasible (its value ranks the least "
-                    "violation, not the cost)") if infeasible else "") + "."
+                + ("; " + ended if infeasible else "") + "."
             )
         else:
             out.append(
@@ -311,9 +311,7 @@ def _tuned_costs(ctl: dict, result: Result) -> list[str]:
                    "it does not report, not from the plant or the cost."
                    if same else
                    "; they differ where each search stopped after its fixed budget of evaluations"
-                   + (" and because " + ", ".join(o.upper() for o in infeasible)
-                      + " ended infeasible (its value ranks the least violation, not the cost)"
-                      if infeasible else "") + ".")
+                   + (" and because " + ended if infeasible else "") + ".")
             )
     cost_name = result.cost
     what = {"mse": "the mean squared step error over the horizon (eq. 25), so it is dominated by the rise (the error "
