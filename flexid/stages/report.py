@@ -138,18 +138,17 @@ def _identification(model: Model, summary: Summary | Recording) -> list[str]:
 
 def _eq16(o2) -> list[str]:
     """The run's order-2 model (a sweep entry of model.json) against the paper's eq. 16 (coefficients and poles)."""
-    out: list[str] = []
     if not (o2 and len(o2.a) >= 2 and len(o2.b) >= 2):
-        return out
+        return []
     a1, a2 = (_f(x) for x in o2.a[:2])
     b1, b2 = (_f(x) for x in o2.b[:2])
     poles = np.roots([1.0, a1, a2])
-    out.append("")
-    out.append(_table(["coefficient", "paper (eq. 16)", "run (order 2)"],
-                      [[k, fmt(PAPER_EQ16[k]), fmt(v)] for k, v in (("a1", a1), ("a2", a2), ("b1", b1), ("b2", b2))]))
-    out.append("")
     pr = ", ".join(fmt(p.real, 6) if abs(p.imag) < 1e-12 else f"{p.real:.6f}{p.imag:+.6f}j" for p in poles)
-    out.append(
+    return [
+        "",
+        _table(["coefficient", "paper (eq. 16)", "run (order 2)"],
+               [[k, fmt(PAPER_EQ16[k]), fmt(v)] for k, v in (("a1", a1), ("a2", a2), ("b1", b1), ("b2", b2))]),
+        "",
         f"Eq. 16 has a1 = a2 = −0.5, i.e. poles at z = 1 and z = −0.5: a pole at −0.5 is an oscillation at the "
         f"Nyquist frequency ({fmt(0.5 / 2e-5)} Hz at 20 µs), which no mode of the beam has. The run's order-2 "
         f"poles are {pr}: "
@@ -157,9 +156,8 @@ def _eq16(o2) -> list[str]:
            "what an order-2 ARX fit of this plant must find. " if np.all(np.abs(poles - 1) < 0.1) else
            "see the pole list in model.json. ")
         + "The b coefficients scale with the normalisation (u_scale, y_scale of model.json) and the sample time "
-        "(a double integrator's b ∝ Ts²), so their size is not comparable with the paper's unless the data are."
-    )
-    return out
+        "(a double integrator's b ∝ Ts²), so their size is not comparable with the paper's unless the data are.",
+    ]
 
 
 def _structure_and_modes(model: Model) -> list[str]:
@@ -215,7 +213,6 @@ def _controllers(report: Report, result: Result) -> list[str]:
 
 
 def _metrics_table(report: Report) -> list[str]:
-    out = []
     rows = []
     for opt, c in report.controllers.items():
         g = c.gains
@@ -226,10 +223,8 @@ def _metrics_table(report: Report) -> list[str]:
                          "yes" if m.stable else "**no**", metric_cell(m, "rise_time"), metric_cell(m, "overshoot_percent"),
                          metric_cell(m, "settling_time"), metric_cell(m, "steady_state_error"), metric_cell(m, "cost"),
                          fmt(mg.gain_margin_db if mg else None), fmt(mg.phase_margin_deg if mg else None)])
-    out.append(_table(["optimiser", "Kp / Ki / Kd (/ b)", "plant", "stable", "rise (s)", "overshoot (%)", "settling (s)",
-                       "ss error", report.cost or "cost", "GM (dB)", "PM (°)"], rows))
-    out.append("")
-    return out
+    return [_table(["optimiser", "Kp / Ki / Kd (/ b)", "plant", "stable", "rise (s)", "overshoot (%)", "settling (s)",
+                    "ss error", report.cost or "cost", "GM (dB)", "PM (°)"], rows), ""]
 
 
 def _against_the_paper(ctl: dict, result: Result) -> list[str]:
@@ -240,11 +235,11 @@ def _against_the_paper(ctl: dict, result: Result) -> list[str]:
         "conditionally stable, so a negative gain margin in dB (instability if the gain *drops* that much) is normal; "
         "lightly damped resonances make |L| cross 1 several times, and a negative phase margin at such a crossing "
         "does not by itself mean instability — the closed-loop poles (the stable column) decide.",
+        "",
+        _table(["paper", "rise (s)", "overshoot (%)"],
+               [["GA (Fig. 13, violet)", 2.5, 13.6], ["GA (Fig. 13, green)", 3.5, 1.0], ["PSO (Fig. 15)", 2.5, 12.0]]),
+        "",
     ]
-    out.append("")
-    out.append(_table(["paper", "rise (s)", "overshoot (%)"],
-                      [["GA (Fig. 13, violet)", 2.5, 13.6], ["GA (Fig. 13, green)", 3.5, 1.0], ["PSO (Fig. 15)", 2.5, 12.0]]))
-    out.append("")
     bounds = result.bounds
     for opt in ctl:
         m = ctl[opt].model
@@ -363,18 +358,15 @@ def _robustness(report: Report) -> list[str]:
     rows = report.robustness
     if not rows:
         return []
-    out = ["## Robustness: the controllers on FD beam variants", ""]
-    out.append(_table(["optimiser", "ζ", "payload (kg)", "stable", "overshoot (%)", "settling (s)", "peak torque (N m)",
-                       "peak tip deflection (m)", "Ms"],
-                      [[e.optimizer.upper(), fmt(e.damping_ratio), fmt(e.payload_mass),
-                        "yes" if e.stable else "**no**", metric_cell(e, "overshoot_percent"),
-                        metric_cell(e, "settling_time"), fmt(e.peak_torque), fmt(e.peak_tip_deflection),
-                        fmt(e.sensitivity_peak)] for e in rows]))
-    out.append("")
-    out.append("Settling is MATLAB's: the 2 % band around the loop's steady-state value (the reference, with integral "
-               "action), never around the last sample; Ms = max |1/(1 + C_fb G)| on the unit circle.")
-    out.append("")
-    return out
+    return ["## Robustness: the controllers on FD beam variants", "",
+            _table(["optimiser", "ζ", "payload (kg)", "stable", "overshoot (%)", "settling (s)", "peak torque (N m)",
+                    "peak tip deflection (m)", "Ms"],
+                   [[e.optimizer.upper(), fmt(e.damping_ratio), fmt(e.payload_mass),
+                     "yes" if e.stable else "**no**", metric_cell(e, "overshoot_percent"),
+                     metric_cell(e, "settling_time"), fmt(e.peak_torque), fmt(e.peak_tip_deflection),
+                     fmt(e.sensitivity_peak)] for e in rows]), "",
+            "Settling is MATLAB's: the 2 % band around the loop's steady-state value (the reference, with integral "
+            "action), never around the last sample; Ms = max |1/(1 + C_fb G)| on the unit circle.", ""]
 
 
 def _model_robustness(report: Report, signals: PlantSignals) -> list[str]:
@@ -382,17 +374,14 @@ def _model_robustness(report: Report, signals: PlantSignals) -> list[str]:
     rows = report.model_robustness
     if not rows:
         return []
-    out = ["## Robustness: the controllers on the model's uncertainty", ""]
-    out.append("Every controller on each of tune's uncertainty models (`tune.plants`: `model_samples` drawn from the "
-               "parameter covariance σ̂²(ΦᵀΦ)⁻¹, `model_modes` with every identified mode moved), the same models it "
-               "was tuned on:")
-    out.append("")
-    out.append(_table(["optimiser", "model", "stable", "overshoot (%)", "settling (s)", signals.peak_header(), "Ms"],
-                      [[e.optimizer.upper(), e.plant, "yes" if e.stable else "**no**",
-                        metric_cell(e, "overshoot_percent"), metric_cell(e, "settling_time"),
-                        fmt(e.peak_torque) if e.stable else "diverges", fmt(e.sensitivity_peak)] for e in rows]))
-    out.append("")
-    return out
+    return ["## Robustness: the controllers on the model's uncertainty", "",
+            "Every controller on each of tune's uncertainty models (`tune.plants`: `model_samples` drawn from the "
+            "parameter covariance σ̂²(ΦᵀΦ)⁻¹, `model_modes` with every identified mode moved), the same models it "
+            "was tuned on:", "",
+            _table(["optimiser", "model", "stable", "overshoot (%)", "settling (s)", signals.peak_header(), "Ms"],
+                   [[e.optimizer.upper(), e.plant, "yes" if e.stable else "**no**",
+                     metric_cell(e, "overshoot_percent"), metric_cell(e, "settling_time"),
+                     fmt(e.peak_torque) if e.stable else "diverges", fmt(e.sensitivity_peak)] for e in rows]), ""]
 
 
 def _band_cell(band) -> str:
