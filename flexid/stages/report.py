@@ -97,8 +97,7 @@ def _identification(model: Model, summary: Summary | Recording) -> list[str]:
         rows.append([order, fmt(PAPER_TABLE1.get(order))] + (["–"] * 5 if e is None else [
             fmt(e.mse_one_step), fmt(e.mse_simulation), fmt(e.fit_percent), fmt(e.aic),
             "–" if e.stable is None else ("yes" if e.stable else "no")]))
-    out.append(_table(["order", "paper MSE (Table 1)", "run one-step MSE", "run simulation MSE", "fit %", "AIC", "stable"], rows))
-    out.append("")
+    out += [_table(["order", "paper MSE (Table 1)", "run one-step MSE", "run simulation MSE", "fit %", "AIC", "stable"], rows), ""]
     best = model.order
     out.append(
         f"The run identified at Ts = {fmt(Ts)} s (decimation {dec}) and selected order **{best}**; the paper "
@@ -408,22 +407,18 @@ def _shaping(report: Report) -> list[str]:
     out.append("")
     ol = report.open_loop
     if ol:
-        out.append("Open loop (no controller): the manoeuvre's largest tip deflection after the shaped manoeuvre ends, "
-                   "unshaped and shaped, on the same window:")
-        out.append("")
-        out.append(_table(["FD beam", "first mode (Hz)", "true/design", "unshaped (mm)", "shaped (mm)", "shaped/unshaped"],
-                          [[name, fmt(e.first_mode_hz), f"{e.frequency_ratio:.3f}",
-                            mm(e.unshaped.residual_tip_deflection), mm(e.shaped.residual_tip_deflection),
-                            f"{100 * _f(e.ratio):.3g} %"] for name, e in ol.items()]))
-        out.append("")
+        out += ["Open loop (no controller): the manoeuvre's largest tip deflection after the shaped manoeuvre ends, "
+                "unshaped and shaped, on the same window:", "",
+                _table(["FD beam", "first mode (Hz)", "true/design", "unshaped (mm)", "shaped (mm)", "shaped/unshaped"],
+                       [[name, fmt(e.first_mode_hz), f"{e.frequency_ratio:.3f}",
+                         mm(e.unshaped.residual_tip_deflection), mm(e.shaped.residual_tip_deflection),
+                         f"{100 * _f(e.ratio):.3g} %"] for name, e in ol.items()]), ""]
     rob = report.shaper_robustness
     if rob:
-        out.append(f"Band of true/design frequency within which the residual stays ≤ {100 * rob.level:g} % (S1):")
-        out.append("")
         rows = [["configured (worst design mode)", _band_cell(rob.band), f"{sh.duration:.4g}"]]
         rows += [[f"{k.upper()} alone", _band_cell(v.band), f"{v.duration:.4g}"] for k, v in rob.kinds.items()]
-        out.append(_table(["shaper", "band", "duration (s)"], rows))
-        out.append("")
+        out += [f"Band of true/design frequency within which the residual stays ≤ {100 * rob.level:g} % (S1):", "",
+                _table(["shaper", "band", "duration (s)"], rows), ""]
     # (optimiser, FD beam, loop): the nominal beam's loops, then the variants'
     shaped = [(opt, "fd", per.fd) for opt, per in report.controllers.items() if per.fd is not None]
     shaped += [(e.optimizer, f"ζ {fmt(e.damping_ratio)}, {fmt(e.payload_mass)} kg", e) for e in report.robustness]
@@ -432,25 +427,16 @@ def _shaping(report: Report) -> list[str]:
              metric_cell(e.unshaped, "settling_time"), metric_cell(e, "settling_time")]
             for opt, beam, e in shaped if e.unshaped is not None]
     if rows:
-        out.append("Closed loop, the tuned gains without and with the shaper on the reference (residual: the largest tip "
-                   "deflection after both loops have settled):")
-        out.append("")
-        out.append(_table(["optimiser", "FD beam", "residual unshaped (mm)", "residual shaped (mm)", "overshoot unshaped (%)",
-                           "overshoot shaped (%)", "settling unshaped (s)", "settling shaped (s)"], rows))
-        out.append("")
+        out += ["Closed loop, the tuned gains without and with the shaper on the reference (residual: the largest tip "
+                "deflection after both loops have settled):", "",
+                _table(["optimiser", "FD beam", "residual unshaped (mm)", "residual shaped (mm)", "overshoot unshaped (%)",
+                        "overshoot shaped (%)", "settling unshaped (s)", "settling shaped (s)"], rows), ""]
     return out
 
 
 def _disturbance(report: Report, signals: PlantSignals) -> list[str]:
     d = report.disturbance
-    out = ["## Disturbance test: Fig. 14", ""]
     unit = f" {signals.input_unit}" if signals.input_unit else ""
-    out.append(
-        f"A repeating sequence (times {d.times}, values {d.values}, from {d.start} s, gain {d.gain}; "
-        f"peak {fmt(d.peak)} in control units = {fmt(d.peak_torque)}{unit} of {signals.input}) is added to the "
-        "controller's output."
-    )
-    out.append("")
     rows = []
     for opt, c in report.controllers.items():
         for plant, m in _loops(report, c):
@@ -458,17 +444,18 @@ def _disturbance(report: Report, signals: PlantSignals) -> list[str]:
             rows.append([opt.upper(), plant] + [fmt(v) if m.stable else "diverges" for v in (
                 dm.deviation.peak, dm.deviation.rms, dm.overshoot_percent, dm.settling_time,
                 dm.cost, dm.effort.peak_torque if dm.effort else None)])
-    out.append(_table(["optimiser", "plant", "peak deviation", "RMS deviation", "overshoot (%)", "settling (s)",
-                       report.cost or "cost", signals.peak_header()], rows))
-    out.append("")
-    out.append(
+    return [
+        "## Disturbance test: Fig. 14", "",
+        f"A repeating sequence (times {d.times}, values {d.values}, from {d.start} s, gain {d.gain}; "
+        f"peak {fmt(d.peak)} in control units = {fmt(d.peak_torque)}{unit} of {signals.input}) is added to the "
+        "controller's output.", "",
+        _table(["optimiser", "plant", "peak deviation", "RMS deviation", "overshoot (%)", "settling (s)",
+                report.cost or "cost", signals.peak_header()], rows), "",
         "The paper shows the disturbance (Fig. 14) but no disturbed response or number; the deviation above is the "
         "disturbed output minus the undisturbed one (normalised units). A sawtooth is a ramp with resets: the PID's "
         "single integrator rejects its mean, but each ramp leaves a tracking error and each reset a step, so the "
-        "deviation does not vanish."
-    )
-    out.append("")
-    return out
+        "deviation does not vanish.", "",
+    ]
 
 
 def _fd(report: Report) -> list[str]:
@@ -546,16 +533,14 @@ def _figures(figures: list[str], root: Path | None, plot_format: str = "png") ->
     out = ["## Figures", ""]
     for name in figures:
         name = Path(name).with_suffix("." + plot_format).name
-        out.append(_figure_link(name, f"plots/{name}"))
-        out.append("")
+        out += [_figure_link(name, f"plots/{name}"), ""]
     if root is not None:
         upstream = catalog.STAGES["evaluate"].upstream  # with either source stage, in the catalog's order
         for stage in (s for s in catalog.STAGES if s in upstream or s in catalog.SOURCES):
             folder = Path(root) / stage / "plots"
             if folder.is_dir():
                 for p in sorted(q for q in folder.iterdir() if q.suffix in (".png", ".svg", ".pdf")):
-                    out.append(_figure_link(f"{stage}: {p.name}", f"../{stage}/plots/{p.name}"))
-                    out.append("")
+                    out += [_figure_link(f"{stage}: {p.name}", f"../{stage}/plots/{p.name}"), ""]
     return out
 
 
