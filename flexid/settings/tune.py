@@ -196,8 +196,7 @@ class TuneBase(Section):
         return (("model" in self.plants) + (self.uncertainty.samples if "model_samples" in self.plants else 0)
                 + (MODE_MODELS if "model_modes" in self.plants else 0))
 
-    def budget_problems(self, sample_time: float, fd_states: int, model_states: int,
-                        ts_source: str = "simulate.time_step × identify.decimate") -> list[tuple[str, str]]:
+    def budget_problems(self, sample_time: float, fd_states: int, model_states: int, ts_source: str) -> list[tuple[str, str]]:
         """Time and memory of the per-sample closed-loop search, estimated before anything runs.
 
         Off the paper path each cost evaluation simulates every tuning plant over the horizon
