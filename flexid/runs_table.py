@@ -111,12 +111,13 @@ def headline(run: Run) -> dict[str, Any]:
     }
 
 
-def _table(header: list[str], rows: Iterable[list[str]]) -> str:
+def _table(header: list[str], rows: Iterable[list[str]]) -> list[str]:
+    """The lines of a text table: the header, a rule, a line per row, columns padded to their widest cell."""
     rows = [header] + list(rows)
     widths = [max(len(r[i]) for r in rows) for i in range(len(header))]
     lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
-    return "\n".join(lines)
+    return lines
 
 
 def runs_table(runs_dir: Path) -> str:
@@ -159,7 +160,7 @@ def runs_table(runs_dir: Path) -> str:
     # a run's status has its own first stage only (simulate or ingest)
     notes = [f"  {r.root.relative_to(runs_dir).as_posix()}/{s}: {st.status}: {st.reason}"
              for r in runs for s, st in status[r.root].items() if s in stages and st.status in ("stale", "failed", "running")]
-    text = _table(header, rows)
+    text = "\n".join(_table(header, rows))
     legend = ("without the config files, stale = a file changed since its stage ran or an upstream stage is not current\n"
               "(`flexid show CONFIG` also compares the config); failed = an interrupted write or an unreadable manifest;\n"
               "running = being written now by the process holding the run folder's lock")
@@ -198,7 +199,7 @@ def show(run: Run) -> tuple[str, int]:
         if rows:
             out.append("")
             out += _marked(_table(["controller", "plant", "stable", "rise (s)", "overshoot (%)", "settling (s)",
-                                   f"step {evaluate_cost_name(report, run)}"], rows).split("\n"), status["evaluate"])
+                                   f"step {evaluate_cost_name(report, run)}"], rows), status["evaluate"])
         out += _marked(_shaping_lines(report), status["evaluate"])
     out += [f"unreadable: {p}" for p in dict.fromkeys(problems)]
     skip = _unconfigured(run, status)
@@ -274,7 +275,7 @@ def _controller_lines(controllers: dict) -> list[str]:
         [name, _fmt(c.kp), _fmt(c.ki), _fmt(c.kd), _fmt(c.b), _fmt(c.N), cost_cell(c),
          *([_fmt(c.feasible)] if constrained else []), ", ".join(c.at_bounds) or "–"]
         for name, c in controllers.items()
-    ]).split("\n")
+    ])
 
 
 def _step_rows(report, controllers: dict) -> list[list[str]]:
@@ -309,11 +310,11 @@ def _shaping_lines(report) -> list[str]:
     if report.open_loop:
         out += (_table(["open loop", "residual unshaped (mm)", "residual shaped (mm)", "shaped/unshaped (%)"], [
             [name, mm(e.unshaped.residual_tip_deflection), mm(e.shaped.residual_tip_deflection),
-             "–" if e.ratio is None else _fmt(100 * e.ratio)] for name, e in report.open_loop.items()]).split("\n"))
+             "–" if e.ratio is None else _fmt(100 * e.ratio)] for name, e in report.open_loop.items()]))
     rows = [[name, mm(entry.fd.unshaped.residual_tip_deflection), mm(entry.fd.residual_tip_deflection),
              _fmt(entry.fd.unshaped.overshoot_percent), _fmt(entry.fd.overshoot_percent)]
             for name, entry in report.controllers.items() if entry.fd is not None and entry.fd.unshaped is not None]
     if rows:
         out += _table(["controller on fd", "residual unshaped (mm)", "residual shaped (mm)", "overshoot unshaped (%)",
-                       "overshoot shaped (%)"], rows).split("\n")
+                       "overshoot shaped (%)"], rows)
     return out
