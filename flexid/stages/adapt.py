@@ -219,10 +219,10 @@ def _adaptation(ctx: StageContext, setup: Setup, sched: GainSchedule | None) -> 
     if pf.enabled and not (pf.cutoff_hz < nyquist and (pf.highpass_hz is None or pf.highpass_hz < pf.cutoff_hz)):
         raise ConfigError(f"{ctx.run.config_path}: adapt.prefilter: cutoff_hz {pf.cutoff_hz:g} must be below the controller's "
                           f"Nyquist frequency {nyquist:g} Hz and above highpass_hz ({pf.highpass_hz})")
-    if cfg.prefilter.enabled:
-        pre = butterworth_lowpass(cfg.prefilter.order, cfg.prefilter.cutoff_hz, setup.Ts)
-        if cfg.prefilter.highpass_hz is not None:
-            pre = np.vstack([pre, butterworth_highpass(2, cfg.prefilter.highpass_hz, setup.Ts)])
+    if pf.enabled:
+        pre = butterworth_lowpass(pf.order, pf.cutoff_hz, setup.Ts)
+        if pf.highpass_hz is not None:
+            pre = np.vstack([pre, butterworth_highpass(2, pf.highpass_hz, setup.Ts)])
     p = setup.theta0.size
     return Adaptation(
         setup.structure, setup.theta0, cfg.initial_covariance * np.eye(p), cfg.forgetting_factor,
