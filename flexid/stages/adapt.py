@@ -336,11 +336,9 @@ def _report(ctx: StageContext, setup: Setup, fixed, adaptive, rest: dict, table:
     adaptive_moves = _per_move(setup, adaptive, cfg, band, setup.design0)
     src = setup.beam_source
     m_after = cfg.payload_change.mass
-    updates = []
-    for u, (ok, ms) in zip(adaptive.updates, _true_checks(setup, [(float(adaptive.payload_mass[u["sample"]]), u["design"])
-                                                                   for u in adaptive.updates])):
-        updates.append({"t": u["t"], **u["design"].as_dict(), "ms_true_plant": ms, "stable_on_true_plant": ok,
-                        "ms_running_model": u["ms_model"], "kind": u["kind"]})
+    checks = _true_checks(setup, [(float(adaptive.payload_mass[u["sample"]]), u["design"]) for u in adaptive.updates])
+    updates = [{"t": u["t"], **u["design"].as_dict(), "ms_true_plant": ms, "stable_on_true_plant": ok,
+                "ms_running_model": u["ms_model"], "kind": u["kind"]} for u, (ok, ms) in zip(adaptive.updates, checks)]
     change_sample = setup.scenario.beam.change_samples()[0]
     first_after = int(np.searchsorted(setup.starts, change_sample, side="left"))
     before = [m["residual_tip_deflection"] for m in adaptive_moves[1:first_after]] or \
