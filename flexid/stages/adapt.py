@@ -381,13 +381,12 @@ def _figures(out, plots, report: dict, fixed, adaptive, setup: Setup) -> None:
     tracked = [(m["t"], m["frequency_hz"], m["accepted"]) for m in report["adaptive"]["tracked_modes"]
                if m["frequency_hz"] is not None]
     change_t = report["scenario"]["payload_change"]["time"]
+    k0 = report["scenario"]["first_manoeuvre_after_change"]
     plots.tracked_mode(out.plot("tracked_mode.png"), tracked, report["true_first_mode_hz"], change_t,
                        [u["t"] for u in report["adaptive"]["updates"]])
     plots.residual_per_manoeuvre(out.plot("residual_per_manoeuvre.png"),
                                  [m["residual_tip_deflection"] for m in report["fixed"]["manoeuvres"]],
-                                 [m["residual_tip_deflection"] for m in report["adaptive"]["manoeuvres"]],
-                                 report["scenario"]["first_manoeuvre_after_change"])
-    k0 = report["scenario"]["first_manoeuvre_after_change"]
+                                 [m["residual_tip_deflection"] for m in report["adaptive"]["manoeuvres"]], k0)
     picks = [i for i in (k0 - 2, k0, k0 + 2, len(setup.starts) - 2) if 0 <= i < len(setup.starts)]
     per = int(setup.starts[1] - setup.starts[0]) if len(setup.starts) > 1 else fixed.t.size
     curves = {name: [(i, rec.t[: per], rec.tip_deflection[setup.starts[i]: setup.starts[i] + per]) for i in picks]
