@@ -39,10 +39,6 @@ def _margins(fig: Figure, height: float) -> None:
                         hspace=0.2)
 
 
-def _label(name: str, unit: str) -> str:
-    return f"{name} ({unit})" if unit else name
-
-
 def time_series(path: Path, curves: dict, units: dict, title: str = "Recording") -> None:
     """Every channel against time (s), one panel each, in its unit.
 
@@ -54,7 +50,8 @@ def time_series(path: Path, curves: dict, units: dict, title: str = "Recording")
     axes = fig.subplots(n, 1, sharex=True, squeeze=False)[:, 0]
     for ax, (name, (t, x)) in zip(axes, curves.items()):
         ax.plot(t, x, lw=0.8)
-        ax.set_ylabel(_label(name, units.get(name, "")), fontsize=8)
+        unit = units.get(name, "")
+        ax.set_ylabel(f"{name} ({unit})" if unit else name, fontsize=8)
         ax.yaxis.set_major_locator(MaxNLocator(PANEL_Y_BINS, steps=[1, 2, 2.5, 5, 10]))
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("time (s)")
