@@ -91,40 +91,37 @@ def model_dict(result: Sweep, cfg, natural: list[float], units: dict = UNITS) ->
     natural frequencies (Hz) of the source's summary.json (none for a recording)."""
     data, best = result.data, result.best_fit
     entry = _entry(best, data, natural)
-    out = {k: entry[k] for k in ("order", "na", "nb", "nk", "a", "b", "b_physical", "poles", "modal_frequencies_hz",
+    return {
+        **{k: entry[k] for k in ("order", "na", "nb", "nk", "a", "b", "b_physical", "poles", "modal_frequencies_hz",
                                  "damping_ratios", "stable", "diverged", "mse_one_step", "mse_simulation", "fit_percent", "aic", "fpe",
-                                 "modes", "condition_number", "a_prime", "parameter_covariance", "noise_variance")}
-    out.update(
-        {
-            "beam_modes": beam_mode_errors(entry["modes"], natural, 0.5 / data.sample_time),
-            "structure": {"output": cfg.output, "delay": cfg.delay, "integrators": cfg.integrators,
-                          "a_prime_degree": best.order, "b_degree": best.order - 1 + best.model.nk},
-            "validation": {"kind": data.validation, "samples": int(data.n_validation), "fit_percent": best.fit_percent,
-                           "mse_simulation": best.mse_simulation, "initial_state": best.initial_state,
-                           "residual_record": best.residual_record},
-            "num": best.model.num,
-            "den": best.model.den,
-            "sample_time": data.sample_time,
-            "normalization": {"u_scale": data.u_scale, "y_scale": data.y_scale, "enabled": cfg.normalize},
-            "input": cfg.input,
-            "output": cfg.output,
-            "units": {"input": units.get(cfg.input, ""), "output": units.get(cfg.output, ""),
-                      "metrics": "normalised output units (y / y_scale)"},
-            "decimate": data.decimate,
-            "decimation_filter": data.decimation_filter,
-            "select": result.select,
-            "split": cfg.split,
-            "forgetting_factor": cfg.forgetting_factor,
-            "initial_covariance": cfg.initial_covariance,
-            "samples": int(data.y.size),
-            "estimation_samples": int(data.n_estimation),
-            "validation_samples": int(data.n_validation),
-            "natural_frequencies_hz": natural,
-            "sweep": [_entry(f, data, natural) for f in result.fits],
-            "warnings": result.warnings,
-        }
-    )
-    return out
+                                 "modes", "condition_number", "a_prime", "parameter_covariance", "noise_variance")},
+        "beam_modes": beam_mode_errors(entry["modes"], natural, 0.5 / data.sample_time),
+        "structure": {"output": cfg.output, "delay": cfg.delay, "integrators": cfg.integrators,
+                      "a_prime_degree": best.order, "b_degree": best.order - 1 + best.model.nk},
+        "validation": {"kind": data.validation, "samples": int(data.n_validation), "fit_percent": best.fit_percent,
+                       "mse_simulation": best.mse_simulation, "initial_state": best.initial_state,
+                       "residual_record": best.residual_record},
+        "num": best.model.num,
+        "den": best.model.den,
+        "sample_time": data.sample_time,
+        "normalization": {"u_scale": data.u_scale, "y_scale": data.y_scale, "enabled": cfg.normalize},
+        "input": cfg.input,
+        "output": cfg.output,
+        "units": {"input": units.get(cfg.input, ""), "output": units.get(cfg.output, ""),
+                  "metrics": "normalised output units (y / y_scale)"},
+        "decimate": data.decimate,
+        "decimation_filter": data.decimation_filter,
+        "select": result.select,
+        "split": cfg.split,
+        "forgetting_factor": cfg.forgetting_factor,
+        "initial_covariance": cfg.initial_covariance,
+        "samples": int(data.y.size),
+        "estimation_samples": int(data.n_estimation),
+        "validation_samples": int(data.n_validation),
+        "natural_frequencies_hz": natural,
+        "sweep": [_entry(f, data, natural) for f in result.fits],
+        "warnings": result.warnings,
+    }
 
 
 def structure_label(fit: OrderFit) -> str:
