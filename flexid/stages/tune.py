@@ -194,21 +194,20 @@ def _write_history(m, outcome, names) -> None:
     """history.mcap: per optimiser and generation, ``/generation`` (costs, gains) and ``/step`` (its step response)."""
     steps, t_pick = outcome.steps, outcome.t_pick
     for name, res in outcome.runs.items():
+        # each generation's best gains (b: the set-point weight of pid2dof)
+        gains = [{"kp": float(x[0]), "ki": float(x[1]), "kd": float(x[2]), "b": float(x[3]) if len(names) > 3 else None}
+                 for x in res.best_x]
         m.write_messages("/generation", Generation, (
             (g * GENERATION_NS, Generation(
                 optimizer=name, generation=g, best_cost=json_safe(res.best[g]),
                 population_best=json_safe(res.generation_best[g]), population_mean=json_safe(res.mean[g]),
-                population_worst=json_safe(res.worst[g]), unstable=int(res.unstable[g]),
-                kp=float(res.best_x[g, 0]), ki=float(res.best_x[g, 1]), kd=float(res.best_x[g, 2]),
-                b=float(res.best_x[g, 3]) if len(names) > 3 else None,
+                population_worst=json_safe(res.worst[g]), unstable=int(res.unstable[g]), **gains[g],
             ).model_dump())
             for g in range(len(res.best))
         ), units=GENERATION_UNITS)
         m.write_messages("/step", StepHistory, (
             (g * GENERATION_NS, {
-                "optimizer": name, "generation": g, "kp": float(res.best_x[g, 0]), "ki": float(res.best_x[g, 1]),
-                "kd": float(res.best_x[g, 2]), "b": float(res.best_x[g, 3]) if len(names) > 3 else None,
-                "cost": json_safe(res.best[g]), "t": t_pick.tolist(),
+                "optimizer": name, "generation": g, **gains[g], "cost": json_safe(res.best[g]), "t": t_pick.tolist(),
                 "y": finite_list(steps[name][g][0]), "u": finite_list(steps[name][g][1]),
             })
             for g in range(len(res.best))
