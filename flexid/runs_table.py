@@ -310,7 +310,7 @@ def _shaping_lines(report) -> list[str]:
     if report.open_loop:
         out += (_table(["open loop", "residual unshaped (mm)", "residual shaped (mm)", "shaped/unshaped (%)"], [
             [name, mm(e.unshaped.residual_tip_deflection), mm(e.shaped.residual_tip_deflection),
-             "–" if e.ratio is None else _fmt(100 * e.ratio)] for name, e in report.open_loop.items()]))
+             number(e.ratio, scale=100)] for name, e in report.open_loop.items()]))
     rows = [[name, mm(entry.fd.unshaped.residual_tip_deflection), mm(entry.fd.residual_tip_deflection),
              _fmt(entry.fd.unshaped.overshoot_percent), _fmt(entry.fd.overshoot_percent)]
             for name, entry in report.controllers.items() if entry.fd is not None and entry.fd.unshaped is not None]

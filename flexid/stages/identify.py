@@ -147,10 +147,8 @@ def mode_lines(modes: list[dict]) -> str:
         return "\n".join(lines + [UNCOMPARED])
     lines = [f"{'mode':>4}  {'f (Hz)':>9}  {'ζ':>7}  {'FD f (Hz)':>9}  {'error %':>8}  matched"]
     for i, m in enumerate(modes, 1):
-        fb = MISSING if m["beam_frequency_hz"] is None else f"{m['beam_frequency_hz']:.3f}"
-        err = MISSING if m["relative_error"] is None else f"{100 * m['relative_error']:+.3f}"
-        lines.append(f"{i:>4}  {m['frequency_hz']:9.3f}  {m['damping_ratio']:7.4f}  {fb:>9}  {err:>8}  "
-                     f"{'yes' if m.get('matched') else 'no (extra pole pair)'}")
+        lines.append(f"{i:>4}  {m['frequency_hz']:9.3f}  {m['damping_ratio']:7.4f}  {number(m['beam_frequency_hz'], '.3f'):>9}  "
+                     f"{number(m['relative_error'], '+.3f', scale=100):>8}  {'yes' if m.get('matched') else 'no (extra pole pair)'}")
     return "\n".join(lines)
 
 

@@ -23,7 +23,7 @@ from flexid.ident.arx import MODE_DAMPING_MAX, lightly_damped_modes
 from flexid.optim.base import at_bound
 from flexid.store import catalog
 from flexid.store.encoding import from_json_float as _f  # null (not finite) -> nan
-from flexid.text import mm, table_number
+from flexid.text import mm, number, table_number
 
 #: Table 1 of the paper: one-step-ahead MSE on the validation half, per model order
 PAPER_TABLE1 = {2: 2.8546e-8, 4: 3.8546e-8, 6: 4.0289e-7, 8: 6.1127e-7}
@@ -192,7 +192,7 @@ def _mode_table(modes: list) -> list[str]:
                 f"the model's lightly damped pole pairs (ζ < {MODE_DAMPING_MAX}): the rig's modes where the model fits "
                 f"them, and possibly pairs the fit uses for unmodelled dynamics, the decimation filter or the noise."]
     rows = [[i, fmt(m.frequency_hz), fmt(m.damping_ratio, 3), fmt(m.beam_frequency_hz),
-             "–" if m.relative_error is None else f"{100 * m.relative_error:+.3f}",
+             number(m.relative_error, "+.3f", scale=100),
              "yes" if m.matched else "no (extra pole pair)"]
             for i, m in enumerate(modes, 1)]
     return ["", _table(["mode", "identified f (Hz)", "ζ", "nearest FD f (Hz)", "error (%)", "matched"], rows), "",
