@@ -71,8 +71,7 @@ def _table(header: Iterable[str], rows: Iterable[Iterable[Any]]) -> str:
 
 
 def _summary(report: Report, model: Model) -> list[str]:
-    out = ["## Summary", ""]
-    out.append(f"- Identified ARX order {model.order} at Ts = {fmt(model.sample_time)} s.")
+    out = ["## Summary", "", f"- Identified ARX order {model.order} at Ts = {fmt(model.sample_time)} s."]
     for opt, c in report.controllers.items():
         parts = []
         for plant, m in _loops(report, c):
@@ -89,20 +88,15 @@ def _summary(report: Report, model: Model) -> list[str]:
 def _identification(model: Model, summary: Summary | Recording) -> list[str]:
     out = ["## Identification: Table 1 and eq. 16", ""]
     sweep = {e.order: e for e in model.sweep}
-    Ts = model.sample_time
-    dec = model.decimate
     rows = []
     for order in sorted(set(sweep) | set(PAPER_TABLE1)):
         e = sweep.get(order)
         rows.append([order, fmt(PAPER_TABLE1.get(order))] + (["–"] * 5 if e is None else [
             fmt(e.mse_one_step), fmt(e.mse_simulation), fmt(e.fit_percent), fmt(e.aic),
             "–" if e.stable is None else ("yes" if e.stable else "no")]))
-    out += [_table(["order", "paper MSE (Table 1)", "run one-step MSE", "run simulation MSE", "fit %", "AIC", "stable"], rows), ""]
-    best = model.order
-    out.append(
-        f"The run identified at Ts = {fmt(Ts)} s (decimation {dec}) and selected order **{best}**; the paper "
-        f"selected order 2 by the one-step MSE of 2.8546e-8."
-    )
+    out += [_table(["order", "paper MSE (Table 1)", "run one-step MSE", "run simulation MSE", "fit %", "AIC", "stable"], rows), "",
+            f"The run identified at Ts = {fmt(model.sample_time)} s (decimation {model.decimate}) and selected order "
+            f"**{model.order}**; the paper selected order 2 by the one-step MSE of 2.8546e-8."]
     common = [o for o in PAPER_TABLE1 if o in sweep and math.isfinite(_f(sweep[o].mse_one_step))]
     if common:
         ratios = [(_f(sweep[o].mse_one_step) / PAPER_TABLE1[o]) for o in common]
@@ -164,20 +158,18 @@ def _structure_and_modes(model: Model) -> list[str]:
     st, val = model.structure, model.validation
     if not st or not val:
         return []
-    out = ["### Structure, validation and modes", ""]
     d = st.integrators
     where = ("the separate validation experiment, free run from rest" if val.kind == "experiment" else
              f"the rest of the record, free run from the {val.initial_state or 'measured'} state")
-    out.append(
+    return [
+        "### Structure, validation and modes", "",
         f"Output `{st.output}`, delay nk = {st.delay}, "
         + (f"A = (1 − q⁻¹)^{d}·A′ ({d} built-in integrator{'s' if d > 1 else ''} at z = 1), " if d else "plain ARX, ")
         + f"na = {model.na}, nb = {model.nb}. Validated on {where} ({val.samples} samples): "
         f"fit **{fmt(val.fit_percent)} %**, simulation MSE {fmt(val.mse_simulation)}"
-        + (f"; cond(Φ) = {fmt(model.condition_number, 3)}." if model.condition_number is not None else ".")
-    )
-    out += _mode_table(model.modes or [])
-    out.append("")
-    return out
+        + (f"; cond(Φ) = {fmt(model.condition_number, 3)}." if model.condition_number is not None else "."),
+        *_mode_table(model.modes or []), "",
+    ]
 
 
 def _mode_table(modes: list) -> list[str]:
@@ -202,13 +194,8 @@ def _mode_table(modes: list) -> list[str]:
 
 def _controllers(report: Report, result: Result) -> list[str]:
     """The controllers section: the metrics table, feasibility, the paper's responses, the tuned costs."""
-    out = ["## Controllers: Figs. 13 and 15", ""]
-    out += _metrics_table(report)
-    out += _feasibility(result)
-    out += _against_the_paper(report.controllers, result)
-    out += _tuned_costs(report.controllers, result)
-    out.append("")
-    return out
+    return ["## Controllers: Figs. 13 and 15", "", *_metrics_table(report), *_feasibility(result),
+            *_against_the_paper(report.controllers, result), *_tuned_costs(report.controllers, result), ""]
 
 
 def _metrics_table(report: Report) -> list[str]:
@@ -395,11 +382,11 @@ def _shaping(report: Report) -> list[str]:
     sh = report.shaper
     if not sh:
         return []
-    out = ["## Input shaping", ""]
     kinds = " × ".join(f"{m.kind.upper()} at {m.frequency_hz:.4g} Hz (ζ {m.damping_ratio:.3g})" for m in sh.modes)
-    out.append(f"Shaper: {kinds}; {len(sh.samples)} impulses on the {sh.time_step * 1e3:g} ms grid over "
-               f"{sh.duration:.4g} s (the delay it adds). Residual vibration (S1) of the grid impulses at the design "
-               f"modes: {', '.join(f'{100 * v:.2g} %' for v in sh.grid_residuals)} (0 for exact times).")
+    out = ["## Input shaping", "",
+           f"Shaper: {kinds}; {len(sh.samples)} impulses on the {sh.time_step * 1e3:g} ms grid over "
+           f"{sh.duration:.4g} s (the delay it adds). Residual vibration (S1) of the grid impulses at the design "
+           f"modes: {', '.join(f'{100 * v:.2g} %' for v in sh.grid_residuals)} (0 for exact times)."]
     if sh.bands:
         out.append("Largest residual vibration (S1) on each mode's band of true/design frequency: "
                    + ", ".join(f"{100 * v:.3g} % on {lo:g}–{hi:g}" for (lo, hi), v in zip(sh.bands, sh.band_residuals))
@@ -462,13 +449,13 @@ def _fd(report: Report) -> list[str]:
     if "fd" not in report.plants or not report.fd:
         return []
     fd = report.fd
-    out = ["## The check the paper skipped: the controllers on the FD beam", ""]
-    out.append(
+    out = [
+        "## The check the paper skipped: the controllers on the FD beam", "",
         f"The PID runs at the model's Ts = {fmt(report.sample_time)} s with zero-order-hold torque; the beam runs "
         f"at its own {fmt(fd.time_step)} s ({fd.hold} FD steps per controller step), {fd.sections} sections, "
-        f"damping ratio {fmt(fd.damping_ratio)}; first modes {', '.join(fmt(f) for f in fd.natural_frequencies_hz[:3])} Hz."
-    )
-    out += ["", _fd_table(report), ""]
+        f"damping ratio {fmt(fd.damping_ratio)}; first modes {', '.join(fmt(f) for f in fd.natural_frequencies_hz[:3])} Hz.",
+        "", _fd_table(report), "",
+    ]
     for opt, c in report.controllers.items():
         m, mm = c.fd, c.model
         if not m:
