@@ -322,10 +322,7 @@ def _per_move(setup: Setup, rec, cfg, band: float, initial: ControllerDesign) ->
     designs = [(float(rec.payload_mass[min(s, rec.t.size - 1)]), active_design_at(rec, initial, int(s)))
                for s in setup.starts]
     for mv, (m, d), (ok, ms) in zip(moves, designs, _true_checks(setup, designs)):
-        mv["controller"] = d.as_dict()
-        mv["payload_mass"] = m
-        mv["stable_on_true_plant"] = ok
-        mv["ms_true_plant"] = ms
+        mv.update(controller=d.as_dict(), payload_mass=m, stable_on_true_plant=ok, ms_true_plant=ms)
     return moves
 
 
