@@ -207,13 +207,13 @@ def render_report(name: str, grid: Mapping, rows: list[Mapping], stats: list[dic
                   figures: list[str], cross: list[Mapping] | None = None) -> str:
     """``report.md`` of a sweep: points, failures, and per optimiser the median and spread."""
     ok = sum(r.get("status") == "ok" for r in rows)
-    lines = [f"# Sweep `{name}`", ""]
-    lines.append(f"{len(rows)} point{'s' if len(rows) != 1 else ''} ({ok} ok, {len(rows) - ok} failed) over "
-                 + " × ".join(f"`{k}` ({len(v)})" for k, v in grid.items()) + ".")
-    lines += ["", "Spreads are over the ok points of each group: median, interquartile range "
-              "(q1–q3, linear interpolation) and min–max of the finite values; `non-finite` counts "
-              "the others (null in the artifacts, e.g. a response that never settles, and every step metric "
-              "of an unstable loop).", ""]
+    lines = [f"# Sweep `{name}`", "",
+             f"{len(rows)} point{'s' if len(rows) != 1 else ''} ({ok} ok, {len(rows) - ok} failed) over "
+             + " × ".join(f"`{k}` ({len(v)})" for k, v in grid.items()) + ".", "",
+             "Spreads are over the ok points of each group: median, interquartile range "
+             "(q1–q3, linear interpolation) and min–max of the finite values; `non-finite` counts "
+             "the others (null in the artifacts, e.g. a response that never settles, and every step metric "
+             "of an unstable loop).", ""]
     gk = list(stats[0]["group"]) if stats else []
     head = ["optimizer", *gk, "points", "cost median", "cost q1–q3", "cost min–max", "non-finite",
             "feasible", "FD stable", "FD overshoot % median (q1–q3)", "FD settling s median (q1–q3)"]
