@@ -168,10 +168,9 @@ def _band(b) -> list:
 
 def _shaping_entries(shaper, shaping) -> dict:
     """report.json's shaping keys (docs/shaping.md); none when neither shaper is configured."""
-    out: dict = {}
     if shaper is None and shaping is None:
-        return out
-    out["shaper"] = (shaper if shaper is not None else shaping["shaper"]).as_dict()
+        return {}
+    out = {"shaper": (shaper if shaper is not None else shaping["shaper"]).as_dict()}
     if shaping is not None:
         a = shaping["analytic"]
         ratios, measured = shaping["measured"]
