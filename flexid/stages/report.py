@@ -95,8 +95,8 @@ def _identification(model: Model, summary: Summary | Recording) -> list[str]:
             fmt(e.mse_one_step), fmt(e.mse_simulation), fmt(e.fit_percent), fmt(e.aic),
             "–" if e.stable is None else ("yes" if e.stable else "no")]))
     out += [_table(["order", "paper MSE (Table 1)", "run one-step MSE", "run simulation MSE", "fit %", "AIC", "stable"], rows), "",
-            f"The run identified at Ts = {fmt(model.sample_time)} s (decimation {model.decimate}) and selected order "
-            f"**{model.order}**; the paper selected order 2 by the one-step MSE of 2.8546e-8."]
+            (f"The run identified at Ts = {fmt(model.sample_time)} s (decimation {model.decimate}) and selected order "
+             f"**{model.order}**; the paper selected order 2 by the one-step MSE of 2.8546e-8.")]
     common = [o for o in PAPER_TABLE1 if o in sweep and math.isfinite(_f(sweep[o].mse_one_step))]
     if common:
         ratios = [(_f(sweep[o].mse_one_step) / PAPER_TABLE1[o]) for o in common]
@@ -351,8 +351,8 @@ def _robustness(report: Report) -> list[str]:
                      "yes" if e.stable else "**no**", metric_cell(e, "overshoot_percent"),
                      metric_cell(e, "settling_time"), fmt(e.peak_torque), fmt(e.peak_tip_deflection),
                      fmt(e.sensitivity_peak)] for e in rows]), "",
-            "Settling is MATLAB's: the 2 % band around the loop's steady-state value (the reference, with integral "
-            "action), never around the last sample; Ms = max |1/(1 + C_fb G)| on the unit circle.", ""]
+            ("Settling is MATLAB's: the 2 % band around the loop's steady-state value (the reference, with integral "
+             "action), never around the last sample; Ms = max |1/(1 + C_fb G)| on the unit circle."), ""]
 
 
 def _model_robustness(report: Report, signals: PlantSignals) -> list[str]:
@@ -361,9 +361,9 @@ def _model_robustness(report: Report, signals: PlantSignals) -> list[str]:
     if not rows:
         return []
     return ["## Robustness: the controllers on the model's uncertainty", "",
-            "Every controller on each of tune's uncertainty models (`tune.plants`: `model_samples` drawn from the "
-            "parameter covariance σ̂²(ΦᵀΦ)⁻¹, `model_modes` with every identified mode moved), the same models it "
-            "was tuned on:", "",
+            ("Every controller on each of tune's uncertainty models (`tune.plants`: `model_samples` drawn from the "
+             "parameter covariance σ̂²(ΦᵀΦ)⁻¹, `model_modes` with every identified mode moved), the same models it "
+             "was tuned on:"), "",
             _table(["optimiser", "model", "stable", "overshoot (%)", "settling (s)", signals.peak_header(), "Ms"],
                    [[e.optimizer.upper(), e.plant, "yes" if e.stable else "**no**",
                      metric_cell(e, "overshoot_percent"), metric_cell(e, "settling_time"),
@@ -384,9 +384,9 @@ def _shaping(report: Report) -> list[str]:
         return []
     kinds = " × ".join(f"{m.kind.upper()} at {m.frequency_hz:.4g} Hz (ζ {m.damping_ratio:.3g})" for m in sh.modes)
     out = ["## Input shaping", "",
-           f"Shaper: {kinds}; {len(sh.samples)} impulses on the {sh.time_step * 1e3:g} ms grid over "
-           f"{sh.duration:.4g} s (the delay it adds). Residual vibration (S1) of the grid impulses at the design "
-           f"modes: {', '.join(f'{100 * v:.2g} %' for v in sh.grid_residuals)} (0 for exact times)."]
+           (f"Shaper: {kinds}; {len(sh.samples)} impulses on the {sh.time_step * 1e3:g} ms grid over "
+            f"{sh.duration:.4g} s (the delay it adds). Residual vibration (S1) of the grid impulses at the design "
+            f"modes: {', '.join(f'{100 * v:.2g} %' for v in sh.grid_residuals)} (0 for exact times).")]
     if sh.bands:
         out.append("Largest residual vibration (S1) on each mode's band of true/design frequency: "
                    + ", ".join(f"{100 * v:.3g} % on {lo:g}–{hi:g}" for (lo, hi), v in zip(sh.bands, sh.band_residuals))
@@ -394,8 +394,8 @@ def _shaping(report: Report) -> list[str]:
     out.append("")
     ol = report.open_loop
     if ol:
-        out += ["Open loop (no controller): the manoeuvre's largest tip deflection after the shaped manoeuvre ends, "
-                "unshaped and shaped, on the same window:", "",
+        out += [("Open loop (no controller): the manoeuvre's largest tip deflection after the shaped manoeuvre ends, "
+                 "unshaped and shaped, on the same window:"), "",
                 _table(["FD beam", "first mode (Hz)", "true/design", "unshaped (mm)", "shaped (mm)", "shaped/unshaped"],
                        [[name, fmt(e.first_mode_hz), f"{e.frequency_ratio:.3f}",
                          mm(e.unshaped.residual_tip_deflection), mm(e.shaped.residual_tip_deflection),
@@ -414,8 +414,8 @@ def _shaping(report: Report) -> list[str]:
              metric_cell(e.unshaped, "settling_time"), metric_cell(e, "settling_time")]
             for opt, beam, e in shaped if e.unshaped is not None]
     if rows:
-        out += ["Closed loop, the tuned gains without and with the shaper on the reference (residual: the largest tip "
-                "deflection after both loops have settled):", "",
+        out += [("Closed loop, the tuned gains without and with the shaper on the reference (residual: the largest tip "
+                 "deflection after both loops have settled):"), "",
                 _table(["optimiser", "FD beam", "residual unshaped (mm)", "residual shaped (mm)", "overshoot unshaped (%)",
                         "overshoot shaped (%)", "settling unshaped (s)", "settling shaped (s)"], rows), ""]
     return out
@@ -433,15 +433,15 @@ def _disturbance(report: Report, signals: PlantSignals) -> list[str]:
                 dm.cost, dm.effort.peak_torque if dm.effort else None)])
     return [
         "## Disturbance test: Fig. 14", "",
-        f"A repeating sequence (times {d.times}, values {d.values}, from {d.start} s, gain {d.gain}; "
-        f"peak {fmt(d.peak)} in control units = {fmt(d.peak_torque)}{unit} of {signals.input}) is added to the "
-        "controller's output.", "",
+        (f"A repeating sequence (times {d.times}, values {d.values}, from {d.start} s, gain {d.gain}; "
+         f"peak {fmt(d.peak)} in control units = {fmt(d.peak_torque)}{unit} of {signals.input}) is added to the "
+         "controller's output."), "",
         _table(["optimiser", "plant", "peak deviation", "RMS deviation", "overshoot (%)", "settling (s)",
                 report.cost or "cost", signals.peak_header()], rows), "",
-        "The paper shows the disturbance (Fig. 14) but no disturbed response or number; the deviation above is the "
-        "disturbed output minus the undisturbed one (normalised units). A sawtooth is a ramp with resets: the PID's "
-        "single integrator rejects its mean, but each ramp leaves a tracking error and each reset a step, so the "
-        "deviation does not vanish.", "",
+        ("The paper shows the disturbance (Fig. 14) but no disturbed response or number; the deviation above is the "
+         "disturbed output minus the undisturbed one (normalised units). A sawtooth is a ramp with resets: the PID's "
+         "single integrator rejects its mean, but each ramp leaves a tracking error and each reset a step, so the "
+         "deviation does not vanish."), "",
     ]
 
 
@@ -451,9 +451,9 @@ def _fd(report: Report) -> list[str]:
     fd = report.fd
     out = [
         "## The check the paper skipped: the controllers on the FD beam", "",
-        f"The PID runs at the model's Ts = {fmt(report.sample_time)} s with zero-order-hold torque; the beam runs "
-        f"at its own {fmt(fd.time_step)} s ({fd.hold} FD steps per controller step), {fd.sections} sections, "
-        f"damping ratio {fmt(fd.damping_ratio)}; first modes {', '.join(fmt(f) for f in fd.natural_frequencies_hz[:3])} Hz.",
+        (f"The PID runs at the model's Ts = {fmt(report.sample_time)} s with zero-order-hold torque; the beam runs "
+         f"at its own {fmt(fd.time_step)} s ({fd.hold} FD steps per controller step), {fd.sections} sections, "
+         f"damping ratio {fmt(fd.damping_ratio)}; first modes {', '.join(fmt(f) for f in fd.natural_frequencies_hz[:3])} Hz."),
         "", _fd_table(report), "",
     ]
     for opt, c in report.controllers.items():
