@@ -73,12 +73,8 @@ def _table(header: Iterable[str], rows: Iterable[Iterable[Any]]) -> str:
 def _summary(report: Report, model: Model) -> list[str]:
     out = ["## Summary", "", f"- Identified ARX order {model.order} at Ts = {fmt(model.sample_time)} s."]
     for opt, c in report.controllers.items():
-        parts = []
-        for plant, m in _loops(report, c):
-            if m.stable:
-                parts.append(f"{plant}: stable, rise {fmt(m.rise_time)} s, overshoot {fmt(m.overshoot_percent)} %")
-            else:
-                parts.append(f"{plant}: **unstable**")
+        parts = [f"{plant}: stable, rise {fmt(m.rise_time)} s, overshoot {fmt(m.overshoot_percent)} %" if m.stable
+                 else f"{plant}: **unstable**" for plant, m in _loops(report, c)]
         g = c.gains
         out.append(f"- {opt.upper()} (Kp {fmt(g['kp'])}, Ki {fmt(g['ki'])}, Kd {fmt(g['kd'])}): " + "; ".join(parts) + ".")
     out.append("")
