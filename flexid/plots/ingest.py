@@ -34,13 +34,9 @@ LEFT, RIGHT, BOTTOM, TOP = 0.9, 0.2, 0.5, 0.35
 PANEL_Y_BINS = 4
 
 
-def _margins(fig: Figure, height: float, hspace: float = 0.2) -> None:
+def _margins(fig: Figure, height: float) -> None:
     fig.subplots_adjust(left=LEFT / WIDTH, right=1 - RIGHT / WIDTH, bottom=BOTTOM / height, top=1 - TOP / height,
-                        hspace=hspace)
-
-
-def _label(name: str, unit: str) -> str:
-    return f"{name} ({unit})" if unit else name
+                        hspace=0.2)
 
 
 def time_series(path: Path, curves: dict, units: dict, title: str = "Recording") -> None:
@@ -54,7 +50,8 @@ def time_series(path: Path, curves: dict, units: dict, title: str = "Recording")
     axes = fig.subplots(n, 1, sharex=True, squeeze=False)[:, 0]
     for ax, (name, (t, x)) in zip(axes, curves.items()):
         ax.plot(t, x, lw=0.8)
-        ax.set_ylabel(_label(name, units.get(name, "")), fontsize=8)
+        unit = units.get(name, "")
+        ax.set_ylabel(f"{name} ({unit})" if unit else name, fontsize=8)
         ax.yaxis.set_major_locator(MaxNLocator(PANEL_Y_BINS, steps=[1, 2, 2.5, 5, 10]))
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("time (s)")

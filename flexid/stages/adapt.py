@@ -236,10 +236,10 @@ def _adaptation(ctx: StageContext, setup: Setup, sched: GainSchedule | None) -> 
     if pf.enabled and not (pf.cutoff_hz < nyquist and (pf.highpass_hz is None or pf.highpass_hz < pf.cutoff_hz)):
         raise ConfigError(f"{ctx.run.config_path}: adapt.prefilter: cutoff_hz {pf.cutoff_hz:g} must be below the controller's "
                           f"Nyquist frequency {nyquist:g} Hz and above highpass_hz ({pf.highpass_hz})")
-    if cfg.prefilter.enabled:
-        pre = butterworth_lowpass(cfg.prefilter.order, cfg.prefilter.cutoff_hz, setup.Ts)
-        if cfg.prefilter.highpass_hz is not None:
-            pre = np.vstack([pre, butterworth_highpass(2, cfg.prefilter.highpass_hz, setup.Ts)])
+    if pf.enabled:
+        pre = butterworth_lowpass(pf.order, pf.cutoff_hz, setup.Ts)
+        if pf.highpass_hz is not None:
+            pre = np.vstack([pre, butterworth_highpass(2, pf.highpass_hz, setup.Ts)])
     p = setup.theta0.size
     return Adaptation(
         setup.structure, setup.theta0, cfg.initial_covariance * np.eye(p), cfg.forgetting_factor,
@@ -339,10 +339,7 @@ def _per_move(setup: Setup, rec, cfg, band: float, initial: ControllerDesign) ->
     designs = [(float(rec.payload_mass[min(s, rec.t.size - 1)]), active_design_at(rec, initial, int(s)))
                for s in setup.starts]
     for mv, (m, d), (ok, ms) in zip(moves, designs, _true_checks(setup, designs)):
-        mv["controller"] = d.as_dict()
-        mv["payload_mass"] = m
-        mv["stable_on_true_plant"] = ok
-        mv["ms_true_plant"] = ms
+        mv.update(controller=d.as_dict(), payload_mass=m, stable_on_true_plant=ok, ms_true_plant=ms)
     return moves
 
 
@@ -353,11 +350,9 @@ def _report(ctx: StageContext, setup: Setup, fixed, adaptive, rest: dict, table:
     adaptive_moves = _per_move(setup, adaptive, cfg, band, setup.design0)
     src = setup.beam_source
     m_after = cfg.payload_change.mass
-    updates = []
-    for u, (ok, ms) in zip(adaptive.updates, _true_checks(setup, [(float(adaptive.payload_mass[u["sample"]]), u["design"])
-                                                                   for u in adaptive.updates])):
-        updates.append({"t": u["t"], **u["design"].as_dict(), "ms_true_plant": ms, "stable_on_true_plant": ok,
-                        "ms_running_model": u["ms_model"], "kind": u["kind"]})
+    checks = _true_checks(setup, [(float(adaptive.payload_mass[u["sample"]]), u["design"]) for u in adaptive.updates])
+    updates = [{"t": u["t"], **u["design"].as_dict(), "ms_true_plant": ms, "stable_on_true_plant": ok,
+                "ms_running_model": u["ms_model"], "kind": u["kind"]} for u, (ok, ms) in zip(adaptive.updates, checks)]
     change_sample = setup.scenario.beam.change_samples()[0]
     first_after = int(np.searchsorted(setup.starts, change_sample, side="left"))
     before = [m["residual_tip_deflection"] for m in adaptive_moves[1:first_after]] or \
@@ -400,13 +395,12 @@ def _figures(out, plots, report: dict, fixed, adaptive, setup: Setup) -> None:
     tracked = [(m["t"], m["frequency_hz"], m["accepted"]) for m in report["adaptive"]["tracked_modes"]
                if m["frequency_hz"] is not None]
     change_t = report["scenario"]["payload_change"]["time"]
+    k0 = report["scenario"]["first_manoeuvre_after_change"]
     plots.tracked_mode(out.plot("tracked_mode.png"), tracked, report["true_first_mode_hz"], change_t,
                        [u["t"] for u in report["adaptive"]["updates"]])
     plots.residual_per_manoeuvre(out.plot("residual_per_manoeuvre.png"),
                                  [m["residual_tip_deflection"] for m in report["fixed"]["manoeuvres"]],
-                                 [m["residual_tip_deflection"] for m in report["adaptive"]["manoeuvres"]],
-                                 report["scenario"]["first_manoeuvre_after_change"])
-    k0 = report["scenario"]["first_manoeuvre_after_change"]
+                                 [m["residual_tip_deflection"] for m in report["adaptive"]["manoeuvres"]], k0)
     picks = [i for i in (k0 - 2, k0, k0 + 2, len(setup.starts) - 2) if 0 <= i < len(setup.starts)]
     per = int(setup.starts[1] - setup.starts[0]) if len(setup.starts) > 1 else fixed.t.size
     curves = {name: [(i, rec.t[: per], rec.tip_deflection[setup.starts[i]: setup.starts[i] + per]) for i in picks]

@@ -23,7 +23,7 @@ from flexid.ident.arx import MODE_DAMPING_MAX, lightly_damped_modes
 from flexid.optim.base import at_bound
 from flexid.store import catalog
 from flexid.store.encoding import from_json_float as _f  # null (not finite) -> nan
-from flexid.text import mm, table_number
+from flexid.text import mm, number, table_number
 
 #: Table 1 of the paper: one-step-ahead MSE on the validation half, per model order
 PAPER_TABLE1 = {2: 2.8546e-8, 4: 3.8546e-8, 6: 4.0289e-7, 8: 6.1127e-7}
@@ -71,15 +71,10 @@ def _table(header: Iterable[str], rows: Iterable[Iterable[Any]]) -> str:
 
 
 def _summary(report: Report, model: Model) -> list[str]:
-    out = ["## Summary", ""]
-    out.append(f"- Identified ARX order {model.order} at Ts = {fmt(model.sample_time)} s.")
+    out = ["## Summary", "", f"- Identified ARX order {model.order} at Ts = {fmt(model.sample_time)} s."]
     for opt, c in report.controllers.items():
-        parts = []
-        for plant, m in _loops(report, c):
-            if m.stable:
-                parts.append(f"{plant}: stable, rise {fmt(m.rise_time)} s, overshoot {fmt(m.overshoot_percent)} %")
-            else:
-                parts.append(f"{plant}: **unstable**")
+        parts = [f"{plant}: stable, rise {fmt(m.rise_time)} s, overshoot {fmt(m.overshoot_percent)} %" if m.stable
+                 else f"{plant}: **unstable**" for plant, m in _loops(report, c)]
         g = c.gains
         out.append(f"- {opt.upper()} (Kp {fmt(g['kp'])}, Ki {fmt(g['ki'])}, Kd {fmt(g['kd'])}): " + "; ".join(parts) + ".")
     out.append("")
@@ -89,21 +84,15 @@ def _summary(report: Report, model: Model) -> list[str]:
 def _identification(model: Model, summary: Summary | Recording) -> list[str]:
     out = ["## Identification: Table 1 and eq. 16", ""]
     sweep = {e.order: e for e in model.sweep}
-    Ts = model.sample_time
-    dec = model.decimate
     rows = []
     for order in sorted(set(sweep) | set(PAPER_TABLE1)):
         e = sweep.get(order)
         rows.append([order, fmt(PAPER_TABLE1.get(order))] + (["–"] * 5 if e is None else [
             fmt(e.mse_one_step), fmt(e.mse_simulation), fmt(e.fit_percent), fmt(e.aic),
             "–" if e.stable is None else ("yes" if e.stable else "no")]))
-    out.append(_table(["order", "paper MSE (Table 1)", "run one-step MSE", "run simulation MSE", "fit %", "AIC", "stable"], rows))
-    out.append("")
-    best = model.order
-    out.append(
-        f"The run identified at Ts = {fmt(Ts)} s (decimation {dec}) and selected order **{best}**; the paper "
-        f"selected order 2 by the one-step MSE of 2.8546e-8."
-    )
+    out += [_table(["order", "paper MSE (Table 1)", "run one-step MSE", "run simulation MSE", "fit %", "AIC", "stable"], rows), "",
+            (f"The run identified at Ts = {fmt(model.sample_time)} s (decimation {model.decimate}) and selected order "
+             f"**{model.order}**; the paper selected order 2 by the one-step MSE of 2.8546e-8.")]
     common = [o for o in PAPER_TABLE1 if o in sweep and math.isfinite(_f(sweep[o].mse_one_step))]
     if common:
         ratios = [(_f(sweep[o].mse_one_step) / PAPER_TABLE1[o]) for o in common]
@@ -138,18 +127,17 @@ def _identification(model: Model, summary: Summary | Recording) -> list[str]:
 
 def _eq16(o2) -> list[str]:
     """The run's order-2 model (a sweep entry of model.json) against the paper's eq. 16 (coefficients and poles)."""
-    out: list[str] = []
     if not (o2 and len(o2.a) >= 2 and len(o2.b) >= 2):
-        return out
+        return []
     a1, a2 = (_f(x) for x in o2.a[:2])
     b1, b2 = (_f(x) for x in o2.b[:2])
     poles = np.roots([1.0, a1, a2])
-    out.append("")
-    out.append(_table(["coefficient", "paper (eq. 16)", "run (order 2)"],
-                      [[k, fmt(PAPER_EQ16[k]), fmt(v)] for k, v in (("a1", a1), ("a2", a2), ("b1", b1), ("b2", b2))]))
-    out.append("")
     pr = ", ".join(fmt(p.real, 6) if abs(p.imag) < 1e-12 else f"{p.real:.6f}{p.imag:+.6f}j" for p in poles)
-    out.append(
+    return [
+        "",
+        _table(["coefficient", "paper (eq. 16)", "run (order 2)"],
+               [[k, fmt(PAPER_EQ16[k]), fmt(v)] for k, v in (("a1", a1), ("a2", a2), ("b1", b1), ("b2", b2))]),
+        "",
         f"Eq. 16 has a1 = a2 = −0.5, i.e. poles at z = 1 and z = −0.5: a pole at −0.5 is an oscillation at the "
         f"Nyquist frequency ({fmt(0.5 / 2e-5)} Hz at 20 µs), which no mode of the beam has. The run's order-2 "
         f"poles are {pr}: "
@@ -157,9 +145,8 @@ def _eq16(o2) -> list[str]:
            "what an order-2 ARX fit of this plant must find. " if np.all(np.abs(poles - 1) < 0.1) else
            "see the pole list in model.json. ")
         + "The b coefficients scale with the normalisation (u_scale, y_scale of model.json) and the sample time "
-        "(a double integrator's b ∝ Ts²), so their size is not comparable with the paper's unless the data are."
-    )
-    return out
+        "(a double integrator's b ∝ Ts²), so their size is not comparable with the paper's unless the data are.",
+    ]
 
 
 def _structure_and_modes(model: Model) -> list[str]:
@@ -167,20 +154,18 @@ def _structure_and_modes(model: Model) -> list[str]:
     st, val = model.structure, model.validation
     if not st or not val:
         return []
-    out = ["### Structure, validation and modes", ""]
     d = st.integrators
     where = ("the separate validation experiment, free run from rest" if val.kind == "experiment" else
              f"the rest of the record, free run from the {val.initial_state or 'measured'} state")
-    out.append(
+    return [
+        "### Structure, validation and modes", "",
         f"Output `{st.output}`, delay nk = {st.delay}, "
         + (f"A = (1 − q⁻¹)^{d}·A′ ({d} built-in integrator{'s' if d > 1 else ''} at z = 1), " if d else "plain ARX, ")
         + f"na = {model.na}, nb = {model.nb}. Validated on {where} ({val.samples} samples): "
         f"fit **{fmt(val.fit_percent)} %**, simulation MSE {fmt(val.mse_simulation)}"
-        + (f"; cond(Φ) = {fmt(model.condition_number, 3)}." if model.condition_number is not None else ".")
-    )
-    out += _mode_table(model.modes or [])
-    out.append("")
-    return out
+        + (f"; cond(Φ) = {fmt(model.condition_number, 3)}." if model.condition_number is not None else "."),
+        *_mode_table(model.modes or []), "",
+    ]
 
 
 def _mode_table(modes: list) -> list[str]:
@@ -195,7 +180,7 @@ def _mode_table(modes: list) -> list[str]:
                 f"the model's lightly damped pole pairs (ζ < {MODE_DAMPING_MAX}): the rig's modes where the model fits "
                 f"them, and possibly pairs the fit uses for unmodelled dynamics, the decimation filter or the noise."]
     rows = [[i, fmt(m.frequency_hz), fmt(m.damping_ratio, 3), fmt(m.beam_frequency_hz),
-             "–" if m.relative_error is None else f"{100 * m.relative_error:+.3f}",
+             number(m.relative_error, "+.3f", scale=100),
              "yes" if m.matched else "no (extra pole pair)"]
             for i, m in enumerate(modes, 1)]
     return ["", _table(["mode", "identified f (Hz)", "ζ", "nearest FD f (Hz)", "error (%)", "matched"], rows), "",
@@ -205,17 +190,11 @@ def _mode_table(modes: list) -> list[str]:
 
 def _controllers(report: Report, result: Result) -> list[str]:
     """The controllers section: the metrics table, feasibility, the paper's responses, the tuned costs."""
-    out = ["## Controllers: Figs. 13 and 15", ""]
-    out += _metrics_table(report)
-    out += _feasibility(result)
-    out += _against_the_paper(report.controllers, result)
-    out += _tuned_costs(report.controllers, result)
-    out.append("")
-    return out
+    return ["## Controllers: Figs. 13 and 15", "", *_metrics_table(report), *_feasibility(result),
+            *_against_the_paper(report.controllers, result), *_tuned_costs(report.controllers, result), ""]
 
 
 def _metrics_table(report: Report) -> list[str]:
-    out = []
     rows = []
     for opt, c in report.controllers.items():
         g = c.gains
@@ -226,10 +205,8 @@ def _metrics_table(report: Report) -> list[str]:
                          "yes" if m.stable else "**no**", metric_cell(m, "rise_time"), metric_cell(m, "overshoot_percent"),
                          metric_cell(m, "settling_time"), metric_cell(m, "steady_state_error"), metric_cell(m, "cost"),
                          fmt(mg.gain_margin_db if mg else None), fmt(mg.phase_margin_deg if mg else None)])
-    out.append(_table(["optimiser", "Kp / Ki / Kd (/ b)", "plant", "stable", "rise (s)", "overshoot (%)", "settling (s)",
-                       "ss error", report.cost or "cost", "GM (dB)", "PM (°)"], rows))
-    out.append("")
-    return out
+    return [_table(["optimiser", "Kp / Ki / Kd (/ b)", "plant", "stable", "rise (s)", "overshoot (%)", "settling (s)",
+                    "ss error", report.cost or "cost", "GM (dB)", "PM (°)"], rows), ""]
 
 
 def _against_the_paper(ctl: dict, result: Result) -> list[str]:
@@ -240,11 +217,11 @@ def _against_the_paper(ctl: dict, result: Result) -> list[str]:
         "conditionally stable, so a negative gain margin in dB (instability if the gain *drops* that much) is normal; "
         "lightly damped resonances make |L| cross 1 several times, and a negative phase margin at such a crossing "
         "does not by itself mean instability — the closed-loop poles (the stable column) decide.",
+        "",
+        _table(["paper", "rise (s)", "overshoot (%)"],
+               [["GA (Fig. 13, violet)", 2.5, 13.6], ["GA (Fig. 13, green)", 3.5, 1.0], ["PSO (Fig. 15)", 2.5, 12.0]]),
+        "",
     ]
-    out.append("")
-    out.append(_table(["paper", "rise (s)", "overshoot (%)"],
-                      [["GA (Fig. 13, violet)", 2.5, 13.6], ["GA (Fig. 13, green)", 3.5, 1.0], ["PSO (Fig. 15)", 2.5, 12.0]]))
-    out.append("")
     bounds = result.bounds
     for opt in ctl:
         m = ctl[opt].model
@@ -293,6 +270,7 @@ def _tuned_costs(ctl: dict, result: Result) -> list[str]:
         feas = {o: tuned_controllers[o].feasible if o in tuned_controllers else None for o in ctl}
         unstable = [o for o in ctl if o in tuned_controllers and tuned_controllers[o].stable is False]
         infeasible = [o for o, f in feas.items() if f is False and o not in unstable]
+        ended = ", ".join(o.upper() for o in infeasible) + " ended infeasible (its value ranks the least violation, not the cost)"
         if unstable:
             out.append(
                 f"- The tuned costs are {listed}. "
@@ -300,8 +278,7 @@ def _tuned_costs(ctl: dict, result: Result) -> list[str]:
                             + (", ".join(tuned_controllers[o].unstable_on) or "the model") for o in unstable)
                 + ": no candidate of that search stabilised every tuning plant, so its controller is the least "
                 "unstable one found, not a tuned one, and its cost is not comparable"
-                + (("; " + ", ".join(o.upper() for o in infeasible) + " ended infeasible (its value ranks the least "
-                    "violation, not the cost)") if infeasible else "") + "."
+                + ("; " + ended if infeasible else "") + "."
             )
         else:
             out.append(
@@ -311,9 +288,7 @@ def _tuned_costs(ctl: dict, result: Result) -> list[str]:
                    "it does not report, not from the plant or the cost."
                    if same else
                    "; they differ where each search stopped after its fixed budget of evaluations"
-                   + (" and because " + ", ".join(o.upper() for o in infeasible)
-                      + " ended infeasible (its value ranks the least violation, not the cost)"
-                      if infeasible else "") + ".")
+                   + (" and because " + ended if infeasible else "") + ".")
             )
     cost_name = result.cost
     what = {"mse": "the mean squared step error over the horizon (eq. 25), so it is dominated by the rise (the error "
@@ -365,18 +340,15 @@ def _robustness(report: Report) -> list[str]:
     rows = report.robustness
     if not rows:
         return []
-    out = ["## Robustness: the controllers on FD beam variants", ""]
-    out.append(_table(["optimiser", "ζ", "payload (kg)", "stable", "overshoot (%)", "settling (s)", "peak torque (N m)",
-                       "peak tip deflection (m)", "Ms"],
-                      [[e.optimizer.upper(), fmt(e.damping_ratio), fmt(e.payload_mass),
-                        "yes" if e.stable else "**no**", metric_cell(e, "overshoot_percent"),
-                        metric_cell(e, "settling_time"), fmt(e.peak_torque), fmt(e.peak_tip_deflection),
-                        fmt(e.sensitivity_peak)] for e in rows]))
-    out.append("")
-    out.append("Settling is MATLAB's: the 2 % band around the loop's steady-state value (the reference, with integral "
-               "action), never around the last sample; Ms = max |1/(1 + C_fb G)| on the unit circle.")
-    out.append("")
-    return out
+    return ["## Robustness: the controllers on FD beam variants", "",
+            _table(["optimiser", "ζ", "payload (kg)", "stable", "overshoot (%)", "settling (s)", "peak torque (N m)",
+                    "peak tip deflection (m)", "Ms"],
+                   [[e.optimizer.upper(), fmt(e.damping_ratio), fmt(e.payload_mass),
+                     "yes" if e.stable else "**no**", metric_cell(e, "overshoot_percent"),
+                     metric_cell(e, "settling_time"), fmt(e.peak_torque), fmt(e.peak_tip_deflection),
+                     fmt(e.sensitivity_peak)] for e in rows]), "",
+            ("Settling is MATLAB's: the 2 % band around the loop's steady-state value (the reference, with integral "
+             "action), never around the last sample; Ms = max |1/(1 + C_fb G)| on the unit circle."), ""]
 
 
 def _model_robustness(report: Report, signals: PlantSignals) -> list[str]:
@@ -384,17 +356,14 @@ def _model_robustness(report: Report, signals: PlantSignals) -> list[str]:
     rows = report.model_robustness
     if not rows:
         return []
-    out = ["## Robustness: the controllers on the model's uncertainty", ""]
-    out.append("Every controller on each of tune's uncertainty models (`tune.plants`: `model_samples` drawn from the "
-               "parameter covariance σ̂²(ΦᵀΦ)⁻¹, `model_modes` with every identified mode moved), the same models it "
-               "was tuned on:")
-    out.append("")
-    out.append(_table(["optimiser", "model", "stable", "overshoot (%)", "settling (s)", signals.peak_header(), "Ms"],
-                      [[e.optimizer.upper(), e.plant, "yes" if e.stable else "**no**",
-                        metric_cell(e, "overshoot_percent"), metric_cell(e, "settling_time"),
-                        fmt(e.peak_torque) if e.stable else "diverges", fmt(e.sensitivity_peak)] for e in rows]))
-    out.append("")
-    return out
+    return ["## Robustness: the controllers on the model's uncertainty", "",
+            ("Every controller on each of tune's uncertainty models (`tune.plants`: `model_samples` drawn from the "
+             "parameter covariance σ̂²(ΦᵀΦ)⁻¹, `model_modes` with every identified mode moved), the same models it "
+             "was tuned on:"), "",
+            _table(["optimiser", "model", "stable", "overshoot (%)", "settling (s)", signals.peak_header(), "Ms"],
+                   [[e.optimizer.upper(), e.plant, "yes" if e.stable else "**no**",
+                     metric_cell(e, "overshoot_percent"), metric_cell(e, "settling_time"),
+                     fmt(e.peak_torque) if e.stable else "diverges", fmt(e.sensitivity_peak)] for e in rows]), ""]
 
 
 def _band_cell(band) -> str:
@@ -409,11 +378,11 @@ def _shaping(report: Report) -> list[str]:
     sh = report.shaper
     if not sh:
         return []
-    out = ["## Input shaping", ""]
     kinds = " × ".join(f"{m.kind.upper()} at {m.frequency_hz:.4g} Hz (ζ {m.damping_ratio:.3g})" for m in sh.modes)
-    out.append(f"Shaper: {kinds}; {len(sh.samples)} impulses on the {sh.time_step * 1e3:g} ms grid over "
-               f"{sh.duration:.4g} s (the delay it adds). Residual vibration (S1) of the grid impulses at the design "
-               f"modes: {', '.join(f'{100 * v:.2g} %' for v in sh.grid_residuals)} (0 for exact times).")
+    out = ["## Input shaping", "",
+           (f"Shaper: {kinds}; {len(sh.samples)} impulses on the {sh.time_step * 1e3:g} ms grid over "
+            f"{sh.duration:.4g} s (the delay it adds). Residual vibration (S1) of the grid impulses at the design "
+            f"modes: {', '.join(f'{100 * v:.2g} %' for v in sh.grid_residuals)} (0 for exact times).")]
     if sh.bands:
         out.append("Largest residual vibration (S1) on each mode's band of true/design frequency: "
                    + ", ".join(f"{100 * v:.3g} % on {lo:g}–{hi:g}" for (lo, hi), v in zip(sh.bands, sh.band_residuals))
@@ -421,22 +390,18 @@ def _shaping(report: Report) -> list[str]:
     out.append("")
     ol = report.open_loop
     if ol:
-        out.append("Open loop (no controller): the manoeuvre's largest tip deflection after the shaped manoeuvre ends, "
-                   "unshaped and shaped, on the same window:")
-        out.append("")
-        out.append(_table(["FD beam", "first mode (Hz)", "true/design", "unshaped (mm)", "shaped (mm)", "shaped/unshaped"],
-                          [[name, fmt(e.first_mode_hz), f"{e.frequency_ratio:.3f}",
-                            mm(e.unshaped.residual_tip_deflection), mm(e.shaped.residual_tip_deflection),
-                            f"{100 * _f(e.ratio):.3g} %"] for name, e in ol.items()]))
-        out.append("")
+        out += [("Open loop (no controller): the manoeuvre's largest tip deflection after the shaped manoeuvre ends, "
+                 "unshaped and shaped, on the same window:"), "",
+                _table(["FD beam", "first mode (Hz)", "true/design", "unshaped (mm)", "shaped (mm)", "shaped/unshaped"],
+                       [[name, fmt(e.first_mode_hz), f"{e.frequency_ratio:.3f}",
+                         mm(e.unshaped.residual_tip_deflection), mm(e.shaped.residual_tip_deflection),
+                         f"{100 * _f(e.ratio):.3g} %"] for name, e in ol.items()]), ""]
     rob = report.shaper_robustness
     if rob:
-        out.append(f"Band of true/design frequency within which the residual stays ≤ {100 * rob.level:g} % (S1):")
-        out.append("")
         rows = [["configured (worst design mode)", _band_cell(rob.band), f"{sh.duration:.4g}"]]
         rows += [[f"{k.upper()} alone", _band_cell(v.band), f"{v.duration:.4g}"] for k, v in rob.kinds.items()]
-        out.append(_table(["shaper", "band", "duration (s)"], rows))
-        out.append("")
+        out += [f"Band of true/design frequency within which the residual stays ≤ {100 * rob.level:g} % (S1):", "",
+                _table(["shaper", "band", "duration (s)"], rows), ""]
     # (optimiser, FD beam, loop): the nominal beam's loops, then the variants'
     shaped = [(opt, "fd", per.fd) for opt, per in report.controllers.items() if per.fd is not None]
     shaped += [(e.optimizer, f"ζ {fmt(e.damping_ratio)}, {fmt(e.payload_mass)} kg", e) for e in report.robustness]
@@ -445,25 +410,16 @@ def _shaping(report: Report) -> list[str]:
              metric_cell(e.unshaped, "settling_time"), metric_cell(e, "settling_time")]
             for opt, beam, e in shaped if e.unshaped is not None]
     if rows:
-        out.append("Closed loop, the tuned gains without and with the shaper on the reference (residual: the largest tip "
-                   "deflection after both loops have settled):")
-        out.append("")
-        out.append(_table(["optimiser", "FD beam", "residual unshaped (mm)", "residual shaped (mm)", "overshoot unshaped (%)",
-                           "overshoot shaped (%)", "settling unshaped (s)", "settling shaped (s)"], rows))
-        out.append("")
+        out += [("Closed loop, the tuned gains without and with the shaper on the reference (residual: the largest tip "
+                 "deflection after both loops have settled):"), "",
+                _table(["optimiser", "FD beam", "residual unshaped (mm)", "residual shaped (mm)", "overshoot unshaped (%)",
+                        "overshoot shaped (%)", "settling unshaped (s)", "settling shaped (s)"], rows), ""]
     return out
 
 
 def _disturbance(report: Report, signals: PlantSignals) -> list[str]:
     d = report.disturbance
-    out = ["## Disturbance test: Fig. 14", ""]
     unit = f" {signals.input_unit}" if signals.input_unit else ""
-    out.append(
-        f"A repeating sequence (times {d.times}, values {d.values}, from {d.start} s, gain {d.gain}; "
-        f"peak {fmt(d.peak)} in control units = {fmt(d.peak_torque)}{unit} of {signals.input}) is added to the "
-        "controller's output."
-    )
-    out.append("")
     rows = []
     for opt, c in report.controllers.items():
         for plant, m in _loops(report, c):
@@ -471,30 +427,31 @@ def _disturbance(report: Report, signals: PlantSignals) -> list[str]:
             rows.append([opt.upper(), plant] + [fmt(v) if m.stable else "diverges" for v in (
                 dm.deviation.peak, dm.deviation.rms, dm.overshoot_percent, dm.settling_time,
                 dm.cost, dm.effort.peak_torque if dm.effort else None)])
-    out.append(_table(["optimiser", "plant", "peak deviation", "RMS deviation", "overshoot (%)", "settling (s)",
-                       report.cost or "cost", signals.peak_header()], rows))
-    out.append("")
-    out.append(
-        "The paper shows the disturbance (Fig. 14) but no disturbed response or number; the deviation above is the "
-        "disturbed output minus the undisturbed one (normalised units). A sawtooth is a ramp with resets: the PID's "
-        "single integrator rejects its mean, but each ramp leaves a tracking error and each reset a step, so the "
-        "deviation does not vanish."
-    )
-    out.append("")
-    return out
+    return [
+        "## Disturbance test: Fig. 14", "",
+        (f"A repeating sequence (times {d.times}, values {d.values}, from {d.start} s, gain {d.gain}; "
+         f"peak {fmt(d.peak)} in control units = {fmt(d.peak_torque)}{unit} of {signals.input}) is added to the "
+         "controller's output."), "",
+        _table(["optimiser", "plant", "peak deviation", "RMS deviation", "overshoot (%)", "settling (s)",
+                report.cost or "cost", signals.peak_header()], rows), "",
+        ("The paper shows the disturbance (Fig. 14) but no disturbed response or number; the deviation above is the "
+         "disturbed output minus the undisturbed one (normalised units). A sawtooth is a ramp with resets: the PID's "
+         "single integrator rejects its mean, but each ramp leaves a tracking error and each reset a step, so the "
+         "deviation does not vanish."), "",
+    ]
 
 
 def _fd(report: Report) -> list[str]:
     if "fd" not in report.plants or not report.fd:
         return []
     fd = report.fd
-    out = ["## The check the paper skipped: the controllers on the FD beam", ""]
-    out.append(
-        f"The PID runs at the model's Ts = {fmt(report.sample_time)} s with zero-order-hold torque; the beam runs "
-        f"at its own {fmt(fd.time_step)} s ({fd.hold} FD steps per controller step), {fd.sections} sections, "
-        f"damping ratio {fmt(fd.damping_ratio)}; first modes {', '.join(fmt(f) for f in fd.natural_frequencies_hz[:3])} Hz."
-    )
-    out += ["", _fd_table(report), ""]
+    out = [
+        "## The check the paper skipped: the controllers on the FD beam", "",
+        (f"The PID runs at the model's Ts = {fmt(report.sample_time)} s with zero-order-hold torque; the beam runs "
+         f"at its own {fmt(fd.time_step)} s ({fd.hold} FD steps per controller step), {fd.sections} sections, "
+         f"damping ratio {fmt(fd.damping_ratio)}; first modes {', '.join(fmt(f) for f in fd.natural_frequencies_hz[:3])} Hz."),
+        "", _fd_table(report), "",
+    ]
     for opt, c in report.controllers.items():
         m, mm = c.fd, c.model
         if not m:
@@ -559,16 +516,14 @@ def _figures(figures: list[str], root: Path | None, plot_format: str = "png") ->
     out = ["## Figures", ""]
     for name in figures:
         name = Path(name).with_suffix("." + plot_format).name
-        out.append(_figure_link(name, f"plots/{name}"))
-        out.append("")
+        out += [_figure_link(name, f"plots/{name}"), ""]
     if root is not None:
         upstream = catalog.STAGES["evaluate"].upstream  # with either source stage, in the catalog's order
         for stage in (s for s in catalog.STAGES if s in upstream or s in catalog.SOURCES):
             folder = Path(root) / stage / "plots"
             if folder.is_dir():
                 for p in sorted(q for q in folder.iterdir() if q.suffix in (".png", ".svg", ".pdf")):
-                    out.append(_figure_link(f"{stage}: {p.name}", f"../{stage}/plots/{p.name}"))
-                    out.append("")
+                    out += [_figure_link(f"{stage}: {p.name}", f"../{stage}/plots/{p.name}"), ""]
     return out
 
 

@@ -207,13 +207,13 @@ def render_report(name: str, grid: Mapping, rows: list[Mapping], stats: list[dic
                   figures: list[str], cross: list[Mapping] | None = None) -> str:
     """``report.md`` of a sweep: points, failures, and per optimiser the median and spread."""
     ok = sum(r.get("status") == "ok" for r in rows)
-    lines = [f"# Sweep `{name}`", ""]
-    lines.append(f"{len(rows)} point{'s' if len(rows) != 1 else ''} ({ok} ok, {len(rows) - ok} failed) over "
-                 + " × ".join(f"`{k}` ({len(v)})" for k, v in grid.items()) + ".")
-    lines += ["", "Spreads are over the ok points of each group: median, interquartile range "
-              "(q1–q3, linear interpolation) and min–max of the finite values; `non-finite` counts "
-              "the others (null in the artifacts, e.g. a response that never settles, and every step metric "
-              "of an unstable loop).", ""]
+    lines = [f"# Sweep `{name}`", "",
+             f"{len(rows)} point{'s' if len(rows) != 1 else ''} ({ok} ok, {len(rows) - ok} failed) over "
+             + " × ".join(f"`{k}` ({len(v)})" for k, v in grid.items()) + ".", "",
+             "Spreads are over the ok points of each group: median, interquartile range "
+             "(q1–q3, linear interpolation) and min–max of the finite values; `non-finite` counts "
+             "the others (null in the artifacts, e.g. a response that never settles, and every step metric "
+             "of an unstable loop).", ""]
     gk = list(stats[0]["group"]) if stats else []
     head = ["optimizer", *gk, "points", "cost median", "cost q1–q3", "cost min–max", "non-finite",
             "feasible", "FD stable", "FD overshoot % median (q1–q3)", "FD settling s median (q1–q3)"]
@@ -244,8 +244,8 @@ def render_report(name: str, grid: Mapping, rows: list[Mapping], stats: list[dic
     return "\n".join(lines) + "\n"
 
 
-def cross_matrix(cross: list[Mapping], optimizer: str, value: str = "cost") -> tuple[list[str], list[str], np.ndarray, np.ndarray]:
-    """Median of ``value`` over controllers by (tuned-on plant, run-on plant), and the stable share.
+def cross_matrix(cross: list[Mapping], optimizer: str) -> tuple[list[str], list[str], np.ndarray, np.ndarray]:
+    """Median cost over controllers by (tuned-on plant, run-on plant), and the stable share.
 
     Returns
     -------
@@ -267,7 +267,7 @@ def cross_matrix(cross: list[Mapping], optimizer: str, value: str = "cost") -> t
             if not cell:
                 continue
             stab[i, j] = np.mean([bool(c["stable"]) for c in cell])
-            vals = [c[value] for c in cell if c[value] is not None and np.isfinite(c[value])]
+            vals = [c["cost"] for c in cell if c["cost"] is not None and np.isfinite(c["cost"])]
             if vals:
                 med[i, j] = float(np.median(vals))
     return tuned, run, med, stab
