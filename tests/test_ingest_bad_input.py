@@ -512,3 +512,16 @@ def test_times_in_ms_read_as_seconds_are_warned_about(tmp_path):
         r = runner.invoke(app, ["ingest", str(tmp_path / "rec.yaml"), "--runs-dir", str(tmp_path / "runs"), "--quiet"])
         assert r.exit_code == 0, r.output
         assert ("time_scale: 0.001" in r.output) == warned, r.output
+
+
+@pytest.mark.parametrize("comment, delimiter", [("-", "comma"), ("1", "comma"), (".", "auto"), (",", "comma"),
+                                                (";", "semicolon")])
+def test_a_comment_character_that_can_start_a_data_line_is_refused(tmp_path, comment, delimiter):
+    """'-' would skip every line of a negative first value as a comment (silently fewer samples); the delimiter as
+    the comment cut every line at its first field ("no column 'u' in the header (it has: t)")."""
+    _csv(tmp_path / "rec.csv", _rows())
+    _config(tmp_path, extra=f"time: t\n    comment: '{comment}'\n    delimiter: {delimiter}")
+    r = _ingest(tmp_path)
+    assert r.exit_code == 2, r.output
+    assert f"ingest.estimation.comment: {comment!r} can start a data line" in r.output, r.output
+    assert not (tmp_path / "runs").exists()

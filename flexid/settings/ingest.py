@@ -118,6 +118,11 @@ class Recording(Section):
             raise ValueError("resample: linear needs sample_time (the step of the uniform grid, s)")
         if self.start is not None and self.stop is not None and self.stop <= self.start:
             raise ValueError(f"stop ({self.stop}) must be after start ({self.start})")
+        delimiter = {"comma": ",", "tab": "\t", "semicolon": ";"}.get(self.delimiter)
+        if self.comment in "0123456789+-. \t" or self.comment == delimiter:
+            # a data line would be skipped as a comment, or every line cut at its first field
+            raise ValueError(f"comment: {self.comment!r} can start a data line (a digit, '+', '-', '.', a space or a tab) "
+                             f"or is the delimiter; use another character, e.g. '#'")
         return self
 
 
