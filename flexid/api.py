@@ -28,6 +28,7 @@ physical controller (N m per m) is ``(u_scale/y_scale)·C``.
 
 from __future__ import annotations
 
+import sys
 import warnings
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -382,6 +383,15 @@ class Signals:
         return f"Signals({self._path}{', not loaded' if self._data is None else ''})"
 
 
+def _callers_level() -> int:
+    """``warnings.warn``'s stacklevel, from its caller, of the first frame outside flexid (and functools, whose
+    ``cached_property`` calls a property): a warning names the line of the user's script that read the artifact."""
+    frame, level = sys._getframe(1), 1
+    while frame is not None and frame.f_globals.get("__name__", "").partition(".")[0] in ("flexid", "functools"):
+        frame, level = frame.f_back, level + 1
+    return level
+
+
 class Run:
     """One run folder, ``<runs_dir>/<name>/``; see the module docstring. Made by :func:`open_run`.
 
@@ -431,7 +441,7 @@ class Run:
             if self.on_stale == "error":
                 raise UpstreamError(message, self.command("run"))
             warnings.warn(f"{message}; its artifacts may not belong to this run: {self.command('run')}",
-                          StaleArtifactWarning, stacklevel=4)
+                          StaleArtifactWarning, stacklevel=_callers_level())
         self._checked.add(stage)
 
     def document(self, stage: str, key: str):

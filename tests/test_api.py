@@ -330,10 +330,12 @@ def test_stale_artifacts_are_read_with_a_warning_or_refused_when_strict(small_ru
         assert open_run(run.root).model.order in (2, 4)
     path = run.root / "identify" / "model.json"
     path.write_text(path.read_text() + "\n")  # same content, another hash: identify is stale
-    with pytest.warns(StaleArtifactWarning, match=r"identify is stale .*model\.json changed"):
+    with pytest.warns(StaleArtifactWarning, match=r"identify is stale .*model\.json changed") as said:
         open_run(run.root).model
-    with pytest.warns(StaleArtifactWarning, match="tune is stale"):  # downstream of a stale stage
+    with pytest.warns(StaleArtifactWarning, match="tune is stale") as said_too:  # downstream of a stale stage
         open_run(run.config, run.runs_dir).controllers
+    # each warning names the line that read the artifact (here), not flexid's or functools' own
+    assert [w.filename for w in [*said, *said_too]] == [__file__] * (len(said) + len(said_too))
     with pytest.raises(UpstreamError, match="identify is stale"):
         open_run(run.root, strict=True).model
     assert open_run(run.root, strict=True).summary["samples"] > 0  # simulate is still current
