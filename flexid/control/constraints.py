@@ -18,7 +18,12 @@ CONSTRAINTS = {
 }
 
 
+def is_lower_limit(name: str) -> bool:
+    """Whether constraint ``name`` is a lower limit (value ≥ limit); a name not in :data:`CONSTRAINTS`, from a
+    newer artifact, is read as an upper limit."""
+    return CONSTRAINTS.get(name, ("max",))[0] == "min"
+
+
 def holds(name: str, value: float, limit: float) -> bool:
-    """Whether ``value`` meets the limit of constraint ``name`` (nan never does; a name not in
-    :data:`CONSTRAINTS`, from a newer artifact, is read as an upper limit)."""
-    return value >= limit if CONSTRAINTS.get(name, ("max",))[0] == "min" else value <= limit
+    """Whether ``value`` meets the limit of constraint ``name`` (:func:`is_lower_limit`; nan never does)."""
+    return value >= limit if is_lower_limit(name) else value <= limit

@@ -17,7 +17,7 @@ from typing import Any, Iterable
 
 import numpy as np
 
-from flexid.control.constraints import CONSTRAINTS
+from flexid.control.constraints import is_lower_limit
 from flexid.documents import Model, PlantSignals, Recording, Report, Result, Summary
 from flexid.ident.arx import MODE_DAMPING_MAX, lightly_damped_modes
 from flexid.optim.base import at_bound
@@ -317,7 +317,7 @@ def _feasibility(result: Result) -> list[str]:
     if nd:
         out += [f"The controller has a notch on the measurement at {fmt(nd.frequency_hz)} Hz (the first identified "
                 f"mode; zeros damped {fmt(nd.zeta_zero)}, poles {fmt(nd.zeta_pole)}).", ""]
-    out += ["Constraints on every tuning plant: " + ", ".join(f"{k} {'≥' if CONSTRAINTS.get(k, ('max',))[0] == 'min' else '≤'} {fmt(v)}"
+    out += ["Constraints on every tuning plant: " + ", ".join(f"{k} {'≥' if is_lower_limit(k) else '≤'} {fmt(v)}"
                                                           for k, v in limits.items()) + ".", ""]
     for opt, e in result.controllers().items():
         if e.feasible is None:
