@@ -162,10 +162,7 @@ def _run_locked(config, runs_dir, quiet, wait, plot_format, stage: str | None, f
                 force or ctx.run.staleness("ingest", ctx.config)):
             from flexid.stages import ingest
 
-            try:
-                ctx.prepared["ingest"] = ingest.prepare(ctx)
-            except KeyboardInterrupt as exc:  # no stage had started: say so, not "the stage that was running"
-                raise interrupts.noted(exc, "while the recordings were read, before any stage ran; nothing was changed") from None
+            ctx.prepared["ingest"] = ingest.prepare(ctx)  # a stop here: "no stage was running" (_guarded)
         _locked(ctx, wait, lambda ctx: pipeline.run(ctx, force=force) if stage is None else run_stage(ctx, stage))
 
 
@@ -243,13 +240,10 @@ def sweep(
     quiet: bool = QuietOpt,
 ) -> None:
     """Run every point of a grid of configs as a full run in RUNS_DIR/<sweep>/<point id>/ on dask.distributed (current points are skipped), then write summary.csv, summary.json, report.md and plots. Exit 0 when every point ran, 2 when some failed for bad input, 1 when one failed internally."""
-    try:
-        from flexid.sweep import load_sweep, run_sweep
+    from flexid.sweep import load_sweep, run_sweep
 
-        loaded = load_sweep(sweep_file)
-    except KeyboardInterrupt as exc:  # no stage runs in this process: say what the stop left
-        raise interrupts.noted(exc, "while the sweep file was read; no point had started") from None
-    code = run_sweep(loaded, runs_dir, scheduler=scheduler, workers=workers, quiet=quiet, echo=typer.echo).exit_code
+    code = run_sweep(load_sweep(sweep_file), runs_dir, scheduler=scheduler, workers=workers, quiet=quiet,
+                     echo=typer.echo).exit_code
     if code:
         raise typer.Exit(code)
 

@@ -126,7 +126,7 @@ def test_a_stop_while_the_recordings_are_read_says_no_stage_ran(tmp_path):
                           capture_output=True, text=True, timeout=120, env={**__import__("os").environ, "PYTHONPATH": str(REPO)})
     assert proc.returncode == 130, proc.stderr
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
-    assert lines == ["interrupted: while the recordings were read, before any stage ran; nothing was changed"], proc.stderr
+    assert lines == ["interrupted: no stage was running; the artifacts are as last committed"], proc.stderr
     assert not (tmp_path / "runs").exists()
 
 
