@@ -178,9 +178,9 @@ def export_run(folder: RunFolder, config: Any) -> dict[str, Path]:
     controller = controller_document(run)
     header, source = c_sources(controller, __version__)
     with stage_output(folder, STAGE, config, inputs) as out:
-        out.write_bytes(folder.path(STAGE, "mat"), mat_bytes(contents))
-        out.write_bytes(folder.path(STAGE, "npz"), npz_bytes(contents))
+        out.artifact("mat").write_bytes(mat_bytes(contents))
+        out.artifact("npz").write_bytes(npz_bytes(contents))
         out.write_json("controller", controller)  # and the C99 controller (flexid/controller_c.py)
-        out.write_bytes(folder.path(STAGE, "c_header"), header.encode())
-        out.write_bytes(folder.path(STAGE, "c_source"), source.encode())
+        out.artifact("c_header").write_bytes(header.encode())
+        out.artifact("c_source").write_bytes(source.encode())
     return {key: folder.path(STAGE, key) for key in ("mat", "npz", "controller", "c_header", "c_source")}

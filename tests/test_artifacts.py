@@ -131,7 +131,7 @@ def test_leftover_temporaries_are_swept_and_stale_plots_pruned(tmp_path):
         with open(out.artifact("signals"), "wb") as f:
             f.write(b"sig")
         for name in ("a.png", "b.png"):
-            out.write_bytes(run.stage_dir("simulate") / "plots" / name, b"png")
+            out.temp_path(run.stage_dir("simulate") / "plots" / name).write_bytes(b"png")
     # a SIGKILLed run leaves a temporary behind; recovery (every command, under the lock) removes it
     (run.stage_dir("simulate") / ".signals.tmp-dead.mcap").write_bytes(b"half")
     (run.root / ".simulate.tmp-dead").mkdir()
@@ -141,7 +141,7 @@ def test_leftover_temporaries_are_swept_and_stale_plots_pruned(tmp_path):
         out.write_json("summary", {})
         with open(out.artifact("signals"), "wb") as f:
             f.write(b"sig")
-        out.write_bytes(run.stage_dir("simulate") / "plots" / "a.png", b"png")
+        out.temp_path(run.stage_dir("simulate") / "plots" / "a.png").write_bytes(b"png")
     assert _listing(run.stage_dir("simulate")) == ["manifest.json", "plots/a.png", "signals.mcap", "summary.json"]
 
 

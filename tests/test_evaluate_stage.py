@@ -55,7 +55,7 @@ def _fake_tune(ctx: StageContext, gains: dict) -> dict:
         res[opt] = {"kp": kp, "ki": ki, "kd": kd, "cost": 0.1, "evaluations": 1, "history": [0.1], "seed": 1}
     with ctx.output("tune", [ctx.run.path("identify", "model")]) as out:
         out.write_json("result", res)
-        out.write_bytes(ctx.run.path("tune", "history"), b"placeholder")
+        out.temp_path(ctx.run.path("tune", "history")).write_bytes(b"placeholder")
     return res
 
 

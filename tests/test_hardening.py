@@ -187,7 +187,7 @@ def _write_stage(run, config, version: bytes) -> None:
         with open(out.artifact("signals"), "wb") as f:
             f.write(b"signals " + version)
         out.write_json("summary", {"version": version.decode()})
-        out.write_bytes(run.stage_dir("simulate") / "plots" / "torque.png", b"png " + version)
+        out.temp_path(run.stage_dir("simulate") / "plots" / "torque.png").write_bytes(b"png " + version)
 
 
 def test_a_failing_second_rename_leaves_the_previous_stage_whole(tmp_path, monkeypatch):

@@ -88,9 +88,6 @@ class StageOutput:
             os.fsync(f.fileno())
         return sha256_file(tmp)
 
-    def write_bytes(self, final: Path, data: bytes) -> None:
-        self.temp_path(final).write_bytes(data)
-
     def write_json(self, key: str, obj: Any) -> None:
         self.artifact(key).write_bytes(to_json_bytes(obj))
 
