@@ -59,7 +59,7 @@ def test_a_dead_worker_is_reported_not_waited_for(worker):
     worker.submit("os", "_exit", (3,), {})
     with pytest.raises(PlotProcessDied, match=r"ended \(exit code 3\) before drawing os._exit"):
         worker.wait()
-    assert not worker.alive
+    assert worker.pids == []  # every plot process ended and collected: none is waited for
 
 
 def test_a_plot_process_killed_from_outside_is_said_plainly_by_the_cli(tmp_path):
@@ -424,7 +424,7 @@ _FORK_WINDOW = (
     "w = PlotWorker(processes=1, modules=('tests.plot_fork_probe',)).start()\n"
     "w.submit('os', 'getpid', (), {})\n"
     "w.wait()\n"
-    "print(w.alive)\n"
+    "print(bool(w.pids) and all(os.path.exists(f'/proc/{p}') for p in w.pids))  # still running\n"
     "w.close()\n"
 )
 

@@ -177,11 +177,6 @@ class PlotWorker(AbstractContextManager):
         self.exitcodes: list[int | None] = []
 
     @property
-    def alive(self) -> bool:
-        """Whether every plot process is running."""
-        return self._executor is not None and all(child.is_alive() for child in self._children)
-
-    @property
     def pids(self) -> list[int]:
         """Process ids of the drawing processes forked so far (none before the first :meth:`submit`, and after
         :meth:`abort`/:meth:`close`)."""
