@@ -216,7 +216,7 @@ def runs(runs_dir: Path = RunsDirOpt) -> None:
 
 @app.command("show", cls=_Command)
 def show(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt) -> None:
-    """Print one run's summary: stage status (config sections included), model and its modes, controllers, step metrics on the model and the FD beam. Exit status 3 when a stage is stale or failed (its lines end in \\[stale]) or an artifact is unreadable (a last unreadable: line names it)."""
+    """Print one run's summary: stage status (config sections included), model and its modes, controllers, step metrics on the model and the FD beam. Exit status 3 when a stage is stale or failed (its lines end in \\[stale] or \\[failed]) or an artifact is unreadable (a last unreadable: line names it)."""
     from flexid.api import Run
     from flexid.runs_table import show as show_run
 

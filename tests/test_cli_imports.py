@@ -92,7 +92,7 @@ def test_the_sweep_help_shows_the_grid_syntax_whole():
     assert "{dotted.key: [values]}" in out
     out = subprocess.run([sys.executable, "-m", "flexid", "show", "--help"], capture_output=True, text=True,
                          env={**os.environ, "COLUMNS": "200"}, timeout=60).stdout
-    assert "lines end in [stale])" in out
+    assert "lines end in [stale] or [failed])" in out
 
 
 @pytest.mark.parametrize("argv", [["-h"], ["simulate", "-h"], ["run", "-h"]])

@@ -114,6 +114,9 @@ class Config(Section):
         if idn.validation == "experiment" and self.simulate.validation is None:
             raise ValueError("identify.validation: 'experiment' needs a validation experiment, but simulate.validation "
                              "is not set (add simulate.validation {torque, duration}, or use identify.validation: split)")
+        if self.adapt is not None and self.tune.controller != "pid2dof":  # else flexid run failed at its last stage
+            raise ValueError(f"adapt: the adaptive loop re-designs a 2-DOF PID, and tune.controller is "
+                             f"{self.tune.controller!r}: set tune.controller: pid2dof (or remove the adapt section)")
         return self
 
     @model_validator(mode="after")
@@ -151,6 +154,12 @@ class Config(Section):
             return out
         section = getattr(self, stage, None)
         out = self.tune.shaper.warnings("tune.shaper") if stage == "tune" and self.tune.shaper is not None else []
+        if stage == "identify" and self.identify.validation == "experiment":
+            out += [f"identify.{key}: ignored: identify.validation is experiment (it applies to a split)"
+                    for key in ("split", "initial_state") if key in self.identify.model_fields_set]
+        if stage == "tune":
+            out += [f"tune.{name}: ignored: {name} is not in tune.optimizers ({', '.join(self.tune.optimizers)})"
+                    for name in OPTIMIZERS.names() if name in self.tune.model_fields_set and name not in self.tune.optimizers]
         variants, plants = getattr(section, "variants", None), getattr(section, "plants", None)
         if variants is not None and plants is not None and "fd" not in plants and (variants.damping_ratio or variants.payload_mass):
             out.append(f"{stage}.variants: ignored: {stage}.plants is {list(plants)}, and the variants are FD beams "
@@ -557,7 +566,7 @@ def _format_group(where: str, errs: list[dict]) -> str | list[str]:
         msg = "must be " + requirement(errs[0])
     if kind in ("too_long", "too_short") and isinstance(value, (list, tuple)):
         return f"{where}: {msg}, got {len(value)} items"
-    if isinstance(value, dict) or " got " in msg or msg.endswith(" got"):
+    if isinstance(value, dict) or " got " in msg or msg.endswith(" got") or (isinstance(value, str) and repr(value) in msg):
         # a cross-field check names the keys itself; a custom check may already show the value
         return f"{where}: {msg}"
     return f"{where}: {msg}, got {_short(value)}{_hint(value, kinds)}"

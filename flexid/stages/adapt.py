@@ -92,7 +92,12 @@ def run(ctx: StageContext) -> None:
         out.artifact("report_md").write_text(render_markdown(report), encoding="utf-8")
     ms = report["must_show"]
     ctx.echo(f"adapt: {len(adaptive.updates)} update(s); residual after the change {ms['residual_ratio_text']}; "
-             f"tracked first mode {ms['tracked_mode_text']}; time to adapt {report['time_to_adapt_manoeuvres']} move(s)")
+             f"tracked first mode {ms['tracked_mode_text']}; " + _time_to_adapt_text(report['time_to_adapt_manoeuvres']))
+
+
+def _time_to_adapt_text(moves: int | None) -> str:
+    """The terminal's words for ``time_to_adapt_manoeuvres`` (None: no move after the change was back in band)."""
+    return f"time to adapt {moves} move(s)" if moves is not None else "not adapted within the run's moves"
 
 
 def prepare(ctx: StageContext) -> tuple[Setup, Adaptation, list[dict]]:
