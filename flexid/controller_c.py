@@ -17,7 +17,8 @@ The C code has no dependency beyond ``<math.h>``-free C99: ``FLEXID_REAL`` is ``
 ``FLEXID_CONTROLLER_FLOAT`` is defined; the output is clamped to ``[FLEXID_U_MIN, FLEXID_U_MAX]``
 (normalised). With ``export.torque_limits: [min, max]`` (N m, or the input channel's unit) in the config, the source defines them
 as min / u_scale and max / u_scale, so ``flexid_controller_step`` saturates at the actuator's limits
-as generated (controller.json ``saturation``); without it they default to ±1e300 (no clamp). Either
+as generated (controller.json ``saturation``); without it they default to ±1e30 (no clamp; within float's range, so a
+float build converts it as C defines). Either
 way a ``-DFLEXID_U_MIN=...`` / ``-DFLEXID_U_MAX=...`` when compiling takes precedence (``#ifndef``). The state update does not depend on u, so the clamp changes no state (add
 anti-windup on the target if the actuator saturates for long).
 
@@ -239,7 +240,8 @@ FLEXID_REAL flexid_controller_step_si(flexid_controller_state *s, FLEXID_REAL r,
 #endif
 """
 
-#: the clamp of u: ±1e300 (none) unless ``export.torque_limits`` is configured (then after LIMITS_NOTE)
+#: the clamp of u: ±1e30 (none; a float holds it: ±1e300 made the float build's conversion undefined) unless
+#: ``export.torque_limits`` is configured (then after LIMITS_NOTE)
 LIMITS = """#ifndef FLEXID_U_MIN
 #define FLEXID_U_MIN ({u_min})
 #endif
@@ -344,7 +346,7 @@ def c_sources(doc: dict, version: str) -> tuple[str, str]:
                            y_scale=_lit(doc["y_scale"]), ids=ids, **_signal_words(doc.get("signals")), **parts)
     sat = doc.get("saturation")
     unit = comment_text((sat or {}).get("unit", "N m"))
-    limits = LIMITS.format(u_min="-1e300", u_max="1e300") if not sat else (
+    limits = LIMITS.format(u_min="-1e30", u_max="1e30") if not sat else (
         LIMITS_NOTE.format(lo=_lit(sat["torque_min"]), hi=_lit(sat["torque_max"]), unit=f" {unit}" if unit else "")
         + LIMITS.format(u_min=_lit(sat["u_min"]), u_max=_lit(sat["u_max"])))
     source = SOURCE.format(version=version, blocks="\n".join(blocks), limits=limits, **parts)

@@ -502,3 +502,19 @@ def test_the_rest_state_is_stationary_with_no_control(tmp_path):
     dc = np.asarray(control.dcgain(ss)).ravel()  # [u/r, u/y] at z = 1
     assert abs(m["C"] @ x + m["D"] @ np.ones(2) - dc.sum()) < 1e-12 * c.kp
     assert abs(dc.sum() - c.kp * (c.b - 1)) < 1e-9 * c.kp
+
+
+def test_the_default_clamp_is_a_number_a_float_build_can_hold(tmp_path):
+    """Without export.torque_limits the clamp is none in effect, and its macros must still convert to FLEXID_REAL
+    as C defines it: a double beyond FLT_MAX (the former ±1e300) made a float build's conversion undefined
+    (C99 6.3.1.5). Both bounds lie within float's range and far beyond any normalised control."""
+    import re
+
+    from flexid.controller_c import c_sources
+
+    m = {"A": [[0.0]], "B": [[0.0, 0.0]], "C": [0.0], "D": [1.0, 0.0]}
+    _, source = c_sources({"controllers": {"ga": {"state_space": m, "Ts": 0.004}}, "c_ids": {"ga": 0}, "u_scale": 1.0,
+                           "y_scale": 1.0}, "test")
+    bounds = [float(v) for v in re.findall(r"#define FLEXID_U_M(?:IN|AX) \(([^)]+)\)", source)]
+    assert len(bounds) == 2 and bounds[0] == -bounds[1]
+    assert 1e20 < bounds[1] <= float(np.finfo(np.float32).max)
