@@ -493,6 +493,15 @@ def test_a_json_boolean_is_named_as_json_writes_it(workdir):
     _bad(workdir, "bad.mcap", "'true' is not a number")
 
 
+def test_a_json_boolean_is_no_time_either(workdir):
+    """float(True) is 1.0: a time field of true was read as 1 s in every message (then "timestamps that do not
+    increase"); it is named as a time field that is not a number, as a channel's true is."""
+    t, u, y = _signals()
+    write_json_messages(workdir / "bad.mcap", "/rig", [{"t": True, "u": a, "y": b} for a, b in zip(u, y)])
+    _config(workdir, path="bad.mcap", extra="time: t", u='topic: /rig, field: "u"', y='topic: /rig, field: "y"')
+    _bad(workdir, "bad.mcap", "topic '/rig', message 0: no numeric time field 't'")
+
+
 def test_an_index_into_a_mat_struct_says_it_is_a_struct(workdir):
     import scipy.io
 

@@ -134,7 +134,10 @@ def _read_topics(path: Path, rec, topics: dict[str, list[tuple[str, list]]]):
 def _time_of(path, rec, topic, k, message, decoded, time_parts):
     if time_parts is not None:
         try:
-            return float(_get(decoded, time_parts))
+            v = _get(decoded, time_parts)
+            if isinstance(v, bool):  # float(True) is 1.0: a JSON true is no time, as it is no channel value
+                raise TypeError
+            return float(v)
         except (KeyError, IndexError, AttributeError, TypeError, ValueError):
             raise DataError(f"{path}: topic {topic!r}, message {k}: no numeric time field {rec.time!r} "
                             f"(the message has: {', '.join(_fields_of(decoded))})") from None
