@@ -132,6 +132,9 @@ def test_known_keys_inside_sections_and_free_mappings_pass():
 
 @pytest.mark.parametrize("text, needle", [
     ("base: ../base/tiny.yaml\ngrid: {seed: [1, 1]}\n", "grid.seed: the value 1 is listed twice"),
+    # in the file's words (YAML/JSON null), not Python's None
+    ("base: ../base/tiny.yaml\ngrid: {tune.shaper: [null, {kinds: [zv], frequencies_hz: [10.0]}, null]}\n",
+     "grid.tune.shaper: the value null is listed twice"),
     ("base: ../base/tiny.yaml\ngrid: {seed: []}\n", "grid.seed: must be a non-empty list"),
     ("base: ../base/tiny.yaml\ngrid: {name: [a]}\n", "grid.name"),
     ("base: ../base/missing.yaml\ngrid: {seed: [1]}\n", "not found"),

@@ -195,7 +195,7 @@ def _check_grid(grid: Any, source: str) -> dict:
         for v in values:
             canon = orjson.dumps(v, option=orjson.OPT_SORT_KEYS)
             if canon in seen:
-                raise ConfigError(f"{source}: grid.{key}: the value {v!r} is listed twice")
+                raise ConfigError(f"{source}: grid.{key}: the value {canon.decode()} is listed twice")
             seen.add(canon)
     count = math.prod(len(v) for v in grid.values())
     if count > MAX_POINTS:
