@@ -93,14 +93,15 @@ def _fit_percent(doc: documents.Model) -> float | None:
     return doc.fit_percent
 
 
-def headline(run: Run) -> dict[str, Any]:
+def headline(run: Run, problems: list[str] | None = None) -> dict[str, Any]:
     """The numbers ``flexid runs`` prints for a run: order, fit %, cost and feasibility per optimiser, FD stability.
 
-    Values are None where the artifact is missing or does not hold them.
+    Values are None where the artifact is missing or does not hold them; why a present one is unreadable is
+    appended to ``problems`` (:func:`_safe`).
     """
-    model = _safe(lambda: run.model)
-    controllers = _safe(lambda: run.controllers) or {}
-    report = _safe(lambda: run.report_document)
+    model = _safe(lambda: run.model, problems)
+    controllers = _safe(lambda: run.controllers, problems) or {}
+    report = _safe(lambda: run.report_document, problems)
     return {
         "order": model.order if model else None,
         "fit_percent": _fit_percent(model.document) if model else None,
@@ -139,7 +140,8 @@ def runs_table(runs_dir: Path) -> str:
     # a stage run for some configs only (ingest: a recording's; adapt: with an adapt section): a column only when
     # some run has its folder (simulate's runs read as before)
     stages = [s for s in STATUS_STAGES if catalog.STAGES[s].when is None or any((r.root / s).is_dir() for r in runs)]
-    heads = {r.root: headline(r) for r in runs}
+    unreadable: dict[Path, list[str]] = {r.root: [] for r in runs}
+    heads = {r.root: headline(r, unreadable[r.root]) for r in runs}
     optimizers: list[str] = []
     for h in heads.values():
         optimizers += [o for o in h["cost"] if o not in optimizers]
@@ -160,6 +162,8 @@ def runs_table(runs_dir: Path) -> str:
     # a run's status has its own first stage only (simulate or ingest)
     notes = [f"  {r.root.relative_to(runs_dir).as_posix()}/{s}: {st.status}: {st.reason}"
              for r in runs for s, st in status[r.root].items() if s in stages and st.status in ("stale", "failed", "running")]
+    notes += [f"  {r.root.relative_to(runs_dir).as_posix()}: unreadable: {p}"  # a '–' that is not a missing stage
+              for r in runs for p in dict.fromkeys(unreadable[r.root])]
     text = "\n".join(_table(header, rows))
     legend = ("without the config files, stale = a file changed since its stage ran or an upstream stage is not current\n"
               "(`flexid show CONFIG` also compares the config); failed = an interrupted write or an unreadable manifest;\n"

@@ -361,6 +361,28 @@ def test_show_names_a_present_but_unreadable_document_and_exits_3(small_run, tmp
     assert "overshoot (%)" not in proc.stdout  # the step table's header: its section is left out
 
 
+def test_runs_says_why_a_present_document_shows_no_numbers(small_run, tmp_path):
+    """result.json that is not its document under a manifest that matches it (tune current): the cost cells are
+    '–' as for a stage not run, and a note under the table names the file and the key."""
+    from flexid.store.encoding import sha256_file
+
+    run = small_run.copy(tmp_path)
+    path = run.root / "tune" / "result.json"
+    result = json.loads(path.read_text())
+    result["ga"]["kp"] = "nan"
+    path.write_text(json.dumps(result))
+    manifest_path = path.parent / "manifest.json"
+    manifest = json.loads(manifest_path.read_text())
+    manifest["outputs"]["tune/result.json"] = sha256_file(path)
+    manifest_path.write_text(json.dumps(manifest))
+    proc = flexid_cli("runs", "--runs-dir", run.runs_dir.name, cwd=run.cwd)
+    assert proc.returncode == 0, proc.stderr
+    (row,) = _rows(proc.stdout).values()
+    assert row["tune"] == "current" and row.get("tuned cost ga", "–") == "–", row  # no cost (nor column) to show
+    notes = [line for line in proc.stdout.splitlines() if ": unreadable: " in line]
+    assert len(notes) == 1 and "result.json" in notes[0] and "ga.kp: must be a number, got 'nan'" in notes[0], notes
+
+
 def test_the_reports_mode_table_of_a_recording_says_no_fd_modes_were_compared(small_run):
     """report.md: a recording's modes (no beam frequency: nothing compared) are listed without the FD columns and
     without "extra pole pair"; a simulated run's table keeps them."""
