@@ -126,6 +126,11 @@ def test_column_index_beyond_the_file(workdir):
     _csv(workdir / "bad.csv", _rows())
     _config(workdir, path="bad.csv", y="column: 7")
     _bad(workdir, "bad.csv", "column 7 does not exist", "0..2")
+    # without a header line too (it was a KeyError, exit 1)
+    _csv(workdir / "bad.csv", _rows(), header="")
+    (workdir / "bad.csv").write_text((workdir / "bad.csv").read_text().lstrip("\n"))
+    _config(workdir, path="bad.csv", extra="time: 0", u="column: 1", y="column: 7")
+    _bad(workdir, "bad.csv", "channel 'out': column 7 does not exist", "0..2")
 
 
 def test_non_numeric_cell(workdir):
@@ -184,10 +189,29 @@ def test_gaps_interpolate_warns_of_a_long_or_large_fill(tmp_path, where, warned)
     _config(tmp_path, extra="time: t\n    gaps: interpolate")
     r = _ingest(tmp_path)
     assert r.exit_code == 0, r.output
-    said = (f"warning: ingest.estimation: channel 'out': {len(where)} non-finite samples "
-            f"({100 * len(where) / N:.3g} % of the record, in {1 if len(where) in (1, 12) else len(where)} gap(s), "
-            f"the longest {12 if len(where) == 12 else 1} samples) filled by linear interpolation")
+    said = (f"warning: ingest.estimation: channel 'out': {len(where)} of its {N} recorded samples "
+            f"({100 * len(where) / N:.3g} %, in {1 if len(where) in (1, 12) else len(where)} gap(s), "
+            f"the longest {12 if len(where) == 12 else 1} samples) not finite, filled by linear interpolation")
     assert (said in r.output) == warned, r.output
+
+
+def test_the_gap_warning_counts_recorded_samples_when_resampled(tmp_path):
+    """Resampled onto a 4× coarser grid (200 samples), a gap of 100 of the 800 recorded rows is 12.5 % of the
+    channel and 100 samples long, as recorded: not a share of the grid (it said 50 %)."""
+    rows = _rows()
+    for k in range(300, 400):
+        rows[k] = rows[k].rsplit(",", 1)[0] + ",nan"
+    _csv(tmp_path / "rec.csv", rows)
+    _config(tmp_path, extra="time: t\n    gaps: interpolate\n    resample: linear\n    sample_time: 0.04")
+    r = _ingest(tmp_path)
+    assert r.exit_code == 0, r.output
+    import re
+
+    said = re.search(r"channel 'out': 100 of its (\d+) recorded samples \(([\d.]+) %, in 1 gap\(s\), the longest 100 "
+                     r"samples\) not finite", r.output)
+    assert said, r.output  # the recorded rows the grid spans (797 of 800: the last grid point is at 7.96 s)
+    of = int(said.group(1))
+    assert N - 4 <= of <= N and said.group(2) == f"{100 * 100 / of:.3g}", r.output
 
 
 @pytest.mark.parametrize("kind", ["duplicate", "back"])
@@ -524,13 +548,14 @@ def test_times_in_ms_read_as_seconds_are_warned_about(tmp_path):
 
 
 @pytest.mark.parametrize("comment, delimiter", [("-", "comma"), ("1", "comma"), (".", "auto"), (",", "comma"),
-                                                (";", "semicolon")])
-def test_a_comment_character_that_can_start_a_data_line_is_refused(tmp_path, comment, delimiter):
-    """'-' would skip every line of a negative first value as a comment (silently fewer samples); the delimiter as
-    the comment cut every line at its first field ("no column 'u' in the header (it has: t)")."""
+                                                (";", "semicolon"), ("e", "comma"), ("N", "auto")])
+def test_a_comment_character_that_can_be_part_of_a_data_line_is_refused(tmp_path, comment, delimiter):
+    """A line is cut at its comment character: '-' or '.' inside a number, 'e' cut -5.91e-03 to -5.91 (exit 0, values
+    ×1000 off), 'N' a NaN or a name; the delimiter cut every line at its first field ("no column 'u' in the header
+    (it has: t)")."""
     _csv(tmp_path / "rec.csv", _rows())
     _config(tmp_path, extra=f"time: t\n    comment: '{comment}'\n    delimiter: {delimiter}")
     r = _ingest(tmp_path)
     assert r.exit_code == 2, r.output
-    assert f"ingest.estimation.comment: {comment!r} can start a data line" in r.output, r.output
+    assert f"ingest.estimation.comment: {comment!r} can be part of a data line" in r.output, r.output
     assert not (tmp_path / "runs").exists()

@@ -117,12 +117,12 @@ def _uniform(raw: RawRecording, t: np.ndarray, rec, offset: int) -> tuple[float,
 def _fill(raw: RawRecording, name: str, x: np.ndarray, t: np.ndarray, rec, offset: int) -> tuple[np.ndarray, dict]:
     bad = ~np.isfinite(x)
     if not bad.any():
-        return x, {"count": 0, "runs": [], "filled": False}
+        return x, {"count": 0, "runs": [], "run_count": 0, "longest": 0, "filled": False}
     edges = np.flatnonzero(np.diff(np.concatenate(([0], bad.view(np.int8), [0]))))
     starts, ends = edges[::2], edges[1::2]
     runs = [{"start": int(s), "samples": int(e - s), "time": float(t[s])} for s, e in zip(starts, ends)]
     info = {"count": int(bad.sum()), "runs": runs[:GAPS_LISTED], "run_count": len(runs), "filled": False,
-            "longest": int(np.max(ends - starts))}
+            "longest": int(np.max(ends - starts)), "of": int(x.size)}  # as recorded (before a resampling)
     if rec.gaps == "error":
         k = int(starts[0])
         raise raw.fail(f"{raw.where(name, offset + k)}: channel '{name}' is {x[k]} at t = {t[k]:.9g} s ({info['count']} "

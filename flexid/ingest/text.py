@@ -91,12 +91,11 @@ def header_listing(names: list[str]) -> str:
     return shown + (f", ... ({len(names)} columns)" if len(names) > HEADER_NAMES_SHOWN else "")
 
 
-def _resolve(path: Path, names: list[str] | None, key, what: str) -> int:
-    """Column index of ``key`` (an index, or a header name)."""
-    n = len(names) if names is not None else None
+def _resolve(path: Path, names: list[str] | None, key, what: str, width: int) -> int:
+    """Column index of ``key`` (an index, or a header name); ``width``: the fields of the first line."""
     if isinstance(key, int):
-        if n is not None and key >= n:
-            raise DataError(f"{path}: {what}: column {key} does not exist (the file has {n} columns, 0..{n - 1})")
+        if key >= width:
+            raise DataError(f"{path}: {what}: column {key} does not exist (the file has {width} columns, 0..{width - 1})")
         return key
     if names is None:
         raise DataError(f"{path}: {what}: column {key!r} is a name but the file has no header line "
@@ -137,11 +136,11 @@ def read_text(path: Path, rec) -> RawRecording:
     tokens = _split(first, delimiter)
     header = {"yes": True, "no": False}.get(rec.header, not all(_is_number(t) for t in tokens))
     names = tokens if header else None
-    wanted = {name: _resolve(path, names, ch.column, f"channel '{name}'") for name, ch in rec.channels.items()}
-    if rec.time is not None:
-        wanted["t"] = _resolve(path, names, rec.time, "time")
-    cols = sorted(set(wanted.values()))
     width = len(tokens)
+    wanted = {name: _resolve(path, names, ch.column, f"channel '{name}'", width) for name, ch in rec.channels.items()}
+    if rec.time is not None:
+        wanted["t"] = _resolve(path, names, rec.time, "time", width)
+    cols = sorted(set(wanted.values()))
     parsed_comment = comment if _holds(path, comment) else None
     try:
         try:

@@ -119,10 +119,11 @@ class Recording(Section):
         if self.start is not None and self.stop is not None and self.stop <= self.start:
             raise ValueError(f"stop ({self.stop}) must be after start ({self.start})")
         delimiter = {"comma": ",", "tab": "\t", "semicolon": ";"}.get(self.delimiter)
-        if self.comment in "0123456789+-. \t" or self.comment == delimiter:
-            # a data line would be skipped as a comment, or every line cut at its first field
-            raise ValueError(f"comment: {self.comment!r} can start a data line (a digit, '+', '-', '.', a space or a tab) "
-                             f"or is the delimiter; use another character, e.g. '#'")
+        if self.comment.isalnum() or self.comment in "+-. \t" or self.comment == delimiter:
+            # a line is cut at its comment character: in a number ('-5.9e-03' at 'e'), a name, or at the delimiter
+            raise ValueError(f"comment: {self.comment!r} can be part of a data line (a letter or digit, as in 1e-3, nan "
+                             f"or a column name; '+', '-', '.', a space, a tab) or is the delimiter; use another "
+                             f"character, e.g. '#' or '%'")
         return self
 
 

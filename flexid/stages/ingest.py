@@ -230,13 +230,13 @@ LONG_GAP, FILLED_FRACTION = 10, 0.05
 
 def _filled_gaps(p: Prepared, cfg) -> list[str]:
     """A warning per channel whose non-finite samples ``gaps: interpolate`` filled over a long stretch
-    (:data:`LONG_GAP` samples in one gap, or :data:`FILLED_FRACTION` of the channel): identify then fits
-    straight lines as if the rig had recorded them."""
-    return [f"ingest.{key}: channel '{name}': {g['count']} non-finite samples ({100 * g['count'] / r.t.size:.3g} % of "
-            f"the record, in {g['run_count']} gap(s), the longest {g['longest']} samples) filled by linear interpolation "
+    (:data:`LONG_GAP` recorded samples in one gap, or :data:`FILLED_FRACTION` of the channel's recorded samples):
+    identify then fits straight lines as if the rig had recorded them."""
+    return [f"ingest.{key}: channel '{name}': {g['count']} of its {g['of']} recorded samples ({100 * g['count'] / g['of']:.3g} %, "
+            f"in {g['run_count']} gap(s), the longest {g['longest']} samples) not finite, filled by linear interpolation "
             f"(gaps: interpolate); identify fits them as recorded: trim the record around long gaps (start/stop)"
             for key, r, _ in _recorded_steps(p, cfg) for name, g in r.gaps.items()
-            if g.get("filled") and (g["longest"] >= LONG_GAP or g["count"] >= FILLED_FRACTION * r.t.size)]
+            if g["filled"] and (g["longest"] >= LONG_GAP or g["count"] >= FILLED_FRACTION * g["of"])]
 
 
 def run(ctx: StageContext) -> None:
