@@ -140,17 +140,24 @@ def test_a_model_with_a_positive_static_gain_gets_no_such_warning(tmp_path):
 def test_the_warning_s_gain_has_the_sign_of_the_step_response(sign):
     """moving_gain's sign against the model's step response (scipy.signal.lfilter, 20 000 samples): a rigid-body
     pole identified just outside the unit circle (1.0000114, beside 0.9977 and a 0.7: the paper path's model)
-    makes B(1)/A(1) negative while the response rises; a stable model's moving gain is its static gain."""
+    makes B(1)/A(1) negative while the response rises; a pole exactly at 1 (a ramp); a fast unstable pole
+    (1.5) whose divergence has the sign of B(1/p)/A₊(1/p), not of B(1)/A₊(1) (b = [1, −1.2]: B(1) < 0 while the
+    step diverges upward); a stable model's moving gain is its static gain."""
     from scipy.signal import lfilter
 
     from flexid.stages.tune import moving_gain
 
-    b = sign * np.array([2e-8, 1.5e-8])
-    for poles in ([1.0000114, 0.9977, 0.7], [0.95, 0.5 + 0.3j, 0.5 - 0.3j]):
-        a = np.poly(poles).real[1:]
+    cases = [([1.0000114, 0.9977, 0.7], [2e-8, 1.5e-8]), ([1.0, 0.5], [0.3, 0.1]), ([1.5, 0.5], [1.0, -1.2]),
+             ([0.95, 0.5 + 0.3j, 0.5 - 0.3j], [2e-8, 1.5e-8])]
+    for poles, b in cases:
+        a, b = np.poly(poles).real[1:], sign * np.array(b)
         step = lfilter(np.r_[0.0, b], np.r_[1.0, a], np.ones(20_000))
-        assert np.sign(moving_gain(a, b)) == np.sign(step[-1]) == np.sign(step[100]) == sign
+        step = step[np.isfinite(step)]  # 1.5ⁿ overflows after ~1 750 samples
+        gain, pole = moving_gain(a, b)
+        assert np.sign(gain) == np.sign(step[-1]) == sign, (poles, gain, step[-1])
         if max(abs(np.array(poles))) < 1:
-            assert moving_gain(a, b) == pytest.approx(b.sum() / (1 + a.sum()), rel=1e-12)
+            assert pole is None and gain == pytest.approx(b.sum() / (1 + a.sum()), rel=1e-12)
         else:
-            assert np.sign(b.sum() / (1 + a.sum())) == -sign  # the static gain has the other sign
+            assert pole == pytest.approx(max(p.real for p in np.atleast_1d(poles)), rel=1e-9)
+    a = np.poly([1.0000114, 0.9977, 0.7]).real[1:]
+    assert np.sign(np.sum([2e-8, 1.5e-8]) / (1 + a.sum())) == -1  # the static gain has the other sign there

@@ -118,19 +118,25 @@ def _check_budget(ctx: StageContext, plant: dict) -> None:
         raise ConfigError("\n".join(f"tune.{key}: {msg}" for key, msg in problems))
 
 
-def moving_gain(a, b) -> float:
-    """The gain whose sign is the direction the model's output moves under a sustained positive input:
-    B(1)/A₊(1), A₊ the denominator A(q⁻¹) = Π (1 − p_i q⁻¹) without its real poles outside the unit circle.
+def moving_gain(a, b) -> tuple[float, float | None]:
+    """``(gain, pole)``: the sign of ``gain`` is the direction the model's output moves under a sustained positive
+    input; ``pole`` the real pole ≥ 1 it diverges along (None: a stable model, ``gain`` its static gain B(1)/A(1)).
 
-    A stable model's static gain B(1)/A(1). A real pole p > 1 (a rigid-body integrator identified just
-    outside, 1.0000114 on the paper path) flips the sign of A(1) by its factor 1 − p < 0, while its step
-    response moves, and diverges, in the direction of the rest of the gain: such a pole counts as the
-    integrator it stands for. ``a``: a1 … an of A (without built-in integrators), ``b``: B's coefficients.
+    With real poles at or outside the unit circle the step response grows as c·pⁿ along the largest, p, with
+    c of the sign of B(1/p)/A₊(1/p) (its residue; A₊ = A without that pole): ``gain`` is that value. For a
+    rigid-body integrator identified just outside (1.0000114 on the paper path) it is B(1)/A₊(1), where B(1)/A(1)
+    has the other sign by the factor 1 − p < 0. ``a``: a1 … an of A(q⁻¹) (without built-in integrators),
+    ``b``: B's coefficients.
     """
-    poles = np.roots(np.r_[1.0, np.asarray(a, dtype=float)])
-    outside = np.isreal(poles) & (poles.real > 1.0)
-    den = float(np.prod(1.0 - poles[~outside]).real)
-    return float(np.sum(b)) / den if den != 0 else float("nan")
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    poles = np.roots(np.r_[1.0, a])
+    outside = np.flatnonzero(np.isreal(poles) & (poles.real >= 1.0))
+    if outside.size == 0:
+        return float(b.sum() / (1.0 + a.sum())), None
+    k = outside[np.argmax(poles.real[outside])]
+    p = float(poles.real[k])
+    rest = np.delete(poles, k)
+    return float((b @ p ** -np.arange(b.size)) / np.prod(1.0 - rest / p).real), p
 
 
 def _warn_negative_gain(ctx: StageContext, plant: dict) -> None:
@@ -141,14 +147,15 @@ def _warn_negative_gain(ctx: StageContext, plant: dict) -> None:
     does not act at low frequency, where the sign decides.
     """
     a_prime = plant.get("a_prime")
-    gain = moving_gain(plant["a"] if a_prime is None else a_prime, plant["b"])
+    gain, pole = moving_gain(plant["a"] if a_prime is None else a_prime, plant["b"])
     bounds = ctx.config.tune.bounds
     if not gain < 0 or min(bounds.kp[0], bounds.ki[0]) < 0:
         return
     idn = ctx.config.identify
     fix = (f"ingest's channels.{idn.output}.scale with the other sign" if ctx.config.ingest is not None
            else "the other sign of the output")
-    ctx.warn(f"tune: the identified model's static gain is {gain:.3g} ({idn.output} falls when {idn.input} rises), "
+    what = "static gain" if pole is None else f"gain along its pole at {pole:.8g}"
+    ctx.warn(f"tune: the identified model's {what} is {gain:.3g} ({idn.output} falls when {idn.input} rises), "
              f"and tune.bounds keep kp, ki ≥ 0: the loop feeds back positively, so the tuned controller is unstable "
              f"or does nothing; use {fix}, or negative tune.bounds")
 
