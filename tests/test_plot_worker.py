@@ -424,7 +424,8 @@ _FORK_WINDOW = (
     "w = PlotWorker(processes=1, modules=('tests.plot_fork_probe',)).start()\n"
     "w.submit('os', 'getpid', (), {})\n"
     "w.wait()\n"
-    "print(bool(w.pids) and all(os.path.exists(f'/proc/{p}') for p in w.pids))  # still running\n"
+    "state = lambda p: open(f'/proc/{p}/stat').read().rsplit(')', 1)[1].split()[0]\n"
+    "print(bool(w.pids) and all(state(p) not in ('Z', 'X') for p in w.pids))  # running, not a zombie\n"
     "w.close()\n"
 )
 

@@ -73,7 +73,8 @@ class AdaptConfig(Section):
     schedule_payloads: list[float] = Field(
         [0.0, 0.02, 0.04, 0.08], min_length=1, max_length=20,
         description="payloads (kg) of the offline gain schedule, tuned on FD beams (tune's constraints, DE budget)")
-    mode_every: int = Field(50, ge=1, le=100_000, description="samples between mode checks of the running model")
+    mode_every: int = Field(50, ge=1, le=100_000, description="samples between mode checks of the running model (at most "
+                            f"{MAX_PREFILTERED_BLOCK} with the prefilter: it is lifted over a block)")
     confidence: float = Field(0.02, gt=0, description="a tracked first mode is accepted when its std / frequency ≤ this")
     shift_threshold: float = Field(0.03, ge=0, description="relative first-mode shift that proposes a new controller")
     min_interval: float = Field(1.0, ge=0, description="least time between two controller updates, s")
@@ -89,7 +90,8 @@ class AdaptConfig(Section):
     shaper_kind: str = Field("zvd", description="the shaper, one of the SHAPERS registry (zv, zvd, zvdd, ei), impulses split between samples")
     shaper_tolerance: float = Field(0.05, gt=0, lt=1, description="EI's vibration limit V at the design frequency (shaper_kind: ei)")
     residual_after: float = Field(1.0, ge=0, description="the residual vibration of a move is the RMS tip deflection from this long after its start, s")
-    rest_duration: float = Field(60.0, ge=0, le=3600, description="length of the no-excitation check (arm at rest, noise only), s")
+    rest_duration: float = Field(60.0, ge=0, le=3600, description="length of the no-excitation check (arm at rest, noise only), s; "
+                                 "0: none, else at least one mode check (mode_every samples)")
     retune: RetuneConfig = Field(default_factory=dict)
 
     @field_validator("manoeuvres")

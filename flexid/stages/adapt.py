@@ -97,7 +97,7 @@ def run(ctx: StageContext) -> None:
 
 def _time_to_adapt_text(moves: int | None) -> str:
     """The terminal's words for ``time_to_adapt_manoeuvres`` (None: no move after the change was back in band)."""
-    return f"time to adapt {moves} move(s)" if moves is not None else "not adapted within the run's moves"
+    return f"time to adapt {moves} move(s)" if moves is not None else "time to adapt: none within the run's moves"
 
 
 def prepare(ctx: StageContext) -> tuple[Setup, Adaptation, list[dict]]:

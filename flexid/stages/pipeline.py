@@ -51,7 +51,7 @@ def run(ctx: StageContext, force: bool = False) -> dict[str, float | None]:
             ctx.commit_pending()
         committed = ctx.session.committed  # by this run: as the next stage opened its output, or just now
         if committed and isinstance(exc, KeyboardInterrupt):  # say what the stop still committed
-            note = interrupts.noted(exc, interrupts.not_committed("the stage that was running")).note
+            note = interrupts.noted(exc, interrupts.BEFORE_STAGES).note  # between stages: none was running
             raise interrupts.Stopped(f"{', '.join(committed)} had been computed and {'is' if len(committed) == 1 else 'are'} "
                                      f"committed; {note}") from None
         raise
