@@ -480,12 +480,32 @@ class Report(Document):
 
 
 #: (stage, artifact key) -> its model
+class AdaptMustShow(Document):
+    residual_ratio_text: str  # the first moves' residual, adaptive over fixed
+    tracked_mode_text: str  # the tracked first mode at the end of the 2nd move after the change
+
+
+class AdaptLoop(Document):  # the fixed or the adaptive loop of the scenario
+    stable_on_true_plant: bool
+    updates: list[dict] = Field(default_factory=list)  # the adaptive loop's controller updates
+
+
+class AdaptReport(Document):
+    """``adapt/report.json``: the keys ``flexid show`` reads."""
+
+    must_show: AdaptMustShow
+    time_to_adapt_manoeuvres: Optional[int] = Field(None, ge=1)  # null: no move after the change was back in band
+    fixed: AdaptLoop
+    adaptive: AdaptLoop
+
+
 DOCUMENTS: dict[tuple[str, str], type[Document]] = {
     ("simulate", "summary"): Summary,
     ("ingest", "summary"): Recording,
     ("identify", "model"): Model,
     ("tune", "result"): Result,
     ("evaluate", "report"): Report,
+    ("adapt", "report"): AdaptReport,
 }
 
 

@@ -205,10 +205,23 @@ def show(run: Run) -> tuple[str, int]:
             out += _marked(_table(["controller", "plant", "stable", "rise (s)", "overshoot (%)", "settling (s)",
                                    f"step {evaluate_cost_name(report, run)}"], rows), status["evaluate"])
         out += _marked(_shaping_lines(report), status["evaluate"])
-    out += [f"unreadable: {p}" for p in dict.fromkeys(problems)]
     skip = _unconfigured(run, status)
+    adapt = None if "adapt" in skip or "adapt" not in status else _safe(lambda: run.document("adapt", "report")[1], problems)
+    if adapt is not None:
+        out += ["", *_marked(_adapt_lines(adapt), status["adapt"])]
+    out += [f"unreadable: {p}" for p in dict.fromkeys(problems)]
     bad = any(st.status in ("stale", "failed") for s, st in status.items() if s not in skip)
     return "\n".join(out), NOT_CURRENT_EXIT if bad or problems else 0
+
+
+def _adapt_lines(report: documents.AdaptReport) -> list[str]:
+    """adapt/report.json's headline: the updates, the loops' stability, the residual, the tracked mode, the time to adapt."""
+    tta = report.time_to_adapt_manoeuvres
+    return [f"adapt: {len(report.adaptive.updates)} controller update(s); stable on the true plant: fixed "
+            f"{_fmt(report.fixed.stable_on_true_plant)}, adaptive {_fmt(report.adaptive.stable_on_true_plant)}",
+            f"  residual after the change {report.must_show.residual_ratio_text}",
+            f"  tracked first mode {report.must_show.tracked_mode_text}",
+            "  time to adapt: " + ("none within the run's moves" if tta is None else f"{tta} move(s)")]
 
 
 def _unconfigured(run: Run, status: dict) -> set[str]:

@@ -198,3 +198,31 @@ def test_an_infeasible_tuned_controller_is_said_and_reported_so(tmp_path):
     row = json.loads((root / "adapt" / "report.json").read_text())["gain_schedule"][0]
     assert row["source"] == "tune/result.json" and row["feasible"] is False
     assert "warning: adapt: tune's de controller, where the fixed and the adaptive loops start, does not meet" in proc.stderr
+
+
+def test_show_gives_adapt_s_headline_and_names_an_unreadable_report(tmp_path):
+    """flexid show reads adapt/report.json as its document: the updates, both loops' stability and the must-show
+    texts from the report; one that is not its document under a manifest matching it (the adaptive loop lost its
+    stability) is named on the last line, exit 3 (it showed 'adapt current', exit 0)."""
+    from flexid.store.encoding import sha256_file
+
+    (tmp_path / "s.yaml").write_text(ADAPT_CONFIG)
+    assert flexid_cli("run", "s.yaml", "--runs-dir", "runs", "--quiet", cwd=tmp_path, timeout=300).returncode == 0
+    path = tmp_path / "runs" / "small_adapt" / "adapt" / "report.json"
+    report = json.loads(path.read_text())
+    proc = flexid_cli("show", "s.yaml", "--runs-dir", "runs", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    ms = report["must_show"]
+    assert (f"adapt: {len(report['adaptive']['updates'])} controller update(s); stable on the true plant: fixed "
+            f"{'yes' if report['fixed']['stable_on_true_plant'] else 'no'}") in proc.stdout, proc.stdout
+    assert f"  residual after the change {ms['residual_ratio_text']}" in proc.stdout
+    assert f"  tracked first mode {ms['tracked_mode_text']}" in proc.stdout
+    del report["adaptive"]["stable_on_true_plant"]
+    path.write_text(json.dumps(report))
+    manifest_path = path.parent / "manifest.json"
+    manifest = json.loads(manifest_path.read_text())
+    manifest["outputs"]["adapt/report.json"] = sha256_file(path)
+    manifest_path.write_text(json.dumps(manifest))
+    proc = flexid_cli("show", "s.yaml", "--runs-dir", "runs", cwd=tmp_path)
+    last = proc.stdout.splitlines()[-1]
+    assert proc.returncode == 3 and last.startswith("unreadable: ") and "adaptive.stable_on_true_plant" in last, proc.stdout

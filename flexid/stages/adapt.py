@@ -88,7 +88,7 @@ def run(ctx: StageContext) -> None:
         plots = ctx.plots(STAGE)
         _figures(out, plots, report, fixed, adaptive, setup)
         _trace(ctx, out, fixed, adaptive)
-        out.write_json("report", report)
+        out.write_document("report", report)
         out.artifact("report_md").write_text(render_markdown(report), encoding="utf-8")
     ms = report["must_show"]
     ctx.echo(f"adapt: {len(adaptive.updates)} update(s); residual after the change {ms['residual_ratio_text']}; "
