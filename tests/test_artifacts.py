@@ -227,5 +227,5 @@ def test_a_document_its_readers_would_refuse_is_never_written(tmp_path):
             out.write_document("model", {"order": 2, "sample_time": 0.01, "b": [0.1, 0.2]})
     assert not (tmp_path / "runs").exists() or _listing(tmp_path / "runs") == []
     with pytest.raises(ValueError, match="no document describes it"):
-        with stage_output(run, "adapt", config, []) as out:
-            out.write_document("report", {})
+        with stage_output(run, "export", config, []) as out:
+            out.write_document("controller", {})
