@@ -143,29 +143,13 @@ def _setup(ctx: StageContext, model: Model, result: Result, summary: Summary) ->
     if design0.notch_hz is None and design0.shaper_hz is None:
         raise ConfigError(f"{ctx.run.config_path}: adapt: with neither tune.notch nor adapt.shaper there is no "
                           f"mode-dependent element to re-design; enable one")
-    targets = (np.array([tcfg.reference if k % 2 == 0 else 0.0 for k in range(cfg.manoeuvres)])
-               if isinstance(cfg.manoeuvres, int) else np.asarray(cfg.manoeuvres, float))
-    try:
-        r, starts = manoeuvre_reference(targets, cfg.manoeuvre_duration, Ts)
-    except ValueError as exc:
-        raise ConfigError(f"{ctx.run.config_path}: adapt.manoeuvre_duration: {exc}") from None
-    rest = round(cfg.rest_duration / Ts)
-    if 2 <= rest < cfg.mode_every:
-        raise ConfigError(f"{ctx.run.config_path}: adapt.rest_duration: {cfg.rest_duration:g} s is {rest} samples of Ts = "
-                          f"{Ts:g} s, fewer than one mode check (adapt.mode_every: {cfg.mode_every}); use at least "
-                          f"{cfg.mode_every * Ts:g} s, or 0 for no rest check")
     if g.feasible is False:
         ctx.warn(f"adapt: tune's {best} controller, where the fixed and the adaptive loops start, does not meet "
                  f"tune.constraints ({', '.join(g.binding) or 'see tune/result.json'})")
+    targets = (np.array([tcfg.reference if k % 2 == 0 else 0.0 for k in range(cfg.manoeuvres)])
+               if isinstance(cfg.manoeuvres, int) else np.asarray(cfg.manoeuvres, float))
+    r, starts = _manoeuvres(ctx, targets, Ts)
     K = r.size
-    if not cfg.payload_change.time < K * Ts:
-        raise ConfigError(f"{ctx.run.config_path}: adapt.payload_change.time: {cfg.payload_change.time:g} s is not within "
-                          f"the {K * Ts:g} s of the manoeuvres (adapt.manoeuvres × adapt.manoeuvre_duration)")
-    last = int(round(cfg.manoeuvre_duration / Ts)) - 1  # a move's last sample, counted from its start
-    if residual_start(cfg.residual_after, Ts) > last:
-        raise ConfigError(f"{ctx.run.config_path}: adapt.residual_after: {cfg.residual_after:g} s leaves no sample of "
-                          f"a move for its residual vibration (its last sample is {last * Ts:g} s after its start: "
-                          f"adapt.manoeuvre_duration {cfg.manoeuvre_duration:g} s at {Ts:g} s)")
     beam = schedule(src.props, src.sections, src.time_step, src.damping_ratio, hold,
                     [PayloadChange(cfg.payload_change.time, cfg.payload_change.mass)])
     rng = np.random.default_rng(np.random.SeedSequence(ctx.config.seed, spawn_key=(NOISE_STREAM,)))
@@ -182,6 +166,30 @@ def _setup(ctx: StageContext, model: Model, result: Result, summary: Summary) ->
 def _first_mode_hz(src: BeamSource, payload: float) -> float:
     props = dataclasses.replace(src.props, payload_mass=float(payload))
     return float(build_fd_model(props, src.sections, src.time_step, src.damping_ratio).natural_frequencies_hz[0])
+
+
+def _manoeuvres(ctx: StageContext, targets: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """The reference of the moves to ``targets`` and their start samples, once the adapt settings that depend on the
+    controller's sample time ``Ts`` (s) are checked against it (each a ConfigError naming its key)."""
+    cfg, where = ctx.config.adapt, ctx.run.config_path
+    try:
+        r, starts = manoeuvre_reference(targets, cfg.manoeuvre_duration, Ts)
+    except ValueError as exc:
+        raise ConfigError(f"{where}: adapt.manoeuvre_duration: {exc}") from None
+    rest = round(cfg.rest_duration / Ts)
+    if 2 <= rest < cfg.mode_every:
+        raise ConfigError(f"{where}: adapt.rest_duration: {cfg.rest_duration:g} s is {rest} samples of Ts = {Ts:g} s, "
+                          f"fewer than one mode check (adapt.mode_every: {cfg.mode_every}); use at least "
+                          f"{cfg.mode_every * Ts:g} s, or 0 for no rest check")
+    if not cfg.payload_change.time < r.size * Ts:
+        raise ConfigError(f"{where}: adapt.payload_change.time: {cfg.payload_change.time:g} s is not within "
+                          f"the {r.size * Ts:g} s of the manoeuvres (adapt.manoeuvres × adapt.manoeuvre_duration)")
+    last = int(round(cfg.manoeuvre_duration / Ts)) - 1  # a move's last sample, counted from its start
+    if residual_start(cfg.residual_after, Ts) > last:
+        raise ConfigError(f"{where}: adapt.residual_after: {cfg.residual_after:g} s leaves no sample of "
+                          f"a move for its residual vibration (its last sample is {last * Ts:g} s after its start: "
+                          f"adapt.manoeuvre_duration {cfg.manoeuvre_duration:g} s at {Ts:g} s)")
+    return r, starts
 
 
 def _gain_schedule(ctx: StageContext, setup: Setup, model: Model) -> tuple[GainSchedule, list[dict]]:
