@@ -16,7 +16,7 @@ from flexid import documents
 from flexid.api import STATUS_STAGES, MissingStageError, Run, is_run_folder, open_run
 from flexid.errors import UserError
 from flexid.store import catalog
-from flexid.text import mm, number
+from flexid.text import mm, moves_text, number
 
 __all__ = ["NOT_CURRENT_EXIT", "cost_cell", "find_runs", "headline", "runs_table", "show"]
 
@@ -216,12 +216,11 @@ def show(run: Run) -> tuple[str, int]:
 
 def _adapt_lines(report: documents.AdaptReport) -> list[str]:
     """adapt/report.json's headline: the updates, the loops' stability, the residual, the tracked mode, the time to adapt."""
-    tta = report.time_to_adapt_manoeuvres
     return [f"adapt: {len(report.adaptive.updates)} controller update(s); stable on the true plant: fixed "
             f"{_fmt(report.fixed.stable_on_true_plant)}, adaptive {_fmt(report.adaptive.stable_on_true_plant)}",
             f"  residual after the change {report.must_show.residual_ratio_text}",
             f"  tracked first mode {report.must_show.tracked_mode_text}",
-            "  time to adapt: " + ("none within the run's moves" if tta is None else f"{tta} move(s)")]
+            f"  time to adapt: {moves_text(report.time_to_adapt_manoeuvres)}"]
 
 
 def _unconfigured(run: Run, status: dict) -> set[str]:

@@ -44,6 +44,11 @@ def table_number(v: Any, digits: int = 4) -> str:
     return number(x, f".{digits}g")
 
 
+def moves_text(moves: int | None) -> str:
+    """adapt's time to adapt as the terminal, report.md and ``flexid show`` say it (None: no move was back in band)."""
+    return "none within the run's moves" if moves is None else f"{moves} move(s)"
+
+
 def format_value(value: Any) -> str:
     """A config value as a sweep point id shows it: ``0.02``, ``true``, lists joined by ``+``."""
     if isinstance(value, bool):

@@ -39,6 +39,7 @@ from flexid.plant.payload import PayloadChange, schedule
 from flexid.stages import StageContext
 from flexid.stages.adapt_report import must_show, render_markdown
 from flexid.store.catalog import STAGES
+from flexid.text import moves_text
 
 STAGE = "adapt"
 #: spawn key (under the run seed) of the scenario's sensor noise and dither, apart from every other stream
@@ -92,12 +93,7 @@ def run(ctx: StageContext) -> None:
         out.artifact("report_md").write_text(render_markdown(report), encoding="utf-8")
     ms = report["must_show"]
     ctx.echo(f"adapt: {len(adaptive.updates)} update(s); residual after the change {ms['residual_ratio_text']}; "
-             f"tracked first mode {ms['tracked_mode_text']}; " + _time_to_adapt_text(report['time_to_adapt_manoeuvres']))
-
-
-def _time_to_adapt_text(moves: int | None) -> str:
-    """The terminal's words for ``time_to_adapt_manoeuvres`` (None: no move after the change was back in band)."""
-    return f"time to adapt {moves} move(s)" if moves is not None else "time to adapt: none within the run's moves"
+             f"tracked first mode {ms['tracked_mode_text']}; time to adapt: {moves_text(report['time_to_adapt_manoeuvres'])}")
 
 
 def prepare(ctx: StageContext) -> tuple[Setup, Adaptation, list[dict]]:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from flexid.text import number
+from flexid.text import moves_text, number
 
 
 def _fmt(v, spec: str = ".3g") -> str:
@@ -93,8 +93,7 @@ def render_markdown(report: dict) -> str:
     lines += [f"| estimate and P bounded at rest ({_fmt(rest['duration'])} s) | max tr P {_fmt(rest['max_trace_P'])}, "
               f"max ‖Δθ‖/‖θ0‖ {_fmt(rest['max_relative_parameter_change'])} | {rest['met']} |", "",
               f"Time to adapt (first move after the change with residual ≤ 1.2 × the level before, "
-              f"{_fmt(report['residual_before_change'] * 1e3)} mm): " + ("none within the run's moves."
-              if report["time_to_adapt_manoeuvres"] is None else f"{report['time_to_adapt_manoeuvres']} move(s)."), "",
+              f"{_fmt(report['residual_before_change'] * 1e3)} mm): {moves_text(report['time_to_adapt_manoeuvres'])}.", "",
               "## Moves", "",
               "| # | start s | payload g | fixed residual mm | adaptive residual mm | fixed overshoot % | adaptive overshoot % "
               "| fixed settling s | adaptive settling s | adaptive Ms (true) | adaptive notch Hz |",
