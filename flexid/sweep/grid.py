@@ -156,10 +156,6 @@ def set_dotted(data: dict, key: str, value: Any) -> dict:
     return out
 
 
-def _digest(values: dict) -> str:
-    return hashlib.sha256(orjson.dumps(values, option=orjson.OPT_SORT_KEYS)).hexdigest()[:8]
-
-
 def point_ids(points: list[dict]) -> list[str]:
     """Readable, file-safe, unique ids for grid points (each a dotted key -> value mapping).
 
@@ -173,7 +169,7 @@ def point_ids(points: list[dict]) -> list[str]:
     ids = []
     for r, p in zip(raw, points):
         if counts[r] > 1 or len(r) > MAX_ID:
-            r = f"{r[: MAX_ID - 9]}+{_digest(p)}"
+            r = f"{r[: MAX_ID - 9]}+{hashlib.sha256(orjson.dumps(p, option=orjson.OPT_SORT_KEYS)).hexdigest()[:8]}"
         ids.append(r)
     return ids
 
