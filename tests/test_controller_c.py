@@ -132,17 +132,19 @@ def test_c_controller_with_a_notch_matches_python_control(tmp_path, controller):
 
 # -- with the input shaper on the reference (tune.shaper, docs/shaping.md) --------------------------------
 
-AT_REST_DRIVER = r"""
+#: ``drv R0 ID``: init_at(R0) (``-``: plain init) of controller ID, then u[k] of every "r y" line on stdin
+INIT_AT_DRIVER = r"""
 #include <stdio.h>
 #include <stdlib.h>
 #include "flexid_controller.h"
 int main(int argc, char **argv) {
     flexid_controller_state s;
     double r, y;
-    if (argc > 1) flexid_controller_init_at(&s, (flexid_controller_id)0, (FLEXID_REAL)atof(argv[1]));
-    else flexid_controller_init(&s, (flexid_controller_id)0);
+    flexid_controller_id id = (flexid_controller_id)atoi(argv[2]);
+    if (argv[1][0] == '-') flexid_controller_init(&s, id);
+    else flexid_controller_init_at(&s, id, (FLEXID_REAL)atof(argv[1]));
     while (scanf("%lf %lf", &r, &y) == 2) printf("%.17g\n", (double)flexid_controller_step(&s, (FLEXID_REAL)r, (FLEXID_REAL)y));
-    return 0;
+    return argc != 3;
 }
 """
 
@@ -159,13 +161,15 @@ def _pass_through_export(folder, shaper):
     header, source = c_sources(doc, "test")
     (folder / "flexid_controller.h").write_text(header)
     (folder / "flexid_controller.c").write_text(source)
-    (folder / "driver.c").write_text(AT_REST_DRIVER)
+    (folder / "driver.c").write_text(INIT_AT_DRIVER)
     return doc["shaper"]
 
 
-def _run(exe, r, *args):
-    text = "\n".join(f"{v!r} 0" for v in np.asarray(r).tolist()) + "\n"
-    proc = subprocess.run([str(exe), *args], input=text, capture_output=True, text=True, check=True)
+def _run(exe, r, r0: str = "-", index: int = 0, y=None):
+    """u[k] of INIT_AT_DRIVER's controller ``index`` started by init_at(``r0``) (``-``: init) on ``r`` and ``y`` (default 0)."""
+    y = np.zeros(len(r)) if y is None else y
+    text = "\n".join(f"{a!r} {b!r}" for a, b in zip(np.asarray(r).tolist(), np.asarray(y).tolist())) + "\n"
+    proc = subprocess.run([str(exe), r0, str(index)], input=text, capture_output=True, text=True, check=True)
     return np.array([float(v) for v in proc.stdout.split()])
 
 
@@ -407,7 +411,7 @@ def test_a_unit_that_closes_a_c_comment_stays_inside_it(tmp_path, unit):
 
 def _exported(folder, controllers: dict, shaper=None):
     """flexid_controller.h/.c of ``controllers`` (name -> SimpleNamespace of a :class:`flexid.api.Controller`'s
-    fields), as controller_document writes them (realisation and rest_state), with the AT_REST_DRIVER."""
+    fields), as controller_document writes them (realisation and rest_state), with the INIT_AT_DRIVER."""
     from flexid.controller_c import c_sources, realisation, rest_state
 
     doc = {"controllers": {}, "c_ids": {}, "u_scale": 1.0, "y_scale": 0.5}
@@ -428,21 +432,6 @@ def _exported(folder, controllers: dict, shaper=None):
     return doc
 
 
-#: ``drv R0 ID``: init_at(R0) (``-``: plain init) of controller ID, then u[k] of every "r y" line on stdin
-INIT_AT_DRIVER = r"""
-#include <stdio.h>
-#include <stdlib.h>
-#include "flexid_controller.h"
-int main(int argc, char **argv) {
-    flexid_controller_state s;
-    double r, y;
-    flexid_controller_id id = (flexid_controller_id)atoi(argv[2]);
-    if (argv[1][0] == '-') flexid_controller_init(&s, id);
-    else flexid_controller_init_at(&s, id, (FLEXID_REAL)atof(argv[1]));
-    while (scanf("%lf %lf", &r, &y) == 2) printf("%.17g\n", (double)flexid_controller_step(&s, (FLEXID_REAL)r, (FLEXID_REAL)y));
-    return argc != 3;
-}
-"""
 
 
 def _pid(controller="pid2dof", kp=3.0, ki=2.5, kd=0.2, b=0.3, notch=None, Ts=0.004):
@@ -470,20 +459,16 @@ def test_a_loop_started_at_rest_at_a_reference_stays_at_rest(tmp_path, flags, to
         r0 = 0.37
         r = np.full(2000, r0)
         for i, c in enumerate(controllers.values()):
-            text = "\n".join(f"{v!r} {v!r}" for v in r.tolist()) + "\n"
-            at_rest = subprocess.run([str(exe), repr(r0), str(i)], input=text, capture_output=True, text=True, check=True)
-            u = np.array([float(v) for v in at_rest.stdout.split()])
+            u = _run(exe, r, repr(r0), i, y=r)
             assert u.size == r.size
             np.testing.assert_allclose(u, 0.0, rtol=0, atol=tol * c.kp * r0)
-            kicked = subprocess.run([str(exe), "-", str(i)], input=text, capture_output=True, text=True, check=True)
-            u0 = float(kicked.stdout.split()[0])
+            u0 = _run(exe, r, "-", i, y=r)[0]
             if c.controller == "pid2dof":
                 assert abs(u0) > 0.5 * c.kp * (1 - c.b) * r0
 
 
 def test_the_rest_state_is_stationary_with_no_control(tmp_path):
-    """rest_state against its definition, with the controller's matrices from python-control's realisation of the
-    same transfer functions' DC: x = A x + B [1 1]ᵀ, and u = C x + D [1 1]ᵀ = 0 for a PID with an integrator;
+    """rest_state against its definition: x = A x + B [1 1]ᵀ, and u = C x + D [1 1]ᵀ = 0 for a PID with an integrator;
     without one (Ki = 0, b = 0.3: u's DC path is not free) the stationary state, with u = its DC gain
     Kp (b − 1) (python-control's dcgain of the 2-DOF controller's C_r minus C_y, to 1e-12)."""
     control = pytest.importorskip("control")
