@@ -52,6 +52,19 @@ def test_envelope_keeps_every_group_extreme(n, bins):
     assert np.all(y[np.searchsorted(x, xe)] == ye)
 
 
+@pytest.mark.parametrize("n, bins", [(10_000, 100), (250_001, 2000), (4003, 2000)])
+def test_envelope_of_an_envelope_is_itself(n, bins):
+    """A stage sends a figure the envelope of a long record; the figure's own envelope of it must
+    draw the same points (a second grouping would drop extremes of the first)."""
+    rng = np.random.default_rng(n)
+    x = np.arange(n) * 4e-5
+    y = np.cumsum(rng.standard_normal(n))
+    xe, ye = envelope(x, y, bins)
+    assert xe.size < n
+    xe2, ye2 = envelope(xe, ye, bins)
+    assert np.array_equal(xe2, xe) and np.array_equal(ye2, ye)
+
+
 def test_envelope_non_finite_samples_never_win_and_empty_groups_break_the_line():
     y = np.arange(10_000, dtype=float)
     y[100] = np.inf

@@ -3,7 +3,8 @@ repeating-sequence disturbance (Fig. 14), the disturbed responses, and the FD-pl
 with the elastic tip deflection.
 
 Only draws: every array comes from the stage. Long signals are drawn through their min/max
-envelope (:func:`flexid.plots.lines.envelope`). Optimisers differ in colour, width and
+envelope (:func:`flexid.plots.lines.envelope`); the stage sends them as that envelope already (an
+envelope's envelope is itself), so a figure's arguments pickle to ~0.3 MB, not 16 MB. Optimisers differ in colour, width and
 marker (:meth:`flexid.plots.style.Palette.style`), plants in line style, so coinciding GA
 and PSO curves stay visible. Normalised axes carry a second axis in physical units when the
 stage passes the scale.

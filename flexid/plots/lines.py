@@ -92,7 +92,8 @@ def envelope(x: np.ndarray, y: np.ndarray, bins: int = DEFAULT_BINS) -> tuple[np
     x, y : array_like
         Abscissa (monotone, e.g. time in s) and ordinate of one curve, same length.
     bins : int
-        Number of groups; a curve of at most ``2 * bins`` samples is returned unchanged.
+        Number of groups; a curve of at most ``2 * bins + 2`` samples (an envelope of ``bins`` groups
+        itself) is returned unchanged.
 
     Returns
     -------
@@ -107,7 +108,7 @@ def envelope(x: np.ndarray, y: np.ndarray, bins: int = DEFAULT_BINS) -> tuple[np
     n = y.size
     if x.shape != y.shape or y.ndim != 1:
         raise ValueError(f"envelope: x and y must be 1-D of one length, got {x.shape} and {y.shape}")
-    if n <= 2 * bins or bins < 1:
+    if n <= 2 * bins + 2 or bins < 1:
         return x, y
     per = -(-n // bins)
     groups = -(-n // per)

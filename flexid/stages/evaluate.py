@@ -31,6 +31,7 @@ from flexid.documents import PlantSignals, Report, Summary
 from flexid.errors import ConfigError, DataError, UpstreamError
 from flexid.optim import OPTIMIZERS
 from flexid.plant.excitation import repeating_sequence
+from flexid.plots.lines import envelope
 from flexid.plots.style import Palette
 from flexid.stages import StageContext
 from flexid.store import catalog
@@ -261,13 +262,14 @@ def run(ctx: StageContext) -> None:
     ps = L.signals
     with ctx.output(STAGE, inputs) as out:
         # each figure is queued as soon as its data exist: the plot processes draw the disturbance
-        # and the model's step responses while this process simulates the FD loops and encodes
-        plots.disturbance(out.plot("disturbance.png"), t, d, "Repeating-sequence disturbance added after the controller (Fig. 14)",
-                          L.u_scale, ps.input_label())
+        # and the model's step responses while this process simulates the FD loops and encodes; a
+        # figure gets each curve as its min/max envelope (what it draws: ≤ 4 002 points, not K)
+        plots.disturbance(out.plot("disturbance.png"), *envelope(t, d),
+                          "Repeating-sequence disturbance added after the controller (Fig. 14)", L.u_scale, ps.input_label())
 
         def model_figure(plant: str, summaries: dict, runs: dict) -> None:
             if plant == "model":
-                curves = {key: (rr["step"]["t"], rr["step"]["y"]) for key, rr in runs.items()}
+                curves = {key: envelope(rr["step"]["t"], rr["step"]["y"]) for key, rr in runs.items()}
                 unstable = {(opt, plant) for opt, c in summaries.items() if not c["stable"]}
                 plots.step_responses(out.plot("step_responses.png"), curves, L.r0,
                                      "Step responses on the identified model (Figs. 13, 15)", unstable, L.y_scale,
@@ -362,7 +364,7 @@ def _report(cfg, L: Loops, controllers: dict, robustness: list, model_rows: list
 def _figures(plots, out, L: Loops, signals: dict, controllers: dict, robust_curves: dict) -> list[str]:
     """Queue the figures of the simulated loops; the names report.md shows, in its order."""
     ps = L.signals
-    step = {key: (runs["step"]["t"], runs["step"]["y"]) for key, runs in signals.items()}
+    step = {key: envelope(runs["step"]["t"], runs["step"]["y"]) for key, runs in signals.items()}
     diverging = {key for key in signals if not controllers[key[0]][key[1]]["stable"]}
     stable_peaks = [controllers[o][p]["effort"]["peak_torque"] for (o, p) in signals if (o, p) not in diverging]
     torque_limit = 3 * max(stable_peaks) if stable_peaks else 10 * L.u_scale
@@ -373,24 +375,24 @@ def _figures(plots, out, L: Loops, signals: dict, controllers: dict, robust_curv
                          "Step responses on the identified model", diverging, L.y_scale, ps.output_unit, ps.output,
                          look)
     figures += ["step_responses_all.png", "disturbance.png"]  # the disturbance was queued first
-    dist = {key: (runs["disturbed"]["t"], runs["disturbed"]["y"]) for key, runs in signals.items()}
+    dist = {key: envelope(runs["disturbed"]["t"], runs["disturbed"]["y"]) for key, runs in signals.items()}
     plots.step_responses(out.plot("disturbed.png"), dist, L.r0, "Step responses with the disturbance", diverging,
                          L.y_scale, ps.output_unit, ps.output, look)
-    plots.control_signals(out.plot("control.png"), {key: (runs["step"]["t"], runs["step"]["torque"])
+    plots.control_signals(out.plot("control.png"), {key: envelope(runs["step"]["t"], runs["step"]["torque"])
                                                     for key, runs in signals.items()},
                           f"The input {ps.input} of each loop (step)" if ps.recorded else "Hub torque of each loop (step)",
                           torque_limit, diverging, ps.input_label(), look)
     figures += ["disturbed.png", "control.png"]
     fd_keys = [k for k in signals if k[1] == "fd"]
     if fd_keys:
-        tip = {k: (signals[k]["step"]["t"], signals[k]["step"]["tip_displacement"]) for k in fd_keys}
-        defl = {k: (signals[k]["step"]["t_fine"], signals[k]["step"]["tip_deflection_fine"]) for k in fd_keys}
+        tip = {k: envelope(signals[k]["step"]["t"], signals[k]["step"]["tip_displacement"]) for k in fd_keys}
+        defl = {k: envelope(signals[k]["step"]["t_fine"], signals[k]["step"]["tip_deflection_fine"]) for k in fd_keys}
         plots.fd_responses(out.plot("fd_responses.png"), tip, defl, L.r0 * L.y_scale, "The tuned PIDs on the FD beam",
                            diverging, look)
         figures.append("fd_responses.png")
     if robust_curves:
-        plots.variant_responses(out.plot("fd_variants.png"), robust_curves, L.r0 * L.y_scale,
-                                "FD step responses across the beam variants", look)
+        plots.variant_responses(out.plot("fd_variants.png"), {k: envelope(*c) for k, c in robust_curves.items()},
+                                L.r0 * L.y_scale, "FD step responses across the beam variants", look)
         figures.append("fd_variants.png")
     return figures
 
