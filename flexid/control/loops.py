@@ -537,14 +537,17 @@ def simulate_fd_loop(
     names = list(loop.outputs)
     Cs = [loop.outputs[nm][0] for nm in names]
     Ds = [loop.outputs[nm][1] for nm in names]
-    fine_names = list(loop.fine) if fine else []
+    # at hold = 1 the FD steps are the controller samples: a fine output's one row is its coarse row (c A⁰, no
+    # torque term), so it is not simulated twice
+    fine_names = [nm for nm in loop.fine if loop.hold > 1 or nm not in loop.outputs] if fine else []
     for nm in fine_names:
         Cs.extend(loop.fine[nm][0])
         Ds.extend(loop.fine[nm][1])
     Y = simulate_lti(loop.A, loop.B, np.array(Cs), np.array(Ds), U)
     out = {nm: Y[:, i] for i, nm in enumerate(names)}
     k, col = loop.hold, len(names)  # then k columns per fine output
-    fine_out = {nm: Y[:, col + j * k : col + (j + 1) * k].reshape(-1) for j, nm in enumerate(fine_names)}
+    fine_out = {nm: out[nm] for nm in loop.fine if fine and nm not in fine_names}
+    fine_out.update({nm: Y[:, col + j * k : col + (j + 1) * k].reshape(-1) for j, nm in enumerate(fine_names)})
     empty = np.zeros(0)
     return FDLoopResponse(
         t=np.arange(K) * loop.sample_time,
