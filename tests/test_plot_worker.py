@@ -561,3 +561,24 @@ def test_the_resource_tracker_holds_a_hang_up_sent_to_the_process_group():
         _, err = proc.communicate("\n", timeout=60)
     assert proc.returncode == 0, err
     assert len(masks) == 1 and masks[0] & (1 << (signal.SIGHUP - 1)), (trackers, masks)
+
+
+@pytest.mark.parametrize("server", [True, False])
+def test_only_the_fork_server_ends_without_teardown(server):
+    """The fork server (started with SERVER_VARIABLE set) ends at os._exit once the command has ended, so it does not
+    hold the command's stderr open while matplotlib is torn down; any other process importing the module ends as
+    usual: its exit handlers run and its output is flushed."""
+    from flexid.plots.worker import SERVER_VARIABLE
+
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    env.pop(SERVER_VARIABLE, None)
+    if server:
+        env[SERVER_VARIABLE] = "1"
+    code = ("import atexit, os, sys\n"
+            "atexit.register(lambda: print('torn down', flush=True))\n"  # registered first: runs last
+            "import flexid.plots.fork_server\n"
+            f"print(os.environ.get({SERVER_VARIABLE!r}), flush=True)\n"
+            "sys.exit(3)\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert done.stdout.splitlines()[0] == "None"  # taken out of the environment: the drawing processes never see it
+    assert (done.returncode, "torn down" in done.stdout) == ((0, False) if server else (3, True)), done.stderr

@@ -30,7 +30,9 @@ from flexid import interrupts
 #: the environment variable that turns the plot processes off ("0") or sets how many there are ("1", "2", …)
 ENV_SWITCH = "FLEXID_PLOT_PROCESS"
 #: modules the fork server imports before it forks a drawing process, with the command's figure modules
-WARM_MODULES = ("matplotlib.figure", "matplotlib.backends.backend_agg")
+WARM_MODULES = ("flexid.plots.fork_server",)
+#: set ("1") in the environment of the fork server's start only: it then ends without tearing matplotlib down
+SERVER_VARIABLE = "FLEXID_FORK_SERVER"
 #: niceness increment of the drawing processes: while the stage still computes, its work comes first
 NICE = 5
 #: most drawing processes a command starts by default, and most :data:`ENV_SWITCH` may ask for
@@ -83,21 +85,23 @@ def fork_available() -> bool:
 
 
 @contextmanager
-def _child_interpreter():
-    """For the body, the stop signals held (:func:`flexid.interrupts.held`) and ``PYTHONSAFEPATH=1``: an interpreter
-    multiprocessing starts in it (its resource tracker, the fork server) inherits the mask, and is started with
-    ``python -c``, which would put the current folder first on its import path (a ``flexid/`` or ``matplotlib/``
-    folder there, not the installed package, would draw the figures)."""
-    previous = os.environ.get("PYTHONSAFEPATH")
-    os.environ["PYTHONSAFEPATH"] = "1"
+def _child_interpreter(**variables: str):
+    """For the body, the stop signals held (:func:`flexid.interrupts.held`), ``PYTHONSAFEPATH=1`` and ``variables`` in
+    the environment: an interpreter multiprocessing starts in it (its resource tracker, the fork server) inherits the
+    mask, and is started with ``python -c``, which would put the current folder first on its import path (a
+    ``flexid/`` or ``matplotlib/`` folder there, not the installed package, would draw the figures)."""
+    variables = {"PYTHONSAFEPATH": "1", **variables}
+    previous = {name: os.environ.get(name) for name in variables}
+    os.environ.update(variables)
     try:
         with interrupts.held():
             yield
     finally:
-        if previous is None:
-            del os.environ["PYTHONSAFEPATH"]
-        else:
-            os.environ["PYTHONSAFEPATH"] = previous
+        for name, value in previous.items():
+            if value is None:
+                del os.environ[name]
+            else:
+                os.environ[name] = value
 
 
 def start_resource_tracker() -> None:
@@ -194,7 +198,7 @@ class PlotWorker(AbstractContextManager):
             context = multiprocessing.get_context("forkserver")
             context.set_forkserver_preload(list(WARM_MODULES + self.modules))
             start_resource_tracker()  # first: its start unblocks SIGINT and SIGTERM
-            with _child_interpreter():
+            with _child_interpreter(**{SERVER_VARIABLE: "1"}):
                 forkserver.ensure_running()  # returns at once; the server imports on the other core
                 self._known = set(multiprocessing.active_children())
                 self._executor = ProcessPoolExecutor(max_workers=self.processes, mp_context=context,
