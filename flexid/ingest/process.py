@@ -78,17 +78,19 @@ def _trim(t: np.ndarray, rec) -> slice:
 
 
 def _grid_fit(t: np.ndarray) -> tuple[float, float, np.ndarray]:
-    """Least-squares line t ≈ t₀ + k·Ts; returns (t₀, Ts, residuals)."""
+    """Least-squares line t ≈ t₀ + k·Ts; returns (t₀, Ts, residuals); two arrays of t's size, updated in place."""
     k = np.arange(t.size, dtype=np.float64)
     km, tm = k.mean(), t.mean()
-    ts = float(np.dot(k - km, t - tm) / np.dot(k - km, k - km))
-    t0 = float(tm - ts * km)
-    return t0, ts, t - (t0 + ts * k)
+    k -= km
+    resid = t - tm
+    ts = float(np.dot(k, resid) / np.dot(k, k))
+    resid -= np.multiply(k, ts, out=k)
+    return float(tm - ts * km), ts, resid
 
 
 def _step_facts(d: np.ndarray, resid: np.ndarray, ts_fit: float) -> dict:
     """summary.json's facts of a time base: ``resid`` about the fitted grid of step ``ts_fit`` and the steps ``d`` (s)."""
-    return {"jitter_std": float(np.std(resid)), "jitter_max": float(np.max(np.abs(resid))),
+    return {"jitter_std": float(np.std(resid)), "jitter_max": float(max(resid.max(), -resid.min())),
             "step_median": float(np.median(d)), "step_max": float(np.max(d)), "step_min": float(np.min(d)),
             "step_std": float(np.std(d)), "sample_time_fitted": ts_fit}
 
