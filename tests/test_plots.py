@@ -13,7 +13,7 @@ from matplotlib.figure import Figure
 from flexid.plots import evaluate as ev
 from flexid.plots import identify as idp
 from flexid.plots import tune as tp
-from flexid.plots.lines import envelope
+from flexid.plots.lines import DEFAULT_BINS, envelope
 
 
 @pytest.fixture
@@ -218,3 +218,23 @@ def test_generations_that_diverge_to_the_float_limit_are_cut_and_drawn(figures, 
     tp.step_generations(tmp_path / "g.png", t, [huge, -huge, 1 - np.exp(-5 * t)], 1.0, "gens", physical=(13.8, "m"))
     lo, hi = figures[0].axes[0].get_ylim()
     assert -10.5 < lo < 0 and 1.0 < hi < 10.5, (lo, hi)
+
+
+def test_a_figure_from_the_stages_envelopes_is_the_figure_from_the_whole_curves(tmp_path):
+    """evaluate sends each loop's curves as their envelope (a few MB less to pickle per figure): for loops that do
+    not diverge the PNG is byte-identical to the one drawn from every sample (a diverging loop's cut may move by
+    up to one envelope group, DEFAULT_BINS per record, where it leaves ±3 × reference)."""
+    import flexid.plots.evaluate as pe
+
+    t = np.arange(60_000) * 1e-4
+    ripple = 1e-2 * np.sin(2 * np.pi * 2000 * t + 1.0)  # 5 samples a period: each group's extremes lie inside it
+    curves = {("ga", "model"): (t, 1 - np.exp(-t) * np.cos(40 * t) + ripple),
+              ("pso", "fd"): (t, 1 - np.exp(-2 * t) * np.cos(25 * t) + ripple)}
+    sent = {key: envelope(*curve) for key, curve in curves.items()}
+    assert all(s[0].size == 2 * DEFAULT_BINS + 2 for s in sent.values())  # the most an envelope keeps
+    for name, draw in (("step", lambda p, c: pe.step_responses(p, c, 1.0, "step", (), 0.5)),
+                       ("control", lambda p, c: pe.control_signals(p, c, "control", 3.0)),
+                       ("fd", lambda p, c: pe.fd_responses(p, c, c, 0.5, "fd"))):
+        draw(tmp_path / f"{name}_all.png", curves)
+        draw(tmp_path / f"{name}_sent.png", sent)
+        assert (tmp_path / f"{name}_all.png").read_bytes() == (tmp_path / f"{name}_sent.png").read_bytes(), name
