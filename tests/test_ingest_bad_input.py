@@ -535,6 +535,29 @@ def test_an_index_into_a_mat_struct_says_it_is_a_struct(workdir):
     _bad(workdir, "bad.mat", "'logsout[1]': a struct, not a matrix", "tip, hub")
 
 
+def test_a_struct_array_is_named_as_one_and_its_elements_can_be_picked(workdir):
+    """A MATLAB struct array (run(1).tip, run(2).tip) asked for run.tip names it and how to pick an element
+    (it said "there is: none (not a struct)"); run[1].tip reads the second element's field."""
+    import scipy.io
+
+    t, u, y = _signals()
+    runs = np.zeros((2,), dtype=[("u", object), ("tip", object)])
+    runs[0]["u"], runs[0]["tip"] = np.asarray(u), np.asarray(y)
+    runs[1]["u"], runs[1]["tip"] = np.asarray(u), 2 * np.asarray(y)
+    scipy.io.savemat(workdir / "bad.mat", {"run": runs})
+    _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "run[0].u"', y='variable: "run.tip"')
+    _bad(workdir, "bad.mat", "'run.tip': 'run' is a struct array of 2 elements", "run[k].tip")
+    _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "run[0].u"', y='variable: "run[2].tip"')
+    _bad(workdir, "bad.mat", "'run[2]': element 2 does not exist (the struct array has 2)")
+    from flexid.ingest.mat import read_mat
+    from flexid.settings import load_config
+
+    _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "run[0].u"', y='variable: "run[1].tip"')
+    cfg, _ = load_config(workdir / "rec.yaml")
+    raw = read_mat(workdir / "bad.mat", cfg.ingest.estimation)
+    np.testing.assert_array_equal(raw.channels["out"], 2 * np.asarray(y))
+
+
 def test_times_in_ms_read_as_seconds_are_warned_about(tmp_path):
     """A time column in ms with time_scale left at 1: Ts = 10 s is legal but implausible for a rig; it is said,
     naming time_scale (and not said for the same record in seconds)."""

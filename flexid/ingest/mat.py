@@ -2,7 +2,8 @@
 
 A channel's ``variable`` names a variable (a vector), ``name[k]`` the k-th column (0-based) of a
 matrix with one row per sample (a row per channel is taken too when the matrix is wider than tall),
-or ``struct.field`` a field of a struct (Simulink's "structure with time": ``logsout.signals``).
+or ``struct.field`` a field of a struct (Simulink's "structure with time": ``logsout.signals``), ``array[k].field``
+a field of the k-th element (0-based) of a struct array.
 """
 
 from __future__ import annotations
@@ -78,9 +79,16 @@ def _pick(path: Path, data: dict, spec: str) -> np.ndarray:
     for i, p in enumerate(parts):
         shown = spec if i == len(parts) - 1 else "".join(f".{q}" if isinstance(q, str) else f"[{q}]" for q in parts[:i + 1]).lstrip(".")
         if isinstance(p, str):
+            if isinstance(node, list) and i:  # a struct array (simplify_cells: a list of its elements' dicts)
+                raise DataError(f"{path}: {shown!r}: {shown.rsplit('.', 1)[0]!r} is a struct array of {len(node)} "
+                                f"elements; name one: {shown.rsplit('.', 1)[0]}[k].{p} (k from 0)")
             if not isinstance(node, dict) or p not in node:
                 have = ", ".join(k for k in node if not k.startswith("__")) if isinstance(node, dict) else "none (not a struct)"
                 raise DataError(f"{path}: no variable {shown!r} (there is: {have})")
+            node = node[p]
+        elif isinstance(node, list):  # an element of a struct array, 0-based
+            if p >= len(node):
+                raise DataError(f"{path}: {shown!r}: element {p} does not exist (the struct array has {len(node)})")
             node = node[p]
         else:
             if isinstance(node, dict):
