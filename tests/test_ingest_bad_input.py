@@ -558,6 +558,20 @@ def test_a_struct_array_is_named_as_one_and_its_elements_can_be_picked(workdir):
     np.testing.assert_array_equal(raw.channels["out"], 2 * np.asarray(y))
 
 
+def test_a_matrix_index_past_its_end_says_how_the_matrix_was_read(workdir):
+    """name[k] of a matrix wider than tall reads row k (a row per channel): past the end, the message says so,
+    with the matrix's shape, instead of counting the columns of the transposed matrix."""
+    import scipy.io
+
+    t, u, y = _signals()
+    scipy.io.savemat(workdir / "bad.mat", {"wide": np.vstack([u, y]), "tall": np.column_stack([u, y])})
+    _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "wide[0]"', y='variable: "wide[2]"')
+    _bad(workdir, "bad.mat", f"'wide[2]': row 2 does not exist (the matrix is 2 × {len(u)}, wider than tall: "
+         f"taken as 2 channel rows of {len(u)} samples)")
+    _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "tall[0]"', y='variable: "tall[2]"')
+    _bad(workdir, "bad.mat", f"'tall[2]': column 2 does not exist (the matrix is {len(u)} × 2: 2 columns)")
+
+
 def test_times_in_ms_read_as_seconds_are_warned_about(tmp_path):
     """A time column in ms with time_scale left at 1: Ts = 10 s is legal but implausible for a rig; it is said,
     naming time_scale (and not said for the same record in seconds)."""

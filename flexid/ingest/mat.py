@@ -95,10 +95,13 @@ def _pick(path: Path, data: dict, spec: str) -> np.ndarray:
                 raise DataError(f"{path}: {shown!r}: a struct, not a matrix (its fields: "
                                 f"{', '.join(k for k in node if not k.startswith('__'))}); name a field: name.field")
             a = np.atleast_2d(np.asarray(node))
-            if a.shape[0] < a.shape[1]:  # a row per channel
-                a = a.T
-            if p >= a.shape[1]:
-                raise DataError(f"{path}: {shown!r}: column {p} does not exist (the matrix has {a.shape[1]} columns)")
+            wide = a.shape[0] < a.shape[1]  # wider than tall: a row per channel
+            if p >= min(a.shape):
+                how = (f"{a.shape[0]} × {a.shape[1]}, wider than tall: taken as {a.shape[0]} channel rows of "
+                       f"{a.shape[1]} samples" if wide else f"{a.shape[0]} × {a.shape[1]}: {a.shape[1]} columns")
+                raise DataError(f"{path}: {shown!r}: {'row' if wide else 'column'} {p} does not exist (the matrix is "
+                                f"{how})")
+            a = a.T if wide else a
             node = a[:, p]
     if np.iscomplexobj(node):  # numpy's cast would drop the imaginary part (with a ComplexWarning on stderr)
         raise DataError(f"{path}: variable {spec!r} is complex; a channel is real: save real({spec}) or abs({spec}) "
