@@ -549,6 +549,10 @@ def test_a_struct_array_is_named_as_one_and_its_elements_can_be_picked(workdir):
     _bad(workdir, "bad.mat", "'run.tip': 'run' is a struct array of 2 elements", "run[k].tip")
     _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "run[0].u"', y='variable: "run[2].tip"')
     _bad(workdir, "bad.mat", "'run[2]': element 2 does not exist (the struct array has 2)")
+    _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "run[0].u"', y='variable: "run"')
+    _bad(workdir, "bad.mat", "variable 'run' is a struct array of 2 elements; name one: run[k].field")
+    _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "run[0].u"', y='variable: "run[1]"')
+    _bad(workdir, "bad.mat", "variable 'run[1]' is a struct (its fields: u, tip); name a field: run[1].field")
     from flexid.ingest.mat import read_mat
     from flexid.settings import load_config
 

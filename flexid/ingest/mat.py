@@ -103,6 +103,11 @@ def _pick(path: Path, data: dict, spec: str) -> np.ndarray:
                                 f"{how})")
             a = a.T if wide else a
             node = a[:, p]
+    if isinstance(node, (dict, list)):  # a struct or a struct array where a channel's vector was wanted
+        what = (f"a struct (its fields: {', '.join(k for k in node if not k.startswith('__'))}); name a field: "
+                f"{spec}.field" if isinstance(node, dict) else f"a struct array of {len(node)} elements; name one: "
+                f"{spec}[k].field (k from 0)")
+        raise DataError(f"{path}: variable {spec!r} is {what}")
     if np.iscomplexobj(node):  # numpy's cast would drop the imaginary part (with a ComplexWarning on stderr)
         raise DataError(f"{path}: variable {spec!r} is complex; a channel is real: save real({spec}) or abs({spec}) "
                         f"as a variable of its own")
