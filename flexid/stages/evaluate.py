@@ -261,9 +261,8 @@ def run(ctx: StageContext) -> None:
     plots = ctx.plots("evaluate")
     ps = L.signals
     with ctx.output(STAGE, inputs) as out:
-        # each figure is queued as soon as its data exist: the plot processes draw the disturbance
-        # and the model's step responses while this process simulates the FD loops and encodes; a
-        # figure gets each curve as its min/max envelope (what it draws: ≤ 4 002 points, not K)
+        # each figure is queued as soon as its data exist (the disturbance and the model's steps are drawn while
+        # this process simulates the FD loops), with each curve as its min/max envelope: what it draws, not K samples
         plots.disturbance(out.plot("disturbance.png"), *envelope(t, d),
                           "Repeating-sequence disturbance added after the controller (Fig. 14)", L.u_scale, ps.input_label())
 
