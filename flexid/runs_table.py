@@ -233,12 +233,8 @@ def _unconfigured(run: Run, status: dict) -> set[str]:
 def _status_lines(run: Run, status: dict) -> list[str]:
     """One line per stage: its status, and for one that is not current the reason and the command that fixes it."""
     out = []
-    source = catalog.source_of(run.config, run.root)
     unconfigured = _unconfigured(run, status)
-    for s in STATUS_STAGES:
-        if s in catalog.SOURCES and s != source:  # simulate or ingest: the one this run starts from
-            continue
-        st = status[s]
+    for s, st in status.items():  # Run.status: of simulate and ingest, the one this run starts from
         if s in unconfigured:  # e.g. adapt without adapt: (flexid run would not make or remake it)
             left = "" if st.status == "missing" else f"; {s}/ is left from an earlier config"
             out.append(f"  {s:<9} not configured (the config has no {s}: section{left})")
