@@ -43,12 +43,9 @@ __all__ = [
 
 
 def mse(y: np.ndarray, y_hat: np.ndarray) -> float:
-    """Mean squared error (1/N) Σ (y − ŷ)² (eq. 11), in squared units of y; +inf if ŷ is not finite."""
-    y, y_hat = np.asarray(y, float), np.asarray(y_hat, float)
-    if not np.isfinite(y_hat).all():
-        return float("inf")
+    """Mean squared error (1/N) Σ (y − ŷ)² (eq. 11), units of y²: :func:`loss` of y − ŷ; +inf if ŷ is not finite."""
     with np.errstate(over="ignore"):
-        return float(np.mean((y - y_hat) ** 2))
+        return loss(np.asarray(y, float) - np.asarray(y_hat, float))
 
 
 def fit_percent(y: np.ndarray, y_hat: np.ndarray) -> float:
