@@ -203,10 +203,6 @@ class BangBangSettings(Section):
     )
 
 
-def _bang_bang(s: BangBangSettings, n_samples: int, time_step: float, rng: np.random.Generator) -> np.ndarray:
-    return bang_bang_torque(n_samples, time_step, s.amplitude, s.start, s.width)
-
-
 def _bang_bang_summary(s: BangBangSettings, torque: np.ndarray, time_step: float, rigid_body_inertia: float) -> dict:
     # a symmetric pulse pair leaves the rigid body turned by τ0·T²/J and at rest (docs/beam_fd.md)
     width = np.sum(torque > 0) * time_step
@@ -216,8 +212,9 @@ def _bang_bang_summary(s: BangBangSettings, torque: np.ndarray, time_step: float
             "band_hz": [0.0, 1.0 / s.width], "band_note": "main lobe; spectral zeros at k/width"}
 
 
-register_excitation("bang_bang", BangBangSettings, _bang_bang, "±amplitude pulse pair (the paper's Fig. 4)",
-                    summarize=_bang_bang_summary)
+register_excitation("bang_bang", BangBangSettings,
+                    lambda s, n, dt, rng: bang_bang_torque(n, dt, s.amplitude, s.start, s.width),
+                    "±amplitude pulse pair (the paper's Fig. 4)", summarize=_bang_bang_summary)
 
 
 # --------------------------------------------------------------------------- PRBS, multisine, chirp
@@ -280,10 +277,6 @@ def prbs_torque(n_samples: int, time_step: float, amplitude: float, clock: float
     return tau
 
 
-def _prbs(s: PrbsSettings, n_samples: int, time_step: float, rng: np.random.Generator) -> np.ndarray:
-    return prbs_torque(n_samples, time_step, s.amplitude, s.clock, s.start, rng)
-
-
 def _prbs_check(s: PrbsSettings, time_step: float, duration: float) -> list[tuple[str, str]]:
     out = _start_problem(s.start, time_step, duration)
     if s.clock < time_step * (1 - 1e-9):
@@ -340,10 +333,6 @@ def multisine_torque(n_samples: int, time_step: float, rms: float, band: tuple[f
     return tau
 
 
-def _multisine(s: MultisineSettings, n_samples: int, time_step: float, rng: np.random.Generator) -> np.ndarray:
-    return multisine_torque(n_samples, time_step, s.rms, s.band, s.start, rng)
-
-
 def _multisine_check(s: MultisineSettings, time_step: float, duration: float) -> list[tuple[str, str]]:
     out = _start_problem(s.start, time_step, duration) + _nyquist_problem(s.band, time_step)
     if not out:
@@ -392,10 +381,6 @@ def chirp_torque(n_samples: int, time_step: float, amplitude: float, band: tuple
     return tau
 
 
-def _chirp(s: ChirpSettings, n_samples: int, time_step: float, rng: np.random.Generator) -> np.ndarray:
-    return chirp_torque(n_samples, time_step, s.amplitude, s.band, s.start, s.sweep_time, rng)
-
-
 def _chirp_check(s: ChirpSettings, time_step: float, duration: float) -> list[tuple[str, str]]:
     out = _start_problem(s.start, time_step, duration) + _nyquist_problem(s.band, time_step)
     if s.start + s.sweep_time > duration * (1 + 1e-12):
@@ -409,9 +394,12 @@ def _chirp_summary(s: ChirpSettings, torque: np.ndarray, time_step: float, rigid
     return {"band_hz": [float(s.band[0]), float(s.band[1])], "sweeps": float(active / s.sweep_time)}
 
 
-register_excitation("prbs", PrbsSettings, _prbs, "random binary ±amplitude on a clock grid",
-                    summarize=_prbs_summary, check=_prbs_check)
-register_excitation("multisine", MultisineSettings, _multisine, "Schroeder-phased multisine on the record's grid",
-                    summarize=_multisine_summary, check=_multisine_check)
-register_excitation("chirp", ChirpSettings, _chirp, "linear frequency sweep, repeated",
-                    summarize=_chirp_summary, check=_chirp_check)
+register_excitation("prbs", PrbsSettings, lambda s, n, dt, rng: prbs_torque(n, dt, s.amplitude, s.clock, s.start, rng),
+                    "random binary ±amplitude on a clock grid", summarize=_prbs_summary, check=_prbs_check)
+register_excitation("multisine", MultisineSettings,
+                    lambda s, n, dt, rng: multisine_torque(n, dt, s.rms, s.band, s.start, rng),
+                    "Schroeder-phased multisine on the record's grid", summarize=_multisine_summary,
+                    check=_multisine_check)
+register_excitation("chirp", ChirpSettings,
+                    lambda s, n, dt, rng: chirp_torque(n, dt, s.amplitude, s.band, s.start, s.sweep_time, rng),
+                    "linear frequency sweep, repeated", summarize=_chirp_summary, check=_chirp_check)
