@@ -65,9 +65,7 @@ def _loops(report: Report, controller) -> list[tuple[str, Any]]:
 def _table(header: Iterable[str], rows: Iterable[Iterable[Any]]) -> str:
     header = list(header)
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
-    for row in rows:
-        lines.append("| " + " | ".join(str(c) for c in row) + " |")
-    return "\n".join(lines)
+    return "\n".join(lines + ["| " + " | ".join(str(c) for c in row) + " |" for row in rows])
 
 
 def _summary(report: Report, model: Model) -> list[str]:
@@ -549,13 +547,10 @@ def render(report: Report, model: Model, result: Result, summary: Summary | Reco
         What the plant's input and output are called, in which unit (:meth:`flexid.documents.Model.plant_signals`).
     """
     name = Path(root).name if root is not None else "run"
-    lines = [f"# flexid report: {name}", ""]
-    lines.append(
-        "The run's results beside the paper's (Gol Zardian, Mat Darus & Miveh). Numbers come from this run's "
-        "artifacts (`report.json`, `../identify/model.json`, `../tune/result.json`); every difference is followed "
-        "by the reason it arises."
-    )
-    lines.append("")
+    lines = [f"# flexid report: {name}", "",
+             ("The run's results beside the paper's (Gol Zardian, Mat Darus & Miveh). Numbers come from this run's "
+              "artifacts (`report.json`, `../identify/model.json`, `../tune/result.json`); every difference is followed "
+              "by the reason it arises."), ""]
     lines += _summary(report, model)
     lines += _identification(model, summary)
     lines += _controllers(report, result)
