@@ -201,9 +201,8 @@ def show(run: Run) -> tuple[str, int]:
     if report is not None:
         rows = _step_rows(report, controllers or {})
         if rows:
-            out.append("")
-            out += _marked(_table(["controller", "plant", "stable", "rise (s)", "overshoot (%)", "settling (s)",
-                                   f"step {evaluate_cost_name(report, run)}"], rows), status["evaluate"])
+            out += ["", *_marked(_table(["controller", "plant", "stable", "rise (s)", "overshoot (%)", "settling (s)",
+                                         f"step {evaluate_cost_name(report, run)}"], rows), status["evaluate"])]
         out += _marked(_shaping_lines(report), status["evaluate"])
     skip = _unconfigured(run, status)
     adapt = None if "adapt" in skip or "adapt" not in status else _safe(lambda: run.document("adapt", "report")[1], problems)
