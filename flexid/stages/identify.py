@@ -189,7 +189,6 @@ def run(ctx: StageContext) -> None:
     src = catalog.source_of(ctx.config)  # simulate, or ingest for a recording
     ctx.require_current(src)
     signals_path = ctx.run.path(src, "signals")
-    summary_path = ctx.run.path(src, "summary")
     source = ctx.source(src, "signals")
     signals = read_signals(source, "/signals")
     for name in (cfg.input, cfg.output):
@@ -198,17 +197,16 @@ def run(ctx: StageContext) -> None:
             raise source.fail(f"no signal '{name}' on /signals (it has: {have})")
     summary = ctx.read_document(src, "summary")  # a Summary, or a recording's (its channels' units)
     units = {**UNITS, **summary.units} if src != "simulate" else UNITS
-    inputs = [signals_path, summary_path]
+    inputs = [signals_path, ctx.run.path(src, "summary")]
     validation = None
     if cfg.validation == "experiment":
-        val_path = ctx.run.path(src, "validation")
         vsrc = ctx.source(src, "validation")
         if not vsrc.path.is_file():
             raise vsrc.fail(f"missing: identify.validation is 'experiment' but {src} did not write the validation "
                             f"experiment (set {src}.validation)")
         vsig = read_signals(vsrc, "/signals")
         validation = (vsig[cfg.input], vsig[cfg.output])
-        inputs.append(val_path)
+        inputs.append(ctx.run.path(src, "validation"))
     try:
         data = prepare(
             signals[cfg.input], signals[cfg.output], signals["sample_time"],
