@@ -252,12 +252,8 @@ class StepCost:
         if idx.size < P:
             Ez = Ez[idx]
         with np.errstate(over="ignore", invalid="ignore"):
-            if z:
-                total, Es = _sum_sq_step(Ez, self._hz, K, self._z0)
-                stable = stable_by_powers(Es, ki[idx] == 0, n, states=M - 1)
-            else:
-                total, Es = _sum_sq_step(Ez, self._h, K)
-                stable = stable_by_powers(Es, ki[idx] == 0, n)
+            total, Es = _sum_sq_step(Ez, self._hz, K, self._z0) if z else _sum_sq_step(Ez, self._h, K)
+            stable = stable_by_powers(Es, ki[idx] == 0, n, states=M - 1)  # the loop's states, not the reference
             idx, total = idx[stable], total[stable]
             if self.fast_method == "doubling":
                 sums = ErrorSums(square=total, absolute=None, time_absolute=None)
