@@ -86,8 +86,7 @@ def run(ctx: StageContext) -> None:
     report = _report(ctx, setup, fixed, adaptive, rest, table, (t1 - t0, t2 - t1))
     inputs = [ctx.run.path(s, k) for s, k in (("simulate", "summary"), ("identify", "model"), ("tune", "result"))]
     with ctx.output(STAGE, inputs) as out:
-        plots = ctx.plots(STAGE)
-        _figures(out, plots, report, fixed, adaptive, setup)
+        _figures(out, ctx.plots(STAGE), report, fixed, adaptive, setup)
         _trace(ctx, out, fixed, adaptive)
         out.write_document("report", report)
         out.artifact("report_md").write_text(render_markdown(report), encoding="utf-8")
