@@ -173,9 +173,7 @@ def run(ctx: StageContext) -> None:
         # a warning, not an error: a sweep over tune.controller shares one bounds section
         ctx.warn(f"tune.bounds.b is not used: it bounds the set-point weight of controller pid2dof, and "
                  f"tune.controller is {cfg.controller}")
-    beam = None
-    if "fd" in cfg.plants and not cfg.paper_path:
-        beam = BeamSource.from_summary(ctx.read_document("simulate", "summary"))
+    beam = BeamSource.from_summary(ctx.read_document("simulate", "summary")) if "fd" in cfg.plants else None
     normalization = model.normalization.model_dump(exclude_unset=True)  # as model.json has it (result.json repeats it)
     outcome = tune_controller(plant, cfg, ctx.config.seed, normalization=normalization, beam=beam, progress=ctx.progress)
     result = outcome.result
