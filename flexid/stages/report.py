@@ -75,8 +75,7 @@ def _summary(report: Report, model: Model) -> list[str]:
                  else f"{plant}: **unstable**" for plant, m in _loops(report, c)]
         g = c.gains
         out.append(f"- {opt.upper()} (Kp {fmt(g['kp'])}, Ki {fmt(g['ki'])}, Kd {fmt(g['kd'])}): " + "; ".join(parts) + ".")
-    out.append("")
-    return out
+    return out + [""]
 
 
 def _identification(model: Model, summary: Summary | Recording) -> list[str]:
@@ -118,8 +117,7 @@ def _identification(model: Model, summary: Summary | Recording) -> list[str]:
             f"lightly damped poles (ζ < {MODE_DAMPING_MAX}) map to {', '.join(fmt(f) for f in mf) if mf else 'no'} Hz "
             f"(model.json lists every oscillatory pole, with its damping)."
         )
-    out.append("")
-    out += _structure_and_modes(model)
+    out += ["", *_structure_and_modes(model)]
     return out
 
 
@@ -330,8 +328,7 @@ def _feasibility(result: Result) -> list[str]:
             out.append(f"- **{opt.upper()}: NOT FEASIBLE.** No candidate met every constraint; the controller reported is the "
                        f"least-violating one (total relative violation {fmt(e.violation)}; binding: "
                        f"{', '.join(e.binding) or '–'}).")
-    out.append("")
-    return out
+    return out + [""]
 
 
 def _robustness(report: Report) -> list[str]:
@@ -487,8 +484,7 @@ def _fd(report: Report) -> list[str]:
                     if fd.damping_ratio == 0 else "")
                  + ". A controller tuned on an identified model must be checked on the system.")
         out.append(s)
-    out.append("")
-    return out
+    return out + [""]
 
 
 def _fd_table(report: Report) -> str:
