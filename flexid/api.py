@@ -242,12 +242,9 @@ class Controller:
         Each limit's sense (margins are lower limits, the others upper ones) is
         :data:`flexid.control.constraints.CONSTRAINTS`'.
         """
-        out = []
-        for name, limit in (self.constraint_limits or {}).items():
-            values = [from_json_float(v) for v in ((self.constraints or {}).get(name) or {}).values()]
-            if not all(holds(name, v, float(limit)) for v in values):
-                out.append(name)
-        return out
+        measured = self.constraints or {}
+        return [name for name, limit in (self.constraint_limits or {}).items()
+                if not all(holds(name, from_json_float(v), float(limit)) for v in (measured.get(name) or {}).values())]
 
     def notch_polynomials(self) -> tuple[np.ndarray, np.ndarray] | None:
         """``(num, den)`` of the notch ``F(z)`` in descending powers of z (None without a notch)."""
