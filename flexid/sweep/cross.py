@@ -96,8 +96,7 @@ def cross_point(point: str, tuned_on: str, report: Mapping, config_path: str,
     out = []
     for label, summary in plants:
         try:
-            fd = fd_entries(report, evaluate_cfg, summary, shaper)
-            error = None
+            fd, error = fd_entries(report, evaluate_cfg, summary, shaper), None
         except DataError as exc:  # e.g. a controller sample time that is not a whole number of FD steps
             fd, error = {}, str(exc)
         for opt in report["optimizers"]:
