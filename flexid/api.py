@@ -167,9 +167,7 @@ class Model:
 
     def to_control(self, physical: bool = False):
         """The model as a python-control ``TransferFunction`` with ``dt = Ts`` (needs ``flexid[control]``)."""
-        control = _control()
-        num, den = self.polynomials(physical)
-        return control.tf(num, den, self.Ts)
+        return _control().tf(*self.polynomials(physical), self.Ts)
 
 
 @dataclass(frozen=True)
@@ -274,10 +272,9 @@ class Controller:
         feedback part is ``C(z) F(z)``. Needs ``flexid[control]``.
         """
         control = _control()
-        num, den = self.polynomials()
-        C = control.tf(num, den, self.Ts)
+        C = control.tf(*self.polynomials(), self.Ts)
         nf = self.notch_polynomials()
-        return C if nf is None else C * control.tf(nf[0], nf[1], self.Ts)
+        return C if nf is None else C * control.tf(*nf, self.Ts)
 
     def reference_polynomials(self) -> tuple[np.ndarray, np.ndarray]:
         """``(num, den)`` of ``C_r(z)``, the path from the reference ``r`` to ``u``, descending powers of z.
@@ -324,9 +321,7 @@ class Controller:
         python-control ``C_r * control.feedback(G, C_y)``; with ``tune.shaper`` the reference is shaped
         first (:meth:`to_control_shaper`). Needs ``flexid[control]``.
         """
-        control = _control()
-        num, den = self.reference_polynomials()
-        return control.tf(num, den, self.Ts), self.to_control()
+        return _control().tf(*self.reference_polynomials(), self.Ts), self.to_control()
 
 
 class Signals:
