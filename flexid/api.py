@@ -167,9 +167,7 @@ class Model:
 
     def to_control(self, physical: bool = False):
         """The model as a python-control ``TransferFunction`` with ``dt = Ts`` (needs ``flexid[control]``)."""
-        control = _control()
-        num, den = self.polynomials(physical)
-        return control.tf(num, den, self.Ts)
+        return _control().tf(*self.polynomials(physical), self.Ts)
 
 
 @dataclass(frozen=True)
@@ -242,12 +240,9 @@ class Controller:
         Each limit's sense (margins are lower limits, the others upper ones) is
         :data:`flexid.control.constraints.CONSTRAINTS`'.
         """
-        out = []
-        for name, limit in (self.constraint_limits or {}).items():
-            values = [from_json_float(v) for v in ((self.constraints or {}).get(name) or {}).values()]
-            if not all(holds(name, v, float(limit)) for v in values):
-                out.append(name)
-        return out
+        measured = self.constraints or {}
+        return [name for name, limit in (self.constraint_limits or {}).items()
+                if not all(holds(name, from_json_float(v), float(limit)) for v in (measured.get(name) or {}).values())]
 
     def notch_polynomials(self) -> tuple[np.ndarray, np.ndarray] | None:
         """``(num, den)`` of the notch ``F(z)`` in descending powers of z (None without a notch)."""
@@ -277,10 +272,9 @@ class Controller:
         feedback part is ``C(z) F(z)``. Needs ``flexid[control]``.
         """
         control = _control()
-        num, den = self.polynomials()
-        C = control.tf(num, den, self.Ts)
+        C = control.tf(*self.polynomials(), self.Ts)
         nf = self.notch_polynomials()
-        return C if nf is None else C * control.tf(nf[0], nf[1], self.Ts)
+        return C if nf is None else C * control.tf(*nf, self.Ts)
 
     def reference_polynomials(self) -> tuple[np.ndarray, np.ndarray]:
         """``(num, den)`` of ``C_r(z)``, the path from the reference ``r`` to ``u``, descending powers of z.
@@ -327,9 +321,7 @@ class Controller:
         python-control ``C_r * control.feedback(G, C_y)``; with ``tune.shaper`` the reference is shaped
         first (:meth:`to_control_shaper`). Needs ``flexid[control]``.
         """
-        control = _control()
-        num, den = self.reference_polynomials()
-        return control.tf(num, den, self.Ts), self.to_control()
+        return _control().tf(*self.reference_polynomials(), self.Ts), self.to_control()
 
 
 class Signals:

@@ -201,9 +201,8 @@ def show(run: Run) -> tuple[str, int]:
     if report is not None:
         rows = _step_rows(report, controllers or {})
         if rows:
-            out.append("")
-            out += _marked(_table(["controller", "plant", "stable", "rise (s)", "overshoot (%)", "settling (s)",
-                                   f"step {evaluate_cost_name(report, run)}"], rows), status["evaluate"])
+            out += ["", *_marked(_table(["controller", "plant", "stable", "rise (s)", "overshoot (%)", "settling (s)",
+                                         f"step {evaluate_cost_name(report, run)}"], rows), status["evaluate"])]
         out += _marked(_shaping_lines(report), status["evaluate"])
     skip = _unconfigured(run, status)
     adapt = None if "adapt" in skip or "adapt" not in status else _safe(lambda: run.document("adapt", "report")[1], problems)
@@ -233,12 +232,8 @@ def _unconfigured(run: Run, status: dict) -> set[str]:
 def _status_lines(run: Run, status: dict) -> list[str]:
     """One line per stage: its status, and for one that is not current the reason and the command that fixes it."""
     out = []
-    source = catalog.source_of(run.config, run.root)
     unconfigured = _unconfigured(run, status)
-    for s in STATUS_STAGES:
-        if s in catalog.SOURCES and s != source:  # simulate or ingest: the one this run starts from
-            continue
-        st = status[s]
+    for s, st in status.items():  # Run.status: of simulate and ingest, the one this run starts from
         if s in unconfigured:  # e.g. adapt without adapt: (flexid run would not make or remake it)
             left = "" if st.status == "missing" else f"; {s}/ is left from an earlier config"
             out.append(f"  {s:<9} not configured (the config has no {s}: section{left})")

@@ -65,9 +65,7 @@ def _loops(report: Report, controller) -> list[tuple[str, Any]]:
 def _table(header: Iterable[str], rows: Iterable[Iterable[Any]]) -> str:
     header = list(header)
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
-    for row in rows:
-        lines.append("| " + " | ".join(str(c) for c in row) + " |")
-    return "\n".join(lines)
+    return "\n".join(lines + ["| " + " | ".join(str(c) for c in row) + " |" for row in rows])
 
 
 def _summary(report: Report, model: Model) -> list[str]:
@@ -77,8 +75,7 @@ def _summary(report: Report, model: Model) -> list[str]:
                  else f"{plant}: **unstable**" for plant, m in _loops(report, c)]
         g = c.gains
         out.append(f"- {opt.upper()} (Kp {fmt(g['kp'])}, Ki {fmt(g['ki'])}, Kd {fmt(g['kd'])}): " + "; ".join(parts) + ".")
-    out.append("")
-    return out
+    return out + [""]
 
 
 def _identification(model: Model, summary: Summary | Recording) -> list[str]:
@@ -120,8 +117,7 @@ def _identification(model: Model, summary: Summary | Recording) -> list[str]:
             f"lightly damped poles (ζ < {MODE_DAMPING_MAX}) map to {', '.join(fmt(f) for f in mf) if mf else 'no'} Hz "
             f"(model.json lists every oscillatory pole, with its damping)."
         )
-    out.append("")
-    out += _structure_and_modes(model)
+    out += ["", *_structure_and_modes(model)]
     return out
 
 
@@ -332,8 +328,7 @@ def _feasibility(result: Result) -> list[str]:
             out.append(f"- **{opt.upper()}: NOT FEASIBLE.** No candidate met every constraint; the controller reported is the "
                        f"least-violating one (total relative violation {fmt(e.violation)}; binding: "
                        f"{', '.join(e.binding) or '–'}).")
-    out.append("")
-    return out
+    return out + [""]
 
 
 def _robustness(report: Report) -> list[str]:
@@ -489,8 +484,7 @@ def _fd(report: Report) -> list[str]:
                     if fd.damping_ratio == 0 else "")
                  + ". A controller tuned on an identified model must be checked on the system.")
         out.append(s)
-    out.append("")
-    return out
+    return out + [""]
 
 
 def _fd_table(report: Report) -> str:
@@ -549,13 +543,10 @@ def render(report: Report, model: Model, result: Result, summary: Summary | Reco
         What the plant's input and output are called, in which unit (:meth:`flexid.documents.Model.plant_signals`).
     """
     name = Path(root).name if root is not None else "run"
-    lines = [f"# flexid report: {name}", ""]
-    lines.append(
-        "The run's results beside the paper's (Gol Zardian, Mat Darus & Miveh). Numbers come from this run's "
-        "artifacts (`report.json`, `../identify/model.json`, `../tune/result.json`); every difference is followed "
-        "by the reason it arises."
-    )
-    lines.append("")
+    lines = [f"# flexid report: {name}", "",
+             ("The run's results beside the paper's (Gol Zardian, Mat Darus & Miveh). Numbers come from this run's "
+              "artifacts (`report.json`, `../identify/model.json`, `../tune/result.json`); every difference is followed "
+              "by the reason it arises."), ""]
     lines += _summary(report, model)
     lines += _identification(model, summary)
     lines += _controllers(report, result)
