@@ -16,7 +16,7 @@ import typer
 
 from flexid import __version__, interrupts
 from flexid.errors import ConfigError, UpstreamError, UserError
-from flexid.plots.worker import PlotProcessDied
+from flexid.plots.worker import PlotProcessDied, plot_worker
 from flexid.store import catalog
 from flexid.threads import single_threaded_blas
 
@@ -151,8 +151,6 @@ def _run_locked(config, runs_dir, quiet, wait, plot_format, stage: str | None, f
     """``flexid <stage>``, or ``flexid run`` for ``stage=None``: plot processes, context, then the stage or
     the pipeline under the lock. A config's recordings are read before the lock (a bad one leaves the runs
     folder as it was); by ``run`` without ``force`` only when ingest will run."""
-    from flexid.plots.worker import plot_worker
-
     # run: every stage it may run (ingest, adapt: the config is read once the fork server has started)
     stages = [s for s in catalog.STAGES.values() if s.pipeline] if stage is None else [catalog.STAGES[stage]]
     with plot_worker(tuple(f"flexid.plots.{s.plots}" for s in stages if s.plots)) as worker:
