@@ -114,9 +114,7 @@ for _stage in (
     register_stage(_stage)
 
 
-def pipeline(config: Any = None) -> tuple[str, ...]:
-    """The stages ``flexid run`` runs for ``config``, in order (for None: the stages every config runs,
-    i.e. without the conditional ones such as ``adapt``)."""
-    return tuple(s.name for s in STAGES.values()
-                 if s.pipeline and (s.when is None or (config is not None and s.when(config)))
+def pipeline(config: Any) -> tuple[str, ...]:
+    """The stages ``flexid run`` runs for ``config``, in order."""
+    return tuple(s.name for s in STAGES.values() if s.pipeline and (s.when is None or s.when(config))
                  and not (s.name == "simulate" and _records(config)))  # a recording's run starts with ingest
