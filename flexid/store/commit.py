@@ -198,10 +198,9 @@ def stage_output(run: RunFolder, stage: str, config: Any, inputs: list[Path] | d
         "started_at": datetime.fromtimestamp(started, timezone.utc).isoformat(timespec="seconds"),
     }
     run.root.mkdir(parents=True, exist_ok=True)
-    folder = run.stage_dir(stage)
-    if folder.exists() and not folder.is_dir():
-        raise UserError(f"{folder}: a file, where flexid writes the {stage} stage folder; move or delete it")
     out = StageOutput(run, stage, manifest, plot_format=plot_format)
+    if out.folder.exists() and not out.folder.is_dir():
+        raise UserError(f"{out.folder}: a file, where flexid writes the {stage} stage folder; move or delete it")
     out.building.mkdir()
     try:
         yield out
