@@ -29,8 +29,6 @@ from flexid import interrupts
 
 #: the environment variable that turns the plot processes off ("0") or sets how many there are ("1", "2", …)
 ENV_SWITCH = "FLEXID_PLOT_PROCESS"
-#: modules the fork server imports before it forks a drawing process, with the command's figure modules
-WARM_MODULES = ("flexid.plots.fork_server",)
 #: set ("1") in the environment of the fork server's start only: it then ends without tearing matplotlib down
 SERVER_VARIABLE = "FLEXID_FORK_SERVER"
 #: niceness increment of the drawing processes: while the stage still computes, its work comes first
@@ -193,7 +191,7 @@ class PlotWorker(AbstractContextManager):
             from multiprocessing import forkserver
 
             context = multiprocessing.get_context("forkserver")
-            context.set_forkserver_preload(list(WARM_MODULES + self.modules))
+            context.set_forkserver_preload(["flexid.plots.fork_server", *self.modules])  # matplotlib first
             start_resource_tracker()  # first: its start unblocks SIGINT and SIGTERM
             with _child_interpreter(**{SERVER_VARIABLE: "1"}):
                 forkserver.ensure_running()  # returns at once; the server imports on the other core
