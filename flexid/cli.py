@@ -194,8 +194,7 @@ def export(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt, quiet: bool = 
     from flexid.export import export_run, infeasible_notes, unstable_notes
 
     def body(ctx):
-        paths = export_run(ctx.run, ctx.config)
-        first, *rest = paths.values()
+        first, *rest = export_run(ctx.run, ctx.config).values()
         ctx.echo(f"export: {first}, {', '.join(p.name for p in rest)}")
         run = Run(ctx.run, ctx.config)
         for note in infeasible_notes(run) + unstable_notes(run):
