@@ -23,13 +23,6 @@ class RunLocked(UserError):
     """Another process works in the run folder."""
 
 
-def _holder_record() -> dict:
-    prog = os.path.basename(sys.argv[0]) if sys.argv and sys.argv[0] else "python"
-    prog = "flexid" if prog == "__main__.py" else prog  # python -m flexid (the console script is flexid)
-    return {"pid": os.getpid(), "host": socket.gethostname(), "command": " ".join([prog, *sys.argv[1:]])[:300],
-            "since": datetime.now(timezone.utc).isoformat(timespec="seconds")}
-
-
 def describe_holder(holder: dict | None) -> str:
     """A lock record as a person reads it: ``PID 4242 on host lab1 (flexid run paper.yaml), since …``."""
     if not holder:
@@ -103,8 +96,12 @@ def hold(root: Path, wait: float = 0.0, notify=None) -> Iterator[None]:
                 notify(f"{root}: in use by {describe_holder(holder)}; waiting up to {wait:g} s")
                 told = True
             time.sleep(0.1)
+        prog = os.path.basename(sys.argv[0]) if sys.argv and sys.argv[0] else "python"
+        prog = "flexid" if prog == "__main__.py" else prog  # python -m flexid (the console script is flexid)
+        record = {"pid": os.getpid(), "host": socket.gethostname(), "command": " ".join([prog, *sys.argv[1:]])[:300],
+                  "since": datetime.now(timezone.utc).isoformat(timespec="seconds")}
         os.ftruncate(fd, 0)
-        os.pwrite(fd, json.dumps(_holder_record()).encode(), 0)
+        os.pwrite(fd, json.dumps(record).encode(), 0)
         try:
             yield
         finally:
