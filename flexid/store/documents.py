@@ -15,20 +15,6 @@ from flexid.documents import parse_document
 from flexid.errors import UpstreamError, error_location, requirement
 
 
-def describe_errors(exc: ValidationError) -> list[str]:
-    """One line per offending key: ``a[1]: must be ≤ 1e+15, got 1e+308`` (the config's words, :mod:`flexid.errors`)."""
-    lines = []
-    for err in exc.errors(include_url=False):
-        where = error_location(err["loc"])
-        if err["type"] == "missing":
-            lines.append(f"{where}: required key is missing")
-        elif err["type"] == "value_error":
-            lines.append(f"{where}: {err['msg'].removeprefix('Value error, ')}")
-        else:
-            lines.append(f"{where}: must be {requirement(err, mapping='an object')}, got {err.get('input')!r}")
-    return lines
-
-
 def read_document(path: Path, stage: str, key: str, command: str | None, shown: Path | None = None,
                   missing: type[UpstreamError] = UpstreamError) -> tuple[dict, BaseModel | None]:
     """``(doc, model)`` of the JSON artifact ``key`` of ``stage`` at ``path``: the parsed JSON and its model.
@@ -49,7 +35,15 @@ def read_document(path: Path, stage: str, key: str, command: str | None, shown: 
         raise UpstreamError(f"{shown}: expected a JSON object, got {type(doc).__name__}", command)
     try:
         return doc, parse_document(stage, key, doc)
-    except ValidationError as exc:
-        problems = describe_errors(exc)
+    except ValidationError as exc:  # a line per offending key in the config's words (flexid.errors)
+        problems = []  # e.g. "a[1]: must be ≤ 1e+15, got 1e+308"
+        for err in exc.errors(include_url=False):
+            where = error_location(err["loc"])
+            if err["type"] == "missing":
+                problems.append(f"{where}: required key is missing")
+            elif err["type"] == "value_error":
+                problems.append(f"{where}: {err['msg'].removeprefix('Value error, ')}")
+            else:
+                problems.append(f"{where}: must be {requirement(err, mapping='an object')}, got {err.get('input')!r}")
         shown_lines = problems[:10] + ([f"… and {len(problems) - 10} more"] if len(problems) > 10 else [])
         raise UpstreamError(f"{shown}: unexpected content\n  " + "\n  ".join(shown_lines), command) from None
