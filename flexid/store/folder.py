@@ -67,10 +67,7 @@ class RunFolder:
 
     def relative(self, path: Path) -> str:
         """``path`` relative to the run folder; a file outside it (a recording) by its absolute path."""
-        try:
-            return path.relative_to(self.root).as_posix()
-        except ValueError:
-            return path.resolve().as_posix()
+        return (path.relative_to(self.root) if path.is_relative_to(self.root) else path.resolve()).as_posix()
 
     def load_manifest(self, stage: str) -> tuple[dict | None, str | None]:
         """``(manifest, problem)``: the parsed manifest, or None and why (None if it is just missing)."""
