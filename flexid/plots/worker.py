@@ -259,25 +259,22 @@ class PlotWorker(AbstractContextManager):
             child.kill()
         for child in self._children:
             child.join()
-        self._end(cancel=True)
+        self.close(cancel=True)
 
-    def close(self) -> None:
-        """Let the processes finish their figures and exit (call :meth:`wait` first to see errors). Without a
-        figure (``flexid run`` with every stage current) there is none: the fork server, maybe still importing,
-        ends by itself once this process has ended."""
-        self._end(cancel=False)
+    def close(self, cancel: bool = False) -> None:
+        """Let the processes finish their figures (with ``cancel``: those begun, for :meth:`abort`) and exit (call
+        :meth:`wait` first to see errors). Without a figure (``flexid run`` with every stage current) there is none:
+        the fork server, maybe still importing, ends by itself once this process has ended."""
+        if self._executor is not None:
+            self._executor.shutdown(wait=True, cancel_futures=cancel)
+            self.exitcodes = [child.exitcode for child in self._children]
+        self._executor, self._children, self._pending = None, [], []
 
     def __exit__(self, kind, value, traceback) -> None:
         if kind is None:
             self.close()
         else:
             self.abort()
-
-    def _end(self, cancel: bool) -> None:
-        if self._executor is not None:
-            self._executor.shutdown(wait=True, cancel_futures=cancel)
-            self.exitcodes = [child.exitcode for child in self._children]
-        self._executor, self._children, self._pending = None, [], []
 
 
 def plot_worker(modules: tuple[str, ...] = ()):
