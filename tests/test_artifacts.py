@@ -122,6 +122,11 @@ def test_json_writes_non_finite_numbers_as_null():
 
     data = json.loads(to_json_bytes({"a": float("inf"), "b": np.float64("nan"), "c": [np.int64(3), 1.5, -np.inf]}))
     assert data == {"a": None, "b": None, "c": [3, 1.5, None]}
+    # a complex number's parts too (a pole of a diverging loop): Python's json would write Infinity, which no
+    # JSON parser but Python's reads
+    text = to_json_bytes({"p": complex(np.inf, 1.0), "q": np.complex128(complex(0.5, np.nan))}).decode()
+    assert "Infinity" not in text and "NaN" not in text
+    assert json.loads(text) == {"p": {"re": None, "im": 1.0}, "q": {"re": 0.5, "im": None}}
 
 
 def test_leftover_temporaries_are_swept_and_stale_plots_pruned(tmp_path):

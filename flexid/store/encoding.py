@@ -49,8 +49,8 @@ def json_safe(obj: Any) -> Any:
         return json_safe(obj.tolist())  # a list of Python numbers, or a Python scalar (float, int, bool, complex)
     if isinstance(obj, float):
         return obj if obj - obj == 0 else None  # inf - inf and nan - nan are nan
-    if isinstance(obj, complex):
-        return {"re": obj.real, "im": obj.imag}
+    if isinstance(obj, complex):  # each part as a float: a non-finite one is None, as JSON has no Infinity
+        return {"re": json_safe(obj.real), "im": json_safe(obj.imag)}
     return obj
 
 
