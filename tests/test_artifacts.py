@@ -111,6 +111,25 @@ def test_modified_input_makes_downstream_stale_and_names_first_command(tmp_path)
     assert "run first: flexid simulate configs/demo.yaml" in str(info.value)  # the most upstream stale stage
 
 
+def test_an_edited_upstream_figure_does_not_change_which_command_is_named_first(tmp_path):
+    """An upstream stage's figures do not make a downstream stage stale; nor do they make the hint name that
+    upstream stage: identify is stale by its own section, so the command to run first is flexid identify."""
+    run, config = _run(tmp_path), validate_config({})
+    with stage_output(run, "simulate", config, []) as out:
+        out.write_json("summary", {})
+        out.artifact("signals").write_bytes(b"sig")
+        out.plot("torque.png").write_bytes(b"png")
+    with stage_output(run, "identify", config, [run.path("simulate", "signals")]) as out:
+        out.write_json("model", {})
+        out.artifact("fit").write_bytes(b"fit")
+    (run.stage_dir("simulate") / "plots" / "torque.png").write_bytes(b"edited by hand")
+    changed = validate_config({"identify": {"orders": [2, 4]}})
+    with pytest.raises(UpstreamError) as info:
+        run.require_current("identify", changed)
+    assert "different 'identify' config section" in str(info.value)
+    assert "run first: flexid identify configs/demo.yaml" in str(info.value)
+
+
 def test_missing_stage_names_its_command(tmp_path):
     run, config = _run(tmp_path), validate_config({})
     with pytest.raises(UpstreamError, match="flexid simulate configs/demo.yaml --runs-dir"):

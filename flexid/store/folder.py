@@ -132,7 +132,7 @@ class RunFolder:
 
     def _first_stale(self, stage: str, config: Any) -> str:
         for up in reversed(catalog.upstream_of(stage, config, self.root)):  # the farthest first
-            if self.staleness(up, config) is not None:
+            if self.staleness(up, config, figures=False) is not None:  # as staleness() checks an upstream stage
                 return self._first_stale(up, config)
         return stage
 
