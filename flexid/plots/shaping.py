@@ -57,16 +57,17 @@ def robustness_curves(path: Path, analytic: dict, measured, variants: Mapping[st
 
 
 def open_loop(path: Path, records: Mapping[str, tuple], entries: Mapping[str, dict], title: str) -> None:
-    """Tip deflection (mm) of the open-loop manoeuvre, unshaped and shaped, one panel per FD beam."""
+    """Tip deflection (mm) of the open-loop manoeuvre, unshaped and shaped, one panel per FD beam: ``records``
+    ``name → ((t, unshaped), (t, shaped))`` (s, m; e.g. their envelopes)."""
     names = list(records)
     fig, axes = figure((8, 1.8 + 1.6 * len(names)), len(names), 1, sharex=True)
     axes = np.atleast_1d(axes)
     for ax, name in zip(axes, names):
-        t, un, sh = records[name]
+        (tu, un), (ts, sh) = records[name]
         e = entries[name]
-        ax.plot(*envelope(t, 1e3 * un), color="0.55", lw=0.8,
+        ax.plot(*envelope(tu, 1e3 * np.asarray(un)), color="0.55", lw=0.8,
                 label=f"unshaped: residual {1e3 * e['unshaped']['residual_tip_deflection']:.3g} mm")
-        ax.plot(*envelope(t, 1e3 * sh), color="C3", lw=1.0,
+        ax.plot(*envelope(ts, 1e3 * np.asarray(sh)), color="C3", lw=1.0,
                 label=f"shaped: {1e3 * e['shaped']['residual_tip_deflection']:.3g} mm ({100 * e['ratio']:.2g} %)")
         ax.axvline(e["shaped"]["start"], color="k", ls=":", lw=0.8)
         ax.set_ylabel("mm", fontsize=8)
@@ -78,12 +79,12 @@ def open_loop(path: Path, records: Mapping[str, tuple], entries: Mapping[str, di
 
 
 def closed_loop(path: Path, curves: Mapping[str, tuple], title: str, palette: style.Palette | None = None) -> None:
-    """Tip deflection (mm) of each optimiser's loop on the FD beam: ``opt → (t, unshaped, shaped)``."""
+    """Tip deflection (mm) of each optimiser's loop on the FD beam: ``opt → ((t, unshaped), (t, shaped))`` (s, m)."""
     look = style.palette(palette)
     fig, ax = figure((8, 4.5))
-    for opt, (t, un, sh) in curves.items():
+    for opt, ((tu, un), (ts, sh)) in curves.items():
         c = look.color(opt)
-        ax.plot(*envelope(t, 1e3 * np.asarray(un)), color=c, lw=0.7, ls="--", alpha=0.7,
+        ax.plot(*envelope(tu, 1e3 * np.asarray(un)), color=c, lw=0.7, ls="--", alpha=0.7,
                 label=f"{look.label(opt)} unshaped")
-        ax.plot(*envelope(t, 1e3 * np.asarray(sh)), color=c, lw=1.2, label=f"{look.label(opt)} shaped")
+        ax.plot(*envelope(ts, 1e3 * np.asarray(sh)), color=c, lw=1.2, label=f"{look.label(opt)} shaped")
     _finish(fig, ax, path, "time, s", "tip deflection, mm", title, "upper right")

@@ -198,12 +198,13 @@ def _shaping_figures(ctx, out, shaper, shaping, signals) -> list[str]:
         variants = {n: (e["frequency_ratio"], e["ratio"]) for n, e in shaping["plants"].items()}
         plots.robustness_curves(out.plot("shaper_robustness.png"), shaping["analytic"], shaping["measured"], variants,
                                 "Residual vibration vs true/design frequency: analytic (S1) and measured (FD beams)")
-        plots.open_loop(out.plot("open_loop.png"), shaping["records"], shaping["plants"],
+        plots.open_loop(out.plot("open_loop.png"), {name: (envelope(t, un), envelope(t, sh)) for name, (t, un, sh)
+                                                    in shaping["records"].items()}, shaping["plants"],
                         "Open-loop manoeuvre: tip deflection unshaped and shaped")
         names += ["shaper_robustness.png", "open_loop.png"]
     if shaper is not None:
-        curves = {opt: (runs["unshaped"]["t_fine"], runs["unshaped"]["tip_deflection_fine"],
-                        runs["step"]["tip_deflection_fine"]) for (opt, plant), runs in signals.items() if plant == "fd"}
+        curves = {opt: tuple(envelope(runs[k]["t_fine"], runs[k]["tip_deflection_fine"]) for k in ("unshaped", "step"))
+                  for (opt, plant), runs in signals.items() if plant == "fd"}
         if curves:
             plots.closed_loop(out.plot("shaped_loops.png"), curves, "Closed loop on the FD beam: tip deflection "
                               "without and with the shaper on the reference", Palette.of_registry())
