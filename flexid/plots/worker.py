@@ -130,10 +130,13 @@ def _start_process(command: int) -> None:
 
     Forked from a server started with the signals blocked (:meth:`PlotWorker.start`), a process ignores
     Ctrl-C (the command handles the stops and kills it) and dies of SIGTERM and SIGHUP (unless ignored:
-    ``nohup``) from here: the server is a new interpreter, so it has their default dispositions, not the command's.
+    ``nohup``) from here.
     """
     os.nice(NICE)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    for sig in interrupts.STOP_SIGNALS - {signal.SIGINT}:
+        if signal.getsignal(sig) is not signal.SIG_IGN:
+            signal.signal(sig, signal.SIG_DFL)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, interrupts.STOP_SIGNALS)
     threading.Thread(target=_exit_when_orphaned, args=(command,), name="flexid-orphan-check", daemon=True).start()
 
