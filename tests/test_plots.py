@@ -238,3 +238,21 @@ def test_a_figure_from_the_stages_envelopes_is_the_figure_from_the_whole_curves(
         draw(tmp_path / f"{name}_all.png", curves)
         draw(tmp_path / f"{name}_sent.png", sent)
         assert (tmp_path / f"{name}_all.png").read_bytes() == (tmp_path / f"{name}_sent.png").read_bytes(), name
+
+
+def test_a_diverging_loop_is_sent_up_to_past_its_cut_and_draws_the_same_figure(tmp_path):
+    """A diverging loop's curve is sent up to where it first leaves twice the figure's cut (and its last sample), not
+    as its envelope: the figure cuts it and, when every loop diverges, zooms onto it, from every sample there."""
+    import flexid.plots.evaluate as pe
+    from flexid.stages.evaluate import _sent
+
+    t = np.arange(250_000) * 4e-5
+    curves = {("ga", "model"): (t, 1 - np.exp(-t) * np.cos(40 * t) + 1e-2 * np.exp(3 * t) * np.sin(300 * t)),
+              ("pso", "fd"): (t, np.exp(0.5 * t) * np.sin(60 * t))}
+    sent = {key: _sent(*curve, 3.0) for key, curve in curves.items()}
+    assert all(s[0].size < t.size // 2 for s in sent.values())
+    for name, draw in (("step", lambda p, c: pe.step_responses(p, c, 1.0, "step", set(curves), 0.5)),
+                       ("control", lambda p, c: pe.control_signals(p, c, "control", 3.0, set(curves)))):
+        draw(tmp_path / f"{name}_all.png", curves)
+        draw(tmp_path / f"{name}_sent.png", sent)
+        assert (tmp_path / f"{name}_all.png").read_bytes() == (tmp_path / f"{name}_sent.png").read_bytes(), name

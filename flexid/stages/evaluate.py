@@ -262,15 +262,15 @@ def run(ctx: StageContext) -> None:
     plots = ctx.plots("evaluate")
     ps = L.signals
     with ctx.output(STAGE, inputs) as out:
-        # each figure is queued as soon as its data exist (the disturbance and the model's steps are drawn while
-        # this process simulates the FD loops), with each curve as its min/max envelope: what it draws, not K samples
+        # each figure is queued once its data exist (two are drawn while the FD loops run), its curves as _sent says
         plots.disturbance(out.plot("disturbance.png"), *envelope(t, d),
                           "Repeating-sequence disturbance added after the controller (Fig. 14)", L.u_scale, ps.input_label())
 
         def model_figure(plant: str, summaries: dict, runs: dict) -> None:
             if plant == "model":
-                curves = {key: envelope(rr["step"]["t"], rr["step"]["y"]) for key, rr in runs.items()}
                 unstable = {(opt, plant) for opt, c in summaries.items() if not c["stable"]}
+                curves = {key: _sent(rr["step"]["t"], rr["step"]["y"], 3 * abs(L.r0) if key in unstable else None)
+                          for key, rr in runs.items()}
                 plots.step_responses(out.plot("step_responses.png"), curves, L.r0,
                                      "Step responses on the identified model (Figs. 13, 15)", unstable, L.y_scale,
                                      ps.output_unit, ps.output, Palette.of_registry())
@@ -361,11 +361,23 @@ def _report(cfg, L: Loops, controllers: dict, robustness: list, model_rows: list
     })
 
 
+def _sent(t: np.ndarray, y: np.ndarray, cut: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """What a figure gets of one curve: its min/max envelope (what it draws); for a diverging loop (``cut``: where the
+    figure cuts it, ±cut) every sample up to where it first leaves ±2·cut, so the figure's own cut lies inside, and
+    the last sample (the figure's time axis ends there)."""
+    if cut is None:
+        return envelope(t, y)
+    out = np.flatnonzero(~(np.abs(y) <= 2 * cut))  # not finite counts as beyond
+    keep = np.r_[: out[0] + 1, t.size - 1] if out.size and out[0] + 1 < t.size - 1 else slice(None)
+    return t[keep], y[keep]
+
+
 def _figures(plots, out, L: Loops, signals: dict, controllers: dict, robust_curves: dict) -> list[str]:
     """Queue the figures of the simulated loops; the names report.md shows, in its order."""
     ps = L.signals
-    step = {key: envelope(runs["step"]["t"], runs["step"]["y"]) for key, runs in signals.items()}
     diverging = {key for key in signals if not controllers[key[0]][key[1]]["stable"]}
+    cut = {key: 3 * abs(L.r0) for key in diverging}  # the figures' ±3 × reference (normalised; × y_scale in m)
+    step = {key: _sent(runs["step"]["t"], runs["step"]["y"], cut.get(key)) for key, runs in signals.items()}
     stable_peaks = [controllers[o][p]["effort"]["peak_torque"] for (o, p) in signals if (o, p) not in diverging]
     torque_limit = 3 * max(stable_peaks) if stable_peaks else 10 * L.u_scale
     figures = ["step_responses.png"] if any(k[1] == "model" for k in step) else []  # queued by model_figure
@@ -375,24 +387,26 @@ def _figures(plots, out, L: Loops, signals: dict, controllers: dict, robust_curv
                          "Step responses on the identified model", diverging, L.y_scale, ps.output_unit, ps.output,
                          look)
     figures += ["step_responses_all.png", "disturbance.png"]  # the disturbance was queued first
-    dist = {key: envelope(runs["disturbed"]["t"], runs["disturbed"]["y"]) for key, runs in signals.items()}
+    dist = {key: _sent(runs["disturbed"]["t"], runs["disturbed"]["y"], cut.get(key)) for key, runs in signals.items()}
     plots.step_responses(out.plot("disturbed.png"), dist, L.r0, "Step responses with the disturbance", diverging,
                          L.y_scale, ps.output_unit, ps.output, look)
-    plots.control_signals(out.plot("control.png"), {key: envelope(runs["step"]["t"], runs["step"]["torque"])
+    plots.control_signals(out.plot("control.png"), {key: _sent(runs["step"]["t"], runs["step"]["torque"],
+                                                               torque_limit if key in diverging else None)
                                                     for key, runs in signals.items()},
                           f"The input {ps.input} of each loop (step)" if ps.recorded else "Hub torque of each loop (step)",
                           torque_limit, diverging, ps.input_label(), look)
     figures += ["disturbed.png", "control.png"]
     fd_keys = [k for k in signals if k[1] == "fd"]
     if fd_keys:
-        tip = {k: envelope(signals[k]["step"]["t"], signals[k]["step"]["tip_displacement"]) for k in fd_keys}
-        defl = {k: envelope(signals[k]["step"]["t_fine"], signals[k]["step"]["tip_deflection_fine"]) for k in fd_keys}
+        m = {k: c * abs(L.y_scale) for k, c in cut.items()}
+        tip = {k: _sent(signals[k]["step"]["t"], signals[k]["step"]["tip_displacement"], m.get(k)) for k in fd_keys}
+        defl = {k: _sent(signals[k]["step"]["t_fine"], signals[k]["step"]["tip_deflection_fine"], m.get(k)) for k in fd_keys}
         plots.fd_responses(out.plot("fd_responses.png"), tip, defl, L.r0 * L.y_scale, "The tuned PIDs on the FD beam",
                            diverging, look)
         figures.append("fd_responses.png")
     if robust_curves:
-        plots.variant_responses(out.plot("fd_variants.png"), {k: envelope(*c) for k, c in robust_curves.items()},
-                                L.r0 * L.y_scale, "FD step responses across the beam variants", look)
+        plots.variant_responses(out.plot("fd_variants.png"), robust_curves, L.r0 * L.y_scale,  # it masks, then envelopes
+                                "FD step responses across the beam variants", look)
         figures.append("fd_variants.png")
     return figures
 
