@@ -571,9 +571,7 @@ def test_only_the_fork_server_ends_without_teardown(server):
     from flexid.plots.worker import SERVER_VARIABLE
 
     env = {**os.environ, "MPLBACKEND": "Agg"}
-    env.pop(SERVER_VARIABLE, None)
-    if server:
-        env[SERVER_VARIABLE] = "1"
+    env[SERVER_VARIABLE] = str(os.getpid()) if server else "1"  # the parent's pid; a value inherited from elsewhere
     code = ("import atexit, os, sys\n"
             "atexit.register(lambda: print('torn down', flush=True))\n"  # registered first: runs last
             "import flexid.plots.fork_server\n"
@@ -582,3 +580,22 @@ def test_only_the_fork_server_ends_without_teardown(server):
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
     assert done.stdout.splitlines()[0] == "None"  # taken out of the environment: the drawing processes never see it
     assert (done.returncode, "torn down" in done.stdout) == ((0, False) if server else (3, True)), done.stderr
+
+
+def test_the_fork_server_is_started_with_the_commands_pid_in_its_environment(worker):
+    """What lets the server (and only it) end at once: PlotWorker.start sets SERVER_VARIABLE to this process's pid
+    for the server's start (its environment at exec, /proc/PID/environ), and not in this process afterwards."""
+    from flexid.plots.worker import SERVER_VARIABLE
+
+    servers = []
+    for child in Path("/proc").iterdir():
+        try:
+            stat = (child / "stat").read_text().rsplit(")", 1)[1].split()
+            cmd = (child / "cmdline").read_bytes()
+        except OSError:
+            continue
+        if child.name.isdigit() and stat[1] == str(os.getpid()) and b"multiprocessing.forkserver" in cmd:
+            servers.append((child / "environ").read_bytes().split(b"\0"))
+    assert len(servers) == 1
+    assert f"{SERVER_VARIABLE}={os.getpid()}".encode() in servers[0]
+    assert SERVER_VARIABLE not in os.environ

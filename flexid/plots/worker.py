@@ -29,7 +29,7 @@ from flexid import interrupts
 
 #: the environment variable that turns the plot processes off ("0") or sets how many there are ("1", "2", …)
 ENV_SWITCH = "FLEXID_PLOT_PROCESS"
-#: set ("1") in the environment of the fork server's start only: it then ends without tearing matplotlib down
+#: set (to the command's pid) for the fork server's start only: it then ends without tearing matplotlib down
 SERVER_VARIABLE = "FLEXID_FORK_SERVER"
 #: niceness increment of the drawing processes: while the stage still computes, its work comes first
 NICE = 5
@@ -196,7 +196,7 @@ class PlotWorker(AbstractContextManager):
             context = multiprocessing.get_context("forkserver")
             context.set_forkserver_preload(["flexid.plots.fork_server", *self.modules])  # matplotlib first
             start_resource_tracker()  # first: its start unblocks SIGINT and SIGTERM
-            with _child_interpreter(**{SERVER_VARIABLE: "1"}):
+            with _child_interpreter(**{SERVER_VARIABLE: str(os.getpid())}):
                 forkserver.ensure_running()  # returns at once; the server imports on the other core
                 self._known = set(multiprocessing.active_children())
                 self._executor = ProcessPoolExecutor(max_workers=self.processes, mp_context=context,
