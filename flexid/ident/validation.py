@@ -43,7 +43,7 @@ __all__ = [
 
 
 def mse(y: np.ndarray, y_hat: np.ndarray) -> float:
-    """Mean squared error (1/N) Σ (y − ŷ)² (eq. 11), units of y²: :func:`loss` of y − ŷ; +inf if ŷ is not finite."""
+    """Mean squared error (1/N) Σ (y − ŷ)² (eq. 11), units of y²: :func:`loss` of y − ŷ; +inf if y or ŷ is not finite."""
     with np.errstate(over="ignore"):
         return loss(np.asarray(y, float) - np.asarray(y_hat, float))
 

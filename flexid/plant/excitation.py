@@ -213,7 +213,8 @@ def _bang_bang_summary(s: BangBangSettings, torque: np.ndarray, time_step: float
 
 
 register_excitation("bang_bang", BangBangSettings,
-                    lambda s, n, dt, rng: bang_bang_torque(n, dt, s.amplitude, s.start, s.width),
+                    lambda s, n_samples, time_step, rng: bang_bang_torque(n_samples, time_step, s.amplitude, s.start,
+                                                                          s.width),
                     "±amplitude pulse pair (the paper's Fig. 4)", summarize=_bang_bang_summary)
 
 
@@ -394,12 +395,16 @@ def _chirp_summary(s: ChirpSettings, torque: np.ndarray, time_step: float, rigid
     return {"band_hz": [float(s.band[0]), float(s.band[1])], "sweeps": float(active / s.sweep_time)}
 
 
-register_excitation("prbs", PrbsSettings, lambda s, n, dt, rng: prbs_torque(n, dt, s.amplitude, s.clock, s.start, rng),
+register_excitation("prbs", PrbsSettings,
+                    lambda s, n_samples, time_step, rng: prbs_torque(n_samples, time_step, s.amplitude, s.clock,
+                                                                     s.start, rng),
                     "random binary ±amplitude on a clock grid", summarize=_prbs_summary, check=_prbs_check)
 register_excitation("multisine", MultisineSettings,
-                    lambda s, n, dt, rng: multisine_torque(n, dt, s.rms, s.band, s.start, rng),
+                    lambda s, n_samples, time_step, rng: multisine_torque(n_samples, time_step, s.rms, s.band,
+                                                                          s.start, rng),
                     "Schroeder-phased multisine on the record's grid", summarize=_multisine_summary,
                     check=_multisine_check)
 register_excitation("chirp", ChirpSettings,
-                    lambda s, n, dt, rng: chirp_torque(n, dt, s.amplitude, s.band, s.start, s.sweep_time, rng),
+                    lambda s, n_samples, time_step, rng: chirp_torque(n_samples, time_step, s.amplitude, s.band, s.start,
+                                                                       s.sweep_time, rng),
                     "linear frequency sweep, repeated", summarize=_chirp_summary, check=_chirp_check)
