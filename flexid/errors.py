@@ -56,7 +56,8 @@ def error_location(loc: tuple) -> str:
 
 #: the phrase of each pydantic error type whose limit is in the error's ``ctx`` (its numbers as ``%g``)
 _LIMITS = {"greater_than_equal": "≥ {ge}", "greater_than": "> {gt}", "less_than_equal": "≤ {le}", "less_than": "< {lt}",
-           "string_too_long": "at most {max_length} characters", "string_too_short": "a string of at least {min_length} character(s)", "string_pattern_mismatch": "a string matching {pattern}",
+           "string_too_long": "at most {max_length} characters",
+           "string_too_short": "a string of at least {min_length} character(s)", "string_pattern_mismatch": "a string matching {pattern}",
            "too_long": "a list of at most {max_length} items", "too_short": "a list of at least {min_length} items"}
 _KINDS = {"int_type": "an integer", "int_from_float": "an integer", "float_type": "a number", "string_type": "a string",
           "bool_type": "true or false", "list_type": "a list", "tuple_type": "a list", "dict_type": "a mapping",

@@ -4,7 +4,8 @@ with the elastic tip deflection.
 
 Only draws: every array comes from the stage. Long signals are drawn through their min/max
 envelope (:func:`flexid.plots.lines.envelope`); the stage sends them as that envelope already (an
-envelope's envelope is itself), so a figure's arguments pickle to ~0.3 MB, not 16 MB. Optimisers differ in colour, width and
+envelope's envelope is itself), and a diverging loop's curves up to past their cut at :data:`CUT` ×
+reference, so a figure's arguments pickle to well under 1 MB, not 16 MB. Optimisers differ in colour, width and
 marker (:meth:`flexid.plots.style.Palette.style`), plants in line style, so coinciding GA
 and PSO curves stay visible. Normalised axes carry a second axis in physical units when the
 stage passes the scale.
@@ -22,6 +23,8 @@ from flexid.plots.lines import envelope, figure, finish, physical_axis
 
 #: one line style per plant (the look per optimiser: flexid.plots.style)
 STYLES = {"model": "-", "fd": "--"}
+#: a diverging loop's curve ends where it first leaves ±CUT × the reference
+CUT = 3.0
 
 Curve = tuple[np.ndarray, np.ndarray]
 
@@ -86,14 +89,14 @@ def step_responses(path: Path, curves: Mapping[tuple[str, str], Curve], referenc
                    output: str = "tip displacement", palette: style.Palette | None = None) -> None:
     """Closed-loop step responses, normalised output, per (optimiser, plant) (Figs. 13 and 15).
 
-    Curves whose key is in ``diverging`` (unstable loops) are cut where they leave ±3 × reference.
+    Curves whose key is in ``diverging`` (unstable loops) are cut where they leave ±:data:`CUT` × reference.
     With ``y_scale`` a right-hand axis reads the output in ``unit`` (output × y_scale). ``output``: what the
     output is (a recording's output channel name).
     """
     fig, ax = figure((7.0, 4.0))
     t_end = max(float(t[-1]) for t, _ in curves.values())
     ax.plot([0, t_end], [reference, reference], ":", color="k", lw=1.0, label="reference")
-    _lines(ax, curves, palette, limit=3 * abs(reference), diverging=diverging)
+    _lines(ax, curves, palette, limit=CUT * abs(reference), diverging=diverging)
     if y_scale is not None:
         physical_axis(ax, y_scale, f"{output} ({unit})" if unit else output)
     _finish(fig, ax, path, "time (s)", f"{output} (normalised)", title)
@@ -122,10 +125,10 @@ def fd_responses(
     """FD-plant responses: tip displacement and elastic tip deflection, both in mm, one time axis.
 
     An unstable loop (key in ``diverging``) is cut in both panels at the same instant: the first
-    time either its tip displacement or its deflection leaves ±3 × reference.
+    time either its tip displacement or its deflection leaves ±:data:`CUT` × reference.
     """
     fig, (a1, a2) = figure((7.0, 5.6), 2, sharex=True)
-    limit = 3e3 * abs(reference_m)
+    limit = 1e3 * CUT * abs(reference_m)  # in mm
     cuts = {}
     for key in diverging:
         if key in tip and key in deflection:
@@ -173,7 +176,7 @@ def variant_responses(path: Path, curves: Mapping[tuple, Curve], reference_m: fl
     for (opt, z, m), (t, y) in curves.items():
         ls = styles.setdefault((z, m), ["-", "--", "-.", ":"][len(styles) % 4])
         y = np.asarray(y, dtype=float)
-        y = np.where(np.abs(y) <= 3 * abs(reference_m), y, np.nan)
+        y = np.where(np.abs(y) <= CUT * abs(reference_m), y, np.nan)
         ax.plot(*envelope(np.asarray(t, dtype=float), y), ls, color=look.color(opt), lw=1.1,
                 label=f"{look.label(opt)}, ζ={z:g}, {1e3 * m:g} g")
     _finish(fig, ax, path, "time (s)", "tip displacement (m)", title)

@@ -31,6 +31,7 @@ from flexid.documents import PlantSignals, Report, Summary
 from flexid.errors import ConfigError, DataError, UpstreamError
 from flexid.optim import OPTIMIZERS
 from flexid.plant.excitation import repeating_sequence
+from flexid.plots.evaluate import CUT
 from flexid.plots.lines import envelope
 from flexid.plots.style import Palette
 from flexid.stages import StageContext
@@ -269,7 +270,7 @@ def run(ctx: StageContext) -> None:
         def model_figure(plant: str, summaries: dict, runs: dict) -> None:
             if plant == "model":
                 unstable = {(opt, plant) for opt, c in summaries.items() if not c["stable"]}
-                curves = {key: _sent(rr["step"]["t"], rr["step"]["y"], 3 * abs(L.r0) if key in unstable else None)
+                curves = {key: _sent(rr["step"]["t"], rr["step"]["y"], CUT * abs(L.r0) if key in unstable else None)
                           for key, rr in runs.items()}
                 plots.step_responses(out.plot("step_responses.png"), curves, L.r0,
                                      "Step responses on the identified model (Figs. 13, 15)", unstable, L.y_scale,
@@ -376,7 +377,7 @@ def _figures(plots, out, L: Loops, signals: dict, controllers: dict, robust_curv
     """Queue the figures of the simulated loops; the names report.md shows, in its order."""
     ps = L.signals
     diverging = {key for key in signals if not controllers[key[0]][key[1]]["stable"]}
-    cut = {key: 3 * abs(L.r0) for key in diverging}  # the figures' ±3 × reference (normalised; × y_scale in m)
+    cut = {key: CUT * abs(L.r0) for key in diverging}  # where the figures cut them (normalised; × y_scale in m)
     step = {key: _sent(runs["step"]["t"], runs["step"]["y"], cut.get(key)) for key, runs in signals.items()}
     stable_peaks = [controllers[o][p]["effort"]["peak_torque"] for (o, p) in signals if (o, p) not in diverging]
     torque_limit = 3 * max(stable_peaks) if stable_peaks else 10 * L.u_scale
