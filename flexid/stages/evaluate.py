@@ -10,7 +10,11 @@ disturbance (Fig. 14) over the tuning horizon and writes
   effort, margins, stability, residual vibration (FD), and the same under ``disturbed``;
 * ``responses.mcap`` -- topics ``/<opt>/<plant>/step`` and ``/<opt>/<plant>/disturbed``
   (thinned by an integer stride to at most ``evaluate.response_samples`` samples);
-* ``report.md`` (:mod:`flexid.report`) and ``plots/``.
+* ``report.md`` (:mod:`flexid.stages.report`) and ``plots/``.
+
+:func:`run` is :func:`_read` (the documents, as :class:`Inputs`), :func:`compute` (the numerics, no file touched:
+an :class:`Evaluation` with the report.json document) and :func:`_write`; two figures are queued while
+:func:`compute` runs, as soon as their data exist, so the plot processes draw them during the FD simulations.
 """
 
 from __future__ import annotations
@@ -27,9 +31,10 @@ from flexid.control.evaluation import (
 from flexid.control.pid import CONTROLLERS, Notch
 from flexid.control.shaping import GridShaper, grid_shaper_from_dict
 from flexid.control.tuning import BeamSource, fd_hold, fd_variants
-from flexid.documents import PlantSignals, Report, Summary
+from flexid.documents import Model, PlantSignals, Recording, Report, Result, Summary
 from flexid.errors import ConfigError, DataError, UpstreamError
 from flexid.optim import OPTIMIZERS
+from flexid.plant.beam import FDModel
 from flexid.plant.excitation import repeating_sequence
 from flexid.plots.evaluate import CUT
 from flexid.plots.lines import envelope
@@ -243,66 +248,128 @@ def _mm(v) -> str:
     return mm(v) + ("" if v is None else " mm")
 
 
-def run(ctx: StageContext) -> None:
-    """Read tune, identify and simulate; simulate every loop; write report.json, report.md, responses.mcap."""
+@dataclass(frozen=True)
+class Inputs:
+    """What evaluate reads: tune's result, identify's model, the source's summary, and what is built from them."""
+
+    paths: list  # the files read (the manifest's inputs)
+    result: Result
+    model: Model
+    summary: Summary | Recording  # a Recording has no FD beam (the config then allows no fd plant)
+    loops: Loops
+    t: np.ndarray  # s
+    r: np.ndarray  # the reference, normalised output
+    d: np.ndarray  # the repeating-sequence disturbance, normalised control
+    #: the FD beam (:func:`_beam`), its state space, FD steps per controller sample and time step (s); None
+    #: where evaluate needs no beam
+    beam: BeamSource | None = None
+    fd_ss: FDModel | None = None
+    hold: int | None = None
+    fd_dt: float | None = None
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """What evaluate computes from its :class:`Inputs`: report.json and what the figures, responses.mcap and
+    report.md show besides."""
+
+    report: Report
+    controllers: dict  # optimiser -> plant -> step metrics (report.json's ``controllers``)
+    signals: dict  # (optimiser, plant) -> label -> the loop's samples
+    robustness: list  # report.json's ``robustness`` (FD variants)
+    robust_curves: dict
+    model_rows: list  # report.json's ``model_robustness`` (tune's uncertain models)
+    shaping: dict | None  # evaluate.open_loop's manoeuvres (:func:`_open_loop`)
+
+
+def _read(ctx: StageContext) -> Inputs:
+    """tune's result, identify's model and the source's summary (simulate's, or ingest's for a recording)."""
     cfg = ctx.config.evaluate
     ctx.require_current("tune")
-    src = catalog.source_of(ctx.config)  # simulate, or ingest for a recording (no FD beam: the config allows no fd plant then)
-    inputs = [ctx.run.path("tune", "result"), ctx.run.path("identify", "model"), ctx.run.path(src, "summary")]
+    src = catalog.source_of(ctx.config)
     result, model = ctx.read_document("tune", "result"), ctx.read_document("identify", "model")
-    summary = ctx.read_document(src, "summary")  # a Summary, or a Recording (no FD beam: the config allows no fd plant)
+    summary = ctx.read_document(src, "summary")
     L = _loops(ctx, result, model)
     t = np.arange(L.K) * L.Ts
-    r = np.full(L.K, L.r0)
     dcfg = cfg.disturbance
     d = repeating_sequence(t, dcfg.times, dcfg.values, start=dcfg.start, gain=dcfg.gain)
-    beam, fd_ss, hold, fd_dt = _beam(cfg, summary, L.Ts)
+    return Inputs([ctx.run.path("tune", "result"), ctx.run.path("identify", "model"), ctx.run.path(src, "summary")],
+                  result, model, summary, L, t, np.full(L.K, L.r0), d, *_beam(cfg, summary, L.Ts))
 
+
+def compute(cfg, inp: Inputs, progress, on_plant=None) -> Evaluation:
+    """Every loop of ``inp`` (each optimiser on each plant of ``cfg.plants``, with and without the disturbance), the
+    FD variants, tune's uncertain models and ``cfg.open_loop``'s manoeuvres, and report.json from them.
+
+    ``progress``: advanced per (optimiser, plant); ``on_plant(plant, summaries, runs)``: called once each plant's
+    loops are simulated (:func:`flexid.control.evaluation.evaluate_controllers`; evaluate queues a figure there).
+    """
+    L, r, result = inp.loops, inp.r, inp.result
+    runs_by_plant, signals = evaluate_controllers(
+        a=L.a, b=L.b, nk=L.nk, Ts=L.Ts, N=L.N, controller=L.controller, gains=L.gains, r=r, d=inp.d, cfg=cfg,
+        cost_kind=L.cost_kind, u_scale=L.u_scale, y_scale=L.y_scale,
+        fd=(inp.fd_ss, inp.hold, inp.fd_dt) if "fd" in cfg.plants else None, progress=progress, notch=L.notch,
+        on_plant=on_plant, shaper=L.shaper)
+    controllers = {opt: {"gains": runs_by_plant[opt].pop("gains"), "tuned_cost": from_json_float(getattr(result, opt).cost),
+                         **runs_by_plant[opt]} for opt in L.optimizers}
+    robustness, robust_curves = [], {}
+    if inp.beam is not None and (cfg.variants.damping_ratio or cfg.variants.payload_mass):
+        robustness, robust_curves = robustness_table(
+            beam=inp.beam, variants=fd_variants(inp.beam, cfg.variants), hold=inp.hold, Ts=L.Ts, N=L.N,
+            controller=L.controller, gains=L.gains, r=r, u_scale=L.u_scale, y_scale=L.y_scale,
+            settling_band=cfg.settling_band, rise_limits=cfg.rise_limits, notch=L.notch, shaper=L.shaper)
+    modes = None if inp.model.modes is None else [m.model_dump() for m in inp.model.modes]  # the open-loop shaper's
+    shaping = _open_loop(cfg, modes, inp.beam, L.Ts, inp.hold) if cfg.open_loop is not None else None
+    rows = _model_robustness(cfg, L, r, result)
+    report = _report(cfg, L, controllers, robustness, rows, inp.summary if inp.fd_ss is not None else None, inp.fd_dt,
+                     inp.hold, inp.d, shaping)
+    return Evaluation(report, controllers, signals, robustness, robust_curves, rows, shaping)
+
+
+def _model_figure(plots, out, L: Loops):
+    """``on_plant`` of :func:`compute`: the step responses on the identified model, queued once they exist."""
+    def queue(plant: str, summaries: dict, runs: dict) -> None:
+        if plant == "model":
+            unstable = {(opt, plant) for opt, c in summaries.items() if not c["stable"]}
+            curves = {key: _sent(rr["step"]["t"], rr["step"]["y"], CUT * abs(L.r0) if key in unstable else None)
+                      for key, rr in runs.items()}
+            plots.step_responses(out.plot("step_responses.png"), curves, L.r0,
+                                 "Step responses on the identified model (Figs. 13, 15)", unstable, L.y_scale,
+                                 L.signals.output_unit, L.signals.output, Palette.of_registry())
+    return queue
+
+
+def _write(ctx: StageContext, out, inp: Inputs, ev: Evaluation, plots) -> None:
+    """The figures of the loops, responses.mcap, report.json and report.md."""
     from flexid.stages import report as report_md
 
+    L = inp.loops
+    figures = _figures(plots, out, L, ev.signals, ev.controllers, ev.robust_curves)
+    figures += _shaping_figures(ctx, out, L.shaper, ev.shaping, ev.signals)
+    _write_responses(ctx, out, ev.signals, inp.r, inp.d, L, ctx.config.evaluate.response_samples)
+    out.write_document("report", ev.report)
+    out.artifact("report_md").write_text(report_md.render(ev.report, inp.model, inp.result, inp.summary, figures,
+                                                          ctx.run.root, plot_format=ctx.plot_format, signals=L.signals),
+                                         encoding="utf-8")
+
+
+def run(ctx: StageContext) -> None:
+    """Read tune, identify and the source (:func:`_read`); simulate every loop (:func:`compute`); write report.json,
+    report.md, responses.mcap and the figures (:func:`_write`)."""
+    cfg = ctx.config.evaluate
+    inp = _read(ctx)
+    L = inp.loops
     plots = ctx.plots("evaluate")
-    ps = L.signals
-    with ctx.output(STAGE, inputs) as out:
-        # each figure is queued once its data exist (two are drawn while the FD loops run), its curves as _sent says
-        plots.disturbance(out.plot("disturbance.png"), *envelope(t, d),
-                          "Repeating-sequence disturbance added after the controller (Fig. 14)", L.u_scale, ps.input_label())
-
-        def model_figure(plant: str, summaries: dict, runs: dict) -> None:
-            if plant == "model":
-                unstable = {(opt, plant) for opt, c in summaries.items() if not c["stable"]}
-                curves = {key: _sent(rr["step"]["t"], rr["step"]["y"], CUT * abs(L.r0) if key in unstable else None)
-                          for key, rr in runs.items()}
-                plots.step_responses(out.plot("step_responses.png"), curves, L.r0,
-                                     "Step responses on the identified model (Figs. 13, 15)", unstable, L.y_scale,
-                                     ps.output_unit, ps.output, Palette.of_registry())
-
+    with ctx.output(STAGE, inp.paths) as out:
+        # a figure is queued once its data exist: these two are drawn while the FD loops run (its curves: _sent)
+        plots.disturbance(out.plot("disturbance.png"), *envelope(inp.t, inp.d),
+                          "Repeating-sequence disturbance added after the controller (Fig. 14)", L.u_scale,
+                          L.signals.input_label())
         with ctx.progress(len(L.optimizers) * len(cfg.plants), "evaluate") as bar:
-            runs_by_plant, signals = evaluate_controllers(
-                a=L.a, b=L.b, nk=L.nk, Ts=L.Ts, N=L.N, controller=L.controller, gains=L.gains, r=r, d=d, cfg=cfg,
-                cost_kind=L.cost_kind, u_scale=L.u_scale, y_scale=L.y_scale,
-                fd=(fd_ss, hold, fd_dt) if "fd" in cfg.plants else None, progress=bar, notch=L.notch, on_plant=model_figure,
-                shaper=L.shaper)
-        controllers = {opt: {"gains": runs_by_plant[opt].pop("gains"), "tuned_cost": from_json_float(getattr(result, opt).cost),
-                             **runs_by_plant[opt]} for opt in L.optimizers}
-        robustness, robust_curves = [], {}
-        if beam is not None and (cfg.variants.damping_ratio or cfg.variants.payload_mass):
-            robustness, robust_curves = robustness_table(
-                beam=beam, variants=fd_variants(beam, cfg.variants), hold=hold, Ts=L.Ts, N=L.N, controller=L.controller,
-                gains=L.gains, r=r, u_scale=L.u_scale, y_scale=L.y_scale, settling_band=cfg.settling_band,
-                rise_limits=cfg.rise_limits, notch=L.notch, shaper=L.shaper)
-        modes = None if model.modes is None else [m.model_dump() for m in model.modes]  # the open-loop shaper's
-        shaping = _open_loop(cfg, modes, beam, L.Ts, hold) if cfg.open_loop is not None else None
-        rows = _model_robustness(cfg, L, r, result)
-        report = _report(cfg, L, controllers, robustness, rows, summary if fd_ss is not None else None, fd_dt, hold, d,
-                         shaping)
-        figures = _figures(plots, out, L, signals, controllers, robust_curves)
-        figures += _shaping_figures(ctx, out, L.shaper, shaping, signals)
-        _write_responses(ctx, out, signals, r, d, L, cfg.response_samples)
-        out.write_document("report", report)
-        out.artifact("report_md").write_text(report_md.render(report, model, result, summary, figures, ctx.run.root,
-                                                              plot_format=ctx.plot_format, signals=ps), encoding="utf-8")
-    _echo(ctx, cfg, L, controllers, robustness, result, shaping)
-    _echo_model_robustness(ctx, L, rows)
+            ev = compute(cfg, inp, bar, on_plant=_model_figure(plots, out, L))
+        _write(ctx, out, inp, ev, plots)
+    _echo(ctx, cfg, L, ev.controllers, ev.robustness, inp.result, ev.shaping)
+    _echo_model_robustness(ctx, L, ev.model_rows)
 
 
 def _model_robustness(cfg, L: Loops, r, result) -> list:
