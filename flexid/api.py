@@ -250,8 +250,7 @@ class Controller:
             return None
         from flexid.control.pid import Notch
 
-        g, c1, c2, d1, d2 = Notch(float(self.notch["frequency_hz"]), float(self.notch["zeta_zero"]),
-                                  float(self.notch["zeta_pole"]), self.Ts).coefficients()
+        g, c1, c2, d1, d2 = Notch.from_dict(self.notch, self.Ts).coefficients()
         return g * np.array([1.0, c1, c2]), np.array([1.0, d1, d2])
 
     def polynomials(self) -> tuple[np.ndarray, np.ndarray]:

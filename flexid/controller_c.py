@@ -50,8 +50,7 @@ def realisation(c) -> dict:
     """A, B, C, D of one :class:`flexid.api.Controller` (normalised units)."""
     from flexid.control.pid import Notch, PIDStructure, controller_state_space
 
-    notch = (Notch(float(c.notch["frequency_hz"]), float(c.notch["zeta_zero"]), float(c.notch["zeta_pole"]), c.Ts)
-             if c.notch else None)
+    notch = Notch.from_dict(c.notch, c.Ts) if c.notch else None
     structure = PIDStructure.named(c.controller, c.N, c.Ts, notch)
     gains = [c.kp, c.ki, c.kd] + ([1.0 if c.b is None else c.b] if c.controller == "pid2dof" else [])
     M = controller_state_space(structure, np.array(gains, dtype=float))

@@ -128,6 +128,11 @@ class Notch:
     def as_dict(self) -> dict:
         return {"frequency_hz": self.frequency_hz, "zeta_zero": self.zeta_zero, "zeta_pole": self.zeta_pole}
 
+    @classmethod
+    def from_dict(cls, d, Ts: float) -> "Notch":
+        """The notch of :meth:`as_dict`'s entry ``d`` (result.json's or report.json's ``notch``) at sample time ``Ts`` (s)."""
+        return cls(float(d["frequency_hz"]), float(d["zeta_zero"]), float(d["zeta_pole"]), float(Ts))
+
 
 def _with_notch(M: "ControllerMatrices", notch: Notch | None, delta: bool, Ts: float) -> "ControllerMatrices":
     """The controller with the notch in front of its measurement input (states ``[pid…, notch…]``)."""

@@ -98,7 +98,7 @@ def _loops(ctx: StageContext, result, model) -> Loops:
         K=result.samples if result.samples is not None else int(round(result.horizon / Ts)), horizon=result.horizon,
         r0=result.reference, cost_kind=result.cost, u_scale=model.normalization.u_scale,
         y_scale=model.normalization.y_scale, optimizers=optimizers, controller=controller,
-        notch=Notch(nd.frequency_hz, nd.zeta_zero, nd.zeta_pole, Ts) if nd is not None else None,
+        notch=Notch.from_dict(nd.model_dump(), Ts) if nd is not None else None,
         gains={o: tuple(float(getattr(getattr(result, o), g)) for g in gain_names) for o in optimizers}, shaper=shaper,
         signals=model.plant_signals(recorded=catalog.source_of(ctx.config) != "simulate"))
 

@@ -64,7 +64,7 @@ def fd_entries(report: Mapping, evaluate_cfg, summary: Mapping, shaper: Mapping 
     names = CONTROLLERS[controller]
     gains = {opt: tuple(float(report["controllers"][opt]["gains"][g]) for g in names) for opt in report["optimizers"]}
     nd = report.get("notch")
-    notch = Notch(float(nd["frequency_hz"]), float(nd["zeta_zero"]), float(nd["zeta_pole"]), Ts) if nd else None
+    notch = Notch.from_dict(nd, Ts) if nd else None
     beam = BeamSource.from_summary(summary)
     hold = fd_hold(Ts, beam.time_step)
     ss = beam.state_space(beam.damping_ratio, beam.props.payload_mass)
