@@ -562,6 +562,27 @@ def test_a_struct_array_is_named_as_one_and_its_elements_can_be_picked(workdir):
     np.testing.assert_array_equal(raw.channels["out"], 2 * np.asarray(y))
 
 
+def _struct_array(shape, **fields):
+    """A MATLAB struct array of ``shape`` for savemat: ``fields`` name -> a function of the element's index."""
+    out = np.zeros(shape, dtype=[(name, object) for name in fields])
+    for idx in np.ndindex(*shape):
+        for name, value in fields.items():
+            out[idx][name] = np.asarray(value(idx))
+    return out
+
+
+def test_a_quoted_field_on_a_struct_array_names_the_array_and_the_spelling(workdir):
+    """run['tip'] (a field quoted as flexid.ingest.field_path allows) on a struct array said "'run['tip']' is a
+    struct array of 2 elements; name one: run['tip'][k].tip": the array is run, the spelling run[k].tip."""
+    import scipy.io
+
+    t, u, y = _signals()
+    scipy.io.savemat(workdir / "bad.mat", {"run": _struct_array((2,), u=lambda i: u, tip=lambda i: y)})
+    for spec in ("\"run['tip']\"", "'run[\"tip\"]'"):
+        _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "run[0].u"', y=f"variable: {spec}")
+        _bad(workdir, "bad.mat", ": 'run' is a struct array of 2 elements; name one: run[k].tip (k from 0)")
+
+
 def test_a_matrix_index_past_its_end_says_how_the_matrix_was_read(workdir):
     """name[k] of a matrix wider than tall reads row k (a row per channel): past the end, the message says so,
     with the matrix's shape, instead of counting the columns of the transposed matrix."""

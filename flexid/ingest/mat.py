@@ -28,6 +28,20 @@ def _parts(path: Path, spec: str) -> list:
     return out
 
 
+def _tail(parts: list) -> str:
+    """``parts`` written as they follow a name: ``.tip``, ``[1]``, a key that is not a name as ``["tip pos"]``."""
+    def one(q) -> str:
+        if not isinstance(q, str):
+            return f"[{q}]"
+        return f".{q}" if q.isidentifier() else f'["{q}"]' if '"' not in q else f"['{q}']"
+    return "".join(one(q) for q in parts)
+
+
+def _spell(parts: list) -> str:
+    """``parts`` (the first a name) written as a variable spec: ``run[1].tip``."""
+    return _tail(parts)[1:]
+
+
 def _load(path: Path) -> tuple[dict, str]:
     import scipy.io
 
@@ -77,11 +91,11 @@ def _pick(path: Path, data: dict, spec: str) -> np.ndarray:
     node = data
     parts = _parts(path, spec)
     for i, p in enumerate(parts):
-        shown = spec if i == len(parts) - 1 else "".join(f".{q}" if isinstance(q, str) else f"[{q}]" for q in parts[:i + 1]).lstrip(".")
+        shown = spec if i == len(parts) - 1 else _spell(parts[:i + 1])
         if isinstance(p, str):
             if isinstance(node, list) and i:  # a struct array (simplify_cells: a list of its elements' dicts)
-                raise DataError(f"{path}: {shown!r}: {shown.rsplit('.', 1)[0]!r} is a struct array of {len(node)} "
-                                f"elements; name one: {shown.rsplit('.', 1)[0]}[k].{p} (k from 0)")
+                raise DataError(f"{path}: {shown!r}: {_spell(parts[:i])!r} is a struct array of {len(node)} "
+                                f"elements; name one: {_spell(parts[:i])}[k]{_tail([p])} (k from 0)")
             if not isinstance(node, dict) or p not in node:
                 have = ", ".join(k for k in node if not k.startswith("__")) if isinstance(node, dict) else "none (not a struct)"
                 raise DataError(f"{path}: no variable {shown!r} (there is: {have})")
