@@ -583,6 +583,29 @@ def test_a_quoted_field_on_a_struct_array_names_the_array_and_the_spelling(workd
         _bad(workdir, "bad.mat", ": 'run' is a struct array of 2 elements; name one: run[k].tip (k from 0)")
 
 
+def test_element_0_of_a_one_element_struct_array_is_read(workdir):
+    """loadmat(simplify_cells=True) squeezes a 1 × 1 struct array to a plain struct, and run[0].tip said "a struct,
+    not a matrix": in MATLAB a struct is a 1 × 1 struct array (run(1).tip is run.tip), so run[0] reads the struct
+    (a plain struct's too); run[1] says that element 0 is the only one."""
+    import scipy.io
+
+    from flexid.ingest.mat import read_mat
+    from flexid.settings import load_config
+
+    t, u, y = _signals()
+    scipy.io.savemat(workdir / "bad.mat", {"run": _struct_array((1,), u=lambda i: u, tip=lambda i: y),
+                                           "logsout": {"tip": 3 * np.asarray(y)}})
+    _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "run[0].u"', y='variable: "run[0].tip"')
+    raw = read_mat(workdir / "bad.mat", load_config(workdir / "rec.yaml")[0].ingest.estimation)
+    np.testing.assert_array_equal(raw.channels["out"], np.asarray(y))
+    _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "run.u"', y='variable: "logsout[0].tip"')
+    raw = read_mat(workdir / "bad.mat", load_config(workdir / "rec.yaml")[0].ingest.estimation)
+    np.testing.assert_array_equal(raw.channels["out"], 3 * np.asarray(y))
+    _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "run[0].u"', y='variable: "run[1].tip"')
+    _bad(workdir, "bad.mat", "'run[1]': a struct, not a matrix (its fields: u, tip); name a field: run.field (a struct "
+         "is a 1 × 1 struct array: run[0] is the struct itself, MATLAB's run(1))")
+
+
 def test_a_matrix_index_past_its_end_says_how_the_matrix_was_read(workdir):
     """name[k] of a matrix wider than tall reads row k (a row per channel): past the end, the message says so,
     with the matrix's shape, instead of counting the columns of the transposed matrix."""

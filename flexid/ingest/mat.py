@@ -3,7 +3,8 @@
 A channel's ``variable`` names a variable (a vector), ``name[k]`` the k-th column (0-based) of a
 matrix with one row per sample (a row per channel is taken too when the matrix is wider than tall),
 or ``struct.field`` a field of a struct (Simulink's "structure with time": ``logsout.signals``), ``array[k].field``
-a field of the k-th element (0-based) of a struct array.
+a field of the k-th element (0-based) of a struct array. A struct is a 1 × 1 struct array, as in MATLAB (``loadmat``
+squeezes a 1 × 1 struct array to a struct, so the two cannot be told apart): ``s[0].field`` is ``s.field``.
 """
 
 from __future__ import annotations
@@ -105,9 +106,13 @@ def _pick(path: Path, data: dict, spec: str) -> np.ndarray:
                 raise DataError(f"{path}: {shown!r}: element {p} does not exist (the struct array has {len(node)})")
             node = node[p]
         else:
-            if isinstance(node, dict):
+            if isinstance(node, dict):  # a struct is a 1 × 1 struct array (MATLAB's s(1) is s; loadmat squeezes it)
+                if p == 0:
+                    continue
+                base = _spell(parts[:i])
                 raise DataError(f"{path}: {shown!r}: a struct, not a matrix (its fields: "
-                                f"{', '.join(k for k in node if not k.startswith('__'))}); name a field: name.field")
+                                f"{', '.join(k for k in node if not k.startswith('__'))}); name a field: {base}.field "
+                                f"(a struct is a 1 × 1 struct array: {base}[0] is the struct itself, MATLAB's {base}(1))")
             a = np.atleast_2d(np.asarray(node))
             wide = a.shape[0] < a.shape[1]  # wider than tall: a row per channel
             if p >= min(a.shape):
