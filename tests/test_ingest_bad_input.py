@@ -606,6 +606,35 @@ def test_element_0_of_a_one_element_struct_array_is_read(workdir):
          "is a 1 × 1 struct array: run[0] is the struct itself, MATLAB's run(1))")
 
 
+def test_a_cell_array_is_named_as_one_and_its_cells_can_be_picked(workdir):
+    """A cell array whose first cell is a struct (loadmat(simplify_cells=True) makes it a list, as a struct array)
+    was called "a struct array of 2 elements; name one: c[k].tip": it is a cell array, its cells c[k] (MATLAB's
+    c{k+1}), a struct cell's field c[k].tip; a cell array of structs of the same fields is one too."""
+    import scipy.io
+
+    from flexid.ingest.mat import read_mat
+    from flexid.settings import load_config
+
+    t, u, y = _signals()
+    c, same = np.empty((2,), dtype=object), np.empty((2,), dtype=object)
+    c[0], c[1] = {"tip": np.asarray(y)}, np.asarray(u)
+    same[0], same[1] = {"tip": np.asarray(y)}, {"tip": 2 * np.asarray(y)}
+    scipy.io.savemat(workdir / "bad.mat", {"c": c, "same": same})
+    hint = "name a cell: {0}[k] (k from 0: MATLAB's {0}{{k+1}})"
+    for name in ("c", "same"):
+        _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "c[1]"', y=f'variable: "{name}.tip"')
+        _bad(workdir, "bad.mat", f"'{name}.tip': '{name}' is a cell array of 2 cells, not a struct array; "
+             f"{hint.format(name)}, a field of a struct cell: {name}[k].tip")
+        _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "c[1]"', y=f'variable: "{name}"')
+        _bad(workdir, "bad.mat", f"variable '{name}' is a cell array of 2 cells; {hint.format(name)}")
+    _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "c[1]"', y='variable: "c[2]"')
+    _bad(workdir, "bad.mat", "'c[2]': cell 2 does not exist (the cell array has 2)")
+    _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "c[1]"', y='variable: "same[1].tip"')
+    raw = read_mat(workdir / "bad.mat", load_config(workdir / "rec.yaml")[0].ingest.estimation)
+    np.testing.assert_array_equal(raw.channels["u"], np.asarray(u))
+    np.testing.assert_array_equal(raw.channels["out"], 2 * np.asarray(y))
+
+
 def test_a_matrix_index_past_its_end_says_how_the_matrix_was_read(workdir):
     """name[k] of a matrix wider than tall reads row k (a row per channel): past the end, the message says so,
     with the matrix's shape, instead of counting the columns of the transposed matrix."""

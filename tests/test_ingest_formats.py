@@ -255,3 +255,53 @@ def test_json_mcap_keys_that_are_not_ascii_identifiers_are_addressed(tmp_path):
     np.testing.assert_array_equal(raw.time, np.arange(n) * 1_000_000 / 1e9)  # whole ns / 1e9
     for name, factor in (("a", 2.0), ("b", 3.0), ("c", 4.0)):
         np.testing.assert_array_equal(raw.channels[name], [factor * v for v in u])
+
+
+def _same_tree(a, b, where="") -> None:
+    """``a`` and ``b`` the same nested dicts, lists and arrays (dtype, shape and values)."""
+    assert type(a) is dict if type(b) is dict else isinstance(a, list) == isinstance(b, list), where
+    if isinstance(b, dict):
+        assert list(a) == list(b), where
+        for k in b:
+            _same_tree(a[k], b[k], f"{where}.{k}")
+    elif isinstance(b, list):
+        assert len(a) == len(b), where
+        for k, (x, y) in enumerate(zip(a, b)):
+            _same_tree(x, y, f"{where}[{k}]")
+    elif isinstance(b, np.ndarray) and b.dtype == object:
+        assert a.shape == b.shape, where
+        for k, (x, y) in enumerate(zip(a.flat, b.flat)):
+            _same_tree(x, y, f"{where}{{{k}}}")
+    else:
+        assert type(a) is type(b) and np.asarray(a).dtype == np.asarray(b).dtype, where
+        np.testing.assert_array_equal(a, b, err_msg=where)
+
+
+def test_the_mat_reader_loads_what_simplify_cells_loads(tmp_path):
+    """flexid's .mat reader tells struct arrays from cell arrays (a struct_as_record load, simplified by
+    flexid.ingest.mat), which loadmat(simplify_cells=True) does not; everything else is what that gave."""
+    import scipy.io
+
+    from flexid.ingest.mat import _load
+
+    rng = np.random.default_rng(1)
+    v = rng.standard_normal(7)
+    runs = np.zeros((3,), dtype=[("u", object), ("tip", object)])
+    one = np.zeros((1,), dtype=[("u", object), ("tip", object)])
+    for r in (*runs, *one):
+        r["u"], r["tip"] = v, 2 * v
+    cells = {name: np.empty((n,), dtype=object) for name, n in (("nums", 3), ("vecs", 2), ("first_struct", 3),
+                                                                ("structs", 2), ("texts", 2))}
+    cells["nums"][:] = [1.0, 2.0, 3.0]
+    cells["vecs"][0], cells["vecs"][1] = v, 3 * v
+    cells["structs"][0], cells["structs"][1] = {"tip": v}, {"tip": -v}
+    cells["first_struct"][0], cells["first_struct"][1], cells["first_struct"][2] = {"tip": v}, v, cells["structs"]
+    cells["texts"][:] = ["a", "bc"]
+    grid = np.empty((2, 2), dtype=object)
+    grid[:] = [[1.0, 2.0], [3.0, 4.0]]
+    scipy.io.savemat(tmp_path / "all.mat", {
+        "x": 1.5, "v": v, "row": v[None, :], "m": rng.standard_normal((5, 3)), "i16": np.arange(4, dtype=np.int16),
+        "b": np.array([True, False]), "z": v * 1j, "s": "text", "empty": np.zeros((0, 0)),
+        "st": {"a": v, "inner": {"b": 2 * v}, "arr": runs, "c": cells["first_struct"]},
+        "runs": runs, "one": one, "grid": grid, **cells})
+    _same_tree(_load(tmp_path / "all.mat")[0], scipy.io.loadmat(tmp_path / "all.mat", simplify_cells=True))

@@ -4,7 +4,10 @@ A channel's ``variable`` names a variable (a vector), ``name[k]`` the k-th colum
 matrix with one row per sample (a row per channel is taken too when the matrix is wider than tall),
 or ``struct.field`` a field of a struct (Simulink's "structure with time": ``logsout.signals``), ``array[k].field``
 a field of the k-th element (0-based) of a struct array. A struct is a 1 × 1 struct array, as in MATLAB (``loadmat``
-squeezes a 1 × 1 struct array to a struct, so the two cannot be told apart): ``s[0].field`` is ``s.field``.
+squeezes a 1 × 1 struct array to a struct, so the two cannot be told apart): ``s[0].field`` is ``s.field``. A cell
+array whose first cell is a struct is read cell by cell (``c[k]``, MATLAB's ``c{k+1}``; ``c[k].field``), and named a
+cell array, not a struct array (the file is read with ``struct_as_record=True``, where the two differ, and simplified
+as ``simplify_cells=True`` would); a cell array of numbers is read as a matrix.
 """
 
 from __future__ import annotations
@@ -47,7 +50,8 @@ def _load(path: Path) -> tuple[dict, str]:
     import scipy.io
 
     try:
-        return scipy.io.loadmat(path, simplify_cells=True), "v5"
+        data = scipy.io.loadmat(path, squeeze_me=True, struct_as_record=True)
+        return {k: _simplify(v) for k, v in data.items()}, "v5"
     except NotImplementedError:  # v7.3: an HDF5 file with MATLAB's 512-byte header
         return _load_h5(path), "v7.3"
     except (scipy.io.matlab.MatReadError, ValueError, TypeError, OSError, IndexError, KeyError, struct.error) as exc:
@@ -55,6 +59,36 @@ def _load(path: Path) -> tuple[dict, str]:
         if _is_hdf5(path):  # HDF5 without MATLAB's header (h5py, other tools)
             return _load_h5(path), "v7.3"
         raise DataError(f"{path}: not a readable MATLAB .mat file ({type(exc).__name__}: {exc})") from None
+
+
+class _Structs(list):
+    """A struct array's elements (dicts), as ``loadmat(simplify_cells=True)`` makes it: a list."""
+
+
+class _Cells(list):
+    """The cells of a cell array whose first cell is a struct: ``simplify_cells`` makes it a list too, so a cell
+    array of structs of the same fields could not be told from a struct array."""
+
+
+def _is_struct(x) -> bool:
+    return isinstance(x, (np.ndarray, np.void)) and x.dtype.names is not None
+
+
+def _simplify(x):
+    """``loadmat(simplify_cells=True)``'s nested dicts and lists, from a ``struct_as_record=True`` load (the same
+    arrays: only structs are read differently), with struct arrays and cell arrays told apart.
+
+    A struct → a dict, a 1-D struct array → :class:`_Structs`, a cell array whose first cell is a struct →
+    :class:`_Cells` of its simplified cells; anything else as loaded (a cell array of numbers stays an object array).
+    """
+    if _is_struct(x) and x.ndim == 0:
+        rec = x[()] if isinstance(x, np.ndarray) else x
+        return {n: _simplify(rec[n]) for n in x.dtype.names}
+    if _is_struct(x) and x.ndim == 1:
+        return _Structs(_simplify(e) for e in x)
+    if isinstance(x, np.ndarray) and x.dtype == object and x.ndim and x.size and _is_struct(x[0]) and x[0].ndim == 0:
+        return _Cells(_simplify(e) for e in x)
+    return x
 
 
 def _is_hdf5(path: Path) -> bool:
@@ -88,45 +122,81 @@ def _load_h5(path: Path) -> dict:
         return walk(f)
 
 
+def _kind(node) -> str:
+    """What a struct array or a cell array is, for a message: "a struct array of 2 elements"."""
+    return f"a cell array of {len(node)} cells" if isinstance(node, _Cells) else f"a struct array of {len(node)} elements"
+
+
+def _name_one(node, base: str, field: str) -> str:
+    """How to name one element (``field``: what follows it, ``.tip``) of the struct or cell array ``base``."""
+    if isinstance(node, _Cells):
+        return f"name a cell: {base}[k] (k from 0: MATLAB's {base}{{k+1}})" + (
+            f", a field of a struct cell: {base}[k]{field}" if field != ".field" else "")
+    return f"name one: {base}[k]{field} (k from 0)"
+
+
+def _field(path: Path, node, parts: list, i: int, shown: str):
+    """``node``'s field ``parts[i]``."""
+    p, base = parts[i], _spell(parts[:i])
+    if isinstance(node, list) and i:  # a struct or cell array (simplify_cells: a list of its elements)
+        what = _kind(node) + (", not a struct array" if isinstance(node, _Cells) else "")
+        raise DataError(f"{path}: {shown!r}: {base!r} is {what}; {_name_one(node, base, _tail([p]))}")
+    if not isinstance(node, dict) or p not in node:
+        have = ", ".join(k for k in node if not k.startswith("__")) if isinstance(node, dict) else "none (not a struct)"
+        raise DataError(f"{path}: no variable {shown!r} (there is: {have})")
+    return node[p]
+
+
+def _element(path: Path, node: list, p: int, shown: str):
+    """Element (or cell) ``p`` of a struct (or cell) array."""
+    if p >= len(node):
+        what = ("cell", "the cell array") if isinstance(node, _Cells) else ("element", "the struct array")
+        raise DataError(f"{path}: {shown!r}: {what[0]} {p} does not exist ({what[1]} has {len(node)})")
+    return node[p]
+
+
+def _column(path: Path, node, parts: list, i: int, shown: str):
+    """Column (or row, of a matrix wider than tall) ``parts[i]`` of a matrix; element 0 of a struct is the struct."""
+    p = parts[i]
+    if isinstance(node, dict):  # a struct is a 1 × 1 struct array (MATLAB's s(1) is s; loadmat squeezes it)
+        if p == 0:
+            return node
+        base = _spell(parts[:i])
+        raise DataError(f"{path}: {shown!r}: a struct, not a matrix (its fields: "
+                        f"{', '.join(k for k in node if not k.startswith('__'))}); name a field: {base}.field "
+                        f"(a struct is a 1 × 1 struct array: {base}[0] is the struct itself, MATLAB's {base}(1))")
+    a = np.atleast_2d(np.asarray(node))
+    wide = a.shape[0] < a.shape[1]  # wider than tall: a row per channel
+    if p >= min(a.shape):
+        how = (f"{a.shape[0]} × {a.shape[1]}, wider than tall: taken as {a.shape[0]} channel rows of "
+               f"{a.shape[1]} samples" if wide else f"{a.shape[0]} × {a.shape[1]}: {a.shape[1]} columns")
+        raise DataError(f"{path}: {shown!r}: {'row' if wide else 'column'} {p} does not exist (the matrix is "
+                        f"{how})")
+    a = a.T if wide else a
+    return a[:, p]
+
+
 def _pick(path: Path, data: dict, spec: str) -> np.ndarray:
     node = data
     parts = _parts(path, spec)
     for i, p in enumerate(parts):
         shown = spec if i == len(parts) - 1 else _spell(parts[:i + 1])
         if isinstance(p, str):
-            if isinstance(node, list) and i:  # a struct array (simplify_cells: a list of its elements' dicts)
-                raise DataError(f"{path}: {shown!r}: {_spell(parts[:i])!r} is a struct array of {len(node)} "
-                                f"elements; name one: {_spell(parts[:i])}[k]{_tail([p])} (k from 0)")
-            if not isinstance(node, dict) or p not in node:
-                have = ", ".join(k for k in node if not k.startswith("__")) if isinstance(node, dict) else "none (not a struct)"
-                raise DataError(f"{path}: no variable {shown!r} (there is: {have})")
-            node = node[p]
-        elif isinstance(node, list):  # an element of a struct array, 0-based
-            if p >= len(node):
-                raise DataError(f"{path}: {shown!r}: element {p} does not exist (the struct array has {len(node)})")
-            node = node[p]
+            node = _field(path, node, parts, i, shown)
+        elif isinstance(node, list):  # an element of a struct array (a cell of a cell array), 0-based
+            node = _element(path, node, p, shown)
         else:
-            if isinstance(node, dict):  # a struct is a 1 × 1 struct array (MATLAB's s(1) is s; loadmat squeezes it)
-                if p == 0:
-                    continue
-                base = _spell(parts[:i])
-                raise DataError(f"{path}: {shown!r}: a struct, not a matrix (its fields: "
-                                f"{', '.join(k for k in node if not k.startswith('__'))}); name a field: {base}.field "
-                                f"(a struct is a 1 × 1 struct array: {base}[0] is the struct itself, MATLAB's {base}(1))")
-            a = np.atleast_2d(np.asarray(node))
-            wide = a.shape[0] < a.shape[1]  # wider than tall: a row per channel
-            if p >= min(a.shape):
-                how = (f"{a.shape[0]} × {a.shape[1]}, wider than tall: taken as {a.shape[0]} channel rows of "
-                       f"{a.shape[1]} samples" if wide else f"{a.shape[0]} × {a.shape[1]}: {a.shape[1]} columns")
-                raise DataError(f"{path}: {shown!r}: {'row' if wide else 'column'} {p} does not exist (the matrix is "
-                                f"{how})")
-            a = a.T if wide else a
-            node = a[:, p]
-    if isinstance(node, (dict, list)):  # a struct or a struct array where a channel's vector was wanted
-        what = (f"a struct (its fields: {', '.join(k for k in node if not k.startswith('__'))}); name a field: "
-                f"{spec}.field" if isinstance(node, dict) else f"a struct array of {len(node)} elements; name one: "
-                f"{spec}[k].field (k from 0)")
-        raise DataError(f"{path}: variable {spec!r} is {what}")
+            node = _column(path, node, parts, i, shown)
+    return _vector(path, node, spec)
+
+
+def _vector(path: Path, node, spec: str) -> np.ndarray:
+    """The picked ``node`` as a channel's vector."""
+    if isinstance(node, dict):  # a struct or a struct array where a channel's vector was wanted
+        raise DataError(f"{path}: variable {spec!r} is a struct (its fields: "
+                        f"{', '.join(k for k in node if not k.startswith('__'))}); name a field: {spec}.field")
+    if isinstance(node, list):
+        raise DataError(f"{path}: variable {spec!r} is {_kind(node)}; {_name_one(node, spec, '.field')}")
     if np.iscomplexobj(node):  # numpy's cast would drop the imaginary part (with a ComplexWarning on stderr)
         raise DataError(f"{path}: variable {spec!r} is complex; a channel is real: save real({spec}) or abs({spec}) "
                         f"as a variable of its own")
