@@ -635,6 +635,29 @@ def test_a_cell_array_is_named_as_one_and_its_cells_can_be_picked(workdir):
     np.testing.assert_array_equal(raw.channels["out"], 2 * np.asarray(y))
 
 
+def test_a_2d_struct_array_is_named_by_its_shape_and_its_elements_can_be_picked(workdir):
+    """A 2 × 3 struct array said "no variable 'grid.tip' (there is: none (not a struct))": it is named a 2 × 3
+    struct array, and grid[i][j].tip reads MATLAB's grid(i+1, j+1).tip."""
+    import scipy.io
+
+    from flexid.ingest.mat import read_mat
+    from flexid.settings import load_config
+
+    t, u, y = _signals()
+    grid = _struct_array((2, 3), u=lambda ij: u, tip=lambda ij: (10 * ij[0] + ij[1]) * np.asarray(y))
+    scipy.io.savemat(workdir / "bad.mat", {"grid": grid})
+    shape = "i from 0 to 1, j from 0 to 2: MATLAB's grid(i+1, j+1)"
+    _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "grid[0][0].u"', y='variable: "grid.tip"')
+    _bad(workdir, "bad.mat", f"'grid.tip': 'grid' is a 2 × 3 struct array; name one element: grid[i][j].tip ({shape})")
+    _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "grid[0][0].u"', y='variable: "grid"')
+    _bad(workdir, "bad.mat", f"variable 'grid' is a 2 × 3 struct array; name one element: grid[i][j].field ({shape})")
+    _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "grid[0][0].u"', y='variable: "grid[2]"')
+    _bad(workdir, "bad.mat", "'grid[2]': row 2 does not exist (the struct array is 2 × 3)")
+    _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "grid[0][0].u"', y='variable: "grid[1][2].tip"')
+    raw = read_mat(workdir / "bad.mat", load_config(workdir / "rec.yaml")[0].ingest.estimation)
+    np.testing.assert_array_equal(raw.channels["out"], 12 * np.asarray(y))
+
+
 def test_a_matrix_index_past_its_end_says_how_the_matrix_was_read(workdir):
     """name[k] of a matrix wider than tall reads row k (a row per channel): past the end, the message says so,
     with the matrix's shape, instead of counting the columns of the transposed matrix."""

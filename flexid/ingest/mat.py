@@ -4,7 +4,9 @@ A channel's ``variable`` names a variable (a vector), ``name[k]`` the k-th colum
 matrix with one row per sample (a row per channel is taken too when the matrix is wider than tall),
 or ``struct.field`` a field of a struct (Simulink's "structure with time": ``logsout.signals``), ``array[k].field``
 a field of the k-th element (0-based) of a struct array. A struct is a 1 × 1 struct array, as in MATLAB (``loadmat``
-squeezes a 1 × 1 struct array to a struct, so the two cannot be told apart): ``s[0].field`` is ``s.field``. A cell
+squeezes a 1 × 1 struct array to a struct, so the two cannot be told apart): ``s[0].field`` is ``s.field``; an n-D
+struct array is indexed once per dimension (a 2 × 3 one: ``grid[i][j].field``, MATLAB's ``grid(i+1, j+1).field``;
+``grid[i]`` is its row i, a struct array of 3). A cell
 array whose first cell is a struct is read cell by cell (``c[k]``, MATLAB's ``c{k+1}``; ``c[k].field``), and named a
 cell array, not a struct array (the file is read with ``struct_as_record=True``, where the two differ, and simplified
 as ``simplify_cells=True`` would); a cell array of numbers is read as a matrix.
@@ -62,7 +64,12 @@ def _load(path: Path) -> tuple[dict, str]:
 
 
 class _Structs(list):
-    """A struct array's elements (dicts), as ``loadmat(simplify_cells=True)`` makes it: a list."""
+    """A struct array's elements (dicts), as ``loadmat(simplify_cells=True)`` makes a 1-D one: a list; an n-D one's
+    are its rows (each a struct array of ``shape[1:]``), so ``grid[i][j]`` is MATLAB's ``grid(i+1, j+1)``."""
+
+    def __init__(self, items, shape: tuple):
+        super().__init__(items)
+        self.shape = shape
 
 
 class _Cells(list):
@@ -78,14 +85,15 @@ def _simplify(x):
     """``loadmat(simplify_cells=True)``'s nested dicts and lists, from a ``struct_as_record=True`` load (the same
     arrays: only structs are read differently), with struct arrays and cell arrays told apart.
 
-    A struct → a dict, a 1-D struct array → :class:`_Structs`, a cell array whose first cell is a struct →
+    A struct → a dict, a struct array → :class:`_Structs` (``simplify_cells`` left an n-D one an object array of
+    ``mat_struct``), a cell array whose first cell is a struct →
     :class:`_Cells` of its simplified cells; anything else as loaded (a cell array of numbers stays an object array).
     """
     if _is_struct(x) and x.ndim == 0:
         rec = x[()] if isinstance(x, np.ndarray) else x
         return {n: _simplify(rec[n]) for n in x.dtype.names}
-    if _is_struct(x) and x.ndim == 1:
-        return _Structs(_simplify(e) for e in x)
+    if _is_struct(x):
+        return _Structs((_simplify(e) for e in x), x.shape)
     if isinstance(x, np.ndarray) and x.dtype == object and x.ndim and x.size and _is_struct(x[0]) and x[0].ndim == 0:
         return _Cells(_simplify(e) for e in x)
     return x
@@ -123,8 +131,12 @@ def _load_h5(path: Path) -> dict:
 
 
 def _kind(node) -> str:
-    """What a struct array or a cell array is, for a message: "a struct array of 2 elements"."""
-    return f"a cell array of {len(node)} cells" if isinstance(node, _Cells) else f"a struct array of {len(node)} elements"
+    """What a struct array or a cell array is, for a message: "a struct array of 2 elements", "a 2 × 3 struct array"."""
+    if isinstance(node, _Cells):
+        return f"a cell array of {len(node)} cells"
+    if len(node.shape) > 1:
+        return f"a {' × '.join(map(str, node.shape))} struct array"
+    return f"a struct array of {len(node)} elements"
 
 
 def _name_one(node, base: str, field: str) -> str:
@@ -132,6 +144,11 @@ def _name_one(node, base: str, field: str) -> str:
     if isinstance(node, _Cells):
         return f"name a cell: {base}[k] (k from 0: MATLAB's {base}{{k+1}})" + (
             f", a field of a struct cell: {base}[k]{field}" if field != ".field" else "")
+    if len(node.shape) > 1:
+        ix = "ijklmn"[:len(node.shape)]
+        return (f"name one element: {base}{''.join(f'[{c}]' for c in ix)}{field} ("
+                f"{', '.join(f'{c} from 0 to {n - 1}' for c, n in zip(ix, node.shape))}: MATLAB's "
+                f"{base}({', '.join(f'{c}+1' for c in ix)}))")
     return f"name one: {base}[k]{field} (k from 0)"
 
 
@@ -150,6 +167,9 @@ def _field(path: Path, node, parts: list, i: int, shown: str):
 def _element(path: Path, node: list, p: int, shown: str):
     """Element (or cell) ``p`` of a struct (or cell) array."""
     if p >= len(node):
+        if isinstance(node, _Structs) and len(node.shape) > 1:
+            raise DataError(f"{path}: {shown!r}: row {p} does not exist (the struct array is "
+                            f"{' × '.join(map(str, node.shape))})")
         what = ("cell", "the cell array") if isinstance(node, _Cells) else ("element", "the struct array")
         raise DataError(f"{path}: {shown!r}: {what[0]} {p} does not exist ({what[1]} has {len(node)})")
     return node[p]
