@@ -562,6 +562,102 @@ def test_a_struct_array_is_named_as_one_and_its_elements_can_be_picked(workdir):
     np.testing.assert_array_equal(raw.channels["out"], 2 * np.asarray(y))
 
 
+def _struct_array(shape, **fields):
+    """A MATLAB struct array of ``shape`` for savemat: ``fields`` name -> a function of the element's index."""
+    out = np.zeros(shape, dtype=[(name, object) for name in fields])
+    for idx in np.ndindex(*shape):
+        for name, value in fields.items():
+            out[idx][name] = np.asarray(value(idx))
+    return out
+
+
+def test_a_quoted_field_on_a_struct_array_names_the_array_and_the_spelling(workdir):
+    """run['tip'] (a field quoted as flexid.ingest.field_path allows) on a struct array said "'run['tip']' is a
+    struct array of 2 elements; name one: run['tip'][k].tip": the array is run, the spelling run[k].tip."""
+    import scipy.io
+
+    t, u, y = _signals()
+    scipy.io.savemat(workdir / "bad.mat", {"run": _struct_array((2,), u=lambda i: u, tip=lambda i: y)})
+    for spec in ("\"run['tip']\"", "'run[\"tip\"]'"):
+        _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "run[0].u"', y=f"variable: {spec}")
+        _bad(workdir, "bad.mat", ": 'run' is a struct array of 2 elements; name one: run[k].tip (k from 0)")
+
+
+def test_element_0_of_a_one_element_struct_array_is_read(workdir):
+    """loadmat(simplify_cells=True) squeezes a 1 × 1 struct array to a plain struct, and run[0].tip said "a struct,
+    not a matrix": in MATLAB a struct is a 1 × 1 struct array (run(1).tip is run.tip), so run[0] reads the struct
+    (a plain struct's too); run[1] says that element 0 is the only one."""
+    import scipy.io
+
+    from flexid.ingest.mat import read_mat
+    from flexid.settings import load_config
+
+    t, u, y = _signals()
+    scipy.io.savemat(workdir / "bad.mat", {"run": _struct_array((1,), u=lambda i: u, tip=lambda i: y),
+                                           "logsout": {"tip": 3 * np.asarray(y)}})
+    _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "run[0].u"', y='variable: "run[0].tip"')
+    raw = read_mat(workdir / "bad.mat", load_config(workdir / "rec.yaml")[0].ingest.estimation)
+    np.testing.assert_array_equal(raw.channels["out"], np.asarray(y))
+    _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "run.u"', y='variable: "logsout[0].tip"')
+    raw = read_mat(workdir / "bad.mat", load_config(workdir / "rec.yaml")[0].ingest.estimation)
+    np.testing.assert_array_equal(raw.channels["out"], 3 * np.asarray(y))
+    _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "run[0].u"', y='variable: "run[1].tip"')
+    _bad(workdir, "bad.mat", "'run[1]': a struct, not a matrix (its fields: u, tip); name a field: run.field (a struct "
+         "is a 1 × 1 struct array: run[0] is the struct itself, MATLAB's run(1))")
+
+
+def test_a_cell_array_is_named_as_one_and_its_cells_can_be_picked(workdir):
+    """A cell array whose first cell is a struct (loadmat(simplify_cells=True) makes it a list, as a struct array)
+    was called "a struct array of 2 elements; name one: c[k].tip": it is a cell array, its cells c[k] (MATLAB's
+    c{k+1}), a struct cell's field c[k].tip; a cell array of structs of the same fields is one too."""
+    import scipy.io
+
+    from flexid.ingest.mat import read_mat
+    from flexid.settings import load_config
+
+    t, u, y = _signals()
+    c, same = np.empty((2,), dtype=object), np.empty((2,), dtype=object)
+    c[0], c[1] = {"tip": np.asarray(y)}, np.asarray(u)
+    same[0], same[1] = {"tip": np.asarray(y)}, {"tip": 2 * np.asarray(y)}
+    scipy.io.savemat(workdir / "bad.mat", {"c": c, "same": same})
+    hint = "name a cell: {0}[k] (k from 0: MATLAB's {0}{{k+1}})"
+    for name in ("c", "same"):
+        _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "c[1]"', y=f'variable: "{name}.tip"')
+        _bad(workdir, "bad.mat", f"'{name}.tip': '{name}' is a cell array of 2 cells, not a struct array; "
+             f"{hint.format(name)}, a field of a struct cell: {name}[k].tip")
+        _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "c[1]"', y=f'variable: "{name}"')
+        _bad(workdir, "bad.mat", f"variable '{name}' is a cell array of 2 cells; {hint.format(name)}")
+    _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "c[1]"', y='variable: "c[2]"')
+    _bad(workdir, "bad.mat", "'c[2]': cell 2 does not exist (the cell array has 2)")
+    _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "c[1]"', y='variable: "same[1].tip"')
+    raw = read_mat(workdir / "bad.mat", load_config(workdir / "rec.yaml")[0].ingest.estimation)
+    np.testing.assert_array_equal(raw.channels["u"], np.asarray(u))
+    np.testing.assert_array_equal(raw.channels["out"], 2 * np.asarray(y))
+
+
+def test_a_2d_struct_array_is_named_by_its_shape_and_its_elements_can_be_picked(workdir):
+    """A 2 × 3 struct array said "no variable 'grid.tip' (there is: none (not a struct))": it is named a 2 × 3
+    struct array, and grid[i][j].tip reads MATLAB's grid(i+1, j+1).tip."""
+    import scipy.io
+
+    from flexid.ingest.mat import read_mat
+    from flexid.settings import load_config
+
+    t, u, y = _signals()
+    grid = _struct_array((2, 3), u=lambda ij: u, tip=lambda ij: (10 * ij[0] + ij[1]) * np.asarray(y))
+    scipy.io.savemat(workdir / "bad.mat", {"grid": grid})
+    shape = "i from 0 to 1, j from 0 to 2: MATLAB's grid(i+1, j+1)"
+    _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "grid[0][0].u"', y='variable: "grid.tip"')
+    _bad(workdir, "bad.mat", f"'grid.tip': 'grid' is a 2 × 3 struct array; name one element: grid[i][j].tip ({shape})")
+    _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "grid[0][0].u"', y='variable: "grid"')
+    _bad(workdir, "bad.mat", f"variable 'grid' is a 2 × 3 struct array; name one element: grid[i][j].field ({shape})")
+    _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "grid[0][0].u"', y='variable: "grid[2]"')
+    _bad(workdir, "bad.mat", "'grid[2]': row 2 does not exist (the struct array is 2 × 3)")
+    _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "grid[0][0].u"', y='variable: "grid[1][2].tip"')
+    raw = read_mat(workdir / "bad.mat", load_config(workdir / "rec.yaml")[0].ingest.estimation)
+    np.testing.assert_array_equal(raw.channels["out"], 12 * np.asarray(y))
+
+
 def test_a_matrix_index_past_its_end_says_how_the_matrix_was_read(workdir):
     """name[k] of a matrix wider than tall reads row k (a row per channel): past the end, the message says so,
     with the matrix's shape, instead of counting the columns of the transposed matrix."""
