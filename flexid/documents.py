@@ -8,7 +8,6 @@ status key (``stable``, ``diverged``, ``settled`` ...). Coefficients and gains a
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from typing import Annotated, Any, Optional
 
@@ -532,14 +531,39 @@ def parse_document(stage: str, key: str, doc: Any) -> BaseModel | None:
     return model.model_validate(doc)
 
 
-def check_written(stage: str, key: str, data: bytes) -> bytes:
-    """``data``, the JSON artifact ``key`` of ``stage`` about to be written (``StageOutput.write_document``), once
-    it is valid as its readers read it (:func:`parse_document`): a stage never commits a file they would refuse
-    (a defect of flexid's, hence a ``RuntimeError`` in pydantic's words, exit 1)."""
+def built(stage: str, key: str, fields: dict) -> Document:
+    """The document of the JSON artifact ``key`` of ``stage``, built from the values the stage computed, for
+    ``StageOutput.write_document``; tune's :class:`Result` gets a controller entry per optimiser (as read).
+
+    Parameters
+    ----------
+    fields
+        The document's keys as JSON values (:func:`flexid.store.encoding.json_safe`: lists, Python numbers, a
+        non-finite number as None), in the units :mod:`flexid.documents` states per key (s, Hz, N m, m ...).
+
+    Raises
+    ------
+    RuntimeError
+        ``fields`` make a document its readers would refuse (a defect of flexid's, exit 1), in pydantic's words.
+    ValueError
+        No document describes ``key`` (it is written with ``StageOutput.write_json``).
+    """
     if (stage, key) not in DOCUMENTS:
         raise ValueError(f"{stage} {key}: no document describes it (DOCUMENTS); write it with write_json")
     try:
-        parse_document(stage, key, json.loads(data))
+        return parse_document(stage, key, fields)
     except ValidationError as exc:
         raise RuntimeError(f"{stage} would write a {key} document its readers refuse: {exc}") from None
-    return data
+
+
+def check_written(stage: str, key: str, doc: Any) -> Document:
+    """``doc``, about to be written as the JSON artifact ``key`` of ``stage`` (``StageOutput.write_document``), once
+    it is the document :data:`DOCUMENTS` names for it (:func:`built`, or evaluate's :class:`Report`): a dict or
+    another model is a defect of flexid's (``TypeError``, exit 1); an artifact without a document a ``ValueError``."""
+    model = DOCUMENTS.get((stage, key))
+    if model is None:
+        raise ValueError(f"{stage} {key}: no document describes it (DOCUMENTS); write it with write_json")
+    if not isinstance(doc, model):
+        raise TypeError(f"{stage} {key}: write_document takes a {model.__name__} document (flexid.documents.built), "
+                        f"got {type(doc).__name__}")
+    return doc

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+from flexid.documents import built
 from flexid.errors import UpstreamError
 from flexid.settings import validate_config
 from flexid.store.commit import stage_output
@@ -243,13 +244,24 @@ def test_a_sealed_file_is_committed_with_the_hash_of_its_final_bytes(tmp_path):
 
 
 def test_a_document_its_readers_would_refuse_is_never_written(tmp_path):
-    """write_document validates as read_document reads: a model.json without its coefficients (a flexid defect)
-    raises naming the keys, and the stage commits nothing; an artifact without a document is refused by name."""
+    """A stage writes the document it built (flexid.documents.built): fields its readers would refuse (a model.json
+    without its coefficients, a flexid defect) raise naming the keys before anything is written; write_document
+    refuses a dict or another artifact's document, naming the stage, the key and the type it got; the stage
+    commits nothing. An artifact without a document is refused by name."""
     run, config = _run(tmp_path), validate_config({})
     with pytest.raises(RuntimeError, match=r"identify would write a model document its readers refuse: \d+ validation errors[\s\S]*\na\n  Field required"):
         with stage_output(run, "identify", config, []) as out:
-            out.write_document("model", {"order": 2, "sample_time": 0.01, "b": [0.1, 0.2]})
+            out.write_document("model", built("identify", "model", {"order": 2, "sample_time": 0.01, "b": [0.1, 0.2]}))
+    beam = {"length": 0.9, "flexural_rigidity": 3.7, "mass_per_length": 0.16, "hub_inertia": 5.9e-4, "payload_mass": 0.0}
+    summary = built("simulate", "summary", {"natural_frequencies_hz": [13.2], "sample_time": 2e-5, "samples": 10,
+                                            "lambda_squared": 1.0, "rigid_body_inertia": 0.04, "sections": 20, "beam": beam})
+    for wrong in ({"order": 2, "sample_time": 0.01, "b": [0.1, 0.2]}, summary):
+        with pytest.raises(TypeError, match=f"identify model: write_document takes a Model document .*, got {type(wrong).__name__}$"):
+            with stage_output(run, "identify", config, []) as out:
+                out.write_document("model", wrong)
     assert not (tmp_path / "runs").exists() or _listing(tmp_path / "runs") == []
-    with pytest.raises(ValueError, match="no document describes it"):
-        with stage_output(run, "export", config, []) as out:
-            out.write_document("controller", {})
+    for write in (lambda out: out.write_document("controller", summary), lambda out: built("export", "controller", {})):
+        with pytest.raises(ValueError, match="export controller: no document describes it"):
+            with stage_output(run, "export", config, []) as out:
+                write(out)
+    assert not (tmp_path / "runs").exists() or _listing(tmp_path / "runs") == []

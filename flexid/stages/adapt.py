@@ -30,7 +30,7 @@ from flexid.control.adaptive import (
 )
 from flexid.control.robust import fd_plant, frequency_grid
 from flexid.control.tuning import BeamSource, fd_hold, tune_controller
-from flexid.documents import Model, Result, Summary
+from flexid.documents import Model, Result, Summary, built
 from flexid.errors import ConfigError, DataError, UpstreamError
 from flexid.ident.arx import ArxModel
 from flexid.ident.online import ArxRegressor, butterworth_highpass, butterworth_lowpass
@@ -39,6 +39,7 @@ from flexid.plant.payload import PayloadChange, schedule
 from flexid.stages import StageContext
 from flexid.stages.adapt_report import must_show, render_markdown
 from flexid.store.catalog import STAGES
+from flexid.store.encoding import json_safe
 from flexid.text import moves_text
 
 STAGE = "adapt"
@@ -88,7 +89,7 @@ def run(ctx: StageContext) -> None:
     with ctx.output(STAGE, inputs) as out:
         _figures(out, ctx.plots(STAGE), report, fixed, adaptive, setup)
         _trace(ctx, out, fixed, adaptive)
-        out.write_document("report", report)
+        out.write_document("report", built(STAGE, "report", json_safe(report)))
         out.artifact("report_md").write_text(render_markdown(report), encoding="utf-8")
     ms = report["must_show"]
     ctx.echo(f"adapt: {len(adaptive.updates)} update(s); residual after the change {ms['residual_ratio_text']}; "

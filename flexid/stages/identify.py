@@ -26,7 +26,7 @@ import numpy as np
 from pydantic import BaseModel
 
 from flexid.decades import decade, decade_unit, in_decades
-from flexid.documents import Recording, Summary
+from flexid.documents import Recording, Summary, built
 from flexid.errors import ConfigError, DataError
 from flexid.ident import validation as sysid
 from flexid.ident.arx import MODE_DAMPING_MAX, lightly_damped_modes
@@ -41,6 +41,7 @@ from flexid.ident.workflow import (
 from flexid.plots.lines import SPECTRUM_MODES
 from flexid.stages import StageContext
 from flexid.store import catalog
+from flexid.store.encoding import json_safe
 from flexid.store.mcap import SIGNAL_FIELDS, read_signals, sample_time_ns, write_signals
 from flexid.text import MISSING, number
 
@@ -264,7 +265,7 @@ def _write(ctx: StageContext, out, result: Sweep, cfg, summary: Summary | Record
         m.write_messages("/parameters", ParameterSnapshot, _parameter_messages(result, sample_time_ns(data.sample_time)),
                          units={"t": "s", "a": "1 (normalised)", "b": "1 (normalised)"})
         m.finish()
-    out.write_document("model", model_dict(result, cfg, natural, units))
+    out.write_document("model", built(STAGE, "model", json_safe(model_dict(result, cfg, natural, units))))
 
 
 def _plots(plots, out, result: Sweep, t_val, y_val, y1, ysim, unit, natural, cfg, summary, units) -> None:

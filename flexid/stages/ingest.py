@@ -25,13 +25,14 @@ from pathlib import Path
 
 import numpy as np
 
+from flexid.documents import built
 from flexid.errors import ConfigError, DataError
 from flexid.ingest import analysis, read_recording
 from flexid.ingest.process import Record, detrended, split, to_record
 from flexid.plots.lines import envelope_curves
 from flexid.settings.ingest import Recording
 from flexid.stages import StageContext
-from flexid.store.encoding import sha256_file
+from flexid.store.encoding import json_safe, sha256_file
 from flexid.store.mcap import write_signals
 
 STAGE = "ingest"
@@ -268,7 +269,7 @@ def run(ctx: StageContext) -> None:
                 write_signals(m, "/signals", "Signals", {"t": r.t, **r.channels}, ts, doc=doc, known=_fields(units))
                 m.finish()
             out.seal(path)  # its fsync and sha256 (0.05 s) while the plot process still draws
-        out.write_document("summary", summary)
+        out.write_document("summary", built(STAGE, "summary", json_safe(summary)))
     band = summary["excited_band_hz"]
     shown = f"{band['low_hz']:.3g}–{band['high_hz']:.3g} Hz" if band.get("low_hz") is not None else "none"
     ctx.echo(f"ingest: {rec.t.size} samples at {ts:g} s ({', '.join(rec.channels)}), jitter "

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from flexid.documents import built
 from flexid.errors import ConfigError
 from flexid.plant.beam import build_fd_model, max_stable_time_step
 from flexid.plant.excitation import (
@@ -28,6 +29,7 @@ from flexid.plant.excitation import (
 )
 from flexid.plots.lines import SPECTRUM_MODES
 from flexid.stages import StageContext
+from flexid.store.encoding import json_safe
 from flexid.store.mcap import SIGNAL_FIELDS, write_signals
 
 STAGE = "simulate"
@@ -96,7 +98,7 @@ def run(ctx: StageContext) -> None:
                      summary["torque"].get("band_hz"), bar)
             _write_records(ctx, out, columns, val_columns, dt)
             bar.update()
-            out.write_document("summary", summary)
+            out.write_document("summary", built(STAGE, "summary", json_safe(summary)))
     shown = ", ".join(f"{f:.2f}" for f in model.natural_frequencies_hz[:4])
     ctx.echo_committed(STAGE, f"simulate: {n} samples at {dt:g} s, λ² = {model.lambda_squared:.4g}, modes {shown} Hz "
                               f"-> {ctx.run.stage_dir(STAGE)}")

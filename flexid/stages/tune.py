@@ -25,7 +25,7 @@ from pydantic import BaseModel
 
 from flexid.control.pid import PIDStructure
 from flexid.control.tuning import BeamSource, tune_controller
-from flexid.documents import Model
+from flexid.documents import Model, built
 from flexid.errors import ConfigError, UpstreamError
 from flexid.optim import OPTIMIZERS
 from flexid.plots.style import Palette
@@ -187,7 +187,7 @@ def run(ctx: StageContext) -> None:
             m = ctx.mcap(f, "tune")
             _write_history(m, outcome, names)
             m.finish()
-        out.write_document("result", result)
+        out.write_document("result", built("tune", "result", json_safe(result)))
     _echo(ctx, cfg, plant, outcome, names, K)
 
 

@@ -91,9 +91,9 @@ class StageOutput:
     def write_json(self, key: str, obj: Any) -> None:
         self.artifact(key).write_bytes(to_json_bytes(obj))
 
-    def write_document(self, key: str, obj: Any) -> None:
-        """Write ``obj`` as the JSON artifact ``key`` once it is valid as its readers read it (:func:`check_written`)."""
-        self.artifact(key).write_bytes(check_written(self.stage, key, to_json_bytes(obj)))
+    def write_document(self, key: str, doc: Any) -> None:
+        """Write ``doc``, the document of the JSON artifact ``key`` (:func:`check_written`), with the keys it was built with."""
+        self.artifact(key).write_bytes(to_json_bytes(check_written(self.stage, key, doc)))
 
     def fail(self, exc: BaseException) -> NoReturn:
         """Remove the temporary folder after ``exc`` ended the stage before its commit, and raise what says it.
