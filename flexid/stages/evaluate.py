@@ -274,10 +274,11 @@ class Evaluation:
     report.md show besides."""
 
     report: Report
-    controllers: dict  # optimiser -> plant -> step metrics (report.json's ``controllers``)
+    #: report.json's ``controllers``: optimiser -> its ``gains``, ``tuned_cost`` and per plant the step metrics
+    controllers: dict
     signals: dict  # (optimiser, plant) -> label -> the loop's samples
     robustness: list  # report.json's ``robustness`` (FD variants)
-    robust_curves: dict
+    robust_curves: dict  # the FD variants' step responses, for fd_variants.png
     model_rows: list  # report.json's ``model_robustness`` (tune's uncertain models)
     shaping: dict | None  # evaluate.open_loop's manoeuvres (:func:`_open_loop`)
 
@@ -301,15 +302,17 @@ def compute(cfg, inp: Inputs, progress, on_plant=None) -> Evaluation:
     """Every loop of ``inp`` (each optimiser on each plant of ``cfg.plants``, with and without the disturbance), the
     FD variants, tune's uncertain models and ``cfg.open_loop``'s manoeuvres, and report.json from them.
 
-    ``progress``: advanced per (optimiser, plant); ``on_plant(plant, summaries, runs)``: called once each plant's
-    loops are simulated (:func:`flexid.control.evaluation.evaluate_controllers`; evaluate queues a figure there).
+    ``progress(total, label)``: the progress bar of the loops (:meth:`StageContext.progress`), advanced per
+    (optimiser, plant); ``on_plant(plant, summaries, runs)``: called once each plant's loops are simulated
+    (:func:`flexid.control.evaluation.evaluate_controllers`; evaluate queues a figure there).
     """
     L, r, result = inp.loops, inp.r, inp.result
-    runs_by_plant, signals = evaluate_controllers(
-        a=L.a, b=L.b, nk=L.nk, Ts=L.Ts, N=L.N, controller=L.controller, gains=L.gains, r=r, d=inp.d, cfg=cfg,
-        cost_kind=L.cost_kind, u_scale=L.u_scale, y_scale=L.y_scale,
-        fd=(inp.fd_ss, inp.hold, inp.fd_dt) if "fd" in cfg.plants else None, progress=progress, notch=L.notch,
-        on_plant=on_plant, shaper=L.shaper)
+    with progress(len(L.optimizers) * len(cfg.plants), "evaluate") as bar:
+        runs_by_plant, signals = evaluate_controllers(
+            a=L.a, b=L.b, nk=L.nk, Ts=L.Ts, N=L.N, controller=L.controller, gains=L.gains, r=r, d=inp.d, cfg=cfg,
+            cost_kind=L.cost_kind, u_scale=L.u_scale, y_scale=L.y_scale,
+            fd=(inp.fd_ss, inp.hold, inp.fd_dt) if "fd" in cfg.plants else None, progress=bar, notch=L.notch,
+            on_plant=on_plant, shaper=L.shaper)
     controllers = {opt: {"gains": runs_by_plant[opt].pop("gains"), "tuned_cost": from_json_float(getattr(result, opt).cost),
                          **runs_by_plant[opt]} for opt in L.optimizers}
     robustness, robust_curves = [], {}
@@ -365,8 +368,7 @@ def run(ctx: StageContext) -> None:
         plots.disturbance(out.plot("disturbance.png"), *envelope(inp.t, inp.d),
                           "Repeating-sequence disturbance added after the controller (Fig. 14)", L.u_scale,
                           L.signals.input_label())
-        with ctx.progress(len(L.optimizers) * len(cfg.plants), "evaluate") as bar:
-            ev = compute(cfg, inp, bar, on_plant=_model_figure(plots, out, L))
+        ev = compute(cfg, inp, ctx.progress, on_plant=_model_figure(plots, out, L))
         _write(ctx, out, inp, ev, plots)
     _echo(ctx, cfg, L, ev.controllers, ev.robustness, inp.result, ev.shaping)
     _echo_model_robustness(ctx, L, ev.model_rows)
