@@ -696,3 +696,48 @@ def test_a_comment_character_that_can_be_part_of_a_data_line_is_refused(tmp_path
     assert r.exit_code == 2, r.output
     assert f"ingest.estimation.comment: {comment!r} can be part of a data line" in r.output, r.output
     assert not (tmp_path / "runs").exists()
+
+
+def _scipy_test_file(name: str) -> Path:
+    """One of the MATLAB-written .mat files scipy installs with its tests (scipy/io/matlab/tests/data)."""
+    import scipy.io.matlab
+
+    path = Path(scipy.io.matlab.__file__).parent / "tests" / "data" / name
+    if not path.is_file():
+        pytest.skip(f"scipy's MATLAB-written test file {name} is not installed ({path})")
+    return path
+
+
+def test_a_function_handle_is_named_a_matlab_object_not_a_struct(workdir):
+    """A function handle (scipy's MatlabFunction, a structured array) was taken for a struct: "variable 'sqr' is
+    a struct (its fields: matlabroot, separator, sentinel, function_handle)"; it is named a MATLAB object of class
+    function_handle, which only MATLAB reads. The file is MATLAB's own (scipy's test data sqr.mat)."""
+    import shutil
+
+    shutil.copy(_scipy_test_file("sqr.mat"), workdir / "bad.mat")
+    for spec in ("sqr", "sqr.function_handle", "sqr[0]"):
+        _config(workdir, path="bad.mat", extra="sample_time: 0.01", u=f'variable: "{spec}"', y=f'variable: "{spec}"')
+        out = _bad(workdir, "bad.mat", f"variable {spec!r}: 'sqr' is a MATLAB object of class function_handle, "
+                   "which cannot be read outside MATLAB")
+        assert "fields" not in out and "matlabroot" not in out, out
+
+
+def test_a_matlab_object_such_as_simulinks_output_is_named_by_its_class(tmp_path):
+    """Simulink's save('run.mat', 'out') writes a Simulink.SimulationOutput, a MATLAB (MCOS) object scipy loads as
+    a MatlabOpaque (a structured array of fields s0, s1, s2, arr): 'out.logsout' said "(there is: s0, s1, s2,
+    arr)". scipy cannot write one, so the loaded value is built here as loadmat builds it (the class name in s2)."""
+    from scipy.io.matlab import MatlabOpaque
+
+    from flexid.errors import DataError
+    from flexid.ingest.mat import _pick, _simplify
+
+    raw = np.empty((), dtype=[("s0", object), ("s1", object), ("s2", object), ("arr", object)])
+    raw[()] = (b"out", b"MCOS", b"Simulink.SimulationOutput", np.arange(6, dtype=np.uint32))
+    data = {"out": _simplify(MatlabOpaque(raw)), "s": {"out": _simplify(MatlabOpaque(raw))}}
+    for spec, base in (("out", "out"), ("out.logsout", "out"), ("out[0].tip", "out"), ("s.out.tip", "s.out")):
+        with pytest.raises(DataError) as e:
+            _pick(tmp_path / "rec.mat", data, spec)
+        msg = str(e.value)
+        assert f"variable {spec!r}: {base!r} is a MATLAB object of class Simulink.SimulationOutput, which cannot be " \
+               "read outside MATLAB" in msg and "s0, s1" not in msg, msg
+        assert "logsout{1}.Values.Data" in msg and "-v7" in msg, msg

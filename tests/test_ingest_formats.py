@@ -258,7 +258,13 @@ def test_json_mcap_keys_that_are_not_ascii_identifiers_are_addressed(tmp_path):
 
 
 def _same_tree(a, b, where="") -> None:
-    """``a`` and ``b`` the same nested dicts, lists and arrays (dtype, shape and values)."""
+    """``a`` and ``b`` the same nested dicts, lists and arrays (dtype, shape and values); a MATLAB object (a function
+    handle, an MCOS object) of the same scipy class (loaded as records in one, as mat_struct in the other)."""
+    from scipy.io.matlab import MatlabFunction, MatlabOpaque
+
+    if isinstance(b, (MatlabFunction, MatlabOpaque)):
+        assert type(a) is type(b), where
+        return
     assert type(a) is dict if type(b) is dict else isinstance(a, list) == isinstance(b, list), where
     if isinstance(b, dict):
         assert list(a) == list(b), where
@@ -305,3 +311,21 @@ def test_the_mat_reader_loads_what_simplify_cells_loads(tmp_path):
         "st": {"a": v, "inner": {"b": 2 * v}, "arr": runs, "c": cells["first_struct"]},
         "runs": runs, "one": one, "grid": grid, **cells})
     _same_tree(_load(tmp_path / "all.mat")[0], scipy.io.loadmat(tmp_path / "all.mat", simplify_cells=True))
+
+
+@pytest.mark.parametrize("name", ["sqr.mat", "some_functions.mat", "parabola.mat", "testfunc_7.4_GLNX86.mat",
+                                  "testobject_7.4_GLNX86.mat", "teststructarr_7.4_GLNX86.mat",
+                                  "teststructnest_7.4_GLNX86.mat", "testcellnest_7.4_GLNX86.mat"])
+def test_the_mat_reader_loads_matlab_written_files_as_simplify_cells(name):
+    """MATLAB's own files (scipy's test data, installed with scipy): function handles stay MATLAB objects (they
+    were taken for structs), the rest as loadmat(simplify_cells=True) loads it."""
+    from pathlib import Path
+
+    import scipy.io
+
+    from flexid.ingest.mat import _load
+
+    path = Path(scipy.io.matlab.__file__).parent / "tests" / "data" / name
+    if not path.is_file():
+        pytest.skip(f"scipy's MATLAB-written test file {name} is not installed ({path})")
+    _same_tree(_load(path)[0], scipy.io.loadmat(path, simplify_cells=True))

@@ -9,7 +9,9 @@ struct array is indexed once per dimension (a 2 × 3 one: ``grid[i][j].field``, 
 ``grid[i]`` is its row i, a struct array of 3). A cell
 array whose first cell is a struct is read cell by cell (``c[k]``, MATLAB's ``c{k+1}``; ``c[k].field``), and named a
 cell array, not a struct array (the file is read with ``struct_as_record=True``, where the two differ, and simplified
-as ``simplify_cells=True`` would); a cell array of numbers is read as a matrix.
+as ``simplify_cells=True`` would); a cell array of numbers is read as a matrix. A MATLAB object (a function handle,
+an MCOS object such as the Simulink.SimulationOutput of ``save('run.mat', 'out')``, a Dataset, a timeseries: scipy's
+``MatlabFunction`` and ``MatlabOpaque``) cannot be read outside MATLAB and is named by its class, not taken for a struct.
 """
 
 from __future__ import annotations
@@ -77,8 +79,16 @@ class _Cells(list):
     array of structs of the same fields could not be told from a struct array."""
 
 
+def _is_object(x) -> bool:
+    """A MATLAB object scipy cannot read: a function handle (``MatlabFunction``) or an MCOS object
+    (``MatlabOpaque``: Simulink.SimulationOutput, a Dataset, a timeseries), both structured arrays, not structs."""
+    from scipy.io.matlab import MatlabFunction, MatlabOpaque
+
+    return isinstance(x, (MatlabFunction, MatlabOpaque))
+
+
 def _is_struct(x) -> bool:
-    return isinstance(x, (np.ndarray, np.void)) and x.dtype.names is not None
+    return isinstance(x, (np.ndarray, np.void)) and x.dtype.names is not None and not _is_object(x)
 
 
 def _simplify(x):
@@ -152,6 +162,29 @@ def _name_one(node, base: str, field: str) -> str:
     return f"name one: {base}[k]{field} (k from 0)"
 
 
+def _class_of(node) -> str:
+    """A MATLAB object's class: a function handle's, or the name scipy keeps in an MCOS object's ``s2``."""
+    if node.dtype.names and "function_handle" in node.dtype.names:
+        return "function_handle"
+    try:
+        name = np.asarray(node).ravel()[0]["s2"]
+        return name.decode() if isinstance(name, bytes) else str(name)
+    except (IndexError, KeyError, ValueError, UnicodeDecodeError):
+        return "unknown"
+
+
+def _object_error(path: Path, spec: str, base: str, node) -> DataError:
+    """``base`` (what ``spec`` starts with) is a MATLAB object: what it is, and how to save its signals instead."""
+    cls = _class_of(node)
+    say = f"{path}: variable {spec!r}: {base!r} is a MATLAB object of class {cls}, which cannot be read outside MATLAB"
+    if cls == "function_handle":
+        return DataError(f"{say} (a function handle holds no samples)")
+    data = {"timeseries": f"{base}.Data", "Simulink.SimulationData.Dataset": f"{base}{{1}}.Values.Data",
+            "Simulink.SimulationOutput": f"{base}.logsout{{1}}.Values.Data"}.get(cls, "out.logsout{1}.Values.Data")
+    return DataError(f"{say}; save its signals as arrays, e.g. in MATLAB: tip = {data}; t = "
+                     f"{data[:-4]}Time; save('run.mat', 'tip', 't', '-v7') (then variable: tip, time: t)")
+
+
 def _field(path: Path, node, parts: list, i: int, shown: str):
     """``node``'s field ``parts[i]``."""
     p, base = parts[i], _spell(parts[:i])
@@ -200,6 +233,8 @@ def _pick(path: Path, data: dict, spec: str) -> np.ndarray:
     node = data
     parts = _parts(path, spec)
     for i, p in enumerate(parts):
+        if i and _is_object(node):
+            raise _object_error(path, spec, _spell(parts[:i]), node)
         shown = spec if i == len(parts) - 1 else _spell(parts[:i + 1])
         if isinstance(p, str):
             node = _field(path, node, parts, i, shown)
@@ -207,6 +242,8 @@ def _pick(path: Path, data: dict, spec: str) -> np.ndarray:
             node = _element(path, node, p, shown)
         else:
             node = _column(path, node, parts, i, shown)
+    if _is_object(node):
+        raise _object_error(path, spec, _spell(parts), node)
     return _vector(path, node, spec)
 
 
