@@ -741,3 +741,18 @@ def test_a_matlab_object_such_as_simulinks_output_is_named_by_its_class(tmp_path
         assert f"variable {spec!r}: {base!r} is a MATLAB object of class Simulink.SimulationOutput, which cannot be " \
                "read outside MATLAB" in msg and "s0, s1" not in msg, msg
         assert "logsout{1}.Values.Data" in msg and "-v7" in msg, msg
+
+
+def test_a_struct_with_no_fields_is_named_as_one(workdir):
+    """A struct with no fields (MATLAB's struct(), savemat's {}) was loaded as None (simplify_cells gave {}): 'a.tip'
+    said "there is: none (not a struct)", 'a' "has shape ()". It is named a struct with no fields."""
+    import scipy.io
+
+    t, u, y = _signals()
+    scipy.io.savemat(workdir / "bad.mat", {"u": u, "a": {}, "b": {"x": {}}})
+    for spec, said in (("a.tip", "no variable 'a.tip' ('a' is a struct with no fields)"),
+                       ("a", "variable 'a' is a struct with no fields"),
+                       ("b.x", "variable 'b.x' is a struct with no fields"),
+                       ("b.x.tip", "no variable 'b.x.tip' ('b.x' is a struct with no fields)")):
+        _config(workdir, path="bad.mat", extra="sample_time: 0.01", u="variable: u", y=f'variable: "{spec}"')
+        _bad(workdir, "bad.mat", said)

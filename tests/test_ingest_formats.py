@@ -309,16 +309,16 @@ def test_the_mat_reader_loads_what_simplify_cells_loads(tmp_path):
         "x": 1.5, "v": v, "row": v[None, :], "m": rng.standard_normal((5, 3)), "i16": np.arange(4, dtype=np.int16),
         "b": np.array([True, False]), "z": v * 1j, "s": "text", "empty": np.zeros((0, 0)),
         "st": {"a": v, "inner": {"b": 2 * v}, "arr": runs, "c": cells["first_struct"]},
-        "runs": runs, "one": one, "grid": grid, **cells})
+        "runs": runs, "one": one, "grid": grid, "nofields": {}, "in": {"nofields": {}, "v": v}, **cells})
     _same_tree(_load(tmp_path / "all.mat")[0], scipy.io.loadmat(tmp_path / "all.mat", simplify_cells=True))
 
 
-@pytest.mark.parametrize("name", ["sqr.mat", "some_functions.mat", "parabola.mat", "testfunc_7.4_GLNX86.mat",
+@pytest.mark.parametrize("name", ["test_empty_struct.mat", "sqr.mat", "some_functions.mat", "parabola.mat", "testfunc_7.4_GLNX86.mat",
                                   "testobject_7.4_GLNX86.mat", "teststructarr_7.4_GLNX86.mat",
                                   "teststructnest_7.4_GLNX86.mat", "testcellnest_7.4_GLNX86.mat"])
 def test_the_mat_reader_loads_matlab_written_files_as_simplify_cells(name):
     """MATLAB's own files (scipy's test data, installed with scipy): function handles stay MATLAB objects (they
-    were taken for structs), the rest as loadmat(simplify_cells=True) loads it."""
+    were taken for structs), a struct with no fields a dict (it was None), the rest as loadmat(simplify_cells=True) loads it."""
     from pathlib import Path
 
     import scipy.io

@@ -95,10 +95,12 @@ def _simplify(x):
     """``loadmat(simplify_cells=True)``'s nested dicts and lists, from a ``struct_as_record=True`` load (the same
     arrays: only structs are read differently), with struct arrays and cell arrays told apart.
 
-    A struct → a dict, a struct array → :class:`_Structs` (``simplify_cells`` left an n-D one an object array of
+    A struct → a dict (one with no fields: ``{}``), a struct array → :class:`_Structs` (``simplify_cells`` left an n-D one an object array of
     ``mat_struct``), a cell array whose first cell is a struct →
     :class:`_Cells` of its simplified cells; anything else as loaded (a cell array of numbers stays an object array).
     """
+    if x is None:  # a struct with no fields (struct_as_record=True loads one as None; simplify_cells as {})
+        return {}
     if _is_struct(x) and x.ndim == 0:
         rec = x[()] if isinstance(x, np.ndarray) else x
         return {n: _simplify(rec[n]) for n in x.dtype.names}
@@ -107,6 +109,11 @@ def _simplify(x):
     if isinstance(x, np.ndarray) and x.dtype == object and x.ndim and x.size and _is_struct(x[0]) and x[0].ndim == 0:
         return _Cells(_simplify(e) for e in x)
     return x
+
+
+def _fields(node: dict) -> list:
+    """A struct's field names (a file's variables, without loadmat's ``__header__`` and the like)."""
+    return [k for k in node if not k.startswith("__")]
 
 
 def _is_hdf5(path: Path) -> bool:
@@ -191,6 +198,8 @@ def _field(path: Path, node, parts: list, i: int, shown: str):
     if isinstance(node, list) and i:  # a struct or cell array (simplify_cells: a list of its elements)
         what = _kind(node) + (", not a struct array" if isinstance(node, _Cells) else "")
         raise DataError(f"{path}: {shown!r}: {base!r} is {what}; {_name_one(node, base, _tail([p]))}")
+    if isinstance(node, dict) and i and not _fields(node):
+        raise DataError(f"{path}: no variable {shown!r} ({base!r} is a struct with no fields)")
     if not isinstance(node, dict) or p not in node:
         have = ", ".join(k for k in node if not k.startswith("__")) if isinstance(node, dict) else "none (not a struct)"
         raise DataError(f"{path}: no variable {shown!r} (there is: {have})")
@@ -250,6 +259,8 @@ def _pick(path: Path, data: dict, spec: str) -> np.ndarray:
 def _vector(path: Path, node, spec: str) -> np.ndarray:
     """The picked ``node`` as a channel's vector."""
     if isinstance(node, dict):  # a struct or a struct array where a channel's vector was wanted
+        if not _fields(node):
+            raise DataError(f"{path}: variable {spec!r} is a struct with no fields")
         raise DataError(f"{path}: variable {spec!r} is a struct (its fields: "
                         f"{', '.join(k for k in node if not k.startswith('__'))}); name a field: {spec}.field")
     if isinstance(node, list):
