@@ -756,3 +756,18 @@ def test_a_struct_with_no_fields_is_named_as_one(workdir):
                        ("b.x.tip", "no variable 'b.x.tip' ('b.x' is a struct with no fields)")):
         _config(workdir, path="bad.mat", extra="sample_time: 0.01", u="variable: u", y=f'variable: "{spec}"')
         _bad(workdir, "bad.mat", said)
+
+
+def test_an_empty_struct_array_is_said_to_be_empty(workdir):
+    """A 0 × 0 struct array said "'es' is a struct array of 0 elements; name one: es[k].tip (k from 0)": there is
+    none to name; it is said to be empty."""
+    import scipy.io
+
+    t, u, y = _signals()
+    scipy.io.savemat(workdir / "bad.mat", {"u": u, "es": np.zeros((0,), dtype=[("tip", object)])})
+    for spec, said in (("es.tip", "'es.tip': 'es' is an empty struct array (0 elements): it holds no samples"),
+                       ("es", "variable 'es' is an empty struct array (0 elements): it holds no samples"),
+                       ("es[0].tip", "'es[0]': element 0 does not exist (the struct array is empty)")):
+        _config(workdir, path="bad.mat", extra="sample_time: 0.01", u="variable: u", y=f'variable: "{spec}"')
+        out = _bad(workdir, "bad.mat", said)
+        assert "k from 0" not in out, out

@@ -151,6 +151,8 @@ def _kind(node) -> str:
     """What a struct array or a cell array is, for a message: "a struct array of 2 elements", "a 2 × 3 struct array"."""
     if isinstance(node, _Cells):
         return f"a cell array of {len(node)} cells"
+    if not len(node):
+        return f"an empty struct array ({' × '.join(map(str, node.shape)) if len(node.shape) > 1 else 0} elements)"
     if len(node.shape) > 1:
         return f"a {' × '.join(map(str, node.shape))} struct array"
     return f"a struct array of {len(node)} elements"
@@ -158,6 +160,8 @@ def _kind(node) -> str:
 
 def _name_one(node, base: str, field: str) -> str:
     """How to name one element (``field``: what follows it, ``.tip``) of the struct or cell array ``base``."""
+    if not len(node):
+        return "it holds no samples"
     if isinstance(node, _Cells):
         return f"name a cell: {base}[k] (k from 0: MATLAB's {base}{{k+1}})" + (
             f", a field of a struct cell: {base}[k]{field}" if field != ".field" else "")
@@ -192,12 +196,17 @@ def _object_error(path: Path, spec: str, base: str, node) -> DataError:
                      f"{data[:-4]}Time; save('run.mat', 'tip', 't', '-v7') (then variable: tip, time: t)")
 
 
+def _then(node) -> str:
+    """What joins :func:`_kind` to :func:`_name_one`: "; " to how to name one, ": " to an empty array's none."""
+    return "; " if len(node) else ": "
+
+
 def _field(path: Path, node, parts: list, i: int, shown: str):
     """``node``'s field ``parts[i]``."""
     p, base = parts[i], _spell(parts[:i])
     if isinstance(node, list) and i:  # a struct or cell array (simplify_cells: a list of its elements)
         what = _kind(node) + (", not a struct array" if isinstance(node, _Cells) else "")
-        raise DataError(f"{path}: {shown!r}: {base!r} is {what}; {_name_one(node, base, _tail([p]))}")
+        raise DataError(f"{path}: {shown!r}: {base!r} is {what}{_then(node)}{_name_one(node, base, _tail([p]))}")
     if isinstance(node, dict) and i and not _fields(node):
         raise DataError(f"{path}: no variable {shown!r} ({base!r} is a struct with no fields)")
     if not isinstance(node, dict) or p not in node:
@@ -213,7 +222,8 @@ def _element(path: Path, node: list, p: int, shown: str):
             raise DataError(f"{path}: {shown!r}: row {p} does not exist (the struct array is "
                             f"{' × '.join(map(str, node.shape))})")
         what = ("cell", "the cell array") if isinstance(node, _Cells) else ("element", "the struct array")
-        raise DataError(f"{path}: {shown!r}: {what[0]} {p} does not exist ({what[1]} has {len(node)})")
+        has = f"has {len(node)}" if len(node) else "is empty"
+        raise DataError(f"{path}: {shown!r}: {what[0]} {p} does not exist ({what[1]} {has})")
     return node[p]
 
 
@@ -264,7 +274,7 @@ def _vector(path: Path, node, spec: str) -> np.ndarray:
         raise DataError(f"{path}: variable {spec!r} is a struct (its fields: "
                         f"{', '.join(k for k in node if not k.startswith('__'))}); name a field: {spec}.field")
     if isinstance(node, list):
-        raise DataError(f"{path}: variable {spec!r} is {_kind(node)}; {_name_one(node, spec, '.field')}")
+        raise DataError(f"{path}: variable {spec!r} is {_kind(node)}{_then(node)}{_name_one(node, spec, '.field')}")
     if np.iscomplexobj(node):  # numpy's cast would drop the imaginary part (with a ComplexWarning on stderr)
         raise DataError(f"{path}: variable {spec!r} is complex; a channel is real: save real({spec}) or abs({spec}) "
                         f"as a variable of its own")
