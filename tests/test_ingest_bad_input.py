@@ -771,3 +771,46 @@ def test_an_empty_struct_array_is_said_to_be_empty(workdir):
         _config(workdir, path="bad.mat", extra="sample_time: 0.01", u="variable: u", y=f'variable: "{spec}"')
         out = _bad(workdir, "bad.mat", said)
         assert "k from 0" not in out, out
+
+
+def test_a_cell_array_of_signals_is_read_cell_by_cell(workdir):
+    """A cell array of vectors ({u(:), y(:)}, {t, u, y}, a struct's {u, y}, {u, struct('tip', y)}, a 2 × 2 one)
+    could not be read: sig[0] said "is not numeric (ndarray)", data[1] "row 1 does not exist (the matrix is 1 × 3",
+    c[1].tip and s.sig[1] failed. c[k] is cell k (MATLAB's c{k+1}), a struct cell takes .field; a cell array of
+    numbers is still read as a matrix."""
+    import scipy.io
+
+    from flexid.ingest.mat import read_mat
+    from flexid.settings import load_config
+
+    t, u, y = (np.asarray(a) for a in _signals())
+    col = lambda v: v[:, None]  # noqa: E731 (MATLAB's u(:))
+    sig, data, c, grid = (np.empty(shape, dtype=object) for shape in ((2,), (1, 3), (2,), (2, 2)))
+    sig[0], sig[1] = col(u), col(y)
+    data[0, 0], data[0, 1], data[0, 2] = t, u, y
+    c[0], c[1] = col(u), {"tip": col(y)}
+    for i, j in np.ndindex(2, 2):
+        grid[i, j] = (10 * i + j) * y
+    nums = np.empty((3,), dtype=object)
+    nums[:] = [1.0, 2.0, 3.0]
+    scipy.io.savemat(workdir / "bad.mat", {"sig": sig, "data": data, "c": c, "s": {"sig": sig.copy()}, "grid": grid,
+                                           "nums": nums, "u3": u[:3]})
+    for spec_u, spec_y, want_u, want_y in (("sig[0]", "sig[1]", u, y), ("data[1]", "data[2]", u, y),
+                                           ("c[0]", "c[1].tip", u, y), ("s.sig[0]", "s.sig[1]", u, y),
+                                           ("grid[0][0]", "grid[1][0]", 0 * y, 10 * y)):
+        _config(workdir, path="bad.mat", extra="sample_time: 0.01", u=f'variable: "{spec_u}"', y=f'variable: "{spec_y}"')
+        raw = read_mat(workdir / "bad.mat", load_config(workdir / "rec.yaml")[0].ingest.estimation)
+        np.testing.assert_array_equal(raw.channels["u"], want_u)
+        np.testing.assert_array_equal(raw.channels["out"], want_y)
+    _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "nums"', y='variable: "u3"')
+    raw = read_mat(workdir / "bad.mat", load_config(workdir / "rec.yaml")[0].ingest.estimation)
+    np.testing.assert_array_equal(raw.channels["u"], [1.0, 2.0, 3.0])
+    hint = "name a cell: sig[k] (k from 0: MATLAB's sig{k+1})"
+    for spec, said in (("sig[2]", "'sig[2]': cell 2 does not exist (the cell array has 2)"),
+                       ("sig", f"variable 'sig' is a cell array of 2 cells; {hint}"),
+                       ("sig.tip", f"'sig.tip': 'sig' is a cell array of 2 cells, not a struct array; {hint}"),
+                       ("grid", "variable 'grid' is a 2 × 2 cell array; name a cell: grid[i][j] (i from 0 to 1, j "
+                                "from 0 to 1: MATLAB's grid{i+1, j+1})"),
+                       ("grid[2]", "'grid[2]': row 2 does not exist (the cell array is 2 × 2)")):
+        _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "sig[0]"', y=f'variable: "{spec}"')
+        _bad(workdir, "bad.mat", said)

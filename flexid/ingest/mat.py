@@ -7,9 +7,10 @@ a field of the k-th element (0-based) of a struct array. A struct is a 1 × 1 st
 squeezes a 1 × 1 struct array to a struct, so the two cannot be told apart): ``s[0].field`` is ``s.field``; an n-D
 struct array is indexed once per dimension (a 2 × 3 one: ``grid[i][j].field``, MATLAB's ``grid(i+1, j+1).field``;
 ``grid[i]`` is its row i, a struct array of 3). A cell
-array whose first cell is a struct is read cell by cell (``c[k]``, MATLAB's ``c{k+1}``; ``c[k].field``), and named a
-cell array, not a struct array (the file is read with ``struct_as_record=True``, where the two differ, and simplified
-as ``simplify_cells=True`` would); a cell array of numbers is read as a matrix. A MATLAB object (a function handle,
+array is read cell by cell (``c[k]``, MATLAB's ``c{k+1}``; a struct cell's ``c[k].field``; a 2-D one's ``c[i][j]``,
+MATLAB's ``c{i+1, j+1}``), and named a cell array, not a struct array (the file is read with
+``struct_as_record=True``, where the two differ, and simplified as ``simplify_cells=True`` would); a cell array of
+numbers only (``num2cell``'s) is read as the matrix it holds. A MATLAB object (a function handle,
 an MCOS object such as the Simulink.SimulationOutput of ``save('run.mat', 'out')``, a Dataset, a timeseries: scipy's
 ``MatlabFunction`` and ``MatlabOpaque``) cannot be read outside MATLAB and is named by its class, not taken for a struct.
 """
@@ -97,7 +98,8 @@ def _simplify(x):
 
     A struct → a dict (one with no fields: ``{}``), a struct array → :class:`_Structs` (``simplify_cells`` left an n-D one an object array of
     ``mat_struct``), a cell array whose first cell is a struct →
-    :class:`_Cells` of its simplified cells; anything else as loaded (a cell array of numbers stays an object array).
+    :class:`_Cells` of its simplified cells, another cell array an object array of its simplified cells; anything
+    else as loaded.
     """
     if x is None:  # a struct with no fields (struct_as_record=True loads one as None; simplify_cells as {})
         return {}
@@ -108,7 +110,25 @@ def _simplify(x):
         return _Structs((_simplify(e) for e in x), x.shape)
     if isinstance(x, np.ndarray) and x.dtype == object and x.ndim and x.size and _is_struct(x[0]) and x[0].ndim == 0:
         return _Cells(_simplify(e) for e in x)
+    if isinstance(x, np.ndarray) and x.dtype == object:  # another cell array: its cells simplified, in place of
+        out = np.empty(x.shape, dtype=object)            # simplify_cells's (which left a struct cell a mat_struct)
+        for k, e in enumerate(x.flat):
+            out.flat[k] = _simplify(e)
+        return out
     return x
+
+
+def _is_cells(node) -> bool:
+    """A cell array read cell by cell: one whose first cell is a struct, or any other but one of numbers only
+    (``num2cell``'s, read as the matrix it holds)."""
+    if isinstance(node, _Cells):
+        return True
+    return isinstance(node, np.ndarray) and node.dtype == object and not all(
+        isinstance(e, (int, float, np.number, np.bool_)) for e in node.flat)
+
+
+def _shape(node) -> tuple:
+    return getattr(node, "shape", None) or (len(node),)  # _Cells: 1-D
 
 
 def _fields(node: dict) -> list:
@@ -149,8 +169,9 @@ def _load_h5(path: Path) -> dict:
 
 def _kind(node) -> str:
     """What a struct array or a cell array is, for a message: "a struct array of 2 elements", "a 2 × 3 struct array"."""
-    if isinstance(node, _Cells):
-        return f"a cell array of {len(node)} cells"
+    if _is_cells(node):
+        shape = _shape(node)
+        return f"a {' × '.join(map(str, shape))} cell array" if len(shape) > 1 else f"a cell array of {len(node)} cells"
     if not len(node):
         return f"an empty struct array ({' × '.join(map(str, node.shape)) if len(node.shape) > 1 else 0} elements)"
     if len(node.shape) > 1:
@@ -162,14 +183,16 @@ def _name_one(node, base: str, field: str) -> str:
     """How to name one element (``field``: what follows it, ``.tip``) of the struct or cell array ``base``."""
     if not len(node):
         return "it holds no samples"
-    if isinstance(node, _Cells):
+    shape, cells = _shape(node), _is_cells(node)
+    if len(shape) > 1:
+        ix = "ijklmn"[:len(shape)]
+        paren = "{}" if cells else "()"
+        return (f"{'name a cell' if cells else 'name one element'}: {base}{''.join(f'[{c}]' for c in ix)}"
+                f"{'' if cells else field} ({', '.join(f'{c} from 0 to {n - 1}' for c, n in zip(ix, shape))}: "
+                f"MATLAB's {base}{paren[0]}{', '.join(f'{c}+1' for c in ix)}{paren[1]})")
+    if cells:
         return f"name a cell: {base}[k] (k from 0: MATLAB's {base}{{k+1}})" + (
             f", a field of a struct cell: {base}[k]{field}" if field != ".field" else "")
-    if len(node.shape) > 1:
-        ix = "ijklmn"[:len(node.shape)]
-        return (f"name one element: {base}{''.join(f'[{c}]' for c in ix)}{field} ("
-                f"{', '.join(f'{c} from 0 to {n - 1}' for c, n in zip(ix, node.shape))}: MATLAB's "
-                f"{base}({', '.join(f'{c}+1' for c in ix)}))")
     return f"name one: {base}[k]{field} (k from 0)"
 
 
@@ -204,8 +227,8 @@ def _then(node) -> str:
 def _field(path: Path, node, parts: list, i: int, shown: str):
     """``node``'s field ``parts[i]``."""
     p, base = parts[i], _spell(parts[:i])
-    if isinstance(node, list) and i:  # a struct or cell array (simplify_cells: a list of its elements)
-        what = _kind(node) + (", not a struct array" if isinstance(node, _Cells) else "")
+    if (isinstance(node, list) or _is_cells(node)) and i:  # a struct or cell array
+        what = _kind(node) + (", not a struct array" if _is_cells(node) else "")
         raise DataError(f"{path}: {shown!r}: {base!r} is {what}{_then(node)}{_name_one(node, base, _tail([p]))}")
     if isinstance(node, dict) and i and not _fields(node):
         raise DataError(f"{path}: no variable {shown!r} ({base!r} is a struct with no fields)")
@@ -216,12 +239,13 @@ def _field(path: Path, node, parts: list, i: int, shown: str):
 
 
 def _element(path: Path, node: list, p: int, shown: str):
-    """Element (or cell) ``p`` of a struct (or cell) array."""
+    """Element (or cell) ``p`` of a struct (or cell) array (of an n-D one: row ``p``)."""
     if p >= len(node):
-        if isinstance(node, _Structs) and len(node.shape) > 1:
-            raise DataError(f"{path}: {shown!r}: row {p} does not exist (the struct array is "
-                            f"{' × '.join(map(str, node.shape))})")
-        what = ("cell", "the cell array") if isinstance(node, _Cells) else ("element", "the struct array")
+        array = "the cell array" if _is_cells(node) else "the struct array"
+        if len(_shape(node)) > 1:
+            raise DataError(f"{path}: {shown!r}: row {p} does not exist ({array} is "
+                            f"{' × '.join(map(str, _shape(node)))})")
+        what = ("cell", array) if _is_cells(node) else ("element", array)
         has = f"has {len(node)}" if len(node) else "is empty"
         raise DataError(f"{path}: {shown!r}: {what[0]} {p} does not exist ({what[1]} {has})")
     return node[p]
@@ -257,7 +281,7 @@ def _pick(path: Path, data: dict, spec: str) -> np.ndarray:
         shown = spec if i == len(parts) - 1 else _spell(parts[:i + 1])
         if isinstance(p, str):
             node = _field(path, node, parts, i, shown)
-        elif isinstance(node, list):  # an element of a struct array (a cell of a cell array), 0-based
+        elif isinstance(node, list) or _is_cells(node):  # an element of a struct array, a cell of a cell array
             node = _element(path, node, p, shown)
         else:
             node = _column(path, node, parts, i, shown)
@@ -273,7 +297,7 @@ def _vector(path: Path, node, spec: str) -> np.ndarray:
             raise DataError(f"{path}: variable {spec!r} is a struct with no fields")
         raise DataError(f"{path}: variable {spec!r} is a struct (its fields: "
                         f"{', '.join(k for k in node if not k.startswith('__'))}); name a field: {spec}.field")
-    if isinstance(node, list):
+    if isinstance(node, list) or _is_cells(node):
         raise DataError(f"{path}: variable {spec!r} is {_kind(node)}{_then(node)}{_name_one(node, spec, '.field')}")
     if np.iscomplexobj(node):  # numpy's cast would drop the imaginary part (with a ComplexWarning on stderr)
         raise DataError(f"{path}: variable {spec!r} is complex; a channel is real: save real({spec}) or abs({spec}) "
