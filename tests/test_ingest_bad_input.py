@@ -814,3 +814,19 @@ def test_a_cell_array_of_signals_is_read_cell_by_cell(workdir):
                        ("grid[2]", "'grid[2]': row 2 does not exist (the cell array is 2 × 2)")):
         _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "sig[0]"', y=f'variable: "{spec}"')
         _bad(workdir, "bad.mat", said)
+
+
+def test_a_matlab_style_index_is_translated_to_flexids(workdir):
+    """logsout.signals(1).values and signals{1}.values (MATLAB's 1-based indices) said only "is not a name, name[k]
+    or struct.field": flexid's indices are 0-based in square brackets, and the message gives the translation."""
+    import scipy.io
+
+    t, u, y = _signals()
+    scipy.io.savemat(workdir / "bad.mat", {"u": u})
+    for spec, said in (("logsout.signals(1).values", "logsout.signals[0].values"),
+                       ("logsout.signals{2}.values", "logsout.signals[1].values"),
+                       ("grid(2, 3).tip", "grid[1][2].tip"), ("data(:, 2)", None)):
+        _config(workdir, path="bad.mat", extra="sample_time: 0.01", u="variable: u", y=f'variable: "{spec}"')
+        out = _bad(workdir, "bad.mat", f"variable {spec!r} is not a name, name[k] or struct.field")
+        if said:
+            assert f"flexid's indices are 0-based, in square brackets: {said} (MATLAB's {spec})" in out, out

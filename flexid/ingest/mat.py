@@ -10,13 +10,15 @@ struct array is indexed once per dimension (a 2 × 3 one: ``grid[i][j].field``, 
 array is read cell by cell (``c[k]``, MATLAB's ``c{k+1}``; a struct cell's ``c[k].field``; a 2-D one's ``c[i][j]``,
 MATLAB's ``c{i+1, j+1}``), and named a cell array, not a struct array (the file is read with
 ``struct_as_record=True``, where the two differ, and simplified as ``simplify_cells=True`` would); a cell array of
-numbers only (``num2cell``'s) is read as the matrix it holds. A MATLAB object (a function handle,
+numbers only (``num2cell``'s) is read as the matrix it holds. Indices are 0-based, in square brackets: a spec in MATLAB's spelling
+(``signals(1).values``, ``c{1}``) is refused with its translation (``signals[0].values``). A MATLAB object (a function handle,
 an MCOS object such as the Simulink.SimulationOutput of ``save('run.mat', 'out')``, a Dataset, a timeseries: scipy's
 ``MatlabFunction`` and ``MatlabOpaque``) cannot be read outside MATLAB and is named by its class, not taken for a struct.
 """
 
 from __future__ import annotations
 
+import re
 import struct
 from pathlib import Path
 
@@ -33,8 +35,21 @@ def _parts(path: Path, spec: str) -> list:
     except ValueError:
         out = []
     if not out or not isinstance(out[0], str):
-        raise DataError(f"{path}: variable {spec!r} is not a name, name[k] or struct.field")
+        raise DataError(f"{path}: variable {spec!r} is not a name, name[k] or struct.field{_matlab_index(spec)}")
     return out
+
+
+def _matlab_index(spec: str) -> str:
+    """For a spec with MATLAB's indices (``signals(1)``, ``c{2}``, ``grid(2, 3)``): flexid's spelling of it."""
+    def ours(m: re.Match) -> str:
+        return "".join(f"[{int(k) - 1}]" for k in m.group(1).split(","))
+
+    said = re.sub(r"[({]\s*([1-9]\d*(?:\s*,\s*[1-9]\d*)*)\s*[)}]", ours, spec)
+    try:
+        ok = said != spec and isinstance(field_path(said)[0], str)
+    except (ValueError, IndexError):
+        ok = False
+    return f"; flexid's indices are 0-based, in square brackets: {said} (MATLAB's {spec})" if ok else ""
 
 
 def _tail(parts: list) -> str:
