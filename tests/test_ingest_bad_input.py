@@ -830,3 +830,17 @@ def test_a_matlab_style_index_is_translated_to_flexids(workdir):
         out = _bad(workdir, "bad.mat", f"variable {spec!r} is not a name, name[k] or struct.field")
         if said:
             assert f"flexid's indices are 0-based, in square brackets: {said} (MATLAB's {spec})" in out, out
+
+
+def test_an_index_into_a_vector_says_it_is_a_vector(workdir):
+    """An N × 1 column (squeezed to a vector on loading) indexed as a matrix, out.tip.Values.Data[1], said "the
+    matrix is 1 × 800, wider than tall": it is a vector of N samples, named without an index (x[0] still reads it)."""
+    import scipy.io
+
+    t, u, y = _signals()
+    scipy.io.savemat(workdir / "bad.mat", {"u": u, "out": {"tip": {"Values": {"Data": np.asarray(y)[:, None]}}}})
+    spec = "out.tip.Values.Data[1]"
+    _config(workdir, path="bad.mat", extra="sample_time: 0.01", u="variable: u", y=f'variable: "{spec}"')
+    out = _bad(workdir, "bad.mat", f"{spec!r}: 'out.tip.Values.Data' is a vector of {N} samples, not a matrix; "
+               "name it without an index: out.tip.Values.Data")
+    assert "wider than tall" not in out, out

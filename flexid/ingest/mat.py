@@ -277,6 +277,10 @@ def _column(path: Path, node, parts: list, i: int, shown: str):
                         f"{', '.join(k for k in node if not k.startswith('__'))}); name a field: {base}.field "
                         f"(a struct is a 1 × 1 struct array: {base}[0] is the struct itself, MATLAB's {base}(1))")
     a = np.atleast_2d(np.asarray(node))
+    if p and a.ndim == 2 and min(a.shape) == 1 and max(a.shape) > 1:  # v5 squeezes a column to a vector; v7.3 not
+        base = _spell(parts[:i])
+        raise DataError(f"{path}: {shown!r}: {base!r} is a vector of {a.size} samples, not a matrix; name it "
+                        f"without an index: {base}")
     wide = a.shape[0] < a.shape[1]  # wider than tall: a row per channel
     if p >= min(a.shape):
         how = (f"{a.shape[0]} × {a.shape[1]}, wider than tall: taken as {a.shape[0]} channel rows of "
