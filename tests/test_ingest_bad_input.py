@@ -844,3 +844,36 @@ def test_an_index_into_a_vector_says_it_is_a_vector(workdir):
     out = _bad(workdir, "bad.mat", f"{spec!r}: 'out.tip.Values.Data' is a vector of {N} samples, not a matrix; "
                "name it without an index: out.tip.Values.Data")
     assert "wider than tall" not in out, out
+
+
+def _write_mat73_refs(path: Path, u, y) -> None:
+    """A v7.3 file as MATLAB writes struct arrays and cell arrays: datasets of HDF5 references into #refs#
+    (run(1..2).tip, sig = {u, y}), beside a plain vector u."""
+    import h5py
+
+    with h5py.File(path, "w", userblock_size=512) as f:
+        f.create_dataset("u", data=np.asarray(u)[None, :]).attrs["MATLAB_class"] = np.bytes_("double")
+        refs = f.create_group("#refs#")
+        a, b = (refs.create_dataset(n, data=np.asarray(v)[None, :]) for n, v in (("a", y), ("b", u)))
+        run = f.create_group("run")
+        run.attrs["MATLAB_class"] = np.bytes_("struct")
+        run.create_dataset("tip", data=np.array([[a.ref], [a.ref]]), dtype=h5py.ref_dtype)
+        sig = f.create_dataset("sig", data=np.array([[b.ref], [a.ref]]), dtype=h5py.ref_dtype)
+        sig.attrs["MATLAB_class"] = np.bytes_("cell")
+    head = b"MATLAB 7.3 MAT-file, Platform: GLNXA64, Created on: Wed Dec 23 12:00:00 2026 HDF5 schema 1.00 ."
+    with open(path, "r+b") as f:
+        f.write(head.ljust(116, b" ") + b"\0" * 8 + b"\x00\x02" + b"IM")
+
+
+def test_a_v73_struct_array_or_cell_array_is_said_to_be_unread(workdir):
+    """v7.3 stores struct arrays and cell arrays as HDF5 references, which flexid does not follow: run[1].tip said
+    "'run[1]': a struct, not a matrix (... run[0] is the struct itself)" of a 2-element array, run.tip "is not
+    numeric (ndarray)". It says that they are not read and to save with -v7."""
+    pytest.importorskip("h5py")
+    t, u, y = _signals()
+    _write_mat73_refs(workdir / "bad.mat", u, y)
+    for spec, base, kind in (("run[1].tip", "run", "struct array"), ("run.tip", "run", "struct array"),
+                             ("run", "run", "struct array"), ("sig[1]", "sig", "cell array"), ("sig", "sig", "cell array")):
+        _config(workdir, path="bad.mat", extra="sample_time: 0.01", u="variable: u", y=f'variable: "{spec}"')
+        _bad(workdir, "bad.mat", f"variable {spec!r}: {base!r} is a v7.3 {kind}, which flexid does not read "
+             "(v7.3 stores one as HDF5 references); save the file with save(..., '-v7')")

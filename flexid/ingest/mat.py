@@ -1,4 +1,5 @@
-"""MATLAB ``.mat`` recordings: v5 (and v4/v6/v7) through ``scipy.io.loadmat``, v7.3 (HDF5) through h5py.
+"""MATLAB ``.mat`` recordings: v5 (and v4/v6/v7) through ``scipy.io.loadmat``, v7.3 (HDF5) through h5py
+(a v7.3 file's struct arrays and cell arrays, HDF5 references, are not read: they are named as such).
 
 A channel's ``variable`` names a variable (a vector), ``name[k]`` the k-th column (0-based) of a
 matrix with one row per sample (a row per channel is taken too when the matrix is wider than tall),
@@ -151,6 +152,19 @@ def _fields(node: dict) -> list:
     return [k for k in node if not k.startswith("__")]
 
 
+class _Unread:
+    """A v7.3 struct array or cell array: HDF5 references, which flexid does not follow."""
+
+    def __init__(self, kind: str):
+        self.kind = kind
+
+
+def _unread_error(path: Path, spec: str, base: str, node: _Unread) -> DataError:
+    return DataError(f"{path}: variable {spec!r}: {base!r} is a v7.3 {node.kind}, which flexid does not read (v7.3 "
+                     f"stores one as HDF5 references); save the file with save(..., '-v7') or {base}'s signals as "
+                     f"arrays of their own")
+
+
 def _is_hdf5(path: Path) -> bool:
     try:
         import h5py
@@ -166,12 +180,22 @@ def _load_h5(path: Path) -> dict:
         raise DataError(f"{path}: a MATLAB v7.3 (HDF5) file needs h5py (pip install h5py), or save it with "
                         f"save(..., '-v7')") from None
 
+    def refs(item) -> bool:  # a dataset of HDF5 references (into #refs#): a cell array's cells, a struct array's
+        return isinstance(item, h5py.Dataset) and h5py.check_dtype(ref=item.dtype) is not None
+
+    def cell(item) -> bool:
+        return refs(item) and item.attrs.get("MATLAB_class", b"") in (b"cell", "cell")
+
     def walk(group) -> dict:
         out = {}
         for key, item in group.items():
             if key.startswith("#"):
                 continue
-            out[key] = walk(item) if isinstance(item, h5py.Group) else np.asarray(item).T  # MATLAB is column-major
+            if isinstance(item, h5py.Group):  # a struct; one whose fields are references: a struct array
+                array = any(refs(x) and not cell(x) for x in item.values())
+                out[key] = _Unread("struct array") if array else walk(item)
+            else:
+                out[key] = _Unread("cell array") if refs(item) else np.asarray(item).T  # MATLAB is column-major
         return out
 
     try:
@@ -297,6 +321,8 @@ def _pick(path: Path, data: dict, spec: str) -> np.ndarray:
     for i, p in enumerate(parts):
         if i and _is_object(node):
             raise _object_error(path, spec, _spell(parts[:i]), node)
+        if isinstance(node, _Unread):
+            raise _unread_error(path, spec, _spell(parts[:i]), node)
         shown = spec if i == len(parts) - 1 else _spell(parts[:i + 1])
         if isinstance(p, str):
             node = _field(path, node, parts, i, shown)
@@ -306,6 +332,8 @@ def _pick(path: Path, data: dict, spec: str) -> np.ndarray:
             node = _column(path, node, parts, i, shown)
     if _is_object(node):
         raise _object_error(path, spec, _spell(parts), node)
+    if isinstance(node, _Unread):
+        raise _unread_error(path, spec, _spell(parts), node)
     return _vector(path, node, spec)
 
 
