@@ -696,3 +696,184 @@ def test_a_comment_character_that_can_be_part_of_a_data_line_is_refused(tmp_path
     assert r.exit_code == 2, r.output
     assert f"ingest.estimation.comment: {comment!r} can be part of a data line" in r.output, r.output
     assert not (tmp_path / "runs").exists()
+
+
+def _scipy_test_file(name: str) -> Path:
+    """One of the MATLAB-written .mat files scipy installs with its tests (scipy/io/matlab/tests/data)."""
+    import scipy.io.matlab
+
+    path = Path(scipy.io.matlab.__file__).parent / "tests" / "data" / name
+    if not path.is_file():
+        pytest.skip(f"scipy's MATLAB-written test file {name} is not installed ({path})")
+    return path
+
+
+def test_a_function_handle_is_named_a_matlab_object_not_a_struct(workdir):
+    """A function handle (scipy's MatlabFunction, a structured array) was taken for a struct: "variable 'sqr' is
+    a struct (its fields: matlabroot, separator, sentinel, function_handle)"; it is named a MATLAB object of class
+    function_handle, which only MATLAB reads. The file is MATLAB's own (scipy's test data sqr.mat)."""
+    import shutil
+
+    shutil.copy(_scipy_test_file("sqr.mat"), workdir / "bad.mat")
+    for spec in ("sqr", "sqr.function_handle", "sqr[0]"):
+        _config(workdir, path="bad.mat", extra="sample_time: 0.01", u=f'variable: "{spec}"', y=f'variable: "{spec}"')
+        out = _bad(workdir, "bad.mat", f"variable {spec!r}: 'sqr' is a MATLAB object of class function_handle, "
+                   "which cannot be read outside MATLAB")
+        assert "fields" not in out and "matlabroot" not in out, out
+
+
+def test_a_matlab_object_such_as_simulinks_output_is_named_by_its_class(tmp_path):
+    """Simulink's save('run.mat', 'out') writes a Simulink.SimulationOutput, a MATLAB (MCOS) object scipy loads as
+    a MatlabOpaque (a structured array of fields s0, s1, s2, arr): 'out.logsout' said "(there is: s0, s1, s2,
+    arr)". scipy cannot write one, so the loaded value is built here as loadmat builds it (the class name in s2)."""
+    from scipy.io.matlab import MatlabOpaque
+
+    from flexid.errors import DataError
+    from flexid.ingest.mat import _pick, _simplify
+
+    raw = np.empty((), dtype=[("s0", object), ("s1", object), ("s2", object), ("arr", object)])
+    raw[()] = (b"out", b"MCOS", b"Simulink.SimulationOutput", np.arange(6, dtype=np.uint32))
+    data = {"out": _simplify(MatlabOpaque(raw)), "s": {"out": _simplify(MatlabOpaque(raw))}}
+    for spec, base in (("out", "out"), ("out.logsout", "out"), ("out[0].tip", "out"), ("s.out.tip", "s.out")):
+        with pytest.raises(DataError) as e:
+            _pick(tmp_path / "rec.mat", data, spec)
+        msg = str(e.value)
+        assert f"variable {spec!r}: {base!r} is a MATLAB object of class Simulink.SimulationOutput, which cannot be " \
+               "read outside MATLAB" in msg and "s0, s1" not in msg, msg
+        assert "logsout{1}.Values.Data" in msg and "-v7" in msg, msg
+
+
+def test_a_struct_with_no_fields_is_named_as_one(workdir):
+    """A struct with no fields (MATLAB's struct(), savemat's {}) was loaded as None (simplify_cells gave {}): 'a.tip'
+    said "there is: none (not a struct)", 'a' "has shape ()". It is named a struct with no fields."""
+    import scipy.io
+
+    t, u, y = _signals()
+    scipy.io.savemat(workdir / "bad.mat", {"u": u, "a": {}, "b": {"x": {}}})
+    for spec, said in (("a.tip", "no variable 'a.tip' ('a' is a struct with no fields)"),
+                       ("a", "variable 'a' is a struct with no fields"),
+                       ("b.x", "variable 'b.x' is a struct with no fields"),
+                       ("b.x.tip", "no variable 'b.x.tip' ('b.x' is a struct with no fields)")):
+        _config(workdir, path="bad.mat", extra="sample_time: 0.01", u="variable: u", y=f'variable: "{spec}"')
+        _bad(workdir, "bad.mat", said)
+
+
+def test_an_empty_struct_array_is_said_to_be_empty(workdir):
+    """A 0 × 0 struct array said "'es' is a struct array of 0 elements; name one: es[k].tip (k from 0)": there is
+    none to name; it is said to be empty."""
+    import scipy.io
+
+    t, u, y = _signals()
+    scipy.io.savemat(workdir / "bad.mat", {"u": u, "es": np.zeros((0,), dtype=[("tip", object)])})
+    for spec, said in (("es.tip", "'es.tip': 'es' is an empty struct array (0 elements): it holds no samples"),
+                       ("es", "variable 'es' is an empty struct array (0 elements): it holds no samples"),
+                       ("es[0].tip", "'es[0]': element 0 does not exist (the struct array is empty)")):
+        _config(workdir, path="bad.mat", extra="sample_time: 0.01", u="variable: u", y=f'variable: "{spec}"')
+        out = _bad(workdir, "bad.mat", said)
+        assert "k from 0" not in out, out
+
+
+def test_a_cell_array_of_signals_is_read_cell_by_cell(workdir):
+    """A cell array of vectors ({u(:), y(:)}, {t, u, y}, a struct's {u, y}, {u, struct('tip', y)}, a 2 × 2 one)
+    could not be read: sig[0] said "is not numeric (ndarray)", data[1] "row 1 does not exist (the matrix is 1 × 3",
+    c[1].tip and s.sig[1] failed. c[k] is cell k (MATLAB's c{k+1}), a struct cell takes .field; a cell array of
+    numbers is still read as a matrix."""
+    import scipy.io
+
+    from flexid.ingest.mat import read_mat
+    from flexid.settings import load_config
+
+    t, u, y = (np.asarray(a) for a in _signals())
+    col = lambda v: v[:, None]  # noqa: E731 (MATLAB's u(:))
+    sig, data, c, grid = (np.empty(shape, dtype=object) for shape in ((2,), (1, 3), (2,), (2, 2)))
+    sig[0], sig[1] = col(u), col(y)
+    data[0, 0], data[0, 1], data[0, 2] = t, u, y
+    c[0], c[1] = col(u), {"tip": col(y)}
+    for i, j in np.ndindex(2, 2):
+        grid[i, j] = (10 * i + j) * y
+    nums = np.empty((3,), dtype=object)
+    nums[:] = [1.0, 2.0, 3.0]
+    scipy.io.savemat(workdir / "bad.mat", {"sig": sig, "data": data, "c": c, "s": {"sig": sig.copy()}, "grid": grid,
+                                           "nums": nums, "u3": u[:3]})
+    for spec_u, spec_y, want_u, want_y in (("sig[0]", "sig[1]", u, y), ("data[1]", "data[2]", u, y),
+                                           ("c[0]", "c[1].tip", u, y), ("s.sig[0]", "s.sig[1]", u, y),
+                                           ("grid[0][0]", "grid[1][0]", 0 * y, 10 * y)):
+        _config(workdir, path="bad.mat", extra="sample_time: 0.01", u=f'variable: "{spec_u}"', y=f'variable: "{spec_y}"')
+        raw = read_mat(workdir / "bad.mat", load_config(workdir / "rec.yaml")[0].ingest.estimation)
+        np.testing.assert_array_equal(raw.channels["u"], want_u)
+        np.testing.assert_array_equal(raw.channels["out"], want_y)
+    _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "nums"', y='variable: "u3"')
+    raw = read_mat(workdir / "bad.mat", load_config(workdir / "rec.yaml")[0].ingest.estimation)
+    np.testing.assert_array_equal(raw.channels["u"], [1.0, 2.0, 3.0])
+    hint = "name a cell: sig[k] (k from 0: MATLAB's sig{k+1})"
+    for spec, said in (("sig[2]", "'sig[2]': cell 2 does not exist (the cell array has 2)"),
+                       ("sig", f"variable 'sig' is a cell array of 2 cells; {hint}"),
+                       ("sig.tip", f"'sig.tip': 'sig' is a cell array of 2 cells, not a struct array; {hint}"),
+                       ("grid", "variable 'grid' is a 2 × 2 cell array; name a cell: grid[i][j] (i from 0 to 1, j "
+                                "from 0 to 1: MATLAB's grid{i+1, j+1})"),
+                       ("grid[2]", "'grid[2]': row 2 does not exist (the cell array is 2 × 2)")):
+        _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "sig[0]"', y=f'variable: "{spec}"')
+        _bad(workdir, "bad.mat", said)
+
+
+def test_a_matlab_style_index_is_translated_to_flexids(workdir):
+    """logsout.signals(1).values and signals{1}.values (MATLAB's 1-based indices) said only "is not a name, name[k]
+    or struct.field": flexid's indices are 0-based in square brackets, and the message gives the translation."""
+    import scipy.io
+
+    t, u, y = _signals()
+    scipy.io.savemat(workdir / "bad.mat", {"u": u})
+    for spec, said in (("logsout.signals(1).values", "logsout.signals[0].values"),
+                       ("logsout.signals{2}.values", "logsout.signals[1].values"),
+                       ("grid(2, 3).tip", "grid[1][2].tip"), ("data(:, 2)", None)):
+        _config(workdir, path="bad.mat", extra="sample_time: 0.01", u="variable: u", y=f'variable: "{spec}"')
+        out = _bad(workdir, "bad.mat", f"variable {spec!r} is not a name, name[k] or struct.field")
+        if said:
+            assert f"flexid's indices are 0-based, in square brackets: {said} (MATLAB's {spec})" in out, out
+
+
+def test_an_index_into_a_vector_says_it_is_a_vector(workdir):
+    """An N × 1 column (squeezed to a vector on loading) indexed as a matrix, out.tip.Values.Data[1], said "the
+    matrix is 1 × 800, wider than tall": it is a vector of N samples, named without an index (x[0] still reads it)."""
+    import scipy.io
+
+    t, u, y = _signals()
+    scipy.io.savemat(workdir / "bad.mat", {"u": u, "out": {"tip": {"Values": {"Data": np.asarray(y)[:, None]}}}})
+    spec = "out.tip.Values.Data[1]"
+    _config(workdir, path="bad.mat", extra="sample_time: 0.01", u="variable: u", y=f'variable: "{spec}"')
+    out = _bad(workdir, "bad.mat", f"{spec!r}: 'out.tip.Values.Data' is a vector of {N} samples, not a matrix; "
+               "name it without an index: out.tip.Values.Data")
+    assert "wider than tall" not in out, out
+
+
+def _write_mat73_refs(path: Path, u, y) -> None:
+    """A v7.3 file as MATLAB writes struct arrays and cell arrays: datasets of HDF5 references into #refs#
+    (run(1..2).tip, sig = {u, y}), beside a plain vector u."""
+    import h5py
+
+    with h5py.File(path, "w", userblock_size=512) as f:
+        f.create_dataset("u", data=np.asarray(u)[None, :]).attrs["MATLAB_class"] = np.bytes_("double")
+        refs = f.create_group("#refs#")
+        a, b = (refs.create_dataset(n, data=np.asarray(v)[None, :]) for n, v in (("a", y), ("b", u)))
+        run = f.create_group("run")
+        run.attrs["MATLAB_class"] = np.bytes_("struct")
+        run.create_dataset("tip", data=np.array([[a.ref], [a.ref]]), dtype=h5py.ref_dtype)
+        sig = f.create_dataset("sig", data=np.array([[b.ref], [a.ref]]), dtype=h5py.ref_dtype)
+        sig.attrs["MATLAB_class"] = np.bytes_("cell")
+    head = b"MATLAB 7.3 MAT-file, Platform: GLNXA64, Created on: Wed Dec 23 12:00:00 2026 HDF5 schema 1.00 ."
+    with open(path, "r+b") as f:
+        f.write(head.ljust(116, b" ") + b"\0" * 8 + b"\x00\x02" + b"IM")
+
+
+def test_a_v73_struct_array_or_cell_array_is_said_to_be_unread(workdir):
+    """v7.3 stores struct arrays and cell arrays as HDF5 references, which flexid does not follow: run[1].tip said
+    "'run[1]': a struct, not a matrix (... run[0] is the struct itself)" of a 2-element array, run.tip "is not
+    numeric (ndarray)". It says that they are not read and to save with -v7."""
+    pytest.importorskip("h5py")
+    t, u, y = _signals()
+    _write_mat73_refs(workdir / "bad.mat", u, y)
+    for spec, base, kind in (("run[1].tip", "run", "struct array"), ("run.tip", "run", "struct array"),
+                             ("run", "run", "struct array"), ("sig[1]", "sig", "cell array"), ("sig", "sig", "cell array")):
+        _config(workdir, path="bad.mat", extra="sample_time: 0.01", u="variable: u", y=f'variable: "{spec}"')
+        _bad(workdir, "bad.mat", f"variable {spec!r}: {base!r} is a v7.3 {kind}, which flexid does not read "
+             "(v7.3 stores one as HDF5 references); save the file with save(..., '-v7')")

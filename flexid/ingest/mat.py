@@ -1,4 +1,5 @@
-"""MATLAB ``.mat`` recordings: v5 (and v4/v6/v7) through ``scipy.io.loadmat``, v7.3 (HDF5) through h5py.
+"""MATLAB ``.mat`` recordings: v5 (and v4/v6/v7) through ``scipy.io.loadmat``, v7.3 (HDF5) through h5py
+(a v7.3 file's struct arrays and cell arrays, HDF5 references, are not read: they are named as such).
 
 A channel's ``variable`` names a variable (a vector), ``name[k]`` the k-th column (0-based) of a
 matrix with one row per sample (a row per channel is taken too when the matrix is wider than tall),
@@ -7,13 +8,18 @@ a field of the k-th element (0-based) of a struct array. A struct is a 1 × 1 st
 squeezes a 1 × 1 struct array to a struct, so the two cannot be told apart): ``s[0].field`` is ``s.field``; an n-D
 struct array is indexed once per dimension (a 2 × 3 one: ``grid[i][j].field``, MATLAB's ``grid(i+1, j+1).field``;
 ``grid[i]`` is its row i, a struct array of 3). A cell
-array whose first cell is a struct is read cell by cell (``c[k]``, MATLAB's ``c{k+1}``; ``c[k].field``), and named a
-cell array, not a struct array (the file is read with ``struct_as_record=True``, where the two differ, and simplified
-as ``simplify_cells=True`` would); a cell array of numbers is read as a matrix.
+array is read cell by cell (``c[k]``, MATLAB's ``c{k+1}``; a struct cell's ``c[k].field``; a 2-D one's ``c[i][j]``,
+MATLAB's ``c{i+1, j+1}``), and named a cell array, not a struct array (the file is read with
+``struct_as_record=True``, where the two differ, and simplified as ``simplify_cells=True`` would); a cell array of
+numbers only (``num2cell``'s) is read as the matrix it holds. Indices are 0-based, in square brackets: a spec in MATLAB's spelling
+(``signals(1).values``, ``c{1}``) is refused with its translation (``signals[0].values``). A MATLAB object (a function handle,
+an MCOS object such as the Simulink.SimulationOutput of ``save('run.mat', 'out')``, a Dataset, a timeseries: scipy's
+``MatlabFunction`` and ``MatlabOpaque``) cannot be read outside MATLAB and is named by its class, not taken for a struct.
 """
 
 from __future__ import annotations
 
+import re
 import struct
 from pathlib import Path
 
@@ -30,8 +36,21 @@ def _parts(path: Path, spec: str) -> list:
     except ValueError:
         out = []
     if not out or not isinstance(out[0], str):
-        raise DataError(f"{path}: variable {spec!r} is not a name, name[k] or struct.field")
+        raise DataError(f"{path}: variable {spec!r} is not a name, name[k] or struct.field{_matlab_index(spec)}")
     return out
+
+
+def _matlab_index(spec: str) -> str:
+    """For a spec with MATLAB's indices (``signals(1)``, ``c{2}``, ``grid(2, 3)``): flexid's spelling of it."""
+    def ours(m: re.Match) -> str:
+        return "".join(f"[{int(k) - 1}]" for k in m.group(1).split(","))
+
+    said = re.sub(r"[({]\s*([1-9]\d*(?:\s*,\s*[1-9]\d*)*)\s*[)}]", ours, spec)
+    try:
+        ok = said != spec and isinstance(field_path(said)[0], str)
+    except (ValueError, IndexError):
+        ok = False
+    return f"; flexid's indices are 0-based, in square brackets: {said} (MATLAB's {spec})" if ok else ""
 
 
 def _tail(parts: list) -> str:
@@ -77,18 +96,29 @@ class _Cells(list):
     array of structs of the same fields could not be told from a struct array."""
 
 
+def _is_object(x) -> bool:
+    """A MATLAB object scipy cannot read: a function handle (``MatlabFunction``) or an MCOS object
+    (``MatlabOpaque``: Simulink.SimulationOutput, a Dataset, a timeseries), both structured arrays, not structs."""
+    from scipy.io.matlab import MatlabFunction, MatlabOpaque
+
+    return isinstance(x, (MatlabFunction, MatlabOpaque))
+
+
 def _is_struct(x) -> bool:
-    return isinstance(x, (np.ndarray, np.void)) and x.dtype.names is not None
+    return isinstance(x, (np.ndarray, np.void)) and x.dtype.names is not None and not _is_object(x)
 
 
 def _simplify(x):
     """``loadmat(simplify_cells=True)``'s nested dicts and lists, from a ``struct_as_record=True`` load (the same
     arrays: only structs are read differently), with struct arrays and cell arrays told apart.
 
-    A struct → a dict, a struct array → :class:`_Structs` (``simplify_cells`` left an n-D one an object array of
+    A struct → a dict (one with no fields: ``{}``), a struct array → :class:`_Structs` (``simplify_cells`` left an n-D one an object array of
     ``mat_struct``), a cell array whose first cell is a struct →
-    :class:`_Cells` of its simplified cells; anything else as loaded (a cell array of numbers stays an object array).
+    :class:`_Cells` of its simplified cells, another cell array an object array of its simplified cells; anything
+    else as loaded.
     """
+    if x is None:  # a struct with no fields (struct_as_record=True loads one as None; simplify_cells as {})
+        return {}
     if _is_struct(x) and x.ndim == 0:
         rec = x[()] if isinstance(x, np.ndarray) else x
         return {n: _simplify(rec[n]) for n in x.dtype.names}
@@ -96,7 +126,43 @@ def _simplify(x):
         return _Structs((_simplify(e) for e in x), x.shape)
     if isinstance(x, np.ndarray) and x.dtype == object and x.ndim and x.size and _is_struct(x[0]) and x[0].ndim == 0:
         return _Cells(_simplify(e) for e in x)
+    if isinstance(x, np.ndarray) and x.dtype == object:  # another cell array: its cells simplified, in place of
+        out = np.empty(x.shape, dtype=object)            # simplify_cells's (which left a struct cell a mat_struct)
+        for k, e in enumerate(x.flat):
+            out.flat[k] = _simplify(e)
+        return out
     return x
+
+
+def _is_cells(node) -> bool:
+    """A cell array read cell by cell: one whose first cell is a struct, or any other but one of numbers only
+    (``num2cell``'s, read as the matrix it holds)."""
+    if isinstance(node, _Cells):
+        return True
+    return isinstance(node, np.ndarray) and node.dtype == object and not all(
+        isinstance(e, (int, float, np.number, np.bool_)) for e in node.flat)
+
+
+def _shape(node) -> tuple:
+    return getattr(node, "shape", None) or (len(node),)  # _Cells: 1-D
+
+
+def _fields(node: dict) -> list:
+    """A struct's field names (a file's variables, without loadmat's ``__header__`` and the like)."""
+    return [k for k in node if not k.startswith("__")]
+
+
+class _Unread:
+    """A v7.3 struct array or cell array: HDF5 references, which flexid does not follow."""
+
+    def __init__(self, kind: str):
+        self.kind = kind
+
+
+def _unread_error(path: Path, spec: str, base: str, node: _Unread) -> DataError:
+    return DataError(f"{path}: variable {spec!r}: {base!r} is a v7.3 {node.kind}, which flexid does not read (v7.3 "
+                     f"stores one as HDF5 references); save the file with save(..., '-v7') or {base}'s signals as "
+                     f"arrays of their own")
 
 
 def _is_hdf5(path: Path) -> bool:
@@ -114,12 +180,22 @@ def _load_h5(path: Path) -> dict:
         raise DataError(f"{path}: a MATLAB v7.3 (HDF5) file needs h5py (pip install h5py), or save it with "
                         f"save(..., '-v7')") from None
 
+    def refs(item) -> bool:  # a dataset of HDF5 references (into #refs#): a cell array's cells, a struct array's
+        return isinstance(item, h5py.Dataset) and h5py.check_dtype(ref=item.dtype) is not None
+
+    def cell(item) -> bool:
+        return refs(item) and item.attrs.get("MATLAB_class", b"") in (b"cell", "cell")
+
     def walk(group) -> dict:
         out = {}
         for key, item in group.items():
             if key.startswith("#"):
                 continue
-            out[key] = walk(item) if isinstance(item, h5py.Group) else np.asarray(item).T  # MATLAB is column-major
+            if isinstance(item, h5py.Group):  # a struct; one whose fields are references: a struct array
+                array = any(refs(x) and not cell(x) for x in item.values())
+                out[key] = _Unread("struct array") if array else walk(item)
+            else:
+                out[key] = _Unread("cell array") if refs(item) else np.asarray(item).T  # MATLAB is column-major
         return out
 
     try:
@@ -132,8 +208,11 @@ def _load_h5(path: Path) -> dict:
 
 def _kind(node) -> str:
     """What a struct array or a cell array is, for a message: "a struct array of 2 elements", "a 2 × 3 struct array"."""
-    if isinstance(node, _Cells):
-        return f"a cell array of {len(node)} cells"
+    if _is_cells(node):
+        shape = _shape(node)
+        return f"a {' × '.join(map(str, shape))} cell array" if len(shape) > 1 else f"a cell array of {len(node)} cells"
+    if not len(node):
+        return f"an empty struct array ({' × '.join(map(str, node.shape)) if len(node.shape) > 1 else 0} elements)"
     if len(node.shape) > 1:
         return f"a {' × '.join(map(str, node.shape))} struct array"
     return f"a struct array of {len(node)} elements"
@@ -141,23 +220,57 @@ def _kind(node) -> str:
 
 def _name_one(node, base: str, field: str) -> str:
     """How to name one element (``field``: what follows it, ``.tip``) of the struct or cell array ``base``."""
-    if isinstance(node, _Cells):
+    if not len(node):
+        return "it holds no samples"
+    shape, cells = _shape(node), _is_cells(node)
+    if len(shape) > 1:
+        ix = "ijklmn"[:len(shape)]
+        paren = "{}" if cells else "()"
+        return (f"{'name a cell' if cells else 'name one element'}: {base}{''.join(f'[{c}]' for c in ix)}"
+                f"{'' if cells else field} ({', '.join(f'{c} from 0 to {n - 1}' for c, n in zip(ix, shape))}: "
+                f"MATLAB's {base}{paren[0]}{', '.join(f'{c}+1' for c in ix)}{paren[1]})")
+    if cells:
         return f"name a cell: {base}[k] (k from 0: MATLAB's {base}{{k+1}})" + (
             f", a field of a struct cell: {base}[k]{field}" if field != ".field" else "")
-    if len(node.shape) > 1:
-        ix = "ijklmn"[:len(node.shape)]
-        return (f"name one element: {base}{''.join(f'[{c}]' for c in ix)}{field} ("
-                f"{', '.join(f'{c} from 0 to {n - 1}' for c, n in zip(ix, node.shape))}: MATLAB's "
-                f"{base}({', '.join(f'{c}+1' for c in ix)}))")
     return f"name one: {base}[k]{field} (k from 0)"
+
+
+def _class_of(node) -> str:
+    """A MATLAB object's class: a function handle's, or the name scipy keeps in an MCOS object's ``s2``."""
+    if node.dtype.names and "function_handle" in node.dtype.names:
+        return "function_handle"
+    try:
+        name = np.asarray(node).ravel()[0]["s2"]
+        return name.decode() if isinstance(name, bytes) else str(name)
+    except (IndexError, KeyError, ValueError, UnicodeDecodeError):
+        return "unknown"
+
+
+def _object_error(path: Path, spec: str, base: str, node) -> DataError:
+    """``base`` (what ``spec`` starts with) is a MATLAB object: what it is, and how to save its signals instead."""
+    cls = _class_of(node)
+    say = f"{path}: variable {spec!r}: {base!r} is a MATLAB object of class {cls}, which cannot be read outside MATLAB"
+    if cls == "function_handle":
+        return DataError(f"{say} (a function handle holds no samples)")
+    data = {"timeseries": f"{base}.Data", "Simulink.SimulationData.Dataset": f"{base}{{1}}.Values.Data",
+            "Simulink.SimulationOutput": f"{base}.logsout{{1}}.Values.Data"}.get(cls, "out.logsout{1}.Values.Data")
+    return DataError(f"{say}; save its signals as arrays, e.g. in MATLAB: tip = {data}; t = "
+                     f"{data[:-4]}Time; save('run.mat', 'tip', 't', '-v7') (then variable: tip, time: t)")
+
+
+def _then(node) -> str:
+    """What joins :func:`_kind` to :func:`_name_one`: "; " to how to name one, ": " to an empty array's none."""
+    return "; " if len(node) else ": "
 
 
 def _field(path: Path, node, parts: list, i: int, shown: str):
     """``node``'s field ``parts[i]``."""
     p, base = parts[i], _spell(parts[:i])
-    if isinstance(node, list) and i:  # a struct or cell array (simplify_cells: a list of its elements)
-        what = _kind(node) + (", not a struct array" if isinstance(node, _Cells) else "")
-        raise DataError(f"{path}: {shown!r}: {base!r} is {what}; {_name_one(node, base, _tail([p]))}")
+    if (isinstance(node, list) or _is_cells(node)) and i:  # a struct or cell array
+        what = _kind(node) + (", not a struct array" if _is_cells(node) else "")
+        raise DataError(f"{path}: {shown!r}: {base!r} is {what}{_then(node)}{_name_one(node, base, _tail([p]))}")
+    if isinstance(node, dict) and i and not _fields(node):
+        raise DataError(f"{path}: no variable {shown!r} ({base!r} is a struct with no fields)")
     if not isinstance(node, dict) or p not in node:
         have = ", ".join(k for k in node if not k.startswith("__")) if isinstance(node, dict) else "none (not a struct)"
         raise DataError(f"{path}: no variable {shown!r} (there is: {have})")
@@ -165,13 +278,15 @@ def _field(path: Path, node, parts: list, i: int, shown: str):
 
 
 def _element(path: Path, node: list, p: int, shown: str):
-    """Element (or cell) ``p`` of a struct (or cell) array."""
+    """Element (or cell) ``p`` of a struct (or cell) array (of an n-D one: row ``p``)."""
     if p >= len(node):
-        if isinstance(node, _Structs) and len(node.shape) > 1:
-            raise DataError(f"{path}: {shown!r}: row {p} does not exist (the struct array is "
-                            f"{' × '.join(map(str, node.shape))})")
-        what = ("cell", "the cell array") if isinstance(node, _Cells) else ("element", "the struct array")
-        raise DataError(f"{path}: {shown!r}: {what[0]} {p} does not exist ({what[1]} has {len(node)})")
+        array = "the cell array" if _is_cells(node) else "the struct array"
+        if len(_shape(node)) > 1:
+            raise DataError(f"{path}: {shown!r}: row {p} does not exist ({array} is "
+                            f"{' × '.join(map(str, _shape(node)))})")
+        what = ("cell", array) if _is_cells(node) else ("element", array)
+        has = f"has {len(node)}" if len(node) else "is empty"
+        raise DataError(f"{path}: {shown!r}: {what[0]} {p} does not exist ({what[1]} {has})")
     return node[p]
 
 
@@ -186,6 +301,10 @@ def _column(path: Path, node, parts: list, i: int, shown: str):
                         f"{', '.join(k for k in node if not k.startswith('__'))}); name a field: {base}.field "
                         f"(a struct is a 1 × 1 struct array: {base}[0] is the struct itself, MATLAB's {base}(1))")
     a = np.atleast_2d(np.asarray(node))
+    if p and a.ndim == 2 and min(a.shape) == 1 and max(a.shape) > 1:  # v5 squeezes a column to a vector; v7.3 not
+        base = _spell(parts[:i])
+        raise DataError(f"{path}: {shown!r}: {base!r} is a vector of {a.size} samples, not a matrix; name it "
+                        f"without an index: {base}")
     wide = a.shape[0] < a.shape[1]  # wider than tall: a row per channel
     if p >= min(a.shape):
         how = (f"{a.shape[0]} × {a.shape[1]}, wider than tall: taken as {a.shape[0]} channel rows of "
@@ -200,23 +319,33 @@ def _pick(path: Path, data: dict, spec: str) -> np.ndarray:
     node = data
     parts = _parts(path, spec)
     for i, p in enumerate(parts):
+        if i and _is_object(node):
+            raise _object_error(path, spec, _spell(parts[:i]), node)
+        if isinstance(node, _Unread):
+            raise _unread_error(path, spec, _spell(parts[:i]), node)
         shown = spec if i == len(parts) - 1 else _spell(parts[:i + 1])
         if isinstance(p, str):
             node = _field(path, node, parts, i, shown)
-        elif isinstance(node, list):  # an element of a struct array (a cell of a cell array), 0-based
+        elif isinstance(node, list) or _is_cells(node):  # an element of a struct array, a cell of a cell array
             node = _element(path, node, p, shown)
         else:
             node = _column(path, node, parts, i, shown)
+    if _is_object(node):
+        raise _object_error(path, spec, _spell(parts), node)
+    if isinstance(node, _Unread):
+        raise _unread_error(path, spec, _spell(parts), node)
     return _vector(path, node, spec)
 
 
 def _vector(path: Path, node, spec: str) -> np.ndarray:
     """The picked ``node`` as a channel's vector."""
     if isinstance(node, dict):  # a struct or a struct array where a channel's vector was wanted
+        if not _fields(node):
+            raise DataError(f"{path}: variable {spec!r} is a struct with no fields")
         raise DataError(f"{path}: variable {spec!r} is a struct (its fields: "
                         f"{', '.join(k for k in node if not k.startswith('__'))}); name a field: {spec}.field")
-    if isinstance(node, list):
-        raise DataError(f"{path}: variable {spec!r} is {_kind(node)}; {_name_one(node, spec, '.field')}")
+    if isinstance(node, list) or _is_cells(node):
+        raise DataError(f"{path}: variable {spec!r} is {_kind(node)}{_then(node)}{_name_one(node, spec, '.field')}")
     if np.iscomplexobj(node):  # numpy's cast would drop the imaginary part (with a ComplexWarning on stderr)
         raise DataError(f"{path}: variable {spec!r} is complex; a channel is real: save real({spec}) or abs({spec}) "
                         f"as a variable of its own")
