@@ -51,12 +51,6 @@ __all__ = ["Controller", "MissingStageError", "Model", "Run", "Signals", "StaleA
 #: stages (and ``export``, made on request) whose status :meth:`Run.status` reports, in pipeline order
 STATUS_STAGES = tuple(catalog.STAGES)
 
-CONTROL_EXTRA_MESSAGE = (
-    "python-control is not installed; install the optional extra: pip install 'flexid[control]' "
-    "(or pip install 'control>=0.10')"
-)
-
-
 #: short names of the tune.constraints keys, as ``flexid show``/``runs``/``export`` print them
 CONSTRAINT_LABELS = {"overshoot_percent": "overshoot", "settling_time": "settling", "peak_torque": "peak torque",
                      "sensitivity_peak": "Ms", "gain_margin_db": "GM", "phase_margin_deg": "PM"}
@@ -74,7 +68,8 @@ def _control():
     try:
         import control
     except ImportError as exc:
-        raise ImportError(CONTROL_EXTRA_MESSAGE) from exc
+        raise ImportError("python-control is not installed; install the optional extra: pip install 'flexid[control]' "
+                          "(or pip install 'control>=0.10')") from exc
     return control
 
 
