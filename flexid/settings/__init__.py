@@ -381,17 +381,14 @@ def _check_expanded_size(root) -> None:
                                   f"(recursive structures are not allowed)")
             return sizes[key]
         sizes[key] = -1  # in progress: meeting it again below means a cycle
+        children = node.value if isinstance(node, yaml.SequenceNode) else []
+        if isinstance(node, yaml.MappingNode):
+            children = [n for pair in node.value for n in pair]  # each key, then its value
         total = 1
-        if isinstance(node, yaml.SequenceNode):
-            for child in node.value:
-                total += size(child)
-                if total > MAX_VALUES:
-                    break
-        elif isinstance(node, yaml.MappingNode):
-            for k, v in node.value:
-                total += size(k) + size(v)
-                if total > MAX_VALUES:
-                    break
+        for child in children:
+            total += size(child)
+            if total > MAX_VALUES:
+                break
         sizes[key] = total
         return total
 
