@@ -548,12 +548,11 @@ def built(stage: str, key: str, fields: dict) -> Document:
     ValueError
         No document describes ``key`` (it is written with ``StageOutput.write_json``).
     """
-    if (stage, key) not in DOCUMENTS:
-        raise ValueError(f"{stage} {key}: no document describes it (DOCUMENTS); write it with write_json")
     try:
-        return parse_document(stage, key, fields)
+        doc = parse_document(stage, key, fields)
     except ValidationError as exc:
         raise RuntimeError(f"{stage} would write a {key} document its readers refuse: {exc}") from None
+    return check_written(stage, key, doc)  # the ValueError when no document describes key
 
 
 def check_written(stage: str, key: str, doc: Any) -> Document:
