@@ -45,13 +45,7 @@ class DataError(UserError):
 
 def error_location(loc: tuple) -> str:
     """A pydantic error location as the key path a user reads: ``simulate.torque[1]`` (``<root>``: the top)."""
-    parts: list[str] = []
-    for item in loc:
-        if isinstance(item, int):
-            parts.append(f"[{item}]")
-        else:
-            parts.append(("." if parts else "") + str(item))
-    return "".join(parts) or "<root>"
+    return "".join(f"[{item}]" if isinstance(item, int) else f".{item}" for item in loc).removeprefix(".") or "<root>"
 
 
 #: the phrase of each pydantic error type whose limit is in the error's ``ctx`` (its numbers as ``%g``)
