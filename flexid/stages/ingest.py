@@ -56,15 +56,10 @@ class Prepared:
         return {path: future.result() for path, future in self.hashing.items()}
 
 
-def _path(ctx: StageContext, rec: Recording) -> Path:
-    p = Path(rec.path).expanduser()
-    return p if p.is_absolute() else (ctx.run.config_path.parent / p)
-
-
 def _read(ctx: StageContext, rec: Recording, cap: int, key: str, hashing: dict,
           pool: ThreadPoolExecutor) -> tuple[Record, Path, dict]:
     """The recording's record, its path and format facts; its sha256 is started in ``pool`` once it is read."""
-    path = _path(ctx, rec)
+    path = ctx.run.config_path.parent / Path(rec.path).expanduser()  # relative to the config file; absolute as it is
     raw = read_recording(path, rec, cap, f"ingest.{key}.path")
     hashing[path] = pool.submit(sha256_file, path)
     return to_record(raw, rec), path, raw.info
