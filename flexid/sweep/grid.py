@@ -128,9 +128,7 @@ def check_key(key: str, source: str, section: str = "grid") -> None:
     for part in key.split("."):
         if models is None:  # inside a free mapping (e.g. tune.variants): any key
             return
-        fields = {}
-        for m in models:
-            fields.update({n: f for n, f in m.model_fields.items() if n not in fields})
+        fields = {n: f for m in reversed(models) for n, f in m.model_fields.items()}  # a name's first model wins
         if part not in fields:
             where = ".".join(done) or "the top level"
             allowed = ", ".join(sorted(fields)) or "none (it is a value, not a section)"
