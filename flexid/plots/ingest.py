@@ -13,19 +13,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
-matplotlib.use("Agg")
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-from matplotlib.ticker import MaxNLocator  # noqa: E402
+from flexid.decades import decade_unit
+from flexid.plots.lines import figure, plain_log_labels, save_figure
 
-from flexid.decades import decade_unit  # noqa: E402
-from flexid.plots.lines import plain_log_labels, save_figure  # noqa: E402
-
-#: width (in) and resolution of the figures: FIGURE_PIXELS columns
+#: width (in) of the figures, at :func:`~flexid.plots.lines.figure`'s 100 dpi: FIGURE_PIXELS columns
 WIDTH = 6.4
-DPI = 100
 #: fixed margins (in) instead of tight_layout, whose layout pass drew every label once more: 0.25 s
 #: of the plot process's 0.6 s for the three figures of a recording (docs/performance.md)
 LEFT, RIGHT, BOTTOM, TOP = 0.9, 0.2, 0.5, 0.35
@@ -46,8 +42,8 @@ def time_series(path: Path, curves: dict, units: dict, title: str = "Recording")
     """
     n = len(curves)
     height = 1.2 + 1.5 * n
-    fig = Figure(figsize=(WIDTH, height), dpi=DPI)
-    axes = fig.subplots(n, 1, sharex=True, squeeze=False)[:, 0]
+    fig, axes = figure((WIDTH, height), n, 1, sharex=True, squeeze=False)
+    axes = axes[:, 0]
     for ax, (name, (t, x)) in zip(axes, curves.items()):
         ax.plot(t, x, lw=0.8)
         unit = units.get(name, "")
@@ -71,8 +67,7 @@ def _shade_band(ax, band: dict | None, label: str) -> None:
 def spectra(path: Path, f: np.ndarray, psd: dict, units: dict, band: dict | None, decades: dict | None = None) -> None:
     """Welch PSD of every channel (unit²/Hz, log scale), the input's excited band shaded; ``decades``: channel → e of
     a tiny channel, whose PSD is in (10^e unit)²/Hz (:mod:`flexid.decades`)."""
-    fig = Figure(figsize=(WIDTH, 4.0), dpi=DPI)
-    ax = fig.add_subplot()
+    fig, ax = figure((WIDTH, 4.0))
     for name, p in psd.items():
         unit = decade_unit(units.get(name, ""), (decades or {}).get(name, 0))
         ax.semilogy(f[1:], np.maximum(p[1:], 1e-300), lw=0.8, label=f"{name} ({unit}²/Hz)" if unit else name)
@@ -89,8 +84,7 @@ def spectra(path: Path, f: np.ndarray, psd: dict, units: dict, band: dict | None
 
 def coherence(path: Path, f: np.ndarray, curves: dict, input_name: str, band: dict | None) -> None:
     """Magnitude-squared coherence between the input and each output, 0..1."""
-    fig = Figure(figsize=(WIDTH, 3.6), dpi=DPI)
-    ax = fig.add_subplot()
+    fig, ax = figure((WIDTH, 3.6))
     for name, c in curves.items():
         ax.plot(f, c, lw=0.8, label=f"{input_name} → {name}")
     _shade_band(ax, band, "excited band")
