@@ -362,11 +362,9 @@ def _run_locked(sweep: Sweep, root: Path, scheduler: str | None, workers: int | 
     todo = _fail_invalid_points(sweep, root, outcomes, tally)
     n = len(sweep.points)
     say(f"sweep {sweep.name}: {n} point{'s' * (n != 1)} ({len(todo)} to run or check, {n - len(todo)} invalid) -> {root}")
-    cross: list[dict] | None = None
     t0 = time.perf_counter()
     timings = {"cluster": 0.0, "points": 0.0, "cross": 0.0, "aggregate": 0.0, "workers": 0}
-    if todo:
-        cross = _on_cluster(sweep, root, todo, scheduler, workers, quiet, say, tally, outcomes, timings)
+    cross = _on_cluster(sweep, root, todo, scheduler, workers, quiet, say, tally, outcomes, timings) if todo else None
     tally.phase = "aggregate"
     ordered = [outcomes[p.id] for p in sweep.points]
     t2 = time.perf_counter()
@@ -404,8 +402,7 @@ def _cross(client, sweep: Sweep, root: Path, outcomes: dict) -> list[dict]:
         if not isinstance(summary, dict) or not isinstance(report, dict):
             continue
         key = plant_key(summary)
-        if key not in plants:
-            plants[key] = (_plant_label(p), summary)
+        plants.setdefault(key, (_plant_label(p), summary))
         label_of[p.id] = plants[key][0]
         reports[p.id] = report
         result = _read_artifact(root, p.id, "tune", "result")
