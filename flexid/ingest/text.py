@@ -152,7 +152,8 @@ def read_text(path: Path, rec) -> RawRecording:
                 raise
             frame = _frame(pd, path, delimiter, header, width, parsed_comment, cols, padded=True)
     except pd.errors.ParserError as exc:
-        raise DataError(f"{path}: ragged rows: {_parser_message(exc)} (every row needs the same number of "
+        why = str(exc).strip().replace("Error tokenizing data. C error: ", "")
+        raise DataError(f"{path}: ragged rows: {why} (every row needs the same number of "
                         f"{delimiter}-separated fields as line {first_lineno}: {width})") from None
     except UnicodeDecodeError:  # a ValueError too: before the bad-cell branch, which would read the file again
         raise _not_utf8(path) from None
@@ -197,11 +198,6 @@ def _not_utf8(path: Path) -> DataError:
 def _precision(pd) -> dict:
     """pandas < 3 needs float_precision="round_trip" for correctly rounded values (3's default is, and deprecates it)."""
     return {} if int(pd.__version__.split(".")[0]) >= 3 else {"float_precision": "round_trip"}
-
-
-def _parser_message(exc: Exception) -> str:
-    text = str(exc).strip()
-    return text.replace("Error tokenizing data. C error: ", "")
 
 
 def _column_label(c: int, names) -> str:
