@@ -57,9 +57,7 @@ def _longest_run(mask: np.ndarray) -> int:
     if idx.size == 0:
         return 0
     breaks = np.flatnonzero(np.diff(idx) != 1)  # a run ends where the next True index is not adjacent
-    starts = np.concatenate(([0], breaks + 1))
-    ends = np.concatenate((breaks, [idx.size - 1]))
-    return int(np.max(ends - starts)) + 1
+    return int(np.max(np.diff(np.concatenate(([-1], breaks, [idx.size - 1])))))  # a run: from one end to the next
 
 
 def channel_stats(x: np.ndarray, is_input: bool) -> dict:
