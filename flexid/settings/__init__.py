@@ -270,9 +270,7 @@ class _Loader(yaml.SafeLoader):
         match = _INT.fullmatch(text)
         if match is None:
             raise ConstructorError(None, None, f"{text!r} is not a YAML 1.2 integer", node.start_mark)
-        sign, digits = (-1 if text.startswith("-") else 1), text.lstrip("+-")
-        base = 8 if digits.startswith("0o") else 16 if digits.startswith("0x") else 10
-        return sign * int(digits[2:] if base != 10 else digits, base)
+        return int(text, 8 if text.startswith("0o") else 16 if text.startswith("0x") else 10)  # int() takes 0o/0x in base
 
 
 #: what a YAML value that is not text is, in a message
