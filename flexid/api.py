@@ -291,9 +291,7 @@ class Controller:
         samples = np.asarray(self.shaper["samples"], dtype=np.int64)
         num = np.zeros(int(samples.max()) + 1)
         np.add.at(num, samples, np.asarray(self.shaper["amplitudes"], dtype=float))
-        den = np.zeros_like(num)
-        den[0] = 1.0
-        return num, den
+        return num, np.r_[1.0, np.zeros(num.size - 1)]
 
     def to_control_shaper(self):
         """The reference shaper ``S(z)`` as python-control ``TransferFunction`` (None without ``tune.shaper``).
