@@ -186,8 +186,9 @@ def show(run: Run) -> tuple[str, int]:
     Every line that comes from such a stage ends in ``[stale]`` (or ``[failed]``).
     """
     status = run.status()
+    skip = _unconfigured(run, status)
     problems: list[str] = []
-    out = [f"run {run.root}"] + _status_lines(run, status)
+    out = [f"run {run.root}"] + _status_lines(run, status, skip)
     summary = _safe(lambda: run.summary_document, problems)
     if summary is not None and "simulate" in status:  # the FD beam's line (not for a recording)
         out += ["", *_marked([_beam_line(summary)], status["simulate"])]
@@ -204,7 +205,6 @@ def show(run: Run) -> tuple[str, int]:
             out += ["", *_marked(_table(["controller", "plant", "stable", "rise (s)", "overshoot (%)", "settling (s)",
                                          f"step {evaluate_cost_name(report, run)}"], rows), status["evaluate"])]
         out += _marked(_shaping_lines(report), status["evaluate"])
-    skip = _unconfigured(run, status)
     adapt = None if "adapt" in skip or "adapt" not in status else _safe(lambda: run.document("adapt", "report")[1], problems)
     if adapt is not None:
         out += ["", *_marked(_adapt_lines(adapt), status["adapt"])]
@@ -229,10 +229,9 @@ def _unconfigured(run: Run, status: dict) -> set[str]:
     return {s for s in status if (when := catalog.STAGES[s].when) is not None and not when(run.config)}
 
 
-def _status_lines(run: Run, status: dict) -> list[str]:
+def _status_lines(run: Run, status: dict, unconfigured: set[str]) -> list[str]:
     """One line per stage: its status, and for one that is not current the reason and the command that fixes it."""
     out = []
-    unconfigured = _unconfigured(run, status)
     for s, st in status.items():  # Run.status: of simulate and ingest, the one this run starts from
         if s in unconfigured:  # e.g. adapt without adapt: (flexid run would not make or remake it)
             left = "" if st.status == "missing" else f"; {s}/ is left from an earlier config"
