@@ -51,12 +51,6 @@ __all__ = ["Controller", "MissingStageError", "Model", "Run", "Signals", "StaleA
 #: stages (and ``export``, made on request) whose status :meth:`Run.status` reports, in pipeline order
 STATUS_STAGES = tuple(catalog.STAGES)
 
-CONTROL_EXTRA_MESSAGE = (
-    "python-control is not installed; install the optional extra: pip install 'flexid[control]' "
-    "(or pip install 'control>=0.10')"
-)
-
-
 #: short names of the tune.constraints keys, as ``flexid show``/``runs``/``export`` print them
 CONSTRAINT_LABELS = {"overshoot_percent": "overshoot", "settling_time": "settling", "peak_torque": "peak torque",
                      "sensitivity_peak": "Ms", "gain_margin_db": "GM", "phase_margin_deg": "PM"}
@@ -74,7 +68,8 @@ def _control():
     try:
         import control
     except ImportError as exc:
-        raise ImportError(CONTROL_EXTRA_MESSAGE) from exc
+        raise ImportError("python-control is not installed; install the optional extra: pip install 'flexid[control]' "
+                          "(or pip install 'control>=0.10')") from exc
     return control
 
 
@@ -296,9 +291,7 @@ class Controller:
         samples = np.asarray(self.shaper["samples"], dtype=np.int64)
         num = np.zeros(int(samples.max()) + 1)
         np.add.at(num, samples, np.asarray(self.shaper["amplitudes"], dtype=float))
-        den = np.zeros_like(num)
-        den[0] = 1.0
-        return num, den
+        return num, np.r_[1.0, np.zeros(num.size - 1)]
 
     def to_control_shaper(self):
         """The reference shaper ``S(z)`` as python-control ``TransferFunction`` (None without ``tune.shaper``).
