@@ -134,10 +134,6 @@ class ArxModel:
     @property
     def poles(self) -> np.ndarray:
         """Roots of zⁿᵃ + a1 zⁿᵃ⁻¹ + ... + a_na, sorted by angle then magnitude (built-in integrators exactly 1)."""
-        if self.na == 0:
-            return np.zeros(0, dtype=complex)
-        if not self.integrators:
-            return self.free_poles  # A' is A
         p = np.concatenate([np.ones(self.integrators, dtype=complex), self.free_poles])
         return p[np.lexsort((np.abs(p), np.abs(np.angle(p)), np.angle(p) < 0))]
 
