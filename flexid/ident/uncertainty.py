@@ -50,12 +50,6 @@ def parameter_covariance(phi: np.ndarray, residuals: np.ndarray) -> tuple[np.nda
     return 0.5 * (cov + cov.T), sigma2
 
 
-def covariance_root(cov: np.ndarray) -> np.ndarray:
-    """``L`` with ``Lᵀ L = cov`` (symmetric eigen-decomposition, negative rounding clipped)."""
-    w, v = np.linalg.eigh(np.asarray(cov, dtype=float))
-    return (v * np.sqrt(np.clip(w, 0.0, None))).T
-
-
 def sample_parameters(theta: np.ndarray, cov: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
     """``n`` samples of β ~ N(θ, cov), shape (n, p): scrambled Sobol' normal points (seeded by ``rng``).
 
@@ -66,7 +60,9 @@ def sample_parameters(theta: np.ndarray, cov: np.ndarray, n: int, rng: np.random
     theta = np.asarray(theta, dtype=float)
     if n < 1:
         return np.zeros((0, theta.size))
-    root = covariance_root(cov)
+    # the root L with Lᵀ L = cov (symmetric eigen-decomposition, negative rounding clipped)
+    w, v = np.linalg.eigh(np.asarray(cov, dtype=float))
+    root = (v * np.sqrt(np.clip(w, 0.0, None))).T
     if not root.any():
         return np.tile(theta, (n, 1))
     draw = MultivariateNormalQMC(theta, cov_root=root, rng=rng)
