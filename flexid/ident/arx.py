@@ -280,16 +280,6 @@ class RlsResult:
     start: int = 0
 
 
-def _qr_r(stack: np.ndarray) -> np.ndarray:
-    """Batched R factors (mode 'r'), padded with zero rows to as many rows as columns."""
-    r = np.linalg.qr(stack, mode="r")
-    cols = stack.shape[-1]
-    if r.shape[-2] < cols:
-        pad = np.zeros(r.shape[:-2] + (cols - r.shape[-2], cols))
-        r = np.concatenate([r, pad], axis=-2)
-    return r
-
-
 def rls(
     phi: np.ndarray,
     target: np.ndarray,
@@ -367,7 +357,9 @@ def rls(
         block_end = np.repeat(ends, length)
         w = np.where(rows < m, gamma ** (0.5 * (block_end - 1 - rows)), 0.0)
         aug *= w[:, None]
-    factors = _qr_r(aug.reshape(k, length, q))  # (k, q, q): each block's own factor
+    factors = np.linalg.qr(aug.reshape(k, length, q), mode="r")  # each block's own factor, (k, min(length, q), q)
+    if length < q:  # padded with zero rows to (k, q, q)
+        factors = np.concatenate([factors, np.zeros((k, q - length, q))], axis=1)
 
     # the data alone (no prior), weighted as at the last row: one QR of the block factors
     tail = gamma ** (0.5 * (m - ends)) if gamma < 1.0 else np.ones(k)
