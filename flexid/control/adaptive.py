@@ -350,9 +350,10 @@ class _Tracker:
         self.checks = 0
         self.thetas, self.traces = [], []
 
-    def _passes(self, design: ControllerDesign) -> bool:
+    def _passing_ms(self, design: ControllerDesign) -> float | None:
+        """Ms of ``design`` on the running model when its loop there is stable with Ms ≤ ``ms_limit``, else None."""
         ok, ms = model_check(self.rls.theta, self.ad.structure, design)
-        return ok and ms <= self.ad.ms_limit
+        return ms if ok and ms <= self.ad.ms_limit else None
 
     def observe(self, y: float, u: float) -> None:
         """Keep the sample; the RLS takes the block at the next mode check (:meth:`identify`)."""
@@ -414,11 +415,10 @@ class _Tracker:
             return None
         self.f_track = m.frequency_hz
         self.checks += 1
-        if self.checks % self.ad.recheck_every == 0 and not self._passes(active):
+        if self.checks % self.ad.recheck_every == 0 and self._passing_ms(active) is None:
             # fallback: the newest earlier design that passes on the running model
             for old in reversed(self.good[:-1]):
-                ok_o, ms_o = model_check(self.rls.theta, self.ad.structure, old)
-                if ok_o and ms_o <= self.ad.ms_limit:
+                if (ms_o := self._passing_ms(old)) is not None:
                     return self._switch(rec, j, old, ms_o, "fallback")
         f0 = active.notch_hz or active.shaper_hz
         if abs(m.frequency_hz - f0) <= self.ad.shift_threshold * f0 or j - self.last_update < self.ad.min_interval:
