@@ -82,9 +82,7 @@ class Prepared:
 
     @property
     def n_validation(self) -> int:
-        if self.validation == "experiment":
-            return int(self.y_validation.size)
-        return self.y.size - self.n_estimation
+        return int(self.validation_signals[1].size)
 
     @property
     def t_validation(self) -> np.ndarray:
