@@ -44,10 +44,9 @@ class LoopRows:
         ``[a11, a12, c1, c2, dn]`` of the notch on the measurement (``dn = 0`` and ``c = 0``:
         none, see ``has_notch``).
     has_notch : bool
-    scenario : ndarray (rows,) of int
-        Row → index into ``r`` and ``d``.
     r, d : ndarray (S, K)
-        The reference fed to the controller and the load at the plant input, per scenario.
+        The reference fed to the controller and the load at the plant input, per scenario (the rows are
+        grouped by scenario, in S blocks of equal size).
     target : ndarray (S,)
         The error of a row is ``target − y`` (the step height; 0 for a load scenario).
     final : ndarray (rows,)
@@ -64,7 +63,6 @@ class LoopRows:
     pole: float
     notch: np.ndarray
     has_notch: bool
-    scenario: np.ndarray
     r: np.ndarray
     d: np.ndarray
     target: np.ndarray

@@ -333,8 +333,7 @@ class RobustCost:
         fin[:P] = final
         return LoopRows(dr=tile(M.D[:, 0]), dy=tile(-M.D[:, 1]), kiT=tile(M.B[:, 0, 0]), k2=tile(-M.C[:, 1]),
                         cr=float(M.B[0, 1, 0]), pole=s.pole, notch=notch, has_notch=s.notch is not None,
-                        scenario=np.repeat(np.arange(S), P), r=r, d=d,
-                        target=np.array([self.R, 0.0])[:S], final=fin, band=self.band)
+                        r=r, d=d, target=np.array([self.R, 0.0])[:S], final=fin, band=self.band)
 
     @functools.cached_property
     def _kernel_plants(self) -> list:  # the plants as the kernel steps them, built on first use
