@@ -133,8 +133,7 @@ def repeating_sequence(
     t0, t1 = tp[k], tp[k + 1]
     v0, v1 = vp[k], vp[k + 1]
     width = t1 - t0
-    with np.errstate(invalid="ignore", divide="ignore"):
-        frac = np.where(width > 0, (tau - t0) / np.where(width > 0, width, 1.0), 1.0)
+    frac = np.where(width > 0, (tau - t0) / np.where(width > 0, width, 1.0), 1.0)
     out = gain * (v0 + frac * (v1 - v0))
     return np.where(t >= start, out, 0.0)
 
