@@ -248,11 +248,6 @@ class TuneSetup:
     uncertain: tuple = ()
     shaper: object = None  # tune.shaper on the controller grid (flexid.control.shaping.GridShaper), docs/shaping.md
 
-    @property
-    def reference_sequence(self):
-        """The shaped reference step over the horizon, or None without a shaper."""
-        return None if self.shaper is None else self.shaper.step_levels(self.K)
-
 
 def _setup(plant: dict, cfg, normalization: dict | None) -> TuneSetup:
     a, b, nk, Ts = plant["a"], plant["b"], plant["nk"], plant["sample_time"]
@@ -326,10 +321,11 @@ class RobustEvaluator:
 
     def cost_for(self, name: str):
         ld, s = self.cfg.load_disturbance, self.setup
-        seq = s.reference_sequence  # the shaper on the reference (docs/shaping.md); the error stays R − y
+        # the shaped reference step over the horizon (docs/shaping.md), None without a shaper; the error stays R − y
+        seq = None if s.shaper is None else self.cfg.reference * s.shaper.step_levels(s.K)
         return RobustCost(self.plants, s.structure, s.K, self.cfg.reference, self.cfg.cost, load_amplitude=ld.amplitude,
                           load_weight=ld.weight, constraints=self.limits, settling_band=self.cfg.settling_band,
-                          reference_sequence=None if seq is None else self.cfg.reference * seq)
+                          reference_sequence=seq)
 
     def finish(self, name: str, cost, res: OptimResult, warnings: list[str]) -> None:
         self.final[name] = cost.evaluate(res.x[None, :], radius=True)
