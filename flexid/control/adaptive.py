@@ -245,8 +245,7 @@ class GainSchedule:
 
     def at(self, frequency_hz: float) -> np.ndarray:
         """Gains at ``frequency_hz`` (clamped to the grid's ends)."""
-        f = self.frequencies_hz
-        return np.array([np.interp(frequency_hz, f, self.gains[:, i]) for i in range(self.gains.shape[1])])
+        return np.array([np.interp(frequency_hz, self.frequencies_hz, g) for g in self.gains.T])
 
 
 # --------------------------------------------------------------------------- the scenario
