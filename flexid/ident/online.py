@@ -290,7 +290,6 @@ class BlockRegressor:
             A, B, C, D = self.filter.A, self.filter.B, self.filter.C, self.filter.D
             n, M = A.shape[0], self.block
             O = np.empty((M, n))
-            T = np.zeros((M, M))
             h = np.empty(M)  # impulse response: h_0 = D, h_k = C A^{k−1} B
             h[0] = D
             G = np.empty((n, M))  # column i: A^{M−1−i} B
@@ -301,8 +300,8 @@ class BlockRegressor:
                 if k + 1 < M:
                     h[k + 1] = C @ Ak @ B
                 Ak = A @ Ak
-            for k in range(M):
-                T[k, : k + 1] = h[k::-1]
+            lag = np.subtract.outer(np.arange(M), np.arange(M))
+            T = np.where(lag >= 0, h[lag], 0.0)  # T[k, j] = h[k − j]: the lower-triangular Toeplitz matrix
             self._lifted = (O, T, Ak, G)
 
     def _filtered(self, V: np.ndarray) -> np.ndarray:
