@@ -406,10 +406,8 @@ def _fir(samples: np.ndarray, amplitudes: np.ndarray) -> np.ndarray:
 
 
 def _grid(idx, amps, time_step, design) -> GridShaper:
-    u, inv = np.unique(idx, return_inverse=True)
-    out = np.zeros(u.size)
-    np.add.at(out, inv, amps)
-    return GridShaper(u, out / out.sum(), float(time_step), design)
+    merged = _merge(idx, amps, ())  # coincident samples merged, as coincident times
+    return GridShaper(merged.times.astype(np.int64), merged.amplitudes, float(time_step), design)
 
 
 def _check_mode(f: float, z: float) -> None:
