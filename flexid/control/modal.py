@@ -51,12 +51,6 @@ class ModalPlant:
         return self.pairs.shape[0] > 0 and self.dense.shape[0] == 0
 
 
-def dense_plant(A, B, C) -> ModalPlant:
-    """The plant as one dense block (no change of basis)."""
-    return ModalPlant(np.zeros((0, 2, 2)), np.array(A, dtype=float), np.asarray(B, float).ravel().copy(),
-                      np.asarray(C, float).ravel().copy())
-
-
 def _clusters(lam: np.ndarray) -> list[list[int]]:
     """Indices of eigenvalues grouped by proximity (a conjugate pair is two clusters of one)."""
     left = list(range(lam.size))
@@ -88,7 +82,8 @@ def _cluster_basis(A: np.ndarray, center: complex, size: int) -> np.ndarray:
 
 
 def modal_plant(A, B, C) -> ModalPlant:
-    """The real block-diagonal form of ``(A, B, C)``, or :func:`dense_plant` when it is not accurate."""
+    """The real block-diagonal form of ``(A, B, C)``, or the plant as one dense block (no change of basis) when
+    it is not accurate."""
     from scipy.linalg import block_diag
 
     A = np.asarray(A, dtype=float)
@@ -143,4 +138,4 @@ def modal_plant(A, B, C) -> ModalPlant:
         Cz = C @ T
         return ModalPlant(pairs, np.zeros((0, 0)), Bz, Cz)
     except np.linalg.LinAlgError:
-        return dense_plant(A, B, C)
+        return ModalPlant(np.zeros((0, 2, 2)), np.array(A), B.copy(), C.copy())
