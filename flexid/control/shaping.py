@@ -172,18 +172,13 @@ def insensitivity_band(ratios: np.ndarray, V: np.ndarray, level: float = 0.05) -
     i0 = int(np.argmin(np.abs(r - 1.0)))
     if not slack[i0]:
         return float("nan"), float("nan")
-    lo = i0
-    while lo > 0 and slack[lo - 1]:
-        lo -= 1
-    hi = i0
-    while hi < r.size - 1 and slack[hi + 1]:
-        hi += 1
-    while lo <= hi and v[lo] > level:
-        lo += 1
-    while hi >= lo and v[hi] > level:
-        hi -= 1
-    if lo > hi:
+    outside = np.flatnonzero(~slack)  # the run through i0 lies between two of these
+    lo = int(outside[outside < i0].max(initial=-1)) + 1
+    hi = int(outside[outside > i0].min(initial=r.size)) - 1
+    within = lo + np.flatnonzero(v[lo:hi + 1] <= level)  # the run trimmed to the points within the level
+    if not within.size:
         return float("nan"), float("nan")
+    lo, hi = int(within[0]), int(within[-1])
 
     def edge(i_in: int, i_out: int) -> float:
         if i_out < 0 or i_out >= r.size:
