@@ -119,12 +119,7 @@ def fd_matrices(props: BeamProperties, sections: int) -> tuple[np.ndarray, np.nd
     L, EI, rhoA = props.length, props.flexural_rigidity, props.mass_per_length
     dx = L / n
     # stencil coefficients (times EI/Δx³) on the nodal displacements y_1..y_n, interior rows
-    s = np.zeros((n, n))
-    i = np.arange(n)
-    for off, c in ((-2, 1.0), (-1, -4.0), (0, 6.0), (1, -4.0), (2, 1.0)):
-        j = i + off
-        ok = (j >= 0) & (j < n)
-        s[i[ok], j[ok]] = c
+    s = sum(c * np.eye(n, k=off) for off, c in ((-2, 1.0), (-1, -4.0), (0, 6.0), (1, -4.0), (2, 1.0)))
     # row y_1 (i = 1): y_{-1} = y_1 − 2Δxθ and y_0 = 0 -> 7y_1 − 4y_2 + y_3 − 2Δxθ     (B2)
     s[0, 0] = 7.0
     # row y_{n-1}: y_{n+1} = 2y_n − y_{n−1} -> y_{n−3} − 4y_{n−2} + 5y_{n−1} − 2y_n     (B4)
