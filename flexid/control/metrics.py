@@ -307,9 +307,6 @@ def stability_margins(
             found = np.concatenate([found, on_grid[accept(on_grid)]])
         return np.sort(found)
 
-    def im_f(x):
-        return L(x).imag
-
     def lm_f(x):
         with np.errstate(divide="ignore"):
             return np.log(np.abs(L(x)))
@@ -318,7 +315,7 @@ def stability_margins(
         v = L(x)
         return np.isfinite(v) & (v.real < 0) & (np.abs(v.imag) <= 1e-6 * np.abs(v))
 
-    w180 = roots(im, im_f, is_real_negative)
+    w180 = roots(im, lambda x: L(x).imag, is_real_negative)
     # Nyquist: L(-1) is real for a real system; a negative value is a phase crossover
     if ok[-1] and Lw[-1].real < 0 and abs(Lw[-1].imag) <= 1e-9 * abs(Lw[-1]) and not (w180.size and np.isclose(w180[-1], wn)):
         w180 = np.append(w180, wn)
