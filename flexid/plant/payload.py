@@ -151,14 +151,12 @@ class PayloadBeam:
         object.__setattr__(self, "changes", tuple(self.changes))
         masses = [self.props.payload_mass] + [c.mass for c in self.changes]
         cache: dict[float, LiftedBeam] = {}
-        beams = []
         for m in masses:
             if m not in cache:
                 model = build_fd_model(dataclasses.replace(self.props, payload_mass=float(m)), self.sections,
                                        self.time_step, self.damping_ratio)
                 cache[m] = lifted_modal(model, self.hold)
-            beams.append(cache[m])
-        object.__setattr__(self, "beams", tuple(beams))
+        object.__setattr__(self, "beams", tuple(cache[m] for m in masses))
 
     @property
     def sample_time(self) -> float:
