@@ -773,6 +773,26 @@ def test_an_empty_struct_array_is_said_to_be_empty(workdir):
         assert "k from 0" not in out, out
 
 
+def test_a_row_of_a_2d_cell_array_is_cells_whatever_it_holds(workdir):
+    """A 2 × 2 cell array {1, 2; u, y}: its row 0 holds numbers only, yet it is a row of cells, not a matrix row:
+    c[0] was read as a 2-sample channel [1, 2] and c[0][1] (MATLAB's c{1, 2}) refused as an index into a vector."""
+    import scipy.io
+
+    from flexid.ingest.mat import read_mat
+    from flexid.settings import load_config
+
+    _, u, y = (np.asarray(a) for a in _signals())
+    c = np.empty((2, 2), dtype=object)
+    c[0, 0], c[0, 1], c[1, 0], c[1, 1] = 1.0, 2.0, u, y
+    scipy.io.savemat(workdir / "bad.mat", {"c": c})
+    _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "c[1][0]"', y='variable: "c[1][1]"')
+    raw = read_mat(workdir / "bad.mat", load_config(workdir / "rec.yaml")[0].ingest.estimation)
+    np.testing.assert_array_equal(raw.channels["u"], u)
+    np.testing.assert_array_equal(raw.channels["out"], y)
+    _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "c[1][0]"', y='variable: "c[0]"')
+    _bad(workdir, "bad.mat", "variable 'c[0]' is a cell array of 2 cells; name a cell: c[0][k] (k from 0)")
+
+
 def test_a_cell_array_of_signals_is_read_cell_by_cell(workdir):
     """A cell array of vectors ({u(:), y(:)}, {t, u, y}, a struct's {u, y}, {u, struct('tip', y)}, a 2 × 2 one)
     could not be read: sig[0] said "is not numeric (ndarray)", data[1] "row 1 does not exist (the matrix is 1 × 3",

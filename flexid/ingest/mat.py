@@ -229,8 +229,9 @@ def _name_one(node, base: str, field: str) -> str:
         return (f"{'name a cell' if cells else 'name one element'}: {base}{''.join(f'[{c}]' for c in ix)}"
                 f"{'' if cells else field} ({', '.join(f'{c} from 0 to {n - 1}' for c, n in zip(ix, shape))}: "
                 f"MATLAB's {base}{paren[0]}{', '.join(f'{c}+1' for c in ix)}{paren[1]})")
-    if cells:
-        return f"name a cell: {base}[k] (k from 0: MATLAB's {base}{{k+1}})" + (
+    if cells:  # MATLAB's spelling of a cell of a variable (a row of a 2-D cell array has none as short)
+        matlab = f": MATLAB's {base}{{k+1}}" if "[" not in base else ""
+        return f"name a cell: {base}[k] (k from 0{matlab})" + (
             f", a field of a struct cell: {base}[k]{field}" if field != ".field" else "")
     return f"name one: {base}[k]{field} (k from 0)"
 
@@ -287,7 +288,10 @@ def _element(path: Path, node: list, p: int, shown: str):
         what = ("cell", array) if _is_cells(node) else ("element", array)
         has = f"has {len(node)}" if len(node) else "is empty"
         raise DataError(f"{path}: {shown!r}: {what[0]} {p} does not exist ({what[1]} {has})")
-    return node[p]
+    row = node[p]
+    if _is_cells(node) and len(_shape(node)) == 2:
+        return _Cells(row)  # a row of a 2-D cell array is cells, also one of numbers only ({1, 2; u, y}: c[0])
+    return row
 
 
 def _column(path: Path, node, parts: list, i: int, shown: str):
