@@ -793,6 +793,16 @@ def test_a_row_of_a_2d_cell_array_is_cells_whatever_it_holds(workdir):
     _bad(workdir, "bad.mat", "variable 'c[0]' is a cell array of 2 cells; name a cell: c[0][k] (k from 0)")
 
 
+def test_an_empty_cell_array_is_said_to_be_empty(workdir):
+    """e = {} was read as an empty matrix: "the variables differ in length: u 800, out 0"."""
+    import scipy.io
+
+    _, u, _ = (np.asarray(a) for a in _signals())
+    scipy.io.savemat(workdir / "bad.mat", {"u": u, "e": np.empty((0,), dtype=object)})
+    _config(workdir, path="bad.mat", extra="sample_time: 0.01", u='variable: "u"', y='variable: "e"')
+    _bad(workdir, "bad.mat", "variable 'e' is an empty cell array: it holds no samples")
+
+
 def test_a_cell_array_of_signals_is_read_cell_by_cell(workdir):
     """A cell array of vectors ({u(:), y(:)}, {t, u, y}, a struct's {u, y}, {u, struct('tip', y)}, a 2 × 2 one)
     could not be read: sig[0] said "is not numeric (ndarray)", data[1] "row 1 does not exist (the matrix is 1 × 3",

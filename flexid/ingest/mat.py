@@ -139,8 +139,8 @@ def _is_cells(node) -> bool:
     (``num2cell``'s, read as the matrix it holds)."""
     if isinstance(node, _Cells):
         return True
-    return isinstance(node, np.ndarray) and node.dtype == object and not all(
-        isinstance(e, (int, float, np.number, np.bool_)) for e in node.flat)
+    return isinstance(node, np.ndarray) and node.dtype == object and (not node.size or not all(
+        isinstance(e, (int, float, np.number, np.bool_)) for e in node.flat))  # {}: an empty cell array
 
 
 def _shape(node) -> tuple:
@@ -210,6 +210,8 @@ def _kind(node) -> str:
     """What a struct array or a cell array is, for a message: "a struct array of 2 elements", "a 2 × 3 struct array"."""
     if _is_cells(node):
         shape = _shape(node)
+        if not len(node):
+            return "an empty cell array"
         return f"a {' × '.join(map(str, shape))} cell array" if len(shape) > 1 else f"a cell array of {len(node)} cells"
     if not len(node):
         return f"an empty struct array ({' × '.join(map(str, node.shape)) if len(node.shape) > 1 else 0} elements)"
