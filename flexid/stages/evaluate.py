@@ -13,8 +13,9 @@ disturbance (Fig. 14) over the tuning horizon and writes
 * ``report.md`` (:mod:`flexid.stages.report`) and ``plots/``.
 
 :func:`run` is :func:`_read` (the documents, as :class:`Inputs`), :func:`compute` (the numerics, no file touched:
-an :class:`Evaluation` with the report.json document) and :func:`_write`; two figures are queued while
-:func:`compute` runs, as soon as their data exist, so the plot processes draw them during the FD simulations.
+an :class:`Evaluation` with the report.json document) and :func:`_write`. The loops' figures are queued while
+:func:`compute` runs, as soon as their data exist: the disturbance and the model's step responses are drawn during
+the FD simulations, the figures of every loop while the FD variants and the open-loop manoeuvres are computed.
 """
 
 from __future__ import annotations
@@ -329,25 +330,38 @@ def compute(cfg, inp: Inputs, progress, on_plant=None) -> Evaluation:
     return Evaluation(report, controllers, signals, robustness, robust_curves, rows, shaping)
 
 
-def _model_figure(plots, out, L: Loops):
-    """``on_plant`` of :func:`compute`: the step responses on the identified model, queued once they exist."""
-    def queue(plant: str, summaries: dict, runs: dict) -> None:
+def _loop_figures(plots, out, L: Loops, plants: list) -> tuple:
+    """``(on_plant, names)``: :func:`compute`'s ``on_plant``, which queues the step responses on the identified model
+    once they exist and, once the last of ``plants`` is simulated, the figures of every loop (:func:`_figures`: drawn
+    while the FD variants and the open-loop manoeuvres are computed); ``names`` fills with their file names."""
+    summaries, signals, names = {}, {}, []
+
+    def queue(plant: str, by_opt: dict, runs: dict) -> None:
+        summaries.update({(opt, plant): c for opt, c in by_opt.items()})
+        signals.update(runs)
         if plant == "model":
-            unstable = {(opt, plant) for opt, c in summaries.items() if not c["stable"]}
+            unstable = {(opt, plant) for opt, c in by_opt.items() if not c["stable"]}
             curves = {key: _sent(rr["step"]["t"], rr["step"]["y"], CUT * abs(L.r0) if key in unstable else None)
                       for key, rr in runs.items()}
             plots.step_responses(out.plot("step_responses.png"), curves, L.r0,
                                  "Step responses on the identified model (Figs. 13, 15)", unstable, L.y_scale,
                                  L.signals.output_unit, L.signals.output, Palette.of_registry())
-    return queue
+        if plant == plants[-1]:  # in compute's order of the loops: optimiser by optimiser, each with its plants
+            loops = {(opt, p): signals[opt, p] for opt in by_opt for p in plants}
+            names.extend(_figures(plots, out, L, loops, summaries))
+    return queue, names
 
 
-def _write(ctx: StageContext, out, inp: Inputs, ev: Evaluation, plots) -> None:
-    """The figures of the loops, responses.mcap, report.json and report.md."""
+def _write(ctx: StageContext, out, inp: Inputs, ev: Evaluation, plots, figures: list) -> None:
+    """The FD variants' and the shaping figures, responses.mcap, report.json and report.md (``figures``: the names of
+    the figures queued so far, in report.md's order)."""
     from flexid.stages import report as report_md
 
     L = inp.loops
-    figures = _figures(plots, out, L, ev.signals, ev.controllers, ev.robust_curves)
+    if ev.robust_curves:
+        plots.variant_responses(out.plot("fd_variants.png"), ev.robust_curves, L.r0 * L.y_scale,  # masks, then envelopes
+                                "FD step responses across the beam variants", Palette.of_registry())
+        figures = [*figures, "fd_variants.png"]
     figures += _shaping_figures(ctx, out, L.shaper, ev.shaping, ev.signals)
     _write_responses(ctx, out, ev.signals, inp.r, inp.d, L, ctx.config.evaluate.response_samples)
     out.write_document("report", ev.report)
@@ -357,19 +371,22 @@ def _write(ctx: StageContext, out, inp: Inputs, ev: Evaluation, plots) -> None:
 
 
 def run(ctx: StageContext) -> None:
-    """Read tune, identify and the source (:func:`_read`); simulate every loop (:func:`compute`); write report.json,
-    report.md, responses.mcap and the figures (:func:`_write`)."""
+    """Read tune, identify and the source (:func:`_read`); simulate every loop (:func:`compute`, queueing the loops'
+    figures as it goes: :func:`_loop_figures`); write report.json, report.md, responses.mcap and the other figures
+    (:func:`_write`)."""
     cfg = ctx.config.evaluate
     inp = _read(ctx)
     L = inp.loops
     plots = ctx.plots("evaluate")
     with ctx.output(STAGE, inp.paths) as out:
-        # a figure is queued once its data exist: these two are drawn while the FD loops run (its curves: _sent)
+        # a figure is queued once its data exist: the disturbance (and the model's step responses, through on_plant)
+        # are drawn while the FD loops run (a figure's curves: _sent)
         plots.disturbance(out.plot("disturbance.png"), *envelope(inp.t, inp.d),
                           "Repeating-sequence disturbance added after the controller (Fig. 14)", L.u_scale,
                           L.signals.input_label())
-        ev = compute(cfg, inp, ctx.progress, on_plant=_model_figure(plots, out, L))
-        _write(ctx, out, inp, ev, plots)
+        on_plant, figures = _loop_figures(plots, out, L, list(cfg.plants))
+        ev = compute(cfg, inp, ctx.progress, on_plant=on_plant)
+        _write(ctx, out, inp, ev, plots, figures)
     _echo(ctx, cfg, L, ev.controllers, ev.robustness, inp.result, ev.shaping)
     _echo_model_robustness(ctx, L, ev.model_rows)
 
@@ -442,13 +459,14 @@ def _sent(t: np.ndarray, y: np.ndarray, cut: float | None = None) -> tuple[np.nd
     return t[keep], y[keep]
 
 
-def _figures(plots, out, L: Loops, signals: dict, controllers: dict, robust_curves: dict) -> list[str]:
-    """Queue the figures of the simulated loops; the names report.md shows, in its order."""
+def _figures(plots, out, L: Loops, signals: dict, summaries: dict) -> list[str]:
+    """Queue the figures of the simulated loops (``summaries``: (optimiser, plant) -> its step metrics); the names
+    report.md shows, in its order."""
     ps = L.signals
-    diverging = {key for key in signals if not controllers[key[0]][key[1]]["stable"]}
+    diverging = {key for key in signals if not summaries[key]["stable"]}
     cut = {key: CUT * abs(L.r0) for key in diverging}  # where the figures cut them (normalised; × y_scale in m)
     step = {key: _sent(runs["step"]["t"], runs["step"]["y"], cut.get(key)) for key, runs in signals.items()}
-    stable_peaks = [controllers[o][p]["effort"]["peak_torque"] for (o, p) in signals if (o, p) not in diverging]
+    stable_peaks = [summaries[key]["effort"]["peak_torque"] for key in signals if key not in diverging]
     torque_limit = 3 * max(stable_peaks) if stable_peaks else 10 * L.u_scale
     figures = ["step_responses.png"] if any(k[1] == "model" for k in step) else []  # queued by model_figure
     look = Palette.of_registry()
@@ -474,10 +492,6 @@ def _figures(plots, out, L: Loops, signals: dict, controllers: dict, robust_curv
         plots.fd_responses(out.plot("fd_responses.png"), tip, defl, L.r0 * L.y_scale, "The tuned PIDs on the FD beam",
                            diverging, look)
         figures.append("fd_responses.png")
-    if robust_curves:
-        plots.variant_responses(out.plot("fd_variants.png"), robust_curves, L.r0 * L.y_scale,  # it masks, then envelopes
-                                "FD step responses across the beam variants", look)
-        figures.append("fd_variants.png")
     return figures
 
 
