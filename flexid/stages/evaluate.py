@@ -105,15 +105,15 @@ def _loops(ctx: StageContext, result, model) -> Loops:
 
 
 def _beam(cfg, summary: Summary, Ts: float):
-    """``(beam, fd_ss, hold, fd_dt)`` of the FD beam when evaluate needs it, else Nones."""
+    """``(beam, fd_ss, hold)`` of the FD beam when evaluate needs it, else Nones."""
     if not ("fd" in cfg.plants or cfg.variants.damping_ratio or cfg.variants.payload_mass or cfg.open_loop is not None):
-        return None, None, None, None
+        return None, None, None
     beam = BeamSource.from_summary(summary)
     try:
         hold = fd_hold(Ts, beam.time_step)
     except DataError as exc:
         raise DataError(f"{exc} (evaluate.plants: drop 'fd' or re-identify)") from None
-    return beam, beam.state_space(beam.damping_ratio, beam.props.payload_mass), hold, beam.time_step
+    return beam, beam.state_space(beam.damping_ratio, beam.props.payload_mass), hold
 
 
 def _open_loop(cfg, modes: list | None, beam, Ts: float, hold: int | None) -> dict:
@@ -261,12 +261,11 @@ class Inputs:
     t: np.ndarray  # s
     r: np.ndarray  # the reference, normalised output
     d: np.ndarray  # the repeating-sequence disturbance, normalised control
-    #: the FD beam (:func:`_beam`), its state space, FD steps per controller sample and time step (s); None
-    #: where evaluate needs no beam
+    #: the FD beam (:func:`_beam`; its time step ``beam.time_step``, s), its state space and FD steps per controller
+    #: sample; None where evaluate needs no beam
     beam: BeamSource | None = None
     fd_ss: FDModel | None = None
     hold: int | None = None
-    fd_dt: float | None = None
 
 
 @dataclass(frozen=True)
@@ -312,7 +311,7 @@ def compute(cfg, inp: Inputs, progress, on_plant=None) -> Evaluation:
         runs_by_plant, signals = evaluate_controllers(
             a=L.a, b=L.b, nk=L.nk, Ts=L.Ts, N=L.N, controller=L.controller, gains=L.gains, r=r, d=inp.d, cfg=cfg,
             cost_kind=L.cost_kind, u_scale=L.u_scale, y_scale=L.y_scale,
-            fd=(inp.fd_ss, inp.hold, inp.fd_dt) if "fd" in cfg.plants else None, progress=bar, notch=L.notch,
+            fd=(inp.fd_ss, inp.hold, inp.beam.time_step) if "fd" in cfg.plants else None, progress=bar, notch=L.notch,
             on_plant=on_plant, shaper=L.shaper)
     controllers = {opt: {"gains": runs_by_plant[opt].pop("gains"), "tuned_cost": from_json_float(getattr(result, opt).cost),
                          **runs_by_plant[opt]} for opt in L.optimizers}
@@ -325,8 +324,7 @@ def compute(cfg, inp: Inputs, progress, on_plant=None) -> Evaluation:
     modes = None if inp.model.modes is None else [m.model_dump() for m in inp.model.modes]  # the open-loop shaper's
     shaping = _open_loop(cfg, modes, inp.beam, L.Ts, inp.hold) if cfg.open_loop is not None else None
     rows = _model_robustness(cfg, L, r, result)
-    report = _report(cfg, L, controllers, robustness, rows, inp.summary if inp.fd_ss is not None else None, inp.fd_dt,
-                     inp.hold, inp.d, shaping)
+    report = _report(cfg, inp, controllers, robustness, rows, shaping)
     return Evaluation(report, controllers, signals, robustness, robust_curves, rows, shaping)
 
 
@@ -410,9 +408,9 @@ def _echo_model_robustness(ctx: StageContext, L: Loops, rows: list) -> None:
                  f"{worst:.3g} %, worst Ms {max((e['sensitivity_peak'] for e in mine), default=float('nan')):.3g}")
 
 
-def _report(cfg, L: Loops, controllers: dict, robustness: list, model_rows: list, summary: Summary | None, fd_dt, hold, d,
-            shaping) -> Report:
+def _report(cfg, inp: Inputs, controllers: dict, robustness: list, model_rows: list, shaping) -> Report:
     """report.json (docs/contract.md §3) as its document (written with its non-finite numbers null)."""
+    L, d, summary = inp.loops, inp.d, inp.summary
     return Report.model_validate({
         "controllers": controllers,
         "controller": L.controller,
@@ -428,8 +426,9 @@ def _report(cfg, L: Loops, controllers: dict, robustness: list, model_rows: list
         "filter_coefficient": L.N,
         "normalization": {"u_scale": L.u_scale, "y_scale": L.y_scale},
         "model": {"order": L.order, "a": L.a.tolist(), "b": L.b.tolist()},
-        "fd": {"time_step": fd_dt, "hold": hold, "sections": summary.sections, "damping_ratio": summary.damping_ratio,
-               "natural_frequencies_hz": summary.natural_frequencies_hz[:5]} if summary is not None else None,
+        "fd": {"time_step": inp.beam.time_step, "hold": inp.hold, "sections": summary.sections,
+               "damping_ratio": summary.damping_ratio, "natural_frequencies_hz": summary.natural_frequencies_hz[:5]}
+        if inp.fd_ss is not None else None,
         "disturbance": {**cfg.disturbance.model_dump(mode="json"), "peak": float(np.max(np.abs(d))) if d.size else 0.0,
                         "peak_torque": float(L.u_scale * np.max(np.abs(d))) if d.size else 0.0},
         "robustness": robustness,
