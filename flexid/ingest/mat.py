@@ -92,8 +92,8 @@ class _Structs(list):
 
 
 class _Cells(list):
-    """The cells of a cell array whose first cell is a struct: ``simplify_cells`` makes it a list too, so a cell
-    array of structs of the same fields could not be told from a struct array."""
+    """The cells of a cell array whose first cell is a struct (``simplify_cells`` makes it a list too, so a cell
+    array of structs of the same fields could not be told from a struct array), or of a row of a 2-D cell array."""
 
 
 def _is_object(x) -> bool:

@@ -355,11 +355,11 @@ def _write(ctx: StageContext, out, inp: Inputs, ev: Evaluation, plots, figures: 
     the figures queued so far, in report.md's order)."""
     from flexid.stages import report as report_md
 
-    L = inp.loops
+    L, figures = inp.loops, list(figures)
     if ev.robust_curves:
         plots.variant_responses(out.plot("fd_variants.png"), ev.robust_curves, L.r0 * L.y_scale,  # masks, then envelopes
                                 "FD step responses across the beam variants", Palette.of_registry())
-        figures = [*figures, "fd_variants.png"]
+        figures.append("fd_variants.png")
     figures += _shaping_figures(ctx, out, L.shaper, ev.shaping, ev.signals)
     _write_responses(ctx, out, ev.signals, inp.r, inp.d, L, ctx.config.evaluate.response_samples)
     out.write_document("report", ev.report)
@@ -467,7 +467,7 @@ def _figures(plots, out, L: Loops, signals: dict, summaries: dict) -> list[str]:
     step = {key: _sent(runs["step"]["t"], runs["step"]["y"], cut.get(key)) for key, runs in signals.items()}
     stable_peaks = [summaries[key]["effort"]["peak_torque"] for key in signals if key not in diverging]
     torque_limit = 3 * max(stable_peaks) if stable_peaks else 10 * L.u_scale
-    figures = ["step_responses.png"] if any(k[1] == "model" for k in step) else []  # queued by model_figure
+    figures = ["step_responses.png"] if any(k[1] == "model" for k in step) else []  # queued at the model's on_plant
     look = Palette.of_registry()
     plots.step_responses(out.plot("step_responses_all.png"), step, L.r0,
                          "Step responses: model (solid) and FD beam (dashed)" if any(k[1] == "fd" for k in step) else
