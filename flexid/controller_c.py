@@ -22,6 +22,12 @@ float build converts it as C defines). Either
 way a ``-DFLEXID_U_MIN=...`` / ``-DFLEXID_U_MAX=...`` when compiling takes precedence (``#ifndef``). The state update does not depend on u, so the clamp changes no state (add
 anti-windup on the target if the actuator saturates for long).
 
+The step advances the state by ``(A − I) x + B [r y]`` (the table ``A_minus_I`` is taken in double when generated),
+added to x with the rounding of each sum carried to the next sample (a compensated, Kahan sum; the state's
+``carry``): the PID's poles at z = 1 and 1 − N·Ts, a float ``A`` and ``x = A x + B [r y]`` lost 9e-6 of max|u|
+within 10 000 samples at the paper's 20 µs and 4e-5 over its 500 000 (1.6e-7 so; docs/recordings.md). A compiler
+allowed to reassociate (``-ffast-math``) may drop the compensation.
+
 With ``tune.shaper`` (docs/shaping.md) controller.json has a ``shaper`` (times s, amplitudes A_i,
 delays n_i, FIR) and the C code shapes the commanded reference itself: a ring buffer of the last
 n_last + 1 references in the state, ``r_shaped[k] = Σ A_i r[k − n_i]`` fed to the controller;
@@ -178,7 +184,8 @@ HEADER = """/* flexid_controller.h -- the controllers tuned by flexid {version} 
  * x[k+1] = A x[k] + B [r[k] y[k]]',  u[k] = C x[k] + D [r[k] y[k]]',  x[0] = 0 (init) or r0 rest (init_at)
  * r, y: normalised output (value / FLEXID_Y_SCALE); u: normalised control ({control} / FLEXID_U_SCALE).
  * Define FLEXID_CONTROLLER_FLOAT before including for float arithmetic; FLEXID_U_MIN / FLEXID_U_MAX
- * clamp u (normalised). C99, no library calls.
+ * clamp u (normalised). C99, no library calls. The step adds (A - I) x + B [r y]' to x with the rounding
+ * carried (a compensated sum: float keeps small increments at fast rates); do not compile with -ffast-math.
  */
 #ifndef FLEXID_CONTROLLER_H
 #define FLEXID_CONTROLLER_H
@@ -207,6 +214,7 @@ typedef enum {{
 typedef struct {{
     int n;                                   /* states used */
     FLEXID_REAL A[FLEXID_MAX_STATES][FLEXID_MAX_STATES];
+    FLEXID_REAL A_minus_I[FLEXID_MAX_STATES][FLEXID_MAX_STATES]; /* A - I, taken in double: what step uses */
     FLEXID_REAL B[FLEXID_MAX_STATES][2];     /* columns: r, y */
     FLEXID_REAL C[FLEXID_MAX_STATES];
     FLEXID_REAL D[2];
@@ -216,6 +224,7 @@ typedef struct {{
 typedef struct {{
     const flexid_controller_coefficients *k;
     FLEXID_REAL x[FLEXID_MAX_STATES];
+    FLEXID_REAL carry[FLEXID_MAX_STATES];    /* what rounding took from x at the last step (compensated sum) */
 {shaper_state}}} flexid_controller_state;
 
 /* The coefficients of each controller (FLEXID_CONTROLLER_GA, ...). */
@@ -265,7 +274,7 @@ void flexid_controller_init(flexid_controller_state *s, flexid_controller_id id)
 {{
     int i;
     s->k = &flexid_controllers[id];
-    for (i = 0; i < FLEXID_MAX_STATES; ++i) s->x[i] = 0;
+    for (i = 0; i < FLEXID_MAX_STATES; ++i) s->x[i] = s->carry[i] = 0;
 {shaper_init}}}
 
 void flexid_controller_init_at(flexid_controller_state *s, flexid_controller_id id, FLEXID_REAL r0)
@@ -283,16 +292,21 @@ void flexid_controller_init_at_si(flexid_controller_state *s, flexid_controller_
 FLEXID_REAL flexid_controller_step(flexid_controller_state *s, FLEXID_REAL r, FLEXID_REAL y)
 {{
 {shaper_step}    const flexid_controller_coefficients *k = s->k;
-    FLEXID_REAL next[FLEXID_MAX_STATES];
+    FLEXID_REAL step[FLEXID_MAX_STATES];
     FLEXID_REAL u = k->D[0] * r + k->D[1] * y;
     int i, j;
     for (i = 0; i < k->n; ++i) u += k->C[i] * s->x[i];
-    for (i = 0; i < k->n; ++i) {{
+    for (i = 0; i < k->n; ++i) {{           /* x[k+1] - x[k] = (A - I) x[k] + B [r y]' */
         FLEXID_REAL v = k->B[i][0] * r + k->B[i][1] * y;
-        for (j = 0; j < k->n; ++j) v += k->A[i][j] * s->x[j];
-        next[i] = v;
+        for (j = 0; j < k->n; ++j) v += k->A_minus_I[i][j] * s->x[j];
+        step[i] = v;
     }}
-    for (i = 0; i < k->n; ++i) s->x[i] = next[i];
+    for (i = 0; i < k->n; ++i) {{           /* x += step, compensated (Kahan): the rounding is carried, not lost */
+        FLEXID_REAL d = step[i] - s->carry[i];
+        FLEXID_REAL t = s->x[i] + d;
+        s->carry[i] = (t - s->x[i]) - d;
+        s->x[i] = t;
+    }}
     if (u < (FLEXID_REAL)FLEXID_U_MIN) u = (FLEXID_REAL)FLEXID_U_MIN;
     if (u > (FLEXID_REAL)FLEXID_U_MAX) u = (FLEXID_REAL)FLEXID_U_MAX;
     return u;
@@ -334,6 +348,7 @@ def c_sources(doc: dict, version: str) -> tuple[str, str]:
         k = len(m["C"])
         rest = doc["controllers"][n].get("rest_state") or rest_state(m)
         blocks.append("\n".join([f"  {{ /* {n} */", f"    .n = {k},", _matrix("A", np.array(m["A"]), MAX_STATES, MAX_STATES),
+                                 _matrix("A_minus_I", np.array(m["A"]) - np.eye(k), MAX_STATES, MAX_STATES),
                                  _matrix("B", np.array(m["B"]), MAX_STATES, 2),
                                  f"    .C = {{{', '.join(_coef(v) for v in list(m['C']) + [0.0] * (MAX_STATES - k))}}},",
                                  f"    .D = {{{_coef(m['D'][0])}, {_coef(m['D'][1])}}},",

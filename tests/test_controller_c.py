@@ -130,6 +130,37 @@ def test_c_controller_with_a_notch_matches_python_control(tmp_path, controller):
     np.testing.assert_allclose(u, u_ref, rtol=0, atol=1e-9 * np.max(np.abs(u_ref)))
 
 
+def test_a_float_controller_holds_over_a_long_run_at_a_fast_rate(tmp_path):
+    """The paper's loop rate (20 µs) over 10 s, 500 000 samples: the float build within 1e-6 of max|u| of the
+    realisation run in float64 by scipy.signal.lfilter (its transfer functions from scipy.signal.ss2tf).
+
+    The PID's poles sit at z = 1 (integrator) and 1 − N·Ts = 0.998 (derivative filter): a float table of A holds
+    0.998 to 3e-8, 1e-5 of the filter's 1 − a, and the integrator adds increments of ~1e-4·e to a state of order 1
+    every sample, each rounded to float's 6e-8 · |x|. The step takes A − I in double and adds the increment with
+    the rounding carried (Kahan): before, 8.9e-6 of max|u| after 10 000 samples and 4e-5 after 500 000 (measured);
+    now a few of float's 6e-8 per term of u (1.6e-7 measured), so 1e-6."""
+    from scipy.signal import lfilter, ss2tf
+
+    from flexid.control.pid import PIDStructure, controller_state_space
+    from flexid.controller_c import c_sources
+
+    Ts, N, gains = 2e-5, 100.0, np.array([110.0, 10.0, 0.2])  # the paper config's tuned PID (on its bounds)
+    M = controller_state_space(PIDStructure.named("pid", N, Ts, None), gains)
+    A, B, C, D = M.A[0], M.B[0], M.C[0], M.D[0]
+    doc = {"controllers": {"ga": {"state_space": {"A": A.tolist(), "B": B.tolist(), "C": C.tolist(), "D": D.tolist()},
+                                  "Ts": Ts}}, "c_ids": {"ga": 0}, "u_scale": 1.0, "y_scale": 1.0}
+    header, source = c_sources(doc, "test")
+    (tmp_path / "flexid_controller.h").write_text(header)
+    (tmp_path / "flexid_controller.c").write_text(source)
+    exe = _compile(tmp_path, tmp_path / "drv", "-DFLEXID_CONTROLLER_FLOAT")
+    t = np.arange(500_000) * Ts
+    r = np.ones(t.size)
+    y = (1 - np.exp(-t / 0.5) + 1e-3 * np.sin(2 * np.pi * 13.25 * t)).astype(np.float32).astype(float)  # as fed
+    u_ref = sum(lfilter(*(np.ravel(p) for p in ss2tf(A, B[:, j:j + 1], C[None, :], np.array([[D[j]]]))), x)
+                for j, x in enumerate((r, y)))
+    np.testing.assert_allclose(_drive(exe, 0, r, y), u_ref, rtol=0, atol=1e-6 * np.max(np.abs(u_ref)))
+
+
 # -- with the input shaper on the reference (tune.shaper, docs/shaping.md) --------------------------------
 
 #: ``drv R0 ID``: init_at(R0) (``-``: plain init) of controller ID, then u[k] of every "r y" line on stdin
