@@ -419,9 +419,13 @@ def _disturbance(report: Report, signals: PlantSignals) -> list[str]:
     for opt, c in report.controllers.items():
         for plant, m in _loops(report, c):
             dm = m.disturbed
-            rows.append([opt.upper(), plant] + [fmt(v) if m.stable else "diverges" for v in (
-                dm.deviation.peak, dm.deviation.rms, dm.overshoot_percent, dm.settling_time,
-                dm.cost, dm.effort.peak_torque if dm.effort else None)])
+            if not m.stable:
+                rows.append([opt.upper(), plant] + ["diverges"] * 6)
+                continue
+            # the step metrics as the controllers' table spells them (a repeating disturbance never settles)
+            rows.append([opt.upper(), plant, fmt(dm.deviation.peak), fmt(dm.deviation.rms),
+                         metric_cell(dm, "overshoot_percent"), metric_cell(dm, "settling_time"), metric_cell(dm, "cost"),
+                         fmt(dm.effort.peak_torque if dm.effort else None)])
     return [
         "## Disturbance test: Fig. 14", "",
         (f"A repeating sequence (times {d.times}, values {d.values}, from {d.start} s, gain {d.gain}; "

@@ -1,0 +1,67 @@
+"""report.md (flexid/stages/report.py) against the report.json it renders: each cell says what the JSON says."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import pytest
+
+
+def _json(path):
+    return json.loads(path.read_text())
+
+
+def _render(run_root, report: dict) -> str:
+    from flexid.documents import parse_document
+    from flexid.stages.report import render
+
+    return render(*(parse_document(stage, key, doc) for stage, key, doc in (
+        ("evaluate", "report", report), ("identify", "model", _json(run_root / "identify" / "model.json")),
+        ("tune", "result", _json(run_root / "tune" / "result.json")),
+        ("simulate", "summary", _json(run_root / "simulate" / "summary.json")))), [])
+
+
+def _section_rows(md: str, heading: str) -> dict[tuple[str, str], list[str]]:
+    """The table under ``heading``: (optimiser, plant) -> the row's cells."""
+    section = md.split(heading, 1)[1].split("\n## ", 1)[0]
+    rows = {}
+    for line in section.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if line.startswith("| ") and len(cells) > 2 and cells[1] in ("model", "fd"):
+            rows[(cells[0], cells[1])] = cells
+    return rows
+
+
+@pytest.mark.parametrize("settling", [None, float("inf")])
+def test_a_disturbed_loop_that_never_settles_reads_not_settled(small_run, settling):
+    """A repeating disturbance keeps the loop out of the 2 % band: report.json has ``settled: false`` and
+    ``settling_time`` null (inf in the evaluate stage's own Report, which it renders). The disturbance table
+    printed "inf" (the stage's render) or "–" (the same report rendered from report.json); the step table spells
+    the same status "not settled", and so does the disturbance table now, either way."""
+    report = _json(small_run.root / "evaluate" / "report.json")
+    loops = [(opt, plant) for opt, per in report["controllers"].items() for plant in report["plants"]
+             if per.get(plant) is not None and per[plant]["stable"]]
+    assert loops
+    for opt, plant in loops:
+        d = report["controllers"][opt][plant]["disturbed"]
+        d["settled"], d["settling_time"] = False, settling
+    rows = _section_rows(_render(small_run.root, report), "## Disturbance test")
+    header = ["optimiser", "plant", "peak deviation", "RMS deviation", "overshoot (%)", "settling (s)"]
+    for opt, plant in loops:
+        cells = dict(zip(header, rows[(opt.upper(), plant)]))
+        assert cells["settling (s)"] == "not settled", cells
+        d = report["controllers"][opt][plant]["disturbed"]
+        assert float(cells["peak deviation"]) == pytest.approx(d["deviation"]["peak"], rel=1e-3)
+        assert float(cells["overshoot (%)"]) == pytest.approx(d["overshoot_percent"], rel=1e-3, abs=1e-12)
+
+
+def test_a_settled_disturbed_loop_shows_its_settling_time(small_run):
+    """The other case: ``settled: true`` with a settling time of 1.25 s shows 1.25."""
+    report = _json(small_run.root / "evaluate" / "report.json")
+    opt = next(iter(report["controllers"]))
+    plant = next(p for p in report["plants"] if report["controllers"][opt].get(p) and report["controllers"][opt][p]["stable"])
+    d = report["controllers"][opt][plant]["disturbed"]
+    d["settled"], d["settling_time"] = True, 1.25
+    cells = _section_rows(_render(small_run.root, report), "## Disturbance test")[(opt.upper(), plant)]
+    assert re.fullmatch(r"1\.25", cells[5]), cells
