@@ -25,8 +25,10 @@ anti-windup on the target if the actuator saturates for long).
 The step advances the state by ``(A − I) x + B [r y]`` (the table ``A_minus_I`` is taken in double when generated),
 added to x with the rounding of each sum carried to the next sample (a compensated, Kahan sum; the state's
 ``carry``): the PID's poles at z = 1 and 1 − N·Ts, a float ``A`` and ``x = A x + B [r y]`` lost 9e-6 of max|u|
-within 10 000 samples at the paper's 20 µs and 4e-5 over its 500 000 (1.6e-7 so; docs/recordings.md). A compiler
-allowed to reassociate (``-ffast-math``) may drop the compensation.
+within 10 000 samples at the paper's 20 µs and 4e-5 over its 500 000 (1.6e-7 so; docs/recordings.md). The new
+state is ``volatile``, so it is rounded to FLEXID_REAL before the carry is taken from it: an FPU that keeps excess
+precision in its registers (x87, the float build with GCC's default ``-std=gnu99`` on i386) otherwise carried 0 and
+lost 7.4e-6 of max|u| again. A compiler allowed to reassociate (``-ffast-math``) may still drop the compensation.
 
 With ``tune.shaper`` (docs/shaping.md) controller.json has a ``shaper`` (times s, amplitudes A_i,
 delays n_i, FIR) and the C code shapes the commanded reference itself: a ring buffer of the last
@@ -303,7 +305,8 @@ FLEXID_REAL flexid_controller_step(flexid_controller_state *s, FLEXID_REAL r, FL
     }}
     for (i = 0; i < k->n; ++i) {{           /* x += step, compensated (Kahan): the rounding is carried, not lost */
         FLEXID_REAL d = step[i] - s->carry[i];
-        FLEXID_REAL t = s->x[i] + d;
+        volatile FLEXID_REAL t = s->x[i] + d;  /* stored, so rounded to FLEXID_REAL even where the FPU
+                                                  keeps more bits (x87 in GNU C mode): else the carry is 0 */
         s->carry[i] = (t - s->x[i]) - d;
         s->x[i] = t;
     }}

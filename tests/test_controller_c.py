@@ -130,7 +130,20 @@ def test_c_controller_with_a_notch_matches_python_control(tmp_path, controller):
     np.testing.assert_allclose(u, u_ref, rtol=0, atol=1e-9 * np.max(np.abs(u_ref)))
 
 
-def test_a_float_controller_holds_over_a_long_run_at_a_fast_rate(tmp_path):
+def _accepted(*flags) -> bool:
+    """Whether the C compiler builds an empty unit with ``flags`` (e.g. x86's -mfpmath=387 elsewhere: no)."""
+    proc = subprocess.run([CC, *flags, "-x", "c", "-c", "-o", "/dev/null", "-"], input="int x;\n", capture_output=True,
+                          text=True)
+    return proc.returncode == 0
+
+
+#: an FPU with excess precision: x87 arithmetic in GCC's default GNU C mode (-fexcess-precision=fast)
+X87 = ("-std=gnu99", "-mfpmath=387")
+
+
+@pytest.mark.parametrize("flags", [(), pytest.param(X87, marks=pytest.mark.skipif(
+    CC is None or not _accepted(*X87), reason="the compiler does not build for x87 (-mfpmath=387)"))])
+def test_a_float_controller_holds_over_a_long_run_at_a_fast_rate(tmp_path, flags):
     """The paper's loop rate (20 µs) over 10 s, 500 000 samples: the float build within 1e-6 of max|u| of the
     realisation run in float64 by scipy.signal.lfilter (its transfer functions from scipy.signal.ss2tf).
 
@@ -138,7 +151,9 @@ def test_a_float_controller_holds_over_a_long_run_at_a_fast_rate(tmp_path):
     0.998 to 3e-8, 1e-5 of the filter's 1 − a, and the integrator adds increments of ~1e-4·e to a state of order 1
     every sample, each rounded to float's 6e-8 · |x|. The step takes A − I in double and adds the increment with
     the rounding carried (Kahan): before, 8.9e-6 of max|u| after 10 000 samples and 4e-5 after 500 000 (measured);
-    now a few of float's 6e-8 per term of u (1.6e-7 measured), so 1e-6."""
+    now a few of float's 6e-8 per term of u (1.6e-7 measured), so 1e-6. With x87 arithmetic in GNU C mode the
+    sum stayed in an 80-bit register, its carry was 0 and the float build lost 7.4e-6 of max|u| again (measured);
+    the new state is volatile (stored, so rounded to float) and holds 1e-6 there too."""
     from scipy.signal import lfilter, ss2tf
 
     from flexid.control.pid import PIDStructure, controller_state_space
@@ -152,7 +167,7 @@ def test_a_float_controller_holds_over_a_long_run_at_a_fast_rate(tmp_path):
     header, source = c_sources(doc, "test")
     (tmp_path / "flexid_controller.h").write_text(header)
     (tmp_path / "flexid_controller.c").write_text(source)
-    exe = _compile(tmp_path, tmp_path / "drv", "-DFLEXID_CONTROLLER_FLOAT")
+    exe = _compile(tmp_path, tmp_path / "drv", "-DFLEXID_CONTROLLER_FLOAT", *flags)
     t = np.arange(500_000) * Ts
     r = np.ones(t.size)
     y = (1 - np.exp(-t / 0.5) + 1e-3 * np.sin(2 * np.pi * 13.25 * t)).astype(np.float32).astype(float)  # as fed
