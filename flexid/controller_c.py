@@ -121,7 +121,8 @@ def controller_document(run) -> dict:
         doc["signals"] = signals
     limits = getattr(getattr(run.config, "export", None), "torque_limits", None)
     if limits is not None:
-        doc["saturation"] = saturation_document(limits, scales.u_scale, signals["input_unit"] if signals else "N m")
+        doc["saturation"] = saturation_document(limits, scales.u_scale, *((signals["input_unit"], signals["input"])
+                                                                          if signals else ()))
     return doc
 
 
@@ -135,12 +136,12 @@ def recorded_signals(run) -> dict | None:
     return {"input": ps.input, "input_unit": ps.input_unit, "output": ps.output, "output_unit": ps.output_unit}
 
 
-def saturation_document(limits: tuple[float, float], u_scale: float, unit: str = "N m") -> dict:
-    """controller.json's ``saturation``: the limits of u in the input's unit (the torque, N m, on the beam) and the
-    normalised clamp of u."""
+def saturation_document(limits: tuple[float, float], u_scale: float, unit: str = "N m", name: str = "torque") -> dict:
+    """controller.json's ``saturation``: the limits of u in the input's unit (the torque, N m, on the beam; a
+    recording's input channel ``name`` in its ``unit``) and the normalised clamp of u."""
     lo, hi = float(limits[0]), float(limits[1])
     return {"torque_min": lo, "torque_max": hi, "unit": unit, "u_min": lo / u_scale, "u_max": hi / u_scale,
-            "equation": "u = min(max(u, u_min), u_max) (normalised; torque = u_scale * u), after the state update"}
+            "equation": f"u = min(max(u, u_min), u_max) (normalised; {name} = u_scale * u), after the state update"}
 
 
 def shaper_document(shaper: ShaperDocument | None) -> dict:

@@ -157,3 +157,4 @@ def test_the_exported_controller_names_the_recordings_channels_and_units(evaluat
         assert not any(s in text for s in SIMULATED) and "torque (" not in text
     saturation = json.loads((export / "controller.json").read_text())["saturation"]
     assert saturation["unit"] == "V"
+    assert "drive = u_scale * u" in saturation["equation"] and "torque" not in saturation["equation"], saturation
