@@ -386,6 +386,18 @@ def test_torque_limits_out_of_order_exit_2_naming_the_key(small_run, tmp_path):
     assert proc.returncode == 2 and "export.torque_limits" in proc.stderr and "Traceback" not in proc.stderr
 
 
+def test_torque_limits_beyond_the_bound_say_the_unit_is_the_plant_inputs(small_run, tmp_path):
+    """The bound ±1e5 is on the plant input in its own unit: on a recording that is the input channel's (V, counts),
+    and the message said "N m ... for a hub torque" without the values given."""
+    run = small_run.copy(tmp_path / "run")
+    with open(run.config, "a") as f:
+        f.write("export:\n  torque_limits: [-200000.0, 1.0]\n")
+    proc = flexid_cli("export", run.config.name, "--runs-dir", "runs", "--quiet", cwd=run.cwd)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+    assert "export.torque_limits" in proc.stderr and "±100000" in proc.stderr and "got [-200000, 1]" in proc.stderr
+    assert "recording's input channel" in proc.stderr, proc.stderr
+
+
 CXX = shutil.which("c++") or shutil.which("g++") or shutil.which("clang++")
 
 

@@ -14,9 +14,9 @@ class ExportConfig(Section):
     """Settings of the exported controller (controller.json, flexid_controller.h/.c)."""
 
     torque_limits: Optional[tuple[float, float]] = Field(
-        None, description="the actuator's torque limits [min, max] in N m: the C controller's step function clamps "
-                          "its output to them (controller.json 'saturation'); none: no clamp unless FLEXID_U_MIN / "
-                          "FLEXID_U_MAX are defined when compiling")
+        None, description="the actuator's limits [min, max] in N m (a recording: its input channel's unit): the C "
+                          "controller's step function clamps its output to them (controller.json 'saturation'); none: no "
+                          "clamp unless FLEXID_U_MIN / FLEXID_U_MAX are defined when compiling")
 
     @field_validator("torque_limits")
     @classmethod
@@ -24,8 +24,10 @@ class ExportConfig(Section):
         if v is None:
             return v
         lo, hi = v
+        # the plant input's unit: N m of hub torque, or a recording's input channel's (docs/recordings.md §5)
         if not lo < hi:
-            raise ValueError(f"[min, max] with min < max (N m), got [{lo:g}, {hi:g}]")
+            raise ValueError(f"[min, max] with min < max (in the plant input's unit), got [{lo:g}, {hi:g}]")
         if max(abs(lo), abs(hi)) > MAX_TORQUE:
-            raise ValueError(f"must be within ±{MAX_TORQUE:g} N m (the physical range flexid accepts for a hub torque)")
+            raise ValueError(f"must be within ±{MAX_TORQUE:g} in the plant input's unit (N m of hub torque, or a "
+                             f"recording's input channel's unit), got [{lo:g}, {hi:g}]")
         return v
