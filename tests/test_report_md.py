@@ -65,3 +65,21 @@ def test_a_settled_disturbed_loop_shows_its_settling_time(small_run):
     d["settled"], d["settling_time"] = True, 1.25
     cells = _section_rows(_render(small_run.root, report), "## Disturbance test")[(opt.upper(), plant)]
     assert re.fullmatch(r"1\.25", cells[5]), cells
+
+
+def test_a_loop_that_does_not_rise_says_so_in_every_sentence(small_run):
+    """A stable loop too slow to reach 90 % within the horizon: report.json has ``rose: false`` and ``rise_time``
+    null (inf in evaluate's own Report). The step table said "does not rise"; the summary, the comparison with
+    the paper and the FD paragraph said "rise inf s" (or "rise – s" from report.json). Now they say it too."""
+    report = _json(small_run.root / "evaluate" / "report.json")
+    for rise in (None, float("inf")):
+        for per in report["controllers"].values():
+            for plant in report["plants"]:
+                if per.get(plant) is not None and per[plant]["stable"]:
+                    per[plant]["rose"], per[plant]["rise_time"] = False, rise
+        md = _render(small_run.root, report)
+        assert "does not rise" in md.split("## Summary", 1)[1].split("\n## ", 1)[0], md
+        assert not re.search(r"rise (inf|–|nan) s", md), re.findall(r".{60}rise (?:inf|–|nan) s.{20}", md)
+        for opt, per in report["controllers"].items():
+            if per.get("model") and per["model"]["stable"] and opt in ("ga", "pso"):
+                assert f"**{opt.upper()}** on the model: does not rise and overshoot" in md

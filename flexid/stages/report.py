@@ -56,6 +56,13 @@ def metric_cell(entry, key: str) -> str:
     return fmt(getattr(entry, key))
 
 
+def _rise(m, word: str = "rise ") -> str:
+    """``rise 0.8434 s`` (``word`` first) of a stable loop for a sentence; ``does not rise`` for one that does not
+    (``rose`` false: its rise time is inf in evaluate's Report, null in report.json), as :func:`metric_cell` says."""
+    cell = metric_cell(m, "rise_time")
+    return cell if getattr(m, "rose", None) is False or getattr(m, "stable", True) is False else f"{word}{cell} s"
+
+
 def _loops(report: Report, controller) -> list[tuple[str, Any]]:
     """``(plant, Loop)`` of ``controller`` (a :class:`flexid.documents.ControllerReport`) on each plant of
     ``report.plants`` it was evaluated on (its entry is None on the others)."""
@@ -71,7 +78,7 @@ def _table(header: Iterable[str], rows: Iterable[Iterable[Any]]) -> str:
 def _summary(report: Report, model: Model) -> list[str]:
     out = ["## Summary", "", f"- Identified ARX order {model.order} at Ts = {fmt(model.sample_time)} s."]
     for opt, c in report.controllers.items():
-        parts = [f"{plant}: stable, rise {fmt(m.rise_time)} s, overshoot {fmt(m.overshoot_percent)} %" if m.stable
+        parts = [f"{plant}: stable, {_rise(m)}, overshoot {fmt(m.overshoot_percent)} %" if m.stable
                  else f"{plant}: **unstable**" for plant, m in _loops(report, c)]
         g = c.gains
         out.append(f"- {opt.upper()} (Kp {fmt(g['kp'])}, Ki {fmt(g['ki'])}, Kd {fmt(g['kd'])}): " + "; ".join(parts) + ".")
@@ -230,7 +237,8 @@ def _against_the_paper(ctl: dict, result: Result) -> list[str]:
         side = {k: at_bound(g[k], bounds[k][0], bounds[k][1]) for k in ("kp", "ki", "kd") if k in bounds}
         at_upper = [k for k, where in side.items() if where == "upper"]
         at_lower = [k for k, where in side.items() if where == "lower"]
-        s = (f"- **{opt.upper()}** on the model: rise {fmt(rt)} s and overshoot {fmt(os_)} % against the paper's "
+        step = f"{_rise(m)} and overshoot {fmt(os_)} %" if m.stable else "diverges"
+        s = (f"- **{opt.upper()}** on the model: {step} against the paper's "
              f"{p['rise_time']} s and {p['overshoot_percent']} %")
         if math.isfinite(rt) and rt > 0:
             s += f" ({fmt(p['rise_time'] / rt, 2)}× {'faster' if rt < p['rise_time'] else 'slower'} than the paper). "
@@ -456,10 +464,11 @@ def _fd(report: Report) -> list[str]:
         if not m:
             continue
         if m.stable:
-            s = (f"- **{opt.upper()}** is stable on the FD beam (spectral radius {fmt(m.spectral_radius, 8)}); rise "
-                 f"{fmt(m.rise_time)} s and overshoot {fmt(m.overshoot_percent)} % there")
+            s = (f"- **{opt.upper()}** is stable on the FD beam (spectral radius {fmt(m.spectral_radius, 8)}); "
+                 f"{_rise(m)} and overshoot {fmt(m.overshoot_percent)} % there")
             if mm:
-                s += f", against {fmt(mm.rise_time)} s and {fmt(mm.overshoot_percent)} % on the model"
+                s += (f", against {_rise(mm, '')} and {fmt(mm.overshoot_percent)} % on the model" if mm.stable else
+                      ", against a diverging loop on the model")
             s += (". Differences come from the flexible modes the model does not capture (or captures only "
                   "approximately) and from the model's fit of the rigid-body gain.")
         else:
