@@ -52,7 +52,7 @@ from flexid.control.shaping import shaper_export_fields
 from flexid.controller_c import c_sources, controller_document
 from flexid.errors import UpstreamError
 from flexid.store.commit import stage_output
-from flexid.store.folder import RunFolder, stage_status
+from flexid.store.folder import RunFolder
 
 STAGE = "export"
 #: the 116-byte descriptive text at the start of a MAT 5 file; scipy writes the clock time there
@@ -109,8 +109,9 @@ def infeasible_notes(run: Run) -> list[str]:
 
 def unstable_notes(run: Run) -> list[str]:
     """One line per exported controller whose loop evaluate found unstable (on the model or the FD beam), when
-    evaluate is current for this tune (the CLI prints them); none when evaluate has not run or is stale."""
-    if stage_status(run.folder, "evaluate", run.config).status != "current":
+    evaluate's numbers are current for this tune (the CLI prints them); none when evaluate has not run or is stale.
+    Its figures are not checked, as identify's and tune's are not (a deleted or edited figure changes no number)."""
+    if run.folder.staleness("evaluate", run.config, figures=False) is not None:
         return []
     report = run.document("evaluate", "report")[1]
     notes = []

@@ -199,3 +199,8 @@ def test_export_notes_a_controller_evaluate_found_unstable(small_run, tmp_path):
     assert proc.returncode == 0 and (f"note: GA's loop is unstable on {where} (evaluate/report.json, spectral radius "
                                      "1.0000936): check it before it drives the rig") in proc.stderr, proc.stderr
     assert "PSO's loop" not in proc.stderr and "DE's loop" not in proc.stderr
+    # a figure deleted (or edited) makes evaluate stale in `flexid runs`, but no number changed: the note stays
+    # (it had gone silently, as if the loop were fine)
+    next((run.root / "evaluate" / "plots").iterdir()).unlink()
+    proc = _export(run)
+    assert proc.returncode == 0 and f"note: GA's loop is unstable on {where}" in proc.stderr, proc.stderr
