@@ -294,10 +294,11 @@ void flexid_controller_init_at_si(flexid_controller_state *s, flexid_controller_
 {shaper_functions}
 FLEXID_REAL flexid_controller_step(flexid_controller_state *s, FLEXID_REAL r, FLEXID_REAL y)
 {{
-{shaper_step}    const flexid_controller_coefficients *k = s->k;
+    const flexid_controller_coefficients *k = s->k;
     FLEXID_REAL step[FLEXID_MAX_STATES];
-    FLEXID_REAL u = k->D[0] * r + k->D[1] * y;
+    FLEXID_REAL u;
     int i, j;
+{shaper_step}    u = k->D[0] * r + k->D[1] * y;
     for (i = 0; i < k->n; ++i) u += k->C[i] * s->x[i];
     for (i = 0; i < k->n; ++i) {{           /* x[k+1] - x[k] = (A - I) x[k] + B [r y]' */
         FLEXID_REAL v = k->B[i][0] * r + k->B[i][1] * y;

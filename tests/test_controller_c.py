@@ -420,7 +420,10 @@ def test_the_header_links_from_cpp(tmp_path):
     np.testing.assert_array_equal(_drive(exe, 0, r, np.zeros_like(r)), r)  # u = r, no clamp
 
 
-STRICT = ("-Wconversion", "-Wfloat-conversion", "-Wdouble-promotion", "-Wshadow", "-Wstrict-prototypes")
+#: -Wdeclaration-after-statement (C90's rule, kept by many firmware code bases): the shaped step called the shaper
+#: before its declarations
+STRICT = ("-Wconversion", "-Wfloat-conversion", "-Wdouble-promotion", "-Wshadow", "-Wstrict-prototypes",
+          "-Wdeclaration-after-statement")
 
 
 @pytest.mark.parametrize("flags", [(), ("-DFLEXID_CONTROLLER_FLOAT",)])
