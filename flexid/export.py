@@ -101,10 +101,21 @@ def export_contents(run: Run) -> dict[str, Any]:
 
 
 def infeasible_notes(run: Run) -> list[str]:
-    """One line per exported controller that did not meet ``tune.constraints`` (the CLI prints them)."""
-    return [f"note: {name.upper()} is infeasible (violates {', '.join(c.violated) or 'a constraint'}; "
-            f"exported as the least-violating candidate, feasible = 0)"
-            for name, c in run.controllers.items() if c.feasible is False]
+    """One line per exported controller that did not meet ``tune.constraints``, or that tune found unstable on a
+    tuning plant (result.json ``stable: false``: no candidate stabilised every one, with or without constraints;
+    model.mat's ``feasible`` is 1 for it when unconstrained), as report.md says them (the CLI prints them)."""
+    tuned = run.result_document.controllers()
+    notes = []
+    for name, c in run.controllers.items():
+        entry = tuned.get(name)
+        if entry is not None and entry.stable is False:
+            notes.append(f"note: {name.upper()} is UNSTABLE on {', '.join(entry.unstable_on) or 'a tuning plant'} "
+                         f"(tune/result.json: no candidate stabilised every tuning plant; exported as the least "
+                         f"unstable one, not a tuned controller)")
+        elif c.feasible is False:
+            notes.append(f"note: {name.upper()} is infeasible (violates {', '.join(c.violated) or 'a constraint'}; "
+                         f"exported as the least-violating candidate, feasible = 0)")
+    return notes
 
 
 def unstable_notes(run: Run) -> list[str]:

@@ -204,3 +204,25 @@ def test_export_notes_a_controller_evaluate_found_unstable(small_run, tmp_path):
     next((run.root / "evaluate" / "plots").iterdir()).unlink()
     proc = _export(run)
     assert proc.returncode == 0 and f"note: GA's loop is unstable on {where}" in proc.stderr, proc.stderr
+
+
+def test_export_notes_a_controller_tune_found_unstable(small_run, tmp_path):
+    """tune/result.json says GA's search stabilised no tuning plant (``stable: false``, ``unstable_on``; here in an
+    unconstrained run, where model.mat's feasible is 1 and nothing was said at export): the export says so, with the
+    plants result.json names, whether or not evaluate has run; PSO (stable) gets no note."""
+    import hashlib
+
+    run = small_run.copy(tmp_path / "run")
+    result_path = run.root / "tune" / "result.json"
+    result = _json(result_path)
+    assert not result.get("constraint_limits")  # unconstrained: feasible = 1 in model.mat whatever the loop does
+    result["ga"].update(stable=False, unstable_on=["model"])
+    result_path.write_text(json.dumps(result, indent=2, sort_keys=True) + "\n")
+    manifest_path = run.root / "tune" / "manifest.json"
+    manifest = _json(manifest_path)
+    manifest["outputs"]["tune/result.json"] = hashlib.sha256(result_path.read_bytes()).hexdigest()
+    manifest_path.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+    proc = _export(run)
+    assert proc.returncode == 0, proc.stderr
+    assert "note: GA is UNSTABLE on model (tune/result.json: no candidate stabilised every tuning plant" in proc.stderr
+    assert "note: PSO" not in proc.stderr and "infeasible" not in proc.stderr, proc.stderr
