@@ -83,3 +83,20 @@ def test_a_loop_that_does_not_rise_says_so_in_every_sentence(small_run):
         for opt, per in report["controllers"].items():
             if per.get("model") and per["model"]["stable"] and opt in ("ga", "pso"):
                 assert f"**{opt.upper()}** on the model: does not rise and overshoot" in md
+
+
+def test_an_unstable_fd_variant_reads_diverges_in_every_response_column(small_run):
+    """An FD variant whose loop is unstable: its overshoot and settling read "diverges", and so do its peak torque and
+    peak tip deflection now (they printed the horizon's finite peak of a growing response, as 1.238), like the model
+    uncertainty table's peak and the FD table's peak deflection and RMS torque of a diverging loop."""
+    report = _json(small_run.root / "evaluate" / "report.json")
+    row = {"damping_ratio": 0.002, "optimizer": "ga", "overshoot_percent": None, "payload_mass": 0.5,
+           "peak_tip_deflection": 0.09517788892088634, "peak_torque": 1.2380815900400504,
+           "sensitivity_peak": 3.110948629985278, "settled": False, "settling_time": None,
+           "spectral_radius": 1.000669909310842, "stable": False}  # runs/recommended with a 0.5 kg payload variant
+    report["robustness"] = [row]
+    md = _render(small_run.root, report)
+    line = next(ln for ln in md.splitlines() if ln.startswith("| GA | 0.002 | 0.5 |"))
+    cells = [c.strip() for c in line.strip().strip("|").split("|")]
+    assert cells[3:8] == ["**no**", "diverges", "diverges", "diverges", "diverges"], cells
+    assert cells[8] == "3.111", cells  # Ms: the sensitivity on the unit circle, as the model uncertainty table gives it

@@ -348,7 +348,7 @@ def _robustness(report: Report) -> list[str]:
                     "peak tip deflection (m)", "Ms"],
                    [[e.optimizer.upper(), fmt(e.damping_ratio), fmt(e.payload_mass),
                      "yes" if e.stable else "**no**", metric_cell(e, "overshoot_percent"),
-                     metric_cell(e, "settling_time"), fmt(e.peak_torque), fmt(e.peak_tip_deflection),
+                     metric_cell(e, "settling_time"), metric_cell(e, "peak_torque"), metric_cell(e, "peak_tip_deflection"),
                      fmt(e.sensitivity_peak)] for e in rows]), "",
             ("Settling is MATLAB's: the 2 % band around the loop's steady-state value (the reference, with integral "
              "action), never around the last sample; Ms = max |1/(1 + C_fb G)| on the unit circle."), ""]
