@@ -25,8 +25,10 @@ anti-windup on the target if the actuator saturates for long).
 The step advances the state by ``(A − I) x + B [r y]`` (the table ``A_minus_I`` is taken in double when generated),
 added to x with the rounding of each sum carried to the next sample (a compensated, Kahan sum; the state's
 ``carry``): the PID's poles at z = 1 and 1 − N·Ts, a float ``A`` and ``x = A x + B [r y]`` lost 9e-6 of max|u|
-within 10 000 samples at the paper's 20 µs and 4e-5 over its 500 000 (1.6e-7 so; docs/recordings.md). A compiler
-allowed to reassociate (``-ffast-math``) may drop the compensation.
+within 10 000 samples at the paper's 20 µs and 4e-5 over its 500 000 (1.6e-7 so; docs/recordings.md). The new
+state is ``volatile``, so it is rounded to FLEXID_REAL before the carry is taken from it: an FPU that keeps excess
+precision in its registers (x87, the float build with GCC's default ``-std=gnu99`` on i386) otherwise carried 0 and
+lost 7.4e-6 of max|u| again. A compiler allowed to reassociate (``-ffast-math``) may still drop the compensation.
 
 With ``tune.shaper`` (docs/shaping.md) controller.json has a ``shaper`` (times s, amplitudes A_i,
 delays n_i, FIR) and the C code shapes the commanded reference itself: a ring buffer of the last
@@ -119,7 +121,8 @@ def controller_document(run) -> dict:
         doc["signals"] = signals
     limits = getattr(getattr(run.config, "export", None), "torque_limits", None)
     if limits is not None:
-        doc["saturation"] = saturation_document(limits, scales.u_scale, signals["input_unit"] if signals else "N m")
+        doc["saturation"] = saturation_document(limits, scales.u_scale, *((signals["input_unit"], signals["input"])
+                                                                          if signals else ()))
     return doc
 
 
@@ -133,12 +136,12 @@ def recorded_signals(run) -> dict | None:
     return {"input": ps.input, "input_unit": ps.input_unit, "output": ps.output, "output_unit": ps.output_unit}
 
 
-def saturation_document(limits: tuple[float, float], u_scale: float, unit: str = "N m") -> dict:
-    """controller.json's ``saturation``: the limits of u in the input's unit (the torque, N m, on the beam) and the
-    normalised clamp of u."""
+def saturation_document(limits: tuple[float, float], u_scale: float, unit: str = "N m", name: str = "torque") -> dict:
+    """controller.json's ``saturation``: the limits of u in the input's unit (the torque, N m, on the beam; a
+    recording's input channel ``name`` in its ``unit``) and the normalised clamp of u."""
     lo, hi = float(limits[0]), float(limits[1])
     return {"torque_min": lo, "torque_max": hi, "unit": unit, "u_min": lo / u_scale, "u_max": hi / u_scale,
-            "equation": "u = min(max(u, u_min), u_max) (normalised; torque = u_scale * u), after the state update"}
+            "equation": f"u = min(max(u, u_min), u_max) (normalised; {name} = u_scale * u), after the state update"}
 
 
 def shaper_document(shaper: ShaperDocument | None) -> dict:
@@ -291,10 +294,11 @@ void flexid_controller_init_at_si(flexid_controller_state *s, flexid_controller_
 {shaper_functions}
 FLEXID_REAL flexid_controller_step(flexid_controller_state *s, FLEXID_REAL r, FLEXID_REAL y)
 {{
-{shaper_step}    const flexid_controller_coefficients *k = s->k;
+    const flexid_controller_coefficients *k = s->k;
     FLEXID_REAL step[FLEXID_MAX_STATES];
-    FLEXID_REAL u = k->D[0] * r + k->D[1] * y;
+    FLEXID_REAL u;
     int i, j;
+{shaper_step}    u = k->D[0] * r + k->D[1] * y;
     for (i = 0; i < k->n; ++i) u += k->C[i] * s->x[i];
     for (i = 0; i < k->n; ++i) {{           /* x[k+1] - x[k] = (A - I) x[k] + B [r y]' */
         FLEXID_REAL v = k->B[i][0] * r + k->B[i][1] * y;
@@ -303,7 +307,8 @@ FLEXID_REAL flexid_controller_step(flexid_controller_state *s, FLEXID_REAL r, FL
     }}
     for (i = 0; i < k->n; ++i) {{           /* x += step, compensated (Kahan): the rounding is carried, not lost */
         FLEXID_REAL d = step[i] - s->carry[i];
-        FLEXID_REAL t = s->x[i] + d;
+        volatile FLEXID_REAL t = s->x[i] + d;  /* stored, so rounded to FLEXID_REAL even where the FPU
+                                                  keeps more bits (x87 in GNU C mode): else the carry is 0 */
         s->carry[i] = (t - s->x[i]) - d;
         s->x[i] = t;
     }}

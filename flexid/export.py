@@ -52,7 +52,7 @@ from flexid.control.shaping import shaper_export_fields
 from flexid.controller_c import c_sources, controller_document
 from flexid.errors import UpstreamError
 from flexid.store.commit import stage_output
-from flexid.store.folder import RunFolder, stage_status
+from flexid.store.folder import RunFolder
 
 STAGE = "export"
 #: the 116-byte descriptive text at the start of a MAT 5 file; scipy writes the clock time there
@@ -101,16 +101,28 @@ def export_contents(run: Run) -> dict[str, Any]:
 
 
 def infeasible_notes(run: Run) -> list[str]:
-    """One line per exported controller that did not meet ``tune.constraints`` (the CLI prints them)."""
-    return [f"note: {name.upper()} is infeasible (violates {', '.join(c.violated) or 'a constraint'}; "
-            f"exported as the least-violating candidate, feasible = 0)"
-            for name, c in run.controllers.items() if c.feasible is False]
+    """One line per exported controller that did not meet ``tune.constraints``, or that tune found unstable on a
+    tuning plant (result.json ``stable: false``: no candidate stabilised every one, with or without constraints;
+    model.mat's ``feasible`` is 1 for it when unconstrained), as report.md says them (the CLI prints them)."""
+    tuned = run.result_document.controllers()
+    notes = []
+    for name, c in run.controllers.items():
+        entry = tuned.get(name)
+        if entry is not None and entry.stable is False:
+            notes.append(f"note: {name.upper()} is UNSTABLE on {', '.join(entry.unstable_on) or 'a tuning plant'} "
+                         f"(tune/result.json: no candidate stabilised every tuning plant; exported as the least "
+                         f"unstable one, not a tuned controller)")
+        elif c.feasible is False:
+            notes.append(f"note: {name.upper()} is infeasible (violates {', '.join(c.violated) or 'a constraint'}; "
+                         f"exported as the least-violating candidate, feasible = 0)")
+    return notes
 
 
 def unstable_notes(run: Run) -> list[str]:
     """One line per exported controller whose loop evaluate found unstable (on the model or the FD beam), when
-    evaluate is current for this tune (the CLI prints them); none when evaluate has not run or is stale."""
-    if stage_status(run.folder, "evaluate", run.config).status != "current":
+    evaluate's numbers are current for this tune (the CLI prints them); none when evaluate has not run or is stale.
+    Its figures are not checked, as identify's and tune's are not (a deleted or edited figure changes no number)."""
+    if run.folder.staleness("evaluate", run.config, figures=False) is not None:
         return []
     report = run.document("evaluate", "report")[1]
     notes = []
