@@ -10,8 +10,9 @@ Contents (normalised units, as the gains were tuned; ``u_scale``, ``y_scale`` co
     A        [1, a1 … a_na]                  A(q⁻¹), integrators expanded
     B        [zeros(1, nk), b1 … b_nb]       b[j] multiplies u(t − nk − j) (docs/contract.md §2.1)
     Ts, nk, na, nb, order, u_scale, y_scale
-    ga, pso, de (those in result.json): struct Kp, Ki, Kd, b, N, Tf = 1/N, Ts, cost, feasible
-                                        (b = 1 for the eq. 24 PID, the set-point weight for pid2dof;
+    ga, pso, de (those in result.json): struct controller, Kp, Ki, Kd, b, N, Tf = 1/N, Ts, cost, feasible
+                                        (controller: 'pid' (eq. 24) or 'pid2dof', tune.controller;
+                                        b = 1 for the eq. 24 PID, the set-point weight for pid2dof;
                                         feasible = 1 when every tune.constraints limit held on every
                                         tuning plant, 0 for the least-violating infeasible candidate;
                                         notch_num, notch_den with a notch on the measurement;
@@ -25,7 +26,8 @@ In MATLAB (System Identification and Control System toolboxes)::
     z  = tf('z', S.Ts);
     Cy = pid(c.Kp, c.Ki, c.Kd, c.Tf, S.Ts, ...
              'IFormula', 'ForwardEuler', 'DFormula', 'ForwardEuler');  % eq. 24, on the measurement
-    Cr = c.b*c.Kp + c.Ki*S.Ts/(z - 1);                % pid2dof (eq. 24: Cr = Cy before the notch)
+    Cr = Cy;                                          % eq. 24 (c.controller 'pid'): Cr = Cy before the notch
+    if strcmp(c.controller, 'pid2dof'), Cr = c.b*c.Kp + c.Ki*S.Ts/(z - 1); end
     if isfield(c, 'notch_num'), Cy = Cy * tf(c.notch_num, c.notch_den, S.Ts); end
     if isfield(c, 'shaper_fir'), Cr = Cr * tf(c.shaper_fir, [1 zeros(1, numel(c.shaper_fir) - 1)], S.Ts); end
     T  = ss(Cr) * feedback(G, ss(Cy));                % y/r, u = Cr r - Cy y (docs/contract.md §4)
@@ -33,7 +35,8 @@ In MATLAB (System Identification and Control System toolboxes)::
 ``controller.json``, ``flexid_controller.h`` and ``flexid_controller.c``: the controllers as a
 realisation, difference equations and C99 code for a real-time target (:mod:`flexid.controller_c`).
 
-``model.npz`` holds the same arrays, the structs flattened to ``ga.Kp``, ``ga.Ki``, …. Both files
+``model.npz`` holds the same arrays, the structs flattened to ``ga.Kp``, ``ga.Ki``, … (``ga.controller`` a
+string array: ``str(npz["ga.controller"])``). Both files
 are byte-for-byte reproducible (fixed MAT header text, fixed zip timestamps).
 """
 
@@ -89,7 +92,7 @@ def export_contents(run: Run) -> dict[str, Any]:
     shaper = {f"shaper_{k}": v for k, v in shaper_export_fields(result.shaper).items() if k != "samples"}
     for name, c in run.controllers.items():
         out[name] = {
-            "Kp": c.kp, "Ki": c.ki, "Kd": c.kd, "b": 1.0 if c.b is None else c.b,
+            "controller": c.controller, "Kp": c.kp, "Ki": c.ki, "Kd": c.kd, "b": 1.0 if c.b is None else c.b,
             "N": c.N, "Tf": 1.0 / c.N, "Ts": c.Ts, "cost": c.cost,
             "feasible": 0.0 if c.feasible is False else 1.0,
         }
@@ -152,7 +155,7 @@ def flat_arrays(contents: dict[str, Any]) -> dict[str, np.ndarray]:
     for key, value in contents.items():
         if isinstance(value, dict):
             for field, v in value.items():
-                flat[f"{key}.{field}"] = np.asarray(v, dtype=float)
+                flat[f"{key}.{field}"] = np.asarray(v) if isinstance(v, str) else np.asarray(v, dtype=float)
         else:
             flat[key] = np.asarray(value, dtype=float)
     return flat

@@ -78,6 +78,7 @@ def test_npz_holds_the_same_content(exported):
         for name in ("ga", "pso", "de"):
             for field in ("Kp", "Ki", "Kd", "b", "N", "Ts"):
                 assert npz[f"{name}.{field}"] == getattr(S[name], field)
+            assert str(npz[f"{name}.controller"]) == S[name].controller == "pid"  # small.yaml: eq. 24
     # reproducible bytes: no clock time in the MAT header or the zip members
     head = (exported.root / "export" / "model.mat").read_bytes()[:116].decode("ascii")
     assert head.startswith("MATLAB 5.0 MAT-file, written by flexid") and "Created on" not in head
@@ -132,6 +133,7 @@ def test_export_writes_feasible_and_notes_an_infeasible_controller(constrained_r
             assert result[name]["feasible"] is False
             assert S[name].feasible == 0.0 and float(npz[f"{name}.feasible"]) == 0.0
             assert S[name].b == result[name]["b"]
+            assert S[name].controller == str(npz[f"{name}.controller"]) == "pid2dof"  # b alone cannot tell eq. 24
             assert f"note: {name.upper()} is infeasible (violates " in proc.stderr
     # an unconstrained run: every controller feasible = 1, no note
     plain = small_run.copy(tmp_path / "plain")
