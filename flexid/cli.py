@@ -189,7 +189,7 @@ def run(
 
 @app.command("export", cls=_Command)
 def export(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt, quiet: bool = QuietOpt, wait: float = WaitOpt) -> None:
-    """Write RUNS_DIR/<name>/export/model.mat (MATLAB: A, B for idpoly(A, B, 1, 1, 1, 0, Ts), Ts, nk, u_scale, y_scale, a struct per optimiser with Kp, Ki, Kd, b, N, Ts, cost, feasible), model.npz, controller.json (each controller's state-space and difference equations) and flexid_controller.h/.c (C99: init, init_at and step with the saturation); notes an infeasible controller, and one whose loop a current evaluate found unstable; identify and tune must be current."""
+    """Write RUNS_DIR/<name>/export/model.mat (MATLAB: A, B for idpoly(A, B, 1, 1, 1, 0, Ts), Ts, nk, u_scale, y_scale, a struct per optimiser with controller, Kp, Ki, Kd, b, N, Ts, cost, feasible), model.npz, controller.json (each controller's state-space and difference equations) and flexid_controller.h/.c (C99: init, init_at and step with the saturation); notes an infeasible controller, one tune found unstable, and one whose loop a current evaluate found unstable; identify and tune must be current."""
     from flexid.api import Run
     from flexid.export import export_run, infeasible_notes, unstable_notes
 
