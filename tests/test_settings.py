@@ -46,6 +46,15 @@ def _errors(yaml_text: str) -> str:
     return str(info.value)
 
 
+@pytest.mark.parametrize("text, hint", [("'0.5'", "(a quoted number is a string: remove the quotes)"),
+                                        ("-inf", "(YAML writes infinity .inf or -.inf and not-a-number .nan)"),
+                                        ("nan", "(YAML writes infinity .inf or -.inf and not-a-number .nan)")])
+def test_a_string_where_a_number_goes_says_how_to_write_the_number(text, hint):
+    """YAML reads '0.5' (quoted), -inf and nan as strings: the message says which spelling is a number."""
+    msg = _errors(f"simulate:\n  damping_ratio: {text}\n")
+    assert "simulate.damping_ratio: must be a number" in msg and hint in msg
+
+
 def test_unknown_key_is_an_error_with_its_path():
     msg = _errors("simulate:\n  beam:\n    lenght: 1.0\n")
     assert "cfg.yaml" in msg

@@ -8,6 +8,7 @@ naming the file, the dotted key path, the bad value and what is allowed.
 from __future__ import annotations
 
 import difflib
+import math
 import re
 import types
 import typing
@@ -515,10 +516,12 @@ def _hint(value: Any, kinds: set[str]) -> str:
         return " (true/false is not a number)"
     if isinstance(value, str) and kinds & {"int_type", "float_type", "bool_type"}:
         try:
-            float(value)
-            return " (a quoted number is a string: remove the quotes)"
+            x = float(value)
         except ValueError:
             pass
+        else:  # YAML reads inf, -inf and nan unquoted as strings too
+            return (" (a quoted number is a string: remove the quotes)" if math.isfinite(x) else
+                    " (YAML writes infinity .inf or -.inf and not-a-number .nan)")
     if isinstance(value, float) and "int_type" in kinds and value.is_integer():
         return " (write it without a decimal point)"
     return ""
