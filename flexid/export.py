@@ -122,9 +122,11 @@ def infeasible_notes(run: Run) -> list[str]:
 
 
 def unstable_notes(run: Run) -> list[str]:
-    """One line per exported controller whose loop evaluate found unstable (on the model or the FD beam), when
-    evaluate's numbers are current for this tune (the CLI prints them); none when evaluate has not run or is stale.
-    Its figures are not checked, as identify's and tune's are not (a deleted or edited figure changes no number)."""
+    """One line per exported controller whose loop evaluate found unstable on the model or the FD beam, and one per
+    controller unstable on some of evaluate's FD beam variants or uncertain models (report.json ``robustness``,
+    ``model_robustness``), when evaluate's numbers are current for this tune (the CLI prints them); none when evaluate
+    has not run or is stale. Its figures are not checked, as identify's and tune's are not (a deleted or edited figure
+    changes no number)."""
     if run.folder.staleness("evaluate", run.config, figures=False) is not None:
         return []
     report = run.document("evaluate", "report")[1]
@@ -135,7 +137,19 @@ def unstable_notes(run: Run) -> list[str]:
                 rho = "" if loop.spectral_radius is None else f", spectral radius {loop.spectral_radius:.8g}"
                 notes.append(f"note: {name.upper()}'s loop is unstable on {plant} (evaluate/report.json{rho}): "
                              f"check it before it drives the rig")
+        for key, what, label in (("robustness", "FD beam variants", _variant_label),
+                                 ("model_robustness", "uncertain models", lambda row: row.plant)):
+            rows = [row for row in getattr(report, key) if row.optimizer == name]
+            bad = [label(row) for row in rows if not row.stable]
+            if bad:
+                shown = "; ".join(bad[:3]) + ("; ..." if len(bad) > 3 else "")
+                notes.append(f"note: {name.upper()}'s loop is unstable on {len(bad)} of its {len(rows)} {what} "
+                             f"(evaluate/report.json {key}: {shown}): check it before it drives the rig")
     return notes
+
+
+def _variant_label(row) -> str:
+    return f"payload_mass {row.payload_mass:g} kg, damping_ratio {row.damping_ratio:g}"
 
 
 def mat_bytes(contents: dict[str, Any]) -> bytes:

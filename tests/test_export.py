@@ -208,6 +208,38 @@ def test_export_notes_a_controller_evaluate_found_unstable(small_run, tmp_path):
     assert proc.returncode == 0 and f"note: GA's loop is unstable on {where}" in proc.stderr, proc.stderr
 
 
+def test_export_notes_a_controller_unstable_on_some_fd_variants_or_uncertain_models(small_run, tmp_path):
+    """Unstable rows of report.json's robustness (FD beam variants) and model_robustness (uncertain models) are said
+    at export per controller, with how many of its rows (here two FD variant rows and one model row of GA marked
+    unstable, the manifest hash updated as evaluate would have written it)."""
+    import hashlib
+
+    run = small_run.copy(tmp_path / "run")
+    report_path = run.root / "evaluate" / "report.json"
+    report = _json(report_path)
+    row = {"overshoot_percent": 1.0, "settling_time": 1.0, "settled": True, "peak_torque": 0.1, "spectral_radius": 0.99,
+           "sensitivity_peak": 1.5, "stable": True}
+    report["robustness"] = [dict(row, optimizer=opt, damping_ratio=0.01, payload_mass=m)
+                            for opt in ("ga", "pso") for m in (0.0, 0.25, 0.5)]
+    report["model_robustness"] = [dict(row, optimizer=opt, plant=f"model_sample:{i}") for opt in ("ga", "pso")
+                                  for i in range(4)]
+    for r in report["robustness"][1:3] + report["model_robustness"][2:3]:  # GA's
+        r.update(stable=False, spectral_radius=1.001)
+    report_path.write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")
+    manifest_path = run.root / "evaluate" / "manifest.json"
+    manifest = _json(manifest_path)
+    manifest["outputs"]["evaluate/report.json"] = hashlib.sha256(report_path.read_bytes()).hexdigest()
+    manifest_path.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+    proc = _export(run)
+    assert proc.returncode == 0, proc.stderr
+    assert ("note: GA's loop is unstable on 2 of its 3 FD beam variants (evaluate/report.json robustness: "
+            "payload_mass 0.25 kg, damping_ratio 0.01; payload_mass 0.5 kg, damping_ratio 0.01): check it before it "
+            "drives the rig") in proc.stderr, proc.stderr
+    assert ("note: GA's loop is unstable on 1 of its 4 uncertain models (evaluate/report.json model_robustness: "
+            "model_sample:2): check it before it drives the rig") in proc.stderr, proc.stderr
+    assert "PSO's loop" not in proc.stderr
+
+
 def test_export_notes_a_controller_tune_found_unstable(small_run, tmp_path):
     """tune/result.json says GA's search stabilised no tuning plant (``stable: false``, ``unstable_on``; here in an
     unconstrained run, where model.mat's feasible is 1 and nothing was said at export): the export says so, with the
