@@ -14,7 +14,8 @@ controller.json's ``signals`` and ``saturation.unit`` name the channels (a beam'
 transfer functions (scipy.signal.ss2tf of the realisation).
 
 The C code has no dependency beyond ``<math.h>``-free C99: ``FLEXID_REAL`` is ``double`` unless
-``FLEXID_CONTROLLER_FLOAT`` is defined; the output is clamped to ``[FLEXID_U_MIN, FLEXID_U_MAX]``
+``FLEXID_CONTROLLER_FLOAT`` is defined (then the header renames every public symbol with ``_f``, so a file compiled
+for double does not link against the float build); the output is clamped to ``[FLEXID_U_MIN, FLEXID_U_MAX]``
 (normalised). With ``export.torque_limits: [min, max]`` (N m, or the input channel's unit) in the config, the source defines them
 as min / u_scale and max / u_scale, so ``flexid_controller_step`` saturates at the actuator's limits
 as generated (controller.json ``saturation``); without it they default to ±1e30 (no clamp; within float's range, so a
@@ -199,6 +200,16 @@ extern "C" {{  /* C linkage when included from C++ (the source is compiled as C)
 
 #ifdef FLEXID_CONTROLLER_FLOAT
 typedef float FLEXID_REAL;
+/* The float build's symbols end in _f: a file compiled for double (the header included without
+ * FLEXID_CONTROLLER_FLOAT) then fails to link against it, where it would pass structs of another layout. */
+#define flexid_controllers flexid_controllers_f
+#define flexid_controller_init flexid_controller_init_f
+#define flexid_controller_init_at flexid_controller_init_at_f
+#define flexid_controller_init_at_si flexid_controller_init_at_si_f
+#define flexid_controller_step flexid_controller_step_f
+#define flexid_controller_step_si flexid_controller_step_si_f
+#define flexid_shaper_delay flexid_shaper_delay_f
+#define flexid_shaper_amplitude flexid_shaper_amplitude_f
 #else
 typedef double FLEXID_REAL;
 #endif

@@ -420,6 +420,31 @@ def test_the_header_links_from_cpp(tmp_path):
     np.testing.assert_array_equal(_drive(exe, 0, r, np.zeros_like(r)), r)  # u = r, no clamp
 
 
+def test_a_file_built_for_double_does_not_link_against_the_float_build(tmp_path):
+    """FLEXID_CONTROLLER_FLOAT given to the controller's .c only (a library target's private definition): the
+    application's double structs would be passed to float code. The float build's symbols end in _f, so the link
+    fails naming one, and each build links with a file built the same way."""
+    _pass_through(tmp_path, 2.0, None)
+    (tmp_path / "driver.c").write_text(DRIVER)
+    objects = {}
+    for name, flags in (("double", ()), ("float", ("-DFLEXID_CONTROLLER_FLOAT",))):
+        for src in ("driver", "flexid_controller"):
+            obj = tmp_path / f"{src}_{name}.o"
+            proc = subprocess.run([CC, "-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror", *flags, "-c", "-o",
+                                   str(obj), str(tmp_path / f"{src}.c"), "-I", str(tmp_path)], capture_output=True, text=True)
+            assert proc.returncode == 0, proc.stderr
+            objects[src, name] = obj
+
+    def link(app: str, lib: str):
+        return subprocess.run([CC, "-o", str(tmp_path / f"drv_{app}_{lib}"), str(objects["driver", app]),
+                               str(objects["flexid_controller", lib])], capture_output=True, text=True)
+
+    assert link("double", "double").returncode == 0 and link("float", "float").returncode == 0
+    for app, lib in (("double", "float"), ("float", "double")):
+        proc = link(app, lib)
+        assert proc.returncode != 0 and "flexid_controller_init" in proc.stderr, (app, lib, proc.stderr)
+
+
 #: -Wdeclaration-after-statement (C90's rule, kept by many firmware code bases): the shaped step called the shaper
 #: before its declarations
 STRICT = ("-Wconversion", "-Wfloat-conversion", "-Wdouble-promotion", "-Wshadow", "-Wstrict-prototypes",
