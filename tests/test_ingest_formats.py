@@ -329,3 +329,51 @@ def test_the_mat_reader_loads_matlab_written_files_as_simplify_cells(name):
     if not path.is_file():
         pytest.skip(f"scipy's MATLAB-written test file {name} is not installed ({path})")
     _same_tree(_load(path)[0], scipy.io.loadmat(path, simplify_cells=True))
+
+
+def test_a_header_or_a_comment_block_longer_than_the_head_is_read_whole(tmp_path):
+    """The first data line is found however far into the file it is and read however long it is: a header of
+    6000 strain gauges before the channels (120 kB, twice HEAD_BYTES) named its columns up to the 2429th only (no
+    column 'torque'), and 3000 comment lines (100 kB) of a DAQ's settings were 'no data line'."""
+    from flexid.ingest.text import HEAD_BYTES, read_text
+    from flexid.settings.ingest import Recording
+
+    n, gauges = 50, 6000
+    t, u, y = (list(map(float, a)) for a in (np.arange(n) * 1e-3, np.sin(np.arange(n) * 0.3), np.cos(np.arange(n) * 0.2)))
+    names = ["time", *(f"strain_gauge_{i:05d}" for i in range(gauges)), "torque", "tip"]
+    rows = [",".join([f"{t[k]!r}", *["0.5"] * gauges, f"{u[k]!r}", f"{y[k]!r}"]) for k in range(n)]
+    assert len(",".join(names)) > HEAD_BYTES
+    (tmp_path / "wide.csv").write_text("\r\n".join([",".join(names), *rows]) + "\r\n")
+    comments = [f"# parameter_{i} = {0.1 * i!r}" for i in range(3000)]
+    assert len("\n".join(comments)) > HEAD_BYTES
+    short = [f"{t[k]!r},{u[k]!r},{y[k]!r}" for k in range(n)]
+    (tmp_path / "commented.csv").write_text("\n".join([*comments, "time,torque,tip", *short]) + "\n")
+    rec = Recording(path="x.csv", time="time", channels={"u": {"column": "torque"}, "y": {"column": "tip"}})
+    for name in ("wide.csv", "commented.csv"):
+        got = read_text(tmp_path / name, rec)
+        assert got.info["header"] is True and got.info["rows"] == n, name
+        np.testing.assert_array_equal(got.time, t)
+        np.testing.assert_array_equal(got.channels["u"], u)
+        np.testing.assert_array_equal(got.channels["y"], y)
+
+
+def test_the_first_lines_are_split_as_str_splitlines_splits_them_across_chunk_ends():
+    """The lines read a chunk at a time are the text's ``str.splitlines()``, wherever a chunk ends: inside a CR LF,
+    after a lone CR, inside a UTF-8 character."""
+    import codecs
+    import io
+    import random
+
+    import flexid.ingest.text as text
+
+    rng = random.Random(1)
+    pieces = ["a", "b", ",", "\n", "\r", "\r\n", "é", "\u2028", "\x0c", "  "]
+    for chunk in range(1, 8):
+        for _ in range(300):
+            s = "".join(rng.choice(pieces) for _ in range(rng.randint(1, 60)))
+            f = io.BytesIO(s.encode())
+            decoder = codecs.getincrementaldecoder("utf-8")(errors="replace")
+            with pytest.MonkeyPatch.context() as mp:
+                mp.setattr(text, "HEAD_BYTES", chunk)
+                got = list(text._text_lines(f, decoder.decode(f.read(chunk)), decoder))
+            assert got == s.splitlines(), (s, chunk)

@@ -23,8 +23,11 @@ import numpy as np
 from flexid.errors import DataError
 from flexid.ingest import RawRecording
 
-#: bytes read to detect the delimiter and the header
+#: bytes read at a time while looking for the first data line (the delimiter and the header come from it)
 HEAD_BYTES = 1 << 16
+#: the first data line is read up to this many characters (a header of 10⁵ columns of 100 characters is 10⁷; a
+#: binary file's "line" is the whole file, which need not be held to find its columns wanting)
+HEAD_LINE_CHARS = 1 << 25
 SEPARATORS = {"comma": ",", "tab": "\t", "semicolon": ";", "whitespace": r"\s+"}
 
 
@@ -32,19 +35,54 @@ SEPARATORS = {"comma": ",", "tab": "\t", "semicolon": ";", "whitespace": r"\s+"}
 BOM = "\ufeff"
 
 
+#: what ends a line for ``str.splitlines``
+LINE_BREAKS = "\n\r\v\f\x1c\x1d\x1e\x85\u2028\u2029"
+
+
 def _head_line(path: Path, comment: str) -> tuple[int, str]:
-    """(1-based line number, text) of the first line that is neither blank nor a comment."""
+    """(1-based line number, text) of the first line that is neither blank nor a comment.
+
+    However many comment lines come before it and however long it is (a header of thousands of columns): the
+    file is read :data:`HEAD_BYTES` at a time until that line has ended.
+    """
+    import codecs
+
     with open(path, "rb") as f:
-        head = f.read(HEAD_BYTES)
-    if head[:2] in (b"\xff\xfe", b"\xfe\xff"):  # Windows' "Unicode" text (PowerShell 5's Out-File default)
-        raise DataError(f"{path}: line 1 is UTF-16 text (byte order mark 0x{head[0]:02x} 0x{head[1]:02x}); save the "
-                        f"recording as UTF-8 or ASCII")
-    text = head.decode("utf-8", errors="replace").removeprefix(BOM)
-    for i, line in enumerate(text.splitlines(), 1):
-        s = line.strip()
-        if s and not s.startswith(comment):
-            return i, line.split(comment, 1)[0]
-    raise DataError(f"{path}: no data line in the first {HEAD_BYTES} bytes (only blank or '{comment}' comment lines)")
+        chunk = f.read(HEAD_BYTES)
+        if chunk[:2] in (b"\xff\xfe", b"\xfe\xff"):  # Windows' "Unicode" text (PowerShell 5's Out-File default)
+            raise DataError(f"{path}: line 1 is UTF-16 text (byte order mark 0x{chunk[0]:02x} 0x{chunk[1]:02x}); save "
+                            f"the recording as UTF-8 or ASCII")
+        decoder = codecs.getincrementaldecoder("utf-8")(errors="replace")
+        for lineno, line in enumerate(_text_lines(f, decoder.decode(chunk).removeprefix(BOM), decoder), 1):
+            s = line.strip()
+            if s and not s.startswith(comment):
+                return lineno, line.split(comment, 1)[0]
+    raise DataError(f"{path}: no data line (only blank or '{comment}' comment lines)")
+
+
+def _text_lines(f, text: str, decoder):
+    """The lines of the binary file ``f`` (``text``: what was read of it, decoded), each without its line break; a
+    line longer than :data:`HEAD_LINE_CHARS` is the last, cut about there."""
+    pending: list[str] = []  # the pieces of a line not yet ended (the last may end in a CR that an LF follows)
+    held = 0  # their characters
+    while True:
+        chunk = f.read(HEAD_BYTES)
+        for line in (text + decoder.decode(chunk, final=not chunk)).splitlines(keepends=True):
+            if pending and pending[-1][-1] == "\r":  # a CR LF split between two chunks, or a CR that ended its line
+                yield "".join(pending)[:-1]
+                pending, held = [], 0
+                if line == "\n":
+                    continue
+            pending.append(line)
+            held += len(line)
+            if line[-1] in LINE_BREAKS and line[-1] != "\r":
+                yield "".join(pending).splitlines()[0]
+                pending, held = [], 0
+        if not chunk or held > HEAD_LINE_CHARS:  # the end, or a line too long to be text: its beginning
+            if pending:
+                yield "".join(pending).splitlines()[0]
+            return
+        text = ""
 
 
 def _holds(path: Path, text: str) -> bool:
