@@ -327,6 +327,23 @@ def test_a_message_that_is_not_json_is_named_by_topic_and_index(workdir):
     assert "not a readable MCAP file" not in out
 
 
+def test_an_mcap_file_cut_short_is_named_so(workdir):
+    """A bag whose recorder was killed (no footer, no end magic) was "not a readable MCAP file
+    (RecordLengthLimitExceeded: unknown (opcode 0) record has length 1833...)": the reader takes the last bytes
+    for a footer. It is named as cut short, with the mcap CLI's recover as the way out; a file that is no MCAP at
+    all is still named so."""
+    _mcap(workdir / "whole.mcap")
+    data = (workdir / "whole.mcap").read_bytes()
+    assert data[:8] == data[-8:] == b"\x89MCAP0\r\n"  # the MCAP specification's magic, at both ends
+    _config(workdir, path="bad.mcap", extra="", u='topic: /js, field: "effort[0]"', y='topic: /js, field: "position[0]"')
+    for cut in (len(data) // 2, len(data) - 30, 200):
+        (workdir / "bad.mcap").write_bytes(data[:cut])
+        _bad(workdir, "bad.mcap: the MCAP file is cut short", "mcap recover bad.mcap -o recovered.mcap")
+    (workdir / "bad.mcap").write_bytes(b"t,u,y\n0,1,2\n")
+    out = _bad(workdir, "bad.mcap: not a readable MCAP file")
+    assert "cut short" not in out
+
+
 def test_a_file_that_is_not_a_mat_file_is_refused_as_such(workdir):
     """scipy.io's own errors for garbage (MatReadError, an IndexError on random bytes) are the file's fault."""
     (workdir / "bad.mat").write_bytes(b"garbage\n")

@@ -123,12 +123,30 @@ def _read_topics(path: Path, rec, topics: dict[str, list[tuple[str, list]]]):
     except DataError:
         raise
     except (McapError, ValueError, OSError, EOFError) as exc:
-        raise DataError(f"{path}: not a readable MCAP file ({type(exc).__name__}: {exc})") from None
+        raise _unreadable(path, exc) from None
     except Exception as exc:  # a decoder's own error class (mcap_ros2's McapROS2DecodeError, a missing decoder)
         if type(exc).__module__.startswith(("mcap", "mcap_ros2")):
             raise DataError(f"{path}: cannot decode the messages ({type(exc).__name__}: {exc})") from None
         raise
     return stamps, values, seen_topics
+
+
+#: the bytes an MCAP file begins and ends with (the MCAP specification's magic)
+MAGIC = b"\x89MCAP0\r\n"
+
+
+def _unreadable(path: Path, exc: Exception) -> DataError:
+    """The reader's error ``exc`` as the file's fault: an MCAP file that starts with the magic but does not end with
+    it is cut short (the reader then reports a nonsense record length from the bytes it takes for the footer)."""
+    with open(path, "rb") as f:
+        head = f.read(len(MAGIC))
+        f.seek(max(0, path.stat().st_size - len(MAGIC)))
+        tail = f.read()
+    if head == MAGIC and tail != MAGIC:
+        return DataError(f"{path}: the MCAP file is cut short: it does not end with MCAP's footer (its recorder was "
+                         f"killed, or is still writing it); `mcap recover {path.name} -o recovered.mcap` (the mcap CLI) "
+                         f"writes the messages it holds to a file that reads")
+    return DataError(f"{path}: not a readable MCAP file ({type(exc).__name__}: {exc})")
 
 
 def _time_of(path, rec, topic, k, message, decoded, time_parts):
