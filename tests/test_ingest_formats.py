@@ -377,3 +377,27 @@ def test_the_first_lines_are_split_as_str_splitlines_splits_them_across_chunk_en
                 mp.setattr(text, "HEAD_BYTES", chunk)
                 got = list(text._text_lines(f, decoder.decode(f.read(chunk)), decoder))
             assert got == s.splitlines(), (s, chunk)
+
+
+def test_a_gap_in_the_first_row_of_a_headerless_file_is_a_gap_not_a_header(tmp_path):
+    """An empty cell is a gap (docs/recordings.md), also in the first row: header detection took '0.0,0.1,' for a
+    header, so the first sample was dropped without a word (2999 rows, no gap reported, gaps: error passed)."""
+    from flexid.errors import DataError
+    from flexid.ingest.process import to_record
+    from flexid.ingest.text import read_text
+    from flexid.settings.ingest import Recording
+
+    n = 40
+    t, u, y = (k * 1e-3 for k in range(n)), [0.1 * (-1) ** (k // 3) for k in range(n)], [1e-3 * k for k in range(n)]
+    rows = [f"{a!r},{b!r},{c!r}" for a, b, c in zip(t, u, y)]
+    rows[0] = rows[0].rsplit(",", 1)[0] + ","  # the tip sensor not ready at t = 0
+    (tmp_path / "rec.csv").write_text("\n".join(rows) + "\n")
+    rec = Recording(path="rec.csv", time=0, gaps="interpolate", channels={"u": {"column": 1}, "y": {"column": 2}})
+    raw = read_text(tmp_path / "rec.csv", rec)
+    assert raw.info["header"] is False and raw.info["rows"] == n
+    record = to_record(raw, rec)
+    np.testing.assert_array_equal(record.channels["u"], u)
+    np.testing.assert_array_equal(record.channels["y"], [y[1], *y[1:]])  # a gap at the start holds the next value
+    assert record.gaps["y"]["count"] == 1 and record.gaps["y"]["runs"][0]["start"] == 0
+    with pytest.raises(DataError, match=r"line 1, column 2: channel 'y' is nan"):
+        to_record(raw, rec.model_copy(update={"gaps": "error"}))

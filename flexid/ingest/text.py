@@ -172,7 +172,7 @@ def read_text(path: Path, rec) -> RawRecording:
     first_lineno, first = _head_line(path, comment)
     delimiter = _delimiter(first, rec.delimiter)
     tokens = _split(first, delimiter)
-    header = {"yes": True, "no": False}.get(rec.header, not all(_is_number(t) for t in tokens))
+    header = {"yes": True, "no": False}.get(rec.header, not all(_is_number(t) or not t for t in tokens))  # "": a gap
     names = tokens if header else None
     width = len(tokens)
     wanted = {name: _resolve(path, names, ch.column, f"channel '{name}'", width) for name, ch in rec.channels.items()}
