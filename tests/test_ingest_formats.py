@@ -401,3 +401,8 @@ def test_a_gap_in_the_first_row_of_a_headerless_file_is_a_gap_not_a_header(tmp_p
     assert record.gaps["y"]["count"] == 1 and record.gaps["y"]["runs"][0]["start"] == 0
     with pytest.raises(DataError, match=r"line 1, column 2: channel 'y' is nan"):
         to_record(raw, rec.model_copy(update={"gaps": "error"}))
+    for cell in ("#N/A", "NA", "null"):  # what pandas reads as NaN further down (Excel's #N/A): a gap in row 0 too
+        (tmp_path / "rec.csv").write_text("\n".join([rows[0] + cell, *rows[1:]]) + "\n")
+        raw = read_text(tmp_path / "rec.csv", rec)
+        assert raw.info["header"] is False and raw.info["rows"] == n, cell
+        np.testing.assert_array_equal(to_record(raw, rec).channels["y"], [y[1], *y[1:]])

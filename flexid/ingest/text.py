@@ -105,6 +105,11 @@ def _split(line: str, delimiter: str) -> list[str]:
     return [p.strip().strip('"').strip("'") for p in parts]
 
 
+#: the cells pandas' parser reads as NaN (read_csv's default na_values): gaps, as an empty cell is
+GAP_CELLS = frozenset({"", "#N/A", "#N/A N/A", "#NA", "-1.#IND", "-1.#QNAN", "-NaN", "-nan", "1.#IND", "1.#QNAN", "<NA>",
+                       "N/A", "NA", "NULL", "NaN", "None", "n/a", "nan", "null"})
+
+
 def _is_number(s: str) -> bool:
     try:
         float(s)
@@ -172,7 +177,7 @@ def read_text(path: Path, rec) -> RawRecording:
     first_lineno, first = _head_line(path, comment)
     delimiter = _delimiter(first, rec.delimiter)
     tokens = _split(first, delimiter)
-    header = {"yes": True, "no": False}.get(rec.header, not all(_is_number(t) or not t for t in tokens))  # "": a gap
+    header = {"yes": True, "no": False}.get(rec.header, not all(_is_number(t) or t in GAP_CELLS for t in tokens))
     names = tokens if header else None
     width = len(tokens)
     wanted = {name: _resolve(path, names, ch.column, f"channel '{name}'", width) for name, ch in rec.channels.items()}

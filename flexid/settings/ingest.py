@@ -88,7 +88,7 @@ class Recording(Section):
     delimiter: Literal["auto", "comma", "tab", "whitespace", "semicolon"] = Field(
         "auto", description="delimited text: auto detects it from the first data line")
     header: Literal["auto", "yes", "no"] = Field("auto", description="delimited text: auto: a header if the first "
-                                                 "non-comment line is not all numbers (or empty cells: gaps)")
+                                                 "non-comment line is not all numbers (or gaps: empty, nan, NA, N/A, null cells)")
     comment: str = Field("#", min_length=1, max_length=1, description="delimited text: lines starting with it are skipped")
     start: Optional[float] = Field(None, description="s: drop samples before this time (record time)")
     stop: Optional[float] = Field(None, description="s: drop samples after this time (record time)")
