@@ -406,3 +406,32 @@ def test_a_gap_in_the_first_row_of_a_headerless_file_is_a_gap_not_a_header(tmp_p
         raw = read_text(tmp_path / "rec.csv", rec)
         assert raw.info["header"] is False and raw.info["rows"] == n, cell
         np.testing.assert_array_equal(to_record(raw, rec).channels["y"], [y[1], *y[1:]])
+
+
+@pytest.mark.parametrize("sep", [",", "\t", " "])
+def test_an_indented_comment_line_is_skipped_as_a_comment_line(tmp_path, sep):
+    """'   # the rig paused' is a comment line (docs/recordings.md: '#' comment lines), as this reader's line numbers
+    count it; pandas' parser read it as a row: a row of gaps (a time 'nan is not finite' named on the next line),
+    a tab cell "not a number" two lines off, or with sample_time and gaps: interpolate one more sample, filled."""
+    from flexid.errors import DataError
+    from flexid.ingest.process import to_record
+    from flexid.ingest.text import read_text
+    from flexid.settings.ingest import Recording
+
+    n = 300
+    t, u, y = [k * 1e-3 for k in range(n)], [0.1 * (-1) ** (k // 3) for k in range(n)], [1e-3 * k for k in range(n)]
+    rows = [sep.join(["t", "u", "y"]), *(sep.join([f"{a!r}", f"{b!r}", f"{c!r}"]) for a, b, c in zip(t, u, y))]
+    rows.insert(101, "   # the rig paused")  # line 102, between the samples 99 and 100
+    rows.insert(202, "\t# restarted")
+    (tmp_path / "rec.txt").write_text("\n".join(rows) + "\n")
+    for time in ("t", None):
+        rec = Recording(path="rec.txt", time=time, sample_time=None if time else 1e-3, gaps="interpolate",
+                        channels={"u": {"column": "u"}, "y": {"column": "y"}})
+        record = to_record(read_text(tmp_path / "rec.txt", rec), rec)
+        np.testing.assert_array_equal(record.channels["u"], u)
+        np.testing.assert_array_equal(record.channels["y"], y)
+        assert record.gaps["y"]["count"] == 0
+    rows[250] = rows[250].replace(f"{y[247]!r}", "ovfl")  # line 251: sample 247, after both comment lines
+    (tmp_path / "rec.txt").write_text("\n".join(rows) + "\n")
+    with pytest.raises(DataError, match=r"line 251, column 2 \('y'\): 'ovfl' is not a number"):
+        read_text(tmp_path / "rec.txt", rec)

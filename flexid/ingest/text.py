@@ -15,7 +15,9 @@ that no byte is one takes ~0.01 s (docs/performance.md).
 
 from __future__ import annotations
 
+import io
 import mmap
+import re
 from pathlib import Path
 
 import numpy as np
@@ -185,23 +187,17 @@ def read_text(path: Path, rec) -> RawRecording:
         wanted["t"] = _resolve(path, names, rec.time, "time", width)
     cols = sorted(set(wanted.values()))
     parsed_comment = comment if _holds(path, comment) else None
+    args = (path, rec, delimiter, header, width, parsed_comment, cols, names, first_lineno)
     try:
-        try:
-            frame = _frame(pd, path, delimiter, header, width, parsed_comment, cols, padded=False)
-        except UnicodeDecodeError:
-            raise
-        except ValueError:
-            if delimiter == "whitespace":
-                raise
-            frame = _frame(pd, path, delimiter, header, width, parsed_comment, cols, padded=True)
-    except pd.errors.ParserError as exc:
-        why = str(exc).strip().replace("Error tokenizing data. C error: ", "")
-        raise DataError(f"{path}: ragged rows: {why} (every row needs the same number of "
-                        f"{delimiter}-separated fields as line {first_lineno}: {width})") from None
-    except UnicodeDecodeError:  # a ValueError too: before the bad-cell branch, which would read the file again
-        raise _not_utf8(path) from None
-    except ValueError as exc:
-        raise _bad_cell(path, rec, delimiter, header, cols, names, exc, width) from None
+        frame, error = _parsed(pd, path, *args), None
+    except DataError as exc:
+        frame, error = None, exc
+    if parsed_comment is not None and (error is not None or frame[cols].isna().to_numpy().any()):
+        unindented = _unindented_comments(path, comment)
+        if unindented is not None:  # pandas read each "  # ..." line as a row: a row of gaps, or a bad cell
+            frame, error = _parsed(pd, unindented, *args), None
+    if error is not None:
+        raise error
     by_index = {c: frame[c].to_numpy(dtype=np.float64) for c in cols}
     channels = {name: by_index[c] for name, c in wanted.items() if name != "t"}
     raw = RawRecording(path, channels, time=by_index[wanted["t"]] * rec.time_scale if "t" in wanted else None,
@@ -212,7 +208,42 @@ def read_text(path: Path, rec) -> RawRecording:
     return raw
 
 
-def _frame(pd, path: Path, delimiter: str, header: bool, width: int, comment: str | None, cols: list[int], padded: bool):
+def _parsed(pd, source, path: Path, rec, delimiter: str, header: bool, width: int, comment: str | None,
+            cols: list[int], names, first_lineno: int):
+    """The frame of ``source`` (``path``, or its bytes) through :func:`_frame`; its faults as DataErrors naming ``path``."""
+    try:
+        try:
+            frame = _frame(pd, source, delimiter, header, width, comment, cols, padded=False)
+        except UnicodeDecodeError:
+            raise
+        except ValueError:
+            if delimiter == "whitespace":
+                raise
+            frame = _frame(pd, source, delimiter, header, width, comment, cols, padded=True)
+    except pd.errors.ParserError as exc:
+        why = str(exc).strip().replace("Error tokenizing data. C error: ", "")
+        raise DataError(f"{path}: ragged rows: {why} (every row needs the same number of "
+                        f"{delimiter}-separated fields as line {first_lineno}: {width})") from None
+    except UnicodeDecodeError:  # a ValueError too: before the bad-cell branch, which would read the file again
+        raise _not_utf8(path) from None
+    except ValueError as exc:
+        raise _bad_cell(source, path, rec, delimiter, header, cols, names, exc, width) from None
+    return frame
+
+
+def _unindented_comments(path: Path, comment: str) -> bytes | None:
+    """The file's bytes without the blanks before its comment lines, or None if no comment line is indented.
+
+    pandas' parser reads ``"   # the rig paused"`` as a row (of gaps, or of a blank cell), where this reader's
+    comment lines (:func:`_head_line`, :func:`_data_lines`) skip it. Only where a read met a gap or a bad cell:
+    the search is a regular expression's pass over the file (0.5 s for 75 MB).
+    """
+    data = path.read_bytes()
+    unindented, count = re.subn(rb"(?m)^(\xef\xbb\xbf)?[ \t]+(?=" + re.escape(comment.encode()) + rb")", rb"\1", data)
+    return unindented if count else None
+
+
+def _frame(pd, path: Path | bytes, delimiter: str, header: bool, width: int, comment: str | None, cols: list[int], padded: bool):
     """The file through pandas' C parser, the columns ``cols`` as float64 (``comment``: None where the file has none).
 
     Every column is tokenised (no usecols: pandas would drop a row's extra fields silently); names
@@ -221,7 +252,8 @@ def _frame(pd, path: Path, delimiter: str, header: bool, width: int, comment: st
     file) is needed only where a cell is blanks alone (a gap) or a blank precedes a quote, so it is
     the second try after a cell that did not convert.
     """
-    return pd.read_csv(path, sep=SEPARATORS[delimiter], header=0 if header else None, names=list(range(width)),
+    source = io.BytesIO(path) if isinstance(path, bytes) else path  # the file, or its bytes (_unindented_comments)
+    return pd.read_csv(source, sep=SEPARATORS[delimiter], header=0 if header else None, names=list(range(width)),
                        comment=comment, index_col=False, dtype={c: np.float64 for c in cols}, engine="c",
                        skip_blank_lines=True, skipinitialspace=padded, **_precision(pd))
 
@@ -271,11 +303,12 @@ def _check_short_rows(raw: RawRecording, path, comment, header, delimiter, cols)
                             f"the columns read need {need} (every row needs the same number of fields)")
 
 
-def _bad_cell(path, rec, delimiter, header, cols, names, exc, width) -> DataError:
-    """The first cell of the columns ``cols`` that is not a number, named by line and column (read again as text)."""
+def _bad_cell(source, path, rec, delimiter, header, cols, names, exc, width) -> DataError:
+    """The first cell of the columns ``cols`` that is not a number, named by line and column (``source``, ``path`` or
+    its bytes, read again as text)."""
     import pandas as pd
 
-    frame = pd.read_csv(path, sep=SEPARATORS[delimiter], header=0 if header else None, names=list(range(width)),
+    frame = pd.read_csv(io.BytesIO(source) if isinstance(source, bytes) else source, sep=SEPARATORS[delimiter], header=0 if header else None, names=list(range(width)),
                         comment=rec.comment, index_col=False, dtype=str, engine="c", skip_blank_lines=True,
                         keep_default_na=True, skipinitialspace=delimiter != "whitespace",
                         encoding_errors="replace")  # a later byte that is not UTF-8: still the first bad cell
