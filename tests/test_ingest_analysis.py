@@ -236,3 +236,21 @@ def test_ingest_and_identify_of_a_channel_scaled_by_1e_250_exit_0_without_a_warn
     _, c = signal.coherence(u - u.mean(), y - y.mean(), fs=1 / ts, nperseg=SEGMENT, detrend=False)
     on = np.flatnonzero(pu >= pu.max() * 10 ** (-20 / 10))
     assert tip["coherence_in_band"] == pytest.approx(float(np.mean(c[on])), abs=RTOL)
+
+
+def test_spectra_labels_square_a_compound_unit_whole(monkeypatch, tmp_path):
+    """A PSD is in unit²/Hz of the whole unit: configs/recording.yaml's torque in 'N m' was labelled 'N m²/Hz' (a
+    newton times a square metre), 'rad/s' 'rad/s²/Hz' (an acceleration); a one-word unit and a tiny channel's
+    bracketed decade unit keep their form."""
+    from matplotlib.figure import Figure
+
+    from flexid.plots import ingest as plots
+
+    saved = []
+    monkeypatch.setattr(Figure, "savefig", lambda self, path, **kw: saved.append(self))
+    f = np.linspace(0.0, 500.0, 65)
+    units = {"torque": "N m", "tip": "m", "rate": "rad/s", "gauge": "", "acc": "m/s²", "tiny": "m"}
+    plots.spectra(tmp_path / "s.png", f, {k: np.ones_like(f) for k in units}, units, None, {"tiny": -250})
+    labels = [line.get_label() for line in saved[0].axes[0].get_lines()]
+    assert labels == ["torque ((N m)²/Hz)", "tip (m²/Hz)", "rate ((rad/s)²/Hz)", "gauge", "acc ((m/s²)²/Hz)",
+                      "tiny ((1e-250 m)²/Hz)"]

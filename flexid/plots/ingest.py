@@ -64,13 +64,26 @@ def _shade_band(ax, band: dict | None, label: str) -> None:
             ax.axvspan(a, b, color="white", zorder=0.5, lw=0)
 
 
+def squared_unit(unit: str) -> str:
+    """``unit`` squared for a PSD's label: ``"m²"``, ``"(N m)²"``, ``"(rad/s)²"`` -- a unit that is not one word
+    (or already one bracket, as :func:`flexid.decades.decade_unit`'s) is bracketed first; ``""`` for none."""
+    if not unit:
+        return ""
+    depth, closed_early = 0, False
+    for k, c in enumerate(unit):
+        depth += (c == "(") - (c == ")")
+        closed_early |= depth == 0 and k < len(unit) - 1
+    bracketed = unit[0] == "(" and unit[-1] == ")" and not closed_early
+    return f"{unit}²" if bracketed or unit.isalpha() or unit in ("%", "°") else f"({unit})²"
+
+
 def spectra(path: Path, f: np.ndarray, psd: dict, units: dict, band: dict | None, decades: dict | None = None) -> None:
     """Welch PSD of every channel (unit²/Hz, log scale), the input's excited band shaded; ``decades``: channel → e of
     a tiny channel, whose PSD is in (10^e unit)²/Hz (:mod:`flexid.decades`)."""
     fig, ax = figure((WIDTH, 4.0))
     for name, p in psd.items():
         unit = decade_unit(units.get(name, ""), (decades or {}).get(name, 0))
-        ax.semilogy(f[1:], np.maximum(p[1:], 1e-300), lw=0.8, label=f"{name} ({unit}²/Hz)" if unit else name)
+        ax.semilogy(f[1:], np.maximum(p[1:], 1e-300), lw=0.8, label=f"{name} ({squared_unit(unit)}/Hz)" if unit else name)
     _shade_band(ax, band, f"excited band (−{band['threshold_db']:g} dB)" if band else "")
     plain_log_labels(ax)  # "1e-06" decade labels: mathtext's would cost ~0.3 s in the plot process
     ax.set_xlabel("frequency (Hz)")
