@@ -435,3 +435,29 @@ def test_an_indented_comment_line_is_skipped_as_a_comment_line(tmp_path, sep):
     (tmp_path / "rec.txt").write_text("\n".join(rows) + "\n")
     with pytest.raises(DataError, match=r"line 251, column 2 \('y'\): 'ovfl' is not a number"):
         read_text(tmp_path / "rec.txt", rec)
+
+
+@pytest.mark.parametrize("sep, header", [
+    (",", 'time,"torque, N m","tip, m"'),  # Excel and csv.writer quote a name that holds the delimiter
+    (";", '"time";"torque; N m";"tip, m"'),  # the comma inside quotes made the delimiter 'comma'
+    (" ", 'time "torque; N m" "tip, m"'),
+])
+def test_a_quoted_header_name_that_holds_the_delimiter_is_one_column(tmp_path, sep, header):
+    """A quoted name is one field, as pandas' parser reads the data: 'torque, N m' was split in two, so the header had
+    5 columns for 3 in each row ('ragged rows: ... line 1: 5') and the name was 'no column'."""
+    from flexid.ingest.text import read_text
+    from flexid.settings.ingest import Recording
+
+    n = 30
+    t, u, y = [k * 1e-3 for k in range(n)], [0.1 * (-1) ** (k // 3) for k in range(n)], [1e-3 * k for k in range(n)]
+    rows = [header, *(sep.join([f"{a!r}", f"{b!r}", f"{c!r}"]) for a, b, c in zip(t, u, y))]
+    (tmp_path / "rec.csv").write_text("\n".join(rows) + "\n")
+    torque = "torque, N m" if sep == "," else "torque; N m"
+    for columns in ((torque, "tip, m"), (1, 2)):
+        rec = Recording(path="rec.csv", time="time" if columns[0] != 1 else 0,
+                        channels={"u": {"column": columns[0]}, "y": {"column": columns[1]}})
+        raw = read_text(tmp_path / "rec.csv", rec)
+        assert raw.info["delimiter"] == {",": "comma", ";": "semicolon", " ": "whitespace"}[sep]
+        np.testing.assert_array_equal(raw.time, t)
+        np.testing.assert_array_equal(raw.channels["u"], u)
+        np.testing.assert_array_equal(raw.channels["y"], y)

@@ -15,6 +15,7 @@ that no byte is one takes ~0.01 s (docs/performance.md).
 
 from __future__ import annotations
 
+import csv
 import io
 import mmap
 import re
@@ -93,17 +94,33 @@ def _holds(path: Path, text: str) -> bool:
         return m.find(text.encode("utf-8")) != -1
 
 
+#: a double-quoted field, which may hold the delimiter (RFC 4180; Excel quotes a header name holding a comma so)
+QUOTED = re.compile(r'"[^"]*"')
+#: a whitespace-separated field: quoted (and holding blanks), or none
+WHITESPACE_FIELD = re.compile(QUOTED.pattern + r"|\S+")
+
+
 def _delimiter(line: str, declared: str) -> str:
+    """The delimiter of the first data line: tab, comma or semicolon outside its quoted fields, else whitespace."""
     if declared != "auto":
         return declared
+    unquoted = QUOTED.sub("", line)
     for name in ("tab", "comma", "semicolon"):
-        if SEPARATORS[name] in line:
+        if SEPARATORS[name] in unquoted:
             return name
     return "whitespace"
 
 
 def _split(line: str, delimiter: str) -> list[str]:
-    parts = line.split() if delimiter == "whitespace" else line.split(SEPARATORS[delimiter])
+    """The fields of ``line``, blanks and quotes around each removed; a quoted field keeps its delimiters, as in
+    pandas' parser (``"torque, N m"`` is one name)."""
+    if delimiter == "whitespace":
+        parts = WHITESPACE_FIELD.findall(line)
+    else:
+        try:
+            parts = next(csv.reader([line], delimiter=SEPARATORS[delimiter], skipinitialspace=True), [""])
+        except csv.Error:  # a binary file's "line": a NUL byte, a field past csv's size limit
+            parts = line.split(SEPARATORS[delimiter])
     return [p.strip().strip('"').strip("'") for p in parts]
 
 
