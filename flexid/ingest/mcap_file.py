@@ -3,8 +3,8 @@
 A channel is a ``topic`` and a ``field`` path into each message (``effort[0]``,
 ``pose.position.x``, ``data``); every message on the topic gives one sample. The time of a
 sample is the message's log time (default), its publish time or its ``header.stamp`` (``timestamps:
-header``), each in s after the recording's first message; or a field named by ``time``, in s as
-recorded (× ``time_scale``), as a text file's time column.
+header``), each in s after the first message of the topics read (``time_origin`` in summary.json, ns); or a
+field named by ``time``, in s as recorded (× ``time_scale``), as a text file's time column.
 """
 
 from __future__ import annotations
