@@ -461,3 +461,24 @@ def test_a_quoted_header_name_that_holds_the_delimiter_is_one_column(tmp_path, s
         np.testing.assert_array_equal(raw.time, t)
         np.testing.assert_array_equal(raw.channels["u"], u)
         np.testing.assert_array_equal(raw.channels["y"], y)
+
+
+def test_a_file_whose_lines_end_in_a_lone_cr_has_its_lines_named(tmp_path):
+    """pandas' parser ends a line at a lone CR (classic Mac OS text) too; the line numbers were counted at LF only, so
+    the whole file was line 1: a short row passed the ragged check (gaps: interpolate filled it as a gap) and a
+    bad cell was named 'data row 100'."""
+    from flexid.errors import DataError
+    from flexid.ingest.text import read_text
+    from flexid.settings.ingest import Recording
+
+    n = 300
+    rows = ["t,u,y", *(f"{k * 1e-3!r},{0.1 * (-1) ** (k // 3)!r},{1e-3 * k!r}" for k in range(n))]
+    rec = Recording(path="rec.csv", time="t", gaps="interpolate", channels={"u": {"column": "u"}, "y": {"column": "y"}})
+    short = [*rows[:201], rows[201].rsplit(",", 1)[0], *rows[202:]]  # line 202: sample 200 without its y
+    (tmp_path / "rec.csv").write_bytes("\r".join(short).encode() + b"\r")
+    with pytest.raises(DataError, match=r"ragged rows: line 202 has 2 fields, the columns read need 3"):
+        read_text(tmp_path / "rec.csv", rec)
+    bad = [*rows[:101], rows[101].rsplit(",", 1)[0] + ",ovfl", *rows[102:]]
+    (tmp_path / "rec.csv").write_bytes("\r".join(bad).encode() + b"\r")
+    with pytest.raises(DataError, match=r"line 102, column 2 \('y'\): 'ovfl' is not a number"):
+        read_text(tmp_path / "rec.csv", rec)

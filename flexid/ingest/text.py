@@ -172,12 +172,13 @@ def _resolve(path: Path, names: list[str] | None, key, what: str, width: int) ->
 
 
 def _data_lines(path: Path, comment: str, header: bool, rows: set[int]) -> dict[int, tuple[int, str]]:
-    """Data row index → (1-based line number, text) for ``rows`` (error path only)."""
+    """Data row index → (1-based line number, text) for ``rows`` (error path only); lines end at LF, CR LF or a lone CR,
+    as for pandas' parser."""
     found: dict[int, tuple[int, str]] = {}
     row = -1 - int(header)
-    with open(path, "rb") as f:
-        for lineno, raw in enumerate(f, 1):
-            s = raw.decode("utf-8", errors="replace").rstrip("\r\n")
+    with open(path, encoding="utf-8", errors="replace", newline="") as f:  # newline="": every line end, untranslated
+        for lineno, line in enumerate(f, 1):
+            s = line.rstrip("\r\n")
             s = s.removeprefix(BOM) if lineno == 1 else s
             if not s.strip() or s.lstrip().startswith(comment):
                 continue
