@@ -344,6 +344,24 @@ def test_an_mcap_file_cut_short_is_named_so(workdir):
     assert "cut short" not in out
 
 
+def test_an_mcap_topic_in_an_encoding_flexid_does_not_decode_is_named_with_it(workdir):
+    """A protobuf recording (Foxglove's usual MCAP) is a readable MCAP file: it was refused as "not a readable MCAP
+    file (DecoderNotFoundError ...)". The topic, its encoding and schema are named, with what flexid reads."""
+    from mcap.writer import Writer
+
+    with open(workdir / "bad.mcap", "wb") as f:
+        w = Writer(f)
+        w.start()
+        cid = w.register_channel("/js", "protobuf", w.register_schema("foxglove.JointState", "protobuf", b"\n\x00"))
+        for k in range(5):
+            w.add_message(cid, log_time=k * 1_000_000, publish_time=k * 1_000_000, data=b"\x08\x01")
+        w.finish()
+    _config(workdir, path="bad.mcap", extra="", u='topic: /js, field: "effort[0]"', y='topic: /js, field: "position[0]"')
+    out = _bad(workdir, "bad.mcap: topic '/js' holds messages in protobuf encoding, schema 'foxglove.JointState'",
+               "flexid reads JSON messages and ROS 2 messages in CDR")
+    assert "not a readable MCAP file" not in out
+
+
 def test_a_file_that_is_not_a_mat_file_is_refused_as_such(workdir):
     """scipy.io's own errors for garbage (MatReadError, an IndexError on random bytes) are the file's fault."""
     (workdir / "bad.mat").write_bytes(b"garbage\n")

@@ -96,7 +96,7 @@ def _stamp(message: Any) -> int:
 
 def _read_topics(path: Path, rec, topics: dict[str, list[tuple[str, list]]]):
     """Per topic: (times in ns or s, {channel: values}); values are floats, NaN where not numeric."""
-    from mcap.exceptions import McapError
+    from mcap.exceptions import DecoderNotFoundError, McapError
     from mcap.reader import make_reader
 
     values: dict[str, dict[str, list]] = {t: {n: [] for n, _ in chans} for t, chans in topics.items()}
@@ -105,13 +105,15 @@ def _read_topics(path: Path, rec, topics: dict[str, list[tuple[str, list]]]):
     seen_topics: dict[str, str] = {}
     try:
         with open(path, "rb") as f:
-            reader = make_reader(f, decoder_factories=_decoders())
+            factories = _decoders()
+            reader = make_reader(f, decoder_factories=factories)
             summary = reader.get_summary()
             if summary is not None:
                 seen_topics = {c.topic: c.message_encoding for c in summary.channels.values()}
                 missing = [t for t in topics if t not in seen_topics]
                 if missing:
                     raise DataError(f"{path}: no topic {missing[0]!r} (the file has: {', '.join(sorted(seen_topics)) or 'none'})")
+                _check_decodable(path, summary, topics, factories)
             for _schema, channel, message, decoded in reader.iter_decoded_messages(topics=list(topics), log_time_order=True):
                 t = channel.topic
                 k = len(stamps[t])
@@ -122,6 +124,8 @@ def _read_topics(path: Path, rec, topics: dict[str, list[tuple[str, list]]]):
                     values[t][name].append(_value(path, t, rec.channels[name].field, k, decoded, parts))
     except DataError:
         raise
+    except DecoderNotFoundError as exc:  # a file without a summary: found at its first such message
+        raise DataError(f"{path}: cannot decode the messages ({exc}); {READABLE}") from None
     except (McapError, ValueError, OSError, EOFError) as exc:
         raise _unreadable(path, exc) from None
     except Exception as exc:  # a decoder's own error class (mcap_ros2's McapROS2DecodeError, a missing decoder)
@@ -129,6 +133,23 @@ def _read_topics(path: Path, rec, topics: dict[str, list[tuple[str, list]]]):
             raise DataError(f"{path}: cannot decode the messages ({type(exc).__name__}: {exc})") from None
         raise
     return stamps, values, seen_topics
+
+
+#: what the decoders read, for the message naming a topic they cannot
+READABLE = ("flexid reads JSON messages and ROS 2 messages in CDR (ros2msg schemas, with mcap-ros2-support "
+            "installed: pip install mcap-ros2-support); convert the topic to one of them, e.g. JSON")
+
+
+def _check_decodable(path: Path, summary, topics, factories) -> None:
+    """Every channel of the ``topics`` read must be in an encoding one of the decoder ``factories`` takes (as the
+    reader asks them); else an error naming the topic, its encoding and its schema (a protobuf or CBOR recording
+    was "not a readable MCAP file")."""
+    for c in summary.channels.values():
+        schema = summary.schemas.get(c.schema_id)
+        if c.topic in topics and not any(fac.decoder_for(c.message_encoding, schema) for fac in factories):
+            kind = f", schema {schema.name!r} ({schema.encoding})" if schema is not None else ""
+            raise DataError(f"{path}: topic {c.topic!r} holds messages in {c.message_encoding or 'no'} encoding{kind}, "
+                            f"which flexid cannot decode; {READABLE}")
 
 
 #: the bytes an MCAP file begins and ends with (the MCAP specification's magic)
