@@ -362,6 +362,19 @@ def test_an_mcap_topic_in_an_encoding_flexid_does_not_decode_is_named_with_it(wo
     assert "not a readable MCAP file" not in out
 
 
+def test_a_ros2_bag_folder_given_as_the_recording_names_its_mcap_files(workdir):
+    """`ros2 bag record -o rig` writes a folder (metadata.yaml, rig_0.mcap); given as the path it was "recording not
+    found (it is a folder)". It is named a folder, a ROS 2 bag, with the files in it to choose from."""
+    bag = workdir / "rig"
+    bag.mkdir()
+    (bag / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
+    _mcap(bag / "rig_0.mcap")
+    _config(workdir, path="rig", extra="", u='topic: /js, field: "effort[0]"', y='topic: /js, field: "position[0]"')
+    out = _bad(workdir, "rig: a folder, not a recording file (a ROS 2 bag: give one of its files); it holds rig_0.mcap",
+               "ingest.estimation.path")
+    assert "not found" not in out
+
+
 def test_a_file_that_is_not_a_mat_file_is_refused_as_such(workdir):
     """scipy.io's own errors for garbage (MatReadError, an IndexError on random bytes) are the file's fault."""
     (workdir / "bad.mat").write_bytes(b"garbage\n")

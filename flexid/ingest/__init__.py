@@ -111,8 +111,11 @@ def read_recording(path: Path, settings, max_bytes: int, key: str = "path") -> R
         if path.exists() and not path.is_dir():  # a pipe would block the read, a device never end
             raise DataError(f"{path}: not a regular file (a device, pipe or socket); {key}: give the path of a "
                             f"recording file")
-        raise DataError(f"{path}: recording not found" + (" (it is a folder)" if path.is_dir() else "") +
-                        f"; {key}: the recording file, relative to the config file or absolute")
+        if path.is_dir():
+            raise DataError(f"{path}: a folder, not a recording file{_files_in(path)}; {key}: the recording file, "
+                            f"relative to the config file or absolute")
+        raise DataError(f"{path}: recording not found; {key}: the recording file, relative to the config file or "
+                        f"absolute")
     size = path.stat().st_size
     if size > max_bytes:
         raise DataError(f"{path}: {size} bytes, more than ingest.max_file_bytes = {max_bytes}; "
@@ -124,6 +127,17 @@ def read_recording(path: Path, settings, max_bytes: int, key: str = "path") -> R
         if getattr(ch, fmt.locator) is None:
             raise DataError(f"{path}: channel '{channel}' needs `{fmt.locator}:` in a {fmt.description} file")
     return fmt.read(path, settings)
+
+
+def _files_in(folder: Path) -> str:
+    """The recordings in ``folder`` for a message (a ROS 2 bag is a folder: metadata.yaml and its .mcap files)."""
+    suffixes = {s for f in FORMATS.names() for s in FORMATS[f].suffixes}
+    found = sorted(p.name for p in folder.iterdir() if p.is_file() and p.suffix.lower() in suffixes)
+    if not found:
+        return " (it holds no recording file)"
+    bag = " (a ROS 2 bag: give one of its files)" if (folder / "metadata.yaml").is_file() else ""
+    shown = ", ".join(found[:5]) + (f", ... ({len(found)} files)" if len(found) > 5 else "")
+    return f"{bag}; it holds {shown}"
 
 
 def _register_builtins() -> None:
