@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 from ingest_fixtures import read_mcap_record
 from typer.testing import CliRunner
 
@@ -157,3 +158,26 @@ identify: {{input: u, output: out, orders: [2]}}
         time = summary["time"]
         assert time["jitter_std"] < 1.5 * SIGMA and time["samples_dropped_by_trim"] > 4000 - 3600
         assert time["start"] == 2.0 and summary["samples"] == int(round(7.0 / TS)) + 1
+
+
+@pytest.mark.parametrize("t0, n", [(0.0, 1_000_000), (1.7e9, 20_000), (12.345, 300_001)])
+def test_the_grid_fit_of_a_long_record_is_the_extended_precision_one(t0, n):
+    """The least-squares grid of 10⁶ times k·1 ms (their own rounding about it: 2.5e-14 s) had Ts off by 8e-13
+    relative and residuals of 4e-10 s at the ends, reported as the jitter; it is now numpy's extended-precision
+    (long double) fit of the same times, to their resolution (an ulp of the last time)."""
+    from flexid.ingest.process import _grid_fit
+
+    rng = np.random.default_rng(5)
+    k = np.arange(n)
+    for jitter in (0.0, 2e-6):
+        t = t0 + k * 1e-3 + jitter * rng.standard_normal(n)
+        kl, tl = k.astype(np.longdouble), t.astype(np.longdouble)
+        kc = kl - kl.mean()
+        ts_ref = (kc * (tl - tl.mean())).sum() / (kc * kc).sum()
+        resid_ref = tl - tl.mean() - ts_ref * kc
+        got_t0, got_ts, resid = _grid_fit(t.copy())
+        ulp = np.spacing(abs(t0) + n * 1e-3)  # the times' own resolution at the record's end
+        assert abs(got_ts - float(ts_ref)) <= 1e-15 * 1e-3, (got_ts, float(ts_ref))
+        assert abs(np.std(resid) - float(np.std(resid_ref))) <= ulp, (np.std(resid), float(np.std(resid_ref)))
+        assert np.max(np.abs(resid - resid_ref.astype(float))) <= 2 * ulp
+        assert abs(got_t0 - float(tl.mean() - ts_ref * kl.mean())) <= 2 * ulp

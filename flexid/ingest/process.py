@@ -78,14 +78,24 @@ def _trim(t: np.ndarray, rec) -> slice:
 
 
 def _grid_fit(t: np.ndarray) -> tuple[float, float, np.ndarray]:
-    """Least-squares line t ≈ t₀ + k·Ts; returns (t₀, Ts, residuals); two arrays of t's size, updated in place."""
-    k = np.arange(t.size, dtype=np.float64)
-    km, tm = k.mean(), t.mean()
+    """Least-squares line t ≈ t₀ + k·Ts; returns (t₀, Ts, residuals).
+
+    Fitted to what is left of ``t`` after the line through its ends, ``t[0] + k·(t[-1] − t[0])/(N − 1)``: residuals of
+    the order of the jitter, whose products with k round far below it. Fitted to ``t`` itself, the sums of
+    k·t (10¹⁴ for 10⁶ samples) rounded Ts by 8e-13 relative, which left residuals of 4e-10 s at the record's ends of
+    an exact 1 ms grid (whose own are 2.5e-14 s: its times' rounding), reported as its jitter.
+    """
+    n = t.size
+    ts0 = float(t[-1] - t[0]) / max(n - 1, 1)
+    k = np.arange(n, dtype=np.float64)
+    resid = t - t[0]
+    resid -= k * ts0
+    km, rm = k.mean(), float(resid.mean())
     k -= km
-    resid = t - tm
-    ts = float(np.dot(k, resid) / np.dot(k, k))
-    resid -= np.multiply(k, ts, out=k)
-    return float(tm - ts * km), ts, resid
+    resid -= rm
+    dts = float(np.dot(k, resid) / np.dot(k, k))
+    resid -= np.multiply(k, dts, out=k)
+    return float(t[0]) + rm - dts * km, ts0 + dts, resid
 
 
 def _step_facts(d: np.ndarray, resid: np.ndarray, ts_fit: float) -> dict:
