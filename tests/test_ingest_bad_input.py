@@ -955,3 +955,14 @@ def test_a_v73_struct_array_or_cell_array_is_said_to_be_unread(workdir):
         _config(workdir, path="bad.mat", extra="sample_time: 0.01", u="variable: u", y=f'variable: "{spec}"')
         _bad(workdir, "bad.mat", f"variable {spec!r}: {base!r} is a v7.3 {kind}, which flexid does not read "
              "(v7.3 stores one as HDF5 references); save the file with save(..., '-v7')")
+
+
+def test_a_bad_cell_of_nul_bytes_is_cut_short_and_named_as_such(workdir):
+    """A logger's power loss leaves its file's last cluster NUL bytes (32 kB here): the bad-cell message printed the
+    cell whole, 131 kB of '\\x00' escapes. It is cut as a header name is, its length said, and NUL bytes named."""
+    rows = ["t,u,y", *_rows()]
+    (workdir / "rec.csv").write_bytes(("\n".join(rows) + "\n").encode() + b"\x00" * 32768)
+    _config(workdir)
+    out = _bad(workdir, f"line {len(rows) + 1}, column 0 ('t'): '\\x00\\x00", "(32768 characters)' is not a number",
+               "NUL bytes are a part of the file never written")
+    assert len(out) < 600, len(out)

@@ -143,13 +143,15 @@ HEADER_NAMES_SHOWN = 20
 HEADER_NAME_CHARS = 40
 
 
-def header_listing(names: list[str]) -> str:
-    """``names`` for a message: the first HEADER_NAMES_SHOWN, each printable and at most HEADER_NAME_CHARS long."""
-    def short(n: str) -> str:
-        text = n if n.isprintable() else repr(n)[1:-1]
-        return text if len(text) <= HEADER_NAME_CHARS else text[:HEADER_NAME_CHARS] + f"... ({len(n)} characters)"
+def shown_text(n: str) -> str:
+    """A name or a cell for a message: printable (escaped), at most HEADER_NAME_CHARS long with its length said."""
+    text = n if n.isprintable() else repr(n)[1:-1]
+    return text if len(text) <= HEADER_NAME_CHARS else text[:HEADER_NAME_CHARS] + f"... ({len(n)} characters)"
 
-    shown = ", ".join(short(n) for n in names[:HEADER_NAMES_SHOWN])
+
+def header_listing(names: list[str]) -> str:
+    """``names`` for a message: the first HEADER_NAMES_SHOWN, each as :func:`shown_text` shows it."""
+    shown = ", ".join(shown_text(n) for n in names[:HEADER_NAMES_SHOWN])
     return shown + (f", ... ({len(names)} columns)" if len(names) > HEADER_NAMES_SHOWN else "")
 
 
@@ -341,5 +343,8 @@ def _bad_cell(source, path, rec, delimiter, header, cols, names, exc, width) -> 
     if first is None:
         return DataError(f"{path}: cannot read the numbers ({exc})")
     k, c, value = first
-    return DataError(f"{path}: {_line(path, rec.comment, header, k)}, {_column_label(c, names)}: {value!r} is not a number "
-                     f"(cells must be decimal numbers; nan/NaN or an empty cell mark a gap)")
+    where = _line(path, rec.comment, header, k)
+    nul = ("; NUL bytes are a part of the file never written, e.g. its end at a power loss while logging: cut them out "
+           "of the file") if "\x00" in value else ""
+    return DataError(f"{path}: {where}, {_column_label(c, names)}: '{shown_text(value)}' is not a number "
+                     f"(cells must be decimal numbers; nan/NaN or an empty cell mark a gap{nul})")
