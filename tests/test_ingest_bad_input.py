@@ -966,3 +966,14 @@ def test_a_bad_cell_of_nul_bytes_is_cut_short_and_named_as_such(workdir):
     out = _bad(workdir, f"line {len(rows) + 1}, column 0 ('t'): '\\x00\\x00", "(32768 characters)' is not a number",
                "NUL bytes are a part of the file never written")
     assert len(out) < 600, len(out)
+
+
+def test_excels_delimiter_line_is_named_as_such(workdir):
+    """A 'sep=;' first line (Excel's delimiter hint, which some exporters write) was taken for the header: "no column
+    'u' in the header (it has: sep=, )" or "column 2 does not exist (the file has 2 columns)". It is named, with the
+    way out."""
+    rows = [r.replace(",", ";") for r in _rows()]
+    (workdir / "rec.csv").write_text("\n".join(["sep=;", "t;u;y", *rows]) + "\n")
+    _config(workdir)
+    out = _bad(workdir, "rec.csv: line 1 is Excel's delimiter line 'sep=;'", "make it a comment ('# sep=;')")
+    assert "in the header" not in out

@@ -197,6 +197,10 @@ def read_text(path: Path, rec) -> RawRecording:
 
     comment = rec.comment
     first_lineno, first = _head_line(path, comment)
+    if re.fullmatch(r"\s*sep=.?\s*", first):  # Excel's delimiter hint: the line would be taken for the header
+        raise DataError(f"{path}: line {first_lineno} is Excel's delimiter line {first.strip()!r}, not a header or "
+                        f"data: delete it or make it a comment ('{comment} {first.strip()}'); delimiter: auto detects "
+                        f"the delimiter, or set it")
     delimiter = _delimiter(first, rec.delimiter)
     tokens = _split(first, delimiter)
     header = {"yes": True, "no": False}.get(rec.header, not all(_is_number(t) or t in GAP_CELLS for t in tokens))
