@@ -977,3 +977,25 @@ def test_excels_delimiter_line_is_named_as_such(workdir):
     _config(workdir)
     out = _bad(workdir, "rec.csv: line 1 is Excel's delimiter line 'sep=;'", "make it a comment ('# sep=;')")
     assert "in the header" not in out
+
+
+def test_header_stamps_a_publisher_never_set_are_named_so(workdir):
+    """A ROS node that publishes JointState without stamping it leaves every header.stamp at 0: with timestamps:
+    header that was only "duplicate timestamp: 0.0 s after 0.0 s ... (799 such step(s))"; it now says that every
+    time is the same, which the file does not set, and to use the log time."""
+    from ingest_fixtures import ROS2_JOINT_STATE
+    from mcap_ros2.writer import Writer
+
+    t, u, y = _signals()
+    with open(workdir / "bag.mcap", "wb") as f:
+        w = Writer(f)
+        schema = w.register_msgdef("sensor_msgs/msg/JointState", ROS2_JOINT_STATE)
+        for k, (a, b) in enumerate(zip(u, y)):
+            msg = {"header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": ""}, "name": ["tip"], "position": [b],
+                   "velocity": [], "effort": [a]}
+            w.write_message("/js", schema, msg, log_time=10**18 + k * 10**6, publish_time=10**18 + k * 10**6)
+        w.finish()
+    _config(workdir, path="bag.mcap", extra="timestamps: header", u='topic: /js, field: "effort[0]"',
+            y='topic: /js, field: "position[0]"')
+    _bad(workdir, "duplicate timestamp", f"{len(t) - 1} such step(s); every time is 0.0 s: the file does not set its "
+         "header times", "use timestamps: log_time")

@@ -67,8 +67,13 @@ def _check_increasing(raw: RawRecording, t: np.ndarray, name: str = "t") -> None
     if back.size:
         k = int(back[0])
         what = "duplicate timestamp" if d[k] == 0 else "timestamp goes back"
+        unset = ""
+        if back.size == d.size and not d.any():  # one time for every sample: the file never set them
+            unset = f"; every time is {float(t[0])!r} s: the file does not set its {raw.time_source} times" + (
+                " (a ROS publisher that leaves them at 0?): use timestamps: log_time" if raw.time_source in
+                ("header", "publish_time") else "")
         raise raw.fail(f"{raw.where(name, k + 1)}: {what}: {float(t[k + 1])!r} s after {float(t[k])!r} s at {raw.where(name, k)} "
-                       f"(times must increase strictly; {back.size} such step(s))")
+                       f"(times must increase strictly; {back.size} such step(s){unset})")
 
 
 def _trim(t: np.ndarray, rec) -> slice:
