@@ -327,6 +327,54 @@ def test_a_message_that_is_not_json_is_named_by_topic_and_index(workdir):
     assert "not a readable MCAP file" not in out
 
 
+def test_an_mcap_file_cut_short_is_named_so(workdir):
+    """A bag whose recorder was killed (no footer, no end magic) was "not a readable MCAP file
+    (RecordLengthLimitExceeded: unknown (opcode 0) record has length 1833...)": the reader takes the last bytes
+    for a footer. It is named as cut short, with the mcap CLI's recover as the way out; a file that is no MCAP at
+    all is still named so."""
+    _mcap(workdir / "whole.mcap")
+    data = (workdir / "whole.mcap").read_bytes()
+    assert data[:8] == data[-8:] == b"\x89MCAP0\r\n"  # the MCAP specification's magic, at both ends
+    _config(workdir, path="bad.mcap", extra="", u='topic: /js, field: "effort[0]"', y='topic: /js, field: "position[0]"')
+    for cut in (len(data) // 2, len(data) - 30, 200):
+        (workdir / "bad.mcap").write_bytes(data[:cut])
+        _bad(workdir, "bad.mcap: the MCAP file is cut short", "mcap recover bad.mcap -o recovered.mcap")
+    (workdir / "bad.mcap").write_bytes(b"t,u,y\n0,1,2\n")
+    out = _bad(workdir, "bad.mcap: not a readable MCAP file")
+    assert "cut short" not in out
+
+
+def test_an_mcap_topic_in_an_encoding_flexid_does_not_decode_is_named_with_it(workdir):
+    """A protobuf recording (Foxglove's usual MCAP) is a readable MCAP file: it was refused as "not a readable MCAP
+    file (DecoderNotFoundError ...)". The topic, its encoding and schema are named, with what flexid reads."""
+    from mcap.writer import Writer
+
+    with open(workdir / "bad.mcap", "wb") as f:
+        w = Writer(f)
+        w.start()
+        cid = w.register_channel("/js", "protobuf", w.register_schema("foxglove.JointState", "protobuf", b"\n\x00"))
+        for k in range(5):
+            w.add_message(cid, log_time=k * 1_000_000, publish_time=k * 1_000_000, data=b"\x08\x01")
+        w.finish()
+    _config(workdir, path="bad.mcap", extra="", u='topic: /js, field: "effort[0]"', y='topic: /js, field: "position[0]"')
+    out = _bad(workdir, "bad.mcap: topic '/js' holds messages in protobuf encoding, schema 'foxglove.JointState'",
+               "flexid reads JSON messages and ROS 2 messages in CDR")
+    assert "not a readable MCAP file" not in out
+
+
+def test_a_ros2_bag_folder_given_as_the_recording_names_its_mcap_files(workdir):
+    """`ros2 bag record -o rig` writes a folder (metadata.yaml, rig_0.mcap); given as the path it was "recording not
+    found (it is a folder)". It is named a folder, a ROS 2 bag, with the files in it to choose from."""
+    bag = workdir / "rig"
+    bag.mkdir()
+    (bag / "metadata.yaml").write_text("rosbag2_bagfile_information: {}\n")
+    _mcap(bag / "rig_0.mcap")
+    _config(workdir, path="rig", extra="", u='topic: /js, field: "effort[0]"', y='topic: /js, field: "position[0]"')
+    out = _bad(workdir, "rig: a folder, not a recording file (a ROS 2 bag: give one of its files); it holds rig_0.mcap",
+               "ingest.estimation.path")
+    assert "not found" not in out
+
+
 def test_a_file_that_is_not_a_mat_file_is_refused_as_such(workdir):
     """scipy.io's own errors for garbage (MatReadError, an IndexError on random bytes) are the file's fault."""
     (workdir / "bad.mat").write_bytes(b"garbage\n")
@@ -907,3 +955,47 @@ def test_a_v73_struct_array_or_cell_array_is_said_to_be_unread(workdir):
         _config(workdir, path="bad.mat", extra="sample_time: 0.01", u="variable: u", y=f'variable: "{spec}"')
         _bad(workdir, "bad.mat", f"variable {spec!r}: {base!r} is a v7.3 {kind}, which flexid does not read "
              "(v7.3 stores one as HDF5 references); save the file with save(..., '-v7')")
+
+
+def test_a_bad_cell_of_nul_bytes_is_cut_short_and_named_as_such(workdir):
+    """A logger's power loss leaves its file's last cluster NUL bytes (32 kB here): the bad-cell message printed the
+    cell whole, 131 kB of '\\x00' escapes. It is cut as a header name is, its length said, and NUL bytes named."""
+    rows = ["t,u,y", *_rows()]
+    (workdir / "rec.csv").write_bytes(("\n".join(rows) + "\n").encode() + b"\x00" * 32768)
+    _config(workdir)
+    out = _bad(workdir, f"line {len(rows) + 1}, column 0 ('t'): '\\x00\\x00", "(32768 characters)' is not a number",
+               "NUL bytes are a part of the file never written")
+    assert len(out) < 600, len(out)
+
+
+def test_excels_delimiter_line_is_named_as_such(workdir):
+    """A 'sep=;' first line (Excel's delimiter hint, which some exporters write) was taken for the header: "no column
+    'u' in the header (it has: sep=, )" or "column 2 does not exist (the file has 2 columns)". It is named, with the
+    way out."""
+    rows = [r.replace(",", ";") for r in _rows()]
+    (workdir / "rec.csv").write_text("\n".join(["sep=;", "t;u;y", *rows]) + "\n")
+    _config(workdir)
+    out = _bad(workdir, "rec.csv: line 1 is Excel's delimiter line 'sep=;'", "make it a comment ('# sep=;')")
+    assert "in the header" not in out
+
+
+def test_header_stamps_a_publisher_never_set_are_named_so(workdir):
+    """A ROS node that publishes JointState without stamping it leaves every header.stamp at 0: with timestamps:
+    header that was only "duplicate timestamp: 0.0 s after 0.0 s ... (799 such step(s))"; it now says that every
+    time is the same, which the file does not set, and to use the log time."""
+    from ingest_fixtures import ROS2_JOINT_STATE
+    from mcap_ros2.writer import Writer
+
+    t, u, y = _signals()
+    with open(workdir / "bag.mcap", "wb") as f:
+        w = Writer(f)
+        schema = w.register_msgdef("sensor_msgs/msg/JointState", ROS2_JOINT_STATE)
+        for k, (a, b) in enumerate(zip(u, y)):
+            msg = {"header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": ""}, "name": ["tip"], "position": [b],
+                   "velocity": [], "effort": [a]}
+            w.write_message("/js", schema, msg, log_time=10**18 + k * 10**6, publish_time=10**18 + k * 10**6)
+        w.finish()
+    _config(workdir, path="bag.mcap", extra="timestamps: header", u='topic: /js, field: "effort[0]"',
+            y='topic: /js, field: "position[0]"')
+    _bad(workdir, "duplicate timestamp", f"{len(t) - 1} such step(s); every time is 0.0 s: the file does not set its "
+         "header times", "use timestamps: log_time")

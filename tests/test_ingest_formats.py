@@ -329,3 +329,156 @@ def test_the_mat_reader_loads_matlab_written_files_as_simplify_cells(name):
     if not path.is_file():
         pytest.skip(f"scipy's MATLAB-written test file {name} is not installed ({path})")
     _same_tree(_load(path)[0], scipy.io.loadmat(path, simplify_cells=True))
+
+
+def test_a_header_or_a_comment_block_longer_than_the_head_is_read_whole(tmp_path):
+    """The first data line is found however far into the file it is and read however long it is: a header of
+    6000 strain gauges before the channels (120 kB, twice HEAD_BYTES) named its columns up to the 2429th only (no
+    column 'torque'), and 3000 comment lines (100 kB) of a DAQ's settings were 'no data line'."""
+    from flexid.ingest.text import HEAD_BYTES, read_text
+    from flexid.settings.ingest import Recording
+
+    n, gauges = 50, 6000
+    t, u, y = (list(map(float, a)) for a in (np.arange(n) * 1e-3, np.sin(np.arange(n) * 0.3), np.cos(np.arange(n) * 0.2)))
+    names = ["time", *(f"strain_gauge_{i:05d}" for i in range(gauges)), "torque", "tip"]
+    rows = [",".join([f"{t[k]!r}", *["0.5"] * gauges, f"{u[k]!r}", f"{y[k]!r}"]) for k in range(n)]
+    assert len(",".join(names)) > HEAD_BYTES
+    (tmp_path / "wide.csv").write_text("\r\n".join([",".join(names), *rows]) + "\r\n")
+    comments = [f"# parameter_{i} = {0.1 * i!r}" for i in range(3000)]
+    assert len("\n".join(comments)) > HEAD_BYTES
+    short = [f"{t[k]!r},{u[k]!r},{y[k]!r}" for k in range(n)]
+    (tmp_path / "commented.csv").write_text("\n".join([*comments, "time,torque,tip", *short]) + "\n")
+    rec = Recording(path="x.csv", time="time", channels={"u": {"column": "torque"}, "y": {"column": "tip"}})
+    for name in ("wide.csv", "commented.csv"):
+        got = read_text(tmp_path / name, rec)
+        assert got.info["header"] is True and got.info["rows"] == n, name
+        np.testing.assert_array_equal(got.time, t)
+        np.testing.assert_array_equal(got.channels["u"], u)
+        np.testing.assert_array_equal(got.channels["y"], y)
+
+
+def test_the_first_lines_are_split_as_str_splitlines_splits_them_across_chunk_ends():
+    """The lines read a chunk at a time are the text's ``str.splitlines()``, wherever a chunk ends: inside a CR LF,
+    after a lone CR, inside a UTF-8 character."""
+    import codecs
+    import io
+    import random
+
+    import flexid.ingest.text as text
+
+    rng = random.Random(1)
+    pieces = ["a", "b", ",", "\n", "\r", "\r\n", "é", "\u2028", "\x0c", "  "]
+    for chunk in range(1, 8):
+        for _ in range(300):
+            s = "".join(rng.choice(pieces) for _ in range(rng.randint(1, 60)))
+            f = io.BytesIO(s.encode())
+            decoder = codecs.getincrementaldecoder("utf-8")(errors="replace")
+            with pytest.MonkeyPatch.context() as mp:
+                mp.setattr(text, "HEAD_BYTES", chunk)
+                got = list(text._text_lines(f, decoder.decode(f.read(chunk)), decoder))
+            assert got == s.splitlines(), (s, chunk)
+
+
+def test_a_gap_in_the_first_row_of_a_headerless_file_is_a_gap_not_a_header(tmp_path):
+    """An empty cell is a gap (docs/recordings.md), also in the first row: header detection took '0.0,0.1,' for a
+    header, so the first sample was dropped without a word (2999 rows, no gap reported, gaps: error passed)."""
+    from flexid.errors import DataError
+    from flexid.ingest.process import to_record
+    from flexid.ingest.text import read_text
+    from flexid.settings.ingest import Recording
+
+    n = 40
+    t, u, y = (k * 1e-3 for k in range(n)), [0.1 * (-1) ** (k // 3) for k in range(n)], [1e-3 * k for k in range(n)]
+    rows = [f"{a!r},{b!r},{c!r}" for a, b, c in zip(t, u, y)]
+    rows[0] = rows[0].rsplit(",", 1)[0] + ","  # the tip sensor not ready at t = 0
+    (tmp_path / "rec.csv").write_text("\n".join(rows) + "\n")
+    rec = Recording(path="rec.csv", time=0, gaps="interpolate", channels={"u": {"column": 1}, "y": {"column": 2}})
+    raw = read_text(tmp_path / "rec.csv", rec)
+    assert raw.info["header"] is False and raw.info["rows"] == n
+    record = to_record(raw, rec)
+    np.testing.assert_array_equal(record.channels["u"], u)
+    np.testing.assert_array_equal(record.channels["y"], [y[1], *y[1:]])  # a gap at the start holds the next value
+    assert record.gaps["y"]["count"] == 1 and record.gaps["y"]["runs"][0]["start"] == 0
+    with pytest.raises(DataError, match=r"line 1, column 2: channel 'y' is nan"):
+        to_record(raw, rec.model_copy(update={"gaps": "error"}))
+    for cell in ("#N/A", "NA", "null"):  # what pandas reads as NaN further down (Excel's #N/A): a gap in row 0 too
+        (tmp_path / "rec.csv").write_text("\n".join([rows[0] + cell, *rows[1:]]) + "\n")
+        raw = read_text(tmp_path / "rec.csv", rec)
+        assert raw.info["header"] is False and raw.info["rows"] == n, cell
+        np.testing.assert_array_equal(to_record(raw, rec).channels["y"], [y[1], *y[1:]])
+
+
+@pytest.mark.parametrize("sep", [",", "\t", " "])
+def test_an_indented_comment_line_is_skipped_as_a_comment_line(tmp_path, sep):
+    """'   # the rig paused' is a comment line (docs/recordings.md: '#' comment lines), as this reader's line numbers
+    count it; pandas' parser read it as a row: a row of gaps (a time 'nan is not finite' named on the next line),
+    a tab cell "not a number" two lines off, or with sample_time and gaps: interpolate one more sample, filled."""
+    from flexid.errors import DataError
+    from flexid.ingest.process import to_record
+    from flexid.ingest.text import read_text
+    from flexid.settings.ingest import Recording
+
+    n = 300
+    t, u, y = [k * 1e-3 for k in range(n)], [0.1 * (-1) ** (k // 3) for k in range(n)], [1e-3 * k for k in range(n)]
+    rows = [sep.join(["t", "u", "y"]), *(sep.join([f"{a!r}", f"{b!r}", f"{c!r}"]) for a, b, c in zip(t, u, y))]
+    rows.insert(101, "   # the rig paused")  # line 102, between the samples 99 and 100
+    rows.insert(202, "\t# restarted")
+    (tmp_path / "rec.txt").write_text("\n".join(rows) + "\n")
+    for time in ("t", None):
+        rec = Recording(path="rec.txt", time=time, sample_time=None if time else 1e-3, gaps="interpolate",
+                        channels={"u": {"column": "u"}, "y": {"column": "y"}})
+        record = to_record(read_text(tmp_path / "rec.txt", rec), rec)
+        np.testing.assert_array_equal(record.channels["u"], u)
+        np.testing.assert_array_equal(record.channels["y"], y)
+        assert record.gaps["y"]["count"] == 0
+    rows[250] = rows[250].replace(f"{y[247]!r}", "ovfl")  # line 251: sample 247, after both comment lines
+    (tmp_path / "rec.txt").write_text("\n".join(rows) + "\n")
+    with pytest.raises(DataError, match=r"line 251, column 2 \('y'\): 'ovfl' is not a number"):
+        read_text(tmp_path / "rec.txt", rec)
+
+
+@pytest.mark.parametrize("sep, header", [
+    (",", 'time,"torque, N m","tip, m"'),  # Excel and csv.writer quote a name that holds the delimiter
+    (";", '"time";"torque; N m";"tip, m"'),  # the comma inside quotes made the delimiter 'comma'
+    (" ", 'time "torque; N m" "tip, m"'),
+])
+def test_a_quoted_header_name_that_holds_the_delimiter_is_one_column(tmp_path, sep, header):
+    """A quoted name is one field, as pandas' parser reads the data: 'torque, N m' was split in two, so the header had
+    5 columns for 3 in each row ('ragged rows: ... line 1: 5') and the name was 'no column'."""
+    from flexid.ingest.text import read_text
+    from flexid.settings.ingest import Recording
+
+    n = 30
+    t, u, y = [k * 1e-3 for k in range(n)], [0.1 * (-1) ** (k // 3) for k in range(n)], [1e-3 * k for k in range(n)]
+    rows = [header, *(sep.join([f"{a!r}", f"{b!r}", f"{c!r}"]) for a, b, c in zip(t, u, y))]
+    (tmp_path / "rec.csv").write_text("\n".join(rows) + "\n")
+    torque = "torque, N m" if sep == "," else "torque; N m"
+    for columns in ((torque, "tip, m"), (1, 2)):
+        rec = Recording(path="rec.csv", time="time" if columns[0] != 1 else 0,
+                        channels={"u": {"column": columns[0]}, "y": {"column": columns[1]}})
+        raw = read_text(tmp_path / "rec.csv", rec)
+        assert raw.info["delimiter"] == {",": "comma", ";": "semicolon", " ": "whitespace"}[sep]
+        np.testing.assert_array_equal(raw.time, t)
+        np.testing.assert_array_equal(raw.channels["u"], u)
+        np.testing.assert_array_equal(raw.channels["y"], y)
+
+
+def test_a_file_whose_lines_end_in_a_lone_cr_has_its_lines_named(tmp_path):
+    """pandas' parser ends a line at a lone CR (classic Mac OS text) too; the line numbers were counted at LF only, so
+    the whole file was line 1: a short row passed the ragged check (gaps: interpolate filled it as a gap) and a
+    bad cell was named 'data row 100'."""
+    from flexid.errors import DataError
+    from flexid.ingest.text import read_text
+    from flexid.settings.ingest import Recording
+
+    n = 300
+    rows = ["t,u,y", *(f"{k * 1e-3!r},{0.1 * (-1) ** (k // 3)!r},{1e-3 * k!r}" for k in range(n))]
+    rec = Recording(path="rec.csv", time="t", gaps="interpolate", channels={"u": {"column": "u"}, "y": {"column": "y"}})
+    short = [*rows[:201], rows[201].rsplit(",", 1)[0], *rows[202:]]  # line 202: sample 200 without its y
+    (tmp_path / "rec.csv").write_bytes("\r".join(short).encode() + b"\r")
+    with pytest.raises(DataError, match=r"ragged rows: line 202 has 2 fields, the columns read need 3"):
+        read_text(tmp_path / "rec.csv", rec)
+    bad = [*rows[:101], rows[101].rsplit(",", 1)[0] + ",ovfl", *rows[102:]]
+    (tmp_path / "rec.csv").write_bytes("\r".join(bad).encode() + b"\r")
+    with pytest.raises(DataError, match=r"line 102, column 2 \('y'\): 'ovfl' is not a number"):
+        read_text(tmp_path / "rec.csv", rec)

@@ -15,7 +15,10 @@ that no byte is one takes ~0.01 s (docs/performance.md).
 
 from __future__ import annotations
 
+import csv
+import io
 import mmap
+import re
 from pathlib import Path
 
 import numpy as np
@@ -23,8 +26,11 @@ import numpy as np
 from flexid.errors import DataError
 from flexid.ingest import RawRecording
 
-#: bytes read to detect the delimiter and the header
+#: bytes read at a time while looking for the first data line (the delimiter and the header come from it)
 HEAD_BYTES = 1 << 16
+#: the first data line is read up to this many characters (a header of 10⁵ columns of 100 characters is 10⁷; a
+#: binary file's "line" is the whole file, which need not be held to find its columns wanting)
+HEAD_LINE_CHARS = 1 << 25
 SEPARATORS = {"comma": ",", "tab": "\t", "semicolon": ";", "whitespace": r"\s+"}
 
 
@@ -32,19 +38,54 @@ SEPARATORS = {"comma": ",", "tab": "\t", "semicolon": ";", "whitespace": r"\s+"}
 BOM = "\ufeff"
 
 
+#: what ends a line for ``str.splitlines``
+LINE_BREAKS = "\n\r\v\f\x1c\x1d\x1e\x85\u2028\u2029"
+
+
 def _head_line(path: Path, comment: str) -> tuple[int, str]:
-    """(1-based line number, text) of the first line that is neither blank nor a comment."""
+    """(1-based line number, text) of the first line that is neither blank nor a comment.
+
+    However many comment lines come before it and however long it is (a header of thousands of columns): the
+    file is read :data:`HEAD_BYTES` at a time until that line has ended.
+    """
+    import codecs
+
     with open(path, "rb") as f:
-        head = f.read(HEAD_BYTES)
-    if head[:2] in (b"\xff\xfe", b"\xfe\xff"):  # Windows' "Unicode" text (PowerShell 5's Out-File default)
-        raise DataError(f"{path}: line 1 is UTF-16 text (byte order mark 0x{head[0]:02x} 0x{head[1]:02x}); save the "
-                        f"recording as UTF-8 or ASCII")
-    text = head.decode("utf-8", errors="replace").removeprefix(BOM)
-    for i, line in enumerate(text.splitlines(), 1):
-        s = line.strip()
-        if s and not s.startswith(comment):
-            return i, line.split(comment, 1)[0]
-    raise DataError(f"{path}: no data line in the first {HEAD_BYTES} bytes (only blank or '{comment}' comment lines)")
+        chunk = f.read(HEAD_BYTES)
+        if chunk[:2] in (b"\xff\xfe", b"\xfe\xff"):  # Windows' "Unicode" text (PowerShell 5's Out-File default)
+            raise DataError(f"{path}: line 1 is UTF-16 text (byte order mark 0x{chunk[0]:02x} 0x{chunk[1]:02x}); save "
+                            f"the recording as UTF-8 or ASCII")
+        decoder = codecs.getincrementaldecoder("utf-8")(errors="replace")
+        for lineno, line in enumerate(_text_lines(f, decoder.decode(chunk).removeprefix(BOM), decoder), 1):
+            s = line.strip()
+            if s and not s.startswith(comment):
+                return lineno, line.split(comment, 1)[0]
+    raise DataError(f"{path}: no data line (only blank or '{comment}' comment lines)")
+
+
+def _text_lines(f, text: str, decoder):
+    """The lines of the binary file ``f`` (``text``: what was read of it, decoded), each without its line break; a
+    line longer than :data:`HEAD_LINE_CHARS` is the last, cut about there."""
+    pending: list[str] = []  # the pieces of a line not yet ended (the last may end in a CR that an LF follows)
+    held = 0  # their characters
+    while True:
+        chunk = f.read(HEAD_BYTES)
+        for line in (text + decoder.decode(chunk, final=not chunk)).splitlines(keepends=True):
+            if pending and pending[-1][-1] == "\r":  # a CR LF split between two chunks, or a CR that ended its line
+                yield "".join(pending)[:-1]
+                pending, held = [], 0
+                if line == "\n":
+                    continue
+            pending.append(line)
+            held += len(line)
+            if line[-1] in LINE_BREAKS and line[-1] != "\r":
+                yield "".join(pending).splitlines()[0]
+                pending, held = [], 0
+        if not chunk or held > HEAD_LINE_CHARS:  # the end, or a line too long to be text: its beginning
+            if pending:
+                yield "".join(pending).splitlines()[0]
+            return
+        text = ""
 
 
 def _holds(path: Path, text: str) -> bool:
@@ -53,18 +94,39 @@ def _holds(path: Path, text: str) -> bool:
         return m.find(text.encode("utf-8")) != -1
 
 
+#: a double-quoted field, which may hold the delimiter (RFC 4180; Excel quotes a header name holding a comma so)
+QUOTED = re.compile(r'"[^"]*"')
+#: a whitespace-separated field: quoted (and holding blanks), or none
+WHITESPACE_FIELD = re.compile(QUOTED.pattern + r"|\S+")
+
+
 def _delimiter(line: str, declared: str) -> str:
+    """The delimiter of the first data line: tab, comma or semicolon outside its quoted fields, else whitespace."""
     if declared != "auto":
         return declared
+    unquoted = QUOTED.sub("", line)
     for name in ("tab", "comma", "semicolon"):
-        if SEPARATORS[name] in line:
+        if SEPARATORS[name] in unquoted:
             return name
     return "whitespace"
 
 
 def _split(line: str, delimiter: str) -> list[str]:
-    parts = line.split() if delimiter == "whitespace" else line.split(SEPARATORS[delimiter])
+    """The fields of ``line``, blanks and quotes around each removed; a quoted field keeps its delimiters, as in
+    pandas' parser (``"torque, N m"`` is one name)."""
+    if delimiter == "whitespace":
+        parts = WHITESPACE_FIELD.findall(line)
+    else:
+        try:
+            parts = next(csv.reader([line], delimiter=SEPARATORS[delimiter], skipinitialspace=True), [""])
+        except csv.Error:  # a binary file's "line": a NUL byte, a field past csv's size limit
+            parts = line.split(SEPARATORS[delimiter])
     return [p.strip().strip('"').strip("'") for p in parts]
+
+
+#: the cells pandas' parser reads as NaN (read_csv's default na_values): gaps, as an empty cell is
+GAP_CELLS = frozenset({"", "#N/A", "#N/A N/A", "#NA", "-1.#IND", "-1.#QNAN", "-NaN", "-nan", "1.#IND", "1.#QNAN", "<NA>",
+                       "N/A", "NA", "NULL", "NaN", "None", "n/a", "nan", "null"})
 
 
 def _is_number(s: str) -> bool:
@@ -81,13 +143,15 @@ HEADER_NAMES_SHOWN = 20
 HEADER_NAME_CHARS = 40
 
 
-def header_listing(names: list[str]) -> str:
-    """``names`` for a message: the first HEADER_NAMES_SHOWN, each printable and at most HEADER_NAME_CHARS long."""
-    def short(n: str) -> str:
-        text = n if n.isprintable() else repr(n)[1:-1]
-        return text if len(text) <= HEADER_NAME_CHARS else text[:HEADER_NAME_CHARS] + f"... ({len(n)} characters)"
+def shown_text(n: str) -> str:
+    """A name or a cell for a message: printable (escaped), at most HEADER_NAME_CHARS long with its length said."""
+    text = n if n.isprintable() else repr(n)[1:-1]
+    return text if len(text) <= HEADER_NAME_CHARS else text[:HEADER_NAME_CHARS] + f"... ({len(n)} characters)"
 
-    shown = ", ".join(short(n) for n in names[:HEADER_NAMES_SHOWN])
+
+def header_listing(names: list[str]) -> str:
+    """``names`` for a message: the first HEADER_NAMES_SHOWN, each as :func:`shown_text` shows it."""
+    shown = ", ".join(shown_text(n) for n in names[:HEADER_NAMES_SHOWN])
     return shown + (f", ... ({len(names)} columns)" if len(names) > HEADER_NAMES_SHOWN else "")
 
 
@@ -110,12 +174,13 @@ def _resolve(path: Path, names: list[str] | None, key, what: str, width: int) ->
 
 
 def _data_lines(path: Path, comment: str, header: bool, rows: set[int]) -> dict[int, tuple[int, str]]:
-    """Data row index → (1-based line number, text) for ``rows`` (error path only)."""
+    """Data row index → (1-based line number, text) for ``rows`` (error path only); lines end at LF, CR LF or a lone CR,
+    as for pandas' parser."""
     found: dict[int, tuple[int, str]] = {}
     row = -1 - int(header)
-    with open(path, "rb") as f:
-        for lineno, raw in enumerate(f, 1):
-            s = raw.decode("utf-8", errors="replace").rstrip("\r\n")
+    with open(path, encoding="utf-8", errors="replace", newline="") as f:  # newline="": every line end, untranslated
+        for lineno, line in enumerate(f, 1):
+            s = line.rstrip("\r\n")
             s = s.removeprefix(BOM) if lineno == 1 else s
             if not s.strip() or s.lstrip().startswith(comment):
                 continue
@@ -132,9 +197,13 @@ def read_text(path: Path, rec) -> RawRecording:
 
     comment = rec.comment
     first_lineno, first = _head_line(path, comment)
+    if re.fullmatch(r"\s*sep=.?\s*", first):  # Excel's delimiter hint: the line would be taken for the header
+        raise DataError(f"{path}: line {first_lineno} is Excel's delimiter line {first.strip()!r}, not a header or "
+                        f"data: delete it or make it a comment ('{comment} {first.strip()}'); delimiter: auto detects "
+                        f"the delimiter, or set it")
     delimiter = _delimiter(first, rec.delimiter)
     tokens = _split(first, delimiter)
-    header = {"yes": True, "no": False}.get(rec.header, not all(_is_number(t) for t in tokens))
+    header = {"yes": True, "no": False}.get(rec.header, not all(_is_number(t) or t in GAP_CELLS for t in tokens))
     names = tokens if header else None
     width = len(tokens)
     wanted = {name: _resolve(path, names, ch.column, f"channel '{name}'", width) for name, ch in rec.channels.items()}
@@ -142,23 +211,17 @@ def read_text(path: Path, rec) -> RawRecording:
         wanted["t"] = _resolve(path, names, rec.time, "time", width)
     cols = sorted(set(wanted.values()))
     parsed_comment = comment if _holds(path, comment) else None
+    args = (path, rec, delimiter, header, width, parsed_comment, cols, names, first_lineno)
     try:
-        try:
-            frame = _frame(pd, path, delimiter, header, width, parsed_comment, cols, padded=False)
-        except UnicodeDecodeError:
-            raise
-        except ValueError:
-            if delimiter == "whitespace":
-                raise
-            frame = _frame(pd, path, delimiter, header, width, parsed_comment, cols, padded=True)
-    except pd.errors.ParserError as exc:
-        why = str(exc).strip().replace("Error tokenizing data. C error: ", "")
-        raise DataError(f"{path}: ragged rows: {why} (every row needs the same number of "
-                        f"{delimiter}-separated fields as line {first_lineno}: {width})") from None
-    except UnicodeDecodeError:  # a ValueError too: before the bad-cell branch, which would read the file again
-        raise _not_utf8(path) from None
-    except ValueError as exc:
-        raise _bad_cell(path, rec, delimiter, header, cols, names, exc, width) from None
+        frame, error = _parsed(pd, path, *args), None
+    except DataError as exc:
+        frame, error = None, exc
+    if parsed_comment is not None and (error is not None or frame[cols].isna().to_numpy().any()):
+        unindented = _unindented_comments(path, comment)
+        if unindented is not None:  # pandas read each "  # ..." line as a row: a row of gaps, or a bad cell
+            frame, error = _parsed(pd, unindented, *args), None
+    if error is not None:
+        raise error
     by_index = {c: frame[c].to_numpy(dtype=np.float64) for c in cols}
     channels = {name: by_index[c] for name, c in wanted.items() if name != "t"}
     raw = RawRecording(path, channels, time=by_index[wanted["t"]] * rec.time_scale if "t" in wanted else None,
@@ -169,7 +232,42 @@ def read_text(path: Path, rec) -> RawRecording:
     return raw
 
 
-def _frame(pd, path: Path, delimiter: str, header: bool, width: int, comment: str | None, cols: list[int], padded: bool):
+def _parsed(pd, source, path: Path, rec, delimiter: str, header: bool, width: int, comment: str | None,
+            cols: list[int], names, first_lineno: int):
+    """The frame of ``source`` (``path``, or its bytes) through :func:`_frame`; its faults as DataErrors naming ``path``."""
+    try:
+        try:
+            frame = _frame(pd, source, delimiter, header, width, comment, cols, padded=False)
+        except UnicodeDecodeError:
+            raise
+        except ValueError:
+            if delimiter == "whitespace":
+                raise
+            frame = _frame(pd, source, delimiter, header, width, comment, cols, padded=True)
+    except pd.errors.ParserError as exc:
+        why = str(exc).strip().replace("Error tokenizing data. C error: ", "")
+        raise DataError(f"{path}: ragged rows: {why} (every row needs the same number of "
+                        f"{delimiter}-separated fields as line {first_lineno}: {width})") from None
+    except UnicodeDecodeError:  # a ValueError too: before the bad-cell branch, which would read the file again
+        raise _not_utf8(path) from None
+    except ValueError as exc:
+        raise _bad_cell(source, path, rec, delimiter, header, cols, names, exc, width) from None
+    return frame
+
+
+def _unindented_comments(path: Path, comment: str) -> bytes | None:
+    """The file's bytes without the blanks before its comment lines, or None if no comment line is indented.
+
+    pandas' parser reads ``"   # the rig paused"`` as a row (of gaps, or of a blank cell), where this reader's
+    comment lines (:func:`_head_line`, :func:`_data_lines`) skip it. Only where a read met a gap or a bad cell:
+    the search is a regular expression's pass over the file (0.5 s for 75 MB).
+    """
+    data = path.read_bytes()
+    unindented, count = re.subn(rb"(?m)^(\xef\xbb\xbf)?[ \t]+(?=" + re.escape(comment.encode()) + rb")", rb"\1", data)
+    return unindented if count else None
+
+
+def _frame(pd, path: Path | bytes, delimiter: str, header: bool, width: int, comment: str | None, cols: list[int], padded: bool):
     """The file through pandas' C parser, the columns ``cols`` as float64 (``comment``: None where the file has none).
 
     Every column is tokenised (no usecols: pandas would drop a row's extra fields silently); names
@@ -178,7 +276,8 @@ def _frame(pd, path: Path, delimiter: str, header: bool, width: int, comment: st
     file) is needed only where a cell is blanks alone (a gap) or a blank precedes a quote, so it is
     the second try after a cell that did not convert.
     """
-    return pd.read_csv(path, sep=SEPARATORS[delimiter], header=0 if header else None, names=list(range(width)),
+    source = io.BytesIO(path) if isinstance(path, bytes) else path  # the file, or its bytes (_unindented_comments)
+    return pd.read_csv(source, sep=SEPARATORS[delimiter], header=0 if header else None, names=list(range(width)),
                        comment=comment, index_col=False, dtype={c: np.float64 for c in cols}, engine="c",
                        skip_blank_lines=True, skipinitialspace=padded, **_precision(pd))
 
@@ -228,11 +327,12 @@ def _check_short_rows(raw: RawRecording, path, comment, header, delimiter, cols)
                             f"the columns read need {need} (every row needs the same number of fields)")
 
 
-def _bad_cell(path, rec, delimiter, header, cols, names, exc, width) -> DataError:
-    """The first cell of the columns ``cols`` that is not a number, named by line and column (read again as text)."""
+def _bad_cell(source, path, rec, delimiter, header, cols, names, exc, width) -> DataError:
+    """The first cell of the columns ``cols`` that is not a number, named by line and column (``source``, ``path`` or
+    its bytes, read again as text)."""
     import pandas as pd
 
-    frame = pd.read_csv(path, sep=SEPARATORS[delimiter], header=0 if header else None, names=list(range(width)),
+    frame = pd.read_csv(io.BytesIO(source) if isinstance(source, bytes) else source, sep=SEPARATORS[delimiter], header=0 if header else None, names=list(range(width)),
                         comment=rec.comment, index_col=False, dtype=str, engine="c", skip_blank_lines=True,
                         keep_default_na=True, skipinitialspace=delimiter != "whitespace",
                         encoding_errors="replace")  # a later byte that is not UTF-8: still the first bad cell
@@ -247,5 +347,8 @@ def _bad_cell(path, rec, delimiter, header, cols, names, exc, width) -> DataErro
     if first is None:
         return DataError(f"{path}: cannot read the numbers ({exc})")
     k, c, value = first
-    return DataError(f"{path}: {_line(path, rec.comment, header, k)}, {_column_label(c, names)}: {value!r} is not a number "
-                     f"(cells must be decimal numbers; nan/NaN or an empty cell mark a gap)")
+    where = _line(path, rec.comment, header, k)
+    nul = ("; NUL bytes are a part of the file never written, e.g. its end at a power loss while logging: cut them out "
+           "of the file") if "\x00" in value else ""
+    return DataError(f"{path}: {where}, {_column_label(c, names)}: '{shown_text(value)}' is not a number "
+                     f"(cells must be decimal numbers; nan/NaN or an empty cell mark a gap{nul})")
