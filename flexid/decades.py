@@ -52,3 +52,16 @@ def decade_unit(unit: str, e: int) -> str:
     if not e:
         return unit
     return f"(1e{e} {unit})" if unit else f"(1e{e})"
+
+
+def squared_unit(unit: str) -> str:
+    """``unit`` squared for a PSD's label: ``"m²"``, ``"(N m)²"``, ``"(rad/s)²"`` -- a unit that is not one word
+    (or already one bracket, as :func:`decade_unit`'s) is bracketed first; ``""`` for none."""
+    if not unit:
+        return ""
+    depth, closed_early = 0, False
+    for k, c in enumerate(unit):
+        depth += (c == "(") - (c == ")")
+        closed_early |= depth == 0 and k < len(unit) - 1
+    bracketed = unit[0] == "(" and unit[-1] == ")" and not closed_early
+    return f"{unit}²" if bracketed or unit.isalpha() or unit in ("%", "°") else f"({unit})²"

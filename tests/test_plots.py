@@ -189,9 +189,11 @@ def test_control_signals_y_label_and_ticks_lie_inside_the_figure(figures, tmp_pa
         assert text.get_window_extent().x0 >= 0, f"{text.get_text()!r} starts left of the figure"
 
 
-@pytest.mark.parametrize("unit, label", [("m", "PSD (m²/Hz)"), ("", "PSD (1/Hz)")])
+@pytest.mark.parametrize("unit, label", [("m", "PSD (m²/Hz)"), ("", "PSD (1/Hz)"), ("rad/s", "PSD ((rad/s)²/Hz)"),
+                                         ("(1e-250 m)", "PSD ((1e-250 m)²/Hz)")])
 def test_output_spectrum_y_label_names_the_unit_squared_per_hertz(figures, tmp_path, unit, label):
-    """A unitless output channel (a recording's channel with no unit) reads "PSD (1/Hz)", not "PSD (²/Hz)"."""
+    """A unitless output channel (a recording's channel with no unit) reads "PSD (1/Hz)", not "PSD (²/Hz)"; a
+    compound unit is squared whole ("rad/s²/Hz" read as an acceleration), a tiny channel's decade unit as it is."""
     f = np.linspace(0.0, 50.0, 200)
     idp.output_spectrum(tmp_path / "s.png", f, 1.0 / (1.0 + f), None, [], 40.0, unit)
     assert figures[0].axes[0].get_ylabel() == label

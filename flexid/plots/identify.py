@@ -14,6 +14,7 @@ from typing import Sequence
 
 import numpy as np
 
+from flexid.decades import squared_unit
 from flexid.plots.lines import envelope, figure, finish, plain_log_labels
 
 #: a free run whose peak exceeds this multiple of the measured range is drawn clipped, not scaled to
@@ -90,7 +91,7 @@ def output_spectrum(path: Path, f, p_actual, p_simulated, natural_hz, fmax: floa
         ax.loglog(f[keep], p_simulated[keep], color="C2", lw=1.0, ls="--", label="simulated (free run)")
     _modes(ax, natural_hz, fmax)
     ax.set_xlabel("frequency (Hz)")
-    ax.set_ylabel(f"PSD ({unit}²/Hz)" if unit else "PSD (1/Hz)")  # a unitless channel: its square is 1
+    ax.set_ylabel(f"PSD ({squared_unit(unit)}/Hz)" if unit else "PSD (1/Hz)")  # a unitless channel: its square is 1
     ax.set_title("Spectrum of actual vs simulated output", y=1.0)
     ax.legend(loc="upper right")
     _finish(fig, ax, path)

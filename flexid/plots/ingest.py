@@ -17,7 +17,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-from flexid.decades import decade_unit
+from flexid.decades import decade_unit, squared_unit
 from flexid.plots.lines import figure, plain_log_labels, save_figure
 
 #: width (in) of the figures, at :func:`~flexid.plots.lines.figure`'s 100 dpi: FIGURE_PIXELS columns
@@ -62,19 +62,6 @@ def _shade_band(ax, band: dict | None, label: str) -> None:
         ax.axvspan(band["low_hz"], band["high_hz"], color="0.85", zorder=0, label=label)
         for a, b in band.get("unexcited_hz", []):
             ax.axvspan(a, b, color="white", zorder=0.5, lw=0)
-
-
-def squared_unit(unit: str) -> str:
-    """``unit`` squared for a PSD's label: ``"m²"``, ``"(N m)²"``, ``"(rad/s)²"`` -- a unit that is not one word
-    (or already one bracket, as :func:`flexid.decades.decade_unit`'s) is bracketed first; ``""`` for none."""
-    if not unit:
-        return ""
-    depth, closed_early = 0, False
-    for k, c in enumerate(unit):
-        depth += (c == "(") - (c == ")")
-        closed_early |= depth == 0 and k < len(unit) - 1
-    bracketed = unit[0] == "(" and unit[-1] == ")" and not closed_early
-    return f"{unit}²" if bracketed or unit.isalpha() or unit in ("%", "°") else f"({unit})²"
 
 
 def spectra(path: Path, f: np.ndarray, psd: dict, units: dict, band: dict | None, decades: dict | None = None) -> None:
