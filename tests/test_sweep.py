@@ -115,6 +115,25 @@ def test_workers_with_a_scheduler_is_a_usage_error(tmp_path):
     assert res.exit_code == 2 and "--workers sizes the local cluster" in res.output
 
 
+def test_more_workers_than_the_machine_can_hold_exit_2_before_anything_starts(tmp_path, monkeypatch):
+    """--workers 1000000 started a LocalCluster of a million processes (minutes of CPU before the first
+    point, deaf to SIGTERM while the cluster starts); it is refused, and nothing is written."""
+    import flexid.threads
+
+    monkeypatch.setattr(flexid.threads, "available_cpus", lambda: 2)
+    res = _cli("sweep", str(_write(tmp_path)), "--workers", "9", "--runs-dir", str(tmp_path / "out"))
+    assert res.exit_code == 2 and "--workers 9: at most 8 (4 per CPU" in res.output and "Traceback" not in res.output
+    assert not (tmp_path / "out").exists()
+
+
+def test_the_local_cluster_has_no_more_workers_than_points_to_run():
+    from flexid.sweep.runner import local_workers
+
+    assert local_workers(None, 10, 2) == 2  # one per CPU
+    assert local_workers(None, 1, 2) == 1  # a worker without a point only costs its start-up
+    assert local_workers(8, 3, 2) == 3 and local_workers(8, 20, 2) == 8 and local_workers(1, 20, 2) == 1
+
+
 def test_a_sweep_folder_in_use_exits_2_before_anything_runs(tmp_path):
     from flexid.store.folder import RunFolder
 

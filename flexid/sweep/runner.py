@@ -126,6 +126,25 @@ def write_config(path: Path, text: str) -> None:
         atomic_write_bytes(path, data)
 
 
+#: most local worker processes per CPU this process may use: the points are CPU-bound, so more processes than
+#: cores only share them (and each costs its memory and start-up); ``--workers 1000000`` tried to start that many
+MAX_WORKERS_PER_CPU = 4
+
+
+def local_workers(requested: int | None, points: int, cpus: int) -> int:
+    """Worker processes of the local cluster for ``points`` points to run on ``cpus`` CPUs.
+
+    ``requested`` (``--workers``; None: one per CPU), never more than the points to run (a worker
+    without a point only costs its start-up), at least 1. :class:`UserError` (exit 2) for a request
+    above :data:`MAX_WORKERS_PER_CPU` × ``cpus``.
+    """
+    limit = MAX_WORKERS_PER_CPU * cpus
+    if requested is not None and requested > limit:
+        raise UserError(f"--workers {requested}: at most {limit} ({MAX_WORKERS_PER_CPU} per CPU this process may use, "
+                        f"{cpus} here): the points are CPU-bound, more processes than cores only share them")
+    return max(1, min(requested or cpus, points))
+
+
 def _client(scheduler: str | None, workers: int | None, dashboard: bool):
     """A dask client: to ``scheduler`` if given, else to a new LocalCluster of worker processes."""
     from distributed import Client, LocalCluster
@@ -145,7 +164,7 @@ def _client(scheduler: str | None, workers: int | None, dashboard: bool):
     # without the dashboard the scheduler still serves its health routes: on a free port, not 8787
     http = {"dashboard_address": ":8787"} if dashboard else {"scheduler_kwargs": {"dashboard": False, "dashboard_address": ":0"}}
     spawn = worker_environ(os.environ, dask.config.get("distributed.nanny.pre-spawn-environ", None) or {})
-    workers = workers or available_cpus()
+    workers = workers or available_cpus()  # sized by local_workers; None: one per CPU
     # each worker's share of the cores for RobustCost's plant threads, unless the user chose (flexid.threads)
     spawn[PLANT_THREADS_VARIABLE] = os.environ.get(PLANT_THREADS_VARIABLE, str(max(1, available_cpus() // workers)))
     with dask.config.set({"distributed.nanny.pre-spawn-environ": spawn}):
@@ -230,6 +249,10 @@ def run_sweep(sweep: Sweep, runs_dir: Path, *, scheduler: str | None = None, wor
     """
     if scheduler and workers:
         raise UserError("--workers sizes the local cluster; with --scheduler the cluster's own workers run the points")
+    if not scheduler:
+        from flexid.threads import available_cpus
+
+        local_workers(workers, len(sweep.points), available_cpus())  # a request the machine cannot hold: before anything
     say = (lambda *_: None) if quiet else echo
     root = (Path(runs_dir) / sweep.name).resolve()
     tally = Tally(len(sweep.points), root=root, started=time.time() - 0.05, ids=tuple(p.id for p in sweep.points))
@@ -338,6 +361,10 @@ def _on_cluster(sweep: Sweep, root: Path, todo: list[Point], scheduler: str | No
     # the dashboard's pages need bokeh (the "dashboard" extra); a remote scheduler serves its own
     dashboard = tty and (scheduler is not None or importlib.util.find_spec("bokeh") is not None)
     cross = None
+    if not scheduler:
+        from flexid.threads import available_cpus
+
+        workers = local_workers(workers, len(todo), available_cpus())
     with _dask(scheduler, workers, dashboard) as client:  # closed (client, then cluster) on any way out
         timings["cluster"] = time.perf_counter() - t0
         if dashboard:
