@@ -202,3 +202,26 @@ def test_a_residual_window_from_a_moves_last_sample_holds_that_sample_in_every_m
     starts = np.arange(moves) * per
     out = manoeuvre_metrics(rec, starts, np.ones(moves), 1.0, residual_after=(per - 1) * Ts)
     assert [m["residual_tip_deflection"] for m in out] == pytest.approx(np.abs(defl[starts + per - 1]), rel=1e-15)
+
+
+def test_plain_forgetting_at_rest_winds_up_without_a_crash():
+    """``adapt.max_covariance: null`` (plain forgetting, documented) at rest: the information matrix decays as
+    λ^t (no data: r = 0, no noise, no dither, so y = u = 0 and every row is 0), so tr P = λ^−t tr P(0) exactly
+    until λ^t R(0) underflows; the singular matrix then crashed run_scenario (exit 1 of flexid adapt). Now the
+    estimator is marked lost at that check, tr P is inf from there on, and the last finite estimate is kept."""
+    from flexid.control.adaptive import Adaptation
+    from flexid.ident.online import ArxRegressor
+
+    K, every, lam, p0 = 3000, 20, 0.5, 1e6
+    beam = schedule(PROPS, 20, DT, 0.01, HOLD, [])
+    theta0 = np.r_[np.zeros(4), 0.01 * np.ones(4)]
+    ad = Adaptation(ArxRegressor(4, 4, 1, 2), theta0, p0 * np.eye(8), lam, np.inf, every, 0.02, 0.03, 2.0, None)
+    rec = run_scenario(Scenario(np.zeros(K), np.zeros(K), np.zeros(K), beam, U_SCALE, Y_SCALE, None), _design(), ad)
+    assert not np.any(rec.y) and not np.any(rec.u)  # no data: the closed form below holds
+    finite = np.isfinite(rec.trace_P)
+    n = int(finite.sum())
+    assert 0 < n < finite.size and finite[:n].all()  # finite, then lost for good
+    checks = np.arange(1, n + 1) * every
+    assert np.allclose(rec.trace_P[:n], 8 * p0 * lam ** (-checks.astype(float)), rtol=1e-9)
+    assert rec.estimator_lost_at == pytest.approx((n + 1) * every * TS)
+    assert np.array_equal(rec.theta[-1], theta0) and not rec.updates

@@ -331,6 +331,9 @@ class LoopRecord:
     theta: np.ndarray | None = None                   # running parameters at the mode checks (n_checks, p)
     trace_P: np.ndarray | None = None                 # tr P at the mode checks
     final_design: ControllerDesign | None = None
+    #: time (s) of the mode check at which the RLS's information matrix could no longer be inverted in double
+    #: precision (plain forgetting without excitation: P grows as λ^−t); None if it never was
+    estimator_lost_at: float | None = None
 
 
 class _Tracker:
@@ -348,6 +351,7 @@ class _Tracker:
         self.last_update = -10**9
         self.checks = 0
         self.thetas, self.traces = [], []
+        self.lost_at: float | None = None  # the estimator wound up past double precision (:meth:`identify`)
 
     def _passing_ms(self, design: ControllerDesign) -> float | None:
         """Ms of ``design`` on the running model when its loop there is stable with Ms ≤ ``ms_limit``, else None."""
@@ -359,16 +363,29 @@ class _Tracker:
         self.buf_y.append(y)
         self.buf_u.append(u)
 
-    def identify(self) -> None:
+    def identify(self, t: float) -> None:
         """The RLS update with the samples since the last check (one block: the same estimate as sample by sample).
+
+        If the block leaves the information matrix singular or not finite (plain forgetting, ``max_covariance``
+        null, without excitation: P grows as λ^−t), the estimator is lost at ``t`` (s): the last finite
+        estimate is kept and no further block is taken.
 
         ``A'(q) L w = B(q) L u`` holds for any filter L applied to both: same parameters, the fit weighted
         towards L's pass band (where the modes are, away from Δ²'s noise gain at Nyquist).
         """
-        if self.buf_y:
+        if self.buf_y and self.lost_at is None:
             phi, w = self.rows.rows(np.array(self.buf_y), np.array(self.buf_u))
-            self.rls.update_block(phi, w)
-            self.buf_y, self.buf_u = [], []
+            theta, P = self.rls.theta, self.rls.P
+            try:
+                with np.errstate(all="ignore"):  # a wound-up block's overflow is detected here, not warned about
+                    self.rls.update_block(phi, w)
+                lost = not (np.isfinite(self.rls.theta).all() and np.isfinite(self.rls.P).all())
+            except np.linalg.LinAlgError:  # R singular or not finite: P has wound up past double precision
+                lost = True
+            if lost:  # the last finite estimate is kept; no mode is tracked from here on
+                self.rls.theta, self.rls.P = theta, P
+                self.lost_at = t
+        self.buf_y, self.buf_u = [], []
 
     def first_mode(self, P: np.ndarray):
         """The tracked first mode: the lightly damped mode nearest the last accepted one, within the search band."""
@@ -400,11 +417,11 @@ class _Tracker:
     def decide(self, j: int, active: ControllerDesign, rec: LoopRecord) -> ControllerDesign | None:
         """At a mode check: the design to switch to, or None."""
         t = j * self.Ts
-        self.identify()
+        self.identify(t)
         self.thetas.append(self.rls.theta.copy())
         P = self.rls.P
-        self.traces.append(float(np.trace(P)))
-        m = self.first_mode(P)
+        self.traces.append(float(np.trace(P)) if self.lost_at is None else float("inf"))
+        m = self.first_mode(P) if self.lost_at is None else None
         if m is None:
             rec.tracked.append({"t": t, "frequency_hz": None, "std_hz": None, "accepted": False})
             return None
@@ -492,6 +509,7 @@ def run_scenario(sc: Scenario, design: ControllerDesign, adaptation: Adaptation 
     if tracker is not None:
         rec.theta = np.array(tracker.thetas) if tracker.thetas else np.zeros((0, adaptation.theta0.size))
         rec.trace_P = np.array(tracker.traces)
+        rec.estimator_lost_at = tracker.lost_at
     rec.final_design = act.design
     return rec
 

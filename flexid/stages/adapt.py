@@ -84,6 +84,10 @@ def run(ctx: StageContext) -> None:
     adaptive = run_scenario(setup.scenario, setup.design0, adaptation)
     t2 = time.perf_counter()
     rest = _rest_check(ctx, setup, adaptation)
+    for what, lost in (("the adaptive run", adaptive.estimator_lost_at), ("the rest check", rest.get("estimator_lost_at"))):
+        if lost is not None:
+            ctx.warn(f"adapt: in {what} the RLS's covariance wound up past double precision at {lost:g} s (no mode "
+                     f"tracked after it); adapt.max_covariance bounds it (null: plain forgetting, unbounded at rest)")
     report = _report(ctx, setup, fixed, adaptive, rest, table, (t1 - t0, t2 - t1))
     inputs = [ctx.run.path(s, k) for s, k in (("simulate", "summary"), ("identify", "model"), ("tune", "result"))]
     with ctx.output(STAGE, inputs) as out:
@@ -320,6 +324,7 @@ def _rest_check(ctx: StageContext, setup: Setup, adaptation: Adaptation) -> dict
         "tracked_first_mode_hz": {"min": float(min(freqs)) if freqs else None, "max": float(max(freqs)) if freqs else None},
         "updates": len(rec.updates),
         "bounded": bool(np.all(np.isfinite(rec.trace_P)) and np.isfinite(dtheta).all()),
+        "estimator_lost_at": rec.estimator_lost_at,
     }
 
 
