@@ -165,6 +165,20 @@ def test_a_residual_window_past_the_move_is_a_config_error(tmp_path):
     assert not (tmp_path / "runs" / "small_adapt" / "adapt").exists()  # nothing half-written
 
 
+@pytest.mark.parametrize("time", [0.0, 6.001, 7.5])
+def test_a_payload_change_without_a_move_before_or_after_it_is_a_config_error(tmp_path, time):
+    # 4 moves of 2 s at 1 ms start at 0, 2, 4 and 6 s: a change at 0 s left no move before it (residual_before_change
+    # null, time to adapt "none"), one after 6 s (sample 6001, in the last move) no move after it (must_show "–");
+    # both ran and reported "none within the run's moves" as if the loop had failed to adapt
+    text = ADAPT_CONFIG.replace("payload_change: {time: 3.9, mass: 0.04}", f"payload_change: {{time: {time}, mass: 0.04}}")
+    (tmp_path / "c.yaml").write_text(text)
+    proc = flexid_cli("run", "c.yaml", "--runs-dir", "runs", "--quiet", cwd=tmp_path, timeout=300)
+    assert proc.returncode == 2, proc.stderr
+    assert "c.yaml" in proc.stderr and "adapt.payload_change.time" in proc.stderr and "(6 s of the 8 s" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert not (tmp_path / "runs" / "small_adapt" / "adapt").exists()  # nothing half-written
+
+
 def test_adapt_settings_that_cannot_run_are_config_errors_naming_their_key(tmp_path):
     """Valid alone, wrong for this run's sample time (1 ms) or beam: each exits 2 naming the adapt key, no traceback,
     no adapt folder. A rest check shorter than one mode check (0.01 s: 10 samples < mode_every 20) recorded no

@@ -181,9 +181,14 @@ def _manoeuvres(ctx: StageContext, targets: np.ndarray, Ts: float) -> tuple[np.n
         raise ConfigError(f"{where}: adapt.rest_duration: {cfg.rest_duration:g} s is {rest} samples of Ts = {Ts:g} s, "
                           f"fewer than one mode check (adapt.mode_every: {cfg.mode_every}); use at least "
                           f"{cfg.mode_every * Ts:g} s, or 0 for no rest check")
-    if not cfg.payload_change.time < r.size * Ts:
-        raise ConfigError(f"{where}: adapt.payload_change.time: {cfg.payload_change.time:g} s is not within "
-                          f"the {r.size * Ts:g} s of the manoeuvres (adapt.manoeuvres × adapt.manoeuvre_duration)")
+    change = round(cfg.payload_change.time / Ts)  # the sample of the change (PayloadSchedule.change_samples)
+    if not 0 < change <= starts[-1]:
+        # a move must start before the change (the level residual_before_change is measured on) and one at or after
+        # it (time_to_adapt_manoeuvres counts those): at 0 s, or in the last move, they reported "none" for want of one
+        raise ConfigError(f"{where}: adapt.payload_change.time: {cfg.payload_change.time:g} s must be after the first "
+                          f"move's start (0 s) and at or before the last move's start ({starts[-1] * Ts:g} s of the "
+                          f"{r.size * Ts:g} s of adapt.manoeuvres × adapt.manoeuvre_duration, at Ts = {Ts:g} s), so "
+                          f"that the moves before and after the change can be compared")
     last = int(round(cfg.manoeuvre_duration / Ts)) - 1  # a move's last sample, counted from its start
     if residual_start(cfg.residual_after, Ts) > last:
         raise ConfigError(f"{where}: adapt.residual_after: {cfg.residual_after:g} s leaves no sample of "
