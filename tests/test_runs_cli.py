@@ -443,3 +443,19 @@ def test_a_runs_dir_that_is_a_file_is_refused_naming_the_option(tmp_path, comman
     assert proc.returncode == 2, proc.stdout + proc.stderr
     assert "--runs-dir" in proc.stderr and "notes.txt is a file, not a folder of runs" in proc.stderr
     assert "Traceback" not in proc.stderr and (tmp_path / "notes.txt").read_text() == "not a folder\n"
+
+
+def test_show_names_a_joint_shaper_once_with_its_modes():
+    """kinds [lp, lp, lp] is one LP shaper for three modes (docs/shaping.md S6); `flexid show` printed
+    'LP x LP x LP', three shapers in series, and no frequency. Closed-form kinds are one per mode."""
+    from types import SimpleNamespace
+
+    from flexid.runs_table import shaper_text
+
+    def modes(*pairs):
+        return [SimpleNamespace(kind=k, frequency_hz=f) for k, f in pairs]
+
+    assert shaper_text(modes(("lp", 13.25), ("lp", 34.83), ("lp", 63.5))) == "LP on 13.25, 34.83, 63.5 Hz"
+    assert shaper_text(modes(("zvd", 13.25), ("zv", 34.83), ("zv", 63.5))) == \
+        "ZVD at 13.25 Hz × ZV at 34.83 Hz × ZV at 63.5 Hz"
+    assert shaper_text(modes(("lp", 13.25), ("zv", 34.83), ("lp", 63.5))) == "LP on 13.25, 63.5 Hz × ZV at 34.83 Hz"

@@ -706,7 +706,7 @@ def test_show_and_export_carry_the_shaper(shaped_small_run):
 
     proc = flexid_cli("show", "small.yaml", "--runs-dir", "runs", cwd=shaped_small_run)
     assert proc.returncode == 0, proc.stderr
-    assert "shaper: ZVD x ZV" in proc.stdout and "residual shaped (mm)" in proc.stdout
+    assert "shaper: ZVD at 13 Hz × ZV at 40 Hz" in proc.stdout and "residual shaped (mm)" in proc.stdout
     proc = flexid_cli("export", "small.yaml", "--runs-dir", "runs", "--quiet", cwd=shaped_small_run)
     assert proc.returncode == 0, proc.stderr
     import json
