@@ -126,6 +126,29 @@ def test_more_workers_than_the_machine_can_hold_exit_2_before_anything_starts(tm
     assert not (tmp_path / "out").exists()
 
 
+def test_cross_plant_labels_name_only_what_the_points_on_a_beam_share():
+    """A cross table row is the beam a controller was tuned on. Labelled by the first point's simulate.* values
+    (or its id), a grid of seed × identify.decimate (one beam) said "tuned on seed=1,identify.decimate=5" for the
+    controllers of all four points; a noise grid named one noise value for a beam every noise value shares."""
+    from flexid.sweep.grid import Point
+    from flexid.sweep.runner import plant_labels
+
+    def pt(pid, **values):
+        return Point(values={k.replace("__", "."): v for k, v in values.items()}, id=pid, data={}, error=None)
+
+    one_beam = [[pt("seed=1,identify.decimate=5", seed=1, identify__decimate=5),
+                 pt("seed=2,identify.decimate=4", seed=2, identify__decimate=4)]]
+    assert plant_labels(one_beam) == ["beam"]
+    payload = [[pt("a", seed=1, simulate__payload_mass=0.0), pt("b", seed=2, simulate__payload_mass=0.0)],
+               [pt("c", seed=1, simulate__payload_mass=0.01), pt("d", seed=2, simulate__payload_mass=0.01)]]
+    assert plant_labels(payload) == ["simulate.payload_mass=0.0", "simulate.payload_mass=0.01"]  # as before
+    noise = [[pt("n1", simulate__output_noise_std=0.001, simulate__payload_mass=0.0),
+              pt("n2", simulate__output_noise_std=0.002, simulate__payload_mass=0.0)]]
+    assert plant_labels(noise) == ["simulate.payload_mass=0.0"]
+    assert plant_labels([[pt("x", seed=1)], [pt("y", seed=2)]]) == ["x", "y"]  # a beam of one point: its id
+    assert plant_labels([[pt("p", seed=1), pt("q", seed=2)], [pt("r", seed=1), pt("s", seed=2)]]) == ["beam 1", "beam 2"]
+
+
 def test_the_local_cluster_has_no_more_workers_than_points_to_run():
     from flexid.sweep.runner import local_workers
 

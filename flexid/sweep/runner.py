@@ -27,6 +27,7 @@ import os
 import sys
 import time
 import traceback
+from collections import Counter
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -409,9 +410,28 @@ def _run_locked(sweep: Sweep, root: Path, scheduler: str | None, workers: int | 
     return SweepOutcome(root=root, points=ordered, rows=rows, exit_code=code, timings=timings)
 
 
-def _plant_label(p: Point) -> str:
-    sim = {k: v for k, v in p.values.items() if k.startswith("simulate.")}
-    return ",".join(f"{k}={format_value(v)}" for k, v in sim.items()) or p.id
+def plant_labels(groups: list[list[Point]]) -> list[str]:
+    """A label per FD beam of the sweep (``groups``: the points on each beam, one list per beam), unique.
+
+    The ``simulate.*`` grid values every point on the beam shares (``simulate.payload_mass=0.02``); a beam
+    of one point without them is named by its point id; a beam that the points share with no such value
+    (a grid of seeds or identify/tune keys: one beam) is ``beam`` (``beam 1``, ``beam 2``, … if more are). The
+    first point's values alone had named a beam shared by points of other values (``tuned on seed=1`` for a
+    controller tuned at seed 2).
+    """
+    labels = []
+    for group in groups:
+        first = group[0].values
+        common = {k: v for k, v in first.items() if (k == "simulate" or k.startswith("simulate."))
+                  and all(q.values.get(k) == v for q in group)}
+        label = ",".join(f"{k}={format_value(v)}" for k, v in common.items())
+        labels.append(label or (group[0].id if len(group) == 1 else "beam"))
+    counts, seen = Counter(labels), Counter()
+    for i, label in enumerate(labels):
+        seen[label] += 1
+        if counts[label] > 1:
+            labels[i] = f"{label} {seen[label]}"
+    return labels
 
 
 def _cross(client, sweep: Sweep, root: Path, outcomes: dict) -> list[dict]:
@@ -419,8 +439,8 @@ def _cross(client, sweep: Sweep, root: Path, outcomes: dict) -> list[dict]:
     from flexid.sweep.cross import cross_point, plant_key
 
     ok = [p for p in sweep.points if outcomes[p.id].status == "ok"]
-    plants: dict[bytes, tuple[str, dict]] = {}
-    label_of: dict[str, str] = {}
+    beams: dict[bytes, tuple[dict, list[Point]]] = {}  # plant key -> (summary.json, the points on that beam)
+    beam_of: dict[str, bytes] = {}
     reports: dict[str, dict] = {}
     shapers: dict[str, dict | None] = {}  # tune.shaper, on the reference of the controller as evaluated
     for p in ok:
@@ -428,13 +448,14 @@ def _cross(client, sweep: Sweep, root: Path, outcomes: dict) -> list[dict]:
         report = _read_artifact(root, p.id, "evaluate", "report")
         if not isinstance(summary, dict) or not isinstance(report, dict):
             continue
-        key = plant_key(summary)
-        plants.setdefault(key, (_plant_label(p), summary))
-        label_of[p.id] = plants[key][0]
+        beam_of[p.id] = key = plant_key(summary)
+        beams.setdefault(key, (summary, []))[1].append(p)
         reports[p.id] = report
         result = _read_artifact(root, p.id, "tune", "result")
         shapers[p.id] = result.get("shaper") if isinstance(result, dict) else None
-    plant_list = list(plants.values())
+    names = dict(zip(beams, plant_labels([group for _, group in beams.values()])))
+    label_of = {pid: names[key] for pid, key in beam_of.items()}
+    plant_list = [(names[key], summary) for key, (summary, _) in beams.items()]
     futures = {pid: client.submit(cross_point, pid, label_of[pid], report, str(root / pid / CONFIG), plant_list,
                                   shapers[pid], pure=False)
                for pid, report in reports.items()}
