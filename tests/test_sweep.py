@@ -149,6 +149,16 @@ def test_cross_plant_labels_name_only_what_the_points_on_a_beam_share():
     assert plant_labels([[pt("p", seed=1), pt("q", seed=2)], [pt("r", seed=1), pt("s", seed=2)]]) == ["beam 1", "beam 2"]
 
 
+def test_a_sweep_file_whose_stem_is_no_run_name_says_the_name_came_from_the_stem(tmp_path):
+    # "my sweep.yaml" without a name key: the message named a `name` key the file does not have
+    path = _write(tmp_path, "base: ../base/tiny.yaml\ngrid: {seed: [1]}\n", "my sweep.yaml")
+    with pytest.raises(ConfigError, match=r"name: .*got 'my sweep' \(without a name key, the sweep file's stem"):
+        sweep_grid.load_sweep(path)
+    named = _write(tmp_path, "name: 'a b'\nbase: ../base/tiny.yaml\ngrid: {seed: [1]}\n", "named.yaml")
+    with pytest.raises(ConfigError, match=r"got 'a b'$"):
+        sweep_grid.load_sweep(named)
+
+
 def test_the_local_cluster_has_no_more_workers_than_points_to_run():
     from flexid.sweep.runner import local_workers
 

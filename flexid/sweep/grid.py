@@ -258,7 +258,9 @@ def load_sweep(path: str | Path) -> Sweep:
         raise ConfigError(f"{path}: {unknown[0]}: unknown key (allowed: {', '.join(SWEEP_KEYS)})")
     name = doc.get("name", path.stem)
     if not isinstance(name, str) or not re.fullmatch(NAME_PATTERN, name):
-        raise ConfigError(f"{path}: name: must be letters, digits and _ . , = + - (not starting with . or -), got {name!r}")
+        source = "" if "name" in doc else " (without a name key, the sweep file's stem; add name: to choose another)"
+        raise ConfigError(f"{path}: name: must be letters, digits and _ . , = + - (not starting with . or -), "
+                          f"got {name!r}{source}")
     base_rel = doc.get("base")
     if not isinstance(base_rel, str) or not base_rel:
         raise ConfigError(f"{path}: base: required, the path of the config every point starts from (relative to the sweep file)")
