@@ -476,6 +476,16 @@ class Run:
         return self.document("evaluate", "report")[1]
 
     @property
+    def adapt_report(self) -> dict:
+        """``adapt/report.json`` as a dict (a config with ``adapt:``; docs/adaptive.md)."""
+        return self.document("adapt", "report")[0]
+
+    @property
+    def adapt_report_document(self) -> documents.AdaptReport:
+        """``adapt/report.json``, validated and typed (:class:`flexid.documents.AdaptReport`, the keys ``flexid show`` reads)."""
+        return self.document("adapt", "report")[1]
+
+    @property
     def report_md(self) -> str:
         """``evaluate/report.md``."""
         path = self.folder.path("evaluate", "report_md")

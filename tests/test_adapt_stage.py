@@ -76,6 +76,13 @@ def test_adapt_stage_writes_the_named_artifacts(tmp_path, update, update_at):
     dt = np.diff(cols["t"])
     assert np.allclose(dt, dt[0], rtol=1e-9) and np.array_equal(cols["log_time"], np.round(cols["t"] * 1e9))
     assert (folder / "report.md").exists() and (folder / "plots" / "tracked_mode.png").exists()
+    # flexid.api reads it as every other JSON artifact (docs/contract.md: each JSON artifact as a dict or document);
+    # it had no property for adapt/report.json
+    from flexid.api import open_run
+
+    run = open_run(folder.parent)
+    assert run.adapt_report == report
+    assert run.adapt_report_document.time_to_adapt_manoeuvres == report["time_to_adapt_manoeuvres"]
     assert report["adaptive"]["update"] == update
     assert (report["gain_schedule"] == []) == (update == "retune")  # re-tuning alone tunes no schedule
     if update_at == "manoeuvre_start":  # proposals only at the check at a move's start (2 s moves, 20 ms checks)
