@@ -248,6 +248,33 @@ def test_an_unstable_loops_step_metrics_are_not_samples_of_the_fd_spread():
     assert "| 0/3 | – | – |" in md and "e+36" not in md
 
 
+def test_an_unstable_loops_step_metrics_are_not_drawn_against_the_payload(tmp_path, monkeypatch):
+    """metrics_vs_payload.png drew every ok point's FD overshoot, settling time and cost, so a diverging loop's
+    finite numbers (6.3e36 %) became the median at its payload, which report.md leaves out. The rows the
+    figures get are the statistics' samples: an unstable loop's step metrics null, its stable flag kept."""
+    from types import SimpleNamespace
+
+    from flexid.plots import sweep as sweep_plots
+    from flexid.sweep.runner import _plots
+
+    rows = [{"point": f"p{i}", "simulate.payload_mass": m, "status": "ok", "ga.cost": 0.1, "ga.feasible": True,
+             "ga.fd.stable": stable, "ga.fd.overshoot_percent": ov, "ga.fd.settling_time": 2.0, "ga.fd.cost": 0.3}
+            for i, (m, stable, ov) in enumerate([(0.0, True, 1.0), (0.0, False, 6.3e36), (0.02, True, 3.0)])]
+    drawn = {}
+
+    def spy(rows_, optimizers, key, xlabel):
+        drawn["rows"] = rows_
+        return None
+
+    monkeypatch.setattr(sweep_plots, "metrics_against", spy)
+    _plots(tmp_path, SimpleNamespace(keys=["simulate.payload_mass"], grid={"simulate.payload_mass": [0.0, 0.02]}),
+           rows, None)
+    assert [r["ga.fd.overshoot_percent"] for r in drawn["rows"]] == [1.0, None, 3.0]
+    assert [r["ga.fd.cost"] for r in drawn["rows"]] == [0.3, None, 0.3]
+    assert [r["ga.fd.stable"] for r in drawn["rows"]] == [True, False, True] and drawn["rows"][1]["ga.cost"] == 0.1
+    assert rows[1]["ga.fd.overshoot_percent"] == 6.3e36  # summary.csv keeps what report.json says
+
+
 def test_rows_read_whatever_optimisers_result_json_holds():
     result = {"bounds": {"kp": [0, 1], "ki": [0, 1], "kd": [0, 1]}, "a": [0.1], "b": [0.2],
               "de": {"kp": 1.0, "ki": 2.0, "kd": 3.0, "b": 0.5, "cost": None, "feasible": False},

@@ -509,7 +509,7 @@ def _plots(root: Path, sweep: Sweep, rows: list[dict], cross: list[dict] | None)
         atomic_write_bytes(folder / name, buf.getvalue())
         out.append(name)
 
-    ok = [r for r in rows if r["status"] == "ok"]
+    ok = agg.as_samples([r for r in rows if r["status"] == "ok"])  # an unstable loop's metrics are not drawn
     if not ok:
         return out
     opts = agg.optimizers_of(rows[:1])

@@ -160,6 +160,22 @@ STATISTICS = {
 }
 
 
+def as_samples(rows: list[Mapping]) -> list[dict]:
+    """``rows`` with every step metric of an unstable loop null (``<opt>.<plant>.<metric>`` where
+    ``<opt>.<plant>.stable`` is false): those are the finite numbers of a growing response (overshoot ~1e36 %
+    on the paper config's FD beam), not samples of the metric. What the statistics and the figures count."""
+    out = []
+    for r in rows:
+        row = dict(r)
+        for col in r:
+            parts = col.split(".")
+            if len(parts) == 3 and parts[2] in METRICS and parts[2] != "stable" \
+                    and r.get(f"{parts[0]}.{parts[1]}.stable") is False:
+                row[col] = None
+        out.append(row)
+    return out
+
+
 def group_keys(grid_keys: list[str]) -> list[str]:
     """The grid keys statistics are grouped by: every key except the seed (seeds are the samples)."""
     return [k for k in grid_keys if k != "seed"]
@@ -175,7 +191,7 @@ def statistics(rows: list[Mapping], grid_keys: list[str]) -> list[dict]:
     list of dict
         ``{"optimizer", "group": {key: value}, "points", "<stat>": spread or rate}``.
     """
-    ok = [r for r in rows if r.get("status") == "ok"]
+    ok = as_samples([r for r in rows if r.get("status") == "ok"])
     gkeys = group_keys(grid_keys)
     opts = optimizers_of(ok)
     groups: dict[str, tuple[dict, list]] = {}
@@ -187,11 +203,7 @@ def statistics(rows: list[Mapping], grid_keys: list[str]) -> list[dict]:
         for g, members in groups.values():
             entry: dict = {"optimizer": opt, "group": g, "points": len(members)}
             for suffix, kind in STATISTICS.items():
-                vals = [m.get(f"{opt}.{suffix}") for m in members]
-                if kind == "spread" and suffix.count(".") == 1:  # a step metric on a plant
-                    # an unstable loop's are those of a growing response: not samples (non-finite)
-                    plant = suffix.split(".")[0]
-                    vals = [None if m.get(f"{opt}.{plant}.stable") is False else v for m, v in zip(members, vals)]
+                vals = [m.get(f"{opt}.{suffix}") for m in members]  # an unstable loop's metrics: null (as_samples)
                 entry[suffix] = spread(vals) if kind == "spread" else rate(vals)
             out.append(entry)
     return out
