@@ -159,6 +159,16 @@ def test_a_sweep_file_whose_stem_is_no_run_name_says_the_name_came_from_the_stem
         sweep_grid.load_sweep(named)
 
 
+def test_a_sweep_named_like_a_run_in_the_runs_folder_exits_2_before_anything_is_written(tmp_path):
+    # runs/tiny2x2 is a run (stage folders): the sweep wrote its point folders, summary and plots among them, and
+    # `flexid runs` then listed the run and hid the points
+    run = tmp_path / "out" / "tiny2x2"
+    (run / "simulate").mkdir(parents=True)
+    res = _cli("sweep", str(_write(tmp_path)), "--runs-dir", str(tmp_path / "out"))
+    assert res.exit_code == 2 and "a run's folder" in res.output and "Traceback" not in res.output
+    assert sorted(p.name for p in run.iterdir()) == ["simulate"]
+
+
 def test_the_local_cluster_has_no_more_workers_than_points_to_run():
     from flexid.sweep.runner import local_workers
 

@@ -256,6 +256,12 @@ def run_sweep(sweep: Sweep, runs_dir: Path, *, scheduler: str | None = None, wor
         local_workers(workers, len(sweep.points), available_cpus())  # a request the machine cannot hold: before anything
     say = (lambda *_: None) if quiet else echo
     root = (Path(runs_dir) / sweep.name).resolve()
+    from flexid.api import is_run_folder
+
+    if is_run_folder(root):  # its points, summary and plots would land among that run's stage folders
+        raise UserError(f"{root}: a run's folder (it holds stage folders), not a sweep's: the sweep would write its "
+                        f"points and summary among them; give the sweep another name (name: in {sweep.path}) or "
+                        f"another --runs-dir")
     tally = Tally(len(sweep.points), root=root, started=time.time() - 0.05, ids=tuple(p.id for p in sweep.points))
     try:
         # one sweep at a time in a sweep folder (the points' own folders are locked by their runs)
