@@ -794,3 +794,22 @@ def test_a_mode_listed_twice_in_tune_shaper_is_warned_about_by_its_key():
     found = warnings([1, 1, 3])
     assert len(found) == 1 and found[0].startswith("tune.shaper.modes: mode 1 listed more than once, got [1, 1, 3]")
     assert warnings([1, 2, 3]) == []
+
+
+def test_an_lp_design_too_large_for_memory_is_refused_before_it_is_allocated():
+    """A 1 Hz and a 60 Hz mode on [0.5, 2] at 4 ms: the doubling's trials grow as f_high × N² (tens of GB at
+    N = 2000, the 8 s horizon), and the design ended in a MemoryError (exit 1) or the machine's swap. It is a
+    ValueError (exit 2 through build_shaper's key) naming the size, before the trial's matrices exist."""
+    import tracemalloc
+
+    from flexid.control.shaper_lp import MAX_LP_BYTES
+    from flexid.control.shaping import design_grid_shaper
+
+    tracemalloc.start()
+    with pytest.raises(ValueError, match=r"no shaper of at most 129 samples \(0\.512 s\) .* the next trial \(257 samples\) "
+                                         r"needs .* GiB \(at most 1\): narrow the bands"):
+        design_grid_shaper(["lp", "lp"], [1.0, 60.0], [0.0, 0.0], 0.01, 0.004, bands=[[0.5, 2.0], [0.5, 2.0]],
+                           max_samples=2000)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < MAX_LP_BYTES / 2  # the trials that ran (N ≤ 128: 0.3 GB) were allowed; the 2 GiB one never started

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["LPShaper", "lp_shaper", "band_residual", "DIRECTIONS", "PHASE_STEP", "REFINE"]
+__all__ = ["LPShaper", "lp_shaper", "band_residual", "DIRECTIONS", "PHASE_STEP", "REFINE", "MAX_LP_BYTES"]
 
 #: sides of the polygon bounding |Σ A c| (its circumradius is s: |·| ≤ s exactly at the samples)
 DIRECTIONS = 16
@@ -36,6 +36,10 @@ PHASE_STEP = 0.2
 REFINE = 32
 #: cutting-plane rounds per LP (points of the finer grid above s added each round)
 ROUNDS = 6
+#: the most memory one trial's matrices may take, bytes (:func:`_lp_bytes`). It grows as the highest band
+#: frequency × N²: a 1 Hz and a 60 Hz mode on [0.5, 2] at 4 ms (N up to 2000) asked for tens of GB and ended in a
+#: MemoryError (or the machine's swap); the shipped bands take 3 MB
+MAX_LP_BYTES = 2**30
 
 
 @dataclass(frozen=True)
@@ -111,6 +115,19 @@ def _solve(N: int, dt: float, modes, directions: int, limit: float, proof: bool 
     return s, a
 
 
+def _lp_bytes(N: int, dt: float, modes) -> int:
+    """The peak memory (bytes) of the LP of (S6) for N + 1 samples (:data:`MAX_LP_BYTES`), before its cutting planes.
+
+    Per impulse: the check grid's terms (REFINE × the sampled ω of every mode; complex, with their real and complex
+    temporaries: 40 B each) and the constraint rows (DIRECTIONS per sampled ω: the complex products, their real
+    parts, the stacked ``A_ub`` and the solver's sparse copy, ~96 B each).
+    """
+    t_N = N * dt
+    points = sum(_omegas(f, band, t_N).size for f, _, band in modes)
+    fine = sum(_omegas(f, band, t_N, REFINE).size for f, _, band in modes)
+    return (N + 2) * (40 * fine + 96 * DIRECTIONS * points)
+
+
 def _trimmed(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Samples with an amplitude above 1e-12 of the largest (the solver's zeros), shifted to start at 0,
     renormalised to sum 1 (V moves by ≤ 1e-12 per dropped impulse)."""
@@ -153,6 +170,11 @@ def lp_shaper(frequencies_hz, dampings, bands, tolerance: float, time_step: floa
     lo, hi, best = 0, 1, None  # N = 0 (one impulse) leaves V = 1; double N until one meets the limit
     while best is None:
         hi = min(hi, last)
+        if (need := _lp_bytes(hi, time_step, modes)) > MAX_LP_BYTES:
+            raise ValueError(f"no shaper of at most {lo + 1} samples ({lo * time_step:g} s) keeps the residual vibration "
+                             f"≤ {tolerance:g} on the bands {[list(b) for *_, b in modes]}, and the next trial ({hi + 1} "
+                             f"samples) needs {need / 2**30:.3g} GiB (at most {MAX_LP_BYTES / 2**30:g}): narrow the "
+                             f"bands, raise tolerance, or shape the highest modes by a closed-form kind (kinds: [lp, zvd])")
         best = check(hi) if hi >= 1 else None
         if best is None and hi >= last:
             raise ValueError(f"no shaper of at most {max_samples} samples ({last * time_step:g} s) keeps the residual "
