@@ -76,6 +76,13 @@ def test_adapt_stage_writes_the_named_artifacts(tmp_path, update, update_at):
     dt = np.diff(cols["t"])
     assert np.allclose(dt, dt[0], rtol=1e-9) and np.array_equal(cols["log_time"], np.round(cols["t"] * 1e9))
     assert (folder / "report.md").exists() and (folder / "plots" / "tracked_mode.png").exists()
+    # flexid.api reads it as every other JSON artifact (docs/contract.md: each JSON artifact as a dict or document);
+    # it had no property for adapt/report.json
+    from flexid.api import open_run
+
+    run = open_run(folder.parent)
+    assert run.adapt_report == report
+    assert run.adapt_report_document.time_to_adapt_manoeuvres == report["time_to_adapt_manoeuvres"]
     assert report["adaptive"]["update"] == update
     assert (report["gain_schedule"] == []) == (update == "retune")  # re-tuning alone tunes no schedule
     if update_at == "manoeuvre_start":  # proposals only at the check at a move's start (2 s moves, 20 ms checks)
@@ -162,6 +169,20 @@ def test_a_residual_window_past_the_move_is_a_config_error(tmp_path):
     proc = flexid_cli("run", "w.yaml", "--runs-dir", "runs", "--quiet", cwd=tmp_path, timeout=300)
     assert proc.returncode == 2, proc.stderr
     assert "w.yaml" in proc.stderr and "adapt.residual_after" in proc.stderr and "Traceback" not in proc.stderr
+    assert not (tmp_path / "runs" / "small_adapt" / "adapt").exists()  # nothing half-written
+
+
+@pytest.mark.parametrize("time", [0.0, 6.001, 7.5])
+def test_a_payload_change_without_a_move_before_or_after_it_is_a_config_error(tmp_path, time):
+    # 4 moves of 2 s at 1 ms start at 0, 2, 4 and 6 s: a change at 0 s left no move before it (residual_before_change
+    # null, time to adapt "none"), one after 6 s (sample 6001, in the last move) no move after it (must_show "–");
+    # both ran and reported "none within the run's moves" as if the loop had failed to adapt
+    text = ADAPT_CONFIG.replace("payload_change: {time: 3.9, mass: 0.04}", f"payload_change: {{time: {time}, mass: 0.04}}")
+    (tmp_path / "c.yaml").write_text(text)
+    proc = flexid_cli("run", "c.yaml", "--runs-dir", "runs", "--quiet", cwd=tmp_path, timeout=300)
+    assert proc.returncode == 2, proc.stderr
+    assert "c.yaml" in proc.stderr and "adapt.payload_change.time" in proc.stderr and "(6 s of the 8 s" in proc.stderr
+    assert "Traceback" not in proc.stderr
     assert not (tmp_path / "runs" / "small_adapt" / "adapt").exists()  # nothing half-written
 
 

@@ -115,6 +115,68 @@ def test_workers_with_a_scheduler_is_a_usage_error(tmp_path):
     assert res.exit_code == 2 and "--workers sizes the local cluster" in res.output
 
 
+def test_more_workers_than_the_machine_can_hold_exit_2_before_anything_starts(tmp_path, monkeypatch):
+    """--workers 1000000 started a LocalCluster of a million processes (minutes of CPU before the first
+    point, deaf to SIGTERM while the cluster starts); it is refused, and nothing is written."""
+    import flexid.threads
+
+    monkeypatch.setattr(flexid.threads, "available_cpus", lambda: 2)
+    res = _cli("sweep", str(_write(tmp_path)), "--workers", "9", "--runs-dir", str(tmp_path / "out"))
+    assert res.exit_code == 2 and "--workers 9: at most 8 (4 per CPU" in res.output and "Traceback" not in res.output
+    assert not (tmp_path / "out").exists()
+
+
+def test_cross_plant_labels_name_only_what_the_points_on_a_beam_share():
+    """A cross table row is the beam a controller was tuned on. Labelled by the first point's simulate.* values
+    (or its id), a grid of seed × identify.decimate (one beam) said "tuned on seed=1,identify.decimate=5" for the
+    controllers of all four points; a noise grid named one noise value for a beam every noise value shares."""
+    from flexid.sweep.grid import Point
+    from flexid.sweep.runner import plant_labels
+
+    def pt(pid, **values):
+        return Point(values={k.replace("__", "."): v for k, v in values.items()}, id=pid, data={}, error=None)
+
+    one_beam = [[pt("seed=1,identify.decimate=5", seed=1, identify__decimate=5),
+                 pt("seed=2,identify.decimate=4", seed=2, identify__decimate=4)]]
+    assert plant_labels(one_beam) == ["beam"]
+    payload = [[pt("a", seed=1, simulate__payload_mass=0.0), pt("b", seed=2, simulate__payload_mass=0.0)],
+               [pt("c", seed=1, simulate__payload_mass=0.01), pt("d", seed=2, simulate__payload_mass=0.01)]]
+    assert plant_labels(payload) == ["simulate.payload_mass=0.0", "simulate.payload_mass=0.01"]  # as before
+    noise = [[pt("n1", simulate__output_noise_std=0.001, simulate__payload_mass=0.0),
+              pt("n2", simulate__output_noise_std=0.002, simulate__payload_mass=0.0)]]
+    assert plant_labels(noise) == ["simulate.payload_mass=0.0"]
+    assert plant_labels([[pt("x", seed=1)], [pt("y", seed=2)]]) == ["x", "y"]  # a beam of one point: its id
+    assert plant_labels([[pt("p", seed=1), pt("q", seed=2)], [pt("r", seed=1), pt("s", seed=2)]]) == ["beam 1", "beam 2"]
+
+
+def test_a_sweep_file_whose_stem_is_no_run_name_says_the_name_came_from_the_stem(tmp_path):
+    # "my sweep.yaml" without a name key: the message named a `name` key the file does not have
+    path = _write(tmp_path, "base: ../base/tiny.yaml\ngrid: {seed: [1]}\n", "my sweep.yaml")
+    with pytest.raises(ConfigError, match=r"name: .*got 'my sweep' \(without a name key, the sweep file's stem"):
+        sweep_grid.load_sweep(path)
+    named = _write(tmp_path, "name: 'a b'\nbase: ../base/tiny.yaml\ngrid: {seed: [1]}\n", "named.yaml")
+    with pytest.raises(ConfigError, match=r"got 'a b'$"):
+        sweep_grid.load_sweep(named)
+
+
+def test_a_sweep_named_like_a_run_in_the_runs_folder_exits_2_before_anything_is_written(tmp_path):
+    # runs/tiny2x2 is a run (stage folders): the sweep wrote its point folders, summary and plots among them, and
+    # `flexid runs` then listed the run and hid the points
+    run = tmp_path / "out" / "tiny2x2"
+    (run / "simulate").mkdir(parents=True)
+    res = _cli("sweep", str(_write(tmp_path)), "--runs-dir", str(tmp_path / "out"))
+    assert res.exit_code == 2 and "a run's folder" in res.output and "Traceback" not in res.output
+    assert sorted(p.name for p in run.iterdir()) == ["simulate"]
+
+
+def test_the_local_cluster_has_no_more_workers_than_points_to_run():
+    from flexid.sweep.runner import local_workers
+
+    assert local_workers(None, 10, 2) == 2  # one per CPU
+    assert local_workers(None, 1, 2) == 1  # a worker without a point only costs its start-up
+    assert local_workers(8, 3, 2) == 3 and local_workers(8, 20, 2) == 8 and local_workers(1, 20, 2) == 1
+
+
 def test_a_sweep_folder_in_use_exits_2_before_anything_runs(tmp_path):
     from flexid.store.folder import RunFolder
 
@@ -194,6 +256,33 @@ def test_an_unstable_loops_step_metrics_are_not_samples_of_the_fd_spread():
         r.update({"ga.fd.stable": False})
     md = agg.render_report("t", {"seed": [1, 2, 3]}, rows, agg.statistics(rows, ["seed"]), [])
     assert "| 0/3 | – | – |" in md and "e+36" not in md
+
+
+def test_an_unstable_loops_step_metrics_are_not_drawn_against_the_payload(tmp_path, monkeypatch):
+    """metrics_vs_payload.png drew every ok point's FD overshoot, settling time and cost, so a diverging loop's
+    finite numbers (6.3e36 %) became the median at its payload, which report.md leaves out. The rows the
+    figures get are the statistics' samples: an unstable loop's step metrics null, its stable flag kept."""
+    from types import SimpleNamespace
+
+    from flexid.plots import sweep as sweep_plots
+    from flexid.sweep.runner import _plots
+
+    rows = [{"point": f"p{i}", "simulate.payload_mass": m, "status": "ok", "ga.cost": 0.1, "ga.feasible": True,
+             "ga.fd.stable": stable, "ga.fd.overshoot_percent": ov, "ga.fd.settling_time": 2.0, "ga.fd.cost": 0.3}
+            for i, (m, stable, ov) in enumerate([(0.0, True, 1.0), (0.0, False, 6.3e36), (0.02, True, 3.0)])]
+    drawn = {}
+
+    def spy(rows_, optimizers, key, xlabel):
+        drawn["rows"] = rows_
+        return None
+
+    monkeypatch.setattr(sweep_plots, "metrics_against", spy)
+    _plots(tmp_path, SimpleNamespace(keys=["simulate.payload_mass"], grid={"simulate.payload_mass": [0.0, 0.02]}),
+           rows, None)
+    assert [r["ga.fd.overshoot_percent"] for r in drawn["rows"]] == [1.0, None, 3.0]
+    assert [r["ga.fd.cost"] for r in drawn["rows"]] == [0.3, None, 0.3]
+    assert [r["ga.fd.stable"] for r in drawn["rows"]] == [True, False, True] and drawn["rows"][1]["ga.cost"] == 0.1
+    assert rows[1]["ga.fd.overshoot_percent"] == 6.3e36  # summary.csv keeps what report.json says
 
 
 def test_rows_read_whatever_optimisers_result_json_holds():

@@ -84,6 +84,10 @@ def run(ctx: StageContext) -> None:
     adaptive = run_scenario(setup.scenario, setup.design0, adaptation)
     t2 = time.perf_counter()
     rest = _rest_check(ctx, setup, adaptation)
+    for what, lost in (("the adaptive run", adaptive.estimator_lost_at), ("the rest check", rest.get("estimator_lost_at"))):
+        if lost is not None:
+            ctx.warn(f"adapt: in {what} the RLS's covariance wound up past double precision at {lost:g} s (no mode "
+                     f"tracked after it); adapt.max_covariance bounds it (null: plain forgetting, unbounded at rest)")
     report = _report(ctx, setup, fixed, adaptive, rest, table, (t1 - t0, t2 - t1))
     inputs = [ctx.run.path(s, k) for s, k in (("simulate", "summary"), ("identify", "model"), ("tune", "result"))]
     with ctx.output(STAGE, inputs) as out:
@@ -177,9 +181,14 @@ def _manoeuvres(ctx: StageContext, targets: np.ndarray, Ts: float) -> tuple[np.n
         raise ConfigError(f"{where}: adapt.rest_duration: {cfg.rest_duration:g} s is {rest} samples of Ts = {Ts:g} s, "
                           f"fewer than one mode check (adapt.mode_every: {cfg.mode_every}); use at least "
                           f"{cfg.mode_every * Ts:g} s, or 0 for no rest check")
-    if not cfg.payload_change.time < r.size * Ts:
-        raise ConfigError(f"{where}: adapt.payload_change.time: {cfg.payload_change.time:g} s is not within "
-                          f"the {r.size * Ts:g} s of the manoeuvres (adapt.manoeuvres × adapt.manoeuvre_duration)")
+    change = round(cfg.payload_change.time / Ts)  # the sample of the change (PayloadSchedule.change_samples)
+    if not 0 < change <= starts[-1]:
+        # a move must start before the change (the level residual_before_change is measured on) and one at or after
+        # it (time_to_adapt_manoeuvres counts those): at 0 s, or in the last move, they reported "none" for want of one
+        raise ConfigError(f"{where}: adapt.payload_change.time: {cfg.payload_change.time:g} s must be after the first "
+                          f"move's start (0 s) and at or before the last move's start ({starts[-1] * Ts:g} s of the "
+                          f"{r.size * Ts:g} s of adapt.manoeuvres × adapt.manoeuvre_duration, at Ts = {Ts:g} s), so "
+                          f"that the moves before and after the change can be compared")
     last = int(round(cfg.manoeuvre_duration / Ts)) - 1  # a move's last sample, counted from its start
     if residual_start(cfg.residual_after, Ts) > last:
         raise ConfigError(f"{where}: adapt.residual_after: {cfg.residual_after:g} s leaves no sample of "
@@ -320,6 +329,7 @@ def _rest_check(ctx: StageContext, setup: Setup, adaptation: Adaptation) -> dict
         "tracked_first_mode_hz": {"min": float(min(freqs)) if freqs else None, "max": float(max(freqs)) if freqs else None},
         "updates": len(rec.updates),
         "bounded": bool(np.all(np.isfinite(rec.trace_P)) and np.isfinite(dtheta).all()),
+        "estimator_lost_at": rec.estimator_lost_at,
     }
 
 

@@ -27,6 +27,7 @@ import os
 import sys
 import time
 import traceback
+from collections import Counter
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -126,6 +127,25 @@ def write_config(path: Path, text: str) -> None:
         atomic_write_bytes(path, data)
 
 
+#: most local worker processes per CPU this process may use: the points are CPU-bound, so more processes than
+#: cores only share them (and each costs its memory and start-up); ``--workers 1000000`` tried to start that many
+MAX_WORKERS_PER_CPU = 4
+
+
+def local_workers(requested: int | None, points: int, cpus: int) -> int:
+    """Worker processes of the local cluster for ``points`` points to run on ``cpus`` CPUs.
+
+    ``requested`` (``--workers``; None: one per CPU), never more than the points to run (a worker
+    without a point only costs its start-up), at least 1. :class:`UserError` (exit 2) for a request
+    above :data:`MAX_WORKERS_PER_CPU` × ``cpus``.
+    """
+    limit = MAX_WORKERS_PER_CPU * cpus
+    if requested is not None and requested > limit:
+        raise UserError(f"--workers {requested}: at most {limit} ({MAX_WORKERS_PER_CPU} per CPU this process may use, "
+                        f"{cpus} here): the points are CPU-bound, more processes than cores only share them")
+    return max(1, min(requested or cpus, points))
+
+
 def _client(scheduler: str | None, workers: int | None, dashboard: bool):
     """A dask client: to ``scheduler`` if given, else to a new LocalCluster of worker processes."""
     from distributed import Client, LocalCluster
@@ -145,7 +165,7 @@ def _client(scheduler: str | None, workers: int | None, dashboard: bool):
     # without the dashboard the scheduler still serves its health routes: on a free port, not 8787
     http = {"dashboard_address": ":8787"} if dashboard else {"scheduler_kwargs": {"dashboard": False, "dashboard_address": ":0"}}
     spawn = worker_environ(os.environ, dask.config.get("distributed.nanny.pre-spawn-environ", None) or {})
-    workers = workers or available_cpus()
+    workers = workers or available_cpus()  # sized by local_workers; None: one per CPU
     # each worker's share of the cores for RobustCost's plant threads, unless the user chose (flexid.threads)
     spawn[PLANT_THREADS_VARIABLE] = os.environ.get(PLANT_THREADS_VARIABLE, str(max(1, available_cpus() // workers)))
     with dask.config.set({"distributed.nanny.pre-spawn-environ": spawn}):
@@ -230,8 +250,18 @@ def run_sweep(sweep: Sweep, runs_dir: Path, *, scheduler: str | None = None, wor
     """
     if scheduler and workers:
         raise UserError("--workers sizes the local cluster; with --scheduler the cluster's own workers run the points")
+    if not scheduler:
+        from flexid.threads import available_cpus
+
+        local_workers(workers, len(sweep.points), available_cpus())  # a request the machine cannot hold: before anything
     say = (lambda *_: None) if quiet else echo
     root = (Path(runs_dir) / sweep.name).resolve()
+    from flexid.api import is_run_folder
+
+    if is_run_folder(root):  # its points, summary and plots would land among that run's stage folders
+        raise UserError(f"{root}: a run's folder (it holds stage folders), not a sweep's: the sweep would write its "
+                        f"points and summary among them; give the sweep another name (name: in {sweep.path}) or "
+                        f"another --runs-dir")
     tally = Tally(len(sweep.points), root=root, started=time.time() - 0.05, ids=tuple(p.id for p in sweep.points))
     try:
         # one sweep at a time in a sweep folder (the points' own folders are locked by their runs)
@@ -338,6 +368,10 @@ def _on_cluster(sweep: Sweep, root: Path, todo: list[Point], scheduler: str | No
     # the dashboard's pages need bokeh (the "dashboard" extra); a remote scheduler serves its own
     dashboard = tty and (scheduler is not None or importlib.util.find_spec("bokeh") is not None)
     cross = None
+    if not scheduler:
+        from flexid.threads import available_cpus
+
+        workers = local_workers(workers, len(todo), available_cpus())
     with _dask(scheduler, workers, dashboard) as client:  # closed (client, then cluster) on any way out
         timings["cluster"] = time.perf_counter() - t0
         if dashboard:
@@ -382,9 +416,28 @@ def _run_locked(sweep: Sweep, root: Path, scheduler: str | None, workers: int | 
     return SweepOutcome(root=root, points=ordered, rows=rows, exit_code=code, timings=timings)
 
 
-def _plant_label(p: Point) -> str:
-    sim = {k: v for k, v in p.values.items() if k.startswith("simulate.")}
-    return ",".join(f"{k}={format_value(v)}" for k, v in sim.items()) or p.id
+def plant_labels(groups: list[list[Point]]) -> list[str]:
+    """A label per FD beam of the sweep (``groups``: the points on each beam, one list per beam), unique.
+
+    The ``simulate.*`` grid values every point on the beam shares (``simulate.payload_mass=0.02``); a beam
+    of one point without them is named by its point id; a beam that the points share with no such value
+    (a grid of seeds or identify/tune keys: one beam) is ``beam`` (``beam 1``, ``beam 2``, … if more are). The
+    first point's values alone had named a beam shared by points of other values (``tuned on seed=1`` for a
+    controller tuned at seed 2).
+    """
+    labels = []
+    for group in groups:
+        first = group[0].values
+        common = {k: v for k, v in first.items() if (k == "simulate" or k.startswith("simulate."))
+                  and all(q.values.get(k) == v for q in group)}
+        label = ",".join(f"{k}={format_value(v)}" for k, v in common.items())
+        labels.append(label or (group[0].id if len(group) == 1 else "beam"))
+    counts, seen = Counter(labels), Counter()
+    for i, label in enumerate(labels):
+        seen[label] += 1
+        if counts[label] > 1:
+            labels[i] = f"{label} {seen[label]}"
+    return labels
 
 
 def _cross(client, sweep: Sweep, root: Path, outcomes: dict) -> list[dict]:
@@ -392,8 +445,8 @@ def _cross(client, sweep: Sweep, root: Path, outcomes: dict) -> list[dict]:
     from flexid.sweep.cross import cross_point, plant_key
 
     ok = [p for p in sweep.points if outcomes[p.id].status == "ok"]
-    plants: dict[bytes, tuple[str, dict]] = {}
-    label_of: dict[str, str] = {}
+    beams: dict[bytes, tuple[dict, list[Point]]] = {}  # plant key -> (summary.json, the points on that beam)
+    beam_of: dict[str, bytes] = {}
     reports: dict[str, dict] = {}
     shapers: dict[str, dict | None] = {}  # tune.shaper, on the reference of the controller as evaluated
     for p in ok:
@@ -401,13 +454,14 @@ def _cross(client, sweep: Sweep, root: Path, outcomes: dict) -> list[dict]:
         report = _read_artifact(root, p.id, "evaluate", "report")
         if not isinstance(summary, dict) or not isinstance(report, dict):
             continue
-        key = plant_key(summary)
-        plants.setdefault(key, (_plant_label(p), summary))
-        label_of[p.id] = plants[key][0]
+        beam_of[p.id] = key = plant_key(summary)
+        beams.setdefault(key, (summary, []))[1].append(p)
         reports[p.id] = report
         result = _read_artifact(root, p.id, "tune", "result")
         shapers[p.id] = result.get("shaper") if isinstance(result, dict) else None
-    plant_list = list(plants.values())
+    names = dict(zip(beams, plant_labels([group for _, group in beams.values()])))
+    label_of = {pid: names[key] for pid, key in beam_of.items()}
+    plant_list = [(names[key], summary) for key, (summary, _) in beams.items()]
     futures = {pid: client.submit(cross_point, pid, label_of[pid], report, str(root / pid / CONFIG), plant_list,
                                   shapers[pid], pure=False)
                for pid, report in reports.items()}
@@ -461,7 +515,7 @@ def _plots(root: Path, sweep: Sweep, rows: list[dict], cross: list[dict] | None)
         atomic_write_bytes(folder / name, buf.getvalue())
         out.append(name)
 
-    ok = [r for r in rows if r["status"] == "ok"]
+    ok = agg.as_samples([r for r in rows if r["status"] == "ok"])  # an unstable loop's metrics are not drawn
     if not ok:
         return out
     opts = agg.optimizers_of(rows[:1])
