@@ -431,18 +431,18 @@ class OpenLoop(Document):  # report.json open_loop: one entry per FD beam
 
 
 class Band(Document):
-    band: list[Metric]  # true/design frequency, low and high
+    band: list[Computed]  # true/design frequency, low and high (null: no edge within the ratios searched)
     duration: float  # s
 
 
 class Measured(Document):
     ratios: list[float]
-    residual_ratio: list[Metric]
+    residual_ratio: list[Computed]  # null: no unshaped residual to divide by (a manoeuvre of zero torque)
 
 
 class ShaperRobustness(Document):
     level: float
-    band: list[Metric]
+    band: list[Computed]
     kinds: dict[str, Band]
     measured: Measured
     definition: str

@@ -5,6 +5,7 @@ by a shaped step (closed form and scipy.signal.lsim)."""
 from __future__ import annotations
 
 import cmath
+import json
 import math
 
 import numpy as np
@@ -616,6 +617,26 @@ def test_an_open_loop_that_ends_before_the_shaped_manoeuvre_exits_2(small_run, t
     assert "evaluate.open_loop.duration: 0.4 s leaves no free vibration" in proc.stderr, proc.stderr
     assert "Traceback" not in proc.stderr
     assert (run.root / "evaluate" / "report.json").read_bytes() == before
+
+
+@pytest.mark.parametrize("shaper, amplitude, null", [
+    ("{kinds: [zvd], frequencies_hz: [13.0], damping: 0.99}", 0.3, "band"),  # EI alone has no band edge there
+    ("{kinds: [zv], frequencies_hz: [13.0]}", 0.0, "residual_ratio"),  # no unshaped residual to divide by
+])
+def test_an_open_loop_robustness_without_a_number_is_written_null(small_run, tmp_path, shaper, amplitude, null):
+    """A band edge that no ratio reaches, and a residual ratio of a zero-torque manoeuvre (0/0), are not numbers:
+    report.json's shaper_robustness refused them (pydantic 'Input should be a finite number', exit 1); they are
+    written null, as the other non-finite figures of report.json are (helper-62's reproductions)."""
+    run = _with(small_run.copy(tmp_path), evaluate_extra=(
+        f"  open_loop: {{duration: 2.0, torque: {{kind: bang_bang, amplitude: {amplitude}, start: 0.1, width: 0.275}},\n"
+        f"              shaper: {shaper}}}\n"))
+    proc = _cli(run, "evaluate")
+    assert proc.returncode == 0, proc.stderr
+    sr = json.loads((run.root / "evaluate" / "report.json").read_text())["shaper_robustness"]
+    if null == "band":
+        assert sr["kinds"]["ei"]["band"] == [None, None] and None not in sr["kinds"]["zvd"]["band"]
+    else:
+        assert sr["measured"]["residual_ratio"] == [None] * len(sr["measured"]["ratios"])
 
 
 @pytest.fixture(scope="module")
