@@ -221,6 +221,19 @@ def test_an_infeasible_tuned_controller_is_said_and_reported_so(tmp_path):
     assert "warning: adapt: tune's de controller, where the fixed and the adaptive loops start, does not meet" in proc.stderr
 
 
+def test_a_tune_shaper_the_loops_do_not_use_is_said(tmp_path):
+    """Both loops shape their reference with adapt's shaper at the first mode (docs/adaptive.md), so with a
+    tune.shaper the fixed loop runs tune's gains on another step than they were tuned on: said on stderr."""
+    text = ADAPT_CONFIG.replace("  de: {population: 8, generations: 4}\n",
+                                "  de: {population: 8, generations: 4}\n  shaper: {kinds: [zv], modes: [1]}\n")
+    (tmp_path / "s.yaml").write_text(text)
+    proc = flexid_cli("run", "s.yaml", "--runs-dir", "runs", "--quiet", cwd=tmp_path, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    f = json.loads((tmp_path / "runs" / "small_adapt" / "tune" / "result.json").read_text())["shaper"]["modes"][0]
+    assert (f"warning: adapt: the fixed and the adaptive loops shape the reference with adapt's shaper (zvd at the "
+            f"tracked first mode), not with tune.shaper (zv at {f['frequency_hz']:.4g} Hz)") in proc.stderr, proc.stderr
+
+
 def test_show_gives_adapt_s_headline_and_names_an_unreadable_report(tmp_path):
     """flexid show reads adapt/report.json as its document: the updates, both loops' stability and the must-show
     texts from the report; one that is not its document under a manifest matching it (the adaptive loop lost its

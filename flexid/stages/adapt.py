@@ -105,9 +105,22 @@ def prepare(ctx: StageContext) -> tuple[Setup, Adaptation, list[dict]]:
     from the documents of identify, tune and simulate."""
     model, result = ctx.read_document("identify", "model"), ctx.read_document("tune", "result")
     setup = _setup(ctx, model, result, ctx.read_document("simulate", "summary"))
+    _note_tune_shaper(ctx, result)
     # the schedule is tuned only where it is used (update: schedule | both); re-tuning alone needs none
     sched, table = (None, []) if ctx.config.adapt.update == "retune" else _gain_schedule(ctx, setup, model)
     return setup, _adaptation(ctx, setup, sched), table
+
+
+def _note_tune_shaper(ctx: StageContext, result: Result) -> None:
+    """Warn when tune had a shaper: both loops shape their reference with adapt's (docs/adaptive.md), so the fixed
+    loop is tune's gains on another step than the one they were tuned on."""
+    if result.shaper is None:
+        return
+    cfg = ctx.config.adapt
+    tuned = " × ".join(f"{m.kind} at {m.frequency_hz:.4g} Hz" for m in result.shaper.modes)
+    own = f"{cfg.shaper_kind} at the tracked first mode" if cfg.shaper else "none, adapt.shaper: false"
+    ctx.warn(f"adapt: the fixed and the adaptive loops shape the reference with adapt's shaper ({own}), not with "
+             f"tune.shaper ({tuned}): the fixed loop is tune's gains on a step they were not tuned on")
 
 
 def _setup(ctx: StageContext, model: Model, result: Result, summary: Summary) -> Setup:
