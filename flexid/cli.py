@@ -96,6 +96,9 @@ def _context(config_path: Path, runs_dir: Path, quiet: bool, plot_worker=None, p
 
     config, text = load_config(config_path)
     run = RunFolder(runs_dir, config.name, config_path, default_runs_dir=(runs_dir == DEFAULT_RUNS_DIR))
+    if run.holds_a_sweep():  # its stages would land among the sweep's points (and `flexid runs` list them as a run)
+        raise ConfigError(f"{config_path}: name: {config.name!r}: {run.root} is a sweep's folder (flexid sweep), not a "
+                          f"run's; give the config another name or another --runs-dir")
     return StageContext(config=config, config_text=text, run=run, quiet=quiet, plot_worker=plot_worker,
                         plot_format=plot_format)
 

@@ -169,6 +169,19 @@ def test_a_sweep_named_like_a_run_in_the_runs_folder_exits_2_before_anything_is_
     assert sorted(p.name for p in run.iterdir()) == ["simulate"]
 
 
+def test_a_run_named_like_a_sweep_in_the_runs_folder_exits_2_before_anything_is_written(tmp_path):
+    """The other way round: runs/tiny2x2 is a sweep (a point folder with its sweep.log) and a config named tiny2x2
+    wrote simulate/ among the sweep's points (helper-62's reproduction)."""
+    sweep = tmp_path / "out" / "tiny2x2"
+    (sweep / "p000").mkdir(parents=True)
+    (sweep / "p000" / "sweep.log").write_text("simulate: ran\n")
+    config = tmp_path / "tiny2x2.yaml"
+    config.write_text("name: tiny2x2\nsimulate: {sections: 4, duration: 0.05}\n")
+    res = _cli("simulate", str(config), "--runs-dir", str(tmp_path / "out"), "--quiet")
+    assert res.exit_code == 2 and "is a sweep's folder (flexid sweep), not a run's" in res.output, res.output
+    assert "Traceback" not in res.output and sorted(p.name for p in sweep.iterdir()) == ["p000"]
+
+
 def test_the_local_cluster_has_no_more_workers_than_points_to_run():
     from flexid.sweep.runner import local_workers
 

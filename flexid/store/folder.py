@@ -37,6 +37,10 @@ def stage_parameters(config: Any, stage: str) -> dict:
     return params
 
 
+#: what ``flexid sweep`` writes in each point folder of a sweep (:mod:`flexid.sweep.runner`)
+SWEEP_LOG = "sweep.log"
+
+
 @dataclass(frozen=True)
 class RunFolder:
     """``<runs_dir>/<name>/<stage>/<file>``, and the command that recreates each stage."""
@@ -52,6 +56,11 @@ class RunFolder:
 
     def stage_dir(self, stage: str) -> Path:
         return self.root / stage
+
+    def holds_a_sweep(self) -> bool:
+        """Whether the folder is a sweep's (``flexid sweep``: a point folder with its :data:`SWEEP_LOG`): a run of the
+        sweep's name would write its stages among the points."""
+        return any(p.is_file() for p in self.root.glob(f"*/{SWEEP_LOG}"))
 
     def path(self, stage: str, key: str) -> Path:
         return self.stage_dir(stage) / catalog.STAGES[stage].files[key]

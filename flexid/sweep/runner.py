@@ -37,14 +37,14 @@ from flexid.errors import UserError
 from flexid.plots.worker import start_resource_tracker
 from flexid.store import catalog
 from flexid.store.encoding import atomic_write_bytes, to_json_bytes
-from flexid.store.folder import RunFolder
+from flexid.store.folder import SWEEP_LOG, RunFolder
 from flexid.sweep import summary as agg
 from flexid.sweep.cross import CROSS_METRICS
 from flexid.sweep.grid import Point, Sweep, one_line
 from flexid.text import format_value
 
 CONFIG = "config.yaml"
-LOG = "sweep.log"
+LOG = SWEEP_LOG
 
 
 @dataclass(frozen=True)
