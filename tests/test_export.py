@@ -178,12 +178,21 @@ def test_export_line_names_every_file_it_writes(small_run, tmp_path):
         assert name in line, (name, line)
 
 
+def _rehash(run, stage: str, name: str) -> None:
+    """Put ``<stage>/<name>``'s sha256 (edited by a test) into the stage's manifest, as the stage would have written
+    it: the stage is current with the edited file."""
+    import hashlib
+
+    manifest_path = run.root / stage / "manifest.json"
+    manifest = _json(manifest_path)
+    manifest["outputs"][f"{stage}/{name}"] = hashlib.sha256((run.root / stage / name).read_bytes()).hexdigest()
+    manifest_path.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+
+
 def test_export_notes_a_controller_evaluate_found_unstable(small_run, tmp_path):
     """A loop evaluate found unstable is said at export (a controller for a rig), when evaluate is current: here
     report.json says GA's FD loop diverged, its manifest hash updated as evaluate would have written it; edited
     without the manifest (evaluate stale: it may be about other gains) nothing is said."""
-    import hashlib
-
     run = small_run.copy(tmp_path / "run")
     report_path = run.root / "evaluate" / "report.json"
     report = _json(report_path)
@@ -192,10 +201,7 @@ def test_export_notes_a_controller_evaluate_found_unstable(small_run, tmp_path):
     report_path.write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")
     stale = _export(run)
     assert stale.returncode == 0 and "unstable" not in stale.stderr, stale.stderr
-    manifest_path = run.root / "evaluate" / "manifest.json"
-    manifest = _json(manifest_path)
-    manifest["outputs"]["evaluate/report.json"] = hashlib.sha256(report_path.read_bytes()).hexdigest()
-    manifest_path.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+    _rehash(run, "evaluate", "report.json")
     proc = _export(run)
     where = "the FD beam" if plant == "fd" else "the identified model"
     assert proc.returncode == 0 and (f"note: GA's loop is unstable on {where} (evaluate/report.json, spectral radius "
@@ -212,8 +218,6 @@ def test_export_notes_a_controller_unstable_on_some_fd_variants_or_uncertain_mod
     """Unstable rows of report.json's robustness (FD beam variants) and model_robustness (uncertain models) are said
     at export per controller, with how many of its rows (here two FD variant rows and one model row of GA marked
     unstable, the manifest hash updated as evaluate would have written it)."""
-    import hashlib
-
     run = small_run.copy(tmp_path / "run")
     report_path = run.root / "evaluate" / "report.json"
     report = _json(report_path)
@@ -226,10 +230,7 @@ def test_export_notes_a_controller_unstable_on_some_fd_variants_or_uncertain_mod
     for r in report["robustness"][1:3] + report["model_robustness"][2:3]:  # GA's
         r.update(stable=False, spectral_radius=1.001)
     report_path.write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")
-    manifest_path = run.root / "evaluate" / "manifest.json"
-    manifest = _json(manifest_path)
-    manifest["outputs"]["evaluate/report.json"] = hashlib.sha256(report_path.read_bytes()).hexdigest()
-    manifest_path.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+    _rehash(run, "evaluate", "report.json")
     proc = _export(run)
     assert proc.returncode == 0, proc.stderr
     assert ("note: GA's loop is unstable on 2 of its 3 FD beam variants (evaluate/report.json robustness: "
@@ -244,18 +245,13 @@ def test_export_notes_a_controller_tune_found_unstable(small_run, tmp_path):
     """tune/result.json says GA's search stabilised no tuning plant (``stable: false``, ``unstable_on``; here in an
     unconstrained run, where model.mat's feasible is 1 and nothing was said at export): the export says so, with the
     plants result.json names, whether or not evaluate has run; PSO (stable) gets no note."""
-    import hashlib
-
     run = small_run.copy(tmp_path / "run")
     result_path = run.root / "tune" / "result.json"
     result = _json(result_path)
     assert not result.get("constraint_limits")  # unconstrained: feasible = 1 in model.mat whatever the loop does
     result["ga"].update(stable=False, unstable_on=["model"])
     result_path.write_text(json.dumps(result, indent=2, sort_keys=True) + "\n")
-    manifest_path = run.root / "tune" / "manifest.json"
-    manifest = _json(manifest_path)
-    manifest["outputs"]["tune/result.json"] = hashlib.sha256(result_path.read_bytes()).hexdigest()
-    manifest_path.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+    _rehash(run, "tune", "result.json")
     proc = _export(run)
     assert proc.returncode == 0, proc.stderr
     assert "note: GA is UNSTABLE on model (tune/result.json: no candidate stabilised every tuning plant" in proc.stderr
