@@ -124,11 +124,11 @@ def test_blanks_around_cells_give_the_same_numbers_as_clean_cells(tmp_path):
 def test_a_comment_line_past_the_head_is_skipped(tmp_path):
     """The comment character is looked for in the whole file, not only in the head the delimiter comes from: a
     comment line (and a trailing comment) after 100 000 clean rows reads as the file without them."""
-    from flexid.ingest.text import HEAD_BYTES, read_text
+    from flexid.ingest.text import read_text
     from flexid.settings.ingest import Recording
 
     rows = [f"{k * 0.001!r},{float(np.sin(k * 0.01))!r}" for k in range(100_000)]
-    assert len("\n".join(rows[:-2])) > HEAD_BYTES
+    assert len("\n".join(rows[:-2])) > 1 << 16  # the 64 kB the first data line was once looked for in
     (tmp_path / "clean.csv").write_text("\n".join(["t,u", *rows]) + "\n")
     commented = ["t,u", *rows[:-2], "# the rig paused here", rows[-2] + "  # last two", rows[-1]]
     (tmp_path / "commented.csv").write_text("\n".join(commented) + "\n")
@@ -333,19 +333,19 @@ def test_the_mat_reader_loads_matlab_written_files_as_simplify_cells(name):
 
 def test_a_header_or_a_comment_block_longer_than_the_head_is_read_whole(tmp_path):
     """The first data line is found however far into the file it is and read however long it is: a header of
-    6000 strain gauges before the channels (120 kB, twice HEAD_BYTES) named its columns up to the 2429th only (no
+    6000 strain gauges before the channels (120 kB, twice the 64 kB the head was once read in) named its columns up to the 2429th only (no
     column 'torque'), and 3000 comment lines (100 kB) of a DAQ's settings were 'no data line'."""
-    from flexid.ingest.text import HEAD_BYTES, read_text
+    from flexid.ingest.text import read_text
     from flexid.settings.ingest import Recording
 
     n, gauges = 50, 6000
     t, u, y = (list(map(float, a)) for a in (np.arange(n) * 1e-3, np.sin(np.arange(n) * 0.3), np.cos(np.arange(n) * 0.2)))
     names = ["time", *(f"strain_gauge_{i:05d}" for i in range(gauges)), "torque", "tip"]
     rows = [",".join([f"{t[k]!r}", *["0.5"] * gauges, f"{u[k]!r}", f"{y[k]!r}"]) for k in range(n)]
-    assert len(",".join(names)) > HEAD_BYTES
+    assert len(",".join(names)) > 1 << 16
     (tmp_path / "wide.csv").write_text("\r\n".join([",".join(names), *rows]) + "\r\n")
     comments = [f"# parameter_{i} = {0.1 * i!r}" for i in range(3000)]
-    assert len("\n".join(comments)) > HEAD_BYTES
+    assert len("\n".join(comments)) > 1 << 16
     short = [f"{t[k]!r},{u[k]!r},{y[k]!r}" for k in range(n)]
     (tmp_path / "commented.csv").write_text("\n".join([*comments, "time,torque,tip", *short]) + "\n")
     rec = Recording(path="x.csv", time="time", channels={"u": {"column": "torque"}, "y": {"column": "tip"}})
@@ -357,26 +357,17 @@ def test_a_header_or_a_comment_block_longer_than_the_head_is_read_whole(tmp_path
         np.testing.assert_array_equal(got.channels["y"], y)
 
 
-def test_the_first_lines_are_split_as_str_splitlines_splits_them_across_chunk_ends():
-    """The lines read a chunk at a time are the text's ``str.splitlines()``, wherever a chunk ends: inside a CR LF,
-    after a lone CR, inside a UTF-8 character."""
-    import codecs
-    import io
-    import random
-
+@pytest.mark.parametrize("end", ["\n", "\r\n", "\r"])
+def test_the_first_data_line_is_found_where_pandas_splits_lines(tmp_path, end):
+    """Its line number and text with LF, CR LF or lone-CR line ends (pandas' parser ends a line at each), after
+    comment, blank and indented comment lines; a form feed inside a line ends no line (pandas reads it into the
+    cell), as the error path's line numbers (:func:`_data_lines`) count them too."""
     import flexid.ingest.text as text
 
-    rng = random.Random(1)
-    pieces = ["a", "b", ",", "\n", "\r", "\r\n", "é", "\u2028", "\x0c", "  "]
-    for chunk in range(1, 8):
-        for _ in range(300):
-            s = "".join(rng.choice(pieces) for _ in range(rng.randint(1, 60)))
-            f = io.BytesIO(s.encode())
-            decoder = codecs.getincrementaldecoder("utf-8")(errors="replace")
-            with pytest.MonkeyPatch.context() as mp:
-                mp.setattr(text, "HEAD_BYTES", chunk)
-                got = list(text._text_lines(f, decoder.decode(f.read(chunk)), decoder))
-            assert got == s.splitlines(), (s, chunk)
+    p = tmp_path / "r.csv"
+    p.write_bytes((end.join(["# rig", "", "  # indented", "t,u\x0cnote,y", "0,1,2"]) + end).encode())
+    assert text._head_line(p, "#") == (4, "t,u\x0cnote,y")
+    assert text._data_lines(p, "#", True, {0}) == {0: (5, "0,1,2")}
 
 
 def test_a_gap_in_the_first_row_of_a_headerless_file_is_a_gap_not_a_header(tmp_path):

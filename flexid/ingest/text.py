@@ -26,8 +26,6 @@ import numpy as np
 from flexid.errors import DataError
 from flexid.ingest import RawRecording
 
-#: bytes read at a time while looking for the first data line (the delimiter and the header come from it)
-HEAD_BYTES = 1 << 16
 #: the first data line is read up to this many characters (a header of 10⁵ columns of 100 characters is 10⁷; a
 #: binary file's "line" is the whole file, which need not be held to find its columns wanting)
 HEAD_LINE_CHARS = 1 << 25
@@ -38,54 +36,28 @@ SEPARATORS = {"comma": ",", "tab": "\t", "semicolon": ";", "whitespace": r"\s+"}
 BOM = "\ufeff"
 
 
-#: what ends a line for ``str.splitlines``
-LINE_BREAKS = "\n\r\v\f\x1c\x1d\x1e\x85\u2028\u2029"
+def _lines(path: Path):
+    """``(1-based line number, text)`` of every line of the file, without its line end and the byte order mark; lines
+    end at LF, CR LF or a lone CR, as for pandas' parser. A line longer than :data:`HEAD_LINE_CHARS` (a binary file's)
+    comes in pieces of that length."""
+    with open(path, encoding="utf-8", errors="replace", newline="") as f:  # newline="": every line end, untranslated
+        for lineno, line in enumerate(iter(lambda: f.readline(HEAD_LINE_CHARS), ""), 1):
+            s = line.rstrip("\r\n")
+            yield lineno, s.removeprefix(BOM) if lineno == 1 else s
 
 
 def _head_line(path: Path, comment: str) -> tuple[int, str]:
-    """(1-based line number, text) of the first line that is neither blank nor a comment.
-
-    However many comment lines come before it and however long it is (a header of thousands of columns): the
-    file is read :data:`HEAD_BYTES` at a time until that line has ended.
-    """
-    import codecs
-
+    """(1-based line number, text) of the first line that is neither blank nor a comment, however many comment lines
+    come before it and however long it is (a header of thousands of columns)."""
     with open(path, "rb") as f:
-        chunk = f.read(HEAD_BYTES)
-        if chunk[:2] in (b"\xff\xfe", b"\xfe\xff"):  # Windows' "Unicode" text (PowerShell 5's Out-File default)
-            raise DataError(f"{path}: line 1 is UTF-16 text (byte order mark 0x{chunk[0]:02x} 0x{chunk[1]:02x}); save "
-                            f"the recording as UTF-8 or ASCII")
-        decoder = codecs.getincrementaldecoder("utf-8")(errors="replace")
-        for lineno, line in enumerate(_text_lines(f, decoder.decode(chunk).removeprefix(BOM), decoder), 1):
-            s = line.strip()
-            if s and not s.startswith(comment):
-                return lineno, line.split(comment, 1)[0]
+        start = f.read(2)
+    if start in (b"\xff\xfe", b"\xfe\xff"):  # Windows' "Unicode" text (PowerShell 5's Out-File default)
+        raise DataError(f"{path}: line 1 is UTF-16 text (byte order mark 0x{start[0]:02x} 0x{start[1]:02x}); save "
+                        f"the recording as UTF-8 or ASCII")
+    for lineno, s in _lines(path):
+        if s.strip() and not s.lstrip().startswith(comment):
+            return lineno, s.split(comment, 1)[0]
     raise DataError(f"{path}: no data line (only blank or '{comment}' comment lines)")
-
-
-def _text_lines(f, text: str, decoder):
-    """The lines of the binary file ``f`` (``text``: what was read of it, decoded), each without its line break; a
-    line longer than :data:`HEAD_LINE_CHARS` is the last, cut about there."""
-    pending: list[str] = []  # the pieces of a line not yet ended (the last may end in a CR that an LF follows)
-    held = 0  # their characters
-    while True:
-        chunk = f.read(HEAD_BYTES)
-        for line in (text + decoder.decode(chunk, final=not chunk)).splitlines(keepends=True):
-            if pending and pending[-1][-1] == "\r":  # a CR LF split between two chunks, or a CR that ended its line
-                yield "".join(pending)[:-1]
-                pending, held = [], 0
-                if line == "\n":
-                    continue
-            pending.append(line)
-            held += len(line)
-            if line[-1] in LINE_BREAKS and line[-1] != "\r":
-                yield "".join(pending).splitlines()[0]
-                pending, held = [], 0
-        if not chunk or held > HEAD_LINE_CHARS:  # the end, or a line too long to be text: its beginning
-            if pending:
-                yield "".join(pending).splitlines()[0]
-            return
-        text = ""
 
 
 def _holds(path: Path, text: str) -> bool:
@@ -178,17 +150,14 @@ def _data_lines(path: Path, comment: str, header: bool, rows: set[int]) -> dict[
     as for pandas' parser."""
     found: dict[int, tuple[int, str]] = {}
     row = -1 - int(header)
-    with open(path, encoding="utf-8", errors="replace", newline="") as f:  # newline="": every line end, untranslated
-        for lineno, line in enumerate(f, 1):
-            s = line.rstrip("\r\n")
-            s = s.removeprefix(BOM) if lineno == 1 else s
-            if not s.strip() or s.lstrip().startswith(comment):
-                continue
-            row += 1
-            if row in rows:
-                found[row] = (lineno, s.split(comment, 1)[0])
-                if len(found) == len(rows):
-                    break
+    for lineno, s in _lines(path):
+        if not s.strip() or s.lstrip().startswith(comment):
+            continue
+        row += 1
+        if row in rows:
+            found[row] = (lineno, s.split(comment, 1)[0])
+            if len(found) == len(rows):
+                break
     return found
 
 
