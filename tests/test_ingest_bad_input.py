@@ -141,6 +141,17 @@ def test_non_numeric_cell(workdir):
     _bad(workdir, "bad.csv", "line 101", "column 2 ('y')", "'abc' is not a number")
 
 
+def test_a_decimal_comma_is_named_as_such(workdir):
+    """A semicolon-delimited file from a spreadsheet or DAQ in a European locale ('0,01;1,0;0,5'): the first cell is
+    named, and the message says it is a decimal comma (not which of pandas' options to set: flexid reads points)."""
+    t, u, y = _signals()
+    rows = [";".join(f"{v!r}".replace(".", ",") for v in r) for r in zip(t, u, y)]
+    (workdir / "eu.csv").write_text("\n".join(["t;u;y", *rows]) + "\n")
+    _config(workdir, path="eu.csv")
+    _bad(workdir, "eu.csv", "line 2", "column 0 ('t')", "'0,0' is not a number",
+         "a decimal comma (a spreadsheet or DAQ set to a European locale): export the file with decimal points")
+
+
 def test_ragged_row_with_too_many_fields(workdir):
     rows = _rows()
     rows[9] += ",1.0"

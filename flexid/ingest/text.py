@@ -296,6 +296,10 @@ def _check_short_rows(raw: RawRecording, path, comment, header, delimiter, cols)
                             f"the columns read need {need} (every row needs the same number of fields)")
 
 
+#: a number written with a decimal comma ("0,001", "-1,5e-3"): a cell of a file delimited otherwise
+DECIMAL_COMMA = re.compile(r"[+-]?\d*,\d+(?:[eE][+-]?\d+)?")
+
+
 def _bad_cell(source, path, rec, delimiter, header, cols, names, exc, width) -> DataError:
     """The first cell of the columns ``cols`` that is not a number, named by line and column (``source``, ``path`` or
     its bytes, read again as text)."""
@@ -319,5 +323,8 @@ def _bad_cell(source, path, rec, delimiter, header, cols, names, exc, width) -> 
     where = _line(path, rec.comment, header, k)
     nul = ("; NUL bytes are a part of the file never written, e.g. its end at a power loss while logging: cut them out "
            "of the file") if "\x00" in value else ""
+    if DECIMAL_COMMA.fullmatch(value.strip()):
+        nul = ("; a decimal comma (a spreadsheet or DAQ set to a European locale): export the file with decimal "
+               "points")
     return DataError(f"{path}: {where}, {_column_label(c, names)}: '{shown_text(value)}' is not a number "
                      f"(cells must be decimal numbers; nan/NaN or an empty cell mark a gap{nul})")
