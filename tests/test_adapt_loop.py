@@ -125,6 +125,24 @@ def test_the_loops_shaper_is_shapings_design_at_the_tracked_frequency(kind):
     assert np.abs(shaped_new - shaped_old).max() > 1e-2  # the two designs differ: the check can fail
 
 
+def test_a_proposal_without_integral_action_is_rejected_not_switched_to():
+    """A switch is bumpless through the new controller's integrator (bumpless_state raises without one): a schedule
+    point with ki = 0 (DE's polish can end on a bound of 0) crashed the run (exit 1); it is now a rejected proposal
+    with its reason, and the fallback skips such a design."""
+    from flexid.control.adaptive import Adaptation, _Tracker
+    from flexid.ident.online import ArxRegressor
+
+    class NoIntegral:
+        def at(self, frequency_hz):
+            return np.array([1.0, 0.0, 0.5, 0.6])
+
+    theta0 = np.r_[np.zeros(4), 0.01 * np.ones(4)]
+    ad = Adaptation(ArxRegressor(4, 4, 1, 2), theta0, 1e6 * np.eye(8), 0.99, np.inf, 20, 0.02, 0.03, 2.0, NoIntegral())
+    cand, ms, why = _Tracker(ad, _design(), TS)._candidate(12.0, _design())
+    assert cand is None and ms is None and why == "no integral action (ki = 0): no bumpless switch to it"
+    assert not _design().retuned(12.0, NoIntegral().at(12.0)).switchable and _design().switchable
+
+
 def test_gain_schedule_interpolates_in_frequency():
     s = GainSchedule(np.array([10.0, 12.0]), np.array([[1.0, 2.0, 3.0, 4.0], [3.0, 2.0, 1.0, 0.0]]))
     np.testing.assert_allclose(s.at(11.0), [2.0, 2.0, 2.0, 2.0])

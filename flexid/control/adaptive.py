@@ -94,6 +94,12 @@ class ControllerDesign:
     def matrices(self) -> ControllerMatrices:
         return controller_state_space(self.structure, [list(self.gains)])
 
+    @property
+    def switchable(self) -> bool:
+        """Whether the loop can switch to this design bumplessly: its integrator absorbs the step in u
+        (:func:`bumpless_state`), so it needs integral action (ki ≠ 0)."""
+        return self.gains[1] != 0.0
+
     def shaper(self) -> GridShaper | None:
         """The reference shaper on the controller grid (docs/shaping.md): ``design_shaper(...).on_grid(Ts, "split")``."""
         if self.shaper_hz is None:
@@ -407,6 +413,9 @@ class _Tracker:
                 why = "re-tuning found no feasible gains"
                 continue
             cand = active.retuned(f, gains)
+            if not cand.switchable:
+                why, ms = "no integral action (ki = 0): no bumpless switch to it", None
+                continue
             ok, ms = model_check(self.rls.theta, self.ad.structure, cand)
             if ok and ms <= self.ad.ms_limit:
                 return cand, ms, None
@@ -434,7 +443,7 @@ class _Tracker:
         if self.checks % self.ad.recheck_every == 0 and self._passing_ms(active) is None:
             # fallback: the newest earlier design that passes on the running model
             for old in reversed(self.good[:-1]):
-                if (ms_o := self._passing_ms(old)) is not None:
+                if old.switchable and (ms_o := self._passing_ms(old)) is not None:
                     return self._switch(rec, j, old, ms_o, "fallback")
         f0 = active.notch_hz or active.shaper_hz
         if abs(m.frequency_hz - f0) <= self.ad.shift_threshold * f0 or j - self.last_update < self.ad.min_interval:
