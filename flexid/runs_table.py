@@ -309,30 +309,11 @@ def _step_rows(report, controllers: dict) -> list[list[str]]:
     return rows
 
 
-def shaper_text(modes) -> str:
-    """The shaper's parts in series, each at its design frequencies (``modes``: result.json's ``shaper.modes``).
-
-    A closed-form kind is one shaper per mode (``ZVD at 13.25 Hz × ZV at 34.83 Hz``); a joint kind
-    (:data:`flexid.control.shaping.JOINT_SHAPERS`, ``lp``) is one shaper for every mode that names it
-    (``LP on 13.25, 34.83, 63.5 Hz``), not one per mode (it had read ``LP x LP x LP``).
-    """
-    from flexid.control.shaping import JOINT_SHAPERS
-
-    parts, joint = [], {}
-    for m in modes:
-        if m.kind in JOINT_SHAPERS:
-            if m.kind not in joint:
-                joint[m.kind] = []
-                parts.append(m.kind)
-            joint[m.kind].append(m.frequency_hz)
-        else:
-            parts.append(f"{m.kind.upper()} at {_fmt(m.frequency_hz)} Hz")
-    return " × ".join(f"{p.upper()} on {', '.join(_fmt(f) for f in joint[p])} Hz" if p in joint else p for p in parts)
-
-
 def _shaping_lines(report) -> list[str]:
     """``flexid show``'s input-shaping lines (docs/shaping.md) from the typed report.json (:class:`flexid.documents.Report`):
     the shaper, open-loop and closed-loop residuals (mm)."""
+    from flexid.control.shaping import shaper_text
+
     sh = report.shaper
     if sh is None:
         return []

@@ -230,8 +230,8 @@ def test_a_tune_shaper_the_loops_do_not_use_is_said(tmp_path):
     proc = flexid_cli("run", "s.yaml", "--runs-dir", "runs", "--quiet", cwd=tmp_path, timeout=300)
     assert proc.returncode == 0, proc.stderr
     f = json.loads((tmp_path / "runs" / "small_adapt" / "tune" / "result.json").read_text())["shaper"]["modes"][0]
-    assert (f"warning: adapt: the fixed and the adaptive loops shape the reference with adapt's shaper (zvd at the "
-            f"tracked first mode), not with tune.shaper (zv at {f['frequency_hz']:.4g} Hz)") in proc.stderr, proc.stderr
+    assert (f"warning: adapt: the fixed and the adaptive loops shape the reference with adapt's shaper (ZVD at the "
+            f"tracked first mode), not with tune.shaper (ZV at {f['frequency_hz']:.4g} Hz)") in proc.stderr, proc.stderr
 
 
 def test_show_gives_adapt_s_headline_and_names_an_unreadable_report(tmp_path):

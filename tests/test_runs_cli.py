@@ -450,7 +450,7 @@ def test_show_names_a_joint_shaper_once_with_its_modes():
     'LP x LP x LP', three shapers in series, and no frequency. Closed-form kinds are one per mode."""
     from types import SimpleNamespace
 
-    from flexid.runs_table import shaper_text
+    from flexid.control.shaping import shaper_text
 
     def modes(*pairs):
         return [SimpleNamespace(kind=k, frequency_hz=f) for k, f in pairs]

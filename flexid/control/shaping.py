@@ -31,6 +31,7 @@ from pydantic import Field, field_validator, model_validator
 
 from flexid.registry import Registry
 from flexid.schema import Section
+from flexid.text import number
 
 __all__ = ["SHAPERS", "ShaperKind", "register_shaper", "JOINT_SHAPERS", "JointShaperKind",
            "Shaper", "GridShaper", "ShaperSettings", "design_shaper", "design_grid_shaper", "residual_vibration", "insensitivity_band", "shaper_modes", "build_shaper",
@@ -603,3 +604,22 @@ def build_shaper(settings: ShaperSettings, modes, time_step: float, key: str,
         raise ValueError(f"{key}: the shaper lasts {grid.duration:g} s, which does not fit the "
                          f"{horizon_samples * time_step:g} s horizon; lengthen the horizon or shape fewer modes")
     return grid
+
+
+def shaper_text(modes) -> str:
+    """The shaper's parts in series, each at its design frequencies (``modes``: result.json's ``shaper.modes``).
+
+    A closed-form kind is one shaper per mode (``ZVD at 13.25 Hz × ZV at 34.83 Hz``); a joint kind
+    (:data:`JOINT_SHAPERS`, ``lp``) is one shaper for every mode that names it
+    (``LP on 13.25, 34.83, 63.5 Hz``), not one per mode (it had read ``LP x LP x LP``).
+    """
+    parts, joint = [], {}
+    for m in modes:
+        if m.kind in JOINT_SHAPERS:
+            if m.kind not in joint:
+                joint[m.kind] = []
+                parts.append(m.kind)
+            joint[m.kind].append(m.frequency_hz)
+        else:
+            parts.append(f"{m.kind.upper()} at {number(m.frequency_hz)} Hz")
+    return " × ".join(f"{p.upper()} on {', '.join(number(f) for f in joint[p])} Hz" if p in joint else p for p in parts)

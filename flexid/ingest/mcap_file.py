@@ -16,6 +16,7 @@ import numpy as np
 
 from flexid.errors import DataError
 from flexid.ingest import RawRecording, field_path
+from flexid.store.mcap import MAGIC
 
 
 def _get(message: Any, parts: list) -> Any:
@@ -150,10 +151,6 @@ def _check_decodable(path: Path, summary, topics, factories) -> None:
             kind = f", schema {schema.name!r} ({schema.encoding})" if schema is not None else ""
             raise DataError(f"{path}: topic {c.topic!r} holds messages in {c.message_encoding or 'no'} encoding{kind}, "
                             f"which flexid cannot decode; {READABLE}")
-
-
-#: the bytes an MCAP file begins and ends with (the MCAP specification's magic)
-MAGIC = b"\x89MCAP0\r\n"
 
 
 def _unreadable(path: Path, exc: Exception) -> DataError:

@@ -236,6 +236,11 @@ def _unindented_comments(path: Path, comment: str) -> bytes | None:
     return unindented if count else None
 
 
+def _readable(source: Path | bytes):
+    """What pandas reads: the file, or its bytes (:func:`_unindented_comments`)."""
+    return io.BytesIO(source) if isinstance(source, bytes) else source
+
+
 def _frame(pd, path: Path | bytes, delimiter: str, header: bool, width: int, comment: str | None, cols: list[int], padded: bool):
     """The file through pandas' C parser, the columns ``cols`` as float64 (``comment``: None where the file has none).
 
@@ -245,8 +250,7 @@ def _frame(pd, path: Path | bytes, delimiter: str, header: bool, width: int, com
     file) is needed only where a cell is blanks alone (a gap) or a blank precedes a quote, so it is
     the second try after a cell that did not convert.
     """
-    source = io.BytesIO(path) if isinstance(path, bytes) else path  # the file, or its bytes (_unindented_comments)
-    return pd.read_csv(source, sep=SEPARATORS[delimiter], header=0 if header else None, names=list(range(width)),
+    return pd.read_csv(_readable(path), sep=SEPARATORS[delimiter], header=0 if header else None, names=list(range(width)),
                        comment=comment, index_col=False, dtype={c: np.float64 for c in cols}, engine="c",
                        skip_blank_lines=True, skipinitialspace=padded, **_precision(pd))
 
@@ -305,7 +309,7 @@ def _bad_cell(source, path, rec, delimiter, header, cols, names, exc, width) -> 
     its bytes, read again as text)."""
     import pandas as pd
 
-    frame = pd.read_csv(io.BytesIO(source) if isinstance(source, bytes) else source, sep=SEPARATORS[delimiter], header=0 if header else None, names=list(range(width)),
+    frame = pd.read_csv(_readable(source), sep=SEPARATORS[delimiter], header=0 if header else None, names=list(range(width)),
                         comment=rec.comment, index_col=False, dtype=str, engine="c", skip_blank_lines=True,
                         keep_default_na=True, skipinitialspace=delimiter != "whitespace",
                         encoding_errors="replace")  # a later byte that is not UTF-8: still the first bad cell
@@ -321,10 +325,11 @@ def _bad_cell(source, path, rec, delimiter, header, cols, names, exc, width) -> 
         return DataError(f"{path}: cannot read the numbers ({exc})")
     k, c, value = first
     where = _line(path, rec.comment, header, k)
-    nul = ("; NUL bytes are a part of the file never written, e.g. its end at a power loss while logging: cut them out "
-           "of the file") if "\x00" in value else ""
-    if DECIMAL_COMMA.fullmatch(value.strip()):
-        nul = ("; a decimal comma (a spreadsheet or DAQ set to a European locale): export the file with decimal "
-               "points")
+    hint = ""
+    if "\x00" in value:
+        hint = ("; NUL bytes are a part of the file never written, e.g. its end at a power loss while logging: cut them "
+                "out of the file")
+    elif DECIMAL_COMMA.fullmatch(value.strip()):
+        hint = "; a decimal comma (a spreadsheet or DAQ set to a European locale): export the file with decimal points"
     return DataError(f"{path}: {where}, {_column_label(c, names)}: '{shown_text(value)}' is not a number "
-                     f"(cells must be decimal numbers; nan/NaN or an empty cell mark a gap{nul})")
+                     f"(cells must be decimal numbers; nan/NaN or an empty cell mark a gap{hint})")

@@ -29,6 +29,7 @@ from flexid.control.adaptive import (
     time_to_adapt,
 )
 from flexid.control.robust import fd_plant, frequency_grid
+from flexid.control.shaping import shaper_text
 from flexid.control.tuning import BeamSource, fd_hold, tune_controller
 from flexid.documents import Model, Result, Summary, built
 from flexid.errors import ConfigError, DataError, UpstreamError
@@ -117,10 +118,10 @@ def _note_tune_shaper(ctx: StageContext, result: Result) -> None:
     if result.shaper is None:
         return
     cfg = ctx.config.adapt
-    tuned = " × ".join(f"{m.kind} at {m.frequency_hz:.4g} Hz" for m in result.shaper.modes)
-    own = f"{cfg.shaper_kind} at the tracked first mode" if cfg.shaper else "none, adapt.shaper: false"
+    own = f"{cfg.shaper_kind.upper()} at the tracked first mode" if cfg.shaper else "none, adapt.shaper: false"
     ctx.warn(f"adapt: the fixed and the adaptive loops shape the reference with adapt's shaper ({own}), not with "
-             f"tune.shaper ({tuned}): the fixed loop is tune's gains on a step they were not tuned on")
+             f"tune.shaper ({shaper_text(result.shaper.modes)}): the fixed loop is tune's gains on a step they were "
+             f"not tuned on")
 
 
 def _setup(ctx: StageContext, model: Model, result: Result, summary: Summary) -> Setup:
