@@ -1,4 +1,4 @@
-"""Delimited text recordings (CSV, TSV, whitespace columns) through pandas' C parser.
+"""Delimited text recordings (CSV, TSV, whitespace columns) through pyarrow's CSV reader or pandas' C parser.
 
 Comma, tab, semicolon or whitespace separated; a header line or none; LF or CRLF line ends; UTF-8
 with or without a byte order mark;
@@ -6,6 +6,11 @@ comment lines (and trailing comments) starting with ``comment``; blank lines ski
 delimiter and the header are detected from the first non-comment line unless configured. Values
 are correctly rounded (pandas 3's parser; ``float_precision="round_trip"`` on pandas 2), so a file
 written with 17 significant digits gives back the same doubles.
+
+pandas' parser is the reader of record: its rules say what a file holds. A file whose every cell
+read is a number, delimited by one character and holding no comment character, is read by
+pyarrow's reader instead (:func:`_arrow_columns`: the same doubles, read 2× faster and imported
+10× faster, docs/performance.md); whatever else it meets, it declines, and pandas reads the file.
 
 Only the error path reads the file line by line, to name the line of a bad cell. The parser is
 given the comment character only if the file holds it: pandas' C tokenizer takes twice as long
@@ -162,8 +167,6 @@ def _data_lines(path: Path, comment: str, header: bool, rows: set[int]) -> dict[
 
 
 def read_text(path: Path, rec) -> RawRecording:
-    import pandas as pd
-
     comment = rec.comment
     first_lineno, first = _head_line(path, comment)
     if re.fullmatch(r"\s*sep=.?\s*", first):  # Excel's delimiter hint: the line would be taken for the header
@@ -180,25 +183,75 @@ def read_text(path: Path, rec) -> RawRecording:
         wanted["t"] = _resolve(path, names, rec.time, "time", width)
     cols = sorted(set(wanted.values()))
     parsed_comment = comment if _holds(path, comment) else None
-    args = (path, rec, delimiter, header, width, parsed_comment, cols, names, first_lineno)
+    read = None
+    if parsed_comment is None and delimiter != "whitespace":
+        read = _arrow_columns(path, delimiter, header, width, cols, first_lineno)
+    if read is None:
+        read = _pandas_columns(path, rec, delimiter, header, width, parsed_comment, cols, names, first_lineno)
+    by_index, rows = read
+    channels = {name: by_index[c] for name, c in wanted.items() if name != "t"}
+    raw = RawRecording(path, channels, time=by_index[wanted["t"]] * rec.time_scale if "t" in wanted else None,
+                       time_source=f"column {rec.time!r}" if rec.time is not None else "sample_time",
+                       info={"format": "text", "delimiter": delimiter, "header": header, "rows": rows})
+    raw.where = lambda name, k: f"{_line(path, comment, header, k)}, {_column_label(wanted[name], names)}"
+    _check_short_rows(raw, path, comment, header, delimiter, cols)
+    return raw
+
+
+def _arrow_columns(path: Path, delimiter: str, header: bool, width: int, cols: list[int],
+                   first_lineno: int) -> tuple[dict[int, np.ndarray], int] | None:
+    """The columns ``cols`` as float64 and the number of rows, through pyarrow's CSV reader, where every cell of them
+    is a number; None where it is not (a gap, a bad cell, a ragged or quoted-newline row, a byte that is not UTF-8):
+    :func:`_pandas_columns` then reads the file and names what is wrong.
+
+    The file holds no comment character and is delimited by one character (pyarrow's reader knows neither comments
+    nor runs of blanks). Its values are pandas' to the bit (both parsers round correctly); pyarrow imports in 0.02 s
+    where numpy is imported, pandas in 0.2 s (docs/performance.md). pyarrow also reads "NAN" as NaN, which pandas
+    refuses, and an empty cell as a value only if asked to: no cell may be NaN here.
+    """
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
+
+    names = [str(i) for i in range(width)]
+    # the other columns as text, which must be UTF-8 as for pandas (inferred, a bad byte's column is binary)
+    types = {name: pa.float64() if c in cols else pa.string() for c, name in enumerate(names)}
+    try:
+        table = pacsv.read_csv(
+            path, read_options=pacsv.ReadOptions(column_names=names, skip_rows=first_lineno - 1 + int(header)),
+            parse_options=pacsv.ParseOptions(delimiter=SEPARATORS[delimiter]),
+            convert_options=pacsv.ConvertOptions(column_types=types, null_values=[],
+                                                 strings_can_be_null=False, quoted_strings_can_be_null=False))
+    except pa.ArrowException:
+        return None
+    columns = {}
+    for c in cols:
+        chunks = table.column(c).chunks
+        # a copy (writable) of the chunks' buffers; a chunk has no null (null_values=[])
+        column = np.concatenate([np.from_dlpack(chunk) for chunk in chunks]) if chunks else np.empty(0)
+        if np.isnan(column).any():
+            return None
+        columns[c] = column
+    return columns, table.num_rows
+
+
+def _pandas_columns(path: Path, rec, delimiter: str, header: bool, width: int, comment: str | None, cols: list[int],
+                    names, first_lineno: int) -> tuple[dict[int, np.ndarray], int]:
+    """The columns ``cols`` as float64 and the number of rows, through pandas' C parser (``comment``: None where the
+    file holds none); a comment line pandas read as a row (indented) is read again without its indent."""
+    import pandas as pd
+
+    args = (path, rec, delimiter, header, width, comment, cols, names, first_lineno)
     try:
         frame, error = _parsed(pd, path, *args), None
     except DataError as exc:
         frame, error = None, exc
-    if parsed_comment is not None and (error is not None or frame[cols].isna().to_numpy().any()):
+    if comment is not None and (error is not None or frame[cols].isna().to_numpy().any()):
         unindented = _unindented_comments(path, comment)
         if unindented is not None:  # pandas read each "  # ..." line as a row: a row of gaps, or a bad cell
             frame, error = _parsed(pd, unindented, *args), None
     if error is not None:
         raise error
-    by_index = {c: frame[c].to_numpy(dtype=np.float64) for c in cols}
-    channels = {name: by_index[c] for name, c in wanted.items() if name != "t"}
-    raw = RawRecording(path, channels, time=by_index[wanted["t"]] * rec.time_scale if "t" in wanted else None,
-                       time_source=f"column {rec.time!r}" if rec.time is not None else "sample_time",
-                       info={"format": "text", "delimiter": delimiter, "header": header, "rows": int(len(frame))})
-    raw.where = lambda name, k: f"{_line(path, comment, header, k)}, {_column_label(wanted[name], names)}"
-    _check_short_rows(raw, path, comment, header, delimiter, cols)
-    return raw
+    return {c: frame[c].to_numpy(dtype=np.float64) for c in cols}, int(len(frame))
 
 
 def _parsed(pd, source, path: Path, rec, delimiter: str, header: bool, width: int, comment: str | None,
