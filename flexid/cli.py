@@ -267,6 +267,10 @@ def main() -> None:
     Exit 130 on a stop, with one ``interrupted:`` line saying what was committed.
     """
     single_threaded_blas()  # before numpy is imported (flexid/threads.py)
+    # pydantic's documented switch, unless the user has set it (an empty value too): flexid's models want no plugin
+    # (logfire's, say), and pydantic would look for them in every installed distribution's entry points at the
+    # first model, 13 ms of each command in make's .venv (70 distributions), more in a larger environment
+    os.environ.setdefault("PYDANTIC_DISABLE_PLUGINS", "__all__")
     stop = interrupts.STOP
     stop.install()  # again: also when main() is called without flexid.__main__
     sys.unraisablehook = stop.unraisable_hook(sys.unraisablehook)  # a stop fired in a __del__: not printed

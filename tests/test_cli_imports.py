@@ -49,6 +49,17 @@ def test_the_cli_sets_one_blas_thread_before_numpy_is_loaded(tmp_path):
     assert _probe(args, tmp_path, OMP_NUM_THREADS="2")[1]["numpy"] == "None"  # a choice of the user's, left to OpenBLAS
 
 
+@pytest.mark.parametrize("users, seen", [(None, "__all__"), ("", ""), ("logfire", "logfire")])
+def test_the_cli_turns_pydantic_plugins_off_unless_the_user_set_the_switch(tmp_path, users, seen):
+    code = ("import os, sys\nfrom flexid.cli import main\nsys.argv = ['flexid', '--version']\ntry:\n    main()\n"
+            "except SystemExit:\n    pass\nprint(repr(os.environ.get('PYDANTIC_DISABLE_PLUGINS')))")
+    env = {"PATH": "/usr/bin:/bin", **({} if users is None else {"PYDANTIC_DISABLE_PLUGINS": users})}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=tmp_path, env=env)
+    from flexid import __version__
+
+    assert out.stdout.splitlines() == [f"flexid {__version__}", repr(seen)], out.stderr
+
+
 def test_single_threaded_blas_leaves_a_users_choice_alone():
     from flexid.threads import BLAS_THREAD_VARIABLES, single_threaded_blas
 
