@@ -12,9 +12,11 @@ Commands, each a fresh process on ``configs/paper.yaml`` in a temporary runs fol
 Before/after: the commit before the issue (``BASELINE``, override with ``--baseline REV``) is
 exported with ``git archive`` into a temporary folder and run with this checkout's virtualenv
 (``PYTHONPATH`` puts its ``flexid`` first; the dependencies are the same), so both versions
-see the same interpreter, libraries and machine load. Rounds alternate reference, baseline
-and HEAD; each figure is the best of ``--repeats`` rounds (default 3), the least disturbed by
-other load. Wall time is what the targets are about; CPU time (user + system of the command and
+see the same interpreter, libraries and machine load. A round runs the reference, then each command
+of both versions side by side (baseline then HEAD, HEAD then baseline in the next round); each
+figure of the tables is the best of ``--repeats`` rounds (default 3), the least disturbed by
+other load, and the before/after comparison is the median over the rounds of each pair's ratio
+(the two ran one after the other, so a slow spell of the machine slows both). Wall time is what the targets are about; CPU time (user + system of the command and
 of every process it started, the plot processes and their fork server included) is printed beside it: the work done,
 which the load of other processes changes much less than the wall time. Targets of the issue: simulate, identify, tune ≤ 1.5 × reference; evaluate ≤ 2 ×;
 ``--help`` ≤ 0.3 s; ``run --force`` ≥ 2 × faster than the baseline. Both trees are byte-compiled
@@ -30,6 +32,7 @@ from __future__ import annotations
 import argparse
 import os
 import resource
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -43,6 +46,8 @@ STAGES = ("simulate", "identify", "tune", "evaluate")
 TARGETS = {"simulate": 1.5, "identify": 1.5, "tune": 1.5, "evaluate": 2.0}
 HELP_TARGET_S = 0.3
 RUN_SPEEDUP_TARGET = 2.0
+#: issue 20: each command's time at most 10 % above the baseline's in the same run
+PAIRED_BOUND = 1.10
 
 
 def _adopt_orphans() -> None:
@@ -94,15 +99,31 @@ def _version(name: str, src: Path, tmp: Path) -> dict:
     return {"name": name, "src": src, "env": env, "runs": tmp / f"runs-{name}"}
 
 
-def _round(v: dict) -> dict[str, tuple[float, float]]:
+def _commands(v: dict) -> dict[str, list[str]]:
+    """The commands of a round, in their order (each stage on the previous one's artifacts)."""
     flexid = [sys.executable, "-m", "flexid"]
-    out: dict[str, tuple[float, float]] = {}
-    for stage in STAGES:
-        out[stage] = _wall(flexid + [stage, "configs/paper.yaml", "--runs-dir", str(v["runs"]), "--quiet"], v["src"], v["env"])
-    out["--help"] = _wall(flexid + ["--help"], v["src"], v["env"])
-    out["run --force"] = _wall(flexid + ["run", "configs/paper.yaml", "--runs-dir", str(v["runs"]), "--force", "--quiet"],
-                               v["src"], v["env"])
+    runs = ["--runs-dir", str(v["runs"])]
+    return {**{stage: flexid + [stage, "configs/paper.yaml", *runs, "--quiet"] for stage in STAGES},
+            "--help": flexid + ["--help"],
+            "run --force": flexid + ["run", "configs/paper.yaml", *runs, "--force", "--quiet"]}
+
+
+def _round(versions: list[dict], r: int) -> dict[tuple[str, str], tuple[float, float]]:
+    """One round: each command of every version, the versions side by side command by command (their order
+    swapped every other round), so that a slow spell of the machine falls on both of a pair, not on one version's
+    whole block of commands."""
+    out = {}
+    commands = [_commands(v) for v in versions]
+    order = list(range(len(versions)))[::(-1) ** r]
+    for key in commands[0]:
+        for i in order:
+            out[(versions[i]["name"], key)] = _wall(commands[i][key], versions[i]["src"], versions[i]["env"])
     return out
+
+
+def _paired(rounds: list[dict], before: str, after: str, key: str) -> list[float]:
+    """``after``'s wall time over ``before``'s for ``key``, round by round (the pairs ran one after the other)."""
+    return sorted(r[(after, key)][0] / r[(before, key)][0] for r in rounds)
 
 
 def main() -> None:
@@ -121,12 +142,13 @@ def main() -> None:
         ref_env = dict(os.environ)
         inf = (float("inf"), float("inf"))
         best: dict = {"reference": inf}
+        rounds = []
         for r in range(args.repeats):
             ref_run = _wall([sys.executable, str(ROOT / "benchmarks" / "reference_fd_loop.py")], ROOT, ref_env)
             best["reference"] = tuple(map(min, best["reference"], ref_run))  # best wall and best CPU, each
-            for v in versions:
-                for key, wall in _round(v).items():
-                    best[(v["name"], key)] = tuple(map(min, best.get((v["name"], key), inf), wall))
+            rounds.append(_round(versions, r))
+            for key, wall in rounds[-1].items():
+                best[key] = tuple(map(min, best.get(key, inf), wall))
             print(f"  round {r + 1}/{args.repeats} done (load {os.getloadavg()[0]:.2f})", flush=True)
     ref, ref_cpu = best["reference"]
     print(f"\nreference process (numpy + per-sample FD loop, 137 686 steps): {ref:.2f} s wall, {ref_cpu:.2f} s CPU, "
@@ -149,6 +171,16 @@ def main() -> None:
         before, after = best[(names[0], "run --force")][0], best[(names[1], "run --force")][0]
         print(f"\nrun --force: {before:.2f} s before, {after:.2f} s now = {before / after:.2f}x faster "
               f"(target ≥ {RUN_SPEEDUP_TARGET}x)")
+        print(f"\nHEAD against {names[0]}, paired: each round's HEAD wall time over the one run just before or after it "
+              f"(the machine's speed drifts by ±10 % within a minute, which a best-of-{args.repeats} ratio of two "
+              f"blocks of commands takes for a difference); issue 20's bound: median ≤ {PAIRED_BOUND:.2f}")
+        print("| command | paired ratio, median | range | within the bound |")
+        print("|---|---|---|---|")
+        for key in (*STAGES, "--help", "run --force"):
+            ratios = _paired(rounds, names[0], names[1], key)
+            median = statistics.median(ratios)
+            print(f"| flexid {key} | {median:.3f} | {ratios[0]:.3f}–{ratios[-1]:.3f} | "
+                  f"{'yes' if median <= PAIRED_BOUND else 'no'} |")
     print(f"load average after: {os.getloadavg()[0]:.2f}")
 
 

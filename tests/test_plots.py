@@ -258,3 +258,16 @@ def test_a_diverging_loop_is_sent_up_to_past_its_cut_and_draws_the_same_figure(t
         draw(tmp_path / f"{name}_all.png", curves)
         draw(tmp_path / f"{name}_sent.png", sent)
         assert (tmp_path / f"{name}_all.png").read_bytes() == (tmp_path / f"{name}_sent.png").read_bytes(), name
+
+
+@pytest.mark.parametrize("lo, hi, minor_labels", [(0.05, 0.02, True), (1.0, 1e-4, False)])
+def test_the_cost_history_labels_its_log_axis_in_plain_text(figures, tmp_path, lo, hi, minor_labels):
+    """No mathtext labels (10⁻² in matplotlib's default: its parser is ~0.05 s of a plot process): "1e−02", and on an
+    axis spanning about a decade its minor ticks too ("2e−02"), where matplotlib's default labels them."""
+    h = {n: {"best": np.geomspace(lo, hi, 30), "mean": np.geomspace(lo * 3, hi * 1.2, 30)} for n in ("ga", "pso")}
+    tp.cost_history(tmp_path / "c.png", h, "mse")
+    ax = figures[0].axes[0]
+    major = [t.get_text() for t in ax.get_yticklabels() if t.get_text()]
+    minor = [t.get_text() for t in ax.get_yticklabels(minor=True) if t.get_text()]
+    assert major and not any("$" in s for s in major + minor), (major, minor)
+    assert ("1e\u221202" in major) and (("2e\u221202" in minor) == minor_labels), (major, minor)

@@ -134,18 +134,23 @@ def envelope_curves(t: np.ndarray, channels: dict) -> dict:
     return {name: envelope(t, x, FIGURE_PIXELS) for name, x in channels.items()}
 
 
-def plain_log_labels(ax) -> None:
-    """Log axes of ``ax`` with "1e-06" labels on the decades and no minor ticks.
+def plain_log_labels(ax, minor: bool = False) -> None:
+    """Log axes of ``ax`` labelled in plain text ("1e-06"), not in matplotlib's default mathtext (10⁻⁶).
 
-    Matplotlib's default mathtext labels (10^{-6}) cost ~0.3 s per process to parse, and each
-    minor tick is a Tick object to build and draw.
+    The mathtext parser costs a plot process ~0.05 s to build and every label a parse (a tune's cost history:
+    0.07–0.10 s instead of 0.09–0.13 s, docs/performance.md). ``minor``: keep the minor ticks, labelled where
+    matplotlib labels them by default (on an axis spanning about a decade or less: 2e-02, 3e-02, ...); else labels on
+    the decades only and no minor ticks, each a Tick object to build and draw.
     """
     from matplotlib.ticker import LogFormatter, NullLocator
 
     for axis in (ax.xaxis, ax.yaxis):
         if axis.get_scale() == "log":
-            axis.set_major_formatter(LogFormatter(labelOnlyBase=True))
-            axis.set_minor_locator(NullLocator())
+            axis.set_major_formatter(LogFormatter(labelOnlyBase=not minor))
+            if minor:
+                axis.set_minor_formatter(LogFormatter(labelOnlyBase=False))
+            else:
+                axis.set_minor_locator(NullLocator())
 
 
 #: largest |limit| a physical axis is drawn for (either side, value or value × scale): matplotlib's tick

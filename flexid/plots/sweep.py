@@ -12,7 +12,7 @@ from typing import Mapping, Sequence
 import numpy as np
 from matplotlib.figure import Figure
 
-from flexid.plots.lines import FIGSIZE, figure
+from flexid.plots.lines import FIGSIZE, figure, plain_log_labels
 from flexid.plots.style import Palette
 from flexid.text import format_value
 
@@ -55,6 +55,7 @@ def cost_boxplot(rows: Sequence[Mapping], optimizers: Sequence[str], group_keys:
     flat = [v for d in data for v in d]
     if flat and min(flat) > 0 and max(flat) / min(flat) > 100:
         ax.set_yscale("log")
+        plain_log_labels(ax, minor=True)
     ax.set_ylabel("tuned cost (finite points)")
     if keys:
         ax.set_xlabel(keys)

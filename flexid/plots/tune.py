@@ -16,7 +16,7 @@ from matplotlib.collections import LineCollection
 from matplotlib.colors import Normalize
 
 from flexid.plots import style
-from flexid.plots.lines import figure, finish, physical_axis
+from flexid.plots.lines import figure, finish, physical_axis, plain_log_labels
 
 
 def _physical(ax, physical) -> float:
@@ -42,7 +42,8 @@ def cost_history(path: Path, histories: Mapping[str, Mapping[str, np.ndarray]], 
         ax.plot(g, best, color=c, lw=1.6, label=f"{look.label(name)} best")
         ax.plot(g, mean, color=c, lw=0.9, ls="--", alpha=0.7, label=f"{look.label(name)} population mean")
     if np.any(np.isfinite([np.nanmax(np.r_[h["best"], np.nan]) for h in histories.values()])):
-        ax.set_yscale("log")  # default labels: a range within one decade still gets minor-tick labels
+        ax.set_yscale("log")
+        plain_log_labels(ax, minor=True)  # a range within one decade still gets minor-tick labels
     ax.set_xlabel("generation / iteration")
     ax.set_ylabel(f"cost ({cost_name}, eq. 25)")
     ax.set_title("Cost vs iteration (paper Figs. 12 and 16)", y=1.0)
