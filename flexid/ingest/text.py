@@ -9,8 +9,8 @@ written with 17 significant digits gives back the same doubles.
 
 pandas' parser is the reader of record: its rules say what a file holds. A file whose every cell
 read is a number, delimited by one character and holding no comment character, is read by
-pyarrow's reader instead (:func:`_arrow_columns`: the same doubles, read 2× faster and imported
-10× faster, docs/performance.md); whatever else it meets, it declines, and pandas reads the file.
+pyarrow's reader instead (:func:`_arrow_columns`: the same doubles in less than half the time, its
+import included, docs/performance.md); whatever else it meets, it declines, and pandas reads the file.
 
 Only the error path reads the file line by line, to name the line of a bad cell. The parser is
 given the comment character only if the file holds it: pandas' C tokenizer takes twice as long
