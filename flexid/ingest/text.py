@@ -65,10 +65,10 @@ def _head_line(path: Path, comment: str) -> tuple[int, str]:
     raise DataError(f"{path}: no data line (only blank or '{comment}' comment lines)")
 
 
-def _holds(path: Path, text: str) -> bool:
-    """Whether the (non-empty) file holds ``text``: one memchr-speed search over its pages, not a copy."""
+def _holds(path: Path, *texts: str) -> bool:
+    """Whether the (non-empty) file holds any of ``texts``: memchr-speed searches over its pages, not a copy."""
     with open(path, "rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as m:
-        return m.find(text.encode("utf-8")) != -1
+        return any(m.find(text.encode("utf-8")) != -1 for text in texts)
 
 
 #: a double-quoted field, which may hold the delimiter (RFC 4180; Excel quotes a header name holding a comma so)
@@ -198,17 +198,39 @@ def read_text(path: Path, rec) -> RawRecording:
     return raw
 
 
+#: what a file read by pyarrow may not hold, by delimiter, where its reading and pandas' part (a differential fuzz of
+#: ~190 000 files, docs/performance.md): a quote (pandas' header row goes on past a quoted line end, a quote open at
+#: the end of the file is its error), a blank (pandas names "inf " a bad cell where pyarrow trims it, and reads
+#: " +1.5" 1 ulp off), a tab that is not the delimiter (a blank too)
+ARROW_DECLINES = {"comma": ('"', " ", "\t"), "semicolon": ('"', " ", "\t"), "tab": ('"', " ")}
+
+
+def _first_line_utf8(path: Path) -> bool:
+    """Whether the file's first line is UTF-8 (pandas decodes the header and names a bad byte; pyarrow skips it)."""
+    with open(path, "rb") as f:
+        line = f.readline(HEAD_LINE_CHARS)
+    try:
+        line.decode("utf-8")
+    except UnicodeDecodeError:
+        return False
+    return True
+
+
 def _arrow_columns(path: Path, delimiter: str, header: bool, width: int, cols: list[int],
                    first_lineno: int) -> tuple[dict[int, np.ndarray], int] | None:
-    """The columns ``cols`` as float64 and the number of rows, through pyarrow's CSV reader, where every cell of them
-    is a number; None where it is not (a gap, a bad cell, a ragged or quoted-newline row, a byte that is not UTF-8):
-    :func:`_pandas_columns` then reads the file and names what is wrong.
+    """The columns ``cols`` as float64 and the number of rows, through pyarrow's CSV reader, for a plain file of
+    numbers; None for any other (:func:`_pandas_columns` then reads it, and names what is wrong).
 
-    The file holds no comment character and is delimited by one character (pyarrow's reader knows neither comments
-    nor runs of blanks). Its values are pandas' to the bit (both parsers round correctly); pyarrow imports in 0.02 s
-    where numpy is imported, pandas in 0.2 s (docs/performance.md). pyarrow also reads "NAN" as NaN, which pandas
-    refuses, and an empty cell as a value only if asked to: no cell may be NaN here.
+    Plain: delimited by one character (pyarrow's reader knows no runs of blanks), no comment character (nor
+    comments; the caller's check), the data from line 1 on (pandas reads some lines flexid skips before them), a
+    UTF-8 first line, nothing of :data:`ARROW_DECLINES`, and every cell of ``cols`` a number: pyarrow also reads
+    "NAN" as NaN, which pandas refuses, and an empty cell as a value only if asked to, so no cell may be NaN here
+    (a gap, a bad cell, a ragged row, a byte that is not UTF-8 fail the read). Its values are then pandas' to the bit
+    (both round correctly there); pyarrow imports in 0.02 s where numpy is imported, pandas in 0.2 s.
     """
+    if delimiter not in ARROW_DECLINES or first_lineno != 1 or _holds(path, *ARROW_DECLINES[delimiter]) \
+            or not _first_line_utf8(path):
+        return None
     import pyarrow as pa
     import pyarrow.csv as pacsv
 
