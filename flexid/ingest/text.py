@@ -5,7 +5,8 @@ with or without a byte order mark;
 comment lines (and trailing comments) starting with ``comment``; blank lines skipped. The
 delimiter and the header are detected from the first non-comment line unless configured. Values
 are correctly rounded (pandas 3's parser; ``float_precision="round_trip"`` on pandas 2), so a file
-written with 17 significant digits gives back the same doubles.
+written with 17 significant digits gives back the same doubles; one exception found by a fuzz: pandas 3.1
+reads a "+"-signed number with a blank in its cell (``" +5.103303285040674e-163"``) up to 1 ulp off.
 
 pandas' parser is the reader of record: its rules say what a file holds. A file whose every cell
 read is a number, delimited by one character and holding no comment character, is read by
