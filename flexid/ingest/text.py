@@ -8,10 +8,10 @@ are correctly rounded (pandas 3's parser; ``float_precision="round_trip"`` on pa
 written with 17 significant digits gives back the same doubles; one exception found by a fuzz: pandas 3.1
 reads a "+"-signed number with a blank in its cell (``" +5.103303285040674e-163"``) up to 1 ulp off.
 
-pandas' parser is the reader of record: its rules say what a file holds. A file whose every cell
-read is a number, delimited by one character and holding no comment character, is read by
-pyarrow's reader instead (:func:`_arrow_columns`: the same doubles in less than half the time, its
-import included, docs/performance.md); whatever else it meets, it declines, and pandas reads the file.
+pandas' parser is the reader of record: its rules say what a file holds. A plain file of numbers
+(one-character delimiter; no comment, quote or blank; every cell read a number: :func:`_arrow_columns`)
+is read by pyarrow's reader instead, the same doubles in less than half the time, its import included
+(docs/performance.md); any other it declines, and pandas reads the file.
 
 Only the error path reads the file line by line, to name the line of a bad cell. The parser is
 given the comment character only if the file holds it: pandas' C tokenizer takes twice as long
