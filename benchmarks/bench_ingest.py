@@ -126,7 +126,7 @@ def _steps(folder: Path) -> dict[str, float]:
     marks.append(time.perf_counter())
     read_signals(McapSource(folder / "steps.mcap"), "/signals")
     marks.append(time.perf_counter())
-    names = ("read_recording (pandas)", "to_record + detrend", "stats + spectra", "signals.mcap (blocks + plot)",
+    names = ("read_recording (pyarrow)", "to_record + detrend", "stats + spectra", "signals.mcap (blocks + plot)",
              "read_signals (identify's read)")
     return {k: b - a for k, a, b in zip(names, marks, marks[1:])}
 
