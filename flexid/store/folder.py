@@ -69,10 +69,7 @@ class RunFolder:
         return self.stage_dir(stage) / MANIFEST
 
     def command(self, stage: str) -> str:
-        cmd = f"flexid {stage} {self.config_path}"
-        if not self.default_runs_dir:
-            cmd += f" --runs-dir {self.runs_dir}"
-        return cmd
+        return f"flexid {stage} {self.config_path}" + ("" if self.default_runs_dir else f" --runs-dir {self.runs_dir}")
 
     def relative(self, path: Path) -> str:
         """``path`` relative to the run folder; a file outside it (a recording) by its absolute path."""
