@@ -124,11 +124,7 @@ class RunFolder:
             made_by = rel.split("/", 1)[0]
             if made_by in catalog.SOURCES and made_by not in ups:
                 return f"{stage} read {rel}, but the run's signals now come from {catalog.source_of(config, self.root)}"
-        for up in ups:
-            why = self.staleness(up, config, figures=False)
-            if why is not None:
-                return why
-        return None
+        return next(filter(None, (self.staleness(up, config, figures=False) for up in ups)), None)
 
     def require_current(self, stage: str, config: Any, figures: bool = True) -> None:
         """Raise :class:`UpstreamError` naming the command to run unless ``stage`` is current (see :meth:`staleness`)."""
