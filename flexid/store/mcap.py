@@ -90,10 +90,9 @@ def _model_schema(model: type[BaseModel], units: Mapping[str, str] | None = None
 
 def _signal_schema(name: str, titles: Mapping[str, tuple[str, str]], doc: str) -> dict:
     """The JSON Schema of a record's plot messages: one sample, each field of ``titles`` (title, unit) a number or null."""
-    props: dict = {}
-    for f, (title, unit) in titles.items():
-        props[f] = {"type": ["number", "null"], "title": title, "unit": unit or "1",
-                    "description": (f"{title}, {unit}" if unit else title) + " (null: not finite, e.g. a diverging loop)"}
+    props = {f: {"type": ["number", "null"], "title": title, "unit": unit or "1",
+                 "description": (f"{title}, {unit}" if unit else title) + " (null: not finite, e.g. a diverging loop)"}
+             for f, (title, unit) in titles.items()}
     # the plot schema's text is 0.3's: files of records under the PLOT_MESSAGES bound keep their plot topic
     return {"title": name, "description": f"{doc or ', '.join(titles)} (one sample, at most one per 4 ms)",
             "type": "object", "properties": props, "required": list(props), "additionalProperties": False}
