@@ -103,8 +103,7 @@ def _block_schema(titles: Mapping[str, tuple[str, str]], doc: str) -> bytes:
     lines = [f"# {doc or ', '.join(titles)} ({SAMPLES_PER_MESSAGE} consecutive samples; NaN: not finite)",
              "uint64 first_index  # index of the message's first sample in the record [1 (sample index)]",
              "float64 sample_time  # time between two samples [s]"]
-    for f, (title, unit) in titles.items():
-        lines.append(f"float64[] {f}  # {title} [{unit or '1'}]")
+    lines += [f"float64[] {f}  # {title} [{unit or '1'}]" for f, (title, unit) in titles.items()]
     return "\n".join(lines).encode() + b"\n"
 
 
