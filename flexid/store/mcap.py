@@ -152,16 +152,15 @@ class McapArtifact:
             self._channels[topic] = self._writer.register_channel(topic, "cdr" if ros2 else "json", self._schemas[name][0])
         return self._channels[topic]
 
-    def _add(self, cid: int, times: Iterable[int], datas: Iterable[bytes]) -> None:
-        for t, data in zip(times, datas):
+    def _add(self, cid: int, messages: Iterable[tuple[int, bytes]]) -> None:
+        for t, data in messages:
             self._writer.add_message(cid, int(t), data, int(t))
 
     def write_messages(self, topic: str, model: type[BaseModel], messages: Iterable[tuple[int, dict]],
                        units: Mapping[str, str] | None = None) -> None:
         """Messages ``(log_time_ns, payload)`` that validate against ``model``; ``units`` (field -> unit) go in its schema."""
         cid = self.channel(topic, model.__name__, _model_schema(model, units))
-        for t, payload in messages:
-            self._writer.add_message(cid, int(t), orjson.dumps(payload, option=orjson.OPT_SERIALIZE_NUMPY), int(t))
+        self._add(cid, ((t, orjson.dumps(payload, option=orjson.OPT_SERIALIZE_NUMPY)) for t, payload in messages))
 
     def finish(self) -> None:
         self._writer.finish()
@@ -185,13 +184,12 @@ def write_signals(artifact: McapArtifact, topic: str, name: str, columns: Mappin
     cid = artifact.channel(topic, f"flexid/msg/{name}", _block_schema(titles, doc))
     starts = range(0, n, SAMPLES_PER_MESSAGE)
     finite = [a if np.isfinite(a).all() else np.where(np.isfinite(a), a, np.nan) for a in arrays]  # inf -> NaN
-    artifact._add(cid, ((first_index + s) * dt_ns for s in starts),
-                  (_block_bytes(first_index, dt_ns / 1e9, finite, s) for s in starts))
+    artifact._add(cid, (((first_index + s) * dt_ns, _block_bytes(first_index, dt_ns / 1e9, finite, s)) for s in starts))
     step = plot_step(n, sample_time)
     picked = [finite_list(a[::step]) for a in arrays]
     cid = artifact.channel(topic + "/plot", name + "Sample", _signal_schema(name, titles, doc))
-    artifact._add(cid, ((first_index + k) * dt_ns for k in range(0, n, step)),
-                  (orjson.dumps(dict(zip(fields, row))) for row in zip(*picked)))
+    artifact._add(cid, (((first_index + k) * dt_ns, orjson.dumps(dict(zip(fields, row))))
+                        for k, row in zip(range(0, n, step), zip(*picked))))
 
 
 @dataclass(frozen=True)
