@@ -67,11 +67,10 @@ def _title_unit(field: str, units: Mapping[str, str] | None,
 def sample_model(name: str, fields: Sequence[str], doc: str = "", units: Mapping[str, str] | None = None) -> type[BaseModel]:
     """A pydantic model with one number-or-null field per signal (for :meth:`McapArtifact.write_messages`),
     each with a ``title`` and a ``unit`` (``units[field]``, else :data:`SIGNAL_FIELDS`, else none)."""
-    spec = {}
-    for f in fields:
-        title, unit = _title_unit(f, units)
-        spec[f] = (Optional[float], Field(..., title=title, description=f"{title}, {unit}" if unit else title,
-                                          json_schema_extra={"unit": unit} if unit else None))
+    titles = {f: _title_unit(f, units) for f in fields}
+    spec = {f: (Optional[float], Field(..., title=title, description=f"{title}, {unit}" if unit else title,
+                                       json_schema_extra={"unit": unit} if unit else None))
+            for f, (title, unit) in titles.items()}
     return create_model(name, __doc__=doc or f"one sample of {', '.join(fields)}", **spec)
 
 
