@@ -9,7 +9,7 @@ import os
 import socket
 import sys
 import time
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Iterator
@@ -39,11 +39,10 @@ def _holder_alive(holder: dict | None) -> bool | None:
     if holder.get("host") != socket.gethostname():
         return None
     try:
-        os.kill(int(holder["pid"]), 0)
+        with suppress(PermissionError):  # exists, owned by someone else
+            os.kill(int(holder["pid"]), 0)
     except (KeyError, TypeError, ValueError, ProcessLookupError):
         return False
-    except PermissionError:  # exists, owned by someone else
-        pass
     return True
 
 
