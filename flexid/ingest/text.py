@@ -184,9 +184,7 @@ def read_text(path: Path, rec) -> RawRecording:
         wanted["t"] = _resolve(path, names, rec.time, "time", width)
     cols = sorted(set(wanted.values()))
     parsed_comment = comment if _holds(path, comment) else None
-    read = None
-    if parsed_comment is None and delimiter != "whitespace":
-        read = _arrow_columns(path, delimiter, header, width, cols, first_lineno)
+    read = _arrow_columns(path, delimiter, header, width, cols, first_lineno) if parsed_comment is None else None
     if read is None:
         read = _pandas_columns(path, rec, delimiter, header, width, parsed_comment, cols, names, first_lineno)
     by_index, rows = read
@@ -240,7 +238,7 @@ def _arrow_columns(path: Path, delimiter: str, header: bool, width: int, cols: l
     types = {name: pa.float64() if c in cols else pa.string() for c, name in enumerate(names)}
     try:
         table = pacsv.read_csv(
-            path, read_options=pacsv.ReadOptions(column_names=names, skip_rows=first_lineno - 1 + int(header)),
+            path, read_options=pacsv.ReadOptions(column_names=names, skip_rows=int(header)),  # the data from line 1
             parse_options=pacsv.ParseOptions(delimiter=SEPARATORS[delimiter]),
             convert_options=pacsv.ConvertOptions(column_types=types, null_values=[],
                                                  strings_can_be_null=False, quoted_strings_can_be_null=False))
