@@ -954,18 +954,35 @@ def _write_mat73_refs(path: Path, u, y) -> None:
         f.write(head.ljust(116, b" ") + b"\0" * 8 + b"\x00\x02" + b"IM")
 
 
-def test_a_v73_struct_array_or_cell_array_is_said_to_be_unread(workdir):
-    """v7.3 stores struct arrays and cell arrays as HDF5 references, which flexid does not follow: run[1].tip said
-    "'run[1]': a struct, not a matrix (... run[0] is the struct itself)" of a 2-element array, run.tip "is not
-    numeric (ndarray)". It says that they are not read and to save with -v7."""
+def test_a_v73_struct_array_and_cell_array_are_read_as_matlab_writes_them(workdir):
+    """v7.3's struct arrays and cell arrays (HDF5 references into #refs#, laid out here by hand as MATLAB does) were
+    named unread, with save(..., '-v7') as the way out: run[1].tip and sig[0] are read, through the CLI."""
     pytest.importorskip("h5py")
     t, u, y = _signals()
-    _write_mat73_refs(workdir / "bad.mat", u, y)
-    for spec, base, kind in (("run[1].tip", "run", "struct array"), ("run.tip", "run", "struct array"),
-                             ("run", "run", "struct array"), ("sig[1]", "sig", "cell array"), ("sig", "sig", "cell array")):
+    _write_mat73_refs(workdir / "rec.mat", u, y)
+    for u_spec, y_spec in (("u", "run[1].tip"), ("sig[0]", "sig[1]"), ("sig[0]", "run[0].tip")):
+        _config(workdir, path="rec.mat", extra="sample_time: 0.01", u=f'variable: "{u_spec}"', y=f'variable: "{y_spec}"')
+        result = _ingest(workdir)
+        assert result.exit_code == 0, (u_spec, y_spec, result.output)
+        channels = json.loads((workdir / "runs" / "rec" / "ingest" / "summary.json").read_text())["channels"]
+        assert (channels["u"]["min"], channels["out"]["max"], channels["out"]["mean"]) == (min(u), max(y), np.mean(y))
+
+
+def test_a_v73_matlab_object_is_named_by_its_class(workdir):
+    """An MCOS object in a v7.3 file (Simulink's ``out``: a uint32 dataset MATLAB marks MATLAB_object_decode) was read
+    as its numbers, or named "not a struct" below it; it is named a MATLAB object of its class, with how to save its
+    signals, as in a v5 file."""
+    h5py = pytest.importorskip("h5py")
+    t, u, y = _signals()
+    with h5py.File(workdir / "bad.mat", "w", userblock_size=512) as f:
+        f.create_dataset("u", data=np.asarray(u)[None, :]).attrs["MATLAB_class"] = np.bytes_("double")
+        out = f.create_dataset("out", data=np.array([[3707764736, 2, 1, 1, 1, 1]], dtype=np.uint32))
+        out.attrs["MATLAB_class"] = np.bytes_("Simulink.SimulationOutput")
+        out.attrs["MATLAB_object_decode"] = np.int32(3)
+    for spec in ("out", "out.logsout"):
         _config(workdir, path="bad.mat", extra="sample_time: 0.01", u="variable: u", y=f'variable: "{spec}"')
-        _bad(workdir, "bad.mat", f"variable {spec!r}: {base!r} is a v7.3 {kind}, which flexid does not read "
-             "(v7.3 stores one as HDF5 references); save the file with save(..., '-v7')")
+        _bad(workdir, "bad.mat", f"variable {spec!r}: 'out' is a MATLAB object of class Simulink.SimulationOutput, "
+             "which cannot be read outside MATLAB; save its signals as arrays", "out.logsout{1}.Values.Data")
 
 
 def test_a_bad_cell_of_nul_bytes_is_cut_short_and_named_as_such(workdir):

@@ -331,6 +331,50 @@ def test_the_mat_reader_loads_matlab_written_files_as_simplify_cells(name):
     _same_tree(_load(path)[0], scipy.io.loadmat(path, simplify_cells=True))
 
 
+def test_a_v73_file_reads_as_the_same_variables_saved_as_v5(tmp_path):
+    """MATLAB v7.3 keeps a struct array's fields and a cell array's cells as HDF5 references into ``#refs#``; they
+    were named unread. Written in MATLAB's layout by hdf5storage (an independent writer), the variables read as
+    scipy's v5 file of the same variables does: every spec gives the same vector, and every spec that names none the
+    same message (struct arrays of 1 and 2 dimensions, cell arrays of vectors, of structs and of numbers, nested
+    structs, a char array; a struct's fields listed in MATLAB's order, not HDF5's)."""
+    pytest.importorskip("h5py", reason="h5py reads MATLAB v7.3 files")
+    hdf5storage = pytest.importorskip("hdf5storage", reason="hdf5storage writes the MATLAB v7.3 reference files")
+    import scipy.io
+
+    from flexid.errors import DataError
+    from flexid.ingest.mat import _load, _pick
+
+    rng = np.random.default_rng(1)
+    u, y = rng.standard_normal(50), rng.standard_normal(50)
+    run = np.empty((1, 2), dtype=[("tip", object), ("name", object)])
+    run[0, 0], run[0, 1] = (y, "first"), (2 * y, "second")
+    grid = np.empty((2, 3), dtype=[("tip", object)])
+    for i, j in np.ndindex(grid.shape):
+        grid[i, j] = (y * (10 * i + j),)
+    vectors, numbers, structs = (np.empty((1, n), dtype=object) for n in (2, 3, 2))
+    vectors[0, 0], vectors[0, 1] = u, y
+    numbers[0] = [1.0, 2.0, 3.0]
+    structs[0, 0], structs[0, 1] = {"tip": y}, {"tip": u}
+    data = {"u": u, "run": run, "grid": grid, "c": vectors, "n": numbers, "sc": structs,
+            "s": {"tip": u, "label": "text", "inner": {"v": y}}}  # fields not in alphabetical order (HDF5's)
+    scipy.io.savemat(tmp_path / "v5.mat", data)
+    hdf5storage.savemat(str(tmp_path / "v73.mat"), data, format="7.3", oned_as="column", matlab_compatible=True)
+    (v5, five), (v73, seven) = _load(tmp_path / "v5.mat"), _load(tmp_path / "v73.mat")
+    assert (five, seven) == ("v5", "v7.3")
+    for spec in ("u", "run[0].tip", "run[1].tip", "grid[1][2].tip", "grid[0][1].tip", "c[0]", "c[1]", "n", "sc[1].tip",
+                 "s.tip", "s.inner.v"):
+        np.testing.assert_array_equal(_pick(tmp_path / "v73.mat", v73, spec), _pick(tmp_path / "v5.mat", v5, spec),
+                                      err_msg=spec)
+
+    def said(data, spec):
+        with pytest.raises(DataError) as exc:
+            _pick(tmp_path / "f.mat", data, spec)
+        return str(exc.value)
+
+    for spec in ("run", "run.tip", "run[2].tip", "grid.tip", "grid[0].tip", "c", "c.tip", "sc.tip", "s", "s.label"):
+        assert said(v73, spec) == said(v5, spec), spec
+
+
 def test_a_header_or_a_comment_block_longer_than_the_head_is_read_whole(tmp_path):
     """The first data line is found however far into the file it is and read however long it is: a header of
     6000 strain gauges before the channels (120 kB, twice the 64 kB the head was once read in) named its columns up to the 2429th only (no

@@ -1,5 +1,5 @@
-"""MATLAB ``.mat`` recordings: v5 (and v4/v6/v7) through ``scipy.io.loadmat``, v7.3 (HDF5) through h5py
-(a v7.3 file's struct arrays and cell arrays, HDF5 references, are not read: they are named as such).
+"""MATLAB ``.mat`` recordings: v5 (and v4/v6/v7) through ``scipy.io.loadmat``, v7.3 (HDF5) through h5py, read into
+the same structs, struct arrays and cell arrays (:func:`_load_h5`).
 
 A channel's ``variable`` names a variable (a vector), ``name[k]`` the k-th column (0-based) of a
 matrix with one row per sample (a row per channel is taken too when the matrix is wider than tall),
@@ -101,7 +101,7 @@ def _is_object(x) -> bool:
     (``MatlabOpaque``: Simulink.SimulationOutput, a Dataset, a timeseries), both structured arrays, not structs."""
     from scipy.io.matlab import MatlabFunction, MatlabOpaque
 
-    return isinstance(x, (MatlabFunction, MatlabOpaque))
+    return isinstance(x, (MatlabFunction, MatlabOpaque, _Object))
 
 
 def _is_struct(x) -> bool:
@@ -152,17 +152,12 @@ def _fields(node: dict) -> list:
     return [k for k in node if not k.startswith("__")]
 
 
-class _Unread:
-    """A v7.3 struct array or cell array: HDF5 references, which flexid does not follow."""
+class _Object:
+    """A v7.3 file's MATLAB object (an MCOS object such as Simulink's ``out``: a dataset MATLAB marks
+    ``MATLAB_object_decode``, holding no samples), named by its class as the v5 path names scipy's."""
 
-    def __init__(self, kind: str):
-        self.kind = kind
-
-
-def _unread_error(path: Path, spec: str, base: str, node: _Unread) -> DataError:
-    return DataError(f"{path}: variable {spec!r}: {base!r} is a v7.3 {node.kind}, which flexid does not read (v7.3 "
-                     f"stores one as HDF5 references); save the file with save(..., '-v7') or {base}'s signals as "
-                     f"arrays of their own")
+    def __init__(self, cls: str):
+        self.cls = cls
 
 
 def _is_hdf5(path: Path) -> bool:
@@ -173,37 +168,75 @@ def _is_hdf5(path: Path) -> bool:
     return bool(h5py.is_hdf5(path))
 
 
+def _attr(item, name: str) -> str:
+    value = item.attrs.get(name, b"")
+    return value.decode("utf-8", "replace") if isinstance(value, bytes) else str(value)
+
+
 def _load_h5(path: Path) -> dict:
+    """A v7.3 file's variables as :func:`_load` reads a v5 file's (:func:`_simplify` of what ``loadmat`` gives).
+
+    MATLAB's layout: a struct is a group of its fields; a struct array a group whose fields are datasets of HDF5
+    references (one per element, into ``#refs#``), a cell array a dataset of references (``MATLAB_class`` cell);
+    arrays are stored transposed (MATLAB is column-major), ``char`` as UTF-16 code units, an empty array as its
+    dimensions (``MATLAB_empty``).
+    """
     try:
         import h5py
     except ImportError:
         raise DataError(f"{path}: a MATLAB v7.3 (HDF5) file needs h5py (pip install h5py), or save it with "
                         f"save(..., '-v7')") from None
 
-    def refs(item) -> bool:  # a dataset of HDF5 references (into #refs#): a cell array's cells, a struct array's
+    def refs(item) -> bool:
         return isinstance(item, h5py.Dataset) and h5py.check_dtype(ref=item.dtype) is not None
 
-    def cell(item) -> bool:
-        return refs(item) and item.attrs.get("MATLAB_class", b"") in (b"cell", "cell")
+    def fields(group) -> list[str]:
+        """The struct's fields in MATLAB's order (its ``MATLAB_fields``; HDF5 lists them by name)."""
+        names = [k for k in group if not k.startswith("#")]
+        listed = [b"".join(np.ravel(f)).decode("utf-8", "replace") for f in group.attrs.get("MATLAB_fields", [])]
+        return [k for k in listed if k in group] + [k for k in names if k not in listed]
 
-    def walk(group) -> dict:
-        out = {}
-        for key, item in group.items():
-            if key.startswith("#"):
-                continue
-            if isinstance(item, h5py.Group):  # a struct; one whose fields are references: a struct array
-                array = any(refs(x) and not cell(x) for x in item.values())
-                out[key] = _Unread("struct array") if array else walk(item)
-            else:
-                out[key] = _Unread("cell array") if refs(item) else np.asarray(item).T  # MATLAB is column-major
-        return out
+    def raw(item):
+        """``item`` as ``loadmat(squeeze_me=True, struct_as_record=True)`` gives it (arrays unsqueezed, as before)."""
+        if isinstance(item, h5py.Group):
+            names = fields(item)
+            if any(refs(item[k]) and _attr(item[k], "MATLAB_class") != "cell" for k in names):  # a struct array
+                picked = {k: np.squeeze(np.asarray(item[k]).T) for k in names}  # MATLAB's shape, squeezed
+                shape = next(iter(picked.values())).shape
+                out = np.empty(shape, dtype=[(k, object) for k in names])
+                for k, where in picked.items():
+                    for ix in np.ndindex(shape):
+                        out[k][ix] = raw(item.file[where[ix]])
+                return out
+            out = np.empty((), dtype=[(k, object) for k in names])
+            for k in names:
+                out[k][()] = raw(item[k])
+            return out
+        cls = _attr(item, "MATLAB_class")
+        if item.attrs.get("MATLAB_empty"):  # the dataset holds the dimensions, not data
+            return np.empty(0, dtype=object if cls == "cell" else np.float64)
+        if "MATLAB_object_decode" in item.attrs:
+            return _Object(cls or "unknown")
+        if refs(item):  # a cell array (a struct array's fields are read with their group)
+            where = np.squeeze(np.asarray(item).T)
+            out = np.empty(where.shape, dtype=object)
+            for ix in np.ndindex(where.shape):
+                out[ix] = raw(item.file[where[ix]])
+            return out
+        a = np.asarray(item).T
+        if cls == "char":
+            return "".join(map(chr, a.ravel(order="F")))
+        return a.reshape(())[()] if a.size == 1 else a  # a scalar, as loadmat squeezes a 1 × 1 array
 
     try:
         f = h5py.File(path, "r")
     except OSError as exc:  # a header that says v7.3 on a file that is not HDF5
         raise DataError(f"{path}: not a readable MATLAB .mat file (v7.3 is HDF5: {exc})") from None
     with f:
-        return walk(f)
+        try:
+            return {k: _simplify(raw(item)) for k, item in f.items() if not k.startswith("#")}
+        except (KeyError, ValueError, IndexError, TypeError, OSError) as exc:  # a dangling reference, ragged fields
+            raise DataError(f"{path}: not a readable MATLAB v7.3 file ({type(exc).__name__}: {exc})") from None
 
 
 def _kind(node) -> str:
@@ -239,7 +272,9 @@ def _name_one(node, base: str, field: str) -> str:
 
 
 def _class_of(node) -> str:
-    """A MATLAB object's class: a function handle's, or the name scipy keeps in an MCOS object's ``s2``."""
+    """A MATLAB object's class: a function handle's, the name scipy keeps in an MCOS object's ``s2``, or a v7.3 one's."""
+    if isinstance(node, _Object):
+        return node.cls
     if node.dtype.names and "function_handle" in node.dtype.names:
         return "function_handle"
     try:
@@ -327,8 +362,6 @@ def _pick(path: Path, data: dict, spec: str) -> np.ndarray:
     for i, p in enumerate(parts):
         if i and _is_object(node):
             raise _object_error(path, spec, _spell(parts[:i]), node)
-        if isinstance(node, _Unread):
-            raise _unread_error(path, spec, _spell(parts[:i]), node)
         shown = spec if i == len(parts) - 1 else _spell(parts[:i + 1])
         if isinstance(p, str):
             node = _field(path, node, parts, i, shown)
@@ -338,8 +371,6 @@ def _pick(path: Path, data: dict, spec: str) -> np.ndarray:
             node = _column(path, node, parts, i, shown)
     if _is_object(node):
         raise _object_error(path, spec, _spell(parts), node)
-    if isinstance(node, _Unread):
-        raise _unread_error(path, spec, _spell(parts), node)
     return _vector(path, node, spec)
 
 
