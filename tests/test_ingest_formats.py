@@ -336,7 +336,7 @@ def test_a_v73_file_reads_as_the_same_variables_saved_as_v5(tmp_path):
     were named unread. Written in MATLAB's layout by hdf5storage (an independent writer), the variables read as
     scipy's v5 file of the same variables does: every spec gives the same vector, and every spec that names none the
     same message (struct arrays of 1 and 2 dimensions, cell arrays of vectors, of structs and of numbers, nested
-    structs, a char array; a struct's fields listed in MATLAB's order, not HDF5's)."""
+    structs, a char array, a complex and a logical array; a struct's fields listed in MATLAB's order, not HDF5's)."""
     pytest.importorskip("h5py", reason="h5py reads MATLAB v7.3 files")
     hdf5storage = pytest.importorskip("hdf5storage", reason="hdf5storage writes the MATLAB v7.3 reference files")
     import scipy.io
@@ -356,13 +356,14 @@ def test_a_v73_file_reads_as_the_same_variables_saved_as_v5(tmp_path):
     numbers[0] = [1.0, 2.0, 3.0]
     structs[0, 0], structs[0, 1] = {"tip": y}, {"tip": u}
     data = {"u": u, "run": run, "grid": grid, "c": vectors, "n": numbers, "sc": structs,
-            "s": {"tip": u, "label": "text", "inner": {"v": y}}}  # fields not in alphabetical order (HDF5's)
+            "s": {"tip": u, "label": "text", "inner": {"v": y}},  # fields not in alphabetical order (HDF5's)
+            "z": u + 1j * y, "flags": u > 0}
     scipy.io.savemat(tmp_path / "v5.mat", data)
     hdf5storage.savemat(str(tmp_path / "v73.mat"), data, format="7.3", oned_as="column", matlab_compatible=True)
     (v5, five), (v73, seven) = _load(tmp_path / "v5.mat"), _load(tmp_path / "v73.mat")
     assert (five, seven) == ("v5", "v7.3")
     for spec in ("u", "run[0].tip", "run[1].tip", "grid[1][2].tip", "grid[0][1].tip", "c[0]", "c[1]", "n", "sc[1].tip",
-                 "s.tip", "s.inner.v"):
+                 "s.tip", "s.inner.v", "flags"):
         np.testing.assert_array_equal(_pick(tmp_path / "v73.mat", v73, spec), _pick(tmp_path / "v5.mat", v5, spec),
                                       err_msg=spec)
 
@@ -371,7 +372,7 @@ def test_a_v73_file_reads_as_the_same_variables_saved_as_v5(tmp_path):
             _pick(tmp_path / "f.mat", data, spec)
         return str(exc.value)
 
-    for spec in ("run", "run.tip", "run[2].tip", "grid.tip", "grid[0].tip", "c", "c.tip", "sc.tip", "s", "s.label"):
+    for spec in ("run", "run.tip", "run[2].tip", "grid.tip", "grid[0].tip", "c", "c.tip", "sc.tip", "s", "s.label", "z"):
         assert said(v73, spec) == said(v5, spec), spec
 
 

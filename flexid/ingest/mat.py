@@ -178,8 +178,8 @@ def _load_h5(path: Path) -> dict:
 
     MATLAB's layout: a struct is a group of its fields; a struct array a group whose fields are datasets of HDF5
     references (one per element, into ``#refs#``), a cell array a dataset of references (``MATLAB_class`` cell);
-    arrays are stored transposed (MATLAB is column-major), ``char`` as UTF-16 code units, an empty array as its
-    dimensions (``MATLAB_empty``).
+    arrays are stored transposed (MATLAB is column-major), a complex one as a compound of ``real`` and ``imag``,
+    ``char`` as UTF-16 code units, an empty array as its dimensions (``MATLAB_empty``).
     """
     try:
         import h5py
@@ -224,6 +224,8 @@ def _load_h5(path: Path) -> dict:
                 out[ix] = raw(item.file[where[ix]])
             return out
         a = np.asarray(item).T
+        if a.dtype.names == ("real", "imag"):  # a complex array, as MATLAB stores one
+            a = a["real"] + 1j * a["imag"]
         if cls == "char":
             return "".join(map(chr, a.ravel(order="F")))
         return a.reshape(())[()] if a.size == 1 else a  # a scalar, as loadmat squeezes a 1 × 1 array
