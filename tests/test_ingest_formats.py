@@ -376,6 +376,46 @@ def test_a_v73_file_reads_as_the_same_variables_saved_as_v5(tmp_path):
         assert said(v73, spec) == said(v5, spec), spec
 
 
+def _read_alike(tmp_path, data: dict, specs) -> None:
+    """``data`` saved as v5 by scipy and as v7.3 in MATLAB's layout by hdf5storage: each spec gives the same vector
+    from both files, or the same message (a DataError, not a crash)."""
+    pytest.importorskip("h5py", reason="h5py reads MATLAB v7.3 files")
+    hdf5storage = pytest.importorskip("hdf5storage", reason="hdf5storage writes the MATLAB v7.3 reference files")
+    import scipy.io
+
+    from flexid.errors import DataError
+    from flexid.ingest.mat import _load, _pick
+
+    scipy.io.savemat(tmp_path / "v5.mat", data)
+    hdf5storage.savemat(str(tmp_path / "v73.mat"), data, format="7.3", oned_as="column", matlab_compatible=True)
+    (v5, five), (v73, seven) = _load(tmp_path / "v5.mat"), _load(tmp_path / "v73.mat")
+    assert (five, seven) == ("v5", "v7.3")
+
+    def read(loaded, spec):
+        try:
+            return _pick(tmp_path / "f.mat", loaded, spec)
+        except DataError as exc:
+            return str(exc)
+
+    for spec in specs:
+        want, got = read(v5, spec), read(v73, spec)
+        if isinstance(want, str) or isinstance(got, str):
+            assert got == want, spec
+        else:
+            np.testing.assert_array_equal(got, want, err_msg=spec)
+            assert got.shape == want.shape, spec
+
+
+def test_a_v73_cell_array_of_one_cell_reads_as_its_cell_as_in_v5(tmp_path):
+    """loadmat squeezes a 1 × 1 cell array to its cell (``c = {y}``: ``c`` is y); v7.3's was left a 0-d array of
+    it, on which every spec crashed (TypeError: len() of unsized object, a traceback). It reads as v5's."""
+    y = np.random.default_rng(2).standard_normal(20)
+    vector, struct = np.empty((1, 1), dtype=object), np.empty((1, 1), dtype=object)
+    vector[0, 0], struct[0, 0] = y, {"tip": y}
+    _read_alike(tmp_path, {"c": vector, "sc": struct},
+                ["c", "c[0]", "c[1]", "c.tip", "sc", "sc.tip", "sc[0].tip", "sc[0]", "sc[1].tip"])
+
+
 def test_a_header_or_a_comment_block_longer_than_the_head_is_read_whole(tmp_path):
     """The first data line is found however far into the file it is and read however long it is: a header of
     6000 strain gauges before the channels (120 kB, twice the 64 kB the head was once read in) named its columns up to the 2429th only (no

@@ -219,6 +219,8 @@ def _load_h5(path: Path) -> dict:
             return _Object(cls or "unknown")
         if refs(item):  # a cell array (a struct array's fields are read with their group)
             where = np.squeeze(np.asarray(item).T)
+            if not where.ndim:  # a 1 × 1 cell array is its cell, as loadmat squeezes one ({y}: c is y, c[0] too)
+                return raw(item.file[where[()]])
             out = np.empty(where.shape, dtype=object)
             for ix in np.ndindex(where.shape):
                 out[ix] = raw(item.file[where[ix]])
