@@ -416,6 +416,18 @@ def test_a_v73_cell_array_of_one_cell_reads_as_its_cell_as_in_v5(tmp_path):
                 ["c", "c[0]", "c[1]", "c.tip", "sc", "sc.tip", "sc[0].tip", "sc[0]", "sc[1].tip"])
 
 
+def test_a_v73_array_is_squeezed_as_loadmat_squeezes_one(tmp_path):
+    """Simulink's To Workspace block logs a [2 1] signal as a 2 × 1 × n array (a [1 3] one as 1 × 3 × n); loadmat
+    squeezes it to 2 × n, whose v[1] is the second signal. v7.3's was left 2 × 1 × n: v[1] was "column 1 does not
+    exist", v[0] "has shape (2, n)". It reads as v5's, in a Structure With Time too."""
+    rng = np.random.default_rng(3)
+    values, row = rng.standard_normal((2, 1, 40)), rng.standard_normal((1, 3, 40))
+    signals = {"values": values, "dimensions": np.array([2.0, 1.0]), "label": "tip", "blockName": "m/To Workspace"}
+    _read_alike(tmp_path, {"v": values, "r": row, "simout": {"time": np.arange(40.0)[:, None], "signals": signals}},
+                ["v", "v[0]", "v[1]", "v[2]", "r[2]", "simout.signals.values[1]", "simout.signals.dimensions",
+                 "simout.time", "simout.time[1]"])
+
+
 def test_a_header_or_a_comment_block_longer_than_the_head_is_read_whole(tmp_path):
     """The first data line is found however far into the file it is and read however long it is: a header of
     6000 strain gauges before the channels (120 kB, twice the 64 kB the head was once read in) named its columns up to the 2429th only (no

@@ -197,7 +197,7 @@ def _load_h5(path: Path) -> dict:
         return [k for k in listed if k in group] + [k for k in names if k not in listed]
 
     def raw(item):
-        """``item`` as ``loadmat(squeeze_me=True, struct_as_record=True)`` gives it (arrays unsqueezed, as before)."""
+        """``item`` as ``loadmat(squeeze_me=True, struct_as_record=True)`` gives it."""
         if isinstance(item, h5py.Group):
             names = fields(item)
             if any(refs(item[k]) and _attr(item[k], "MATLAB_class") != "cell" for k in names):  # a struct array
@@ -230,7 +230,8 @@ def _load_h5(path: Path) -> dict:
             a = a["real"] + 1j * a["imag"]
         if cls == "char":
             return "".join(map(chr, a.ravel(order="F")))
-        return a.reshape(())[()] if a.size == 1 else a  # a scalar, as loadmat squeezes a 1 × 1 array
+        a = np.squeeze(a)  # as loadmat squeezes: Simulink's 2 × 1 × n values of a [2 1] signal are 2 × n, v[1] a row
+        return a[()] if not a.ndim else a  # a 1 × 1 array a scalar
 
     try:
         f = h5py.File(path, "r")
@@ -346,7 +347,7 @@ def _column(path: Path, node, parts: list, i: int, shown: str):
                         f"{', '.join(k for k in node if not k.startswith('__'))}); name a field: {base}.field "
                         f"(a struct is a 1 × 1 struct array: {base}[0] is the struct itself, MATLAB's {base}(1))")
     a = np.atleast_2d(np.asarray(node))
-    if p and a.ndim == 2 and min(a.shape) == 1 and max(a.shape) > 1:  # v5 squeezes a column to a vector; v7.3 not
+    if p and a.ndim == 2 and min(a.shape) == 1 and max(a.shape) > 1:  # a vector (loaded squeezed: 1 × n here)
         base = _spell(parts[:i])
         raise DataError(f"{path}: {shown!r}: {base!r} is a vector of {a.size} samples, not a matrix; name it "
                         f"without an index: {base}")
