@@ -400,7 +400,7 @@ def _read_alike(tmp_path, data: dict, specs) -> None:
     for spec in specs:
         want, got = read(v5, spec), read(v73, spec)
         if isinstance(want, str) or isinstance(got, str):
-            assert got == want, spec
+            assert isinstance(got, str) and isinstance(want, str) and got == want, (spec, got, want)
         else:
             np.testing.assert_array_equal(got, want, err_msg=spec)
             assert got.shape == want.shape, spec
@@ -426,6 +426,14 @@ def test_a_v73_array_is_squeezed_as_loadmat_squeezes_one(tmp_path):
     _read_alike(tmp_path, {"v": values, "r": row, "simout": {"time": np.arange(40.0)[:, None], "signals": signals}},
                 ["v", "v[0]", "v[1]", "v[2]", "r[2]", "simout.signals.values[1]", "simout.signals.dimensions",
                  "simout.time", "simout.time[1]"])
+
+
+def test_a_v73_empty_struct_array_is_named_an_empty_struct_array_as_in_v5(tmp_path):
+    """MATLAB saves an empty struct array (``struct('tip', {})``) as its dimensions, marked MATLAB_empty; v7.3's
+    was read as an empty double array, a channel of no samples. It is named an empty struct array, as in v5."""
+    empty = np.empty((0,), dtype=[("tip", object), ("label", object)])
+    _read_alike(tmp_path, {"runs": empty, "s": {"runs": empty, "u": np.arange(5.0)}},
+                ["runs", "runs[0].tip", "runs.tip", "s.runs", "s.runs[0].tip", "s.u"])
 
 
 def test_a_header_or_a_comment_block_longer_than_the_head_is_read_whole(tmp_path):

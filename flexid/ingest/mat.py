@@ -190,11 +190,14 @@ def _load_h5(path: Path) -> dict:
     def refs(item) -> bool:
         return isinstance(item, h5py.Dataset) and h5py.check_dtype(ref=item.dtype) is not None
 
+    def listed(item) -> list[str]:
+        """The field names a struct's ``MATLAB_fields`` lists, in MATLAB's order."""
+        return [b"".join(np.ravel(f)).decode("utf-8", "replace") for f in item.attrs.get("MATLAB_fields", [])]
+
     def fields(group) -> list[str]:
         """The struct's fields in MATLAB's order (its ``MATLAB_fields``; HDF5 lists them by name)."""
-        names = [k for k in group if not k.startswith("#")]
-        listed = [b"".join(np.ravel(f)).decode("utf-8", "replace") for f in group.attrs.get("MATLAB_fields", [])]
-        return [k for k in listed if k in group] + [k for k in names if k not in listed]
+        names, order = [k for k in group if not k.startswith("#")], listed(group)
+        return [k for k in order if k in group] + [k for k in names if k not in order]
 
     def raw(item):
         """``item`` as ``loadmat(squeeze_me=True, struct_as_record=True)`` gives it."""
@@ -214,6 +217,8 @@ def _load_h5(path: Path) -> dict:
             return out
         cls = _attr(item, "MATLAB_class")
         if item.attrs.get("MATLAB_empty"):  # the dataset holds the dimensions, not data
+            if cls == "struct":  # an empty struct array (struct('tip', {})): one, as loadmat gives it, not samples
+                return np.empty(0, dtype=[(k, object) for k in listed(item)])
             return np.empty(0, dtype=object if cls == "cell" else np.float64)
         if "MATLAB_object_decode" in item.attrs:
             return _Object(cls or "unknown")
