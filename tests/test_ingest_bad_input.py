@@ -985,6 +985,33 @@ def test_a_v73_matlab_object_is_named_by_its_class(workdir):
              "which cannot be read outside MATLAB; save its signals as arrays", "out.logsout{1}.Values.Data")
 
 
+def test_a_v73_function_handle_or_enumeration_is_named_a_matlab_object_as_in_v5(workdir):
+    """MATLAB saves a function handle in v7.3 as a group (MATLAB_class function_handle) of a struct of its text, an
+    enumeration array as a group (MATLAB_object_decode 3) of its value indices; both were read as structs ("'f' is
+    a struct (its fields: function_handle)", ``gear.ValueIndices`` indices taken for samples). They are named MATLAB
+    objects of their class, as scipy's MatlabFunction and MatlabOpaque are in a v5 file."""
+    h5py = pytest.importorskip("h5py")
+    t, u, y = _signals()
+    with h5py.File(workdir / "bad.mat", "w", userblock_size=512) as f:
+        f.create_dataset("u", data=np.asarray(u)[None, :]).attrs["MATLAB_class"] = np.bytes_("double")
+        fh = f.create_group("f")
+        fh.attrs["MATLAB_class"], fh.attrs["MATLAB_object_decode"] = np.bytes_("function_handle"), np.int32(1)
+        inner = fh.create_group("function_handle")
+        inner.attrs["MATLAB_class"] = np.bytes_("struct")
+        name = inner.create_dataset("function", data=np.array([[ord(c)] for c in "sin"], dtype=np.uint16))
+        name.attrs["MATLAB_class"] = np.bytes_("char")
+        gear = f.create_group("gear")
+        gear.attrs["MATLAB_class"], gear.attrs["MATLAB_object_decode"] = np.bytes_("Gear"), np.int32(3)
+        gear.create_dataset("ValueIndices", data=np.arange(len(u), dtype=np.uint32)[:, None] % 3)
+    for spec, said in (("f", "class function_handle, which cannot be read outside MATLAB (a function handle holds "
+                              "no samples)"),
+                       ("f.function_handle.function", "class function_handle"),
+                       ("gear.ValueIndices", "class Gear, which cannot be read outside MATLAB; save its signals as "
+                                             "arrays")):
+        _config(workdir, path="bad.mat", extra="sample_time: 0.01", u="variable: u", y=f'variable: "{spec}"')
+        _bad(workdir, "bad.mat", f"variable {spec!r}: '{spec.split('.')[0]}' is a MATLAB object of {said}")
+
+
 def test_a_bad_cell_of_nul_bytes_is_cut_short_and_named_as_such(workdir):
     """A logger's power loss leaves its file's last cluster NUL bytes (32 kB here): the bad-cell message printed the
     cell whole, 131 kB of '\\x00' escapes. It is cut as a header name is, its length said, and NUL bytes named."""

@@ -201,6 +201,9 @@ def _load_h5(path: Path) -> dict:
 
     def raw(item):
         """``item`` as ``loadmat(squeeze_me=True, struct_as_record=True)`` gives it."""
+        cls = _attr(item, "MATLAB_class")
+        if isinstance(item, h5py.Group) and (cls == "function_handle" or item.attrs.get("MATLAB_object_decode") == 3):
+            return _Object(cls or "unknown")  # a function handle, an MCOS enumeration: groups, not structs
         if isinstance(item, h5py.Group):
             names = fields(item)
             if any(refs(item[k]) and _attr(item[k], "MATLAB_class") != "cell" for k in names):  # a struct array
@@ -215,7 +218,6 @@ def _load_h5(path: Path) -> dict:
             for k in names:
                 out[k][()] = raw(item[k])
             return out
-        cls = _attr(item, "MATLAB_class")
         if item.attrs.get("MATLAB_empty"):  # the dataset holds the dimensions, not data
             if cls == "struct":  # an empty struct array (struct('tip', {})): one, as loadmat gives it, not samples
                 return np.empty(0, dtype=[(k, object) for k in listed(item)])
