@@ -1012,6 +1012,21 @@ def test_a_v73_function_handle_or_enumeration_is_named_a_matlab_object_as_in_v5(
         _bad(workdir, "bad.mat", f"variable {spec!r}: '{spec.split('.')[0]}' is a MATLAB object of {said}")
 
 
+def test_a_v73_cell_that_holds_itself_is_named_not_a_traceback(workdir):
+    """A v7.3 file written by hand whose cell references the cell array that holds it: following the references
+    never ended (RecursionError, a traceback). The file is named unreadable, and why."""
+    h5py = pytest.importorskip("h5py")
+    t, u, y = _signals()
+    with h5py.File(workdir / "bad.mat", "w", userblock_size=512) as f:
+        f.create_dataset("u", data=np.asarray(u)[None, :]).attrs["MATLAB_class"] = np.bytes_("double")
+        c = f.create_dataset("c", shape=(2, 1), dtype=h5py.ref_dtype)
+        c.attrs["MATLAB_class"] = np.bytes_("cell")
+        c[0, 0] = c[1, 0] = f["u"].ref
+        c[1, 0] = c.ref
+    _config(workdir, path="bad.mat", extra="sample_time: 0.01", u="variable: u", y='variable: "c[0]"')
+    _bad(workdir, "bad.mat: not a readable MATLAB v7.3 file (its references nest without end")
+
+
 def test_a_bad_cell_of_nul_bytes_is_cut_short_and_named_as_such(workdir):
     """A logger's power loss leaves its file's last cluster NUL bytes (32 kB here): the bad-cell message printed the
     cell whole, 131 kB of '\\x00' escapes. It is cut as a header name is, its length said, and NUL bytes named."""

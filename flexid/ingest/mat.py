@@ -249,6 +249,9 @@ def _load_h5(path: Path) -> dict:
             return {k: _simplify(raw(item)) for k, item in f.items() if not k.startswith("#")}
         except (KeyError, ValueError, IndexError, TypeError, OSError) as exc:  # a dangling reference, ragged fields
             raise DataError(f"{path}: not a readable MATLAB v7.3 file ({type(exc).__name__}: {exc})") from None
+        except RecursionError:  # a reference to a cell or struct that holds it (MATLAB writes none; a tool may)
+            raise DataError(f"{path}: not a readable MATLAB v7.3 file (its references nest without end: a cell "
+                            f"or struct holds itself)") from None
 
 
 def _kind(node) -> str:
