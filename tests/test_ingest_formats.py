@@ -11,6 +11,7 @@ for a different summation order should one appear).
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -434,6 +435,44 @@ def test_a_v73_empty_struct_array_is_named_an_empty_struct_array_as_in_v5(tmp_pa
     empty = np.empty((0,), dtype=[("tip", object), ("label", object)])
     _read_alike(tmp_path, {"runs": empty, "s": {"runs": empty, "u": np.arange(5.0)}},
                 ["runs", "runs[0].tip", "runs.tip", "s.runs", "s.runs[0].tip", "s.u"])
+
+
+def test_a_sparse_matrix_gives_its_columns_dense_from_v5_and_v73(tmp_path):
+    """MATLAB's sparse(...) (a pulse input logged sparse): v7.3 keeps it as a group of ``data`` (the nonzeros),
+    ``ir`` and ``jc``, which was read as a struct, ``S.data`` the nonzeros alone taken for the samples; v5's (a
+    scipy.sparse matrix) was "not numeric (csc_matrix)", its ``S[1]`` "column 1 does not exist". Both give the
+    columns (rows, wider than tall) and vectors as the matrix they densify to, a sparse matrix named as one."""
+    h5py = pytest.importorskip("h5py", reason="h5py writes MATLAB's v7.3 sparse layout")
+    import scipy.io
+    import scipy.sparse
+
+    from flexid.errors import DataError
+    from flexid.ingest.mat import _load, _pick
+
+    rng = np.random.default_rng(4)
+    dense = rng.standard_normal((30, 2)) * (rng.random((30, 2)) < 0.3)
+    mats = {"S": dense, "v": dense[:, :1], "w": dense.T, "zero": np.zeros((30, 1)), "on": dense != 0}
+    scipy.io.savemat(tmp_path / "v5.mat", {k: scipy.sparse.csc_matrix(m) for k, m in mats.items()})
+    with h5py.File(tmp_path / "v73.mat", "w") as f:  # MATLAB's layout: no data nor ir when all are zero
+        for name, m in mats.items():
+            c, g = scipy.sparse.csc_matrix(m), f.create_group(name)
+            g.attrs["MATLAB_class"] = np.bytes_("logical" if m.dtype == bool else "double")
+            g.attrs["MATLAB_sparse"] = np.uint64(m.shape[0])
+            if c.nnz:
+                g.create_dataset("data", data=c.data.astype(np.uint8) if m.dtype == bool else c.data)
+                g.create_dataset("ir", data=c.indices.astype(np.uint64))
+            g.create_dataset("jc", data=c.indptr.astype(np.uint64))
+    for name in ("v5.mat", "v73.mat"):
+        data = _load(tmp_path / name)[0]
+        for spec, want in (("S[0]", dense[:, 0]), ("S[1]", dense[:, 1]), ("v", dense[:, 0]), ("v[0]", dense[:, 0]),
+                           ("w[1]", dense[:, 1]), ("zero", np.zeros(30)), ("on[1]", dense[:, 1] != 0)):
+            np.testing.assert_array_equal(_pick(tmp_path / name, data, spec), want, err_msg=f"{name} {spec}")
+        for spec, said in (("S", "'S' is a 30 × 2 sparse matrix; a channel needs a vector (pick a column with S[k])"),
+                           ("S[2]", "column 2 does not exist (the matrix is 30 × 2: 2 columns)"),
+                           ("v[1]", "'v' is a vector of 30 samples, not a matrix"),
+                           ("S.data", "no variable 'S.data' (there is: none (not a struct))")):
+            with pytest.raises(DataError, match=re.escape(said)):
+                _pick(tmp_path / name, data, spec)
 
 
 def test_a_header_or_a_comment_block_longer_than_the_head_is_read_whole(tmp_path):

@@ -104,6 +104,13 @@ def _is_object(x) -> bool:
     return isinstance(x, (MatlabFunction, MatlabOpaque, _Object))
 
 
+def _is_sparse(x) -> bool:
+    """MATLAB's sparse matrix, as loadmat gives one (and :func:`_load_h5` a v7.3 one): a scipy.sparse matrix."""
+    import scipy.sparse
+
+    return scipy.sparse.issparse(x)
+
+
 def _is_struct(x) -> bool:
     return isinstance(x, (np.ndarray, np.void)) and x.dtype.names is not None and not _is_object(x)
 
@@ -199,9 +206,24 @@ def _load_h5(path: Path) -> dict:
         names, order = [k for k in group if not k.startswith("#")], listed(group)
         return [k for k in order if k in group] + [k for k in names if k not in order]
 
+    def sparse(group, cls: str):
+        """MATLAB's sparse matrix (a group of its nonzeros ``data``, their rows ``ir`` and each column's first ``jc``;
+        no ``data`` when all are zero; ``MATLAB_sparse`` its number of rows) as loadmat gives one: a csc_matrix."""
+        import scipy.sparse
+
+        jc = np.ravel(group["jc"]).astype(np.int64)
+        data = np.ravel(group["data"]) if "data" in group else np.zeros(0)
+        if data.dtype.names == ("real", "imag"):
+            data = data["real"] + 1j * data["imag"]
+        ir = np.ravel(group["ir"]).astype(np.int64) if "ir" in group else np.zeros(0, dtype=np.int64)
+        return scipy.sparse.csc_matrix((data.astype(bool) if cls == "logical" else data, ir, jc),
+                                       shape=(int(group.attrs["MATLAB_sparse"]), jc.size - 1))
+
     def raw(item):
         """``item`` as ``loadmat(squeeze_me=True, struct_as_record=True)`` gives it."""
         cls = _attr(item, "MATLAB_class")
+        if isinstance(item, h5py.Group) and "MATLAB_sparse" in item.attrs:
+            return sparse(item, cls)
         if isinstance(item, h5py.Group) and (cls == "function_handle" or item.attrs.get("MATLAB_object_decode") == 3):
             return _Object(cls or "unknown")  # a function handle, an MCOS enumeration: groups, not structs
         if isinstance(item, h5py.Group):
@@ -356,10 +378,10 @@ def _column(path: Path, node, parts: list, i: int, shown: str):
         raise DataError(f"{path}: {shown!r}: a struct, not a matrix (its fields: "
                         f"{', '.join(k for k in node if not k.startswith('__'))}); name a field: {base}.field "
                         f"(a struct is a 1 × 1 struct array: {base}[0] is the struct itself, MATLAB's {base}(1))")
-    a = np.atleast_2d(np.asarray(node))
+    a = node if _is_sparse(node) else np.atleast_2d(np.asarray(node))
     if p and a.ndim == 2 and min(a.shape) == 1 and max(a.shape) > 1:  # a vector (loaded squeezed: 1 × n here)
         base = _spell(parts[:i])
-        raise DataError(f"{path}: {shown!r}: {base!r} is a vector of {a.size} samples, not a matrix; name it "
+        raise DataError(f"{path}: {shown!r}: {base!r} is a vector of {max(a.shape)} samples, not a matrix; name it "
                         f"without an index: {base}")
     wide = a.shape[0] < a.shape[1]  # wider than tall: a row per channel
     if p >= min(a.shape):
@@ -368,7 +390,7 @@ def _column(path: Path, node, parts: list, i: int, shown: str):
         raise DataError(f"{path}: {shown!r}: {'row' if wide else 'column'} {p} does not exist (the matrix is "
                         f"{how})")
     a = a.T if wide else a
-    return a[:, p]
+    return a[:, [p]].toarray().ravel() if _is_sparse(a) else a[:, p]  # a sparse one's column alone made dense
 
 
 def _pick(path: Path, data: dict, spec: str) -> np.ndarray:
@@ -401,6 +423,11 @@ def _vector(path: Path, node, spec: str) -> np.ndarray:
     if np.iscomplexobj(node):  # numpy's cast would drop the imaginary part (with a ComplexWarning on stderr)
         raise DataError(f"{path}: variable {spec!r} is complex; a channel is real: save real({spec}) or abs({spec}) "
                         f"as a variable of its own")
+    if _is_sparse(node) and min(node.shape) == 1:  # MATLAB's sparse vector, made dense (not a matrix: it may be huge)
+        node = node.toarray()
+    elif _is_sparse(node):
+        raise DataError(f"{path}: variable {spec!r} is a {node.shape[0]} × {node.shape[1]} sparse matrix; a channel "
+                        f"needs a vector (pick a column with {spec}[k])")
     try:
         a = np.asarray(node, dtype=np.float64)
     except (TypeError, ValueError):
