@@ -475,6 +475,31 @@ def test_a_sparse_matrix_gives_its_columns_dense_from_v5_and_v73(tmp_path):
                 _pick(tmp_path / name, data, spec)
 
 
+def test_text_of_digits_is_named_text_not_read_as_numbers_from_v5_and_v73(tmp_path):
+    """A char array of digits (num2str's ['12'; '34'], a mode column ['1'; '2'; '3']) was read as numbers by numpy's
+    cast: [12, 34] from v5, and [123] from v7.3 (its char column joined into one string); a char matrix was one
+    string of its columns interleaved. Text is named text, from both files alike."""
+    h5py = pytest.importorskip("h5py", reason="h5py writes MATLAB's v7.3 char layout")
+    import scipy.io
+
+    from flexid.errors import DataError
+    from flexid.ingest.mat import _load, _pick
+
+    scipy.io.savemat(tmp_path / "v5.mat", {"num": np.array(["12", "34"]), "col": np.array(["1", "2", "3"]),
+                                           "one": "42", "s": {"label": "7"}})
+    with h5py.File(tmp_path / "v73.mat", "w") as f:  # MATLAB's layout: UTF-16 code units, transposed
+        for name, rows in (("num", ["12", "34"]), ("col", ["1", "2", "3"]), ("one", ["42"]), ("s/label", ["7"])):
+            d = f.create_dataset(name, data=np.array([[ord(c) for c in row] for row in rows], dtype=np.uint16).T)
+            d.attrs["MATLAB_class"] = np.bytes_("char")
+    assert list(_load(tmp_path / "v73.mat")[0]["num"]) == list(_load(tmp_path / "v5.mat")[0]["num"]) == ["12", "34"]
+    for name in ("v5.mat", "v73.mat"):
+        data = _load(tmp_path / name)[0]
+        for spec in ("num", "num[0]", "col", "col[0]", "one", "s.label"):
+            with pytest.raises(DataError, match=re.escape(f"variable {spec!r} is text (a MATLAB char array), not "
+                                                          f"numbers")):
+                _pick(tmp_path / name, data, spec)
+
+
 def test_a_header_or_a_comment_block_longer_than_the_head_is_read_whole(tmp_path):
     """The first data line is found however far into the file it is and read however long it is: a header of
     6000 strain gauges before the channels (120 kB, twice the 64 kB the head was once read in) named its columns up to the 2429th only (no

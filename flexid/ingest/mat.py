@@ -257,6 +257,8 @@ def _load_h5(path: Path) -> dict:
         a = np.asarray(item).T
         if a.dtype.names == ("real", "imag"):  # a complex array, as MATLAB stores one
             a = a["real"] + 1j * a["imag"]
+        if cls == "char" and a.ndim == 2 and a.shape[0] > 1:  # a char matrix: its rows' text, as loadmat gives it
+            return np.array(["".join(map(chr, row)) for row in a])
         if cls == "char":
             return "".join(map(chr, a.ravel(order="F")))
         a = np.squeeze(a)  # as loadmat squeezes: Simulink's 2 × 1 × n values of a [2 1] signal are 2 × n, v[1] a row
@@ -420,6 +422,8 @@ def _vector(path: Path, node, spec: str) -> np.ndarray:
                         f"{', '.join(k for k in node if not k.startswith('__'))}); name a field: {spec}.field")
     if isinstance(node, list) or _is_cells(node):
         raise DataError(f"{path}: variable {spec!r} is {_kind(node)}{_then(node)}{_name_one(node, spec, '.field')}")
+    if isinstance(node, str) or isinstance(node, np.ndarray) and node.dtype.kind == "U":  # numpy's cast reads digits
+        raise DataError(f"{path}: variable {spec!r} is text (a MATLAB char array), not numbers")  # ['1'; '2']: 1, 2
     if np.iscomplexobj(node):  # numpy's cast would drop the imaginary part (with a ComplexWarning on stderr)
         raise DataError(f"{path}: variable {spec!r} is complex; a channel is real: save real({spec}) or abs({spec}) "
                         f"as a variable of its own")
