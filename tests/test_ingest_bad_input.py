@@ -1027,6 +1027,28 @@ def test_a_v73_cell_that_holds_itself_is_named_not_a_traceback(workdir):
     _bad(workdir, "bad.mat: not a readable MATLAB v7.3 file (its references nest without end")
 
 
+@pytest.mark.parametrize("y_refs, said", [(3, "tip: 2, y: 3"), (0, "tip: 2, y: {n} numbers")])
+def test_a_v73_struct_array_whose_fields_differ_in_shape_is_named(workdir, y_refs, said):
+    """A v7.3 struct array written by hand whose fields are not references of one shape: a longer field's last
+    elements were dropped unsaid (run[2].y "does not exist"), a field of numbers was "TypeError: Accessing a group
+    is done with bytes or str". The file is named unreadable, with each field's shape."""
+    h5py = pytest.importorskip("h5py")
+    t, u, y = _signals()
+    with h5py.File(workdir / "bad.mat", "w", userblock_size=512) as f:
+        f.create_dataset("u", data=np.asarray(u)[None, :]).attrs["MATLAB_class"] = np.bytes_("double")
+        a = f.create_group("#refs#").create_dataset("a", data=np.asarray(y)[None, :])
+        run = f.create_group("run")
+        run.attrs["MATLAB_class"] = np.bytes_("struct")
+        run.create_dataset("tip", data=np.array([[a.ref], [a.ref]]), dtype=h5py.ref_dtype)
+        if y_refs:
+            run.create_dataset("y", data=np.array([[a.ref]] * y_refs), dtype=h5py.ref_dtype)
+        else:
+            run.create_dataset("y", data=np.asarray(y)[None, :])
+    _config(workdir, path="bad.mat", extra="sample_time: 0.01", u="variable: u", y='variable: "run[1].tip"')
+    _bad(workdir, f"bad.mat: not a readable MATLAB v7.3 file (ValueError: the fields of struct array /run are not "
+         f"references of one shape ({said.format(n=len(y))}))")
+
+
 def test_a_bad_cell_of_nul_bytes_is_cut_short_and_named_as_such(workdir):
     """A logger's power loss leaves its file's last cluster NUL bytes (32 kB here): the bad-cell message printed the
     cell whole, 131 kB of '\\x00' escapes. It is cut as a header name is, its length said, and NUL bytes named."""

@@ -231,6 +231,11 @@ def _load_h5(path: Path) -> dict:
             if any(refs(item[k]) and _attr(item[k], "MATLAB_class") != "cell" for k in names):  # a struct array
                 picked = {k: np.squeeze(np.asarray(item[k]).T) for k in names}  # MATLAB's shape, squeezed
                 shape = next(iter(picked.values())).shape
+                if any(a.shape != shape or not refs(item[k]) for k, a in picked.items()):  # a file not MATLAB's
+                    raise ValueError(f"the fields of struct array {item.name} are not references of one shape ("
+                                     + ", ".join(f"{k}: {' × '.join(map(str, a.shape)) or 1}"
+                                                 f"{'' if refs(item[k]) else ' numbers'}" for k, a in picked.items())
+                                     + ")")
                 out = np.empty(shape, dtype=[(k, object) for k in names])
                 for k, where in picked.items():
                     for ix in np.ndindex(shape):
