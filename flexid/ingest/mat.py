@@ -186,101 +186,117 @@ def _load_h5(path: Path) -> dict:
     MATLAB's layout: a struct is a group of its fields; a struct array a group whose fields are datasets of HDF5
     references (one per element, into ``#refs#``), a cell array a dataset of references (``MATLAB_class`` cell);
     arrays are stored transposed (MATLAB is column-major), a complex one as a compound of ``real`` and ``imag``,
-    ``char`` as UTF-16 code units, an empty array as its dimensions (``MATLAB_empty``).
+    ``char`` as UTF-16 code units, an empty array as its dimensions (``MATLAB_empty``), a sparse one as a group.
     """
     try:
         import h5py
     except ImportError:
         raise DataError(f"{path}: a MATLAB v7.3 (HDF5) file needs h5py (pip install h5py), or save it with "
                         f"save(..., '-v7')") from None
-
-    def refs(item) -> bool:
-        return isinstance(item, h5py.Dataset) and h5py.check_dtype(ref=item.dtype) is not None
-
-    def listed(item) -> list[str]:
-        """The field names a struct's ``MATLAB_fields`` lists, in MATLAB's order."""
-        return [b"".join(np.ravel(f)).decode("utf-8", "replace") for f in item.attrs.get("MATLAB_fields", [])]
-
-    def fields(group) -> list[str]:
-        """The struct's fields in MATLAB's order (its ``MATLAB_fields``; HDF5 lists them by name)."""
-        names, order = [k for k in group if not k.startswith("#")], listed(group)
-        return [k for k in order if k in group] + [k for k in names if k not in order]
-
-    def sparse(group, cls: str):
-        """MATLAB's sparse matrix (a group of its nonzeros ``data``, their rows ``ir`` and each column's first ``jc``;
-        no ``data`` when all are zero; ``MATLAB_sparse`` its number of rows) as loadmat gives one: a csc_matrix."""
-        import scipy.sparse
-
-        jc = np.ravel(group["jc"]).astype(np.int64)
-        data = np.ravel(group["data"]) if "data" in group else np.zeros(0)
-        if data.dtype.names == ("real", "imag"):
-            data = data["real"] + 1j * data["imag"]
-        ir = np.ravel(group["ir"]).astype(np.int64) if "ir" in group else np.zeros(0, dtype=np.int64)
-        return scipy.sparse.csc_matrix((data.astype(bool) if cls == "logical" else data, ir, jc),
-                                       shape=(int(group.attrs["MATLAB_sparse"]), jc.size - 1))
-
-    def raw(item):
-        """``item`` as ``loadmat(squeeze_me=True, struct_as_record=True)`` gives it."""
-        cls = _attr(item, "MATLAB_class")
-        if isinstance(item, h5py.Group) and "MATLAB_sparse" in item.attrs:
-            return sparse(item, cls)
-        if isinstance(item, h5py.Group) and (cls == "function_handle" or item.attrs.get("MATLAB_object_decode") == 3):
-            return _Object(cls or "unknown")  # a function handle, an MCOS enumeration: groups, not structs
-        if isinstance(item, h5py.Group):
-            names = fields(item)
-            if any(refs(item[k]) and _attr(item[k], "MATLAB_class") != "cell" for k in names):  # a struct array
-                picked = {k: np.squeeze(np.asarray(item[k]).T) for k in names}  # MATLAB's shape, squeezed
-                shape = next(iter(picked.values())).shape
-                if any(a.shape != shape or not refs(item[k]) for k, a in picked.items()):  # a file not MATLAB's
-                    raise ValueError(f"the fields of struct array {item.name} are not references of one shape ("
-                                     + ", ".join(f"{k}: {' × '.join(map(str, a.shape)) or 1}"
-                                                 f"{'' if refs(item[k]) else ' numbers'}" for k, a in picked.items())
-                                     + ")")
-                out = np.empty(shape, dtype=[(k, object) for k in names])
-                for k, where in picked.items():
-                    for ix in np.ndindex(shape):
-                        out[k][ix] = raw(item.file[where[ix]])
-                return out
-            out = np.empty((), dtype=[(k, object) for k in names])
-            for k in names:
-                out[k][()] = raw(item[k])
-            return out
-        if item.attrs.get("MATLAB_empty"):  # the dataset holds the dimensions, not data
-            if cls == "struct":  # an empty struct array (struct('tip', {})): one, as loadmat gives it, not samples
-                return np.empty(0, dtype=[(k, object) for k in listed(item)])
-            return np.empty(0, dtype=object if cls == "cell" else np.float64)
-        if "MATLAB_object_decode" in item.attrs:
-            return _Object(cls or "unknown")
-        if refs(item):  # a cell array (a struct array's fields are read with their group)
-            where = np.squeeze(np.asarray(item).T)
-            if not where.ndim:  # a 1 × 1 cell array is its cell, as loadmat squeezes one ({y}: c is y, c[0] too)
-                return raw(item.file[where[()]])
-            out = np.empty(where.shape, dtype=object)
-            for ix in np.ndindex(where.shape):
-                out[ix] = raw(item.file[where[ix]])
-            return out
-        a = np.asarray(item).T
-        if a.dtype.names == ("real", "imag"):  # a complex array, as MATLAB stores one
-            a = a["real"] + 1j * a["imag"]
-        if cls == "char" and a.ndim == 2 and a.shape[0] > 1:  # a char matrix: its rows' text, as loadmat gives it
-            return np.array(["".join(map(chr, row)) for row in a])
-        if cls == "char":
-            return "".join(map(chr, a.ravel(order="F")))
-        a = np.squeeze(a)  # as loadmat squeezes: Simulink's 2 × 1 × n values of a [2 1] signal are 2 × n, v[1] a row
-        return a[()] if not a.ndim else a  # a 1 × 1 array a scalar
-
     try:
         f = h5py.File(path, "r")
     except OSError as exc:  # a header that says v7.3 on a file that is not HDF5
         raise DataError(f"{path}: not a readable MATLAB .mat file (v7.3 is HDF5: {exc})") from None
     with f:
         try:
-            return {k: _simplify(raw(item)) for k, item in f.items() if not k.startswith("#")}
+            return {k: _simplify(_h5_value(item)) for k, item in f.items() if not k.startswith("#")}
         except (KeyError, ValueError, IndexError, TypeError, OSError) as exc:  # a dangling reference, ragged fields
             raise DataError(f"{path}: not a readable MATLAB v7.3 file ({type(exc).__name__}: {exc})") from None
         except RecursionError:  # a reference to a cell or struct that holds it (MATLAB writes none; a tool may)
             raise DataError(f"{path}: not a readable MATLAB v7.3 file (its references nest without end: a cell "
                             f"or struct holds itself)") from None
+
+
+def _h5_value(item):
+    """A v7.3 group or dataset as ``loadmat(squeeze_me=True, struct_as_record=True)`` gives it."""
+    import h5py
+
+    cls = _attr(item, "MATLAB_class")
+    return _h5_group(item, cls) if isinstance(item, h5py.Group) else _h5_dataset(item, cls)
+
+
+def _h5_refs(item) -> bool:
+    """Whether ``item`` is a dataset of HDF5 references (a cell array's cells, a struct array's field)."""
+    import h5py
+
+    return isinstance(item, h5py.Dataset) and h5py.check_dtype(ref=item.dtype) is not None
+
+
+def _h5_listed(item) -> list[str]:
+    """The field names a struct's ``MATLAB_fields`` lists, in MATLAB's order."""
+    return [b"".join(np.ravel(f)).decode("utf-8", "replace") for f in item.attrs.get("MATLAB_fields", [])]
+
+
+def _h5_group(group, cls: str):
+    """A sparse matrix, a function handle or an MCOS enumeration (groups, not structs), a struct array or a struct."""
+    if "MATLAB_sparse" in group.attrs:
+        return _h5_sparse(group, cls)
+    if cls == "function_handle" or group.attrs.get("MATLAB_object_decode") == 3:
+        return _Object(cls or "unknown")
+    names, order = [k for k in group if not k.startswith("#")], _h5_listed(group)
+    names = [k for k in order if k in group] + [k for k in names if k not in order]  # MATLAB's order, not HDF5's
+    if any(_h5_refs(group[k]) and _attr(group[k], "MATLAB_class") != "cell" for k in names):
+        return _h5_struct_array(group, names)
+    out = np.empty((), dtype=[(k, object) for k in names])
+    for k in names:
+        out[k][()] = _h5_value(group[k])
+    return out
+
+
+def _h5_struct_array(group, names: list[str]) -> np.ndarray:
+    """A struct array: each field a dataset of references, one per element, all of MATLAB's shape (squeezed)."""
+    picked = {k: np.squeeze(np.asarray(group[k]).T) for k in names}
+    shape = next(iter(picked.values())).shape
+    if any(a.shape != shape or not _h5_refs(group[k]) for k, a in picked.items()):  # a file not MATLAB's
+        raise ValueError(f"the fields of struct array {group.name} are not references of one shape ("
+                         + ", ".join(f"{k}: {' × '.join(map(str, a.shape)) or 1}"
+                                     f"{'' if _h5_refs(group[k]) else ' numbers'}" for k, a in picked.items()) + ")")
+    out = np.empty(shape, dtype=[(k, object) for k in names])
+    for k, where in picked.items():
+        for ix in np.ndindex(shape):
+            out[k][ix] = _h5_value(group.file[where[ix]])
+    return out
+
+
+def _h5_sparse(group, cls: str):
+    """MATLAB's sparse matrix (a group of its nonzeros ``data``, their rows ``ir`` and each column's first ``jc``;
+    no ``data`` when all are zero; ``MATLAB_sparse`` its number of rows) as loadmat gives one: a csc_matrix."""
+    import scipy.sparse
+
+    jc = np.ravel(group["jc"]).astype(np.int64)
+    data = np.ravel(group["data"]) if "data" in group else np.zeros(0)
+    if data.dtype.names == ("real", "imag"):
+        data = data["real"] + 1j * data["imag"]
+    ir = np.ravel(group["ir"]).astype(np.int64) if "ir" in group else np.zeros(0, dtype=np.int64)
+    return scipy.sparse.csc_matrix((data.astype(bool) if cls == "logical" else data, ir, jc),
+                                   shape=(int(group.attrs["MATLAB_sparse"]), jc.size - 1))
+
+
+def _h5_dataset(item, cls: str):
+    """An empty array, an MCOS object, a cell array, text or numbers (squeezed as loadmat squeezes them)."""
+    if item.attrs.get("MATLAB_empty"):  # the dataset holds the dimensions, not data
+        if cls == "struct":  # an empty struct array (struct('tip', {})): one, as loadmat gives it, not samples
+            return np.empty(0, dtype=[(k, object) for k in _h5_listed(item)])
+        return np.empty(0, dtype=object if cls == "cell" else np.float64)
+    if "MATLAB_object_decode" in item.attrs:
+        return _Object(cls or "unknown")
+    if _h5_refs(item):  # a cell array (a struct array's fields are read with their group)
+        where = np.squeeze(np.asarray(item).T)
+        if not where.ndim:  # a 1 × 1 cell array is its cell, as loadmat squeezes one ({y}: c is y, c[0] too)
+            return _h5_value(item.file[where[()]])
+        out = np.empty(where.shape, dtype=object)
+        for ix in np.ndindex(where.shape):
+            out[ix] = _h5_value(item.file[where[ix]])
+        return out
+    a = np.asarray(item).T
+    if a.dtype.names == ("real", "imag"):  # a complex array, as MATLAB stores one
+        a = a["real"] + 1j * a["imag"]
+    if cls == "char" and a.ndim == 2 and a.shape[0] > 1:  # a char matrix: its rows' text, as loadmat gives it
+        return np.array(["".join(map(chr, row)) for row in a])
+    if cls == "char":
+        return "".join(map(chr, a.ravel(order="F")))
+    a = np.squeeze(a)  # as loadmat squeezes: Simulink's 2 × 1 × n values of a [2 1] signal are 2 × n, v[1] a row
+    return a[()] if not a.ndim else a  # a 1 × 1 array a scalar
 
 
 def _kind(node) -> str:
