@@ -1027,6 +1027,22 @@ def test_a_v73_cell_that_holds_itself_is_named_not_a_traceback(workdir):
     _bad(workdir, "bad.mat: not a readable MATLAB v7.3 file (its references nest without end")
 
 
+def test_a_variable_no_channel_names_is_not_read(workdir):
+    """Only the variables the config names are read from a .mat file (a Simulink log holds many): one that cannot be
+    read (a cell that holds itself, beside u and y) no longer stops the recording's read."""
+    h5py = pytest.importorskip("h5py")
+    t, u, y = _signals()
+    with h5py.File(workdir / "rec.mat", "w", userblock_size=512) as f:
+        for name, v in (("u", u), ("y", y)):
+            f.create_dataset(name, data=np.asarray(v)[None, :]).attrs["MATLAB_class"] = np.bytes_("double")
+        junk = f.create_dataset("junk", shape=(1, 1), dtype=h5py.ref_dtype)
+        junk.attrs["MATLAB_class"] = np.bytes_("cell")
+        junk[0, 0] = junk.ref
+    _config(workdir, path="rec.mat", extra="sample_time: 0.01", u="variable: u", y='variable: "y"')
+    result = _ingest(workdir)
+    assert result.exit_code == 0, result.output
+
+
 @pytest.mark.parametrize("y_refs, said", [(3, "tip: 2, y: 3"), (0, "tip: 2, y: {n} numbers")])
 def test_a_v73_struct_array_whose_fields_differ_in_shape_is_named(workdir, y_refs, said):
     """A v7.3 struct array written by hand whose fields are not references of one shape: a longer field's last

@@ -500,6 +500,30 @@ def test_text_of_digits_is_named_text_not_read_as_numbers_from_v5_and_v73(tmp_pa
                 _pick(tmp_path / name, data, spec)
 
 
+def test_only_the_variables_a_config_names_are_read_from_a_mat_file(tmp_path):
+    """A Simulink log holds many signals, and loading every one took 10× the time of the two a config names: only
+    those are read (v5 and v7.3); the others are kept by name, so a misspelt variable still lists them all."""
+    pytest.importorskip("h5py", reason="h5py reads MATLAB v7.3 files")
+    hdf5storage = pytest.importorskip("hdf5storage", reason="hdf5storage writes the MATLAB v7.3 reference files")
+    import scipy.io
+
+    from flexid.errors import DataError
+    from flexid.ingest.mat import NOT_READ, _load, _pick
+
+    u, y = np.linspace(0.0, 1.0, 20), np.cos(np.arange(20.0))
+    data = {"u": u, "y": y, "other": np.ones(5), "log": {"tip": y}}
+    scipy.io.savemat(tmp_path / "v5.mat", data)
+    hdf5storage.savemat(str(tmp_path / "v73.mat"), data, format="7.3", oned_as="column", matlab_compatible=True)
+    for name in ("v5.mat", "v73.mat"):
+        read, _ = _load(tmp_path / name, {"u", "log"})
+        np.testing.assert_array_equal(_pick(tmp_path / name, read, "log.tip"), y)
+        np.testing.assert_array_equal(_pick(tmp_path / name, read, "u"), u)
+        assert read["y"] is NOT_READ and read["other"] is NOT_READ, name
+        with pytest.raises(DataError, match="no variable 'tipp' .there is: ") as exc:
+            _pick(tmp_path / name, read, "tipp")
+        assert all(n in str(exc.value) for n in data), str(exc.value)
+
+
 def test_a_header_or_a_comment_block_longer_than_the_head_is_read_whole(tmp_path):
     """The first data line is found however far into the file it is and read however long it is: a header of
     6000 strain gauges before the channels (120 kB, twice the 64 kB the head was once read in) named its columns up to the 2429th only (no

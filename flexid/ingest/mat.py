@@ -67,18 +67,31 @@ def _spell(parts: list) -> str:
     return _tail(parts)[1:]
 
 
-def _load(path: Path) -> tuple[dict, str]:
+#: a variable of the file that no channel names: listed in messages ("there is: ..."), not read
+NOT_READ = "<not read: no channel names this variable>"
+
+
+def _load(path: Path, names: set[str] | None = None) -> tuple[dict, str]:
+    """The file's variables (:func:`_simplify`'s), and its version: ``"v5"`` or ``"v7.3"``.
+
+    ``names``: the variables to read (None: every one); the others are :data:`NOT_READ`. A Simulink log holds many
+    signals: reading 2 of 20 compressed variables of 10⁶ samples took 0.075 s instead of 0.72 s.
+    """
     import scipy.io
 
     try:
-        data = scipy.io.loadmat(path, squeeze_me=True, struct_as_record=True)
+        data = scipy.io.loadmat(path, squeeze_me=True, struct_as_record=True,
+                                variable_names=None if names is None else sorted(names))
+        if names is not None:  # the file's other variables by name, in its order (whosmat reads their headers only)
+            data = {k: v for k, v in data.items() if k.startswith("__")} | {
+                n: data.get(n, NOT_READ) for n, *_ in scipy.io.whosmat(path)}
         return {k: _simplify(v) for k, v in data.items()}, "v5"
     except NotImplementedError:  # v7.3: an HDF5 file with MATLAB's 512-byte header
-        return _load_h5(path), "v7.3"
+        return _load_h5(path, names), "v7.3"
     except (scipy.io.matlab.MatReadError, ValueError, TypeError, OSError, IndexError, KeyError, struct.error) as exc:
         # scipy's own error, and what garbage makes its parser raise (random bytes: IndexError)
         if _is_hdf5(path):  # HDF5 without MATLAB's header (h5py, other tools)
-            return _load_h5(path), "v7.3"
+            return _load_h5(path, names), "v7.3"
         raise DataError(f"{path}: not a readable MATLAB .mat file ({type(exc).__name__}: {exc})") from None
 
 
@@ -180,8 +193,9 @@ def _attr(item, name: str) -> str:
     return value.decode("utf-8", "replace") if isinstance(value, bytes) else str(value)
 
 
-def _load_h5(path: Path) -> dict:
-    """A v7.3 file's variables as :func:`_load` reads a v5 file's (:func:`_simplify` of what ``loadmat`` gives).
+def _load_h5(path: Path, names: set[str] | None = None) -> dict:
+    """A v7.3 file's variables (those of ``names``, or all; the others :data:`NOT_READ`) as :func:`_load` reads a v5
+    file's (:func:`_simplify` of what ``loadmat`` gives).
 
     MATLAB's layout: a struct is a group of its fields; a struct array a group whose fields are datasets of HDF5
     references (one per element, into ``#refs#``), a cell array a dataset of references (``MATLAB_class`` cell);
@@ -199,7 +213,8 @@ def _load_h5(path: Path) -> dict:
         raise DataError(f"{path}: not a readable MATLAB .mat file (v7.3 is HDF5: {exc})") from None
     with f:
         try:
-            return {k: _simplify(_h5_value(item)) for k, item in f.items() if not k.startswith("#")}
+            return {k: _simplify(_h5_value(item)) if names is None or k in names else NOT_READ
+                    for k, item in f.items() if not k.startswith("#")}
         except (KeyError, ValueError, IndexError, TypeError, OSError) as exc:  # a dangling reference, ragged fields
             raise DataError(f"{path}: not a readable MATLAB v7.3 file ({type(exc).__name__}: {exc})") from None
         except RecursionError:  # a reference to a cell or struct that holds it (MATLAB writes none; a tool may)
@@ -466,7 +481,8 @@ def _vector(path: Path, node, spec: str) -> np.ndarray:
 
 
 def read_mat(path: Path, rec) -> RawRecording:
-    data, version = _load(path)
+    specs = [ch.variable for ch in rec.channels.values()] + ([str(rec.time)] if rec.time is not None else [])
+    data, version = _load(path, {_parts(path, spec)[0] for spec in specs})  # only the variables named
     channels = {name: _pick(path, data, ch.variable) for name, ch in rec.channels.items()}
     time = _pick(path, data, str(rec.time)) * rec.time_scale if rec.time is not None else None
     sizes = {n: a.size for n, a in channels.items()} | ({"t": time.size} if time is not None else {})
