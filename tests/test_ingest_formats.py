@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -338,13 +339,6 @@ def test_a_v73_file_reads_as_the_same_variables_saved_as_v5(tmp_path):
     scipy's v5 file of the same variables does: every spec gives the same vector, and every spec that names none the
     same message (struct arrays of 1 and 2 dimensions, cell arrays of vectors, of structs and of numbers, nested
     structs, a char array, a complex and a logical array; a struct's fields listed in MATLAB's order, not HDF5's)."""
-    pytest.importorskip("h5py", reason="h5py reads MATLAB v7.3 files")
-    hdf5storage = pytest.importorskip("hdf5storage", reason="hdf5storage writes the MATLAB v7.3 reference files")
-    import scipy.io
-
-    from flexid.errors import DataError
-    from flexid.ingest.mat import _load, _pick
-
     rng = np.random.default_rng(1)
     u, y = rng.standard_normal(50), rng.standard_normal(50)
     run = np.empty((1, 2), dtype=[("tip", object), ("name", object)])
@@ -359,37 +353,32 @@ def test_a_v73_file_reads_as_the_same_variables_saved_as_v5(tmp_path):
     data = {"u": u, "run": run, "grid": grid, "c": vectors, "n": numbers, "sc": structs,
             "s": {"tip": u, "label": "text", "inner": {"v": y}},  # fields not in alphabetical order (HDF5's)
             "z": u + 1j * y, "flags": u > 0}
-    scipy.io.savemat(tmp_path / "v5.mat", data)
-    hdf5storage.savemat(str(tmp_path / "v73.mat"), data, format="7.3", oned_as="column", matlab_compatible=True)
-    (v5, five), (v73, seven) = _load(tmp_path / "v5.mat"), _load(tmp_path / "v73.mat")
-    assert (five, seven) == ("v5", "v7.3")
-    for spec in ("u", "run[0].tip", "run[1].tip", "grid[1][2].tip", "grid[0][1].tip", "c[0]", "c[1]", "n", "sc[1].tip",
-                 "s.tip", "s.inner.v", "flags"):
-        np.testing.assert_array_equal(_pick(tmp_path / "v73.mat", v73, spec), _pick(tmp_path / "v5.mat", v5, spec),
-                                      err_msg=spec)
-
-    def said(data, spec):
-        with pytest.raises(DataError) as exc:
-            _pick(tmp_path / "f.mat", data, spec)
-        return str(exc.value)
-
-    for spec in ("run", "run.tip", "run[2].tip", "grid.tip", "grid[0].tip", "c", "c.tip", "sc.tip", "s", "s.label", "z"):
-        assert said(v73, spec) == said(v5, spec), spec
+    vectors = ("u", "run[0].tip", "run[1].tip", "grid[1][2].tip", "grid[0][1].tip", "c[0]", "c[1]", "n", "sc[1].tip",
+               "s.tip", "s.inner.v", "flags")
+    named = ("run", "run.tip", "run[2].tip", "grid.tip", "grid[0].tip", "c", "c.tip", "sc.tip", "s", "s.label", "z")
+    read = _read_alike(tmp_path, data, vectors + named)
+    assert [spec for spec in vectors if isinstance(read[spec], str)] == [], read
+    assert [spec for spec in named if not isinstance(read[spec], str)] == [], read
 
 
-def _read_alike(tmp_path, data: dict, specs) -> None:
-    """``data`` saved as v5 by scipy and as v7.3 in MATLAB's layout by hdf5storage: each spec gives the same vector
-    from both files, or the same message (a DataError, not a crash)."""
+def _v5_and_v73(tmp_path, data: dict) -> tuple[Path, Path]:
+    """``data`` saved as v5 by scipy and as v7.3 in MATLAB's layout by hdf5storage (an independent writer)."""
     pytest.importorskip("h5py", reason="h5py reads MATLAB v7.3 files")
     hdf5storage = pytest.importorskip("hdf5storage", reason="hdf5storage writes the MATLAB v7.3 reference files")
     import scipy.io
 
+    scipy.io.savemat(tmp_path / "v5.mat", data)
+    hdf5storage.savemat(str(tmp_path / "v73.mat"), data, format="7.3", oned_as="column", matlab_compatible=True)
+    return tmp_path / "v5.mat", tmp_path / "v73.mat"
+
+
+def _read_alike(tmp_path, data: dict, specs) -> dict:
+    """``data`` as :func:`_v5_and_v73` saves it: each spec gives the same vector from both files, or the same message
+    (a DataError, not a crash); returns v7.3's vector or message by spec."""
     from flexid.errors import DataError
     from flexid.ingest.mat import _load, _pick
 
-    scipy.io.savemat(tmp_path / "v5.mat", data)
-    hdf5storage.savemat(str(tmp_path / "v73.mat"), data, format="7.3", oned_as="column", matlab_compatible=True)
-    (v5, five), (v73, seven) = _load(tmp_path / "v5.mat"), _load(tmp_path / "v73.mat")
+    (v5, five), (v73, seven) = (_load(path) for path in _v5_and_v73(tmp_path, data))
     assert (five, seven) == ("v5", "v7.3")
 
     def read(loaded, spec):
@@ -398,6 +387,7 @@ def _read_alike(tmp_path, data: dict, specs) -> None:
         except DataError as exc:
             return str(exc)
 
+    found = {}
     for spec in specs:
         want, got = read(v5, spec), read(v73, spec)
         if isinstance(want, str) or isinstance(got, str):
@@ -405,6 +395,8 @@ def _read_alike(tmp_path, data: dict, specs) -> None:
         else:
             np.testing.assert_array_equal(got, want, err_msg=spec)
             assert got.shape == want.shape, spec
+        found[spec] = got
+    return found
 
 
 def test_a_v73_cell_array_of_one_cell_reads_as_its_cell_as_in_v5(tmp_path):
@@ -503,24 +495,18 @@ def test_text_of_digits_is_named_text_not_read_as_numbers_from_v5_and_v73(tmp_pa
 def test_only_the_variables_a_config_names_are_read_from_a_mat_file(tmp_path):
     """A Simulink log holds many signals, and loading every one took 10× the time of the two a config names: only
     those are read (v5 and v7.3); the others are kept by name, so a misspelt variable still lists them all."""
-    pytest.importorskip("h5py", reason="h5py reads MATLAB v7.3 files")
-    hdf5storage = pytest.importorskip("hdf5storage", reason="hdf5storage writes the MATLAB v7.3 reference files")
-    import scipy.io
-
     from flexid.errors import DataError
     from flexid.ingest.mat import NOT_READ, _load, _pick
 
     u, y = np.linspace(0.0, 1.0, 20), np.cos(np.arange(20.0))
     data = {"u": u, "y": y, "other": np.ones(5), "log": {"tip": y}}
-    scipy.io.savemat(tmp_path / "v5.mat", data)
-    hdf5storage.savemat(str(tmp_path / "v73.mat"), data, format="7.3", oned_as="column", matlab_compatible=True)
-    for name in ("v5.mat", "v73.mat"):
-        read, _ = _load(tmp_path / name, {"u", "log"})
-        np.testing.assert_array_equal(_pick(tmp_path / name, read, "log.tip"), y)
-        np.testing.assert_array_equal(_pick(tmp_path / name, read, "u"), u)
-        assert read["y"] is NOT_READ and read["other"] is NOT_READ, name
+    for path in _v5_and_v73(tmp_path, data):
+        read, _ = _load(path, {"u", "log"})
+        np.testing.assert_array_equal(_pick(path, read, "log.tip"), y)
+        np.testing.assert_array_equal(_pick(path, read, "u"), u)
+        assert read["y"] is NOT_READ and read["other"] is NOT_READ, path
         with pytest.raises(DataError, match="no variable 'tipp' .there is: ") as exc:
-            _pick(tmp_path / name, read, "tipp")
+            _pick(path, read, "tipp")
         assert all(n in str(exc.value) for n in data), str(exc.value)
 
 

@@ -268,8 +268,15 @@ def _h5_struct_array(group, names: list[str]) -> np.ndarray:
                                      f"{'' if _h5_refs(group[k]) else ' numbers'}" for k, a in picked.items()) + ")")
     out = np.empty(shape, dtype=[(k, object) for k in names])
     for k, where in picked.items():
-        for ix in np.ndindex(shape):
-            out[k][ix] = _h5_value(group.file[where[ix]])
+        out[k] = _h5_followed(group.file, where)
+    return out
+
+
+def _h5_followed(file, where: np.ndarray) -> np.ndarray:
+    """What the references ``where`` point to in ``file``, each read, in an object array of their shape."""
+    out = np.empty(where.shape, dtype=object)
+    for ix in np.ndindex(where.shape):
+        out[ix] = _h5_value(file[where[ix]])
     return out
 
 
@@ -296,13 +303,8 @@ def _h5_dataset(item, cls: str):
     if "MATLAB_object_decode" in item.attrs:
         return _Object(cls or "unknown")
     if _h5_refs(item):  # a cell array (a struct array's fields are read with their group)
-        where = np.squeeze(np.asarray(item).T)
-        if not where.ndim:  # a 1 × 1 cell array is its cell, as loadmat squeezes one ({y}: c is y, c[0] too)
-            return _h5_value(item.file[where[()]])
-        out = np.empty(where.shape, dtype=object)
-        for ix in np.ndindex(where.shape):
-            out[ix] = _h5_value(item.file[where[ix]])
-        return out
+        cells = _h5_followed(item.file, np.squeeze(np.asarray(item).T))
+        return cells[()] if not cells.ndim else cells  # a 1 × 1 cell array is its cell, as loadmat squeezes one
     a = np.asarray(item).T
     if a.dtype.names == ("real", "imag"):  # a complex array, as MATLAB stores one
         a = a["real"] + 1j * a["imag"]
