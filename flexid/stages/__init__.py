@@ -20,7 +20,7 @@ from flexid.settings import Config
 from flexid.store.commit import StageOutput, stage_output
 from flexid.store.documents import read_document
 from flexid.store.folder import RunFolder
-from flexid.store.mcap import McapArtifact, McapSource
+from flexid.store.mcap import COMPRESSION, McapArtifact, McapSource
 
 
 def run_stage(ctx: "StageContext", stage: str) -> None:
@@ -120,8 +120,8 @@ class StageContext:
         src = self.source(stage, key)
         return read_document(src.path, stage, key, src.command, shown=src.shown)[1]
 
-    def mcap(self, stream: IO[bytes], stage: str) -> McapArtifact:
-        return McapArtifact(stream, stage=stage, config_text=self.config_text,
+    def mcap(self, stream: IO[bytes], stage: str, compression=COMPRESSION) -> McapArtifact:
+        return McapArtifact(stream, stage=stage, config_text=self.config_text, compression=compression,
                             config_sha256=hashlib.sha256(self.config_text.encode("utf-8")).hexdigest())
 
     @contextmanager

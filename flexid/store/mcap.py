@@ -35,8 +35,8 @@ PLOT_STEP = 4e-3
 #: the most messages on a record's ``/plot`` topic: a longer record is strided further (a 10⁶-sample recording:
 #: 10 000 messages, ~0.1 s, not 250 000, ~3 s); the Plot panel draws ~10⁴ points per series either way
 PLOT_MESSAGES = 10_000
-#: chunk compression: lz4 wrote the paper run's JSON signals 2.4 × faster than zstd (level 3); on the CDR blocks of a
-#: 10⁶-sample record it takes ~0.03 s for 33 → 22 MB; Foxglove and every MCAP reader read both
+#: chunk compression by default: lz4 wrote the paper run's JSON signals 2.4 × faster than zstd (level 3), a 10⁶-sample
+#: record's CDR blocks (33 → 22 MB) in 0.13 s, zstd in 0.23 s (17 MB); Foxglove and every MCAP reader read both
 COMPRESSION = CompressionType.LZ4
 
 #: title and unit of the signal fields the stages write, by field name; a stage passes
@@ -126,11 +126,11 @@ def _block_bytes(first_index: int, sample_time: float, arrays: Sequence[np.ndarr
 
 
 class McapArtifact:
-    """An MCAP file written to ``stream`` through :class:`mcap.writer.Writer` (call :meth:`finish` on
-    success), with the writing ``stage`` and ``config_sha256`` in its metadata and ``config_text`` attached."""
+    """An MCAP file written to ``stream`` through :class:`mcap.writer.Writer` (call :meth:`finish` on success) in chunks
+    of ``compression``, with the writing ``stage`` and ``config_sha256`` in its metadata and ``config_text`` attached."""
 
-    def __init__(self, stream: IO[bytes], *, stage: str, config_text: str, config_sha256: str):
-        self._writer = Writer(stream, compression=COMPRESSION, chunk_size=4 * 1024 * 1024)
+    def __init__(self, stream: IO[bytes], *, stage: str, config_text: str, config_sha256: str, compression=COMPRESSION):
+        self._writer = Writer(stream, compression=compression, chunk_size=4 * 1024 * 1024)
         self._writer.start(profile="", library=f"flexid {__version__}")
         self._schemas: dict[str, tuple[int, bytes]] = {}  # name -> (id, data)
         self._channels: dict[str, int] = {}
