@@ -114,7 +114,7 @@ def test_history_mcap_and_plots(tuned):
         f.seek(0)
         compressions = {c.compression for c in make_reader(f).get_summary().chunk_indexes}
     assert "config.yaml" in attachments
-    assert compressions == {"zstd"}  # stages/tune.HISTORY_COMPRESSION: lz4 left the repeated /step arrays 14x larger
+    assert compressions == {"zstd"}  # zstd: lz4 left the /step arrays, which repeat each other, 14x larger
     for name, n in (("ga", 12), ("pso", 10)):
         g = sorted(gens[name], key=lambda d: d["generation"])
         assert [d["generation"] for d in g] == list(range(n))

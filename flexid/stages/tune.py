@@ -37,10 +37,6 @@ from flexid.text import MISSING
 
 #: log_time step between generations in history.mcap
 GENERATION_NS = 1_000_000_000
-#: history.mcap's chunk compression: its /step messages repeat each other (the same t, responses that settle on the
-#: same curve), which zstd finds and lz4 does not: the paper run's 20 MB of JSON in 1.0 MB, not 14 MB, and 0.05 s,
-#: not 0.06-0.09 s, to write (docs/performance.md)
-HISTORY_COMPRESSION = CompressionType.ZSTD
 #: units recorded in the history.mcap schemas (costs of the normalised error, gains of the normalised loop)
 _COST_UNIT = "cost of the normalised error (mse: 1; iae: s; itae: s²)"
 GENERATION_UNITS = {"best_cost": _COST_UNIT, "population_best": _COST_UNIT, "population_mean": _COST_UNIT,
@@ -189,7 +185,7 @@ def run(ctx: StageContext) -> None:
     with ctx.output("tune", [model_path]) as out:
         _figures(ctx.plots("tune"), out, cfg, model, outcome, names)  # drawn while history.mcap is encoded
         with open(out.artifact("history"), "wb") as f:
-            m = ctx.mcap(f, "tune", HISTORY_COMPRESSION)
+            m = ctx.mcap(f, "tune", CompressionType.ZSTD)  # its /step messages repeat each other: 1 MB where lz4 wrote 14
             _write_history(m, outcome, names)
             m.finish()
         out.write_document("result", built("tune", "result", json_safe(result)))
