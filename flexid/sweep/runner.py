@@ -44,7 +44,6 @@ from flexid.sweep.grid import Point, Sweep, one_line
 from flexid.text import format_value
 
 CONFIG = "config.yaml"
-LOG = SWEEP_LOG
 
 
 @dataclass(frozen=True)
@@ -115,7 +114,7 @@ def run_point(config_path: str, runs_dir: str, config_text: str | None = None) -
     head += [f"{s}: " + ("skipped (up to date)" if t is None else f"ran in {t:.2f} s") for s, t in stages.items()]
     head.append("status: ok" if error is None else f"status: failed ({kind}): {error}")
     with contextlib.suppress(OSError):
-        atomic_write_bytes(Path(config_path).parent / LOG, ("\n".join(head) + "\n" + log.getvalue()).encode())
+        atomic_write_bytes(Path(config_path).parent / SWEEP_LOG, ("\n".join(head) + "\n" + log.getvalue()).encode())
     return PointOutcome(id=pid, status="ok" if error is None else "failed", kind=kind, error=error,
                         stages=stages, wall_time=wall, cpu_time=time.process_time() - c0)
 
@@ -297,7 +296,7 @@ class Tally:
             return
         finished = ok = 0
         for pid in self.ids:
-            log = self.root / pid / LOG
+            log = self.root / pid / SWEEP_LOG
             try:
                 if log.stat().st_mtime < self.started:
                     continue
@@ -332,7 +331,7 @@ def _fail_invalid_points(sweep: Sweep, root: Path, outcomes: dict, tally: Tally)
         if p.error is not None:
             outcomes[p.id] = PointOutcome(p.id, "failed", "input", p.error, {}, 0.0)
             write_config(root / p.id / CONFIG, p.config_text)
-            atomic_write_bytes(root / p.id / LOG, f"sweep point {p.id}\nstatus: failed (input): {p.error}\n".encode())
+            atomic_write_bytes(root / p.id / SWEEP_LOG, f"sweep point {p.id}\nstatus: failed (input): {p.error}\n".encode())
             tally.finished += 1
     return [p for p in sweep.points if p.error is None]
 
