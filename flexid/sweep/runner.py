@@ -39,7 +39,7 @@ from flexid.store import catalog
 from flexid.store.encoding import atomic_write_bytes, to_json_bytes
 from flexid.store.folder import SWEEP_LOG, RunFolder
 from flexid.sweep import summary as agg
-from flexid.sweep.cross import CROSS_METRICS
+from flexid.sweep.cross import CROSS_METRICS, cross_point, plant_key
 from flexid.sweep.grid import Point, Sweep, one_line
 from flexid.text import format_value
 
@@ -441,8 +441,6 @@ def plant_labels(groups: list[list[Point]]) -> list[str]:
 
 def _cross(client, sweep: Sweep, root: Path, outcomes: dict) -> list[dict]:
     """Cross-evaluation on the cluster, one task per controller point."""
-    from flexid.sweep.cross import cross_point, plant_key
-
     ok = [p for p in sweep.points if outcomes[p.id].status == "ok"]
     beams: dict[bytes, tuple[dict, list[Point]]] = {}  # plant key -> (summary.json, the points on that beam)
     beam_of: dict[str, bytes] = {}
