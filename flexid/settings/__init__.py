@@ -35,7 +35,7 @@ from flexid.settings.base import Section
 from flexid.settings.evaluate import EvaluateConfig
 from flexid.settings.export import ExportConfig
 from flexid.settings.identify import SIMULATED_INPUTS, SIMULATED_OUTPUTS, IdentifyConfig
-from flexid.settings.ingest import IngestConfig
+from flexid.settings.ingest import IngestConfig, Recording, Split
 from flexid.settings.simulate import SimulateConfig, simulate_model
 from flexid.settings.tune import TuneConfig, tune_model
 from flexid.store.catalog import pipeline as _pipeline
@@ -493,8 +493,6 @@ def _unknown_key(where: str, loc: tuple, raw_loc: tuple | None = None) -> str:
     # a key directly under ingest.validation: the keys of the branch written (split or a recording); a key nested
     # deeper (a channel's) is checked against the keys of where it is, as allowed_keys finds them
     if raw_loc is not None and raw_loc != loc and len(raw_loc) == 4:
-        from flexid.settings.ingest import Recording, Split
-
         branch = Split if raw_loc[2] == "split" else Recording
         allowed = sorted(branch.model_fields)
         if loc[-1] in Recording.model_fields and branch is Split:

@@ -21,7 +21,7 @@ from flexid.plant.beam import (
     max_omega,
     max_stable_time_step,
 )
-from flexid.plant.excitation import EXCITATIONS
+from flexid.plant.excitation import EXCITATIONS, excitation_problems
 from flexid.settings.base import Section, physical
 
 #: samples a run may record: 1e7 one-message-per-sample MCAP records are ~1 GB and ~1 min to write
@@ -146,8 +146,6 @@ class SimulateBase(Section):
             )
         if self.samples < 2:
             raise ValueError(f"duration {self.duration:g} s is shorter than two time steps of {self.time_step:g} s")
-        from flexid.plant.excitation import excitation_problems
-
         val = getattr(self, "validation", None)
         if val is not None:
             if val.duration / self.time_step > MAX_SAMPLES or int(round(val.duration / self.time_step)) < 2:
