@@ -19,6 +19,7 @@ from flexid.control.adaptive import (
     Adaptation,
     ControllerDesign,
     GainSchedule,
+    RunningModelPlant,
     Scenario,
     active_design_at,
     loop_metrics,
@@ -28,13 +29,14 @@ from flexid.control.adaptive import (
     run_scenario,
     time_to_adapt,
 )
-from flexid.control.robust import fd_plant, frequency_grid
-from flexid.control.shaping import shaper_text
+from flexid.control.robust import RobustCost, fd_plant, frequency_grid
+from flexid.control.shaping import ShaperSettings, shaper_text
 from flexid.control.tuning import BeamSource, fd_hold, tune_controller
 from flexid.documents import Model, Result, Summary, built
 from flexid.errors import ConfigError, DataError, UpstreamError
 from flexid.ident.arx import ArxModel
 from flexid.ident.online import ArxRegressor, butterworth_highpass, butterworth_lowpass
+from flexid.optim import OPTIMIZERS
 from flexid.plant.beam import build_fd_model
 from flexid.plant.payload import PayloadChange, schedule
 from flexid.stages import StageContext
@@ -253,8 +255,6 @@ def schedule_shaper(design: ControllerDesign, frequency_hz: float):
     """
     if design.shaper_hz is None:
         return None
-    from flexid.control.shaping import ShaperSettings
-
     return ShaperSettings(kinds=[design.shaper_kind], frequencies_hz=[float(frequency_hz)], damping=design.shaper_zeta,
                           tolerance=design.shaper_tolerance, timing="split")
 
@@ -288,10 +288,6 @@ def _proposal_samples(starts: np.ndarray, every: int) -> frozenset:
 
 def _retuner(ctx: StageContext, setup: Setup):
     """``retune(theta, f, design) → gains or None``: DE on the running model with tune's cost and constraints."""
-    from flexid.control.adaptive import RunningModelPlant
-    from flexid.control.robust import RobustCost
-    from flexid.optim import OPTIMIZERS
-
     cfg, tcfg = ctx.config.adapt, ctx.config.tune
     names = ("kp", "ki", "kd", "b")
     lo = np.array([getattr(tcfg.bounds, g)[0] for g in names])
