@@ -18,6 +18,7 @@ from flexid.limits import (
 )
 from flexid.optim import OPTIMIZERS
 from flexid.settings.base import Section, distinct
+from flexid.settings.simulate import MAX_PAYLOAD
 
 #: most cost evaluations one optimiser may spend (its ``evaluation_count``: population × generations);
 #: the paper's GA and PSO spend 5 000 each
@@ -103,8 +104,6 @@ class Variants(Section):
     @field_validator("payload_mass")
     @classmethod
     def _mass(cls, v: list[float]) -> list[float]:
-        from flexid.settings.simulate import MAX_PAYLOAD
-
         if any(m < 0 for m in v):
             raise ValueError(f"payload masses must be ≥ 0, got {v}")
         if any(m > MAX_PAYLOAD for m in v):
