@@ -49,8 +49,7 @@ def robustness_curves(path: Path, analytic: dict, measured, variants: Mapping[st
     ax.plot(mr, 100 * np.asarray(mv), "ko--", ms=5, lw=0.8, label="measured, nominal FD beam (designed at f/ratio)")
     for name, (ratio, res) in variants.items():
         ax.plot([ratio], [100 * res], marker="s", ms=7, ls="none", label=f"measured, {name}")
-    level = 100 * analytic["level"]
-    ax.axhline(level, color="0.4", ls=":", lw=1.0)
+    ax.axhline(100 * analytic["level"], color="0.4", ls=":", lw=1.0)
     ax.set_xlim(float(r[0]), float(r[-1]))
     ax.set_ylim(0, 100)
     _finish(fig, ax, path, "true / design frequency", "residual vibration, % of unshaped", title, "upper center")
