@@ -190,5 +190,4 @@ def lp_shaper(frequencies_hz, dampings, bands, tolerance: float, time_step: floa
         else:
             hi, best = mid, found
     final = check(hi, proof=False)  # the design: the LP at the shortest N solved to the end
-    best = final if final is not None else best
-    return LPShaper(best[0], best[1], best[2])
+    return LPShaper(*(final if final is not None else best))
