@@ -478,8 +478,7 @@ class Report(Document):
     shaper_robustness: Optional[ShaperRobustness] = None
 
 
-#: (stage, artifact key) -> its model
-class AdaptMustShow(Document):
+class AdaptMustShow(Document):  # adapt/report.json must_show
     residual_ratio_text: str  # the first moves' residual, adaptive over fixed
     tracked_mode_text: str  # the tracked first mode at the end of the 2nd move after the change
 
@@ -498,6 +497,7 @@ class AdaptReport(Document):
     adaptive: AdaptLoop
 
 
+#: (stage, artifact key) -> its model
 DOCUMENTS: dict[tuple[str, str], type[Document]] = {
     ("simulate", "summary"): Summary,
     ("ingest", "summary"): Recording,
