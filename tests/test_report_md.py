@@ -100,3 +100,28 @@ def test_an_unstable_fd_variant_reads_diverges_in_every_response_column(small_ru
     cells = [c.strip() for c in line.strip().strip("|").split("|")]
     assert cells[3:8] == ["**no**", "diverges", "diverges", "diverges", "diverges"], cells
     assert cells[8] == "3.111", cells  # Ms: the sensitivity on the unit circle, as the model uncertainty table gives it
+
+
+def test_the_gains_said_to_sit_on_the_search_box_are_those_result_json_lists(small_run):
+    """report.md names a gain on the search box exactly where tune's result.json lists it in ``at_bounds`` (the
+    one rule, ``optim.base.at_bound``), on the side the gain is: it recomputed the rule for kp, ki and kd only,
+    so a pid2dof set-point weight b on its bound was in result.json and not in report.md."""
+    from flexid.documents import parse_document
+    from flexid.stages.report import render
+
+    root = small_run.root
+    report, result = _json(root / "evaluate" / "report.json"), _json(root / "tune" / "result.json")
+    opt = next(o for o in ("ga", "pso") if report["controllers"].get(o, {}).get("model", {}).get("stable"))
+    gains = report["controllers"][opt]["gains"]
+    lo_kd, hi_ki = result["bounds"]["kd"][0], result["bounds"]["ki"][1]
+    gains["ki"], gains["kd"] = hi_ki, lo_kd  # both on a bound of the box ...
+    result[opt]["at_bounds"] = ["ki"]  # ... but result.json lists only ki
+    docs = [("evaluate", "report", report), ("identify", "model", _json(root / "identify" / "model.json")),
+            ("tune", "result", result), ("simulate", "summary", _json(root / "simulate" / "summary.json"))]
+    md = render(*(parse_document(stage, key, doc) for stage, key, doc in docs), [])
+    sentence = next(line for line in md.splitlines() if line.startswith(f"- **{opt.upper()}** on the model"))
+    assert "Ki sits on the search box" in sentence and "Kd" not in sentence, sentence
+    result[opt]["at_bounds"] = []
+    md = render(*(parse_document(stage, key, doc) for stage, key, doc in docs), [])
+    sentence = next(line for line in md.splitlines() if line.startswith(f"- **{opt.upper()}** on the model"))
+    assert "search box" not in sentence, sentence

@@ -225,7 +225,7 @@ def _against_the_paper(ctl: dict, result: Result) -> list[str]:
                [["GA (Fig. 13, violet)", 2.5, 13.6], ["GA (Fig. 13, green)", 3.5, 1.0], ["PSO (Fig. 15)", 2.5, 12.0]]),
         "",
     ]
-    bounds = result.bounds
+    bounds, tuned = result.bounds, result.controllers()
     for opt in ctl:
         m = ctl[opt].model
         ref = PAPER_STEPS.get(opt, [])
@@ -234,7 +234,8 @@ def _against_the_paper(ctl: dict, result: Result) -> list[str]:
         p = ref[0]
         rt, os_ = _f(m.rise_time), _f(m.overshoot_percent)
         g = ctl[opt].gains
-        side = {k: at_bound(g[k], bounds[k][0], bounds[k][1]) for k in ("kp", "ki", "kd") if k in bounds}
+        # the gains result.json lists (tune's at_bounds), each on the side the one rule (optim.base.at_bound) gives
+        side = {k: at_bound(g[k], *bounds[k]) for k in (tuned[opt].at_bounds if opt in tuned else ()) if k in bounds}
         at_upper = [k for k, where in side.items() if where == "upper"]
         at_lower = [k for k, where in side.items() if where == "lower"]
         step = f"{_rise(m)} and overshoot {fmt(os_)} %" if m.stable else "diverges"
