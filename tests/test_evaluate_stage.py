@@ -494,3 +494,24 @@ def test_evaluate_controllers_hands_each_plant_on_when_it_is_done_and_reports_by
     assert list(sig) == [(o, p) for o in gains for p in ("model", "fd")]
     assert sig[("ga", "fd")] is sig[("de", "fd")] and sig[("ga", "fd")] is not sig[("pso", "fd")]
 
+
+
+def test_the_terminal_lines_say_not_settled_and_does_not_rise_as_report_md_does():
+    """A stable loop that never enters the settling band, or never reaches 90 %, has an infinite settling or rise
+    time: the terminal lines printed "settling inf s" (and "rise inf s") where report.md and ``flexid show`` say
+    "not settled" and "does not rise"."""
+    from types import SimpleNamespace
+
+    lines = []
+    ctx = SimpleNamespace(echo=lines.append, echo_committed=lambda stage, msg: lines.append(msg),
+                          run=SimpleNamespace(stage_dir=lambda stage: Path("runs") / stage))
+    loop = {"stable": True, "rose": False, "rise_time": float("inf"), "overshoot_percent": 0.0, "settled": False,
+            "settling_time": float("inf"), "cost": 0.5}
+    row = {"optimizer": "ga", "damping_ratio": 0.01, "payload_mass": 0.0, "stable": True, "overshoot_percent": 1.0,
+           "settled": False, "settling_time": float("inf"), "peak_torque": 0.3, "sensitivity_peak": 1.8}
+    result = SimpleNamespace(controllers=lambda: {"ga": SimpleNamespace(feasible=True)})
+    L = SimpleNamespace(optimizers=["ga"], cost_kind="mse", shaper=None)
+    evaluate_stage._echo(ctx, SimpleNamespace(plants=["model"]), L, {"ga": {"model": loop}}, [row], result)
+    assert "does not rise" in lines[0] and "not settled" in lines[0], lines[0]
+    assert "not settled" in lines[1], lines[1]
+    assert not any("inf" in line for line in lines), lines

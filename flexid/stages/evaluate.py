@@ -526,8 +526,9 @@ def _echo(ctx: StageContext, cfg, L: Loops, controllers: dict, robustness: list,
         for plant in cfg.plants:
             c = controllers[opt][plant]
             if c["stable"]:
-                detail = (f"stable    rise {c['rise_time']:.3g} s, overshoot {c['overshoot_percent']:.3g} %, "
-                          f"settling {c['settling_time']:.3g} s, {L.cost_kind} {c['cost']:.3g}")
+                rise = f"rise {c['rise_time']:.3g} s" if c["rose"] else "does not rise"  # as report.md says them
+                settling = f"settling {c['settling_time']:.3g} s" if c["settled"] else "not settled"
+                detail = f"stable    {rise}, overshoot {c['overshoot_percent']:.3g} %, {settling}, {L.cost_kind} {c['cost']:.3g}"
             else:
                 modes = ", ".join(f"{f:.3g}" for f in c["unstable_modes_hz"]) or MISSING
                 detail = f"UNSTABLE  spectral radius {c['spectral_radius']:.8g}, growing poles at {modes} Hz"
@@ -537,7 +538,8 @@ def _echo(ctx: StageContext, cfg, L: Loops, controllers: dict, robustness: list,
                      f"this is the least-violating one")
     _echo_shaping(ctx, controllers, shaping, L.shaper)
     for e in robustness:
-        ctx.echo(f"evaluate: {e['optimizer'].upper():3s} on FD ζ={e['damping_ratio']:g}, payload {e['payload_mass']:g} kg: "
-                 + (f"stable, overshoot {e['overshoot_percent']:.3g} %, settling {e['settling_time']:.3g} s, "
-                    f"peak torque {e['peak_torque']:.3g} N m, Ms {e['sensitivity_peak']:.3g}" if e["stable"] else "UNSTABLE"))
+        settling = f"settling {e['settling_time']:.3g} s" if e["settled"] else "not settled"
+        detail = (f"stable, overshoot {e['overshoot_percent']:.3g} %, {settling}, peak torque {e['peak_torque']:.3g} N m, "
+                  f"Ms {e['sensitivity_peak']:.3g}") if e["stable"] else "UNSTABLE"
+        ctx.echo(f"evaluate: {e['optimizer'].upper():3s} on FD ζ={e['damping_ratio']:g}, payload {e['payload_mass']:g} kg: {detail}")
     ctx.echo_committed(STAGE, f"evaluate: -> {ctx.run.stage_dir(STAGE)}")
