@@ -85,13 +85,6 @@ def test_a_stage_leaves_matplotlib_to_the_plot_process(tmp_path):
     assert sorted(p.name for p in (tmp_path / "out" / "s" / "simulate" / "plots").iterdir())  # figures were drawn
 
 
-def test_the_settings_name_the_stages_of_the_catalog_in_its_order():
-    from flexid.settings import STAGES
-    from flexid.store import catalog
-
-    assert [s for s in catalog.STAGES if s in STAGES] == list(STAGES)
-
-
 def test_the_sweep_help_shows_the_grid_syntax_whole():
     """rich reads [values] as markup and drops it unless escaped."""
     import os

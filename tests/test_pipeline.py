@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flexid.settings import STAGES, load_config
+from flexid.settings import load_config, validate_config
 from flexid.store import catalog
 from flexid.store.encoding import sha256_file
 from flexid.store.folder import RunFolder
@@ -18,6 +18,8 @@ from tests.references import literal_loop
 from tests.small_config import GA_PSO_REST, small_config
 
 SMALL = small_config("tiny", 5, GA_PSO_REST)
+#: the stages `flexid run` runs for a simulated config (SMALL's)
+STAGES = catalog.pipeline(validate_config({}))
 
 
 def _flexid(*args: str, cwd: Path) -> subprocess.CompletedProcess:
@@ -136,12 +138,12 @@ from flexid.store.catalog import Stage, register_stage
 register_stage(Stage("toy", {"note": "note.json"}, ("tune",), seeded=True, summary="A toy stage."))
 from typer.testing import CliRunner
 from flexid.cli import app
-from flexid.settings import STAGES
+from flexid.store.catalog import pipeline
 from flexid.store.folder import RunFolder, stage_status
 from flexid.settings import validate_config
 run = RunFolder(Path("runs"), "x", Path("x.yaml"))
 config = validate_config({})
-print(STAGES[-1], run.path("toy", "note").as_posix(), stage_status(run, "toy").status)
+print(pipeline(config)[-1], run.path("toy", "note").as_posix(), stage_status(run, "toy").status)
 from flexid.store.folder import stage_parameters
 print(sorted(stage_parameters(config, "toy")))
 print("A toy stage." in CliRunner().invoke(app, ["--help"]).output)

@@ -19,13 +19,16 @@ from typer.testing import CliRunner
 
 from flexid.cli import app
 from flexid.errors import ConfigError
-from flexid.settings import NAME_PATTERN, STAGES
+from flexid.settings import NAME_PATTERN, validate_config
+from flexid.store.catalog import pipeline
 from flexid.sweep import grid as sweep_grid
 from flexid.sweep import load_sweep, run_sweep
 from flexid.sweep import summary as agg
 from tests.small_config import GA_PSO_REST, small_config
 
 TINY = small_config("tiny", 5, GA_PSO_REST)
+#: the stages `flexid run` runs for a simulated config (each point's)
+STAGES = pipeline(validate_config({}))
 
 SWEEP = """name: tiny2x2
 base: ../base/tiny.yaml

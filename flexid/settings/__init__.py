@@ -38,11 +38,7 @@ from flexid.settings.identify import SIMULATED_INPUTS, SIMULATED_OUTPUTS, Identi
 from flexid.settings.ingest import IngestConfig, Recording, Split
 from flexid.settings.simulate import SimulateConfig, simulate_model
 from flexid.settings.tune import TuneConfig, tune_model
-from flexid.store.catalog import pipeline as _pipeline
-
-#: the stages of `flexid run` for a config without an ``ingest`` section, in order (flexid.store.catalog;
-#: ``_pipeline(config)`` gives any config's, with ingest in place of simulate for a recording)
-STAGES = _pipeline(types.SimpleNamespace(ingest=None))
+from flexid.store.catalog import SOURCES
 
 #: a run name (and a config file stem used as one): no leading dot, so "." and ".." cannot leave the
 #: runs folder; "," "=" "+" for sweep point ids (seed=3,simulate.payload_mass=0.02)
@@ -618,7 +614,7 @@ def read_text_file(path: Path, kind: str) -> str:
     except FileNotFoundError:
         raise ConfigError(f"{path}: {kind} not found") from None
     except IsADirectoryError:
-        run = any((path / stage).is_dir() for stage in ("simulate", "ingest"))  # a run folder, given for its config
+        run = any((path / stage).is_dir() for stage in SOURCES)  # a run folder, given for its config
         hint = f" (a run folder: flexid runs --runs-dir {path.parent} lists it; give its config file)" if run else ""
         raise ConfigError(f"{path}: is a folder, not a {kind}{hint}") from None
     except (OSError, UnicodeDecodeError) as exc:
