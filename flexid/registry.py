@@ -1,4 +1,6 @@
-"""Named registries of the extension points (excitations, costs, optimisers).
+"""Named registries of the extension points: excitations (``plant.excitation.EXCITATIONS``), costs
+(``control.cost.COSTS``), optimisers (``optim.OPTIMIZERS``), input shapers (``control.shaping.SHAPERS``, and
+``JOINT_SHAPERS`` for the LP shaper) and recording formats (``ingest.FORMATS``).
 
 A registry maps a name to an entry object. Settings derive their allowed values from the
 registries when a config is validated (:func:`flexid.settings.config_model`), so a new entry
