@@ -99,8 +99,8 @@ def test_every_message_validates_against_its_topics_schema(run, rel):
 
 @pytest.mark.parametrize("rel, unitless", [
     ("simulate/signals.mcap", set()),
-    ("identify/fit.mcap", {"order", "samples"}),
-    ("tune/history.mcap", {"optimizer", "generation", "unstable"}),
+    ("identify/fit.mcap", set()),
+    ("tune/history.mcap", {"optimizer"}),  # the optimiser's name: text
     ("evaluate/responses.mcap", set()),
 ])
 def test_numeric_fields_carry_a_unit(run, rel, unitless):

@@ -263,7 +263,8 @@ def _write(ctx: StageContext, out, result: Sweep, cfg, summary: Summary | Record
                           f"and errors in {unit or 'output units'}",
                       units={k: unit for k in columns if k != "t"} if unit else None)
         m.write_messages("/parameters", ParameterSnapshot, _parameter_messages(result, sample_time_ns(data.sample_time)),
-                         units={"t": "s", "a": "1 (normalised)", "b": "1 (normalised)"})
+                         units={"order": "1 (ARX order)", "samples": "1 (regressor rows)", "t": "s", "a": "1 (normalised)",
+                                "b": "1 (normalised)"})
         m.finish()
     out.write_document("model", built(STAGE, "model", json_safe(model_dict(result, cfg, natural, units))))
 

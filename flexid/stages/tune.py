@@ -39,12 +39,12 @@ from flexid.text import MISSING
 GENERATION_NS = 1_000_000_000
 #: units recorded in the history.mcap schemas (costs of the normalised error, gains of the normalised loop)
 _COST_UNIT = "cost of the normalised error (mse: 1; iae: s; itae: s²)"
-GENERATION_UNITS = {"best_cost": _COST_UNIT, "population_best": _COST_UNIT, "population_mean": _COST_UNIT,
+GENERATION_UNITS = {"generation": "1 (index)", "unstable": "1 (candidates)", "best_cost": _COST_UNIT,
+                    "population_best": _COST_UNIT, "population_mean": _COST_UNIT,
                     "population_worst": _COST_UNIT, "kp": "1", "ki": "1/s", "kd": "s",
                     "b": "1 (set-point weight, pid2dof)"}
-STEP_UNITS = {"kp": "1", "ki": "1/s", "kd": "s", "b": "1 (set-point weight, pid2dof)", "cost": _COST_UNIT, "t": "s",
-              "y": "1 (normalised output)",
-              "u": "1 (normalised control)"}
+STEP_UNITS = {"generation": "1 (index)", "kp": "1", "ki": "1/s", "kd": "s", "b": "1 (set-point weight, pid2dof)",
+              "cost": _COST_UNIT, "t": "s", "y": "1 (normalised output)", "u": "1 (normalised control)"}
 
 
 class Generation(BaseModel):
