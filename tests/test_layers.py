@@ -54,3 +54,12 @@ def test_imports_point_down_only():
     upward = sorted(f"{f}: {u} (layer {layers[u]}) imports {v} (layer {layers[v]})"
                     for u, v, f in _imports() if layers.get(u, 99) <= layers.get(v, -1))
     assert not upward, "\n".join(upward)
+
+
+def test_flexid_imports_itself_by_absolute_names_only():
+    """The layer checks read ``flexid.<unit>`` names; a relative import (``from ..settings import Config``) would pass
+    them unseen, so there is none."""
+    relative = sorted(f"{path.relative_to(ROOT)}:{node.lineno}" for path in (ROOT / "flexid").rglob("*.py")
+                      for node in ast.walk(ast.parse(path.read_text(encoding="utf-8")))
+                      if isinstance(node, ast.ImportFrom) and node.level > 0)
+    assert not relative, relative
