@@ -775,7 +775,8 @@ def test_a_function_handle_is_named_a_matlab_object_not_a_struct(workdir):
 
     shutil.copy(_scipy_test_file("sqr.mat"), workdir / "bad.mat")
     for spec in ("sqr", "sqr.function_handle", "sqr[0]"):
-        _config(workdir, path="bad.mat", extra="sample_time: 0.01", u=f'variable: "{spec}"', y=f'variable: "{spec}"')
+        # y another place of the object (two channels on one place are refused before the file is read)
+        _config(workdir, path="bad.mat", extra="sample_time: 0.01", u=f'variable: "{spec}"', y='variable: "sqr.separator"')
         out = _bad(workdir, "bad.mat", f"variable {spec!r}: 'sqr' is a MATLAB object of class function_handle, "
                    "which cannot be read outside MATLAB")
         assert "fields" not in out and "matlabroot" not in out, out
@@ -1107,3 +1108,33 @@ def test_header_stamps_a_publisher_never_set_are_named_so(workdir):
             y='topic: /js, field: "position[0]"')
     _bad(workdir, "duplicate timestamp", f"{len(t) - 1} such step(s); every time is 0.0 s: the file does not set its "
          "header times", "use timestamps: log_time")
+
+
+@pytest.mark.parametrize("cell", ["1.#QNAN", "-1.#INF", "0.25#glitch", "7#"])
+def test_a_comment_character_inside_a_cell_is_named_not_cut(workdir, cell):
+    """pandas' parser cuts a cell at its comment character: MSVC's NaN, 1.#QNAN, was read as 1 and 0.25#glitch as
+    0.25, silently (helper-68's hostile pass). A comment starts a line or follows a blank or the delimiter."""
+    rows = _rows()
+    rows[699] = rows[699].rsplit(",", 1)[0] + "," + cell
+    _csv(workdir / "rec.csv", rows)
+    _config(workdir)
+    _bad(workdir, "rec.csv", "line 701", f"'{cell}' holds the comment character '#' inside a cell")
+
+
+def test_comment_lines_and_comments_after_a_blank_still_read(tmp_path):
+    rows = _rows()
+    rows[10] += "  # the rig paused"
+    _csv(tmp_path / "rec.csv", ["# logged by the DAQ", *rows])
+    _config(tmp_path)
+    r = _ingest(tmp_path)
+    assert r.exit_code == 0, r.output
+
+
+@pytest.mark.parametrize("header", ["t,u", "t,u,y,extra"])
+def test_a_header_that_names_another_number_of_columns_is_refused(workdir, header):
+    """A header of two names over rows of three fields was read as the first two columns, the third dropped with
+    a pandas warning only; a header of four names was taken silently."""
+    _csv(workdir / "rec.csv", _rows(), header=header)
+    _config(workdir, extra="sample_time: 0.01", u="column: 0", y="column: 1")
+    _bad(workdir, "rec.csv", f"line 1 (the header) names {len(header.split(','))} columns, but line 2, the first data "
+                             f"line, has 3 fields")

@@ -218,3 +218,29 @@ def test_a_misspelt_key_inside_a_validation_channel_is_not_given_the_recordings_
     except Exception as exc:  # the same key under estimation: the same allowed keys
         want = next(s for s in str(exc).splitlines() if "colum" in s).split(": ", 1)[1]
     assert line.split(": ", 1)[1] == want, (line, want)
+
+
+def test_two_channels_on_one_column_are_refused_naming_both(tmp_path):
+    """Two channels read from one column are one series: identify's ARX fit of it on itself came out a = -b, with a
+    validation fit of 21 % and no warning, and tune then said no gains stabilise the loop (helper-68's hostile pass)."""
+    cfg = _recording(tmp_path)
+    cfg.write_text(cfg.read_text().replace('out: {column: "y"}', "out: {column: u}"))
+    r = runner.invoke(app, ["ingest", str(cfg), "--runs-dir", str(tmp_path / "runs"), "--quiet"])
+    assert r.exit_code == 2, r.output
+    assert "rec.yaml" in r.output and "channels u and out read the same column" in r.output, r.output
+    assert not (tmp_path / "runs").exists()
+
+
+def test_a_validation_recording_in_another_unit_is_refused_naming_the_channel(tmp_path):
+    """validation.mcap, the model and the fit take estimation's units: a validation recording whose channel was in
+    mm where estimation's is in m was read as metres (schema "out [m]", a validation fit of 0.1 %), silently."""
+    cfg = _recording(tmp_path)
+    text = cfg.read_text().replace('out: {column: "y"}', 'out: {column: "y", unit: m}')
+    validation = ('  validation:\n    path: rec.csv\n    time: t\n    channels:\n      u: {column: u}\n'
+                  '      out: {column: "y", unit: mm, scale: 1000.0}\n')
+    cfg.write_text(text.replace("identify:", validation + "identify:"))
+    r = runner.invoke(app, ["ingest", str(cfg), "--runs-dir", str(tmp_path / "runs"), "--quiet"])
+    assert r.exit_code == 2, r.output
+    assert "validation.channels" in r.output and "out ('mm', estimation 'm')" in r.output, r.output
+    cfg.write_text(cfg.read_text().replace("unit: mm, scale: 1000.0", "unit: m, scale: 1.0"))
+    assert runner.invoke(app, ["ingest", str(cfg), "--runs-dir", str(tmp_path / "runs"), "--quiet"]).exit_code == 0

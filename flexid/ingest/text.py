@@ -183,7 +183,11 @@ def read_text(path: Path, rec) -> RawRecording:
     if rec.time is not None:
         wanted["t"] = _resolve(path, names, rec.time, "time", width)
     cols = sorted(set(wanted.values()))
+    if header:
+        _check_header_width(path, comment, delimiter, first_lineno, width)
     parsed_comment = comment if _holds(path, comment) else None
+    if parsed_comment is not None:
+        _check_comments_start_cells(path, comment, delimiter)
     read = _arrow_columns(path, delimiter, header, width, cols, first_lineno) if parsed_comment is None else None
     if read is None:
         read = _pandas_columns(path, rec, delimiter, header, width, parsed_comment, cols, names, first_lineno)
@@ -195,6 +199,37 @@ def read_text(path: Path, rec) -> RawRecording:
     raw.where = lambda name, k: f"{_line(path, comment, header, k)}, {_column_label(wanted[name], names)}"
     _check_short_rows(raw, path, comment, header, delimiter, cols)
     return raw
+
+
+def _check_header_width(path: Path, comment: str, delimiter: str, header_lineno: int, width: int) -> None:
+    """The header names as many columns as the first data row has fields (one more, empty, is a trailing delimiter):
+    pandas read a header of fewer names as the first columns and dropped the last ones, with a warning only."""
+    for lineno, s in _lines(path):
+        if lineno > header_lineno and s.strip() and not s.lstrip().startswith(comment):
+            fields = _split(s.split(comment, 1)[0], delimiter)
+            if len(fields) != width and not (len(fields) == width + 1 and fields[-1] == ""):
+                raise DataError(f"{path}: line {header_lineno} (the header) names {width} columns, but line {lineno}, "
+                                f"the first data line, has {len(fields)} fields: give every column a name (or "
+                                f"header: no, and columns by index)")
+            return
+
+
+def _check_comments_start_cells(path: Path, comment: str, delimiter: str) -> None:
+    """A ``comment`` character starts a comment at a line's start or after a blank or the delimiter; pandas' parser
+    also cuts a cell at one inside it, so MSVC's ``1.#QNAN`` and ``-1.#INF`` were read as 1 and -1, silently."""
+    mark, allowed = comment.encode(), b" \t\r\n\f\v" + SEPARATORS.get(delimiter, "").replace(r"\s+", "").encode()
+    with open(path, "rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as m:
+        at = m.find(mark)  # each comment character, a memchr-speed search apart; the file may start with one (or a BOM)
+        while at != -1 and (at == 0 or m[at - 1] in allowed or m[:at] == BOM.encode()):
+            at = m.find(mark, at + 1)
+        if at == -1:
+            return
+        lineno, start, end = m[:at].count(b"\n") + 1, m.rfind(b"\n", 0, at) + 1, m.find(b"\n", at)
+        text = m[start:end if end != -1 else len(m)].decode("utf-8", "replace").rstrip("\r")
+    cell = next((c for c in _split(text, delimiter) if comment in c), text)
+    raise DataError(f"{path}: line {lineno}: '{shown_text(cell)}' holds the comment character {comment!r} inside a "
+                    f"cell (a comment starts a line, or follows a blank or the delimiter; MSVC writes NaN as 1.#QNAN): "
+                    f"write the number out (nan, inf), or set comment: to a character the data does not hold")
 
 
 #: what a file read by pyarrow may not hold, by delimiter, where its reading and pandas' part (a differential fuzz of

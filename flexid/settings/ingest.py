@@ -113,6 +113,20 @@ class Recording(Section):
         return v
 
     @model_validator(mode="after")
+    def _one_channel_per_place(self) -> "Recording":
+        """Two channels read from one place are one series: identify's regression of it on itself is singular."""
+        places: dict = {}
+        for name, ch in self.channels.items():
+            places.setdefault((ch.column, ch.variable, ch.topic, ch.field), []).append(name)
+        same = [names for names in places.values() if len(names) > 1]
+        if same:
+            raise ValueError(f"channels {' and '.join(same[0])} read the same "
+                             + ("column" if self.channels[same[0][0]].column is not None else "variable or field")
+                             + " of the file: one recorded series (an input and an output of it fit each other "
+                               "exactly); give each channel its own place")
+        return self
+
+    @model_validator(mode="after")
     def _times(self) -> "Recording":
         if self.resample == "linear" and self.sample_time is None:
             raise ValueError("resample: linear needs sample_time (the step of the uniform grid, s)")
@@ -155,4 +169,10 @@ class IngestConfig(Section):
         if isinstance(v, Recording) and set(v.channels) != set(self.estimation.channels):
             raise ValueError(f"validation.channels must name the same channels as estimation.channels "
                              f"({sorted(self.estimation.channels)}), got {sorted(v.channels)}")
+        if isinstance(v, Recording):  # validation.mcap, the model and the fit take estimation's units
+            other = [f"{n} ({v.channels[n].unit!r}, estimation {c.unit!r})" for n, c in self.estimation.channels.items()
+                     if v.channels[n].unit != c.unit]
+            if other:
+                raise ValueError(f"validation.channels must give each channel estimation's unit (a scale converts the "
+                                 f"recorded values to it), got another for {', '.join(other)}")
         return self
