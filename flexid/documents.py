@@ -38,24 +38,24 @@ class Document(BaseModel):
     model_config = ConfigDict(extra="allow", strict=True, allow_inf_nan=False, frozen=True, defer_build=True)
 
 
-class Beam(Document):
-    length: Positive
-    flexural_rigidity: Positive
-    mass_per_length: Positive
-    hub_inertia: Positive
-    payload_mass: NonNegative
+class Beam(Document):  # flexid.plant.beam.BeamProperties
+    length: Positive  # m
+    flexural_rigidity: Positive  # N m²
+    mass_per_length: Positive  # kg/m
+    hub_inertia: Positive  # kg m²
+    payload_mass: NonNegative  # kg
 
 
 class Summary(Document):
     """``simulate/summary.json``."""
 
     natural_frequencies_hz: list[NonNegative]
-    sample_time: Positive
+    sample_time: Positive  # s: the FD time step
     samples: int = Field(ge=2)
     lambda_squared: NonNegative
     rigid_body_inertia: Positive
-    sections: int = Field(ge=1, le=2000)
-    damping_ratio: float = Field(0.0, ge=0, lt=1)
+    sections: int = Field(ge=1, le=2000)  # FD sections
+    damping_ratio: float = Field(0.0, ge=0, lt=1)  # 1: the simulated modal ζ
     beam: Beam
 
 

@@ -16,6 +16,7 @@ from flexid.control.pid import Notch, PIDStructure
 from flexid.control.robust import RobustCost, fd_plant, model_plant
 from flexid.control.tuning import BeamSource
 from flexid.errors import UserError
+from flexid.plant.beam import BeamProperties
 from flexid.threads import (
     PLANT_THREADS_VARIABLE,
     TaskThreads,
@@ -27,9 +28,15 @@ DATA = json.loads((Path(__file__).parent / "data" / "recommended_model.json").re
 TS = DATA["sample_time"]
 
 
+def _beam() -> BeamSource:
+    """The FD beam of DATA's ``summary``: the part of simulate/summary.json a BeamSource is built from."""
+    s = DATA["summary"]
+    return BeamSource(BeamProperties(**s["beam"]), s["sections"], s["sample_time"], s["damping_ratio"])
+
+
 @pytest.fixture(scope="module")
 def plants():
-    beam = BeamSource.from_summary(DATA["summary"])
+    beam = _beam()
     norm = DATA["normalization"]
     hold = int(round(TS / beam.time_step))
     out = [model_plant(DATA["a"], DATA["b"], DATA["nk"], TS, norm["u_scale"])]

@@ -21,6 +21,7 @@ import pytest
 from flexid.control.pid import Notch, PIDStructure
 from flexid.control.robust import RobustCost, fd_plant, model_plant
 from flexid.control.tuning import BeamSource
+from flexid.plant.beam import BeamProperties
 from tests.references import (
     closed_loop_radius,
     robust_responses,
@@ -30,6 +31,12 @@ from tests.references import (
 
 DATA = json.loads((Path(__file__).parent / "data" / "recommended_model.json").read_text())
 TS = DATA["sample_time"]
+
+
+def _beam() -> BeamSource:
+    """The FD beam of DATA's ``summary``: the part of simulate/summary.json a BeamSource is built from."""
+    s = DATA["summary"]
+    return BeamSource(BeamProperties(**s["beam"]), s["sections"], s["sample_time"], s["damping_ratio"])
 N = 10.0
 K = 2000
 R = 1.0
@@ -42,7 +49,7 @@ HI = np.array([8.0, 8.0, 3.0, 2.0])
 
 @pytest.fixture(scope="module")
 def plants():
-    beam = BeamSource.from_summary(DATA["summary"])
+    beam = _beam()
     norm = DATA["normalization"]
     out = [model_plant(DATA["a"], DATA["b"], DATA["nk"], TS, norm["u_scale"])]
     hold = int(round(TS / beam.time_step))
@@ -136,7 +143,7 @@ def test_sensitivity_peak_is_the_refined_peak_on_a_lightly_damped_beam():
     """ζ = 0.001: the grid (3 000 log points + 81 per resonance) misses the top of the sharp peaks of
     |S|; Ms must be the refined peak (reference: a direct solve on a denser grid, every local maximum
     refined by scipy's bounded scalar minimisation) to 1e-6 relative, and never below the grid value."""
-    beam = BeamSource.from_summary(DATA["summary"])
+    beam = _beam()
     norm = DATA["normalization"]
     hold = int(round(TS / beam.time_step))
     p = fd_plant(beam.state_space(0.001, 0.0), hold, norm["u_scale"], norm["y_scale"], damping_ratio=0.001,
@@ -163,7 +170,7 @@ def test_evaluate_stage_robustness_table_reports_the_refined_peak():
     """The evaluate stage's robustness table gives the same refined Ms as the reference (1e-6)."""
     from flexid.control.evaluation import robustness_table
 
-    beam = BeamSource.from_summary(DATA["summary"])
+    beam = _beam()
     norm = DATA["normalization"]
     hold = int(round(TS / beam.time_step))
     notch = _notch()

@@ -14,7 +14,7 @@ import dataclasses
 import time
 from contextlib import nullcontext
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Callable, Mapping
 
 import numpy as np
 
@@ -29,7 +29,7 @@ from flexid.control.robust import (
     model_plant,
 )
 from flexid.control.step_cost import StepCost
-from flexid.documents import Summary
+from flexid.documents import Beam, Summary
 from flexid.errors import ConfigError, DataError
 from flexid.optim import OPTIMIZERS, OptimResult
 from flexid.optim.base import at_bound
@@ -47,17 +47,14 @@ class BeamSource:
     damping_ratio: float
 
     @classmethod
-    def from_summary(cls, summary) -> "BeamSource":
-        """From ``simulate/summary.json``: its :class:`flexid.documents.Summary`, or the parsed JSON (a dict;
-        ``KeyError``/``TypeError`` on a malformed one)."""
+    def from_summary(cls, summary: Summary | Mapping) -> "BeamSource":
+        """From ``simulate/summary.json``: its :class:`flexid.documents.Summary`, or the parsed JSON (validated as
+        one: ``pydantic.ValidationError`` on a malformed one)."""
         from flexid.plant.beam import BeamProperties
 
-        if isinstance(summary, Summary):
-            summary = summary.model_dump()
-        beam = summary["beam"]
-        props = BeamProperties(**{k: float(beam[k]) for k in ("length", "flexural_rigidity", "mass_per_length",
-                                                               "hub_inertia", "payload_mass")})
-        return cls(props, int(summary["sections"]), float(summary["sample_time"]), float(summary.get("damping_ratio", 0.0)))
+        s = summary if isinstance(summary, Summary) else Summary.model_validate(summary)
+        props = BeamProperties(**{k: getattr(s.beam, k) for k in Beam.model_fields})
+        return cls(props, s.sections, s.sample_time, s.damping_ratio)
 
     def state_space(self, damping_ratio: float, payload_mass: float):
         """The FD beam with this damping and payload (:func:`flexid.plant.beam.build_fd_model`), at Δt."""
