@@ -237,13 +237,17 @@ class ShaperDocument(Document):
     design_times: list[float]  # s
     design_amplitudes: list[float]
     grid_residuals: list[Computed]  # residual vibration (S1) at each design mode
-    bands: Optional[list[Annotated[list[float], Field(min_length=2, max_length=2)]]] = None  # true/design frequency
+    #: per design mode the ratios [low, high] of the true to the design frequency it tolerates (tune.shaper.bands)
+    bands: list[Annotated[list[float], Field(min_length=2, max_length=2)]] = Field(default_factory=list)
     band_residuals: Optional[list[Computed]] = None
 
     @model_validator(mode="after")
     def _lengths(self) -> "ShaperDocument":
         if len(self.samples) != len(self.amplitudes) or min(self.samples) < 0:
             raise ValueError("samples and amplitudes must be equal-length lists, samples ≥ 0")
+        if self.bands and not len(self.bands) == len(self.modes) == len(self.band_residuals or ()):
+            raise ValueError(f"bands has {len(self.bands)} entries, modes {len(self.modes)} and band_residuals "
+                             f"{len(self.band_residuals or ())}: one of each per mode")
         return self
 
 

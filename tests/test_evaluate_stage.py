@@ -46,11 +46,12 @@ def _ctx(tmp: Path, text: str) -> StageContext:
     return StageContext(config=config, config_text=t, run=RunFolder(tmp / "runs", config.name, cfg_path, False), quiet=True)
 
 
-def _fake_tune(ctx: StageContext, gains: dict) -> dict:
+def _fake_tune(ctx: StageContext, gains: dict, **keys) -> dict:
+    """result.json with ``gains`` (and ``keys`` as they are) through the stage output: its manifest is genuine."""
     model = json.loads(ctx.run.path("identify", "model").read_text())
     t = ctx.config.tune
     res = {"model_order": model["order"], "sample_time": model["sample_time"], "filter_coefficient": t.filter_coefficient,
-           "horizon": t.horizon, "reference": t.reference, "cost": t.cost, "a": model["a"], "b": model["b"]}
+           "horizon": t.horizon, "reference": t.reference, "cost": t.cost, "a": model["a"], "b": model["b"], **keys}
     for opt, (kp, ki, kd) in gains.items():
         res[opt] = {"kp": kp, "ki": ki, "kd": kd, "cost": 0.1, "evaluations": 1, "history": [0.1], "seed": 1}
     with ctx.output("tune", [ctx.run.path("identify", "model")]) as out:
@@ -241,6 +242,37 @@ def test_missing_tune_names_the_command(upstream, tmp_path):
     with pytest.raises(UpstreamError) as err:
         evaluate_stage.run(ctx)
     assert "flexid tune" in str(err.value)
+
+
+def _listing(folder: Path) -> dict[str, bytes]:
+    """Every file under ``folder`` but the CLI's lock (empty; left for the next command) by path, with its bytes."""
+    return {p.relative_to(folder).as_posix(): p.read_bytes() for p in sorted(folder.rglob("*"))
+            if p.is_file() and p.name != ".flexid.lock"}
+
+
+@pytest.mark.parametrize("bands, problem", [
+    (None, r"shaper\.bands: must be a list, got None"),
+    ([[0.9, 1.1]], r"shaper: bands has 1 entries, modes 2 and band_residuals 2: one of each per mode"),
+])
+def test_a_result_shaper_without_one_band_per_mode_exits_2_naming_the_file_and_key(upstream, tmp_path, bands, problem):
+    """A result.json whose hash matches its manifest but whose shaper's ``bands`` is null (a TypeError deep in
+    evaluate, exit 1) or misses a mode (silently dropped): evaluate refuses it by file and key, exit 2, and
+    leaves the runs folder as it was."""
+    import re
+
+    from flexid.control.shaping import design_grid_shaper
+    from tests.small_config import flexid_cli
+
+    shutil.copytree(upstream / "runs", tmp_path / "runs")
+    ctx = _ctx(tmp_path, SMALL)
+    Ts = json.loads(ctx.run.path("identify", "model").read_text())["sample_time"]
+    shaper = design_grid_shaper(["zvd", "zv"], [13.0, 40.0], [0.02, 0.02], 0.05, Ts, bands=[(0.9, 1.1), (1.0, 1.0)])
+    _fake_tune(ctx, GOOD, shaper={**shaper.as_dict(), "bands": bands})
+    before = _listing(tmp_path / "runs")
+    proc = flexid_cli("evaluate", "small.yaml", "--runs-dir", "runs", cwd=tmp_path)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+    assert re.search(r"tune/result\.json: unexpected content\n  " + problem, proc.stderr), proc.stderr
+    assert _listing(tmp_path / "runs") == before
 
 
 @pytest.mark.cpu_variant

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flexid.documents import NotchDocument
 from flexid.errors import ConfigError
 
 #: controller structures (the values of ``tune.controller``) and their gain vectors
@@ -127,6 +128,11 @@ class Notch:
 
     def as_dict(self) -> dict:
         return {"frequency_hz": self.frequency_hz, "zeta_zero": self.zeta_zero, "zeta_pole": self.zeta_pole}
+
+    @classmethod
+    def from_document(cls, doc: NotchDocument, Ts: float) -> "Notch":
+        """The notch of a read result.json's or report.json's ``notch`` at sample time ``Ts`` (s)."""
+        return cls(doc.frequency_hz, doc.zeta_zero, doc.zeta_pole, float(Ts))
 
     @classmethod
     def from_dict(cls, d, Ts: float) -> "Notch":

@@ -24,18 +24,19 @@ frequency band (``bands``); :func:`design_grid_shaper` convolves it with the clo
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Literal, Optional, Union
+from typing import Callable, Literal, Mapping, Optional, Union
 
 import numpy as np
 from pydantic import Field, field_validator, model_validator
 
+from flexid.documents import ShaperDocument
 from flexid.registry import Registry
 from flexid.schema import Section
 from flexid.text import number
 
 __all__ = ["SHAPERS", "ShaperKind", "register_shaper", "JOINT_SHAPERS", "JointShaperKind",
            "Shaper", "GridShaper", "ShaperSettings", "design_shaper", "design_grid_shaper", "residual_vibration", "insensitivity_band", "shaper_modes", "build_shaper",
-           "grid_shaper_from_dict", "shaper_export_fields"]
+           "grid_shaper_from_document", "grid_shaper_from_dict", "shaper_export_fields"]
 
 
 @dataclass(frozen=True)
@@ -369,14 +370,17 @@ class GridShaper:
         }
 
 
-def grid_shaper_from_dict(doc: dict) -> GridShaper:
-    """The inverse of :meth:`GridShaper.as_dict` (of result.json's shaper, checked by :class:`~flexid.documents.ShaperDocument`)."""
-    modes = tuple((str(m["kind"]), float(m["frequency_hz"]), float(m["damping_ratio"])) for m in doc["modes"])
-    design = Shaper(np.asarray(doc["design_times"], dtype=float), np.asarray(doc["design_amplitudes"], dtype=float), modes)
-    samples = np.asarray(doc["samples"], dtype=np.int64)
-    amps = np.asarray(doc["amplitudes"], dtype=float)
-    bands = tuple((float(b[0]), float(b[1])) for b in doc.get("bands", ()))
-    return GridShaper(samples, amps, float(doc["time_step"]), design, bands)
+def grid_shaper_from_document(doc: ShaperDocument) -> GridShaper:
+    """The inverse of :meth:`GridShaper.as_dict`: the shaper of a read result.json's (or report.json's) ``shaper``."""
+    modes = tuple((m.kind, m.frequency_hz, m.damping_ratio) for m in doc.modes)
+    design = Shaper(np.asarray(doc.design_times, dtype=float), np.asarray(doc.design_amplitudes, dtype=float), modes)
+    return GridShaper(np.asarray(doc.samples, dtype=np.int64), np.asarray(doc.amplitudes, dtype=float), doc.time_step,
+                      design, tuple((lo, hi) for lo, hi in doc.bands))
+
+
+def grid_shaper_from_dict(doc: Mapping) -> GridShaper:
+    """:func:`grid_shaper_from_document` of a parsed shaper (``pydantic.ValidationError`` on a malformed one)."""
+    return grid_shaper_from_document(ShaperDocument.model_validate(doc))
 
 
 def shaper_export_fields(doc) -> dict[str, np.ndarray]:

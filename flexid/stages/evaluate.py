@@ -30,7 +30,7 @@ from flexid.control.evaluation import (
     robustness_table,
 )
 from flexid.control.pid import CONTROLLERS, Notch
-from flexid.control.shaping import GridShaper, grid_shaper_from_dict
+from flexid.control.shaping import GridShaper, grid_shaper_from_document
 from flexid.control.tuning import BeamSource, fd_hold, fd_variants
 from flexid.documents import Model, PlantSignals, Recording, Report, Result, Summary
 from flexid.errors import ConfigError, DataError, UpstreamError
@@ -90,8 +90,7 @@ def _loops(ctx: StageContext, result, model) -> Loops:
     gain_names = CONTROLLERS.get(controller)
     if gain_names is None:
         raise UpstreamError(f"{rpath}: unknown controller {controller!r} (allowed: {', '.join(CONTROLLERS)})", tcmd)
-    nd = result.notch
-    shaper = grid_shaper_from_dict(result.shaper.model_dump(exclude_unset=True)) if result.shaper is not None else None
+    shaper = grid_shaper_from_document(result.shaper) if result.shaper is not None else None
     return Loops(
         a=np.asarray(result.a, dtype=float), b=np.asarray(result.b, dtype=float),
         nk=result.nk if result.nk is not None else model.nk,
@@ -99,7 +98,7 @@ def _loops(ctx: StageContext, result, model) -> Loops:
         K=result.samples if result.samples is not None else int(round(result.horizon / Ts)), horizon=result.horizon,
         r0=result.reference, cost_kind=result.cost, u_scale=model.normalization.u_scale,
         y_scale=model.normalization.y_scale, optimizers=optimizers, controller=controller,
-        notch=Notch.from_dict(nd.model_dump(), Ts) if nd is not None else None,
+        notch=Notch.from_document(result.notch, Ts) if result.notch is not None else None,
         gains={o: tuple(float(getattr(getattr(result, o), g)) for g in gain_names) for o in optimizers}, shaper=shaper,
         signals=model.plant_signals(recorded=catalog.source_of(ctx.config) != "simulate"))
 
