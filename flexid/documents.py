@@ -86,7 +86,24 @@ class Arx(Document):
         return self
 
 
-class SweepEntry(Arx):
+class Fit(Arx):
+    """An identified ARX order (a sweep entry or the selected model), with what ``tune.plants: model_samples``
+    draws from; both are absent in a model.json of a flexid before them."""
+
+    a_prime: Optional[list[Optional[Coefficient]]] = None  # a'1 … of A = Δ^integrators A'(z⁻¹) (null: diverged RLS)
+    #: σ̂²(ΦᵀΦ)⁻¹ of β = [a', b] on the estimation part (normalised units; null: not finite)
+    parameter_covariance: Optional[list[list[Optional[float]]]] = None
+
+    @model_validator(mode="after")
+    def _covariance(self) -> "Fit":
+        cov, p = self.parameter_covariance, len(self.a_prime or ()) + len(self.b)
+        if cov is not None and (self.a_prime is None or len(cov) != p or any(len(row) != p for row in cov)):
+            raise ValueError(f"parameter_covariance must be {p} × {p}: a row and a column per coefficient of a_prime "
+                             f"and b (both given)")
+        return self
+
+
+class SweepEntry(Fit):
     order: int = Field(ge=1)
     stable: Optional[bool] = None
     na: int = Field(ge=0)
@@ -130,7 +147,7 @@ class Units(Document):
     output: str = ""
 
 
-class Model(Arx):
+class Model(Fit):
     """``identify/model.json``: the selected ARX model and the sweep."""
 
     order: int = Field(ge=1)
@@ -139,6 +156,8 @@ class Model(Arx):
     nk: int = Field(ge=0)
     a: list[Coefficient]
     b: list[Coefficient]
+    a_prime: Optional[list[Coefficient]] = None  # finite, as a and b: the selected order's RLS converged
+    parameter_covariance: Optional[list[list[float]]] = None
     sample_time: Positive
     normalization: Normalization
     sweep: list[SweepEntry] = Field(min_length=1)

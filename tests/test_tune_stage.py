@@ -184,6 +184,44 @@ def test_missing_identify_names_the_command(tmp_path):
     assert r.exit_code == 2 and "flexid simulate" in r.output and "Traceback" not in r.output
 
 
+def _edit_model(runs: Path, change) -> None:
+    """Change identify/model.json as a hand would, and its manifest's hash with it (so it reads as current)."""
+    from flexid.store.encoding import sha256_file
+
+    path = runs / "small" / "identify" / "model.json"
+    doc = json.loads(path.read_text())
+    change(doc)
+    path.write_text(json.dumps(doc))
+    manifest = json.loads((path.parent / "manifest.json").read_text())
+    manifest["outputs"]["identify/model.json"] = sha256_file(path)
+    (path.parent / "manifest.json").write_text(json.dumps(manifest))
+
+
+def _files(folder: Path) -> dict[Path, bytes]:
+    """Every file under ``folder`` but the CLI's lock (empty; left for the next command), with its bytes."""
+    return {p: p.read_bytes() for p in folder.rglob("*") if p.is_file() and p.name != ".flexid.lock"}
+
+
+@pytest.mark.parametrize("key, change, problem", [
+    ("a_prime", lambda m: m.update(a_prime="x"), "a_prime: must be a list, got 'x'"),
+    ("parameter_covariance", lambda m: m["parameter_covariance"].pop(), "parameter_covariance must be"),
+])
+def test_a_model_json_with_a_malformed_a_prime_or_covariance_exits_2_naming_the_key(upstream, key, change, problem):
+    """tune reads the selected order's a_prime (the model's gain sign) and parameter_covariance (tune.plants:
+    model_samples) as model.json's typed keys: a hand-edited wrong value is refused by file and key (exit 2),
+    where numpy raised deep in tune (exit 1)."""
+    tmp, _cfg, runs = upstream
+    folder = tmp / f"malformed_{key}"
+    shutil.copytree(runs, folder / "runs")
+    _edit_model(folder / "runs", change)
+    cfg = write_config(folder, SMALL.replace("  step_points: 150", "  step_points: 150\n  plants: [model, model_samples]\n"
+                                             "  uncertainty: {samples: 2}"))
+    before = _files(folder / "runs")
+    r = cli("tune", cfg, "--runs-dir", folder / "runs", "--quiet")
+    assert r.exit_code == 2 and "identify/model.json: unexpected content" in r.output and problem in r.output, r.output
+    assert _files(folder / "runs") == before
+
+
 def test_select_plant_refuses_a_diverged_sweep_entry_written_as_null():
     from flexid.documents import Model
     from flexid.errors import ConfigError

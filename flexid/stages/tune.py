@@ -101,7 +101,7 @@ def select_plant(model: Model, order, path, command) -> dict:
     return {"a": a, "b": b, "nk": entry.nk, "order": entry.order, "sample_time": model.sample_time,
             "modes": None if model.modes is None else [m.model_dump(exclude_unset=True) for m in model.modes],
             # for tune.plants model_samples (flexid.ident.uncertainty): extra keys of model.json
-            "a_prime": getattr(entry, "a_prime", None), "parameter_covariance": getattr(entry, "parameter_covariance", None),
+            "a_prime": entry.a_prime, "parameter_covariance": entry.parameter_covariance,
             "integrators": model.structure.integrators if model.structure is not None else 0}
 
 
