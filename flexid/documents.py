@@ -38,24 +38,24 @@ class Document(BaseModel):
     model_config = ConfigDict(extra="allow", strict=True, allow_inf_nan=False, frozen=True, defer_build=True)
 
 
-class Beam(Document):
-    length: Positive
-    flexural_rigidity: Positive
-    mass_per_length: Positive
-    hub_inertia: Positive
-    payload_mass: NonNegative
+class Beam(Document):  # flexid.plant.beam.BeamProperties
+    length: Positive  # m
+    flexural_rigidity: Positive  # N m²
+    mass_per_length: Positive  # kg/m
+    hub_inertia: Positive  # kg m²
+    payload_mass: NonNegative  # kg
 
 
 class Summary(Document):
     """``simulate/summary.json``."""
 
     natural_frequencies_hz: list[NonNegative]
-    sample_time: Positive
+    sample_time: Positive  # s: the FD time step
     samples: int = Field(ge=2)
     lambda_squared: NonNegative
     rigid_body_inertia: Positive
-    sections: int = Field(ge=1, le=2000)
-    damping_ratio: float = Field(0.0, ge=0, lt=1)
+    sections: int = Field(ge=1, le=2000)  # FD sections
+    damping_ratio: float = Field(0.0, ge=0, lt=1)  # 1: the simulated modal ζ
     beam: Beam
 
 
@@ -86,7 +86,24 @@ class Arx(Document):
         return self
 
 
-class SweepEntry(Arx):
+class Fit(Arx):
+    """An identified ARX order (a sweep entry or the selected model), with what ``tune.plants: model_samples``
+    draws from; both are absent in a model.json of a flexid before them."""
+
+    a_prime: Optional[list[Optional[Coefficient]]] = None  # a'1 … of A = Δ^integrators A'(z⁻¹) (null: diverged RLS)
+    #: σ̂²(ΦᵀΦ)⁻¹ of β = [a', b] on the estimation part (normalised units; null: not finite)
+    parameter_covariance: Optional[list[list[Optional[float]]]] = None
+
+    @model_validator(mode="after")
+    def _covariance(self) -> "Fit":
+        cov, p = self.parameter_covariance, len(self.a_prime or ()) + len(self.b)
+        if cov is not None and (self.a_prime is None or len(cov) != p or any(len(row) != p for row in cov)):
+            raise ValueError(f"parameter_covariance must be {p} × {p}: a row and a column per coefficient of a_prime "
+                             f"and b (both given)")
+        return self
+
+
+class SweepEntry(Fit):
     order: int = Field(ge=1)
     stable: Optional[bool] = None
     na: int = Field(ge=0)
@@ -130,7 +147,7 @@ class Units(Document):
     output: str = ""
 
 
-class Model(Arx):
+class Model(Fit):
     """``identify/model.json``: the selected ARX model and the sweep."""
 
     order: int = Field(ge=1)
@@ -139,6 +156,8 @@ class Model(Arx):
     nk: int = Field(ge=0)
     a: list[Coefficient]
     b: list[Coefficient]
+    a_prime: Optional[list[Coefficient]] = None  # finite, as a and b: the selected order's RLS converged
+    parameter_covariance: Optional[list[list[float]]] = None
     sample_time: Positive
     normalization: Normalization
     sweep: list[SweepEntry] = Field(min_length=1)
@@ -237,13 +256,17 @@ class ShaperDocument(Document):
     design_times: list[float]  # s
     design_amplitudes: list[float]
     grid_residuals: list[Computed]  # residual vibration (S1) at each design mode
-    bands: Optional[list[Annotated[list[float], Field(min_length=2, max_length=2)]]] = None  # true/design frequency
+    #: per design mode the ratios [low, high] of the true to the design frequency it tolerates (tune.shaper.bands)
+    bands: list[Annotated[list[float], Field(min_length=2, max_length=2)]] = Field(default_factory=list)
     band_residuals: Optional[list[Computed]] = None
 
     @model_validator(mode="after")
     def _lengths(self) -> "ShaperDocument":
         if len(self.samples) != len(self.amplitudes) or min(self.samples) < 0:
             raise ValueError("samples and amplitudes must be equal-length lists, samples ≥ 0")
+        if self.bands and not len(self.bands) == len(self.modes) == len(self.band_residuals or ()):
+            raise ValueError(f"bands has {len(self.bands)} entries, modes {len(self.modes)} and band_residuals "
+                             f"{len(self.band_residuals or ())}: one of each per mode")
         return self
 
 
