@@ -92,6 +92,14 @@ def test_missing_file(workdir):
     _bad(workdir, "nothere.csv", "recording not found", "ingest.estimation.path")
 
 
+def test_a_symlink_loop_or_dangling_link_is_named_as_such(workdir):
+    """A loop of links (or one to a missing file) said "recording not found", naming a file that is there."""
+    (workdir / "loop.csv").symlink_to(workdir / "loop2.csv")
+    (workdir / "loop2.csv").symlink_to(workdir / "loop.csv")
+    _config(workdir, path="loop.csv")
+    _bad(workdir, "loop.csv", "a symbolic link that leads to no file", "ingest.estimation.path")
+
+
 def test_unknown_column_name(workdir):
     _csv(workdir / "bad.csv", _rows())
     _config(workdir, path="bad.csv", y="column: tip")

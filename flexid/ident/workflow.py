@@ -167,7 +167,7 @@ def prepare(
                 f"{split:g}), but order {max_order} ({p} parameters) needs" if uv is None
                 else f"{n} estimation and {n_val} validation samples after decimate {q}, but {p} parameters need")
         raise DataError(f"too few samples for order {max_order}: {have} at least {need} in each ({ROWS_PER_PARAMETER} "
-                        f"per parameter); lower identify.orders or identify.decimate, or simulate longer")
+                        f"per parameter); lower identify.orders or identify.decimate, or record (or simulate) longer")
     for name, x, part in ((input_name, u[:n_est], "estimation part"), (output_name, y, "record")):
         if np.ptp(x) == 0.0:
             raise DataError(f"{name} is constant ({x[0]:g}) over the {part}: there is nothing to identify")

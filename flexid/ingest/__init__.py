@@ -114,6 +114,9 @@ def read_recording(path: Path, settings, max_bytes: int, key: str = "path") -> R
         if path.is_dir():
             raise DataError(f"{path}: a folder, not a recording file{_files_in(path)}; {key}: the recording file, "
                             f"relative to the config file or absolute")
+        if path.is_symlink():  # a link to nothing, or a loop of links
+            raise DataError(f"{path}: a symbolic link that leads to no file (its target is missing, or the links form "
+                            f"a loop); {key}: the recording file, or a link to it")
         raise DataError(f"{path}: recording not found; {key}: the recording file, relative to the config file or "
                         f"absolute")
     size = path.stat().st_size
