@@ -346,6 +346,18 @@ def test_a_message_that_is_not_json_is_named_by_topic_and_index(workdir):
     assert "not a readable MCAP file" not in out
 
 
+def test_a_json_nan_literal_is_named_with_what_to_write_instead(workdir):
+    """Python's json.dumps writes nan as NaN, which is not JSON: the message said only "not JSON (unexpected
+    character ...)"; it names NaN and says to write null, a gap."""
+    t, u, y = _signals()
+    messages = [json.dumps({"effort": [a], "position": [b]}).encode() for a, b in zip(u, y)]
+    messages[300] = json.dumps({"effort": [u[300]], "position": [float("nan")]}).encode()
+    write_json_messages(workdir / "bad.mcap", "/js", messages)
+    _config(workdir, path="bad.mcap", extra="", u='topic: /js, field: "effort[0]"', y='topic: /js, field: "position[0]"')
+    _bad(workdir, "bad.mcap", "topic '/js', message 300: not JSON", "NaN is how Python's json.dumps writes a non-finite "
+         "float", "write null")
+
+
 def test_an_mcap_file_cut_short_is_named_so(workdir):
     """A bag whose recorder was killed (no footer, no end magic) was "not a readable MCAP file
     (RecordLengthLimitExceeded: unknown (opcode 0) record has length 1833...)": the reader takes the last bytes

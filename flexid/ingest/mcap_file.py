@@ -9,6 +9,7 @@ field named by ``time``, in s as recorded (× ``time_scale``), as a text file's 
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any
 
@@ -119,7 +120,10 @@ def _read_topics(path: Path, rec, topics: dict[str, list[tuple[str, list]]]):
                 t = channel.topic
                 k = len(stamps[t])
                 if isinstance(decoded, NotJson):
-                    raise DataError(f"{path}: topic {t!r}, message {k}: not JSON ({decoded})")
+                    nan = re.search(rb"(?<![\w\"])-?(NaN|Infinity)\b", message.data)  # Python's json.dumps of nan, inf
+                    hint = (f"; {nan.group(1).decode()} is how Python's json.dumps writes a non-finite float, which JSON "
+                            f"does not have: write null, which ingest reads as a gap (gaps)") if nan else ""
+                    raise DataError(f"{path}: topic {t!r}, message {k}: not JSON ({decoded}){hint}")
                 stamps[t].append(_time_of(path, rec, t, k, message, decoded, time_parts))
                 for name, parts in topics[t]:
                     values[t][name].append(_value(path, t, rec.channels[name].field, k, decoded, parts))
