@@ -441,4 +441,4 @@ def _bad_cell(source, path, rec, delimiter, header, cols, names, exc, width) -> 
     elif DECIMAL_COMMA.fullmatch(value.strip()):
         hint = "; a decimal comma (a spreadsheet or DAQ set to a European locale): export the file with decimal points"
     return DataError(f"{path}: {where}, {_column_label(c, names)}: '{shown_text(value)}' is not a number "
-                     f"(cells must be decimal numbers; nan/NaN or an empty cell mark a gap{hint})")
+                     f"(cells must be decimal numbers; an empty cell, nan, NA, null or pandas' other NA spellings mark a gap{hint})")
