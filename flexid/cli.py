@@ -194,13 +194,13 @@ def run(
 def export(config: Path = ConfigArg, runs_dir: Path = RunsDirOpt, quiet: bool = QuietOpt, wait: float = WaitOpt) -> None:
     """Write RUNS_DIR/<name>/export/model.mat (MATLAB: A, B for idpoly(A, B, 1, 1, 1, 0, Ts), Ts, nk, u_scale, y_scale, a struct per optimiser with controller, Kp, Ki, Kd, b, N, Ts, cost, feasible), model.npz, controller.json (each controller's state-space and difference equations) and flexid_controller.h/.c (C99: init, init_at and step with the saturation); notes an infeasible controller, one tune found unstable, and one whose loop a current evaluate found unstable; identify and tune must be current."""
     from flexid.api import Run
-    from flexid.export import export_run, infeasible_notes, unstable_notes
+    from flexid.export import export_run, infeasible_notes, limit_notes, unstable_notes
 
     def body(ctx):
         first, *rest = export_run(ctx.run, ctx.config).values()
         ctx.echo(f"export: {first}, {', '.join(p.name for p in rest)}")
         run = Run(ctx.run, ctx.config)
-        for note in infeasible_notes(run) + unstable_notes(run):
+        for note in limit_notes(ctx.config) + infeasible_notes(run) + unstable_notes(run):
             typer.echo(note, err=True)
 
     _locked(_context(config, runs_dir, quiet), wait, body)

@@ -103,6 +103,17 @@ def export_contents(run: Run) -> dict[str, Any]:
     return out
 
 
+def limit_notes(config) -> list[str]:
+    """A note when ``export.torque_limits`` exclude 0: the generated step clamps the controller's output at rest
+    (u = 0, no error) to the nearer limit, a constant torque on an arm that was at rest."""
+    limits = config.export.torque_limits if config.export is not None else None
+    if limits is None or limits[0] <= 0.0 <= limits[1]:
+        return []
+    lo, hi = limits
+    return [f"note: export.torque_limits [{lo:g}, {hi:g}] exclude 0: at rest (u = 0) the exported controller's "
+            f"output is clamped to {lo if lo > 0 else hi:g}, a constant input; give limits around 0 (min ≤ 0 ≤ max)"]
+
+
 def infeasible_notes(run: Run) -> list[str]:
     """One line per exported controller that did not meet ``tune.constraints``, or that tune found unstable on a
     tuning plant (result.json ``stable: false``: no candidate stabilised every one, with or without constraints;

@@ -378,6 +378,16 @@ def test_a_run_with_torque_limits_exports_a_clamped_controller(small_run, tmp_pa
     np.testing.assert_allclose(out, clamped, rtol=0, atol=1e-12 * np.max(np.abs(u)))
 
 
+def test_torque_limits_that_exclude_zero_are_noted(small_run, tmp_path):
+    """Limits [0.1, 0.2] clamp the controller's output at rest (u = 0) to 0.1: exported without a word before."""
+    run = small_run.copy(tmp_path / "run")
+    with open(run.config, "a") as f:
+        f.write("export:\n  torque_limits: [0.1, 0.2]\n")
+    proc = flexid_cli("export", run.config.name, "--runs-dir", "runs", "--quiet", cwd=run.cwd)
+    assert proc.returncode == 0, proc.stderr
+    assert "export.torque_limits [0.1, 0.2] exclude 0" in proc.stderr and "clamped to 0.1" in proc.stderr, proc.stderr
+
+
 def test_torque_limits_out_of_order_exit_2_naming_the_key(small_run, tmp_path):
     run = small_run.copy(tmp_path / "run")
     with open(run.config, "a") as f:
