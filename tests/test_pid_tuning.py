@@ -51,7 +51,7 @@ def test_pso_reaches_the_known_optimum_within_0p1_percent(problem, seed):
 def test_the_optimisers_of_one_tune_share_one_accuracy_check(monkeypatch):
     """On the paper path GA and PSO tune one plant with one cost: the long-double check runs once,
     its verdict is reported for both, and each optimiser still counts only its own evaluations."""
-    from flexid.control.tuning import tune_controller
+    from flexid.control.tuning import TuningPlant, tune_controller
     from flexid.settings.tune import TuneConfig
 
     calls = []
@@ -63,7 +63,7 @@ def test_the_optimisers_of_one_tune_share_one_accuracy_check(monkeypatch):
 
     monkeypatch.setattr(StepCost, "simulated", counting)
     a, b = [-1.6, 0.64], [0.02, 0.015]  # poles at z = 0.8 (double), well damped
-    plant = {"a": a, "b": b, "nk": 1, "order": 2, "sample_time": 0.01}
+    plant = TuningPlant(a, b, nk=1, order=2, sample_time=0.01)
     cfg = TuneConfig(filter_coefficient=20.0, horizon=2.0, cost="mse", plants=["model"], optimizers=["ga", "pso"],
                      bounds={"kp": [0, 2], "ki": [0, 2], "kd": [0, 0.1]}, on_bound="warn",
                      ga={"population": 12, "generations": 5}, pso={"particles": 10, "iterations": 4})

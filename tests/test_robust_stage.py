@@ -240,14 +240,14 @@ def test_notch_designed_from_the_modes_recorded_and_in_the_api():
 
     from flexid.api import Controller
     from flexid.control.pid import Notch, PIDStructure
-    from flexid.control.tuning import tune_controller
+    from flexid.control.tuning import TuningPlant, tune_controller
     from flexid.settings.tune import TuneConfig
 
     Ts = 0.01
     w = 2 * np.pi * 3.0
     num, den, _ = cont2discrete(([w * w], [1.0, 2 * 0.05 * w, w * w]), Ts, "zoh")
-    plant = {"a": den[1:], "b": np.ravel(num)[1:], "nk": 1, "order": 2, "sample_time": Ts,
-             "modes": [{"frequency_hz": 7.0}, {"frequency_hz": 3.0}]}
+    plant = TuningPlant(den[1:], np.ravel(num)[1:], nk=1, order=2, sample_time=Ts,
+                        modes=[{"frequency_hz": 7.0}, {"frequency_hz": 3.0}])
     cfg = TuneConfig(controller="pid2dof", filter_coefficient=10.0, horizon=3.0, cost="iae", optimizers=["de"],
                      notch={"enabled": True, "zeta_pole": 0.4}, constraints={"overshoot_percent": 20.0},
                      de={"population": 8, "generations": 3})

@@ -234,7 +234,7 @@ def test_select_plant_refuses_a_diverged_sweep_entry_written_as_null():
         "sweep": [{"order": 2, "na": 2, "nb": 2, "nk": 1, "a": [-1.5, 0.6], "b": [0.1, 0.05], **metrics},
                   {"order": 4, "na": 4, "nb": 4, "nk": 1, "a": [None, 0.0, 0.0, 0.0], "b": [1.0, 1.0, 1.0, 1.0], **metrics}]})
     p = select_plant(model, 2, "model.json", "flexid identify x")
-    assert p["order"] == 2 and p["a"].tolist() == [-1.5, 0.6] and p["sample_time"] == 0.01
+    assert p.order == 2 and p.a.tolist() == [-1.5, 0.6] and p.sample_time == 0.01
     with pytest.raises(ConfigError, match="tune.model_order"):
         select_plant(model, 4, "model.json", "flexid identify x")
 

@@ -29,12 +29,33 @@ from flexid.control.robust import (
     model_plant,
 )
 from flexid.control.step_cost import StepCost
-from flexid.documents import Beam, Summary
+from flexid.documents import Beam, Normalization, Summary
 from flexid.errors import ConfigError, DataError
 from flexid.optim import OPTIMIZERS, OptimResult
 from flexid.optim.base import at_bound
 
-__all__ = ["BeamSource", "TuneOutcome", "tune_controller", "tuning_plants", "rank_to_cost"]
+__all__ = ["BeamSource", "TuningPlant", "TuneOutcome", "tune_controller", "tuning_plants", "rank_to_cost"]
+
+
+@dataclass(frozen=True)
+class TuningPlant:
+    """The ARX model tune works on (identify/model.json's selected order, or tune.model_order's), normalised.
+
+    ``a``: a1 … an of A(q⁻¹) (built-in integrators included), ``b``: B's coefficients, ``nk``: input delay
+    (samples), ``sample_time``: s; ``modes``: the model's identified modes (model.json ``modes``: dicts with
+    ``frequency_hz``, ``damping_ratio``; the notch and the shaper design on them); for ``tune.plants:
+    model_samples``, ``a_prime`` (A without its ``integrators``) and ``parameter_covariance`` σ̂²(ΦᵀΦ)⁻¹.
+    """
+
+    a: np.ndarray
+    b: np.ndarray
+    nk: int
+    order: int
+    sample_time: float
+    modes: list | None = None
+    a_prime: np.ndarray | None = None
+    parameter_covariance: np.ndarray | None = None
+    integrators: int = 0
 
 
 @dataclass(frozen=True)
@@ -125,7 +146,7 @@ PLANT_KINDS: dict[str, Callable] = {"model": _model_plants, "fd": _fd_plants,
 SAMPLES_STREAM = 1 << 17
 
 
-def uncertainty_models(cfg, plant: dict, seed: int) -> list[tuple[str, np.ndarray, np.ndarray]]:
+def uncertainty_models(cfg, plant: TuningPlant, seed: int) -> list[tuple[str, np.ndarray, np.ndarray]]:
     """``(name, a, b)`` of the ``model_samples`` and ``model_modes`` plants (:mod:`flexid.ident.uncertainty`).
 
     ``plant`` is the tuned model with its ``a_prime``, ``integrators`` and ``parameter_covariance``
@@ -136,16 +157,16 @@ def uncertainty_models(cfg, plant: dict, seed: int) -> list[tuple[str, np.ndarra
     u = cfg.uncertainty
     out = []
     if "model_samples" in cfg.plants:
-        cov = plant.get("parameter_covariance")
-        if cov is None or plant.get("a_prime") is None:
+        cov = plant.parameter_covariance
+        if cov is None or plant.a_prime is None:
             raise DataError("tune.plants: 'model_samples' needs the parameter covariance of the tuned order in "
                             "identify/model.json (written by this flexid's identify: rerun it)")
-        draws = model_samples(plant["a_prime"], plant["b"], np.asarray(cov, dtype=float), int(plant.get("integrators", 0)),
+        draws = model_samples(plant.a_prime, plant.b, np.asarray(cov, dtype=float), plant.integrators,
                               u.samples, np.random.default_rng((seed, SAMPLES_STREAM)))
         out += [(f"model_sample:{i}", a_i, b_i) for i, (a_i, b_i) in enumerate(draws)]
     if "model_modes" in cfg.plants:
         out += [(f"model_modes:{label}", a_i, b_i) for label, a_i, b_i in
-                perturbed_modes(plant["a"], plant["b"], plant["sample_time"], u.frequency_percent / 100, u.damping_factor)]
+                perturbed_modes(plant.a, plant.b, plant.sample_time, u.frequency_percent / 100, u.damping_factor)]
     return out
 
 
@@ -246,20 +267,19 @@ class TuneSetup:
     shaper: object = None  # tune.shaper on the controller grid (flexid.control.shaping.GridShaper), docs/shaping.md
 
 
-def _setup(plant: dict, cfg, normalization: dict | None) -> TuneSetup:
-    a, b, nk, Ts = plant["a"], plant["b"], plant["nk"], plant["sample_time"]
+def _setup(plant: TuningPlant, cfg, normalization: Normalization | None) -> TuneSetup:
+    a, b, nk, Ts = plant.a, plant.b, plant.nk, plant.sample_time
     check_filter_coefficient(cfg.filter_coefficient, Ts)
     K = int(round(cfg.horizon / Ts))
     if K < 2:
         raise ConfigError(f"tune.horizon: {cfg.horizon:g} s is shorter than two samples of the model ({Ts:g} s)")
-    notch = design_notch(cfg.notch, plant.get("modes"), Ts) if cfg.notch.enabled else None
+    notch = design_notch(cfg.notch, plant.modes, Ts) if cfg.notch.enabled else None
     structure = PIDStructure.named(cfg.controller, cfg.filter_coefficient, Ts, notch)
     names = structure.gain_names
     lo = np.array([getattr(cfg.bounds, g)[0] for g in names], dtype=float)
     hi = np.array([getattr(cfg.bounds, g)[1] for g in names], dtype=float)
-    norm = normalization or {}
-    return TuneSetup(a, b, nk, Ts, K, structure, notch, lo, hi, float(norm.get("u_scale", 1.0)),
-                     float(norm.get("y_scale", 1.0)), shaper=tune_shaper(cfg, plant.get("modes"), Ts, K))
+    u_scale, y_scale = (normalization.u_scale, normalization.y_scale) if normalization is not None else (1.0, 1.0)
+    return TuneSetup(a, b, nk, Ts, K, structure, notch, lo, hi, u_scale, y_scale, shaper=tune_shaper(cfg, plant.modes, Ts, K))
 
 
 class PaperEvaluator:
@@ -404,11 +424,13 @@ def _step_responses(runs, cfg, setup: TuneSetup) -> tuple[dict, np.ndarray]:
     return steps, np.arange(count) * stride * Ts
 
 
-def _header(plant: dict, cfg, setup: TuneSetup, normalization, evaluator) -> dict:
+def _header(plant: TuningPlant, cfg, setup: TuneSetup, normalization: Normalization | None, evaluator) -> dict:
     return {
-        "model_order": plant["order"], "model_order_setting": cfg.model_order,
+        "model_order": plant.order, "model_order_setting": cfg.model_order,
         "na": int(np.size(setup.a)), "nb": int(np.size(setup.b)), "nk": setup.nk, "a": setup.a, "b": setup.b,
-        "sample_time": setup.Ts, "normalization": normalization, "filter_coefficient": cfg.filter_coefficient,
+        "sample_time": setup.Ts,
+        "normalization": None if normalization is None else normalization.model_dump(exclude_unset=True),  # as model.json
+        "filter_coefficient": cfg.filter_coefficient,
         "horizon": cfg.horizon, "samples": setup.K, "reference": cfg.reference, "cost": cfg.cost,
         "controller": cfg.controller, "notch": setup.notch.as_dict() if setup.notch is not None else None,
         "bounds": {g: list(getattr(cfg.bounds, g)) for g in setup.structure.gain_names},
@@ -453,20 +475,20 @@ def _check_bounds(name: str, entry: dict, cfg, warnings: list[str]) -> None:
     warnings.append(f"{name}: {', '.join(entry['at_bounds'])} ended on a bound of the search box")
 
 
-def tune_controller(plant: dict, cfg, seed: int, *, normalization: dict | None = None, beam: BeamSource | None = None,
-                    progress: Callable | None = None) -> TuneOutcome:
+def tune_controller(plant: TuningPlant, cfg, seed: int, *, normalization: Normalization | None = None,
+                    beam: BeamSource | None = None, progress: Callable | None = None) -> TuneOutcome:
     """Tune the PID of ``tune.controller`` by every optimiser of ``tune.optimizers``.
 
     Parameters
     ----------
-    plant : dict
-        ``a``, ``b``, ``nk``, ``order``, ``sample_time`` of the ARX model to tune on.
+    plant : TuningPlant
+        The ARX model to tune on.
     cfg : TuneConfig
         The ``tune:`` section.
     seed : int
         The run seed (each optimiser draws from its own stream under it).
-    normalization : dict
-        ``u_scale``, ``y_scale`` of the model (N m and m per normalised unit).
+    normalization : flexid.documents.Normalization, optional
+        The model's ``u_scale``, ``y_scale`` (N m and m per normalised unit; none: 1).
     beam : BeamSource, optional
         Needed for ``tune.plants: [.., fd]``.
     progress : callable, optional
@@ -480,7 +502,7 @@ def tune_controller(plant: dict, cfg, seed: int, *, normalization: dict | None =
     warnings: list[str] = []
     if not cfg.paper_path:
         setup = dataclasses.replace(setup, uncertain=tuple(uncertainty_models(cfg, plant, seed)))
-        warnings += _idle_mode_models(setup.uncertain, plant["a"])
+        warnings += _idle_mode_models(setup.uncertain, plant.a)
     # the cost evaluator: PaperEvaluator when tune is the paper's problem (TuneConfig.paper_path), else RobustEvaluator
     evaluator = (PaperEvaluator if cfg.paper_path else RobustEvaluator)(cfg, setup, seed, beam)
     runs, walls, counts = _run_optimizers(cfg, evaluator, setup, seed, progress, warnings)

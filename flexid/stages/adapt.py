@@ -31,7 +31,7 @@ from flexid.control.adaptive import (
 )
 from flexid.control.robust import RobustCost, fd_plant, frequency_grid
 from flexid.control.shaping import ShaperSettings, shaper_text
-from flexid.control.tuning import BeamSource, fd_hold, tune_controller
+from flexid.control.tuning import BeamSource, TuningPlant, fd_hold, tune_controller
 from flexid.documents import Model, Result, Summary, built
 from flexid.errors import ConfigError, DataError, UpstreamError
 from flexid.ident.arx import ArxModel
@@ -230,10 +230,10 @@ def _gain_schedule(ctx: StageContext, setup: Setup, model: Model) -> tuple[GainS
             "notch": tcfg.notch.model_copy(update={"enabled": d0.notch_hz is not None, "mode": 1}),
             "shaper": schedule_shaper(d0, f),
         })
-        plant = {"a": np.asarray(model.a, float), "b": np.asarray(model.b, float), "nk": setup.structure.nk,
-                 "order": model.order, "sample_time": setup.Ts, "modes": [{"frequency_hz": f}]}
+        plant = TuningPlant(np.asarray(model.a, float), np.asarray(model.b, float), setup.structure.nk, model.order,
+                            setup.Ts, modes=[{"frequency_hz": f}])
         try:
-            outcome = tune_controller(plant, sub, ctx.config.seed, normalization=model.normalization.model_dump(),
+            outcome = tune_controller(plant, sub, ctx.config.seed, normalization=model.normalization,
                                       beam=src, progress=lambda total, label: ctx.progress(total, f"gain schedule {m * 1000:g} g: {label}"))
         except (ConfigError, DataError) as exc:  # tune's words name tune's keys: say which schedule point they are about
             raise ConfigError(f"{ctx.run.config_path}: adapt.schedule_payloads: the point at {m:g} kg (tuned on its FD "

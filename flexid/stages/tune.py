@@ -25,7 +25,7 @@ from mcap.writer import CompressionType
 from pydantic import BaseModel
 
 from flexid.control.pid import PIDStructure
-from flexid.control.tuning import BeamSource, tune_controller
+from flexid.control.tuning import BeamSource, TuningPlant, tune_controller
 from flexid.documents import Model, built
 from flexid.errors import ConfigError, UpstreamError
 from flexid.optim import OPTIMIZERS
@@ -78,7 +78,7 @@ class StepHistory(BaseModel):
     u: list[Optional[float]]
 
 
-def select_plant(model: Model, order, path, command) -> dict:
+def select_plant(model: Model, order, path, command) -> TuningPlant:
     """The ARX coefficients to tune on: the selected model (``best``) or the sweep entry of ``order``."""
     if order == "best":
         entry = model
@@ -98,14 +98,13 @@ def select_plant(model: Model, order, path, command) -> dict:
         )
     if entry.nk < 1:
         raise UpstreamError(f"{path}: nk must be ≥ 1 for a PID loop, got {entry.nk}", command)
-    return {"a": a, "b": b, "nk": entry.nk, "order": entry.order, "sample_time": model.sample_time,
-            "modes": None if model.modes is None else [m.model_dump(exclude_unset=True) for m in model.modes],
-            # for tune.plants model_samples (flexid.ident.uncertainty): extra keys of model.json
-            "a_prime": entry.a_prime, "parameter_covariance": entry.parameter_covariance,
-            "integrators": model.structure.integrators if model.structure is not None else 0}
+    return TuningPlant(a, b, entry.nk, entry.order, model.sample_time,
+                       modes=None if model.modes is None else [m.model_dump(exclude_unset=True) for m in model.modes],
+                       a_prime=entry.a_prime, parameter_covariance=entry.parameter_covariance,  # for model_samples
+                       integrators=model.structure.integrators if model.structure is not None else 0)
 
 
-def _check_budget(ctx: StageContext, plant: dict) -> None:
+def _check_budget(ctx: StageContext, plant: TuningPlant) -> None:
     """The tuning budget (:meth:`flexid.settings.tune.TuneBase.budget_problems`) on the model's own Ts.
 
     The config check used simulate.time_step or ingest's sample_time; a recording's time column gives
@@ -113,8 +112,8 @@ def _check_budget(ctx: StageContext, plant: dict) -> None:
     """
     cfg = ctx.config.tune
     problems = cfg.budget_problems(
-        sample_time=plant["sample_time"], fd_states=ctx.config.simulate.fd_states,
-        model_states=len(plant["a"]) + len(plant["b"]) + plant["nk"], ts_source="identify/model.json sample_time")
+        sample_time=plant.sample_time, fd_states=ctx.config.simulate.fd_states,
+        model_states=len(plant.a) + len(plant.b) + plant.nk, ts_source="identify/model.json sample_time")
     if problems:
         raise ConfigError("\n".join(f"tune.{key}: {msg}" for key, msg in problems))
 
@@ -140,15 +139,14 @@ def moving_gain(a, b) -> tuple[float, float | None]:
     return float((b @ p ** -np.arange(b.size)) / np.prod(1.0 - rest / p).real), p
 
 
-def _warn_negative_gain(ctx: StageContext, plant: dict) -> None:
+def _warn_negative_gain(ctx: StageContext, plant: TuningPlant) -> None:
     """Warn when the model's output moves against its input (:func:`moving_gain` < 0) and tune.bounds keep kp
     and ki ≥ 0: a PID with gains ≥ 0 then feeds back positively, so the tuning ends unstable or at zero gains.
     A recording's sensor mounted the other way round (or a negative ``scale``) gives such a model. The gain is
     that of the model without its integrators (``a_prime``). kd's bound does not count: the derivative term
     does not act at low frequency, where the sign decides.
     """
-    a_prime = plant.get("a_prime")
-    gain, pole = moving_gain(plant["a"] if a_prime is None else a_prime, plant["b"])
+    gain, pole = moving_gain(plant.a if plant.a_prime is None else plant.a_prime, plant.b)
     bounds = ctx.config.tune.bounds
     if not gain < 0 or min(bounds.kp[0], bounds.ki[0]) < 0:
         return
@@ -175,10 +173,10 @@ def run(ctx: StageContext) -> None:
         ctx.warn(f"tune.bounds.b is not used: it bounds the set-point weight of controller pid2dof, and "
                  f"tune.controller is {cfg.controller}")
     beam = BeamSource.from_summary(ctx.read_document("simulate", "summary")) if "fd" in cfg.plants else None
-    normalization = model.normalization.model_dump(exclude_unset=True)  # as model.json has it (result.json repeats it)
-    outcome = tune_controller(plant, cfg, ctx.config.seed, normalization=normalization, beam=beam, progress=ctx.progress)
+    outcome = tune_controller(plant, cfg, ctx.config.seed, normalization=model.normalization, beam=beam,
+                              progress=ctx.progress)
     result = outcome.result
-    Ts, K = plant["sample_time"], result["samples"]
+    Ts, K = plant.sample_time, result["samples"]
     names = PIDStructure.named(cfg.controller, cfg.filter_coefficient, Ts).gain_names
     for w in outcome.warnings:  # every one, also under --quiet (docs/contract.md §1)
         ctx.warn(w)
@@ -233,9 +231,9 @@ def _write_history(m, outcome, names) -> None:
         ), units=STEP_UNITS)
 
 
-def _echo(ctx: StageContext, cfg, plant: dict, outcome, names, K: int) -> None:
-    result, results, Ts = outcome.result, outcome.runs, plant["sample_time"]
-    ctx.echo(f"tune: order-{plant['order']} ARX model, Ts = {Ts:g} s, horizon {K} samples, cost {cfg.cost}, "
+def _echo(ctx: StageContext, cfg, plant: TuningPlant, outcome, names, K: int) -> None:
+    result, results, Ts = outcome.result, outcome.runs, plant.sample_time
+    ctx.echo(f"tune: order-{plant.order} ARX model, Ts = {Ts:g} s, horizon {K} samples, cost {cfg.cost}, "
              f"controller {cfg.controller}" + ("" if cfg.paper_path else f", {len(result['plants'])} tuning plants")
              + (f", notch at {result['notch']['frequency_hz']:.4g} Hz" if result.get("notch") else "")
              + (f", shaper {'×'.join(m['kind'].upper() for m in result['shaper']['modes'])} "
