@@ -298,12 +298,26 @@ def test_an_unstable_loops_step_metrics_are_not_drawn_against_the_payload(tmp_pa
     assert rows[1]["ga.fd.overshoot_percent"] == 6.3e36  # summary.csv keeps what report.json says
 
 
+def _loop(**metrics) -> dict:
+    """A report.json loop entry (flexid.documents.Loop) with ``metrics``, every other step metric null."""
+    step = {**dict.fromkeys(agg.METRICS), "settled": False, **metrics}
+    return {**step, "stable": bool(step["stable"]), "disturbed": {**step, "deviation": {"peak": None, "rms": None}}}
+
+
 def test_rows_read_whatever_optimisers_result_json_holds():
-    result = {"bounds": {"kp": [0, 1], "ki": [0, 1], "kd": [0, 1]}, "a": [0.1], "b": [0.2],
-              "de": {"kp": 1.0, "ki": 2.0, "kd": 3.0, "b": 0.5, "cost": None, "feasible": False},
-              "ga": {"kp": 0.1, "ki": 0.2, "kd": 0.3, "cost": 0.01}}
-    report = {"controllers": {"ga": {"gains": {}, "fd": {"stable": True, "rise_time": 0.5, "cost": 0.02}}}}
-    row = agg.point_row({"seed": 1}, "seed=1", "ok", None, {"order": 4, "fit_percent": 90.0}, result, report)
+    from flexid.documents import Model, parse_document
+
+    tuned = {"evaluations": 10, "history": [], "seed": 1}
+    result = parse_document("tune", "result", {
+        "bounds": {"kp": [0, 1], "ki": [0, 1], "kd": [0, 1]}, "a": [0.1], "b": [0.2], "sample_time": 0.01,
+        "filter_coefficient": 100.0, "horizon": 1.0, "reference": 1.0,
+        "de": {**tuned, "kp": 1.0, "ki": 2.0, "kd": 3.0, "b": 0.5, "cost": None, "feasible": False},
+        "ga": {**tuned, "kp": 0.1, "ki": 0.2, "kd": 0.3, "cost": 0.01}})
+    report = parse_document("evaluate", "report", {
+        "controllers": {"ga": {"gains": {}, "fd": _loop(stable=True, rise_time=0.5, cost=0.02)}},
+        "plants": ["fd"], "optimizers": ["ga"], "sample_time": 0.01})
+    model = Model.model_construct(order=4, fit_percent=90.0)  # the two keys a row reads
+    row = agg.point_row({"seed": 1}, "seed=1", "ok", None, model, result, report)
     cols = agg.columns([row], ["seed"])
     assert cols[:6] == ["point", "seed", "status", "error", "order", "fit_percent"]
     assert cols[6:10] == ["ga.kp", "ga.ki", "ga.kd", "ga.cost"]  # registry order: GA, PSO, DE
@@ -492,6 +506,57 @@ def test_a_point_with_an_invalid_value_fails_alone_with_its_message(swept, clust
     assert bad["status"] == "failed" and re.search(r"simulate\.payload_mass: must be in \[0, .*, got -0\.5$", bad["error"])
     assert bad["ga.cost"] is None and not (root / bad["point"] / "simulate").exists()
     assert "## Failed points" in (root / "report.md").read_text()
+
+
+def _doctored(swept, dest: Path, pid: str, rel: str, edit) -> tuple[Path, Path]:
+    """A copy of the sweep folder (under ``dest/runs``) whose point ``pid`` has its file ``rel`` rewritten by ``edit``
+    (text -> text), every manifest of the point holding the new hash: the stages stay current (a file edited by hand
+    with its manifests, or written by another tool). The runs folder and the doctored file."""
+    import hashlib
+
+    root = swept[2]
+    runs = dest / "runs"
+    shutil.copytree(root, runs / root.name)
+    point = (runs / root.name / pid).resolve()
+    (point / rel).write_text(edit((point / rel).read_text()))
+    digest = hashlib.sha256((point / rel).read_bytes()).hexdigest()
+    for manifest in point.glob("*/manifest.json"):
+        doc = json.loads(manifest.read_text())
+        for kind in ("outputs", "inputs"):
+            if rel in doc.get(kind, {}):
+                doc[kind][rel] = digest
+        manifest.write_text(json.dumps(doc))
+    return runs, point / rel
+
+
+def test_a_point_whose_result_json_is_corrupt_fails_naming_the_file(swept, cluster, tmp_path):
+    """A point's tune/result.json that does not parse, with its hash in the manifests: the stages are current, the
+    point ran ok, and the summary dropped its numbers without a word (the row said ok, its cells empty). Its row is
+    failed (input, exit 2), the message naming the file and the command that rewrites it."""
+    runs, doctored = _doctored(swept, tmp_path, IDS[1], "tune/result.json", lambda text: text[:len(text) // 2])
+    res = _cli("sweep", str(swept[1]), "--scheduler", cluster, "--runs-dir", str(runs))
+    assert res.exit_code == 2 and "Traceback" not in res.output, res.output
+    assert "3 ok (0 ran, 3 up to date), 1 failed" in res.output
+    assert f"failed {IDS[1]}: {doctored}: corrupt JSON" in res.output
+    rows = {r["point"]: r for r in json.loads((runs / "tiny2x2" / "summary.json").read_text())["rows"]}
+    bad = rows[IDS[1]]
+    assert bad["status"] == "failed" and bad["error"].startswith(f"{doctored}: corrupt JSON") and bad["ga.cost"] is None
+    assert f"run first: flexid tune {doctored.parent.parent / 'config.yaml'}" in bad["error"]
+    assert all(rows[pid]["status"] == "ok" and rows[pid]["ga.cost"] is not None for pid in IDS if pid != IDS[1])
+    assert json.loads((runs / "tiny2x2" / "run_log.json").read_text())["points"][IDS[1]]["kind"] == "input"
+
+
+def test_a_report_without_nk_is_not_cross_evaluated_on_an_invented_delay(swept):
+    """report.json's nk (the model's delay, samples) is optional in its document: the cross table took 1 for a report
+    without it. Now each of that controller's entries says what is missing, and has no numbers."""
+    from flexid.sweep.cross import cross_point
+
+    point = swept[2] / IDS[0]
+    report = json.loads((point / "evaluate" / "report.json").read_text())
+    del report["nk"]
+    summary = json.loads((point / "simulate" / "summary.json").read_text())
+    rows = cross_point(IDS[0], "own", report, str(point / "config.yaml"), [("own", summary)])
+    assert len(rows) == 2 and all("nk" in r["error"] and r["cost"] is None and r["stable"] is None for r in rows), rows
 
 
 def test_the_workers_compute_with_the_blas_thread_count_of_flexid_run(monkeypatch):

@@ -28,14 +28,15 @@ import sys
 import time
 import traceback
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import datetime, timezone
 from pathlib import Path
 
 from flexid import interrupts
-from flexid.errors import UserError
+from flexid.documents import Report, ShaperDocument, Summary
+from flexid.errors import UpstreamError, UserError
 from flexid.plots.worker import start_resource_tracker
-from flexid.store import catalog
+from flexid.store.documents import read_document
 from flexid.store.encoding import atomic_write_bytes, to_json_bytes
 from flexid.store.folder import SWEEP_LOG, RunFolder
 from flexid.sweep import summary as agg
@@ -220,14 +221,30 @@ def worker_environ(environ, pre_spawn: dict) -> dict:
     return env
 
 
-def _read_artifact(root: Path, pid: str, stage: str, key: str):
-    """Point ``pid``'s JSON artifact ``key`` of ``stage`` (its file name from :mod:`flexid.store.catalog`), or None."""
-    import json
+#: the documents a point's summary row reads: key -> stage
+ROW_DOCUMENTS = {"model": "identify", "result": "tune", "report": "evaluate"}
+#: the documents the cross-evaluation reads of a controller point: the beam, the controllers, the shaper
+CROSS_DOCUMENTS = (("simulate", "summary"), ("evaluate", "report"), ("tune", "result"))
 
+
+def _read_artifact(root: Path, pid: str, stage: str, key: str):
+    """Point ``pid``'s JSON artifact ``key`` of ``stage`` as its document (:func:`flexid.store.documents.read_document`):
+    :class:`UpstreamError` naming the file, and the stage command that rewrites it, when it is missing, unreadable or
+    invalid."""
+    folder = RunFolder(root, pid, root / pid / CONFIG, default_runs_dir=False)
+    return read_document(folder.path(stage, key), stage, key, folder.command(stage))[1]
+
+
+def _row_documents(root: Path, o: PointOutcome) -> tuple[PointOutcome, dict]:
+    """An ok point's row documents (:data:`ROW_DOCUMENTS`, key -> document) with its outcome; a point whose document is
+    missing, unreadable or invalid is failed (input), the error naming the file, rather than a row without its numbers.
+    A failed point has no documents to read."""
+    if o.status != "ok":
+        return o, {}
     try:
-        return json.loads((root / pid / stage / catalog.STAGES[stage].files[key]).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None
+        return o, {key: _read_artifact(root, o.id, stage, key) for key, stage in ROW_DOCUMENTS.items()}
+    except UpstreamError as exc:
+        return replace(o, status="failed", kind="input", error=one_line(exc)), {}
 
 
 def run_sweep(sweep: Sweep, runs_dir: Path, *, scheduler: str | None = None, workers: int | None = None,
@@ -399,9 +416,8 @@ def _run_locked(sweep: Sweep, root: Path, scheduler: str | None, workers: int | 
     timings = {"cluster": 0.0, "points": 0.0, "cross": 0.0, "aggregate": 0.0, "workers": 0}
     cross = _on_cluster(sweep, root, todo, scheduler, workers, quiet, say, tally, outcomes, timings) if todo else None
     tally.phase = "aggregate"
-    ordered = [outcomes[p.id] for p in sweep.points]
     t2 = time.perf_counter()
-    rows = aggregate(sweep, root, ordered, cross)
+    ordered, rows = aggregate(sweep, root, [outcomes[p.id] for p in sweep.points], cross)
     timings["aggregate"] = time.perf_counter() - t2
     wall = time.perf_counter() - t0
     _write_run_log(root, sweep, ordered, wall, scheduler, timings)
@@ -440,22 +456,21 @@ def plant_labels(groups: list[list[Point]]) -> list[str]:
 
 
 def _cross(client, sweep: Sweep, root: Path, outcomes: dict) -> list[dict]:
-    """Cross-evaluation on the cluster, one task per controller point."""
-    ok = [p for p in sweep.points if outcomes[p.id].status == "ok"]
-    beams: dict[bytes, tuple[dict, list[Point]]] = {}  # plant key -> (summary.json, the points on that beam)
+    """Cross-evaluation on the cluster, one task per controller point; a point whose documents it cannot read or use
+    is left out with a warning (the rest still count)."""
+    beams: dict[bytes, tuple[Summary, list[Point]]] = {}  # plant key -> (summary.json, the points on that beam)
     beam_of: dict[str, bytes] = {}
-    reports: dict[str, dict] = {}
-    shapers: dict[str, dict | None] = {}  # tune.shaper, on the reference of the controller as evaluated
-    for p in ok:
-        summary = _read_artifact(root, p.id, "simulate", "summary")
-        report = _read_artifact(root, p.id, "evaluate", "report")
-        if not isinstance(summary, dict) or not isinstance(report, dict):
+    reports: dict[str, Report] = {}
+    shapers: dict[str, ShaperDocument | None] = {}  # tune.shaper, on the reference of the controller as evaluated
+    for p in [p for p in sweep.points if outcomes[p.id].status == "ok"]:
+        try:
+            summary, report, result = (_read_artifact(root, p.id, stage, key) for stage, key in CROSS_DOCUMENTS)
+        except UpstreamError as exc:
+            print(f"warning: cross-evaluation of {p.id} skipped: {one_line(exc)}", file=sys.stderr)
             continue
         beam_of[p.id] = key = plant_key(summary)
         beams.setdefault(key, (summary, []))[1].append(p)
-        reports[p.id] = report
-        result = _read_artifact(root, p.id, "tune", "result")
-        shapers[p.id] = result.get("shaper") if isinstance(result, dict) else None
+        reports[p.id], shapers[p.id] = report, result.shaper
     names = dict(zip(beams, plant_labels([group for _, group in beams.values()])))
     label_of = {pid: names[key] for pid, key in beam_of.items()}
     plant_list = [(names[key], summary) for key, (summary, _) in beams.items()]
@@ -471,13 +486,16 @@ def _cross(client, sweep: Sweep, root: Path, outcomes: dict) -> list[dict]:
     return entries
 
 
-def aggregate(sweep: Sweep, root: Path, outcomes: list[PointOutcome], cross: list[dict] | None = None) -> list[dict]:
-    """Read the points' artifacts, write summary.csv/json, report.md, plots (and the cross table)."""
-    rows = []
-    for p, o in zip(sweep.points, outcomes):
-        docs = {key: _read_artifact(root, p.id, stage, key) if o.status == "ok" else None
-                for stage, key in (("identify", "model"), ("tune", "result"), ("evaluate", "report"))}
-        rows.append(agg.point_row(p.values, p.id, o.status, o.error, **docs))
+def aggregate(sweep: Sweep, root: Path, outcomes: list[PointOutcome],
+              cross: list[dict] | None = None) -> tuple[list[PointOutcome], list[dict]]:
+    """Read the ok points' documents, write summary.csv/json, report.md, plots (and the cross table).
+
+    Returns the outcomes (an ok point whose document is missing, unreadable or invalid now failed, the error naming
+    the file: :func:`_row_documents`) and the rows.
+    """
+    read = [_row_documents(root, o) for o in outcomes]
+    outcomes = [o for o, _ in read]
+    rows = [agg.point_row(p.values, p.id, o.status, o.error, **docs) for p, (o, docs) in zip(sweep.points, read)]
     cols = agg.columns(rows, sweep.keys)
     rows = agg.complete(rows, cols)
     stats = agg.statistics(rows, sweep.keys)
@@ -494,7 +512,7 @@ def aggregate(sweep: Sweep, root: Path, outcomes: list[PointOutcome], cross: lis
         atomic_write_bytes(root / "cross.csv", agg.to_csv(cross, ccols).encode("utf-8"))
     atomic_write_bytes(root / "report.md",
                        agg.render_report(sweep.name, sweep.grid, rows, stats, figures, cross).encode("utf-8"))
-    return rows
+    return outcomes, rows
 
 
 def _plots(root: Path, sweep: Sweep, rows: list[dict], cross: list[dict] | None) -> list[str]:

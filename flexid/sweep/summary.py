@@ -1,10 +1,10 @@
 """Aggregation of a sweep: one row per point from its artifacts, and statistics per optimiser.
 
-Pure functions on already-read documents (``model.json``, ``result.json``, ``report.json`` as
-dicts); :mod:`flexid.sweep.runner` does the reading and writing. Column names are dotted:
-``ga.kp``, ``pso.cost``, ``ga.fd.overshoot_percent`` (docs/contract.md §3, sweep row). Optimisers are
-whatever ``result.json`` holds (every top-level entry with gains), plants whatever
-``report.json`` holds under ``controllers.<optimizer>``.
+Pure functions on already-read documents (``model.json``, ``result.json``, ``report.json`` as their
+models, :mod:`flexid.documents`); :mod:`flexid.sweep.runner` does the reading and writing. Column names
+are dotted: ``ga.kp``, ``pso.cost``, ``ga.fd.overshoot_percent`` (docs/contract.md §3, sweep row).
+Optimisers are whatever ``result.json`` holds (:meth:`flexid.documents.Result.controllers`), plants
+the loops ``report.json`` holds under ``controllers.<optimizer>``.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
+from flexid.documents import Model, Report, Result
 from flexid.optim import OPTIMIZERS
 from flexid.text import format_value, number
 
@@ -22,7 +23,7 @@ from flexid.text import format_value, number
 GAINS = ("kp", "ki", "kd", "b")
 #: step metrics per plant in report.json, in column order
 METRICS = ("stable", "rise_time", "overshoot_percent", "settling_time", "peak", "peak_time", "steady_state_error", "cost")
-#: plants in column order (any other plant report.json holds follows, sorted)
+#: plants in column order (the loops of report.json's controllers.<optimizer>)
 PLANTS = ("model", "fd")
 
 
@@ -33,27 +34,13 @@ def optimizer_order(names: Iterable[str]) -> list[str]:
     return known + sorted(names - set(known))
 
 
-def optimizers_in(result: Mapping | None) -> list[str]:
-    """The optimisers of a ``result.json``: top-level entries with gains and a cost (registry order)."""
-    if not result:
-        return []
-    return optimizer_order(k for k, v in result.items() if isinstance(v, Mapping) and {"kp", "ki", "kd", "cost"} <= v.keys())
-
-
 def optimizers_of(rows: Iterable[Mapping]) -> list[str]:
     """The optimisers that have a ``<opt>.cost`` column in any of ``rows`` (registry order)."""
     return optimizer_order({c.split(".")[0] for r in rows for c in r if c.endswith(".cost") and c.count(".") == 1})
 
 
-def _num(v: Any) -> float | None:
-    """A JSON number of an artifact as float; null (a non-finite value, or absent) and a boolean stay as they are."""
-    if v is None or isinstance(v, bool):
-        return v
-    return float(v)
-
-
-def point_row(values: Mapping, point: str, status: str, error: str | None,
-              model: Mapping | None, result: Mapping | None, report: Mapping | None) -> dict:
+def point_row(values: Mapping, point: str, status: str, error: str | None, model: Model | None = None,
+              result: Result | None = None, report: Report | None = None) -> dict:
     """One summary row (unordered columns; :func:`columns` orders them).
 
     Parameters
@@ -62,26 +49,21 @@ def point_row(values: Mapping, point: str, status: str, error: str | None,
         The point's grid values (dotted key -> value).
     point, status, error : str
         Point id, ``ok`` or ``failed``, and the error message of a failed point.
-    model, result, report : mapping or None
+    model, result, report : Model, Result, Report or None
         The point's ``identify/model.json``, ``tune/result.json`` and ``evaluate/report.json``
         (``None`` for a failed point: its metrics are null).
     """
     row: dict = {"point": point, **values, "status": status, "error": error}
     if model is not None:
-        row["order"] = model.get("order")
-        row["fit_percent"] = _num(model.get("fit_percent"))
-    controllers = (report or {}).get("controllers", {})
-    for opt in optimizers_in(result):
-        entry = result[opt]
-        for g in GAINS:
-            if g in entry:
-                row[f"{opt}.{g}"] = _num(entry[g])
-        row[f"{opt}.cost"] = _num(entry.get("cost"))
-        row[f"{opt}.feasible"] = entry.get("feasible")
-        for plant, m in controllers.get(opt, {}).items():
-            if isinstance(m, Mapping) and "rise_time" in m:
-                for metric in METRICS:
-                    row[f"{opt}.{plant}.{metric}"] = _num(m.get(metric))
+        row["order"], row["fit_percent"] = model.order, model.fit_percent
+    tuned = result.controllers() if result is not None else {}
+    for opt in optimizer_order(tuned):
+        entry, loops = tuned[opt], report.controllers.get(opt) if report is not None else None
+        row.update({f"{opt}.{g}": getattr(entry, g) for g in GAINS if getattr(entry, g) is not None})
+        row[f"{opt}.cost"], row[f"{opt}.feasible"] = entry.cost, entry.feasible
+        for plant in PLANTS:
+            if (loop := getattr(loops, plant, None)) is not None:
+                row.update({f"{opt}.{plant}.{metric}": getattr(loop, metric) for metric in METRICS})
     return row
 
 
