@@ -546,6 +546,23 @@ def test_a_point_whose_result_json_is_corrupt_fails_naming_the_file(swept, clust
     assert json.loads((runs / "tiny2x2" / "run_log.json").read_text())["points"][IDS[1]]["kind"] == "input"
 
 
+def test_the_cross_evaluation_warning_goes_where_the_sweeps_warnings_go_also_under_quiet(swept, cluster, tmp_path,
+                                                                                        capsys):
+    """A point whose simulate/summary.json is invalid (its hash in the manifests) keeps its row (the rows do not read
+    the beam) but is left out of the cross table: the warning naming the file reaches run_sweep's ``warn``, as the
+    failed-point lines do, under quiet too; it had been a print on stderr of its own, a corrupt file not even that."""
+    runs, doctored = _doctored(swept, tmp_path, IDS[2], "simulate/summary.json",
+                               lambda text: json.dumps({**json.loads(text), "sections": 0}))
+    seen: list[str] = []
+    out = run_sweep(load_sweep(swept[1]), runs, scheduler=cluster, quiet=True, warn=seen.append)
+    assert out.exit_code == 0 and [r["status"] for r in out.rows] == ["ok"] * 4
+    assert len(seen) == 1 and seen[0].startswith(f"warning: cross-evaluation of {IDS[2]} skipped: {doctored}: "
+                                                 f"unexpected content; sections: "), seen
+    assert "cross-evaluation" not in capsys.readouterr().err
+    entries = json.loads((runs / "tiny2x2" / "cross.json").read_text())["entries"]
+    assert len(entries) == 3 * 2 * 2 and IDS[2] not in {e["controller"] for e in entries}
+
+
 def test_a_report_without_nk_is_not_cross_evaluated_on_an_invented_delay(swept):
     """report.json's nk (the model's delay, samples) is optional in its document: the cross table took 1 for a report
     without it. Now each of that controller's entries says what is missing, and has no numbers."""

@@ -247,8 +247,14 @@ def _row_documents(root: Path, o: PointOutcome) -> tuple[PointOutcome, dict]:
         return replace(o, status="failed", kind="input", error=one_line(exc)), {}
 
 
+def _stderr(line: str) -> None:
+    """A warning or failure line of the sweep on stderr (also under --quiet; a closed stderr loses it)."""
+    with contextlib.suppress(OSError, ValueError, AttributeError):
+        print(line, file=sys.stderr, flush=True)
+
+
 def run_sweep(sweep: Sweep, runs_dir: Path, *, scheduler: str | None = None, workers: int | None = None,
-              quiet: bool = False, echo=print) -> SweepOutcome:
+              quiet: bool = False, echo=print, warn=_stderr) -> SweepOutcome:
     """Run every point of ``sweep`` on dask and aggregate (see the module docstring).
 
     Parameters
@@ -263,6 +269,9 @@ def run_sweep(sweep: Sweep, runs_dir: Path, *, scheduler: str | None = None, wor
         Worker processes of the local cluster (default: the cores this process may use).
     quiet : bool
         No progress bar and no echo.
+    echo, warn : callable
+        Where the progress lines go (``echo``, silenced by ``quiet``), and the warning and failed-point lines
+        (``warn``, default stderr; never silenced: docs/contract.md).
     """
     if scheduler and workers:
         raise UserError("--workers sizes the local cluster; with --scheduler the cluster's own workers run the points")
@@ -282,7 +291,7 @@ def run_sweep(sweep: Sweep, runs_dir: Path, *, scheduler: str | None = None, wor
     try:
         # one sweep at a time in a sweep folder (the points' own folders are locked by their runs)
         with RunFolder(root.parent, sweep.name, sweep.path, default_runs_dir=False).lock(0.0):
-            return _run_locked(sweep, root, scheduler, workers, quiet, say, tally)
+            return _run_locked(sweep, root, scheduler, workers, quiet, say, warn, tally)
     except KeyboardInterrupt:
         raise interrupts.Stopped(tally.interrupted(sweep.name)) from None
     except Exception as exc:
@@ -377,7 +386,7 @@ def _run_points(client, sweep: Sweep, root: Path, todo: list[Point], quiet: bool
 
 
 def _on_cluster(sweep: Sweep, root: Path, todo: list[Point], scheduler: str | None, workers: int | None, quiet: bool,
-                say, tally: Tally, outcomes: dict, timings: dict) -> list[dict] | None:
+                say, warn, tally: Tally, outcomes: dict, timings: dict) -> list[dict] | None:
     """Run ``todo`` (and the cross-evaluation) on a dask cluster; the cross entries (None without cross_evaluate)."""
     t0 = time.perf_counter()
     tty = sys.stderr.isatty() and not quiet
@@ -401,12 +410,12 @@ def _on_cluster(sweep: Sweep, root: Path, todo: list[Point], scheduler: str | No
         if sweep.cross_evaluate:
             t3 = time.perf_counter()
             tally.phase = "cross"
-            cross = _cross(client, sweep, root, outcomes)
+            cross = _cross(client, sweep, root, outcomes, warn)
             timings["cross"] = time.perf_counter() - t3
     return cross
 
 
-def _run_locked(sweep: Sweep, root: Path, scheduler: str | None, workers: int | None, quiet: bool, say,
+def _run_locked(sweep: Sweep, root: Path, scheduler: str | None, workers: int | None, quiet: bool, say, warn,
                 tally: Tally) -> SweepOutcome:
     outcomes: dict[str, PointOutcome] = {}
     todo = _fail_invalid_points(sweep, root, outcomes, tally)
@@ -414,7 +423,7 @@ def _run_locked(sweep: Sweep, root: Path, scheduler: str | None, workers: int | 
     say(f"sweep {sweep.name}: {n} point{'s' * (n != 1)} ({len(todo)} to run or check, {n - len(todo)} invalid) -> {root}")
     t0 = time.perf_counter()
     timings = {"cluster": 0.0, "points": 0.0, "cross": 0.0, "aggregate": 0.0, "workers": 0}
-    cross = _on_cluster(sweep, root, todo, scheduler, workers, quiet, say, tally, outcomes, timings) if todo else None
+    cross = _on_cluster(sweep, root, todo, scheduler, workers, quiet, say, warn, tally, outcomes, timings) if todo else None
     tally.phase = "aggregate"
     t2 = time.perf_counter()
     ordered, rows = aggregate(sweep, root, [outcomes[p.id] for p in sweep.points], cross)
@@ -426,7 +435,7 @@ def _run_locked(sweep: Sweep, root: Path, scheduler: str | None, workers: int | 
     say(f"sweep {sweep.name}: {len(ordered) - len(failed)} ok ({ran} ran, {len(ordered) - len(failed) - ran} up to date), "
         f"{len(failed)} failed in {wall:.1f} s -> {root / 'summary.csv'}")
     for o in failed:  # errors are printed even with --quiet
-        print(f"  failed {o.id}: {o.error}", file=sys.stderr)
+        warn(f"  failed {o.id}: {o.error}")
     code = 0 if not failed else (1 if any(o.kind == "internal" for o in failed) else 2)
     return SweepOutcome(root=root, points=ordered, rows=rows, exit_code=code, timings=timings)
 
@@ -455,7 +464,7 @@ def plant_labels(groups: list[list[Point]]) -> list[str]:
     return labels
 
 
-def _cross(client, sweep: Sweep, root: Path, outcomes: dict) -> list[dict]:
+def _cross(client, sweep: Sweep, root: Path, outcomes: dict, warn) -> list[dict]:
     """Cross-evaluation on the cluster, one task per controller point; a point whose documents it cannot read or use
     is left out with a warning (the rest still count)."""
     beams: dict[bytes, tuple[Summary, list[Point]]] = {}  # plant key -> (summary.json, the points on that beam)
@@ -466,7 +475,7 @@ def _cross(client, sweep: Sweep, root: Path, outcomes: dict) -> list[dict]:
         try:
             summary, report, result = (_read_artifact(root, p.id, stage, key) for stage, key in CROSS_DOCUMENTS)
         except UpstreamError as exc:
-            print(f"warning: cross-evaluation of {p.id} skipped: {one_line(exc)}", file=sys.stderr)
+            warn(f"warning: cross-evaluation of {p.id} skipped: {one_line(exc)}")
             continue
         beam_of[p.id] = key = plant_key(summary)
         beams.setdefault(key, (summary, []))[1].append(p)
@@ -482,7 +491,7 @@ def _cross(client, sweep: Sweep, root: Path, outcomes: dict) -> list[dict]:
         try:
             entries.extend(fut.result())
         except Exception as exc:  # one point's documents the cross table cannot use: the rest still count
-            print(f"warning: cross-evaluation of {pid} failed: {one_line(f'{type(exc).__name__}: {exc}')}", file=sys.stderr)
+            warn(f"warning: cross-evaluation of {pid} failed: {one_line(f'{type(exc).__name__}: {exc}')}")
     return entries
 
 
