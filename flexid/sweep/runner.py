@@ -390,16 +390,16 @@ def _on_cluster(sweep: Sweep, root: Path, todo: list[Point], scheduler: str | No
     """Run ``todo`` (and the cross-evaluation) on a dask cluster; the cross entries (None without cross_evaluate)."""
     t0 = time.perf_counter()
     tty = sys.stderr.isatty() and not quiet
-    # the dashboard's pages need bokeh (the "dashboard" extra); a remote scheduler serves its own
-    dashboard = tty and (scheduler is not None or importlib.util.find_spec("bokeh") is not None)
+    # the dashboard's pages need bokeh (the "dashboard" extra): here for the local cluster, there for a remote scheduler
+    local_dashboard = tty and not scheduler and importlib.util.find_spec("bokeh") is not None
     cross = None
     if not scheduler:
         from flexid.threads import available_cpus
 
         workers = local_workers(workers, len(todo), available_cpus())
-    with _dask(scheduler, workers, dashboard) as client:  # closed (client, then cluster) on any way out
+    with _dask(scheduler, workers, local_dashboard) as client:  # closed (client, then cluster) on any way out
         timings["cluster"] = time.perf_counter() - t0
-        if dashboard:
+        if local_dashboard or (tty and scheduler and _serves_dashboard(client)):
             say(f"sweep: dask dashboard {client.dashboard_link}")
         timings["workers"] = w = len(client.scheduler_info().get("workers", {}))
         say(f"sweep {sweep.name}: on {w} worker{'s' * (w != 1)}")
@@ -413,6 +413,15 @@ def _on_cluster(sweep: Sweep, root: Path, todo: list[Point], scheduler: str | No
             cross = _cross(client, sweep, root, outcomes, warn)
             timings["cross"] = time.perf_counter() - t3
     return cross
+
+
+def _serves_dashboard(client) -> bool:
+    """Whether the scheduler of ``client`` serves the dashboard's pages: it has bokeh (else its page only says "Dask
+    needs bokeh"); asked on the scheduler (a lambda, pickled by value: the scheduler need not have flexid)."""
+    try:
+        return bool(client.run_on_scheduler(lambda: importlib.util.find_spec("bokeh") is not None))
+    except Exception:  # a scheduler that refuses to run functions (distributed.scheduler.pickle: false): no address
+        return False
 
 
 def _run_locked(sweep: Sweep, root: Path, scheduler: str | None, workers: int | None, quiet: bool, say, warn,
