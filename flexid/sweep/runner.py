@@ -28,14 +28,15 @@ import sys
 import time
 import traceback
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import datetime, timezone
 from pathlib import Path
 
 from flexid import interrupts
-from flexid.errors import UserError
+from flexid.documents import Report, ShaperDocument, Summary
+from flexid.errors import UpstreamError, UserError
 from flexid.plots.worker import start_resource_tracker
-from flexid.store import catalog
+from flexid.store.documents import read_document
 from flexid.store.encoding import atomic_write_bytes, to_json_bytes
 from flexid.store.folder import SWEEP_LOG, RunFolder
 from flexid.sweep import summary as agg
@@ -220,18 +221,40 @@ def worker_environ(environ, pre_spawn: dict) -> dict:
     return env
 
 
-def _read_artifact(root: Path, pid: str, stage: str, key: str):
-    """Point ``pid``'s JSON artifact ``key`` of ``stage`` (its file name from :mod:`flexid.store.catalog`), or None."""
-    import json
+#: the documents a point's summary row reads: key -> stage
+ROW_DOCUMENTS = {"model": "identify", "result": "tune", "report": "evaluate"}
+#: the documents the cross-evaluation reads of a controller point: the beam, the controllers, the shaper
+CROSS_DOCUMENTS = (("simulate", "summary"), ("evaluate", "report"), ("tune", "result"))
 
+
+def _read_artifact(root: Path, pid: str, stage: str, key: str):
+    """Point ``pid``'s JSON artifact ``key`` of ``stage`` as its document (:func:`flexid.store.documents.read_document`):
+    :class:`UpstreamError` naming the file, and the stage command that rewrites it, when it is missing, unreadable or
+    invalid."""
+    folder = RunFolder(root, pid, root / pid / CONFIG, default_runs_dir=False)
+    return read_document(folder.path(stage, key), stage, key, folder.command(stage))[1]
+
+
+def _row_documents(root: Path, o: PointOutcome) -> tuple[PointOutcome, dict]:
+    """An ok point's row documents (:data:`ROW_DOCUMENTS`, key -> document) with its outcome; a point whose document is
+    missing, unreadable or invalid is failed (input), the error naming the file, rather than a row without its numbers.
+    A failed point has no documents to read."""
+    if o.status != "ok":
+        return o, {}
     try:
-        return json.loads((root / pid / stage / catalog.STAGES[stage].files[key]).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None
+        return o, {key: _read_artifact(root, o.id, stage, key) for key, stage in ROW_DOCUMENTS.items()}
+    except UpstreamError as exc:
+        return replace(o, status="failed", kind="input", error=one_line(exc)), {}
+
+
+def _stderr(line: str) -> None:
+    """A warning or failure line of the sweep on stderr (also under --quiet; a closed stderr loses it)."""
+    with contextlib.suppress(OSError, ValueError, AttributeError):
+        print(line, file=sys.stderr, flush=True)
 
 
 def run_sweep(sweep: Sweep, runs_dir: Path, *, scheduler: str | None = None, workers: int | None = None,
-              quiet: bool = False, echo=print) -> SweepOutcome:
+              quiet: bool = False, echo=print, warn=_stderr) -> SweepOutcome:
     """Run every point of ``sweep`` on dask and aggregate (see the module docstring).
 
     Parameters
@@ -246,6 +269,9 @@ def run_sweep(sweep: Sweep, runs_dir: Path, *, scheduler: str | None = None, wor
         Worker processes of the local cluster (default: the cores this process may use).
     quiet : bool
         No progress bar and no echo.
+    echo, warn : callable
+        Where the progress lines go (``echo``, silenced by ``quiet``), and the warning and failed-point lines
+        (``warn``, default stderr; never silenced: docs/contract.md).
     """
     if scheduler and workers:
         raise UserError("--workers sizes the local cluster; with --scheduler the cluster's own workers run the points")
@@ -265,7 +291,7 @@ def run_sweep(sweep: Sweep, runs_dir: Path, *, scheduler: str | None = None, wor
     try:
         # one sweep at a time in a sweep folder (the points' own folders are locked by their runs)
         with RunFolder(root.parent, sweep.name, sweep.path, default_runs_dir=False).lock(0.0):
-            return _run_locked(sweep, root, scheduler, workers, quiet, say, tally)
+            return _run_locked(sweep, root, scheduler, workers, quiet, say, warn, tally)
     except KeyboardInterrupt:
         raise interrupts.Stopped(tally.interrupted(sweep.name)) from None
     except Exception as exc:
@@ -360,20 +386,20 @@ def _run_points(client, sweep: Sweep, root: Path, todo: list[Point], quiet: bool
 
 
 def _on_cluster(sweep: Sweep, root: Path, todo: list[Point], scheduler: str | None, workers: int | None, quiet: bool,
-                say, tally: Tally, outcomes: dict, timings: dict) -> list[dict] | None:
+                say, warn, tally: Tally, outcomes: dict, timings: dict) -> list[dict] | None:
     """Run ``todo`` (and the cross-evaluation) on a dask cluster; the cross entries (None without cross_evaluate)."""
     t0 = time.perf_counter()
     tty = sys.stderr.isatty() and not quiet
-    # the dashboard's pages need bokeh (the "dashboard" extra); a remote scheduler serves its own
-    dashboard = tty and (scheduler is not None or importlib.util.find_spec("bokeh") is not None)
+    # the dashboard's pages need bokeh (the "dashboard" extra): here for the local cluster, there for a remote scheduler
+    local_dashboard = tty and not scheduler and importlib.util.find_spec("bokeh") is not None
     cross = None
     if not scheduler:
         from flexid.threads import available_cpus
 
         workers = local_workers(workers, len(todo), available_cpus())
-    with _dask(scheduler, workers, dashboard) as client:  # closed (client, then cluster) on any way out
+    with _dask(scheduler, workers, local_dashboard) as client:  # closed (client, then cluster) on any way out
         timings["cluster"] = time.perf_counter() - t0
-        if dashboard:
+        if local_dashboard or (tty and scheduler and _serves_dashboard(client)):
             say(f"sweep: dask dashboard {client.dashboard_link}")
         timings["workers"] = w = len(client.scheduler_info().get("workers", {}))
         say(f"sweep {sweep.name}: on {w} worker{'s' * (w != 1)}")
@@ -384,12 +410,21 @@ def _on_cluster(sweep: Sweep, root: Path, todo: list[Point], scheduler: str | No
         if sweep.cross_evaluate:
             t3 = time.perf_counter()
             tally.phase = "cross"
-            cross = _cross(client, sweep, root, outcomes)
+            cross = _cross(client, sweep, root, outcomes, warn)
             timings["cross"] = time.perf_counter() - t3
     return cross
 
 
-def _run_locked(sweep: Sweep, root: Path, scheduler: str | None, workers: int | None, quiet: bool, say,
+def _serves_dashboard(client) -> bool:
+    """Whether the scheduler of ``client`` serves the dashboard's pages: it has bokeh (else its page only says "Dask
+    needs bokeh"); asked on the scheduler (a lambda, pickled by value: the scheduler need not have flexid)."""
+    try:
+        return bool(client.run_on_scheduler(lambda: importlib.util.find_spec("bokeh") is not None))
+    except Exception:  # a scheduler that refuses to run functions (distributed.scheduler.pickle: false): no address
+        return False
+
+
+def _run_locked(sweep: Sweep, root: Path, scheduler: str | None, workers: int | None, quiet: bool, say, warn,
                 tally: Tally) -> SweepOutcome:
     outcomes: dict[str, PointOutcome] = {}
     todo = _fail_invalid_points(sweep, root, outcomes, tally)
@@ -397,11 +432,10 @@ def _run_locked(sweep: Sweep, root: Path, scheduler: str | None, workers: int | 
     say(f"sweep {sweep.name}: {n} point{'s' * (n != 1)} ({len(todo)} to run or check, {n - len(todo)} invalid) -> {root}")
     t0 = time.perf_counter()
     timings = {"cluster": 0.0, "points": 0.0, "cross": 0.0, "aggregate": 0.0, "workers": 0}
-    cross = _on_cluster(sweep, root, todo, scheduler, workers, quiet, say, tally, outcomes, timings) if todo else None
+    cross = _on_cluster(sweep, root, todo, scheduler, workers, quiet, say, warn, tally, outcomes, timings) if todo else None
     tally.phase = "aggregate"
-    ordered = [outcomes[p.id] for p in sweep.points]
     t2 = time.perf_counter()
-    rows = aggregate(sweep, root, ordered, cross)
+    ordered, rows = aggregate(sweep, root, [outcomes[p.id] for p in sweep.points], cross)
     timings["aggregate"] = time.perf_counter() - t2
     wall = time.perf_counter() - t0
     _write_run_log(root, sweep, ordered, wall, scheduler, timings)
@@ -410,7 +444,7 @@ def _run_locked(sweep: Sweep, root: Path, scheduler: str | None, workers: int | 
     say(f"sweep {sweep.name}: {len(ordered) - len(failed)} ok ({ran} ran, {len(ordered) - len(failed) - ran} up to date), "
         f"{len(failed)} failed in {wall:.1f} s -> {root / 'summary.csv'}")
     for o in failed:  # errors are printed even with --quiet
-        print(f"  failed {o.id}: {o.error}", file=sys.stderr)
+        warn(f"  failed {o.id}: {o.error}")
     code = 0 if not failed else (1 if any(o.kind == "internal" for o in failed) else 2)
     return SweepOutcome(root=root, points=ordered, rows=rows, exit_code=code, timings=timings)
 
@@ -439,23 +473,22 @@ def plant_labels(groups: list[list[Point]]) -> list[str]:
     return labels
 
 
-def _cross(client, sweep: Sweep, root: Path, outcomes: dict) -> list[dict]:
-    """Cross-evaluation on the cluster, one task per controller point."""
-    ok = [p for p in sweep.points if outcomes[p.id].status == "ok"]
-    beams: dict[bytes, tuple[dict, list[Point]]] = {}  # plant key -> (summary.json, the points on that beam)
+def _cross(client, sweep: Sweep, root: Path, outcomes: dict, warn) -> list[dict]:
+    """Cross-evaluation on the cluster, one task per controller point; a point whose documents it cannot read or use
+    is left out with a warning (the rest still count)."""
+    beams: dict[bytes, tuple[Summary, list[Point]]] = {}  # plant key -> (summary.json, the points on that beam)
     beam_of: dict[str, bytes] = {}
-    reports: dict[str, dict] = {}
-    shapers: dict[str, dict | None] = {}  # tune.shaper, on the reference of the controller as evaluated
-    for p in ok:
-        summary = _read_artifact(root, p.id, "simulate", "summary")
-        report = _read_artifact(root, p.id, "evaluate", "report")
-        if not isinstance(summary, dict) or not isinstance(report, dict):
+    reports: dict[str, Report] = {}
+    shapers: dict[str, ShaperDocument | None] = {}  # tune.shaper, on the reference of the controller as evaluated
+    for p in [p for p in sweep.points if outcomes[p.id].status == "ok"]:
+        try:
+            summary, report, result = (_read_artifact(root, p.id, stage, key) for stage, key in CROSS_DOCUMENTS)
+        except UpstreamError as exc:
+            warn(f"warning: cross-evaluation of {p.id} skipped: {one_line(exc)}")
             continue
         beam_of[p.id] = key = plant_key(summary)
         beams.setdefault(key, (summary, []))[1].append(p)
-        reports[p.id] = report
-        result = _read_artifact(root, p.id, "tune", "result")
-        shapers[p.id] = result.get("shaper") if isinstance(result, dict) else None
+        reports[p.id], shapers[p.id] = report, result.shaper
     names = dict(zip(beams, plant_labels([group for _, group in beams.values()])))
     label_of = {pid: names[key] for pid, key in beam_of.items()}
     plant_list = [(names[key], summary) for key, (summary, _) in beams.items()]
@@ -467,17 +500,20 @@ def _cross(client, sweep: Sweep, root: Path, outcomes: dict) -> list[dict]:
         try:
             entries.extend(fut.result())
         except Exception as exc:  # one point's documents the cross table cannot use: the rest still count
-            print(f"warning: cross-evaluation of {pid} failed: {one_line(f'{type(exc).__name__}: {exc}')}", file=sys.stderr)
+            warn(f"warning: cross-evaluation of {pid} failed: {one_line(f'{type(exc).__name__}: {exc}')}")
     return entries
 
 
-def aggregate(sweep: Sweep, root: Path, outcomes: list[PointOutcome], cross: list[dict] | None = None) -> list[dict]:
-    """Read the points' artifacts, write summary.csv/json, report.md, plots (and the cross table)."""
-    rows = []
-    for p, o in zip(sweep.points, outcomes):
-        docs = {key: _read_artifact(root, p.id, stage, key) if o.status == "ok" else None
-                for stage, key in (("identify", "model"), ("tune", "result"), ("evaluate", "report"))}
-        rows.append(agg.point_row(p.values, p.id, o.status, o.error, **docs))
+def aggregate(sweep: Sweep, root: Path, outcomes: list[PointOutcome],
+              cross: list[dict] | None = None) -> tuple[list[PointOutcome], list[dict]]:
+    """Read the ok points' documents, write summary.csv/json, report.md, plots (and the cross table).
+
+    Returns the outcomes (an ok point whose document is missing, unreadable or invalid now failed, the error naming
+    the file: :func:`_row_documents`) and the rows.
+    """
+    read = [_row_documents(root, o) for o in outcomes]
+    outcomes = [o for o, _ in read]
+    rows = [agg.point_row(p.values, p.id, o.status, o.error, **docs) for p, (o, docs) in zip(sweep.points, read)]
     cols = agg.columns(rows, sweep.keys)
     rows = agg.complete(rows, cols)
     stats = agg.statistics(rows, sweep.keys)
@@ -494,7 +530,7 @@ def aggregate(sweep: Sweep, root: Path, outcomes: list[PointOutcome], cross: lis
         atomic_write_bytes(root / "cross.csv", agg.to_csv(cross, ccols).encode("utf-8"))
     atomic_write_bytes(root / "report.md",
                        agg.render_report(sweep.name, sweep.grid, rows, stats, figures, cross).encode("utf-8"))
-    return rows
+    return outcomes, rows
 
 
 def _plots(root: Path, sweep: Sweep, rows: list[dict], cross: list[dict] | None) -> list[str]:
