@@ -353,9 +353,10 @@ def test_lp_and_closed_form_kinds_are_convolved_in_kinds_order():
     assert [m["kind"] for m in d["modes"]] == ["zv", "lp"]
     assert d["bands"] == [[1.0, 1.0], [0.9, 1.05]]
     assert d["band_residuals"][1] <= 0.02 + 1e-9
-    from flexid.control.shaping import grid_shaper_from_dict
+    from flexid.control.shaping import grid_shaper_from_document
+    from flexid.documents import ShaperDocument
 
-    assert grid_shaper_from_dict(d).bands == g.bands
+    assert grid_shaper_from_document(ShaperDocument.model_validate(d)).bands == g.bands
 
 
 def test_build_shaper_names_the_key_when_no_lp_shaper_fits():
@@ -785,13 +786,15 @@ def test_cross_evaluation_of_a_shaped_point_on_its_own_beam_is_its_reported_fd_s
     on its own beam it gives the point's report.json fd entry (it gave the ``unshaped`` one)."""
     import json
 
+    from flexid.documents import parse_document
     from flexid.sweep.cross import CROSS_METRICS, cross_point
 
     root = shaped_small_run / "runs" / "small"
     report = json.loads((root / "evaluate" / "report.json").read_text())
-    summary = json.loads((root / "simulate" / "summary.json").read_text())
-    shaper = json.loads((root / "tune" / "result.json").read_text())["shaper"]
-    rows = cross_point("p", "p", report, str(shaped_small_run / "small.yaml"), [("p", summary)], shaper)
+    docs = {(stage, key): parse_document(stage, key, json.loads((root / stage / f"{key}.json").read_text()))
+            for stage, key in (("evaluate", "report"), ("simulate", "summary"), ("tune", "result"))}
+    rows = cross_point("p", "p", docs["evaluate", "report"], str(shaped_small_run / "small.yaml"),
+                       [("p", docs["simulate", "summary"])], docs["tune", "result"].shaper)
     assert {r["optimizer"] for r in rows} == set(report["optimizers"]) and all(r["error"] is None for r in rows)
     for row in rows:
         fd = report["controllers"][row["optimizer"]]["fd"]

@@ -569,13 +569,15 @@ def test_the_cross_evaluation_warning_goes_where_the_sweeps_warnings_go_also_und
 def test_a_report_without_nk_is_not_cross_evaluated_on_an_invented_delay(swept):
     """report.json's nk (the model's delay, samples) is optional in its document: the cross table took 1 for a report
     without it. Now each of that controller's entries says what is missing, and has no numbers."""
+    from flexid.documents import parse_document
     from flexid.sweep.cross import cross_point
 
     point = swept[2] / IDS[0]
     report = json.loads((point / "evaluate" / "report.json").read_text())
     del report["nk"]
-    summary = json.loads((point / "simulate" / "summary.json").read_text())
-    rows = cross_point(IDS[0], "own", report, str(point / "config.yaml"), [("own", summary)])
+    summary = parse_document("simulate", "summary", json.loads((point / "simulate" / "summary.json").read_text()))
+    rows = cross_point(IDS[0], "own", parse_document("evaluate", "report", report), str(point / "config.yaml"),
+                       [("own", summary)])
     assert len(rows) == 2 and all("nk" in r["error"] and r["cost"] is None and r["stable"] is None for r in rows), rows
 
 

@@ -24,7 +24,7 @@ frequency band (``bands``); :func:`design_grid_shaper` convolves it with the clo
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Literal, Mapping, Optional, Union
+from typing import Callable, Literal, Optional, Union
 
 import numpy as np
 from pydantic import Field, field_validator, model_validator
@@ -36,7 +36,7 @@ from flexid.text import number
 
 __all__ = ["SHAPERS", "ShaperKind", "register_shaper", "JOINT_SHAPERS", "JointShaperKind",
            "Shaper", "GridShaper", "ShaperSettings", "design_shaper", "design_grid_shaper", "residual_vibration", "insensitivity_band", "shaper_modes", "build_shaper",
-           "grid_shaper_from_document", "grid_shaper_from_dict", "shaper_export_fields"]
+           "grid_shaper_from_document", "shaper_export_fields"]
 
 
 @dataclass(frozen=True)
@@ -377,10 +377,6 @@ def grid_shaper_from_document(doc: ShaperDocument) -> GridShaper:
     return GridShaper(np.asarray(doc.samples, dtype=np.int64), np.asarray(doc.amplitudes, dtype=float), doc.time_step,
                       design, tuple((lo, hi) for lo, hi in doc.bands))
 
-
-def grid_shaper_from_dict(doc: Mapping) -> GridShaper:
-    """:func:`grid_shaper_from_document` of a parsed shaper (``pydantic.ValidationError`` on a malformed one)."""
-    return grid_shaper_from_document(ShaperDocument.model_validate(doc))
 
 
 def shaper_export_fields(doc) -> dict[str, np.ndarray]:

@@ -16,14 +16,12 @@ plant point's ``simulate/summary.json`` (the beam).
 
 from __future__ import annotations
 
-from typing import Mapping
-
 import numpy as np
 import orjson
 
 from flexid.control.evaluation import evaluate_controllers
 from flexid.control.pid import CONTROLLERS, Notch
-from flexid.control.shaping import grid_shaper_from_dict
+from flexid.control.shaping import grid_shaper_from_document
 from flexid.control.tuning import BeamSource, fd_hold
 from flexid.documents import Report, ShaperDocument, Summary
 from flexid.errors import DataError
@@ -69,7 +67,7 @@ def fd_entries(report: Report, evaluate_cfg, summary: Summary, shaper: ShaperDoc
     Ts, controller = report.sample_time, report.controller
     gains = {opt: tuple(report.controllers[opt].gains[g] for g in CONTROLLERS[controller])
              for opt in report.optimizers}
-    notch = Notch.from_dict(report.notch.model_dump(), Ts) if report.notch is not None else None
+    notch = Notch.from_document(report.notch, Ts) if report.notch is not None else None
     beam = BeamSource.from_summary(summary)
     hold = fd_hold(Ts, beam.time_step)
     ss = beam.state_space(beam.damping_ratio, beam.props.payload_mass)
@@ -82,26 +80,24 @@ def fd_entries(report: Report, evaluate_cfg, summary: Summary, shaper: ShaperDoc
         N=report.filter_coefficient, controller=controller, gains=gains, r=np.full(t.size, report.reference), d=d,
         cfg=evaluate_cfg.model_copy(update={"plants": ["fd"]}), cost_kind=report.cost, u_scale=norm.u_scale,
         y_scale=norm.y_scale, fd=(ss, hold, beam.time_step), notch=notch,
-        shaper=None if shaper is None else grid_shaper_from_dict(shaper.model_dump(exclude_unset=True)))
+        shaper=None if shaper is None else grid_shaper_from_document(shaper))
     return {opt: controllers[opt]["fd"] for opt in gains}
 
 
-def cross_point(point: str, tuned_on: str, report: Report | Mapping, config_path: str,
-                plants: list[tuple[str, Summary | Mapping]], shaper: ShaperDocument | Mapping | None = None) -> list[dict]:
+def cross_point(point: str, tuned_on: str, report: Report, config_path: str, plants: list[tuple[str, Summary]],
+                shaper: ShaperDocument | None = None) -> list[dict]:
     """Every controller of one point on every plant ``(label, summary.json)``: rows of the cross table.
 
     ``config_path`` is the point's materialised config (its ``evaluate`` section is used); ``shaper`` its
-    ``tune/result.json`` shaper (None without ``tune.shaper``). A document given as its parsed JSON is
-    validated into its model first.
+    ``tune/result.json`` shaper (None without ``tune.shaper``).
     """
     from flexid.settings import load_config
 
-    report, shaper = _typed(Report, report), None if shaper is None else _typed(ShaperDocument, shaper)
     evaluate_cfg = load_config(config_path)[0].evaluate
     out = []
     for label, summary in plants:
         try:
-            fd, error = fd_entries(report, evaluate_cfg, _typed(Summary, summary), shaper), None
+            fd, error = fd_entries(report, evaluate_cfg, summary, shaper), None
         except DataError as exc:  # e.g. a controller sample time that is not a whole number of FD steps
             fd, error = {}, str(exc)
         for opt in report.optimizers:
@@ -111,7 +107,3 @@ def cross_point(point: str, tuned_on: str, report: Report | Mapping, config_path
                         **{k: m.get(k) for k in CROSS_METRICS}, "error": error})
     return out
 
-
-def _typed(model, doc):
-    """``doc`` as its document ``model``: itself, or its parsed JSON validated."""
-    return doc if isinstance(doc, model) else model.model_validate(doc)
