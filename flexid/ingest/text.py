@@ -220,7 +220,7 @@ def _check_comments_start_cells(path: Path, comment: str, delimiter: str) -> Non
     mark, allowed = comment.encode(), b" \t\r\n\f\v" + SEPARATORS.get(delimiter, "").replace(r"\s+", "").encode()
     with open(path, "rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as m:
         at = m.find(mark)  # each comment character, a memchr-speed search apart; the file may start with one (or a BOM)
-        while at != -1 and (at == 0 or m[at - 1] in allowed or m[:at] == BOM.encode()):
+        while at != -1 and (at == 0 or m[at - 1] in allowed or (at == 3 and m[:3] == BOM.encode())):
             at = m.find(mark, at + 1)
         if at == -1:
             return
