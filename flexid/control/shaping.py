@@ -378,7 +378,6 @@ def grid_shaper_from_document(doc: ShaperDocument) -> GridShaper:
                       design, tuple((lo, hi) for lo, hi in doc.bands))
 
 
-
 def shaper_export_fields(doc) -> dict[str, np.ndarray]:
     """The shaper of ``tune/result.json`` (its typed ``shaper``, :class:`flexid.documents.ShaperDocument`) for export.
 

@@ -39,12 +39,11 @@ from flexid.text import MISSING
 GENERATION_NS = 1_000_000_000
 #: units recorded in the history.mcap schemas (costs of the normalised error, gains of the normalised loop)
 _COST_UNIT = "cost of the normalised error (mse: 1; iae: s; itae: s²)"
-GENERATION_UNITS = {"generation": "1 (index)", "unstable": "1 (candidates)", "best_cost": _COST_UNIT,
-                    "population_best": _COST_UNIT, "population_mean": _COST_UNIT,
-                    "population_worst": _COST_UNIT, "kp": "1", "ki": "1/s", "kd": "s",
-                    "b": "1 (set-point weight, pid2dof)"}
-STEP_UNITS = {"generation": "1 (index)", "kp": "1", "ki": "1/s", "kd": "s", "b": "1 (set-point weight, pid2dof)",
-              "cost": _COST_UNIT, "t": "s", "y": "1 (normalised output)", "u": "1 (normalised control)"}
+_GENERATION_GAIN_UNITS = {"generation": "1 (index)", "kp": "1", "ki": "1/s", "kd": "s", "b": "1 (set-point weight, pid2dof)"}
+GENERATION_UNITS = {**_GENERATION_GAIN_UNITS, "unstable": "1 (candidates)", "best_cost": _COST_UNIT,
+                    "population_best": _COST_UNIT, "population_mean": _COST_UNIT, "population_worst": _COST_UNIT}
+STEP_UNITS = {**_GENERATION_GAIN_UNITS, "cost": _COST_UNIT, "t": "s", "y": "1 (normalised output)",
+              "u": "1 (normalised control)"}
 
 
 class Generation(BaseModel):

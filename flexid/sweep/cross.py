@@ -106,4 +106,3 @@ def cross_point(point: str, tuned_on: str, report: Report, config_path: str, pla
                         "stable": m.get("stable"), "spectral_radius": m.get("spectral_radius"),
                         **{k: m.get(k) for k in CROSS_METRICS}, "error": error})
     return out
-
