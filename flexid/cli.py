@@ -163,7 +163,7 @@ def _run_locked(config, runs_dir, quiet, wait, plot_format, stage: str | None, f
                 force or ctx.run.staleness("ingest", ctx.config)):
             from flexid.stages import ingest
 
-            ctx.prepared["ingest"] = ingest.prepare(ctx)  # a stop here: "no stage was running" (_guarded)
+            ctx.session.prepared["ingest"] = ingest.prepare(ctx)  # a stop here: "no stage was running" (_guarded)
         _locked(ctx, wait, lambda ctx: pipeline.run(ctx, force=force) if stage is None else run_stage(ctx, stage))
 
 

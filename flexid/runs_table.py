@@ -137,9 +137,11 @@ def runs_table(runs_dir: Path) -> str:
             return f"{runs_dir} is a run folder, not a folder of runs: --runs-dir {runs_dir.parent}, or flexid show CONFIG"
         return f"{runs_dir}: no run folders"
     status = {r.root: r.status() for r in runs}
-    # a stage run for some configs only (ingest: a recording's; adapt: with an adapt section): a column only when
-    # some run has its folder (simulate's runs read as before)
-    stages = [s for s in STATUS_STAGES if catalog.STAGES[s].when is None or any((r.root / s).is_dir() for r in runs)]
+    # each run's stages (its first is simulate or ingest); adapt, run for some configs only, is a column only
+    # when some run has its folder
+    listed = {s for st in status.values() for s in st}
+    stages = [s for s in STATUS_STAGES if s in listed and (
+        s in catalog.SOURCES or catalog.STAGES[s].when is None or any((r.root / s).is_dir() for r in runs))]
     unreadable: dict[Path, list[str]] = {r.root: [] for r in runs}
     heads = {r.root: headline(r, unreadable[r.root]) for r in runs}
     optimizers: list[str] = []

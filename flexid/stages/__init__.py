@@ -39,7 +39,7 @@ def run_stage(ctx: "StageContext", stage: str) -> None:
 
 @dataclass
 class Session:
-    """What one command's stages share while it runs (mutable, as is :attr:`StageContext.prepared`)."""
+    """What one command's stages share while it runs (the mutable part of its :class:`StageContext`)."""
 
     #: stage -> (epoch, perf_counter) when it started, so the manifest's wall time covers the whole stage
     started: dict = field(default_factory=dict)
@@ -47,6 +47,8 @@ class Session:
     pending: dict = field(default_factory=dict)
     #: the stages this command committed, in order (what an interruption says it kept)
     committed: list = field(default_factory=list)
+    #: stage -> what the CLI computed for it before taking the lock (ingest's recordings; the stage pops it)
+    prepared: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -63,10 +65,8 @@ class StageContext:
     plot_format: str = "png"
     #: ``flexid run``: a stage's commit waits until the next stage starts writing (see :meth:`output`)
     defer_commits: bool = False
-    #: fresh for every context (``dataclasses.replace`` makes a new one)
-    session: Session = field(default_factory=Session, init=False, compare=False, repr=False)
-    #: stage -> what the CLI computed for it before taking the lock (ingest's recordings; kept by ``replace``)
-    prepared: dict = field(default_factory=dict, compare=False, repr=False)
+    #: one per command (``dataclasses.replace`` keeps it)
+    session: Session = field(default_factory=Session, compare=False, repr=False)
 
     def plots(self, module: str) -> PlotCalls:
         """The figure functions of ``flexid.plots.<module>``, drawn by the plot worker (if any); call them

@@ -236,7 +236,7 @@ def _filled_gaps(p: Prepared, cfg) -> list[str]:
 
 
 def run(ctx: StageContext) -> None:
-    p = ctx.prepared.pop(STAGE, None) or prepare(ctx)
+    p = ctx.session.prepared.pop(STAGE, None) or prepare(ctx)
     cfg = ctx.config.ingest
     for warning in _coarse_resampling(p, cfg) + _slow_samples(p, cfg) + _filled_gaps(p, cfg) + p.notes:
         ctx.warn(warning)

@@ -36,7 +36,7 @@ def run(ctx: StageContext, force: bool = False) -> dict[str, float | None]:
     its figures are drawn while the next stage reads and computes; the last is committed at the
     end. If a stage fails, the one before it is still committed first (as if each ran alone).
     """
-    ctx = dataclasses.replace(ctx, defer_commits=True)  # a fresh Session
+    ctx = dataclasses.replace(ctx, defer_commits=True)  # the same Session
     timings: dict[str, float | None] = {}
     try:
         for stage in catalog.pipeline(ctx.config):

@@ -77,7 +77,7 @@ def upstream_of(stage: str, config: Any = None, root: Any = None) -> tuple[str, 
 _SIGNAL_FILES = {"signals": "signals.mcap", "summary": "summary.json", "validation": "validation.mcap"}
 
 for _stage in (
-    Stage("simulate", _SIGNAL_FILES, seeded=True, plots="simulate", summary=(
+    Stage("simulate", _SIGNAL_FILES, seeded=True, plots="simulate", when=lambda config: not _records(config), summary=(
               "Simulate the hub-beam-payload by finite differences under the simulate.torque excitation "
               "(bang_bang, prbs, multisine, chirp), and the optional simulate.validation experiment. Writes "
               "signals.mcap (topic /signals), validation.mcap, summary.json (natural frequencies, λ²) and plots.")),
@@ -116,5 +116,4 @@ for _stage in (
 
 def pipeline(config: Any) -> tuple[str, ...]:
     """The stages ``flexid run`` runs for ``config``, in order."""
-    return tuple(s.name for s in STAGES.values() if s.pipeline and (s.when is None or s.when(config))
-                 and not (s.name == "simulate" and _records(config)))  # a recording's run starts with ingest
+    return tuple(s.name for s in STAGES.values() if s.pipeline and (s.when is None or s.when(config)))
