@@ -138,25 +138,19 @@ def _structure(N: float, Ts: float, structure: PIDStructure | None) -> PIDStruct
     return PIDStructure(float(N), float(Ts)) if structure is None else structure
 
 
-def _loop_delta(plant: DeltaPlant, G, N: float, with_reference_state: bool,
-                structure: PIDStructure | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Closed loop in δ (:func:`close_loop` of the δ-plant and the controller's δ form): state
-    ``X = [x_p, x_I, f]`` (+ ``r`` as a constant state, ``δr = 0``, whose column is then Br).
-
-    Returns
-    -------
-    Acl : (P, M, M), Br : (P, M) input matrix of r, Bd : (M,) input matrix of d
+def _loop_delta(plant: DeltaPlant, G, s: PIDStructure, with_reference_state: bool) -> np.ndarray:
+    """Closed loop in δ (:func:`close_loop` of the δ-plant and the controller's δ form), ``Acl`` (P, M, M):
+    state ``X = [x_p, x_I, f]`` (+ ``r`` as a constant state, ``δr = 0``, whose column is then Br).
     """
-    s = _structure(N, plant.Ts, structure)
     ctrl = s.matrices(s.delta_parameters(G), delta=True)
-    Acl, Br, Bd = close_loop(plant.A, plant.B, plant.C, ctrl)
-    if with_reference_state:
-        P, M0, _ = Acl.shape
-        Aug = np.zeros((P, M0 + 1, M0 + 1))
-        Aug[:, :M0, :M0] = Acl
-        Aug[:, :M0, M0] = Br
-        Acl, Br, Bd = Aug, np.pad(Br, ((0, 0), (0, 1))), np.append(Bd, 0.0)
-    return Acl, Br, Bd
+    Acl, Br, _ = close_loop(plant.A, plant.B, plant.C, ctrl)
+    if not with_reference_state:
+        return Acl
+    P, M0, _ = Acl.shape
+    Aug = np.zeros((P, M0 + 1, M0 + 1))
+    Aug[:, :M0, :M0] = Acl
+    Aug[:, :M0, M0] = Br
+    return Aug
 
 
 def loop_templates(plant: DeltaPlant, N: float, structure: PIDStructure | None = None) -> np.ndarray:
@@ -196,7 +190,7 @@ def _loop_eigenvalues(plant: DeltaPlant, kp, ki, kd, N: float, structure: PIDStr
     kp, ki, kd = np.broadcast_arrays(*(np.atleast_1d(np.asarray(g, dtype=float)) for g in (kp, ki, kd)))
     # the poles depend on the feedback path only (eq. 24's, times the notch if any) for both structures
     s = PIDStructure(float(N), plant.Ts, False, None if structure is None else structure.notch)
-    Acl, _, _ = _loop_delta(plant, np.column_stack([kp, ki, kd]), N, with_reference_state=False, structure=s)
+    Acl = _loop_delta(plant, np.column_stack([kp, ki, kd]), s, with_reference_state=False)
     n = plant.order
     P, M, _ = Acl.shape
     lam = np.full((P, M), np.nan + 0j)
@@ -243,7 +237,7 @@ def step_responses_at(a, b, G, N: float, Ts: float, step: int, count: int, refer
     n = plant.order
     s = _structure(N, Ts, structure)
     G = s.gains(G)
-    Acl, _, _ = _loop_delta(plant, G, N, with_reference_state=True, structure=s)
+    Acl = _loop_delta(plant, G, s, with_reference_state=True)
     Es = power_minus_identity(Ts * Acl, step)
     P, M = Es.shape[0], Es.shape[1]
     X = np.zeros((P, count, M))
