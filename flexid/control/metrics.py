@@ -350,9 +350,8 @@ def sensitivity_peak(L: Callable[[np.ndarray], np.ndarray], w: np.ndarray, Lw: n
     refined (:func:`flexid.control.frequency.refined_peak`): the grid alone misses the top of sharp peaks."""
     from flexid.control.frequency import refined_peak
 
-    def S(x):
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            return 1.0 / np.abs(1.0 + L(x))
+    def S(x):  # called inside the errstate below, as refined_peak's searches run
+        return 1.0 / np.abs(1.0 + L(x))
 
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         return refined_peak(S, w, 1.0 / np.abs(1.0 + Lw))
