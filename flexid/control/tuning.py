@@ -413,13 +413,11 @@ def _step_responses(runs, cfg, setup: TuneSetup) -> tuple[dict, np.ndarray]:
     K, Ts, s = setup.K, setup.Ts, setup.structure
     stride = -(-K // cfg.step_points)
     count = -(-K // stride)
-    distinct = {x.tobytes(): x for res in runs.values() for x in res.best_x}
-    cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
-    if distinct:
-        G = np.array(list(distinct.values()))
-        Y, U = step_responses_at(setup.a, setup.b, G, cfg.filter_coefficient, Ts, stride, count, cfg.reference,
-                                 setup.nk, structure=s, shaper=setup.shaper)
-        cache = {key: (Y[i], U[i]) for i, key in enumerate(distinct)}
+    distinct = {x.tobytes(): x for res in runs.values() for x in res.best_x}  # one optimiser and generation at least
+    G = np.array(list(distinct.values()))
+    Y, U = step_responses_at(setup.a, setup.b, G, cfg.filter_coefficient, Ts, stride, count, cfg.reference,
+                             setup.nk, structure=s, shaper=setup.shaper)
+    cache = {key: (Y[i], U[i]) for i, key in enumerate(distinct)}
     steps = {name: [cache[x.tobytes()] for x in res.best_x] for name, res in runs.items()}
     return steps, np.arange(count) * stride * Ts
 
