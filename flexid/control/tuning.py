@@ -275,9 +275,7 @@ def _setup(plant: TuningPlant, cfg, normalization: Normalization | None) -> Tune
         raise ConfigError(f"tune.horizon: {cfg.horizon:g} s is shorter than two samples of the model ({Ts:g} s)")
     notch = design_notch(cfg.notch, plant.modes, Ts) if cfg.notch.enabled else None
     structure = PIDStructure.named(cfg.controller, cfg.filter_coefficient, Ts, notch)
-    names = structure.gain_names
-    lo = np.array([getattr(cfg.bounds, g)[0] for g in names], dtype=float)
-    hi = np.array([getattr(cfg.bounds, g)[1] for g in names], dtype=float)
+    lo, hi = np.array([getattr(cfg.bounds, g) for g in structure.gain_names], dtype=float).T
     u_scale, y_scale = (normalization.u_scale, normalization.y_scale) if normalization is not None else (1.0, 1.0)
     return TuneSetup(a, b, nk, Ts, K, structure, notch, lo, hi, u_scale, y_scale, shaper=tune_shaper(cfg, plant.modes, Ts, K))
 
