@@ -616,9 +616,8 @@ def shaper_text(modes) -> str:
     for m in modes:
         if m.kind in JOINT_SHAPERS:
             if m.kind not in joint:
-                joint[m.kind] = []
                 parts.append(m.kind)
-            joint[m.kind].append(m.frequency_hz)
+            joint.setdefault(m.kind, []).append(m.frequency_hz)
         else:
             parts.append(f"{m.kind.upper()} at {number(m.frequency_hz)} Hz")
     return " × ".join(f"{p.upper()} on {', '.join(number(f) for f in joint[p])} Hz" if p in joint else p for p in parts)
