@@ -587,7 +587,5 @@ def active_design_at(rec: LoopRecord, initial: ControllerDesign, sample: int) ->
 def time_to_adapt(residuals: list[float], first_after: int, before_level: float, factor: float = 1.2) -> int | None:
     """1-based count of the first move after the change (index ``first_after`` on) whose residual is
     within ``factor`` × ``before_level``; None if none is."""
-    for k, r in enumerate(residuals[first_after:], start=1):
-        if np.isfinite(r) and r <= factor * before_level:
-            return k
-    return None
+    return next((k for k, r in enumerate(residuals[first_after:], start=1)
+                 if np.isfinite(r) and r <= factor * before_level), None)
