@@ -308,8 +308,8 @@ def robustness_table(*, beam, variants, hold: int, Ts: float, N: float, controll
             })
             curves[(opt, z, m)] = (resp.t, resp.tip_displacement)
             if shaper is not None:
-                entries[-1], curves[(opt, z, m)] = _shaped_variant(entries[-1], resp, r, shaper, hold, settling_band,
-                                                                   rise_limits)
+                entries[-1], curves[(opt, z, m)] = _shaped_variant(entries[-1], resp, r, dc, shaper, hold,
+                                                                   settling_band, rise_limits)
     return entries, curves
 
 
@@ -344,16 +344,15 @@ def model_robustness_table(*, models: list, nk: int, Ts: float, N: float, contro
     return entries
 
 
-def _shaped_variant(entry: dict, resp, r: np.ndarray, shaper, hold: int, settling_band: float, rise_limits):
-    """A robustness entry of the shaped loop (by superposition), the unshaped one under ``unshaped``."""
+def _shaped_variant(entry: dict, resp, r: np.ndarray, dc: float, shaper, hold: int, settling_band: float, rise_limits):
+    """A robustness entry of the shaped loop (by superposition), the unshaped one under ``unshaped``; ``dc`` the
+    unshaped entry's DC gain (1 for an unstable loop)."""
     r0 = float(r[0])
     step = _fd_run(resp, r)
     shaped = shape_runs({"step": step}, shaper, r0, hold)["step"]
-    stable = entry["stable"]
-    dc = resp.dc_gain if stable and np.isfinite(resp.dc_gain) else 1.0
     info = step_info(resp.t, shaped["y"], final_value=dc * r0, reference=r0, settling_band=settling_band,
                      rise_limits=tuple(rise_limits))
-    out = {**entry, **_step_entry(info, stable),
+    out = {**entry, **_step_entry(info, entry["stable"]),
            "peak_torque": effort(shaped["torque"])["peak"],
            "peak_tip_deflection": effort(shaped["tip_deflection_fine"])["peak"]}
     rs, ru, start = pair_residuals(shaped, step, out["settling_time"], entry["settling_time"])
