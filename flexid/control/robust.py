@@ -383,12 +383,11 @@ class RobustCost:
             return full
         P, K, Ts = G.shape[0], self.K, self.Ts
         cost = COSTS[self.cost]
-        record = self._records()
         pick = lambda key, sl: np.array([r[key][sl] for r in runs])  # noqa: E731
         st, ld = slice(0, P), slice(P, 2 * P)
         finite = pick("finite", st)
         with np.errstate(over="ignore", invalid="ignore"):
-            if record:
+            if self._records():
                 pc = np.asarray(cost.of_error(self.R - pick("y", st), Ts), dtype=float)
             else:
                 pc = np.asarray(cost.from_sums(ErrorSums(pick("sq", st), pick("ab", st), pick("kab", st)), K, Ts, 1.0),
