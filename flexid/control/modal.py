@@ -135,7 +135,6 @@ def modal_plant(A, B, C) -> ModalPlant:
             raise np.linalg.LinAlgError("block-diagonal form does not reproduce A")
         Bz = np.zeros(2 * m)
         Bz[keep] = Bk
-        Cz = C @ T
-        return ModalPlant(pairs, np.zeros((0, 0)), Bz, Cz)
+        return ModalPlant(pairs, np.zeros((0, 0)), Bz, C @ T)
     except np.linalg.LinAlgError:
         return ModalPlant(np.zeros((0, 2, 2)), np.array(A), B.copy(), C.copy())
