@@ -120,8 +120,7 @@ def run(plant: KernelPlant, rows: LoopRows, K: int, record: bool = False) -> dic
     else:
         mp = plant.modal
         loops.run_block(mp.pairs, mp.dense, mp.B, mp.C, *args)
-    res = {f: out[i] for i, f in enumerate(FIELDS)}
-    res.update(last=last, finite=finite)
+    res = dict(zip(FIELDS, out), last=last, finite=finite)
     if record:
         res.update(y=Y, u=U)
     return res
