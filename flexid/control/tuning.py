@@ -275,9 +275,7 @@ def _setup(plant: TuningPlant, cfg, normalization: Normalization | None) -> Tune
         raise ConfigError(f"tune.horizon: {cfg.horizon:g} s is shorter than two samples of the model ({Ts:g} s)")
     notch = design_notch(cfg.notch, plant.modes, Ts) if cfg.notch.enabled else None
     structure = PIDStructure.named(cfg.controller, cfg.filter_coefficient, Ts, notch)
-    names = structure.gain_names
-    lo = np.array([getattr(cfg.bounds, g)[0] for g in names], dtype=float)
-    hi = np.array([getattr(cfg.bounds, g)[1] for g in names], dtype=float)
+    lo, hi = np.array([getattr(cfg.bounds, g) for g in structure.gain_names], dtype=float).T
     u_scale, y_scale = (normalization.u_scale, normalization.y_scale) if normalization is not None else (1.0, 1.0)
     return TuneSetup(a, b, nk, Ts, K, structure, notch, lo, hi, u_scale, y_scale, shaper=tune_shaper(cfg, plant.modes, Ts, K))
 
@@ -413,13 +411,11 @@ def _step_responses(runs, cfg, setup: TuneSetup) -> tuple[dict, np.ndarray]:
     K, Ts, s = setup.K, setup.Ts, setup.structure
     stride = -(-K // cfg.step_points)
     count = -(-K // stride)
-    distinct = {x.tobytes(): x for res in runs.values() for x in res.best_x}
-    cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
-    if distinct:
-        G = np.array(list(distinct.values()))
-        Y, U = step_responses_at(setup.a, setup.b, G, cfg.filter_coefficient, Ts, stride, count, cfg.reference,
-                                 setup.nk, structure=s, shaper=setup.shaper)
-        cache = {key: (Y[i], U[i]) for i, key in enumerate(distinct)}
+    distinct = {x.tobytes(): x for res in runs.values() for x in res.best_x}  # one optimiser and generation at least
+    G = np.array(list(distinct.values()))
+    Y, U = step_responses_at(setup.a, setup.b, G, cfg.filter_coefficient, Ts, stride, count, cfg.reference,
+                             setup.nk, structure=s, shaper=setup.shaper)
+    cache = {key: (Y[i], U[i]) for i, key in enumerate(distinct)}
     steps = {name: [cache[x.tobytes()] for x in res.best_x] for name, res in runs.items()}
     return steps, np.arange(count) * stride * Ts
 
