@@ -393,7 +393,6 @@ class FDModel:
         C[:, :n1] = self.output_matrix
         return DiscreteStateSpace(A=A, B=B, C=C, dt=dt)
 
-
     def _modal_state_space(self) -> DiscreteStateSpace:
         # e_{j+1} = η_{j+1} − η_j = −β η_j + c2 e_j + g τ_j,  η_{j+1} = (1 − β) η_j + c2 e_j + g τ_j,
         # β = ω²Δt²/(1 + ζωΔt) = 1 + c2 − c1 (exactly 0 for the rigid mode, where c2 = 1)

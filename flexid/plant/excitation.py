@@ -190,7 +190,6 @@ def amplitude_spectrum(signal: np.ndarray, time_step: float) -> tuple[np.ndarray
     return np.fft.rfftfreq(len(x), time_step), amp
 
 
-
 class BangBangSettings(Section):
     """Bang-bang hub torque: +amplitude for ``width`` seconds from ``start``, then -amplitude for ``width``."""
 
