@@ -42,14 +42,12 @@ class Section(BaseModel):
     def _yaml_lists_to_tuples(cls, data: Any) -> Any:
         if not isinstance(data, dict):
             return data
-        converted = None
+        tuples = {}
         for name, info in cls.model_fields.items():
             key = info.alias or name
-            value = data.get(key)
-            if isinstance(value, list) and _is_tuple_type(info.annotation):
-                converted = converted if converted is not None else dict(data)
-                converted[key] = tuple(value)
-        return converted if converted is not None else data
+            if isinstance(data.get(key), list) and _is_tuple_type(info.annotation):
+                tuples[key] = tuple(data[key])
+        return {**data, **tuples} if tuples else data
 
 
 #: reasons shared by the optimisers' caps
