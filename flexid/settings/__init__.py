@@ -442,13 +442,8 @@ def annotation_models(annotation: Any) -> list[type[BaseModel]] | None:
     if origin is typing.Annotated:
         return annotation_models(typing.get_args(annotation)[0])
     if origin in (typing.Union, types.UnionType):
-        models: list[type[BaseModel]] = []
-        for arg in typing.get_args(annotation):
-            sub = annotation_models(arg)
-            if sub is None:
-                return None
-            models.extend(sub)
-        return models
+        members = [annotation_models(arg) for arg in typing.get_args(annotation)]
+        return None if None in members else [m for models in members for m in models]
     if origin in (dict, typing.Mapping) or annotation is dict:
         return None
     if isinstance(annotation, type) and issubclass(annotation, BaseModel):
