@@ -648,7 +648,6 @@ __all__ = [
     "IdentifyConfig",
     "SimulateConfig",
     "TuneConfig",
-    "STAGES",
     "IngestConfig",
     "config_model",
     "NAME_PATTERN",
