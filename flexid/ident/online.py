@@ -188,9 +188,8 @@ def modes_with_confidence(a_prime: np.ndarray, P_aa: np.ndarray, noise_variance:
     dz = -powers / np.polyval(dpoly, z)[:, None]
     g = np.imag(dz / z[:, None]) / (2 * np.pi * sample_time)
     var = noise_variance * np.einsum("mi,ij,mj->m", g, P_aa, g)
-    out = [TrackedMode(float(fi), float(zi), float(np.sqrt(max(vi, 0.0)))) for fi, zi, vi in zip(f, zeta, var)]
-    out.sort(key=lambda m: m.frequency_hz)
-    return out
+    modes = [TrackedMode(float(fi), float(zi), float(np.sqrt(max(vi, 0.0)))) for fi, zi, vi in zip(f, zeta, var)]
+    return sorted(modes, key=lambda m: m.frequency_hz)
 
 
 # --------------------------------------------------------------------------- the data prefilter
