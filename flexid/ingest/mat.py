@@ -387,7 +387,7 @@ def _field(path: Path, node, parts: list, i: int, shown: str):
     if isinstance(node, dict) and i and not _fields(node):
         raise DataError(f"{path}: no variable {shown!r} ({base!r} is a struct with no fields)")
     if not isinstance(node, dict) or p not in node:
-        have = ", ".join(k for k in node if not k.startswith("__")) if isinstance(node, dict) else "none (not a struct)"
+        have = ", ".join(_fields(node)) if isinstance(node, dict) else "none (not a struct)"
         raise DataError(f"{path}: no variable {shown!r} (there is: {have})")
     return node[p]
 
@@ -416,7 +416,7 @@ def _column(path: Path, node, parts: list, i: int, shown: str):
             return node
         base = _spell(parts[:i])
         raise DataError(f"{path}: {shown!r}: a struct, not a matrix (its fields: "
-                        f"{', '.join(k for k in node if not k.startswith('__'))}); name a field: {base}.field "
+                        f"{', '.join(_fields(node))}); name a field: {base}.field "
                         f"(a struct is a 1 × 1 struct array: {base}[0] is the struct itself, MATLAB's {base}(1))")
     a = node if _is_sparse(node) else np.atleast_2d(np.asarray(node))
     if p and a.ndim == 2 and min(a.shape) == 1 and max(a.shape) > 1:  # a vector (loaded squeezed: 1 × n here)
@@ -457,7 +457,7 @@ def _vector(path: Path, node, spec: str) -> np.ndarray:
         if not _fields(node):
             raise DataError(f"{path}: variable {spec!r} is a struct with no fields")
         raise DataError(f"{path}: variable {spec!r} is a struct (its fields: "
-                        f"{', '.join(k for k in node if not k.startswith('__'))}); name a field: {spec}.field")
+                        f"{', '.join(_fields(node))}); name a field: {spec}.field")
     if isinstance(node, list) or _is_cells(node):
         raise DataError(f"{path}: variable {spec!r} is {_kind(node)}{_then(node)}{_name_one(node, spec, '.field')}")
     if isinstance(node, str) or isinstance(node, np.ndarray) and node.dtype.kind == "U":  # numpy's cast reads digits
