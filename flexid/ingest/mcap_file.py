@@ -225,7 +225,7 @@ def read_mcap(path: Path, rec) -> RawRecording:
     channels = {name: np.asarray(values[t][name], dtype=np.float64) for t, chans in topics.items() for name, _ in chans}
     topic_of = {name: ch.topic for name, ch in rec.channels.items()}
     common = next(iter(times.values()))
-    shared = all(a.shape == common.shape and np.array_equal(a, common) for a in times.values())
+    shared = all(np.array_equal(a, common) for a in times.values())  # False where the lengths differ
 
     def where(name: str, k: int) -> str:
         if name == "t":
