@@ -35,7 +35,7 @@ class Palette(NamedTuple):
         """The palette of :data:`flexid.optim.OPTIMIZERS` as registered in this process."""
         from flexid.optim import OPTIMIZERS
 
-        return cls(tuple(OPTIMIZERS.names()), {n: o.label for n, o in OPTIMIZERS.items()})
+        return cls(OPTIMIZERS.names(), {n: o.label for n, o in OPTIMIZERS.items()})
 
     def _position(self, name: str) -> int:
         return self.names.index(name) if name in self.names else len(self.names)

@@ -260,8 +260,8 @@ class TuneBase(Section):
 
 def tune_model() -> type[TuneBase]:
     """The ``tune:`` model for the optimisers and costs registered now."""
-    costs = tuple(COSTS.names())
-    names = tuple(OPTIMIZERS.names())
+    costs = COSTS.names()
+    names = OPTIMIZERS.names()
     fields = {
         "cost": (Literal[costs], Field("mse", description=f"cost of the error over the horizon (eq. 25: mse); one of {', '.join(costs)}")),
         "optimizers": (Annotated[list[Literal[names]], distinct("optimizers")], Field(["ga", "pso"], min_length=1, description=f"optimisers to run, any of {', '.join(names)}")),
