@@ -399,9 +399,9 @@ def _element(path: Path, node: list, p: int, shown: str):
         if len(_shape(node)) > 1:
             raise DataError(f"{path}: {shown!r}: row {p} does not exist ({array} is "
                             f"{' × '.join(map(str, _shape(node)))})")
-        what = ("cell", array) if _is_cells(node) else ("element", array)
+        what = "cell" if _is_cells(node) else "element"
         has = f"has {len(node)}" if len(node) else "is empty"
-        raise DataError(f"{path}: {shown!r}: {what[0]} {p} does not exist ({what[1]} {has})")
+        raise DataError(f"{path}: {shown!r}: {what} {p} does not exist ({array} {has})")
     row = node[p]
     if _is_cells(node) and len(_shape(node)) == 2:
         return _Cells(row)  # a row of a 2-D cell array is cells, also one of numbers only ({1, 2; u, y}: c[0])
