@@ -353,12 +353,10 @@ def _true_plant(setup: Setup, payload: float):
 
 
 def _true_checks(setup: Setup, designs_at: list[tuple[float, ControllerDesign]]) -> list[tuple[bool, float]]:
-    cache: dict[float, tuple] = {}
+    plants = {m: _true_plant(setup, m) for m in {m for m, _ in designs_at}}  # each payload's beam once
     out = []
     for m, d in designs_at:
-        if m not in cache:
-            cache[m] = _true_plant(setup, m)
-        plant, w, resp = cache[m]
+        plant, w, resp = plants[m]
         out.append(loop_metrics(plant.A, plant.B, plant.C, resp, w, d))
     return out
 
