@@ -382,10 +382,10 @@ def _report(ctx: StageContext, setup: Setup, fixed, adaptive, rest: dict, table:
                 "ms_running_model": u["ms_model"], "kind": u["kind"]} for u, (ok, ms) in zip(adaptive.updates, checks)]
     change_sample = setup.scenario.beam.change_samples()[0]
     first_after = int(np.searchsorted(setup.starts, change_sample, side="left"))
-    before = [m["residual_tip_deflection"] for m in adaptive_moves[1:first_after]] or \
-        [m["residual_tip_deflection"] for m in adaptive_moves[:first_after]]
+    residuals = [m["residual_tip_deflection"] for m in adaptive_moves]
+    before = residuals[1:first_after] or residuals[:first_after]
     level = float(np.median(before)) if before else float("nan")
-    tta = time_to_adapt([m["residual_tip_deflection"] for m in adaptive_moves], first_after, level)
+    tta = time_to_adapt(residuals, first_after, level)
     report = {
         "scenario": {"manoeuvres": len(setup.targets), "manoeuvre_duration": cfg.manoeuvre_duration,
                      "targets": setup.targets.tolist(), "payload_change": {"time": change_sample * setup.Ts,
@@ -407,8 +407,7 @@ def _report(ctx: StageContext, setup: Setup, fixed, adaptive, rest: dict, table:
         "residual_before_change": level,
         "time_to_adapt_manoeuvres": tta,
         # each move's residual over that level, from the first move after the change (time to adapt: the first ≤ 1.2)
-        "residual_over_before_change": [m["residual_tip_deflection"] / level if level > 0 else None
-                                        for m in adaptive_moves[first_after:]],
+        "residual_over_before_change": [r / level if level > 0 else None for r in residuals[first_after:]],
         "wall_time_s": {"fixed": walls[0], "adaptive": walls[1], "ratio": walls[1] / walls[0] if walls[0] > 0 else None},
         "units": {"residual_tip_deflection": "m (RMS elastic tip deflection from adapt.residual_after s after the move's start)",
                   "overshoot_percent": "% of the move", "settling_time": "s after the move's start (2 % band)",
