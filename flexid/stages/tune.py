@@ -174,9 +174,7 @@ def run(ctx: StageContext) -> None:
     beam = BeamSource.from_summary(ctx.read_document("simulate", "summary")) if "fd" in cfg.plants else None
     outcome = tune_controller(plant, cfg, ctx.config.seed, normalization=model.normalization, beam=beam,
                               progress=ctx.progress)
-    result = outcome.result
-    Ts, K = plant.sample_time, result["samples"]
-    names = PIDStructure.named(cfg.controller, cfg.filter_coefficient, Ts).gain_names
+    names = PIDStructure.named(cfg.controller, cfg.filter_coefficient, plant.sample_time).gain_names
     for w in outcome.warnings:  # every one, also under --quiet (docs/contract.md §1)
         ctx.warn(w)
     with ctx.output("tune", [model_path]) as out:
@@ -185,8 +183,8 @@ def run(ctx: StageContext) -> None:
             m = ctx.mcap(f, "tune", CompressionType.ZSTD)  # its /step messages repeat each other: 1 MB where lz4 wrote 14
             _write_history(m, outcome, names)
             m.finish()
-        out.write_document("result", built("tune", "result", json_safe(result)))
-    _echo(ctx, cfg, plant, outcome, names, K)
+        out.write_document("result", built("tune", "result", json_safe(outcome.result)))
+    _echo(ctx, cfg, plant, outcome, names)
 
 
 def _figures(plots, out, cfg, model: Model, outcome, names) -> None:
@@ -230,9 +228,9 @@ def _write_history(m, outcome, names) -> None:
         ), units=STEP_UNITS)
 
 
-def _echo(ctx: StageContext, cfg, plant: TuningPlant, outcome, names, K: int) -> None:
+def _echo(ctx: StageContext, cfg, plant: TuningPlant, outcome, names) -> None:
     result, results, Ts = outcome.result, outcome.runs, plant.sample_time
-    ctx.echo(f"tune: order-{plant.order} ARX model, Ts = {Ts:g} s, horizon {K} samples, cost {cfg.cost}, "
+    ctx.echo(f"tune: order-{plant.order} ARX model, Ts = {Ts:g} s, horizon {result['samples']} samples, cost {cfg.cost}, "
              f"controller {cfg.controller}" + ("" if cfg.paper_path else f", {len(result['plants'])} tuning plants")
              + (f", notch at {result['notch']['frequency_hz']:.4g} Hz" if result.get("notch") else "")
              + (f", shaper {'×'.join(m['kind'].upper() for m in result['shaper']['modes'])} "
