@@ -69,8 +69,7 @@ def _loops(report: Report, controller) -> list[tuple[str, Any]]:
     return [(plant, getattr(controller, plant)) for plant in report.plants if getattr(controller, plant) is not None]
 
 
-def _table(header: Iterable[str], rows: Iterable[Iterable[Any]]) -> str:
-    header = list(header)
+def _table(header: list[str], rows: Iterable[Iterable[Any]]) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
     return "\n".join(lines + ["| " + " | ".join(str(c) for c in row) + " |" for row in rows])
 
