@@ -271,9 +271,8 @@ def _tuned_costs(ctl: dict, result: Result) -> list[str]:
         vals = list(tuned.values())
         same = all(math.isfinite(v) for v in vals) and max(vals) - min(vals) <= 1e-3 * max(abs(min(vals)), 1e-300)
         listed = ", ".join(f"{fmt(v if math.isfinite(v) else None)} ({o.upper()})" for o, v in tuned.items())
-        feas = {o: tuned_controllers[o].feasible if o in tuned_controllers else None for o in ctl}
         unstable = [o for o in ctl if o in tuned_controllers and tuned_controllers[o].stable is False]
-        infeasible = [o for o, f in feas.items() if f is False and o not in unstable]
+        infeasible = [o for o in ctl if o in tuned_controllers and tuned_controllers[o].feasible is False and o not in unstable]
         ended = ", ".join(o.upper() for o in infeasible) + " ended infeasible (its value ranks the least violation, not the cost)"
         if unstable:
             out.append(
