@@ -240,10 +240,8 @@ def _against_the_paper(ctl: dict, result: Result) -> list[str]:
         step = f"{_rise(m)} and overshoot {fmt(os_)} %" if m.stable else "diverges"
         s = (f"- **{opt.upper()}** on the model: {step} against the paper's "
              f"{p['rise_time']} s and {p['overshoot_percent']} %")
-        if math.isfinite(rt) and rt > 0:
-            s += f" ({fmt(p['rise_time'] / rt, 2)}× {'faster' if rt < p['rise_time'] else 'slower'} than the paper). "
-        else:
-            s += ". "
+        s += (f" ({fmt(p['rise_time'] / rt, 2)}× {'faster' if rt < p['rise_time'] else 'slower'} than the paper). "
+              if math.isfinite(rt) and rt > 0 else ". ")
         if at_upper or at_lower:
             names = ", ".join(k.capitalize() for k in at_upper + at_lower)
             s += (f"{names} sit{'s' if len(at_upper + at_lower) == 1 else ''} on the search box "
