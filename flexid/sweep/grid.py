@@ -174,8 +174,7 @@ def point_ids(points: list[dict]) -> list[str]:
 
 def expand(grid: dict) -> list[dict]:
     """Every combination of the grid's values, the last key varying fastest."""
-    keys = list(grid)
-    return [dict(zip(keys, combo)) for combo in itertools.product(*(grid[k] for k in keys))]
+    return [dict(zip(grid, combo)) for combo in itertools.product(*grid.values())]
 
 
 def _check_grid(grid: Any, source: str) -> dict:
