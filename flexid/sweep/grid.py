@@ -248,8 +248,7 @@ def load_sweep(path: str | Path) -> Sweep:
     the point carries the message (:attr:`Point.error`) and fails alone.
     """
     path = Path(path)
-    text = read_text_file(path, "sweep file")
-    doc = parse_yaml(text, str(path))
+    doc = parse_yaml(read_text_file(path, "sweep file"), str(path))
     if not isinstance(doc, dict):
         raise ConfigError(f"{path}: a sweep file is a mapping with keys {', '.join(SWEEP_KEYS)}")
     unknown = [k for k in doc if k not in SWEEP_KEYS]
@@ -295,6 +294,5 @@ def load_sweep(path: str | Path) -> Sweep:
     if cross and base_data.get("ingest") is not None:
         raise ConfigError(f"{path}: cross_evaluate: true needs each point's FD beam (simulate), but {where} ingests a "
                           f"recording (no FD beam); remove cross_evaluate, or sweep a simulate config")
-    points = point_configs(base_data, grid, where, path.parent)
     return Sweep(path=path, name=name, base=base, overrides=overrides, grid=grid, cross_evaluate=cross,
-                 points=tuple(points))
+                 points=tuple(point_configs(base_data, grid, where, path.parent)))
