@@ -104,8 +104,7 @@ def to_csv(rows: list[Mapping], cols: list[str]) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(cols)
-    for r in rows:
-        w.writerow([_csv_cell(r.get(c)) for c in cols])
+    w.writerows([_csv_cell(r.get(c)) for c in cols] for r in rows)
     return buf.getvalue()
 
 
