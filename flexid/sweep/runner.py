@@ -538,14 +538,13 @@ def _plots(root: Path, sweep: Sweep, rows: list[dict], cross: list[dict] | None)
     from flexid.plots import sweep as plots
 
     out: list[str] = []
-    folder = root / "plots"
 
     def save(name: str, fig) -> None:
         if fig is None:
             return
         buf = io.BytesIO()
         fig.savefig(buf, format="png")
-        atomic_write_bytes(folder / name, buf.getvalue())
+        atomic_write_bytes(root / "plots" / name, buf.getvalue())
         out.append(name)
 
     ok = agg.as_samples([r for r in rows if r["status"] == "ok"])  # an unstable loop's metrics are not drawn
