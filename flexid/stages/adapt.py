@@ -272,9 +272,8 @@ def _adaptation(ctx: StageContext, setup: Setup, sched: GainSchedule | None) -> 
         pre = butterworth_lowpass(pf.order, pf.cutoff_hz, setup.Ts)
         if pf.highpass_hz is not None:
             pre = np.vstack([pre, butterworth_highpass(2, pf.highpass_hz, setup.Ts)])
-    p = setup.theta0.size
     return Adaptation(
-        setup.structure, setup.theta0, cfg.initial_covariance * np.eye(p), cfg.forgetting_factor,
+        setup.structure, setup.theta0, cfg.initial_covariance * np.eye(setup.theta0.size), cfg.forgetting_factor,
         cfg.max_covariance if cfg.max_covariance is not None else np.inf, cfg.mode_every, cfg.confidence,
         cfg.shift_threshold, float(limit), sched, min_interval=int(round(cfg.min_interval / setup.Ts)),
         prefilter=pre, update=cfg.update, retune=_retuner(ctx, setup) if cfg.update != "schedule" else None,
