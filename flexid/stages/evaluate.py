@@ -87,8 +87,7 @@ def _loops(ctx: StageContext, result, model) -> Loops:
     if (why := result.missing(ctx.config.tune.optimizers)) is not None:
         raise UpstreamError(f"{rpath}: {why}", tcmd)
     controller = result.controller
-    gain_names = CONTROLLERS.get(controller)
-    if gain_names is None:
+    if (gain_names := CONTROLLERS.get(controller)) is None:
         raise UpstreamError(f"{rpath}: unknown controller {controller!r} (allowed: {', '.join(CONTROLLERS)})", tcmd)
     shaper = grid_shaper_from_document(result.shaper) if result.shaper is not None else None
     return Loops(
