@@ -272,9 +272,8 @@ def _adaptation(ctx: StageContext, setup: Setup, sched: GainSchedule | None) -> 
         pre = butterworth_lowpass(pf.order, pf.cutoff_hz, setup.Ts)
         if pf.highpass_hz is not None:
             pre = np.vstack([pre, butterworth_highpass(2, pf.highpass_hz, setup.Ts)])
-    p = setup.theta0.size
     return Adaptation(
-        setup.structure, setup.theta0, cfg.initial_covariance * np.eye(p), cfg.forgetting_factor,
+        setup.structure, setup.theta0, cfg.initial_covariance * np.eye(setup.theta0.size), cfg.forgetting_factor,
         cfg.max_covariance if cfg.max_covariance is not None else np.inf, cfg.mode_every, cfg.confidence,
         cfg.shift_threshold, float(limit), sched, min_interval=int(round(cfg.min_interval / setup.Ts)),
         prefilter=pre, update=cfg.update, retune=_retuner(ctx, setup) if cfg.update != "schedule" else None,
@@ -353,12 +352,10 @@ def _true_plant(setup: Setup, payload: float):
 
 
 def _true_checks(setup: Setup, designs_at: list[tuple[float, ControllerDesign]]) -> list[tuple[bool, float]]:
-    cache: dict[float, tuple] = {}
+    plants = {m: _true_plant(setup, m) for m in {m for m, _ in designs_at}}  # each payload's beam once
     out = []
     for m, d in designs_at:
-        if m not in cache:
-            cache[m] = _true_plant(setup, m)
-        plant, w, resp = cache[m]
+        plant, w, resp = plants[m]
         out.append(loop_metrics(plant.A, plant.B, plant.C, resp, w, d))
     return out
 
@@ -384,10 +381,10 @@ def _report(ctx: StageContext, setup: Setup, fixed, adaptive, rest: dict, table:
                 "ms_running_model": u["ms_model"], "kind": u["kind"]} for u, (ok, ms) in zip(adaptive.updates, checks)]
     change_sample = setup.scenario.beam.change_samples()[0]
     first_after = int(np.searchsorted(setup.starts, change_sample, side="left"))
-    before = [m["residual_tip_deflection"] for m in adaptive_moves[1:first_after]] or \
-        [m["residual_tip_deflection"] for m in adaptive_moves[:first_after]]
+    residuals = [m["residual_tip_deflection"] for m in adaptive_moves]
+    before = residuals[1:first_after] or residuals[:first_after]
     level = float(np.median(before)) if before else float("nan")
-    tta = time_to_adapt([m["residual_tip_deflection"] for m in adaptive_moves], first_after, level)
+    tta = time_to_adapt(residuals, first_after, level)
     report = {
         "scenario": {"manoeuvres": len(setup.targets), "manoeuvre_duration": cfg.manoeuvre_duration,
                      "targets": setup.targets.tolist(), "payload_change": {"time": change_sample * setup.Ts,
@@ -409,8 +406,7 @@ def _report(ctx: StageContext, setup: Setup, fixed, adaptive, rest: dict, table:
         "residual_before_change": level,
         "time_to_adapt_manoeuvres": tta,
         # each move's residual over that level, from the first move after the change (time to adapt: the first ≤ 1.2)
-        "residual_over_before_change": [m["residual_tip_deflection"] / level if level > 0 else None
-                                        for m in adaptive_moves[first_after:]],
+        "residual_over_before_change": [r / level if level > 0 else None for r in residuals[first_after:]],
         "wall_time_s": {"fixed": walls[0], "adaptive": walls[1], "ratio": walls[1] / walls[0] if walls[0] > 0 else None},
         "units": {"residual_tip_deflection": "m (RMS elastic tip deflection from adapt.residual_after s after the move's start)",
                   "overshoot_percent": "% of the move", "settling_time": "s after the move's start (2 % band)",

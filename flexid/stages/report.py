@@ -69,8 +69,7 @@ def _loops(report: Report, controller) -> list[tuple[str, Any]]:
     return [(plant, getattr(controller, plant)) for plant in report.plants if getattr(controller, plant) is not None]
 
 
-def _table(header: Iterable[str], rows: Iterable[Iterable[Any]]) -> str:
-    header = list(header)
+def _table(header: list[str], rows: Iterable[Iterable[Any]]) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
     return "\n".join(lines + ["| " + " | ".join(str(c) for c in row) + " |" for row in rows])
 
@@ -241,10 +240,8 @@ def _against_the_paper(ctl: dict, result: Result) -> list[str]:
         step = f"{_rise(m)} and overshoot {fmt(os_)} %" if m.stable else "diverges"
         s = (f"- **{opt.upper()}** on the model: {step} against the paper's "
              f"{p['rise_time']} s and {p['overshoot_percent']} %")
-        if math.isfinite(rt) and rt > 0:
-            s += f" ({fmt(p['rise_time'] / rt, 2)}× {'faster' if rt < p['rise_time'] else 'slower'} than the paper). "
-        else:
-            s += ". "
+        s += (f" ({fmt(p['rise_time'] / rt, 2)}× {'faster' if rt < p['rise_time'] else 'slower'} than the paper). "
+              if math.isfinite(rt) and rt > 0 else ". ")
         if at_upper or at_lower:
             names = ", ".join(k.capitalize() for k in at_upper + at_lower)
             s += (f"{names} sit{'s' if len(at_upper + at_lower) == 1 else ''} on the search box "
@@ -272,9 +269,8 @@ def _tuned_costs(ctl: dict, result: Result) -> list[str]:
         vals = list(tuned.values())
         same = all(math.isfinite(v) for v in vals) and max(vals) - min(vals) <= 1e-3 * max(abs(min(vals)), 1e-300)
         listed = ", ".join(f"{fmt(v if math.isfinite(v) else None)} ({o.upper()})" for o, v in tuned.items())
-        feas = {o: tuned_controllers[o].feasible if o in tuned_controllers else None for o in ctl}
         unstable = [o for o in ctl if o in tuned_controllers and tuned_controllers[o].stable is False]
-        infeasible = [o for o, f in feas.items() if f is False and o not in unstable]
+        infeasible = [o for o in ctl if o in tuned_controllers and tuned_controllers[o].feasible is False and o not in unstable]
         ended = ", ".join(o.upper() for o in infeasible) + " ended infeasible (its value ranks the least violation, not the cost)"
         if unstable:
             out.append(
