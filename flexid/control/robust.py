@@ -416,13 +416,6 @@ class RobustCost:
         return COSTS[self.cost].from_sums is None
 
     # -- stability --------------------------------------------------------------------------
-    def spectral_radius(self, G, which: np.ndarray) -> np.ndarray:
-        """Largest closed-loop pole modulus per plant and candidate (nplants, P); ``nan`` where ``which`` is False."""
-        G = self.structure.gains(G)
-        rho = np.full((len(self.plants), G.shape[0]), np.nan)
-        self._tasks.map(operator.call, self._radius_jobs(G, which, rho))
-        return rho
-
     def _radius_jobs(self, G, which: np.ndarray, rho: np.ndarray) -> list:
         """One job per plant with loops to decide: the closed loops' eigenvalues of the candidates
         ``which[i]`` (``which`` of bool, nplants × P), their largest modulus written into ``rho[i]``."""
@@ -536,7 +529,7 @@ class RobustCost:
         finite = resp["finite"] | ~simulate[None, :]
         late = nyquist & ~finite & ~eig  # certified, but the response is not finite: ask the eigenvalues
         if late.any():
-            rho = np.where(late, self.spectral_radius(G, which=late), rho)
+            self._tasks.map(operator.call, self._radius_jobs(G, late, rho))  # rho is nan there until then
             eig = eig | late
         certified = nyquist & finite & ~late
         stable = finite & (certified | (eig & (rho < 1.0)))
