@@ -242,15 +242,6 @@ class PIDStructure:
         th[:, -1] = G[:, 1] * self.Ts
         return th
 
-    def _split(self, theta: np.ndarray):
-        theta = np.atleast_2d(theta)
-        if self.two_dof:
-            dr, dy, kd, ki = theta.T
-        else:
-            dr, kd, ki = theta.T
-            dy = dr
-        return dr, dy, kd, ki
-
     def matrices(self, theta, delta: bool) -> ControllerMatrices:
         """The controller for parameters ``θ`` (P, ·): in δ (``delta``), state ``[x_I, f]`` (module docstring); else
         in the shift operator, state ``[ξ, η] = [x_I, f/(N Ts)]``, for z-parameters ``θ``.
@@ -260,7 +251,12 @@ class PIDStructure:
         (δ) or ``Kd N² Ts, Ki Ts`` (shift); the integrator's diagonal is 0 or 1, the filter's −N or p, its
         inputs ``N (c r − y)`` or ``c r − y``.
         """
-        dr, dy, kd, ki = self._split(theta)
+        theta = np.atleast_2d(theta)
+        if self.two_dof:
+            dr, dy, kd, ki = theta.T
+        else:
+            dr, kd, ki = theta.T
+            dy = dr
         P, c = dr.size, 0.0 if self.two_dof else 1.0
         a_int, a_filter, f = (0.0, -self.N, self.N) if delta else (1.0, self.pole, 1.0)
         A = np.zeros((P, 2, 2))
