@@ -388,7 +388,6 @@ def build_fd_loop(A: np.ndarray, B: np.ndarray, C: np.ndarray, *, fd_time_step: 
     -------
     AugmentedLoop
     """
-    A = np.asarray(A, dtype=float)
     C = np.atleast_2d(np.asarray(C, dtype=float))
     if not (u_scale > 0 and y_scale > 0):
         raise ValueError(f"u_scale and y_scale must be > 0, got {u_scale}, {y_scale}")
