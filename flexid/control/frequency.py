@@ -174,12 +174,10 @@ def _outside(A: np.ndarray, delta: float) -> int:
 def _refine_numpy(plant, structure, G, cand, lo, hi) -> np.ndarray:
     """The refinement for a plant kept dense: least ``|1 + C_fb G|²`` in each bracket, candidate ``cand_b``
     (:func:`_golden_max` of its negative, numpy, to :data:`REFINE_RTOL` as the compiled search)."""
-    Gf = plant.frequency_response
-
     def neg_f2(w):
         z = np.exp(1j * w * structure.Ts)
         cf = np.array([structure.feedback_response(G[ci:ci + 1], z[j:j + 1])[0, 0] for j, ci in enumerate(cand)])
-        return -np.abs(1.0 + cf * Gf(z)) ** 2
+        return -np.abs(1.0 + cf * plant.frequency_response(z)) ** 2
 
     return -np.maximum(*_golden_max(neg_f2, lo, hi, REFINE_RTOL))
 
