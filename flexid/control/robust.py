@@ -60,7 +60,7 @@ class LoopPlant:
     Attributes
     ----------
     name : str
-        ``model`` or ``fd:ζ=…,payload=…``.
+        ``model``, ``fd:damping_ratio=…,payload_mass=…`` (:func:`fd_plant`), ``model_sample:…`` or ``model_modes:…``.
     A, B, C : ndarray
         ``x⁺ = A x + B v``, ``y = C x`` at the controller sample time.
     u_scale : float

@@ -139,7 +139,7 @@ def _lifted_error_sums(
 
 
 class StepCost:
-    """Exact, batched cost of the closed-loop step error on one plant (the GA/PSO objective).
+    """Exact, batched cost of the closed-loop step error on one plant (the optimisers' objective on the paper path).
 
     Parameters
     ----------

@@ -27,7 +27,7 @@ def unstable_from(f: Objective) -> float:
 
 @dataclass
 class OptimResult:
-    """Outcome of a GA or PSO run.
+    """Outcome of an optimiser's run (GA, PSO, DE or one registered from outside).
 
     Attributes
     ----------
