@@ -353,8 +353,7 @@ def _check_dialect(root, plain: set[int]) -> None:
                 walk(key, path)
                 walk(value, path)
 
-    if root is not None:
-        walk(root, "")
+    walk(root, "")
 
 
 def _check_expanded_size(root) -> None:
@@ -363,8 +362,6 @@ def _check_expanded_size(root) -> None:
     An alias is a reference to an anchored node, so the composed graph stays small; the size
     after expansion is computed on the graph with one memoised count per node (depth ≤ MAX_DEPTH).
     """
-    if root is None:
-        return
     sizes: dict[int, int] = {}
 
     def size(node) -> int:
