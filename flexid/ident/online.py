@@ -59,18 +59,15 @@ class OnlineRls:
     max_covariance : float
         p_max: the prior information is ``R∞ = I/p_max``, which bounds P by ``p_max/(1 − λ^t)``;
         ``inf``: plain exponential forgetting (R∞ = 0).
-    noise_variance : float
-        Initial σ² of the equation error (a running mean of the normalised a-priori residuals).
     """
 
-    def __init__(self, theta, P, forgetting_factor: float = 1.0, max_covariance: float = np.inf,
-                 noise_variance: float = 0.0):
+    def __init__(self, theta, P, forgetting_factor: float = 1.0, max_covariance: float = np.inf):
         self.theta = np.array(theta, dtype=float)
         P = np.array(P, dtype=float)
         lam = float(forgetting_factor)
         self.forgetting_factor = lam
         self.max_covariance = float(max_covariance)
-        self.noise_variance = float(noise_variance)
+        self.noise_variance = 0.0  # σ² of the equation error: the first block sets it (update_block)
         self.samples = 0
         self.P = 0.5 * (P + P.T)
         self._R = None  # R = P⁻¹ as the last block left it (None: take it from P)
