@@ -8,8 +8,6 @@ for a config (:mod:`flexid.settings`) and an artifact (:mod:`flexid.store.docume
 
 from __future__ import annotations
 
-from typing import Any
-
 
 class UserError(Exception):
     """An error caused by the user's input; the message says what to do about it."""
@@ -58,10 +56,6 @@ _KINDS = {"int_type": "an integer", "int_from_float": "an integer", "float_type"
           "model_type": "a mapping", "model_attributes_type": "a mapping", "none_required": "null"}
 
 
-def _number(v: Any) -> str:
-    return f"{v:g}" if isinstance(v, float) else str(v)
-
-
 def requirement(err: dict, mapping: str = "a mapping") -> str:
     """What the value of a pydantic error ``err`` must be, as a phrase after "must be" (no pydantic vocabulary).
 
@@ -69,7 +63,7 @@ def requirement(err: dict, mapping: str = "a mapping") -> str:
     """
     kind, ctx = err["type"], err.get("ctx") or {}
     if kind in _LIMITS:
-        return _LIMITS[kind].format(**{k: _number(v) for k, v in ctx.items()})
+        return _LIMITS[kind].format(**{k: f"{v:g}" if isinstance(v, float) else str(v) for k, v in ctx.items()})
     if kind in _KINDS:
         return mapping if _KINDS[kind] == "a mapping" else _KINDS[kind]
     if kind == "literal_error":
