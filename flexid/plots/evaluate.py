@@ -29,11 +29,6 @@ CUT = 3.0
 Curve = tuple[np.ndarray, np.ndarray]
 
 
-def _finite(y: np.ndarray) -> np.ndarray:
-    y = np.asarray(y, dtype=float)
-    return np.where(np.isfinite(y), y, np.nan)
-
-
 def _cut_index(y: np.ndarray, limit: float | None) -> int | None:
     """Index of the first sample beyond ``±limit`` (or non-finite), None if there is none."""
     if limit is None:
@@ -53,7 +48,8 @@ def _lines(ax, curves: Mapping[tuple[str, str], Curve], palette: style.Palette |
     ends = []
     for (opt, plant), (t, y) in curves.items():
         t = np.asarray(t, dtype=float)
-        y = _finite(y)
+        y = np.asarray(y, dtype=float)
+        y = np.where(np.isfinite(y), y, np.nan)
         cut = False
         if cut_times is not None and (opt, plant) in cut_times:
             n = int(np.searchsorted(t, cut_times[(opt, plant)], side="right"))
