@@ -22,8 +22,7 @@ def _short(labels: Sequence[str]) -> tuple[list[str], str]:
     parts = [[kv.split("=", 1) for kv in lab.split(",")] if lab else [] for lab in labels]
     keys = {tuple(k for k, *_ in p) for p in parts}
     if len(keys) == 1 and all(len(kv) == 2 for p in parts for kv in p):
-        names = next(iter(keys))
-        return [", ".join(v for _, v in p) for p in parts], ", ".join(names)
+        return [", ".join(v for _, v in p) for p in parts], ", ".join(next(iter(keys)))
     return list(labels), ""
 
 
