@@ -49,8 +49,7 @@ class GainBounds(Section):
 
     @model_validator(mode="after")
     def _ordered(self) -> "GainBounds":
-        for name in ("kp", "ki", "kd", "b"):
-            lo, hi = getattr(self, name)
+        for name, (lo, hi) in self:  # a model iterates over its (field, value) pairs
             if not lo < hi:
                 raise ValueError(f"{name} bounds must be [low, high] with low < high, got [{lo}, {hi}]")
         return self
