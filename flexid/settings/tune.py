@@ -83,8 +83,7 @@ class Constraints(Section):
 
     def limits(self) -> dict[str, float]:
         """The set limits by key (the fields are plain numbers: no serializer needed to list them)."""
-        values = {k: getattr(self, k) for k in type(self).model_fields}
-        return {k: float(v) for k, v in values.items() if v is not None}
+        return {k: float(v) for k, v in self if v is not None}
 
 
 class Variants(Section):
