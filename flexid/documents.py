@@ -311,7 +311,7 @@ class Result(Arx):
 
     def controllers(self) -> dict[str, Controller]:
         """Optimiser -> its tuned controller, in the document's order."""
-        return {name: getattr(self, name) for name in type(self).model_fields if isinstance(getattr(self, name), Controller)}
+        return {name: value for name, value in self if isinstance(value, Controller)}
 
     def missing(self, optimizers) -> str | None:
         """What is wrong when an optimiser of ``optimizers`` (the config's ``tune.optimizers``, which wrote this
