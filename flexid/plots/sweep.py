@@ -104,7 +104,7 @@ def metrics_against(rows: Sequence[Mapping], optimizers: Sequence[str], key: str
         return None
     fig, axes = figure((FIGSIZE[0], 2.4 * len(AGAINST)), len(AGAINST), 1, sharex=True)
     for ax, (suffix, label) in zip(axes, AGAINST.items()):
-        for i, opt in enumerate(optimizers):
+        for opt in optimizers:
             med, lo, hi, xv = [], [], [], []
             for x in xs:
                 v = _finite(r.get(f"{opt}.{suffix}") for r in rows if r.get(key) == x)
