@@ -174,7 +174,7 @@ def expand_integrators(a_prime: np.ndarray, integrators: int) -> np.ndarray:
 
 def difference(y: np.ndarray, integrators: int) -> np.ndarray:
     """Δ^d y = (1 − q⁻¹)^d y for t = d..N−1 (the first d samples have no complete past and are dropped)."""
-    return np.diff(np.asarray(y, dtype=float), n=int(integrators)) if integrators else np.asarray(y, dtype=float)
+    return np.diff(np.asarray(y, dtype=float), n=int(integrators))  # n = 0: y itself
 
 
 def modal_frequencies(poles: np.ndarray, sample_time: float, imag_tol: float = 1e-10) -> tuple[np.ndarray, np.ndarray]:
