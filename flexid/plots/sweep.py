@@ -22,8 +22,7 @@ def _short(labels: Sequence[str]) -> tuple[list[str], str]:
     parts = [[kv.split("=", 1) for kv in lab.split(",")] if lab else [] for lab in labels]
     keys = {tuple(k for k, *_ in p) for p in parts}
     if len(keys) == 1 and all(len(kv) == 2 for p in parts for kv in p):
-        names = next(iter(keys))
-        return [", ".join(v for _, v in p) for p in parts], ", ".join(names)
+        return [", ".join(v for _, v in p) for p in parts], ", ".join(next(iter(keys)))
     return list(labels), ""
 
 
@@ -105,7 +104,7 @@ def metrics_against(rows: Sequence[Mapping], optimizers: Sequence[str], key: str
         return None
     fig, axes = figure((FIGSIZE[0], 2.4 * len(AGAINST)), len(AGAINST), 1, sharex=True)
     for ax, (suffix, label) in zip(axes, AGAINST.items()):
-        for i, opt in enumerate(optimizers):
+        for opt in optimizers:
             med, lo, hi, xv = [], [], [], []
             for x in xs:
                 v = _finite(r.get(f"{opt}.{suffix}") for r in rows if r.get(key) == x)

@@ -49,8 +49,7 @@ class GainBounds(Section):
 
     @model_validator(mode="after")
     def _ordered(self) -> "GainBounds":
-        for name in ("kp", "ki", "kd", "b"):
-            lo, hi = getattr(self, name)
+        for name, (lo, hi) in self:  # a model iterates over its (field, value) pairs
             if not lo < hi:
                 raise ValueError(f"{name} bounds must be [low, high] with low < high, got [{lo}, {hi}]")
         return self
@@ -84,8 +83,7 @@ class Constraints(Section):
 
     def limits(self) -> dict[str, float]:
         """The set limits by key (the fields are plain numbers: no serializer needed to list them)."""
-        values = {k: getattr(self, k) for k in type(self).model_fields}
-        return {k: float(v) for k, v in values.items() if v is not None}
+        return {k: float(v) for k, v in self if v is not None}
 
 
 class Variants(Section):
