@@ -389,8 +389,6 @@ def run(ctx: StageContext) -> None:
 
 def _model_robustness(cfg, L: Loops, r, result) -> list:
     """Every controller on tune's ``uncertainty_models`` (the same models): report.json's ``model_robustness``."""
-    if not result.uncertainty_models:
-        return []
     return model_robustness_table(
         models=[m.model_dump() for m in result.uncertainty_models], nk=L.nk, Ts=L.Ts, N=L.N, controller=L.controller,
         gains=L.gains, r=r, u_scale=L.u_scale, settling_band=cfg.settling_band, rise_limits=cfg.rise_limits,
