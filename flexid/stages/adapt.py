@@ -293,10 +293,9 @@ def _retuner(ctx: StageContext, setup: Setup):
     hi = np.array([getattr(tcfg.bounds, g)[1] for g in names])
     settings = type(tcfg.de).model_validate({**tcfg.de.model_dump(), "population": cfg.retune.population,
                                              "generations": cfg.retune.generations})
-    s = setup.structure
 
     def retune(theta, f, design):
-        plant = RunningModelPlant.of(theta, s, setup.Ts, setup.u_scale)
+        plant = RunningModelPlant.of(theta, setup.structure, setup.Ts, setup.u_scale)
         cand = design.retuned(f, design.gains)
         ld = tcfg.load_disturbance
         K = int(round(tcfg.horizon / setup.Ts))
