@@ -383,7 +383,6 @@ def _report(ctx: StageContext, setup: Setup, fixed, adaptive, rest: dict, table:
     residuals = [m["residual_tip_deflection"] for m in adaptive_moves]
     before = residuals[1:first_after] or residuals[:first_after]
     level = float(np.median(before)) if before else float("nan")
-    tta = time_to_adapt(residuals, first_after, level)
     report = {
         "scenario": {"manoeuvres": len(setup.targets), "manoeuvre_duration": cfg.manoeuvre_duration,
                      "targets": setup.targets.tolist(), "payload_change": {"time": change_sample * setup.Ts,
@@ -403,7 +402,7 @@ def _report(ctx: StageContext, setup: Setup, fixed, adaptive, rest: dict, table:
                      "forgetting_factor": cfg.forgetting_factor, "update": cfg.update},
         "gain_schedule": table,
         "residual_before_change": level,
-        "time_to_adapt_manoeuvres": tta,
+        "time_to_adapt_manoeuvres": time_to_adapt(residuals, first_after, level),
         # each move's residual over that level, from the first move after the change (time to adapt: the first ≤ 1.2)
         "residual_over_before_change": [r / level if level > 0 else None for r in residuals[first_after:]],
         "wall_time_s": {"fixed": walls[0], "adaptive": walls[1], "ratio": walls[1] / walls[0] if walls[0] > 0 else None},
