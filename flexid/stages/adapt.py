@@ -173,8 +173,7 @@ def _setup(ctx: StageContext, model: Model, result: Result, summary: Summary) ->
              else ctx.config.simulate.output_noise_std / np.sqrt(hold))
     noise = sigma * rng.standard_normal(K)
     dither = cfg.dither * np.sign(rng.standard_normal(K)) if cfg.dither > 0 else None
-    t = np.arange(K) * Ts
-    load = np.where(t >= cfg.load.start, cfg.load.amplitude, 0.0)
+    load = np.where(np.arange(K) * Ts >= cfg.load.start, cfg.load.amplitude, 0.0)
     sc = Scenario(r, load, noise, beam, u_scale, y_scale, dither)
     return Setup(src, hold, Ts, u_scale, y_scale, structure, theta0, design0, g.feasible is not False, targets, starts, sc)
 
