@@ -358,9 +358,9 @@ def _true_checks(setup: Setup, designs_at: list[tuple[float, ControllerDesign]])
     return out
 
 
-def _per_move(setup: Setup, rec, cfg, band: float, initial: ControllerDesign) -> list[dict]:
+def _per_move(setup: Setup, rec, cfg, band: float) -> list[dict]:
     moves = manoeuvre_metrics(rec, setup.starts, setup.targets, setup.y_scale, cfg.residual_after, band)
-    designs = [(float(rec.payload_mass[min(s, rec.t.size - 1)]), active_design_at(rec, initial, int(s)))
+    designs = [(float(rec.payload_mass[min(s, rec.t.size - 1)]), active_design_at(rec, setup.design0, int(s)))
                for s in setup.starts]
     for mv, (m, d), (ok, ms) in zip(moves, designs, _true_checks(setup, designs)):
         mv.update(controller=d.as_dict(), payload_mass=m, stable_on_true_plant=ok, ms_true_plant=ms)
@@ -370,8 +370,8 @@ def _per_move(setup: Setup, rec, cfg, band: float, initial: ControllerDesign) ->
 def _report(ctx: StageContext, setup: Setup, fixed, adaptive, rest: dict, table: list[dict], walls) -> dict:
     cfg = ctx.config.adapt
     band = ctx.config.tune.settling_band
-    fixed_moves = _per_move(setup, fixed, cfg, band, setup.design0)
-    adaptive_moves = _per_move(setup, adaptive, cfg, band, setup.design0)
+    fixed_moves = _per_move(setup, fixed, cfg, band)
+    adaptive_moves = _per_move(setup, adaptive, cfg, band)
     src = setup.beam_source
     m_after = cfg.payload_change.mass
     checks = _true_checks(setup, [(float(adaptive.payload_mass[u["sample"]]), u["design"]) for u in adaptive.updates])
