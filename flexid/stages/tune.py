@@ -109,8 +109,7 @@ def _check_budget(ctx: StageContext, plant: TuningPlant) -> None:
     The config check used simulate.time_step or ingest's sample_time; a recording's time column gives
     its step only once read, so this is the one check of such a config.
     """
-    cfg = ctx.config.tune
-    problems = cfg.budget_problems(
+    problems = ctx.config.tune.budget_problems(
         sample_time=plant.sample_time, fd_states=ctx.config.simulate.fd_states,
         model_states=len(plant.a) + len(plant.b) + plant.nk, ts_source="identify/model.json sample_time")
     if problems:
