@@ -24,7 +24,7 @@ import numpy as np
 from mcap.writer import CompressionType
 from pydantic import BaseModel
 
-from flexid.control.pid import PIDStructure
+from flexid.control.pid import CONTROLLERS
 from flexid.control.tuning import BeamSource, TuningPlant, tune_controller
 from flexid.documents import Model, built
 from flexid.errors import ConfigError, UpstreamError
@@ -173,7 +173,7 @@ def run(ctx: StageContext) -> None:
     beam = BeamSource.from_summary(ctx.read_document("simulate", "summary")) if "fd" in cfg.plants else None
     outcome = tune_controller(plant, cfg, ctx.config.seed, normalization=model.normalization, beam=beam,
                               progress=ctx.progress)
-    names = PIDStructure.named(cfg.controller, cfg.filter_coefficient, plant.sample_time).gain_names
+    names = CONTROLLERS[cfg.controller]
     for w in outcome.warnings:  # every one, also under --quiet (docs/contract.md §1)
         ctx.warn(w)
     with ctx.output("tune", [model_path]) as out:
