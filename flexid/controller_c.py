@@ -177,7 +177,6 @@ def _coef(v: float) -> str:
 
 def _matrix(name: str, a: np.ndarray, rows: int, cols: int) -> str:
     full = np.zeros((rows, cols))
-    a = np.atleast_2d(a)
     full[:a.shape[0], :a.shape[1]] = a
     body = ", ".join("{" + ", ".join(_coef(v) for v in row) + "}" for row in full)
     return f"    .{name} = {{{body}}},"
