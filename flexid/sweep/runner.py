@@ -147,7 +147,7 @@ def local_workers(requested: int | None, points: int, cpus: int) -> int:
 
 
 def _client(scheduler: str | None, workers: int | None, dashboard: bool):
-    """A dask client: to ``scheduler`` if given, else to a new LocalCluster of worker processes."""
+    """A dask client: to ``scheduler`` if given, else to a new LocalCluster of ``workers`` worker processes."""
     from distributed import Client, LocalCluster
 
     if scheduler:
@@ -165,7 +165,6 @@ def _client(scheduler: str | None, workers: int | None, dashboard: bool):
     # without the dashboard the scheduler still serves its health routes: on a free port, not 8787
     http = {"dashboard_address": ":8787"} if dashboard else {"scheduler_kwargs": {"dashboard": False, "dashboard_address": ":0"}}
     spawn = worker_environ(os.environ, dask.config.get("distributed.nanny.pre-spawn-environ", None) or {})
-    workers = workers or available_cpus()  # sized by local_workers; None: one per CPU
     # each worker's share of the cores for RobustCost's plant threads, unless the user chose (flexid.threads)
     spawn[PLANT_THREADS_VARIABLE] = os.environ.get(PLANT_THREADS_VARIABLE, str(max(1, available_cpus() // workers)))
     with dask.config.set({"distributed.nanny.pre-spawn-environ": spawn}):
