@@ -550,8 +550,7 @@ def _plots(root: Path, sweep: Sweep, rows: list[dict], cross: list[dict] | None)
     if not ok:
         return out
     opts = agg.optimizers_of(rows[:1])
-    groups = agg.group_keys(sweep.keys)
-    save("cost_boxplot.png", plots.cost_boxplot(ok, opts, groups))
+    save("cost_boxplot.png", plots.cost_boxplot(ok, opts, agg.group_keys(sweep.keys)))
     save("feasible_rate.png", plots.feasible_rate(ok, opts))
     if "simulate.payload_mass" in sweep.grid:
         save("metrics_vs_payload.png", plots.metrics_against(ok, opts, "simulate.payload_mass", "payload mass, kg"))
