@@ -174,13 +174,12 @@ def statistics(rows: list[Mapping], grid_keys: list[str]) -> list[dict]:
     """
     ok = as_samples([r for r in rows if r.get("status") == "ok"])
     gkeys = group_keys(grid_keys)
-    opts = optimizers_of(ok)
     groups: dict[str, tuple[dict, list]] = {}
     for r in ok:
         g = {k: r.get(k) for k in gkeys}
         groups.setdefault(format_value(list(g.values())), (g, []))[1].append(r)
     out = []
-    for opt in opts:
+    for opt in optimizers_of(ok):
         for g, members in groups.values():
             entry: dict = {"optimizer": opt, "group": g, "points": len(members)}
             for suffix, kind in STATISTICS.items():
