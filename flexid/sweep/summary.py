@@ -72,8 +72,7 @@ def columns(rows: Iterable[Mapping], grid_keys: list[str]) -> list[str]:
     gains, cost, feasible and the step metrics per plant (model, fd, then others sorted)."""
     present = set().union(*(r.keys() for r in rows))
     cols = ["point", *grid_keys, "status", "error", "order", "fit_percent"]
-    opts = optimizers_of([dict.fromkeys(present)])
-    for opt in opts:
+    for opt in optimizers_of([dict.fromkeys(present)]):
         cols += [f"{opt}.{g}" for g in GAINS if f"{opt}.{g}" in present]
         cols += [f"{opt}.cost", f"{opt}.feasible"]
         plants = {c.split(".")[1] for c in present if c.startswith(opt + ".") and c.count(".") == 2}
