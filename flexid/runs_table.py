@@ -80,7 +80,7 @@ def _safe(fn: Callable[[], Any], problems: list[str] | None = None) -> Any:
 
 def evaluate_cost_name(report, run: Run) -> str:
     """The name of the cost evaluate reports per loop (``ITAE``, ``MSE``…): report.json's, else tune's, else ``cost``."""
-    name = report.cost if report is not None else None
+    name = report.cost
     if name is None:
         name = _safe(lambda: run.result_document.cost)
     return name.upper() if isinstance(name, str) else "cost"
