@@ -60,7 +60,7 @@ def _rise(m, word: str = "rise ") -> str:
     """``rise 0.8434 s`` (``word`` first) of a stable loop for a sentence; ``does not rise`` for one that does not
     (``rose`` false: its rise time is inf in evaluate's Report, null in report.json), as :func:`metric_cell` says."""
     cell = metric_cell(m, "rise_time")
-    return cell if getattr(m, "rose", None) is False or getattr(m, "stable", True) is False else f"{word}{cell} s"
+    return cell if m.rose is False else f"{word}{cell} s"
 
 
 def _loops(report: Report, controller) -> list[tuple[str, Any]]:
