@@ -172,13 +172,12 @@ def sweep_table(result: Sweep) -> str:
 
 
 def _parameter_messages(result: Sweep, dt_ns: int):
-    data = result.data
     msgs = []
     for fit in result.fits:
         na = fit.order  # β = [a' (A' of degree order), b]
         idx = fit.t0 + fit.rls.samples - 1  # sample of the last regressor row used
         for i, rows, theta in zip(idx, fit.rls.samples, fit.rls.trajectory):
-            payload = {"order": fit.order, "samples": int(rows), "t": float(data.t[i]),
+            payload = {"order": fit.order, "samples": int(rows), "t": float(result.data.t[i]),
                        "a": theta[:na].tolist(), "b": theta[na:].tolist()}
             msgs.append((int(i) * dt_ns, fit.order, payload))
     msgs.sort(key=lambda m: (m[0], m[1]))
