@@ -228,14 +228,14 @@ def _write_history(m, outcome, names) -> None:
 
 
 def _echo(ctx: StageContext, cfg, plant: TuningPlant, outcome, names) -> None:
-    result, results, Ts = outcome.result, outcome.runs, plant.sample_time
+    result, Ts = outcome.result, plant.sample_time
     ctx.echo(f"tune: order-{plant.order} ARX model, Ts = {Ts:g} s, horizon {result['samples']} samples, cost {cfg.cost}, "
              f"controller {cfg.controller}" + ("" if cfg.paper_path else f", {len(result['plants'])} tuning plants")
              + (f", notch at {result['notch']['frequency_hz']:.4g} Hz" if result.get("notch") else "")
              + (f", shaper {'×'.join(m['kind'].upper() for m in result['shaper']['modes'])} "
                 f"({len(result['shaper']['samples'])} impulses over {result['shaper']['duration']:.4g} s)"
                 if result.get("shaper") else ""))
-    for name, res in results.items():
+    for name in outcome.runs:
         e = result[name]
         gains = " ".join(f"{g}={e[g]:.6g}" for g in names)
         verdict = ""
