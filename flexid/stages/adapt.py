@@ -173,8 +173,7 @@ def _setup(ctx: StageContext, model: Model, result: Result, summary: Summary) ->
              else ctx.config.simulate.output_noise_std / np.sqrt(hold))
     noise = sigma * rng.standard_normal(K)
     dither = cfg.dither * np.sign(rng.standard_normal(K)) if cfg.dither > 0 else None
-    t = np.arange(K) * Ts
-    load = np.where(t >= cfg.load.start, cfg.load.amplitude, 0.0)
+    load = np.where(np.arange(K) * Ts >= cfg.load.start, cfg.load.amplitude, 0.0)
     sc = Scenario(r, load, noise, beam, u_scale, y_scale, dither)
     return Setup(src, hold, Ts, u_scale, y_scale, structure, theta0, design0, g.feasible is not False, targets, starts, sc)
 
@@ -293,10 +292,9 @@ def _retuner(ctx: StageContext, setup: Setup):
     hi = np.array([getattr(tcfg.bounds, g)[1] for g in names])
     settings = type(tcfg.de).model_validate({**tcfg.de.model_dump(), "population": cfg.retune.population,
                                              "generations": cfg.retune.generations})
-    s = setup.structure
 
     def retune(theta, f, design):
-        plant = RunningModelPlant.of(theta, s, setup.Ts, setup.u_scale)
+        plant = RunningModelPlant.of(theta, setup.structure, setup.Ts, setup.u_scale)
         cand = design.retuned(f, design.gains)
         ld = tcfg.load_disturbance
         K = int(round(tcfg.horizon / setup.Ts))
@@ -360,9 +358,9 @@ def _true_checks(setup: Setup, designs_at: list[tuple[float, ControllerDesign]])
     return out
 
 
-def _per_move(setup: Setup, rec, cfg, band: float, initial: ControllerDesign) -> list[dict]:
+def _per_move(setup: Setup, rec, cfg, band: float) -> list[dict]:
     moves = manoeuvre_metrics(rec, setup.starts, setup.targets, setup.y_scale, cfg.residual_after, band)
-    designs = [(float(rec.payload_mass[min(s, rec.t.size - 1)]), active_design_at(rec, initial, int(s)))
+    designs = [(float(rec.payload_mass[min(s, rec.t.size - 1)]), active_design_at(rec, setup.design0, int(s)))
                for s in setup.starts]
     for mv, (m, d), (ok, ms) in zip(moves, designs, _true_checks(setup, designs)):
         mv.update(controller=d.as_dict(), payload_mass=m, stable_on_true_plant=ok, ms_true_plant=ms)
@@ -372,8 +370,8 @@ def _per_move(setup: Setup, rec, cfg, band: float, initial: ControllerDesign) ->
 def _report(ctx: StageContext, setup: Setup, fixed, adaptive, rest: dict, table: list[dict], walls) -> dict:
     cfg = ctx.config.adapt
     band = ctx.config.tune.settling_band
-    fixed_moves = _per_move(setup, fixed, cfg, band, setup.design0)
-    adaptive_moves = _per_move(setup, adaptive, cfg, band, setup.design0)
+    fixed_moves = _per_move(setup, fixed, cfg, band)
+    adaptive_moves = _per_move(setup, adaptive, cfg, band)
     src = setup.beam_source
     m_after = cfg.payload_change.mass
     checks = _true_checks(setup, [(float(adaptive.payload_mass[u["sample"]]), u["design"]) for u in adaptive.updates])
@@ -384,7 +382,6 @@ def _report(ctx: StageContext, setup: Setup, fixed, adaptive, rest: dict, table:
     residuals = [m["residual_tip_deflection"] for m in adaptive_moves]
     before = residuals[1:first_after] or residuals[:first_after]
     level = float(np.median(before)) if before else float("nan")
-    tta = time_to_adapt(residuals, first_after, level)
     report = {
         "scenario": {"manoeuvres": len(setup.targets), "manoeuvre_duration": cfg.manoeuvre_duration,
                      "targets": setup.targets.tolist(), "payload_change": {"time": change_sample * setup.Ts,
@@ -404,7 +401,7 @@ def _report(ctx: StageContext, setup: Setup, fixed, adaptive, rest: dict, table:
                      "forgetting_factor": cfg.forgetting_factor, "update": cfg.update},
         "gain_schedule": table,
         "residual_before_change": level,
-        "time_to_adapt_manoeuvres": tta,
+        "time_to_adapt_manoeuvres": time_to_adapt(residuals, first_after, level),
         # each move's residual over that level, from the first move after the change (time to adapt: the first ≤ 1.2)
         "residual_over_before_change": [r / level if level > 0 else None for r in residuals[first_after:]],
         "wall_time_s": {"fixed": walls[0], "adaptive": walls[1], "ratio": walls[1] / walls[0] if walls[0] > 0 else None},

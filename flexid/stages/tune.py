@@ -24,7 +24,7 @@ import numpy as np
 from mcap.writer import CompressionType
 from pydantic import BaseModel
 
-from flexid.control.pid import PIDStructure
+from flexid.control.pid import CONTROLLERS
 from flexid.control.tuning import BeamSource, TuningPlant, tune_controller
 from flexid.documents import Model, built
 from flexid.errors import ConfigError, UpstreamError
@@ -109,8 +109,7 @@ def _check_budget(ctx: StageContext, plant: TuningPlant) -> None:
     The config check used simulate.time_step or ingest's sample_time; a recording's time column gives
     its step only once read, so this is the one check of such a config.
     """
-    cfg = ctx.config.tune
-    problems = cfg.budget_problems(
+    problems = ctx.config.tune.budget_problems(
         sample_time=plant.sample_time, fd_states=ctx.config.simulate.fd_states,
         model_states=len(plant.a) + len(plant.b) + plant.nk, ts_source="identify/model.json sample_time")
     if problems:
@@ -174,7 +173,7 @@ def run(ctx: StageContext) -> None:
     beam = BeamSource.from_summary(ctx.read_document("simulate", "summary")) if "fd" in cfg.plants else None
     outcome = tune_controller(plant, cfg, ctx.config.seed, normalization=model.normalization, beam=beam,
                               progress=ctx.progress)
-    names = PIDStructure.named(cfg.controller, cfg.filter_coefficient, plant.sample_time).gain_names
+    names = CONTROLLERS[cfg.controller]
     for w in outcome.warnings:  # every one, also under --quiet (docs/contract.md §1)
         ctx.warn(w)
     with ctx.output("tune", [model_path]) as out:
@@ -229,14 +228,14 @@ def _write_history(m, outcome, names) -> None:
 
 
 def _echo(ctx: StageContext, cfg, plant: TuningPlant, outcome, names) -> None:
-    result, results, Ts = outcome.result, outcome.runs, plant.sample_time
+    result, Ts = outcome.result, plant.sample_time
     ctx.echo(f"tune: order-{plant.order} ARX model, Ts = {Ts:g} s, horizon {result['samples']} samples, cost {cfg.cost}, "
              f"controller {cfg.controller}" + ("" if cfg.paper_path else f", {len(result['plants'])} tuning plants")
              + (f", notch at {result['notch']['frequency_hz']:.4g} Hz" if result.get("notch") else "")
              + (f", shaper {'×'.join(m['kind'].upper() for m in result['shaper']['modes'])} "
                 f"({len(result['shaper']['samples'])} impulses over {result['shaper']['duration']:.4g} s)"
                 if result.get("shaper") else ""))
-    for name, res in results.items():
+    for name in outcome.runs:
         e = result[name]
         gains = " ".join(f"{g}={e[g]:.6g}" for g in names)
         verdict = ""

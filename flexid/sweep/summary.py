@@ -72,8 +72,7 @@ def columns(rows: Iterable[Mapping], grid_keys: list[str]) -> list[str]:
     gains, cost, feasible and the step metrics per plant (model, fd, then others sorted)."""
     present = set().union(*(r.keys() for r in rows))
     cols = ["point", *grid_keys, "status", "error", "order", "fit_percent"]
-    opts = optimizers_of([dict.fromkeys(present)])
-    for opt in opts:
+    for opt in optimizers_of([dict.fromkeys(present)]):
         cols += [f"{opt}.{g}" for g in GAINS if f"{opt}.{g}" in present]
         cols += [f"{opt}.cost", f"{opt}.feasible"]
         plants = {c.split(".")[1] for c in present if c.startswith(opt + ".") and c.count(".") == 2}
@@ -174,13 +173,12 @@ def statistics(rows: list[Mapping], grid_keys: list[str]) -> list[dict]:
     """
     ok = as_samples([r for r in rows if r.get("status") == "ok"])
     gkeys = group_keys(grid_keys)
-    opts = optimizers_of(ok)
     groups: dict[str, tuple[dict, list]] = {}
     for r in ok:
         g = {k: r.get(k) for k in gkeys}
         groups.setdefault(format_value(list(g.values())), (g, []))[1].append(r)
     out = []
-    for opt in opts:
+    for opt in optimizers_of(ok):
         for g, members in groups.values():
             entry: dict = {"optimizer": opt, "group": g, "points": len(members)}
             for suffix, kind in STATISTICS.items():
