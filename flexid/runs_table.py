@@ -137,11 +137,10 @@ def runs_table(runs_dir: Path) -> str:
             return f"{runs_dir} is a run folder, not a folder of runs: --runs-dir {runs_dir.parent}, or flexid show CONFIG"
         return f"{runs_dir}: no run folders"
     status = {r.root: r.status() for r in runs}
-    # each run's stages (its first is simulate or ingest); adapt, run for some configs only, is a column only
-    # when some run has its folder
-    listed = {s for st in status.values() for s in st}
-    stages = [s for s in STATUS_STAGES if s in listed and (
-        s in catalog.SOURCES or catalog.STAGES[s].when is None or any((r.root / s).is_dir() for r in runs))]
+    # simulate and the stages every config runs; ingest and adapt, which run for some configs only, when some run
+    # has their folder (docs/contract.md)
+    stages = [s for s in STATUS_STAGES if s == "simulate" or catalog.STAGES[s].when is None
+              or any((r.root / s).is_dir() for r in runs)]
     unreadable: dict[Path, list[str]] = {r.root: [] for r in runs}
     heads = {r.root: headline(r, unreadable[r.root]) for r in runs}
     optimizers: list[str] = []

@@ -346,7 +346,7 @@ def model_robustness_table(*, models: list, nk: int, Ts: float, N: float, contro
 
 def _shaped_variant(entry: dict, resp, r: np.ndarray, dc: float, shaper, hold: int, settling_band: float, rise_limits):
     """A robustness entry of the shaped loop (by superposition), the unshaped one under ``unshaped``; ``dc`` the
-    unshaped entry's DC gain (1 for an unstable loop)."""
+    unshaped entry's DC gain (1 for an unstable loop or a DC gain that is not finite)."""
     r0 = float(r[0])
     step = _fd_run(resp, r)
     shaped = shape_runs({"step": step}, shaper, r0, hold)["step"]
