@@ -59,6 +59,8 @@ class StopState:
 
     def handler(self, signum, frame) -> None:
         """The signal handler: record the stop and unwind (SIGTERM and SIGHUP like Ctrl-C)."""
+        if signum in signal.pthread_sigmask(signal.SIG_BLOCK, ()):  # held here (held()), taken by another thread:
+            return signal.raise_signal(signum)  # sent again, to this thread: it arrives once the mask is restored
         self.request(signum)
         if not self.ended and not self.deferring:
             raise Stopped()
@@ -124,11 +126,9 @@ STOP = StopState()
 
 @contextmanager
 def held(signals: frozenset = STOP_SIGNALS):
-    """Block ``signals`` in this thread for the ``with`` body; one sent meanwhile arrives after it.
-
-    A process or thread started inside inherits the mask: the plot processes unblock them once their
-    handlers are set, the executor's threads keep them blocked (a signal reaches the main thread only).
-    """
+    """Block ``signals`` in this thread for the ``with`` body; one sent meanwhile arrives after it, also one a thread
+    started without the mask takes (pyarrow's: :meth:`StopState.handler`). A process or thread started inside inherits
+    the mask: the plot processes unblock them once their handlers are set, the executor's threads keep them blocked."""
     previous = signal.pthread_sigmask(signal.SIG_BLOCK, signals)
     try:
         yield

@@ -685,6 +685,37 @@ def test_an_unexpected_error_without_a_stop_is_still_an_internal_error(capsys):
     assert "internal error" in err and "RuntimeError: a bug" in err
 
 
+def test_held_holds_a_stop_that_another_thread_takes(monkeypatch):
+    """A signal the main thread blocks goes to a thread that does not (a library's: pyarrow's CSV reader leaves
+    some), and Python runs its handler in the main thread anyway; the handler sends it again to the main thread, where
+    it waits until :func:`~flexid.interrupts.held` ends (it split the start of a drawing process: tests/test_plot_worker.py)."""
+    import threading
+
+    from flexid import interrupts
+
+    stop = interrupts.StopState()
+    monkeypatch.setattr(interrupts, "STOP", stop)
+    calls = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: calls.append(signum) or stop.handler(signum, frame))
+    release = threading.Event()
+    other = threading.Thread(target=release.wait)  # started here: SIGINT is not blocked in it
+    other.start()
+    finished = []
+    try:
+        with pytest.raises(interrupts.Stopped):
+            with interrupts.held():
+                os.kill(os.getpid(), signal.SIGINT)
+                deadline = time.monotonic() + 10  # until the handler has run (and sent it to this thread again)
+                while not (calls and signal.SIGINT in signal.sigpending()) and time.monotonic() < deadline:
+                    time.sleep(0.01)
+                finished.append(calls == [signal.SIGINT])
+    finally:
+        release.set()
+        other.join()
+        signal.signal(signal.SIGINT, previous)
+    assert finished == [True] and calls == [signal.SIGINT] * 2  # taken by the other thread, then by this one
+
+
 def test_a_stop_raised_where_python_can_only_print_it_is_not_printed(monkeypatch, capsys):
     """The handler can fire in a weakref callback or a ``__del__`` (measured: 1 of 40 Ctrl-Cs to
     ``flexid simulate`` 0.20-0.27 s after its start printed "Exception ignored in: <function

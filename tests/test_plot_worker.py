@@ -446,6 +446,44 @@ def test_a_ctrl_c_that_reaches_the_plot_processes_as_they_start_is_left_to_the_c
     assert (tmp_path / "imported").is_file()  # the server did import the probe
 
 
+_STOPPED_IN_ANOTHER_THREAD = (
+    "import os, signal, sys, threading\n"
+    "import multiprocessing.forkserver as fs\n"
+    "sys.path.insert(0, sys.argv[1])\n"
+    "from flexid import interrupts\n"
+    "from flexid.plots.worker import PlotWorker\n"
+    "interrupts.STOP.install()\n"
+    "asked, connect = threading.Event(), fs.connect_to_new_process\n"
+    "def connect_and_tell(fds):  # the fork is asked for; the server forks once it has imported matplotlib\n"
+    "    fds = connect(fds)\n"
+    "    asked.set()\n"
+    "    return fds\n"
+    "fs.connect_to_new_process = connect_and_tell\n"
+    "threading.Thread(target=lambda: asked.wait() and os.kill(os.getpid(), signal.SIGINT)).start()  # SIGINT unblocked\n"
+    "w = PlotWorker(processes=1).start()\n"
+    "try:\n"
+    "    w.submit('os', 'getpid', (), {})\n"
+    "except KeyboardInterrupt:\n"
+    "    print(len(w.pids))  # the drawing process being forked, known to abort()\n"
+    "w.abort()\n"
+)
+
+
+def test_a_ctrl_c_another_thread_takes_while_a_drawing_process_is_forked_leaves_it_to_abort(tmp_path):
+    """Measured before: 2 of 180 Ctrl-Cs sent to the process group of ``flexid ingest`` (10^6 rows) 0.05-1.5 s
+    after its start printed a ``FileNotFoundError`` traceback from ``SemLock._rebuild`` after the
+    ``interrupted:`` line. pyarrow's CSV reader leaves threads that do not block SIGINT, the kernel gives them a
+    signal the main thread holds, and Python runs the handler in the main thread anyway: inside :func:`held`,
+    while ``submit`` waited for the fork server's pid. The drawing process was forked but known to no one, the
+    command unlinked the executor's semaphores on its way out, and the orphan failed to open them."""
+    root = Path(__file__).resolve().parents[1]
+    proc = subprocess.run([sys.executable, "-c", _STOPPED_IN_ANOTHER_THREAD, str(root)], capture_output=True,
+                          text=True, timeout=120, preexec_fn=_terminal_dispositions,
+                          env=dict(os.environ, MPLBACKEND="Agg", PYTHONPATH=str(root)))
+    assert proc.returncode == 0 and proc.stdout.strip() == "1", (proc.stdout, proc.stderr)
+    assert "Traceback" not in proc.stderr, proc.stderr
+
+
 _STARTED_THEN_STOPPED = (
     "import os, signal, sys\n"
     "sys.path.insert(0, sys.argv[1])\n"

@@ -214,10 +214,10 @@ class PlotWorker(AbstractContextManager):
 
         self.start()
         job = pickle.dumps((module, func, plain(args), plain(kwargs)), protocol=pickle.HIGHEST_PROTOCOL)
-        with interrupts.held():
+        with interrupts.held():  # a stop arrives once the process it forks is known to abort()
             self._pending.append((f"{module}.{func}", self._executor.submit(_draw, job)))
-        self._children += [p for p in multiprocessing.active_children() if p not in self._known]
-        self._known.update(self._children)
+            self._children += [p for p in multiprocessing.active_children() if p not in self._known]
+            self._known.update(self._children)
 
     def wait(self) -> None:
         """Block until every submitted figure is drawn.
